@@ -1,0 +1,154 @@
+"""Symbolic derivation of the three-time-scale sliding-mode law with CasADi (paper eqs. 7–27,
+SPEC §3).
+
+In Z = Φ_M X the team obeys (paper eq. 7)::
+
+    Z̈ = P Ż + F + R,   P = Φ_M A Φ_M⁻¹,   R = Φ_M C,   F = Φ_M B U
+
+and every level k (intra, inter, …, centroid) gets the same law, with its own λ_k, δ_k, ε_k::
+
+    s_k = λ_k e_k + ė_k                                     (eqs. 11, 17, 23)
+    F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 12–14, 18–20, 24–26)
+    U   = B⁻¹ Φ_M⁻¹ F
+
+so that ṡ_k = −(δ_k/ε_k) sgn(s_k). ε_k is the product of the ε's from the root down to the
+level (ε_c = 1; the paper's eq. 15 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
+O(n)); the dense symbolic P and R are derived too, for display and cross-checks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from . import robot as rb
+from .design import Design, LevelGains
+
+INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
+
+
+def switching_function(s: ca.SX, kind: str, boundary_layer: float) -> ca.SX:
+    """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise."""
+    if kind == "sign":
+        return ca.sign(s)
+    if kind == "sat":
+        return ca.fmin(ca.fmax(s / boundary_layer, -1), 1)
+    if kind == "tanh":
+        return ca.tanh(s / boundary_layer)
+    raise ValueError(f"unknown switching function {kind!r}")
+
+
+def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
+                       gains: LevelGains, switching: str,
+                       boundary_layer: float) -> tuple[ca.SX, ca.SX]:
+    """One level's sliding surface and the part of its virtual input that is not P Ż + R.
+
+    Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k and
+    G_k = −λ_k ė_k + Z̈_kd − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k).
+    The same construction serves every level (intra, inter, centroid).
+    """
+    surface = gains.lam * error + error_rate
+    reaching = gains.reaching_rate * switching_function(surface, switching, boundary_layer)
+    return surface, -gains.lam * error_rate + desired_accel - reaching
+
+
+@dataclass(frozen=True, eq=False)
+class Derivation:
+    """The derived controller and its symbolic pieces for one design.
+
+    ``controller``: ``casadi.Function`` (t, X, Xdot, theta, thetadot) -> U.
+    ``surfaces``: (t, X, Xdot) -> (e, edot, s, Zd, Zd_dot, Zd_ddot), all in Z order.
+    ``virtual_input``: (t, X, Xdot, theta, thetadot) -> F (paper's F = Φ_M B U).
+    """
+
+    design: Design
+    controller: ca.Function
+    surfaces: ca.Function
+    virtual_input: ca.Function
+
+    @cached_property
+    def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+        n = self.design.n_robots
+        theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+        phi = ca.DM(self.design.cbt.matrix())
+        phi_inv = ca.DM(np.kron(self.design.cbt.inverse_coefficients(), np.eye(2)))
+        a = ca.diagcat(*[rb.drift_matrix(p, theta[i], thetadot[i])
+                         for i, p in enumerate(self.design.robots)])
+        c = ca.vertcat(*[rb.centripetal_term(p, theta[i], thetadot[i])
+                         for i, p in enumerate(self.design.robots)])
+        return theta, thetadot, ca.mtimes(phi, ca.mtimes(a, phi_inv)), ca.mtimes(phi, c)
+
+    @property
+    def P(self) -> ca.Function:
+        """P(theta, thetadot) = Φ_M A Φ_M⁻¹ (dense, 2n × 2n; for inspection)."""
+        theta, thetadot, p, _ = self._dense
+        return ca.Function("P", [theta, thetadot], [p], ["theta", "thetadot"], ["P"])
+
+    @property
+    def R(self) -> ca.Function:
+        """R(theta, thetadot) = Φ_M C (2n)."""
+        theta, thetadot, _, r = self._dense
+        return ca.Function("R", [theta, thetadot], [r], ["theta", "thetadot"], ["R"])
+
+    @property
+    def n_operations(self) -> int:
+        """Instructions of the controller's evaluation graph (CasADi SX)."""
+        return int(self.controller.n_instructions())
+
+
+def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
+    return [v[2 * i:2 * i + 2] for i in range(n)]
+
+
+def desired_centroid(design: Design, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """z_cd(t), ż_cd(t), z̈_cd(t) by exact symbolic differentiation of the trajectory."""
+    z = ca.vertcat(*[ca.SX(e.evaluate(t, "casadi")) for e in design.trajectory])
+    zdot = ca.jacobian(z, t)
+    return z, zdot, ca.jacobian(zdot, t)
+
+
+def derive(design: Design) -> Derivation:
+    """Derive the controller of ``design`` (SPEC §3) as CasADi functions."""
+    n = design.n_robots
+    t = ca.SX.sym("t")
+    X, Xdot = ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    cbt = design.cbt
+
+    Z = ca.vertcat(*cbt.forward(_blocks(X, n)))
+    Zdot = ca.vertcat(*cbt.forward(_blocks(Xdot, n)))
+    z_cd, z_cd_dot, z_cd_ddot = desired_centroid(design, t)
+    shape = design.desired_shape()
+    Zd = ca.vertcat(ca.DM(shape), z_cd)
+    Zd_dot = ca.vertcat(ca.DM.zeros(shape.size), z_cd_dot)
+    Zd_ddot = ca.vertcat(ca.DM.zeros(shape.size), z_cd_ddot)
+    error, error_rate = Z - Zd, Zdot - Zd_dot
+
+    surfaces, partial_inputs = [], []
+    for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
+        sl = level.slice()
+        s_k, g_k = sliding_mode_level(error[sl], error_rate[sl], Zd_ddot[sl], gains,
+                                      design.gains.switching, design.gains.boundary_layer)
+        surfaces.append(s_k)
+        partial_inputs.append(g_k)
+    surface = ca.vertcat(*surfaces)
+
+    # P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform.
+    drift = [ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
+             + rb.centripetal_term(p, theta[i], thetadot[i])
+             for i, p in enumerate(design.robots)]
+    F = ca.vertcat(*partial_inputs) - ca.vertcat(*cbt.forward(drift))
+    accel = cbt.inverse(_blocks(F, n))
+    U = ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), accel[i])
+                     for i, p in enumerate(design.robots)])
+
+    inputs = [t, X, Xdot, theta, thetadot]
+    controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
+    surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
+                              [error, error_rate, surface, Zd, Zd_dot, Zd_ddot],
+                              ["t", "X", "Xdot"], ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot"])
+    virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
+    return Derivation(design, controller, surfaces_fn, virtual)

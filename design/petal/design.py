@@ -1,0 +1,412 @@
+"""Designs: what a control engineer writes down (team, formation, trajectory, gains, robots).
+
+:func:`load` reads a TOML design file or a built-in preset into a frozen :class:`Design`. All
+validation happens here, so every later stage can trust its input; errors are one-line
+:class:`~petal.errors.DesignError` messages naming the key, the robot or the value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import expr
+from .cbt import CBT, build_cbt
+from .errors import DesignError
+from .robot import RobotParams
+from .schema import FREE_TABLES, REQUIRED, SCHEMA
+from .topology import Topology, build_topology
+
+SWITCHING = ("sign", "sat", "tanh")
+STATES = ("constraint-exact", "six-state")
+
+
+@dataclass(frozen=True)
+class LevelGains:
+    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1)."""
+
+    name: str
+    lam: float
+    delta: float
+    epsilon: float
+
+    @property
+    def reaching_rate(self) -> float:
+        """K_k = δ_k / ε_k, the |ṡ| of the reaching phase."""
+        return self.delta / self.epsilon
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains as written: λ and δ per level (leaves up, centroid last), ε from the root down."""
+
+    lam: tuple[float, ...]
+    delta: tuple[float, ...]
+    epsilon: tuple[float, ...]
+    switching: str = "sign"
+    boundary_layer: float = 0.05
+    time_scaled: bool = False
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,))."""
+
+    positions: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+    turn_rates: np.ndarray
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    t_final: float = 20.0
+    dt: float = 1e-4
+    record_every: int = 1
+    state: str = "constraint-exact"
+    initial: InitialState | None = None
+
+
+@dataclass(frozen=True)
+class VerifySpec:
+    settle_tol: float = 0.01
+    reaching_band: float = 2.0
+    reaching_slack: float = 3.0
+    min_distance: float = 0.0
+    max_torque: float | None = None
+    checks: tuple[str, ...] | None = None
+    uncertainty: dict = field(default_factory=dict)
+    uncertainty_seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A complete formation-control design (frozen).
+
+    ``basis`` is the paper's ξ, shape (n, 2); ``trajectory`` the two expressions of z_cd(t);
+    ``robots`` one :class:`RobotParams` per robot, in robot order.
+    """
+
+    name: str
+    topology: Topology
+    cbt: CBT
+    basis: np.ndarray
+    trajectory: tuple[expr.Expression, expr.Expression]
+    gains: Gains
+    robots: tuple[RobotParams, ...]
+    simulation: SimulationSpec
+    verify: VerifySpec
+    description: str = ""
+    source: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def n_robots(self) -> int:
+        return self.topology.n_robots
+
+    def level_gains(self) -> tuple[LevelGains, ...]:
+        """λ_k, δ_k, ε_k per level, deepest first, centroid last (SPEC §3, §4.1)."""
+        out = []
+        for i, level in enumerate(self.topology.levels):
+            eps = 1.0 if level.depth is None else math.prod(self.gains.epsilon[:level.depth + 1])
+            lam, delta = self.gains.lam[i], self.gains.delta[i]
+            if self.gains.time_scaled:
+                lam, delta = lam / eps, delta / eps
+            out.append(LevelGains(level.name, lam, delta, eps))
+        return tuple(out)
+
+    @cached_property
+    def symbolic(self):
+        """The CasADi derivation (:class:`petal.derive.Derivation`), built on first use."""
+        from .derive import derive
+
+        return derive(self)
+
+    @property
+    def controller(self):
+        """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (SPEC §3)."""
+        return self.symbolic.controller
+
+    def desired_shape(self) -> np.ndarray:
+        """Z_d's shape part Φ_M ξ (all levels but the centroid), as a 2(n−1) vector."""
+        return self.cbt.apply(self.basis.reshape(-1))[:-2]
+
+    def fingerprint(self) -> str:
+        """sha256 of the design's canonical content (not of the file's bytes)."""
+        blob = json.dumps(self.source, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def with_gains(self, **changes: Any) -> Design:
+        """A copy with gains changed, e.g. ``design.with_gains(epsilon=[0.05, 0.1])``."""
+        source = json.loads(json.dumps(self.source))
+        source.setdefault("gains", {}).update(changes)
+        return from_dict(source)
+
+    def replace_source(self, section: str, **changes: Any) -> Design:
+        """A copy with keys of one design-file section changed (dotted section names)."""
+        source = json.loads(json.dumps(self.source))
+        table = source
+        for part in section.split("."):
+            table = table.setdefault(part, {})
+        table.update(changes)
+        return from_dict(source)
+
+    def __repr__(self) -> str:
+        sizes = "/".join(str(2 * lv.size) for lv in self.topology.levels)
+        return (f"<Design {self.name!r}: {self.n_robots} robots, "
+                f"{len(self.topology.groups)} groups, {len(self.topology.levels)} levels "
+                f"(Z sizes {sizes})>")
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+
+
+def preset_names() -> list[str]:
+    """Names of the built-in presets."""
+    folder = resources.files("petal") / "presets"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load(name_or_path: str | Path) -> Design:
+    """Load a design: a built-in preset name (see :func:`preset_names`) or a TOML file path."""
+    text, origin = _read(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{origin}: not valid TOML: {exc}") from None
+    return from_dict(data)
+
+
+def _read(name_or_path: str | Path) -> tuple[str, str]:
+    name = str(name_or_path)
+    if name in preset_names() and not Path(name).exists():
+        return (resources.files("petal") / "presets" / f"{name}.toml").read_text(), name
+    path = Path(name)
+    if not path.exists():
+        raise DesignError(f"{name}: no such file, and not a preset "
+                          f"(presets: {', '.join(preset_names())})")
+    if path.is_dir():
+        raise DesignError(f"{name}: is a directory, expected a TOML design file")
+    try:
+        return path.read_text(encoding="utf-8"), name
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DesignError(f"{name}: cannot read: {exc}") from None
+
+
+def from_dict(data: dict) -> Design:
+    """Build a :class:`Design` from the parsed content of a design file."""
+    if not isinstance(data, dict):
+        raise DesignError("design: expected a table of sections")
+    _check_keys(data)
+    top = _section(data, "")
+    topo = build_topology(_section(data, "topology")["groups"])
+    n = topo.n_robots
+    t = _section(data, "topology")
+    cbt = build_cbt(topo, t["transform"], data.get("topology", {}).get("custom"))
+
+    basis = _points(_section(data, "formation")["basis"], n, "formation.basis")
+    traj_spec = _section(data, "trajectory")["centroid"]
+    if not isinstance(traj_spec, list) or len(traj_spec) != 2:
+        raise DesignError(f"trajectory.centroid: expected [x(t), y(t)], got {traj_spec!r}")
+    trajectory = tuple(expr.parse(str(v) if isinstance(v, int | float) and not isinstance(
+        v, bool) else v, f"trajectory.centroid[{i}]") for i, v in enumerate(traj_spec))
+
+    gains = _gains(_section(data, "gains"), len(topo.levels))
+    robots = _robots(data.get("robot", {}), topo)
+    simulation = _simulation(data, n, trajectory)
+    verify = _verify(data)
+    name = top["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise DesignError(f"name: expected a non-empty string, got {name!r}")
+    return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
+                  gains=gains, robots=robots, simulation=simulation, verify=verify,
+                  description=str(top["description"]), source=json.loads(json.dumps(data)))
+
+
+def _check_keys(data: dict) -> None:
+    def walk(table: dict, prefix: str) -> None:
+        for key, value in table.items():
+            dotted = f"{prefix}.{key}" if prefix else key
+            if dotted in FREE_TABLES:
+                if not isinstance(value, dict):
+                    raise DesignError(f"{dotted}: expected a table")
+                continue
+            if dotted in SCHEMA:
+                if not isinstance(value, dict):
+                    raise DesignError(f"{dotted}: expected a table [{dotted}], got {value!r}")
+                walk(value, dotted)
+                continue
+            if key not in SCHEMA.get(prefix, {}):
+                where = f"[{prefix}]" if prefix else "the top level"
+                known = ", ".join(sorted(SCHEMA.get(prefix, {})))
+                raise DesignError(f"{dotted}: unknown key in {where} (known: {known})")
+        for key, spec in SCHEMA.get(prefix, {}).items():
+            if spec.default is REQUIRED and key not in table:
+                raise DesignError(f"{prefix + '.' if prefix else ''}{key}: missing required key")
+
+    walk(data, "")
+    for section, keys in SCHEMA.items():
+        if section and section not in data and "." not in section and any(
+                k.default is REQUIRED for k in keys.values()):
+            raise DesignError(f"[{section}]: missing required section")
+
+
+def _section(data: dict, name: str) -> dict:
+    table = data
+    for part in name.split(".") if name else []:
+        table = table.get(part, {})
+    return {k: table.get(k, spec.default) for k, spec in SCHEMA[name].items()}
+
+
+def _number(v: Any, where: str, *, positive: bool = False, nonneg: bool = False,
+            below_one: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise DesignError(f"{where}: expected a finite number, got {v!r}")
+    if positive and v <= 0:
+        raise DesignError(f"{where}: must be > 0, got {v}")
+    if nonneg and v < 0:
+        raise DesignError(f"{where}: must be ≥ 0, got {v}")
+    if below_one and v >= 1:
+        raise DesignError(f"{where}: must be < 1 (ε < 1 makes the level faster), got {v}")
+    return float(v)
+
+
+def _points(v: Any, n: int, where: str) -> np.ndarray:
+    if not isinstance(v, list) or len(v) != n:
+        got = len(v) if isinstance(v, list) else repr(v)
+        raise DesignError(f"{where}: expected {n} points [x, y] (one per robot), got {got}")
+    out = np.zeros((n, 2))
+    for i, p in enumerate(v):
+        if not isinstance(p, list) or len(p) != 2:
+            raise DesignError(f"{where}[{i}]: expected a point [x, y], got {p!r}")
+        out[i] = [_number(x, f"{where}[{i}]") for x in p]
+    return out
+
+
+def _per_level(v: Any, count: int, where: str, **checks: bool) -> tuple[float, ...]:
+    if isinstance(v, list):
+        if len(v) != count:
+            raise DesignError(f"{where}: expected {count} values, got {len(v)}")
+        return tuple(_number(x, f"{where}[{i}]", **checks) for i, x in enumerate(v))
+    return (_number(v, where, **checks),) * count
+
+
+def _gains(g: dict, n_levels: int) -> Gains:
+    switching = g["switching"]
+    if switching not in SWITCHING:
+        raise DesignError(f"gains.switching: {switching!r} is not one of {', '.join(SWITCHING)}")
+    if not isinstance(g["time_scaled"], bool):
+        raise DesignError(f"gains.time_scaled: expected true or false, got {g['time_scaled']!r}")
+    return Gains(
+        lam=_per_level(g["lambda"], n_levels, "gains.lambda", positive=True),
+        delta=_per_level(g["delta"], n_levels, "gains.delta", positive=True),
+        epsilon=_per_level(g["epsilon"], n_levels - 1, "gains.epsilon", positive=True,
+                           below_one=True),
+        switching=switching,
+        boundary_layer=_number(g["boundary_layer"], "gains.boundary_layer", positive=True),
+        time_scaled=g["time_scaled"])
+
+
+def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
+    defaults = {k: _number(v, f"robot.{k}") for k, v in _section({"robot": table},
+                                                                   "robot").items()}
+    overrides = table.get("overrides", {})
+    out = []
+    for key in overrides:
+        if not (key.isdigit() and 1 <= int(key) <= topo.n_robots):
+            raise DesignError(f"robot.overrides.{key}: no such robot (1..{topo.n_robots})")
+    for i in range(topo.n_robots):
+        params = dict(defaults)
+        for k, v in overrides.get(str(i + 1), {}).items():
+            if k not in SCHEMA["robot"]:
+                raise DesignError(f"robot.overrides.{i + 1}.{k}: unknown key "
+                                  f"(known: {', '.join(SCHEMA['robot'])})")
+            params[k] = _number(v, f"robot.overrides.{i + 1}.{k}")
+        who = topo.robot_name(i) if str(i + 1) in overrides else "robot"
+        out.append(RobotParams(**params).validate(who))
+    return tuple(out)
+
+
+def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
+    s = _section(data, "simulation")
+    if s["state"] not in STATES:
+        raise DesignError(f"simulation.state: {s['state']!r} is not one of {', '.join(STATES)}")
+    rec = s["record_every"]
+    if isinstance(rec, bool) or not isinstance(rec, int) or rec < 1:
+        raise DesignError(f"simulation.record_every: expected an integer ≥ 1, got {rec!r}")
+    t_final = _number(s["t_final"], "simulation.t_final", positive=True)
+    dt = _number(s["dt"], "simulation.dt", positive=True)
+    if dt > t_final:
+        raise DesignError(f"simulation.dt: {dt} is larger than t_final {t_final}")
+    return SimulationSpec(t_final, dt, rec, s["state"],
+                          _initial(data.get("simulation", {}).get("initial"), n, trajectory))
+
+
+def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:
+    if table is None:
+        return None
+    w = "simulation.initial"
+    explicit = any(k in table for k in ("positions", "headings", "speeds", "turn_rates"))
+    random = any(k in table for k in ("seed", "box"))
+    if explicit and random:
+        raise DesignError(f"{w}: give either positions/headings/… or seed/box, not both")
+    if random:
+        seed = table.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise DesignError(f"{w}.seed: expected a non-negative integer, got {seed!r}")
+        box = table.get("box", [40.0, 40.0])
+        if not isinstance(box, list) or len(box) != 2:
+            raise DesignError(f"{w}.box: expected [width, height], got {box!r}")
+        width, height = (_number(b, f"{w}.box", positive=True) for b in box)
+        rng = np.random.default_rng(seed)
+        centre = np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
+        pos = centre + (rng.random((n, 2)) - 0.5) * [width, height]
+        return InitialState(pos, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+    if "positions" not in table or "headings" not in table:
+        raise DesignError(f"{w}: explicit initial state needs positions and headings "
+                          "(or give seed and box)")
+    pos = _points(table["positions"], n, f"{w}.positions")
+
+    def vector(key: str) -> np.ndarray:
+        v = table.get(key, [0.0] * n)
+        if not isinstance(v, list) or len(v) != n:
+            raise DesignError(f"{w}.{key}: expected {n} numbers (one per robot)")
+        return np.array([_number(x, f"{w}.{key}[{i}]") for i, x in enumerate(v)])
+
+    return InitialState(pos, vector("headings"), vector("speeds"), vector("turn_rates"))
+
+
+def _verify(data: dict) -> VerifySpec:
+    v = _section(data, "verify")
+    u = _section(data, "verify.uncertainty")
+    checks = v["checks"]
+    if checks is not None and (not isinstance(checks, list) or not all(
+            isinstance(c, str) for c in checks)):
+        raise DesignError(f"verify.checks: expected a list of check names, got {checks!r}")
+    seed = u.pop("seed")
+    return VerifySpec(
+        settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True),
+        reaching_band=_number(v["reaching_band"], "verify.reaching_band", positive=True),
+        reaching_slack=_number(v["reaching_slack"], "verify.reaching_slack", nonneg=True),
+        min_distance=_number(v["min_distance"], "verify.min_distance", nonneg=True),
+        max_torque=None if v["max_torque"] is None else _number(
+            v["max_torque"], "verify.max_torque", positive=True),
+        checks=None if checks is None else tuple(checks),
+        uncertainty={k: _number(e, f"verify.uncertainty.{k}", nonneg=True)
+                     for k, e in u.items() if e},
+        uncertainty_seed=int(seed))
+
+
+def replace(design: Design, **changes: Any) -> Design:
+    """``dataclasses.replace`` for designs (drops cached derivations)."""
+    return dataclasses.replace(design, **changes)

@@ -1,0 +1,103 @@
+"""The differential-drive robot model of paper eq. (1), SPEC §1.
+
+``p = [x, y]`` is the point at distance ``d`` ahead of the wheel axis, ``θ`` the heading and
+``u = [τ_r, τ_l]`` the wheel torques::
+
+    p̈ = A(θ, θ̇) ṗ + B(θ) u + C(θ, θ̇),      J θ̈ = (R/r)(τ_r − τ_l),   J = I − m d²
+
+The same robot in its constraint-exact state (wheel-axis point q = p − d[cθ, sθ], θ, forward
+speed v, turn rate ω) is ``q̇ = v[cθ, sθ], θ̇ = ω, v̇ = (τ_r + τ_l)/(m r), ω̇ = R(τ_r − τ_l)/(J r)``;
+the nonholonomic constraint d θ̇ = −sθ ẋ + cθ ẏ then holds by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import casadi as ca
+
+from .errors import DesignError
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of one robot (SI units).
+
+    mass m [kg], inertia I [kg m²] (about the centre of mass), offset d [m] from the wheel axis
+    to the controlled point, axle R [m] (distance between the wheels, as the paper), and
+    wheel_radius r [m]. The defaults are Petal's (the paper gives no values).
+    """
+
+    mass: float = 4.0
+    inertia: float = 0.5
+    offset: float = 0.1
+    axle: float = 0.3
+    wheel_radius: float = 0.05
+
+    @property
+    def J(self) -> float:
+        """J = I − m d², the paper's reduced inertia."""
+        return self.inertia - self.mass * self.offset**2
+
+    def validate(self, who: str = "robot") -> RobotParams:
+        """Refuse parameters for which B(θ) is singular or the model meaningless."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or v != v or abs(v) == float(
+                    "inf"):
+                raise DesignError(f"{who}: {f.name} must be a finite number, got {v!r}")
+        for key in ("mass", "axle", "wheel_radius", "inertia"):
+            if getattr(self, key) <= 0:
+                raise DesignError(f"{who}: {key} must be > 0, got {getattr(self, key)}")
+        if self.offset == 0:
+            raise DesignError(f"{who}: offset d must be non-zero (B(θ) is singular at d = 0: "
+                              "det B = −2 d R / (m J r²))")
+        if self.J <= 0:
+            raise DesignError(f"{who}: J = I − m d² = {self.J:.6g} must be > 0 "
+                              f"(inertia {self.inertia}, mass {self.mass}, offset {self.offset})")
+        return self
+
+    def perturbed(self, relative: dict[str, float], signs: dict[str, float]) -> RobotParams:
+        """A copy with each parameter scaled by (1 + sign·relative error)."""
+        return replace(self, **{k: getattr(self, k) * (1 + signs[k] * e)
+                                for k, e in relative.items()})
+
+
+def drift_matrix(p: RobotParams, theta: Any, thetadot: Any) -> Any:
+    """A(θ, θ̇) of eq. (1)."""
+    s, c = ca.sin(theta), ca.cos(theta)
+    return thetadot * ca.vertcat(ca.horzcat(-s * c, -s * s), ca.horzcat(c * c, s * c))
+
+
+def input_matrix(p: RobotParams, theta: Any) -> Any:
+    """B(θ) of eq. (1)."""
+    s, c = ca.sin(theta), ca.cos(theta)
+    a, b = 1.0 / (p.mass * p.wheel_radius), p.offset * p.axle / (p.J * p.wheel_radius)
+    return ca.vertcat(ca.horzcat(a * c - b * s, a * c + b * s),
+                      ca.horzcat(a * s + b * c, a * s - b * c))
+
+
+def input_matrix_inverse(p: RobotParams, theta: Any) -> Any:
+    """B(θ)⁻¹ in closed form: (r/2) [[m cθ − k sθ, m sθ + k cθ], [m cθ + k sθ, m sθ − k cθ]],
+    k = J/(d R). Row sums/differences read as τ_r + τ_l = m r a_∥ and τ_r − τ_l = (J r/(d R)) a_⊥.
+    """
+    s, c = ca.sin(theta), ca.cos(theta)
+    h, m, k = 0.5 * p.wheel_radius, p.mass, p.J / (p.offset * p.axle)
+    return h * ca.vertcat(ca.horzcat(m * c - k * s, m * s + k * c),
+                          ca.horzcat(m * c + k * s, m * s - k * c))
+
+
+def centripetal_term(p: RobotParams, theta: Any, thetadot: Any) -> Any:
+    """C(θ, θ̇) = −d θ̇² [cθ, sθ] of eq. (1)."""
+    return -p.offset * thetadot**2 * ca.vertcat(ca.cos(theta), ca.sin(theta))
+
+
+def heading_acceleration(p: RobotParams, torque: Any) -> Any:
+    """θ̈ = R (τ_r − τ_l) / (J r), second line of eq. (1)."""
+    return p.axle * (torque[0] - torque[1]) / (p.J * p.wheel_radius)
+
+
+def forward_acceleration(p: RobotParams, torque: Any) -> Any:
+    """v̇ = (τ_r + τ_l) / (m r) of the constraint-exact form."""
+    return (torque[0] + torque[1]) / (p.mass * p.wheel_radius)

@@ -1,0 +1,113 @@
+"""The design-file schema: every key Petal reads, its type, default and unit.
+
+This table is the single source for the loader's checks (unknown keys are errors naming the key)
+and for the reference in ``docs/design-file.md`` (a test checks the two list the same keys).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: str          # human-readable type, as in the reference
+    default: Any       # REQUIRED, None (optional, no default) or the default value
+    unit: str
+    doc: str
+
+
+# Section name -> {key -> Key}. "" is the top level. Sections whose keys are free (node names,
+# robot numbers) are listed in FREE_TABLES instead.
+SCHEMA: dict[str, dict[str, Key]] = {
+    "": {
+        "name": Key("string", REQUIRED, "", "design name; also the default C prefix"),
+        "description": Key("string", "", "", "free text shown by `petal check`"),
+    },
+    "topology": {
+        "groups": Key("list of int / nested lists", REQUIRED, "",
+                      "group sizes; nest lists for deeper trees"),
+        "transform": Key("\"jacobi\" | \"jacobi-paper\" | \"custom\"", "jacobi", "",
+                         "CBT at every node"),
+    },
+    "formation": {
+        "basis": Key("list of [x, y], one per robot", REQUIRED, "m",
+                     "desired positions ξ in robot order (their shape is the target)"),
+    },
+    "trajectory": {
+        "centroid": Key("[expr, expr]", REQUIRED, "m",
+                        "x(t), y(t) of the desired team centroid (whitelisted expressions)"),
+    },
+    "gains": {
+        "lambda": Key("number or list per level", 1.0, "1/s",
+                      "sliding-surface slope λ_k; list from the leaves up, centroid last"),
+        "delta": Key("number or list per level", 1.0, "m/s²",
+                     "reaching gain δ_k; same form as lambda"),
+        "epsilon": Key("number or list of L numbers in (0, 1)", 0.1, "",
+                       "time-scale factors [ε1, ε2, …] from the root down"),
+        "switching": Key("\"sign\" | \"sat\" | \"tanh\"", "sign", "",
+                         "switching function in the reaching term"),
+        "boundary_layer": Key("number > 0", 0.05, "m/s",
+                              "φ of sat(s/φ) and tanh(s/φ), and of the linearized view"),
+        "time_scaled": Key("bool", False, "",
+                           "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled copy"),
+    },
+    "robot": {
+        "mass": Key("number > 0", 4.0, "kg", "m"),
+        "inertia": Key("number > 0", 0.5, "kg m²", "I (J = I − m d² must be > 0)"),
+        "offset": Key("number ≠ 0", 0.1, "m", "d, wheel axis to the controlled point"),
+        "axle": Key("number > 0", 0.3, "m", "R, distance between the wheels"),
+        "wheel_radius": Key("number > 0", 0.05, "m", "r"),
+    },
+    "simulation": {
+        "t_final": Key("number > 0", 20.0, "s", "simulated time"),
+        "dt": Key("number > 0", 1e-4, "s", "fixed RK4 step"),
+        "record_every": Key("int ≥ 1", 1, "steps", "keep every k-th step in the result"),
+        "state": Key("\"constraint-exact\" | \"six-state\"", "constraint-exact", "",
+                     "integrated state (SPEC §1)"),
+    },
+    "simulation.initial": {
+        "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),
+        "headings": Key("list of numbers", None, "rad", "θ(0) of every robot"),
+        "speeds": Key("list of numbers", None, "m/s", "forward speed v(0) (default 0)"),
+        "turn_rates": Key("list of numbers", None, "rad/s", "θ̇(0) (default 0)"),
+        "seed": Key("int", None, "", "random initial state: seed"),
+        "box": Key("[width, height]", None, "m",
+                   "random initial state: box centred on the desired centroid at t = 0"),
+    },
+    "verify": {
+        "settle_tol": Key("number > 0", 0.01, "",
+                          "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from then on"),
+        "reaching_band": Key("number > 0", 2.0, "K·dt",
+                             "reaching when max|s_k,i| ≤ band·K_k·dt from then on, K = δ/ε"),
+        "reaching_slack": Key("number ≥ 0", 3.0, "dt",
+                              "allowed excess of measured reaching over the closed form"),
+        "min_distance": Key("number ≥ 0", 0.0, "m", "required minimum inter-robot distance"),
+        "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),
+        "checks": Key("list of check names", None, "",
+                      "checks that must pass (default: every check that applies)"),
+    },
+    "verify.uncertainty": {
+        "mass": Key("number ≥ 0", 0.0, "relative", "plant mass off by this fraction"),
+        "inertia": Key("number ≥ 0", 0.0, "relative", "plant I off by this fraction"),
+        "offset": Key("number ≥ 0", 0.0, "relative", "plant d off by this fraction"),
+        "axle": Key("number ≥ 0", 0.0, "relative", "plant R off by this fraction"),
+        "wheel_radius": Key("number ≥ 0", 0.0, "relative", "plant r off by this fraction"),
+        "seed": Key("int", 0, "", "signs of the perturbation per robot (random ±)"),
+    },
+}
+
+# Tables whose keys are names chosen by the user, each mapping to a value of the given form.
+FREE_TABLES = {
+    "topology.custom": "node name (\"root\", \"1\", \"1.2\", …) -> list of coefficient rows",
+    "robot.overrides": "robot number (1-based, as a string key) -> table of [robot] keys",
+}
+
+
+def all_keys() -> set[str]:
+    """Every dotted key of the schema, e.g. ``gains.lambda``, plus the free tables."""
+    keys = {f"{sec}.{k}" if sec else k for sec, table in SCHEMA.items() for k in table}
+    return keys | set(FREE_TABLES)

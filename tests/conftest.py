@@ -1,0 +1,65 @@
+"""Shared fixtures and independent (plain numpy) formulas of the robot model, eq. (1)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import petal
+from petal.design import from_dict
+
+
+def numpy_A(theta, omega):
+    s, c = np.sin(theta), np.cos(theta)
+    return omega * np.array([[-s * c, -s * s], [c * c, s * c]])
+
+
+def numpy_B(p, theta):
+    s, c = np.sin(theta), np.cos(theta)
+    J = p.inertia - p.mass * p.offset**2
+    a, b = 1 / (p.mass * p.wheel_radius), p.offset * p.axle / (J * p.wheel_radius)
+    return np.array([[a * c - b * s, a * c + b * s], [a * s + b * c, a * s - b * c]])
+
+
+def numpy_C(p, theta, omega):
+    return -p.offset * omega**2 * np.array([np.cos(theta), np.sin(theta)])
+
+
+def plant_acceleration(design, X, Xdot, theta, thetadot, U):
+    """Ẍ of eq. (1) for all robots, from plain numpy formulas."""
+    out = np.zeros(2 * design.n_robots)
+    for i, p in enumerate(design.robots):
+        sl = slice(2 * i, 2 * i + 2)
+        out[sl] = (numpy_A(theta[i], thetadot[i]) @ Xdot[sl] + numpy_B(p, theta[i]) @ U[sl]
+                   + numpy_C(p, theta[i], thetadot[i]))
+    return out
+
+
+def make_design(groups, basis=None, seed=0, **sections):
+    """A design built in code; ``basis`` random unless given."""
+    from petal.topology import build_topology
+
+    n = build_topology(groups).n_robots
+    rng = np.random.default_rng(seed)
+    data = {"name": "test-design", "topology": {"groups": groups},
+            "formation": {"basis": (rng.normal(size=(n, 2)) * 8).tolist()
+                          if basis is None else basis},
+            "trajectory": {"centroid": ["0.5*t", "3*sin(0.2*t)"]}}
+    for key, value in sections.items():
+        data[key] = value
+    return from_dict(data)
+
+
+def random_state(n, rng, scale=10.0):
+    return (rng.normal(size=2 * n) * scale, rng.normal(size=2 * n), rng.uniform(-np.pi, np.pi, n),
+            rng.normal(size=n))
+
+
+@pytest.fixture(scope="session")
+def paper():
+    return petal.load("sarkar-kar-3x3")
+
+
+@pytest.fixture(scope="session")
+def flower():
+    return petal.load("petal-flower")
