@@ -89,6 +89,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DesignError as exc:
         print(f"petal: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `petal derive ... | head`
+        return 0
     except KeyboardInterrupt:
         print("petal: interrupted", file=sys.stderr)
         return 130

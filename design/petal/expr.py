@@ -61,6 +61,9 @@ def _tokenise(text: str, where: str) -> list[tuple[str, str]]:
             raise DesignError(f"{where}: character {text[pos:].lstrip()[0]!r} is not allowed "
                               f"in {text!r}")
         kind = m.lastgroup
+        if kind == "name" and m.group(kind) not in ("t", "pi") + FUNCTIONS:
+            raise DesignError(f"{where}: name {m.group(kind)!r} is not allowed in {text!r} "
+                              f"(allowed: t, pi, {', '.join(FUNCTIONS)})")
         tokens.append((kind, m.group(kind)))
         pos = m.end()
     return tokens

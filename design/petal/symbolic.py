@@ -32,10 +32,13 @@ def robot_matrices(design: Design):
 
 def transformed_dynamics(design: Design):
     """(theta, thetadot, P, R) with P = Φ_M A Φ_M⁻¹ and R = Φ_M C, exact where possible."""
-    phi_small = sp.Matrix(design.cbt.coefficients()).applyfunc(exact)
-    phi = sp.kronecker_product(phi_small, sp.eye(2))
+    def kron2(m):
+        return sp.kronecker_product(sp.Matrix(m).applyfunc(exact), sp.eye(2))
+
+    phi, phi_inv = kron2(design.cbt.coefficients()), kron2(design.cbt.inverse_coefficients())
     theta, omega, a, c = robot_matrices(design)
-    return theta, omega, sp.simplify(phi * a * phi.inv()), phi * c
+    p = (phi * a * phi_inv).applyfunc(lambda e: sp.factor_terms(sp.expand(e)))
+    return theta, omega, p, phi * c
 
 
 def latex_blocks(design: Design) -> str:
