@@ -63,6 +63,77 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulation_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("--t-final", type=float, help="override simulation.t_final [s]")
+    p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
+                   help="casadi (Python) or c (compiled runtime)")
+    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress report")
+
+
+def _positive(value: float | None, what: str) -> None:
+    if value is not None and not value > 0:
+        raise DesignError(f"{what}: must be > 0, got {value}")
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import json
+
+    import numpy as np
+
+    from .design import load
+    from .simulate import simulate
+    from .verify import _write_atomic, min_pair_distance
+
+    design = load(args.design)
+    _positive(args.t_final, "--t-final")
+    run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
+    dmin, pair, _ = min_pair_distance(run.X)
+    figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
+               "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
+               "min_distance": dmin, "min_distance_pair": [pair[0] + 1, pair[1] + 1],
+               "peak_torque": float(np.abs(run.U).max()),
+               "constraint_drift": float(run.constraint_drift().max()),
+               "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
+                                   for lv in design.topology.levels}}
+    print(json.dumps(figures, indent=2))
+    if args.json:
+        _write_atomic(args.json, json.dumps(figures, indent=2))
+    if args.npz:
+        run.save(args.npz)
+    if args.plot:
+        from .plots import write_all
+
+        for path in write_all(run, args.plot):
+            print(f"wrote {path}", file=sys.stderr)
+    return 0
+
+
+def _cmd_verify(args: argparse.Namespace) -> int:
+    from .design import load
+    from .verify import verify
+
+    design = load(args.design)
+    _positive(args.t_final, "--t-final")
+    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final)
+    print(report)
+    if args.json:
+        report.write_json(args.json)
+    if args.junit:
+        report.write_junit(args.junit)
+    if args.plot:
+        from .plots import write_all
+
+        for path in write_all(report.run, args.plot):
+            print(f"wrote {path}", file=sys.stderr)
+    if not report.passed:
+        failed = ", ".join(c.name for c in report.failed())
+        print(f"petal verify: FAILED: {failed}", file=sys.stderr)
+    return 0 if report.passed else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="petal", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -73,12 +144,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("design")
     p.add_argument("--latex", action="store_true", help="print the P and R blocks as LaTeX")
     p.set_defaults(func=_cmd_derive)
-    for register in _EXTRA_COMMANDS:
-        register(sub)
+    p = sub.add_parser("simulate", help="simulate the closed loop (RK4)")
+    _simulation_args(p)
+    p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
+    p.set_defaults(func=_cmd_simulate)
+    p = sub.add_parser("verify", help="simulate and check the bounds; exit 1 if one fails")
+    _simulation_args(p)
+    p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
+    p.set_defaults(func=_cmd_verify)
     return parser
-
-
-_EXTRA_COMMANDS: list = []
 
 
 def main(argv: Sequence[str] | None = None) -> int:

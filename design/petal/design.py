@@ -28,7 +28,7 @@ from .schema import FREE_TABLES, REQUIRED, SCHEMA
 from .topology import Topology, build_topology
 
 SWITCHING = ("sign", "sat", "tanh")
-STATES = ("constraint-exact", "six-state")
+STATES = ("constraint-exact", "wheel-axis", "six-state")
 
 
 @dataclass(frozen=True)

@@ -66,8 +66,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "t_final": Key("number > 0", 20.0, "s", "simulated time"),
         "dt": Key("number > 0", 1e-4, "s", "fixed RK4 step"),
         "record_every": Key("int ≥ 1", 1, "steps", "keep every k-th step in the result"),
-        "state": Key("\"constraint-exact\" | \"six-state\"", "constraint-exact", "",
-                     "integrated state (SPEC §1)"),
+        "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
+                     "constraint-exact", "", "integrated state (SPEC §1, see petal.plant)"),
     },
     "simulation.initial": {
         "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),

@@ -1,0 +1,100 @@
+"""The closed-loop plant as CasADi functions: state layouts, outputs and right-hand sides.
+
+Three integrated states (SPEC §1):
+
+* ``"constraint-exact"`` (default): x = [p (2n), ṗ (2n), θ (n)] with p̈ from eq. (1) and the
+  turn rate *derived* from the nonholonomic constraint, θ̇ = (−sθ ẋ + cθ ẏ)/d, so the
+  constraint holds by construction. Differentiating the constraint along eq. (1) gives back
+  J θ̈ = (R/r)(τ_r − τ_l) exactly, so this is the same robot. Because Z = Φ_M X and Ż = Φ_M Ẋ are
+  linear in this state, RK4 advances each s_k exactly as it advances ṡ_k = −(δ_k/ε_k) sgn(s_k),
+  and the reaching times match the closed form to a step even while a faster level chatters;
+* ``"wheel-axis"``: x = [q (2n), θ (n), v (n), ω (n)], the wheel-axis point q = p − d[cθ, sθ],
+  forward speed and turn rate (SPEC §1's suggestion); also constraint-exact, but p and ṗ are
+  nonlinear in it, so the chattering of fast levels leaks integration error into slow levels
+  (measured: 11 dt on the paper's centroid reaching time at dt = 1e-4);
+* ``"six-state"``, x = [p (2n), ṗ (2n), θ (n), θ̇ (n)] integrated with eq. (1) as written; the
+  constraint drifts where the switching chatters.
+
+``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
+(CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import robot as rb
+from .robot import RobotParams
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    state: str
+    robots: tuple[RobotParams, ...]
+    output: ca.Function
+    rhs: ca.Function
+
+    @property
+    def n_states(self) -> int:
+        return (6 if self.state == "six-state" else 5) * len(self.robots)
+
+    def initial_state(self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
+                      turn_rates: np.ndarray) -> np.ndarray:
+        """x(0) from p(0), θ(0), v(0), θ̇(0) (ṗ(0) = v[cθ, sθ] + d θ̇[−sθ, cθ])."""
+        d = np.array([p.offset for p in self.robots])
+        heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
+        if self.state == "wheel-axis":
+            q = positions - d[:, None] * heading
+            return np.concatenate([q.ravel(), headings, speeds, turn_rates])
+        pdot = speeds[:, None] * heading + (d * turn_rates)[:, None] * normal
+        if self.state == "constraint-exact":
+            return np.concatenate([positions.ravel(), pdot.ravel(), headings])
+        return np.concatenate([positions.ravel(), pdot.ravel(), headings, turn_rates])
+
+
+def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") -> Plant:
+    """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``."""
+    n = len(robots)
+    U = ca.SX.sym("U", 2 * n)
+    if state in ("constraint-exact", "six-state"):
+        x = ca.SX.sym("x", (5 if state == "constraint-exact" else 6) * n)
+        pos, vel, theta = x[:2 * n], x[2 * n:4 * n], x[4 * n:5 * n]
+        if state == "six-state":
+            omega = x[5 * n:]
+        else:
+            omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i] + ca.cos(theta[i]) * vel[2 * i + 1])
+                                 / p.offset for i, p in enumerate(robots)])
+        acc = []
+        for i, p in enumerate(robots):
+            acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], omega[i]), vel[2 * i:2 * i + 2])
+                       + ca.mtimes(rb.input_matrix(p, theta[i]), U[2 * i:2 * i + 2])
+                       + rb.centripetal_term(p, theta[i], omega[i]))
+        dx = [vel, *acc, omega]
+        if state == "six-state":
+            dx.append(ca.vertcat(*[rb.heading_acceleration(p, U[2 * i:2 * i + 2])
+                                   for i, p in enumerate(robots)]))
+        outputs = [pos, vel, theta, omega]
+    elif state == "wheel-axis":
+        x = ca.SX.sym("x", 5 * n)
+        q, theta, v, omega = x[:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], x[4 * n:]
+        X, Xdot, dx = [], [], []
+        for i, p in enumerate(robots):
+            c, s = ca.cos(theta[i]), ca.sin(theta[i])
+            X += [q[2 * i] + p.offset * c, q[2 * i + 1] + p.offset * s]
+            Xdot += [v[i] * c - p.offset * omega[i] * s, v[i] * s + p.offset * omega[i] * c]
+            dx += [v[i] * c, v[i] * s]
+        u = [U[2 * i:2 * i + 2] for i in range(n)]
+        dx += [omega[i] for i in range(n)]
+        dx += [rb.forward_acceleration(p, u[i]) for i, p in enumerate(robots)]
+        dx += [rb.heading_acceleration(p, u[i]) for i, p in enumerate(robots)]
+        outputs = [ca.vertcat(*X), ca.vertcat(*Xdot), theta, omega]
+    else:
+        raise ValueError(f"unknown state {state!r}")
+    output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dx)], ["x", "U"], ["xdot"])
+    return Plant(state, tuple(robots), output, rhs)

@@ -1,0 +1,122 @@
+"""Figures of a run (matplotlib, headless): the paper's Figs. 3 and 5, V_k with its envelope,
+torques. Every function returns a ``matplotlib.figure.Figure``; :func:`write_all` saves PNGs.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .simulate import SimulationResult  # noqa: E402
+
+
+def trajectories(run: SimulationResult, snapshots: int = 5):
+    """Robot paths in the plane, a colour per group, a marker per robot, formation snapshots
+    along the path (cf. the paper's Fig. 3)."""
+    d = run.design
+    fig, ax = plt.subplots(figsize=(8, 6))
+    group = d.topology.group_of_robot()
+    cmap = plt.get_cmap("tab10")
+    markers = "o^sDv<>ph*"
+    n = d.n_robots
+    idx = np.linspace(0, len(run.t) - 1, snapshots).astype(int)
+    for i in range(n):
+        colour = cmap(group[i] % 10)
+        ax.plot(run.X[:, 2 * i], run.X[:, 2 * i + 1], color=colour, lw=0.8, alpha=0.7)
+        member = i - d.topology.groups[group[i]].first_robot
+        ax.plot(run.X[idx, 2 * i], run.X[idx, 2 * i + 1], markers[member % len(markers)],
+                color=colour, ms=5)
+    for k in idx:
+        for g, node in enumerate(d.topology.groups):
+            pts = run.X[k].reshape(n, 2)[node.first_robot:node.first_robot + node.n_robots]
+            if len(pts) > 2:
+                ring = np.vstack([pts, pts[:1]])
+                ax.plot(ring[:, 0], ring[:, 1], color=cmap(g % 10), lw=0.6, alpha=0.5)
+    zc = np.array([np.broadcast_to(e.evaluate(run.t, "numpy"), run.t.shape)
+                   for e in d.trajectory]).T
+    ax.plot(zc[:, 0], zc[:, 1], "k--", lw=1, label="desired centroid $z_{cd}(t)$")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{d.name}: trajectories, snapshots at t = "
+                 + ", ".join(f"{run.t[k]:.3g}" for k in idx) + " s")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def shape_errors(run: SimulationResult):
+    """‖e_k‖ of every level against time on a log time axis (cf. the paper's Fig. 5)."""
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    t = np.maximum(run.t, run.dt)
+    for lv in run.design.topology.levels:
+        data = run.level(lv.name)
+        if data["e"].shape[1] == 0:
+            continue
+        axes[0].semilogx(t, np.linalg.norm(data["e"], axis=1), label=f"‖e‖ {lv.name}")
+        axes[1].loglog(t, np.abs(data["s"]).max(axis=1) + 1e-16, label=f"max|s| {lv.name}")
+    axes[0].set_ylabel("‖e_k‖ [m]")
+    axes[1].set_ylabel("max_i |s_k,i| [m/s]")
+    axes[1].set_xlabel("t [s] (log)")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title(f"{run.design.name}: errors and sliding variables per level")
+    fig.tight_layout()
+    return fig
+
+
+def lyapunov(run: SimulationResult):
+    """V_k(t) = ½‖s_k‖² with the comparison envelope (√V_k(0) − δ_k t/(√2 ε_k))²."""
+    fig, ax = plt.subplots(figsize=(8, 5))
+    t = np.maximum(run.t, run.dt)
+    for lv, g in zip(run.design.topology.levels, run.design.level_gains(), strict=True):
+        V = run.level(lv.name)["V"]
+        line, = ax.loglog(t, V + 1e-16, label=f"V {lv.name}")
+        env = np.clip(math.sqrt(V[0]) - g.reaching_rate * run.t / math.sqrt(2), 0, None) ** 2
+        ax.loglog(t, env + 1e-16, "--", color=line.get_color(), lw=1,
+                  label=f"envelope {lv.name}, T* = {math.sqrt(2 * V[0]) / g.reaching_rate:.3g} s")
+    ax.set_ylim(1e-10, None)
+    ax.set_xlabel("t [s] (log)")
+    ax.set_ylabel("V_k")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{run.design.name}: Lyapunov functions and finite-time envelopes")
+    fig.tight_layout()
+    return fig
+
+
+def torques(run: SimulationResult):
+    """Wheel torques of every robot against time."""
+    fig, ax = plt.subplots(figsize=(8, 4))
+    t = np.maximum(run.t, run.dt)
+    ax.semilogx(t, run.U, lw=0.5)
+    ax.set_xlabel("t [s] (log)")
+    ax.set_ylabel("τ [N m]")
+    ax.set_title(f"{run.design.name}: wheel torques (peak {np.abs(run.U).max():.3g} N m)")
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
+    """Save every figure as PNG in ``folder``; returns the paths."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for name, fn in (("trajectories", trajectories), ("shape_errors", shape_errors),
+                     ("lyapunov", lyapunov), ("torques", torques)):
+        fig = fn(run)
+        path = folder / f"{run.design.name}-{name}.png"
+        tmp = path.with_name(path.stem + ".partial.png")
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        tmp.replace(path)
+        out.append(path)
+    return out

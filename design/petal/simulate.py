@@ -1,0 +1,206 @@
+"""Closed-loop simulation: fixed-step RK4 of the plant of eq. (1) under the derived controller.
+
+The Python backend evaluates one RK4 step as a CasADi function (plant and controller called as
+SX functions inside an MX graph) and runs it with ``mapaccum`` over chunks of steps; the C
+backend (``backend="c"``) runs the same plant and controller, compiled, in ``runtime/``'s
+stepper with the same operation order. Time is t_k = k·dt in both, never accumulated.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .design import Design, InitialState
+from .plant import Plant, build_plant
+from .robot import RobotParams
+
+CHUNK = 2000
+
+
+def rk4_step(controller: ca.Function, plant: Plant, dt: float) -> ca.Function:
+    """step(x, t) -> (x_next, X, Xdot, theta, thetadot, U): one RK4 step; outputs at (x, t)."""
+    x, t = ca.MX.sym("x", plant.n_states), ca.MX.sym("t")
+
+    def f(xs, ts):
+        outs = plant.output(xs)
+        u = controller(ts, *outs)
+        return plant.rhs(xs, u), outs, u
+
+    k1, outs, u = f(x, t)
+    k2 = f(x + (dt / 2) * k1, t + dt / 2)[0]
+    k3 = f(x + (dt / 2) * k2, t + dt / 2)[0]
+    k4 = f(x + dt * k3, t + dt)[0]
+    x_next = x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("rk4_step", [x, t], [x_next, *outs, u], ["x", "t"],
+                       ["x_next", "X", "Xdot", "theta", "thetadot", "U"])
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """A recorded closed-loop run. Arrays have time along axis 0.
+
+    ``t`` (T,), ``X``/``Xdot``/``U`` (T, 2n), ``theta``/``thetadot`` (T, n), ``x_final`` the
+    integrated state at ``t_final``; per level (see :meth:`level`) ``e``, ``edot``, ``s``
+    (T, 2n in Z order) and V_k = ½‖s_k‖².
+    """
+
+    design: Design
+    t: np.ndarray
+    X: np.ndarray
+    Xdot: np.ndarray
+    theta: np.ndarray
+    thetadot: np.ndarray
+    U: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    s: np.ndarray
+    x_final: np.ndarray
+    dt: float
+    state: str
+    backend: str
+    plant_robots: tuple[RobotParams, ...]
+    wall_time: float = 0.0
+    meta: dict = field(default_factory=dict)
+
+    def level(self, name: str) -> dict[str, np.ndarray]:
+        """e_k, ė_k, s_k and V_k of the level called ``name`` (``"intra"``, ``"centroid"``…)."""
+        for lv in self.design.topology.levels:
+            if lv.name == name:
+                sl = lv.slice()
+                s = self.s[:, sl]
+                return {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s,
+                        "V": 0.5 * np.sum(s * s, axis=1)}
+        raise KeyError(name)
+
+    def constraint_drift(self) -> np.ndarray:
+        """|d θ̇ − (−sθ ẋ + cθ ẏ)| per sample and robot: 0 up to rounding when exact."""
+        d = np.array([p.offset for p in self.plant_robots])
+        vx, vy = self.Xdot[:, 0::2], self.Xdot[:, 1::2]
+        return np.abs(d * self.thetadot - (-np.sin(self.theta) * vx + np.cos(self.theta) * vy))
+
+    def save(self, path: str | Path) -> None:
+        """Write the arrays to a ``.npz`` file (written whole, then renamed)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".partial.npz")
+        arrays = {k: getattr(self, k) for k in ("t", "X", "Xdot", "theta", "thetadot", "U", "e",
+                                                  "edot", "s", "x_final")}
+        for lv in self.design.topology.levels:
+            arrays[f"V_{lv.name}"] = self.level(lv.name)["V"]
+        np.savez_compressed(tmp, dt=self.dt, **arrays)
+        tmp.replace(path)
+
+
+def default_initial(design: Design) -> InitialState:
+    """Seeded random initial state when the design gives none: positions in a box twice the
+    formation's extent, random headings, at rest."""
+    rng = np.random.default_rng(0)
+    n = design.n_robots
+    extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
+    centre = np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
+    return InitialState(centre + (rng.random((n, 2)) - 0.5) * 2 * extent,
+                        rng.uniform(-np.pi, np.pi, n), np.zeros(n), np.zeros(n))
+
+
+class Progress:
+    """A one-line progress report on stderr (a bar on a terminal, every 10 % in logs)."""
+
+    def __init__(self, total: float, label: str, enabled: bool):
+        self.total, self.label, self.enabled = total, label, enabled
+        self.tty = sys.stderr.isatty()
+        self.last = -1
+        self.start = time.perf_counter()
+
+    def update(self, done: float) -> None:
+        if not self.enabled:
+            return
+        frac = min(done / self.total, 1.0)
+        step = int(frac * (50 if self.tty else 10))
+        if step == self.last:
+            return
+        self.last = step
+        elapsed = time.perf_counter() - self.start
+        if self.tty:
+            bar = "#" * int(frac * 30)
+            sys.stderr.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% "
+                             f"t={done:.3g}/{self.total:.3g} s ({elapsed:.1f} s wall)")
+            if frac >= 1.0:
+                sys.stderr.write("\n")
+        else:
+            sys.stderr.write(f"{self.label}: {100 * frac:.0f}% (t = {done:.3g} s, "
+                             f"{elapsed:.1f} s wall)\n")
+        sys.stderr.flush()
+
+
+def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
+             initial: InitialState | None = None, plant_robots=None, backend: str = "casadi",
+             record_every: int | None = None, progress: bool = False) -> SimulationResult:
+    """Simulate the closed loop of ``design`` with fixed-step RK4.
+
+    ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
+    (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.build`).
+    """
+    spec = design.simulation
+    t_final = spec.t_final if t_final is None else t_final
+    dt = spec.dt if dt is None else dt
+    record_every = spec.record_every if record_every is None else record_every
+    initial = initial or spec.initial or default_initial(design)
+    robots = tuple(plant_robots or design.robots)
+    plant = build_plant(robots, spec.state)
+    x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
+                            initial.turn_rates)
+    n_steps = int(round(t_final / dt))
+    bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
+    started = time.perf_counter()
+    if backend == "casadi":
+        chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
+    elif backend == "c":
+        from .build import build
+
+        lib = build(design, plant_robots=robots, state=spec.state)
+        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
+    else:
+        raise ValueError(f"unknown backend {backend!r} (casadi or c)")
+    wall = time.perf_counter() - started
+    rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+    # The final sample, so that records span [0, t_final].
+    outs = [np.array(v).ravel() for v in plant.output(x)]
+    u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+    times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
+    fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
+    for key, last in {**fields_, "U": u_final}.items():
+        rec[key] = np.vstack([rec[key], last[None, :]])
+    e, edot, s = _surfaces(design, times, rec["X"], rec["Xdot"])
+    return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
+                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall)
+
+
+def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
+    step = rk4_step(design.controller, plant, dt)
+    chunk_fns: dict[int, ca.Function] = {}
+    chunks, k = [], 0
+    names = ("X", "Xdot", "theta", "thetadot", "U")
+    while k < n_steps:
+        n = min(CHUNK, n_steps - k)
+        if n not in chunk_fns:
+            chunk_fns[n] = step.mapaccum("rk4_chunk", n)
+        out = chunk_fns[n](x, dt * np.arange(k, k + n, dtype=float)[None, :])
+        x_all = np.array(out[0])
+        keep = np.arange((-k) % record_every, n, record_every)
+        chunks.append({name: np.array(v).T[keep] for name, v in zip(names, out[1:],
+                                                                    strict=True)})
+        x = x_all[:, -1]
+        k += n
+        bar.update(k * dt)
+    return chunks, x
+
+
+def _surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
+    f = design.symbolic.surfaces.map(len(t))
+    e, edot, s = (np.array(v).T for v in f(t[None, :], X.T, Xdot.T)[:3])
+    return e, edot, s
