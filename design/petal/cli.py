@@ -134,6 +134,29 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from .codegen import CodegenOptions, generate
+    from .design import load
+
+    design = load(args.design)
+    code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
+    for path in code.write(args.output):
+        print(path)
+    return 0
+
+
+def _cmd_build(args: argparse.Namespace) -> int:
+    from .build import build
+    from .design import load
+
+    design = load(args.design)
+    if args.target == "host":
+        lib = build(design, precision=args.precision, out_dir=args.output)
+        print(lib.path)
+        return 0
+    raise DesignError(f"--target: {args.target!r} is not supported in this build")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="petal", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -152,6 +175,18 @@ def build_parser() -> argparse.ArgumentParser:
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.set_defaults(func=_cmd_verify)
+    p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
+    p.add_argument("design")
+    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("--precision", choices=["double", "float"], default="double")
+    p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
+    p.set_defaults(func=_cmd_generate)
+    p = sub.add_parser("build", help="compile generated code and runtime into a library")
+    p.add_argument("design")
+    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.add_argument("--precision", choices=["double", "float"], default="double")
+    p.add_argument("--target", choices=["host"], default="host")
+    p.set_defaults(func=_cmd_build)
     return parser
 
 

@@ -1,0 +1,231 @@
+"""C99 code generation from CasADi functions, by an emitter of Petal's own.
+
+Each CasADi SX function is emitted from its instruction list (``Function.instruction_*``): one
+C statement per instruction, in CasADi's order and on CasADi's work-vector slots, so the
+compiled double build performs the same IEEE operations as CasADi's virtual machine (and gives
+the same bits, compiled without ``-ffast-math`` and with ``-ffp-contract=off``). Owning the
+printer gives what CasADi's own ``casadi_real=float`` mode does not: float constants (``1.5f``),
+float math (``sinf``…), no silent promotion, and names and layout of Petal's ABI.
+
+Generated files (``<prefix>.h``, ``<prefix>.c``, ``<prefix>_model.c``) are deterministic (no
+dates: the banner names the Petal version and the design's hash), heap-free and reentrant
+(work vectors live on the caller's stack; the only statics are ``const`` descriptors).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import __version__
+from .design import Design
+from .errors import DesignError
+from .plant import Plant, build_plant
+
+PRECISIONS = ("double", "float")
+ERR_NONFINITE = 1
+
+
+@dataclass(frozen=True)
+class CodegenOptions:
+    """Options of one C output.
+
+    precision: ``"double"`` or ``"float"`` (the type of every real, constant and math call);
+    prefix: the C identifier prefix of every symbol (default: the design name with
+    non-identifier characters turned into ``_``).
+    """
+
+    precision: str = "double"
+    prefix: str | None = None
+
+    def resolved_prefix(self, design: Design) -> str:
+        prefix = self.prefix if self.prefix is not None else default_prefix(design.name)
+        if not re.fullmatch(r"[A-Za-z_][A-Za-z_0-9]*", prefix):
+            raise DesignError(f"--prefix: {prefix!r} is not a C identifier")
+        return prefix
+
+
+def default_prefix(name: str) -> str:
+    """``sarkar-kar-3x3`` → ``sarkar_kar_3x3`` (a leading digit gets a ``_``)."""
+    p = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return p if re.match(r"[A-Za-z_]", p) else "_" + p
+
+
+_UNARY = {"OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_EXP": "exp", "OP_LOG": "log",
+          "OP_SQRT": "sqrt", "OP_FABS": "fabs", "OP_TANH": "tanh"}
+_BINARY_FN = {"OP_FMIN": "fmin", "OP_FMAX": "fmax", "OP_POW": "pow", "OP_CONSTPOW": "pow"}
+_INFIX = {"OP_ADD": "+", "OP_SUB": "-", "OP_MUL": "*", "OP_DIV": "/"}
+_OPNAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+
+
+class _Printer:
+    def __init__(self, precision: str):
+        self.float = precision == "float"
+        self.suffix = "f" if self.float else ""
+
+    def const(self, value: float) -> str:
+        if self.float:
+            text = repr(float(np.float32(value)))
+        else:
+            text = repr(float(value))
+        if text in ("inf", "-inf", "nan"):
+            raise DesignError(f"codegen: non-finite constant {text} in the controller")
+        if "." not in text and "e" not in text:
+            text += ".0"
+        return text + self.suffix
+
+    def fn(self, name: str) -> str:
+        return name + self.suffix
+
+
+def emit_body(f: ca.Function, precision: str, real: str,
+              in_names: list[str], out_names: list[str]) -> list[str]:
+    """The statements evaluating SX function ``f``: inputs/outputs are the named arrays."""
+    pr = _Printer(precision)
+    for i in range(f.n_in()):
+        if not f.sparsity_in(i).is_dense():
+            raise ValueError(f"{f.name()}: input {i} is not dense")
+    lines = [f"  {real} w[{max(f.sz_w(), 1)}];", "  (void)w;"]
+    lines += [f"  (void){name};" for name in in_names]
+    zero, one = pr.const(0.0), pr.const(1.0)
+    written = set()
+    for k in range(f.n_instructions()):
+        op = _OPNAMES[f.instruction_id(k)]
+        a, o = f.instruction_input(k), f.instruction_output(k)
+        if op == "OP_INPUT":
+            lines.append(f"  w[{o[0]}] = {in_names[a[0]]}[{a[1]}];")
+        elif op == "OP_OUTPUT":
+            lines.append(f"  {out_names[o[0]]}[{o[1]}] = w[{a[0]}];")
+            written.add((o[0], o[1]))
+        elif op == "OP_CONST":
+            lines.append(f"  w[{o[0]}] = {pr.const(f.instruction_constant(k))};")
+        elif op in _INFIX:
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] {_INFIX[op]} w[{a[1]}];")
+        elif op in _UNARY:
+            lines.append(f"  w[{o[0]}] = {pr.fn(_UNARY[op])}(w[{a[0]}]);")
+        elif op in _BINARY_FN:
+            lines.append(f"  w[{o[0]}] = {pr.fn(_BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
+        elif op == "OP_NEG":
+            lines.append(f"  w[{o[0]}] = -w[{a[0]}];")
+        elif op == "OP_SQ":
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] * w[{a[0]}];")
+        elif op == "OP_TWICE":
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] + w[{a[0]}];")
+        elif op == "OP_INV":
+            lines.append(f"  w[{o[0]}] = {one} / w[{a[0]}];")
+        elif op == "OP_ASSIGN":
+            lines.append(f"  w[{o[0]}] = w[{a[0]}];")
+        elif op == "OP_SIGN":  # CasADi's sign: sgn(0) = 0, NaN passes through
+            x = f"w[{a[0]}]"
+            lines.append(f"  w[{o[0]}] = {x} < {zero} ? -{one} : ({x} > {zero} ? {one} : {x});")
+        else:
+            raise NotImplementedError(f"codegen: CasADi operation {op} is not supported")
+    for i in range(f.n_out()):
+        for nz in range(f.nnz_out(i)):
+            if (i, nz) not in written:
+                lines.append(f"  {out_names[i]}[{nz}] = {zero};")
+    return lines
+
+
+@dataclass(frozen=True)
+class GeneratedCode:
+    """The text of the generated files, by file name."""
+
+    prefix: str
+    files: dict[str, str]
+
+    def write(self, folder: str | Path) -> list[Path]:
+        """Write every file (each written whole, then renamed into place)."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        out = []
+        for name, text in self.files.items():
+            path = folder / name
+            tmp = folder / (name + ".partial")
+            tmp.write_text(text)
+            tmp.replace(path)
+            out.append(path)
+        return out
+
+
+def generate(design: Design, options: CodegenOptions = CodegenOptions(),
+             plant: Plant | None = None) -> GeneratedCode:
+    """Emit the controller and the plant model of ``design`` as C99 (see the module doc)."""
+    if options.precision not in PRECISIONS:
+        raise DesignError(f"--precision: {options.precision!r} is not double or float")
+    prefix = options.resolved_prefix(design)
+    P = prefix.upper()
+    real = f"{prefix}_real"
+    plant = plant or build_plant(design.robots, design.simulation.state)
+    n = design.n_robots
+    banner = (f"/* Generated by Petal {__version__} from design '{design.name}' "
+              f"(design sha256 {design.fingerprint()[:16]}), {options.precision} precision.\n"
+              " * Do not edit: regenerate with `petal generate`. */\n")
+    pr = _Printer(options.precision)
+    header = [banner, f"#ifndef {P}_H", f"#define {P}_H", "",
+              f"typedef {options.precision} {real};", "",
+              f"#define {P}_N_ROBOTS {n}",
+              f"#define {P}_N_STATES {plant.n_states}   /* integrated plant state, "
+              f"'{plant.state}' */",
+              f"#define {P}_OK 0",
+              f"#define {P}_ERR_NONFINITE {ERR_NONFINITE}   /* an input is NaN or infinite; "
+              "outputs untouched */", "",
+              "/* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].",
+              f" * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = {P}_N_ROBOTS).",
+              " * Reentrant, heap-free; returns OK or ERR_NONFINITE. */",
+              f"int {prefix}_control({real} t, const {real} X[], const {real} Xdot[],",
+              f"    const {real} theta[], const {real} thetadot[], {real} U[]);", "",
+              "/* Plant model, eq. (1): outputs p, pdot, theta, thetadot of the state x. */",
+              f"void {prefix}_plant_output(const {real} x[], {real} X[], {real} Xdot[],",
+              f"    {real} theta[], {real} thetadot[]);",
+              "/* Plant model, eq. (1): xdot = f(x, U). */",
+              f"void {prefix}_plant_rhs(const {real} x[], const {real} U[], {real} xdot[]);",
+              "", f"#endif /* {P}_H */", ""]
+    c = [banner, "#include <math.h>", f'#include "{prefix}.h"', ""]
+    params = ["t_in", "X", "Xdot", "theta", "thetadot"]
+    c += [f"static void {prefix}_control_eval({real} t, const {real} X[], const {real} Xdot[],",
+          f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+          f"  const {real} t_in[1] = {{t}};"]
+    c += emit_body(design.controller, options.precision, real, params, ["U"])
+    c += ["}", "",
+          f"static int {prefix}_finite(const {real} v[], int n) {{",
+          "  int i;",
+          "  for (i = 0; i < n; ++i) {",
+          "    if (!isfinite(v[i])) return 0;",
+          "  }",
+          "  return 1;", "}", "",
+          f"int {prefix}_control({real} t, const {real} X[], const {real} Xdot[],",
+          f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+          f"  if (!isfinite(t) || !{prefix}_finite(X, {2 * n}) || "
+          f"!{prefix}_finite(Xdot, {2 * n}) ||",
+          f"      !{prefix}_finite(theta, {n}) || !{prefix}_finite(thetadot, {n})) {{",
+          f"    return {P}_ERR_NONFINITE;", "  }",
+          f"  {prefix}_control_eval(t, X, Xdot, theta, thetadot, U);",
+          f"  return {P}_OK;", "}", ""]
+    c += [f"void {prefix}_plant_output(const {real} x[], {real} X[], {real} Xdot[],",
+          f"    {real} theta[], {real} thetadot[]) {{"]
+    c += emit_body(plant.output, options.precision, real, ["x"],
+                   ["X", "Xdot", "theta", "thetadot"])
+    c += ["}", "", f"void {prefix}_plant_rhs(const {real} x[], const {real} U[], "
+          f"{real} xdot[]) {{"]
+    c += emit_body(plant.rhs, options.precision, real, ["x", "U"], ["xdot"])
+    c += ["}", ""]
+    del pr
+    model = [banner, '#include "petal.h"', f'#include "{prefix}.h"', "",
+             "/* The runtime is built with the same real type as the generated code. */",
+             f"typedef char {prefix}_real_matches_petal_real"
+             f"[(sizeof({real}) == sizeof(petal_real)) ? 1 : -1];", "",
+             f"const petal_model {prefix}_model = {{",
+             f"  {P}_N_ROBOTS, {P}_N_STATES, {prefix}_control, {prefix}_plant_output,",
+             f"  {prefix}_plant_rhs", "};", ""]
+    model_h_decl = f"extern const petal_model {prefix}_model;"
+    files = {f"{prefix}.h": "\n".join(header), f"{prefix}.c": "\n".join(c),
+             f"{prefix}_model.c": "\n".join(model),
+             f"{prefix}_model.h": "\n".join([banner, f"#ifndef {P}_MODEL_H",
+                                              f"#define {P}_MODEL_H", '#include "petal.h"',
+                                              model_h_decl, "#endif", ""])}
+    return GeneratedCode(prefix, files)
