@@ -10,7 +10,6 @@ import argparse
 import time
 
 import numpy as np
-
 import petal
 from petal.build import build
 from petal.codegen import generate

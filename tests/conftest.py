@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
-
 import petal
+import pytest
 from petal.design import from_dict
 
 

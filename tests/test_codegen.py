@@ -6,9 +6,8 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import pytest
-
 import petal
+import pytest
 from petal.build import WARNINGS, build, runtime_dir
 from petal.codegen import CodegenOptions, default_prefix, generate
 from petal.simulate import simulate
@@ -177,8 +176,15 @@ int main(void) {
   int i, k, rc;
   unsigned s = 1u;
   for (k = 0; k < 200; ++k) {
-    for (i = 0; i < 2 * N; ++i) { s = s * 1103515245u + 12345u; X[i] = (PREFIX_real)(s % 1000) / 50; Xd[i] = (PREFIX_real)(s % 77) / 40; }
-    for (i = 0; i < N; ++i) { th[i] = (PREFIX_real)(i % 7) - 3; thd[i] = (PREFIX_real)(k % 5) / 10; }
+    for (i = 0; i < 2 * N; ++i) {
+      s = s * 1103515245u + 12345u;
+      X[i] = (PREFIX_real)(s % 1000) / 50;
+      Xd[i] = (PREFIX_real)(s % 77) / 40;
+    }
+    for (i = 0; i < N; ++i) {
+      th[i] = (PREFIX_real)(i % 7) - 3;
+      thd[i] = (PREFIX_real)(k % 5) / 10;
+    }
     if (PREFIX_control((PREFIX_real)k / 10, X, Xd, th, thd, U) != 0) return 1;
   }
   X[3] = (PREFIX_real)NAN;
@@ -187,7 +193,8 @@ int main(void) {
   rc = petal_simulate(&PREFIX_model, (petal_real)1e-3, 0, 100, 10, 0, x, work, &rec, &done);
   if (rc != 0 || done != 100) return 3;
   for (i = 0; i < NS; ++i) if (!isfinite(x[i])) return 4;
-  if (petal_simulate(&PREFIX_model, 0, 0, 10, 1, 0, x, work, NULL, NULL) != PETAL_ERR_ARGUMENT) return 5;
+  rc = petal_simulate(&PREFIX_model, 0, 0, 10, 1, 0, x, work, NULL, NULL);
+  if (rc != PETAL_ERR_ARGUMENT) return 5;
   puts("ok");
   return 0;
 }

@@ -4,9 +4,8 @@ import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
-import pytest
-
 import petal
+import pytest
 from petal.cli import main
 from petal.simulate import simulate
 from petal.verify import measure_levels, verify

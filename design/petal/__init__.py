@@ -10,4 +10,10 @@ from .errors import DesignError
 
 __version__ = "0.1.0"
 
-__all__ = ["Design", "DesignError", "load", "preset_names", "__version__"]
+# Functions under their modules' names: petal.build(design), petal.simulate(...), petal.verify(...)
+from .build import build  # noqa: E402
+from .simulate import simulate  # noqa: E402
+from .verify import verify  # noqa: E402
+
+__all__ = ["Design", "DesignError", "build", "load", "preset_names", "simulate", "verify",
+           "__version__"]

@@ -67,8 +67,9 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") 
         if state == "six-state":
             omega = x[5 * n:]
         else:
-            omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i] + ca.cos(theta[i]) * vel[2 * i + 1])
-                                 / p.offset for i, p in enumerate(robots)])
+            omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
+                                  + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
+                                 for i, p in enumerate(robots)])
         acc = []
         for i, p in enumerate(robots):
             acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], omega[i]), vel[2 * i:2 * i + 2])

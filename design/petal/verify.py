@@ -534,7 +534,7 @@ def _uncertain_run(design, backend, progress, t_final, slack):
                           "reaching_time": lv.reaching_time, "settling_time": lv.settling_time})
         checks.append(Check(f"uncertain-delta-margin-{lv.name}", lv.delta > needed,
                             lv.delta - needed, 0.0,
-                            f"δ_k − ε_k max|Δ_k| with Δ = Φ_M(Ẍ_plant − Ẍ_model)"))
+                            "δ_k − ε_k max|Δ_k| with Δ = Φ_M(Ẍ_plant − Ẍ_model)"))
         checks.append(Check(f"uncertain-reaching-{lv.name}", lv.reaching_time is not None,
                             lv.reaching_time, float(run.t[-1]),
                             "surface reached and held (band as nominal) under uncertainty"))
