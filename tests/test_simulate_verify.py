@@ -187,3 +187,14 @@ def test_linearized_loop_eigenvalues(paper):
         assert view["levels"][lv.name]["slowest"] == pytest.approx(g.lam, rel=1e-9)
         assert view["levels"][lv.name]["fastest"] == pytest.approx(g.reaching_rate / phi,
                                                                    rel=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower"])
+def test_presets_pass_nominal(preset):
+    report = verify(petal.load(preset))
+    assert report.passed, str(report)
+    for lv in report.levels:
+        assert lv.reaching_time <= lv.reaching_bound          # T*
+        assert lv.reaching_error_dt <= 3                        # closed form, a few dt
+    assert any("only reaching is separated" in line for line in report.summary)
