@@ -101,8 +101,7 @@ def test_equal_lambda_levels_settle_together():
 
 
 def _write(tmp_path, design_dict):
-    import tomllib  # noqa: F401  (the writer below emits TOML by hand)
-
+    # a minimal TOML writer for the design dicts of these tests
     def value(v):
         if isinstance(v, str):
             return json.dumps(v)

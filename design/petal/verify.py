@@ -61,6 +61,7 @@ class LevelReport:
     lyapunov_margin: float | None
     chattering_hz: float | None
     torque_peak: float
+    lyapunov_slack_violation: float = 0.0   # V − envelope delayed by reaching_slack·dt
     eigenvalues_slow: float | None = None
     eigenvalues_fast: float | None = None
 
@@ -224,7 +225,6 @@ def _numpy_B(p: RobotParams, theta: np.ndarray) -> np.ndarray:
 def model_mismatch(run: SimulationResult) -> np.ndarray:
     """Δ = Φ_M (Ẍ_plant − Ẍ_model) along the run, in Z order: what the reaching gain must
     dominate (K_k > |Δ_k,i|) when the plant differs from the controller's model."""
-    n = run.design.n_robots
     diff = np.zeros_like(run.X)
     for i, (true, nom) in enumerate(zip(run.plant_robots, run.design.robots, strict=True)):
         th, w = run.theta[:, i], run.thetadot[:, i]
@@ -232,7 +232,6 @@ def model_mismatch(run: SimulationResult) -> np.ndarray:
         dB = _numpy_B(true, th) - _numpy_B(nom, th)
         dC = -(true.offset - nom.offset) * w**2 * np.array([np.cos(th), np.sin(th)])
         diff[:, 2 * i:2 * i + 2] = (np.einsum("abt,tb->ta", dB, u) + dC.T)
-    del n
     return run.design.cbt.apply(diff)
 
 
@@ -375,8 +374,8 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
             decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
             lyapunov_margin=None if reach is None else bound - reach,
-            chattering_hz=chat, torque_peak=torques[lv.name]))
-        out[-1]._slack_violation = slack_viol  # noqa: SLF001 (used by the checks below)
+            chattering_hz=chat, torque_peak=torques[lv.name],
+            lyapunov_slack_violation=slack_viol))
     return out
 
 
@@ -394,7 +393,7 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
         checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
                             lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
                             lv.reaching_time, lv.reaching_bound, "T* = ε‖s(0)‖₂/δ"))
-        sv = lv._slack_violation  # noqa: SLF001
+        sv = lv.lyapunov_slack_violation
         tol = 1e-9 * max(lv.reaching_bound * lv.reaching_rate, 1.0) ** 2  # rounding of V
         checks.append(Check(f"{prefix}lyapunov-envelope-{lv.name}", sv <= tol,
                             lv.lyapunov_worst_violation, 0.0,
@@ -463,8 +462,6 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         for c in checks:
             c.required = c.name in spec.checks
     passed = all(c.passed for c in checks if c.required)
-    for lv in levels:
-        del lv._slack_violation
     report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
                     summary, uncertainty,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
@@ -524,10 +521,9 @@ def _uncertain_run(design, backend, progress, t_final, slack):
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     mismatch = np.abs(model_mismatch(run))
     checks, per_level = [], []
+    slices = {level.name: level.slice() for level in design.topology.levels}
     for lv in levels:
-        worst = float(mismatch[:, design.topology.levels[[x.name for x in
-                                                          design.topology.levels].index(
-                                                              lv.name)].slice()].max())
+        worst = float(mismatch[:, slices[lv.name]].max())
         needed = worst * lv.epsilon
         per_level.append({"name": lv.name, "max_mismatch": worst, "reaching_rate":
                           lv.reaching_rate, "delta": lv.delta, "delta_needed": needed,
