@@ -13,7 +13,7 @@ import petal
 from petal.codegen import CodegenOptions, generate
 
 ROOT = Path(__file__).resolve().parents[1] / "generated"
-PRESETS = ("sarkar-kar-3x3", "petal-flower")
+PRESETS = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid")
 
 
 def expected() -> dict[Path, str]:

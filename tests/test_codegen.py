@@ -25,7 +25,8 @@ def _states(design, count, seed):
         yield (rng.uniform(0, 20), *random_state(design.n_robots, rng))
 
 
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
+                                    "crossing-groups"])
 def test_double_matches_casadi(preset):
     design = petal.load(preset)
     lib = build(design)
@@ -33,6 +34,23 @@ def test_double_matches_casadi(preset):
     for t, *state in _states(design, 1000, 1):
         ref = np.array(design.controller(t, *state)).ravel()
         worst = max(worst, np.abs(lib.control(t, *state) - ref).max() / np.abs(ref).max())
+    assert worst <= 1e-12
+
+
+@pytest.mark.parametrize("cutoff", [None, 2.5])
+def test_double_matches_casadi_with_potential_active(cutoff):
+    """Robots packed within a few metres, so that every pair's repulsion (and, with a cut-off,
+    both sides of r_c) is exercised: the C double build equals design.controller to 1e-12."""
+    potential = {"b": 4.0, "c": 2.0} | ({} if cutoff is None else {"cutoff": cutoff})
+    design = make_design([2, 3, 4], potential=potential)
+    lib = build(design)
+    rng = np.random.default_rng(2)
+    worst = 0.0
+    for _ in range(300):
+        X, Xdot, theta, thetadot = random_state(design.n_robots, rng, scale=1.5)
+        ref = np.array(design.controller(1.0, X, Xdot, theta, thetadot)).ravel()
+        got = lib.control(1.0, X, Xdot, theta, thetadot)
+        worst = max(worst, np.abs(got - ref).max() / np.abs(ref).max())
     assert worst <= 1e-12
 
 
@@ -203,7 +221,8 @@ int main(void) {
 
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_sanitizers(tmp_path, precision):
-    design = make_design([2, 3, 4], gains={"switching": "tanh"})
+    design = make_design([2, 3, 4], gains={"switching": "tanh"},
+                         potential={"b": 3.0, "c": 2.0, "cutoff": 3.0})
     code = generate(design, CodegenOptions(precision=precision))
     code.write(tmp_path)
     p = code.prefix

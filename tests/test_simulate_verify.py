@@ -189,7 +189,7 @@ def test_linearized_loop_eigenvalues(paper):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid"])
 def test_presets_pass_nominal(preset):
     report = verify(petal.load(preset))
     assert report.passed, str(report)

@@ -71,6 +71,40 @@ def _simulation_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress report")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design-file key, e.g. --set potential.enabled=false "
+                        "(VALUE is read as a TOML value, else as a string); repeatable")
+
+
+def load_with_overrides(name: str, overrides: Sequence[str]):
+    """Load a design and apply ``section.key=value`` overrides (values parsed as TOML data,
+    never evaluated); the result is validated like a design file."""
+    import json
+    import tomllib
+
+    from .design import from_dict, load
+
+    design = load(name)
+    if not overrides:
+        return design
+    source = json.loads(json.dumps(design.source))
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise DesignError(f"--set {item!r}: expected KEY=VALUE, e.g. potential.b=5")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        *sections, last = key.split(".")
+        table = source
+        for part in sections:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise DesignError(f"--set {key}: {part!r} is not a section")
+        table[last] = value
+    return from_dict(source)
 
 
 def _positive(value: float | None, what: str) -> None:
@@ -83,11 +117,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from .design import load
     from .simulate import simulate
     from .verify import _write_atomic, min_pair_distance
 
-    design = load(args.design)
+    design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
     dmin, pair, _ = min_pair_distance(run.X)
@@ -112,10 +145,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from .design import load
     from .verify import verify
 
-    design = load(args.design)
+    design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final)
     print(report)

@@ -59,6 +59,8 @@ _UNARY = {"OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_EXP": "exp", "O
           "OP_SQRT": "sqrt", "OP_FABS": "fabs", "OP_TANH": "tanh"}
 _BINARY_FN = {"OP_FMIN": "fmin", "OP_FMAX": "fmax", "OP_POW": "pow", "OP_CONSTPOW": "pow"}
 _INFIX = {"OP_ADD": "+", "OP_SUB": "-", "OP_MUL": "*", "OP_DIV": "/"}
+# Comparisons and logic (AD of fmin/fmax emits them): CasADi's value is 1 or 0.
+_COMPARE = {"OP_LT": "<", "OP_LE": "<=", "OP_EQ": "==", "OP_NE": "!="}
 _OPNAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
@@ -109,6 +111,18 @@ def emit_body(f: ca.Function, precision: str, real: str,
             lines.append(f"  w[{o[0]}] = {pr.fn(_UNARY[op])}(w[{a[0]}]);")
         elif op in _BINARY_FN:
             lines.append(f"  w[{o[0]}] = {pr.fn(_BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
+        elif op in _COMPARE:
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] {_COMPARE[op]} w[{a[1]}] ? {one} : {zero};")
+        elif op == "OP_NOT":
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] == {zero} ? {one} : {zero};")
+        elif op == "OP_AND":
+            lines.append(f"  w[{o[0]}] = (w[{a[0]}] != {zero} && w[{a[1]}] != {zero}) "
+                         f"? {one} : {zero};")
+        elif op == "OP_OR":
+            lines.append(f"  w[{o[0]}] = (w[{a[0]}] != {zero} || w[{a[1]}] != {zero}) "
+                         f"? {one} : {zero};")
+        elif op == "OP_IF_ELSE_ZERO":
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] != {zero} ? w[{a[1]}] : {zero};")
         elif op == "OP_NEG":
             lines.append(f"  w[{o[0]}] = -w[{a[0]}];")
         elif op == "OP_SQ":

@@ -11,7 +11,9 @@ and every level k (intra, inter, …, centroid) gets the same law, with its own 
     F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 12–14, 18–20, 24–26)
     U   = B⁻¹ Φ_M⁻¹ F
 
-so that ṡ_k = −(δ_k/ε_k) sgn(s_k). ε_k is the product of the ε's from the root down to the
+so that ṡ_k = −(δ_k/ε_k) sgn(s_k). With the collision-avoidance potential (paper §III, SPEC
+§4.3, :mod:`petal.potential`) a level's surface is s_k = λ_k e_k + ė_k − F_pot,k and F_k gains
++ dF_pot,k/dt (AD, ``mode = "exact"``). ε_k is the product of the ε's from the root down to the
 level (ε_c = 1; the paper's eq. 15 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
 O(n)); the dense symbolic P and R are derived too, for display and cross-checks.
 """
@@ -24,6 +26,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from . import potential as pot
 from . import robot as rb
 from .design import Design, LevelGains
 
@@ -42,17 +45,20 @@ def switching_function(s: ca.SX, kind: str, boundary_layer: float) -> ca.SX:
 
 
 def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
-                       gains: LevelGains, switching: str,
-                       boundary_layer: float) -> tuple[ca.SX, ca.SX]:
+                       gains: LevelGains, switching: str, boundary_layer: float,
+                       potential: ca.SX | float = 0.0,
+                       potential_rate: ca.SX | float = 0.0) -> tuple[ca.SX, ca.SX]:
     """One level's sliding surface and the part of its virtual input that is not P Ż + R.
 
-    Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k and
-    G_k = −λ_k ė_k + Z̈_kd − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k).
-    The same construction serves every level (intra, inter, centroid).
+    Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
+    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k)
+    gives ṡ_k = −(δ_k/ε_k) sw(s_k). The same construction serves every level (intra, inter,
+    centroid); ``potential`` and ``potential_rate`` are 0 where the level carries no potential
+    (and the rate is 0 in the robust mode).
     """
-    surface = gains.lam * error + error_rate
+    surface = gains.lam * error + error_rate - potential
     reaching = gains.reaching_rate * switching_function(surface, switching, boundary_layer)
-    return surface, -gains.lam * error_rate + desired_accel - reaching
+    return surface, -gains.lam * error_rate + desired_accel + potential_rate - reaching
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,7 +66,9 @@ class Derivation:
     """The derived controller and its symbolic pieces for one design.
 
     ``controller``: ``casadi.Function`` (t, X, Xdot, theta, thetadot) -> U.
-    ``surfaces``: (t, X, Xdot) -> (e, edot, s, Zd, Zd_dot, Zd_ddot), all in Z order.
+    ``surfaces``: (t, X, Xdot) -> (e, edot, s, Zd, Zd_dot, Zd_ddot, Fpot, Fpot_dot), all in
+    Z order; Fpot is the term each level's surface carries (0 where none), Fpot_dot its exact
+    rate (reported in the robust mode too, where the controller leaves it out).
     ``virtual_input``: (t, X, Xdot, theta, thetadot) -> F (paper's F = Φ_M B U).
     """
 
@@ -110,6 +118,23 @@ def desired_centroid(design: Design, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     return z, zdot, ca.jacobian(zdot, t)
 
 
+def potential_terms(design: Design, X: ca.SX, Xdot: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """F_pot,k = (Φ_M f)_k on the levels that carry it (0 elsewhere) and its exact rate
+    (∂F_pot/∂X) Ẋ by forward-mode AD (``jtimes``); zeros without a potential."""
+    n2 = X.shape[0]
+    spec = design.potential
+    if spec is None:
+        return ca.SX.zeros(n2), ca.SX.zeros(n2)
+    f = pot.repulsion(X, spec)
+    F = ca.vertcat(*design.cbt.forward(_blocks(f, n2 // 2)))
+    mask = np.zeros(n2)
+    for level in design.topology.levels:
+        if level.name in spec.levels:
+            mask[level.slice()] = 1.0
+    F = F * ca.DM(mask)
+    return F, ca.jtimes(F, X, Xdot)
+
+
 def derive(design: Design) -> Derivation:
     """Derive the controller of ``design`` (SPEC §3) as CasADi functions."""
     n = design.n_robots
@@ -127,11 +152,15 @@ def derive(design: Design) -> Derivation:
     Zd_ddot = ca.vertcat(ca.DM.zeros(shape.size), z_cd_ddot)
     error, error_rate = Z - Zd, Zdot - Zd_dot
 
+    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+    cancel_rate = design.potential is not None and design.potential.mode == "exact"
+
     surfaces, partial_inputs = [], []
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
         sl = level.slice()
         s_k, g_k = sliding_mode_level(error[sl], error_rate[sl], Zd_ddot[sl], gains,
-                                      design.gains.switching, design.gains.boundary_layer)
+                                      design.gains.switching, design.gains.boundary_layer,
+                                      F_pot[sl], F_pot_rate[sl] if cancel_rate else 0.0)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
     surface = ca.vertcat(*surfaces)
@@ -148,7 +177,8 @@ def derive(design: Design) -> Derivation:
     inputs = [t, X, Xdot, theta, thetadot]
     controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
-                              [error, error_rate, surface, Zd, Zd_dot, Zd_ddot],
-                              ["t", "X", "Xdot"], ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot"])
+                              [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
+                               F_pot_rate], ["t", "X", "Xdot"],
+                              ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
     return Derivation(design, controller, surfaces_fn, virtual)

@@ -23,8 +23,9 @@ import numpy as np
 from . import expr
 from .cbt import CBT, build_cbt
 from .errors import DesignError
+from .potential import MODES, PotentialSpec
 from .robot import RobotParams
-from .schema import FREE_TABLES, REQUIRED, SCHEMA
+from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from .topology import Topology, build_topology
 
 SWITCHING = ("sign", "sat", "tanh")
@@ -94,7 +95,8 @@ class Design:
     """A complete formation-control design (frozen).
 
     ``basis`` is the paper's ξ, shape (n, 2); ``trajectory`` the two expressions of z_cd(t);
-    ``robots`` one :class:`RobotParams` per robot, in robot order.
+    ``robots`` one :class:`RobotParams` per robot, in robot order; ``potential`` the
+    collision-avoidance term (:mod:`petal.potential`), None when off.
     """
 
     name: str
@@ -108,6 +110,7 @@ class Design:
     verify: VerifySpec
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
+    potential: PotentialSpec | None = None
 
     @property
     def n_robots(self) -> int:
@@ -225,12 +228,14 @@ def from_dict(data: dict) -> Design:
     robots = _robots(data.get("robot", {}), topo)
     simulation = _simulation(data, n, trajectory)
     verify = _verify(data)
+    potential = _potential(data, topo)
     name = top["name"]
     if not isinstance(name, str) or not name.strip():
         raise DesignError(f"name: expected a non-empty string, got {name!r}")
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
-                  description=str(top["description"]), source=json.loads(json.dumps(data)))
+                  description=str(top["description"]), source=json.loads(json.dumps(data)),
+                  potential=potential)
 
 
 def _check_keys(data: dict) -> None:
@@ -256,7 +261,8 @@ def _check_keys(data: dict) -> None:
 
     walk(data, "")
     for section, keys in SCHEMA.items():
-        if section and section not in data and "." not in section and any(
+        if section and section not in data and "." not in section and (
+                section not in OPTIONAL_SECTIONS) and any(
                 k.default is REQUIRED for k in keys.values()):
             raise DesignError(f"[{section}]: missing required section")
 
@@ -405,6 +411,35 @@ def _verify(data: dict) -> VerifySpec:
         uncertainty={k: _number(e, f"verify.uncertainty.{k}", nonneg=True)
                      for k, e in u.items() if e},
         uncertainty_seed=int(seed))
+
+
+def _potential(data: dict, topo: Topology) -> PotentialSpec | None:
+    if "potential" not in data:
+        return None
+    p = _section(data, "potential")
+    if not isinstance(p["enabled"], bool):
+        raise DesignError(f"potential.enabled: expected true or false, got {p['enabled']!r}")
+    if p["mode"] not in MODES:
+        raise DesignError(f"potential.mode: {p['mode']!r} is not one of {', '.join(MODES)}")
+    names = [lv.name for lv in topo.levels]
+    levels = p["levels"]
+    if levels is None:
+        levels = names
+    if not isinstance(levels, list) or not levels:
+        raise DesignError(f"potential.levels: expected a non-empty list of level names "
+                          f"({', '.join(names)}), got {levels!r}")
+    for name in levels:
+        if name not in names:
+            raise DesignError(f"potential.levels: {name!r} is not a level of this design "
+                              f"(levels: {', '.join(names)})")
+    spec = PotentialSpec(
+        b=_number(p["b"], "potential.b", positive=True),
+        c=_number(p["c"], "potential.c", positive=True),
+        cutoff=None if p["cutoff"] is None else _number(p["cutoff"], "potential.cutoff",
+                                                        positive=True),
+        levels=tuple(n for n in names if n in levels), mode=p["mode"],
+        margin=_number(p["margin"], "potential.margin", nonneg=True))
+    return spec if p["enabled"] else None
 
 
 def replace(design: Design, **changes: Any) -> Design:

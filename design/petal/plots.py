@@ -105,6 +105,59 @@ def torques(run: SimulationResult):
     return fig
 
 
+def compare_runs(runs: dict[str, SimulationResult], min_distance: float | None = None):
+    """Paths of each run side by side (closest pair highlighted) and, below, the distance of
+    every run's closest pair against time: e.g. a crossing with and without the potential."""
+    from .verify import min_pair_distance
+
+    fig = plt.figure(figsize=(4.5 * len(runs), 7.5))
+    grid = fig.add_gridspec(2, len(runs), height_ratios=[2.2, 1])
+    dist_ax = fig.add_subplot(grid[1, :])
+    cmap = plt.get_cmap("tab10")
+    for col, (label, run) in enumerate(runs.items()):
+        d, n = run.design, run.design.n_robots
+        ax = fig.add_subplot(grid[0, col])
+        group = d.topology.group_of_robot()
+        dmin, (i, j), _ = min_pair_distance(run.X)
+        p = run.X.reshape(len(run.t), n, 2)
+        k = int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))
+        for r in range(n):
+            ax.plot(p[:, r, 0], p[:, r, 1], color=cmap(group[r] % 10), lw=0.9)
+            ax.plot(*p[0, r], "o", color=cmap(group[r] % 10), ms=4)
+            ax.plot(*p[-1, r], "s", color=cmap(group[r] % 10), ms=4)
+        for r in (i, j):
+            ax.add_patch(plt.Circle(p[k, r], dmin / 2, fill=False, color="crimson", lw=1.2))
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(f"{label}: min distance {dmin:.3g} m\n(robots {i + 1}, {j + 1} at "
+                     f"t = {run.t[k]:.3g} s)", fontsize=9)
+        ax.set_xlabel("x [m]")
+        if col == 0:
+            ax.set_ylabel("y [m]")
+        dist_ax.plot(run.t, np.linalg.norm(p[:, i] - p[:, j], axis=1), color=cmap(col),
+                     label=f"{label}: robots {i + 1}-{j + 1}")
+    fig.suptitle("● start, ■ end, red circles: the closest approach", fontsize=9)
+    if min_distance:
+        dist_ax.axhline(min_distance, color="k", ls="--", lw=0.8, label="verify.min_distance")
+    dist_ax.set_yscale("log")
+    dist_ax.set_xlabel("t [s]")
+    dist_ax.set_ylabel("closest pair distance [m]")
+    dist_ax.grid(True, which="both", alpha=0.3)
+    dist_ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path: str | Path) -> Path:
+    """Save ``fig`` as PNG (written whole, then renamed) and close it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
 def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
     """Save every figure as PNG in ``folder``; returns the paths."""
     folder = Path(folder)
@@ -112,11 +165,5 @@ def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
     out = []
     for name, fn in (("trajectories", trajectories), ("shape_errors", shape_errors),
                      ("lyapunov", lyapunov), ("torques", torques)):
-        fig = fn(run)
-        path = folder / f"{run.design.name}-{name}.png"
-        tmp = path.with_name(path.stem + ".partial.png")
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        tmp.replace(path)
-        out.append(path)
+        out.append(save(fn(run), folder / f"{run.design.name}-{name}.png"))
     return out

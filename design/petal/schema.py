@@ -90,6 +90,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "checks": Key("list of check names", None, "",
                       "checks that must pass (default: every check that applies)"),
     },
+    "potential": {
+        "enabled": Key("bool", True, "", "false keeps the section but switches the term off "
+                       "(`--set potential.enabled=false`)"),
+        "b": Key("number > 0", REQUIRED, "1/s",
+                 "repulsion gain: f_i = Σ_j b (p_i − p_j) exp(−‖p_i − p_j‖²/c)"),
+        "c": Key("number > 0", REQUIRED, "m²",
+                 "repulsion range: largest push b√(c/2)e^(−1/2) at distance √(c/2)"),
+        "cutoff": Key("number > 0", None, "m",
+                      "smooth cut-off radius r_c: f × (1 − r²/r_c²)³ inside r_c, 0 outside"),
+        "levels": Key("list of level names", None, "",
+                      "levels whose surfaces carry F_pot,k (default: all, as the paper)"),
+        "mode": Key("\"exact\" | \"robust\"", "exact", "",
+                    "exact: u_eq carries dF_pot/dt (AD); robust: it does not, and verify checks "
+                    "δ_k/ε_k > max‖dF_pot,k/dt‖∞ + γ"),
+        "margin": Key("number ≥ 0", 0.0, "m/s²", "γ of the robust mode's reaching condition"),
+    },
     "verify.uncertainty": {
         "mass": Key("number ≥ 0", 0.0, "relative", "plant mass off by this fraction"),
         "inertia": Key("number ≥ 0", 0.0, "relative", "plant I off by this fraction"),
@@ -101,6 +117,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 # Tables whose keys are names chosen by the user, each mapping to a value of the given form.
+# Sections that may be left out even though some of their keys are required when present.
+OPTIONAL_SECTIONS = {"potential"}
+
 FREE_TABLES = {
     "topology.custom": "node name (\"root\", \"1\", \"1.2\", …) -> list of coefficient rows",
     "robot.overrides": "robot number (1-based, as a string key) -> table of [robot] keys",

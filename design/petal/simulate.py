@@ -47,7 +47,8 @@ class SimulationResult:
 
     ``t`` (T,), ``X``/``Xdot``/``U`` (T, 2n), ``theta``/``thetadot`` (T, n), ``x_final`` the
     integrated state at ``t_final``; per level (see :meth:`level`) ``e``, ``edot``, ``s``
-    (T, 2n in Z order) and V_k = ½‖s_k‖².
+    (T, 2n in Z order) and V_k = ½‖s_k‖². With a potential, ``potential`` and
+    ``potential_rate`` hold F_pot and its exact rate dF_pot/dt (T, 2n, Z order).
     """
 
     design: Design
@@ -67,6 +68,8 @@ class SimulationResult:
     plant_robots: tuple[RobotParams, ...]
     wall_time: float = 0.0
     meta: dict = field(default_factory=dict)
+    potential: np.ndarray | None = None
+    potential_rate: np.ndarray | None = None
 
     def level(self, name: str) -> dict[str, np.ndarray]:
         """e_k, ė_k, s_k and V_k of the level called ``name`` (``"intra"``, ``"centroid"``…)."""
@@ -74,8 +77,12 @@ class SimulationResult:
             if lv.name == name:
                 sl = lv.slice()
                 s = self.s[:, sl]
-                return {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s,
-                        "V": 0.5 * np.sum(s * s, axis=1)}
+                out = {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s,
+                       "V": 0.5 * np.sum(s * s, axis=1)}
+                if self.potential is not None:
+                    out["Fpot"] = self.potential[:, sl]
+                    out["Fpot_dot"] = self.potential_rate[:, sl]
+                return out
         raise KeyError(name)
 
     def constraint_drift(self) -> np.ndarray:
@@ -92,6 +99,8 @@ class SimulationResult:
                                                   "edot", "s", "x_final")}
         for lv in self.design.topology.levels:
             arrays[f"V_{lv.name}"] = self.level(lv.name)["V"]
+        if self.potential is not None:
+            arrays["Fpot"], arrays["Fpot_dot"] = self.potential, self.potential_rate
         np.savez_compressed(tmp, dt=self.dt, **arrays)
         tmp.replace(path)
 
@@ -175,9 +184,10 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
     for key, last in {**fields_, "U": u_final}.items():
         rec[key] = np.vstack([rec[key], last[None, :]])
-    e, edot, s = _surfaces(design, times, rec["X"], rec["Xdot"])
+    e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
-                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall)
+                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
+                            potential=fpot, potential_rate=fpot_dot)
 
 
 def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
@@ -202,5 +212,8 @@ def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
 
 def _surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
     f = design.symbolic.surfaces.map(len(t))
-    e, edot, s = (np.array(v).T for v in f(t[None, :], X.T, Xdot.T)[:3])
-    return e, edot, s
+    out = f(t[None, :], X.T, Xdot.T)
+    e, edot, s = (np.array(v).T for v in out[:3])
+    if design.potential is None:
+        return e, edot, s, None, None
+    return e, edot, s, np.array(out[6]).T, np.array(out[7]).T

@@ -64,6 +64,8 @@ class LevelReport:
     lyapunov_slack_violation: float = 0.0   # V − envelope delayed by reaching_slack·dt
     eigenvalues_slow: float | None = None
     eigenvalues_fast: float | None = None
+    potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
+    reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
 
 
 @dataclass
@@ -80,6 +82,8 @@ class Report:
     eigen: dict
     summary: list[str]
     uncertainty: dict | None = None
+    potential: dict | None = None
+    closest_pairs: list[dict] = field(default_factory=list)
     simulation: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -216,6 +220,86 @@ def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray
     return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j))), per_pair
 
 
+def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
+                  count: int = 5) -> list[dict]:
+    """The ``count`` closest pairs over the run (and every pair below ``limit``), with the
+    time of closest approach; robots numbered from 1."""
+    n = per_pair.shape[0]
+    iu = np.triu_indices(n, 1)
+    order = np.argsort(per_pair[iu])
+    picked = [k for r, k in enumerate(order) if r < count or per_pair[iu][k] < limit]
+    p = run.X.reshape(len(run.t), n, 2)
+    out = []
+    for k in picked:
+        i, j = int(iu[0][k]), int(iu[1][k])
+        dist = np.linalg.norm(p[:, i] - p[:, j], axis=1)
+        out.append({"robots": [i + 1, j + 1], "min_distance": float(dist.min()),
+                    "time": float(run.t[int(np.argmin(dist))]),
+                    "below_limit": bool(dist.min() < limit)})
+    return out
+
+
+def potential_report(run: SimulationResult, levels: list[LevelReport],
+                     pair: tuple[int, int]) -> tuple[dict, list[Check]]:
+    """What the potential achieved and what it could not promise (SPEC §4.3).
+
+    * push margin: the largest push of one pair, b√(c/2)e^(−1/2) (or the cut-off's maximum),
+      against the attraction λ_k‖e_k‖ it must out-push, taken per 2-vector of the carrying
+      levels at the closest approach of the closest pair (informational: the Gaussian is
+      bounded, so a negative margin means no guarantee, not necessarily a collision);
+    * residual formation error at t_final: ‖e_k‖∞ and ‖F_pot,k/λ_k‖∞ (equal on the surface,
+      where λ_k e_k = F_pot,k);
+    * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level.
+    """
+    d = run.design
+    spec = d.potential
+    push, r_push = spec.peak_push()
+    n = d.n_robots
+    p = run.X.reshape(len(run.t), n, 2)
+    k_close = int(np.argmin(np.linalg.norm(p[:, pair[0]] - p[:, pair[1]], axis=1)))
+    gains = {g.name: g for g in d.level_gains()}
+    per_level, checks, residual = [], [], []
+    attraction_close = 0.0
+    for lv in levels:
+        if lv.name not in spec.levels:
+            continue
+        data = run.level(lv.name)
+        lam = gains[lv.name].lam
+        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
+        attraction_close = max(attraction_close, float(lam * vec[k_close].max()))
+        e_final = float(np.abs(data["e"][-1]).max())
+        pot_final = float(np.abs(data["Fpot"][-1]).max() / lam)
+        entry = {"name": lv.name, "attraction_max": float(lam * vec.max()),
+                 "attraction_at_closest": float(lam * vec[k_close].max()),
+                 "residual_error": e_final, "potential_over_lambda": pot_final,
+                 "rate_max": lv.potential_rate_max}
+        residual.append(f"{lv.name} {e_final:.3g} m (F_pot/λ {pot_final:.3g} m)")
+        if spec.mode == "robust":
+            margin = lv.reaching_rate - lv.potential_rate_max
+            entry["rate_margin"] = margin
+            checks.append(Check(f"potential-rate-margin-{lv.name}", margin >= spec.margin,
+                                margin, spec.margin,
+                                "δ_k/ε_k − max‖dF_pot,k/dt‖∞ along the run, against γ"))
+        per_level.append(entry)
+    margin = push - attraction_close
+    checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,
+                        f"peak push {push:.4g} m/s at {r_push:.3g} m against λ‖e‖ "
+                        f"{attraction_close:.4g} m/s at the closest approach "
+                        f"(robots {pair[0] + 1}, {pair[1] + 1}, t = {run.t[k_close]:.4g} s)",
+                        required=False))
+    summary = [f"Potential ({spec.mode}; b = {spec.b:g}, c = {spec.c:g}"
+               + (f", cut-off {spec.cutoff:g} m" if spec.cutoff else "")
+               + f"): peak push {push:.4g} m/s at {r_push:.3g} m; attraction at the closest "
+               f"approach {attraction_close:.4g} m/s.",
+               "Residual formation error left by the potential (λ e = F_pot): "
+               + ", ".join(residual) + "."]
+    return ({"b": spec.b, "c": spec.c, "cutoff": spec.cutoff, "mode": spec.mode,
+             "levels": list(spec.levels), "peak_push": push, "peak_push_distance": r_push,
+             "attraction_at_closest": attraction_close, "push_margin": margin,
+             "closest_time": float(run.t[k_close]), "per_level": per_level,
+             "summary": summary}, checks)
+
+
 def _numpy_B(p: RobotParams, theta: np.ndarray) -> np.ndarray:
     s, c = np.sin(theta), np.cos(theta)
     a, b = 1 / (p.mass * p.wheel_radius), p.offset * p.axle / (p.J * p.wheel_radius)
@@ -298,7 +382,7 @@ def _desired(design: Design, t: float):
     f = design.symbolic.surfaces
     n = design.n_robots
     out = f(t, np.zeros(2 * n), np.zeros(2 * n))
-    return [np.array(v).ravel() for v in out[3:]]
+    return [np.array(v).ravel() for v in out[3:6]]
 
 
 def eigen_view(design: Design, sys_) -> dict:
@@ -344,21 +428,30 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         band = band_factor * K * dt
         abs_s = np.abs(s)
         reach = stays_below(t, abs_s.max(axis=1), band)
-        closed = float(abs_s[0].max() / K)
-        bound = float(np.linalg.norm(s[0]) / K)
+        # Robust potential mode: dF_pot,k/dt is not cancelled, so |s_i| falls at least at
+        # K − max‖dF_pot,k/dt‖∞ and the closed forms become bounds at that rate.
+        rate_max = float(np.abs(data["Fpot_dot"]).max()) if "Fpot_dot" in data else None
+        robust = (d.potential is not None and d.potential.mode == "robust"
+                  and lv.name in d.potential.levels)
+        K_eff = K - rate_max if robust else K
+        closed = float(abs_s[0].max() / K_eff) if K_eff > 0 else math.inf
+        bound = float(np.linalg.norm(s[0]) / K_eff) if K_eff > 0 else math.inf
         # componentwise: each component's own reaching vs its own closed form
         comp_err = None
-        if reach is not None:
+        if reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
             comp_err = max(abs(p + min(band, abs_s[0, i]) / K - abs_s[0, i] / K)
                            for i, p in enumerate(per)) / dt
         env_t = t if reach is None else t[t <= reach]
-        shifted = np.clip(np.sqrt(V[0]) - K * np.maximum(env_t - slack_dt * dt, 0) / math.sqrt(2),
-                          0, None) ** 2
-        envelope = np.clip(np.sqrt(V[0]) - K * env_t / math.sqrt(2), 0, None) ** 2
+        K_env = max(K_eff, 0.0)
+        shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - slack_dt * dt, 0)
+                          / math.sqrt(2), 0, None) ** 2
+        envelope = np.clip(np.sqrt(V[0]) - K_env * env_t / math.sqrt(2), 0, None) ** 2
         viol = float(np.max(V[:len(env_t)] - envelope)) if len(env_t) else 0.0
         slack_viol = float(np.max(V[:len(env_t)] - shifted)) if len(env_t) else 0.0
+        if "Fpot" in data:   # distance to the potential's equilibrium λ e = F_pot
+            e = e - data["Fpot"] / g.lam
         err_inf = np.abs(e).max(axis=1)
         settle = stays_below(t, err_inf, settle_tol * max(1.0, float(err_inf[0])))
         floor = max(20 * band / g.lam, 1e-9)
@@ -375,7 +468,8 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
             lyapunov_margin=None if reach is None else bound - reach,
             chattering_hz=chat, torque_peak=torques[lv.name],
-            lyapunov_slack_violation=slack_viol))
+            lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
+            reaching_rate_effective=K_eff))
     return out
 
 
@@ -387,12 +481,20 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
             checks.append(Check(f"{prefix}reaching-{lv.name}", False, None, lv.reaching_bound,
                                 "the surface was not reached before t_final"))
             continue
-        checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
-                            lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt, slack_dt,
-                            "max over components |t_reach,i − ε|s_i(0)|/δ|, in steps dt"))
+        if lv.reaching_error_dt is None:   # robust potential mode: a bound, not a closed form
+            checks.append(Check(f"{prefix}reaching-robust-bound-{lv.name}",
+                                lv.reaching_time <= lv.reaching_closed_form + slack_dt * dt,
+                                lv.reaching_time, lv.reaching_closed_form,
+                                "‖s(0)‖∞/(δ/ε − max‖dF_pot/dt‖∞)"))
+        else:
+            checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
+                                lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
+                                slack_dt, "max over components |t_reach,i − ε|s_i(0)|/δ|, "
+                                "in steps dt"))
         checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
                             lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
-                            lv.reaching_time, lv.reaching_bound, "T* = ε‖s(0)‖₂/δ"))
+                            lv.reaching_time, lv.reaching_bound,
+                            "T* = ‖s(0)‖₂/K, K = δ/ε (less max‖dF_pot/dt‖∞ if robust)"))
         sv = lv.lyapunov_slack_violation
         tol = 1e-9 * max(lv.reaching_bound * lv.reaching_rate, 1.0) ** 2  # rounding of V
         checks.append(Check(f"{prefix}lyapunov-envelope-{lv.name}", sv <= tol,
@@ -409,18 +511,25 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     slack = spec.reaching_slack
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     checks = _level_checks(levels, slack, run.dt)
-    names = [lv.name for lv in levels]
-    reach = [lv.reaching_time for lv in levels]
+    # Levels that start inside their band (s(0) ≈ 0) have nothing to reach: left out of the order.
+    moving = [lv for lv in levels if lv.reaching_time is None or lv.reaching_time > run.t[0]]
+    reach = [lv.reaching_time for lv in moving]
     ordered = all(r is not None for r in reach) and all(a < b for a, b in zip(reach, reach[1:],
                                                                               strict=False))
+    on_surface = [lv.name for lv in levels if lv not in moving]
     checks.append(Check("reaching-order", ordered, None, None,
-                        " < ".join(f"{n} {_fmt(r)}" for n, r in zip(names, reach, strict=True))))
+                        " < ".join(f"{lv.name} {_fmt(lv.reaching_time)}" for lv in moving)
+                        + (f"; on the surface at t = 0: {', '.join(on_surface)}"
+                           if on_surface else "")))
+    target = "e − F_pot/λ" if design.potential is not None else "e"
     for lv in levels:
         checks.append(Check(f"settled-{lv.name}", lv.settling_time is not None, lv.settling_time,
-                            run.t[-1], f"‖e‖∞ ≤ {spec.settle_tol:g}·max(1, ‖e(0)‖∞) from then on"))
-    dmin, pair, _ = min_pair_distance(run.X)
+                            run.t[-1], f"‖{target}‖∞ ≤ {spec.settle_tol:g}·max(1, ‖{target}(0)‖∞)"
+                            " from then on"))
+    dmin, pair, per_pair = min_pair_distance(run.X)
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
                         f"robots {pair[0] + 1} and {pair[1] + 1}"))
+    closest = closest_pairs(run, per_pair, spec.min_distance)
     peak = float(np.abs(run.U).max())
     if spec.max_torque is not None:
         checks.append(Check("peak-torque", peak <= spec.max_torque, peak, spec.max_torque))
@@ -446,6 +555,11 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         lv.eigenvalues_slow, lv.eigenvalues_fast = info.get("slowest"), info.get("fastest")
 
     summary = _summary_lines(levels, ratios)
+    potential = None
+    if design.potential is not None:
+        potential, more = potential_report(run, levels, pair)
+        checks += more
+        summary += potential["summary"]
     uncertainty = None
     if spec.uncertainty:
         uncertainty, more = _uncertain_run(design, backend, progress, t_final, slack)
@@ -463,7 +577,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
             c.required = c.name in spec.checks
     passed = all(c.passed for c in checks if c.required)
     report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
-                    summary, uncertainty,
+                    summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                      "backend": backend, "wall_time": run.wall_time, "samples": len(run.t)})
     report.run = run  # the nominal run, for plots (not part of the JSON report)
