@@ -15,4 +15,11 @@ petal simulate sarkar-kar-3x3 --backend c --quiet --json out/simulate.json > /de
 petal verify sarkar-kar-3x3 --json out/report.json --junit out/report.xml --plot out/plots
 petal verify sarkar-kar-3x3-scaled --quiet --json out/report-scaled.json --plot out/plots \
   | head -12
+if command -v arm-none-eabi-gcc >/dev/null && command -v qemu-system-arm >/dev/null; then
+  petal build sarkar-kar-3x3 --target cortex-m4 -o out/firmware
+  petal target-check sarkar-kar-3x3 --quiet --json out/target-check.json
+  petal resources sarkar-kar-3x3 --quiet --json out/resources.json
+else
+  echo "(no ARM toolchain/QEMU: skipping the Cortex-M4F firmware; see README)"
+fi
 echo "done: see out/ (report.json, report.xml, plots/*.png, c/, build/)"

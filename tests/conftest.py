@@ -62,3 +62,20 @@ def paper():
 @pytest.fixture(scope="session")
 def flower():
     return petal.load("petal-flower")
+
+
+@pytest.fixture(scope="session")
+def toolchain():
+    """The ARM toolchain and QEMU; outside CI a missing toolchain skips, in CI (CI=true) it
+    fails: the embedded tests must run there."""
+    import os
+
+    from petal.errors import ToolchainError
+    from petal.target import find_toolchain
+
+    try:
+        return find_toolchain()
+    except ToolchainError as exc:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"CI=true but the embedded toolchain is missing: {exc}")
+        pytest.skip(f"embedded toolchain missing: {exc}")

@@ -1,4 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, generate, build.
+"""The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
+resources.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -183,10 +184,60 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     if args.target == "host":
-        lib = build(design, precision=args.precision, out_dir=args.output)
+        lib = build(design, precision=args.precision or "double", out_dir=args.output)
         print(lib.path)
         return 0
-    raise DesignError(f"--target: {args.target!r} is not supported in this build")
+    from .target import build_firmware, find_toolchain, firmware_inputs
+
+    if args.precision == "double":
+        raise DesignError("--precision: the cortex-m4 firmware is the float build "
+                          "(the M4F FPU is single precision); drop --precision double")
+    toolchain = find_toolchain()
+    vectors, x0, steps = firmware_inputs(design)
+    fw = build_firmware(design, args.output, vectors, x0, design.simulation.dt, steps,
+                        toolchain)
+    print(fw.elf)
+    return 0
+
+
+def _cmd_target_check(args: argparse.Namespace) -> int:
+    from .design import load
+    from .target import target_check
+
+    design = load(args.design)
+    for name in ("trajectory_states", "random_states"):
+        if getattr(args, name) < 0:
+            raise DesignError(f"--{name.replace('_', '-')}: must be ≥ 0")
+    report = target_check(design, n_trajectory=args.trajectory_states,
+                          n_random=args.random_states, folder=args.keep,
+                          progress=not args.quiet)
+    print(report)
+    if args.json:
+        report.write_json(args.json)
+    if not report.passed:
+        failed = ", ".join(c["name"] for c in report.checks if not c["passed"])
+        print(f"petal target-check: FAILED: {failed}", file=sys.stderr)
+    return 0 if report.passed else 1
+
+
+def _cmd_resources(args: argparse.Namespace) -> int:
+    import json
+
+    from .design import load
+    from .target import markdown_table, resources
+    from .verify import _write_atomic
+
+    designs = [load(name) for name in args.designs]
+    rows = []
+    for design in designs:
+        if not args.quiet:
+            print(f"resources {design.name}: building and running the firmware",
+                  file=sys.stderr)
+        rows.append(resources(design))
+    print(markdown_table(rows))
+    if args.json:
+        _write_atomic(args.json, json.dumps(rows, indent=2))
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -216,9 +267,28 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("build", help="compile generated code and runtime into a library")
     p.add_argument("design")
     p.add_argument("-o", "--output", required=True, metavar="DIR")
-    p.add_argument("--precision", choices=["double", "float"], default="double")
-    p.add_argument("--target", choices=["host"], default="host")
+    p.add_argument("--precision", choices=["double", "float"], default=None,
+                   help="host: double (default) or float; cortex-m4: float")
+    p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
+                   help="host shared library, or firmware ELF for QEMU's mps2-an386")
     p.set_defaults(func=_cmd_build)
+    p = sub.add_parser("target-check", help="run the float controller on an emulated "
+                       "Cortex-M4F and compare with the host; exit 1 if a check fails")
+    p.add_argument("design")
+    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    p.add_argument("--trajectory-states", type=int, default=150,
+                   help="states sampled from a simulated run (default 150)")
+    p.add_argument("--random-states", type=int, default=100,
+                   help="random states around the formation (default 100)")
+    p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress report")
+    p.set_defaults(func=_cmd_target_check)
+    p = sub.add_parser("resources", help="flash, RAM, stack, heap and instructions per "
+                       "control call on the Cortex-M4F, as a Markdown table")
+    p.add_argument("designs", nargs="+", metavar="DESIGN")
+    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress report")
+    p.set_defaults(func=_cmd_resources)
     return parser
 
 

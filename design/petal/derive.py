@@ -47,17 +47,21 @@ def switching_function(s: ca.SX, kind: str, boundary_layer: float) -> ca.SX:
 def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
                        gains: LevelGains, switching: str, boundary_layer: float,
                        potential: ca.SX | float = 0.0,
-                       potential_rate: ca.SX | float = 0.0) -> tuple[ca.SX, ca.SX]:
+                       potential_rate: ca.SX | float = 0.0,
+                       switching_value: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
     """One level's sliding surface and the part of its virtual input that is not P Ż + R.
 
     Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
     G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k)
     gives ṡ_k = −(δ_k/ε_k) sw(s_k). The same construction serves every level (intra, inter,
     centroid); ``potential`` and ``potential_rate`` are 0 where the level carries no potential
-    (and the rate is 0 in the robust mode).
+    (and the rate is 0 in the robust mode). ``switching_value`` replaces sw(s_k) by a given
+    vector (σ = 0 gives the equivalent control u_eq).
     """
     surface = gains.lam * error + error_rate - potential
-    reaching = gains.reaching_rate * switching_function(surface, switching, boundary_layer)
+    if switching_value is None:
+        switching_value = switching_function(surface, switching, boundary_layer)
+    reaching = gains.reaching_rate * switching_value
     return surface, -gains.lam * error_rate + desired_accel + potential_rate - reaching
 
 
@@ -70,12 +74,16 @@ class Derivation:
     Z order; Fpot is the term each level's surface carries (0 where none), Fpot_dot its exact
     rate (reported in the robust mode too, where the controller leaves it out).
     ``virtual_input``: (t, X, Xdot, theta, thetadot) -> F (paper's F = Φ_M B U).
+    ``controller_given_switching``: (t, X, Xdot, theta, thetadot, sigma) -> U with sw(s) replaced
+    by sigma (Z order): U is affine in sigma; sigma = 0 is the equivalent control u_eq, and a
+    float target's own switching pattern gives the double reference it should match.
     """
 
     design: Design
     controller: ca.Function
     surfaces: ca.Function
     virtual_input: ca.Function
+    controller_given_switching: ca.Function
 
     @cached_property
     def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -155,30 +163,39 @@ def derive(design: Design) -> Derivation:
     F_pot, F_pot_rate = potential_terms(design, X, Xdot)
     cancel_rate = design.potential is not None and design.potential.mode == "exact"
 
-    surfaces, partial_inputs = [], []
+    sigma = ca.SX.sym("sigma", 2 * n)
+    surfaces, partial_inputs, given_inputs = [], [], []
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
         sl = level.slice()
-        s_k, g_k = sliding_mode_level(error[sl], error_rate[sl], Zd_ddot[sl], gains,
-                                      design.gains.switching, design.gains.boundary_layer,
-                                      F_pot[sl], F_pot_rate[sl] if cancel_rate else 0.0)
+        args = (error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
+                design.gains.boundary_layer, F_pot[sl], F_pot_rate[sl] if cancel_rate else 0.0)
+        s_k, g_k = sliding_mode_level(*args)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
+        given_inputs.append(sliding_mode_level(*args, switching_value=sigma[sl])[1])
     surface = ca.vertcat(*surfaces)
 
     # P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform.
-    drift = [ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
-             + rb.centripetal_term(p, theta[i], thetadot[i])
-             for i, p in enumerate(design.robots)]
-    F = ca.vertcat(*partial_inputs) - ca.vertcat(*cbt.forward(drift))
-    accel = cbt.inverse(_blocks(F, n))
-    U = ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), accel[i])
-                     for i, p in enumerate(design.robots)])
+    drift = ca.vertcat(*cbt.forward(
+        [ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
+         + rb.centripetal_term(p, theta[i], thetadot[i]) for i, p in enumerate(design.robots)]))
+
+    def torques(F: ca.SX) -> ca.SX:
+        accel = cbt.inverse(_blocks(F, n))
+        return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), accel[i])
+                            for i, p in enumerate(design.robots)])
+
+    F = ca.vertcat(*partial_inputs) - drift
+    U = torques(F)
 
     inputs = [t, X, Xdot, theta, thetadot]
     controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
+    given = ca.Function("controller_given_switching", [*inputs, sigma],
+                        [torques(ca.vertcat(*given_inputs) - drift)], [*INPUT_NAMES, "sigma"],
+                        ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
                                F_pot_rate], ["t", "X", "Xdot"],
                               ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
-    return Derivation(design, controller, surfaces_fn, virtual)
+    return Derivation(design, controller, surfaces_fn, virtual, given)

@@ -1,0 +1,150 @@
+"""The float controller on an emulated Cortex-M4F (QEMU mps2-an386) against the host."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import numpy as np
+import petal
+import pytest
+from petal.cli import main
+from petal.target import (
+    FORBIDDEN,
+    Firmware,
+    build_firmware,
+    compare,
+    firmware_inputs,
+    reachable_functions,
+    resources,
+    run_firmware,
+    target_check,
+)
+
+pytestmark = pytest.mark.embedded
+
+# Budgets set from the measured figures (README table) with room for compiler drift:
+# flash about 1.4x, stack about 2x the measured high-water mark.
+BUDGETS = {"sarkar-kar-3x3": {"flash": 25_000, "stack": 1_024},
+           "petal-flower": {"flash": 50_000, "stack": 2_048},
+           "sarkar-kar-3x3-avoid": {"flash": 48_000, "stack": 2_304}}
+
+
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
+                                    "crossing-groups"])
+def test_target_matches_host(toolchain, preset):
+    report = target_check(petal.load(preset))
+    assert report.passed, str(report)
+    assert report.n_vectors >= 200 and report.n_trajectory >= 100
+    assert report.worst_bound_ratio <= 1.0
+    assert report.max_error > 0            # it really ran in float
+    assert report.loop_error <= report.loop_tolerance
+    assert report.instructions_per_call > 1000
+
+
+def test_a_different_controller_fails_the_check(toolchain, tmp_path):
+    """The comparison can fail: the firmware of λ = 1 against the reference of λ = 1.001."""
+    design = petal.load("sarkar-kar-3x3")
+    vectors, x0, steps = firmware_inputs(design, 110, 100, loop_time=0.01)
+    fw = build_firmware(design, tmp_path / "fw", vectors, x0, design.simulation.dt, steps)
+    out = run_firmware(fw)
+    assert compare(design, vectors, out, x0, steps, 100).passed
+    other = design.with_gains(**{"lambda": 1.001})
+    report = compare(other, vectors, out, x0, steps, 100)
+    assert not report.passed
+    assert report.worst_bound_ratio > 10
+
+
+@pytest.fixture(scope="module")
+def measured(toolchain):
+    return {name: resources(petal.load(name)) for name in BUDGETS}
+
+
+@pytest.mark.parametrize("preset", list(BUDGETS))
+def test_heap_free_and_within_budgets(measured, preset):
+    r = measured[preset]
+    assert r["heap_symbols"] == []
+    assert r["flash_bytes"] <= BUDGETS[preset]["flash"]
+    assert 0 < r["stack_bytes_measured"] <= BUDGETS[preset]["stack"]
+    # the measured high-water mark covers at least the control call's own frame
+    assert r["stack_bytes_measured"] >= r["stack_frame_static"]["bytes"]
+
+
+@pytest.mark.parametrize("preset", list(BUDGETS))
+def test_no_software_double_in_the_control_path(measured, toolchain, tmp_path, preset):
+    r = measured[preset]
+    assert any(f.endswith("_control") for f in r["reachable_from_control"])
+    assert r["double_routines_reachable"] == []
+    # and nowhere in the firmware at all (nm)
+    design = petal.load(preset)
+    vectors, x0, steps = firmware_inputs(design, 0, 2, loop_time=1e-4)
+    fw = build_firmware(design, tmp_path / "fw", vectors, x0, design.simulation.dt, steps)
+    symbols = subprocess.run([toolchain.nm, str(fw.elf)], capture_output=True, text=True,
+                             check=True).stdout.split()
+    assert not {"__aeabi_dadd", "__aeabi_dmul", "__aeabi_ddiv", "sin", "cos"} & set(symbols)
+
+
+def test_call_graph_finds_double_routines(toolchain, tmp_path):
+    """The reachability check is not vacuous: a float function that slips into double."""
+    src = tmp_path / "slip.c"
+    src.write_text("#include <math.h>\n"
+                   "float leaf(float x) { return (float)(sin((double)x) * 1.5); }\n"
+                   "float ctl(float x) { return leaf(x) + 1.0f; }\n"
+                   "void _start(void) { volatile float r = ctl(0.5f); (void)r; for (;;) {} }\n")
+    elf = tmp_path / "slip.elf"
+    subprocess.run([toolchain.gcc, "-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard",
+                    "-mfpu=fpv4-sp-d16", "-O1", "-fno-inline", "-nostartfiles", "-nostdlib",
+                    str(src), "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group",
+                    "-o", str(elf)], check=True, capture_output=True)
+    fw = Firmware(petal.load("sarkar-kar-3x3"), elf, elf, tmp_path, "x", 0, 0, toolchain)
+    reach = reachable_functions(fw, "ctl")
+    assert {"leaf", "sin"} <= reach
+    assert set(FORBIDDEN) & reach
+
+
+def test_instruction_counts_are_deterministic(measured):
+    again = resources(petal.load("sarkar-kar-3x3"))
+    assert again["instructions_per_call"] == measured["sarkar-kar-3x3"]["instructions_per_call"]
+
+
+def test_cli_target_check_and_build(toolchain, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["target-check", "crossing-groups", "--quiet", "--json", str(out),
+                 "--trajectory-states", "120", "--random-states", "90"]) == 0
+    report = json.loads(out.read_text())
+    assert report["passed"] and report["n_vectors"] >= 200
+    assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o",
+                 str(tmp_path / "fw")]) == 0
+    elf = tmp_path / "fw" / "firmware.elf"
+    assert elf.exists()
+    proc = subprocess.run([toolchain.qemu, "-machine", "mps2-an386", "-cpu", "cortex-m4",
+                           "-nographic", "-monitor", "none", "-serial", "none",
+                           "-semihosting-config", "enable=on,target=native", "-kernel",
+                           str(elf)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0 and "END" in proc.stdout + proc.stderr
+    assert main(["resources", "sarkar-kar-3x3", "--quiet"]) == 0
+    assert "| `sarkar-kar-3x3` | 9 |" in capsys.readouterr().out
+
+
+def test_cli_refuses_double_firmware(capsys):
+    assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "--precision", "double",
+                 "-o", "unused"]) == 2
+    assert "float build" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["target-check", "sarkar-kar-3x3"],
+                                  ["resources", "sarkar-kar-3x3"]])
+def test_missing_toolchain_is_a_clear_error(monkeypatch, capsys, tmp_path, argv):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert main([*argv, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "arm-none-eabi-gcc" in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_target_vectors_come_from_the_trajectory():
+    design = petal.load("sarkar-kar-3x3")
+    vectors, x0, steps = firmware_inputs(design, 150, 100)
+    assert len(vectors) >= 200
+    assert np.all(vectors == vectors.astype(np.float32))      # float-rounded on both sides
+    t = vectors[:150, 0]
+    assert t.min() == 0 and t.max() >= 0.9 * design.simulation.t_final
