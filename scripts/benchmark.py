@@ -10,6 +10,7 @@ import argparse
 import time
 
 import numpy as np
+
 import petal
 from petal.build import build
 from petal.codegen import generate

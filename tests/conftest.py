@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import petal
 import pytest
+
+import petal
 from petal.design import from_dict
 
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from petal.cbt import build_cbt
 from petal.errors import DesignError
 from petal.topology import build_topology

@@ -6,6 +6,7 @@ import sys
 from importlib import resources
 
 import pytest
+
 from petal.cli import main
 
 PAPER = (resources.files("petal") / "presets" / "sarkar-kar-3x3.toml").read_text()

@@ -6,8 +6,9 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import petal
 import pytest
+
+import petal
 from petal.build import WARNINGS, build, runtime_dir
 from petal.codegen import CodegenOptions, default_prefix, generate
 from petal.simulate import simulate

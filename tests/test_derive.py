@@ -4,6 +4,7 @@
 import numpy as np
 import pytest
 import sympy as sp
+
 from petal import expr
 from petal.design import from_dict
 
@@ -120,6 +121,7 @@ def test_sign_of_a_shape_vector_does_not_change_U(paper):
 
 def test_desired_trajectory_is_differentiated_exactly(paper):
     import casadi as ca
+
     from petal.derive import desired_centroid
 
     t = ca.SX.sym("t")

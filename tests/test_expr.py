@@ -3,6 +3,7 @@ import os
 
 import numpy as np
 import pytest
+
 from petal import expr
 from petal.errors import DesignError
 

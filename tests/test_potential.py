@@ -7,8 +7,9 @@ import math
 
 import casadi as ca
 import numpy as np
-import petal
 import pytest
+
+import petal
 from petal.cli import main
 from petal.errors import DesignError
 from petal.potential import PotentialSpec, pair_potential, repulsion, repulsion_numpy

@@ -1,6 +1,7 @@
 import casadi as ca
 import numpy as np
 import pytest
+
 from petal import robot as rb
 from petal.errors import DesignError
 from petal.robot import RobotParams

@@ -4,8 +4,9 @@ import json
 import xml.etree.ElementTree as ET
 
 import numpy as np
-import petal
 import pytest
+
+import petal
 from petal.cli import main
 from petal.simulate import simulate
 from petal.verify import measure_levels, verify
@@ -176,7 +177,7 @@ def test_plots_written(tmp_path, paper):
 
 
 def test_linearized_loop_eigenvalues(paper):
-    from petal.verify import eigen_view, linearized_loop
+    from petal.analysis import eigen_view, linearized_loop
 
     rng = np.random.default_rng(0)
     sys_ = linearized_loop(paper, 1.0, rng.uniform(-3, 3, 9), rng.normal(size=9))

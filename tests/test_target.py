@@ -6,8 +6,9 @@ import json
 import subprocess
 
 import numpy as np
-import petal
 import pytest
+
+import petal
 from petal.cli import main
 from petal.target import (
     FORBIDDEN,

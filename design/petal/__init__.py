@@ -5,7 +5,7 @@
 >>> design.controller        # casadi.Function (t, X, Xdot, theta, thetadot) -> U
 """
 
-from .design import Design, load, preset_names
+from .design import Design, load, new_design, preset_names
 from .errors import DesignError
 
 __version__ = "0.1.0"
@@ -15,5 +15,5 @@ from .build import build  # noqa: E402
 from .simulate import simulate  # noqa: E402
 from .verify import verify  # noqa: E402
 
-__all__ = ["Design", "DesignError", "build", "load", "preset_names", "simulate", "verify",
-           "__version__"]
+__all__ = ["Design", "DesignError", "build", "load", "new_design", "preset_names", "simulate",
+           "verify", "__version__"]

@@ -163,6 +163,38 @@ class Design:
         table.update(changes)
         return from_dict(source)
 
+    def to_toml(self) -> str:
+        """The design as a TOML design file (what :func:`load` reads back)."""
+        return to_toml(self.source)
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`to_toml` to ``path`` (whole, then renamed)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".partial")
+        tmp.write_text(self.to_toml(), encoding="utf-8")
+        tmp.replace(path)
+        return path
+
+    def _repr_html_(self) -> str:
+        topo = self.topology
+        rows = "".join(
+            f"<tr><td>{lv.name}</td><td>{2 * lv.size}</td><td>{g.lam:.4g}</td>"
+            f"<td>{g.delta:.4g}</td><td>{g.epsilon:.4g}</td><td>{g.reaching_rate:.4g}</td>"
+            f"<td>{'yes' if self.potential and lv.name in self.potential.levels else ''}</td>"
+            "</tr>" for lv, g in zip(topo.levels, self.level_gains(), strict=True))
+        pot = ("off" if self.potential is None else
+               f"b = {self.potential.b:g}, c = {self.potential.c:g}, {self.potential.mode}"
+               + (f", cut-off {self.potential.cutoff:g} m" if self.potential.cutoff else ""))
+        traj = ", ".join(e.text for e in self.trajectory)
+        return (f"<b>Design {_html(self.name)}</b>: {self.n_robots} robots in "
+                f"{len(topo.groups)} groups (sizes {[g.n_robots for g in topo.groups]}), "
+                f"{len(topo.levels)} levels; switching {self.gains.switching}; "
+                f"z<sub>cd</sub>(t) = ({_html(traj)}); potential {pot}"
+                + (f"<br><i>{_html(self.description)}</i>" if self.description else "")
+                + "<table><tr><th>level</th><th>size of Z<sub>k</sub></th><th>λ</th>"
+                "<th>δ</th><th>ε</th><th>K = δ/ε</th><th>potential</th></tr>"
+                f"{rows}</table>")
+
     def __repr__(self) -> str:
         sizes = "/".join(str(2 * lv.size) for lv in self.topology.levels)
         return (f"<Design {self.name!r}: {self.n_robots} robots, "
@@ -172,6 +204,63 @@ class Design:
 
 # ---------------------------------------------------------------------------------------------
 # Loading
+
+
+def _html(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,
+               description: str = "", transform: str = "jacobi", **sections: Any) -> Design:
+    """Build a design in code, validated exactly as a design file.
+
+    ``groups`` as ``topology.groups`` (e.g. ``[[3, 3], [4, 4]]`` for a three-level tree),
+    ``basis`` the desired positions ξ (n × 2, any array-like), ``centroid`` the two trajectory
+    expressions (strings or numbers); further sections by name, e.g.
+    ``gains={"lambda": 1.0, "epsilon": [0.2, 0.2]}``, ``robot={"mass": 3.0}``,
+    ``simulation={"t_final": 10.0, "initial": {"seed": 1, "box": [30, 30]}}``,
+    ``potential={"b": 5.0, "c": 2.0}``.
+    """
+    data: dict[str, Any] = {"name": name, "description": description,
+                            "topology": {"groups": groups, "transform": transform},
+                            "formation": {"basis": np.asarray(basis, float).tolist()},
+                            "trajectory": {"centroid": [str(c) if not isinstance(c, str) else c
+                                                        for c in centroid]}}
+    for section, table in sections.items():
+        data[section] = table
+    return from_dict(json.loads(json.dumps(data)))
+
+
+def to_toml(data: dict) -> str:
+    """A small TOML writer for design data (strings, numbers, booleans, lists, tables)."""
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v) if isinstance(v, int) or math.isfinite(v) else "nan"
+        if isinstance(v, str):
+            return json.dumps(v, ensure_ascii=False)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise DesignError(f"to_toml: cannot write {v!r}")
+
+    lines: list[str] = []
+
+    def table(t: dict, prefix: str) -> None:
+        scalars = {k: v for k, v in t.items() if not isinstance(v, dict)}
+        tables = {k: v for k, v in t.items() if isinstance(v, dict)}
+        if prefix and (scalars or not tables):
+            lines.append(f"\n[{prefix}]")
+        for k, v in scalars.items():
+            key = k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
+            lines.append(f"{key} = {value(v)}")
+        for k, v in tables.items():
+            key = k if k.replace("_", "").replace("-", "").isalnum() and not k.isdigit() \
+                else json.dumps(k)
+            table(v, f"{prefix}.{key}" if prefix else key)
+
+    table(data, "")
+    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 def preset_names() -> list[str]:

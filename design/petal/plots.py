@@ -7,13 +7,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import matplotlib
+# No matplotlib.use() here: the caller's backend (Jupyter's inline, MPLBACKEND=Agg in scripts,
+# matplotlib's own headless fallback) is respected.
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg", force=False)
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from .simulate import SimulationResult  # noqa: E402
+from .simulate import SimulationResult
 
 
 def trajectories(run: SimulationResult, snapshots: int = 5):

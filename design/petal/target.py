@@ -370,6 +370,21 @@ class TargetReport:
     instructions_max: float
     checks: list = field(default_factory=list)
     bound: str = ""
+    error_per_state: list = field(default_factory=list, repr=False)   # ‖ΔU‖∞ per state
+    bound_per_state: list = field(default_factory=list, repr=False)
+
+    def _repr_html_(self) -> str:
+        rows = "".join(f"<tr><td>{c['name']}</td><td>{'✔' if c['passed'] else '✘'}</td>"
+                       f"<td>{c['value']:.4g}</td><td>{c['limit']:.4g}</td></tr>"
+                       for c in self.checks)
+        return (f"<b>petal target-check {self.design}: "
+                f"{'passed' if self.passed else 'FAILED'}</b><br>{self.n_vectors} states; "
+                f"max ‖ΔU‖∞ {self.max_error:.3g} N m (worst error/bound "
+                f"{self.worst_bound_ratio:.3g}); closed loop ‖Δx‖∞ {self.loop_error:.3g} "
+                f"(tolerance {self.loop_tolerance:.3g}); {self.instructions_per_call:.0f} "
+                f"instructions and {self.stack_bytes} B of stack per control call"
+                "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
+                f"{rows}</table>")
 
     def to_dict(self) -> dict:
         from .verify import _jsonable
@@ -540,6 +555,7 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         loop_steps=steps, loop_error=loop_err, loop_tolerance=loop_tol,
         stack_bytes=out.stack_bytes, instructions_per_call=out.instructions_per_call,
         instructions_max=float(out.instructions.max()), checks=checks,
+        error_per_state=err.tolist(), bound_per_state=bound.tolist(),
         bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} N m")
 
 

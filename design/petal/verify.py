@@ -25,9 +25,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import casadi as ca
 import numpy as np
 
+from .analysis import eigen_view, linearized_loop
 from .design import Design
 from .robot import RobotParams
 from .simulate import SimulationResult, simulate
@@ -340,72 +340,6 @@ def level_torques(run: SimulationResult) -> dict[str, float]:
             tl = 0.5 * p.wheel_radius * ((p.mass * c + k * s) * ax + (p.mass * s - k * c) * ay)
             peak = max(peak, float(np.abs(tr).max()), float(np.abs(tl).max()))
         out[lv.name] = peak
-    return out
-
-
-def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
-                    plant_robots=None):
-    """The boundary-layer closed loop linearized on the desired trajectory at time ``t``.
-
-    State [e; ė] (Z order), sat(s/φ) in place of sgn, the heading held at ``theta``,
-    ``thetadot``. Returns ``control.StateSpace(A, B=[0; I], C=[I 0], 0)``; the Jacobian is exact
-    (CasADi AD), not finite differences.
-    """
-    import control
-
-
-    bl = design if design.gains.switching == "sat" else design.with_gains(switching="sat")
-    n = design.n_robots
-    e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
-    Zd, Zd_dot, Zd_ddot = (ca.DM(v) for v in _desired(design, t))
-    phi_inv = np.kron(design.cbt.inverse_coefficients(), np.eye(2))
-    phi = design.cbt.matrix()
-    X, Xdot = ca.mtimes(ca.DM(phi_inv), Zd + e), ca.mtimes(ca.DM(phi_inv), Zd_dot + edot)
-    U = bl.controller(t, X, Xdot, ca.DM(theta), ca.DM(thetadot))
-    from . import robot as rb
-
-    acc = []
-    for i, p in enumerate(plant_robots or design.robots):
-        acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
-                   + ca.mtimes(rb.input_matrix(p, theta[i]), U[2 * i:2 * i + 2])
-                   + rb.centripetal_term(p, theta[i], thetadot[i]))
-    eddot = ca.mtimes(ca.DM(phi), ca.vertcat(*acc)) - Zd_ddot
-    w = ca.vertcat(e, edot)
-    jac = ca.Function("loop_jacobian", [w], [ca.jacobian(eddot, w)])(np.zeros(4 * n))
-    A = np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
-    B = np.vstack([np.zeros((2 * n, 2 * n)), np.eye(2 * n)])
-    C = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
-    return control.ss(A, B, C, np.zeros((2 * n, 2 * n)))
-
-
-def _desired(design: Design, t: float):
-    f = design.symbolic.surfaces
-    n = design.n_robots
-    out = f(t, np.zeros(2 * n), np.zeros(2 * n))
-    return [np.array(v).ravel() for v in out[3:6]]
-
-
-def eigen_view(design: Design, sys_) -> dict:
-    """Eigenvalues grouped by level (by the dominant block of each eigenvector) and the gap
-    between adjacent levels' slowest modes."""
-    vals, vecs = np.linalg.eig(sys_.A)
-    n2 = 2 * design.n_robots
-    groups: dict[str, list[complex]] = {lv.name: [] for lv in design.topology.levels}
-    for k in range(len(vals)):
-        weight = np.abs(vecs[:n2, k]) ** 2 + np.abs(vecs[n2:, k]) ** 2
-        best = max(design.topology.levels, key=lambda lv: weight[lv.slice()].sum())
-        groups[best.name].append(vals[k])
-    out = {"levels": {}, "gaps": []}
-    names = [lv.name for lv in design.topology.levels]
-    for name in names:
-        mags = sorted(abs(v.real) for v in groups[name])
-        out["levels"][name] = {"slowest": mags[0] if mags else None,
-                               "fastest": mags[-1] if mags else None,
-                               "eigenvalues": sorted({round(v.real, 9) for v in groups[name]})}
-    for fast, slow in zip(names, names[1:], strict=False):
-        a, b = out["levels"][fast]["slowest"], out["levels"][slow]["slowest"]
-        out["gaps"].append({"faster": fast, "slower": slow,
-                            "slowest_mode_ratio": None if not (a and b) else a / b})
     return out
 
 

@@ -1,0 +1,156 @@
+"""python-control views of a design (SPEC §5): the linearized boundary-layer closed loop as a
+``control.StateSpace``, whole and per level, and the nonlinear closed loop as a
+``control.NonlinearIOSystem`` that ``control.input_output_response`` simulates.
+
+With the boundary layer sat(s/φ) in place of sgn, on the desired trajectory the error of every
+component of level k obeys ë = −λ_k ė − (K_k/φ)(λ_k e + ė), K_k = δ_k/ε_k (exact cancellation
+of P Ż + R): a decoupled second-order loop with poles −λ_k and −K_k/φ. :func:`linearized_loop`
+derives A exactly (CasADi AD of the closed loop through the plant), so model mismatch
+(``plant_robots``) and coupling show up in it; :func:`level_systems` cuts it by level and
+:func:`level_coupling` measures what the cut leaves out.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import control
+import numpy as np
+
+from . import robot as rb
+from .design import Design
+from .plant import build_plant
+
+
+def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
+                    plant_robots=None):
+    """The boundary-layer closed loop linearized on the desired trajectory at time ``t``.
+
+    State [e; ė] (Z order), sat(s/φ) in place of sgn, the heading held at ``theta``,
+    ``thetadot``. Returns ``control.StateSpace(A, B=[0; I], C=[I 0], 0)``; the Jacobian is exact
+    (CasADi AD), not finite differences.
+    """
+    bl = design if design.gains.switching == "sat" else design.with_gains(switching="sat")
+    n = design.n_robots
+    e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
+    Zd, Zd_dot, Zd_ddot = (ca.DM(v) for v in _desired(design, t))
+    phi_inv = np.kron(design.cbt.inverse_coefficients(), np.eye(2))
+    phi = design.cbt.matrix()
+    X, Xdot = ca.mtimes(ca.DM(phi_inv), Zd + e), ca.mtimes(ca.DM(phi_inv), Zd_dot + edot)
+    U = bl.controller(t, X, Xdot, ca.DM(theta), ca.DM(thetadot))
+    acc = []
+    for i, p in enumerate(plant_robots or design.robots):
+        acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
+                   + ca.mtimes(rb.input_matrix(p, theta[i]), U[2 * i:2 * i + 2])
+                   + rb.centripetal_term(p, theta[i], thetadot[i]))
+    eddot = ca.mtimes(ca.DM(phi), ca.vertcat(*acc)) - Zd_ddot
+    w = ca.vertcat(e, edot)
+    jac = ca.Function("loop_jacobian", [w], [ca.jacobian(eddot, w)])(np.zeros(4 * n))
+    A = np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
+    B = np.vstack([np.zeros((2 * n, 2 * n)), np.eye(2 * n)])
+    C = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
+    return control.ss(A, B, C, np.zeros((2 * n, 2 * n)))
+
+
+def _desired(design: Design, t: float):
+    f = design.symbolic.surfaces
+    n = design.n_robots
+    out = f(t, np.zeros(2 * n), np.zeros(2 * n))
+    return [np.array(v).ravel() for v in out[3:6]]
+
+
+def eigen_view(design: Design, sys_) -> dict:
+    """Eigenvalues grouped by level (by the dominant block of each eigenvector) and the gap
+    between adjacent levels' slowest modes."""
+    vals, vecs = np.linalg.eig(sys_.A)
+    n2 = 2 * design.n_robots
+    groups: dict[str, list[complex]] = {lv.name: [] for lv in design.topology.levels}
+    for k in range(len(vals)):
+        weight = np.abs(vecs[:n2, k]) ** 2 + np.abs(vecs[n2:, k]) ** 2
+        best = max(design.topology.levels, key=lambda lv: weight[lv.slice()].sum())
+        groups[best.name].append(vals[k])
+    out = {"levels": {}, "gaps": []}
+    names = [lv.name for lv in design.topology.levels]
+    for name in names:
+        mags = sorted(abs(v.real) for v in groups[name])
+        out["levels"][name] = {"slowest": mags[0] if mags else None,
+                               "fastest": mags[-1] if mags else None,
+                               "eigenvalues": sorted({round(v.real, 9) for v in groups[name]})}
+    for fast, slow in zip(names, names[1:], strict=False):
+        a, b = out["levels"][fast]["slowest"], out["levels"][slow]["slowest"]
+        out["gaps"].append({"faster": fast, "slower": slow,
+                            "slowest_mode_ratio": None if not (a and b) else a / b})
+    return out
+
+
+def _desired(design: Design, t: float):
+    f = design.symbolic.surfaces
+    n = design.n_robots
+    out = f(t, np.zeros(2 * n), np.zeros(2 * n))
+    return [np.array(v).ravel() for v in out[3:6]]
+
+
+def _level_index(design: Design, level) -> np.ndarray:
+    n2 = 2 * design.n_robots
+    idx = np.arange(n2)[level.slice()]
+    return np.concatenate([idx, n2 + idx])
+
+
+def level_systems(design: Design, sys_: control.StateSpace) -> dict[str, control.StateSpace]:
+    """The loop of each level k alone: states [e_k; ė_k], input the acceleration disturbance
+    of its components, output e_k (a block of :func:`linearized_loop`'s system)."""
+    out = {}
+    n2 = 2 * design.n_robots
+    for level in design.topology.levels:
+        idx = _level_index(design, level)
+        comp = np.arange(n2)[level.slice()]
+        out[level.name] = control.ss(sys_.A[np.ix_(idx, idx)], sys_.B[np.ix_(idx, comp)],
+                                     sys_.C[np.ix_(comp, idx)], np.zeros((comp.size, comp.size)),
+                                     name=level.name)
+    return out
+
+
+def level_coupling(design: Design, sys_: control.StateSpace) -> float:
+    """max |A_ij| over i, j in different levels: 0 when the law decouples the levels."""
+    mask = np.ones_like(sys_.A, bool)
+    for level in design.topology.levels:
+        idx = _level_index(design, level)
+        mask[np.ix_(idx, idx)] = False
+    return float(np.abs(sys_.A[mask]).max()) if mask.any() else 0.0
+
+
+def closed_loop_system(design: Design, plant_robots=None, state: str | None = None,
+                       name: str | None = None) -> control.NonlinearIOSystem:
+    """The closed loop of eq. (1) under the derived controller as a python-control system.
+
+    State: the plant state x of ``simulation.state`` (see :mod:`petal.plant`); input: a torque
+    disturbance d added to U (2n, ``d[i]``); outputs: positions X (2n) and torques U (2n).
+    Simulate with ``control.input_output_response(sys, T, 0, x0)``; ``x0`` from
+    :func:`initial_state`.
+    """
+    n = design.n_robots
+    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
+    t, x, d = ca.SX.sym("t"), ca.SX.sym("x", plant.n_states), ca.SX.sym("d", 2 * n)
+    X, Xdot, theta, thetadot = plant.output(x)
+    U = design.controller(t, X, Xdot, theta, thetadot) + d
+    f = ca.Function("closed_loop", [t, x, d], [plant.rhs(x, U), ca.vertcat(X, U)])
+
+    def updfcn(t_, x_, u_, params):
+        return np.array(f(t_, x_, u_)[0]).ravel()
+
+    def outfcn(t_, x_, u_, params):
+        return np.array(f(t_, x_, u_)[1]).ravel()
+
+    return control.nlsys(updfcn, outfcn, inputs=[f"d[{i}]" for i in range(2 * n)],
+                         outputs=[f"X[{i}]" for i in range(2 * n)]
+                         + [f"U[{i}]" for i in range(2 * n)],
+                         states=plant.n_states, name=name or design.name)
+
+
+def initial_state(design: Design) -> np.ndarray:
+    """The plant state x(0) of the design's ``[simulation.initial]`` (or the default)."""
+    from .simulate import default_initial
+
+    plant = build_plant(design.robots, design.simulation.state)
+    init = design.simulation.initial or default_initial(design)
+    return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
+                                          init.turn_rates), float).ravel()
