@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.set_defaults(func=_cmd_check)
     p = sub.add_parser("derive", help="derive the controller; --latex prints P and R")
-    p.add_argument("design")
+    p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("--latex", action="store_true", help="print the P and R blocks as LaTeX")
     p.set_defaults(func=_cmd_derive)
     p = sub.add_parser("simulate", help="simulate the closed loop (RK4)")
@@ -259,14 +259,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.set_defaults(func=_cmd_verify)
     p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
-    p.add_argument("design")
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
-    p.add_argument("--precision", choices=["double", "float"], default="double")
+    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="folder for <prefix>.h/.c and <prefix>_model.h/.c")
+    p.add_argument("--precision", choices=["double", "float"], default="double",
+                   help="the C real type")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
     p.set_defaults(func=_cmd_generate)
-    p = sub.add_parser("build", help="compile generated code and runtime into a library")
-    p.add_argument("design")
-    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p = sub.add_parser("build", help="compile generated code and runtime into a library, or "
+                       "into a Cortex-M4F firmware")
+    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="output folder (library, or firmware.elf with its map and objects)")
     p.add_argument("--precision", choices=["double", "float"], default=None,
                    help="host: double (default) or float; cortex-m4: float")
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
@@ -274,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("target-check", help="run the float controller on an emulated "
                        "Cortex-M4F and compare with the host; exit 1 if a check fails")
-    p.add_argument("design")
+    p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("--json", metavar="FILE", help="write the report as JSON")
     p.add_argument("--trajectory-states", type=int, default=150,
                    help="states sampled from a simulated run (default 150)")
@@ -285,7 +289,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_target_check)
     p = sub.add_parser("resources", help="flash, RAM, stack, heap and instructions per "
                        "control call on the Cortex-M4F, as a Markdown table")
-    p.add_argument("designs", nargs="+", metavar="DESIGN")
+    p.add_argument("designs", nargs="+", metavar="DESIGN",
+                   help="preset names or paths to TOML design files")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress report")
     p.set_defaults(func=_cmd_resources)
