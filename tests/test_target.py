@@ -127,6 +127,13 @@ def test_cli_target_check_and_build(toolchain, tmp_path, capsys):
     assert "| `sarkar-kar-3x3` | 9 |" in capsys.readouterr().out
 
 
+def test_cli_build_with_a_relative_output(toolchain, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["build", "crossing-groups", "--target", "cortex-m4", "-o", "out/fw"]) == 0
+    assert (tmp_path / "out" / "fw" / "firmware.elf").exists()
+    assert not [p for p in (tmp_path / "out").iterdir() if p.name != "fw"]   # no leftovers
+
+
 def test_cli_refuses_double_firmware(capsys):
     assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "--precision", "double",
                  "-o", "unused"]) == 2

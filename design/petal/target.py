@@ -163,7 +163,7 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     state the closed-loop run starts from.
     """
     tc = toolchain or find_toolchain()
-    folder = Path(folder)
+    folder = Path(folder).resolve()   # the compiler runs inside the build folder
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
