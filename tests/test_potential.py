@@ -221,23 +221,24 @@ def test_disabled_potential_is_the_plain_design():
     assert off.potential is None
 
 
-def test_crossing_preset_verify_off_and_on(tmp_path, capsys):
+@pytest.mark.parametrize("preset", ["crossing-groups", "swap-pairs"])
+def test_crossing_preset_verify_off_and_on(tmp_path, capsys, preset):
     """The acceptance of issue 6: off, two robots pass within 0.5 m and verify exits 1 on the
     distance; on, the minimum distance is ≥ verify.min_distance and verify passes, stating
     the residual formation error."""
     import json
 
     off = tmp_path / "off.json"
-    assert main(["verify", "crossing-groups", "--quiet", "--set", "potential.enabled=false",
+    assert main(["verify", preset, "--quiet", "--set", "potential.enabled=false",
                  "--json", str(off)]) == 1
     report = json.loads(off.read_text())
     failed = [c["name"] for c in report["checks"] if c["required"] and not c["passed"]]
     assert failed == ["min-distance"]
     assert report["min_distance"] < 0.5
     on = tmp_path / "on.json"
-    assert main(["verify", "crossing-groups", "--quiet", "--json", str(on)]) == 0
+    assert main(["verify", preset, "--quiet", "--json", str(on)]) == 0
     report = json.loads(on.read_text())
-    design = petal.load("crossing-groups")
+    design = petal.load(preset)
     assert report["min_distance"] >= design.verify.min_distance >= 1.0
     assert "Residual formation error" in capsys.readouterr().out
     residual = {lv["name"]: lv for lv in report["potential"]["per_level"]}

@@ -520,12 +520,16 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
 def _summary_lines(levels: list[LevelReport], ratios: list[dict]) -> list[str]:
     lines = []
-    reach = [lv.reaching_time for lv in levels]
+    moving = [lv for lv in levels if lv.reaching_time != 0.0]   # 0: on the surface at t = 0
+    reach = [lv.reaching_time for lv in moving]
     if all(r is not None for r in reach):
         order = all(a < b for a, b in zip(reach, reach[1:], strict=False))
+        still = [lv.name for lv in levels if lv not in moving]
         lines.append("Reaching is " + ("ordered " if order else "NOT ordered ")
-                     + " < ".join(lv.name for lv in levels) + ": " + ", ".join(
-                         f"{lv.name} {lv.reaching_time:.4g} s" for lv in levels) + ".")
+                     + " < ".join(lv.name for lv in moving) + ": " + ", ".join(
+                         f"{lv.name} {lv.reaching_time:.4g} s" for lv in moving)
+                     + (f" ({', '.join(still)} on the surface at t = 0)" if still else "")
+                     + ".")
     rates = [lv.decay_rate for lv in levels]
     if all(r is not None for r in rates):
         spread = max(rates) / min(rates)
