@@ -23,8 +23,9 @@ trajectory and random states,
   Δσ = that / φ. The floor a is the float resolution of a torque near zero;
 * a short closed-loop run of the target's stepper (float RK4) with the host's double run from
   the same state: ‖x_target − x_host‖∞ ≤ 4 K u max‖x‖∞ for K steps (worst-case linear growth
-  of one rounding per step and state; the run stays in the reaching phase, where sgn is
-  constant, so the two runs see the same switching).
+  of one rounding per step and state). The run is short (0.05 s): in the reaching phase sgn is
+  constant and both runs switch alike; a level that already slides chatters within K_k·dt of
+  its surface in both runs, a difference of O(K_k dt²) per step, far below the tolerance.
 
 It also measures resources: flash (text + rodata + data image), RAM (data + bss), the stack
 high-water mark of a control call (stack painting on the target) and the static frame from
