@@ -307,6 +307,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except BrokenPipeError:  # `petal derive ... | head`
         return 0
+    except OSError as exc:   # an output path that cannot be written, a full disk
+        where = f" ({exc.filename})" if exc.filename else ""
+        print(f"petal: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("petal: interrupted", file=sys.stderr)
         return 130

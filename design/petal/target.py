@@ -51,7 +51,7 @@ import numpy as np
 from .build import WARNINGS, build, runtime_dir
 from .codegen import CodegenOptions, emit_body, generate
 from .design import Design
-from .errors import ToolchainError
+from .errors import DesignError, ToolchainError
 
 ARCH_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 CFLAGS = [*WARNINGS, "-O2", "-g", "-ffp-contract=off", "-fno-fast-math", "-ffunction-sections",
@@ -165,6 +165,8 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     """
     tc = toolchain or find_toolchain()
     folder = Path(folder).resolve()   # the compiler runs inside the build folder
+    if folder.exists() and not folder.is_dir():
+        raise DesignError(f"-o {folder}: exists and is not a folder")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
@@ -494,8 +496,6 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
                  progress: bool = False) -> TargetReport:
     """Build, run on QEMU and compare with the host double reference (module docstring)."""
     import sys
-
-    from .errors import DesignError
 
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: need at least one state (trajectory {n_trajectory}, "
