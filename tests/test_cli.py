@@ -94,3 +94,11 @@ def test_whitelist_executes_nothing_subprocess(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "petal.cli", "check", str(path)],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2 and not os.path.exists(tmp_path / "x")
+
+
+def test_unwritable_output_is_one_line(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["generate", "sarkar-kar-3x3", "-o", str(blocker / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("petal: error:") and len(err.splitlines()) == 1
