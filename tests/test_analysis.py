@@ -94,6 +94,7 @@ def test_rich_reprs(paper):
     report = petal.verify(paper.replace_source("simulation", t_final=0.5, dt=1e-3))
     assert "<table>" in report._repr_html_()
     assert "petal verify" in str(report)
+    assert repr(report).startswith("<Report 'sarkar-kar-3x3': ") and len(repr(report)) < 400
 
 
 def test_plots_return_figures(paper):

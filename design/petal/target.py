@@ -376,6 +376,10 @@ class TargetReport:
     error_per_state: list = field(default_factory=list, repr=False)   # ‖ΔU‖∞ per state
     bound_per_state: list = field(default_factory=list, repr=False)
 
+    def __repr__(self) -> str:
+        return (f"<TargetReport {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
+                f"{self.n_vectors} states, worst error/bound {self.worst_bound_ratio:.3g}>")
+
     def _repr_html_(self) -> str:
         rows = "".join(f"<tr><td>{c['name']}</td><td>{'✔' if c['passed'] else '✘'}</td>"
                        f"<td>{c['value']:.4g}</td><td>{c['limit']:.4g}</td></tr>"

@@ -92,6 +92,12 @@ class Report:
     def failed(self) -> list[Check]:
         return [c for c in self.checks if c.required and not c.passed]
 
+    def __repr__(self) -> str:
+        failed = self.failed()
+        return (f"<Report {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
+                f"{len(self.checks)} checks" + (f", failed: {', '.join(c.name for c in failed)}"
+                                                 if failed else "") + ">")
+
     def write_json(self, path: str | Path) -> None:
         _write_atomic(path, json.dumps(self.to_dict(), indent=2))
 
