@@ -422,7 +422,7 @@ class TargetReport:
         return "\n".join(lines)
 
 
-def test_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0) -> np.ndarray:
+def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0) -> np.ndarray:
     """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
     design's simulated run (host C backend, over t_final: reaching and sliding phases) and
     ``n_random`` random states around the formation."""
@@ -480,12 +480,12 @@ def _switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
 
 def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100,
                     loop_time: float = 0.05, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
-    """Test vectors (:func:`test_states`), the closed-loop start (the design's initial state,
+    """Test vectors (:func:`sample_states`), the closed-loop start (the design's initial state,
     rounded to float) and the number of RK4 steps covering ``loop_time``."""
     from .plant import build_plant
     from .simulate import default_initial
 
-    vectors = test_states(design, n_trajectory, n_random, seed)
+    vectors = sample_states(design, n_trajectory, n_random, seed)
     spec = design.simulation
     plant = build_plant(design.robots, spec.state)
     init = spec.initial or default_initial(design)
@@ -583,7 +583,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
     table (it is the harness's data, not the controller's)."""
     tc = find_toolchain()
-    vectors = test_states(design, 0, n_states)
+    vectors = sample_states(design, 0, n_states)
     from .plant import build_plant
 
     plant = build_plant(design.robots, design.simulation.state)
