@@ -19,6 +19,7 @@ import numpy as np
 from . import robot as rb
 from .design import Design
 from .plant import build_plant
+from .simulate import initial_state  # noqa: F401  (x0 for closed_loop_system)
 
 
 def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
@@ -144,13 +145,3 @@ def closed_loop_system(design: Design, plant_robots=None, state: str | None = No
                          outputs=[f"X[{i}]" for i in range(2 * n)]
                          + [f"U[{i}]" for i in range(2 * n)],
                          states=plant.n_states, name=name or design.name)
-
-
-def initial_state(design: Design) -> np.ndarray:
-    """The plant state x(0) of the design's ``[simulation.initial]`` (or the default)."""
-    from .simulate import default_initial
-
-    plant = build_plant(design.robots, design.simulation.state)
-    init = design.simulation.initial or default_initial(design)
-    return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
-                                          init.turn_rates), float).ravel()

@@ -116,6 +116,15 @@ def default_initial(design: Design) -> InitialState:
                         rng.uniform(-np.pi, np.pi, n), np.zeros(n), np.zeros(n))
 
 
+def initial_state(design: Design) -> np.ndarray:
+    """The plant state x(0) of the design's ``[simulation.initial]`` (or :func:`default_initial`)
+    in the layout of ``simulation.state``."""
+    plant = build_plant(design.robots, design.simulation.state)
+    init = design.simulation.initial or default_initial(design)
+    return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
+                                          init.turn_rates), float).ravel()
+
+
 class Progress:
     """A one-line progress report on stderr (a bar on a terminal, every 10 % in logs)."""
 

@@ -317,13 +317,9 @@ def reachable_functions(fw: Firmware, root: str) -> set[str]:
     return seen
 
 
-def section_sizes(fw: Firmware) -> dict[str, int]:
-    """text (code + rodata), data, bss of the ELF (arm-none-eabi-size, Berkeley format)."""
-    line = _run([fw.toolchain.size, str(fw.elf)]).splitlines()[1].split()
-    return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}
-
-
-def object_sizes(fw: Firmware, name: str) -> dict[str, int]:
+def section_sizes(fw: Firmware, name: str = "firmware.elf") -> dict[str, int]:
+    """text (code + rodata), data, bss of the ELF or of one object file of the build
+    (arm-none-eabi-size, Berkeley format)."""
     line = _run([fw.toolchain.size, str(fw.folder / name)]).splitlines()[1].split()
     return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}
 
@@ -466,14 +462,13 @@ def _switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
                                              ("theta", n), ("thetadot", n), ("sigma", 2 * n))]
     jac = ca.Function("dU_dsigma", args, [ca.jacobian(d.controller_given_switching(*args),
                                                       args[-1])])
-    phi = np.kron(design.cbt.inverse_coefficients(), np.eye(2))
-    phi = np.linalg.inv(phi)
     lam = max(g.lam for g in design.level_gains())
     out = []
     for v in vectors:
         X, Xd = v[1:1 + 2 * n], v[1 + 2 * n:1 + 4 * n]
         J = np.array(jac(v[0], X, Xd, v[1 + 4 * n:1 + 5 * n], v[1 + 5 * n:], np.zeros(2 * n)))
-        ds = RHO * (lam * np.abs(phi @ X).max() + np.abs(phi @ Xd).max())
+        ds = RHO * (lam * np.abs(design.cbt.apply(X)).max()
+                    + np.abs(design.cbt.apply(Xd)).max())
         out.append(np.abs(J).sum(axis=1).max() * ds / design.gains.boundary_layer)
     return np.array(out)
 
@@ -482,17 +477,11 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
                     loop_time: float = 0.05, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
     """Test vectors (:func:`sample_states`), the closed-loop start (the design's initial state,
     rounded to float) and the number of RK4 steps covering ``loop_time``."""
-    from .plant import build_plant
-    from .simulate import default_initial
+    from .simulate import initial_state
 
     vectors = sample_states(design, n_trajectory, n_random, seed)
-    spec = design.simulation
-    plant = build_plant(design.robots, spec.state)
-    init = spec.initial or default_initial(design)
-    x0 = np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
-                                        init.turn_rates), float).ravel()
-    return (vectors, np.asarray(np.float32(x0), np.float64),
-            max(1, int(round(loop_time / spec.dt))))
+    x0 = np.asarray(np.float32(initial_state(design)), np.float64)
+    return vectors, x0, max(1, int(round(loop_time / design.simulation.dt)))
 
 
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
@@ -594,7 +583,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
         out = run_firmware(fw)
         sizes = section_sizes(fw)
         vector_bytes = symbol_size(fw, "petal_target_vectors")
-        controller = object_sizes(fw, f"{fw.prefix}.o")
+        controller = section_sizes(fw, f"{fw.prefix}.o")
         frames = static_stack(fw)
         reach = reachable_functions(fw, f"{fw.prefix}_control")
         heap = heap_symbols(fw)
