@@ -246,7 +246,7 @@ def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
 
 
 def potential_report(run: SimulationResult, levels: list[LevelReport],
-                     pair: tuple[int, int]) -> tuple[dict, list[Check]]:
+                     closest: dict) -> tuple[dict, list[Check]]:
     """What the potential achieved and what it could not promise (SPEC §4.3).
 
     * push margin: the largest push of one pair, b√(c/2)e^(−1/2) (or the cut-off's maximum),
@@ -260,9 +260,8 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     d = run.design
     spec = d.potential
     push, r_push = spec.peak_push()
-    n = d.n_robots
-    p = run.X.reshape(len(run.t), n, 2)
-    k_close = int(np.argmin(np.linalg.norm(p[:, pair[0]] - p[:, pair[1]], axis=1)))
+    pair = closest["robots"]                                  # numbered from 1
+    k_close = int(np.searchsorted(run.t, closest["time"]))    # the time is a sample of run.t
     gains = {g.name: g for g in d.level_gains()}
     per_level, checks, residual = [], [], []
     attraction_close = 0.0
@@ -291,7 +290,7 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,
                         f"peak push {push:.4g} m/s at {r_push:.3g} m against λ‖e‖ "
                         f"{attraction_close:.4g} m/s at the closest approach "
-                        f"(robots {pair[0] + 1}, {pair[1] + 1}, t = {run.t[k_close]:.4g} s)",
+                        f"(robots {pair[0]}, {pair[1]}, t = {run.t[k_close]:.4g} s)",
                         required=False))
     summary = [f"Potential ({spec.mode}; b = {spec.b:g}, c = {spec.c:g}"
                + (f", cut-off {spec.cutoff:g} m" if spec.cutoff else "")
@@ -413,6 +412,12 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
     return out
 
 
+def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
+    """The levels with something to reach: those that start inside their band (s(0) ≈ 0,
+    reaching time 0) are left out of the reaching order."""
+    return [lv for lv in levels if lv.reaching_time != 0.0]
+
+
 def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                   prefix: str = "") -> list[Check]:
     checks = []
@@ -451,8 +456,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     slack = spec.reaching_slack
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     checks = _level_checks(levels, slack, run.dt)
-    # Levels that start inside their band (s(0) ≈ 0) have nothing to reach: left out of the order.
-    moving = [lv for lv in levels if lv.reaching_time is None or lv.reaching_time > run.t[0]]
+    moving = levels_to_reach(levels)
     reach = [lv.reaching_time for lv in moving]
     ordered = all(r is not None for r in reach) and all(a < b for a, b in zip(reach, reach[1:],
                                                                               strict=False))
@@ -496,8 +500,8 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
     summary = _summary_lines(levels, ratios)
     potential = None
-    if design.potential is not None:
-        potential, more = potential_report(run, levels, pair)
+    if design.potential is not None and closest:   # a lone robot has no pair to repel
+        potential, more = potential_report(run, levels, closest[0])
         checks += more
         summary += potential["summary"]
     uncertainty = None
@@ -526,7 +530,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
 def _summary_lines(levels: list[LevelReport], ratios: list[dict]) -> list[str]:
     lines = []
-    moving = [lv for lv in levels if lv.reaching_time != 0.0]   # 0: on the surface at t = 0
+    moving = levels_to_reach(levels)
     reach = [lv.reaching_time for lv in moving]
     if all(r is not None for r in reach):
         order = all(a < b for a, b in zip(reach, reach[1:], strict=False))
