@@ -83,7 +83,7 @@ def load_with_overrides(name: str, overrides: Sequence[str]):
     import json
     import tomllib
 
-    from .design import from_dict, load
+    from .design import from_dict, load, section_table
 
     design = load(name)
     if not overrides:
@@ -98,13 +98,8 @@ def load_with_overrides(name: str, overrides: Sequence[str]):
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text
-        *sections, last = key.split(".")
-        table = source
-        for part in sections:
-            table = table.setdefault(part, {})
-            if not isinstance(table, dict):
-                raise DesignError(f"--set {key}: {part!r} is not a section")
-        table[last] = value
+        section, _, last = key.rpartition(".")
+        section_table(source, section, f"--set {key}")[last] = value
     return from_dict(source)
 
 
@@ -205,9 +200,6 @@ def _cmd_target_check(args: argparse.Namespace) -> int:
     from .target import target_check
 
     design = load(args.design)
-    for name in ("trajectory_states", "random_states"):
-        if getattr(args, name) < 0:
-            raise DesignError(f"--{name.replace('_', '-')}: must be ≥ 0")
     report = target_check(design, n_trajectory=args.trajectory_states,
                           n_random=args.random_states, folder=args.keep,
                           progress=not args.quiet)

@@ -11,6 +11,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -157,10 +158,7 @@ class Design:
     def replace_source(self, section: str, **changes: Any) -> Design:
         """A copy with keys of one design-file section changed (dotted section names)."""
         source = json.loads(json.dumps(self.source))
-        table = source
-        for part in section.split("."):
-            table = table.setdefault(part, {})
-        table.update(changes)
+        section_table(source, section, section).update(changes)
         return from_dict(source)
 
     def to_toml(self) -> str:
@@ -204,6 +202,24 @@ class Design:
 
 # ---------------------------------------------------------------------------------------------
 # Loading
+
+
+def section_table(source: dict, section: str, where: str) -> dict:
+    """The table of dotted ``section`` inside design data ``source`` ("" is the top level),
+    created where missing; ``where`` names the caller's key in the error."""
+    table = source
+    for part in section.split(".") if section else []:
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            raise DesignError(f"{where}: {part!r} is not a section")
+    return table
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key)
 
 
 def _html(text: str) -> str:
@@ -252,12 +268,9 @@ def to_toml(data: dict) -> str:
         if prefix and (scalars or not tables):
             lines.append(f"\n[{prefix}]")
         for k, v in scalars.items():
-            key = k if k.replace("_", "").replace("-", "").isalnum() else json.dumps(k)
-            lines.append(f"{key} = {value(v)}")
+            lines.append(f"{_toml_key(k)} = {value(v)}")
         for k, v in tables.items():
-            key = k if k.replace("_", "").replace("-", "").isalnum() and not k.isdigit() \
-                else json.dumps(k)
-            table(v, f"{prefix}.{key}" if prefix else key)
+            table(v, f"{prefix}.{_toml_key(k)}" if prefix else _toml_key(k))
 
     table(data, "")
     return "\n".join(lines).lstrip("\n") + "\n"

@@ -491,8 +491,8 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     import sys
 
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
-        raise DesignError(f"target-check: need at least one state (trajectory {n_trajectory}, "
-                          f"random {n_random})")
+        raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
+                          f"(trajectory {n_trajectory}, random {n_random})")
     tc = find_toolchain()
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     say(f"target-check {design.name}: host vectors")
