@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from .errors import DesignError
+from .errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
 
@@ -294,7 +294,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except DesignError as exc:
+    except PetalError as exc:
         print(f"petal: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `petal derive ... | head`

@@ -1,13 +1,28 @@
-"""Errors Petal reports to its users.
+"""The one error hierarchy of Petal.
 
-A :class:`DesignError` is bad input: the message is one line that names the problem (the key,
-the robot, the value). The CLI prints it and exits with code 2, without a traceback.
+Every error Petal raises on purpose is a :class:`PetalError` with a one-line message naming the
+problem (the key, the robot, the value, the tool). The CLI prints it and exits with code 2,
+without a traceback.
+
+* :class:`DesignError`: a design file, preset, override or argument that Petal refuses;
+* :class:`ToolchainError`: a tool Petal needs (a C compiler, the ARM cross compiler, QEMU) is
+  missing or failed;
+* :class:`BuildError`: compiling generated code failed, or a build cache cannot be trusted.
 """
 
 
-class DesignError(ValueError):
-    """A design file, preset or argument that Petal refuses, with a one-line reason."""
+class PetalError(Exception):
+    """Base of every error Petal reports to its users (one line, exit code 2 at the CLI)."""
 
 
-class ToolchainError(DesignError):
-    """A tool Petal needs (the ARM cross compiler, QEMU) is missing or failed; one line."""
+class DesignError(PetalError, ValueError):
+    """A design file, preset, override or argument that Petal refuses, with a one-line reason."""
+
+
+class ToolchainError(PetalError):
+    """A tool Petal needs is missing or failed; the message names it."""
+
+
+class BuildError(PetalError):
+    """Compiling or loading generated code failed (compiler errors, a full disk, an untrusted
+    cache entry); the message says what and where."""

@@ -1,0 +1,324 @@
+"""Control-barrier-function (CBF) safety filter: the barrier, its derivative, a numpy reference.
+
+Model. Robot i's controlled point p_i obeys p̈_i = a_i, a double integrator whose input is the
+virtual input a_i (Petal's desired acceleration; the torque is U_i = B_i(θ_i)⁻¹ (a_i − drift_i),
+paper eq. (1)). The formation law proposes a_nom,i; the filter returns the a_i closest to it for
+which every constrained pair keeps its barrier h_ij ≥ 0.
+
+Barrier (braking distance, Wang, Ames & Egerstedt 2017). With Δp = p_i − p_j, Δv = ṗ_i − ṗ_j,
+r = ‖Δp‖, n̂ = Δp/r, v_n = n̂ᵀΔv = ṙ and s = √(4 a_max max(0, r − D_ij)),
+
+    h_ij = s + v_n.
+
+If both robots brake with |a| ≤ a_max the relative deceleration is 2 a_max and the stopping
+distance v_n²/(4 a_max); h ≥ 0 says exactly that it fits in the gap r − D (for v_n < 0).
+
+Derivative. ṡ = 2 a_max v_n / s (r > D). dn̂/dt = (Δv − n̂ v_n)/r, so
+d(n̂ᵀΔv)/dt = n̂ᵀ(a_i − a_j) + (‖Δv‖² − v_n²)/r, and
+
+    ḣ = n̂ᵀ(a_i − a_j) + q_ij,      q_ij = (‖Δv‖² − v_n²)/r + 2 a_max v_n / s.
+
+Constraint. ḣ ≥ −γ h³ (cubic class-K function, gain γ) is linear in (a_i, a_j):
+n̂ᵀa_i − n̂ᵀa_j ≥ −c_ij with c_ij = q_ij + γ h³ (symmetric in i, j). Each robot takes half:
+
+    robot i:  n̂ᵀ a_i ≥ −c_ij/2,         robot j:  (−n̂)ᵀ a_j ≥ −c_ij/2,
+
+and the two halves add up to the pair's constraint: a decentralised filter, each robot needs
+only the positions and velocities of its neighbours.
+
+Guarantee and its premises. In continuous time (the filter evaluated on the current state, not
+held over a sampling period), if for every pair (i, j) both robots constrain the pair and apply
+accelerations satisfying their rows (per-robot problem feasible, residual 0), then
+ḣ_ij ≥ −γ h_ij³ and, by the comparison lemma (y' = −γ y³ keeps y ≥ 0), h_ij(0) ≥ 0 implies
+h_ij(t) ≥ 0 for all t: {h ≥ 0} is forward invariant. Along such a trajectory with
+‖Δp(0)‖ ≥ D_ij the distance never drops below D_ij: wherever r < D, s = 0 and ṙ = v_n = h ≥ 0.
+(At a single instant h ≥ 0 with r < D is possible for separating robots: that is what the
+max(0, ·) under the root allows.) The acceleration bound is the premise that makes braking
+possible: on {h ≥ 0, r > D}, v_n ≥ −s gives q_ij ≥ −2 a_max, so each robot's row alone is met by
+a_i = a_max n̂; with a_max at most what the torque limits achieve in every direction (see
+:func:`acceleration_bound`) that braking is realisable. It does not make several rows jointly
+feasible (a robot squeezed between neighbours); the filter then reports a residual. The filter
+does not clip ‖a_i‖ to a_max: a filtered acceleration beyond what the torques achieve voids the
+guarantee. Sampled-data application (zero-order hold of U over a control period) needs margin
+(a larger D or the rows evaluated on a predicted state); nothing is certified between samples.
+Pairs outside the neighbour set are not constrained at all; k-nearest selection is not
+symmetric (j may be among i's k nearest while i is not among j's), so such a pair gets only
+one half of its constraint. Radius selection R is symmetric, and a pair entering it still has
+h ≥ 0 if its closing speed is at most √(4 a_max (R − D)) then. The deadlock rotation below acts
+on a_nom before the filter, so it does not touch the guarantee. Two numerical guards change the rows
+only in degenerate states: s is floored at √(4 a_max · 10⁻⁶ m) in the 1/s term (the rows are
+relaxed within 1 µm of D) and r at 10⁻⁶ m (coincident robots use the fixed normal ±x̂, +x̂ for
+i < j).
+
+Per-robot problem: min ‖a − a_nom,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index).
+Hildreth's dual coordinate ascent from λ = 0, a = a_nom,i + Σ λ_k g_k:
+λ_k ← max(0, λ_k + (b_k − g_kᵀ a)/‖g_k‖²), a ← a + Δλ_k g_k. With a single row its first sweep
+is the closed-form projection onto the half-space, so a robot with one row gets one sweep and a
+robot with several gets ``iterations`` sweeps: one code path, bounded time, no heap.
+
+Deadlock resolution (right-hand rule). CBF-QP teams can stall where the nominal pull balances
+the barriers (a_nom,i = −Σ λ_k g_k with a ≈ 0). Before filtering robot i, let g_Σ be the sum of
+the normals of the rows that a_nom,i violates (b_k > g_kᵀ a_nom,i). If ‖ṗ_i‖ <
+``deadlock_speed`` and a_nom,i nearly opposes g_Σ (g_Σᵀ a_nom,i < −``deadlock_cosine``
+‖g_Σ‖ ‖a_nom,i‖; with one violated row: it nearly opposes that row's normal), a_nom,i is rotated
+clockwise by ``deadlock_angle`` (once): head-on robots then both veer to their right and pass,
+and a symmetric ring of robots circulates like a roundabout. The angle is not small on purpose:
+the rotated a_nom,i must leave the cone of directions the violated rows block, and that cone
+widens with the number of blocking neighbours; in double-integrator tests 0.2 rad frees two
+robots head-on but not three, 0.8 rad frees three, 1.2 rad (the default) rings of up to six.
+The rule also fires for a robot at rest whose target presses it against a neighbour (a target
+closer than D); it then turns a blocked pull sideways. Deterministic (fixed thresholds, no
+randomness); the sum runs in ascending neighbour order like everything else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import DesignError
+
+COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is given
+COINCIDENT_DISTANCE = 1e-6    # m, below it the normal is the fixed ±x̂ and 1/r uses this floor
+ROOT_FLOOR_DISTANCE = 1e-6    # m, 1/s uses s ≥ √(4 a_max · this)
+DRIFT_SHARE = 0.5             # fraction of acceleration_bound() left to the filter by default
+
+
+def _finite(value, key: str, positive: bool = True) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise DesignError(f"safety: {key} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise DesignError(f"safety: {key} must be > 0, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SafetySpec:
+    """The safety filter's settings (SI units).
+
+    radii: robot radius per robot [m]; distance: D_s for every pair [m], or None for
+    D_ij = r_i + r_j + 0.02 m; max_acceleration: a_max [m/s²], the braking capability the
+    barrier assumes (by default DRIFT_SHARE × :func:`acceleration_bound`, see
+    :func:`default_max_acceleration`); gain: γ of ḣ ≥ −γ h³ [s/m²];
+    neighbors: an int k (the k nearest robots, ties by index) or a float (every robot strictly
+    within that radius [m]; so 2 means two robots and 2.0 a 2 m radius); iterations: Hildreth
+    sweeps for robots with several rows.
+    deadlock_resolution: apply the right-hand-rule perturbation (module docstring) when the robot
+    is slower than deadlock_speed [m/s] and a_nom,i makes an angle with minus the sum of its
+    violated rows' normals whose cosine exceeds deadlock_cosine; the rotation is deadlock_angle
+    [rad], clockwise.
+    residual_tolerance [m/s²]: a robot whose final residual exceeds it is counted infeasible.
+    """
+
+    radii: tuple[float, ...]
+    max_acceleration: float
+    gain: float
+    neighbors: int | float
+    distance: float | None = None
+    iterations: int = 16
+    deadlock_resolution: bool = True
+    deadlock_speed: float = 0.05
+    deadlock_cosine: float = 0.95
+    deadlock_angle: float = 1.2
+    residual_tolerance: float = 1e-5
+
+    def __post_init__(self):
+        radii = tuple(_finite(r, f"radii[{i}]") for i, r in enumerate(self.radii))
+        if not radii:
+            raise DesignError("safety: radii must name at least one robot")
+        object.__setattr__(self, "radii", radii)
+        if self.distance is not None:
+            _finite(self.distance, "distance")
+        for key in ("max_acceleration", "gain", "deadlock_speed", "deadlock_angle",
+                    "residual_tolerance"):
+            _finite(getattr(self, key), key)
+        if not 0 < _finite(self.deadlock_cosine, "deadlock_cosine") < 1:
+            raise DesignError(f"safety: deadlock_cosine must be in (0, 1), "
+                              f"got {self.deadlock_cosine!r}")
+        k = self.neighbors
+        if isinstance(k, bool) or not isinstance(k, int | float):
+            raise DesignError(f"safety: neighbors must be an int (k) or a float (radius), "
+                              f"got {k!r}")
+        if isinstance(k, int) and k < 1:
+            raise DesignError(f"safety: neighbors = {k} must be at least 1")
+        if isinstance(k, float):
+            _finite(k, "neighbors (radius)")
+        it = self.iterations
+        if isinstance(it, bool) or not isinstance(it, int) or it < 1:
+            raise DesignError(f"safety: iterations must be an int ≥ 1, got {it!r}")
+        if not isinstance(self.deadlock_resolution, bool):
+            raise DesignError(f"safety: deadlock_resolution must be true or false, "
+                              f"got {self.deadlock_resolution!r}")
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.radii)
+
+    @property
+    def by_radius(self) -> bool:
+        """True when ``neighbors`` is a radius, False when it is a count k."""
+        return isinstance(self.neighbors, float)
+
+    def pair_distance(self, i: int, j: int) -> float:
+        """D_ij [m]: ``distance`` if given, else r_i + r_j + COLLISION_MARGIN."""
+        if self.distance is not None:
+            return self.distance
+        return self.radii[i] + self.radii[j] + COLLISION_MARGIN
+
+    def constants(self) -> dict[str, float]:
+        """The derived constants the three implementations (numpy, CasADi, C) share, computed
+        once here in double so that they are the same numbers everywhere."""
+        a = self.max_acceleration
+        return {"four_a": 4.0 * a, "two_a": 2.0 * a, "gamma": self.gain,
+                "r_min": COINCIDENT_DISTANCE,
+                "s_floor": math.sqrt(4.0 * a * ROOT_FLOOR_DISTANCE),
+                "speed2": self.deadlock_speed * self.deadlock_speed,
+                "neg_cos": -self.deadlock_cosine,
+                "cos_phi": math.cos(self.deadlock_angle), "sin_phi": math.sin(self.deadlock_angle),
+                "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
+                "tolerance": self.residual_tolerance}
+
+
+def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
+                       wheel_radius: float, max_torque: float) -> float:
+    """The largest a such that every point acceleration of norm a is reachable with
+    |τ_r|, |τ_l| ≤ max_torque at zero speed (no drift).
+
+    B = Rot(θ) [[1/(m r), 1/(m r)], [d R/(J r), −d R/(J r)]], J = I − m d² (eq. (1)): with
+    u = τ_r + τ_l, w = τ_r − τ_l the box |τ| ≤ τ_max is the rhombus |u| + |w| ≤ 2 τ_max, so the
+    reachable accelerations form a rhombus with half-diagonals p = 2τ/(m r) (along the heading)
+    and q = 2 d R τ/(J r) (across it), whose inscribed circle has radius p q / √(p² + q²).
+    :func:`default_max_acceleration` takes DRIFT_SHARE (half) of it for the barrier's a_max, to
+    leave torque for the drift terms A ṗ + C once the robot moves.
+    """
+    J = inertia - mass * offset**2
+    if min(mass, axle, wheel_radius, max_torque, J) <= 0 or offset == 0:
+        raise DesignError(f"safety: acceleration bound needs m, R, r, τ_max, J = I − m d² > 0 "
+                          f"and d ≠ 0 (m {mass}, I {inertia}, d {offset}, τ_max {max_torque})")
+    p = 2.0 * max_torque / (mass * wheel_radius)
+    q = 2.0 * abs(offset) * axle * max_torque / (J * wheel_radius)
+    return p * q / math.hypot(p, q)
+
+
+def default_max_acceleration(mass: float, inertia: float, offset: float, axle: float,
+                             wheel_radius: float, max_torque: float) -> float:
+    """DRIFT_SHARE × :func:`acceleration_bound` (take the minimum over a team's robots)."""
+    return DRIFT_SHARE * acceleration_bound(mass, inertia, offset, axle, wheel_radius, max_torque)
+
+
+def pair_barrier(dp, dv, distance, max_acceleration: float, fallback=1.0):
+    """h, n̂ and q of a pair (vectorised over leading axes; dp, dv of shape (..., 2)):
+    ḣ = n̂ᵀ(a_i − a_j) + q. h uses the exact root, q the floored one (module docstring);
+    coincident robots get n̂ = fallback · x̂ (fallback = ±1, broadcast like distance)."""
+    dp, dv = np.asarray(dp, float), np.asarray(dv, float)
+    r = np.sqrt(np.sum(dp * dp, axis=-1))
+    safe_r = np.maximum(r, COINCIDENT_DISTANCE)
+    fixed = np.stack(np.broadcast_arrays(np.asarray(fallback, float), 0.0), axis=-1)
+    normal = np.where((r > COINCIDENT_DISTANCE)[..., None], dp / safe_r[..., None], fixed)
+    v_n = np.sum(normal * dv, axis=-1)
+    s = np.sqrt(4.0 * max_acceleration * np.maximum(0.0, r - distance))
+    s_floor = math.sqrt(4.0 * max_acceleration * ROOT_FLOOR_DISTANCE)
+    q = ((np.sum(dv * dv, axis=-1) - v_n**2) / safe_r
+         + 2.0 * max_acceleration * v_n / np.maximum(s, s_floor))
+    return s + v_n, normal, q
+
+
+def barrier_values(X, Xdot, spec: SafetySpec) -> np.ndarray:
+    """h_ij for every pair, an n × n symmetric array (the diagonal is +inf)."""
+    P, V = np.asarray(X, float).reshape(-1, 2), np.asarray(Xdot, float).reshape(-1, 2)
+    n = len(P)
+    D = np.array([[spec.pair_distance(i, j) for j in range(n)] for i in range(n)])
+    index = np.arange(n)
+    h, _, _ = pair_barrier(P[:, None, :] - P[None, :, :], V[:, None, :] - V[None, :, :], D,
+                           spec.max_acceleration, np.where(index[None, :] > index[:, None], 1, -1))
+    np.fill_diagonal(h, np.inf)
+    return h
+
+
+def robot_rows(X, Xdot, i: int, neighbors, spec: SafetySpec):
+    """Robot i's rows (g_k, b_k) for its neighbours (in the given order): g_k = n̂_ij,
+    b_k = −c_ij/2 with c_ij = q_ij + γ h_ij³. Coincident robots use n̂_ij = +x̂ for i < j."""
+    P, V = np.asarray(X, float).reshape(-1, 2), np.asarray(Xdot, float).reshape(-1, 2)
+    nb = np.asarray(neighbors, dtype=int)
+    D = np.array([spec.pair_distance(i, int(j)) for j in nb])
+    h, normal, q = pair_barrier(P[i] - P[nb], V[i] - V[nb], D, spec.max_acceleration,
+                                np.where(nb > i, 1.0, -1.0))
+    return normal.reshape(-1, 2), -0.5 * (q + spec.gain * h**3)
+
+
+def filter_robot(a_nom_i, rows, rhs, iterations: int):
+    """min ‖a − a_nom,i‖² s.t. rows[k]ᵀ a ≥ rhs[k], by Hildreth's dual coordinate ascent.
+
+    From λ = 0, one sweep if there is a single row (then it is the closed-form projection
+    a_nom + max(0, (b − gᵀa_nom)/‖g‖²) g onto the half-space), else ``iterations`` sweeps over
+    the rows in order. Returns (a, residual = max_k max(0, b_k − g_kᵀ a), changed = a ≠ a_nom).
+    Rows with g = 0 cannot be influenced and are skipped (they still count in the residual).
+    """
+    a0 = np.asarray(a_nom_i, float).reshape(2)
+    G, b = np.asarray(rows, float).reshape(-1, 2), np.asarray(rhs, float).reshape(-1)
+    a, lam = a0.copy(), np.zeros(len(b))
+    gg = G[:, 0] * G[:, 0] + G[:, 1] * G[:, 1]
+    for _ in range(iterations if len(b) > 1 else 1):
+        for k in np.flatnonzero(gg > 0):
+            new = max(0.0, lam[k] + (b[k] - G[k] @ a) / gg[k])
+            a = a + (new - lam[k]) * G[k]
+            lam[k] = new
+    residual = float(max(0.0, np.max(b - G @ a))) if len(b) else 0.0
+    return a, residual, bool(np.any(a != a0))
+
+
+def select_neighbors(X, spec: SafetySpec) -> list[np.ndarray]:
+    """Brute-force neighbour sets, each sorted by ascending index: the k nearest (by
+    (‖Δp‖², index)) or every robot with ‖Δp‖² < radius²."""
+    P = np.asarray(X, float).reshape(-1, 2)
+    n, index = len(P), np.arange(len(P))
+    out = []
+    for i in range(n):
+        d2 = (P[:, 0] - P[i, 0]) ** 2 + (P[:, 1] - P[i, 1]) ** 2
+        others = index != i
+        if spec.by_radius:
+            out.append(index[others & (d2 < float(spec.neighbors) ** 2)])
+        else:
+            order = [j for j in np.lexsort((index, d2)) if j != i]
+            out.append(np.sort(np.asarray(order[:spec.neighbors], dtype=int)))
+    return out
+
+
+def deadlock_perturbation(a_nom_i, speed2: float, rows, rhs, spec: SafetySpec):
+    """(a_nom,i rotated clockwise by deadlock_angle, True) when the right-hand rule applies to
+    robot i with speed² ``speed2`` and rows (g_k, b_k) (module docstring), else (a_nom,i, False).
+    """
+    a0 = np.asarray(a_nom_i, float).reshape(2)
+    if not spec.deadlock_resolution or not speed2 < spec.deadlock_speed**2 or len(rhs) == 0:
+        return a0, False
+    G = np.asarray(rows, float).reshape(-1, 2)
+    g_sum = G[np.asarray(rhs) > G @ a0].sum(axis=0)
+    if not g_sum @ a0 < -spec.deadlock_cosine * math.hypot(*g_sum) * math.hypot(*a0):
+        return a0, False
+    c, s = math.cos(spec.deadlock_angle), math.sin(spec.deadlock_angle)
+    return np.array([c * a0[0] + s * a0[1], c * a0[1] - s * a0[0]]), True
+
+
+def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
+    """The team's filtered accelerations (flat 2n arrays [x1, y1, x2, y2, …]) and
+    diag = [robots whose a changed, max residual, robots with residual > residual_tolerance,
+    deadlock perturbations applied]."""
+    X, Xdot = np.asarray(X, float).reshape(-1), np.asarray(Xdot, float).reshape(-1)
+    a_nom = np.asarray(a_nom, float).reshape(-1)
+    n = len(X) // 2
+    if n != spec.n_robots or len(Xdot) != 2 * n or len(a_nom) != 2 * n:
+        raise DesignError(f"safety: X, Xdot, a_nom must have 2 × {spec.n_robots} entries, got "
+                          f"{len(X)}, {len(Xdot)}, {len(a_nom)}")
+    a, diag = np.empty(2 * n), np.zeros(4)
+    for i, nb in enumerate(select_neighbors(X, spec)):
+        rows, rhs = robot_rows(X, Xdot, i, nb, spec)
+        speed2 = Xdot[2 * i] ** 2 + Xdot[2 * i + 1] ** 2
+        start, perturbed = deadlock_perturbation(a_nom[2 * i:2 * i + 2], speed2, rows, rhs, spec)
+        a_i, residual, _ = filter_robot(start, rows, rhs, spec.iterations)
+        a[2 * i:2 * i + 2] = a_i
+        diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,
+                 residual > spec.residual_tolerance, perturbed]
+        diag[1] = max(diag[1], residual)
+    return a, diag

@@ -1,0 +1,161 @@
+"""The CBF safety filter of :mod:`petal.safety.barrier` as one CasADi SX expression.
+
+For Petal's CasADi reference controller and simulation backend. Every robot has a row for every
+other robot, in ascending index order, gated by a neighbour mask (an SX 0/1 expression):
+
+* radius: mask_ij = ‖Δp‖² < radius²;
+* k nearest: mask_ij = (#{l ≠ i, j : (d²_il, l) < (d²_ij, j)} < k), the lexicographic order of
+  (squared distance, index), i.e. ties broken by index; O(n³) comparisons, for small teams.
+
+A masked-out row must leave a and λ bit for bit as they were, so its updates are written
+``a + if_else(mask, update, 0)`` (an SX if_else with a zero branch is a single
+``mask ? update : 0``, and a + 0 = a exactly) and ``λ = if_else(mask, λ_new, λ)``. Masked rows
+thus reproduce the generated C (:mod:`petal.safety.c_source`), which visits only the neighbours,
+in the same order.
+
+Operation order. Each arithmetic expression below is written exactly as in the C template
+``templates/cbf.c.in``, with the same parenthesisation and the same constants (from
+:meth:`SafetySpec.constants`), so that CasADi's double evaluation and the compiled double C
+agree to the last bit (tests/safety/test_c_source.py). CasADi rewrites some patterns while it
+builds an expression, and some of those rewrites are not exact in floating point
+(``x + (y − x) → y``, ``(x + y) − y → x``, ``x·y/y → x``, ``c₁·(c₂·x) → (c₁c₂)·x``); the
+formulas avoid them (λ is replaced by λ_new rather than incremented by λ_new − λ, and no constant
+multiplies a product with a constant factor). The exceptions are signed zeros (a masked
+``−0 + 0`` gives +0: equal under ==, not bit for bit) and the caveat that when ``a_nom`` is
+itself an expression with a constant factor, ``cos φ · (c x)`` may fold; call the filter as a
+separate :class:`casadi.Function` to keep its inputs evaluated first.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..errors import DesignError
+from .barrier import SafetySpec
+
+
+def _select(mask, value, other):
+    """if_else with Python True as the constant 'always' mask."""
+    return value if mask is True else ca.if_else(mask, value, other)
+
+
+def _both(m1, m2):
+    if m1 is True:
+        return m2
+    if m2 is True:
+        return m1
+    return ca.logic_and(m1, m2)
+
+
+def _distance2(X, i: int, j: int):
+    """‖p_j − p_i‖², as the C grid computes it."""
+    ex, ey = X[2 * j] - X[2 * i], X[2 * j + 1] - X[2 * i + 1]
+    return ex * ex + ey * ey
+
+
+def neighbor_masks(X, spec: SafetySpec) -> list[list]:
+    """mask[i][j] (an SX 0/1 or Python True; the diagonal is None) of the module docstring."""
+    n, k = spec.n_robots, spec.neighbors
+    if spec.by_radius:
+        r2 = spec.constants()["radius2"]
+        return [[None if i == j else _distance2(X, i, j) < r2 for j in range(n)]
+                for i in range(n)]
+    if k >= n - 1:
+        return [[None if i == j else True for j in range(n)] for i in range(n)]
+    masks = []
+    for i in range(n):
+        d2 = [None if i == j else _distance2(X, i, j) for j in range(n)]
+        row = []
+        for j in range(n):
+            if j == i:
+                row.append(None)
+                continue
+            rank = 0
+            for ell in range(n):
+                if ell in (i, j):
+                    continue
+                rank = rank + (d2[ell] <= d2[j] if ell < j else d2[ell] < d2[j])
+            row.append(rank < k)
+        masks.append(row)
+    return masks
+
+
+def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
+    """(g_x, g_y, b, ‖g‖²) of robot i's row for neighbour j, in the C template's order."""
+    dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
+    dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
+    d2 = dx * dx + dy * dy
+    r = ca.sqrt(d2)
+    far = r > c["r_min"]
+    nx = ca.if_else(far, dx / r, 1.0 if i < j else -1.0)
+    ny = ca.if_else(far, dy / r, 0.0)
+    vn = nx * dvx + ny * dvy
+    s = ca.sqrt(c["four_a"] * ca.fmax(0.0, r - spec.pair_distance(i, j)))
+    h = s + vn
+    tt = dvx * dvx + dvy * dvy - vn * vn
+    cc = (tt / ca.fmax(r, c["r_min"]) + c["two_a"] * vn / ca.fmax(s, c["s_floor"])
+          + c["gamma"] * (h * h * h))
+    return nx, ny, -0.5 * cc, nx * nx + ny * ny
+
+
+def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
+    """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
+    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.safety.barrier.filter_accelerations`."""
+    n = spec.n_robots
+    for name, v in (("X", X), ("Xdot", Xdot), ("a_nom", a_nom)):
+        if v.numel() != 2 * n:
+            raise DesignError(f"safety: {name} must have 2 × {n} entries, got {v.numel()}")
+    c = spec.constants()
+    masks = neighbor_masks(X, spec)
+    out, changed, resmax, bad, dead = [], 0, 0, 0, 0
+    for i in range(n):
+        others = [j for j in range(n) if j != i]
+        rows = [_row(X, Xdot, i, j, spec, c) for j in others]
+        mask = [masks[i][j] for j in others]
+        anx, any_ = a_nom[2 * i], a_nom[2 * i + 1]
+        ax, ay = anx, any_
+        if spec.deadlock_resolution and rows:
+            speed2 = Xdot[2 * i] * Xdot[2 * i] + Xdot[2 * i + 1] * Xdot[2 * i + 1]
+            sgx, sgy = 0.0, 0.0               # sum of the violated rows' normals
+            for (gx, gy, b, _), m in zip(rows, mask, strict=True):
+                violated = _both(m, b > gx * anx + gy * any_)
+                sgx = sgx + ca.if_else(violated, gx, 0.0)
+                sgy = sgy + ca.if_else(violated, gy, 0.0)
+            thr = c["neg_cos"] * (ca.sqrt(sgx * sgx + sgy * sgy) * ca.sqrt(anx * anx + any_ * any_))
+            flag = ca.logic_and(speed2 < c["speed2"], sgx * anx + sgy * any_ < thr)
+            ax = ca.if_else(flag, c["cos_phi"] * anx + c["sin_phi"] * any_, anx)
+            ay = ca.if_else(flag, c["cos_phi"] * any_ - c["sin_phi"] * anx, any_)
+            dead = dead + flag
+        if spec.by_radius:
+            several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
+        else:
+            several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows
+        lam = [0.0] * len(rows)
+        for sweep in range(spec.iterations):
+            for k, ((gx, gy, b, gg), m) in enumerate(zip(rows, mask, strict=True)):
+                act = m if sweep == 0 else (False if several is False else _both(m, several))
+                if act is False:
+                    continue
+                delta = (b - (gx * ax + gy * ay)) / gg
+                ln = ca.fmax(0.0, lam[k] + delta)
+                dl = ln - lam[k]
+                lam[k] = _select(act, ln, lam[k])
+                ax = ax + _select(act, dl * gx, 0.0)
+                ay = ay + _select(act, dl * gy, 0.0)
+        res = 0.0
+        for (gx, gy, b, _), m in zip(rows, mask, strict=True):
+            res = ca.fmax(res, _select(m, ca.fmax(0.0, b - (gx * ax + gy * ay)), 0.0))
+        changed = changed + ca.logic_or(ax != anx, ay != any_)
+        resmax = ca.fmax(resmax, res)
+        bad = bad + (res > c["tolerance"])
+        out += [ax, ay]
+    return ca.vertcat(*out), ca.vertcat(changed, resmax, bad, dead)
+
+
+def filter_function(spec: SafetySpec, name: str = "cbf_filter") -> ca.Function:
+    """A CasADi Function (X, Xdot, a_nom) → (a, diag) of :func:`filter_expression`."""
+    n = spec.n_robots
+    X, Xdot, a_nom = (ca.SX.sym(s, 2 * n) for s in ("X", "Xdot", "a_nom"))
+    a, diag = filter_expression(X, Xdot, a_nom, spec)
+    return ca.Function(name, [X, Xdot, a_nom], [a, diag], ["X", "Xdot", "a_nom"],
+                       ["a", "diag"])

@@ -1,0 +1,185 @@
+"""Where a sweep's batches run: in this process, in a local process pool, or on Dask.
+
+Every executor takes the same batches (lists of run indices) and runs the same
+:func:`petal.sweeps.worker.run_batch` on them, so they produce the same records; only the order
+in which batches finish differs, and the table is sorted by run. ``start()`` launches the
+workers (before any progress bar starts a thread: forked workers must not inherit one);
+``results()`` yields each finished batch's records as it completes; ``close(abort)`` stops the
+workers and drops the batches not yet started.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+from collections.abc import Iterator, Sequence
+
+from ..errors import DesignError
+from .worker import RunRecord, SweepContext, install_context, run_batch, run_installed_batch
+
+Batch = Sequence[int]
+DASK_CONNECT_TIMEOUT = "10s"
+_ADDRESS = re.compile(r"^([a-z][a-z0-9+.-]*://\S+|[A-Za-z0-9_.\-\[\]:]+:\d+)$")
+
+
+def check_workers(workers: int | None) -> int:
+    """The number of worker processes (default ``os.cpu_count()``)."""
+    if workers is None:
+        return max(os.cpu_count() or 1, 1)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise DesignError(f"--workers: expected an integer ≥ 1, got {workers!r}")
+    return workers
+
+
+def check_dask_address(address: str | None) -> str | None:
+    """``local``, a scheduler address such as ``tcp://host:8786``, or None."""
+    if address is None or address == "local" or _ADDRESS.match(str(address)):
+        return address
+    raise DesignError(f"--dask: expected 'local' or a scheduler address such as "
+                      f"tcp://host:8786, got {address!r}")
+
+
+class SerialExecutor:
+    """Runs batches one after the other in this process (one worker)."""
+
+    def __init__(self, context: SweepContext, batches: Sequence[Batch]):
+        self.context, self.batches = context, list(batches)
+
+    def start(self) -> None:
+        pass
+
+    def results(self) -> Iterator[list[RunRecord]]:
+        for batch in self.batches:
+            yield run_batch(self.context, batch)
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` processes; the context is
+    sent once per process, each task carries its run indices, at most two tasks per worker are
+    queued at a time."""
+
+    def __init__(self, context: SweepContext, batches: Sequence[Batch], workers: int,
+                 inherited_lock: tuple[int, int, int] | None = None):
+        self.blob = context.pickled()
+        self.inherited_lock = inherited_lock
+        self.pending = list(reversed(batches))
+        self.workers = workers
+        self.pool = None
+        self.running: dict = {}
+
+    def start(self) -> None:
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, initializer=install_context,
+                                        initargs=(self.blob, self.inherited_lock))
+        self._fill()
+
+    def _fill(self) -> None:
+        while self.pending and len(self.running) < 2 * self.workers:
+            batch = self.pending.pop()
+            self.running[self.pool.submit(run_installed_batch, batch)] = batch
+
+    def results(self) -> Iterator[list[RunRecord]]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        while self.running:
+            done, _ = wait(self.running, return_when=FIRST_COMPLETED)
+            for future in done:
+                batch = self.running.pop(future)
+                try:
+                    records = future.result()
+                except Exception as exc:
+                    exc.add_note(f"in the sweep batch of runs {batch[0]}..{batch[-1]}")
+                    raise
+                self._fill()
+                yield records
+
+    def close(self, abort: bool = False) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=not abort, cancel_futures=True)
+            self.pool = None
+
+
+class DaskExecutor:
+    """Batches on a Dask cluster: a new ``LocalCluster`` (``address="local"``: ``workers``
+    processes, one thread each, no dashboard) or an existing scheduler at ``address``. The
+    context is scattered once to every worker."""
+
+    def __init__(self, context: SweepContext, batches: Sequence[Batch], workers: int,
+                 address: str):
+        context.pickled()    # the same early, one-line refusal as the process pool
+        self.context, self.pending = context, list(reversed(batches))
+        self.workers, self.address = workers, address
+        self.client = self.cluster = None
+        self.running: dict = {}
+
+    def start(self) -> None:
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise DesignError("--dask needs dask.distributed: pip install 'petal[dask]'") from None
+        if self.address == "local":
+            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
+                                        processes=True, dashboard_address=None,
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+            slots = self.workers
+        else:
+            try:
+                self.client = Client(self.address, timeout=DASK_CONNECT_TIMEOUT)
+            except OSError as exc:
+                raise DesignError(f"--dask {self.address}: cannot reach the scheduler "
+                                  f"({exc})") from None
+            slots = max(sum(w.get("nthreads", 1) for w in
+                            self.client.scheduler_info()["workers"].values()), 1)
+        self.slots = slots
+        self.shared = self.client.scatter(self.context, broadcast=True, hash=False)
+
+    def _submit(self) -> list:
+        futures = []
+        while self.pending and len(self.running) < 2 * self.slots:
+            batch = self.pending.pop()
+            future = self.client.submit(run_batch, self.shared, batch, pure=False)
+            self.running[future] = batch
+            futures.append(future)
+        return futures
+
+    def results(self) -> Iterator[list[RunRecord]]:
+        from dask.distributed import as_completed
+
+        finished = as_completed(self._submit())
+        for future in finished:
+            batch = self.running.pop(future)
+            try:
+                records = future.result()
+            except Exception as exc:
+                exc.add_note(f"in the sweep batch of runs {batch[0]}..{batch[-1]}")
+                raise
+            for new in self._submit():
+                finished.add(new)
+            yield records
+
+    def close(self, abort: bool = False) -> None:
+        if self.client is not None:
+            for future in self.running:
+                future.cancel()
+            self.client.close()
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+
+def make_executor(context: SweepContext, batches: Sequence[Batch], *, workers: int,
+                  dask: str | None, inherited_lock: tuple[int, int, int] | None = None):
+    """The executor for ``workers`` and ``dask`` (see :func:`petal.sweeps.run_sweep`);
+    ``inherited_lock`` is what forked pool workers close (``SweepStore.lock_identity``)."""
+    if dask is not None:
+        return DaskExecutor(context, batches, workers, dask)
+    if workers == 1:
+        return SerialExecutor(context, batches)
+    return ProcessExecutor(context, batches, workers, inherited_lock)

@@ -1,0 +1,217 @@
+"""``petal.sweep``: how often does a design fail, over initial states, plant errors, sample
+periods and noise?
+
+>>> result = petal.sweep(design, runs=1000, out="sweeps/paper")      # doctest: +SKIP
+>>> result.summary["checks"]["min_distance"]["wilson95"]              # doctest: +SKIP
+[0.0, 0.0038...]
+
+Run i draws its inputs from child i of one SeedSequence (:mod:`petal.sweeps.sampling`), runs the
+closed loop and checks, and becomes row i of ``DIR/runs.parquet`` (:mod:`petal.sweeps.store`).
+Finished batches are on disk at once, so an interrupted sweep resumes where it stopped and ends
+with the same table as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ..errors import DesignError
+from ._compat import atomic_write_text, one_line
+from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
+from .executors import check_dask_address, check_workers, make_executor
+from .store import SweepStore, manifest_for, pyarrow_modules
+from .summary import exit_code, summarize
+from .worker import SweepContext, apply_design_overrides
+
+SUMMARY = "summary.json"
+PLOTS = "plots"
+MAX_CHECKED_VALUES = 50
+
+
+@dataclass(frozen=True, eq=False)
+class SweepResult:
+    """A finished sweep: ``table`` (pyarrow Table, one row per run, sorted by run),
+    ``summary`` (what ``summary.json`` holds), ``exit_code`` (0, or 1 when a requirement
+    failed) and ``computed``, the runs this call ran (0 when the folder was complete)."""
+
+    directory: Path
+    table: Any
+    summary: dict
+    exit_code: int
+    computed: int
+    spec: SweepSpec
+
+    def plot(self, kind: str = "cdf", figure: str | None = None):
+        """A matplotlib Figure: ``"cdf"`` (empirical CDFs of the figures) or ``"worst"`` (a
+        figure against each sampled parameter, failed runs marked)."""
+        from .plotting import cdf_figure, worst_figure
+
+        if kind == "cdf":
+            return cdf_figure(self.table, None if figure is None else [figure])
+        if kind == "worst":
+            return worst_figure(self.table, self.spec, figure)
+        raise DesignError(f"plot: kind must be 'cdf' or 'worst', got {kind!r}")
+
+    def failed_runs(self, check: str | None = None) -> list[int]:
+        """Runs that failed (their verdict, or the named check), e.g. to replay them."""
+        column = "passed" if check is None else f"check:{check}"
+        if column not in self.table.column_names:
+            raise DesignError(f"failed_runs: no run reported the check {check!r}")
+        return [r for r, ok in zip(self.table["run"].to_pylist(), self.table[column].to_pylist(),
+                                   strict=True) if ok is False]
+
+    def to_pandas(self):
+        """The table as a pandas DataFrame (needs pandas)."""
+        return self.table.to_pandas()
+
+    def __repr__(self) -> str:
+        s = self.summary
+        return (f"<SweepResult {s['design']!r}: {s['passed']} of {s['runs']} runs passed, "
+                f"verdict {s['verdict']}, {self.directory}>")
+
+
+def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int | None = None,
+              dask: str | None = None, resume: bool = True, quiet: bool = False,
+              junit: str | Path | None = None, run_function=None,
+              spec: SweepSpec | None = None, override_function=None) -> SweepResult:
+    """Run (or finish) a sweep of ``design`` into the folder ``out``.
+
+    Parameters
+    ----------
+    design : Design
+        The design; its ``[sweep]`` section (``design.sweep``) says what varies, unless
+        ``spec`` is given. Without either, runs differ only in their random initial state.
+    runs : int, optional
+        N, overriding ``sweep.runs``.
+    out : path
+        The sweep folder: ``sweep.json``, ``runs.parquet``, ``summary.json``, ``plots/``.
+        Runs already there are not run again (``resume``); a folder of another sweep is refused.
+    workers : int, optional
+        Worker processes (default ``os.cpu_count()``; 1 runs in this process).
+    dask : str, optional
+        ``"local"`` for a new Dask ``LocalCluster`` of ``workers`` processes, or a scheduler
+        address (``tcp://host:8786``). Needs ``petal[dask]``.
+    resume : bool
+        False refuses a folder that already holds a sweep instead of finishing it.
+    quiet : bool
+        No progress bar and no messages.
+    junit : path, optional
+        Write JUnit XML, one test case per required check.
+    run_function : callable, optional
+        ``run_function(design, plant_robots, initial) -> outcome`` (``.passed``, ``.figures``,
+        ``.checks``); a module-level function when it runs in other processes. Default: the
+        compiled closed loop and its checks (``petal.verification.run_checks``).
+    spec : SweepSpec, optional
+        What varies, instead of the design's ``[sweep]`` section.
+    override_function : callable, optional
+        ``override_function(design, {key: value}) -> design``; default
+        ``petal.loader.apply_overrides``.
+
+    Returns
+    -------
+    SweepResult
+        ``exit_code`` is 1 when the upper end of a required check's 95 % Wilson interval
+        exceeds its limit, else 0 (failed runs are data, not errors).
+
+    Raises
+    ------
+    DesignError
+        Bad arguments, a folder of another sweep, a requirement naming a check no run
+        reported.
+    """
+    spec = spec or getattr(design, "sweep", None) or SweepSpec()
+    n = check_count(spec.runs if runs is None else runs, "--runs", MAX_RUNS)
+    workers = check_workers(workers)
+    dask = check_dask_address(dask)
+    pyarrow_modules()
+    context = SweepContext(design, spec, run_function, override_function)
+    check_values(context)
+    store = SweepStore(out)
+    try:
+        store.open(manifest_for(design, spec, n), resume=resume)
+        done = store.done_runs()
+        missing = [i for i in range(n) if i not in done]
+        if missing:
+            _run_batches(context, store, missing, n - len(missing), n, workers, dask, quiet)
+        elif not quiet:
+            print(f"petal sweep: {out}: all {n} runs are done, nothing to do", file=sys.stderr)
+        fresh = bool(store.parts())
+        table = store.merge()
+        summary = summarize(table, dict(spec.require), design=str(design.name))
+        _write_reports(Path(out), table, summary, spec, junit, plots=fresh)
+    finally:
+        store.close()
+    return SweepResult(Path(out), table, summary, exit_code(summary), len(missing), spec)
+
+
+def _write_reports(directory: Path, table, summary: dict, spec: SweepSpec,
+                   junit: str | Path | None, *, plots: bool) -> None:
+    """``summary.json``, the JUnit XML if asked, and ``plots/`` when the table changed or the
+    plots are missing."""
+    atomic_write_text(directory / SUMMARY, json.dumps(_json_safe(summary), indent=2) + "\n")
+    if junit is not None:
+        from .junit import write_junit
+
+        write_junit(summary, junit)
+    if plots or not (directory / PLOTS / "cdf.png").exists():
+        from .plotting import write_plots
+
+        write_plots(table, spec, directory / PLOTS)
+
+
+def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], done: int,
+                 n: int, workers: int, dask: str | None, quiet: bool) -> None:
+    from tqdm.auto import tqdm
+
+    size = context.spec.batch
+    batches = [missing[k:k + size] for k in range(0, len(missing), size)]
+    executor = make_executor(context, batches, workers=workers, dask=dask,
+                             inherited_lock=store.lock_identity())
+    label = f"sweep {one_line(str(context.design.name))}"
+    aborted = True
+    try:
+        executor.start()
+        with tqdm(total=n, initial=done, unit="run", desc=label, file=sys.stderr,
+                  disable=quiet, dynamic_ncols=True, smoothing=0.05) as bar:
+            for records in executor.results():
+                store.write_batch(records)
+                bar.update(len(records))
+        aborted = False
+    finally:
+        executor.close(abort=aborted)
+
+
+def check_values(context: SweepContext) -> None:
+    """Refuse, before any run, varied values the design refuses: each value of a choice or
+    grid (up to :data:`MAX_CHECKED_VALUES`), both ends of a uniform, a normal's mean."""
+    apply = context.override_function or apply_design_overrides
+    for key in context.spec.design_keys:
+        dist = context.spec.distribution(key)
+        if isinstance(dist, Choice | Grid):
+            values = list(dict.fromkeys(dist.values))[:MAX_CHECKED_VALUES]
+        elif isinstance(dist, Uniform):
+            values = [dist.lo, dist.hi]
+        else:
+            assert isinstance(dist, Normal)
+            values = [dist.mean]
+        for value in values:
+            try:
+                apply(context.design, {key: value})
+            except DesignError as exc:
+                raise DesignError(f"sweep.vary.{key}: {value!r} is refused: {exc}") from None
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and infinities as null (JSON has neither)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

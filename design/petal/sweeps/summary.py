@@ -1,0 +1,99 @@
+"""Statistics of a finished sweep: failure rates with their 95 % Wilson intervals, quantiles of
+the figures, and the verdict against ``[sweep] require``.
+
+A check that failed in k of N runs has the failure rate p̂ = k/N and the 95 % Wilson score
+interval::
+
+    (p̂ + z²/2N ± z √(p̂(1 − p̂)/N + z²/4N²)) / (1 + z²/N),    z = 1.96
+
+With k = 0 the upper end is z²/(N + z²) ≈ 3.84/N: 1,000 clean runs bound the rate below 0.4 %.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..errors import DesignError
+
+Z95 = 1.96
+QUANTILES = {"min": 0.0, "p05": 5.0, "p50": 50.0, "p95": 95.0, "max": 100.0}
+
+
+def wilson_interval(failed: int, runs: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion ``failed / runs`` (clipped to [0, 1])."""
+    if runs <= 0:
+        return 0.0, 1.0
+    p = failed / runs
+    z2 = z * z
+    centre = p + z2 / (2 * runs)
+    half = z * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
+    scale = 1 + z2 / runs
+    lo = 0.0 if failed == 0 else max(0.0, (centre - half) / scale)
+    hi = 1.0 if failed == runs else min(1.0, (centre + half) / scale)
+    return lo, hi
+
+
+def summarize(table, require: dict[str, float], *, design: str = "") -> dict[str, Any]:
+    """``summary.json`` of a complete sweep table (see :mod:`petal.sweeps.store` for its
+    columns).
+
+    Raises
+    ------
+    DesignError
+        When ``require`` names a check that no run reported.
+    """
+    runs = table.num_rows
+    passed = table["passed"].to_numpy(zero_copy_only=False)
+    checks: dict[str, dict[str, Any]] = {}
+    for name in table.column_names:
+        if not name.startswith("check:"):
+            continue
+        column = table[name]
+        reported = runs - column.null_count
+        ok = np.array([v for v in column.to_pylist() if v is not None], dtype=bool)
+        failed = int((~ok).sum())
+        lo, hi = wilson_interval(failed, reported)
+        checks[name.removeprefix("check:")] = {
+            "failed": failed, "runs": reported, "rate": failed / reported if reported else None,
+            "wilson95": [lo, hi]}
+    figures = {name: quantiles(table[name].to_numpy(zero_copy_only=False))
+               for name in figure_columns(table)}
+    verdicts: dict[str, dict[str, Any]] = {}
+    for name, limit in require.items():
+        if name not in checks:
+            known = ", ".join(checks) or "none"
+            raise DesignError(f"sweep.require.{name}: no run reported this check "
+                              f"(checks reported: {known})")
+        upper = checks[name]["wilson95"][1]
+        verdicts[name] = {"limit": limit, "upper95": upper, "passed": upper <= limit}
+    if not require:
+        verdict = "no requirements"
+    else:
+        verdict = "passed" if all(v["passed"] for v in verdicts.values()) else "failed"
+    return {"design": design, "runs": runs, "passed": int(passed.sum()), "checks": checks,
+            "figures": figures, "require": verdicts, "verdict": verdict}
+
+
+def exit_code(summary: dict[str, Any]) -> int:
+    """1 when a required check's upper Wilson bound exceeds its limit, else 0."""
+    return 1 if summary["verdict"] == "failed" else 0
+
+
+def figure_columns(table) -> list[str]:
+    """The figure columns of a sweep table (floats after ``passed``, before the checks)."""
+    names = table.column_names
+    start = names.index("passed") + 1
+    return [n for n in names[start:] if not n.startswith("check:")]
+
+
+def quantiles(values: np.ndarray) -> dict[str, Any]:
+    """min, p05, p50, p95, max over the finite values (None when there are none), and how many
+    runs had a finite value."""
+    finite = values[np.isfinite(values.astype(float))].astype(float)
+    out: dict[str, Any] = {"finite": int(finite.size)}
+    for key, q in QUANTILES.items():
+        out[key] = float(np.percentile(finite, q)) if finite.size else None
+    return out

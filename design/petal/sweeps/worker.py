@@ -1,0 +1,144 @@
+"""The work of one sweep task: a batch of run indices in, one :class:`RunRecord` per run out.
+
+The same function runs in the parent (one worker), in a process pool and on Dask workers, so
+every executor produces the same records. A task carries only its run indices; the design, the
+sweep spec and the run function travel once per worker as a :class:`SweepContext`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pickle
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import DesignError, PetalError
+from .config import SweepSpec
+from .sampling import RunInputs, draw_run_inputs
+
+RunFunction = Callable[[Any, tuple, Any], Any]
+
+
+def default_run_function(design, plant_robots, initial):
+    """Simulate and check one run with the compiled C closed loop
+    (``petal.verification.run_checks``)."""
+    from ..verification import run_checks
+
+    return run_checks(design, plant_robots=plant_robots, initial=initial, backend="c")
+
+
+def apply_design_overrides(design, overrides: dict[str, Any]):
+    """``petal.loader.apply_overrides`` (a validated copy); the design itself when there is
+    nothing to set."""
+    if not overrides:
+        return design
+    from ..loader import apply_overrides
+
+    return apply_overrides(design, overrides)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run's row: its input columns (``RunInputs.columns``), the verdict, the figures
+    (NaN for None) and the checks."""
+
+    columns: dict[str, Any]
+    passed: bool
+    figures: dict[str, float]
+    checks: dict[str, bool]
+
+
+@dataclass(frozen=True, eq=False)
+class SweepContext:
+    """What every task of a sweep shares. ``run_function`` and ``override_function`` must be
+    module-level functions (picklable) when the runs leave this process; None means the
+    defaults (:func:`default_run_function`, :func:`apply_design_overrides`)."""
+
+    design: Any
+    spec: SweepSpec
+    run_function: RunFunction | None = None
+    override_function: Callable[[Any, dict], Any] | None = None
+
+    def prepare(self, inputs: RunInputs) -> tuple[Any, tuple, Any]:
+        """(design with the run's overrides, plant robots, initial state) for one run."""
+        apply = self.override_function or apply_design_overrides
+        overrides = inputs.overrides(self.design)
+        try:
+            design = apply(self.design, overrides) if overrides else self.design
+        except DesignError as exc:
+            raise DesignError(f"sweep run {inputs.run} ({_describe(overrides)}): {exc}") from None
+        return design, inputs.plant_robots(self.design), inputs.initial_state()
+
+    def run(self, index: int) -> RunRecord:
+        """Run ``index``: draw its inputs, run it, record it."""
+        inputs = draw_run_inputs(self.design, self.spec, index)
+        design, robots, initial = self.prepare(inputs)
+        function = self.run_function or default_run_function
+        try:
+            outcome = function(design, robots, initial)
+        except PetalError as exc:
+            raise type(exc)(f"sweep run {index}: {exc}") from exc
+        except Exception as exc:
+            exc.add_note(f"in sweep run {index} (seed {inputs.seed}); replay it alone with "
+                         "petal.sweeps.replay_design(DIR, run)")
+            raise
+        return record(inputs, outcome)
+
+    def pickled(self) -> bytes:
+        """The context as bytes for other processes; a DesignError when it does not pickle."""
+        try:
+            return pickle.dumps(self, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, AttributeError, TypeError) as exc:
+            raise DesignError("sweep: the design and the run function must be picklable to run "
+                              f"on several workers (use a module-level function): {exc}") from None
+
+
+def record(inputs: RunInputs, outcome) -> RunRecord:
+    """A :class:`RunRecord` from a run's inputs and its ``outcome`` (``.passed``, ``.figures``,
+    ``.checks``)."""
+    columns = inputs.columns()
+    figures = {}
+    for name, value in dict(outcome.figures).items():
+        column = str(name)
+        if column in columns or column == "passed" or column.startswith("check:"):
+            column = f"figure:{column}"
+        figures[column] = math.nan if value is None else float(value)
+    checks = {str(name): bool(ok) for name, ok in dict(outcome.checks).items()}
+    return RunRecord(columns, bool(outcome.passed), figures, checks)
+
+
+def run_batch(context: SweepContext, runs: Sequence[int]) -> list[RunRecord]:
+    """One task: the records of ``runs``, in the order given."""
+    return [context.run(int(i)) for i in runs]
+
+
+_INSTALLED: SweepContext | None = None
+
+
+def install_context(blob: bytes, inherited_lock: tuple[int, int, int] | None = None) -> None:
+    """Process-pool initializer: unpickle the sweep's context once per worker process, and
+    close a forked copy of the sweep folder's lock (``(fd, st_dev, st_ino)``; checked, so an
+    unrelated descriptor of the same number is left alone)."""
+    global _INSTALLED
+    if inherited_lock is not None:
+        fd, dev, ino = inherited_lock
+        try:
+            st = os.fstat(fd)
+        except OSError:
+            st = None
+        if st is not None and (st.st_dev, st.st_ino) == (dev, ino):
+            os.close(fd)
+    _INSTALLED = pickle.loads(blob)
+
+
+def run_installed_batch(runs: Sequence[int]) -> list[RunRecord]:
+    """A process-pool task: :func:`run_batch` on the context :func:`install_context` set."""
+    if _INSTALLED is None:
+        raise RuntimeError("sweep worker used before install_context")
+    return run_batch(_INSTALLED, runs)
+
+
+def _describe(overrides: dict[str, Any]) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in overrides.items())

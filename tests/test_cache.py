@@ -1,0 +1,184 @@
+"""petal.cache: a private, verified cache of compiled libraries."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from petal.cache import MANIFEST, cache_root, cached_build, library_sha256
+from petal.errors import BuildError
+
+KEY = "0123456789abcdef0123"
+
+
+@pytest.fixture
+def root(tmp_path, monkeypatch):
+    path = tmp_path / "cache" / "petal"
+    monkeypatch.setenv("PETAL_CACHE", str(path))
+    return path
+
+
+class Builder:
+    """A stand-in compiler: writes ``libx.so`` from the source files, counting its calls."""
+
+    def __init__(self, fail: bool = False):
+        self.calls = 0
+        self.fail = fail
+        self.folders: list[Path] = []
+
+    def __call__(self, folder: Path) -> Path:
+        self.calls += 1
+        self.folders.append(folder)
+        if self.fail:
+            raise BuildError("compiler failed")
+        lib = folder / "libx.so"
+        lib.write_bytes(b"ELF:" + (folder / "x.c").read_bytes())
+        return lib
+
+
+def mode(path: Path) -> int:
+    return stat.S_IMODE(os.lstat(path).st_mode)
+
+
+def test_root_is_created_private(root):
+    assert cache_root() == root
+    assert root.is_dir() and mode(root) == 0o700
+
+
+def test_default_root_is_under_home(tmp_path, monkeypatch):
+    monkeypatch.delenv("PETAL_CACHE", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    assert cache_root() == tmp_path / ".cache" / "petal"
+
+
+def test_existing_0755_root_is_fine(root):
+    root.mkdir(parents=True)
+    root.chmod(0o755)
+    assert cache_root() == root and mode(root) == 0o755
+
+
+def test_world_writable_root_is_refused(root):
+    root.mkdir(parents=True)
+    root.chmod(0o777)
+    with pytest.raises(BuildError, match=r"build cache .*petal: is writable by group or others"):
+        cache_root()
+    with pytest.raises(BuildError):
+        cached_build(KEY, {"x.c": b"int x;"}, Builder())
+
+
+def test_symlinked_root_is_refused(root, tmp_path):
+    real = tmp_path / "real"
+    real.mkdir(mode=0o700)
+    root.parent.mkdir()
+    root.symlink_to(real)
+    with pytest.raises(BuildError, match="is a symbolic link"):
+        cache_root()
+
+
+def test_root_of_another_user_is_refused(root, monkeypatch):
+    cache_root()
+    monkeypatch.setattr(os, "getuid", lambda: os.geteuid() + 4242)
+    with pytest.raises(BuildError, match=r"is owned by uid \d+, not by you"):
+        cache_root()
+
+
+def test_second_call_uses_the_cache(root):
+    build = Builder()
+    lib = cached_build(KEY, {"x.c": b"int x;"}, build)
+    assert lib == root / KEY / "libx.so" and lib.read_bytes() == b"ELF:int x;"
+    assert cached_build(KEY, {"x.c": b"int x;"}, build) == lib
+    assert build.calls == 1
+    manifest = json.loads((root / KEY / MANIFEST).read_text())
+    assert manifest == {"library": "libx.so", "sha256": library_sha256(lib)}
+    assert mode(root / KEY) == 0o700
+    assert sorted(os.listdir(root)) == [KEY]  # no temp folder left
+
+
+def test_tampered_library_is_detected_and_rebuilt(root):
+    build = Builder()
+    lib = cached_build(KEY, {"x.c": b"int x;"}, build)
+    lib.write_bytes(b"poisoned")
+    assert cached_build(KEY, {"x.c": b"int x;"}, build) == lib
+    assert build.calls == 2 and lib.read_bytes() == b"ELF:int x;"
+    assert sorted(os.listdir(root)) == [KEY]  # the bad entry was moved aside and removed
+
+
+def test_missing_or_corrupt_manifest_triggers_a_rebuild(root):
+    build = Builder()
+    cached_build(KEY, {"x.c": b"int x;"}, build)
+    (root / KEY / MANIFEST).unlink()
+    cached_build(KEY, {"x.c": b"int x;"}, build)
+    assert build.calls == 2
+    (root / KEY / MANIFEST).write_text('{"library": "../../evil.so", "sha256": "00"}')
+    cached_build(KEY, {"x.c": b"int x;"}, build)
+    assert build.calls == 3
+
+
+def test_library_replaced_by_a_symlink_is_rebuilt(root, tmp_path):
+    build = Builder()
+    lib = cached_build(KEY, {"x.c": b"int x;"}, build)
+    other = tmp_path / "other.so"
+    other.write_bytes(lib.read_bytes())  # same bytes, but not the cache's file
+    lib.unlink()
+    lib.symlink_to(other)
+    assert cached_build(KEY, {"x.c": b"int x;"}, build) == lib
+    assert build.calls == 2 and not lib.is_symlink()
+
+
+def test_group_writable_entry_is_refused(root):
+    build = Builder()
+    cached_build(KEY, {"x.c": b"int x;"}, build)
+    (root / KEY).chmod(0o770)
+    with pytest.raises(BuildError, match="build cache entry .* is writable by group or others"):
+        cached_build(KEY, {"x.c": b"int x;"}, build)
+    assert build.calls == 1 and (root / KEY / "libx.so").exists()
+
+
+def test_failed_build_leaves_no_temp_folder(root):
+    build = Builder(fail=True)
+    with pytest.raises(BuildError, match="compiler failed"):
+        cached_build(KEY, {"x.c": b"int x;"}, build)
+    assert build.folders[0].parent == root and not build.folders[0].exists()
+    assert os.listdir(root) == []
+
+
+def test_lost_race_uses_the_winners_entry(root):
+    winner = Builder()
+
+    def slow_build(folder: Path) -> Path:  # another process publishes while we compile
+        cached_build(KEY, {"x.c": b"int x;"}, winner)
+        return Builder()(folder)
+
+    lib = cached_build(KEY, {"x.c": b"int x;"}, slow_build)
+    assert lib == root / KEY / "libx.so" and winner.calls == 1
+    assert sorted(os.listdir(root)) == [KEY]
+
+
+@pytest.mark.parametrize("key", ["", "abc", "0123456789ABCDEF", "../0123456789abcdef",
+                                 "0123456789abcdef\n", "g" * 20, "a" * 65])
+def test_bad_keys_are_refused(root, key):
+    with pytest.raises(BuildError, match="key"):
+        cached_build(key, {}, Builder())
+
+
+def test_build_must_return_a_file_in_its_folder(root, tmp_path):
+    outside = tmp_path / "lib.so"
+    outside.write_bytes(b"x")
+    with pytest.raises(BuildError, match="not a file in"):
+        cached_build(KEY, {"x.c": b""}, lambda folder: outside)
+    assert os.listdir(root) == []
+
+
+def test_disk_full_is_a_build_error_and_leaves_nothing(root, monkeypatch):
+    def full(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full)  # the manifest write fails
+    with pytest.raises(BuildError, match="cannot build entry .*: No space left on device"):
+        cached_build(KEY, {"x.c": b"int x;"}, Builder())
+    assert os.listdir(root) == []
