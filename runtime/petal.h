@@ -18,6 +18,7 @@ typedef PETAL_REAL petal_real;
 #define PETAL_OK 0
 #define PETAL_ERR_NONFINITE 1  /* the controller saw a NaN/inf input; stepping stopped */
 #define PETAL_ERR_ARGUMENT 2   /* a NULL buffer, n_steps < 0, record_every < 1, dt <= 0 */
+#define PETAL_ERR_NONFINITE_OUTPUT 3  /* finite inputs gave a non-finite torque; stopped */
 
 typedef int (*petal_control_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
                                 const petal_real theta[], const petal_real thetadot[],

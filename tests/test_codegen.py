@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import petal
+from petal._io import default_c_prefix as default_prefix
 from petal.build import WARNINGS, build, runtime_dir
-from petal.codegen import CodegenOptions, default_prefix, generate
+from petal.codegen import CodegenOptions, generate
 from petal.simulate import simulate
 
 from .conftest import make_design, random_state
@@ -138,7 +139,7 @@ def test_deterministic_and_fresh(paper):
 
 def test_prefix():
     assert default_prefix("sarkar-kar-3x3") == "sarkar_kar_3x3"
-    assert default_prefix("3x3") == "_3x3"
+    assert default_prefix("3x3") == "d_3x3"   # no leading underscore (reserved in C)
 
 
 def _compile_objects(tmp_path, design, precision):

@@ -60,16 +60,22 @@ def _desired(design: Design, t: float):
 
 
 def eigen_view(design: Design, sys_) -> dict:
-    """Eigenvalues grouped by level (by the dominant block of each eigenvector) and the gap
-    between adjacent levels' slowest modes."""
-    vals, vecs = np.linalg.eig(sys_.A)
-    n2 = 2 * design.n_robots
-    groups: dict[str, list[complex]] = {lv.name: [] for lv in design.topology.levels}
-    for k in range(len(vals)):
-        weight = np.abs(vecs[:n2, k]) ** 2 + np.abs(vecs[n2:, k]) ** 2
-        best = max(design.topology.levels, key=lambda lv: weight[lv.slice()].sum())
-        groups[best.name].append(vals[k])
-    out = {"levels": {}, "gaps": []}
+    """Eigenvalues of each level's own block [e_k; ė_k] of the linearized loop, and the gap
+    between adjacent levels' slowest modes.
+
+    The spectrum is taken per diagonal block (:func:`level_systems`), not by assigning each
+    eigenvalue of the whole A to the level its eigenvector weighs most on: when levels share an
+    eigenvalue (every level has −λ_k = −1 in the paper's case) the eigenvectors of the whole A
+    mix levels and that assignment is arbitrary. What the cut leaves out is
+    :func:`level_coupling` (``"coupling"`` here): 0 when the law decouples the levels.
+    """
+    groups: dict[str, list[complex]] = {}
+    for level in design.topology.levels:
+        idx = _level_index(design, level)
+        block = sys_.A[np.ix_(idx, idx)]
+        finite = np.all(np.isfinite(block))
+        groups[level.name] = list(np.linalg.eigvals(block)) if finite else []
+    out = {"levels": {}, "gaps": [], "coupling": level_coupling(design, sys_)}
     names = [lv.name for lv in design.topology.levels]
     for name in names:
         mags = sorted(abs(v.real) for v in groups[name])
@@ -81,13 +87,6 @@ def eigen_view(design: Design, sys_) -> dict:
         out["gaps"].append({"faster": fast, "slower": slow,
                             "slowest_mode_ratio": None if not (a and b) else a / b})
     return out
-
-
-def _desired(design: Design, t: float):
-    f = design.symbolic.surfaces
-    n = design.n_robots
-    out = f(t, np.zeros(2 * n), np.zeros(2 * n))
-    return [np.array(v).ravel() for v in out[3:6]]
 
 
 def _level_index(design: Design, level) -> np.ndarray:

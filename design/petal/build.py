@@ -3,14 +3,15 @@
 :func:`build` returns a :class:`CompiledDesign` whose ``control`` and ``simulate`` take and
 return numpy arrays. Builds are cached by the sha256 of everything that goes into them
 (generated sources, runtime sources, compiler and flags) under ``$PETAL_CACHE`` (default
-``~/.cache/petal``); a build is made in a temporary folder and renamed into place whole.
+``~/.cache/petal``) by :mod:`petal.cache`, which checks the cache's owner and mode and the
+library's recorded sha256 before anything is loaded.
 """
 
 from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
+import math
 import shutil
 import subprocess
 import tempfile
@@ -19,9 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
+from . import __version__
+from ._io import one_line, prepare_output_folder, publish_files
+from .cache import cached_build
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
-from .errors import DesignError
+from .errors import BuildError, DesignError
 from .plant import Plant, build_plant
 
 RUNTIME = Path(__file__).resolve().parents[2] / "runtime"
@@ -37,8 +41,8 @@ def runtime_dir() -> Path:
     return RUNTIME
 
 
-def cache_dir() -> Path:
-    return Path(os.environ.get("PETAL_CACHE", Path.home() / ".cache" / "petal"))
+HOST_BUILD_KIND = "host-build"
+"""The kind recorded in the marker of a ``petal build -o DIR`` folder (see :mod:`petal._io`)."""
 
 
 def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
@@ -51,41 +55,48 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
     lib = out_dir / f"lib{code.prefix}.so"
     cmd = [cc, *WARNINGS, *HOST_FLAGS, *(extra_flags or []), f"-DPETAL_REAL={precision}",
            f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except OSError as exc:
+        raise BuildError(f"C build: cannot run {cc!r}: {exc.strerror or exc}") from None
     if proc.returncode != 0:
-        raise RuntimeError(f"C build failed: {' '.join(cmd)}\n{proc.stderr}")
+        lines = proc.stderr.strip().splitlines() or [""]
+        first = next((ln for ln in lines if "error" in ln), lines[-1])
+        raise BuildError(f"C build failed ({cc} exit {proc.returncode}): {one_line(first)}")
     return lib
 
 
 def build(design: Design, *, precision: str = "double", plant_robots=None,
-          state: str | None = None, out_dir: str | Path | None = None) -> CompiledDesign:
-    """Generate, compile (cached) and load the controller and plant of ``design``."""
+          state: str | None = None, out_dir: str | Path | None = None,
+          force: bool = False) -> CompiledDesign:
+    """Generate, compile (cached) and load the controller and plant of ``design``.
+
+    With ``out_dir`` the sources and the library are built in a private temporary folder and
+    published into ``out_dir`` only when the build succeeded (a failed build leaves nothing);
+    a non-empty ``out_dir`` that is not a previous host build is refused unless ``force``.
+    """
     plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     if out_dir is not None:
-        lib = compile_shared(code, precision, Path(out_dir))
-        return CompiledDesign(design, plant, precision, lib, code.prefix)
+        folder = prepare_output_folder(out_dir, HOST_BUILD_KIND, force=force,
+                                       label=f"-o {out_dir}")
+        tmp = Path(tempfile.mkdtemp(prefix="petal-build-"))
+        try:
+            lib = compile_shared(code, precision, tmp)
+            publish_files(folder, HOST_BUILD_KIND,
+                          {p.name: p for p in sorted(tmp.iterdir()) if p.is_file()},
+                          __version__)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
+        return CompiledDesign(design, plant, precision, folder / lib.name, code.prefix)
     h = hashlib.sha256()
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + code.files[name].encode() + b"\0")
     for name in RUNTIME_SOURCES:
         h.update((runtime_dir() / name).read_bytes())
     h.update(" ".join(WARNINGS + HOST_FLAGS + [precision]).encode())
-    key = h.hexdigest()[:24]
-    final = cache_dir() / key
-    lib = final / f"lib{code.prefix}.so"
-    if not lib.exists():
-        cache_dir().mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=key + ".", dir=cache_dir()))
-        try:
-            compile_shared(code, precision, tmp)
-            try:
-                tmp.rename(final)
-            except OSError:  # another process won the race: use its build
-                shutil.rmtree(tmp, ignore_errors=True)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+    lib = cached_build(h.hexdigest()[:32], {},
+                       lambda folder: compile_shared(code, precision, folder))
     return CompiledDesign(design, plant, precision, lib, code.prefix)
 
 
@@ -122,18 +133,23 @@ class CompiledDesign:
                                             ctypes.POINTER(ctypes.c_long)]
         self.n = self.design.n_robots
 
-    def _arr(self, v, size: int) -> np.ndarray:
-        a = np.ascontiguousarray(np.asarray(v, dtype=self.dtype).ravel())
-        if a.size != size:
-            raise ValueError(f"expected {size} values, got {a.size}")
-        return a
+    def _arr(self, v, size: int, what: str = "input") -> np.ndarray:
+        """``v`` as a contiguous 1-D array of ``size`` reals, converted explicitly; anything
+        else (another shape, e.g. a (2, n) array that would be read in the wrong layout;
+        complex, object or text values) is a ValueError naming ``what``."""
+        a = np.asarray(v)
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"{what}: expected real numbers, got dtype {a.dtype}")
+        if a.shape != (size,):
+            raise ValueError(f"{what}: expected shape ({size},), got {a.shape}")
+        return np.ascontiguousarray(a, dtype=self.dtype)
 
     def control_raw(self, t, X, Xdot, theta, thetadot, U=None) -> tuple[int, np.ndarray]:
         """(return code, U); U is left as given (zeros by default) on a non-zero code."""
         n = self.n
-        args = [self._arr(X, 2 * n), self._arr(Xdot, 2 * n), self._arr(theta, n),
-                self._arr(thetadot, n)]
-        out = np.zeros(2 * n, self.dtype) if U is None else self._arr(U, 2 * n).copy()
+        args = [self._arr(X, 2 * n, "X"), self._arr(Xdot, 2 * n, "Xdot"),
+                self._arr(theta, n, "theta"), self._arr(thetadot, n, "thetadot")]
+        out = np.zeros(2 * n, self.dtype) if U is None else self._arr(U, 2 * n, "U").copy()
         rc = self._control(self._real(t), *(a.ctypes.data for a in args), out.ctypes.data)
         return rc, out
 
@@ -141,13 +157,15 @@ class CompiledDesign:
         """U = controller(t, X, Xdot, theta, thetadot); ValueError on non-finite input."""
         rc, U = self.control_raw(t, X, Xdot, theta, thetadot)
         if rc != 0:
-            raise ValueError(f"{self.prefix}_control returned {rc} (non-finite input)")
+            what = {1: "non-finite input", 3: "non-finite output"}.get(rc, "error")
+            raise ValueError(f"{self.prefix}_control returned {rc} ({what})")
         return U
 
     def run(self, x, dt: float, n_steps: int, record_every: int = 1, progress=None,
             chunk: int = 20000):
         """Integrate from state ``x``; returns (list of record dicts, final state)."""
-        x = self._arr(x, self.plant.n_states).copy()
+        _check_run_args(dt, n_steps, record_every, chunk)
+        x = self._arr(x, self.plant.n_states, "x").copy()
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
         n, chunks, k = self.n, [], 0
         while k < n_steps:
@@ -180,3 +198,16 @@ class CompiledDesign:
         out = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
         out["x_final"] = x
         return out
+
+
+def _check_run_args(dt: float, n_steps: int, record_every: int, chunk: int) -> None:
+    """Refuse run arguments the C stepper cannot honour (ValueError naming the argument)."""
+    if isinstance(dt, bool) or not isinstance(dt, int | float) or not (
+            math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: expected a finite number > 0, got {dt!r}")
+    for name, value in (("n_steps", n_steps), ("record_every", record_every),
+                        ("chunk", chunk)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
+        if value > 2**62:
+            raise ValueError(f"{name}: {value} is too large")

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -40,13 +41,29 @@ class NodeTransform:
 
     ``kind`` is ``"jacobi"``, ``"jacobi-paper"`` or ``"custom"``; ``rows`` is the (k−1) × k
     coefficient matrix (for the Jacobi kinds too, for inspection), ``weights`` the children's
-    robot counts over the node's, and ``inverse`` the inverse of ``[rows; weights]``.
+    robot counts over the node's, and ``inverse`` the inverse of ``[rows; weights]``. The
+    Jacobi kinds are applied by running means and never need the dense ``rows``/``inverse``,
+    which are built on first use only, so a group of 10 000 robots costs O(k), not O(k²).
     """
 
     kind: str
-    rows: np.ndarray
     weights: np.ndarray
-    inverse: np.ndarray
+    custom_rows: np.ndarray | None = None
+
+    @cached_property
+    def rows(self) -> np.ndarray:
+        if self.custom_rows is not None:
+            return self.custom_rows
+        k = len(self.weights)
+        rows = np.zeros((k - 1, k))
+        for l, a in enumerate(self.jacobi_scale, start=1):
+            rows[l - 1, :l] = -a / l
+            rows[l - 1, l] = a
+        return rows
+
+    @cached_property
+    def inverse(self) -> np.ndarray:
+        return np.linalg.inv(np.vstack([self.rows, self.weights[None, :]]))
 
     @property
     def jacobi_scale(self) -> np.ndarray:
@@ -101,30 +118,28 @@ def node_transform(node: Node, kind: str, custom_rows: Sequence | None = None) -
     """Build and validate the CBT of one internal ``node``."""
     k = len(node.children)
     weights = np.array([c.n_robots / node.n_robots for c in node.children])
-    if kind == "custom" and custom_rows is not None:
-        rows = _validate_rows(node, custom_rows)
-    else:
-        jac_kind = "jacobi" if kind == "custom" else kind
-        rows = np.zeros((k - 1, k))
-        for l in range(1, k):
-            a = math.sqrt(l / (l + 1)) if jac_kind == "jacobi" else (
-                1 / math.sqrt(2) if l == 1 else 1.0)
-            rows[l - 1, :l] = -a / l
-            rows[l - 1, l] = a
-        kind = jac_kind
+    if not (kind == "custom" and custom_rows is not None):
+        # the Jacobi forms are invertible by construction (running means, see children())
+        return NodeTransform("jacobi" if kind == "custom" else kind, weights)
+    rows = _validate_rows(node, custom_rows)
     full = np.vstack([rows, weights[None, :]])
     if np.linalg.matrix_rank(full, tol=1e-10 * max(1.0, np.abs(full).max())) < k:
         raise DesignError(f"topology.custom.{node.name}: the rows are linearly dependent, "
                           "so Φ_M is singular")
-    return NodeTransform(kind, rows, weights, np.linalg.inv(full))
+    return NodeTransform("custom", weights, rows)
 
 
 def _validate_rows(node: Node, custom_rows: Sequence) -> np.ndarray:
     k = len(node.children)
     where = f"topology.custom.{node.name}"
+    # numpy would read "1" and true as numbers: only TOML numbers are coefficients
+    if not (isinstance(custom_rows, list) and all(
+            isinstance(row, list) and all(isinstance(a, int | float) and not isinstance(a, bool)
+                                          for a in row) for row in custom_rows)):
+        raise DesignError(f"{where}: expected a list of {k - 1} rows of {k} numbers")
     try:
         rows = np.array(custom_rows, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise DesignError(f"{where}: expected a list of {k - 1} rows of {k} numbers") from None
     if rows.ndim != 2 or rows.shape != (k - 1, k):
         raise DesignError(f"{where}: expected {k - 1} rows of {k} numbers (one per child), "

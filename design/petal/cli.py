@@ -11,9 +11,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from ._io import one_line
 from .errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
+GENERATED_KIND = "generated-c"
+"""The kind recorded in the marker of a ``petal generate -o DIR`` folder."""
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -26,14 +29,21 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def summary(design) -> str:
     """The text `petal check` prints."""
+    from .limits import DENSE_SUMMARY_MAX_ROBOTS
+
     topo = design.topology
-    lines = [f"design      {design.name}" + (f"  ({design.description})"
-                                              if design.description else ""),
+    large = design.n_robots > DENSE_SUMMARY_MAX_ROBOTS
+    skipped = f"not computed above {DENSE_SUMMARY_MAX_ROBOTS} robots"
+    sizes = [g.n_robots for g in topo.groups]
+    shown_sizes = str(sizes) if len(sizes) <= 20 else f"{sizes[:20]}... ".replace("]...", ", ...]")
+    lines = [f"design      {one_line(design.name)}" + (f"  ({one_line(design.description)})"
+                                                       if design.description else ""),
              f"robots      {design.n_robots}",
-             f"groups      {len(topo.groups)} (sizes {[g.n_robots for g in topo.groups]})",
+             f"groups      {len(topo.groups)} (sizes {shown_sizes.strip()})",
              f"levels      {len(topo.levels)} (tree depth {topo.depth})",
              f"transform   {design.source.get('topology', {}).get('transform', 'jacobi')}, "
-             f"cond(Phi_M) = {design.cbt.condition_number():.6g}"]
+             + (f"cond(Phi_M) {skipped}" if large
+                else f"cond(Phi_M) = {design.cbt.condition_number():.6g}")]
     for level, g in zip(topo.levels, design.level_gains(), strict=True):
         label = {"intra": "Z_s", "inter": "Z_r", "centroid": "z_c"}.get(level.name, "Z")
         lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
@@ -42,7 +52,8 @@ def summary(design) -> str:
     lines.append(f"switching   {design.gains.switching}"
                  + (f" (boundary layer {design.gains.boundary_layer})"
                     if design.gains.switching != "sign" else ""))
-    lines.append(f"controller  {design.symbolic.n_operations} operations (CasADi SX "
+    lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
+                 else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
     return "\n".join(lines)
 
@@ -109,12 +120,12 @@ def _positive(value: float | None, what: str) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    import json
 
     import numpy as np
 
+    from ._io import atomic_write_text, dumps_json
     from .simulate import simulate
-    from .verify import _write_atomic, min_pair_distance
+    from .verify import min_pair_distance
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -127,9 +138,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
                                    for lv in design.topology.levels}}
-    print(json.dumps(figures, indent=2))
+    text = dumps_json(figures)   # strict JSON: a non-finite figure is null
+    print(text)
     if args.json:
-        _write_atomic(args.json, json.dumps(figures, indent=2))
+        atomic_write_text(args.json, text)
     if args.npz:
         run.save(args.npz)
     if args.plot:
@@ -163,12 +175,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
+    from . import __version__
+    from ._io import prepare_output_folder, publish_files
     from .codegen import CodegenOptions, generate
     from .design import load
 
     design = load(args.design)
     code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
-    for path in code.write(args.output):
+    folder = prepare_output_folder(args.output, GENERATED_KIND, force=args.force,
+                                   label=f"-o {args.output}")
+    for path in publish_files(folder, GENERATED_KIND, code.files, __version__):
         print(path)
     return 0
 
@@ -179,7 +195,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     if args.target == "host":
-        lib = build(design, precision=args.precision or "double", out_dir=args.output)
+        lib = build(design, precision=args.precision or "double", out_dir=args.output,
+                    force=args.force)
         print(lib.path)
         return 0
     from .target import build_firmware, find_toolchain, firmware_inputs
@@ -190,7 +207,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
     toolchain = find_toolchain()
     vectors, x0, steps = firmware_inputs(design)
     fw = build_firmware(design, args.output, vectors, x0, design.simulation.dt, steps,
-                        toolchain)
+                        toolchain, force=args.force, label=f"-o {args.output}")
     print(fw.elf)
     return 0
 
@@ -201,7 +218,7 @@ def _cmd_target_check(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     report = target_check(design, n_trajectory=args.trajectory_states,
-                          n_random=args.random_states, folder=args.keep,
+                          n_random=args.random_states, folder=args.keep, force=args.force,
                           progress=not args.quiet)
     print(report)
     if args.json:
@@ -213,22 +230,20 @@ def _cmd_target_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_resources(args: argparse.Namespace) -> int:
-    import json
-
+    from ._io import atomic_write_text, dumps_json
     from .design import load
     from .target import markdown_table, resources
-    from .verify import _write_atomic
 
     designs = [load(name) for name in args.designs]
     rows = []
     for design in designs:
         if not args.quiet:
-            print(f"resources {design.name}: building and running the firmware",
+            print(f"resources {one_line(design.name)}: building and running the firmware",
                   file=sys.stderr)
         rows.append(resources(design))
     print(markdown_table(rows))
     if args.json:
-        _write_atomic(args.json, json.dumps(rows, indent=2))
+        atomic_write_text(args.json, dumps_json(rows))
     return 0
 
 
@@ -257,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", choices=["double", "float"], default="double",
                    help="the C real type")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty DIR that is not a previous `petal generate` "
+                        "output (only Petal's own files are written)")
     p.set_defaults(func=_cmd_generate)
     p = sub.add_parser("build", help="compile generated code and runtime into a library, or "
                        "into a Cortex-M4F firmware")
@@ -267,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="host: double (default) or float; cortex-m4: float")
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
                    help="host shared library, or firmware ELF for QEMU's mps2-an386")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty DIR that is not a previous Petal build of "
+                        "the same kind (only Petal's own files are written)")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("target-check", help="run the float controller on an emulated "
                        "Cortex-M4F and compare with the host; exit 1 if a check fails")
@@ -277,6 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-states", type=int, default=100,
                    help="random states around the formation (default 100)")
     p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty --keep DIR that is not a previous firmware "
+                        "output (only Petal's own files are written)")
     p.add_argument("--quiet", action="store_true", help="no progress report")
     p.set_defaults(func=_cmd_target_check)
     p = sub.add_parser("resources", help="flash, RAM, stack, heap and instructions per "

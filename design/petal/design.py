@@ -22,8 +22,15 @@ from typing import Any
 import numpy as np
 
 from . import expr
+from ._io import atomic_write_text, html_text, one_line
 from .cbt import CBT, build_cbt
 from .errors import DesignError
+from .limits import (
+    MAX_DESCRIPTION_LENGTH,
+    MAX_DESIGN_BYTES,
+    MAX_NAME_LENGTH,
+    MAX_STEPS,
+)
 from .potential import MODES, PotentialSpec
 from .robot import RobotParams
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
@@ -31,6 +38,16 @@ from .topology import Topology, build_topology
 
 SWITCHING = ("sign", "sat", "tanh")
 STATES = ("constraint-exact", "wheel-axis", "six-state")
+
+# Ranges outside which a value is not a design but a mistake (or an attempt to make the
+# verification vacuous); each is stated in the schema's reference.
+MAX_GAIN = 1e6
+MIN_EPSILON = 1e-6
+MAX_ROBOT_PARAMETER = 1e6
+MAX_SETTLE_TOL = 0.2
+MAX_REACHING_BAND = 100.0
+MAX_REACHING_SLACK = 1000.0
+MAX_UNCERTAINTY = 0.9
 
 
 @dataclass(frozen=True)
@@ -167,11 +184,7 @@ class Design:
 
     def save(self, path: str | Path) -> Path:
         """Write :meth:`to_toml` to ``path`` (whole, then renamed)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".partial")
-        tmp.write_text(self.to_toml(), encoding="utf-8")
-        tmp.replace(path)
-        return path
+        return atomic_write_text(path, self.to_toml())
 
     def _repr_html_(self) -> str:
         topo = self.topology
@@ -223,7 +236,7 @@ def _toml_key(key: str) -> str:
 
 
 def _html(text: str) -> str:
-    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return html_text(text)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,
@@ -288,24 +301,41 @@ def load(name_or_path: str | Path) -> Design:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{origin}: not valid TOML: {exc}") from None
+        raise DesignError(f"{origin}: not valid TOML: {one_line(str(exc))}") from None
+    except RecursionError:   # tomllib recurses on nested arrays and inline tables
+        raise DesignError(f"{origin}: not valid TOML: nested too deeply") from None
     return from_dict(data)
+
+
+def is_preset_argument(name: str) -> bool:
+    """Whether a command-line argument names a preset: a preset's name, written without a
+    folder or a ``.toml`` suffix. A file of that name is loaded only when written as a path
+    (``./sarkar-kar-3x3``), so a file in the current folder never silently replaces a preset."""
+    return name in preset_names()
 
 
 def _read(name_or_path: str | Path) -> tuple[str, str]:
     name = str(name_or_path)
-    if name in preset_names() and not Path(name).exists():
+    if isinstance(name_or_path, str) and is_preset_argument(name):
         return (resources.files("petal") / "presets" / f"{name}.toml").read_text(), name
+    shown = one_line(name)
     path = Path(name)
-    if not path.exists():
-        raise DesignError(f"{name}: no such file, and not a preset "
-                          f"(presets: {', '.join(preset_names())})")
-    if path.is_dir():
-        raise DesignError(f"{name}: is a directory, expected a TOML design file")
     try:
-        return path.read_text(encoding="utf-8"), name
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DesignError(f"{name}: cannot read: {exc}") from None
+        if not path.exists():
+            raise DesignError(f"{shown}: no such file, and not a preset "
+                              f"(presets: {', '.join(preset_names())})")
+        if path.is_dir():
+            raise DesignError(f"{shown}: is a directory, expected a TOML design file")
+        with open(path, "rb") as f:
+            data = f.read(MAX_DESIGN_BYTES + 1)
+    except (OSError, ValueError) as exc:
+        raise DesignError(f"{shown}: cannot read: {one_line(str(exc))}") from None
+    if len(data) > MAX_DESIGN_BYTES:
+        raise DesignError(f"{shown}: larger than MAX_DESIGN_BYTES = {MAX_DESIGN_BYTES} bytes")
+    try:
+        return data.decode("utf-8"), shown
+    except UnicodeDecodeError as exc:
+        raise DesignError(f"{shown}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
 
 
 def from_dict(data: dict) -> Design:
@@ -314,6 +344,11 @@ def from_dict(data: dict) -> Design:
         raise DesignError("design: expected a table of sections")
     _check_keys(data)
     top = _section(data, "")
+    name = _text(top["name"], "name", MAX_NAME_LENGTH, allow_newlines=False)
+    if not name.strip():
+        raise DesignError(f"name: expected a non-empty string, got {name!r}")
+    description = _text(top["description"], "description", MAX_DESCRIPTION_LENGTH,
+                        allow_newlines=True)
     topo = build_topology(_section(data, "topology")["groups"])
     n = topo.n_robots
     t = _section(data, "topology")
@@ -329,15 +364,52 @@ def from_dict(data: dict) -> Design:
     gains = _gains(_section(data, "gains"), len(topo.levels))
     robots = _robots(data.get("robot", {}), topo)
     simulation = _simulation(data, n, trajectory)
+    _check_trajectory(trajectory, simulation.t_final)
     verify = _verify(data)
     potential = _potential(data, topo)
-    name = top["name"]
-    if not isinstance(name, str) or not name.strip():
-        raise DesignError(f"name: expected a non-empty string, got {name!r}")
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
-                  description=str(top["description"]), source=json.loads(json.dumps(data)),
+                  description=description, source=json.loads(json.dumps(data)),
                   potential=potential)
+
+
+def _text(value: Any, where: str, limit: int, *, allow_newlines: bool) -> str:
+    """A design text field: a string of at most ``limit`` printable characters (tab and
+    newline allowed where ``allow_newlines``), so that no sink ever meets a control character."""
+    if not isinstance(value, str):
+        raise DesignError(f"{where}: expected a string, got {type(value).__name__}")
+    if len(value) > limit:
+        raise DesignError(f"{where}: {len(value)} characters, more than {limit}")
+    allowed = "\t\n" if allow_newlines else ""
+    bad = next((c for c in value if not c.isprintable() and c not in allowed), None)
+    if bad is not None:
+        raise DesignError(f"{where}: contains the control character U+{ord(bad):04X}")
+    return value
+
+
+_TRAJECTORY_SAMPLES = 2001
+
+
+def _check_trajectory(trajectory, t_final: float) -> None:
+    """Refuse a centroid trajectory that is not finite, or whose first two derivatives (which
+    the law uses, ż_cd and z̈_cd) are not, at any of 2001 times spanning [0, t_final]."""
+    import casadi as ca
+
+    times = np.linspace(0.0, t_final, _TRAJECTORY_SAMPLES)
+    t = ca.SX.sym("t")
+    for i, e in enumerate(trajectory):
+        where = f"trajectory.centroid[{i}]"
+        expr.check_finite(e, times, where)
+        z = e.evaluate(t, "casadi")
+        dz = ca.jacobian(z, t)
+        f = ca.Function("z", [t], [dz, ca.jacobian(dz, t)])
+        with np.errstate(all="ignore"):
+            d1, d2 = (np.asarray(v).ravel() for v in f.map(len(times))(times[None, :]))
+        for order, values in ((1, d1), (2, d2)):
+            bad = ~np.isfinite(values)
+            if bad.any():
+                raise DesignError(f"{where}: derivative {order} of {e.text[:60]!r} is not "
+                                  f"finite at t = {times[np.argmax(bad)]:.6g}")
 
 
 def _check_keys(data: dict) -> None:
@@ -355,8 +427,12 @@ def _check_keys(data: dict) -> None:
                 continue
             if key not in SCHEMA.get(prefix, {}):
                 where = f"[{prefix}]" if prefix else "the top level"
-                known = ", ".join(sorted(SCHEMA.get(prefix, {})))
-                raise DesignError(f"{dotted}: unknown key in {where} (known: {known})")
+                sections = [s.rpartition(".")[2] for s in [*SCHEMA, *FREE_TABLES]
+                            if s and s.rpartition(".")[0] == prefix]
+                known = ", ".join([*sorted(SCHEMA.get(prefix, {})),
+                                   *(f"[{s}]" for s in sorted(sections))])
+                raise DesignError(f"{one_line(dotted)[:80]}: unknown key in {where} "
+                                  f"(known: {known})")
         for key, spec in SCHEMA.get(prefix, {}).items():
             if spec.default is REQUIRED and key not in table:
                 raise DesignError(f"{prefix + '.' if prefix else ''}{key}: missing required key")
@@ -377,16 +453,33 @@ def _section(data: dict, name: str) -> dict:
 
 
 def _number(v: Any, where: str, *, positive: bool = False, nonneg: bool = False,
-            below_one: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise DesignError(f"{where}: expected a finite number, got {v!r}")
+            below_one: bool = False, maximum: float | None = None,
+            minimum: float | None = None) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not _finite(v):
+        raise DesignError(f"{where}: expected a finite number, got {_shown(v)}")
     if positive and v <= 0:
         raise DesignError(f"{where}: must be > 0, got {v}")
     if nonneg and v < 0:
         raise DesignError(f"{where}: must be ≥ 0, got {v}")
     if below_one and v >= 1:
         raise DesignError(f"{where}: must be < 1 (ε < 1 makes the level faster), got {v}")
+    if maximum is not None and v > maximum:
+        raise DesignError(f"{where}: must be ≤ {maximum:g}, got {v:g}")
+    if minimum is not None and v < minimum:
+        raise DesignError(f"{where}: must be ≥ {minimum:g}, got {v:g}")
     return float(v)
+
+
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:   # an integer beyond the double range
+        return False
+
+
+def _shown(v: Any) -> str:
+    text = repr(v) if not isinstance(v, int) or abs(v) < 10**30 else "a huge integer"
+    return one_line(text if len(text) <= 60 else text[:55] + "...")
 
 
 def _points(v: Any, n: int, where: str) -> np.ndarray:
@@ -416,30 +509,39 @@ def _gains(g: dict, n_levels: int) -> Gains:
     if not isinstance(g["time_scaled"], bool):
         raise DesignError(f"gains.time_scaled: expected true or false, got {g['time_scaled']!r}")
     return Gains(
-        lam=_per_level(g["lambda"], n_levels, "gains.lambda", positive=True),
-        delta=_per_level(g["delta"], n_levels, "gains.delta", positive=True),
+        lam=_per_level(g["lambda"], n_levels, "gains.lambda", positive=True,
+                       maximum=MAX_GAIN),
+        delta=_per_level(g["delta"], n_levels, "gains.delta", positive=True,
+                         maximum=MAX_GAIN),
         epsilon=_per_level(g["epsilon"], n_levels - 1, "gains.epsilon", positive=True,
-                           below_one=True),
+                           below_one=True, minimum=MIN_EPSILON),
         switching=switching,
-        boundary_layer=_number(g["boundary_layer"], "gains.boundary_layer", positive=True),
+        boundary_layer=_number(g["boundary_layer"], "gains.boundary_layer", positive=True,
+                               maximum=MAX_GAIN),
         time_scaled=g["time_scaled"])
 
 
 def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
-    defaults = {k: _number(v, f"robot.{k}") for k, v in _section({"robot": table},
-                                                                   "robot").items()}
+    bounds = {"maximum": MAX_ROBOT_PARAMETER, "minimum": -MAX_ROBOT_PARAMETER}
+    defaults = {k: _number(v, f"robot.{k}", **bounds)
+                for k, v in _section({"robot": table}, "robot").items()}
     overrides = table.get("overrides", {})
     out = []
-    for key in overrides:
-        if not (key.isdigit() and 1 <= int(key) <= topo.n_robots):
-            raise DesignError(f"robot.overrides.{key}: no such robot (1..{topo.n_robots})")
+    for key, value in overrides.items():
+        # robot numbers as written in the file: ASCII digits, no leading zero ("01", "١" are
+        # refused rather than silently never applied)
+        if not (re.fullmatch(r"[1-9][0-9]{0,5}", key) and int(key) <= topo.n_robots):
+            raise DesignError(f"robot.overrides.{one_line(key)[:40]!s}: no such robot "
+                              f"(1..{topo.n_robots}, written without leading zeros)")
+        if not isinstance(value, dict):
+            raise DesignError(f"robot.overrides.{key}: expected a table of [robot] keys")
     for i in range(topo.n_robots):
         params = dict(defaults)
         for k, v in overrides.get(str(i + 1), {}).items():
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{i + 1}.{k}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
-            params[k] = _number(v, f"robot.overrides.{i + 1}.{k}")
+            params[k] = _number(v, f"robot.overrides.{i + 1}.{k}", **bounds)
         who = topo.robot_name(i) if str(i + 1) in overrides else "robot"
         out.append(RobotParams(**params).validate(who))
     return tuple(out)
@@ -456,6 +558,13 @@ def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
     dt = _number(s["dt"], "simulation.dt", positive=True)
     if dt > t_final:
         raise DesignError(f"simulation.dt: {dt} is larger than t_final {t_final}")
+    steps = t_final / dt
+    if steps > MAX_STEPS:
+        raise DesignError(f"simulation.dt: t_final / dt = {steps:.3g} steps, more than "
+                          f"MAX_STEPS = {MAX_STEPS:.3g}")
+    if rec > steps:
+        raise DesignError(f"simulation.record_every: {rec} is more than the {steps:.0f} steps "
+                          "of the run")
     return SimulationSpec(t_final, dt, rec, s["state"],
                           _initial(data.get("simulation", {}).get("initial"), n, trajectory))
 
@@ -500,19 +609,31 @@ def _verify(data: dict) -> VerifySpec:
     checks = v["checks"]
     if checks is not None and (not isinstance(checks, list) or not all(
             isinstance(c, str) for c in checks)):
-        raise DesignError(f"verify.checks: expected a list of check names, got {checks!r}")
+        raise DesignError(f"verify.checks: expected a list of check names, got {_shown(checks)}")
+    if checks is not None and not checks:
+        raise DesignError("verify.checks: an empty list would switch every check off; leave "
+                          "the key out to require every check that applies")
     seed = u.pop("seed")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+        raise DesignError(f"verify.uncertainty.seed: expected a non-negative integer, "
+                          f"got {_shown(seed)}")
+    # Tolerances are bounded so that a design cannot make its own verification vacuous.
     return VerifySpec(
-        settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True),
-        reaching_band=_number(v["reaching_band"], "verify.reaching_band", positive=True),
-        reaching_slack=_number(v["reaching_slack"], "verify.reaching_slack", nonneg=True),
-        min_distance=_number(v["min_distance"], "verify.min_distance", nonneg=True),
+        settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True,
+                           maximum=MAX_SETTLE_TOL),
+        reaching_band=_number(v["reaching_band"], "verify.reaching_band", positive=True,
+                              maximum=MAX_REACHING_BAND),
+        reaching_slack=_number(v["reaching_slack"], "verify.reaching_slack", nonneg=True,
+                               maximum=MAX_REACHING_SLACK),
+        min_distance=_number(v["min_distance"], "verify.min_distance", nonneg=True,
+                             maximum=1e6),
         max_torque=None if v["max_torque"] is None else _number(
             v["max_torque"], "verify.max_torque", positive=True),
         checks=None if checks is None else tuple(checks),
-        uncertainty={k: _number(e, f"verify.uncertainty.{k}", nonneg=True)
+        uncertainty={k: _number(e, f"verify.uncertainty.{k}", nonneg=True,
+                                maximum=MAX_UNCERTAINTY)
                      for k, e in u.items() if e},
-        uncertainty_seed=int(seed))
+        uncertainty_seed=seed)
 
 
 def _potential(data: dict, topo: Topology) -> PotentialSpec | None:

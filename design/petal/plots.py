@@ -12,7 +12,14 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from ._io import atomic_path, one_line, safe_file_stem
 from .simulate import SimulationResult
+
+
+def _label(text: str) -> str:
+    """Design text for a figure title: one line, and ``$`` escaped so matplotlib does not read
+    it as mathtext (an unbalanced ``$`` would raise)."""
+    return one_line(text).replace("$", r"\$")
 
 
 def trajectories(run: SimulationResult, snapshots: int = 5):
@@ -43,7 +50,7 @@ def trajectories(run: SimulationResult, snapshots: int = 5):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{d.name}: trajectories, snapshots at t = "
+    ax.set_title(f"{_label(d.name)}: trajectories, snapshots at t = "
                  + ", ".join(f"{run.t[k]:.3g}" for k in idx) + " s")
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
@@ -66,7 +73,7 @@ def shape_errors(run: SimulationResult):
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    axes[0].set_title(f"{run.design.name}: errors and sliding variables per level")
+    axes[0].set_title(f"{_label(run.design.name)}: errors and sliding variables per level")
     fig.tight_layout()
     return fig
 
@@ -86,7 +93,7 @@ def lyapunov(run: SimulationResult):
     ax.set_ylabel("V_k")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(f"{run.design.name}: Lyapunov functions and finite-time envelopes")
+    ax.set_title(f"{_label(run.design.name)}: Lyapunov functions and finite-time envelopes")
     fig.tight_layout()
     return fig
 
@@ -98,7 +105,7 @@ def torques(run: SimulationResult):
     ax.semilogx(t, run.U, lw=0.5)
     ax.set_xlabel("t [s] (log)")
     ax.set_ylabel("τ [N m]")
-    ax.set_title(f"{run.design.name}: wheel torques (peak {np.abs(run.U).max():.3g} N m)")
+    ax.set_title(f"{_label(run.design.name)}: wheel torques (peak {np.abs(run.U).max():.3g} N m)")
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig
@@ -150,10 +157,11 @@ def save(fig, path: str | Path) -> Path:
     """Save ``fig`` as PNG (written whole, then renamed) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".partial.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -164,5 +172,5 @@ def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
     out = []
     for name, fn in (("trajectories", trajectories), ("shape_errors", shape_errors),
                      ("lyapunov", lyapunov), ("torques", torques)):
-        out.append(save(fn(run), folder / f"{run.design.name}-{name}.png"))
+        out.append(save(fn(run), folder / f"{safe_file_stem(run.design.name)}-{name}.png"))
     return out

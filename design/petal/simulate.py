@@ -8,6 +8,7 @@ stepper with the same operation order. Time is t_k = k·dt in both, never accumu
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -16,7 +17,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ._io import atomic_path, one_line
 from .design import Design, InitialState
+from .errors import DesignError
+from .limits import MAX_STEPS, check_recording
 from .plant import Plant, build_plant
 from .robot import RobotParams
 
@@ -93,16 +97,14 @@ class SimulationResult:
 
     def save(self, path: str | Path) -> None:
         """Write the arrays to a ``.npz`` file (written whole, then renamed)."""
-        path = Path(path)
-        tmp = path.with_name(path.name + ".partial.npz")
         arrays = {k: getattr(self, k) for k in ("t", "X", "Xdot", "theta", "thetadot", "U", "e",
                                                   "edot", "s", "x_final")}
         for lv in self.design.topology.levels:
             arrays[f"V_{lv.name}"] = self.level(lv.name)["V"]
         if self.potential is not None:
             arrays["Fpot"], arrays["Fpot_dot"] = self.potential, self.potential_rate
-        np.savez_compressed(tmp, dt=self.dt, **arrays)
-        tmp.replace(path)
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:   # a file object: no suffix added
+            np.savez_compressed(f, dt=self.dt, **arrays)
 
 
 def default_initial(design: Design) -> InitialState:
@@ -172,8 +174,9 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     plant = build_plant(robots, spec.state)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
-    n_steps = int(round(t_final / dt))
-    bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
+    n_steps = _step_count(t_final, dt)
+    check_recording(design.n_robots, n_steps, record_every)
+    bar = Progress(n_steps * dt, f"simulate {one_line(design.name)}", progress)
     started = time.perf_counter()
     if backend == "casadi":
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
@@ -183,7 +186,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         lib = build(design, plant_robots=robots, state=spec.state)
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
     else:
-        raise ValueError(f"unknown backend {backend!r} (casadi or c)")
+        raise DesignError(f"--backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     # The final sample, so that records span [0, t_final].
@@ -197,6 +200,20 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
                             potential=fpot, potential_rate=fpot_dot)
+
+
+def _step_count(t_final: float, dt: float) -> int:
+    """Number of RK4 steps of a run, refusing one shorter than a step or beyond MAX_STEPS."""
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise DesignError(f"--t-final: expected a finite time > 0 s, got {t_final!r}")
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS:
+        raise DesignError(f"--t-final: {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s, "
+                          f"more than MAX_STEPS = {MAX_STEPS:.3g}")
+    n_steps = int(round(ratio))
+    if n_steps < 1:
+        raise DesignError(f"--t-final: {t_final:g} s is shorter than one step (dt = {dt:g} s)")
+    return n_steps
 
 
 def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):

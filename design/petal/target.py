@@ -37,7 +37,6 @@ control call (call graph from ``objdump``).
 
 from __future__ import annotations
 
-import json
 import re
 import shutil
 import subprocess
@@ -48,6 +47,17 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import __version__
+from ._io import (
+    atomic_write_text,
+    c_comment,
+    dumps_json,
+    html_text,
+    jsonable,
+    one_line,
+    prepare_output_folder,
+    publish_files,
+)
 from .build import WARNINGS, build, runtime_dir
 from .codegen import CodegenOptions, emit_body, generate
 from .design import Design
@@ -134,12 +144,16 @@ def surface_source(design: Design, prefix: str) -> str:
     return "\n".join(lines + ["}", ""])
 
 
+FIRMWARE_KIND = "cortex-m4-firmware"
+"""The kind recorded in a firmware output folder's marker (see :mod:`petal._io`)."""
+
+
 def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
                    loop_steps: int) -> str:
     n = design.n_robots
     real = f"{prefix}_real"
     return "\n".join([
-        f"/* Firmware configuration for design '{design.name}' (written by petal). */",
+        f"/* Firmware configuration for design '{c_comment(design.name)}' (written by petal). */",
         "#ifndef PETAL_TARGET_H", "#define PETAL_TARGET_H", "", "#include <stdint.h>", "",
         f'#include "{prefix}.h"', f'#include "{prefix}_model.h"', "",
         f"#define PETAL_TARGET_N {n}", f"#define PETAL_TARGET_NS {n_states}",
@@ -157,21 +171,24 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
 
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    loop_state: np.ndarray, loop_dt: float, loop_steps: int,
-                   toolchain: Toolchain | None = None) -> Firmware:
-    """Generate and compile the firmware into ``folder`` (built aside, then moved in whole).
+                   toolchain: Toolchain | None = None, *, force: bool = False,
+                   label: str | None = None) -> Firmware:
+    """Generate and compile the firmware into ``folder``.
 
     ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot]; ``loop_state``: the plant
-    state the closed-loop run starts from.
+    state the closed-loop run starts from. The firmware is built in a private temporary folder
+    and its files are then published into ``folder`` one by one (:func:`petal._io.publish_files`):
+    Petal writes only the files it owns there, refuses a non-empty folder that is not a previous
+    firmware output (unless ``force``) and never removes a folder it did not create.
     """
     tc = toolchain or find_toolchain()
     folder = Path(folder).resolve()   # the compiler runs inside the build folder
-    if folder.exists() and not folder.is_dir():
-        raise DesignError(f"-o {folder}: exists and is not a folder")
+    prepare_output_folder(folder, FIRMWARE_KIND, force=force,
+                          label=label if label is not None else f"-o {folder}")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=folder.name + ".", dir=folder.parent))
+    tmp = Path(tempfile.mkdtemp(prefix="petal-firmware-"))
     try:
         code.write(tmp)
         (tmp / f"{prefix}_surface.c").write_text(surface_source(design, prefix))
@@ -200,12 +217,10 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
               "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
               *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group",
               "-o", str(elf)], cwd=tmp)
-        if folder.exists():
-            shutil.rmtree(folder)
-        tmp.rename(folder)
+        publish_files(folder, FIRMWARE_KIND, {p.name: p for p in sorted(tmp.iterdir())
+                                              if p.is_file()}, __version__)
     finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
     return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
                     len(vectors), loop_steps, tc)
 
@@ -380,7 +395,7 @@ class TargetReport:
         rows = "".join(f"<tr><td>{c['name']}</td><td>{'✔' if c['passed'] else '✘'}</td>"
                        f"<td>{c['value']:.4g}</td><td>{c['limit']:.4g}</td></tr>"
                        for c in self.checks)
-        return (f"<b>petal target-check {self.design}: "
+        return (f"<b>petal target-check {html_text(self.design)}: "
                 f"{'passed' if self.passed else 'FAILED'}</b><br>{self.n_vectors} states; "
                 f"max ‖ΔU‖∞ {self.max_error:.3g} N m (worst error/bound "
                 f"{self.worst_bound_ratio:.3g}); closed loop ‖Δx‖∞ {self.loop_error:.3g} "
@@ -390,17 +405,14 @@ class TargetReport:
                 f"{rows}</table>")
 
     def to_dict(self) -> dict:
-        from .verify import _jsonable
-
-        return _jsonable(asdict(self))
+        return jsonable(asdict(self))
 
     def write_json(self, path: str | Path) -> None:
-        from .verify import _write_atomic
-
-        _write_atomic(path, json.dumps(self.to_dict(), indent=2))
+        atomic_write_text(path, dumps_json(self.to_dict()))
 
     def __str__(self) -> str:
-        lines = [f"petal target-check {self.design}: {'PASSED' if self.passed else 'FAILED'}",
+        lines = [f"petal target-check {one_line(self.design)}: "
+                 f"{'PASSED' if self.passed else 'FAILED'}",
                  f"  {self.n_vectors} states ({self.n_trajectory} from a simulated trajectory, "
                  f"{self.n_random} random), bound {self.bound}",
                  f"  torques: max error {self.max_error:.3g} N m, relative "
@@ -486,6 +498,7 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
 
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
                  loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
+                 force: bool = False,
                  progress: bool = False) -> TargetReport:
     """Build, run on QEMU and compare with the host double reference (module docstring)."""
     import sys
@@ -495,15 +508,16 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
                           f"(trajectory {n_trajectory}, random {n_random})")
     tc = find_toolchain()
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda m: None)
-    say(f"target-check {design.name}: host vectors")
+    say(f"target-check {one_line(design.name)}: host vectors")
     vectors, x0, steps = firmware_inputs(design, n_trajectory, n_random, loop_time, seed)
     spec = design.simulation
     with tempfile.TemporaryDirectory(prefix="petal-target-") as scratch:
         out_dir = Path(folder) if folder else Path(scratch) / "firmware"
-        say(f"target-check {design.name}: building firmware")
-        fw = build_firmware(design, out_dir, vectors, x0, spec.dt, steps, tc)
-        say(f"target-check {design.name}: running {len(vectors)} vectors and {steps} steps on "
-            "qemu-system-arm (mps2-an386)")
+        say(f"target-check {one_line(design.name)}: building firmware")
+        fw = build_firmware(design, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
+                            label=f"--keep {folder}" if folder else None)
+        say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
+            f"{steps} steps on qemu-system-arm (mps2-an386)")
         out = run_firmware(fw)
 
     return compare(design, vectors, out, x0, steps, n_random)

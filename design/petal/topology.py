@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .errors import DesignError
+from .limits import MAX_ROBOTS, MAX_TREE_DEPTH
 
 
 @dataclass(frozen=True)
@@ -122,6 +123,30 @@ def level_name(depth: int, n_shape_levels: int) -> str:
     return f"inter-d{depth}"
 
 
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:55] + "...]"
+
+
+def _check_size(groups: list) -> None:
+    """Refuse a tree deeper than MAX_TREE_DEPTH or with more than MAX_ROBOTS robots, before
+    any node is built (``[1000000000]`` is refused at once, without a loop over robots)."""
+    total, stack = 0, [(groups, 1)]
+    while stack:
+        spec, depth = stack.pop()
+        if depth > MAX_TREE_DEPTH:
+            raise DesignError(f"topology.groups: nested more than MAX_TREE_DEPTH = "
+                              f"{MAX_TREE_DEPTH} levels deep")
+        for item in spec:
+            if isinstance(item, list):
+                stack.append((item, depth + 1))
+            elif isinstance(item, int) and not isinstance(item, bool) and item > 0:
+                total += item
+                if total > MAX_ROBOTS:
+                    raise DesignError(f"topology.groups: more than MAX_ROBOTS = {MAX_ROBOTS} "
+                                      "robots")
+
+
 def build_topology(groups: Any) -> Topology:
     """Build a :class:`Topology` from the design file's ``topology.groups``.
 
@@ -130,13 +155,14 @@ def build_topology(groups: Any) -> Topology:
     """
     if not isinstance(groups, list) or not groups:
         raise DesignError(f"topology.groups: expected a non-empty list of group sizes, "
-                          f"got {groups!r}")
+                          f"got {_short(groups)}")
+    _check_size(groups)
     counter = [0]
 
     def make(spec: Any, path: tuple[int, ...]) -> Node:
         where = "topology.groups" + "".join(f"[{i}]" for i in path)
         if isinstance(spec, bool) or not isinstance(spec, int | list):
-            raise DesignError(f"{where}: expected a group size or a list, got {spec!r}")
+            raise DesignError(f"{where}: expected a group size or a list, got {_short(spec)}")
         first = counter[0]
         if isinstance(spec, int):
             if spec <= 0:

@@ -19,14 +19,13 @@ A failed required check makes :attr:`Report.passed` false (``petal verify`` exit
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from ._io import atomic_write_text, dumps_json, html_text, jsonable, one_line, xml_attr, xml_text
 from .analysis import eigen_view, linearized_loop
 from .design import Design
 from .robot import RobotParams
@@ -87,7 +86,7 @@ class Report:
     simulation: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return _jsonable(asdict(self))
+        return jsonable(asdict(self))
 
     def failed(self) -> list[Check]:
         return [c for c in self.checks if c.required and not c.passed]
@@ -99,7 +98,8 @@ class Report:
                                                  if failed else "") + ">")
 
     def write_json(self, path: str | Path) -> None:
-        _write_atomic(path, json.dumps(self.to_dict(), indent=2))
+        """Strict JSON (non-finite figures are written as ``null``)."""
+        atomic_write_text(path, dumps_json(self.to_dict()))
 
     def write_junit(self, path: str | Path) -> None:
         """JUnit XML: one test case per check, failures carry value, limit and detail."""
@@ -107,22 +107,23 @@ class Report:
         for c in self.checks:
             body = ""
             if not c.passed and c.required:
-                body = (f"<failure message={quoteattr(f'value {c.value} limit {c.limit}')}>"
-                        f"{_xml_text(c.detail)}</failure>")
+                body = (f"<failure message={xml_attr(f'value {c.value} limit {c.limit}')}>"
+                        f"{xml_text(c.detail)}</failure>")
             elif not c.passed:
-                body = f"<skipped message={quoteattr('not required: ' + c.detail)}/>"
-            cases.append(f'  <testcase classname={quoteattr("petal.verify." + self.design)} '
-                         f'name={quoteattr(c.name)} time="0">{body}</testcase>')
+                body = f"<skipped message={xml_attr('not required: ' + c.detail)}/>"
+            cases.append(f'  <testcase classname={xml_attr("petal.verify." + self.design)} '
+                         f'name={xml_attr(c.name)} time="0">{body}</testcase>')
         n_fail = sum(1 for c in self.checks if c.required and not c.passed)
         n_skip = sum(1 for c in self.checks if not c.required and not c.passed)
         xml = ('<?xml version="1.0" encoding="UTF-8"?>\n'
-               f'<testsuite name={quoteattr("petal verify " + self.design)} '
+               f'<testsuite name={xml_attr("petal verify " + self.design)} '
                f'tests="{len(self.checks)}" failures="{n_fail}" errors="0" skipped="{n_skip}">\n'
                + "\n".join(cases) + "\n</testsuite>\n")
-        _write_atomic(path, xml)
+        atomic_write_text(path, xml)
 
     def __str__(self) -> str:
-        lines = [f"petal verify {self.design}: {'PASSED' if self.passed else 'FAILED'}"]
+        lines = [f"petal verify {one_line(self.design)}: "
+                 f"{'PASSED' if self.passed else 'FAILED'}"]
         lines.append(f"{'level':<10}{'eps':>8}{'reach[s]':>10}{'closed':>10}{'T*':>10}"
                      f"{'settle[s]':>11}{'decay[1/s]':>12}{'lyap viol':>11}")
         for lv in self.levels:
@@ -145,41 +146,18 @@ class Report:
         checks = "".join(f"<tr><td>{c.name}</td><td>{'✔' if c.passed else '✘'}</td>"
                          f"<td>{_fmt(c.value)}</td><td>{_fmt(c.limit)}</td></tr>"
                          for c in self.checks)
-        return (f"<b>petal verify {self.design}: {'passed' if self.passed else 'FAILED'}</b>"
+        return (f"<b>petal verify {html_text(self.design)}: "
+                f"{'passed' if self.passed else 'FAILED'}</b>"
                 "<table><tr><th>level</th><th>ε</th><th>reaching [s]</th><th>T* [s]</th>"
                 f"<th>settling [s]</th><th>decay [1/s]</th></tr>{rows}</table>"
                 "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
-                f"{checks}</table><p>{'<br>'.join(self.summary)}</p>")
+                f"{checks}</table><p>{'<br>'.join(map(html_text, self.summary))}</p>")
 
 
 def _fmt(v) -> str:
     if v is None:
         return "-"
     return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-
-def _xml_text(s: str) -> str:
-    return s.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _write_atomic(path: str | Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 # ---------------------------------------------------------------------------------------------

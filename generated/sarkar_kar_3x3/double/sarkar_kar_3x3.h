@@ -10,10 +10,12 @@ typedef double sarkar_kar_3x3_real;
 #define SARKAR_KAR_3X3_N_STATES 45   /* integrated plant state, 'constraint-exact' */
 #define SARKAR_KAR_3X3_OK 0
 #define SARKAR_KAR_3X3_ERR_NONFINITE 1   /* an input is NaN or infinite; outputs untouched */
+#define SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT 3   /* finite inputs gave a NaN or infinite torque; outputs untouched */
 
 /* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
  * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = SARKAR_KAR_3X3_N_ROBOTS).
- * Reentrant, heap-free; returns OK or ERR_NONFINITE. */
+ * Reentrant, heap-free; returns OK, ERR_NONFINITE or ERR_NONFINITE_OUTPUT
+ * (U is written only with OK). */
 int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]);
 

@@ -2433,11 +2433,15 @@ static int sarkar_kar_3x3_avoid_finite(const sarkar_kar_3x3_avoid_real v[], int 
 
 int sarkar_kar_3x3_avoid_control(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
     const sarkar_kar_3x3_avoid_real theta[], const sarkar_kar_3x3_avoid_real thetadot[], sarkar_kar_3x3_avoid_real U[]) {
+  sarkar_kar_3x3_avoid_real U_new[18];
+  int i;
   if (!isfinite(t) || !sarkar_kar_3x3_avoid_finite(X, 18) || !sarkar_kar_3x3_avoid_finite(Xdot, 18) ||
       !sarkar_kar_3x3_avoid_finite(theta, 9) || !sarkar_kar_3x3_avoid_finite(thetadot, 9)) {
     return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE;
   }
-  sarkar_kar_3x3_avoid_control_eval(t, X, Xdot, theta, thetadot, U);
+  sarkar_kar_3x3_avoid_control_eval(t, X, Xdot, theta, thetadot, U_new);
+  if (!sarkar_kar_3x3_avoid_finite(U_new, 18)) return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE_OUTPUT;
+  for (i = 0; i < 18; ++i) U[i] = U_new[i];
   return SARKAR_KAR_3X3_AVOID_OK;
 }
 
