@@ -48,6 +48,7 @@ MAX_SETTLE_TOL = 0.2
 MAX_REACHING_BAND = 100.0
 MAX_REACHING_SLACK = 1000.0
 MAX_UNCERTAINTY = 0.9
+MAX_COORDINATE = 1e6   # m: positions and formation points
 
 
 @dataclass(frozen=True)
@@ -490,7 +491,8 @@ def _points(v: Any, n: int, where: str) -> np.ndarray:
     for i, p in enumerate(v):
         if not isinstance(p, list) or len(p) != 2:
             raise DesignError(f"{where}[{i}]: expected a point [x, y], got {p!r}")
-        out[i] = [_number(x, f"{where}[{i}]") for x in p]
+        out[i] = [_number(x, f"{where}[{i}]", maximum=MAX_COORDINATE, minimum=-MAX_COORDINATE)
+                  for x in p]
     return out
 
 
@@ -584,7 +586,8 @@ def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:
         box = table.get("box", [40.0, 40.0])
         if not isinstance(box, list) or len(box) != 2:
             raise DesignError(f"{w}.box: expected [width, height], got {box!r}")
-        width, height = (_number(b, f"{w}.box", positive=True) for b in box)
+        width, height = (_number(b, f"{w}.box", positive=True, maximum=MAX_COORDINATE)
+                         for b in box)
         rng = np.random.default_rng(seed)
         centre = np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
         pos = centre + (rng.random((n, 2)) - 0.5) * [width, height]
@@ -598,7 +601,8 @@ def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:
         v = table.get(key, [0.0] * n)
         if not isinstance(v, list) or len(v) != n:
             raise DesignError(f"{w}.{key}: expected {n} numbers (one per robot)")
-        return np.array([_number(x, f"{w}.{key}[{i}]") for i, x in enumerate(v)])
+        return np.array([_number(x, f"{w}.{key}[{i}]", maximum=MAX_COORDINATE,
+                                 minimum=-MAX_COORDINATE) for i, x in enumerate(v)])
 
     return InitialState(pos, vector("headings"), vector("speeds"), vector("turn_rates"))
 

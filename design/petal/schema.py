@@ -24,8 +24,10 @@ class Key:
 # robot numbers) are listed in FREE_TABLES instead.
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {
-        "name": Key("string", REQUIRED, "", "design name; also the default C prefix"),
-        "description": Key("string", "", "", "free text shown by `petal check`"),
+        "name": Key("string, ≤ 200 printable characters", REQUIRED, "",
+                    "design name; also the default C prefix (see docs/c-abi.md)"),
+        "description": Key("string, ≤ 4000 printable characters (newlines allowed)", "", "",
+                           "free text shown by `petal check`"),
     },
     "topology": {
         "groups": Key("list of int / nested lists", REQUIRED, "",
@@ -42,15 +44,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "x(t), y(t) of the desired team centroid (whitelisted expressions)"),
     },
     "gains": {
-        "lambda": Key("number or list per level", 1.0, "1/s",
+        "lambda": Key("number in (0, 1e6] or list per level", 1.0, "1/s",
                       "sliding-surface slope λ_k; list from the leaves up, centroid last"),
-        "delta": Key("number or list per level", 1.0, "m/s²",
+        "delta": Key("number in (0, 1e6] or list per level", 1.0, "m/s²",
                      "reaching gain δ_k; same form as lambda"),
-        "epsilon": Key("number or list of L numbers in (0, 1)", 0.1, "",
+        "epsilon": Key("number or list of L numbers in [1e-6, 1)", 0.1, "",
                        "time-scale factors [ε1, ε2, …] from the root down"),
         "switching": Key("\"sign\" | \"sat\" | \"tanh\"", "sign", "",
                          "switching function in the reaching term"),
-        "boundary_layer": Key("number > 0", 0.05, "m/s",
+        "boundary_layer": Key("number in (0, 1e6]", 0.05, "m/s",
                               "φ of sat(s/φ) and tanh(s/φ), and of the linearized view"),
         "time_scaled": Key("bool", False, "",
                            "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled copy"),
@@ -63,9 +65,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wheel_radius": Key("number > 0", 0.05, "m", "r"),
     },
     "simulation": {
-        "t_final": Key("number > 0", 20.0, "s", "simulated time"),
-        "dt": Key("number > 0", 1e-4, "s", "fixed RK4 step"),
-        "record_every": Key("int ≥ 1", 1, "steps", "keep every k-th step in the result"),
+        "t_final": Key("number > 0", 20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),
+        "dt": Key("number in (0, t_final]", 1e-4, "s", "fixed RK4 step"),
+        "record_every": Key("int in [1, steps]", 1, "steps",
+                            "keep every k-th step in the result"),
         "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
                      "constraint-exact", "", "integrated state (SPEC §1, see petal.plant)"),
     },
@@ -79,16 +82,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                    "random initial state: box centred on the desired centroid at t = 0"),
     },
     "verify": {
-        "settle_tol": Key("number > 0", 0.01, "",
+        "settle_tol": Key("number in (0, 0.2]", 0.01, "",
                           "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from then on"),
-        "reaching_band": Key("number > 0", 2.0, "K·dt",
+        "reaching_band": Key("number in (0, 100]", 2.0, "K·dt",
                              "reaching when max|s_k,i| ≤ band·K_k·dt from then on, K = δ/ε"),
-        "reaching_slack": Key("number ≥ 0", 3.0, "dt",
+        "reaching_slack": Key("number in [0, 1000]", 3.0, "dt",
                               "allowed excess of measured reaching over the closed form"),
-        "min_distance": Key("number ≥ 0", 0.0, "m", "required minimum inter-robot distance"),
+        "min_distance": Key("number in [0, 1e6]", 0.0, "m",
+                            "required minimum inter-robot distance"),
         "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),
-        "checks": Key("list of check names", None, "",
-                      "checks that must pass (default: every check that applies)"),
+        "checks": Key("non-empty list of check names", None, "",
+                      "checks that must pass (default: every check that applies); the others "
+                      "are reported as informational (JUnit `skipped`)"),
     },
     "potential": {
         "enabled": Key("bool", True, "", "false keeps the section but switches the term off "
@@ -107,12 +112,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "margin": Key("number ≥ 0", 0.0, "m/s²", "γ of the robust mode's reaching condition"),
     },
     "verify.uncertainty": {
-        "mass": Key("number ≥ 0", 0.0, "relative", "plant mass off by this fraction"),
-        "inertia": Key("number ≥ 0", 0.0, "relative", "plant I off by this fraction"),
-        "offset": Key("number ≥ 0", 0.0, "relative", "plant d off by this fraction"),
-        "axle": Key("number ≥ 0", 0.0, "relative", "plant R off by this fraction"),
-        "wheel_radius": Key("number ≥ 0", 0.0, "relative", "plant r off by this fraction"),
-        "seed": Key("int", 0, "", "signs of the perturbation per robot (random ±)"),
+        "mass": Key("number in [0, 0.9]", 0.0, "relative", "plant mass off by this fraction"),
+        "inertia": Key("number in [0, 0.9]", 0.0, "relative", "plant I off by this fraction"),
+        "offset": Key("number in [0, 0.9]", 0.0, "relative", "plant d off by this fraction"),
+        "axle": Key("number in [0, 0.9]", 0.0, "relative", "plant R off by this fraction"),
+        "wheel_radius": Key("number in [0, 0.9]", 0.0, "relative",
+                            "plant r off by this fraction"),
+        "seed": Key("int ≥ 0", 0, "", "signs of the perturbation per robot (random ±)"),
     },
 }
 

@@ -497,6 +497,10 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                               f"(known: {', '.join(sorted(known))})")
         for c in checks:
             c.required = c.name in spec.checks
+        skipped = [c.name for c in checks if not c.required]
+        if skipped:   # said loudly: these checks ran but cannot fail the verdict
+            summary.append(f"Not required by verify.checks ({len(skipped)} of {len(checks)} "
+                           f"checks, informational only): {', '.join(skipped)}.")
     passed = all(c.passed for c in checks if c.required)
     report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
                     summary, uncertainty, potential, closest,
