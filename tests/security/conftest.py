@@ -39,9 +39,9 @@ def small(**replace: str) -> str:
             head = f"[{section}]\n"
             text = (text.replace(head, head + line) if head in text
                     else text + f"\n{head}{line}")
-        elif re.search(rf"^{name} = .*$", text, re.M):
-            text = re.sub(rf"^{name} = .*$", lambda m: line.rstrip("\n"), text, count=1,
-                          flags=re.M)
+        elif re.search(rf"^{name} = .*$", text, re.M):   # a top-level key: replace its line
+            start = re.search(rf"^{name} = .*$", text, re.M)
+            text = text[:start.start()] + line.rstrip("\n") + text[start.end():]
         else:
             text = line + text
     return text
