@@ -21,20 +21,11 @@ import numpy as np
 
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
-from .errors import DesignError
 from .plant import Plant, build_plant
+from .runtime_files import RUNTIME_SOURCES, runtime_dir
 
-RUNTIME = Path(__file__).resolve().parents[2] / "runtime"
-RUNTIME_SOURCES = ("petal.h", "petal_stepper.c")
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion"]
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
-
-
-def runtime_dir() -> Path:
-    if not (RUNTIME / "petal.h").exists():
-        raise DesignError(f"runtime: {RUNTIME} not found (install Petal from its checkout with "
-                          "`pip install -e .`)")
-    return RUNTIME
 
 
 def cache_dir() -> Path:
