@@ -1,9 +1,9 @@
 /* Petal runtime ABI: the closed-loop stepper that generated models link against.
  *
  * A generated design provides `const petal_model <prefix>_model` (in <prefix>_model.c).
- * Build the runtime with the real type of the generated code: -DPETAL_REAL=float for a
- * `--precision float` design (the default is double). No heap, no mutable static state:
- * every buffer is the caller's.
+ * Build the runtime with the real type of the generated code: -DPETAL_REAL=float or double,
+ * or, without it, from the petal_config.h that `petal generate` writes next to the code
+ * (the folder's precision). No heap, no mutable static state: every buffer is the caller's.
  */
 #ifndef PETAL_H
 #define PETAL_H
@@ -11,7 +11,7 @@
 #include <stddef.h>
 
 #ifndef PETAL_REAL
-#define PETAL_REAL double
+#include "petal_config.h"
 #endif
 typedef PETAL_REAL petal_real;
 

@@ -16,27 +16,32 @@ ROOT = Path(__file__).resolve().parents[1] / "generated"
 PRESETS = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid")
 
 
-def expected() -> dict[Path, str]:
+def expected() -> dict[Path, bytes]:
+    """Every file of generated/: one standalone folder (``petal generate``) per preset and
+    precision, at generated/<prefix>/<precision>/."""
     out = {}
     for name in PRESETS:
         design = petal.load(name)
         for precision in ("double", "float"):
             code = generate(design, CodegenOptions(precision=precision))
-            for fname, text in code.files.items():
-                out[ROOT / code.prefix / precision / fname] = text
+            for fname, data in code.folder().items():
+                out[ROOT / code.prefix / precision / fname] = data
     return out
 
 
 def main(argv: list[str]) -> int:
     files = expected()
     if "--check" in argv:
-        stale = [p for p, text in files.items() if not p.exists() or p.read_text() != text]
+        stale = [p for p, data in files.items() if not p.is_file() or p.read_bytes() != data]
+        extra = [p for p in ROOT.rglob("*") if p.is_file() and p not in files]
         for p in stale:
             print(f"stale: {p.relative_to(ROOT.parent)}")
-        return 1 if stale else 0
-    for path, text in files.items():
+        for p in extra:
+            print(f"not generated any more: {p.relative_to(ROOT.parent)}")
+        return 1 if stale or extra else 0
+    for path, data in files.items():
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
+        path.write_bytes(data)
         print(path.relative_to(ROOT.parent))
     return 0
 

@@ -22,6 +22,8 @@ import casadi as ca
 import numpy as np
 
 from . import __version__
+from ._io import atomic_write_bytes
+from .c_folder import CodeInfo, folder_files
 from .design import Design
 from .errors import DesignError
 from .plant import Plant, build_plant
@@ -147,23 +149,25 @@ def emit_body(f: ca.Function, precision: str, real: str,
 
 @dataclass(frozen=True)
 class GeneratedCode:
-    """The text of the generated files, by file name."""
+    """The text of the generated files, by file name, and what the folder around them says
+    (``info``; see :mod:`petal.c_folder`)."""
 
     prefix: str
     files: dict[str, str]
+    info: CodeInfo | None = None
+
+    def folder(self) -> dict[str, bytes]:
+        """Every file of the standalone folder (generated C, runtime copies, petal_config.h,
+        CMakeLists.txt, README.md), by name; just the generated C without ``info``."""
+        if self.info is None:
+            return {name: text.encode() for name, text in self.files.items()}
+        return folder_files(self.prefix, self.files, self.info)
 
     def write(self, folder: str | Path) -> list[Path]:
-        """Write every file (each written whole, then renamed into place)."""
+        """Write the folder's files (each written whole, then renamed into place)."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        out = []
-        for name, text in self.files.items():
-            path = folder / name
-            tmp = folder / (name + ".partial")
-            tmp.write_text(text)
-            tmp.replace(path)
-            out.append(path)
-        return out
+        return [atomic_write_bytes(folder / name, data) for name, data in self.folder().items()]
 
 
 def generate(design: Design, options: CodegenOptions = CodegenOptions(),
@@ -240,4 +244,6 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
              f"{prefix}_model.h": "\n".join([banner, f"#ifndef {P}_MODEL_H",
                                               f"#define {P}_MODEL_H", '#include "petal.h"',
                                               model_h_decl, "#endif", ""])}
-    return GeneratedCode(prefix, files)
+    info = CodeInfo(__version__, design.name, design.fingerprint(), options.precision, n,
+                    plant.n_states, plant.state)
+    return GeneratedCode(prefix, files, info)

@@ -1,0 +1,58 @@
+/* Petal runtime ABI: the closed-loop stepper that generated models link against.
+ *
+ * A generated design provides `const petal_model <prefix>_model` (in <prefix>_model.c).
+ * Build the runtime with the real type of the generated code: -DPETAL_REAL=float or double,
+ * or, without it, from the petal_config.h that `petal generate` writes next to the code
+ * (the folder's precision). No heap, no mutable static state: every buffer is the caller's.
+ */
+#ifndef PETAL_H
+#define PETAL_H
+
+#include <stddef.h>
+
+#ifndef PETAL_REAL
+#include "petal_config.h"
+#endif
+typedef PETAL_REAL petal_real;
+
+#define PETAL_OK 0
+#define PETAL_ERR_NONFINITE 1  /* the controller saw a NaN/inf input; stepping stopped */
+#define PETAL_ERR_ARGUMENT 2   /* a NULL buffer, n_steps < 0, record_every < 1, dt <= 0 */
+
+typedef int (*petal_control_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
+                                const petal_real theta[], const petal_real thetadot[],
+                                petal_real U[]);
+typedef void (*petal_output_fn)(const petal_real x[], petal_real X[], petal_real Xdot[],
+                                petal_real theta[], petal_real thetadot[]);
+typedef void (*petal_rhs_fn)(const petal_real x[], const petal_real U[], petal_real xdot[]);
+
+typedef struct {
+  int n_robots;  /* n */
+  int n_states;  /* size of the integrated state x */
+  petal_control_fn control;
+  petal_output_fn output;
+  petal_rhs_fn rhs;
+} petal_model;
+
+/* Number of petal_real the stepper needs in `work`. */
+size_t petal_work_size(const petal_model *model);
+
+/* Records of a run; any pointer may be NULL. Each holds n_records rows of
+ * X, Xdot, U (2n each), theta, thetadot (n each), row-major. */
+typedef struct {
+  petal_real *X, *Xdot, *theta, *thetadot, *U;
+} petal_records;
+
+/* Advance x by n_steps fixed RK4 steps of size dt from step index k0 (time t_k = k dt),
+ * recording the outputs and the control at every step k with (k - k0_rec) % record_every == 0,
+ * where rows are counted from record_offset. Returns PETAL_OK or an error code; on error, x
+ * holds the state at the failing step and *steps_done how many steps completed. */
+int petal_simulate(const petal_model *model, petal_real dt, long k0, long n_steps,
+                   long record_every, long record_phase, petal_real x[], petal_real work[],
+                   const petal_records *records, long *steps_done);
+
+/* One RK4 step at step index k; U receives the control at (x, t_k). */
+int petal_rk4_step(const petal_model *model, petal_real dt, long k, petal_real x[],
+                   petal_real work[], petal_real outputs_U[]);
+
+#endif /* PETAL_H */

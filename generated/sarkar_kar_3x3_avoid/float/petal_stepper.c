@@ -1,0 +1,85 @@
+/* Petal runtime: closed-loop fixed-step RK4 (plant + controller), shared by the host library
+ * and the embedded build. The arithmetic follows petal.simulate.rk4_step term by term:
+ *   k1 = f(x, t), k2 = f(x + (dt/2) k1, t + dt/2), k3 = f(x + (dt/2) k2, t + dt/2),
+ *   k4 = f(x + dt k3, t + dt),  x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4),  t = k dt,
+ * so that a double build reproduces the Python (CasADi) backend bit for bit. */
+#include "petal.h"
+
+size_t petal_work_size(const petal_model *m) {
+  /* X, Xdot (2n each), theta, thetadot (n each), U (2n), 4 stages + 1 trial state */
+  return (size_t)(8 * m->n_robots + 5 * m->n_states);
+}
+
+static int petal_field(const petal_model *m, petal_real t, const petal_real x[],
+                       petal_real work[], petal_real U[], petal_real xdot[]) {
+  const int n = m->n_robots;
+  petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
+  int rc;
+  m->output(x, X, Xdot, theta, thetadot);
+  rc = m->control(t, X, Xdot, theta, thetadot, U);
+  if (rc != PETAL_OK) return rc;
+  m->rhs(x, U, xdot);
+  return PETAL_OK;
+}
+
+int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
+                   petal_real work[], petal_real U_out[]) {
+  const int n = m->n_robots, ns = m->n_states;
+  petal_real *U = work + 6 * n;
+  petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
+  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
+  const petal_real t = dt * (petal_real)k;
+  int i, rc;
+  /* stage 1 writes the control at (x, t) into U_out, which may alias work's U */
+  rc = petal_field(m, t, x, work, U_out ? U_out : U, k1);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
+  rc = petal_field(m, t + half, xs, work, U, k2);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k2[i];
+  rc = petal_field(m, t + half, xs, work, U, k3);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + dt * k3[i];
+  rc = petal_field(m, t + dt, xs, work, U, k4);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+  return PETAL_OK;
+}
+
+static void petal_copy(petal_real *dst, const petal_real *src, int count) {
+  int i;
+  for (i = 0; i < count; ++i) dst[i] = src[i];
+}
+
+int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
+                   long record_every, long record_phase, petal_real x[], petal_real work[],
+                   const petal_records *rec, long *steps_done) {
+  long j, row = 0;
+  int n;
+  if (!m || !x || !work || n_steps < 0 || record_every < 1 || record_phase < 0 || !(dt > 0)) {
+    return PETAL_ERR_ARGUMENT;
+  }
+  n = m->n_robots;
+  if (steps_done) *steps_done = 0;
+  for (j = 0; j < n_steps; ++j) {
+    petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n;
+    petal_real *thetadot = work + 5 * n, *U = work + 6 * n;
+    const int record = rec && j >= record_phase && (j - record_phase) % record_every == 0;
+    int rc;
+    if (record) {
+      m->output(x, X, Xdot, theta, thetadot);
+      if (rec->X) petal_copy(rec->X + row * 2 * n, X, 2 * n);
+      if (rec->Xdot) petal_copy(rec->Xdot + row * 2 * n, Xdot, 2 * n);
+      if (rec->theta) petal_copy(rec->theta + row * n, theta, n);
+      if (rec->thetadot) petal_copy(rec->thetadot + row * n, thetadot, n);
+    }
+    rc = petal_rk4_step(m, dt, k0 + j, x, work, U);
+    if (rc != PETAL_OK) return rc;
+    if (record) {
+      if (rec->U) petal_copy(rec->U + row * 2 * n, U, 2 * n);
+      ++row;
+    }
+    if (steps_done) *steps_done = j + 1;
+  }
+  return PETAL_OK;
+}
