@@ -102,3 +102,24 @@ def test_unwritable_output_is_one_line(tmp_path, capsys):
     assert main(["generate", "sarkar-kar-3x3", "-o", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("petal: error:") and len(err.splitlines()) == 1
+
+
+def test_version_presets_and_help(capsys):
+    import petal
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"petal {petal.__version__}"
+    code, out, _ = run(["presets"], capsys)
+    lines = out.splitlines()
+    assert code == 0 and len(lines) == len(petal.preset_names())
+    for name, line in zip(petal.preset_names(), lines, strict=True):
+        assert line.startswith(name + " ") and line.split(None, 1)[1] == \
+            petal.load(name).description
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert "``" not in text and ":func:" not in text
+    description = text.split("\n\n")[1]
+    assert description.rstrip().endswith("verifies what the theory promises.")
+    assert "presets" in text and "--version" in text

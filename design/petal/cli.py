@@ -1,5 +1,5 @@
 """The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
-resources.
+resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -14,6 +14,12 @@ from collections.abc import Sequence
 from .errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
+DESCRIPTION = ("Petal derives sliding-mode formation controllers for teams of wheeled robots "
+               "organised in groups, emits heap-free C99, compiles it with its C runtime, "
+               "simulates the closed loop and verifies what the theory promises.")
+EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (one line on "
+          "stderr). `petal presets` lists the built-in designs; `petal COMMAND --help` tells "
+          "more.")
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -45,6 +51,16 @@ def summary(design) -> str:
     lines.append(f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
     return "\n".join(lines)
+
+
+def _cmd_presets(args: argparse.Namespace) -> int:
+    from .design import load, preset_names
+
+    names = preset_names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {load(name).description}")
+    return 0
 
 
 def _cmd_derive(args: argparse.Namespace) -> int:
@@ -233,8 +249,12 @@ def _cmd_resources(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="petal", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"petal {__version__}")
+    sub = parser.add_subparsers(title="commands", dest="command", required=True,
+                                metavar="COMMAND")
     p = sub.add_parser("check", help="load a design and print its summary")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.set_defaults(func=_cmd_check)
@@ -286,6 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress report")
     p.set_defaults(func=_cmd_resources)
+    p = sub.add_parser("presets", help="list the built-in designs, one line each")
+    p.set_defaults(func=_cmd_presets)
     return parser
 
 
