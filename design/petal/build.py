@@ -21,6 +21,7 @@ import numpy as np
 
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
+from .errors import BuildError, ToolchainError
 from .plant import Plant, build_plant
 from .runtime_files import RUNTIME_SOURCES, runtime_dir
 
@@ -42,10 +43,33 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
     lib = out_dir / f"lib{code.prefix}.so"
     cmd = [cc, *WARNINGS, *HOST_FLAGS, *(extra_flags or []), f"-DPETAL_REAL={precision}",
            f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib), *map(str, sources), "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+    except FileNotFoundError:
+        raise ToolchainError(f"{cc}: C compiler not found (install gcc or clang)") from None
     if proc.returncode != 0:
-        raise RuntimeError(f"C build failed: {' '.join(cmd)}\n{proc.stderr}")
+        first = (proc.stderr.strip().splitlines() or [f"exit {proc.returncode}"])[0]
+        raise BuildError(f"C build failed ({cc}): {first}")
     return lib
+
+
+def compile_into(code: GeneratedCode, precision: str, folder: Path) -> Path:
+    """:func:`compile_shared` into ``folder`` without leaving anything there on failure: the
+    build runs in a temporary folder inside it, whose files are moved in on success."""
+    created = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".petal-build.", dir=folder))
+    try:
+        lib = compile_shared(code, precision, tmp)
+        for path in tmp.iterdir():
+            path.replace(folder / path.name)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+    tmp.rmdir()
+    return folder / lib.name
 
 
 def build(design: Design, *, precision: str = "double", plant_robots=None,
@@ -54,7 +78,7 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     if out_dir is not None:
-        lib = compile_shared(code, precision, Path(out_dir))
+        lib = compile_into(code, precision, Path(out_dir))
         return CompiledDesign(design, plant, precision, lib, code.prefix)
     h = hashlib.sha256()
     for name in sorted(code.files):

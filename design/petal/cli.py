@@ -136,13 +136,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _positive(args.t_final, "--t-final")
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
     dmin, pair, _ = min_pair_distance(run.X)
+    alone = design.n_robots < 2   # no pair: no distance to report
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
                "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
-               "min_distance": dmin, "min_distance_pair": [pair[0] + 1, pair[1] + 1],
+               "min_distance": None if alone else dmin,
+               "min_distance_pair": None if alone else [pair[0] + 1, pair[1] + 1],
                "peak_torque": float(np.abs(run.U).max()),
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
-                                   for lv in design.topology.levels}}
+                                   for lv in design.topology.levels if lv.size}}
     print(json.dumps(figures, indent=2))
     if args.json:
         _write_atomic(args.json, json.dumps(figures, indent=2))

@@ -8,6 +8,7 @@ validation happens here, so every later stage can trust its input; errors are on
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 import math
@@ -354,11 +355,10 @@ def _check_keys(data: dict) -> None:
                 walk(value, dotted)
                 continue
             if key not in SCHEMA.get(prefix, {}):
-                where = f"[{prefix}]" if prefix else "the top level"
-                known = ", ".join(sorted(SCHEMA.get(prefix, {})))
-                raise DesignError(f"{dotted}: unknown key in {where} (known: {known})")
+                raise DesignError(_unknown_key(dotted, prefix, isinstance(value, dict)))
+        switched_off = table.get("enabled") is False   # e.g. --set potential.enabled=false
         for key, spec in SCHEMA.get(prefix, {}).items():
-            if spec.default is REQUIRED and key not in table:
+            if spec.default is REQUIRED and key not in table and not switched_off:
                 raise DesignError(f"{prefix + '.' if prefix else ''}{key}: missing required key")
 
     walk(data, "")
@@ -367,6 +367,21 @@ def _check_keys(data: dict) -> None:
                 section not in OPTIONAL_SECTIONS) and any(
                 k.default is REQUIRED for k in keys.values()):
             raise DesignError(f"[{section}]: missing required section")
+
+
+def _unknown_key(dotted: str, prefix: str, is_table: bool) -> str:
+    """The one-line error for an unknown key or section: the known keys and sections of
+    ``prefix``, and the closest known name when there is one."""
+    where = f"[{prefix}]" if prefix else "the top level"
+    keys = sorted(SCHEMA.get(prefix, {}))
+    sections = sorted(name.rpartition(".")[2] for name in [*SCHEMA, *FREE_TABLES]
+                      if name and name.rpartition(".")[0] == prefix)
+    last = dotted.rpartition(".")[2]
+    close = difflib.get_close_matches(last, sections if is_table else keys + sections, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    what = "section" if is_table else "key"
+    return (f"{dotted}: unknown {what} in {where} ({hint}known sections: "
+            f"{', '.join(sections) or 'none'}; known keys: {', '.join(keys) or 'none'})")
 
 
 def _section(data: dict, name: str) -> dict:
@@ -521,6 +536,8 @@ def _potential(data: dict, topo: Topology) -> PotentialSpec | None:
     p = _section(data, "potential")
     if not isinstance(p["enabled"], bool):
         raise DesignError(f"potential.enabled: expected true or false, got {p['enabled']!r}")
+    if not p["enabled"]:   # switched off: nothing of it is used (b, c not required)
+        return None
     if p["mode"] not in MODES:
         raise DesignError(f"potential.mode: {p['mode']!r} is not one of {', '.join(MODES)}")
     names = [lv.name for lv in topo.levels]
@@ -541,7 +558,7 @@ def _potential(data: dict, topo: Topology) -> PotentialSpec | None:
                                                         positive=True),
         levels=tuple(n for n in names if n in levels), mode=p["mode"],
         margin=_number(p["margin"], "potential.margin", nonneg=True))
-    return spec if p["enabled"] else None
+    return spec
 
 
 def replace(design: Design, **changes: Any) -> Design:

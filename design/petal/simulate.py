@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .design import Design, InitialState
+from .errors import DesignError
 from .plant import Plant, build_plant
 from .robot import RobotParams
 
@@ -173,6 +174,9 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
     n_steps = int(round(t_final / dt))
+    if n_steps < 1:
+        raise DesignError(f"t_final: {t_final:g} s is shorter than one step "
+                          f"(simulation.dt = {dt:g} s)")
     bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
     started = time.perf_counter()
     if backend == "casadi":
