@@ -90,3 +90,17 @@ def test_a_failed_build_leaves_no_files(tmp_path, capsys, monkeypatch):
     (mine / "notes.txt").write_text("keep")
     code, _, err = run(["build", "sarkar-kar-3x3", "-o", str(mine)], capsys)
     assert code == 2 and [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+def test_one_numbering_of_robots_in_simulate_and_verify(tmp_path, capsys):
+    """The closest pair reads the same (numbered from 1) in simulate.json and report.json."""
+    args = ["sarkar-kar-3x3", "--t-final", "0.5", "--quiet", "--json"]
+    assert run(["simulate", *args, str(tmp_path / "s.json")], capsys)[0] == 0
+    assert run(["verify", *args, str(tmp_path / "r.json")], capsys)[0] in (0, 1)
+    sim = json.loads((tmp_path / "s.json").read_text())
+    report = json.loads((tmp_path / "r.json").read_text())
+    pair = sim["min_distance_pair"]
+    assert report["min_distance_pair"] == pair == report["closest_pairs"][0]["robots"]
+    assert min(pair) >= 1 and max(pair) <= 9
+    check = next(c for c in report["checks"] if c["name"] == "min-distance")
+    assert check["detail"] == f"robots {pair[0]} and {pair[1]}"

@@ -130,17 +130,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .simulate import simulate
-    from .verify import _write_atomic, min_pair_distance
+    from .verify import _write_atomic, min_pair_distance, robot_pair
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
     dmin, pair, _ = min_pair_distance(run.X)
-    alone = design.n_robots < 2   # no pair: no distance to report
+    robots = robot_pair(design, pair)   # None for one robot: no distance to report
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
                "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
-               "min_distance": None if alone else dmin,
-               "min_distance_pair": None if alone else [pair[0] + 1, pair[1] + 1],
+               "min_distance": dmin if robots else None,
+               "min_distance_pair": list(robots) if robots else None,
                "peak_torque": float(np.abs(run.U).max()),
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())

@@ -75,7 +75,7 @@ class Report:
     levels: list[LevelReport]
     checks: list[Check]
     min_distance: float
-    min_distance_pair: tuple[int, int]
+    min_distance_pair: tuple[int, int] | None   # robots numbered from 1; None for one robot
     peak_torque: float
     constraint_drift: float
     ratios: list[dict]
@@ -224,6 +224,12 @@ def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray
         return math.inf, (0, 0), per_pair
     i, j = np.unravel_index(np.argmin(per_pair), per_pair.shape)
     return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j))), per_pair
+
+
+def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
+    """A pair of :func:`min_pair_distance` (0-based indices) as users read it: robots
+    numbered from 1, as in the design file's overrides; ``None`` when there is no pair."""
+    return None if design.n_robots < 2 else (pair[0] + 1, pair[1] + 1)
 
 
 def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
@@ -471,8 +477,9 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                             run.t[-1], f"‖{target}‖∞ ≤ {spec.settle_tol:g}·max(1, ‖{target}(0)‖∞)"
                             " from then on"))
     dmin, pair, per_pair = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
-                        f"robots {pair[0] + 1} and {pair[1] + 1}"))
+                        f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
     peak = float(np.abs(run.U).max())
     if spec.max_torque is not None:
@@ -520,7 +527,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         for c in checks:
             c.required = c.name in spec.checks
     passed = all(c.passed for c in checks if c.required)
-    report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
+    report = Report(design.name, passed, levels, checks, dmin, robots, peak, drift, ratios, eig,
                     summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                      "backend": backend, "wall_time": run.wall_time, "samples": len(run.t)})
@@ -597,8 +604,10 @@ def _uncertain_run(design, backend, progress, t_final, slack):
                             lv.reaching_time, float(run.t[-1]),
                             "surface reached and held (band as nominal) under uncertainty"))
     dmin, pair, _ = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)
     checks.append(Check("uncertain-min-distance", dmin >= spec.min_distance, dmin,
-                        spec.min_distance, f"robots {pair[0] + 1} and {pair[1] + 1}"))
+                        spec.min_distance,
+                        f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     worst_level = min(per_level, key=lambda r: r["delta"] - r["delta_needed"])
     summary = (f"Uncertainty {spec.uncertainty}: tightest δ margin at {worst_level['name']} "
                f"(δ = {worst_level['delta']:.4g}, needed {worst_level['delta_needed']:.4g}).")
