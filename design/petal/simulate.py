@@ -20,6 +20,7 @@ from .design import Design, InitialState
 from .errors import DesignError
 from .plant import Plant, build_plant
 from .robot import RobotParams
+from .sampled import evaluate
 
 CHUNK = 2000
 
@@ -156,6 +157,30 @@ class Progress:
         sys.stderr.flush()
 
 
+class Phase:
+    """One line on stderr for a step that takes a while outside the progress bar: ``text …``
+    when it starts, `` 0.4 s`` when :meth:`done` (or the ``with`` block) ends it; nothing at
+    all when not ``enabled``."""
+
+    def __init__(self, text: str, enabled: bool):
+        self.enabled, self.start = enabled, time.perf_counter()
+        if enabled:
+            sys.stderr.write(f"{text} …")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.enabled = False
+            sys.stderr.write(f" {time.perf_counter() - self.start:.1f} s\n")
+            sys.stderr.flush()
+
+    def __enter__(self) -> Phase:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.done()
+
+
 def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
              initial: InitialState | None = None, plant_robots=None, backend: str = "casadi",
              record_every: int | None = None, progress: bool = False) -> SimulationResult:
@@ -184,11 +209,23 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     elif backend == "c":
         from .build import build
 
-        lib = build(design, plant_robots=robots, state=spec.state)
+        with Phase(f"simulate {design.name}: C backend (generate, compile or cached)",
+                   progress):
+            lib = build(design, plant_robots=robots, state=spec.state)
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
     else:
         raise ValueError(f"unknown backend {backend!r} (casadi or c)")
     wall = time.perf_counter() - started
+    samples = len(range(0, n_steps, record_every)) + 1
+    with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
+        return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
+                       wall)
+
+
+def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall):
+    """The :class:`SimulationResult` of recorded chunks: the final sample appended, the
+    surfaces evaluated at every sample."""
+    spec = design.simulation
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     # The final sample, so that records span [0, t_final].
     outs = [np.array(v).ravel() for v in plant.output(x)]
@@ -224,9 +261,7 @@ def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
 
 
 def _surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
-    f = design.symbolic.surfaces.map(len(t))
-    out = f(t[None, :], X.T, Xdot.T)
-    e, edot, s = (np.array(v).T for v in out[:3])
-    if design.potential is None:
-        return e, edot, s, None, None
-    return e, edot, s, np.array(out[6]).T, np.array(out[7]).T
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sampled)."""
+    wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
+    out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
+    return (*out, None, None) if design.potential is None else tuple(out)

@@ -30,7 +30,8 @@ import numpy as np
 from .analysis import eigen_view, linearized_loop
 from .design import Design
 from .robot import RobotParams
-from .simulate import SimulationResult, simulate
+from .sampled import evaluate
+from .simulate import Phase, SimulationResult, simulate
 
 
 @dataclass
@@ -333,8 +334,7 @@ def model_mismatch(run: SimulationResult) -> np.ndarray:
 def level_torques(run: SimulationResult) -> dict[str, float]:
     """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F (F split by level)."""
     d = run.design
-    f = d.symbolic.virtual_input.map(len(run.t))
-    F = np.array(f(run.t[None, :], run.X.T, run.Xdot.T, run.theta.T, run.thetadot.T)).T
+    F, = evaluate(d.symbolic.virtual_input, run.t, run.X, run.Xdot, run.theta, run.thetadot)
     inv = d.cbt.inverse_coefficients()
     out = {}
     for lv in d.topology.levels:
@@ -460,6 +460,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     spec = design.verify
     run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack
+    step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     checks = _level_checks(levels, slack, run.dt)
     moving = levels_to_reach(levels)
@@ -481,6 +482,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
                         f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
+    step.done()
     peak = float(np.abs(run.U).max())
     if spec.max_torque is not None:
         checks.append(Check("peak-torque", peak <= spec.max_torque, peak, spec.max_torque))
@@ -587,8 +589,10 @@ def _uncertain_run(design, backend, progress, t_final, slack):
     run = simulate(design, backend=backend, progress=progress, t_final=t_final,
                    plant_robots=robots)
     spec = design.verify
+    step = Phase(f"verify {design.name}: the perturbed plant's levels and margins", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     mismatch = np.abs(model_mismatch(run))
+    step.done()
     checks, per_level = [], []
     slices = {level.name: level.slice() for level in design.topology.levels}
     for lv in levels:

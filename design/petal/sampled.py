@@ -1,0 +1,95 @@
+"""Evaluate a CasADi SX function over many samples at once, with numpy.
+
+A recorded run has up to hundreds of thousands of samples. ``Function.map(N)`` over all of
+them costs seconds to build and more to call; this module runs the function's instruction list
+(the same list :mod:`petal.codegen` prints as C) once per chunk of samples, each instruction
+one numpy operation on a column of samples. Arithmetic (+ − × ÷, squares, comparisons, sign)
+is the same IEEE operation as in CasADi's virtual machine; ``sin``/``cos``/``exp`` are numpy's,
+which may differ from the C library's in the last bit. Functions with an operation this
+evaluator does not know are evaluated by CasADi, in chunks of one cached ``map``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+CHUNK = 16384
+_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+_UNARY = {"OP_SIN": np.sin, "OP_COS": np.cos, "OP_TAN": np.tan, "OP_EXP": np.exp,
+          "OP_LOG": np.log, "OP_SQRT": np.sqrt, "OP_FABS": np.abs, "OP_TANH": np.tanh,
+          "OP_NEG": np.negative, "OP_SQ": np.square, "OP_SIGN": np.sign,
+          "OP_TWICE": lambda a: a + a, "OP_INV": lambda a: 1.0 / a,
+          "OP_ASSIGN": lambda a: a, "OP_NOT": lambda a: (a == 0).astype(float)}
+_BINARY = {"OP_ADD": np.add, "OP_SUB": np.subtract, "OP_MUL": np.multiply,
+           "OP_DIV": np.divide, "OP_FMIN": np.fmin, "OP_FMAX": np.fmax, "OP_POW": np.power,
+           "OP_CONSTPOW": np.power,
+           "OP_LT": lambda a, b: (a < b).astype(float), "OP_LE": lambda a, b: (a <= b) * 1.0,
+           "OP_EQ": lambda a, b: (a == b) * 1.0, "OP_NE": lambda a, b: (a != b) * 1.0,
+           "OP_AND": lambda a, b: ((a != 0) & (b != 0)) * 1.0,
+           "OP_OR": lambda a, b: ((a != 0) | (b != 0)) * 1.0,
+           "OP_IF_ELSE_ZERO": lambda c, v: np.where(c != 0, v, 0.0)}
+_KNOWN = {"OP_INPUT", "OP_OUTPUT", "OP_CONST", *_UNARY, *_BINARY}
+
+
+def evaluate(f: ca.Function, *inputs: np.ndarray, outputs: Sequence[int] | None = None,
+             chunk: int = CHUNK) -> list[np.ndarray]:
+    """The outputs of ``f`` (those numbered in ``outputs``, default all) at every sample.
+
+    Input ``i`` is an array (T,) or (T, numel_i); each output comes back dense as (T, numel),
+    samples along axis 0 (a transposed view of a (numel, T) array)."""
+    cols = [np.asarray(v, float).reshape(len(v), -1) for v in inputs]
+    T = len(cols[0])
+    wanted = list(range(f.n_out())) if outputs is None else list(outputs)
+    result = [np.zeros((f.numel_out(i), T)) for i in wanted]
+    run = _numpy_chunk if _supported(f) else _casadi_chunk(f, min(chunk, T))
+    for k in range(0, T, chunk):
+        rows = [np.ascontiguousarray(c[k:k + chunk].T) for c in cols]   # a row per entry
+        run(f, rows, wanted, [r[:, k:k + chunk] for r in result])
+    return [r.T for r in result]
+
+
+def _supported(f: ca.Function) -> bool:
+    if not f.is_a("SXFunction") or not all(f.sparsity_in(i).is_dense() for i in range(f.n_in())):
+        return False
+    return all(_NAMES.get(f.instruction_id(k)) in _KNOWN for k in range(f.n_instructions()))
+
+
+def _numpy_chunk(f: ca.Function, rows: list[np.ndarray], wanted: list[int],
+                 targets: list[np.ndarray]) -> None:
+    """Run the instruction list on one chunk, writing output ``wanted[j]`` into
+    ``targets[j]`` (numel × chunk)."""
+    into = dict(zip(wanted, targets, strict=True))
+    places = {i: f.sparsity_out(i).find() for i in wanted}   # nonzero → dense index
+    w: list[np.ndarray | float] = [0.0] * max(f.sz_w(), 1)
+    for k in range(f.n_instructions()):
+        op = _NAMES[f.instruction_id(k)]
+        a, o = f.instruction_input(k), f.instruction_output(k)
+        if op == "OP_INPUT":
+            w[o[0]] = rows[a[0]][a[1]]
+        elif op == "OP_OUTPUT":
+            if o[0] in into:
+                into[o[0]][places[o[0]][o[1]]] = w[a[0]]
+        elif op == "OP_CONST":
+            w[o[0]] = float(f.instruction_constant(k))
+        elif op in _UNARY:
+            w[o[0]] = _UNARY[op](w[a[0]])
+        else:
+            w[o[0]] = _BINARY[op](w[a[0]], w[a[1]])
+
+
+def _casadi_chunk(f: ca.Function, size: int):
+    """A chunk runner calling one cached ``f.map(size)`` (the last chunk zero-padded)."""
+    mapped = f.map(size)
+
+    def run(_: ca.Function, rows: list[np.ndarray], wanted: list[int],
+            targets: list[np.ndarray]) -> None:
+        n = rows[0].shape[1]
+        out = mapped(*[np.hstack([r, np.zeros((len(r), size - n))]) for r in rows])
+        out = out if isinstance(out, tuple | list) else [out]
+        for i, target in zip(wanted, targets, strict=True):
+            target[:] = np.array(ca.densify(out[i]))[:, :n]
+
+    return run
