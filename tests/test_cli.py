@@ -35,7 +35,9 @@ BAD = {
     "missing key": (lambda s: s.replace('name = "sarkar-kar-3x3"\n', ""), "name: missing"),
     "unknown key": (lambda s: s.replace("delta = 1.0", "delta = 1.0\ndelat = 2.0"),
                     "gains.delat: unknown key"),
-    "unknown section": (lambda s: s + "\n[gainz]\nx = 1\n", "gainz: unknown key"),
+    "unknown section": (lambda s: s + "\n[gainz]\nx = 1\n",
+                        "gainz: unknown section in the top level .did you mean .gains.. "
+                        "known sections: formation, gains, potential"),
     "group of size 0": (lambda s: s.replace("groups = [3, 3, 3]", "groups = [3, 0, 3]"),
                         r"topology.groups\[1\]: a group must have at least one robot"),
     "basis count": (lambda s: s.replace("  [0, 15.588457268119896],\n", ""),
@@ -102,3 +104,24 @@ def test_unwritable_output_is_one_line(tmp_path, capsys):
     assert main(["generate", "sarkar-kar-3x3", "-o", str(blocker / "sub")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("petal: error:") and len(err.splitlines()) == 1
+
+
+def test_version_presets_and_help(capsys):
+    import petal
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"petal {petal.__version__}"
+    code, out, _ = run(["presets"], capsys)
+    lines = out.splitlines()
+    assert code == 0 and len(lines) == len(petal.preset_names())
+    for name, line in zip(petal.preset_names(), lines, strict=True):
+        assert line.startswith(name + " ") and line.split(None, 1)[1] == \
+            petal.load(name).description
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert "``" not in text and ":func:" not in text
+    description = text.split("\n\n")[1]
+    assert description.rstrip().endswith("verifies what the theory promises.")
+    assert "presets" in text and "--version" in text

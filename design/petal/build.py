@@ -25,20 +25,12 @@ from ._io import one_line, prepare_output_folder, publish_files
 from .cache import cached_build
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
-from .errors import BuildError, DesignError
+from .errors import BuildError, ToolchainError
 from .plant import Plant, build_plant
+from .runtime_files import RUNTIME_SOURCES, runtime_dir
 
-RUNTIME = Path(__file__).resolve().parents[2] / "runtime"
-RUNTIME_SOURCES = ("petal.h", "petal_stepper.c")
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion"]
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
-
-
-def runtime_dir() -> Path:
-    if not (RUNTIME / "petal.h").exists():
-        raise DesignError(f"runtime: {RUNTIME} not found (install Petal from its checkout with "
-                          "`pip install -e .`)")
-    return RUNTIME
 
 
 HOST_BUILD_KIND = "host-build"
@@ -57,7 +49,9 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
            f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib), *map(str, sources), "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
-    except OSError as exc:
+    except FileNotFoundError:
+        raise ToolchainError(f"{cc}: C compiler not found (install gcc or clang)") from None
+    except OSError as exc:   # a full disk, a compiler that cannot be run
         raise BuildError(f"C build: cannot run {cc!r}: {exc.strerror or exc}") from None
     if proc.returncode != 0:
         lines = proc.stderr.strip().splitlines() or [""]
@@ -78,11 +72,16 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     if out_dir is not None:
-        folder = prepare_output_folder(out_dir, HOST_BUILD_KIND, force=force,
-                                       label=f"-o {out_dir}")
+        def owned() -> Path:
+            return prepare_output_folder(out_dir, HOST_BUILD_KIND, force=force,
+                                         label=f"-o {out_dir}")
+
+        if Path(out_dir).exists():
+            owned()   # refuse a folder Petal does not own before compiling
         tmp = Path(tempfile.mkdtemp(prefix="petal-build-"))
         try:
             lib = compile_shared(code, precision, tmp)
+            folder = owned()   # created only now: a failed build leaves no folder behind
             publish_files(folder, HOST_BUILD_KIND,
                           {p.name: p for p in sorted(tmp.iterdir()) if p.is_file()},
                           __version__)

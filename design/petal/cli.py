@@ -1,5 +1,5 @@
 """The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
-resources.
+resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -17,6 +17,12 @@ from .errors import DesignError, PetalError
 LATEX_MAX_ROBOTS = 12
 GENERATED_KIND = "generated-c"
 """The kind recorded in the marker of a ``petal generate -o DIR`` folder."""
+DESCRIPTION = ("Petal derives sliding-mode formation controllers for teams of wheeled robots "
+               "organised in groups, emits heap-free C99, compiles it with its C runtime, "
+               "simulates the closed loop and verifies what the theory promises.")
+EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (one line on "
+          "stderr). `petal presets` lists the built-in designs; `petal COMMAND --help` tells "
+          "more.")
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -56,6 +62,16 @@ def summary(design) -> str:
                  else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
     return "\n".join(lines)
+
+
+def _cmd_presets(args: argparse.Namespace) -> int:
+    from .design import load, preset_names
+
+    names = preset_names()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {load(name).description}")
+    return 0
 
 
 def _cmd_derive(args: argparse.Namespace) -> int:
@@ -125,19 +141,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     from ._io import atomic_write_text, dumps_json
     from .simulate import simulate
-    from .verify import min_pair_distance
+    from .verify import min_pair_distance, robot_pair
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
     dmin, pair, _ = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)   # None for one robot: no distance to report
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
                "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
-               "min_distance": dmin, "min_distance_pair": [pair[0] + 1, pair[1] + 1],
+               "min_distance": dmin if robots else None,
+               "min_distance_pair": list(robots) if robots else None,
                "peak_torque": float(np.abs(run.U).max()),
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
-                                   for lv in design.topology.levels}}
+                                   for lv in design.topology.levels if lv.size}}
     text = dumps_json(figures)   # strict JSON: a non-finite figure is null
     print(text)
     if args.json:
@@ -184,7 +202,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
     folder = prepare_output_folder(args.output, GENERATED_KIND, force=args.force,
                                    label=f"-o {args.output}")
-    for path in publish_files(folder, GENERATED_KIND, code.files, __version__):
+    for path in publish_files(folder, GENERATED_KIND, code.folder(), __version__):
         print(path)
     return 0
 
@@ -248,8 +266,12 @@ def _cmd_resources(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="petal", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    from . import __version__
+
+    parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
+    parser.add_argument("--version", action="version", version=f"petal {__version__}")
+    sub = parser.add_subparsers(title="commands", dest="command", required=True,
+                                metavar="COMMAND")
     p = sub.add_parser("check", help="load a design and print its summary")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.set_defaults(func=_cmd_check)
@@ -310,6 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress report")
     p.set_defaults(func=_cmd_resources)
+    p = sub.add_parser("presets", help="list the built-in designs, one line each")
+    p.set_defaults(func=_cmd_presets)
     return parser
 
 

@@ -23,6 +23,7 @@ from .errors import DesignError
 from .limits import MAX_STEPS, check_recording
 from .plant import Plant, build_plant
 from .robot import RobotParams
+from .sampled import evaluate
 
 CHUNK = 2000
 
@@ -131,7 +132,7 @@ class Progress:
     """A one-line progress report on stderr (a bar on a terminal, every 10 % in logs)."""
 
     def __init__(self, total: float, label: str, enabled: bool):
-        self.total, self.label, self.enabled = total, label, enabled
+        self.total, self.label, self.enabled = total, one_line(label), enabled
         self.tty = sys.stderr.isatty()
         self.last = -1
         self.start = time.perf_counter()
@@ -155,6 +156,30 @@ class Progress:
             sys.stderr.write(f"{self.label}: {100 * frac:.0f}% (t = {done:.3g} s, "
                              f"{elapsed:.1f} s wall)\n")
         sys.stderr.flush()
+
+
+class Phase:
+    """One line on stderr for a step that takes a while outside the progress bar: ``text …``
+    when it starts, `` 0.4 s`` when :meth:`done` (or the ``with`` block) ends it; nothing at
+    all when not ``enabled``."""
+
+    def __init__(self, text: str, enabled: bool):
+        self.enabled, self.start = enabled, time.perf_counter()
+        if enabled:
+            sys.stderr.write(f"{one_line(text)} …")   # design names are data: one line
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.enabled = False
+            sys.stderr.write(f" {time.perf_counter() - self.start:.1f} s\n")
+            sys.stderr.flush()
+
+    def __enter__(self) -> Phase:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.done()
 
 
 def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
@@ -183,11 +208,23 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     elif backend == "c":
         from .build import build
 
-        lib = build(design, plant_robots=robots, state=spec.state)
+        with Phase(f"simulate {one_line(design.name)}: C backend (generate, compile or cached)",
+                   progress):
+            lib = build(design, plant_robots=robots, state=spec.state)
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
     else:
         raise DesignError(f"--backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
+    samples = len(range(0, n_steps, record_every)) + 1
+    with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
+        return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
+                       wall)
+
+
+def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall):
+    """The :class:`SimulationResult` of recorded chunks: the final sample appended, the
+    surfaces evaluated at every sample."""
+    spec = design.simulation
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     # The final sample, so that records span [0, t_final].
     outs = [np.array(v).ravel() for v in plant.output(x)]
@@ -237,9 +274,7 @@ def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
 
 
 def _surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
-    f = design.symbolic.surfaces.map(len(t))
-    out = f(t[None, :], X.T, Xdot.T)
-    e, edot, s = (np.array(v).T for v in out[:3])
-    if design.potential is None:
-        return e, edot, s, None, None
-    return e, edot, s, np.array(out[6]).T, np.array(out[7]).T
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sampled)."""
+    wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
+    out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
+    return (*out, None, None) if design.potential is None else tuple(out)

@@ -29,7 +29,8 @@ from ._io import atomic_write_text, dumps_json, html_text, jsonable, one_line, x
 from .analysis import eigen_view, linearized_loop
 from .design import Design
 from .robot import RobotParams
-from .simulate import SimulationResult, simulate
+from .sampled import evaluate
+from .simulate import Phase, SimulationResult, simulate
 
 
 @dataclass
@@ -74,7 +75,7 @@ class Report:
     levels: list[LevelReport]
     checks: list[Check]
     min_distance: float
-    min_distance_pair: tuple[int, int]
+    min_distance_pair: tuple[int, int] | None   # robots numbered from 1; None for one robot
     peak_torque: float
     constraint_drift: float
     ratios: list[dict]
@@ -204,6 +205,12 @@ def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray
     return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j))), per_pair
 
 
+def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
+    """A pair of :func:`min_pair_distance` (0-based indices) as users read it: robots
+    numbered from 1, as in the design file's overrides; ``None`` when there is no pair."""
+    return None if design.n_robots < 2 else (pair[0] + 1, pair[1] + 1)
+
+
 def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
                   count: int = 5) -> list[dict]:
     """The ``count`` closest pairs over the run (and every pair below ``limit``), with the
@@ -305,8 +312,7 @@ def model_mismatch(run: SimulationResult) -> np.ndarray:
 def level_torques(run: SimulationResult) -> dict[str, float]:
     """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F (F split by level)."""
     d = run.design
-    f = d.symbolic.virtual_input.map(len(run.t))
-    F = np.array(f(run.t[None, :], run.X.T, run.Xdot.T, run.theta.T, run.thetadot.T)).T
+    F, = evaluate(d.symbolic.virtual_input, run.t, run.X, run.Xdot, run.theta, run.thetadot)
     inv = d.cbt.inverse_coefficients()
     out = {}
     for lv in d.topology.levels:
@@ -432,6 +438,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     spec = design.verify
     run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack
+    step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     checks = _level_checks(levels, slack, run.dt)
     moving = levels_to_reach(levels)
@@ -449,9 +456,11 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                             run.t[-1], f"‖{target}‖∞ ≤ {spec.settle_tol:g}·max(1, ‖{target}(0)‖∞)"
                             " from then on"))
     dmin, pair, per_pair = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
-                        f"robots {pair[0] + 1} and {pair[1] + 1}"))
+                        f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
+    step.done()
     peak = float(np.abs(run.U).max())
     if spec.max_torque is not None:
         checks.append(Check("peak-torque", peak <= spec.max_torque, peak, spec.max_torque))
@@ -502,7 +511,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
             summary.append(f"Not required by verify.checks ({len(skipped)} of {len(checks)} "
                            f"checks, informational only): {', '.join(skipped)}.")
     passed = all(c.passed for c in checks if c.required)
-    report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
+    report = Report(design.name, passed, levels, checks, dmin, robots, peak, drift, ratios, eig,
                     summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                      "backend": backend, "wall_time": run.wall_time, "samples": len(run.t)})
@@ -562,8 +571,10 @@ def _uncertain_run(design, backend, progress, t_final, slack):
     run = simulate(design, backend=backend, progress=progress, t_final=t_final,
                    plant_robots=robots)
     spec = design.verify
+    step = Phase(f"verify {design.name}: the perturbed plant's levels and margins", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     mismatch = np.abs(model_mismatch(run))
+    step.done()
     checks, per_level = [], []
     slices = {level.name: level.slice() for level in design.topology.levels}
     for lv in levels:
@@ -579,8 +590,10 @@ def _uncertain_run(design, backend, progress, t_final, slack):
                             lv.reaching_time, float(run.t[-1]),
                             "surface reached and held (band as nominal) under uncertainty"))
     dmin, pair, _ = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)
     checks.append(Check("uncertain-min-distance", dmin >= spec.min_distance, dmin,
-                        spec.min_distance, f"robots {pair[0] + 1} and {pair[1] + 1}"))
+                        spec.min_distance,
+                        f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     worst_level = min(per_level, key=lambda r: r["delta"] - r["delta_needed"])
     summary = (f"Uncertainty {spec.uncertainty}: tightest δ margin at {worst_level['name']} "
                f"(δ = {worst_level['delta']:.4g}, needed {worst_level['delta_needed']:.4g}).")

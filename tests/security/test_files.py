@@ -60,7 +60,7 @@ def test_a_failed_build_leaves_nothing(cli, tmp_path, monkeypatch):
     monkeypatch.setattr(build_module, "HOST_FLAGS", [*build_module.HOST_FLAGS, "-fno-such-flag"])
     code, _, err = cli("build", "sarkar-kar-3x3", "-o", str(tmp_path / "b"))
     assert code == 2 and "C build failed" in one_error_line(err)
-    assert not any((tmp_path / "b").iterdir())
+    assert not (tmp_path / "b").exists()
 
 
 @pytest.mark.embedded
