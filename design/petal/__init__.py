@@ -5,13 +5,12 @@
 >>> design.controller        # casadi.Function (t, X, Xdot, theta, thetadot) -> U
 """
 
-from .design import Design, load, new_design, preset_names
-from .errors import DesignError
-
-__version__ = "0.1.0"
+from ._version import __version__
 
 # Functions under their modules' names: petal.build(design), petal.simulate(...), petal.verify(...)
 from .build import build  # noqa: E402
+from .design import Design, load, new_design, preset_names
+from .errors import DesignError
 from .simulate import simulate  # noqa: E402
 from .verify import verify  # noqa: E402
 

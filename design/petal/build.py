@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from ._io import one_line, prepare_output_folder, publish_files
+from ._version import __version__
 from .cache import cached_build
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design

@@ -193,8 +193,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from . import __version__
     from ._io import prepare_output_folder, publish_files
+    from ._version import __version__
     from .codegen import CodegenOptions, generate
     from .design import load
 
@@ -266,7 +266,7 @@ def _cmd_resources(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"petal {__version__}")

@@ -20,8 +20,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import __version__
 from ._io import atomic_write_bytes, c_comment, check_c_prefix, default_c_prefix
+from ._version import __version__
 from .c_folder import CodeInfo, folder_files
 from .design import Design
 from .errors import DesignError

@@ -22,13 +22,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from . import potential as pot
 from . import robot as rb
-from .design import Design, LevelGains
+
+if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
+    from .design import Design, LevelGains
 
 INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
 

@@ -47,7 +47,6 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import __version__
 from ._io import (
     atomic_write_text,
     c_comment,
@@ -58,6 +57,7 @@ from ._io import (
     prepare_output_folder,
     publish_files,
 )
+from ._version import __version__
 from .build import WARNINGS, build, runtime_dir
 from .codegen import CodegenOptions, emit_body, generate
 from .design import Design
