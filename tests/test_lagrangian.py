@@ -117,7 +117,7 @@ def test_multiplier_keeps_the_no_slip_constraint():
 
 
 def test_point_constraint_rate_is_zero_numerically(rng):
-    """SPEC form d θ̇ = −sθ ẋ + cθ ẏ at the point p: its rate along the dynamics is 0."""
+    """The constraint d θ̇ = −sθ ẋ + cθ ẏ at the point p: its rate along the dynamics is 0."""
     for _ in range(50):
         params, theta, w, _, u = random_case(rng)
         d = params[2]

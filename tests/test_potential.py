@@ -1,5 +1,5 @@
-"""Collision avoidance (paper §III, SPEC §4.3): the repulsion, its sign on the surface, its exact
-rate, the verification figures and the crossing preset."""
+"""Collision avoidance (paper §III, docs/errata.md item 3): the repulsion, its sign on the
+surface, its exact rate, the verification figures and the crossing preset."""
 
 from __future__ import annotations
 
@@ -38,7 +38,7 @@ def test_repulsion_matches_numpy(spec):
 
 
 def test_repulsion_is_minus_gradient_of_the_scalar_potential():
-    """f_i = −∇_{p_i} Σ_{i<j} U_ij, U_ij = (b c/2) exp(−r²/c) (SPEC §4.3), by central FD."""
+    """f_i = −∇_{p_i} Σ_{i<j} U_ij, U_ij = (b c/2) exp(−r²/c) (errata item 3), central FD."""
     spec = SPECS[0]
     rng = np.random.default_rng(4)
     p = rng.normal(size=(5, 2))

@@ -1,5 +1,5 @@
-"""python-control views of a design (SPEC §5): the linearized boundary-layer closed loop as a
-``control.StateSpace``, whole and per level, and the nonlinear closed loop as a
+"""python-control views of a design (docs/verification.md): the linearized boundary-layer
+closed loop as a ``control.StateSpace``, whole and per level, and the nonlinear closed loop as a
 ``control.NonlinearIOSystem`` that ``control.input_output_response`` simulates.
 
 With the boundary layer sat(s/φ) in place of sgn, on the desired trajectory the error of every

@@ -1,4 +1,4 @@
-"""The Centroid Based Transformation Φ_M : X → Z (paper eqs. 4–6, SPEC §2).
+"""The Centroid Based Transformation Φ_M : X → Z (paper eqs. 4–6; docs/concepts.md).
 
 At every internal node with k children of centroids c_1..c_k, k − 1 shape vectors are formed:
 
@@ -142,7 +142,8 @@ def _validate_rows(node: Node, custom_rows: Sequence) -> np.ndarray:
 class CBT:
     """Φ_M for a topology: one :class:`NodeTransform` per internal node (paper eq. 6).
 
-    Z is ordered as SPEC §2: levels deepest first, robot order within a level, z_c last.
+    Z is ordered as docs/concepts.md says: levels deepest first, robot order within a level,
+    z_c last.
     """
 
     topology: Topology

@@ -191,7 +191,7 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
               f"#define {P}_OK 0",
               f"#define {P}_ERR_NONFINITE {ERR_NONFINITE}   /* an input is NaN or infinite; "
               "outputs untouched */", "",
-              "/* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].",
+              "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].",
               f" * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = {P}_N_ROBOTS).",
               " * Reentrant, heap-free; returns OK or ERR_NONFINITE. */",
               f"int {prefix}_control({real} t, const {real} X[], const {real} Xdot[],",

@@ -1,5 +1,5 @@
-"""Symbolic derivation of the three-time-scale sliding-mode law with CasADi (paper eqs. 7–27,
-SPEC §3).
+"""Symbolic derivation of the three-time-scale sliding-mode law with CasADi (paper eqs. 7–27;
+docs/concepts.md, "The law").
 
 In Z = Φ_M X the team obeys (paper eq. 7)::
 
@@ -11,8 +11,9 @@ and every level k (intra, inter, …, centroid) gets the same law, with its own 
     F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 12–14, 18–20, 24–26)
     U   = B⁻¹ Φ_M⁻¹ F
 
-so that ṡ_k = −(δ_k/ε_k) sgn(s_k). With the collision-avoidance potential (paper §III, SPEC
-§4.3, :mod:`petal.potential`) a level's surface is s_k = λ_k e_k + ė_k − F_pot,k and F_k gains
+so that ṡ_k = −(δ_k/ε_k) sgn(s_k). With the collision-avoidance potential (paper §III with
+the signs of docs/errata.md item 3, :mod:`petal.potential`) a level's surface is
+s_k = λ_k e_k + ė_k − F_pot,k and F_k gains
 + dF_pot,k/dt (AD, ``mode = "exact"``). ε_k is the product of the ε's from the root down to the
 level (ε_c = 1; the paper's eq. 15 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
 O(n)); the dense symbolic P and R are derived too, for display and cross-checks.
@@ -144,7 +145,7 @@ def potential_terms(design: Design, X: ca.SX, Xdot: ca.SX) -> tuple[ca.SX, ca.SX
 
 
 def derive(design: Design) -> Derivation:
-    """Derive the controller of ``design`` (SPEC §3) as CasADi functions."""
+    """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
     n = design.n_robots
     t = ca.SX.sym("t")
     X, Xdot = ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)

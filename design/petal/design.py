@@ -119,7 +119,7 @@ class Design:
         return self.topology.n_robots
 
     def level_gains(self) -> tuple[LevelGains, ...]:
-        """λ_k, δ_k, ε_k per level, deepest first, centroid last (SPEC §3, §4.1)."""
+        """λ_k, δ_k, ε_k per level, deepest first, centroid last (docs/concepts.md)."""
         out = []
         for i, level in enumerate(self.topology.levels):
             eps = 1.0 if level.depth is None else math.prod(self.gains.epsilon[:level.depth + 1])
@@ -138,7 +138,7 @@ class Design:
 
     @property
     def controller(self):
-        """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (SPEC §3)."""
+        """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (docs/concepts.md)."""
         return self.symbolic.controller
 
     def desired_shape(self) -> np.ndarray:

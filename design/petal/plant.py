@@ -1,6 +1,6 @@
 """The closed-loop plant as CasADi functions: state layouts, outputs and right-hand sides.
 
-Three integrated states (SPEC §1):
+Three integrated states (docs/concepts.md, "The robot"):
 
 * ``"constraint-exact"`` (default): x = [p (2n), ṗ (2n), θ (n)] with p̈ from eq. (1) and the
   turn rate *derived* from the nonholonomic constraint, θ̇ = (−sθ ẋ + cθ ẏ)/d, so the
@@ -9,7 +9,7 @@ Three integrated states (SPEC §1):
   linear in this state, RK4 advances each s_k exactly as it advances ṡ_k = −(δ_k/ε_k) sgn(s_k),
   and the reaching times match the closed form to a step even while a faster level chatters;
 * ``"wheel-axis"``: x = [q (2n), θ (n), v (n), ω (n)], the wheel-axis point q = p − d[cθ, sθ],
-  forward speed and turn rate (SPEC §1's suggestion); also constraint-exact, but p and ṗ are
+  forward speed and turn rate; also constraint-exact, but p and ṗ are
   nonlinear in it, so the chattering of fast levels leaks integration error into slow levels
   (measured: 11 dt on the paper's centroid reaching time at dt = 1e-4);
 * ``"six-state"``, x = [p (2n), ṗ (2n), θ (n), θ̇ (n)] integrated with eq. (1) as written; the

@@ -1,4 +1,5 @@
-"""Collision avoidance: the Gazi–Passino repulsion in the sliding surfaces (paper §III, SPEC §4.3).
+"""Collision avoidance: the Gazi–Passino repulsion in the sliding surfaces (paper §III;
+docs/errata.md item 3).
 
 The scalar pair potential U_ij = (b c/2) exp(−‖p_i − p_j‖²/c) has the negative gradient
 

@@ -1,4 +1,4 @@
-"""The differential-drive robot model of paper eq. (1), SPEC §1.
+"""The differential-drive robot model of paper eq. (1) (docs/concepts.md, "The robot").
 
 ``p = [x, y]`` is the point at distance ``d`` ahead of the wheel axis, ``θ`` the heading and
 ``u = [τ_r, τ_l]`` the wheel torques::

@@ -67,7 +67,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dt": Key("number > 0", 1e-4, "s", "fixed RK4 step"),
         "record_every": Key("int ≥ 1", 1, "steps", "keep every k-th step in the result"),
         "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
-                     "constraint-exact", "", "integrated state (SPEC §1, see petal.plant)"),
+                     "constraint-exact", "", "integrated state (see petal.plant)"),
     },
     "simulation.initial": {
         "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),

@@ -5,7 +5,7 @@ The paper's case is two levels, ``m`` groups of ``n_i`` robots; its introduction
 hierarchies ("extending the process"), so any depth is supported as long as every robot sits at
 the same depth. A *level* is a depth of internal nodes: the root's shape vectors are the top
 level (the paper's inter-group level), the deepest internal nodes' the intra-group level. Levels
-are ordered deepest first and the team centroid ``z_c`` comes last, as ``Z`` is (SPEC §2).
+are ordered deepest first and the team centroid ``z_c`` comes last, as ``Z`` is (docs/concepts.md).
 """
 
 from __future__ import annotations

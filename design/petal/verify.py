@@ -1,15 +1,16 @@
-"""Numerical verification of what the theory promises, and of what it does not (SPEC §4–§5).
+"""Numerical verification of what the theory promises, and of what it does not
+(docs/verification.md; the paper's errors in docs/errata.md).
 
 Per level k (deepest first, centroid last) along a simulated run:
 
 * reaching time: first t after which max_i |s_k,i| ≤ band, band = ``reaching_band``·K_k·dt
-  (K_k = δ_k/ε_k: with RK4 and sgn the surface chatters in a band of about K_k·dt/2, SPEC §5),
+  (K_k = δ_k/ε_k: with RK4 and sgn the surface chatters in a band of about K_k·dt/2),
   against the closed form ε_k‖s_k(0)‖∞/δ_k and the Lyapunov bound T*_k = ε_k‖s_k(0)‖₂/δ_k;
 * the comparison envelope V_k(t) ≤ (√V_k(0) − δ_k t/(√2 ε_k))² until reaching (from
   V̇ = −(δ/ε)‖s‖₁ ≤ −(δ/ε)√(2V));
 * error settling time (‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from then on) and the sliding-phase decay
   rate (slope of −ln‖e_k‖ after reaching, above the chattering floor): with equal λ_k the
-  levels settle on the same time scale whatever ε is (SPEC §4.1) and the report says so;
+  levels settle on the same time scale whatever ε is (docs/errata.md item 1) and the report says so;
 * the eigenvalues of the linearized boundary-layer loop (python-control ``StateSpace``);
 * minimum inter-robot distance, peak torque, constraint drift, chattering;
 * with ``[verify.uncertainty]``, the same run with a perturbed plant and the δ margin it needs.
@@ -254,7 +255,7 @@ def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
 
 def potential_report(run: SimulationResult, levels: list[LevelReport],
                      closest: dict) -> tuple[dict, list[Check]]:
-    """What the potential achieved and what it could not promise (SPEC §4.3).
+    """What the potential achieved and what it could not promise (docs/errata.md item 3).
 
     * push margin: the largest push of one pair, b√(c/2)e^(−1/2) (or the cut-off's maximum),
       against the attraction λ_k‖e_k‖ it must out-push, taken per 2-vector of the carrying
@@ -360,7 +361,7 @@ def level_torques(run: SimulationResult) -> dict[str, float]:
 
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                    slack_dt: float) -> list[LevelReport]:
-    """Per-level figures of SPEC §5 on one run."""
+    """Per-level figures of docs/verification.md on one run."""
     d, t, dt = run.design, run.t, run.dt
     torques = level_torques(run)
     out = []
@@ -456,7 +457,8 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
 
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None) -> Report:
-    """Simulate ``design`` and run the checks of SPEC §5 (see the module docstring)."""
+    """Simulate ``design`` and run the checks of docs/verification.md (see the module
+    docstring)."""
     spec = design.verify
     run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack

@@ -11,7 +11,7 @@ typedef float petal_flower_real;
 #define PETAL_FLOWER_OK 0
 #define PETAL_FLOWER_ERR_NONFINITE 1   /* an input is NaN or infinite; outputs untouched */
 
-/* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
+/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
  * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = PETAL_FLOWER_N_ROBOTS).
  * Reentrant, heap-free; returns OK or ERR_NONFINITE. */
 int petal_flower_control(petal_flower_real t, const petal_flower_real X[], const petal_flower_real Xdot[],

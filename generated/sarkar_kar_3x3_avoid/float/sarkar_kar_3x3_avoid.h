@@ -11,7 +11,7 @@ typedef float sarkar_kar_3x3_avoid_real;
 #define SARKAR_KAR_3X3_AVOID_OK 0
 #define SARKAR_KAR_3X3_AVOID_ERR_NONFINITE 1   /* an input is NaN or infinite; outputs untouched */
 
-/* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
+/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
  * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = SARKAR_KAR_3X3_AVOID_N_ROBOTS).
  * Reentrant, heap-free; returns OK or ERR_NONFINITE. */
 int sarkar_kar_3x3_avoid_control(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
