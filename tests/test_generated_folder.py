@@ -107,3 +107,16 @@ def test_hostile_design_name_stays_out_of_readme_and_cmake(tmp_path, cmake):
     proc = subprocess.run([cmake, "-S", str(tmp_path / "src"), "-B", str(tmp_path / "b")],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_runtime_makefile_from_the_repository_root(tmp_path):
+    """`make -f runtime/Makefile GEN=…` from the root: prefix and real type from the folder."""
+    root = runtime_dir().parent
+    out = _folder(tmp_path, "float")
+    proc = subprocess.run(["make", "-s", "-f", "runtime/Makefile", f"GEN={out}",
+                           f"OUT={tmp_path / 'lib'}"], cwd=root, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "lib" / "libsarkar_kar_3x3.a").is_file()
+    proc = subprocess.run(["make", "-s", "-f", "runtime/Makefile"], cwd=root,
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and "make -f runtime/Makefile GEN=" in proc.stderr

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The paper's case end to end: install, derive, generate C, build, simulate (C backend),
+# verify the bounds (the paper's case and its time-scaled variant), plots; with the ARM
+# toolchain and QEMU, the Cortex-M4F firmware, the target check and the resource report.
+# Everything lands in out/; the last line names every output written.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+petal() { python3 -m petal.cli "$@"; }; export PYTHONPATH=$PWD/design
+export MPLBACKEND=Agg
+rm -rf out; mkdir -p out
+wrote=()
+petal check sarkar-kar-3x3
+petal derive sarkar-kar-3x3 --latex > out/sarkar-kar-3x3-P-R.tex
+wrote+=(out/sarkar-kar-3x3-P-R.tex)
+petal generate sarkar-kar-3x3 -o out/c/double > /dev/null
+petal generate sarkar-kar-3x3 -o out/c/float --precision float > /dev/null
+wrote+=(out/c/double/ out/c/float/)
+petal build sarkar-kar-3x3 -o out/build > /dev/null
+wrote+=(out/build/)
+petal simulate sarkar-kar-3x3 --backend c --quiet --json out/simulate.json > /dev/null
+wrote+=(out/simulate.json)
+petal verify sarkar-kar-3x3 --json out/report.json --junit out/report.xml --plot out/plots
+petal verify sarkar-kar-3x3-scaled --quiet --json out/report-scaled.json --plot out/plots
+wrote+=(out/report.json out/report.xml out/report-scaled.json "out/plots/ (8 PNG)")
+if command -v arm-none-eabi-gcc >/dev/null && command -v qemu-system-arm >/dev/null; then
+  petal build sarkar-kar-3x3 --target cortex-m4 -o out/firmware > /dev/null
+  petal target-check sarkar-kar-3x3 --quiet --json out/target-check.json
+  petal resources sarkar-kar-3x3 --quiet --json out/resources.json
+  wrote+=(out/firmware/ out/target-check.json out/resources.json)
+else
+  echo "(no ARM toolchain/QEMU: skipping the Cortex-M4F firmware; see README)"
+fi
+echo "done, wrote: ${wrote[*]}"
