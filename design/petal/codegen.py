@@ -189,7 +189,7 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
               "outputs untouched */",
               f"#define {P}_ERR_NONFINITE_OUTPUT {ERR_NONFINITE_OUTPUT}   /* finite inputs gave "
               "a NaN or infinite torque; outputs untouched */", "",
-              "/* Controller (SPEC §3): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].",
+              "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].",
               f" * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = {P}_N_ROBOTS).",
               " * Reentrant, heap-free; returns OK, ERR_NONFINITE or ERR_NONFINITE_OUTPUT",
               " * (U is written only with OK). */",

@@ -70,7 +70,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "record_every": Key("int in [1, steps]", 1, "steps",
                             "keep every k-th step in the result"),
         "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
-                     "constraint-exact", "", "integrated state (SPEC §1, see petal.plant)"),
+                     "constraint-exact", "", "integrated state (see petal.plant)"),
     },
     "simulation.initial": {
         "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),
