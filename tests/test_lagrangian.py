@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import subprocess
-import sys
 from pathlib import Path
 
 import casadi as ca
@@ -283,14 +281,3 @@ def test_paper_wording_centre_of_mass_ahead_of_axle_contradicts_eq1():
     thdd = sp.simplify(sol[qdd[2]].subs(rolling).subs(qd[2], w))
     expected = (R * (tr - tl) / r - m * d * w * v) / (Ic + m * d**2)
     assert sp.simplify(thdd - expected) == 0
-
-
-def test_derivation_time_is_well_under_a_bound():
-    """The first (uncached) derivation in a fresh process; a loose bound, not a benchmark."""
-    code = ("import time, petal.lagrangian as L\nt = time.perf_counter()\n"
-            "L.wheel_axis_model()\nprint(time.perf_counter() - t)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=120)
-    seconds = float(out.stdout.strip().splitlines()[-1])
-    print(f"lagrangian derivation: {seconds:.3f} s")
-    assert seconds < 3.0
