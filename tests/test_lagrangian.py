@@ -158,7 +158,9 @@ def sx_point_acceleration():
 
 
 def test_parameter_names_match_robot_params():
-    assert PARAMETER_NAMES == tuple(f.name for f in dataclasses.fields(robot.RobotParams))
+    # every dynamic parameter, in order; the collision radius is geometry, not dynamics
+    names = tuple(f.name for f in dataclasses.fields(robot.RobotParams))
+    assert PARAMETER_NAMES + ("radius",) == names
 
 
 def test_point_acceleration_matches_eq1_of_petal_robot(rng):

@@ -26,7 +26,9 @@ class RobotParams:
 
     mass m [kg], inertia I [kg m²] (about the centre of mass), offset d [m] from the wheel axis
     to the controlled point, axle R [m] (distance between the wheels, as the paper), and
-    wheel_radius r [m]. The defaults are Petal's (the paper gives no values).
+    wheel_radius r [m]. The defaults are Petal's (the paper gives no values). ``radius`` [m] is
+    geometry, not dynamics: the disc centred on the controlled point p that the ``collision``
+    check keeps apart from the others' (:mod:`petal.world_checks`).
     """
 
     mass: float = 4.0
@@ -34,6 +36,7 @@ class RobotParams:
     offset: float = 0.1
     axle: float = 0.3
     wheel_radius: float = 0.05
+    radius: float = 0.2
 
     @property
     def J(self) -> float:
@@ -47,7 +50,7 @@ class RobotParams:
             if isinstance(v, bool) or not isinstance(v, int | float) or v != v or abs(v) == float(
                     "inf"):
                 raise DesignError(f"{who}: {f.name} must be a finite number, got {v!r}")
-        for key in ("mass", "axle", "wheel_radius", "inertia"):
+        for key in ("mass", "axle", "wheel_radius", "inertia", "radius"):
             if getattr(self, key) <= 0:
                 raise DesignError(f"{who}: {key} must be > 0, got {getattr(self, key)}")
         if self.offset == 0:

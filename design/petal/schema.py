@@ -63,6 +63,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "offset": Key("number ≠ 0", 0.1, "m", "d, wheel axis to the controlled point"),
         "axle": Key("number > 0", 0.3, "m", "R, distance between the wheels"),
         "wheel_radius": Key("number > 0", 0.05, "m", "r"),
+        "radius": Key("number > 0", 0.2, "m",
+                      "disc centred on the controlled point p: the `collision` check requires "
+                      "‖p_i − p_j‖ ≥ r_i + r_j"),
     },
     "simulation": {
         "t_final": Key("number > 0", 20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),

@@ -85,6 +85,8 @@ class Report:
     potential: dict | None = None
     closest_pairs: list[dict] = field(default_factory=list)
     simulation: dict = field(default_factory=dict)
+    centroid_tracking_error: float | None = None   # m, world frame, at t_final (world_checks)
+    world: dict | None = None                      # world-frame figures (petal.world_checks)
 
     def to_dict(self) -> dict:
         return jsonable(asdict(self))
@@ -460,6 +462,10 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
                         f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
+    from .world_checks import collision_check, world_frame_checks  # imports verify
+    checks.append(collision_check(design, run, per_pair))
+    world, more = world_frame_checks(design, run)
+    checks += more
     step.done()
     peak = float(np.abs(run.U).max())
     if spec.max_torque is not None:
@@ -515,6 +521,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                     summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                      "backend": backend, "wall_time": run.wall_time, "samples": len(run.t)})
+    report.centroid_tracking_error, report.world = world.centroid_tracking_error, world.to_dict()
     report.run = run  # the nominal run, for plots (not part of the JSON report)
     return report
 

@@ -1,0 +1,156 @@
+"""Checks in the world frame that do not trust Φ_M, and the collision check (issue 15).
+
+Every figure of :mod:`petal.verify`'s level table is measured in Z = Φ_M X (paper eqs. 4–6),
+through the same transform the controller uses: a wrong Φ_M (say a team centroid taken as the
+unweighted mean of group centroids with groups of 2 and 5) moves the controller and its
+verification together, and every Z-frame check passes. The checks here read only the robot
+positions p_j (the controlled points of eq. (1)), the formation basis ξ and the trajectory
+z_cd(t), evaluated as plain numbers:
+
+* ``collision``: every pair keeps ‖p_i − p_j‖ ≥ r_i + r_j (``robot.radius``, a disc centred on
+  p) over the whole run; it always runs;
+* ``world-centroid``: the plain mean of all positions against z_cd(t_final) (its distance is the
+  report's ``centroid_tracking_error``, m);
+* ``world-group-centroids``: the plain mean of each group's positions (every internal node
+  below the root) against its desired place, ξ̄_group − ξ̄ + z_cd(t_final);
+* ``world-shape``: pairwise distances inside each group (robots of one deepest group) against
+  those of the basis.
+
+The limits follow the ``settled-*`` rule of :mod:`petal.verify` in world units: the figure at
+t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0). With a potential
+the formation settles where λ_k e_k = F_pot,k (SPEC §4.3), so the limits add the residual the
+repulsion can hold, taken in the world frame: ‖f_i(t_final)‖/min_k λ_k per position (twice that
+for a distance), f the Gaussian repulsion of the final positions (:func:`repulsion_numpy`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .design import Design
+from .potential import repulsion_numpy
+from .simulate import SimulationResult
+from .topology import Node
+from .verify import Check
+
+
+@dataclass(frozen=True)
+class WorldFigures:
+    """World-frame figures of a run (m): at t_final and at t = 0 (where the limits start)."""
+
+    centroid_tracking_error: float
+    centroid_error_initial: float
+    group_centroid_error: float | None
+    group_centroid_error_initial: float | None
+    shape_error: float | None
+    shape_error_initial: float | None
+    potential_allowance: float
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def positions(run: SimulationResult) -> np.ndarray:
+    """p_j(t) of every robot, shape (T, n, 2)."""
+    return run.X.reshape(len(run.t), -1, 2)
+
+
+def desired_centroid(design: Design, t: np.ndarray) -> np.ndarray:
+    """z_cd(t) evaluated as numbers (not through the derivation), shape (T, 2)."""
+    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape)
+                     for e in design.trajectory], axis=-1)
+
+
+def _subtrees(design: Design) -> list[Node]:
+    """Internal nodes below the root (every group, at every depth)."""
+    return [node for node in design.topology.internal_nodes() if node is not design.topology.root]
+
+
+def collision_check(design: Design, run: SimulationResult, per_pair: np.ndarray) -> Check:
+    """``collision``: min over the run of ‖p_i − p_j‖ − (r_i + r_j) ≥ 0 for every pair.
+
+    ``per_pair`` is the n × n matrix of per-pair minimum distances (:func:`min_pair_distance`).
+    The check's value is the closest pair's (by clearance) minimum distance, its limit r_i + r_j.
+    """
+    n = design.n_robots
+    if n < 2:
+        return Check("collision", True, None, None, "one robot: no pair")
+    radii = np.array([p.radius for p in design.robots])
+    reach = radii[:, None] + radii[None, :]
+    iu = np.triu_indices(n, 1)
+    clearance = per_pair[iu] - reach[iu]
+    k = int(np.argmin(clearance))
+    i, j = int(iu[0][k]), int(iu[1][k])
+    p = positions(run)
+    when = float(run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))])
+    return Check("collision", bool(clearance[k] >= 0), float(per_pair[i, j]), float(reach[i, j]),
+                 f"robots {i + 1} and {j + 1} (radii {radii[i]:g} m, {radii[j]:g} m) at "
+                 f"t = {when:.4g} s; centre distance ≥ r_i + r_j between controlled points")
+
+
+def _potential_allowance(design: Design, final: np.ndarray) -> float:
+    """max_i ‖f_i‖/min_k λ_k at the final positions (0 without a potential)."""
+    if design.potential is None:
+        return 0.0
+    f = repulsion_numpy(final, design.potential)
+    return float(np.linalg.norm(f, axis=-1).max() / min(g.lam for g in design.level_gains()))
+
+
+def world_figures(design: Design, run: SimulationResult) -> WorldFigures:
+    """The world-frame errors at t = 0 and t_final (see the module docstring)."""
+    p = positions(run)
+    ends = p[[0, -1]]
+    z = desired_centroid(design, run.t[[0, -1]])
+    xi = design.basis
+    xi_bar = xi.mean(axis=0)
+    team = np.linalg.norm(ends.mean(axis=1) - z, axis=-1)
+    groups = _subtrees(design)
+    group_err = None
+    if groups:
+        errs = []
+        for node in groups:
+            sl = slice(node.first_robot, node.first_robot + node.n_robots)
+            want = xi[sl].mean(axis=0) - xi_bar + z
+            errs.append(np.linalg.norm(ends[:, sl].mean(axis=1) - want, axis=-1))
+        group_err = np.max(errs, axis=0)
+    shape_err = None
+    pairs = [(node.first_robot + a, node.first_robot + b) for node in design.topology.groups
+             for a in range(node.n_robots) for b in range(a + 1, node.n_robots)]
+    if pairs:
+        i, j = np.array(pairs).T
+        dist = np.linalg.norm(ends[:, i] - ends[:, j], axis=-1)
+        shape_err = np.abs(dist - np.linalg.norm(xi[i] - xi[j], axis=-1)).max(axis=1)
+
+    def pick(v, k):
+        return None if v is None else float(v[k])
+
+    return WorldFigures(float(team[1]), float(team[0]), pick(group_err, 1), pick(group_err, 0),
+                        pick(shape_err, 1), pick(shape_err, 0),
+                        _potential_allowance(design, p[-1]))
+
+
+def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigures,
+                                                                       list[Check]]:
+    """The figures and the three ``world-*`` checks of the module docstring."""
+    w = world_figures(design, run)
+    tol, allow = design.verify.settle_tol, w.potential_allowance
+    extra = f"; + {allow:.3g} m the potential can hold" if allow else ""
+
+    def check(name: str, final: float, initial: float, factor: float, what: str) -> Check:
+        limit = tol * max(1.0, initial) + factor * allow
+        return Check(name, final <= limit, final, limit,
+                     f"{what} at t_final, world frame (no Φ_M); limit {tol:g}·max(1 m, "
+                     f"{initial:.4g} m at t = 0){extra if factor else ''}")
+
+    checks = [check("world-centroid", w.centroid_tracking_error, w.centroid_error_initial, 0.0,
+                    "‖mean of all p_j − z_cd‖")]
+    if w.group_centroid_error is not None:
+        checks.append(check("world-group-centroids", w.group_centroid_error,
+                            w.group_centroid_error_initial, 1.0,
+                            "max over groups ‖mean of the group's p_j − (ξ̄_group − ξ̄ + z_cd)‖"))
+    if w.shape_error is not None:
+        checks.append(check("world-shape", w.shape_error, w.shape_error_initial, 2.0,
+                            "max over pairs in a group |‖p_i − p_j‖ − ‖ξ_i − ξ_j‖|"))
+    return w, checks

@@ -1,0 +1,129 @@
+"""petal.world_checks: collision on by default, world-frame checks that do not trust Φ_M.
+
+Each seeded fault moves the controller and the Z-frame figures together; only the world-frame
+checks (plain means of positions, distances) see it, and `petal verify` exits 1 naming them.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import petal.cbt as cbt
+import petal.derive
+from petal.cli import main
+from petal.errors import DesignError
+from petal.verify import verify
+
+from .conftest import make_design
+
+# Groups of 2 and 5, far apart, started 1–3 m off their places: nothing comes near a collision.
+_ANGLES = 2 * np.pi * np.arange(5) / 5
+BASIS = np.array([[-6.0, -1.0], [-6.0, 1.0]]
+                 + [[6 + 2 * np.cos(a), 2 * np.sin(a)] for a in _ANGLES])
+OFFSETS = np.array([[1.0, -0.5], [-0.5, 1.0], [0.8, 0.6], [-0.7, 0.9], [0.5, -0.8],
+                    [-0.9, -0.4], [0.6, 0.7]])
+START = BASIS - BASIS.mean(axis=0) + [2.0, -1.5] + 1.5 * OFFSETS
+SECTIONS = dict(gains={"epsilon": [0.3, 0.3], "lambda": 2.0, "delta": [4.0, 0.5, 4.0]},
+                simulation={"t_final": 8.0, "dt": 1e-3,
+                            "initial": {"positions": START.tolist(),
+                                        "headings": [0.3 * i for i in range(7)]}})
+
+
+def two_and_five(**changes):
+    return make_design([2, 5], basis=BASIS.tolist(), **{**SECTIONS, **changes})
+
+
+def failed(report) -> set[str]:
+    return {c.name for c in report.failed()}
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return verify(two_and_five())
+
+
+def test_correct_design_passes_world_checks(nominal):
+    assert nominal.passed, str(nominal)
+    names = {c.name for c in nominal.checks}
+    assert {"collision", "world-centroid", "world-group-centroids", "world-shape"} <= names
+    assert nominal.centroid_tracking_error < 0.05          # issue 15's acceptance figure
+    d = nominal.to_dict()
+    assert d["centroid_tracking_error"] == nominal.centroid_tracking_error
+    assert d["min_distance"] > 0.4 and d["world"]["shape_error"] < 0.05
+
+
+def unweighted_node_transform(monkeypatch):
+    """Seeded fault: a node's centroid is the unweighted mean of its children's centroids."""
+    original = cbt.node_transform
+
+    def faulty(node, kind, custom_rows=None):
+        t = original(node, kind, custom_rows)
+        k = len(t.weights)
+        return cbt.NodeTransform(t.kind, np.full(k, 1.0 / k), t.custom_rows)
+
+    monkeypatch.setattr(cbt, "node_transform", faulty)
+
+
+def test_unweighted_centroid_fails_only_in_the_world_frame(monkeypatch, nominal, tmp_path,
+                                                           capsys):
+    path = two_and_five().save(tmp_path / "d.toml")
+    unweighted_node_transform(monkeypatch)
+    report = verify(two_and_five())
+    # every Z-frame check still passes: the transform is wrong consistently
+    assert failed(report) == {"world-centroid", "world-group-centroids"}, str(report)
+    # ξ̄ weighted by group sizes is 18/7 m right of the unweighted mean of group centroids
+    assert report.centroid_tracking_error == pytest.approx(18 / 7, abs=0.01)
+    assert main(["verify", str(path), "--quiet"]) == 1
+    assert "[FAIL] world-centroid" in capsys.readouterr().out
+
+
+def test_time_scaled_ignored_fails(monkeypatch, tmp_path, capsys):
+    """Seeded fault: the derivation drops gains.time_scaled (λ_k, δ_k not divided by ε_k)."""
+    design = two_and_five(gains={**SECTIONS["gains"], "delta": 1.0, "lambda": 1.0,
+                                 "time_scaled": True})
+    path = design.save(tmp_path / "d.toml")
+    original = petal.derive.derive
+    monkeypatch.setattr(petal.derive, "derive",
+                        lambda d: original(d.with_gains(time_scaled=False)))
+    assert main(["verify", str(path), "--quiet", "--t-final", "4"]) == 1
+    out = capsys.readouterr().out
+    assert "[FAIL] reaching-closed-form" in out or "[FAIL] world-" in out, out
+
+
+def test_collision_check_on_by_default(tmp_path):
+    """Two robots swapping places through each other: min-distance (default 0) passes,
+    collision (radius 0.2 m each) fails; radius per robot through overrides."""
+    source = dict(gains={"epsilon": 0.3, "lambda": 2.0, "delta": 2.0},
+                  simulation={"t_final": 3.0, "dt": 1e-3,
+                              "initial": {"positions": [[1.0, 0.0], [-1.0, 0.0]],
+                                          "headings": [0.0, 0.0]}})
+    design = make_design([2], basis=[[2.0, 0.0], [-2.0, 0.0]], **source)
+    report = verify(design, t_final=1.0)
+    checks = {c.name: c for c in report.checks}
+    assert checks["collision"].passed and checks["collision"].limit == pytest.approx(0.4)
+    crossing = make_design([2], basis=[[-2.0, 0.0], [2.0, 0.0]], **source)
+    report = verify(crossing)
+    checks = {c.name: c for c in report.checks}
+    assert checks["min-distance"].passed and not checks["collision"].passed
+    assert not report.passed and checks["collision"].value == pytest.approx(report.min_distance)
+    small = make_design([2], basis=[[-2.0, 0.0], [2.0, 0.0]],
+                        robot={"radius": 0.2, "overrides": {"2": {"radius": 0.5}}}, **source)
+    assert small.robots[1].radius == 0.5 and small.robots[0].radius == 0.2
+    limit = {c.name: c for c in verify(small, t_final=0.1).checks}["collision"].limit
+    assert limit == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize("value", [0, -0.1, "big"])
+def test_bad_radius_is_a_design_error(value):
+    with pytest.raises(DesignError, match="radius"):
+        make_design([2], basis=[[1.0, 0.0], [-1.0, 0.0]], robot={"radius": value})
+
+
+def test_json_keeps_the_pinned_fields(nominal, tmp_path):
+    nominal.write_json(tmp_path / "r.json")
+    data = json.loads((tmp_path / "r.json").read_text())
+    assert {"min_distance", "centroid_tracking_error"} <= set(data)
+    assert "collision" in {c["name"] for c in data["checks"]}
