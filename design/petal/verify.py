@@ -28,6 +28,7 @@ import numpy as np
 from ._io import atomic_write_text, dumps_json, html_text, jsonable, one_line, xml_attr, xml_text
 from .analysis import eigen_view, linearized_loop
 from .design import Design
+from .reaching import ReachingLaw
 from .robot import RobotParams
 from .sampled import evaluate
 from .simulate import Phase, SimulationResult, simulate
@@ -66,6 +67,7 @@ class LevelReport:
     eigenvalues_fast: float | None = None
     potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
     reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
+    reaching_law: str = "ε|s_i(0)|/δ"   # the closed form compared with (petal.reaching)
 
 
 @dataclass
@@ -359,17 +361,19 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         robust = (d.potential is not None and d.potential.mode == "robust"
                   and lv.name in d.potential.levels)
         K_eff = K - rate_max if robust else K
-        closed = float(abs_s[0].max() / K_eff) if K_eff > 0 else math.inf
-        bound = float(np.linalg.norm(s[0]) / K_eff) if K_eff > 0 else math.inf
+        law = ReachingLaw(d.gains.switching, K_eff, d.gains.boundary_layer, band)
+        closed = law.closed_form(float(abs_s[0].max()))
+        bound = law.bound(float(np.linalg.norm(s[0])))
         # componentwise: each component's own reaching vs its own closed form
         comp_err = None
         if reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
-            comp_err = max(abs(p + min(band, abs_s[0, i]) / K - abs_s[0, i] / K)
+            comp_err = max(abs(p - law.entry_time(float(abs_s[0, i])))
                            for i, p in enumerate(per)) / dt
         env_t = t if reach is None else t[t <= reach]
-        K_env = max(K_eff, 0.0)
+        env_t = env_t[env_t < law.envelope_end(t, abs_s)]   # boundary layer: outside it only
+        K_env = law.envelope_rate
         shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - slack_dt * dt, 0)
                           / math.sqrt(2), 0, None) ** 2
         envelope = np.clip(np.sqrt(V[0]) - K_env * env_t / math.sqrt(2), 0, None) ** 2
@@ -394,7 +398,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             lyapunov_margin=None if reach is None else bound - reach,
             chattering_hz=chat, torque_peak=torques[lv.name],
             lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-            reaching_rate_effective=K_eff))
+            reaching_rate_effective=K_eff, reaching_law=law.describe()))
     return out
 
 
@@ -420,8 +424,8 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
         else:
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
-                                slack_dt, "max over components |t_reach,i − ε|s_i(0)|/δ|, "
-                                "in steps dt"))
+                                slack_dt, f"max over components |t_reach,i − {lv.reaching_law}|"
+                                ", in steps dt"))
         checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
                             lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
                             lv.reaching_time, lv.reaching_bound,
