@@ -48,7 +48,7 @@ def nominal():
 def test_correct_design_passes_world_checks(nominal):
     assert nominal.passed, str(nominal)
     names = {c.name for c in nominal.checks}
-    assert {"collision", "world-centroid", "world-group-centroids", "world-shape"} <= names
+    assert {"collision", "world-centroid-tracking", "world-group-centroids", "world-shape"} <= names
     assert nominal.centroid_tracking_error < 0.05          # issue 15's acceptance figure
     d = nominal.to_dict()
     assert d["centroid_tracking_error"] == nominal.centroid_tracking_error
@@ -73,24 +73,24 @@ def test_unweighted_centroid_fails_only_in_the_world_frame(monkeypatch, nominal,
     unweighted_node_transform(monkeypatch)
     report = verify(two_and_five())
     # every Z-frame check still passes: the transform is wrong consistently
-    assert failed(report) == {"world-centroid", "world-group-centroids"}, str(report)
+    assert failed(report) == {"world-centroid-tracking", "world-group-centroids"}, str(report)
     # ξ̄ weighted by group sizes is 18/7 m right of the unweighted mean of group centroids
     assert report.centroid_tracking_error == pytest.approx(18 / 7, abs=0.01)
     assert main(["verify", str(path), "--quiet"]) == 1
-    assert "[FAIL] world-centroid" in capsys.readouterr().out
+    assert "[FAIL] world-centroid-tracking" in capsys.readouterr().out
 
 
 def test_time_scaled_ignored_fails(monkeypatch, tmp_path, capsys):
     """Seeded fault: the derivation drops gains.time_scaled (λ_k, δ_k not divided by ε_k)."""
-    design = two_and_five(gains={**SECTIONS["gains"], "delta": 1.0, "lambda": 1.0,
-                                 "time_scaled": True})
+    design = two_and_five(gains={**SECTIONS["gains"], "time_scaled": True})
     path = design.save(tmp_path / "d.toml")
+    args = ["verify", str(path), "--quiet"]
+    assert main(args) == 0, capsys.readouterr().out        # the correct design passes
     original = petal.derive.derive
     monkeypatch.setattr(petal.derive, "derive",
                         lambda d: original(d.with_gains(time_scaled=False)))
-    assert main(["verify", str(path), "--quiet", "--t-final", "4"]) == 1
-    out = capsys.readouterr().out
-    assert "[FAIL] reaching-closed-form" in out or "[FAIL] world-" in out, out
+    assert main(args) == 1
+    assert "[FAIL] reaching-closed-form" in capsys.readouterr().out
 
 
 def test_collision_check_on_by_default(tmp_path):

@@ -2,7 +2,7 @@
 
 Three integrated states (SPEC §1):
 
-* ``"constraint-exact"`` (default): x = [p (2n), ṗ (2n), θ (n)] with p̈ from eq. (1) and the
+* ``"constraint-exact"`` (default): x = [p (2n), ṗ (2n), θ (n)] with p̈ of eq. (1) and the
   turn rate *derived* from the nonholonomic constraint, θ̇ = (−sθ ẋ + cθ ẏ)/d, so the
   constraint holds by construction. Differentiating the constraint along eq. (1) gives back
   J θ̈ = (R/r)(τ_r − τ_l) exactly, so this is the same robot. Because Z = Φ_M X and Ż = Φ_M Ẋ are
@@ -17,6 +17,11 @@ Three integrated states (SPEC §1):
 
 ``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
 (CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
+
+The accelerations come from :mod:`petal.lagrangian` (the rigid-body Lagrangian with the rolling
+constraint, SymPy), not from :mod:`petal.robot`'s A, B, C that the controller is derived from:
+the plant verification simulates is derived independently, so a sign or factor error in the
+controller's model of eq. (1) shows up as a failed check instead of cancelling itself.
 """
 
 from __future__ import annotations
@@ -27,8 +32,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import robot as rb
+from .lagrangian import PARAMETER_NAMES, casadi_dynamics, casadi_point_acceleration
 from .robot import RobotParams
+
+
+def _parameters(p: RobotParams) -> list[float]:
+    """[m, I, d, R, r] of one robot, in the order of :data:`petal.lagrangian.PARAMETER_NAMES`."""
+    return [float(getattr(p, name)) for name in PARAMETER_NAMES]
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,14 +80,15 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") 
             omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
                                   + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
                                  for i, p in enumerate(robots)])
-        acc = []
-        for i, p in enumerate(robots):
-            acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], omega[i]), vel[2 * i:2 * i + 2])
-                       + ca.mtimes(rb.input_matrix(p, theta[i]), U[2 * i:2 * i + 2])
-                       + rb.centripetal_term(p, theta[i], omega[i]))
+        acc = [casadi_point_acceleration(_parameters(p), theta[i], omega[i],
+                                         vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
+               for i, p in enumerate(robots)]
         dx = [vel, *acc, omega]
-        if state == "six-state":
-            dx.append(ca.vertcat(*[rb.heading_acceleration(p, U[2 * i:2 * i + 2])
+        if state == "six-state":   # θ̈ of the Lagrangian, at the axle-midpoint velocity
+            axle_vel = [vel[2 * i:2 * i + 2] - p.offset * omega[i] * ca.vertcat(
+                -ca.sin(theta[i]), ca.cos(theta[i])) for i, p in enumerate(robots)]
+            dx.append(ca.vertcat(*[casadi_dynamics(_parameters(p), theta[i], omega[i],
+                                                   axle_vel[i], U[2 * i:2 * i + 2])[1]
                                    for i, p in enumerate(robots)]))
         outputs = [pos, vel, theta, omega]
     elif state == "wheel-axis":
@@ -89,10 +100,14 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") 
             X += [q[2 * i] + p.offset * c, q[2 * i + 1] + p.offset * s]
             Xdot += [v[i] * c - p.offset * omega[i] * s, v[i] * s + p.offset * omega[i] * c]
             dx += [v[i] * c, v[i] * s]
-        u = [U[2 * i:2 * i + 2] for i in range(n)]
         dx += [omega[i] for i in range(n)]
-        dx += [rb.forward_acceleration(p, u[i]) for i, p in enumerate(robots)]
-        dx += [rb.heading_acceleration(p, u[i]) for i, p in enumerate(robots)]
+        # v̇ = e·q̈ (q̈ = v̇ e + θ̇ v n by the rolling constraint) and θ̈, from the Lagrangian
+        axis = [casadi_dynamics(_parameters(p), theta[i], omega[i],
+                                v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
+                                U[2 * i:2 * i + 2]) for i, p in enumerate(robots)]
+        dx += [ca.cos(theta[i]) * qdd[0] + ca.sin(theta[i]) * qdd[1]
+               for i, (qdd, _) in enumerate(axis)]
+        dx += [thdd for _, thdd in axis]
         outputs = [ca.vertcat(*X), ca.vertcat(*Xdot), theta, omega]
     else:
         raise ValueError(f"unknown state {state!r}")

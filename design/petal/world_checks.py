@@ -9,8 +9,8 @@ z_cd(t), evaluated as plain numbers:
 
 * ``collision``: every pair keeps ‖p_i − p_j‖ ≥ r_i + r_j (``robot.radius``, a disc centred on
   p) over the whole run; it always runs;
-* ``world-centroid``: the plain mean of all positions against z_cd(t_final) (its distance is the
-  report's ``centroid_tracking_error``, m);
+* ``world-centroid-tracking``: the plain mean of all positions against z_cd(t_final) (its
+  distance is the report's ``centroid_tracking_error``, m);
 * ``world-group-centroids``: the plain mean of each group's positions (every internal node
   below the root) against its desired place, ξ̄_group − ξ̄ + z_cd(t_final);
 * ``world-shape``: pairwise distances inside each group (robots of one deepest group) against
@@ -144,8 +144,8 @@ def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigu
                      f"{what} at t_final, world frame (no Φ_M); limit {tol:g}·max(1 m, "
                      f"{initial:.4g} m at t = 0){extra if factor else ''}")
 
-    checks = [check("world-centroid", w.centroid_tracking_error, w.centroid_error_initial, 0.0,
-                    "‖mean of all p_j − z_cd‖")]
+    checks = [check("world-centroid-tracking", w.centroid_tracking_error,
+                    w.centroid_error_initial, 0.0, "‖mean of all p_j − z_cd‖")]
     if w.group_centroid_error is not None:
         checks.append(check("world-group-centroids", w.group_centroid_error,
                             w.group_centroid_error_initial, 1.0,

@@ -1,0 +1,71 @@
+"""The plant verification simulates comes from petal.lagrangian, not from petal.robot's A, B, C.
+
+With nothing seeded the two agree (eq. (1) follows from the Lagrangian); with a sign flip in
+the controller's drift matrix A, `petal verify` fails on both backends instead of the error
+cancelling itself in a plant read from the same matrices.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import petal.robot
+from petal.cli import main
+from petal.plant import build_plant
+
+from .conftest import plant_acceleration, random_state
+from .test_world_checks import two_and_five
+
+
+@pytest.mark.parametrize("state", ["constraint-exact", "six-state"])
+def test_plant_agrees_with_eq1(state):
+    design = two_and_five(robot={"mass": 3.0, "inertia": 0.6, "offset": -0.15,
+                                 "overrides": {"2": {"axle": 0.4}}})
+    plant = build_plant(design.robots, state)
+    rng = np.random.default_rng(5)
+    n = design.n_robots
+    for _ in range(5):
+        X, Xdot, theta, thetadot = random_state(n, rng)
+        if state == "constraint-exact":   # θ̇ follows from the rolling constraint
+            d = np.array([p.offset for p in design.robots])
+            thetadot = (-np.sin(theta) * Xdot[0::2] + np.cos(theta) * Xdot[1::2]) / d
+            x = np.concatenate([X, Xdot, theta])
+        else:
+            x = np.concatenate([X, Xdot, theta, thetadot])
+        U = rng.normal(size=2 * n) * 3
+        xdot = np.array(ca.DM(plant.rhs(x, U))).ravel()
+        expected = plant_acceleration(design, X, Xdot, theta, thetadot, U)
+        assert np.allclose(xdot[2 * n:4 * n], expected, rtol=1e-12, atol=1e-9)
+
+
+def test_plant_does_not_read_the_controllers_model(monkeypatch):
+    design = two_and_five()
+    plant = build_plant(design.robots)
+    x = np.random.default_rng(1).normal(size=plant.n_states)
+    before = np.array(ca.DM(plant.rhs(x, np.ones(2 * design.n_robots))))
+    monkeypatch.setattr(petal.robot, "drift_matrix", lambda *a: -_A(*a))
+    after = np.array(ca.DM(build_plant(design.robots).rhs(x, np.ones(2 * design.n_robots))))
+    assert np.array_equal(before, after)
+
+
+_A = petal.robot.drift_matrix
+
+
+@pytest.mark.parametrize("backend", ["casadi", "c"])
+def test_sign_flip_in_A_fails_verify(monkeypatch, tmp_path, capsys, backend):
+    """Seeded fault: the controller's model of eq. (1) has −A; the plant is the Lagrangian's."""
+    path = two_and_five().save(tmp_path / "d.toml")
+    args = ["verify", str(path), "--quiet", "--backend", backend]
+    assert main(args) == 0, capsys.readouterr().out        # the correct design passes
+    monkeypatch.setattr(petal.robot, "drift_matrix", lambda *a: -_A(*a))
+    if backend == "c":
+        # the loop diverges within 0.2 s; the C stepper stops at the first non-finite torque
+        # (its code 3) and the run raises: a `diverged` check (sampled-data work) is to turn
+        # this into exit 1. Either way the fault cannot pass.
+        with pytest.raises(RuntimeError, match="code 3"):
+            main(args)
+        return
+    assert main(args) == 1
+    assert "[FAIL] reaching-closed-form" in capsys.readouterr().out
