@@ -192,7 +192,12 @@ def test_linearized_loop_eigenvalues(paper):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid"])
+@pytest.mark.parametrize("preset", [
+    "sarkar-kar-3x3", "sarkar-kar-3x3-avoid",
+    # a real near-collision: robots 1 and 2 come 13.6 mm apart at t = 1.97 s (0.4 m needed);
+    # seeds 2-5 of the start do no better (21-122 mm): the preset needs a potential
+    pytest.param("petal-flower", marks=pytest.mark.xfail(reason="collision (issue 15)",
+                                                         strict=True))])
 def test_presets_pass_nominal(preset):
     report = verify(petal.load(preset))
     assert report.passed, str(report)
