@@ -233,8 +233,9 @@ def test_crossing_preset_verify_off_and_on(tmp_path, capsys, preset):
                  "--json", str(off)]) == 1
     report = json.loads(off.read_text())
     failed = [c["name"] for c in report["checks"] if c["required"] and not c["passed"]]
-    assert failed == ["min-distance"]
     assert report["min_distance"] < 0.5
+    # below 0.4 m the default discs (robot.radius 0.2 m) touch: collision fails as well
+    assert failed == ["min-distance"] + (["collision"] if report["min_distance"] < 0.4 else [])
     on = tmp_path / "on.json"
     assert main(["verify", preset, "--quiet", "--json", str(on)]) == 0
     report = json.loads(on.read_text())
