@@ -60,7 +60,8 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
 def build(design: Design, *, precision: str = "double", plant_robots=None,
           state: str | None = None, out_dir: str | Path | None = None) -> CompiledDesign:
     """Generate, compile (cached) and load the controller and plant of ``design``."""
-    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
+    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state,
+                        design.torque_limits)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     if out_dir is not None:
         lib = compile_shared(code, precision, Path(out_dir))

@@ -34,21 +34,34 @@ INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
 
 
 def switching_function(s: ca.SX, kind: str, boundary_layer: float) -> ca.SX:
-    """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise."""
+    """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise; for
+    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`)."""
     if kind == "sign":
         return ca.sign(s)
-    if kind == "sat":
+    if kind in ("sat", "implicit"):
         return ca.fmin(ca.fmax(s / boundary_layer, -1), 1)
     if kind == "tanh":
         return ca.tanh(s / boundary_layer)
     raise ValueError(f"unknown switching function {kind!r}")
 
 
+def implicit_layer(gains: LevelGains, control_period: float) -> float:
+    """φ_k = K_k T of the implicit (backward-Euler) law (Acary & Brogliato 2010; Huber, Acary &
+    Brogliato 2016; SPEC §7). Discretising ṡ = −K sgn(s) over one period,
+    s_{j+1} = s_j − T K σ_{j+1} with σ_{j+1} ∈ Sgn(s_{j+1}); per component this inclusion has the
+    closed-form solution σ = proj_[−1,1](s_j/(K T)): the set-valued sign becomes a saturation
+    whose layer is exactly one period's reach, so s lands on 0 and stays there."""
+    if control_period <= 0:
+        raise ValueError("the implicit law needs a control period T > 0")
+    return gains.reaching_rate * control_period
+
+
 def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
                        gains: LevelGains, switching: str, boundary_layer: float,
                        potential: ca.SX | float = 0.0,
                        potential_rate: ca.SX | float = 0.0,
-                       switching_value: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
+                       switching_value: ca.SX | None = None,
+                       control_period: float = 0.0) -> tuple[ca.SX, ca.SX]:
     """One level's sliding surface and the part of its virtual input that is not P Ż + R.
 
     Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
@@ -56,9 +69,12 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
     gives ṡ_k = −(δ_k/ε_k) sw(s_k). The same construction serves every level (intra, inter,
     centroid); ``potential`` and ``potential_rate`` are 0 where the level carries no potential
     (and the rate is 0 in the robust mode). ``switching_value`` replaces sw(s_k) by a given
-    vector (σ = 0 gives the equivalent control u_eq).
+    vector (σ = 0 gives the equivalent control u_eq). ``switching = "implicit"`` uses the layer
+    K_k T of :func:`implicit_layer` (``control_period`` = T) in place of ``boundary_layer``.
     """
     surface = gains.lam * error + error_rate - potential
+    if switching == "implicit":
+        boundary_layer = implicit_layer(gains, control_period)
     if switching_value is None:
         switching_value = switching_function(surface, switching, boundary_layer)
     reaching = gains.reaching_rate * switching_value
@@ -169,10 +185,12 @@ def derive(design: Design) -> Derivation:
         sl = level.slice()
         args = (error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
                 design.gains.boundary_layer, F_pot[sl], F_pot_rate[sl] if cancel_rate else 0.0)
-        s_k, g_k = sliding_mode_level(*args)
+        period = design.simulation.control_period
+        s_k, g_k = sliding_mode_level(*args, control_period=period)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
-        given_inputs.append(sliding_mode_level(*args, switching_value=sigma[sl])[1])
+        given_inputs.append(sliding_mode_level(*args, switching_value=sigma[sl],
+                                               control_period=period)[1])
     surface = ca.vertcat(*surfaces)
 
     # P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform.

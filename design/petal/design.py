@@ -29,7 +29,8 @@ from .robot import RobotParams
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from .topology import Topology, build_topology
 
-SWITCHING = ("sign", "sat", "tanh")
+SWITCHING = ("sign", "sat", "tanh", "implicit")
+ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
 STATES = ("constraint-exact", "wheel-axis", "six-state")
 
 
@@ -71,12 +72,39 @@ class InitialState:
 
 
 @dataclass(frozen=True)
+class SensingSpec:
+    """What the sampled controller sees (``[simulation.sensing]``): Gaussian errors (std) on
+    positions [m], headings [rad], velocities and turn rates [m/s, rad/s], a delay in whole
+    control periods, an optional position quantum [m] and the noise seed."""
+
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    rate_noise: float = 0.0
+    delay: int = 0
+    position_quantum: float | None = None
+    seed: int = 0
+
+    @property
+    def active(self) -> bool:
+        """True when the measurement differs from the true state in any way."""
+        return bool(self.position_noise or self.heading_noise or self.rate_noise or self.delay
+                    or self.position_quantum)
+
+
+@dataclass(frozen=True)
 class SimulationSpec:
     t_final: float = 20.0
     dt: float = 1e-4
     record_every: int = 1
     state: str = "constraint-exact"
     initial: InitialState | None = None
+    control_period: float = 0.0
+    sensing: SensingSpec = SensingSpec()
+
+    @property
+    def steps_per_period(self) -> int:
+        """m = T/dt, RK4 steps per control period (0 when continuous)."""
+        return int(round(self.control_period / self.dt)) if self.control_period > 0 else 0
 
 
 @dataclass(frozen=True)
@@ -112,6 +140,7 @@ class Design:
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
     potential: PotentialSpec | None = None
+    torque_limits: tuple[float | None, ...] = ()
 
     @property
     def n_robots(self) -> int:
@@ -328,7 +357,11 @@ def from_dict(data: dict) -> Design:
 
     gains = _gains(_section(data, "gains"), len(topo.levels))
     robots = _robots(data.get("robot", {}), topo)
+    torque_limits = _torque_limits(data.get("robot", {}), topo)
     simulation = _simulation(data, n, trajectory)
+    if gains.switching == "implicit" and simulation.control_period <= 0:
+        raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
+                          "(its layer is K_k·T, one period's reach)")
     verify = _verify(data)
     potential = _potential(data, topo)
     name = top["name"]
@@ -337,7 +370,7 @@ def from_dict(data: dict) -> Design:
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=str(top["description"]), source=json.loads(json.dumps(data)),
-                  potential=potential)
+                  potential=potential, torque_limits=torque_limits)
 
 
 def _check_keys(data: dict) -> None:
@@ -427,7 +460,8 @@ def _gains(g: dict, n_levels: int) -> Gains:
 
 def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
     defaults = {k: _number(v, f"robot.{k}") for k, v in _section({"robot": table},
-                                                                   "robot").items()}
+                                                                   "robot").items()
+                if k not in ACTUATOR_KEYS}
     overrides = table.get("overrides", {})
     out = []
     for key in overrides:
@@ -439,10 +473,58 @@ def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{i + 1}.{k}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
-            params[k] = _number(v, f"robot.overrides.{i + 1}.{k}")
+            if k not in ACTUATOR_KEYS:
+                params[k] = _number(v, f"robot.overrides.{i + 1}.{k}")
         who = topo.robot_name(i) if str(i + 1) in overrides else "robot"
         out.append(RobotParams(**params).validate(who))
     return tuple(out)
+
+
+def _torque_limits(table: dict, topo: Topology) -> tuple[float | None, ...]:
+    """``robot.max_torque`` per robot (the overrides win), None where unlimited; () when no
+    robot has a limit (the plant is then exactly eq. (1))."""
+    def limit(v: Any, where: str) -> float | None:
+        return None if v is None else _number(v, where, positive=True)
+
+    default = limit(table.get("max_torque"), "robot.max_torque")
+    overrides = table.get("overrides", {})
+    out = tuple(limit(overrides[str(i + 1)]["max_torque"],
+                      f"robot.overrides.{i + 1}.max_torque")
+                if "max_torque" in overrides.get(str(i + 1), {}) else default
+                for i in range(topo.n_robots))
+    return out if any(v is not None for v in out) else ()
+
+
+def _sampling(s: dict, sensing: dict, dt: float, t_final: float) -> tuple[float, SensingSpec]:
+    """``simulation.control_period`` (dt must divide it) and ``[simulation.sensing]``."""
+    period = _number(s["control_period"], "simulation.control_period", nonneg=True)
+    if period > 0:
+        ratio = period / dt
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple "
+                              f"of simulation.dt = {dt:g} s (T/dt = {ratio:.12g}); the torque is "
+                              "held over whole RK4 steps")
+        if period > t_final:
+            raise DesignError(f"simulation.control_period: {period:g} s is longer than "
+                              f"t_final {t_final:g} s")
+    w = "simulation.sensing"
+    for key in ("delay", "seed"):
+        v = sensing[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise DesignError(f"{w}.{key}: expected an integer ≥ 0, got {v!r}")
+    quantum = sensing["position_quantum"]
+    spec = SensingSpec(
+        position_noise=_number(sensing["position_noise"], f"{w}.position_noise", nonneg=True),
+        heading_noise=_number(sensing["heading_noise"], f"{w}.heading_noise", nonneg=True),
+        rate_noise=_number(sensing["rate_noise"], f"{w}.rate_noise", nonneg=True),
+        delay=sensing["delay"],
+        position_quantum=None if quantum is None else _number(quantum, f"{w}.position_quantum",
+                                                              positive=True),
+        seed=sensing["seed"])
+    if spec.active and period == 0:
+        raise DesignError(f"[{w}]: sensing errors need simulation.control_period > 0 (the "
+                          "controller samples its measurements once per period)")
+    return period, spec
 
 
 def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
@@ -456,8 +538,10 @@ def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
     dt = _number(s["dt"], "simulation.dt", positive=True)
     if dt > t_final:
         raise DesignError(f"simulation.dt: {dt} is larger than t_final {t_final}")
+    period, sensing = _sampling(s, _section(data, "simulation.sensing"), dt, t_final)
     return SimulationSpec(t_final, dt, rec, s["state"],
-                          _initial(data.get("simulation", {}).get("initial"), n, trajectory))
+                          _initial(data.get("simulation", {}).get("initial"), n, trajectory),
+                          period, sensing)
 
 
 def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:

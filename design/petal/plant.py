@@ -15,6 +15,9 @@ Three integrated states (SPEC §1):
 * ``"six-state"``, x = [p (2n), ṗ (2n), θ (n), θ̇ (n)] integrated with eq. (1) as written; the
   constraint drifts where the switching chatters.
 
+With torque limits (``robot.max_torque``) the plant applies sat(U) = clip(U, −τ_max, τ_max) per
+wheel in ``rhs``: the motors saturate, the controller does not know.
+
 ``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
 (CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
 """
@@ -37,6 +40,7 @@ class Plant:
     robots: tuple[RobotParams, ...]
     output: ca.Function
     rhs: ca.Function
+    torque_limits: tuple[float | None, ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -57,10 +61,31 @@ class Plant:
         return np.concatenate([positions.ravel(), pdot.ravel(), headings, turn_rates])
 
 
-def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") -> Plant:
-    """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``."""
+def applied_torque(U: np.ndarray, limits: Sequence[float | None]) -> np.ndarray:
+    """The wheel torques the motors apply: U (…, 2n) clipped at ±limit per robot (numpy)."""
+    if not limits:
+        return U
+    bound = np.repeat([np.inf if v is None else v for v in limits], 2)
+    return np.clip(U, -bound, bound)
+
+
+def _saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
+    if not limits:
+        return U
+    parts = []
+    for i, tau in enumerate(limits):
+        u = U[2 * i:2 * i + 2]
+        parts.append(u if tau is None else ca.fmin(ca.fmax(u, -tau), tau))
+    return ca.vertcat(*parts)
+
+
+def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
+                torque_limits: Sequence[float | None] = ()) -> Plant:
+    """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``; with
+    ``torque_limits`` (one per robot, None for none) the wheel torques saturate."""
     n = len(robots)
-    U = ca.SX.sym("U", 2 * n)
+    U_in = ca.SX.sym("U", 2 * n)
+    U = _saturate(U_in, torque_limits)
     if state in ("constraint-exact", "six-state"):
         x = ca.SX.sym("x", (5 if state == "constraint-exact" else 6) * n)
         pos, vel, theta = x[:2 * n], x[2 * n:4 * n], x[4 * n:5 * n]
@@ -97,5 +122,5 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") 
     else:
         raise ValueError(f"unknown state {state!r}")
     output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
-    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dx)], ["x", "U"], ["xdot"])
-    return Plant(state, tuple(robots), output, rhs)
+    rhs = ca.Function("plant_rhs", [x, U_in], [ca.vertcat(*dx)], ["x", "U"], ["xdot"])
+    return Plant(state, tuple(robots), output, rhs, tuple(torque_limits))

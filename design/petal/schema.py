@@ -48,8 +48,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "reaching gain δ_k; same form as lambda"),
         "epsilon": Key("number or list of L numbers in (0, 1)", 0.1, "",
                        "time-scale factors [ε1, ε2, …] from the root down"),
-        "switching": Key("\"sign\" | \"sat\" | \"tanh\"", "sign", "",
-                         "switching function in the reaching term"),
+        "switching": Key("\"sign\" | \"sat\" | \"tanh\" | \"implicit\"", "sign", "",
+                         "switching function in the reaching term; \"implicit\" is the "
+                         "backward-Euler law proj_[−1,1](s/(K_k T)), needs "
+                         "simulation.control_period > 0"),
         "boundary_layer": Key("number > 0", 0.05, "m/s",
                               "φ of sat(s/φ) and tanh(s/φ), and of the linearized view"),
         "time_scaled": Key("bool", False, "",
@@ -61,6 +63,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "offset": Key("number ≠ 0", 0.1, "m", "d, wheel axis to the controlled point"),
         "axle": Key("number > 0", 0.3, "m", "R, distance between the wheels"),
         "wheel_radius": Key("number > 0", 0.05, "m", "r"),
+        "max_torque": Key("number > 0", None, "N m",
+                          "actuator limit: the plant saturates each wheel torque at ±max_torque "
+                          "(the controller does not know); optional"),
     },
     "simulation": {
         "t_final": Key("number > 0", 20.0, "s", "simulated time"),
@@ -68,6 +73,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "record_every": Key("int ≥ 1", 1, "steps", "keep every k-th step in the result"),
         "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
                      "constraint-exact", "", "integrated state (SPEC §1, see petal.plant)"),
+        "control_period": Key("number ≥ 0", 0.0, "s",
+                              "T: 0 evaluates the controller at every RK4 stage (continuous); "
+                              "T > 0 samples it every T and holds its torque (ZOH) while RK4 "
+                              "integrates at dt; dt must divide T"),
+    },
+    "simulation.sensing": {
+        "position_noise": Key("number ≥ 0", 0.0, "m",
+                              "std of the Gaussian error on each measured position coordinate"),
+        "heading_noise": Key("number ≥ 0", 0.0, "rad", "std of the error on each heading"),
+        "rate_noise": Key("number ≥ 0", 0.0, "m/s, rad/s",
+                          "std of the error on measured velocities and turn rates"),
+        "delay": Key("int ≥ 0", 0, "periods",
+                     "the controller sees the measurement taken this many periods earlier"),
+        "position_quantum": Key("number > 0", None, "m",
+                                "measured positions rounded to multiples of it (optional)"),
+        "seed": Key("int ≥ 0", 0, "", "seed of the measurement noise"),
     },
     "simulation.initial": {
         "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),
