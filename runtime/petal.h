@@ -17,7 +17,8 @@ typedef PETAL_REAL petal_real;
 
 #define PETAL_OK 0
 #define PETAL_ERR_NONFINITE 1  /* the controller saw a NaN/inf input; stepping stopped */
-#define PETAL_ERR_ARGUMENT 2   /* a NULL buffer, n_steps < 0, record_every < 1, dt <= 0 */
+#define PETAL_ERR_ARGUMENT 2   /* a NULL buffer, n_steps < 0, record_every < 1, dt <= 0,
+                                  steps_per_period < 1, delay < 0 */
 
 typedef int (*petal_control_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
                                 const petal_real theta[], const petal_real thetadot[],
@@ -54,5 +55,35 @@ int petal_simulate(const petal_model *model, petal_real dt, long k0, long n_step
 /* One RK4 step at step index k; U receives the control at (x, t_k). */
 int petal_rk4_step(const petal_model *model, petal_real dt, long k, petal_real x[],
                    petal_real work[], petal_real outputs_U[]);
+
+/* Sampled-data closed loop (SPEC §7): the controller runs once per control period
+ * T = steps_per_period * dt, at t_j = j T, on the measurement y_{max(j - delay, 0)}; its torque
+ * is held (zero-order hold) over the period's steps_per_period RK4 steps of the plant.
+ * The measurement of period j is y_j = [q(X + nX), Xdot + nXd, theta + nth, thetadot + nthd]
+ * with the additive errors n of row j of `noise` (6n per row, in that order; NULL: none) and
+ * q(v) = quantum * floor(v / quantum + 1/2) (quantum 0: none). */
+typedef struct {
+  long steps_per_period;          /* m = T / dt >= 1 */
+  long delay;                     /* whole periods of measurement delay, >= 0 */
+  petal_real position_quantum;    /* > 0 rounds measured positions; 0 leaves them */
+  const petal_real *noise;        /* rows of 6n errors from period j0 on, or NULL */
+} petal_sampling;
+
+/* Number of petal_real petal_simulate_sampled needs in `work` (the stepper's, a ring of
+ * delay + 1 measurements and the held torque). Keep `work` between calls of one run. */
+size_t petal_sampled_work_size(const petal_model *model, long delay);
+
+/* Advance x by n_periods control periods from period index j0 (j0 = 0 starts a run; later
+ * calls continue it with the same work). Records as petal_simulate, counted in RK4 steps of
+ * this call (U: the held torque); U_samples (may be NULL) receives the controller's torque of
+ * every period (n_periods rows of 2n). On error *periods_done periods completed. */
+int petal_simulate_sampled(const petal_model *model, petal_real dt, const petal_sampling *s,
+                           long j0, long n_periods, long record_every, long record_phase,
+                           petal_real x[], petal_real work[], const petal_records *records,
+                           petal_real U_samples[], long *periods_done);
+
+/* One RK4 step of the plant alone with the torque U held. */
+void petal_rk4_held(const petal_model *model, petal_real dt, const petal_real U[],
+                    petal_real x[], petal_real work[]);
 
 #endif /* PETAL_H */

@@ -2,7 +2,9 @@
  * and the embedded build. The arithmetic follows petal.simulate.rk4_step term by term:
  *   k1 = f(x, t), k2 = f(x + (dt/2) k1, t + dt/2), k3 = f(x + (dt/2) k2, t + dt/2),
  *   k4 = f(x + dt k3, t + dt),  x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4),  t = k dt,
- * so that a double build reproduces the Python (CasADi) backend bit for bit. */
+ * so that a double build reproduces the Python (CasADi) backend bit for bit.
+ * petal_simulate_sampled is the sampled-data loop of petal.sampling (one control call per
+ * period, torque held over the period's RK4 steps), with the same arithmetic. */
 #include "petal.h"
 
 size_t petal_work_size(const petal_model *m) {
@@ -80,6 +82,95 @@ int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
       ++row;
     }
     if (steps_done) *steps_done = j + 1;
+  }
+  return PETAL_OK;
+}
+
+void petal_rk4_held(const petal_model *m, petal_real dt, const petal_real U[], petal_real x[],
+                    petal_real work[]) {
+  const int n = m->n_robots, ns = m->n_states;
+  petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
+  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
+  int i;
+  m->rhs(x, U, k1);
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
+  m->rhs(xs, U, k2);
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k2[i];
+  m->rhs(xs, U, k3);
+  for (i = 0; i < ns; ++i) xs[i] = x[i] + dt * k3[i];
+  m->rhs(xs, U, k4);
+  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+}
+
+size_t petal_sampled_work_size(const petal_model *m, long delay) {
+  if (delay < 0) delay = 0;
+  return petal_work_size(m) + (size_t)(6 * m->n_robots) * (size_t)(delay + 1) +
+         (size_t)(2 * m->n_robots);
+}
+
+/* floor without libm (|v| < LONG_MAX), as C's floor for the values met here */
+static petal_real petal_floor(petal_real v) {
+  const petal_real r = (petal_real)(long)v;
+  return r > v ? r - 1 : r;
+}
+
+static void petal_measure(const petal_model *m, const petal_sampling *s, long row,
+                          const petal_real out[], petal_real y[]) {
+  const int n = m->n_robots;
+  const petal_real *noise = s->noise ? s->noise + row * 6 * n : 0;
+  const petal_real half = (petal_real)0.5;
+  int i;
+  for (i = 0; i < 6 * n; ++i) y[i] = noise ? out[i] + noise[i] : out[i];
+  if (s->position_quantum > 0) {
+    for (i = 0; i < 2 * n; ++i) {
+      y[i] = petal_floor(y[i] / s->position_quantum + half) * s->position_quantum;
+    }
+  }
+}
+
+int petal_simulate_sampled(const petal_model *m, petal_real dt, const petal_sampling *s,
+                           long j0, long n_periods, long record_every, long record_phase,
+                           petal_real x[], petal_real work[], const petal_records *rec,
+                           petal_real U_samples[], long *periods_done) {
+  long j, i, row = 0, local = 0, ring, msteps;
+  int n, ny;
+  petal_real *out, *ring_base, *U;
+  if (!m || !s || !x || !work || j0 < 0 || n_periods < 0 || record_every < 1 ||
+      record_phase < 0 || !(dt > 0) || s->steps_per_period < 1 || s->delay < 0) {
+    return PETAL_ERR_ARGUMENT;
+  }
+  n = m->n_robots;
+  ny = 6 * n;
+  msteps = s->steps_per_period;
+  ring = s->delay + 1;
+  out = work; /* X, Xdot, theta, thetadot: the first 6n of the stepper's work */
+  ring_base = work + petal_work_size(m);
+  U = ring_base + ring * ny;
+  if (periods_done) *periods_done = 0;
+  for (j = 0; j < n_periods; ++j) {
+    const long jj = j0 + j, seen = jj > s->delay ? jj - s->delay : 0;
+    petal_real *y = ring_base + (jj % ring) * ny;
+    const petal_real *used = ring_base + (seen % ring) * ny;
+    int rc;
+    m->output(x, out, out + 2 * n, out + 4 * n, out + 5 * n);
+    petal_measure(m, s, j, out, y);
+    rc = m->control(dt * (petal_real)(jj * msteps), used, used + 2 * n, used + 4 * n,
+                    used + 5 * n, U);
+    if (rc != PETAL_OK) return rc;
+    if (U_samples) petal_copy(U_samples + j * 2 * n, U, 2 * n);
+    for (i = 0; i < msteps; ++i, ++local) {
+      if (rec && local >= record_phase && (local - record_phase) % record_every == 0) {
+        m->output(x, out, out + 2 * n, out + 4 * n, out + 5 * n);
+        if (rec->X) petal_copy(rec->X + row * 2 * n, out, 2 * n);
+        if (rec->Xdot) petal_copy(rec->Xdot + row * 2 * n, out + 2 * n, 2 * n);
+        if (rec->theta) petal_copy(rec->theta + row * n, out + 4 * n, n);
+        if (rec->thetadot) petal_copy(rec->thetadot + row * n, out + 5 * n, n);
+        if (rec->U) petal_copy(rec->U + row * 2 * n, U, 2 * n);
+        ++row;
+      }
+      petal_rk4_held(m, dt, U, x, work);
+    }
+    if (periods_done) *periods_done = j + 1;
   }
   return PETAL_OK;
 }

@@ -70,6 +70,23 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
     potential: np.ndarray | None = None
     potential_rate: np.ndarray | None = None
+    control_period: float = 0.0               # T (s); 0: evaluated at every RK4 stage
+    t_samples: np.ndarray | None = None       # sampled runs: t_j of every control period
+    U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
+    torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
+    diverged_at: float | None = None          # the run ended early here (petal.sampling)
+
+    def control_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_j, U_j): the controller's samples, commanded (records when continuous)."""
+        if self.U_samples is None:
+            return self.t, self.U
+        return self.t_samples, self.U_samples
+
+    def applied_samples(self) -> np.ndarray:
+        """The torques the motors applied at the control samples (saturated at the limits)."""
+        from .plant import applied_torque
+
+        return applied_torque(self.control_samples()[1], self.torque_limits)
 
     def level(self, name: str) -> dict[str, np.ndarray]:
         """e_k, ė_k, s_k and V_k of the level called ``name`` (``"intra"``, ``"centroid"``…)."""
@@ -162,6 +179,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
 
     ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
     (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.build`).
+    With ``simulation.control_period`` > 0 the loop is sampled-data (:mod:`petal.sampling`).
     """
     spec = design.simulation
     t_final = spec.t_final if t_final is None else t_final
@@ -172,6 +190,11 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     plant = build_plant(robots, spec.state, design.torque_limits)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
+    if spec.control_period > 0:
+        from .sampling import simulate_sampled
+
+        return simulate_sampled(design, t_final=t_final, dt=dt, initial=initial, robots=robots,
+                                backend=backend, record_every=record_every, progress=progress)
     n_steps = int(round(t_final / dt))
     bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
     started = time.perf_counter()

@@ -1,0 +1,266 @@
+"""Sampled-data closed loop: the controller as a firmware runs it (SPEC §7).
+
+With ``simulation.control_period`` T > 0 (m = T/dt RK4 steps per period, t_j = j·m·dt)::
+
+    y_j = [q(X + n_X), Ẋ + n_Ẋ, θ + n_θ, θ̇ + n_θ̇](x(t_j))        measurement of period j
+    U_j = controller(t_j, y_max(j−d, 0))                           d = sensing.delay
+    x   ← m RK4 steps of ẋ = f(x, sat(U_j)),  U_j held (zero-order hold)
+
+n are Gaussian errors (``[simulation.sensing]``, one row of 6n per period, drawn up front from
+its seed so both backends see the same ones), q(v) = δq·⌊v/δq + ½⌋ the optional position
+quantum. The controller sees y; verify judges the plant's true state. Both backends run the
+same arithmetic: the CasADi one as one MX function per period mapped over chunks of periods
+(``mapaccum``), the C one in ``runtime/``'s ``petal_simulate_sampled``.
+
+A run *diverges* when a recorded state is non-finite or exceeds :data:`DIVERGENCE_LIMIT` in
+magnitude (m, m/s, rad, rad/s): it then ends at the last good sample and the result says when.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+import casadi as ca
+import numpy as np
+
+from .design import Design, InitialState, SensingSpec
+from .errors import DesignError
+from .plant import Plant, build_plant
+
+CHUNK_STEPS = 2000
+DIVERGENCE_LIMIT = 1e6
+FIELDS = ("X", "Xdot", "theta", "thetadot")
+
+
+def steps_per_period(period: float, dt: float) -> int:
+    """m = T/dt, refused unless dt divides T to rounding (|T/dt − round(T/dt)| ≤ 1e-9 T/dt)."""
+    ratio = period / dt
+    m = int(round(ratio))
+    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+        raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple of "
+                          f"dt = {dt:g} s (T/dt = {ratio:.12g})")
+    return m
+
+
+def noise_table(sensing: SensingSpec, n: int, n_periods: int) -> np.ndarray | None:
+    """Measurement errors, one row [n_X (2n), n_Ẋ (2n), n_θ (n), n_θ̇ (n)] per period (None
+    without noise); drawn from ``sensing.seed`` for the whole run at once."""
+    scales = np.concatenate([np.full(2 * n, sensing.position_noise),
+                             np.full(2 * n, sensing.rate_noise),
+                             np.full(n, sensing.heading_noise), np.full(n, sensing.rate_noise)])
+    if not scales.any():
+        return None
+    rng = np.random.default_rng(sensing.seed)
+    return rng.standard_normal((n_periods, 6 * n)) * scales
+
+
+def measurement(plant: Plant, sensing: SensingSpec, noisy: bool) -> ca.Function:
+    """measure(x, noise) -> y (6n): the corrupted outputs the controller sees."""
+    n = len(plant.robots)
+    x, noise = ca.SX.sym("x", plant.n_states), ca.SX.sym("noise", 6 * n)
+    y = ca.vertcat(*plant.output(x))
+    if noisy:
+        y = y + noise
+    q = sensing.position_quantum
+    if q:
+        y = ca.vertcat(ca.floor(y[:2 * n] / q + 0.5) * q, y[2 * n:])
+    return ca.Function("measure", [x, noise], [y], ["x", "noise"], ["y"])
+
+
+def held_rk4(plant: Plant, dt: float) -> ca.Function:
+    """step(x, U) -> x⁺: one RK4 step of the plant alone with U held (the C stepper's order)."""
+    x, U = ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots))
+    k1 = plant.rhs(x, U)
+    k2 = plant.rhs(x + (dt / 2) * k1, U)
+    k3 = plant.rhs(x + (dt / 2) * k2, U)
+    k4 = plant.rhs(x + dt * k3, U)
+    return ca.Function("rk4_held", [x, U], [x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)])
+
+
+def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
+                    sensing: SensingSpec, noisy: bool) -> ca.Function:
+    """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j) for one control period.
+
+    xa = [x; the d measurements still in the delay line, oldest first]; the records are the
+    true outputs at the m step starts (2n × m, …); U_j is the held torque."""
+    n, ns, d = len(plant.robots), plant.n_states, sensing.delay
+    ny = 6 * n
+    xa, t, noise = ca.MX.sym("xa", ns + d * ny), ca.MX.sym("t"), ca.MX.sym("noise", ny)
+    x = xa[:ns]
+    y = measurement(plant, sensing, noisy)(x, noise)
+    seen = xa[ns:ns + ny] if d else y
+    U = controller(t, seen[:2 * n], seen[2 * n:4 * n], seen[4 * n:5 * n], seen[5 * n:])
+    states = held_rk4(plant, dt).mapaccum("held", m)(x, ca.repmat(U, 1, m))
+    starts = ca.horzcat(x, states[:, :m - 1]) if m > 1 else x
+    outs = plant.output.map(m)(starts)
+    line = ca.vertcat(xa[ns + ny:], y) if d else ca.MX(0, 1)
+    return ca.Function("period", [xa, t, noise], [ca.vertcat(states[:, m - 1], line), *outs, U],
+                       ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
+
+
+def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
+    """Index of the first record whose state is non-finite or beyond DIVERGENCE_LIMIT."""
+    bad = np.zeros(len(rec["X"]), bool)
+    for key in FIELDS:
+        v = rec[key]
+        bad |= ~np.all(np.isfinite(v) & (np.abs(v) <= DIVERGENCE_LIMIT), axis=1)
+    idx = np.nonzero(bad)[0]
+    return int(idx[0]) if idx.size else None
+
+
+class _Loop:
+    """Chunks of whole periods; records every ``every``-th RK4 step (counted from t = 0)."""
+
+    def __init__(self, m: int, n_periods: int, every: int):
+        self.m, self.n_periods, self.every = m, n_periods, every
+        self.per_chunk = max(1, CHUNK_STEPS // m)
+
+    def chunks(self):
+        j = 0
+        while j < self.n_periods:
+            count = min(self.per_chunk, self.n_periods - j)
+            yield j, count, (-j * self.m) % self.every
+            j += count
+
+
+def _run_casadi(design, plant, x, dt, m, loop, noise, bar):
+    sensing = design.simulation.sensing
+    period = period_function(design.controller, plant, dt, m, sensing, noise is not None)
+    ny = 6 * design.n_robots
+    zeros = np.zeros((loop.n_periods, ny)) if noise is None else noise
+    y0 = np.array(measurement(plant, sensing, noise is not None)(x, zeros[0])).ravel()
+    xa = np.concatenate([x, np.tile(y0, sensing.delay)])
+    fns: dict[int, ca.Function] = {}
+    chunks, samples = [], []
+    for j, count, phase in loop.chunks():
+        if count not in fns:
+            fns[count] = period.mapaccum("periods", count)
+        t = dt * (np.arange(j, j + count) * m).astype(float)
+        out = fns[count](xa, t[None, :], zeros[j:j + count].T)
+        xa = np.array(out[0])[:, -1]
+        keep = np.arange(phase, count * m, loop.every)
+        rec = {k: np.array(v).T[keep] for k, v in zip(FIELDS, out[1:5], strict=True)}
+        U = np.array(out[5]).T
+        rec["U"] = np.repeat(U, m, axis=0)[keep]
+        chunks.append(rec)
+        samples.append(U)
+        bar.update((j + count) * m * dt)
+        if first_bad_row(rec) is not None or not np.all(np.isfinite(U)):
+            break
+    return chunks, samples, xa[:plant.n_states]
+
+
+def _run_c(design, plant, x, dt, m, loop, noise, bar):
+    from .build import build
+
+    lib = build(design, plant_robots=plant.robots, state=plant.state)
+    real = ctypes.c_double
+    n, ptr = design.n_robots, ctypes.c_void_p
+    fn = lib.lib.petal_simulate_sampled
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ptr, real, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
+                   ptr, ptr, ptr, ptr, ctypes.POINTER(ctypes.c_long)]
+    size = lib.lib.petal_sampled_work_size
+    size.restype, size.argtypes = ctypes.c_size_t, [ptr, ctypes.c_long]
+    sensing = design.simulation.sensing
+    work = np.zeros(size(lib._model_addr, sensing.delay))
+    x = np.ascontiguousarray(x, float).copy()
+    noise = None if noise is None else np.ascontiguousarray(noise)
+
+    class Sampling(ctypes.Structure):
+        _fields_ = [("steps_per_period", ctypes.c_long), ("delay", ctypes.c_long),
+                    ("position_quantum", real), ("noise", ptr)]
+
+    from .build import _Records
+
+    chunks, samples = [], []
+    for j, count, phase in loop.chunks():
+        rows = max(0, (count * m - phase + loop.every - 1) // loop.every)
+        rec = {"X": np.zeros((rows, 2 * n)), "Xdot": np.zeros((rows, 2 * n)),
+               "theta": np.zeros((rows, n)), "thetadot": np.zeros((rows, n)),
+               "U": np.zeros((rows, 2 * n))}
+        U = np.zeros((count, 2 * n))
+        spec = Sampling(m, sensing.delay, sensing.position_quantum or 0.0,
+                        None if noise is None else noise[j:].ctypes.data)
+        records = _Records(*(rec[k].ctypes.data for k in (*FIELDS, "U")))
+        done = ctypes.c_long(0)
+        rc = fn(lib._model_addr, dt, ctypes.byref(spec), j, count, loop.every, phase,
+                x.ctypes.data, work.ctypes.data, ctypes.byref(records), U.ctypes.data,
+                ctypes.byref(done))
+        if rc not in (0, 1):
+            raise RuntimeError(f"petal_simulate_sampled failed with code {rc}")
+        if rc == 1:   # the controller saw a non-finite measurement: keep what was recorded
+            steps = done.value * m
+            rows_done = max(0, (steps - phase + loop.every - 1) // loop.every)
+            rec = {k: v[:rows_done] for k, v in rec.items()}
+            U = U[:done.value]
+        chunks.append(rec)
+        samples.append(U)
+        bar.update((j + count) * m * dt)
+        if rc == 1 or first_bad_row(rec) is not None:
+            break
+    return chunks, samples, x
+
+
+def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: InitialState,
+                     robots: tuple, backend: str, record_every: int, progress: bool):
+    """The sampled-data run behind :func:`petal.simulate.simulate` when T > 0 (module doc).
+
+    Runs ⌊t_final/T⌋ whole periods; the result's ``U`` is the held (commanded) torque at every
+    record, ``U_samples`` the torque of every period at ``t_samples``."""
+    from .simulate import Progress, SimulationResult, _surfaces
+
+    spec = design.simulation
+    m = steps_per_period(spec.control_period, dt)
+    n_periods = max(1, int(t_final / spec.control_period + 1e-9))
+    plant = build_plant(robots, spec.state, design.torque_limits)
+    x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
+                            initial.turn_rates)
+    loop = _Loop(m, n_periods, record_every)
+    noise = noise_table(spec.sensing, design.n_robots, n_periods)
+    bar = Progress(n_periods * m * dt, f"simulate {design.name}", progress)
+    started = time.perf_counter()
+    runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
+    if runner is None:
+        raise ValueError(f"unknown backend {backend!r} (casadi or c)")
+    chunks, samples, x = runner(design, plant, x, dt, m, loop, noise, bar)
+    wall = time.perf_counter() - started
+    rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+    U_samples = np.concatenate(samples)
+    times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
+    t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
+    diverged = _divergence_time(rec, times, U_samples, t_samples, n_periods, m * dt)
+    if diverged is not None:   # keep what came before it (the initial state is finite)
+        rec = {k: v[:max(1, int(np.searchsorted(times, diverged)))] for k, v in rec.items()}
+        times = times[:len(rec["X"])]
+        keep = max(1, int(np.searchsorted(t_samples, diverged)))
+        U_samples, t_samples = U_samples[:keep], t_samples[:keep]
+    else:   # the final sample, so that records span [0, t_final]
+        outs = [np.array(v).ravel() for v in plant.output(x)]
+        for key, last in {**dict(zip(FIELDS, outs, strict=True)), "U": U_samples[-1]}.items():
+            rec[key] = np.vstack([rec[key], last[None, :]])
+        times = np.concatenate([times, [n_periods * m * dt]])
+    e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
+    return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
+                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
+                            potential=fpot, potential_rate=fpot_dot,
+                            control_period=spec.control_period,
+                            t_samples=t_samples, U_samples=U_samples,
+                            torque_limits=design.torque_limits, diverged_at=diverged)
+
+
+def _divergence_time(rec, times, U_samples, t_samples, n_periods, period) -> float | None:
+    """The first time a record is bad (:func:`first_bad_row`), a control sample non-finite,
+    or the run stopped short (the C controller refused a non-finite measurement)."""
+    found = []
+    bad = first_bad_row(rec)
+    if bad is not None:
+        found.append(float(times[bad]))
+    nonfinite = np.nonzero(~np.all(np.isfinite(U_samples), axis=1))[0]
+    if nonfinite.size:
+        found.append(float(t_samples[nonfinite[0]]))
+    if len(U_samples) < n_periods:
+        found.append(len(U_samples) * period)
+    return min(found) if found else None
+
