@@ -12,6 +12,11 @@ Per level k (deepest first, centroid last) along a simulated run:
   levels settle on the same time scale whatever ε is (SPEC §4.1) and the report says so;
 * the eigenvalues of the linearized boundary-layer loop (python-control ``StateSpace``);
 * minimum inter-robot distance, peak torque, constraint drift, chattering;
+* the sampled loop (``simulation.control_period`` > 0, :mod:`petal.sampling`): reaching in units
+  of the period T (band ``reaching_band``·K_k·T), each level's measured quasi-sliding band next
+  to the predicted one (:mod:`petal.bands`), the torque chatter, the saturated fraction of the
+  control samples with ``robot.max_torque`` (check ``saturation``) and divergence (check
+  ``diverged``: a non-finite or exploding state ends the run early);
 * with ``[verify.uncertainty]``, the same run with a perturbed plant and the δ margin it needs.
 
 A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1).
@@ -66,6 +71,11 @@ class LevelReport:
     eigenvalues_fast: float | None = None
     potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
     reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
+    reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
+    reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
+    quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
+    predicted_band: float = 0.0                   # the theory's, for the law and period
+    band_window: str = ""                         # "after reaching" or "last quarter …"
 
 
 @dataclass
@@ -85,6 +95,11 @@ class Report:
     potential: dict | None = None
     closest_pairs: list[dict] = field(default_factory=list)
     simulation: dict = field(default_factory=dict)
+    peak_commanded_torque: float = 0.0     # the controller's; peak_torque is the applied one
+    torque_chatter: float = 0.0            # max |U(t_j) − U(t_j−1)| after reaching, N m
+    saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)
+    saturated_fraction_after_reaching: float = 0.0
+    diverged_at: float | None = None       # the run ended early at this time
 
     def to_dict(self) -> dict:
         return _jsonable(asdict(self))
@@ -354,8 +369,11 @@ def level_torques(run: SimulationResult) -> dict[str, float]:
 
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                    slack_dt: float) -> list[LevelReport]:
-    """Per-level figures of SPEC §5 on one run."""
-    d, t, dt = run.design, run.t, run.dt
+    """Per-level figures of SPEC §5 on one run (times in steps of the controller: dt, or the
+    control period T of a sampled run)."""
+    from .bands import annotate_levels, drift_allowance, resolution
+
+    d, t, dt = run.design, run.t, resolution(run.design, run.dt)
     torques = level_torques(run)
     out = []
     for lv, g in zip(d.topology.levels, d.level_gains(), strict=True):
@@ -376,12 +394,17 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         closed = float(abs_s[0].max() / K_eff) if K_eff > 0 else math.inf
         bound = float(np.linalg.norm(s[0]) / K_eff) if K_eff > 0 else math.inf
         # componentwise: each component's own reaching vs its own closed form
-        comp_err = None
+        comp_err = drift_periods = excess = None
         if reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
-            comp_err = max(abs(p + min(band, abs_s[0, i]) / K - abs_s[0, i] / K)
-                           for i, p in enumerate(per)) / dt
+            errs = np.array([abs(p + min(band, abs_s[0, i]) / K - abs_s[0, i] / K)
+                             for i, p in enumerate(per)])
+            comp_err = float(errs.max()) / dt
+            if run.control_period > 0:   # the sampled-data closed form (petal.bands)
+                allow = drift_allowance(run, g, s, per)
+                drift_periods = float(allow.max()) / dt
+                excess = float((errs - allow).max()) / dt
         env_t = t if reach is None else t[t <= reach]
         K_env = max(K_eff, 0.0)
         shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - slack_dt * dt, 0)
@@ -408,7 +431,9 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             lyapunov_margin=None if reach is None else bound - reach,
             chattering_hz=chat, torque_peak=torques[lv.name],
             lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-            reaching_rate_effective=K_eff))
+            reaching_rate_effective=K_eff, reaching_drift_allowance=drift_periods,
+            reaching_error_excess=excess))
+    annotate_levels(run, out)
     return out
 
 
@@ -431,6 +456,13 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 lv.reaching_time <= lv.reaching_closed_form + slack_dt * dt,
                                 lv.reaching_time, lv.reaching_closed_form,
                                 "‖s(0)‖∞/(δ/ε − max‖dF_pot/dt‖∞)"))
+        elif lv.reaching_error_excess is not None:   # sampled: allow the held-torque drift
+            checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
+                                lv.reaching_error_excess <= slack_dt, lv.reaching_error_excess,
+                                slack_dt, "max over components |t_reach,i − ε|s_i(0)|/δ| less "
+                                "the held-torque drift Σ|D_i,j|/K (up to "
+                                f"{lv.reaching_drift_allowance:.3g}), in control periods T; "
+                                f"|Δt| up to {lv.reaching_error_dt:.3g} T"))
         else:
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
@@ -455,7 +487,9 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
-    checks = _level_checks(levels, slack, run.dt)
+    from .bands import resolution, torque_figures
+
+    checks = _level_checks(levels, slack, resolution(design, run.dt))
     moving = levels_to_reach(levels)
     reach = [lv.reaching_time for lv in moving]
     ordered = all(r is not None for r in reach) and all(a < b for a, b in zip(reach, reach[1:],
@@ -474,7 +508,9 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
                         f"robots {pair[0] + 1} and {pair[1] + 1}"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
-    peak = float(np.abs(run.U).max())
+    torque = torque_figures(run, levels)
+    peak = torque["peak_torque"]
+    checks += deployment_checks(run, torque)
     if spec.max_torque is not None:
         checks.append(Check("peak-torque", peak <= spec.max_torque, peak, spec.max_torque))
     drift = float(run.constraint_drift().max())
@@ -498,7 +534,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         info = eig["levels"].get(lv.name, {})
         lv.eigenvalues_slow, lv.eigenvalues_fast = info.get("slowest"), info.get("fastest")
 
-    summary = _summary_lines(levels, ratios)
+    summary = _summary_lines(levels, ratios) + sampled_summary(run, levels, torque)
     potential = None
     if design.potential is not None and closest:   # a lone robot has no pair to repel
         potential, more = potential_report(run, levels, closest[0])
@@ -523,9 +559,54 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
                     summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
-                     "backend": backend, "wall_time": run.wall_time, "samples": len(run.t)})
+                     "backend": backend, "wall_time": run.wall_time, "samples": len(run.t),
+                     "control_period": run.control_period,
+                     "sensing": asdict(design.simulation.sensing),
+                     "torque_limits": list(run.torque_limits),
+                     "band_window": torque["window"]},
+                    peak_commanded_torque=torque["peak_commanded_torque"],
+                    torque_chatter=torque["torque_chatter"],
+                    saturated_fraction=torque["saturated_fraction"],
+                    saturated_fraction_after_reaching=torque[
+                        "saturated_fraction_after_reaching"],
+                    diverged_at=run.diverged_at)
     report.run = run  # the nominal run, for plots (not part of the JSON report)
     return report
+
+
+def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
+    """``diverged`` (always) and ``saturation`` (with torque limits) of SPEC §7."""
+    where = "non-finite or |state| > 1e6 (m, m/s, rad, rad/s)"
+    checks = [Check("diverged", run.diverged_at is None, run.diverged_at, None,
+                    f"the run diverged at t = {run.diverged_at:.4g} s ({where}) and ended there"
+                    if run.diverged_at is not None else f"the state stayed bounded ({where})")]
+    if run.torque_limits:
+        frac = torque["saturated_fraction_after_reaching"]
+        checks.append(Check("saturation", frac == 0.0, frac, 0.0,
+                            f"fraction of control samples with a wheel at ±max_torque "
+                            f"{torque['window']} ({torque['saturated_samples_after_reaching']} "
+                            "samples): the sliding mode no longer holds there"))
+    return checks
+
+
+def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:
+    """The summary lines of the deployed loop: bands against predictions, chatter, limits."""
+    d = run.design
+    T = run.control_period
+    head = (f"Sampled at T = {T:g} s ({d.gains.switching}, zero-order hold)" if T > 0 else
+            f"Continuous evaluation (every RK4 stage, dt = {run.dt:g} s, {d.gains.switching})")
+    lines = [head + ": quasi-sliding band " + ", ".join(
+        f"{lv.name} {lv.quasi_sliding_band:.3g} m/s (predicted {lv.predicted_band:.3g})"
+        for lv in levels) + f"; torque chatter {torque['torque_chatter']:.3g} N m "
+        f"{torque['window']}; peak torque {torque['peak_torque']:.4g} N m applied, "
+        f"{torque['peak_commanded_torque']:.4g} commanded."]
+    if run.torque_limits:
+        lines.append(f"Torque limits: {100 * torque['saturated_fraction']:.3g} % of the control "
+                     f"samples saturated ({100 * torque['saturated_fraction_after_reaching']:.3g}"
+                     f" % {torque['window']}).")
+    if run.diverged_at is not None:
+        lines.append(f"DIVERGED at t = {run.diverged_at:.4g} s: the run ended there.")
+    return lines
 
 
 def _summary_lines(levels: list[LevelReport], ratios: list[dict]) -> list[str]:

@@ -1,0 +1,167 @@
+"""Quasi-sliding bands, torque chatter and saturation of a run (SPEC §5, §7).
+
+Predicted band of level k, from the nominal sampled map of the reaching law
+(ṡ_k = −K_k sw(s_k(t_j)) held over [t_j, t_j + T], K_k = δ_k/ε_k)::
+
+    s_{j+1} = s_j − K_k T sw(s_j)
+
+* explicit laws: the largest |s| on a period-2 orbit of that map, where the map does not
+  contract to 0: sgn → K_k T (orbits a, a − K_k T for every a in (0, K_k T));
+  sat(s/φ) with K_k T ≥ 2φ → K_k T − φ (the orbits left in the saturated region);
+  tanh(s/φ) with K_k T > 2φ → the root s* of 2s = K_k T tanh(s/φ) (its only 2-cycle);
+* implicit (σ = proj(s/(K_k T))): s_{j+1} = 0 from any |s_j| ≤ K_k T, and so do sat and tanh
+  when K_k T < 2φ (the map contracts): nominally the band is the rounding level,
+  :data:`ROUNDING` · (λ_k‖Z_k‖∞ + ‖Ż_k‖∞). What the nominal map leaves out sets the measured
+  band then: the held equivalent control goes stale within a period, an O(T²) drift of s;
+* continuous evaluation (T = 0, RK4 at every stage): sgn → K_k dt/2 (SPEC §5), others the
+  rounding level.
+
+Measured band: max_i |s_k,i| once the loop slides, i.e. after every level that reaches has
+reached (plus :data:`SETTLE_PERIODS` periods, the last landing step): before that, the slower
+levels' reaching torques disturb the faster ones through the held equivalent control. A level
+that never reaches is measured over the last quarter of the run (the report says which).
+
+Sampled-data closed form of reaching: with the torque held, ṡ_k,i = −K_k σ_k,i(t_j) + Δ_k,i(t),
+where Δ collects what the nominal law leaves out (the stale equivalent control, sensing errors,
+saturation). By comparison, the reaching time of component i then differs from ε|s_i(0)|/δ by
+at most Σ_j |D_i,j| / K_k, D_i,j = s_i(t_{j+1}) − s_i(t_j) + K_k T σ_i,j the drift of one period
+before reaching; :func:`drift_allowance` measures it on the run and verify allows it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .design import Design, LevelGains
+
+ROUNDING = 64 * 2.0**-52
+SETTLE_PERIODS = 3
+
+
+def orbit_band(law: str, K: float, T: float, phi: float) -> float:
+    """Largest |s| on a period-2 orbit of s ↦ s − K T sw(s); 0 where the map contracts."""
+    reach = K * T
+    if law == "sign":
+        return reach
+    if law == "sat":
+        return reach - phi if reach >= 2 * phi else 0.0
+    if law == "tanh":
+        if reach <= 2 * phi:
+            return 0.0
+        s = reach / 2          # fixed point of s = (K T / 2) tanh(s/φ), from above
+        for _ in range(200):
+            s = 0.5 * reach * math.tanh(s / phi)
+        return s
+    return 0.0                 # implicit: lands on s = 0
+
+
+def predicted_band(design: Design, gains: LevelGains, dt: float, scale: float) -> float:
+    """The band the theory predicts for ``gains``' level (module docstring); ``scale`` is
+    λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from."""
+    law, period = design.gains.switching, design.simulation.control_period
+    floor = ROUNDING * max(scale, 1.0)
+    if period > 0:
+        return max(orbit_band(law, gains.reaching_rate, period, design.gains.boundary_layer),
+                   floor)
+    return gains.reaching_rate * dt / 2 if law == "sign" else floor
+
+
+def resolution(design: Design, dt: float) -> float:
+    """The time step of the controller: T when sampled, else the RK4 step dt."""
+    return design.simulation.control_period or dt
+
+
+def window_start(t: np.ndarray, reach: float | None, step: float) -> tuple[float, str]:
+    """Where a level's band is measured from, and how the report names it."""
+    if reach is not None and reach + SETTLE_PERIODS * step < t[-1]:
+        return reach + SETTLE_PERIODS * step, "after reaching"
+    return t[0] + 0.75 * (t[-1] - t[0]), "last quarter (not reached)"
+
+
+def measured_band(t: np.ndarray, s: np.ndarray, reach: float | None,
+                  step: float) -> tuple[float, str]:
+    """max_i |s_k,i| over the band window, and the window's name."""
+    start, label = window_start(t, reach, step)
+    return float(np.abs(s[t >= start]).max()), label
+
+
+def team_window(run, levels) -> tuple[float, str]:
+    """After every level reached (the latest reaching time plus the settling periods), or the
+    last quarter of the run when one did not."""
+    reach = [lv.reaching_time for lv in levels]
+    step = resolution(run.design, run.dt)
+    latest = None if any(r is None for r in reach) else max(reach, default=0.0)
+    return window_start(run.t, latest, step)
+
+
+def switching_values(design: Design, gains: LevelGains, s: np.ndarray) -> np.ndarray:
+    """σ = sw(s) of the design's law for one level (numpy), as the controller computes it."""
+    law, phi = design.gains.switching, design.gains.boundary_layer
+    if law == "sign":
+        return np.sign(s)
+    if law == "implicit":
+        phi = gains.reaching_rate * design.simulation.control_period
+    return np.tanh(s / phi) if law == "tanh" else np.clip(s / phi, -1.0, 1.0)
+
+
+def drift_allowance(run, gains: LevelGains, s: np.ndarray,
+                    reach: list[float | None]) -> np.ndarray:
+    """Per component, Σ_j |D_i,j| / K_k over the periods before its reaching time (seconds;
+    module docstring). Zero for a continuous run (the law is then exact to RK4)."""
+    T = run.control_period
+    out = np.zeros(s.shape[1])
+    if T <= 0:
+        return out
+    t_j = run.control_samples()[0]
+    idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
+    s_j = s[idx]
+    K = gains.reaching_rate
+    drift = np.abs(np.diff(s_j, axis=0) + K * T * switching_values(run.design, gains,
+                                                                    s_j[:-1]))
+    for i, r in enumerate(reach):
+        upto = t_j[1:] <= (run.t[-1] if r is None else r)
+        out[i] = float(drift[upto, i].sum()) / K
+    return out
+
+
+def torque_figures(run, levels) -> dict:
+    """Torque chatter max_j |U(t_j) − U(t_{j−1})| (applied, after reaching), the saturated
+    fractions of the control samples (overall and after reaching) and the peaks."""
+    t_s, commanded = run.control_samples()
+    applied = run.applied_samples()
+    start, label = team_window(run, levels)
+    after = t_s >= start
+    steps = np.abs(np.diff(applied, axis=0))
+    after_steps = steps[after[1:]] if len(steps) else steps
+    chatter = float(after_steps.max()) if after_steps.size else 0.0
+    saturated = np.any(np.abs(commanded) > np.abs(applied), axis=1)
+    return {"torque_chatter": chatter,
+            "saturated_fraction": float(saturated.mean()) if saturated.size else 0.0,
+            "saturated_fraction_after_reaching": float(saturated[after].mean())
+            if after.any() else 0.0,
+            "saturated_samples_after_reaching": int(saturated[after].sum()),
+            "peak_torque": float(np.abs(applied).max()),
+            "peak_commanded_torque": float(np.abs(commanded).max()),
+            "window": label, "window_start": start}
+
+
+def annotate_levels(run, levels) -> None:
+    """Fill each LevelReport's ``quasi_sliding_band``, ``predicted_band`` and ``band_window``."""
+    d = run.design
+    gains = {g.name: g for g in d.level_gains()}
+    step = resolution(d, run.dt)
+    reached = [lv.reaching_time for lv in levels if lv.reaching_time is not None]
+    sliding = max(reached, default=None)
+    Z = d.cbt.apply(run.X)
+    Zdot = d.cbt.apply(run.Xdot)
+    for lv in levels:
+        level = next(x for x in d.topology.levels if x.name == lv.name)
+        sl = level.slice()
+        s = run.level(lv.name)["s"]
+        lv.quasi_sliding_band, lv.band_window = measured_band(
+            run.t, s, None if lv.reaching_time is None else sliding, step)
+        scale = gains[lv.name].lam * float(np.abs(Z[:, sl]).max()) + float(
+            np.abs(Zdot[:, sl]).max())
+        lv.predicted_band = predicted_band(d, gains[lv.name], run.dt, scale)
