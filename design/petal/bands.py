@@ -106,23 +106,36 @@ def switching_values(design: Design, gains: LevelGains, s: np.ndarray) -> np.nda
     return np.tanh(s / phi) if law == "tanh" else np.clip(s / phi, -1.0, 1.0)
 
 
+def _period_drift(run, gains: LevelGains, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(t_j+1, |D_j|) per period and component: D_j = s(t_j+1) − s(t_j) + K T σ_j."""
+    T = run.control_period
+    t_j = run.control_samples()[0]
+    idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
+    s_j = s[idx]
+    sigma = switching_values(run.design, gains, s_j[:-1])
+    return t_j[1:], np.abs(np.diff(s_j, axis=0) + gains.reaching_rate * T * sigma)
+
+
+def cumulative_drift(run, gains: LevelGains, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """A(t) = Σ_{t_j+1 ≤ t} ‖D_j‖₂ / K_k: the delay the held-torque drift can add to the
+    Lyapunov envelope, since d‖s‖₂/dt ≤ −K_k + ‖Δ‖₂ gives
+    √(2V(t)) ≤ √(2V(0)) − K_k (t − A(t))."""
+    t_end, drift = _period_drift(run, gains, s)
+    total = np.concatenate([[0.0], np.cumsum(np.linalg.norm(drift, axis=1))])
+    return total[np.searchsorted(t_end, t, "right")] / gains.reaching_rate
+
+
 def drift_allowance(run, gains: LevelGains, s: np.ndarray,
                     reach: list[float | None]) -> np.ndarray:
     """Per component, Σ_j |D_i,j| / K_k over the periods before its reaching time (seconds;
     module docstring). Zero for a continuous run (the law is then exact to RK4)."""
-    T = run.control_period
     out = np.zeros(s.shape[1])
-    if T <= 0:
+    if run.control_period <= 0:
         return out
-    t_j = run.control_samples()[0]
-    idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
-    s_j = s[idx]
-    K = gains.reaching_rate
-    drift = np.abs(np.diff(s_j, axis=0) + K * T * switching_values(run.design, gains,
-                                                                    s_j[:-1]))
+    t_end, drift = _period_drift(run, gains, s)
     for i, r in enumerate(reach):
-        upto = t_j[1:] <= (run.t[-1] if r is None else r)
-        out[i] = float(drift[upto, i].sum()) / K
+        upto = t_end <= (run.t[-1] if r is None else r)
+        out[i] = float(drift[upto, i].sum()) / gains.reaching_rate
     return out
 
 

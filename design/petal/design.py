@@ -112,6 +112,7 @@ class VerifySpec:
     settle_tol: float = 0.01
     reaching_band: float = 2.0
     reaching_slack: float = 3.0
+    reaching_drift: float = 0.05
     min_distance: float = 0.0
     max_torque: float | None = None
     checks: tuple[str, ...] | None = None
@@ -590,6 +591,7 @@ def _verify(data: dict) -> VerifySpec:
         settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True),
         reaching_band=_number(v["reaching_band"], "verify.reaching_band", positive=True),
         reaching_slack=_number(v["reaching_slack"], "verify.reaching_slack", nonneg=True),
+        reaching_drift=_number(v["reaching_drift"], "verify.reaching_drift", positive=True),
         min_distance=_number(v["min_distance"], "verify.min_distance", nonneg=True),
         max_torque=None if v["max_torque"] is None else _number(
             v["max_torque"], "verify.max_torque", positive=True),

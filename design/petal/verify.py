@@ -73,6 +73,7 @@ class LevelReport:
     reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
     reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
     reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
+    reaching_drift_relative: float | None = None  # sampled: max_i allowance_i/(ε|s_i(0)|/δ)
     quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
     predicted_band: float = 0.0                   # the theory's, for the law and period
     band_window: str = ""                         # "after reaching" or "last quarter …"
@@ -371,7 +372,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                    slack_dt: float) -> list[LevelReport]:
     """Per-level figures of SPEC §5 on one run (times in steps of the controller: dt, or the
     control period T of a sampled run)."""
-    from .bands import annotate_levels, drift_allowance, resolution
+    from .bands import annotate_levels, cumulative_drift, drift_allowance, resolution
 
     d, t, dt = run.design, run.t, resolution(run.design, run.dt)
     torques = level_torques(run)
@@ -394,7 +395,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         closed = float(abs_s[0].max() / K_eff) if K_eff > 0 else math.inf
         bound = float(np.linalg.norm(s[0]) / K_eff) if K_eff > 0 else math.inf
         # componentwise: each component's own reaching vs its own closed form
-        comp_err = drift_periods = excess = None
+        comp_err = drift_periods = excess = drift_rel = None
         if reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
@@ -405,9 +406,13 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                 allow = drift_allowance(run, g, s, per)
                 drift_periods = float(allow.max()) / dt
                 excess = float((errs - allow).max()) / dt
+                closed_i = np.maximum(abs_s[0] / K, dt)
+                drift_rel = float((allow / closed_i).max())
         env_t = t if reach is None else t[t <= reach]
         K_env = max(K_eff, 0.0)
-        shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - slack_dt * dt, 0)
+        lag = slack_dt * dt + (cumulative_drift(run, g, s, env_t) if run.control_period > 0
+                               else 0.0)
+        shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - lag, 0)
                           / math.sqrt(2), 0, None) ** 2
         envelope = np.clip(np.sqrt(V[0]) - K_env * env_t / math.sqrt(2), 0, None) ** 2
         viol = float(np.max(V[:len(env_t)] - envelope)) if len(env_t) else 0.0
@@ -432,7 +437,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             chattering_hz=chat, torque_peak=torques[lv.name],
             lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
             reaching_rate_effective=K_eff, reaching_drift_allowance=drift_periods,
-            reaching_error_excess=excess))
+            reaching_error_excess=excess, reaching_drift_relative=drift_rel))
     annotate_levels(run, out)
     return out
 
@@ -444,7 +449,7 @@ def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
 
 
 def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
-                  prefix: str = "") -> list[Check]:
+                  prefix: str = "", drift_tol: float = 0.05) -> list[Check]:
     checks = []
     for lv in levels:
         if lv.reaching_time is None:
@@ -463,6 +468,11 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 "the held-torque drift Σ|D_i,j|/K (up to "
                                 f"{lv.reaching_drift_allowance:.3g}), in control periods T; "
                                 f"|Δt| up to {lv.reaching_error_dt:.3g} T"))
+            checks.append(Check(f"{prefix}reaching-drift-{lv.name}",
+                                lv.reaching_drift_relative <= drift_tol,
+                                lv.reaching_drift_relative, drift_tol,
+                                "held-torque drift Σ|D_i,j|/K relative to the closed form "
+                                "ε|s_i(0)|/δ, worst component (verify.reaching_drift)"))
         else:
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
@@ -489,7 +499,8 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     from .bands import resolution, torque_figures
 
-    checks = _level_checks(levels, slack, resolution(design, run.dt))
+    checks = _level_checks(levels, slack, resolution(design, run.dt),
+                           drift_tol=spec.reaching_drift)
     moving = levels_to_reach(levels)
     reach = [lv.reaching_time for lv in moving]
     ordered = all(r is not None for r in reach) and all(a < b for a, b in zip(reach, reach[1:],
