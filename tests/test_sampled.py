@@ -168,3 +168,21 @@ def test_diverged_check_passes_on_a_bounded_run():
     report = verify(small("implicit", {"t_final": 1.0}), backend="c")
     check = next(c for c in report.checks if c.name == "diverged")
     assert check.passed and report.diverged_at is None
+
+
+def test_envelope_command(tmp_path, capsys):
+    path = small("implicit").save(tmp_path / "small.toml")
+    out = tmp_path / "env.json"
+    code = main(["envelope", str(path), "--only", "control_period,noise", "--rtol", "0.5",
+                 "--t-final", "6", "--json", str(out)])
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert {"max_control_period", "min_torque_limit", "max_position_noise"} <= set(data)
+    assert data["max_control_period"] >= 2e-3          # the design's own period passes
+    assert data["min_torque_limit"] is None             # not searched (--only)
+    assert 0 < data["max_position_noise"] < 10
+    failed = [t for t in data["trials"] if not t["passed"]]
+    assert failed                                       # every bracket ended on a failure
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("envelope ")]
+    assert len(lines) == len(data["trials"])            # one progress line per trial
+    assert main(["envelope", str(path), "--only", "speed"]) == 2

@@ -1,5 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
-resources.
+"""The ``petal`` command line: check, derive, simulate, verify, envelope, generate, build,
+target-check, resources.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -162,6 +162,24 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     return 0 if report.passed else 1
 
 
+def _cmd_envelope(args: argparse.Namespace) -> int:
+    from .envelope import QUANTITIES, envelope
+
+    design = load_with_overrides(args.design, args.set)
+    _positive(args.t_final, "--t-final")
+    _positive(args.rtol, "--rtol")
+    only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
+    unknown = [q for q in only if q not in QUANTITIES]
+    if unknown:
+        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(QUANTITIES)}")
+    result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
+                      progress=not args.quiet, quantities=only)
+    print(result)
+    if args.json:
+        result.write_json(args.json)
+    return 0 if result.baseline_passed else 1
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     from .codegen import CodegenOptions, generate
     from .design import load
@@ -250,6 +268,23 @@ def build_parser() -> argparse.ArgumentParser:
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.set_defaults(func=_cmd_verify)
+    p = sub.add_parser("envelope", help="largest control period, smallest torque limit and "
+                       "largest position noise at which verify still passes (bisection)")
+    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("--json", metavar="FILE", help="write max_control_period, min_torque_limit, "
+                   "max_position_noise and every trial as JSON")
+    p.add_argument("--rtol", type=float, default=0.05,
+                   help="relative bisection tolerance (default 0.05; the period also stops at "
+                        "one dt)")
+    p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
+                   "control_period,torque,noise")
+    p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
+    p.add_argument("--backend", choices=["casadi", "c"], default="c",
+                   help="c (compiled runtime, default) or casadi")
+    p.add_argument("--quiet", action="store_true", help="no progress line per trial")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design-file key first (as for verify); repeatable")
+    p.set_defaults(func=_cmd_envelope)
     p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("-o", "--output", required=True, metavar="DIR",

@@ -1,0 +1,215 @@
+"""The deployment envelope of a design (``petal envelope``): for the design's law, the largest
+control period, the smallest torque limit and the largest position noise at which
+:func:`petal.verify.verify` still passes, each found by bisection on the simulated loop.
+
+* control period T: over whole multiples k·dt (dt must divide T), from the design's period (or
+  dt when it has none), doubled until verify fails, then bisected on k until the failing and
+  passing k are adjacent or within ``rtol`` of each other;
+* torque limit (``robot.max_torque``, every robot, at the design's period): from the peak
+  commanded torque of the nominal run (a limit that never binds), halved until verify fails,
+  then bisected geometrically until hi/lo ≤ 1 + ``rtol``; the smallest passing limit is
+  reported;
+* position noise (``simulation.sensing.position_noise``; needs a control period): from 1 mm,
+  doubled (or halved) to bracket, bisected geometrically like the torque.
+
+Each trial is one full verify run (the design's t_final unless overridden) and prints one
+progress line. Tolerance: the reported value passes; the next value tried beyond it failed, and
+it is within ``rtol`` (relative) of the reported one, or one dt for the period.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .design import Design
+
+QUANTITIES = ("control_period", "torque", "noise")
+NOISE_START = 1e-3          # m
+NOISE_RANGE = (1e-6, 10.0)  # m
+MAX_EXPANSIONS = 12
+
+
+@dataclass(frozen=True)
+class Trial:
+    quantity: str
+    value: float
+    passed: bool
+    failed: tuple[str, ...]
+    wall_time: float
+
+
+@dataclass
+class Envelope:
+    """The envelope of one design; ``None`` where no tried value passed (or, for the noise,
+    where the design has no control period)."""
+
+    design: str
+    law: str
+    control_period: float
+    baseline_passed: bool
+    max_control_period: float | None = None
+    min_torque_limit: float | None = None
+    max_position_noise: float | None = None
+    peak_commanded_torque: float | None = None
+    rtol: float = 0.05
+    notes: list[str] = field(default_factory=list)
+    trials: list[Trial] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        out = asdict(self)
+        out["tolerance"] = {"relative": self.rtol, "control_period": "one dt or rtol"}
+        return out
+
+    def write_json(self, path: str | Path) -> None:
+        from .verify import _write_atomic
+
+        _write_atomic(path, json.dumps(self.to_dict(), indent=2))
+
+    def __str__(self) -> str:
+        def fmt(v, unit):
+            return "none passed" if v is None else f"{v:.4g} {unit}"
+
+        return "\n".join([
+            f"petal envelope {self.design} ({self.law}, design period "
+            f"{self.control_period:g} s): baseline "
+            f"{'passed' if self.baseline_passed else 'FAILED'}",
+            f"  max control period   {fmt(self.max_control_period, 's')}",
+            f"  min torque limit     {fmt(self.min_torque_limit, 'N m')}"
+            + (f" (peak commanded {self.peak_commanded_torque:.4g} N m)"
+               if self.peak_commanded_torque is not None else ""),
+            f"  max position noise   {fmt(self.max_position_noise, 'm')}",
+            f"  {len(self.trials)} verify runs, bisection tolerance {self.rtol:g} (relative)",
+            *(f"  note: {n}" for n in self.notes)])
+
+
+class _Search:
+    """Runs trials (verify on a modified design) and reports a line per trial."""
+
+    def __init__(self, design: Design, backend: str, t_final: float | None, progress: bool,
+                 result: Envelope):
+        self.design, self.backend, self.t_final = design, backend, t_final
+        self.progress, self.result = progress, result
+
+    def trial(self, quantity: str, value: float, variant: Design):
+        from .verify import verify
+
+        started = time.perf_counter()
+        report = verify(variant, backend=self.backend, t_final=self.t_final)
+        wall = time.perf_counter() - started
+        failed = tuple(c.name for c in report.failed())
+        self.result.trials.append(Trial(quantity, value, report.passed, failed, wall))
+        if self.progress:
+            why = "" if report.passed else f" ({', '.join(failed[:3])}" + (
+                ", …)" if len(failed) > 3 else ")")
+            print(f"envelope {self.design.name}: {quantity} = {value:.4g}: "
+                  f"{'pass' if report.passed else 'FAIL'}{why} [{wall:.1f} s]",
+                  file=sys.stderr, flush=True)
+        return report
+
+
+def _geometric(passes, lo_fail: float, hi_pass: float, rtol: float) -> float:
+    """Bisect geometrically between a failing and a passing value; returns the passing end."""
+    fail, ok = lo_fail, hi_pass
+    while max(fail, ok) / min(fail, ok) > 1 + rtol:
+        mid = math.sqrt(fail * ok)
+        if passes(mid):
+            ok = mid
+        else:
+            fail = mid
+    return ok
+
+
+def _bracket(passes, start: float, factor: float, limit: float):
+    """From a passing ``start``, multiply by ``factor`` until a value fails (or ``limit``):
+    (last passing, first failing or None)."""
+    ok = start
+    for _ in range(MAX_EXPANSIONS):
+        nxt = ok * factor
+        if (factor > 1 and nxt > limit) or (factor < 1 and nxt < limit):
+            return ok, None
+        if not passes(nxt):
+            return ok, nxt
+        ok = nxt
+    return ok, None
+
+
+def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
+             t_final: float | None = None, progress: bool = True,
+             quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
+    """Search the envelope of ``design`` (module docstring)."""
+    spec = design.simulation
+    result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol)
+    search = _Search(design, backend, t_final, progress, result)
+    base = search.trial("baseline", spec.control_period, design)
+    result.baseline_passed = base.passed
+    result.peak_commanded_torque = base.peak_commanded_torque
+    if not base.passed:
+        result.notes.append("the design fails verify as it is: no envelope")
+        return result
+    if "control_period" in quantities:
+        result.max_control_period = _period_search(search, design, rtol)
+    if "torque" in quantities:
+        def torque_ok(tau):
+            return search.trial("max_torque", tau,
+                                design.replace_source("robot", max_torque=tau)).passed
+        peak = base.peak_commanded_torque
+        ok, fail = _bracket(torque_ok, peak, 0.5, peak * 1e-3)
+        result.min_torque_limit = ok if fail is None else _geometric(torque_ok, fail, ok, rtol)
+    if "noise" in quantities:
+        if spec.control_period <= 0:
+            result.notes.append("position noise needs simulation.control_period > 0")
+        else:
+            result.max_position_noise = _noise_search(search, design, rtol)
+    return result
+
+
+def _period_search(search: _Search, design: Design, rtol: float) -> float | None:
+    dt = design.simulation.dt
+    t_end = search.t_final or design.simulation.t_final
+    k_max = max(1, int(t_end / dt / 4))
+
+    def ok(k: int) -> bool:
+        return search.trial("control_period", k * dt, design.replace_source(
+            "simulation", control_period=k * dt)).passed
+
+    start = max(1, design.simulation.steps_per_period)
+    if start == 1 and design.simulation.control_period <= 0 and not ok(1):
+        return None
+    lo, hi = start, None
+    while hi is None:
+        k = min(lo * 2, k_max)
+        if k == lo:
+            return lo * dt
+        if ok(k):
+            lo = k
+        else:
+            hi = k
+    while hi - lo > max(1, int(rtol * lo)):
+        mid = (lo + hi) // 2
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo * dt
+
+
+def _noise_search(search: _Search, design: Design, rtol: float) -> float | None:
+    def ok(sigma: float) -> bool:
+        return search.trial("position_noise", sigma, design.replace_source(
+            "simulation.sensing", position_noise=sigma)).passed
+
+    if ok(NOISE_START):
+        good, bad = _bracket(ok, NOISE_START, 2.0, NOISE_RANGE[1])
+        return good if bad is None else _geometric(ok, bad, good, rtol)
+    bad = NOISE_START
+    good = bad / 2
+    while not ok(good):
+        bad, good = good, good / 2
+        if good < NOISE_RANGE[0]:
+            return None
+    return _geometric(ok, bad, good, rtol)
