@@ -186,3 +186,18 @@ def test_envelope_command(tmp_path, capsys):
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("envelope ")]
     assert len(lines) == len(data["trials"])            # one progress line per trial
     assert main(["envelope", str(path), "--only", "speed"]) == 2
+
+
+@pytest.mark.embedded
+def test_firmware_runs_the_sampled_loop(toolchain):
+    from petal.target import cpu_load, target_check
+
+    design = paper("simulation.control_period=0.001", 'gains.switching="implicit"',
+                   "robot.max_torque=100", "simulation.sensing.delay=1",
+                   "simulation.sensing.position_quantum=0.001")
+    report = target_check(design, n_trajectory=100, n_random=100, loop_time=0.02)
+    assert report.passed, str(report)
+    assert report.control_period == 1e-3 and report.loop_steps == 200
+    assert 0 < report.loop_error <= report.loop_tolerance
+    assert cpu_load(report.instructions_per_call, 1e-3) == pytest.approx(
+        report.instructions_per_call / 168e3)

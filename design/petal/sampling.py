@@ -203,6 +203,19 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
     return chunks, samples, x
 
 
+def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.ndarray:
+    """x after ``n_periods`` of the host C sampled loop from ``x0`` (delay and quantum as the
+    design, no noise): the reference of the firmware's closed-loop check."""
+    from .simulate import Progress
+
+    spec = design.simulation
+    m = steps_per_period(spec.control_period, spec.dt)
+    plant = build_plant(design.robots, spec.state, design.torque_limits)
+    _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
+                     _Loop(m, n_periods, m), None, Progress(1.0, "", False))
+    return x
+
+
 def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: InitialState,
                      robots: tuple, backend: str, record_every: int, progress: bool):
     """The sampled-data run behind :func:`petal.simulate.simulate` when T > 0 (module doc).

@@ -23,7 +23,10 @@ trajectory and random states,
   Δσ = that / φ. The floor a is the float resolution of a torque near zero;
 * a short closed-loop run of the target's stepper (float RK4) with the host's double run from
   the same state: ‖x_target − x_host‖∞ ≤ 4 K u max‖x‖∞ for K steps (worst-case linear growth
-  of one rounding per step and state). The run is short (0.05 s): in the reaching phase sgn is
+  of one rounding per step and state). With ``simulation.control_period`` > 0 both run the
+  sampled loop (``petal_simulate_sampled``: one control call per period, torque held; the
+  design's delay and position quantum, no noise) over whole periods. The run is short
+  (0.05 s): in the reaching phase sgn is
   constant and both runs switch alike; a level that already slides chatters within K_k·dt of
   its surface in both runs, a difference of O(K_k dt²) per step, far below the tolerance.
 
@@ -66,6 +69,15 @@ RHO = 64 * U_FLOAT      # relative bound, see the module docstring
 FLOOR = 1e-6            # N m, absolute floor
 CALIBRATION_LOOPS = 200000
 FIRMWARE_SOURCES = ("startup.c", "semihost.c", "harness.c")
+CLOCK_HZ = 168e6        # an STM32F4-class Cortex-M4F, for the CPU-load figure
+DEFAULT_LOAD_PERIOD = 1e-3   # s, the period the load is quoted at for a continuous design
+
+
+def cpu_load(instructions_per_call: float, period: float) -> float:
+    """Fraction of a ``CLOCK_HZ`` core one control call per ``period`` takes, counting one cycle
+    per instruction (QEMU -icount counts instructions; the M4's single-cycle FPU and ALU ops make
+    this a lower bound: divides, flash wait states and loads cost more)."""
+    return instructions_per_call / (period * CLOCK_HZ)
 
 
 @dataclass(frozen=True)
@@ -148,11 +160,24 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
         f"#define PETAL_TARGET_CALIBRATION {CALIBRATION_LOOPS}u",
         f"#define PETAL_TARGET_CONTROL {prefix}_control",
         f"#define PETAL_TARGET_SURFACE {prefix}_surface",
-        f"#define PETAL_TARGET_MODEL {prefix}_model", "",
+        f"#define PETAL_TARGET_MODEL {prefix}_model",
+        *_sampling_macros(design, n_states), "",
         f"extern const uint32_t petal_target_vectors[{n_vectors}][{1 + 6 * n}];",
         f"extern const uint32_t petal_target_loop[{1 + n_states}];",
         f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]);",
         "", "#endif", ""])
+
+
+def _sampling_macros(design: Design, ns: int) -> list[str]:
+    """The sampled loop of the firmware's closed-loop check (0 steps per period: continuous)."""
+    spec = design.simulation
+    n = design.n_robots
+    delay = spec.sensing.delay if spec.control_period > 0 else 0
+    quantum = float(np.float32(spec.sensing.position_quantum or 0.0))
+    return [f"#define PETAL_TARGET_STEPS_PER_PERIOD {spec.steps_per_period}L",
+            f"#define PETAL_TARGET_DELAY {delay}L",
+            f"#define PETAL_TARGET_QUANTUM {quantum!r}f",
+            f"#define PETAL_TARGET_WORK {8 * n + 5 * ns + 6 * n * (delay + 1) + 2 * n}"]
 
 
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
@@ -371,6 +396,7 @@ class TargetReport:
     bound: str = ""
     error_per_state: list = field(default_factory=list, repr=False)   # ‖ΔU‖∞ per state
     bound_per_state: list = field(default_factory=list, repr=False)
+    control_period: float = 0.0          # the closed loop was sampled at T (0: continuous)
 
     def __repr__(self) -> str:
         return (f"<TargetReport {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
@@ -407,7 +433,10 @@ class TargetReport:
                  f"{self.max_relative_error:.3g}, worst error/bound {self.worst_bound_ratio:.3g}",
                  f"  switching: sgn(s) differs in {self.switching_flips} components of "
                  f"{self.states_with_flips} states (compared with the target's own σ)",
-                 f"  closed loop: {self.loop_steps} RK4 steps, ‖x_target − x_host‖∞ "
+                 f"  closed loop: {self.loop_steps} RK4 steps"
+                 + (f" (sampled at T = {self.control_period:g} s, torque held)"
+                    if self.control_period else "")
+                 + ", ‖x_target − x_host‖∞ "
                  f"{self.loop_error:.3g} (tolerance {self.loop_tolerance:.3g})",
                  f"  stack {self.stack_bytes} B per control call, "
                  f"{self.instructions_per_call:.0f} instructions per control call (mean; max "
@@ -449,9 +478,19 @@ def switching_of(design: Design, s: np.ndarray) -> np.ndarray:
     kind, phi = design.gains.switching, design.gains.boundary_layer
     if kind == "sign":
         return np.sign(s)
+    if kind == "implicit":   # proj(s/(K_k T)), the layer per level
+        return np.clip(s / implicit_layers(design), -1, 1)
     if kind == "sat":
         return np.clip(s / phi, -1, 1)
     return np.tanh(s / phi)
+
+
+def implicit_layers(design: Design) -> np.ndarray:
+    """K_k T per component of s (Z order), the implicit law's layers."""
+    layers = np.zeros(2 * design.n_robots)
+    for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
+        layers[level.slice()] = g.reaching_rate * design.simulation.control_period
+    return layers
 
 
 def _switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
@@ -469,7 +508,9 @@ def _switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
         J = np.array(jac(v[0], X, Xd, v[1 + 4 * n:1 + 5 * n], v[1 + 5 * n:], np.zeros(2 * n)))
         ds = RHO * (lam * np.abs(design.cbt.apply(X)).max()
                     + np.abs(design.cbt.apply(Xd)).max())
-        out.append(np.abs(J).sum(axis=1).max() * ds / design.gains.boundary_layer)
+        phi = (float(implicit_layers(design).min()) if design.gains.switching == "implicit"
+               else design.gains.boundary_layer)
+        out.append(np.abs(J).sum(axis=1).max() * ds / phi)
     return np.array(out)
 
 
@@ -481,7 +522,11 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
 
     vectors = sample_states(design, n_trajectory, n_random, seed)
     x0 = np.asarray(np.float32(initial_state(design)), np.float64)
-    return vectors, x0, max(1, int(round(loop_time / design.simulation.dt)))
+    spec = design.simulation
+    if spec.control_period > 0:   # whole control periods
+        periods = max(1, int(round(loop_time / spec.control_period)))
+        return vectors, x0, periods * spec.steps_per_period
+    return vectors, x0, max(1, int(round(loop_time / spec.dt)))
 
 
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
@@ -533,8 +578,12 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         bound = bound + _switching_sensitivity(design, vectors)
     ratio = float((err / bound).max())
 
-    host = build(design).simulate(x0, spec.dt, steps)
-    x_host = host["x_final"]
+    if spec.control_period > 0:
+        from .sampling import compiled_final_state
+
+        x_host = compiled_final_state(design, x0, steps // spec.steps_per_period)
+    else:
+        x_host = build(design).simulate(x0, spec.dt, steps)["x_final"]
     loop_err = float(np.abs(out.x_final - x_host).max())
     loop_tol = 4 * steps * U_FLOAT * max(float(np.abs(x_host).max()), float(np.abs(x0).max()))
     checks = [
@@ -555,6 +604,7 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         stack_bytes=out.stack_bytes, instructions_per_call=out.instructions_per_call,
         instructions_max=float(out.instructions.max()), checks=checks,
         error_per_state=err.tolist(), bound_per_state=bound.tolist(),
+        control_period=spec.control_period,
         bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} N m")
 
 
@@ -602,6 +652,12 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
             "instructions_per_call": out.instructions_per_call,
             "instructions_max": float(out.instructions.max()),
             "heap_symbols": heap, "reachable_from_control": sorted(reach),
+            "control_period": design.simulation.control_period,
+            "cpu_load": {"clock_hz": CLOCK_HZ,
+                         "period": design.simulation.control_period or DEFAULT_LOAD_PERIOD,
+                         "load": cpu_load(out.instructions_per_call,
+                                          design.simulation.control_period
+                                          or DEFAULT_LOAD_PERIOD)},
             "double_routines_reachable": forbidden}
 
 
@@ -609,11 +665,14 @@ def markdown_table(rows: list[dict]) -> str:
     """The README's resource table."""
     head = ("| design | robots | flash (text+rodata+data) | RAM (data+bss) | controller object "
             "text | stack per control call (measured / static frame) | instructions per "
-            "control call (mean / max) | heap |\n|---|---|---|---|---|---|---|---|")
+            "control call (mean / max) | CPU load at 168 MHz (period) | heap |\n"
+            "|---|---|---|---|---|---|---|---|---|")
     body = [f"| `{r['design']}` | {r['robots']} | {r['flash_bytes']:,} B | {r['ram_bytes']:,} B "
             f"| {r['controller_object']['text']:,} B | {r['stack_bytes_measured']:,} B / "
             f"{r['stack_frame_static']['bytes']:,} B ({r['stack_frame_static']['kind']}) | "
             f"{r['instructions_per_call']:,.0f} / {r['instructions_max']:,.0f} | "
+            f"{100 * r['cpu_load']['load']:.2g} % ({1e3 * r['cpu_load']['period']:g} ms"
+            f"{'' if r['control_period'] else ', if sampled'}) | "
             f"{'none' if not r['heap_symbols'] else ', '.join(r['heap_symbols'])} |"
             for r in rows]
     return "\n".join([head, *body])

@@ -7,7 +7,8 @@
  *
  * Output lines: "CALIB loops ticks", then per vector "U k rc ticks bits..." (2n torques and the
  * SysTick ticks of that control call) and "S k bits..." (the surface s, 2n), "LOOP rc steps
- * bits..." (final state), "STACK bytes", "END". */
+ * bits..." (final state), "STACK bytes", "END". With PETAL_TARGET_STEPS_PER_PERIOD > 0 the
+ * closed loop is the sampled one (petal_simulate_sampled). */
 #include <stdint.h>
 
 #include "petal.h"
@@ -98,7 +99,7 @@ static uint32_t elapsed(uint32_t start, uint32_t stop) { return (start - stop) &
 
 int main(void) {
   petal_real t, X[2 * N], Xdot[2 * N], theta[N], thetadot[N], U[2 * N], s[2 * N];
-  petal_real x[NS], work[8 * N + 5 * NS], dt;
+  petal_real x[NS], work[PETAL_TARGET_WORK], dt;
   line_buffer out;
   uint32_t k, worst_stack = 0, start, stop;
   long steps_done = 0;
@@ -158,8 +159,23 @@ int main(void) {
 
   unpack(petal_target_loop, &dt, 1);
   unpack(petal_target_loop + 1, x, NS);
+#if PETAL_TARGET_STEPS_PER_PERIOD > 0
+  { /* the sampled loop: one control call per period, torque held over its RK4 steps */
+    petal_sampling sampling;
+    long periods_done = 0;
+    sampling.steps_per_period = PETAL_TARGET_STEPS_PER_PERIOD;
+    sampling.delay = PETAL_TARGET_DELAY;
+    sampling.position_quantum = PETAL_TARGET_QUANTUM;
+    sampling.noise = 0;
+    rc = petal_simulate_sampled(&PETAL_TARGET_MODEL, dt, &sampling, 0,
+                                PETAL_TARGET_LOOP_STEPS / PETAL_TARGET_STEPS_PER_PERIOD, 1, 0, x,
+                                work, 0, 0, &periods_done);
+    steps_done = periods_done * PETAL_TARGET_STEPS_PER_PERIOD;
+  }
+#else
   rc = petal_simulate(&PETAL_TARGET_MODEL, dt, 0, PETAL_TARGET_LOOP_STEPS, 1, 0, x, work, 0,
                       &steps_done);
+#endif
   line_text(&out, "LOOP ");
   line_uint(&out, (uint32_t)rc);
   line_uint(&out, (uint32_t)steps_done);
