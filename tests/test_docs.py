@@ -65,6 +65,8 @@ def test_every_check_is_documented():
                     potential={"b": 1.0, "c": 1.0}),
         make_design([3, 3], simulation={"t_final": 0.3, "dt": 1e-3},
                     verify={"uncertainty": {"mass": 0.1}}),
+        make_design([3, 3], simulation={"t_final": 0.3, "dt": 1e-3, "control_period": 2e-3},
+                    robot={"max_torque": 5.0}),
     ]
     seen = set()
     for d in designs:
