@@ -40,7 +40,8 @@ def _execute(name: str, tmp_path: Path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, min_images", [("01_reproduce_the_paper.ipynb", 5),
-                                              ("02_design_your_formation.ipynb", 2)])
+                                              ("02_design_your_formation.ipynb", 2),
+                                              ("06_the_deployed_loop.ipynb", 3)])
 def test_notebook_runs(tmp_path, monkeypatch, name, min_images):
     monkeypatch.delenv("MPLBACKEND", raising=False)
     _, images, errors = _execute(name, tmp_path)

@@ -123,9 +123,11 @@ def test_small_design_implicit_versus_sign():
         assert a.predicted_band == pytest.approx(a.reaching_rate * 2e-3)
         assert b.predicted_band < 1e-9
         assert abs(b.settling_time - a.settling_time) <= 0.1 * a.settling_time
-    # seeded fault for reaching-drift: the explicit law's torque steps perturb the centroid
-    failed = {c.name for c in sign.failed()}
-    assert failed == {"reaching-drift-centroid"}
+    assert sign.passed, str(sign)
+    # seeded fault for reaching-drift: 3 mm of position noise shifts the centroid's reaching
+    noisy = verify(small("implicit", {"sensing": {"position_noise": 0.003}}), backend="c")
+    drift = next(c for c in noisy.checks if c.name == "reaching-drift-centroid")
+    assert not drift.passed and drift.value > 0.05
 
 
 def test_paper_at_10ms_diverges_quickly(tmp_path, capsys):

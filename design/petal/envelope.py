@@ -57,6 +57,7 @@ class Envelope:
     max_position_noise: float | None = None
     peak_commanded_torque: float | None = None
     rtol: float = 0.05
+    searched: tuple[str, ...] = QUANTITIES
     notes: list[str] = field(default_factory=list)
     trials: list[Trial] = field(default_factory=list)
 
@@ -71,18 +72,20 @@ class Envelope:
         _write_atomic(path, json.dumps(self.to_dict(), indent=2))
 
     def __str__(self) -> str:
-        def fmt(v, unit):
+        def fmt(v, unit, quantity):
+            if quantity not in self.searched:
+                return "not searched"
             return "none passed" if v is None else f"{v:.4g} {unit}"
 
         return "\n".join([
             f"petal envelope {self.design} ({self.law}, design period "
             f"{self.control_period:g} s): baseline "
             f"{'passed' if self.baseline_passed else 'FAILED'}",
-            f"  max control period   {fmt(self.max_control_period, 's')}",
-            f"  min torque limit     {fmt(self.min_torque_limit, 'N m')}"
+            f"  max control period   {fmt(self.max_control_period, 's', 'control_period')}",
+            f"  min torque limit     {fmt(self.min_torque_limit, 'N m', 'torque')}"
             + (f" (peak commanded {self.peak_commanded_torque:.4g} N m)"
                if self.peak_commanded_torque is not None else ""),
-            f"  max position noise   {fmt(self.max_position_noise, 'm')}",
+            f"  max position noise   {fmt(self.max_position_noise, 'm', 'noise')}",
             f"  {len(self.trials)} verify runs, bisection tolerance {self.rtol:g} (relative)",
             *(f"  note: {n}" for n in self.notes)])
 
@@ -143,7 +146,8 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
     """Search the envelope of ``design`` (module docstring)."""
     spec = design.simulation
-    result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol)
+    result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
+                      searched=tuple(quantities))
     search = _Search(design, backend, t_final, progress, result)
     base = search.trial("baseline", spec.control_period, design)
     result.baseline_passed = base.passed

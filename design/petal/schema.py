@@ -107,8 +107,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "reaching_slack": Key("number ≥ 0", 3.0, "dt",
                               "allowed excess of measured reaching over the closed form"),
         "reaching_drift": Key("number > 0", 0.05, "",
-                              "sampled loop: allowed drift of the reaching time caused by the "
-                              "held torque, relative to the closed form (petal.bands)"),
+                              "sampled loop: allowed shift of the measured reaching time from "
+                              "the closed form, relative to it"),
         "min_distance": Key("number ≥ 0", 0.0, "m", "required minimum inter-robot distance"),
         "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),
         "checks": Key("list of check names", None, "",

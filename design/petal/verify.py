@@ -73,7 +73,7 @@ class LevelReport:
     reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
     reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
     reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
-    reaching_drift_relative: float | None = None  # sampled: max_i allowance_i/(ε‖s(0)‖∞/δ)
+    reaching_drift_relative: float | None = None  # sampled: max_i |Δt_i| / (ε‖s(0)‖∞/δ)
     quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
     predicted_band: float = 0.0                   # the theory's, for the law and period
     band_window: str = ""                         # "after reaching" or "last quarter …"
@@ -406,7 +406,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                 allow = drift_allowance(run, g, s, per)
                 drift_periods = float(allow.max()) / dt
                 excess = float((errs - allow).max()) / dt
-                drift_rel = float(allow.max()) / max(closed, dt)
+                drift_rel = float(errs.max()) / max(closed, dt)
         env_t = t if reach is None else t[t <= reach]
         K_env = max(K_eff, 0.0)
         lag = slack_dt * dt + (cumulative_drift(run, g, s, env_t) if run.control_period > 0
@@ -470,9 +470,8 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
             checks.append(Check(f"{prefix}reaching-drift-{lv.name}",
                                 lv.reaching_drift_relative <= drift_tol,
                                 lv.reaching_drift_relative, drift_tol,
-                                "held-torque drift Σ|D_i,j|/K of the worst component "
-                                "relative to the level's closed form ε‖s(0)‖∞/δ "
-                                "(verify.reaching_drift)"))
+                                "max over components |t_reach,i − ε|s_i(0)|/δ| relative to "
+                                "the level's closed form ε‖s(0)‖∞/δ (verify.reaching_drift)"))
         else:
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
