@@ -59,6 +59,7 @@ def test_orbit_band_of_the_sampled_map():
     assert orbit_band("sign", 100.0, 1e-3, 0.05) == pytest.approx(0.1)
     assert orbit_band("sat", 100.0, 1e-3, 0.04) == pytest.approx(0.06)
     assert orbit_band("sat", 10.0, 1e-3, 0.05) == 0.0
+    assert orbit_band("sat", 1 / (0.1 * 0.1), 1e-3, 0.05) == pytest.approx(0.05)   # K T = 2φ
     s = orbit_band("tanh", 100.0, 1e-3, 0.02)
     assert 2 * s == pytest.approx(0.1 * np.tanh(s / 0.02), rel=1e-12) and s > 0.02
     assert orbit_band("implicit", 100.0, 1e-3, 0.05) == 0.0

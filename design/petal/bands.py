@@ -7,10 +7,13 @@ Predicted band of level k, from the nominal sampled map of the reaching law
 
 * explicit laws: the largest |s| on a period-2 orbit of that map, where the map does not
   contract to 0: sgn → K_k T (orbits a, a − K_k T for every a in (0, K_k T));
-  sat(s/φ) with K_k T ≥ 2φ → K_k T − φ (the orbits left in the saturated region);
+  sat(s/φ) with K_k T ≥ 2φ → K_k T − φ (the orbits left in the saturated region; at
+  K_k T = 2φ the linear region's s ↦ −s adds orbits up to φ = K_k T − φ);
   tanh(s/φ) with K_k T > 2φ → the root s* of 2s = K_k T tanh(s/φ) (its only 2-cycle);
 * implicit (σ = proj(s/(K_k T))): s_{j+1} = 0 from any |s_j| ≤ K_k T, and so do sat and tanh
-  when K_k T < 2φ (the map contracts): nominally the band is the rounding level,
+  when K_k T < 2φ (the map contracts; for sat inside its layer at the rate |1 − K_k T/φ| per
+  period, so the measured band then includes that approach): nominally the band is the
+  rounding level,
   :data:`ROUNDING` · (λ_k‖Z_k‖∞ + ‖Ż_k‖∞). What the nominal map leaves out sets the measured
   band then: the held equivalent control goes stale within a period, an O(T²) drift of s;
 * continuous evaluation (T = 0, RK4 at every stage): sgn → K_k dt/2 (SPEC §5), others the
@@ -43,12 +46,13 @@ SETTLE_PERIODS = 3
 def orbit_band(law: str, K: float, T: float, phi: float) -> float:
     """Largest |s| on a period-2 orbit of s ↦ s − K T sw(s); 0 where the map contracts."""
     reach = K * T
+    edge = 2 * phi * (1 - 1e-9)    # K T = 2φ to rounding: sat's linear region flips s to −s
     if law == "sign":
         return reach
     if law == "sat":
-        return reach - phi if reach >= 2 * phi else 0.0
+        return reach - phi if reach >= edge else 0.0
     if law == "tanh":
-        if reach <= 2 * phi:
+        if reach <= edge:
             return 0.0
         s = reach / 2          # fixed point of s = (K T / 2) tanh(s/φ), from above
         for _ in range(200):
