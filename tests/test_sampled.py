@@ -204,3 +204,17 @@ def test_firmware_runs_the_sampled_loop(toolchain):
     assert 0 < report.loop_error <= report.loop_tolerance
     assert cpu_load(report.instructions_per_call, 1e-3) == pytest.approx(
         report.instructions_per_call / 168e3)
+
+
+def test_continuous_runs_end_early_when_they_diverge():
+    # δ_intra = 1e9 at dt = 10 ms: the first step throws the robots beyond 1e6 m
+    d = make_design([3, 3], gains={"epsilon": [0.3, 0.3], "delta": [1e9, 1.0, 1.0]},
+                    simulation={"t_final": 1.0, "dt": 1e-2,
+                                "initial": {"seed": 3, "box": [12.0, 12.0]}})
+    runs = [simulate(d), simulate(d, backend="c")]
+    for run in runs:
+        assert run.diverged_at == pytest.approx(0.01) and np.all(np.isfinite(run.X))
+    assert np.array_equal(runs[0].X, runs[1].X)
+    report = verify(d)
+    assert not report.passed and report.diverged_at == pytest.approx(0.01)
+    assert not next(c for c in report.checks if c.name == "diverged").passed

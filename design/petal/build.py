@@ -146,8 +146,10 @@ class CompiledDesign:
         return U
 
     def run(self, x, dt: float, n_steps: int, record_every: int = 1, progress=None,
-            chunk: int = 20000):
-        """Integrate from state ``x``; returns (list of record dicts, final state)."""
+            chunk: int = 20000, stop_on_nonfinite: bool = False):
+        """Integrate from state ``x``; returns (list of record dicts, final state). With
+        ``stop_on_nonfinite`` a controller that refuses a non-finite state ends the run with
+        the records made so far (a diverged run) instead of raising."""
         x = self._arr(x, self.plant.n_states).copy()
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
         n, chunks, k = self.n, [], 0
@@ -166,6 +168,10 @@ class CompiledDesign:
             rc = self.lib.petal_simulate(self._model_addr, self._real(dt), k, steps,
                                          record_every, phase, x.ctypes.data, work.ctypes.data,
                                          ctypes.byref(records), ctypes.byref(done))
+            if rc == 1 and stop_on_nonfinite:
+                kept = max(0, (done.value - phase + record_every - 1) // record_every)
+                chunks.append({key: v[:kept].astype(np.float64) for key, v in rec.items()})
+                return chunks, x.astype(np.float64)
             if rc != 0:
                 raise RuntimeError(f"petal_simulate failed with code {rc} at step "
                                    f"{k + done.value}")

@@ -204,11 +204,21 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         from .build import build
 
         lib = build(design, plant_robots=robots, state=spec.state)
-        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
+        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
     else:
         raise ValueError(f"unknown backend {backend!r} (casadi or c)")
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+    diverged = _diverged_rows(rec, n_steps, record_every)
+    if diverged is not None:   # ended early (petal.sampling.DIVERGENCE_LIMIT): keep the rest
+        rec = {k: v[:diverged] for k, v in rec.items()}
+        times = np.arange(0, diverged) * record_every * dt
+        e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
+        return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"],
+                                rec["thetadot"], rec["U"], e, edot, s, x, dt, spec.state,
+                                backend, robots, wall, potential=fpot, potential_rate=fpot_dot,
+                                torque_limits=design.torque_limits,
+                                diverged_at=float(diverged * record_every * dt))
     # The final sample, so that records span [0, t_final].
     outs = [np.array(v).ravel() for v in plant.output(x)]
     u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
@@ -220,6 +230,18 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
                             potential=fpot, potential_rate=fpot_dot)
+
+
+def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:
+    """Rows before the first bad record (petal.sampling.first_bad_row), or before the end of
+    a run that stopped short; None for a complete, bounded run."""
+    from .sampling import first_bad_row
+
+    bad = first_bad_row(rec)
+    expected = len(range(0, n_steps, record_every))
+    if bad is None and len(rec["X"]) == expected:
+        return None
+    return max(1, len(rec["X"]) if bad is None else bad)
 
 
 def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
@@ -239,6 +261,10 @@ def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
         x = x_all[:, -1]
         k += n
         bar.update(k * dt)
+        from .sampling import first_bad_row
+
+        if first_bad_row(chunks[-1]) is not None:   # diverged: stop here
+            break
     return chunks, x
 
 
