@@ -123,7 +123,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
                "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
                "min_distance": dmin, "min_distance_pair": [pair[0] + 1, pair[1] + 1],
-               "peak_torque": float(np.abs(run.U).max()),
+               "peak_torque": float(np.abs(run.applied_samples()).max()),
+               "peak_commanded_torque": float(np.abs(run.control_samples()[1]).max()),
+               "control_period": run.control_period, "diverged_at": run.diverged_at,
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
                                    for lv in design.topology.levels}}
