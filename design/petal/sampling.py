@@ -109,6 +109,13 @@ def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
     return int(idx[0]) if idx.size else None
 
 
+class _Sampling(ctypes.Structure):
+    """``petal_sampling`` of runtime/petal.h (double build)."""
+
+    _fields_ = [("steps_per_period", ctypes.c_long), ("delay", ctypes.c_long),
+                ("position_quantum", ctypes.c_double), ("noise", ctypes.c_void_p)]
+
+
 class _Loop:
     """Chunks of whole periods; records every ``every``-th RK4 step (counted from t = 0)."""
 
@@ -168,10 +175,6 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
     x = np.ascontiguousarray(x, float).copy()
     noise = None if noise is None else np.ascontiguousarray(noise)
 
-    class Sampling(ctypes.Structure):
-        _fields_ = [("steps_per_period", ctypes.c_long), ("delay", ctypes.c_long),
-                    ("position_quantum", real), ("noise", ptr)]
-
     from .build import _Records
 
     chunks, samples = [], []
@@ -181,7 +184,7 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
                "theta": np.zeros((rows, n)), "thetadot": np.zeros((rows, n)),
                "U": np.zeros((rows, 2 * n))}
         U = np.zeros((count, 2 * n))
-        spec = Sampling(m, sensing.delay, sensing.position_quantum or 0.0,
+        spec = _Sampling(m, sensing.delay, sensing.position_quantum or 0.0,
                         None if noise is None else noise[j:].ctypes.data)
         records = _Records(*(rec[k].ctypes.data for k in (*FIELDS, "U")))
         done = ctypes.c_long(0)

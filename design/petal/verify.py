@@ -33,6 +33,13 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .analysis import eigen_view, linearized_loop
+from .bands import (
+    annotate_levels,
+    cumulative_drift,
+    drift_allowance,
+    resolution,
+    torque_figures,
+)
 from .design import Design
 from .robot import RobotParams
 from .simulate import SimulationResult, simulate
@@ -372,8 +379,6 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                    slack_dt: float) -> list[LevelReport]:
     """Per-level figures of SPEC §5 on one run (times in steps of the controller: dt, or the
     control period T of a sampled run)."""
-    from .bands import annotate_levels, cumulative_drift, drift_allowance, resolution
-
     d, t, dt = run.design, run.t, resolution(run.design, run.dt)
     torques = level_torques(run)
     out = []
@@ -496,8 +501,6 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
-    from .bands import resolution, torque_figures
-
     checks = _level_checks(levels, slack, resolution(design, run.dt),
                            drift_tol=spec.reaching_drift)
     moving = levels_to_reach(levels)
