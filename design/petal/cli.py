@@ -39,9 +39,13 @@ def summary(design) -> str:
         lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
                      f"lambda {g.lam:<8.4g} delta {g.delta:<8.4g} eps {g.epsilon:<8.4g} "
                      f"K=delta/eps {g.reaching_rate:.4g}")
-    lines.append(f"switching   {design.gains.switching}"
-                 + (f" (boundary layer {design.gains.boundary_layer})"
-                    if design.gains.switching != "sign" else ""))
+    law, period = design.gains.switching, design.simulation.control_period
+    layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
+             f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
+    lines.append(f"switching   {law}{layer}")
+    if period > 0:
+        lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
+                     f"{design.simulation.steps_per_period} RK4 steps)")
     lines.append(f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
     return "\n".join(lines)
