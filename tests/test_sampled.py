@@ -218,3 +218,12 @@ def test_continuous_runs_end_early_when_they_diverge():
     report = verify(d)
     assert not report.passed and report.diverged_at == pytest.approx(0.01)
     assert not next(c for c in report.checks if c.name == "diverged").passed
+
+
+def test_continuous_run_saturates_too():
+    d = make_design([3, 3], robot={"max_torque": 5.0},
+                    simulation={"t_final": 0.3, "dt": 1e-3,
+                                "initial": {"seed": 3, "box": [12.0, 12.0]}})
+    run = simulate(d, backend="c")
+    assert np.abs(run.U).max() > 5.0 >= np.abs(run.applied_samples()).max()
+    assert np.array_equal(simulate(d).X, run.X)

@@ -100,13 +100,15 @@ def team_window(run, levels) -> tuple[float, str]:
     return window_start(run.t, latest, step)
 
 
-def switching_values(design: Design, gains: LevelGains, s: np.ndarray) -> np.ndarray:
-    """σ = sw(s) of the design's law for one level (numpy), as the controller computes it."""
+def switching_values(design: Design, s: np.ndarray,
+                     implicit_layer: float | np.ndarray | None = None) -> np.ndarray:
+    """σ = sw(s) of the design's law, elementwise (numpy), as the controller computes it;
+    ``implicit_layer`` is K_k T for the implicit law (a number, or one per component)."""
     law, phi = design.gains.switching, design.gains.boundary_layer
     if law == "sign":
         return np.sign(s)
     if law == "implicit":
-        phi = gains.reaching_rate * design.simulation.control_period
+        phi = implicit_layer
     return np.tanh(s / phi) if law == "tanh" else np.clip(s / phi, -1.0, 1.0)
 
 
@@ -116,7 +118,7 @@ def _period_drift(run, gains: LevelGains, s: np.ndarray) -> tuple[np.ndarray, np
     t_j = run.control_samples()[0]
     idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
     s_j = s[idx]
-    sigma = switching_values(run.design, gains, s_j[:-1])
+    sigma = switching_values(run.design, s_j[:-1], gains.reaching_rate * T)
     return t_j[1:], np.abs(np.diff(s_j, axis=0) + gains.reaching_rate * T * sigma)
 
 

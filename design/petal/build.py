@@ -94,6 +94,22 @@ class _Records(ctypes.Structure):
     _fields_ = [(name, ctypes.c_void_p) for name in ("X", "Xdot", "theta", "thetadot", "U")]
 
 
+RECORD_FIELDS = ("X", "Xdot", "theta", "thetadot", "U")
+
+
+def record_rows(steps: int, phase: int, every: int) -> int:
+    """Rows recorded over ``steps`` steps: those with k ≥ phase and (k − phase) % every == 0."""
+    return max(0, (steps - phase + every - 1) // every)
+
+
+def record_buffers(rows: int, n: int, dtype=np.float64) -> tuple[dict, _Records]:
+    """Zeroed record arrays (rows × 2n, or n for theta/thetadot) and the ``petal_records``
+    pointing at them."""
+    rec = {name: np.zeros((rows, n if name.startswith("theta") else 2 * n), dtype)
+           for name in RECORD_FIELDS}
+    return rec, _Records(*(rec[name].ctypes.data for name in RECORD_FIELDS))
+
+
 @dataclass(eq=False)
 class CompiledDesign:
     """A loaded host build: ``control`` and ``simulate`` on numpy arrays."""
@@ -156,20 +172,14 @@ class CompiledDesign:
         while k < n_steps:
             steps = min(chunk, n_steps - k)
             phase = (-k) % record_every
-            rows = max(0, (steps - phase + record_every - 1) // record_every)
-            rec = {"X": np.zeros((rows, 2 * n), self.dtype),
-                   "Xdot": np.zeros((rows, 2 * n), self.dtype),
-                   "theta": np.zeros((rows, n), self.dtype),
-                   "thetadot": np.zeros((rows, n), self.dtype),
-                   "U": np.zeros((rows, 2 * n), self.dtype)}
-            records = _Records(*(rec[name].ctypes.data for name in
-                                 ("X", "Xdot", "theta", "thetadot", "U")))
+            rows = record_rows(steps, phase, record_every)
+            rec, records = record_buffers(rows, n, self.dtype)
             done = ctypes.c_long(0)
             rc = self.lib.petal_simulate(self._model_addr, self._real(dt), k, steps,
                                          record_every, phase, x.ctypes.data, work.ctypes.data,
                                          ctypes.byref(records), ctypes.byref(done))
             if rc == 1 and stop_on_nonfinite:
-                kept = max(0, (done.value - phase + record_every - 1) // record_every)
+                kept = record_rows(done.value, phase, record_every)
                 chunks.append({key: v[:kept].astype(np.float64) for key, v in rec.items()})
                 return chunks, x.astype(np.float64)
             if rc != 0:

@@ -104,7 +104,7 @@ class SimulationSpec:
     @property
     def steps_per_period(self) -> int:
         """m = T/dt, RK4 steps per control period (0 when continuous)."""
-        return int(round(self.control_period / self.dt)) if self.control_period > 0 else 0
+        return period_steps(self.control_period, self.dt) if self.control_period > 0 else 0
 
 
 @dataclass(frozen=True)
@@ -496,15 +496,23 @@ def _torque_limits(table: dict, topo: Topology) -> tuple[float | None, ...]:
     return out if any(v is not None for v in out) else ()
 
 
+def period_steps(period: float, dt: float) -> int:
+    """m = T/dt, RK4 steps per control period; refused unless dt divides T to rounding,
+    |T/dt − round(T/dt)| ≤ 1e-9·T/dt."""
+    ratio = period / dt
+    m = int(round(ratio))
+    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+        raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple of "
+                          f"simulation.dt = {dt:g} s (T/dt = {ratio:.12g}); the torque is held "
+                          "over whole RK4 steps")
+    return m
+
+
 def _sampling(s: dict, sensing: dict, dt: float, t_final: float) -> tuple[float, SensingSpec]:
     """``simulation.control_period`` (dt must divide it) and ``[simulation.sensing]``."""
     period = _number(s["control_period"], "simulation.control_period", nonneg=True)
     if period > 0:
-        ratio = period / dt
-        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-            raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple "
-                              f"of simulation.dt = {dt:g} s (T/dt = {ratio:.12g}); the torque is "
-                              "held over whole RK4 steps")
+        period_steps(period, dt)
         if period > t_final:
             raise DesignError(f"simulation.control_period: {period:g} s is longer than "
                               f"t_final {t_final:g} s")

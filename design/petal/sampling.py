@@ -24,23 +24,13 @@ import time
 import casadi as ca
 import numpy as np
 
-from .design import Design, InitialState, SensingSpec
-from .errors import DesignError
+from .build import build, record_buffers, record_rows
+from .design import Design, InitialState, SensingSpec, period_steps
 from .plant import Plant, build_plant
 
 CHUNK_STEPS = 2000
 DIVERGENCE_LIMIT = 1e6
 FIELDS = ("X", "Xdot", "theta", "thetadot")
-
-
-def steps_per_period(period: float, dt: float) -> int:
-    """m = T/dt, refused unless dt divides T to rounding (|T/dt − round(T/dt)| ≤ 1e-9 T/dt)."""
-    ratio = period / dt
-    m = int(round(ratio))
-    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
-        raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple of "
-                          f"dt = {dt:g} s (T/dt = {ratio:.12g})")
-    return m
 
 
 def noise_table(sensing: SensingSpec, n: int, n_periods: int) -> np.ndarray | None:
@@ -159,8 +149,6 @@ def _run_casadi(design, plant, x, dt, m, loop, noise, bar):
 
 
 def _run_c(design, plant, x, dt, m, loop, noise, bar):
-    from .build import build
-
     lib = build(design, plant_robots=plant.robots, state=plant.state)
     real = ctypes.c_double
     n, ptr = design.n_robots, ctypes.c_void_p
@@ -174,19 +162,13 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
     work = np.zeros(size(lib._model_addr, sensing.delay))
     x = np.ascontiguousarray(x, float).copy()
     noise = None if noise is None else np.ascontiguousarray(noise)
-
-    from .build import _Records
-
     chunks, samples = [], []
     for j, count, phase in loop.chunks():
-        rows = max(0, (count * m - phase + loop.every - 1) // loop.every)
-        rec = {"X": np.zeros((rows, 2 * n)), "Xdot": np.zeros((rows, 2 * n)),
-               "theta": np.zeros((rows, n)), "thetadot": np.zeros((rows, n)),
-               "U": np.zeros((rows, 2 * n))}
+        rows = record_rows(count * m, phase, loop.every)
+        rec, records = record_buffers(rows, n)
         U = np.zeros((count, 2 * n))
         spec = _Sampling(m, sensing.delay, sensing.position_quantum or 0.0,
                         None if noise is None else noise[j:].ctypes.data)
-        records = _Records(*(rec[k].ctypes.data for k in (*FIELDS, "U")))
         done = ctypes.c_long(0)
         rc = fn(lib._model_addr, dt, ctypes.byref(spec), j, count, loop.every, phase,
                 x.ctypes.data, work.ctypes.data, ctypes.byref(records), U.ctypes.data,
@@ -195,7 +177,7 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
             raise RuntimeError(f"petal_simulate_sampled failed with code {rc}")
         if rc == 1:   # the controller saw a non-finite measurement: keep what was recorded
             steps = done.value * m
-            rows_done = max(0, (steps - phase + loop.every - 1) // loop.every)
+            rows_done = record_rows(steps, phase, loop.every)
             rec = {k: v[:rows_done] for k, v in rec.items()}
             U = U[:done.value]
         chunks.append(rec)
@@ -212,7 +194,7 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
     from .simulate import Progress
 
     spec = design.simulation
-    m = steps_per_period(spec.control_period, spec.dt)
+    m = period_steps(spec.control_period, spec.dt)
     plant = build_plant(design.robots, spec.state, design.torque_limits)
     _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
                      _Loop(m, n_periods, m), None, Progress(1.0, "", False))
@@ -228,7 +210,7 @@ def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: Init
     from .simulate import Progress, SimulationResult, _surfaces
 
     spec = design.simulation
-    m = steps_per_period(spec.control_period, dt)
+    m = period_steps(spec.control_period, dt)
     n_periods = max(1, int(t_final / spec.control_period + 1e-9))
     plant = build_plant(robots, spec.state, design.torque_limits)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,

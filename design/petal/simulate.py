@@ -213,23 +213,20 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     if diverged is not None:   # ended early (petal.sampling.DIVERGENCE_LIMIT): keep the rest
         rec = {k: v[:diverged] for k, v in rec.items()}
         times = np.arange(0, diverged) * record_every * dt
-        e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
-        return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"],
-                                rec["thetadot"], rec["U"], e, edot, s, x, dt, spec.state,
-                                backend, robots, wall, potential=fpot, potential_rate=fpot_dot,
-                                torque_limits=design.torque_limits,
-                                diverged_at=float(diverged * record_every * dt))
-    # The final sample, so that records span [0, t_final].
-    outs = [np.array(v).ravel() for v in plant.output(x)]
-    u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
-    times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
-    fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
-    for key, last in {**fields_, "U": u_final}.items():
-        rec[key] = np.vstack([rec[key], last[None, :]])
+    else:   # the final sample, so that records span [0, t_final]
+        outs = [np.array(v).ravel() for v in plant.output(x)]
+        u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+        times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
+        fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
+        for key, last in {**fields_, "U": u_final}.items():
+            rec[key] = np.vstack([rec[key], last[None, :]])
     e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
-                            potential=fpot, potential_rate=fpot_dot)
+                            potential=fpot, potential_rate=fpot_dot,
+                            torque_limits=design.torque_limits,
+                            diverged_at=None if diverged is None
+                            else float(diverged * record_every * dt))
 
 
 def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:

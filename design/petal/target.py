@@ -51,6 +51,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .bands import switching_values
 from .build import WARNINGS, build, runtime_dir
 from .codegen import CodegenOptions, emit_body, generate
 from .design import Design
@@ -474,15 +475,9 @@ def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 
 
 
 def switching_of(design: Design, s: np.ndarray) -> np.ndarray:
-    """sw(s) of the design's switching function, elementwise (numpy)."""
-    kind, phi = design.gains.switching, design.gains.boundary_layer
-    if kind == "sign":
-        return np.sign(s)
-    if kind == "implicit":   # proj(s/(K_k T)), the layer per level
-        return np.clip(s / implicit_layers(design), -1, 1)
-    if kind == "sat":
-        return np.clip(s / phi, -1, 1)
-    return np.tanh(s / phi)
+    """sw(s) of the design's switching function, elementwise (numpy; s in Z order)."""
+    implicit = design.gains.switching == "implicit"
+    return switching_values(design, s, implicit_layers(design) if implicit else None)
 
 
 def implicit_layers(design: Design) -> np.ndarray:
