@@ -33,6 +33,7 @@ WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-pr
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
 
 
+NONFINITE_INPUT, NONFINITE_OUTPUT = 1, 3   # PETAL_ERR_NONFINITE, PETAL_ERR_NONFINITE_OUTPUT
 HOST_BUILD_KIND = "host-build"
 """The kind recorded in the marker of a ``petal build -o DIR`` folder (see :mod:`petal._io`)."""
 
@@ -69,7 +70,8 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     published into ``out_dir`` only when the build succeeded (a failed build leaves nothing);
     a non-empty ``out_dir`` that is not a previous host build is refused unless ``force``.
     """
-    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)
+    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state,
+                        design.torque_limits)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     if out_dir is not None:
         def owned() -> Path:
@@ -101,6 +103,22 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
 
 class _Records(ctypes.Structure):
     _fields_ = [(name, ctypes.c_void_p) for name in ("X", "Xdot", "theta", "thetadot", "U")]
+
+
+RECORD_FIELDS = ("X", "Xdot", "theta", "thetadot", "U")
+
+
+def record_rows(steps: int, phase: int, every: int) -> int:
+    """Rows recorded over ``steps`` steps: those with k ≥ phase and (k − phase) % every == 0."""
+    return max(0, (steps - phase + every - 1) // every)
+
+
+def record_buffers(rows: int, n: int, dtype=np.float64) -> tuple[dict, _Records]:
+    """Zeroed record arrays (rows × 2n, or n for theta/thetadot) and the ``petal_records``
+    pointing at them."""
+    rec = {name: np.zeros((rows, n if name.startswith("theta") else 2 * n), dtype)
+           for name in RECORD_FIELDS}
+    return rec, _Records(*(rec[name].ctypes.data for name in RECORD_FIELDS))
 
 
 @dataclass(eq=False)
@@ -161,8 +179,10 @@ class CompiledDesign:
         return U
 
     def run(self, x, dt: float, n_steps: int, record_every: int = 1, progress=None,
-            chunk: int = 20000):
-        """Integrate from state ``x``; returns (list of record dicts, final state)."""
+            chunk: int = 20000, stop_on_nonfinite: bool = False):
+        """Integrate from state ``x``; returns (list of record dicts, final state). With
+        ``stop_on_nonfinite`` a controller that refuses a non-finite state ends the run with
+        the records made so far (a diverged run) instead of raising."""
         _check_run_args(dt, n_steps, record_every, chunk)
         x = self._arr(x, self.plant.n_states, "x").copy()
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
@@ -170,18 +190,16 @@ class CompiledDesign:
         while k < n_steps:
             steps = min(chunk, n_steps - k)
             phase = (-k) % record_every
-            rows = max(0, (steps - phase + record_every - 1) // record_every)
-            rec = {"X": np.zeros((rows, 2 * n), self.dtype),
-                   "Xdot": np.zeros((rows, 2 * n), self.dtype),
-                   "theta": np.zeros((rows, n), self.dtype),
-                   "thetadot": np.zeros((rows, n), self.dtype),
-                   "U": np.zeros((rows, 2 * n), self.dtype)}
-            records = _Records(*(rec[name].ctypes.data for name in
-                                 ("X", "Xdot", "theta", "thetadot", "U")))
+            rows = record_rows(steps, phase, record_every)
+            rec, records = record_buffers(rows, n, self.dtype)
             done = ctypes.c_long(0)
             rc = self.lib.petal_simulate(self._model_addr, self._real(dt), k, steps,
                                          record_every, phase, x.ctypes.data, work.ctypes.data,
                                          ctypes.byref(records), ctypes.byref(done))
+            if rc in (NONFINITE_INPUT, NONFINITE_OUTPUT) and stop_on_nonfinite:
+                kept = record_rows(done.value, phase, record_every)
+                chunks.append({key: v[:kept].astype(np.float64) for key, v in rec.items()})
+                return chunks, x.astype(np.float64)
             if rc != 0:
                 raise RuntimeError(f"petal_simulate failed with code {rc} at step "
                                    f"{k + done.value}")

@@ -1,5 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
-resources, presets.
+"""The ``petal`` command line: check, derive, simulate, verify, envelope, generate, build,
+target-check, resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -55,9 +55,13 @@ def summary(design) -> str:
         lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
                      f"lambda {g.lam:<8.4g} delta {g.delta:<8.4g} eps {g.epsilon:<8.4g} "
                      f"K=delta/eps {g.reaching_rate:.4g}")
-    lines.append(f"switching   {design.gains.switching}"
-                 + (f" (boundary layer {design.gains.boundary_layer})"
-                    if design.gains.switching != "sign" else ""))
+    law, period = design.gains.switching, design.simulation.control_period
+    layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
+             f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
+    lines.append(f"switching   {law}{layer}")
+    if period > 0:
+        lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
+                     f"{design.simulation.steps_per_period} RK4 steps)")
     lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
                  else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
@@ -152,7 +156,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                "backend": run.backend, "state": run.state, "wall_time": run.wall_time,
                "min_distance": dmin if robots else None,
                "min_distance_pair": list(robots) if robots else None,
-               "peak_torque": float(np.abs(run.U).max()),
+               "peak_torque": float(np.abs(run.applied_samples()).max()),
+               "peak_commanded_torque": float(np.abs(run.control_samples()[1]).max()),
+               "control_period": run.control_period, "diverged_at": run.diverged_at,
                "constraint_drift": float(run.constraint_drift().max()),
                "final_error_inf": {lv.name: float(np.abs(run.level(lv.name)["e"][-1]).max())
                                    for lv in design.topology.levels if lv.size}}
@@ -190,6 +196,24 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         failed = ", ".join(c.name for c in report.failed())
         print(f"petal verify: FAILED: {failed}", file=sys.stderr)
     return 0 if report.passed else 1
+
+
+def _cmd_envelope(args: argparse.Namespace) -> int:
+    from .envelope import QUANTITIES, envelope
+
+    design = load_with_overrides(args.design, args.set)
+    _positive(args.t_final, "--t-final")
+    _positive(args.rtol, "--rtol")
+    only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
+    unknown = [q for q in only if q not in QUANTITIES]
+    if unknown:
+        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(QUANTITIES)}")
+    result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
+                      progress=not args.quiet, quantities=only)
+    print(result)
+    if args.json:
+        result.write_json(args.json)
+    return 0 if result.baseline_passed else 1
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -287,6 +311,23 @@ def build_parser() -> argparse.ArgumentParser:
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.set_defaults(func=_cmd_verify)
+    p = sub.add_parser("envelope", help="largest control period, smallest torque limit and "
+                       "largest position noise at which verify still passes (bisection)")
+    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("--json", metavar="FILE", help="write max_control_period, min_torque_limit, "
+                   "max_position_noise and every trial as JSON")
+    p.add_argument("--rtol", type=float, default=0.05,
+                   help="relative bisection tolerance (default 0.05; the period also stops at "
+                        "one dt)")
+    p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
+                   "control_period,torque,noise")
+    p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
+    p.add_argument("--backend", choices=["casadi", "c"], default="c",
+                   help="c (compiled runtime, default) or casadi")
+    p.add_argument("--quiet", action="store_true", help="no progress line per trial")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design-file key first (as for verify); repeatable")
+    p.set_defaults(func=_cmd_envelope)
     p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("-o", "--output", required=True, metavar="DIR",

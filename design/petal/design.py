@@ -37,7 +37,8 @@ from .robot import RobotParams
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from .topology import Topology, build_topology
 
-SWITCHING = ("sign", "sat", "tanh")
+SWITCHING = ("sign", "sat", "tanh", "implicit")
+ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
 STATES = ("constraint-exact", "wheel-axis", "six-state")
 
 # Ranges outside which a value is not a design but a mistake (or an attempt to make the
@@ -48,6 +49,8 @@ MAX_ROBOT_PARAMETER = 1e6
 MAX_SETTLE_TOL = 0.2
 MAX_REACHING_BAND = 100.0
 MAX_REACHING_SLACK = 1000.0
+MAX_REACHING_DRIFT = 1.0
+MAX_DELAY_PERIODS = 10_000
 MAX_UNCERTAINTY = 0.9
 MAX_COORDINATE = 1e6   # m: positions and formation points
 
@@ -90,12 +93,39 @@ class InitialState:
 
 
 @dataclass(frozen=True)
+class SensingSpec:
+    """What the sampled controller sees (``[simulation.sensing]``): Gaussian errors (std) on
+    positions [m], headings [rad], velocities and turn rates [m/s, rad/s], a delay in whole
+    control periods, an optional position quantum [m] and the noise seed."""
+
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    rate_noise: float = 0.0
+    delay: int = 0
+    position_quantum: float | None = None
+    seed: int = 0
+
+    @property
+    def active(self) -> bool:
+        """True when the measurement differs from the true state in any way."""
+        return bool(self.position_noise or self.heading_noise or self.rate_noise or self.delay
+                    or self.position_quantum)
+
+
+@dataclass(frozen=True)
 class SimulationSpec:
     t_final: float = 20.0
     dt: float = 1e-4
     record_every: int = 1
     state: str = "constraint-exact"
     initial: InitialState | None = None
+    control_period: float = 0.0
+    sensing: SensingSpec = SensingSpec()
+
+    @property
+    def steps_per_period(self) -> int:
+        """m = T/dt, RK4 steps per control period (0 when continuous)."""
+        return period_steps(self.control_period, self.dt) if self.control_period > 0 else 0
 
 
 @dataclass(frozen=True)
@@ -103,6 +133,7 @@ class VerifySpec:
     settle_tol: float = 0.01
     reaching_band: float = 2.0
     reaching_slack: float = 3.0
+    reaching_drift: float = 0.05
     min_distance: float = 0.0
     max_torque: float | None = None
     checks: tuple[str, ...] | None = None
@@ -131,6 +162,7 @@ class Design:
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
     potential: PotentialSpec | None = None
+    torque_limits: tuple[float | None, ...] = ()
 
     @property
     def n_robots(self) -> int:
@@ -365,14 +397,18 @@ def from_dict(data: dict) -> Design:
 
     gains = _gains(_section(data, "gains"), len(topo.levels))
     robots = _robots(data.get("robot", {}), topo)
+    torque_limits = _torque_limits(data.get("robot", {}), topo)
     simulation = _simulation(data, n, trajectory)
     _check_trajectory(trajectory, simulation.t_final)
+    if gains.switching == "implicit" and simulation.control_period <= 0:
+        raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
+                          "(its layer is K_k·T, one period's reach)")
     verify = _verify(data)
     potential = _potential(data, topo)
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=description, source=json.loads(json.dumps(data)),
-                  potential=potential)
+                  potential=potential, torque_limits=torque_limits)
 
 
 def _text(value: Any, where: str, limit: int, *, allow_newlines: bool) -> str:
@@ -537,7 +573,8 @@ def _gains(g: dict, n_levels: int) -> Gains:
 def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
     bounds = {"maximum": MAX_ROBOT_PARAMETER, "minimum": -MAX_ROBOT_PARAMETER}
     defaults = {k: _number(v, f"robot.{k}", **bounds)
-                for k, v in _section({"robot": table}, "robot").items()}
+                for k, v in _section({"robot": table}, "robot").items()
+                if k not in ACTUATOR_KEYS}
     overrides = table.get("overrides", {})
     out = []
     for key, value in overrides.items():
@@ -554,10 +591,72 @@ def _robots(table: dict, topo: Topology) -> tuple[RobotParams, ...]:
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{i + 1}.{k}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
-            params[k] = _number(v, f"robot.overrides.{i + 1}.{k}", **bounds)
+            if k not in ACTUATOR_KEYS:
+                params[k] = _number(v, f"robot.overrides.{i + 1}.{k}", **bounds)
         who = topo.robot_name(i) if str(i + 1) in overrides else "robot"
         out.append(RobotParams(**params).validate(who))
     return tuple(out)
+
+
+def _torque_limits(table: dict, topo: Topology) -> tuple[float | None, ...]:
+    """``robot.max_torque`` per robot (the overrides win), None where unlimited; () when no
+    robot has a limit (the plant is then exactly eq. (1))."""
+    def limit(v: Any, where: str) -> float | None:
+        return None if v is None else _number(v, where, positive=True)
+
+    default = limit(table.get("max_torque"), "robot.max_torque")
+    overrides = table.get("overrides", {})
+    out = tuple(limit(overrides[str(i + 1)]["max_torque"],
+                      f"robot.overrides.{i + 1}.max_torque")
+                if "max_torque" in overrides.get(str(i + 1), {}) else default
+                for i in range(topo.n_robots))
+    return out if any(v is not None for v in out) else ()
+
+
+def period_steps(period: float, dt: float) -> int:
+    """m = T/dt, RK4 steps per control period; refused unless dt divides T to rounding,
+    |T/dt − round(T/dt)| ≤ 1e-9·T/dt."""
+    ratio = period / dt
+    m = int(round(ratio))
+    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+        raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple of "
+                          f"simulation.dt = {dt:g} s (T/dt = {ratio:.12g}); the torque is held "
+                          "over whole RK4 steps")
+    return m
+
+
+def _sampling(s: dict, sensing: dict, dt: float, t_final: float) -> tuple[float, SensingSpec]:
+    """``simulation.control_period`` (dt must divide it) and ``[simulation.sensing]``."""
+    period = _number(s["control_period"], "simulation.control_period", nonneg=True)
+    if period > 0:
+        period_steps(period, dt)
+        if period > t_final:
+            raise DesignError(f"simulation.control_period: {period:g} s is longer than "
+                              f"t_final {t_final:g} s")
+    w = "simulation.sensing"
+    for key in ("delay", "seed"):
+        v = sensing[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
+            raise DesignError(f"{w}.{key}: expected an integer ≥ 0, got {_shown(v)}")
+    if sensing["delay"] > MAX_DELAY_PERIODS:
+        raise DesignError(f"{w}.delay: {sensing['delay']} periods, more than "
+                          f"{MAX_DELAY_PERIODS}")
+    quantum = sensing["position_quantum"]
+    spec = SensingSpec(
+        position_noise=_number(sensing["position_noise"], f"{w}.position_noise", nonneg=True,
+                               maximum=MAX_COORDINATE),
+        heading_noise=_number(sensing["heading_noise"], f"{w}.heading_noise", nonneg=True,
+                               maximum=MAX_COORDINATE),
+        rate_noise=_number(sensing["rate_noise"], f"{w}.rate_noise", nonneg=True,
+                               maximum=MAX_COORDINATE),
+        delay=sensing["delay"],
+        position_quantum=None if quantum is None else _number(
+            quantum, f"{w}.position_quantum", positive=True, maximum=MAX_COORDINATE),
+        seed=sensing["seed"])
+    if spec.active and period == 0:
+        raise DesignError(f"[{w}]: sensing errors need simulation.control_period > 0 (the "
+                          "controller samples its measurements once per period)")
+    return period, spec
 
 
 def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
@@ -578,8 +677,10 @@ def _simulation(data: dict, n: int, trajectory) -> SimulationSpec:
     if rec > steps:
         raise DesignError(f"simulation.record_every: {rec} is more than the {steps:.0f} steps "
                           "of the run")
+    period, sensing = _sampling(s, _section(data, "simulation.sensing"), dt, t_final)
     return SimulationSpec(t_final, dt, rec, s["state"],
-                          _initial(data.get("simulation", {}).get("initial"), n, trajectory))
+                          _initial(data.get("simulation", {}).get("initial"), n, trajectory),
+                          period, sensing)
 
 
 def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:
@@ -640,6 +741,8 @@ def _verify(data: dict) -> VerifySpec:
                               maximum=MAX_REACHING_BAND),
         reaching_slack=_number(v["reaching_slack"], "verify.reaching_slack", nonneg=True,
                                maximum=MAX_REACHING_SLACK),
+        reaching_drift=_number(v["reaching_drift"], "verify.reaching_drift", positive=True,
+                               maximum=MAX_REACHING_DRIFT),
         min_distance=_number(v["min_distance"], "verify.min_distance", nonneg=True,
                              maximum=1e6),
         max_torque=None if v["max_torque"] is None else _number(

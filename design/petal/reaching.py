@@ -1,4 +1,4 @@
-"""Closed forms of the reaching phase, per switching law (SPEC §3, §5; issue 15).
+"""Closed forms of the reaching phase, per switching law (docs/verification.md).
 
 With exact model knowledge each component of s_k obeys ṡ = −K sw(s) with K = δ_k/ε_k
 (paper eqs. 13–15 for sgn). Verification measures when |s_i| enters the band b (= the
@@ -14,7 +14,7 @@ For |s_i(0)| = x > b:
 * ``tanh`` (tanh(s/φ)): ṡ = −K tanh(s/φ) integrates exactly to
   sinh(|s(t)|/φ) = sinh(x/φ) e^(−K t/φ), so t_i = (φ/K) ln(sinh(x/φ)/sinh(b/φ)).
 
-Bounds in the form of the Lyapunov bound T* = ‖s(0)‖₂/K of sgn (SPEC §4.2), valid for every
+Bounds in the form of the Lyapunov bound T* = ‖s(0)‖₂/K of sgn (docs/concepts.md), valid for every
 component since x ≤ ‖s(0)‖₂: sat adds the layer time (φ/K) ln(φ/b)⁺; tanh adds (φ/K) ln(φ/(2b))
 (from sinh y ≤ e^y/2 and sinh y ≥ y). The comparison envelope (√V(0) − K' t/√2)² of
 V = ½‖s‖² holds for sat with K' = K and for tanh with K' = K tanh(1) only while every component
@@ -29,6 +29,13 @@ from dataclasses import dataclass
 import numpy as np
 
 LAWS = ("sign", "sat", "tanh")
+
+
+def law_kind(switching: str) -> str:
+    """The closed form that applies to a design's switching law: the implicit (backward-Euler)
+    law reaches exactly as sgn outside its layer K_k·T, which lies inside the reaching band
+    (``reaching_band``·K_k·T with the default 2), so its reaching is sgn's."""
+    return "sign" if switching == "implicit" else switching
 
 
 def _log_sinh(y: float) -> float:

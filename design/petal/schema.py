@@ -50,8 +50,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "reaching gain δ_k; same form as lambda"),
         "epsilon": Key("number or list of L numbers in [1e-6, 1)", 0.1, "",
                        "time-scale factors [ε1, ε2, …] from the root down"),
-        "switching": Key("\"sign\" | \"sat\" | \"tanh\"", "sign", "",
-                         "switching function in the reaching term"),
+        "switching": Key("\"sign\" | \"sat\" | \"tanh\" | \"implicit\"", "sign", "",
+                         "switching function in the reaching term; \"implicit\" is the "
+                         "backward-Euler law proj_[−1,1](s/(K_k T)), needs "
+                         "simulation.control_period > 0"),
         "boundary_layer": Key("number in (0, 1e6]", 0.05, "m/s",
                               "φ of sat(s/φ) and tanh(s/φ), and of the linearized view"),
         "time_scaled": Key("bool", False, "",
@@ -66,6 +68,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "radius": Key("number > 0", 0.2, "m",
                       "disc centred on the controlled point p: the `collision` check requires "
                       "‖p_i − p_j‖ ≥ r_i + r_j"),
+        "max_torque": Key("number > 0", None, "N m",
+                          "actuator limit: the plant saturates each wheel torque at ±max_torque "
+                          "(the controller does not know); optional"),
     },
     "simulation": {
         "t_final": Key("number > 0", 20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),
@@ -74,6 +79,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             "keep every k-th step in the result"),
         "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
                      "constraint-exact", "", "integrated state (see petal.plant)"),
+        "control_period": Key("number ≥ 0", 0.0, "s",
+                              "T: 0 evaluates the controller at every RK4 stage (continuous); "
+                              "T > 0 samples it every T and holds its torque (ZOH) while RK4 "
+                              "integrates at dt; dt must divide T"),
+    },
+    "simulation.sensing": {
+        "position_noise": Key("number ≥ 0", 0.0, "m",
+                              "std of the Gaussian error on each measured position coordinate"),
+        "heading_noise": Key("number ≥ 0", 0.0, "rad", "std of the error on each heading"),
+        "rate_noise": Key("number ≥ 0", 0.0, "m/s, rad/s",
+                          "std of the error on measured velocities and turn rates"),
+        "delay": Key("int ≥ 0", 0, "periods",
+                     "the controller sees the measurement taken this many periods earlier"),
+        "position_quantum": Key("number > 0", None, "m",
+                                "measured positions rounded to multiples of it (optional)"),
+        "seed": Key("int ≥ 0", 0, "", "seed of the measurement noise"),
     },
     "simulation.initial": {
         "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),
@@ -91,6 +112,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "reaching when max|s_k,i| ≤ band·K_k·dt from then on, K = δ/ε"),
         "reaching_slack": Key("number in [0, 1000]", 3.0, "dt",
                               "allowed excess of measured reaching over the closed form"),
+        "reaching_drift": Key("number in (0, 1]", 0.05, "",
+                              "sampled loop: allowed shift of the measured reaching time from "
+                              "the closed form, relative to it"),
         "min_distance": Key("number in [0, 1e6]", 0.0, "m",
                             "required minimum inter-robot distance"),
         "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),

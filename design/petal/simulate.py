@@ -23,7 +23,7 @@ from .errors import DesignError
 from .limits import MAX_STEPS, check_recording
 from .plant import Plant, build_plant
 from .robot import RobotParams
-from .sampled import evaluate
+from .sx_numpy import evaluate
 
 CHUNK = 2000
 
@@ -75,6 +75,23 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
     potential: np.ndarray | None = None
     potential_rate: np.ndarray | None = None
+    control_period: float = 0.0               # T (s); 0: evaluated at every RK4 stage
+    t_samples: np.ndarray | None = None       # sampled runs: t_j of every control period
+    U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
+    torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
+    diverged_at: float | None = None          # the run ended early here (petal.sampling)
+
+    def control_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_j, U_j): the controller's samples, commanded (records when continuous)."""
+        if self.U_samples is None:
+            return self.t, self.U
+        return self.t_samples, self.U_samples
+
+    def applied_samples(self) -> np.ndarray:
+        """The torques the motors applied at the control samples (saturated at the limits)."""
+        from .plant import applied_torque
+
+        return applied_torque(self.control_samples()[1], self.torque_limits)
 
     def level(self, name: str) -> dict[str, np.ndarray]:
         """e_k, ė_k, s_k and V_k of the level called ``name`` (``"intra"``, ``"centroid"``…)."""
@@ -189,6 +206,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
 
     ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
     (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.build`).
+    With ``simulation.control_period`` > 0 the loop is sampled-data (:mod:`petal.sampling`).
     """
     spec = design.simulation
     t_final = spec.t_final if t_final is None else t_final
@@ -196,12 +214,17 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     record_every = spec.record_every if record_every is None else record_every
     initial = initial or spec.initial or default_initial(design)
     robots = tuple(plant_robots or design.robots)
-    plant = build_plant(robots, spec.state)
+    plant = build_plant(robots, spec.state, design.torque_limits)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
     n_steps = _step_count(t_final, dt)
     check_recording(design.n_robots, n_steps, record_every)
-    bar = Progress(n_steps * dt, f"simulate {one_line(design.name)}", progress)
+    if spec.control_period > 0:
+        from .sampling import simulate_sampled
+
+        return simulate_sampled(design, t_final=t_final, dt=dt, initial=initial, robots=robots,
+                                backend=backend, record_every=record_every, progress=progress)
+    bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
     started = time.perf_counter()
     if backend == "casadi":
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
@@ -211,7 +234,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         with Phase(f"simulate {one_line(design.name)}: C backend (generate, compile or cached)",
                    progress):
             lib = build(design, plant_robots=robots, state=spec.state)
-        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar)
+        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
     else:
         raise DesignError(f"--backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
@@ -226,17 +249,36 @@ def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots
     surfaces evaluated at every sample."""
     spec = design.simulation
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-    # The final sample, so that records span [0, t_final].
-    outs = [np.array(v).ravel() for v in plant.output(x)]
-    u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
-    times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
-    fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
-    for key, last in {**fields_, "U": u_final}.items():
-        rec[key] = np.vstack([rec[key], last[None, :]])
+    diverged = _diverged_rows(rec, n_steps, record_every)
+    if diverged is not None:   # ended early (petal.sampling.DIVERGENCE_LIMIT): keep the rest
+        rec = {k: v[:diverged] for k, v in rec.items()}
+        times = np.arange(0, diverged) * record_every * dt
+    else:   # the final sample, so that records span [0, t_final]
+        outs = [np.array(v).ravel() for v in plant.output(x)]
+        u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+        times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
+        fields_ = dict(zip(("X", "Xdot", "theta", "thetadot"), outs, strict=True))
+        for key, last in {**fields_, "U": u_final}.items():
+            rec[key] = np.vstack([rec[key], last[None, :]])
     e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
-                            potential=fpot, potential_rate=fpot_dot)
+                            potential=fpot, potential_rate=fpot_dot,
+                            torque_limits=design.torque_limits,
+                            diverged_at=None if diverged is None
+                            else float(diverged * record_every * dt))
+
+
+def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:
+    """Rows before the first bad record (petal.sampling.first_bad_row), or before the end of
+    a run that stopped short; None for a complete, bounded run."""
+    from .sampling import first_bad_row
+
+    bad = first_bad_row(rec)
+    expected = len(range(0, n_steps, record_every))
+    if bad is None and len(rec["X"]) == expected:
+        return None
+    return max(1, len(rec["X"]) if bad is None else bad)
 
 
 def _step_count(t_final: float, dt: float) -> int:
@@ -270,11 +312,15 @@ def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
         x = x_all[:, -1]
         k += n
         bar.update(k * dt)
+        from .sampling import first_bad_row
+
+        if first_bad_row(chunks[-1]) is not None:   # diverged: stop here
+            break
     return chunks, x
 
 
 def _surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
-    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sampled)."""
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sx_numpy)."""
     wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
     out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
     return (*out, None, None) if design.potential is None else tuple(out)

@@ -18,7 +18,7 @@ z_cd(t), evaluated as plain numbers:
 
 The limits follow the ``settled-*`` rule of :mod:`petal.verify` in world units: the figure at
 t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0). With a potential
-the formation settles where λ_k e_k = F_pot,k (SPEC §4.3), so the limits add the residual the
+the formation settles where λ_k e_k = F_pot,k (docs/concepts.md), so the limits add the residual the
 repulsion can hold, taken in the world frame: ‖f_i(t_final)‖/min_k λ_k per position (twice that
 for a distance), f the Gaussian repulsion of the final positions (:func:`repulsion_numpy`).
 """

@@ -1,4 +1,4 @@
-"""petal.sampled evaluates CasADi functions over many samples with the same bits as CasADi, and
+"""petal.sx_numpy evaluates CasADi functions over many samples with the same bits as CasADi, and
 the long post-processing phases are announced on stderr unless --quiet."""
 
 import casadi as ca
@@ -8,7 +8,7 @@ import pytest
 import petal
 from petal import sampled
 from petal.cli import main
-from petal.sampled import evaluate
+from petal.sx_numpy import evaluate
 
 from .conftest import make_design
 
