@@ -73,12 +73,10 @@ int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
       if (rec->theta) petal_copy(rec->theta + row * n, theta, n);
       if (rec->thetadot) petal_copy(rec->thetadot + row * n, thetadot, n);
     }
-    rc = petal_rk4_step(m, dt, k0 + j, x, work, U);
+    /* the control at (x, t_k) goes straight to its record: stages 2-4 reuse work's U */
+    rc = petal_rk4_step(m, dt, k0 + j, x, work, record && rec->U ? rec->U + row * 2 * n : U);
     if (rc != PETAL_OK) return rc;
-    if (record) {
-      if (rec->U) petal_copy(rec->U + row * 2 * n, U, 2 * n);
-      ++row;
-    }
+    if (record) ++row;
     if (steps_done) *steps_done = j + 1;
   }
   return PETAL_OK;

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -59,6 +60,17 @@ class Plant:
 
 def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") -> Plant:
     """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``."""
+    x, U, outputs, xdot = plant_expressions(robots, state)
+    output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
+    return Plant(state, tuple(robots), output, rhs)
+
+
+def plant_expressions(robots: Sequence[Any], state: str = "constraint-exact"):
+    """``(x, U, [X, Xdot, theta, thetadot], xdot)`` of eq. (1) as SX expressions. ``robots``
+    are :class:`RobotParams` or anything with the same attributes (``mass``, ``offset``,
+    ``axle``, ``wheel_radius``, ``J``), e.g. SX symbols for a plant whose parameters are
+    inputs (:mod:`petal.sweeps.kernel`)."""
     n = len(robots)
     U = ca.SX.sym("U", 2 * n)
     if state in ("constraint-exact", "six-state"):
@@ -96,6 +108,4 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact") 
         outputs = [ca.vertcat(*X), ca.vertcat(*Xdot), theta, omega]
     else:
         raise ValueError(f"unknown state {state!r}")
-    output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
-    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dx)], ["x", "U"], ["xdot"])
-    return Plant(state, tuple(robots), output, rhs)
+    return x, U, outputs, ca.vertcat(*dx)

@@ -28,7 +28,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .analysis import eigen_view, linearized_loop
-from .design import Design
+from .design import Design, LevelGains
 from .robot import RobotParams
 from .simulate import SimulationResult, simulate
 
@@ -247,7 +247,29 @@ def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
 
 def potential_report(run: SimulationResult, levels: list[LevelReport],
                      closest: dict) -> tuple[dict, list[Check]]:
+    """What the potential achieved and what it could not promise (SPEC §4.3); see
+    :func:`potential_checks` (this measures its inputs on the recorded run)."""
+    k_close = int(np.searchsorted(run.t, closest["time"]))    # the time is a sample of run.t
+    figures = {}
+    for lv in levels:
+        if lv.name not in run.design.potential.levels:
+            continue
+        data = run.level(lv.name)
+        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
+        figures[lv.name] = {"vector_max": float(vec.max()),
+                            "vector_at_closest": float(vec[k_close].max()),
+                            "e_final": float(np.abs(data["e"][-1]).max()),
+                            "potential_final": float(np.abs(data["Fpot"][-1]).max())}
+    return potential_checks(run.design, levels, figures, closest)
+
+
+def potential_checks(d: Design, levels: list[LevelReport], figures: dict[str, dict],
+                     closest: dict) -> tuple[dict, list[Check]]:
     """What the potential achieved and what it could not promise (SPEC §4.3).
+
+    ``figures[level]`` holds, per carrying level, ``vector_max`` and ``vector_at_closest``
+    (max_i ‖e_k,i‖ over the run and at the closest approach of the closest pair), ``e_final``
+    (‖e_k‖∞ at t_final) and ``potential_final`` (‖F_pot,k‖∞ at t_final).
 
     * push margin: the largest push of one pair, b√(c/2)e^(−1/2) (or the cut-off's maximum),
       against the attraction λ_k‖e_k‖ it must out-push, taken per 2-vector of the carrying
@@ -257,25 +279,22 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
       where λ_k e_k = F_pot,k);
     * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level.
     """
-    d = run.design
     spec = d.potential
     push, r_push = spec.peak_push()
     pair = closest["robots"]                                  # numbered from 1
-    k_close = int(np.searchsorted(run.t, closest["time"]))    # the time is a sample of run.t
     gains = {g.name: g for g in d.level_gains()}
     per_level, checks, residual = [], [], []
     attraction_close = 0.0
     for lv in levels:
         if lv.name not in spec.levels:
             continue
-        data = run.level(lv.name)
+        fig = figures[lv.name]
         lam = gains[lv.name].lam
-        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
-        attraction_close = max(attraction_close, float(lam * vec[k_close].max()))
-        e_final = float(np.abs(data["e"][-1]).max())
-        pot_final = float(np.abs(data["Fpot"][-1]).max() / lam)
-        entry = {"name": lv.name, "attraction_max": float(lam * vec.max()),
-                 "attraction_at_closest": float(lam * vec[k_close].max()),
+        attraction_close = max(attraction_close, float(lam * fig["vector_at_closest"]))
+        e_final = fig["e_final"]
+        pot_final = fig["potential_final"] / lam
+        entry = {"name": lv.name, "attraction_max": float(lam * fig["vector_max"]),
+                 "attraction_at_closest": float(lam * fig["vector_at_closest"]),
                  "residual_error": e_final, "potential_over_lambda": pot_final,
                  "rate_max": lv.potential_rate_max}
         residual.append(f"{lv.name} {e_final:.3g} m (F_pot/λ {pot_final:.3g} m)")
@@ -287,10 +306,11 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
                                 "δ_k/ε_k − max‖dF_pot,k/dt‖∞ along the run, against γ"))
         per_level.append(entry)
     margin = push - attraction_close
+    t_close = closest["time"]
     checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,
                         f"peak push {push:.4g} m/s at {r_push:.3g} m against λ‖e‖ "
                         f"{attraction_close:.4g} m/s at the closest approach "
-                        f"(robots {pair[0]}, {pair[1]}, t = {run.t[k_close]:.4g} s)",
+                        f"(robots {pair[0]}, {pair[1]}, t = {t_close:.4g} s)",
                         required=False))
     summary = [f"Potential ({spec.mode}; b = {spec.b:g}, c = {spec.c:g}"
                + (f", cut-off {spec.cutoff:g} m" if spec.cutoff else "")
@@ -301,7 +321,7 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     return ({"b": spec.b, "c": spec.c, "cutoff": spec.cutoff, "mode": spec.mode,
              "levels": list(spec.levels), "peak_push": push, "peak_push_distance": r_push,
              "attraction_at_closest": attraction_close, "push_margin": margin,
-             "closest_time": float(run.t[k_close]), "per_level": per_level,
+             "closest_time": float(t_close), "per_level": per_level,
              "summary": summary}, checks)
 
 
@@ -352,6 +372,13 @@ def level_torques(run: SimulationResult) -> dict[str, float]:
 # The verification run
 
 
+def level_limits(g: LevelGains, band_factor: float, dt: float) -> tuple[float, float]:
+    """(reaching band, decay-rate floor) of a level: band = band_factor·K·dt, and the error
+    norm below which the sliding-phase decay is no longer fitted, max(20·band/λ, 1e-9)."""
+    band = band_factor * g.reaching_rate * dt
+    return band, max(20 * band / g.lam, 1e-9)
+
+
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
                    slack_dt: float) -> list[LevelReport]:
     """Per-level figures of SPEC §5 on one run."""
@@ -363,25 +390,17 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         s, e, V = data["s"], data["e"], data["V"]
         if s.shape[1] == 0:
             continue
-        K = g.reaching_rate
-        band = band_factor * K * dt
+        band, floor = level_limits(g, band_factor, dt)
         abs_s = np.abs(s)
         reach = stays_below(t, abs_s.max(axis=1), band)
         # Robust potential mode: dF_pot,k/dt is not cancelled, so |s_i| falls at least at
         # K − max‖dF_pot,k/dt‖∞ and the closed forms become bounds at that rate.
         rate_max = float(np.abs(data["Fpot_dot"]).max()) if "Fpot_dot" in data else None
-        robust = (d.potential is not None and d.potential.mode == "robust"
-                  and lv.name in d.potential.levels)
-        K_eff = K - rate_max if robust else K
-        closed = float(abs_s[0].max() / K_eff) if K_eff > 0 else math.inf
-        bound = float(np.linalg.norm(s[0]) / K_eff) if K_eff > 0 else math.inf
-        # componentwise: each component's own reaching vs its own closed form
-        comp_err = None
+        robust = is_robust(d, lv.name)
+        K_eff = g.reaching_rate - rate_max if robust else g.reaching_rate
+        per = None
         if reach is not None and not robust:
-            # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
-            comp_err = max(abs(p + min(band, abs_s[0, i]) / K - abs_s[0, i] / K)
-                           for i, p in enumerate(per)) / dt
         env_t = t if reach is None else t[t <= reach]
         K_env = max(K_eff, 0.0)
         shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - slack_dt * dt, 0)
@@ -393,23 +412,52 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             e = e - data["Fpot"] / g.lam
         err_inf = np.abs(e).max(axis=1)
         settle = stays_below(t, err_inf, settle_tol * max(1.0, float(err_inf[0])))
-        floor = max(20 * band / g.lam, 1e-9)
         rate = None if reach is None else decay_rate(t, np.linalg.norm(e, axis=1), reach, floor)
         chat = None
         if reach is not None and t[-1] > reach:
             after = s[t >= reach]
             flips = np.sum(np.diff(np.sign(after), axis=0) != 0)
             chat = float(flips / (after.shape[1] * max(t[-1] - reach, dt)))
-        out.append(LevelReport(
-            name=lv.name, epsilon=g.epsilon, lam=g.lam, delta=g.delta, reaching_rate=K,
-            reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
-            reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
-            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
-            lyapunov_margin=None if reach is None else bound - reach,
-            chattering_hz=chat, torque_peak=torques[lv.name],
-            lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-            reaching_rate_effective=K_eff))
+        out.append(level_report(g, dt, band, s[0], reach=reach, component_reach=per,
+                                violation=viol, slack_violation=slack_viol, settling=settle,
+                                decay=rate, chattering=chat, torque=torques[lv.name],
+                                rate_max=rate_max, robust=robust))
     return out
+
+
+def is_robust(d: Design, level: str) -> bool:
+    """Whether ``level`` carries a potential in the robust mode (its rate is not cancelled)."""
+    return (d.potential is not None and d.potential.mode == "robust"
+            and level in d.potential.levels)
+
+
+def level_report(g: LevelGains, dt: float, band: float, s0: np.ndarray, *,
+                 reach: float | None, component_reach: list[float] | None, violation: float,
+                 slack_violation: float, settling: float | None, decay: float | None,
+                 chattering: float | None, torque: float, rate_max: float | None,
+                 robust: bool) -> LevelReport:
+    """A level's :class:`LevelReport` from what was measured on its run: ``s0`` = s_k(0),
+    the reaching time, each component's (None in the robust mode), the Lyapunov envelope
+    violations, settling, decay and chattering, the peak torque, max‖dF_pot,k/dt‖∞."""
+    K = g.reaching_rate
+    K_eff = K - rate_max if robust else K
+    abs0 = np.abs(s0)
+    closed = float(abs0.max() / K_eff) if K_eff > 0 else math.inf
+    bound = float(np.linalg.norm(s0) / K_eff) if K_eff > 0 else math.inf
+    comp_err = None
+    if component_reach is not None:
+        # |s_i| enters the band band/K before it crosses 0: compare crossing times
+        comp_err = max(abs(p + min(band, abs0[i]) / K - abs0[i] / K)
+                       for i, p in enumerate(component_reach)) / dt
+    return LevelReport(
+        name=g.name, epsilon=g.epsilon, lam=g.lam, delta=g.delta, reaching_rate=K,
+        reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
+        reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settling,
+        decay_rate=decay, lyapunov_worst_violation=max(violation, 0.0),
+        lyapunov_margin=None if reach is None else bound - reach,
+        chattering_hz=chattering, torque_peak=torque,
+        lyapunov_slack_violation=slack_violation, potential_rate_max=rate_max,
+        reaching_rate_effective=K_eff)
 
 
 def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
@@ -448,14 +496,15 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
     return checks
 
 
-def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
-           t_final: float | None = None) -> Report:
-    """Simulate ``design`` and run the checks of SPEC §5 (see the module docstring)."""
+def nominal_checks(design: Design, levels: list[LevelReport], *, dt: float, t_end: float,
+                   min_distance: float, pair: tuple[int, int], peak_torque: float,
+                   drift: float, state: str) -> list[Check]:
+    """The checks of one run from its figures: per level reaching, bound and envelope, the
+    reaching order, settling, minimum distance, peak torque (with ``verify.max_torque``) and
+    constraint drift."""
     spec = design.verify
-    run = simulate(design, backend=backend, progress=progress, t_final=t_final)
     slack = spec.reaching_slack
-    levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
-    checks = _level_checks(levels, slack, run.dt)
+    checks = _level_checks(levels, slack, dt)
     moving = levels_to_reach(levels)
     reach = [lv.reaching_time for lv in moving]
     ordered = all(r is not None for r in reach) and all(a < b for a, b in zip(reach, reach[1:],
@@ -468,19 +517,55 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     target = "e − F_pot/λ" if design.potential is not None else "e"
     for lv in levels:
         checks.append(Check(f"settled-{lv.name}", lv.settling_time is not None, lv.settling_time,
-                            run.t[-1], f"‖{target}‖∞ ≤ {spec.settle_tol:g}·max(1, ‖{target}(0)‖∞)"
+                            t_end, f"‖{target}‖∞ ≤ {spec.settle_tol:g}·max(1, ‖{target}(0)‖∞)"
                             " from then on"))
+    checks.append(Check("min-distance", min_distance >= spec.min_distance, min_distance,
+                        spec.min_distance, f"robots {pair[0] + 1} and {pair[1] + 1}"))
+    if spec.max_torque is not None:
+        checks.append(Check("peak-torque", peak_torque <= spec.max_torque, peak_torque,
+                            spec.max_torque))
+    drift_limit = 1e-1 if state == "six-state" else 1e-6
+    checks.append(Check("constraint-drift", drift <= drift_limit, drift, drift_limit,
+                        f"|d θ̇ + sθ ẋ − cθ ẏ| of the {state} state"))
+    return checks
+
+
+def apply_required(design: Design, checks: list[Check]) -> bool:
+    """Mark the checks ``verify.checks`` requires (all by default); True when they all pass.
+    Raises DesignError for a name in ``verify.checks`` that is not among ``checks``."""
+    spec = design.verify
+    if spec.checks is not None:
+        known = {c.name for c in checks}
+        unknown = sorted(set(spec.checks) - known)
+        if unknown:
+            from .errors import DesignError
+
+            raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
+                              f"(known: {', '.join(sorted(known))})")
+        for c in checks:
+            c.required = c.name in spec.checks
+    return all(c.passed for c in checks if c.required)
+
+
+def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
+           t_final: float | None = None, plant_robots=None, initial=None) -> Report:
+    """Simulate ``design`` and run the checks of SPEC §5 (see the module docstring).
+
+    ``plant_robots`` and ``initial`` (default: the design's) set the simulated robots and the
+    initial state of the nominal run, as :func:`petal.simulate.simulate` (a sweep's run i).
+    """
+    spec = design.verify
+    run = simulate(design, backend=backend, progress=progress, t_final=t_final,
+                   plant_robots=plant_robots, initial=initial)
+    slack = spec.reaching_slack
+    levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
     dmin, pair, per_pair = min_pair_distance(run.X)
-    checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
-                        f"robots {pair[0] + 1} and {pair[1] + 1}"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
     peak = float(np.abs(run.U).max())
-    if spec.max_torque is not None:
-        checks.append(Check("peak-torque", peak <= spec.max_torque, peak, spec.max_torque))
     drift = float(run.constraint_drift().max())
-    drift_limit = 1e-1 if run.state == "six-state" else 1e-6
-    checks.append(Check("constraint-drift", drift <= drift_limit, drift, drift_limit,
-                        f"|d θ̇ + sθ ẋ − cθ ẏ| of the {run.state} state"))
+    checks = nominal_checks(design, levels, dt=run.dt, t_end=float(run.t[-1]),
+                            min_distance=dmin, pair=pair, peak_torque=peak, drift=drift,
+                            state=run.state)
 
     ratios = []
     for fast, slow in zip(levels, levels[1:], strict=False):
@@ -509,17 +594,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         uncertainty, more = _uncertain_run(design, backend, progress, t_final, slack)
         checks += more
         summary.append(uncertainty["summary"])
-    if spec.checks is not None:
-        known = {c.name for c in checks}
-        unknown = sorted(set(spec.checks) - known)
-        if unknown:
-            from .errors import DesignError
-
-            raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
-                              f"(known: {', '.join(sorted(known))})")
-        for c in checks:
-            c.required = c.name in spec.checks
-    passed = all(c.passed for c in checks if c.required)
+    passed = apply_required(design, checks)
     report = Report(design.name, passed, levels, checks, dmin, pair, peak, drift, ratios, eig,
                     summary, uncertainty, potential, closest,
                     {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
