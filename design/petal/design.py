@@ -112,6 +112,7 @@ class Design:
     description: str = ""
     source: dict = field(default_factory=dict, repr=False)
     potential: PotentialSpec | None = None
+    sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
 
     @property
     def n_robots(self) -> int:
@@ -331,13 +332,14 @@ def from_dict(data: dict) -> Design:
     simulation = _simulation(data, n, trajectory)
     verify = _verify(data)
     potential = _potential(data, topo)
+    sweep = _sweep(data)
     name = top["name"]
     if not isinstance(name, str) or not name.strip():
         raise DesignError(f"name: expected a non-empty string, got {name!r}")
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=str(top["description"]), source=json.loads(json.dumps(data)),
-                  potential=potential)
+                  potential=potential, sweep=sweep)
 
 
 def _check_keys(data: dict) -> None:
@@ -355,7 +357,8 @@ def _check_keys(data: dict) -> None:
                 continue
             if key not in SCHEMA.get(prefix, {}):
                 where = f"[{prefix}]" if prefix else "the top level"
-                known = ", ".join(sorted(SCHEMA.get(prefix, {})))
+                free = [t.rpartition(".")[2] for t in FREE_TABLES if t.rpartition(".")[0] == prefix]
+                known = ", ".join(sorted([*SCHEMA.get(prefix, {}), *free]))
                 raise DesignError(f"{dotted}: unknown key in {where} (known: {known})")
         for key, spec in SCHEMA.get(prefix, {}).items():
             if spec.default is REQUIRED and key not in table:
@@ -542,6 +545,16 @@ def _potential(data: dict, topo: Topology) -> PotentialSpec | None:
         levels=tuple(n for n in names if n in levels), mode=p["mode"],
         margin=_number(p["margin"], "potential.margin", nonneg=True))
     return spec if p["enabled"] else None
+
+
+def _sweep(data: dict):
+    """The ``[sweep]`` section as a :class:`petal.sweeps.SweepSpec` (None without one)."""
+    if "sweep" not in data:
+        return None
+    from .schema import is_scalar_key
+    from .sweeps.config import parse_sweep
+
+    return parse_sweep(data["sweep"], data, is_scalar_key)
 
 
 def replace(design: Design, **changes: Any) -> Design:

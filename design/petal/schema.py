@@ -114,6 +114,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wheel_radius": Key("number ≥ 0", 0.0, "relative", "plant r off by this fraction"),
         "seed": Key("int", 0, "", "signs of the perturbation per robot (random ±)"),
     },
+    "sweep": {
+        "runs": Key("int in 1..1_000_000", 100, "runs",
+                    "number of runs N of `petal sweep` (`--runs` overrides it)"),
+        "seed": Key("int ≥ 0", 0, "",
+                    "seed of the sweep's numpy SeedSequence; run i draws from its child i"),
+        "batch": Key("int in 1..10_000", 25, "runs",
+                     "runs per task and per file written; a killed sweep loses at most the "
+                     "batches in flight"),
+    },
 }
 
 # Tables whose keys are names chosen by the user, each mapping to a value of the given form.
@@ -123,6 +132,14 @@ OPTIONAL_SECTIONS = {"potential"}
 FREE_TABLES = {
     "topology.custom": "node name (\"root\", \"1\", \"1.2\", …) -> list of coefficient rows",
     "robot.overrides": "robot number (1-based, as a string key) -> table of [robot] keys",
+    "sweep.vary": "dotted design key -> `{uniform = [lo, hi]}`, `{normal = [mean, std]}`, "
+                  "`{choice = [a, b, …]}` or a list `[a, b, …]` (run i takes element i mod "
+                  "length): scalar keys such as `gains.delta`, `simulation.dt`, or "
+                  "`plant.mass`, `plant.inertia`, `plant.offset`, `plant.axle`, "
+                  "`plant.wheel_radius` (relative error of the simulated robot, drawn per "
+                  "robot; the controller keeps its model)",
+    "sweep.require": "check name -> largest allowed failure rate in [0, 1]: `petal sweep` exits "
+                     "1 when the upper end of the check's 95 % Wilson interval exceeds it",
 }
 
 
@@ -130,3 +147,15 @@ def all_keys() -> set[str]:
     """Every dotted key of the schema, e.g. ``gains.lambda``, plus the free tables."""
     keys = {f"{sec}.{k}" if sec else k for sec, table in SCHEMA.items() for k in table}
     return keys | set(FREE_TABLES)
+
+
+def is_scalar_key(dotted: str) -> bool:
+    """Whether ``dotted`` names one value of a design file (``gains.delta``,
+    ``robot.overrides.3.mass``), not a section or a free table."""
+    if dotted in FREE_TABLES:
+        return False
+    if dotted in all_keys():
+        return True
+    head, _, rest = dotted.partition(".overrides.")
+    number, _, key = rest.partition(".")
+    return head == "robot" and number.isdigit() and key in SCHEMA["robot"]

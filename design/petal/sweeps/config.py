@@ -26,33 +26,24 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import DesignError
+from ..schema import FREE_TABLES, SCHEMA
 
 MAX_RUNS = 1_000_000
 MAX_BATCH = 10_000
-DEFAULT_RUNS = 100
-DEFAULT_BATCH = 25
+DEFAULT_RUNS = SCHEMA["sweep"]["runs"].default
+DEFAULT_BATCH = SCHEMA["sweep"]["batch"].default
 PLANT_PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z0-9_\-]+)*$")
 _CHECK = re.compile(r"^[A-Za-z_][A-Za-z0-9_.:\-]*$")
 
-#: The keys of the ``[sweep]`` section: key -> (type, default, unit, doc), for the design-file
-#: schema and its reference. ``vary`` and ``require`` are tables with free keys.
+#: The keys of the ``[sweep]`` section: key -> (type, default, unit, doc), from
+#: :data:`petal.schema.SCHEMA` (``vary`` and ``require`` are its free tables).
 SWEEP_SCHEMA: dict[str, tuple[str, Any, str, str]] = {
-    "runs": (f"int in 1..{MAX_RUNS}", DEFAULT_RUNS, "runs",
-             "number of runs N (`petal sweep --runs` overrides it)"),
-    "seed": ("int ≥ 0", 0, "", "seed of the sweep's numpy SeedSequence; run i uses its child i"),
-    "batch": (f"int in 1..{MAX_BATCH}", DEFAULT_BATCH, "runs",
-              "runs per task and per file written; a killed sweep loses at most the batches "
-              "in flight"),
-    "vary": ("table: dotted design key -> distribution", None, "",
-             "{uniform = [lo, hi]}, {normal = [mean, std]}, {choice = [a, b, …]} or a list "
-             "[a, b, …] (run i takes element i mod length); scalar design keys, or plant.mass, "
-             "plant.inertia, plant.offset, plant.axle, plant.wheel_radius (relative error of "
-             "the simulated robot, drawn per robot; the controller keeps the nominal value)"),
+    **{k: (key.kind, key.default, key.unit, key.doc) for k, key in SCHEMA["sweep"].items()},
+    "vary": ("table: dotted design key -> distribution", None, "", FREE_TABLES["sweep.vary"]),
     "require": ("table: check name -> number in [0, 1]", None, "",
-                "largest allowed failure rate of the check: the sweep fails (exit 1) when the "
-                "upper end of its 95 % Wilson interval exceeds it"),
+                FREE_TABLES["sweep.require"]),
 }
 
 
@@ -301,6 +292,9 @@ def _check_key(key: str, where: str, source: dict,
         return True
     if key == "sweep" or key.startswith("sweep."):
         raise DesignError(f"{where}: the sweep's own keys cannot be varied")
+    if key.startswith("robot."):
+        raise DesignError(f"{where}: the controller keeps its robot model; vary the simulated "
+                          f"robot with plant.<parameter> (a relative error, e.g. plant.mass)")
     if key.startswith("simulation.initial."):
         raise DesignError(f"{where}: the initial state is drawn per run (uniform in "
                           "simulation.initial.box); it cannot be varied")

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ._compat import atomic_write_text, xml_attr, xml_text
+from .._io import atomic_write_text, xml_attr, xml_text
 
 
 def junit_xml(summary: dict[str, Any]) -> str:

@@ -184,6 +184,7 @@ class Kernel:
 
 
 _LOADED: dict[str, Kernel] = {}
+MAX_LOADED = 16
 
 
 def kernel_for(design) -> Kernel:
@@ -203,6 +204,8 @@ def kernel_for(design) -> Kernel:
     library = cached_build(key, {"petal_sweep.c": text},
                            lambda folder: _compile("petal_sweep.c", folder))
     kernel = Kernel(design, library, tracer)
+    if len(_LOADED) >= MAX_LOADED:          # a sweep over gains: keep the latest few
+        _LOADED.pop(next(iter(_LOADED)))
     _LOADED[identity] = kernel
     return kernel
 

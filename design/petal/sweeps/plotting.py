@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._compat import atomic_write_bytes
+from .._io import atomic_write_bytes
 from .config import SweepSpec
 from .summary import figure_columns
 

@@ -7,8 +7,8 @@ import operator
 from pathlib import Path
 from typing import Any
 
+from ..design import from_dict
 from ..errors import DesignError
-from ._compat import design_from_source
 from .config import SweepSpec, parse_sweep
 from .sampling import RunInputs, draw_run_inputs
 from .store import MANIFEST, SweepStore, check_same_sweep, manifest_for
@@ -68,7 +68,7 @@ def replay_design(directory: str | Path, run: int, design=None, *,
     ``design`` defaults to the one stored in the folder; when given it must be the swept design.
     """
     if design is None:
-        design = design_from_source(read_manifest(directory)["source"])
+        design = from_dict(read_manifest(directory)["source"])
     inputs = run_inputs(design, directory, run)
     context = SweepContext(design, spec_of(design, directory),
                            override_function=override_function)

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .._io import atomic_write_text, one_line
 from ..errors import DesignError
-from ._compat import atomic_write_text, one_line
 from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from .executors import check_dask_address, check_workers, make_executor
 from .store import SweepStore, manifest_for, pyarrow_modules
@@ -105,12 +105,12 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     run_function : callable, optional
         ``run_function(design, plant_robots, initial) -> outcome`` (``.passed``, ``.figures``,
         ``.checks``); a module-level function when it runs in other processes. Default: the
-        compiled closed loop and its checks (``petal.verification.run_checks``).
+        compiled closed loop and its checks (:func:`petal.sweeps.measure.run_checks`).
     spec : SweepSpec, optional
         What varies, instead of the design's ``[sweep]`` section.
     override_function : callable, optional
         ``override_function(design, {key: value}) -> design``; default
-        ``petal.loader.apply_overrides``.
+        :func:`petal.sweeps.worker.apply_design_overrides`.
 
     Returns
     -------

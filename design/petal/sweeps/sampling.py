@@ -25,8 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from ..design import InitialState
 from ..errors import DesignError
-from ._compat import initial_state
 from .config import Grid, SweepSpec
 
 DEFAULT_BOX = (40.0, 40.0)
@@ -78,10 +78,10 @@ class RunInputs:
         return tuple(robots)
 
     def initial_state(self):
-        """The run's ``petal.spec.InitialState`` (p(0), θ(0), v(0) = 0, θ̇(0) = 0)."""
+        """The run's :class:`petal.design.InitialState` (p(0), θ(0), v(0) = 0, θ̇(0) = 0)."""
         n = len(self.headings)
-        return initial_state(self.positions.copy(), self.headings.copy(), np.zeros(n),
-                             np.zeros(n))
+        return InitialState(self.positions.copy(), self.headings.copy(), np.zeros(n),
+                            np.zeros(n))
 
     def columns(self) -> dict[str, Any]:
         """The run's columns of the sweep table: run, seed, each varied design key, each

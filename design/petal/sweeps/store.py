@@ -23,8 +23,9 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .. import __version__
+from .._io import atomic_write_bytes, atomic_write_text
 from ..errors import DesignError
-from ._compat import atomic_write_bytes, atomic_write_text, petal_version
 from .config import SweepSpec
 from .worker import RunRecord
 
@@ -49,7 +50,7 @@ def pyarrow_modules():
 
 def manifest_for(design, spec: SweepSpec, runs: int) -> dict:
     """The ``sweep.json`` content of a sweep of ``design`` over ``runs`` runs."""
-    return _json_data({"format": FORMAT, "petal": petal_version(), "design": str(design.name),
+    return _json_data({"format": FORMAT, "petal": __version__, "design": str(design.name),
                        "runs": runs, "spec": spec.to_source(), "source": design.source})
 
 

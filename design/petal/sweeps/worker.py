@@ -23,20 +23,26 @@ RunFunction = Callable[[Any, tuple, Any], Any]
 
 def default_run_function(design, plant_robots, initial):
     """Simulate and check one run with the compiled C closed loop
-    (``petal.verification.run_checks``)."""
-    from ..verification import run_checks
+    (:func:`petal.sweeps.measure.run_checks`)."""
+    from .measure import run_checks
 
-    return run_checks(design, plant_robots=plant_robots, initial=initial, backend="c")
+    return run_checks(design, plant_robots, initial)
 
 
 def apply_design_overrides(design, overrides: dict[str, Any]):
-    """``petal.loader.apply_overrides`` (a validated copy); the design itself when there is
-    nothing to set."""
+    """A validated copy of ``design`` with dotted ``key: value`` pairs set (as ``--set``); the
+    design itself when there is nothing to set."""
     if not overrides:
         return design
-    from ..loader import apply_overrides
+    import json
 
-    return apply_overrides(design, overrides)
+    from ..design import from_dict, section_table
+
+    source = json.loads(json.dumps(design.source))
+    for key, value in overrides.items():
+        section, _, last = key.rpartition(".")
+        section_table(source, section, f"sweep.vary.{key}")[last] = value
+    return from_dict(source)
 
 
 @dataclass(frozen=True)
