@@ -10,10 +10,12 @@ from .errors import DesignError
 
 __version__ = "0.1.0"
 
-# Functions under their modules' names: petal.build(design), petal.simulate(...), petal.verify(...)
+# Functions under their modules' names: petal.build(design), petal.simulate(...), petal.verify(...);
+# petal.sweep(design, runs=..., out=...) is petal.sweeps.run_sweep
 from .build import build  # noqa: E402
 from .simulate import simulate  # noqa: E402
+from .sweeps import run_sweep as sweep  # noqa: E402
 from .verify import verify  # noqa: E402
 
 __all__ = ["Design", "DesignError", "build", "load", "new_design", "preset_names", "simulate",
-           "verify", "__version__"]
+           "sweep", "verify", "__version__"]

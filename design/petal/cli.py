@@ -1,5 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, generate, build, target-check,
-resources.
+"""The ``petal`` command line: check, derive, simulate, verify, sweep, generate, build,
+target-check, resources.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -145,7 +145,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final)
+    robots = initial = None
+    if args.sweep_run:
+        design, robots, initial = _sweep_run(design, *args.sweep_run, quiet=args.quiet)
+    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
+                    plant_robots=robots, initial=initial)
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -160,6 +164,21 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         failed = ", ".join(c.name for c in report.failed())
         print(f"petal verify: FAILED: {failed}", file=sys.stderr)
     return 0 if report.passed else 1
+
+
+def _sweep_run(design, folder: str, run: str, *, quiet: bool):
+    """(design, plant robots, initial state) of run ``run`` of the sweep in ``folder``."""
+    from .sweeps import replay_design, run_inputs
+
+    try:
+        index = int(run)
+    except ValueError:
+        raise DesignError(f"--sweep-run: the run must be an integer, got {run!r}") from None
+    replay = replay_design(folder, index, design)
+    if not quiet:
+        print(f"petal verify: run {index} of the sweep in {folder} "
+              f"(seed {run_inputs(design, folder, index).seed})", file=sys.stderr)
+    return replay
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -249,7 +268,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("verify", help="simulate and check the bounds; exit 1 if one fails")
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
+    p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
+                   help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
+                        "initial state): the figures its row of DIR/runs.parquet holds")
     p.set_defaults(func=_cmd_verify)
+    from .sweeps.command import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("-o", "--output", required=True, metavar="DIR",

@@ -63,7 +63,9 @@ def run_inputs(design, sweep: SweepSpec | str | Path | None, run: int) -> RunInp
 def replay_design(directory: str | Path, run: int, design=None, *,
                   override_function=None) -> tuple[Any, tuple, Any]:
     """(design, plant_robots, initial) of run ``run`` of the sweep in ``directory``, ready for
-    ``run_checks(design, plant_robots=…, initial=…)``: the same figures as the sweep recorded.
+    ``petal.verify(design, plant_robots=…, initial=…)``: the figures the sweep recorded. The
+    design is the run's (its sampled keys set, ``[verify.uncertainty]`` dropped:
+    :func:`petal.sweeps.measure.run_design`).
 
     ``design`` defaults to the one stored in the folder; when given it must be the swept design.
     """
@@ -72,4 +74,7 @@ def replay_design(directory: str | Path, run: int, design=None, *,
     inputs = run_inputs(design, directory, run)
     context = SweepContext(design, spec_of(design, directory),
                            override_function=override_function)
-    return context.prepare(inputs)
+    design, robots, initial = context.prepare(inputs)
+    from .measure import run_design
+
+    return run_design(design), robots, initial
