@@ -67,7 +67,7 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
         return CompiledDesign(design, plant, precision, lib, code.prefix)
     h = hashlib.sha256()
     for name in sorted(code.files):
-        h.update(name.encode() + b"\0" + code.files[name].encode() + b"\0")
+        h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
     for name in RUNTIME_SOURCES:
         h.update((runtime_dir() / name).read_bytes())
     h.update(" ".join(WARNINGS + HOST_FLAGS + [precision]).encode())
@@ -87,6 +87,13 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
             if tmp.exists():
                 shutil.rmtree(tmp, ignore_errors=True)
     return CompiledDesign(design, plant, precision, lib, code.prefix)
+
+
+def without_banner(text: str) -> str:
+    """Generated text without its leading comment (it names the design and its hash, and no
+    compiled byte depends on it): the build-cache key is the code, so a design change that
+    leaves the code alone (``--set simulation.record_every=10``) reuses the build."""
+    return text.split("*/\n", 1)[1] if text.startswith("/*") and "*/\n" in text else text
 
 
 class _Records(ctypes.Structure):
