@@ -357,8 +357,7 @@ def _check_keys(data: dict) -> None:
                 continue
             if key not in SCHEMA.get(prefix, {}):
                 where = f"[{prefix}]" if prefix else "the top level"
-                free = [t.rpartition(".")[2] for t in FREE_TABLES if t.rpartition(".")[0] == prefix]
-                known = ", ".join(sorted([*SCHEMA.get(prefix, {}), *free]))
+                known = ", ".join(sorted(SCHEMA.get(prefix, {})))
                 raise DesignError(f"{dotted}: unknown key in {where} (known: {known})")
         for key, spec in SCHEMA.get(prefix, {}).items():
             if spec.default is REQUIRED and key not in table:

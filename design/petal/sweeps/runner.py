@@ -46,13 +46,14 @@ class SweepResult:
     computed: int
     spec: SweepSpec
 
-    def plot(self, kind: str = "cdf", figure: str | None = None):
-        """A matplotlib Figure: ``"cdf"`` (empirical CDFs of the figures) or ``"worst"`` (a
-        figure against each sampled parameter, failed runs marked)."""
+    def plot(self, kind: str = "cdf", figure: str | list[str] | None = None):
+        """A matplotlib Figure: ``"cdf"`` (empirical CDFs of the figures, or of the named
+        ones) or ``"worst"`` (a figure against each sampled parameter, failed runs marked)."""
         from .plotting import cdf_figure, worst_figure
 
         if kind == "cdf":
-            return cdf_figure(self.table, None if figure is None else [figure])
+            names = None if figure is None else [figure] if isinstance(figure, str) else figure
+            return cdf_figure(self.table, names)
         if kind == "worst":
             return worst_figure(self.table, self.spec, figure)
         raise DesignError(f"plot: kind must be 'cdf' or 'worst', got {kind!r}")
@@ -78,7 +79,8 @@ class SweepResult:
 def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int | None = None,
               dask: str | None = None, resume: bool = True, quiet: bool = False,
               junit: str | Path | None = None, run_function=None,
-              spec: SweepSpec | None = None, override_function=None) -> SweepResult:
+              spec: SweepSpec | None = None, override_function=None,
+              plots: bool = True) -> SweepResult:
     """Run (or finish) a sweep of ``design`` into the folder ``out``.
 
     Parameters
@@ -108,6 +110,8 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         compiled closed loop and its checks (:func:`petal.sweeps.measure.run_checks`).
     spec : SweepSpec, optional
         What varies, instead of the design's ``[sweep]`` section.
+    plots : bool
+        Write ``DIR/plots/`` (False: leave it to :meth:`SweepResult.plot`, e.g. in notebooks).
     override_function : callable, optional
         ``override_function(design, {key: value}) -> design``; default
         :func:`petal.sweeps.worker.apply_design_overrides`.
@@ -143,22 +147,22 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         fresh = bool(store.parts())
         table = store.merge()
         summary = summarize(table, dict(spec.require), design=str(design.name))
-        _write_reports(Path(out), table, summary, spec, junit, plots=fresh)
+        _write_reports(Path(out), table, summary, spec, junit, plots=fresh if plots else None)
     finally:
         store.close()
     return SweepResult(Path(out), table, summary, exit_code(summary), len(missing), spec)
 
 
 def _write_reports(directory: Path, table, summary: dict, spec: SweepSpec,
-                   junit: str | Path | None, *, plots: bool) -> None:
+                   junit: str | Path | None, *, plots: bool | None) -> None:
     """``summary.json``, the JUnit XML if asked, and ``plots/`` when the table changed or the
-    plots are missing."""
+    plots are missing (never with ``plots=None``)."""
     atomic_write_text(directory / SUMMARY, json.dumps(_json_safe(summary), indent=2) + "\n")
     if junit is not None:
         from .junit import write_junit
 
         write_junit(summary, junit)
-    if plots or not (directory / PLOTS / "cdf.png").exists():
+    if plots or (plots is not None and not (directory / PLOTS / "cdf.png").exists()):
         from .plotting import write_plots
 
         write_plots(table, spec, directory / PLOTS)
@@ -166,8 +170,7 @@ def _write_reports(directory: Path, table, summary: dict, spec: SweepSpec,
 
 def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], done: int,
                  n: int, workers: int, dask: str | None, quiet: bool) -> None:
-    from tqdm.auto import tqdm
-
+    tqdm = _progress_bar_class()
     size = context.spec.batch
     batches = [missing[k:k + size] for k in range(0, len(missing), size)]
     executor = make_executor(context, batches, workers=workers, dask=dask,
@@ -184,6 +187,17 @@ def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], d
         aborted = False
     finally:
         executor.close(abort=aborted)
+
+
+def _progress_bar_class():
+    """tqdm's notebook bar where Jupyter widgets are installed, else its text bar (which
+    notebooks show too)."""
+    try:
+        import ipywidgets  # noqa: F401
+        from tqdm.auto import tqdm
+    except ImportError:
+        from tqdm import tqdm
+    return tqdm
 
 
 def check_values(context: SweepContext) -> None:
