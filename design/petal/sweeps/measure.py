@@ -74,6 +74,19 @@ def run_design(design):
     return from_dict(source)
 
 
+def prepare(design) -> None:
+    """Build (or load from the build cache) the kernel of ``design`` in this process, before
+    worker processes fork from it and inherit it instead of each compiling it."""
+    from .kernel import check_supported, kernel_for
+
+    design = run_design(design)
+    try:
+        check_supported(design)
+    except DesignError:
+        return
+    kernel_for(design)
+
+
 def run_checks(design, plant_robots, initial) -> RunOutcome:
     """Run ``design`` with the simulated ``plant_robots`` from ``initial`` and check it: the
     compiled kernel where it models the design, :func:`petal.verify.verify` otherwise."""

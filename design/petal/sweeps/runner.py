@@ -140,6 +140,10 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         store.open(manifest_for(design, spec, n), resume=resume)
         done = store.done_runs()
         missing = [i for i in range(n) if i not in done]
+        if missing and run_function is None:
+            from .measure import prepare
+
+            prepare(design)
         if missing:
             _run_batches(context, store, missing, n - len(missing), n, workers, dask, quiet)
         elif not quiet:

@@ -1,0 +1,76 @@
+"""What one sweep run costs, against one ``petal verify`` of the same design, in the same run.
+
+    python scripts/sweep_benchmark.py                           # 1,000 runs of the paper's case
+    python scripts/sweep_benchmark.py --runs 100 --design swap-pairs --workers 2
+
+Three commands run one after the other, each in its own process (so each pays its own
+``import petal``), with ``time.perf_counter`` around each:
+
+1. ``petal verify DESIGN --quiet``;
+2. ``petal sweep DESIGN --runs N --out DIR --workers K --quiet`` into a fresh folder (the
+   sweep kernel's compile included, unless the build cache holds it);
+3. the same ``petal sweep`` again, which finds every run done and computes nothing.
+
+It prints a Markdown table: wall times, the sweep's wall time per run, and the ratio of one
+``petal verify`` to one sweep run. The machine's load during the run is printed too: on a
+shared machine every figure scales with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def petal(*args: str) -> tuple[float, int]:
+    """Wall time and exit code of ``petal ARGS`` in a fresh interpreter."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(ROOT / "design"), os.environ.get("PYTHONPATH", "")) if p)}
+    start = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "petal.cli", *args], env=env,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - start
+    if proc.returncode not in (0, 1):
+        sys.exit(f"petal {' '.join(args)} failed ({proc.returncode}): {proc.stderr.strip()}")
+    return wall, proc.returncode
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--design", default="sarkar-kar-3x3", help="preset or design file")
+    parser.add_argument("--runs", type=int, default=1000, help="runs of the sweep (1000)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                        help="sweep worker processes (default: one per CPU)")
+    parser.add_argument("--out", help="sweep folder (default: a fresh temporary one)")
+    args = parser.parse_args()
+    load_before = os.getloadavg()[0]
+    verify_wall, verify_code = petal("verify", args.design, "--quiet")
+    with tempfile.TemporaryDirectory(prefix="petal-sweep-benchmark-") as tmp:
+        out = args.out or str(Path(tmp) / "sweep")
+        sweep = ["sweep", args.design, "--runs", str(args.runs), "--out", out,
+                 "--workers", str(args.workers), "--quiet"]
+        sweep_wall, _ = petal(*sweep)
+        again_wall, _ = petal(*sweep)
+    per_run = sweep_wall / args.runs
+    print(f"design {args.design}, {args.runs} runs, {args.workers} workers, "
+          f"{os.cpu_count()} CPUs, load average {load_before:.1f} before / "
+          f"{os.getloadavg()[0]:.1f} after")
+    print()
+    print("| what | wall time |")
+    print("|---|---:|")
+    print(f"| one `petal verify {args.design}` (exit {verify_code}) | {verify_wall:.1f} s |")
+    print(f"| `petal sweep --runs {args.runs} --workers {args.workers}` | {sweep_wall:.1f} s |")
+    print(f"| per sweep run (wall / runs) | {per_run:.3f} s |")
+    print(f"| ratio: one verify / one sweep run | {verify_wall / per_run:.0f} × |")
+    print(f"| the same sweep again (complete: nothing computed) | {again_wall:.1f} s |")
+
+
+if __name__ == "__main__":
+    main()
