@@ -82,3 +82,23 @@ def test_parameters_round_as_python():
     b = robot.offset * robot.axle / (robot.J * robot.wheel_radius)
     assert float(f(0.7, tracer.values([robot]))) == a * 0.7 + b
     assert len(tracer.used) == 2          # two derived coefficients, not five raw parameters
+
+
+def test_c_backend_records_the_control_at_each_sample():
+    """runtime/petal_stepper.c recorded stage 4's control; it records stage 1's (x_k, t_k)."""
+    design = small_design(simulation={"t_final": 0.5})
+    robots, start = perturbed(design), random_start(design)
+    c = simulate(design, backend="c", plant_robots=robots, initial=start)
+    py = simulate(design, plant_robots=robots, initial=start)
+    assert np.array_equal(c.U, py.U) and np.array_equal(c.x_final, py.x_final)
+
+
+def test_build_cache_key_is_the_generated_code(monkeypatch, tmp_path):
+    from petal.build import build
+
+    monkeypatch.setenv("PETAL_CACHE", str(tmp_path))
+    first = build(small_design())
+    same_code = build(small_design(simulation={"record_every": 10}, verify={"settle_tol": 0.1}))
+    other_code = build(small_design(gains={"epsilon": [0.3, 0.3], "lambda": 3.0,
+                                           "delta": 1.0}))
+    assert same_code.path == first.path != other_code.path
