@@ -9,9 +9,10 @@ Per design the kernel is generated from two CasADi functions, each emitted by
 * ``sample(t, x, P) -> (ẋ, U, X, e, s, F_pot, dF_pot/dt, τ per level, constraint drift)``,
   evaluated at the observed steps.
 
-P holds (mass, inertia, offset, axle, wheel_radius, J) per simulated robot, J = I − m d²
-computed in Python (:attr:`RobotParams.J`), so the run-time arithmetic on P is the arithmetic
-CasADi folds into constants for a numeric plant: the trajectory is bit for bit the one
+P holds the simulated robots' parameters as the plant uses them: where the plant does Python
+arithmetic on parameters (``1/(m r)``, ``J = I − m d²``) P holds its result, computed per run
+by the same Python operations (:mod:`petal.sweeps.parameters`), so the compiled plant rounds
+as the numeric one CasADi folds into constants: the trajectory is bit for bit the one
 :func:`petal.simulate.simulate` integrates (a test checks it), and one compiled kernel serves
 every plant error a sweep draws. Only what changes the generated text (topology, formation,
 trajectory, gains, the controller's robot model, potential, integrated state) compiles a new
