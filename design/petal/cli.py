@@ -1,5 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, envelope, generate, build,
-target-check, resources, presets.
+"""The ``petal`` command line: check, derive, simulate, verify, envelope, sweep, generate,
+build, target-check, resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -181,7 +181,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final)
+    robots = initial = None
+    if args.sweep_run:
+        design, robots, initial = _sweep_run(design, *args.sweep_run, quiet=args.quiet)
+    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
+                    plant_robots=robots, initial=initial)
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -214,6 +218,19 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     if args.json:
         result.write_json(args.json)
     return 0 if result.baseline_passed else 1
+def _sweep_run(design, folder: str, run: str, *, quiet: bool):
+    """(design, plant robots, initial state) of run ``run`` of the sweep in ``folder``."""
+    from .sweeps import replay_design, run_inputs
+
+    try:
+        index = int(run)
+    except ValueError:
+        raise DesignError(f"--sweep-run: the run must be an integer, got {run!r}") from None
+    replay = replay_design(folder, index, design)
+    if not quiet:
+        print(f"petal verify: run {index} of the sweep in {folder} "
+              f"(seed {run_inputs(design, folder, index).seed})", file=sys.stderr)
+    return replay
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
@@ -310,6 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("verify", help="simulate and check the bounds; exit 1 if one fails")
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
+    p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
+                   help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
+                        "initial state): the figures its row of DIR/runs.parquet holds")
     p.set_defaults(func=_cmd_verify)
     p = sub.add_parser("envelope", help="largest control period, smallest torque limit and "
                        "largest position noise at which verify still passes (bisection)")
@@ -328,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design-file key first (as for verify); repeatable")
     p.set_defaults(func=_cmd_envelope)
+    from .sweeps.command import add_parser as add_sweep_parser
+
+    add_sweep_parser(sub)
     p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("-o", "--output", required=True, metavar="DIR",

@@ -163,6 +163,7 @@ class Design:
     source: dict = field(default_factory=dict, repr=False)
     potential: PotentialSpec | None = None
     torque_limits: tuple[float | None, ...] = ()
+    sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
 
     @property
     def n_robots(self) -> int:
@@ -408,7 +409,7 @@ def from_dict(data: dict) -> Design:
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=description, source=json.loads(json.dumps(data)),
-                  potential=potential, torque_limits=torque_limits)
+                  potential=potential, torque_limits=torque_limits, sweep=_sweep(data))
 
 
 def _text(value: Any, where: str, limit: int, *, allow_newlines: bool) -> str:
@@ -783,6 +784,16 @@ def _potential(data: dict, topo: Topology) -> PotentialSpec | None:
         levels=tuple(n for n in names if n in levels), mode=p["mode"],
         margin=_number(p["margin"], "potential.margin", nonneg=True))
     return spec
+
+
+def _sweep(data: dict):
+    """The ``[sweep]`` section as a :class:`petal.sweeps.SweepSpec` (None without one)."""
+    if "sweep" not in data:
+        return None
+    from .schema import is_scalar_key
+    from .sweeps.config import parse_sweep
+
+    return parse_sweep(data["sweep"], data, is_scalar_key)
 
 
 def replace(design: Design, **changes: Any) -> Design:

@@ -488,11 +488,14 @@ def _level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
 
 
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
-           t_final: float | None = None) -> Report:
+           t_final: float | None = None, plant_robots=None, initial=None) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
-    docstring)."""
+    docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
+    robots and the initial state of the nominal run, as :func:`petal.simulate.simulate` does
+    (a sweep's run i)."""
     spec = design.verify
-    run = simulate(design, backend=backend, progress=progress, t_final=t_final)
+    run = simulate(design, backend=backend, progress=progress, t_final=t_final,
+                   plant_robots=plant_robots, initial=initial)
     slack = spec.reaching_slack
     step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)

@@ -7,8 +7,8 @@ import operator
 from pathlib import Path
 from typing import Any
 
+from ..design import from_dict
 from ..errors import DesignError
-from ._compat import design_from_source
 from .config import SweepSpec, parse_sweep
 from .sampling import RunInputs, draw_run_inputs
 from .store import MANIFEST, SweepStore, check_same_sweep, manifest_for
@@ -63,13 +63,18 @@ def run_inputs(design, sweep: SweepSpec | str | Path | None, run: int) -> RunInp
 def replay_design(directory: str | Path, run: int, design=None, *,
                   override_function=None) -> tuple[Any, tuple, Any]:
     """(design, plant_robots, initial) of run ``run`` of the sweep in ``directory``, ready for
-    ``run_checks(design, plant_robots=…, initial=…)``: the same figures as the sweep recorded.
+    ``petal.verify(design, plant_robots=…, initial=…)``: the figures the sweep recorded. The
+    design is the run's (its sampled keys set, ``[verify.uncertainty]`` dropped:
+    :func:`petal.sweeps.measure.run_design`).
 
     ``design`` defaults to the one stored in the folder; when given it must be the swept design.
     """
     if design is None:
-        design = design_from_source(read_manifest(directory)["source"])
+        design = from_dict(read_manifest(directory)["source"])
     inputs = run_inputs(design, directory, run)
     context = SweepContext(design, spec_of(design, directory),
                            override_function=override_function)
-    return context.prepare(inputs)
+    design, robots, initial = context.prepare(inputs)
+    from .measure import run_design
+
+    return run_design(design), robots, initial

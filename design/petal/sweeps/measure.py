@@ -1,0 +1,83 @@
+"""One sweep run: the closed loop of a design with a given plant and initial state, and the
+figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
+
+A run is :func:`petal.verify.verify` on the compiled backend with the run's plant robots and
+initial state, so a run's row and ``petal verify --sweep-run`` of that run are the same
+computation. A plant that differs from the model (``plant.*`` varied) is compiled once per
+distinct set of parameters (the build cache keys by the generated code).
+
+A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
+(vary ``plant.*`` instead), so it is dropped from the run's design (:func:`run_design`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+LEVEL_FIGURES = ("reaching_time", "reaching_closed_form", "reaching_bound",
+                 "reaching_error_dt", "settling_time", "decay_rate", "lyapunov_worst_violation",
+                 "lyapunov_slack_violation", "lyapunov_margin", "chattering_hz", "torque_peak",
+                 "potential_rate_max")
+
+
+@dataclass(frozen=True)
+class RunOutcome:
+    """A run's verdict (verify's: every required check passed), its figures (None where
+    verify reports none) and every check's pass/fail."""
+
+    passed: bool
+    figures: dict[str, float | None]
+    checks: dict[str, bool]
+
+
+def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift: float,
+               potential: dict | None, passed: bool) -> RunOutcome:
+    """The row of a run from verify's per-level reports, checks and scalar figures: columns
+    ``min_distance``, ``peak_torque``, ``constraint_drift``, ``<level>.<figure>`` for the
+    :data:`LEVEL_FIGURES` and, with a potential, ``potential.push_margin``."""
+    figures: dict[str, float | None] = {"min_distance": min_distance,
+                                        "peak_torque": peak_torque, "constraint_drift": drift}
+    for lv in levels:
+        for name in LEVEL_FIGURES:
+            value = getattr(lv, name)
+            figures[f"{lv.name}.{name}"] = None if value is None else float(value)
+    if potential is not None:
+        figures["potential.push_margin"] = potential["push_margin"]
+    return RunOutcome(bool(passed), figures, {c.name: bool(c.passed) for c in checks})
+
+
+def outcome_from_report(report) -> RunOutcome:
+    """The row of a :class:`petal.verify.Report` (``petal verify --sweep-run``)."""
+    return outcome_of(report.levels, report.checks, min_distance=report.min_distance,
+                      peak_torque=report.peak_torque, drift=report.constraint_drift,
+                      potential=report.potential, passed=report.passed)
+
+
+def run_design(design):
+    """The design a sweep run verifies: ``design`` without ``[verify.uncertainty]``."""
+    if "uncertainty" not in design.source.get("verify", {}):
+        return design
+    import json
+
+    from ..design import from_dict
+
+    source = json.loads(json.dumps(design.source))
+    del source["verify"]["uncertainty"]
+    return from_dict(source)
+
+
+def prepare(design) -> None:
+    """Build (or load from the build cache) the compiled controller and nominal plant of
+    ``design`` in this process, before worker processes fork from it and inherit it."""
+    from ..build import build
+
+    build(run_design(design))
+
+
+def run_checks(design, plant_robots, initial) -> RunOutcome:
+    """Run ``design`` with the simulated ``plant_robots`` from ``initial`` and check it with
+    :func:`petal.verify.verify` on the compiled backend."""
+    from ..verify import verify
+
+    return outcome_from_report(verify(run_design(design), backend="c",
+                                      plant_robots=plant_robots, initial=initial))
