@@ -62,7 +62,9 @@ def paper():
 
 @pytest.fixture(scope="session")
 def flower():
-    return petal.load("petal-flower")
+    """The petal formation with its potential switched off (the law's identities without
+    F_pot)."""
+    return petal.load("petal-flower").replace_source("potential", enabled=False)
 
 
 @pytest.fixture(scope="session")

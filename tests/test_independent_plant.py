@@ -59,13 +59,9 @@ def test_sign_flip_in_A_fails_verify(monkeypatch, tmp_path, capsys, backend):
     path = two_and_five().save(tmp_path / "d.toml")
     args = ["verify", str(path), "--quiet", "--backend", backend]
     assert main(args) == 0, capsys.readouterr().out        # the correct design passes
+    capsys.readouterr()
     monkeypatch.setattr(petal.robot, "drift_matrix", lambda *a: -_A(*a))
-    if backend == "c":
-        # the loop diverges within 0.2 s; the C stepper stops at the first non-finite torque
-        # (its code 3) and the run raises: a `diverged` check (sampled-data work) is to turn
-        # this into exit 1. Either way the fault cannot pass.
-        with pytest.raises(RuntimeError, match="code 3"):
-            main(args)
-        return
+    # the controller's wrong model drives the true (Lagrangian) plant away within 0.2 s: the
+    # run ends early as a failed `diverged` check, on both backends
     assert main(args) == 1
-    assert "[FAIL] reaching-closed-form" in capsys.readouterr().out
+    assert "[FAIL] diverged" in capsys.readouterr().out

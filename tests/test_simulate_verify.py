@@ -79,6 +79,9 @@ def test_scaled_preset_separates_decay_rates():
     report = verify(petal.load("sarkar-kar-3x3-scaled"), t_final=12.0)
     for r in report.ratios:
         assert r["decay"] == pytest.approx(r["designed"], rel=0.1)
+    # and, truthfully, its fast inner level drives robots 2 and 4 within 3.4 mm of each other
+    collision = next(c for c in report.checks if c.name == "collision")
+    assert not collision.passed and collision.value < 0.01 and not report.passed
 
 
 def test_fast_design_passes_and_reports(tmp_path):
@@ -194,12 +197,10 @@ def test_linearized_loop_eigenvalues(paper):
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", [
     "sarkar-kar-3x3", "sarkar-kar-3x3-avoid",
-    # a real near-collision: robots 1 and 2 come 13.6 mm apart at t = 1.97 s (0.4 m needed);
-    # seeds 2-5 of the start do no better (21-122 mm): the preset needs a potential
-    pytest.param("petal-flower", marks=pytest.mark.xfail(reason="collision (issue 15)",
-                                                         strict=True))])
+    # without its potential two robots pass 13.6 mm apart (0.4 m needed): the preset has one
+    "petal-flower"])
 def test_presets_pass_nominal(preset):
-    report = verify(petal.load(preset))
+    report = verify(petal.load(preset), backend="c")   # the same figures as casadi's (tested)
     assert report.passed, str(report)
     for lv in report.levels:
         assert lv.reaching_time <= lv.reaching_bound          # T*

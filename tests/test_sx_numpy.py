@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal import sampled
+from petal import sx_numpy as sampled
 from petal.cli import main
 from petal.sx_numpy import evaluate
 
