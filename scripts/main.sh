@@ -20,7 +20,9 @@ wrote+=(out/build/)
 petal simulate sarkar-kar-3x3 --backend c --quiet --json out/simulate.json > /dev/null
 wrote+=(out/simulate.json)
 petal verify sarkar-kar-3x3 --json out/report.json --junit out/report.xml --plot out/plots
-petal verify sarkar-kar-3x3-scaled --quiet --json out/report-scaled.json --plot out/plots
+# the time-scaled variant separates the decay rates, and fails `collision` (robots 2 and 4
+# pass 3.4 mm apart): its exit code 1 is the finding, not an error of this script
+petal verify sarkar-kar-3x3-scaled --quiet --json out/report-scaled.json --plot out/plots || [ $? -eq 1 ]
 wrote+=(out/report.json out/report.xml out/report-scaled.json "out/plots/ (8 PNG)")
 if command -v arm-none-eabi-gcc >/dev/null && command -v qemu-system-arm >/dev/null; then
   petal build sarkar-kar-3x3 --target cortex-m4 -o out/firmware > /dev/null

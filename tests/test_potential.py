@@ -229,7 +229,7 @@ def test_crossing_preset_verify_off_and_on(tmp_path, capsys, preset):
     import json
 
     off = tmp_path / "off.json"
-    assert main(["verify", preset, "--quiet", "--set", "potential.enabled=false",
+    assert main(["verify", preset, "--quiet", "--backend", "c", "--set", "potential.enabled=false",
                  "--json", str(off)]) == 1
     report = json.loads(off.read_text())
     failed = [c["name"] for c in report["checks"] if c["required"] and not c["passed"]]
@@ -237,7 +237,7 @@ def test_crossing_preset_verify_off_and_on(tmp_path, capsys, preset):
     # below 0.4 m the default discs (robot.radius 0.2 m) touch: collision fails as well
     assert failed == ["min-distance"] + (["collision"] if report["min_distance"] < 0.4 else [])
     on = tmp_path / "on.json"
-    assert main(["verify", preset, "--quiet", "--json", str(on)]) == 0
+    assert main(["verify", preset, "--quiet", "--backend", "c", "--json", str(on)]) == 0
     report = json.loads(on.read_text())
     design = petal.load(preset)
     assert report["min_distance"] >= design.verify.min_distance >= 1.0

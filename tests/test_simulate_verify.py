@@ -205,4 +205,5 @@ def test_presets_pass_nominal(preset):
     for lv in report.levels:
         assert lv.reaching_time <= lv.reaching_bound          # T*
         assert lv.reaching_error_dt <= 3                        # closed form, a few dt
-    assert any("only reaching is separated" in line for line in report.summary)
+    if report.potential is None:   # a potential moves the sliding-phase equilibrium
+        assert any("only reaching is separated" in line for line in report.summary)

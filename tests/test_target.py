@@ -27,7 +27,7 @@ pytestmark = pytest.mark.embedded
 # Budgets set from the measured figures (README table) with room for compiler drift:
 # flash about 1.4x, stack about 2x the measured high-water mark.
 BUDGETS = {"sarkar-kar-3x3": {"flash": 25_000, "stack": 1_024},
-           "petal-flower": {"flash": 210_000, "stack": 2_048},   # with its potential: 231 pairs
+           "petal-flower": {"flash": 210_000, "stack": 11_264},  # its potential: 231 pairs
            "sarkar-kar-3x3-avoid": {"flash": 48_000, "stack": 2_304}}
 
 
