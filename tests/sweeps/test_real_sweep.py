@@ -139,7 +139,7 @@ sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--workers", "1", "--
 
 def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     design_file = swept(tmp_path / "k.toml", runs=24, batch=3,
-                        simulation={"dt": 1e-4, "t_final": 2.0})
+                        simulation={"dt": 1e-4, "t_final": 1.0})
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "design"),
                                                         os.environ.get("PYTHONPATH", "")])}
