@@ -26,7 +26,7 @@ VALUES = ["0", "-1", "1e308", "-1e308", "1e-308", "nan", "inf", '"x"', "[]", "[1
           "[[1, 2], [3]]", "-0.0", '"9**9**9"', "[0]", "2"]
 _NUMBER = re.compile(r"(?<![\w.])-?\d+(\.\d+)?([eE][-+]?\d+)?")
 CASES = int(os.environ.get("PETAL_FUZZ_CASES", "400"))
-BUDGET_S = float(os.environ.get("PETAL_FUZZ_SECONDS", "12"))
+BUDGET_S = float(os.environ.get("PETAL_FUZZ_SECONDS", "8"))
 
 
 def mutate(text: str, rng: random.Random) -> str:

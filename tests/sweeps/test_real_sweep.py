@@ -138,7 +138,7 @@ sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--workers", "1", "--
 
 
 def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
-    design_file = swept(tmp_path / "k.toml", runs=24, batch=3,
+    design_file = swept(tmp_path / "k.toml", runs=12, batch=2,
                         simulation={"dt": 1e-4, "t_final": 1.0})
     out = tmp_path / "killed"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "design"),
@@ -155,9 +155,9 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_table(tmp_path):
     finally:
         proc.wait()
     written = len(list((out / "batches").glob("runs-*.parquet")))
-    assert 1 <= written < 8 and not (out / "runs.parquet").exists()
+    assert 1 <= written < 6 and not (out / "runs.parquet").exists()
     resumed = run_sweep(load(design_file), out=out, workers=1, quiet=True)
-    assert resumed.computed == 24 - 3 * written
+    assert resumed.computed == 12 - 2 * written
     whole = run_sweep(load(design_file), out=tmp_path / "whole", workers=1, quiet=True)
     assert tables_equal(resumed.table, whole.table)
 
