@@ -223,6 +223,15 @@ def html_text(text: str) -> str:
     return html.escape(_HTML_ILLEGAL.sub(lambda m: _visible(m.group()), text), quote=True)
 
 
+def short_repr(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` for a one-line message, cut to about ``limit`` characters. An integer
+    beyond 10³⁰ is named, not printed (Python refuses to print one of over 4300 digits)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return "a huge integer"
+    text = one_line(repr(value))
+    return text if len(text) <= limit else f"{text[:limit - 5]}...{text[-3:]}"
+
+
 def one_line(text: str) -> str:
     """``text`` for a one-line message: unprintable characters (newlines too) as ``<U+XXXX>``."""
     return "".join(ch if ch.isprintable() else _visible(ch) for ch in text)

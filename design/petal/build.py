@@ -23,6 +23,8 @@ import numpy as np
 from ._io import one_line, prepare_output_folder, publish_files
 from ._version import __version__
 from .cache import cached_build
+from .codegen import ERR_NONFINITE as NONFINITE_INPUT
+from .codegen import ERR_NONFINITE_OUTPUT as NONFINITE_OUTPUT
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
 from .errors import BuildError, ToolchainError
@@ -33,7 +35,6 @@ WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-pr
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
 
 
-NONFINITE_INPUT, NONFINITE_OUTPUT = 1, 3   # PETAL_ERR_NONFINITE, PETAL_ERR_NONFINITE_OUTPUT
 HOST_BUILD_KIND = "host-build"
 """The kind recorded in the marker of a ``petal build -o DIR`` folder (see :mod:`petal._io`)."""
 
@@ -181,7 +182,8 @@ class CompiledDesign:
         """U = controller(t, X, Xdot, theta, thetadot); ValueError on non-finite input."""
         rc, U = self.control_raw(t, X, Xdot, theta, thetadot)
         if rc != 0:
-            what = {1: "non-finite input", 3: "non-finite output"}.get(rc, "error")
+            what = {NONFINITE_INPUT: "non-finite input",
+                    NONFINITE_OUTPUT: "non-finite output"}.get(rc, "error")
             raise ValueError(f"{self.prefix}_control returned {rc} ({what})")
         return U
 

@@ -138,8 +138,9 @@ int {prefix}_control({real} t, const {real} X[], const {real} Xdot[],
     const {real} theta[], const {real} thetadot[], {real} U[]);
 ```
 
-It returns `{P}_OK` (0), or `{P}_ERR_NONFINITE` (1) on a NaN or infinite input,
-leaving `U` untouched. Reentrant and heap-free: every buffer is the caller's.
+It returns `{P}_OK` (0), `{P}_ERR_NONFINITE` (1) on a NaN or infinite input, or
+`{P}_ERR_NONFINITE_OUTPUT` (3) when finite inputs give a non-finite torque, leaving `U`
+untouched unless it returns `{P}_OK`. Reentrant and heap-free: every buffer is the caller's.
 
 ## Sizes
 

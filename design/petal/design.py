@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from . import expr
-from ._io import atomic_write_text, html_text, one_line
+from ._io import atomic_write_text, html_text, one_line, short_repr
 from .cbt import CBT, build_cbt
 from .errors import DesignError
 from .limits import (
@@ -232,11 +232,11 @@ class Design:
                f"b = {self.potential.b:g}, c = {self.potential.c:g}, {self.potential.mode}"
                + (f", cut-off {self.potential.cutoff:g} m" if self.potential.cutoff else ""))
         traj = ", ".join(e.text for e in self.trajectory)
-        return (f"<b>Design {_html(self.name)}</b>: {self.n_robots} robots in "
+        return (f"<b>Design {html_text(self.name)}</b>: {self.n_robots} robots in "
                 f"{len(topo.groups)} groups (sizes {[g.n_robots for g in topo.groups]}), "
                 f"{len(topo.levels)} levels; switching {self.gains.switching}; "
-                f"z<sub>cd</sub>(t) = ({_html(traj)}); potential {pot}"
-                + (f"<br><i>{_html(self.description)}</i>" if self.description else "")
+                f"z<sub>cd</sub>(t) = ({html_text(traj)}); potential {pot}"
+                + (f"<br><i>{html_text(self.description)}</i>" if self.description else "")
                 + "<table><tr><th>level</th><th>size of Z<sub>k</sub></th><th>λ</th>"
                 "<th>δ</th><th>ε</th><th>K = δ/ε</th><th>potential</th></tr>"
                 f"{rows}</table>")
@@ -268,10 +268,6 @@ _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 def _toml_key(key: str) -> str:
     return key if _BARE_KEY.fullmatch(key) else json.dumps(key)
-
-
-def _html(text: str) -> str:
-    return html_text(text)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,
@@ -505,7 +501,7 @@ def _number(v: Any, where: str, *, positive: bool = False, nonneg: bool = False,
             below_one: bool = False, maximum: float | None = None,
             minimum: float | None = None) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not _finite(v):
-        raise DesignError(f"{where}: expected a finite number, got {_shown(v)}")
+        raise DesignError(f"{where}: expected a finite number, got {short_repr(v)}")
     if positive and v <= 0:
         raise DesignError(f"{where}: must be > 0, got {v}")
     if nonneg and v < 0:
@@ -524,11 +520,6 @@ def _finite(v: int | float) -> bool:
         return math.isfinite(v)
     except OverflowError:   # an integer beyond the double range
         return False
-
-
-def _shown(v: Any) -> str:
-    text = repr(v) if not isinstance(v, int) or abs(v) < 10**30 else "a huge integer"
-    return one_line(text if len(text) <= 60 else text[:55] + "...")
 
 
 def _points(v: Any, n: int, where: str) -> np.ndarray:
@@ -638,7 +629,7 @@ def _sampling(s: dict, sensing: dict, dt: float, t_final: float) -> tuple[float,
     for key in ("delay", "seed"):
         v = sensing[key]
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 2**63:
-            raise DesignError(f"{w}.{key}: expected an integer ≥ 0, got {_shown(v)}")
+            raise DesignError(f"{w}.{key}: expected an integer ≥ 0, got {short_repr(v)}")
     if sensing["delay"] > MAX_DELAY_PERIODS:
         raise DesignError(f"{w}.delay: {sensing['delay']} periods, more than "
                           f"{MAX_DELAY_PERIODS}")
@@ -726,14 +717,15 @@ def _verify(data: dict) -> VerifySpec:
     checks = v["checks"]
     if checks is not None and (not isinstance(checks, list) or not all(
             isinstance(c, str) for c in checks)):
-        raise DesignError(f"verify.checks: expected a list of check names, got {_shown(checks)}")
+        raise DesignError(f"verify.checks: expected a list of check names, "
+                          f"got {short_repr(checks)}")
     if checks is not None and not checks:
         raise DesignError("verify.checks: an empty list would switch every check off; leave "
                           "the key out to require every check that applies")
     seed = u.pop("seed")
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         raise DesignError(f"verify.uncertainty.seed: expected a non-negative integer, "
-                          f"got {_shown(seed)}")
+                          f"got {short_repr(seed)}")
     # Tolerances are bounded so that a design cannot make its own verification vacuous.
     return VerifySpec(
         settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True,

@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import short_repr
 from .errors import DesignError
 
 FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh")
@@ -91,15 +92,15 @@ class Expression:
         except DesignError:
             raise
         except (ArithmeticError, ValueError) as exc:
-            detail = f": {_shorten(str(exc))}" if str(exc) else ""
-            raise DesignError(f"{_shorten(self.text)}: cannot be evaluated with {backend} "
+            detail = f": {short_repr(str(exc))}" if str(exc) else ""
+            raise DesignError(f"{short_repr(self.text)}: cannot be evaluated with {backend} "
                               f"({type(exc).__name__}{detail})") from None
 
 
 def parse(text: str, where: str = "expression") -> Expression:
     """Parse ``text``; raise :class:`DesignError` naming ``where`` and the offending token."""
     if not isinstance(text, str):
-        raise DesignError(f"{where}: expected a string expression in t, got {_shorten(text)}")
+        raise DesignError(f"{where}: expected a string expression in t, got {short_repr(text)}")
     if len(text) > MAX_LENGTH:
         raise DesignError(f"{where}: the expression is {len(text)} characters long, more than "
                           f"MAX_LENGTH = {MAX_LENGTH}")
@@ -110,7 +111,7 @@ def parse(text: str, where: str = "expression") -> Expression:
         raise parser.unexpected(tokens[parser.pos])
     height = _height(tree)
     if height > MAX_DEPTH:
-        raise DesignError(f"{where}: {_shorten(text)} nests {height} levels deep, more than "
+        raise DesignError(f"{where}: {short_repr(text)} nests {height} levels deep, more than "
                           f"MAX_DEPTH = {MAX_DEPTH}")
     return Expression(text, tree)
 
@@ -129,9 +130,9 @@ def check_finite(expression: Expression, times: Any, where: str = "expression") 
     for t in times:  # the vectorised evaluation failed: find the first bad time
         reason = _numpy_problem(expression.tree, t)
         if reason is not None:
-            raise DesignError(f"{where}: {_shorten(expression.text)} is not finite at "
+            raise DesignError(f"{where}: {short_repr(expression.text)} is not finite at "
                               f"t = {repr(float(t)).removesuffix('.0')} ({reason})")
-    raise DesignError(f"{where}: {_shorten(expression.text)} is not finite ({problem})")
+    raise DesignError(f"{where}: {short_repr(expression.text)} is not finite ({problem})")
 
 
 def _numpy_problem(tree: tuple, t: Any) -> str | None:
@@ -154,12 +155,6 @@ def _numpy_problem(tree: tuple, t: Any) -> str | None:
     return None
 
 
-def _shorten(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` on one line, cut to about ``limit`` characters."""
-    shown = repr(value)
-    return shown if len(shown) <= limit else f"{shown[:limit - 5]}...{shown[-3:]}"
-
-
 def _tokenise(text: str, where: str) -> list[tuple[str, str, int]]:
     """``(kind, token, position)`` for each token of ``text``: one linear regex pass."""
     if not text.isascii():  # first, so that 'sín' names 'í' rather than 's'
@@ -172,18 +167,18 @@ def _tokenise(text: str, where: str) -> list[tuple[str, str, int]]:
         if kind == "bad":
             raise _bad_character(text, pos, where)
         if kind == "name" and token not in _NAMES:
-            raise DesignError(f"{where}: name {_shorten(token)} is not allowed in "
-                              f"{_shorten(text)} (allowed: {', '.join(_NAMES)})")
+            raise DesignError(f"{where}: name {short_repr(token)} is not allowed in "
+                              f"{short_repr(text)} (allowed: {', '.join(_NAMES)})")
         if kind == "num" and not math.isfinite(float(token)):
-            raise DesignError(f"{where}: number {_shorten(token)} at position {pos} is not a "
-                              f"finite double in {_shorten(text)}")
+            raise DesignError(f"{where}: number {short_repr(token)} at position {pos} is not a "
+                              f"finite double in {short_repr(text)}")
         tokens.append((kind, token, pos))
     return tokens
 
 
 def _bad_character(text: str, pos: int, where: str) -> DesignError:
     return DesignError(f"{where}: character {text[pos]!r} (U+{ord(text[pos]):04X}) at position "
-                       f"{pos} is not allowed in {_shorten(text)}")
+                       f"{pos} is not allowed in {short_repr(text)}")
 
 
 class _Parser:
@@ -202,25 +197,25 @@ class _Parser:
 
     def take(self) -> tuple[str, str, int]:
         if self.pos == len(self.tokens):
-            raise DesignError(f"{self.where}: unexpected end of {_shorten(self.text)}")
+            raise DesignError(f"{self.where}: unexpected end of {short_repr(self.text)}")
         self.pos += 1
         return self.tokens[self.pos - 1]
 
     def expect(self, value: str) -> None:
         token = self.take()
         if token[1] != value:
-            raise DesignError(f"{self.where}: expected {value!r}, got {_shorten(token[1])} at "
-                              f"position {token[2]} in {_shorten(self.text)}")
+            raise DesignError(f"{self.where}: expected {value!r}, got {short_repr(token[1])} at "
+                              f"position {token[2]} in {short_repr(self.text)}")
 
     def unexpected(self, token: tuple[str, str, int]) -> DesignError:
-        return DesignError(f"{self.where}: unexpected {_shorten(token[1])} at position "
-                          f"{token[2]} in {_shorten(self.text)}")
+        return DesignError(f"{self.where}: unexpected {short_repr(token[1])} at position "
+                          f"{token[2]} in {short_repr(self.text)}")
 
     def nest(self, token: tuple[str, str, int], rule) -> tuple:
         """``rule()`` one nesting level deeper (``token`` opened the level)."""
         if self.depth == MAX_DEPTH:
             raise DesignError(f"{self.where}: {token[1]!r} at position {token[2]} nests deeper "
-                              f"than MAX_DEPTH = {MAX_DEPTH} in {_shorten(self.text)}")
+                              f"than MAX_DEPTH = {MAX_DEPTH} in {short_repr(self.text)}")
         self.depth += 1
         node = rule()
         self.depth -= 1
@@ -263,8 +258,8 @@ class _Parser:
             opening = self.take()
             if opening[1] != "(":
                 raise DesignError(f"{self.where}: expected '(' after {value!r}, got "
-                                  f"{_shorten(opening[1])} at position {opening[2]} in "
-                                  f"{_shorten(self.text)}")
+                                  f"{short_repr(opening[1])} at position {opening[2]} in "
+                                  f"{short_repr(self.text)}")
             return ("call", value, self.nest(opening, self.group))
         if value == "(":
             return self.nest(token, self.group)

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -40,12 +39,9 @@ from .lagrangian import PARAMETER_NAMES, casadi_dynamics, casadi_point_accelerat
 from .robot import RobotParams
 
 
-def _parameters(p: RobotParams) -> list:
-    """[m, I, d, R, r] of one robot, in the order of :data:`petal.lagrangian.PARAMETER_NAMES`:
-    numbers, or the SX symbols of a plant whose parameters are run-time inputs (a traced
-    parameter of :mod:`petal.sweeps.parameters` has ``.symbol``)."""
-    return [v.symbol if hasattr(v, "symbol") else float(v)
-            for v in (getattr(p, name) for name in PARAMETER_NAMES)]
+def _parameters(p: RobotParams) -> list[float]:
+    """[m, I, d, R, r] of one robot, in the order of :data:`petal.lagrangian.PARAMETER_NAMES`."""
+    return [float(getattr(p, name)) for name in PARAMETER_NAMES]
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,18 +93,16 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
                 torque_limits: Sequence[float | None] = ()) -> Plant:
     """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``; with
     ``torque_limits`` (one per robot, None for none) the wheel torques saturate."""
-    x, U, outputs, xdot = plant_expressions(robots, state, torque_limits)
+    x, U, outputs, xdot = _plant_expressions(robots, state, torque_limits)
     output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
     return Plant(state, tuple(robots), output, rhs, tuple(torque_limits))
 
 
-def plant_expressions(robots: Sequence[Any], state: str = "constraint-exact",
-                      torque_limits: Sequence[float | None] = ()):
+def _plant_expressions(robots: Sequence[RobotParams], state: str,
+                       torque_limits: Sequence[float | None]):
     """``(x, U, [X, Xdot, theta, thetadot], xdot)`` of the plant as SX expressions (``U`` the
-    commanded torques, saturated inside). ``robots`` are :class:`RobotParams` or anything with
-    the same attributes, e.g. SX symbols for a plant whose parameters are inputs
-    (:mod:`petal.sweeps.kernel`)."""
+    commanded torques, saturated inside)."""
     n = len(robots)
     U_in = ca.SX.sym("U", 2 * n)
     U = _saturate(U_in, torque_limits)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from ._io import short_repr
 from .errors import DesignError
 from .limits import MAX_ROBOTS, MAX_TREE_DEPTH
 
@@ -123,11 +124,6 @@ def level_name(depth: int, n_shape_levels: int) -> str:
     return f"inter-d{depth}"
 
 
-def _short(value: Any) -> str:
-    text = repr(value)
-    return text if len(text) <= 60 else text[:55] + "...]"
-
-
 def _check_size(groups: list) -> None:
     """Refuse a tree deeper than MAX_TREE_DEPTH or with more than MAX_ROBOTS robots, before
     any node is built (``[1000000000]`` is refused at once, without a loop over robots)."""
@@ -155,14 +151,14 @@ def build_topology(groups: Any) -> Topology:
     """
     if not isinstance(groups, list) or not groups:
         raise DesignError(f"topology.groups: expected a non-empty list of group sizes, "
-                          f"got {_short(groups)}")
+                          f"got {short_repr(groups)}")
     _check_size(groups)
     counter = [0]
 
     def make(spec: Any, path: tuple[int, ...]) -> Node:
         where = "topology.groups" + "".join(f"[{i}]" for i in path)
         if isinstance(spec, bool) or not isinstance(spec, int | list):
-            raise DesignError(f"{where}: expected a group size or a list, got {_short(spec)}")
+            raise DesignError(f"{where}: expected a group size or a list, got {short_repr(spec)}")
         first = counter[0]
         if isinstance(spec, int):
             if spec <= 0:
