@@ -12,10 +12,11 @@ import time
 import numpy as np
 
 import petal
-from petal.build import build
 from petal.codegen import generate
 from petal.design import from_dict
-from petal.simulate import _run_casadi, simulate
+from petal.host import build
+from petal.simulation import simulate
+from petal.simulation.closed_loop import _run_casadi
 
 
 def timed(fn, repeat=3):

@@ -14,7 +14,7 @@ import json
 import sys
 
 from petal.cli import load_with_overrides
-from petal.verify import verify
+from petal.verification import verify
 
 LAWS = ("sign", "sat", "implicit")
 PERIODS = (1e-3, 2e-3, 5e-3)

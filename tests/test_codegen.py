@@ -10,9 +10,9 @@ import pytest
 
 import petal
 from petal._io import default_c_prefix as default_prefix
-from petal.build import WARNINGS, build, runtime_dir
 from petal.codegen import CodegenOptions, generate
-from petal.simulate import simulate
+from petal.host import WARNINGS, build, runtime_dir
+from petal.simulation import simulate
 
 from .conftest import make_design, random_state
 

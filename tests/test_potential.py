@@ -171,7 +171,7 @@ def test_exact_mode_keeps_the_closed_form_reaching():
     """With dF_pot/dt cancelled, ṡ_k = −(δ_k/ε_k) sgn(s_k) as without the potential."""
     design = petal.load("crossing-groups")
     run = petal.simulate(design, t_final=0.05)
-    from petal.verify import measure_levels
+    from petal.verification.verifier import measure_levels
 
     intra = measure_levels(run, 2.0, 0.01, 3.0)[0]
     assert intra.reaching_time is not None
@@ -258,7 +258,7 @@ def test_set_override_errors(capsys):
 def test_paper_case_with_and_without_the_potential(paper):
     """The paper's Fig. 4 case: the potential raises the closest approach of the 3×3 run
     above verify.min_distance (1 m), which the plain design misses."""
-    from petal.verify import min_pair_distance
+    from petal.verification import min_pair_distance
 
     avoid = petal.load("sarkar-kar-3x3-avoid")
     assert avoid.verify.min_distance >= 1.0

@@ -1,4 +1,4 @@
-"""petal.reaching: the reaching closed form of each switching law, and verify using it.
+"""petal.verification.reaching: the reaching closed form of each switching law, and verify using it.
 
 The closed forms are checked against RK4 on the scalar law ṡ = −K sw(s) itself; then correct
 `sat` and `tanh` designs pass their reaching checks (the sgn closed form would fail them), and a
@@ -14,8 +14,8 @@ import pytest
 
 import petal.derive
 from petal.cli import main
-from petal.reaching import LAWS, ReachingLaw
-from petal.verify import verify
+from petal.verification import verify
+from petal.verification.reaching import LAWS, ReachingLaw
 
 from .test_world_checks import SECTIONS, two_and_five
 

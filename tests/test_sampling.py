@@ -9,11 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from petal.bands import measured_band, orbit_band
 from petal.cli import load_with_overrides, main
 from petal.errors import DesignError
-from petal.simulate import simulate
-from petal.verify import verify
+from petal.simulation import simulate
+from petal.verification import verify
+from petal.verification.bands import measured_band, orbit_band
 
 from .conftest import make_design
 

@@ -8,8 +8,9 @@ import pytest
 
 import petal
 from petal.cli import main
-from petal.simulate import simulate
-from petal.verify import measure_levels, verify
+from petal.simulation import simulate
+from petal.verification import verify
+from petal.verification.verifier import measure_levels
 
 from .conftest import make_design
 

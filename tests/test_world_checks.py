@@ -1,4 +1,4 @@
-"""petal.world_checks: collision on by default, world-frame checks that do not trust Φ_M.
+"""petal.verification.world: collision on by default, world-frame checks that do not trust Φ_M.
 
 Each seeded fault moves the controller and the Z-frame figures together; only the world-frame
 checks (plain means of positions, distances) see it, and `petal verify` exits 1 naming them.
@@ -15,7 +15,7 @@ import petal.cbt as cbt
 import petal.derive
 from petal.cli import main
 from petal.errors import DesignError
-from petal.verify import verify
+from petal.verification import verify
 
 from .conftest import make_design
 

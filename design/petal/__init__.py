@@ -3,18 +3,19 @@
 >>> import petal
 >>> design = petal.load("sarkar-kar-3x3")
 >>> design.controller        # casadi.Function (t, X, Xdot, theta, thetadot) -> U
+
+The functions here live in modules named for what they are: ``petal.build`` in
+:mod:`petal.host` (the compiled host library), ``petal.simulate`` in :mod:`petal.simulation`,
+``petal.verify`` in :mod:`petal.verification`, ``petal.sweep`` in :mod:`petal.sweeps`.
 """
 
 from ._version import __version__
-
-# Functions under their modules' names: petal.build(design), petal.simulate(...), petal.verify(...);
-# petal.sweep(design, runs=..., out=...) is petal.sweeps.run_sweep
-from .build import build  # noqa: E402
 from .design import Design, load, new_design, preset_names
-from .errors import DesignError
-from .simulate import simulate  # noqa: E402
-from .sweeps import run_sweep as sweep  # noqa: E402
-from .verify import verify  # noqa: E402
+from .errors import BuildError, DesignError, PetalError, ToolchainError
+from .host import build
+from .simulation import simulate
+from .sweeps import run_sweep as sweep
+from .verification import verify
 
-__all__ = ["Design", "DesignError", "build", "load", "new_design", "preset_names", "simulate",
-           "sweep", "verify", "__version__"]
+__all__ = ["BuildError", "Design", "DesignError", "PetalError", "ToolchainError", "__version__",
+           "build", "load", "new_design", "preset_names", "simulate", "sweep", "verify"]

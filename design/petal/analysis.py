@@ -19,7 +19,7 @@ import numpy as np
 from . import robot as rb
 from .design import Design
 from .plant import build_plant
-from .simulate import initial_state  # noqa: F401  (x0 for closed_loop_system)
+from .simulation import initial_state  # noqa: F401  (x0 for closed_loop_system)
 
 
 def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,

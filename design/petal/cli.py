@@ -144,8 +144,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ._io import atomic_write_text, dumps_json
-    from .simulate import simulate
-    from .verify import min_pair_distance, robot_pair
+    from .simulation import simulate
+    from .verification import min_pair_distance, robot_pair
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -177,7 +177,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from .verify import verify
+    from .verification import verify
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -203,7 +203,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
-    from .envelope import QUANTITIES, envelope
+    from .verification.envelope import QUANTITIES, envelope
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -249,8 +249,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from .build import build
     from .design import load
+    from .host import build
 
     design = load(args.design)
     if args.target == "host":

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ._io import atomic_path, one_line, safe_file_stem
-from .simulate import SimulationResult
+from .simulation import SimulationResult
 
 
 def _label(text: str) -> str:
@@ -114,7 +114,7 @@ def torques(run: SimulationResult):
 def compare_runs(runs: dict[str, SimulationResult], min_distance: float | None = None):
     """Paths of each run side by side (closest pair highlighted) and, below, the distance of
     every run's closest pair against time: e.g. a crossing with and without the potential."""
-    from .verify import min_pair_distance
+    from .verification import min_pair_distance
 
     fig = plt.figure(figsize=(4.5 * len(runs), 7.5))
     grid = fig.add_gridspec(2, len(runs), height_ratios=[2.2, 1])

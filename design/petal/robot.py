@@ -28,7 +28,7 @@ class RobotParams:
     to the controlled point, axle R [m] (distance between the wheels, as the paper), and
     wheel_radius r [m]. The defaults are Petal's (the paper gives no values). ``radius`` [m] is
     geometry, not dynamics: the disc centred on the controlled point p that the ``collision``
-    check keeps apart from the others' (:mod:`petal.world_checks`).
+    check keeps apart from the others' (:mod:`petal.verification.world`).
     """
 
     mass: float = 4.0

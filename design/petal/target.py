@@ -61,11 +61,11 @@ from ._io import (
     publish_files,
 )
 from ._version import __version__
-from .bands import switching_values
-from .build import WARNINGS, build, runtime_dir
 from .codegen import CodegenOptions, emit_body, generate
 from .design import Design
 from .errors import DesignError, ToolchainError
+from .host import WARNINGS, build, runtime_dir
+from .verification.bands import switching_values
 
 ARCH_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16"]
 CFLAGS = [*WARNINGS, "-O2", "-g", "-ffp-contract=off", "-fno-fast-math", "-ffunction-sections",
@@ -464,7 +464,7 @@ def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 
     """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
     design's simulated run (host C backend, over t_final: reaching and sliding phases) and
     ``n_random`` random states around the formation."""
-    from .simulate import simulate
+    from .simulation import simulate
 
     n = design.n_robots
     rows = []
@@ -525,7 +525,7 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
                     loop_time: float = 0.05, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
     """Test vectors (:func:`sample_states`), the closed-loop start (the design's initial state,
     rounded to float) and the number of RK4 steps covering ``loop_time``."""
-    from .simulate import initial_state
+    from .simulation import initial_state
 
     vectors = sample_states(design, n_trajectory, n_random, seed)
     x0 = np.asarray(np.float32(initial_state(design)), np.float64)
@@ -588,7 +588,7 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
     ratio = float((err / bound).max())
 
     if spec.control_period > 0:
-        from .sampling import compiled_final_state
+        from .simulation.sampled import compiled_final_state
 
         x_host = compiled_final_state(design, x0, steps // spec.steps_per_period)
     else:

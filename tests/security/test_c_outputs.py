@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.build import build
+from petal.host import build
 
 OK, ERR_NONFINITE, ERR_NONFINITE_OUTPUT = 0, 1, 3
 
@@ -85,7 +85,7 @@ def test_binding_refuses_wrong_shapes_and_types(paper_libs):
 ])
 def test_binding_refuses_bad_run_arguments(paper_libs, kwargs, fragment):
     design, lib, _ = paper_libs
-    from petal.simulate import initial_state
+    from petal.simulation import initial_state
 
     args = {"dt": 1e-4, "n_steps": 10, "record_every": 1, "chunk": 100, **kwargs}
     with pytest.raises(ValueError, match=fragment):

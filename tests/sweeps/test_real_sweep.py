@@ -16,7 +16,7 @@ from petal.cli import main
 from petal.design import from_dict, load
 from petal.sweeps import replay_design, run_sweep
 from petal.sweeps.measure import outcome_from_report
-from petal.verify import verify
+from petal.verification import verify
 
 from .fakes import tables_equal
 from .real import rows_equal, small_design

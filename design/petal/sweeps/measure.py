@@ -1,7 +1,7 @@
 """One sweep run: the closed loop of a design with a given plant and initial state, and the
 figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
 
-A run is :func:`petal.verify.verify` on the compiled backend with the run's plant robots and
+A run is :func:`petal.verification.verify` on the compiled backend with the run's plant robots and
 initial state, so a run's row and ``petal verify --sweep-run`` of that run are the same
 computation. A plant that differs from the model (``plant.*`` varied) is compiled once per
 distinct set of parameters (the build cache keys by the generated code).
@@ -47,7 +47,7 @@ def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift
 
 
 def outcome_from_report(report) -> RunOutcome:
-    """The row of a :class:`petal.verify.Report` (``petal verify --sweep-run``)."""
+    """The row of a :class:`petal.verification.Report` (``petal verify --sweep-run``)."""
     return outcome_of(report.levels, report.checks, min_distance=report.min_distance,
                       peak_torque=report.peak_torque, drift=report.constraint_drift,
                       potential=report.potential, passed=report.passed)
@@ -69,15 +69,15 @@ def run_design(design):
 def prepare(design) -> None:
     """Build (or load from the build cache) the compiled controller and nominal plant of
     ``design`` in this process, before worker processes fork from it and inherit it."""
-    from ..build import build
+    from ..host import build
 
     build(run_design(design))
 
 
 def run_checks(design, plant_robots, initial) -> RunOutcome:
     """Run ``design`` with the simulated ``plant_robots`` from ``initial`` and check it with
-    :func:`petal.verify.verify` on the compiled backend."""
-    from ..verify import verify
+    :func:`petal.verification.verify` on the compiled backend."""
+    from ..verification import verify
 
     return outcome_from_report(verify(run_design(design), backend="c",
                                       plant_robots=plant_robots, initial=initial))

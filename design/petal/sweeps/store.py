@@ -23,8 +23,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import __version__
 from .._io import atomic_write_bytes, atomic_write_text
+from .._version import __version__
 from ..errors import DesignError
 from .config import SweepSpec
 from .worker import RunRecord

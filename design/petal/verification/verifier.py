@@ -13,11 +13,11 @@ Per level k (deepest first, centroid last) along a simulated run:
   levels settle on the same time scale whatever ε is (docs/errata.md item 1) and the report says so;
 * the eigenvalues of the linearized boundary-layer loop (python-control ``StateSpace``);
 * minimum inter-robot distance, peak torque, constraint drift, chattering;
-* the sampled loop (``simulation.control_period`` > 0, :mod:`petal.sampling`): reaching in units
-  of the period T (band ``reaching_band``·K_k·T), each level's measured quasi-sliding band next
-  to the predicted one (:mod:`petal.bands`), the torque chatter, the saturated fraction of the
-  control samples with ``robot.max_torque`` (check ``saturation``) and divergence (check
-  ``diverged``: a non-finite or exploding state ends the run early);
+* the sampled loop (``simulation.control_period`` > 0, :mod:`petal.simulation.sampled`):
+  reaching in units of the period T (band ``reaching_band``·K_k·T), each level's measured
+  quasi-sliding band next to the predicted one (:mod:`.bands`), the torque chatter, the
+  saturated fraction of the control samples with ``robot.max_torque`` (check ``saturation``)
+  and divergence (check ``diverged``: a non-finite or exploding state ends the run early);
 * with ``[verify.uncertainty]``, the same run with a perturbed plant and the δ margin it needs.
 
 A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1).
@@ -26,13 +26,17 @@ A failed required check makes :attr:`Report.passed` false (``petal verify`` exit
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import asdict
 
 import numpy as np
 
-from ._io import atomic_write_text, dumps_json, html_text, jsonable, one_line, xml_attr, xml_text
-from .analysis import eigen_view, linearized_loop
+from ..analysis import eigen_view, linearized_loop
+from ..design import Design
+from ..robot import RobotParams
+from ..simulation.closed_loop import simulate
+from ..simulation.progress import Phase
+from ..simulation.result import SimulationResult
+from ..sx_numpy import evaluate
 from .bands import (
     annotate_levels,
     cumulative_drift,
@@ -40,154 +44,9 @@ from .bands import (
     resolution,
     torque_figures,
 )
-from .design import Design
 from .reaching import ReachingLaw, law_kind
-from .robot import RobotParams
-from .simulate import Phase, SimulationResult, simulate
-from .sx_numpy import evaluate
-
-
-@dataclass
-class Check:
-    name: str
-    passed: bool
-    value: float | None
-    limit: float | None
-    detail: str = ""
-    required: bool = True
-
-
-@dataclass
-class LevelReport:
-    name: str
-    epsilon: float
-    lam: float
-    delta: float
-    reaching_rate: float
-    reaching_band: float
-    reaching_time: float | None
-    reaching_closed_form: float
-    reaching_bound: float
-    reaching_error_dt: float | None
-    settling_time: float | None
-    decay_rate: float | None
-    lyapunov_worst_violation: float
-    lyapunov_margin: float | None
-    chattering_hz: float | None
-    torque_peak: float
-    lyapunov_slack_violation: float = 0.0   # V − envelope delayed by reaching_slack·dt
-    eigenvalues_slow: float | None = None
-    eigenvalues_fast: float | None = None
-    potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
-    reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
-    reaching_law: str = "ε|s_i(0)|/δ"   # the closed form compared with (petal.reaching)
-    reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
-    reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
-    reaching_drift_relative: float | None = None  # sampled: max_i |Δt_i| / (ε‖s(0)‖∞/δ)
-    quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
-    predicted_band: float = 0.0                   # the theory's, for the law and period
-    band_window: str = ""                         # "after reaching" or "last quarter …"
-
-
-@dataclass
-class Report:
-    design: str
-    passed: bool
-    levels: list[LevelReport]
-    checks: list[Check]
-    min_distance: float
-    min_distance_pair: tuple[int, int] | None   # robots numbered from 1; None for one robot
-    peak_torque: float
-    constraint_drift: float
-    ratios: list[dict]
-    eigen: dict
-    summary: list[str]
-    uncertainty: dict | None = None
-    potential: dict | None = None
-    closest_pairs: list[dict] = field(default_factory=list)
-    simulation: dict = field(default_factory=dict)
-    centroid_tracking_error: float | None = None   # m, world frame, at t_final (world_checks)
-    world: dict | None = None                      # world-frame figures (petal.world_checks)
-    peak_commanded_torque: float = 0.0     # the controller's; peak_torque is the applied one
-    torque_chatter: float = 0.0            # max |U(t_j) − U(t_j−1)| after reaching, N m
-    saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)
-    saturated_fraction_after_reaching: float = 0.0
-    diverged_at: float | None = None       # the run ended early at this time
-
-    def to_dict(self) -> dict:
-        return jsonable(asdict(self))
-
-    def failed(self) -> list[Check]:
-        return [c for c in self.checks if c.required and not c.passed]
-
-    def __repr__(self) -> str:
-        failed = self.failed()
-        return (f"<Report {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
-                f"{len(self.checks)} checks" + (f", failed: {', '.join(c.name for c in failed)}"
-                                                 if failed else "") + ">")
-
-    def write_json(self, path: str | Path) -> None:
-        """Strict JSON (non-finite figures are written as ``null``)."""
-        atomic_write_text(path, dumps_json(self.to_dict()))
-
-    def write_junit(self, path: str | Path) -> None:
-        """JUnit XML: one test case per check, failures carry value, limit and detail."""
-        cases = []
-        for c in self.checks:
-            body = ""
-            if not c.passed and c.required:
-                body = (f"<failure message={xml_attr(f'value {c.value} limit {c.limit}')}>"
-                        f"{xml_text(c.detail)}</failure>")
-            elif not c.passed:
-                body = f"<skipped message={xml_attr('not required: ' + c.detail)}/>"
-            cases.append(f'  <testcase classname={xml_attr("petal.verify." + self.design)} '
-                         f'name={xml_attr(c.name)} time="0">{body}</testcase>')
-        n_fail = sum(1 for c in self.checks if c.required and not c.passed)
-        n_skip = sum(1 for c in self.checks if not c.required and not c.passed)
-        xml = ('<?xml version="1.0" encoding="UTF-8"?>\n'
-               f'<testsuite name={xml_attr("petal verify " + self.design)} '
-               f'tests="{len(self.checks)}" failures="{n_fail}" errors="0" skipped="{n_skip}">\n'
-               + "\n".join(cases) + "\n</testsuite>\n")
-        atomic_write_text(path, xml)
-
-    def __str__(self) -> str:
-        lines = [f"petal verify {one_line(self.design)}: "
-                 f"{'PASSED' if self.passed else 'FAILED'}"]
-        lines.append(f"{'level':<10}{'eps':>8}{'reach[s]':>10}{'closed':>10}{'T*':>10}"
-                     f"{'settle[s]':>11}{'decay[1/s]':>12}{'lyap viol':>11}")
-        for lv in self.levels:
-            lines.append(f"{lv.name:<10}{lv.epsilon:>8.3g}{_fmt(lv.reaching_time):>10}"
-                         f"{lv.reaching_closed_form:>10.4g}{lv.reaching_bound:>10.4g}"
-                         f"{_fmt(lv.settling_time):>11}{_fmt(lv.decay_rate):>12}"
-                         f"{lv.lyapunov_worst_violation:>11.3g}")
-        lines += self.summary
-        for c in self.checks:
-            mark = "ok  " if c.passed else ("FAIL" if c.required else "info")
-            lines.append(f"  [{mark}] {c.name}: value {_fmt(c.value)} limit {_fmt(c.limit)}"
-                         + (f"  ({c.detail})" if c.detail else ""))
-        return "\n".join(lines)
-
-    def _repr_html_(self) -> str:
-        rows = "".join(f"<tr><td>{lv.name}</td><td>{lv.epsilon:.3g}</td>"
-                       f"<td>{_fmt(lv.reaching_time)}</td><td>{lv.reaching_bound:.4g}</td>"
-                       f"<td>{_fmt(lv.settling_time)}</td><td>{_fmt(lv.decay_rate)}</td></tr>"
-                       for lv in self.levels)
-        checks = "".join(f"<tr><td>{c.name}</td><td>{'✔' if c.passed else '✘'}</td>"
-                         f"<td>{_fmt(c.value)}</td><td>{_fmt(c.limit)}</td></tr>"
-                         for c in self.checks)
-        return (f"<b>petal verify {html_text(self.design)}: "
-                f"{'passed' if self.passed else 'FAILED'}</b>"
-                "<table><tr><th>level</th><th>ε</th><th>reaching [s]</th><th>T* [s]</th>"
-                f"<th>settling [s]</th><th>decay [1/s]</th></tr>{rows}</table>"
-                "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
-                f"{checks}</table><p>{'<br>'.join(map(html_text, self.summary))}</p>")
-
-
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
-
+from .renderers import fig
+from .report import Check, LevelReport, Report
 
 # ---------------------------------------------------------------------------------------------
 # Measurements on a run
@@ -398,7 +257,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             errs = np.array([abs(p - law.entry_time(float(abs_s[0, i])))
                              for i, p in enumerate(per)])
             comp_err = float(errs.max()) / dt
-            if run.control_period > 0:   # the sampled-data closed form (petal.bands)
+            if run.control_period > 0:   # the sampled-data closed form (petal.verification.bands)
                 allow = drift_allowance(run, g, s, per)
                 drift_periods = float(allow.max()) / dt
                 excess = float((errs - allow).max()) / dt
@@ -491,7 +350,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None, plant_robots=None, initial=None) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
-    robots and the initial state of the nominal run, as :func:`petal.simulate.simulate` does
+    robots and the initial state of the nominal run, as :func:`petal.simulation.simulate` does
     (a sweep's run i)."""
     spec = design.verify
     run = simulate(design, backend=backend, progress=progress, t_final=t_final,
@@ -507,7 +366,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                                                                               strict=False))
     on_surface = [lv.name for lv in levels if lv not in moving]
     checks.append(Check("reaching-order", ordered, None, None,
-                        " < ".join(f"{lv.name} {_fmt(lv.reaching_time)}" for lv in moving)
+                        " < ".join(f"{lv.name} {fig(lv.reaching_time)}" for lv in moving)
                         + (f"; on the surface at t = 0: {', '.join(on_surface)}"
                            if on_surface else "")))
     target = "e − F_pot/λ" if design.potential is not None else "e"
@@ -520,7 +379,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     checks.append(Check("min-distance", dmin >= spec.min_distance, dmin, spec.min_distance,
                         f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"))
     closest = closest_pairs(run, per_pair, spec.min_distance)
-    from .world_checks import collision_check, world_frame_checks  # imports verify
+    from .world import collision_check, world_frame_checks
     checks.append(collision_check(design, run, per_pair))
     world, more = world_frame_checks(design, run)
     checks += more
@@ -566,7 +425,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         known = {c.name for c in checks}
         unknown = sorted(set(spec.checks) - known)
         if unknown:
-            from .errors import DesignError
+            from ..errors import DesignError
 
             raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
                               f"(known: {', '.join(sorted(known))})")
@@ -655,8 +514,8 @@ def _summary_lines(levels: list[LevelReport], ratios: list[dict]) -> list[str]:
                 f"{lv.name} {lv.decay_rate:.3g} 1/s" for lv in levels) + ".")
     for r in ratios:
         lines.append(f"{r['slower']}/{r['faster']}: designed ratio {r['designed']:.3g}, "
-                     f"reaching {_fmt(r['reaching'])}, settling {_fmt(r['settling'])}, "
-                     f"decay {_fmt(r['decay'])}.")
+                     f"reaching {fig(r['reaching'])}, settling {fig(r['settling'])}, "
+                     f"decay {fig(r['decay'])}.")
     return lines
 
 
@@ -676,7 +535,7 @@ def _uncertain_run(design, backend, progress, t_final, slack):
     robots = perturbed_robots(design)
     for i, p in enumerate(robots):
         if p.J <= 0:
-            from .errors import DesignError
+            from ..errors import DesignError
 
             raise DesignError(f"verify.uncertainty: the perturbed {design.topology.robot_name(i)}"
                               f" has J = {p.J:.4g} ≤ 0; reduce the inertia/mass/offset errors")

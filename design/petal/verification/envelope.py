@@ -1,6 +1,6 @@
 """The deployment envelope of a design (``petal envelope``): for the design's law, the largest
 control period, the smallest torque limit and the largest position noise at which
-:func:`petal.verify.verify` still passes, each found by bisection on the simulated loop.
+:func:`petal.verification.verify` still passes, each found by bisection on the simulated loop.
 
 * control period T: over whole multiples k·dt (dt must divide T), from the design's period (or
   dt when it has none), doubled until verify fails, then bisected on k until the failing and
@@ -25,8 +25,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from ._io import atomic_write_text, dumps_json
-from .design import Design
+from .._io import atomic_write_text, dumps_json
+from ..design import Design
 
 QUANTITIES = ("control_period", "torque", "noise")
 NOISE_START = 1e-3          # m
@@ -97,7 +97,7 @@ class _Search:
         self.progress, self.result = progress, result
 
     def trial(self, quantity: str, value: float, variant: Design):
-        from .verify import verify
+        from .verifier import verify
 
         started = time.perf_counter()
         report = verify(variant, backend=self.backend, t_final=self.t_final)

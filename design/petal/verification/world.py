@@ -1,6 +1,6 @@
 """Checks in the world frame that do not trust Φ_M, and the collision check (issue 15).
 
-Every figure of :mod:`petal.verify`'s level table is measured in Z = Φ_M X (paper eqs. 4–6),
+Every figure of :mod:`petal.verification`'s level table is measured in Z = Φ_M X (paper eqs. 4–6),
 through the same transform the controller uses: a wrong Φ_M (say a team centroid taken as the
 unweighted mean of group centroids with groups of 2 and 5) moves the controller and its
 verification together, and every Z-frame check passes. The checks here read only the robot
@@ -16,7 +16,7 @@ z_cd(t), evaluated as plain numbers:
 * ``world-shape``: pairwise distances inside each group (robots of one deepest group) against
   those of the basis.
 
-The limits follow the ``settled-*`` rule of :mod:`petal.verify` in world units: the figure at
+The limits follow the ``settled-*`` rule of :mod:`petal.verification` in world units: the figure at
 t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0). With a potential
 the formation settles where λ_k e_k = F_pot,k (docs/concepts.md), so the limits add the residual the
 repulsion can hold, taken in the world frame: ‖f_i(t_final)‖/min_k λ_k per position (twice that
@@ -29,11 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import Design
-from .potential import repulsion_numpy
-from .simulate import SimulationResult
-from .topology import Node
-from .verify import Check
+from ..design import Design
+from ..potential import repulsion_numpy
+from ..simulation.result import SimulationResult
+from ..topology import Node
+from .report import Check
 
 
 @dataclass(frozen=True)

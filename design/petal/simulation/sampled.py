@@ -24,13 +24,13 @@ import time
 import casadi as ca
 import numpy as np
 
-from .build import NONFINITE_INPUT, NONFINITE_OUTPUT, build, record_buffers, record_rows
-from .design import Design, InitialState, SensingSpec, period_steps
-from .plant import Plant, build_plant
+from ..design import Design, InitialState, SensingSpec, period_steps
+from ..host import NONFINITE_INPUT, NONFINITE_OUTPUT, build, record_buffers, record_rows
+from ..plant import Plant, build_plant
+from .progress import Progress
+from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
 
 CHUNK_STEPS = 2000
-DIVERGENCE_LIMIT = 1e6
-FIELDS = ("X", "Xdot", "theta", "thetadot")
 
 
 def noise_table(sensing: SensingSpec, n: int, n_periods: int) -> np.ndarray | None:
@@ -87,16 +87,6 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     line = ca.vertcat(xa[ns + ny:], y) if d else ca.MX(0, 1)
     return ca.Function("period", [xa, t, noise], [ca.vertcat(states[:, m - 1], line), *outs, U],
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
-
-
-def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
-    """Index of the first record whose state is non-finite or beyond DIVERGENCE_LIMIT."""
-    bad = np.zeros(len(rec["X"]), bool)
-    for key in FIELDS:
-        v = rec[key]
-        bad |= ~np.all(np.isfinite(v) & (np.abs(v) <= DIVERGENCE_LIMIT), axis=1)
-    idx = np.nonzero(bad)[0]
-    return int(idx[0]) if idx.size else None
 
 
 class _Sampling(ctypes.Structure):
@@ -192,8 +182,6 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
 def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.ndarray:
     """x after ``n_periods`` of the host C sampled loop from ``x0`` (delay and quantum as the
     design, no noise): the reference of the firmware's closed-loop check."""
-    from .simulate import Progress
-
     spec = design.simulation
     m = period_steps(spec.control_period, spec.dt)
     plant = build_plant(design.robots, spec.state, design.torque_limits)
@@ -204,12 +192,10 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
 
 def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: InitialState,
                      robots: tuple, backend: str, record_every: int, progress: bool):
-    """The sampled-data run behind :func:`petal.simulate.simulate` when T > 0 (module doc).
+    """The sampled-data run behind :func:`petal.simulation.simulate` when T > 0 (module doc).
 
     Runs ⌊t_final/T⌋ whole periods; the result's ``U`` is the held (commanded) torque at every
     record, ``U_samples`` the torque of every period at ``t_samples``."""
-    from .simulate import Progress, SimulationResult, _surfaces
-
     spec = design.simulation
     m = period_steps(spec.control_period, dt)
     n_periods = max(1, int(t_final / spec.control_period + 1e-9))
@@ -240,7 +226,7 @@ def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: Init
         for key, last in {**dict(zip(FIELDS, outs, strict=True)), "U": U_samples[-1]}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
         times = np.concatenate([times, [n_periods * m * dt]])
-    e, edot, s, fpot, fpot_dot = _surfaces(design, times, rec["X"], rec["Xdot"])
+    e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
                             potential=fpot, potential_rate=fpot_dot,

@@ -37,7 +37,7 @@ import math
 
 import numpy as np
 
-from .design import Design, LevelGains
+from ..design import Design, LevelGains
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3

@@ -1,0 +1,162 @@
+"""Closed-loop simulation: fixed-step RK4 of the plant of eq. (1) under the derived controller.
+
+The Python backend evaluates one RK4 step as a CasADi function (plant and controller called as
+SX functions inside an MX graph) and runs it with ``mapaccum`` over chunks of steps; the C
+backend (``backend="c"``) runs the same plant and controller, compiled, in ``runtime/``'s
+stepper with the same operation order. Time is t_k = k·dt in both, never accumulated.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from .._io import one_line
+from ..design import Design, InitialState
+from ..errors import DesignError
+from ..limits import MAX_STEPS, check_recording
+from ..plant import Plant, build_plant
+from .initial import default_initial
+from .progress import Phase, Progress
+from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
+
+CHUNK = 2000
+
+
+def rk4_step(controller: ca.Function, plant: Plant, dt: float) -> ca.Function:
+    """step(x, t) -> (x_next, X, Xdot, theta, thetadot, U): one RK4 step; outputs at (x, t)."""
+    x, t = ca.MX.sym("x", plant.n_states), ca.MX.sym("t")
+
+    def f(xs, ts):
+        outs = plant.output(xs)
+        u = controller(ts, *outs)
+        return plant.rhs(xs, u), outs, u
+
+    k1, outs, u = f(x, t)
+    k2 = f(x + (dt / 2) * k1, t + dt / 2)[0]
+    k3 = f(x + (dt / 2) * k2, t + dt / 2)[0]
+    k4 = f(x + dt * k3, t + dt)[0]
+    x_next = x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("rk4_step", [x, t], [x_next, *outs, u], ["x", "t"],
+                       ["x_next", "X", "Xdot", "theta", "thetadot", "U"])
+
+
+def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
+             initial: InitialState | None = None, plant_robots=None, backend: str = "casadi",
+             record_every: int | None = None, progress: bool = False) -> SimulationResult:
+    """Simulate the closed loop of ``design`` with fixed-step RK4.
+
+    ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
+    (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.host`).
+    With ``simulation.control_period`` > 0 the loop is sampled-data (:mod:`.sampled`).
+    """
+    spec = design.simulation
+    t_final = spec.t_final if t_final is None else t_final
+    dt = spec.dt if dt is None else dt
+    record_every = spec.record_every if record_every is None else record_every
+    initial = initial or spec.initial or default_initial(design)
+    robots = tuple(plant_robots or design.robots)
+    plant = build_plant(robots, spec.state, design.torque_limits)
+    x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
+                            initial.turn_rates)
+    n_steps = _step_count(t_final, dt)
+    check_recording(design.n_robots, n_steps, record_every)
+    if spec.control_period > 0:
+        from .sampled import simulate_sampled
+
+        return simulate_sampled(design, t_final=t_final, dt=dt, initial=initial, robots=robots,
+                                backend=backend, record_every=record_every, progress=progress)
+    bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
+    started = time.perf_counter()
+    if backend == "casadi":
+        chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
+    elif backend == "c":
+        from ..host import build
+
+        with Phase(f"simulate {one_line(design.name)}: C backend (generate, compile or cached)",
+                   progress):
+            lib = build(design, plant_robots=robots, state=spec.state)
+        chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
+    else:
+        raise DesignError(f"--backend: {one_line(repr(backend))} is not casadi or c")
+    wall = time.perf_counter() - started
+    samples = len(range(0, n_steps, record_every)) + 1
+    with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
+        return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
+                       wall)
+
+
+def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall):
+    """The :class:`SimulationResult` of recorded chunks: the final sample appended, the
+    surfaces evaluated at every sample."""
+    spec = design.simulation
+    rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
+    diverged = _diverged_rows(rec, n_steps, record_every)
+    if diverged is not None:   # ended early (result.DIVERGENCE_LIMIT): keep the rest
+        rec = {k: v[:diverged] for k, v in rec.items()}
+        times = np.arange(0, diverged) * record_every * dt
+    else:   # the final sample, so that records span [0, t_final]
+        outs = [np.array(v).ravel() for v in plant.output(x)]
+        u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+        times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
+        fields_ = dict(zip(FIELDS, outs, strict=True))
+        for key, last in {**fields_, "U": u_final}.items():
+            rec[key] = np.vstack([rec[key], last[None, :]])
+    e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
+    return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
+                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
+                            potential=fpot, potential_rate=fpot_dot,
+                            torque_limits=design.torque_limits,
+                            diverged_at=None if diverged is None
+                            else float(diverged * record_every * dt))
+
+
+def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:
+    """Rows before the first bad record (result.first_bad_row), or before the end of
+    a run that stopped short; None for a complete, bounded run."""
+    bad = first_bad_row(rec)
+    expected = len(range(0, n_steps, record_every))
+    if bad is None and len(rec["X"]) == expected:
+        return None
+    return max(1, len(rec["X"]) if bad is None else bad)
+
+
+def _step_count(t_final: float, dt: float) -> int:
+    """Number of RK4 steps of a run, refusing one shorter than a step or beyond MAX_STEPS."""
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise DesignError(f"--t-final: expected a finite time > 0 s, got {t_final!r}")
+    ratio = t_final / dt
+    if not ratio <= MAX_STEPS:
+        raise DesignError(f"--t-final: {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s, "
+                          f"more than MAX_STEPS = {MAX_STEPS:.3g}")
+    n_steps = int(round(ratio))
+    if n_steps < 1:
+        raise DesignError(f"--t-final: {t_final:g} s is shorter than one step (dt = {dt:g} s)")
+    return n_steps
+
+
+def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
+    step = rk4_step(design.controller, plant, dt)
+    chunk_fns: dict[int, ca.Function] = {}
+    chunks, k = [], 0
+    names = ("X", "Xdot", "theta", "thetadot", "U")
+    while k < n_steps:
+        n = min(CHUNK, n_steps - k)
+        if n not in chunk_fns:
+            chunk_fns[n] = step.mapaccum("rk4_chunk", n)
+        out = chunk_fns[n](x, dt * np.arange(k, k + n, dtype=float)[None, :])
+        x_all = np.array(out[0])
+        keep = np.arange((-k) % record_every, n, record_every)
+        chunks.append({name: np.array(v).T[keep] for name, v in zip(names, out[1:],
+                                                                    strict=True)})
+        x = x_all[:, -1]
+        k += n
+        bar.update(k * dt)
+        if first_bad_row(chunks[-1]) is not None:   # diverged: stop here
+            break
+    return chunks, x
+
+

@@ -1,0 +1,112 @@
+"""A recorded closed-loop run, the sliding surfaces along it, and when it diverged."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .._io import atomic_path
+from ..design import Design
+from ..robot import RobotParams
+from ..sx_numpy import evaluate
+
+DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has diverged
+FIELDS = ("X", "Xdot", "theta", "thetadot")
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """A recorded closed-loop run. Arrays have time along axis 0.
+
+    ``t`` (T,), ``X``/``Xdot``/``U`` (T, 2n), ``theta``/``thetadot`` (T, n), ``x_final`` the
+    integrated state at ``t_final``; per level (see :meth:`level`) ``e``, ``edot``, ``s``
+    (T, 2n in Z order) and V_k = ½‖s_k‖². With a potential, ``potential`` and
+    ``potential_rate`` hold F_pot and its exact rate dF_pot/dt (T, 2n, Z order).
+    """
+
+    design: Design
+    t: np.ndarray
+    X: np.ndarray
+    Xdot: np.ndarray
+    theta: np.ndarray
+    thetadot: np.ndarray
+    U: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    s: np.ndarray
+    x_final: np.ndarray
+    dt: float
+    state: str
+    backend: str
+    plant_robots: tuple[RobotParams, ...]
+    wall_time: float = 0.0
+    meta: dict = field(default_factory=dict)
+    potential: np.ndarray | None = None
+    potential_rate: np.ndarray | None = None
+    control_period: float = 0.0               # T (s); 0: evaluated at every RK4 stage
+    t_samples: np.ndarray | None = None       # sampled runs: t_j of every control period
+    U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
+    torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
+    diverged_at: float | None = None          # the run ended early here (petal.simulation.sampled)
+
+    def control_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_j, U_j): the controller's samples, commanded (records when continuous)."""
+        if self.U_samples is None:
+            return self.t, self.U
+        return self.t_samples, self.U_samples
+
+    def applied_samples(self) -> np.ndarray:
+        """The torques the motors applied at the control samples (saturated at the limits)."""
+        from ..plant import applied_torque
+
+        return applied_torque(self.control_samples()[1], self.torque_limits)
+
+    def level(self, name: str) -> dict[str, np.ndarray]:
+        """e_k, ė_k, s_k and V_k of the level called ``name`` (``"intra"``, ``"centroid"``…)."""
+        for lv in self.design.topology.levels:
+            if lv.name == name:
+                sl = lv.slice()
+                s = self.s[:, sl]
+                out = {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s,
+                       "V": 0.5 * np.sum(s * s, axis=1)}
+                if self.potential is not None:
+                    out["Fpot"] = self.potential[:, sl]
+                    out["Fpot_dot"] = self.potential_rate[:, sl]
+                return out
+        raise KeyError(name)
+
+    def constraint_drift(self) -> np.ndarray:
+        """|d θ̇ − (−sθ ẋ + cθ ẏ)| per sample and robot: 0 up to rounding when exact."""
+        d = np.array([p.offset for p in self.plant_robots])
+        vx, vy = self.Xdot[:, 0::2], self.Xdot[:, 1::2]
+        return np.abs(d * self.thetadot - (-np.sin(self.theta) * vx + np.cos(self.theta) * vy))
+
+    def save(self, path: str | Path) -> None:
+        """Write the arrays to a ``.npz`` file (written whole, then renamed)."""
+        arrays = {k: getattr(self, k) for k in ("t", "X", "Xdot", "theta", "thetadot", "U", "e",
+                                                  "edot", "s", "x_final")}
+        for lv in self.design.topology.levels:
+            arrays[f"V_{lv.name}"] = self.level(lv.name)["V"]
+        if self.potential is not None:
+            arrays["Fpot"], arrays["Fpot_dot"] = self.potential, self.potential_rate
+        with atomic_path(path) as tmp, open(tmp, "wb") as f:   # a file object: no suffix added
+            np.savez_compressed(f, dt=self.dt, **arrays)
+
+
+def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
+    """Index of the first record whose state is non-finite or beyond DIVERGENCE_LIMIT."""
+    bad = np.zeros(len(rec["X"]), bool)
+    for key in FIELDS:
+        v = rec[key]
+        bad |= ~np.all(np.isfinite(v) & (np.abs(v) <= DIVERGENCE_LIMIT), axis=1)
+    idx = np.nonzero(bad)[0]
+    return int(idx[0]) if idx.size else None
+
+
+def sliding_surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sx_numpy)."""
+    wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
+    out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
+    return (*out, None, None) if design.potential is None else tuple(out)

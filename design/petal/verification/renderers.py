@@ -1,0 +1,75 @@
+"""The verification report rendered for people and tools: text (terminal), HTML (notebooks) and
+JUnit XML (CI). JSON is :meth:`petal.verification.report.Report.to_dict`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .._io import html_text, one_line, xml_attr, xml_text
+
+if TYPE_CHECKING:
+    from .report import Report
+
+
+def fig(v) -> str:
+    """A figure as the reports print it: 4 significant digits, '-' when absent."""
+    if v is None:
+        return "-"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def text_report(report: Report) -> str:
+    """The terminal report: one row per level, then the summary and every check."""
+    lines = [f"petal verify {one_line(report.design)}: "
+             f"{'PASSED' if report.passed else 'FAILED'}"]
+    lines.append(f"{'level':<10}{'eps':>8}{'reach[s]':>10}{'closed':>10}{'T*':>10}"
+                 f"{'settle[s]':>11}{'decay[1/s]':>12}{'lyap viol':>11}")
+    for lv in report.levels:
+        lines.append(f"{lv.name:<10}{lv.epsilon:>8.3g}{fig(lv.reaching_time):>10}"
+                     f"{lv.reaching_closed_form:>10.4g}{lv.reaching_bound:>10.4g}"
+                     f"{fig(lv.settling_time):>11}{fig(lv.decay_rate):>12}"
+                     f"{lv.lyapunov_worst_violation:>11.3g}")
+    lines += report.summary
+    for c in report.checks:
+        mark = "ok  " if c.passed else ("FAIL" if c.required else "info")
+        lines.append(f"  [{mark}] {c.name}: value {fig(c.value)} limit {fig(c.limit)}"
+                     + (f"  ({c.detail})" if c.detail else ""))
+    return "\n".join(lines)
+
+
+def html_report(report: Report) -> str:
+    """The notebook view: levels and checks as tables, every string escaped."""
+    rows = "".join(f"<tr><td>{lv.name}</td><td>{lv.epsilon:.3g}</td>"
+                   f"<td>{fig(lv.reaching_time)}</td><td>{lv.reaching_bound:.4g}</td>"
+                   f"<td>{fig(lv.settling_time)}</td><td>{fig(lv.decay_rate)}</td></tr>"
+                   for lv in report.levels)
+    checks = "".join(f"<tr><td>{c.name}</td><td>{'✔' if c.passed else '✘'}</td>"
+                     f"<td>{fig(c.value)}</td><td>{fig(c.limit)}</td></tr>"
+                     for c in report.checks)
+    return (f"<b>petal verify {html_text(report.design)}: "
+            f"{'passed' if report.passed else 'FAILED'}</b>"
+            "<table><tr><th>level</th><th>ε</th><th>reaching [s]</th><th>T* [s]</th>"
+            f"<th>settling [s]</th><th>decay [1/s]</th></tr>{rows}</table>"
+            "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
+            f"{checks}</table><p>{'<br>'.join(map(html_text, report.summary))}</p>")
+
+
+def junit_xml(report: Report) -> str:
+    """JUnit XML: one test case per check, failures carry value, limit and detail."""
+    cases = []
+    for c in report.checks:
+        body = ""
+        if not c.passed and c.required:
+            body = (f"<failure message={xml_attr(f'value {c.value} limit {c.limit}')}>"
+                    f"{xml_text(c.detail)}</failure>")
+        elif not c.passed:
+            body = f"<skipped message={xml_attr('not required: ' + c.detail)}/>"
+        cases.append(f'  <testcase classname={xml_attr("petal.verify." + report.design)} '
+                     f'name={xml_attr(c.name)} time="0">{body}</testcase>')
+    n_fail = sum(1 for c in report.checks if c.required and not c.passed)
+    n_skip = sum(1 for c in report.checks if not c.required and not c.passed)
+    xml = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+           f'<testsuite name={xml_attr("petal verify " + report.design)} '
+           f'tests="{len(report.checks)}" failures="{n_fail}" errors="0" skipped="{n_skip}">\n'
+           + "\n".join(cases) + "\n</testsuite>\n")
+    return xml

@@ -1,0 +1,104 @@
+"""The verification report: per-level figures, checks, and the run's summary figures
+(the JSON fields of ``petal verify --json``, docs/verification.md)."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .._io import atomic_write_text, dumps_json, jsonable
+from .renderers import html_report, junit_xml, text_report
+
+
+@dataclass
+class Check:
+    name: str
+    passed: bool
+    value: float | None
+    limit: float | None
+    detail: str = ""
+    required: bool = True
+
+
+@dataclass
+class LevelReport:
+    name: str
+    epsilon: float
+    lam: float
+    delta: float
+    reaching_rate: float
+    reaching_band: float
+    reaching_time: float | None
+    reaching_closed_form: float
+    reaching_bound: float
+    reaching_error_dt: float | None
+    settling_time: float | None
+    decay_rate: float | None
+    lyapunov_worst_violation: float
+    lyapunov_margin: float | None
+    chattering_hz: float | None
+    torque_peak: float
+    lyapunov_slack_violation: float = 0.0   # V − envelope delayed by reaching_slack·dt
+    eigenvalues_slow: float | None = None
+    eigenvalues_fast: float | None = None
+    potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
+    reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
+    reaching_law: str = "ε|s_i(0)|/δ"   # the closed form compared with (petal.reaching)
+    reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
+    reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
+    reaching_drift_relative: float | None = None  # sampled: max_i |Δt_i| / (ε‖s(0)‖∞/δ)
+    quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
+    predicted_band: float = 0.0                   # the theory's, for the law and period
+    band_window: str = ""                         # "after reaching" or "last quarter …"
+
+
+@dataclass
+class Report:
+    design: str
+    passed: bool
+    levels: list[LevelReport]
+    checks: list[Check]
+    min_distance: float
+    min_distance_pair: tuple[int, int] | None   # robots numbered from 1; None for one robot
+    peak_torque: float
+    constraint_drift: float
+    ratios: list[dict]
+    eigen: dict
+    summary: list[str]
+    uncertainty: dict | None = None
+    potential: dict | None = None
+    closest_pairs: list[dict] = field(default_factory=list)
+    simulation: dict = field(default_factory=dict)
+    centroid_tracking_error: float | None = None   # m, world frame, at t_final (world_checks)
+    world: dict | None = None                      # world-frame figures (petal.world_checks)
+    peak_commanded_torque: float = 0.0     # the controller's; peak_torque is the applied one
+    torque_chatter: float = 0.0            # max |U(t_j) − U(t_j−1)| after reaching, N m
+    saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)
+    saturated_fraction_after_reaching: float = 0.0
+    diverged_at: float | None = None       # the run ended early at this time
+
+    def to_dict(self) -> dict:
+        return jsonable(asdict(self))
+
+    def failed(self) -> list[Check]:
+        return [c for c in self.checks if c.required and not c.passed]
+
+    def __repr__(self) -> str:
+        failed = self.failed()
+        return (f"<Report {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
+                f"{len(self.checks)} checks" + (f", failed: {', '.join(c.name for c in failed)}"
+                                                 if failed else "") + ">")
+
+    def write_json(self, path: str | Path) -> None:
+        """Strict JSON (non-finite figures are written as ``null``)."""
+        atomic_write_text(path, dumps_json(self.to_dict()))
+
+    def write_junit(self, path: str | Path) -> None:
+        """JUnit XML: one test case per check, failures carry value, limit and detail."""
+        atomic_write_text(path, junit_xml(self))
+
+    def __str__(self) -> str:
+        return text_report(self)
+
+    def _repr_html_(self) -> str:
+        return html_report(self)
