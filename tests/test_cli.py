@@ -49,7 +49,7 @@ BAD = {
     "delta = 0": (lambda s: s.replace("delta = 1.0", "delta = [1.0, 0.0, 1.0]"),
                   r"gains.delta\[1\]: must be > 0"),
     "epsilon <= 0": (lambda s: s.replace("epsilon = [0.1, 0.1]", "epsilon = [0.1, 0]"),
-                     r"gains.epsilon\[1\]: must be > 0"),
+                     r"gains.epsilon\[1\]: must be ≥ 1e-6, got 0"),
     "epsilon >= 1": (lambda s: s.replace("epsilon = [0.1, 0.1]", "epsilon = [1.0, 0.1]"),
                      r"gains.epsilon\[0\]: must be < 1"),
     "custom row sum": (lambda s: s.replace('transform = "jacobi-paper"',

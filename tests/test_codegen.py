@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal._io import default_c_prefix as default_prefix
+from petal._escape import default_c_prefix as default_prefix
 from petal.codegen import CodegenOptions, generate
 from petal.host import WARNINGS, build, runtime_dir
 from petal.simulation import simulate

@@ -19,23 +19,25 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from petal import _io
+from petal._escape import (
+    c_comment,
+    check_c_prefix,
+    default_c_prefix,
+    html_text,
+    safe_file_stem,
+    xml_attr,
+    xml_text,
+)
 from petal._io import (
     MARKER,
     atomic_path,
     atomic_write_bytes,
     atomic_write_text,
-    c_comment,
-    check_c_prefix,
-    default_c_prefix,
     dumps_json,
-    html_text,
     jsonable,
     prepare_output_folder,
     publish_files,
     read_output_marker,
-    safe_file_stem,
-    xml_attr,
-    xml_text,
 )
 from petal.errors import DesignError
 

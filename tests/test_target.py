@@ -11,16 +11,15 @@ import pytest
 import petal
 from petal.cli import main
 from petal.target import (
-    FORBIDDEN,
     Firmware,
     build_firmware,
     compare,
     firmware_inputs,
-    reachable_functions,
     resources,
     run_firmware,
     target_check,
 )
+from petal.target.elf import FORBIDDEN, reachable_functions
 
 pytestmark = pytest.mark.embedded
 
@@ -114,24 +113,61 @@ def test_cli_target_check_and_build(toolchain, tmp_path, capsys):
                  "--trajectory-states", "120", "--random-states", "90"]) == 0
     report = json.loads(out.read_text())
     assert report["passed"] and report["n_vectors"] >= 200
-    assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o",
-                 str(tmp_path / "fw")]) == 0
-    elf = tmp_path / "fw" / "firmware.elf"
-    assert elf.exists()
-    proc = subprocess.run([toolchain.qemu, "-machine", "mps2-an386", "-cpu", "cortex-m4",
-                           "-nographic", "-monitor", "none", "-serial", "none",
-                           "-semihosting-config", "enable=on,target=native", "-kernel",
-                           str(elf)], capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0 and "END" in proc.stdout + proc.stderr
     assert main(["resources", "sarkar-kar-3x3", "--quiet"]) == 0
     assert "| `sarkar-kar-3x3` | 9 |" in capsys.readouterr().out
 
 
-def test_cli_build_with_a_relative_output(toolchain, tmp_path, monkeypatch):
+FIRMWARE_MAIN = """#include <math.h>
+#include "sarkar_kar_3x3.h"
+/* A firmware project's own main: one control call on a resting team, linked against the
+ * library `petal build --target cortex-m4` wrote. Exit 0 when the call is OK and finite. */
+int main(void) {
+  sarkar_kar_3x3_real X[18], Xdot[18] = {0}, theta[9] = {0}, thetadot[9] = {0}, U[18];
+  int i;
+  for (i = 0; i < 18; ++i) X[i] = (sarkar_kar_3x3_real)(3 * i % 7);
+  if (sarkar_kar_3x3_control(0.5f, X, Xdot, theta, thetadot, U) != 0) return 3;
+  for (i = 0; i < 18; ++i) if (!isfinite(U[i]) || U[i] == 0.0f) return 4;
+  return 0;
+}
+"""
+
+
+def test_the_firmware_product_is_a_library_a_project_links(toolchain, tmp_path, monkeypatch):
+    """`petal build --target cortex-m4` writes lib<prefix>.a and headers without simulating
+    (no test vectors in the product); a firmware's own main links it and runs on QEMU."""
+    import petal.simulation
+    import petal.simulation.closed_loop as closed_loop
+
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("building the product must not simulate")
+
+    for module in (petal.simulation, closed_loop):
+        monkeypatch.setattr(module, "simulate", no_simulation)
     monkeypatch.chdir(tmp_path)
-    assert main(["build", "crossing-groups", "--target", "cortex-m4", "-o", "out/fw"]) == 0
-    assert (tmp_path / "out" / "fw" / "firmware.elf").exists()
+    assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o", "out/fw"]) == 0
+    fw = tmp_path / "out" / "fw"
     assert not [p for p in (tmp_path / "out").iterdir() if p.name != "fw"]   # no leftovers
+    assert {p.name for p in fw.iterdir()} == {
+        ".petal-output.json", "libsarkar_kar_3x3.a", "petal.h", "petal_config.h",
+        "sarkar_kar_3x3.h", "sarkar_kar_3x3_model.h"}
+    symbols = subprocess.run([toolchain.nm, "--defined-only", str(fw / "libsarkar_kar_3x3.a")],
+                             capture_output=True, text=True, check=True).stdout
+    assert " T sarkar_kar_3x3_control" in symbols and "petal_target_vectors" not in symbols
+    (tmp_path / "main.c").write_text(FIRMWARE_MAIN)
+    m4 = petal.host.runtime_dir() / "cortex-m4"
+    elf = tmp_path / "app.elf"
+    flags = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-O2",
+             "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+    subprocess.run([toolchain.gcc, *flags, f"-I{fw}", f"-I{m4}", "-nostartfiles", "-nostdlib",
+                    "-T", str(m4 / "link.ld"), str(tmp_path / "main.c"), str(m4 / "startup.c"),
+                    str(m4 / "semihost.c"), str(fw / "libsarkar_kar_3x3.a"),
+                    "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group", "-o",
+                    str(elf)], check=True, capture_output=True, text=True)
+    proc = subprocess.run([toolchain.qemu, "-machine", "mps2-an386", "-cpu", "cortex-m4",
+                           "-nographic", "-monitor", "none", "-serial", "none",
+                           "-semihosting-config", "enable=on,target=native", "-kernel",
+                           str(elf)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
 def test_cli_refuses_double_firmware(capsys):

@@ -1,4 +1,5 @@
-"""Every file Petal writes, every string it escapes, every output folder it owns.
+"""Every file Petal writes and every output folder it owns (the escaping of strings for each
+sink is :mod:`petal._escape`).
 
 Writing: a file is written whole to a uniquely named temp file in the target's folder, created
 exclusively (a link planted in a shared folder is never followed), fsynced, given the mode a new
@@ -6,7 +7,7 @@ file gets (``0o666 & ~umask``) and ``os.replace``-d onto the target, so readers 
 the new file and a symbolic link at the target is replaced, not followed. On any error,
 :class:`KeyboardInterrupt` included, the temp file is removed.
 
-Escaping: one function per sink, each saying what it guarantees. Output folders: Petal never
+Output folders: Petal never
 deletes or overwrites what it did not write (:func:`prepare_output_folder`,
 :func:`publish_files` and the marker file :data:`MARKER`).
 """
@@ -17,11 +18,9 @@ import dataclasses
 import enum
 import errno
 import hashlib
-import html
 import json
 import math
 import os
-import re
 import shutil
 import stat
 import tempfile
@@ -32,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ._escape import is_plain_name, one_line
 from .errors import DesignError
 
 MARKER = ".petal-output.json"
@@ -166,156 +166,6 @@ def dumps_json(obj: Any, indent: int | None = 2) -> str:
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False, ensure_ascii=False)
 
 
-# Escaping, one function per sink
-def _visible(ch: str) -> str:
-    """A character written with plain printable ASCII: ``<U+00E9>``."""
-    return f"<U+{ord(ch):04X}>"
-
-
-def c_comment(text: str) -> str:
-    """``text`` made safe inside a one-line C ``/* ... */`` comment, for any input.
-
-    Guarantees: the result is printable ASCII only, with no backslash, no ``*/``, no ``/*``
-    and no ``??`` (so no trigraph, no line splice, no nested-comment warning under
-    ``-std=c99 -Wall -Wextra -Werror -pedantic``). Every other character, and the second
-    character of such a pair, is written as ``<U+XXXX>``; plain ASCII text is unchanged.
-    """
-    out: list[str] = []
-    prev = ""
-    for ch in text:
-        keep = " " <= ch <= "~" and ch != "\\" and prev + ch not in ("*/", "/*", "??")
-        piece = ch if keep else _visible(ch)
-        out.append(piece)
-        prev = piece[-1]
-    return "".join(out)
-
-
-_XML_ILLEGAL = re.compile(r"[^\t\n\r\x20-\uD7FF\uE000-\uFFFD\U00010000-\U0010FFFF]")
-_HTML_ILLEGAL = re.compile(r"[^\t\n\f\r\x20-\x7E\xA0-\uD7FF\uE000-\uFFFD\U00010000-\U0010FFFF]")
-_XML_TEXT = {"&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&apos;", "\r": "&#13;"}
-_XML_ATTR = {**_XML_TEXT, "\t": "&#9;", "\n": "&#10;"}
-
-
-def _xml_escape(text: str, table: dict[str, str]) -> str:
-    text = _XML_ILLEGAL.sub(lambda m: _visible(m.group()), text)
-    return "".join(table.get(ch, ch) for ch in text)
-
-
-def xml_text(text: str) -> str:
-    """``text`` as XML 1.0 character data: ``& < > " '`` as entities, CR as ``&#13;`` (kept
-    through end-of-line normalisation), characters XML 1.0 forbids (controls but tab, LF, CR;
-    lone surrogates; U+FFFE, U+FFFF) as ``<U+XXXX>``. Parsers read back ``text`` exactly when it
-    has no forbidden character."""
-    return _xml_escape(text, _XML_TEXT)
-
-
-def xml_attr(text: str) -> str:
-    """``text`` as a double-quoted XML attribute value, quotes included (like
-    ``xml.sax.saxutils.quoteattr``): :func:`xml_text` plus tab and LF as character references,
-    so attribute-value normalisation leaves them intact."""
-    return '"' + _xml_escape(text, _XML_ATTR) + '"'
-
-
-def html_text(text: str) -> str:
-    """``text`` as HTML text or a quoted attribute value: ``html.escape(quote=True)``, with
-    control characters (other than tab, LF, FF, CR), DEL, C1 controls, lone surrogates and
-    U+FFFE/U+FFFF written visibly as ``<U+XXXX>``."""
-    return html.escape(_HTML_ILLEGAL.sub(lambda m: _visible(m.group()), text), quote=True)
-
-
-def short_repr(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` for a one-line message, cut to about ``limit`` characters. An integer
-    beyond 10³⁰ is named, not printed (Python refuses to print one of over 4300 digits)."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
-        return "a huge integer"
-    text = one_line(repr(value))
-    return text if len(text) <= limit else f"{text[:limit - 5]}...{text[-3:]}"
-
-
-def one_line(text: str) -> str:
-    """``text`` for a one-line message: unprintable characters (newlines too) as ``<U+XXXX>``."""
-    return "".join(ch if ch.isprintable() else _visible(ch) for ch in text)
-
-
-# C identifiers and file names
-
-C_RESERVED = frozenset("""
-    auto break case char const continue default do double else enum extern float for goto if
-    inline int long register restrict return short signed sizeof static struct switch typedef
-    union unsigned void volatile while _Bool _Complex _Imaginary
-    bool true false complex imaginary main errno assert NULL EOF NAN INFINITY HUGE_VAL I
-    size_t int32_t uint32_t int64_t uint64_t float_t double_t stdin stdout stderr
-    abs exit abort malloc calloc realloc free memcpy memset printf
-    sin cos tan asin acos atan atan2 sinh cosh tanh asinh acosh atanh exp exp2 expm1 log log2
-    log10 log1p sqrt cbrt pow hypot fabs fmin fmax fmod floor ceil round trunc copysign
-""".split())
-"""C99 keywords, standard macros, types and library functions a generated prefix must not be."""
-
-_C_PREFIX = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,62}")
-
-
-def _collides(prefix: str) -> bool:
-    return prefix.lower() == "petal" or prefix.lower().startswith("petal_")
-
-
-def check_c_prefix(prefix: str, where: str) -> str:
-    """``prefix`` if it is safe as the prefix of generated C names and file names.
-
-    Raises :class:`DesignError` (one line naming ``where`` and the value) unless ``prefix``
-    matches ``[A-Za-z][A-Za-z0-9_]{0,62}`` (so no leading underscore, which the C standard
-    reserves before an uppercase letter or another underscore), is not in :data:`C_RESERVED`,
-    and is neither ``petal`` nor starts with ``petal_`` in any case.
-    """
-    if not isinstance(prefix, str) or not _C_PREFIX.fullmatch(prefix):
-        problem = "is not a C prefix (a letter, then up to 62 letters, digits or underscores)"
-    elif prefix in C_RESERVED:
-        problem = "is a reserved C keyword or standard library name"
-    elif _collides(prefix):
-        problem = "collides with the Petal runtime's own symbols (petal_*, PETAL_*)"
-    else:
-        return prefix
-    raise DesignError(f"{one_line(where)}: {prefix!r} {problem}")
-
-
-def default_c_prefix(name: str) -> str:
-    """A valid C prefix derived from a design name: non-identifier characters become ``_``,
-    a leading digit or underscore gets ``d_``, at most 63 characters; a reserved result gets
-    ``_design`` appended and a collision with the runtime (``petal``, ``petal_*``) gets ``d_``
-    prepended. :func:`check_c_prefix` accepts the result for any input."""
-    prefix = re.sub(r"[^A-Za-z0-9_]", "_", name) or "design"
-    if not prefix[0].isalpha():
-        prefix = "d_" + prefix
-    prefix = prefix[:63]
-    if prefix in C_RESERVED:
-        prefix = prefix[:56] + "_design"
-    if _collides(prefix):
-        prefix = ("d_" + prefix)[:63]
-    return prefix
-
-
-_DEVICES = {"CON", "PRN", "AUX", "NUL", *(f"{d}{i}" for d in ("COM", "LPT") for i in range(10))}
-
-
-def safe_file_stem(text: str) -> str:
-    """A file-name stem from a design name: only ``[A-Za-z0-9._-]``, no leading ``.`` or
-    ``-`` (no hidden file, no option look-alike), no trailing ``.``, at most 80 characters,
-    never empty, ``.``, ``..`` or a Windows device name."""
-    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", text).lstrip(".-")[:80].rstrip(".")
-    if not stem:
-        return "design"
-    if stem.split(".")[0].upper() in _DEVICES:
-        stem = ("_" + stem)[:80].rstrip(".")
-    return stem
-
-
-def is_plain_name(name: str) -> bool:
-    """Whether ``name`` is a plain file name inside a folder: not empty, ``.`` or ``..``, no
-    path separator, no NUL."""
-    return (isinstance(name, str) and name not in ("", ".", "..")
-            and not any(c in name for c in "/\\\0"))
-
-
-# Output folders Petal owns
 def read_output_marker(folder: str | Path) -> dict | None:
     """The marker of a previous Petal output in ``folder`` (``kind``, ``files``, ``sha256``,
     ``petal``), or ``None`` if there is none or it is not a regular, well-formed file."""

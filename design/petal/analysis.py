@@ -40,9 +40,8 @@ def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.nd
     U = bl.controller(t, X, Xdot, ca.DM(theta), ca.DM(thetadot))
     acc = []
     for i, p in enumerate(plant_robots or design.robots):
-        acc.append(ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
-                   + ca.mtimes(rb.input_matrix(p, theta[i]), U[2 * i:2 * i + 2])
-                   + rb.centripetal_term(p, theta[i], thetadot[i]))
+        acc.append(rb.point_acceleration(p, theta[i], thetadot[i], Xdot[2 * i:2 * i + 2],
+                                         U[2 * i:2 * i + 2]))
     eddot = ca.mtimes(ca.DM(phi), ca.vertcat(*acc)) - Zd_ddot
     w = ca.vertcat(e, edot)
     jac = ca.Function("loop_jacobian", [w], [ca.jacobian(eddot, w)])(np.zeros(4 * n))

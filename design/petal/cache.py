@@ -34,7 +34,8 @@ from collections.abc import Callable, Mapping
 from contextlib import suppress
 from pathlib import Path
 
-from ._io import atomic_write_text, dumps_json, is_plain_name, one_line
+from ._escape import is_plain_name, one_line
+from ._io import atomic_write_text, dumps_json
 from .errors import BuildError
 
 MANIFEST = "manifest.json"

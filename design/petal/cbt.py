@@ -1,4 +1,4 @@
-"""The Centroid Based Transformation Φ_M : X → Z (paper eqs. 4–6; docs/concepts.md).
+"""The Centroid Based Transformation Φ_M : X → Z (paper eqs. 3–5; docs/equations.md).
 
 At every internal node with k children of centroids c_1..c_k, k − 1 shape vectors are formed:
 
@@ -155,7 +155,7 @@ def _validate_rows(node: Node, custom_rows: Sequence) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class CBT:
-    """Φ_M for a topology: one :class:`NodeTransform` per internal node (paper eq. 6).
+    """Φ_M for a topology: one :class:`NodeTransform` per internal node (paper eq. 5).
 
     Z is ordered as docs/concepts.md says: levels deepest first, robot order within a level,
     z_c last.

@@ -11,7 +11,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ._io import one_line
+from ._escape import one_line
 from .errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
@@ -29,43 +29,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from .design import load
 
     design = load(args.design)
-    print(summary(design))
+    print(design.summary())
     return 0
-
-
-def summary(design) -> str:
-    """The text `petal check` prints."""
-    from .limits import DENSE_SUMMARY_MAX_ROBOTS
-
-    topo = design.topology
-    large = design.n_robots > DENSE_SUMMARY_MAX_ROBOTS
-    skipped = f"not computed above {DENSE_SUMMARY_MAX_ROBOTS} robots"
-    sizes = [g.n_robots for g in topo.groups]
-    shown_sizes = str(sizes) if len(sizes) <= 20 else f"{sizes[:20]}... ".replace("]...", ", ...]")
-    lines = [f"design      {one_line(design.name)}" + (f"  ({one_line(design.description)})"
-                                                       if design.description else ""),
-             f"robots      {design.n_robots}",
-             f"groups      {len(topo.groups)} (sizes {shown_sizes.strip()})",
-             f"levels      {len(topo.levels)} (tree depth {topo.depth})",
-             f"transform   {design.source.get('topology', {}).get('transform', 'jacobi')}, "
-             + (f"cond(Phi_M) {skipped}" if large
-                else f"cond(Phi_M) = {design.cbt.condition_number():.6g}")]
-    for level, g in zip(topo.levels, design.level_gains(), strict=True):
-        label = {"intra": "Z_s", "inter": "Z_r", "centroid": "z_c"}.get(level.name, "Z")
-        lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
-                     f"lambda {g.lam:<8.4g} delta {g.delta:<8.4g} eps {g.epsilon:<8.4g} "
-                     f"K=delta/eps {g.reaching_rate:.4g}")
-    law, period = design.gains.switching, design.simulation.control_period
-    layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
-             f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
-    lines.append(f"switching   {law}{layer}")
-    if period > 0:
-        lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
-                     f"{design.simulation.steps_per_period} RK4 steps)")
-    lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
-                 else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
-                 "instructions)")
-    return "\n".join(lines)
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:
@@ -258,16 +223,13 @@ def _cmd_build(args: argparse.Namespace) -> int:
                     force=args.force)
         print(lib.path)
         return 0
-    from .target import build_firmware, find_toolchain, firmware_inputs
+    from .target import build_library
 
     if args.precision == "double":
-        raise DesignError("--precision: the cortex-m4 firmware is the float build "
+        raise DesignError("--precision: the cortex-m4 library is the float build "
                           "(the M4F FPU is single precision); drop --precision double")
-    toolchain = find_toolchain()
-    vectors, x0, steps = firmware_inputs(design)
-    fw = build_firmware(design, args.output, vectors, x0, design.simulation.dt, steps,
-                        toolchain, force=args.force, label=f"-o {args.output}")
-    print(fw.elf)
+    library = build_library(design, args.output, force=args.force, label=f"-o {args.output}")
+    print(library.archive)
     return 0
 
 
@@ -362,15 +324,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write into a non-empty DIR that is not a previous `petal generate` "
                         "output (only Petal's own files are written)")
     p.set_defaults(func=_cmd_generate)
-    p = sub.add_parser("build", help="compile generated code and runtime into a library, or "
-                       "into a Cortex-M4F firmware")
+    p = sub.add_parser("build", help="compile generated code and runtime into a host library, "
+                       "or into a Cortex-M4F static library for a firmware project")
     p.add_argument("design", help="preset name or path to a TOML design file")
     p.add_argument("-o", "--output", required=True, metavar="DIR",
-                   help="output folder (library, or firmware.elf with its map and objects)")
+                   help="output folder (host: the shared library; cortex-m4: lib<prefix>.a "
+                        "and its headers)")
     p.add_argument("--precision", choices=["double", "float"], default=None,
                    help="host: double (default) or float; cortex-m4: float")
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
-                   help="host shared library, or firmware ELF for QEMU's mps2-an386")
+                   help="host shared library, or Cortex-M4F static library (the QEMU test "
+                        "image is `petal target-check --keep DIR`)")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty DIR that is not a previous Petal build of "
                         "the same kind (only Petal's own files are written)")

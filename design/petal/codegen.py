@@ -20,7 +20,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._io import atomic_write_bytes, c_comment, check_c_prefix, default_c_prefix
+from ._escape import c_comment, check_c_prefix, default_c_prefix
+from ._io import atomic_write_bytes
 from ._version import __version__
 from .c_folder import CodeInfo, folder_files
 from .design import Design

@@ -1,21 +1,21 @@
-"""Symbolic derivation of the three-time-scale sliding-mode law with CasADi (paper eqs. 7–27;
+"""Symbolic derivation of the three-time-scale sliding-mode law with CasADi (paper eqs. 6–29;
 docs/concepts.md, "The law").
 
-In Z = Φ_M X the team obeys (paper eq. 7)::
+In Z = Φ_M X the team obeys (paper eq. 6)::
 
     Z̈ = P Ż + F + R,   P = Φ_M A Φ_M⁻¹,   R = Φ_M C,   F = Φ_M B U
 
 and every level k (intra, inter, …, centroid) gets the same law, with its own λ_k, δ_k, ε_k::
 
-    s_k = λ_k e_k + ė_k                                     (eqs. 11, 17, 23)
-    F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 12–14, 18–20, 24–26)
+    s_k = λ_k e_k + ė_k                                     (eqs. 10, 17, 24)
+    F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 11–13, 18–20, 25–27)
     U   = B⁻¹ Φ_M⁻¹ F
 
 so that ṡ_k = −(δ_k/ε_k) sgn(s_k). With the collision-avoidance potential (paper §III with
 the signs of docs/errata.md item 3, :mod:`petal.potential`) a level's surface is
 s_k = λ_k e_k + ė_k − F_pot,k and F_k gains
 + dF_pot,k/dt (AD, ``mode = "exact"``). ε_k is the product of the ε's from the root down to the
-level (ε_c = 1; the paper's eq. 15 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
+level (ε_c = 1; the paper's eq. 12 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
 O(n)); the dense symbolic P and R are derived too, for display and cross-checks.
 """
 
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -37,15 +37,17 @@ if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
 INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
 
 
-def switching_function(s: ca.SX, kind: str, boundary_layer: float) -> ca.SX:
+def switching_function(s: Any, kind: str, boundary_layer: Any, backend: str = "casadi") -> Any:
     """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise; for
-    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`)."""
+    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`).
+    ``backend="numpy"`` evaluates the same law on arrays (φ may then be one per component)."""
+    m = ca if backend == "casadi" else np
     if kind == "sign":
-        return ca.sign(s)
+        return m.sign(s)
     if kind in ("sat", "implicit"):
-        return ca.fmin(ca.fmax(s / boundary_layer, -1), 1)
+        return m.fmin(m.fmax(s / boundary_layer, -1), 1)
     if kind == "tanh":
-        return ca.tanh(s / boundary_layer)
+        return m.tanh(s / boundary_layer)
     raise ValueError(f"unknown switching function {kind!r}")
 
 
@@ -199,8 +201,8 @@ def derive(design: Design) -> Derivation:
 
     # P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform.
     drift = ca.vertcat(*cbt.forward(
-        [ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
-         + rb.centripetal_term(p, theta[i], thetadot[i]) for i, p in enumerate(design.robots)]))
+        [rb.drift_acceleration(p, theta[i], thetadot[i], Xdot[2 * i:2 * i + 2])
+         for i, p in enumerate(design.robots)]))
 
     def torques(F: ca.SX) -> ca.SX:
         accel = cbt.inverse(_blocks(F, n))

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ._io import short_repr
+from ._escape import short_repr
 from .errors import DesignError
 
 FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh")

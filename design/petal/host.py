@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import one_line, prepare_output_folder, publish_files
+from ._escape import one_line
+from ._io import prepare_output_folder, publish_files
 from ._version import __version__
 from .cache import cached_build
 from .codegen import ERR_NONFINITE as NONFINITE_INPUT

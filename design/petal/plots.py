@@ -12,7 +12,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ._io import atomic_path, one_line, safe_file_stem
+from ._escape import one_line, safe_file_stem
+from ._io import atomic_path
 from .simulation import SimulationResult
 
 

@@ -96,6 +96,19 @@ def centripetal_term(p: RobotParams, theta: Any, thetadot: Any) -> Any:
     return -p.offset * thetadot**2 * ca.vertcat(ca.cos(theta), ca.sin(theta))
 
 
+def drift_acceleration(p: RobotParams, theta: Any, thetadot: Any, pdot: Any) -> Any:
+    """A(θ, θ̇) ṗ + C(θ, θ̇): the part of p̈ in eq. (1) that no torque causes (what the law
+    cancels)."""
+    return ca.mtimes(drift_matrix(p, theta, thetadot), pdot) + centripetal_term(p, theta, thetadot)
+
+
+def point_acceleration(p: RobotParams, theta: Any, thetadot: Any, pdot: Any,
+                       torque: Any) -> Any:
+    """p̈ = A(θ, θ̇) ṗ + B(θ) u + C(θ, θ̇), eq. (1)."""
+    return drift_acceleration(p, theta, thetadot, pdot) + ca.mtimes(input_matrix(p, theta),
+                                                                    torque)
+
+
 def heading_acceleration(p: RobotParams, torque: Any) -> Any:
     """θ̈ = R (τ_r − τ_l) / (J r), second line of eq. (1)."""
     return p.axle * (torque[0] - torque[1]) / (p.J * p.wheel_radius)

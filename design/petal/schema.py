@@ -1,7 +1,8 @@
-"""The design-file schema: every key Petal reads, its type, default and unit.
+"""The design-file schema: every key Petal reads, its type, range, default and unit.
 
-This table is the single source for the loader's checks (unknown keys are errors naming the key)
-and for the reference in ``docs/design-file.md`` (a test checks the two list the same keys).
+This table drives the loader (:mod:`petal.design.values` checks every scalar against its
+entry's type, range and choices; unknown keys are errors naming the key) and the reference in
+``docs/design-file.md`` (generated from it; a test checks the two list the same keys).
 """
 
 from __future__ import annotations
@@ -9,159 +10,260 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
+
 REQUIRED = object()
+
+#: Value types the loader checks from the entry alone; the others ("composite") are read by
+#: their section's builder, which still takes ranges and choices from the entry.
+SCALAR_TYPES = ("number", "int", "bool", "choice")
 
 
 @dataclass(frozen=True)
 class Key:
-    kind: str          # human-readable type, as in the reference
+    """One design-file key.
+
+    ``type`` is ``number``, ``int``, ``bool``, ``choice``, ``text`` or ``composite``; ``low``
+    and ``high`` bound numbers and ints (``open_low``/``open_high`` exclude the bound),
+    ``choices`` the strings a ``choice`` accepts; ``form`` is the reference's wording of a
+    composite value (``{}`` stands for the scalar's own wording, e.g. "{} or list per level").
+    """
+
+    type: str
     default: Any       # REQUIRED, None (optional, no default) or the default value
     unit: str
     doc: str
+    low: float | None = None
+    high: float | None = None
+    open_low: bool = False
+    open_high: bool = False
+    choices: tuple[str, ...] = ()
+    form: str = ""
+
+    @property
+    def is_scalar(self) -> bool:
+        """Checked by the loader from this entry alone (a composite ``form`` is read by its
+        section's builder, with this entry's range)."""
+        return self.type in SCALAR_TYPES and not self.form
+
+    @property
+    def scalar_kind(self) -> str:
+        """The value's type and range as the reference writes it, e.g. ``number in (0, 1e6]``."""
+        if self.type == "choice":
+            return " | ".join(f'"{c}"' for c in self.choices)
+        if self.type not in ("number", "int"):
+            return self.type
+        low = None if self.low is None else bound_text(self.low)
+        high = None if self.high is None or self.high >= MAX_SEED else bound_text(self.high)
+        if low is not None and high is not None:
+            return (f"{self.type} in {'(' if self.open_low else '['}{low}, {high}"
+                    f"{')' if self.open_high else ']'}")
+        if low is not None:
+            return f"{self.type} {'>' if self.open_low else '≥'} {low}"
+        if high is not None:
+            return f"{self.type} {'<' if self.open_high else '≤'} {high}"
+        return self.type
+
+    @property
+    def kind(self) -> str:
+        """The reference's type column."""
+        return self.form.format(self.scalar_kind) if self.form else self.scalar_kind
+
+
+def bound_text(value: float) -> str:
+    """A range bound as the reference writes it: 10000, 0.2, 1e6, 1e-6."""
+    if float(value).is_integer() and abs(value) < 1e5:
+        return str(int(value))
+    return f"{value:g}".replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+def number(default: Any, unit: str, doc: str, *, low: float | None = None,
+           high: float | None = None, open_low: bool = False, open_high: bool = False,
+           form: str = "") -> Key:
+    return Key("number", default, unit, doc, low, high, open_low, open_high, form=form)
+
+
+def positive(default: Any, unit: str, doc: str, high: float | None = None, form: str = "") -> Key:
+    """A number > 0 (at most ``high``)."""
+    return number(default, unit, doc, low=0.0, high=high, open_low=True, form=form)
+
+
+def integer(default: Any, unit: str, doc: str, low: int = 0, high: int = 2**63 - 1) -> Key:
+    return Key("int", default, unit, doc, low, high)
+
+
+def choice(default: Any, doc: str, *choices: str) -> Key:
+    return Key("choice", default, "", doc, choices=choices)
+
+
+def flag(default: bool, doc: str) -> Key:
+    return Key("bool", default, "", doc)
+
+
+def composite(form: str, default: Any, unit: str, doc: str, **bounds: Any) -> Key:
+    return Key("composite", default, unit, doc, form=form, **bounds)
+
+
+MAX_GAIN = 1e6
+MAX_COORDINATE = 1e6          # m: positions, formation points, noise and quanta
+MAX_ROBOT_PARAMETER = 1e6
+MAX_SEED = 2**63 - 1
+MAX_DELAY_PERIODS = 10_000
+MAX_UNCERTAINTY = 0.9
+
+
+def _relative(name: str) -> Key:
+    return number(0.0, "relative", f"plant {name} off by this fraction", low=0.0,
+                  high=MAX_UNCERTAINTY)
 
 
 # Section name -> {key -> Key}. "" is the top level. Sections whose keys are free (node names,
 # robot numbers) are listed in FREE_TABLES instead.
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {
-        "name": Key("string, ≤ 200 printable characters", REQUIRED, "",
-                    "design name; also the default C prefix (see docs/c-abi.md)"),
-        "description": Key("string, ≤ 4000 printable characters (newlines allowed)", "", "",
-                           "free text shown by `petal check`"),
+        "name": Key("text", REQUIRED, "", "design name; also the default C prefix (see "
+                    "docs/c-abi.md)", high=MAX_NAME_LENGTH,
+                    form=f"string, ≤ {MAX_NAME_LENGTH} printable characters"),
+        "description": Key("text", "", "", "free text shown by `petal check`",
+                           high=MAX_DESCRIPTION_LENGTH,
+                           form=f"string, ≤ {MAX_DESCRIPTION_LENGTH} printable characters "
+                                "(newlines allowed)"),
     },
     "topology": {
-        "groups": Key("list of int / nested lists", REQUIRED, "",
-                      "group sizes; nest lists for deeper trees"),
-        "transform": Key("\"jacobi\" | \"jacobi-paper\" | \"custom\"", "jacobi", "",
-                         "CBT at every node"),
+        "groups": composite("list of int / nested lists", REQUIRED, "",
+                            "group sizes; nest lists for deeper trees"),
+        "transform": choice("jacobi", "CBT at every node", "jacobi", "jacobi-paper", "custom"),
     },
     "formation": {
-        "basis": Key("list of [x, y], one per robot", REQUIRED, "m",
-                     "desired positions ξ in robot order (their shape is the target)"),
+        "basis": composite("list of [x, y], one per robot", REQUIRED, "m",
+                           "desired positions ξ in robot order (their shape is the target)",
+                           low=-MAX_COORDINATE, high=MAX_COORDINATE),
     },
     "trajectory": {
-        "centroid": Key("[expr, expr]", REQUIRED, "m",
-                        "x(t), y(t) of the desired team centroid (whitelisted expressions)"),
+        "centroid": composite("[expr, expr]", REQUIRED, "m",
+                              "x(t), y(t) of the desired team centroid (whitelisted "
+                              "expressions)"),
     },
     "gains": {
-        "lambda": Key("number in (0, 1e6] or list per level", 1.0, "1/s",
-                      "sliding-surface slope λ_k; list from the leaves up, centroid last"),
-        "delta": Key("number in (0, 1e6] or list per level", 1.0, "m/s²",
-                     "reaching gain δ_k; same form as lambda"),
-        "epsilon": Key("number or list of L numbers in [1e-6, 1)", 0.1, "",
-                       "time-scale factors [ε1, ε2, …] from the root down"),
-        "switching": Key("\"sign\" | \"sat\" | \"tanh\" | \"implicit\"", "sign", "",
-                         "switching function in the reaching term; \"implicit\" is the "
-                         "backward-Euler law proj_[−1,1](s/(K_k T)), needs "
-                         "simulation.control_period > 0"),
-        "boundary_layer": Key("number in (0, 1e6]", 0.05, "m/s",
-                              "φ of sat(s/φ) and tanh(s/φ), and of the linearized view"),
-        "time_scaled": Key("bool", False, "",
-                           "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled copy"),
+        "lambda": positive(1.0, "1/s", "sliding-surface slope λ_k; list from the leaves up, "
+                           "centroid last", MAX_GAIN, form="{} or list per level"),
+        "delta": positive(1.0, "m/s²", "reaching gain δ_k; same form as lambda", MAX_GAIN,
+                          form="{} or list per level"),
+        "epsilon": number(0.1, "", "time-scale factors [ε1, ε2, …] from the root down "
+                          "(ε < 1 makes the level faster)", low=1e-6, high=1.0,
+                          open_high=True, form="{} or list of L numbers"),
+        "switching": choice("sign", "switching function in the reaching term; \"implicit\" is "
+                            "the backward-Euler law proj_[−1,1](s/(K_k T)), needs "
+                            "simulation.control_period > 0", "sign", "sat", "tanh", "implicit"),
+        "boundary_layer": positive(0.05, "m/s", "φ of sat(s/φ) and tanh(s/φ), and of the "
+                                   "linearized view", MAX_GAIN),
+        "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled "
+                            "copy"),
     },
     "robot": {
-        "mass": Key("number > 0", 4.0, "kg", "m"),
-        "inertia": Key("number > 0", 0.5, "kg m²", "I (J = I − m d² must be > 0)"),
-        "offset": Key("number ≠ 0", 0.1, "m", "d, wheel axis to the controlled point"),
-        "axle": Key("number > 0", 0.3, "m", "R, distance between the wheels"),
-        "wheel_radius": Key("number > 0", 0.05, "m", "r"),
-        "radius": Key("number > 0", 0.2, "m",
-                      "disc centred on the controlled point p: the `collision` check requires "
-                      "‖p_i − p_j‖ ≥ r_i + r_j"),
-        "max_torque": Key("number > 0", None, "N m",
-                          "actuator limit: the plant saturates each wheel torque at ±max_torque "
-                          "(the controller does not know); optional"),
+        "mass": positive(4.0, "kg", "m", MAX_ROBOT_PARAMETER),
+        "inertia": positive(0.5, "kg m²", "I (J = I − m d² must be > 0)", MAX_ROBOT_PARAMETER),
+        "offset": number(0.1, "m", "d, wheel axis to the controlled point (≠ 0)",
+                         low=-MAX_ROBOT_PARAMETER, high=MAX_ROBOT_PARAMETER),
+        "axle": positive(0.3, "m", "R, distance between the wheels", MAX_ROBOT_PARAMETER),
+        "wheel_radius": positive(0.05, "m", "r", MAX_ROBOT_PARAMETER),
+        "radius": positive(0.2, "m", "disc centred on the controlled point p: the `collision` "
+                           "check requires ‖p_i − p_j‖ ≥ r_i + r_j", MAX_ROBOT_PARAMETER),
+        "max_torque": positive(None, "N m", "actuator limit: the plant saturates each wheel "
+                               "torque at ±max_torque (the controller does not know); "
+                               "optional"),
     },
     "simulation": {
-        "t_final": Key("number > 0", 20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),
-        "dt": Key("number in (0, t_final]", 1e-4, "s", "fixed RK4 step"),
-        "record_every": Key("int in [1, steps]", 1, "steps",
-                            "keep every k-th step in the result"),
-        "state": Key("\"constraint-exact\" | \"wheel-axis\" | \"six-state\"",
-                     "constraint-exact", "", "integrated state (see petal.plant)"),
-        "control_period": Key("number ≥ 0", 0.0, "s",
-                              "T: 0 evaluates the controller at every RK4 stage (continuous); "
-                              "T > 0 samples it every T and holds its torque (ZOH) while RK4 "
-                              "integrates at dt; dt must divide T"),
+        "t_final": positive(20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),
+        "dt": positive(1e-4, "s", "fixed RK4 step (at most t_final)"),
+        "record_every": integer(1, "steps", "keep every k-th step in the result (at most the "
+                                "run's steps)", low=1),
+        "state": choice("constraint-exact", "integrated state (see petal.plant)",
+                        "constraint-exact", "wheel-axis", "six-state"),
+        "control_period": number(0.0, "s", "T: 0 evaluates the controller at every RK4 stage "
+                                 "(continuous); T > 0 samples it every T and holds its torque "
+                                 "(ZOH) while RK4 integrates at dt; dt must divide T", low=0.0),
     },
     "simulation.sensing": {
-        "position_noise": Key("number ≥ 0", 0.0, "m",
-                              "std of the Gaussian error on each measured position coordinate"),
-        "heading_noise": Key("number ≥ 0", 0.0, "rad", "std of the error on each heading"),
-        "rate_noise": Key("number ≥ 0", 0.0, "m/s, rad/s",
-                          "std of the error on measured velocities and turn rates"),
-        "delay": Key("int ≥ 0", 0, "periods",
-                     "the controller sees the measurement taken this many periods earlier"),
-        "position_quantum": Key("number > 0", None, "m",
-                                "measured positions rounded to multiples of it (optional)"),
-        "seed": Key("int ≥ 0", 0, "", "seed of the measurement noise"),
+        "position_noise": number(0.0, "m", "std of the Gaussian error on each measured "
+                                 "position coordinate", low=0.0, high=MAX_COORDINATE),
+        "heading_noise": number(0.0, "rad", "std of the error on each heading", low=0.0,
+                                high=MAX_COORDINATE),
+        "rate_noise": number(0.0, "m/s, rad/s", "std of the error on measured velocities and "
+                             "turn rates", low=0.0, high=MAX_COORDINATE),
+        "delay": integer(0, "periods", "the controller sees the measurement taken this many "
+                         "periods earlier", high=MAX_DELAY_PERIODS),
+        "position_quantum": positive(None, "m", "measured positions rounded to multiples of it "
+                                     "(optional)", MAX_COORDINATE),
+        "seed": integer(0, "", "seed of the measurement noise"),
     },
     "simulation.initial": {
-        "positions": Key("list of [x, y]", None, "m", "p(0) of every robot"),
-        "headings": Key("list of numbers", None, "rad", "θ(0) of every robot"),
-        "speeds": Key("list of numbers", None, "m/s", "forward speed v(0) (default 0)"),
-        "turn_rates": Key("list of numbers", None, "rad/s", "θ̇(0) (default 0)"),
-        "seed": Key("int", None, "", "random initial state: seed"),
-        "box": Key("[width, height]", None, "m",
-                   "random initial state: box centred on the desired centroid at t = 0"),
+        "positions": composite("list of [x, y]", None, "m", "p(0) of every robot",
+                               low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "headings": composite("list of numbers", None, "rad", "θ(0) of every robot",
+                              low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "speeds": composite("list of numbers", None, "m/s", "forward speed v(0) (default 0)",
+                            low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "turn_rates": composite("list of numbers", None, "rad/s", "θ̇(0) (default 0)",
+                                low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "seed": integer(None, "", "random initial state: seed"),
+        "box": composite("[width, height]", None, "m", "random initial state: box centred on "
+                         "the desired centroid at t = 0 (default [40, 40] with a seed)",
+                         low=0.0, high=MAX_COORDINATE, open_low=True),
     },
     "verify": {
-        "settle_tol": Key("number in (0, 0.2]", 0.01, "",
-                          "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from then on"),
-        "reaching_band": Key("number in (0, 100]", 2.0, "K·dt",
-                             "reaching when max|s_k,i| ≤ band·K_k·dt from then on, K = δ/ε"),
-        "reaching_slack": Key("number in [0, 1000]", 3.0, "dt",
-                              "allowed excess of measured reaching over the closed form"),
-        "reaching_drift": Key("number in (0, 1]", 0.05, "",
-                              "sampled loop: allowed shift of the measured reaching time from "
-                              "the closed form, relative to it"),
-        "min_distance": Key("number in [0, 1e6]", 0.0, "m",
-                            "required minimum inter-robot distance"),
-        "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),
-        "checks": Key("non-empty list of check names", None, "",
-                      "checks that must pass (default: every check that applies); the others "
-                      "are reported as informational (JUnit `skipped`)"),
+        "settle_tol": positive(0.01, "", "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from "
+                               "then on", 0.2),
+        "reaching_band": positive(2.0, "K·dt", "reaching when max|s_k,i| ≤ band·K_k·dt from "
+                                  "then on, K = δ/ε", 100.0),
+        "reaching_slack": number(3.0, "dt", "allowed excess of measured reaching over the "
+                                 "closed form", low=0.0, high=1000.0),
+        "reaching_drift": positive(0.05, "", "sampled loop: allowed shift of the measured "
+                                   "reaching time from the closed form, relative to it", 1.0),
+        "min_distance": number(0.0, "m", "required minimum inter-robot distance", low=0.0,
+                               high=MAX_COORDINATE),
+        "max_torque": positive(None, "N m", "required peak |τ| bound (optional)"),
+        "checks": composite("non-empty list of check names", None, "",
+                            "checks that must pass (default: every check that applies); the "
+                            "others are reported as informational (JUnit `skipped`)"),
     },
     "potential": {
-        "enabled": Key("bool", True, "", "false keeps the section but switches the term off "
-                       "(`--set potential.enabled=false`)"),
-        "b": Key("number > 0", REQUIRED, "1/s",
-                 "repulsion gain: f_i = Σ_j b (p_i − p_j) exp(−‖p_i − p_j‖²/c)"),
-        "c": Key("number > 0", REQUIRED, "m²",
-                 "repulsion range: largest push b√(c/2)e^(−1/2) at distance √(c/2)"),
-        "cutoff": Key("number > 0", None, "m",
-                      "smooth cut-off radius r_c: f × (1 − r²/r_c²)³ inside r_c, 0 outside"),
-        "levels": Key("list of level names", None, "",
-                      "levels whose surfaces carry F_pot,k (default: all, as the paper)"),
-        "mode": Key("\"exact\" | \"robust\"", "exact", "",
-                    "exact: u_eq carries dF_pot/dt (AD); robust: it does not, and verify checks "
-                    "δ_k/ε_k > max‖dF_pot,k/dt‖∞ + γ"),
-        "margin": Key("number ≥ 0", 0.0, "m/s²", "γ of the robust mode's reaching condition"),
+        "enabled": flag(True, "false keeps the section but switches the term off "
+                        "(`--set potential.enabled=false`)"),
+        "b": positive(REQUIRED, "1/s", "repulsion gain: f_i = Σ_j b (p_i − p_j) "
+                      "exp(−‖p_i − p_j‖²/c)"),
+        "c": positive(REQUIRED, "m²", "repulsion range: largest push b√(c/2)e^(−1/2) at "
+                      "distance √(c/2)"),
+        "cutoff": positive(None, "m", "smooth cut-off radius r_c: f × (1 − r²/r_c²)³ inside "
+                           "r_c, 0 outside"),
+        "levels": composite("list of level names", None, "", "levels whose surfaces carry "
+                            "F_pot,k (default: all, as the paper)"),
+        "mode": choice("exact", "exact: u_eq carries dF_pot/dt (AD); robust: it does not, and "
+                       "verify checks δ_k/ε_k > max‖dF_pot,k/dt‖∞ + γ", "exact", "robust"),
+        "margin": number(0.0, "m/s²", "γ of the robust mode's reaching condition", low=0.0),
     },
     "verify.uncertainty": {
-        "mass": Key("number in [0, 0.9]", 0.0, "relative", "plant mass off by this fraction"),
-        "inertia": Key("number in [0, 0.9]", 0.0, "relative", "plant I off by this fraction"),
-        "offset": Key("number in [0, 0.9]", 0.0, "relative", "plant d off by this fraction"),
-        "axle": Key("number in [0, 0.9]", 0.0, "relative", "plant R off by this fraction"),
-        "wheel_radius": Key("number in [0, 0.9]", 0.0, "relative",
-                            "plant r off by this fraction"),
-        "seed": Key("int ≥ 0", 0, "", "signs of the perturbation per robot (random ±)"),
+        "mass": _relative("mass"),
+        "inertia": _relative("I"),
+        "offset": _relative("d"),
+        "axle": _relative("R"),
+        "wheel_radius": _relative("r"),
+        "seed": integer(0, "", "signs of the perturbation per robot (random ±)"),
     },
     "sweep": {
-        "runs": Key("int in 1..1_000_000", 100, "runs",
-                    "number of runs N of `petal sweep` (`--runs` overrides it)"),
-        "seed": Key("int ≥ 0", 0, "",
-                    "seed of the sweep's numpy SeedSequence; run i draws from its child i"),
-        "batch": Key("int in 1..10_000", 25, "runs",
-                     "runs per task and per file written; a killed sweep loses at most the "
-                     "batches in flight"),
+        "runs": integer(100, "runs", "number of runs N of `petal sweep` (`--runs` overrides "
+                        "it)", low=1, high=1_000_000),
+        "seed": integer(0, "", "seed of the sweep's numpy SeedSequence; run i draws from its "
+                        "child i"),
+        "batch": integer(25, "runs", "runs per task and per file written; a killed sweep "
+                         "loses at most the batches in flight", low=1, high=10_000),
     },
 }
 
-# Tables whose keys are names chosen by the user, each mapping to a value of the given form.
 # Sections that may be left out even though some of their keys are required when present.
 OPTIONAL_SECTIONS = {"potential"}
 
+# Tables whose keys are names chosen by the user, each mapping to a value of the given form.
 FREE_TABLES = {
     "topology.custom": "node name (\"root\", \"1\", \"1.2\", …) -> list of coefficient rows",
     "robot.overrides": "robot number (1-based, as a string key) -> table of [robot] keys",
@@ -190,5 +292,5 @@ def is_scalar_key(dotted: str) -> bool:
     if dotted in all_keys():
         return True
     head, _, rest = dotted.partition(".overrides.")
-    number, _, key = rest.partition(".")
-    return head == "robot" and number.isdigit() and key in SCHEMA["robot"]
+    robot_number, _, key = rest.partition(".")
+    return head == "robot" and robot_number.isdigit() and key in SCHEMA["robot"]

@@ -1,5 +1,5 @@
 """SymPy view of the transformed dynamics, for display (``petal derive --latex``) and as the
-independent road of the cross-checks: P = Φ_M A Φ_M⁻¹ and R = Φ_M C (paper eq. 7) built from
+independent road of the cross-checks: P = Φ_M A Φ_M⁻¹ and R = Φ_M C (paper eq. 6) built from
 plain SymPy matrices, without CasADi.
 """
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ._io import short_repr
+from ._escape import short_repr
 from .errors import DesignError
 from .limits import MAX_ROBOTS, MAX_TREE_DEPTH
 

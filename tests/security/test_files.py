@@ -72,7 +72,7 @@ def test_firmware_output_never_deletes_a_user_folder(cli, tmp_path):
     assert {p.name: p.read_text() for p in (tmp_path / "fw").iterdir()} == before
     code, _, _ = cli("build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o",
                      str(tmp_path / "fw"), "--force")
-    assert code == 0 and (tmp_path / "fw" / "firmware.elf").exists()
+    assert code == 0 and (tmp_path / "fw" / "libsarkar_kar_3x3.a").exists()
     assert (tmp_path / "fw" / "notes.txt").read_text() == "mine"
 
 

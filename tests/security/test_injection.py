@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import petal
-from petal._io import c_comment, check_c_prefix, default_c_prefix
+from petal._escape import c_comment, check_c_prefix, default_c_prefix
 from petal.codegen import CodegenOptions, generate
 from petal.errors import DesignError
 from petal.host import build

@@ -49,7 +49,7 @@ def test_run_i_uses_child_i_of_one_seed_sequence():
     switching = ("sign", "sat")[int(rng.integers(0, 2))]
     mass = rng.normal(0, 0.1, 4)
     u = rng.random((4, 2))
-    headings = math.pi - rng.uniform(0, 2 * math.pi, 4)
+    headings = rng.uniform(-math.pi, math.pi, 4)
     assert inputs.values == (("gains.delta", delta), ("gains.switching", switching),
                              ("simulation.control_period", (0.001, 0.002, 0.005)[37 % 3]))
     assert inputs.plant_errors == (("plant.axle", (0.2,) * 4), ("plant.mass", tuple(mass)))

@@ -14,7 +14,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .._io import one_line
+from .._escape import one_line
 from ..design import Design, InitialState
 from ..errors import DesignError
 from ..limits import MAX_STEPS, check_recording

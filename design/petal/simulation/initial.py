@@ -9,14 +9,12 @@ from ..plant import build_plant
 
 
 def default_initial(design: Design) -> InitialState:
-    """Seeded random initial state when the design gives none: positions in a box twice the
-    formation's extent, random headings, at rest."""
-    rng = np.random.default_rng(0)
-    n = design.n_robots
+    """The start when the design gives none: :meth:`InitialState.random` with seed 0 in a box
+    twice the formation's extent (at least 2 m) around the desired centroid at t = 0."""
     extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
     centre = np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
-    return InitialState(centre + (rng.random((n, 2)) - 0.5) * 2 * extent,
-                        rng.uniform(-np.pi, np.pi, n), np.zeros(n), np.zeros(n))
+    return InitialState.random(np.random.default_rng(0), centre, (2 * extent, 2 * extent),
+                               design.n_robots)
 
 
 def initial_state(design: Design) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .._io import one_line
+from .._escape import one_line
 
 
 class Progress:

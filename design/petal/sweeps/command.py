@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from .._io import one_line
+from .._escape import one_line
 from ..design import load as load_design
 from .runner import SweepResult, run_sweep
 

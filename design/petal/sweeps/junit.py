@@ -6,7 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .._io import atomic_write_text, xml_attr, xml_text
+from .._escape import xml_attr, xml_text
+from .._io import atomic_write_text
 
 
 def junit_xml(summary: dict[str, Any]) -> str:

@@ -20,7 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .._io import atomic_write_text, one_line
+from .._escape import one_line
+from .._io import atomic_write_text
 from ..errors import DesignError
 from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from .executors import check_dask_address, check_workers, make_executor

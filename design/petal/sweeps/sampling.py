@@ -8,7 +8,8 @@ run i draws, in this order:
 1. the varied design keys, sorted by key (a grid ``[a, b, …]`` draws nothing: element i mod len);
 2. the plant's relative errors, sorted by key, one per robot (robot order);
 3. the initial state: positions uniform in ``simulation.initial.box`` (default 40 m × 40 m)
-   centred on the desired centroid z_cd(0), headings uniform in (−π, π], at rest;
+   centred on the desired centroid z_cd(0), headings uniform in [−π, π), at rest
+   (:meth:`petal.design.InitialState.random`, the one random-start policy);
 4. a sensing seed (the noise realisation, when the design has a ``simulation.sensing`` section
    or varies one of its keys).
 
@@ -120,8 +121,8 @@ def draw_run_inputs(design, spec: SweepSpec, run: int) -> RunInputs:
         errors.append((key, tuple(float(e) for e in per_robot)))
     width, height = initial_box(design)
     centre = desired_centroid(design)
-    positions = centre + (rng.random((n, 2)) - 0.5) * np.array([width, height])
-    headings = math.pi - rng.uniform(0.0, 2 * math.pi, n)
+    start = InitialState.random(rng, centre, (width, height), n)
+    positions, headings = start.positions, start.headings
     sensing_seed = int(rng.integers(0, 2**63, dtype=np.int64))
     return RunInputs(run, seed, tuple(values), tuple(errors), positions, headings, sensing_seed)
 

@@ -37,6 +37,7 @@ import math
 
 import numpy as np
 
+from ..derive import switching_function
 from ..design import Design, LevelGains
 
 ROUNDING = 64 * 2.0**-52
@@ -104,12 +105,9 @@ def switching_values(design: Design, s: np.ndarray,
                      implicit_layer: float | np.ndarray | None = None) -> np.ndarray:
     """σ = sw(s) of the design's law, elementwise (numpy), as the controller computes it;
     ``implicit_layer`` is K_k T for the implicit law (a number, or one per component)."""
-    law, phi = design.gains.switching, design.gains.boundary_layer
-    if law == "sign":
-        return np.sign(s)
-    if law == "implicit":
-        phi = implicit_layer
-    return np.tanh(s / phi) if law == "tanh" else np.clip(s / phi, -1.0, 1.0)
+    law = design.gains.switching
+    layer = implicit_layer if law == "implicit" else design.gains.boundary_layer
+    return switching_function(np.asarray(s, float), law, layer, backend="numpy")
 
 
 def _period_drift(run, gains: LevelGains, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """Closed forms of the reaching phase, per switching law (docs/verification.md).
 
 With exact model knowledge each component of s_k obeys ṡ = −K sw(s) with K = δ_k/ε_k
-(paper eqs. 13–15 for sgn). Verification measures when |s_i| enters the band b (= the
+(paper eqs. 14–16 for sgn). Verification measures when |s_i| enters the band b (= the
 ``verify.reaching_band`` multiple of K·dt) and stays, and compares with the closed form of
 the law actually in the loop; the sgn closed form must not be applied to a boundary-layer law.
 For |s_i(0)| = x > b:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from .._io import html_text, one_line, xml_attr, xml_text
+from .._escape import html_text, one_line, xml_attr, xml_text
 
 if TYPE_CHECKING:
     from .report import Report

@@ -1,6 +1,6 @@
 """Checks in the world frame that do not trust Φ_M, and the collision check (issue 15).
 
-Every figure of :mod:`petal.verification`'s level table is measured in Z = Φ_M X (paper eqs. 4–6),
+Every figure of :mod:`petal.verification`'s level table is measured in Z = Φ_M X (paper eqs. 3–5),
 through the same transform the controller uses: a wrong Φ_M (say a team centroid taken as the
 unweighted mean of group centroids with groups of 2 and 5) moves the controller and its
 verification together, and every Z-frame check passes. The checks here read only the robot

@@ -1,0 +1,192 @@
+"""Loading a design: a TOML file or a preset, checked key by key against the schema
+(:mod:`petal.schema`), into a frozen :class:`~petal.design.spec.Design`.
+
+All validation happens here, so every later stage can trust its input; errors are one-line
+:class:`~petal.errors.DesignError` messages naming the key, the robot or the value.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import expr
+from .._escape import one_line
+from ..cbt import build_cbt
+from ..errors import DesignError
+from ..limits import MAX_DESIGN_BYTES
+from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
+from ..topology import build_topology
+from . import sections, values
+from .presets import is_preset_argument, preset_names, preset_text
+from .spec import Design
+
+
+def load(name_or_path: str | Path) -> Design:
+    """Load a design: a built-in preset name (see :func:`preset_names`) or a TOML file path."""
+    text, origin = _read(name_or_path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{origin}: not valid TOML: {one_line(str(exc))}") from None
+    except RecursionError:   # tomllib recurses on nested arrays and inline tables
+        raise DesignError(f"{origin}: not valid TOML: nested too deeply") from None
+    return from_dict(data)
+
+
+def _read(name_or_path: str | Path) -> tuple[str, str]:
+    name = str(name_or_path)
+    if isinstance(name_or_path, str) and is_preset_argument(name):
+        return preset_text(name), name
+    shown = one_line(name)
+    path = Path(name)
+    try:
+        if not path.exists():
+            raise DesignError(f"{shown}: no such file, and not a preset "
+                              f"(presets: {', '.join(preset_names())})")
+        if path.is_dir():
+            raise DesignError(f"{shown}: is a directory, expected a TOML design file")
+        with open(path, "rb") as f:
+            data = f.read(MAX_DESIGN_BYTES + 1)
+    except (OSError, ValueError) as exc:
+        raise DesignError(f"{shown}: cannot read: {one_line(str(exc))}") from None
+    if len(data) > MAX_DESIGN_BYTES:
+        raise DesignError(f"{shown}: larger than MAX_DESIGN_BYTES = {MAX_DESIGN_BYTES} bytes")
+    try:
+        return data.decode("utf-8"), shown
+    except UnicodeDecodeError as exc:
+        raise DesignError(f"{shown}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
+
+def from_dict(data: dict) -> Design:
+    """Build a :class:`Design` from the parsed content of a design file."""
+    if not isinstance(data, dict):
+        raise DesignError("design: expected a table of sections")
+    _check_keys(data)
+    top = values.section_values(data, "")
+    name = values.text(top["name"], "name", values.entry("name"), allow_newlines=False)
+    if not name.strip():
+        raise DesignError(f"name: expected a non-empty string, got {name!r}")
+    description = values.text(top["description"], "description", values.entry("description"),
+                              allow_newlines=True)
+    t = values.section_values(data, "topology")
+    topo = build_topology(t["groups"])
+    n = topo.n_robots
+    cbt = build_cbt(topo, t["transform"], data.get("topology", {}).get("custom"))
+
+    basis = values.points(data["formation"]["basis"], n, "formation.basis",
+                          values.entry("formation.basis"))
+    traj_spec = data["trajectory"]["centroid"]
+    if not isinstance(traj_spec, list) or len(traj_spec) != 2:
+        raise DesignError(f"trajectory.centroid: expected [x(t), y(t)], got {traj_spec!r}")
+    trajectory = tuple(expr.parse(str(v) if isinstance(v, int | float) and not isinstance(
+        v, bool) else v, f"trajectory.centroid[{i}]") for i, v in enumerate(traj_spec))
+
+    gains = sections.gains(data, len(topo.levels))
+    robots, torque_limits = sections.robots(data, topo)
+    simulation = sections.simulation(data, n, trajectory)
+    _check_trajectory(trajectory, simulation.t_final)
+    if gains.switching == "implicit" and simulation.control_period <= 0:
+        raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
+                          "(its layer is K_k·T, one period's reach)")
+    verify = sections.verify(data)
+    potential = sections.potential(data, topo)
+    return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
+                  gains=gains, robots=robots, simulation=simulation, verify=verify,
+                  description=description, source=json.loads(json.dumps(data)),
+                  potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
+                  rebuild=from_dict)
+
+
+def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,
+               description: str = "", transform: str = "jacobi", **sections: Any) -> Design:
+    """Build a design in code, validated exactly as a design file.
+
+    ``groups`` as ``topology.groups`` (e.g. ``[[3, 3], [4, 4]]`` for a three-level tree),
+    ``basis`` the desired positions ξ (n × 2, any array-like), ``centroid`` the two trajectory
+    expressions (strings or numbers); further sections by name, e.g.
+    ``gains={"lambda": 1.0, "epsilon": [0.2, 0.2]}``, ``robot={"mass": 3.0}``,
+    ``simulation={"t_final": 10.0, "initial": {"seed": 1, "box": [30, 30]}}``,
+    ``potential={"b": 5.0, "c": 2.0}``.
+    """
+    data: dict[str, Any] = {"name": name, "description": description,
+                            "topology": {"groups": groups, "transform": transform},
+                            "formation": {"basis": np.asarray(basis, float).tolist()},
+                            "trajectory": {"centroid": [str(c) if not isinstance(c, str) else c
+                                                        for c in centroid]}}
+    for section, table in sections.items():
+        data[section] = table
+    return from_dict(json.loads(json.dumps(data)))
+
+
+_TRAJECTORY_SAMPLES = 2001
+
+
+def _check_trajectory(trajectory, t_final: float) -> None:
+    """Refuse a centroid trajectory that is not finite, or whose first two derivatives (which
+    the law uses, ż_cd and z̈_cd) are not, at any of 2001 times spanning [0, t_final]."""
+    import casadi as ca
+
+    times = np.linspace(0.0, t_final, _TRAJECTORY_SAMPLES)
+    t = ca.SX.sym("t")
+    for i, e in enumerate(trajectory):
+        where = f"trajectory.centroid[{i}]"
+        expr.check_finite(e, times, where)
+        z = e.evaluate(t, "casadi")
+        dz = ca.jacobian(z, t)
+        f = ca.Function("z", [t], [dz, ca.jacobian(dz, t)])
+        with np.errstate(all="ignore"):
+            d1, d2 = (np.asarray(v).ravel() for v in f.map(len(times))(times[None, :]))
+        for order, derivative in ((1, d1), (2, d2)):
+            bad = ~np.isfinite(derivative)
+            if bad.any():
+                raise DesignError(f"{where}: derivative {order} of {e.text[:60]!r} is not "
+                                  f"finite at t = {times[np.argmax(bad)]:.6g}")
+
+
+def _check_keys(data: dict) -> None:
+    def walk(table: dict, prefix: str) -> None:
+        for key, value in table.items():
+            dotted = f"{prefix}.{key}" if prefix else key
+            if dotted in FREE_TABLES:
+                if not isinstance(value, dict):
+                    raise DesignError(f"{dotted}: expected a table")
+                continue
+            if dotted in SCHEMA:
+                if not isinstance(value, dict):
+                    raise DesignError(f"{dotted}: expected a table [{dotted}], got {value!r}")
+                walk(value, dotted)
+                continue
+            if key not in SCHEMA.get(prefix, {}):
+                raise DesignError(_unknown_key(dotted, prefix, isinstance(value, dict)))
+        switched_off = table.get("enabled") is False   # e.g. --set potential.enabled=false
+        for key, spec in SCHEMA.get(prefix, {}).items():
+            if spec.default is REQUIRED and key not in table and not switched_off:
+                raise DesignError(f"{prefix + '.' if prefix else ''}{key}: missing required key")
+
+    walk(data, "")
+    for section, keys in SCHEMA.items():
+        if section and section not in data and "." not in section and (
+                section not in OPTIONAL_SECTIONS) and any(
+                k.default is REQUIRED for k in keys.values()):
+            raise DesignError(f"[{section}]: missing required section")
+
+
+def _unknown_key(dotted: str, prefix: str, is_table: bool) -> str:
+    """The one-line error for an unknown key or section: the known keys and sections of
+    ``prefix``, and the closest known name when there is one."""
+    where = f"[{prefix}]" if prefix else "the top level"
+    keys = sorted(SCHEMA.get(prefix, {}))
+    sections = sorted(name.rpartition(".")[2] for name in [*SCHEMA, *FREE_TABLES]
+                      if name and name.rpartition(".")[0] == prefix)
+    last = dotted.rpartition(".")[2][:100]   # a hostile key may be megabytes long
+    close = difflib.get_close_matches(last, sections if is_table else keys + sections, n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    what = "section" if is_table else "key"
+    return (f"{one_line(dotted)[:80]}: unknown {what} in {where} ({hint}known sections: "
+            f"{', '.join(sections) or 'none'}; known keys: {', '.join(keys) or 'none'})")

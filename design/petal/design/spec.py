@@ -1,0 +1,251 @@
+"""What a design is: frozen data for the team, formation, trajectory, gains, robots, the
+simulation and the verification settings (docs/design-file.md).
+
+:mod:`petal.design.loader` builds a :class:`Design` from a design file and validates every
+value, so every later stage can trust it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import expr
+from .._io import atomic_write_text
+from ..cbt import CBT
+from ..errors import DesignError
+from ..potential import PotentialSpec
+from ..robot import RobotParams
+from ..topology import Topology
+from .html import design_html
+from .summary import text_summary
+from .toml_writer import to_toml
+
+
+@dataclass(frozen=True)
+class LevelGains:
+    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1)."""
+
+    name: str
+    lam: float
+    delta: float
+    epsilon: float
+
+    @property
+    def reaching_rate(self) -> float:
+        """K_k = δ_k / ε_k, the |ṡ| of the reaching phase."""
+        return self.delta / self.epsilon
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains as written: λ and δ per level (leaves up, centroid last), ε from the root down."""
+
+    lam: tuple[float, ...]
+    delta: tuple[float, ...]
+    epsilon: tuple[float, ...]
+    switching: str = "sign"
+    boundary_layer: float = 0.05
+    time_scaled: bool = False
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,))."""
+
+    positions: np.ndarray
+    headings: np.ndarray
+    speeds: np.ndarray
+    turn_rates: np.ndarray
+
+    @classmethod
+    def random(cls, rng: np.random.Generator, centre: np.ndarray, box: tuple[float, float],
+               n: int) -> InitialState:
+        """The one random-start policy (``[simulation.initial]`` seed/box, the default start,
+        every sweep run): positions uniform in the ``box`` (width, height) centred on
+        ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``."""
+        positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
+        return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+
+
+@dataclass(frozen=True)
+class SensingSpec:
+    """What the sampled controller sees (``[simulation.sensing]``): Gaussian errors (std) on
+    positions [m], headings [rad], velocities and turn rates [m/s, rad/s], a delay in whole
+    control periods, an optional position quantum [m] and the noise seed."""
+
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    rate_noise: float = 0.0
+    delay: int = 0
+    position_quantum: float | None = None
+    seed: int = 0
+
+    @property
+    def active(self) -> bool:
+        """True when the measurement differs from the true state in any way."""
+        return bool(self.position_noise or self.heading_noise or self.rate_noise or self.delay
+                    or self.position_quantum)
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    t_final: float = 20.0
+    dt: float = 1e-4
+    record_every: int = 1
+    state: str = "constraint-exact"
+    initial: InitialState | None = None
+    control_period: float = 0.0
+    sensing: SensingSpec = SensingSpec()
+
+    @property
+    def steps_per_period(self) -> int:
+        """m = T/dt, RK4 steps per control period (0 when continuous)."""
+        return period_steps(self.control_period, self.dt) if self.control_period > 0 else 0
+
+
+@dataclass(frozen=True)
+class VerifySpec:
+    settle_tol: float = 0.01
+    reaching_band: float = 2.0
+    reaching_slack: float = 3.0
+    reaching_drift: float = 0.05
+    min_distance: float = 0.0
+    max_torque: float | None = None
+    checks: tuple[str, ...] | None = None
+    uncertainty: dict = field(default_factory=dict)
+    uncertainty_seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A complete formation-control design (frozen).
+
+    ``basis`` is the paper's ξ, shape (n, 2); ``trajectory`` the two expressions of z_cd(t);
+    ``robots`` one :class:`RobotParams` per robot, in robot order; ``potential`` the
+    collision-avoidance term (:mod:`petal.potential`), None when off.
+    """
+
+    name: str
+    topology: Topology
+    cbt: CBT
+    basis: np.ndarray
+    trajectory: tuple[expr.Expression, expr.Expression]
+    gains: Gains
+    robots: tuple[RobotParams, ...]
+    simulation: SimulationSpec
+    verify: VerifySpec
+    description: str = ""
+    source: dict = field(default_factory=dict, repr=False)
+    potential: PotentialSpec | None = None
+    torque_limits: tuple[float | None, ...] = ()
+    sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
+    # The loader that built this design (petal.design.loader.from_dict): copies with changed
+    # keys are validated exactly as the original.
+    rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)
+
+    @property
+    def n_robots(self) -> int:
+        return self.topology.n_robots
+
+    def level_gains(self) -> tuple[LevelGains, ...]:
+        """λ_k, δ_k, ε_k per level, deepest first, centroid last (docs/concepts.md)."""
+        out = []
+        for i, level in enumerate(self.topology.levels):
+            eps = 1.0 if level.depth is None else math.prod(self.gains.epsilon[:level.depth + 1])
+            lam, delta = self.gains.lam[i], self.gains.delta[i]
+            if self.gains.time_scaled:
+                lam, delta = lam / eps, delta / eps
+            out.append(LevelGains(level.name, lam, delta, eps))
+        return tuple(out)
+
+    @cached_property
+    def symbolic(self):
+        """The CasADi derivation (:class:`petal.derive.Derivation`), built on first use."""
+        from ..derive import derive
+
+        return derive(self)
+
+    @property
+    def controller(self):
+        """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (docs/concepts.md)."""
+        return self.symbolic.controller
+
+    def desired_shape(self) -> np.ndarray:
+        """Z_d's shape part Φ_M ξ (all levels but the centroid), as a 2(n−1) vector."""
+        return self.cbt.apply(self.basis.reshape(-1))[:-2]
+
+    def fingerprint(self) -> str:
+        """sha256 of the design's canonical content (not of the file's bytes)."""
+        blob = json.dumps(self.source, sort_keys=True, separators=(",", ":"), default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def with_gains(self, **changes: Any) -> Design:
+        """A copy with gains changed, e.g. ``design.with_gains(epsilon=[0.05, 0.1])``."""
+        source = json.loads(json.dumps(self.source))
+        source.setdefault("gains", {}).update(changes)
+        return self.rebuild(source)
+
+    def replace_source(self, section: str, **changes: Any) -> Design:
+        """A copy with keys of one design-file section changed (dotted section names)."""
+        source = json.loads(json.dumps(self.source))
+        section_table(source, section, section).update(changes)
+        return self.rebuild(source)
+
+    def to_toml(self) -> str:
+        """The design as a TOML design file (what :func:`load` reads back)."""
+        return to_toml(self.source)
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`to_toml` to ``path`` (whole, then renamed)."""
+        return atomic_write_text(path, self.to_toml())
+
+    def summary(self) -> str:
+        """The design in text: team, levels and gains, switching, controller size."""
+        return text_summary(self)
+
+    def _repr_html_(self) -> str:
+        return design_html(self)
+
+    def __repr__(self) -> str:
+        sizes = "/".join(str(2 * lv.size) for lv in self.topology.levels)
+        return (f"<Design {self.name!r}: {self.n_robots} robots, "
+                f"{len(self.topology.groups)} groups, {len(self.topology.levels)} levels "
+                f"(Z sizes {sizes})>")
+
+
+def section_table(source: dict, section: str, where: str) -> dict:
+    """The table of dotted ``section`` inside design data ``source`` ("" is the top level),
+    created where missing; ``where`` names the caller's key in the error."""
+    table = source
+    for part in section.split(".") if section else []:
+        table = table.setdefault(part, {})
+        if not isinstance(table, dict):
+            raise DesignError(f"{where}: {part!r} is not a section")
+    return table
+
+
+def period_steps(period: float, dt: float) -> int:
+    """m = T/dt, RK4 steps per control period; refused unless dt divides T to rounding,
+    |T/dt − round(T/dt)| ≤ 1e-9·T/dt."""
+    ratio = period / dt
+    m = int(round(ratio))
+    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+        raise DesignError(f"simulation.control_period: {period:g} s is not a whole multiple of "
+                          f"simulation.dt = {dt:g} s (T/dt = {ratio:.12g}); the torque is held "
+                          "over whole RK4 steps")
+    return m
+
+
+def replace(design: Design, **changes: Any) -> Design:
+    """``dataclasses.replace`` for designs (drops cached derivations)."""
+    return dataclasses.replace(design, **changes)

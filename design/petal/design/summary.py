@@ -1,0 +1,45 @@
+"""A design described in text, as ``petal check`` prints it."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .._escape import one_line
+from ..limits import DENSE_SUMMARY_MAX_ROBOTS
+
+if TYPE_CHECKING:
+    from .spec import Design
+
+
+def text_summary(design: Design) -> str:
+    """The text ``petal check`` prints: team, levels and gains, switching, sampling and the
+    controller's size (the costly figures are skipped above DENSE_SUMMARY_MAX_ROBOTS)."""
+    topo = design.topology
+    large = design.n_robots > DENSE_SUMMARY_MAX_ROBOTS
+    skipped = f"not computed above {DENSE_SUMMARY_MAX_ROBOTS} robots"
+    sizes = [g.n_robots for g in topo.groups]
+    shown_sizes = str(sizes) if len(sizes) <= 20 else f"{sizes[:20]}... ".replace("]...", ", ...]")
+    lines = [f"design      {one_line(design.name)}" + (f"  ({one_line(design.description)})"
+                                                       if design.description else ""),
+             f"robots      {design.n_robots}",
+             f"groups      {len(topo.groups)} (sizes {shown_sizes.strip()})",
+             f"levels      {len(topo.levels)} (tree depth {topo.depth})",
+             f"transform   {design.source.get('topology', {}).get('transform', 'jacobi')}, "
+             + (f"cond(Phi_M) {skipped}" if large
+                else f"cond(Phi_M) = {design.cbt.condition_number():.6g}")]
+    for level, g in zip(topo.levels, design.level_gains(), strict=True):
+        label = {"intra": "Z_s", "inter": "Z_r", "centroid": "z_c"}.get(level.name, "Z")
+        lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
+                     f"lambda {g.lam:<8.4g} delta {g.delta:<8.4g} eps {g.epsilon:<8.4g} "
+                     f"K=delta/eps {g.reaching_rate:.4g}")
+    law, period = design.gains.switching, design.simulation.control_period
+    layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
+             f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
+    lines.append(f"switching   {law}{layer}")
+    if period > 0:
+        lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
+                     f"{design.simulation.steps_per_period} RK4 steps)")
+    lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
+                 else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
+                 "instructions)")
+    return "\n".join(lines)

@@ -1,0 +1,115 @@
+"""``petal target-check``: build the test firmware, run it on QEMU and compare every torque and
+the closed loop with the host's double reference (the bound in :mod:`.float_bound`)."""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .._escape import one_line
+from ..design import Design
+from ..errors import DesignError
+from ..host import build
+from .firmware import build_firmware
+from .float_bound import FLOOR, RHO, U_FLOAT, sample_states, switching_of, switching_sensitivity
+from .qemu import TargetOutput, run_firmware
+from .report import TargetReport
+from .toolchain import find_toolchain
+
+
+def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100,
+                    loop_time: float = 0.05, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
+    """Test vectors (:func:`sample_states`), the closed-loop start (the design's initial state,
+    rounded to float) and the number of RK4 steps covering ``loop_time``."""
+    from ..simulation import initial_state
+
+    vectors = sample_states(design, n_trajectory, n_random, seed)
+    x0 = np.asarray(np.float32(initial_state(design)), np.float64)
+    spec = design.simulation
+    if spec.control_period > 0:   # whole control periods
+        periods = max(1, int(round(loop_time / spec.control_period)))
+        return vectors, x0, periods * spec.steps_per_period
+    return vectors, x0, max(1, int(round(loop_time / spec.dt)))
+
+
+def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
+                 loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
+                 force: bool = False,
+                 progress: bool = False) -> TargetReport:
+    """Build, run on QEMU and compare with the host double reference (module docstring)."""
+
+    if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
+        raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
+                          f"(trajectory {n_trajectory}, random {n_random})")
+    tc = find_toolchain()
+    say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    say(f"target-check {one_line(design.name)}: host vectors")
+    vectors, x0, steps = firmware_inputs(design, n_trajectory, n_random, loop_time, seed)
+    spec = design.simulation
+    with tempfile.TemporaryDirectory(prefix="petal-target-") as scratch:
+        out_dir = Path(folder) if folder else Path(scratch) / "firmware"
+        say(f"target-check {one_line(design.name)}: building firmware")
+        fw = build_firmware(design, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
+                            label=f"--keep {folder}" if folder else None)
+        say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
+            f"{steps} steps on qemu-system-arm (mps2-an386)")
+        out = run_firmware(fw)
+
+    return compare(design, vectors, out, x0, steps, n_random)
+
+
+def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarray, steps: int,
+            n_random: int = 0) -> TargetReport:
+    """The checks of :func:`target_check` on a decoded target report (module docstring)."""
+    n = design.n_robots
+    spec = design.simulation
+    n_traj = len(vectors) - n_random
+    t, X, Xd = vectors[:, 0], vectors[:, 1:1 + 2 * n], vectors[:, 1 + 2 * n:1 + 4 * n]
+    th, thd = vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:]
+    K = len(vectors)
+    given = design.symbolic.controller_given_switching.map(K)
+    args = (t[None, :], X.T, Xd.T, th.T, thd.T)
+    sigma = switching_of(design, out.s)
+    U_ref = np.array(given(*args, sigma.T)).T
+    U_eq = np.array(given(*args, np.zeros((2 * n, K)))).T
+    s_double = np.array(design.symbolic.surfaces.map(K)(t[None, :], X.T, Xd.T)[2]).T
+    flips = np.sign(s_double) != np.sign(out.s) if design.gains.switching == "sign" else \
+        np.zeros_like(out.s, bool)
+    scale = np.abs(U_eq).max(axis=1) + np.abs(U_ref - U_eq).max(axis=1)
+    err = np.abs(out.U - U_ref).max(axis=1)
+    bound = RHO * scale + FLOOR
+    if design.gains.switching != "sign":
+        bound = bound + switching_sensitivity(design, vectors)
+    ratio = float((err / bound).max())
+
+    if spec.control_period > 0:
+        from ..simulation.sampled import compiled_final_state
+
+        x_host = compiled_final_state(design, x0, steps // spec.steps_per_period)
+    else:
+        x_host = build(design).simulate(x0, spec.dt, steps)["x_final"]
+    loop_err = float(np.abs(out.x_final - x_host).max())
+    loop_tol = 4 * steps * U_FLOAT * max(float(np.abs(x_host).max()), float(np.abs(x0).max()))
+    checks = [
+        {"name": "torques-within-float-bound", "passed": ratio <= 1.0, "value": ratio,
+         "limit": 1.0},
+        {"name": "control-return-codes", "passed": bool(np.all(out.rc == 0)),
+         "value": float(np.count_nonzero(out.rc)), "limit": 0.0},
+        {"name": "closed-loop-final-state", "passed": out.loop_rc == 0 and loop_err <= loop_tol,
+         "value": loop_err, "limit": loop_tol},
+        {"name": "states-compared", "passed": K >= 200, "value": float(K), "limit": 200.0},
+    ]
+    return TargetReport(
+        design=design.name, passed=all(c["passed"] for c in checks), n_vectors=K,
+        n_trajectory=n_traj, n_random=n_random, worst_bound_ratio=ratio,
+        max_error=float(err.max()), max_relative_error=float((err / scale).max()),
+        switching_flips=int(flips.sum()), states_with_flips=int(flips.any(axis=1).sum()),
+        loop_steps=steps, loop_error=loop_err, loop_tolerance=loop_tol,
+        stack_bytes=out.stack_bytes, instructions_per_call=out.instructions_per_call,
+        instructions_max=float(out.instructions.max()), checks=checks,
+        error_per_state=err.tolist(), bound_per_state=bound.tolist(),
+        control_period=spec.control_period,
+        bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} N m")

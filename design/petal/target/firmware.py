@@ -1,0 +1,159 @@
+"""The test firmware image: the float controller, its plant model and surface, the runtime's
+stepper and the Cortex-M4 harness (``runtime/cortex-m4/``), with test vectors compiled in."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .._escape import c_comment
+from .._io import prepare_output_folder, publish_files
+from .._version import __version__
+from ..codegen import CodegenOptions, emit_body, generate
+from ..design import Design
+from ..host import runtime_dir
+from .toolchain import ARCH_FLAGS, CFLAGS, Toolchain, find_toolchain, run_tool
+
+CALIBRATION_LOOPS = 200000
+
+
+FIRMWARE_SOURCES = ("startup.c", "semihost.c", "harness.c")
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """A built firmware: the ELF, its link map, the object files and their stack-usage files."""
+
+    design: Design
+    elf: Path
+    map_file: Path
+    folder: Path
+    prefix: str
+    n_vectors: int
+    loop_steps: int
+    toolchain: Toolchain
+
+
+def _bits(values: np.ndarray) -> list[str]:
+    return [f"0x{int(b):08x}u" for b in np.asarray(values, np.float32).view(np.uint32).ravel()]
+
+
+def _array(name: str, rows: list[list[str]], width: int) -> str:
+    body = ",\n".join("  {" + ", ".join(r) + "}" for r in rows)
+    return f"const uint32_t {name}[{len(rows)}][{width}] = {{\n{body}\n}};\n"
+
+
+def surface_source(design: Design, prefix: str) -> str:
+    """C (float) of s(t, X, Xdot): the harness reports it so the host can rebuild the target's
+    switching pattern."""
+    n = design.n_robots
+    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+    s = design.symbolic.surfaces(t, X, Xdot)[2]
+    f = ca.Function("surface", [t, X, Xdot], [s])
+    real = f"{prefix}_real"
+    lines = ["#include <math.h>", f'#include "{prefix}.h"', '#include "petal_target.h"', "",
+             f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], "
+             f"{real} s[]) {{", f"  const {real} t_in[1] = {{t}};"]
+    lines += emit_body(f, "float", real, ["t_in", "X", "Xdot"], ["s"])
+    return "\n".join(lines + ["}", ""])
+
+
+FIRMWARE_KIND = "cortex-m4-firmware"
+
+
+"""The kind recorded in a firmware output folder's marker (see :mod:`petal._io`)."""
+
+
+def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
+                   loop_steps: int) -> str:
+    n = design.n_robots
+    real = f"{prefix}_real"
+    return "\n".join([
+        f"/* Firmware configuration for design '{c_comment(design.name)}' (written by petal). */",
+        "#ifndef PETAL_TARGET_H", "#define PETAL_TARGET_H", "", "#include <stdint.h>", "",
+        f'#include "{prefix}.h"', f'#include "{prefix}_model.h"', "",
+        f"#define PETAL_TARGET_N {n}", f"#define PETAL_TARGET_NS {n_states}",
+        f"#define PETAL_TARGET_N_VECTORS {n_vectors}u",
+        f"#define PETAL_TARGET_LOOP_STEPS {loop_steps}L",
+        f"#define PETAL_TARGET_CALIBRATION {CALIBRATION_LOOPS}u",
+        f"#define PETAL_TARGET_CONTROL {prefix}_control",
+        f"#define PETAL_TARGET_SURFACE {prefix}_surface",
+        f"#define PETAL_TARGET_MODEL {prefix}_model",
+        *_sampling_macros(design, n_states), "",
+        f"extern const uint32_t petal_target_vectors[{n_vectors}][{1 + 6 * n}];",
+        f"extern const uint32_t petal_target_loop[{1 + n_states}];",
+        f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]);",
+        "", "#endif", ""])
+
+
+def _sampling_macros(design: Design, ns: int) -> list[str]:
+    """The sampled loop of the firmware's closed-loop check (0 steps per period: continuous)."""
+    spec = design.simulation
+    n = design.n_robots
+    delay = spec.sensing.delay if spec.control_period > 0 else 0
+    quantum = float(np.float32(spec.sensing.position_quantum or 0.0))
+    return [f"#define PETAL_TARGET_STEPS_PER_PERIOD {spec.steps_per_period}L",
+            f"#define PETAL_TARGET_DELAY {delay}L",
+            f"#define PETAL_TARGET_QUANTUM {quantum!r}f",
+            f"#define PETAL_TARGET_WORK {8 * n + 5 * ns + 6 * n * (delay + 1) + 2 * n}"]
+
+
+def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
+                   loop_state: np.ndarray, loop_dt: float, loop_steps: int,
+                   toolchain: Toolchain | None = None, *, force: bool = False,
+                   label: str | None = None) -> Firmware:
+    """Generate and compile the firmware into ``folder``.
+
+    ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot]; ``loop_state``: the plant
+    state the closed-loop run starts from. The firmware is built in a private temporary folder
+    and its files are then published into ``folder`` one by one (:func:`petal._io.publish_files`):
+    Petal writes only the files it owns there, refuses a non-empty folder that is not a previous
+    firmware output (unless ``force``) and never removes a folder it did not create.
+    """
+    tc = toolchain or find_toolchain()
+    folder = Path(folder).resolve()   # the compiler runs inside the build folder
+    prepare_output_folder(folder, FIRMWARE_KIND, force=force,
+                          label=label if label is not None else f"-o {folder}")
+    code = generate(design, CodegenOptions(precision="float"))
+    prefix = code.prefix
+    n_states = len(loop_state)
+    tmp = Path(tempfile.mkdtemp(prefix="petal-firmware-"))
+    try:
+        code.write(tmp)
+        (tmp / f"{prefix}_surface.c").write_text(surface_source(design, prefix))
+        (tmp / "petal_target.h").write_text(_config_header(design, prefix, n_states,
+                                                           len(vectors), loop_steps))
+        rows = [_bits(v) for v in vectors]
+        data = ("/* Test vectors (float bit patterns) and the closed-loop start. */\n"
+                '#include "petal_target.h"\n\n'
+                + _array("petal_target_vectors", rows, 1 + 6 * design.n_robots)
+                + f"const uint32_t petal_target_loop[{1 + n_states}] = {{"
+                + ", ".join(_bits(np.concatenate([[loop_dt], loop_state]))) + "};\n")
+        (tmp / "petal_target_data.c").write_text(data)
+        rt = runtime_dir()
+        m4 = rt / "cortex-m4"
+        sources = [tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / f"{prefix}_surface.c",
+                   tmp / "petal_target_data.c", rt / "petal_stepper.c",
+                   *(m4 / s for s in FIRMWARE_SOURCES)]
+        objects = []
+        for src in sources:
+            obj = tmp / (src.stem + ".o")
+            run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, "-DPETAL_REAL=float", f"-I{rt}", f"-I{m4}",
+                  f"-I{tmp}", "-c", str(src), "-o", str(obj)], cwd=tmp)
+            objects.append(obj)
+        elf = tmp / "firmware.elf"
+        run_tool([tc.gcc, *ARCH_FLAGS, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
+              "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
+              *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group",
+              "-o", str(elf)], cwd=tmp)
+        publish_files(folder, FIRMWARE_KIND, {p.name: p for p in sorted(tmp.iterdir())
+                                              if p.is_file()}, __version__)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
+    return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
+                    len(vectors), loop_steps, tc)

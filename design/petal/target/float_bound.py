@@ -1,0 +1,118 @@
+"""Embedded target: the float controller on an emulated Cortex-M4F, checked against the host.
+
+:func:`build_firmware` compiles the float build of a design (controller, plant model, the
+surface s for the check), ``runtime/`` (stepper) and ``runtime/cortex-m4/`` (start-up, linker
+script, semihosting, harness) into a firmware ELF for QEMU's ``mps2-an386`` board.
+:func:`target_check` runs it under ``qemu-system-arm`` and compares, on states from a simulated
+trajectory and random states,
+
+* the target's torques with the double reference evaluated *with the target's own switching
+  pattern* σ = sw(s_target) (``Derivation.controller_given_switching``): near the sliding
+  surface float may see sgn(s) flip, a jump of 2δ/ε by design, not a rounding error. Both
+  sides get the same float-rounded inputs. Bound, per state::
+
+      ‖U_target − U_ref‖∞ ≤ ρ (‖U_eq‖∞ + ‖U_ref − U_eq‖∞) + ‖∂U/∂σ‖∞ Δσ + a
+
+  with ρ = 64 u (u = 2⁻²⁴, float's unit roundoff) and a = 1e-6 N m. U_eq (σ = 0, the
+  equivalent control) and the switching part U_ref − U_eq are the pieces that cancel on the
+  surface, so rounding scales with their size, not with U's; every torque is a sum of products
+  along a chain of at most a few dozen float operations (Φ_M and Φ_M⁻¹ rows, B⁻¹, the gains,
+  the potential's pair sums), whose forward error is ≤ γ_m = m u/(1 − m u) of the magnitudes
+  summed (Higham, ch. 3): m = 64 covers the chain with room. Δσ is 0 for sgn; for sat/tanh the
+  controller's own float s may differ from the reported one by ≲ 64 u (λ‖Z‖∞ + ‖Ż‖∞), so
+  Δσ = that / φ. The floor a is the float resolution of a torque near zero;
+* a short closed-loop run of the target's stepper (float RK4) with the host's double run from
+  the same state: ‖x_target − x_host‖∞ ≤ 4 K u max‖x‖∞ for K steps (worst-case linear growth
+  of one rounding per step and state). With ``simulation.control_period`` > 0 both run the
+  sampled loop (``petal_simulate_sampled``: one control call per period, torque held; the
+  design's delay and position quantum, no noise) over whole periods. The run is short
+  (0.05 s): in the reaching phase sgn is
+  constant and both runs switch alike; a level that already slides chatters within K_k·dt of
+  its surface in both runs, a difference of O(K_k dt²) per step, far below the tolerance.
+
+It also measures resources: flash (text + rodata + data image), RAM (data + bss), the stack
+high-water mark of a control call (stack painting on the target) and the static frame from
+``-fstack-usage``, instructions per control call (QEMU ``-icount shift=0``: virtual time counts
+instructions; SysTick ticks are calibrated against a loop of known length), and it checks that
+the link map has no ``malloc`` and that no software double routine is reachable from the
+control call (call graph from ``objdump``).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..design import Design
+from ..verification.bands import switching_values
+
+U_FLOAT = 2.0**-24
+
+
+RHO = 64 * U_FLOAT      # relative bound, see the module docstring
+
+
+FLOOR = 1e-6            # N m, absolute floor
+
+
+def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0) -> np.ndarray:
+    """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
+    design's simulated run (host C backend, over t_final: reaching and sliding phases) and
+    ``n_random`` random states around the formation."""
+    from ..simulation import simulate
+
+    n = design.n_robots
+    rows = []
+    if n_trajectory:
+        run = simulate(design, backend="c",
+                       record_every=max(1, int(round(design.simulation.t_final
+                                                     / design.simulation.dt / 1000))))
+        idx = np.unique(np.linspace(0, len(run.t) - 1, n_trajectory).astype(int))
+        rows += [np.concatenate([[run.t[k]], run.X[k], run.Xdot[k], run.theta[k],
+                                 run.thetadot[k]]) for k in idx]
+    rng = np.random.default_rng(seed)
+    centre = np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
+    extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
+    for _ in range(n_random):
+        X = (design.basis + centre + rng.normal(size=(n, 2)) * extent / 4).ravel()
+        rows.append(np.concatenate([[rng.uniform(0, design.simulation.t_final)], X,
+                                    rng.normal(size=2 * n) * 2, rng.uniform(-np.pi, np.pi, n),
+                                    rng.normal(size=n)]))
+    return np.asarray(np.array(rows, np.float32), np.float64)
+
+
+def switching_of(design: Design, s: np.ndarray) -> np.ndarray:
+    """sw(s) of the design's switching function, elementwise (numpy; s in Z order)."""
+    implicit = design.gains.switching == "implicit"
+    return switching_values(design, s, implicit_layers(design) if implicit else None)
+
+
+def implicit_layers(design: Design) -> np.ndarray:
+    """K_k T per component of s (Z order), the implicit law's layers."""
+    layers = np.zeros(2 * design.n_robots)
+    for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
+        layers[level.slice()] = g.reaching_rate * design.simulation.control_period
+    return layers
+
+
+def switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
+    """‖∂U/∂σ‖∞ Δσ per state for sat/tanh, Δσ = 64 u (λ_max‖Z‖∞ + ‖Ż‖∞)/φ (module doc)."""
+    n = design.n_robots
+    d = design.symbolic
+    args = [ca.SX.sym(nm, sz) for nm, sz in (("t", 1), ("X", 2 * n), ("Xdot", 2 * n),
+                                             ("theta", n), ("thetadot", n), ("sigma", 2 * n))]
+    jac = ca.Function("dU_dsigma", args, [ca.jacobian(d.controller_given_switching(*args),
+                                                      args[-1])])
+    lam = max(g.lam for g in design.level_gains())
+    out = []
+    for v in vectors:
+        X, Xd = v[1:1 + 2 * n], v[1 + 2 * n:1 + 4 * n]
+        J = np.array(jac(v[0], X, Xd, v[1 + 4 * n:1 + 5 * n], v[1 + 5 * n:], np.zeros(2 * n)))
+        ds = RHO * (lam * np.abs(design.cbt.apply(X)).max()
+                    + np.abs(design.cbt.apply(Xd)).max())
+        phi = (float(implicit_layers(design).min()) if design.gains.switching == "implicit"
+               else design.gains.boundary_layer)
+        out.append(np.abs(J).sum(axis=1).max() * ds / phi)
+    return np.array(out)
+
+

@@ -1,0 +1,75 @@
+"""Running a firmware under QEMU (instruction counting) and decoding the harness's report."""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ToolchainError
+from .firmware import Firmware
+from .toolchain import QEMU_MACHINE
+
+
+@dataclass
+class TargetOutput:
+    """What the harness reported, decoded."""
+
+    U: np.ndarray            # (K, 2n) float32 values as float64
+    rc: np.ndarray           # (K,)
+    s: np.ndarray            # (K, 2n)
+    loop_rc: int
+    loop_steps_done: int
+    x_final: np.ndarray
+    stack_bytes: int
+    instructions: np.ndarray  # (K,) instructions of each control call
+    ticks_per_instruction: float
+
+    @property
+    def instructions_per_call(self) -> float:
+        return float(self.instructions.mean())
+
+
+def _floats(words: list[str]) -> np.ndarray:
+    return np.array([int(w, 16) for w in words], np.uint32).view(np.float32).astype(np.float64)
+
+
+def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
+    """Run the firmware under QEMU (instruction-counting mode) and decode its report."""
+    cmd = [fw.toolchain.qemu, *QEMU_MACHINE, "-kernel", str(fw.elf)]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise ToolchainError(f"qemu-system-arm: {fw.elf} did not finish in {timeout:g} s") \
+            from None
+    text = proc.stdout + proc.stderr   # QEMU's semihosting console may be either
+    if proc.returncode != 0 or "END" not in text:
+        where = "a fault" if "PETAL-FAULT" in text else f"exit code {proc.returncode}"
+        raise ToolchainError(f"firmware {fw.elf} stopped with {where}: "
+                             f"{(text.strip().splitlines() or [''])[-1]}")
+    U, rc, s, ticks = {}, {}, {}, {}
+    out: dict = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        tag = parts[0]
+        if tag == "U":
+            k = int(parts[1])
+            rc[k], ticks[k], U[k] = int(parts[2]), int(parts[3]), _floats(parts[4:])
+        elif tag == "S":
+            s[int(parts[1])] = _floats(parts[2:])
+        elif tag == "LOOP":
+            out["loop"] = (int(parts[1]), int(parts[2]), _floats(parts[3:]))
+        elif tag in ("STACK", "CALIB"):
+            out[tag] = [int(p) for p in parts[1:]]
+    k = fw.n_vectors
+    if len(U) != k or len(s) != k or "loop" not in out:
+        raise ToolchainError(f"firmware {fw.elf}: incomplete report ({len(U)} of {k} vectors)")
+    loops, loop_ticks = out["CALIB"]
+    per_instruction = loop_ticks / (2 * loops)   # the calibration loop is 2 instructions long
+    return TargetOutput(np.array([U[i] for i in range(k)]), np.array([rc[i] for i in range(k)]),
+                        np.array([s[i] for i in range(k)]), out["loop"][0], out["loop"][1],
+                        out["loop"][2], out["STACK"][0],
+                        np.array([ticks[i] for i in range(k)]) / per_instruction, per_instruction)

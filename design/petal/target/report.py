@@ -1,0 +1,108 @@
+"""The target check's report (text, HTML, JSON) and the resource table."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .._escape import html_text, one_line
+from .._io import atomic_write_text, dumps_json, jsonable
+
+CLOCK_HZ = 168e6        # an STM32F4-class Cortex-M4F, for the CPU-load figure
+
+
+DEFAULT_LOAD_PERIOD = 1e-3   # s, the period the load is quoted at for a continuous design
+
+
+def cpu_load(instructions_per_call: float, period: float) -> float:
+    """Fraction of a ``CLOCK_HZ`` core one control call per ``period`` takes, counting one cycle
+    per instruction (QEMU -icount counts instructions; the M4's single-cycle FPU and ALU ops make
+    this a lower bound: divides, flash wait states and loads cost more)."""
+    return instructions_per_call / (period * CLOCK_HZ)
+
+
+@dataclass
+class TargetReport:
+    design: str
+    passed: bool
+    n_vectors: int
+    n_trajectory: int
+    n_random: int
+    worst_bound_ratio: float            # max over states of error / bound
+    max_error: float                    # N m
+    max_relative_error: float           # error / (‖U_eq‖∞ + ‖U_sw‖∞)
+    switching_flips: int                # components where sgn(s) differs target vs double
+    states_with_flips: int
+    loop_steps: int
+    loop_error: float
+    loop_tolerance: float
+    stack_bytes: int
+    instructions_per_call: float
+    instructions_max: float
+    checks: list = field(default_factory=list)
+    bound: str = ""
+    error_per_state: list = field(default_factory=list, repr=False)   # ‖ΔU‖∞ per state
+    bound_per_state: list = field(default_factory=list, repr=False)
+    control_period: float = 0.0          # the closed loop was sampled at T (0: continuous)
+
+    def __repr__(self) -> str:
+        return (f"<TargetReport {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
+                f"{self.n_vectors} states, worst error/bound {self.worst_bound_ratio:.3g}>")
+
+    def _repr_html_(self) -> str:
+        rows = "".join(f"<tr><td>{c['name']}</td><td>{'✔' if c['passed'] else '✘'}</td>"
+                       f"<td>{c['value']:.4g}</td><td>{c['limit']:.4g}</td></tr>"
+                       for c in self.checks)
+        return (f"<b>petal target-check {html_text(self.design)}: "
+                f"{'passed' if self.passed else 'FAILED'}</b><br>{self.n_vectors} states; "
+                f"max ‖ΔU‖∞ {self.max_error:.3g} N m (worst error/bound "
+                f"{self.worst_bound_ratio:.3g}); closed loop ‖Δx‖∞ {self.loop_error:.3g} "
+                f"(tolerance {self.loop_tolerance:.3g}); {self.instructions_per_call:.0f} "
+                f"instructions and {self.stack_bytes} B of stack per control call"
+                "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
+                f"{rows}</table>")
+
+    def to_dict(self) -> dict:
+        return jsonable(asdict(self))
+
+    def write_json(self, path: str | Path) -> None:
+        atomic_write_text(path, dumps_json(self.to_dict()))
+
+    def __str__(self) -> str:
+        lines = [f"petal target-check {one_line(self.design)}: "
+                 f"{'PASSED' if self.passed else 'FAILED'}",
+                 f"  {self.n_vectors} states ({self.n_trajectory} from a simulated trajectory, "
+                 f"{self.n_random} random), bound {self.bound}",
+                 f"  torques: max error {self.max_error:.3g} N m, relative "
+                 f"{self.max_relative_error:.3g}, worst error/bound {self.worst_bound_ratio:.3g}",
+                 f"  switching: sgn(s) differs in {self.switching_flips} components of "
+                 f"{self.states_with_flips} states (compared with the target's own σ)",
+                 f"  closed loop: {self.loop_steps} RK4 steps"
+                 + (f" (sampled at T = {self.control_period:g} s, torque held)"
+                    if self.control_period else "")
+                 + ", ‖x_target − x_host‖∞ "
+                 f"{self.loop_error:.3g} (tolerance {self.loop_tolerance:.3g})",
+                 f"  stack {self.stack_bytes} B per control call, "
+                 f"{self.instructions_per_call:.0f} instructions per control call (mean; max "
+                 f"{self.instructions_max:.0f})"]
+        for c in self.checks:
+            lines.append(f"  [{'ok  ' if c['passed'] else 'FAIL'}] {c['name']}: "
+                         f"value {c['value']:.4g} limit {c['limit']:.4g}")
+        return "\n".join(lines)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """The README's resource table."""
+    head = ("| design | robots | flash (text+rodata+data) | RAM (data+bss) | controller object "
+            "text | stack per control call (measured / static frame) | instructions per "
+            "control call (mean / max) | CPU load at 168 MHz (period) | heap |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    body = [f"| `{r['design']}` | {r['robots']} | {r['flash_bytes']:,} B | {r['ram_bytes']:,} B "
+            f"| {r['controller_object']['text']:,} B | {r['stack_bytes_measured']:,} B / "
+            f"{r['stack_frame_static']['bytes']:,} B ({r['stack_frame_static']['kind']}) | "
+            f"{r['instructions_per_call']:,.0f} / {r['instructions_max']:,.0f} | "
+            f"{100 * r['cpu_load']['load']:.2g} % ({1e3 * r['cpu_load']['period']:g} ms"
+            f"{'' if r['control_period'] else ', if sampled'}) | "
+            f"{'none' if not r['heap_symbols'] else ', '.join(r['heap_symbols'])} |"
+            for r in rows]
+    return "\n".join([head, *body])

@@ -1,0 +1,68 @@
+"""Resources of a design's firmware: flash, RAM, stack, instructions and CPU load per control
+call (``petal resources``)."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..design import Design
+from .elf import (
+    FORBIDDEN,
+    heap_symbols,
+    reachable_functions,
+    section_sizes,
+    static_stack,
+    symbol_size,
+)
+from .firmware import build_firmware
+from .float_bound import sample_states
+from .qemu import run_firmware
+from .report import CLOCK_HZ, DEFAULT_LOAD_PERIOD, cpu_load
+from .toolchain import find_toolchain
+
+
+def resources(design: Design, folder: str | Path | None = None, n_states: int = 20) -> dict:
+    """Flash, RAM, stack, heap and instruction figures of the design's firmware, on
+    ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
+    table (it is the harness's data, not the controller's)."""
+    tc = find_toolchain()
+    vectors = sample_states(design, 0, n_states)
+    from ..plant import build_plant
+
+    plant = build_plant(design.robots, design.simulation.state)
+    x0 = np.zeros(plant.n_states)
+    with tempfile.TemporaryDirectory(prefix="petal-resources-") as scratch:
+        out_dir = Path(folder) if folder else Path(scratch) / "firmware"
+        fw = build_firmware(design, out_dir, vectors, x0, design.simulation.dt, 1, tc)
+        out = run_firmware(fw)
+        sizes = section_sizes(fw)
+        vector_bytes = symbol_size(fw, "petal_target_vectors")
+        controller = section_sizes(fw, f"{fw.prefix}.o")
+        frames = static_stack(fw)
+        reach = reachable_functions(fw, f"{fw.prefix}_control")
+        heap = heap_symbols(fw)
+    forbidden = sorted(f for f in reach if f in FORBIDDEN)
+    # the control call's own frames (the evaluation body may be inlined into the wrapper)
+    own = [frames[f] for f in (f"{fw.prefix}_control", f"{fw.prefix}_control_eval")
+           if f in frames]
+    frame = (sum(b for b, _ in own), "+".join(sorted({k for _, k in own})))
+    return {"design": design.name, "robots": design.n_robots,
+            "controller_operations": design.symbolic.n_operations,
+            "flash_bytes": sizes["text"] + sizes["data"] - vector_bytes,
+            "ram_bytes": sizes["data"] + sizes["bss"], "sections": sizes,
+            "test_vector_bytes": vector_bytes, "controller_object": controller,
+            "stack_bytes_measured": out.stack_bytes,
+            "stack_frame_static": {"bytes": frame[0], "kind": frame[1]},
+            "instructions_per_call": out.instructions_per_call,
+            "instructions_max": float(out.instructions.max()),
+            "heap_symbols": heap, "reachable_from_control": sorted(reach),
+            "control_period": design.simulation.control_period,
+            "cpu_load": {"clock_hz": CLOCK_HZ,
+                         "period": design.simulation.control_period or DEFAULT_LOAD_PERIOD,
+                         "load": cpu_load(out.instructions_per_call,
+                                          design.simulation.control_period
+                                          or DEFAULT_LOAD_PERIOD)},
+            "double_routines_reachable": forbidden}
