@@ -15,6 +15,7 @@ from ._escape import one_line
 from .errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
+DESIGN_HELP = "preset name or path to a TOML design file"
 GENERATED_KIND = "generated-c"
 """The kind recorded in the marker of a ``petal generate -o DIR`` folder."""
 DESCRIPTION = ("Petal derives sliding-mode formation controllers for teams of wheeled robots "
@@ -61,7 +62,7 @@ def _cmd_derive(args: argparse.Namespace) -> int:
 
 
 def _simulation_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("design", help="preset name or path to a TOML design file")
+    p.add_argument("design", help=DESIGN_HELP)
     p.add_argument("--t-final", type=float, help="override simulation.t_final [s]")
     p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
                    help="casadi (Python) or c (compiled runtime)")
@@ -268,6 +269,34 @@ def _cmd_resources(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output_arguments(p: argparse.ArgumentParser, output: str, precision: str | None,
+                      precision_help: str, previous: str) -> None:
+    """The design, ``-o DIR``, ``--precision`` and ``--force`` of a command that writes code."""
+    p.add_argument("design", help=DESIGN_HELP)
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help=output)
+    p.add_argument("--precision", choices=["double", "float"], default=precision,
+                   help=precision_help)
+    p.add_argument("--force", action="store_true",
+                   help=f"write into a non-empty DIR that is not a {previous} (only Petal's "
+                        "own files are written)")
+
+
+def _command(sub: argparse._SubParsersAction, func, name: str,
+             **kwargs) -> argparse.ArgumentParser:
+    """A sub-command ``name`` run by ``func(args)``."""
+    p = sub.add_parser(name, **kwargs)
+    p.set_defaults(func=func)
+    return p
+
+
+def _design_command(sub: argparse._SubParsersAction, func, name: str,
+                    **kwargs) -> argparse.ArgumentParser:
+    """A sub-command whose first argument is a design."""
+    p = _command(sub, func, name, **kwargs)
+    p.add_argument("design", help=DESIGN_HELP)
+    return p
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
@@ -275,27 +304,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"petal {__version__}")
     sub = parser.add_subparsers(title="commands", dest="command", required=True,
                                 metavar="COMMAND")
-    p = sub.add_parser("check", help="load a design and print its summary")
-    p.add_argument("design", help="preset name or path to a TOML design file")
-    p.set_defaults(func=_cmd_check)
-    p = sub.add_parser("derive", help="derive the controller; --latex prints P and R")
-    p.add_argument("design", help="preset name or path to a TOML design file")
+    p = _design_command(sub, _cmd_check, "check", help="load a design and print its summary")
+    p = _design_command(sub, _cmd_derive, "derive",
+                        help="derive the controller; --latex prints P and R")
     p.add_argument("--latex", action="store_true", help="print the P and R blocks as LaTeX")
-    p.set_defaults(func=_cmd_derive)
-    p = sub.add_parser("simulate", help="simulate the closed loop (RK4)")
+    p = _command(sub, _cmd_simulate, "simulate", help="simulate the closed loop (RK4)")
     _simulation_args(p)
     p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
-    p.set_defaults(func=_cmd_simulate)
-    p = sub.add_parser("verify", help="simulate and check the bounds; exit 1 if one fails")
+    p = _command(sub, _cmd_verify, "verify",
+                 help="simulate and check the bounds; exit 1 if one fails")
     _simulation_args(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
                    help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
                         "initial state): the figures its row of DIR/runs.parquet holds")
-    p.set_defaults(func=_cmd_verify)
-    p = sub.add_parser("envelope", help="largest control period, smallest torque limit and "
-                       "largest position noise at which verify still passes (bisection)")
-    p.add_argument("design", help="preset name or path to a TOML design file")
+    p = _design_command(sub, _cmd_envelope, "envelope",
+                 help="largest control period, smallest torque limit and largest position "
+                      "noise at which verify still passes (bisection)")
     p.add_argument("--json", metavar="FILE", help="write max_control_period, min_torque_limit, "
                    "max_position_noise and every trial as JSON")
     p.add_argument("--rtol", type=float, default=0.05,
@@ -309,39 +334,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress line per trial")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design-file key first (as for verify); repeatable")
-    p.set_defaults(func=_cmd_envelope)
     from .sweeps.command import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
-    p = sub.add_parser("generate", help="emit C99 for the controller and plant model")
-    p.add_argument("design", help="preset name or path to a TOML design file")
-    p.add_argument("-o", "--output", required=True, metavar="DIR",
-                   help="folder for <prefix>.h/.c and <prefix>_model.h/.c")
-    p.add_argument("--precision", choices=["double", "float"], default="double",
-                   help="the C real type")
+    p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
+    _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
+                      "the C real type", "previous `petal generate` output")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
-    p.add_argument("--force", action="store_true",
-                   help="write into a non-empty DIR that is not a previous `petal generate` "
-                        "output (only Petal's own files are written)")
-    p.set_defaults(func=_cmd_generate)
-    p = sub.add_parser("build", help="compile generated code and runtime into a host library, "
-                       "or into a Cortex-M4F static library for a firmware project")
-    p.add_argument("design", help="preset name or path to a TOML design file")
-    p.add_argument("-o", "--output", required=True, metavar="DIR",
-                   help="output folder (host: the shared library; cortex-m4: lib<prefix>.a "
-                        "and its headers)")
-    p.add_argument("--precision", choices=["double", "float"], default=None,
-                   help="host: double (default) or float; cortex-m4: float")
+    p = _command(sub, _cmd_build, "build",
+                 help="compile generated code and runtime into a host library, or into a "
+                      "Cortex-M4F static library for a firmware project")
+    _output_arguments(p, "output folder (host: the shared library; cortex-m4: lib<prefix>.a "
+                      "and its headers)", None, "host: double (default) or float; cortex-m4: "
+                      "float", "previous Petal build of the same kind")
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
                    help="host shared library, or Cortex-M4F static library (the QEMU test "
                         "image is `petal target-check --keep DIR`)")
-    p.add_argument("--force", action="store_true",
-                   help="write into a non-empty DIR that is not a previous Petal build of "
-                        "the same kind (only Petal's own files are written)")
-    p.set_defaults(func=_cmd_build)
-    p = sub.add_parser("target-check", help="run the float controller on an emulated "
-                       "Cortex-M4F and compare with the host; exit 1 if a check fails")
-    p.add_argument("design", help="preset name or path to a TOML design file")
+    p = _design_command(sub, _cmd_target_check, "target-check",
+                 help="run the float controller on an emulated Cortex-M4F and compare with the "
+                      "host; exit 1 if a check fails")
     p.add_argument("--json", metavar="FILE", help="write the report as JSON")
     p.add_argument("--trajectory-states", type=int, default=150,
                    help="states sampled from a simulated run (default 150)")
@@ -352,16 +363,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write into a non-empty --keep DIR that is not a previous firmware "
                         "output (only Petal's own files are written)")
     p.add_argument("--quiet", action="store_true", help="no progress report")
-    p.set_defaults(func=_cmd_target_check)
-    p = sub.add_parser("resources", help="flash, RAM, stack, heap and instructions per "
-                       "control call on the Cortex-M4F, as a Markdown table")
+    p = _command(sub, _cmd_resources, "resources",
+                 help="flash, RAM, stack, heap and instructions per control call on the "
+                      "Cortex-M4F, as a Markdown table")
     p.add_argument("designs", nargs="+", metavar="DESIGN",
                    help="preset names or paths to TOML design files")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress report")
-    p.set_defaults(func=_cmd_resources)
-    p = sub.add_parser("presets", help="list the built-in designs, one line each")
-    p.set_defaults(func=_cmd_presets)
+    p = _command(sub, _cmd_presets, "presets", help="list the built-in designs, one line each")
     return parser
 
 

@@ -82,6 +82,22 @@ class _Printer:
         return name + self.suffix
 
 
+# Operations printed from a template ({a}, {b} the operands, {one}, {zero} the constants).
+# OP_SIGN is CasADi's sign: sgn(0) = 0, and NaN passes through.
+_TEMPLATES = {
+    "OP_NOT": "{a} == {zero} ? {one} : {zero}",
+    "OP_AND": "({a} != {zero} && {b} != {zero}) ? {one} : {zero}",
+    "OP_OR": "({a} != {zero} || {b} != {zero}) ? {one} : {zero}",
+    "OP_IF_ELSE_ZERO": "{a} != {zero} ? {b} : {zero}",
+    "OP_NEG": "-{a}",
+    "OP_SQ": "{a} * {a}",
+    "OP_TWICE": "{a} + {a}",
+    "OP_INV": "{one} / {a}",
+    "OP_ASSIGN": "{a}",
+    "OP_SIGN": "{a} < {zero} ? -{one} : ({a} > {zero} ? {one} : {a})",
+}
+
+
 def emit_body(f: ca.Function, precision: str, real: str,
               in_names: list[str], out_names: list[str]) -> list[str]:
     """The statements evaluating SX function ``f``: inputs/outputs are the named arrays."""
@@ -111,29 +127,10 @@ def emit_body(f: ca.Function, precision: str, real: str,
             lines.append(f"  w[{o[0]}] = {pr.fn(_BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
         elif op in _COMPARE:
             lines.append(f"  w[{o[0]}] = w[{a[0]}] {_COMPARE[op]} w[{a[1]}] ? {one} : {zero};")
-        elif op == "OP_NOT":
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] == {zero} ? {one} : {zero};")
-        elif op == "OP_AND":
-            lines.append(f"  w[{o[0]}] = (w[{a[0]}] != {zero} && w[{a[1]}] != {zero}) "
-                         f"? {one} : {zero};")
-        elif op == "OP_OR":
-            lines.append(f"  w[{o[0]}] = (w[{a[0]}] != {zero} || w[{a[1]}] != {zero}) "
-                         f"? {one} : {zero};")
-        elif op == "OP_IF_ELSE_ZERO":
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] != {zero} ? w[{a[1]}] : {zero};")
-        elif op == "OP_NEG":
-            lines.append(f"  w[{o[0]}] = -w[{a[0]}];")
-        elif op == "OP_SQ":
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] * w[{a[0]}];")
-        elif op == "OP_TWICE":
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] + w[{a[0]}];")
-        elif op == "OP_INV":
-            lines.append(f"  w[{o[0]}] = {one} / w[{a[0]}];")
-        elif op == "OP_ASSIGN":
-            lines.append(f"  w[{o[0]}] = w[{a[0]}];")
-        elif op == "OP_SIGN":  # CasADi's sign: sgn(0) = 0, NaN passes through
-            x = f"w[{a[0]}]"
-            lines.append(f"  w[{o[0]}] = {x} < {zero} ? -{one} : ({x} > {zero} ? {one} : {x});")
+        elif op in _TEMPLATES:
+            operands = {"a": f"w[{a[0]}]", "b": f"w[{a[1]}]" if len(a) > 1 else ""}
+            lines.append(f"  w[{o[0]}] = "
+                         + _TEMPLATES[op].format(**operands, one=one, zero=zero) + ";")
         else:
             raise NotImplementedError(f"codegen: CasADi operation {op} is not supported")
     for i in range(f.n_out()):

@@ -12,15 +12,7 @@ from typing import Any
 import numpy as np
 
 from petal.errors import DesignError
-
-
-@dataclass(frozen=True)
-class Robot:
-    mass: float = 4.0
-    inertia: float = 0.5
-    offset: float = 0.1
-    axle: float = 0.3
-    wheel_radius: float = 0.05
+from petal.robot import RobotParams
 
 
 @dataclass(frozen=True)
@@ -65,8 +57,8 @@ def make_design(n: int = 4, *, centre=(5.0, -3.0), box=None, sweep=None, source_
         source["simulation"]["initial"] = {"box": list(box)}
     for section, table in (source_extra or {}).items():
         source.setdefault(section, {}).update(table)
-    return FakeDesign(name, tuple(Robot() for _ in range(n)), (Expr(centre[0]), Expr(centre[1])),
-                      Simulation(), source, sweep)
+    return FakeDesign(name, tuple(RobotParams() for _ in range(n)),
+                      (Expr(centre[0]), Expr(centre[1])), Simulation(), source, sweep)
 
 
 DESIGN_KEYS = {"gains.delta", "gains.lambda", "gains.switching", "simulation.control_period",

@@ -110,7 +110,7 @@ def test_plant_errors_scale_the_plant_not_the_controller():
 
 def test_an_impossible_plant_error_names_the_run_and_robot():
     design = make_design()
-    s = parse_sweep({"vary": {"plant.mass": {"normal": [0.0, 50.0]}}}, design.source,
+    s = parse_sweep({"vary": {"plant.mass": {"normal": [0.0, 0.6]}}}, design.source,
                     is_design_key)
     for i in range(100):
         inputs = run_inputs(design, s, i)

@@ -14,6 +14,7 @@ import logging
 import os
 import re
 from collections.abc import Iterator, Sequence
+from typing import Any
 
 from ..errors import DesignError
 from .worker import RunRecord, SweepContext, install_context, run_batch, run_installed_batch
@@ -89,12 +90,7 @@ class ProcessExecutor:
         while self.running:
             done, _ = wait(self.running, return_when=FIRST_COMPLETED)
             for future in done:
-                batch = self.running.pop(future)
-                try:
-                    records = future.result()
-                except Exception as exc:
-                    exc.add_note(f"in the sweep batch of runs {batch[0]}..{batch[-1]}")
-                    raise
+                records = _batch_result(future, self.running.pop(future))
                 self._fill()
                 yield records
 
@@ -153,12 +149,7 @@ class DaskExecutor:
 
         finished = as_completed(self._submit())
         for future in finished:
-            batch = self.running.pop(future)
-            try:
-                records = future.result()
-            except Exception as exc:
-                exc.add_note(f"in the sweep batch of runs {batch[0]}..{batch[-1]}")
-                raise
+            records = _batch_result(future, self.running.pop(future))
             for new in self._submit():
                 finished.add(new)
             yield records
@@ -183,3 +174,12 @@ def make_executor(context: SweepContext, batches: Sequence[Batch], *, workers: i
     if workers == 1:
         return SerialExecutor(context, batches)
     return ProcessExecutor(context, batches, workers, inherited_lock)
+
+
+def _batch_result(future: Any, batch: list[int]) -> list[RunRecord]:
+    """The records of a finished batch; its error, if any, says which runs it held."""
+    try:
+        return future.result()
+    except Exception as exc:
+        exc.add_note(f"in the sweep batch of runs {batch[0]}..{batch[-1]}")
+        raise
