@@ -60,7 +60,7 @@ def test_one_robot_design_simulates_with_valid_json(tmp_path, capsys):
 
 def test_t_final_shorter_than_one_step(capsys):
     code, _, err = run(["simulate", "sarkar-kar-3x3", "--t-final", "1e-5", "--quiet"], capsys)
-    one_line_error(code, err, "--t-final: 1e-05 s is shorter than one step")
+    one_line_error(code, err, "t_final: 1e-05 s is shorter than one step")
 
 
 def test_typo_in_a_section_name_lists_the_sections(tmp_path, capsys):

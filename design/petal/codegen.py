@@ -167,7 +167,7 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
              plant: Plant | None = None) -> GeneratedCode:
     """Emit the controller and the plant model of ``design`` as C99 (see the module doc)."""
     if options.precision not in PRECISIONS:
-        raise DesignError(f"--precision: {options.precision!r} is not double or float")
+        raise DesignError(f"precision: {options.precision!r} is not double or float")
     prefix = options.resolved_prefix(design)
     P = prefix.upper()
     real = f"{prefix}_real"

@@ -81,7 +81,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
             lib = build(design, plant_robots=robots, state=spec.state)
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
     else:
-        raise DesignError(f"--backend: {one_line(repr(backend))} is not casadi or c")
+        raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
     samples = len(range(0, n_steps, record_every)) + 1
     with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
@@ -127,14 +127,14 @@ def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:
 def _step_count(t_final: float, dt: float) -> int:
     """Number of RK4 steps of a run, refusing one shorter than a step or beyond MAX_STEPS."""
     if not (math.isfinite(t_final) and t_final > 0):
-        raise DesignError(f"--t-final: expected a finite time > 0 s, got {t_final!r}")
+        raise DesignError(f"t_final: expected a finite time > 0 s, got {t_final!r}")
     ratio = t_final / dt
     if not ratio <= MAX_STEPS:
-        raise DesignError(f"--t-final: {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s, "
+        raise DesignError(f"t_final: {t_final:g} s is {ratio:.3g} steps of dt = {dt:g} s, "
                           f"more than MAX_STEPS = {MAX_STEPS:.3g}")
     n_steps = int(round(ratio))
     if n_steps < 1:
-        raise DesignError(f"--t-final: {t_final:g} s is shorter than one step (dt = {dt:g} s)")
+        raise DesignError(f"t_final: {t_final:g} s is shorter than one step (dt = {dt:g} s)")
     return n_steps
 
 

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..design import Design, InitialState, SensingSpec, period_steps
+from ..errors import DesignError
 from ..host import NONFINITE_INPUT, NONFINITE_OUTPUT, build, record_buffers, record_rows
 from ..plant import Plant, build_plant
 from .progress import Progress
@@ -208,7 +209,7 @@ def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: Init
     started = time.perf_counter()
     runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
     if runner is None:
-        raise ValueError(f"unknown backend {backend!r} (casadi or c)")
+        raise DesignError(f"backend: {backend!r} is not casadi or c")
     chunks, samples, x = runner(design, plant, x, dt, m, loop, noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
