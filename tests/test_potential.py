@@ -171,7 +171,7 @@ def test_exact_mode_keeps_the_closed_form_reaching():
     """With dF_pot/dt cancelled, ṡ_k = −(δ_k/ε_k) sgn(s_k) as without the potential."""
     design = petal.load("crossing-groups")
     run = petal.simulate(design, t_final=0.05)
-    from petal.verification.verifier import measure_levels
+    from petal.verification.levels import measure_levels
 
     intra = measure_levels(run, 2.0, 0.01, 3.0)[0]
     assert intra.reaching_time is not None

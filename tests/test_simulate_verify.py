@@ -10,7 +10,7 @@ import petal
 from petal.cli import main
 from petal.simulation import simulate
 from petal.verification import verify
-from petal.verification.verifier import measure_levels
+from petal.verification.levels import measure_levels
 
 from .conftest import make_design
 

@@ -51,6 +51,7 @@ MAX_REACHING_BAND = 100.0
 MAX_REACHING_SLACK = 1000.0
 MAX_REACHING_DRIFT = 1.0
 MAX_DELAY_PERIODS = 10_000
+MAX_INITIAL_STATES = 64
 MAX_UNCERTAINTY = 0.9
 MAX_COORDINATE = 1e6   # m: positions and formation points
 
@@ -84,12 +85,26 @@ class Gains:
 
 @dataclass(frozen=True)
 class InitialState:
-    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,))."""
+    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,)); ``seed``
+    and ``box`` [m] when drawn at random (:func:`random_initial`), None when given."""
 
     positions: np.ndarray
     headings: np.ndarray
     speeds: np.ndarray
     turn_rates: np.ndarray
+    seed: int | None = None
+    box: tuple[float, float] | None = None
+
+
+def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
+                   ) -> InitialState:
+    """The random initial state of ``[simulation.initial]`` (seed, box): positions uniform in
+    the box centred on ``centre`` (the desired centroid at t = 0), headings uniform in
+    [−π, π), at rest."""
+    rng = np.random.default_rng(seed)
+    pos = centre + (rng.random((n, 2)) - 0.5) * np.asarray(box, float)
+    return InitialState(pos, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n),
+                        seed, (float(box[0]), float(box[1])))
 
 
 @dataclass(frozen=True)
@@ -139,6 +154,8 @@ class VerifySpec:
     checks: tuple[str, ...] | None = None
     uncertainty: dict = field(default_factory=dict)
     uncertainty_seed: int = 0
+    separation: float | None = None
+    initial_states: int = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -692,10 +709,8 @@ def _initial(table: dict | None, n: int, trajectory) -> InitialState | None:
             raise DesignError(f"{w}.box: expected [width, height], got {box!r}")
         width, height = (_number(b, f"{w}.box", positive=True, maximum=MAX_COORDINATE)
                          for b in box)
-        rng = np.random.default_rng(seed)
         centre = np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
-        pos = centre + (rng.random((n, 2)) - 0.5) * [width, height]
-        return InitialState(pos, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+        return random_initial(n, centre, seed, (width, height))
     if "positions" not in table or "headings" not in table:
         raise DesignError(f"{w}: explicit initial state needs positions and headings "
                           "(or give seed and box)")
@@ -726,6 +741,11 @@ def _verify(data: dict) -> VerifySpec:
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         raise DesignError(f"verify.uncertainty.seed: expected a non-negative integer, "
                           f"got {short_repr(seed)}")
+    starts = v["initial_states"]
+    if isinstance(starts, bool) or not isinstance(starts, int) or not (
+            1 <= starts <= MAX_INITIAL_STATES):
+        raise DesignError(f"verify.initial_states: expected an integer in "
+                          f"1..{MAX_INITIAL_STATES}, got {short_repr(starts)}")
     # Tolerances are bounded so that a design cannot make its own verification vacuous.
     return VerifySpec(
         settle_tol=_number(v["settle_tol"], "verify.settle_tol", positive=True,
@@ -744,7 +764,10 @@ def _verify(data: dict) -> VerifySpec:
         uncertainty={k: _number(e, f"verify.uncertainty.{k}", nonneg=True,
                                 maximum=MAX_UNCERTAINTY)
                      for k, e in u.items() if e},
-        uncertainty_seed=seed)
+        uncertainty_seed=seed,
+        separation=None if v["separation"] is None else _number(
+            v["separation"], "verify.separation", minimum=1.0, maximum=1e6),
+        initial_states=starts)
 
 
 def _potential(data: dict, topo: Topology) -> PotentialSpec | None:

@@ -118,6 +118,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "min_distance": Key("number in [0, 1e6]", 0.0, "m",
                             "required minimum inter-robot distance"),
         "max_torque": Key("number > 0", None, "N m", "required peak |τ| bound (optional)"),
+        "separation": Key("number in [1, 1e6]", None, "",
+                          "required ratio of consecutive levels' sliding-phase decay rates "
+                          "(check `separation`; optional, absent = no check)"),
+        "initial_states": Key("int in 1..64", 1, "starts",
+                              "verify from this many seeded starts (seeds seed, seed+1, … of "
+                              "[simulation.initial]) and report the worst case of each figure"),
         "checks": Key("non-empty list of check names", None, "",
                       "checks that must pass (default: every check that applies); the others "
                       "are reported as informational (JUnit `skipped`)"),

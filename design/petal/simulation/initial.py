@@ -1,22 +1,50 @@
-"""The initial plant state of a run: the design's ``[simulation.initial]`` or a seeded default."""
+"""The initial plant state of a run: the design's ``[simulation.initial]`` or a seeded default.
+
+One policy draws every random start (:func:`petal.design.random_initial`): positions uniform in
+a box centred on the desired centroid at t = 0, headings uniform, at rest. ``[simulation.initial]``
+gives the seed and box; without it the seed is 0 and the box twice the formation's extent.
+``verify.initial_states = K`` takes the starts of seeds seed, seed + 1, …, seed + K − 1 of that
+same policy (:func:`start_states`); start 0 is the design's own.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..design import Design, InitialState
+from ..design import Design, InitialState, random_initial
+from ..errors import DesignError
 from ..plant import build_plant
 
 
-def default_initial(design: Design) -> InitialState:
-    """Seeded random initial state when the design gives none: positions in a box twice the
-    formation's extent, random headings, at rest."""
-    rng = np.random.default_rng(0)
-    n = design.n_robots
+def _centre(design: Design) -> np.ndarray:
+    return np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
+
+
+def default_box(design: Design) -> tuple[float, float]:
+    """The box of the default start: twice the formation's extent (at least 2 m) each way."""
     extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
-    centre = np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
-    return InitialState(centre + (rng.random((n, 2)) - 0.5) * 2 * extent,
-                        rng.uniform(-np.pi, np.pi, n), np.zeros(n), np.zeros(n))
+    return 2 * extent, 2 * extent
+
+
+def default_initial(design: Design) -> InitialState:
+    """Seeded random initial state when the design gives none: seed 0, positions in a box twice
+    the formation's extent, random headings, at rest."""
+    return random_initial(design.n_robots, _centre(design), 0, default_box(design))
+
+
+def start_states(design: Design, count: int) -> tuple[list[int], list[InitialState]]:
+    """The seeds and initial states of ``count`` starts: the design's random start (or the
+    default one) and the next ``count − 1`` seeds of the same policy. A design with an explicit
+    start (positions, headings) has only that one: more is a :class:`DesignError`."""
+    init = design.simulation.initial
+    if init is not None and init.seed is None:
+        if count > 1:
+            raise DesignError(f"verify.initial_states: {count} starts need a random "
+                              "[simulation.initial] (seed and box); this design gives positions")
+        return [0], [init]
+    seed, box = (0, default_box(design)) if init is None else (init.seed, init.box)
+    seeds = [seed + k for k in range(count)]
+    return seeds, [random_initial(design.n_robots, _centre(design), s, box) for s in seeds]
 
 
 def initial_state(design: Design) -> np.ndarray:

@@ -1,7 +1,14 @@
 """Verification: what the theory promises, checked numerically on a simulated run
 (docs/verification.md).
 
-- :mod:`.verifier` — :func:`verify`, the run and its checks per level
+- :mod:`.verifier` — :func:`verify`: the orchestration of the run and its checks
+- :mod:`.metrics` — measurements on a run (times below a limit, decay rates, distances, torques)
+- :mod:`.levels` — per-level figures and checks (reaching, envelope, settling, order)
+- :mod:`.team` — whole-team checks (distances, divergence, saturation, torque, constraint)
+- :mod:`.separation` — time-scale ratios, the ``separation`` check, the per-level eigen view
+- :mod:`.uncertainty` — the perturbed plant and the δ margins along reaching and sliding
+- :mod:`.potential_checks` — what the collision-avoidance potential achieved
+- :mod:`.starts` — the worst case over ``verify.initial_states`` seeded starts
 - :mod:`.report` — :class:`Report`, :class:`LevelReport`, :class:`Check` (the JSON fields)
 - :mod:`.renderers` — the report as text, HTML and JUnit XML
 - :mod:`.reaching` — closed-form reaching times per switching law
@@ -10,8 +17,10 @@
 - :mod:`.envelope` — the largest sample period, torque limit and noise that still verify
 """
 
+from .metrics import min_pair_distance, robot_pair
 from .report import Check, LevelReport, Report
-from .verifier import min_pair_distance, perturbed_robots, robot_pair, verify
+from .uncertainty import perturbed_robots
+from .verifier import verify
 
 __all__ = ["Check", "LevelReport", "Report", "min_pair_distance", "perturbed_robots",
            "robot_pair", "verify"]

@@ -3,11 +3,20 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .._io import atomic_write_text, dumps_json, jsonable
 from .renderers import html_report, junit_xml, text_report
+
+if TYPE_CHECKING:
+    from ..simulation.result import SimulationResult
+
+# Report fields left out of the JSON: the run (arrays, for plots) always; the sections of
+# optional features when they are off, so that a report without them reads as before
+NOT_IN_JSON = ("run",)
+OMITTED_WHEN_NONE = ("separation", "starts")
 
 
 @dataclass
@@ -76,9 +85,14 @@ class Report:
     saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)
     saturated_fraction_after_reaching: float = 0.0
     diverged_at: float | None = None       # the run ended early at this time
+    separation: dict | None = None         # verify.separation: measured ratios (separation.py)
+    starts: dict | None = None             # verify.initial_states > 1: per start (starts.py)
+    run: SimulationResult | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        return jsonable(asdict(self))
+        return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)
+                if f.name not in NOT_IN_JSON
+                and not (f.name in OMITTED_WHEN_NONE and getattr(self, f.name) is None)}
 
     def failed(self) -> list[Check]:
         return [c for c in self.checks if c.required and not c.passed]

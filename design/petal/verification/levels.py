@@ -1,0 +1,212 @@
+"""Per-level figures and checks on one run (docs/verification.md, "Per level").
+
+Per level k (deepest first, centroid last), K_k = δ_k/ε_k:
+
+* reaching time: first t after which max_i |s_k,i| ≤ band, band = ``reaching_band``·K_k·dt
+  (with RK4 and sgn the surface chatters in a band of about K_k·dt/2), against the closed form
+  of the switching law (:mod:`.reaching`) and the Lyapunov bound T*_k = ‖s_k(0)‖₂/K_k;
+* the comparison envelope V_k(t) ≤ (√V_k(0) − K_k t/√2)² until reaching (from
+  V̇ = −K_k‖s‖₁ ≤ −K_k√(2V));
+* error settling time (‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from then on) and the sliding-phase decay
+  rate (slope of −ln‖e_k‖ after reaching, above the chattering floor);
+* chattering (sign changes of s per component and second) and the level's share of the peak
+  torque; in a sampled run the drift allowances of :mod:`.bands`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..simulation.result import SimulationResult
+from .bands import annotate_levels, cumulative_drift, drift_allowance, resolution
+from .metrics import decay_rate, level_torques, stays_below
+from .reaching import ReachingLaw, law_kind
+from .renderers import fig
+from .report import Check, LevelReport
+
+
+def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
+                   slack_dt: float) -> list[LevelReport]:
+    """Per-level figures (docs/verification.md) on one run (times in steps of the controller:
+    dt, or the control period T of a sampled run)."""
+    d, t, dt = run.design, run.t, resolution(run.design, run.dt)
+    torques = level_torques(run)
+    out = []
+    for lv, g in zip(d.topology.levels, d.level_gains(), strict=True):
+        data = run.level(lv.name)
+        s, e, V = data["s"], data["e"], data["V"]
+        if s.shape[1] == 0:
+            continue
+        K = g.reaching_rate
+        band = band_factor * K * dt
+        abs_s = np.abs(s)
+        reach = stays_below(t, abs_s.max(axis=1), band)
+        # Robust potential mode: dF_pot,k/dt is not cancelled, so |s_i| falls at least at
+        # K − max‖dF_pot,k/dt‖∞ and the closed forms become bounds at that rate.
+        rate_max = float(np.abs(data["Fpot_dot"]).max()) if "Fpot_dot" in data else None
+        robust = (d.potential is not None and d.potential.mode == "robust"
+                  and lv.name in d.potential.levels)
+        K_eff = K - rate_max if robust else K
+        law = ReachingLaw(law_kind(d.gains.switching), K_eff, d.gains.boundary_layer, band)
+        closed = law.closed_form(float(abs_s[0].max()))
+        bound = law.bound(float(np.linalg.norm(s[0])))
+        # componentwise: each component's own reaching vs its own closed form
+        comp_err = drift_periods = excess = drift_rel = None
+        if reach is not None and not robust:
+            # |s_i| enters the band band/K before it crosses 0: compare crossing times
+            per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
+            # each component's entry into the band against the law's closed form
+            errs = np.array([abs(p - law.entry_time(float(abs_s[0, i])))
+                             for i, p in enumerate(per)])
+            comp_err = float(errs.max()) / dt
+            if run.control_period > 0:   # the sampled-data closed form (petal.verification.bands)
+                allow = drift_allowance(run, g, s, per)
+                drift_periods = float(allow.max()) / dt
+                excess = float((errs - allow).max()) / dt
+                drift_rel = float(errs.max()) / max(closed, dt)
+        env_t = t if reach is None else t[t <= reach]
+        env_t = env_t[env_t < law.envelope_end(t, abs_s)]   # boundary layer: outside it only
+        K_env = max(law.envelope_rate, 0.0)
+        lag = slack_dt * dt + (cumulative_drift(run, g, s, env_t) if run.control_period > 0
+                               else 0.0)
+        shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - lag, 0)
+                          / math.sqrt(2), 0, None) ** 2
+        envelope = np.clip(np.sqrt(V[0]) - K_env * env_t / math.sqrt(2), 0, None) ** 2
+        viol = float(np.max(V[:len(env_t)] - envelope)) if len(env_t) else 0.0
+        slack_viol = float(np.max(V[:len(env_t)] - shifted)) if len(env_t) else 0.0
+        if "Fpot" in data:   # distance to the potential's equilibrium λ e = F_pot
+            e = e - data["Fpot"] / g.lam
+        err_inf = np.abs(e).max(axis=1)
+        settle = stays_below(t, err_inf, settle_tol * max(1.0, float(err_inf[0])))
+        floor = max(20 * band / g.lam, 1e-9)
+        rate = None if reach is None else decay_rate(t, np.linalg.norm(e, axis=1), reach, floor)
+        chat = None
+        if reach is not None and t[-1] > reach:
+            after = s[t >= reach]
+            flips = np.sum(np.diff(np.sign(after), axis=0) != 0)
+            chat = float(flips / (after.shape[1] * max(t[-1] - reach, dt)))
+        out.append(LevelReport(
+            name=lv.name, epsilon=g.epsilon, lam=g.lam, delta=g.delta, reaching_rate=K,
+            reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
+            reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
+            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
+            lyapunov_margin=None if reach is None else bound - reach,
+            chattering_hz=chat, torque_peak=torques[lv.name],
+            lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
+            reaching_rate_effective=K_eff, reaching_law=law.describe(),
+            reaching_drift_allowance=drift_periods,
+            reaching_error_excess=excess, reaching_drift_relative=drift_rel))
+    annotate_levels(run, out)
+    return out
+
+
+def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
+    """The levels with something to reach: those that start inside their band (s(0) ≈ 0,
+    reaching time 0) are left out of the reaching order."""
+    return [lv for lv in levels if lv.reaching_time != 0.0]
+
+
+def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
+                 prefix: str = "", drift_tol: float = 0.05) -> list[Check]:
+    """The reaching checks of every level (closed form, bound T*, Lyapunov envelope; in a
+    sampled run the drift-allowed closed form and ``reaching-drift``), names led by
+    ``prefix``; a level that never reached gets one failed ``reaching-{level}``."""
+    checks = []
+    for lv in levels:
+        if lv.reaching_time is None:
+            checks.append(Check(f"{prefix}reaching-{lv.name}", False, None, lv.reaching_bound,
+                                "the surface was not reached before t_final"))
+            continue
+        if lv.reaching_error_dt is None:   # robust potential mode: a bound, not a closed form
+            checks.append(Check(f"{prefix}reaching-robust-bound-{lv.name}",
+                                lv.reaching_time <= lv.reaching_closed_form + slack_dt * dt,
+                                lv.reaching_time, lv.reaching_closed_form,
+                                "‖s(0)‖∞/(δ/ε − max‖dF_pot/dt‖∞)"))
+        elif lv.reaching_error_excess is not None:   # sampled: allow the held-torque drift
+            checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
+                                lv.reaching_error_excess <= slack_dt, lv.reaching_error_excess,
+                                slack_dt, "max over components |t_reach,i − ε|s_i(0)|/δ| less "
+                                "the held-torque drift Σ|D_i,j|/K (up to "
+                                f"{lv.reaching_drift_allowance:.3g}), in control periods T; "
+                                f"|Δt| up to {lv.reaching_error_dt:.3g} T"))
+            checks.append(Check(f"{prefix}reaching-drift-{lv.name}",
+                                lv.reaching_drift_relative <= drift_tol,
+                                lv.reaching_drift_relative, drift_tol,
+                                "max over components |t_reach,i − ε|s_i(0)|/δ| relative to "
+                                "the level's closed form ε‖s(0)‖∞/δ (verify.reaching_drift)"))
+        else:
+            checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
+                                lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
+                                slack_dt, f"max over components |t_reach,i − {lv.reaching_law}|"
+                                ", in steps dt"))
+        checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
+                            lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
+                            lv.reaching_time, lv.reaching_bound,
+                            "T* = ‖s(0)‖₂/K, K = δ/ε (less max‖dF_pot/dt‖∞ if robust)"))
+        sv = lv.lyapunov_slack_violation
+        tol = 1e-9 * max(lv.reaching_bound * lv.reaching_rate, 1.0) ** 2  # rounding of V
+        checks.append(Check(f"{prefix}lyapunov-envelope-{lv.name}", sv <= tol,
+                            lv.lyapunov_worst_violation, 0.0,
+                            f"V ≤ (√V0 − δt/(√2ε))² until reaching, {slack_dt:g} dt slack"))
+    return checks
+
+
+def settled_checks(levels: list[LevelReport], settle_tol: float, t_final: float,
+                   with_potential: bool) -> list[Check]:
+    """``settled-{level}``: ‖e_k‖∞ (with a potential e_k − F_pot,k/λ_k) settles before
+    t_final."""
+    target = "e − F_pot/λ" if with_potential else "e"
+    return [Check(f"settled-{lv.name}", lv.settling_time is not None, lv.settling_time, t_final,
+                  f"‖{target}‖∞ ≤ {settle_tol:g}·max(1, ‖{target}(0)‖∞) from then on")
+            for lv in levels]
+
+
+def reaching_order(levels: list[LevelReport]) -> tuple[bool, str]:
+    """Whether the levels that start off their surface reach it in the designed order
+    (strictly increasing times, deepest first), and the order as text."""
+    moving = levels_to_reach(levels)
+    reach = [lv.reaching_time for lv in moving]
+    ordered = all(r is not None for r in reach) and all(
+        a < b for a, b in zip(reach, reach[1:], strict=False))
+    on_surface = [lv.name for lv in levels if lv not in moving]
+    text = " < ".join(f"{lv.name} {fig(lv.reaching_time)}" for lv in moving)
+    if on_surface:
+        text += f"; on the surface at t = 0: {', '.join(on_surface)}"
+    return ordered, text
+
+
+def reaching_order_check(levels: list[LevelReport]) -> Check:
+    """``reaching-order`` of one run (no value: in order or not)."""
+    ordered, text = reaching_order(levels)
+    return Check("reaching-order", ordered, None, None, text)
+
+
+def level_summary(levels: list[LevelReport]) -> list[str]:
+    """The summary lines on reaching order and the sliding-phase decay rates."""
+    lines = []
+    moving = levels_to_reach(levels)
+    if all(lv.reaching_time is not None for lv in moving):
+        ordered, _ = reaching_order(levels)
+        still = [lv.name for lv in levels if lv not in moving]
+        lines.append("Reaching is " + ("ordered " if ordered else "NOT ordered ")
+                     + " < ".join(lv.name for lv in moving) + ": " + ", ".join(
+                         f"{lv.name} {lv.reaching_time:.4g} s" for lv in moving)
+                     + (f" ({', '.join(still)} on the surface at t = 0)" if still else "")
+                     + ".")
+    rates = [lv.decay_rate for lv in levels]
+    if all(r is not None for r in rates):
+        spread = max(rates) / min(rates)
+        if spread < 1.5:
+            mean = float(np.mean(rates))
+            # "(λ)" only where the common rate is every level's λ_k (to 10 %)
+            is_lam = all(abs(mean - lv.lam) <= 0.1 * lv.lam for lv in levels)
+            lines.append("Sliding-phase decay rates are all about "
+                         f"{mean:.3g} 1/s{' (λ)' if is_lam else ''}: after reaching, the "
+                         "errors settle on the same time scale whatever ε is; only reaching "
+                         "is separated.")
+        else:
+            lines.append("Sliding-phase decay rates differ by level: " + ", ".join(
+                f"{lv.name} {lv.decay_rate:.3g} 1/s" for lv in levels) + ".")
+    return lines

@@ -1,0 +1,109 @@
+"""Measurements on a recorded run (docs/verification.md): when a signal stays below a limit, the
+sliding-phase decay rate, pair distances and each level's share of the peak torque.
+
+The torque shares use the controller's model B(θ)⁻¹ of :mod:`petal.robot` (what the controller
+commands), evaluated over every sample with :func:`petal.sx_numpy.evaluate`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..design import Design
+from ..robot import input_matrix_inverse
+from ..simulation.result import SimulationResult
+from ..sx_numpy import evaluate
+
+
+def stays_below(t: np.ndarray, value: np.ndarray, limit: float) -> float | None:
+    """First time after which ``value`` stays ≤ ``limit`` until the end (None if never)."""
+    above = np.nonzero(value > limit)[0]
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == len(t) - 1:
+        return None
+    return float(t[above[-1] + 1])
+
+
+def decay_rate(t: np.ndarray, err_norm: np.ndarray, start: float, floor: float) -> float | None:
+    """Slope of −ln‖e‖ over [start, first time ‖e‖ ≤ floor], by least squares."""
+    mask = (t >= start) & (err_norm > floor)
+    idx = np.nonzero(mask)[0]
+    if idx.size < 10:
+        return None
+    # the contiguous stretch right after reaching
+    stop = idx[0] + np.argmax(np.diff(np.concatenate([idx, [idx[-1] + 2]])) > 1)
+    seg = idx[0], stop + 1
+    tt, yy = t[seg[0]:seg[1]], np.log(err_norm[seg[0]:seg[1]])
+    if len(tt) < 10 or tt[-1] - tt[0] <= 0:
+        return None
+    return float(-np.polyfit(tt, yy, 1)[0])
+
+
+def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray]:
+    """Minimum distance over the run, the pair attaining it, and the per-pair minima (n × n)."""
+    n = X.shape[1] // 2
+    p = X.reshape(len(X), n, 2)
+    per_pair = np.full((n, n), np.inf)
+    for i in range(n - 1):
+        d = np.linalg.norm(p[:, i + 1:, :] - p[:, i:i + 1, :], axis=2).min(axis=0)
+        per_pair[i, i + 1:] = d
+        per_pair[i + 1:, i] = d
+    if n < 2:
+        return math.inf, (0, 0), per_pair
+    i, j = np.unravel_index(np.argmin(per_pair), per_pair.shape)
+    return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j))), per_pair
+
+
+def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
+    """A pair of :func:`min_pair_distance` (0-based indices) as users read it: robots
+    numbered from 1, as in the design file's overrides; ``None`` when there is no pair."""
+    return None if design.n_robots < 2 else (pair[0] + 1, pair[1] + 1)
+
+
+def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
+                  count: int = 5) -> list[dict]:
+    """The ``count`` closest pairs over the run (and every pair below ``limit``), with the
+    time of closest approach; robots numbered from 1."""
+    n = per_pair.shape[0]
+    iu = np.triu_indices(n, 1)
+    order = np.argsort(per_pair[iu])
+    picked = [k for r, k in enumerate(order) if r < count or per_pair[iu][k] < limit]
+    p = run.X.reshape(len(run.t), n, 2)
+    out = []
+    for k in picked:
+        i, j = int(iu[0][k]), int(iu[1][k])
+        dist = np.linalg.norm(p[:, i] - p[:, j], axis=1)
+        out.append({"robots": [i + 1, j + 1], "min_distance": float(dist.min()),
+                    "time": float(run.t[int(np.argmin(dist))]),
+                    "below_limit": bool(dist.min() < limit)})
+    return out
+
+
+def wheel_torques_function(design: Design) -> ca.Function:
+    """τ = B(θ)⁻¹ a per robot (:func:`petal.robot.input_matrix_inverse`, the controller's
+    model), as ``f(theta (n), a (2n)) -> τ (2n)``."""
+    n = design.n_robots
+    theta, acc = ca.SX.sym("theta", n), ca.SX.sym("a", 2 * n)
+    tau = [ca.mtimes(input_matrix_inverse(p, theta[i]), acc[2 * i:2 * i + 2])
+           for i, p in enumerate(design.robots)]
+    return ca.Function("wheel_torques", [theta, acc], [ca.vertcat(*tau)])
+
+
+def level_torques(run: SimulationResult) -> dict[str, float]:
+    """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F (F split by level)."""
+    d = run.design
+    F, = evaluate(d.symbolic.virtual_input, run.t, run.X, run.Xdot, run.theta, run.thetadot)
+    inv = d.cbt.inverse_coefficients()
+    torques = wheel_torques_function(d)
+    out = {}
+    for lv in d.topology.levels:
+        cols = list(range(lv.offset, lv.offset + lv.size))
+        Fk = F[:, lv.slice()].reshape(len(run.t), lv.size, 2)
+        acc = np.einsum("rk,tkc->trc", inv[:, cols], Fk).reshape(len(run.t), -1)
+        tau, = evaluate(torques, run.theta, acc)
+        out[lv.name] = float(np.abs(tau).max()) if tau.size else 0.0
+    return out

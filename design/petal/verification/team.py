@@ -1,0 +1,75 @@
+"""Whole-team checks on one run (docs/verification.md, "Whole team" and "The deployed loop"):
+distances, divergence, saturation, peak torque and the nonholonomic constraint, and the summary
+lines of the deployed loop."""
+
+from __future__ import annotations
+
+from ..design import Design
+from ..simulation.result import SimulationResult
+from .metrics import closest_pairs, min_pair_distance, robot_pair
+from .report import Check, LevelReport
+from .world import collision_check
+
+
+def distance_checks(design: Design, run: SimulationResult,
+                    name: str = "min-distance") -> tuple[dict, list[Check]]:
+    """``min-distance`` (≥ ``verify.min_distance``) and, on the nominal run, ``collision``;
+    the figures: ``min_distance``, ``pair`` (robots from 1, None for one robot) and
+    ``closest`` (:func:`petal.verification.metrics.closest_pairs`)."""
+    limit = design.verify.min_distance
+    dmin, pair, per_pair = min_pair_distance(run.X)
+    robots = robot_pair(design, pair)
+    checks = [Check(name, dmin >= limit, dmin, limit,
+                    f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair")]
+    if name == "min-distance":
+        checks.append(collision_check(design, run, per_pair))
+    figures = {"min_distance": dmin, "pair": robots,
+               "closest": closest_pairs(run, per_pair, limit)}
+    return figures, checks
+
+
+def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
+    """``diverged`` (always) and ``saturation`` (with torque limits) of docs/verification.md."""
+    where = "non-finite or |state| > 1e6 (m, m/s, rad, rad/s)"
+    checks = [Check("diverged", run.diverged_at is None, run.diverged_at, None,
+                    f"the run diverged at t = {run.diverged_at:.4g} s ({where}) and ended there"
+                    if run.diverged_at is not None else f"the state stayed bounded ({where})")]
+    if run.torque_limits:
+        frac = torque["saturated_fraction_after_reaching"]
+        checks.append(Check("saturation", frac == 0.0, frac, 0.0,
+                            f"fraction of control samples with a wheel at ±max_torque "
+                            f"{torque['window']} ({torque['saturated_samples_after_reaching']} "
+                            "samples): the sliding mode no longer holds there"))
+    return checks
+
+
+def torque_and_constraint_checks(run: SimulationResult, peak: float) -> tuple[float, list[Check]]:
+    """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift``; returns the drift
+    max |d θ̇ + sθ ẋ − cθ ẏ| too."""
+    limit = run.design.verify.max_torque
+    checks = [] if limit is None else [Check("peak-torque", peak <= limit, peak, limit)]
+    drift = float(run.constraint_drift().max())
+    drift_limit = 1e-1 if run.state == "six-state" else 1e-6
+    checks.append(Check("constraint-drift", drift <= drift_limit, drift, drift_limit,
+                        f"|d θ̇ + sθ ẋ − cθ ẏ| of the {run.state} state"))
+    return drift, checks
+
+
+def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:
+    """The summary lines of the deployed loop: bands against predictions, chatter, limits."""
+    d = run.design
+    T = run.control_period
+    head = (f"Sampled at T = {T:g} s ({d.gains.switching}, zero-order hold)" if T > 0 else
+            f"Continuous evaluation (every RK4 stage, dt = {run.dt:g} s, {d.gains.switching})")
+    lines = [head + ": quasi-sliding band " + ", ".join(
+        f"{lv.name} {lv.quasi_sliding_band:.3g} m/s (predicted {lv.predicted_band:.3g})"
+        for lv in levels) + f"; torque chatter {torque['torque_chatter']:.3g} N m "
+        f"{torque['window']}; peak torque {torque['peak_torque']:.4g} N m applied, "
+        f"{torque['peak_commanded_torque']:.4g} commanded."]
+    if run.torque_limits:
+        lines.append(f"Torque limits: {100 * torque['saturated_fraction']:.3g} % of the control "
+                     f"samples saturated ({100 * torque['saturated_fraction_after_reaching']:.3g}"
+                     f" % {torque['window']}).")
+    if run.diverged_at is not None:
+        lines.append(f"DIVERGED at t = {run.diverged_at:.4g} s: the run ended there.")
+    return lines
