@@ -185,6 +185,11 @@ def reaching_order_check(levels: list[LevelReport]) -> Check:
 
 def level_summary(levels: list[LevelReport]) -> list[str]:
     """The summary lines on reaching order and the sliding-phase decay rates."""
+    return order_summary(levels) + decay_summary(levels)
+
+
+def order_summary(levels: list[LevelReport]) -> list[str]:
+    """The reaching order of one run, as a sentence (none when a level never reached)."""
     lines = []
     moving = levels_to_reach(levels)
     if all(lv.reaching_time is not None for lv in moving):
@@ -195,6 +200,12 @@ def level_summary(levels: list[LevelReport]) -> list[str]:
                          f"{lv.name} {lv.reaching_time:.4g} s" for lv in moving)
                      + (f" ({', '.join(still)} on the surface at t = 0)" if still else "")
                      + ".")
+    return lines
+
+
+def decay_summary(levels: list[LevelReport]) -> list[str]:
+    """Whether the sliding-phase decay rates are one time scale or differ by level."""
+    lines = []
     rates = [lv.decay_rate for lv in levels]
     if all(r is not None for r in rates):
         spread = max(rates) / min(rates)

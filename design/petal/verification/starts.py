@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 
-from .levels import level_summary
+from .levels import decay_summary
 from .report import Check, LevelReport, Report
 from .separation import ratio_summary, separation_figures
 
@@ -144,7 +144,7 @@ def worst_case(reports: list[Report], seeds: list[int]) -> Report:
     order = next(c for c in checks if c.name == "reaching-order")
     summary = [f"Verified from {len(reports)} starts (seeds {seeds[0]}–{seeds[-1]} of the "
                "initial-state policy); every figure below is the worst over them."]
-    summary += level_summary(levels) + ratio_summary(ratios, separation)
+    summary += decay_summary(levels) + ratio_summary(ratios, separation)
     summary.append(f"Reaching order: {order.detail}.")
     summary += [f"seed {e['seed']}: " + ("passed" if e["passed"] else
                                           "FAILED: " + ", ".join(e["failed"]))

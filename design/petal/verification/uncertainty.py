@@ -10,11 +10,14 @@ uncancelled. For sgn, while s_i ≠ 0, d|s_i|/dt = −K_k + sgn(s_i) Δ_i ≤ �
 
 * **reaching phase** (t < t_reach): K_k > |Δ_i| there is sufficient for reaching, not
   necessary: |s_i| reaches the band by the first T with ∫₀ᵀ (K_k − |Δ_i|) dt ≥ |s_i(0)| − b
-  (the comparison bound, reported), which the initial transient may delay without preventing;
+  (the comparison bound of its first entry, reported), which the initial transient may delay
+  without preventing it;
 * **sliding phase** (t ≥ t_reach): on s_i = 0 the equivalent switching value is Δ_i/K_k, and
   the surface is held while |Δ_i| < K_k (Filippov). K_k > max |Δ_i| along the sliding phase is
   the sufficient condition for holding the surface; ``uncertain-delta-margin-{level}`` checks it
   as δ_k − ε_k max_{t ≥ t_reach} |Δ_k,i| > 0, and states the reaching phase's figure next to it.
+  Δ is averaged over the time b/K_k the reaching rate takes to cross the band b
+  (:func:`band_average`): holding is judged at the band's resolution, as reaching is.
 
 ``uncertain-reaching-{level}`` requires the surface reached and then held over at least the last
 :data:`HOLD_FRACTION` of the run: t_reach ≤ (1 − HOLD_FRACTION)·t_final, so that entering the
@@ -106,8 +109,9 @@ def model_mismatch(run: SimulationResult) -> np.ndarray:
 
 def comparison_bound(t: np.ndarray, abs_s0: np.ndarray, band: float, K: float,
                      abs_mismatch: np.ndarray) -> float | None:
-    """max_i of the first T with ∫₀ᵀ (K − |Δ_i|) dt ≥ |s_i(0)| − band (sgn's reaching bound
-    under the measured Δ); None when some component's integral never gets there."""
+    """max_i of the first T with ∫₀ᵀ (K − |Δ_i|) dt ≥ |s_i(0)| − band: by comparison, with sgn
+    each |s_i| has entered the band at least once by then (it may leave it again where
+    |Δ_i| > K); None when some component's integral never gets there."""
     dt = np.diff(t, prepend=t[0])
     worst = 0.0
     for i, x in enumerate(abs_s0):
@@ -121,17 +125,32 @@ def comparison_bound(t: np.ndarray, abs_s0: np.ndarray, band: float, K: float,
     return worst
 
 
+def band_average(t: np.ndarray, mismatch: np.ndarray, band: float, K: float) -> np.ndarray:
+    """|Δ| averaged (signed, per component) over the time b/K that the reaching rate takes to
+    cross the band b: the resolution at which "the surface is held" is judged, as reaching is
+    (a one-interval spike of Δ above K moves s by far less than the band)."""
+    step = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    width = max(1, int(round(band / (K * step))))
+    if width == 1 or len(t) < width:
+        return np.abs(mismatch)
+    kernel = np.ones(width) / width
+    smooth = np.stack([np.convolve(col, kernel, mode="same") for col in mismatch.T], axis=1)
+    return np.abs(smooth)
+
+
 def level_margin(run: SimulationResult, lv: LevelReport, mismatch: np.ndarray) -> dict:
-    """The δ needed along the reaching and the sliding phase of one level (module docstring)."""
+    """The δ needed along the reaching and the sliding phase of one level (module docstring);
+    ``mismatch`` is the level's Δ_k (signed, samples × components)."""
     t = run.t
     hold_from = (1 - HOLD_FRACTION) * float(t[-1])
     reached = lv.reaching_time is not None
     start = lv.reaching_time if reached else float(t[0])   # no sliding phase: the whole run
-    sliding, reaching = mismatch[t >= start], mismatch[t < start]
+    size = band_average(t, mismatch, lv.reaching_band, lv.reaching_rate)
+    sliding, reaching = size[t >= start], size[t < start]
     worst_sliding = float(sliding.max()) if sliding.size else 0.0
     worst_reaching = float(reaching.max()) if reaching.size else 0.0
     s0 = np.abs(run.level(lv.name)["s"][0])
-    bound = (comparison_bound(t, s0, lv.reaching_band, lv.reaching_rate, mismatch)
+    bound = (comparison_bound(t, s0, lv.reaching_band, lv.reaching_rate, np.abs(mismatch))
              if run.design.gains.switching == "sign" else None)
     return {"name": lv.name, "reaching_rate": lv.reaching_rate, "delta": lv.delta,
             "reaching_time": lv.reaching_time, "settling_time": lv.settling_time,
@@ -142,7 +161,7 @@ def level_margin(run: SimulationResult, lv: LevelReport, mismatch: np.ndarray) -
             "delta_needed_sliding": worst_sliding * lv.epsilon,
             "delta_needed_reaching": worst_reaching * lv.epsilon,
             "max_mismatch": max(worst_sliding, worst_reaching),
-            "reaching_bound_with_mismatch": bound, "hold_from": hold_from}
+            "first_entry_bound": bound, "hold_from": hold_from}
 
 
 def margin_checks(entry: dict) -> list[Check]:
@@ -178,7 +197,7 @@ def uncertain_run(design: Design, backend: str, progress: bool, t_final: float |
     spec = design.verify
     step = Phase(f"verify {design.name}: the perturbed plant's levels and margins", progress)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, slack)
-    mismatch = np.abs(model_mismatch(run))
+    mismatch = model_mismatch(run)
     slices = {level.name: level.slice() for level in design.topology.levels}
     per_level = [level_margin(run, lv, mismatch[:, slices[lv.name]]) for lv in levels]
     step.done()
