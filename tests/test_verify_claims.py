@@ -89,7 +89,11 @@ def test_late_reaching_under_uncertainty_fails(tmp_path, capsys):
     late = checks(report)["uncertain-reaching-centroid"]
     assert not late.passed and late.value < report.simulation["t_final"]
     assert late.limit == pytest.approx((1 - HOLD_FRACTION) * report.simulation["t_final"])
-    assert {c.name for c in report.failed()} == {"uncertain-reaching-centroid"}
+    # no sliding phase held over the last quarter: the margin is taken over the whole run
+    margin = report.uncertainty["levels"][-1]
+    assert margin["sliding_from"] == 0.0 and "not reached and held" in margin["sliding_window"]
+    assert {c.name for c in report.failed()} <= {"uncertain-reaching-centroid",
+                                                 "uncertain-delta-margin-centroid"}
     path = design.save(tmp_path / "d.toml")
     assert main(["verify", str(path), "--quiet"]) == 1
     assert "[FAIL] uncertain-reaching-centroid" in capsys.readouterr().out

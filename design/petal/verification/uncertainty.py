@@ -21,8 +21,8 @@ uncancelled. For sgn, while s_i ≠ 0, d|s_i|/dt = −K_k + sgn(s_i) Δ_i ≤ �
 
 ``uncertain-reaching-{level}`` requires the surface reached and then held over at least the last
 :data:`HOLD_FRACTION` of the run: t_reach ≤ (1 − HOLD_FRACTION)·t_final, so that entering the
-band in the last samples does not count as reaching. A level that never reaches has no sliding
-phase; its margin is then measured over the whole run.
+band in the last samples does not count as reaching. A level that does not reach and hold that
+long has no sliding phase; its margin is then measured over the whole run.
 
 Ẍ_plant is measured on the run, as each interval's effective acceleration, and Ẍ_model is
 eq. (1) of :mod:`petal.robot` with the controller's parameters and the torque that produced
@@ -143,19 +143,22 @@ def level_margin(run: SimulationResult, lv: LevelReport, mismatch: np.ndarray) -
     ``mismatch`` is the level's Δ_k (signed, samples × components)."""
     t = run.t
     hold_from = (1 - HOLD_FRACTION) * float(t[-1])
-    reached = lv.reaching_time is not None
-    start = lv.reaching_time if reached else float(t[0])   # no sliding phase: the whole run
+    # a sliding phase is one held over the last quarter at least; without one, the whole run
+    # stands for both phases (K > |Δ| throughout: sufficient for reaching and holding)
+    reached = lv.reaching_time is not None and lv.reaching_time <= hold_from
+    start = lv.reaching_time if reached else float(t[0])
     size = band_average(t, mismatch, lv.reaching_band, lv.reaching_rate)
-    sliding, reaching = size[t >= start], size[t < start]
+    sliding, reaching = (size[t >= start], size[t < start]) if reached else (size, size)
     worst_sliding = float(sliding.max()) if sliding.size else 0.0
     worst_reaching = float(reaching.max()) if reaching.size else 0.0
     s0 = np.abs(run.level(lv.name)["s"][0])
     bound = (comparison_bound(t, s0, lv.reaching_band, lv.reaching_rate, np.abs(mismatch))
              if run.design.gains.switching == "sign" else None)
     return {"name": lv.name, "reaching_rate": lv.reaching_rate, "delta": lv.delta,
+            "sliding_phase": reached,
             "reaching_time": lv.reaching_time, "settling_time": lv.settling_time,
             "sliding_from": start, "sliding_window": "after reaching" if reached
-            else "the whole run (never reached)",
+            else "the whole run (not reached and held over the last quarter)",
             "max_mismatch_sliding": worst_sliding, "max_mismatch_reaching": worst_reaching,
             "delta_needed": worst_sliding * lv.epsilon,   # the one checked (sliding phase)
             "delta_needed_sliding": worst_sliding * lv.epsilon,
@@ -170,13 +173,17 @@ def margin_checks(entry: dict) -> list[Check]:
     name, delta = entry["name"], entry["delta"]
     margin = delta - entry["delta_needed_sliding"]
     reach, hold_from = entry["reaching_time"], entry["hold_from"]
+    if entry["sliding_phase"]:
+        what = (f"δ_k − ε_k max|Δ_k| along the sliding phase (t ≥ {entry['sliding_from']:.4g} s),"
+                " Δ = Φ_M(Ẍ_plant − Ẍ_model): sufficient for holding the surface; the reaching "
+                f"phase needs δ {entry['delta_needed_reaching']:.4g} for K > |Δ| there "
+                "(sufficient, not required: reaching is checked by uncertain-reaching)")
+    else:
+        what = ("no sliding phase held over the last quarter: δ_k − ε_k max|Δ_k| over the whole "
+                "run, Δ = Φ_M(Ẍ_plant − Ẍ_model) (K > |Δ| throughout is sufficient for reaching "
+                "and holding)")
     return [
-        Check(f"uncertain-delta-margin-{name}", margin > 0, margin, 0.0,
-              f"δ_k − ε_k max|Δ_k| along the sliding phase ({entry['sliding_window']}, "
-              f"t ≥ {entry['sliding_from']:.4g} s), Δ = Φ_M(Ẍ_plant − Ẍ_model): sufficient for "
-              f"holding the surface; the reaching phase needs δ "
-              f"{entry['delta_needed_reaching']:.4g} for K > |Δ| there (sufficient, not "
-              "required: reaching is checked by uncertain-reaching)"),
+        Check(f"uncertain-delta-margin-{name}", margin > 0, margin, 0.0, what),
         Check(f"uncertain-reaching-{name}", reach is not None and reach <= hold_from, reach,
               hold_from, f"surface reached (band as nominal) and held over at least the last "
               f"{HOLD_FRACTION:.0%} of the run under uncertainty"),
