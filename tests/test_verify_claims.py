@@ -58,11 +58,11 @@ def test_nominally_behaving_loop_is_not_failed():
     there), yet the loop reaches as nominal and holds: the sliding-phase margin passes."""
     report = verify(small(uncertainty={"mass": 0.1, "inertia": 0.1}))
     assert report.passed, str(report)
-    nominal = verify(small())
     centroid = report.uncertainty["levels"][-1]
     assert centroid["delta_needed_reaching"] > centroid["delta"]        # transient: K < |Δ|
     assert centroid["delta_needed_sliding"] < 0.5 * centroid["delta"]
-    assert centroid["reaching_time"] == pytest.approx(nominal.levels[-1].reaching_time, rel=0.05)
+    nominal = report.levels[-1].reaching_time                            # the nominal run's
+    assert centroid["reaching_time"] == pytest.approx(nominal, rel=0.05)
     margin = checks(report)["uncertain-delta-margin-centroid"]
     assert "sliding phase" in margin.detail and "sufficient" in margin.detail
 
@@ -85,18 +85,19 @@ def test_late_reaching_under_uncertainty_fails(tmp_path, capsys):
     6 s. It reached before t_final (the old check passed) but did not hold the last quarter."""
     design = make_design([3, 3], **{**FAST, "gains": {**FAST["gains"], "delta": [2.0, 1.0, 0.6]},
                                     "verify": {"uncertainty": {"mass": 0.3, "inertia": 0.3}}})
-    report = verify(design)
-    late = checks(report)["uncertain-reaching-centroid"]
-    assert not late.passed and late.value < report.simulation["t_final"]
-    assert late.limit == pytest.approx((1 - HOLD_FRACTION) * report.simulation["t_final"])
-    # no sliding phase held over the last quarter: the margin is taken over the whole run
-    margin = report.uncertainty["levels"][-1]
-    assert margin["sliding_from"] == 0.0 and "not reached and held" in margin["sliding_window"]
-    assert {c.name for c in report.failed()} <= {"uncertain-reaching-centroid",
-                                                 "uncertain-delta-margin-centroid"}
     path = design.save(tmp_path / "d.toml")
-    assert main(["verify", str(path), "--quiet"]) == 1
+    assert main(["verify", str(path), "--quiet", "--json", str(tmp_path / "r.json")]) == 1
     assert "[FAIL] uncertain-reaching-centroid" in capsys.readouterr().out
+    report = json.loads((tmp_path / "r.json").read_text())
+    late = next(c for c in report["checks"] if c["name"] == "uncertain-reaching-centroid")
+    t_final = report["simulation"]["t_final"]
+    assert not late["passed"] and late["value"] < t_final      # reached before t_final …
+    assert late["limit"] == pytest.approx((1 - HOLD_FRACTION) * t_final)   # … but too late
+    # no sliding phase held over the last quarter: the margin is taken over the whole run
+    margin = report["uncertainty"]["levels"][-1]
+    assert margin["sliding_from"] == 0.0 and "not reached and held" in margin["sliding_window"]
+    assert {c["name"] for c in report["checks"] if not c["passed"]} <= {
+        "uncertain-reaching-centroid", "uncertain-delta-margin-centroid"}
 
 
 # --- item 6: time-scale separation -------------------------------------------------------------
@@ -144,7 +145,7 @@ def test_without_the_key_there_is_no_separation_check():
 # --- item 7: several seeded starts -------------------------------------------------------------
 
 def test_one_start_is_todays_report():
-    one, default = verify(small(initial_states=1)), verify(small())
+    one, default = verify(small(initial_states=1), t_final=2.0), verify(small(), t_final=2.0)
     a, b = one.to_dict(), default.to_dict()
     a["simulation"].pop("wall_time"), b["simulation"].pop("wall_time")
     assert a == b and "starts" not in a
@@ -169,29 +170,29 @@ def test_starts_follow_the_designs_initial_policy():
 def test_a_start_out_of_order_fails_reaching_order(tmp_path, capsys):
     """Seeds 9, 10, 11 of the same design: 9 and 10 reach in order, 11 does not (its inter
     level starts near its surface and reaches before intra). One start passes; three fail."""
-    assert verify(small()).passed
-    report = verify(small(initial_states=3))
-    order = checks(report)["reaching-order"]
-    assert not order.passed and order.value == pytest.approx(2 / 3) and order.limit == 1.0
-    assert "seeds 11" in order.detail
-    per_start = report.starts["per_start"]
-    assert [e["seed"] for e in per_start] == [9, 10, 11]
-    assert [e["reaching_order"] for e in per_start] == [True, True, False]
-    # the worst case of each figure
-    assert report.min_distance == min(e["min_distance"] for e in per_start)
-    assert report.peak_torque == max(e["peak_torque"] for e in per_start)
-    assert report.centroid_tracking_error == max(e["centroid_tracking_error"] for e in per_start)
-    for i, lv in enumerate(report.levels):
-        assert lv.reaching_time == max(e["reaching_times"][lv.name] for e in per_start), i
-    collision = checks(report)["collision"]
-    assert collision.value == pytest.approx(report.min_distance)
     path = small(initial_states=3).save(tmp_path / "d.toml")
     assert main(["verify", str(path), "--json", str(tmp_path / "r.json")]) == 1
     captured = capsys.readouterr()
     assert "[FAIL] reaching-order" in captured.out
     assert "start 3 of 3 (seed 11)" in captured.err          # a progress line per start
-    data = json.loads((tmp_path / "r.json").read_text())
-    assert data["starts"]["in_order"] == pytest.approx(2 / 3)
+    report = json.loads((tmp_path / "r.json").read_text())
+    found = {c["name"]: c for c in report["checks"]}
+    order = found["reaching-order"]
+    assert not order["passed"] and order["value"] == pytest.approx(2 / 3)
+    assert order["limit"] == 1.0 and "seeds 11" in order["detail"]
+    assert report["starts"]["in_order"] == pytest.approx(2 / 3)
+    per_start = report["starts"]["per_start"]
+    assert [e["seed"] for e in per_start] == [9, 10, 11]
+    assert [e["reaching_order"] for e in per_start] == [True, True, False]
+    assert per_start[0]["passed"]                      # seed 9 alone passes (test_simulate_verify)
+    # the worst case of each figure
+    assert report["min_distance"] == min(e["min_distance"] for e in per_start)
+    assert report["peak_torque"] == max(e["peak_torque"] for e in per_start)
+    assert report["centroid_tracking_error"] == max(e["centroid_tracking_error"]
+                                                    for e in per_start)
+    for lv in report["levels"]:
+        assert lv["reaching_time"] == max(e["reaching_times"][lv["name"]] for e in per_start)
+    assert found["collision"]["value"] == pytest.approx(report["min_distance"])
 
 
 @pytest.mark.parametrize("value", [0, 65, 2.5, True, "3"])
