@@ -193,6 +193,9 @@ def test_linearized_loop_eigenvalues(paper):
         assert view["levels"][lv.name]["slowest"] == pytest.approx(g.lam, rel=1e-9)
         assert view["levels"][lv.name]["fastest"] == pytest.approx(g.reaching_rate / phi,
                                                                    rel=1e-9)
+    # per-level blocks: every level's slowest mode is −λ = −1, so no spurious gap (the
+    # dominant-eigenvector grouping reported 0.005 and 200 here)
+    assert [gap["slowest_mode_ratio"] for gap in view["gaps"]] == pytest.approx([1.0, 1.0])
 
 
 @pytest.mark.slow

@@ -44,8 +44,9 @@ def worst(values: Sequence[float | None], pick: Callable = max) -> float | None:
     return pick(values)
 
 
-def merge_check(name: str, found: list[tuple[int, Check]], count: int) -> Check:
-    """One check over the starts where it ran (``found``: start index and check)."""
+def merge_check(name: str, found: list[tuple[int, Check]], seeds: list[int]) -> Check:
+    """One check over the starts where it ran (``found``: start index and check; start k
+    drawn from ``seeds[k]``)."""
     failed = [(k, c) for k, c in found if not c.passed]
     if failed:
         k, chosen = failed[0]
@@ -53,8 +54,8 @@ def merge_check(name: str, found: list[tuple[int, Check]], count: int) -> Check:
         valued = [(k, c) for k, c in found if c.value is not None]
         pick = min if _at_least(name) else max
         k, chosen = (pick(valued, key=lambda kc: kc[1].value) if valued else found[0])
-    note = (f"worst of {count} starts: start {k + 1}" + (f"; failed from {len(failed)}"
-                                                        if failed else ""))
+    note = (f"worst of {len(seeds)} starts: seed {seeds[k]}"
+            + (f"; failed from {len(failed)}" if failed else ""))
     return Check(name, not failed, chosen.value, chosen.limit,
                  f"{chosen.detail} [{note}]" if chosen.detail else f"[{note}]",
                  chosen.required)
@@ -71,7 +72,7 @@ def merge_checks(reports: list[Report], seeds: list[int]) -> list[Check]:
         if name == "reaching-order":
             out.append(order_check(found, seeds))
         else:
-            out.append(merge_check(name, found, len(reports)))
+            out.append(merge_check(name, found, seeds))
     return out
 
 
