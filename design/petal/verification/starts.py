@@ -11,9 +11,10 @@ report of K starts then gives
 * every figure at its worst: the least distance, the largest torques, errors, drift and
   times (a level that never reached or settled from some start has no time: None), the least
   decay rates and time-scale ratios;
-* the sections that belong to one run (``world``, ``closest_pairs``, ``potential``,
-  ``uncertainty``, ``eigen``, and the run kept for plots) from the worst start: the first start
-  that failed, else start 0;
+* the sections that belong to one run from one start: ``world`` from the start with the
+  largest tracking error, ``closest_pairs`` from the closest approach's, and ``potential``,
+  ``uncertainty``, ``eigen`` and the run kept for plots from the first start that failed, else
+  the first start (the design's own);
 * ``starts``: the seeds and, per start, its verdict, failed checks and main figures.
 """
 
