@@ -223,6 +223,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "min_distance": number(0.0, "m", "required minimum inter-robot distance", low=0.0,
                                high=MAX_COORDINATE),
         "max_torque": positive(None, "N m", "required peak |τ| bound (optional)"),
+        "separation": number(None, "", "required ratio of consecutive levels' sliding-phase "
+                             "decay rates (check `separation`; optional, absent = no check)",
+                             low=1.0, high=1e6),
+        "initial_states": integer(1, "starts", "verify from this many seeded starts (seeds "
+                                  "seed, seed+1, … of [simulation.initial]) and report the worst "
+                                  "case of each figure", low=1, high=64),
         "checks": composite("non-empty list of check names", None, "",
                             "checks that must pass (default: every check that applies); the "
                             "others are reported as informational (JUnit `skipped`)"),

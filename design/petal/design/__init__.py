@@ -19,6 +19,7 @@ from .spec import (
     SimulationSpec,
     VerifySpec,
     period_steps,
+    random_initial,
     replace,
     section_table,
 )
@@ -26,4 +27,4 @@ from .toml_writer import to_toml
 
 __all__ = ["Design", "Gains", "InitialState", "LevelGains", "SensingSpec", "SimulationSpec",
            "VerifySpec", "from_dict", "is_preset_argument", "load", "new_design",
-           "period_steps", "preset_names", "replace", "section_table", "to_toml"]
+           "period_steps", "preset_names", "random_initial", "replace", "section_table", "to_toml"]

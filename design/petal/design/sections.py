@@ -20,7 +20,15 @@ from ..robot import RobotParams
 from ..schema import SCHEMA
 from ..topology import Topology
 from . import values
-from .spec import Gains, InitialState, SensingSpec, SimulationSpec, VerifySpec, period_steps
+from .spec import (
+    Gains,
+    InitialState,
+    SensingSpec,
+    SimulationSpec,
+    VerifySpec,
+    period_steps,
+    random_initial,
+)
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
 
@@ -119,7 +127,7 @@ def initial(table: dict | None, n: int, trajectory) -> InitialState | None:
         box = table.get("box", [40.0, 40.0])
         width, height = values.numbers(box, 2, f"{w}.box", spec["box"], scalar_repeats=False)
         centre = np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
-        return InitialState.random(np.random.default_rng(seed), centre, (width, height), n)
+        return random_initial(n, centre, seed, (width, height))
     if "positions" not in table or "headings" not in table:
         raise DesignError(f"{w}: explicit initial state needs positions and headings "
                           "(or give seed and box)")

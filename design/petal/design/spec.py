@@ -60,12 +60,15 @@ class Gains:
 
 @dataclass(frozen=True)
 class InitialState:
-    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,))."""
+    """p(0), θ(0), v(0), θ̇(0) per robot (arrays of shape (n, 2), (n,), (n,), (n,)); ``seed``
+    and ``box`` [m] when drawn at random (:func:`random_initial`), None when given."""
 
     positions: np.ndarray
     headings: np.ndarray
     speeds: np.ndarray
     turn_rates: np.ndarray
+    seed: int | None = None
+    box: tuple[float, float] | None = None
 
     @classmethod
     def random(cls, rng: np.random.Generator, centre: np.ndarray, box: tuple[float, float],
@@ -75,6 +78,14 @@ class InitialState:
         ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``."""
         positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
         return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+
+
+def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
+                   ) -> InitialState:
+    """The random start of ``[simulation.initial]`` (seed, box): :meth:`InitialState.random`
+    from ``numpy.random.default_rng(seed)``, remembering its seed and box."""
+    start = InitialState.random(np.random.default_rng(seed), centre, box, n)
+    return dataclasses.replace(start, seed=seed, box=(float(box[0]), float(box[1])))
 
 
 @dataclass(frozen=True)
@@ -124,6 +135,8 @@ class VerifySpec:
     checks: tuple[str, ...] | None = None
     uncertainty: dict = field(default_factory=dict)
     uncertainty_seed: int = 0
+    separation: float | None = None
+    initial_states: int = 1
 
 
 @dataclass(frozen=True, eq=False)
