@@ -244,3 +244,25 @@ def test_backends_give_the_same_report_figures(period):
             continue
         assert figures_b[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
     assert [c["passed"] for c in a["checks"]] == [c["passed"] for c in b["checks"]]
+
+
+# --- the torque each level's law asks for, apart from cancelling the robots' own dynamics ----
+
+
+def test_a_spinning_robots_torque_is_drift_not_the_centroid_law():
+    """Robots started at 300 rad/s: the torque that cancels A Ẋ + C is reported as ``drift``,
+    and the level shares plus that share make up the applied torque (U is linear in F)."""
+    from petal.design import InitialState
+    from petal.verification.metrics import level_torques
+
+    design = small()
+    start = default_initial(design)
+    spun = InitialState(start.positions, start.headings, np.zeros(6), np.full(6, 300.0))
+    run = simulate(design, t_final=0.002, backend="c", initial=spun)
+    shares = level_torques(run)
+    assert shares["drift"] > 100 * shares["centroid"]
+    # U = Σ_k τ_k + τ_drift at every sample, so the peaks bound it; the levels alone do not
+    assert float(np.abs(run.U).max()) <= sum(shares.values()) * (1 + 1e-9)
+    assert float(np.abs(run.U).max()) > 10 * sum(v for k, v in shares.items() if k != "drift")
+    rest = level_torques(simulate(design, t_final=0.002, backend="c", initial=start))
+    assert rest["drift"] < shares["drift"] / 100

@@ -96,6 +96,8 @@ class Derivation:
     Z order; Fpot is the term each level's surface carries (0 where none), Fpot_dot its exact
     rate (reported in the robust mode too, where the controller leaves it out).
     ``virtual_input``: (t, X, Xdot, theta, thetadot) -> F (paper's F = Φ_M B U).
+    ``drift_compensation``: the same inputs -> Φ_M (A Ẋ + C), the part of −F that cancels the
+    robots' own dynamics (P Ż + R); F + it is what the levels' laws ask for.
     ``controller_given_switching``: (t, X, Xdot, theta, thetadot, sigma) -> U with sw(s) replaced
     by sigma (Z order): U is affine in sigma; sigma = 0 is the equivalent control u_eq, and a
     float target's own switching pattern gives the double reference it should match.
@@ -106,6 +108,7 @@ class Derivation:
     surfaces: ca.Function
     virtual_input: ca.Function
     controller_given_switching: ca.Function
+    drift_compensation: ca.Function
 
     @cached_property
     def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -222,4 +225,5 @@ def derive(design: Design) -> Derivation:
                                F_pot_rate], ["t", "X", "Xdot"],
                               ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
-    return Derivation(design, controller, surfaces_fn, virtual, given)
+    compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
+    return Derivation(design, controller, surfaces_fn, virtual, given, compensation)

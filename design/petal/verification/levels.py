@@ -28,11 +28,13 @@ from .report import Check, LevelReport
 
 
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
-                   slack_dt: float) -> list[LevelReport]:
+                   slack_dt: float, torques: dict[str, float] | None = None
+                   ) -> list[LevelReport]:
     """Per-level figures (docs/verification.md) on one run (times in steps of the controller:
-    dt, or the control period T of a sampled run)."""
+    dt, or the control period T of a sampled run); ``torques`` the run's
+    :func:`~.metrics.level_torques` when already computed."""
     d, t, dt = run.design, run.t, resolution(run.design, run.dt)
-    torques = level_torques(run)
+    torques = level_torques(run) if torques is None else torques
     out = []
     for lv, g in zip(d.topology.levels, d.level_gains(), strict=True):
         data = run.level(lv.name)
@@ -183,9 +185,16 @@ def reaching_order_check(levels: list[LevelReport]) -> Check:
     return Check("reaching-order", ordered, None, None, text)
 
 
-def level_summary(levels: list[LevelReport]) -> list[str]:
-    """The summary lines on reaching order and the sliding-phase decay rates."""
-    return order_summary(levels) + decay_summary(levels)
+def level_summary(levels: list[LevelReport], drift_torque: float | None = None) -> list[str]:
+    """The summary lines on reaching order, the sliding-phase decay rates and, with
+    ``drift_torque``, the peak torque of each level's law next to the share that cancels the
+    robots' own dynamics."""
+    lines = order_summary(levels) + decay_summary(levels)
+    if drift_torque is not None:
+        lines.append("Peak torque of each level's law: " + ", ".join(
+            f"{lv.name} {lv.torque_peak:.4g}" for lv in levels)
+            + f" N m; cancelling the robots' own dynamics (A Ẋ + C): {drift_torque:.4g} N m.")
+    return lines
 
 
 def order_summary(levels: list[LevelReport]) -> list[str]:

@@ -94,16 +94,25 @@ def wheel_torques_function(design: Design) -> ca.Function:
 
 
 def level_torques(run: SimulationResult) -> dict[str, float]:
-    """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F (F split by level)."""
+    """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F, and (key ``"drift"``) of the share
+    that cancels the robots' own dynamics: F = Σ_k F_k − Φ_M (A Ẋ + C), each level's F_k its
+    law's ask alone, so a robot spun fast shows its centripetal torque under ``drift``, not
+    under the level whose rows of Φ_M it shares."""
     d = run.design
-    F, = evaluate(d.symbolic.virtual_input, run.t, run.X, run.Xdot, run.theta, run.thetadot)
+    inputs = (run.t, run.X, run.Xdot, run.theta, run.thetadot)
+    F, = evaluate(d.symbolic.virtual_input, *inputs)
+    drift, = evaluate(d.symbolic.drift_compensation, *inputs)
+    laws = F + drift
     inv = d.cbt.inverse_coefficients()
     torques = wheel_torques_function(d)
-    out = {}
-    for lv in d.topology.levels:
-        cols = list(range(lv.offset, lv.offset + lv.size))
-        Fk = F[:, lv.slice()].reshape(len(run.t), lv.size, 2)
-        acc = np.einsum("rk,tkc->trc", inv[:, cols], Fk).reshape(len(run.t), -1)
+
+    def peak(rows: np.ndarray, cols: list[int]) -> float:
+        blocks = rows.reshape(len(run.t), len(cols), 2)
+        acc = np.einsum("rk,tkc->trc", inv[:, cols], blocks).reshape(len(run.t), -1)
         tau, = evaluate(torques, run.theta, acc)
-        out[lv.name] = float(np.abs(tau).max()) if tau.size else 0.0
+        return float(np.abs(tau).max()) if tau.size else 0.0
+
+    out = {lv.name: peak(laws[:, lv.slice()], list(range(lv.offset, lv.offset + lv.size)))
+           for lv in d.topology.levels}
+    out["drift"] = peak(-drift, list(range(inv.shape[1])))
     return out

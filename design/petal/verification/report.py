@@ -86,6 +86,7 @@ class Report:
     saturated_fraction_after_reaching: float = 0.0
     diverged_at: float | None = None       # the run ended early at this time
     separation: dict | None = None         # verify.separation: measured ratios (separation.py)
+    drift_torque_peak: float | None = None  # N m: the share of U cancelling A Ẋ + C (metrics)
     starts: dict | None = None             # verify.initial_states > 1: per start (starts.py)
     run: SimulationResult | None = field(default=None, repr=False, compare=False)
 

@@ -34,6 +34,7 @@ from .levels import (
     reaching_order_check,
     settled_checks,
 )
+from .metrics import level_torques
 from .potential_checks import potential_report
 from .report import Check, Report
 from .separation import (
@@ -81,7 +82,9 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     run = simulate(design, backend=backend, progress=progress, t_final=t_final,
                    plant_robots=plant_robots, initial=initial)
     step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
-    levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack)
+    shares = level_torques(run)
+    levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack,
+                            shares)
     checks = level_checks(levels, spec.reaching_slack, resolution(design, run.dt),
                           drift_tol=spec.reaching_drift)
     checks.append(reaching_order_check(levels))
@@ -100,7 +103,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     if separation is not None:
         checks.append(separation_check(separation))
     eig = eigen_figures(run, levels)
-    summary = (level_summary(levels) + ratio_summary(ratios, separation)
+    summary = (level_summary(levels, shares["drift"]) + ratio_summary(ratios, separation)
                + sampled_summary(run, levels, torque))
     potential = uncertainty = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
@@ -126,7 +129,8 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         peak_commanded_torque=torque["peak_commanded_torque"],
         torque_chatter=torque["torque_chatter"], saturated_fraction=torque["saturated_fraction"],
         saturated_fraction_after_reaching=torque["saturated_fraction_after_reaching"],
-        diverged_at=run.diverged_at, separation=separation, run=run)
+        diverged_at=run.diverged_at, separation=separation, run=run,
+        drift_torque_peak=shares["drift"])
 
 
 def require_only(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
