@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The paper's case end to end: install, derive, generate C, build, simulate (C backend),
 # verify the bounds (the paper's case and its time-scaled variant), plots; with the ARM
-# toolchain and QEMU, the Cortex-M4F firmware, the target check and the resource report.
+# toolchain and QEMU, the Cortex-M4F library, the target check and the resource report.
 # Everything lands in out/; the last line names every output written.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -25,11 +25,11 @@ petal verify sarkar-kar-3x3 --json out/report.json --junit out/report.xml --plot
 petal verify sarkar-kar-3x3-scaled --quiet --json out/report-scaled.json --plot out/plots || [ $? -eq 1 ]
 wrote+=(out/report.json out/report.xml out/report-scaled.json "out/plots/ (8 PNG)")
 if command -v arm-none-eabi-gcc >/dev/null && command -v qemu-system-arm >/dev/null; then
-  petal build sarkar-kar-3x3 --target cortex-m4 -o out/firmware > /dev/null
+  petal build sarkar-kar-3x3 --target cortex-m4 -o out/cortex-m4 > /dev/null
   petal target-check sarkar-kar-3x3 --quiet --json out/target-check.json
   petal resources sarkar-kar-3x3 --quiet --json out/resources.json
-  wrote+=(out/firmware/ out/target-check.json out/resources.json)
+  wrote+=(out/cortex-m4/ out/target-check.json out/resources.json)
 else
-  echo "(no ARM toolchain/QEMU: skipping the Cortex-M4F firmware; see README)"
+  echo "(no ARM toolchain/QEMU: skipping the Cortex-M4F library and checks; see README)"
 fi
 echo "done, wrote: ${wrote[*]}"
