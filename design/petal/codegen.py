@@ -203,10 +203,17 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
               "", f"#endif /* {P}_H */", ""]
     c = [banner, "#include <math.h>", f'#include "{prefix}.h"', ""]
     params = ["t_in", "X", "Xdot", "theta", "thetadot"]
-    c += [f"static void {prefix}_control_eval({real} t, const {real} X[], const {real} Xdot[],",
-          f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
-          f"  const {real} t_in[1] = {{t}};"]
-    c += emit_body(design.controller, options.precision, real, params, ["U"])
+    if design.safety.active:   # filter ∘ nominal, the filter from its own C (docs/safety.md)
+        from .safety.c_loop import control_eval_lines, header_lines
+
+        header[-3:-3] = header_lines(prefix, real)
+        c += control_eval_lines(design, options.precision, real, prefix, emit_body)
+    else:
+        c += [f"static void {prefix}_control_eval({real} t, const {real} X[], "
+              f"const {real} Xdot[],",
+              f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+              f"  const {real} t_in[1] = {{t}};"]
+        c += emit_body(design.controller, options.precision, real, params, ["U"])
     # A motor driver must never get a non-finite torque with OK: the law is evaluated into a
     # local buffer and U is written only when every component is finite.
     c += ["}", "",

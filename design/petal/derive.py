@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -104,6 +104,7 @@ class Derivation:
     surfaces: ca.Function
     virtual_input: ca.Function
     controller_given_switching: ca.Function
+    safety: Any = None   # petal.safety.loop.FilteredLaw with [safety] method = "cbf"
 
     @cached_property
     def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -209,15 +210,22 @@ def derive(design: Design) -> Derivation:
 
     F = ca.vertcat(*partial_inputs) - drift
     U = torques(F)
+    law = None
+    if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
+        from .safety.loop import FilteredLaw
+
+        law = FilteredLaw(design, t, X, Xdot, theta, thetadot)
+        U = law.torques(ca.vertcat(*partial_inputs))
 
     inputs = [t, X, Xdot, theta, thetadot]
     controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
     given = ca.Function("controller_given_switching", [*inputs, sigma],
-                        [torques(ca.vertcat(*given_inputs) - drift)], [*INPUT_NAMES, "sigma"],
+                        [torques(ca.vertcat(*given_inputs) - drift) if law is None
+                         else law.torques(ca.vertcat(*given_inputs))], [*INPUT_NAMES, "sigma"],
                         ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
                                F_pot_rate], ["t", "X", "Xdot"],
                               ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
-    return Derivation(design, controller, surfaces_fn, virtual, given)
+    return Derivation(design, controller, surfaces_fn, virtual, given, law)

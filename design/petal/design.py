@@ -34,6 +34,7 @@ from .limits import (
 )
 from .potential import MODES, PotentialSpec
 from .robot import RobotParams
+from .safety.spec import NO_SAFETY, SafetySettings, parse_safety
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from .topology import Topology, build_topology
 
@@ -164,6 +165,7 @@ class Design:
     potential: PotentialSpec | None = None
     torque_limits: tuple[float | None, ...] = ()
     sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
+    safety: SafetySettings = NO_SAFETY   # [safety] (petal.safety.spec); method "none" without
 
     @property
     def n_robots(self) -> int:
@@ -405,7 +407,8 @@ def from_dict(data: dict) -> Design:
     return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=description, source=json.loads(json.dumps(data)),
-                  potential=potential, torque_limits=torque_limits, sweep=_sweep(data))
+                  potential=potential, torque_limits=torque_limits, sweep=_sweep(data),
+                  safety=parse_safety(data.get("safety"), robots, torque_limits))
 
 
 def _text(value: Any, where: str, limit: int, *, allow_newlines: bool) -> str:

@@ -138,6 +138,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "δ_k/ε_k > max‖dF_pot,k/dt‖∞ + γ"),
         "margin": Key("number ≥ 0", 0.0, "m/s²", "γ of the robust mode's reaching condition"),
     },
+    "safety": {
+        "method": Key("\"none\" | \"cbf\"", "none", "",
+                      "cbf: the barrier-function safety filter between the law and the torques "
+                      "(docs/safety.md)"),
+        "distance": Key("number in (0, 1e6]", None, "m",
+                        "D_s kept between controlled points (default r_i + r_j + 0.02)"),
+        "max_acceleration": Key("number in (0, 1e6]", None, "m/s²",
+                                "a_max of the braking barrier (default half the acceleration "
+                                "robot.max_torque reaches in every direction, else 1)"),
+        "gain": Key("number in (0, 1e6]", 1.0, "s/m²", "γ of ḣ ≥ −γ h³"),
+        "neighbors": Key("int k or float radius", None, "robots or m",
+                         "the k nearest robots, or every robot within the radius (default "
+                         "k = min(n − 1, 32))"),
+        "deadlock_resolution": Key("bool", True, "",
+                                   "right-hand-rule turn of a robot stalled by the filter"),
+        "iterations": Key("int in 1..1000", 16, "sweeps",
+                          "Hildreth sweeps of a robot with several active pairs"),
+    },
     "verify.uncertainty": {
         "mass": Key("number in [0, 0.9]", 0.0, "relative", "plant mass off by this fraction"),
         "inertia": Key("number in [0, 0.9]", 0.0, "relative", "plant I off by this fraction"),

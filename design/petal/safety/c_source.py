@@ -29,7 +29,7 @@ from ..errors import DesignError
 from .barrier import COLLISION_MARGIN, SafetySpec
 
 PRECISIONS = ("double", "float")
-_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,40}\Z")
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,62}\Z")
 _MATH = ("sqrt", "fmax", "fabs", "floor")
 CELL_SLACK = 1.01      # radius grids: cells this much wider than the radius
 REACH_SLACK = 0.005    # cells of rounding slack in a radius query's reach
@@ -49,7 +49,7 @@ def _literal(value: float, precision: str) -> str:
 def _check(prefix: str, precision: str, n: int) -> None:
     if not isinstance(prefix, str) or not _IDENTIFIER.match(prefix):
         raise DesignError(f"safety: C prefix {prefix!r} is not an identifier "
-                          "([A-Za-z_][A-Za-z0-9_]*, at most 41 characters)")
+                          "([A-Za-z_][A-Za-z0-9_]*, at most 63 characters)")
     if precision not in PRECISIONS:
         raise DesignError(f"safety: precision {precision!r} is not double or float")
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:

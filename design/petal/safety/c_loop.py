@@ -1,0 +1,73 @@
+"""The generated C controller of a design with ``[safety] method = "cbf"``.
+
+:func:`petal.codegen.generate` emits ``<prefix>_control_eval`` from the CasADi controller's
+instruction list. With the filter the controller is filter ∘ nominal (:mod:`.loop`), and the
+filter is not emitted from CasADi (its CasADi form visits every pair, O(n²) code) but from the
+hand-written, heap-free C of :mod:`.c_source` with its uniform-grid neighbour search, O(n·k)
+per step. ``<prefix>_control_eval`` then reads::
+
+    a_nom = <prefix>_nominal_eval(t, X, Xdot, theta, thetadot)     (CasADi-emitted, Φ_M⁻¹ G)
+    a     = <prefix>_cbf_filter(X, Xdot, a_nom)                    (templates/cbf.c.in)
+    U     = <prefix>_torque_eval(Xdot, theta, thetadot, a)         (CasADi-emitted, B⁻¹(a − AẊ − C))
+
+and ``<prefix>_control`` keeps its finite-input and finite-output guards (``ERR_NONFINITE``,
+``ERR_NONFINITE_OUTPUT``), so a non-finite filtered torque is never returned with OK. The
+filter is also exported as ``<prefix>_safety_filter`` (it reports diag = [robots changed, largest
+residual, robots above the residual tolerance, deadlock turns]). Every name is the design's
+checked C prefix; no text from the design file reaches the C.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from .c_source import cbf_c_source, grid_c_source
+
+if TYPE_CHECKING:
+    from ..design import Design
+
+FILTER_DOC = ("/* CBF safety filter (docs/safety.md): a = the least-squares change of a_nom that\n"
+              " * keeps every neighbour pair's braking barrier h_ij >= 0; a_nom, a are the\n"
+              " * controlled points' accelerations [x1, y1, x2, y2, ...]. diag = [robots whose\n"
+              " * acceleration changed, largest residual, robots with a residual above the\n"
+              " * tolerance, deadlock turns]. Returns 0. Heap-free, reentrant. */")
+
+
+def header_lines(prefix: str, real: str) -> list[str]:
+    """The declaration of ``<prefix>_safety_filter`` for ``<prefix>.h``."""
+    return [FILTER_DOC,
+            f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
+            f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]);", ""]
+
+
+def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
+                       emit_body) -> list[str]:
+    """The C of the filtered ``<prefix>_control_eval`` up to (not including) its closing brace,
+    preceded by its helpers; ``emit_body`` is :func:`petal.codegen.emit_body`."""
+    law = design.symbolic.safety
+    n = design.n_robots
+    lines = [f"static void {prefix}_nominal_eval(const {real} t_in[], const {real} X[], "
+             f"const {real} Xdot[],",
+             f"    const {real} theta[], const {real} thetadot[], {real} a_nom[]) {{"]
+    lines += emit_body(law.nominal, precision, real, ["t_in", "X", "Xdot", "theta", "thetadot"],
+                       ["a_nom"])
+    lines += ["}", "", f"static void {prefix}_torque_eval(const {real} Xdot[], "
+              f"const {real} theta[], const {real} thetadot[],",
+              f"    const {real} a[], {real} U[]) {{"]
+    lines += emit_body(law.torque_map, precision, real, ["Xdot", "theta", "thetadot", "a"],
+                       ["U"])
+    lines += ["}", ""]
+    lines += grid_c_source(prefix, precision, n).splitlines()
+    lines += cbf_c_source(prefix, precision, law.spec, n).splitlines()
+    lines += ["", f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
+              f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
+              f"  return {prefix}_cbf_filter(X, Xdot, a_nom, a, diag);", "}", "",
+              f"static void {prefix}_control_eval({real} t, const {real} X[], "
+              f"const {real} Xdot[],",
+              f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+              f"  const {real} t_in[1] = {{t}};",
+              f"  {real} a_nom[{2 * n}], a[{2 * n}], diag[4];",
+              f"  {prefix}_nominal_eval(t_in, X, Xdot, theta, thetadot, a_nom);",
+              f"  (void){prefix}_cbf_filter(X, Xdot, a_nom, a, diag);",
+              f"  {prefix}_torque_eval(Xdot, theta, thetadot, a, U);"]
+    return lines

@@ -1,0 +1,84 @@
+"""The safety filter in the control loop: U = B⁻¹ (filter(a_nom) − A Ẋ − C).
+
+The derived law (:mod:`petal.derive`) gives, per level, the part G_k of the virtual input that
+is not P Ż + R, so that F = G − Φ_M (A Ẋ + C) and U = B⁻¹ Φ_M⁻¹ F. The acceleration the law
+asks of robot i's controlled point is therefore
+
+    a_nom = Φ_M⁻¹ G         (p̈ = A Ẋ + B U + C = Φ_M⁻¹ G, robot by robot),
+
+a function of (t, X, Ẋ) alone. With ``[safety] method = "cbf"`` the filter of
+:mod:`petal.safety.barrier` replaces a_nom by the least-squares closest a that satisfies every
+pair row, and the torques are the same map applied to it:
+
+    U_i = B_i(θ_i)⁻¹ (a_i − A_i(θ_i, θ̇_i) ṗ_i − C_i(θ_i, θ̇_i)).
+
+Where the filter leaves a_nom alone (a = a_nom bit for bit, no row violated) U equals the
+unfiltered law up to rounding (Φ_M⁻¹ is applied before, not after, the drift is subtracted).
+:class:`FilteredLaw` holds the three pieces as CasADi functions; the generated C
+(:mod:`petal.safety.c_loop`) evaluates the same nominal and torque functions around the
+hand-written C filter with its grid neighbour search.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import casadi as ca
+
+from .. import robot as rb
+from .casadi_filter import filter_function
+
+if TYPE_CHECKING:   # only for annotations: petal.design imports petal.safety.spec
+    from ..design import Design
+
+
+def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
+    return [v[2 * i:2 * i + 2] for i in range(n)]
+
+
+def barrier_spec_of(design: Design):
+    """The design's :class:`~petal.safety.barrier.SafetySpec` (radii from ``robot.radius``)."""
+    return design.safety.barrier_spec(tuple(p.radius for p in design.robots))
+
+
+class FilteredLaw:
+    """The filter ∘ nominal pieces of one design's controller (module docstring).
+
+    ``filter``: (X, Xdot, a_nom) → (a, diag), :func:`~petal.safety.casadi_filter.filter_function`;
+    ``torque_map``: (Xdot, theta, thetadot, a) → U; ``nominal``: (t, X, Xdot, theta, thetadot)
+    → a_nom (set by :meth:`torques` on its first call, from the law's G).
+    """
+
+    def __init__(self, design: Design, t: ca.SX, X: ca.SX, Xdot: ca.SX, theta: ca.SX,
+                 thetadot: ca.SX):
+        self.design = design
+        self.inputs = [t, X, Xdot, theta, thetadot]
+        self.spec = barrier_spec_of(design)
+        self.filter = filter_function(self.spec, "cbf_filter")
+        n = design.n_robots
+        a = ca.SX.sym("a", 2 * n)
+        torque = []
+        for i, p in enumerate(design.robots):
+            drift = (ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
+                     + rb.centripetal_term(p, theta[i], thetadot[i]))
+            torque.append(ca.mtimes(rb.input_matrix_inverse(p, theta[i]),
+                                    a[2 * i:2 * i + 2] - drift))
+        self.torque_map = ca.Function("torque_map", [Xdot, theta, thetadot, a],
+                                      [ca.vertcat(*torque)], ["Xdot", "theta", "thetadot", "a"],
+                                      ["U"])
+        self.nominal: ca.Function | None = None
+
+    def nominal_acceleration(self, G: ca.SX) -> ca.SX:
+        """a_nom = Φ_M⁻¹ G (2n, robot order) of the law's G (2n, Z order)."""
+        n = self.design.n_robots
+        return ca.vertcat(*self.design.cbt.inverse(_blocks(G, n)))
+
+    def torques(self, G: ca.SX) -> ca.SX:
+        """U of the filtered law for the law's G (an SX expression of the inputs)."""
+        a_nom = self.nominal_acceleration(G)
+        if self.nominal is None:
+            self.nominal = ca.Function("nominal_acceleration", self.inputs, [a_nom],
+                                       ["t", "X", "Xdot", "theta", "thetadot"], ["a_nom"])
+        _, X, Xdot, theta, thetadot = self.inputs
+        a, _ = self.filter(X, Xdot, a_nom)
+        return self.torque_map(Xdot, theta, thetadot, a)

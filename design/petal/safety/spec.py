@@ -1,0 +1,146 @@
+"""The ``[safety]`` section of a design file: parsed and validated into :class:`SafetySettings`.
+
+``method = "none"`` (the default, and what a design without the section has) leaves the
+controller exactly as derived; ``method = "cbf"`` puts the barrier-function filter of
+:mod:`petal.safety.barrier` between the sliding-mode law and the torque map (docs/safety.md).
+Every other key has a default that works when only ``method = "cbf"`` is given:
+
+* ``distance`` D_s [m]: default None, i.e. D_ij = r_i + r_j + 0.02 m from ``robot.radius``;
+* ``max_acceleration`` a_max [m/s²]: default the smallest
+  :func:`~petal.safety.barrier.default_max_acceleration` over the robots that have a
+  ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
+  else :data:`DEFAULT_MAX_ACCELERATION`;
+* ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
+  leaves a sliding-mode law's bang-bang nominal alone until a pair nears its braking bound
+  (with γ = 1 a pair 2 m apart at rest caps each robot's approach at 8 m/s², below a reaching
+  gain δ/ε, and the clipped chattering drives the formation off its surface);
+* ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
+  (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
+* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16).
+
+The right-hand rule of :func:`~petal.safety.barrier.deadlock_perturbation` runs here with
+``deadlock_speed`` = :data:`DEADLOCK_SPEED` (any speed) and ``deadlock_cosine`` =
+:data:`DEADLOCK_COSINE`: a sliding-mode nominal chatters (its direction wanders by tens of
+degrees at the reaching gain) and is stiff (a robot that has stalled is pulled straight back
+onto the blocked line), so the turn must start while the barrier brakes the pair, not after it
+has stopped. Measured on the head-on preset: with the barrier's own defaults (0.05 m/s, 0.95)
+the two pairs stall 0.44 m apart for good; with these they pass and reach their slots.
+
+Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import DesignError
+from .barrier import SafetySpec, default_max_acceleration
+
+METHODS = ("none", "cbf")
+DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max when no robot has a torque limit
+DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
+DEADLOCK_COSINE = 0.7            # the right-hand rule: a_nom within ~45° of the blocking normals
+DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
+DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
+DEFAULT_ITERATIONS = 16
+MAX_ITERATIONS = 1000
+MAX_SAFETY_VALUE = 1e6
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The resolved ``[safety]`` section (SI units; see the module docstring).
+
+    method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
+    max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
+    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps.
+    """
+
+    method: str = "none"
+    distance: float | None = None
+    max_acceleration: float = DEFAULT_MAX_ACCELERATION
+    gain: float = DEFAULT_GAIN
+    neighbors: int | float = 1
+    deadlock_resolution: bool = True
+    iterations: int = DEFAULT_ITERATIONS
+
+    @property
+    def active(self) -> bool:
+        """True when the filter is in the loop (``method = "cbf"``)."""
+        return self.method == "cbf"
+
+    def barrier_spec(self, radii: tuple[float, ...]) -> SafetySpec:
+        """The :class:`~petal.safety.barrier.SafetySpec` of these settings for robots of the
+        given radii (r_i = ``robot.radius``)."""
+        return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
+                          gain=self.gain, neighbors=self.neighbors, distance=self.distance,
+                          iterations=self.iterations,
+                          deadlock_resolution=self.deadlock_resolution,
+                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED)
+
+
+NO_SAFETY = SafetySettings()
+
+
+def _number(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and 0 < value <= MAX_SAFETY_VALUE):
+        raise DesignError(f"safety.{key}: expected a number in (0, {MAX_SAFETY_VALUE:g}], "
+                          f"got {str(value)[:40]!r}")
+    return float(value)
+
+
+def default_acceleration(robots, torque_limits) -> float:
+    """a_max when ``max_acceleration`` is not given: the smallest
+    ``default_max_acceleration`` over the robots with a torque limit, else
+    DEFAULT_MAX_ACCELERATION."""
+    bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
+              for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
+    return min(bounds) if bounds else DEFAULT_MAX_ACCELERATION
+
+
+def parse_safety(table: Any, robots, torque_limits) -> SafetySettings:
+    """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
+    ``robots`` are the design's :class:`~petal.robot.RobotParams`, ``torque_limits`` its
+    ``robot.max_torque`` per robot (() when none)."""
+    if table is None:
+        return NO_SAFETY
+    if not isinstance(table, dict):
+        raise DesignError(f"safety: expected a table [safety], got {str(table)[:40]!r}")
+    method = table.get("method", "none")
+    if method not in METHODS:
+        raise DesignError(f"safety.method: {str(method)[:40]!r} is not one of "
+                          f"{', '.join(METHODS)}")
+    n = len(robots)
+    distance = table.get("distance")
+    distance = None if distance is None else _number(distance, "distance")
+    a_max = table.get("max_acceleration")
+    a_max = (default_acceleration(robots, torque_limits) if a_max is None
+             else _number(a_max, "max_acceleration"))
+    gain = _number(table.get("gain", DEFAULT_GAIN), "gain")
+    neighbors = table.get("neighbors")
+    if neighbors is None:
+        neighbors = max(1, min(n - 1, DEFAULT_MAX_NEIGHBORS))
+    elif isinstance(neighbors, bool) or not isinstance(neighbors, int | float):
+        raise DesignError(f"safety.neighbors: expected an int k (nearest) or a float radius "
+                          f"[m], got {str(neighbors)[:40]!r}")
+    elif isinstance(neighbors, int):
+        if not 1 <= neighbors <= max(1, n - 1):
+            raise DesignError(f"safety.neighbors: k = {neighbors} must be in 1..{max(1, n - 1)} "
+                              "(the other robots)")
+    else:
+        neighbors = _number(neighbors, "neighbors")
+    resolution = table.get("deadlock_resolution", True)
+    if not isinstance(resolution, bool):
+        raise DesignError(f"safety.deadlock_resolution: expected true or false, "
+                          f"got {str(resolution)[:40]!r}")
+    iterations = table.get("iterations", DEFAULT_ITERATIONS)
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or not (
+            1 <= iterations <= MAX_ITERATIONS):
+        raise DesignError(f"safety.iterations: expected an int in 1..{MAX_ITERATIONS}, "
+                          f"got {str(iterations)[:40]!r}")
+    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations)
+    settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
+    return settings
