@@ -76,6 +76,9 @@ class Report:
     saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)
     saturated_fraction_after_reaching: float = 0.0
     diverged_at: float | None = None       # the run ended early at this time
+    min_barrier: float | None = None       # min over pairs and time of h_ij (m/s), with [safety]
+    deadlock: bool = False                 # robots stalled by the safety filter
+    safety: dict | None = None             # the filter's figures (petal.verification.safety_checks)
 
     def to_dict(self) -> dict:
         return jsonable(asdict(self))

@@ -47,6 +47,7 @@ from .bands import (
 from .reaching import ReachingLaw, law_kind
 from .renderers import fig
 from .report import Check, LevelReport, Report
+from .safety_checks import safety_verification, treat_level_checks
 
 # ---------------------------------------------------------------------------------------------
 # Measurements on a run
@@ -416,6 +417,12 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
         potential, more = potential_report(run, levels, closest[0])
         checks += more
         summary += potential["summary"]
+    safety = None
+    if design.safety.active:   # the filter's guarantee, docs/safety.md
+        safety, more = safety_verification(run)
+        checks += more + treat_level_checks(checks, levels, run, safety, slack,
+                                            resolution(design, run.dt))
+        summary.append(safety.pop("summary"))
     uncertainty = None
     if spec.uncertainty:
         uncertainty, more = _uncertain_run(design, backend, progress, t_final, slack)
@@ -449,7 +456,9 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
                     saturated_fraction=torque["saturated_fraction"],
                     saturated_fraction_after_reaching=torque[
                         "saturated_fraction_after_reaching"],
-                    diverged_at=run.diverged_at)
+                    diverged_at=run.diverged_at, safety=safety,
+                    min_barrier=None if safety is None else safety["min_barrier"],
+                    deadlock=False if safety is None else safety["deadlock"])
     report.centroid_tracking_error, report.world = world.centroid_tracking_error, world.to_dict()
     report.run = run  # the nominal run, for plots (not part of the JSON report)
     return report

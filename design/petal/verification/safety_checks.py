@@ -1,0 +1,190 @@
+"""Verification of the safety filter's guarantee (docs/safety.md, docs/verification.md).
+
+With ``[safety] method = "cbf"`` the run is replayed through the filter (the design's own
+CasADi pieces, :class:`petal.safety.loop.FilteredLaw`) at evaluation samples t_m (every
+recorded sample, or a uniform stride of them so that at most :data:`MAX_EVALUATIONS` are
+evaluated), and measured:
+
+* ``min_barrier``: min over every pair and every recorded sample of h_ij (m/s), the braking
+  barrier the filter keeps (:func:`petal.safety.barrier.pair_barrier`); check ``barrier``:
+  min_barrier ≥ −1e-6;
+* ``safety-distance``: min over pairs and samples of ‖p_i − p_j‖ − D_ij ≥ −1 mm;
+* activity: samples where the filter changed some robot's a (count, duration = count × the
+  evaluation spacing, intervals), the largest Hildreth residual, infeasible samples (a robot's
+  residual above the tolerance; check ``safety-feasible``, informational), right-hand-rule
+  turns;
+* deadlock: a robot slower than :data:`STALL_SPEED`, farther than :data:`STALL_DISTANCE` from
+  its formation slot X_d = Φ_M⁻¹ Z_d(t) and with its acceleration changed by the filter, for at
+  least :data:`DEADLOCK_TIME` without a break (or at the last sample); check ``deadlock``.
+
+Level checks (:func:`treat_level_checks`). The closed forms of the reaching time, the bound
+T* and the Lyapunov envelope assume the nominal law acts: where the filter modified the control
+before a level reached its surface, those checks become informational (they run and are
+reported, but cannot fail the verdict), the reaching order too, and a required
+``re-reaching-<level>`` check takes their place: after the filter's last release t_r the
+nominal law acts alone, ṡ_k = −K_k sgn(s_k), so the level must be in its band by
+t_r + ‖s_k(t_r)‖₂/K_k (+ reaching_slack steps and one evaluation spacing, the resolution at
+which activity is seen). ``reaching-<level>`` (the surface is reached
+at all) and the settling checks stay required.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..safety.barrier import pair_barrier
+from ..safety.loop import barrier_spec_of
+from ..simulation.result import SimulationResult
+from .report import Check, LevelReport
+
+MAX_EVALUATIONS = 4000   # filter replays per run (uniform stride over the records)
+STALL_SPEED = 0.05       # m/s
+STALL_DISTANCE = 0.05    # m from the formation slot
+DEADLOCK_TIME = 1.0      # s stalled with the filter active
+BARRIER_TOLERANCE = 1e-6  # m/s
+DISTANCE_TOLERANCE = 1e-3  # m
+DEFERRED = ("reaching-closed-form-", "reaching-bound-", "lyapunov-envelope-",
+            "reaching-drift-", "reaching-robust-bound-")
+CHUNK = 512
+
+
+def _map(f, columns: list[np.ndarray]):
+    """f evaluated at every row of the given (T, ·) arrays, as (T, ·) arrays."""
+    out = f.map(columns[0].shape[0])(*(c.T for c in columns))
+    out = out if isinstance(out, tuple | list) else [out]
+    return [np.array(v).T for v in out]
+
+
+def barrier_minimum(run: SimulationResult, spec) -> tuple[float, float]:
+    """(min over pairs and samples of h_ij, min of ‖p_i − p_j‖ − D_ij), in chunks of samples
+    (h as :func:`petal.safety.barrier.barrier_values`, vectorised over time)."""
+    n = run.design.n_robots
+    D = np.array([[spec.pair_distance(i, j) for j in range(n)] for i in range(n)])
+    index = np.arange(n)
+    sign = np.where(index[None, :] > index[:, None], 1.0, -1.0)
+    off = ~np.eye(n, dtype=bool)
+    h_min, gap_min = np.inf, np.inf
+    for k in range(0, len(run.t), CHUNK):
+        P = run.X[k:k + CHUNK].reshape(-1, n, 2)
+        V = run.Xdot[k:k + CHUNK].reshape(-1, n, 2)
+        dp, dv = P[:, :, None, :] - P[:, None, :, :], V[:, :, None, :] - V[:, None, :, :]
+        h, _, _ = pair_barrier(dp, dv, D, spec.max_acceleration, sign)
+        h_min = min(h_min, float(h[:, off].min()))
+        gap_min = min(gap_min, float((np.linalg.norm(dp, axis=3) - D)[:, off].min()))
+    return h_min, gap_min
+
+
+def _intervals(t: np.ndarray, flags: np.ndarray, spacing: float) -> list[list[float]]:
+    """[start, end) of each run of True flags at times t (end = last flagged + spacing)."""
+    out, start = [], None
+    for k, f in enumerate(flags):
+        if f and start is None:
+            start = t[k]
+        if start is not None and (not f or k == len(flags) - 1):
+            out.append([float(start), float(t[k - 1 if not f else k] + spacing)])
+            start = None
+    return out
+
+
+def _stalls(t: np.ndarray, stalled: np.ndarray) -> list[dict]:
+    """Per robot, the stretches stalled for ≥ DEADLOCK_TIME or until the last sample."""
+    found = []
+    for i in range(stalled.shape[1]):
+        for start, end in _intervals(t, stalled[:, i], 0.0):
+            if end - start >= DEADLOCK_TIME or end >= t[-1]:
+                found.append({"robot": i + 1, "start": start, "end": end})
+    return found
+
+
+def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
+    """The safety figures (JSON ``safety``; ``min_barrier`` and ``deadlock`` go top-level)
+    and the checks ``barrier``, ``safety-distance``, ``safety-feasible``, ``deadlock``."""
+    d = run.design
+    law, n = d.symbolic.safety, d.n_robots
+    spec = barrier_spec_of(d)
+    stride = max(1, -(-len(run.t) // MAX_EVALUATIONS))
+    idx = np.arange(0, len(run.t), stride)
+    t = run.t[idx]
+    spacing = float(run.t[min(stride, len(run.t) - 1)] - run.t[0]) if len(run.t) > 1 else 0.0
+    cols = [t[:, None], run.X[idx], run.Xdot[idx], run.theta[idx], run.thetadot[idx]]
+    a_nom, = _map(law.nominal, cols)
+    a, diag = _map(law.filter, [run.X[idx], run.Xdot[idx], a_nom])
+    changed = np.any((a != a_nom).reshape(len(t), n, 2), axis=2)
+    active = changed.any(axis=1)
+    zd = _map(d.symbolic.surfaces, cols[:3])[3]
+    slot = np.linalg.norm((run.X[idx] - d.cbt.apply_inverse(zd)).reshape(len(t), n, 2), axis=2)
+    speed = np.linalg.norm(run.Xdot[idx].reshape(len(t), n, 2), axis=2)
+    stalls = _stalls(t, changed & (speed < STALL_SPEED) & (slot > STALL_DISTANCE))
+    h_min, gap_min = barrier_minimum(run, spec) if n > 1 else (np.inf, np.inf)
+    intervals = _intervals(t, active, spacing)
+    infeasible = int(np.count_nonzero(diag[:, 2] > 0))
+    figures = {
+        "min_barrier": h_min if np.isfinite(h_min) else None,
+        "min_gap": gap_min if np.isfinite(gap_min) else None,
+        "deadlock": bool(stalls), "deadlocks": stalls,
+        "active_samples": int(active.sum()), "evaluated_samples": len(t),
+        "evaluation_spacing": spacing, "active_duration": float(active.sum() * spacing),
+        "active_intervals": intervals[:20], "active_interval_count": len(intervals),
+        "release_time": intervals[-1][1] if intervals else None,
+        "max_residual": float(diag[:, 1].max()), "infeasible_samples": infeasible,
+        "deadlock_turn_samples": int(np.count_nonzero(diag[:, 3] > 0)),
+        "max_acceleration": spec.max_acceleration, "gain": spec.gain,
+        "neighbors": spec.neighbors, "distance": spec.distance,
+        "deadlock_resolution": spec.deadlock_resolution,
+    }
+    checks = [
+        Check("barrier", h_min >= -BARRIER_TOLERANCE, figures["min_barrier"],
+              -BARRIER_TOLERANCE, "min over pairs and samples of the braking barrier h_ij "
+              f"(a_max {spec.max_acceleration:.4g} m/s²), in m/s"),
+        Check("safety-distance", gap_min >= -DISTANCE_TOLERANCE, figures["min_gap"],
+              -DISTANCE_TOLERANCE, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m"),
+        Check("safety-feasible", infeasible == 0, infeasible, 0,
+              f"evaluated samples with a robot's residual above "
+              f"{spec.residual_tolerance:g} m/s² (max residual {figures['max_residual']:.3g})",
+              required=False),
+        Check("deadlock", not stalls, len(stalls), 0,
+              f"robots stalled (< {STALL_SPEED:g} m/s, > {STALL_DISTANCE:g} m from the slot, "
+              f"filter active) for ≥ {DEADLOCK_TIME:g} s: "
+              + (", ".join(f"robot {s['robot']} {s['start']:.3g}–{s['end']:.3g} s"
+                           for s in stalls[:5]) or "none")),
+    ]
+    figures["summary"] = (
+        f"Safety filter (CBF, a_max {spec.max_acceleration:.4g} m/s², γ {spec.gain:g}): "
+        f"min barrier {h_min:.4g} m/s, min gap to D_ij {gap_min * 1e3:.4g} mm; active at "
+        f"{int(active.sum())} of {len(t)} evaluated samples ({figures['active_duration']:.4g} s"
+        f", {len(intervals)} intervals, released at "
+        + (f"{figures['release_time']:.4g} s" if intervals else "never active")
+        + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} right-hand-rule "
+        f"samples; deadlock: {'YES' if stalls else 'no'}.")
+    return figures, checks
+
+
+def treat_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
+                       figures: dict, slack_dt: float, dt: float) -> list[Check]:
+    """Mark the closed-form reaching, bound, envelope and order checks informational for the
+    levels whose reaching the filter interrupted, and return the ``re-reaching-<level>``
+    checks that replace them (module docstring)."""
+    release = figures["release_time"]
+    if release is None:
+        return []
+    first = figures["active_intervals"][0][0]
+    k = min(int(np.searchsorted(run.t, release)), len(run.t) - 1)
+    touched, added = [], []
+    for lv in levels:
+        if lv.reaching_time is not None and lv.reaching_time <= first:
+            continue
+        touched.append(lv.name)
+        s_release = float(np.linalg.norm(run.level(lv.name)["s"][k]))
+        bound = (float(run.t[k]) + s_release / lv.reaching_rate + slack_dt * dt
+                 + figures["evaluation_spacing"])   # activity is seen at that resolution
+        added.append(Check(f"re-reaching-{lv.name}", lv.reaching_time is not None
+                           and lv.reaching_time <= bound, lv.reaching_time, bound,
+                           f"in the band after the filter's last release t_r = "
+                           f"{run.t[k]:.4g} s by t_r + ‖s(t_r)‖₂/K (‖s(t_r)‖₂ = "
+                           f"{s_release:.3g} m/s)"))
+    note = " (informational: the safety filter modified the control before reaching)"
+    for c in checks:
+        if any(c.name == p + name for p in DEFERRED for name in touched) or (
+                c.name == "reaching-order" and touched):
+            c.required, c.detail = False, c.detail + note
+    return added
