@@ -1,0 +1,90 @@
+"""The [safety] section: defaults that work with only method = "cbf", one-line errors naming
+the key, and designs without it unchanged."""
+
+from __future__ import annotations
+
+import pytest
+
+import petal
+from petal.safety.barrier import default_max_acceleration
+from petal.safety.spec import DEFAULT_GAIN, DEFAULT_MAX_ACCELERATION, NO_SAFETY
+
+from ..conftest import make_design
+
+
+def _design(safety, robot=None, groups=(2, 2)):
+    sections = {"safety": safety}
+    if robot is not None:
+        sections["robot"] = robot
+    return make_design(list(groups), **sections)
+
+
+def test_without_a_section_the_method_is_none():
+    d = make_design([2, 2])
+    assert d.safety is NO_SAFETY and d.safety.method == "none" and not d.safety.active
+    assert d.symbolic.safety is None
+
+
+def test_defaults_with_only_the_method():
+    d = _design({"method": "cbf"})
+    s = d.safety
+    assert s.active and s.distance is None and s.gain == DEFAULT_GAIN
+    assert s.max_acceleration == DEFAULT_MAX_ACCELERATION      # no robot.max_torque
+    assert s.neighbors == 3 and s.deadlock_resolution and s.iterations == 16
+    spec = s.barrier_spec(tuple(p.radius for p in d.robots))
+    assert spec.pair_distance(0, 1) == pytest.approx(0.2 + 0.2 + 0.02)
+
+
+def test_max_acceleration_follows_the_torque_limits():
+    d = _design({"method": "cbf"}, robot={"max_torque": 2.0, "overrides": {"3": {
+        "max_torque": 0.5}}})
+    p = d.robots[0]
+    expected = default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius,
+                                        0.5)
+    assert d.safety.max_acceleration == pytest.approx(expected)
+    assert expected < default_max_acceleration(p.mass, p.inertia, p.offset, p.axle,
+                                               p.wheel_radius, 2.0)
+
+
+def test_explicit_values_and_a_radius():
+    d = _design({"method": "cbf", "distance": 0.6, "max_acceleration": 2.5, "gain": 10,
+                 "neighbors": 3.5, "deadlock_resolution": False, "iterations": 4})
+    s = d.safety
+    assert (s.distance, s.max_acceleration, s.gain, s.neighbors, s.deadlock_resolution,
+            s.iterations) == (0.6, 2.5, 10.0, 3.5, False, 4)
+    assert isinstance(s.neighbors, float)
+
+
+@pytest.mark.parametrize("table, key", [
+    ({"method": "qp"}, "safety.method"),
+    ({"method": "cbf", "distance": -1.0}, "safety.distance"),
+    ({"method": "cbf", "distance": float("nan")}, "safety.distance"),
+    ({"method": "cbf", "max_acceleration": 0}, "safety.max_acceleration"),
+    ({"method": "cbf", "gain": "big"}, "safety.gain"),
+    ({"method": "cbf", "neighbors": 0}, "safety.neighbors"),
+    ({"method": "cbf", "neighbors": 4}, "safety.neighbors"),       # only 3 other robots
+    ({"method": "cbf", "neighbors": True}, "safety.neighbors"),
+    ({"method": "cbf", "neighbors": -2.0}, "safety.neighbors"),
+    ({"method": "cbf", "deadlock_resolution": "yes"}, "safety.deadlock_resolution"),
+    ({"method": "cbf", "iterations": 0}, "safety.iterations"),
+    ({"method": "cbf", "radius": 1.0}, "safety.radius"),          # unknown key
+])
+def test_bad_values_are_one_line_errors_naming_the_key(table, key):
+    with pytest.raises(petal.DesignError) as info:
+        _design(table)
+    message = str(info.value)
+    assert message.startswith(key) and "\n" not in message
+
+
+def test_a_section_that_is_not_a_table():
+    with pytest.raises(petal.DesignError, match="safety"):
+        make_design([2, 2], safety="cbf")
+
+
+def test_method_none_generates_the_same_c_as_no_section():
+    from petal.codegen import generate
+
+    plain = generate(make_design([2, 2])).files
+    off = generate(_design({"method": "none"})).files
+    strip = petal.host.without_banner
+    assert {k: strip(v) for k, v in plain.items()} == {k: strip(v) for k, v in off.items()}
