@@ -13,9 +13,10 @@ evaluated), and measured:
   evaluation spacing, intervals), the largest Hildreth residual, infeasible samples (a robot's
   residual above the tolerance; check ``safety-feasible``, informational), right-hand-rule
   turns;
-* deadlock: a robot slower than :data:`STALL_SPEED`, farther than :data:`STALL_DISTANCE` from
-  its formation slot X_d = Φ_M⁻¹ Z_d(t) and with its acceleration changed by the filter, for at
-  least :data:`DEADLOCK_TIME` without a break (or at the last sample); check ``deadlock``.
+* deadlock: a robot that over some :data:`DEADLOCK_TIME` window moved less than
+  :data:`STALL_SPEED` × that time, was farther than :data:`STALL_DISTANCE` from its formation
+  slot X_d = Φ_M⁻¹ Z_d(t) at both ends, and had its acceleration changed by the filter at half
+  the window's samples or more; check ``deadlock``.
 
 Level checks (:func:`treat_level_checks`). The closed forms of the reaching time, the bound
 T* and the Lyapunov envelope assume the nominal law acts: where the filter modified the control
@@ -86,13 +87,29 @@ def _intervals(t: np.ndarray, flags: np.ndarray, spacing: float) -> list[list[fl
     return out
 
 
-def _stalls(t: np.ndarray, stalled: np.ndarray) -> list[dict]:
-    """Per robot, the stretches stalled for ≥ DEADLOCK_TIME or until the last sample."""
+def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray) -> list[dict]:
+    """Per robot, the stretches [t_k, t_k + DEADLOCK_TIME] over which it moved less than
+    STALL_SPEED·DEADLOCK_TIME, was farther than STALL_DISTANCE from its slot at both ends and had
+    its acceleration changed by the filter at half the samples or more (merged per robot).
+    Net displacement, not speed: a sliding-mode law keeps a stalled robot jittering."""
+    end = np.searchsorted(t, t + DEADLOCK_TIME * (1 - 1e-9))
+    ok = end < len(t)
+    k, k2 = np.nonzero(ok)[0], end[ok]
+    if k.size == 0:
+        return []
+    moved = np.linalg.norm(P[k2] - P[k], axis=2)
+    counts = np.vstack([np.zeros((1, changed.shape[1])), np.cumsum(changed, axis=0)])
+    share = (counts[k2 + 1] - counts[k]) / (k2 - k + 1)[:, None]
+    stalled = ((moved < STALL_SPEED * DEADLOCK_TIME) & (slot[k] > STALL_DISTANCE)
+               & (slot[k2] > STALL_DISTANCE) & (share >= 0.5))
     found = []
     for i in range(stalled.shape[1]):
-        for start, end in _intervals(t, stalled[:, i], 0.0):
-            if end - start >= DEADLOCK_TIME or end >= t[-1]:
-                found.append({"robot": i + 1, "start": start, "end": end})
+        windows = [(t[a], t[b]) for a, b, f in zip(k, k2, stalled[:, i], strict=True) if f]
+        for start, stop in windows:
+            if found and found[-1]["robot"] == i + 1 and start <= found[-1]["end"]:
+                found[-1]["end"] = float(max(found[-1]["end"], stop))
+            else:
+                found.append({"robot": i + 1, "start": float(start), "end": float(stop)})
     return found
 
 
@@ -113,8 +130,7 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     active = changed.any(axis=1)
     zd = _map(d.symbolic.surfaces, cols[:3])[3]
     slot = np.linalg.norm((run.X[idx] - d.cbt.apply_inverse(zd)).reshape(len(t), n, 2), axis=2)
-    speed = np.linalg.norm(run.Xdot[idx].reshape(len(t), n, 2), axis=2)
-    stalls = _stalls(t, changed & (speed < STALL_SPEED) & (slot > STALL_DISTANCE))
+    stalls = _stalls(t, run.X[idx].reshape(len(t), n, 2), slot, changed)
     h_min, gap_min = barrier_minimum(run, spec) if n > 1 else (np.inf, np.inf)
     intervals = _intervals(t, active, spacing)
     infeasible = int(np.count_nonzero(diag[:, 2] > 0))
@@ -143,8 +159,8 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
               f"{spec.residual_tolerance:g} m/s² (max residual {figures['max_residual']:.3g})",
               required=False),
         Check("deadlock", not stalls, len(stalls), 0,
-              f"robots stalled (< {STALL_SPEED:g} m/s, > {STALL_DISTANCE:g} m from the slot, "
-              f"filter active) for ≥ {DEADLOCK_TIME:g} s: "
+              f"robots stalled (moved < {STALL_SPEED * DEADLOCK_TIME:g} m in {DEADLOCK_TIME:g} s, "
+              f"> {STALL_DISTANCE:g} m from the slot, filter active): "
               + (", ".join(f"robot {s['robot']} {s['start']:.3g}–{s['end']:.3g} s"
                            for s in stalls[:5]) or "none")),
     ]
