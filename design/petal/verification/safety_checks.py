@@ -23,8 +23,9 @@ T* and the Lyapunov envelope assume the nominal law acts: where the filter modif
 before a level reached its surface, those checks become informational (they run and are
 reported, but cannot fail the verdict), the reaching order too, and a required
 ``re-reaching-<level>`` check takes their place: after the filter's last release t_r the
-nominal law acts alone, ṡ_k = −K_k sgn(s_k), so the level must be in its band by
-t_r + ‖s_k(t_r)‖₂/K_k (+ reaching_slack steps and one evaluation spacing, the resolution at
+nominal law acts alone, ṡ_k = −K_k sw(s_k), so the level must be in its band by
+t_r + T*_k(‖s_k(t_r)‖₂), the law's bound from t_r (‖s‖₂/K_k for sgn, plus the layer's
+logarithmic approach for sat and tanh; :class:`.reaching.ReachingLaw`) (+ reaching_slack steps and one evaluation spacing, the resolution at
 which activity is seen). ``reaching-<level>`` (the surface is reached
 at all) and the settling checks stay required.
 """
@@ -36,6 +37,7 @@ import numpy as np
 from ..safety.barrier import pair_barrier
 from ..safety.loop import barrier_spec_of
 from ..simulation.result import SimulationResult
+from .reaching import ReachingLaw, law_kind
 from .report import Check, LevelReport
 
 MAX_EVALUATIONS = 4000   # filter replays per run (uniform stride over the records)
@@ -191,12 +193,15 @@ def treat_level_checks(checks: list[Check], levels: list[LevelReport], run: Simu
             continue
         touched.append(lv.name)
         s_release = float(np.linalg.norm(run.level(lv.name)["s"][k]))
-        bound = (float(run.t[k]) + s_release / lv.reaching_rate + slack_dt * dt
+        law = ReachingLaw(law_kind(run.design.gains.switching),
+                          lv.reaching_rate_effective or lv.reaching_rate,
+                          run.design.gains.boundary_layer, lv.reaching_band)
+        bound = (float(run.t[k]) + law.bound(s_release) + slack_dt * dt
                  + figures["evaluation_spacing"])   # activity is seen at that resolution
         added.append(Check(f"re-reaching-{lv.name}", lv.reaching_time is not None
                            and lv.reaching_time <= bound, lv.reaching_time, bound,
                            f"in the band after the filter's last release t_r = "
-                           f"{run.t[k]:.4g} s by t_r + ‖s(t_r)‖₂/K (‖s(t_r)‖₂ = "
+                           f"{run.t[k]:.4g} s by t_r + T*(‖s(t_r)‖₂) (‖s(t_r)‖₂ = "
                            f"{s_release:.3g} m/s)"))
     note = " (informational: the safety filter modified the control before reaching)"
     for c in checks:
