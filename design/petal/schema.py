@@ -147,12 +147,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_acceleration": Key("number in (0, 1e6]", None, "m/s²",
                                 "a_max of the braking barrier (default half the acceleration "
                                 "robot.max_torque reaches in every direction, else 1)"),
-        "gain": Key("number in (0, 1e6]", 1.0, "s/m²", "γ of ḣ ≥ −γ h³"),
+        "gain": Key("number in (0, 1e6]", 1000.0, "s/m²",
+                    "γ of ḣ ≥ −γ h³ (large: the filter acts only near a pair's braking bound)"),
         "neighbors": Key("int k or float radius", None, "robots or m",
                          "the k nearest robots, or every robot within the radius (default "
                          "k = min(n − 1, 32))"),
         "deadlock_resolution": Key("bool", True, "",
-                                   "right-hand-rule turn of a robot stalled by the filter"),
+                                   "right-hand-rule turn of a robot the filter blocks head-on"),
         "iterations": Key("int in 1..1000", 16, "sweeps",
                           "Hildreth sweeps of a robot with several active pairs"),
     },

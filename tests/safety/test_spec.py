@@ -88,3 +88,13 @@ def test_method_none_generates_the_same_c_as_no_section():
     off = generate(_design({"method": "none"})).files
     strip = petal.host.without_banner
     assert {k: strip(v) for k, v in plain.items()} == {k: strip(v) for k, v in off.items()}
+
+
+def test_the_schema_states_the_parser_defaults():
+    from petal.schema import SCHEMA
+    from petal.safety.spec import DEFAULT_ITERATIONS
+
+    keys = SCHEMA["safety"]
+    assert keys["method"].default == "none" and keys["gain"].default == DEFAULT_GAIN
+    assert keys["iterations"].default == DEFAULT_ITERATIONS
+    assert keys["deadlock_resolution"].default is True
