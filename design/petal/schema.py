@@ -146,7 +146,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "D_s kept between controlled points (default r_i + r_j + 0.02)"),
         "max_acceleration": Key("number in (0, 1e6]", None, "m/s²",
                                 "a_max of the braking barrier (default half the acceleration "
-                                "robot.max_torque reaches in every direction, else 1)"),
+                                "robot.max_torque reaches in every direction, at most 1)"),
         "gain": Key("number in (0, 1e6]", 1000.0, "s/m²",
                     "γ of ḣ ≥ −γ h³ (large: the filter acts only near a pair's braking bound)"),
         "neighbors": Key("int k or float radius", None, "robots or m",

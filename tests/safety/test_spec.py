@@ -42,8 +42,9 @@ def test_max_acceleration_follows_the_torque_limits():
     expected = default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius,
                                         0.5)
     assert d.safety.max_acceleration == pytest.approx(expected)
-    assert expected < default_max_acceleration(p.mass, p.inertia, p.offset, p.axle,
-                                               p.wheel_radius, 2.0)
+    assert expected < DEFAULT_MAX_ACCELERATION
+    strong = _design({"method": "cbf"}, robot={"max_torque": 20.0})     # 25 m/s² by torque
+    assert strong.safety.max_acceleration == DEFAULT_MAX_ACCELERATION   # the measured cap
 
 
 def test_explicit_values_and_a_radius():

@@ -9,7 +9,7 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
 * ``max_acceleration`` a_max [m/s²]: default the smallest
   :func:`~petal.safety.barrier.default_max_acceleration` over the robots that have a
   ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
-  else :data:`DEFAULT_MAX_ACCELERATION`;
+  capped at :data:`DEFAULT_MAX_ACCELERATION` (see :func:`default_acceleration`);
 * ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
   leaves a sliding-mode law's bang-bang nominal alone until a pair nears its braking bound
   (with γ = 1 a pair 2 m apart at rest caps each robot's approach at 8 m/s², below a reaching
@@ -39,7 +39,7 @@ from ..errors import DesignError
 from .barrier import SafetySpec, default_max_acceleration
 
 METHODS = ("none", "cbf")
-DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max when no robot has a torque limit
+DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
 DEADLOCK_COSINE = 0.7            # the right-hand rule: a_nom within ~45° of the blocking normals
 DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
@@ -94,11 +94,14 @@ def _number(value: Any, key: str) -> float:
 
 def default_acceleration(robots, torque_limits) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest
-    ``default_max_acceleration`` over the robots with a torque limit, else
-    DEFAULT_MAX_ACCELERATION."""
+    ``default_max_acceleration`` over the robots with a torque limit, and at most
+    DEFAULT_MAX_ACCELERATION. The cap is measured, not derived: a larger a_max lets pairs close
+    faster, and in a crowd the rows of a robot squeezed between fast neighbours stop being
+    jointly feasible (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques:
+    a_max 1 m/s² passes, 3 m/s² collides)."""
     bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
               for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
-    return min(bounds) if bounds else DEFAULT_MAX_ACCELERATION
+    return min([*bounds, DEFAULT_MAX_ACCELERATION])
 
 
 def parse_safety(table: Any, robots, torque_limits) -> SafetySettings:
