@@ -37,7 +37,10 @@ HARNESS = r"""
 #include "PREFIX.h"
 static const double t0 = T0, X[] = {XS}, Xdot[] = {VS}, theta[] = {TH}, thetadot[] = {W};
 static double U[2 * N];
-__attribute__((noinline)) int bench(void) { return PREFIX_control(t0, X, Xdot, theta, thetadot, U); }
+__attribute__((noinline)) int bench(void)
+{
+    return PREFIX_control(t0, X, Xdot, theta, thetadot, U);
+}
 int main(void) { return bench(); }
 """
 

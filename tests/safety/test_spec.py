@@ -92,8 +92,8 @@ def test_method_none_generates_the_same_c_as_no_section():
 
 
 def test_the_schema_states_the_parser_defaults():
-    from petal.schema import SCHEMA
     from petal.safety.spec import DEFAULT_ITERATIONS
+    from petal.schema import SCHEMA
 
     keys = SCHEMA["safety"]
     assert keys["method"].default == "none" and keys["gain"].default == DEFAULT_GAIN

@@ -25,9 +25,9 @@ reported, but cannot fail the verdict), the reaching order too, and a required
 ``re-reaching-<level>`` check takes their place: after the filter's last release t_r the
 nominal law acts alone, ṡ_k = −K_k sw(s_k), so the level must be in its band by
 t_r + T*_k(‖s_k(t_r)‖₂), the law's bound from t_r (‖s‖₂/K_k for sgn, plus the layer's
-logarithmic approach for sat and tanh; :class:`.reaching.ReachingLaw`) (+ reaching_slack steps and one evaluation spacing, the resolution at
-which activity is seen). ``reaching-<level>`` (the surface is reached
-at all) and the settling checks stay required.
+logarithmic approach for sat and tanh; :class:`.reaching.ReachingLaw`), plus reaching_slack
+steps and one evaluation spacing (the resolution at which activity is seen).
+``reaching-<level>`` (the surface is reached at all) and the settling checks stay required.
 """
 
 from __future__ import annotations
