@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 
-from .. import robot as rb
+from ..robot import centripetal_term, drift_matrix, input_matrix_inverse
 from .casadi_filter import filter_function
 
 if TYPE_CHECKING:   # only for annotations: petal.design imports petal.safety.spec
@@ -59,9 +59,9 @@ class FilteredLaw:
         a = ca.SX.sym("a", 2 * n)
         torque = []
         for i, p in enumerate(design.robots):
-            drift = (ca.mtimes(rb.drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
-                     + rb.centripetal_term(p, theta[i], thetadot[i]))
-            torque.append(ca.mtimes(rb.input_matrix_inverse(p, theta[i]),
+            drift = (ca.mtimes(drift_matrix(p, theta[i], thetadot[i]), Xdot[2 * i:2 * i + 2])
+                     + centripetal_term(p, theta[i], thetadot[i]))
+            torque.append(ca.mtimes(input_matrix_inverse(p, theta[i]),
                                     a[2 * i:2 * i + 2] - drift))
         self.torque_map = ca.Function("torque_map", [Xdot, theta, thetadot, a],
                                       [ca.vertcat(*torque)], ["Xdot", "theta", "thetadot", "a"],
