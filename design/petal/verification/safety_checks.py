@@ -16,7 +16,9 @@ evaluated), and measured:
 * deadlock: a robot that over some :data:`DEADLOCK_TIME` window moved less than
   :data:`STALL_SPEED` × that time, was farther than :data:`STALL_DISTANCE` from its formation
   slot X_d = Φ_M⁻¹ Z_d(t) at both ends, and had its acceleration changed by the filter at half
-  the window's samples or more; check ``deadlock``.
+  the window's samples or more is *stalled*; a stall that lasts to the end of the run or
+  :data:`PERSISTENT_STALL` or longer is a *deadlock* (check ``deadlock``): robots that wait
+  a moment in a crowd and then go on are counted (``stall_count``), not failed.
 
 Level checks (:func:`treat_level_checks`). The closed forms of the reaching time, the bound
 T* and the Lyapunov envelope assume the nominal law acts: where the filter modified the control
@@ -43,7 +45,8 @@ from .report import Check, LevelReport
 MAX_EVALUATIONS = 4000   # filter replays per run (uniform stride over the records)
 STALL_SPEED = 0.05       # m/s
 STALL_DISTANCE = 0.05    # m from the formation slot
-DEADLOCK_TIME = 1.0      # s stalled with the filter active
+DEADLOCK_TIME = 1.0      # s stalled with the filter active: a stall
+PERSISTENT_STALL = 5.0   # s: a stall this long, or one that lasts to the end, is a deadlock
 BARRIER_TOLERANCE = 1e-6  # m/s
 DISTANCE_TOLERANCE = 1e-3  # m
 DEFERRED = ("reaching-closed-form-", "reaching-bound-", "lyapunov-envelope-",
@@ -133,13 +136,16 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     zd = _map(d.symbolic.surfaces, cols[:3])[3]
     slot = np.linalg.norm((run.X[idx] - d.cbt.apply_inverse(zd)).reshape(len(t), n, 2), axis=2)
     stalls = _stalls(t, run.X[idx].reshape(len(t), n, 2), slot, changed)
+    deadlocks = [s for s in stalls
+                 if s["end"] >= t[-1] or s["end"] - s["start"] >= PERSISTENT_STALL]
     h_min, gap_min = barrier_minimum(run, spec) if n > 1 else (np.inf, np.inf)
     intervals = _intervals(t, active, spacing)
     infeasible = int(np.count_nonzero(diag[:, 2] > 0))
     figures = {
         "min_barrier": h_min if np.isfinite(h_min) else None,
         "min_gap": gap_min if np.isfinite(gap_min) else None,
-        "deadlock": bool(stalls), "deadlocks": stalls,
+        "deadlock": bool(deadlocks), "deadlocks": deadlocks, "stalls": stalls[:50],
+        "stall_count": len(stalls),
         "active_samples": int(active.sum()), "evaluated_samples": len(t),
         "evaluation_spacing": spacing, "active_duration": float(active.sum() * spacing),
         "active_intervals": intervals[:20], "active_interval_count": len(intervals),
@@ -160,11 +166,14 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
               f"evaluated samples with a robot's residual above "
               f"{spec.residual_tolerance:g} m/s² (max residual {figures['max_residual']:.3g})",
               required=False),
-        Check("deadlock", not stalls, len(stalls), 0,
+        Check("deadlock", not deadlocks, len(deadlocks), 0,
               f"robots stalled (moved < {STALL_SPEED * DEADLOCK_TIME:g} m in {DEADLOCK_TIME:g} s, "
-              f"> {STALL_DISTANCE:g} m from the slot, filter active): "
+              f"> {STALL_DISTANCE:g} m from the slot, filter active) to the end or for "
+              f"≥ {PERSISTENT_STALL:g} s: "
               + (", ".join(f"robot {s['robot']} {s['start']:.3g}–{s['end']:.3g} s"
-                           for s in stalls[:5]) or "none")),
+                           for s in deadlocks[:5]) or "none")
+              + (f" ({len(stalls) - len(deadlocks)} shorter stalls resolved)"
+                 if len(stalls) > len(deadlocks) else "")),
     ]
     figures["summary"] = (
         f"Safety filter (CBF, a_max {spec.max_acceleration:.4g} m/s², γ {spec.gain:g}): "
@@ -173,7 +182,8 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         f", {len(intervals)} intervals, released at "
         + (f"{figures['release_time']:.4g} s" if intervals else "never active")
         + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} right-hand-rule "
-        f"samples; deadlock: {'YES' if stalls else 'no'}.")
+        f"samples; {len(stalls)} stalls ≥ {DEADLOCK_TIME:g} s; deadlock: "
+        f"{'YES' if deadlocks else 'no'}.")
     return figures, checks
 
 
