@@ -23,8 +23,9 @@ The right-hand rule of :func:`~petal.safety.barrier.deadlock_perturbation` runs 
 :data:`DEADLOCK_COSINE`: a sliding-mode nominal chatters (its direction wanders by tens of
 degrees at the reaching gain) and is stiff (a robot that has stalled is pulled straight back
 onto the blocked line), so the turn must start while the barrier brakes the pair, not after it
-has stopped. Measured on the head-on preset: with the barrier's own defaults (0.05 m/s, 0.95)
-the two pairs stall 0.44 m apart for good; with these they pass and reach their slots.
+has stopped. Measured on the head-on preset with the sign law: with the barrier's defaults
+(0.05 m/s, 0.95) the two pairs stall 0.44 m apart for good; with these they pass and reach
+their slots.
 
 Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
 """
