@@ -19,6 +19,7 @@ checked C prefix; no text from the design file reaches the C.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from .c_source import cbf_c_source, grid_c_source
@@ -41,7 +42,7 @@ def header_lines(prefix: str, real: str) -> list[str]:
 
 
 def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
-                       emit_body) -> list[str]:
+                       emit_body: Callable[..., list[str]]) -> list[str]:
     """The C of the filtered ``<prefix>_control_eval`` up to (not including) its closing brace,
     preceded by its helpers; ``emit_body`` is :func:`petal.codegen.emit_body`."""
     law = design.symbolic.safety

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 
 from ..robot import centripetal_term, drift_matrix, input_matrix_inverse
+from .barrier import SafetySpec
 from .casadi_filter import filter_function
 
 if TYPE_CHECKING:   # only for annotations: petal.design imports petal.safety.spec
@@ -36,7 +37,7 @@ def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
     return [v[2 * i:2 * i + 2] for i in range(n)]
 
 
-def barrier_spec_of(design: Design):
+def barrier_spec_of(design: Design) -> SafetySpec:
     """The design's :class:`~petal.safety.barrier.SafetySpec` (radii from ``robot.radius``)."""
     return design.safety.barrier_spec(tuple(p.radius for p in design.robots))
 

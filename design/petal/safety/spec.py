@@ -33,11 +33,15 @@ Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import DesignError
 from .barrier import SafetySpec, default_max_acceleration
+
+if TYPE_CHECKING:
+    from ..robot import RobotParams
 
 METHODS = ("none", "cbf")
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
@@ -93,7 +97,8 @@ def _number(value: Any, key: str) -> float:
     return float(value)
 
 
-def default_acceleration(robots, torque_limits) -> float:
+def default_acceleration(robots: Sequence[RobotParams],
+                         torque_limits: Sequence[float | None]) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest
     ``default_max_acceleration`` over the robots with a torque limit, and at most
     DEFAULT_MAX_ACCELERATION. The cap is measured, not derived: a larger a_max lets pairs close
@@ -105,7 +110,8 @@ def default_acceleration(robots, torque_limits) -> float:
     return min([*bounds, DEFAULT_MAX_ACCELERATION])
 
 
-def parse_safety(table: Any, robots, torque_limits) -> SafetySettings:
+def parse_safety(table: Any, robots: Sequence[RobotParams],
+                 torque_limits: Sequence[float | None]) -> SafetySettings:
     """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
     ``robots`` are the design's :class:`~petal.robot.RobotParams`, ``torque_limits`` its
     ``robot.max_torque`` per robot (() when none)."""

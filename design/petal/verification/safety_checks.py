@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..safety.barrier import pair_barrier
+from ..safety.barrier import SafetySpec, pair_barrier
 from ..safety.loop import barrier_spec_of
 from ..simulation.result import SimulationResult
 from .reaching import ReachingLaw, law_kind
@@ -61,7 +61,7 @@ def _map(f, columns: list[np.ndarray]):
     return [np.array(v).T for v in out]
 
 
-def barrier_minimum(run: SimulationResult, spec) -> tuple[float, float]:
+def barrier_minimum(run: SimulationResult, spec: SafetySpec) -> tuple[float, float]:
     """(min over pairs and samples of h_ij, min of ‖p_i − p_j‖ − D_ij), in chunks of samples
     (h as :func:`petal.safety.barrier.barrier_values`, vectorised over time)."""
     n = run.design.n_robots
