@@ -248,6 +248,24 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        "verify checks δ_k/ε_k > max‖dF_pot,k/dt‖∞ + γ", "exact", "robust"),
         "margin": number(0.0, "m/s²", "γ of the robust mode's reaching condition", low=0.0),
     },
+    "safety": {
+        "method": choice("none", "cbf: the barrier-function safety filter between the law and "
+                         "the torques (docs/safety.md)", "none", "cbf"),
+        "distance": positive(None, "m", "D_s kept between controlled points (default r_i + r_j "
+                             "+ 0.02)", 1e6),
+        "max_acceleration": positive(None, "m/s²", "a_max of the braking barrier (default half "
+                                     "the acceleration robot.max_torque reaches in every "
+                                     "direction, at most 1)", 1e6),
+        "gain": positive(1000.0, "s/m²", "γ of ḣ ≥ −γ h³ (large: the filter acts only near a "
+                         "pair's braking bound)", 1e6),
+        "neighbors": composite("int k or float radius", None, "robots or m",
+                               "the k nearest robots, or every robot within the radius (default "
+                               "k = min(n − 1, 32))"),
+        "deadlock_resolution": flag(True, "right-hand-rule turn of a robot the filter blocks "
+                                    "head-on"),
+        "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several active "
+                              "pairs", low=1, high=1000),
+    },
     "verify.uncertainty": {
         "mass": _relative("mass"),
         "inertia": _relative("I"),

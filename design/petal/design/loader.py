@@ -20,6 +20,7 @@ from .._escape import one_line
 from ..cbt import build_cbt
 from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
+from ..safety.spec import parse_safety
 from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from ..topology import build_topology
 from . import sections, values
@@ -100,6 +101,7 @@ def from_dict(data: dict) -> Design:
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=description, source=json.loads(json.dumps(data)),
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
+                  safety=parse_safety(data.get("safety"), robots, torque_limits),
                   rebuild=from_dict)
 
 

@@ -25,6 +25,7 @@ from ..cbt import CBT
 from ..errors import DesignError
 from ..potential import PotentialSpec
 from ..robot import RobotParams
+from ..safety.spec import NO_SAFETY, SafetySettings
 from ..topology import Topology
 from .html import design_html
 from .summary import text_summary
@@ -162,6 +163,7 @@ class Design:
     potential: PotentialSpec | None = None
     torque_limits: tuple[float | None, ...] = ()
     sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
+    safety: SafetySettings = NO_SAFETY   # [safety] (petal.safety.spec); method "none" without
     # The loader that built this design (petal.design.loader.from_dict): copies with changed
     # keys are validated exactly as the original.
     rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)

@@ -89,6 +89,9 @@ class Report:
     drift_torque_peak: float | None = None  # N m: the share of U cancelling A Ẋ + C (metrics)
     starts: dict | None = None             # verify.initial_states > 1: per start (starts.py)
     run: SimulationResult | None = field(default=None, repr=False, compare=False)
+    min_barrier: float | None = None       # min over pairs and time of h_ij (m/s), with [safety]
+    deadlock: bool = False                 # robots stalled by the safety filter
+    safety: dict | None = None             # the filter's figures (petal.verification.safety_checks)
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)

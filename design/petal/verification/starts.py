@@ -21,6 +21,7 @@ report of K starts then gives
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 
 from .levels import decay_summary
@@ -140,6 +141,7 @@ def worst_case(reports: list[Report], seeds: list[int]) -> Report:
     closest = min(reports, key=lambda r: r.min_distance)
     tracking = [r.centroid_tracking_error for r in reports]
     far = reports[tracking.index(worst(tracking))] if None not in tracking else pick
+    tightest = min(reports, key=_barrier)   # the start closest to breaking the barrier
     spec = reports[0].separation
     separation = None if spec is None else separation_figures(ratios, spec["required"])
     per_start = [start_figures(s, r) for s, r in zip(seeds, reports, strict=True)]
@@ -168,4 +170,11 @@ def worst_case(reports: list[Report], seeds: list[int]) -> Report:
         diverged_at=min(diverged) if diverged else None, separation=separation,
         starts={"count": len(reports), "seeds": seeds, "in_order": order.value,
                 "per_start": per_start},
-        run=pick.run)
+        run=pick.run, drift_torque_peak=worst([r.drift_torque_peak for r in reports], max),
+        safety=tightest.safety, min_barrier=tightest.min_barrier,
+        deadlock=any(r.deadlock for r in reports))
+
+
+def _barrier(report: Report) -> float:
+    """A start's min_barrier for picking the worst (inf without a filter)."""
+    return math.inf if report.min_barrier is None else report.min_barrier

@@ -37,6 +37,7 @@ from .levels import (
 from .metrics import level_torques
 from .potential_checks import potential_report
 from .report import Check, Report
+from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
     eigen_figures,
     ratio_summary,
@@ -105,11 +106,16 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     eig = eigen_figures(run, levels)
     summary = (level_summary(levels, shares["drift"]) + ratio_summary(ratios, separation)
                + sampled_summary(run, levels, torque))
-    potential = uncertainty = None
+    potential = uncertainty = safety = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         potential, more = potential_report(run, levels, distances["closest"][0])
         checks += more
         summary += potential["summary"]
+    if design.safety.active:   # the filter's guarantee, docs/safety.md
+        safety, more = safety_verification(run)
+        checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
+                                            resolution(design, run.dt))
+        summary.append(safety.pop("summary"))
     if spec.uncertainty:
         uncertainty, more = uncertain_run(design, backend, progress, t_final,
                                           spec.reaching_slack, initial)
@@ -130,7 +136,9 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         torque_chatter=torque["torque_chatter"], saturated_fraction=torque["saturated_fraction"],
         saturated_fraction_after_reaching=torque["saturated_fraction_after_reaching"],
         diverged_at=run.diverged_at, separation=separation, run=run,
-        drift_torque_peak=shares["drift"])
+        drift_torque_peak=shares["drift"], safety=safety,
+        min_barrier=None if safety is None else safety["min_barrier"],
+        deadlock=False if safety is None else safety["deadlock"])
 
 
 def require_only(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
