@@ -127,3 +127,18 @@ def test_json_keeps_the_pinned_fields(nominal, tmp_path):
     data = json.loads((tmp_path / "r.json").read_text())
     assert {"min_distance", "centroid_tracking_error"} <= set(data)
     assert "collision" in {c["name"] for c in data["checks"]}
+
+
+def test_the_world_limits_hold_the_sign_laws_band_and_no_more():
+    """The allowance is the sign law's quasi-sliding band b_k = K_k dt/2 through Φ_M⁻¹ (linear
+    in dt), rounding level for a continuous law, and far below the seeded faults' metres."""
+    from petal.verification.world import band_allowance
+
+    design = two_and_five()
+    coarse, fine = band_allowance(design, 2e-3), band_allowance(design, 1e-3)
+    assert coarse == pytest.approx(2 * fine, rel=1e-12)
+    gains = design.level_gains()
+    assert fine >= max(g.reaching_rate * 1e-3 / 2 / g.lam for g in gains)
+    assert band_allowance(two_and_five(gains={**SECTIONS["gains"], "switching": "sat"}),
+                          1e-3) < 1e-9
+    assert fine < 0.05

@@ -17,7 +17,8 @@ z_cd(t), evaluated as plain numbers:
   those of the basis.
 
 The limits follow the ``settled-*`` rule of :mod:`petal.verification` in world units: the figure at
-t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0). With a potential
+t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0), plus what the
+law's own quasi-sliding band holds (:func:`band_allowance`; twice for a distance). With a potential
 the formation settles where λ_k e_k = F_pot,k (docs/concepts.md), so the limits add the residual the
 repulsion can hold, taken in the world frame: ‖f_i(t_final)‖/min_k λ_k per position (twice that
 for a distance), f the Gaussian repulsion of the final positions (:func:`repulsion_numpy`).
@@ -33,7 +34,10 @@ from ..design import Design
 from ..potential import repulsion_numpy
 from ..simulation.result import SimulationResult
 from ..topology import Node
+from .bands import predicted_band
 from .report import Check
+
+SQRT2 = 2 ** 0.5
 
 
 @dataclass(frozen=True)
@@ -131,18 +135,35 @@ def world_figures(design: Design, run: SimulationResult) -> WorldFigures:
                         _potential_allowance(design, p[-1]))
 
 
+def band_allowance(design: Design, dt: float) -> float:
+    """How far (m, per coordinate) a position can sit from its slot while every surface stays
+    in its predicted quasi-sliding band b_k (:func:`.bands.predicted_band`): from
+    ė = −λ_k e + s, |s_k,i| ≤ b_k gives |e_k,i| → ≤ b_k/λ_k, and p = Φ_M⁻¹ Z sums those
+    through each level's columns, Σ_k max_j Σ_{i∈k} |(Φ_M⁻¹)_ji| b_k/λ_k. The sign law at a
+    coarse step (K_k dt/2 = 1.25 cm/s at K = 25, dt = 1 ms) holds its shape that far off."""
+    inverse = np.abs(design.cbt.inverse_coefficients())
+    total = 0.0
+    for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
+        columns = inverse[:, level.offset:level.offset + level.size]
+        band = predicted_band(design, gains, dt, 1.0)
+        total += float(columns.sum(axis=1).max()) * band / gains.lam
+    return total
+
+
 def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigures,
                                                                        list[Check]]:
     """The figures and the three ``world-*`` checks of the module docstring."""
     w = world_figures(design, run)
     tol, allow = design.verify.settle_tol, w.potential_allowance
+    band = SQRT2 * band_allowance(design, run.dt)   # a 2-D offset from per-coordinate bounds
     extra = f"; + {allow:.3g} m the potential can hold" if allow else ""
 
     def check(name: str, final: float, initial: float, factor: float, what: str) -> Check:
-        limit = tol * max(1.0, initial) + factor * allow
+        limit = tol * max(1.0, initial) + factor * allow + max(factor, 1.0) * band
         return Check(name, final <= limit, final, limit,
                      f"{what} at t_final, world frame (no Φ_M); limit {tol:g}·max(1 m, "
-                     f"{initial:.4g} m at t = 0){extra if factor else ''}")
+                     f"{initial:.4g} m at t = 0) + {max(factor, 1.0) * band:.3g} m the "
+                     f"quasi-sliding band holds{extra if factor else ''}")
 
     checks = [check("world-centroid-tracking", w.centroid_tracking_error,
                     w.centroid_error_initial, 0.0, "‖mean of all p_j − z_cd‖")]
