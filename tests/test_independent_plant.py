@@ -16,7 +16,7 @@ from petal.cli import main
 from petal.plant import build_plant
 
 from .conftest import plant_acceleration, random_state
-from .test_world_checks import two_and_five
+from .verification.test_world import two_and_five
 
 
 @pytest.mark.parametrize("state", ["constraint-exact", "six-state"])

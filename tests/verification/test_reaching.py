@@ -17,7 +17,7 @@ from petal.cli import main
 from petal.verification import verify
 from petal.verification.reaching import LAWS, ReachingLaw
 
-from .test_world_checks import SECTIONS, two_and_five
+from .test_world import SECTIONS, two_and_five
 
 SW = {"sign": np.sign, "sat": lambda s: np.clip(s, -1, 1), "tanh": np.tanh}
 

@@ -12,7 +12,7 @@ from petal.simulation import simulate
 from petal.verification import verify
 from petal.verification.levels import measure_levels
 
-from .conftest import make_design
+from ..conftest import make_design
 
 # seed 9: a start that passes every check; seed 3 drove robots 2 and 4 within 7.5 cm of each
 # other, which the collision check (robot.radius 0.2 m) now fails

@@ -17,7 +17,7 @@ from petal.cli import main
 from petal.errors import DesignError
 from petal.verification import verify
 
-from .conftest import make_design
+from ..conftest import make_design
 
 # Groups of 2 and 5, far apart, started 1–3 m off their places: nothing comes near a collision.
 _ANGLES = 2 * np.pi * np.arange(5) / 5

@@ -15,7 +15,7 @@ from petal.simulation import simulate
 from petal.verification import verify
 from petal.verification.bands import measured_band, orbit_band
 
-from .conftest import make_design
+from ..conftest import make_design
 
 SMALL = {"t_final": 7.0, "dt": 1e-3, "control_period": 2e-3,
          "initial": {"seed": 9, "box": [12.0, 12.0]}}   # seed 3 comes within 5 cm

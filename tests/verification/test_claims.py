@@ -21,9 +21,9 @@ from petal.simulation.initial import default_initial, start_states
 from petal.verification import verify
 from petal.verification.uncertainty import HOLD_FRACTION, model_mismatch, perturbed_robots
 
-from .conftest import make_design
-from .test_simulate_verify import FAST
-from .test_world_checks import SECTIONS, two_and_five
+from ..conftest import make_design
+from .test_verifier import FAST
+from .test_world import SECTIONS, two_and_five
 
 
 def small(**verify_keys):
@@ -184,7 +184,7 @@ def test_a_start_out_of_order_fails_reaching_order(tmp_path, capsys):
     per_start = report["starts"]["per_start"]
     assert [e["seed"] for e in per_start] == [9, 10, 11]
     assert [e["reaching_order"] for e in per_start] == [True, True, False]
-    assert per_start[0]["passed"]                      # seed 9 alone passes (test_simulate_verify)
+    assert per_start[0]["passed"]                      # seed 9 alone passes (test_verifier)
     # the worst case of each figure
     assert report["min_distance"] == min(e["min_distance"] for e in per_start)
     assert report["peak_torque"] == max(e["peak_torque"] for e in per_start)
