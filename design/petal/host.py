@@ -41,12 +41,19 @@ HOST_BUILD_KIND = "host-build"
 
 
 def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
-                   extra_flags: list[str] | None = None, cc: str = "cc") -> Path:
-    """Write ``code`` and compile it with the runtime into ``out_dir/lib<prefix>.so``."""
+                   extra_flags: list[str] | None = None, cc: str = "cc",
+                   extra_sources: dict[str, str] | None = None,
+                   runtime_sources: tuple[str, ...] = ("petal_stepper.c",)) -> Path:
+    """Write ``code`` and compile it with the runtime into ``out_dir/lib<prefix>.so``;
+    ``extra_sources`` (file name -> C text) are written next to it and compiled in, with the
+    runtime's ``runtime_sources``."""
     code.write(out_dir)
     rt = runtime_dir()
-    sources = [rt / "petal_stepper.c", out_dir / f"{code.prefix}.c",
-               out_dir / f"{code.prefix}_model.c"]
+    for name, text in (extra_sources or {}).items():
+        (out_dir / name).write_text(text)
+    extra = [out_dir / name for name in extra_sources or {}]
+    sources = [*(rt / name for name in runtime_sources), out_dir / f"{code.prefix}.c",
+               out_dir / f"{code.prefix}_model.c", *extra]
     lib = out_dir / f"lib{code.prefix}.so"
     cmd = [cc, *WARNINGS, *HOST_FLAGS, *(extra_flags or []), f"-DPETAL_REAL={precision}",
            f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib), *map(str, sources), "-lm"]

@@ -14,6 +14,9 @@ from .errors import ToolchainError
 
 #: What a host build and a generated folder use (the header and the stepper).
 RUNTIME_SOURCES = ("petal.h", "petal_stepper.c")
+#: The measuring loop of a sweep run's host build (petal.simulation.streamed); not copied into
+#: a generated folder.
+MEASURE_SOURCES = ("petal_measure.h", "petal_measure.c")
 #: The checkout's runtime/, two levels above this package (design/petal/ → the repo).
 CHECKOUT_RUNTIME = Path(__file__).resolve().parents[2] / "runtime"
 

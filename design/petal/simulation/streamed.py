@@ -1,0 +1,250 @@
+"""A measured run: the compiled closed loop with verify's reductions computed while it
+integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
+
+:func:`measure_run` runs the RK4 steps of the C backend (the same ``petal_rk4_step``: the
+same states bit for bit) and, at every recorded sample t_j (every ``record_every``-th step and
+t_final), evaluates the design's *probe* compiled from CasADi,
+
+    probe(t, X, Ẋ, θ, θ̇) = [s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L]
+
+(s, e in Z order, levels owning their slices; τ_l the wheel torques of level l's share of
+U = B⁻¹ Φ_M⁻¹ F, as :func:`petal.verification.verifier.level_torques` computes them), and
+keeps no sample but a trace of a few reals per level and sample (:data:`TRACE_FIELDS`),
+per-component last exits from the reaching band, per-pair closest approaches and peaks. What
+verify derives from them is in :mod:`petal.sweeps.streamed_checks`.
+
+Sampled-data runs (``simulation.control_period`` > 0) are not measured here
+(:func:`supported`): their rows come from :func:`petal.verification.verify`.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..codegen import CodegenOptions, emit_body, generate
+from ..design import Design
+from ..host import HOST_FLAGS, WARNINGS, compile_shared, without_banner
+from ..plant import build_plant
+from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
+from .initial import default_initial
+from .result import DIVERGENCE_LIMIT
+
+#: Per level, the trace's columns (petal_measure.h), then ``TRACE_GLOBAL`` once per sample.
+TRACE_FIELDS = ("s_max", "s_min", "V", "r_max", "r_norm", "flips", "e_pair_max")
+TRACE_GLOBAL = ("torque_change", "saturated")
+PETAL_OK, MEASURE_DIVERGED = 0, 4
+
+
+def supported(design: Design) -> bool:
+    """Whether a run of ``design`` can be measured here (continuous evaluation only)."""
+    return design.simulation.control_period <= 0
+
+
+def probe_function(design: Design) -> ca.Function:
+    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring)."""
+    n = design.n_robots
+    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    surf = design.symbolic.surfaces(t, X, Xdot)
+    parts = [surf[2], surf[0]] + ([surf[6], surf[7]] if design.potential is not None else [])
+    F = design.symbolic.virtual_input(t, X, Xdot, theta, thetadot)
+    inv = design.cbt.inverse_coefficients()
+    for lv in design.topology.levels:
+        cols = range(lv.offset, lv.offset + lv.size)
+        torques = []
+        for i, p in enumerate(design.robots):
+            ax = sum(float(inv[i, c]) * F[2 * c] for c in cols)
+            ay = sum(float(inv[i, c]) * F[2 * c + 1] for c in cols)
+            s, c = ca.sin(theta[i]), ca.cos(theta[i])
+            k = p.J / (p.offset * p.axle)
+            torques.append(0.5 * p.wheel_radius * ((p.mass * c - k * s) * ax
+                                                   + (p.mass * s + k * c) * ay))
+            torques.append(0.5 * p.wheel_radius * ((p.mass * c + k * s) * ax
+                                                   + (p.mass * s - k * c) * ay))
+        parts.append(ca.vertcat(*torques))
+    return ca.Function("probe", [t, X, Xdot, theta, thetadot], [ca.vertcat(*parts)])
+
+
+def probe_source(design: Design, prefix: str) -> str:
+    """C (double) of the probe with the signature of ``petal_probe_fn``."""
+    f = probe_function(design)
+    lines = ["/* The measuring probe of a sweep run (written by petal). */", "#include <math.h>",
+             '#include "petal_measure.h"', "",
+             f"void {prefix}_probe(petal_real t, const petal_real X[], const petal_real Xdot[],",
+             "    const petal_real theta[], const petal_real thetadot[], petal_real out[]) {",
+             "  const petal_real t_in[1] = {t};"]
+    lines += emit_body(f, "double", "petal_real", ["t_in", "X", "Xdot", "theta", "thetadot"],
+                       ["out"])
+    return "\n".join(lines + ["}", ""])
+
+
+class _Probe(ctypes.Structure):
+    _fields_ = [("probe", ctypes.c_void_p), ("n_levels", ctypes.c_int),
+                ("first", ctypes.c_void_p), ("band", ctypes.c_void_p), ("lam", ctypes.c_void_p),
+                ("potential", ctypes.c_int), ("torque_limit", ctypes.c_void_p),
+                ("plant_offset", ctypes.c_void_p), ("divergence_limit", ctypes.c_double)]
+
+
+class _Measures(ctypes.Structure):
+    _fields_ = [("trace", ctypes.c_void_p), ("trace_rows", ctypes.c_long),
+                *((name, ctypes.c_void_p) for name in (
+                    "probe_first", "probe_last", "outputs_first", "outputs_last", "level_peaks",
+                    "peaks", "pair_min", "pair_at", "last_above")),
+                ("samples", ctypes.c_long)]
+
+
+@dataclass(eq=False)
+class Measures:
+    """What a measured run returns (arrays over samples along axis 0).
+
+    ``t`` (S,) sample times; ``trace`` (S, L, 7) the :data:`TRACE_FIELDS` per level;
+    ``torque_change``/``saturated`` (S,); ``probe_first``/``probe_last`` the probe's column at
+    t_0 and t_final; ``outputs_first``/``outputs_last`` (X, Ẋ, θ, θ̇) there;
+    ``rate_max``/``torque_peak`` (L,) max|dF_pot/dt| and max|τ_l|; ``peak_applied``,
+    ``peak_commanded``, ``drift`` (max |U| applied and commanded, max constraint drift);
+    ``pair_min`` (n, n) per-pair minimum distances (symmetric, inf on the diagonal),
+    ``pair_at`` their first sample; ``last_above`` (2n,) each component's last sample above
+    its band (−1: never); ``x_final`` the integrated state; ``dt``, ``state``."""
+
+    t: np.ndarray
+    trace: np.ndarray
+    torque_change: np.ndarray
+    saturated: np.ndarray
+    probe_first: np.ndarray
+    probe_last: np.ndarray
+    outputs_first: np.ndarray
+    outputs_last: np.ndarray
+    rate_max: np.ndarray
+    torque_peak: np.ndarray
+    peak_applied: float
+    peak_commanded: float
+    drift: float
+    pair_min: np.ndarray
+    pair_at: np.ndarray
+    last_above: np.ndarray
+    x_final: np.ndarray
+    dt: float
+    state: str
+
+    def probe_part(self, which: str, index: int) -> np.ndarray:
+        """Part ``index`` (0 s, 1 e, 2 F_pot, 3 dF_pot/dt) of the probe at ``which`` sample
+        (``"first"`` or ``"last"``), a 2n vector in Z order."""
+        column = self.probe_first if which == "first" else self.probe_last
+        m = self.pair_min.shape[0] * 2
+        return column[index * m:(index + 1) * m]
+
+
+_LOADED: dict[str, ctypes.CDLL] = {}
+
+
+def measuring_library(design: Design, plant_robots) -> tuple[ctypes.CDLL, str, object]:
+    """Build (cached by content) and load the controller, plant, stepper, measuring loop and
+    probe of ``design`` with the plant's ``plant_robots``: (library, prefix, plant)."""
+    from ..cache import cached_build
+
+    plant = build_plant(tuple(plant_robots), design.simulation.state, design.torque_limits)
+    code = generate(design, CodegenOptions(precision="double"), plant=plant)
+    extra = {f"{code.prefix}_probe.c": probe_source(design, code.prefix)}
+    h = hashlib.sha256(b"petal-measure\0")
+    for name in sorted(code.files):
+        h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
+    for name, text in extra.items():
+        h.update(name.encode() + b"\0" + text.encode() + b"\0")
+    for name in (*RUNTIME_SOURCES, *MEASURE_SOURCES):
+        h.update((runtime_dir() / name).read_bytes())
+    h.update(" ".join(WARNINGS + HOST_FLAGS + ["double"]).encode())
+    path = cached_build(h.hexdigest()[:32], {}, lambda folder: compile_shared(
+        code, "double", folder, extra_sources=extra,
+        runtime_sources=("petal_stepper.c", "petal_measure.c")))
+    key = str(path)
+    if key not in _LOADED:
+        _LOADED[key] = ctypes.CDLL(key)
+    return _LOADED[key], code.prefix, plant
+
+
+_BUILDS: dict[str, tuple] = {}
+
+
+def _library_for(design: Design, robots: tuple) -> tuple:
+    """:func:`measuring_library`, remembered in this process per design and plant."""
+    key = json.dumps([design.fingerprint(), [repr(r) for r in robots]])
+    if key not in _BUILDS:
+        _BUILDS[key] = measuring_library(design, robots)
+    return _BUILDS[key]
+
+
+def sample_times(n_steps: int, dt: float, record_every: int) -> np.ndarray:
+    """t_j of the samples: every ``record_every``-th step, then t_final (as simulate)."""
+    return np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
+
+
+def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | None:
+    """Measure one run of ``design`` (module docstring); ``None`` when the run diverged or the
+    controller refused a non-finite value (the caller then runs verify, which reports it)."""
+    spec = design.simulation
+    robots = tuple(plant_robots or design.robots)
+    lib, prefix, plant = _library_for(design, robots)
+    initial = initial or spec.initial or default_initial(design)
+    x = np.ascontiguousarray(plant.initial_state(initial.positions, initial.headings,
+                                                 initial.speeds, initial.turn_rates), float)
+    n_steps = int(round(spec.t_final / spec.dt))   # as simulate (its checks ran on the design)
+    every = spec.record_every
+    n, L = design.n_robots, len(design.topology.levels)
+    levels, gains = design.topology.levels, design.level_gains()
+    first = np.array([lv.slice().start for lv in levels] + [2 * n], np.intc)
+    band = np.array([design.verify.reaching_band * g.reaching_rate * spec.dt for g in gains])
+    lam = np.array([g.lam for g in gains])
+    limits = None if not design.torque_limits else np.repeat(
+        [np.inf if v is None else float(v) for v in design.torque_limits], 2)
+    offsets = np.array([p.offset for p in robots])
+    probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
+    probe = _Probe(probe_fn.value, L, first.ctypes.data, band.ctypes.data, lam.ctypes.data,
+                   int(design.potential is not None),
+                   None if limits is None else limits.ctypes.data, offsets.ctypes.data,
+                   DIVERGENCE_LIMIT)
+    model = ctypes.c_void_p.in_dll(lib, f"{prefix}_model")
+    model_addr = ctypes.addressof(model)
+    for name, res in (("petal_measure_work_size", ctypes.c_size_t),
+                      ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):
+        getattr(lib, name).restype = res
+    lib.petal_measure_work_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    lib.petal_probe_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    lib.petal_measure.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                                  ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
+                                  ctypes.c_void_p, ctypes.c_void_p]
+    work = np.zeros(lib.petal_measure_work_size(model_addr, ctypes.byref(probe)))
+    size = lib.petal_probe_size(model_addr, ctypes.byref(probe))
+    t = sample_times(n_steps, spec.dt, every)
+    width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
+    buf = {"trace": np.zeros((len(t), width)), "probe_first": np.zeros(size),
+           "probe_last": np.zeros(size), "outputs_first": np.zeros(6 * n),
+           "outputs_last": np.zeros(6 * n), "level_peaks": np.zeros(2 * L),
+           "peaks": np.zeros(3), "pair_min": np.full((n, n), np.inf),
+           "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
+    out = _Measures(buf["trace"].ctypes.data, len(t),
+                    *(buf[k].ctypes.data for k in ("probe_first", "probe_last", "outputs_first",
+                                                   "outputs_last", "level_peaks", "peaks",
+                                                   "pair_min", "pair_at", "last_above")), 0)
+    rc = lib.petal_measure(model_addr, ctypes.byref(probe), spec.dt, n_steps, every,
+                           x.ctypes.data, work.ctypes.data, ctypes.byref(out))
+    if rc != PETAL_OK:
+        return None
+    iu = np.triu_indices(n, 1)
+    pair_min = np.full((n, n), np.inf)
+    pair_min[iu] = np.sqrt(buf["pair_min"][iu])
+    pair_min.T[iu] = pair_min[iu]
+    pair_at = buf["pair_at"].copy()
+    pair_at.T[iu] = pair_at[iu]
+    trace = buf["trace"]
+    return Measures(t, trace[:, :len(TRACE_FIELDS) * L].reshape(len(t), L, len(TRACE_FIELDS)),
+                    trace[:, -2].copy(), trace[:, -1].copy(), buf["probe_first"],
+                    buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
+                    buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
+                    float(buf["peaks"][0]), float(buf["peaks"][1]), float(buf["peaks"][2]),
+                    pair_min, pair_at, buf["last_above"], x, spec.dt, spec.state)

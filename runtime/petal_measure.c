@@ -1,0 +1,204 @@
+/* Petal runtime: the measuring closed loop of a sweep run (see petal_measure.h).
+ *
+ * Steps: petal_rk4_step, exactly as petal_simulate calls it (the control at (x, t_k) of stage
+ * one is the sample's commanded torque U_j). Per sample j, with Y = (X, Xdot, theta, thetadot)
+ * and P the probe's outputs (s, e, F_pot, dF_pot/dt, tau), the reductions follow the numpy
+ * expressions of petal.verification term by term:
+ *   trace_l = [max|s|, min|s|, 0.5 sum s*s, max|r|, sqrt(sum r*r), #sign changes, max ||e_2||],
+ *   r = e - F_pot / lambda_l,  U_applied = clip(U, -limit, limit),
+ *   drift = |d thetadot - (-sin(theta) xdot + cos(theta) ydot)|.
+ */
+#include <math.h>
+
+#include "petal_measure.h"
+
+size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
+  const size_t comps = (size_t)(2 * m->n_robots);
+  return (p->potential ? 4 : 2) * comps + (size_t)(2 * m->n_robots) * (size_t)p->n_levels;
+}
+
+size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
+  /* stepper, outputs Y (6n), U (2n), probe, previous signs (2n), applied U now and before */
+  return petal_work_size(m) + (size_t)(6 * m->n_robots) + (size_t)(2 * m->n_robots) +
+         petal_probe_size(m, p) + (size_t)(6 * m->n_robots);
+}
+
+static petal_real petal_abs(petal_real v) { return v < 0 ? -v : v; }
+
+static petal_real petal_sign(petal_real v) {
+  return (petal_real)((v > 0) - (v < 0));
+}
+
+static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) {
+  int i;
+  for (i = 0; i < count; ++i) {
+    if (!isfinite(Y[i]) || petal_abs(Y[i]) > limit) return 1;
+  }
+  return 0;
+}
+
+static void petal_copy_reals(petal_real *dst, const petal_real *src, size_t count) {
+  size_t i;
+  for (i = 0; i < count; ++i) dst[i] = src[i];
+}
+
+typedef struct {
+  petal_real *Y, *U, *P, *sign, *applied, *applied_before;
+} petal_measure_work;
+
+static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
+                              petal_real sign[], long j, petal_real row[], long last_above[]) {
+  const petal_real *s = P, *e = P + comps, *F = P + 2 * comps;
+  const petal_real half = (petal_real)0.5;
+  petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair = 0;
+  int i;
+  for (i = p->first[l]; i < p->first[l + 1]; ++i) {
+    const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
+    const petal_real r = p->potential ? e[i] - F[i] / p->lam[l] : e[i];
+    if (i == p->first[l] || a > smax) smax = a;
+    if (i == p->first[l] || a < smin) smin = a;
+    sum_sq += s[i] * s[i];
+    if (petal_abs(r) > rmax) rmax = petal_abs(r);
+    r_sq += r * r;
+    if (j > 0 && sg != sign[i]) flips += 1;
+    sign[i] = sg;
+    if (a > p->band[l]) last_above[i] = j;
+    if ((i - p->first[l]) % 2 == 1) {
+      const petal_real norm = (petal_real)sqrt((double)(e[i - 1] * e[i - 1] + e[i] * e[i]));
+      if (norm > pair) pair = norm;
+    }
+  }
+  row[0] = smax;
+  row[1] = smin;
+  row[2] = half * sum_sq;
+  row[3] = rmax;
+  row[4] = (petal_real)sqrt((double)r_sq);
+  row[5] = flips;
+  row[6] = pair;
+}
+
+static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
+                        const petal_real Y[], const petal_real U[], petal_measures *o,
+                        petal_real applied[]) {
+  const int n = m->n_robots, comps = 2 * n;
+  const petal_real *rate = P + 2 * comps, *tau = P + (p->potential ? 4 : 2) * comps;
+  const petal_real *Xdot = Y + 2 * n, *theta = Y + 4 * n, *thetadot = Y + 5 * n;
+  int i, l;
+  for (l = 0; l < p->n_levels; ++l) {
+    for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
+      if (petal_abs(rate[i]) > o->level_peaks[2 * l]) o->level_peaks[2 * l] = petal_abs(rate[i]);
+    }
+    for (i = 0; i < 2 * n; ++i) {
+      const petal_real a = petal_abs(tau[l * 2 * n + i]);
+      if (a > o->level_peaks[2 * l + 1]) o->level_peaks[2 * l + 1] = a;
+    }
+  }
+  for (i = 0; i < 2 * n; ++i) {
+    petal_real u = U[i];
+    if (p->torque_limit) {
+      if (u > p->torque_limit[i]) u = p->torque_limit[i];
+      if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
+    }
+    applied[i] = u;
+    if (petal_abs(u) > o->peaks[0]) o->peaks[0] = petal_abs(u);
+    if (petal_abs(U[i]) > o->peaks[1]) o->peaks[1] = petal_abs(U[i]);
+  }
+  for (i = 0; i < n; ++i) {
+    const petal_real sn = (petal_real)sin((double)theta[i]);
+    const petal_real cs = (petal_real)cos((double)theta[i]);
+    const petal_real drift = petal_abs(p->plant_offset[i] * thetadot[i] -
+                                       (-sn * Xdot[2 * i] + cs * Xdot[2 * i + 1]));
+    if (drift > o->peaks[2]) o->peaks[2] = drift;
+  }
+}
+
+static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
+  int a, b;
+  for (a = 0; a < n; ++a) {
+    for (b = a + 1; b < n; ++b) {
+      const petal_real dx = X[2 * b] - X[2 * a], dy = X[2 * b + 1] - X[2 * a + 1];
+      const petal_real d2 = dx * dx + dy * dy;
+      if (j == 0 || d2 < o->pair_min[a * n + b]) {
+        o->pair_min[a * n + b] = d2;
+        o->pair_at[a * n + b] = j;
+      }
+    }
+  }
+}
+
+static int petal_sample(const petal_model *m, const petal_probe *p, long j, petal_real t,
+                        int last, petal_measure_work *w, petal_measures *o) {
+  const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
+  petal_real *row = o->trace + j * width, *swap;
+  petal_real change = 0, saturated = 0;
+  int i, l;
+  if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
+  p->probe(t, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n, w->P);
+  for (l = 0; l < p->n_levels; ++l) {
+    petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
+                      o->last_above);
+  }
+  petal_peaks(m, p, w->P, w->Y, w->U, o, w->applied);
+  for (i = 0; i < 2 * n; ++i) {
+    const petal_real du = petal_abs(w->applied[i] - w->applied_before[i]);
+    if (j > 0 && du > change) change = du;
+    if (petal_abs(w->U[i]) > petal_abs(w->applied[i])) saturated = 1;
+  }
+  row[width - 2] = change;
+  row[width - 1] = saturated;
+  swap = w->applied_before;
+  w->applied_before = w->applied;
+  w->applied = swap;
+  petal_pairs(n, w->Y, j, o);
+  if (j == 0) {
+    petal_copy_reals(o->probe_first, w->P, petal_probe_size(m, p));
+    petal_copy_reals(o->outputs_first, w->Y, (size_t)(6 * n));
+  }
+  if (last) {
+    petal_copy_reals(o->probe_last, w->P, petal_probe_size(m, p));
+    petal_copy_reals(o->outputs_last, w->Y, (size_t)(6 * n));
+  }
+  o->samples = j + 1;
+  return PETAL_OK;
+}
+
+int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, long n_steps,
+                  long record_every, petal_real x[], petal_real work[], petal_measures *o) {
+  petal_measure_work w;
+  long k, j = 0;
+  int n, i, rc;
+  if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
+      !p->band || !p->lam || !p->plant_offset || n_steps < 1 || record_every < 1 ||
+      !(dt > 0) || !o->trace || !o->probe_first || !o->probe_last || !o->outputs_first ||
+      !o->outputs_last || !o->level_peaks || !o->peaks || !o->pair_min || !o->pair_at ||
+      !o->last_above || o->trace_rows < (n_steps + record_every - 1) / record_every + 1 ||
+      p->first[0] != 0 || p->first[p->n_levels] != 2 * m->n_robots) {
+    return PETAL_ERR_ARGUMENT;
+  }
+  n = m->n_robots;
+  w.Y = work + petal_work_size(m);
+  w.U = w.Y + 6 * n;
+  w.P = w.U + 2 * n;
+  w.sign = w.P + petal_probe_size(m, p);
+  w.applied = w.sign + 2 * n;
+  w.applied_before = w.applied + 2 * n;
+  for (i = 0; i < 2 * n; ++i) o->last_above[i] = -1;
+  for (i = 0; i < 2 * p->n_levels; ++i) o->level_peaks[i] = 0;
+  for (i = 0; i < 3; ++i) o->peaks[i] = 0;
+  o->samples = 0;
+  for (k = 0; k < n_steps; ++k) {
+    if (k % record_every == 0) {
+      m->output(x, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n);
+      rc = petal_rk4_step(m, dt, k, x, work, w.U);
+      if (rc != PETAL_OK) return rc;
+      rc = petal_sample(m, p, j++, dt * (petal_real)k, 0, &w, o);
+    } else {
+      rc = petal_rk4_step(m, dt, k, x, work, 0);
+    }
+    if (rc != PETAL_OK) return rc;
+  }
+  m->output(x, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n);
+  rc = m->control(dt * (petal_real)n_steps, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n, w.U);
+  if (rc != PETAL_OK) return rc;
+  return petal_sample(m, p, j, dt * (petal_real)n_steps, 1, &w, o);
+}

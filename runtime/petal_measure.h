@@ -1,0 +1,70 @@
+/* Petal runtime: the measuring closed loop of a sweep run (petal.simulation.streamed).
+ *
+ * petal_measure runs the RK4 steps of petal_simulate (the same petal_rk4_step, so the same
+ * states bit for bit) and, at every recorded sample j (steps k = j * record_every, then the
+ * final state at t_final), evaluates the design's probe
+ *   probe(t, X, Xdot, theta, thetadot) -> [s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n)]
+ * (m = 2n sliding components in Z order, level l owning [first[l], first[l+1]); F_pot and its
+ * rate only with a potential; tau_l the wheel torques of level l's share of F) and reduces it:
+ * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
+ * per-pair extremes. No heap, no static state: every buffer is the caller's.
+ */
+#ifndef PETAL_MEASURE_H
+#define PETAL_MEASURE_H
+
+#include "petal.h"
+
+#define PETAL_MEASURE_DIVERGED 4  /* a sample's state is non-finite or beyond the limit */
+
+typedef void (*petal_probe_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
+                               const petal_real theta[], const petal_real thetadot[],
+                               petal_real out[]);
+
+/* Per level, the trace holds (in this order): max_i |s_i|, min_i |s_i|, V = 1/2 sum s_i^2,
+ * max_i |r_i|, ||r||_2 with r = e - F_pot / lambda (e without a potential), the number of
+ * components whose sign(s_i) changed since the previous sample, and the largest ||e|| of one
+ * 2-vector of e; then, once per sample, max_i |U_i - U_i(previous sample)| of the applied
+ * torques and 1 if a wheel is saturated (|commanded| > |applied|), else 0. */
+#define PETAL_TRACE_PER_LEVEL 7
+#define PETAL_TRACE_WIDTH(levels) (PETAL_TRACE_PER_LEVEL * (levels) + 2)
+
+typedef struct {
+  petal_probe_fn probe;
+  int n_levels;                 /* L >= 1 */
+  const int *first;             /* L + 1 component offsets, first[0] = 0, first[L] = m */
+  const petal_real *band;       /* L reaching bands: |s_i| > band is "above" */
+  const petal_real *lam;        /* L gains lambda_l (F_pot / lambda) */
+  int potential;                /* nonzero: the probe has F_pot and its rate */
+  const petal_real *torque_limit; /* 2n limits of |U| (applied = clipped), or NULL */
+  const petal_real *plant_offset; /* n offsets d of the plant's robots (constraint drift) */
+  petal_real divergence_limit;  /* |state| beyond it has diverged (petal.simulation.result) */
+} petal_probe;
+
+/* Outputs of a measured run (every pointer required). */
+typedef struct {
+  petal_real *trace;        /* rows x PETAL_TRACE_WIDTH(L), one row per sample */
+  long trace_rows;          /* capacity of trace in rows */
+  petal_real *probe_first, *probe_last;     /* the probe's outputs at the first and last sample */
+  petal_real *outputs_first, *outputs_last; /* X, Xdot, theta, thetadot (6n) at them */
+  petal_real *level_peaks;  /* 2L: max |dF_pot/dt| (0 without), max |tau_l| per level */
+  petal_real *peaks;        /* 3: max |U applied|, max |U commanded|, max constraint drift */
+  petal_real *pair_min;     /* n x n: min over samples of ||p_i - p_j||^2 (i < j filled) */
+  long *pair_at;            /* n x n: the first sample attaining it */
+  long *last_above;         /* m: the last sample with |s_i| > its band, -1 if none */
+  long samples;             /* out: samples measured */
+} petal_measures;
+
+/* Number of petal_real petal_measure needs in `work`. */
+size_t petal_measure_work_size(const petal_model *model, const petal_probe *probe);
+
+/* Number of reals the probe writes: 2m (4m with a potential) + 2n L. */
+size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
+
+/* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th
+ * step and the final state. Returns PETAL_OK, an error of petal_simulate, PETAL_ERR_ARGUMENT
+ * (also for too few trace rows) or PETAL_MEASURE_DIVERGED (out->samples good samples). */
+int petal_measure(const petal_model *model, const petal_probe *probe, petal_real dt,
+                  long n_steps, long record_every, petal_real x[], petal_real work[],
+                  petal_measures *out);
+
+#endif /* PETAL_MEASURE_H */
