@@ -81,7 +81,7 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
                         const petal_real Y[], const petal_real U[], petal_measures *o,
                         petal_real applied[]) {
   const int n = m->n_robots, comps = 2 * n;
-  const petal_real *rate = P + 2 * comps, *tau = P + (p->potential ? 4 : 2) * comps;
+  const petal_real *rate = P + 3 * comps, *tau = P + (p->potential ? 4 : 2) * comps;
   const petal_real *Xdot = Y + 2 * n, *theta = Y + 4 * n, *thetadot = Y + 5 * n;
   int i, l;
   for (l = 0; l < p->n_levels; ++l) {

@@ -171,7 +171,7 @@ def measuring_library(design: Design, plant_robots) -> tuple[ctypes.CDLL, str, o
 _BUILDS: dict[str, tuple] = {}
 
 
-def _library_for(design: Design, robots: tuple) -> tuple:
+def library_for(design: Design, robots: tuple) -> tuple:
     """:func:`measuring_library`, remembered in this process per design and plant."""
     key = json.dumps([design.fingerprint(), [repr(r) for r in robots]])
     if key not in _BUILDS:
@@ -189,7 +189,7 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     controller refused a non-finite value (the caller then runs verify, which reports it)."""
     spec = design.simulation
     robots = tuple(plant_robots or design.robots)
-    lib, prefix, plant = _library_for(design, robots)
+    lib, prefix, plant = library_for(design, robots)
     initial = initial or spec.initial or default_initial(design)
     x = np.ascontiguousarray(plant.initial_state(initial.positions, initial.headings,
                                                  initial.speeds, initial.turn_rates), float)

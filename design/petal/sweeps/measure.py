@@ -6,6 +6,10 @@ initial state, so a run's row and ``petal verify --sweep-run`` of that run are t
 computation. A plant that differs from the model (``plant.*`` varied) is compiled once per
 distinct set of parameters (the build cache keys by the generated code).
 
+The sweep's runs themselves are measured while they integrate
+(:func:`petal.sweeps.streamed_checks.run_streamed`, the same figures without recording every
+step); :func:`run_checks` is verify's road to them, taken for sampled-data runs and replays.
+
 A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
 (vary ``plant.*`` instead), so it is dropped from the run's design (:func:`run_design`).
 """
@@ -70,8 +74,12 @@ def prepare(design) -> None:
     """Build (or load from the build cache) the compiled controller and nominal plant of
     ``design`` in this process, before worker processes fork from it and inherit it."""
     from ..host import build
+    from ..simulation.streamed import library_for, supported
 
-    build(run_design(design))
+    checked = run_design(design)
+    build(checked)
+    if supported(checked):
+        library_for(checked, tuple(checked.robots))
 
 
 def run_checks(design, plant_robots, initial) -> RunOutcome:

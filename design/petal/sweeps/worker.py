@@ -22,11 +22,11 @@ RunFunction = Callable[[Any, tuple, Any], Any]
 
 
 def default_run_function(design, plant_robots, initial):
-    """Simulate and check one run with the compiled C closed loop
-    (:func:`petal.sweeps.measure.run_checks`)."""
-    from .measure import run_checks
+    """Simulate and check one run with the compiled C closed loop, measured while it
+    integrates (:func:`petal.sweeps.streamed_checks.run_streamed`)."""
+    from .streamed_checks import run_streamed
 
-    return run_checks(design, plant_robots, initial)
+    return run_streamed(design, plant_robots, initial)
 
 
 def apply_design_overrides(design, overrides: dict[str, Any]):
