@@ -6,15 +6,16 @@
  * expressions of petal.verification term by term:
  *   trace_l = [max|s|, min|s|, 0.5 sum s*s, max|r|, sqrt(sum r*r), #sign changes, max ||e_2||],
  *   r = e - F_pot / lambda_l,  U_applied = clip(U, -limit, limit),
- *   drift = |d thetadot - (-sin(theta) xdot + cos(theta) ydot)|.
+ *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)).
  */
-#include <math.h>
+#include <math.h>  /* isfinite, sqrt */
 
 #include "petal_measure.h"
 
 size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
   const size_t comps = (size_t)(2 * m->n_robots);
-  return (p->potential ? 4 : 2) * comps + (size_t)(2 * m->n_robots) * (size_t)p->n_levels;
+  return (p->potential ? 4 : 2) * comps + (size_t)(2 * m->n_robots) * (size_t)p->n_levels +
+         (size_t)m->n_robots;
 }
 
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
@@ -78,11 +79,10 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
 }
 
 static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
-                        const petal_real Y[], const petal_real U[], petal_measures *o,
+                        const petal_real U[], petal_measures *o,
                         petal_real applied[]) {
   const int n = m->n_robots, comps = 2 * n;
   const petal_real *rate = P + 3 * comps, *tau = P + (p->potential ? 4 : 2) * comps;
-  const petal_real *Xdot = Y + 2 * n, *theta = Y + 4 * n, *thetadot = Y + 5 * n;
   int i, l;
   for (l = 0; l < p->n_levels; ++l) {
     for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
@@ -104,10 +104,7 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
     if (petal_abs(U[i]) > o->peaks[1]) o->peaks[1] = petal_abs(U[i]);
   }
   for (i = 0; i < n; ++i) {
-    const petal_real sn = (petal_real)sin((double)theta[i]);
-    const petal_real cs = (petal_real)cos((double)theta[i]);
-    const petal_real drift = petal_abs(p->plant_offset[i] * thetadot[i] -
-                                       (-sn * Xdot[2 * i] + cs * Xdot[2 * i + 1]));
+    const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
     if (drift > o->peaks[2]) o->peaks[2] = drift;
   }
 }
@@ -138,7 +135,7 @@ static int petal_sample(const petal_model *m, const petal_probe *p, long j, peta
     petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
                       o->last_above);
   }
-  petal_peaks(m, p, w->P, w->Y, w->U, o, w->applied);
+  petal_peaks(m, p, w->P, w->U, o, w->applied);
   for (i = 0; i < 2 * n; ++i) {
     const petal_real du = petal_abs(w->applied[i] - w->applied_before[i]);
     if (j > 0 && du > change) change = du;
@@ -168,7 +165,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   long k, j = 0;
   int n, i, rc;
   if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
-      !p->band || !p->lam || !p->plant_offset || n_steps < 1 || record_every < 1 ||
+      !p->band || !p->lam || n_steps < 1 || record_every < 1 ||
       !(dt > 0) || !o->trace || !o->probe_first || !o->probe_last || !o->outputs_first ||
       !o->outputs_last || !o->level_peaks || !o->peaks || !o->pair_min || !o->pair_at ||
       !o->last_above || o->trace_rows < (n_steps + record_every - 1) / record_every + 1 ||

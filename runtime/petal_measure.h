@@ -3,9 +3,12 @@
  * petal_measure runs the RK4 steps of petal_simulate (the same petal_rk4_step, so the same
  * states bit for bit) and, at every recorded sample j (steps k = j * record_every, then the
  * final state at t_final), evaluates the design's probe
- *   probe(t, X, Xdot, theta, thetadot) -> [s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n)]
+ *   probe(t, X, Xdot, theta, thetadot)
+ *     -> [s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n)]
  * (m = 2n sliding components in Z order, level l owning [first[l], first[l+1]); F_pot and its
- * rate only with a potential; tau_l the wheel torques of level l's share of F) and reduces it:
+ * rate only with a potential; tau_l the wheel torques of level l's share of F; drift_i the
+ * plant's constraint residual d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i))
+ * and reduces it:
  * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
  * per-pair extremes. No heap, no static state: every buffer is the caller's.
  */
@@ -36,7 +39,6 @@ typedef struct {
   const petal_real *lam;        /* L gains lambda_l (F_pot / lambda) */
   int potential;                /* nonzero: the probe has F_pot and its rate */
   const petal_real *torque_limit; /* 2n limits of |U| (applied = clipped), or NULL */
-  const petal_real *plant_offset; /* n offsets d of the plant's robots (constraint drift) */
   petal_real divergence_limit;  /* |state| beyond it has diverged (petal.simulation.result) */
 } petal_probe;
 
@@ -57,7 +59,7 @@ typedef struct {
 /* Number of petal_real petal_measure needs in `work`. */
 size_t petal_measure_work_size(const petal_model *model, const petal_probe *probe);
 
-/* Number of reals the probe writes: 2m (4m with a potential) + 2n L. */
+/* Number of reals the probe writes: 2m (4m with a potential) + 2n L + n. */
 size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th

@@ -46,34 +46,42 @@ def supported(design: Design) -> bool:
     return design.simulation.control_period <= 0
 
 
-def probe_function(design: Design) -> ca.Function:
-    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring)."""
+def probe_function(design: Design, plant_robots=None) -> ca.Function:
+    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring):
+    [s, e, (F_pot, dF_pot/dt), τ_1 … τ_L, drift] with drift_i = d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)
+    of the plant's offsets d (``plant_robots``, default the design's); common subexpressions
+    are evaluated once (``casadi.cse``)."""
     n = design.n_robots
+    robots = tuple(plant_robots or design.robots)
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
     surf = design.symbolic.surfaces(t, X, Xdot)
     parts = [surf[2], surf[0]] + ([surf[6], surf[7]] if design.potential is not None else [])
     F = design.symbolic.virtual_input(t, X, Xdot, theta, thetadot)
-    inv = design.cbt.inverse_coefficients()
+    sin = [ca.sin(theta[i]) for i in range(n)]
+    cos = [ca.cos(theta[i]) for i in range(n)]
     for lv in design.topology.levels:
-        cols = range(lv.offset, lv.offset + lv.size)
+        own = range(lv.offset, lv.offset + lv.size)
+        share = [F[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2) for c in range(n)]
+        acc = design.cbt.inverse(share)
         torques = []
-        for i, p in enumerate(design.robots):
-            ax = sum(float(inv[i, c]) * F[2 * c] for c in cols)
-            ay = sum(float(inv[i, c]) * F[2 * c + 1] for c in cols)
-            s, c = ca.sin(theta[i]), ca.cos(theta[i])
+        for i, p in enumerate(design.robots):   # the model's robots, as level_torques
+            s, c, (ax, ay) = sin[i], cos[i], (acc[i][0], acc[i][1])
             k = p.J / (p.offset * p.axle)
             torques.append(0.5 * p.wheel_radius * ((p.mass * c - k * s) * ax
                                                    + (p.mass * s + k * c) * ay))
             torques.append(0.5 * p.wheel_radius * ((p.mass * c + k * s) * ax
                                                    + (p.mass * s - k * c) * ay))
         parts.append(ca.vertcat(*torques))
-    return ca.Function("probe", [t, X, Xdot, theta, thetadot], [ca.vertcat(*parts)])
+    parts.append(ca.vertcat(*[r.offset * thetadot[i] - (-sin[i] * Xdot[2 * i]
+                                                         + cos[i] * Xdot[2 * i + 1])
+                              for i, r in enumerate(robots)]))
+    return ca.Function("probe", [t, X, Xdot, theta, thetadot], [ca.cse(ca.vertcat(*parts))])
 
 
-def probe_source(design: Design, prefix: str) -> str:
+def probe_source(design: Design, prefix: str, plant_robots=None) -> str:
     """C (double) of the probe with the signature of ``petal_probe_fn``."""
-    f = probe_function(design)
+    f = probe_function(design, plant_robots)
     lines = ["/* The measuring probe of a sweep run (written by petal). */", "#include <math.h>",
              '#include "petal_measure.h"', "",
              f"void {prefix}_probe(petal_real t, const petal_real X[], const petal_real Xdot[],",
@@ -88,7 +96,7 @@ class _Probe(ctypes.Structure):
     _fields_ = [("probe", ctypes.c_void_p), ("n_levels", ctypes.c_int),
                 ("first", ctypes.c_void_p), ("band", ctypes.c_void_p), ("lam", ctypes.c_void_p),
                 ("potential", ctypes.c_int), ("torque_limit", ctypes.c_void_p),
-                ("plant_offset", ctypes.c_void_p), ("divergence_limit", ctypes.c_double)]
+                ("divergence_limit", ctypes.c_double)]
 
 
 class _Measures(ctypes.Structure):
@@ -150,7 +158,7 @@ def measuring_library(design: Design, plant_robots) -> tuple[ctypes.CDLL, str, o
 
     plant = build_plant(tuple(plant_robots), design.simulation.state, design.torque_limits)
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
-    extra = {f"{code.prefix}_probe.c": probe_source(design, code.prefix)}
+    extra = {f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant_robots)}
     h = hashlib.sha256(b"petal-measure\0")
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
@@ -202,12 +210,10 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     lam = np.array([g.lam for g in gains])
     limits = None if not design.torque_limits else np.repeat(
         [np.inf if v is None else float(v) for v in design.torque_limits], 2)
-    offsets = np.array([p.offset for p in robots])
     probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
     probe = _Probe(probe_fn.value, L, first.ctypes.data, band.ctypes.data, lam.ctypes.data,
                    int(design.potential is not None),
-                   None if limits is None else limits.ctypes.data, offsets.ctypes.data,
-                   DIVERGENCE_LIMIT)
+                   None if limits is None else limits.ctypes.data, DIVERGENCE_LIMIT)
     model = ctypes.c_void_p.in_dll(lib, f"{prefix}_model")
     model_addr = ctypes.addressof(model)
     for name, res in (("petal_measure_work_size", ctypes.c_size_t),
