@@ -14,14 +14,14 @@
 
 size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
   const size_t comps = (size_t)(2 * m->n_robots);
-  return (p->potential ? 4 : 2) * comps + (size_t)(2 * m->n_robots) * (size_t)p->n_levels +
-         (size_t)m->n_robots;
+  return (size_t)(2 * m->n_robots) + (p->potential ? 4 : 2) * comps +
+         (size_t)(2 * m->n_robots) * (size_t)p->n_levels + (size_t)m->n_robots;
 }
 
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
-  /* stepper, outputs Y (6n), U (2n), probe, previous signs (2n), applied U now and before */
-  return petal_work_size(m) + (size_t)(6 * m->n_robots) + (size_t)(2 * m->n_robots) +
-         petal_probe_size(m, p) + (size_t)(6 * m->n_robots);
+  /* stepper, outputs Y (6n), probe (U first), previous signs (2n), applied U now, before */
+  return petal_work_size(m) + (size_t)(6 * m->n_robots) + petal_probe_size(m, p) +
+         (size_t)(6 * m->n_robots);
 }
 
 static petal_real petal_abs(petal_real v) { return v < 0 ? -v : v; }
@@ -49,7 +49,7 @@ typedef struct {
 
 static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
                               petal_real sign[], long j, petal_real row[], long last_above[]) {
-  const petal_real *s = P, *e = P + comps, *F = P + 2 * comps;
+  const petal_real *s = P + comps, *e = P + 2 * comps, *F = P + 3 * comps;
   const petal_real half = (petal_real)0.5;
   petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair = 0;
   int i;
@@ -82,7 +82,7 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
                         const petal_real U[], petal_measures *o,
                         petal_real applied[]) {
   const int n = m->n_robots, comps = 2 * n;
-  const petal_real *rate = P + 3 * comps, *tau = P + (p->potential ? 4 : 2) * comps;
+  const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
   int i, l;
   for (l = 0; l < p->n_levels; ++l) {
     for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
@@ -123,14 +123,12 @@ static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) 
   }
 }
 
-static int petal_sample(const petal_model *m, const petal_probe *p, long j, petal_real t,
-                        int last, petal_measure_work *w, petal_measures *o) {
+static void petal_sample(const petal_model *m, const petal_probe *p, long j, int last,
+                         petal_measure_work *w, petal_measures *o) {
   const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
   petal_real *row = o->trace + j * width, *swap;
   petal_real change = 0, saturated = 0;
   int i, l;
-  if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
-  p->probe(t, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n, w->P);
   for (l = 0; l < p->n_levels; ++l) {
     petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
                       o->last_above);
@@ -156,6 +154,53 @@ static int petal_sample(const petal_model *m, const petal_probe *p, long j, peta
     petal_copy_reals(o->outputs_last, w->Y, (size_t)(6 * n));
   }
   o->samples = j + 1;
+}
+
+/* The probe at the outputs Y of x at t: P, and U = P's first 2n (the controller's torque).
+ * Refuses what the generated controller refuses (and a diverged state). */
+static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real t,
+                          const petal_real x[], petal_measure_work *w) {
+  const int n = m->n_robots;
+  int i;
+  m->output(x, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n);
+  if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
+  p->probe(t, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n, w->P);
+  for (i = 0; i < 2 * n; ++i) {
+    if (!isfinite(w->P[i])) return PETAL_ERR_NONFINITE_OUTPUT;
+  }
+  w->U = w->P;
+  return PETAL_OK;
+}
+
+/* petal_rk4_step (petal_stepper.c) with stage one's control U given, term by term the same
+ * arithmetic, so the state is the same bit for bit (tests/sweeps/test_streamed.py). */
+static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const petal_real U[],
+                           petal_real x[], petal_real work[]) {
+  const int n = m->n_robots, ns = m->n_states;
+  petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
+  petal_real *Us = work + 6 * n;
+  petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
+  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
+  const petal_real t = dt * (petal_real)k;
+  petal_real *stage[3];
+  petal_real step[3];
+  int i, q, rc;
+  stage[0] = k2;
+  stage[1] = k3;
+  stage[2] = k4;
+  step[0] = half;
+  step[1] = half;
+  step[2] = dt;
+  m->rhs(x, U, k1);
+  for (q = 0; q < 3; ++q) {
+    const petal_real *prev = q == 0 ? k1 : stage[q - 1];
+    for (i = 0; i < ns; ++i) xs[i] = x[i] + step[q] * prev[i];
+    m->output(xs, X, Xdot, theta, thetadot);
+    rc = m->control(t + step[q], X, Xdot, theta, thetadot, Us);
+    if (rc != PETAL_OK) return rc;
+    m->rhs(xs, Us, stage[q]);
+  }
+  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
   return PETAL_OK;
 }
 
@@ -174,8 +219,8 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   }
   n = m->n_robots;
   w.Y = work + petal_work_size(m);
-  w.U = w.Y + 6 * n;
-  w.P = w.U + 2 * n;
+  w.P = w.Y + 6 * n;
+  w.U = w.P;
   w.sign = w.P + petal_probe_size(m, p);
   w.applied = w.sign + 2 * n;
   w.applied_before = w.applied + 2 * n;
@@ -185,17 +230,18 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   o->samples = 0;
   for (k = 0; k < n_steps; ++k) {
     if (k % record_every == 0) {
-      m->output(x, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n);
-      rc = petal_rk4_step(m, dt, k, x, work, w.U);
+      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w);
       if (rc != PETAL_OK) return rc;
-      rc = petal_sample(m, p, j++, dt * (petal_real)k, 0, &w, o);
+      rc = petal_rk4_given(m, dt, k, w.U, x, work);
+      if (rc != PETAL_OK) return rc;
+      petal_sample(m, p, j++, 0, &w, o);
     } else {
       rc = petal_rk4_step(m, dt, k, x, work, 0);
+      if (rc != PETAL_OK) return rc;
     }
-    if (rc != PETAL_OK) return rc;
   }
-  m->output(x, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n);
-  rc = m->control(dt * (petal_real)n_steps, w.Y, w.Y + 2 * n, w.Y + 4 * n, w.Y + 5 * n, w.U);
+  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w);
   if (rc != PETAL_OK) return rc;
-  return petal_sample(m, p, j, dt * (petal_real)n_steps, 1, &w, o);
+  petal_sample(m, p, j, 1, &w, o);
+  return PETAL_OK;
 }

@@ -1,14 +1,15 @@
 /* Petal runtime: the measuring closed loop of a sweep run (petal.simulation.streamed).
  *
- * petal_measure runs the RK4 steps of petal_simulate (the same petal_rk4_step, so the same
- * states bit for bit) and, at every recorded sample j (steps k = j * record_every, then the
- * final state at t_final), evaluates the design's probe
+ * petal_measure runs the RK4 steps of petal_simulate (the same arithmetic, so the same states
+ * bit for bit) and, at every recorded sample j (steps k = j * record_every, then the final
+ * state at t_final), evaluates the design's probe
  *   probe(t, X, Xdot, theta, thetadot)
- *     -> [s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n)]
- * (m = 2n sliding components in Z order, level l owning [first[l], first[l+1]); F_pot and its
- * rate only with a potential; tau_l the wheel torques of level l's share of F; drift_i the
- * plant's constraint residual d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i))
- * and reduces it:
+ *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n)]
+ * (U the controller's torque, from the same operations as the generated controller, used as
+ * the step's stage-one control; m = 2n sliding components in Z order, level l owning
+ * [first[l], first[l+1]); F_pot and its rate only with a potential; tau_l the wheel torques
+ * of level l's share of F; drift_i the plant's constraint residual
+ * d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)) and reduces it:
  * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
  * per-pair extremes. No heap, no static state: every buffer is the caller's.
  */
@@ -59,12 +60,13 @@ typedef struct {
 /* Number of petal_real petal_measure needs in `work`. */
 size_t petal_measure_work_size(const petal_model *model, const petal_probe *probe);
 
-/* Number of reals the probe writes: 2m (4m with a potential) + 2n L + n. */
+/* Number of reals the probe writes: 2n + 2m (4m with a potential) + 2n L + n. */
 size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th
- * step and the final state. Returns PETAL_OK, an error of petal_simulate, PETAL_ERR_ARGUMENT
- * (also for too few trace rows) or PETAL_MEASURE_DIVERGED (out->samples good samples). */
+ * step and the final state. Returns PETAL_OK, an error of petal_simulate (a non-finite probe
+ * torque is PETAL_ERR_NONFINITE_OUTPUT), PETAL_ERR_ARGUMENT (also for too few trace rows) or
+ * PETAL_MEASURE_DIVERGED (out->samples good samples). */
 int petal_measure(const petal_model *model, const petal_probe *probe, petal_real dt,
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);

@@ -5,9 +5,10 @@ integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
 same states bit for bit) and, at every recorded sample t_j (every ``record_every``-th step and
 t_final), evaluates the design's *probe* compiled from CasADi,
 
-    probe(t, X, Ẋ, θ, θ̇) = [s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L]
+    probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift]
 
-(s, e in Z order, levels owning their slices; τ_l the wheel torques of level l's share of
+(U the controller's torque, from the same operations as the generated controller, so the
+step's first stage uses it and saves one controller call; s, e in Z order, levels owning their slices; τ_l the wheel torques of level l's share of
 U = B⁻¹ Φ_M⁻¹ F, as :func:`petal.verification.verifier.level_torques` computes them), and
 keeps no sample but a trace of a few reals per level and sample (:data:`TRACE_FIELDS`),
 per-component last exits from the reaching band, per-pair closest approaches and peaks. What
@@ -48,7 +49,7 @@ def supported(design: Design) -> bool:
 
 def probe_function(design: Design, plant_robots=None) -> ca.Function:
     """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring):
-    [s, e, (F_pot, dF_pot/dt), τ_1 … τ_L, drift] with drift_i = d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)
+    [U, s, e, (F_pot, dF_pot/dt), τ_1 … τ_L, drift] (U the controller's torque) with drift_i = d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)
     of the plant's offsets d (``plant_robots``, default the design's); common subexpressions
     are evaluated once (``casadi.cse``)."""
     n = design.n_robots
@@ -56,7 +57,8 @@ def probe_function(design: Design, plant_robots=None) -> ca.Function:
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
     surf = design.symbolic.surfaces(t, X, Xdot)
-    parts = [surf[2], surf[0]] + ([surf[6], surf[7]] if design.potential is not None else [])
+    parts = [design.controller(t, X, Xdot, theta, thetadot), surf[2], surf[0]]
+    parts += [surf[6], surf[7]] if design.potential is not None else []
     F = design.symbolic.virtual_input(t, X, Xdot, theta, thetadot)
     sin = [ca.sin(theta[i]) for i in range(n)]
     cos = [ca.cos(theta[i]) for i in range(n)]
@@ -144,8 +146,8 @@ class Measures:
         """Part ``index`` (0 s, 1 e, 2 F_pot, 3 dF_pot/dt) of the probe at ``which`` sample
         (``"first"`` or ``"last"``), a 2n vector in Z order."""
         column = self.probe_first if which == "first" else self.probe_last
-        m = self.pair_min.shape[0] * 2
-        return column[index * m:(index + 1) * m]
+        m = self.pair_min.shape[0] * 2   # U comes first
+        return column[(index + 1) * m:(index + 2) * m]
 
 
 _LOADED: dict[str, ctypes.CDLL] = {}
