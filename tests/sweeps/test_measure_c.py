@@ -1,0 +1,113 @@
+"""runtime/petal_measure.c on its own: strict C99, clean under AddressSanitizer and
+UndefinedBehaviorSanitizer, the stepper's states bit for bit, its error codes."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+from petal.codegen import CodegenOptions, generate
+from petal.host import WARNINGS, runtime_dir
+from petal.simulation.streamed import probe_source
+
+from .real import small_design
+
+CC = shutil.which("cc") or shutil.which("gcc")
+
+HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#include "petal_measure.h"
+#include "PREFIX.h"
+#include "PREFIX_model.h"
+void PREFIX_probe(petal_real t, const petal_real X[], const petal_real Xdot[],
+                  const petal_real theta[], const petal_real thetadot[], petal_real out[]);
+enum { N = PFX_N_ROBOTS, NS = PFX_N_STATES, L = LEVELS, STEPS = 400, EVERY = 3,
+       ROWS = (STEPS + EVERY - 1) / EVERY + 1, PROBE = PROBE_SIZE };
+static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)];
+int main(void) {
+  const int first[L + 1] = {FIRST};
+  const petal_real band[L] = {BAND}, lam[L] = {LAMBDA}, limit[2 * N] = {LIMIT};
+  petal_probe probe;
+  petal_measures out;
+  petal_real x0[NS], xa[NS], xb[NS], work[8 * N + 5 * NS + 12 * N + PROBE + 64];
+  petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], lp[2 * L], peaks[3], pmin[N * N];
+  long pat[N * N], above[2 * N], done = 0;
+  int i, rc;
+  probe.probe = PREFIX_probe;
+  probe.n_levels = L;
+  probe.first = first;
+  probe.band = band;
+  probe.lam = lam;
+  probe.potential = 1;
+  probe.torque_limit = limit;
+  probe.divergence_limit = (petal_real)1e6;
+  out.trace = trace;
+  out.trace_rows = ROWS;
+  out.probe_first = pf;
+  out.probe_last = pl;
+  out.outputs_first = of;
+  out.outputs_last = ol;
+  out.level_peaks = lp;
+  out.peaks = peaks;
+  out.pair_min = pmin;
+  out.pair_at = pat;
+  out.last_above = above;
+  if (petal_measure_work_size(&PREFIX_model, &probe) > sizeof work / sizeof work[0]) return 1;
+  if ((long)petal_probe_size(&PREFIX_model, &probe) != PROBE) return 2;
+  for (i = 0; i < NS; ++i) x0[i] = (petal_real)((i * 7) % 11) - 5;
+  for (i = 0; i < NS; ++i) xa[i] = xb[i] = x0[i];
+  rc = petal_simulate(&PREFIX_model, (petal_real)2e-3, 0, STEPS, 1, 0, xa, work, NULL, &done);
+  if (rc != PETAL_OK || done != STEPS) return 3;
+  rc = petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out);
+  if (rc != PETAL_OK || out.samples != ROWS) return 4;
+  if (memcmp(xa, xb, sizeof xa) != 0) return 5;
+  for (i = 0; i < ROWS * PETAL_TRACE_WIDTH(L); ++i) {
+    if (!isfinite(trace[i]) || trace[i] < 0) return 6;
+  }
+  if (peaks[0] > limit[0] || peaks[1] < peaks[0]) return 7;
+  out.trace_rows = ROWS - 1;
+  for (i = 0; i < NS; ++i) xb[i] = x0[i];
+  if (petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out) !=
+      PETAL_ERR_ARGUMENT) return 8;
+  out.trace_rows = ROWS;
+  for (i = 0; i < NS; ++i) xb[i] = x0[i] * (petal_real)1e7;
+  if (petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out) !=
+      PETAL_MEASURE_DIVERGED || out.samples != 0) return 9;
+  puts("ok");
+  return 0;
+}
+"""
+
+
+def test_measure_loop_under_sanitizers(tmp_path):
+    design = small_design(potential={"b": 4.0, "c": 2.0}, robot={"max_torque": 0.6})
+    code = generate(design, CodegenOptions(precision="double"))
+    code.write(tmp_path)
+    p = code.prefix
+    (tmp_path / "probe.c").write_text(probe_source(design, p))
+    n, levels = design.n_robots, design.topology.levels
+    gains = design.level_gains()
+    values = {
+        "LEVELS": str(len(levels)),
+        "PROBE_SIZE": str(2 * n + 4 * 2 * n + 2 * n * len(levels) + n),
+        "FIRST": ", ".join(str(lv.slice().start) for lv in levels) + f", {2 * n}",
+        "BAND": ", ".join(repr(design.verify.reaching_band * g.reaching_rate * 2e-3)
+                          for g in gains),
+        "LAMBDA": ", ".join(repr(g.lam) for g in gains),
+        "LIMIT": ", ".join(["0.6"] * 2 * n)}
+    text = HARNESS.replace("PREFIX", p).replace("PFX", p.upper())
+    for key, value in values.items():
+        text = text.replace(key, value)
+    (tmp_path / "harness.c").write_text(text)
+    rt = runtime_dir()
+    exe = tmp_path / "harness"
+    subprocess.run([CC, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
+                    "-fno-sanitize-recover=all", "-DPETAL_REAL=double", f"-I{rt}",
+                    f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / "probe.c"),
+                    str(tmp_path / f"{p}.c"), str(tmp_path / f"{p}_model.c"),
+                    str(rt / "petal_stepper.c"), str(rt / "petal_measure.c"), "-lm", "-o",
+                    str(exe)], check=True, capture_output=True, text=True)
+    proc = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", (proc.returncode, proc.stderr)
