@@ -1,15 +1,17 @@
 """A measured run: the compiled closed loop with verify's reductions computed while it
 integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
 
-:func:`measure_run` runs the RK4 steps of the C backend (the same ``petal_rk4_step``: the
-same states bit for bit) and, at every recorded sample t_j (every ``record_every``-th step and
-t_final), evaluates the design's *probe* compiled from CasADi,
+:func:`measure_run` runs the RK4 steps of the C backend (the same arithmetic as
+``petal_rk4_step``: the same states bit for bit) and, at every recorded sample t_j (every
+``record_every``-th step and t_final), evaluates the design's *probe* compiled from CasADi,
 
     probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift]
 
 (U the controller's torque, from the same operations as the generated controller, so the
-step's first stage uses it and saves one controller call; s, e in Z order, levels owning their slices; τ_l the wheel torques of level l's share of
-U = B⁻¹ Φ_M⁻¹ F, as :func:`petal.verification.verifier.level_torques` computes them), and
+step's first stage uses it and saves one controller call; s, e in Z order, levels owning
+their slices; τ_l the wheel torques of level l's share of U = B⁻¹ Φ_M⁻¹ F, as
+:func:`petal.verification.verifier.level_torques` computes them; drift_i the plant's
+constraint residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)), and
 keeps no sample but a trace of a few reals per level and sample (:data:`TRACE_FIELDS`),
 per-component last exits from the reaching band, per-pair closest approaches and peaks. What
 verify derives from them is in :mod:`petal.sweeps.streamed_checks`.
@@ -48,10 +50,9 @@ def supported(design: Design) -> bool:
 
 
 def probe_function(design: Design, plant_robots=None) -> ca.Function:
-    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring):
-    [U, s, e, (F_pot, dF_pot/dt), τ_1 … τ_L, drift] (U the controller's torque) with drift_i = d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)
-    of the plant's offsets d (``plant_robots``, default the design's); common subexpressions
-    are evaluated once (``casadi.cse``)."""
+    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring),
+    drift with the offsets d of ``plant_robots`` (default the design's); common
+    subexpressions are evaluated once (``casadi.cse``)."""
     n = design.n_robots
     robots = tuple(plant_robots or design.robots)
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
