@@ -3,17 +3,22 @@
     python scripts/sweep_benchmark.py                           # 1,000 runs of the paper's case
     python scripts/sweep_benchmark.py --runs 100 --design swap-pairs --workers 2
 
-Three commands run one after the other, each in its own process (so each pays its own
+Four commands run one after the other, each in its own process (so each pays its own
 ``import petal``), with ``time.perf_counter`` around each:
 
-1. ``petal verify DESIGN --quiet``;
+1. ``petal verify DESIGN --quiet`` (the CasADi backend) and ``petal verify DESIGN --backend c
+   --quiet``;
 2. ``petal sweep DESIGN --runs N --out DIR --workers K --quiet`` into a fresh folder (the
    compile of the controller included, unless the build cache holds it);
 3. the same ``petal sweep`` again, which finds every run done and computes nothing.
 
-It prints a Markdown table: wall times, the sweep's wall time per run, and the ratio of one
-``petal verify`` to one sweep run. The machine's load during the run is printed too: on a
-shared machine every figure scales with it.
+Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
+stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`)
+and one ``verify(design, backend="c")``, so the per-run costs compare within one run.
+
+It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
+``petal verify`` to one sweep run, and the in-process costs. The machine's load during the run
+is printed too: on a shared machine every figure scales with it.
 """
 
 from __future__ import annotations
@@ -49,9 +54,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                         help="sweep worker processes (default: one per CPU)")
     parser.add_argument("--out", help="sweep folder (default: a fresh temporary one)")
+    parser.add_argument("--repeat", type=int, default=3, help="in-process repetitions (3)")
     args = parser.parse_args()
     load_before = os.getloadavg()[0]
     verify_wall, verify_code = petal("verify", args.design, "--quiet")
+    verify_c_wall, _ = petal("verify", args.design, "--backend", "c", "--quiet")
     with tempfile.TemporaryDirectory(prefix="petal-sweep-benchmark-") as tmp:
         out = args.out or str(Path(tmp) / "sweep")
         sweep = ["sweep", args.design, "--runs", str(args.runs), "--out", out,
@@ -59,6 +66,7 @@ def main() -> None:
         sweep_wall, _ = petal(*sweep)
         again_wall, _ = petal(*sweep)
     per_run = sweep_wall / args.runs
+    costs = in_process_costs(args.design, args.repeat)
     print(f"design {args.design}, {args.runs} runs, {args.workers} workers, "
           f"{os.cpu_count()} CPUs, load average {load_before:.1f} before / "
           f"{os.getloadavg()[0]:.1f} after")
@@ -67,9 +75,50 @@ def main() -> None:
     print("|---|---:|")
     print(f"| one `petal verify {args.design}` (exit {verify_code}) | {verify_wall:.1f} s |")
     print(f"| `petal sweep --runs {args.runs} --workers {args.workers}` | {sweep_wall:.1f} s |")
+    print(f"| one `petal verify {args.design} --backend c` | {verify_c_wall:.1f} s |")
     print(f"| per sweep run (wall / runs) | {per_run:.3f} s |")
     print(f"| ratio: one verify / one sweep run | {verify_wall / per_run:.0f} × |")
+    print(f"| ratio: one verify --backend c / one sweep run | {verify_c_wall / per_run:.0f} × |")
     print(f"| the same sweep again (complete: nothing computed) | {again_wall:.1f} s |")
+    print(f"| in one process, best of {args.repeat}: the C integration alone "
+          f"| {costs['integration']:.3f} s |")
+    print(f"| … one measured sweep run (integration + figures + checks) "
+          f"| {costs['measured']:.3f} s |")
+    print(f"| … one `verify(design, backend=\"c\")` | {costs['verify']:.3f} s |")
+    print(f"| … ratio: verify / measured run | {costs['verify'] / costs['measured']:.1f} × |")
+
+
+def in_process_costs(name: str, repeat: int) -> dict[str, float]:
+    """Best-of-``repeat`` wall times in this process, every build warm: the stepper alone over
+    the run's steps (no records), one measured run, one verify on the C backend."""
+    sys.path.insert(0, str(ROOT / "design"))
+    import petal as petal_package
+    from petal.host import build
+    from petal.simulation.initial import default_initial
+    from petal.sweeps.measure import prepare
+    from petal.sweeps.streamed_checks import run_streamed
+    from petal.verification import verify
+
+    design = petal_package.load(name)
+    prepare(design)
+    lib = build(design)
+    spec = design.simulation
+    start = spec.initial or default_initial(design)
+    x0 = lib.plant.initial_state(start.positions, start.headings, start.speeds,
+                                 start.turn_rates)
+    steps = int(round(spec.t_final / spec.dt))
+    jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
+            "measured": lambda: run_streamed(design, None, None),
+            "verify": lambda: verify(design, backend="c")}
+    best = {}
+    for what, job in jobs.items():
+        times = []
+        for _ in range(repeat):
+            began = time.perf_counter()
+            job()
+            times.append(time.perf_counter() - began)
+        best[what] = min(times)
+    return best
 
 
 if __name__ == "__main__":
