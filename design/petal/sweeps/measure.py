@@ -1,14 +1,13 @@
 """One sweep run: the closed loop of a design with a given plant and initial state, and the
 figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
 
-A run is :func:`petal.verification.verify` on the compiled backend with the run's plant robots and
-initial state, so a run's row and ``petal verify --sweep-run`` of that run are the same
-computation. A plant that differs from the model (``plant.*`` varied) is compiled once per
-distinct set of parameters (the build cache keys by the generated code).
-
-The sweep's runs themselves are measured while they integrate
-(:func:`petal.sweeps.streamed_checks.run_streamed`, the same figures without recording every
-step); :func:`run_checks` is verify's road to them, taken for sampled-data runs and replays.
+Two roads lead to a row. A sweep measures its runs while they integrate
+(:func:`petal.sweeps.streamed_checks.run_streamed`: the figures of verify without recording
+every step); :func:`run_checks` is :func:`petal.verification.verify` itself on the compiled
+backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
+that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,
+column by column. A plant that differs from the model (``plant.*`` varied) is compiled once
+per distinct set of parameters (the build cache keys by the generated code).
 
 A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
 (vary ``plant.*`` instead), so it is dropped from the run's design (:func:`run_design`).

@@ -108,7 +108,8 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     run_function : callable, optional
         ``run_function(design, plant_robots, initial) -> outcome`` (``.passed``, ``.figures``,
         ``.checks``); a module-level function when it runs in other processes. Default: the
-        compiled closed loop and its checks (:func:`petal.sweeps.measure.run_checks`).
+        compiled closed loop measured while it integrates
+        (:func:`petal.sweeps.streamed_checks.run_streamed`).
     spec : SweepSpec, optional
         What varies, instead of the design's ``[sweep]`` section.
     plots : bool
