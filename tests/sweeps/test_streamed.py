@@ -10,7 +10,7 @@ import pytest
 
 from petal.design import InitialState
 from petal.simulation.closed_loop import simulate
-from petal.simulation.streamed import measure_run, supported
+from petal.simulation.streamed import library_for, measure_run, supported
 from petal.sweeps.measure import run_checks
 from petal.sweeps.streamed_checks import outcome_of_measures, run_streamed
 
@@ -128,3 +128,11 @@ def test_a_diverged_start_is_left_to_verify():
     n = design.n_robots
     far = InitialState(np.full((n, 2), 2e6), np.zeros(n), np.zeros(n), np.zeros(n))
     assert measure_run(design, None, far) is None
+
+
+def test_varying_verify_keys_reuses_the_loaded_library():
+    design = small_design()
+    other = design.replace_source("verify", settle_tol=0.02)
+    robots = tuple(design.robots)
+    assert library_for(design, robots) is library_for(other, robots)
+    assert library_for(design, robots) is not library_for(design, perturbed(design))

@@ -183,8 +183,11 @@ _BUILDS: dict[str, tuple] = {}
 
 
 def library_for(design: Design, robots: tuple) -> tuple:
-    """:func:`measuring_library`, remembered in this process per design and plant."""
-    key = json.dumps([design.fingerprint(), [repr(r) for r in robots]])
+    """:func:`measuring_library`, remembered in this process per design and plant. The
+    ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
+    loop), so a sweep that varies ``verify.*`` keys generates its code once."""
+    source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
+    key = json.dumps([source, [repr(r) for r in robots]], sort_keys=True, default=str)
     if key not in _BUILDS:
         _BUILDS[key] = measuring_library(design, robots)
     return _BUILDS[key]
