@@ -135,8 +135,9 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
   }
   petal_peaks(m, p, w->P, w->U, o, w->applied);
   for (i = 0; i < 2 * n; ++i) {
-    const petal_real du = petal_abs(w->applied[i] - w->applied_before[i]);
-    if (j > 0 && du > change) change = du;
+    if (j > 0 && petal_abs(w->applied[i] - w->applied_before[i]) > change) {
+      change = petal_abs(w->applied[i] - w->applied_before[i]);   /* sample 0 has no before */
+    }
     if (petal_abs(w->U[i]) > petal_abs(w->applied[i])) saturated = 1;
   }
   row[width - 2] = change;
