@@ -31,12 +31,7 @@ def sweep(out, **kw):
                      override_function=apply_overrides, **kw)
 
 
-def test_dask_local_cluster_gives_the_same_table(tmp_path):
-    pytest.importorskip("dask.distributed")
-    local = sweep(tmp_path / "local", workers=1)
-    on_dask = sweep(tmp_path / "dask", workers=2, dask="local")
-    assert on_dask.computed == 60
-    assert tables_equal(on_dask.table, local.table)
+# A LocalCluster against the local executor: tests/sweeps/test_real_sweep.py (real runs).
 
 
 def test_missing_dask_is_one_line(tmp_path, monkeypatch):

@@ -200,7 +200,7 @@ def test_linearized_loop_eigenvalues(paper):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", [
-    "sarkar-kar-3x3", "sarkar-kar-3x3-avoid",
+    # sarkar-kar-3x3 and its -avoid variant are verified (and asserted) by notebook 01;
     # without its potential two robots pass 13.6 mm apart (0.4 m needed): the preset has one
     "petal-flower"])
 def test_presets_pass_nominal(preset):
