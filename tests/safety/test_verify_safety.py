@@ -73,8 +73,8 @@ def test_a_filter_with_the_wrong_sign_fails_barrier(monkeypatch):
     row = casadi_filter._row
 
     def flipped(*args):
-        nx, ny, b, gg = row(*args)
-        return -nx, -ny, b, gg
+        nx, ny, b, gg, speed2 = row(*args)
+        return -nx, -ny, b, gg, speed2
 
     monkeypatch.setattr(casadi_filter, "_row", flipped)
     r = petal.verify(head_on_pair())

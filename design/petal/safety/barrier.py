@@ -44,7 +44,7 @@ guarantee. Sampled-data application (zero-order hold of U over a control period)
 Pairs outside the neighbour set are not constrained at all; k-nearest selection is not
 symmetric (j may be among i's k nearest while i is not among j's), so such a pair gets only
 one half of its constraint. Radius selection R is symmetric, and a pair entering it still has
-h ≥ 0 if its closing speed is at most √(4 a_max (R − D)) then. The deadlock rotation below acts
+h ≥ 0 if its closing speed is at most √(4 a_max (R − D)) then. The deadlock turn below acts
 on a_nom before the filter, so it does not touch the guarantee. Two numerical guards change the rows
 only in degenerate states: s is floored at √(4 a_max · 10⁻⁶ m) in the 1/s term (the rows are
 relaxed within 1 µm of D) and r at 10⁻⁶ m (coincident robots use the fixed normal ±x̂, +x̂ for
@@ -56,19 +56,26 @@ Hildreth's dual coordinate ascent from λ = 0, a = a_nom,i + Σ λ_k g_k:
 is the closed-form projection onto the half-space, so a robot with one row gets one sweep and a
 robot with several gets ``iterations`` sweeps: one code path, bounded time, no heap.
 
-Deadlock resolution (right-hand rule). CBF-QP teams can stall where the nominal pull balances
-the barriers (a_nom,i = −Σ λ_k g_k with a ≈ 0). Before filtering robot i, let g_Σ be the sum of
-the normals of the rows that a_nom,i violates (b_k > g_kᵀ a_nom,i). If ‖ṗ_i‖ <
-``deadlock_speed`` and a_nom,i nearly opposes g_Σ (g_Σᵀ a_nom,i < −``deadlock_cosine``
-‖g_Σ‖ ‖a_nom,i‖; with one violated row: it nearly opposes that row's normal), a_nom,i is rotated
-clockwise by ``deadlock_angle`` (once): head-on robots then both veer to their right and pass,
-and a symmetric ring of robots circulates like a roundabout. The angle is not small on purpose:
-the rotated a_nom,i must leave the cone of directions the violated rows block, and that cone
-widens with the number of blocking neighbours; in double-integrator tests 0.2 rad frees two
-robots head-on but not three, 0.8 rad frees three, 1.2 rad (the default) rings of up to six.
-The rule also fires for a robot at rest whose target presses it against a neighbour (a target
-closer than D); it then turns a blocked pull sideways. Deterministic (fixed thresholds, no
-randomness); the sum runs in ascending neighbour order like everything else.
+Deadlock resolution (right-hand rule), pair by pair. CBF-QP teams can stall where the nominal
+pull balances the barriers (a_nom,i = −Σ λ_k g_k with a ≈ 0). Before filtering robot i, for each
+of its rows (neighbour j, n̂ = n̂_ij) with Δa = a_nom,i − a_nom,j: if ‖ṗ_i‖² + ‖ṗ_j‖² <
+2 ``deadlock_speed``², the nominals violate the pair's constraint (n̂ᵀΔa < 2 b = −c_ij) and head
+into each other (n̂ᵀΔa < −``deadlock_cosine`` ‖Δa‖), robot i's start gets
+
+    + ρ_ij t̂_ij,    ρ_ij = ½ sin(``deadlock_angle``) ‖Δa‖,    t̂_ij = (−n̂_y, n̂_x),
+
+t̂_ij being robot i's right when it heads at j (the clockwise perpendicular of −n̂_ij). Every
+quantity in the test and in ρ_ij is the same for (j, i), and t̂_ji = −t̂_ij: the pair's two turns
+cancel, so with symmetric neighbour sets the rule does not move the team's mean acceleration
+(the centroid level). Head-on robots both veer to their right and pass; a symmetric ring
+circulates like a roundabout. For a head-on pair (Δa = 2 a_nom,i) the turn equals the
+tangential part of a_nom,i rotated by ``deadlock_angle``. A robot-level rule (rotate a_nom,i
+when it nearly opposes its violated normals) does not cancel: the test reads one robot's own
+a_nom, which a sign-law nominal swings by tens of degrees from step to step, so it fires for one
+robot of a pair and not for the other, and the rotation kicks by 2 sin(φ/2) ‖a_nom,i‖
+(docs/safety.md, Known limits). Deterministic (fixed thresholds, no randomness); the turns are
+added in ascending neighbour order like everything else. The rule acts on the start of the
+projection, not on the rows, so it does not touch the guarantee.
 """
 
 from __future__ import annotations
@@ -105,10 +112,10 @@ class SafetySpec:
     neighbors: an int k (the k nearest robots, ties by index) or a float (every robot strictly
     within that radius [m]; so 2 means two robots and 2.0 a 2 m radius); iterations: Hildreth
     sweeps for robots with several rows.
-    deadlock_resolution: apply the right-hand-rule perturbation (module docstring) when the robot
-    is slower than deadlock_speed [m/s] and a_nom,i makes an angle with minus the sum of its
-    violated rows' normals whose cosine exceeds deadlock_cosine; the rotation is deadlock_angle
-    [rad], clockwise.
+    deadlock_resolution: apply the right-hand rule's pair turns (module docstring) to pairs
+    with ‖ṗ_i‖² + ‖ṗ_j‖² < 2 deadlock_speed² [m/s] whose nominals violate the pair's
+    constraint and make an angle with −n̂_ij whose cosine exceeds deadlock_cosine; the turn is
+    ½ sin(deadlock_angle [rad]) ‖a_nom,i − a_nom,j‖ to the robot's right.
     residual_tolerance [m/s²]: a robot whose final residual exceeds it is counted infeasible.
     """
 
@@ -174,9 +181,9 @@ class SafetySpec:
         return {"four_a": 4.0 * a, "two_a": 2.0 * a, "gamma": self.gain,
                 "r_min": COINCIDENT_DISTANCE,
                 "s_floor": math.sqrt(4.0 * a * ROOT_FLOOR_DISTANCE),
-                "speed2": self.deadlock_speed * self.deadlock_speed,
+                "pair_speed2": 2.0 * (self.deadlock_speed * self.deadlock_speed),
                 "neg_cos": -self.deadlock_cosine,
-                "cos_phi": math.cos(self.deadlock_angle), "sin_phi": math.sin(self.deadlock_angle),
+                "half_sin": 0.5 * math.sin(self.deadlock_angle),
                 "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
                 "tolerance": self.residual_tolerance}
 
@@ -286,19 +293,31 @@ def select_neighbors(X, spec: SafetySpec) -> list[np.ndarray]:
     return out
 
 
-def deadlock_perturbation(a_nom_i, speed2: float, rows, rhs, spec: SafetySpec):
-    """(a_nom,i rotated clockwise by deadlock_angle, True) when the right-hand rule applies to
-    robot i with speed² ``speed2`` and rows (g_k, b_k) (module docstring), else (a_nom,i, False).
+def deadlock_perturbation(a_nom_i, a_nom_neighbors, rows, rhs, pair_speed2,
+                          spec: SafetySpec):
+    """Robot i's start for the filter after the right-hand rule (module docstring), and whether
+    any of its pairs turned it.
+
+    a_nom_neighbors: the neighbours' a_nom,j (m × 2, in the rows' order); rows, rhs: robot i's
+    (g_k = n̂_ij, b_k); pair_speed2: ‖ṗ_i‖² + ‖ṗ_j‖² per row. A pair turns i when
+    ‖ṗ_i‖² + ‖ṗ_j‖² < 2 deadlock_speed², its nominals violate the pair's constraint
+    (n̂ᵀ(a_nom,i − a_nom,j) < 2 b) and head into each other (n̂ᵀΔa_nom < −deadlock_cosine
+    ‖Δa_nom‖); the turn adds ½ sin(deadlock_angle) ‖Δa_nom‖ t̂_ij, t̂_ij = (−n̂_y, n̂_x).
     """
     a0 = np.asarray(a_nom_i, float).reshape(2)
-    if not spec.deadlock_resolution or not speed2 < spec.deadlock_speed**2 or len(rhs) == 0:
+    if not spec.deadlock_resolution or len(rhs) == 0:
         return a0, False
     G = np.asarray(rows, float).reshape(-1, 2)
-    g_sum = G[np.asarray(rhs) > G @ a0].sum(axis=0)
-    if not g_sum @ a0 < -spec.deadlock_cosine * math.hypot(*g_sum) * math.hypot(*a0):
-        return a0, False
-    c, s = math.cos(spec.deadlock_angle), math.sin(spec.deadlock_angle)
-    return np.array([c * a0[0] + s * a0[1], c * a0[1] - s * a0[0]]), True
+    others = np.asarray(a_nom_neighbors, float).reshape(-1, 2)
+    half_sin = 0.5 * math.sin(spec.deadlock_angle)
+    a, turned = a0.copy(), False
+    for g, b, a_j, v2 in zip(G, np.asarray(rhs, float), others, pair_speed2, strict=True):
+        rel = a0 - a_j
+        pn, rn = float(g @ rel), math.hypot(*rel)
+        if v2 < 2.0 * spec.deadlock_speed**2 and pn < b + b and pn < -spec.deadlock_cosine * rn:
+            a = a + half_sin * rn * np.array([-g[1], g[0]])
+            turned = True
+    return a, turned
 
 
 def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
@@ -314,8 +333,11 @@ def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
     a, diag = np.empty(2 * n), np.zeros(4)
     for i, nb in enumerate(select_neighbors(X, spec)):
         rows, rhs = robot_rows(X, Xdot, i, nb, spec)
-        speed2 = Xdot[2 * i] ** 2 + Xdot[2 * i + 1] ** 2
-        start, perturbed = deadlock_perturbation(a_nom[2 * i:2 * i + 2], speed2, rows, rhs, spec)
+        V = Xdot.reshape(-1, 2)
+        speed2 = np.sum(V * V, axis=1)
+        start, perturbed = deadlock_perturbation(a_nom[2 * i:2 * i + 2],
+                                                 a_nom.reshape(-1, 2)[nb], rows, rhs,
+                                                 speed2[i] + speed2[nb], spec)
         a_i, residual, _ = filter_robot(start, rows, rhs, spec.iterations)
         a[2 * i:2 * i + 2] = a_i
         diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,

@@ -95,7 +95,7 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
     values = _common(prefix, precision, n)
     lit = {key: _literal(value, precision) for key, value in c.items()}
     values.update({key: lit[key] for key in ("four_a", "two_a", "gamma", "r_min", "s_floor",
-                                             "speed2", "neg_cos", "cos_phi", "sin_phi",
+                                             "pair_speed2", "neg_cos", "half_sin",
                                              "tolerance")})
     if spec.distance is None:
         radii = ", ".join(_literal(r, precision) for r in spec.radii)

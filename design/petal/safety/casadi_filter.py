@@ -81,7 +81,8 @@ def neighbor_masks(X, spec: SafetySpec) -> list[list]:
 
 
 def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
-    """(g_x, g_y, b, ‖g‖²) of robot i's row for neighbour j, in the C template's order."""
+    """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
+    order."""
     dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
     dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
     d2 = dx * dx + dy * dy
@@ -95,7 +96,9 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     tt = dvx * dvx + dvy * dvy - vn * vn
     cc = (tt / ca.fmax(r, c["r_min"]) + c["two_a"] * vn / ca.fmax(s, c["s_floor"])
           + c["gamma"] * (h * h * h))
-    return nx, ny, -0.5 * cc, nx * nx + ny * ny
+    vv = ((Xdot[2 * i] * Xdot[2 * i] + Xdot[2 * i + 1] * Xdot[2 * i + 1])
+          + (Xdot[2 * j] * Xdot[2 * j] + Xdot[2 * j + 1] * Xdot[2 * j + 1]))
+    return nx, ny, -0.5 * cc, nx * nx + ny * ny, vv
 
 
 def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
@@ -114,25 +117,26 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
         mask = [masks[i][j] for j in others]
         anx, any_ = a_nom[2 * i], a_nom[2 * i + 1]
         ax, ay = anx, any_
-        if spec.deadlock_resolution and rows:
-            speed2 = Xdot[2 * i] * Xdot[2 * i] + Xdot[2 * i + 1] * Xdot[2 * i + 1]
-            sgx, sgy = 0.0, 0.0               # sum of the violated rows' normals
-            for (gx, gy, b, _), m in zip(rows, mask, strict=True):
-                violated = _both(m, b > gx * anx + gy * any_)
-                sgx = sgx + ca.if_else(violated, gx, 0.0)
-                sgy = sgy + ca.if_else(violated, gy, 0.0)
-            thr = c["neg_cos"] * (ca.sqrt(sgx * sgx + sgy * sgy) * ca.sqrt(anx * anx + any_ * any_))
-            flag = ca.logic_and(speed2 < c["speed2"], sgx * anx + sgy * any_ < thr)
-            ax = ca.if_else(flag, c["cos_phi"] * anx + c["sin_phi"] * any_, anx)
-            ay = ca.if_else(flag, c["cos_phi"] * any_ - c["sin_phi"] * anx, any_)
-            dead = dead + flag
+        if spec.deadlock_resolution and rows:   # the right-hand rule, pair by pair
+            turned = 0
+            for (gx, gy, b, _, vv), m, j in zip(rows, mask, others, strict=True):
+                rx, ry = anx - a_nom[2 * j], any_ - a_nom[2 * j + 1]
+                pn = gx * rx + gy * ry
+                rn = ca.sqrt(rx * rx + ry * ry)
+                fire = _both(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
+                                             pn < c["neg_cos"] * rn))
+                rho = c["half_sin"] * rn
+                ax = ax - ca.if_else(fire, rho * gy, 0.0)
+                ay = ay + ca.if_else(fire, rho * gx, 0.0)
+                turned = ca.logic_or(turned, fire)
+            dead = dead + turned
         if spec.by_radius:
             several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
         else:
             several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows
         lam = [0.0] * len(rows)
         for sweep in range(spec.iterations):
-            for k, ((gx, gy, b, gg), m) in enumerate(zip(rows, mask, strict=True)):
+            for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
                 act = m if sweep == 0 else (False if several is False else _both(m, several))
                 if act is False:
                     continue
@@ -143,7 +147,7 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
                 ax = ax + _select(act, dl * gx, 0.0)
                 ay = ay + _select(act, dl * gy, 0.0)
         res = 0.0
-        for (gx, gy, b, _), m in zip(rows, mask, strict=True):
+        for (gx, gy, b, _, _), m in zip(rows, mask, strict=True):
             res = ca.fmax(res, _select(m, ca.fmax(0.0, b - (gx * ax + gy * ay)), 0.0))
         changed = changed + ca.logic_or(ax != anx, ay != any_)
         resmax = ca.fmax(resmax, res)
