@@ -27,7 +27,7 @@ import numpy as np
 from petal.codegen import generate
 from petal.design import from_dict, load
 from petal.verification import verify
-from petal.verification.verifier import min_pair_distance
+from petal.verification.metrics import min_pair_distance
 
 POTENTIAL = {"b": 10.0, "c": 2.0}
 VARIANTS = {"potential": (True, None), "CBF": (False, {"method": "cbf"}),

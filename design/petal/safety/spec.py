@@ -23,9 +23,9 @@ The right-hand rule of :func:`~petal.safety.barrier.deadlock_perturbation` runs 
 :data:`DEADLOCK_COSINE`: a sliding-mode nominal chatters (its direction wanders by tens of
 degrees at the reaching gain) and is stiff (a robot that has stalled is pulled straight back
 onto the blocked line), so the turn must start while the barrier brakes the pair, not after it
-has stopped. Measured on the head-on preset with the sign law: with the barrier's defaults
-(0.05 m/s, 0.95) the two pairs stall 0.44 m apart for good; with these they pass and reach
-their slots.
+has stopped. Measured on the head-on preset with the sign law and the earlier robot-level
+rule: with the barrier's defaults (0.05 m/s, 0.95) the two pairs stalled 0.44 m apart for good;
+with these they passed and reached their slots (the pair rule passes with both laws).
 
 Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
 """
@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 METHODS = ("none", "cbf")
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
-DEADLOCK_COSINE = 0.7            # the right-hand rule: a_nom within ~45° of the blocking normals
+DEADLOCK_COSINE = 0.7            # the right-hand rule: a pair's Δa_nom within ~45° of −n̂_ij
 DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
 DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
 DEFAULT_ITERATIONS = 16
