@@ -25,7 +25,12 @@ import numpy as np
 from ..simulation.streamed import TRACE_FIELDS, Measures
 from ..verification import Check, LevelReport, robot_pair
 from ..verification.bands import window_start
-from ..verification.levels import level_checks, reaching_order_check, settled_checks
+from ..verification.levels import (
+    level_checks,
+    level_report,
+    reaching_order_check,
+    settled_checks,
+)
 from ..verification.metrics import decay_rate, stays_below
 from ..verification.reaching import ReachingLaw, law_kind
 from ..verification.separation import separation_check, separation_figures, time_scale_ratios
@@ -91,15 +96,12 @@ def level_reports(design, m: Measures) -> list[LevelReport]:
             start = int(np.searchsorted(t, reach, "left"))   # first sample with t ≥ reach
             flips = float(trace[start + 1:, _COL["flips"]].sum())
             chat = float(flips / ((sl.stop - sl.start) * max(t[-1] - reach, dt)))
-        out.append(LevelReport(
-            name=lv.name, epsilon=g.epsilon, lam=g.lam, delta=g.delta, reaching_rate=K,
-            reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
+        out.append(level_report(
+            g, law, reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
             reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
-            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
-            lyapunov_margin=None if reach is None else bound - reach,
-            chattering_hz=chat, torque_peak=float(m.torque_peak[k]),
-            lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-            reaching_rate_effective=K_eff, reaching_law=law.describe()))
+            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0), chattering_hz=chat,
+            torque_peak=float(m.torque_peak[k]), lyapunov_slack_violation=slack_viol,
+            potential_rate_max=rate_max, reaching_rate_effective=K_eff))
     return out
 
 

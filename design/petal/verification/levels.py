@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from ..design import LevelGains
 from ..simulation.result import SimulationResult
 from .bands import annotate_levels, cumulative_drift, drift_allowance, resolution
 from .metrics import decay_rate, level_torques, stays_below
@@ -89,19 +90,26 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             after = s[t >= reach]
             flips = np.sum(np.diff(np.sign(after), axis=0) != 0)
             chat = float(flips / (after.shape[1] * max(t[-1] - reach, dt)))
-        out.append(LevelReport(
-            name=lv.name, epsilon=g.epsilon, lam=g.lam, delta=g.delta, reaching_rate=K,
-            reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
+        out.append(level_report(
+            g, law, reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
             reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
-            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
-            lyapunov_margin=None if reach is None else bound - reach,
-            chattering_hz=chat, torque_peak=torques[lv.name],
-            lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-            reaching_rate_effective=K_eff, reaching_law=law.describe(),
+            decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0), chattering_hz=chat,
+            torque_peak=torques[lv.name], lyapunov_slack_violation=slack_viol,
+            potential_rate_max=rate_max, reaching_rate_effective=K_eff,
             reaching_drift_allowance=drift_periods,
             reaching_error_excess=excess, reaching_drift_relative=drift_rel))
     annotate_levels(run, out)
     return out
+
+
+def level_report(gains: LevelGains, law: ReachingLaw, **figures) -> LevelReport:
+    """A level's :class:`LevelReport`: its gains, its law's name and the measured
+    ``figures`` (the Lyapunov margin T* − reaching time follows from them)."""
+    reach, bound = figures["reaching_time"], figures["reaching_bound"]
+    return LevelReport(name=gains.name, epsilon=gains.epsilon, lam=gains.lam,
+                       delta=gains.delta, reaching_rate=gains.reaching_rate,
+                       reaching_law=law.describe(),
+                       lyapunov_margin=None if reach is None else bound - reach, **figures)
 
 
 def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
