@@ -17,7 +17,7 @@ from .._version import __version__
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
 from ..host import runtime_dir
-from .toolchain import ARCH_FLAGS, CFLAGS, Toolchain, find_toolchain, run_tool
+from .toolchain import ARCH_FLAGS, Toolchain, compile_float_objects, find_toolchain, run_tool
 
 CALIBRATION_LOOPS = 200000
 
@@ -140,12 +140,7 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
         sources = [tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / f"{prefix}_surface.c",
                    tmp / "petal_target_data.c", rt / "petal_stepper.c",
                    *(m4 / s for s in FIRMWARE_SOURCES)]
-        objects = []
-        for src in sources:
-            obj = tmp / (src.stem + ".o")
-            run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, "-DPETAL_REAL=float", f"-I{rt}", f"-I{m4}",
-                  f"-I{tmp}", "-c", str(src), "-o", str(obj)], cwd=tmp)
-            objects.append(obj)
+        objects = compile_float_objects(tc, sources, (rt, m4, tmp), tmp)
         elf = tmp / "firmware.elf"
         run_tool([tc.gcc, *ARCH_FLAGS, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
               "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",

@@ -21,7 +21,7 @@ from ..codegen import CodegenOptions, generate
 from ..design import Design
 from ..errors import BuildError
 from ..host import runtime_dir
-from .toolchain import ARCH_FLAGS, CFLAGS, Toolchain, find_toolchain, run_tool
+from .toolchain import Toolchain, compile_float_objects, find_toolchain, run_tool
 
 LIBRARY_KIND = "cortex-m4-library"
 """The kind recorded in a library output folder's marker (see :mod:`petal._io`)."""
@@ -56,12 +56,9 @@ def build_library(design: Design, folder: str | Path, toolchain: Toolchain | Non
     tmp = Path(tempfile.mkdtemp(prefix="petal-library-"))
     try:
         code.write(tmp)
-        objects = []
-        for src in (tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", rt / "petal_stepper.c"):
-            obj = tmp / (src.stem + ".o")
-            run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, "-DPETAL_REAL=float", f"-I{rt}", f"-I{tmp}",
-                      "-c", str(src), "-o", str(obj)], cwd=tmp)
-            objects.append(obj)
+        objects = compile_float_objects(
+            tc, (tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", rt / "petal_stepper.c"),
+            (rt, tmp), tmp)
         archive = tmp / f"lib{prefix}.a"
         run_tool([tc.ar, "rcs", str(archive), *map(str, objects)], cwd=tmp)
         symbols = run_tool([tc.nm, "--defined-only", str(archive)])

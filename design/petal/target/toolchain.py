@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -47,6 +48,20 @@ def find_toolchain() -> Toolchain:
         raise ToolchainError(f"cortex-m4 target: {', '.join(missing)} not found (apt-get install "
                              "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
     return Toolchain(**found)
+
+
+def compile_float_objects(tc: Toolchain, sources: Sequence[Path], include_dirs: Sequence[Path],
+                          folder: Path) -> list[Path]:
+    """Compile each C source for the M4F (float build, :data:`ARCH_FLAGS`, :data:`CFLAGS`)
+    into ``folder``; the object files, in the order of ``sources``."""
+    objects = []
+    for src in sources:
+        obj = folder / (src.stem + ".o")
+        run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, "-DPETAL_REAL=float",
+                  *(f"-I{d}" for d in include_dirs), "-c", str(src), "-o", str(obj)],
+                 cwd=folder)
+        objects.append(obj)
+    return objects
 
 
 def run_tool(cmd: list[str], cwd: Path | None = None, timeout: float = 600) -> str:
