@@ -22,9 +22,11 @@ from .spec import (
     random_initial,
     replace,
     section_table,
+    start_centroid,
 )
 from .toml_writer import to_toml
 
 __all__ = ["Design", "Gains", "InitialState", "LevelGains", "SensingSpec", "SimulationSpec",
            "VerifySpec", "from_dict", "is_preset_argument", "load", "new_design",
-           "period_steps", "preset_names", "random_initial", "replace", "section_table", "to_toml"]
+           "period_steps", "preset_names", "random_initial", "replace", "section_table",
+           "start_centroid", "to_toml"]

@@ -28,6 +28,7 @@ from .spec import (
     VerifySpec,
     period_steps,
     random_initial,
+    start_centroid,
 )
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
@@ -126,8 +127,7 @@ def initial(table: dict | None, n: int, trajectory) -> InitialState | None:
         seed = values.checked(table.get("seed", 0), f"{w}.seed", spec["seed"])
         box = table.get("box", [40.0, 40.0])
         width, height = values.numbers(box, 2, f"{w}.box", spec["box"], scalar_repeats=False)
-        centre = np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
-        return random_initial(n, centre, seed, (width, height))
+        return random_initial(n, start_centroid(trajectory), seed, (width, height))
     if "positions" not in table or "headings" not in table:
         raise DesignError(f"{w}: explicit initial state needs positions and headings "
                           "(or give seed and box)")

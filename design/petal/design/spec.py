@@ -11,7 +11,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -79,6 +79,12 @@ class InitialState:
         ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``."""
         positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
         return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+
+
+def start_centroid(trajectory: Sequence[expr.Expression]) -> np.ndarray:
+    """z_cd(0): the trajectory's two expressions evaluated at t = 0, as numbers (the centre
+    of every random start's box)."""
+    return np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
 
 
 def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]

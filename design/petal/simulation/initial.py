@@ -11,13 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design import Design, InitialState, random_initial
+from ..design import Design, InitialState, random_initial, start_centroid
 from ..errors import DesignError
 from ..plant import build_plant
-
-
-def _centre(design: Design) -> np.ndarray:
-    return np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
 
 
 def default_box(design: Design) -> tuple[float, float]:
@@ -29,7 +25,8 @@ def default_box(design: Design) -> tuple[float, float]:
 def default_initial(design: Design) -> InitialState:
     """Seeded random initial state when the design gives none: seed 0, positions in a box twice
     the formation's extent, random headings, at rest."""
-    return random_initial(design.n_robots, _centre(design), 0, default_box(design))
+    return random_initial(design.n_robots, start_centroid(design.trajectory), 0,
+                          default_box(design))
 
 
 def start_states(design: Design, count: int) -> tuple[list[int], list[InitialState]]:
@@ -44,7 +41,8 @@ def start_states(design: Design, count: int) -> tuple[list[int], list[InitialSta
         return [0], [init]
     seed, box = (0, default_box(design)) if init is None else (init.seed, init.box)
     seeds = [seed + k for k in range(count)]
-    return seeds, [random_initial(design.n_robots, _centre(design), s, box) for s in seeds]
+    return seeds, [random_initial(design.n_robots, start_centroid(design.trajectory), s, box)
+                   for s in seeds]
 
 
 def initial_state(design: Design) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..design import InitialState
+from ..design import InitialState, start_centroid
 from ..errors import DesignError
 from .config import Grid, SweepSpec
 
@@ -145,7 +145,7 @@ def initial_box(design) -> tuple[float, float]:
 
 def desired_centroid(design) -> np.ndarray:
     """z_cd(0): the design's trajectory expressions evaluated at t = 0."""
-    return np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
+    return start_centroid(design.trajectory)
 
 
 def uses_sensing(design, overrides: dict[str, Any]) -> bool:

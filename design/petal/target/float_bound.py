@@ -43,7 +43,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..design import Design
+from ..design import Design, start_centroid
 from ..verification.bands import switching_values
 
 U_FLOAT = 2.0**-24
@@ -71,7 +71,7 @@ def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 
         rows += [np.concatenate([[run.t[k]], run.X[k], run.Xdot[k], run.theta[k],
                                  run.thetadot[k]]) for k in idx]
     rng = np.random.default_rng(seed)
-    centre = np.array([float(e.evaluate(0.0, "numpy")) for e in design.trajectory])
+    centre = start_centroid(design.trajectory)
     extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
     for _ in range(n_random):
         X = (design.basis + centre + rng.normal(size=(n, 2)) * extent / 4).ravel()
