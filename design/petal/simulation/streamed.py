@@ -34,8 +34,8 @@ from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
 from ..host import HOST_FLAGS, WARNINGS, compile_shared, without_banner
 from ..plant import build_plant
-from ..robot import input_matrix_inverse
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
+from ..verification.metrics import level_torques_function
 from .initial import default_initial
 from .result import DIVERGENCE_LIMIT
 
@@ -62,17 +62,10 @@ def probe_function(design: Design, plant_robots=None) -> ca.Function:
     surf = design.symbolic.surfaces(t, X, Xdot)
     parts = [design.controller(t, X, Xdot, theta, thetadot), surf[2], surf[0]]
     parts += [surf[6], surf[7]] if design.potential is not None else []
-    # each level's law alone (F plus the drift compensation), as level_torques splits it
-    laws = (design.symbolic.virtual_input(t, X, Xdot, theta, thetadot)
-            + design.symbolic.drift_compensation(t, X, Xdot, theta, thetadot))
+    # each level's law alone, as verify's level_torques splits it (the drift share unused)
+    parts += level_torques_function(design)(t, X, Xdot, theta, thetadot)[:-1]
     sin = [ca.sin(theta[i]) for i in range(n)]
     cos = [ca.cos(theta[i]) for i in range(n)]
-    for lv in design.topology.levels:
-        own = range(lv.offset, lv.offset + lv.size)
-        share = [laws[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2) for c in range(n)]
-        acc = design.cbt.inverse(share)
-        parts.append(ca.vertcat(*[ca.mtimes(input_matrix_inverse(p, theta[i]), acc[i])
-                                  for i, p in enumerate(design.robots)]))   # the model's B⁻¹
     parts.append(ca.vertcat(*[r.offset * thetadot[i] - (-sin[i] * Xdot[2 * i]
                                                          + cos[i] * Xdot[2 * i + 1])
                               for i, r in enumerate(robots)]))

@@ -83,36 +83,39 @@ def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
     return out
 
 
-def wheel_torques_function(design: Design) -> ca.Function:
-    """τ = B(θ)⁻¹ a per robot (:func:`petal.robot.input_matrix_inverse`, the controller's
-    model), as ``f(theta (n), a (2n)) -> τ (2n)``."""
+def level_torques_function(design: Design) -> ca.Function:
+    """(t, X, Xdot, theta, thetadot) -> (τ_1, …, τ_L, τ_drift): the wheel torques
+    B(θ)⁻¹ Φ_M⁻¹ of each level's law alone (its slice of F with the drift compensation taken
+    out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
+    sum, so a robot spun fast shows its centripetal torque under drift, not under the level
+    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.robot`)."""
     n = design.n_robots
-    theta, acc = ca.SX.sym("theta", n), ca.SX.sym("a", 2 * n)
-    tau = [ca.mtimes(input_matrix_inverse(p, theta[i]), acc[2 * i:2 * i + 2])
-           for i, p in enumerate(design.robots)]
-    return ca.Function("wheel_torques", [theta, acc], [ca.vertcat(*tau)])
+    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    inputs = (t, X, Xdot, theta, thetadot)
+    drift = design.symbolic.drift_compensation(*inputs)
+    laws = design.symbolic.virtual_input(*inputs) + drift
+
+    def wheel_torques(blocks: list) -> ca.SX:
+        acc = design.cbt.inverse(blocks)
+        return ca.vertcat(*[ca.mtimes(input_matrix_inverse(p, theta[i]), acc[i])
+                            for i, p in enumerate(design.robots)])
+
+    outputs = []
+    for lv in design.topology.levels:
+        own = range(lv.offset, lv.offset + lv.size)
+        outputs.append(wheel_torques([laws[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2)
+                                      for c in range(n)]))
+    outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
+    return ca.Function("level_torques", list(inputs), outputs)
 
 
 def level_torques(run: SimulationResult) -> dict[str, float]:
-    """Peak |τ| of each level's share of U = B⁻¹ Φ_M⁻¹ F, and (key ``"drift"``) of the share
-    that cancels the robots' own dynamics: F = Σ_k F_k − Φ_M (A Ẋ + C), each level's F_k its
-    law's ask alone, so a robot spun fast shows its centripetal torque under ``drift``, not
-    under the level whose rows of Φ_M it shares."""
+    """Peak |τ| over the run of each level's law and (key ``"drift"``) of the drift
+    compensation (:func:`level_torques_function`)."""
     d = run.design
-    inputs = (run.t, run.X, run.Xdot, run.theta, run.thetadot)
-    F, = evaluate(d.symbolic.virtual_input, *inputs)
-    drift, = evaluate(d.symbolic.drift_compensation, *inputs)
-    laws = F + drift
-    inv = d.cbt.inverse_coefficients()
-    torques = wheel_torques_function(d)
-
-    def peak(rows: np.ndarray, cols: list[int]) -> float:
-        blocks = rows.reshape(len(run.t), len(cols), 2)
-        acc = np.einsum("rk,tkc->trc", inv[:, cols], blocks).reshape(len(run.t), -1)
-        tau, = evaluate(torques, run.theta, acc)
-        return float(np.abs(tau).max()) if tau.size else 0.0
-
-    out = {lv.name: peak(laws[:, lv.slice()], list(range(lv.offset, lv.offset + lv.size)))
-           for lv in d.topology.levels}
-    out["drift"] = peak(-drift, list(range(inv.shape[1])))
-    return out
+    torques = evaluate(level_torques_function(d), run.t, run.X, run.Xdot, run.theta,
+                       run.thetadot)
+    names = [lv.name for lv in d.topology.levels] + ["drift"]
+    return {name: float(np.abs(tau).max()) if tau.size else 0.0
+            for name, tau in zip(names, torques, strict=True)}
