@@ -260,7 +260,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "pair's braking bound)", 1e6),
         "neighbors": composite("int k or float radius", None, "robots or m",
                                "the k nearest robots, or every robot within the radius (default "
-                               "k = min(n − 1, 32))"),
+                               "k = min(n − 1, 32))", low=0.0, open_low=True, high=1e6),
         "deadlock_resolution": flag(True, "right-hand-rule turn of a robot the filter blocks "
                                     "head-on"),
         "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several active "

@@ -32,26 +32,23 @@ Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ..design.values import checked_number, entry, section_values
 from ..errors import DesignError
 from .barrier import SafetySpec, default_max_acceleration
 
 if TYPE_CHECKING:
     from ..robot import RobotParams
 
-METHODS = ("none", "cbf")
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
 DEADLOCK_COSINE = 0.7            # the right-hand rule: a pair's Δa_nom within ~45° of −n̂_ij
 DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
 DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
 DEFAULT_ITERATIONS = 16
-MAX_ITERATIONS = 1000
-MAX_SAFETY_VALUE = 1e6
 
 
 @dataclass(frozen=True)
@@ -89,14 +86,6 @@ class SafetySettings:
 NO_SAFETY = SafetySettings()
 
 
-def _number(value: Any, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not (
-            math.isfinite(value) and 0 < value <= MAX_SAFETY_VALUE):
-        raise DesignError(f"safety.{key}: expected a number in (0, {MAX_SAFETY_VALUE:g}], "
-                          f"got {str(value)[:40]!r}")
-    return float(value)
-
-
 def default_acceleration(robots: Sequence[RobotParams],
                          torque_limits: Sequence[float | None]) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest
@@ -119,18 +108,12 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
         return NO_SAFETY
     if not isinstance(table, dict):
         raise DesignError(f"safety: expected a table [safety], got {str(table)[:40]!r}")
-    method = table.get("method", "none")
-    if method not in METHODS:
-        raise DesignError(f"safety.method: {str(method)[:40]!r} is not one of "
-                          f"{', '.join(METHODS)}")
+    # every scalar checked against its petal.schema entry (type, range, choices)
+    v = section_values({"safety": table}, "safety")
     n = len(robots)
-    distance = table.get("distance")
-    distance = None if distance is None else _number(distance, "distance")
-    a_max = table.get("max_acceleration")
-    a_max = (default_acceleration(robots, torque_limits) if a_max is None
-             else _number(a_max, "max_acceleration"))
-    gain = _number(table.get("gain", DEFAULT_GAIN), "gain")
-    neighbors = table.get("neighbors")
+    a_max = (default_acceleration(robots, torque_limits) if v["max_acceleration"] is None
+             else v["max_acceleration"])
+    neighbors = v["neighbors"]
     if neighbors is None:
         neighbors = max(1, min(n - 1, DEFAULT_MAX_NEIGHBORS))
     elif isinstance(neighbors, bool) or not isinstance(neighbors, int | float):
@@ -141,16 +124,9 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
             raise DesignError(f"safety.neighbors: k = {neighbors} must be in 1..{max(1, n - 1)} "
                               "(the other robots)")
     else:
-        neighbors = _number(neighbors, "neighbors")
-    resolution = table.get("deadlock_resolution", True)
-    if not isinstance(resolution, bool):
-        raise DesignError(f"safety.deadlock_resolution: expected true or false, "
-                          f"got {str(resolution)[:40]!r}")
-    iterations = table.get("iterations", DEFAULT_ITERATIONS)
-    if isinstance(iterations, bool) or not isinstance(iterations, int) or not (
-            1 <= iterations <= MAX_ITERATIONS):
-        raise DesignError(f"safety.iterations: expected an int in 1..{MAX_ITERATIONS}, "
-                          f"got {str(iterations)[:40]!r}")
+        neighbors = checked_number(neighbors, "safety.neighbors", entry("safety.neighbors"))
+    method, distance, gain = v["method"], v["distance"], v["gain"]
+    resolution, iterations = v["deadlock_resolution"], v["iterations"]
     settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations)
     settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
     return settings
