@@ -15,7 +15,8 @@
 size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
   const size_t comps = (size_t)(2 * m->n_robots);
   return (size_t)(2 * m->n_robots) + (p->potential ? 4 : 2) * comps +
-         (size_t)(2 * m->n_robots) * (size_t)p->n_levels + (size_t)m->n_robots;
+         (size_t)(2 * m->n_robots) * (size_t)p->n_levels + (size_t)m->n_robots + 2 * comps +
+         (size_t)(2 * m->n_robots);
 }
 
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
@@ -109,6 +110,26 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
   }
 }
 
+/* max |Z|, max |Zdot| per level and max |tau_drift| (the P tail after the drift residual) */
+static void petal_scale_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
+                              petal_real peaks[]) {
+  const int n = m->n_robots, comps = 2 * n;
+  const petal_real *Z = P + (p->potential ? 5 : 3) * comps + p->n_levels * comps + n;
+  const petal_real *Zdot = Z + comps, *tau_drift = Zdot + comps;
+  int i, l;
+  for (l = 0; l < p->n_levels; ++l) {
+    for (i = p->first[l]; i < p->first[l + 1]; ++i) {
+      if (petal_abs(Z[i]) > peaks[2 * l]) peaks[2 * l] = petal_abs(Z[i]);
+      if (petal_abs(Zdot[i]) > peaks[2 * l + 1]) peaks[2 * l + 1] = petal_abs(Zdot[i]);
+    }
+  }
+  for (i = 0; i < comps; ++i) {
+    if (petal_abs(tau_drift[i]) > peaks[2 * p->n_levels]) {
+      peaks[2 * p->n_levels] = petal_abs(tau_drift[i]);
+    }
+  }
+}
+
 static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
   int a, b;
   for (a = 0; a < n; ++a) {
@@ -134,6 +155,7 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
                       o->last_above);
   }
   petal_peaks(m, p, w->P, w->U, o, w->applied);
+  petal_scale_peaks(m, p, w->P, o->scale_peaks);
   for (i = 0; i < 2 * n; ++i) {
     if (j > 0 && petal_abs(w->applied[i] - w->applied_before[i]) > change) {
       change = petal_abs(w->applied[i] - w->applied_before[i]);   /* sample 0 has no before */
@@ -150,6 +172,7 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
     petal_copy_reals(o->probe_first, w->P, petal_probe_size(m, p));
     petal_copy_reals(o->outputs_first, w->Y, (size_t)(6 * n));
   }
+  if (j == o->mid_sample) petal_copy_reals(o->outputs_mid, w->Y, (size_t)(6 * n));
   if (last) {
     petal_copy_reals(o->probe_last, w->P, petal_probe_size(m, p));
     petal_copy_reals(o->outputs_last, w->Y, (size_t)(6 * n));
@@ -213,7 +236,8 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
       !p->band || !p->lam || n_steps < 1 || record_every < 1 ||
       !(dt > 0) || !o->trace || !o->probe_first || !o->probe_last || !o->outputs_first ||
-      !o->outputs_last || !o->level_peaks || !o->peaks || !o->pair_min || !o->pair_at ||
+      !o->outputs_last || !o->outputs_mid || !o->level_peaks || !o->peaks ||
+      !o->scale_peaks || !o->pair_min || !o->pair_at ||
       !o->last_above || o->trace_rows < (n_steps + record_every - 1) / record_every + 1 ||
       p->first[0] != 0 || p->first[p->n_levels] != 2 * m->n_robots) {
     return PETAL_ERR_ARGUMENT;
@@ -228,6 +252,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   for (i = 0; i < 2 * n; ++i) o->last_above[i] = -1;
   for (i = 0; i < 2 * p->n_levels; ++i) o->level_peaks[i] = 0;
   for (i = 0; i < 3; ++i) o->peaks[i] = 0;
+  for (i = 0; i < 2 * p->n_levels + 1; ++i) o->scale_peaks[i] = 0;
   o->samples = 0;
   for (k = 0; k < n_steps; ++k) {
     if (k % record_every == 0) {

@@ -4,12 +4,15 @@
  * bit for bit) and, at every recorded sample j (steps k = j * record_every, then the final
  * state at t_final), evaluates the design's probe
  *   probe(t, X, Xdot, theta, thetadot)
- *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n)]
+ *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n),
+ *         Z (m), Zdot (m), tau_drift (2n)]
  * (U the controller's torque, from the same operations as the generated controller, used as
  * the step's stage-one control; m = 2n sliding components in Z order, level l owning
  * [first[l], first[l+1]); F_pot and its rate only with a potential; tau_l the wheel torques
  * of level l's share of F; drift_i the plant's constraint residual
- * d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)) and reduces it:
+ * d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i); Z, Zdot the team in Z
+ * coordinates; tau_drift the wheel torques of the share that cancels the robots' own
+ * dynamics) and reduces it:
  * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
  * per-pair extremes. No heap, no static state: every buffer is the caller's.
  */
@@ -49,8 +52,11 @@ typedef struct {
   long trace_rows;          /* capacity of trace in rows */
   petal_real *probe_first, *probe_last;     /* the probe's outputs at the first and last sample */
   petal_real *outputs_first, *outputs_last; /* X, Xdot, theta, thetadot (6n) at them */
+  petal_real *outputs_mid;  /* the same at sample mid_sample (the linearisation point) */
+  long mid_sample;          /* in: the sample whose outputs go to outputs_mid */
   petal_real *level_peaks;  /* 2L: max |dF_pot/dt| (0 without), max |tau_l| per level */
   petal_real *peaks;        /* 3: max |U applied|, max |U commanded|, max constraint drift */
+  petal_real *scale_peaks;  /* 2L + 1: max |Z|, max |Zdot| per level, then max |tau_drift| */
   petal_real *pair_min;     /* n x n: min over samples of ||p_i - p_j||^2 (i < j filled) */
   long *pair_at;            /* n x n: the first sample attaining it */
   long *last_above;         /* m: the last sample with |s_i| > its band, -1 if none */
@@ -60,7 +66,7 @@ typedef struct {
 /* Number of petal_real petal_measure needs in `work`. */
 size_t petal_measure_work_size(const petal_model *model, const petal_probe *probe);
 
-/* Number of reals the probe writes: 2n + 2m (4m with a potential) + 2n L + n. */
+/* Number of reals the probe writes: 2n + 2m (4m with a potential) + 2n L + n + 2m + 2n. */
 size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th

@@ -61,11 +61,17 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simulation_args(p: argparse.ArgumentParser) -> None:
+def _simulation_args(p: argparse.ArgumentParser, auto_backend: bool = False) -> None:
     p.add_argument("design", help=DESIGN_HELP)
     p.add_argument("--t-final", type=float, help="override simulation.t_final [s]")
-    p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
-                   help="casadi (Python) or c (compiled runtime)")
+    if auto_backend:
+        p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
+                       help="c (compiled runtime; the run is measured while it integrates "
+                            "unless --plot needs it recorded), casadi (Python), or auto "
+                            "(default): c when a C compiler (cc) is on PATH, else casadi")
+    else:
+        p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
+                       help="casadi (Python) or c (compiled runtime)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress report")
@@ -143,15 +149,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
+    from .sweeps.replay import replay_run
     from .verification import verify
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     robots = initial = None
     if args.sweep_run:
-        design, robots, initial = _sweep_run(design, *args.sweep_run, quiet=args.quiet)
-    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
-                    plant_robots=robots, initial=initial)
+        design, robots, initial = replay_run(design, *args.sweep_run, quiet=args.quiet)
+    backend = args.backend
+    if backend == "auto":
+        import shutil
+
+        backend = "c" if shutil.which("cc") else "casadi"
+    report = verify(design, backend=backend, progress=not args.quiet, t_final=args.t_final,
+                    plant_robots=robots, initial=initial, record=bool(args.plot))
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -184,21 +196,6 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     if args.json:
         result.write_json(args.json)
     return 0 if result.baseline_passed else 1
-def _sweep_run(design, folder: str, run: str, *, quiet: bool):
-    """(design, plant robots, initial state) of run ``run`` of the sweep in ``folder``."""
-    from .sweeps import replay_design, run_inputs
-
-    try:
-        index = int(run)
-    except ValueError:
-        raise DesignError(f"--sweep-run: the run must be an integer, got {run!r}") from None
-    replay = replay_design(folder, index, design)
-    if not quiet:
-        print(f"petal verify: run {index} of the sweep in {folder} "
-              f"(seed {run_inputs(design, folder, index).seed})", file=sys.stderr)
-    return replay
-
-
 def _cmd_generate(args: argparse.Namespace) -> int:
     from ._io import prepare_output_folder, publish_files
     from ._version import __version__
@@ -313,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
     p = _command(sub, _cmd_verify, "verify",
                  help="simulate and check the bounds; exit 1 if one fails")
-    _simulation_args(p)
+    _simulation_args(p, auto_backend=True)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
                    help="replay run I of the sweep in DIR (its sampled keys, plant errors and "

@@ -32,7 +32,8 @@ int main(void) {
   petal_probe probe;
   petal_measures out;
   petal_real x0[NS], xa[NS], xb[NS], work[8 * N + 5 * NS + 12 * N + PROBE + 64];
-  petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], lp[2 * L], peaks[3], pmin[N * N];
+  petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], om[6 * N], lp[2 * L], peaks[3];
+  petal_real scale[2 * L + 1], pmin[N * N];
   long pat[N * N], above[2 * N], done = 0;
   int i, rc;
   probe.probe = PREFIX_probe;
@@ -49,8 +50,11 @@ int main(void) {
   out.probe_last = pl;
   out.outputs_first = of;
   out.outputs_last = ol;
+  out.outputs_mid = om;
+  out.mid_sample = ROWS / 2;
   out.level_peaks = lp;
   out.peaks = peaks;
+  out.scale_peaks = scale;
   out.pair_min = pmin;
   out.pair_at = pat;
   out.last_above = above;
@@ -91,7 +95,7 @@ def test_measure_loop_under_sanitizers(tmp_path):
     gains = design.level_gains()
     values = {
         "LEVELS": str(len(levels)),
-        "PROBE_SIZE": str(2 * n + 4 * 2 * n + 2 * n * len(levels) + n),
+        "PROBE_SIZE": str(2 * n + 4 * 2 * n + 2 * n * len(levels) + n + 3 * 2 * n),
         "FIRST": ", ".join(str(lv.slice().start) for lv in levels) + f", {2 * n}",
         "BAND": ", ".join(repr(design.verify.reaching_band * g.reaching_rate * 2e-3)
                           for g in gains),

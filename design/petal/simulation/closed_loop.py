@@ -62,7 +62,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     plant = build_plant(robots, spec.state, design.torque_limits)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
-    n_steps = _step_count(t_final, dt)
+    n_steps = step_count(t_final, dt)
     check_recording(design.n_robots, n_steps, record_every)
     if spec.control_period > 0:
         from .sampled import simulate_sampled
@@ -124,7 +124,7 @@ def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:
     return max(1, len(rec["X"]) if bad is None else bad)
 
 
-def _step_count(t_final: float, dt: float) -> int:
+def step_count(t_final: float, dt: float) -> int:
     """Number of RK4 steps of a run, refusing one shorter than a step or beyond MAX_STEPS."""
     if not (math.isfinite(t_final) and t_final > 0):
         raise DesignError(f"t_final: expected a finite time > 0 s, got {t_final!r}")

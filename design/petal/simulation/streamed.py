@@ -5,16 +5,18 @@ integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
 ``petal_rk4_step``: the same states bit for bit) and, at every recorded sample t_j (every
 ``record_every``-th step and t_final), evaluates the design's *probe* compiled from CasADi,
 
-    probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift]
+    probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift,
+                           Z, Ż, τ_drift]
 
 (U the controller's torque, from the same operations as the generated controller, so the
 step's first stage uses it and saves one controller call; s, e in Z order, levels owning
 their slices; τ_l the wheel torques of level l's law alone (F_l with the drift compensation
 taken out) through B⁻¹ Φ_M⁻¹, as :func:`petal.verification.metrics.level_torques` splits
-them; drift_i the plant's constraint residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)), and
+them; drift_i the plant's constraint residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż
+the team in Z coordinates; τ_drift the torques that cancel the robots' own dynamics), and
 keeps no sample but a trace of a few reals per level and sample (:data:`TRACE_FIELDS`),
 per-component last exits from the reaching band, per-pair closest approaches and peaks. What
-verify derives from them is in :mod:`petal.sweeps.streamed_checks`.
+verify derives from them is in :mod:`petal.verification.measured`.
 
 Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 (:func:`supported`): their rows come from :func:`petal.verification.verify`.
@@ -63,12 +65,17 @@ def probe_function(design: Design, plant_robots=None) -> ca.Function:
     parts = [design.controller(t, X, Xdot, theta, thetadot), surf[2], surf[0]]
     parts += [surf[6], surf[7]] if design.potential is not None else []
     # each level's law alone, as verify's level_torques splits it (the drift share unused)
-    parts += level_torques_function(design)(t, X, Xdot, theta, thetadot)[:-1]
+    *laws, drift_torque = level_torques_function(design)(t, X, Xdot, theta, thetadot)
+    parts += laws
     sin = [ca.sin(theta[i]) for i in range(n)]
     cos = [ca.cos(theta[i]) for i in range(n)]
     parts.append(ca.vertcat(*[r.offset * thetadot[i] - (-sin[i] * Xdot[2 * i]
                                                          + cos[i] * Xdot[2 * i + 1])
                               for i, r in enumerate(robots)]))
+    # the scale of the predicted band (λ‖Z_k‖∞ + ‖Ż_k‖∞) and the drift share's peak torque
+    parts += [ca.vertcat(*design.cbt.forward([v[2 * i:2 * i + 2] for i in range(n)]))
+              for v in (X, Xdot)]
+    parts.append(drift_torque)
     return ca.Function("probe", [t, X, Xdot, theta, thetadot], [ca.cse(ca.vertcat(*parts))])
 
 
@@ -95,8 +102,11 @@ class _Probe(ctypes.Structure):
 class _Measures(ctypes.Structure):
     _fields_ = [("trace", ctypes.c_void_p), ("trace_rows", ctypes.c_long),
                 *((name, ctypes.c_void_p) for name in (
-                    "probe_first", "probe_last", "outputs_first", "outputs_last", "level_peaks",
-                    "peaks", "pair_min", "pair_at", "last_above")),
+                    "probe_first", "probe_last", "outputs_first", "outputs_last",
+                    "outputs_mid")), ("mid_sample", ctypes.c_long),
+                *((name, ctypes.c_void_p) for name in (
+                    "level_peaks", "peaks", "scale_peaks", "pair_min", "pair_at",
+                    "last_above")),
                 ("samples", ctypes.c_long)]
 
 
@@ -109,6 +119,9 @@ class Measures:
     t_0 and t_final; ``outputs_first``/``outputs_last`` (X, Ẋ, θ, θ̇) there;
     ``rate_max``/``torque_peak`` (L,) max|dF_pot/dt| and max|τ_l|; ``peak_applied``,
     ``peak_commanded``, ``drift`` (max |U| applied and commanded, max constraint drift);
+    ``outputs_mid`` (X, Ẋ, θ, θ̇) at sample ``len(t) // 2`` (verify's linearisation point);
+    ``z_peak``/``zdot_peak`` (L,) max |Z_k|, max |Ż_k| per level; ``drift_torque_peak`` the
+    max |τ_drift| (:func:`~petal.verification.metrics.level_torques`' ``"drift"``);
     ``pair_min`` (n, n) per-pair minimum distances (symmetric, inf on the diagonal),
     ``pair_at`` their first sample; ``last_above`` (2n,) each component's last sample above
     its band (−1: never); ``x_final`` the integrated state; ``dt``, ``state``."""
@@ -121,6 +134,10 @@ class Measures:
     probe_last: np.ndarray
     outputs_first: np.ndarray
     outputs_last: np.ndarray
+    outputs_mid: np.ndarray
+    z_peak: np.ndarray
+    zdot_peak: np.ndarray
+    drift_torque_peak: float
     rate_max: np.ndarray
     torque_peak: np.ndarray
     peak_applied: float
@@ -188,16 +205,22 @@ def sample_times(n_steps: int, dt: float, record_every: int) -> np.ndarray:
     return np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
 
 
-def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | None:
-    """Measure one run of ``design`` (module docstring); ``None`` when the run diverged or the
-    controller refused a non-finite value (the caller then runs verify, which reports it)."""
+def measure_run(design: Design, plant_robots=None, initial=None,
+                t_final: float | None = None, remembered: bool = True) -> Measures | None:
+    """Measure one run of ``design`` (module docstring) to ``t_final`` (default the
+    design's); ``None`` when the run diverged or the controller refused a non-finite value
+    (the caller then runs verify, which reports it). ``remembered=False`` generates the code
+    again rather than reuse this process's build of the same design (:func:`library_for`),
+    as verify does: the library is then the one of the code generated now."""
+    from .closed_loop import step_count
+
     spec = design.simulation
     robots = tuple(plant_robots or design.robots)
-    lib, prefix, plant = library_for(design, robots)
+    lib, prefix, plant = (library_for if remembered else measuring_library)(design, robots)
     initial = initial or spec.initial or default_initial(design)
     x = np.ascontiguousarray(plant.initial_state(initial.positions, initial.headings,
                                                  initial.speeds, initial.turn_rates), float)
-    n_steps = int(round(spec.t_final / spec.dt))   # as simulate (its checks ran on the design)
+    n_steps = step_count(spec.t_final if t_final is None else t_final, spec.dt)   # as simulate
     every = spec.record_every
     n, L = design.n_robots, len(design.topology.levels)
     levels, gains = design.topology.levels, design.level_gains()
@@ -226,12 +249,14 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
     buf = {"trace": np.zeros((len(t), width)), "probe_first": np.zeros(size),
            "probe_last": np.zeros(size), "outputs_first": np.zeros(6 * n),
-           "outputs_last": np.zeros(6 * n), "level_peaks": np.zeros(2 * L),
-           "peaks": np.zeros(3), "pair_min": np.full((n, n), np.inf),
+           "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
+           "level_peaks": np.zeros(2 * L), "peaks": np.zeros(3),
+           "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
            "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
     out = _Measures(buf["trace"].ctypes.data, len(t),
                     *(buf[k].ctypes.data for k in ("probe_first", "probe_last", "outputs_first",
-                                                   "outputs_last", "level_peaks", "peaks",
+                                                   "outputs_last", "outputs_mid")), len(t) // 2,
+                    *(buf[k].ctypes.data for k in ("level_peaks", "peaks", "scale_peaks",
                                                    "pair_min", "pair_at", "last_above")), 0)
     rc = lib.petal_measure(model_addr, ctypes.byref(probe), spec.dt, n_steps, every,
                            x.ctypes.data, work.ctypes.data, ctypes.byref(out))
@@ -247,6 +272,8 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     return Measures(t, trace[:, :len(TRACE_FIELDS) * L].reshape(len(t), L, len(TRACE_FIELDS)),
                     trace[:, -2].copy(), trace[:, -1].copy(), buf["probe_first"],
                     buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
+                    buf["outputs_mid"], buf["scale_peaks"][0:2 * L:2].copy(),
+                    buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
                     buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                     float(buf["peaks"][0]), float(buf["peaks"][1]), float(buf["peaks"][2]),
                     pair_min, pair_at, buf["last_above"], x, spec.dt, spec.state)

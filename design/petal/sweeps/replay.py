@@ -4,6 +4,7 @@ simulate it again (``petal verify DESIGN --sweep-run DIR i``)."""
 from __future__ import annotations
 
 import operator
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -78,3 +79,17 @@ def replay_design(directory: str | Path, run: int, design=None, *,
     from .measure import run_design
 
     return run_design(design), robots, initial
+
+
+def replay_run(design, folder: str, run: str, *, quiet: bool):
+    """``petal verify --sweep-run DIR I``: (design, plant robots, initial state) of run ``run``
+    (text, from the command line) of the sweep in ``folder``."""
+    try:
+        index = int(run)
+    except ValueError:
+        raise DesignError(f"--sweep-run: the run must be an integer, got {run!r}") from None
+    replay = replay_design(folder, index, design)
+    if not quiet:
+        print(f"petal verify: run {index} of the sweep in {folder} "
+              f"(seed {run_inputs(design, folder, index).seed})", file=sys.stderr)
+    return replay

@@ -167,18 +167,30 @@ def torque_figures(run, levels) -> dict:
 def annotate_levels(run, levels) -> None:
     """Fill each LevelReport's ``quasi_sliding_band``, ``predicted_band`` and ``band_window``."""
     d = run.design
-    gains = {g.name: g for g in d.level_gains()}
-    step = resolution(d, run.dt)
-    reached = [lv.reaching_time for lv in levels if lv.reaching_time is not None]
-    sliding = max(reached, default=None)
     Z = d.cbt.apply(run.X)
     Zdot = d.cbt.apply(run.Xdot)
-    for lv in levels:
-        level = next(x for x in d.topology.levels if x.name == lv.name)
+    figures = {}
+    for level in d.topology.levels:
         sl = level.slice()
-        s = run.level(lv.name)["s"]
-        lv.quasi_sliding_band, lv.band_window = measured_band(
-            run.t, s, None if lv.reaching_time is None else sliding, step)
-        scale = gains[lv.name].lam * float(np.abs(Z[:, sl]).max()) + float(
-            np.abs(Zdot[:, sl]).max())
-        lv.predicted_band = predicted_band(d, gains[lv.name], run.dt, scale)
+        if sl.stop > sl.start:
+            figures[level.name] = (np.abs(run.level(level.name)["s"]).max(axis=1),
+                                   float(np.abs(Z[:, sl]).max()),
+                                   float(np.abs(Zdot[:, sl]).max()))
+    annotate_bands(d, run.dt, run.t, levels, figures)
+
+
+def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
+                   figures: dict[str, tuple[np.ndarray, float, float]]) -> None:
+    """:func:`annotate_levels` from, per level name, max_i |s_k,i| at each sample of ``t``
+    and max |Z_k|, max |Ż_k| over the run."""
+    gains = {g.name: g for g in design.level_gains()}
+    step = resolution(design, dt)
+    reached = [lv.reaching_time for lv in levels if lv.reaching_time is not None]
+    sliding = max(reached, default=None)
+    for lv in levels:
+        s_max, z_max, zdot_max = figures[lv.name]
+        start, lv.band_window = window_start(
+            t, None if lv.reaching_time is None else sliding, step)
+        lv.quasi_sliding_band = float(s_max[t >= start].max())
+        scale = gains[lv.name].lam * z_max + zdot_max
+        lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)

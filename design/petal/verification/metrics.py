@@ -8,6 +8,7 @@ commands), evaluated over every sample with :func:`petal.sx_numpy.evaluate`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -68,18 +69,25 @@ def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
                   count: int = 5) -> list[dict]:
     """The ``count`` closest pairs over the run (and every pair below ``limit``), with the
     time of closest approach; robots numbered from 1."""
+    p = run.X.reshape(len(run.t), per_pair.shape[0], 2)
+    return pairs_below(per_pair, limit, lambda i, j: float(
+        run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))]), count)
+
+
+def pairs_below(per_pair: np.ndarray, limit: float, when: Callable[[int, int], float],
+                count: int = 5) -> list[dict]:
+    """:func:`closest_pairs` from the per-pair minimum distances and ``when(i, j)``, the first
+    time pair (i, j) (0-based) attains its minimum."""
     n = per_pair.shape[0]
     iu = np.triu_indices(n, 1)
     order = np.argsort(per_pair[iu])
     picked = [k for r, k in enumerate(order) if r < count or per_pair[iu][k] < limit]
-    p = run.X.reshape(len(run.t), n, 2)
     out = []
     for k in picked:
         i, j = int(iu[0][k]), int(iu[1][k])
-        dist = np.linalg.norm(p[:, i] - p[:, j], axis=1)
-        out.append({"robots": [i + 1, j + 1], "min_distance": float(dist.min()),
-                    "time": float(run.t[int(np.argmin(dist))]),
-                    "below_limit": bool(dist.min() < limit)})
+        dmin = float(per_pair[i, j])
+        out.append({"robots": [i + 1, j + 1], "min_distance": dmin, "time": when(i, j),
+                    "below_limit": bool(dmin < limit)})
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..design import Design
 from ..simulation.result import SimulationResult
 from .report import Check, LevelReport
 
@@ -21,25 +22,39 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
       where λ_k e_k = F_pot,k);
     * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level.
     """
-    d = run.design
-    spec = d.potential
+    series = {}
+    for lv in levels:
+        if lv.name not in run.design.potential.levels:
+            continue
+        data = run.level(lv.name)
+        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
+        series[lv.name] = (vec.max(axis=1), float(np.abs(data["e"][-1]).max()),
+                           float(np.abs(data["Fpot"][-1]).max()))
+    return potential_figures(run.design, run.t, levels, closest, series)
+
+
+def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], closest: dict,
+                      series: dict[str, tuple[np.ndarray, float, float]]
+                      ) -> tuple[dict, list[Check]]:
+    """:func:`potential_report` from, per level, the largest ‖e‖ of one 2-vector at each
+    sample of ``t`` and ‖e_k‖∞, ‖F_pot,k‖∞ at t_final (``series[name]``, levels that carry no
+    potential may be left out)."""
+    spec = design.potential
     push, r_push = spec.peak_push()
     pair = closest["robots"]                                  # numbered from 1
-    k_close = int(np.searchsorted(run.t, closest["time"]))    # the time is a sample of run.t
-    gains = {g.name: g for g in d.level_gains()}
+    k_close = int(np.searchsorted(t, closest["time"]))        # the time is a sample of t
+    gains = {g.name: g for g in design.level_gains()}
     per_level, checks, residual = [], [], []
     attraction_close = 0.0
     for lv in levels:
         if lv.name not in spec.levels:
             continue
-        data = run.level(lv.name)
         lam = gains[lv.name].lam
-        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
-        attraction_close = max(attraction_close, float(lam * vec[k_close].max()))
-        e_final = float(np.abs(data["e"][-1]).max())
-        pot_final = float(np.abs(data["Fpot"][-1]).max() / lam)
+        vec, e_final, pot_final = series[lv.name]
+        pot_final = pot_final / lam
+        attraction_close = max(attraction_close, float(lam * vec[k_close]))
         entry = {"name": lv.name, "attraction_max": float(lam * vec.max()),
-                 "attraction_at_closest": float(lam * vec[k_close].max()),
+                 "attraction_at_closest": float(lam * vec[k_close]),
                  "residual_error": e_final, "potential_over_lambda": pot_final,
                  "rate_max": lv.potential_rate_max}
         residual.append(f"{lv.name} {e_final:.3g} m (F_pot/λ {pot_final:.3g} m)")
@@ -54,7 +69,7 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,
                         f"peak push {push:.4g} m/s at {r_push:.3g} m against λ‖e‖ "
                         f"{attraction_close:.4g} m/s at the closest approach "
-                        f"(robots {pair[0]}, {pair[1]}, t = {run.t[k_close]:.4g} s)",
+                        f"(robots {pair[0]}, {pair[1]}, t = {t[k_close]:.4g} s)",
                         required=False))
     summary = [f"Potential ({spec.mode}; b = {spec.b:g}, c = {spec.c:g}"
                + (f", cut-off {spec.cutoff:g} m" if spec.cutoff else "")
@@ -65,5 +80,5 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     return ({"b": spec.b, "c": spec.c, "cutoff": spec.cutoff, "mode": spec.mode,
              "levels": list(spec.levels), "peak_push": push, "peak_push_distance": r_push,
              "attraction_at_closest": attraction_close, "push_margin": margin,
-             "closest_time": float(run.t[k_close]), "per_level": per_level,
+             "closest_time": float(t[k_close]), "per_level": per_level,
              "summary": summary}, checks)

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .._io import atomic_write_text, dumps_json, jsonable
+from ..errors import DesignError
 from .renderers import html_report, junit_xml, text_report
 
 if TYPE_CHECKING:
@@ -120,3 +121,23 @@ class Report:
 
     def _repr_html_(self) -> str:
         return html_report(self)
+
+
+def require_only(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
+    """``verify.checks``: only the listed checks stay required (an unknown name is a
+    :class:`DesignError`); returns the summary line that says which ran informational only."""
+    if names is None:
+        return []
+    known = {c.name for c in checks}
+    unknown = sorted(set(names) - known)
+    if unknown:
+        raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
+                          f"(known: {', '.join(sorted(known))})")
+    for c in checks:
+        c.required = c.name in names
+    skipped = [c.name for c in checks if not c.required]
+    if not skipped:
+        return []
+    # said loudly: these checks ran but cannot fail the verdict
+    return [f"Not required by verify.checks ({len(skipped)} of {len(checks)} checks, "
+            f"informational only): {', '.join(skipped)}."]

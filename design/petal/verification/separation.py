@@ -14,7 +14,10 @@ linearised boundary-layer loop are reported per level block (:func:`petal.analys
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..analysis import eigen_view, linearized_loop
+from ..design import Design
 from ..simulation.result import SimulationResult
 from .renderers import fig
 from .report import Check, LevelReport
@@ -78,9 +81,16 @@ def ratio_summary(ratios: list[dict], separation: dict | None) -> list[str]:
 def eigen_figures(run: SimulationResult, levels: list[LevelReport]) -> dict:
     """The per-level eigen view of the loop linearised at the run's middle sample; each level
     report gets its slowest and fastest |Re λ|."""
-    design = run.design
     mid = len(run.t) // 2
-    lin = linearized_loop(design, float(run.t[mid]), run.theta[mid], run.thetadot[mid])
+    return eigen_figures_at(run.design, float(run.t[mid]), run.theta[mid], run.thetadot[mid],
+                            levels)
+
+
+def eigen_figures_at(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
+                     levels: list[LevelReport]) -> dict:
+    """:func:`eigen_figures` with the loop linearised at time ``t`` and headings ``theta``,
+    turn rates ``thetadot``."""
+    lin = linearized_loop(design, t, theta, thetadot)
     eig = eigen_view(design, lin)
     for lv in levels:
         info = eig["levels"].get(lv.name, {})

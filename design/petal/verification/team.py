@@ -46,13 +46,19 @@ def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
 def torque_and_constraint_checks(run: SimulationResult, peak: float) -> tuple[float, list[Check]]:
     """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift``; returns the drift
     max |d θ̇ + sθ ẋ − cθ ẏ| too."""
-    limit = run.design.verify.max_torque
-    checks = [] if limit is None else [Check("peak-torque", peak <= limit, peak, limit)]
     drift = float(run.constraint_drift().max())
-    drift_limit = 1e-1 if run.state == "six-state" else 1e-6
+    return drift, limit_checks(run.design, peak, drift, run.state)
+
+
+def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[Check]:
+    """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift`` on a run's peak
+    applied torque and largest constraint residual (``state`` the integrated state)."""
+    limit = design.verify.max_torque
+    checks = [] if limit is None else [Check("peak-torque", peak <= limit, peak, limit)]
+    drift_limit = 1e-1 if state == "six-state" else 1e-6
     checks.append(Check("constraint-drift", drift <= drift_limit, drift, drift_limit,
-                        f"|d θ̇ + sθ ẋ − cθ ẏ| of the {run.state} state"))
-    return drift, checks
+                        f"|d θ̇ + sθ ẋ − cθ ẏ| of the {state} state"))
+    return checks
 
 
 def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:

@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from ..design import Design, InitialState
-from ..errors import DesignError
 from ..robot import RobotParams
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
@@ -36,7 +35,7 @@ from .levels import (
 )
 from .metrics import level_torques
 from .potential_checks import potential_report
-from .report import Check, Report
+from .report import Report, require_only
 from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
     eigen_figures,
@@ -53,10 +52,15 @@ from .world import world_frame_checks
 
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
-           initial: InitialState | None = None) -> Report:
+           initial: InitialState | None = None, record: bool = True) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
     robots and the initial state, as :func:`petal.simulation.simulate` does (a sweep's run i).
+
+    ``record=False`` with ``backend="c"`` measures the run while it integrates instead of
+    recording every step (:mod:`.measured`: the same figures and checks, no ``report.run`` to
+    plot, a fraction of the time and memory) wherever the run allows it (continuous
+    evaluation, no safety filter, no divergence); elsewhere the run is recorded.
 
     With ``verify.initial_states = K > 1`` (and no ``initial`` given) the design is verified
     from K seeded starts (:func:`petal.simulation.initial.start_states`) and the report gives
@@ -64,22 +68,26 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     count = design.verify.initial_states
     if initial is not None or count == 1:
         return verify_start(design, backend=backend, progress=progress, t_final=t_final,
-                            plant_robots=plant_robots, initial=initial)
+                            plant_robots=plant_robots, initial=initial, record=record)
     seeds, states = start_states(design, count)
     reports = []
     for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
         with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})", progress):
             reports.append(verify_start(design, backend=backend, progress=False,
                                         t_final=t_final, plant_robots=plant_robots,
-                                        initial=state))
+                                        initial=state, record=record))
     return worst_case(reports, seeds)
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
                  t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
-                 initial: InitialState | None = None) -> Report:
+                 initial: InitialState | None = None, record: bool = True) -> Report:
     """:func:`verify` from one start (``initial``, default the design's)."""
     spec = design.verify
+    if not record and backend == "c":
+        report = _measured(design, progress, t_final, plant_robots, initial)
+        if report is not None:
+            return report
     run = simulate(design, backend=backend, progress=progress, t_final=t_final,
                    plant_robots=plant_robots, initial=initial)
     step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
@@ -141,21 +149,27 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         deadlock=False if safety is None else safety["deadlock"])
 
 
-def require_only(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
-    """``verify.checks``: only the listed checks stay required (an unknown name is a
-    :class:`DesignError`); returns the summary line that says which ran informational only."""
-    if names is None:
-        return []
-    known = {c.name for c in checks}
-    unknown = sorted(set(names) - known)
-    if unknown:
-        raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
-                          f"(known: {', '.join(sorted(known))})")
-    for c in checks:
-        c.required = c.name in names
-    skipped = [c.name for c in checks if not c.required]
-    if not skipped:
-        return []
-    # said loudly: these checks ran but cannot fail the verdict
-    return [f"Not required by verify.checks ({len(skipped)} of {len(checks)} checks, "
-            f"informational only): {', '.join(skipped)}."]
+def _measured(design: Design, progress: bool, t_final: float | None,
+              plant_robots: tuple[RobotParams, ...] | None,
+              initial: InitialState | None) -> Report | None:
+    """The report of a measured run (:mod:`.measured`), or None where the run must be
+    recorded (sampled, safety filter, a diverged or refused run)."""
+    import time
+
+    from ..simulation.streamed import measure_run, supported
+    from .measured import measured_report
+
+    if not supported(design):
+        return None
+    with Phase(f"verify {design.name}: measured C run (generate, compile or cached; "
+               "integrate)", progress):
+        started = time.perf_counter()
+        m = measure_run(design, plant_robots, initial, t_final, remembered=False)
+        wall = time.perf_counter() - started
+    if m is None:
+        return None
+    uncertainty = None
+    if design.verify.uncertainty:
+        uncertainty = uncertain_run(design, "c", progress, t_final,
+                                    design.verify.reaching_slack, initial)
+    return measured_report(design, m, wall, uncertainty)

@@ -26,6 +26,7 @@ for a distance), f the Gaussian repulsion of the final positions (:func:`repulsi
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,11 +73,14 @@ def _subtrees(design: Design) -> list[Node]:
     return [node for node in design.topology.internal_nodes() if node is not design.topology.root]
 
 
-def collision_check(design: Design, run: SimulationResult, per_pair: np.ndarray) -> Check:
+def collision_check(design: Design, run: SimulationResult | None, per_pair: np.ndarray,
+                    when: Callable[[int, int], float] | None = None) -> Check:
     """``collision``: min over the run of ‖p_i − p_j‖ − (r_i + r_j) ≥ 0 for every pair.
 
     ``per_pair`` is the n × n matrix of per-pair minimum distances (:func:`min_pair_distance`).
     The check's value is the closest pair's (by clearance) minimum distance, its limit r_i + r_j.
+    ``when(i, j)`` gives the time of a pair's closest approach (default: from ``run``'s
+    samples).
     """
     n = design.n_robots
     if n < 2:
@@ -87,11 +91,14 @@ def collision_check(design: Design, run: SimulationResult, per_pair: np.ndarray)
     clearance = per_pair[iu] - reach[iu]
     k = int(np.argmin(clearance))
     i, j = int(iu[0][k]), int(iu[1][k])
-    p = positions(run)
-    when = float(run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))])
+    if when is None:
+        p = positions(run)
+        at = float(run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))])
+    else:
+        at = when(i, j)
     return Check("collision", bool(clearance[k] >= 0), float(per_pair[i, j]), float(reach[i, j]),
                  f"robots {i + 1} and {j + 1} (radii {radii[i]:g} m, {radii[j]:g} m) at "
-                 f"t = {when:.4g} s; centre distance ≥ r_i + r_j between controlled points")
+                 f"t = {at:.4g} s; centre distance ≥ r_i + r_j between controlled points")
 
 
 def _potential_allowance(design: Design, final: np.ndarray) -> float:

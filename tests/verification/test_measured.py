@@ -1,0 +1,113 @@
+"""verify(..., backend="c", record=False) measures the run while it integrates
+(petal.verification.measured); its whole report equals the recorded report of the same run:
+every figure to rounding, every check, detail and summary line as text."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from petal.simulation.streamed import measure_run
+from petal.verification import verify
+from petal.verification.measured import measured_report
+
+from ..sweeps.real import FAST, random_start, small_design
+
+UNCERTAIN = {"mass": 0.05, "inertia": 0.05, "offset": 0.02, "seed": 3}
+
+
+def _cases():
+    gains = FAST["gains"]
+    return {
+        "sign-separation": small_design(verify={"separation": 1.5}),
+        "sat-potential-every-3-uncertain": small_design(
+            gains={**gains, "switching": "sat", "boundary_layer": 0.05},
+            potential={"b": 4.0, "c": 2.0, "cutoff": 3.0}, simulation={"record_every": 3},
+            verify={"uncertainty": UNCERTAIN}),
+        "tanh-limits-required": small_design(
+            gains={**gains, "switching": "tanh", "boundary_layer": 0.05},
+            robot={"max_torque": 0.6}, verify={"max_torque": 0.5, "min_distance": 2.0,
+                                               "checks": ["collision", "saturation"]}),
+    }
+
+
+CASES = _cases()
+
+
+def differences(a, b, path="") -> list[str]:
+    """Where two report dictionaries differ: numbers beyond rounding, anything else at all."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = [f"{path}/{k}: only in one" for k in set(a) ^ set(b)]
+        return out + [d for k in sorted(set(a) & set(b)) for d in differences(a[k], b[k],
+                                                                            f"{path}/{k}")]
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: {len(a)} != {len(b)} entries"]
+        return [d for i, (u, v) in enumerate(zip(a, b, strict=True))
+                for d in differences(u, v, f"{path}[{i}]")]
+    numbers = (int, float)
+    if isinstance(a, numbers) and isinstance(b, numbers) and not isinstance(a, bool):
+        return [] if np.isclose(a, b, rtol=1e-9, atol=1e-12) else [f"{path}: {a} != {b}"]
+    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+def comparable(report) -> dict:
+    out = report.to_dict()
+    for key in ("wall_time", "measured"):
+        out["simulation"].pop(key, None)
+    if out.get("uncertainty"):
+        out["uncertainty"].pop("wall_time", None)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reports():
+    out = {}
+    for name, design in CASES.items():
+        start = random_start(design, seed=11)
+        out[name] = (verify(design, backend="c", record=False, initial=start),
+                     verify(design, backend="c", initial=start))
+    return out
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_measured_report_is_the_recorded_one(reports, name):
+    measured, recorded = reports[name]
+    assert measured.simulation["measured"] and "measured" not in recorded.simulation
+    assert measured.run is None and recorded.run is not None
+    assert differences(comparable(measured), comparable(recorded)) == []
+    assert str(measured).splitlines()[1:] == str(recorded).splitlines()[1:]
+
+
+def test_the_cases_cover_both_verdicts_and_the_optional_sections(reports):
+    verdicts = {c.passed for m, _ in reports.values() for c in m.checks}
+    assert verdicts == {True, False}
+    measured = reports["sat-potential-every-3-uncertain"][0]
+    assert measured.potential is not None and measured.uncertainty is not None
+    assert any(c.name.startswith("uncertain-") for c in measured.checks)
+    assert reports["sign-separation"][0].separation is not None
+    assert any(not c.required for c in reports["tanh-limits-required"][0].checks)
+
+
+def test_a_wrong_drift_peak_or_band_scale_shows():
+    """Seeded faults in the reductions the report adds to the sweep's: the drift share's peak
+    torque and the scale λ‖Z_k‖∞ + ‖Ż_k‖∞ of the predicted band (tanh: the rounding floor)."""
+    design = CASES["sign-separation"]
+    m = measure_run(design)
+    good = comparable(measured_report(design, m))
+    drift = comparable(measured_report(
+        design, dataclasses.replace(m, drift_torque_peak=2 * m.drift_torque_peak + 1)))
+    assert any("drift_torque_peak" in line for line in differences(drift, good))
+    design = CASES["tanh-limits-required"]
+    m = measure_run(design)
+    good = comparable(measured_report(design, m))
+    scale = comparable(measured_report(design, dataclasses.replace(m, z_peak=m.z_peak * 1e9)))
+    assert any("predicted_band" in line for line in differences(scale, good))
+
+
+def test_a_sampled_run_is_recorded():
+    sampled = small_design(simulation={"control_period": 0.01})
+    report = verify(sampled, backend="c", record=False, t_final=0.5)
+    assert report.run is not None and "measured" not in report.simulation
