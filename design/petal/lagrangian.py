@@ -52,7 +52,8 @@ Modelling findings (what eq. (1) assumes)
 
 Interface
 ---------
-:func:`wheel_axis_model` (SymPy, derived once per process), :func:`casadi_dynamics` and
+:func:`wheel_axis_model` (SymPy, derived once per process), :func:`acceleration_model` (its
+accelerations, kept in the build cache so that a new process skips SymPy), :func:`casadi_dynamics` and
 :func:`casadi_point_acceleration` (CasADi SX, parameters may be symbols: they are runtime inputs
 of the compiled plant), :func:`numpy_point_acceleration` (floats and arrays, for tests and
 reports). Parameters are ordered as :data:`PARAMETER_NAMES`.
@@ -63,6 +64,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -117,14 +119,25 @@ class WheelAxisModel:
         return (self.theta, self.thetadot, self.x0dot, self.y0dot, self.tau_r, self.tau_l)
 
 
+def _symbols() -> dict[str, sp.Symbol]:
+    """The model's symbols by name, with their assumptions (one place for the derivation and
+    for reading a stored model back)."""
+    out = {name: sp.Symbol(name, positive=True) for name in ("m", "I", "r", "R")}
+    out["d"] = sp.Symbol("d", real=True, nonzero=True)
+    for name in ("tau_r", "tau_l", "lambda", "theta", "theta_dot", "x0_dot", "y0_dot"):
+        out[name] = sp.Symbol(name, real=True)
+    return out
+
+
 @cache
 def wheel_axis_model() -> WheelAxisModel:
     """Derive the dynamics from the Lagrangian with the rolling constraint (cached: SymPy runs
-    once per process, in a fraction of a second)."""
+    once per process, in about a second and a half; :func:`acceleration_model` keeps the
+    accelerations in the build cache)."""
     t = sp.Symbol("t", real=True)
-    m, inertia, r, axle = sp.symbols("m I r R", positive=True)
-    d = sp.Symbol("d", real=True, nonzero=True)
-    tau_r, tau_l, lam = sp.symbols("tau_r tau_l lambda", real=True)
+    sym = _symbols()
+    m, inertia, r, axle, d = (sym[k] for k in ("m", "I", "r", "R", "d"))
+    tau_r, tau_l, lam = sym["tau_r"], sym["tau_l"], sym["lambda"]
     x0, y0, th = (sp.Function(name, real=True)(t) for name in ("x0", "y0", "theta"))
     q = sp.Matrix([x0, y0, th])
     qd, qdd = q.diff(t), q.diff(t, 2)
@@ -146,7 +159,7 @@ def wheel_axis_model() -> WheelAxisModel:
     equations = list(euler_lagrange - Q - a.T * lam) + [(a * qd)[0].diff(t)]
 
     # Plain symbols for the solve: accelerations and λ are the unknowns.
-    theta, thetadot, x0dot, y0dot = sp.symbols("theta theta_dot x0_dot y0_dot", real=True)
+    theta, thetadot, x0dot, y0dot = (sym[k] for k in ("theta", "theta_dot", "x0_dot", "y0_dot"))
     accel = sp.symbols("x0_ddot y0_ddot theta_ddot", real=True)
     plain = {qdd[0]: accel[0], qdd[1]: accel[1], qdd[2]: accel[2],
              qd[0]: x0dot, qd[1]: y0dot, qd[2]: thetadot, th: theta}
@@ -171,6 +184,61 @@ def wheel_axis_model() -> WheelAxisModel:
         generalized_force=tuple(plain_expr(c) for c in Q),
         axis_acceleration=(solved[accel[0]], solved[accel[1]], solved[accel[2]]),
         multiplier=solved[lam], point_acceleration=point_acc)
+
+
+@dataclass(frozen=True)
+class AccelerationModel:
+    """What the plant needs of :class:`WheelAxisModel`: its symbols (``symbols`` by name) and
+    ``axis_acceleration`` (ẍ0, ÿ0, θ̈), ``point_acceleration`` p̈."""
+
+    symbols: dict[str, sp.Symbol]
+    axis_acceleration: tuple[sp.Expr, sp.Expr, sp.Expr]
+    point_acceleration: tuple[sp.Expr, sp.Expr]
+
+    @property
+    def parameters(self) -> tuple[sp.Symbol, ...]:
+        return tuple(self.symbols[k] for k in ("m", "I", "d", "R", "r"))
+
+    @property
+    def state(self) -> tuple[sp.Symbol, ...]:
+        return tuple(self.symbols[k] for k in ("theta", "theta_dot", "x0_dot", "y0_dot",
+                                               "tau_r", "tau_l"))
+
+
+@cache
+def acceleration_model() -> AccelerationModel:
+    """The accelerations of :func:`wheel_axis_model`, read from the build cache when a
+    previous process stored them (:mod:`petal.sympy_store`, keyed by this module's source and
+    SymPy's version; the entry's sha256 is checked), else derived and stored. A cache that
+    cannot be used (unsafe, read-only, corrupt) only means deriving them here."""
+    import hashlib
+    import json
+
+    from . import sympy_store
+    from .cache import cached_build
+
+    key = hashlib.sha256(b"\0".join([Path(__file__).read_bytes(),
+                                      Path(sympy_store.__file__).read_bytes(),
+                                      sp.__version__.encode()])).hexdigest()[:32]
+    sym = _symbols()
+
+    def store(folder: Path) -> Path:
+        model = wheel_axis_model()
+        trees = {"axis": [sympy_store.to_tree(e) for e in model.axis_acceleration],
+                 "point": [sympy_store.to_tree(e) for e in model.point_acceleration]}
+        (folder / "wheel_axis.json").write_text(json.dumps(trees))
+        return folder / "wheel_axis.json"
+
+    try:
+        trees = json.loads(cached_build(key, {}, store).read_text())
+        axis = tuple(sympy_store.from_tree(t, sym) for t in trees["axis"])
+        point = tuple(sympy_store.from_tree(t, sym) for t in trees["point"])
+        if len(axis) != 3 or len(point) != 2:
+            raise sympy_store.TreeError("wrong number of accelerations")
+    except (PetalError, OSError, ValueError, KeyError, TypeError):
+        model = wheel_axis_model()
+        axis, point = model.axis_acceleration, model.point_acceleration
+    return AccelerationModel(sym, axis, point)
 
 
 def _simplify(expr: sp.Expr, theta: sp.Symbol, torque: Sequence[sp.Symbol]) -> sp.Expr:
@@ -233,9 +301,8 @@ def _casadi_vector(value: Any, length: int, name: str) -> Any:
 
 def _casadi_env(params: Any, theta: Any, thetadot: Any, x0dot: Any, y0dot: Any,
                 torque: Any) -> dict[sp.Symbol, Any]:
-    model = wheel_axis_model()
-    values = [*model.parameters, model.theta, model.thetadot, model.x0dot, model.y0dot,
-              model.tau_r, model.tau_l]
+    model = acceleration_model()
+    values = [*model.parameters, *model.state]
     inputs = [params[k] for k in range(5)] + [theta, thetadot, x0dot, y0dot,
                                                torque[0], torque[1]]
     return dict(zip(values, inputs, strict=True))
@@ -261,7 +328,7 @@ def casadi_dynamics(params: Any, theta: Any, thetadot: Any, qdot: Any,
     theta, thetadot = _casadi_vector(theta, 1, "theta"), _casadi_vector(thetadot, 1, "thetadot")
     env = _casadi_env(params, theta, thetadot, qdot[0], qdot[1], torque)
     memo: dict[sp.Expr, Any] = {}
-    xdd, ydd, thdd = (_to_casadi(c, env, memo) for c in wheel_axis_model().axis_acceleration)
+    xdd, ydd, thdd = (_to_casadi(c, env, memo) for c in acceleration_model().axis_acceleration)
     return ca.vertcat(xdd, ydd), thdd
 
 
@@ -280,12 +347,13 @@ def casadi_point_acceleration(params: Any, theta: Any, thetadot: Any, pdot: Any,
     y0dot = pdot[1] - d * thetadot * ca.cos(theta)
     env = _casadi_env(params, theta, thetadot, x0dot, y0dot, torque)
     memo: dict[sp.Expr, Any] = {}
-    return ca.vertcat(*(_to_casadi(c, env, memo) for c in wheel_axis_model().point_acceleration))
+    return ca.vertcat(*(_to_casadi(c, env, memo)
+                       for c in acceleration_model().point_acceleration))
 
 
 @cache
 def _numpy_point_acceleration() -> Callable[..., list[Any]]:
-    model = wheel_axis_model()
+    model = acceleration_model()
     return sp.lambdify([*model.parameters, *model.state], list(model.point_acceleration),
                        modules="numpy")
 
