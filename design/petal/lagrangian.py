@@ -55,8 +55,8 @@ Interface
 :func:`wheel_axis_model` (SymPy, derived once per process), :func:`acceleration_model` (its
 accelerations, kept in the build cache so that a new process skips SymPy),
 :func:`casadi_dynamics` and :func:`casadi_point_acceleration` (CasADi SX, parameters may be
-symbols: they are runtime inputs of the compiled plant), :func:`numpy_point_acceleration` (floats and arrays, for tests and
-reports). Parameters are ordered as :data:`PARAMETER_NAMES`.
+symbols: they are runtime inputs of the compiled plant), :func:`numpy_point_acceleration`
+(floats and arrays, for tests and reports). Parameters are ordered as :data:`PARAMETER_NAMES`.
 """
 
 from __future__ import annotations
