@@ -217,7 +217,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "reaching_band": positive(2.0, "K·dt", "reaching when max|s_k,i| ≤ band·K_k·dt from "
                                   "then on, K = δ/ε", 100.0),
         "reaching_slack": number(3.0, "dt", "allowed excess of measured reaching over the "
-                                 "closed form", low=0.0, high=1000.0),
+                                 "closed form (plus record_every − 1: reaching is seen at the "
+                                 "recorded samples)", low=0.0, high=1000.0),
         "reaching_drift": positive(0.05, "", "sampled loop: allowed shift of the measured "
                                    "reaching time from the closed form, relative to it", 1.0),
         "min_distance": number(0.0, "m", "required minimum inter-robot distance", low=0.0,

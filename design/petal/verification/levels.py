@@ -119,11 +119,18 @@ def levels_to_reach(levels: list[LevelReport]) -> list[LevelReport]:
 
 
 def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
-                 prefix: str = "", drift_tol: float = 0.05) -> list[Check]:
+                 prefix: str = "", drift_tol: float = 0.05,
+                 record_gap: float = 0.0) -> list[Check]:
     """The reaching checks of every level (closed form, bound T*, Lyapunov envelope; in a
     sampled run the drift-allowed closed form and ``reaching-drift``), names led by
-    ``prefix``; a level that never reached gets one failed ``reaching-{level}``."""
+    ``prefix``; a level that never reached gets one failed ``reaching-{level}``.
+
+    ``record_gap``: (record_every − 1) RK4 steps in units of ``dt``. A reaching time is seen
+    at the recorded samples only, so with ``simulation.record_every`` = k it can read up to
+    k − 1 steps late; the slack of the time comparisons grows by that much."""
     checks = []
+    seen = f" (+ {record_gap:.3g} for the samples recorded apart)" if record_gap else ""
+    slack_dt = slack_dt + record_gap
     for lv in levels:
         if lv.reaching_time is None:
             checks.append(Check(f"{prefix}reaching-{lv.name}", False, None, lv.reaching_bound,
@@ -140,7 +147,7 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 slack_dt, "max over components |t_reach,i − ε|s_i(0)|/δ| less "
                                 "the held-torque drift Σ|D_i,j|/K (up to "
                                 f"{lv.reaching_drift_allowance:.3g}), in control periods T; "
-                                f"|Δt| up to {lv.reaching_error_dt:.3g} T"))
+                                f"|Δt| up to {lv.reaching_error_dt:.3g} T{seen}"))
             checks.append(Check(f"{prefix}reaching-drift-{lv.name}",
                                 lv.reaching_drift_relative <= drift_tol,
                                 lv.reaching_drift_relative, drift_tol,
@@ -150,7 +157,7 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
                                 slack_dt, f"max over components |t_reach,i − {lv.reaching_law}|"
-                                ", in steps dt"))
+                                f", in steps dt{seen}"))
         checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
                             lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
                             lv.reaching_time, lv.reaching_bound,

@@ -171,7 +171,8 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
     annotate_bands(design, dt, m.t, levels, {
         lv.name: (s_max[lv.name], float(m.z_peak[index[lv.name]]),
                   float(m.zdot_peak[index[lv.name]])) for lv in levels})
-    checks = level_checks(levels, spec.reaching_slack, dt, drift_tol=spec.reaching_drift)
+    checks = level_checks(levels, spec.reaching_slack, dt, drift_tol=spec.reaching_drift,
+                          record_gap=design.simulation.record_every - 1)
     checks.append(reaching_order_check(levels))
     checks += settled_checks(levels, spec.settle_tol, float(m.t[-1]),
                              design.potential is not None)

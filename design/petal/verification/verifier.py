@@ -94,8 +94,9 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     shares = level_torques(run)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack,
                             shares)
-    checks = level_checks(levels, spec.reaching_slack, resolution(design, run.dt),
-                          drift_tol=spec.reaching_drift)
+    spacing = resolution(design, run.dt)
+    checks = level_checks(levels, spec.reaching_slack, spacing, drift_tol=spec.reaching_drift,
+                          record_gap=(design.simulation.record_every - 1) * run.dt / spacing)
     checks.append(reaching_order_check(levels))
     checks += settled_checks(levels, spec.settle_tol, float(run.t[-1]),
                              design.potential is not None)
