@@ -152,69 +152,132 @@ def desired_centroid(design: Design, t: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
     return z, zdot, ca.jacobian(zdot, t)
 
 
+def potential_mask(design: Design) -> np.ndarray:
+    """1 on the Z components of the levels that carry the potential, 0 elsewhere (2n)."""
+    mask = np.zeros(2 * design.n_robots)
+    for level in design.topology.levels:
+        if level.name in design.potential.levels:
+            mask[level.slice()] = 1.0
+    return mask
+
+
+def potential_in_z(design: Design, f: ca.SX) -> ca.SX:
+    """mask·Φ_M f: the repulsion f (2n, robot order) as the levels' F_pot (Z order). Linear,
+    so the same map takes ḟ to dF_pot/dt."""
+    F = ca.vertcat(*design.cbt.forward(_blocks(f, f.shape[0] // 2)))
+    return F * ca.DM(potential_mask(design))
+
+
 def potential_terms(design: Design, X: ca.SX, Xdot: ca.SX) -> tuple[ca.SX, ca.SX]:
     """F_pot,k = (Φ_M f)_k on the levels that carry it (0 elsewhere) and its exact rate
     (∂F_pot/∂X) Ẋ by forward-mode AD (``jtimes``); zeros without a potential."""
     n2 = X.shape[0]
-    spec = design.potential
-    if spec is None:
+    if design.potential is None:
         return ca.SX.zeros(n2), ca.SX.zeros(n2)
-    f = pot.repulsion(X, spec)
-    F = ca.vertcat(*design.cbt.forward(_blocks(f, n2 // 2)))
-    mask = np.zeros(n2)
-    for level in design.topology.levels:
-        if level.name in spec.levels:
-            mask[level.slice()] = 1.0
-    F = F * ca.DM(mask)
+    F = potential_in_z(design, pot.repulsion(X, design.potential))
     return F, ca.jtimes(F, X, Xdot)
 
 
-def derive(design: Design) -> Derivation:
-    """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
-    n = design.n_robots
-    t = ca.SX.sym("t")
-    X, Xdot = ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
-    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
-    cbt = design.cbt
-
-    Z = ca.vertcat(*cbt.forward(_blocks(X, n)))
-    Zdot = ca.vertcat(*cbt.forward(_blocks(Xdot, n)))
+def _reference(design: Design, t: ca.SX, Z: ca.SX, Zdot: ca.SX) -> tuple[ca.SX, ...]:
+    """(e, ė, Z_d, Ż_d, Z̈_d) of the formation in Z coordinates at time t."""
     z_cd, z_cd_dot, z_cd_ddot = desired_centroid(design, t)
     shape = design.desired_shape()
     Zd = ca.vertcat(ca.DM(shape), z_cd)
     Zd_dot = ca.vertcat(ca.DM.zeros(shape.size), z_cd_dot)
     Zd_ddot = ca.vertcat(ca.DM.zeros(shape.size), z_cd_ddot)
-    error, error_rate = Z - Zd, Zdot - Zd_dot
+    return Z - Zd, Zdot - Zd_dot, Zd, Zd_dot, Zd_ddot
 
-    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
-    cancel_rate = design.potential is not None and design.potential.mode == "exact"
 
-    sigma = ca.SX.sym("sigma", 2 * n)
-    surfaces, partial_inputs, given_inputs = [], [], []
+def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
+                F_pot: ca.SX, F_pot_rate: ca.SX | None,
+                sigma: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
+    """Every level's (s_k, G_k) by :func:`sliding_mode_level`; F_pot_rate None leaves the rate
+    out (robust mode); ``sigma`` replaces sw(s)."""
+    surfaces, partial_inputs = [], []
+    period = design.simulation.control_period
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
         sl = level.slice()
-        args = (error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
-                design.gains.boundary_layer, F_pot[sl], F_pot_rate[sl] if cancel_rate else 0.0)
-        period = design.simulation.control_period
-        s_k, g_k = sliding_mode_level(*args, control_period=period)
+        s_k, g_k = sliding_mode_level(
+            error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
+            design.gains.boundary_layer, F_pot[sl],
+            0.0 if F_pot_rate is None else F_pot_rate[sl],
+            switching_value=None if sigma is None else sigma[sl], control_period=period)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
-        given_inputs.append(sliding_mode_level(*args, switching_value=sigma[sl],
-                                               control_period=period)[1])
-    surface = ca.vertcat(*surfaces)
+    return surfaces, partial_inputs
 
-    # P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform.
-    drift = ca.vertcat(*cbt.forward(
+
+def _drift(design: Design, theta: ca.SX, thetadot: ca.SX, Xdot: ca.SX) -> ca.SX:
+    """P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform."""
+    return ca.vertcat(*design.cbt.forward(
         [rb.drift_acceleration(p, theta[i], thetadot[i], Xdot[2 * i:2 * i + 2])
          for i, p in enumerate(design.robots)]))
 
-    def torques(F: ca.SX) -> ca.SX:
-        accel = cbt.inverse(_blocks(F, n))
-        return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), accel[i])
-                            for i, p in enumerate(design.robots)])
 
+def _torques(design: Design, theta: ca.SX, F: ca.SX) -> ca.SX:
+    """U = B⁻¹ Φ_M⁻¹ F, robot by robot."""
+    accel = design.cbt.inverse(_blocks(F, design.n_robots))
+    return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), accel[i])
+                        for i, p in enumerate(design.robots)])
+
+
+def _symbols(n: int) -> list[ca.SX]:
+    return [ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n),
+            ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)]
+
+
+def law_given_potential(design: Design) -> ca.Function | None:
+    """The CasADi part of the generated C when ``potential.cutoff`` is set (None otherwise).
+
+    (t, X, Xdot, theta, thetadot, f, fdot) -> U, the law with F_pot = mask·Φ_M f and
+    dF_pot/dt = mask·Φ_M ḟ for a given repulsion f and rate ḟ (2n each, robot order), which
+    the C computes by its grid pair loop within r_c (:mod:`petal.potential_c`); with
+    f = :func:`petal.potential.repulsion` and ḟ its ``jtimes`` rate it is ``controller``. In
+    the robust mode there is no fdot input. With ``[safety] method = "cbf"`` the output is
+    a_nom = Φ_M⁻¹ G, the filter's nominal (:mod:`petal.safety.loop`). Built without the
+    O(n²) all-pairs expressions, so large teams stay cheap to generate.
+    """
+    spec = design.potential
+    if spec is None or spec.cutoff is None:
+        return None
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = inputs = _symbols(n)
+    f, fdot = ca.SX.sym("f", 2 * n), ca.SX.sym("fdot", 2 * n)
+    exact = spec.mode == "exact"
+    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
+    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
+    error, error_rate, _, _, Zd_ddot = _reference(design, t, Z, Zdot)
+    _, partial = _level_laws(design, error, error_rate, Zd_ddot, potential_in_z(design, f),
+                             potential_in_z(design, fdot) if exact else None)
+    G = ca.vertcat(*partial)
+    if design.safety.active:
+        out, name = ca.vertcat(*design.cbt.inverse(_blocks(G, n))), "a_nom"
+    else:
+        out, name = _torques(design, theta, G - _drift(design, theta, thetadot, Xdot)), "U"
+    extra = [f, fdot] if exact else [f]
+    return ca.Function("law_given_potential", [*inputs, *extra], [out],
+                       [*INPUT_NAMES, *(["f", "fdot"] if exact else ["f"])], [name])
+
+
+def derive(design: Design) -> Derivation:
+    """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = _symbols(n)
+    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
+    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
+    error, error_rate, Zd, Zd_dot, Zd_ddot = _reference(design, t, Z, Zdot)
+
+    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+    cancel_rate = design.potential is not None and design.potential.mode == "exact"
+    law_rate = F_pot_rate if cancel_rate else None
+
+    sigma = ca.SX.sym("sigma", 2 * n)
+    surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate)
+    given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma)[1]
+    surface = ca.vertcat(*surfaces)
+    drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
-    U = torques(F)
+    U = _torques(design, theta, F)
     law = None
     if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
         from .safety.loop import FilteredLaw
@@ -225,7 +288,8 @@ def derive(design: Design) -> Derivation:
     inputs = [t, X, Xdot, theta, thetadot]
     controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
     given = ca.Function("controller_given_switching", [*inputs, sigma],
-                        [torques(ca.vertcat(*given_inputs) - drift) if law is None
+                        [_torques(design, theta, ca.vertcat(*given_inputs) - drift)
+                         if law is None
                          else law.torques(ca.vertcat(*given_inputs))], [*INPUT_NAMES, "sigma"],
                         ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
