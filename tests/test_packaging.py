@@ -19,9 +19,10 @@ def test_every_package_is_listed():
 
 def test_package_data_covers_every_runtime_and_template_file():
     """A file the globs miss would be absent from the wheel: every source of runtime/ (and of
-    the safety templates, the presets) matches a package-data pattern."""
+    the C templates, the presets) matches a package-data pattern."""
     for package, folder in (("petal.runtime", ROOT / "runtime"),
                             ("petal", ROOT / "design" / "petal" / "presets"),
+                            ("petal", ROOT / "design" / "petal" / "templates"),
                             ("petal.safety", ROOT / "design" / "petal" / "safety" / "templates")):
         base = ROOT / CONFIG["package-dir"].get(package, "design/" + package.replace(".", "/"))
         files = {p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}

@@ -206,6 +206,11 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
 
         header[-3:-3] = header_lines(prefix, real)
         c += control_eval_lines(design, options.precision, real, prefix, emit_body)
+    elif design.potential is not None and design.potential.cutoff is not None:
+        # the potential by the grid pair loop within r_c, O(n·k) (petal.potential_c)
+        from .potential_c import control_eval_lines as pair_loop_lines
+
+        c += pair_loop_lines(design, options.precision, real, prefix, emit_body)
     else:
         c += [f"static void {prefix}_control_eval({real} t, const {real} X[], "
               f"const {real} Xdot[],",

@@ -10,6 +10,8 @@ per step. ``<prefix>_control_eval`` then reads::
     a     = <prefix>_cbf_filter(X, Xdot, a_nom)                    (templates/cbf.c.in)
     U     = <prefix>_torque_eval(Xdot, theta, thetadot, a)         (CasADi-emitted, B⁻¹(a − AẊ − C))
 
+(with ``potential.cutoff`` set the nominal also takes the repulsion f and its rate ḟ from
+the grid pair loop of :mod:`petal.potential_c`, evaluated first; the grid source is shared),
 and ``<prefix>_control`` keeps its finite-input and finite-output guards (``ERR_NONFINITE``,
 ``ERR_NONFINITE_OUTPUT``), so a non-finite filtered torque is never returned with OK. The
 filter is also exported as ``<prefix>_safety_filter`` (it reports diag = [robots changed, largest
@@ -22,6 +24,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from ..derive import law_given_potential
+from ..potential_c import law_lines, pair_loop_call, potential_c_source
 from .c_source import cbf_c_source, grid_c_source
 
 if TYPE_CHECKING:
@@ -47,12 +51,19 @@ def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
     preceded by its helpers; ``emit_body`` is :func:`petal.codegen.emit_body`."""
     law = design.symbolic.safety
     n = design.n_robots
-    lines = [f"static void {prefix}_nominal_eval(const {real} t_in[], const {real} X[], "
-             f"const {real} Xdot[],",
-             f"    const {real} theta[], const {real} thetadot[], {real} a_nom[]) {{"]
-    lines += emit_body(law.nominal, precision, real, ["t_in", "X", "Xdot", "theta", "thetadot"],
-                       ["a_nom"])
-    lines += ["}", "", f"static void {prefix}_torque_eval(const {real} Xdot[], "
+    given = law_given_potential(design)   # potential.cutoff: f, fdot from the grid pair loop
+    if given is None:
+        lines = [f"static void {prefix}_nominal_eval(const {real} t_in[], const {real} X[], "
+                 f"const {real} Xdot[],",
+                 f"    const {real} theta[], const {real} thetadot[], {real} a_nom[]) {{"]
+        lines += emit_body(law.nominal, precision, real,
+                           ["t_in", "X", "Xdot", "theta", "thetadot"], ["a_nom"])
+        lines += ["}", ""]
+        declare, extra = [], ""
+    else:
+        lines = law_lines(given, precision, real, prefix, "nominal_eval", "a_nom", emit_body)
+        declare, extra = pair_loop_call(design, real, prefix)
+    lines += [f"static void {prefix}_torque_eval(const {real} Xdot[], "
               f"const {real} theta[], const {real} thetadot[],",
               f"    const {real} a[], {real} U[]) {{"]
     lines += emit_body(law.torque_map, precision, real, ["Xdot", "theta", "thetadot", "a"],
@@ -60,6 +71,8 @@ def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
     lines += ["}", ""]
     lines += grid_c_source(prefix, precision, n).splitlines()
     lines += cbf_c_source(prefix, precision, law.spec, n).splitlines()
+    if given is not None:
+        lines += potential_c_source(prefix, precision, design.potential, n).splitlines()
     lines += ["", f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
               f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
               f"  return {prefix}_cbf_filter(X, Xdot, a_nom, a, diag);", "}", "",
@@ -67,8 +80,8 @@ def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
               f"const {real} Xdot[],",
               f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
               f"  const {real} t_in[1] = {{t}};",
-              f"  {real} a_nom[{2 * n}], a[{2 * n}], diag[4];",
-              f"  {prefix}_nominal_eval(t_in, X, Xdot, theta, thetadot, a_nom);",
+              f"  {real} a_nom[{2 * n}], a[{2 * n}], diag[4];", *declare,
+              f"  {prefix}_nominal_eval(t_in, X, Xdot, theta, thetadot{extra}, a_nom);",
               f"  (void){prefix}_cbf_filter(X, Xdot, a_nom, a, diag);",
               f"  {prefix}_torque_eval(Xdot, theta, thetadot, a, U);"]
     return lines

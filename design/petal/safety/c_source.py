@@ -36,7 +36,7 @@ REACH_SLACK = 0.005    # cells of rounding slack in a radius query's reach
 RING_SLACK = 0.25      # cells of rounding slack in the k-nearest stopping bound
 
 
-def _literal(value: float, precision: str) -> str:
+def c_literal(value: float, precision: str) -> str:
     """A C literal of ``value`` in the build's precision (shortest round-trip text)."""
     if not math.isfinite(value):
         raise DesignError(f"safety: constant {value!r} is not finite")
@@ -63,7 +63,7 @@ def _template(name: str) -> Template:
 def _common(prefix: str, precision: str, n: int) -> dict[str, str]:
     suffix = "f" if precision == "float" else ""
     values = {"prefix": prefix, "real": precision, "N": str(n),
-              "zero": _literal(0.0, precision), "one": _literal(1.0, precision)}
+              "zero": c_literal(0.0, precision), "one": c_literal(1.0, precision)}
     values.update({name: name + suffix for name in _MATH})
     return values
 
@@ -78,10 +78,10 @@ def grid_c_source(prefix: str, precision: str, n: int) -> str:
     _check(prefix, precision, n)
     values = _common(prefix, precision, n)
     values.update(table=str(grid_table_size(n)),
-                  max_cell=_literal(4096.0, precision),
-                  cell_slack=_literal(CELL_SLACK, precision),
-                  reach_slack=_literal(REACH_SLACK, precision),
-                  ring_slack=_literal(RING_SLACK, precision))
+                  max_cell=c_literal(4096.0, precision),
+                  cell_slack=c_literal(CELL_SLACK, precision),
+                  reach_slack=c_literal(REACH_SLACK, precision),
+                  ring_slack=c_literal(RING_SLACK, precision))
     return _template("grid.c.in").substitute(values)
 
 
@@ -93,28 +93,28 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
         raise DesignError(f"safety: the spec has {spec.n_robots} radii but n = {n}")
     c = spec.constants()
     values = _common(prefix, precision, n)
-    lit = {key: _literal(value, precision) for key, value in c.items()}
+    lit = {key: c_literal(value, precision) for key, value in c.items()}
     values.update({key: lit[key] for key in ("four_a", "two_a", "gamma", "r_min", "s_floor",
                                              "pair_speed2", "neg_cos", "half_sin",
                                              "tolerance")})
     if spec.distance is None:
-        radii = ", ".join(_literal(r, precision) for r in spec.radii)
+        radii = ", ".join(c_literal(r, precision) for r in spec.radii)
         values["radii_table"] = (f"static const {precision} {prefix}_cbf_radii[{n}] = "
                                  f"{{{radii}}};\n")
         values["pair_distance"] = (f"({prefix}_cbf_radii[i] + {prefix}_cbf_radii[j] + "
-                                   f"{_literal(COLLISION_MARGIN, precision)})")
+                                   f"{c_literal(COLLISION_MARGIN, precision)})")
     else:
         values["radii_table"] = ""
-        values["pair_distance"] = _literal(spec.distance, precision)
+        values["pair_distance"] = c_literal(spec.distance, precision)
     if spec.by_radius:
         values.update(neighbors=f"Neighbours: every robot within {spec.neighbors!r} m",
-                      build_radius=_literal(float(spec.neighbors), precision), build_k="0",
+                      build_radius=c_literal(float(spec.neighbors), precision), build_k="0",
                       by_radius="1", radius2=lit["radius2"], k="0")
     else:
         values.update(neighbors=f"Neighbours: the {spec.neighbors} nearest (ties by index)",
                       build_radius=values["zero"], build_k=str(spec.neighbors),
                       by_radius="0", radius2=values["zero"], k=str(spec.neighbors))
-    values.update(neg_half=_literal(-0.5, precision), iterations=str(spec.iterations),
+    values.update(neg_half=c_literal(-0.5, precision), iterations=str(spec.iterations),
                   deadlock="1" if spec.deadlock_resolution else "0",
                   tolerance_text=f"{spec.residual_tolerance!r} m/s^2")
     return _template("cbf.c.in").substitute(values)

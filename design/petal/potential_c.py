@@ -1,0 +1,99 @@
+"""The generated C of the collision-avoidance potential with a cut-off: a grid pair loop.
+
+Without ``potential.cutoff`` the potential stays inside the CasADi controller (all n(n−1)/2
+pairs, O(n²) code). With it every pair beyond r_c is an exact zero (:mod:`petal.potential`),
+so the generated ``<prefix>_control_eval`` computes the repulsion f and its rate ḟ by a
+hand-written, heap-free loop over the uniform grid's radius-r_c neighbours
+(:func:`petal.safety.c_source.grid_c_source`, O(n·k) per step) and hands them to the CasADi
+rest of the law (:func:`petal.derive.law_given_potential`)::
+
+    f, fdot = <prefix>_potential_eval(X, Xdot)                  (templates/potential.c.in)
+    U       = <prefix>_law_eval(t, X, Xdot, theta, thetadot, f, fdot)   (CasADi-emitted)
+
+In the robust mode the law has no fdot and the loop computes f alone. With
+``[safety] method = "cbf"`` the CasADi part is the filter's nominal a_nom and
+:mod:`petal.safety.c_loop` places the same call before the filter (one grid source per file).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from importlib import resources
+from string import Template
+from typing import TYPE_CHECKING
+
+import casadi as ca
+
+from .derive import law_given_potential
+from .potential import PotentialSpec
+from .safety.c_source import c_literal, grid_c_source
+
+if TYPE_CHECKING:
+    from .design import Design
+
+EmitBody = Callable[..., list[str]]   # petal.codegen.emit_body (codegen imports this module)
+
+
+def potential_c_source(prefix: str, precision: str, spec: PotentialSpec, n: int) -> str:
+    """``static void <prefix>_potential_eval(X, Xdot, f, fdot)`` (robust mode: ``(X, f)``) for
+    n robots (C99); needs :func:`~petal.safety.c_source.grid_c_source` with the same prefix and
+    n emitted before it. ``prefix`` must be a checked C identifier."""
+    if spec.cutoff is None:
+        raise ValueError("the pair loop needs potential.cutoff")
+    suffix = "f" if precision == "float" else ""
+
+    def lit(value: float) -> str:
+        return c_literal(value, precision)
+
+    rc2 = spec.cutoff**2
+    values = {"prefix": prefix, "real": precision, "N": str(n),
+              "rate": "1" if spec.mode == "exact" else "0",
+              "zero": lit(0.0), "one": lit(1.0), "minus_two": lit(-2.0),
+              "b": lit(spec.b), "c": lit(spec.c), "cutoff": lit(spec.cutoff),
+              "cutoff2": lit(rc2), "inv_c": lit(1.0 / spec.c),
+              "three_over_cutoff2": lit(3.0 / rc2),
+              "b_text": f"{spec.b!r}", "c_text": f"{spec.c!r}",
+              "cutoff_text": f"{spec.cutoff!r}",
+              "exp": "exp" + suffix, "fmax": "fmax" + suffix}
+    template = resources.files(__package__).joinpath("templates", "potential.c.in")
+    return Template(template.read_text("utf-8")).substitute(values)
+
+
+def law_lines(law: ca.Function, precision: str, real: str, prefix: str, name: str,
+              out: str, emit_body: EmitBody) -> list[str]:
+    """``static void <prefix>_<name>(t_in, X, Xdot, theta, thetadot, f[, fdot], out[])``, the
+    CasADi law of :func:`petal.derive.law_given_potential` emitted by ``emit_body``."""
+    inputs = [law.name_in(i) for i in range(law.n_in())]
+    given = ", ".join(f"const {real} {nm}[]" for nm in inputs[5:])
+    lines = [f"static void {prefix}_{name}(const {real} t_in[], const {real} X[], "
+             f"const {real} Xdot[],",
+             f"    const {real} theta[], const {real} thetadot[], {given}, {real} {out}[]) {{"]
+    params = ["t_in", "X", "Xdot", "theta", "thetadot", *inputs[5:]]
+    return lines + emit_body(law, precision, real, params, [out]) + ["}", ""]
+
+
+def pair_loop_call(design: Design, real: str, prefix: str) -> tuple[list[str], str]:
+    """The declarations and the call of ``<prefix>_potential_eval`` inside a control function,
+    and the extra arguments (``, f, fdot`` or ``, f``) to pass to the law."""
+    n2 = 2 * design.n_robots
+    if design.potential.mode == "exact":
+        return ([f"  {real} f[{n2}], fdot[{n2}];",
+                 f"  {prefix}_potential_eval(X, Xdot, f, fdot);"], ", f, fdot")
+    return [f"  {real} f[{n2}];", f"  {prefix}_potential_eval(X, f);"], ", f"
+
+
+def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
+                       emit_body: EmitBody) -> list[str]:
+    """The C of the unfiltered ``<prefix>_control_eval`` with the pair loop, up to (not
+    including) its closing brace, preceded by its helpers."""
+    law = law_given_potential(design)
+    lines = law_lines(law, precision, real, prefix, "law_eval", "U", emit_body)
+    lines += grid_c_source(prefix, precision, design.n_robots).splitlines()
+    lines += potential_c_source(prefix, precision, design.potential,
+                                design.n_robots).splitlines()
+    declare, extra = pair_loop_call(design, real, prefix)
+    return lines + ["", f"static void {prefix}_control_eval({real} t, const {real} X[], "
+                    f"const {real} Xdot[],",
+                    f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+                    f"  const {real} t_in[1] = {{t}};", *declare,
+                    f"  {prefix}_law_eval(t_in, X, Xdot, theta, thetadot{extra}, U);"]
