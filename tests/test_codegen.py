@@ -39,12 +39,19 @@ def test_double_matches_casadi(preset):
     assert worst <= 1e-12
 
 
-@pytest.mark.parametrize("cutoff", [None, 2.5])
-def test_double_matches_casadi_with_potential_active(cutoff):
+@pytest.mark.parametrize("cutoff, mode, safety", [(None, "exact", False), (2.5, "exact", False),
+                                                  (2.5, "robust", False), (2.5, "exact", True)])
+def test_double_matches_casadi_with_potential_active(cutoff, mode, safety):
     """Robots packed within a few metres, so that every pair's repulsion (and, with a cut-off,
-    both sides of r_c) is exercised: the C double build equals design.controller to 1e-12."""
-    potential = {"b": 4.0, "c": 2.0} | ({} if cutoff is None else {"cutoff": cutoff})
-    design = make_design([2, 3, 4], potential=potential)
+    both sides of r_c) is exercised: the C double build equals design.controller (all pairs in
+    CasADi) to 1e-12; with a cut-off the C takes f, ḟ from its grid pair loop, also before the
+    CBF filter."""
+    potential = {"b": 4.0, "c": 2.0, "mode": mode} | ({} if cutoff is None
+                                                      else {"cutoff": cutoff})
+    design = make_design([2, 3, 4], potential=potential,
+                         **({"safety": {"method": "cbf"}} if safety else {}))
+    assert ("_potential_eval(" in generate(design).files[f"{default_prefix(design.name)}.c"]) \
+        == (cutoff is not None)
     lib = build(design)
     rng = np.random.default_rng(2)
     worst = 0.0
@@ -247,3 +254,15 @@ def test_code_size_is_linear():
         sizes[n] = len(generate(d).files[f"{default_prefix(d.name)}.c"])
     per_robot = {n: s / n for n, s in sizes.items()}
     assert per_robot[100] / per_robot[9] < 1.3
+
+
+def test_code_size_is_linear_with_a_potential_cutoff():
+    """With potential.cutoff the pairs are a C loop, not n(n−1)/2 emitted terms; generating
+    needs no all-pairs derivation (a 200-robot design generates in seconds)."""
+    sizes = {}
+    for n, groups in ((20, [[5] * 2] * 2), (200, [[10] * 5] * 4)):
+        d = make_design(groups, gains={"epsilon": 0.2},
+                        potential={"b": 3.0, "c": 2.0, "cutoff": 2.0})
+        sizes[n] = len(generate(d).files[f"{default_prefix(d.name)}.c"])
+        assert "symbolic" not in d.__dict__      # the O(n²) CasADi controller was not built
+    assert sizes[200] / 200 / (sizes[20] / 20) < 1.3
