@@ -42,6 +42,17 @@ def test_target_matches_host(toolchain, preset):
     assert report.instructions_per_call > 1000
 
 
+def test_target_with_the_potential_pair_loop(toolchain):
+    """potential.cutoff: the float pair loop over the grid runs on the M4F within the float
+    bound, heap-free, with no software double routine reachable from the control call."""
+    design = petal.load("sarkar-kar-3x3-avoid").replace_source("potential", cutoff=3.0)
+    report = target_check(design)
+    assert report.passed and report.worst_bound_ratio <= 1.0, str(report)
+    r = resources(design)
+    assert any(f.endswith("_grid_sift") for f in r["reachable_from_control"])   # the grid
+    assert r["double_routines_reachable"] == [] and not r["heap_symbols"]
+
+
 def test_a_different_controller_fails_the_check(toolchain, tmp_path):
     """The comparison can fail: the firmware of λ = 1 against the reference of λ = 1.001."""
     design = petal.load("sarkar-kar-3x3")
