@@ -23,7 +23,10 @@ Optional smooth cut-off radius r_c: each pair's term is multiplied by
 a polynomial in r² (no square root, so smooth at r = 0 and cheap on a single-precision FPU),
 C² at r_c (so dF_pot/dt, which the equivalent control uses, stays continuous where a pair
 enters the radius) and still a central force, hence the gradient of a pair potential. Beyond
-r_c a neighbour search may skip the pair; the generated code keeps all n(n−1)/2 pairs (O(n²)).
+r_c a pair contributes exactly zero, so the generated C skips it: with a cut-off f and ḟ come
+from a pair loop over the uniform grid's radius-r_c neighbours, O(n·k) per step
+(:mod:`petal.potential_c`), and give the same result as the all-pairs sum here. Without one the
+generated code keeps all n(n−1)/2 pairs inside the CasADi controller (O(n²)).
 """
 
 from __future__ import annotations
@@ -83,7 +86,8 @@ class PotentialSpec:
 
 
 def repulsion(X: ca.SX, spec: PotentialSpec) -> ca.SX:
-    """f(X), stacked per robot (2n), summed over all n(n−1)/2 pairs."""
+    """f(X), stacked per robot (2n), summed over all n(n−1)/2 pairs (the reference the
+    generated C's pair loop within r_c equals, :mod:`petal.potential_c`)."""
     n = X.shape[0] // 2
     f = [ca.SX.zeros(2) for _ in range(n)]
     for i in range(n - 1):

@@ -241,7 +241,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "c": positive(REQUIRED, "m²", "repulsion range: largest push b√(c/2)e^(−1/2) at "
                       "distance √(c/2)"),
         "cutoff": positive(None, "m", "smooth cut-off radius r_c: f × (1 − r²/r_c²)³ inside "
-                           "r_c, 0 outside"),
+                           "r_c, 0 outside; the generated C then visits only the pairs within "
+                           "r_c (grid neighbour search, O(n·k) per step)"),
         "levels": composite("list of level names", None, "", "levels whose surfaces carry "
                             "F_pot,k (default: all, as the paper)"),
         "mode": choice("exact", "exact: u_eq carries dF_pot/dt (AD); robust: it does not, and "
