@@ -8,8 +8,9 @@ constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promo
 * :func:`grid_c_source`: ``<prefix>_grid`` (a hashed uniform grid, table size a power of two
   ≥ 2N) with ``<prefix>_grid_build``, ``<prefix>_grid_radius`` (neighbours within a radius)
   and ``<prefix>_grid_nearest`` (k nearest by (distance, index)); both queries return ascending
-  indices and equal a brute force exactly. The collision-avoidance potential's pair loop can use
-  it too, so it is emitted separately (once per file and prefix).
+  indices and equal a brute force exactly. The collision-avoidance potential's pair loop with
+  a cut-off uses it too (:mod:`petal.potential_c`), so it is emitted separately (once per file
+  and prefix). :func:`c_literal` writes the constants of both.
 * :func:`cbf_c_source`: ``int <prefix>_cbf_filter(X, Xdot, a_nom, a, diag)``, the filter of
   :mod:`petal.safety.barrier` with the spec compiled in; emit it after the grid.
 
