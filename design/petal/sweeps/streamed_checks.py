@@ -14,7 +14,7 @@ from .measure import RunOutcome, outcome_from_report
 
 def outcome_of_measures(design, m) -> RunOutcome:
     """The run's row, as ``petal verify`` of the same run gives it."""
-    return outcome_from_report(measured_report(design, m))
+    return outcome_from_report(measured_report(design, m, eigen=False))
 
 
 def run_streamed(design, plant_robots, initial) -> RunOutcome:

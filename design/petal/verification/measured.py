@@ -159,11 +159,13 @@ def _distances(design: Design, m: Measures) -> tuple[dict, list[Check]]:
 
 
 def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
-                    uncertainty: tuple[dict, list[Check]] | None = None) -> Report:
+                    uncertainty: tuple[dict, list[Check]] | None = None,
+                    eigen: bool = True) -> Report:
     """The :class:`~petal.verification.report.Report` of ``verify`` for the measured run ``m``
     of ``design`` (no recorded run: ``report.run`` is None); ``uncertainty`` the figures and
     checks of :func:`~petal.verification.uncertainty.uncertain_run` when the design has
-    ``[verify.uncertainty]``."""
+    ``[verify.uncertainty]``. ``eigen=False`` leaves out the eigen view of the linearised
+    loop (no check reads it; a sweep's rows do without its 0.07 s per run)."""
     spec, dt, n = design.verify, m.dt, design.n_robots
     levels = level_reports(design, m)
     s_max = _level_series(design, m, "s_max")
@@ -191,8 +193,9 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
     if separation is not None:
         checks.append(separation_check(separation))
     mid = len(m.t) // 2
-    eig = eigen_figures_at(design, float(m.t[mid]), m.outputs_mid[4 * n:5 * n],
-                           m.outputs_mid[5 * n:6 * n], levels)
+    eig = {} if not eigen else eigen_figures_at(design, float(m.t[mid]),
+                                                m.outputs_mid[4 * n:5 * n],
+                                                m.outputs_mid[5 * n:6 * n], levels)
     summary = (level_summary(levels, m.drift_torque_peak) + ratio_summary(ratios, separation)
                + sampled_summary(facts, levels, torque))
     potential = None
