@@ -157,15 +157,14 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
   o->samples = j + 1;
 }
 
-/* The probe at the outputs Y of x at t: P, and U = P's first 2n (the controller's torque).
- * Refuses what the generated controller refuses (and a diverged state). */
+/* The probe at the outputs Y of x at t: P, U = P's first 2n (the controller's torque) and
+ * k1 = rhs(x, U). Refuses what the generated controller refuses (and a diverged state). */
 static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real t,
-                          const petal_real x[], petal_measure_work *w) {
+                          const petal_real x[], petal_measure_work *w, petal_real k1[]) {
   const int n = m->n_robots;
   int i;
-  m->output(x, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n);
+  p->probe(t, x, w->Y, w->P, k1);
   if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
-  p->probe(t, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n, w->P);
   for (i = 0; i < 2 * n; ++i) {
     if (!isfinite(w->P[i])) return PETAL_ERR_NONFINITE_OUTPUT;
   }
@@ -173,10 +172,11 @@ static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real
   return PETAL_OK;
 }
 
-/* petal_rk4_step (petal_stepper.c) with stage one's control U given, term by term the same
- * arithmetic, so the state is the same bit for bit (tests/sweeps/test_streamed.py). */
-static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const petal_real U[],
-                           petal_real x[], petal_real work[]) {
+/* petal_rk4_step (petal_stepper.c) with stage one's k1 = rhs(x, U) given (in work's k1),
+ * term by term the same arithmetic, so the state is the same bit for bit
+ * (tests/sweeps/test_streamed.py). */
+static int petal_rk4_given(const petal_model *m, petal_real dt, long k, petal_real x[],
+                           petal_real work[]) {
   const int n = m->n_robots, ns = m->n_states;
   petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
   petal_real *Us = work + 6 * n;
@@ -192,10 +192,14 @@ static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const pe
   step[0] = half;
   step[1] = half;
   step[2] = dt;
-  m->rhs(x, U, k1);
   for (q = 0; q < 3; ++q) {
     const petal_real *prev = q == 0 ? k1 : stage[q - 1];
     for (i = 0; i < ns; ++i) xs[i] = x[i] + step[q] * prev[i];
+    if (m->stage) {   /* X, Xdot, theta, thetadot are work's first 6n */
+      rc = m->stage(t + step[q], xs, X, Us, stage[q]);
+      if (rc != PETAL_OK) return rc;
+      continue;
+    }
     m->output(xs, X, Xdot, theta, thetadot);
     rc = m->control(t + step[q], X, Xdot, theta, thetadot, Us);
     if (rc != PETAL_OK) return rc;
@@ -208,6 +212,7 @@ static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const pe
 int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, long n_steps,
                   long record_every, petal_real x[], petal_real work[], petal_measures *o) {
   petal_measure_work w;
+  petal_real *k1;   /* petal_rk4_given's k1, written by the probe */
   long k, j = 0;
   int n, i, rc;
   if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
@@ -219,6 +224,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
     return PETAL_ERR_ARGUMENT;
   }
   n = m->n_robots;
+  k1 = work + 8 * n;
   w.Y = work + petal_work_size(m);
   w.P = w.Y + 6 * n;
   w.U = w.P;
@@ -231,9 +237,9 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   o->samples = 0;
   for (k = 0; k < n_steps; ++k) {
     if (k % record_every == 0) {
-      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w);
+      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w, k1);
       if (rc != PETAL_OK) return rc;
-      rc = petal_rk4_given(m, dt, k, w.U, x, work);
+      rc = petal_rk4_given(m, dt, k, x, work);
       if (rc != PETAL_OK) return rc;
       petal_sample(m, p, j++, 0, &w, o);
     } else {
@@ -241,7 +247,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
       if (rc != PETAL_OK) return rc;
     }
   }
-  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w);
+  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w, k1);
   if (rc != PETAL_OK) return rc;
   petal_sample(m, p, j, 1, &w, o);
   return PETAL_OK;

@@ -2,7 +2,7 @@
  *
  * petal_measure runs the RK4 steps of petal_simulate (the same arithmetic, so the same states
  * bit for bit) and, at every recorded sample j (steps k = j * record_every, then the final
- * state at t_final), evaluates the design's probe
+ * state at t_final), evaluates the design's probe at the outputs (X, Xdot, theta, thetadot) of x
  *   probe(t, X, Xdot, theta, thetadot)
  *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n)]
  * (U the controller's torque, from the same operations as the generated controller, used as
@@ -20,9 +20,11 @@
 
 #define PETAL_MEASURE_DIVERGED 4  /* a sample's state is non-finite or beyond the limit */
 
-typedef void (*petal_probe_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
-                               const petal_real theta[], const petal_real thetadot[],
-                               petal_real out[]);
+/* probe(t, x, Y, out, xdot): Y = (X, Xdot, theta, thetadot) = output(x) (6n), out the probe
+ * at (t, Y) and xdot = rhs(x, U) with U = out's first 2n (the step's first RK4 stage), in one
+ * evaluation with the arithmetic of the three calls. */
+typedef void (*petal_probe_fn)(petal_real t, const petal_real x[], petal_real Y[],
+                               petal_real out[], petal_real xdot[]);
 
 /* Per level, the trace holds (in this order): max_i |s_i|, min_i |s_i|, V = 1/2 sum s_i^2,
  * max_i |r_i|, ||r||_2 with r = e - F_pot / lambda (e without a potential), the number of

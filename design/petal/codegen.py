@@ -246,7 +246,8 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
              f"[(sizeof({real}) == sizeof(petal_real)) ? 1 : -1];", "",
              f"const petal_model {prefix}_model = {{",
              f"  {P}_N_ROBOTS, {P}_N_STATES, {prefix}_control, {prefix}_plant_output,",
-             f"  {prefix}_plant_rhs", "};", ""]
+             f"  {prefix}_plant_rhs, 0   /* stage: host builds link one (petal.stage) */",
+             "};", ""]
     model_h_decl = f"extern const petal_model {prefix}_model;"
     files = {f"{prefix}.h": "\n".join(header), f"{prefix}.c": "\n".join(c),
              f"{prefix}_model.c": "\n".join(model),

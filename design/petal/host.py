@@ -31,6 +31,7 @@ from .design import Design
 from .errors import BuildError, ToolchainError
 from .plant import Plant, build_plant
 from .runtime_files import RUNTIME_SOURCES, runtime_dir
+from .stage import stage_source
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion"]
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
@@ -82,6 +83,7 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state,
                         design.torque_limits)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
+    extra = host_sources(design, plant, code.prefix, precision)
     if out_dir is not None:
         def owned() -> Path:
             return prepare_output_folder(out_dir, HOST_BUILD_KIND, force=force,
@@ -91,7 +93,7 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
             owned()   # refuse a folder Petal does not own before compiling
         tmp = Path(tempfile.mkdtemp(prefix="petal-build-"))
         try:
-            lib = compile_shared(code, precision, tmp)
+            lib = compile_shared(code, precision, tmp, extra_sources=extra)
             folder = owned()   # created only now: a failed build leaves no folder behind
             publish_files(folder, HOST_BUILD_KIND,
                           {p.name: p for p in sorted(tmp.iterdir()) if p.is_file()},
@@ -102,12 +104,21 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     h = hashlib.sha256()
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
+    for name, text in extra.items():
+        h.update(name.encode() + b"\0" + text.encode() + b"\0")
     for name in RUNTIME_SOURCES:
         h.update((runtime_dir() / name).read_bytes())
     h.update(" ".join(WARNINGS + HOST_FLAGS + [precision]).encode())
     lib = cached_build(h.hexdigest()[:32], {},
-                       lambda folder: compile_shared(code, precision, folder))
+                       lambda folder: compile_shared(code, precision, folder,
+                                                     extra_sources=extra))
     return CompiledDesign(design, plant, precision, lib, code.prefix)
+
+
+def host_sources(design: Design, plant: Plant, prefix: str, precision: str) -> dict[str, str]:
+    """The sources a host build adds to the generated code: the fused stage and the host model
+    ``<prefix>_host_model`` that the bindings step (:mod:`petal.stage`)."""
+    return {f"{prefix}_stage.c": stage_source(design, plant, prefix, precision)}
 
 
 def without_banner(text: str) -> str:
@@ -156,7 +167,7 @@ class CompiledDesign:
         self._control = getattr(self.lib, f"{self.prefix}_control")
         self._control.restype = ctypes.c_int
         self._control.argtypes = [real, ptr, ptr, ptr, ptr, ptr]
-        self._model = ctypes.c_void_p.in_dll(self.lib, f"{self.prefix}_model")
+        self._model = ctypes.c_void_p.in_dll(self.lib, f"{self.prefix}_host_model")
         self._model_addr = ctypes.addressof(self._model)
         self.lib.petal_work_size.restype = ctypes.c_size_t
         self.lib.petal_work_size.argtypes = [ptr]

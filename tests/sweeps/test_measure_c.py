@@ -1,5 +1,6 @@
 """runtime/petal_measure.c on its own: strict C99, clean under AddressSanitizer and
-UndefinedBehaviorSanitizer, the stepper's states bit for bit, its error codes."""
+UndefinedBehaviorSanitizer, the stepper's states bit for bit (the generated model's three
+calls against the host model's fused stage and probe, petal.stage), its error codes."""
 
 from __future__ import annotations
 
@@ -7,7 +8,8 @@ import shutil
 import subprocess
 
 from petal.codegen import CodegenOptions, generate
-from petal.host import WARNINGS, runtime_dir
+from petal.host import WARNINGS, host_sources, runtime_dir
+from petal.plant import build_plant
 from petal.simulation.streamed import probe_source
 
 from .real import small_design
@@ -21,8 +23,9 @@ HARNESS = r"""
 #include "petal_measure.h"
 #include "PREFIX.h"
 #include "PREFIX_model.h"
-void PREFIX_probe(petal_real t, const petal_real X[], const petal_real Xdot[],
-                  const petal_real theta[], const petal_real thetadot[], petal_real out[]);
+extern const petal_model PREFIX_host_model;
+void PREFIX_probe(petal_real t, const petal_real x[], petal_real Y[], petal_real out[],
+                  petal_real xdot[]);
 enum { N = PFX_N_ROBOTS, NS = PFX_N_STATES, L = LEVELS, STEPS = 400, EVERY = 3,
        ROWS = (STEPS + EVERY - 1) / EVERY + 1, PROBE = PROBE_SIZE };
 static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)];
@@ -31,7 +34,7 @@ int main(void) {
   const petal_real band[L] = {BAND}, lam[L] = {LAMBDA}, limit[2 * N] = {LIMIT};
   petal_probe probe;
   petal_measures out;
-  petal_real x0[NS], xa[NS], xb[NS], work[8 * N + 5 * NS + 12 * N + PROBE + 64];
+  petal_real x0[NS], xa[NS], xb[NS], xc[NS], work[8 * N + 5 * NS + 12 * N + PROBE + 64];
   petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], lp[2 * L], peaks[3], pmin[N * N];
   long pat[N * N], above[2 * N], done = 0;
   int i, rc;
@@ -57,10 +60,15 @@ int main(void) {
   if (petal_measure_work_size(&PREFIX_model, &probe) > sizeof work / sizeof work[0]) return 1;
   if ((long)petal_probe_size(&PREFIX_model, &probe) != PROBE) return 2;
   for (i = 0; i < NS; ++i) x0[i] = (petal_real)((i * 7) % 11) - 5;
-  for (i = 0; i < NS; ++i) xa[i] = xb[i] = x0[i];
+  if (!PREFIX_host_model.stage || PREFIX_model.stage) return 10;
+  for (i = 0; i < NS; ++i) xa[i] = xb[i] = xc[i] = x0[i];
   rc = petal_simulate(&PREFIX_model, (petal_real)2e-3, 0, STEPS, 1, 0, xa, work, NULL, &done);
   if (rc != PETAL_OK || done != STEPS) return 3;
-  rc = petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out);
+  rc = petal_simulate(&PREFIX_host_model, (petal_real)2e-3, 0, STEPS, 1, 0, xc, work, NULL,
+                      &done);
+  if (rc != PETAL_OK || done != STEPS || memcmp(xa, xc, sizeof xa) != 0) return 11;
+  rc = petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
+                     &out);
   if (rc != PETAL_OK || out.samples != ROWS) return 4;
   if (memcmp(xa, xb, sizeof xa) != 0) return 5;
   for (i = 0; i < ROWS * PETAL_TRACE_WIDTH(L); ++i) {
@@ -69,12 +77,12 @@ int main(void) {
   if (peaks[0] > limit[0] || peaks[1] < peaks[0]) return 7;
   out.trace_rows = ROWS - 1;
   for (i = 0; i < NS; ++i) xb[i] = x0[i];
-  if (petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out) !=
-      PETAL_ERR_ARGUMENT) return 8;
+  if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
+                    &out) != PETAL_ERR_ARGUMENT) return 8;
   out.trace_rows = ROWS;
   for (i = 0; i < NS; ++i) xb[i] = x0[i] * (petal_real)1e7;
-  if (petal_measure(&PREFIX_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work, &out) !=
-      PETAL_MEASURE_DIVERGED || out.samples != 0) return 9;
+  if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
+                    &out) != PETAL_MEASURE_DIVERGED || out.samples != 0) return 9;
   puts("ok");
   return 0;
 }
@@ -83,10 +91,12 @@ int main(void) {
 
 def test_measure_loop_under_sanitizers(tmp_path):
     design = small_design(potential={"b": 4.0, "c": 2.0}, robot={"max_torque": 0.6})
-    code = generate(design, CodegenOptions(precision="double"))
+    plant = build_plant(design.robots, design.simulation.state, design.torque_limits)
+    code = generate(design, CodegenOptions(precision="double"), plant=plant)
     code.write(tmp_path)
     p = code.prefix
-    (tmp_path / "probe.c").write_text(probe_source(design, p))
+    (tmp_path / "probe.c").write_text(probe_source(design, p, plant))
+    (tmp_path / "stage.c").write_text(host_sources(design, plant, p, "double")[f"{p}_stage.c"])
     n, levels = design.n_robots, design.topology.levels
     gains = design.level_gains()
     values = {
@@ -106,6 +116,7 @@ def test_measure_loop_under_sanitizers(tmp_path):
     subprocess.run([CC, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
                     "-fno-sanitize-recover=all", "-DPETAL_REAL=double", f"-I{rt}",
                     f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / "probe.c"),
+                    str(tmp_path / "stage.c"),
                     str(tmp_path / f"{p}.c"), str(tmp_path / f"{p}_model.c"),
                     str(rt / "petal_stepper.c"), str(rt / "petal_measure.c"), "-lm", "-o",
                     str(exe)], check=True, capture_output=True, text=True)

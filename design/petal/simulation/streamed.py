@@ -2,13 +2,16 @@
 integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
 
 :func:`measure_run` runs the RK4 steps of the C backend (the same arithmetic as
-``petal_rk4_step``: the same states bit for bit) and, at every recorded sample t_j (every
-``record_every``-th step and t_final), evaluates the design's *probe* compiled from CasADi,
+``petal_rk4_step``, stages fused as :mod:`petal.stage`: the same states bit for bit) and, at
+every recorded sample t_j (every ``record_every``-th step and t_final), evaluates the design's
+*probe* compiled from CasADi,
 
     probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift]
 
 (U the controller's torque, from the same operations as the generated controller, so the
-step's first stage uses it and saves one controller call; s, e in Z order, levels owning
+step's first stage uses it and saves one controller call; the probe is evaluated at the plant
+state together with the outputs and the first stage's rhs, one graph with its common
+subexpressions once, :func:`probe_function`; s, e in Z order, levels owning
 their slices; τ_l the wheel torques of level l's law alone (F_l with the drift compensation
 taken out) through B⁻¹ Φ_M⁻¹, as :func:`petal.verification.metrics.level_torques` splits
 them; drift_i the plant's constraint residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i)), and
@@ -32,7 +35,7 @@ import numpy as np
 
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import HOST_FLAGS, WARNINGS, compile_shared, without_banner
+from ..host import HOST_FLAGS, WARNINGS, compile_shared, host_sources, without_banner
 from ..plant import build_plant
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
 from ..verification.metrics import level_torques_function
@@ -51,16 +54,17 @@ def supported(design: Design) -> bool:
     return design.simulation.control_period <= 0 and not design.safety.active
 
 
-def probe_function(design: Design, plant_robots=None) -> ca.Function:
-    """probe(t, X, Xdot, theta, thetadot) -> the column the C loop reduces (module docstring),
-    drift with the offsets d of ``plant_robots`` (default the design's); common
-    subexpressions are evaluated once (``casadi.cse``)."""
+def probe_function(design: Design, plant) -> ca.Function:
+    """probe(t, x) -> (Y, the column the C loop reduces (module docstring), xdot): the column at
+    the outputs Y = (X, Xdot, theta, thetadot) of the plant state x, drift with the offsets d
+    of the ``plant``'s robots, and xdot = rhs(x, U), the step's first RK4 stage; common
+    subexpressions (sin θ_i and cos θ_i among them) are evaluated once (``casadi.cse``)."""
     n = design.n_robots
-    robots = tuple(plant_robots or design.robots)
-    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
-    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", plant.n_states)
+    X, Xdot, theta, thetadot = plant.output(x)
     surf = design.symbolic.surfaces(t, X, Xdot)
-    parts = [design.controller(t, X, Xdot, theta, thetadot), surf[2], surf[0]]
+    U = design.controller(t, X, Xdot, theta, thetadot)
+    parts = [U, surf[2], surf[0]]
     parts += [surf[6], surf[7]] if design.potential is not None else []
     # each level's law alone, as verify's level_torques splits it (the drift share unused)
     parts += level_torques_function(design)(t, X, Xdot, theta, thetadot)[:-1]
@@ -68,20 +72,20 @@ def probe_function(design: Design, plant_robots=None) -> ca.Function:
     cos = [ca.cos(theta[i]) for i in range(n)]
     parts.append(ca.vertcat(*[r.offset * thetadot[i] - (-sin[i] * Xdot[2 * i]
                                                          + cos[i] * Xdot[2 * i + 1])
-                              for i, r in enumerate(robots)]))
-    return ca.Function("probe", [t, X, Xdot, theta, thetadot], [ca.cse(ca.vertcat(*parts))])
+                              for i, r in enumerate(plant.robots)]))
+    outputs = [ca.vertcat(X, Xdot, theta, thetadot), ca.vertcat(*parts), plant.rhs(x, U)]
+    return ca.Function("probe", [t, x], ca.cse(outputs))
 
 
-def probe_source(design: Design, prefix: str, plant_robots=None) -> str:
+def probe_source(design: Design, prefix: str, plant) -> str:
     """C (double) of the probe with the signature of ``petal_probe_fn``."""
-    f = probe_function(design, plant_robots)
+    f = probe_function(design, plant)
     lines = ["/* The measuring probe of a sweep run (written by petal). */", "#include <math.h>",
              '#include "petal_measure.h"', "",
-             f"void {prefix}_probe(petal_real t, const petal_real X[], const petal_real Xdot[],",
-             "    const petal_real theta[], const petal_real thetadot[], petal_real out[]) {",
+             f"void {prefix}_probe(petal_real t, const petal_real x[], petal_real Y[],",
+             "    petal_real out[], petal_real xdot[]) {",
              "  const petal_real t_in[1] = {t};"]
-    lines += emit_body(f, "double", "petal_real", ["t_in", "X", "Xdot", "theta", "thetadot"],
-                       ["out"])
+    lines += emit_body(f, "double", "petal_real", ["t_in", "x"], ["Y", "out", "xdot"])
     return "\n".join(lines + ["}", ""])
 
 
@@ -151,7 +155,8 @@ def measuring_library(design: Design, plant_robots) -> tuple[ctypes.CDLL, str, o
 
     plant = build_plant(tuple(plant_robots), design.simulation.state, design.torque_limits)
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
-    extra = {f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant_robots)}
+    extra = {**host_sources(design, plant, code.prefix, "double"),
+             f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
     h = hashlib.sha256(b"petal-measure\0")
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
@@ -210,7 +215,7 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     probe = _Probe(probe_fn.value, L, first.ctypes.data, band.ctypes.data, lam.ctypes.data,
                    int(design.potential is not None),
                    None if limits is None else limits.ctypes.data, DIVERGENCE_LIMIT)
-    model = ctypes.c_void_p.in_dll(lib, f"{prefix}_model")
+    model = ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model")
     model_addr = ctypes.addressof(model)
     for name, res in (("petal_measure_work_size", ctypes.c_size_t),
                       ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):

@@ -9,5 +9,5 @@ typedef char d_petal_flower_real_matches_petal_real[(sizeof(d_petal_flower_real)
 
 const petal_model d_petal_flower_model = {
   D_PETAL_FLOWER_N_ROBOTS, D_PETAL_FLOWER_N_STATES, d_petal_flower_control, d_petal_flower_plant_output,
-  d_petal_flower_plant_rhs
+  d_petal_flower_plant_rhs, 0   /* stage: host builds link one (petal.stage) */
 };

@@ -17,6 +17,7 @@ static int petal_field(const petal_model *m, petal_real t, const petal_real x[],
   const int n = m->n_robots;
   petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
   int rc;
+  if (m->stage) return m->stage(t, x, X, U, xdot);   /* X, Xdot, theta, thetadot: 6n */
   m->output(x, X, Xdot, theta, thetadot);
   rc = m->control(t, X, Xdot, theta, thetadot, U);
   if (rc != PETAL_OK) return rc;

@@ -27,6 +27,11 @@ typedef int (*petal_control_fn)(petal_real t, const petal_real X[], const petal_
 typedef void (*petal_output_fn)(const petal_real x[], petal_real X[], petal_real Xdot[],
                                 petal_real theta[], petal_real thetadot[]);
 typedef void (*petal_rhs_fn)(const petal_real x[], const petal_real U[], petal_real xdot[]);
+/* One fused stage: Y = [X, Xdot, theta, thetadot] = output(x) (6n), U = control(t, Y) and
+ * xdot = rhs(x, U), the same arithmetic as the three calls, with control's return codes (U and
+ * xdot are written only with PETAL_OK). Host builds link one (petal.stage); may be NULL. */
+typedef int (*petal_stage_fn)(petal_real t, const petal_real x[], petal_real Y[],
+                              petal_real U[], petal_real xdot[]);
 
 typedef struct {
   int n_robots;  /* n */
@@ -34,6 +39,7 @@ typedef struct {
   petal_control_fn control;
   petal_output_fn output;
   petal_rhs_fn rhs;
+  petal_stage_fn stage;  /* NULL: the stepper calls output, control and rhs */
 } petal_model;
 
 /* Number of petal_real the stepper needs in `work`. */

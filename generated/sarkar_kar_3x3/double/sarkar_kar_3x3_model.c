@@ -9,5 +9,5 @@ typedef char sarkar_kar_3x3_real_matches_petal_real[(sizeof(sarkar_kar_3x3_real)
 
 const petal_model sarkar_kar_3x3_model = {
   SARKAR_KAR_3X3_N_ROBOTS, SARKAR_KAR_3X3_N_STATES, sarkar_kar_3x3_control, sarkar_kar_3x3_plant_output,
-  sarkar_kar_3x3_plant_rhs
+  sarkar_kar_3x3_plant_rhs, 0   /* stage: host builds link one (petal.stage) */
 };

@@ -9,5 +9,5 @@ typedef char sarkar_kar_3x3_avoid_real_matches_petal_real[(sizeof(sarkar_kar_3x3
 
 const petal_model sarkar_kar_3x3_avoid_model = {
   SARKAR_KAR_3X3_AVOID_N_ROBOTS, SARKAR_KAR_3X3_AVOID_N_STATES, sarkar_kar_3x3_avoid_control, sarkar_kar_3x3_avoid_plant_output,
-  sarkar_kar_3x3_avoid_plant_rhs
+  sarkar_kar_3x3_avoid_plant_rhs, 0   /* stage: host builds link one (petal.stage) */
 };
