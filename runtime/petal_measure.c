@@ -51,23 +51,27 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
                               petal_real sign[], long j, petal_real row[], long last_above[]) {
   const petal_real *s = P + comps, *e = P + 2 * comps, *F = P + 3 * comps;
   const petal_real half = (petal_real)0.5;
-  petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair = 0;
+  const petal_real band = p->band[l], inv = p->lam[l];
+  const int lo = p->first[l], hi = p->first[l + 1];
+  petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair_sq = 0;
   int i;
-  for (i = p->first[l]; i < p->first[l + 1]; ++i) {
+  for (i = lo; i < hi; ++i) {
     const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
-    const petal_real r = p->potential ? e[i] - F[i] / p->lam[l] : e[i];
-    if (i == p->first[l] || a > smax) smax = a;
-    if (i == p->first[l] || a < smin) smin = a;
+    const petal_real r = p->potential ? e[i] - F[i] / inv : e[i];
+    const petal_real ra = petal_abs(r);
+    if (i == lo || a > smax) smax = a;
+    if (i == lo || a < smin) smin = a;
     sum_sq += s[i] * s[i];
-    if (petal_abs(r) > rmax) rmax = petal_abs(r);
+    if (ra > rmax) rmax = ra;
     r_sq += r * r;
     if (j > 0 && sg != sign[i]) flips += 1;
     sign[i] = sg;
-    if (a > p->band[l]) last_above[i] = j;
-    if ((i - p->first[l]) % 2 == 1) {
-      const petal_real norm = (petal_real)sqrt((double)(e[i - 1] * e[i - 1] + e[i] * e[i]));
-      if (norm > pair) pair = norm;
-    }
+    if (a > band) last_above[i] = j;
+  }
+  /* the largest ||e|| of a 2-vector: sqrt is monotone, so the root of the largest square */
+  for (i = lo + 1; i < hi; i += 2) {
+    const petal_real sq = e[i - 1] * e[i - 1] + e[i] * e[i];
+    if (sq > pair_sq) pair_sq = sq;
   }
   row[0] = smax;
   row[1] = smin;
@@ -75,7 +79,7 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
   row[3] = rmax;
   row[4] = (petal_real)sqrt((double)r_sq);
   row[5] = flips;
-  row[6] = pair;
+  row[6] = (petal_real)sqrt((double)pair_sq);
 }
 
 static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
@@ -83,15 +87,20 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
                         petal_real applied[]) {
   const int n = m->n_robots, comps = 2 * n;
   const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
+  petal_real applied_max = o->peaks[0], commanded_max = o->peaks[1], drift_max = o->peaks[2];
   int i, l;
-  for (l = 0; l < p->n_levels; ++l) {
+  for (l = 0; l < p->n_levels; ++l) {   /* maxima kept in locals: the same comparisons */
+    const petal_real *tau_l = tau + l * 2 * n;
+    petal_real rate_max = o->level_peaks[2 * l], tau_max = o->level_peaks[2 * l + 1];
     for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
-      if (petal_abs(rate[i]) > o->level_peaks[2 * l]) o->level_peaks[2 * l] = petal_abs(rate[i]);
+      if (petal_abs(rate[i]) > rate_max) rate_max = petal_abs(rate[i]);
     }
     for (i = 0; i < 2 * n; ++i) {
-      const petal_real a = petal_abs(tau[l * 2 * n + i]);
-      if (a > o->level_peaks[2 * l + 1]) o->level_peaks[2 * l + 1] = a;
+      const petal_real a = petal_abs(tau_l[i]);
+      if (a > tau_max) tau_max = a;
     }
+    o->level_peaks[2 * l] = rate_max;
+    o->level_peaks[2 * l + 1] = tau_max;
   }
   for (i = 0; i < 2 * n; ++i) {
     petal_real u = U[i];
@@ -100,24 +109,30 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
       if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
     }
     applied[i] = u;
-    if (petal_abs(u) > o->peaks[0]) o->peaks[0] = petal_abs(u);
-    if (petal_abs(U[i]) > o->peaks[1]) o->peaks[1] = petal_abs(U[i]);
+    if (petal_abs(u) > applied_max) applied_max = petal_abs(u);
+    if (petal_abs(U[i]) > commanded_max) commanded_max = petal_abs(U[i]);
   }
   for (i = 0; i < n; ++i) {
     const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
-    if (drift > o->peaks[2]) o->peaks[2] = drift;
+    if (drift > drift_max) drift_max = drift;
   }
+  o->peaks[0] = applied_max;
+  o->peaks[1] = commanded_max;
+  o->peaks[2] = drift_max;
 }
 
 static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
+  petal_real *pair_min = o->pair_min;
+  long *pair_at = o->pair_at;
   int a, b;
   for (a = 0; a < n; ++a) {
+    const petal_real xa = X[2 * a], ya = X[2 * a + 1];
     for (b = a + 1; b < n; ++b) {
-      const petal_real dx = X[2 * b] - X[2 * a], dy = X[2 * b + 1] - X[2 * a + 1];
+      const petal_real dx = X[2 * b] - xa, dy = X[2 * b + 1] - ya;
       const petal_real d2 = dx * dx + dy * dy;
-      if (j == 0 || d2 < o->pair_min[a * n + b]) {
-        o->pair_min[a * n + b] = d2;
-        o->pair_at[a * n + b] = j;
+      if (j == 0 || d2 < pair_min[a * n + b]) {
+        pair_min[a * n + b] = d2;
+        pair_at[a * n + b] = j;
       }
     }
   }
