@@ -12,14 +12,18 @@ derives A exactly (CasADi AD of the closed loop through the plant), so model mis
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
-import control
 import numpy as np
 
 from . import robot as rb
 from .design import Design
 from .plant import build_plant
 from .simulation import initial_state  # noqa: F401  (x0 for closed_loop_system)
+
+if TYPE_CHECKING:
+    import control
 
 
 def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
@@ -48,6 +52,8 @@ def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.nd
     A = np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
     B = np.vstack([np.zeros((2 * n, 2 * n)), np.eye(2 * n)])
     C = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
+    import control  # python-control (and scipy.signal, matplotlib) only when asked
+
     return control.ss(A, B, C, np.zeros((2 * n, 2 * n)))
 
 
@@ -97,6 +103,8 @@ def _level_index(design: Design, level) -> np.ndarray:
 def level_systems(design: Design, sys_: control.StateSpace) -> dict[str, control.StateSpace]:
     """The loop of each level k alone: states [e_k; ė_k], input the acceleration disturbance
     of its components, output e_k (a block of :func:`linearized_loop`'s system)."""
+    import control
+
     out = {}
     n2 = 2 * design.n_robots
     for level in design.topology.levels:
@@ -138,6 +146,8 @@ def closed_loop_system(design: Design, plant_robots=None, state: str | None = No
 
     def outfcn(t_, x_, u_, params):
         return np.array(f(t_, x_, u_)[1]).ravel()
+
+    import control
 
     return control.nlsys(updfcn, outfcn, inputs=[f"d[{i}]" for i in range(2 * n)],
                          outputs=[f"X[{i}]" for i in range(2 * n)]
