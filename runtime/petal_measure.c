@@ -32,8 +32,14 @@ static petal_real petal_sign(petal_real v) {
 
 static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) {
   int i;
-  for (i = 0; i < count; ++i) {
-    if (!isfinite(Y[i]) || petal_abs(Y[i]) > limit) return 1;
+  if (!isfinite(limit)) {
+    for (i = 0; i < count; ++i) {
+      if (!isfinite(Y[i])) return 1;
+    }
+    return 0;
+  }
+  for (i = 0; i < count; ++i) {   /* a finite limit: NaN and inf fail the comparison too */
+    if (!(petal_abs(Y[i]) <= limit)) return 1;
   }
   return 0;
 }
@@ -82,12 +88,15 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
   row[6] = (petal_real)sqrt((double)pair_sq);
 }
 
+/* Peaks, the applied torques and, against the previous sample's (j > 0), the largest change
+ * of one (row[0]); row[1] = 1 if a wheel is saturated. */
 static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
-                        const petal_real U[], petal_measures *o,
-                        petal_real applied[]) {
+                        const petal_real U[], petal_measures *o, petal_real applied[],
+                        const petal_real before[], long j, petal_real row[]) {
   const int n = m->n_robots, comps = 2 * n;
   const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
   petal_real applied_max = o->peaks[0], commanded_max = o->peaks[1], drift_max = o->peaks[2];
+  petal_real change = 0, saturated = 0;
   int i, l;
   for (l = 0; l < p->n_levels; ++l) {   /* maxima kept in locals: the same comparisons */
     const petal_real *tau_l = tau + l * 2 * n;
@@ -108,10 +117,19 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
       if (u > p->torque_limit[i]) u = p->torque_limit[i];
       if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
     }
-    applied[i] = u;
-    if (petal_abs(u) > applied_max) applied_max = petal_abs(u);
-    if (petal_abs(U[i]) > commanded_max) commanded_max = petal_abs(U[i]);
+    {
+      const petal_real a = petal_abs(u), c = petal_abs(U[i]);
+      applied[i] = u;
+      if (a > applied_max) applied_max = a;
+      if (c > commanded_max) commanded_max = c;
+      if (j > 0 && petal_abs(u - before[i]) > change) {
+        change = petal_abs(u - before[i]);   /* sample 0 has no before */
+      }
+      if (c > a) saturated = 1;
+    }
   }
+  row[0] = change;
+  row[1] = saturated;
   for (i = 0; i < n; ++i) {
     const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
     if (drift > drift_max) drift_max = drift;
@@ -142,21 +160,12 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
                          petal_measure_work *w, petal_measures *o) {
   const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
   petal_real *row = o->trace + j * width, *swap;
-  petal_real change = 0, saturated = 0;
-  int i, l;
+  int l;
   for (l = 0; l < p->n_levels; ++l) {
     petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
                       o->last_above);
   }
-  petal_peaks(m, p, w->P, w->U, o, w->applied);
-  for (i = 0; i < 2 * n; ++i) {
-    if (j > 0 && petal_abs(w->applied[i] - w->applied_before[i]) > change) {
-      change = petal_abs(w->applied[i] - w->applied_before[i]);   /* sample 0 has no before */
-    }
-    if (petal_abs(w->U[i]) > petal_abs(w->applied[i])) saturated = 1;
-  }
-  row[width - 2] = change;
-  row[width - 1] = saturated;
+  petal_peaks(m, p, w->P, w->U, o, w->applied, w->applied_before, j, row + width - 2);
   swap = w->applied_before;
   w->applied_before = w->applied;
   w->applied = swap;
