@@ -53,8 +53,10 @@ typedef struct {
   petal_real *Y, *U, *P, *sign, *applied, *applied_before;
 } petal_measure_work;
 
+/* Level l's trace of sample j: cell[f * stride] is its field f (the trace is column-major). */
 static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
-                              petal_real sign[], long j, petal_real row[], long last_above[]) {
+                              petal_real sign[], long j, petal_real cell[], long stride,
+                              long last_above[]) {
   const petal_real *s = P + comps, *e = P + 2 * comps, *F = P + 3 * comps;
   const petal_real half = (petal_real)0.5;
   const petal_real band = p->band[l], inv = p->lam[l];
@@ -79,20 +81,20 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
     const petal_real sq = e[i - 1] * e[i - 1] + e[i] * e[i];
     if (sq > pair_sq) pair_sq = sq;
   }
-  row[0] = smax;
-  row[1] = smin;
-  row[2] = half * sum_sq;
-  row[3] = rmax;
-  row[4] = (petal_real)sqrt((double)r_sq);
-  row[5] = flips;
-  row[6] = (petal_real)sqrt((double)pair_sq);
+  cell[0] = smax;
+  cell[stride] = smin;
+  cell[2 * stride] = half * sum_sq;
+  cell[3 * stride] = rmax;
+  cell[4 * stride] = (petal_real)sqrt((double)r_sq);
+  cell[5 * stride] = flips;
+  cell[6 * stride] = (petal_real)sqrt((double)pair_sq);
 }
 
 /* Peaks, the applied torques and, against the previous sample's (j > 0), the largest change
- * of one (row[0]); row[1] = 1 if a wheel is saturated. */
+ * of one (cell[0]); cell[stride] = 1 if a wheel is saturated. */
 static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
                         const petal_real U[], petal_measures *o, petal_real applied[],
-                        const petal_real before[], long j, petal_real row[]) {
+                        const petal_real before[], long j, petal_real cell[], long stride) {
   const int n = m->n_robots, comps = 2 * n;
   const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
   petal_real applied_max = o->peaks[0], commanded_max = o->peaks[1], drift_max = o->peaks[2];
@@ -128,8 +130,8 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
       if (c > a) saturated = 1;
     }
   }
-  row[0] = change;
-  row[1] = saturated;
+  cell[0] = change;
+  cell[stride] = saturated;
   for (i = 0; i < n; ++i) {
     const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
     if (drift > drift_max) drift_max = drift;
@@ -159,13 +161,15 @@ static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) 
 static void petal_sample(const petal_model *m, const petal_probe *p, long j, int last,
                          petal_measure_work *w, petal_measures *o) {
   const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
-  petal_real *row = o->trace + j * width, *swap;
+  const long stride = o->trace_rows;
+  petal_real *cell = o->trace + j, *swap;
   int l;
   for (l = 0; l < p->n_levels; ++l) {
-    petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
-                      o->last_above);
+    petal_level_trace(p, l, comps, w->P, w->sign, j, cell + PETAL_TRACE_PER_LEVEL * l * stride,
+                      stride, o->last_above);
   }
-  petal_peaks(m, p, w->P, w->U, o, w->applied, w->applied_before, j, row + width - 2);
+  petal_peaks(m, p, w->P, w->U, o, w->applied, w->applied_before, j,
+              cell + (width - 2) * stride, stride);
   swap = w->applied_before;
   w->applied_before = w->applied;
   w->applied = swap;

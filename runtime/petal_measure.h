@@ -47,8 +47,9 @@ typedef struct {
 
 /* Outputs of a measured run (every pointer required). */
 typedef struct {
-  petal_real *trace;        /* rows x PETAL_TRACE_WIDTH(L), one row per sample */
-  long trace_rows;          /* capacity of trace in rows */
+  petal_real *trace;        /* column-major: PETAL_TRACE_WIDTH(L) columns of trace_rows reals,
+                               sample j of field f at trace[f * trace_rows + j] */
+  long trace_rows;          /* capacity of trace in samples (the length of a column) */
   petal_real *probe_first, *probe_last;     /* the probe's outputs at the first and last sample */
   petal_real *outputs_first, *outputs_last; /* X, Xdot, theta, thetadot (6n) at them */
   petal_real *level_peaks;  /* 2L: max |dF_pot/dt| (0 without), max |tau_l| per level */

@@ -229,7 +229,7 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     size = lib.petal_probe_size(model_addr, ctypes.byref(probe))
     t = sample_times(n_steps, spec.dt, every)
     width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
-    buf = {"trace": np.zeros((len(t), width)), "probe_first": np.zeros(size),
+    buf = {"trace": np.zeros((width, len(t))), "probe_first": np.zeros(size),   # by column
            "probe_last": np.zeros(size), "outputs_first": np.zeros(6 * n),
            "outputs_last": np.zeros(6 * n), "level_peaks": np.zeros(2 * L),
            "peaks": np.zeros(3), "pair_min": np.full((n, n), np.inf),
@@ -248,9 +248,9 @@ def measure_run(design: Design, plant_robots=None, initial=None) -> Measures | N
     pair_min.T[iu] = pair_min[iu]
     pair_at = buf["pair_at"].copy()
     pair_at.T[iu] = pair_at[iu]
-    trace = buf["trace"]
-    return Measures(t, trace[:, :len(TRACE_FIELDS) * L].reshape(len(t), L, len(TRACE_FIELDS)),
-                    trace[:, -2].copy(), trace[:, -1].copy(), buf["probe_first"],
+    trace = buf["trace"]   # (S, L, 7) and (S,) views, each field contiguous over samples
+    return Measures(t, trace[:len(TRACE_FIELDS) * L].reshape(L, len(TRACE_FIELDS), len(t))
+                    .transpose(2, 0, 1), trace[-2], trace[-1], buf["probe_first"],
                     buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
                     buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                     float(buf["peaks"][0]), float(buf["peaks"][1]), float(buf["peaks"][2]),

@@ -25,8 +25,24 @@ static int petal_field(const petal_model *m, petal_real t, const petal_real x[],
   return PETAL_OK;
 }
 
-int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
-                   petal_real work[], petal_real U_out[]) {
+static void petal_copy(petal_real *dst, const petal_real *src, int count) {
+  int i;
+  for (i = 0; i < count; ++i) dst[i] = src[i];
+}
+
+/* Row `row` of rec: the outputs (X, Xdot, theta, thetadot) that work's first 6n hold. */
+static void petal_record_outputs(int n, const petal_real work[], const petal_records *rec,
+                                 long row) {
+  if (rec->X) petal_copy(rec->X + row * 2 * n, work, 2 * n);
+  if (rec->Xdot) petal_copy(rec->Xdot + row * 2 * n, work + 2 * n, 2 * n);
+  if (rec->theta) petal_copy(rec->theta + row * n, work + 4 * n, n);
+  if (rec->thetadot) petal_copy(rec->thetadot + row * n, work + 5 * n, n);
+}
+
+/* petal_rk4_step; with rec, row `row` gets the outputs at (x, t_k) that stage one computed. */
+static int petal_step(const petal_model *m, petal_real dt, long k, petal_real x[],
+                      petal_real work[], petal_real U_out[], const petal_records *rec,
+                      long row) {
   const int n = m->n_robots, ns = m->n_states;
   petal_real *U = work + 6 * n;
   petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
@@ -36,6 +52,7 @@ int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
   /* stage 1 writes the control at (x, t) into U_out, which may alias work's U */
   rc = petal_field(m, t, x, work, U_out ? U_out : U, k1);
   if (rc != PETAL_OK) return rc;
+  if (rec) petal_record_outputs(n, work, rec, row);
   for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
   rc = petal_field(m, t + half, xs, work, U, k2);
   if (rc != PETAL_OK) return rc;
@@ -49,9 +66,9 @@ int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
   return PETAL_OK;
 }
 
-static void petal_copy(petal_real *dst, const petal_real *src, int count) {
-  int i;
-  for (i = 0; i < count; ++i) dst[i] = src[i];
+int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
+                   petal_real work[], petal_real U_out[]) {
+  return petal_step(m, dt, k, x, work, U_out, 0, 0);
 }
 
 int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
@@ -65,19 +82,13 @@ int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
   n = m->n_robots;
   if (steps_done) *steps_done = 0;
   for (j = 0; j < n_steps; ++j) {
-    petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n;
-    petal_real *thetadot = work + 5 * n, *U = work + 6 * n;
+    petal_real *U = work + 6 * n;
     const int record = rec && j >= record_phase && (j - record_phase) % record_every == 0;
     int rc;
-    if (record) {
-      m->output(x, X, Xdot, theta, thetadot);
-      if (rec->X) petal_copy(rec->X + row * 2 * n, X, 2 * n);
-      if (rec->Xdot) petal_copy(rec->Xdot + row * 2 * n, Xdot, 2 * n);
-      if (rec->theta) petal_copy(rec->theta + row * n, theta, n);
-      if (rec->thetadot) petal_copy(rec->thetadot + row * n, thetadot, n);
-    }
-    /* the control at (x, t_k) goes straight to its record: stages 2-4 reuse work's U */
-    rc = petal_rk4_step(m, dt, k0 + j, x, work, record && rec->U ? rec->U + row * 2 * n : U);
+    /* the outputs and the control at (x, t_k) are stage one's, straight to their record (a
+     * failed step's row is not counted); stages 2-4 reuse work's U */
+    rc = petal_step(m, dt, k0 + j, x, work, record && rec->U ? rec->U + row * 2 * n : U,
+                    record ? rec : 0, row);
     if (rc != PETAL_OK) return rc;
     if (record) ++row;
     if (steps_done) *steps_done = j + 1;
