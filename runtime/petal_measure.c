@@ -24,7 +24,8 @@ size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
          (size_t)(6 * m->n_robots);
 }
 
-static petal_real petal_abs(petal_real v) { return v < 0 ? -v : v; }
+/* |v| as numpy's abs (|-0| = +0), without a branch on the sign of a chattering s */
+static petal_real petal_abs(petal_real v) { return (petal_real)fabs((double)v); }
 
 static petal_real petal_sign(petal_real v) {
   return (petal_real)((v > 0) - (v < 0));
@@ -61,18 +62,20 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
   const petal_real half = (petal_real)0.5;
   const petal_real band = p->band[l], inv = p->lam[l];
   const int lo = p->first[l], hi = p->first[l + 1];
-  petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair_sq = 0;
+  const petal_real first = lo < hi ? petal_abs(s[lo]) : 0;
+  petal_real smax = first, smin = first, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0;
+  petal_real pair_sq = 0;
   int i;
   for (i = lo; i < hi; ++i) {
     const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
     const petal_real r = p->potential ? e[i] - F[i] / inv : e[i];
     const petal_real ra = petal_abs(r);
-    if (i == lo || a > smax) smax = a;
-    if (i == lo || a < smin) smin = a;
+    if (a > smax) smax = a;
+    if (a < smin) smin = a;
     sum_sq += s[i] * s[i];
     if (ra > rmax) rmax = ra;
     r_sq += r * r;
-    if (j > 0 && sg != sign[i]) flips += 1;
+    flips += (petal_real)(j > 0 && sg != sign[i]);   /* + 0 or + 1, exact */
     sign[i] = sg;
     if (a > band) last_above[i] = j;
   }
