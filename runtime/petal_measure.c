@@ -25,7 +25,8 @@ size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
          (size_t)(6 * m->n_robots);
 }
 
-static petal_real petal_abs(petal_real v) { return v < 0 ? -v : v; }
+/* |v| as numpy's abs (|-0| = +0), without a branch on the sign of a chattering s */
+static petal_real petal_abs(petal_real v) { return (petal_real)fabs((double)v); }
 
 static petal_real petal_sign(petal_real v) {
   return (petal_real)((v > 0) - (v < 0));
@@ -33,8 +34,14 @@ static petal_real petal_sign(petal_real v) {
 
 static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) {
   int i;
-  for (i = 0; i < count; ++i) {
-    if (!isfinite(Y[i]) || petal_abs(Y[i]) > limit) return 1;
+  if (!isfinite(limit)) {
+    for (i = 0; i < count; ++i) {
+      if (!isfinite(Y[i])) return 1;
+    }
+    return 0;
+  }
+  for (i = 0; i < count; ++i) {   /* a finite limit: NaN and inf fail the comparison too */
+    if (!(petal_abs(Y[i]) <= limit)) return 1;
   }
   return 0;
 }
@@ -48,51 +55,67 @@ typedef struct {
   petal_real *Y, *U, *P, *sign, *applied, *applied_before;
 } petal_measure_work;
 
+/* Level l's trace of sample j: cell[f * stride] is its field f (the trace is column-major). */
 static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
-                              petal_real sign[], long j, petal_real row[], long last_above[]) {
+                              petal_real sign[], long j, petal_real cell[], long stride,
+                              long last_above[]) {
   const petal_real *s = P + comps, *e = P + 2 * comps, *F = P + 3 * comps;
   const petal_real half = (petal_real)0.5;
-  petal_real smax = 0, smin = 0, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0, pair = 0;
+  const petal_real band = p->band[l], inv = p->lam[l];
+  const int lo = p->first[l], hi = p->first[l + 1];
+  const petal_real first = lo < hi ? petal_abs(s[lo]) : 0;
+  petal_real smax = first, smin = first, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0;
+  petal_real pair_sq = 0;
   int i;
-  for (i = p->first[l]; i < p->first[l + 1]; ++i) {
+  for (i = lo; i < hi; ++i) {
     const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
-    const petal_real r = p->potential ? e[i] - F[i] / p->lam[l] : e[i];
-    if (i == p->first[l] || a > smax) smax = a;
-    if (i == p->first[l] || a < smin) smin = a;
+    const petal_real r = p->potential ? e[i] - F[i] / inv : e[i];
+    const petal_real ra = petal_abs(r);
+    if (a > smax) smax = a;
+    if (a < smin) smin = a;
     sum_sq += s[i] * s[i];
-    if (petal_abs(r) > rmax) rmax = petal_abs(r);
+    if (ra > rmax) rmax = ra;
     r_sq += r * r;
-    if (j > 0 && sg != sign[i]) flips += 1;
+    flips += (petal_real)(j > 0 && sg != sign[i]);   /* + 0 or + 1, exact */
     sign[i] = sg;
-    if (a > p->band[l]) last_above[i] = j;
-    if ((i - p->first[l]) % 2 == 1) {
-      const petal_real norm = (petal_real)sqrt((double)(e[i - 1] * e[i - 1] + e[i] * e[i]));
-      if (norm > pair) pair = norm;
-    }
+    if (a > band) last_above[i] = j;
   }
-  row[0] = smax;
-  row[1] = smin;
-  row[2] = half * sum_sq;
-  row[3] = rmax;
-  row[4] = (petal_real)sqrt((double)r_sq);
-  row[5] = flips;
-  row[6] = pair;
+  /* the largest ||e|| of a 2-vector: sqrt is monotone, so the root of the largest square */
+  for (i = lo + 1; i < hi; i += 2) {
+    const petal_real sq = e[i - 1] * e[i - 1] + e[i] * e[i];
+    if (sq > pair_sq) pair_sq = sq;
+  }
+  cell[0] = smax;
+  cell[stride] = smin;
+  cell[2 * stride] = half * sum_sq;
+  cell[3 * stride] = rmax;
+  cell[4 * stride] = (petal_real)sqrt((double)r_sq);
+  cell[5 * stride] = flips;
+  cell[6 * stride] = (petal_real)sqrt((double)pair_sq);
 }
 
+/* Peaks, the applied torques and, against the previous sample's (j > 0), the largest change
+ * of one (cell[0]); cell[stride] = 1 if a wheel is saturated. */
 static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
-                        const petal_real U[], petal_measures *o,
-                        petal_real applied[]) {
+                        const petal_real U[], petal_measures *o, petal_real applied[],
+                        const petal_real before[], long j, petal_real cell[], long stride) {
   const int n = m->n_robots, comps = 2 * n;
   const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
+  petal_real applied_max = o->peaks[0], commanded_max = o->peaks[1], drift_max = o->peaks[2];
+  petal_real change = 0, saturated = 0;
   int i, l;
-  for (l = 0; l < p->n_levels; ++l) {
+  for (l = 0; l < p->n_levels; ++l) {   /* maxima kept in locals: the same comparisons */
+    const petal_real *tau_l = tau + l * 2 * n;
+    petal_real rate_max = o->level_peaks[2 * l], tau_max = o->level_peaks[2 * l + 1];
     for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
-      if (petal_abs(rate[i]) > o->level_peaks[2 * l]) o->level_peaks[2 * l] = petal_abs(rate[i]);
+      if (petal_abs(rate[i]) > rate_max) rate_max = petal_abs(rate[i]);
     }
     for (i = 0; i < 2 * n; ++i) {
-      const petal_real a = petal_abs(tau[l * 2 * n + i]);
-      if (a > o->level_peaks[2 * l + 1]) o->level_peaks[2 * l + 1] = a;
+      const petal_real a = petal_abs(tau_l[i]);
+      if (a > tau_max) tau_max = a;
     }
+    o->level_peaks[2 * l] = rate_max;
+    o->level_peaks[2 * l + 1] = tau_max;
   }
   for (i = 0; i < 2 * n; ++i) {
     petal_real u = U[i];
@@ -100,14 +123,26 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
       if (u > p->torque_limit[i]) u = p->torque_limit[i];
       if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
     }
-    applied[i] = u;
-    if (petal_abs(u) > o->peaks[0]) o->peaks[0] = petal_abs(u);
-    if (petal_abs(U[i]) > o->peaks[1]) o->peaks[1] = petal_abs(U[i]);
+    {
+      const petal_real a = petal_abs(u), c = petal_abs(U[i]);
+      applied[i] = u;
+      if (a > applied_max) applied_max = a;
+      if (c > commanded_max) commanded_max = c;
+      if (j > 0 && petal_abs(u - before[i]) > change) {
+        change = petal_abs(u - before[i]);   /* sample 0 has no before */
+      }
+      if (c > a) saturated = 1;
+    }
   }
+  cell[0] = change;
+  cell[stride] = saturated;
   for (i = 0; i < n; ++i) {
     const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
-    if (drift > o->peaks[2]) o->peaks[2] = drift;
+    if (drift > drift_max) drift_max = drift;
   }
+  o->peaks[0] = applied_max;
+  o->peaks[1] = commanded_max;
+  o->peaks[2] = drift_max;
 }
 
 /* max |Z|, max |Zdot| per level and max |tau_drift| (the P tail after the drift residual) */
@@ -131,14 +166,17 @@ static void petal_scale_peaks(const petal_model *m, const petal_probe *p, const 
 }
 
 static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
+  petal_real *pair_min = o->pair_min;
+  long *pair_at = o->pair_at;
   int a, b;
   for (a = 0; a < n; ++a) {
+    const petal_real xa = X[2 * a], ya = X[2 * a + 1];
     for (b = a + 1; b < n; ++b) {
-      const petal_real dx = X[2 * b] - X[2 * a], dy = X[2 * b + 1] - X[2 * a + 1];
+      const petal_real dx = X[2 * b] - xa, dy = X[2 * b + 1] - ya;
       const petal_real d2 = dx * dx + dy * dy;
-      if (j == 0 || d2 < o->pair_min[a * n + b]) {
-        o->pair_min[a * n + b] = d2;
-        o->pair_at[a * n + b] = j;
+      if (j == 0 || d2 < pair_min[a * n + b]) {
+        pair_min[a * n + b] = d2;
+        pair_at[a * n + b] = j;
       }
     }
   }
@@ -147,23 +185,16 @@ static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) 
 static void petal_sample(const petal_model *m, const petal_probe *p, long j, int last,
                          petal_measure_work *w, petal_measures *o) {
   const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
-  petal_real *row = o->trace + j * width, *swap;
-  petal_real change = 0, saturated = 0;
-  int i, l;
+  const long stride = o->trace_rows;
+  petal_real *cell = o->trace + j, *swap;
+  int l;
   for (l = 0; l < p->n_levels; ++l) {
-    petal_level_trace(p, l, comps, w->P, w->sign, j, row + PETAL_TRACE_PER_LEVEL * l,
-                      o->last_above);
+    petal_level_trace(p, l, comps, w->P, w->sign, j, cell + PETAL_TRACE_PER_LEVEL * l * stride,
+                      stride, o->last_above);
   }
-  petal_peaks(m, p, w->P, w->U, o, w->applied);
+  petal_peaks(m, p, w->P, w->U, o, w->applied, w->applied_before, j,
+              cell + (width - 2) * stride, stride);
   petal_scale_peaks(m, p, w->P, o->scale_peaks);
-  for (i = 0; i < 2 * n; ++i) {
-    if (j > 0 && petal_abs(w->applied[i] - w->applied_before[i]) > change) {
-      change = petal_abs(w->applied[i] - w->applied_before[i]);   /* sample 0 has no before */
-    }
-    if (petal_abs(w->U[i]) > petal_abs(w->applied[i])) saturated = 1;
-  }
-  row[width - 2] = change;
-  row[width - 1] = saturated;
   swap = w->applied_before;
   w->applied_before = w->applied;
   w->applied = swap;
@@ -180,15 +211,14 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
   o->samples = j + 1;
 }
 
-/* The probe at the outputs Y of x at t: P, and U = P's first 2n (the controller's torque).
- * Refuses what the generated controller refuses (and a diverged state). */
+/* The probe at the outputs Y of x at t: P, U = P's first 2n (the controller's torque) and
+ * k1 = rhs(x, U). Refuses what the generated controller refuses (and a diverged state). */
 static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real t,
-                          const petal_real x[], petal_measure_work *w) {
+                          const petal_real x[], petal_measure_work *w, petal_real k1[]) {
   const int n = m->n_robots;
   int i;
-  m->output(x, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n);
+  p->probe(t, x, w->Y, w->P, k1);
   if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
-  p->probe(t, w->Y, w->Y + 2 * n, w->Y + 4 * n, w->Y + 5 * n, w->P);
   for (i = 0; i < 2 * n; ++i) {
     if (!isfinite(w->P[i])) return PETAL_ERR_NONFINITE_OUTPUT;
   }
@@ -196,10 +226,11 @@ static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real
   return PETAL_OK;
 }
 
-/* petal_rk4_step (petal_stepper.c) with stage one's control U given, term by term the same
- * arithmetic, so the state is the same bit for bit (tests/sweeps/test_streamed.py). */
-static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const petal_real U[],
-                           petal_real x[], petal_real work[]) {
+/* petal_rk4_step (petal_stepper.c) with stage one's k1 = rhs(x, U) given (in work's k1),
+ * term by term the same arithmetic, so the state is the same bit for bit
+ * (tests/sweeps/test_streamed.py). */
+static int petal_rk4_given(const petal_model *m, petal_real dt, long k, petal_real x[],
+                           petal_real work[]) {
   const int n = m->n_robots, ns = m->n_states;
   petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
   petal_real *Us = work + 6 * n;
@@ -215,10 +246,14 @@ static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const pe
   step[0] = half;
   step[1] = half;
   step[2] = dt;
-  m->rhs(x, U, k1);
   for (q = 0; q < 3; ++q) {
     const petal_real *prev = q == 0 ? k1 : stage[q - 1];
     for (i = 0; i < ns; ++i) xs[i] = x[i] + step[q] * prev[i];
+    if (m->stage) {   /* X, Xdot, theta, thetadot are work's first 6n */
+      rc = m->stage(t + step[q], xs, X, Us, stage[q]);
+      if (rc != PETAL_OK) return rc;
+      continue;
+    }
     m->output(xs, X, Xdot, theta, thetadot);
     rc = m->control(t + step[q], X, Xdot, theta, thetadot, Us);
     if (rc != PETAL_OK) return rc;
@@ -231,6 +266,7 @@ static int petal_rk4_given(const petal_model *m, petal_real dt, long k, const pe
 int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, long n_steps,
                   long record_every, petal_real x[], petal_real work[], petal_measures *o) {
   petal_measure_work w;
+  petal_real *k1;   /* petal_rk4_given's k1, written by the probe */
   long k, j = 0;
   int n, i, rc;
   if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
@@ -243,6 +279,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
     return PETAL_ERR_ARGUMENT;
   }
   n = m->n_robots;
+  k1 = work + 8 * n;
   w.Y = work + petal_work_size(m);
   w.P = w.Y + 6 * n;
   w.U = w.P;
@@ -256,9 +293,9 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   o->samples = 0;
   for (k = 0; k < n_steps; ++k) {
     if (k % record_every == 0) {
-      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w);
+      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w, k1);
       if (rc != PETAL_OK) return rc;
-      rc = petal_rk4_given(m, dt, k, w.U, x, work);
+      rc = petal_rk4_given(m, dt, k, x, work);
       if (rc != PETAL_OK) return rc;
       petal_sample(m, p, j++, 0, &w, o);
     } else {
@@ -266,7 +303,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
       if (rc != PETAL_OK) return rc;
     }
   }
-  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w);
+  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w, k1);
   if (rc != PETAL_OK) return rc;
   petal_sample(m, p, j, 1, &w, o);
   return PETAL_OK;

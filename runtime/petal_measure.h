@@ -2,7 +2,7 @@
  *
  * petal_measure runs the RK4 steps of petal_simulate (the same arithmetic, so the same states
  * bit for bit) and, at every recorded sample j (steps k = j * record_every, then the final
- * state at t_final), evaluates the design's probe
+ * state at t_final), evaluates the design's probe at the outputs (X, Xdot, theta, thetadot) of x
  *   probe(t, X, Xdot, theta, thetadot)
  *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n),
  *         Z (m), Zdot (m), tau_drift (2n)]
@@ -23,9 +23,11 @@
 
 #define PETAL_MEASURE_DIVERGED 4  /* a sample's state is non-finite or beyond the limit */
 
-typedef void (*petal_probe_fn)(petal_real t, const petal_real X[], const petal_real Xdot[],
-                               const petal_real theta[], const petal_real thetadot[],
-                               petal_real out[]);
+/* probe(t, x, Y, out, xdot): Y = (X, Xdot, theta, thetadot) = output(x) (6n), out the probe
+ * at (t, Y) and xdot = rhs(x, U) with U = out's first 2n (the step's first RK4 stage), in one
+ * evaluation with the arithmetic of the three calls. */
+typedef void (*petal_probe_fn)(petal_real t, const petal_real x[], petal_real Y[],
+                               petal_real out[], petal_real xdot[]);
 
 /* Per level, the trace holds (in this order): max_i |s_i|, min_i |s_i|, V = 1/2 sum s_i^2,
  * max_i |r_i|, ||r||_2 with r = e - F_pot / lambda (e without a potential), the number of
@@ -48,8 +50,9 @@ typedef struct {
 
 /* Outputs of a measured run (every pointer required). */
 typedef struct {
-  petal_real *trace;        /* rows x PETAL_TRACE_WIDTH(L), one row per sample */
-  long trace_rows;          /* capacity of trace in rows */
+  petal_real *trace;        /* column-major: PETAL_TRACE_WIDTH(L) columns of trace_rows reals,
+                               sample j of field f at trace[f * trace_rows + j] */
+  long trace_rows;          /* capacity of trace in samples (the length of a column) */
   petal_real *probe_first, *probe_last;     /* the probe's outputs at the first and last sample */
   petal_real *outputs_first, *outputs_last; /* X, Xdot, theta, thetadot (6n) at them */
   petal_real *outputs_mid;  /* the same at sample mid_sample (the linearisation point) */

@@ -78,7 +78,12 @@ def test_the_measured_report_is_the_recorded_one(reports, name):
     assert measured.simulation["measured"] and "measured" not in recorded.simulation
     assert measured.run is None and recorded.run is not None
     assert differences(comparable(measured), comparable(recorded)) == []
-    assert str(measured).splitlines()[1:] == str(recorded).splitlines()[1:]
+    # the constraint residual is rounding either way (0 or a few 1e-16, computed in the fused
+    # probe or by numpy from the records): compared as a number above, not as text
+    def text(report):
+        return [ln for ln in str(report).splitlines()[1:] if "constraint-drift" not in ln]
+
+    assert text(measured) == text(recorded)
 
 
 def test_the_cases_cover_both_verdicts_and_the_optional_sections(reports):
