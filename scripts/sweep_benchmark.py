@@ -6,15 +6,17 @@
 Four commands run one after the other, each in its own process (so each pays its own
 ``import petal``), with ``time.perf_counter`` around each:
 
-1. ``petal verify DESIGN --quiet`` (the CasADi backend) and ``petal verify DESIGN --backend c
-   --quiet``;
+1. ``petal verify DESIGN --quiet`` (the default: the C backend, measured while it integrates;
+   once to warm the builds, once timed, with its peak memory) and ``petal verify DESIGN
+   --backend casadi --quiet`` (CasADi's VM, every step recorded);
 2. ``petal sweep DESIGN --runs N --out DIR --workers K --quiet`` into a fresh folder (the
    compile of the controller included, unless the build cache holds it);
 3. the same ``petal sweep`` again, which finds every run done and computes nothing.
 
 Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
 stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`)
-and one ``verify(design, backend="c")``, so the per-run costs compare within one run.
+and one ``verify(design, backend="c")`` recorded and measured, so the per-run costs compare
+within one run.
 
 It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
 ``petal verify`` to one sweep run, and the in-process costs. The machine's load during the run
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -57,8 +60,10 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="in-process repetitions (3)")
     args = parser.parse_args()
     load_before = os.getloadavg()[0]
+    petal("verify", args.design, "--quiet")   # builds warm, as every figure below
     verify_wall, verify_code = petal("verify", args.design, "--quiet")
-    verify_c_wall, _ = petal("verify", args.design, "--backend", "c", "--quiet")
+    verify_rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    verify_c_wall, _ = petal("verify", args.design, "--backend", "casadi", "--quiet")
     with tempfile.TemporaryDirectory(prefix="petal-sweep-benchmark-") as tmp:
         out = args.out or str(Path(tmp) / "sweep")
         sweep = ["sweep", args.design, "--runs", str(args.runs), "--out", out,
@@ -73,18 +78,23 @@ def main() -> None:
     print()
     print("| what | wall time |")
     print("|---|---:|")
-    print(f"| one `petal verify {args.design}` (exit {verify_code}) | {verify_wall:.1f} s |")
+    print(f"| one `petal verify {args.design}` (C, measured; exit {verify_code}; peak "
+          f"{verify_rss:.0f} MB) | {verify_wall:.1f} s |")
+    print(f"| one `petal verify {args.design} --backend casadi` (recorded) "
+          f"| {verify_c_wall:.1f} s |")
     print(f"| `petal sweep --runs {args.runs} --workers {args.workers}` | {sweep_wall:.1f} s |")
-    print(f"| one `petal verify {args.design} --backend c` | {verify_c_wall:.1f} s |")
     print(f"| per sweep run (wall / runs) | {per_run:.3f} s |")
-    print(f"| ratio: one verify / one sweep run | {verify_wall / per_run:.0f} × |")
-    print(f"| ratio: one verify --backend c / one sweep run | {verify_c_wall / per_run:.0f} × |")
+    print(f"| ratio: one verify / one sweep run | {verify_wall / per_run:.1f} × |")
+    print(f"| ratio: one verify --backend casadi / one sweep run "
+          f"| {verify_c_wall / per_run:.0f} × |")
     print(f"| the same sweep again (complete: nothing computed) | {again_wall:.1f} s |")
     print(f"| in one process, best of {args.repeat}: the C integration alone "
           f"| {costs['integration']:.3f} s |")
     print(f"| … one measured sweep run (integration + figures + checks) "
           f"| {costs['measured']:.3f} s |")
-    print(f"| … one `verify(design, backend=\"c\")` | {costs['verify']:.3f} s |")
+    print(f"| … one `verify(design, backend=\"c\")` (recorded) | {costs['verify']:.3f} s |")
+    print(f"| … one `verify(design, backend=\"c\", record=False)` (measured) "
+          f"| {costs['verify-measured']:.3f} s |")
     print(f"| … ratio: verify / measured run | {costs['verify'] / costs['measured']:.1f} × |")
 
 
@@ -109,7 +119,8 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     steps = int(round(spec.t_final / spec.dt))
     jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
             "measured": lambda: run_streamed(design, None, None),
-            "verify": lambda: verify(design, backend="c")}
+            "verify": lambda: verify(design, backend="c"),
+            "verify-measured": lambda: verify(design, backend="c", record=False)}
     best = {}
     for what, job in jobs.items():
         times = []

@@ -139,3 +139,15 @@ def test_result_helpers(reference):
     assert len(reference.plot().axes) >= 2 and reference.plot("worst").axes
     with pytest.raises(DesignError):
         reference.failed_runs("nope")
+
+
+def test_tail_batches_shrink_so_workers_finish_together():
+    from petal.sweeps.runner import tail_split
+
+    runs = list(range(3, 1003))
+    batches = tail_split(runs, 25, 2)
+    assert [r for b in batches for r in b] == runs
+    assert max(map(len, batches)) == 25 and len(batches[-1]) == 1
+    sizes = [len(b) for b in batches]
+    assert sizes == sorted(sizes, reverse=True)
+    assert tail_split(runs, 25, 1) == [runs[k:k + 25] for k in range(0, 1000, 25)]

@@ -174,11 +174,24 @@ def _write_reports(directory: Path, table, summary: dict, spec: SweepSpec,
         write_plots(table, spec, directory / PLOTS)
 
 
+def tail_split(runs: list[int], size: int, workers: int) -> list[list[int]]:
+    """``runs`` in batches of at most ``size``, shrinking towards the end (guided
+    self-scheduling: a batch takes at most a (2 × workers)-th of the runs left), so the last
+    batches finish together instead of leaving workers idle for a whole batch."""
+    if workers <= 1:
+        return [runs[k:k + size] for k in range(0, len(runs), size)]
+    batches, k = [], 0
+    while k < len(runs):
+        take = min(size, max(1, -(-(len(runs) - k) // (2 * workers))))
+        batches.append(runs[k:k + take])
+        k += take
+    return batches
+
+
 def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], done: int,
                  n: int, workers: int, dask: str | None, quiet: bool) -> None:
     tqdm = _progress_bar_class()
-    size = context.spec.batch
-    batches = [missing[k:k + size] for k in range(0, len(missing), size)]
+    batches = tail_split(missing, context.spec.batch, 2 if dask else workers)
     executor = make_executor(context, batches, workers=workers, dask=dask,
                              inherited_lock=store.lock_identity())
     label = f"sweep {one_line(str(context.design.name))}"
