@@ -31,9 +31,22 @@ def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.nd
     """The boundary-layer closed loop linearized on the desired trajectory at time ``t``.
 
     State [e; ė] (Z order), sat(s/φ) in place of sgn, the heading held at ``theta``,
-    ``thetadot``. Returns ``control.StateSpace(A, B=[0; I], C=[I 0], 0)``; the Jacobian is exact
-    (CasADi AD), not finite differences.
+    ``thetadot``. Returns ``control.StateSpace(A, B=[0; I], C=[I 0], 0)`` with A of
+    :func:`loop_matrix`.
     """
+    import control  # python-control (and scipy.signal, matplotlib) only when asked
+
+    A = loop_matrix(design, t, theta, thetadot, plant_robots)
+    n2 = 2 * design.n_robots
+    B = np.vstack([np.zeros((n2, n2)), np.eye(n2)])
+    C = np.hstack([np.eye(n2), np.zeros((n2, n2))])
+    return control.ss(A, B, C, np.zeros((n2, n2)))
+
+
+def loop_matrix(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
+                plant_robots=None) -> np.ndarray:
+    """A of :func:`linearized_loop` (numpy): the Jacobian of [ė; ë] in [e; ė], exact (CasADi
+    AD), not finite differences."""
     bl = design if design.gains.switching == "sat" else design.with_gains(switching="sat")
     n = design.n_robots
     e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
@@ -49,12 +62,7 @@ def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.nd
     eddot = ca.mtimes(ca.DM(phi), ca.vertcat(*acc)) - Zd_ddot
     w = ca.vertcat(e, edot)
     jac = ca.Function("loop_jacobian", [w], [ca.jacobian(eddot, w)])(np.zeros(4 * n))
-    A = np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
-    B = np.vstack([np.zeros((2 * n, 2 * n)), np.eye(2 * n)])
-    C = np.hstack([np.eye(2 * n), np.zeros((2 * n, 2 * n))])
-    import control  # python-control (and scipy.signal, matplotlib) only when asked
-
-    return control.ss(A, B, C, np.zeros((2 * n, 2 * n)))
+    return np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
 
 
 def _desired(design: Design, t: float):
@@ -65,8 +73,8 @@ def _desired(design: Design, t: float):
 
 
 def eigen_view(design: Design, sys_) -> dict:
-    """Eigenvalues of each level's own block [e_k; ė_k] of the linearized loop, and the gap
-    between adjacent levels' slowest modes.
+    """Eigenvalues of each level's own block [e_k; ė_k] of the linearized loop (``sys_`` its
+    StateSpace or its matrix A), and the gap between adjacent levels' slowest modes.
 
     The spectrum is taken per diagonal block (:func:`level_systems`), not by assigning each
     eigenvalue of the whole A to the level its eigenvector weighs most on: when levels share an
@@ -74,13 +82,14 @@ def eigen_view(design: Design, sys_) -> dict:
     mix levels and that assignment is arbitrary. What the cut leaves out is
     :func:`level_coupling` (``"coupling"`` here): 0 when the law decouples the levels.
     """
+    A = np.asarray(getattr(sys_, "A", sys_))
     groups: dict[str, list[complex]] = {}
     for level in design.topology.levels:
         idx = _level_index(design, level)
-        block = sys_.A[np.ix_(idx, idx)]
+        block = A[np.ix_(idx, idx)]
         finite = np.all(np.isfinite(block))
         groups[level.name] = list(np.linalg.eigvals(block)) if finite else []
-    out = {"levels": {}, "gaps": [], "coupling": level_coupling(design, sys_)}
+    out = {"levels": {}, "gaps": [], "coupling": level_coupling(design, A)}
     names = [lv.name for lv in design.topology.levels]
     for name in names:
         mags = sorted(abs(v.real) for v in groups[name])
@@ -116,13 +125,14 @@ def level_systems(design: Design, sys_: control.StateSpace) -> dict[str, control
     return out
 
 
-def level_coupling(design: Design, sys_: control.StateSpace) -> float:
+def level_coupling(design: Design, sys_: control.StateSpace | np.ndarray) -> float:
     """max |A_ij| over i, j in different levels: 0 when the law decouples the levels."""
-    mask = np.ones_like(sys_.A, bool)
+    A = np.asarray(getattr(sys_, "A", sys_))
+    mask = np.ones_like(A, bool)
     for level in design.topology.levels:
         idx = _level_index(design, level)
         mask[np.ix_(idx, idx)] = False
-    return float(np.abs(sys_.A[mask]).max()) if mask.any() else 0.0
+    return float(np.abs(A[mask]).max()) if mask.any() else 0.0
 
 
 def closed_loop_system(design: Design, plant_robots=None, state: str | None = None,

@@ -65,13 +65,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
 from .errors import DesignError, PetalError
+from .sympy_store import casadi_from_tree
+
+if TYPE_CHECKING:   # SymPy is imported where it is used: a new process needs only the trees
+    import sympy as sp
 
 PARAMETER_NAMES = ("mass", "inertia", "offset", "axle", "wheel_radius")
 """Order of the plant parameters [m, I, d, R, r] in every ``params`` argument."""
@@ -122,6 +125,8 @@ class WheelAxisModel:
 def _symbols() -> dict[str, sp.Symbol]:
     """The model's symbols by name, with their assumptions (one place for the derivation and
     for reading a stored model back)."""
+    import sympy as sp
+
     out = {name: sp.Symbol(name, positive=True) for name in ("m", "I", "r", "R")}
     out["d"] = sp.Symbol("d", real=True, nonzero=True)
     for name in ("tau_r", "tau_l", "lambda", "theta", "theta_dot", "x0_dot", "y0_dot"):
@@ -134,6 +139,8 @@ def wheel_axis_model() -> WheelAxisModel:
     """Derive the dynamics from the Lagrangian with the rolling constraint (cached: SymPy runs
     once per process, in about a second and a half; :func:`acceleration_model` keeps the
     accelerations in the build cache)."""
+    import sympy as sp
+
     t = sp.Symbol("t", real=True)
     sym = _symbols()
     m, inertia, r, axle, d = (sym[k] for k in ("m", "I", "r", "R", "d"))
@@ -186,23 +193,33 @@ def wheel_axis_model() -> WheelAxisModel:
         multiplier=solved[lam], point_acceleration=point_acc)
 
 
+PARAMETER_SYMBOLS = ("m", "I", "d", "R", "r")
+"""The symbols' names of :data:`PARAMETER_NAMES`, in that order."""
+STATE_SYMBOLS = ("theta", "theta_dot", "x0_dot", "y0_dot", "tau_r", "tau_l")
+"""The names of (θ, θ̇, ẋ0, ẏ0, τ_r, τ_l), the arguments of the accelerations."""
+
+
 @dataclass(frozen=True)
 class AccelerationModel:
-    """What the plant needs of :class:`WheelAxisModel`: its symbols (``symbols`` by name) and
-    ``axis_acceleration`` (ẍ0, ÿ0, θ̈), ``point_acceleration`` p̈."""
+    """What the plant needs of :class:`WheelAxisModel`: ``axis`` (ẍ0, ÿ0, θ̈) and ``point``
+    (p̈) as :mod:`petal.sympy_store` trees over the symbols named in :data:`PARAMETER_SYMBOLS`
+    and :data:`STATE_SYMBOLS`; CasADi expressions are built from the trees directly (no
+    SymPy), SymPy ones on demand."""
 
-    symbols: dict[str, sp.Symbol]
-    axis_acceleration: tuple[sp.Expr, sp.Expr, sp.Expr]
-    point_acceleration: tuple[sp.Expr, sp.Expr]
-
-    @property
-    def parameters(self) -> tuple[sp.Symbol, ...]:
-        return tuple(self.symbols[k] for k in ("m", "I", "d", "R", "r"))
+    axis: tuple
+    point: tuple
 
     @property
-    def state(self) -> tuple[sp.Symbol, ...]:
-        return tuple(self.symbols[k] for k in ("theta", "theta_dot", "x0_dot", "y0_dot",
-                                               "tau_r", "tau_l"))
+    def point_acceleration(self) -> tuple[sp.Expr, ...]:
+        from .sympy_store import from_tree
+
+        return tuple(from_tree(t, _symbols()) for t in self.point)
+
+    @property
+    def axis_acceleration(self) -> tuple[sp.Expr, ...]:
+        from .sympy_store import from_tree
+
+        return tuple(from_tree(t, _symbols()) for t in self.axis)
 
 
 @cache
@@ -213,77 +230,46 @@ def acceleration_model() -> AccelerationModel:
     cannot be used (unsafe, read-only, corrupt) only means deriving them here."""
     import hashlib
     import json
+    from importlib.metadata import version
 
     from . import sympy_store
     from .cache import cached_build
 
     key = hashlib.sha256(b"\0".join([Path(__file__).read_bytes(),
                                       Path(sympy_store.__file__).read_bytes(),
-                                      sp.__version__.encode()])).hexdigest()[:32]
-    sym = _symbols()
+                                      version("sympy").encode()])).hexdigest()[:32]
+
+    def derived() -> dict:
+        model = wheel_axis_model()
+        return {"axis": [sympy_store.to_tree(e) for e in model.axis_acceleration],
+                "point": [sympy_store.to_tree(e) for e in model.point_acceleration]}
 
     def store(folder: Path) -> Path:
-        model = wheel_axis_model()
-        trees = {"axis": [sympy_store.to_tree(e) for e in model.axis_acceleration],
-                 "point": [sympy_store.to_tree(e) for e in model.point_acceleration]}
-        (folder / "wheel_axis.json").write_text(json.dumps(trees))
+        (folder / "wheel_axis.json").write_text(json.dumps(derived()))
         return folder / "wheel_axis.json"
 
     try:
         trees = json.loads(cached_build(key, {}, store).read_text())
-        axis = tuple(sympy_store.from_tree(t, sym) for t in trees["axis"])
-        point = tuple(sympy_store.from_tree(t, sym) for t in trees["point"])
-        if len(axis) != 3 or len(point) != 2:
+        names = set(PARAMETER_SYMBOLS + STATE_SYMBOLS)
+        for tree in trees["axis"] + trees["point"]:
+            sympy_store.check_tree(tree, names)
+        if len(trees["axis"]) != 3 or len(trees["point"]) != 2:
             raise sympy_store.TreeError("wrong number of accelerations")
     except (PetalError, OSError, ValueError, KeyError, TypeError):
-        model = wheel_axis_model()
-        axis, point = model.axis_acceleration, model.point_acceleration
-    return AccelerationModel(sym, axis, point)
+        trees = derived()
+    return AccelerationModel(tuple(trees["axis"]), tuple(trees["point"]))
 
 
 def _simplify(expr: sp.Expr, theta: sp.Symbol, torque: Sequence[sp.Symbol]) -> sp.Expr:
     """Cheap, sufficient simplification: one fraction with sin²θ + cos²θ = 1 (the only identity
     the solve leaves behind; SymPy's trigsimp gets there too but takes seconds), then the
     coefficient of each torque and the torque-free rest as single fractions."""
+    import sympy as sp
+
     pythagoras = {sp.sin(theta) ** 2 + sp.cos(theta) ** 2: sp.Integer(1)}
     expanded = sp.expand(sp.together(expr).xreplace(pythagoras))
     parts = sp.collect(expanded, list(torque), evaluate=False)
     return sp.Add(*(sp.factor(sp.cancel(coefficient)) * key for key, coefficient in parts.items()))
-
-
-# --- SymPy → CasADi: a small tree walker (no generated code, works on SX, MX and numbers) ---
-
-_CASADI_FUNCTIONS: dict[type, Callable[[Any], Any]] = {sp.sin: ca.sin, sp.cos: ca.cos}
-
-
-def _to_casadi(expr: sp.Expr, env: dict[sp.Symbol, Any], memo: dict[sp.Expr, Any]) -> Any:
-    """Rebuild ``expr`` from CasADi operations; ``memo`` shares repeated subexpressions."""
-    if expr in memo:
-        return memo[expr]
-    if expr.is_Symbol:
-        value = env[expr]
-    elif expr.is_Number:
-        value = float(expr)
-    elif expr.is_Add or expr.is_Mul:
-        args = [_to_casadi(arg, env, memo) for arg in expr.args]
-        value = args[0]
-        for arg in args[1:]:
-            value = value + arg if expr.is_Add else value * arg
-    elif expr.is_Pow:
-        base, exponent = expr.args
-        b = _to_casadi(base, env, memo)
-        if exponent == -1:
-            value = 1.0 / b
-        elif exponent.is_Integer and exponent > 0:
-            value = b ** int(exponent)
-        else:
-            value = b ** _to_casadi(exponent, env, memo)
-    elif type(expr) in _CASADI_FUNCTIONS:
-        value = _CASADI_FUNCTIONS[type(expr)](_to_casadi(expr.args[0], env, memo))
-    else:
-        raise PetalError(f"lagrangian: no CasADi translation for {type(expr).__name__} in {expr}")
-    memo[expr] = value
-    return value
 
 
 def _casadi_vector(value: Any, length: int, name: str) -> Any:
@@ -300,12 +286,10 @@ def _casadi_vector(value: Any, length: int, name: str) -> Any:
 
 
 def _casadi_env(params: Any, theta: Any, thetadot: Any, x0dot: Any, y0dot: Any,
-                torque: Any) -> dict[sp.Symbol, Any]:
-    model = acceleration_model()
-    values = [*model.parameters, *model.state]
+                torque: Any) -> dict[str, Any]:
     inputs = [params[k] for k in range(5)] + [theta, thetadot, x0dot, y0dot,
                                                torque[0], torque[1]]
-    return dict(zip(values, inputs, strict=True))
+    return dict(zip(PARAMETER_SYMBOLS + STATE_SYMBOLS, inputs, strict=True))
 
 
 def casadi_dynamics(params: Any, theta: Any, thetadot: Any, qdot: Any,
@@ -327,8 +311,8 @@ def casadi_dynamics(params: Any, theta: Any, thetadot: Any, qdot: Any,
                             _casadi_vector(torque, 2, "torque"))
     theta, thetadot = _casadi_vector(theta, 1, "theta"), _casadi_vector(thetadot, 1, "thetadot")
     env = _casadi_env(params, theta, thetadot, qdot[0], qdot[1], torque)
-    memo: dict[sp.Expr, Any] = {}
-    xdd, ydd, thdd = (_to_casadi(c, env, memo) for c in acceleration_model().axis_acceleration)
+    memo: dict[tuple, Any] = {}
+    xdd, ydd, thdd = (casadi_from_tree(c, env, memo) for c in acceleration_model().axis)
     return ca.vertcat(xdd, ydd), thdd
 
 
@@ -346,15 +330,17 @@ def casadi_point_acceleration(params: Any, theta: Any, thetadot: Any, pdot: Any,
     x0dot = pdot[0] + d * thetadot * ca.sin(theta)
     y0dot = pdot[1] - d * thetadot * ca.cos(theta)
     env = _casadi_env(params, theta, thetadot, x0dot, y0dot, torque)
-    memo: dict[sp.Expr, Any] = {}
-    return ca.vertcat(*(_to_casadi(c, env, memo)
-                       for c in acceleration_model().point_acceleration))
+    memo: dict[tuple, Any] = {}
+    return ca.vertcat(*(casadi_from_tree(c, env, memo) for c in acceleration_model().point))
 
 
 @cache
 def _numpy_point_acceleration() -> Callable[..., list[Any]]:
-    model = acceleration_model()
-    return sp.lambdify([*model.parameters, *model.state], list(model.point_acceleration),
+    import sympy as sp
+
+    sym = _symbols()
+    return sp.lambdify([sym[k] for k in PARAMETER_SYMBOLS + STATE_SYMBOLS],
+                       list(acceleration_model().point_acceleration),
                        modules="numpy")
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..analysis import eigen_view, linearized_loop
+from ..analysis import eigen_view, loop_matrix
 from ..design import Design
 from ..simulation.result import SimulationResult
 from .renderers import fig
@@ -90,8 +90,7 @@ def eigen_figures_at(design: Design, t: float, theta: np.ndarray, thetadot: np.n
                      levels: list[LevelReport]) -> dict:
     """:func:`eigen_figures` with the loop linearised at time ``t`` and headings ``theta``,
     turn rates ``thetadot``."""
-    lin = linearized_loop(design, t, theta, thetadot)
-    eig = eigen_view(design, lin)
+    eig = eigen_view(design, loop_matrix(design, t, theta, thetadot))
     for lv in levels:
         info = eig["levels"].get(lv.name, {})
         lv.eigenvalues_slow, lv.eigenvalues_fast = info.get("slowest"), info.get("fastest")
