@@ -108,8 +108,9 @@ _CASADI_FUNCTIONS: dict[str, Callable[[Any], Any]] = {"sin": ca.sin, "cos": ca.c
 
 def casadi_from_tree(tree: list, env: dict[str, Any], memo: dict[tuple, Any]) -> Any:
     """A tree (checked by the caller) rebuilt from CasADi operations (SX, MX or numbers in
-    ``env``, by symbol name), node for node in the SymPy expression's argument order; ``memo`` shares
-    repeated subexpressions (equal subtrees, as SymPy's structural equality)."""
+    ``env``, by symbol name), node for node in the SymPy expression's argument order;
+    ``memo`` shares repeated subexpressions (equal subtrees, as SymPy's structural
+    equality)."""
     key = _frozen(tree)
     if key in memo:
         return memo[key]
