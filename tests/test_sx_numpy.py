@@ -42,7 +42,7 @@ def test_casadi_fallback_and_output_selection(monkeypatch):
 
 
 def test_phase_lines_and_quiet(capsys):
-    assert main(["verify", "sarkar-kar-3x3", "--t-final", "0.2", "--backend", "c"]) in (0, 1)
+    assert main(["verify", "sarkar-kar-3x3", "--t-final", "0.2", "--backend", "casadi"]) in (0, 1)
     err = capsys.readouterr().err
     assert "simulate sarkar-kar-3x3: sliding surfaces at 2001 samples …" in err
     assert "verify sarkar-kar-3x3: reaching, settling, torques, distances …" in err

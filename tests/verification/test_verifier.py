@@ -204,7 +204,9 @@ def test_linearized_loop_eigenvalues(paper):
     # without its potential two robots pass 13.6 mm apart (0.4 m needed): the preset has one
     "petal-flower"])
 def test_presets_pass_nominal(preset):
-    report = verify(petal.load(preset), backend="c")   # the same figures as casadi's (tested)
+    # measured while it integrates: the recorded report's figures (test_measured.py), which
+    # are casadi's (test_claims.py::test_backends_give_the_same_report_figures)
+    report = verify(petal.load(preset), backend="c", record=False)
     assert report.passed, str(report)
     for lv in report.levels:
         assert lv.reaching_time <= lv.reaching_bound          # T*
