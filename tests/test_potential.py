@@ -262,7 +262,7 @@ def test_paper_case_with_and_without_the_potential(paper):
 
     avoid = petal.load("sarkar-kar-3x3-avoid")
     assert avoid.verify.min_distance >= 1.0
-    plain = petal.simulate(paper, t_final=4.0, record_every=5)
-    pushed = petal.simulate(avoid, t_final=4.0, record_every=5)
+    plain = petal.simulate(paper, t_final=4.0, record_every=5, backend="c")
+    pushed = petal.simulate(avoid, t_final=4.0, record_every=5, backend="c")
     assert min_pair_distance(plain.X)[0] < avoid.verify.min_distance
     assert min_pair_distance(pushed.X)[0] >= avoid.verify.min_distance

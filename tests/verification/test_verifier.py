@@ -77,7 +77,7 @@ def test_npz_roundtrip(tmp_path, paper):
 
 
 def test_scaled_preset_separates_decay_rates():
-    report = verify(petal.load("sarkar-kar-3x3-scaled"), t_final=12.0)
+    report = verify(petal.load("sarkar-kar-3x3-scaled"), t_final=12.0, backend="c", record=False)
     for r in report.ratios:
         assert r["decay"] == pytest.approx(r["designed"], rel=0.1)
     # and, truthfully, its fast inner level drives robots 2 and 4 within 3.4 mm of each other
