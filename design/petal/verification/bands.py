@@ -189,8 +189,7 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
     sliding = max(reached, default=None)
     for lv in levels:
         s_max, z_max, zdot_max = figures[lv.name]
-        start, lv.band_window = window_start(
-            t, None if lv.reaching_time is None else sliding, step)
-        lv.quasi_sliding_band = float(s_max[t >= start].max())
+        lv.quasi_sliding_band, lv.band_window = measured_band(
+            t, s_max, None if lv.reaching_time is None else sliding, step)
         scale = gains[lv.name].lam * z_max + zdot_max
         lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)

@@ -39,7 +39,7 @@ from .levels import (
     reaching_order_check,
     settled_checks,
 )
-from .metrics import decay_rate, pairs_below, robot_pair, stays_below
+from .metrics import decay_rate, stays_below
 from .potential_checks import potential_figures
 from .reaching import ReachingLaw, law_kind
 from .report import Check, LevelReport, Report, require_only
@@ -50,8 +50,8 @@ from .separation import (
     separation_figures,
     time_scale_ratios,
 )
-from .team import deployment_checks, limit_checks, sampled_summary
-from .world import collision_check, world_frame_checks
+from .team import deployment_checks, limit_checks, pair_distance_checks, sampled_summary
+from .world import world_frame_checks
 
 _COL = {name: i for i, name in enumerate(TRACE_FIELDS)}
 
@@ -142,20 +142,9 @@ def _level_series(design: Design, m: Measures, column: str) -> dict[str, np.ndar
 
 
 def _distances(design: Design, m: Measures) -> tuple[dict, list[Check]]:
-    """``team.distance_checks`` from the per-pair minima (``min-distance``, ``collision``)."""
-    n, limit = design.n_robots, design.verify.min_distance
-
-    def when(i: int, j: int) -> float:
-        return float(m.t[int(m.pair_at[i, j])])
-
-    flat = int(np.argmin(m.pair_min)) if n > 1 else 0
-    dmin = float(m.pair_min.flat[flat]) if n > 1 else math.inf
-    robots = robot_pair(design, tuple(sorted(divmod(flat, n))) if n > 1 else (0, 0))
-    checks = [Check("min-distance", dmin >= limit, dmin, limit,
-                    f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair"),
-              collision_check(design, None, m.pair_min, when)]
-    return {"min_distance": dmin, "pair": robots,
-            "closest": pairs_below(m.pair_min, limit, when)}, checks
+    """``team.distance_checks`` from the per-pair minima and the samples attaining them."""
+    return pair_distance_checks(design, m.pair_min,
+                                lambda i, j: float(m.t[int(m.pair_at[i, j])]))
 
 
 def measured_report(design: Design, m: Measures, wall_time: float = 0.0,

@@ -53,10 +53,16 @@ def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray
         d = np.linalg.norm(p[:, i + 1:, :] - p[:, i:i + 1, :], axis=2).min(axis=0)
         per_pair[i, i + 1:] = d
         per_pair[i + 1:, i] = d
-    if n < 2:
-        return math.inf, (0, 0), per_pair
+    return (*closest_pair(per_pair), per_pair)
+
+
+def closest_pair(per_pair: np.ndarray) -> tuple[float, tuple[int, int]]:
+    """The smallest of the per-pair minima (n × n, symmetric) and its pair (0-based, i < j);
+    (inf, (0, 0)) for one robot."""
+    if per_pair.shape[0] < 2:
+        return math.inf, (0, 0)
     i, j = np.unravel_index(np.argmin(per_pair), per_pair.shape)
-    return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j))), per_pair
+    return float(per_pair[i, j]), (int(min(i, j)), int(max(i, j)))
 
 
 def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
@@ -65,19 +71,18 @@ def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
     return None if design.n_robots < 2 else (pair[0] + 1, pair[1] + 1)
 
 
-def closest_pairs(run: SimulationResult, per_pair: np.ndarray, limit: float,
+def approach_times(run: SimulationResult) -> Callable[[int, int], float]:
+    """``when(i, j)``: the first sample time at which pair (i, j) (0-based) of a recorded run
+    is closest."""
+    p = run.X.reshape(len(run.t), -1, 2)
+    return lambda i, j: float(run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))])
+
+
+def closest_pairs(per_pair: np.ndarray, limit: float, when: Callable[[int, int], float],
                   count: int = 5) -> list[dict]:
-    """The ``count`` closest pairs over the run (and every pair below ``limit``), with the
-    time of closest approach; robots numbered from 1."""
-    p = run.X.reshape(len(run.t), per_pair.shape[0], 2)
-    return pairs_below(per_pair, limit, lambda i, j: float(
-        run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))]), count)
-
-
-def pairs_below(per_pair: np.ndarray, limit: float, when: Callable[[int, int], float],
-                count: int = 5) -> list[dict]:
-    """:func:`closest_pairs` from the per-pair minimum distances and ``when(i, j)``, the first
-    time pair (i, j) (0-based) attains its minimum."""
+    """The ``count`` closest pairs over the run (and every pair below ``limit``) from the
+    per-pair minimum distances, with ``when(i, j)`` the time of closest approach; robots
+    numbered from 1."""
     n = per_pair.shape[0]
     iu = np.triu_indices(n, 1)
     order = np.argsort(per_pair[iu])

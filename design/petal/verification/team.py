@@ -4,9 +4,19 @@ lines of the deployed loop."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import numpy as np
+
 from ..design import Design
 from ..simulation.result import SimulationResult
-from .metrics import closest_pairs, min_pair_distance, robot_pair
+from .metrics import (
+    approach_times,
+    closest_pair,
+    closest_pairs,
+    min_pair_distance,
+    robot_pair,
+)
 from .report import Check, LevelReport
 from .world import collision_check
 
@@ -16,15 +26,24 @@ def distance_checks(design: Design, run: SimulationResult,
     """``min-distance`` (≥ ``verify.min_distance``) and, on the nominal run, ``collision``;
     the figures: ``min_distance``, ``pair`` (robots from 1, None for one robot) and
     ``closest`` (:func:`petal.verification.metrics.closest_pairs`)."""
+    _, _, per_pair = min_pair_distance(run.X)
+    return pair_distance_checks(design, per_pair, approach_times(run), name)
+
+
+def pair_distance_checks(design: Design, per_pair: np.ndarray,
+                         when: Callable[[int, int], float],
+                         name: str = "min-distance") -> tuple[dict, list[Check]]:
+    """:func:`distance_checks` from the per-pair minimum distances (n × n) and ``when(i, j)``,
+    the time of each pair's closest approach (a recorded or a measured run)."""
     limit = design.verify.min_distance
-    dmin, pair, per_pair = min_pair_distance(run.X)
+    dmin, pair = closest_pair(per_pair)
     robots = robot_pair(design, pair)
     checks = [Check(name, dmin >= limit, dmin, limit,
                     f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair")]
     if name == "min-distance":
-        checks.append(collision_check(design, run, per_pair))
+        checks.append(collision_check(design, per_pair, when))
     figures = {"min_distance": dmin, "pair": robots,
-               "closest": closest_pairs(run, per_pair, limit)}
+               "closest": closest_pairs(per_pair, limit, when)}
     return figures, checks
 
 

@@ -73,14 +73,14 @@ def _subtrees(design: Design) -> list[Node]:
     return [node for node in design.topology.internal_nodes() if node is not design.topology.root]
 
 
-def collision_check(design: Design, run: SimulationResult | None, per_pair: np.ndarray,
-                    when: Callable[[int, int], float] | None = None) -> Check:
+def collision_check(design: Design, per_pair: np.ndarray,
+                    when: Callable[[int, int], float]) -> Check:
     """``collision``: min over the run of ‖p_i − p_j‖ − (r_i + r_j) ≥ 0 for every pair.
 
     ``per_pair`` is the n × n matrix of per-pair minimum distances (:func:`min_pair_distance`).
     The check's value is the closest pair's (by clearance) minimum distance, its limit r_i + r_j.
-    ``when(i, j)`` gives the time of a pair's closest approach (default: from ``run``'s
-    samples).
+    ``when(i, j)`` gives the time of a pair's closest approach (:func:`.metrics.approach_times`
+    on a recorded run).
     """
     n = design.n_robots
     if n < 2:
@@ -91,11 +91,7 @@ def collision_check(design: Design, run: SimulationResult | None, per_pair: np.n
     clearance = per_pair[iu] - reach[iu]
     k = int(np.argmin(clearance))
     i, j = int(iu[0][k]), int(iu[1][k])
-    if when is None:
-        p = positions(run)
-        at = float(run.t[int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))])
-    else:
-        at = when(i, j)
+    at = when(i, j)
     return Check("collision", bool(clearance[k] >= 0), float(per_pair[i, j]), float(reach[i, j]),
                  f"robots {i + 1} and {j + 1} (radii {radii[i]:g} m, {radii[j]:g} m) at "
                  f"t = {at:.4g} s; centre distance ≥ r_i + r_j between controlled points")
