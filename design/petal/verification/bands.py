@@ -92,13 +92,12 @@ def measured_band(t: np.ndarray, s: np.ndarray, reach: float | None,
     return float(np.abs(s[t >= start]).max()), label
 
 
-def team_window(run, levels) -> tuple[float, str]:
+def team_window(design: Design, t: np.ndarray, dt: float, levels) -> tuple[float, str]:
     """After every level reached (the latest reaching time plus the settling periods), or the
-    last quarter of the run when one did not."""
+    last quarter of the run (sample times ``t``) when one did not."""
     reach = [lv.reaching_time for lv in levels]
-    step = resolution(run.design, run.dt)
     latest = None if any(r is None for r in reach) else max(reach, default=0.0)
-    return window_start(run.t, latest, step)
+    return window_start(t, latest, resolution(design, dt))
 
 
 def switching_values(design: Design, s: np.ndarray,
@@ -148,7 +147,7 @@ def torque_figures(run, levels) -> dict:
     fractions of the control samples (overall and after reaching) and the peaks."""
     t_s, commanded = run.control_samples()
     applied = run.applied_samples()
-    start, label = team_window(run, levels)
+    start, label = team_window(run.design, run.t, run.dt, levels)
     after = t_s >= start
     steps = np.abs(np.diff(applied, axis=0))
     after_steps = steps[after[1:]] if len(steps) else steps

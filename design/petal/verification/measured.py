@@ -3,7 +3,7 @@
 integrated (``runtime/petal_measure.c``), without recording every step.
 
 Every check is verify's own function (``level_checks``, ``reaching_order_check``,
-``settled_checks``, ``collision_check``, ``world_frame_checks``, ``deployment_checks``,
+``settled_checks``, ``pair_distance_checks``, ``world_frame_checks``, ``deployment_checks``,
 ``limit_checks``, ``separation_check``, ``require_only``) and every summary line verify's own
 (``level_summary``, ``ratio_summary``, ``sampled_summary``, ``potential_figures``,
 ``annotate_bands``, ``eigen_figures_at``); what is computed here from the streamed reductions
@@ -12,8 +12,8 @@ instead of from the recorded samples is
 * :func:`level_reports`: the figures of ``levels.measure_levels`` (continuous branch), from the
   per-sample trace of each level (max/min |s|, V, the error norms, sign changes) and the
   per-component last exits from the reaching band;
-* :func:`torque_window`: ``bands.torque_figures`` with ``bands.team_window``;
-* the closest pairs, from the per-pair minima and the sample that first attains each.
+* :func:`torque_window`: ``bands.torque_figures`` over the same ``bands.team_window``;
+* the closest pairs' times, from the sample that first attains each pair's minimum.
 
 A measured run is continuous (every RK4 stage evaluates the law) and carries no safety filter
 (:func:`petal.simulation.streamed.supported`); verify records those runs. The tests
@@ -31,7 +31,7 @@ import numpy as np
 
 from ..design import Design
 from ..simulation.streamed import TRACE_FIELDS, Measures
-from .bands import annotate_bands, window_start
+from .bands import annotate_bands, team_window
 from .levels import (
     level_checks,
     level_report,
@@ -119,11 +119,9 @@ def level_reports(design: Design, m: Measures) -> list[LevelReport]:
     return out
 
 
-def torque_window(m: Measures, levels: list[LevelReport], dt: float) -> dict:
+def torque_window(design: Design, m: Measures, levels: list[LevelReport]) -> dict:
     """``bands.torque_figures`` of a continuous run (every sample is a control sample)."""
-    reach = [lv.reaching_time for lv in levels]
-    latest = None if any(r is None for r in reach) else max(reach, default=0.0)
-    start, label = window_start(m.t, latest, dt)
+    start, label = team_window(design, m.t, m.dt, levels)
     after = m.t >= start
     change = m.torque_change[1:][after[1:]]
     saturated = m.saturated > 0
@@ -171,7 +169,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
     ends = SimpleNamespace(t=m.t[[0, -1]], dt=dt, X=np.stack([m.outputs_first[:2 * n],
                                                               m.outputs_last[:2 * n]]))
     world, world_checks = world_frame_checks(design, ends)
-    torque = torque_window(m, levels, dt)
+    torque = torque_window(design, m, levels)
     facts = SimpleNamespace(design=design, dt=dt, control_period=0.0, diverged_at=None,
                             torque_limits=design.torque_limits)
     checks += more + world_checks + deployment_checks(facts, torque)
