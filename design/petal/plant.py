@@ -51,10 +51,26 @@ class Plant:
     output: ca.Function
     rhs: ca.Function
     torque_limits: tuple[float | None, ...] = ()
+    constants: tuple[float, ...] = ()
+    """A lifted plant's constants (:mod:`petal.lifted_plant`), the tail of its state: the
+    graph's constants, then the robots' offsets d (n); empty for a folded plant."""
+    offset_entries: tuple[int, ...] = ()
+    """A lifted plant's entries of its state holding each robot's offset d."""
+
+    @property
+    def core_states(self) -> int:
+        """Size of the physical state x (without a lifted plant's constants)."""
+        return (6 if self.state == "six-state" else 5) * len(self.robots)
 
     @property
     def n_states(self) -> int:
-        return (6 if self.state == "six-state" else 5) * len(self.robots)
+        return self.core_states + len(self.constants)
+
+    def offsets(self, x):
+        """The robots' offsets d_i: numbers, or a lifted plant's entries of its state ``x``."""
+        if not self.constants:
+            return [float(r.offset) for r in self.robots]
+        return [x[i] for i in self.offset_entries]
 
     def initial_state(self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
                       turn_rates: np.ndarray) -> np.ndarray:
@@ -62,13 +78,15 @@ class Plant:
         d = np.array([p.offset for p in self.robots])
         heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
+        constants = np.asarray(self.constants, float)
         if self.state == "wheel-axis":
             q = positions - d[:, None] * heading
-            return np.concatenate([q.ravel(), headings, speeds, turn_rates])
+            return np.concatenate([q.ravel(), headings, speeds, turn_rates, constants])
         pdot = speeds[:, None] * heading + (d * turn_rates)[:, None] * normal
         if self.state == "constraint-exact":
-            return np.concatenate([positions.ravel(), pdot.ravel(), headings])
-        return np.concatenate([positions.ravel(), pdot.ravel(), headings, turn_rates])
+            return np.concatenate([positions.ravel(), pdot.ravel(), headings, constants])
+        return np.concatenate([positions.ravel(), pdot.ravel(), headings, turn_rates,
+                               constants])
 
 
 def applied_torque(U: np.ndarray, limits: Sequence[float | None]) -> np.ndarray:

@@ -38,6 +38,7 @@ import numpy as np
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
 from ..host import HOST_FLAGS, WARNINGS, compile_shared, host_sources, without_banner
+from ..lifted_plant import lifted_for
 from ..plant import build_plant
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
 from ..verification.metrics import level_torques_function
@@ -73,9 +74,9 @@ def probe_function(design: Design, plant) -> ca.Function:
     parts += laws
     sin = [ca.sin(theta[i]) for i in range(n)]
     cos = [ca.cos(theta[i]) for i in range(n)]
-    parts.append(ca.vertcat(*[r.offset * thetadot[i] - (-sin[i] * Xdot[2 * i]
-                                                         + cos[i] * Xdot[2 * i + 1])
-                              for i, r in enumerate(plant.robots)]))
+    parts.append(ca.vertcat(*[d * thetadot[i] - (-sin[i] * Xdot[2 * i]
+                                                 + cos[i] * Xdot[2 * i + 1])
+                              for i, d in enumerate(plant.offsets(x))]))
     # the scale of the predicted band (λ‖Z_k‖∞ + ‖Ż_k‖∞) and the drift share's peak torque
     parts += [ca.vertcat(*design.cbt.forward([v[2 * i:2 * i + 2] for i in range(n)]))
               for v in (X, Xdot)]
@@ -128,7 +129,8 @@ class Measures:
     max |τ_drift| (:func:`~petal.verification.metrics.level_torques`' ``"drift"``);
     ``pair_min`` (n, n) per-pair minimum distances (symmetric, inf on the diagonal),
     ``pair_at`` their first sample; ``last_above`` (2n,) each component's last sample above
-    its band (−1: never); ``x_final`` the integrated state; ``dt``, ``state``."""
+    its band (−1: never); ``x_final`` the integrated plant state (without a lifted plant's
+    constants); ``dt``, ``state``."""
 
     t: np.ndarray
     trace: np.ndarray
@@ -165,12 +167,16 @@ class Measures:
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
-def measuring_library(design: Design, plant_robots) -> tuple[ctypes.CDLL, str, object]:
+def measuring_library(design: Design, plant_robots=None, plant=None
+                      ) -> tuple[ctypes.CDLL, str, object]:
     """Build (cached by content) and load the controller, plant, stepper, measuring loop and
-    probe of ``design`` with the plant's ``plant_robots``: (library, prefix, plant)."""
+    probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
+    lifted one): (library, prefix, plant)."""
     from ..cache import cached_build
 
-    plant = build_plant(tuple(plant_robots), design.simulation.state, design.torque_limits)
+    if plant is None:
+        plant = build_plant(tuple(plant_robots), design.simulation.state,
+                            design.torque_limits)
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
     extra = {**host_sources(design, plant, code.prefix, "double"),
              f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
@@ -197,11 +203,33 @@ _BUILDS: dict[str, tuple] = {}
 def library_for(design: Design, robots: tuple) -> tuple:
     """:func:`measuring_library`, remembered in this process per design and plant. The
     ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
-    loop), so a sweep that varies ``verify.*`` keys generates its code once."""
+    loop), so a sweep that varies ``verify.*`` keys generates its code once. A plant other
+    than the design's model runs on the design's lifted plant (:mod:`petal.lifted_plant`,
+    compiled once) with its own constants, the same bits as its own compiled plant; only a
+    plant whose constants fold to another structure is compiled itself."""
+    robots = tuple(robots)
+    if robots == tuple(design.robots):
+        return _remembered(design, "model", lambda: None, robots)
+    lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
+    if lifted is None:
+        return _remembered(design, [repr(r) for r in robots], lambda: None, robots)
+    lib, prefix, _ = lifted_library(design)
+    return lib, prefix, lifted
+
+
+def lifted_library(design: Design) -> tuple:
+    """The measuring library of ``design``'s lifted plant at the model's constants, remembered
+    in this process (built before a ``plant.*`` sweep forks its workers)."""
+    return _remembered(design, "lifted", lambda: lifted_for(
+        design.robots, design.simulation.state, design.torque_limits, design.robots),
+        tuple(design.robots))
+
+
+def _remembered(design: Design, which, plant, robots: tuple) -> tuple:
     source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    key = json.dumps([source, [repr(r) for r in robots]], sort_keys=True, default=str)
+    key = json.dumps([source, which], sort_keys=True, default=str)
     if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots)
+        _BUILDS[key] = measuring_library(design, robots, plant=plant())
     return _BUILDS[key]
 
 
@@ -281,4 +309,5 @@ def measure_run(design: Design, plant_robots=None, initial=None,
                     buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
                     buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                     float(buf["peaks"][0]), float(buf["peaks"][1]), float(buf["peaks"][2]),
-                    pair_min, pair_at, buf["last_above"], x, spec.dt, spec.state)
+                    pair_min, pair_at, buf["last_above"], x[:plant.core_states], spec.dt,
+                    spec.state)

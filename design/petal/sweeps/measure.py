@@ -6,8 +6,10 @@ Two roads lead to a row. A sweep measures its runs while they integrate
 every step); :func:`run_checks` is :func:`petal.verification.verify` itself on the compiled
 backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
 that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,
-column by column. A plant that differs from the model (``plant.*`` varied) is compiled once
-per distinct set of parameters (the build cache keys by the generated code).
+column by column. A plant that differs from the model (``plant.*`` varied) runs on the
+design's lifted plant, compiled once (:mod:`petal.lifted_plant`: its constants are part of the
+state), with the same bits as that plant compiled on its own; a sampled-data run compiles its
+plant (the build cache keys by the generated code).
 
 A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
 (vary ``plant.*`` instead), so it is dropped from the run's design (:func:`run_design`).
@@ -69,16 +71,19 @@ def run_design(design):
     return from_dict(source)
 
 
-def prepare(design) -> None:
+def prepare(design, lifted: bool = False) -> None:
     """Build (or load from the build cache) the compiled controller and nominal plant of
-    ``design`` in this process, before worker processes fork from it and inherit it."""
+    ``design`` in this process, before worker processes fork from it and inherit it; with
+    ``lifted`` (a sweep that varies ``plant.*``) also the lifted plant's library."""
     from ..host import build
-    from ..simulation.streamed import library_for, supported
+    from ..simulation.streamed import library_for, lifted_library, supported
 
     checked = run_design(design)
     build(checked)
     if supported(checked):
         library_for(checked, tuple(checked.robots))
+        if lifted:
+            lifted_library(checked)
 
 
 def run_checks(design, plant_robots, initial) -> RunOutcome:

@@ -145,7 +145,7 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         if missing and run_function is None:
             from .measure import prepare
 
-            prepare(design)
+            prepare(design, lifted=bool(spec.plant_keys))
         if missing:
             _run_batches(context, store, missing, n - len(missing), n, workers, dask, quiet)
         elif not quiet:

@@ -1,0 +1,127 @@
+"""The plant with its constants as runtime inputs: one compiled plant for every set of robot
+parameters (a model-mismatch sweep, ``plant.*`` varied, compiles nothing per run).
+
+The plant's ``output`` and ``rhs`` (:mod:`petal.plant`) are CasADi graphs in which the robot
+parameters m, I, d, R, r have been folded into constants. :func:`lift_constants` rebuilds such
+a graph with every *use* of a constant replaced by an input q_k; the graph is otherwise the
+same instruction for instruction, so evaluating it at q = the constants is the same IEEE
+operations on the same values: the same bits as the folded plant.
+
+Two parameter sets give the same lifted graph when folding built the same structure from them
+(it does, except where a folded value is exactly 0 or ±1 and CasADi simplifies the operation
+away, e.g. x·1 → x); :func:`constants_for` checks this instruction by instruction and returns
+None when it fails, and the caller then compiles that plant as before.
+
+The lifted :class:`~petal.plant.Plant` integrates the augmented state x̃ = [x, q, d]: the plant
+state x, the constants q and the robots' offsets d (for the measuring probe's constraint
+residual), with q̇ = 0 and ḋ = 0. RK4 keeps a state whose derivative is zero bit for bit
+(x + h·0 = x), so the C stepper, the measuring loop and the sampled loop need no new
+argument: the constants ride in the state the caller already passes (``Plant.initial_state``
+appends them).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from functools import cache
+
+import casadi as ca
+
+from .plant import Plant, build_plant
+from .robot import RobotParams
+
+
+def lift_constants(f: ca.Function) -> tuple[ca.Function, tuple[float, ...]]:
+    """(g, q): ``g(inputs..., q)`` is ``f`` with the k-th use of a constant read from ``q[k]``
+    (uses counted in the order of ``f``'s instructions), and ``q`` those constants."""
+    slots: list = [None] * max(f.sz_w(), 1)
+    constant_slot: dict[int, float] = {}
+    uses: list[float] = []
+    ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    outs = [ca.SX(f.sparsity_out(i)) for i in range(f.n_out())]
+    q_entries: list = []
+
+    def read(slot: int):
+        if slot in constant_slot:     # a use of a constant: a fresh input
+            uses.append(constant_slot[slot])
+            q_entries.append(ca.SX.sym(f"q_{len(uses) - 1}"))
+            return q_entries[-1]
+        return slots[slot]
+
+    for k in range(f.n_instructions()):
+        op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            constant_slot.pop(o[0], None)
+            slots[o[0]] = ins[a[0]].nz[a[1]]
+        elif op == ca.OP_OUTPUT:
+            outs[o[0]].nz[o[1]] = read(a[0])
+        elif op == ca.OP_CONST:
+            constant_slot[o[0]] = float(f.instruction_constant(k))
+        else:
+            operands = [read(s) for s in a if s >= 0]
+            constant_slot.pop(o[0], None)
+            slots[o[0]] = (ca.SX.unary(op, operands[0]) if len(operands) == 1
+                           else ca.SX.binary(op, operands[0], operands[1]))
+    q = ca.vertcat(*q_entries) if q_entries else ca.SX.sym("q", 0)
+    return ca.Function(f"{f.name()}_lifted", [*ins, q], outs), tuple(uses)
+
+
+def _skeleton(f: ca.Function) -> tuple:
+    """``f``'s instruction list (operation and operand slots), constants' values left out."""
+    return tuple((f.instruction_id(k), tuple(f.instruction_input(k)),
+                  tuple(f.instruction_output(k))) for k in range(f.n_instructions()))
+
+
+def lifted_plant(plant: Plant) -> Plant:
+    """``plant`` over the augmented state [x, q, d] (module docstring), at its own constants."""
+    g_out, q_out = lift_constants(plant.output)
+    g_rhs, q_rhs = lift_constants(plant.rhs)
+    n, core = len(plant.robots), plant.core_states
+    nq = len(q_out) + len(q_rhs)
+    x_aug, U = ca.SX.sym("x", core + nq + n), ca.SX.sym("U", 2 * n)
+    x, q = x_aug[:core], x_aug[core:core + nq]
+    outputs = g_out(x, q[:len(q_out)])
+    # q̇ = 0 and ḋ = 0 as dense zeros: the C rhs writes every entry of ẋ
+    xdot = ca.densify(ca.vertcat(g_rhs(x, U, q[len(q_out):]), ca.SX.zeros(nq + n, 1)))
+    output = ca.Function("plant_output", [x_aug], list(outputs), ["x"],
+                         ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x_aug, U], [xdot], ["x", "U"], ["xdot"])
+    constants = (*q_out, *q_rhs, *(float(r.offset) for r in plant.robots))
+    return replace(plant, output=output, rhs=rhs, constants=constants,
+                   offset_entries=_offset_entries(outputs[3], x_aug, core + nq))
+
+
+def _offset_entries(thetadot: ca.SX, x_aug: ca.SX, tail: int) -> tuple[int, ...]:
+    """Per robot, the state entry the probe reads d from. Where the plant's turn rate is
+    v / d (the constraint-exact state), it is that divisor's entry: in the folded plant the
+    probe's d and the divisor are one constant, and CasADi simplifies d·(v/d) to v; the
+    lifted graph must see one symbol there too to do the same. Else the tail entry of d."""
+    entries = []
+    for i in range(thetadot.numel()):
+        rate, entry = thetadot[i], tail + i
+        if rate.is_op(ca.OP_DIV) and rate.dep(1).is_symbolic():
+            entry = next(j for j in range(x_aug.numel())
+                         if ca.is_equal(rate.dep(1), x_aug[j]))
+        entries.append(entry)
+    return tuple(entries)
+
+
+@cache
+def _lifted_skeletons(robots: tuple[RobotParams, ...], state: str,
+                      torque_limits: tuple) -> tuple[Plant, tuple]:
+    nominal = lifted_plant(build_plant(robots, state, torque_limits))
+    return nominal, (_skeleton(nominal.output), _skeleton(nominal.rhs))
+
+
+def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: Sequence,
+               robots: Sequence[RobotParams]) -> Plant | None:
+    """The lifted plant of ``model_robots`` (the graph a library is compiled from) carrying
+    the constants of ``robots``, or None when the plant of ``robots`` folds to another
+    structure (then it must be compiled itself)."""
+    nominal, skeleton = _lifted_skeletons(tuple(model_robots), state, tuple(torque_limits))
+    other = lifted_plant(build_plant(tuple(robots), state, tuple(torque_limits)))
+    if (_skeleton(other.output), _skeleton(other.rhs)) != skeleton:
+        return None
+    return replace(nominal, robots=tuple(robots), constants=other.constants)
+
