@@ -16,6 +16,7 @@ import shutil
 import subprocess
 import tempfile
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,24 @@ from .stage import stage_source
 
 WARNINGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion"]
 HOST_FLAGS = ["-O2", "-fPIC", "-ffp-contract=off", "-fno-fast-math"]
+
+
+@cache
+def native_flags(cc: str = "cc") -> tuple[tuple[str, ...], str]:
+    """(flags, identity) that tune a build to this machine's CPU: ``-O3 -march=native`` and
+    the compiler's account of what native means here (``cc -march=native -Q --help=target``),
+    which goes into the build-cache key so that a cache shared by different machines (a
+    cluster's home folder) never hands one CPU's library to another. ``((), "")`` when the
+    compiler has no ``-march=native``. Contraction stays off (``-ffp-contract=off``), so the
+    results are the same bits as the ``-O2`` build's (tests/sweeps/test_tuned_build.py)."""
+    try:
+        proc = subprocess.run([cc, "-march=native", "-Q", "--help=target"],
+                              capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return (), ""
+    if proc.returncode != 0 or not proc.stdout:
+        return (), ""
+    return ("-O3", "-march=native"), hashlib.sha256(proc.stdout.encode()).hexdigest()
 
 
 HOST_BUILD_KIND = "host-build"

@@ -37,7 +37,7 @@ import numpy as np
 
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import HOST_FLAGS, WARNINGS, compile_shared, host_sources, without_banner
+from ..host import HOST_FLAGS, WARNINGS, compile_shared, host_sources, native_flags, without_banner
 from ..lifted_plant import lifted_for
 from ..plant import build_plant
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
@@ -167,11 +167,13 @@ class Measures:
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
-def measuring_library(design: Design, plant_robots=None, plant=None
+def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False
                       ) -> tuple[ctypes.CDLL, str, object]:
     """Build (cached by content) and load the controller, plant, stepper, measuring loop and
     probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
-    lifted one): (library, prefix, plant)."""
+    lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
+    (:func:`petal.host.native_flags`: the same bits, a longer compile, a faster run), as a
+    sweep does."""
     from ..cache import cached_build
 
     if plant is None:
@@ -187,9 +189,10 @@ def measuring_library(design: Design, plant_robots=None, plant=None
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
     for name in (*RUNTIME_SOURCES, *MEASURE_SOURCES):
         h.update((runtime_dir() / name).read_bytes())
-    h.update(" ".join(WARNINGS + HOST_FLAGS + ["double"]).encode())
+    flags, cpu = native_flags() if tuned else ((), "")
+    h.update(" ".join([*WARNINGS, *HOST_FLAGS, *flags, cpu, "double"]).encode())
     path = cached_build(h.hexdigest()[:32], {}, lambda folder: compile_shared(
-        code, "double", folder, extra_sources=extra,
+        code, "double", folder, extra_flags=list(flags), extra_sources=extra,
         runtime_sources=("petal_stepper.c", "petal_measure.c")))
     key = str(path)
     if key not in _LOADED:
@@ -229,7 +232,7 @@ def _remembered(design: Design, which, plant, robots: tuple) -> tuple:
     source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
     key = json.dumps([source, which], sort_keys=True, default=str)
     if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots, plant=plant())
+        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=True)
     return _BUILDS[key]
 
 
