@@ -19,10 +19,18 @@ size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
          (size_t)(2 * m->n_robots);
 }
 
+/* Offset in the probe's column of its first entry whose |max| over the run is a peak:
+ * dF_pot/dt with a potential, else the level torques; the peaks run to the column's end. */
+static size_t petal_peak_start(const petal_model *m, const petal_probe *p) {
+  return (size_t)(p->potential ? 4 : 3) * (size_t)(2 * m->n_robots);   /* U, s, e (, F_pot) */
+}
+
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
-  /* stepper, outputs Y (6n), probe (U first), previous signs (2n), applied U now, before */
+  /* stepper, outputs Y (6n), probe (U first), previous signs (2n), applied U now, before,
+   * the running |max| of each peak entry of the probe and of each applied and commanded U */
   return petal_work_size(m) + (size_t)(6 * m->n_robots) + petal_probe_size(m, p) +
-         (size_t)(6 * m->n_robots);
+         (size_t)(6 * m->n_robots) + (petal_probe_size(m, p) - petal_peak_start(m, p)) +
+         (size_t)(4 * m->n_robots);
 }
 
 /* |v| as numpy's abs (|-0| = +0), without a branch on the sign of a chattering s */
@@ -32,18 +40,16 @@ static petal_real petal_sign(petal_real v) {
   return (petal_real)((v > 0) - (v < 0));
 }
 
+/* Whether an output is non-finite or beyond the limit; no early exit, so that the loop is a
+ * few vector compares (a finite limit: NaN and inf fail the comparison too). */
 static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) {
-  int i;
+  int i, bad = 0;
   if (!isfinite(limit)) {
-    for (i = 0; i < count; ++i) {
-      if (!isfinite(Y[i])) return 1;
-    }
-    return 0;
+    for (i = 0; i < count; ++i) bad |= !isfinite(Y[i]);
+    return bad;
   }
-  for (i = 0; i < count; ++i) {   /* a finite limit: NaN and inf fail the comparison too */
-    if (!(petal_abs(Y[i]) <= limit)) return 1;
-  }
-  return 0;
+  for (i = 0; i < count; ++i) bad |= !(petal_abs(Y[i]) <= limit);
+  return bad;
 }
 
 static void petal_copy_reals(petal_real *dst, const petal_real *src, size_t count) {
@@ -53,7 +59,12 @@ static void petal_copy_reals(petal_real *dst, const petal_real *src, size_t coun
 
 typedef struct {
   petal_real *Y, *U, *P, *sign, *applied, *applied_before;
+  petal_real *peak;        /* per peak entry of P: max |P_i| over the samples so far */
+  petal_real *U_peak;      /* 2n max |U applied|, then 2n max |U commanded| */
 } petal_measure_work;
+
+/* m = max(m, v) as `if (v > m) m = v` (a NaN never wins), without a branch */
+static petal_real petal_max(petal_real m, petal_real v) { return v > m ? v : m; }
 
 /* Level l's trace of sample j: cell[f * stride] is its field f (the trace is column-major). */
 static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
@@ -71,14 +82,14 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
     const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
     const petal_real r = p->potential ? e[i] - F[i] / inv : e[i];
     const petal_real ra = petal_abs(r);
-    if (a > smax) smax = a;
-    if (a < smin) smin = a;
+    smax = petal_max(smax, a);
+    smin = a < smin ? a : smin;
     sum_sq += s[i] * s[i];
-    if (ra > rmax) rmax = ra;
+    rmax = petal_max(rmax, ra);
     r_sq += r * r;
     flips += (petal_real)(j > 0 && sg != sign[i]);   /* + 0 or + 1, exact */
     sign[i] = sg;
-    if (a > band) last_above[i] = j;
+    last_above[i] = a > band ? j : last_above[i];
   }
   /* the largest ||e|| of a 2-vector: sqrt is monotone, so the root of the largest square */
   for (i = lo + 1; i < hi; i += 2) {
@@ -94,29 +105,20 @@ static void petal_level_trace(const petal_probe *p, int l, int comps, const peta
   cell[6 * stride] = (petal_real)sqrt((double)pair_sq);
 }
 
-/* Peaks, the applied torques and, against the previous sample's (j > 0), the largest change
- * of one (cell[0]); cell[stride] = 1 if a wheel is saturated. */
-static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
-                        const petal_real U[], petal_measures *o, petal_real applied[],
-                        const petal_real before[], long j, petal_real cell[], long stride) {
-  const int n = m->n_robots, comps = 2 * n;
-  const petal_real *rate = P + 4 * comps, *tau = P + (p->potential ? 5 : 3) * comps;
-  petal_real applied_max = o->peaks[0], commanded_max = o->peaks[1], drift_max = o->peaks[2];
+/* The applied torques and, against the previous sample's (j > 0), the largest change of
+ * one (cell[0]); cell[stride] = 1 if a wheel is saturated. The peaks of the run are kept per
+ * entry (w->peak, w->U_peak: elementwise maxima, a vector loop) and reduced once at the end
+ * (petal_finish_peaks): a maximum does not depend on the order it is taken in. */
+static void petal_peaks(const petal_model *m, const petal_probe *p, petal_measure_work *w,
+                        long j, petal_real cell[], long stride) {
+  const int n = m->n_robots;
+  const size_t start = petal_peak_start(m, p), count = petal_probe_size(m, p) - start;
+  const petal_real *P = w->P + start, *U = w->U, *before = w->applied_before;
+  petal_real *peak = w->peak, *applied_peak = w->U_peak, *commanded_peak = w->U_peak + 2 * n;
   petal_real change = 0, saturated = 0;
-  int i, l;
-  for (l = 0; l < p->n_levels; ++l) {   /* maxima kept in locals: the same comparisons */
-    const petal_real *tau_l = tau + l * 2 * n;
-    petal_real rate_max = o->level_peaks[2 * l], tau_max = o->level_peaks[2 * l + 1];
-    for (i = p->first[l]; p->potential && i < p->first[l + 1]; ++i) {
-      if (petal_abs(rate[i]) > rate_max) rate_max = petal_abs(rate[i]);
-    }
-    for (i = 0; i < 2 * n; ++i) {
-      const petal_real a = petal_abs(tau_l[i]);
-      if (a > tau_max) tau_max = a;
-    }
-    o->level_peaks[2 * l] = rate_max;
-    o->level_peaks[2 * l + 1] = tau_max;
-  }
+  size_t e;
+  int i;
+  for (e = 0; e < count; ++e) peak[e] = petal_max(peak[e], petal_abs(P[e]));
   for (i = 0; i < 2 * n; ++i) {
     petal_real u = U[i];
     if (p->torque_limit) {
@@ -124,45 +126,45 @@ static void petal_peaks(const petal_model *m, const petal_probe *p, const petal_
       if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
     }
     {
-      const petal_real a = petal_abs(u), c = petal_abs(U[i]);
-      applied[i] = u;
-      if (a > applied_max) applied_max = a;
-      if (c > commanded_max) commanded_max = c;
-      if (j > 0 && petal_abs(u - before[i]) > change) {
-        change = petal_abs(u - before[i]);   /* sample 0 has no before */
-      }
-      if (c > a) saturated = 1;
+      const petal_real a = petal_abs(u), c = petal_abs(U[i]), d = petal_abs(u - before[i]);
+      w->applied[i] = u;
+      applied_peak[i] = petal_max(applied_peak[i], a);
+      commanded_peak[i] = petal_max(commanded_peak[i], c);
+      change = j > 0 && d > change ? d : change;   /* sample 0 has no before */
+      saturated = c > a ? 1 : saturated;
     }
   }
   cell[0] = change;
   cell[stride] = saturated;
-  for (i = 0; i < n; ++i) {
-    const petal_real drift = petal_abs(tau[p->n_levels * 2 * n + i]);
-    if (drift > drift_max) drift_max = drift;
-  }
-  o->peaks[0] = applied_max;
-  o->peaks[1] = commanded_max;
-  o->peaks[2] = drift_max;
 }
 
-/* max |Z|, max |Zdot| per level and max |tau_drift| (the P tail after the drift residual) */
-static void petal_scale_peaks(const petal_model *m, const petal_probe *p, const petal_real P[],
-                              petal_real peaks[]) {
-  const int n = m->n_robots, comps = 2 * n;
-  const petal_real *Z = P + (p->potential ? 5 : 3) * comps + p->n_levels * comps + n;
-  const petal_real *Zdot = Z + comps, *tau_drift = Zdot + comps;
-  int i, l;
-  for (l = 0; l < p->n_levels; ++l) {
-    for (i = p->first[l]; i < p->first[l + 1]; ++i) {
-      if (petal_abs(Z[i]) > peaks[2 * l]) peaks[2 * l] = petal_abs(Z[i]);
-      if (petal_abs(Zdot[i]) > peaks[2 * l + 1]) peaks[2 * l + 1] = petal_abs(Zdot[i]);
-    }
+static petal_real petal_max_of(const petal_real v[], int lo, int hi) {
+  petal_real best = 0;
+  int i;
+  for (i = lo; i < hi; ++i) best = petal_max(best, v[i]);
+  return best;
+}
+
+/* The run's peaks from the per-entry maxima: max |dF_pot/dt| (0 without) and max |tau_l| per
+ * level, max |U applied|, max |U commanded|, max constraint drift, max |Z|, max |Zdot| per
+ * level and max |tau_drift| (the column's layout: petal_measure.h). */
+static void petal_finish_peaks(const petal_model *m, const petal_probe *p,
+                               const petal_measure_work *w, petal_measures *o) {
+  const int n = m->n_robots, comps = 2 * n, L = p->n_levels;
+  const petal_real *rate = w->peak, *tau = w->peak + (p->potential ? comps : 0);
+  const petal_real *drift = tau + L * 2 * n, *Z = drift + n, *Zdot = Z + comps;
+  const petal_real *tau_drift = Zdot + comps;
+  int l;
+  for (l = 0; l < L; ++l) {
+    o->level_peaks[2 * l] = p->potential ? petal_max_of(rate, p->first[l], p->first[l + 1]) : 0;
+    o->level_peaks[2 * l + 1] = petal_max_of(tau + l * 2 * n, 0, 2 * n);
+    o->scale_peaks[2 * l] = petal_max_of(Z, p->first[l], p->first[l + 1]);
+    o->scale_peaks[2 * l + 1] = petal_max_of(Zdot, p->first[l], p->first[l + 1]);
   }
-  for (i = 0; i < comps; ++i) {
-    if (petal_abs(tau_drift[i]) > peaks[2 * p->n_levels]) {
-      peaks[2 * p->n_levels] = petal_abs(tau_drift[i]);
-    }
-  }
+  o->scale_peaks[2 * L] = petal_max_of(tau_drift, 0, comps);
+  o->peaks[0] = petal_max_of(w->U_peak, 0, 2 * n);
+  o->peaks[1] = petal_max_of(w->U_peak + 2 * n, 0, 2 * n);
+  o->peaks[2] = petal_max_of(drift, 0, n);
 }
 
 static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
@@ -174,10 +176,9 @@ static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) 
     for (b = a + 1; b < n; ++b) {
       const petal_real dx = X[2 * b] - xa, dy = X[2 * b + 1] - ya;
       const petal_real d2 = dx * dx + dy * dy;
-      if (j == 0 || d2 < pair_min[a * n + b]) {
-        pair_min[a * n + b] = d2;
-        pair_at[a * n + b] = j;
-      }
+      const int closer = j == 0 || d2 < pair_min[a * n + b];   /* selects, no branch */
+      pair_min[a * n + b] = closer ? d2 : pair_min[a * n + b];
+      pair_at[a * n + b] = closer ? j : pair_at[a * n + b];
     }
   }
 }
@@ -192,9 +193,7 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
     petal_level_trace(p, l, comps, w->P, w->sign, j, cell + PETAL_TRACE_PER_LEVEL * l * stride,
                       stride, o->last_above);
   }
-  petal_peaks(m, p, w->P, w->U, o, w->applied, w->applied_before, j,
-              cell + (width - 2) * stride, stride);
-  petal_scale_peaks(m, p, w->P, o->scale_peaks);
+  petal_peaks(m, p, w, j, cell + (width - 2) * stride, stride);
   swap = w->applied_before;
   w->applied_before = w->applied;
   w->applied = swap;
@@ -205,6 +204,7 @@ static void petal_sample(const petal_model *m, const petal_probe *p, long j, int
   }
   if (j == o->mid_sample) petal_copy_reals(o->outputs_mid, w->Y, (size_t)(6 * n));
   if (last) {
+    petal_finish_peaks(m, p, w, o);
     petal_copy_reals(o->probe_last, w->P, petal_probe_size(m, p));
     petal_copy_reals(o->outputs_last, w->Y, (size_t)(6 * n));
   }
@@ -219,8 +219,10 @@ static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real
   int i;
   p->probe(t, x, w->Y, w->P, k1);
   if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
-  for (i = 0; i < 2 * n; ++i) {
-    if (!isfinite(w->P[i])) return PETAL_ERR_NONFINITE_OUTPUT;
+  {
+    int finite = 1;
+    for (i = 0; i < 2 * n; ++i) finite &= isfinite(w->P[i]) != 0;
+    if (!finite) return PETAL_ERR_NONFINITE_OUTPUT;
   }
   w->U = w->P;
   return PETAL_OK;
@@ -286,10 +288,14 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   w.sign = w.P + petal_probe_size(m, p);
   w.applied = w.sign + 2 * n;
   w.applied_before = w.applied + 2 * n;
+  w.peak = w.applied_before + 2 * n;
+  w.U_peak = w.peak + (petal_probe_size(m, p) - petal_peak_start(m, p));
   for (i = 0; i < 2 * n; ++i) o->last_above[i] = -1;
   for (i = 0; i < 2 * p->n_levels; ++i) o->level_peaks[i] = 0;
   for (i = 0; i < 3; ++i) o->peaks[i] = 0;
   for (i = 0; i < 2 * p->n_levels + 1; ++i) o->scale_peaks[i] = 0;
+  for (i = 0; i < (int)(petal_probe_size(m, p) - petal_peak_start(m, p)); ++i) w.peak[i] = 0;
+  for (i = 0; i < 4 * n; ++i) w.U_peak[i] = 0;
   o->samples = 0;
   for (k = 0; k < n_steps; ++k) {
     if (k % record_every == 0) {

@@ -58,9 +58,10 @@ def stage_source(design: Design, plant: Plant, prefix: str, precision: str) -> s
               "  const petal_real t_in[1] = {t};"]
     lines += emit_body(f, precision, "petal_real", ["t_in", "x"], ["Y", "U", "xdot"])
     lines += ["}", "",
+              "/* no early exit: the loop is a few vector compares */",
               f"static int {prefix}_stage_finite(const petal_real v[], int n) {{",
-              "  int i;", "  for (i = 0; i < n; ++i) {", "    if (!isfinite(v[i])) return 0;",
-              "  }", "  return 1;", "}", "",
+              "  int i, finite = 1;", "  for (i = 0; i < n; ++i) finite &= isfinite(v[i]) != 0;",
+              "  return finite;", "}", "",
               "/* Y = output(x), U = control(t, Y), xdot = rhs(x, U), with control's guards. */",
               f"static int {prefix}_stage(petal_real t, const petal_real x[], petal_real Y[],",
               "    petal_real U[], petal_real xdot[]) {",

@@ -34,7 +34,7 @@ int main(void) {
   const petal_real band[L] = {BAND}, lam[L] = {LAMBDA}, limit[2 * N] = {LIMIT};
   petal_probe probe;
   petal_measures out;
-  petal_real x0[NS], xa[NS], xb[NS], xc[NS], work[8 * N + 5 * NS + 12 * N + PROBE + 64];
+  petal_real x0[NS], xa[NS], xb[NS], xc[NS], work[8 * N + 5 * NS + 16 * N + 2 * PROBE + 64];
   petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], om[6 * N], lp[2 * L], peaks[3];
   petal_real scale[2 * L + 1], pmin[N * N];
   long pat[N * N], above[2 * N], done = 0;
