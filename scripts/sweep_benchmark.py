@@ -14,9 +14,9 @@ Four commands run one after the other, each in its own process (so each pays its
 3. the same ``petal sweep`` again, which finds every run done and computes nothing.
 
 Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
-stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`)
-and one ``verify(design, backend="c")`` recorded and measured, so the per-run costs compare
-within one run.
+stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`,
+on the CPU-tuned build that a sweep of 200 runs or more uses) and one ``verify(design,
+backend="c")`` recorded and measured, so the per-run costs compare within one run.
 
 It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
 ``petal verify`` to one sweep run, and the in-process costs. The machine's load during the run
@@ -110,7 +110,7 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     from petal.verification import verify
 
     design = petal_package.load(name)
-    prepare(design)
+    prepare(design, tuned=True)
     lib = build(design)
     spec = design.simulation
     start = spec.initial or default_initial(design)
@@ -118,7 +118,7 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
                                  start.turn_rates)
     steps = int(round(spec.t_final / spec.dt))
     jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
-            "measured": lambda: run_streamed(design, None, None),
+            "measured": lambda: run_streamed(design, None, None, tuned=True),
             "verify": lambda: verify(design, backend="c"),
             "verify-measured": lambda: verify(design, backend="c", record=False)}
     best = {}

@@ -20,7 +20,7 @@ def test_the_tuned_build_measures_the_same_bits(name, monkeypatch):
     assert plain[0]._name != tuned[0]._name and cpu   # two libraries, the CPU in the key
     runs = {}
     for which, lib in (("plain", plain), ("tuned", tuned)):
-        monkeypatch.setattr(streamed, "library_for", lambda design, robots, lib=lib: lib)
+        monkeypatch.setattr(streamed, "library_for", lambda design, robots, tuned, lib=lib: lib)
         runs[which] = streamed.measure_run(design, t_final=1.0)
     for field in ("trace", "probe_first", "probe_last", "pair_min", "x_final"):
         assert np.array_equal(getattr(runs["plain"], field), getattr(runs["tuned"], field))

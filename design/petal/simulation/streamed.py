@@ -203,36 +203,37 @@ def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool
 _BUILDS: dict[str, tuple] = {}
 
 
-def library_for(design: Design, robots: tuple) -> tuple:
+def library_for(design: Design, robots: tuple, tuned: bool = False) -> tuple:
     """:func:`measuring_library`, remembered in this process per design and plant. The
     ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
     loop), so a sweep that varies ``verify.*`` keys generates its code once. A plant other
     than the design's model runs on the design's lifted plant (:mod:`petal.lifted_plant`,
     compiled once) with its own constants, the same bits as its own compiled plant; only a
-    plant whose constants fold to another structure is compiled itself."""
+    plant whose constants fold to another structure is compiled itself. ``tuned``: the build
+    for this CPU (:func:`petal.host.native_flags`)."""
     robots = tuple(robots)
     if robots == tuple(design.robots):
-        return _remembered(design, "model", lambda: None, robots)
+        return _remembered(design, "model", lambda: None, robots, tuned)
     lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
     if lifted is None:
-        return _remembered(design, [repr(r) for r in robots], lambda: None, robots)
-    lib, prefix, _ = lifted_library(design)
+        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned)
+    lib, prefix, _ = lifted_library(design, tuned)
     return lib, prefix, lifted
 
 
-def lifted_library(design: Design) -> tuple:
+def lifted_library(design: Design, tuned: bool = False) -> tuple:
     """The measuring library of ``design``'s lifted plant at the model's constants, remembered
     in this process (built before a ``plant.*`` sweep forks its workers)."""
     return _remembered(design, "lifted", lambda: lifted_for(
         design.robots, design.simulation.state, design.torque_limits, design.robots),
-        tuple(design.robots))
+        tuple(design.robots), tuned)
 
 
-def _remembered(design: Design, which, plant, robots: tuple) -> tuple:
+def _remembered(design: Design, which, plant, robots: tuple, tuned: bool) -> tuple:
     source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    key = json.dumps([source, which], sort_keys=True, default=str)
+    key = json.dumps([source, which, tuned], sort_keys=True, default=str)
     if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=True)
+        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned)
     return _BUILDS[key]
 
 
@@ -242,17 +243,20 @@ def sample_times(n_steps: int, dt: float, record_every: int) -> np.ndarray:
 
 
 def measure_run(design: Design, plant_robots=None, initial=None,
-                t_final: float | None = None, remembered: bool = True) -> Measures | None:
+                t_final: float | None = None, remembered: bool = True,
+                tuned: bool = False) -> Measures | None:
     """Measure one run of ``design`` (module docstring) to ``t_final`` (default the
     design's); ``None`` when the run diverged or the controller refused a non-finite value
     (the caller then runs verify, which reports it). ``remembered=False`` generates the code
     again rather than reuse this process's build of the same design (:func:`library_for`),
-    as verify does: the library is then the one of the code generated now."""
+    as verify does: the library is then the one of the code generated now. ``tuned``: on
+    the build for this CPU (a sweep's; the same bits)."""
     from .closed_loop import step_count
 
     spec = design.simulation
     robots = tuple(plant_robots or design.robots)
-    lib, prefix, plant = (library_for if remembered else measuring_library)(design, robots)
+    lib, prefix, plant = (library_for(design, robots, tuned) if remembered
+                          else measuring_library(design, robots, tuned=tuned))
     initial = initial or spec.initial or default_initial(design)
     x = np.ascontiguousarray(plant.initial_state(initial.positions, initial.headings,
                                                  initial.speeds, initial.turn_rates), float)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +31,9 @@ from .worker import SweepContext, apply_design_overrides
 
 SUMMARY = "summary.json"
 PLOTS = "plots"
+TUNED_RUNS = 200
+"""A sweep computing at least this many runs compiles its measuring library for the CPU
+(:func:`petal.host.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster runs)."""
 MAX_CHECKED_VALUES = 50
 
 
@@ -145,7 +148,9 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         if missing and run_function is None:
             from .measure import prepare
 
-            prepare(design, lifted=bool(spec.plant_keys))
+            # a CPU-tuned build pays its longer compile back only over many runs
+            context = replace(context, tuned=len(missing) >= TUNED_RUNS)
+            prepare(design, lifted=bool(spec.plant_keys), tuned=context.tuned)
         if missing:
             _run_batches(context, store, missing, n - len(missing), n, workers, dask, quiet)
         elif not quiet:

@@ -21,12 +21,13 @@ from .sampling import RunInputs, draw_run_inputs
 RunFunction = Callable[[Any, tuple, Any], Any]
 
 
-def default_run_function(design, plant_robots, initial):
+def default_run_function(design, plant_robots, initial, tuned: bool = False):
     """Simulate and check one run with the compiled C closed loop, measured while it
-    integrates (:func:`petal.sweeps.streamed_checks.run_streamed`)."""
+    integrates (:func:`petal.sweeps.streamed_checks.run_streamed`); ``tuned``: on the
+    library compiled for this CPU."""
     from .streamed_checks import run_streamed
 
-    return run_streamed(design, plant_robots, initial)
+    return run_streamed(design, plant_robots, initial, tuned=tuned)
 
 
 def apply_design_overrides(design, overrides: dict[str, Any]):
@@ -66,6 +67,8 @@ class SweepContext:
     spec: SweepSpec
     run_function: RunFunction | None = None
     override_function: Callable[[Any, dict], Any] | None = None
+    tuned: bool = False
+    """The default run function measures on a build tuned to the CPU (the same bits)."""
 
     def prepare(self, inputs: RunInputs) -> tuple[Any, tuple, Any]:
         """(design with the run's overrides, plant robots, initial state) for one run."""
@@ -81,9 +84,9 @@ class SweepContext:
         """Run ``index``: draw its inputs, run it, record it."""
         inputs = draw_run_inputs(self.design, self.spec, index)
         design, robots, initial = self.prepare(inputs)
-        function = self.run_function or default_run_function
         try:
-            outcome = function(design, robots, initial)
+            outcome = (self.run_function(design, robots, initial) if self.run_function
+                       else default_run_function(design, robots, initial, self.tuned))
         except PetalError as exc:
             raise type(exc)(f"sweep run {index}: {exc}") from exc
         except Exception as exc:
