@@ -41,6 +41,7 @@ def cdf_figure(table, figures: list[str] | None = None):
         ax.step(values, np.arange(1, len(values) + 1) / max(len(values), 1), where="post")
         ax.set_xlabel(name)
         ax.set_ylabel("fraction of runs ≤ x")
+        ax.locator_params(axis="x", nbins=5)
         ax.grid(alpha=0.3)
     fig.suptitle(f"{table.num_rows} runs: empirical CDFs")
     return fig
@@ -112,7 +113,12 @@ def write_plots(table, spec: SweepSpec, directory: str | Path) -> list[Path]:
 def _grid(Figure, panels: int):
     cols = min(3, max(panels, 1))
     rows = -(-max(panels, 1) // cols)
-    fig = Figure(figsize=(4.2 * cols, 3.2 * rows), layout="constrained")
+    width, height = max(4.2 * cols, 7.0), 3.2 * rows + 0.4
+    fig = Figure(figsize=(width, height))
+    # fixed margins in inches: a constrained layout costs about a second per figure
+    fig.subplots_adjust(left=0.75 / width, right=1 - 0.2 / width, bottom=0.6 / height,
+                        top=1 - 0.65 / height, wspace=0.75 * cols / width,
+                        hspace=0.9 * rows / height)
     axes = fig.subplots(rows, cols, squeeze=False).ravel()
     for ax in axes[panels:]:
         fig.delaxes(ax)

@@ -41,7 +41,10 @@ def decay_rate(t: np.ndarray, err_norm: np.ndarray, start: float, floor: float) 
     tt, yy = t[seg[0]:seg[1]], np.log(err_norm[seg[0]:seg[1]])
     if len(tt) < 10 or tt[-1] - tt[0] <= 0:
         return None
-    return float(-np.polyfit(tt, yy, 1)[0])
+    # the least-squares slope in centred form (what polyfit(tt, yy, 1) solves, without its
+    # SVD: a sweep fits three of these per run over up to 200,000 samples)
+    centred = tt - tt.mean()
+    return float(-np.dot(centred, yy - yy.mean()) / np.dot(centred, centred))
 
 
 def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray]:
