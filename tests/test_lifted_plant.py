@@ -80,3 +80,24 @@ def test_a_mismatch_run_measures_on_one_library_with_the_compiled_plants_bits(mo
             assert np.array_equal(getattr(lifted, field), getattr(compiled, field)), field
         assert np.array_equal(lifted.x_final, compiled.x_final)
     assert sum(built) == 1    # the lifted library, once (besides the compiled replays)
+
+
+@pytest.mark.parametrize("sets", [[], ["simulation.control_period=0.002"]])
+def test_host_builds_of_other_plants_share_the_lifted_library(sets):
+    """The compiled backend runs a mismatched plant (continuous and sampled-data) on the
+    model's lifted plant: one library for every plant, the CasADi backend's states bit for
+    bit (the CasADi backend folds each plant's constants, as its own compiled plant would)."""
+    from petal.cli import load_with_overrides
+    from petal.host import build
+    from petal.simulation import simulate
+
+    design = load_with_overrides("sarkar-kar-3x3", ["simulation.dt=0.001", *sets])
+    libs = set()
+    for seed in (4, 5):
+        robots = perturbed(design.robots, seed, ("mass", "inertia", "offset"))
+        libs.add(str(build(design, plant_robots=robots).path))
+        c = simulate(design, t_final=0.5, plant_robots=robots, backend="c")
+        py = simulate(design, t_final=0.5, plant_robots=robots, backend="casadi")
+        for field in ("X", "Xdot", "theta", "U", "x_final"):
+            assert np.array_equal(getattr(c, field), getattr(py, field)), field
+    assert len(libs) == 1

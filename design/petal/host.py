@@ -30,6 +30,7 @@ from .codegen import ERR_NONFINITE_OUTPUT as NONFINITE_OUTPUT
 from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
 from .errors import BuildError, ToolchainError
+from .lifted_plant import lifted_for
 from .plant import Plant, build_plant
 from .runtime_files import RUNTIME_SOURCES, runtime_dir
 from .stage import stage_source
@@ -98,9 +99,17 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     With ``out_dir`` the sources and the library are built in a private temporary folder and
     published into ``out_dir`` only when the build succeeded (a failed build leaves nothing);
     a non-empty ``out_dir`` that is not a previous host build is refused unless ``force``.
+
+    A cached double build of a plant other than the design's model compiles the model's
+    lifted plant (:mod:`petal.lifted_plant`: the plant's constants are runtime inputs carried
+    in the state, the same bits as that plant compiled on its own), so that every such plant
+    (uncertainty seeds, a ``plant.*`` sweep of sampled-data runs) shares one library.
     """
-    plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state,
-                        design.torque_limits)
+    robots = tuple(plant_robots or design.robots)
+    state = state or design.simulation.state
+    plant = build_plant(robots, state, design.torque_limits)
+    if out_dir is None and precision == "double" and robots != tuple(design.robots):
+        plant = lifted_for(design.robots, state, design.torque_limits, robots) or plant
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     extra = host_sources(design, plant, code.prefix, precision)
     if out_dir is not None:
@@ -231,7 +240,7 @@ class CompiledDesign:
         ``stop_on_nonfinite`` a controller that refuses a non-finite state ends the run with
         the records made so far (a diverged run) instead of raising."""
         _check_run_args(dt, n_steps, record_every, chunk)
-        x = self._arr(x, self.plant.n_states, "x").copy()
+        x = self.full_state(x)
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
         n, chunks, k = self.n, [], 0
         while k < n_steps:
@@ -246,7 +255,7 @@ class CompiledDesign:
             if rc in (NONFINITE_INPUT, NONFINITE_OUTPUT) and stop_on_nonfinite:
                 kept = record_rows(done.value, phase, record_every)
                 chunks.append({key: v[:kept].astype(np.float64) for key, v in rec.items()})
-                return chunks, x.astype(np.float64)
+                return chunks, self.plant_state(x)
             if rc != 0:
                 raise RuntimeError(f"petal_simulate failed with code {rc} at step "
                                    f"{k + done.value}")
@@ -254,7 +263,19 @@ class CompiledDesign:
             k += steps
             if progress is not None:
                 progress.update(k * dt)
-        return chunks, x.astype(np.float64)
+        return chunks, self.plant_state(x)
+
+    def full_state(self, x) -> np.ndarray:
+        """The state the library integrates from the plant state ``x``: a lifted plant's
+        constants appended (:mod:`petal.lifted_plant`), a contiguous copy."""
+        a = np.asarray(x)
+        if self.plant.constants and a.shape == (self.plant.core_states,):
+            a = np.concatenate([a, self.plant.constants])
+        return self._arr(a, self.plant.n_states, "x").copy()
+
+    def plant_state(self, x: np.ndarray) -> np.ndarray:
+        """The plant state of an integrated state (a lifted plant's constants dropped)."""
+        return x[:self.plant.core_states].astype(np.float64)
 
     def simulate(self, x0, dt: float, n_steps: int, record_every: int = 1) -> dict:
         """Records (X, Xdot, theta, thetadot, U at every record_every-th step) and x_final."""

@@ -151,7 +151,7 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
     size.restype, size.argtypes = ctypes.c_size_t, [ptr, ctypes.c_long]
     sensing = design.simulation.sensing
     work = np.zeros(size(lib._model_addr, sensing.delay))
-    x = np.ascontiguousarray(x, float).copy()
+    x = lib.full_state(x)
     noise = None if noise is None else np.ascontiguousarray(noise)
     chunks, samples = [], []
     for j, count, phase in loop.chunks():
@@ -177,7 +177,7 @@ def _run_c(design, plant, x, dt, m, loop, noise, bar):
         bar.update((j + count) * m * dt)
         if diverged or first_bad_row(rec) is not None:
             break
-    return chunks, samples, x
+    return chunks, samples, lib.plant_state(x)
 
 
 def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.ndarray:
