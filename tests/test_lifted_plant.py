@@ -101,3 +101,13 @@ def test_host_builds_of_other_plants_share_the_lifted_library(sets):
         for field in ("X", "Xdot", "theta", "U", "x_final"):
             assert np.array_equal(getattr(c, field), getattr(py, field)), field
     assert len(libs) == 1
+
+
+def test_the_lifted_graphs_constants_are_the_plants_constant_uses():
+    from petal.lifted_plant import constant_uses
+
+    plant = build_plant(perturbed(petal.load("sarkar-kar-3x3").robots, 8), "six-state",
+                        (2.0,) * 9)
+    lifted = lifted_plant(plant)
+    uses = constant_uses(plant.output)[1] + constant_uses(plant.rhs)[1]
+    assert lifted.constants == (*uses, *(r.offset for r in plant.robots))

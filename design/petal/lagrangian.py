@@ -312,7 +312,7 @@ def casadi_dynamics(params: Any, theta: Any, thetadot: Any, qdot: Any,
     theta, thetadot = _casadi_vector(theta, 1, "theta"), _casadi_vector(thetadot, 1, "thetadot")
     env = _casadi_env(params, theta, thetadot, qdot[0], qdot[1], torque)
     memo: dict[tuple, Any] = {}
-    xdd, ydd, thdd = (casadi_from_tree(c, env, memo) for c in acceleration_model().axis)
+    xdd, ydd, thdd = (casadi_from_tree(c, env, memo) for c in _frozen_trees().axis)
     return ca.vertcat(xdd, ydd), thdd
 
 
@@ -331,7 +331,17 @@ def casadi_point_acceleration(params: Any, theta: Any, thetadot: Any, pdot: Any,
     y0dot = pdot[1] - d * thetadot * ca.cos(theta)
     env = _casadi_env(params, theta, thetadot, x0dot, y0dot, torque)
     memo: dict[tuple, Any] = {}
-    return ca.vertcat(*(casadi_from_tree(c, env, memo) for c in acceleration_model().point))
+    return ca.vertcat(*(casadi_from_tree(c, env, memo) for c in _frozen_trees().point))
+
+
+@cache
+def _frozen_trees() -> AccelerationModel:
+    """:func:`acceleration_model` with its trees as nested tuples, converted once."""
+    from .sympy_store import frozen
+
+    model = acceleration_model()
+    return AccelerationModel(tuple(frozen(t) for t in model.axis),
+                             tuple(frozen(t) for t in model.point))
 
 
 @cache

@@ -67,10 +67,35 @@ def lift_constants(f: ca.Function) -> tuple[ca.Function, tuple[float, ...]]:
     return ca.Function(f"{f.name()}_lifted", [*ins, q], outs), tuple(uses)
 
 
-def _skeleton(f: ca.Function) -> tuple:
-    """``f``'s instruction list (operation and operand slots), constants' values left out."""
-    return tuple((f.instruction_id(k), tuple(f.instruction_input(k)),
-                  tuple(f.instruction_output(k))) for k in range(f.n_instructions()))
+def constant_uses(f: ca.Function) -> tuple[tuple, tuple[float, ...]]:
+    """(structure, values) of ``f``: its instructions with each operand named by the
+    instruction that computed it, or as a constant, and the constants' values use by use (the
+    order of :func:`lift_constants`'s q). Two plants with one structure run on one lifted
+    graph; CasADi's sharing of equal constants does not change the structure."""
+    constant: dict[int, float] = {}
+    producer: dict[int, int] = {}
+    structure: list[tuple] = []
+    values: list[float] = []
+    for k in range(f.n_instructions()):
+        op, a, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_CONST:
+            constant[o[0]] = float(f.instruction_constant(k))
+            continue
+        if op == ca.OP_INPUT:
+            structure.append((op, a[0], a[1]))
+        else:
+            operands = []
+            for slot in (a[:1] if op == ca.OP_OUTPUT else [s for s in a if s >= 0]):
+                if slot in constant:
+                    values.append(constant[slot])
+                    operands.append(-1)
+                else:
+                    operands.append(producer[slot])
+            structure.append((op, tuple(operands), tuple(o) if op == ca.OP_OUTPUT else ()))
+        if op != ca.OP_OUTPUT:
+            producer[o[0]] = len(structure) - 1
+            constant.pop(o[0], None)
+    return tuple(structure), tuple(values)
 
 
 def lifted_plant(plant: Plant) -> Plant:
@@ -108,10 +133,11 @@ def _offset_entries(thetadot: ca.SX, x_aug: ca.SX, tail: int) -> tuple[int, ...]
 
 
 @cache
-def _lifted_skeletons(robots: tuple[RobotParams, ...], state: str,
-                      torque_limits: tuple) -> tuple[Plant, tuple]:
-    nominal = lifted_plant(build_plant(robots, state, torque_limits))
-    return nominal, (_skeleton(nominal.output), _skeleton(nominal.rhs))
+def _lifted_model(robots: tuple[RobotParams, ...], state: str,
+                  torque_limits: tuple) -> tuple[Plant, tuple]:
+    folded = build_plant(robots, state, torque_limits)
+    structure = (constant_uses(folded.output)[0], constant_uses(folded.rhs)[0])
+    return lifted_plant(folded), structure
 
 
 def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: Sequence,
@@ -119,9 +145,12 @@ def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: S
     """The lifted plant of ``model_robots`` (the graph a library is compiled from) carrying
     the constants of ``robots``, or None when the plant of ``robots`` folds to another
     structure (then it must be compiled itself)."""
-    nominal, skeleton = _lifted_skeletons(tuple(model_robots), state, tuple(torque_limits))
-    other = lifted_plant(build_plant(tuple(robots), state, tuple(torque_limits)))
-    if (_skeleton(other.output), _skeleton(other.rhs)) != skeleton:
+    nominal, structure = _lifted_model(tuple(model_robots), state, tuple(torque_limits))
+    folded = build_plant(tuple(robots), state, tuple(torque_limits))
+    (out_structure, out_values), (rhs_structure, rhs_values) = (
+        constant_uses(folded.output), constant_uses(folded.rhs))
+    if (out_structure, rhs_structure) != structure:
         return None
-    return replace(nominal, robots=tuple(robots), constants=other.constants)
+    constants = (*out_values, *rhs_values, *(float(r.offset) for r in robots))
+    return replace(nominal, robots=tuple(robots), constants=constants)
 

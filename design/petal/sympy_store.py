@@ -110,8 +110,9 @@ def casadi_from_tree(tree: list, env: dict[str, Any], memo: dict[tuple, Any]) ->
     """A tree (checked by the caller) rebuilt from CasADi operations (SX, MX or numbers in
     ``env``, by symbol name), node for node in the SymPy expression's argument order;
     ``memo`` shares repeated subexpressions (equal subtrees, as SymPy's structural
-    equality)."""
-    key = _frozen(tree)
+    equality). A tree given as nested tuples (:func:`frozen`) is its own memo key, hashed
+    by Python instead of converted at every node."""
+    key = tree if isinstance(tree, tuple) else _frozen(tree)
     if key in memo:
         return memo[key]
     kind, args = tree[0], tree[1:]
@@ -129,7 +130,7 @@ def casadi_from_tree(tree: list, env: dict[str, Any], memo: dict[tuple, Any]) ->
     elif kind == "pow":
         base, exponent = args
         b = casadi_from_tree(base, env, memo)
-        if exponent == ["int", -1]:
+        if list(exponent) == ["int", -1]:
             value = 1.0 / b
         elif exponent[0] == "int" and exponent[1] > 0:
             value = b ** int(exponent[1])
@@ -141,6 +142,11 @@ def casadi_from_tree(tree: list, env: dict[str, Any], memo: dict[tuple, Any]) ->
         raise TreeError(f"sympy_store: no CasADi translation for node {kind[:20]!r}")
     memo[key] = value
     return value
+
+
+def frozen(tree: list) -> tuple:
+    """A tree as nested tuples (hashable: its own memo key in :func:`casadi_from_tree`)."""
+    return _frozen(tree)
 
 
 def _frozen(tree: Any) -> Any:
