@@ -45,8 +45,9 @@ def native_flags(cc: str = "cc") -> tuple[tuple[str, ...], str]:
     the compiler's account of what native means here (``cc -march=native -Q --help=target``),
     which goes into the build-cache key so that a cache shared by different machines (a
     cluster's home folder) never hands one CPU's library to another. ``((), "")`` when the
-    compiler has no ``-march=native``. Contraction stays off (``-ffp-contract=off``), so the
-    results are the same bits as the ``-O2`` build's (tests/sweeps/test_tuned_build.py)."""
+    compiler cannot report it (no ``-march=native``, or not GCC's ``--help=target``).
+    Contraction stays off (``-ffp-contract=off``), so the results are the same bits as the
+    ``-O2`` build's (tests/sweeps/test_tuned_build.py)."""
     try:
         proc = subprocess.run([cc, "-march=native", "-Q", "--help=target"],
                               capture_output=True, text=True, timeout=30)
