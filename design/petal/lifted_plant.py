@@ -112,8 +112,8 @@ def lifted_plant(plant: Plant) -> Plant:
     output = ca.Function("plant_output", [x_aug], list(outputs), ["x"],
                          ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x_aug, U], [xdot], ["x", "U"], ["xdot"])
-    constants = (*q_out, *q_rhs, *(float(r.offset) for r in plant.robots))
-    return replace(plant, output=output, rhs=rhs, constants=constants,
+    return replace(plant, output=output, rhs=rhs,
+                   constants=_state_tail(q_out, q_rhs, plant.robots),
                    offset_entries=_offset_entries(outputs[3], x_aug, core + nq))
 
 
@@ -151,6 +151,11 @@ def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: S
         constant_uses(folded.output), constant_uses(folded.rhs))
     if (out_structure, rhs_structure) != structure:
         return None
-    constants = (*out_values, *rhs_values, *(float(r.offset) for r in robots))
-    return replace(nominal, robots=tuple(robots), constants=constants)
+    return replace(nominal, robots=tuple(robots),
+                   constants=_state_tail(out_values, rhs_values, robots))
+
+
+def _state_tail(output_uses: tuple, rhs_uses: tuple, robots) -> tuple[float, ...]:
+    """The lifted state's tail [q, d]: the output's constants, the rhs's, the offsets."""
+    return (*output_uses, *rhs_uses, *(float(r.offset) for r in robots))
 
