@@ -108,9 +108,10 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     """
     robots = tuple(plant_robots or design.robots)
     state = state or design.simulation.state
-    plant = build_plant(robots, state, design.torque_limits)
+    plant = None
     if out_dir is None and precision == "double" and robots != tuple(design.robots):
-        plant = lifted_for(design.robots, state, design.torque_limits, robots) or plant
+        plant = lifted_for(design.robots, state, design.torque_limits, robots)
+    plant = plant or build_plant(robots, state, design.torque_limits)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     extra = host_sources(design, plant, code.prefix, precision)
     if out_dir is not None:
@@ -130,18 +131,31 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
         finally:
             shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
         return CompiledDesign(design, plant, precision, folder / lib.name, code.prefix)
-    h = hashlib.sha256()
+    lib = cached_library(code, precision, extra)
+    return CompiledDesign(design, plant, precision, lib, code.prefix)
+
+
+def cached_library(code: GeneratedCode, precision: str, extra: dict[str, str],
+                   runtime_files: tuple[str, ...] = RUNTIME_SOURCES, salt: bytes = b"",
+                   tuned: bool = False) -> Path:
+    """The library of ``code``, the ``extra`` sources and the ``runtime_files`` (headers and
+    the ``.c`` files compiled in) from the build cache, compiled on a miss. The key is the
+    sha256 of everything that goes in: the code without its banners, the extra sources, the
+    runtime files, the compiler flags (``tuned``: :func:`native_flags` and the CPU they
+    describe) and ``salt``."""
+    flags, cpu = native_flags() if tuned else ((), "")
+    h = hashlib.sha256(salt)
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
     for name, text in extra.items():
         h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    for name in RUNTIME_SOURCES:
+    for name in runtime_files:
         h.update((runtime_dir() / name).read_bytes())
-    h.update(" ".join(WARNINGS + HOST_FLAGS + [precision]).encode())
-    lib = cached_build(h.hexdigest()[:32], {},
-                       lambda folder: compile_shared(code, precision, folder,
-                                                     extra_sources=extra))
-    return CompiledDesign(design, plant, precision, lib, code.prefix)
+    h.update(" ".join([*WARNINGS, *HOST_FLAGS, *flags, *([cpu] if cpu else []),
+                       precision]).encode())
+    return cached_build(h.hexdigest()[:32], {}, lambda folder: compile_shared(
+        code, precision, folder, extra_flags=list(flags), extra_sources=extra,
+        runtime_sources=tuple(name for name in runtime_files if name.endswith(".c"))))
 
 
 def host_sources(design: Design, plant: Plant, prefix: str, precision: str) -> dict[str, str]:

@@ -28,7 +28,6 @@ Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import json
 from dataclasses import dataclass
 
@@ -37,10 +36,10 @@ import numpy as np
 
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import HOST_FLAGS, WARNINGS, compile_shared, host_sources, native_flags, without_banner
+from ..host import cached_library, host_sources
 from ..lifted_plant import lifted_for
 from ..plant import build_plant
-from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES, runtime_dir
+from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from ..verification.metrics import level_torques_function
 from .initial import default_initial
 from .result import DIVERGENCE_LIMIT
@@ -174,26 +173,14 @@ def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool
     lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
     (:func:`petal.host.native_flags`: the same bits, a longer compile, a faster run), as a
     sweep does."""
-    from ..cache import cached_build
-
     if plant is None:
         plant = build_plant(tuple(plant_robots), design.simulation.state,
                             design.torque_limits)
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
     extra = {**host_sources(design, plant, code.prefix, "double"),
              f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
-    h = hashlib.sha256(b"petal-measure\0")
-    for name in sorted(code.files):
-        h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")
-    for name, text in extra.items():
-        h.update(name.encode() + b"\0" + text.encode() + b"\0")
-    for name in (*RUNTIME_SOURCES, *MEASURE_SOURCES):
-        h.update((runtime_dir() / name).read_bytes())
-    flags, cpu = native_flags() if tuned else ((), "")
-    h.update(" ".join([*WARNINGS, *HOST_FLAGS, *flags, cpu, "double"]).encode())
-    path = cached_build(h.hexdigest()[:32], {}, lambda folder: compile_shared(
-        code, "double", folder, extra_flags=list(flags), extra_sources=extra,
-        runtime_sources=("petal_stepper.c", "petal_measure.c")))
+    path = cached_library(code, "double", extra, (*RUNTIME_SOURCES, *MEASURE_SOURCES),
+                          salt=b"petal-measure\0", tuned=tuned)
     key = str(path)
     if key not in _LOADED:
         _LOADED[key] = ctypes.CDLL(key)
