@@ -228,47 +228,10 @@ static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real
   return PETAL_OK;
 }
 
-/* petal_rk4_step (petal_stepper.c) with stage one's k1 = rhs(x, U) given (in work's k1),
- * term by term the same arithmetic, so the state is the same bit for bit
- * (tests/sweeps/test_streamed.py). */
-static int petal_rk4_given(const petal_model *m, petal_real dt, long k, petal_real x[],
-                           petal_real work[]) {
-  const int n = m->n_robots, ns = m->n_states;
-  petal_real *X = work, *Xdot = work + 2 * n, *theta = work + 4 * n, *thetadot = work + 5 * n;
-  petal_real *Us = work + 6 * n;
-  petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
-  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
-  const petal_real t = dt * (petal_real)k;
-  petal_real *stage[3];
-  petal_real step[3];
-  int i, q, rc;
-  stage[0] = k2;
-  stage[1] = k3;
-  stage[2] = k4;
-  step[0] = half;
-  step[1] = half;
-  step[2] = dt;
-  for (q = 0; q < 3; ++q) {
-    const petal_real *prev = q == 0 ? k1 : stage[q - 1];
-    for (i = 0; i < ns; ++i) xs[i] = x[i] + step[q] * prev[i];
-    if (m->stage) {   /* X, Xdot, theta, thetadot are work's first 6n */
-      rc = m->stage(t + step[q], xs, X, Us, stage[q]);
-      if (rc != PETAL_OK) return rc;
-      continue;
-    }
-    m->output(xs, X, Xdot, theta, thetadot);
-    rc = m->control(t + step[q], X, Xdot, theta, thetadot, Us);
-    if (rc != PETAL_OK) return rc;
-    m->rhs(xs, Us, stage[q]);
-  }
-  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
-  return PETAL_OK;
-}
-
 int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, long n_steps,
                   long record_every, petal_real x[], petal_real work[], petal_measures *o) {
   petal_measure_work w;
-  petal_real *k1;   /* petal_rk4_given's k1, written by the probe */
+  petal_real *k1;   /* stage one's derivative, written by the probe */
   long k, j = 0;
   int n, i, rc;
   if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
@@ -301,7 +264,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
     if (k % record_every == 0) {
       rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w, k1);
       if (rc != PETAL_OK) return rc;
-      rc = petal_rk4_given(m, dt, k, x, work);
+      rc = petal_rk4_after_first_stage(m, dt, k, x, work);
       if (rc != PETAL_OK) return rc;
       petal_sample(m, p, j++, 0, &w, o);
     } else {
