@@ -1,16 +1,36 @@
-/* Petal runtime: the measuring closed loop of a sweep run (see petal_measure.h).
+/* Petal runtime: the measuring closed loop of sweep runs (see petal_measure.h).
  *
- * Steps: petal_rk4_step, exactly as petal_simulate calls it (the control at (x, t_k) of stage
- * one is the sample's commanded torque U_j). Per sample j, with Y = (X, Xdot, theta, thetadot)
- * and P the probe's outputs (s, e, F_pot, dF_pot/dt, tau), the reductions follow the numpy
- * expressions of petal.verification term by term:
+ * One loop measures B runs at once ("lanes", B = 1 for petal_measure): every array below is
+ * lane-minor, entry i of lane l at a[i * B + l], so each step's arithmetic is a loop over the
+ * lanes that the compiler turns into vector instructions, and lane l computes exactly what a
+ * run measured alone computes (the same operations in the same order on its own values).
+ *
+ * Steps: the RK4 of petal_rk4_step term by term (the control at (x, t_k) of stage one is the
+ * sample's commanded torque U_j, from the probe). Per sample j, with Y = (X, Xdot, theta,
+ * thetadot) and P the probe's outputs (s, e, F_pot, dF_pot/dt, tau), the reductions follow
+ * the numpy expressions of petal.verification term by term:
  *   trace_l = [max|s|, min|s|, 0.5 sum s*s, max|r|, sqrt(sum r*r), #sign changes, max ||e_2||],
  *   r = e - F_pot / lambda_l,  U_applied = clip(U, -limit, limit),
  *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)).
  */
+#include <float.h> /* DBL_MAX */
 #include <math.h>  /* isfinite, sqrt */
 
 #include "petal_measure.h"
+
+/* The loop's functions take the lane count B and are inlined into each entry point, which
+ * passes a constant (1, PETAL_LANES): each lane loop is then a fixed-length vector loop. */
+#if defined(__GNUC__)
+#define PETAL_LANE_INLINE static inline __attribute__((always_inline))
+#else
+#define PETAL_LANE_INLINE static inline
+#endif
+/* a loop over the lanes: with -fopenmp-simd, a vector loop of B elements */
+#if defined(PETAL_OPENMP_SIMD)
+#define PETAL_LANE_LOOP _Pragma("omp simd")
+#else
+#define PETAL_LANE_LOOP
+#endif
 
 size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
   const size_t comps = (size_t)(2 * m->n_robots);
@@ -25,19 +45,77 @@ static size_t petal_peak_start(const petal_model *m, const petal_probe *p) {
   return (size_t)(p->potential ? 4 : 3) * (size_t)(2 * m->n_robots);   /* U, s, e (, F_pot) */
 }
 
-size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
-  /* stepper, outputs Y (6n), probe (U first), previous signs (2n), applied U now, before,
-   * the running |max| of each peak entry of the probe and of each applied and commanded U */
-  return petal_work_size(m) + (size_t)(6 * m->n_robots) + petal_probe_size(m, p) +
-         (size_t)(6 * m->n_robots) + (petal_probe_size(m, p) - petal_peak_start(m, p)) +
-         (size_t)(4 * m->n_robots);
+/* Reals per lane: x, k1..k4, the trial state; the stages' outputs and torques; the probe's
+ * outputs Y and column P; signs, applied U now and before; the
+ * running |max| of each peak entry of P and of each applied and commanded U; the closest
+ * approach and its sample per pair; the last sample above the band per component. */
+static size_t petal_lane_reals(const petal_model *m, const petal_probe *p) {
+  const size_t n = (size_t)m->n_robots;
+  return 6 * (size_t)m->n_states + 6 * n + 2 * n + 6 * n + petal_probe_size(m, p) + 6 * n +
+         (petal_probe_size(m, p) - petal_peak_start(m, p)) + 4 * n + n * (n - 1) + 2 * n;
 }
+
+size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
+  return petal_lane_reals(m, p);
+}
+
+size_t petal_measure_lanes_work_size(const petal_model *m, const petal_probe *p,
+                                     const petal_lanes *ln) {
+  return (size_t)ln->lanes * petal_lane_reals(m, p);
+}
+
+/* The loop's state; every array lane-minor over the B lanes. */
+typedef struct {
+  const petal_model *m;
+  const petal_probe *p;
+  const petal_lanes *ln;    /* the lane functions, or 0: B = 1 on the model and the probe */
+  int B, active[PETAL_MAX_LANES], *rc;
+  petal_real *out_x;        /* the caller's states, lane-major (a failed lane's is kept) */
+  petal_real *x, *k[4], *xs;
+  petal_real *Ys, *U;        /* a stage's outputs and torques */
+  petal_real *Y, *P;        /* the probe's outputs and column (U first) at the sample */
+  petal_real *sign, *applied, *applied_before;
+  petal_real *peak;         /* per peak entry of P: max |P_i| over the samples so far */
+  petal_real *U_peak;       /* 2n max |U applied|, then 2n max |U commanded| */
+  petal_real *pair_min, *pair_at, *last_above;
+  petal_real bad[2 * PETAL_MAX_LANES];
+} petal_lane_work;
 
 /* |v| as numpy's abs (|-0| = +0), without a branch on the sign of a chattering s */
 static petal_real petal_abs(petal_real v) { return (petal_real)fabs((double)v); }
 
+/* sgn v, 0 for 0 and NaN; selects, so that a lane loop of it is a vector loop */
 static petal_real petal_sign(petal_real v) {
-  return (petal_real)((v > 0) - (v < 0));
+  const petal_real one = 1, none = -1, zero = 0;
+  return v > 0 ? one : (v < 0 ? none : zero);
+}
+
+/* m = max(m, v) as `if (v > m) m = v` (a NaN never wins), without a branch */
+static petal_real petal_max(petal_real m, petal_real v) { return v > m ? v : m; }
+
+/* Lane l of the lane-minor array a (count entries, B lanes) into dst. */
+static void petal_lane_get(const petal_real a[], int B, int l, size_t count, petal_real dst[]) {
+  size_t i;
+  for (i = 0; i < count; ++i) dst[i] = a[i * (size_t)B + (size_t)l];
+}
+
+/* Lane l failed with `code`: record it and keep its state (where it failed); from now on it
+ * follows an active lane (its values are ignored; a diverging state would only slow libm). */
+static void petal_lane_fail(petal_lane_work *w, int l, int code) {
+  const int ns = w->m->n_states, B = w->B;
+  int i, other;
+  w->rc[l] = code;
+  w->active[l] = 0;
+  petal_lane_get(w->x, B, l, (size_t)ns, w->out_x + (size_t)l * (size_t)ns);
+  for (other = 0; other < B && !w->active[other]; ++other) {}
+  if (other == B) return;
+  for (i = 0; i < ns; ++i) w->x[i * B + l] = w->x[i * B + other];
+}
+
+static int petal_lanes_left(const petal_lane_work *w) {
+  int l, left = 0;
+  for (l = 0; l < w->B; ++l) left |= w->active[l];
+  return left;
 }
 
 /* Whether an output is non-finite or beyond the limit; no early exit, so that the loop is a
@@ -52,228 +130,405 @@ static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) 
   return bad;
 }
 
-static void petal_copy_reals(petal_real *dst, const petal_real *src, size_t count) {
-  size_t i;
-  for (i = 0; i < count; ++i) dst[i] = src[i];
+/* One stage on every lane at (xs, t): Y, U and the derivative k, with the stage's guards
+ * (petal.stage): a non-finite t or output fails a lane with PETAL_ERR_NONFINITE, a non-finite
+ * torque with PETAL_ERR_NONFINITE_OUTPUT, and the controller's own refusals with theirs. */
+PETAL_LANE_INLINE void petal_lanes_stage(petal_lane_work *w, const int B, petal_real t,
+                                         const petal_real xs[], petal_real k[]) {
+  const petal_model *m = w->m;
+  const int n = m->n_robots;
+  int l;
+  if (!w->ln) {   /* B = 1: the model's stage, or its three functions (petal_field) */
+    int rc;
+    if (m->stage) {
+      rc = m->stage(t, xs, w->Ys, w->U, k);
+    } else {
+      m->output(xs, w->Ys, w->Ys + 2 * n, w->Ys + 4 * n, w->Ys + 5 * n);
+      rc = m->control(t, w->Ys, w->Ys + 2 * n, w->Ys + 4 * n, w->Ys + 5 * n, w->U);
+      if (rc == PETAL_OK) m->rhs(xs, w->U, k);
+    }
+    if (rc != PETAL_OK && w->active[0]) petal_lane_fail(w, 0, rc);
+    return;
+  }
+  w->ln->stage(t, (petal_real)DBL_MAX, xs, w->Ys, w->U, k, w->bad);
+  for (l = 0; l < B; ++l) {
+    if (!w->active[l]) continue;
+    if (!isfinite(t) || w->bad[l] != 0) {
+      petal_lane_fail(w, l, PETAL_ERR_NONFINITE);
+    } else if (w->bad[B + l] != 0) {
+      petal_lane_fail(w, l, PETAL_ERR_NONFINITE_OUTPUT);
+    }
+  }
 }
 
-typedef struct {
-  petal_real *Y, *U, *P, *sign, *applied, *applied_before;
-  petal_real *peak;        /* per peak entry of P: max |P_i| over the samples so far */
-  petal_real *U_peak;      /* 2n max |U applied|, then 2n max |U commanded| */
-} petal_measure_work;
+/* The probe on every lane at (x, t): Y, P (U = P's first 2n) and k1 = rhs(x, U). A lane whose
+ * outputs are non-finite or beyond the divergence limit has diverged; a non-finite torque is
+ * refused as the generated controller refuses it. */
+PETAL_LANE_INLINE void petal_lanes_probe(petal_lane_work *w, const int B, petal_real t) {
+  const petal_probe *p = w->p;
+  const int n = w->m->n_robots;
+  int l;
+  if (!w->ln) {
+    int i, finite = 1;
+    p->probe(t, w->x, w->Y, w->P, w->k[0]);
+    if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) {
+      petal_lane_fail(w, 0, PETAL_MEASURE_DIVERGED);
+      return;
+    }
+    for (i = 0; i < 2 * n; ++i) finite &= isfinite(w->P[i]) != 0;
+    if (!finite) petal_lane_fail(w, 0, PETAL_ERR_NONFINITE_OUTPUT);
+    return;
+  }
+  w->ln->probe(t, isfinite(p->divergence_limit) ? p->divergence_limit : (petal_real)DBL_MAX,
+               w->x, w->Y, w->P, w->k[0], w->bad);
+  for (l = 0; l < B; ++l) {
+    if (!w->active[l]) continue;
+    if (w->bad[l] != 0) {
+      petal_lane_fail(w, l, PETAL_MEASURE_DIVERGED);
+    } else if (w->bad[B + l] != 0) {
+      petal_lane_fail(w, l, PETAL_ERR_NONFINITE_OUTPUT);
+    }
+  }
+}
 
-/* m = max(m, v) as `if (v > m) m = v` (a NaN never wins), without a branch */
-static petal_real petal_max(petal_real m, petal_real v) { return v > m ? v : m; }
-
-/* Level l's trace of sample j: cell[f * stride] is its field f (the trace is column-major). */
-static void petal_level_trace(const petal_probe *p, int l, int comps, const petal_real P[],
-                              petal_real sign[], long j, petal_real cell[], long stride,
-                              long last_above[]) {
-  const petal_real *s = P + comps, *e = P + 2 * comps, *F = P + 3 * comps;
-  const petal_real half = (petal_real)0.5;
-  const petal_real band = p->band[l], inv = p->lam[l];
-  const int lo = p->first[l], hi = p->first[l + 1];
-  const petal_real first = lo < hi ? petal_abs(s[lo]) : 0;
-  petal_real smax = first, smin = first, sum_sq = 0, rmax = 0, r_sq = 0, flips = 0;
-  petal_real pair_sq = 0;
+/* Stages two to four and the update of petal_rk4_step on every lane, k[0] the first stage's
+ * derivative:  x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4). */
+PETAL_LANE_INLINE void petal_lanes_rest_of_step(petal_lane_work *w, const int B, petal_real dt,
+                                                long k) {
+  const int count = w->m->n_states * B;
+  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
+  const petal_real t = dt * (petal_real)k;
+  petal_real *restrict x = w->x, *restrict xs = w->xs, *restrict k1 = w->k[0];
+  petal_real *restrict k2 = w->k[1], *restrict k3 = w->k[2], *restrict k4 = w->k[3];
   int i;
+  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k1[i];
+  petal_lanes_stage(w, B, t + half, xs, k2);
+  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k2[i];
+  petal_lanes_stage(w, B, t + half, xs, k3);
+  for (i = 0; i < count; ++i) xs[i] = x[i] + dt * k3[i];
+  petal_lanes_stage(w, B, t + dt, xs, k4);
+  for (i = 0; i < count; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+}
+
+/* Level `level`'s trace of sample j on every active lane: field f of lane l is
+ * o[l].trace[(first_field + f) * rows + j] (the trace is column-major). */
+PETAL_LANE_INLINE void petal_level_trace(petal_lane_work *w, const int B, int level, long j,
+                                         petal_measures o[]) {
+  const petal_probe *p = w->p;
+  const int comps = 2 * w->m->n_robots;
+  /* restrict: the lane loops below are vector loops only if the compiler knows that the
+   * signs and exits written do not alias the probe's column read */
+  const petal_real *restrict s = w->P + comps * B, *restrict e = w->P + 2 * comps * B;
+  const petal_real *restrict F = w->P + 3 * comps * B;
+  petal_real *restrict sign = w->sign, *restrict last_above = w->last_above;
+  const petal_real half = (petal_real)0.5;
+  const petal_real band = p->band[level], inv = p->lam[level], sample = (petal_real)j;
+  const int lo = p->first[level], hi = p->first[level + 1];
+  petal_real smax[PETAL_MAX_LANES], smin[PETAL_MAX_LANES], sum_sq[PETAL_MAX_LANES];
+  petal_real rmax[PETAL_MAX_LANES], r_sq[PETAL_MAX_LANES], flips[PETAL_MAX_LANES];
+  petal_real pair_sq[PETAL_MAX_LANES];
+  int i, l;
+  PETAL_LANE_LOOP
+  for (l = 0; l < B; ++l) {
+    smax[l] = smin[l] = lo < hi ? petal_abs(s[lo * B + l]) : 0;
+    sum_sq[l] = rmax[l] = r_sq[l] = flips[l] = pair_sq[l] = 0;
+  }
   for (i = lo; i < hi; ++i) {
-    const petal_real a = petal_abs(s[i]), sg = petal_sign(s[i]);
-    const petal_real r = p->potential ? e[i] - F[i] / inv : e[i];
-    const petal_real ra = petal_abs(r);
-    smax = petal_max(smax, a);
-    smin = a < smin ? a : smin;
-    sum_sq += s[i] * s[i];
-    rmax = petal_max(rmax, ra);
-    r_sq += r * r;
-    flips += (petal_real)(j > 0 && sg != sign[i]);   /* + 0 or + 1, exact */
-    sign[i] = sg;
-    last_above[i] = a > band ? j : last_above[i];
+    PETAL_LANE_LOOP
+    for (l = 0; l < B; ++l) {
+      const int at = i * B + l;
+      const petal_real a = petal_abs(s[at]), sg = petal_sign(s[at]);
+      const petal_real r = p->potential ? e[at] - F[at] / inv : e[at];
+      const petal_real ra = petal_abs(r);
+      smax[l] = petal_max(smax[l], a);
+      smin[l] = a < smin[l] ? a : smin[l];
+      sum_sq[l] += s[at] * s[at];
+      rmax[l] = petal_max(rmax[l], ra);
+      r_sq[l] += r * r;
+      flips[l] += sg != sign[at] ? 1 : 0;   /* exact; sample 0 counts none (below) */
+      sign[at] = sg;
+      last_above[at] = a > band ? sample : last_above[at];
+    }
   }
   /* the largest ||e|| of a 2-vector: sqrt is monotone, so the root of the largest square */
   for (i = lo + 1; i < hi; i += 2) {
-    const petal_real sq = e[i - 1] * e[i - 1] + e[i] * e[i];
-    if (sq > pair_sq) pair_sq = sq;
+    PETAL_LANE_LOOP
+    for (l = 0; l < B; ++l) {
+      const petal_real sq = e[(i - 1) * B + l] * e[(i - 1) * B + l] + e[i * B + l] * e[i * B + l];
+      pair_sq[l] = sq > pair_sq[l] ? sq : pair_sq[l];
+    }
   }
-  cell[0] = smax;
-  cell[stride] = smin;
-  cell[2 * stride] = half * sum_sq;
-  cell[3 * stride] = rmax;
-  cell[4 * stride] = (petal_real)sqrt((double)r_sq);
-  cell[5 * stride] = flips;
-  cell[6 * stride] = (petal_real)sqrt((double)pair_sq);
+  for (l = 0; l < B; ++l) {
+    const long rows = o[l].trace_rows;
+    petal_real *cell = o[l].trace + PETAL_TRACE_PER_LEVEL * level * rows + j;
+    if (!w->active[l]) continue;
+    cell[0] = smax[l];
+    cell[rows] = smin[l];
+    cell[2 * rows] = half * sum_sq[l];
+    cell[3 * rows] = rmax[l];
+    cell[4 * rows] = (petal_real)sqrt((double)r_sq[l]);
+    cell[5 * rows] = j > 0 ? flips[l] : 0;
+    cell[6 * rows] = (petal_real)sqrt((double)pair_sq[l]);
+  }
 }
 
-/* The applied torques and, against the previous sample's (j > 0), the largest change of
- * one (cell[0]); cell[stride] = 1 if a wheel is saturated. The peaks of the run are kept per
+/* The applied torques and, against the previous sample's (j > 0), the largest change of one;
+ * 1 if a wheel is saturated: the trace's last two fields. The peaks of the run are kept per
  * entry (w->peak, w->U_peak: elementwise maxima, a vector loop) and reduced once at the end
  * (petal_finish_peaks): a maximum does not depend on the order it is taken in. */
-static void petal_peaks(const petal_model *m, const petal_probe *p, petal_measure_work *w,
-                        long j, petal_real cell[], long stride) {
-  const int n = m->n_robots;
-  const size_t start = petal_peak_start(m, p), count = petal_probe_size(m, p) - start;
-  const petal_real *P = w->P + start, *U = w->U, *before = w->applied_before;
-  petal_real *peak = w->peak, *applied_peak = w->U_peak, *commanded_peak = w->U_peak + 2 * n;
-  petal_real change = 0, saturated = 0;
+PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, petal_measures o[]) {
+  const petal_probe *p = w->p;
+  const int n = w->m->n_robots, width = PETAL_TRACE_WIDTH(p->n_levels);
+  const size_t start = petal_peak_start(w->m, p) * (size_t)B;
+  const size_t count = petal_probe_size(w->m, p) * (size_t)B - start;
+  const petal_real *restrict P = w->P + start, *restrict U = w->P;
+  const petal_real *restrict before = w->applied_before;
+  petal_real *restrict peak = w->peak, *restrict applied = w->applied;
+  petal_real *restrict applied_peak = w->U_peak;
+  petal_real *restrict commanded_peak = w->U_peak + 2 * n * B;
+  petal_real change[PETAL_MAX_LANES], saturated[PETAL_MAX_LANES], *swap;
   size_t e;
-  int i;
+  int i, l;
   for (e = 0; e < count; ++e) peak[e] = petal_max(peak[e], petal_abs(P[e]));
+  for (l = 0; l < B; ++l) change[l] = saturated[l] = 0;
   for (i = 0; i < 2 * n; ++i) {
-    petal_real u = U[i];
-    if (p->torque_limit) {
-      if (u > p->torque_limit[i]) u = p->torque_limit[i];
-      if (u < -p->torque_limit[i]) u = -p->torque_limit[i];
-    }
-    {
-      const petal_real a = petal_abs(u), c = petal_abs(U[i]), d = petal_abs(u - before[i]);
-      w->applied[i] = u;
-      applied_peak[i] = petal_max(applied_peak[i], a);
-      commanded_peak[i] = petal_max(commanded_peak[i], c);
-      change = j > 0 && d > change ? d : change;   /* sample 0 has no before */
-      saturated = c > a ? 1 : saturated;
-    }
-  }
-  cell[0] = change;
-  cell[stride] = saturated;
-}
-
-static petal_real petal_max_of(const petal_real v[], int lo, int hi) {
-  petal_real best = 0;
-  int i;
-  for (i = lo; i < hi; ++i) best = petal_max(best, v[i]);
-  return best;
-}
-
-/* The run's peaks from the per-entry maxima: max |dF_pot/dt| (0 without) and max |tau_l| per
- * level, max |U applied|, max |U commanded|, max constraint drift, max |Z|, max |Zdot| per
- * level and max |tau_drift| (the column's layout: petal_measure.h). */
-static void petal_finish_peaks(const petal_model *m, const petal_probe *p,
-                               const petal_measure_work *w, petal_measures *o) {
-  const int n = m->n_robots, comps = 2 * n, L = p->n_levels;
-  const petal_real *rate = w->peak, *tau = w->peak + (p->potential ? comps : 0);
-  const petal_real *drift = tau + L * 2 * n, *Z = drift + n, *Zdot = Z + comps;
-  const petal_real *tau_drift = Zdot + comps;
-  int l;
-  for (l = 0; l < L; ++l) {
-    o->level_peaks[2 * l] = p->potential ? petal_max_of(rate, p->first[l], p->first[l + 1]) : 0;
-    o->level_peaks[2 * l + 1] = petal_max_of(tau + l * 2 * n, 0, 2 * n);
-    o->scale_peaks[2 * l] = petal_max_of(Z, p->first[l], p->first[l + 1]);
-    o->scale_peaks[2 * l + 1] = petal_max_of(Zdot, p->first[l], p->first[l + 1]);
-  }
-  o->scale_peaks[2 * L] = petal_max_of(tau_drift, 0, comps);
-  o->peaks[0] = petal_max_of(w->U_peak, 0, 2 * n);
-  o->peaks[1] = petal_max_of(w->U_peak + 2 * n, 0, 2 * n);
-  o->peaks[2] = petal_max_of(drift, 0, n);
-}
-
-static void petal_pairs(int n, const petal_real X[], long j, petal_measures *o) {
-  petal_real *pair_min = o->pair_min;
-  long *pair_at = o->pair_at;
-  int a, b;
-  for (a = 0; a < n; ++a) {
-    const petal_real xa = X[2 * a], ya = X[2 * a + 1];
-    for (b = a + 1; b < n; ++b) {
-      const petal_real dx = X[2 * b] - xa, dy = X[2 * b + 1] - ya;
-      const petal_real d2 = dx * dx + dy * dy;
-      const int closer = j == 0 || d2 < pair_min[a * n + b];   /* selects, no branch */
-      pair_min[a * n + b] = closer ? d2 : pair_min[a * n + b];
-      pair_at[a * n + b] = closer ? j : pair_at[a * n + b];
+    const petal_real limit = p->torque_limit ? p->torque_limit[i] : 0;
+    PETAL_LANE_LOOP
+    for (l = 0; l < B; ++l) {
+      const int at = i * B + l;
+      petal_real u = U[at];
+      if (p->torque_limit) {
+        u = u > limit ? limit : u;
+        u = u < -limit ? -limit : u;
+      }
+      {
+        const petal_real a = petal_abs(u), c = petal_abs(U[at]), d = petal_abs(u - before[at]);
+        applied[at] = u;
+        applied_peak[at] = petal_max(applied_peak[at], a);
+        commanded_peak[at] = petal_max(commanded_peak[at], c);
+        change[l] = j > 0 && d > change[l] ? d : change[l];   /* sample 0 has no before */
+        saturated[l] = c > a ? 1 : saturated[l];
+      }
     }
   }
-}
-
-static void petal_sample(const petal_model *m, const petal_probe *p, long j, int last,
-                         petal_measure_work *w, petal_measures *o) {
-  const int n = m->n_robots, comps = 2 * n, width = PETAL_TRACE_WIDTH(p->n_levels);
-  const long stride = o->trace_rows;
-  petal_real *cell = o->trace + j, *swap;
-  int l;
-  for (l = 0; l < p->n_levels; ++l) {
-    petal_level_trace(p, l, comps, w->P, w->sign, j, cell + PETAL_TRACE_PER_LEVEL * l * stride,
-                      stride, o->last_above);
+  for (l = 0; l < B; ++l) {
+    const long rows = o[l].trace_rows;
+    if (!w->active[l]) continue;
+    o[l].trace[(width - 2) * rows + j] = change[l];
+    o[l].trace[(width - 1) * rows + j] = saturated[l];
   }
-  petal_peaks(m, p, w, j, cell + (width - 2) * stride, stride);
   swap = w->applied_before;
   w->applied_before = w->applied;
   w->applied = swap;
-  petal_pairs(n, w->Y, j, o);
-  if (j == 0) {
-    petal_copy_reals(o->probe_first, w->P, petal_probe_size(m, p));
-    petal_copy_reals(o->outputs_first, w->Y, (size_t)(6 * n));
-  }
-  if (j == o->mid_sample) petal_copy_reals(o->outputs_mid, w->Y, (size_t)(6 * n));
-  if (last) {
-    petal_finish_peaks(m, p, w, o);
-    petal_copy_reals(o->probe_last, w->P, petal_probe_size(m, p));
-    petal_copy_reals(o->outputs_last, w->Y, (size_t)(6 * n));
-  }
-  o->samples = j + 1;
 }
 
-/* The probe at the outputs Y of x at t: P, U = P's first 2n (the controller's torque) and
- * k1 = rhs(x, U). Refuses what the generated controller refuses (and a diverged state). */
-static int petal_probe_at(const petal_model *m, const petal_probe *p, petal_real t,
-                          const petal_real x[], petal_measure_work *w, petal_real k1[]) {
-  const int n = m->n_robots;
-  int i;
-  p->probe(t, x, w->Y, w->P, k1);
-  if (petal_bad_outputs(w->Y, 6 * n, p->divergence_limit)) return PETAL_MEASURE_DIVERGED;
-  {
-    int finite = 1;
-    for (i = 0; i < 2 * n; ++i) finite &= isfinite(w->P[i]) != 0;
-    if (!finite) return PETAL_ERR_NONFINITE_OUTPUT;
+/* Per pair (a < b, in order), the closest approach so far and its first sample. */
+PETAL_LANE_INLINE void petal_pairs(petal_lane_work *w, const int B, long j) {
+  const int n = w->m->n_robots;
+  const petal_real *restrict X = w->Y, sample = (petal_real)j;
+  petal_real *restrict pair_min = w->pair_min, *restrict pair_at = w->pair_at;
+  int a, b, l, q = 0;
+  for (a = 0; a < n; ++a) {
+    for (b = a + 1; b < n; ++b, ++q) {
+      PETAL_LANE_LOOP
+      for (l = 0; l < B; ++l) {
+        const petal_real dx = X[2 * b * B + l] - X[2 * a * B + l];
+        const petal_real dy = X[(2 * b + 1) * B + l] - X[(2 * a + 1) * B + l];
+        const petal_real d2 = dx * dx + dy * dy;
+        /* the minima start at +inf (a position is finite here: it is within the
+         * divergence limit), so sample 0 is closer; selects, no branch */
+        const int closer = d2 < pair_min[q * B + l];
+        pair_min[q * B + l] = closer ? d2 : pair_min[q * B + l];
+        pair_at[q * B + l] = closer ? sample : pair_at[q * B + l];
+      }
+    }
   }
-  w->U = w->P;
-  return PETAL_OK;
+}
+
+/* max(0, v_i) over entries [lo, hi) of lane l of the lane-minor v */
+static petal_real petal_max_of(const petal_real v[], int B, int l, int lo, int hi) {
+  petal_real best = 0;
+  int i;
+  for (i = lo; i < hi; ++i) best = petal_max(best, v[i * B + l]);
+  return best;
+}
+
+/* Lane l's peaks from the per-entry maxima: max |dF_pot/dt| (0 without) and max |tau_l| per
+ * level, max |U applied|, max |U commanded|, max constraint drift, max |Z|, max |Zdot| per
+ * level and max |tau_drift| (the column's layout: petal_measure.h); its pairs and exits. */
+static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
+  const petal_probe *p = w->p;
+  const int n = w->m->n_robots, comps = 2 * n, L = p->n_levels, B = w->B;
+  const petal_real *rate = w->peak, *tau = w->peak + (p->potential ? comps : 0) * B;
+  const petal_real *drift = tau + L * 2 * n * B, *Z = drift + n * B, *Zdot = Z + comps * B;
+  const petal_real *tau_drift = Zdot + comps * B;
+  int lv, a, b, i, q = 0;
+  for (lv = 0; lv < L; ++lv) {
+    const int lo = p->first[lv], hi = p->first[lv + 1];
+    o->level_peaks[2 * lv] = p->potential ? petal_max_of(rate, B, l, lo, hi) : 0;
+    o->level_peaks[2 * lv + 1] = petal_max_of(tau + lv * 2 * n * B, B, l, 0, 2 * n);
+    o->scale_peaks[2 * lv] = petal_max_of(Z, B, l, lo, hi);
+    o->scale_peaks[2 * lv + 1] = petal_max_of(Zdot, B, l, lo, hi);
+  }
+  o->scale_peaks[2 * L] = petal_max_of(tau_drift, B, l, 0, comps);
+  o->peaks[0] = petal_max_of(w->U_peak, B, l, 0, 2 * n);
+  o->peaks[1] = petal_max_of(w->U_peak + 2 * n * B, B, l, 0, 2 * n);
+  o->peaks[2] = petal_max_of(drift, B, l, 0, n);
+  for (a = 0; a < n; ++a) {
+    for (b = a + 1; b < n; ++b, ++q) {
+      o->pair_min[a * n + b] = w->pair_min[q * B + l];
+      o->pair_at[a * n + b] = (long)w->pair_at[q * B + l];
+    }
+  }
+  for (i = 0; i < comps; ++i) o->last_above[i] = (long)w->last_above[i * B + l];
+}
+
+/* Sample j of every active lane (`last`: the final state's, which closes the run). */
+PETAL_LANE_INLINE void petal_sample(petal_lane_work *w, const int B, long j, int last,
+                                    petal_measures o[]) {
+  const petal_model *m = w->m;
+  const int n = m->n_robots;
+  const size_t size = petal_probe_size(m, w->p);
+  int level, l;
+  for (level = 0; level < w->p->n_levels; ++level) petal_level_trace(w, B, level, j, o);
+  petal_peaks(w, B, j, o);
+  petal_pairs(w, B, j);
+  for (l = 0; l < B; ++l) {
+    if (!w->active[l]) continue;
+    if (j == 0) {
+      petal_lane_get(w->P, B, l, size, o[l].probe_first);
+      petal_lane_get(w->Y, B, l, (size_t)(6 * n), o[l].outputs_first);
+    }
+    if (j == o[l].mid_sample) petal_lane_get(w->Y, B, l, (size_t)(6 * n), o[l].outputs_mid);
+    if (last) {
+      petal_finish(w, l, &o[l]);
+      petal_lane_get(w->P, B, l, size, o[l].probe_last);
+      petal_lane_get(w->Y, B, l, (size_t)(6 * n), o[l].outputs_last);
+    }
+    o[l].samples = j + 1;
+  }
+}
+
+/* Whether the arguments of a measured run are sound for `o`. */
+static int petal_measure_args(const petal_model *m, const petal_probe *p, petal_real dt,
+                              long n_steps, long record_every, const petal_measures *o) {
+  return o && o->trace && o->probe_first && o->probe_last && o->outputs_first &&
+         o->outputs_last && o->outputs_mid && o->level_peaks && o->peaks && o->scale_peaks &&
+         o->pair_min && o->pair_at && o->last_above &&
+         o->trace_rows >= (n_steps + record_every - 1) / record_every + 1 && m && p &&
+         p->probe && p->n_levels >= 1 && p->first && p->band && p->lam && n_steps >= 1 &&
+         record_every >= 1 && dt > 0 && p->first[0] == 0 &&
+         p->first[p->n_levels] == 2 * m->n_robots;
+}
+
+/* Lay out w's arrays in work (petal_lane_reals per lane) and start every lane. */
+static void petal_lanes_start(petal_lane_work *w, petal_real work[]) {
+  const petal_model *m = w->m;
+  const size_t B = (size_t)w->B, n = (size_t)m->n_robots, ns = (size_t)m->n_states;
+  const size_t peaks = petal_probe_size(m, w->p) - petal_peak_start(m, w->p);
+  size_t i;
+  int l;
+  w->x = work;
+  for (i = 0; i < 4; ++i) w->k[i] = w->x + (i + 1) * ns * B;
+  w->xs = w->k[3] + ns * B;
+  w->Ys = w->xs + ns * B;
+  w->U = w->Ys + 6 * n * B;
+  w->Y = w->U + 2 * n * B;
+  w->P = w->Y + 6 * n * B;
+  w->sign = w->P + petal_probe_size(m, w->p) * B;
+  w->applied = w->sign + 2 * n * B;
+  w->applied_before = w->applied + 2 * n * B;
+  w->peak = w->applied_before + 2 * n * B;
+  w->U_peak = w->peak + peaks * B;
+  w->pair_min = w->U_peak + 4 * n * B;
+  w->pair_at = w->pair_min + n * (n - 1) / 2 * B;
+  w->last_above = w->pair_at + n * (n - 1) / 2 * B;
+  for (i = 0; i < peaks * B; ++i) w->peak[i] = 0;
+  for (i = 0; i < 4 * n * B; ++i) w->U_peak[i] = 0;
+  for (i = 0; i < 2 * n * B; ++i) w->last_above[i] = -1;
+  for (i = 0; i < n * (n - 1) / 2 * B; ++i) {
+    w->pair_min[i] = (petal_real)HUGE_VAL;
+    w->pair_at[i] = 0;
+  }
+  for (l = 0; l < w->B; ++l) {
+    w->active[l] = 1;
+    w->rc[l] = PETAL_OK;
+    for (i = 0; i < ns; ++i) w->x[i * B + (size_t)l] = w->out_x[(size_t)l * ns + i];
+  }
+}
+
+/* The measuring loop of w's lanes (the module's comment). */
+PETAL_LANE_INLINE void petal_measure_loop(petal_lane_work *w, const int B, petal_real dt,
+                                          long n_steps, long record_every, petal_measures o[]) {
+  long k, j = 0;
+  int l;
+  for (k = 0; k < n_steps && petal_lanes_left(w); ++k) {
+    if (k % record_every == 0) {
+      petal_lanes_probe(w, B, dt * (petal_real)k);
+      petal_lanes_rest_of_step(w, B, dt, k);
+      petal_sample(w, B, j++, 0, o);
+    } else {
+      petal_lanes_stage(w, B, dt * (petal_real)k, w->x, w->k[0]);
+      petal_lanes_rest_of_step(w, B, dt, k);
+    }
+  }
+  if (petal_lanes_left(w)) {
+    petal_lanes_probe(w, B, dt * (petal_real)n_steps);
+    petal_sample(w, B, j, 1, o);
+  }
+  for (l = 0; l < B; ++l) {
+    if (w->active[l]) {
+      petal_lane_get(w->x, B, l, (size_t)w->m->n_states,
+                     w->out_x + (size_t)l * (size_t)w->m->n_states);
+    }
+  }
 }
 
 int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, long n_steps,
                   long record_every, petal_real x[], petal_real work[], petal_measures *o) {
-  petal_measure_work w;
-  petal_real *k1;   /* stage one's derivative, written by the probe */
-  long k, j = 0;
-  int n, i, rc;
-  if (!m || !p || !x || !work || !o || !p->probe || p->n_levels < 1 || !p->first ||
-      !p->band || !p->lam || n_steps < 1 || record_every < 1 ||
-      !(dt > 0) || !o->trace || !o->probe_first || !o->probe_last || !o->outputs_first ||
-      !o->outputs_last || !o->outputs_mid || !o->level_peaks || !o->peaks ||
-      !o->scale_peaks || !o->pair_min || !o->pair_at ||
-      !o->last_above || o->trace_rows < (n_steps + record_every - 1) / record_every + 1 ||
-      p->first[0] != 0 || p->first[p->n_levels] != 2 * m->n_robots) {
+  petal_lane_work w;
+  int rc = PETAL_OK;
+  if (!x || !work || !petal_measure_args(m, p, dt, n_steps, record_every, o)) {
     return PETAL_ERR_ARGUMENT;
   }
-  n = m->n_robots;
-  k1 = work + 8 * n;
-  w.Y = work + petal_work_size(m);
-  w.P = w.Y + 6 * n;
-  w.U = w.P;
-  w.sign = w.P + petal_probe_size(m, p);
-  w.applied = w.sign + 2 * n;
-  w.applied_before = w.applied + 2 * n;
-  w.peak = w.applied_before + 2 * n;
-  w.U_peak = w.peak + (petal_probe_size(m, p) - petal_peak_start(m, p));
-  for (i = 0; i < 2 * n; ++i) o->last_above[i] = -1;
-  for (i = 0; i < 2 * p->n_levels; ++i) o->level_peaks[i] = 0;
-  for (i = 0; i < 3; ++i) o->peaks[i] = 0;
-  for (i = 0; i < 2 * p->n_levels + 1; ++i) o->scale_peaks[i] = 0;
-  for (i = 0; i < (int)(petal_probe_size(m, p) - petal_peak_start(m, p)); ++i) w.peak[i] = 0;
-  for (i = 0; i < 4 * n; ++i) w.U_peak[i] = 0;
+  w.m = m;
+  w.p = p;
+  w.ln = 0;
+  w.B = 1;
+  w.rc = &rc;
+  w.out_x = x;
+  petal_lanes_start(&w, work);
   o->samples = 0;
-  for (k = 0; k < n_steps; ++k) {
-    if (k % record_every == 0) {
-      rc = petal_probe_at(m, p, dt * (petal_real)k, x, &w, k1);
-      if (rc != PETAL_OK) return rc;
-      rc = petal_rk4_after_first_stage(m, dt, k, x, work);
-      if (rc != PETAL_OK) return rc;
-      petal_sample(m, p, j++, 0, &w, o);
-    } else {
-      rc = petal_rk4_step(m, dt, k, x, work, 0);
-      if (rc != PETAL_OK) return rc;
-    }
+  petal_measure_loop(&w, 1, dt, n_steps, record_every, o);
+  return rc;
+}
+
+int petal_measure_lanes(const petal_model *m, const petal_probe *p, const petal_lanes *ln,
+                        petal_real dt, long n_steps, long record_every, petal_real x[],
+                        petal_real work[], petal_measures out[], int rc[]) {
+  petal_lane_work w;
+  int l;
+  if (!ln || !ln->stage || !ln->probe || ln->lanes < 1 || ln->lanes > PETAL_MAX_LANES ||
+      !x || !work || !out || !rc) {
+    return PETAL_ERR_ARGUMENT;
   }
-  rc = petal_probe_at(m, p, dt * (petal_real)n_steps, x, &w, k1);
-  if (rc != PETAL_OK) return rc;
-  petal_sample(m, p, j, 1, &w, o);
+  for (l = 0; l < ln->lanes; ++l) {
+    if (!petal_measure_args(m, p, dt, n_steps, record_every, &out[l])) {
+      return PETAL_ERR_ARGUMENT;
+    }
+    out[l].samples = 0;
+  }
+  w.m = m;
+  w.p = p;
+  w.ln = ln;
+  w.B = ln->lanes;
+  w.rc = rc;
+  w.out_x = x;
+  petal_lanes_start(&w, work);
+  if (w.B == PETAL_LANES) {
+    petal_measure_loop(&w, PETAL_LANES, dt, n_steps, record_every, out);
+  } else {
+    petal_measure_loop(&w, w.B, dt, n_steps, record_every, out);
+  }
   return PETAL_OK;
 }

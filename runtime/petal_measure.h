@@ -80,4 +80,37 @@ int petal_measure(const petal_model *model, const petal_probe *probe, petal_real
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);
 
+/* Lanes: `lanes` runs of one compiled closed loop at once (petal.lanes), each operation on a
+ * vector of runs. A lane function takes lane-minor arrays (entry i of lane l at
+ * a[i * lanes + l]) and the time shared by all lanes, and reports each lane's guards:
+ *   f(t, limit, x, Y, out, xdot, bad)
+ * bad[l] = 1 if an output Y_i of lane l has !(|Y_i| <= limit) (non-finite, or beyond it),
+ * bad[lanes + l] = 1 if one of out's first 2n entries (the torques) is non-finite, else 0.
+ *   stage: Y, out = U, xdot as the model's stage (petal_stage_fn) on every lane;
+ *   probe: Y, out, xdot as petal_probe_fn on every lane. */
+#define PETAL_MAX_LANES 8
+#define PETAL_LANES 4   /* the lane count the loop is tuned for (petal.lanes.LANES) */
+typedef void (*petal_lanes_fn)(petal_real t, petal_real limit, const petal_real x[],
+                               petal_real Y[], petal_real out[], petal_real xdot[],
+                               petal_real bad[]);
+typedef struct {
+  int lanes;                    /* 1 <= lanes <= PETAL_MAX_LANES */
+  petal_lanes_fn stage;
+  petal_lanes_fn probe;
+} petal_lanes;
+
+/* Number of petal_real petal_measure_lanes needs in `work`. */
+size_t petal_measure_lanes_work_size(const petal_model *model, const petal_probe *probe,
+                                     const petal_lanes *lanes);
+
+/* petal_measure of `lanes` runs at once: x holds lane l's state at x[l * n_states ...] (and
+ * gets its final state), out[l] and rc[l] are lane l's measures and petal_measure's return
+ * code for that run; each lane's results are the bits petal_measure gives for its run. A
+ * lane that fails stops being measured (its out[l].samples are its good samples); the others
+ * go on. Returns PETAL_ERR_ARGUMENT for bad arguments (then no rc is set), else PETAL_OK. */
+int petal_measure_lanes(const petal_model *model, const petal_probe *probe,
+                        const petal_lanes *lanes, petal_real dt, long n_steps,
+                        long record_every, petal_real x[], petal_real work[],
+                        petal_measures out[], int rc[]);
+
 #endif /* PETAL_MEASURE_H */

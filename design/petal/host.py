@@ -137,13 +137,14 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
 
 def cached_library(code: GeneratedCode, precision: str, extra: dict[str, str],
                    runtime_files: tuple[str, ...] = RUNTIME_SOURCES, salt: bytes = b"",
-                   tuned: bool = False) -> Path:
+                   tuned: bool = False, flags: tuple[str, ...] = ()) -> Path:
     """The library of ``code``, the ``extra`` sources and the ``runtime_files`` (headers and
-    the ``.c`` files compiled in) from the build cache, compiled on a miss. The key is the
-    sha256 of everything that goes in: the code without its banners, the extra sources, the
-    runtime files, the compiler flags (``tuned``: :func:`native_flags` and the CPU they
-    describe) and ``salt``."""
-    flags, cpu = native_flags() if tuned else ((), "")
+    the ``.c`` files compiled in) from the build cache, compiled on a miss with ``flags``
+    added. The key is the sha256 of everything that goes in: the code without its banners,
+    the extra sources, the runtime files, the compiler flags (``tuned``: :func:`native_flags`
+    and the CPU they describe) and ``salt``."""
+    native, cpu = native_flags() if tuned else ((), "")
+    flags = (*native, *flags)
     h = hashlib.sha256(salt)
     for name in sorted(code.files):
         h.update(name.encode() + b"\0" + without_banner(code.files[name]).encode() + b"\0")

@@ -1,6 +1,7 @@
 """runtime/petal_measure.c on its own: strict C99, clean under AddressSanitizer and
 UndefinedBehaviorSanitizer, the stepper's states bit for bit (the generated model's three
-calls against the host model's fused stage and probe, petal.stage), its error codes."""
+calls against the host model's fused stage and probe, petal.stage), its error codes; its
+lanes (petal.lanes) give each lane the bits of its run alone, a failing lane alone."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ import subprocess
 
 from petal.codegen import CodegenOptions, generate
 from petal.host import WARNINGS, host_sources, runtime_dir
+from petal.lanes import lanes_source
 from petal.plant import build_plant
-from petal.simulation.streamed import probe_source
+from petal.simulation.streamed import SIMD_FLAGS, probe_function, probe_source
+from petal.stage import stage_function
 
 from .real import small_design
 
@@ -26,9 +29,36 @@ HARNESS = r"""
 extern const petal_model PREFIX_host_model;
 void PREFIX_probe(petal_real t, const petal_real x[], petal_real Y[], petal_real out[],
                   petal_real xdot[]);
+void PREFIX_stage_lanes(petal_real t, petal_real limit, const petal_real x[], petal_real Y[],
+                        petal_real out[], petal_real xdot[], petal_real bad[]);
+void PREFIX_probe_lanes(petal_real t, petal_real limit, const petal_real x[], petal_real Y[],
+                        petal_real out[], petal_real xdot[], petal_real bad[]);
 enum { N = PFX_N_ROBOTS, NS = PFX_N_STATES, L = LEVELS, STEPS = 400, EVERY = 3,
        ROWS = (STEPS + EVERY - 1) / EVERY + 1, PROBE = PROBE_SIZE };
-static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)];
+static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], trace_ok[ROWS * PETAL_TRACE_WIDTH(L)];
+typedef struct {
+  petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N];
+  petal_real om[6 * N], lp[2 * L], peaks[3], scale[2 * L + 1], pmin[N * N];
+  long pat[N * N], above[2 * N];
+} lane_out;
+static lane_out lane_buf[PETAL_LANES];
+static petal_real lane_work[PETAL_LANES * (6 * NS + 40 * N + 2 * PROBE + N * N)];
+static void point(petal_measures *o, lane_out *b) {
+  o->trace = b->trace;
+  o->trace_rows = ROWS;
+  o->probe_first = b->pf;
+  o->probe_last = b->pl;
+  o->outputs_first = b->of;
+  o->outputs_last = b->ol;
+  o->outputs_mid = b->om;
+  o->mid_sample = ROWS / 2;
+  o->level_peaks = b->lp;
+  o->peaks = b->peaks;
+  o->scale_peaks = b->scale;
+  o->pair_min = b->pmin;
+  o->pair_at = b->pat;
+  o->last_above = b->above;
+}
 int main(void) {
   const int first[L + 1] = {FIRST};
   const petal_real band[L] = {BAND}, lam[L] = {LAMBDA}, limit[2 * N] = {LIMIT};
@@ -75,6 +105,7 @@ int main(void) {
                      &out);
   if (rc != PETAL_OK || out.samples != ROWS) return 4;
   if (memcmp(xa, xb, sizeof xa) != 0) return 5;
+  memcpy(trace_ok, trace, sizeof trace);
   for (i = 0; i < ROWS * PETAL_TRACE_WIDTH(L); ++i) {
     if (!isfinite(trace[i]) || trace[i] < 0) return 6;
   }
@@ -87,6 +118,40 @@ int main(void) {
   for (i = 0; i < NS; ++i) xb[i] = x0[i] * (petal_real)1e7;
   if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
                     &out) != PETAL_MEASURE_DIVERGED || out.samples != 0) return 9;
+  {
+    /* lanes: lanes 0 and 2 run x0 (each the scalar run's bits), lane 1 diverges at once, lane
+     * 3 starts elsewhere; one failing lane leaves the others alone */
+    petal_lanes lanes;
+    petal_measures lo[PETAL_LANES];
+    petal_real lx[PETAL_LANES * NS];
+    int lrc[PETAL_LANES], l;
+    lanes.lanes = PETAL_LANES;
+    lanes.stage = PREFIX_stage_lanes;
+    lanes.probe = PREFIX_probe_lanes;
+    if (petal_measure_lanes_work_size(&PREFIX_host_model, &probe, &lanes) >
+        sizeof lane_work / sizeof lane_work[0]) return 20;
+    for (l = 0; l < PETAL_LANES; ++l) {
+      point(&lo[l], &lane_buf[l]);
+      for (i = 0; i < NS; ++i) {
+        const petal_real far = x0[i] * (petal_real)1e7, moved = x0[i] + (petal_real)0.5;
+        lx[l * NS + i] = l == 1 ? far : l == 3 ? moved : x0[i];
+      }
+    }
+    if (petal_measure_lanes(&PREFIX_host_model, &probe, &lanes, (petal_real)2e-3, STEPS, EVERY,
+                            lx, lane_work, lo, lrc) != PETAL_OK) return 21;
+    if (lrc[0] != PETAL_OK || lrc[2] != PETAL_OK || lrc[3] != PETAL_OK) return 22;
+    if (lrc[1] != PETAL_MEASURE_DIVERGED || lo[1].samples != 0) return 23;
+    for (l = 0; l < PETAL_LANES; l += 2) {
+      if (lo[l].samples != ROWS || memcmp(lx + l * NS, xa, sizeof xa) != 0) return 24;
+      if (memcmp(lane_buf[l].trace, trace_ok, sizeof trace_ok) != 0) return 25;
+      if (memcmp(lane_buf[l].peaks, peaks, sizeof peaks) != 0) return 26;
+      if (memcmp(lane_buf[l].above, above, sizeof above) != 0) return 27;
+    }
+    if (memcmp(lx + 3 * NS, xa, sizeof xa) == 0) return 28;
+    lanes.lanes = PETAL_MAX_LANES + 1;
+    if (petal_measure_lanes(&PREFIX_host_model, &probe, &lanes, (petal_real)2e-3, STEPS, EVERY,
+                            lx, lane_work, lo, lrc) != PETAL_ERR_ARGUMENT) return 29;
+  }
   puts("ok");
   return 0;
 }
@@ -101,6 +166,9 @@ def test_measure_loop_under_sanitizers(tmp_path):
     p = code.prefix
     (tmp_path / "probe.c").write_text(probe_source(design, p, plant))
     (tmp_path / "stage.c").write_text(host_sources(design, plant, p, "double")[f"{p}_stage.c"])
+    lanes = {"stage": stage_function(design, plant), "probe": probe_function(design, plant)}
+    (tmp_path / "lanes.c").write_text(lanes_source(p, lanes, 2 * design.n_robots,
+                                                   "petal_measure.h"))
     n, levels = design.n_robots, design.topology.levels
     gains = design.level_gains()
     values = {
@@ -117,10 +185,10 @@ def test_measure_loop_under_sanitizers(tmp_path):
     (tmp_path / "harness.c").write_text(text)
     rt = runtime_dir()
     exe = tmp_path / "harness"
-    subprocess.run([CC, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
+    subprocess.run([CC, *WARNINGS, *SIMD_FLAGS, "-O1", "-g", "-fsanitize=address,undefined",
                     "-fno-sanitize-recover=all", "-DPETAL_REAL=double", f"-I{rt}",
                     f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / "probe.c"),
-                    str(tmp_path / "stage.c"),
+                    str(tmp_path / "stage.c"), str(tmp_path / "lanes.c"),
                     str(tmp_path / f"{p}.c"), str(tmp_path / f"{p}_model.c"),
                     str(rt / "petal_stepper.c"), str(rt / "petal_measure.c"), "-lm", "-o",
                     str(exe)], check=True, capture_output=True, text=True)

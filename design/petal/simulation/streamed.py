@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import casadi as ca
@@ -37,12 +38,19 @@ import numpy as np
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
 from ..host import cached_library, host_sources
+from ..lanes import LANES, lanes_source
+from ..lanes import supported as lanes_supported
 from ..lifted_plant import lifted_for
 from ..plant import build_plant
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
+from ..stage import stage_function
 from ..verification.metrics import level_torques_function
 from .initial import default_initial
 from .result import DIVERGENCE_LIMIT
+
+#: The measuring loop's lane loops are ``omp simd`` loops (``runtime/petal_measure.c``): vector
+#: loops of independent lanes, no other effect (no OpenMP runtime, no threads).
+SIMD_FLAGS = ("-fopenmp-simd", "-DPETAL_OPENMP_SIMD")
 
 #: Per level, the trace's columns (petal_measure.h), then ``TRACE_GLOBAL`` once per sample.
 TRACE_FIELDS = ("s_max", "s_min", "V", "r_max", "r_norm", "flips", "e_pair_max")
@@ -166,61 +174,77 @@ class Measures:
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
-def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False
-                      ) -> tuple[ctypes.CDLL, str, object]:
+def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False,
+                      lanes: bool = False) -> tuple[ctypes.CDLL, str, object]:
     """Build (cached by content) and load the controller, plant, stepper, measuring loop and
     probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
     lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
     (:func:`petal.host.native_flags`: the same bits, a longer compile, a faster run), as a
-    sweep does."""
+    sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.lanes`) when
+    their operations allow it (:func:`has_lanes` then finds them)."""
     if plant is None:
         plant = build_plant(tuple(plant_robots), design.simulation.state,
                             design.torque_limits)
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
     extra = {**host_sources(design, plant, code.prefix, "double"),
              f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
+    if lanes:
+        functions = {"stage": stage_function(design, plant),
+                     "probe": probe_function(design, plant)}
+        if all(lanes_supported(f) for f in functions.values()):
+            extra[f"{code.prefix}_lanes.c"] = lanes_source(
+                code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
     path = cached_library(code, "double", extra, (*RUNTIME_SOURCES, *MEASURE_SOURCES),
-                          salt=b"petal-measure\0", tuned=tuned)
+                          salt=b"petal-measure\0", tuned=tuned, flags=SIMD_FLAGS)
     key = str(path)
     if key not in _LOADED:
         _LOADED[key] = ctypes.CDLL(key)
     return _LOADED[key], code.prefix, plant
 
 
+def has_lanes(lib: ctypes.CDLL, prefix: str) -> bool:
+    """Whether ``lib`` holds the lane-parallel stage and probe of ``prefix``."""
+    return hasattr(lib, f"{prefix}_stage_lanes") and hasattr(lib, f"{prefix}_probe_lanes")
+
+
 _BUILDS: dict[str, tuple] = {}
 
 
-def library_for(design: Design, robots: tuple, tuned: bool = False) -> tuple:
+def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool = False
+                ) -> tuple:
     """:func:`measuring_library`, remembered in this process per design and plant. The
     ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
     loop), so a sweep that varies ``verify.*`` keys generates its code once. A plant other
     than the design's model runs on the design's lifted plant (:mod:`petal.lifted_plant`,
     compiled once) with its own constants, the same bits as its own compiled plant; only a
     plant whose constants fold to another structure is compiled itself. ``tuned``: the build
-    for this CPU (:func:`petal.host.native_flags`)."""
+    for this CPU (:func:`petal.host.native_flags`); ``lanes``: with the lane-parallel loop."""
     robots = tuple(robots)
     if robots == tuple(design.robots):
-        return _remembered(design, "model", lambda: None, robots, tuned)
+        return _remembered(design, "model", lambda: None, robots, tuned, lanes)
     lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
     if lifted is None:
-        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned)
-    lib, prefix, _ = lifted_library(design, tuned)
+        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned,
+                           lanes)
+    lib, prefix, _ = lifted_library(design, tuned, lanes)
     return lib, prefix, lifted
 
 
-def lifted_library(design: Design, tuned: bool = False) -> tuple:
+def lifted_library(design: Design, tuned: bool = False, lanes: bool = False) -> tuple:
     """The measuring library of ``design``'s lifted plant at the model's constants, remembered
     in this process (built before a ``plant.*`` sweep forks its workers)."""
     return _remembered(design, "lifted", lambda: lifted_for(
         design.robots, design.simulation.state, design.torque_limits, design.robots),
-        tuple(design.robots), tuned)
+        tuple(design.robots), tuned, lanes)
 
 
-def _remembered(design: Design, which, plant, robots: tuple, tuned: bool) -> tuple:
+def _remembered(design: Design, which, plant, robots: tuple, tuned: bool, lanes: bool
+                ) -> tuple:
     source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    key = json.dumps([source, which, tuned], sort_keys=True, default=str)
+    key = json.dumps([source, which, tuned, lanes], sort_keys=True, default=str)
     if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned)
+        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned,
+                                         lanes=lanes)
     return _BUILDS[key]
 
 
@@ -238,70 +262,167 @@ def measure_run(design: Design, plant_robots=None, initial=None,
     again rather than reuse this process's build of the same design (:func:`library_for`),
     as verify does: the library is then the one of the code generated now. ``tuned``: on
     the build for this CPU (a sweep's; the same bits)."""
-    from .closed_loop import step_count
-
-    spec = design.simulation
     robots = tuple(plant_robots or design.robots)
     lib, prefix, plant = (library_for(design, robots, tuned) if remembered
                           else measuring_library(design, robots, tuned=tuned))
-    initial = initial or spec.initial or default_initial(design)
-    x = np.ascontiguousarray(plant.initial_state(initial.positions, initial.headings,
-                                                 initial.speeds, initial.turn_rates), float)
-    n_steps = step_count(spec.t_final if t_final is None else t_final, spec.dt)   # as simulate
-    every = spec.record_every
-    n, L = design.n_robots, len(design.topology.levels)
-    levels, gains = design.topology.levels, design.level_gains()
-    first = np.array([lv.slice().start for lv in levels] + [2 * n], np.intc)
-    band = np.array([design.verify.reaching_band * g.reaching_rate * spec.dt for g in gains])
-    lam = np.array([g.lam for g in gains])
-    limits = None if not design.torque_limits else np.repeat(
-        [np.inf if v is None else float(v) for v in design.torque_limits], 2)
-    probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
-    probe = _Probe(probe_fn.value, L, first.ctypes.data, band.ctypes.data, lam.ctypes.data,
-                   int(design.potential is not None),
-                   None if limits is None else limits.ctypes.data, DIVERGENCE_LIMIT)
-    model = ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model")
-    model_addr = ctypes.addressof(model)
-    for name, res in (("petal_measure_work_size", ctypes.c_size_t),
-                      ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):
-        getattr(lib, name).restype = res
-    lib.petal_measure_work_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.petal_probe_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.petal_measure.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                                  ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
-                                  ctypes.c_void_p, ctypes.c_void_p]
-    work = np.zeros(lib.petal_measure_work_size(model_addr, ctypes.byref(probe)))
-    size = lib.petal_probe_size(model_addr, ctypes.byref(probe))
-    t = sample_times(n_steps, spec.dt, every)
-    width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
-    buf = {"trace": np.zeros((width, len(t))), "probe_first": np.zeros(size),   # by column
-           "probe_last": np.zeros(size), "outputs_first": np.zeros(6 * n),
-           "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
-           "level_peaks": np.zeros(2 * L), "peaks": np.zeros(3),
-           "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
-           "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
-    out = _Measures(buf["trace"].ctypes.data, len(t),
-                    *(buf[k].ctypes.data for k in ("probe_first", "probe_last", "outputs_first",
-                                                   "outputs_last", "outputs_mid")), len(t) // 2,
-                    *(buf[k].ctypes.data for k in ("level_peaks", "peaks", "scale_peaks",
-                                                   "pair_min", "pair_at", "last_above")), 0)
-    rc = lib.petal_measure(model_addr, ctypes.byref(probe), spec.dt, n_steps, every,
-                           x.ctypes.data, work.ctypes.data, ctypes.byref(out))
-    if rc != PETAL_OK:
-        return None
-    iu = np.triu_indices(n, 1)
-    pair_min = np.full((n, n), np.inf)
-    pair_min[iu] = np.sqrt(buf["pair_min"][iu])
-    pair_min.T[iu] = pair_min[iu]
-    pair_at = buf["pair_at"].copy()
-    pair_at.T[iu] = pair_at[iu]
-    trace = buf["trace"]   # (S, L, 7) and (S,) views, each field contiguous over samples
-    return Measures(t, trace[:len(TRACE_FIELDS) * L].reshape(L, len(TRACE_FIELDS), len(t))
-                    .transpose(2, 0, 1), trace[-2], trace[-1], buf["probe_first"],
-                    buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
-                    buf["outputs_mid"], buf["scale_peaks"][0:2 * L:2].copy(),
-                    buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
-                    buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
-                    float(buf["peaks"][0]), float(buf["peaks"][1]), float(buf["peaks"][2]),
-                    pair_min, pair_at, buf["last_above"], x[:plant.core_states], spec.dt,
-                    spec.state)
+    return _measure_one(_Loop(design, lib, prefix, t_final), plant, initial)
+
+
+def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool = False
+                 ) -> Iterator[tuple[int, Measures | None]]:
+    """:func:`measure_run` of each ``(plant_robots, initial)`` of ``runs`` (None: the model,
+    the design's initial state): ``(position in runs, what measure_run returns)`` as each is
+    measured (a run's trace is large: use it and let it go). Runs on one library (the
+    model's, or the lifted plant's for every plant it can carry) are measured
+    :data:`petal.lanes.LANES` at once (``petal_measure_lanes``: each lane's results the bits
+    of its run measured alone); a remainder of fewer than three runs one by one."""
+    groups: dict[str, list[tuple[int, object, object]]] = {}
+    built = {}
+    for index, (plant_robots, initial) in enumerate(runs):
+        robots = tuple(plant_robots or design.robots)
+        lib, prefix, plant = library_for(design, robots, tuned, lanes=True)
+        built[lib._name] = (lib, prefix)
+        groups.setdefault(lib._name, []).append((index, plant, initial))
+    for name, members in groups.items():
+        lib, prefix = built[name]
+        loop = _Loop(design, lib, prefix, t_final)
+        for start in range(0, len(members), LANES):
+            chunk = members[start:start + LANES]
+            if len(chunk) < 3 or not has_lanes(lib, prefix):
+                for index, plant, initial in chunk:
+                    yield index, _measure_one(loop, plant, initial)
+                continue
+            for (index, _, _), m in zip(chunk, _measure_lanes(loop, chunk), strict=True):
+                yield index, m
+
+
+def _measure_one(loop: _Loop, plant, initial) -> Measures | None:
+    """One run on the scalar loop (``petal_measure``)."""
+    x = loop.initial_state(plant, initial)
+    buf, out = loop.buffers()
+    work = loop.work()   # held: a temporary's buffer would be freed before the call
+    rc = loop.lib.petal_measure(loop.model, ctypes.byref(loop.probe), loop.dt, loop.n_steps,
+                                loop.every, x.ctypes.data, work.ctypes.data, ctypes.byref(out))
+    return loop.measures(buf, x, plant) if rc == PETAL_OK else None
+
+
+class _Lanes(ctypes.Structure):
+    _fields_ = [("lanes", ctypes.c_int), ("stage", ctypes.c_void_p),
+                ("probe", ctypes.c_void_p)]
+
+
+def _measure_lanes(loop: _Loop, chunk) -> list[Measures | None]:
+    """The runs of ``chunk`` ((index, plant, initial), at most LANES) on the lanes loop; a
+    short chunk is padded with copies of its last run, whose results are dropped."""
+    lib, prefix = loop.lib, loop.prefix
+    padded = list(chunk) + [chunk[-1]] * (LANES - len(chunk))
+    x = np.ascontiguousarray([loop.initial_state(plant, initial)
+                              for _, plant, initial in padded])
+    lanes = _Lanes(LANES, *(ctypes.cast(getattr(lib, f"{prefix}_{name}_lanes"),
+                                        ctypes.c_void_p).value for name in ("stage", "probe")))
+    bufs = [loop.buffers() for _ in padded]
+    outs = (_Measures * LANES)(*(out for _, out in bufs))
+    rc = np.zeros(LANES, np.intc)
+    lib.petal_measure_lanes_work_size.restype = ctypes.c_size_t
+    lib.petal_measure_lanes_work_size.argtypes = [ctypes.c_void_p] * 3
+    lib.petal_measure_lanes.restype = ctypes.c_int
+    lib.petal_measure_lanes.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
+                                        ctypes.c_double, ctypes.c_long, ctypes.c_long,
+                                        *[ctypes.c_void_p] * 4]
+    work = np.zeros(lib.petal_measure_lanes_work_size(loop.model, ctypes.byref(loop.probe),
+                                                      ctypes.byref(lanes)))
+    status = lib.petal_measure_lanes(loop.model, ctypes.byref(loop.probe), ctypes.byref(lanes),
+                                     loop.dt, loop.n_steps, loop.every, x.ctypes.data,
+                                     work.ctypes.data, outs, rc.ctypes.data)
+    if status != PETAL_OK:
+        raise RuntimeError(f"petal_measure_lanes refused its arguments ({status})")
+    # each lane's results: the Measures views take their own buffers; the state is copied out
+    return [loop.measures(bufs[lane][0], x[lane].copy(), plant) if rc[lane] == PETAL_OK
+            else None for lane, (_, plant, _) in enumerate(chunk)]
+
+
+class _Loop:
+    """What the measuring loop of ``design`` on one library needs: the probe's parameters,
+    the step count and the buffers of a run (shared by :func:`measure_run` and the lanes)."""
+
+    def __init__(self, design: Design, lib, prefix: str, t_final: float | None):
+        from .closed_loop import step_count
+
+        spec = design.simulation
+        self.design, self.lib, self.prefix = design, lib, prefix
+        self.dt, self.every, self.state = spec.dt, spec.record_every, spec.state
+        self.n_steps = step_count(spec.t_final if t_final is None else t_final, spec.dt)
+        n, L = design.n_robots, len(design.topology.levels)
+        self.n, self.L = n, L
+        levels, gains = design.topology.levels, design.level_gains()
+        # the arrays the probe points into live as long as the loop
+        self._first = np.array([lv.slice().start for lv in levels] + [2 * n], np.intc)
+        self._band = np.array([design.verify.reaching_band * g.reaching_rate * spec.dt
+                               for g in gains])
+        self._lam = np.array([g.lam for g in gains])
+        self._limits = None if not design.torque_limits else np.repeat(
+            [np.inf if v is None else float(v) for v in design.torque_limits], 2)
+        probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
+        self.probe = _Probe(probe_fn.value, L, self._first.ctypes.data, self._band.ctypes.data,
+                            self._lam.ctypes.data, int(design.potential is not None),
+                            None if self._limits is None else self._limits.ctypes.data,
+                            DIVERGENCE_LIMIT)
+        self.model = ctypes.addressof(ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model"))
+        for name, res in (("petal_measure_work_size", ctypes.c_size_t),
+                          ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):
+            getattr(lib, name).restype = res
+        lib.petal_measure_work_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        lib.petal_probe_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        lib.petal_measure.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                                      ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
+                                      ctypes.c_void_p, ctypes.c_void_p]
+        self.size = lib.petal_probe_size(self.model, ctypes.byref(self.probe))
+        self.t = sample_times(self.n_steps, self.dt, self.every)
+
+    def initial_state(self, plant, initial) -> np.ndarray:
+        """The run's plant state at t = 0 (``initial`` None: the design's initial state)."""
+        initial = initial or self.design.simulation.initial or default_initial(self.design)
+        return np.ascontiguousarray(plant.initial_state(
+            initial.positions, initial.headings, initial.speeds, initial.turn_rates), float)
+
+    def work(self) -> np.ndarray:
+        return np.zeros(self.lib.petal_measure_work_size(self.model, ctypes.byref(self.probe)))
+
+    def buffers(self) -> tuple[dict, _Measures]:
+        """A run's output arrays and the ``petal_measures`` pointing into them."""
+        n, L, samples = self.n, self.L, len(self.t)
+        width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
+        buf = {"trace": np.zeros((width, samples)), "probe_first": np.zeros(self.size),
+               "probe_last": np.zeros(self.size), "outputs_first": np.zeros(6 * n),
+               "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
+               "level_peaks": np.zeros(2 * L), "peaks": np.zeros(3),
+               "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
+               "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
+        out = _Measures(buf["trace"].ctypes.data, samples,
+                        *(buf[k].ctypes.data for k in ("probe_first", "probe_last",
+                                                       "outputs_first", "outputs_last",
+                                                       "outputs_mid")), samples // 2,
+                        *(buf[k].ctypes.data for k in ("level_peaks", "peaks", "scale_peaks",
+                                                       "pair_min", "pair_at", "last_above")),
+                        0)
+        return buf, out
+
+    def measures(self, buf: dict, x: np.ndarray, plant) -> Measures:
+        """The :class:`Measures` of a run that ended well, from its buffers and final state."""
+        n, L, t = self.n, self.L, self.t
+        iu = np.triu_indices(n, 1)
+        pair_min = np.full((n, n), np.inf)
+        pair_min[iu] = np.sqrt(buf["pair_min"][iu])
+        pair_min.T[iu] = pair_min[iu]
+        pair_at = buf["pair_at"].copy()
+        pair_at.T[iu] = pair_at[iu]
+        trace = buf["trace"]   # (S, L, 7) and (S,) views, each field contiguous over samples
+        return Measures(t, trace[:len(TRACE_FIELDS) * L].reshape(L, len(TRACE_FIELDS), len(t))
+                        .transpose(2, 0, 1), trace[-2], trace[-1], buf["probe_first"],
+                        buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
+                        buf["outputs_mid"], buf["scale_peaks"][0:2 * L:2].copy(),
+                        buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
+                        buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
+                        float(buf["peaks"][0]), float(buf["peaks"][1]),
+                        float(buf["peaks"][2]), pair_min, pair_at, buf["last_above"],
+                        x[:plant.core_states], self.dt, self.state)

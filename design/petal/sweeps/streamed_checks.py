@@ -8,6 +8,8 @@ recording the same run.
 
 from __future__ import annotations
 
+import json
+
 from ..verification.measured import measured_report
 from .measure import RunOutcome, outcome_from_report
 
@@ -22,12 +24,26 @@ def run_streamed(design, plant_robots, initial, tuned: bool = False) -> RunOutco
     (:func:`petal.simulation.streamed.supported`; ``tuned``: on the build tuned to this CPU),
     else, and for a run that diverged, by :func:`petal.sweeps.measure.run_checks` (verify
     recording the run)."""
-    from ..simulation.streamed import measure_run, supported
+    return run_streamed_many([(design, plant_robots, initial)], tuned)[0]
+
+
+def run_streamed_many(runs, tuned: bool = False) -> list[RunOutcome]:
+    """:func:`run_streamed` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
+    Runs of one design are measured together (:func:`petal.simulation.streamed.measure_runs`:
+    several at once on the lanes of one compiled loop, each with the bits of its run alone)."""
+    from ..simulation.streamed import measure_runs, supported
     from .measure import run_checks, run_design
 
-    checked = run_design(design)
-    if supported(checked):
-        m = measure_run(checked, plant_robots, initial, tuned=tuned)
-        if m is not None:
-            return outcome_of_measures(checked, m)
-    return run_checks(design, plant_robots, initial)
+    outcomes: list[RunOutcome | None] = [None] * len(runs)
+    groups: dict[str, list[int]] = {}
+    for k, (design, _, _) in enumerate(runs):
+        groups.setdefault(json.dumps(design.source, sort_keys=True, default=str), []).append(k)
+    for members in groups.values():
+        checked = run_design(runs[members[0]][0])
+        measured = (measure_runs(checked, [runs[k][1:] for k in members], tuned=tuned)
+                    if supported(checked) else enumerate([None] * len(members)))
+        for position, m in measured:   # each run's figures as soon as it is measured
+            k = members[position]
+            outcomes[k] = (outcome_of_measures(checked, m) if m is not None
+                           else run_checks(*runs[k]))
+    return outcomes

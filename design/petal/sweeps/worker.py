@@ -80,6 +80,24 @@ class SweepContext:
             raise DesignError(f"sweep run {inputs.run} ({_describe(overrides)}): {exc}") from None
         return design, inputs.plant_robots(self.design), inputs.initial_state()
 
+    def run_many(self, indices: Sequence[int]) -> list[RunRecord]:
+        """The records of runs ``indices``, in order. With the default run function, runs of
+        one design are measured together (:func:`petal.sweeps.streamed_checks.
+        run_streamed_many`: several at once on the lanes of one compiled loop, each with the
+        bits of its run alone); a failure is raised again by the run that fails, alone."""
+        if self.run_function is not None or len(indices) < 2:
+            return [self.run(i) for i in indices]
+        from .streamed_checks import run_streamed_many
+
+        prepared = [(inputs, *self.prepare(inputs)) for inputs in
+                    (draw_run_inputs(self.design, self.spec, int(i)) for i in indices)]
+        try:
+            outcomes = run_streamed_many([run for _, *run in prepared], self.tuned)
+        except Exception:
+            return [self.run(i) for i in indices]   # the failing run names itself
+        return [record(inputs, outcome)
+                for (inputs, *_), outcome in zip(prepared, outcomes, strict=True)]
+
     def run(self, index: int) -> RunRecord:
         """Run ``index``: draw its inputs, run it, record it."""
         inputs = draw_run_inputs(self.design, self.spec, index)
@@ -120,7 +138,7 @@ def record(inputs: RunInputs, outcome) -> RunRecord:
 
 def run_batch(context: SweepContext, runs: Sequence[int]) -> list[RunRecord]:
     """One task: the records of ``runs``, in the order given."""
-    return [context.run(int(i)) for i in runs]
+    return context.run_many([int(i) for i in runs])
 
 
 _INSTALLED: SweepContext | None = None
