@@ -15,8 +15,10 @@ Four commands run one after the other, each in its own process (so each pays its
 
 Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
 stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`,
-on the CPU-tuned build that a sweep of 200 runs or more uses) and one ``verify(design,
-backend="c")`` recorded and measured, so the per-run costs compare within one run.
+on the CPU-tuned build that a sweep of 200 runs or more uses), four measured on the lanes of
+one loop as a sweep measures them (:func:`~petal.sweeps.streamed_checks.run_streamed_many`,
+:mod:`petal.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
+so the per-run costs compare within one run.
 
 It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
 ``petal verify`` to one sweep run, and the in-process costs. The machine's load during the run
@@ -92,6 +94,8 @@ def main() -> None:
           f"| {costs['integration']:.3f} s |")
     print(f"| … one measured sweep run (integration + figures + checks) "
           f"| {costs['measured']:.3f} s |")
+    print(f"| … per run of {costs['lanes-count']:.0f} measured at once on lanes (as a sweep "
+          f"measures them) | {costs['lanes']:.3f} s |")
     print(f"| … one `verify(design, backend=\"c\")` (recorded) | {costs['verify']:.3f} s |")
     print(f"| … one `verify(design, backend=\"c\", record=False)` (measured) "
           f"| {costs['verify-measured']:.3f} s |")
@@ -104,13 +108,14 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     sys.path.insert(0, str(ROOT / "design"))
     import petal as petal_package
     from petal.host import build
+    from petal.lanes import LANES
     from petal.simulation.initial import default_initial
     from petal.sweeps.measure import prepare
-    from petal.sweeps.streamed_checks import run_streamed
+    from petal.sweeps.streamed_checks import run_streamed, run_streamed_many
     from petal.verification import verify
 
     design = petal_package.load(name)
-    prepare(design, tuned=True)
+    prepare(design, tuned=True, lanes=True)
     lib = build(design)
     spec = design.simulation
     start = spec.initial or default_initial(design)
@@ -119,6 +124,8 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     steps = int(round(spec.t_final / spec.dt))
     jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
             "measured": lambda: run_streamed(design, None, None, tuned=True),
+            "lanes": lambda: run_streamed_many([(design, None, None)] * LANES, tuned=True,
+                                               lanes=True),
             "verify": lambda: verify(design, backend="c"),
             "verify-measured": lambda: verify(design, backend="c", record=False)}
     best = {}
@@ -129,6 +136,8 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
             job()
             times.append(time.perf_counter() - began)
         best[what] = min(times)
+    best["lanes"] /= LANES   # per run
+    best["lanes-count"] = LANES
     return best
 
 

@@ -9,7 +9,7 @@ import pytest
 import petal
 from petal.lifted_plant import lifted_for, lifted_plant
 from petal.plant import build_plant
-from petal.simulation import streamed
+from petal.simulation import measuring_library, streamed
 
 
 def perturbed(robots, seed, fields=("mass", "inertia", "offset", "axle", "wheel_radius")):
@@ -67,10 +67,10 @@ def test_a_mismatch_run_measures_on_one_library_with_the_compiled_plants_bits(mo
     """Three plants, one build; each run's measures equal those of its own compiled plant."""
     design = petal.load("sarkar-kar-3x3")
     built = []
-    real = streamed.measuring_library
-    monkeypatch.setattr(streamed, "measuring_library",
+    real = measuring_library.measuring_library
+    monkeypatch.setattr(measuring_library, "measuring_library",
                         lambda *a, **k: built.append(k.get("plant") is not None) or real(*a, **k))
-    monkeypatch.setattr(streamed, "_BUILDS", {})
+    monkeypatch.setattr(measuring_library, "_BUILDS", {})
     for seed in (1, 2):
         robots = perturbed(design.robots, seed, ("mass", "inertia", "offset"))
         lifted = streamed.measure_run(design, robots, t_final=1.0)

@@ -53,16 +53,19 @@ class CodegenOptions:
         return check_c_prefix(self.prefix, "--prefix")
 
 
-_UNARY = {"OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_EXP": "exp", "OP_LOG": "log",
-          "OP_SQRT": "sqrt", "OP_FABS": "fabs", "OP_TANH": "tanh"}
-_BINARY_FN = {"OP_FMIN": "fmin", "OP_FMAX": "fmax", "OP_POW": "pow", "OP_CONSTPOW": "pow"}
-_INFIX = {"OP_ADD": "+", "OP_SUB": "-", "OP_MUL": "*", "OP_DIV": "/"}
+# The scalar C of each CasADi operation (emit_body here, and petal.lanes per lane).
+UNARY = {"OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_EXP": "exp", "OP_LOG": "log",
+         "OP_SQRT": "sqrt", "OP_FABS": "fabs", "OP_TANH": "tanh"}
+BINARY_FN = {"OP_FMIN": "fmin", "OP_FMAX": "fmax", "OP_POW": "pow", "OP_CONSTPOW": "pow"}
+INFIX = {"OP_ADD": "+", "OP_SUB": "-", "OP_MUL": "*", "OP_DIV": "/"}
 # Comparisons and logic (AD of fmin/fmax emits them): CasADi's value is 1 or 0.
-_COMPARE = {"OP_LT": "<", "OP_LE": "<=", "OP_EQ": "==", "OP_NE": "!="}
-_OPNAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+COMPARE = {"OP_LT": "<", "OP_LE": "<=", "OP_EQ": "==", "OP_NE": "!="}
+OPNAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
-class _Printer:
+class Printer:
+    """C literals and libm names of one precision (``"f"`` suffixes for float)."""
+
     def __init__(self, precision: str):
         self.float = precision == "float"
         self.suffix = "f" if self.float else ""
@@ -84,7 +87,7 @@ class _Printer:
 
 # Operations printed from a template ({a}, {b} the operands, {one}, {zero} the constants).
 # OP_SIGN is CasADi's sign: sgn(0) = 0, and NaN passes through.
-_TEMPLATES = {
+TEMPLATES = {
     "OP_NOT": "{a} == {zero} ? {one} : {zero}",
     "OP_AND": "({a} != {zero} && {b} != {zero}) ? {one} : {zero}",
     "OP_OR": "({a} != {zero} || {b} != {zero}) ? {one} : {zero}",
@@ -101,7 +104,7 @@ _TEMPLATES = {
 def emit_body(f: ca.Function, precision: str, real: str,
               in_names: list[str], out_names: list[str]) -> list[str]:
     """The statements evaluating SX function ``f``: inputs/outputs are the named arrays."""
-    pr = _Printer(precision)
+    pr = Printer(precision)
     for i in range(f.n_in()):
         if not f.sparsity_in(i).is_dense():
             raise ValueError(f"{f.name()}: input {i} is not dense")
@@ -110,7 +113,7 @@ def emit_body(f: ca.Function, precision: str, real: str,
     zero, one = pr.const(0.0), pr.const(1.0)
     written = set()
     for k in range(f.n_instructions()):
-        op = _OPNAMES[f.instruction_id(k)]
+        op = OPNAMES[f.instruction_id(k)]
         a, o = f.instruction_input(k), f.instruction_output(k)
         if op == "OP_INPUT":
             lines.append(f"  w[{o[0]}] = {in_names[a[0]]}[{a[1]}];")
@@ -119,18 +122,18 @@ def emit_body(f: ca.Function, precision: str, real: str,
             written.add((o[0], o[1]))
         elif op == "OP_CONST":
             lines.append(f"  w[{o[0]}] = {pr.const(f.instruction_constant(k))};")
-        elif op in _INFIX:
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] {_INFIX[op]} w[{a[1]}];")
-        elif op in _UNARY:
-            lines.append(f"  w[{o[0]}] = {pr.fn(_UNARY[op])}(w[{a[0]}]);")
-        elif op in _BINARY_FN:
-            lines.append(f"  w[{o[0]}] = {pr.fn(_BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
-        elif op in _COMPARE:
-            lines.append(f"  w[{o[0]}] = w[{a[0]}] {_COMPARE[op]} w[{a[1]}] ? {one} : {zero};")
-        elif op in _TEMPLATES:
+        elif op in INFIX:
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] {INFIX[op]} w[{a[1]}];")
+        elif op in UNARY:
+            lines.append(f"  w[{o[0]}] = {pr.fn(UNARY[op])}(w[{a[0]}]);")
+        elif op in BINARY_FN:
+            lines.append(f"  w[{o[0]}] = {pr.fn(BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
+        elif op in COMPARE:
+            lines.append(f"  w[{o[0]}] = w[{a[0]}] {COMPARE[op]} w[{a[1]}] ? {one} : {zero};")
+        elif op in TEMPLATES:
             operands = {"a": f"w[{a[0]}]", "b": f"w[{a[1]}]" if len(a) > 1 else ""}
             lines.append(f"  w[{o[0]}] = "
-                         + _TEMPLATES[op].format(**operands, one=one, zero=zero) + ";")
+                         + TEMPLATES[op].format(**operands, one=one, zero=zero) + ";")
         else:
             raise NotImplementedError(f"codegen: CasADi operation {op} is not supported")
     for i in range(f.n_out()):

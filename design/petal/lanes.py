@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .codegen import _BINARY_FN, _COMPARE, _INFIX, _OPNAMES, _TEMPLATES, _UNARY, _Printer
+from .codegen import BINARY_FN, COMPARE, INFIX, OPNAMES, TEMPLATES, UNARY, Printer
 
 #: Runs per lane vector (four doubles: one AVX register; two SSE registers without AVX).
 LANES = 4
@@ -51,9 +51,9 @@ _VECTOR = {
 
 def supported(f: ca.Function) -> bool:
     """Whether every instruction of ``f`` has a lane form (all of :func:`emit_body`'s)."""
-    names = {_OPNAMES[f.instruction_id(k)] for k in range(f.n_instructions())}
-    known = {"OP_INPUT", "OP_OUTPUT", "OP_CONST", *_INFIX, *_UNARY, *_BINARY_FN, *_COMPARE,
-             *_TEMPLATES}
+    names = {OPNAMES[f.instruction_id(k)] for k in range(f.n_instructions())}
+    known = {"OP_INPUT", "OP_OUTPUT", "OP_CONST", *INFIX, *UNARY, *BINARY_FN, *COMPARE,
+             *TEMPLATES}
     return names <= known and all(f.sparsity_in(i).is_dense() for i in range(f.n_in()))
 
 
@@ -65,7 +65,7 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     ``guard = (limited, finite, count)`` also writes ``bad`` (``petal_lanes_fn``): per lane,
     1 if an entry of output ``limited`` has !(|v| <= ``limit``), then 1 if one of the first
     ``count`` entries of output ``finite`` is not finite."""
-    pr = _Printer("double")
+    pr = Printer("double")
     zero, one = pr.const(0.0), pr.const(1.0)
 
     def splat(value: str) -> str:
@@ -82,7 +82,7 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     lines += [f"  (void){name};" for name in in_names]
     written = set()
     for k in range(f.n_instructions()):
-        op = _OPNAMES[f.instruction_id(k)]
+        op = OPNAMES[f.instruction_id(k)]
         a, o = f.instruction_input(k), f.instruction_output(k)
         out = f"w[{o[0]}]"
         if op == "OP_INPUT":
@@ -99,10 +99,10 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
                 lines.append(f"  not_finite |= ~({fabs(f'w[{a[0]}]')} <= finite_all);")
         elif op == "OP_CONST":
             lines.append(f"  {out} = {splat(pr.const(f.instruction_constant(k)))};")
-        elif op in _INFIX:
-            lines.append(f"  {out} = w[{a[0]}] {_INFIX[op]} w[{a[1]}];")
-        elif op in _COMPARE:
-            lines.append(f"  {out} = PETAL_LANE_REAL((w[{a[0]}] {_COMPARE[op]} w[{a[1]}]) & "
+        elif op in INFIX:
+            lines.append(f"  {out} = w[{a[0]}] {INFIX[op]} w[{a[1]}];")
+        elif op in COMPARE:
+            lines.append(f"  {out} = PETAL_LANE_REAL((w[{a[0]}] {COMPARE[op]} w[{a[1]}]) & "
                          f"PETAL_LANE_BITS({consts['one']}));")
         elif op in _VECTOR:
             operands = {"a": f"w[{a[0]}]", "b": f"w[{a[1]}]" if len(a) > 1 else ""}
@@ -122,17 +122,17 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     return lines
 
 
-def _lane_by_lane(op: str, a, o, pr: _Printer, zero: str, one: str) -> list[str]:
+def _lane_by_lane(op: str, a, o, pr: Printer, zero: str, one: str) -> list[str]:
     """An operation without an exact vector form, as the scalar code's expression per lane."""
     lines = []
     for lane in range(LANES):
         x, y = f"w[{a[0]}][{lane}]", f"w[{a[1]}][{lane}]" if len(a) > 1 else ""
-        if op in _UNARY:
-            value = f"{pr.fn(_UNARY[op])}({x})"
-        elif op in _BINARY_FN:
-            value = f"{pr.fn(_BINARY_FN[op])}({x}, {y})"
-        elif op in _TEMPLATES:
-            value = _TEMPLATES[op].format(a=x, b=y, one=one, zero=zero)
+        if op in UNARY:
+            value = f"{pr.fn(UNARY[op])}({x})"
+        elif op in BINARY_FN:
+            value = f"{pr.fn(BINARY_FN[op])}({x}, {y})"
+        elif op in TEMPLATES:
+            value = TEMPLATES[op].format(a=x, b=y, one=one, zero=zero)
         else:
             raise NotImplementedError(f"lanes: CasADi operation {op} is not supported")
         lines.append(f"  w[{o[0]}][{lane}] = {value};")

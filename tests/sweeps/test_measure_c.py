@@ -12,7 +12,7 @@ from petal.codegen import CodegenOptions, generate
 from petal.host import WARNINGS, host_sources, runtime_dir
 from petal.lanes import lanes_source
 from petal.plant import build_plant
-from petal.simulation.streamed import SIMD_FLAGS, probe_function, probe_source
+from petal.simulation.measuring_library import SIMD_FLAGS, probe_function, probe_source
 from petal.stage import stage_function
 
 from .real import small_design

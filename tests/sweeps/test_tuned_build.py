@@ -7,6 +7,7 @@ import pytest
 import petal
 from petal.host import native_flags
 from petal.simulation import streamed
+from petal.simulation.measuring_library import measuring_library
 
 
 @pytest.mark.parametrize("name", ["sarkar-kar-3x3", "sarkar-kar-3x3-avoid"])
@@ -15,8 +16,8 @@ def test_the_tuned_build_measures_the_same_bits(name, monkeypatch):
     if not flags:
         pytest.skip("this compiler has no -march=native")   # a plain -O2 build then
     design = petal.load(name)
-    plain = streamed.measuring_library(design, design.robots)
-    tuned = streamed.measuring_library(design, design.robots, tuned=True)
+    plain = measuring_library(design, design.robots)
+    tuned = measuring_library(design, design.robots, tuned=True)
     assert plain[0]._name != tuned[0]._name and cpu   # two libraries, the CPU in the key
     runs = {}
     for which, lib in (("plain", plain), ("tuned", tuned)):

@@ -10,16 +10,20 @@ every recorded sample t_j (every ``record_every``-th step and t_final), evaluate
                            Z, Ż, τ_drift]
 
 (U the controller's torque, from the same operations as the generated controller, so the
-step's first stage uses it and saves one controller call; the probe is evaluated at the plant
-state together with the outputs and the first stage's rhs, one graph with its common
-subexpressions once, :func:`probe_function`; s, e in Z order, levels owning
-their slices; τ_l the wheel torques of level l's law alone (F_l with the drift compensation
-taken out) through B⁻¹ Φ_M⁻¹, as :func:`petal.verification.metrics.level_torques` splits
-them; drift_i the plant's constraint residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż
-the team in Z coordinates; τ_drift the torques that cancel the robots' own dynamics), and
-keeps no sample but a trace of a few reals per level and sample (:data:`TRACE_FIELDS`),
-per-component last exits from the reaching band, per-pair closest approaches and peaks. What
-verify derives from them is in :mod:`petal.verification.measured`.
+step's first stage uses it and saves one controller call; the probe is evaluated at the
+plant state together with the outputs and the first stage's rhs, one graph with its common
+subexpressions once, :func:`petal.simulation.measuring_library.probe_function`; s, e in Z
+order, levels owning their slices; τ_l the wheel torques of level l's law alone (F_l with
+the drift compensation taken out) through B⁻¹ Φ_M⁻¹, as
+:func:`petal.verification.metrics.level_torques` splits them; drift_i the plant's constraint
+residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż the team in Z coordinates; τ_drift the
+torques that cancel the robots' own dynamics), and keeps no sample but a trace of a few
+reals per level and sample (:data:`TRACE_FIELDS`), per-component last exits from the
+reaching band, per-pair closest approaches and peaks. What verify derives from them is in
+:mod:`petal.verification.measured`.
+
+:func:`measure_runs` measures several runs of one design at once on the lanes of one loop
+(:mod:`petal.lanes`, ``petal_measure_lanes``): each lane the bits of its run measured alone.
 
 Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 (:func:`supported`): their rows come from :func:`petal.verification.verify`.
@@ -28,29 +32,16 @@ Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 from __future__ import annotations
 
 import ctypes
-import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 
-from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import cached_library, host_sources
-from ..lanes import LANES, lanes_source
-from ..lanes import supported as lanes_supported
-from ..lifted_plant import lifted_for
-from ..plant import build_plant
-from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
-from ..stage import stage_function
-from ..verification.metrics import level_torques_function
+from ..lanes import LANES
 from .initial import default_initial
+from .measuring_library import has_lanes, library_for, measuring_library
 from .result import DIVERGENCE_LIMIT
-
-#: The measuring loop's lane loops are ``omp simd`` loops (``runtime/petal_measure.c``): vector
-#: loops of independent lanes, no other effect (no OpenMP runtime, no threads).
-SIMD_FLAGS = ("-fopenmp-simd", "-DPETAL_OPENMP_SIMD")
 
 #: Per level, the trace's columns (petal_measure.h), then ``TRACE_GLOBAL`` once per sample.
 TRACE_FIELDS = ("s_max", "s_min", "V", "r_max", "r_norm", "flips", "e_pair_max")
@@ -62,46 +53,6 @@ def supported(design: Design) -> bool:
     """Whether a run of ``design`` can be measured here: continuous evaluation, and no safety
     filter (its barrier and deadlock figures need the whole run; such runs use verify)."""
     return design.simulation.control_period <= 0 and not design.safety.active
-
-
-def probe_function(design: Design, plant) -> ca.Function:
-    """probe(t, x) -> (Y, the column the C loop reduces (module docstring), xdot): the column at
-    the outputs Y = (X, Xdot, theta, thetadot) of the plant state x, drift with the offsets d
-    of the ``plant``'s robots, and xdot = rhs(x, U), the step's first RK4 stage; common
-    subexpressions (sin θ_i and cos θ_i among them) are evaluated once (``casadi.cse``)."""
-    n = design.n_robots
-    t, x = ca.SX.sym("t"), ca.SX.sym("x", plant.n_states)
-    X, Xdot, theta, thetadot = plant.output(x)
-    surf = design.symbolic.surfaces(t, X, Xdot)
-    U = design.controller(t, X, Xdot, theta, thetadot)
-    parts = [U, surf[2], surf[0]]
-    parts += [surf[6], surf[7]] if design.potential is not None else []
-    # each level's law alone, as verify's level_torques splits it (the drift share unused)
-    *laws, drift_torque = level_torques_function(design)(t, X, Xdot, theta, thetadot)
-    parts += laws
-    sin = [ca.sin(theta[i]) for i in range(n)]
-    cos = [ca.cos(theta[i]) for i in range(n)]
-    parts.append(ca.vertcat(*[d * thetadot[i] - (-sin[i] * Xdot[2 * i]
-                                                 + cos[i] * Xdot[2 * i + 1])
-                              for i, d in enumerate(plant.offsets(x))]))
-    # the scale of the predicted band (λ‖Z_k‖∞ + ‖Ż_k‖∞) and the drift share's peak torque
-    parts += [ca.vertcat(*design.cbt.forward([v[2 * i:2 * i + 2] for i in range(n)]))
-              for v in (X, Xdot)]
-    parts.append(drift_torque)
-    outputs = [ca.vertcat(X, Xdot, theta, thetadot), ca.vertcat(*parts), plant.rhs(x, U)]
-    return ca.Function("probe", [t, x], ca.cse(outputs))
-
-
-def probe_source(design: Design, prefix: str, plant) -> str:
-    """C (double) of the probe with the signature of ``petal_probe_fn``."""
-    f = probe_function(design, plant)
-    lines = ["/* The measuring probe of a sweep run (written by petal). */", "#include <math.h>",
-             '#include "petal_measure.h"', "",
-             f"void {prefix}_probe(petal_real t, const petal_real x[], petal_real Y[],",
-             "    petal_real out[], petal_real xdot[]) {",
-             "  const petal_real t_in[1] = {t};"]
-    lines += emit_body(f, "double", "petal_real", ["t_in", "x"], ["Y", "out", "xdot"])
-    return "\n".join(lines + ["}", ""])
 
 
 class _Probe(ctypes.Structure):
@@ -171,83 +122,6 @@ class Measures:
         return column[(index + 1) * m:(index + 2) * m]
 
 
-_LOADED: dict[str, ctypes.CDLL] = {}
-
-
-def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False,
-                      lanes: bool = False) -> tuple[ctypes.CDLL, str, object]:
-    """Build (cached by content) and load the controller, plant, stepper, measuring loop and
-    probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
-    lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
-    (:func:`petal.host.native_flags`: the same bits, a longer compile, a faster run), as a
-    sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.lanes`) when
-    their operations allow it (:func:`has_lanes` then finds them)."""
-    if plant is None:
-        plant = build_plant(tuple(plant_robots), design.simulation.state,
-                            design.torque_limits)
-    code = generate(design, CodegenOptions(precision="double"), plant=plant)
-    extra = {**host_sources(design, plant, code.prefix, "double"),
-             f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
-    if lanes:
-        functions = {"stage": stage_function(design, plant),
-                     "probe": probe_function(design, plant)}
-        if all(lanes_supported(f) for f in functions.values()):
-            extra[f"{code.prefix}_lanes.c"] = lanes_source(
-                code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
-    path = cached_library(code, "double", extra, (*RUNTIME_SOURCES, *MEASURE_SOURCES),
-                          salt=b"petal-measure\0", tuned=tuned, flags=SIMD_FLAGS)
-    key = str(path)
-    if key not in _LOADED:
-        _LOADED[key] = ctypes.CDLL(key)
-    return _LOADED[key], code.prefix, plant
-
-
-def has_lanes(lib: ctypes.CDLL, prefix: str) -> bool:
-    """Whether ``lib`` holds the lane-parallel stage and probe of ``prefix``."""
-    return hasattr(lib, f"{prefix}_stage_lanes") and hasattr(lib, f"{prefix}_probe_lanes")
-
-
-_BUILDS: dict[str, tuple] = {}
-
-
-def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool = False
-                ) -> tuple:
-    """:func:`measuring_library`, remembered in this process per design and plant. The
-    ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
-    loop), so a sweep that varies ``verify.*`` keys generates its code once. A plant other
-    than the design's model runs on the design's lifted plant (:mod:`petal.lifted_plant`,
-    compiled once) with its own constants, the same bits as its own compiled plant; only a
-    plant whose constants fold to another structure is compiled itself. ``tuned``: the build
-    for this CPU (:func:`petal.host.native_flags`); ``lanes``: with the lane-parallel loop."""
-    robots = tuple(robots)
-    if robots == tuple(design.robots):
-        return _remembered(design, "model", lambda: None, robots, tuned, lanes)
-    lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
-    if lifted is None:
-        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned,
-                           lanes)
-    lib, prefix, _ = lifted_library(design, tuned, lanes)
-    return lib, prefix, lifted
-
-
-def lifted_library(design: Design, tuned: bool = False, lanes: bool = False) -> tuple:
-    """The measuring library of ``design``'s lifted plant at the model's constants, remembered
-    in this process (built before a ``plant.*`` sweep forks its workers)."""
-    return _remembered(design, "lifted", lambda: lifted_for(
-        design.robots, design.simulation.state, design.torque_limits, design.robots),
-        tuple(design.robots), tuned, lanes)
-
-
-def _remembered(design: Design, which, plant, robots: tuple, tuned: bool, lanes: bool
-                ) -> tuple:
-    source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    key = json.dumps([source, which, tuned, lanes], sort_keys=True, default=str)
-    if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned,
-                                         lanes=lanes)
-    return _BUILDS[key]
-
-
 def sample_times(n_steps: int, dt: float, record_every: int) -> np.ndarray:
     """t_j of the samples: every ``record_every``-th step, then t_final (as simulate)."""
     return np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
@@ -268,19 +142,20 @@ def measure_run(design: Design, plant_robots=None, initial=None,
     return _measure_one(_Loop(design, lib, prefix, t_final), plant, initial)
 
 
-def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool = False
-                 ) -> Iterator[tuple[int, Measures | None]]:
+def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool = False,
+                 lanes: bool = True) -> Iterator[tuple[int, Measures | None]]:
     """:func:`measure_run` of each ``(plant_robots, initial)`` of ``runs`` (None: the model,
     the design's initial state): ``(position in runs, what measure_run returns)`` as each is
     measured (a run's trace is large: use it and let it go). Runs on one library (the
     model's, or the lifted plant's for every plant it can carry) are measured
     :data:`petal.lanes.LANES` at once (``petal_measure_lanes``: each lane's results the bits
-    of its run measured alone); a remainder of fewer than three runs one by one."""
+    of its run measured alone); a remainder of fewer than three runs, and every run without
+    ``lanes`` (no lane code compiled), one by one."""
     groups: dict[str, list[tuple[int, object, object]]] = {}
     built = {}
     for index, (plant_robots, initial) in enumerate(runs):
         robots = tuple(plant_robots or design.robots)
-        lib, prefix, plant = library_for(design, robots, tuned, lanes=True)
+        lib, prefix, plant = library_for(design, robots, tuned, lanes)
         built[lib._name] = (lib, prefix)
         groups.setdefault(lib._name, []).append((index, plant, initial))
     for name, members in groups.items():

@@ -71,20 +71,21 @@ def run_design(design):
     return from_dict(source)
 
 
-def prepare(design, lifted: bool = False, tuned: bool = False) -> None:
+def prepare(design, lifted: bool = False, tuned: bool = False, lanes: bool = False) -> None:
     """Build (or load from the build cache) the compiled controller and nominal plant of
     ``design`` in this process, before worker processes fork from it and inherit it; with
     ``lifted`` (a sweep that varies ``plant.*``) also the lifted plant's library; ``tuned``:
-    the measuring libraries for this CPU."""
+    the measuring libraries for this CPU; ``lanes``: with the lanes (:mod:`petal.lanes`)."""
     from ..host import build
-    from ..simulation.streamed import library_for, lifted_library, supported
+    from ..simulation.measuring_library import library_for, lifted_library
+    from ..simulation.streamed import supported
 
     checked = run_design(design)
     build(checked)
     if supported(checked):
-        library_for(checked, tuple(checked.robots), tuned)
+        library_for(checked, tuple(checked.robots), tuned, lanes)
         if lifted:
-            lifted_library(checked, tuned)
+            lifted_library(checked, tuned, lanes)
 
 
 def run_checks(design, plant_robots, initial) -> RunOutcome:

@@ -34,6 +34,10 @@ PLOTS = "plots"
 TUNED_RUNS = 200
 """A sweep computing at least this many runs compiles its measuring library for the CPU
 (:func:`petal.host.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster runs)."""
+LANES_RUNS = 16
+"""A sweep computing at least this many runs measures them four at a time on the lanes of its
+compiled loop (:mod:`petal.lanes`; the same bits, about 1.2 × the compile, about 1.7 × faster
+runs)."""
 MAX_CHECKED_VALUES = 50
 
 
@@ -148,9 +152,11 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         if missing and run_function is None:
             from .measure import prepare
 
-            # a CPU-tuned build pays its longer compile back only over many runs
-            context = replace(context, tuned=len(missing) >= TUNED_RUNS)
-            prepare(design, lifted=bool(spec.plant_keys), tuned=context.tuned)
+            # a CPU-tuned build, and lanes, pay their longer compile back only over many runs
+            context = replace(context, tuned=len(missing) >= TUNED_RUNS,
+                              lanes=len(missing) >= LANES_RUNS)
+            prepare(design, lifted=bool(spec.plant_keys), tuned=context.tuned,
+                    lanes=context.lanes)
         if missing:
             _run_batches(context, store, missing, n - len(missing), n, workers, dask, quiet)
         elif not quiet:

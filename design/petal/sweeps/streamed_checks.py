@@ -27,10 +27,11 @@ def run_streamed(design, plant_robots, initial, tuned: bool = False) -> RunOutco
     return run_streamed_many([(design, plant_robots, initial)], tuned)[0]
 
 
-def run_streamed_many(runs, tuned: bool = False) -> list[RunOutcome]:
+def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
     """:func:`run_streamed` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
-    Runs of one design are measured together (:func:`petal.simulation.streamed.measure_runs`:
-    several at once on the lanes of one compiled loop, each with the bits of its run alone)."""
+    Runs of one design are measured together (:func:`petal.simulation.streamed.measure_runs`;
+    ``lanes``: several at once on the lanes of one compiled loop, each with the bits of its
+    run alone)."""
     from ..simulation.streamed import measure_runs, supported
     from .measure import run_checks, run_design
 
@@ -40,7 +41,8 @@ def run_streamed_many(runs, tuned: bool = False) -> list[RunOutcome]:
         groups.setdefault(json.dumps(design.source, sort_keys=True, default=str), []).append(k)
     for members in groups.values():
         checked = run_design(runs[members[0]][0])
-        measured = (measure_runs(checked, [runs[k][1:] for k in members], tuned=tuned)
+        measured = (measure_runs(checked, [runs[k][1:] for k in members], tuned=tuned,
+                                 lanes=lanes)
                     if supported(checked) else enumerate([None] * len(members)))
         for position, m in measured:   # each run's figures as soon as it is measured
             k = members[position]

@@ -69,6 +69,8 @@ class SweepContext:
     override_function: Callable[[Any, dict], Any] | None = None
     tuned: bool = False
     """The default run function measures on a build tuned to the CPU (the same bits)."""
+    lanes: bool = False
+    """The default run function measures a task's runs four at a time (:mod:`petal.lanes`)."""
 
     def prepare(self, inputs: RunInputs) -> tuple[Any, tuple, Any]:
         """(design with the run's overrides, plant robots, initial state) for one run."""
@@ -81,18 +83,19 @@ class SweepContext:
         return design, inputs.plant_robots(self.design), inputs.initial_state()
 
     def run_many(self, indices: Sequence[int]) -> list[RunRecord]:
-        """The records of runs ``indices``, in order. With the default run function, runs of
-        one design are measured together (:func:`petal.sweeps.streamed_checks.
-        run_streamed_many`: several at once on the lanes of one compiled loop, each with the
-        bits of its run alone); a failure is raised again by the run that fails, alone."""
-        if self.run_function is not None or len(indices) < 2:
+        """The records of runs ``indices``, in order. With the default run function and
+        ``lanes``, runs of one design are measured together (:func:`petal.sweeps.
+        streamed_checks.run_streamed_many`: several at once on the lanes of one compiled loop,
+        each with the bits of its run alone); a failure is raised again by the run that
+        fails, alone."""
+        if self.run_function is not None or not self.lanes or len(indices) < 2:
             return [self.run(i) for i in indices]
         from .streamed_checks import run_streamed_many
 
         prepared = [(inputs, *self.prepare(inputs)) for inputs in
                     (draw_run_inputs(self.design, self.spec, int(i)) for i in indices)]
         try:
-            outcomes = run_streamed_many([run for _, *run in prepared], self.tuned)
+            outcomes = run_streamed_many([run for _, *run in prepared], self.tuned, lanes=True)
         except Exception:
             return [self.run(i) for i in indices]   # the failing run names itself
         return [record(inputs, outcome)
