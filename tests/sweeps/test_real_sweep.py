@@ -169,3 +169,24 @@ def test_a_dask_local_cluster_gives_the_local_table(sweep_dir, tmp_path):
                         quiet=True)
     assert on_dask.computed == 8
     assert tables_equal(on_dask.table, local.table)
+
+
+def test_runs_on_lanes_give_the_table_of_runs_one_by_one(sweep_dir, tmp_path, monkeypatch):
+    """The reference sweep (8 runs, batches of 4: lanes) against the same sweep with lanes
+    off: the same table, row for row, and the lanes did run."""
+    from petal.simulation import streamed
+    from petal.sweeps import runner
+
+    design_file, _, on_lanes = sweep_dir
+    lane_calls = []
+    real = streamed._measure_lanes
+    monkeypatch.setattr(streamed, "_measure_lanes",
+                        lambda loop, chunk: lane_calls.append(len(chunk)) or real(loop, chunk))
+    again = run_sweep(load(design_file), out=tmp_path / "lanes", workers=1, quiet=True)
+    assert lane_calls and max(lane_calls) == 4
+    monkeypatch.setattr(runner, "LANES_RUNS", 10 ** 9)
+    lane_calls.clear()
+    one_by_one = run_sweep(load(design_file), out=tmp_path / "alone", workers=1, quiet=True)
+    assert not lane_calls
+    assert tables_equal(again.table, on_lanes.table)
+    assert tables_equal(one_by_one.table, on_lanes.table)

@@ -72,20 +72,23 @@ def run_design(design):
 
 
 def prepare(design, lifted: bool = False, tuned: bool = False, lanes: bool = False) -> None:
-    """Build (or load from the build cache) the compiled controller and nominal plant of
-    ``design`` in this process, before worker processes fork from it and inherit it; with
-    ``lifted`` (a sweep that varies ``plant.*``) also the lifted plant's library; ``tuned``:
-    the measuring libraries for this CPU; ``lanes``: with the lanes (:mod:`petal.lanes`)."""
+    """Build (or load from the build cache) in this process, before worker processes fork from
+    it and inherit it, what the runs of ``design`` use: the host build of the controller and
+    nominal plant when its runs are verify's (sampled-data, safety filter), else the
+    measuring library of the runs: with ``lifted`` (a sweep that varies ``plant.*``, whose
+    runs all have a plant other than the model) the lifted plant's, else the model's;
+    ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.lanes`)."""
     from ..host import build
     from ..simulation.measuring_library import library_for, lifted_library
     from ..simulation.streamed import supported
 
     checked = run_design(design)
-    build(checked)
-    if supported(checked):
+    if not supported(checked):
+        build(checked)   # every run is verify's (a run that diverged builds it when it does)
+    elif lifted:
+        lifted_library(checked, tuned, lanes)
+    else:
         library_for(checked, tuple(checked.robots), tuned, lanes)
-        if lifted:
-            lifted_library(checked, tuned, lanes)
 
 
 def run_checks(design, plant_robots, initial) -> RunOutcome:

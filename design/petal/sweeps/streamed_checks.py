@@ -29,23 +29,32 @@ def run_streamed(design, plant_robots, initial, tuned: bool = False) -> RunOutco
 
 def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
     """:func:`run_streamed` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
-    Runs of one design are measured together (:func:`petal.simulation.streamed.measure_runs`;
-    ``lanes``: several at once on the lanes of one compiled loop, each with the bits of its
-    run alone)."""
+    Runs whose loops are the same are measured together
+    (:func:`petal.simulation.streamed.measure_runs`; ``lanes``: several at once on the lanes
+    of one compiled loop, each with the bits of its run alone), and each is checked with its
+    own design."""
     from ..simulation.streamed import measure_runs, supported
     from .measure import run_checks, run_design
 
     outcomes: list[RunOutcome | None] = [None] * len(runs)
     groups: dict[str, list[int]] = {}
     for k, (design, _, _) in enumerate(runs):
-        groups.setdefault(json.dumps(design.source, sort_keys=True, default=str), []).append(k)
+        groups.setdefault(loop_key(design), []).append(k)
     for members in groups.values():
-        checked = run_design(runs[members[0]][0])
-        measured = (measure_runs(checked, [runs[k][1:] for k in members], tuned=tuned,
+        loop_design = run_design(runs[members[0]][0])
+        measured = (measure_runs(loop_design, [runs[k][1:] for k in members], tuned=tuned,
                                  lanes=lanes)
-                    if supported(checked) else enumerate([None] * len(members)))
+                    if supported(loop_design) else enumerate([None] * len(members)))
         for position, m in measured:   # each run's figures as soon as it is measured
             k = members[position]
-            outcomes[k] = (outcome_of_measures(checked, m) if m is not None
+            outcomes[k] = (outcome_of_measures(run_design(runs[k][0]), m) if m is not None
                            else run_checks(*runs[k]))
     return outcomes
+
+
+def loop_key(design) -> str:
+    """What the measuring loop of ``design`` depends on: everything but ``[sweep]`` and the
+    ``[verify]`` thresholds, which apply to the figures afterwards (its reaching band is in
+    the loop), so runs that vary only those measure together."""
+    source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
+    return json.dumps([source, design.verify.reaching_band], sort_keys=True, default=str)
