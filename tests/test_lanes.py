@@ -12,11 +12,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import petal
 from petal.codegen import emit_body
 from petal.host import WARNINGS
 from petal.lanes import LANES, PRELUDE, emit_lanes_body, supported
 from petal.simulation import streamed
+
+from .sweeps.real import small_design
 
 CC = shutil.which("cc") or shutil.which("gcc")
 
@@ -117,6 +118,11 @@ def _runs(design, count, seed):
     return runs
 
 
+def _alone(design, run, t_final):
+    (_, measures), = streamed.measure_runs(design, [run], t_final=t_final)
+    return measures
+
+
 def _same(a, b) -> bool:
     if (a is None) != (b is None):
         return False
@@ -135,24 +141,25 @@ def _same(a, b) -> bool:
 @pytest.mark.parametrize("count", [7, 4])
 def test_runs_measured_on_lanes_are_the_runs_measured_alone(count):
     """Mismatched plants (the lifted plant's constants per lane) and the model's plant,
-    chunks of four and a remainder; every field of every run equal to measure_run's."""
-    design = petal.load("sarkar-kar-3x3")
+    chunks of four and a remainder; every field of every run equal to the run measured alone
+    (the one-lane loop, petal_measure, in the same library: verify's loop)."""
+    design = small_design(potential={"b": 4.0, "c": 2.0})
     runs = _runs(design, count, count)
     together = dict(streamed.measure_runs(design, runs, t_final=0.4))
     assert sorted(together) == list(range(count))
-    for k, (robots, start) in enumerate(runs):
-        alone = streamed.measure_run(design, robots, start, t_final=0.4)
+    for k, run in enumerate(runs):
+        alone = _alone(design, run, 0.4)
         assert alone is not None and _same(together[k], alone), k
 
 
 def test_a_lane_that_diverges_is_refused_alone():
     """A start beyond the divergence limit on one lane: that run is None (as measured alone),
     its neighbours are measured as if it were not there."""
-    design = petal.load("sarkar-kar-3x3")
+    design = small_design(potential={"b": 4.0, "c": 2.0})
     runs = _runs(design, 4, 9)
     robots, start = runs[2]
     runs[2] = (robots, dataclasses.replace(start, positions=start.positions * 1e7))
     together = dict(streamed.measure_runs(design, runs, t_final=0.2))
-    assert together[2] is None and streamed.measure_run(design, *runs[2], t_final=0.2) is None
+    assert together[2] is None and _alone(design, runs[2], 0.2) is None
     for k in (0, 1, 3):
-        assert _same(together[k], streamed.measure_run(design, *runs[k], t_final=0.2)), k
+        assert _same(together[k], _alone(design, runs[k], 0.2)), k
