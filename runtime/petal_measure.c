@@ -69,7 +69,7 @@ typedef struct {
   const petal_model *m;
   const petal_probe *p;
   const petal_lanes *ln;    /* the lane functions, or 0: B = 1 on the model and the probe */
-  int B, active[PETAL_MAX_LANES], *rc;
+  int B, active[PETAL_LANES], *rc;
   petal_real *out_x;        /* the caller's states, lane-major (a failed lane's is kept) */
   petal_real *x, *k[4], *xs;
   petal_real *Ys, *U;        /* a stage's outputs and torques */
@@ -78,7 +78,7 @@ typedef struct {
   petal_real *peak;         /* per peak entry of P: max |P_i| over the samples so far */
   petal_real *U_peak;       /* 2n max |U applied|, then 2n max |U commanded| */
   petal_real *pair_min, *pair_at, *last_above;
-  petal_real bad[2 * PETAL_MAX_LANES];
+  petal_real bad[2 * PETAL_LANES];
 } petal_lane_work;
 
 /* |v| as numpy's abs (|-0| = +0), without a branch on the sign of a chattering s */
@@ -198,7 +198,8 @@ PETAL_LANE_INLINE void petal_lanes_rest_of_step(petal_lane_work *w, const int B,
   const int count = w->m->n_states * B;
   const petal_real half = dt / 2, sixth = dt / 6, two = 2;
   const petal_real t = dt * (petal_real)k;
-  petal_real *restrict x = w->x, *restrict xs = w->xs, *restrict k1 = w->k[0];
+  /* x is not restrict: a lane that fails in a stage is written through w->x */
+  petal_real *x = w->x, *restrict xs = w->xs, *restrict k1 = w->k[0];
   petal_real *restrict k2 = w->k[1], *restrict k3 = w->k[2], *restrict k4 = w->k[3];
   int i;
   for (i = 0; i < count; ++i) xs[i] = x[i] + half * k1[i];
@@ -222,11 +223,11 @@ PETAL_LANE_INLINE void petal_level_trace(petal_lane_work *w, const int B, int le
   const petal_real *restrict F = w->P + 3 * comps * B;
   petal_real *restrict sign = w->sign, *restrict last_above = w->last_above;
   const petal_real half = (petal_real)0.5;
-  const petal_real band = p->band[level], inv = p->lam[level], sample = (petal_real)j;
+  const petal_real band = p->band[level], lam = p->lam[level], sample = (petal_real)j;
   const int lo = p->first[level], hi = p->first[level + 1];
-  petal_real smax[PETAL_MAX_LANES], smin[PETAL_MAX_LANES], sum_sq[PETAL_MAX_LANES];
-  petal_real rmax[PETAL_MAX_LANES], r_sq[PETAL_MAX_LANES], flips[PETAL_MAX_LANES];
-  petal_real pair_sq[PETAL_MAX_LANES];
+  petal_real smax[PETAL_LANES], smin[PETAL_LANES], sum_sq[PETAL_LANES];
+  petal_real rmax[PETAL_LANES], r_sq[PETAL_LANES], flips[PETAL_LANES];
+  petal_real pair_sq[PETAL_LANES];
   int i, l;
   PETAL_LANE_LOOP
   for (l = 0; l < B; ++l) {
@@ -238,7 +239,7 @@ PETAL_LANE_INLINE void petal_level_trace(petal_lane_work *w, const int B, int le
     for (l = 0; l < B; ++l) {
       const int at = i * B + l;
       const petal_real a = petal_abs(s[at]), sg = petal_sign(s[at]);
-      const petal_real r = p->potential ? e[at] - F[at] / inv : e[at];
+      const petal_real r = p->potential ? e[at] - F[at] / lam : e[at];
       const petal_real ra = petal_abs(r);
       smax[l] = petal_max(smax[l], a);
       smin[l] = a < smin[l] ? a : smin[l];
@@ -275,7 +276,7 @@ PETAL_LANE_INLINE void petal_level_trace(petal_lane_work *w, const int B, int le
 /* The applied torques and, against the previous sample's (j > 0), the largest change of one;
  * 1 if a wheel is saturated: the trace's last two fields. The peaks of the run are kept per
  * entry (w->peak, w->U_peak: elementwise maxima, a vector loop) and reduced once at the end
- * (petal_finish_peaks): a maximum does not depend on the order it is taken in. */
+ * (petal_finish): a maximum does not depend on the order it is taken in. */
 PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, petal_measures o[]) {
   const petal_probe *p = w->p;
   const int n = w->m->n_robots, width = PETAL_TRACE_WIDTH(p->n_levels);
@@ -286,7 +287,7 @@ PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, peta
   petal_real *restrict peak = w->peak, *restrict applied = w->applied;
   petal_real *restrict applied_peak = w->U_peak;
   petal_real *restrict commanded_peak = w->U_peak + 2 * n * B;
-  petal_real change[PETAL_MAX_LANES], saturated[PETAL_MAX_LANES], *swap;
+  petal_real change[PETAL_LANES], saturated[PETAL_LANES], *swap;
   size_t e;
   int i, l;
   for (e = 0; e < count; ++e) peak[e] = petal_max(peak[e], petal_abs(P[e]));
@@ -508,8 +509,8 @@ int petal_measure_lanes(const petal_model *m, const petal_probe *p, const petal_
                         petal_real work[], petal_measures out[], int rc[]) {
   petal_lane_work w;
   int l;
-  if (!ln || !ln->stage || !ln->probe || ln->lanes < 1 || ln->lanes > PETAL_MAX_LANES ||
-      !x || !work || !out || !rc) {
+  if (!ln || !ln->stage || !ln->probe || ln->lanes != PETAL_LANES || !x || !work || !out ||
+      !rc) {
     return PETAL_ERR_ARGUMENT;
   }
   for (l = 0; l < ln->lanes; ++l) {
@@ -525,10 +526,6 @@ int petal_measure_lanes(const petal_model *m, const petal_probe *p, const petal_
   w.rc = rc;
   w.out_x = x;
   petal_lanes_start(&w, work);
-  if (w.B == PETAL_LANES) {
-    petal_measure_loop(&w, PETAL_LANES, dt, n_steps, record_every, out);
-  } else {
-    petal_measure_loop(&w, w.B, dt, n_steps, record_every, out);
-  }
+  petal_measure_loop(&w, PETAL_LANES, dt, n_steps, record_every, out);
   return PETAL_OK;
 }

@@ -75,7 +75,8 @@ size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th
  * step and the final state. Returns PETAL_OK, an error of petal_simulate (a non-finite probe
  * torque is PETAL_ERR_NONFINITE_OUTPUT), PETAL_ERR_ARGUMENT (also for too few trace rows) or
- * PETAL_MEASURE_DIVERGED (out->samples good samples). */
+ * PETAL_MEASURE_DIVERGED (out->samples good samples). The per-pair minima, exits and peaks
+ * are written only when it returns PETAL_OK. */
 int petal_measure(const petal_model *model, const petal_probe *probe, petal_real dt,
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);
@@ -88,13 +89,12 @@ int petal_measure(const petal_model *model, const petal_probe *probe, petal_real
  * bad[lanes + l] = 1 if one of out's first 2n entries (the torques) is non-finite, else 0.
  *   stage: Y, out = U, xdot as the model's stage (petal_stage_fn) on every lane;
  *   probe: Y, out, xdot as petal_probe_fn on every lane. */
-#define PETAL_MAX_LANES 8
-#define PETAL_LANES 4   /* the lane count the loop is tuned for (petal.lanes.LANES) */
+#define PETAL_LANES 4   /* the lane count of every lane function (petal.lanes.LANES) */
 typedef void (*petal_lanes_fn)(petal_real t, petal_real limit, const petal_real x[],
                                petal_real Y[], petal_real out[], petal_real xdot[],
                                petal_real bad[]);
 typedef struct {
-  int lanes;                    /* 1 <= lanes <= PETAL_MAX_LANES */
+  int lanes;                    /* PETAL_LANES: the functions' stride (checked) */
   petal_lanes_fn stage;
   petal_lanes_fn probe;
 } petal_lanes;
@@ -103,11 +103,13 @@ typedef struct {
 size_t petal_measure_lanes_work_size(const petal_model *model, const petal_probe *probe,
                                      const petal_lanes *lanes);
 
-/* petal_measure of `lanes` runs at once: x holds lane l's state at x[l * n_states ...] (and
- * gets its final state), out[l] and rc[l] are lane l's measures and petal_measure's return
- * code for that run; each lane's results are the bits petal_measure gives for its run. A
- * lane that fails stops being measured (its out[l].samples are its good samples); the others
- * go on. Returns PETAL_ERR_ARGUMENT for bad arguments (then no rc is set), else PETAL_OK. */
+/* petal_measure of PETAL_LANES runs at once: x holds lane l's state at x[l * n_states ...]
+ * (and gets its final state, or its state where it failed), out[l] and rc[l] are lane l's
+ * measures and petal_measure's return code for that run; each lane's results are the bits
+ * petal_measure gives for its run. A lane that fails stops being measured (its
+ * out[l].samples are its good samples); the others go on. A run's per-pair minima, exits and
+ * peaks are written when it ends well (petal_measure's too). Returns PETAL_ERR_ARGUMENT for
+ * bad arguments (lanes != PETAL_LANES among them; then no rc is set), else PETAL_OK. */
 int petal_measure_lanes(const petal_model *model, const petal_probe *probe,
                         const petal_lanes *lanes, petal_real dt, long n_steps,
                         long record_every, petal_real x[], petal_real work[],

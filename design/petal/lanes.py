@@ -6,11 +6,13 @@ state (the initial state and, on a lifted plant, the plant's constants,
 :mod:`petal.lifted_plant`). :func:`emit_lanes_body` prints the graph's instruction list as
 statements on ``petal_lane``, a GNU C vector of :data:`LANES` doubles: lane l holds run l.
 Every arithmetic operation is the scalar one applied to each lane (IEEE addition,
-multiplication, division, negation and square root are exact per lane, and contraction is
+subtraction, multiplication, division and negation are exact per lane, and contraction is
 off in every Petal build), so each lane's results are the bits the scalar code gives for its
-run; operations without an exact vector form (sin, cos and the rest of libm, CasADi's logic)
-are evaluated lane by lane with the scalar code's own expression. CasADi's sign, the
-comparisons and ``if_else_zero`` are selects on the sign and comparison masks, exact too.
+run; CasADi's sign, the comparisons, ``fabs`` and ``if_else_zero`` are selects and masks on
+the bits, exact too. Operations without such a vector form (libm's: sin, cos, sqrt, pow, …;
+fmin, fmax and CasADi's logic) are evaluated lane by lane with the scalar code's own
+expression. The vector is one AVX register on a build tuned to a CPU with AVX, two SSE2
+registers on the portable build.
 
 Arrays are lane-minor: entry i of lane l is at ``a[i * LANES + l]``; an input listed as shared
 is one scalar for all lanes (the time t). This needs GCC's or Clang's vector extension, so
@@ -76,9 +78,6 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     if guard:
         lines += ["  const petal_lane limit_all = " + splat("limit") + ", finite_all = "
                   + splat("DBL_MAX") + ";", "  petal_lane_bits beyond = {0}, not_finite = {0};"]
-
-    def fabs(v: str) -> str:
-        return _VECTOR["OP_FABS"].format(a=v, **consts)
     lines += [f"  (void){name};" for name in in_names]
     written = set()
     for k in range(f.n_instructions()):
@@ -94,9 +93,9 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
             lines.append(f"  PETAL_LANE_STORE({out_names[o[0]]} + {o[1] * LANES}, w[{a[0]}]);")
             written.add((o[0], o[1]))
             if guard and o[0] == guard[0]:
-                lines.append(f"  beyond |= ~({fabs(f'w[{a[0]}]')} <= limit_all);")
+                lines.append(f"  beyond |= ~({_abs(f'w[{a[0]}]', consts)} <= limit_all);")
             if guard and o[0] == guard[1] and o[1] < guard[2]:
-                lines.append(f"  not_finite |= ~({fabs(f'w[{a[0]}]')} <= finite_all);")
+                lines.append(f"  not_finite |= ~({_abs(f'w[{a[0]}]', consts)} <= finite_all);")
         elif op == "OP_CONST":
             lines.append(f"  {out} = {splat(pr.const(f.instruction_constant(k)))};")
         elif op in INFIX:
@@ -122,7 +121,12 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     return lines
 
 
-def _lane_by_lane(op: str, a, o, pr: Printer, zero: str, one: str) -> list[str]:
+def _abs(value: str, consts: dict[str, str]) -> str:
+    return _VECTOR["OP_FABS"].format(a=value, **consts)
+
+
+def _lane_by_lane(op: str, a: list[int], o: list[int], pr: Printer, zero: str, one: str
+                  ) -> list[str]:
     """An operation without an exact vector form, as the scalar code's expression per lane."""
     lines = []
     for lane in range(LANES):
@@ -146,7 +150,9 @@ def lanes_source(prefix: str, functions: dict[str, ca.Function], torques: int,
     and on out's first ``torques`` entries; ``header`` declares ``petal_real``."""
     lines = ["/* Lane-parallel evaluations of a sweep's measuring loop (written by petal;",
              " * petal.lanes): lane l of every array is run l. */", "#include <float.h>",
-             "#include <math.h>", f'#include "{header}"', "", PRELUDE]
+             "#include <math.h>", f'#include "{header}"', "",
+             f"#if PETAL_LANES != {LANES}", '#error "petal.lanes.LANES is not PETAL_LANES"',
+             "#endif", PRELUDE]
     for name, f in functions.items():
         lines += [f"void {prefix}_{name}_lanes(petal_real t, petal_real limit, "
                   "const petal_real x[],",

@@ -119,12 +119,26 @@ int main(void) {
   if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
                     &out) != PETAL_MEASURE_DIVERGED || out.samples != 0) return 9;
   {
-    /* lanes: lanes 0 and 2 run x0 (each the scalar run's bits), lane 1 diverges at once, lane
-     * 3 starts elsewhere; one failing lane leaves the others alone */
+    /* lanes: lanes 0 and 2 run x0 (each the scalar run's bits), lane 1 runs off at 9e5 m/s
+     * and fails a few samples in (as the scalar loop fails it: code, samples, state), lane 3
+     * starts elsewhere; a failing lane leaves the others alone */
     petal_lanes lanes;
     petal_measures lo[PETAL_LANES];
-    petal_real lx[PETAL_LANES * NS];
-    int lrc[PETAL_LANES], l;
+    petal_real lx[PETAL_LANES * NS], runaway[NS];
+    int lrc[PETAL_LANES], l, runaway_rc;
+    long runaway_samples;
+    for (i = 0; i < NS; ++i) runaway[i] = x0[i];
+    for (i = 0; i < N; ++i) {
+      runaway[2 * i] = (petal_real)9.9e5 + (petal_real)i;   /* p_i */
+      runaway[2 * N + 2 * i] = (petal_real)9e5;            /* pdot_i along heading 0 */
+      runaway[2 * N + 2 * i + 1] = 0;
+      runaway[4 * N + i] = 0;                              /* theta_i */
+    }
+    for (i = 0; i < NS; ++i) xb[i] = runaway[i];
+    runaway_rc = petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb,
+                               work, &out);
+    runaway_samples = out.samples;
+    if (runaway_rc == PETAL_OK || runaway_samples < 1 || runaway_samples >= ROWS) return 30;
     lanes.lanes = PETAL_LANES;
     lanes.stage = PREFIX_stage_lanes;
     lanes.probe = PREFIX_probe_lanes;
@@ -133,14 +147,14 @@ int main(void) {
     for (l = 0; l < PETAL_LANES; ++l) {
       point(&lo[l], &lane_buf[l]);
       for (i = 0; i < NS; ++i) {
-        const petal_real far = x0[i] * (petal_real)1e7, moved = x0[i] + (petal_real)0.5;
-        lx[l * NS + i] = l == 1 ? far : l == 3 ? moved : x0[i];
+        lx[l * NS + i] = l == 1 ? runaway[i] : l == 3 ? x0[i] + (petal_real)0.5 : x0[i];
       }
     }
     if (petal_measure_lanes(&PREFIX_host_model, &probe, &lanes, (petal_real)2e-3, STEPS, EVERY,
                             lx, lane_work, lo, lrc) != PETAL_OK) return 21;
     if (lrc[0] != PETAL_OK || lrc[2] != PETAL_OK || lrc[3] != PETAL_OK) return 22;
-    if (lrc[1] != PETAL_MEASURE_DIVERGED || lo[1].samples != 0) return 23;
+    if (lrc[1] != runaway_rc || lo[1].samples != runaway_samples) return 23;
+    if (memcmp(lx + NS, xb, sizeof xa) != 0) return 31;   /* the state where it failed */
     for (l = 0; l < PETAL_LANES; l += 2) {
       if (lo[l].samples != ROWS || memcmp(lx + l * NS, xa, sizeof xa) != 0) return 24;
       if (memcmp(lane_buf[l].trace, trace_ok, sizeof trace_ok) != 0) return 25;
@@ -148,7 +162,7 @@ int main(void) {
       if (memcmp(lane_buf[l].above, above, sizeof above) != 0) return 27;
     }
     if (memcmp(lx + 3 * NS, xa, sizeof xa) == 0) return 28;
-    lanes.lanes = PETAL_MAX_LANES + 1;
+    lanes.lanes = PETAL_LANES + 1;
     if (petal_measure_lanes(&PREFIX_host_model, &probe, &lanes, (petal_real)2e-3, STEPS, EVERY,
                             lx, lane_work, lo, lrc) != PETAL_ERR_ARGUMENT) return 29;
   }

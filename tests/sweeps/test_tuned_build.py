@@ -35,7 +35,8 @@ def test_the_tuned_build_on_lanes_measures_the_same_bits(name, monkeypatch):
     real = streamed._measure_lanes
     monkeypatch.setattr(streamed, "_measure_lanes",
                         lambda loop, chunk: lanes_ran.append(1) or real(loop, chunk))
-    together = dict(streamed.measure_runs(design, starts, t_final=1.0, tuned=True))
+    together = dict(streamed.measure_runs(design, starts, t_final=1.0, tuned=True,
+                                         lanes=True))
     assert lanes_ran
     for k, a in enumerate(alone):
         b = together[k]

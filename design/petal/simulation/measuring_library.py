@@ -142,10 +142,16 @@ def lifted_library(design: Design, tuned: bool = False, lanes: bool = False) -> 
         tuple(design.robots), tuned, lanes)
 
 
+def library_source(design: Design) -> dict:
+    """The part of ``design``'s source its measuring library depends on: all but the
+    ``[verify]`` and ``[sweep]`` sections (the bands are inputs of the loop)."""
+    return {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
+
+
 def _remembered(design: Design, which, plant, robots: tuple, tuned: bool, lanes: bool
                 ) -> tuple:
-    source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    key = json.dumps([source, which, tuned, lanes], sort_keys=True, default=str)
+    key = json.dumps([library_source(design), which, tuned, lanes], sort_keys=True,
+                     default=str)
     if key not in _BUILDS:
         _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned,
                                          lanes=lanes)

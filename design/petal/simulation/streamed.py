@@ -142,28 +142,32 @@ def measure_run(design: Design, plant_robots=None, initial=None,
     return _measure_one(_Loop(design, lib, prefix, t_final), plant, initial)
 
 
+#: The fewest runs worth the lanes (the rest pad the vector): fewer are measured one by one.
+MIN_LANE_RUNS = 3
+
+
 def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool = False,
-                 lanes: bool = True) -> Iterator[tuple[int, Measures | None]]:
+                 lanes: bool = False) -> Iterator[tuple[int, Measures | None]]:
     """:func:`measure_run` of each ``(plant_robots, initial)`` of ``runs`` (None: the model,
     the design's initial state): ``(position in runs, what measure_run returns)`` as each is
-    measured (a run's trace is large: use it and let it go). Runs on one library (the
-    model's, or the lifted plant's for every plant it can carry) are measured
+    measured (a run's trace is large: use it and let it go). With ``lanes``, runs on one
+    library (the model's, or the lifted plant's for every plant it can carry) are measured
     :data:`petal.lanes.LANES` at once (``petal_measure_lanes``: each lane's results the bits
-    of its run measured alone); a remainder of fewer than three runs, and every run without
-    ``lanes`` (no lane code compiled), one by one."""
-    groups: dict[str, list[tuple[int, object, object]]] = {}
+    of its run measured alone), a remainder of fewer than :data:`MIN_LANE_RUNS` one by one;
+    without, every run one by one (no lane code compiled)."""
+    groups: dict[int, list[tuple[int, object, object]]] = {}
     built = {}
     for index, (plant_robots, initial) in enumerate(runs):
         robots = tuple(plant_robots or design.robots)
         lib, prefix, plant = library_for(design, robots, tuned, lanes)
-        built[lib._name] = (lib, prefix)
-        groups.setdefault(lib._name, []).append((index, plant, initial))
-    for name, members in groups.items():
-        lib, prefix = built[name]
+        built[id(lib)] = (lib, prefix)   # one loaded library per build (measuring_library)
+        groups.setdefault(id(lib), []).append((index, plant, initial))
+    for key, members in groups.items():
+        lib, prefix = built[key]
         loop = _Loop(design, lib, prefix, t_final)
         for start in range(0, len(members), LANES):
             chunk = members[start:start + LANES]
-            if len(chunk) < 3 or not has_lanes(lib, prefix):
+            if len(chunk) < MIN_LANE_RUNS or not has_lanes(lib, prefix):
                 for index, plant, initial in chunk:
                     yield index, _measure_one(loop, plant, initial)
                 continue
@@ -198,12 +202,6 @@ def _measure_lanes(loop: _Loop, chunk) -> list[Measures | None]:
     bufs = [loop.buffers() for _ in padded]
     outs = (_Measures * LANES)(*(out for _, out in bufs))
     rc = np.zeros(LANES, np.intc)
-    lib.petal_measure_lanes_work_size.restype = ctypes.c_size_t
-    lib.petal_measure_lanes_work_size.argtypes = [ctypes.c_void_p] * 3
-    lib.petal_measure_lanes.restype = ctypes.c_int
-    lib.petal_measure_lanes.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                                        ctypes.c_double, ctypes.c_long, ctypes.c_long,
-                                        *[ctypes.c_void_p] * 4]
     work = np.zeros(lib.petal_measure_lanes_work_size(loop.model, ctypes.byref(loop.probe),
                                                       ctypes.byref(lanes)))
     status = lib.petal_measure_lanes(loop.model, ctypes.byref(loop.probe), ctypes.byref(lanes),
@@ -251,6 +249,13 @@ class _Loop:
         lib.petal_measure.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
                                       ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
                                       ctypes.c_void_p, ctypes.c_void_p]
+        if has_lanes(lib, prefix):
+            lib.petal_measure_lanes_work_size.restype = ctypes.c_size_t
+            lib.petal_measure_lanes_work_size.argtypes = [ctypes.c_void_p] * 3
+            lib.petal_measure_lanes.restype = ctypes.c_int
+            lib.petal_measure_lanes.argtypes = [
+                ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
+                ctypes.c_long, ctypes.c_long, *[ctypes.c_void_p] * 4]
         self.size = lib.petal_probe_size(self.model, ctypes.byref(self.probe))
         self.t = sample_times(self.n_steps, self.dt, self.every)
 
@@ -261,6 +266,7 @@ class _Loop:
             initial.positions, initial.headings, initial.speeds, initial.turn_rates), float)
 
     def work(self) -> np.ndarray:
+        """The work array of one run on the one-lane loop (``petal_measure_work_size``)."""
         return np.zeros(self.lib.petal_measure_work_size(self.model, ctypes.byref(self.probe)))
 
     def buffers(self) -> tuple[dict, _Measures]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 
+from ..simulation.measuring_library import library_source
 from ..verification.measured import measured_report
 from .measure import RunOutcome, outcome_from_report
 
@@ -19,12 +20,13 @@ def outcome_of_measures(design, m) -> RunOutcome:
     return outcome_from_report(measured_report(design, m, eigen=False))
 
 
-def run_streamed(design, plant_robots, initial, tuned: bool = False) -> RunOutcome:
+def run_streamed(design, plant_robots, initial, tuned: bool = False, lanes: bool = False
+                 ) -> RunOutcome:
     """A sweep run's row: measured while integrating when the design allows it
-    (:func:`petal.simulation.streamed.supported`; ``tuned``: on the build tuned to this CPU),
-    else, and for a run that diverged, by :func:`petal.sweeps.measure.run_checks` (verify
-    recording the run)."""
-    return run_streamed_many([(design, plant_robots, initial)], tuned)[0]
+    (:func:`petal.simulation.streamed.supported`; ``tuned``: on the build tuned to this CPU;
+    ``lanes``: on the library with lanes, alone), else, and for a run that diverged, by
+    :func:`petal.sweeps.measure.run_checks` (verify recording the run)."""
+    return run_streamed_many([(design, plant_robots, initial)], tuned, lanes)[0]
 
 
 def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
@@ -53,8 +55,12 @@ def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[Ru
 
 
 def loop_key(design) -> str:
-    """What the measuring loop of ``design`` depends on: everything but ``[sweep]`` and the
-    ``[verify]`` thresholds, which apply to the figures afterwards (its reaching band is in
-    the loop), so runs that vary only those measure together."""
-    source = {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
-    return json.dumps([source, design.verify.reaching_band], sort_keys=True, default=str)
+    """What the measuring loop of ``design`` depends on: its compiled code
+    (:func:`petal.simulation.measuring_library.library_source`) and the loop's parameters
+    (step, duration, bands, gains, limits), not the ``[verify]`` thresholds applied to the
+    figures afterwards, so runs that vary only those measure together."""
+    spec = design.simulation
+    loop = [spec.dt, spec.t_final, spec.record_every, spec.state,
+            design.verify.reaching_band, [(g.lam, g.reaching_rate) for g in design.level_gains()],
+            list(design.torque_limits or ()), design.potential is not None]
+    return json.dumps([library_source(design), loop], sort_keys=True, default=str)

@@ -21,13 +21,15 @@ from .sampling import RunInputs, draw_run_inputs
 RunFunction = Callable[[Any, tuple, Any], Any]
 
 
-def default_run_function(design, plant_robots, initial, tuned: bool = False):
+def default_run_function(design, plant_robots, initial, tuned: bool = False,
+                         lanes: bool = False):
     """Simulate and check one run with the compiled C closed loop, measured while it
     integrates (:func:`petal.sweeps.streamed_checks.run_streamed`); ``tuned``: on the
-    library compiled for this CPU."""
+    library compiled for this CPU; ``lanes``: on the library with lanes (the one the sweep
+    prepared, measuring this run alone)."""
     from .streamed_checks import run_streamed
 
-    return run_streamed(design, plant_robots, initial, tuned=tuned)
+    return run_streamed(design, plant_robots, initial, tuned=tuned, lanes=lanes)
 
 
 def apply_design_overrides(design, overrides: dict[str, Any]):
@@ -86,8 +88,8 @@ class SweepContext:
         """The records of runs ``indices``, in order. With the default run function and
         ``lanes``, runs of one design are measured together (:func:`petal.sweeps.
         streamed_checks.run_streamed_many`: several at once on the lanes of one compiled loop,
-        each with the bits of its run alone); a failure is raised again by the run that
-        fails, alone."""
+        each with the bits of its run alone); a design or build error is raised again by the
+        run that fails, run alone."""
         if self.run_function is not None or not self.lanes or len(indices) < 2:
             return [self.run(i) for i in indices]
         from .streamed_checks import run_streamed_many
@@ -96,8 +98,12 @@ class SweepContext:
                     (draw_run_inputs(self.design, self.spec, int(i)) for i in indices)]
         try:
             outcomes = run_streamed_many([run for _, *run in prepared], self.tuned, lanes=True)
-        except Exception:
+        except PetalError:
             return [self.run(i) for i in indices]   # the failing run names itself
+        except Exception as exc:
+            exc.add_note(f"in sweep runs {list(indices)} measured together; replay one alone "
+                         "with petal.sweeps.replay_design(DIR, run)")
+            raise
         return [record(inputs, outcome)
                 for (inputs, *_), outcome in zip(prepared, outcomes, strict=True)]
 
@@ -107,7 +113,8 @@ class SweepContext:
         design, robots, initial = self.prepare(inputs)
         try:
             outcome = (self.run_function(design, robots, initial) if self.run_function
-                       else default_run_function(design, robots, initial, self.tuned))
+                       else default_run_function(design, robots, initial, self.tuned,
+                                                 self.lanes))
         except PetalError as exc:
             raise type(exc)(f"sweep run {index}: {exc}") from exc
         except Exception as exc:
