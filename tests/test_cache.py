@@ -182,3 +182,23 @@ def test_disk_full_is_a_build_error_and_leaves_nothing(root, monkeypatch):
     with pytest.raises(BuildError, match="cannot build entry .*: No space left on device"):
         cached_build(KEY, {"x.c": b"int x;"}, Builder())
     assert os.listdir(root) == []
+
+
+def test_runtime_objects_are_compiled_once_for_every_design(root):
+    """Two designs' libraries link the same cached runtime objects (they read no generated
+    header); other flags compile another object, and a library still runs."""
+    import petal
+    from petal.host import HOST_FLAGS, WARNINGS, runtime_object
+
+    flags = [*WARNINGS, *HOST_FLAGS, "-DPETAL_REAL=double"]
+    first = runtime_object("petal_stepper.c", flags)
+    assert runtime_object("petal_stepper.c", flags) == first
+    assert runtime_object("petal_stepper.c", [*flags, "-DPETAL_EXTRA=1"]) != first
+    for name in ("sarkar-kar-3x3", "swap-pairs"):
+        petal.build(petal.load(name))
+    objects = [p for p in root.rglob("*.o")]
+    assert len(objects) == 2 and first in objects   # two flag sets, not one object per design
+    design = petal.load("swap-pairs")
+    n = design.n_robots
+    U = petal.build(design).control(0.0, [1.0] * 2 * n, [0.0] * 2 * n, [0.0] * n, [0.0] * n)
+    assert len(U) == 2 * n

@@ -68,17 +68,41 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
                    runtime_sources: tuple[str, ...] = ("petal_stepper.c",)) -> Path:
     """Write ``code`` and compile it with the runtime into ``out_dir/lib<prefix>.so``;
     ``extra_sources`` (file name -> C text) are written next to it and compiled in, with the
-    runtime's ``runtime_sources``."""
+    runtime's ``runtime_sources`` (their objects from the build cache: :func:`runtime_object`)."""
     code.write(out_dir)
     rt = runtime_dir()
     for name, text in (extra_sources or {}).items():
         (out_dir / name).write_text(text)
     extra = [out_dir / name for name in extra_sources or {}]
-    sources = [*(rt / name for name in runtime_sources), out_dir / f"{code.prefix}.c",
-               out_dir / f"{code.prefix}_model.c", *extra]
+    flags = [*WARNINGS, *HOST_FLAGS, *(extra_flags or []), f"-DPETAL_REAL={precision}"]
+    objects = [runtime_object(name, flags, cc) for name in runtime_sources]
+    sources = [out_dir / f"{code.prefix}.c", out_dir / f"{code.prefix}_model.c", *extra]
     lib = out_dir / f"lib{code.prefix}.so"
-    cmd = [cc, *WARNINGS, *HOST_FLAGS, *(extra_flags or []), f"-DPETAL_REAL={precision}",
-           f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib), *map(str, sources), "-lm"]
+    _run_compiler([cc, *flags, f"-I{rt}", f"-I{out_dir}", "-shared", "-o", str(lib),
+                   *map(str, sources), *map(str, objects), "-lm"], cc)
+    return lib
+
+
+def runtime_object(name: str, flags: list[str], cc: str = "cc") -> Path:
+    """The object of runtime source ``name`` compiled with ``flags`` (which define
+    ``PETAL_REAL``), from the build cache: it reads only the runtime's own headers, so every
+    design's library links the same object, compiled once."""
+    rt = runtime_dir()
+    h = hashlib.sha256(b"petal-runtime-object\0" + name.encode() + b"\0")
+    for path in [rt / name, *sorted(rt.glob("*.h"))]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    h.update(" ".join([cc, *flags]).encode())
+    obj = Path(name).with_suffix(".o").name
+
+    def compile_object(folder: Path) -> Path:
+        _run_compiler([cc, *flags, f"-I{rt}", "-c", str(rt / name), "-o", str(folder / obj)],
+                      cc)
+        return folder / obj
+
+    return cached_build(h.hexdigest()[:32], {}, compile_object)
+
+
+def _run_compiler(cmd: list[str], cc: str) -> None:
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
     except FileNotFoundError:
@@ -89,7 +113,6 @@ def compile_shared(code: GeneratedCode, precision: str, out_dir: Path,
         lines = proc.stderr.strip().splitlines() or [""]
         first = next((ln for ln in lines if "error" in ln), lines[-1])
         raise BuildError(f"C build failed ({cc} exit {proc.returncode}): {one_line(first)}")
-    return lib
 
 
 def build(design: Design, *, precision: str = "double", plant_robots=None,

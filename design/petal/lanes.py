@@ -74,7 +74,9 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
         return "((petal_lane){" + ", ".join([value] * LANES) + "})"
 
     consts = {"zero": splat(zero), "one": splat(one), "negzero": splat("-0.0")}
-    lines = [f"  petal_lane w[{max(f.sz_w(), 1)}];", "  (void)w;"]
+    # one variable per work slot, not an array: a third less compile time for the same code
+    lines = (["  petal_lane " + ", ".join(f"w{k}" for k in range(f.sz_w())) + ";"]
+             if f.sz_w() else [])
     if guard:
         lines += ["  const petal_lane limit_all = " + splat("limit") + ", finite_all = "
                   + splat("DBL_MAX") + ";", "  petal_lane_bits beyond = {0}, not_finite = {0};"]
@@ -83,28 +85,28 @@ def emit_lanes_body(f: ca.Function, in_names: list[str], out_names: list[str],
     for k in range(f.n_instructions()):
         op = OPNAMES[f.instruction_id(k)]
         a, o = f.instruction_input(k), f.instruction_output(k)
-        out = f"w[{o[0]}]"
+        out = f"w{o[0]}"
         if op == "OP_INPUT":
             name = in_names[a[0]]
             value = (splat(f"{name}[{a[1]}]") if name in shared
                      else f"PETAL_LANE_LOAD({name} + {a[1] * LANES})")
             lines.append(f"  {out} = {value};")
         elif op == "OP_OUTPUT":
-            lines.append(f"  PETAL_LANE_STORE({out_names[o[0]]} + {o[1] * LANES}, w[{a[0]}]);")
+            lines.append(f"  PETAL_LANE_STORE({out_names[o[0]]} + {o[1] * LANES}, w{a[0]});")
             written.add((o[0], o[1]))
             if guard and o[0] == guard[0]:
-                lines.append(f"  beyond |= ~({_abs(f'w[{a[0]}]', consts)} <= limit_all);")
+                lines.append(f"  beyond |= ~({_abs(f'w{a[0]}', consts)} <= limit_all);")
             if guard and o[0] == guard[1] and o[1] < guard[2]:
-                lines.append(f"  not_finite |= ~({_abs(f'w[{a[0]}]', consts)} <= finite_all);")
+                lines.append(f"  not_finite |= ~({_abs(f'w{a[0]}', consts)} <= finite_all);")
         elif op == "OP_CONST":
             lines.append(f"  {out} = {splat(pr.const(f.instruction_constant(k)))};")
         elif op in INFIX:
-            lines.append(f"  {out} = w[{a[0]}] {INFIX[op]} w[{a[1]}];")
+            lines.append(f"  {out} = w{a[0]} {INFIX[op]} w{a[1]};")
         elif op in COMPARE:
-            lines.append(f"  {out} = PETAL_LANE_REAL((w[{a[0]}] {COMPARE[op]} w[{a[1]}]) & "
+            lines.append(f"  {out} = PETAL_LANE_REAL((w{a[0]} {COMPARE[op]} w{a[1]}) & "
                          f"PETAL_LANE_BITS({consts['one']}));")
         elif op in _VECTOR:
-            operands = {"a": f"w[{a[0]}]", "b": f"w[{a[1]}]" if len(a) > 1 else ""}
+            operands = {"a": f"w{a[0]}", "b": f"w{a[1]}" if len(a) > 1 else ""}
             lines.append(f"  {out} = " + _VECTOR[op].format(**operands, **consts) + ";")
         else:
             lines += _lane_by_lane(op, a, o, pr, zero, one)
@@ -130,7 +132,7 @@ def _lane_by_lane(op: str, a: list[int], o: list[int], pr: Printer, zero: str, o
     """An operation without an exact vector form, as the scalar code's expression per lane."""
     lines = []
     for lane in range(LANES):
-        x, y = f"w[{a[0]}][{lane}]", f"w[{a[1]}][{lane}]" if len(a) > 1 else ""
+        x, y = f"w{a[0]}[{lane}]", f"w{a[1]}[{lane}]" if len(a) > 1 else ""
         if op in UNARY:
             value = f"{pr.fn(UNARY[op])}({x})"
         elif op in BINARY_FN:
@@ -139,7 +141,7 @@ def _lane_by_lane(op: str, a: list[int], o: list[int], pr: Printer, zero: str, o
             value = TEMPLATES[op].format(a=x, b=y, one=one, zero=zero)
         else:
             raise NotImplementedError(f"lanes: CasADi operation {op} is not supported")
-        lines.append(f"  w[{o[0]}][{lane}] = {value};")
+        lines.append(f"  w{o[0]}[{lane}] = {value};")
     return lines
 
 
