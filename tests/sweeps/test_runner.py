@@ -1,6 +1,7 @@
 """run_sweep with a fake run function: the table, resuming, the verdict, the executors."""
 
 import json
+import shutil
 import time
 import xml.etree.ElementTree as ET
 
@@ -87,14 +88,16 @@ def test_a_complete_folder_computes_nothing(reference, capsys):
 
 
 def test_requirements_set_the_exit_code(tmp_path, reference):
-    # same sweep, new requirements: nothing is run again, the verdict is recomputed
+    # same sweep, new requirements: nothing is run again, the verdict is recomputed (in a copy:
+    # the shared reference folder's summary must stay the one without requirements)
     k = reference.summary["checks"]["heading"]["failed"]
     _, hi = wilson_interval(k, 100)
     junit = tmp_path / "sweep.xml"
-    loose = sweep(reference.directory, spec=spec(require={"heading": hi + 0.01}), junit=junit)
+    folder = tmp_path / "reference"
+    shutil.copytree(reference.directory, folder)
+    loose = sweep(folder, spec=spec(require={"heading": hi + 0.01}), junit=junit)
     assert loose.computed == 0 and loose.exit_code == 0 and loose.summary["verdict"] == "passed"
-    strict = sweep(reference.directory, spec=spec(require={"heading": k / 100, "torque": 0.05}),
-                   junit=junit)
+    strict = sweep(folder, spec=spec(require={"heading": k / 100, "torque": 0.05}), junit=junit)
     assert strict.exit_code == 1 and strict.summary["verdict"] == "failed"
     assert strict.summary["require"]["torque"]["passed"] is True
     suite = ET.parse(junit).getroot()
@@ -103,7 +106,7 @@ def test_requirements_set_the_exit_code(tmp_path, reference):
     assert cases["heading"].find("failure") is not None and cases["torque"].find("failure") is None
     assert f"failed in {k} of 100 runs" in cases["heading"].find("failure").text
     with pytest.raises(DesignError, match="sweep.require.collision: no run reported"):
-        sweep(reference.directory, spec=spec(require={"collision": 0.1}))
+        sweep(folder, spec=spec(require={"collision": 0.1}))
 
 
 def test_two_workers_give_the_same_table(tmp_path, reference):
