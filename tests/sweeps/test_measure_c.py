@@ -199,7 +199,7 @@ def test_measure_loop_under_sanitizers(tmp_path):
     (tmp_path / "harness.c").write_text(text)
     rt = runtime_dir()
     exe = tmp_path / "harness"
-    subprocess.run([CC, *WARNINGS, *SIMD_FLAGS, "-O1", "-g", "-fsanitize=address,undefined",
+    subprocess.run([CC, *WARNINGS, *SIMD_FLAGS, "-O0", "-g", "-fsanitize=address,undefined",
                     "-fno-sanitize-recover=all", "-DPETAL_REAL=double", f"-I{rt}",
                     f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / "probe.c"),
                     str(tmp_path / "stage.c"), str(tmp_path / "lanes.c"),
