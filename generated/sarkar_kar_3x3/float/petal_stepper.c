@@ -39,14 +39,20 @@ static void petal_record_outputs(int n, const petal_real work[], const petal_rec
   if (rec->thetadot) petal_copy(rec->thetadot + row * n, work + 5 * n, n);
 }
 
-int petal_rk4_after_first_stage(const petal_model *m, petal_real dt, long k, petal_real x[],
-                                petal_real work[]) {
+/* petal_rk4_step; with rec, row `row` gets the outputs at (x, t_k) that stage one computed. */
+static int petal_step(const petal_model *m, petal_real dt, long k, petal_real x[],
+                      petal_real work[], petal_real U_out[], const petal_records *rec,
+                      long row) {
   const int n = m->n_robots, ns = m->n_states;
   petal_real *U = work + 6 * n;
   petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
   const petal_real half = dt / 2, sixth = dt / 6, two = 2;
   const petal_real t = dt * (petal_real)k;
   int i, rc;
+  /* stage 1 writes the control at (x, t) into U_out, which may alias work's U */
+  rc = petal_field(m, t, x, work, U_out ? U_out : U, k1);
+  if (rc != PETAL_OK) return rc;
+  if (rec) petal_record_outputs(n, work, rec, row);
   for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
   rc = petal_field(m, t + half, xs, work, U, k2);
   if (rc != PETAL_OK) return rc;
@@ -58,20 +64,6 @@ int petal_rk4_after_first_stage(const petal_model *m, petal_real dt, long k, pet
   if (rc != PETAL_OK) return rc;
   for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
   return PETAL_OK;
-}
-
-/* petal_rk4_step; with rec, row `row` gets the outputs at (x, t_k) that stage one computed. */
-static int petal_step(const petal_model *m, petal_real dt, long k, petal_real x[],
-                      petal_real work[], petal_real U_out[], const petal_records *rec,
-                      long row) {
-  const int n = m->n_robots;
-  int rc;
-  /* stage 1 writes the control at (x, t) into U_out, which may alias work's U */
-  rc = petal_field(m, dt * (petal_real)k, x, work, U_out ? U_out : work + 6 * n,
-                   work + 8 * n);
-  if (rc != PETAL_OK) return rc;
-  if (rec) petal_record_outputs(n, work, rec, row);
-  return petal_rk4_after_first_stage(m, dt, k, x, work);
 }
 
 int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],

@@ -63,12 +63,6 @@ int petal_simulate(const petal_model *model, petal_real dt, long k0, long n_step
 int petal_rk4_step(const petal_model *model, petal_real dt, long k, petal_real x[],
                    petal_real work[], petal_real outputs_U[]);
 
-/* The rest of petal_rk4_step at step index k once stage one's derivative k1 = f(x, t_k) is in
- * work (the n_states reals from work + 8n; the measuring loop's probe computes it): stages
- * two to four and the update, the same arithmetic. */
-int petal_rk4_after_first_stage(const petal_model *model, petal_real dt, long k,
-                                petal_real x[], petal_real work[]);
-
 /* Sampled-data closed loop (SPEC §7): the controller runs once per control period
  * T = steps_per_period * dt, at t_j = j T, on the measurement y_{max(j - delay, 0)}; its torque
  * is held (zero-order hold) over the period's steps_per_period RK4 steps of the plant.
