@@ -155,15 +155,13 @@ def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool
     :data:`petal.lanes.LANES` at once (``petal_measure_lanes``: each lane's results the bits
     of its run measured alone), a remainder of fewer than :data:`MIN_LANE_RUNS` one by one;
     without, every run one by one (no lane code compiled)."""
-    groups: dict[int, list[tuple[int, object, object]]] = {}
-    built = {}
+    groups: dict[int, tuple[ctypes.CDLL, str, list]] = {}
     for index, (plant_robots, initial) in enumerate(runs):
         robots = tuple(plant_robots or design.robots)
         lib, prefix, plant = library_for(design, robots, tuned, lanes)
-        built[id(lib)] = (lib, prefix)   # one loaded library per build (measuring_library)
-        groups.setdefault(id(lib), []).append((index, plant, initial))
-    for key, members in groups.items():
-        lib, prefix = built[key]
+        # one loaded library per build (measuring_library), so its identity is the build's
+        groups.setdefault(id(lib), (lib, prefix, []))[2].append((index, plant, initial))
+    for lib, prefix, members in groups.values():
         loop = _Loop(design, lib, prefix, t_final)
         for start in range(0, len(members), LANES):
             chunk = members[start:start + LANES]
@@ -214,30 +212,44 @@ def _measure_lanes(loop: _Loop, chunk) -> list[Measures | None]:
             else None for lane, (_, plant, _) in enumerate(chunk)]
 
 
+def loop_parameters(design: Design, t_final: float | None = None) -> dict:
+    """What the measuring loop of ``design`` reads besides its compiled code: the step, the
+    step count to ``t_final`` (default the design's), the sampling, the state layout, each
+    level's first component, reaching band and λ, the torque limits (2n, or None) and whether
+    there is a potential."""
+    from .closed_loop import step_count
+
+    spec, n = design.simulation, design.n_robots
+    gains = design.level_gains()
+    return {"dt": spec.dt, "state": spec.state, "record_every": spec.record_every,
+            "n_steps": step_count(spec.t_final if t_final is None else t_final, spec.dt),
+            "first": [lv.slice().start for lv in design.topology.levels] + [2 * n],
+            "band": [design.verify.reaching_band * g.reaching_rate * spec.dt for g in gains],
+            "lam": [g.lam for g in gains],
+            "limits": None if not design.torque_limits else np.repeat(
+                [np.inf if v is None else float(v) for v in design.torque_limits], 2).tolist(),
+            "potential": design.potential is not None}
+
+
 class _Loop:
-    """What the measuring loop of ``design`` on one library needs: the probe's parameters,
-    the step count and the buffers of a run (shared by :func:`measure_run` and the lanes)."""
+    """What the measuring loop of ``design`` on one library needs: the probe's parameters
+    (:func:`loop_parameters`), the step count and the buffers of a run (shared by
+    :func:`measure_run` and the lanes)."""
 
     def __init__(self, design: Design, lib, prefix: str, t_final: float | None):
-        from .closed_loop import step_count
-
-        spec = design.simulation
+        loop = loop_parameters(design, t_final)
         self.design, self.lib, self.prefix = design, lib, prefix
-        self.dt, self.every, self.state = spec.dt, spec.record_every, spec.state
-        self.n_steps = step_count(spec.t_final if t_final is None else t_final, spec.dt)
-        n, L = design.n_robots, len(design.topology.levels)
-        self.n, self.L = n, L
-        levels, gains = design.topology.levels, design.level_gains()
+        self.dt, self.every, self.state = loop["dt"], loop["record_every"], loop["state"]
+        self.n_steps = loop["n_steps"]
+        self.n, self.L = design.n_robots, len(loop["lam"])
         # the arrays the probe points into live as long as the loop
-        self._first = np.array([lv.slice().start for lv in levels] + [2 * n], np.intc)
-        self._band = np.array([design.verify.reaching_band * g.reaching_rate * spec.dt
-                               for g in gains])
-        self._lam = np.array([g.lam for g in gains])
-        self._limits = None if not design.torque_limits else np.repeat(
-            [np.inf if v is None else float(v) for v in design.torque_limits], 2)
+        self._first = np.array(loop["first"], np.intc)
+        self._band, self._lam = np.array(loop["band"]), np.array(loop["lam"])
+        self._limits = None if loop["limits"] is None else np.array(loop["limits"])
         probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
-        self.probe = _Probe(probe_fn.value, L, self._first.ctypes.data, self._band.ctypes.data,
-                            self._lam.ctypes.data, int(design.potential is not None),
+        self.probe = _Probe(probe_fn.value, self.L, self._first.ctypes.data,
+                            self._band.ctypes.data, self._lam.ctypes.data,
+                            int(loop["potential"]),
                             None if self._limits is None else self._limits.ctypes.data,
                             DIVERGENCE_LIMIT)
         self.model = ctypes.addressof(ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model"))

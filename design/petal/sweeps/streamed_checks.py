@@ -56,11 +56,11 @@ def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[Ru
 
 def loop_key(design) -> str:
     """What the measuring loop of ``design`` depends on: its compiled code
-    (:func:`petal.simulation.measuring_library.library_source`) and the loop's parameters
-    (step, duration, bands, gains, limits), not the ``[verify]`` thresholds applied to the
-    figures afterwards, so runs that vary only those measure together."""
-    spec = design.simulation
-    loop = [spec.dt, spec.t_final, spec.record_every, spec.state,
-            design.verify.reaching_band, [(g.lam, g.reaching_rate) for g in design.level_gains()],
-            list(design.torque_limits or ()), design.potential is not None]
-    return json.dumps([library_source(design), loop], sort_keys=True, default=str)
+    (:func:`petal.simulation.measuring_library.library_source`) and the parameters the loop
+    reads (:func:`petal.simulation.streamed.loop_parameters`), not the ``[verify]``
+    thresholds applied to the figures afterwards, so runs that vary only those measure
+    together."""
+    from ..simulation.streamed import loop_parameters
+
+    return json.dumps([library_source(design), loop_parameters(design)], sort_keys=True,
+                      default=str)
