@@ -4,21 +4,40 @@ A recorded run has up to hundreds of thousands of samples. ``Function.map(N)`` o
 them costs seconds to build and more to call; this module runs the function's instruction list
 (the same list :mod:`petal.codegen` prints as C) once per chunk of samples, each instruction
 one numpy operation on a column of samples. Arithmetic (+ − × ÷, squares, comparisons, sign)
-is the same IEEE operation as in CasADi's virtual machine; ``sin``/``cos``/``exp`` are numpy's,
-which may differ from the C library's in the last bit. Functions with an operation this
-evaluator does not know are evaluated by CasADi, in chunks of one cached ``map``.
+is the same IEEE operation as in CasADi's virtual machine, and so are ``sin``, ``cos`` and
+``exp``: numpy calls the C library for them, except ``exp`` on a CPU with AVX-512, where numpy
+has its own vector ``exp`` that differs from the C library's in the last bit for about 5 % of
+arguments. There ``exp`` is the C library's, called value by value (:func:`_exp`). Functions
+with an operation this evaluator does not know are evaluated by CasADi, in chunks of one cached
+``map``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import casadi as ca
 import numpy as np
 
 CHUNK = 16384
+
+
+def _libm_exp(a: np.ndarray) -> np.ndarray:
+    """exp by the C library (Python's ``math.exp``), value by value: about 0.1 µs a value."""
+    a = np.asarray(a, float)
+    return np.fromiter(map(math.exp, a.ravel().tolist()), float, a.size).reshape(a.shape)
+
+
+def _numpy_exp_is_libm() -> bool:
+    """Whether numpy's ``exp`` has the C library's bits on this CPU (a fixed probe)."""
+    probe = np.random.default_rng(0).normal(size=4096) * 5
+    return bool(np.array_equal(np.exp(probe), _libm_exp(probe)))
+
+
+_exp = np.exp if _numpy_exp_is_libm() else _libm_exp
 _NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
-_UNARY = {"OP_SIN": np.sin, "OP_COS": np.cos, "OP_TAN": np.tan, "OP_EXP": np.exp,
+_UNARY = {"OP_SIN": np.sin, "OP_COS": np.cos, "OP_TAN": np.tan, "OP_EXP": _exp,
           "OP_LOG": np.log, "OP_SQRT": np.sqrt, "OP_FABS": np.abs, "OP_TANH": np.tanh,
           "OP_NEG": np.negative, "OP_SQ": np.square, "OP_SIGN": np.sign,
           "OP_TWICE": lambda a: a + a, "OP_INV": lambda a: 1.0 / a,
