@@ -2,6 +2,7 @@
 
 import shutil
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
@@ -27,8 +28,9 @@ def _states(design, count, seed):
         yield (rng.uniform(0, 20), *random_state(design.n_robots, rng))
 
 
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
-                                    "crossing-groups"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3",
+                                    pytest.param("petal-flower", marks=pytest.mark.slow),
+                                    "sarkar-kar-3x3-avoid", "crossing-groups"])
 def test_double_matches_casadi(preset):
     design = petal.load(preset)
     lib = build(design)
@@ -110,25 +112,32 @@ def test_nonfinite_inputs_leave_U_untouched(paper):
 
 
 def test_reentrant_threads(paper):
+    """Two threads calling one library give the single-thread answers; a thread that raises
+    (or computes nothing) fails the test, it is not skipped over."""
     lib = build(paper)
     states = list(_states(paper, 200, 4))
     expected = [lib.control(*s) for s in states]
-    results = [[None] * len(states) for _ in range(2)]
+    results: list[dict[int, np.ndarray]] = [{}, {}]
+    errors: list[BaseException] = []
 
     def worker(k):
-        for _ in range(20):
-            for i in range(k, len(states), 2) if k else range(len(states)):
-                results[k][i] = lib.control(*states[i])
+        try:
+            for _ in range(20):
+                for i in range(k, len(states), 2):
+                    results[k][i] = lib.control(*states[i])
+        except BaseException as exc:   # reported below: a crashed thread fails the test
+            errors.append(exc)
 
     threads = [threading.Thread(target=worker, args=(k,)) for k in range(2)]
     for th in threads:
         th.start()
     for th in threads:
         th.join()
+    assert not errors, f"a thread raised: {errors[0]!r}"
     for k in range(2):
-        for i, u in enumerate(results[k]):
-            if u is not None:
-                assert np.array_equal(u, expected[i])
+        assert sorted(results[k]) == list(range(k, len(states), 2))
+        for i, u in results[k].items():
+            assert np.array_equal(u, expected[i])
 
 
 def test_deterministic_and_fresh(paper):
@@ -138,7 +147,7 @@ def test_deterministic_and_fresh(paper):
     banner = a["sarkar_kar_3x3.c"].splitlines()[0]
     assert petal.__version__ in banner and paper.fingerprint()[:16] in banner
     assert "20" + "26" not in banner
-    proc = subprocess.run(["python3", str(ROOT / "scripts" / "regenerate.py"), "--check"],
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "regenerate.py"), "--check"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, ("generated/ is stale; refresh it with "
                                   "`python scripts/regenerate.py` and commit:\n" + proc.stdout)

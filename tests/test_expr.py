@@ -1,6 +1,7 @@
 import math
 import os
-import time
+import sys
+from contextlib import contextmanager
 
 import casadi as ca
 import numpy as np
@@ -13,6 +14,42 @@ from petal import expr
 from petal.errors import DesignError
 
 WHERE = "trajectory.centroid[0]"
+
+
+class OverBudget(Exception):
+    """A block made more function calls than its test allows."""
+
+
+@contextmanager
+def call_budget(limit: int):
+    """Count the Python and C function calls made inside the block (an operation count, the
+    same on every machine, where a wall-clock bound would depend on the machine's load) and
+    raise :class:`OverBudget` as soon as there are more than ``limit``, so that a regression to
+    quadratic (or unbounded) work fails at once instead of hanging. Yields ``[count]``."""
+    count = [0]
+
+    def profile(frame, event, arg):
+        if event in ("call", "c_call"):
+            count[0] += 1
+            if count[0] > limit:
+                raise OverBudget(f"more than {limit} function calls")
+
+    previous = sys.getprofile()
+    sys.setprofile(profile)
+    try:
+        yield count
+    finally:
+        sys.setprofile(previous)
+
+
+def parse_calls(text: str, limit: int = 10**7) -> int:
+    """Function calls :func:`expr.parse` makes on ``text`` (parsed or refused)."""
+    with call_budget(limit) as count:
+        try:
+            expr.parse(text, WHERE)
+        except DesignError:
+            pass
+    return count[0]
 
 
 def refusal(text: str, where: str = WHERE) -> str:
@@ -101,11 +138,11 @@ def test_unknown_backend_is_a_design_error():
 
 # 1. length: refused before any work; tokenising is linear ---------------------------------------
 
-def test_a_megabyte_is_refused_at_once():
+def test_a_megabyte_is_refused_at_once(monkeypatch):
     text = "t+" * 500_000
-    start = time.perf_counter()
+    assert parse_calls(text) < 50            # refused before any work on the text
+    monkeypatch.setattr(expr, "_tokenise", lambda *a: pytest.fail("tokenised"))
     message = refusal(text)
-    assert time.perf_counter() - start < 0.05
     assert "1000000 characters" in message and f"MAX_LENGTH = {expr.MAX_LENGTH}" in message
     assert expr.MAX_LENGTH == 10_000
 
@@ -121,18 +158,20 @@ def test_max_length_is_the_limit():
 def test_a_long_valid_sum_parses_quickly(term):
     text = "+".join([term] * (9_000 // (len(term) + 1)))
     assert 8_000 < len(text) <= 9_000
-    start = time.perf_counter()
+    # linear: twice the text, at most (a little over) twice the work; quadratic would be 4x
+    half = "+".join([term] * (4_500 // (len(term) + 1)))
+    assert parse_calls(text) <= 2.2 * parse_calls(half)
     e = expr.parse(text)
-    assert time.perf_counter() - start < 0.5  # about 15 ms measured; quadratic took seconds
     n = text.count("+") + 1
     assert e.evaluate(0.5, "numpy") == pytest.approx(n * expr.parse(term).evaluate(0.5, "numpy"))
 
 
 def test_a_long_invalid_text_is_refused_quickly():
-    start = time.perf_counter()
     assert "character '$'" in refusal("t + " * 2_400 + "$")
     assert "name 'x" in refusal("x" * 9_999)
-    assert time.perf_counter() - start < 0.5
+    # one linear pass: a few calls per character (about 4.5 and 4 measured)
+    assert parse_calls("t + " * 2_400 + "$") < 10 * 9_601
+    assert parse_calls("x" * 9_999) < 10 * 9_999
 
 
 # 2. nesting: bounded by MAX_DEPTH, chains built balanced, no recursion anywhere ---------------
@@ -287,12 +326,12 @@ def test_huge_constants_evaluate_to_inf_on_every_backend(text):
 def test_sympy_never_leaves_the_double_range(text, t):
     # SymPy's arbitrary precision took hours on (or overflowed, or recursed in) these
     e = expr.parse(text)
-    start = time.perf_counter()
-    with np.errstate(all="ignore"):
+    # at most 2e6 function calls (1.4e5 measured for t**t**t**t): arbitrary precision would
+    # run over the budget, and stops there
+    with np.errstate(all="ignore"), call_budget(2_000_000):
         expected = e.evaluate(t, "numpy")
         assert float(e.evaluate(sp.Float(t), "sympy")) == pytest.approx(expected, nan_ok=True)
         e.evaluate(sp.Symbol("t"), "sympy")
-    assert time.perf_counter() - start < 1.0
 
 
 def test_numpy_errors_become_design_errors():
@@ -313,14 +352,14 @@ EXPRESSIONS = st.recursive(LEAVES, lambda inner: st.one_of(
 
 
 def parse_or_refuse(text: str) -> expr.Expression | None:
-    start = time.perf_counter()
-    try:
-        e = expr.parse(text, WHERE)
-    except DesignError as error:
-        assert str(error).startswith(f"{WHERE}: ") and "\n" not in str(error)
-        e = None
+    # linear work: at most 50 function calls per character (about 20 at most measured)
+    with call_budget(50 * len(text) + 5_000):
+        try:
+            e = expr.parse(text, WHERE)
+        except DesignError as error:
+            assert str(error).startswith(f"{WHERE}: ") and "\n" not in str(error)
+            e = None
     assert e is None or isinstance(e, expr.Expression)
-    assert time.perf_counter() - start < 0.5
     return e
 
 
