@@ -120,3 +120,53 @@ def test_runtime_makefile_from_the_repository_root(tmp_path):
     proc = subprocess.run(["make", "-s", "-f", "runtime/Makefile"], cwd=root,
                           capture_output=True, text=True)
     assert proc.returncode != 0 and "make -f runtime/Makefile GEN=" in proc.stderr
+
+
+# Names that pass as C identifiers but break a build as file or target names (issue 25 H)
+
+BUILD_BREAKING = ["all", "install", "help", "clean", "test", "ALL_BUILD", "stddef", "math",
+                  "Math", "stdint", "string", "stdio", "limits", "features", "harness",
+                  "startup", "semihost", "m", "c", "con"]
+
+
+@pytest.mark.parametrize("name", BUILD_BREAKING)
+def test_build_breaking_names_are_refused(tmp_path, capsys, name):
+    """As a design name (petal check) and as --prefix (petal generate): exit 2, one line
+    naming the key, nothing written."""
+    path = tmp_path / "d.toml"
+    path.write_text(make_design([2, 2], name="fine").to_toml().replace(
+        'name = "fine"', f'name = "{name}"'))
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("petal: error: name: ") and len(err.splitlines()) == 1
+    assert "rename the design" in err and "Traceback" not in err
+    out = tmp_path / "out"
+    assert main(["generate", "sarkar-kar-3x3", "-o", str(out), "--prefix", name]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"petal: error: --prefix: '{name}' ") and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def _unchecked_folder(tmp_path, monkeypatch, prefix):
+    """The folder of `prefix` with the name check bypassed: what the refusal prevents."""
+    import petal.codegen
+
+    monkeypatch.setattr(petal.codegen, "check_c_prefix", lambda p, where: p)
+    out = tmp_path / prefix
+    generate(make_design([2, 2]), CodegenOptions(prefix=prefix)).write(out)
+    return out
+
+
+@pytest.mark.parametrize("prefix", ["math", "stddef"])
+def test_a_header_named_like_the_c_library_breaks_the_build(tmp_path, monkeypatch, prefix):
+    out = _unchecked_folder(tmp_path, monkeypatch, prefix)
+    proc = subprocess.run([CC, *STRICT, "-I.", "-c", *sorted(p.name for p in out.glob("*.c"))],
+                          cwd=out, capture_output=True, text=True)
+    assert proc.returncode != 0
+
+
+def test_a_reserved_target_name_breaks_cmake(tmp_path, monkeypatch, cmake):
+    out = _unchecked_folder(tmp_path, monkeypatch, "all")
+    proc = subprocess.run([cmake, "-S", str(out), "-B", str(tmp_path / "b")],
+                          capture_output=True, text=True)
+    assert proc.returncode != 0 and "reserved" in proc.stderr

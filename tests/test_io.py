@@ -20,8 +20,10 @@ from hypothesis import strategies as st
 
 from petal import _io
 from petal._escape import (
+    build_name_problem,
     c_comment,
     check_c_prefix,
+    check_design_name,
     default_c_prefix,
     html_text,
     safe_file_stem,
@@ -266,7 +268,13 @@ def test_check_c_prefix_refuses_with_one_line(prefix):
 @settings(max_examples=300, deadline=None)
 @given(ANY_TEXT)
 def test_default_c_prefix_is_always_accepted(s):
-    assert check_c_prefix(default_c_prefix(s), "name") == default_c_prefix(s)
+    prefix = default_c_prefix(s)
+    if build_name_problem(prefix) is not None:   # such a design name the loader refuses
+        with pytest.raises(DesignError, match=r"^name: .*rename the design$"):
+            check_design_name(s)
+        return
+    assert check_c_prefix(prefix, "name") == prefix
+    assert check_design_name(s) == s
 
 
 @pytest.mark.parametrize(("name", "prefix"), [

@@ -103,13 +103,64 @@ def _collides(prefix: str) -> bool:
     return prefix.lower() == "petal" or prefix.lower().startswith("petal_")
 
 
+# A prefix becomes file and target names too: <prefix>.h and <prefix>.c next to the runtime's
+# files (and, in the test firmware, next to runtime/cortex-m4/'s), the CMake target <prefix>
+# and the archive lib<prefix>.a. Each group below breaks a build, compared without regard to
+# case (a case-insensitive file system finds Math.h for <math.h>).
+CMAKE_TARGETS = frozenset("""
+    all clean help install test package package_source edit_cache rebuild_cache
+    list_install_components preinstall depend all_build zero_check run_tests
+    nightly nightlymemorycheck experimental continuous
+""".split()) | {f"{mode}{step}" for mode in ("nightly", "experimental", "continuous")
+                for step in ("start", "update", "configure", "build", "test", "coverage",
+                             "memcheck", "submit")}
+"""Target names CMake reserves, itself or with ``enable_testing()``/``CPack``/``CTest`` in the
+project that adds the folder."""
+C_HEADERS = frozenset("""
+    assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
+    stdalign stdarg stdatomic stdbit stdbool stdckdint stddef stdint stdio stdlib stdnoreturn
+    string tgmath threads time uchar wchar wctype
+    alloca endian features strings unistd syslimits newlib ieeefp reent malloc memory fcntl
+    pthread sched arm_acle arm_fp16 arm_cmse arm_neon arm_mve
+""".split())
+"""Headers an include path holding ``<prefix>.h`` would shadow (``-I`` is searched before the
+system's folders, even for ``<math.h>``): C89–C23's, and those glibc, newlib and GCC's ARM
+headers include from their top folder."""
+RUNTIME_FILES = frozenset({"harness", "startup", "semihost"})
+"""runtime/cortex-m4/'s sources besides the runtime's own ``petal*`` files (which the
+``petal`` rule covers): the test firmware compiles them next to ``<prefix>.c``, one object
+file each (``harness.o``…), and includes ``semihost.h``."""
+TOOLCHAIN_LIBRARIES = frozenset("""
+    c m g gcc gcc_s dl rt pthread util atomic ssp mvec rdimon nosys gomp quadmath stdc
+""".split())
+"""Libraries a link line names (``-lm``): ``lib<prefix>.a`` would stand in for them."""
+
+
+def build_name_problem(prefix: str) -> str | None:
+    """Why ``prefix`` (a C identifier) breaks a build as a file or target name, or None."""
+    low = prefix.lower()
+    if low in CMAKE_TARGETS:
+        return "is a target name CMake reserves (the generated library target's name)"
+    if low in C_HEADERS:
+        return f"would name the header {prefix}.h, which shadows the C library's <{low}.h>"
+    if low in RUNTIME_FILES:
+        return (f"would name {prefix}.c and {prefix}.o, which collide with the firmware's "
+                f"runtime/cortex-m4/{low}.c")
+    if low in TOOLCHAIN_LIBRARIES:
+        return f"would name lib{prefix}.a, which stands in for the C toolchain's -l{low}"
+    if low.upper() in _DEVICES:
+        return f"would name {prefix}.h, a device name on Windows"
+    return None
+
+
 def check_c_prefix(prefix: str, where: str) -> str:
     """``prefix`` if it is safe as the prefix of generated C names and file names.
 
     Raises :class:`DesignError` (one line naming ``where`` and the value) unless ``prefix``
     matches ``[A-Za-z][A-Za-z0-9_]{0,62}`` (so no leading underscore, which the C standard
     reserves before an uppercase letter or another underscore), is not in :data:`C_RESERVED`,
-    and is neither ``petal`` nor starts with ``petal_`` in any case.
+    is neither ``petal`` nor starts with ``petal_`` in any case, and is no name that breaks a
+    build as a file or target name (:func:`build_name_problem`).
     """
     if not isinstance(prefix, str) or not _C_PREFIX.fullmatch(prefix):
         problem = "is not a C prefix (a letter, then up to 62 letters, digits or underscores)"
@@ -118,15 +169,30 @@ def check_c_prefix(prefix: str, where: str) -> str:
     elif _collides(prefix):
         problem = "collides with the Petal runtime's own symbols (petal_*, PETAL_*)"
     else:
-        return prefix
+        problem = build_name_problem(prefix)
+        if problem is None:
+            return prefix
     raise DesignError(f"{one_line(where)}: {prefix!r} {problem}")
+
+
+def check_design_name(name: str) -> str:
+    """``name`` if the C prefix it gives (:func:`default_c_prefix`) is no name that breaks a
+    build (:func:`build_name_problem`); else a one-line :class:`DesignError` naming ``name``."""
+    prefix = default_c_prefix(name)
+    problem = build_name_problem(prefix)
+    if problem is not None:
+        raise DesignError(f"name: {short_repr(name)} is also the C prefix of the generated "
+                          f"code, and {prefix!r} {problem}; rename the design")
+    return name
 
 
 def default_c_prefix(name: str) -> str:
     """A valid C prefix derived from a design name: non-identifier characters become ``_``,
     a leading digit or underscore gets ``d_``, at most 63 characters; a reserved result gets
     ``_design`` appended and a collision with the runtime (``petal``, ``petal_*``) gets ``d_``
-    prepended. :func:`check_c_prefix` accepts the result for any input."""
+    prepended. :func:`check_c_prefix` accepts the result for any input but a name that breaks
+    a build as a file or target name (``all``, ``math``, ``harness``: :func:`build_name_problem`),
+    which the loader refuses (:func:`check_design_name`)."""
     prefix = re.sub(r"[^A-Za-z0-9_]", "_", name) or "design"
     if not prefix[0].isalpha():
         prefix = "d_" + prefix

@@ -202,7 +202,11 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
               "/* Plant model, eq. (1): xdot = f(x, U). */",
               f"void {prefix}_plant_rhs(const {real} x[], const {real} U[], {real} xdot[]);",
               "", f"#endif /* {P}_H */", ""]
-    c = [banner, "#include <math.h>", f'#include "{prefix}.h"', ""]
+    # 1 when every one of v[0..n-1] is finite: the guards of _control (and _safety_filter)
+    c = [banner, "#include <math.h>", f'#include "{prefix}.h"', "",
+         f"static int {prefix}_finite(const {real} v[], int n) {{", "  int i;",
+         "  for (i = 0; i < n; ++i) {", "    if (!isfinite(v[i])) return 0;", "  }",
+         "  return 1;", "}", ""]
     params = ["t_in", "X", "Xdot", "theta", "thetadot"]
     if design.safety.active:   # filter ∘ nominal, the filter from its own C (docs/safety.md)
         from .safety.c_loop import control_eval_lines, header_lines
@@ -215,20 +219,16 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
 
         c += pair_loop_lines(design, options.precision, real, prefix, emit_body)
     else:
-        c += [f"static void {prefix}_control_eval({real} t, const {real} X[], "
+        c += [f"static int {prefix}_control_eval({real} t, const {real} X[], "
               f"const {real} Xdot[],",
               f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
               f"  const {real} t_in[1] = {{t}};"]
         c += emit_body(design.controller, options.precision, real, params, ["U"])
+        c += ["  return 0;"]
     # A motor driver must never get a non-finite torque with OK: the law is evaluated into a
-    # local buffer and U is written only when every component is finite.
+    # local buffer and U is written only when every component is finite (and the safety
+    # filter, if any, evaluated every barrier row: _control_eval returns non-zero if not).
     c += ["}", "",
-          f"static int {prefix}_finite(const {real} v[], int n) {{",
-          "  int i;",
-          "  for (i = 0; i < n; ++i) {",
-          "    if (!isfinite(v[i])) return 0;",
-          "  }",
-          "  return 1;", "}", "",
           f"int {prefix}_control({real} t, const {real} X[], const {real} Xdot[],",
           f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
           f"  {real} U_new[{2 * n}];", "  int i;",
@@ -236,8 +236,9 @@ def generate(design: Design, options: CodegenOptions = CodegenOptions(),
           f"!{prefix}_finite(Xdot, {2 * n}) ||",
           f"      !{prefix}_finite(theta, {n}) || !{prefix}_finite(thetadot, {n})) {{",
           f"    return {P}_ERR_NONFINITE;", "  }",
-          f"  {prefix}_control_eval(t, X, Xdot, theta, thetadot, U_new);",
-          f"  if (!{prefix}_finite(U_new, {2 * n})) return {P}_ERR_NONFINITE_OUTPUT;",
+          f"  if ({prefix}_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||",
+          f"      !{prefix}_finite(U_new, {2 * n})) {{",
+          f"    return {P}_ERR_NONFINITE_OUTPUT;", "  }",
           f"  for (i = 0; i < {2 * n}; ++i) U[i] = U_new[i];",
           f"  return {P}_OK;", "}", ""]
     c += [f"void {prefix}_plant_output(const {real} x[], {real} X[], {real} Xdot[],",

@@ -85,15 +85,16 @@ def pair_loop_call(design: Design, real: str, prefix: str) -> tuple[list[str], s
 def control_eval_lines(design: Design, precision: str, real: str, prefix: str,
                        emit_body: EmitBody) -> list[str]:
     """The C of the unfiltered ``<prefix>_control_eval`` with the pair loop, up to (not
-    including) its closing brace, preceded by its helpers."""
+    including) its closing brace (it returns 0), preceded by its helpers."""
     law = law_given_potential(design)
     lines = law_lines(law, precision, real, prefix, "law_eval", "U", emit_body)
     lines += grid_c_source(prefix, precision, design.n_robots).splitlines()
     lines += potential_c_source(prefix, precision, design.potential,
                                 design.n_robots).splitlines()
     declare, extra = pair_loop_call(design, real, prefix)
-    return lines + ["", f"static void {prefix}_control_eval({real} t, const {real} X[], "
+    return lines + ["", f"static int {prefix}_control_eval({real} t, const {real} X[], "
                     f"const {real} Xdot[],",
                     f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
                     f"  const {real} t_in[1] = {{t}};", *declare,
-                    f"  {prefix}_law_eval(t_in, X, Xdot, theta, thetadot{extra}, U);"]
+                    f"  {prefix}_law_eval(t_in, X, Xdot, theta, thetadot{extra}, U);",
+                    "  return 0;"]

@@ -9,7 +9,7 @@ import ctypes
 import numpy as np
 import pytest
 
-from petal.codegen import ERR_NONFINITE_OUTPUT, generate
+from petal.codegen import ERR_NONFINITE, ERR_NONFINITE_OUTPUT, generate
 from petal.host import build
 from petal.safety.barrier import filter_accelerations
 
@@ -98,6 +98,39 @@ def test_a_non_finite_filtered_torque_is_never_ok(guarded, compiled):
     plain = build(make_design([2, 3], basis=BASIS))
     rc_plain, U_plain = plain.control_raw(0.0, X, V, th, w)
     assert rc_plain == 0 and np.isfinite(U_plain).all()
+
+
+def _exported_filter(compiled, X, V, A, a, d):
+    f = getattr(compiled.lib, f"{compiled.prefix}_safety_filter")
+    f.restype = ctypes.c_int
+    args = [np.ascontiguousarray(v, np.float64) for v in (X, V, A)]
+    return f(*(v.ctypes.data_as(ctypes.c_void_p) for v in (*args, a, d)))
+
+
+@pytest.mark.parametrize("speed", [1e120, 1e160, 1e300])
+def test_the_exported_filter_is_never_ok_with_a_non_finite_output(compiled, speed):
+    """The same extreme finite closing speeds: <prefix>_safety_filter returns
+    ERR_NONFINITE_OUTPUT and leaves a and diag alone (it returned 0 with NaN accelerations);
+    a non-finite input is ERR_NONFINITE."""
+    X = np.array([0.0, 0.0, 0.5, 0.0, 3.0, 3.0, -3.0, 3.0, 0.0, -3.0])
+    V = np.zeros(10)
+    V[0] = speed
+    A = np.ones(10)
+    a, d = np.full(10, 7.0), np.full(4, 9.0)
+    assert _exported_filter(compiled, X, V, A, a, d) == ERR_NONFINITE_OUTPUT
+    assert np.all(a == 7.0) and np.all(d == 9.0)
+    # beyond 1e154 the row's coefficient is NaN (inf - inf), which the projection's fmax would
+    # drop silently: that is a non-finite output too, of the filter and of _control
+    rc, U = compiled.control_raw(0.0, X, V, np.zeros(5), np.zeros(5), np.full(10, 7.0))
+    assert rc == ERR_NONFINITE_OUTPUT and np.all(U == 7.0)
+    for bad in (np.nan, np.inf):
+        Xb = X.copy()
+        Xb[3] = bad
+        assert _exported_filter(compiled, Xb, np.zeros(10), A, a, d) == ERR_NONFINITE
+        assert np.all(a == 7.0) and np.all(d == 9.0)
+    # and an ordinary call writes both, in place over a_nom too
+    A2 = A.copy()
+    assert _exported_filter(compiled, X, np.zeros(10), A2, A2, d) == 0 and np.isfinite(d).all()
 
 
 def test_float_build_is_warning_clean_and_close(guarded):

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .. import expr
-from .._escape import one_line
+from .._escape import check_design_name, one_line
 from ..cbt import build_cbt
 from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
@@ -73,6 +73,7 @@ def from_dict(data: dict) -> Design:
     name = values.text(top["name"], "name", values.entry("name"), allow_newlines=False)
     if not name.strip():
         raise DesignError(f"name: expected a non-empty string, got {name!r}")
+    check_design_name(name)   # it is the default C prefix: file and CMake target names
     description = values.text(top["description"], "description", values.entry("description"),
                               allow_newlines=True)
     t = values.section_values(data, "topology")
