@@ -4,7 +4,9 @@
 # or from anywhere with -f path/to/runtime/Makefile (GEN and OUT are relative to where you
 # call make; `make -C runtime GEN=../generated/...` works too). GEN is a folder written by
 # `petal generate`; PREFIX is read from its <prefix>_model.c, and the real type from its
-# petal_config.h (set REAL=float or REAL=double to force one). Produces lib$(PREFIX).a and
+# petal_config.h (set REAL=float or REAL=double to force one; petal_config.h then is not read,
+# and the runtime keeps its plain petal_* names instead of the folder's $(PREFIX)_petal_*, so
+# two such libraries do not link into one program). Produces lib$(PREFIX).a and
 # lib$(PREFIX).so in $(OUT) (default build/). A firmware project needs only:
 #   CFLAGS += -I <generated dir>
 #   SRCS   += <generated dir>/petal_stepper.c <generated dir>/<prefix>.c \

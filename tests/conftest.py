@@ -82,3 +82,17 @@ def toolchain():
         if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
             pytest.fail(f"CI=true but the embedded toolchain is missing: {exc}")
         pytest.skip(f"embedded toolchain missing: {exc}")
+
+
+@pytest.fixture(scope="session")
+def cmake():
+    """The cmake executable; outside CI a missing one skips, in CI (CI=true) it fails."""
+    import os
+    import shutil
+
+    found = shutil.which("cmake")
+    if found is None:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail("CI=true but cmake is missing (.ci/run installs it)")
+        pytest.skip("cmake missing")
+    return found

@@ -14,6 +14,12 @@ from .errors import ToolchainError
 
 #: What a host build and a generated folder use (the header and the stepper).
 RUNTIME_SOURCES = ("petal.h", "petal_stepper.c")
+#: The functions petal_stepper.c defines with external linkage (petal.h declares them). A
+#: generated folder's petal_config.h renames each to ``<prefix>_<name>``, so that the runtimes
+#: of two folders (of either precision) link into one program (tests/test_c_folder.py checks
+#: this list against the compiled object's symbols).
+RUNTIME_FUNCTIONS = ("petal_work_size", "petal_simulate", "petal_rk4_step", "petal_rk4_held",
+                     "petal_sampled_work_size", "petal_simulate_sampled")
 #: The measuring loop of a sweep run's host build (petal.simulation.streamed); not copied into
 #: a generated folder.
 MEASURE_SOURCES = ("petal_measure.h", "petal_measure.c")

@@ -130,23 +130,55 @@ def test_cli_target_check_and_build(toolchain, tmp_path, capsys):
 
 
 FIRMWARE_MAIN = """#include <math.h>
-#include "sarkar_kar_3x3.h"
-/* A firmware project's own main: one control call on a resting team, linked against the
- * library `petal build --target cortex-m4` wrote. Exit 0 when the call is OK and finite. */
+#include "sarkar_kar_3x3_model.h"
+/* A firmware project's own main, linked against the library `petal build --target cortex-m4`
+ * wrote: one control call on a resting team with the header's sizes, then one step of the
+ * library's runtime (its petal_rk4_step is sarkar_kar_3x3_petal_rk4_step). Exit 0 when both
+ * are OK and finite. */
+static sarkar_kar_3x3_real work[8 * SARKAR_KAR_3X3_N_ROBOTS + 5 * SARKAR_KAR_3X3_N_STATES];
+static sarkar_kar_3x3_real x[SARKAR_KAR_3X3_N_STATES];
 int main(void) {
-  sarkar_kar_3x3_real X[18], Xdot[18] = {0}, theta[9] = {0}, thetadot[9] = {0}, U[18];
+  sarkar_kar_3x3_real X[SARKAR_KAR_3X3_X_LEN], Xdot[SARKAR_KAR_3X3_XDOT_LEN] = {0};
+  sarkar_kar_3x3_real theta[SARKAR_KAR_3X3_THETA_LEN] = {0};
+  sarkar_kar_3x3_real thetadot[SARKAR_KAR_3X3_THETADOT_LEN] = {0};
+  sarkar_kar_3x3_real U[SARKAR_KAR_3X3_U_LEN];
   int i;
-  for (i = 0; i < 18; ++i) X[i] = (sarkar_kar_3x3_real)(3 * i % 7);
-  if (sarkar_kar_3x3_control(0.5f, X, Xdot, theta, thetadot, U) != 0) return 3;
-  for (i = 0; i < 18; ++i) if (!isfinite(U[i]) || U[i] == 0.0f) return 4;
+  for (i = 0; i < SARKAR_KAR_3X3_X_LEN; ++i) X[i] = (sarkar_kar_3x3_real)(3 * i % 7);
+  if (sarkar_kar_3x3_control(0.5f, X, Xdot, theta, thetadot, U) != SARKAR_KAR_3X3_OK) return 3;
+  for (i = 0; i < SARKAR_KAR_3X3_U_LEN; ++i) if (!isfinite(U[i]) || U[i] == 0.0f) return 4;
+  if (petal_work_size(&sarkar_kar_3x3_model) > sizeof work / sizeof work[0]) return 5;
+  for (i = 0; i < SARKAR_KAR_3X3_N_STATES; ++i) x[i] = (sarkar_kar_3x3_real)(i % 5);
+  if (petal_rk4_step(&sarkar_kar_3x3_model, 1e-4f, 0, x, work, U) != PETAL_OK) return 6;
+  for (i = 0; i < SARKAR_KAR_3X3_N_STATES; ++i) if (!isfinite(x[i])) return 7;
   return 0;
 }
 """
+FIRMWARE_TOOLCHAIN = """set(CMAKE_SYSTEM_NAME Generic)
+set(CMAKE_SYSTEM_PROCESSOR arm)
+set(CMAKE_C_COMPILER GCC)
+set(CMAKE_TRY_COMPILE_TARGET_TYPE STATIC_LIBRARY)
+"""
+FIRMWARE_CMAKE = """cmake_minimum_required(VERSION 3.13)
+project(firmware C)
+set(ARCH -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16)
+set(M4 "M4DIR")
+add_subdirectory(out/fw)
+add_executable(app.elf main.c ${M4}/startup.c ${M4}/semihost.c)
+target_include_directories(app.elf PRIVATE ${M4})
+target_compile_options(app.elf PRIVATE ${ARCH} -O2 -std=c99 -Wall -Wextra -Werror -pedantic)
+target_link_options(app.elf PRIVATE ${ARCH} -nostartfiles -nostdlib -T ${M4}/link.ld)
+target_link_libraries(app.elf PRIVATE sarkar_kar_3x3 -Wl,--start-group m c gcc -Wl,--end-group)
+get_target_property(precision sarkar_kar_3x3 PETAL_PRECISION)
+message(STATUS "library precision ${precision}")
+"""
 
 
-def test_the_firmware_product_is_a_library_a_project_links(toolchain, tmp_path, monkeypatch):
-    """`petal build --target cortex-m4` writes lib<prefix>.a and headers without simulating
-    (no test vectors in the product); a firmware's own main links it and runs on QEMU."""
+def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp_path,
+                                                            monkeypatch):
+    """`petal build --target cortex-m4` writes lib<prefix>.a, its headers, a CMakeLists.txt
+    importing it and a README without simulating (no test vectors in the product); a firmware
+    CMake project adds the folder, its own main links the library (controller and runtime) and
+    runs on QEMU."""
     import petal.simulation
     import petal.simulation.closed_loop as closed_loop
 
@@ -161,20 +193,29 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, tmp_path, 
     assert not [p for p in (tmp_path / "out").iterdir() if p.name != "fw"]   # no leftovers
     assert {p.name for p in fw.iterdir()} == {
         ".petal-output.json", "libsarkar_kar_3x3.a", "petal.h", "petal_config.h",
-        "sarkar_kar_3x3.h", "sarkar_kar_3x3_model.h"}
+        "sarkar_kar_3x3.h", "sarkar_kar_3x3_model.h", "CMakeLists.txt", "README.md"}
     symbols = subprocess.run([toolchain.nm, "--defined-only", str(fw / "libsarkar_kar_3x3.a")],
                              capture_output=True, text=True, check=True).stdout
     assert " T sarkar_kar_3x3_control" in symbols and "petal_target_vectors" not in symbols
+    assert " T sarkar_kar_3x3_petal_rk4_step" in symbols and " T petal_rk4_step" not in symbols
+    readme = (fw / "README.md").read_text()
+    for fact in ("SARKAR_KAR_3X3_CONTROL_PERIOD", "does not saturate", "-mfloat-abi=hard",
+                 "add_subdirectory", "int sarkar_kar_3x3_control(sarkar_kar_3x3_real t",
+                 "**float**", petal.load("sarkar-kar-3x3").fingerprint()):
+        assert fact in readme, fact
     (tmp_path / "main.c").write_text(FIRMWARE_MAIN)
     m4 = petal.host.runtime_dir() / "cortex-m4"
-    elf = tmp_path / "app.elf"
-    flags = ["-mcpu=cortex-m4", "-mthumb", "-mfloat-abi=hard", "-mfpu=fpv4-sp-d16", "-O2",
-             "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic"]
-    subprocess.run([toolchain.gcc, *flags, f"-I{fw}", f"-I{m4}", "-nostartfiles", "-nostdlib",
-                    "-T", str(m4 / "link.ld"), str(tmp_path / "main.c"), str(m4 / "startup.c"),
-                    str(m4 / "semihost.c"), str(fw / "libsarkar_kar_3x3.a"),
-                    "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group", "-o",
-                    str(elf)], check=True, capture_output=True, text=True)
+    (tmp_path / "CMakeLists.txt").write_text(FIRMWARE_CMAKE.replace("M4DIR", str(m4)))
+    (tmp_path / "arm.cmake").write_text(FIRMWARE_TOOLCHAIN.replace("GCC", toolchain.gcc))
+    for cmd in ([cmake, "-S", str(tmp_path), "-B", str(tmp_path / "build"),
+                 f"-DCMAKE_TOOLCHAIN_FILE={tmp_path / 'arm.cmake'}"],
+                [cmake, "--build", str(tmp_path / "build")]):
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "library precision float" in subprocess.run(
+        [cmake, "-S", str(tmp_path), "-B", str(tmp_path / "build")], capture_output=True,
+        text=True).stdout
+    elf = tmp_path / "build" / "app.elf"
     proc = subprocess.run([toolchain.qemu, "-machine", "mps2-an386", "-cpu", "cortex-m4",
                            "-nographic", "-monitor", "none", "-serial", "none",
                            "-semihosting-config", "enable=on,target=native", "-kernel",

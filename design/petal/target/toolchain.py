@@ -51,13 +51,16 @@ def find_toolchain() -> Toolchain:
 
 
 def compile_float_objects(tc: Toolchain, sources: Sequence[Path], include_dirs: Sequence[Path],
-                          folder: Path) -> list[Path]:
-    """Compile each C source for the M4F (float build, :data:`ARCH_FLAGS`, :data:`CFLAGS`)
-    into ``folder``; the object files, in the order of ``sources``."""
+                          folder: Path, defines: Sequence[str] = ("PETAL_REAL=float",)
+                          ) -> list[Path]:
+    """Compile each C source for the M4F (float build, :data:`ARCH_FLAGS`, :data:`CFLAGS`,
+    ``-D`` of each of ``defines``; none: a generated folder's ``petal_config.h`` gives the real
+    type and the runtime's prefixed names) into ``folder``; the object files, in the order of
+    ``sources``."""
     objects = []
     for src in sources:
         obj = folder / (src.stem + ".o")
-        run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, "-DPETAL_REAL=float",
+        run_tool([tc.gcc, *ARCH_FLAGS, *CFLAGS, *(f"-D{d}" for d in defines),
                   *(f"-I{d}" for d in include_dirs), "-c", str(src), "-o", str(obj)],
                  cwd=folder)
         objects.append(obj)

@@ -4,7 +4,15 @@
 #include <math.h>
 #include "d_petal_flower.h"
 
-static void d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flower_real X[], const d_petal_flower_real Xdot[],
+static int d_petal_flower_finite(const d_petal_flower_real v[], int n) {
+  int i;
+  for (i = 0; i < n; ++i) {
+    if (!isfinite(v[i])) return 0;
+  }
+  return 1;
+}
+
+static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flower_real X[], const d_petal_flower_real Xdot[],
     const d_petal_flower_real theta[], const d_petal_flower_real thetadot[], d_petal_flower_real U[]) {
   const d_petal_flower_real t_in[1] = {t};
   d_petal_flower_real w[1331];
@@ -11203,14 +11211,7 @@ static void d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flo
   w[0] = w[0] * w[557];
   w[411] = w[411] + w[0];
   U[43] = w[411];
-}
-
-static int d_petal_flower_finite(const d_petal_flower_real v[], int n) {
-  int i;
-  for (i = 0; i < n; ++i) {
-    if (!isfinite(v[i])) return 0;
-  }
-  return 1;
+  return 0;
 }
 
 int d_petal_flower_control(d_petal_flower_real t, const d_petal_flower_real X[], const d_petal_flower_real Xdot[],
@@ -11221,8 +11222,10 @@ int d_petal_flower_control(d_petal_flower_real t, const d_petal_flower_real X[],
       !d_petal_flower_finite(theta, 22) || !d_petal_flower_finite(thetadot, 22)) {
     return D_PETAL_FLOWER_ERR_NONFINITE;
   }
-  d_petal_flower_control_eval(t, X, Xdot, theta, thetadot, U_new);
-  if (!d_petal_flower_finite(U_new, 44)) return D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
+  if (d_petal_flower_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
+      !d_petal_flower_finite(U_new, 44)) {
+    return D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
+  }
   for (i = 0; i < 44; ++i) U[i] = U_new[i];
   return D_PETAL_FLOWER_OK;
 }

@@ -4,5 +4,11 @@
 #ifndef D_PETAL_FLOWER_MODEL_H
 #define D_PETAL_FLOWER_MODEL_H
 #include "petal.h"
+#include "d_petal_flower.h"
+
+/* petal.h must be this folder's: include the model headers of folders of different
+ * precision from different files. */
+typedef char d_petal_flower_model_needs_its_own_petal_h[(sizeof(d_petal_flower_real) == sizeof(petal_real)) ? 1 : -1];
+
 extern const petal_model d_petal_flower_model;
 #endif

@@ -3,7 +3,10 @@
  * A generated design provides `const petal_model <prefix>_model` (in <prefix>_model.c).
  * Build the runtime with the real type of the generated code: -DPETAL_REAL=float or double,
  * or, without it, from the petal_config.h that `petal generate` writes next to the code
- * (the folder's precision). No heap, no mutable static state: every buffer is the caller's.
+ * (the folder's precision). That petal_config.h also renames the functions below to
+ * <prefix>_petal_*, so that the runtimes of two generated folders link into one program;
+ * the names used here then stand for the folder's own. No heap, no mutable static state:
+ * every buffer is the caller's.
  */
 #ifndef PETAL_H
 #define PETAL_H
@@ -63,9 +66,10 @@ int petal_simulate(const petal_model *model, petal_real dt, long k0, long n_step
 int petal_rk4_step(const petal_model *model, petal_real dt, long k, petal_real x[],
                    petal_real work[], petal_real outputs_U[]);
 
-/* Sampled-data closed loop (SPEC §7): the controller runs once per control period
- * T = steps_per_period * dt, at t_j = j T, on the measurement y_{max(j - delay, 0)}; its torque
- * is held (zero-order hold) over the period's steps_per_period RK4 steps of the plant.
+/* Sampled-data closed loop (docs/c-abi.md, "The runtime"): the controller runs once per
+ * control period T = steps_per_period * dt, at t_j = j T, on the measurement
+ * y_{max(j - delay, 0)}; its torque is held (zero-order hold) over the period's
+ * steps_per_period RK4 steps of the plant.
  * The measurement of period j is y_j = [q(X + nX), Xdot + nXd, theta + nth, thetadot + nthd]
  * with the additive errors n of row j of `noise` (6n per row, in that order; NULL: none) and
  * q(v) = quantum * floor(v / quantum + 1/2) (quantum 0: none). */

@@ -17,11 +17,13 @@ if(NOT d_petal_flower_REAL STREQUAL "float")
                       "petal generate --precision double")
 endif()
 
+# The real type and the runtime's names (d_petal_flower_petal_*) come from this folder's
+# petal_config.h, not from a definition handed to the target's users: folders of different
+# precision build and link into one project. PETAL_PRECISION tells a parent project which.
 add_library(d_petal_flower STATIC d_petal_flower.c d_petal_flower_model.c petal_stepper.c)
 target_include_directories(d_petal_flower PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(d_petal_flower PUBLIC PETAL_REAL=${d_petal_flower_REAL})
 set_target_properties(d_petal_flower PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
-                      C_EXTENSIONS OFF)
+                      C_EXTENSIONS OFF PETAL_PRECISION float)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # no FMA contraction: the double build then gives the same bits as CasADi
   target_compile_options(d_petal_flower PRIVATE -Wall -Wextra -pedantic -ffp-contract=off -fno-fast-math)

@@ -17,11 +17,13 @@ if(NOT sarkar_kar_3x3_REAL STREQUAL "double")
                       "petal generate --precision float")
 endif()
 
+# The real type and the runtime's names (sarkar_kar_3x3_petal_*) come from this folder's
+# petal_config.h, not from a definition handed to the target's users: folders of different
+# precision build and link into one project. PETAL_PRECISION tells a parent project which.
 add_library(sarkar_kar_3x3 STATIC sarkar_kar_3x3.c sarkar_kar_3x3_model.c petal_stepper.c)
 target_include_directories(sarkar_kar_3x3 PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(sarkar_kar_3x3 PUBLIC PETAL_REAL=${sarkar_kar_3x3_REAL})
 set_target_properties(sarkar_kar_3x3 PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON
-                      C_EXTENSIONS OFF)
+                      C_EXTENSIONS OFF PETAL_PRECISION double)
 if(CMAKE_C_COMPILER_ID MATCHES "GNU|Clang")
   # no FMA contraction: the double build then gives the same bits as CasADi
   target_compile_options(sarkar_kar_3x3 PRIVATE -Wall -Wextra -pedantic -ffp-contract=off -fno-fast-math)

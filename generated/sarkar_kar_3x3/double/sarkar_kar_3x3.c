@@ -4,7 +4,15 @@
 #include <math.h>
 #include "sarkar_kar_3x3.h"
 
-static void sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
+static int sarkar_kar_3x3_finite(const sarkar_kar_3x3_real v[], int n) {
+  int i;
+  for (i = 0; i < n; ++i) {
+    if (!isfinite(v[i])) return 0;
+  }
+  return 1;
+}
+
+static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
   const sarkar_kar_3x3_real t_in[1] = {t};
   sarkar_kar_3x3_real w[109];
@@ -984,14 +992,7 @@ static void sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_
   w[0] = w[0] * w[65];
   w[95] = w[95] + w[0];
   U[17] = w[95];
-}
-
-static int sarkar_kar_3x3_finite(const sarkar_kar_3x3_real v[], int n) {
-  int i;
-  for (i = 0; i < n; ++i) {
-    if (!isfinite(v[i])) return 0;
-  }
-  return 1;
+  return 0;
 }
 
 int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
@@ -1002,8 +1003,10 @@ int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[],
       !sarkar_kar_3x3_finite(theta, 9) || !sarkar_kar_3x3_finite(thetadot, 9)) {
     return SARKAR_KAR_3X3_ERR_NONFINITE;
   }
-  sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new);
-  if (!sarkar_kar_3x3_finite(U_new, 18)) return SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
+  if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
+      !sarkar_kar_3x3_finite(U_new, 18)) {
+    return SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
+  }
   for (i = 0; i < 18; ++i) U[i] = U_new[i];
   return SARKAR_KAR_3X3_OK;
 }

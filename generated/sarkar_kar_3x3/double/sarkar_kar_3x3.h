@@ -12,8 +12,37 @@ typedef double sarkar_kar_3x3_real;
 #define SARKAR_KAR_3X3_ERR_NONFINITE 1   /* an input is NaN or infinite; outputs untouched */
 #define SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT 3   /* finite inputs gave a NaN or infinite torque; outputs untouched */
 
+/* Layouts: robot i = 0..n-1 is the design's robot i+1, in the order of topology.groups (group
+ * by group). X, Xdot: positions [m] and velocities [m/s] of the controlled points (a distance
+ * robot.offset ahead of the wheel axis), [x_1, y_1, x_2, y_2, ...]. theta: headings [rad], from
+ * the world x axis, counter-clockwise positive. thetadot: turn rates [rad/s], counter-clockwise
+ * positive. U: wheel torques [N m], robot 1's (tau_r, tau_l) first, [tau_r1, tau_l1, tau_r2,
+ * tau_l2, ...]; a positive torque drives its wheel forward, and tau_r > tau_l turns the robot
+ * counter-clockwise (J thetaddot = (R/r)(tau_r - tau_l)). t: seconds on the design's clock, t =
+ * 0 where the desired centroid trajectory (trajectory.centroid) starts. */
+#define SARKAR_KAR_3X3_X_LEN 18
+#define SARKAR_KAR_3X3_XDOT_LEN 18
+#define SARKAR_KAR_3X3_THETA_LEN 9
+#define SARKAR_KAR_3X3_THETADOT_LEN 9
+#define SARKAR_KAR_3X3_U_LEN 18
+#define SARKAR_KAR_3X3_X_INDEX(i) (2 * (i))       /* x of robot i in X, Xdot (y: next) */
+#define SARKAR_KAR_3X3_TAU_R_INDEX(i) (2 * (i))   /* tau_r of robot i in U */
+#define SARKAR_KAR_3X3_TAU_L_INDEX(i) (2 * (i) + 1)   /* tau_l of robot i in U */
+
+/* Control period [s]. Continuous design: petal verify evaluated the law at every RK4 stage (dt
+ * = 0.0001 s), so no period was verified. Call sarkar_kar_3x3_control as often as you can, and
+ * verify the period you reach with simulation.control_period (petal verify, petal envelope). */
+#define SARKAR_KAR_3X3_CONTROL_PERIOD 0.0
+
+/* Torque limit. No robot.max_torque in the design: petal verify checked unsaturated motors.
+ * sarkar_kar_3x3_control does not saturate: clip to your motors' limit, and set
+ * robot.max_torque to it to verify that loop. */
+#define SARKAR_KAR_3X3_HAS_TORQUE_LIMIT 0
+
+#define SARKAR_KAR_3X3_SAFETY_FILTER 0   /* sarkar_kar_3x3_control applies no safety filter ([safety] method = "none") */
+
 /* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot [tau_r, tau_l].
- * Sizes: X, Xdot 2n; theta, thetadot n; U 2n (n = SARKAR_KAR_3X3_N_ROBOTS).
+ * Sizes: X, Xdot SARKAR_KAR_3X3_X_LEN; theta, thetadot SARKAR_KAR_3X3_THETA_LEN; U SARKAR_KAR_3X3_U_LEN.
  * Reentrant, heap-free; returns OK, ERR_NONFINITE or ERR_NONFINITE_OUTPUT
  * (U is written only with OK). */
 int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],

@@ -4,5 +4,11 @@
 #ifndef SARKAR_KAR_3X3_MODEL_H
 #define SARKAR_KAR_3X3_MODEL_H
 #include "petal.h"
+#include "sarkar_kar_3x3.h"
+
+/* petal.h must be this folder's: include the model headers of folders of different
+ * precision from different files. */
+typedef char sarkar_kar_3x3_model_needs_its_own_petal_h[(sizeof(sarkar_kar_3x3_real) == sizeof(petal_real)) ? 1 : -1];
+
 extern const petal_model sarkar_kar_3x3_model;
 #endif

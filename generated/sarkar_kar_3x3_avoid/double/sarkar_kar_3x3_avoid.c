@@ -4,7 +4,15 @@
 #include <math.h>
 #include "sarkar_kar_3x3_avoid.h"
 
-static void sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
+static int sarkar_kar_3x3_avoid_finite(const sarkar_kar_3x3_avoid_real v[], int n) {
+  int i;
+  for (i = 0; i < n; ++i) {
+    if (!isfinite(v[i])) return 0;
+  }
+  return 1;
+}
+
+static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
     const sarkar_kar_3x3_avoid_real theta[], const sarkar_kar_3x3_avoid_real thetadot[], sarkar_kar_3x3_avoid_real U[]) {
   const sarkar_kar_3x3_avoid_real t_in[1] = {t};
   sarkar_kar_3x3_avoid_real w[284];
@@ -2421,14 +2429,7 @@ static void sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const
   w[0] = w[0] * w[166];
   w[270] = w[270] + w[0];
   U[17] = w[270];
-}
-
-static int sarkar_kar_3x3_avoid_finite(const sarkar_kar_3x3_avoid_real v[], int n) {
-  int i;
-  for (i = 0; i < n; ++i) {
-    if (!isfinite(v[i])) return 0;
-  }
-  return 1;
+  return 0;
 }
 
 int sarkar_kar_3x3_avoid_control(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
@@ -2439,8 +2440,10 @@ int sarkar_kar_3x3_avoid_control(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3
       !sarkar_kar_3x3_avoid_finite(theta, 9) || !sarkar_kar_3x3_avoid_finite(thetadot, 9)) {
     return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE;
   }
-  sarkar_kar_3x3_avoid_control_eval(t, X, Xdot, theta, thetadot, U_new);
-  if (!sarkar_kar_3x3_avoid_finite(U_new, 18)) return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE_OUTPUT;
+  if (sarkar_kar_3x3_avoid_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
+      !sarkar_kar_3x3_avoid_finite(U_new, 18)) {
+    return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE_OUTPUT;
+  }
   for (i = 0; i < 18; ++i) U[i] = U_new[i];
   return SARKAR_KAR_3X3_AVOID_OK;
 }

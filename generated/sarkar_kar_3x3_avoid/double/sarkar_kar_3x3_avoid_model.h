@@ -4,5 +4,11 @@
 #ifndef SARKAR_KAR_3X3_AVOID_MODEL_H
 #define SARKAR_KAR_3X3_AVOID_MODEL_H
 #include "petal.h"
+#include "sarkar_kar_3x3_avoid.h"
+
+/* petal.h must be this folder's: include the model headers of folders of different
+ * precision from different files. */
+typedef char sarkar_kar_3x3_avoid_model_needs_its_own_petal_h[(sizeof(sarkar_kar_3x3_avoid_real) == sizeof(petal_real)) ? 1 : -1];
+
 extern const petal_model sarkar_kar_3x3_avoid_model;
 #endif
