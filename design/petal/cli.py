@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from ._escape import one_line
 from .errors import DesignError, PetalError
+from .limits import DENSE_SUMMARY_MAX_ROBOTS
 
 LATEX_MAX_ROBOTS = 12
 DESIGN_HELP = "preset name or path to a TOML design file"
@@ -28,9 +29,13 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from .design import load
+    from .target.budget import budget_warning
 
     design = load(args.design)
     print(design.summary())
+    warning = budget_warning(design) if design.n_robots <= DENSE_SUMMARY_MAX_ROBOTS else None
+    if warning:
+        print(f"petal check: warning: {warning}", file=sys.stderr)
     return 0
 
 
@@ -243,7 +248,7 @@ def _cmd_target_check(args: argparse.Namespace) -> int:
     if args.json:
         report.write_json(args.json)
     if not report.passed:
-        failed = ", ".join(c["name"] for c in report.checks if not c["passed"])
+        failed = ", ".join(c["name"] for c in report.failed())
         print(f"petal target-check: FAILED: {failed}", file=sys.stderr)
     return 0 if report.passed else 1
 

@@ -276,6 +276,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wheel_radius": _relative("r"),
         "seed": integer(0, "", "signs of the perturbation per robot (random ±)"),
     },
+    "target": {
+        "clock_hz": positive(168e6, "Hz", "clock of the microcontroller the control call is "
+                             "budgeted on (default: an STM32F4-class Cortex-M4F)", 1e10),
+        "max_load": positive(0.5, "", "largest share of one control period a control call may "
+                             "take (`petal target-check` fails `control-period-budget` above "
+                             "it): QEMU counts instructions, a lower bound of cycles (flash "
+                             "wait states, divides, libm cost more), and the core also senses, "
+                             "estimates and communicates", 1.0),
+    },
     "sweep": {
         "runs": integer(100, "runs", "number of runs N of `petal sweep` (`--runs` overrides "
                         "it)", low=1, high=1_000_000),

@@ -17,6 +17,7 @@ from .spec import (
     LevelGains,
     SensingSpec,
     SimulationSpec,
+    TargetSpec,
     VerifySpec,
     period_steps,
     random_initial,
@@ -27,6 +28,6 @@ from .spec import (
 from .toml_writer import to_toml
 
 __all__ = ["Design", "Gains", "InitialState", "LevelGains", "SensingSpec", "SimulationSpec",
-           "VerifySpec", "from_dict", "is_preset_argument", "load", "new_design",
+           "TargetSpec", "VerifySpec", "from_dict", "is_preset_argument", "load", "new_design",
            "period_steps", "preset_names", "random_initial", "replace", "section_table",
            "start_centroid", "to_toml"]

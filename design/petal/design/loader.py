@@ -103,7 +103,7 @@ def from_dict(data: dict) -> Design:
                   description=description, source=json.loads(json.dumps(data)),
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                   safety=parse_safety(data.get("safety"), robots, torque_limits),
-                  rebuild=from_dict)
+                  target=sections.target(data), rebuild=from_dict)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,

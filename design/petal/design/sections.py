@@ -25,6 +25,7 @@ from .spec import (
     InitialState,
     SensingSpec,
     SimulationSpec,
+    TargetSpec,
     VerifySpec,
     period_steps,
     random_initial,
@@ -176,6 +177,11 @@ def potential(data: dict, topo: Topology) -> PotentialSpec | None:
     return PotentialSpec(b=p["b"], c=p["c"], cutoff=p["cutoff"],
                          levels=tuple(n for n in names if n in levels), mode=p["mode"],
                          margin=p["margin"])
+
+
+def target(data: dict) -> TargetSpec:
+    """``[target]``: the clock and the load limit of the control-period budget."""
+    return TargetSpec(**values.section_values(data, "target"))
 
 
 def sweep(data: dict) -> Any:

@@ -146,6 +146,21 @@ class VerifySpec:
     initial_states: int = 1
 
 
+@dataclass(frozen=True)
+class TargetSpec:
+    """The microcontroller a control call is budgeted on (``[target]``): ``clock_hz`` [Hz] and
+    ``max_load``, the share of one control period a call may take."""
+
+    clock_hz: float = 168e6
+    max_load: float = 0.5
+
+    def budget(self, period: float) -> float:
+        """Instructions one control call may take per ``period`` [s]: max_load · period ·
+        clock_hz, counting one cycle per instruction (so the instruction count, a lower bound
+        of the cycles, must stay under it)."""
+        return self.max_load * period * self.clock_hz
+
+
 @dataclass(frozen=True, eq=False)
 class Design:
     """A complete formation-control design (frozen).
@@ -170,6 +185,7 @@ class Design:
     torque_limits: tuple[float | None, ...] = ()
     sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
     safety: SafetySettings = NO_SAFETY   # [safety] (petal.safety.spec); method "none" without
+    target: TargetSpec = TargetSpec()    # [target]: the MCU the control call is budgeted on
     # The loader that built this design (petal.design.loader.from_dict): copies with changed
     # keys are validated exactly as the original.
     rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)

@@ -13,6 +13,7 @@ from .._escape import one_line
 from ..design import Design
 from ..errors import DesignError
 from ..host import build
+from .budget import budget_check
 from .firmware import build_firmware
 from .float_bound import FLOOR, RHO, U_FLOAT, sample_states, switching_of, switching_sensitivity
 from .qemu import TargetOutput, run_firmware
@@ -101,9 +102,11 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         {"name": "closed-loop-final-state", "passed": out.loop_rc == 0 and loop_err <= loop_tol,
          "value": loop_err, "limit": loop_tol},
         {"name": "states-compared", "passed": K >= 200, "value": float(K), "limit": 200.0},
+        budget_check(design, float(out.instructions.max())),
     ]
     return TargetReport(
-        design=design.name, passed=all(c["passed"] for c in checks), n_vectors=K,
+        design=design.name, n_vectors=K,
+        passed=all(c["passed"] for c in checks if c.get("required", True)),
         n_trajectory=n_traj, n_random=n_random, worst_bound_ratio=ratio,
         max_error=float(err.max()), max_relative_error=float((err / scale).max()),
         switching_flips=int(flips.sum()), states_with_flips=int(flips.any(axis=1).sum()),

@@ -8,17 +8,14 @@ from pathlib import Path
 from .._escape import html_text, one_line
 from .._io import atomic_write_text, dumps_json, jsonable
 
-CLOCK_HZ = 168e6        # an STM32F4-class Cortex-M4F, for the CPU-load figure
+CLOCK_HZ = 168e6        # an STM32F4-class Cortex-M4F: target.clock_hz's default
 
 
-DEFAULT_LOAD_PERIOD = 1e-3   # s, the period the load is quoted at for a continuous design
-
-
-def cpu_load(instructions_per_call: float, period: float) -> float:
-    """Fraction of a ``CLOCK_HZ`` core one control call per ``period`` takes, counting one cycle
+def cpu_load(instructions_per_call: float, period: float, clock_hz: float = CLOCK_HZ) -> float:
+    """Fraction of a ``clock_hz`` core one control call per ``period`` takes, counting one cycle
     per instruction (QEMU -icount counts instructions; the M4's single-cycle FPU and ALU ops make
     this a lower bound: divides, flash wait states and loads cost more)."""
-    return instructions_per_call / (period * CLOCK_HZ)
+    return instructions_per_call / (period * clock_hz)
 
 
 @dataclass
@@ -86,23 +83,29 @@ class TargetReport:
                  f"{self.instructions_per_call:.0f} instructions per control call (mean; max "
                  f"{self.instructions_max:.0f})"]
         for c in self.checks:
-            lines.append(f"  [{'ok  ' if c['passed'] else 'FAIL'}] {c['name']}: "
-                         f"value {c['value']:.4g} limit {c['limit']:.4g}")
+            mark = "ok  " if c["passed"] else "FAIL" if c.get("required", True) else "info"
+            lines.append(f"  [{mark}] {c['name']}: value {c['value']:.4g} limit "
+                         f"{c['limit']:.4g}" + (f" ({c['detail']})" if c.get("detail") else ""))
         return "\n".join(lines)
+
+    def failed(self) -> list[dict]:
+        """The required checks that failed (an informational one never fails the report)."""
+        return [c for c in self.checks if c.get("required", True) and not c["passed"]]
 
 
 def markdown_table(rows: list[dict]) -> str:
     """The README's resource table."""
     head = ("| design | robots | flash (text+rodata+data) | RAM (data+bss) | controller object "
             "text | stack per control call (measured / static frame) | instructions per "
-            "control call (mean / max) | CPU load at 168 MHz (period) | heap |\n"
+            "control call (mean / max) | CPU load (clock, period) | heap |\n"
             "|---|---|---|---|---|---|---|---|---|")
     body = [f"| `{r['design']}` | {r['robots']} | {r['flash_bytes']:,} B | {r['ram_bytes']:,} B "
             f"| {r['controller_object']['text']:,} B | {r['stack_bytes_measured']:,} B / "
             f"{r['stack_frame_static']['bytes']:,} B ({r['stack_frame_static']['kind']}) | "
             f"{r['instructions_per_call']:,.0f} / {r['instructions_max']:,.0f} | "
-            f"{100 * r['cpu_load']['load']:.2g} % ({1e3 * r['cpu_load']['period']:g} ms"
-            f"{'' if r['control_period'] else ', if sampled'}) | "
+            f"{100 * r['cpu_load']['load']:.2g} % ({r['cpu_load']['clock_hz'] / 1e6:g} MHz, "
+            f"{1e3 * r['cpu_load']['period']:g} ms{'' if r['control_period'] else ', if sampled'}"
+            ") | "
             f"{'none' if not r['heap_symbols'] else ', '.join(r['heap_symbols'])} |"
             for r in rows]
     return "\n".join([head, *body])

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
+from .budget import budget_of
 from .elf import (
     FORBIDDEN,
     heap_symbols,
@@ -20,7 +21,6 @@ from .elf import (
 from .firmware import build_firmware
 from .float_bound import sample_states
 from .qemu import run_firmware
-from .report import CLOCK_HZ, DEFAULT_LOAD_PERIOD, cpu_load
 from .toolchain import find_toolchain
 
 
@@ -49,6 +49,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     own = [frames[f] for f in (f"{fw.prefix}_control", f"{fw.prefix}_control_eval")
            if f in frames]
     frame = (sum(b for b, _ in own), "+".join(sorted({k for _, k in own})))
+    budget = budget_of(design)
     return {"design": design.name, "robots": design.n_robots,
             "controller_operations": design.symbolic.n_operations,
             "flash_bytes": sizes["text"] + sizes["data"] - vector_bytes,
@@ -60,9 +61,8 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
             "instructions_max": float(out.instructions.max()),
             "heap_symbols": heap, "reachable_from_control": sorted(reach),
             "control_period": design.simulation.control_period,
-            "cpu_load": {"clock_hz": CLOCK_HZ,
-                         "period": design.simulation.control_period or DEFAULT_LOAD_PERIOD,
-                         "load": cpu_load(out.instructions_per_call,
-                                          design.simulation.control_period
-                                          or DEFAULT_LOAD_PERIOD)},
+            "cpu_load": {"clock_hz": budget.clock_hz, "period": budget.period,
+                         "load": budget.load(out.instructions_per_call),
+                         "max_load": budget.max_load,
+                         "budget_instructions": budget.instructions},
             "double_routines_reachable": forbidden}
