@@ -1,13 +1,18 @@
-"""Write the generated parts of the user guide: the design-file reference (from petal.schema)
-and the CLI reference (from petal.cli's parser).
+"""Write the generated parts of the user guide: the design-file reference (from petal.schema),
+the CLI reference (from petal.cli's parser) and README's measured resource figures (from
+docs/resources.json, which `python scripts/figures.py --resources` measures).
 
-    python scripts/docs.py          # rewrite docs/design-file.md and docs/cli.md
+    python scripts/docs.py          # rewrite docs/design-file.md, docs/cli.md, README's blocks
     python scripts/docs.py --check  # exit 1 if they are stale (what the test does)
+
+README's generated text sits between ``<!-- generated: NAME -->`` and ``<!-- /generated -->``.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -15,6 +20,12 @@ from petal.cli import build_parser
 from petal.schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+README = DOCS.parent / "README.md"
+RESOURCES = DOCS / "resources.json"
+BLOCK = re.compile(r"<!-- generated: (?P<name>[a-z0-9-]+) -->(?P<body>.*?)<!-- /generated -->",
+                   re.S)
+#: The designs of README's resource table, in its order (labels of docs/resources.json).
+RESOURCE_TABLE = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid", "crossing-groups")
 
 DESIGN_INTRO = """# Design-file reference
 
@@ -93,8 +104,44 @@ def cli() -> str:
     return "\n".join(out)
 
 
+def resource_blocks(figures: dict) -> dict[str, str]:
+    """README's generated resource text, by block name, from docs/resources.json."""
+    from petal.target import markdown_table
+
+    rows = {entry["label"]: entry["resources"] for entry in figures["designs"]}
+    head_on, implicit = rows["head-on"], rows["sarkar-kar-3x3-implicit-1ms"]
+    load = implicit["cpu_load"]
+    return {
+        "resources-table": "\n" + markdown_table([rows[k] for k in RESOURCE_TABLE]) + "\n",
+        "resources-head-on": (
+            f"{head_on['flash_bytes']:,} B of flash, {head_on['ram_bytes']:,} B of RAM, "
+            f"{head_on['stack_bytes_measured']:,} B of stack per control call, "
+            f"{head_on['instructions_per_call']:,.0f} instructions per call, "
+            f"{'no heap' if not head_on['heap_symbols'] else 'heap'}."),
+        "resources-implicit": (
+            f"{implicit['instructions_per_call']:,.0f} instructions per call, "
+            f"{100 * load['load']:.2g} % of a {load['clock_hz'] / 1e6:g} MHz STM32F4-class "
+            "core."),
+        "resources-toolchain": (f"with {figures['toolchain']['gcc']} and "
+                                f"{figures['toolchain']['qemu']} (`{figures['command']}`)."),
+    }
+
+
+def readme() -> str:
+    """README.md with every generated block rewritten from its source (an unknown block name
+    or a block missing from README is an error: the figures must land somewhere)."""
+    blocks = resource_blocks(json.loads(RESOURCES.read_text()))
+    text = README.read_text()
+    found = {m.group("name") for m in BLOCK.finditer(text)}
+    if found != set(blocks):
+        raise SystemExit(f"README.md: generated blocks {sorted(found)} are not "
+                         f"{sorted(blocks)}")
+    return BLOCK.sub(lambda m: f"<!-- generated: {m.group('name')} -->"
+                     f"{blocks[m.group('name')]}<!-- /generated -->", text)
+
+
 def expected() -> dict[Path, str]:
-    return {DOCS / "design-file.md": design_file(), DOCS / "cli.md": cli()}
+    return {DOCS / "design-file.md": design_file(), DOCS / "cli.md": cli(), README: readme()}
 
 
 def main(argv: list[str]) -> int:

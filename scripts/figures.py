@@ -1,28 +1,83 @@
 """The README's figures that are not one run's `petal verify --plot` output.
 
     python scripts/figures.py [OUT_DIR]     # default docs/img
+    python scripts/figures.py --resources   # re-measure docs/resources.json on the M4F (QEMU)
 
-Writes ``crossing-groups-potential.png``: the crossing preset without and with the potential.
+The first writes ``crossing-groups-potential.png``: the crossing preset without and with the
+potential. The second runs ``petal resources`` (flash, RAM, stack, instructions per control
+call under ``qemu-system-arm -icount``) on :data:`RESOURCE_DESIGNS` and writes the figures,
+with the toolchain that measured them, to ``docs/resources.json``; ``python scripts/docs.py``
+then writes README's resource table and sentences from that file (``--check`` fails when they
+differ), and ``tests/target/test_figures.py`` re-measures a design and compares.
 """
 
 from __future__ import annotations
 
+import subprocess
 import sys
 from pathlib import Path
 
 import petal
 from petal.plots import compare_runs, save
 
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+RESOURCES = DOCS / "resources.json"
+#: (label, preset, --set overrides) of every design whose resources the README quotes.
+RESOURCE_DESIGNS = (
+    ("sarkar-kar-3x3", "sarkar-kar-3x3", ()),
+    ("petal-flower", "petal-flower", ()),
+    ("sarkar-kar-3x3-avoid", "sarkar-kar-3x3-avoid", ()),
+    ("crossing-groups", "crossing-groups", ()),
+    ("head-on", "head-on", ()),
+    ("sarkar-kar-3x3-implicit-1ms", "sarkar-kar-3x3",
+     ("simulation.control_period=0.001", 'gains.switching="implicit"')),
+)
+#: Figures of a resources row that the README does not use (long lists).
+UNQUOTED = ("reachable_from_control",)
 
-def main(argv: list[str]) -> int:
-    out = Path(argv[0]) if argv else Path(__file__).resolve().parents[1] / "docs" / "img"
+
+def _first_line(cmd: list[str]) -> str:
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    return out.splitlines()[0].strip()
+
+
+def measure_resources(designs=RESOURCE_DESIGNS) -> dict:
+    """``petal resources`` of each design, as docs/resources.json holds them."""
+    from petal.cli import load_with_overrides
+    from petal.target import find_toolchain, resources
+
+    tc = find_toolchain()
+    entries = []
+    for label, preset, overrides in designs:
+        print(f"resources {label}: building and running the firmware", file=sys.stderr,
+              flush=True)
+        row = resources(load_with_overrides(preset, list(overrides)))
+        entries.append({"label": label, "preset": preset, "set": list(overrides),
+                        "resources": {k: v for k, v in row.items() if k not in UNQUOTED}})
+    return {"command": "python scripts/figures.py --resources",
+            "petal": petal.__version__,
+            "toolchain": {"gcc": _first_line([tc.gcc, "--version"]),
+                          "qemu": _first_line([tc.qemu, "--version"])},
+            "designs": entries}
+
+
+def crossing_figure(out: Path) -> Path:
     design = petal.load("crossing-groups")
     off = design.replace_source("potential", enabled=False)
     runs = {"potential off": petal.simulate(off, progress=True, record_every=20),
             "potential on": petal.simulate(design, progress=True, record_every=20)}
-    path = save(compare_runs(runs, design.verify.min_distance),
+    return save(compare_runs(runs, design.verify.min_distance),
                 out / "crossing-groups-potential.png")
-    print(path)
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--resources"]:
+        from petal._io import atomic_write_text, dumps_json
+
+        print(atomic_write_text(RESOURCES, dumps_json(measure_resources()) + "\n"))
+        print("now run: python scripts/docs.py", file=sys.stderr)
+        return 0
+    print(crossing_figure(Path(argv[0]) if argv else DOCS / "img"))
     return 0
 
 

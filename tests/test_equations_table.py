@@ -47,3 +47,18 @@ def test_every_paper_equation_has_a_row():
 def test_a_missing_name_fails():
     with pytest.raises(AttributeError):
         resolve("petal.derive.no_such_function")
+
+
+SOURCES = [p.read_text() for folder in ("design/petal", "tests")
+           for p in (TABLE.parents[1] / folder).rglob("*.py")]
+
+
+@pytest.mark.parametrize("dotted", NAMES)
+def test_every_named_function_is_used(dotted):
+    """A name the table gives is called by the package or checked by a test, not dead code
+    left beside the function that really implements the equation."""
+    name = dotted.rsplit(".", 1)[1]
+    uses = sum(len(re.findall(rf"\b{name}\b", text)) for text in SOURCES)
+    definitions = sum(len(re.findall(rf"^\s*(?:def|class) {name}\b|^{name}\s*[:=]", text,
+                                     flags=re.M)) for text in SOURCES)
+    assert uses > definitions, f"{dotted} is defined but nothing calls it"

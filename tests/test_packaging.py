@@ -34,3 +34,11 @@ def test_runtime_is_found_in_the_checkout():
     assert runtime_dir() == CHECKOUT_RUNTIME
     for name in RUNTIME_SOURCES:
         assert (runtime_dir() / name).is_file()
+
+
+def test_every_package_data_pattern_ships_something():
+    """A pattern that matches nothing names files that are gone (the deleted sweeps/*.c)."""
+    for package, patterns in CONFIG["package-data"].items():
+        base = ROOT / CONFIG["package-dir"].get(package, "design/" + package.replace(".", "/"))
+        for pattern in patterns:
+            assert list(base.glob(pattern)), f"{package}: {pattern!r} matches no file"

@@ -107,13 +107,3 @@ def point_acceleration(p: RobotParams, theta: Any, thetadot: Any, pdot: Any,
     """p̈ = A(θ, θ̇) ṗ + B(θ) u + C(θ, θ̇), eq. (1)."""
     return drift_acceleration(p, theta, thetadot, pdot) + ca.mtimes(input_matrix(p, theta),
                                                                     torque)
-
-
-def heading_acceleration(p: RobotParams, torque: Any) -> Any:
-    """θ̈ = R (τ_r − τ_l) / (J r), second line of eq. (1)."""
-    return p.axle * (torque[0] - torque[1]) / (p.J * p.wheel_radius)
-
-
-def forward_acceleration(p: RobotParams, torque: Any) -> Any:
-    """v̇ = (τ_r + τ_l) / (m r) of the constraint-exact form."""
-    return (torque[0] + torque[1]) / (p.mass * p.wheel_radius)
