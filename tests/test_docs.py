@@ -74,7 +74,8 @@ def test_every_check_is_documented():
         seen |= _check_stems(report, [lv.name for lv in d.topology.levels])
     assert seen - {"reaching-{level}"} <= documented, seen - documented
     for name in ("torques-within-float-bound", "control-return-codes",
-                 "closed-loop-final-state", "states-compared", "reaching-{level}"):
+                 "closed-loop-final-state", "states-compared", "control-period-budget",
+                 "reaching-{level}"):
         assert name in documented
 
 
