@@ -3,7 +3,7 @@ force exactly (same squared distances, ties by index), on awkward clouds and on 
 
 from __future__ import annotations
 
-import time
+import ctypes
 
 import numpy as np
 import pytest
@@ -97,30 +97,35 @@ def test_query_radius_larger_than_the_build_radius_adds_rings(grid):
         assert np.array_equal(g, e)
 
 
+COUNTER = ("static long P_visits;\n#define P_GRID_VISIT() (++P_visits)\n",
+           "long t_visits(void) { long v = P_visits; P_visits = 0; return v; }\n")
+
+
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_ten_thousand_robots(compiler, precision):
+    """Exact on 10,000 robots, and O(n k): the queries look at a few cells' robots each (the
+    count of candidates visited, through the template's P_GRID_VISIT hook), not at all n."""
     n = 10_000
     dt = dtype_of(precision)
-    source = grid_c_source("P", precision, n) + SWEEP.replace("REAL", precision)
-    sweep = c_sweep(compiler.library(source), precision, n)
+    source = (COUNTER[0] + grid_c_source("P", precision, n) + SWEEP.replace("REAL", precision)
+              + COUNTER[1])
+    lib = compiler.library(source)
+    sweep = c_sweep(lib, precision, n)
+    lib.t_visits.restype = ctypes.c_long
     rng = np.random.default_rng(32)
     P = rng.uniform(0, 100, (n, 2)).astype(dt)        # one robot per m² on average
     X = P.reshape(-1)
     rows = rng.choice(n, 300, replace=False)
-    timings = {}
-    for label, kw, ref in (("radius 1.5 m", dict(radius=dt(1.5), r2=dt(1.5) * dt(1.5)),
-                            dict(r2=dt(1.5) * dt(1.5))),
-                           ("6 nearest", dict(k=6), dict(k=6)),
-                           ("32 nearest", dict(k=32), dict(k=32))):
-        got = sweep(X, cap=64 * n, **kw)                   # warm-up and the checked result
+    for label, kw, ref, neighbours in (
+            ("radius 1.5 m", dict(radius=dt(1.5), r2=dt(1.5) * dt(1.5)),
+             dict(r2=dt(1.5) * dt(1.5)), np.pi * 1.5**2),
+            ("6 nearest", dict(k=6), dict(k=6), 6), ("32 nearest", dict(k=32), dict(k=32), 32)):
+        lib.t_visits()
+        got = sweep(X, cap=64 * n, **kw)
+        visits = lib.t_visits()
         for i, e in zip(rows, brute_force(P, dt, rows=rows, **ref), strict=True):
             assert np.array_equal(got[i], e), (label, i)
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            sweep(X, cap=64 * n, **kw)
-            best = min(best, time.perf_counter() - t0)
-        timings[label] = best
-        assert best < 2.0                                  # O(n k), not O(n²)
-    print(f"\n{precision}, 10,000 robots, build + 10,000 queries: "
-          + ", ".join(f"{k} {1e3 * v:.1f} ms" for k, v in timings.items()))
+        # a 3 x 3 block of cells holding about k robots each, and the hashing's strays: a
+        # few tens of candidates per neighbour, against n - 1 for a brute force
+        assert visits <= 40 * n * neighbours < n * (n - 1) / 5, (label, visits)
+        print(f"{precision}, {label}: {visits / n:.1f} candidates per query")

@@ -4,7 +4,6 @@ the implicit law, the bands, and a seeded fault for every new check."""
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -133,11 +132,9 @@ def test_small_design_implicit_versus_sign():
 
 def test_paper_at_10ms_diverges_quickly(tmp_path, capsys):
     out = tmp_path / "r.json"
-    started = time.perf_counter()
     code = main(["verify", "sarkar-kar-3x3", "--quiet", "--backend", "c", "--set",
                  "simulation.control_period=0.01", "--json", str(out)])
-    assert code == 1
-    assert time.perf_counter() - started < 30
+    assert code == 1        # quickly: the run stops at the divergence (diverged_at < 1 s below)
     assert "Traceback" not in capsys.readouterr().err
     report = json.loads(out.read_text())
     assert report["passed"] is False
