@@ -1,6 +1,7 @@
 """Write the generated parts of the user guide: the design-file reference (from petal.schema),
-the CLI reference (from petal.cli's parser) and README's measured resource figures (from
-docs/resources.json, which `python scripts/figures.py --resources` measures).
+the CLI reference (from petal.cli's parser) and README's measured M4F figures (from
+docs/resources.json and docs/target-check.json, which `python scripts/figures.py --resources`
+and `--target-check` measure).
 
     python scripts/docs.py          # rewrite docs/design-file.md, docs/cli.md, README's blocks
     python scripts/docs.py --check  # exit 1 if they are stale (what the test does)
@@ -22,6 +23,7 @@ from petal.schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 README = DOCS.parent / "README.md"
 RESOURCES = DOCS / "resources.json"
+TARGET_CHECK = DOCS / "target-check.json"
 BLOCK = re.compile(r"<!-- generated: (?P<name>[a-z0-9-]+) -->(?P<body>.*?)<!-- /generated -->",
                    re.S)
 #: The designs of README's resource table, in its order (labels of docs/resources.json).
@@ -127,10 +129,37 @@ def resource_blocks(figures: dict) -> dict[str, str]:
     }
 
 
+def _short(value: float, digits: int = 2) -> str:
+    """A figure as README writes it: 8.2e-6, 0.051."""
+    return f"{value:.{digits}g}".replace("e-0", "e-").replace("e+0", "e")
+
+
+def target_check_blocks(figures: dict) -> dict[str, str]:
+    """README's generated target-check text, by block name, from docs/target-check.json."""
+    rows = {entry["design"]: entry for entry in figures["designs"]}
+    table = ["| preset | states | max ‖ΔU‖∞ | worst error / bound | sgn flips (states) | "
+             "closed loop ‖Δx‖∞ (tolerance) |", "|---|---|---|---|---|---|"]
+    for name, r in rows.items():
+        if name == "head-on":
+            continue
+        table.append(f"| `{name}` | {r['n_vectors']} | {_short(r['max_error'], 3)} N m | "
+                     f"{_short(r['worst_bound_ratio'])} | {r['switching_flips']} "
+                     f"({r['states_with_flips']}) | {_short(r['loop_error'])} "
+                     f"({_short(r['loop_tolerance'])}) |")
+    head_on = rows["head-on"]
+    return {"target-check-table": "\n" + "\n".join(table) + "\n",
+            "target-check-head-on": (
+                f"{'passes' if head_on['passed'] else 'FAILS'}: {head_on['n_vectors']} "
+                f"states, worst torque error {_short(head_on['worst_bound_ratio'])} of the "
+                f"float bound, and a {head_on['loop_steps']}-step closed loop within "
+                f"{_short(head_on['loop_error'])} of the host.")}
+
+
 def readme() -> str:
     """README.md with every generated block rewritten from its source (an unknown block name
     or a block missing from README is an error: the figures must land somewhere)."""
-    blocks = resource_blocks(json.loads(RESOURCES.read_text()))
+    blocks = {**resource_blocks(json.loads(RESOURCES.read_text())),
+              **target_check_blocks(json.loads(TARGET_CHECK.read_text()))}
     text = README.read_text()
     found = {m.group("name") for m in BLOCK.finditer(text)}
     if found != set(blocks):

@@ -1,14 +1,17 @@
 """The README's figures that are not one run's `petal verify --plot` output.
 
-    python scripts/figures.py [OUT_DIR]     # default docs/img
-    python scripts/figures.py --resources   # re-measure docs/resources.json on the M4F (QEMU)
+    python scripts/figures.py [OUT_DIR]        # default docs/img
+    python scripts/figures.py --resources      # re-measure docs/resources.json on the M4F (QEMU)
+    python scripts/figures.py --target-check   # re-measure docs/target-check.json
 
 The first writes ``crossing-groups-potential.png``: the crossing preset without and with the
 potential. The second runs ``petal resources`` (flash, RAM, stack, instructions per control
 call under ``qemu-system-arm -icount``) on :data:`RESOURCE_DESIGNS` and writes the figures,
 with the toolchain that measured them, to ``docs/resources.json``; ``python scripts/docs.py``
 then writes README's resource table and sentences from that file (``--check`` fails when they
-differ), and ``tests/target/test_figures.py`` re-measures a design and compares.
+differ), and ``tests/target/test_figures.py`` re-measures a design and compares. The third
+runs ``petal target-check`` on :data:`TARGET_CHECK_DESIGNS` for README's target-check table
+(``tests/target/test_target.py`` compares its own runs with the file).
 """
 
 from __future__ import annotations
@@ -34,6 +37,9 @@ RESOURCE_DESIGNS = (
 )
 #: Figures of a resources row that the README does not use (long lists).
 UNQUOTED = ("reachable_from_control",)
+TARGET_CHECK = DOCS / "target-check.json"
+TARGET_CHECK_DESIGNS = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
+                        "crossing-groups", "head-on")
 
 
 def _first_line(cmd: list[str]) -> str:
@@ -44,9 +50,8 @@ def _first_line(cmd: list[str]) -> str:
 def measure_resources(designs=RESOURCE_DESIGNS) -> dict:
     """``petal resources`` of each design, as docs/resources.json holds them."""
     from petal.cli import load_with_overrides
-    from petal.target import find_toolchain, resources
+    from petal.target import resources
 
-    tc = find_toolchain()
     entries = []
     for label, preset, overrides in designs:
         print(f"resources {label}: building and running the firmware", file=sys.stderr,
@@ -54,11 +59,28 @@ def measure_resources(designs=RESOURCE_DESIGNS) -> dict:
         row = resources(load_with_overrides(preset, list(overrides)))
         entries.append({"label": label, "preset": preset, "set": list(overrides),
                         "resources": {k: v for k, v in row.items() if k not in UNQUOTED}})
-    return {"command": "python scripts/figures.py --resources",
-            "petal": petal.__version__,
-            "toolchain": {"gcc": _first_line([tc.gcc, "--version"]),
-                          "qemu": _first_line([tc.qemu, "--version"])},
-            "designs": entries}
+    return {"command": "python scripts/figures.py --resources", "petal": petal.__version__,
+            "toolchain": _toolchain(), "designs": entries}
+
+
+def _toolchain() -> dict:
+    from petal.target import find_toolchain
+
+    tc = find_toolchain()
+    return {"gcc": _first_line([tc.gcc, "--version"]), "qemu": _first_line([tc.qemu, "--version"])}
+
+
+def measure_target_checks(designs=TARGET_CHECK_DESIGNS) -> dict:
+    """``petal target-check`` of each preset (its report without the per-state lists)."""
+    from petal.target import target_check
+
+    entries = []
+    for name in designs:
+        report = target_check(petal.load(name), progress=True).to_dict()
+        entries.append({k: v for k, v in report.items()
+                        if k not in ("error_per_state", "bound_per_state")})
+    return {"command": "python scripts/figures.py --target-check", "petal": petal.__version__,
+            "toolchain": _toolchain(), "designs": entries}
 
 
 def crossing_figure(out: Path) -> Path:
@@ -71,10 +93,13 @@ def crossing_figure(out: Path) -> Path:
 
 
 def main(argv: list[str]) -> int:
-    if argv[:1] == ["--resources"]:
+    measures = {"--resources": (RESOURCES, measure_resources),
+                "--target-check": (TARGET_CHECK, measure_target_checks)}
+    if argv[:1] and argv[0] in measures:
         from petal._io import atomic_write_text, dumps_json
 
-        print(atomic_write_text(RESOURCES, dumps_json(measure_resources()) + "\n"))
+        path, measure = measures[argv[0]]
+        print(atomic_write_text(path, dumps_json(measure()) + "\n"))
         print("now run: python scripts/docs.py", file=sys.stderr)
         return 0
     print(crossing_figure(Path(argv[0]) if argv else DOCS / "img"))

@@ -322,7 +322,6 @@ def test_two_folders_of_different_precision_link_into_one_program(tmp_path, cmak
     configure = subprocess.run([cmake, "-S", str(project), "-B", str(tmp_path / "build"),
                                 f"-DCMAKE_C_FLAGS={strict}"], capture_output=True, text=True)
     assert configure.returncode == 0, configure.stdout + configure.stderr
-    assert "precisions double float" in configure.stdout
     proc = subprocess.run([cmake, "--build", str(tmp_path / "build")], capture_output=True,
                           text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
@@ -344,6 +343,7 @@ def test_two_folders_of_different_precision_link_into_one_program(tmp_path, cmak
         assert f"{prefix}_petal_rk4_step" in symbols[prefix]
         assert not any(s.startswith("petal_") for s in symbols[prefix])
     assert not symbols["alpha"] & symbols["bravo"]
+    assert "precisions double float" in configure.stdout   # the targets' PETAL_PRECISION
     # one file including both folders' model headers is refused at compile time
     (project / "both.c").write_text('#include "alpha_model.h"\n#include "bravo_model.h"\n'
                                     "int both(void) { return 0; }\n")

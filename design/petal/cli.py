@@ -13,7 +13,6 @@ from collections.abc import Sequence
 
 from ._escape import one_line
 from .errors import DesignError, PetalError
-from .limits import DENSE_SUMMARY_MAX_ROBOTS
 
 LATEX_MAX_ROBOTS = 12
 DESIGN_HELP = "preset name or path to a TOML design file"
@@ -33,7 +32,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     print(design.summary())
-    warning = budget_warning(design) if design.n_robots <= DENSE_SUMMARY_MAX_ROBOTS else None
+    warning = budget_warning(design)
     if warning:
         print(f"petal check: warning: {warning}", file=sys.stderr)
     return 0

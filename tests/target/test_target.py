@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,10 @@ from petal.target import (
 from petal.target.elf import FORBIDDEN, reachable_functions
 
 pytestmark = pytest.mark.embedded
+QUOTED = json.loads((Path(__file__).resolve().parents[2] / "docs" / "target-check.json")
+                    .read_text())
+REMEASURE = ("docs/target-check.json is stale: python scripts/figures.py --target-check && "
+             "python scripts/docs.py")
 
 # Budgets set from the measured figures (README table) with room for compiler drift:
 # flash about 1.4x, stack about 2x the measured high-water mark.
@@ -41,6 +46,13 @@ def test_target_matches_host(toolchain, preset):
     assert report.max_error > 0            # it really ran in float
     assert report.loop_error <= report.loop_tolerance
     assert report.instructions_per_call > 1000
+    # README's target-check table (docs/target-check.json) holds what this run measures
+    quoted = next(e for e in QUOTED["designs"] if e["design"] == preset)
+    measured = report.to_dict()
+    for key in ("n_vectors", "switching_flips", "states_with_flips", "loop_steps", "passed"):
+        assert measured[key] == quoted[key], (key, measured[key], quoted[key], REMEASURE)
+    for key in ("max_error", "worst_bound_ratio", "loop_error", "loop_tolerance"):
+        assert measured[key] == pytest.approx(quoted[key], rel=1e-9), (key, REMEASURE)
 
 
 def test_target_with_the_potential_pair_loop(toolchain):

@@ -108,8 +108,11 @@ def estimated_instructions(design: Design) -> float:
 
 def budget_warning(design: Design) -> str | None:
     """One line when a sampled design's estimated control call exceeds its budget, else None
-    (no warning for a continuous design: it has no period of its own)."""
-    if design.simulation.control_period == 0:
+    (no warning for a continuous design: it has no period of its own; none above
+    DENSE_SUMMARY_MAX_ROBOTS robots, where ``petal check`` does not derive the law either)."""
+    from ..limits import DENSE_SUMMARY_MAX_ROBOTS
+
+    if design.simulation.control_period == 0 or design.n_robots > DENSE_SUMMARY_MAX_ROBOTS:
         return None
     budget = budget_of(design)
     estimate = estimated_instructions(design)
