@@ -69,7 +69,8 @@ def test_typo_in_a_section_name_lists_the_sections(tmp_path, capsys):
     code, _, err = run(["check", str(path)], capsys)
     one_line_error(code, err, "simulaton: unknown section in the top level (did you mean "
                               "'simulation'? known sections: formation, gains, potential, robot, "
-                              "safety, simulation, sweep, topology, trajectory, verify")
+                              "safety, simulation, sweep, target, topology, trajectory, "
+                              "verify")
 
 
 def test_switching_off_a_potential_the_design_does_not_have(capsys):
