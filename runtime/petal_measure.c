@@ -11,7 +11,8 @@
  * the numpy expressions of petal.verification term by term:
  *   trace_l = [max|s|, min|s|, 0.5 sum s*s, max|r|, sqrt(sum r*r), #sign changes, max ||e_2||],
  *   r = e - F_pot / lambda_l,  U_applied = clip(U, -limit, limit),
- *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)).
+ *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)),
+ *   traction = max_i P's rho_i.
  */
 #include <float.h> /* DBL_MAX */
 #include <math.h>  /* isfinite, sqrt */
@@ -36,7 +37,7 @@ size_t petal_probe_size(const petal_model *m, const petal_probe *p) {
   const size_t comps = (size_t)(2 * m->n_robots);
   return (size_t)(2 * m->n_robots) + (p->potential ? 4 : 2) * comps +
          (size_t)(2 * m->n_robots) * (size_t)p->n_levels + (size_t)m->n_robots + 2 * comps +
-         (size_t)(2 * m->n_robots);
+         (size_t)(4 * m->n_robots);
 }
 
 /* Offset in the probe's column of its first entry whose |max| over the run is a peak:
@@ -274,7 +275,8 @@ PETAL_LANE_INLINE void petal_level_trace(petal_lane_work *w, const int B, int le
 }
 
 /* The applied torques and, against the previous sample's (j > 0), the largest change of one;
- * 1 if a wheel is saturated: the trace's last two fields. The peaks of the run are kept per
+ * 1 if a wheel is saturated; the largest traction ratio: the trace's last three fields. The
+ * peaks of the run are kept per
  * entry (w->peak, w->U_peak: elementwise maxima, a vector loop) and reduced once at the end
  * (petal_finish): a maximum does not depend on the order it is taken in. */
 PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, petal_measures o[]) {
@@ -283,15 +285,16 @@ PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, peta
   const size_t start = petal_peak_start(w->m, p) * (size_t)B;
   const size_t count = petal_probe_size(w->m, p) * (size_t)B - start;
   const petal_real *restrict P = w->P + start, *restrict U = w->P;
+  const petal_real *restrict rho = w->P + (petal_probe_size(w->m, p) - (size_t)(2 * n)) * B;
   const petal_real *restrict before = w->applied_before;
   petal_real *restrict peak = w->peak, *restrict applied = w->applied;
   petal_real *restrict applied_peak = w->U_peak;
   petal_real *restrict commanded_peak = w->U_peak + 2 * n * B;
-  petal_real change[PETAL_LANES], saturated[PETAL_LANES], *swap;
+  petal_real change[PETAL_LANES], saturated[PETAL_LANES], traction[PETAL_LANES], *swap;
   size_t e;
   int i, l;
   for (e = 0; e < count; ++e) peak[e] = petal_max(peak[e], petal_abs(P[e]));
-  for (l = 0; l < B; ++l) change[l] = saturated[l] = 0;
+  for (l = 0; l < B; ++l) change[l] = saturated[l] = traction[l] = 0;
   for (i = 0; i < 2 * n; ++i) {
     const petal_real limit = p->torque_limit ? p->torque_limit[i] : 0;
     PETAL_LANE_LOOP
@@ -309,14 +312,16 @@ PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, peta
         commanded_peak[at] = petal_max(commanded_peak[at], c);
         change[l] = j > 0 && d > change[l] ? d : change[l];   /* sample 0 has no before */
         saturated[l] = c > a ? 1 : saturated[l];
+        traction[l] = petal_max(traction[l], rho[at]);
       }
     }
   }
   for (l = 0; l < B; ++l) {
     const long rows = o[l].trace_rows;
     if (!w->active[l]) continue;
-    o[l].trace[(width - 2) * rows + j] = change[l];
-    o[l].trace[(width - 1) * rows + j] = saturated[l];
+    o[l].trace[(width - 3) * rows + j] = change[l];
+    o[l].trace[(width - 2) * rows + j] = saturated[l];
+    o[l].trace[(width - 1) * rows + j] = traction[l];
   }
   swap = w->applied_before;
   w->applied_before = w->applied;
@@ -355,14 +360,15 @@ static petal_real petal_max_of(const petal_real v[], int B, int l, int lo, int h
 }
 
 /* Lane l's peaks from the per-entry maxima: max |dF_pot/dt| (0 without) and max |tau_l| per
- * level, max |U applied|, max |U commanded|, max constraint drift, max |Z|, max |Zdot| per
- * level and max |tau_drift| (the column's layout: petal_measure.h); its pairs and exits. */
+ * level, max |U applied|, max |U commanded|, max constraint drift, max rho, max |Z|, max
+ * |Zdot| per level and max |tau_drift| (the column's layout: petal_measure.h); its pairs and
+ * exits. */
 static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
   const petal_probe *p = w->p;
   const int n = w->m->n_robots, comps = 2 * n, L = p->n_levels, B = w->B;
   const petal_real *rate = w->peak, *tau = w->peak + (p->potential ? comps : 0) * B;
   const petal_real *drift = tau + L * 2 * n * B, *Z = drift + n * B, *Zdot = Z + comps * B;
-  const petal_real *tau_drift = Zdot + comps * B;
+  const petal_real *tau_drift = Zdot + comps * B, *rho = tau_drift + comps * B;
   int lv, a, b, i, q = 0;
   for (lv = 0; lv < L; ++lv) {
     const int lo = p->first[lv], hi = p->first[lv + 1];
@@ -375,6 +381,7 @@ static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
   o->peaks[0] = petal_max_of(w->U_peak, B, l, 0, 2 * n);
   o->peaks[1] = petal_max_of(w->U_peak + 2 * n * B, B, l, 0, 2 * n);
   o->peaks[2] = petal_max_of(drift, B, l, 0, n);
+  o->peaks[3] = petal_max_of(rho, B, l, 0, comps);
   for (a = 0; a < n; ++a) {
     for (b = a + 1; b < n; ++b, ++q) {
       o->pair_min[a * n + b] = w->pair_min[q * B + l];

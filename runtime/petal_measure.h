@@ -5,14 +5,15 @@
  * state at t_final), evaluates the design's probe at the outputs (X, Xdot, theta, thetadot) of x
  *   probe(t, X, Xdot, theta, thetadot)
  *     -> [U (2n), s (m), e (m), F_pot (m), dF_pot/dt (m), tau (L 2n), drift (n),
- *         Z (m), Zdot (m), tau_drift (2n)]
+ *         Z (m), Zdot (m), tau_drift (2n), rho (2n)]
  * (U the controller's torque, from the same operations as the generated controller, used as
  * the step's stage-one control; m = 2n sliding components in Z order, level l owning
  * [first[l], first[l+1]); F_pot and its rate only with a potential; tau_l the wheel torques
  * of level l's share of F; drift_i the plant's constraint residual
  * d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i); Z, Zdot the team in Z
  * coordinates; tau_drift the wheel torques of the share that cancels the robots' own
- * dynamics) and reduces it:
+ * dynamics; rho each wheel's traction ratio, its ground force over what friction gives,
+ * petal.verification.traction) and reduces it:
  * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
  * per-pair extremes. No heap, no static state: every buffer is the caller's.
  */
@@ -33,9 +34,9 @@ typedef void (*petal_probe_fn)(petal_real t, const petal_real x[], petal_real Y[
  * max_i |r_i|, ||r||_2 with r = e - F_pot / lambda (e without a potential), the number of
  * components whose sign(s_i) changed since the previous sample, and the largest ||e|| of one
  * 2-vector of e; then, once per sample, max_i |U_i - U_i(previous sample)| of the applied
- * torques and 1 if a wheel is saturated (|commanded| > |applied|), else 0. */
+ * torques, 1 if a wheel is saturated (|commanded| > |applied|), else 0, and max_i rho_i. */
 #define PETAL_TRACE_PER_LEVEL 7
-#define PETAL_TRACE_WIDTH(levels) (PETAL_TRACE_PER_LEVEL * (levels) + 2)
+#define PETAL_TRACE_WIDTH(levels) (PETAL_TRACE_PER_LEVEL * (levels) + 3)
 
 typedef struct {
   petal_probe_fn probe;
@@ -58,7 +59,8 @@ typedef struct {
   petal_real *outputs_mid;  /* the same at sample mid_sample (the linearisation point) */
   long mid_sample;          /* in: the sample whose outputs go to outputs_mid */
   petal_real *level_peaks;  /* 2L: max |dF_pot/dt| (0 without), max |tau_l| per level */
-  petal_real *peaks;        /* 3: max |U applied|, max |U commanded|, max constraint drift */
+  petal_real *peaks;        /* 4: max |U applied|, max |U commanded|, max constraint drift,
+                               max rho */
   petal_real *scale_peaks;  /* 2L + 1: max |Z|, max |Zdot| per level, then max |tau_drift| */
   petal_real *pair_min;     /* n x n: min over samples of ||p_i - p_j||^2 (i < j filled) */
   long *pair_at;            /* n x n: the first sample attaining it */
@@ -69,7 +71,7 @@ typedef struct {
 /* Number of petal_real petal_measure needs in `work`. */
 size_t petal_measure_work_size(const petal_model *model, const petal_probe *probe);
 
-/* Number of reals the probe writes: 2n + 2m (4m with a potential) + 2n L + n + 2m + 2n. */
+/* Number of reals the probe writes: 2n + 2m (4m with a potential) + 2n L + n + 2m + 4n. */
 size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th

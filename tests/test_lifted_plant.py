@@ -110,4 +110,8 @@ def test_the_lifted_graphs_constants_are_the_plants_constant_uses():
                         (2.0,) * 9)
     lifted = lifted_plant(plant)
     uses = constant_uses(plant.output)[1] + constant_uses(plant.rhs)[1]
-    assert lifted.constants == (*uses, *(r.offset for r in plant.robots))
+    scales = tuple(c for r in plant.robots for c in r.traction_scales)
+    assert lifted.constants == (*uses, *scales, *(r.offset for r in plant.robots))
+    x = np.concatenate([np.zeros(plant.n_states), lifted.constants])
+    assert [tuple(s) for s in lifted.traction_scales(x)] == [r.traction_scales
+                                                             for r in plant.robots]

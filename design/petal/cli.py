@@ -1,5 +1,5 @@
-"""The ``petal`` command line: check, derive, simulate, verify, envelope, sweep, generate,
-build, target-check, resources, presets.
+"""The ``petal`` command line: check, derive, simulate, verify, envelope, crosscheck, sweep,
+generate, build, target-check, resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback).
@@ -181,6 +181,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
+    from .engine.command import friction_quantities
     from .verification.envelope import QUANTITIES, envelope
 
     design = load_with_overrides(args.design, args.set)
@@ -190,12 +191,13 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
     unknown = [q for q in only if q not in QUANTITIES]
     if unknown:
         raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(QUANTITIES)}")
+    only = friction_quantities(args, only)
     result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
                       progress=not args.quiet, quantities=only)
     print(result)
     if args.json:
         result.write_json(args.json)
-    return 0 if result.baseline_passed else 1
+    return 0 if result.passed else 1
 def _cmd_generate(args: argparse.Namespace) -> int:
     from ._io import prepare_output_folder, publish_files
     from ._version import __version__
@@ -325,6 +327,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
                    "control_period,torque,noise")
+    from .engine.command import add_friction_option
+    from .engine.command import add_parser as add_crosscheck_parser
+    add_friction_option(p)
     p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
     p.add_argument("--backend", choices=["casadi", "c"], default="c",
                    help="c (compiled runtime, default) or casadi")
@@ -333,6 +338,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a design-file key first (as for verify); repeatable")
     from .sweeps.command import add_parser as add_sweep_parser
 
+    add_crosscheck_parser(sub, load_with_overrides)
     add_sweep_parser(sub)
     p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",

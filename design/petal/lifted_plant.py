@@ -12,12 +12,13 @@ Two parameter sets give the same lifted graph when folding built the same struct
 away, e.g. x·1 → x); :func:`constants_for` checks this instruction by instruction and returns
 None when it fails, and the caller then compiles that plant as before.
 
-The lifted :class:`~petal.plant.Plant` integrates the augmented state x̃ = [x, q, d]: the plant
-state x, the constants q and the robots' offsets d (for the measuring probe's constraint
-residual), with q̇ = 0 and ḋ = 0. RK4 keeps a state whose derivative is zero bit for bit
-(x + h·0 = x), so the C stepper, the measuring loop and the sampled loop need no new
-argument: the constants ride in the state the caller already passes (``Plant.initial_state``
-appends them).
+The lifted :class:`~petal.plant.Plant` integrates the augmented state x̃ = [x, q, c, d]: the
+plant state x, the constants q, each robot's two traction scales c (for the measuring probe's
+traction ratios, :mod:`petal.verification.traction`) and the robots' offsets d (for its
+constraint residual), with q̇ = 0, ċ = 0 and ḋ = 0. RK4 keeps a state whose derivative is
+zero bit for bit (x + h·0 = x), so the C stepper, the measuring loop and the sampled loop
+need no new argument: the constants ride in the state the caller already passes
+(``Plant.initial_state`` appends them).
 """
 
 from __future__ import annotations
@@ -104,17 +105,18 @@ def lifted_plant(plant: Plant) -> Plant:
     g_rhs, q_rhs = lift_constants(plant.rhs)
     n, core = len(plant.robots), plant.core_states
     nq = len(q_out) + len(q_rhs)
-    x_aug, U = ca.SX.sym("x", core + nq + n), ca.SX.sym("U", 2 * n)
+    x_aug, U = ca.SX.sym("x", core + nq + 3 * n), ca.SX.sym("U", 2 * n)
     x, q = x_aug[:core], x_aug[core:core + nq]
     outputs = g_out(x, q[:len(q_out)])
-    # q̇ = 0 and ḋ = 0 as dense zeros: the C rhs writes every entry of ẋ
-    xdot = ca.densify(ca.vertcat(g_rhs(x, U, q[len(q_out):]), ca.SX.zeros(nq + n, 1)))
+    # q̇ = 0, ċ = 0 and ḋ = 0 as dense zeros: the C rhs writes every entry of ẋ
+    xdot = ca.densify(ca.vertcat(g_rhs(x, U, q[len(q_out):]), ca.SX.zeros(nq + 3 * n, 1)))
     output = ca.Function("plant_output", [x_aug], list(outputs), ["x"],
                          ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x_aug, U], [xdot], ["x", "U"], ["xdot"])
     return replace(plant, output=output, rhs=rhs,
                    constants=_state_tail(q_out, q_rhs, plant.robots),
-                   offset_entries=_offset_entries(outputs[3], x_aug, core + nq))
+                   offset_entries=_offset_entries(outputs[3], x_aug, core + nq + 2 * n),
+                   traction_entries=tuple(range(core + nq, core + nq + 2 * n)))
 
 
 def _offset_entries(thetadot: ca.SX, x_aug: ca.SX, tail: int) -> tuple[int, ...]:
@@ -156,6 +158,8 @@ def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: S
 
 
 def _state_tail(output_uses: tuple, rhs_uses: tuple, robots) -> tuple[float, ...]:
-    """The lifted state's tail [q, d]: the output's constants, the rhs's, the offsets."""
-    return (*output_uses, *rhs_uses, *(float(r.offset) for r in robots))
+    """The lifted state's tail [q, c, d]: the output's constants, the rhs's, the traction
+    scales, the offsets."""
+    return (*output_uses, *rhs_uses, *(float(c) for r in robots for c in r.traction_scales),
+            *(float(r.offset) for r in robots))
 

@@ -56,6 +56,8 @@ class Plant:
     graph's constants, then the robots' offsets d (n); empty for a folded plant."""
     offset_entries: tuple[int, ...] = ()
     """A lifted plant's entries of its state holding each robot's offset d."""
+    traction_entries: tuple[int, ...] = ()
+    """A lifted plant's entries of its state holding each robot's traction scales (two)."""
 
     @property
     def core_states(self) -> int:
@@ -71,6 +73,14 @@ class Plant:
         if not self.constants:
             return [float(r.offset) for r in self.robots]
         return [x[i] for i in self.offset_entries]
+
+    def traction_scales(self, x):
+        """Each robot's :attr:`~petal.robot.RobotParams.traction_scales`: numbers, or a lifted
+        plant's entries of its state ``x``."""
+        if not self.constants:
+            return [r.traction_scales for r in self.robots]
+        e = self.traction_entries
+        return [(x[e[2 * i]], x[e[2 * i + 1]]) for i in range(len(self.robots))]
 
     def initial_state(self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
                       turn_rates: np.ndarray) -> np.ndarray:
@@ -97,7 +107,8 @@ def applied_torque(U: np.ndarray, limits: Sequence[float | None]) -> np.ndarray:
     return np.clip(U, -bound, bound)
 
 
-def _saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
+def saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
+    """:func:`applied_torque` in CasADi: U clipped at ±limit per robot."""
     if not limits:
         return U
     parts = []
@@ -123,7 +134,7 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
     commanded torques, saturated inside)."""
     n = len(robots)
     U_in = ca.SX.sym("U", 2 * n)
-    U = _saturate(U_in, torque_limits)
+    U = saturate(U_in, torque_limits)
     if state in ("constraint-exact", "six-state"):
         x = ca.SX.sym("x", (5 if state == "constraint-exact" else 6) * n)
         pos, vel, theta = x[:2 * n], x[2 * n:4 * n], x[4 * n:5 * n]

@@ -19,6 +19,10 @@ import casadi as ca
 
 from .errors import DesignError
 
+STANDARD_GRAVITY = 9.81
+"""g [m/s²]: the wheels' loads (:mod:`petal.verification.traction`) and the MuJoCo plant's
+gravity (its default too)."""
+
 
 @dataclass(frozen=True)
 class RobotParams:
@@ -28,7 +32,9 @@ class RobotParams:
     to the controlled point, axle R [m] (distance between the wheels, as the paper), and
     wheel_radius r [m]. The defaults are Petal's (the paper gives no values). ``radius`` [m] is
     geometry, not dynamics: the disc centred on the controlled point p that the ``collision``
-    check keeps apart from the others' (:mod:`petal.verification.world`).
+    check keeps apart from the others' (:mod:`petal.verification.world`). ``friction`` μ is the
+    wheel–floor contact: the ground force a wheel can take, μ times its load
+    (:mod:`petal.verification.traction`), and the MuJoCo plant's grip (:mod:`petal.engine`).
     """
 
     mass: float = 4.0
@@ -37,11 +43,20 @@ class RobotParams:
     axle: float = 0.3
     wheel_radius: float = 0.05
     radius: float = 0.2
+    friction: float = 0.8
 
     @property
     def J(self) -> float:
         """J = I − m d², the paper's reduced inertia."""
         return self.inertia - self.mass * self.offset**2
+
+    @property
+    def traction_scales(self) -> tuple[float, float]:
+        """(1/(r μ N), m/(2 μ N)) with N = m g/2 the load of each wheel (the centre of mass on
+        the axle midpoint): a wheel's traction ratio is √((τ/r)² + (m θ̇ v/2)²)/(μ N), its
+        ground force over what the floor gives (:mod:`petal.verification.traction`)."""
+        capacity = self.friction * self.mass * STANDARD_GRAVITY / 2
+        return 1.0 / (self.wheel_radius * capacity), self.mass / (2 * capacity)
 
     def validate(self, who: str = "robot") -> RobotParams:
         """Refuse parameters for which B(θ) is singular or the model meaningless."""
@@ -50,7 +65,7 @@ class RobotParams:
             if isinstance(v, bool) or not isinstance(v, int | float) or v != v or abs(v) == float(
                     "inf"):
                 raise DesignError(f"{who}: {f.name} must be a finite number, got {v!r}")
-        for key in ("mass", "axle", "wheel_radius", "inertia", "radius"):
+        for key in ("mass", "axle", "wheel_radius", "inertia", "radius", "friction"):
             if getattr(self, key) <= 0:
                 raise DesignError(f"{who}: {key} must be > 0, got {getattr(self, key)}")
         if self.offset == 0:

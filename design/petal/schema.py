@@ -110,6 +110,7 @@ MAX_ROBOT_PARAMETER = 1e6
 MAX_SEED = 2**63 - 1
 MAX_DELAY_PERIODS = 10_000
 MAX_UNCERTAINTY = 0.9
+MAX_FRICTION = 100.0          # μ: far above rubber on anything (≈ 1), for envelopes
 
 
 def _relative(name: str) -> Key:
@@ -172,6 +173,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_torque": positive(None, "N m", "actuator limit: the plant saturates each wheel "
                                "torque at ±max_torque (the controller does not know); "
                                "optional"),
+        "friction": positive(0.8, "", "μ, wheel on floor: a wheel takes at most μ times its "
+                             "load m g/2 from the ground (check `traction`), and the MuJoCo "
+                             "plant's wheels grip with it (docs/crosscheck.md)", MAX_FRICTION),
     },
     "simulation": {
         "t_final": positive(20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),
@@ -230,6 +234,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "initial_states": integer(1, "starts", "verify from this many seeded starts (seeds "
                                   "seed, seed+1, … of [simulation.initial]) and report the worst "
                                   "case of each figure", low=1, high=64),
+        "plant": choice("lagrangian", "the plant verify integrates: Petal's rigid-body "
+                        "Lagrangian (rolling without slip), or the MuJoCo physics engine with "
+                        "wheel contact and friction (`pip install 'petal[mujoco]'`, "
+                        "docs/crosscheck.md)", "lagrangian", "mujoco"),
+        "require_traction": flag(False, "make `traction` a required check (by default it is "
+                                 "reported, informational: docs/crosscheck.md says why)"),
         "checks": composite("non-empty list of check names", None, "",
                             "checks that must pass (default: every check that applies); the "
                             "others are reported as informational (JUnit `skipped`)"),

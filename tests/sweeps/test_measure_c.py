@@ -38,7 +38,7 @@ enum { N = PFX_N_ROBOTS, NS = PFX_N_STATES, L = LEVELS, STEPS = 400, EVERY = 3,
 static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], trace_ok[ROWS * PETAL_TRACE_WIDTH(L)];
 typedef struct {
   petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N];
-  petal_real om[6 * N], lp[2 * L], peaks[3], scale[2 * L + 1], pmin[N * N];
+  petal_real om[6 * N], lp[2 * L], peaks[4], scale[2 * L + 1], pmin[N * N];
   long pat[N * N], above[2 * N];
 } lane_out;
 static lane_out lane_buf[PETAL_LANES];
@@ -65,7 +65,7 @@ int main(void) {
   petal_probe probe;
   petal_measures out;
   petal_real x0[NS], xa[NS], xb[NS], xc[NS], work[8 * N + 5 * NS + 16 * N + 2 * PROBE + 64];
-  petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], om[6 * N], lp[2 * L], peaks[3];
+  petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], om[6 * N], lp[2 * L], peaks[4];
   petal_real scale[2 * L + 1], pmin[N * N];
   long pat[N * N], above[2 * N], done = 0;
   int i, rc;
@@ -187,7 +187,7 @@ def test_measure_loop_under_sanitizers(tmp_path):
     gains = design.level_gains()
     values = {
         "LEVELS": str(len(levels)),
-        "PROBE_SIZE": str(2 * n + 4 * 2 * n + 2 * n * len(levels) + n + 3 * 2 * n),
+        "PROBE_SIZE": str(2 * n + 4 * 2 * n + 2 * n * len(levels) + n + 4 * 2 * n),
         "FIRST": ", ".join(str(lv.slice().start) for lv in levels) + f", {2 * n}",
         "BAND": ", ".join(repr(design.verify.reaching_band * g.reaching_rate * 2e-3)
                           for g in gains),

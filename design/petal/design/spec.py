@@ -144,6 +144,8 @@ class VerifySpec:
     uncertainty_seed: int = 0
     separation: float | None = None
     initial_states: int = 1
+    plant: str = "lagrangian"          # or "mujoco": the physics engine (petal.engine)
+    require_traction: bool = False     # `traction` required, not informational
 
 
 @dataclass(frozen=True, eq=False)

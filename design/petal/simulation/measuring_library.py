@@ -5,7 +5,7 @@ The *probe* of a design at the plant state x and time t is one CasADi graph with
 subexpressions once: the outputs Y = (X, Ẋ, θ, θ̇), the column the C loop reduces
 
     probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift,
-                           Z, Ż, τ_drift]
+                           Z, Ż, τ_drift, ρ]
 
 (``runtime/petal_measure.h`` documents the layout) and the plant's right-hand side at the
 controller's U, which is the step's first RK4 stage. A sweep's library also carries the stage
@@ -25,10 +25,11 @@ from ..host import cached_library, host_sources
 from ..lanes import lanes_source
 from ..lanes import supported as lanes_supported
 from ..lifted_plant import lifted_for
-from ..plant import build_plant
+from ..plant import build_plant, saturate
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from ..stage import stage_function
 from ..verification.metrics import level_torques_function
+from ..verification.traction import wheel_ratios
 
 #: The measuring loop's lane loops are ``omp simd`` loops (``runtime/petal_measure.c``): vector
 #: loops of independent lanes, no other effect (no OpenMP runtime, no threads).
@@ -59,6 +60,11 @@ def probe_function(design: Design, plant) -> ca.Function:
     parts += [ca.vertcat(*design.cbt.forward([v[2 * i:2 * i + 2] for i in range(n)]))
               for v in (X, Xdot)]
     parts.append(drift_torque)
+    # each wheel's traction ratio at the applied torque (petal.verification.traction)
+    applied = saturate(U, design.torque_limits)
+    parts += [ratio for i, scales in enumerate(plant.traction_scales(x))
+              for ratio in wheel_ratios(scales, applied[2 * i:2 * i + 2], theta[i], thetadot[i],
+                                        Xdot[2 * i], Xdot[2 * i + 1], ops=ca)]
     outputs = [ca.vertcat(X, Xdot, theta, thetadot), ca.vertcat(*parts), plant.rhs(x, U)]
     return ca.Function("probe", [t, x], ca.cse(outputs))
 

@@ -213,7 +213,21 @@ def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: Init
     chunks, samples, x = runner(design, plant, x, dt, m, loop, noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-    U_samples = np.concatenate(samples)
+    final = [np.array(v).ravel() for v in plant.output(x)]
+    return sampled_result(design, rec, np.concatenate(samples), final, x, dt=dt, m=m,
+                          n_periods=n_periods, record_every=record_every, state=spec.state,
+                          backend=backend, robots=robots, wall=wall,
+                          control_period=spec.control_period)
+
+
+def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
+                   dt: float, m: int, n_periods: int, record_every: int, state: str,
+                   backend: str, robots: tuple, wall: float, control_period: float
+                   ) -> SimulationResult:
+    """The :class:`SimulationResult` of a sampled loop's records ``rec`` (the true outputs at
+    every ``record_every``-th step start, the held U) and torques ``U_samples`` (one row per
+    period): cut where it diverged, else closed by the final sample (the outputs ``final`` at
+    n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state."""
     times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
     t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
     diverged = _divergence_time(rec, times, U_samples, t_samples, n_periods, m * dt)
@@ -223,15 +237,14 @@ def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: Init
         keep = max(1, int(np.searchsorted(t_samples, diverged)))
         U_samples, t_samples = U_samples[:keep], t_samples[:keep]
     else:   # the final sample, so that records span [0, t_final]
-        outs = [np.array(v).ravel() for v in plant.output(x)]
-        for key, last in {**dict(zip(FIELDS, outs, strict=True)), "U": U_samples[-1]}.items():
+        for key, last in {**dict(zip(FIELDS, final, strict=True)), "U": U_samples[-1]}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
         times = np.concatenate([times, [n_periods * m * dt]])
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
-                            rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
+                            rec["U"], e, edot, s, x, dt, state, backend, robots, wall,
                             potential=fpot, potential_rate=fpot_dot,
-                            control_period=spec.control_period,
+                            control_period=control_period,
                             t_samples=t_samples, U_samples=U_samples,
                             torque_limits=design.torque_limits, diverged_at=diverged)
 

@@ -7,7 +7,7 @@ every recorded sample t_j (every ``record_every``-th step and t_final), evaluate
 *probe* compiled from CasADi,
 
     probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift,
-                           Z, Ż, τ_drift]
+                           Z, Ż, τ_drift, ρ]
 
 (U the controller's torque, from the same operations as the generated controller, so the
 step's first stage uses it and saves one controller call; the probe is evaluated at the
@@ -17,7 +17,8 @@ order, levels owning their slices; τ_l the wheel torques of level l's law alone
 the drift compensation taken out) through B⁻¹ Φ_M⁻¹, as
 :func:`petal.verification.metrics.level_torques` splits them; drift_i the plant's constraint
 residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż the team in Z coordinates; τ_drift the
-torques that cancel the robots' own dynamics), and keeps no sample but a trace of a few
+torques that cancel the robots' own dynamics; ρ each wheel's traction ratio,
+:mod:`petal.verification.traction`), and keeps no sample but a trace of a few
 reals per level and sample (:data:`TRACE_FIELDS`), per-component last exits from the
 reaching band, per-pair closest approaches and peaks. What verify derives from them is in
 :mod:`petal.verification.measured`.
@@ -45,14 +46,16 @@ from .result import DIVERGENCE_LIMIT
 
 #: Per level, the trace's columns (petal_measure.h), then ``TRACE_GLOBAL`` once per sample.
 TRACE_FIELDS = ("s_max", "s_min", "V", "r_max", "r_norm", "flips", "e_pair_max")
-TRACE_GLOBAL = ("torque_change", "saturated")
+TRACE_GLOBAL = ("torque_change", "saturated", "traction")
 PETAL_OK, MEASURE_DIVERGED = 0, 4
 
 
 def supported(design: Design) -> bool:
-    """Whether a run of ``design`` can be measured here: continuous evaluation, and no safety
-    filter (its barrier and deadlock figures need the whole run; such runs use verify)."""
-    return design.simulation.control_period <= 0 and not design.safety.active
+    """Whether a run of ``design`` can be measured here: continuous evaluation, no safety
+    filter (its barrier and deadlock figures need the whole run; such runs use verify), and
+    Petal's own plant (``verify.plant = "mujoco"`` runs on the engine, :mod:`petal.engine`)."""
+    return (design.simulation.control_period <= 0 and not design.safety.active
+            and design.verify.plant == "lagrangian")
 
 
 class _Probe(ctypes.Structure):
@@ -78,10 +81,12 @@ class Measures:
     """What a measured run returns (arrays over samples along axis 0).
 
     ``t`` (S,) sample times; ``trace`` (S, L, 7) the :data:`TRACE_FIELDS` per level;
-    ``torque_change``/``saturated`` (S,); ``probe_first``/``probe_last`` the probe's column at
+    ``torque_change``/``saturated``/``traction`` (S,) (the largest traction ratio ρ of a wheel
+    at each sample); ``probe_first``/``probe_last`` the probe's column at
     t_0 and t_final; ``outputs_first``/``outputs_last`` (X, Ẋ, θ, θ̇) there;
     ``rate_max``/``torque_peak`` (L,) max|dF_pot/dt| and max|τ_l|; ``peak_applied``,
-    ``peak_commanded``, ``drift`` (max |U| applied and commanded, max constraint drift);
+    ``peak_commanded``, ``drift``, ``traction_peak`` (max |U| applied and commanded, max
+    constraint drift, max ρ);
     ``outputs_mid`` (X, Ẋ, θ, θ̇) at sample ``len(t) // 2`` (verify's linearisation point);
     ``z_peak``/``zdot_peak`` (L,) max |Z_k|, max |Ż_k| per level; ``drift_torque_peak`` the
     max |τ_drift| (:func:`~petal.verification.metrics.level_torques`' ``"drift"``);
@@ -94,6 +99,7 @@ class Measures:
     trace: np.ndarray
     torque_change: np.ndarray
     saturated: np.ndarray
+    traction: np.ndarray
     probe_first: np.ndarray
     probe_last: np.ndarray
     outputs_first: np.ndarray
@@ -107,6 +113,7 @@ class Measures:
     peak_applied: float
     peak_commanded: float
     drift: float
+    traction_peak: float
     pair_min: np.ndarray
     pair_at: np.ndarray
     last_above: np.ndarray
@@ -288,7 +295,7 @@ class _Loop:
         buf = {"trace": np.zeros((width, samples)), "probe_first": np.zeros(self.size),
                "probe_last": np.zeros(self.size), "outputs_first": np.zeros(6 * n),
                "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
-               "level_peaks": np.zeros(2 * L), "peaks": np.zeros(3),
+               "level_peaks": np.zeros(2 * L), "peaks": np.zeros(4),
                "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
                "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
         out = _Measures(buf["trace"].ctypes.data, samples,
@@ -311,11 +318,12 @@ class _Loop:
         pair_at.T[iu] = pair_at[iu]
         trace = buf["trace"]   # (S, L, 7) and (S,) views, each field contiguous over samples
         return Measures(t, trace[:len(TRACE_FIELDS) * L].reshape(L, len(TRACE_FIELDS), len(t))
-                        .transpose(2, 0, 1), trace[-2], trace[-1], buf["probe_first"],
+                        .transpose(2, 0, 1), trace[-3], trace[-2], trace[-1], buf["probe_first"],
                         buf["probe_last"], buf["outputs_first"], buf["outputs_last"],
                         buf["outputs_mid"], buf["scale_peaks"][0:2 * L:2].copy(),
                         buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
                         buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                         float(buf["peaks"][0]), float(buf["peaks"][1]),
-                        float(buf["peaks"][2]), pair_min, pair_at, buf["last_above"],
+                        float(buf["peaks"][2]), float(buf["peaks"][3]), pair_min, pair_at,
+                        buf["last_above"],
                         x[:plant.core_states], self.dt, self.state)

@@ -10,7 +10,12 @@ control period, the smallest torque limit and the largest position noise at whic
   then bisected geometrically until hi/lo ≤ 1 + ``rtol``; the smallest passing limit is
   reported;
 * position noise (``simulation.sensing.position_noise``; needs a control period): from 1 mm,
-  doubled (or halved) to bracket, bisected geometrically like the torque.
+  doubled (or halved) to bracket, bisected geometrically like the torque;
+* friction (``robot.friction``, the whole team's μ; only when asked, ``--friction``): the
+  smallest μ at which verify passes *on the engine* (``verify.plant = "mujoco"``,
+  :mod:`petal.engine`; the baseline runs there too): from the design's μ, halved while verify
+  passes or doubled while it fails (up to :data:`petal.schema.MAX_FRICTION`), then bisected
+  geometrically like the torque.
 
 Each trial is one full verify run (the design's t_final unless overridden) and prints one
 progress line. Tolerance: the reported value passes; the next value tried beyond it failed, and
@@ -27,8 +32,12 @@ from pathlib import Path
 
 from .._io import atomic_write_text, dumps_json
 from ..design import Design
+from ..errors import DesignError
+from ..schema import MAX_FRICTION
 
 QUANTITIES = ("control_period", "torque", "noise")
+FRICTION = "friction"   # searched only when asked: every trial runs on the engine
+FRICTION_RANGE = (1e-3, MAX_FRICTION)
 NOISE_START = 1e-3          # m
 NOISE_RANGE = (1e-6, 10.0)  # m
 MAX_EXPANSIONS = 12
@@ -55,11 +64,20 @@ class Envelope:
     max_control_period: float | None = None
     min_torque_limit: float | None = None
     max_position_noise: float | None = None
+    min_friction: float | None = None
     peak_commanded_torque: float | None = None
     rtol: float = 0.05
     searched: tuple[str, ...] = QUANTITIES
     notes: list[str] = field(default_factory=list)
     trials: list[Trial] = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        """``petal envelope`` exits 0: the baseline passed; for the friction search alone, some
+        μ passed."""
+        if self.searched == (FRICTION,):
+            return self.min_friction is not None
+        return self.baseline_passed
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -84,6 +102,8 @@ class Envelope:
             + (f" (peak commanded {self.peak_commanded_torque:.4g} N m)"
                if self.peak_commanded_torque is not None else ""),
             f"  max position noise   {fmt(self.max_position_noise, 'm', 'noise')}",
+            *([f"  min friction μ       {fmt(self.min_friction, '', FRICTION)} (on the "
+               "MuJoCo plant)"] if FRICTION in self.searched else []),
             f"  {len(self.trials)} verify runs, bisection tolerance {self.rtol:g} (relative)",
             *(f"  note: {n}" for n in self.notes)])
 
@@ -144,6 +164,8 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
     """Search the envelope of ``design`` (module docstring)."""
     spec = design.simulation
+    if FRICTION in quantities:
+        design = _on_the_engine(design)
     result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
                       searched=tuple(quantities))
     search = _Search(design, backend, t_final, progress, result)
@@ -151,7 +173,10 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
     result.baseline_passed = base.passed
     result.peak_commanded_torque = base.peak_commanded_torque
     if not base.passed:
-        result.notes.append("the design fails verify as it is: no envelope")
+        if FRICTION in quantities:   # the least μ above the design's at which it passes
+            result.min_friction = _friction_search(search, design, rtol)
+        else:
+            result.notes.append("the design fails verify as it is: no envelope")
         return result
     if "control_period" in quantities:
         result.max_control_period = _period_search(search, design, rtol)
@@ -167,6 +192,8 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
             result.notes.append("position noise needs simulation.control_period > 0")
         else:
             result.max_position_noise = _noise_search(search, design, rtol)
+    if FRICTION in quantities:
+        result.min_friction = _friction_search(search, design, rtol)
     return result
 
 
@@ -214,4 +241,30 @@ def _noise_search(search: _Search, design: Design, rtol: float) -> float | None:
         bad, good = good, good / 2
         if good < NOISE_RANGE[0]:
             return None
+    return _geometric(ok, bad, good, rtol)
+
+
+def _on_the_engine(design: Design) -> Design:
+    """The design with ``verify.plant = "mujoco"``, refusing per-robot μ (one μ is searched)."""
+    for key, table in design.source.get("robot", {}).get("overrides", {}).items():
+        if "friction" in table:
+            raise DesignError(f"robot.overrides.{key}.friction: the friction envelope searches "
+                              "one μ for the whole team; leave robot.friction to it")
+    return design.replace_source("verify", plant="mujoco")
+
+
+def _friction_search(search: _Search, design: Design, rtol: float) -> float | None:
+    """The least μ at which verify on the engine passes (module docstring); the baseline at
+    the design's μ is the search's first trial."""
+    def ok(mu: float) -> bool:
+        return search.trial("friction", mu, design.replace_source("robot", friction=mu)).passed
+
+    mu = design.robots[0].friction
+    if search.result.baseline_passed:
+        good, bad = _bracket(ok, mu, 0.5, FRICTION_RANGE[0])
+        return good if bad is None else _geometric(ok, bad, good, rtol)
+    bad, good = _bracket(lambda v: not ok(v), mu, 2.0, FRICTION_RANGE[1])
+    if good is None:
+        search.result.notes.append(f"verify on the engine fails up to μ = {bad:.4g}")
+        return None
     return _geometric(ok, bad, good, rtol)

@@ -4,7 +4,8 @@ integrated (``runtime/petal_measure.c``), without recording every step.
 
 Every check is verify's own function (``level_checks``, ``reaching_order_check``,
 ``settled_checks``, ``pair_distance_checks``, ``world_frame_checks``, ``deployment_checks``,
-``limit_checks``, ``separation_check``, ``require_only``) and every summary line verify's own
+``limit_checks``, ``traction_check``, ``separation_check``, ``require_only``) and every
+summary line verify's own
 (``level_summary``, ``ratio_summary``, ``sampled_summary``, ``potential_figures``,
 ``annotate_bands``, ``eigen_figures_at``); what is computed here from the streamed reductions
 instead of from the recorded samples is
@@ -51,6 +52,7 @@ from .separation import (
     time_scale_ratios,
 )
 from .team import deployment_checks, limit_checks, pair_distance_checks, sampled_summary
+from .traction import traction_check
 from .world import world_frame_checks
 
 _COL = {name: i for i, name in enumerate(TRACE_FIELDS)}
@@ -174,6 +176,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
                             torque_limits=design.torque_limits)
     checks += more + world_checks + deployment_checks(facts, torque)
     checks += limit_checks(design, m.peak_applied, m.drift, m.state)
+    checks.append(traction_check(design, m.traction))
     ratios = time_scale_ratios(levels)
     separation = (None if spec.separation is None
                   else separation_figures(ratios, spec.separation))
@@ -207,7 +210,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
                   "wall_time": wall_time, "samples": len(m.t), "control_period": 0.0,
                   "sensing": asdict(design.simulation.sensing),
                   "torque_limits": list(design.torque_limits), "band_window": torque["window"],
-                  "measured": True}
+                  "plant": design.verify.plant, "measured": True}
     return Report(
         design.name, all(c.passed for c in checks if c.required), levels, checks,
         distances["min_distance"], distances["pair"], torque["peak_torque"], m.drift, ratios,

@@ -6,6 +6,7 @@ and runs the checks of
   and the Lyapunov envelope, settling, decay rate, chattering, reaching order;
 * :mod:`.team` and :mod:`.world` — distances and collision, world-frame tracking and shape,
   divergence, saturation, peak torque, the nonholonomic constraint;
+* :mod:`.traction` — whether the floor can give the wheels what the law asks (``traction``);
 * :mod:`.separation` — the measured time-scale ratios (reaching and decay), ``separation``
   with ``verify.separation``, and the per-level eigenvalues of the linearised loop;
 * :mod:`.potential_checks` — with a potential, what it achieved and could not promise;
@@ -13,7 +14,10 @@ and runs the checks of
 * :mod:`.starts` — with ``verify.initial_states = K > 1``, the same from K seeded starts and
   the worst case of each figure.
 
-A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1).
+A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1). With
+``verify.plant = "mujoco"`` the run is the physics engine's (:mod:`petal.engine.loop`) and
+:mod:`petal.engine.checks` adds its slip; ``[verify.uncertainty]`` stays on Petal's plant (its
+margins are the Lagrangian's accelerations against the model's).
 """
 
 from __future__ import annotations
@@ -46,6 +50,7 @@ from .separation import (
 )
 from .starts import worst_case
 from .team import deployment_checks, distance_checks, sampled_summary, torque_and_constraint_checks
+from .traction import run_traction, traction_check
 from .uncertainty import uncertain_run
 from .world import world_frame_checks
 
@@ -84,12 +89,18 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
                  initial: InitialState | None = None, record: bool = True) -> Report:
     """:func:`verify` from one start (``initial``, default the design's)."""
     spec = design.verify
-    if not record and backend == "c":
-        report = _measured(design, progress, t_final, plant_robots, initial)
-        if report is not None:
-            return report
-    run = simulate(design, backend=backend, progress=progress, t_final=t_final,
-                   plant_robots=plant_robots, initial=initial)
+    if spec.plant == "mujoco":   # the physics engine's run (petal.engine, docs/crosscheck.md)
+        from ..engine.loop import simulate_engine
+
+        run = simulate_engine(design, progress=progress, t_final=t_final,
+                              plant_robots=plant_robots, initial=initial)
+    else:
+        if not record and backend == "c":
+            report = _measured(design, progress, t_final, plant_robots, initial)
+            if report is not None:
+                return report
+        run = simulate(design, backend=backend, progress=progress, t_final=t_final,
+                       plant_robots=plant_robots, initial=initial)
     step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
     shares = level_torques(run)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack,
@@ -106,6 +117,11 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     torque = torque_figures(run, levels)
     drift, limits = torque_and_constraint_checks(run, torque["peak_torque"])
     checks += more + world_checks + deployment_checks(run, torque) + limits
+    checks.append(traction_check(design, run_traction(run)))
+    if "engine" in run.meta:
+        from ..engine.checks import engine_checks
+
+        checks = engine_checks(checks, run.meta["engine"])
 
     ratios = time_scale_ratios(levels)
     separation = (None if spec.separation is None
@@ -132,10 +148,14 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         summary.append(uncertainty["summary"])
     summary += require_only(checks, spec.checks)
     simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
-                  "backend": backend, "wall_time": run.wall_time, "samples": len(run.t),
+                  "backend": run.backend, "wall_time": run.wall_time, "samples": len(run.t),
                   "control_period": run.control_period,
                   "sensing": asdict(design.simulation.sensing),
-                  "torque_limits": list(run.torque_limits), "band_window": torque["window"]}
+                  "torque_limits": list(run.torque_limits), "band_window": torque["window"],
+                  "plant": spec.plant}
+    if "engine" in run.meta:
+        simulation["wheel_slip"] = {k: v for k, v in run.meta["engine"].items()
+                                    if k != "per_sample"}
     return Report(
         design.name, all(c.passed for c in checks if c.required), levels, checks,
         distances["min_distance"], distances["pair"], torque["peak_torque"], drift, ratios, eig,
