@@ -23,6 +23,7 @@ run of Petal's plant, so that every check of ``petal verify`` reads it
 
 from __future__ import annotations
 
+import ctypes
 import math
 import time
 from collections.abc import Callable
@@ -32,6 +33,7 @@ import numpy as np
 
 from .._escape import one_line
 from ..design import Design, InitialState, period_steps
+from ..errors import DesignError
 from ..limits import check_recording
 from ..robot import RobotParams
 from ..simulation.closed_loop import step_count
@@ -51,13 +53,16 @@ wheel's soft contact creeps at well under a mm/s in the runs of tests/engine).""
 class TeamIndex:
     """Where each robot lives in the engine's arrays: its free joint's position (3, n),
     quaternion (4, n), linear (3, n) and angular (3, n) velocity entries and its wheel hinges'
-    rates (2, n: right, left), to set the start; the wheel radius r of each robot (n)."""
+    rates (2, n: right, left), to set the start; ``sensors`` the entries of
+    ``data.sensordata`` (:data:`petal.engine.mjcf.SENSORS`) that :meth:`EngineState.read`
+    takes, in its order; and the offset d, half-track R and wheel radius r (n each)."""
 
     position: np.ndarray
     quaternion: np.ndarray
     velocity: np.ndarray
     rate: np.ndarray
     wheels: np.ndarray
+    sensors: np.ndarray
     offset: np.ndarray
     axle: np.ndarray
     wheel_radius: np.ndarray
@@ -70,13 +75,27 @@ class TeamIndex:
         def address(name: str, table) -> int:
             return int(table[mujoco.mj_name2id(model, joint, name)])
 
-        numbers = range(1, len(robots) + 1)
+        n = len(robots)
+        numbers = range(1, n + 1)
         qpos = np.array([address(f"robot{i}_free", model.jnt_qposadr) for i in numbers])
         qvel = np.array([address(f"robot{i}_free", model.jnt_dofadr) for i in numbers])
+
+        def sensed(block: int, axes: tuple[int, ...], per_robot: int = 1) -> np.ndarray:
+            """Entries of sensor block ``block`` (3-vectors, ``per_robot`` each), axis-minor."""
+            start = 3 * n * (block if block < 4 else 4) + (6 * n if block == 5 else 0)
+            rows = np.arange(per_robot * n)[:, None]
+            return (start + 3 * rows + np.array(axes)).ravel()
+
+        # X and Ẋ (x, y per robot), the heading axis's x then y, ω_z; each wheel's centre
+        # velocity x, y and angular velocity x, y
+        sensors = np.concatenate([sensed(0, (0, 1)), sensed(1, (0, 1)),
+                                  sensed(2, (0,)), sensed(2, (1,)), sensed(3, (2,)),
+                                  sensed(4, (0,), 2), sensed(4, (1,), 2),
+                                  sensed(5, (0,), 2), sensed(5, (1,), 2)])
         return cls(qpos + np.arange(3)[:, None], qpos + np.arange(3, 7)[:, None],
                    qvel + np.arange(3)[:, None], qvel + np.arange(3, 6)[:, None],
                    np.array([[address(f"robot{i}_{side}", model.jnt_dofadr) for i in numbers]
-                             for side in ("right", "left")]),
+                             for side in ("right", "left")]), sensors,
                    np.array([p.offset for p in robots]), np.array([p.axle for p in robots]),
                    np.array([p.wheel_radius for p in robots]))
 
@@ -84,36 +103,44 @@ class TeamIndex:
 @dataclass
 class EngineState:
     """The team as the controller needs it, read from the engine's sensors
-    (:data:`petal.engine.mjcf.SENSORS`, fresh after ``mj_step1``): X, Ẋ (2n), θ (unwrapped),
-    θ̇ (n); and each wheel's contact-point speed over the floor (n, 2: right, left)."""
+    (:data:`petal.engine.mjcf.SENSORS`, fresh after ``mj_step1``): y = [X, Ẋ (2n), θ
+    (unwrapped), θ̇ (n)], the layout of the sampled loop's measurements; and each wheel's
+    contact-point speed over the floor, ``slip`` (n, 2: right, left)."""
 
-    X: np.ndarray
-    Xdot: np.ndarray
-    theta: np.ndarray
-    thetadot: np.ndarray
+    y: np.ndarray
     slip: np.ndarray
 
     @classmethod
     def read(cls, data, index: TeamIndex, previous: np.ndarray) -> EngineState:
         """From ``data.sensordata``; θ continues ``previous`` without a 2π jump."""
         n = len(previous)
-        sensed = data.sensordata
-        point, velocity, axis, omega = (sensed[3 * n * k:3 * n * (k + 1)].reshape(n, 3)
-                                        for k in range(4))
-        wheel_velocity = sensed[12 * n:18 * n].reshape(2 * n, 3)
-        wheel_omega = sensed[18 * n:24 * n].reshape(2 * n, 3)
-        heading = np.arctan2(axis[:, 1], axis[:, 0])
-        heading = previous + np.remainder(heading - previous + math.pi, 2 * math.pi) - math.pi
+        raw = data.sensordata[index.sensors]
+        y = np.empty(6 * n)
+        y[:4 * n] = raw[:4 * n]
+        heading = np.arctan2(raw[5 * n:6 * n], raw[4 * n:5 * n])
+        y[4 * n:5 * n] = (previous + np.remainder(heading - previous + math.pi, 2 * math.pi)
+                          - math.pi)
+        y[5 * n:] = raw[6 * n:7 * n]
         # the contact point, r below the wheel's centre: v + ω × (0, 0, −r), in the plane
-        r = np.repeat(index.wheel_radius, 2)
-        slip = np.hypot(wheel_velocity[:, 0] - wheel_omega[:, 1] * r,
-                        wheel_velocity[:, 1] + wheel_omega[:, 0] * r)
-        return cls(point[:, :2].ravel(), velocity[:, :2].ravel(), heading, omega[:, 2].copy(),
-                   slip.reshape(n, 2))
+        v, w = raw[7 * n:11 * n].reshape(2, 2 * n), raw[11 * n:].reshape(2, 2 * n)
+        r = index.wheel_radius.repeat(2)
+        return cls(y, np.hypot(v[0] - w[1] * r, v[1] + w[0] * r).reshape(n, 2))
 
-    def outputs(self) -> np.ndarray:
-        """y = [X, Ẋ, θ, θ̇] (6n), the layout of the sampled loop's measurements."""
-        return np.concatenate([self.X, self.Xdot, self.theta, self.thetadot])
+    @property
+    def X(self) -> np.ndarray:
+        return self.y[:len(self.y) // 3]
+
+    @property
+    def Xdot(self) -> np.ndarray:
+        return self.y[len(self.y) // 3:2 * len(self.y) // 3]
+
+    @property
+    def theta(self) -> np.ndarray:
+        return self.y[2 * len(self.y) // 3:5 * len(self.y) // 6]
+
+    @property
+    def thetadot(self) -> np.ndarray:
+        return self.y[5 * len(self.y) // 6:]
 
 
 SETTLE_STEPS = 50
@@ -185,6 +212,16 @@ def simulate_engine(design: Design, *, t_final: float | None = None,
     return run
 
 
+def engine_model(mujoco, mjcf: str):
+    """The MuJoCo model of an MJCF text; what MuJoCo refuses (extreme parameters: masses below
+    its smallest, a step it cannot take) is a one-line :class:`~petal.errors.DesignError`."""
+    try:
+        return mujoco.MjModel.from_xml_string(mjcf)
+    except ValueError as exc:
+        raise DesignError(f"the MuJoCo plant cannot load this team: "
+                          f"{one_line(str(exc).splitlines()[0])}") from None
+
+
 class _EngineLoop:
     """The engine, the team's indices and the compiled controller of one run."""
 
@@ -199,21 +236,22 @@ class _EngineLoop:
         check_recording(design.n_robots, step_count(t_final, spec.dt), spec.record_every)
         self.n_periods = max(1, int(t_final / self.period + 1e-9))
         self.command = COMMANDS[robot_interface(design)]
-        self.unstable = [getattr(mujoco.mjtWarning, f"mjWARN_BAD{what}")
-                         for what in ("QPOS", "QVEL", "QACC")]
         with Phase(f"engine {one_line(design.name)}: MJCF, MuJoCo model, controller "
                    "(generate, compile or cached)", progress):
-            self.model = mujoco.MjModel.from_xml_string(
-                team_mjcf(design, robots, initial, spec.dt))
+            self.model = engine_model(mujoco, team_mjcf(design, robots, initial, spec.dt))
             self.data = mujoco.MjData(self.model)
             self.index = TeamIndex.of(self.model, robots)
             set_start(self.model, self.data, self.index, initial)
-            self.lib = build(design)
+            # MuJoCo's counts of the warnings that it raises when it resets an unstable state
+            self.unstable = [self.data.warning[getattr(mujoco.mjtWarning, f"mjWARN_BAD{what}")]
+                             for what in ("QPOS", "QVEL", "QACC")]
+            lib = build(design)
+        # the generated control function itself, on the measurement's own memory
+        self.control = getattr(lib.lib, f"{lib.prefix}_control")
 
-    def diverged(self, state: EngineState) -> bool:
-        """MuJoCo found the state unstable (and reset it), or the team left every bound."""
-        return (any(self.data.warning[w].number for w in self.unstable)
-                or not np.all(np.abs(state.outputs()) <= DIVERGENCE_LIMIT))
+    def unstable_now(self) -> bool:
+        """MuJoCo found the last step's state unstable (and reset it)."""
+        return any(stat.number for stat in self.unstable)
 
     def run(self, progress: bool) -> SimulationResult:
         """The loop of the module docstring from the engine's start."""
@@ -229,20 +267,21 @@ class _EngineLoop:
         bar = Progress(self.n_periods * m * dt, f"engine {design.name}", progress)
         started = time.perf_counter()
         state = EngineState.read(data, self.index, np.asarray(self.initial.headings, float))
-        line = [_sense(state.outputs(), None if noise is None else noise[0],
+        line = [_sense(state.y, None if noise is None else noise[0],
                        sensing.position_quantum, n)] * sensing.delay
         row = periods = 0
         for j in range(self.n_periods):
-            y = _sense(state.outputs(), None if noise is None else noise[j],
+            y = _sense(state.y, None if noise is None else noise[j],
                        sensing.position_quantum, n)
             seen = line[0] if sensing.delay else y
             if sensing.delay:
                 line = [*line[1:], y]
-            rc, U = self.lib.control_raw(j * m * dt, seen[:2 * n], seen[2 * n:4 * n],
-                                         seen[4 * n:5 * n], seen[5 * n:])
-            if rc != 0 or not np.all(np.isfinite(U)):
+            U = U_samples[j]
+            at = seen.ctypes.data
+            rc = self.control(ctypes.c_double(j * m * dt), at, at + 16 * n, at + 32 * n,
+                              at + 40 * n, U.ctypes.data)
+            if rc != 0:
                 break   # the controller refused a measurement (a diverged run): it ends here
-            U_samples[j] = U
             self.command(data, U)
             for k in range(j * m, (j + 1) * m):
                 if k % every == 0:
@@ -251,11 +290,14 @@ class _EngineLoop:
                     rec["U"][row], slip[row] = U, state.slip
                     row += 1
                 mujoco.mj_step2(model, data)
+                if self.unstable_now():
+                    break
                 mujoco.mj_step1(model, data)   # sensors at the new state, before its control
                 state = EngineState.read(data, self.index, state.theta)
-            periods = j + 1
-            if self.diverged(state):
-                break
+            else:
+                periods = j + 1
+            if periods == j or not np.all(np.abs(state.y) <= DIVERGENCE_LIMIT):
+                break   # MuJoCo reset an unstable state, or the team left every bound
             if j % 64 == 0:
                 bar.update(periods * m * dt)
         bar.update(periods * m * dt)
@@ -263,7 +305,7 @@ class _EngineLoop:
         slip[row] = state.slip   # the final sample's, if the run completed
         run = sampled_result(design, {key: v[:row] for key, v in rec.items()},
                              U_samples[:periods], [getattr(state, key) for key in FIELDS],
-                             state.outputs(), dt=dt, m=m, n_periods=self.n_periods,
+                             state.y, dt=dt, m=m, n_periods=self.n_periods,
                              record_every=every, state="mujoco", backend="mujoco",
                              robots=self.robots, wall=wall, control_period=self.period)
         run.meta["engine"] = {**wheel_slip(slip[:len(run.t)], run.t),
