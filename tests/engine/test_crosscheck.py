@@ -1,8 +1,8 @@
 """``petal crosscheck``: on a design whose wheel forces stay within traction
 (``sarkar-kar-3x3-traction``) MuJoCo and Petal's Lagrangian plant agree (formation-error RMS
-within 1 %, settling within 2 %, peak torque within 2 %); with a low μ the engine's wheels slip
-and Petal's plant fails ``traction`` on the same run; a wrong robot in the engine fails
-``plant-agreement``."""
+within 1 %, settling within 2 %, peak torque within 2 %, positions within 1 mm); with a low μ
+the engine's wheels slip and Petal's plant fails ``traction`` on the same run; a wrong robot
+in the engine fails ``plant-agreement``."""
 
 from __future__ import annotations
 
@@ -33,13 +33,15 @@ def test_the_engine_and_petals_plant_agree_within_traction(agreed):
         assert level["rms_difference"] <= 0.01, level
         assert level["settling_engine"] is not None and level["settling_difference"] <= 0.02
     assert report["peak_torque"]["difference"] <= 0.02
-    assert report["max_position_difference"] < 0.01            # m, over the whole run
+    assert report["max_position_difference"] < 1e-3            # m, over the whole run
+    assert report["position_limit"] >= 0.01
     assert report["wheel_slip"]["slipping_fraction"] == 0.0
     traction = {c["name"]: c for c in report["lagrangian"]["checks"]}["traction"]
     assert traction["passed"] and traction["required"] and traction["value"] < 1
     engine_checks = {c["name"]: c for c in report["engine"]["checks"]}
     assert engine_checks["wheel-slip"]["passed"] and not engine_checks["wheel-slip"]["required"]
     assert not engine_checks["constraint-drift"]["required"]
+    assert not engine_checks["traction"]["required"]   # friction is physics on the engine
     assert report["engine"]["simulation"]["plant"] == "mujoco"
 
 

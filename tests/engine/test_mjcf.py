@@ -150,3 +150,22 @@ def test_wheels_leave_the_chassis_the_rest_of_m_and_j():
     assert b.chassis_mass + 2 * b.wheel_mass + spin_mass == pytest.approx(p.mass, rel=1e-14)
     yaw = b.chassis_yaw + 2 * (b.wheel_mass * p.axle ** 2 + b.wheel_tilt) + spin_mass * p.axle ** 2
     assert yaw == pytest.approx(p.J, rel=1e-14) and b.chassis_yaw >= 0.9 * p.J
+
+
+def test_the_documented_contact_traps_are_measured_as_written():
+    """scripts/engine_traps.py re-run: every row of its table is in docs/crosscheck.md, and
+    Petal's MJCF is the one within 0.1 % of eq. (1) in speed and turn rate."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.run([sys.executable, str(root / "scripts" / "engine_traps.py")],
+                          capture_output=True, text=True, timeout=300, check=True)
+    rows = [line for line in proc.stdout.splitlines() if line.startswith("| ")][1:]
+    assert len(rows) == 6
+    doc = (root / "docs" / "crosscheck.md").read_text()
+    for row in rows:
+        assert row in doc, row
+    ours = [float(cell.strip(" %+")) for cell in rows[0].split("|")[2:4]]
+    assert max(abs(v) for v in ours) < 0.1

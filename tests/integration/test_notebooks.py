@@ -42,7 +42,8 @@ def _execute(name: str, tmp_path: Path):
 @pytest.mark.parametrize("name, min_images", [("01_reproduce_the_paper.ipynb", 5),
                                               ("02_design_your_formation.ipynb", 2),
                                               ("05_how_often_does_it_fail.ipynb", 2),
-                                              ("06_the_deployed_loop.ipynb", 3)])
+                                              ("06_the_deployed_loop.ipynb", 3),
+                                              ("07_the_physics_engine.ipynb", 4)])
 def test_notebook_runs(tmp_path, monkeypatch, name, min_images):
     monkeypatch.delenv("MPLBACKEND", raising=False)
     _, images, errors = _execute(name, tmp_path)

@@ -8,9 +8,10 @@ start, sensing and noise. Per level the report gives the formation-error RMS
 applied torque, the largest distance between a robot's positions in the two runs, and the
 engine's wheel slip. The check ``plant-agreement`` holds when, against Petal's plant, every
 level's RMS is within :data:`TOLERANCES` ``formation_rms`` (relative), every settling time
-within ``settling_time`` (a level that settles in one plant only disagrees) and the peak
-torque within ``peak_torque``. ``petal crosscheck`` passes when that check and every required
-check of verify on the engine pass.
+within ``settling_time`` (a level that settles in one plant only disagrees), the peak torque
+within ``peak_torque``, and no robot ever more than ``position`` × the largest initial error
+‖e_k(0)‖∞ of a level (at least 1 cm) from where Petal's plant has it. ``petal crosscheck``
+passes when that check and every required check of verify on the engine pass.
 """
 
 from __future__ import annotations
@@ -26,7 +27,10 @@ from .._io import atomic_write_text, dumps_json
 from ..design import Design
 from ..verification.report import Check, Report
 
-TOLERANCES = {"formation_rms": 0.01, "settling_time": 0.02, "peak_torque": 0.02}
+TOLERANCES = {"formation_rms": 0.01, "settling_time": 0.02, "peak_torque": 0.02,
+              "position": 0.01}
+POSITION_FLOOR = 0.01
+"""m: the least position difference ``plant-agreement`` allows."""
 """Relative agreement ``plant-agreement`` requires, against Petal's plant."""
 
 
@@ -67,6 +71,7 @@ class Agreement:
     peak_torque_difference: float | None
     max_position_difference: float
     position_difference_at: dict
+    position_limit: float
     wheel_slip: dict
     check: Check
     tolerances: dict = field(default_factory=lambda: dict(TOLERANCES))
@@ -88,6 +93,7 @@ class Agreement:
                                 "lagrangian": self.peak_torque_lagrangian,
                                 "difference": self.peak_torque_difference},
                 "max_position_difference": self.max_position_difference,
+                "position_limit": self.position_limit,
                 "position_difference_at": self.position_difference_at,
                 "wheel_slip": self.wheel_slip,
                 "engine": self.engine.to_dict(), "lagrangian": self.lagrangian.to_dict()}
@@ -118,7 +124,8 @@ class Agreement:
         lines += [f"peak torque: engine {self.peak_torque_engine:.4g} N m, Petal's plant "
                   f"{self.peak_torque_lagrangian:.4g} N m ({pct(self.peak_torque_difference)})",
                   f"largest position difference: {self.max_position_difference:.4g} m "
-                  f"(robot {at['robot']} at t = {at['t']:.4g} s)",
+                  f"(robot {at['robot']} at t = {at['t']:.4g} s; allowed "
+                  f"{self.position_limit:.3g} m)",
                   f"engine wheel slip: peak {slip['peak']:.3g} m/s, RMS {slip['rms']:.3g} m/s, "
                   f"{100 * slip['slipping_fraction']:.3g} % of the samples over "
                   f"{slip['threshold']:g} m/s"]
@@ -157,7 +164,15 @@ def position_difference(engine_run, lagrangian_run) -> tuple[float, dict]:
     return float(distance[k, i]), {"t": float(engine_run.t[k]), "robot": int(i) + 1}
 
 
-def agreement_check(levels: list[LevelAgreement], torque_difference: float | None) -> Check:
+def position_limit(lagrangian_run) -> float:
+    """The position difference ``plant-agreement`` allows [m] (module docstring)."""
+    scale = max(float(np.abs(lagrangian_run.level(lv.name)["e"][0]).max())
+                for lv in lagrangian_run.design.topology.levels if lv.size)
+    return max(POSITION_FLOOR, TOLERANCES["position"] * scale)
+
+
+def agreement_check(levels: list[LevelAgreement], torque_difference: float | None,
+                    gap: float, gap_limit: float) -> Check:
     """``plant-agreement`` (module docstring): value the largest relative difference."""
     tol = TOLERANCES
     misses, worst = [], 0.0
@@ -172,11 +187,13 @@ def agreement_check(levels: list[LevelAgreement], torque_difference: float | Non
                                if d is not None])
     if torque_difference is None or torque_difference > tol["peak_torque"]:
         misses.append("peak torque")
+    if not gap <= gap_limit:
+        misses.append(f"positions ({gap:.3g} m apart)")
     worst = max(worst, torque_difference if torque_difference is not None else math.inf)
     detail = (f"against Petal's plant: formation-error RMS within "
               f"{100 * tol['formation_rms']:g} %, settling within "
               f"{100 * tol['settling_time']:g} %, peak torque within "
-              f"{100 * tol['peak_torque']:g} % per level"
+              f"{100 * tol['peak_torque']:g} %, positions within {gap_limit:.3g} m"
               + (f"; outside: {', '.join(misses)}" if misses else ""))
     return Check("plant-agreement", not misses, worst, None, detail)
 
@@ -201,7 +218,8 @@ def crosscheck(design: Design, *, t_final: float | None = None,
                                                          theirs.settling_time)))
     torque = relative_difference(engine.peak_torque, lagrangian.peak_torque)
     gap, at = position_difference(engine.run, lagrangian.run)
+    limit = position_limit(lagrangian.run)
     slip = engine.simulation["wheel_slip"]
     return Agreement(design.name, engine, lagrangian, levels, engine.peak_torque,
-                     lagrangian.peak_torque, torque, gap, at, slip,
-                     agreement_check(levels, torque))
+                     lagrangian.peak_torque, torque, gap, at, limit, slip,
+                     agreement_check(levels, torque, gap, limit))
