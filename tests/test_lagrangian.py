@@ -156,9 +156,10 @@ def sx_point_acceleration():
 
 
 def test_parameter_names_match_robot_params():
-    # every dynamic parameter, in order; the collision radius is geometry, not dynamics
+    # every dynamic parameter, in order; the collision radius is geometry and the wheel-floor
+    # friction contact, not dynamics of eq. (1)
     names = tuple(f.name for f in dataclasses.fields(robot.RobotParams))
-    assert PARAMETER_NAMES + ("radius",) == names
+    assert PARAMETER_NAMES + ("radius", "friction") == names
 
 
 def test_point_acceleration_matches_eq1_of_petal_robot(rng):
