@@ -6,7 +6,6 @@ working folder), and verify, the sweep and the friction envelope run on the engi
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 import petal
 from petal.engine.loop import simulate_engine
@@ -84,7 +83,6 @@ def test_the_friction_envelope_bisects_on_the_engine():
 
 
 def test_a_sweep_runs_on_the_engine(tmp_path):
-    pytest.importorskip("pyarrow")
     import pyarrow.parquet as pq
 
     from petal.sweeps import run_sweep

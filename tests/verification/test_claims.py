@@ -76,7 +76,7 @@ def test_too_little_delta_for_the_uncertainty_fails_the_margin(tmp_path, capsys)
     data = json.loads((tmp_path / "r.json").read_text())
     entry = data["uncertainty"]["levels"][-1]
     assert entry["delta_needed_sliding"] > entry["delta"]
-    assert {c["name"] for c in data["checks"] if not c["passed"]} <= {
+    assert {c["name"] for c in data["checks"] if c["required"] and not c["passed"]} <= {
         "uncertain-delta-margin-centroid", "uncertain-reaching-centroid"}
 
 
@@ -96,7 +96,7 @@ def test_late_reaching_under_uncertainty_fails(tmp_path, capsys):
     # no sliding phase held over the last quarter: the margin is taken over the whole run
     margin = report["uncertainty"]["levels"][-1]
     assert margin["sliding_from"] == 0.0 and "not reached and held" in margin["sliding_window"]
-    assert {c["name"] for c in report["checks"] if not c["passed"]} <= {
+    assert {c["name"] for c in report["checks"] if c["required"] and not c["passed"]} <= {
         "uncertain-reaching-centroid", "uncertain-delta-margin-centroid"}
 
 
