@@ -125,3 +125,25 @@ def test_version_presets_and_help(capsys):
     description = text.split("\n\n")[1]
     assert description.rstrip().endswith("verifies what the theory promises.")
     assert "presets" in text and "--version" in text
+
+
+def test_an_internal_error_is_exit_3_with_one_line_and_debug_shows_the_traceback(
+        capsys, monkeypatch):
+    """Issue 25 (1): exit 1 is a failed verdict only; a bug is exit 3, one line naming the
+    command, and `petal --debug` adds the traceback."""
+    import petal.cli as cli
+
+    def broken(args):
+        raise KeyError("a bug\nover two lines")
+
+    monkeypatch.setattr(cli, "_cmd_check", broken)
+    code, _, err = run(["check", "sarkar-kar-3x3"], capsys)
+    assert code == 3 and "Traceback" not in err
+    assert err.count("\n") == 1
+    assert err.startswith("petal: internal error: petal check: KeyError: 'a bug\\nover two "
+                          "lines' (petal --debug ... prints the traceback)")
+    code, _, err = run(["--debug", "check", "sarkar-kar-3x3"], capsys)
+    assert code == 3 and "Traceback (most recent call last)" in err and "in broken" in err
+    assert err.strip().splitlines()[-1].startswith("petal: internal error: petal check: KeyError")
+    code, _, err = run(["--debug", "derive", "no-such-design"], capsys)   # bad input stays 2
+    assert code == 2 and err.strip().splitlines()[-1].startswith("petal: error: no-such-design")

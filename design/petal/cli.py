@@ -2,7 +2,8 @@
 build, target-check, resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
-(one line on stderr naming the problem, no traceback).
+(one line on stderr naming the problem, no traceback), 3 an internal error (one line naming the
+command; ``petal --debug …`` prints the traceback too).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ DESCRIPTION = ("Petal derives sliding-mode formation controllers for teams of wh
                "organised in groups, emits heap-free C99, compiles it with its C runtime, "
                "simulates the closed loop and verifies what the theory promises.")
 EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (one line on "
-          "stderr). `petal presets` lists the built-in designs; `petal COMMAND --help` tells "
+          "stderr), 3 an internal error (one line; --debug shows the traceback). "
+          "`petal presets` lists the built-in designs; `petal COMMAND --help` tells "
           "more.")
 
 
@@ -299,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"petal {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of an internal error (exit 3) and of every "
+                             "other error")
     sub = parser.add_subparsers(title="commands", dest="command", required=True,
                                 metavar="COMMAND")
     p = _design_command(sub, _cmd_check, "check", help="load a design and print its summary")
@@ -371,23 +376,45 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+INTERNAL_ERROR = 3
+"""The exit code of an internal error: an exception that is not a refusal of the input (1 is
+kept for a failed verdict, so CI can tell a crash from a failing design)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
     except PetalError as exc:
+        _traceback(args)
         print(f"petal: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `petal derive ... | head`
         return 0
     except OSError as exc:   # an output path that cannot be written, a full disk
+        _traceback(args)
         where = f" ({exc.filename})" if exc.filename else ""
         print(f"petal: error: {exc.strerror or exc}{where}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("petal: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:   # a bug, not the user's input: one line, the traceback on ask
+        _traceback(args)
+        what = " ".join([str(exc), *getattr(exc, "__notes__", ())]).split()
+        hint = "" if args.debug else " (petal --debug ... prints the traceback)"
+        print(f"petal: internal error: petal {args.command}: {type(exc).__name__}: "
+              f"{one_line(' '.join(what))[:500]}{hint}", file=sys.stderr)
+        return INTERNAL_ERROR
+
+
+def _traceback(args: argparse.Namespace) -> None:
+    """With ``--debug``, the traceback of the exception being handled, on stderr."""
+    if args.debug:
+        import traceback
+
+        traceback.print_exc(file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -54,6 +54,8 @@ def _read(name_or_path: str | Path) -> tuple[str, str]:
             raise DesignError(f"{shown}: is a directory, expected a TOML design file")
         with open(path, "rb") as f:
             data = f.read(MAX_DESIGN_BYTES + 1)
+    except DesignError:
+        raise
     except (OSError, ValueError) as exc:
         raise DesignError(f"{shown}: cannot read: {one_line(str(exc))}") from None
     if len(data) > MAX_DESIGN_BYTES:
