@@ -202,3 +202,59 @@ def test_runtime_objects_are_compiled_once_for_every_design(root):
     n = design.n_robots
     U = petal.build(design).control(0.0, [1.0] * 2 * n, [0.0] * 2 * n, [0.0] * n, [0.0] * n)
     assert len(U) == 2 * n
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_what_a_killed_build_left_is_removed_by_the_next_build(root):
+    """Issue 25 H: a build folder of a process that died (kill -9 mid-compile) stays in the
+    cache no longer than STALE_AFTER; only Petal's own leftovers of this host go."""
+    from petal import cache
+
+    cache_root()
+    host, old = cache._HOST, 1e9
+    dead = _dead_pid()
+    leftovers = {f"{KEY}.tmp-{host}-{dead}-abc_12": True,             # ours, dead: removed
+                 f"{KEY}.bad-0123456789ab": True,                       # half-discarded entry
+                 f"{KEY}.tmp-{host}-{os.getpid()}-abc": False,          # a build still running
+                 f"{KEY}.tmp-otherhost-{dead}-abc": False,              # another machine's
+                 f"{KEY}.tmp-{host}-{dead}-young": False,               # too recent to judge
+                 "notes-of-mine": False}                                # not Petal's name
+    for name in leftovers:
+        (root / name).mkdir()
+        (root / name / "half.o").write_bytes(b"x")
+        if not name.endswith("young"):
+            os.utime(root / name, (old, old))
+    (root / f"{KEY}.tmp-{host}-{dead}-file").write_bytes(b"a file, not a build folder")
+    os.utime(root / f"{KEY}.tmp-{host}-{dead}-file", (old, old))
+    b = Builder()
+    cached_build(KEY, {"x.c": "int x;"}, b)
+    for name, removed in leftovers.items():
+        assert (root / name).exists() != removed, name
+    assert (root / f"{KEY}.tmp-{host}-{dead}-file").is_file()
+    assert b.folders[0].name.startswith(f"{KEY}.tmp-{host}-{os.getpid()}-")
+
+
+def test_a_build_killed_mid_compile_leaves_a_folder_the_next_build_removes(root, monkeypatch):
+    import subprocess
+    import sys
+
+    from petal import cache
+
+    script = ("import os, signal\nfrom petal.cache import cached_build\n"
+              "def build(folder):\n    os.kill(os.getpid(), signal.SIGKILL)\n"
+              f"cached_build({KEY!r}, {{}}, build)\n")
+    proc = subprocess.run([sys.executable, "-c", script], env=os.environ.copy())
+    assert proc.returncode == -9
+    left = [p for p in root.iterdir() if p.name.startswith(KEY + ".tmp-")]
+    assert len(left) == 1
+    monkeypatch.setattr(cache, "STALE_AFTER", 0.0)
+    cached_build("f" * 20, {"x.c": "int x;"}, Builder())
+    assert not left[0].exists()

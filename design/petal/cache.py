@@ -9,7 +9,9 @@ recording the library's file name and sha256; the library is re-hashed on every 
 library changed after its build (a poisoned or truncated file, a half-copied cache) is
 detected, moved aside and rebuilt. Entries are built in a private temp folder inside the root
 and renamed into place in one step, so a reader never sees half an entry; when two processes
-race, the loser verifies and uses the winner's entry.
+race, the loser verifies and uses the winner's entry. A build folder is named with its host and
+process id, so what a killed build leaves is recognised and removed by a later build
+(:func:`remove_stale_temporaries`).
 
 Remaining window. Between the hash check here and the caller's ``dlopen`` the file could be
 swapped (time of check to time of use). Only someone able to write inside the user-owned,
@@ -28,6 +30,7 @@ import os
 import re
 import secrets
 import shutil
+import socket
 import stat
 import tempfile
 from collections.abc import Callable, Mapping
@@ -45,11 +48,20 @@ _KEY = re.compile(r"[0-9a-f]{16,64}")
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
+STALE_AFTER = 3600.0
+"""Seconds after which a build folder of a dead process, or an entry left half-discarded, is
+removed from the cache (:func:`remove_stale_temporaries`)."""
+_HOST = re.sub(r"[^A-Za-z0-9.-]", "_", socket.gethostname())[:64] or "host"
+_TEMPORARY = re.compile(r"(?P<key>[0-9a-f]{16,64})\.(?:tmp-(?P<host>[A-Za-z0-9._-]+)-"
+                        r"(?P<pid>[0-9]{1,10})-[a-z0-9_]+|bad-[0-9a-f]{12})")
+
+
 class _Untrusted(Exception):
     """An entry whose manifest or library does not verify (it is rebuilt)."""
 
 
-def _check_private_folder(path: Path, what: str, hint: str) -> os.stat_result:
+def _check_private_folder(path: Path, what: str, hint: str,
+                          use: str = "load libraries from it") -> os.stat_result:
     """Refuse ``path`` unless it is a real folder owned by this user, not group/other-writable."""
     st = os.lstat(path)
     if stat.S_ISLNK(st.st_mode):
@@ -63,15 +75,15 @@ def _check_private_folder(path: Path, what: str, hint: str) -> os.stat_result:
                   "chmod go-w it)")
     else:
         return st
-    raise BuildError(f"{what} {one_line(str(path))}: {reason}; refusing to load libraries "
-                     f"from it ({hint})")
+    raise BuildError(f"{what} {one_line(str(path))}: {reason}; refusing to {use} ({hint})")
 
 
-def cache_root() -> Path:
+def cache_root(use: str = "load libraries from it") -> Path:
     """The checked cache root: ``$PETAL_CACHE`` or ``~/.cache/petal``, created 0700 if missing.
 
-    Raises :class:`BuildError` if it is a symbolic link, not a folder, owned by another user,
-    or writable by group or others. An existing folder of this user with mode 0755 is fine.
+    Raises :class:`BuildError` (saying Petal refuses to ``use`` it) if it is a symbolic link,
+    not a folder, owned by another user, or writable by group or others. An existing folder of
+    this user with mode 0755 is fine.
     """
     root = Path(os.path.expanduser(os.environ.get("PETAL_CACHE") or "~/.cache/petal"))
     root = root.absolute()
@@ -82,8 +94,19 @@ def cache_root() -> Path:
         with suppress(FileExistsError):
             os.mkdir(root, 0o700)
             os.chmod(root, 0o700)  # whatever the umask
-    _check_private_folder(root, "build cache", "set PETAL_CACHE to a private folder")
+    _check_private_folder(root, "build cache", "set PETAL_CACHE to a private folder", use)
     return root
+
+
+def private_folder(name: str, use: str) -> Path:
+    """``cache_root()/name``, a private folder (created 0700, checked like the root) for what
+    Petal keeps apart from the files it writes elsewhere (:data:`petal._io.RECORDS`)."""
+    root = cache_root(use)
+    folder = root / name
+    with suppress(FileExistsError):
+        os.mkdir(folder, 0o700)
+    _check_private_folder(folder, "build cache folder", "remove it", use)
+    return folder
 
 
 def library_sha256(path: str | Path) -> str:
@@ -142,6 +165,51 @@ def _discard(root: Path, key: str, entry: Path, inode: int) -> None:
     shutil.rmtree(aside, ignore_errors=True)
 
 
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, OverflowError):   # no such process; a pid out of range
+        return False
+    except PermissionError:   # another user's process
+        return True
+    return True
+
+
+def remove_stale_temporaries(root: Path, now: float | None = None) -> list[str]:
+    """Remove what killed builds left in the cache ``root`` and return the names removed.
+
+    Only Petal's own leftovers go: a build folder ``<key>.tmp-<host>-<pid>-<random>`` made on
+    this host by a process that is no longer alive, or an entry moved aside to be discarded
+    (``<key>.bad-<random>``), each a real folder of this user not changed for
+    :data:`STALE_AFTER` seconds (a cache shared by several machines or containers keeps
+    the folders their builds are using). Errors are ignored: the next build tries again.
+    """
+    import time
+
+    now = time.time() if now is None else now
+    removed = []
+    try:
+        names = os.listdir(root)
+    except OSError:
+        return removed
+    for name in names:
+        match = _TEMPORARY.fullmatch(name)
+        if match is None:
+            continue
+        if match["pid"] is not None and (match["host"] != _HOST
+                                         or _process_alive(int(match["pid"]))):
+            continue
+        try:
+            st = os.lstat(root / name)
+        except OSError:
+            continue
+        if (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid()
+                and now - st.st_mtime >= STALE_AFTER):
+            shutil.rmtree(root / name, ignore_errors=True)
+            removed.append(name)
+    return removed
+
+
 def _lookup(root: Path, key: str) -> Path | None:
     """The verified library of entry ``key``; ``None`` if absent or discarded as bad."""
     entry = root / key
@@ -182,7 +250,8 @@ def cached_build(key: str, files: Mapping[str, bytes | str],
     found = _lookup(root, key)
     if found is not None:
         return found
-    tmp = Path(tempfile.mkdtemp(dir=root, prefix=key + "."))  # mode 0700
+    remove_stale_temporaries(root)
+    tmp = Path(tempfile.mkdtemp(dir=root, prefix=f"{key}.tmp-{_HOST}-{os.getpid()}-"))  # 0700
     try:
         for name, data in files.items():
             with open(tmp / name, "xb") as f:
