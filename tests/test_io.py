@@ -343,9 +343,13 @@ def test_republish_replaces_ours_removes_stale_ours_keeps_user_files(tmp_path):
 
 def test_other_kind_and_forged_markers_are_not_trusted(tmp_path):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / MARKER).write_text(json.dumps({"kind": "codegen", "files": [], "petal": "0"}))
+    publish_files(prepare_output_folder(out, "codegen"), "codegen", {"a.c": "int a;"}, "0")
     with pytest.raises(DesignError, match="previous Petal codegen output, not firmware"):
+        prepare_output_folder(out, "firmware")
+    out = tmp_path / "planted"          # a marker that arrived with a clone or an archive
+    out.mkdir()
+    (out / MARKER).write_text(json.dumps({"kind": "firmware", "files": [], "petal": "0"}))
+    with pytest.raises(DesignError, match="not a previous Petal firmware output of yours"):
         prepare_output_folder(out, "firmware")
     outside = tmp_path / "outside.txt"
     outside.write_text("precious")
@@ -356,8 +360,10 @@ def test_other_kind_and_forged_markers_are_not_trusted(tmp_path):
         prepare_output_folder(out, "firmware")
     with pytest.raises(DesignError, match="plain file name"):
         publish_files(out, "firmware", {"../x": b""}, "0")
-    publish_files(out, "firmware", {"a": b""}, "0")
-    assert outside.read_text() == "precious"
+    with pytest.raises(DesignError, match=r"/\.petal-output\.json: exists and was not written "
+                                          r"by Petal \(it is not in this user's record"):
+        publish_files(out, "firmware", {"a": b""}, "0")
+    assert outside.read_text() == "precious" and not (out / "a").exists()
 
 
 def test_file_in_place_of_folder_is_refused(tmp_path):

@@ -7,9 +7,9 @@ file gets (``0o666 & ~umask``) and ``os.replace``-d onto the target, so readers 
 the new file and a symbolic link at the target is replaced, not followed. On any error,
 :class:`KeyboardInterrupt` included, the temp file is removed.
 
-Output folders: Petal never
-deletes or overwrites what it did not write (:func:`prepare_output_folder`,
-:func:`publish_files` and the marker file :data:`MARKER`).
+Output folders: Petal never deletes or overwrites what it did not write
+(:func:`prepare_output_folder`, :func:`publish_files`): what it wrote is known from this user's
+own record (:data:`RECORDS`), never from the marker file :data:`MARKER` found in the folder.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import hashlib
 import json
 import math
 import os
-import shutil
 import stat
 import tempfile
 from collections.abc import Iterator, Mapping
@@ -168,7 +167,11 @@ def dumps_json(obj: Any, indent: int | None = 2) -> str:
 
 def read_output_marker(folder: str | Path) -> dict | None:
     """The marker of a previous Petal output in ``folder`` (``kind``, ``files``, ``sha256``,
-    ``petal``), or ``None`` if there is none or it is not a regular, well-formed file."""
+    ``petal``), or ``None`` if there is none or it is not a regular, well-formed file.
+
+    The marker tells a reader what the folder is; it is never trusted (any cloned repository
+    or archive can carry one): what Petal wrote is known from its own record (:data:`RECORDS`).
+    """
     try:
         fd = os.open(Path(folder) / MARKER, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
         with os.fdopen(fd, "rb") as f:
@@ -184,13 +187,109 @@ def read_output_marker(folder: str | Path) -> dict | None:
     return data if ok else None
 
 
+# This user's record of what Petal wrote
+RECORDS = "outputs"
+"""Folder of the build cache (:func:`petal.cache.private_folder`, private to this user) holding
+one record per output folder, keyed by the folder's real path: the folder's device and inode,
+its kind, and for every file Petal wrote there its owner, device, inode, size, mtime and
+sha256. A file is Petal's only if it still matches its record, so neither a planted marker nor
+a file put in place of Petal's is ever overwritten or deleted."""
+_FACTS = ("uid", "dev", "ino", "size", "mtime_ns", "sha256")
+
+
+def _record_path(folder: Path) -> Path:
+    from .cache import private_folder
+
+    real = os.path.realpath(folder).encode("utf-8", "surrogateescape")
+    return (private_folder(RECORDS, "keep its record of output folders in it")
+            / (hashlib.sha256(real).hexdigest()[:32] + ".json"))
+
+
+def _read_json(path: Path, limit: int = 1 << 24) -> Any:
+    """JSON from a regular file (a link is not followed); None when missing or unreadable."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                return None
+            return json.loads(f.read(limit).decode("utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _read_record(folder: Path) -> dict | None:
+    """This user's record of ``folder`` (None without one, or when the folder at that path is
+    not the one recorded, e.g. removed and made again)."""
+    record = _read_json(_record_path(folder))
+    try:
+        st = os.stat(folder)
+    except OSError:
+        return None
+    if not (isinstance(record, dict) and record.get("folder") == os.path.realpath(folder)
+            and record.get("folder_id") == [st.st_dev, st.st_ino]
+            and isinstance(record.get("kind"), str) and isinstance(record.get("files"), dict)
+            and isinstance(record.get("pending"), dict)):
+        return None
+    return record
+
+
+def _write_record(folder: Path, record: dict) -> None:
+    atomic_write_text(_record_path(folder), dumps_json(record, indent=None))
+
+
+def _forget_vanished_folders() -> None:
+    """Remove the records of output folders that no longer exist."""
+    from .cache import private_folder
+
+    records = private_folder(RECORDS, "keep its record of output folders in it")
+    with suppress(OSError):
+        for entry in os.scandir(records):
+            if entry.name.endswith(".json") and entry.is_file(follow_symlinks=False):
+                record = _read_json(Path(entry.path))
+                folder = record.get("folder") if isinstance(record, dict) else None
+                if not isinstance(folder, str) or not os.path.isdir(folder):
+                    with suppress(OSError):
+                        os.unlink(entry.path)
+
+
+def _file_facts(path: Path) -> dict | None:
+    """Owner, device, inode, size, mtime and sha256 of a regular file (``None`` if it is
+    missing, a link or not a regular file)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as f:
+        st = os.fstat(f.fileno())
+        if not stat.S_ISREG(st.st_mode):
+            return None
+        return {"uid": st.st_uid, "dev": st.st_dev, "ino": st.st_ino, "size": st.st_size,
+                "mtime_ns": st.st_mtime_ns,
+                "sha256": hashlib.file_digest(f, "sha256").hexdigest()}
+
+
+def _written_by_petal(facts: dict | None, name: str, record: dict | None) -> bool:
+    """Whether the file ``name`` (its ``facts``) is one this user's Petal wrote: it matches its
+    entry in the record, or the content a publish that was cut short was writing."""
+    if facts is None or record is None or facts["uid"] != os.getuid():
+        return False
+    entry = record["files"].get(name)
+    if isinstance(entry, dict) and all(entry.get(k) == facts[k] for k in _FACTS):
+        return True
+    return record["pending"].get(name) == facts["sha256"]
+
+
+# Output folders
 def prepare_output_folder(path: str | Path, kind: str, *, force: bool = False,
                           label: str | None = None, option: str = "--force") -> Path:
     """Make ``path`` ready for a Petal output of ``kind`` (nothing in it is changed).
 
-    A missing folder is created (with parents); an empty one or a previous Petal output of the
-    same ``kind`` is accepted; any other only with ``force``, else :class:`DesignError` starting
-    with ``label`` (e.g. ``"-o fw"``; default the path) and naming ``option``."""
+    A missing folder is created (with parents); an empty one, or one that this user's record
+    says holds a previous Petal output of the same ``kind`` (with the marker Petal wrote there,
+    or a publish cut short), is accepted; any other only with
+    ``force`` (and even then :func:`publish_files` writes no file Petal did not write), else
+    :class:`DesignError` starting with ``label`` (e.g. ``"-o fw"``; default the path) and naming
+    ``option``."""
     path = Path(path)
     where = one_line(label if label is not None else str(path))
     with suppress(FileExistsError):
@@ -200,57 +299,94 @@ def prepare_output_folder(path: str | Path, kind: str, *, force: bool = False,
         raise DesignError(f"{where}: exists and is not a folder")
     if force or not any(os.scandir(path)):
         return path
-    marker = read_output_marker(path)
-    if marker is not None and marker["kind"] == kind:
+    record = _read_record(path)
+    if record is not None and not record["pending"] and not _written_by_petal(
+            _file_facts(path / MARKER), MARKER, record):
+        record = None   # not the folder Petal published (made again, or its marker replaced)
+    if record is not None and record["kind"] == kind:
         return path
-    what = (f"is a previous Petal {one_line(marker['kind'])} output, not {one_line(kind)}"
-            if marker else f"is not a previous Petal {one_line(kind)} output")
+    if record is not None:
+        what = f"is a previous Petal {one_line(record['kind'])} output, not {one_line(kind)}"
+    elif os.path.lexists(path / MARKER):
+        what = (f"is not a previous Petal {one_line(kind)} output of yours (its {MARKER} is "
+                "not in this user's record of what Petal wrote)")
+    else:
+        what = f"is not a previous Petal {one_line(kind)} output"
     raise DesignError(f"{where}: folder is not empty and {what} "
                       f"(use {option} to write into it anyway)")
 
 
-def _file_sha256(path: Path) -> str | None:
-    """sha256 of a regular file (``None`` if it is missing, a link or not a regular file)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-    except OSError:
-        return None
-    with os.fdopen(fd, "rb") as f:
-        if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-            return None
-        return hashlib.file_digest(f, "sha256").hexdigest()
+def _foreign_files(folder: Path, targets: Mapping[str, bytes], record: dict | None) -> list[str]:
+    """The names of ``targets`` where a file (or a link, a folder) is that Petal did not write,
+    unless it is a file of this user's already holding exactly the bytes to be written."""
+    foreign = []
+    for name, data in sorted(targets.items()):
+        if not os.path.lexists(folder / name):
+            continue
+        facts = _file_facts(folder / name)
+        same = (facts is not None and facts["uid"] == os.getuid()
+                and facts["sha256"] == hashlib.sha256(data).hexdigest())
+        if not same and not _written_by_petal(facts, name, record):
+            foreign.append(name)
+    return foreign
 
 
 def publish_files(folder: str | Path, kind: str, files: Mapping[str, bytes | str | Path],
                   petal_version: str) -> list[Path]:
     """Write ``files`` (plain name -> bytes, UTF-8 text, or a file to copy) into ``folder``.
 
-    Call :func:`prepare_output_folder` first. Each file is written atomically; files listed
-    by the previous marker of this ``kind`` and absent now are removed if their content is
-    still what Petal wrote; nothing else is touched. The marker is written last.
+    Call :func:`prepare_output_folder` first. Nothing is written if a file of the same name is
+    there that this user's Petal did not write (or that was changed since): one
+    :class:`DesignError` names it. Then each file is written atomically, the files this kind of
+    output wrote before and does not write now are removed if they are still what Petal wrote,
+    and the marker is written last; nothing else is touched. The record is updated before the
+    first file is written, so that a publish cut short (a full disk, a kill) leaves files the
+    next publish recognises as Petal's.
     """
     folder = Path(folder)
     bad = [n for n in files if not is_plain_name(n) or n == MARKER]
     if bad:
         raise DesignError(f"{one_line(str(folder))}: {bad[0]!r} is not a plain file name")
-    previous = read_output_marker(folder)
-    written, digests = [], {}
-    for name, value in files.items():
-        target = folder / name
-        if isinstance(value, PurePath):
-            with atomic_path(target) as tmp:
-                shutil.copyfile(value, tmp)
-        elif isinstance(value, str):
-            atomic_write_text(target, value)
-        else:
-            atomic_write_bytes(target, bytes(value))
-        written.append(target)
-        digests[name] = _file_sha256(target)
-    if previous is not None and previous["kind"] == kind:
-        for name in set(previous["files"]) - set(files):
-            recorded = previous.get("sha256", {}).get(name)
-            if recorded is not None and _file_sha256(folder / name) == recorded:
-                os.unlink(folder / name)
-    atomic_write_text(folder / MARKER, dumps_json(
-        {"kind": kind, "files": sorted(files), "sha256": digests, "petal": petal_version}))
+    contents = {name: (Path(value).read_bytes() if isinstance(value, PurePath) else
+                       value.encode("utf-8") if isinstance(value, str) else bytes(value))
+                for name, value in files.items()}
+    digests = {name: hashlib.sha256(data).hexdigest() for name, data in contents.items()}
+    marker = dumps_json({"kind": kind, "files": sorted(contents), "sha256": digests,
+                         "petal": petal_version}).encode("utf-8")
+    targets = {**contents, MARKER: marker}
+    record = _read_record(folder)
+    foreign = _foreign_files(folder, targets, record)
+    if foreign:
+        changed = record is not None and foreign[0] in record["files"]
+        why = ("was changed since Petal wrote it" if changed else
+               "was not written by Petal (it is not in this user's record of the folder)")
+        more = (f" (and {len(foreign) - 1} more: {', '.join(map(one_line, foreign[1:4]))}"
+                f"{', …' if len(foreign) > 4 else ''})" if len(foreign) > 1 else "")
+        raise DesignError(f"{one_line(str(folder / foreign[0]))}: exists and {why}{more}; "
+                          "move it away first (Petal never overwrites a file it did not write, "
+                          "even with --force)")
+    st = os.stat(folder)
+    state = {"folder": os.path.realpath(folder), "folder_id": [st.st_dev, st.st_ino],
+             "kind": kind, "petal": petal_version,
+             "files": dict(record["files"]) if record else {},
+             "pending": {name: hashlib.sha256(data).hexdigest()
+                         for name, data in targets.items()}}
+    _write_record(folder, state)
+    written = []
+    for name, data in contents.items():
+        written.append(atomic_write_bytes(folder / name, data))
+    for name, entry in list(state["files"].items()):
+        if name in targets:
+            continue
+        if not _written_by_petal(_file_facts(folder / name), name, record):
+            del state["files"][name]       # changed or removed since: no longer Petal's
+        elif isinstance(entry, dict) and entry.get("kind") == kind:
+            os.unlink(folder / name)       # this output's own file, written no more
+            del state["files"][name]
+    atomic_write_bytes(folder / MARKER, marker)
+    for name in targets:
+        state["files"][name] = {**(_file_facts(folder / name) or {}), "kind": kind}
+    state["pending"] = {}
+    _write_record(folder, state)
+    _forget_vanished_folders()
     return written

@@ -276,8 +276,8 @@ def _output_arguments(p: argparse.ArgumentParser, output: str, precision: str | 
     p.add_argument("--precision", choices=["double", "float"], default=precision,
                    help=precision_help)
     p.add_argument("--force", action="store_true",
-                   help=f"write into a non-empty DIR that is not a {previous} (only Petal's "
-                        "own files are written)")
+                   help=f"write into a non-empty DIR that is not a {previous} (never over a "
+                        "file Petal did not write)")
 
 
 def _command(sub: argparse._SubParsersAction, func, name: str,
@@ -363,7 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --keep DIR that is not a previous firmware "
-                        "output (only Petal's own files are written)")
+                        "output (never over a file Petal did not write)")
     p.add_argument("--quiet", action="store_true", help="no progress report")
     p = _command(sub, _cmd_resources, "resources",
                  help="flash, RAM, stack, heap and instructions per control call on the "
