@@ -35,7 +35,9 @@ CLI_INTRO = """# Command-line reference
 `petal <command> …`. Exit codes, for every command: **0** success (for `verify` and
 `target-check`: every required check holds), **1** a check failed, **2** bad input or a
 missing tool (one line on stderr naming the key, robot, value or tool, never a traceback;
-nothing half-written on disk). Long runs report progress on stderr (`--quiet` silences it).
+nothing half-written on disk), **3** an internal error (one line naming the command;
+`petal --debug <command> …` prints the traceback as well). Long runs report progress on stderr
+(`--quiet` silences it).
 
 *Generated from `petal/cli.py` by `python scripts/docs.py`; a test checks it is fresh.*
 """
