@@ -111,6 +111,12 @@ class Derivation:
     drift_compensation: ca.Function
     safety: Any = None   # petal.safety.loop.FilteredLaw with [safety] method = "cbf"
 
+    def __getstate__(self) -> dict:
+        """Pickled (a sweep's worker processes) as its CasADi functions, which CasADi
+        serialises; the cached dense P and R expressions stay behind (an SX pickles only inside
+        a CasADi context) and are rebuilt on first use."""
+        return {k: v for k, v in self.__dict__.items() if k != "_dense"}
+
     @cached_property
     def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
         n = self.design.n_robots

@@ -190,3 +190,36 @@ def test_runs_on_lanes_give_the_table_of_runs_one_by_one(sweep_dir, tmp_path, mo
     assert not lane_calls
     assert tables_equal(again.table, on_lanes.table)
     assert tables_equal(one_by_one.table, on_lanes.table)
+
+
+def test_a_safety_design_sweeps_on_two_workers_to_its_one_worker_table(tmp_path, capsys):
+    """Issue 25 (1): a [safety] design's derivation holds CasADi SX symbols, which do not
+    pickle; a sweep on several workers crashed before any run (exit 1)."""
+    cbf = small_design(safety={"method": "cbf"})
+    source = dict(cbf.source)
+    source["sweep"] = {"runs": 3, "seed": 4, "batch": 2,
+                       "vary": {"plant.mass": {"uniform": [-0.1, 0.1]}}}
+    (tmp_path / "cbf.toml").write_text(from_dict(source).to_toml())
+    for design in ("head-on", str(tmp_path / "cbf.toml")):
+        tables = []
+        for workers in ("1", "2"):
+            out = tmp_path / f"{Path(design).stem}-{workers}"
+            code = main(["sweep", design, "--runs", "2" if design == "head-on" else "3",
+                         "--out", str(out), "--workers", workers, "--quiet"])
+            assert code == 0, capsys.readouterr().err
+            tables.append(pq.read_table(out / "runs.parquet"))
+        assert tables[0].num_rows in (2, 3) and "check:barrier" in tables[0].column_names
+        assert tables_equal(*tables)
+
+
+def test_every_preset_pickles_after_its_derivation():
+    import pickle
+
+    from petal.design import preset_names
+
+    for name in preset_names():
+        design = load(name)
+        design.summary()
+        assert design.symbolic.P.size_out(0)   # caches the dense SX of P and R
+        again = pickle.loads(pickle.dumps(design))
+        assert again.controller.size_out(0) == design.controller.size_out(0)

@@ -68,6 +68,12 @@ class FilteredLaw:
                                       ["U"])
         self.nominal: ca.Function | None = None
 
+    def __getstate__(self) -> dict:
+        """Pickled (a sweep's worker processes) as its CasADi functions, which CasADi
+        serialises, without the SX symbols the law was built from (an SX pickles only inside
+        a CasADi context): an unpickled law evaluates but builds no new expression."""
+        return {**self.__dict__, "inputs": None}
+
     def nominal_acceleration(self, G: ca.SX) -> ca.SX:
         """a_nom = Φ_M⁻¹ G (2n, robot order) of the law's G (2n, Z order)."""
         n = self.design.n_robots
@@ -75,6 +81,9 @@ class FilteredLaw:
 
     def torques(self, G: ca.SX) -> ca.SX:
         """U of the filtered law for the law's G (an SX expression of the inputs)."""
+        if self.inputs is None:
+            raise RuntimeError("FilteredLaw.torques: an unpickled law builds no expression "
+                               "(derive the design again)")
         a_nom = self.nominal_acceleration(G)
         if self.nominal is None:
             self.nominal = ca.Function("nominal_acceleration", self.inputs, [a_nom],
