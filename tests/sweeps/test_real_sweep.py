@@ -223,3 +223,19 @@ def test_every_preset_pickles_after_its_derivation():
         assert design.symbolic.P.size_out(0)   # caches the dense SX of P and R
         again = pickle.loads(pickle.dumps(design))
         assert again.controller.size_out(0) == design.controller.size_out(0)
+
+
+@pytest.mark.parametrize("damage", ["garbage runs.parquet", "sweep.json a list"])
+def test_a_damaged_sweep_folder_is_exit_2_with_one_line(sweep_dir, tmp_path, capsys, damage):
+    """Issue 25 D at the command line: one line naming the file, exit 2, no traceback."""
+    import shutil
+
+    design_file, out, _ = sweep_dir
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    damaged = copy / ("runs.parquet" if damage.startswith("garbage") else "sweep.json")
+    damaged.write_bytes(os.urandom(300) if damage.startswith("garbage") else b"[]")
+    assert main(["sweep", str(design_file), "--out", str(copy), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"petal: error: {damaged}: ") and err.count("\n") == 1
+    assert "Traceback" not in err

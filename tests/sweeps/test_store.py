@@ -74,9 +74,9 @@ def test_duplicate_rows_from_a_crash_mid_compaction_are_dropped(tmp_path, refere
     table = reference.table
     store = SweepStore(tmp_path / "s")
     (tmp_path / "s" / "runs.parquet").unlink()
-    import pyarrow.parquet as pq
-
-    pq.write_table(table.slice(0, 60), store.batches / "runs-0000000-0000059-00060.parquet")
-    pq.write_table(table.slice(40, 60), store.batches / "runs-0000040-0000099-00060.parquet")
+    store.open(manifest_for(make_design(), spec(), 100), resume=True)
+    store.write_table(store.batches / "runs-0000000-0000059-00060.parquet", table.slice(0, 60))
+    store.write_table(store.batches / "runs-0000040-0000099-00060.parquet", table.slice(40, 60))
+    store.close()
     again = sweep(tmp_path / "s")
     assert again.computed == 0 and tables_equal(again.table, table)

@@ -25,7 +25,8 @@ from .._io import atomic_write_text
 from ..errors import DesignError
 from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from .executors import check_dask_address, check_workers, make_executor
-from .store import SweepStore, manifest_for, pyarrow_modules
+from .sampling import draw_run_inputs
+from .store import SweepStore, input_columns, manifest_for, pyarrow_modules
 from .summary import exit_code, summarize
 from .worker import SweepContext, apply_design_overrides
 
@@ -146,7 +147,8 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     check_values(context)
     store = SweepStore(out)
     try:
-        store.open(manifest_for(design, spec, n), resume=resume)
+        store.open(manifest_for(design, spec, n), resume=resume,
+                   inputs=input_columns(draw_run_inputs(design, spec, 0).columns()))
         done = store.done_runs()
         missing = [i for i in range(n) if i not in done]
         if missing and run_function is None:

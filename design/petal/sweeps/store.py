@@ -7,6 +7,12 @@ in flight. When every run is done the batches are merged into ``runs.parquet`` (
 one row per run) and removed. ``sweep.json`` holds the design's source, the sweep spec, N and
 the Petal version; a sweep resumes in a folder only when they match.
 
+What a resume keeps is checked, not believed: every table file carries the sha256 of its
+content and of the sweep's identity (:func:`table_digest`, in its Parquet metadata), its
+columns must be the sweep's (types included), its runs distinct, inside 0..N−1 and the ones
+its file name says, and the merged table exactly runs 0..N−1. A damaged, edited or foreign file
+is one :class:`DesignError` naming it (exit 2), never a traceback, never a row taken as done.
+
 Columns, in order: ``run``, ``seed``, the varied design keys (sorted), the plant errors
 ``plant.<parameter>[j]`` (robot j, 0-based), ``initial.min_distance``, ``passed``, the figures
 (sorted by name, float, NaN for None) and ``check:<name>`` (sorted, bool; null where a run did
@@ -15,22 +21,29 @@ not report the check).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
 import re
+import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .._escape import one_line, short_repr
 from .._io import atomic_write_bytes, atomic_write_text
 from .._version import __version__
 from ..errors import DesignError
-from .config import SweepSpec
+from .config import MAX_RUNS, SweepSpec
 from .worker import RunRecord
 
-FORMAT = 1
+FORMAT = 2
+"""Version of the folder's layout (2: tables carry their digest)."""
 MANIFEST = "sweep.json"
+LOCK = ".lock"
+DIGEST_KEY = b"petal.sweep.sha256"
+"""Parquet metadata key of a table file's :func:`table_digest`."""
 TABLE = "runs.parquet"
 BATCHES = "batches"
 COMPACT_EVERY = 400       # batch files merged into one while sweeping (fewer, larger files)
@@ -46,6 +59,28 @@ def pyarrow_modules():
     except ImportError:
         raise DesignError("petal sweep needs pyarrow: pip install 'petal[sweep]'") from None
     return pa, pq, pc
+
+
+def _check_manifest(data: Any, path: Path) -> dict:
+    """``data`` if it has the shape of a ``sweep.json``, else a DesignError naming ``path``."""
+    if not isinstance(data, dict):
+        raise DesignError(f"{path}: not a sweep manifest (expected a JSON object)")
+    if data.get("format") != FORMAT:
+        raise DesignError(f"{path}: not a sweep folder of this Petal "
+                          f"(format {short_repr(data.get('format'))})")
+    kinds = {str: "a string", int: "an integer", dict: "an object"}
+    fields = {"petal": str, "design": str, "runs": int, "spec": dict, "source": dict,
+              "spec.runs": int, "spec.seed": int, "spec.batch": int, "spec.vary": dict,
+              "spec.require": dict}
+    for key, kind in fields.items():
+        section, _, name = key.rpartition(".")
+        value = (data[section] if section else data).get(name)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise DesignError(f"{path}: not a sweep manifest ({key}: expected {kinds[kind]}, "
+                              f"got {short_repr(value)})")
+    if not 1 <= data["runs"] <= MAX_RUNS:
+        raise DesignError(f"{path}: not a sweep manifest (runs: {data['runs']})")
+    return data
 
 
 def manifest_for(design, spec: SweepSpec, runs: int) -> dict:
@@ -64,11 +99,14 @@ def identity(manifest: dict) -> dict:
             "vary": spec["vary"], "design": source}
 
 
+def identity_digest(manifest: dict) -> str:
+    """sha256 of :func:`identity`: what every table file of the sweep is tied to."""
+    return hashlib.sha256(json.dumps(identity(manifest), sort_keys=True).encode()).hexdigest()
+
+
 def check_same_sweep(stored: dict, wanted: dict, directory: Path) -> None:
     """Refuse (DesignError) to mix two different sweeps in one folder."""
-    if stored.get("format") != FORMAT:
-        raise DesignError(f"{directory / MANIFEST}: not a sweep folder of this Petal "
-                          f"(format {stored.get('format')!r})")
+    _check_manifest(stored, directory / MANIFEST)
     difference = _first_difference(identity(stored), identity(wanted))
     if difference is not None:
         key, there, here = difference
@@ -86,23 +124,31 @@ class SweepStore:
         self.manifest_path = self.directory / MANIFEST
         self._lock = None
         self._written: list[Path] = []
+        self._identity = ""
+        self._runs = 0
+        self._inputs: tuple[tuple[str, Any], ...] = ()
 
     def read_manifest(self) -> dict | None:
-        if not self.manifest_path.exists():
+        """The folder's ``sweep.json`` (None without one), checked for shape."""
+        if not os.path.lexists(self.manifest_path):
             return None
         try:
-            return json.loads(self.manifest_path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise DesignError(f"{self.manifest_path}: unreadable ({exc})") from None
+            data = json.loads(_read_regular(self.manifest_path, 1 << 26).decode("utf-8"))
+        except (ValueError, RecursionError) as exc:
+            raise DesignError(f"{self.manifest_path}: unreadable ({one_line(str(exc))})") from None
+        return _check_manifest(data, self.manifest_path)
 
-    def open(self, manifest: dict, *, resume: bool) -> None:
+    def open(self, manifest: dict, *, resume: bool,
+             inputs: Sequence[tuple[str, Any]] = ()) -> None:
         """Take the folder for this sweep: create it and its manifest (a new folder or an empty
         one: Petal never writes over files it did not write), or check that the manifest there
-        is this sweep's (``resume``); lock it against a second sweep meanwhile."""
+        is this sweep's (``resume``); lock it against a second sweep meanwhile. ``inputs`` are
+        the (name, pyarrow type) of the table's input columns (:func:`input_columns`), which
+        every table file read back must have."""
         if self.directory.exists() and not self.directory.is_dir():
             raise DesignError(f"{self.directory}: exists and is not a folder")
-        fresh = not self.manifest_path.exists()
-        if fresh and self.directory.is_dir() and any(p.name != ".lock"
+        fresh = not os.path.lexists(self.manifest_path)
+        if fresh and self.directory.is_dir() and any(p.name != LOCK
                                                        for p in self.directory.iterdir()):
             raise DesignError(f"{self.directory}: folder is not empty and is not a sweep folder "
                               f"(no {MANIFEST}); use another --out folder")
@@ -113,20 +159,32 @@ class SweepStore:
         except BaseException:
             self.close()
             raise
+        self._identity, self._runs = identity_digest(manifest), manifest["runs"]
+        self._inputs = tuple(inputs)
 
     def _check_or_create(self, manifest: dict, resume: bool) -> None:
         stored = self.read_manifest()
         if stored is None:
-            self.batches.mkdir(exist_ok=True)
+            self._batches_folder()
             atomic_write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")
             return
         if not resume:
             raise DesignError(f"{self.directory}: already holds a sweep; resume it or use "
                               "another --out folder")
         check_same_sweep(stored, manifest, self.directory)
-        self.batches.mkdir(exist_ok=True)
+        self._batches_folder()
         if stored != manifest:   # same sweep, new [sweep] require/batch: keep the latest
             atomic_write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")
+
+    def _batches_folder(self) -> None:
+        """``batches/``, a real folder of this user (not a link to one elsewhere)."""
+        try:
+            os.mkdir(self.batches)
+        except FileExistsError:
+            st = os.lstat(self.batches)
+            if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.getuid():
+                raise DesignError(f"{self.batches}: not a folder of yours (a symbolic link?); "
+                                  "use another --out folder") from None
 
     def lock_identity(self) -> tuple[int, int, int] | None:
         """(fd, st_dev, st_ino) of the held lock, for forked workers to close their copy (so
@@ -146,7 +204,19 @@ class SweepStore:
             import fcntl
         except ImportError:       # no advisory locks on this platform
             return
-        handle = open(self.directory / ".lock", "a")  # held while sweeping
+        path = self.directory / LOCK
+        try:   # a link planted as DIR/.lock is not followed, its target not created
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC
+                         | getattr(os, "O_NOFOLLOW", 0), 0o600)
+        except OSError as exc:
+            raise DesignError(f"{path}: cannot open the sweep's lock ({exc.strerror}; a "
+                              "symbolic link?); remove it or use another --out folder") from None
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
+            os.close(fd)
+            raise DesignError(f"{path}: not a regular file of yours; remove it or use another "
+                              "--out folder")
+        handle = os.fdopen(fd, "r+")  # held while sweeping
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -161,18 +231,40 @@ class SweepStore:
         return sorted(p for p in self.batches.iterdir() if _PART.match(p.name))
 
     def done_runs(self) -> set[int]:
-        """Run indices already on disk (the merged table and the batch files)."""
-        _, pq, _ = pyarrow_modules()
+        """Run indices already on disk (the merged table and the batch files), each file
+        checked (:meth:`read`)."""
         done: set[int] = set()
-        if self.table_path.exists():
-            done.update(pq.read_table(self.table_path, columns=["run"])["run"].to_pylist())
-        for path in self.parts():
-            first, last, count = (int(g) for g in _PART.match(path.name).groups())
-            if count == last - first + 1:
-                done.update(range(first, last + 1))
-            else:
-                done.update(pq.read_table(path, columns=["run"])["run"].to_pylist())
+        for table in self._tables():
+            done.update(table["run"].to_pylist())
         return done
+
+    def _tables(self) -> list:
+        """The checked tables of the folder: ``runs.parquet`` (if there) and every batch."""
+        tables = [self.read(self.table_path)] if os.path.lexists(self.table_path) else []
+        return tables + [self.read(p) for p in self.parts()]
+
+    def read(self, path: Path):
+        """The table in ``path`` after checking it is this sweep's, whole and unedited (module
+        docstring); a DesignError naming the file otherwise."""
+        pa, pq, _ = pyarrow_modules()
+        try:
+            table = pq.read_table(pa.BufferReader(_read_regular(path)))
+        except DesignError:
+            raise
+        except (OSError, ValueError, pa.lib.ArrowException) as exc:
+            raise DesignError(_damaged(path, f"not a readable Parquet table: "
+                                             f"{one_line(str(exc))[:200]}")) from None
+        metadata = table.schema.metadata or {}
+        recorded = metadata.get(DIGEST_KEY, b"").decode("ascii", "replace")
+        problem = _schema_problem(table, self._inputs)
+        if problem is None and recorded != table_digest(table, self._identity):
+            problem = ("its content is not what this sweep wrote (edited, or from another "
+                       "sweep: its digest does not match)")
+        if problem is None:
+            problem = _runs_problem(table["run"].to_numpy(), self._runs, path)
+        if problem is not None:
+            raise DesignError(_damaged(path, problem))
+        return table.replace_schema_metadata(None)
 
     def write_batch(self, records: Sequence[RunRecord]) -> Path:
         """One finished batch, atomically; every :data:`COMPACT_EVERY` batches the ones this
@@ -183,52 +275,67 @@ class SweepStore:
         if len(self._written) >= COMPACT_EVERY:
             _, pq, _ = pyarrow_modules()
             parts, self._written = self._written, []
-            merged = self._write_part(canonical(pq.read_table(p) for p in parts))
+            merged = self._write_part(canonical(self.read(p) for p in parts))
             for part in parts:
                 if part != merged:
                     part.unlink(missing_ok=True)
         return path
 
     def _write_part(self, table) -> Path:
-        pa, pq, _ = pyarrow_modules()
         runs = table["run"].to_numpy()
         path = self.batches / (f"runs-{runs.min():07d}-{runs.max():07d}-{len(runs):05d}"
                                ".parquet")
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        atomic_write_bytes(path, sink.getvalue().to_pybytes())
+        self.write_table(path, table)
         return path
+
+    def write_table(self, path: Path, table) -> None:
+        """``table`` into ``path`` atomically, with its digest in the Parquet metadata."""
+        pa, pq, _ = pyarrow_modules()
+        digest = table_digest(table, self._identity).encode("ascii")
+        sink = pa.BufferOutputStream()
+        pq.write_table(table.replace_schema_metadata({DIGEST_KEY: digest}), sink)
+        atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
     def merge(self):
         """Merge the batch files into ``runs.parquet`` (sorted by run, one row per run), remove
-        them, and return the table."""
-        pa, pq, _ = pyarrow_modules()
+        them, and return the table; a DesignError when the runs on disk are not exactly
+        0..N−1."""
         parts = self.parts()
-        tables = ([pq.read_table(self.table_path)] if self.table_path.exists() else [])
-        if not parts and tables:
-            return tables[0]
-        tables += [pq.read_table(p) for p in parts]
-        table = canonical(tables)
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        atomic_write_bytes(self.table_path, sink.getvalue().to_pybytes())
+        tables = self._tables()
+        table = canonical(tables) if tables else None
+        runs = table["run"].to_numpy() if table is not None else []
+        if len(runs) != self._runs:
+            where = self.table_path if not parts else self.batches
+            held = set(runs.tolist()) if len(runs) else set()
+            missing = next(i for i in range(self._runs) if i not in held)
+            raise DesignError(_damaged(where, f"run {missing} is missing from the "
+                                              f"{len(runs)} of {self._runs} runs there"))
+        if not parts and len(tables) == 1:
+            return table
+        self.write_table(self.table_path, table)
         for path in parts:
             path.unlink(missing_ok=True)
         return table
+
+
+def input_columns(columns: dict[str, Any]) -> list[tuple[str, Any]]:
+    """(name, pyarrow type) of the input columns of a run's ``columns``
+    (:meth:`petal.sweeps.sampling.RunInputs.columns`): every run of a sweep has these."""
+    pa, _, _ = pyarrow_modules()
+    return [(key, pa.int64() if key in ("run", "seed") else
+             pa.float64() if key.startswith(("plant.", "initial.")) else pa.array([value]).type)
+            for key, value in columns.items()]
 
 
 def records_to_table(records: Sequence[RunRecord]):
     """A pyarrow Table from run records, columns in the module docstring's order."""
     pa, _, _ = pyarrow_modules()
     records = sorted(records, key=lambda r: r.columns["run"])
-    inputs = list(records[0].columns)
     figures = sorted({k for r in records for k in r.figures})
     checks = sorted({k for r in records for k in r.checks})
     arrays: dict[str, Any] = {}
-    for key in inputs:
+    for key, kind in input_columns(records[0].columns):
         values = [r.columns[key] for r in records]
-        kind = (pa.int64() if key in ("run", "seed") else
-                pa.float64() if key.startswith(("plant.", "initial.")) else None)
         arrays[key] = pa.array(values, type=kind)
     arrays["passed"] = pa.array([r.passed for r in records], type=pa.bool_())
     for key in figures:
@@ -260,6 +367,93 @@ def canonical(tables: Iterable):
             index = table.column_names.index(name)
             table = table.set_column(index, name, pc.fill_null(column, math.nan))
     return table.combine_chunks()
+
+
+def table_digest(table, identity: str) -> str:
+    """sha256 of a sweep table's content (names, types, validity and values of its columns,
+    in order) and of the sweep's :func:`identity_digest`: an edited cell, a dropped, added or
+    moved row or a table of another sweep gives another digest."""
+    pa, _, pc = pyarrow_modules()
+    import numpy as np
+
+    h = hashlib.sha256(identity.encode("ascii") + b"\0" + str(table.num_rows).encode())
+    for name in table.column_names:
+        column = table[name].combine_chunks()
+        kind = column.type
+        h.update(b"\0" + name.encode("utf-8", "surrogateescape") + b"\0"
+                 + str(kind).encode() + b"\0")
+        h.update(np.packbits(column.is_null().to_numpy(zero_copy_only=False)).tobytes())
+        if pa.types.is_boolean(kind) or pa.types.is_integer(kind) or pa.types.is_floating(kind):
+            filled = pc.fill_null(column, False if pa.types.is_boolean(kind) else 0)
+            h.update(filled.to_numpy(zero_copy_only=False).tobytes())
+        else:
+            h.update(json.dumps(column.to_pylist(), default=str).encode())
+    return h.hexdigest()
+
+
+def _schema_problem(table, inputs: Sequence[tuple[str, Any]]) -> str | None:
+    """What is wrong with a table's columns for a sweep with these input columns (None: they
+    are right): the inputs in order with their types, ``passed`` (bool), then float figures
+    and bool ``check:`` columns."""
+    pa, _, _ = pyarrow_modules()
+    names = table.column_names
+    if not inputs:      # not known: the columns before "passed", a run column among them
+        given = names[:names.index("passed")] if "passed" in names else names
+        inputs = [(n, pa.int64() if n == "run" else table.schema.field(n).type) for n in given]
+        inputs = inputs if "run" in given else [("run", pa.int64()), *inputs]
+    expected = [*(name for name, _ in inputs), "passed"]
+    if names[:len(expected)] != expected:
+        missing = next((n for n in expected if n not in names), None)
+        return (f"the column {missing!r} is missing" if missing else
+                f"its columns are not the sweep's ({', '.join(names[:len(expected)])})")
+    types = {**dict(inputs), "passed": pa.bool_()}
+    for name in names:
+        want = types.get(name, pa.bool_() if name.startswith("check:") else pa.float64())
+        if not table.schema.field(name).type.equals(want) or (
+                name in types and table[name].null_count):
+            return (f"the column {name!r} is {table.schema.field(name).type}"
+                    f"{' with nulls' if table[name].null_count else ''}, not {want}")
+    return None
+
+
+def _runs_problem(runs, n: int, path: Path) -> str | None:
+    """What is wrong with a table's ``run`` column (distinct runs in 0..n−1, and for a batch
+    file the range and count its name says)."""
+    import numpy as np
+
+    if len(runs) == 0:
+        return "it holds no run"
+    if runs.min() < 0 or runs.max() >= n:
+        return f"it holds run {int(runs.max() if runs.max() >= n else runs.min())}, not one " \
+               f"of this sweep's 0..{n - 1}"
+    unique = np.unique(runs)
+    if len(unique) != len(runs):
+        return "it holds a run twice"
+    match = _PART.match(path.name)
+    if match and tuple(int(g) for g in match.groups()) != (int(runs.min()), int(runs.max()),
+                                                           len(runs)):
+        return "its runs are not the ones its file name says"
+    return None
+
+
+def _damaged(path: Path, problem: str) -> str:
+    return (f"{one_line(str(path))}: {problem}; remove it to compute its runs again (or use "
+            "another --out folder)")
+
+
+def _read_regular(path: Path, limit: int = 1 << 34) -> bytes:
+    """The bytes of a regular file of this user (a link is not followed), or a DesignError."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except OSError as exc:
+        raise DesignError(f"{one_line(str(path))}: cannot read ({exc.strerror}; a symbolic "
+                          "link?)") from None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
+        os.close(fd)
+        raise DesignError(f"{one_line(str(path))}: not a regular file of yours")
+    with os.fdopen(fd, "rb") as f:
+        return f.read(limit)
 
 
 def _json_data(value: Any) -> Any:
