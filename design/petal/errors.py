@@ -7,7 +7,9 @@ without a traceback.
 * :class:`DesignError`: a design file, preset, override or argument that Petal refuses;
 * :class:`ToolchainError`: a tool Petal needs (a C compiler, the ARM cross compiler, QEMU) is
   missing or failed;
-* :class:`BuildError`: compiling generated code failed, or a build cache cannot be trusted.
+* :class:`BuildError`: compiling generated code failed, or a build cache cannot be trusted;
+* :class:`WorkerError`: a worker process of a sweep died again and again (killed, e.g. by the
+  out-of-memory killer).
 """
 
 
@@ -26,3 +28,8 @@ class ToolchainError(PetalError):
 class BuildError(PetalError):
     """Compiling or loading generated code failed (compiler errors, a full disk, an untrusted
     cache entry); the message says what and where."""
+
+
+class WorkerError(PetalError):
+    """A sweep's worker processes died while running the same batch of runs, more often than a
+    sweep retries it (:data:`petal.sweeps.executors.MAX_ATTEMPTS`); the message names the runs."""

@@ -170,3 +170,26 @@ def slow_run(design, plant_robots, initial) -> Outcome:
 
     time.sleep(0.02)
     return fake_run(design, plant_robots, initial)
+
+
+KILL_FLAG = "PETAL_TEST_KILL"
+
+
+def killing_run(design, plant_robots, initial) -> Outcome:
+    """fake_run, except that the worker process is killed (SIGKILL, as the out-of-memory killer
+    does) while the file named by $PETAL_TEST_KILL exists: once if it holds "once" (the
+    first worker to get there removes it), every time if it holds "always"."""
+    import os
+    import signal
+
+    flag = os.environ.get(KILL_FLAG)
+    if flag:
+        try:
+            with open(flag) as f:
+                how = f.read()
+            if how == "once":
+                os.unlink(flag)
+            os.kill(os.getpid(), signal.SIGKILL)
+        except FileNotFoundError:
+            pass
+    return fake_run(design, plant_robots, initial)

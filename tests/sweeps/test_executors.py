@@ -97,3 +97,31 @@ def test_an_existing_dask_scheduler_gives_the_same_table(tmp_path, monkeypatch):
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
     with pytest.raises(DesignError, match="--dask tcp://127.0.0.1:9: cannot reach"):
         sweep(tmp_path / "nowhere", dask="tcp://127.0.0.1:9")
+
+
+@pytest.mark.parametrize("how", ["once", "always"])
+def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypatch, capsys,
+                                                              how):
+    """Issue 25 E: SIGKILL of one pool worker was a BrokenProcessPool traceback, exit 1."""
+    from petal.errors import WorkerError
+
+    from .fakes import KILL_FLAG, killing_run
+
+    flag = tmp_path / "kill"
+    flag.write_text(how)
+    monkeypatch.setenv(KILL_FLAG, str(flag))
+    if how == "once":
+        result = sweep(tmp_path / "s", workers=2, run_function=killing_run)
+        assert not flag.exists() and result.computed == 60
+        assert tables_equal(result.table, sweep(tmp_path / "whole", workers=1).table)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("petal sweep: a worker process died")
+        assert "running runs" in lines[0] and "again" in lines[0]
+        return
+    with pytest.raises(WorkerError, match=r"^sweep: a worker process died each of the 3 times "
+                                          r"runs \d+\.\.\d+ were started"):
+        sweep(tmp_path / "s", workers=2, run_function=killing_run)
+    assert capsys.readouterr().err.count("a worker process died") == 2     # two retries
+    flag.unlink()
+    resumed = sweep(tmp_path / "s", workers=2, run_function=killing_run)
+    assert tables_equal(resumed.table, sweep(tmp_path / "whole", workers=1).table)

@@ -6,6 +6,12 @@ in which batches finish differs, and the table is sorted by run. ``start()`` lau
 workers (before any progress bar starts a thread: forked workers must not inherit one);
 ``results()`` yields each finished batch's records as it completes; ``close(abort)`` stops the
 workers and drops the batches not yet started.
+
+A worker process that dies (SIGKILL, as the out-of-memory killer sends) breaks a process pool:
+the batches it and the others were running are run again on a new pool, each at most
+:data:`MAX_ATTEMPTS` times in all, with one line on stderr each time; then the sweep stops with a
+:class:`~petal.errors.WorkerError` naming the runs (the batches finished are kept, so the sweep
+resumes). Dask retries a lost task on its own and reports ``KilledWorker`` when it gives up.
 """
 
 from __future__ import annotations
@@ -16,11 +22,14 @@ import re
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from ..errors import DesignError
+from ..errors import DesignError, WorkerError
 from .worker import RunRecord, SweepContext, install_context, run_batch, run_installed_batch
 
 Batch = Sequence[int]
 DASK_CONNECT_TIMEOUT = "10s"
+MAX_ATTEMPTS = 3
+"""How many times a batch is started before a sweep gives up on it (its worker killed each
+time)."""
 _ADDRESS = re.compile(r"^([a-z][a-z0-9+.-]*://\S+|[A-Za-z0-9_.\-\[\]:]+:\d+)$")
 
 
@@ -64,13 +73,15 @@ class ProcessExecutor:
     queued at a time."""
 
     def __init__(self, context: SweepContext, batches: Sequence[Batch], workers: int,
-                 inherited_lock: tuple[int, int, int] | None = None):
+                 inherited_lock: tuple[int, int, int] | None = None, warn=None):
         self.blob = context.pickled()
         self.inherited_lock = inherited_lock
         self.pending = list(reversed(batches))
         self.workers = workers
         self.pool = None
         self.running: dict = {}
+        self.attempts: dict[tuple[int, ...], int] = {}
+        self.warn = warn or _stderr
 
     def start(self) -> None:
         from concurrent.futures import ProcessPoolExecutor
@@ -80,19 +91,60 @@ class ProcessExecutor:
         self._fill()
 
     def _fill(self) -> None:
+        from concurrent.futures.process import BrokenProcessPool
+
         while self.pending and len(self.running) < 2 * self.workers:
-            batch = self.pending.pop()
-            self.running[self.pool.submit(run_installed_batch, batch)] = batch
+            batch = self.pending[-1]
+            key = tuple(batch)
+            attempt = self.attempts.get(key, 0) + 1
+            if attempt > MAX_ATTEMPTS:
+                raise _given_up(batch)
+            self.attempts[key] = attempt
+            try:
+                future = self.pool.submit(run_installed_batch, batch)
+            except BrokenProcessPool:
+                return                 # the pool broke meanwhile: results() starts another
+            self.running[future] = self.pending.pop()
 
     def results(self) -> Iterator[list[RunRecord]]:
         from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
 
-        while self.running:
+        while self.running or self.pending:
+            if not self.running:
+                self._restart([])
+                continue
             done, _ = wait(self.running, return_when=FIRST_COMPLETED)
+            if any(isinstance(f.exception(), BrokenProcessPool) for f in done):
+                self.pool.shutdown(wait=True, cancel_futures=True)   # every future is done
+                running, self.running = self.running, {}
+                lost = [b for f, b in running.items()
+                        if isinstance(f.exception(), BrokenProcessPool)]
+                for future, batch in running.items():
+                    if not isinstance(future.exception(), BrokenProcessPool):
+                        yield _batch_result(future, batch)   # finished before the break
+                self._restart(lost)
+                continue
             for future in done:
                 records = _batch_result(future, self.running.pop(future))
                 self._fill()
                 yield records
+
+    def _restart(self, lost: list[Batch]) -> None:
+        """A new pool for the batches a dead worker took with it (run first), then the rest."""
+        from concurrent.futures import ProcessPoolExecutor
+
+        exhausted = [b for b in lost if self.attempts.get(tuple(b), 0) >= MAX_ATTEMPTS]
+        if exhausted:
+            raise _given_up(exhausted[0])
+        if lost:
+            self.warn(f"petal sweep: a worker process died (killed, e.g. by the out-of-memory "
+                      f"killer?); running runs {', '.join(_runs(b) for b in lost)} again")
+        self.pending.extend(reversed(lost))
+        self.pool.shutdown(wait=True, cancel_futures=True)
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, initializer=install_context,
+                                        initargs=(self.blob, self.inherited_lock))
+        self._fill()
 
     def close(self, abort: bool = False) -> None:
         if self.pool is not None:
@@ -145,11 +197,18 @@ class DaskExecutor:
         return futures
 
     def results(self) -> Iterator[list[RunRecord]]:
-        from dask.distributed import as_completed
+        from dask.distributed import KilledWorker, as_completed
 
         finished = as_completed(self._submit())
         for future in finished:
-            records = _batch_result(future, self.running.pop(future))
+            batch = self.running.pop(future)
+            try:
+                records = _batch_result(future, batch)
+            except KilledWorker:
+                raise WorkerError(f"sweep: Dask workers died each time they ran runs "
+                                  f"{_runs(batch)} (killed, e.g. by the out-of-memory killer?); "
+                                  "the batches finished are kept: run the sweep again to "
+                                  "resume") from None
             for new in self._submit():
                 finished.add(new)
             yield records
@@ -166,14 +225,33 @@ class DaskExecutor:
 
 
 def make_executor(context: SweepContext, batches: Sequence[Batch], *, workers: int,
-                  dask: str | None, inherited_lock: tuple[int, int, int] | None = None):
+                  dask: str | None, inherited_lock: tuple[int, int, int] | None = None,
+                  warn=None):
     """The executor for ``workers`` and ``dask`` (see :func:`petal.sweeps.run_sweep`);
-    ``inherited_lock`` is what forked pool workers close (``SweepStore.lock_identity``)."""
+    ``inherited_lock`` is what forked pool workers close (``SweepStore.lock_identity``);
+    ``warn(line)`` says that a lost batch runs again (default: stderr)."""
     if dask is not None:
         return DaskExecutor(context, batches, workers, dask)
     if workers == 1:
         return SerialExecutor(context, batches)
-    return ProcessExecutor(context, batches, workers, inherited_lock)
+    return ProcessExecutor(context, batches, workers, inherited_lock, warn)
+
+
+def _given_up(batch: Batch) -> WorkerError:
+    return WorkerError(f"sweep: a worker process died each of the {MAX_ATTEMPTS} times runs "
+                       f"{_runs(batch)} were started (killed, e.g. by the out-of-memory "
+                       "killer?); the batches finished are kept: run the sweep again, with "
+                       "fewer --workers, to resume")
+
+
+def _runs(batch: Batch) -> str:
+    return f"{batch[0]}..{batch[-1]}" if len(batch) > 1 else f"{batch[0]}"
+
+
+def _stderr(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr, flush=True)
 
 
 def _batch_result(future: Any, batch: list[int]) -> list[RunRecord]:

@@ -206,7 +206,8 @@ def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], d
     tqdm = _progress_bar_class()
     batches = tail_split(missing, context.spec.batch, 2 if dask else workers)
     executor = make_executor(context, batches, workers=workers, dask=dask,
-                             inherited_lock=store.lock_identity())
+                             inherited_lock=store.lock_identity(),
+                             warn=lambda line: tqdm.write(line, file=sys.stderr))
     label = f"sweep {one_line(str(context.design.name))}"
     aborted = True
     try:
