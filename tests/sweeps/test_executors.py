@@ -125,3 +125,27 @@ def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypa
     flag.unlink()
     resumed = sweep(tmp_path / "s", workers=2, run_function=killing_run)
     assert tables_equal(resumed.table, sweep(tmp_path / "whole", workers=1).table)
+
+
+@pytest.mark.parametrize("hidden, named", [("tqdm", "tqdm"), ("pyarrow.compute", "pyarrow"),
+                                           ("pyarrow.parquet", "pyarrow")])
+def test_a_partial_sweep_extra_is_one_line_before_any_work(tmp_path, monkeypatch, capsys,
+                                                           hidden, named):
+    """Issue 25 (2): pyarrow without tqdm was a traceback mid-run."""
+    from petal.cli import main
+
+    calls = []
+
+    def counting_run(design, plant_robots, initial):
+        calls.append(1)
+        return fake_run(design, plant_robots, initial)
+
+    monkeypatch.setitem(sys.modules, hidden, None)
+    with pytest.raises(DesignError, match=rf"^petal sweep needs {named}.*: pip install "
+                                          r"'petal\[sweep\]'$"):
+        sweep(tmp_path / "s", workers=1, run_function=counting_run)
+    assert calls == [] and not (tmp_path / "s").exists()
+    assert main(["sweep", "sarkar-kar-3x3", "--runs", "2", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'petal[sweep]'" in err
+    assert not (tmp_path / "c").exists()

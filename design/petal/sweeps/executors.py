@@ -166,10 +166,7 @@ class DaskExecutor:
         self.running: dict = {}
 
     def start(self) -> None:
-        try:
-            from dask.distributed import Client, LocalCluster
-        except ImportError:
-            raise DesignError("--dask needs dask.distributed: pip install 'petal[dask]'") from None
+        Client, LocalCluster = dask_distributed().Client, dask_distributed().LocalCluster
         if self.address == "local":
             self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
                                         processes=True, dashboard_address=None,
@@ -222,6 +219,15 @@ class DaskExecutor:
         if self.cluster is not None:
             self.cluster.close()
             self.cluster = None
+
+
+def dask_distributed():
+    """The ``dask.distributed`` module, or a DesignError saying what to install."""
+    try:
+        import dask.distributed
+    except ImportError:
+        raise DesignError("--dask needs dask.distributed: pip install 'petal[dask]'") from None
+    return dask.distributed
 
 
 def make_executor(context: SweepContext, batches: Sequence[Batch], *, workers: int,

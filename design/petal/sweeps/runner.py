@@ -24,7 +24,7 @@ from .._escape import one_line
 from .._io import atomic_write_text
 from ..errors import DesignError
 from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
-from .executors import check_dask_address, check_workers, make_executor
+from .executors import check_dask_address, check_workers, dask_distributed, make_executor
 from .sampling import draw_run_inputs
 from .store import SweepStore, input_columns, manifest_for, pyarrow_modules
 from .summary import exit_code, summarize
@@ -142,7 +142,7 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     n = check_count(spec.runs if runs is None else runs, "--runs", MAX_RUNS)
     workers = check_workers(workers)
     dask = check_dask_address(dask)
-    pyarrow_modules()
+    check_extras(dask)
     context = SweepContext(design, spec, run_function, override_function)
     check_values(context)
     store = SweepStore(out)
@@ -220,6 +220,19 @@ def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], d
         aborted = False
     finally:
         executor.close(abort=aborted)
+
+
+def check_extras(dask: str | None) -> None:
+    """Import every optional module a sweep uses before any work, so that a partial install
+    (pyarrow without tqdm, say) is one line naming the extra, not a traceback mid-run."""
+    pyarrow_modules()
+    try:
+        import tqdm  # noqa: F401
+    except ImportError:
+        raise DesignError("petal sweep needs tqdm (its progress bar): pip install "
+                          "'petal[sweep]'") from None
+    if dask is not None:
+        dask_distributed()
 
 
 def _progress_bar_class():
