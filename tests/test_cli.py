@@ -64,6 +64,14 @@ BAD = {
                                       "\"__import__('os').system('touch x')\""),
                   r"trajectory.centroid\[1\]: name '__import__' is not allowed"),
     "not toml": (lambda s: "this is [not toml", "not valid TOML"),
+    # issue 25 (3): [""] read as the top level again, ["a.b"] as a section never read
+    "empty section": (lambda s: s + '\n[""]\nname = "x"\n',
+                      "'': unknown section in the top level"),
+    "empty key": (lambda s: s.replace("delta = 1.0", 'delta = 1.0\n"" = 2.0'),
+                  r"gains.'': unknown key in \[gains\]"),
+    "empty subsection": (lambda s: s + '\n[gains.""]\n', r"gains.'': unknown section"),
+    "quoted dotted section": (lambda s: s + '\n["simulation.initial"]\nseed = 5\n',
+                              "'simulation.initial': unknown section in the top level"),
 }
 
 

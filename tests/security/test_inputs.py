@@ -60,7 +60,7 @@ BAD = {
     "custom rows as booleans": (SMALL.replace("[topology]\n", '[topology]\ntransform = '
                                               '"custom"\ncustom = {root = [[true, false]]}\n'),
                                 "topology.custom.root"),
-    "empty table name": (SMALL + '\n[""]\nx = 1\n', "unknown key"),
+    "empty table name": (SMALL + '\n[""]\nx = 1\n', "'': unknown section in the top level"),
     "unicode digit in expression": (SMALL.replace('"0.5*t"', '"٣*t"'), "U\\+0663"),
     "infinite trajectory": (SMALL.replace('"0.5*t"', '"exp(100000*t)"'),
                             r"trajectory.centroid\[0\]"),

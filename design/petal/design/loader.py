@@ -156,6 +156,12 @@ def _check_trajectory(trajectory, t_final: float) -> None:
 def _check_keys(data: dict) -> None:
     def walk(table: dict, prefix: str) -> None:
         for key, value in table.items():
+            if not key or "." in key:   # [""] would read as the top level, ["a.b"] as [a.b]
+                where = f"[{prefix}]" if prefix else "the top level"
+                raise DesignError(f"{prefix + '.' if prefix else ''}{one_line(repr(key))[:80]}: "
+                                  f"unknown {'section' if isinstance(value, dict) else 'key'} "
+                                  f"in {where} (a name must be non-empty and without a dot; "
+                                  "write dotted sections as [a.b])")
             dotted = f"{prefix}.{key}" if prefix else key
             if dotted in FREE_TABLES:
                 if not isinstance(value, dict):
