@@ -89,6 +89,7 @@ def load_with_overrides(name: str, overrides: Sequence[str]):
     import tomllib
 
     from .design import from_dict, load, section_table
+    from .design.loader import toml_value_error
 
     design = load(name)
     if not overrides:
@@ -103,6 +104,10 @@ def load_with_overrides(name: str, overrides: Sequence[str]):
             value = tomllib.loads(f"v = {text}")["v"]
         except tomllib.TOMLDecodeError:
             value = text
+        except RecursionError:
+            raise DesignError(f"--set {one_line(key)}: nested too deeply") from None
+        except ValueError as exc:   # an integer of more than 4300 digits
+            raise DesignError(f"--set {one_line(key)}: {toml_value_error(exc)}") from None
         section, _, last = key.rpartition(".")
         section_table(source, section, f"--set {key}")[last] = value
     return from_dict(source)

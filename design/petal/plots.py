@@ -166,10 +166,31 @@ def save(fig, path: str | Path) -> Path:
     return path
 
 
+DRAWN_LIMIT = 1e100
+"""Values beyond ±this (or not finite) are left out of the figures: a run that diverged or
+overflowed would otherwise overflow the axes' limits; its lines stop where it leaves them."""
+
+
+def drawable(run: SimulationResult) -> SimulationResult:
+    """A copy of ``run`` with every recorded value beyond ±:data:`DRAWN_LIMIT` or not finite
+    replaced by NaN (which matplotlib leaves out)."""
+    import dataclasses
+
+    def clean(values):
+        return None if values is None else np.where(np.abs(values) <= DRAWN_LIMIT, values,
+                                                    np.nan)
+
+    names = ("X", "Xdot", "theta", "thetadot", "U", "e", "edot", "s", "potential",
+             "potential_rate", "U_samples")
+    with np.errstate(invalid="ignore"):
+        return dataclasses.replace(run, **{k: clean(getattr(run, k)) for k in names})
+
+
 def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
     """Save every figure as PNG in ``folder``; returns the paths."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    run = drawable(run)
     out = []
     for name, fn in (("trajectories", trajectories), ("shape_errors", shape_errors),
                      ("lyapunov", lyapunov), ("torques", torques)):

@@ -12,6 +12,7 @@ the nonholonomic constraint d θ̇ = −sθ ẋ + cθ ẏ then holds by construc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -59,6 +60,14 @@ class RobotParams:
         if self.J <= 0:
             raise DesignError(f"{who}: J = I − m d² = {self.J:.6g} must be > 0 "
                               f"(inertia {self.inertia}, mass {self.mass}, offset {self.offset})")
+        # B(θ) and B(θ)⁻¹ are built from these; a product of tiny or huge parameters can
+        # underflow to 0 or overflow (1e-200 · 1e-200), which no double model survives
+        products = {"m r": self.mass * self.wheel_radius, "d R": self.offset * self.axle,
+                    "J r": self.J * self.wheel_radius}
+        for name, value in products.items():
+            if not (math.isfinite(value) and value != 0 and math.isfinite(1 / value)):
+                raise DesignError(f"{who}: {name} = {value:g} is not a usable double (the "
+                                  "parameters are too small or too large for B(θ) and B(θ)⁻¹)")
         return self
 
     def perturbed(self, relative: dict[str, float], signs: dict[str, float]) -> RobotParams:

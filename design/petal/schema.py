@@ -110,6 +110,7 @@ MAX_ROBOT_PARAMETER = 1e6
 MAX_SEED = 2**63 - 1
 MAX_DELAY_PERIODS = 10_000
 MAX_UNCERTAINTY = 0.9
+MAX_CONTROL_PERIOD = 1e6      # s (about 12 days): a period is at most t_final anyway
 
 
 def _relative(name: str) -> Key:
@@ -182,7 +183,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "constraint-exact", "wheel-axis", "six-state"),
         "control_period": number(0.0, "s", "T: 0 evaluates the controller at every RK4 stage "
                                  "(continuous); T > 0 samples it every T and holds its torque "
-                                 "(ZOH) while RK4 integrates at dt; dt must divide T", low=0.0),
+                                 "(ZOH) while RK4 integrates at dt; dt must divide T, T at most "
+                                 "t_final", low=0.0, high=MAX_CONTROL_PERIOD),
     },
     "simulation.sensing": {
         "position_noise": number(0.0, "m", "std of the Gaussian error on each measured "

@@ -7,8 +7,10 @@ All validation happens here, so every later stage can trust its input; errors ar
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import json
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,17 @@ def load(name_or_path: str | Path) -> Design:
         raise DesignError(f"{origin}: not valid TOML: {one_line(str(exc))}") from None
     except RecursionError:   # tomllib recurses on nested arrays and inline tables
         raise DesignError(f"{origin}: not valid TOML: nested too deeply") from None
+    except ValueError as exc:   # an integer of more than sys.get_int_max_str_digits() digits
+        raise DesignError(f"{origin}: not valid TOML: {toml_value_error(exc)}") from None
     return from_dict(data)
+
+
+def toml_value_error(exc: ValueError) -> str:
+    """The reason of a ValueError that ``tomllib`` lets through, for a one-line message."""
+    text = str(exc)
+    if "integer string conversion" in text:
+        return f"an integer of more than {sys.get_int_max_str_digits()} digits"
+    return one_line(text)[:160]
 
 
 def _read(name_or_path: str | Path) -> tuple[str, str]:
@@ -70,6 +82,7 @@ def from_dict(data: dict) -> Design:
     """Build a :class:`Design` from the parsed content of a design file."""
     if not isinstance(data, dict):
         raise DesignError("design: expected a table of sections")
+    _check_plain_values(data)
     _check_keys(data)
     top = values.section_values(data, "")
     name = values.text(top["name"], "name", values.entry("name"), allow_newlines=False)
@@ -151,6 +164,27 @@ def _check_trajectory(trajectory, t_final: float) -> None:
             if bad.any():
                 raise DesignError(f"{where}: derivative {order} of {e.text[:60]!r} is not "
                                   f"finite at t = {times[np.argmax(bad)]:.6g}")
+
+
+def _check_plain_values(data: dict) -> None:
+    """Refuse, anywhere in the data, a value no design key takes: a TOML date or time, or an
+    integer outside the 64-bit range the TOML standard sets (Python reads any size, and one of
+    over 4300 digits cannot even be printed)."""
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:
+        where, value = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
+        elif isinstance(value, datetime.date | datetime.time):
+            raise DesignError(f"{one_line(where)[:100]}: a TOML date or time "
+                              f"({value.isoformat()[:40]}) is not a value of any design key; "
+                              "write a number or a string")
+        elif isinstance(value, int) and not isinstance(value, bool) and not (
+                -2**63 <= value < 2**63):
+            raise DesignError(f"{one_line(where)[:100]}: an integer beyond the 64-bit range of "
+                              f"TOML (±2⁶³, {value.bit_length()} bits)")
 
 
 def _check_keys(data: dict) -> None:

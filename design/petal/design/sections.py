@@ -104,10 +104,10 @@ def simulation(data: dict, n: int, trajectory) -> SimulationSpec:
         raise DesignError(f"simulation.record_every: {rec} is more than the {steps:.0f} steps "
                           "of the run")
     if period > 0:
-        period_steps(period, dt)
         if period > t_final:
             raise DesignError(f"simulation.control_period: {period:g} s is longer than "
                               f"t_final {t_final:g} s")
+        period_steps(period, dt)
     return SimulationSpec(t_final, dt, rec, s["state"],
                           initial(data.get("simulation", {}).get("initial"), n, trajectory),
                           period, _sensing(data, period))

@@ -79,7 +79,10 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         with Phase(f"simulate {one_line(design.name)}: C backend (generate, compile or cached)",
                    progress):
             lib = build(design, plant_robots=robots, state=spec.state)
+        start = x
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
+        if not sum(len(c["X"]) for c in chunks):   # its torque at the start is not finite
+            chunks = [_refused_start(plant, start)]
     else:
         raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
@@ -112,6 +115,15 @@ def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots
                             torque_limits=design.torque_limits,
                             diverged_at=None if diverged is None
                             else float(diverged * record_every * dt))
+
+
+def _refused_start(plant: Plant, x: np.ndarray) -> dict[str, np.ndarray]:
+    """The one record of a run whose compiled controller refused its initial state (a torque
+    that is not finite, ``P_ERR_NONFINITE_OUTPUT``): the start, with U NaN, as the CasADi
+    backend records it (the run has then diverged at its first step)."""
+    outs = [np.array(v, float).reshape(1, -1) for v in plant.output(x)]
+    return {**dict(zip(FIELDS, outs, strict=True)),
+            "U": np.full((1, outs[0].shape[1]), np.nan)}
 
 
 def _diverged_rows(rec: dict, n_steps: int, record_every: int) -> int | None:

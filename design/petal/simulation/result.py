@@ -69,8 +69,9 @@ class SimulationResult:
             if lv.name == name:
                 sl = lv.slice()
                 s = self.s[:, sl]
-                out = {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s,
-                       "V": 0.5 * np.sum(s * s, axis=1)}
+                with np.errstate(over="ignore"):   # V of a diverged run may be inf
+                    V = 0.5 * np.sum(s * s, axis=1)
+                out = {"e": self.e[:, sl], "edot": self.edot[:, sl], "s": s, "V": V}
                 if self.potential is not None:
                     out["Fpot"] = self.potential[:, sl]
                     out["Fpot_dot"] = self.potential_rate[:, sl]

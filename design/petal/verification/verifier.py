@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from dataclasses import asdict
 
+import numpy as np
+
 from ..design import Design, InitialState
 from ..robot import RobotParams
 from ..simulation.closed_loop import simulate
@@ -50,6 +52,7 @@ from .uncertainty import uncertain_run
 from .world import world_frame_checks
 
 
+@np.errstate(over="ignore", invalid="ignore", divide="ignore")   # figures of a diverged run
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
            initial: InitialState | None = None, record: bool = True) -> Report:
