@@ -188,11 +188,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
-    from .verification.envelope import QUANTITIES, envelope
+    from .verification.envelope import QUANTITIES, check_rtol, envelope
 
+    check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    _positive(args.rtol, "--rtol")
     only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
     unknown = [q for q in only if q not in QUANTITIES]
     if unknown:
@@ -331,8 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write max_control_period, min_torque_limit, "
                    "max_position_noise and every trial as JSON")
     p.add_argument("--rtol", type=float, default=0.05,
-                   help="relative bisection tolerance (default 0.05; the period also stops at "
-                        "one dt)")
+                   help="relative bisection tolerance, at least 1e-6 (default 0.05; the period "
+                        "also stops at one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
                    "control_period,torque,noise")
     p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")

@@ -230,3 +230,27 @@ def test_continuous_run_saturates_too():
     run = simulate(d, backend="c")
     assert np.abs(run.U).max() > 5.0 >= np.abs(run.applied_samples()).max()
     assert np.array_equal(simulate(d).X, run.X)
+
+
+@pytest.mark.parametrize("rtol", ["1e-17", "2e-16", "0", "-0.1", "nan", "inf", "1e-7"])
+def test_an_envelope_tolerance_the_bisection_cannot_reach_is_refused(capsys, rtol):
+    """Issue 25 G: below double epsilon the geometric bisection never ended."""
+    assert main(["envelope", "sarkar-kar-3x3", "--rtol", rtol, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("petal: error: --rtol: the bisection tolerance must be a finite "
+                          "number ≥ 1e-06")
+
+
+def test_the_geometric_bisection_ends_between_adjacent_doubles():
+    from petal.verification.envelope import _geometric
+
+    calls = []
+
+    def passes(x):
+        calls.append(x)
+        return x >= 1.0 + 2**-40
+
+    found = _geometric(passes, 1.0, 2.0, 1e-300)   # a tolerance no ratio of doubles reaches
+    assert found == 1.0 + 2**-40 or 1.0 < found < 1.0 + 2**-39
+    assert len(calls) < 200

@@ -27,6 +27,7 @@ from pathlib import Path
 
 from .._io import atomic_write_text, dumps_json
 from ..design import Design
+from ..errors import DesignError
 
 QUANTITIES = ("control_period", "torque", "noise")
 NOISE_START = 1e-3          # m
@@ -113,11 +114,29 @@ class _Search:
         return report
 
 
+MIN_RTOL = 1e-6
+"""The smallest bisection tolerance: about 20 halvings of the ratio per quantity (below double
+precision, 2.2e-16, the geometric bisection could never end)."""
+
+
+def check_rtol(rtol: float, where: str = "rtol") -> float:
+    """``rtol`` if it is a tolerance the bisection can reach, else a DesignError naming
+    ``where``."""
+    if not (isinstance(rtol, int | float) and not isinstance(rtol, bool)
+            and math.isfinite(rtol) and rtol >= MIN_RTOL):
+        raise DesignError(f"{where}: the bisection tolerance must be a finite number ≥ "
+                          f"{MIN_RTOL:g}, got {rtol!r}")
+    return float(rtol)
+
+
 def _geometric(passes, lo_fail: float, hi_pass: float, rtol: float) -> float:
-    """Bisect geometrically between a failing and a passing value; returns the passing end."""
+    """Bisect geometrically between a failing and a passing value; returns the passing end
+    (also when the two are adjacent doubles: nothing lies between them)."""
     fail, ok = lo_fail, hi_pass
     while max(fail, ok) / min(fail, ok) > 1 + rtol:
         mid = math.sqrt(fail * ok)
+        if mid in (fail, ok):
+            break
         if passes(mid):
             ok = mid
         else:
@@ -143,6 +162,7 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
              t_final: float | None = None, progress: bool = True,
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
     """Search the envelope of ``design`` (module docstring)."""
+    rtol = check_rtol(rtol)
     spec = design.simulation
     result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
                       searched=tuple(quantities))
