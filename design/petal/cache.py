@@ -38,7 +38,6 @@ from contextlib import suppress
 from pathlib import Path
 
 from ._escape import is_plain_name, one_line
-from ._io import atomic_write_text, dumps_json
 from .errors import BuildError
 
 MANIFEST = "manifest.json"
@@ -261,8 +260,10 @@ def cached_build(key: str, files: Mapping[str, bytes | str],
             raise BuildError(f"build cache: the build returned {one_line(str(built))}, not a "
                              f"file in {one_line(str(tmp))}")
         library = tmp / built.name
-        atomic_write_text(tmp / MANIFEST, dumps_json(
-            {"library": library.name, "sha256": library_sha256(library)}))
+        with open(tmp / MANIFEST, "x", encoding="utf-8") as f:   # the rename below publishes
+            json.dump({"library": library.name, "sha256": library_sha256(library)}, f)
+            f.flush()
+            os.fsync(f.fileno())
         for _ in range(2):
             try:
                 os.rename(tmp, root / key)

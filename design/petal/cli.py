@@ -83,34 +83,10 @@ def _simulation_args(p: argparse.ArgumentParser, auto_backend: bool = False) -> 
 
 
 def load_with_overrides(name: str, overrides: Sequence[str]):
-    """Load a design and apply ``section.key=value`` overrides (values parsed as TOML data,
-    never evaluated); the result is validated like a design file."""
-    import json
-    import tomllib
+    """:func:`petal.design.loader.load_with_overrides` (``--set``), for scripts and notebooks."""
+    from .design.loader import load_with_overrides as load
 
-    from .design import from_dict, load, section_table
-    from .design.loader import toml_value_error
-
-    design = load(name)
-    if not overrides:
-        return design
-    source = json.loads(json.dumps(design.source))
-    for item in overrides:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise DesignError(f"--set {item!r}: expected KEY=VALUE, e.g. potential.b=5")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text
-        except RecursionError:
-            raise DesignError(f"--set {one_line(key)}: nested too deeply") from None
-        except ValueError as exc:   # an integer of more than 4300 digits
-            raise DesignError(f"--set {one_line(key)}: {toml_value_error(exc)}") from None
-        section, _, last = key.rpartition(".")
-        section_table(source, section, f"--set {key}")[last] = value
-    return from_dict(source)
+    return load(name, overrides)
 
 
 def _positive(value: float | None, what: str) -> None:
@@ -382,44 +358,41 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 INTERNAL_ERROR = 3
-"""The exit code of an internal error: an exception that is not a refusal of the input (1 is
-kept for a failed verdict, so CI can tell a crash from a failing design)."""
+"""Exit code of an internal error, an exception that is not a refusal of the input (1 is kept
+for a failed verdict, so CI can tell a crash from a failing design)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except PetalError as exc:
-        _traceback(args)
-        print(f"petal: error: {exc}", file=sys.stderr)
-        return 2
     except BrokenPipeError:  # `petal derive ... | head`
         return 0
-    except OSError as exc:   # an output path that cannot be written, a full disk
-        _traceback(args)
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"petal: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("petal: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:   # a bug, not the user's input: one line, the traceback on ask
-        _traceback(args)
-        what = " ".join([str(exc), *getattr(exc, "__notes__", ())]).split()
-        hint = "" if args.debug else " (petal --debug ... prints the traceback)"
-        print(f"petal: internal error: petal {args.command}: {type(exc).__name__}: "
-              f"{one_line(' '.join(what))[:500]}{hint}", file=sys.stderr)
-        return INTERNAL_ERROR
+    except Exception as exc:
+        return _failure(args, exc)
 
 
-def _traceback(args: argparse.Namespace) -> None:
-    """With ``--debug``, the traceback of the exception being handled, on stderr."""
+def _failure(args: argparse.Namespace, exc: Exception) -> int:
+    """One line on stderr and the exit code: 2 for a refusal (a PetalError, or an OSError: an
+    output path that cannot be written, a full disk), else 3, a bug; ``--debug`` adds the
+    traceback."""
     if args.debug:
         import traceback
 
-        traceback.print_exc(file=sys.stderr)
+        traceback.print_exception(exc, file=sys.stderr)
+    if isinstance(exc, PetalError | OSError):
+        where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
+        text = str(exc) if isinstance(exc, PetalError) else f"{exc.strerror or exc}{where}"
+        print(f"petal: error: {text}", file=sys.stderr)
+        return 2
+    what = " ".join(" ".join([str(exc), *getattr(exc, "__notes__", ())]).split())
+    hint = "" if args.debug else " (petal --debug ... prints the traceback)"
+    print(f"petal: internal error: petal {args.command}: {type(exc).__name__}: "
+          f"{one_line(what)[:500]}{hint}", file=sys.stderr)
+    return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

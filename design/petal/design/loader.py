@@ -12,13 +12,14 @@ import difflib
 import json
 import sys
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import expr
-from .._escape import one_line
+from .._escape import one_line, short_repr
 from ..cbt import build_cbt
 from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
@@ -27,7 +28,7 @@ from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from ..topology import build_topology
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
-from .spec import Design
+from .spec import Design, section_table
 
 
 def load(name_or_path: str | Path) -> Design:
@@ -118,6 +119,32 @@ def from_dict(data: dict) -> Design:
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                   safety=parse_safety(data.get("safety"), robots, torque_limits),
                   rebuild=from_dict)
+
+
+def load_with_overrides(name: str | Path, overrides: Sequence[str]) -> Design:
+    """Load a design and apply ``section.key=value`` overrides (values parsed as TOML data,
+    never evaluated); the result is validated like a design file."""
+    design = load(name)
+    if not overrides:
+        return design
+    source = json.loads(json.dumps(design.source))
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise DesignError(f"--set {short_repr(item)}: expected KEY=VALUE, e.g. "
+                              "potential.b=5")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        except RecursionError:
+            raise DesignError(f"--set {one_line(key)}: nested too deeply") from None
+        except ValueError as exc:   # an integer of more than 4300 digits
+            raise DesignError(f"--set {one_line(key)}: {toml_value_error(exc)}") from None
+        section, _, last = key.rpartition(".")
+        section_table(source, section, f"--set {key}")[last] = value
+    return from_dict(source)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,

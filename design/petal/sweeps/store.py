@@ -31,56 +31,30 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .._escape import one_line, short_repr
+from .._escape import one_line
 from .._io import atomic_write_bytes, atomic_write_text
 from .._version import __version__
 from ..errors import DesignError
-from .config import MAX_RUNS, SweepSpec
+from .config import SweepSpec
+from .integrity import (
+    DIGEST_KEY,
+    FORMAT,
+    check_manifest,
+    damaged,
+    pyarrow_modules,
+    read_regular,
+    runs_problem,
+    schema_problem,
+    table_digest,
+)
 from .worker import RunRecord
 
-FORMAT = 2
-"""Version of the folder's layout (2: tables carry their digest)."""
 MANIFEST = "sweep.json"
 LOCK = ".lock"
-DIGEST_KEY = b"petal.sweep.sha256"
-"""Parquet metadata key of a table file's :func:`table_digest`."""
 TABLE = "runs.parquet"
 BATCHES = "batches"
 COMPACT_EVERY = 400       # batch files merged into one while sweeping (fewer, larger files)
 _PART = re.compile(r"^runs-(\d+)-(\d+)-(\d+)\.parquet$")
-
-
-def pyarrow_modules():
-    """(pyarrow, pyarrow.parquet, pyarrow.compute), or a DesignError saying what to install."""
-    try:
-        import pyarrow as pa
-        import pyarrow.compute as pc
-        import pyarrow.parquet as pq
-    except ImportError:
-        raise DesignError("petal sweep needs pyarrow: pip install 'petal[sweep]'") from None
-    return pa, pq, pc
-
-
-def _check_manifest(data: Any, path: Path) -> dict:
-    """``data`` if it has the shape of a ``sweep.json``, else a DesignError naming ``path``."""
-    if not isinstance(data, dict):
-        raise DesignError(f"{path}: not a sweep manifest (expected a JSON object)")
-    if data.get("format") != FORMAT:
-        raise DesignError(f"{path}: not a sweep folder of this Petal "
-                          f"(format {short_repr(data.get('format'))})")
-    kinds = {str: "a string", int: "an integer", dict: "an object"}
-    fields = {"petal": str, "design": str, "runs": int, "spec": dict, "source": dict,
-              "spec.runs": int, "spec.seed": int, "spec.batch": int, "spec.vary": dict,
-              "spec.require": dict}
-    for key, kind in fields.items():
-        section, _, name = key.rpartition(".")
-        value = (data[section] if section else data).get(name)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            raise DesignError(f"{path}: not a sweep manifest ({key}: expected {kinds[kind]}, "
-                              f"got {short_repr(value)})")
-    if not 1 <= data["runs"] <= MAX_RUNS:
-        raise DesignError(f"{path}: not a sweep manifest (runs: {data['runs']})")
-    return data
 
 
 def manifest_for(design, spec: SweepSpec, runs: int) -> dict:
@@ -106,7 +80,7 @@ def identity_digest(manifest: dict) -> str:
 
 def check_same_sweep(stored: dict, wanted: dict, directory: Path) -> None:
     """Refuse (DesignError) to mix two different sweeps in one folder."""
-    _check_manifest(stored, directory / MANIFEST)
+    check_manifest(stored, directory / MANIFEST)
     difference = _first_difference(identity(stored), identity(wanted))
     if difference is not None:
         key, there, here = difference
@@ -133,10 +107,10 @@ class SweepStore:
         if not os.path.lexists(self.manifest_path):
             return None
         try:
-            data = json.loads(_read_regular(self.manifest_path, 1 << 26).decode("utf-8"))
+            data = json.loads(read_regular(self.manifest_path, 1 << 26).decode("utf-8"))
         except (ValueError, RecursionError) as exc:
             raise DesignError(f"{self.manifest_path}: unreadable ({one_line(str(exc))})") from None
-        return _check_manifest(data, self.manifest_path)
+        return check_manifest(data, self.manifest_path)
 
     def open(self, manifest: dict, *, resume: bool,
              inputs: Sequence[tuple[str, Any]] = ()) -> None:
@@ -248,22 +222,24 @@ class SweepStore:
         docstring); a DesignError naming the file otherwise."""
         pa, pq, _ = pyarrow_modules()
         try:
-            table = pq.read_table(pa.BufferReader(_read_regular(path)))
+            table = pq.read_table(pa.BufferReader(read_regular(path)))
         except DesignError:
             raise
         except (OSError, ValueError, pa.lib.ArrowException) as exc:
-            raise DesignError(_damaged(path, f"not a readable Parquet table: "
+            raise DesignError(damaged(path, f"not a readable Parquet table: "
                                              f"{one_line(str(exc))[:200]}")) from None
         metadata = table.schema.metadata or {}
         recorded = metadata.get(DIGEST_KEY, b"").decode("ascii", "replace")
-        problem = _schema_problem(table, self._inputs)
+        problem = schema_problem(table, self._inputs)
         if problem is None and recorded != table_digest(table, self._identity):
             problem = ("its content is not what this sweep wrote (edited, or from another "
                        "sweep: its digest does not match)")
         if problem is None:
-            problem = _runs_problem(table["run"].to_numpy(), self._runs, path)
+            match = _PART.match(path.name)
+            problem = runs_problem(table["run"].to_numpy(), self._runs,
+                                   tuple(int(g) for g in match.groups()) if match else None)
         if problem is not None:
-            raise DesignError(_damaged(path, problem))
+            raise DesignError(damaged(path, problem))
         return table.replace_schema_metadata(None)
 
     def write_batch(self, records: Sequence[RunRecord]) -> Path:
@@ -308,7 +284,7 @@ class SweepStore:
             where = self.table_path if not parts else self.batches
             held = set(runs.tolist()) if len(runs) else set()
             missing = next(i for i in range(self._runs) if i not in held)
-            raise DesignError(_damaged(where, f"run {missing} is missing from the "
+            raise DesignError(damaged(where, f"run {missing} is missing from the "
                                               f"{len(runs)} of {self._runs} runs there"))
         if not parts and len(tables) == 1:
             return table
@@ -367,93 +343,6 @@ def canonical(tables: Iterable):
             index = table.column_names.index(name)
             table = table.set_column(index, name, pc.fill_null(column, math.nan))
     return table.combine_chunks()
-
-
-def table_digest(table, identity: str) -> str:
-    """sha256 of a sweep table's content (names, types, validity and values of its columns,
-    in order) and of the sweep's :func:`identity_digest`: an edited cell, a dropped, added or
-    moved row or a table of another sweep gives another digest."""
-    pa, _, pc = pyarrow_modules()
-    import numpy as np
-
-    h = hashlib.sha256(identity.encode("ascii") + b"\0" + str(table.num_rows).encode())
-    for name in table.column_names:
-        column = table[name].combine_chunks()
-        kind = column.type
-        h.update(b"\0" + name.encode("utf-8", "surrogateescape") + b"\0"
-                 + str(kind).encode() + b"\0")
-        h.update(np.packbits(column.is_null().to_numpy(zero_copy_only=False)).tobytes())
-        if pa.types.is_boolean(kind) or pa.types.is_integer(kind) or pa.types.is_floating(kind):
-            filled = pc.fill_null(column, False if pa.types.is_boolean(kind) else 0)
-            h.update(filled.to_numpy(zero_copy_only=False).tobytes())
-        else:
-            h.update(json.dumps(column.to_pylist(), default=str).encode())
-    return h.hexdigest()
-
-
-def _schema_problem(table, inputs: Sequence[tuple[str, Any]]) -> str | None:
-    """What is wrong with a table's columns for a sweep with these input columns (None: they
-    are right): the inputs in order with their types, ``passed`` (bool), then float figures
-    and bool ``check:`` columns."""
-    pa, _, _ = pyarrow_modules()
-    names = table.column_names
-    if not inputs:      # not known: the columns before "passed", a run column among them
-        given = names[:names.index("passed")] if "passed" in names else names
-        inputs = [(n, pa.int64() if n == "run" else table.schema.field(n).type) for n in given]
-        inputs = inputs if "run" in given else [("run", pa.int64()), *inputs]
-    expected = [*(name for name, _ in inputs), "passed"]
-    if names[:len(expected)] != expected:
-        missing = next((n for n in expected if n not in names), None)
-        return (f"the column {missing!r} is missing" if missing else
-                f"its columns are not the sweep's ({', '.join(names[:len(expected)])})")
-    types = {**dict(inputs), "passed": pa.bool_()}
-    for name in names:
-        want = types.get(name, pa.bool_() if name.startswith("check:") else pa.float64())
-        if not table.schema.field(name).type.equals(want) or (
-                name in types and table[name].null_count):
-            return (f"the column {name!r} is {table.schema.field(name).type}"
-                    f"{' with nulls' if table[name].null_count else ''}, not {want}")
-    return None
-
-
-def _runs_problem(runs, n: int, path: Path) -> str | None:
-    """What is wrong with a table's ``run`` column (distinct runs in 0..n−1, and for a batch
-    file the range and count its name says)."""
-    import numpy as np
-
-    if len(runs) == 0:
-        return "it holds no run"
-    if runs.min() < 0 or runs.max() >= n:
-        return f"it holds run {int(runs.max() if runs.max() >= n else runs.min())}, not one " \
-               f"of this sweep's 0..{n - 1}"
-    unique = np.unique(runs)
-    if len(unique) != len(runs):
-        return "it holds a run twice"
-    match = _PART.match(path.name)
-    if match and tuple(int(g) for g in match.groups()) != (int(runs.min()), int(runs.max()),
-                                                           len(runs)):
-        return "its runs are not the ones its file name says"
-    return None
-
-
-def _damaged(path: Path, problem: str) -> str:
-    return (f"{one_line(str(path))}: {problem}; remove it to compute its runs again (or use "
-            "another --out folder)")
-
-
-def _read_regular(path: Path, limit: int = 1 << 34) -> bytes:
-    """The bytes of a regular file of this user (a link is not followed), or a DesignError."""
-    try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-    except OSError as exc:
-        raise DesignError(f"{one_line(str(path))}: cannot read ({exc.strerror}; a symbolic "
-                          "link?)") from None
-    st = os.fstat(fd)
-    if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
-        os.close(fd)
-        raise DesignError(f"{one_line(str(path))}: not a regular file of yours")
-    with os.fdopen(fd, "rb") as f:
-        return f.read(limit)
 
 
 def _json_data(value: Any) -> Any:

@@ -15,6 +15,7 @@
 - :mod:`.bands` — quasi-sliding bands and torque figures of the sampled loop
 - :mod:`.world` — world-frame checks that do not trust the transform Φ_M
 - :mod:`.envelope` — the largest sample period, torque limit and noise that still verify
+- :mod:`.catalogue` — the name of every check a run can report, known before the run
 """
 
 from .metrics import min_pair_distance, robot_pair
