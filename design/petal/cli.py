@@ -386,7 +386,7 @@ def _failure(args: argparse.Namespace, exc: Exception) -> int:
     if isinstance(exc, PetalError | OSError):
         where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
         text = str(exc) if isinstance(exc, PetalError) else f"{exc.strerror or exc}{where}"
-        print(f"petal: error: {text}", file=sys.stderr)
+        print(f"petal: error: {one_line(text)}", file=sys.stderr)
         return 2
     what = " ".join(" ".join([str(exc), *getattr(exc, "__notes__", ())]).split())
     hint = "" if args.debug else " (petal --debug ... prints the traceback)"

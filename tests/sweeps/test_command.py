@@ -39,7 +39,7 @@ def test_options():
 
 @pytest.mark.parametrize("limit, code", [(1.0, 0), (0.0, 1)])
 def test_exit_code_follows_require(tmp_path, monkeypatch, capsys, limit, code):
-    monkeypatch.setattr(command, "load_design", lambda name: design_with({"heading": limit}))
+    monkeypatch.setattr(command, "load_design", lambda name, sets: design_with({"heading": limit}))
     args = parser().parse_args(["sweep", "x", "--out", str(tmp_path / "s"), "--workers", "1",
                                 "--quiet", "--junit", str(tmp_path / "j.xml")])
     assert command.run_command(args, run_function=fake_run) == code
@@ -51,7 +51,7 @@ def test_exit_code_follows_require(tmp_path, monkeypatch, capsys, limit, code):
 
 
 def test_runs_option_overrides_the_section(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(command, "load_design", lambda name: design_with({}))
+    monkeypatch.setattr(command, "load_design", lambda name, sets: design_with({}))
     args = parser().parse_args(["sweep", "x", "--out", str(tmp_path), "--runs", "7",
                                 "--workers", "1", "--quiet"])
     assert command.run_command(args, run_function=fake_run) == 0

@@ -239,3 +239,47 @@ def test_a_damaged_sweep_folder_is_exit_2_with_one_line(sweep_dir, tmp_path, cap
     err = capsys.readouterr().err
     assert err.startswith(f"petal: error: {damaged}: ") and err.count("\n") == 1
     assert "Traceback" not in err
+
+
+def test_set_overrides_are_part_of_the_sweep(tmp_path, capsys):
+    """Issue 25 (15): `petal sweep --set`, checked before any run, part of the sweep's
+    identity (a resume with other values is refused), replayed with the same --set."""
+    design_file = swept(tmp_path / "t.toml", runs=2, vary={})
+    out = tmp_path / "o"
+    args = ["sweep", str(design_file), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main([*args, "--set", "gains.delta=2.0"]) == 0
+    assert json.loads((out / "sweep.json").read_text())["source"]["gains"]["delta"] == 2.0
+    capsys.readouterr()
+    for other in (["--set", "gains.delta=3.0"], []):
+        assert main([*args, *other]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "holds a different sweep (design.gains.delta: 2.0 " in err
+    assert main([*args, "--set", "gains.delta=2.0"]) == 0
+    assert "(0 computed now)" in capsys.readouterr().out
+    replay = ["verify", str(design_file), "--sweep-run", str(out), "1", "--quiet"]
+    assert main([*replay, "--set", "gains.delta=2.0"]) in (0, 1)
+    assert main(replay) == 2 and "holds a different sweep" in capsys.readouterr().err
+    fresh = tmp_path / "fresh"
+    assert main(["sweep", str(design_file), "--out", str(fresh), "--set", "gains.delat=2",
+                 "--quiet"]) == 2
+    assert "gains.delat: unknown key" in capsys.readouterr().err and not fresh.exists()
+
+
+def test_a_requirement_no_run_can_report_is_refused_before_any_run(tmp_path, capsys):
+    """Issue 25 H: require names were checked only after the whole sweep ran, and a name
+    ending in a newline was accepted."""
+    design_file = swept(tmp_path / "t.toml", runs=2, vary={}, require={"colision": 0.1})
+    out = tmp_path / "o"
+    assert main(["sweep", str(design_file), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("petal: error: sweep.require.colision: no run of this design can report "
+                   "this check (did you mean 'collision'? the checks are listed in "
+                   "docs/verification.md)\n")
+    assert not out.exists()
+    text = small_design().to_toml()
+    for table in ('require = { "collision\\n" = 0.1 }',
+                  'vary = { "gains.delta\\n" = [1.0, 2.0] }'):
+        (tmp_path / "n.toml").write_text(f"{text}\n[sweep]\n{table}\n")
+        assert main(["check", str(tmp_path / "n.toml")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "<U+000A>: not a" in err

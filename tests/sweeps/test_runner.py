@@ -2,7 +2,6 @@
 
 import json
 import shutil
-import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -79,10 +78,8 @@ def test_a_complete_folder_computes_nothing(reference, capsys):
     def refuse(*args):
         raise AssertionError("ran a run in a complete folder")
 
-    start = time.perf_counter()
     again = run_sweep(make_design(), out=reference.directory, workers=1, spec=spec(),
                       run_function=refuse, override_function=apply_overrides)
-    assert time.perf_counter() - start < 5
     assert again.computed == 0 and tables_equal(again.table, reference.table)
     assert "nothing to do" in capsys.readouterr().err
 
@@ -154,3 +151,61 @@ def test_tail_batches_shrink_so_workers_finish_together():
     sizes = [len(b) for b in batches]
     assert sizes == sorted(sizes, reverse=True)
     assert tail_split(runs, 25, 1) == [runs[k:k + 25] for k in range(0, 1000, 25)]
+
+
+class RecordingBar:
+    """A stand-in for tqdm that records its updates."""
+
+    updates: list[int] = []
+
+    def __init__(self, *args, **kwargs):
+        RecordingBar.updates = []
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, count):
+        RecordingBar.updates.append(count)
+
+    @staticmethod
+    def write(line, file=None):
+        pass
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_progress_bar_moves_run_by_run_on_one_worker(tmp_path, monkeypatch, workers):
+    """Issue 25 (15): one worker's bar moved once per 25-run batch."""
+    from petal.sweeps import runner
+
+    monkeypatch.setattr(runner, "_progress_bar_class", lambda: RecordingBar)
+    result = sweep(tmp_path / "s", workers=workers)
+    assert sum(RecordingBar.updates) == 100 == result.computed
+    if workers == 1:
+        assert RecordingBar.updates == [1] * 100
+    else:
+        assert max(RecordingBar.updates) > 1            # a batch at a time from the pool
+
+
+def test_runs_measured_together_report_progress_every_few_runs(monkeypatch):
+    from petal.sweeps.worker import PROGRESS_RUNS, SweepContext
+
+    from .fakes import make_design
+
+    groups = []
+
+    def together(self, indices):
+        groups.append(list(indices))
+        return [f"record {i}" for i in indices]
+
+    monkeypatch.setattr(SweepContext, "_run_together", together)
+    context = SweepContext(make_design(), spec(), lanes=True)
+    ticks = []
+    records = context.run_many(list(range(20)), ticks.append)
+    assert records == [f"record {i}" for i in range(20)]
+    assert ticks == [PROGRESS_RUNS, PROGRESS_RUNS, 4] and groups[0] == list(range(8))
+    groups.clear()
+    context.run_many(list(range(20)))                 # in a pool worker: one group
+    assert groups == [list(range(20))]

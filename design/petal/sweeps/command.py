@@ -11,7 +11,7 @@ import argparse
 from typing import Any
 
 from .._escape import one_line
-from ..design import load as load_design
+from ..design.loader import load_with_overrides as load_design
 from .runner import SweepResult, run_sweep
 
 
@@ -35,6 +35,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--junit", metavar="FILE",
                    help="write JUnit XML, one test case per required check")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design-file key first, as for verify (checked before any "
+                        "run; part of the sweep: a folder of the same sweep with other values "
+                        "is refused); repeatable")
     p.set_defaults(func=run_command)
     return p
 
@@ -42,7 +46,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run_command(args: argparse.Namespace, *, run_function=None) -> int:
     """Run ``petal sweep`` for parsed ``args``; print the summary; return the exit code.
     ``run_function`` replaces the simulation (tests)."""
-    design = load_design(args.design)
+    design = load_design(args.design, args.set)
     result = run_sweep(design, runs=args.runs, out=args.out, workers=args.workers,
                        dask=args.dask, resume=True, quiet=args.quiet, junit=args.junit,
                        run_function=run_function)

@@ -25,6 +25,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from .._escape import one_line
 from ..errors import DesignError
 from ..schema import FREE_TABLES, SCHEMA
 
@@ -206,10 +207,10 @@ def _flatten(table: Any, where: str, is_leaf: Callable[[Any], bool]) -> dict:
             dotted = f"{prefix}.{key}" if prefix else str(key)
             if isinstance(value, dict) and not is_leaf(value):
                 if not value:
-                    raise DesignError(f"{where}.{dotted}: empty table")
+                    raise DesignError(f"{where}.{one_line(dotted)[:100]}: empty table")
                 walk(value, dotted)
             elif dotted in out:
-                raise DesignError(f"{where}.{dotted}: given twice")
+                raise DesignError(f"{where}.{one_line(dotted)[:100]}: given twice")
             else:
                 out[dotted] = value
 
@@ -243,7 +244,7 @@ def _scalars(values: Any, where: str, plant: bool) -> tuple:
 
 def _distribution(key: str, value: Any, source: dict,
                   is_design_key: Callable[[str], bool]) -> Distribution:
-    where = f"sweep.vary.{key}"
+    where = f"sweep.vary.{one_line(key)[:100]}"
     plant = _check_key(key, where, source, is_design_key)
     if isinstance(value, list):
         dist: Distribution = Grid(_scalars(value, where, plant))
@@ -251,7 +252,7 @@ def _distribution(key: str, value: Any, source: dict,
         names = [n for n in value if n in DISTRIBUTIONS]
         extra = sorted(set(value) - set(DISTRIBUTIONS))
         if extra:
-            raise DesignError(f"{where}.{extra[0]}: unknown distribution "
+            raise DesignError(f"{where}.{one_line(str(extra[0]))[:40]}: unknown distribution "
                               f"(known: {', '.join(DISTRIBUTIONS)})")
         if len(names) != 1:
             raise DesignError(f"{where}: give one of {', '.join(DISTRIBUTIONS)}, not "
@@ -279,7 +280,7 @@ def _distribution(key: str, value: Any, source: dict,
 def _check_key(key: str, where: str, source: dict,
                is_design_key: Callable[[str], bool]) -> bool:
     """Refuse keys that are not scalar design keys or plant parameters; True for plant keys."""
-    if not _KEY.match(key):
+    if not _KEY.fullmatch(key):
         raise DesignError(f"{where}: not a dotted design key")
     if is_plant_key(key):
         parameter, _, rest = key.removeprefix("plant.").partition(".")
@@ -327,8 +328,8 @@ def _check_relative(dist: Distribution, where: str) -> None:
 
 
 def _limit(name: str, value: Any) -> float:
-    where = f"sweep.require.{name}"
-    if not _CHECK.match(name):
+    where = f"sweep.require.{one_line(name)[:100]}"
+    if not _CHECK.fullmatch(name):
         raise DesignError(f"{where}: not a check name")
     rate = _number(value, where)
     if not 0 <= rate <= 1:

@@ -4,8 +4,10 @@ Every executor takes the same batches (lists of run indices) and runs the same
 :func:`petal.sweeps.worker.run_batch` on them, so they produce the same records; only the order
 in which batches finish differs, and the table is sorted by run. ``start()`` launches the
 workers (before any progress bar starts a thread: forked workers must not inherit one);
-``results()`` yields each finished batch's records as it completes; ``close(abort)`` stops the
-workers and drops the batches not yet started.
+``results()`` yields each finished batch's records as it completes, after calling
+``progress(count)`` with the runs it finished (the serial executor calls it run by run, or
+every few runs measured together, so one worker's progress bar moves within a batch);
+``close(abort)`` stops the workers and drops the batches not yet started.
 
 A worker process that dies (SIGKILL, as the out-of-memory killer sends) breaks a process pool:
 the batches it and the others were running are run again on a new pool, each at most
@@ -55,13 +57,14 @@ class SerialExecutor:
 
     def __init__(self, context: SweepContext, batches: Sequence[Batch]):
         self.context, self.batches = context, list(batches)
+        self.progress = _no_progress
 
     def start(self) -> None:
         pass
 
     def results(self) -> Iterator[list[RunRecord]]:
         for batch in self.batches:
-            yield run_batch(self.context, batch)
+            yield run_batch(self.context, batch, self.progress)
 
     def close(self, abort: bool = False) -> None:
         pass
@@ -82,6 +85,7 @@ class ProcessExecutor:
         self.running: dict = {}
         self.attempts: dict[tuple[int, ...], int] = {}
         self.warn = warn or _stderr
+        self.progress = _no_progress
 
     def start(self) -> None:
         from concurrent.futures import ProcessPoolExecutor
@@ -122,12 +126,15 @@ class ProcessExecutor:
                         if isinstance(f.exception(), BrokenProcessPool)]
                 for future, batch in running.items():
                     if not isinstance(future.exception(), BrokenProcessPool):
-                        yield _batch_result(future, batch)   # finished before the break
+                        records = _batch_result(future, batch)   # finished before the break
+                        self.progress(len(records))
+                        yield records
                 self._restart(lost)
                 continue
             for future in done:
                 records = _batch_result(future, self.running.pop(future))
                 self._fill()
+                self.progress(len(records))
                 yield records
 
     def _restart(self, lost: list[Batch]) -> None:
@@ -164,6 +171,7 @@ class DaskExecutor:
         self.workers, self.address = workers, address
         self.client = self.cluster = None
         self.running: dict = {}
+        self.progress = _no_progress
 
     def start(self) -> None:
         Client, LocalCluster = dask_distributed().Client, dask_distributed().LocalCluster
@@ -208,6 +216,7 @@ class DaskExecutor:
                                   "resume") from None
             for new in self._submit():
                 finished.add(new)
+            self.progress(len(records))
             yield records
 
     def close(self, abort: bool = False) -> None:
@@ -252,6 +261,10 @@ def _given_up(batch: Batch) -> WorkerError:
 
 def _runs(batch: Batch) -> str:
     return f"{batch[0]}..{batch[-1]}" if len(batch) > 1 else f"{batch[0]}"
+
+
+def _no_progress(count: int) -> None:
+    pass
 
 
 def _stderr(line: str) -> None:

@@ -145,6 +145,7 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     check_extras(dask)
     context = SweepContext(design, spec, run_function, override_function)
     check_values(context)
+    check_requirements(context)
     store = SweepStore(out)
     try:
         store.open(manifest_for(design, spec, n), resume=resume,
@@ -214,9 +215,9 @@ def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], d
         executor.start()
         with tqdm(total=n, initial=done, unit="run", desc=label, file=sys.stderr,
                   disable=quiet, dynamic_ncols=True, smoothing=0.05) as bar:
+            executor.progress = bar.update   # per run in this process, else per batch
             for records in executor.results():
                 store.write_batch(records)
-                bar.update(len(records))
         aborted = False
     finally:
         executor.close(abort=aborted)
@@ -264,6 +265,26 @@ def check_values(context: SweepContext) -> None:
                 apply(context.design, {key: value})
             except DesignError as exc:
                 raise DesignError(f"sweep.vary.{key}: {value!r} is refused: {exc}") from None
+
+
+def check_requirements(context: SweepContext) -> None:
+    """Refuse, before any run, a ``[sweep] require`` naming a check that no run can report
+    (with the default run function, verify's: :mod:`petal.verification.catalogue`); another
+    run function's checks are known only from its runs (:func:`summarize` checks them)."""
+    if context.run_function is not None:
+        return
+    import difflib
+
+    from ..verification.catalogue import check_names
+
+    known = check_names(lv.name for lv in context.design.topology.levels)
+    for name, _ in context.spec.require:
+        if name not in known:
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise DesignError(f"sweep.require.{one_line(name)}: no run of this design can "
+                              f"report this check ({hint}the checks are listed in "
+                              "docs/verification.md)")
 
 
 def _json_safe(value: Any) -> Any:

@@ -19,6 +19,10 @@ from .config import SweepSpec
 from .sampling import RunInputs, draw_run_inputs
 
 RunFunction = Callable[[Any, tuple, Any], Any]
+Progress = Callable[[int], Any]
+PROGRESS_RUNS = 8
+"""Runs measured together between two progress reports in this process (two groups of lanes,
+:data:`petal.lanes.LANES`), so that one worker's bar moves within a batch."""
 
 
 def default_run_function(design, plant_robots, initial, tuned: bool = False,
@@ -84,14 +88,30 @@ class SweepContext:
             raise DesignError(f"sweep run {inputs.run} ({_describe(overrides)}): {exc}") from None
         return design, inputs.plant_robots(self.design), inputs.initial_state()
 
-    def run_many(self, indices: Sequence[int]) -> list[RunRecord]:
+    def run_many(self, indices: Sequence[int], progress: Progress | None = None
+                 ) -> list[RunRecord]:
         """The records of runs ``indices``, in order. With the default run function and
         ``lanes``, runs of one design are measured together (:func:`petal.sweeps.
         streamed_checks.run_streamed_many`: several at once on the lanes of one compiled loop,
         each with the bits of its run alone); a design or build error is raised again by the
-        run that fails, run alone."""
+        run that fails, run alone. ``progress(count)`` is told of every run done (of every
+        :data:`PROGRESS_RUNS` runs measured together: the same bits in smaller groups)."""
         if self.run_function is not None or not self.lanes or len(indices) < 2:
-            return [self.run(i) for i in indices]
+            records = []
+            for i in indices:
+                records.append(self.run(i))
+                if progress is not None:
+                    progress(1)
+            return records
+        if progress is not None and len(indices) > PROGRESS_RUNS:
+            return [r for k in range(0, len(indices), PROGRESS_RUNS)
+                    for r in self.run_many(indices[k:k + PROGRESS_RUNS], progress)]
+        records = self._run_together(indices)
+        if progress is not None:
+            progress(len(records))
+        return records
+
+    def _run_together(self, indices: Sequence[int]) -> list[RunRecord]:
         from .streamed_checks import run_streamed_many
 
         prepared = [(inputs, *self.prepare(inputs)) for inputs in
@@ -146,9 +166,11 @@ def record(inputs: RunInputs, outcome) -> RunRecord:
     return RunRecord(columns, bool(outcome.passed), figures, checks)
 
 
-def run_batch(context: SweepContext, runs: Sequence[int]) -> list[RunRecord]:
-    """One task: the records of ``runs``, in the order given."""
-    return context.run_many([int(i) for i in runs])
+def run_batch(context: SweepContext, runs: Sequence[int],
+              progress: Progress | None = None) -> list[RunRecord]:
+    """One task: the records of ``runs``, in the order given (``progress``: see
+    :meth:`SweepContext.run_many`)."""
+    return context.run_many([int(i) for i in runs], progress)
 
 
 _INSTALLED: SweepContext | None = None
