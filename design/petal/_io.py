@@ -33,6 +33,8 @@ import numpy as np
 from ._escape import is_plain_name, one_line
 from .errors import DesignError
 
+READ_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+"""Opening a file found in a folder: a link is not followed, a fifo is not waited on."""
 MARKER = ".petal-output.json"
 """Name of the marker file recording which files of an output folder Petal wrote."""
 
@@ -173,7 +175,7 @@ def read_output_marker(folder: str | Path) -> dict | None:
     or archive can carry one): what Petal wrote is known from its own record (:data:`RECORDS`).
     """
     try:
-        fd = os.open(Path(folder) / MARKER, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        fd = os.open(Path(folder) / MARKER, READ_FLAGS)
         with os.fdopen(fd, "rb") as f:
             if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
                 return None
@@ -208,7 +210,7 @@ def _record_path(folder: Path) -> Path:
 def _read_json(path: Path, limit: int = 1 << 24) -> Any:
     """JSON from a regular file (a link is not followed); None when missing or unreadable."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        fd = os.open(path, READ_FLAGS)
         with os.fdopen(fd, "rb") as f:
             if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
                 return None
@@ -256,13 +258,14 @@ def _file_facts(path: Path) -> dict | None:
     """Owner, device, inode, size, mtime and sha256 of a regular file (``None`` if it is
     missing, a link or not a regular file)."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        fd = os.open(path, READ_FLAGS)
     except OSError:
         return None
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode):   # a folder, a fifo: no file of Petal's
+        os.close(fd)
+        return None
     with os.fdopen(fd, "rb") as f:
-        st = os.fstat(f.fileno())
-        if not stat.S_ISREG(st.st_mode):
-            return None
         return {"uid": st.st_uid, "dev": st.st_dev, "ino": st.st_ino, "size": st.st_size,
                 "mtime_ns": st.st_mtime_ns,
                 "sha256": hashlib.file_digest(f, "sha256").hexdigest()}

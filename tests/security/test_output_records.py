@@ -193,3 +193,22 @@ def test_the_record_is_kept_where_a_folder_cannot_forge_it(tmp_path, monkeypatch
     shutil.rmtree(out)
     _io.publish_files(_io.prepare_output_folder(tmp_path / "p", "fw"), "fw", {"a": b"1"}, "0")
     assert len(list((cache / _io.RECORDS).iterdir())) == 1
+
+
+@pytest.mark.parametrize("planted", ["link", "folder", "fifo"])
+def test_a_link_folder_or_fifo_at_petals_name_is_refused(cli, tmp_path, planted):
+    victim = tmp_path / "victim"
+    victim.write_text("precious")
+    out = tmp_path / "o"
+    out.mkdir()
+    target = out / "README.md"
+    if planted == "link":
+        target.symlink_to(victim)
+    elif planted == "folder":
+        target.mkdir()
+    else:
+        os.mkfifo(target)                    # opening it to read would wait for ever
+    code, _, err = cli(*_command("generate", out, "--force"))
+    assert code == 2 and "README.md: exists and was not written by Petal" in one_error_line(err)
+    assert sorted(p.name for p in out.iterdir()) == ["README.md"]
+    assert victim.read_text() == "precious"

@@ -62,7 +62,7 @@ def _store(folder):
     return store
 
 
-@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "folder", "link"])
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty", "folder", "link", "fifo"])
 @pytest.mark.parametrize("which", ["table", "batch"])
 def test_an_unreadable_table_file_is_one_line(complete, interrupted, tmp_path, damage, which):
     folder = complete if which == "table" else interrupted
@@ -78,10 +78,13 @@ def test_an_unreadable_table_file_is_one_line(complete, interrupted, tmp_path, d
         path.write_bytes(b"")
     elif damage == "folder":
         path.mkdir()
+    elif damage == "fifo":
+        os.mkfifo(path)
     else:
         (tmp_path / "elsewhere.parquet").write_bytes(data)
         path.symlink_to(tmp_path / "elsewhere.parquet")
-    fragment = {"folder": "not a regular file of yours", "link": "cannot read"}.get(
+    fragment = {"folder": "not a regular file of yours", "fifo": "not a regular file of yours",
+                "link": "cannot read"}.get(
         damage, "not a readable Parquet table")
     refused(folder, path, fragment)
 
@@ -177,7 +180,7 @@ def test_a_complete_folder_still_resumes_to_its_table(complete, reference):
     assert again.computed == 0 and tables_equal(again.table, reference.table)
 
 
-@pytest.mark.parametrize("planted", ["dangling", "existing", "folder"])
+@pytest.mark.parametrize("planted", ["dangling", "existing", "folder", "fifo"])
 def test_a_planted_lock_link_is_not_followed(tmp_path, planted):
     victim = tmp_path / "victim"
     out = tmp_path / "out"
@@ -186,6 +189,8 @@ def test_a_planted_lock_link_is_not_followed(tmp_path, planted):
         victim.write_text("precious")
     if planted == "folder":
         (out / ".lock").mkdir()
+    elif planted == "fifo":
+        os.mkfifo(out / ".lock")
     else:
         (out / ".lock").symlink_to(victim)
     with pytest.raises(DesignError, match=r"/\.lock: (cannot open the sweep's lock|not a "

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .._escape import one_line, short_repr
+from .._io import READ_FLAGS
 from ..errors import DesignError
 from .config import MAX_RUNS
 
@@ -133,7 +134,7 @@ def damaged(path: Path, problem: str) -> str:
 def read_regular(path: Path, limit: int = 1 << 34) -> bytes:
     """The bytes of a regular file of this user (a link is not followed), or a DesignError."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+        fd = os.open(path, READ_FLAGS)
     except OSError as exc:
         raise DesignError(f"{one_line(str(path))}: cannot read ({exc.strerror}; a symbolic "
                           "link?)") from None
