@@ -103,8 +103,6 @@ def test_an_existing_dask_scheduler_gives_the_same_table(tmp_path, monkeypatch):
 def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypatch, capsys,
                                                               how):
     """Issue 25 E: SIGKILL of one pool worker was a BrokenProcessPool traceback, exit 1."""
-    from petal.errors import WorkerError
-
     from .fakes import KILL_FLAG, killing_run
 
     flag = tmp_path / "kill"
@@ -118,6 +116,8 @@ def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypa
         assert len(lines) == 1 and lines[0].startswith("petal sweep: a worker process died")
         assert "running runs" in lines[0] and "again" in lines[0]
         return
+    from petal.errors import WorkerError
+
     with pytest.raises(WorkerError, match=r"^sweep: a worker process died each of the 3 times "
                                           r"runs \d+\.\.\d+ were started"):
         sweep(tmp_path / "s", workers=2, run_function=killing_run)
