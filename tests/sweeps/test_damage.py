@@ -84,7 +84,7 @@ def test_an_unreadable_table_file_is_one_line(complete, interrupted, tmp_path, d
         (tmp_path / "elsewhere.parquet").write_bytes(data)
         path.symlink_to(tmp_path / "elsewhere.parquet")
     fragment = {"folder": "not a regular file of yours", "fifo": "not a regular file of yours",
-                "link": "cannot read"}.get(
+                "link": "cannot open (Too many levels of symbolic links"}.get(
         damage, "not a readable Parquet table")
     refused(folder, path, fragment)
 
@@ -193,8 +193,8 @@ def test_a_planted_lock_link_is_not_followed(tmp_path, planted):
         os.mkfifo(out / ".lock")
     else:
         (out / ".lock").symlink_to(victim)
-    with pytest.raises(DesignError, match=r"/\.lock: (cannot open the sweep's lock|not a "
-                                          r"regular file of yours)"):
+    with pytest.raises(DesignError, match=r"/\.lock: (cannot open|not a regular file of yours)"
+                                          r".* \(the sweep's lock\); remove it"):
         sweep(out)
     assert victim.read_text() == "precious" if planted == "existing" else not victim.exists()
     assert sorted(p.name for p in out.iterdir()) == [".lock"]

@@ -131,16 +131,23 @@ def damaged(path: Path, problem: str) -> str:
             "another --out folder)")
 
 
-def read_regular(path: Path, limit: int = 1 << 34) -> bytes:
-    """The bytes of a regular file of this user (a link is not followed), or a DesignError."""
+def open_own_file(path: Path, flags: int = READ_FLAGS, hint: str = "") -> int:
+    """A descriptor of ``path`` opened with ``flags`` (never through a link, never waiting on
+    a fifo) that is a regular file of this user's, else a DesignError naming it (``hint``
+    appended)."""
     try:
-        fd = os.open(path, READ_FLAGS)
+        fd = os.open(path, flags | READ_FLAGS, 0o600)
     except OSError as exc:
-        raise DesignError(f"{one_line(str(path))}: cannot read ({exc.strerror}; a symbolic "
-                          "link?)") from None
+        raise DesignError(f"{one_line(str(path))}: cannot open ({exc.strerror}; a symbolic "
+                          f"link?){hint}") from None
     st = os.fstat(fd)
     if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
         os.close(fd)
-        raise DesignError(f"{one_line(str(path))}: not a regular file of yours")
-    with os.fdopen(fd, "rb") as f:
+        raise DesignError(f"{one_line(str(path))}: not a regular file of yours{hint}")
+    return fd
+
+
+def read_regular(path: Path, limit: int = 1 << 34) -> bytes:
+    """The bytes of a regular file of this user's (:func:`open_own_file`)."""
+    with os.fdopen(open_own_file(path), "rb") as f:
         return f.read(limit)

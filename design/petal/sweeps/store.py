@@ -41,6 +41,7 @@ from .integrity import (
     FORMAT,
     check_manifest,
     damaged,
+    open_own_file,
     pyarrow_modules,
     read_regular,
     runs_problem,
@@ -178,18 +179,9 @@ class SweepStore:
             import fcntl
         except ImportError:       # no advisory locks on this platform
             return
-        path = self.directory / LOCK
-        try:   # a link planted as DIR/.lock is not followed, its target not created
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC
-                         | getattr(os, "O_NOFOLLOW", 0), 0o600)
-        except OSError as exc:
-            raise DesignError(f"{path}: cannot open the sweep's lock ({exc.strerror}; a "
-                              "symbolic link?); remove it or use another --out folder") from None
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
-            os.close(fd)
-            raise DesignError(f"{path}: not a regular file of yours; remove it or use another "
-                              "--out folder")
+        # a link planted as DIR/.lock is not followed, its target not created
+        fd = open_own_file(self.directory / LOCK, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC,
+                           " (the sweep's lock); remove it or use another --out folder")
         handle = os.fdopen(fd, "r+")  # held while sweeping
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
