@@ -295,6 +295,7 @@ def prepare_output_folder(path: str | Path, kind: str, *, force: bool = False,
     ``option``."""
     path = Path(path)
     where = one_line(label if label is not None else str(path))
+    _record_path(path)   # the private record is usable (else BuildError), before any mkdir
     with suppress(FileExistsError):
         path.mkdir(parents=True)
         return path

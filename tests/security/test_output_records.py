@@ -212,3 +212,13 @@ def test_a_link_folder_or_fifo_at_petals_name_is_refused(cli, tmp_path, planted)
     assert code == 2 and "README.md: exists and was not written by Petal" in one_error_line(err)
     assert sorted(p.name for p in out.iterdir()) == ["README.md"]
     assert victim.read_text() == "precious"
+
+
+def test_without_a_private_cache_for_the_record_nothing_is_written(cli, tmp_path, monkeypatch):
+    shared = tmp_path / "shared-cache"
+    shared.mkdir()
+    os.chmod(shared, 0o777)
+    monkeypatch.setenv("PETAL_CACHE", str(shared))
+    code, _, err = cli(*_command("generate", tmp_path / "g"))
+    assert code == 2 and "refusing to keep its record of output folders" in one_error_line(err)
+    assert not (tmp_path / "g").exists()
