@@ -2,7 +2,8 @@
 generate, build, target-check, resources, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
-(one line on stderr naming the problem, no traceback).
+(one line on stderr naming the problem, no traceback), 3 an internal error (one line naming the
+command; ``petal --debug …`` prints the traceback too).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ DESCRIPTION = ("Petal derives sliding-mode formation controllers for teams of wh
                "organised in groups, emits heap-free C99, compiles it with its C runtime, "
                "simulates the closed loop and verifies what the theory promises.")
 EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (one line on "
-          "stderr). `petal presets` lists the built-in designs; `petal COMMAND --help` tells "
+          "stderr), 3 an internal error (one line; --debug shows the traceback). "
+          "`petal presets` lists the built-in designs; `petal COMMAND --help` tells "
           "more.")
 
 
@@ -85,29 +87,10 @@ def _simulation_args(p: argparse.ArgumentParser, auto_backend: bool = False) -> 
 
 
 def load_with_overrides(name: str, overrides: Sequence[str]):
-    """Load a design and apply ``section.key=value`` overrides (values parsed as TOML data,
-    never evaluated); the result is validated like a design file."""
-    import json
-    import tomllib
+    """:func:`petal.design.loader.load_with_overrides` (``--set``), for scripts and notebooks."""
+    from .design.loader import load_with_overrides as load
 
-    from .design import from_dict, load, section_table
-
-    design = load(name)
-    if not overrides:
-        return design
-    source = json.loads(json.dumps(design.source))
-    for item in overrides:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise DesignError(f"--set {item!r}: expected KEY=VALUE, e.g. potential.b=5")
-        try:
-            value = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = text
-        section, _, last = key.rpartition(".")
-        section_table(source, section, f"--set {key}")[last] = value
-    return from_dict(source)
+    return load(name, overrides)
 
 
 def _positive(value: float | None, what: str) -> None:
@@ -186,11 +169,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from .engine.command import friction_quantities
-    from .verification.envelope import QUANTITIES, envelope
+    from .verification.envelope import QUANTITIES, check_rtol, envelope
 
+    check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    _positive(args.rtol, "--rtol")
     only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
     unknown = [q for q in only if q not in QUANTITIES]
     if unknown:
@@ -237,41 +220,6 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_target_check(args: argparse.Namespace) -> int:
-    from .design import load
-    from .target import target_check
-
-    design = load(args.design)
-    report = target_check(design, n_trajectory=args.trajectory_states,
-                          n_random=args.random_states, folder=args.keep, force=args.force,
-                          progress=not args.quiet)
-    print(report)
-    if args.json:
-        report.write_json(args.json)
-    if not report.passed:
-        failed = ", ".join(c["name"] for c in report.failed())
-        print(f"petal target-check: FAILED: {failed}", file=sys.stderr)
-    return 0 if report.passed else 1
-
-
-def _cmd_resources(args: argparse.Namespace) -> int:
-    from ._io import atomic_write_text, dumps_json
-    from .design import load
-    from .target import markdown_table, resources
-
-    designs = [load(name) for name in args.designs]
-    rows = []
-    for design in designs:
-        if not args.quiet:
-            print(f"resources {one_line(design.name)}: building and running the firmware",
-                  file=sys.stderr)
-        rows.append(resources(design))
-    print(markdown_table(rows))
-    if args.json:
-        atomic_write_text(args.json, dumps_json(rows))
-    return 0
-
-
 def _output_arguments(p: argparse.ArgumentParser, output: str, precision: str | None,
                       precision_help: str, previous: str) -> None:
     """The design, ``-o DIR``, ``--precision`` and ``--force`` of a command that writes code."""
@@ -280,8 +228,8 @@ def _output_arguments(p: argparse.ArgumentParser, output: str, precision: str | 
     p.add_argument("--precision", choices=["double", "float"], default=precision,
                    help=precision_help)
     p.add_argument("--force", action="store_true",
-                   help=f"write into a non-empty DIR that is not a {previous} (only Petal's "
-                        "own files are written)")
+                   help=f"write into a non-empty DIR that is not a {previous} (never over a "
+                        "file Petal did not write)")
 
 
 def _command(sub: argparse._SubParsersAction, func, name: str,
@@ -305,6 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"petal {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of an internal error (exit 3) and of every "
+                             "other error")
     sub = parser.add_subparsers(title="commands", dest="command", required=True,
                                 metavar="COMMAND")
     p = _design_command(sub, _cmd_check, "check", help="load a design and print its summary")
@@ -327,8 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write max_control_period, min_torque_limit, "
                    "max_position_noise and every trial as JSON")
     p.add_argument("--rtol", type=float, default=0.05,
-                   help="relative bisection tolerance (default 0.05; the period also stops at "
-                        "one dt)")
+                   help="relative bisection tolerance, at least 1e-6 (default 0.05; the period "
+                        "also stops at one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
                    "control_period,torque,noise")
     from .engine.command import add_friction_option
@@ -357,47 +308,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
                    help="host shared library, or Cortex-M4F static library (the QEMU test "
                         "image is `petal target-check --keep DIR`)")
-    p = _design_command(sub, _cmd_target_check, "target-check",
-                 help="run the float controller on an emulated Cortex-M4F and compare with the "
-                      "host; exit 1 if a check fails")
-    p.add_argument("--json", metavar="FILE", help="write the report as JSON")
-    p.add_argument("--trajectory-states", type=int, default=150,
-                   help="states sampled from a simulated run (default 150)")
-    p.add_argument("--random-states", type=int, default=100,
-                   help="random states around the formation (default 100)")
-    p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
-    p.add_argument("--force", action="store_true",
-                   help="write into a non-empty --keep DIR that is not a previous firmware "
-                        "output (only Petal's own files are written)")
-    p.add_argument("--quiet", action="store_true", help="no progress report")
-    p = _command(sub, _cmd_resources, "resources",
-                 help="flash, RAM, stack, heap and instructions per control call on the "
-                      "Cortex-M4F, as a Markdown table")
-    p.add_argument("designs", nargs="+", metavar="DESIGN",
-                   help="preset names or paths to TOML design files")
-    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress report")
+    from .target.command import add_parsers as add_target_parsers
+
+    add_target_parsers(sub, _design_command, _command)
     p = _command(sub, _cmd_presets, "presets", help="list the built-in designs, one line each")
     return parser
 
 
+INTERNAL_ERROR = 3
+"""Exit code of an internal error, an exception that is not a refusal of the input (1 is kept
+for a failed verdict, so CI can tell a crash from a failing design)."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except PetalError as exc:
-        print(f"petal: error: {exc}", file=sys.stderr)
-        return 2
     except BrokenPipeError:  # `petal derive ... | head`
         return 0
-    except OSError as exc:   # an output path that cannot be written, a full disk
-        where = f" ({exc.filename})" if exc.filename else ""
-        print(f"petal: error: {exc.strerror or exc}{where}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print("petal: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        return _failure(args, exc)
+
+
+def _failure(args: argparse.Namespace, exc: Exception) -> int:
+    """One line on stderr and the exit code: 2 for a refusal (a PetalError, or an OSError: an
+    output path that cannot be written, a full disk), else 3, a bug; ``--debug`` adds the
+    traceback."""
+    if args.debug:
+        import traceback
+
+        traceback.print_exception(exc, file=sys.stderr)
+    if isinstance(exc, PetalError | OSError):
+        where = f" ({exc.filename})" if isinstance(exc, OSError) and exc.filename else ""
+        text = str(exc) if isinstance(exc, PetalError) else f"{exc.strerror or exc}{where}"
+        print(f"petal: error: {one_line(text)}", file=sys.stderr)
+        return 2
+    what = " ".join(" ".join([str(exc), *getattr(exc, "__notes__", ())]).split())
+    hint = "" if args.debug else " (petal --debug ... prints the traceback)"
+    print(f"petal: internal error: petal {args.command}: {type(exc).__name__}: "
+          f"{one_line(what)[:500]}{hint}", file=sys.stderr)
+    return INTERNAL_ERROR
 
 
 if __name__ == "__main__":

@@ -97,3 +97,55 @@ def test_an_existing_dask_scheduler_gives_the_same_table(tmp_path, monkeypatch):
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
     with pytest.raises(DesignError, match="--dask tcp://127.0.0.1:9: cannot reach"):
         sweep(tmp_path / "nowhere", dask="tcp://127.0.0.1:9")
+
+
+@pytest.mark.parametrize("how", ["once", "always"])
+def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypatch, capsys,
+                                                              how):
+    """Issue 25 E: SIGKILL of one pool worker was a BrokenProcessPool traceback, exit 1."""
+    from .fakes import KILL_FLAG, killing_run
+
+    flag = tmp_path / "kill"
+    flag.write_text(how)
+    monkeypatch.setenv(KILL_FLAG, str(flag))
+    if how == "once":
+        result = sweep(tmp_path / "s", workers=2, run_function=killing_run)
+        assert not flag.exists() and result.computed == 60
+        assert tables_equal(result.table, sweep(tmp_path / "whole", workers=1).table)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("petal sweep: a worker process died")
+        assert "running runs" in lines[0] and "again" in lines[0]
+        return
+    from petal.errors import WorkerError
+
+    with pytest.raises(WorkerError, match=r"^sweep: a worker process died each of the 3 times "
+                                          r"runs \d+\.\.\d+ were started"):
+        sweep(tmp_path / "s", workers=2, run_function=killing_run)
+    assert capsys.readouterr().err.count("a worker process died") == 2     # two retries
+    flag.unlink()
+    resumed = sweep(tmp_path / "s", workers=2, run_function=killing_run)
+    assert tables_equal(resumed.table, sweep(tmp_path / "whole", workers=1).table)
+
+
+@pytest.mark.parametrize("hidden, named", [("tqdm", "tqdm"), ("pyarrow.compute", "pyarrow"),
+                                           ("pyarrow.parquet", "pyarrow")])
+def test_a_partial_sweep_extra_is_one_line_before_any_work(tmp_path, monkeypatch, capsys,
+                                                           hidden, named):
+    """Issue 25 (2): pyarrow without tqdm was a traceback mid-run."""
+    from petal.cli import main
+
+    calls = []
+
+    def counting_run(design, plant_robots, initial):
+        calls.append(1)
+        return fake_run(design, plant_robots, initial)
+
+    monkeypatch.setitem(sys.modules, hidden, None)
+    with pytest.raises(DesignError, match=rf"^petal sweep needs {named}.*: pip install "
+                                          r"'petal\[sweep\]'$"):
+        sweep(tmp_path / "s", workers=1, run_function=counting_run)
+    assert calls == [] and not (tmp_path / "s").exists()
+    assert main(["sweep", "sarkar-kar-3x3", "--runs", "2", "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'petal[sweep]'" in err
+    assert not (tmp_path / "c").exists()

@@ -190,3 +190,96 @@ def test_runs_on_lanes_give_the_table_of_runs_one_by_one(sweep_dir, tmp_path, mo
     assert not lane_calls
     assert tables_equal(again.table, on_lanes.table)
     assert tables_equal(one_by_one.table, on_lanes.table)
+
+
+def test_a_safety_design_sweeps_on_two_workers_to_its_one_worker_table(tmp_path, capsys):
+    """Issue 25 (1): a [safety] design's derivation holds CasADi SX symbols, which do not
+    pickle; a sweep on several workers crashed before any run (exit 1)."""
+    cbf = small_design(safety={"method": "cbf"})
+    source = dict(cbf.source)
+    source["sweep"] = {"runs": 3, "seed": 4, "batch": 2,
+                       "vary": {"plant.mass": {"uniform": [-0.1, 0.1]}}}
+    (tmp_path / "cbf.toml").write_text(from_dict(source).to_toml())
+    for design in ("head-on", str(tmp_path / "cbf.toml")):
+        tables = []
+        for workers in ("1", "2"):
+            out = tmp_path / f"{Path(design).stem}-{workers}"
+            code = main(["sweep", design, "--runs", "2" if design == "head-on" else "3",
+                         "--out", str(out), "--workers", workers, "--quiet"])
+            assert code == 0, capsys.readouterr().err
+            tables.append(pq.read_table(out / "runs.parquet"))
+        assert tables[0].num_rows in (2, 3) and "check:barrier" in tables[0].column_names
+        assert tables_equal(*tables)
+
+
+def test_every_preset_pickles_after_its_derivation():
+    import pickle
+
+    from petal.design import preset_names
+
+    for name in preset_names():
+        design = load(name)
+        design.summary()
+        assert design.symbolic.P.size_out(0)   # caches the dense SX of P and R
+        again = pickle.loads(pickle.dumps(design))
+        assert again.controller.size_out(0) == design.controller.size_out(0)
+
+
+@pytest.mark.parametrize("damage", ["garbage runs.parquet", "sweep.json a list"])
+def test_a_damaged_sweep_folder_is_exit_2_with_one_line(sweep_dir, tmp_path, capsys, damage):
+    """Issue 25 D at the command line: one line naming the file, exit 2, no traceback."""
+    import shutil
+
+    design_file, out, _ = sweep_dir
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    damaged = copy / ("runs.parquet" if damage.startswith("garbage") else "sweep.json")
+    damaged.write_bytes(os.urandom(300) if damage.startswith("garbage") else b"[]")
+    assert main(["sweep", str(design_file), "--out", str(copy), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"petal: error: {damaged}: ") and err.count("\n") == 1
+    assert "Traceback" not in err
+
+
+def test_set_overrides_are_part_of_the_sweep(tmp_path, capsys):
+    """Issue 25 (15): `petal sweep --set`, checked before any run, part of the sweep's
+    identity (a resume with other values is refused), replayed with the same --set."""
+    design_file = swept(tmp_path / "t.toml", runs=2, vary={})
+    out = tmp_path / "o"
+    args = ["sweep", str(design_file), "--out", str(out), "--workers", "1", "--quiet"]
+    assert main([*args, "--set", "gains.delta=2.0"]) == 0
+    assert json.loads((out / "sweep.json").read_text())["source"]["gains"]["delta"] == 2.0
+    capsys.readouterr()
+    for other in (["--set", "gains.delta=3.0"], []):
+        assert main([*args, *other]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "holds a different sweep (design.gains.delta: 2.0 " in err
+    assert main([*args, "--set", "gains.delta=2.0"]) == 0
+    assert "(0 computed now)" in capsys.readouterr().out
+    replay = ["verify", str(design_file), "--sweep-run", str(out), "1", "--quiet"]
+    assert main([*replay, "--set", "gains.delta=2.0"]) in (0, 1)
+    assert main(replay) == 2 and "holds a different sweep" in capsys.readouterr().err
+    fresh = tmp_path / "fresh"
+    assert main(["sweep", str(design_file), "--out", str(fresh), "--set", "gains.delat=2",
+                 "--quiet"]) == 2
+    assert "gains.delat: unknown key" in capsys.readouterr().err and not fresh.exists()
+
+
+def test_a_requirement_no_run_can_report_is_refused_before_any_run(tmp_path, capsys):
+    """Issue 25 H: require names were checked only after the whole sweep ran, and a name
+    ending in a newline was accepted."""
+    design_file = swept(tmp_path / "t.toml", runs=2, vary={}, require={"colision": 0.1})
+    out = tmp_path / "o"
+    assert main(["sweep", str(design_file), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == ("petal: error: sweep.require.colision: no run of this design can report "
+                   "this check (did you mean 'collision'? the checks are listed in "
+                   "docs/verification.md)\n")
+    assert not out.exists()
+    text = small_design().to_toml()
+    for table in ('require = { "collision\\n" = 0.1 }',
+                  'vary = { "gains.delta\\n" = [1.0, 2.0] }'):
+        (tmp_path / "n.toml").write_text(f"{text}\n[sweep]\n{table}\n")
+        assert main(["check", str(tmp_path / "n.toml")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "<U+000A>: not a" in err

@@ -7,16 +7,19 @@ All validation happens here, so every later stage can trust its input; errors ar
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import json
+import sys
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .. import expr
-from .._escape import check_design_name, one_line
+from .._escape import check_design_name, one_line, short_repr
 from ..cbt import build_cbt
 from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
@@ -25,7 +28,7 @@ from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from ..topology import build_topology
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
-from .spec import Design
+from .spec import Design, section_table
 
 
 def load(name_or_path: str | Path) -> Design:
@@ -37,7 +40,17 @@ def load(name_or_path: str | Path) -> Design:
         raise DesignError(f"{origin}: not valid TOML: {one_line(str(exc))}") from None
     except RecursionError:   # tomllib recurses on nested arrays and inline tables
         raise DesignError(f"{origin}: not valid TOML: nested too deeply") from None
+    except ValueError as exc:   # an integer of more than sys.get_int_max_str_digits() digits
+        raise DesignError(f"{origin}: not valid TOML: {toml_value_error(exc)}") from None
     return from_dict(data)
+
+
+def toml_value_error(exc: ValueError) -> str:
+    """The reason of a ValueError that ``tomllib`` lets through, for a one-line message."""
+    text = str(exc)
+    if "integer string conversion" in text:
+        return f"an integer of more than {sys.get_int_max_str_digits()} digits"
+    return one_line(text)[:160]
 
 
 def _read(name_or_path: str | Path) -> tuple[str, str]:
@@ -54,6 +67,8 @@ def _read(name_or_path: str | Path) -> tuple[str, str]:
             raise DesignError(f"{shown}: is a directory, expected a TOML design file")
         with open(path, "rb") as f:
             data = f.read(MAX_DESIGN_BYTES + 1)
+    except DesignError:
+        raise
     except (OSError, ValueError) as exc:
         raise DesignError(f"{shown}: cannot read: {one_line(str(exc))}") from None
     if len(data) > MAX_DESIGN_BYTES:
@@ -68,6 +83,7 @@ def from_dict(data: dict) -> Design:
     """Build a :class:`Design` from the parsed content of a design file."""
     if not isinstance(data, dict):
         raise DesignError("design: expected a table of sections")
+    _check_plain_values(data)
     _check_keys(data)
     top = values.section_values(data, "")
     name = values.text(top["name"], "name", values.entry("name"), allow_newlines=False)
@@ -104,6 +120,32 @@ def from_dict(data: dict) -> Design:
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                   safety=parse_safety(data.get("safety"), robots, torque_limits),
                   target=sections.target(data), rebuild=from_dict)
+
+
+def load_with_overrides(name: str | Path, overrides: Sequence[str]) -> Design:
+    """Load a design and apply ``section.key=value`` overrides (values parsed as TOML data,
+    never evaluated); the result is validated like a design file."""
+    design = load(name)
+    if not overrides:
+        return design
+    source = json.loads(json.dumps(design.source))
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise DesignError(f"--set {short_repr(item)}: expected KEY=VALUE, e.g. "
+                              "potential.b=5")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text
+        except RecursionError:
+            raise DesignError(f"--set {one_line(key)}: nested too deeply") from None
+        except ValueError as exc:   # an integer of more than 4300 digits
+            raise DesignError(f"--set {one_line(key)}: {toml_value_error(exc)}") from None
+        section, _, last = key.rpartition(".")
+        section_table(source, section, f"--set {key}")[last] = value
+    return from_dict(source)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,
@@ -152,9 +194,36 @@ def _check_trajectory(trajectory, t_final: float) -> None:
                                   f"finite at t = {times[np.argmax(bad)]:.6g}")
 
 
+def _check_plain_values(data: dict) -> None:
+    """Refuse, anywhere in the data, a value no design key takes: a TOML date or time, or an
+    integer outside the 64-bit range the TOML standard sets (Python reads any size, and one of
+    over 4300 digits cannot even be printed)."""
+    stack: list[tuple[str, Any]] = [("", data)]
+    while stack:
+        where, value = stack.pop()
+        if isinstance(value, dict):
+            stack.extend((f"{where}.{k}" if where else str(k), v) for k, v in value.items())
+        elif isinstance(value, list):
+            stack.extend((f"{where}[{i}]", v) for i, v in enumerate(value))
+        elif isinstance(value, datetime.date | datetime.time):
+            raise DesignError(f"{one_line(where)[:100]}: a TOML date or time "
+                              f"({value.isoformat()[:40]}) is not a value of any design key; "
+                              "write a number or a string")
+        elif isinstance(value, int) and not isinstance(value, bool) and not (
+                -2**63 <= value < 2**63):
+            raise DesignError(f"{one_line(where)[:100]}: an integer beyond the 64-bit range of "
+                              f"TOML (±2⁶³, {value.bit_length()} bits)")
+
+
 def _check_keys(data: dict) -> None:
     def walk(table: dict, prefix: str) -> None:
         for key, value in table.items():
+            if not key or "." in key:   # [""] would read as the top level, ["a.b"] as [a.b]
+                where = f"[{prefix}]" if prefix else "the top level"
+                raise DesignError(f"{prefix + '.' if prefix else ''}{one_line(repr(key))[:80]}: "
+                                  f"unknown {'section' if isinstance(value, dict) else 'key'} "
+                                  f"in {where} (a name must be non-empty and without a dot; "
+                                  "write dotted sections as [a.b])")
             dotted = f"{prefix}.{key}" if prefix else key
             if dotted in FREE_TABLES:
                 if not isinstance(value, dict):

@@ -24,8 +24,9 @@ from .._escape import one_line
 from .._io import atomic_write_text
 from ..errors import DesignError
 from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
-from .executors import check_dask_address, check_workers, make_executor
-from .store import SweepStore, manifest_for, pyarrow_modules
+from .executors import check_dask_address, check_workers, dask_distributed, make_executor
+from .sampling import draw_run_inputs
+from .store import SweepStore, input_columns, manifest_for, pyarrow_modules
 from .summary import exit_code, summarize
 from .worker import SweepContext, apply_design_overrides
 
@@ -141,12 +142,14 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
     n = check_count(spec.runs if runs is None else runs, "--runs", MAX_RUNS)
     workers = check_workers(workers)
     dask = check_dask_address(dask)
-    pyarrow_modules()
+    check_extras(dask)
     context = SweepContext(design, spec, run_function, override_function)
     check_values(context)
+    check_requirements(context)
     store = SweepStore(out)
     try:
-        store.open(manifest_for(design, spec, n), resume=resume)
+        store.open(manifest_for(design, spec, n), resume=resume,
+                   inputs=input_columns(draw_run_inputs(design, spec, 0).columns()))
         done = store.done_runs()
         missing = [i for i in range(n) if i not in done]
         if missing and run_function is None:
@@ -204,19 +207,33 @@ def _run_batches(context: SweepContext, store: SweepStore, missing: list[int], d
     tqdm = _progress_bar_class()
     batches = tail_split(missing, context.spec.batch, 2 if dask else workers)
     executor = make_executor(context, batches, workers=workers, dask=dask,
-                             inherited_lock=store.lock_identity())
+                             inherited_lock=store.lock_identity(),
+                             warn=lambda line: tqdm.write(line, file=sys.stderr))
     label = f"sweep {one_line(str(context.design.name))}"
     aborted = True
     try:
         executor.start()
         with tqdm(total=n, initial=done, unit="run", desc=label, file=sys.stderr,
                   disable=quiet, dynamic_ncols=True, smoothing=0.05) as bar:
+            executor.progress = bar.update   # per run in this process, else per batch
             for records in executor.results():
                 store.write_batch(records)
-                bar.update(len(records))
         aborted = False
     finally:
         executor.close(abort=aborted)
+
+
+def check_extras(dask: str | None) -> None:
+    """Import every optional module a sweep uses before any work, so that a partial install
+    (pyarrow without tqdm, say) is one line naming the extra, not a traceback mid-run."""
+    pyarrow_modules()
+    try:
+        import tqdm  # noqa: F401
+    except ImportError:
+        raise DesignError("petal sweep needs tqdm (its progress bar): pip install "
+                          "'petal[sweep]'") from None
+    if dask is not None:
+        dask_distributed()
 
 
 def _progress_bar_class():
@@ -248,6 +265,26 @@ def check_values(context: SweepContext) -> None:
                 apply(context.design, {key: value})
             except DesignError as exc:
                 raise DesignError(f"sweep.vary.{key}: {value!r} is refused: {exc}") from None
+
+
+def check_requirements(context: SweepContext) -> None:
+    """Refuse, before any run, a ``[sweep] require`` naming a check that no run can report
+    (with the default run function, verify's: :mod:`petal.verification.catalogue`); another
+    run function's checks are known only from its runs (:func:`summarize` checks them)."""
+    if context.run_function is not None:
+        return
+    import difflib
+
+    from ..verification.catalogue import check_names
+
+    known = check_names(lv.name for lv in context.design.topology.levels)
+    for name, _ in context.spec.require:
+        if name not in known:
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise DesignError(f"sweep.require.{one_line(name)}: no run of this design can "
+                              f"report this check ({hint}the checks are listed in "
+                              "docs/verification.md)")
 
 
 def _json_safe(value: Any) -> Any:
