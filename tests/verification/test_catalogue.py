@@ -8,15 +8,17 @@ import petal
 from petal.verification import verify
 from petal.verification.catalogue import LEVEL_CHECKS, TEAM_CHECKS, check_names
 
-SOURCES = Path(petal.__file__).parent / "verification"
+PACKAGE = Path(petal.__file__).parent
+SOURCES = PACKAGE / "verification"
+ENGINE_CHECKS = PACKAGE / "engine" / "checks.py"   # verify on the engine (verify.plant)
 
 
 def _constructed_names() -> tuple[set[str], set[str]]:
     """(team names, level prefixes) of every ``Check(...)`` (and world.py's ``check(...)``)
-    call in the verification code: a string literal, or an f-string whose literal part before
+    call in the verification code and in the engine's checks of a verify run: a string literal, or an f-string whose literal part before
     the level's name is the prefix."""
     team, prefixes = set(), set()
-    for path in SOURCES.glob("*.py"):
+    for path in [*SOURCES.glob("*.py"), ENGINE_CHECKS]:
         for node in ast.walk(ast.parse(path.read_text())):
             if not (isinstance(node, ast.Call) and node.args and isinstance(
                     node.func, ast.Name) and node.func.id in ("Check", "check")):
