@@ -163,7 +163,10 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
         backend = "c" if shutil.which("cc") else "casadi"
     report = verify(design, backend=backend, progress=not args.quiet, t_final=args.t_final,
-                    plant_robots=robots, initial=initial, record=bool(args.plot))
+                    plant_robots=robots, initial=initial, record=bool(args.plot),
+                    only_checks=_check_names(args.only_checks, "--only-checks"),
+                    skip_checks=tuple(name for item in args.skip_check
+                                      for name in _check_names(item, "--skip-check")))
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -178,6 +181,16 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         failed = ", ".join(c.name for c in report.failed())
         print(f"petal verify: FAILED: {failed}", file=sys.stderr)
     return 0 if report.passed else 1
+
+
+def _check_names(text: str | None, flag: str) -> tuple[str, ...] | None:
+    """The comma-separated check names of ``flag`` (None when it was not given)."""
+    if text is None:
+        return None
+    names = tuple(name.strip() for name in text.split(","))
+    if not all(names):
+        raise DesignError(f"{flag} {text!r}: expected check names separated by commas")
+    return names
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
@@ -312,6 +325,13 @@ def build_parser() -> argparse.ArgumentParser:
                  help="simulate and check the bounds; exit 1 if one fails")
     _simulation_args(p, auto_backend=True)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
+    p.add_argument("--only-checks", metavar="LIST",
+                   help="only these checks (comma-separated) and the safety checks (collision, "
+                        "diverged, barrier, min-distance, saturation) are required; the others "
+                        "run as informational (said in the report, JSON and JUnit)")
+    p.add_argument("--skip-check", action="append", default=[], metavar="NAME",
+                   help="make this check informational (repeatable or comma-separated; a "
+                        "safety check cannot be skipped)")
     p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
                    help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
                         "initial state): the figures its row of DIR/runs.parquet holds")

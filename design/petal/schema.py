@@ -231,8 +231,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                   "seed, seed+1, … of [simulation.initial]) and report the worst "
                                   "case of each figure", low=1, high=64),
         "checks": composite("non-empty list of check names", None, "",
-                            "checks that must pass (default: every check that applies); the "
-                            "others are reported as informational (JUnit `skipped`)"),
+                            "checks required on top of every check that applies (an "
+                            "informational one such as `potential-push-margin` becomes "
+                            "required); a design cannot make a check informational: only "
+                            "`petal verify --only-checks/--skip-check` narrows, never below the "
+                            "safety checks"),
     },
     "potential": {
         "enabled": flag(True, "false keeps the section but switches the term off "

@@ -148,6 +148,8 @@ def test_one_start_is_todays_report():
     one, default = verify(small(initial_states=1), t_final=2.0), verify(small(), t_final=2.0)
     a, b = one.to_dict(), default.to_dict()
     a["simulation"].pop("wall_time"), b["simulation"].pop("wall_time")
+    # the two sources differ by the key written out, so their hashes do
+    assert a.pop("design_sha256") != b.pop("design_sha256")
     assert a == b and "starts" not in a
 
 

@@ -93,7 +93,9 @@ def test_the_cases_cover_both_verdicts_and_the_optional_sections(reports):
     assert measured.potential is not None and measured.uncertainty is not None
     assert any(c.name.startswith("uncertain-") for c in measured.checks)
     assert reports["sign-separation"][0].separation is not None
-    assert any(not c.required for c in reports["tanh-limits-required"][0].checks)
+    # informational checks (the push margin) and checks verify.checks made required
+    assert any(not c.required for c in measured.checks)
+    assert all(c.required for c in reports["tanh-limits-required"][0].checks)
 
 
 def test_a_wrong_drift_peak_or_band_scale_shows():

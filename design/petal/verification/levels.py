@@ -137,10 +137,11 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 "the surface was not reached before t_final"))
             continue
         if lv.reaching_error_dt is None:   # robust potential mode: a bound, not a closed form
+            limit = lv.reaching_closed_form + slack_dt * dt
             checks.append(Check(f"{prefix}reaching-robust-bound-{lv.name}",
-                                lv.reaching_time <= lv.reaching_closed_form + slack_dt * dt,
-                                lv.reaching_time, lv.reaching_closed_form,
-                                "‖s(0)‖∞/(δ/ε − max‖dF_pot/dt‖∞)"))
+                                lv.reaching_time <= limit, lv.reaching_time, limit,
+                                f"reaching time against ‖s(0)‖∞/(δ/ε − max‖dF_pot/dt‖∞) = "
+                                f"{lv.reaching_closed_form:.4g} s + {slack_dt:g} dt, in s"))
         elif lv.reaching_error_excess is not None:   # sampled: allow the held-torque drift
             checks.append(Check(f"{prefix}reaching-closed-form-{lv.name}",
                                 lv.reaching_error_excess <= slack_dt, lv.reaching_error_excess,
@@ -158,15 +159,18 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
                                 slack_dt, f"max over components |t_reach,i − {lv.reaching_law}|"
                                 f", in steps dt{seen}"))
-        checks.append(Check(f"{prefix}reaching-bound-{lv.name}",
-                            lv.reaching_time <= lv.reaching_bound + slack_dt * dt,
-                            lv.reaching_time, lv.reaching_bound,
-                            "T* = ‖s(0)‖₂/K, K = δ/ε (less max‖dF_pot/dt‖∞ if robust)"))
+        bound = lv.reaching_bound + slack_dt * dt
+        checks.append(Check(f"{prefix}reaching-bound-{lv.name}", lv.reaching_time <= bound,
+                            lv.reaching_time, bound,
+                            f"reaching time against T* = ‖s(0)‖₂/K = {lv.reaching_bound:.4g} s"
+                            f" + {slack_dt:g} dt, K = δ/ε (less max‖dF_pot/dt‖∞ if robust), "
+                            "in s"))
         sv = lv.lyapunov_slack_violation
         tol = 1e-9 * max(lv.reaching_bound * lv.reaching_rate, 1.0) ** 2  # rounding of V
-        checks.append(Check(f"{prefix}lyapunov-envelope-{lv.name}", sv <= tol,
-                            lv.lyapunov_worst_violation, 0.0,
-                            f"V ≤ (√V0 − δt/(√2ε))² until reaching, {slack_dt:g} dt slack"))
+        checks.append(Check(f"{prefix}lyapunov-envelope-{lv.name}", sv <= tol, sv, tol,
+                            f"max over t < t_reach of V − (√V0 − K(t − {slack_dt:g} dt)⁺/√2)²"
+                            f", the envelope delayed by the slack, in m²/s² (undelayed: "
+                            f"{lv.lyapunov_worst_violation:.3g}); the limit is V's rounding"))
     return checks
 
 
@@ -197,7 +201,8 @@ def reaching_order(levels: list[LevelReport]) -> tuple[bool, str]:
 def reaching_order_check(levels: list[LevelReport]) -> Check:
     """``reaching-order`` of one run (no value: in order or not)."""
     ordered, text = reaching_order(levels)
-    return Check("reaching-order", ordered, None, None, text)
+    return Check("reaching-order", ordered, float(ordered), 1.0,
+                 f"fraction of starts in order; {text}", direction="at_least")
 
 
 def level_summary(levels: list[LevelReport], drift_torque: float | None = None) -> list[str]:

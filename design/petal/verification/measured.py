@@ -4,7 +4,7 @@ integrated (``runtime/petal_measure.c``), without recording every step.
 
 Every check is verify's own function (``level_checks``, ``reaching_order_check``,
 ``settled_checks``, ``pair_distance_checks``, ``world_frame_checks``, ``deployment_checks``,
-``limit_checks``, ``separation_check``, ``require_only``) and every summary line verify's own
+``limit_checks``, ``separation_check``, ``require_listed``) and every summary line verify's own
 (``level_summary``, ``ratio_summary``, ``sampled_summary``, ``potential_figures``,
 ``annotate_bands``, ``eigen_figures_at``); what is computed here from the streamed reductions
 instead of from the recorded samples is
@@ -42,7 +42,7 @@ from .levels import (
 from .metrics import decay_rate, stays_below
 from .potential_checks import potential_figures
 from .reaching import ReachingLaw, law_kind
-from .report import Check, LevelReport, Report, require_only
+from .report import Check, LevelReport, Report, require_listed
 from .separation import (
     eigen_figures_at,
     ratio_summary,
@@ -202,7 +202,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
         figures, more = uncertainty
         checks += more
         summary.append(figures["summary"])
-    summary += require_only(checks, spec.checks)
+    summary += require_listed(checks, spec.checks)
     simulation = {"t_final": float(m.t[-1]), "dt": dt, "state": m.state, "backend": "c",
                   "wall_time": wall_time, "samples": len(m.t), "control_period": 0.0,
                   "sensing": asdict(design.simulation.sensing),

@@ -63,14 +63,15 @@ def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], 
             entry["rate_margin"] = margin
             checks.append(Check(f"potential-rate-margin-{lv.name}", margin >= spec.margin,
                                 margin, spec.margin,
-                                "δ_k/ε_k − max‖dF_pot,k/dt‖∞ along the run, against γ"))
+                                "δ_k/ε_k − max‖dF_pot,k/dt‖∞ along the run, against γ",
+                                direction="at_least"))
         per_level.append(entry)
     margin = push - attraction_close
     checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,
                         f"peak push {push:.4g} m/s at {r_push:.3g} m against λ‖e‖ "
                         f"{attraction_close:.4g} m/s at the closest approach "
                         f"(robots {pair[0]}, {pair[1]}, t = {t[k_close]:.4g} s)",
-                        required=False))
+                        required=False, direction="above"))
     summary = [f"Potential ({spec.mode}; b = {spec.b:g}, c = {spec.c:g}"
                + (f", cut-off {spec.cutoff:g} m" if spec.cutoff else "")
                + f"): peak push {push:.4g} m/s at {r_push:.3g} m; attraction at the closest "

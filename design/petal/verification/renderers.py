@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from .._escape import html_text, one_line, xml_attr, xml_text
 
 if TYPE_CHECKING:
-    from .report import Report
+    from .report import Check, Report
 
 
 def fig(v) -> str:
@@ -18,21 +18,39 @@ def fig(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
 
+# how each direction of a check (petal.verification.report.DIRECTIONS) compares, in print
+SYMBOLS = {"at_most": "≤", "at_least": "≥", "above": ">"}
+
+
+def comparison(check: Check) -> str:
+    """What a check compared, as the reports print it: ``value 0.21, required ≥ 0.4``."""
+    if check.direction == "none":
+        return "nothing to compare"
+    if check.direction == "never":
+        return f"value {fig(check.value)}, required: never"
+    return f"value {fig(check.value)}, required {SYMBOLS[check.direction]} {fig(check.limit)}"
+
+
+def provenance(report: Report) -> str:
+    """The line naming the Petal that verified and the design's sha256."""
+    return f"petal {report.petal_version or '?'}, design sha256 {report.design_sha256 or '?'}"
+
+
 def text_report(report: Report) -> str:
     """The terminal report: one row per level, then the summary and every check."""
     lines = [f"petal verify {one_line(report.design)}: "
-             f"{'PASSED' if report.passed else 'FAILED'}"]
+             f"{'PASSED' if report.passed else 'FAILED'}", provenance(report)]
     lines.append(f"{'level':<10}{'eps':>8}{'reach[s]':>10}{'closed':>10}{'T*':>10}"
                  f"{'settle[s]':>11}{'decay[1/s]':>12}{'lyap viol':>11}")
     for lv in report.levels:
         lines.append(f"{lv.name:<10}{lv.epsilon:>8.3g}{fig(lv.reaching_time):>10}"
                      f"{lv.reaching_closed_form:>10.4g}{lv.reaching_bound:>10.4g}"
                      f"{fig(lv.settling_time):>11}{fig(lv.decay_rate):>12}"
-                     f"{lv.lyapunov_worst_violation:>11.3g}")
+                     f"{lv.lyapunov_slack_violation:>11.3g}")
     lines += report.summary
     for c in report.checks:
         mark = "ok  " if c.passed else ("FAIL" if c.required else "info")
-        lines.append(f"  [{mark}] {c.name}: value {fig(c.value)} limit {fig(c.limit)}"
+        lines.append(f"  [{mark}] {c.name}: {comparison(c)}"
                      + (f"  ({c.detail})" if c.detail else ""))
     return "\n".join(lines)
 
@@ -47,7 +65,7 @@ def html_report(report: Report) -> str:
                      f"<td>{fig(c.value)}</td><td>{fig(c.limit)}</td></tr>"
                      for c in report.checks)
     return (f"<b>petal verify {html_text(report.design)}: "
-            f"{'passed' if report.passed else 'FAILED'}</b>"
+            f"{'passed' if report.passed else 'FAILED'}</b> ({html_text(provenance(report))})"
             "<table><tr><th>level</th><th>ε</th><th>reaching [s]</th><th>T* [s]</th>"
             f"<th>settling [s]</th><th>decay [1/s]</th></tr>{rows}</table>"
             "<table><tr><th>check</th><th></th><th>value</th><th>limit</th></tr>"
@@ -57,19 +75,31 @@ def html_report(report: Report) -> str:
 def junit_xml(report: Report) -> str:
     """JUnit XML: one test case per check, failures carry value, limit and detail."""
     cases = []
+    narrowed = set((report.narrowed or {}).get("not_required", ()))
     for c in report.checks:
         body = ""
         if not c.passed and c.required:
-            body = (f"<failure message={xml_attr(f'value {c.value} limit {c.limit}')}>"
+            body = (f"<failure message={xml_attr(comparison(c))}>"
                     f"{xml_text(c.detail)}</failure>")
         elif not c.passed:
-            body = f"<skipped message={xml_attr('not required: ' + c.detail)}/>"
+            why = ("not required (narrowed on the command line): " if c.name in narrowed
+                   else "not required: ")
+            body = f"<skipped message={xml_attr(why + comparison(c) + '; ' + c.detail)}/>"
         cases.append(f'  <testcase classname={xml_attr("petal.verify." + report.design)} '
                      f'name={xml_attr(c.name)} time="0">{body}</testcase>')
     n_fail = sum(1 for c in report.checks if c.required and not c.passed)
     n_skip = sum(1 for c in report.checks if not c.required and not c.passed)
+    properties = [("petal.version", report.petal_version),
+                  ("petal.design_sha256", report.design_sha256)]
+    if report.narrowed is not None:
+        properties += [("petal.only_checks", ",".join(report.narrowed["only"] or ())),
+                       ("petal.skip_checks", ",".join(report.narrowed["skip"])),
+                       ("petal.not_required", ",".join(report.narrowed["not_required"]))]
+    props = "".join(f"    <property name={xml_attr(k)} value={xml_attr(v)}/>\n"
+                    for k, v in properties)
     xml = ('<?xml version="1.0" encoding="UTF-8"?>\n'
            f'<testsuite name={xml_attr("petal verify " + report.design)} '
            f'tests="{len(report.checks)}" failures="{n_fail}" errors="0" skipped="{n_skip}">\n'
+           f"  <properties>\n{props}  </properties>\n"
            + "\n".join(cases) + "\n</testsuite>\n")
     return xml

@@ -1,5 +1,8 @@
 """The verification report: per-level figures, checks, and the run's summary figures
-(the JSON fields of ``petal verify --json``, docs/verification.md)."""
+(the JSON fields of ``petal verify --json``, docs/verification.md), and who decides which
+checks are required: every check that applies is, except the informational ones; a design's
+``verify.checks`` can only add to them (:func:`require_listed`), and only the command line
+narrows them (:func:`narrow`), never below :data:`SAFETY_CHECKS`."""
 
 from __future__ import annotations
 
@@ -17,17 +20,32 @@ if TYPE_CHECKING:
 # Report fields left out of the JSON: the run (arrays, for plots) always; the sections of
 # optional features when they are off, so that a report without them reads as before
 NOT_IN_JSON = ("run",)
-OMITTED_WHEN_NONE = ("separation", "starts")
+OMITTED_WHEN_NONE = ("separation", "starts", "narrowed")
+
+#: Checks that stay required whatever the design file or the command line asks: a run whose
+#: robots collide, diverge, break the barrier, come closer than asked or saturate fails.
+SAFETY_CHECKS = ("collision", "diverged", "barrier", "min-distance", "saturation")
+
+#: How a check's ``value`` is compared with its ``limit``, ``passed`` being that comparison:
+#: ``at_most`` value ≤ limit, ``at_least`` value ≥ limit, ``above`` value > limit (a missing
+#: value, a level that never reached or settled, fails); ``never`` passes when the event the
+#: value dates never happened (value None); ``none`` has nothing to compare (one robot: no
+#: pair) and passes.
+DIRECTIONS = ("at_most", "at_least", "above", "never", "none")
 
 
 @dataclass
 class Check:
+    """One check: ``value`` is the quantity tested and ``limit`` its bound, in the same unit,
+    and ``passed`` is ``value <direction> limit`` (:data:`DIRECTIONS`)."""
+
     name: str
     passed: bool
     value: float | None
     limit: float | None
     detail: str = ""
     required: bool = True
+    direction: str = "at_most"
 
 
 @dataclass
@@ -93,6 +111,9 @@ class Report:
     min_barrier: float | None = None       # min over pairs and time of h_ij (m/s), with [safety]
     deadlock: bool = False                 # robots stalled by the safety filter
     safety: dict | None = None             # the filter's figures (petal.verification.safety_checks)
+    narrowed: dict | None = None           # checks made informational on the command line
+    petal_version: str = ""                # the Petal that verified (set by verify)
+    design_sha256: str = ""                # Design.fingerprint() of the design verified
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)
@@ -123,21 +144,61 @@ class Report:
         return html_report(self)
 
 
-def require_only(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
-    """``verify.checks``: only the listed checks stay required (an unknown name is a
-    :class:`DesignError`); returns the summary line that says which ran informational only."""
+def require_listed(checks: list[Check], names: tuple[str, ...] | None) -> list[str]:
+    """``verify.checks``: the listed checks are required on top of every check that already is
+    (an informational one such as ``potential-push-margin`` becomes required; an unknown name
+    is a :class:`DesignError`). A design file can add requirements, never remove one: narrowing
+    is the command line's (:func:`narrow`). Returns the summary line naming what was added."""
     if names is None:
         return []
-    known = {c.name for c in checks}
-    unknown = sorted(set(names) - known)
-    if unknown:
-        raise DesignError(f"verify.checks: unknown check {unknown[0]!r} "
-                          f"(known: {', '.join(sorted(known))})")
+    _known(checks, names, "verify.checks")
+    added = [c.name for c in checks if c.name in names and not c.required]
     for c in checks:
-        c.required = c.name in names
-    skipped = [c.name for c in checks if not c.required]
-    if not skipped:
-        return []
+        c.required = c.required or c.name in names
+    return [f"Required by verify.checks besides every check that applies: "
+            f"{', '.join(added)}."] if added else []
+
+
+def narrow(report: Report, only: tuple[str, ...] | None = None,
+           skip: tuple[str, ...] = ()) -> Report:
+    """The command line's narrowing (``petal verify --only-checks A,B`` / ``--skip-check A``):
+    the checks outside ``only`` and those in ``skip`` become informational, except
+    :data:`SAFETY_CHECKS`, which stay required (skipping one is a :class:`DesignError`). The
+    report's verdict is recomputed, the summary says what was narrowed and ``report.narrowed``
+    records it (JSON, JUnit properties). Returns ``report``."""
+    if only is None and not skip:
+        return report
+    for names, flag in ((only or (), "--only-checks"), (skip, "--skip-check")):
+        _known(report.checks, names, flag)
+    kept = [name for name in skip if name in SAFETY_CHECKS]
+    if kept:
+        raise DesignError(f"--skip-check {kept[0]}: a safety check, always required "
+                          f"({', '.join(SAFETY_CHECKS)})")
+    informational = []
+    for c in report.checks:
+        dropped = (only is not None and c.name not in only) or c.name in skip
+        if c.required and dropped and c.name not in SAFETY_CHECKS:
+            c.required = False
+            informational.append(c.name)
+    report.narrowed = {"only": None if only is None else list(only), "skip": list(skip),
+                       "not_required": informational,
+                       "safety_checks_required": [c.name for c in report.checks
+                                                  if c.name in SAFETY_CHECKS]}
+    report.passed = all(c.passed for c in report.checks if c.required)
     # said loudly: these checks ran but cannot fail the verdict
-    return [f"Not required by verify.checks ({len(skipped)} of {len(checks)} checks, "
-            f"informational only): {', '.join(skipped)}."]
+    flags = ((f" --only-checks {','.join(only)}" if only is not None else "")
+             + "".join(f" --skip-check {name}" for name in skip))
+    report.summary.append(f"Narrowed on the command line ({flags.strip()}): "
+                          f"{len(informational)} of {len(report.checks)} checks informational "
+                          f"only: {', '.join(informational) or 'none'}; the safety checks "
+                          f"stay required.")
+    return report
+
+
+def _known(checks: list[Check], names: tuple[str, ...], where: str) -> None:
+    """A :class:`DesignError` naming the first of ``names`` that is no check of this run."""
+    known = {c.name for c in checks}
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise DesignError(f"{where}: unknown check {unknown[0]!r} "
+                          f"(known: {', '.join(sorted(known))})")

@@ -159,9 +159,11 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     checks = [
         Check("barrier", h_min >= -BARRIER_TOLERANCE, figures["min_barrier"],
               -BARRIER_TOLERANCE, "min over pairs and samples of the braking barrier h_ij "
-              f"(a_max {spec.max_acceleration:.4g} m/s²), in m/s"),
+              f"(a_max {spec.max_acceleration:.4g} m/s²), in m/s",
+              direction="at_least" if np.isfinite(h_min) else "none"),
         Check("safety-distance", gap_min >= -DISTANCE_TOLERANCE, figures["min_gap"],
-              -DISTANCE_TOLERANCE, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m"),
+              -DISTANCE_TOLERANCE, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m",
+              direction="at_least" if np.isfinite(gap_min) else "none"),
         Check("safety-feasible", infeasible == 0, infeasible, 0,
               f"evaluated samples with a robot's residual above "
               f"{spec.residual_tolerance:g} m/s² (max residual {figures['max_residual']:.3g})",

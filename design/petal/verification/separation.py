@@ -63,7 +63,7 @@ def separation_check(figures: dict) -> Check:
         f"{p} {fig(v)}" for p, v in zip(pairs, figures["decay"], strict=True))
         + "; reaching-time ratios (not checked) " + ", ".join(
         f"{p} {fig(v)}" for p, v in zip(pairs, figures["reaching"], strict=True)))
-    return Check("separation", passed, worst, figures["required"], detail)
+    return Check("separation", passed, worst, figures["required"], detail, direction="at_least")
 
 
 def ratio_summary(ratios: list[dict], separation: dict | None) -> list[str]:

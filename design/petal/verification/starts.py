@@ -6,8 +6,9 @@ report of K starts then gives
 
 * every check: passed when it passed from every start; value, limit and detail of the worst
   start, which is the first start where it failed, else the one whose value comes closest to
-  the limit (the smallest value for the checks of :data:`AT_LEAST`, the largest for the
-  others). ``reaching-order`` is reported as the fraction of starts in order (limit 1);
+  the limit (the smallest value for the checks whose value must stay above their limit,
+  ``Check.direction`` ``at_least`` or ``above``, the largest for the others).
+  ``reaching-order`` is reported as the fraction of starts in order (limit 1);
 * every figure at its worst: the least distance, the largest torques, errors, drift and
   times (a level that never reached or settled from some start has no time: None), the least
   decay rates and time-scale ratios;
@@ -28,15 +29,6 @@ from .levels import decay_summary
 from .report import Check, LevelReport, Report
 from .separation import ratio_summary, separation_figures
 
-# checks whose value must stay above the limit (a distance, a margin, a ratio): the worst start
-# has the smallest value; for every other check the largest
-AT_LEAST = ("collision", "min-distance", "uncertain-min-distance", "potential-push-margin",
-            "potential-rate-margin-", "uncertain-delta-margin-", "separation")
-
-
-def _at_least(name: str) -> bool:
-    return any(name == a or (a.endswith("-") and name.startswith(a)) for a in AT_LEAST)
-
 
 def worst(values: Sequence[float | None], pick: Callable = max) -> float | None:
     """``pick`` (max or min) of ``values``; None when any is None (a figure missing from some
@@ -54,13 +46,13 @@ def merge_check(name: str, found: list[tuple[int, Check]], seeds: list[int]) -> 
         k, chosen = failed[0]
     else:
         valued = [(k, c) for k, c in found if c.value is not None]
-        pick = min if _at_least(name) else max
+        pick = min if found[0][1].direction in ("at_least", "above") else max
         k, chosen = (pick(valued, key=lambda kc: kc[1].value) if valued else found[0])
     note = (f"worst of {len(seeds)} starts: seed {seeds[k]}"
             + (f"; failed from {len(failed)}" if failed else ""))
     return Check(name, not failed, chosen.value, chosen.limit,
                  f"{chosen.detail} [{note}]" if chosen.detail else f"[{note}]",
-                 chosen.required)
+                 chosen.required, chosen.direction)
 
 
 def merge_checks(reports: list[Report], seeds: list[int]) -> list[Check]:
@@ -87,7 +79,8 @@ def order_check(found: list[tuple[int, Check]], seeds: list[int]) -> Check:
         k = next(k for k, c in found if not c.passed)
         detail += f"; not from seeds {', '.join(map(str, late))} (seed {seeds[k]}: " \
                   f"{found[k][1].detail})"
-    return Check("reaching-order", not late, fraction, 1.0, detail, found[0][1].required)
+    return Check("reaching-order", not late, fraction, 1.0, detail, found[0][1].required,
+                 "at_least")
 
 
 # per LevelReport field: how the starts combine (fields not listed are the design's, from start 0)

@@ -38,8 +38,9 @@ def pair_distance_checks(design: Design, per_pair: np.ndarray,
     limit = design.verify.min_distance
     dmin, pair = closest_pair(per_pair)
     robots = robot_pair(design, pair)
-    checks = [Check(name, dmin >= limit, dmin, limit,
-                    f"robots {robots[0]} and {robots[1]}" if robots else "one robot: no pair")]
+    checks = [Check(name, dmin >= limit, dmin, limit, f"robots {robots[0]} and {robots[1]}, in m",
+                    direction="at_least") if robots else
+              Check(name, True, None, None, "one robot: no pair", direction="none")]
     if name == "min-distance":
         checks.append(collision_check(design, per_pair, when))
     figures = {"min_distance": dmin, "pair": robots,
@@ -52,7 +53,8 @@ def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
     where = "non-finite or |state| > 1e6 (m, m/s, rad, rad/s)"
     checks = [Check("diverged", run.diverged_at is None, run.diverged_at, None,
                     f"the run diverged at t = {run.diverged_at:.4g} s ({where}) and ended there"
-                    if run.diverged_at is not None else f"the state stayed bounded ({where})")]
+                    if run.diverged_at is not None else f"the state stayed bounded ({where})",
+                    direction="never")]
     if run.torque_limits:
         frac = torque["saturated_fraction_after_reaching"]
         checks.append(Check("saturation", frac == 0.0, frac, 0.0,

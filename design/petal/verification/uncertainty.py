@@ -183,7 +183,8 @@ def margin_checks(entry: dict) -> list[Check]:
                 "run, Δ = Φ_M(Ẍ_plant − Ẍ_model) (K > |Δ| throughout is sufficient for reaching "
                 "and holding)")
     return [
-        Check(f"uncertain-delta-margin-{name}", margin > 0, margin, 0.0, what),
+        Check(f"uncertain-delta-margin-{name}", margin > 0, margin, 0.0, what,
+              direction="above"),
         Check(f"uncertain-reaching-{name}", reach is not None and reach <= hold_from, reach,
               hold_from, f"surface reached (band as nominal) and held over at least the last "
               f"{HOLD_FRACTION:.0%} of the run under uncertainty"),
@@ -212,8 +213,10 @@ def uncertain_run(design: Design, backend: str, progress: bool, t_final: float |
     dmin, pair, _ = min_pair_distance(run.X)
     robots_close = robot_pair(design, pair)
     checks.append(Check("uncertain-min-distance", dmin >= spec.min_distance, dmin,
-                        spec.min_distance, f"robots {robots_close[0]} and {robots_close[1]}"
-                        if robots_close else "one robot: no pair"))
+                        spec.min_distance, f"robots {robots_close[0]} and {robots_close[1]}, "
+                        "in m", direction="at_least") if robots_close else
+                  Check("uncertain-min-distance", True, None, None, "one robot: no pair",
+                        direction="none"))
     tight = min(per_level, key=lambda r: r["delta"] - r["delta_needed_sliding"])
     summary = (f"Uncertainty {spec.uncertainty}: tightest δ margin along the sliding phase at "
                f"{tight['name']} (δ = {tight['delta']:.4g}, needed "

@@ -13,13 +13,17 @@ and runs the checks of
 * :mod:`.starts` — with ``verify.initial_states = K > 1``, the same from K seeded starts and
   the worst case of each figure.
 
-A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1).
+A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1). Every
+check that applies is required except the informational ones; ``verify.checks`` adds to them,
+and only ``only_checks``/``skip_checks`` (``petal verify --only-checks/--skip-check``) narrow
+them, never below the safety checks (:mod:`.report`).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict
 
+from .._version import __version__
 from ..design import Design, InitialState
 from ..robot import RobotParams
 from ..simulation.closed_loop import simulate
@@ -35,7 +39,7 @@ from .levels import (
 )
 from .metrics import level_torques
 from .potential_checks import potential_report
-from .report import Report, require_only
+from .report import Report, narrow, require_listed
 from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
     eigen_figures,
@@ -52,7 +56,9 @@ from .world import world_frame_checks
 
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
-           initial: InitialState | None = None, record: bool = True) -> Report:
+           initial: InitialState | None = None, record: bool = True,
+           only_checks: tuple[str, ...] | None = None, skip_checks: tuple[str, ...] = ()
+           ) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
     robots and the initial state, as :func:`petal.simulation.simulate` does (a sweep's run i).
@@ -64,19 +70,26 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
     With ``verify.initial_states = K > 1`` (and no ``initial`` given) the design is verified
     from K seeded starts (:func:`petal.simulation.initial.start_states`) and the report gives
-    the worst case of each figure (:func:`petal.verification.starts.worst_case`)."""
+    the worst case of each figure (:func:`petal.verification.starts.worst_case`).
+
+    ``only_checks`` and ``skip_checks`` narrow the required checks (:func:`.report.narrow`:
+    the others are informational, the safety checks stay required; the report records it)."""
     count = design.verify.initial_states
     if initial is not None or count == 1:
-        return verify_start(design, backend=backend, progress=progress, t_final=t_final,
-                            plant_robots=plant_robots, initial=initial, record=record)
-    seeds, states = start_states(design, count)
-    reports = []
-    for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
-        with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})", progress):
-            reports.append(verify_start(design, backend=backend, progress=False,
-                                        t_final=t_final, plant_robots=plant_robots,
-                                        initial=state, record=record))
-    return worst_case(reports, seeds)
+        report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
+                              plant_robots=plant_robots, initial=initial, record=record)
+    else:
+        seeds, states = start_states(design, count)
+        reports = []
+        for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
+            with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})",
+                       progress):
+                reports.append(verify_start(design, backend=backend, progress=False,
+                                            t_final=t_final, plant_robots=plant_robots,
+                                            initial=state, record=record))
+        report = worst_case(reports, seeds)
+    report.petal_version, report.design_sha256 = __version__, design.fingerprint()
+    return narrow(report, only_checks, tuple(skip_checks))
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
@@ -130,7 +143,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
                                           spec.reaching_slack, initial)
         checks += more
         summary.append(uncertainty["summary"])
-    summary += require_only(checks, spec.checks)
+    summary += require_listed(checks, spec.checks)
     simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                   "backend": backend, "wall_time": run.wall_time, "samples": len(run.t),
                   "control_period": run.control_period,

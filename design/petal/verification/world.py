@@ -84,7 +84,7 @@ def collision_check(design: Design, per_pair: np.ndarray,
     """
     n = design.n_robots
     if n < 2:
-        return Check("collision", True, None, None, "one robot: no pair")
+        return Check("collision", True, None, None, "one robot: no pair", direction="none")
     radii = np.array([p.radius for p in design.robots])
     reach = radii[:, None] + radii[None, :]
     iu = np.triu_indices(n, 1)
@@ -94,7 +94,8 @@ def collision_check(design: Design, per_pair: np.ndarray,
     at = when(i, j)
     return Check("collision", bool(clearance[k] >= 0), float(per_pair[i, j]), float(reach[i, j]),
                  f"robots {i + 1} and {j + 1} (radii {radii[i]:g} m, {radii[j]:g} m) at "
-                 f"t = {at:.4g} s; centre distance ≥ r_i + r_j between controlled points")
+                 f"t = {at:.4g} s; centre distance ≥ r_i + r_j between controlled points, in m",
+                 direction="at_least")
 
 
 def _potential_allowance(design: Design, final: np.ndarray) -> float:
