@@ -103,4 +103,34 @@ def test_one_numbering_of_robots_in_simulate_and_verify(tmp_path, capsys):
     assert report["min_distance_pair"] == pair == report["closest_pairs"][0]["robots"]
     assert min(pair) >= 1 and max(pair) <= 9
     check = next(c for c in report["checks"] if c["name"] == "min-distance")
-    assert check["detail"] == f"robots {pair[0]} and {pair[1]}"
+    assert check["detail"] == f"robots {pair[0]} and {pair[1]}, in m"
+
+
+TWINS = ONE_GROUP.replace("[6, 2]]", "[2, 0]]")         # robot 8 on robot 2's slot
+CROWDED = ONE_GROUP.replace("[6, 2]]", "[2.3, 0.1]]")   # 0.32 m from robot 2: less than 0.4 m
+
+
+def test_two_robots_on_one_formation_slot_are_refused(tmp_path, capsys):
+    """Issue 25 item 15: two robots on one slot can never pass verify (at their slots they
+    would be at one point): every command refuses the design, naming both robots."""
+    path = tmp_path / "twins.toml"
+    path.write_text(TWINS)
+    for command in (["check"], ["verify", "--quiet"]):
+        code, out, err = run([*command, str(path)], capsys)
+        one_line_error(code, err, "formation.basis: robot 2 (group 1, member 2) and robot 8 "
+                                  "(group 1, member 8) share the slot [2, 0]")
+
+
+def test_slots_closer_than_the_radii_are_warned_of(tmp_path, capsys):
+    """Slots closer than r_i + r_j: the design may still pass with a potential holding the
+    pair apart, so check warns on stderr (exit 0) and names the robots."""
+    path = tmp_path / "crowded.toml"
+    path.write_text(CROWDED)
+    code, out, err = run(["check", str(path)], capsys)
+    assert code == 0 and "robots      8" in out
+    assert err.count("petal check: warning:") == 1
+    assert "robot 2 (group 1, member 2) and robot 8 (group 1, member 8)" in err
+    assert "0.3162 m apart, less than their radii r_i + r_j = 0.4 m" in err
+    spaced = tmp_path / "spaced.toml"
+    spaced.write_text(ONE_GROUP)
+    assert run(["check", str(spaced)], capsys)[2] == ""

@@ -28,9 +28,12 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from .design import load
+    from .design.summary import crowded_slots
 
     design = load(args.design)
     print(design.summary())
+    for line in crowded_slots(design):
+        print(f"petal check: warning: {line}", file=sys.stderr)
     return 0
 
 

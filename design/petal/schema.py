@@ -230,6 +230,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "initial_states": integer(1, "starts", "verify from this many seeded starts (seeds "
                                   "seed, seed+1, … of [simulation.initial]) and report the worst "
                                   "case of each figure", low=1, high=64),
+        "shape_tolerance": positive(None, "m", "with a potential: how far the potential may "
+                                    "hold a robot from its slot (relative to the team centroid) "
+                                    "at t_final, check `potential-shape` (default 5 % of the "
+                                    "smallest distance between two formation slots)",
+                                    MAX_COORDINATE),
         "checks": composite("non-empty list of check names", None, "",
                             "checks required on top of every check that applies (an "
                             "informational one such as `potential-push-margin` becomes "

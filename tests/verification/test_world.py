@@ -142,3 +142,44 @@ def test_the_world_limits_hold_the_sign_laws_band_and_no_more():
     assert band_allowance(two_and_five(gains={**SECTIONS["gains"], "switching": "sat"}),
                           1e-3) < 1e-9
     assert fine < 0.05
+
+
+def square_with_potential(**verify_keys):
+    """Four robots to a 2 m square whose repulsion (b = 2, c = 4 m²) reaches across it."""
+    return make_design([4], basis=[[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]],
+                       gains={"lambda": 1.0, "delta": 2.0, "epsilon": 0.3},
+                       simulation={"t_final": 15.0, "dt": 1e-3,
+                                   "initial": {"seed": 1, "box": [8.0, 8.0]}},
+                       potential={"b": 2.0, "c": 4.0}, verify=verify_keys)
+
+
+def test_a_potential_that_holds_the_formation_out_of_shape_fails():
+    """Issue 25 item 11: the repulsion holds the square's corners well off their slots; the
+    world-shape limit grows with the potential and passes (the team reached the equilibrium
+    it defines), potential-shape fails it against 5 % of the 2 m side. A tolerance the
+    user sets above the distortion passes it."""
+    from petal.verification.world import SQRT2, band_allowance, shape_tolerance
+
+    design = square_with_potential()
+    assert shape_tolerance(design) == pytest.approx(0.1)
+    report = verify(design)
+    checks = {c.name: c for c in report.checks}
+    assert checks["world-shape"].passed and checks["world-shape"].value > 1.0
+    shape = checks["potential-shape"]
+    assert failed(report) == {"potential-shape"}, str(report)
+    assert shape.value == pytest.approx(report.world["slot_error"]) and shape.value > 0.5
+    assert shape.limit == pytest.approx(0.1 + SQRT2 * band_allowance(design, 1e-3))
+    loose = verify(square_with_potential(shape_tolerance=2.0))
+    assert loose.passed, str(loose)
+    assert {c.name: c for c in loose.checks}["potential-shape"].limit > 2.0
+
+
+def test_slot_error_is_the_offset_from_the_slots_without_the_centroid():
+    from petal.verification.world import slot_error, smallest_slot_distance
+
+    xi = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    assert slot_error(xi + [5.0, -3.0], xi) == pytest.approx(0.0, abs=1e-12)   # translated
+    spread = (xi - xi.mean(axis=0)) * 1.1 + xi.mean(axis=0)
+    assert slot_error(spread, xi) == pytest.approx(0.1 * np.sqrt(2))           # 10 % larger
+    assert smallest_slot_distance(xi) == pytest.approx(2.0)
+    assert smallest_slot_distance(xi[:1]) == np.inf

@@ -82,6 +82,7 @@ def from_dict(data: dict) -> Design:
 
     basis = values.points(data["formation"]["basis"], n, "formation.basis",
                           values.entry("formation.basis"))
+    _distinct_slots(basis, topo)
     traj_spec = data["trajectory"]["centroid"]
     if not isinstance(traj_spec, list) or len(traj_spec) != 2:
         raise DesignError(f"trajectory.centroid: expected [x(t), y(t)], got {traj_spec!r}")
@@ -103,6 +104,22 @@ def from_dict(data: dict) -> Design:
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                   safety=parse_safety(data.get("safety"), robots, torque_limits),
                   rebuild=from_dict)
+
+
+def _distinct_slots(basis: np.ndarray, topo) -> None:
+    """Refuse a formation that puts two robots on one slot: at their slots they would be at
+    one point, which no radius allows (`collision` fails, and with a potential holding them
+    apart `potential-shape` does), so such a design can never pass `petal verify`."""
+    _, first, inverse, counts = np.unique(basis, axis=0, return_index=True,
+                                          return_inverse=True, return_counts=True)
+    if counts.max(initial=1) < 2:
+        return
+    slot = int(np.argmax(counts > 1))
+    twins = np.nonzero(inverse.ravel() == slot)[0]
+    x, y = basis[first[slot]]
+    raise DesignError(f"formation.basis: {topo.robot_name(int(twins[0]))} and "
+                      f"{topo.robot_name(int(twins[1]))} share the slot [{x:g}, {y:g}]; two "
+                      "robots cannot be at one point (each is a disc of robot.radius)")
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,

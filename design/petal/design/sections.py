@@ -147,8 +147,8 @@ def verify(data: dict) -> VerifySpec:
         raise DesignError(f"verify.checks: expected a list of check names, "
                           f"got {short_repr(checks)}")
     if checks is not None and not checks:
-        raise DesignError("verify.checks: an empty list would switch every check off; leave "
-                          "the key out to require every check that applies")
+        raise DesignError("verify.checks: an empty list adds no requirement; leave the key "
+                          "out (every check that applies is required anyway)")
     # The schema bounds every tolerance, so that a design cannot make its own verification
     # vacuous.
     seed = u.pop("seed")

@@ -144,6 +144,7 @@ class VerifySpec:
     uncertainty_seed: int = 0
     separation: float | None = None
     initial_states: int = 1
+    shape_tolerance: float | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .._escape import one_line
 from ..limits import DENSE_SUMMARY_MAX_ROBOTS
 
@@ -43,3 +45,29 @@ def text_summary(design: Design) -> str:
                  else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
                  "instructions)")
     return "\n".join(lines)
+
+
+def crowded_slots(design: Design, shown: int = 5) -> list[str]:
+    """``petal check``'s warnings: pairs of formation slots closer than the two robots' radii
+    r_i + r_j (identical slots are refused when loading). At their slots those robots overlap,
+    so `collision` fails once the team settles, unless a potential holds them apart within
+    `verify.shape_tolerance`: a design that can still pass is warned of, not refused."""
+    n = design.n_robots
+    if n < 2:
+        return []
+    from scipy.spatial import cKDTree
+
+    radii = np.array([p.radius for p in design.robots])
+    pairs = cKDTree(design.basis).query_pairs(2 * float(radii.max()), output_type="ndarray")
+    gap = np.linalg.norm(design.basis[pairs[:, 0]] - design.basis[pairs[:, 1]], axis=1)
+    close = pairs[gap < radii[pairs[:, 0]] + radii[pairs[:, 1]]]
+    names = design.topology.robot_name
+    lines = [f"formation slots of {names(int(i))} and {names(int(j))} are "
+             f"{np.linalg.norm(design.basis[i] - design.basis[j]):.4g} m apart, less than "
+             f"their radii r_i + r_j = {radii[i] + radii[j]:.4g} m: at their slots they "
+             "collide (`petal verify` fails `collision` unless a potential holds them apart)"
+             for i, j in sorted(map(tuple, close))[:shown]]
+    if len(close) > shown:
+        lines.append(f"{len(close) - shown} more pairs of formation slots closer than their "
+                     "radii")
+    return lines

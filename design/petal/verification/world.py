@@ -14,7 +14,9 @@ z_cd(t), evaluated as plain numbers:
 * ``world-group-centroids``: the plain mean of each group's positions (every internal node
   below the root) against its desired place, ξ̄_group − ξ̄ + z_cd(t_final);
 * ``world-shape``: pairwise distances inside each group (robots of one deepest group) against
-  those of the basis.
+  those of the basis;
+* ``potential-shape`` (with a potential): how far the potential keeps each robot from its slot,
+  relative to the team centroid, against ``verify.shape_tolerance`` (:func:`shape_tolerance`).
 
 The limits follow the ``settled-*`` rule of :mod:`petal.verification` in world units: the figure at
 t_final must be ≤ ``verify.settle_tol`` · max(1 m, the same figure at t = 0), plus what the
@@ -22,6 +24,10 @@ law's own quasi-sliding band holds (:func:`band_allowance`; twice for a distance
 the formation settles where λ_k e_k = F_pot,k (docs/concepts.md), so the limits add the residual the
 repulsion can hold, taken in the world frame: ‖f_i(t_final)‖/min_k λ_k per position (twice that
 for a distance), f the Gaussian repulsion of the final positions (:func:`repulsion_numpy`).
+That allowance is the potential's equilibrium, whatever its size: ``world-shape`` checks that
+the team reached the equilibrium the law and the potential define, not that the equilibrium is
+the designed shape. ``potential-shape`` bounds the second: a potential that holds the corners
+of a 2 m square 0.8 m from their slots passes ``world-shape`` and fails it.
 """
 
 from __future__ import annotations
@@ -52,6 +58,7 @@ class WorldFigures:
     shape_error: float | None
     shape_error_initial: float | None
     potential_allowance: float
+    slot_error: float = 0.0      # max_i ‖(p_i − p̄) − (ξ_i − ξ̄)‖ at t_final
 
     def to_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -136,7 +143,42 @@ def world_figures(design: Design, run: SimulationResult) -> WorldFigures:
 
     return WorldFigures(float(team[1]), float(team[0]), pick(group_err, 1), pick(group_err, 0),
                         pick(shape_err, 1), pick(shape_err, 0),
-                        _potential_allowance(design, p[-1]))
+                        _potential_allowance(design, p[-1]), slot_error(p[-1], xi))
+
+
+def slot_error(final: np.ndarray, xi: np.ndarray) -> float:
+    """max_i ‖(p_i − p̄) − (ξ_i − ξ̄)‖ (m): how far a robot sits from its formation slot once
+    the team centroid's own error is taken out (rotation is not: the basis is fixed in the
+    world frame, as the law's targets ξ_i − ξ̄ + z_cd are)."""
+    offset = (final - final.mean(axis=0)) - (xi - xi.mean(axis=0))
+    return float(np.linalg.norm(offset, axis=-1).max())
+
+
+def smallest_slot_distance(xi: np.ndarray) -> float:
+    """min over robot pairs of ‖ξ_i − ξ_j‖ (m; inf for one robot), by a k-d tree: O(n log n)."""
+    if len(xi) < 2:
+        return float("inf")
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(xi).query(xi, k=2)
+    return float(distance[:, 1].min())
+
+
+SHAPE_TOLERANCE_SHARE = 0.05
+"""The default ``verify.shape_tolerance`` as a share of the smallest slot distance."""
+
+
+def shape_tolerance(design: Design) -> float:
+    """``verify.shape_tolerance`` (m), default :data:`SHAPE_TOLERANCE_SHARE` (5 %) of the
+    smallest distance between two formation slots. Relative to that distance because a shape
+    is judged at its finest feature: 5 % of it keeps every pair's distance within 10 % of the
+    design's (each end moves at most 5 %), so no two neighbours can trade places or merge, and
+    a 2 m square and a 20 m one are judged alike; a few percent because the repulsion always
+    holds something (exp(−d²/c) never vanishes without a cut-off); the presets' potentials
+    hold 0.007–1 % of it (``petal-flower`` 0.96 %, ``crossing-groups`` 0.58 %)."""
+    if design.verify.shape_tolerance is not None:
+        return design.verify.shape_tolerance
+    return SHAPE_TOLERANCE_SHARE * smallest_slot_distance(design.basis)
 
 
 def band_allowance(design: Design, dt: float) -> float:
@@ -178,4 +220,16 @@ def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigu
     if w.shape_error is not None:
         checks.append(check("world-shape", w.shape_error, w.shape_error_initial, 2.0,
                             "max over pairs in a group |‖p_i − p_j‖ − ‖ξ_i − ξ_j‖|"))
+    if design.potential is not None and design.n_robots > 1:
+        tolerance = shape_tolerance(design)
+        limit = tolerance + band
+        given = design.verify.shape_tolerance is not None
+        checks.append(Check(
+            "potential-shape", w.slot_error <= limit, w.slot_error, limit,
+            "max over robots ‖(p_i − p̄) − (ξ_i − ξ̄)‖ at t_final, world frame: how far the "
+            f"potential holds a robot from its slot, in m; limit verify.shape_tolerance "
+            f"{tolerance:.3g} m" + ("" if given else f" ({SHAPE_TOLERANCE_SHARE:.0%} of the "
+                                     f"smallest slot distance "
+                                     f"{smallest_slot_distance(design.basis):.4g} m)")
+            + f" + {band:.3g} m the quasi-sliding band holds"))
     return w, checks
