@@ -125,6 +125,9 @@ def test_cli_target_check_and_build(toolchain, tmp_path, capsys):
                  "--trajectory-states", "120", "--random-states", "90"]) == 0
     report = json.loads(out.read_text())
     assert report["passed"] and report["n_vectors"] >= 200
+    # what checked, and what was checked: verify's and the generated C's hash (issue 25, 15)
+    assert report["petal_version"] == petal.__version__
+    assert report["design_sha256"] == petal.load("crossing-groups").fingerprint()
     assert main(["resources", "sarkar-kar-3x3", "--quiet"]) == 0
     assert "| `sarkar-kar-3x3` | 9 |" in capsys.readouterr().out
 

@@ -213,3 +213,24 @@ def test_presets_pass_nominal(preset):
         assert lv.reaching_error_dt <= 3                        # closed form, a few dt
     if report.potential is None:   # a potential moves the sliding-phase equilibrium
         assert any("only reaching is separated" in line for line in report.summary)
+
+
+def test_reports_name_the_petal_version_and_the_design_hash(tmp_path, capsys):
+    """Issue 25 item 15: the JSON, the JUnit file and the text name the Petal that verified and
+    the sha256 of the design's canonical source, the hash the generated C carries."""
+    from petal.codegen import CodegenOptions, generate
+
+    design = make_design([3, 3], **FAST)
+    path = _write(tmp_path, design.source)
+    assert main(["verify", str(path), "--quiet", "--t-final", "0.5", "--json",
+                 str(tmp_path / "r.json"), "--junit", str(tmp_path / "r.xml")]) in (0, 1)
+    digest = petal.load(str(path)).fingerprint()
+    assert len(digest) == 64 and digest == design.fingerprint()
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["petal_version"] == petal.__version__ and report["design_sha256"] == digest
+    props = {p.get("name"): p.get("value")
+             for p in ET.parse(tmp_path / "r.xml").getroot().iter("property")}
+    assert props == {"petal.version": petal.__version__, "petal.design_sha256": digest}
+    assert f"petal {petal.__version__}, design sha256 {digest}" in capsys.readouterr().out
+    readme = generate(design, CodegenOptions()).folder()["README.md"].decode()
+    assert digest in readme

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .._escape import one_line
+from .._version import __version__
 from ..design import Design
 from ..errors import DesignError
 from ..host import build
@@ -103,7 +104,8 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         {"name": "states-compared", "passed": K >= 200, "value": float(K), "limit": 200.0},
     ]
     return TargetReport(
-        design=design.name, passed=all(c["passed"] for c in checks), n_vectors=K,
+        design=design.name, petal_version=__version__, design_sha256=design.fingerprint(),
+        passed=all(c["passed"] for c in checks), n_vectors=K,
         n_trajectory=n_traj, n_random=n_random, worst_bound_ratio=ratio,
         max_error=float(err.max()), max_relative_error=float((err / scale).max()),
         switching_flips=int(flips.sum()), states_with_flips=int(flips.any(axis=1).sum()),

@@ -44,6 +44,8 @@ class TargetReport:
     error_per_state: list = field(default_factory=list, repr=False)   # ‖ΔU‖∞ per state
     bound_per_state: list = field(default_factory=list, repr=False)
     control_period: float = 0.0          # the closed loop was sampled at T (0: continuous)
+    petal_version: str = ""              # the Petal that checked
+    design_sha256: str = ""              # Design.fingerprint(), as in verify's report
 
     def __repr__(self) -> str:
         return (f"<TargetReport {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
@@ -71,6 +73,8 @@ class TargetReport:
     def __str__(self) -> str:
         lines = [f"petal target-check {one_line(self.design)}: "
                  f"{'PASSED' if self.passed else 'FAILED'}",
+                 f"  petal {self.petal_version or '?'}, design sha256 "
+                 f"{self.design_sha256 or '?'}",
                  f"  {self.n_vectors} states ({self.n_trajectory} from a simulated trajectory, "
                  f"{self.n_random} random), bound {self.bound}",
                  f"  torques: max error {self.max_error:.3g} N m, relative "
