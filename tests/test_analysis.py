@@ -66,7 +66,7 @@ def test_new_design_is_validated_like_a_file():
     with pytest.raises(petal.DesignError, match="formation.basis"):
         new_design("x", [3, 3], np.zeros((5, 2)))
     with pytest.raises(petal.DesignError, match="gains.epsilon"):
-        new_design("x", [3, 3], np.zeros((6, 2)), gains={"epsilon": 2.0})
+        new_design("x", [3, 3], np.arange(12.0).reshape(6, 2), gains={"epsilon": 2.0})
 
 
 @pytest.mark.parametrize("preset", petal.preset_names())

@@ -64,17 +64,19 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simulation_args(p: argparse.ArgumentParser, auto_backend: bool = False) -> None:
+BACKEND_HELP = ("auto (default): c when a C compiler (cc) is on PATH, else casadi with a "
+                "one-line notice; c (compiled runtime); casadi (Python, several times slower)")
+
+
+def _backend_argument(p: argparse.ArgumentParser, more: str = "") -> None:
+    p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
+                   help=BACKEND_HELP + more)
+
+
+def _simulation_args(p: argparse.ArgumentParser, backend_more: str = "") -> None:
     p.add_argument("design", help=DESIGN_HELP)
     p.add_argument("--t-final", type=float, help="override simulation.t_final [s]")
-    if auto_backend:
-        p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
-                       help="c (compiled runtime; the run is measured while it integrates "
-                            "unless --plot needs it recorded), casadi (Python), or auto "
-                            "(default): c when a C compiler (cc) is on PATH, else casadi")
-    else:
-        p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
-                       help="casadi (Python) or c (compiled runtime)")
+    _backend_argument(p, backend_more)
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress report")
@@ -160,12 +162,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     robots = initial = None
     if args.sweep_run:
         design, robots, initial = replay_run(design, *args.sweep_run, quiet=args.quiet)
-    backend = args.backend
-    if backend == "auto":
-        import shutil
-
-        backend = "c" if shutil.which("cc") else "casadi"
-    report = verify(design, backend=backend, progress=not args.quiet, t_final=args.t_final,
+    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
                     plant_robots=robots, initial=initial, record=bool(args.plot),
                     only_checks=_check_names(args.only_checks, "--only-checks"),
                     skip_checks=tuple(name for item in args.skip_check
@@ -326,7 +323,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
     p = _command(sub, _cmd_verify, "verify",
                  help="simulate and check the bounds; exit 1 if one fails")
-    _simulation_args(p, auto_backend=True)
+    _simulation_args(p, "; on c the run is measured while it integrates unless --plot needs it "
+                        "recorded")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.add_argument("--only-checks", metavar="LIST",
                    help="only these checks (comma-separated) and the safety checks (collision, "
@@ -349,8 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
                    "control_period,torque,noise")
     p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
-    p.add_argument("--backend", choices=["casadi", "c"], default="c",
-                   help="c (compiled runtime, default) or casadi")
+    _backend_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress line per trial")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design-file key first (as for verify); repeatable")

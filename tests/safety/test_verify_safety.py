@@ -77,7 +77,8 @@ def test_a_filter_with_the_wrong_sign_fails_barrier(monkeypatch):
         return -nx, -ny, b, gg, speed2
 
     monkeypatch.setattr(casadi_filter, "_row", flipped)
-    r = petal.verify(head_on_pair())
+    # the CasADi filter is the one patched (the C backend runs the emitted C filter)
+    r = petal.verify(head_on_pair(), backend="casadi")
     assert not _check(r, "barrier").passed and r.min_barrier < -1e-6 and not r.passed
 
 

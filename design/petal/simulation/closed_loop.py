@@ -19,6 +19,7 @@ from ..design import Design, InitialState
 from ..errors import DesignError
 from ..limits import MAX_STEPS, check_recording
 from ..plant import Plant, build_plant
+from .backend import resolve_backend
 from .initial import default_initial
 from .progress import Phase, Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
@@ -45,14 +46,17 @@ def rk4_step(controller: ca.Function, plant: Plant, dt: float) -> ca.Function:
 
 
 def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
-             initial: InitialState | None = None, plant_robots=None, backend: str = "casadi",
+             initial: InitialState | None = None, plant_robots=None, backend: str = "auto",
              record_every: int | None = None, progress: bool = False) -> SimulationResult:
     """Simulate the closed loop of ``design`` with fixed-step RK4.
 
     ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
-    (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.host`).
-    With ``simulation.control_period`` > 0 the loop is sampled-data (:mod:`.sampled`).
+    (robustness runs). ``backend`` is ``"auto"`` (the compiled C runtime where a C compiler is
+    found, else CasADi: :func:`.backend.resolve_backend`), ``"c"`` (:mod:`petal.host`) or
+    ``"casadi"``. With ``simulation.control_period`` > 0 the loop is sampled-data
+    (:mod:`.sampled`).
     """
+    backend = resolve_backend(backend)
     spec = design.simulation
     t_final = spec.t_final if t_final is None else t_final
     dt = spec.dt if dt is None else dt

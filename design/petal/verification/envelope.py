@@ -27,6 +27,7 @@ from pathlib import Path
 
 from .._io import atomic_write_text, dumps_json
 from ..design import Design
+from ..simulation.backend import resolve_backend
 
 QUANTITIES = ("control_period", "torque", "noise")
 NOISE_START = 1e-3          # m
@@ -139,10 +140,11 @@ def _bracket(passes, start: float, factor: float, limit: float):
     return ok, None
 
 
-def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
+def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
              t_final: float | None = None, progress: bool = True,
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
     """Search the envelope of ``design`` (module docstring)."""
+    backend = resolve_backend(backend)
     spec = design.simulation
     result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
                       searched=tuple(quantities))

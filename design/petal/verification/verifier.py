@@ -26,6 +26,7 @@ from dataclasses import asdict
 from .._version import __version__
 from ..design import Design, InitialState
 from ..robot import RobotParams
+from ..simulation.backend import resolve_backend
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
 from ..simulation.progress import Phase
@@ -54,13 +55,15 @@ from .uncertainty import uncertain_run
 from .world import world_frame_checks
 
 
-def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
+def verify(design: Design, *, backend: str = "auto", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
            initial: InitialState | None = None, record: bool = True,
            only_checks: tuple[str, ...] | None = None, skip_checks: tuple[str, ...] = ()
            ) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
-    docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
+    docstring) on ``backend``: ``"auto"`` (default: the compiled C runtime where a C compiler
+    is found, else CasADi; :func:`petal.simulation.backend.resolve_backend`), ``"c"`` or
+    ``"casadi"``. ``plant_robots`` and ``initial`` (default: the design's) set the simulated
     robots and the initial state, as :func:`petal.simulation.simulate` does (a sweep's run i).
 
     ``record=False`` with ``backend="c"`` measures the run while it integrates instead of
@@ -74,6 +77,7 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
     ``only_checks`` and ``skip_checks`` narrow the required checks (:func:`.report.narrow`:
     the others are informational, the safety checks stay required; the report records it)."""
+    backend = resolve_backend(backend)
     count = design.verify.initial_states
     if initial is not None or count == 1:
         report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
