@@ -106,3 +106,73 @@ def test_plots_return_figures(paper):
     for fn in (plots.trajectories, plots.shape_errors, plots.lyapunov, plots.torques):
         assert isinstance(fn(run), matplotlib.figure.Figure)
     assert isinstance(plots.compare_runs({"a": run, "b": run}, 1.0), matplotlib.figure.Figure)
+
+
+# --- issue 25 G: the eigen view from the loop's sparse Jacobian, never the dense product ---
+
+def _eigen_cases():
+    from tests.conftest import make_design as design
+
+    return {
+        "paper": lambda: petal.load("sarkar-kar-3x3"),
+        "avoid": lambda: petal.load("sarkar-kar-3x3-avoid"),
+        "robust": lambda: design([3, 2], potential={"b": 3.0, "c": 2.0, "mode": "robust"}),
+        "scaled-three-levels": lambda: design([[2, 2], [3]], gains={
+            "time_scaled": True, "epsilon": [0.3, 0.3, 0.3]}),
+        "tanh-cbf": lambda: petal.load("head-on").with_gains(switching="tanh"),
+    }
+
+
+@pytest.mark.parametrize("name", sorted(_eigen_cases()))
+def test_level_eigen_view_equals_the_dense_loops_blocks(name):
+    """Two roads: verify's per-block view (Z-frame law, sparse Jacobian) against the blocks of
+    the dense linearised loop through the plant (python-control's view), at random headings."""
+    from petal.analysis import eigen_view, level_eigen_view, loop_matrix
+
+    design = _eigen_cases()[name]()
+    rng = np.random.default_rng(1)
+    n = design.n_robots
+    dense = eigen_view(design, loop_matrix(design, 1.3, rng.uniform(-3, 3, n),
+                                           rng.normal(size=n)))
+    sparse = level_eigen_view(design, 1.3)
+    assert sparse["note"] is None
+    for level, figures in dense["levels"].items():
+        mine = sparse["levels"][level]
+        assert mine["slowest"] == pytest.approx(figures["slowest"], rel=1e-8)
+        assert mine["fastest"] == pytest.approx(figures["fastest"], rel=1e-8)
+        assert np.allclose(mine["eigenvalues"], figures["eigenvalues"], rtol=1e-7, atol=1e-7)
+    assert sparse["coupling"] == pytest.approx(dense["coupling"], abs=1e-9)
+
+
+def test_the_eigen_view_of_a_large_team_is_sparse_and_the_filter_unbuilt():
+    """50 robots with the barrier filter (the issue's 857 s): the loop's Jacobian holds O(n)
+    entries (each component its own 2-state loop), every level shows −λ and −K/φ, and neither
+    the eigen view nor the compiled backend's needs build the CasADi reference filter."""
+    from petal.analysis import level_eigen_view, loop_jacobian
+    from petal.design.summary import text_summary
+
+    groups = [10] * 5
+    basis = [[30.0 * k + 5 * np.cos(a), 5 * np.sin(a)] for k in range(5)
+             for a in 2 * np.pi * np.arange(10) / 10]
+    design = new_design("cbf-50", groups, basis, safety={"method": "cbf"})
+    A = loop_jacobian(design, 1.0)
+    assert A.shape == (200, 200) and A.nnz <= 3 * 100
+    view = level_eigen_view(design, 1.0)
+    phi = design.gains.boundary_layer
+    for g in design.level_gains():
+        assert view["levels"][g.name]["slowest"] == pytest.approx(g.lam)
+        assert view["levels"][g.name]["fastest"] == pytest.approx(g.reaching_rate / phi)
+    assert view["coupling"] == 0.0
+    assert "operation count not computed for a [safety] design" in text_summary(design)
+    assert "_laws" not in design.symbolic.__dict__            # no CasADi filtered controller
+    assert "filter" not in design.symbolic.safety.__dict__
+
+
+def test_above_the_bound_a_coupled_eigen_view_is_skipped_and_said(monkeypatch):
+    import petal.analysis as analysis
+
+    design = petal.load("sarkar-kar-3x3-avoid")
+    monkeypatch.setattr(analysis, "EIGEN_MAX_COUPLED_ROBOTS", 8)
+    view = analysis.level_eigen_view(design, 1.0)
+    assert "not computed: the potential couples all 9 robots" in view["note"]
+    assert all(v["slowest"] is None for v in view["levels"].values())

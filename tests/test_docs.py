@@ -83,3 +83,39 @@ def test_guide_pages_exist_and_link():
     for page in ("concepts.md", "design-file.md", "cli.md", "c-abi.md", "verification.md",
                  "errata.md"):
         assert (DOCS / page).exists() and f"({page})" in index
+
+
+README = ROOT / "README.md"
+VENV = "python3 -m venv .venv && . .venv/bin/activate && "
+
+
+def _section(text: str, title: str) -> str:
+    start = text.index(title)
+    end = text.find("\n## ", start + len(title))
+    return text[start:end if end >= 0 else None]
+
+
+def test_readme_python_snippet_runs_as_printed(tmp_path):
+    """Issue 25 item 13: README's Python block is a program: run as printed (in a fresh
+    folder, where its `mine.save` writes), it verifies the paper's case and saves the design."""
+    text = _section(README.read_text(), "## Using it")
+    code = text[text.index("```python\n") + 10:text.index("```\n", text.index("```python"))]
+    env = {**__import__("os").environ, "MPLBACKEND": "Agg",
+           "PYTHONPATH": str(ROOT / "design")}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "petal verify sarkar-kar-3x3: PASSED" in proc.stdout
+    assert petal.load(str(tmp_path / "two-squads.toml")).n_robots == 12
+
+
+def test_readme_commands_are_what_ci_runs():
+    """README's two commands make and enter a virtual environment first; the test command
+    after it is the line `.ci/run` runs, the other runs scripts/main.sh."""
+    text = _section(README.read_text(), "## Two commands")
+    commands = [line.strip() for line in text.splitlines() if line.startswith("    python3")]
+    assert len(commands) == 2 and all(c.startswith(VENV) for c in commands), commands
+    main, tests = (c.removeprefix(VENV) for c in commands)
+    assert main == "bash scripts/main.sh" and (ROOT / "scripts" / "main.sh").exists()
+    assert tests in (ROOT / ".ci" / "run").read_text().splitlines()
+    assert "pip wheel --no-deps ." in text

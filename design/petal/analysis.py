@@ -8,6 +8,16 @@ of P Ż + R): a decoupled second-order loop with poles −λ_k and −K_k/φ. :f
 derives A exactly (CasADi AD of the closed loop through the plant), so model mismatch
 (``plant_robots``) and coupling show up in it; :func:`level_systems` cuts it by level and
 :func:`level_coupling` measures what the cut leaves out.
+
+Verify's eigen view (:func:`level_eigen_view`) never forms that dense 4n-state matrix: with the
+plant equal to the model the torque map cancels (Z̈ = G, the levels' own law), so the loop is
+ë_k = G_k(e, ė) − Z̈_kd, written directly in Z by :func:`derive.sliding_mode_level`
+(:func:`boundary_layer_rhs`). Its Jacobian is sparse: without a potential each component is its
+own 2-state loop (the levels and their components decouple), and only the potential, through
+the positions X = Φ_M⁻¹(Z_d + e), couples them. The eigenvalues are taken per connected block
+of that sparsity (O(n) in all without a potential) and the coupling from the same sparse
+matrix. With a potential the Jacobian is dense, O(n) sweeps over an O(n²) expression: it is
+computed up to :data:`EIGEN_MAX_COUPLED_ROBOTS` robots and said to be skipped above.
 """
 
 from __future__ import annotations
@@ -18,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from . import robot as rb
+from .derive import potential_terms, sliding_mode_level
 from .design import Design
 from .plant import build_plant
 from .simulation import initial_state  # noqa: F401  (x0 for closed_loop_system)
@@ -72,6 +83,110 @@ def _desired(design: Design, t: float):
     return [np.array(v).ravel() for v in out[3:6]]
 
 
+EIGEN_MAX_COUPLED_ROBOTS = 32
+"""With a potential (which couples every robot in the linearised loop) the eigen view is
+computed up to this many robots: its Jacobian takes O(n) AD sweeps over the O(n²) all-pairs
+expression, growing as n³ (12 s at 50 robots, 94 s at 100; 0.05 s at 50 robots and 0.25 s at
+300 without a potential)."""
+EIGEN_MAX_BLOCK = 2000
+"""The largest coupled block of states whose eigenvalues are computed (a dense eigenproblem)."""
+
+
+def boundary_layer_rhs(design: Design, t: float) -> tuple[ca.SX, ca.SX]:
+    """w = [e; ė] (4n, Z order) and ë(w) of the boundary-layer loop on the desired trajectory
+    at time ``t`` with the plant equal to the model: ë_k = G_k − Z̈_kd, G_k of
+    :func:`derive.sliding_mode_level` with sat(s/φ), its potential terms at the positions
+    X = Φ_M⁻¹(Z_d + e), Ẋ = Φ_M⁻¹(Ż_d + ė) (node by node, O(n)). The safety filter is left
+    out: the eigen view is the sliding-mode law's."""
+    n = design.n_robots
+    e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
+    Zd, Zd_dot, Zd_ddot = _desired(design, t)
+    F_pot = F_rate = ca.SX.zeros(2 * n)
+    if design.potential is not None:
+        X, Xdot = ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+        terms = ca.Function("potential_terms", [X, Xdot], [*potential_terms(design, X, Xdot)])
+        F_pot, F_rate = terms(ca.vertcat(*design.cbt.inverse(_pairs(ca.DM(Zd) + e))),
+                              ca.vertcat(*design.cbt.inverse(_pairs(ca.DM(Zd_dot) + edot))))
+        if design.potential.mode == "robust":   # the law leaves the rate out
+            F_rate = ca.SX.zeros(2 * n)
+    rhs = []
+    for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
+        sl = level.slice()
+        _, G = sliding_mode_level(e[sl], edot[sl], ca.DM(Zd_ddot[sl]), gains, "sat",
+                                  design.gains.boundary_layer, F_pot[sl], F_rate[sl])
+        rhs.append(G - ca.DM(Zd_ddot[sl]))
+    return ca.vertcat(e, edot), ca.vertcat(*rhs)
+
+
+def _pairs(v) -> list:
+    return [v[2 * i:2 * i + 2] for i in range(v.shape[0] // 2)]
+
+
+def loop_jacobian(design: Design, t: float):
+    """A = [[0, I], [∂ë/∂e, ∂ë/∂ė]] of :func:`boundary_layer_rhs` at w = 0, exact (CasADi AD),
+    as a ``scipy.sparse`` matrix (4n × 4n)."""
+    import scipy.sparse as sp
+
+    n2 = 2 * design.n_robots
+    w, rhs = boundary_layer_rhs(design, t)
+    lower = ca.Function("loop_jacobian", [w], [ca.jacobian(rhs, w)])(np.zeros(2 * n2)).sparse()
+    upper = sp.hstack([sp.csr_matrix((n2, n2)), sp.identity(n2, format="csr")])
+    return sp.vstack([upper, lower], format="csr")
+
+
+def level_eigen_view(design: Design, t: float) -> dict:
+    """:func:`eigen_view` of the loop at ``t`` from its sparse Jacobian (module docstring),
+    with ``"note"`` saying what was not computed (None when everything was)."""
+    n = design.n_robots
+    if design.potential is not None and n > EIGEN_MAX_COUPLED_ROBOTS:
+        view = _view(design, {lv.name: [] for lv in design.topology.levels}, None)
+        view["note"] = (f"Eigen view of the linearised loop not computed: the potential couples "
+                        f"all {n} robots (dense Jacobian, cost ∝ n³; computed up to "
+                        f"{EIGEN_MAX_COUPLED_ROBOTS} robots).")
+        return view
+    A = loop_jacobian(design, t)
+    groups, skipped = {}, []
+    for level in design.topology.levels:
+        idx = _level_index(design, level)
+        groups[level.name] = _block_eigenvalues(A[idx][:, idx])
+        if groups[level.name] is None:
+            groups[level.name] = []
+            skipped.append(level.name)
+    view = _view(design, groups, _sparse_coupling(design, A))
+    view["note"] = (None if not skipped else
+                    f"Eigenvalues of level {', '.join(skipped)} not computed: a coupled block "
+                    f"of more than {EIGEN_MAX_BLOCK} states.")
+    return view
+
+
+def _block_eigenvalues(block) -> list[complex] | None:
+    """The eigenvalues of a sparse square matrix, one dense eigenproblem per connected block
+    of its sparsity (batched by size); None when a block exceeds :data:`EIGEN_MAX_BLOCK`."""
+    from scipy.sparse.csgraph import connected_components
+
+    count, label = connected_components(abs(block) + abs(block).T, directed=False)
+    members = [np.nonzero(label == c)[0] for c in range(count)]
+    if max(map(len, members), default=0) > EIGEN_MAX_BLOCK:
+        return None
+    dense, out = block.tocsr(), []
+    for size in sorted({len(m) for m in members}):
+        same = np.array([m for m in members if len(m) == size])
+        stack = np.stack([dense[m][:, m].toarray() for m in same])
+        if np.all(np.isfinite(stack)):
+            out += list(np.linalg.eigvals(stack).ravel())
+    return out
+
+
+def _sparse_coupling(design: Design, A) -> float:
+    """:func:`level_coupling` of a sparse A."""
+    owner = np.empty(A.shape[0], int)
+    for k, level in enumerate(design.topology.levels):
+        owner[_level_index(design, level)] = k
+    coo = A.tocoo()
+    off = owner[coo.row] != owner[coo.col]
+    return float(np.abs(coo.data[off]).max()) if off.any() else 0.0
+
+
 def eigen_view(design: Design, sys_) -> dict:
     """Eigenvalues of each level's own block [e_k; ė_k] of the linearized loop (``sys_`` its
     StateSpace or its matrix A), and the gap between adjacent levels' slowest modes.
@@ -89,7 +204,12 @@ def eigen_view(design: Design, sys_) -> dict:
         block = A[np.ix_(idx, idx)]
         finite = np.all(np.isfinite(block))
         groups[level.name] = list(np.linalg.eigvals(block)) if finite else []
-    out = {"levels": {}, "gaps": [], "coupling": level_coupling(design, A)}
+    return _view(design, groups, level_coupling(design, A))
+
+
+def _view(design: Design, groups: dict[str, list[complex]], coupling: float | None) -> dict:
+    """The eigen view's figures from each level's eigenvalues and the coupling."""
+    out = {"levels": {}, "gaps": [], "coupling": coupling}
     names = [lv.name for lv in design.topology.levels]
     for name in names:
         mags = sorted(abs(v.real) for v in groups[name])

@@ -28,11 +28,11 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 def _cmd_check(args: argparse.Namespace) -> int:
     from .design import load
-    from .design.summary import crowded_slots
+    from .design.summary import cost_warnings, crowded_slots
 
     design = load(args.design)
     print(design.summary())
-    for line in crowded_slots(design):
+    for line in crowded_slots(design) + cost_warnings(design):
         print(f"petal check: warning: {line}", file=sys.stderr)
     return 0
 
@@ -64,13 +64,10 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     return 0
 
 
-BACKEND_HELP = ("auto (default): c when a C compiler (cc) is on PATH, else casadi with a "
-                "one-line notice; c (compiled runtime); casadi (Python, several times slower)")
-
-
 def _backend_argument(p: argparse.ArgumentParser, more: str = "") -> None:
     p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
-                   help=BACKEND_HELP + more)
+                   help="auto (default): c when a C compiler (cc) is on PATH, else casadi with "
+                        "a one-line notice; c (compiled runtime); casadi (Python, slower)" + more)
 
 
 def _simulation_args(p: argparse.ArgumentParser, backend_more: str = "") -> None:
@@ -156,6 +153,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .sweeps.replay import replay_run
     from .verification import verify
+    from .verification.report import check_names
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -164,9 +162,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         design, robots, initial = replay_run(design, *args.sweep_run, quiet=args.quiet)
     report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
                     plant_robots=robots, initial=initial, record=bool(args.plot),
-                    only_checks=_check_names(args.only_checks, "--only-checks"),
-                    skip_checks=tuple(name for item in args.skip_check
-                                      for name in _check_names(item, "--skip-check")))
+                    only_checks=check_names(args.only_checks, "--only-checks"),
+                    skip_checks=check_names(",".join(args.skip_check) or None, "--skip-check"))
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -181,16 +178,6 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         failed = ", ".join(c.name for c in report.failed())
         print(f"petal verify: FAILED: {failed}", file=sys.stderr)
     return 0 if report.passed else 1
-
-
-def _check_names(text: str | None, flag: str) -> tuple[str, ...] | None:
-    """The comma-separated check names of ``flag`` (None when it was not given)."""
-    if text is None:
-        return None
-    names = tuple(name.strip() for name in text.split(","))
-    if not all(names):
-        raise DesignError(f"{flag} {text!r}: expected check names separated by commas")
-    return names
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
@@ -326,10 +313,8 @@ def build_parser() -> argparse.ArgumentParser:
     _simulation_args(p, "; on c the run is measured while it integrates unless --plot needs it "
                         "recorded")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
-    p.add_argument("--only-checks", metavar="LIST",
-                   help="only these checks (comma-separated) and the safety checks (collision, "
-                        "diverged, barrier, min-distance, saturation) are required; the others "
-                        "run as informational (said in the report, JSON and JUnit)")
+    p.add_argument("--only-checks", metavar="LIST", help="only these checks (comma-separated) "
+                   "and the safety checks are required, the others informational (recorded)")
     p.add_argument("--skip-check", action="append", default=[], metavar="NAME",
                    help="make this check informational (repeatable or comma-separated; a "
                         "safety check cannot be skipped)")

@@ -21,7 +21,8 @@ O(n)); the dense symbolic P and R are derived too, for display and cross-checks.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -101,15 +102,33 @@ class Derivation:
     ``controller_given_switching``: (t, X, Xdot, theta, thetadot, sigma) -> U with sw(s) replaced
     by sigma (Z order): U is affine in sigma; sigma = 0 is the equivalent control u_eq, and a
     float target's own switching pattern gives the double reference it should match.
+
+    With ``[safety] method = "cbf"`` the two controllers hold the CasADi reference filter, whose
+    k-nearest masks take O(n³) comparisons to build (50 robots: half a minute): they are built on
+    first use (``laws``), and what the compiled backend needs (``safety.nominal``,
+    ``safety.torque_map``) is built without it.
     """
 
     design: Design
-    controller: ca.Function
     surfaces: ca.Function
     virtual_input: ca.Function
-    controller_given_switching: ca.Function
     drift_compensation: ca.Function
+    laws: Callable[[], tuple[ca.Function, ca.Function]] = field(repr=False)
     safety: Any = None   # petal.safety.loop.FilteredLaw with [safety] method = "cbf"
+
+    @cached_property
+    def _laws(self) -> tuple[ca.Function, ca.Function]:
+        return self.laws()
+
+    @property
+    def controller(self) -> ca.Function:
+        """(t, X, Xdot, theta, thetadot) -> U."""
+        return self._laws[0]
+
+    @property
+    def controller_given_switching(self) -> ca.Function:
+        """(t, X, Xdot, theta, thetadot, sigma) -> U, sw(s) replaced by sigma."""
+        return self._laws[1]
 
     @cached_property
     def _dense(self) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
@@ -277,25 +296,31 @@ def derive(design: Design) -> Derivation:
     surface = ca.vertcat(*surfaces)
     drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
-    U = _torques(design, theta, F)
+    inputs = [t, X, Xdot, theta, thetadot]
     law = None
     if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
         from .safety.loop import FilteredLaw
 
-        law = FilteredLaw(design, t, X, Xdot, theta, thetadot)
-        U = law.torques(ca.vertcat(*partial_inputs))
+        law = FilteredLaw(design, t, X, Xdot, theta, thetadot, ca.vertcat(*partial_inputs))
 
-    inputs = [t, X, Xdot, theta, thetadot]
-    controller = ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"])
-    given = ca.Function("controller_given_switching", [*inputs, sigma],
-                        [_torques(design, theta, ca.vertcat(*given_inputs) - drift)
-                         if law is None
-                         else law.torques(ca.vertcat(*given_inputs))], [*INPUT_NAMES, "sigma"],
-                        ["U"])
+    def laws() -> tuple[ca.Function, ca.Function]:
+        if law is None:
+            U, U_given = (_torques(design, theta, F),
+                          _torques(design, theta, ca.vertcat(*given_inputs) - drift))
+        else:
+            U, U_given = (law.torques(ca.vertcat(*partial_inputs)),
+                          law.torques(ca.vertcat(*given_inputs)))
+        return (ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"]),
+                ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
+                            [*INPUT_NAMES, "sigma"], ["U"]))
+
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
                                F_pot_rate], ["t", "X", "Xdot"],
                               ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
-    return Derivation(design, controller, surfaces_fn, virtual, given, compensation, law)
+    derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
+    if law is None:   # cheap: built now, as before
+        derivation.controller  # noqa: B018
+    return derivation

@@ -273,6 +273,17 @@ class CompiledDesign:
             raise ValueError(f"{self.prefix}_control returned {rc} ({what})")
         return U
 
+    def safety_filter(self, X, Xdot, a_nom) -> tuple[np.ndarray, np.ndarray]:
+        """(a, diag) of the compiled ``<prefix>_safety_filter`` (a design with ``[safety]``):
+        the filter the controller applies, the CasADi reference's bits in double."""
+        n = self.n
+        args = [self._arr(X, 2 * n, "X"), self._arr(Xdot, 2 * n, "Xdot"),
+                self._arr(a_nom, 2 * n, "a_nom")]
+        a, diag = np.zeros(2 * n, self.dtype), np.zeros(4, self.dtype)
+        getattr(self.lib, f"{self.prefix}_safety_filter")(
+            *(ctypes.c_void_p(v.ctypes.data) for v in (*args, a, diag)))
+        return a, diag
+
     def run(self, x, dt: float, n_steps: int, record_every: int = 1, progress=None,
             chunk: int = 20000, stop_on_nonfinite: bool = False):
         """Integrate from state ``x``; returns (list of record dicts, final state). With

@@ -26,6 +26,19 @@ MAX_DESCRIPTION_LENGTH = 4_000
 DENSE_SUMMARY_MAX_ROBOTS = 300
 """Above this team size ``petal check`` skips the figures that need dense Φ_M or the full
 symbolic derivation (cond(Φ_M), the operation count) and says so."""
+SAFETY_SUMMARY_MAX_ROBOTS = 16
+"""Above this team size ``petal check`` of a ``[safety]`` design skips the operation count and
+says so: it counts the CasADi reference controller, whose filter takes O(n²) rows × sweeps to
+build and O(n³) comparisons for its k-nearest masks above 33 robots (1 s at 10 robots, 14 s at
+40, half a minute at 50); the compiled controller never builds it."""
+POTENTIAL_SUMMARY_MAX_ROBOTS = 64
+"""Above this team size ``petal check`` of a design with a potential skips the operation count
+and says so: the CasADi controller carries all n(n−1)/2 pairs (5 s at 100 robots, 30 s at 300)."""
+PAIRS_BUILD_WARN_ROBOTS = 32
+"""From this team size on, ``petal check`` and ``petal verify`` warn before a design with a
+potential is compiled for the host: its fused RK4 stage and verify's probe carry all
+n(n−1)/2 pairs as straight-line C, which gcc -O2 optimises in more than linear time (2.3 MB
+and 5 minutes for the stage alone at 50 robots)."""
 
 
 def check_recording(n_robots: int, n_steps: int, record_every: int) -> None:

@@ -94,3 +94,16 @@ def test_without_the_right_hand_rule_the_pair_deadlocks(guarded):
     final = r.run.X[-1].reshape(2, 2)
     assert np.linalg.norm(final - slots, axis=1).min() > 1.0
     assert not guarded.deadlock
+
+
+def test_the_compiled_run_replays_the_compiled_filter_not_the_casadi_one():
+    """Issue 25 G/14: on the C backend the run, its final torque and verify's replay of the
+    filter use the compiled filter; the CasADi reference (O(n³) to build) is never built, and
+    the figures equal the CasADi backend's replay."""
+    design = head_on_pair()
+    fast = petal.verify(design, backend="c", t_final=3.0)
+    assert "filter" not in design.symbolic.safety.__dict__
+    assert "_laws" not in design.symbolic.__dict__
+    slow = petal.verify(head_on_pair(), backend="casadi", t_final=3.0)
+    for key in ("min_barrier", "active_samples", "deadlock_turn_samples", "release_time"):
+        assert fast.safety[key] == pytest.approx(slow.safety[key], rel=1e-6, abs=1e-9), key

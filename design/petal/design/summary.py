@@ -7,7 +7,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._escape import one_line
-from ..limits import DENSE_SUMMARY_MAX_ROBOTS
+from ..limits import (
+    DENSE_SUMMARY_MAX_ROBOTS,
+    PAIRS_BUILD_WARN_ROBOTS,
+    POTENTIAL_SUMMARY_MAX_ROBOTS,
+    SAFETY_SUMMARY_MAX_ROBOTS,
+)
 
 if TYPE_CHECKING:
     from .spec import Design
@@ -41,10 +46,38 @@ def text_summary(design: Design) -> str:
     if period > 0:
         lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
                      f"{design.simulation.steps_per_period} RK4 steps)")
-    lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
-                 else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
-                 "instructions)")
+    why = skipped if large else count_skipped(design)
+    if why:
+        lines.append(f"controller  operation count {why} (petal derive counts them)")
+    else:
+        lines.append(f"controller  {design.symbolic.n_operations} operations (CasADi SX "
+                     "instructions)")
     return "\n".join(lines)
+
+
+def count_skipped(design: Design) -> str | None:
+    """Why ``petal check`` does not count the controller's operations of a design whose
+    CasADi controller is costly to build (None: it counts them)."""
+    n = design.n_robots
+    if design.safety.active and n > SAFETY_SUMMARY_MAX_ROBOTS:
+        return (f"not computed for a [safety] design above {SAFETY_SUMMARY_MAX_ROBOTS} robots "
+                "(its CasADi reference filter grows as n³; the compiled one is O(n·k))")
+    if design.potential is not None and n > POTENTIAL_SUMMARY_MAX_ROBOTS:
+        return (f"not computed for a [potential] design above {POTENTIAL_SUMMARY_MAX_ROBOTS} "
+                "robots (its CasADi expression carries all n(n−1)/2 pairs)")
+    return None
+
+
+def cost_warnings(design: Design) -> list[str]:
+    """What will take long in a host build or verify of ``design`` (``petal check`` prints it
+    as warnings, ``petal verify`` before it starts)."""
+    n = design.n_robots
+    if design.potential is None or n < PAIRS_BUILD_WARN_ROBOTS:
+        return []
+    return [f"the potential's {n * (n - 1) // 2} pairs are all in the CasADi expressions a host "
+            "build compiles (the fused RK4 stage and verify's probe, O(n²) straight-line C): "
+            "gcc takes minutes from about 50 robots on and grows faster than n²; the folder "
+            "`petal generate` writes with potential.cutoff loops over the neighbours instead"]
 
 
 def crowded_slots(design: Design, shown: int = 5) -> list[str]:

@@ -21,6 +21,7 @@ hand-written C filter with its grid neighbour search.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -45,17 +46,17 @@ def barrier_spec_of(design: Design) -> SafetySpec:
 class FilteredLaw:
     """The filter ∘ nominal pieces of one design's controller (module docstring).
 
-    ``filter``: (X, Xdot, a_nom) → (a, diag), :func:`~petal.safety.casadi_filter.filter_function`;
-    ``torque_map``: (Xdot, theta, thetadot, a) → U; ``nominal``: (t, X, Xdot, theta, thetadot)
-    → a_nom (set by :meth:`torques` on its first call, from the law's G).
+    ``filter``: (X, Xdot, a_nom) → (a, diag), :func:`~petal.safety.casadi_filter.filter_function`,
+    built on first use (its k-nearest masks cost O(n³) comparisons); ``torque_map``:
+    (Xdot, theta, thetadot, a) → U; ``nominal``: (t, X, Xdot, theta, thetadot) → a_nom, from the
+    law's G (2n, Z order, an SX expression of the inputs).
     """
 
     def __init__(self, design: Design, t: ca.SX, X: ca.SX, Xdot: ca.SX, theta: ca.SX,
-                 thetadot: ca.SX):
+                 thetadot: ca.SX, G: ca.SX):
         self.design = design
         self.inputs = [t, X, Xdot, theta, thetadot]
         self.spec = barrier_spec_of(design)
-        self.filter = filter_function(self.spec, "cbf_filter")
         n = design.n_robots
         a = ca.SX.sym("a", 2 * n)
         torque = []
@@ -66,7 +67,13 @@ class FilteredLaw:
         self.torque_map = ca.Function("torque_map", [Xdot, theta, thetadot, a],
                                       [ca.vertcat(*torque)], ["Xdot", "theta", "thetadot", "a"],
                                       ["U"])
-        self.nominal: ca.Function | None = None
+        self.nominal = ca.Function("nominal_acceleration", self.inputs,
+                                   [self.nominal_acceleration(G)],
+                                   ["t", "X", "Xdot", "theta", "thetadot"], ["a_nom"])
+
+    @cached_property
+    def filter(self) -> ca.Function:
+        return filter_function(self.spec, "cbf_filter")
 
     def nominal_acceleration(self, G: ca.SX) -> ca.SX:
         """a_nom = Φ_M⁻¹ G (2n, robot order) of the law's G (2n, Z order)."""
@@ -76,9 +83,6 @@ class FilteredLaw:
     def torques(self, G: ca.SX) -> ca.SX:
         """U of the filtered law for the law's G (an SX expression of the inputs)."""
         a_nom = self.nominal_acceleration(G)
-        if self.nominal is None:
-            self.nominal = ca.Function("nominal_acceleration", self.inputs, [a_nom],
-                                       ["t", "X", "Xdot", "theta", "thetadot"], ["a_nom"])
         _, X, Xdot, theta, thetadot = self.inputs
         a, _ = self.filter(X, Xdot, a_nom)
         return self.torque_map(Xdot, theta, thetadot, a)

@@ -77,6 +77,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     started = time.perf_counter()
     if backend == "casadi":
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
+        control = design.controller
     elif backend == "c":
         from ..host import build
 
@@ -84,18 +85,23 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
                    progress):
             lib = build(design, plant_robots=robots, state=spec.state)
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
+
+        def control(*inputs):   # the compiled law (a safety design's CasADi one is costly)
+            rc, U = lib.control_raw(*inputs)
+            return U if rc == 0 else np.full_like(U, np.nan)
     else:
         raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
     samples = len(range(0, n_steps, record_every)) + 1
     with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
         return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
-                       wall)
+                       wall, control)
 
 
-def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall):
-    """The :class:`SimulationResult` of recorded chunks: the final sample appended, the
-    surfaces evaluated at every sample."""
+def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall,
+            control):
+    """The :class:`SimulationResult` of recorded chunks: the final sample appended (its torque
+    from ``control``, the backend's law), the surfaces evaluated at every sample."""
     spec = design.simulation
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     diverged = _diverged_rows(rec, n_steps, record_every)
@@ -104,7 +110,7 @@ def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots
         times = np.arange(0, diverged) * record_every * dt
     else:   # the final sample, so that records span [0, t_final]
         outs = [np.array(v).ravel() for v in plant.output(x)]
-        u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+        u_final = np.array(control(n_steps * dt, *outs)).ravel()
         times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
         fields_ = dict(zip(FIELDS, outs, strict=True))
         for key, last in {**fields_, "U": u_final}.items():

@@ -45,6 +45,7 @@ from .reaching import ReachingLaw, law_kind
 from .report import Check, LevelReport, Report, require_listed
 from .separation import (
     eigen_figures_at,
+    eigen_note,
     ratio_summary,
     separation_check,
     separation_figures,
@@ -179,12 +180,9 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
                   else separation_figures(ratios, spec.separation))
     if separation is not None:
         checks.append(separation_check(separation))
-    mid = len(m.t) // 2
-    eig = {} if not eigen else eigen_figures_at(design, float(m.t[mid]),
-                                                m.outputs_mid[4 * n:5 * n],
-                                                m.outputs_mid[5 * n:6 * n], levels)
+    eig = {} if not eigen else eigen_figures_at(design, float(m.t[len(m.t) // 2]), levels)
     summary = (level_summary(levels, m.drift_torque_peak) + ratio_summary(ratios, separation)
-               + sampled_summary(facts, levels, torque))
+               + sampled_summary(facts, levels, torque) + eigen_note(eig))
     potential = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         e_pair = _level_series(design, m, "e_pair_max")

@@ -195,6 +195,16 @@ def narrow(report: Report, only: tuple[str, ...] | None = None,
     return report
 
 
+def check_names(text: str | None, flag: str) -> tuple[str, ...] | None:
+    """The comma-separated check names given to ``flag`` (None when it was not given)."""
+    if text is None:
+        return None
+    names = tuple(name.strip() for name in text.split(","))
+    if not all(names):
+        raise DesignError(f"{flag} {text!r}: expected check names separated by commas")
+    return names
+
+
 def _known(checks: list[Check], names: tuple[str, ...], where: str) -> None:
     """A :class:`DesignError` naming the first of ``names`` that is no check of this run."""
     known = {c.name for c in checks}

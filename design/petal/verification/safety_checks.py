@@ -1,9 +1,9 @@
 """Verification of the safety filter's guarantee (docs/safety.md, docs/verification.md).
 
 With ``[safety] method = "cbf"`` the run is replayed through the filter (the design's own
-CasADi pieces, :class:`petal.safety.loop.FilteredLaw`) at evaluation samples t_m (every
-recorded sample, or a uniform stride of them so that at most :data:`MAX_EVALUATIONS` are
-evaluated), and measured:
+CasADi pieces, :class:`petal.safety.loop.FilteredLaw`; on a C run the filter compiled in it)
+at evaluation samples t_m (every recorded sample, or a uniform stride of them so that at most
+:data:`MAX_EVALUATIONS` are evaluated), and measured:
 
 * ``min_barrier``: min over every pair and every recorded sample of h_ij (m/s), the braking
   barrier the filter keeps (:func:`petal.safety.barrier.pair_barrier`); check ``barrier``:
@@ -118,6 +118,20 @@ def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray)
     return found
 
 
+def _filtered(run: SimulationResult, a_nom: np.ndarray, idx: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """(a, diag) of the filter at the evaluated records: on a C run the compiled filter the
+    run used (the CasADi reference's bits, without its O(n³) build), else the CasADi one."""
+    if run.backend != "c":
+        return _map(run.design.symbolic.safety.filter, [run.X[idx], run.Xdot[idx], a_nom])
+    from ..host import build
+
+    lib = build(run.design, plant_robots=run.plant_robots, state=run.state)
+    out = [lib.safety_filter(X, V, A) for X, V, A in zip(run.X[idx], run.Xdot[idx], a_nom,
+                                                         strict=True)]
+    return np.array([a for a, _ in out]), np.array([d for _, d in out])
+
+
 def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     """The safety figures (JSON ``safety``; ``min_barrier`` and ``deadlock`` go top-level)
     and the checks ``barrier``, ``safety-distance``, ``safety-feasible``, ``deadlock``."""
@@ -130,7 +144,7 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     spacing = float(run.t[min(stride, len(run.t) - 1)] - run.t[0]) if len(run.t) > 1 else 0.0
     cols = [t[:, None], run.X[idx], run.Xdot[idx], run.theta[idx], run.thetadot[idx]]
     a_nom, = _map(law.nominal, cols)
-    a, diag = _map(law.filter, [run.X[idx], run.Xdot[idx], a_nom])
+    a, diag = _filtered(run, a_nom, idx)
     changed = np.any((a != a_nom).reshape(len(t), n, 2), axis=2)
     active = changed.any(axis=1)
     zd = _map(d.symbolic.surfaces, cols[:3])[3]

@@ -9,14 +9,13 @@ For consecutive levels (faster k, slower k+1) the run gives two ratios, reported
 
 With ``verify.separation = ρ`` the check ``separation`` requires every decay ratio ≥ ρ: the
 time-scale claim made about the sliding phase, not only about reaching. The eigenvalues of the
-linearised boundary-layer loop are reported per level block (:func:`petal.analysis.eigen_view`).
+linearised boundary-layer loop are reported per level block
+(:func:`petal.analysis.level_eigen_view`, from the loop's sparse Jacobian).
 """
 
 from __future__ import annotations
 
-import numpy as np
-
-from ..analysis import eigen_view, loop_matrix
+from ..analysis import level_eigen_view
 from ..design import Design
 from ..simulation.result import SimulationResult
 from .renderers import fig
@@ -79,19 +78,22 @@ def ratio_summary(ratios: list[dict], separation: dict | None) -> list[str]:
 
 
 def eigen_figures(run: SimulationResult, levels: list[LevelReport]) -> dict:
-    """The per-level eigen view of the loop linearised at the run's middle sample; each level
-    report gets its slowest and fastest |Re λ|."""
-    mid = len(run.t) // 2
-    return eigen_figures_at(run.design, float(run.t[mid]), run.theta[mid], run.thetadot[mid],
-                            levels)
+    """The per-level eigen view of the loop linearised at the run's middle sample's time; each
+    level report gets its slowest and fastest |Re λ|."""
+    return eigen_figures_at(run.design, float(run.t[len(run.t) // 2]), levels)
 
 
-def eigen_figures_at(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
-                     levels: list[LevelReport]) -> dict:
-    """:func:`eigen_figures` with the loop linearised at time ``t`` and headings ``theta``,
-    turn rates ``thetadot``."""
-    eig = eigen_view(design, loop_matrix(design, t, theta, thetadot))
+def eigen_figures_at(design: Design, t: float, levels: list[LevelReport]) -> dict:
+    """:func:`eigen_figures` with the loop linearised on the desired trajectory at time ``t``
+    (the plant as the model: the headings drop out, :func:`petal.analysis.boundary_layer_rhs`);
+    ``"note"`` says what was not computed."""
+    eig = level_eigen_view(design, t)
     for lv in levels:
         info = eig["levels"].get(lv.name, {})
         lv.eigenvalues_slow, lv.eigenvalues_fast = info.get("slowest"), info.get("fastest")
     return eig
+
+
+def eigen_note(eig: dict) -> list[str]:
+    """The summary line saying which eigen figures were not computed (none when all were)."""
+    return [eig["note"]] if eig.get("note") else []

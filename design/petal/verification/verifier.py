@@ -21,10 +21,12 @@ them, never below the safety checks (:mod:`.report`).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict
 
 from .._version import __version__
 from ..design import Design, InitialState
+from ..design.summary import cost_warnings
 from ..robot import RobotParams
 from ..simulation.backend import resolve_backend
 from ..simulation.closed_loop import simulate
@@ -44,6 +46,7 @@ from .report import Report, narrow, require_listed
 from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
     eigen_figures,
+    eigen_note,
     ratio_summary,
     separation_check,
     separation_figures,
@@ -58,8 +61,8 @@ from .world import world_frame_checks
 def verify(design: Design, *, backend: str = "auto", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
            initial: InitialState | None = None, record: bool = True,
-           only_checks: tuple[str, ...] | None = None, skip_checks: tuple[str, ...] = ()
-           ) -> Report:
+           only_checks: tuple[str, ...] | None = None,
+           skip_checks: tuple[str, ...] | None = ()) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring) on ``backend``: ``"auto"`` (default: the compiled C runtime where a C compiler
     is found, else CasADi; :func:`petal.simulation.backend.resolve_backend`), ``"c"`` or
@@ -78,6 +81,9 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
     ``only_checks`` and ``skip_checks`` narrow the required checks (:func:`.report.narrow`:
     the others are informational, the safety checks stay required; the report records it)."""
     backend = resolve_backend(backend)
+    if progress and backend == "c":
+        for line in cost_warnings(design):
+            print(f"petal verify: note: {line}", file=sys.stderr, flush=True)
     count = design.verify.initial_states
     if initial is not None or count == 1:
         report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
@@ -93,7 +99,7 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
                                             initial=state, record=record))
         report = worst_case(reports, seeds)
     report.petal_version, report.design_sha256 = __version__, design.fingerprint()
-    return narrow(report, only_checks, tuple(skip_checks))
+    return narrow(report, only_checks, tuple(skip_checks or ()))
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
@@ -129,9 +135,11 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
                   else separation_figures(ratios, spec.separation))
     if separation is not None:
         checks.append(separation_check(separation))
-    eig = eigen_figures(run, levels)
+    with Phase(f"verify {design.name}: eigenvalues of the linearised loop, per level block",
+               progress):
+        eig = eigen_figures(run, levels)
     summary = (level_summary(levels, shares["drift"]) + ratio_summary(ratios, separation)
-               + sampled_summary(run, levels, torque))
+               + sampled_summary(run, levels, torque) + eigen_note(eig))
     potential = uncertainty = safety = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         potential, more = potential_report(run, levels, distances["closest"][0])
