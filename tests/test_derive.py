@@ -149,3 +149,14 @@ def test_controller_signature(paper):
     assert f.name_in() == ["t", "X", "Xdot", "theta", "thetadot"]
     assert [f.size1_in(i) for i in range(5)] == [1, 18, 18, 9, 9]
     assert f.name_out() == ["U"] and f.size1_out(0) == 18
+
+
+def test_a_derived_design_pickles_with_its_controllers(paper):
+    """A sweep sends designs to its workers: the derivation travels with the controllers it
+    built (its lazy builder, a local function, does not)."""
+    import pickle
+
+    paper.symbolic.controller  # noqa: B018
+    again = pickle.loads(pickle.dumps(paper))
+    assert again.symbolic.laws is None
+    assert again.controller.n_instructions() == paper.controller.n_instructions()

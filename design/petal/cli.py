@@ -27,13 +27,12 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from .design import load
-    from .design.summary import cost_warnings, crowded_slots
+    from .design import check_warnings, load
 
     design = load(args.design)
     print(design.summary())
-    for line in crowded_slots(design) + cost_warnings(design):
-        print(f"petal check: warning: {line}", file=sys.stderr)
+    for line in check_warnings(design):
+        print(f"petal check: warning: {one_line(line)}", file=sys.stderr)
     return 0
 
 
@@ -123,7 +122,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
+    _positive(args.record_every, "--record-every")
+    run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet,
+                   record_every=args.record_every)
     dmin, pair, _ = min_pair_distance(run.X)
     robots = robot_pair(design, pair)   # None for one robot: no distance to report
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
@@ -141,19 +142,18 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_text(args.json, text)
     if args.npz:
-        run.save(args.npz)
+        run.save(args.npz, np.float32 if args.npz_float32 else np.float64, not args.quiet)
     if args.plot:
         from .plots import write_all
 
-        for path in write_all(run, args.plot):
+        for path in write_all(run, args.plot, not args.quiet):
             print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .sweeps.replay import replay_run
-    from .verification import verify
-    from .verification.report import check_names
+    from .verification import check_names, verify
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -172,7 +172,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if args.plot:
         from .plots import write_all
 
-        for path in write_all(report.run, args.plot):
+        for path in write_all(report.run, args.plot, not args.quiet):
             print(f"wrote {path}", file=sys.stderr)
     if not report.passed:
         failed = ", ".join(c.name for c in report.failed())
@@ -254,12 +254,7 @@ def _cmd_resources(args: argparse.Namespace) -> int:
     from .target import markdown_table, resources
 
     designs = [load(name) for name in args.designs]
-    rows = []
-    for design in designs:
-        if not args.quiet:
-            print(f"resources {one_line(design.name)}: building and running the firmware",
-                  file=sys.stderr)
-        rows.append(resources(design))
+    rows = [resources(design, progress=not args.quiet) for design in designs]
     print(markdown_table(rows))
     if args.json:
         atomic_write_text(args.json, dumps_json(rows))
@@ -307,17 +302,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latex", action="store_true", help="print the P and R blocks as LaTeX")
     p = _command(sub, _cmd_simulate, "simulate", help="simulate the closed loop (RK4)")
     _simulation_args(p)
-    p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
+    p.add_argument("--npz", metavar="FILE", help="save the recorded arrays (the size is said)")
+    p.add_argument("--npz-float32", action="store_true", help="--npz in float32 (half the size)")
+    p.add_argument("--record-every", type=int, metavar="N",
+                   help="keep every N-th step (overrides simulation.record_every)")
     p = _command(sub, _cmd_verify, "verify",
                  help="simulate and check the bounds; exit 1 if one fails")
-    _simulation_args(p, "; on c the run is measured while it integrates unless --plot needs it "
-                        "recorded")
+    _simulation_args(p, "; c measures the run as it integrates unless --plot records it")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
     p.add_argument("--only-checks", metavar="LIST", help="only these checks (comma-separated) "
                    "and the safety checks are required, the others informational (recorded)")
-    p.add_argument("--skip-check", action="append", default=[], metavar="NAME",
-                   help="make this check informational (repeatable or comma-separated; a "
-                        "safety check cannot be skipped)")
+    p.add_argument("--skip-check", action="append", default=[], metavar="NAME", help="make "
+                   "this check informational (repeatable; not a safety check)")
     p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
                    help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
                         "initial state): the figures its row of DIR/runs.parquet holds")

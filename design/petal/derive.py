@@ -120,6 +120,10 @@ class Derivation:
     def _laws(self) -> tuple[ca.Function, ca.Function]:
         return self.laws()
 
+    def __getstate__(self) -> dict:
+        """Pickled (to a sweep's workers) with the built controllers, not their builder."""
+        return {**self.__dict__, "_laws": self._laws, "laws": None}
+
     @property
     def controller(self) -> ca.Function:
         """(t, X, Xdot, theta, thetadot) -> U."""

@@ -15,6 +15,7 @@ import math
 import shutil
 import subprocess
 import tempfile
+import time
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -288,13 +289,17 @@ class CompiledDesign:
             chunk: int = 20000, stop_on_nonfinite: bool = False):
         """Integrate from state ``x``; returns (list of record dicts, final state). With
         ``stop_on_nonfinite`` a controller that refuses a non-finite state ends the run with
-        the records made so far (a diverged run) instead of raising."""
+        the records made so far (a diverged run) instead of raising. With ``progress`` the
+        chunks (at most ``chunk`` steps) are sized to about a second each, so that a slow
+        design's bar still moves (t_k = k·dt: the chunking changes no bit)."""
         _check_run_args(dt, n_steps, record_every, chunk)
         x = self.full_state(x)
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
         n, chunks, k = self.n, [], 0
+        size = chunk if progress is None else min(chunk, 500)
         while k < n_steps:
-            steps = min(chunk, n_steps - k)
+            steps = min(size, n_steps - k)
+            started = time.perf_counter()
             phase = (-k) % record_every
             rows = record_rows(steps, phase, record_every)
             rec, records = record_buffers(rows, n, self.dtype)
@@ -313,6 +318,8 @@ class CompiledDesign:
             k += steps
             if progress is not None:
                 progress.update(k * dt)
+                per_step = (time.perf_counter() - started) / steps
+                size = int(min(chunk, max(100, 1.0 / max(per_step, 1e-9))))
         return chunks, self.plant_state(x)
 
     def full_state(self, x) -> np.ndarray:

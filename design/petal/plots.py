@@ -1,5 +1,10 @@
 """Figures of a run (matplotlib, headless): the paper's Figs. 3 and 5, V_k with its envelope,
 torques. Every function returns a ``matplotlib.figure.Figure``; :func:`write_all` saves PNGs.
+
+A run holds up to 10⁸ samples and a figure is a thousand pixels wide, so what is drawn is
+reduced first: a time series to the minimum and maximum of every column per bucket of
+:data:`BUCKETS` (uniform in the axis' own scale, log t on a log axis: :func:`drawn`), so a
+one-sample spike stays visible; a path in the plane to at most :data:`PATH_POINTS` points.
 """
 
 from __future__ import annotations
@@ -15,6 +20,34 @@ import numpy as np
 from ._escape import one_line, safe_file_stem
 from ._io import atomic_path
 from .simulation import SimulationResult
+
+BUCKETS = 1500
+"""Buckets of a drawn time series: about two per pixel of a figure's width."""
+PATH_POINTS = 5000
+"""Points of a drawn path in the plane."""
+
+
+def drawn(t: np.ndarray, y: np.ndarray, log: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced for drawing (module docstring): per bucket the minimum and the maximum
+    of every column of ``y`` at the bucket's first time, and the last sample; unchanged when
+    it is short. ``log``: buckets uniform in log t (t > 0)."""
+    if len(t) <= 2 * BUCKETS:
+        return t, y
+    x = np.log(t) if log else t
+    edges = np.linspace(x[0], x[-1], BUCKETS + 1)[:-1]
+    starts = np.unique(np.searchsorted(x, edges, "left"))
+    low = np.minimum.reduceat(y, starts, axis=0)
+    high = np.maximum.reduceat(y, starts, axis=0)
+    values = np.empty((2 * len(starts),) + y.shape[1:])
+    values[0::2], values[1::2] = low, high
+    return (np.concatenate([np.repeat(t[starts], 2), t[-1:]]),
+            np.concatenate([values, y[-1:]]))
+
+
+def _path(p: np.ndarray) -> np.ndarray:
+    """The points of a path (rows of ``p``) drawn: a uniform stride and the last point."""
+    stride = max(1, -(-len(p) // PATH_POINTS))
+    return p[::stride] if (len(p) - 1) % stride == 0 else np.vstack([p[::stride], p[-1:]])
 
 
 def _label(text: str) -> str:
@@ -35,7 +68,8 @@ def trajectories(run: SimulationResult, snapshots: int = 5):
     idx = np.linspace(0, len(run.t) - 1, snapshots).astype(int)
     for i in range(n):
         colour = cmap(group[i] % 10)
-        ax.plot(run.X[:, 2 * i], run.X[:, 2 * i + 1], color=colour, lw=0.8, alpha=0.7)
+        path = _path(run.X[:, 2 * i:2 * i + 2])
+        ax.plot(path[:, 0], path[:, 1], color=colour, lw=0.8, alpha=0.7)
         member = i - d.topology.groups[group[i]].first_robot
         ax.plot(run.X[idx, 2 * i], run.X[idx, 2 * i + 1], markers[member % len(markers)],
                 color=colour, ms=5)
@@ -47,6 +81,7 @@ def trajectories(run: SimulationResult, snapshots: int = 5):
                 ax.plot(ring[:, 0], ring[:, 1], color=cmap(g % 10), lw=0.6, alpha=0.5)
     zc = np.array([np.broadcast_to(e.evaluate(run.t, "numpy"), run.t.shape)
                    for e in d.trajectory]).T
+    zc = _path(zc)
     ax.plot(zc[:, 0], zc[:, 1], "k--", lw=1, label="desired centroid $z_{cd}(t)$")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
@@ -66,8 +101,10 @@ def shape_errors(run: SimulationResult):
         data = run.level(lv.name)
         if data["e"].shape[1] == 0:
             continue
-        axes[0].semilogx(t, np.linalg.norm(data["e"], axis=1), label=f"‖e‖ {lv.name}")
-        axes[1].loglog(t, np.abs(data["s"]).max(axis=1) + 1e-16, label=f"max|s| {lv.name}")
+        axes[0].semilogx(*drawn(t, np.linalg.norm(data["e"], axis=1), log=True),
+                         label=f"‖e‖ {lv.name}")
+        axes[1].loglog(*drawn(t, np.abs(data["s"]).max(axis=1) + 1e-16, log=True),
+                       label=f"max|s| {lv.name}")
     axes[0].set_ylabel("‖e_k‖ [m]")
     axes[1].set_ylabel("max_i |s_k,i| [m/s]")
     axes[1].set_xlabel("t [s] (log)")
@@ -85,9 +122,9 @@ def lyapunov(run: SimulationResult):
     t = np.maximum(run.t, run.dt)
     for lv, g in zip(run.design.topology.levels, run.design.level_gains(), strict=True):
         V = run.level(lv.name)["V"]
-        line, = ax.loglog(t, V + 1e-16, label=f"V {lv.name}")
+        line, = ax.loglog(*drawn(t, V + 1e-16, log=True), label=f"V {lv.name}")
         env = np.clip(math.sqrt(V[0]) - g.reaching_rate * run.t / math.sqrt(2), 0, None) ** 2
-        ax.loglog(t, env + 1e-16, "--", color=line.get_color(), lw=1,
+        ax.loglog(*drawn(t, env + 1e-16, log=True), "--", color=line.get_color(), lw=1,
                   label=f"envelope {lv.name}, T* = {math.sqrt(2 * V[0]) / g.reaching_rate:.3g} s")
     ax.set_ylim(1e-10, None)
     ax.set_xlabel("t [s] (log)")
@@ -103,7 +140,7 @@ def torques(run: SimulationResult):
     """Wheel torques of every robot against time."""
     fig, ax = plt.subplots(figsize=(8, 4))
     t = np.maximum(run.t, run.dt)
-    ax.semilogx(t, run.U, lw=0.5)
+    ax.semilogx(*drawn(t, run.U, log=True), lw=0.5)
     ax.set_xlabel("t [s] (log)")
     ax.set_ylabel("τ [N m]")
     ax.set_title(f"{_label(run.design.name)}: wheel torques (peak {np.abs(run.U).max():.3g} N m)")
@@ -129,7 +166,8 @@ def compare_runs(runs: dict[str, SimulationResult], min_distance: float | None =
         p = run.X.reshape(len(run.t), n, 2)
         k = int(np.argmin(np.linalg.norm(p[:, i] - p[:, j], axis=1)))
         for r in range(n):
-            ax.plot(p[:, r, 0], p[:, r, 1], color=cmap(group[r] % 10), lw=0.9)
+            path = _path(p[:, r])
+            ax.plot(path[:, 0], path[:, 1], color=cmap(group[r] % 10), lw=0.9)
             ax.plot(*p[0, r], "o", color=cmap(group[r] % 10), ms=4)
             ax.plot(*p[-1, r], "s", color=cmap(group[r] % 10), ms=4)
         for r in (i, j):
@@ -140,7 +178,7 @@ def compare_runs(runs: dict[str, SimulationResult], min_distance: float | None =
         ax.set_xlabel("x [m]")
         if col == 0:
             ax.set_ylabel("y [m]")
-        dist_ax.plot(run.t, np.linalg.norm(p[:, i] - p[:, j], axis=1), color=cmap(col),
+        dist_ax.plot(*drawn(run.t, np.linalg.norm(p[:, i] - p[:, j], axis=1)), color=cmap(col),
                      label=f"{label}: robots {i + 1}-{j + 1}")
     fig.suptitle("● start, ■ end, red circles: the closest approach", fontsize=9)
     if min_distance:
@@ -166,12 +204,17 @@ def save(fig, path: str | Path) -> Path:
     return path
 
 
-def write_all(run: SimulationResult, folder: str | Path) -> list[Path]:
-    """Save every figure as PNG in ``folder``; returns the paths."""
+def write_all(run: SimulationResult, folder: str | Path, progress: bool = False) -> list[Path]:
+    """Save every figure as PNG in ``folder`` (``progress``: a line per figure on stderr);
+    returns the paths."""
+    from .simulation.progress import Phase
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []
     for name, fn in (("trajectories", trajectories), ("shape_errors", shape_errors),
                      ("lyapunov", lyapunov), ("torques", torques)):
-        out.append(save(fn(run), folder / f"{safe_file_stem(run.design.name)}-{name}.png"))
+        path = folder / f"{safe_file_stem(run.design.name)}-{name}.png"
+        with Phase(f"plot {run.design.name}: drawing {name}", progress):
+            out.append(save(fn(run), path))
     return out

@@ -26,6 +26,25 @@ def test_committed_without_outputs(name):
             assert not cell.outputs and cell.execution_count is None, name
 
 
+@pytest.mark.parametrize("name", ALL)
+def test_each_notebook_asserts_what_it_shows(name):
+    """A notebook that prints a wrong result would still run: each asserts its key results
+    (issue 25 item 9: notebook 06 printed "baseline FAILED … no envelope" and passed), so an
+    executed notebook fails its test when a result it shows is wrong."""
+    book = nbformat.read(NOTEBOOKS / name, as_version=4)
+    asserts = sum(line.lstrip().startswith("assert ") for cell in book.cells
+                  if cell.cell_type == "code" for line in cell.source.splitlines())
+    assert asserts >= 3, f"{name}: {asserts} assert statements"
+
+
+def test_no_notebook_writes_into_the_checkout():
+    """Outputs go to temporary folders: no relative output path in a notebook's code."""
+    for name in ALL:
+        book = nbformat.read(NOTEBOOKS / name, as_version=4)
+        code = "\n".join(c.source for c in book.cells if c.cell_type == "code")
+        assert "out=\"" not in code and "sweep-05\"" not in code, name
+
+
 def _execute(name: str, tmp_path: Path):
     book = nbformat.read(NOTEBOOKS / name, as_version=4)
     client = NotebookClient(book, timeout=900, kernel_name="python3",

@@ -24,9 +24,10 @@ from .spec import (
     section_table,
     start_centroid,
 )
+from .summary import check_warnings
 from .toml_writer import to_toml
 
 __all__ = ["Design", "Gains", "InitialState", "LevelGains", "SensingSpec", "SimulationSpec",
-           "VerifySpec", "from_dict", "is_preset_argument", "load", "new_design",
+           "VerifySpec", "check_warnings", "from_dict", "is_preset_argument", "load", "new_design",
            "period_steps", "preset_names", "random_initial", "replace", "section_table",
            "start_centroid", "to_toml"]

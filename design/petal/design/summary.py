@@ -68,6 +68,11 @@ def count_skipped(design: Design) -> str | None:
     return None
 
 
+def check_warnings(design: Design) -> list[str]:
+    """What ``petal check`` warns of: :func:`crowded_slots` and :func:`cost_warnings`."""
+    return crowded_slots(design) + cost_warnings(design)
+
+
 def cost_warnings(design: Design) -> list[str]:
     """What will take long in a host build or verify of ``design`` (``petal check`` prints it
     as warnings, ``petal verify`` before it starts)."""

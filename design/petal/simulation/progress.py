@@ -7,24 +7,29 @@ import time
 
 from .._escape import one_line
 
+QUIET_LIMIT = 2.5
+"""s: in a log (not a terminal) a progress line comes every 10 % or after this long."""
+
 
 class Progress:
-    """A one-line progress report on stderr (a bar on a terminal, every 10 % in logs)."""
+    """A one-line progress report on stderr (a bar on a terminal; in logs every 10 %, and at
+    least every :data:`QUIET_LIMIT` seconds of a slow run)."""
 
     def __init__(self, total: float, label: str, enabled: bool):
         self.total, self.label, self.enabled = total, one_line(label), enabled
         self.tty = sys.stderr.isatty()
         self.last = -1
-        self.start = time.perf_counter()
+        self.start = self.printed = time.perf_counter()
 
     def update(self, done: float) -> None:
         if not self.enabled:
             return
         frac = min(done / self.total, 1.0)
         step = int(frac * (50 if self.tty else 10))
-        if step == self.last:
+        overdue = time.perf_counter() - self.printed > QUIET_LIMIT and frac < 1.0
+        if step == self.last and not overdue:
             return
-        self.last = step
+        self.last, self.printed = step, time.perf_counter()
         elapsed = time.perf_counter() - self.start
         if self.tty:
             bar = "#" * int(frac * 30)

@@ -83,16 +83,35 @@ class SimulationResult:
         vx, vy = self.Xdot[:, 0::2], self.Xdot[:, 1::2]
         return np.abs(d * self.thetadot - (-np.sin(self.theta) * vx + np.cos(self.theta) * vy))
 
-    def save(self, path: str | Path) -> None:
-        """Write the arrays to a ``.npz`` file (written whole, then renamed)."""
-        arrays = {k: getattr(self, k) for k in ("t", "X", "Xdot", "theta", "thetadot", "U", "e",
+    def save(self, path: str | Path, dtype: type = np.float64, progress: bool = False) -> int:
+        """Write the arrays to a ``.npz`` file (written whole, then renamed; uncompressed: zlib
+        took 24 s for 200,001 samples of the paper's case and saved a third); ``dtype``
+        ``np.float32`` halves it (``t`` and ``dt`` stay double). ``progress`` says the size
+        before writing. Returns the file's size in bytes."""
+        from .progress import Phase
+
+        arrays = {k: getattr(self, k) for k in ("X", "Xdot", "theta", "thetadot", "U", "e",
                                                   "edot", "s", "x_final")}
         for lv in self.design.topology.levels:
             arrays[f"V_{lv.name}"] = self.level(lv.name)["V"]
         if self.potential is not None:
             arrays["Fpot"], arrays["Fpot_dot"] = self.potential, self.potential_rate
-        with atomic_path(path) as tmp, open(tmp, "wb") as f:   # a file object: no suffix added
-            np.savez_compressed(f, dt=self.dt, **arrays)
+        arrays = {k: np.asarray(v, dtype) for k, v in arrays.items()}
+        with Phase(f"simulate {self.design.name}: writing {len(self.t):,} samples "
+                   f"({self.saved_size(dtype) / 1e6:.0f} MB; --record-every N and --npz-float32 "
+                   f"make it smaller) to {path}", progress), \
+                atomic_path(path) as tmp, open(tmp, "wb") as f:   # a file object: no suffix
+            np.savez(f, dt=self.dt, t=self.t, **arrays)
+        return Path(path).stat().st_size
+
+    def saved_size(self, dtype: type = np.float64) -> int:
+        """About the bytes :meth:`save` writes (the arrays' own size)."""
+        columns = sum(getattr(self, k).shape[1] for k in ("X", "Xdot", "theta", "thetadot",
+                                                            "U", "e", "edot", "s"))
+        columns += len(self.design.topology.levels)
+        if self.potential is not None:
+            columns += 2 * self.potential.shape[1]
+        return len(self.t) * (columns * np.dtype(dtype).itemsize + 8)
 
 
 def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:

@@ -3,11 +3,13 @@ call (``petal resources``)."""
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .._escape import one_line
 from ..design import Design
 from .elf import (
     FORBIDDEN,
@@ -24,20 +26,31 @@ from .report import CLOCK_HZ, DEFAULT_LOAD_PERIOD, cpu_load
 from .toolchain import find_toolchain
 
 
-def resources(design: Design, folder: str | Path | None = None, n_states: int = 20) -> dict:
+def resources(design: Design, folder: str | Path | None = None, n_states: int = 20,
+              progress: bool = False) -> dict:
     """Flash, RAM, stack, heap and instruction figures of the design's firmware, on
     ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
-    table (it is the harness's data, not the controller's)."""
+    table (it is the harness's data, not the controller's). ``progress``: a line per phase on
+    stderr."""
+    def say(what: str) -> None:
+        if progress:
+            print(f"resources {one_line(design.name)}: {what}", file=sys.stderr, flush=True)
+
     tc = find_toolchain()
+    say(f"{n_states} test states and the controller's operation count")
     vectors = sample_states(design, 0, n_states)
+    operations = design.symbolic.n_operations
     from ..plant import build_plant
 
     plant = build_plant(design.robots, design.simulation.state)
     x0 = np.zeros(plant.n_states)
     with tempfile.TemporaryDirectory(prefix="petal-resources-") as scratch:
         out_dir = Path(folder) if folder else Path(scratch) / "firmware"
+        say("generating and compiling the firmware (arm-none-eabi-gcc)")
         fw = build_firmware(design, out_dir, vectors, x0, design.simulation.dt, 1, tc)
+        say(f"running {n_states} control calls on qemu-system-arm, counting instructions")
         out = run_firmware(fw)
+        say("sizes, stack frames and the call graph from the ELF")
         sizes = section_sizes(fw)
         vector_bytes = symbol_size(fw, "petal_target_vectors")
         controller = section_sizes(fw, f"{fw.prefix}.o")
@@ -50,7 +63,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
            if f in frames]
     frame = (sum(b for b, _ in own), "+".join(sorted({k for _, k in own})))
     return {"design": design.name, "robots": design.n_robots,
-            "controller_operations": design.symbolic.n_operations,
+            "controller_operations": operations,
             "flash_bytes": sizes["text"] + sizes["data"] - vector_bytes,
             "ram_bytes": sizes["data"] + sizes["bss"], "sections": sizes,
             "test_vector_bytes": vector_bytes, "controller_object": controller,

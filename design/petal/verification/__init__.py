@@ -18,9 +18,9 @@
 """
 
 from .metrics import min_pair_distance, robot_pair
-from .report import Check, LevelReport, Report
+from .report import Check, LevelReport, Report, check_names
 from .uncertainty import perturbed_robots
 from .verifier import verify
 
-__all__ = ["Check", "LevelReport", "Report", "min_pair_distance", "perturbed_robots",
-           "robot_pair", "verify"]
+__all__ = ["Check", "LevelReport", "Report", "check_names", "min_pair_distance",
+           "perturbed_robots", "robot_pair", "verify"]

@@ -146,7 +146,8 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         checks += more
         summary += potential["summary"]
     if design.safety.active:   # the filter's guarantee, docs/safety.md
-        safety, more = safety_verification(run)
+        with Phase(f"verify {design.name}: the safety filter replayed along the run", progress):
+            safety, more = safety_verification(run)
         checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
                                             resolution(design, run.dt))
         summary.append(safety.pop("summary"))
@@ -198,4 +199,6 @@ def _measured(design: Design, progress: bool, t_final: float | None,
     if design.verify.uncertainty:
         uncertainty = uncertain_run(design, "c", progress, t_final,
                                     design.verify.reaching_slack, initial)
-    return measured_report(design, m, wall, uncertainty)
+    with Phase(f"verify {design.name}: figures and checks of the measured run, eigenvalues",
+               progress):
+        return measured_report(design, m, wall, uncertainty)
