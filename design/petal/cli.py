@@ -29,14 +29,14 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from .design import load
+    from .design import check_warnings, load
     from .target.budget import budget_warning
 
     design = load(args.design)
     print(design.summary())
     warning = budget_warning(design)
-    if warning:
-        print(f"petal check: warning: {warning}", file=sys.stderr)
+    for line in [*check_warnings(design), *([warning] if warning else [])]:
+        print(f"petal check: warning: {one_line(line)}", file=sys.stderr)
     return 0
 
 
@@ -67,17 +67,16 @@ def _cmd_derive(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simulation_args(p: argparse.ArgumentParser, auto_backend: bool = False) -> None:
+def _backend_argument(p: argparse.ArgumentParser, more: str = "") -> None:
+    p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
+                   help="auto (default): c when a C compiler (cc) is on PATH, else casadi with "
+                        "a one-line notice; c (compiled runtime); casadi (Python, slower)" + more)
+
+
+def _simulation_args(p: argparse.ArgumentParser, backend_more: str = "") -> None:
     p.add_argument("design", help=DESIGN_HELP)
     p.add_argument("--t-final", type=float, help="override simulation.t_final [s]")
-    if auto_backend:
-        p.add_argument("--backend", choices=["auto", "casadi", "c"], default="auto",
-                       help="c (compiled runtime; the run is measured while it integrates "
-                            "unless --plot needs it recorded), casadi (Python), or auto "
-                            "(default): c when a C compiler (cc) is on PATH, else casadi")
-    else:
-        p.add_argument("--backend", choices=["casadi", "c"], default="casadi",
-                       help="casadi (Python) or c (compiled runtime)")
+    _backend_argument(p, backend_more)
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress report")
@@ -108,7 +107,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet)
+    _positive(args.record_every, "--record-every")
+    run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet,
+                   record_every=args.record_every)
     dmin, pair, _ = min_pair_distance(run.X)
     robots = robot_pair(design, pair)   # None for one robot: no distance to report
     figures = {"design": design.name, "t_final": float(run.t[-1]), "dt": run.dt,
@@ -126,31 +127,28 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_text(args.json, text)
     if args.npz:
-        run.save(args.npz)
+        run.save(args.npz, np.float32 if args.npz_float32 else np.float64, not args.quiet)
     if args.plot:
         from .plots import write_all
 
-        for path in write_all(run, args.plot):
+        for path in write_all(run, args.plot, not args.quiet):
             print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .sweeps.replay import replay_run
-    from .verification import verify
+    from .verification import check_names, verify
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     robots = initial = None
     if args.sweep_run:
         design, robots, initial = replay_run(design, *args.sweep_run, quiet=args.quiet)
-    backend = args.backend
-    if backend == "auto":
-        import shutil
-
-        backend = "c" if shutil.which("cc") else "casadi"
-    report = verify(design, backend=backend, progress=not args.quiet, t_final=args.t_final,
-                    plant_robots=robots, initial=initial, record=bool(args.plot))
+    report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
+                    plant_robots=robots, initial=initial, record=bool(args.plot),
+                    only_checks=check_names(args.only_checks, "--only-checks"),
+                    skip_checks=check_names(",".join(args.skip_check) or None, "--skip-check"))
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -159,7 +157,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     if args.plot:
         from .plots import write_all
 
-        for path in write_all(report.run, args.plot):
+        for path in write_all(report.run, args.plot, not args.quiet):
             print(f"wrote {path}", file=sys.stderr)
     if not report.passed:
         failed = ", ".join(c.name for c in report.failed())
@@ -264,11 +262,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--latex", action="store_true", help="print the P and R blocks as LaTeX")
     p = _command(sub, _cmd_simulate, "simulate", help="simulate the closed loop (RK4)")
     _simulation_args(p)
-    p.add_argument("--npz", metavar="FILE", help="save the recorded arrays")
+    p.add_argument("--npz", metavar="FILE", help="save the recorded arrays (the size is said)")
+    p.add_argument("--npz-float32", action="store_true", help="--npz in float32 (half the size)")
+    p.add_argument("--record-every", type=int, metavar="N",
+                   help="keep every N-th step (overrides simulation.record_every)")
     p = _command(sub, _cmd_verify, "verify",
                  help="simulate and check the bounds; exit 1 if one fails")
-    _simulation_args(p, auto_backend=True)
+    _simulation_args(p, "; c measures the run as it integrates unless --plot records it")
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML, one case per check")
+    p.add_argument("--only-checks", metavar="LIST", help="only these checks (comma-separated) "
+                   "and the safety checks are required, the others informational (recorded)")
+    p.add_argument("--skip-check", action="append", default=[], metavar="NAME", help="make "
+                   "this check informational (repeatable; not a safety check)")
     p.add_argument("--sweep-run", nargs=2, metavar=("DIR", "I"),
                    help="replay run I of the sweep in DIR (its sampled keys, plant errors and "
                         "initial state): the figures its row of DIR/runs.parquet holds")
@@ -286,8 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .engine.command import add_parser as add_crosscheck_parser
     add_friction_option(p)
     p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
-    p.add_argument("--backend", choices=["casadi", "c"], default="c",
-                   help="c (compiled runtime, default) or casadi")
+    _backend_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress line per trial")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design-file key first (as for verify); repeatable")

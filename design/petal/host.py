@@ -15,6 +15,7 @@ import math
 import shutil
 import subprocess
 import tempfile
+import time
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -273,17 +274,32 @@ class CompiledDesign:
             raise ValueError(f"{self.prefix}_control returned {rc} ({what})")
         return U
 
+    def safety_filter(self, X, Xdot, a_nom) -> tuple[np.ndarray, np.ndarray]:
+        """(a, diag) of the compiled ``<prefix>_safety_filter`` (a design with ``[safety]``):
+        the filter the controller applies, the CasADi reference's bits in double."""
+        n = self.n
+        args = [self._arr(X, 2 * n, "X"), self._arr(Xdot, 2 * n, "Xdot"),
+                self._arr(a_nom, 2 * n, "a_nom")]
+        a, diag = np.zeros(2 * n, self.dtype), np.zeros(4, self.dtype)
+        getattr(self.lib, f"{self.prefix}_safety_filter")(
+            *(ctypes.c_void_p(v.ctypes.data) for v in (*args, a, diag)))
+        return a, diag
+
     def run(self, x, dt: float, n_steps: int, record_every: int = 1, progress=None,
             chunk: int = 20000, stop_on_nonfinite: bool = False):
         """Integrate from state ``x``; returns (list of record dicts, final state). With
         ``stop_on_nonfinite`` a controller that refuses a non-finite state ends the run with
-        the records made so far (a diverged run) instead of raising."""
+        the records made so far (a diverged run) instead of raising. With ``progress`` the
+        chunks (at most ``chunk`` steps) are sized to about a second each, so that a slow
+        design's bar still moves (t_k = k·dt: the chunking changes no bit)."""
         _check_run_args(dt, n_steps, record_every, chunk)
         x = self.full_state(x)
         work = np.zeros(self.lib.petal_work_size(self._model_addr), self.dtype)
         n, chunks, k = self.n, [], 0
+        size = chunk if progress is None else min(chunk, 500)
         while k < n_steps:
-            steps = min(chunk, n_steps - k)
+            steps = min(size, n_steps - k)
+            started = time.perf_counter()
             phase = (-k) % record_every
             rows = record_rows(steps, phase, record_every)
             rec, records = record_buffers(rows, n, self.dtype)
@@ -302,6 +318,8 @@ class CompiledDesign:
             k += steps
             if progress is not None:
                 progress.update(k * dt)
+                per_step = (time.perf_counter() - started) / steps
+                size = int(min(chunk, max(100, 1.0 / max(per_step, 1e-9))))
         return chunks, self.plant_state(x)
 
     def full_state(self, x) -> np.ndarray:

@@ -236,6 +236,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "initial_states": integer(1, "starts", "verify from this many seeded starts (seeds "
                                   "seed, seed+1, … of [simulation.initial]) and report the worst "
                                   "case of each figure", low=1, high=64),
+        "shape_tolerance": positive(None, "m", "with a potential: how far the potential may "
+                                    "hold a robot from its slot (relative to the team centroid) "
+                                    "at t_final, check `potential-shape` (default 5 % of the "
+                                    "smallest distance between two formation slots)",
+                                    MAX_COORDINATE),
         "plant": choice("lagrangian", "the plant verify integrates: Petal's rigid-body "
                         "Lagrangian (rolling without slip), or the MuJoCo physics engine with "
                         "wheel contact and friction (`pip install 'petal[mujoco]'`, "
@@ -243,8 +248,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "require_traction": flag(False, "make `traction` a required check (by default it is "
                                  "reported, informational: docs/crosscheck.md says why)"),
         "checks": composite("non-empty list of check names", None, "",
-                            "checks that must pass (default: every check that applies); the "
-                            "others are reported as informational (JUnit `skipped`)"),
+                            "checks required on top of every check that applies (an "
+                            "informational one such as `potential-push-margin` becomes "
+                            "required); a design cannot make a check informational: only "
+                            "`petal verify --only-checks/--skip-check` narrows, never below the "
+                            "safety checks"),
     },
     "potential": {
         "enabled": flag(True, "false keeps the section but switches the term off "

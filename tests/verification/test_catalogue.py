@@ -15,7 +15,8 @@ ENGINE_CHECKS = PACKAGE / "engine" / "checks.py"   # verify on the engine (verif
 
 def _constructed_names() -> tuple[set[str], set[str]]:
     """(team names, level prefixes) of every ``Check(...)`` (and world.py's ``check(...)``)
-    call in the verification code and in the engine's checks of a verify run: a string literal, or an f-string whose literal part before
+    call in the verification code and in the engine's checks of a verify run: a string
+    literal, or an f-string whose literal part before
     the level's name is the prefix."""
     team, prefixes = set(), set()
     for path in [*SOURCES.glob("*.py"), ENGINE_CHECKS]:

@@ -4,8 +4,15 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .._escape import one_line
-from ..limits import DENSE_SUMMARY_MAX_ROBOTS
+from ..limits import (
+    DENSE_SUMMARY_MAX_ROBOTS,
+    PAIRS_BUILD_WARN_ROBOTS,
+    POTENTIAL_SUMMARY_MAX_ROBOTS,
+    SAFETY_SUMMARY_MAX_ROBOTS,
+)
 
 if TYPE_CHECKING:
     from .spec import Design
@@ -39,7 +46,66 @@ def text_summary(design: Design) -> str:
     if period > 0:
         lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
                      f"{design.simulation.steps_per_period} RK4 steps)")
-    lines.append(f"controller  operation count {skipped} (petal derive counts them)" if large
-                 else f"controller  {design.symbolic.n_operations} operations (CasADi SX "
-                 "instructions)")
+    why = skipped if large else count_skipped(design)
+    if why:
+        lines.append(f"controller  operation count {why} (petal derive counts them)")
+    else:
+        lines.append(f"controller  {design.symbolic.n_operations} operations (CasADi SX "
+                     "instructions)")
     return "\n".join(lines)
+
+
+def count_skipped(design: Design) -> str | None:
+    """Why ``petal check`` does not count the controller's operations of a design whose
+    CasADi controller is costly to build (None: it counts them)."""
+    n = design.n_robots
+    if design.safety.active and n > SAFETY_SUMMARY_MAX_ROBOTS:
+        return (f"not computed for a [safety] design above {SAFETY_SUMMARY_MAX_ROBOTS} robots "
+                "(its CasADi reference filter grows as n³; the compiled one is O(n·k))")
+    if design.potential is not None and n > POTENTIAL_SUMMARY_MAX_ROBOTS:
+        return (f"not computed for a [potential] design above {POTENTIAL_SUMMARY_MAX_ROBOTS} "
+                "robots (its CasADi expression carries all n(n−1)/2 pairs)")
+    return None
+
+
+def check_warnings(design: Design) -> list[str]:
+    """What ``petal check`` warns of: :func:`crowded_slots` and :func:`cost_warnings`."""
+    return crowded_slots(design) + cost_warnings(design)
+
+
+def cost_warnings(design: Design) -> list[str]:
+    """What will take long in a host build or verify of ``design`` (``petal check`` prints it
+    as warnings, ``petal verify`` before it starts)."""
+    n = design.n_robots
+    if design.potential is None or n < PAIRS_BUILD_WARN_ROBOTS:
+        return []
+    return [f"the potential's {n * (n - 1) // 2} pairs are all in the CasADi expressions a host "
+            "build compiles (the fused RK4 stage and verify's probe, O(n²) straight-line C): "
+            "gcc takes minutes from about 50 robots on and grows faster than n²; the folder "
+            "`petal generate` writes with potential.cutoff loops over the neighbours instead"]
+
+
+def crowded_slots(design: Design, shown: int = 5) -> list[str]:
+    """``petal check``'s warnings: pairs of formation slots closer than the two robots' radii
+    r_i + r_j (identical slots are refused when loading). At their slots those robots overlap,
+    so `collision` fails once the team settles, unless a potential holds them apart within
+    `verify.shape_tolerance`: a design that can still pass is warned of, not refused."""
+    n = design.n_robots
+    if n < 2:
+        return []
+    from scipy.spatial import cKDTree
+
+    radii = np.array([p.radius for p in design.robots])
+    pairs = cKDTree(design.basis).query_pairs(2 * float(radii.max()), output_type="ndarray")
+    gap = np.linalg.norm(design.basis[pairs[:, 0]] - design.basis[pairs[:, 1]], axis=1)
+    close = pairs[gap < radii[pairs[:, 0]] + radii[pairs[:, 1]]]
+    names = design.topology.robot_name
+    lines = [f"formation slots of {names(int(i))} and {names(int(j))} are "
+             f"{np.linalg.norm(design.basis[i] - design.basis[j]):.4g} m apart, less than "
+             f"their radii r_i + r_j = {radii[i] + radii[j]:.4g} m: at their slots they "
+             "collide (`petal verify` fails `collision` unless a potential holds them apart)"
+             for i, j in sorted(map(tuple, close))[:shown]]
+    if len(close) > shown:
+        lines.append(f"{len(close) - shown} more pairs of formation slots closer than their "
+                     "radii")
+    return lines

@@ -19,6 +19,7 @@ from ..design import Design, InitialState
 from ..errors import DesignError
 from ..limits import MAX_STEPS, check_recording
 from ..plant import Plant, build_plant
+from .backend import resolve_backend
 from .initial import default_initial
 from .progress import Phase, Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
@@ -45,14 +46,17 @@ def rk4_step(controller: ca.Function, plant: Plant, dt: float) -> ca.Function:
 
 
 def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
-             initial: InitialState | None = None, plant_robots=None, backend: str = "casadi",
+             initial: InitialState | None = None, plant_robots=None, backend: str = "auto",
              record_every: int | None = None, progress: bool = False) -> SimulationResult:
     """Simulate the closed loop of ``design`` with fixed-step RK4.
 
     ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
-    (robustness runs). ``backend`` is ``"casadi"`` or ``"c"`` (compiled, see :mod:`petal.host`).
-    With ``simulation.control_period`` > 0 the loop is sampled-data (:mod:`.sampled`).
+    (robustness runs). ``backend`` is ``"auto"`` (the compiled C runtime where a C compiler is
+    found, else CasADi: :func:`.backend.resolve_backend`), ``"c"`` (:mod:`petal.host`) or
+    ``"casadi"``. With ``simulation.control_period`` > 0 the loop is sampled-data
+    (:mod:`.sampled`).
     """
+    backend = resolve_backend(backend)
     spec = design.simulation
     t_final = spec.t_final if t_final is None else t_final
     dt = spec.dt if dt is None else dt
@@ -73,6 +77,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     started = time.perf_counter()
     if backend == "casadi":
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
+        control = design.controller
     elif backend == "c":
         from ..host import build
 
@@ -83,18 +88,23 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         chunks, x = lib.run(x, dt, n_steps, record_every, progress=bar, stop_on_nonfinite=True)
         if not sum(len(c["X"]) for c in chunks):   # its torque at the start is not finite
             chunks = [_refused_start(plant, start)]
+
+        def control(*inputs):   # the compiled law (a safety design's CasADi one is costly)
+            rc, U = lib.control_raw(*inputs)
+            return U if rc == 0 else np.full_like(U, np.nan)
     else:
         raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
     samples = len(range(0, n_steps, record_every)) + 1
     with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
         return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
-                       wall)
+                       wall, control)
 
 
-def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall):
-    """The :class:`SimulationResult` of recorded chunks: the final sample appended, the
-    surfaces evaluated at every sample."""
+def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall,
+            control):
+    """The :class:`SimulationResult` of recorded chunks: the final sample appended (its torque
+    from ``control``, the backend's law), the surfaces evaluated at every sample."""
     spec = design.simulation
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     diverged = _diverged_rows(rec, n_steps, record_every)
@@ -103,7 +113,7 @@ def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots
         times = np.arange(0, diverged) * record_every * dt
     else:   # the final sample, so that records span [0, t_final]
         outs = [np.array(v).ravel() for v in plant.output(x)]
-        u_final = np.array(design.controller(n_steps * dt, *outs)).ravel()
+        u_final = np.array(control(n_steps * dt, *outs)).ravel()
         times = np.concatenate([np.arange(0, n_steps, record_every) * dt, [n_steps * dt]])
         fields_ = dict(zip(FIELDS, outs, strict=True))
         for key, last in {**fields_, "U": u_final}.items():

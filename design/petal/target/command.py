@@ -26,18 +26,12 @@ def target_check_command(args: argparse.Namespace) -> int:
 
 
 def resources_command(args: argparse.Namespace) -> int:
-    from .._escape import one_line
     from .._io import atomic_write_text, dumps_json
     from ..design import load
     from . import markdown_table, resources
 
     designs = [load(name) for name in args.designs]
-    rows = []
-    for design in designs:
-        if not args.quiet:
-            print(f"resources {one_line(design.name)}: building and running the firmware",
-                  file=sys.stderr)
-        rows.append(resources(design))
+    rows = [resources(design, progress=not args.quiet) for design in designs]
     print(markdown_table(rows))
     if args.json:
         atomic_write_text(args.json, dumps_json(rows))

@@ -34,6 +34,7 @@ from .._io import atomic_write_text, dumps_json
 from ..design import Design
 from ..errors import DesignError
 from ..schema import MAX_FRICTION
+from ..simulation.backend import resolve_backend
 
 QUANTITIES = ("control_period", "torque", "noise")
 FRICTION = "friction"   # searched only when asked: every trial runs on the engine
@@ -177,11 +178,12 @@ def _bracket(passes, start: float, factor: float, limit: float):
     return ok, None
 
 
-def envelope(design: Design, *, rtol: float = 0.05, backend: str = "c",
+def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
              t_final: float | None = None, progress: bool = True,
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
     """Search the envelope of ``design`` (module docstring)."""
     rtol = check_rtol(rtol)
+    backend = resolve_backend(backend)
     spec = design.simulation
     if FRICTION in quantities:
         design = _on_the_engine(design)

@@ -4,7 +4,7 @@ integrated (``runtime/petal_measure.c``), without recording every step.
 
 Every check is verify's own function (``level_checks``, ``reaching_order_check``,
 ``settled_checks``, ``pair_distance_checks``, ``world_frame_checks``, ``deployment_checks``,
-``limit_checks``, ``traction_check``, ``separation_check``, ``require_only``) and every
+``limit_checks``, ``traction_check``, ``separation_check``, ``require_listed``) and every
 summary line verify's own
 (``level_summary``, ``ratio_summary``, ``sampled_summary``, ``potential_figures``,
 ``annotate_bands``, ``eigen_figures_at``); what is computed here from the streamed reductions
@@ -43,9 +43,10 @@ from .levels import (
 from .metrics import decay_rate, stays_below
 from .potential_checks import potential_figures
 from .reaching import ReachingLaw, law_kind
-from .report import Check, LevelReport, Report, require_only
+from .report import Check, LevelReport, Report, require_listed
 from .separation import (
     eigen_figures_at,
+    eigen_note,
     ratio_summary,
     separation_check,
     separation_figures,
@@ -182,12 +183,9 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
                   else separation_figures(ratios, spec.separation))
     if separation is not None:
         checks.append(separation_check(separation))
-    mid = len(m.t) // 2
-    eig = {} if not eigen else eigen_figures_at(design, float(m.t[mid]),
-                                                m.outputs_mid[4 * n:5 * n],
-                                                m.outputs_mid[5 * n:6 * n], levels)
+    eig = {} if not eigen else eigen_figures_at(design, float(m.t[len(m.t) // 2]), levels)
     summary = (level_summary(levels, m.drift_torque_peak) + ratio_summary(ratios, separation)
-               + sampled_summary(facts, levels, torque))
+               + sampled_summary(facts, levels, torque) + eigen_note(eig))
     potential = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         e_pair = _level_series(design, m, "e_pair_max")
@@ -205,7 +203,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
         figures, more = uncertainty
         checks += more
         summary.append(figures["summary"])
-    summary += require_only(checks, spec.checks)
+    summary += require_listed(checks, spec.checks)
     simulation = {"t_final": float(m.t[-1]), "dt": dt, "state": m.state, "backend": "c",
                   "wall_time": wall_time, "samples": len(m.t), "control_period": 0.0,
                   "sensing": asdict(design.simulation.sensing),

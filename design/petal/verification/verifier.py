@@ -14,20 +14,27 @@ and runs the checks of
 * :mod:`.starts` — with ``verify.initial_states = K > 1``, the same from K seeded starts and
   the worst case of each figure.
 
-A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1). With
-``verify.plant = "mujoco"`` the run is the physics engine's (:mod:`petal.engine.loop`) and
-:mod:`petal.engine.checks` adds its slip; ``[verify.uncertainty]`` stays on Petal's plant (its
-margins are the Lagrangian's accelerations against the model's).
+A failed required check makes :attr:`Report.passed` false (``petal verify`` exits 1). Every
+check that applies is required except the informational ones; ``verify.checks`` adds to them,
+and only ``only_checks``/``skip_checks`` (``petal verify --only-checks/--skip-check``) narrow
+them, never below the safety checks (:mod:`.report`). With ``verify.plant = "mujoco"`` the run
+is the physics engine's (:mod:`petal.engine.loop`) and :mod:`petal.engine.checks` adds its slip;
+``[verify.uncertainty]`` stays on Petal's plant (its margins are the Lagrangian's accelerations
+against the model's).
 """
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict
 
 import numpy as np
 
+from .._version import __version__
 from ..design import Design, InitialState
+from ..design.summary import cost_warnings
 from ..robot import RobotParams
+from ..simulation.backend import resolve_backend
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
 from ..simulation.progress import Phase
@@ -41,10 +48,11 @@ from .levels import (
 )
 from .metrics import level_torques
 from .potential_checks import potential_report
-from .report import Report, require_only
+from .report import Report, narrow, require_listed
 from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
     eigen_figures,
+    eigen_note,
     ratio_summary,
     separation_check,
     separation_figures,
@@ -58,11 +66,15 @@ from .world import world_frame_checks
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")   # figures of a diverged run
-def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
+def verify(design: Design, *, backend: str = "auto", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
-           initial: InitialState | None = None, record: bool = True) -> Report:
+           initial: InitialState | None = None, record: bool = True,
+           only_checks: tuple[str, ...] | None = None,
+           skip_checks: tuple[str, ...] | None = ()) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
-    docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
+    docstring) on ``backend``: ``"auto"`` (default: the compiled C runtime where a C compiler
+    is found, else CasADi; :func:`petal.simulation.backend.resolve_backend`), ``"c"`` or
+    ``"casadi"``. ``plant_robots`` and ``initial`` (default: the design's) set the simulated
     robots and the initial state, as :func:`petal.simulation.simulate` does (a sweep's run i).
 
     ``record=False`` with ``backend="c"`` measures the run while it integrates instead of
@@ -72,19 +84,30 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
     With ``verify.initial_states = K > 1`` (and no ``initial`` given) the design is verified
     from K seeded starts (:func:`petal.simulation.initial.start_states`) and the report gives
-    the worst case of each figure (:func:`petal.verification.starts.worst_case`)."""
+    the worst case of each figure (:func:`petal.verification.starts.worst_case`).
+
+    ``only_checks`` and ``skip_checks`` narrow the required checks (:func:`.report.narrow`:
+    the others are informational, the safety checks stay required; the report records it)."""
+    backend = resolve_backend(backend)
+    if progress and backend == "c":
+        for line in cost_warnings(design):
+            print(f"petal verify: note: {line}", file=sys.stderr, flush=True)
     count = design.verify.initial_states
     if initial is not None or count == 1:
-        return verify_start(design, backend=backend, progress=progress, t_final=t_final,
-                            plant_robots=plant_robots, initial=initial, record=record)
-    seeds, states = start_states(design, count)
-    reports = []
-    for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
-        with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})", progress):
-            reports.append(verify_start(design, backend=backend, progress=False,
-                                        t_final=t_final, plant_robots=plant_robots,
-                                        initial=state, record=record))
-    return worst_case(reports, seeds)
+        report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
+                              plant_robots=plant_robots, initial=initial, record=record)
+    else:
+        seeds, states = start_states(design, count)
+        reports = []
+        for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
+            with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})",
+                       progress):
+                reports.append(verify_start(design, backend=backend, progress=False,
+                                            t_final=t_final, plant_robots=plant_robots,
+                                            initial=state, record=record))
+        report = worst_case(reports, seeds)
+    report.petal_version, report.design_sha256 = __version__, design.fingerprint()
+    return narrow(report, only_checks, tuple(skip_checks or ()))
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
@@ -131,16 +154,19 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
                   else separation_figures(ratios, spec.separation))
     if separation is not None:
         checks.append(separation_check(separation))
-    eig = eigen_figures(run, levels)
+    with Phase(f"verify {design.name}: eigenvalues of the linearised loop, per level block",
+               progress):
+        eig = eigen_figures(run, levels)
     summary = (level_summary(levels, shares["drift"]) + ratio_summary(ratios, separation)
-               + sampled_summary(run, levels, torque))
+               + sampled_summary(run, levels, torque) + eigen_note(eig))
     potential = uncertainty = safety = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         potential, more = potential_report(run, levels, distances["closest"][0])
         checks += more
         summary += potential["summary"]
     if design.safety.active:   # the filter's guarantee, docs/safety.md
-        safety, more = safety_verification(run)
+        with Phase(f"verify {design.name}: the safety filter replayed along the run", progress):
+            safety, more = safety_verification(run)
         checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
                                             resolution(design, run.dt))
         summary.append(safety.pop("summary"))
@@ -149,7 +175,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
                                           spec.reaching_slack, initial)
         checks += more
         summary.append(uncertainty["summary"])
-    summary += require_only(checks, spec.checks)
+    summary += require_listed(checks, spec.checks)
     simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                   "backend": run.backend, "wall_time": run.wall_time, "samples": len(run.t),
                   "control_period": run.control_period,
@@ -196,4 +222,6 @@ def _measured(design: Design, progress: bool, t_final: float | None,
     if design.verify.uncertainty:
         uncertainty = uncertain_run(design, "c", progress, t_final,
                                     design.verify.reaching_slack, initial)
-    return measured_report(design, m, wall, uncertainty)
+    with Phase(f"verify {design.name}: figures and checks of the measured run, eigenvalues",
+               progress):
+        return measured_report(design, m, wall, uncertainty)
