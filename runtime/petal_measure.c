@@ -45,6 +45,12 @@ static size_t petal_peak_start(const petal_model *m, const petal_probe *p) {
   return (size_t)(p->potential ? 4 : 3) * (size_t)(2 * m->n_robots);   /* U, s, e (, F_pot) */
 }
 
+/* The signals' scratch: one lane's Y and P and the signals' values (none without signals). */
+static size_t petal_signal_reals(const petal_model *m, const petal_probe *p) {
+  if (p->n_signals <= 0) return 0;
+  return 6 * (size_t)m->n_robots + petal_probe_size(m, p) + (size_t)p->n_signals;
+}
+
 /* Reals per lane: x, k1..k4, the trial state; the stages' outputs and torques; the probe's
  * outputs Y and column P; signs, applied U now and before; the
  * running |max| of each peak entry of P and of each applied and commanded U; the closest
@@ -52,7 +58,8 @@ static size_t petal_peak_start(const petal_model *m, const petal_probe *p) {
 static size_t petal_lane_reals(const petal_model *m, const petal_probe *p) {
   const size_t n = (size_t)m->n_robots;
   return 6 * (size_t)m->n_states + 6 * n + 2 * n + 6 * n + petal_probe_size(m, p) + 6 * n +
-         (petal_probe_size(m, p) - petal_peak_start(m, p)) + 4 * n + n * (n - 1) + 2 * n;
+         (petal_probe_size(m, p) - petal_peak_start(m, p)) + 4 * n + n * (n - 1) + 2 * n +
+         petal_signal_reals(m, p);
 }
 
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
@@ -78,6 +85,7 @@ typedef struct {
   petal_real *peak;         /* per peak entry of P: max |P_i| over the samples so far */
   petal_real *U_peak;       /* 2n max |U applied|, then 2n max |U commanded| */
   petal_real *pair_min, *pair_at, *last_above;
+  petal_real *signal_Y, *signal_P, *signal_out;   /* the signals' scratch (petal_signal_reals) */
   petal_real bad[2 * PETAL_LANES];
 } petal_lane_work;
 
@@ -384,9 +392,27 @@ static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
   for (i = 0; i < comps; ++i) o->last_above[i] = (long)w->last_above[i * B + l];
 }
 
-/* Sample j of every active lane (`last`: the final state's, which closes the run). */
+/* The requirements' signals of sample j (at time t) of lane l: one call of the compiled
+ * signal function on the lane's outputs and probe column (gathered when B > 1). */
+static void petal_signals(const petal_lane_work *w, int B, int l, long j, petal_real t,
+                          petal_measures *o) {
+  const petal_probe *p = w->p;
+  const size_t n = (size_t)w->m->n_robots, size = petal_probe_size(w->m, p);
+  const petal_real *Y = w->Y, *P = w->P;
+  int f;
+  if (B > 1) {
+    petal_lane_get(w->Y, B, l, 6 * n, w->signal_Y);
+    petal_lane_get(w->P, B, l, size, w->signal_P);
+    Y = w->signal_Y;
+    P = w->signal_P;
+  }
+  p->signals(t, Y, P, w->signal_out);
+  for (f = 0; f < p->n_signals; ++f) o->signals[f * o->trace_rows + j] = w->signal_out[f];
+}
+
+/* Sample j of every active lane at time t (`last`: the final state's, which closes the run). */
 PETAL_LANE_INLINE void petal_sample(petal_lane_work *w, const int B, long j, int last,
-                                    petal_measures o[]) {
+                                    petal_real t, petal_measures o[]) {
   const petal_model *m = w->m;
   const int n = m->n_robots;
   const size_t size = petal_probe_size(m, w->p);
@@ -396,6 +422,7 @@ PETAL_LANE_INLINE void petal_sample(petal_lane_work *w, const int B, long j, int
   petal_pairs(w, B, j);
   for (l = 0; l < B; ++l) {
     if (!w->active[l]) continue;
+    if (w->p->n_signals > 0) petal_signals(w, B, l, j, t, &o[l]);
     if (j == 0) {
       petal_lane_get(w->P, B, l, size, o[l].probe_first);
       petal_lane_get(w->Y, B, l, (size_t)(6 * n), o[l].outputs_first);
@@ -418,6 +445,7 @@ static int petal_measure_args(const petal_model *m, const petal_probe *p, petal_
          o->pair_min && o->pair_at && o->last_above &&
          o->trace_rows >= (n_steps + record_every - 1) / record_every + 1 && m && p &&
          p->probe && p->n_levels >= 1 && p->first && p->band && p->lam && n_steps >= 1 &&
+         p->n_signals >= 0 && (p->n_signals == 0 || (p->signals && o->signals)) &&
          record_every >= 1 && dt > 0 && p->first[0] == 0 &&
          p->first[p->n_levels] == 2 * m->n_robots;
 }
@@ -444,6 +472,9 @@ static void petal_lanes_start(petal_lane_work *w, petal_real work[]) {
   w->pair_min = w->U_peak + 4 * n * B;
   w->pair_at = w->pair_min + n * (n - 1) / 2 * B;
   w->last_above = w->pair_at + n * (n - 1) / 2 * B;
+  w->signal_Y = w->last_above + 2 * n * B;
+  w->signal_P = w->signal_Y + 6 * n;
+  w->signal_out = w->signal_P + petal_probe_size(m, w->p);
   for (i = 0; i < peaks * B; ++i) w->peak[i] = 0;
   for (i = 0; i < 4 * n * B; ++i) w->U_peak[i] = 0;
   for (i = 0; i < 2 * n * B; ++i) w->last_above[i] = -1;
@@ -467,7 +498,7 @@ PETAL_LANE_INLINE void petal_measure_loop(petal_lane_work *w, const int B, petal
     if (k % record_every == 0) {
       petal_lanes_probe(w, B, dt * (petal_real)k);
       petal_lanes_rest_of_step(w, B, dt, k);
-      petal_sample(w, B, j++, 0, o);
+      petal_sample(w, B, j++, 0, dt * (petal_real)k, o);
     } else {
       petal_lanes_stage(w, B, dt * (petal_real)k, w->x, w->k[0]);
       petal_lanes_rest_of_step(w, B, dt, k);
@@ -475,7 +506,7 @@ PETAL_LANE_INLINE void petal_measure_loop(petal_lane_work *w, const int B, petal
   }
   if (petal_lanes_left(w)) {
     petal_lanes_probe(w, B, dt * (petal_real)n_steps);
-    petal_sample(w, B, j, 1, o);
+    petal_sample(w, B, j, 1, dt * (petal_real)n_steps, o);
   }
   for (l = 0; l < B; ++l) {
     if (w->active[l]) {

@@ -37,6 +37,11 @@ typedef void (*petal_probe_fn)(petal_real t, const petal_real x[], petal_real Y[
 #define PETAL_TRACE_PER_LEVEL 7
 #define PETAL_TRACE_WIDTH(levels) (PETAL_TRACE_PER_LEVEL * (levels) + 2)
 
+/* signals(t, Y, P, out): the n_signals scalar signals the design's requirements name
+ * (petal.requirements.signals) at a sample, from its outputs Y (6n) and probe column P. */
+typedef void (*petal_signals_fn)(petal_real t, const petal_real Y[], const petal_real P[],
+                                 petal_real out[]);
+
 typedef struct {
   petal_probe_fn probe;
   int n_levels;                 /* L >= 1 */
@@ -46,6 +51,8 @@ typedef struct {
   int potential;                /* nonzero: the probe has F_pot and its rate */
   const petal_real *torque_limit; /* 2n limits of |U| (applied = clipped), or NULL */
   petal_real divergence_limit;  /* |state| beyond it has diverged (petal.simulation.result) */
+  petal_signals_fn signals;     /* the requirements' signals, or NULL (n_signals = 0) */
+  int n_signals;                /* >= 0 */
 } petal_probe;
 
 /* Outputs of a measured run (every pointer required). */
@@ -64,6 +71,8 @@ typedef struct {
   long *pair_at;            /* n x n: the first sample attaining it */
   long *last_above;         /* m: the last sample with |s_i| > its band, -1 if none */
   long samples;             /* out: samples measured */
+  petal_real *signals;      /* column-major: n_signals columns of trace_rows reals, signal f of
+                               sample j at signals[f * trace_rows + j] (NULL if n_signals = 0) */
 } petal_measures;
 
 /* Number of petal_real petal_measure needs in `work`. */

@@ -276,6 +276,26 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wheel_radius": _relative("r"),
         "seed": integer(0, "", "signs of the perturbation per robot (random ±)"),
     },
+    "certificate": {
+        "mass": _relative("mass (±, the interval certificate's box)"),
+        "inertia": _relative("I (±)"),
+        "offset": _relative("d (±)"),
+        "axle": _relative("R (±)"),
+        "wheel_radius": _relative("r (±)"),
+        "heading": composite("[lo, hi]", None, "rad", "headings the certificate covers "
+                             "(default [−π, π])", low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "turn_rate": composite("[lo, hi]", REQUIRED, "rad/s", "turn rates θ̇ it covers",
+                               low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "speed": composite("[lo, hi]", REQUIRED, "m/s", "forward speeds v it covers",
+                           low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "acceleration": positive(REQUIRED, "m/s²", "bound on each component of every robot's "
+                                 "commanded acceleration Φ_M⁻¹ G (an assumption the "
+                                 "certificate states)", MAX_GAIN),
+        "margin": positive(0.05, "m/s²", "η: the certificate proves K_k − sup|Δ_k| ≥ η on "
+                           "every level (a zero margin does not close)", MAX_GAIN),
+        "boxes": integer(20_000, "boxes", "branch-and-bound budget: most boxes evaluated",
+                         low=1, high=10_000_000),
+    },
     "sweep": {
         "runs": integer(100, "runs", "number of runs N of `petal sweep` (`--runs` overrides "
                         "it)", low=1, high=1_000_000),
@@ -287,7 +307,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 # Sections that may be left out even though some of their keys are required when present.
-OPTIONAL_SECTIONS = {"potential"}
+OPTIONAL_SECTIONS = {"potential", "certificate"}
 
 # Tables whose keys are names chosen by the user, each mapping to a value of the given form.
 FREE_TABLES = {
@@ -299,6 +319,9 @@ FREE_TABLES = {
                   "`plant.mass`, `plant.inertia`, `plant.offset`, `plant.axle`, "
                   "`plant.wheel_radius` (relative error of the simulated robot, drawn per "
                   "robot; the controller keeps its model)",
+    "requirements": "requirement name -> formula in the temporal logic of docs/verdicts.md, "
+                    "e.g. `separation = \"always[0, 20](min_pair_distance >= 0.45)\"`; "
+                    "robustness in the signal's unit",
     "sweep.require": "check name -> largest allowed failure rate in [0, 1]: `petal sweep` exits "
                      "1 when the upper end of the check's 95 % Wilson interval exceeds it",
 }

@@ -25,7 +25,7 @@ from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from ..topology import build_topology
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
-from .spec import Design
+from .spec import Design, replace
 
 
 def load(name_or_path: str | Path) -> Design:
@@ -97,12 +97,25 @@ def from_dict(data: dict) -> Design:
                           "(its layer is K_k·T, one period's reach)")
     verify = sections.verify(data)
     potential = sections.potential(data, topo)
-    return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
+    design = Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                   gains=gains, robots=robots, simulation=simulation, verify=verify,
                   description=description, source=json.loads(json.dumps(data)),
                   potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                   safety=parse_safety(data.get("safety"), robots, torque_limits),
                   rebuild=from_dict)
+    return _with_verdict_sections(design, data)
+
+
+def _with_verdict_sections(design: Design, data: dict) -> Design:
+    """``[requirements]`` and ``[certificate]``, which are checked against the design."""
+    from ..certificates.spec import parse_certificate
+    from ..requirements.spec import parse_requirements
+
+    requirements = parse_requirements(data.get("requirements"), design)
+    certificate = parse_certificate(data.get("certificate"))
+    if not requirements and certificate is None:
+        return design
+    return replace(design, requirements=requirements, certificate=certificate)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,

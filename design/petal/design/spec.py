@@ -173,6 +173,10 @@ class Design:
     # The loader that built this design (petal.design.loader.from_dict): copies with changed
     # keys are validated exactly as the original.
     rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)
+    # [requirements] (petal.requirements.spec.Requirement), checked against this design
+    requirements: tuple = ()
+    # [certificate] (petal.certificates.spec.CertificateSpec), None without the section
+    certificate: Any = None
 
     @property
     def n_robots(self) -> int:

@@ -75,6 +75,23 @@ def probe_source(design: Design, prefix: str, plant) -> str:
     return "\n".join(lines + ["}", ""])
 
 
+def signals_source(design: Design, prefix: str, plant) -> str:
+    """C (double) of the requirements' signals (:func:`petal.requirements.signals.
+    signal_function`) with the signature of ``petal_signals_fn``: the loop evaluates it at
+    every sample, so a measured run keeps only these reals per sample."""
+    from ..requirements.signals import signal_function
+    from ..requirements.spec import all_signals
+
+    size = probe_function(design, plant).numel_out(1)
+    f = signal_function(design, all_signals(design.requirements), size)
+    lines = ["/* The requirements' signals of a measured run (written by petal). */",
+             "#include <math.h>", '#include "petal_measure.h"', "",
+             f"void {prefix}_signals(petal_real t, const petal_real Y[], const petal_real P[],",
+             "    petal_real out[]) {", "  const petal_real t_in[1] = {t};"]
+    lines += emit_body(f, "double", "petal_real", ["t_in", "Y", "P"], ["out"])
+    return "\n".join(lines + ["}", ""])
+
+
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
@@ -92,6 +109,8 @@ def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool
     code = generate(design, CodegenOptions(precision="double"), plant=plant)
     extra = {**host_sources(design, plant, code.prefix, "double"),
              f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
+    if design.requirements:
+        extra[f"{code.prefix}_signals.c"] = signals_source(design, code.prefix, plant)
     if lanes:
         functions = {"stage": stage_function(design, plant),
                      "probe": probe_function(design, plant)}

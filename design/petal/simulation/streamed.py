@@ -59,7 +59,8 @@ class _Probe(ctypes.Structure):
     _fields_ = [("probe", ctypes.c_void_p), ("n_levels", ctypes.c_int),
                 ("first", ctypes.c_void_p), ("band", ctypes.c_void_p), ("lam", ctypes.c_void_p),
                 ("potential", ctypes.c_int), ("torque_limit", ctypes.c_void_p),
-                ("divergence_limit", ctypes.c_double)]
+                ("divergence_limit", ctypes.c_double), ("signals", ctypes.c_void_p),
+                ("n_signals", ctypes.c_int)]
 
 
 class _Measures(ctypes.Structure):
@@ -70,7 +71,7 @@ class _Measures(ctypes.Structure):
                 *((name, ctypes.c_void_p) for name in (
                     "level_peaks", "peaks", "scale_peaks", "pair_min", "pair_at",
                     "last_above")),
-                ("samples", ctypes.c_long)]
+                ("samples", ctypes.c_long), ("signals", ctypes.c_void_p)]
 
 
 @dataclass(eq=False)
@@ -88,7 +89,9 @@ class Measures:
     ``pair_min`` (n, n) per-pair minimum distances (symmetric, inf on the diagonal),
     ``pair_at`` their first sample; ``last_above`` (2n,) each component's last sample above
     its band (−1: never); ``x_final`` the integrated plant state (without a lifted plant's
-    constants); ``dt``, ``state``."""
+    constants); ``dt``, ``state``; ``signals`` (S, F) the design's requirement signals at
+    every sample (:func:`petal.requirements.spec.all_signals` order; None without
+    requirements)."""
 
     t: np.ndarray
     trace: np.ndarray
@@ -113,6 +116,7 @@ class Measures:
     x_final: np.ndarray
     dt: float
     state: str
+    signals: np.ndarray | None = None   # (S, F) the requirements' signals (signal_names order)
 
     def probe_part(self, which: str, index: int) -> np.ndarray:
         """Part ``index`` (0 s, 1 e, 2 F_pot, 3 dF_pot/dt) of the probe at ``which`` sample
@@ -120,6 +124,13 @@ class Measures:
         column = self.probe_first if which == "first" else self.probe_last
         m = self.pair_min.shape[0] * 2   # U comes first
         return column[(index + 1) * m:(index + 2) * m]
+
+
+def signal_count(design: Design) -> int:
+    """How many requirement signals the measuring loop of ``design`` evaluates per sample."""
+    from ..requirements.spec import all_signals
+
+    return len(all_signals(design.requirements))
 
 
 def sample_times(n_steps: int, dt: float, record_every: int) -> np.ndarray:
@@ -247,11 +258,14 @@ class _Loop:
         self._band, self._lam = np.array(loop["band"]), np.array(loop["lam"])
         self._limits = None if loop["limits"] is None else np.array(loop["limits"])
         probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
+        self.n_signals = signal_count(design)
+        signals_fn = (ctypes.cast(getattr(lib, f"{prefix}_signals"), ctypes.c_void_p).value
+                      if self.n_signals else None)
         self.probe = _Probe(probe_fn.value, self.L, self._first.ctypes.data,
                             self._band.ctypes.data, self._lam.ctypes.data,
                             int(loop["potential"]),
                             None if self._limits is None else self._limits.ctypes.data,
-                            DIVERGENCE_LIMIT)
+                            DIVERGENCE_LIMIT, signals_fn, self.n_signals)
         self.model = ctypes.addressof(ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model"))
         for name, res in (("petal_measure_work_size", ctypes.c_size_t),
                           ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):
@@ -290,14 +304,15 @@ class _Loop:
                "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
                "level_peaks": np.zeros(2 * L), "peaks": np.zeros(3),
                "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
-               "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_)}
+               "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_),
+               "signals": np.zeros((self.n_signals, samples))}
         out = _Measures(buf["trace"].ctypes.data, samples,
                         *(buf[k].ctypes.data for k in ("probe_first", "probe_last",
                                                        "outputs_first", "outputs_last",
                                                        "outputs_mid")), samples // 2,
                         *(buf[k].ctypes.data for k in ("level_peaks", "peaks", "scale_peaks",
                                                        "pair_min", "pair_at", "last_above")),
-                        0)
+                        0, buf["signals"].ctypes.data if self.n_signals else None)
         return buf, out
 
     def measures(self, buf: dict, x: np.ndarray, plant) -> Measures:
@@ -318,4 +333,5 @@ class _Loop:
                         buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                         float(buf["peaks"][0]), float(buf["peaks"][1]),
                         float(buf["peaks"][2]), pair_min, pair_at, buf["last_above"],
-                        x[:plant.core_states], self.dt, self.state)
+                        x[:plant.core_states], self.dt, self.state,
+                        buf["signals"].T if self.n_signals else None)
