@@ -150,6 +150,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .sweeps.replay import replay_run
+    from .verdicts import verify_command
     from .verification import verify
 
     design = load_with_overrides(args.design, args.set)
@@ -163,7 +164,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
         backend = "c" if shutil.which("cc") else "casadi"
     report = verify(design, backend=backend, progress=not args.quiet, t_final=args.t_final,
-                    plant_robots=robots, initial=initial, record=bool(args.plot))
+                    plant_robots=robots, initial=initial, record=bool(args.plot),
+                    replay=verify_command(args))
     print(report)
     if args.json:
         report.write_json(args.json)

@@ -282,9 +282,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "offset": _relative("d (±)"),
         "axle": _relative("R (±)"),
         "wheel_radius": _relative("r (±)"),
-        "heading": composite("[lo, hi]", None, "rad", "headings the certificate covers "
-                             "(default [−π, π])", low=-MAX_COORDINATE, high=MAX_COORDINATE),
-        "turn_rate": composite("[lo, hi]", REQUIRED, "rad/s", "turn rates θ̇ it covers",
+        "turn_rate": composite("[lo, hi]", REQUIRED, "rad/s", "turn rates θ̇ the interval "
+                               "certificate covers (every heading is covered: the mismatch is "
+                               "rotation-equivariant, proved)",
                                low=-MAX_COORDINATE, high=MAX_COORDINATE),
         "speed": composite("[lo, hi]", REQUIRED, "m/s", "forward speeds v it covers",
                            low=-MAX_COORDINATE, high=MAX_COORDINATE),

@@ -96,7 +96,12 @@ def test_fast_design_passes_and_reports(tmp_path):
         assert lv["reaching_error_dt"] <= 3
     report.write_junit(tmp_path / "r.xml")
     suite = ET.parse(tmp_path / "r.xml").getroot()
-    assert len(suite.findall("testcase")) == len(report.checks) == int(suite.get("tests"))
+    cases = suite.findall("testcase")
+    assert len(cases) == int(suite.get("tests"))
+    # one case per check, then one per requirement and certificate (docs/verdicts.md)
+    checks = [c for c in cases if c.get("classname") == f"petal.verify.{report.design}"]
+    assert len(checks) == len(report.checks)
+    assert len(cases) == len(report.checks) + len(report.requirements) + len(report.certificates)
 
 
 def test_equal_lambda_levels_settle_together():

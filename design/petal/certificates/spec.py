@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from .._escape import short_repr
@@ -16,11 +15,10 @@ PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 @dataclass(frozen=True)
 class CertificateSpec:
     """Relative ± errors of each robot parameter (``errors``: name -> fraction), the state
-    ranges (heading, turn rate θ̇, forward speed v; (lo, hi)), the bound on each component of
-    the commanded acceleration, the margin η and the box budget."""
+    ranges (turn rate θ̇, forward speed v; (lo, hi)), the bound on each component of the
+    commanded acceleration, the margin η and the box budget."""
 
     errors: tuple[tuple[str, float], ...]
-    heading: tuple[float, float]
     turn_rate: tuple[float, float]
     speed: tuple[float, float]
     acceleration: float
@@ -30,8 +28,7 @@ class CertificateSpec:
     def assumptions(self) -> list[str]:
         """The box, in words (what a proof over it assumes)."""
         out = [f"plant {k} within ±{100 * e:g} % of the model" for k, e in self.errors if e]
-        out += [f"heading in [{self.heading[0]:g}, {self.heading[1]:g}] rad",
-                f"turn rate in [{self.turn_rate[0]:g}, {self.turn_rate[1]:g}] rad/s",
+        out += ["any heading", f"turn rate in [{self.turn_rate[0]:g}, {self.turn_rate[1]:g}] rad/s",
                 f"forward speed in [{self.speed[0]:g}, {self.speed[1]:g}] m/s",
                 f"each commanded acceleration component within ±{self.acceleration:g} m/s²"]
         return out
@@ -43,8 +40,8 @@ def parse_certificate(table) -> CertificateSpec | None:
         return None
     v = values.section_values({"certificate": table}, "certificate")
     ranges = {}
-    for key in ("heading", "turn_rate", "speed"):
-        raw = v[key] if v[key] is not None else [-math.pi, math.pi]
+    for key in ("turn_rate", "speed"):
+        raw = v[key]
         spec = values.entry(f"certificate.{key}")
         if not isinstance(raw, list) or len(raw) != 2:
             raise DesignError(f"certificate.{key}: expected [lo, hi], got {short_repr(raw)}")
@@ -52,6 +49,5 @@ def parse_certificate(table) -> CertificateSpec | None:
         if not lo <= hi:
             raise DesignError(f"certificate.{key}: expected lo ≤ hi, got [{lo:g}, {hi:g}]")
         ranges[key] = (lo, hi)
-    return CertificateSpec(tuple((k, float(v[k])) for k in PARAMETERS), ranges["heading"],
-                           ranges["turn_rate"], ranges["speed"], float(v["acceleration"]),
+    return CertificateSpec(tuple((k, float(v[k])) for k in PARAMETERS), ranges["turn_rate"], ranges["speed"], float(v["acceleration"]),
                            float(v["margin"]), int(v["boxes"]))

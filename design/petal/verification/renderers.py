@@ -34,7 +34,26 @@ def text_report(report: Report) -> str:
         mark = "ok  " if c.passed else ("FAIL" if c.required else "info")
         lines.append(f"  [{mark}] {c.name}: value {fig(c.value)} limit {fig(c.limit)}"
                      + (f"  ({c.detail})" if c.detail else ""))
-    return "\n".join(lines)
+    return "\n".join(lines + verdict_lines(report))
+
+
+def verdict_lines(report: Report) -> list[str]:
+    """The requirements and certificates with their verdicts, and the count of each class
+    (docs/verdicts.md)."""
+    from ..verdicts import counts, describe
+
+    lines = []
+    for entry in report.requirements:
+        rho = entry.get("robustness")
+        lines.append(f"  requirement {entry['name']}: {describe(entry)}; robustness "
+                     f"{fig(rho)} {entry['unit']}  ({one_line(entry['formula'])[:80]})")
+    for entry in report.certificates:
+        lines.append(f"  certificate {entry['name']}: {describe(entry)}"
+                     + (f"; residual {entry['residual']}" if "residual" in entry else ""))
+    if report.verdicts:
+        tally = counts(report.verdicts)
+        lines.append("Verdicts: " + ", ".join(f"{v} {k}" for v, k in tally.items()))
+    return lines
 
 
 def html_report(report: Report) -> str:
@@ -65,11 +84,50 @@ def junit_xml(report: Report) -> str:
         elif not c.passed:
             body = f"<skipped message={xml_attr('not required: ' + c.detail)}/>"
         cases.append(f'  <testcase classname={xml_attr("petal.verify." + report.design)} '
-                     f'name={xml_attr(c.name)} time="0">{body}</testcase>')
+                     f'name={xml_attr(c.name)} time="0">{body}{_verdict_out(report, c.name)}'
+                     '</testcase>')
     n_fail = sum(1 for c in report.checks if c.required and not c.passed)
     n_skip = sum(1 for c in report.checks if not c.required and not c.passed)
+    extra, more_fail, more_skip = _verdict_cases(report)
     xml = ('<?xml version="1.0" encoding="UTF-8"?>\n'
            f'<testsuite name={xml_attr("petal verify " + report.design)} '
-           f'tests="{len(report.checks)}" failures="{n_fail}" errors="0" skipped="{n_skip}">\n'
-           + "\n".join(cases) + "\n</testsuite>\n")
+           f'tests="{len(report.checks) + len(extra)}" failures="{n_fail + more_fail}" '
+           f'errors="0" skipped="{n_skip + more_skip}">\n'
+           + "\n".join(cases + extra) + "\n</testsuite>\n")
     return xml
+
+
+def _verdict_out(report: Report, name: str) -> str:
+    """A check's verdict class as the test case's system-out."""
+    from ..verdicts import describe
+
+    for entry in report.verdicts:
+        if entry.get("kind") == "check" and entry["name"] == name:
+            return f"<system-out>{xml_text('verdict: ' + describe(entry))}</system-out>"
+    return ""
+
+
+def _verdict_cases(report: Report) -> tuple[list[str], int, int]:
+    """One test case per requirement and certificate: falsified fails, untested is skipped,
+    proved and tested pass; each says its verdict."""
+    from ..verdicts import describe
+
+    cases, failed, skipped = [], 0, 0
+    for kind, entries in (("requirement", report.requirements),
+                          ("certificate", report.certificates)):
+        for entry in entries:
+            text = describe(entry)
+            if entry["verdict"] == "falsified":
+                failed += 1
+                body = (f"<failure message={xml_attr(text)}>"
+                        f"{xml_text(entry.get('residual', entry.get('formula', '')))}</failure>")
+            elif entry["verdict"] == "untested":
+                skipped += 1
+                body = f"<skipped message={xml_attr(text)}/>"
+            else:
+                body = ""
+            cases.append(f'  <testcase classname='
+                         f'{xml_attr(f"petal.verify.{report.design}.{kind}")} '
+                         f'name={xml_attr(entry["name"])} time="0">{body}'
+                         f"<system-out>{xml_text('verdict: ' + text)}</system-out></testcase>")
+    return cases, failed, skipped

@@ -93,6 +93,11 @@ class Report:
     min_barrier: float | None = None       # min over pairs and time of h_ij (m/s), with [safety]
     deadlock: bool = False                 # robots stalled by the safety filter
     safety: dict | None = None             # the filter's figures (petal.verification.safety_checks)
+    # docs/verdicts.md: {name, formula, verdict, robustness, …} per [requirements] entry,
+    # {name, verdict, assumptions, …} per certificate, and the verdict of every check
+    requirements: list[dict] = field(default_factory=list)
+    certificates: list[dict] = field(default_factory=list)
+    verdicts: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)

@@ -25,6 +25,7 @@ from ..robot import RobotParams
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
 from ..simulation.progress import Phase
+from ..verdicts import replay_commands
 from .bands import resolution, torque_figures
 from .levels import (
     level_checks,
@@ -47,12 +48,14 @@ from .separation import (
 from .starts import worst_case
 from .team import deployment_checks, distance_checks, sampled_summary, torque_and_constraint_checks
 from .uncertainty import uncertain_run
+from .verdict_entries import measured_requirements, recorded_requirements
 from .world import world_frame_checks
 
 
 def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
-           initial: InitialState | None = None, record: bool = True) -> Report:
+           initial: InitialState | None = None, record: bool = True,
+           replay: str = "petal verify DESIGN", certificates: bool = True) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring). ``plant_robots`` and ``initial`` (default: the design's) set the simulated
     robots and the initial state, as :func:`petal.simulation.simulate` does (a sweep's run i).
@@ -64,19 +67,53 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
 
     With ``verify.initial_states = K > 1`` (and no ``initial`` given) the design is verified
     from K seeded starts (:func:`petal.simulation.initial.start_states`) and the report gives
-    the worst case of each figure (:func:`petal.verification.starts.worst_case`)."""
+    the worst case of each figure (:func:`petal.verification.starts.worst_case`).
+
+    Every check, requirement and certificate gets its verdict class (docs/verdicts.md:
+    ``report.verdicts``, ``report.requirements``, ``report.certificates``); ``replay`` is the
+    command that replays this verification (the failing start's seed is added to it), and
+    ``certificates=False`` leaves the proofs out (a sweep's runs)."""
     count = design.verify.initial_states
     if initial is not None or count == 1:
-        return verify_start(design, backend=backend, progress=progress, t_final=t_final,
-                            plant_robots=plant_robots, initial=initial, record=record)
-    seeds, states = start_states(design, count)
-    reports = []
-    for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
-        with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})", progress):
-            reports.append(verify_start(design, backend=backend, progress=False,
-                                        t_final=t_final, plant_robots=plant_robots,
-                                        initial=state, record=record))
-    return worst_case(reports, seeds)
+        report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
+                              plant_robots=plant_robots, initial=initial, record=record)
+        seed = (initial or design.simulation.initial)
+        seeds, reports, box = [getattr(seed, "seed", None)], [report], None
+    else:
+        seeds, states = start_states(design, count)
+        reports = []
+        for k, (seed, state) in enumerate(zip(seeds, states, strict=True)):
+            with Phase(f"verify {design.name}: start {k + 1} of {count} (seed {seed})",
+                       progress):
+                reports.append(verify_start(design, backend=backend, progress=False,
+                                            t_final=t_final, plant_robots=plant_robots,
+                                            initial=state, record=record))
+        report, box = worst_case(reports, seeds), states[0].box
+    return _with_verdicts(design, report, reports, seeds, replay_commands(replay, seeds, box),
+                          certificates, progress)
+
+
+def _with_verdicts(design: Design, report: Report, reports: list[Report], seeds: list,
+                   replays: list[str], certificates: bool, progress: bool) -> Report:
+    """The verdict classes of the report's checks, requirements and certificates; a falsified
+    requirement or certificate fails the report as a failed check does."""
+    from .verdict_entries import check_verdicts, is_falsified, merge_requirements
+
+    report.requirements = merge_requirements([r.requirements for r in reports], seeds,
+                                             replays)
+    if certificates:
+        from ..certificates.report import design_certificates
+
+        with Phase(f"verify {design.name}: certificates (symbolic, interval)", progress):
+            report.certificates = design_certificates(design)
+    report.verdicts = check_verdicts(report.checks, report.starts, seeds, replays)
+    for entry in report.requirements:
+        report.verdicts.append({**entry, "kind": "requirement"})
+    for entry in report.certificates:
+        report.verdicts.append({**entry, "kind": "certificate"})
+    if any(is_falsified(e) for e in report.requirements + report.certificates):
+        report.passed = False
+    return report
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
@@ -131,6 +168,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         checks += more
         summary.append(uncertainty["summary"])
     summary += require_only(checks, spec.checks)
+    requirements = recorded_requirements(design, run)
     simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                   "backend": backend, "wall_time": run.wall_time, "samples": len(run.t),
                   "control_period": run.control_period,
@@ -147,7 +185,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         diverged_at=run.diverged_at, separation=separation, run=run,
         drift_torque_peak=shares["drift"], safety=safety,
         min_barrier=None if safety is None else safety["min_barrier"],
-        deadlock=False if safety is None else safety["deadlock"])
+        deadlock=False if safety is None else safety["deadlock"], requirements=requirements)
 
 
 def _measured(design: Design, progress: bool, t_final: float | None,
@@ -173,4 +211,6 @@ def _measured(design: Design, progress: bool, t_final: float | None,
     if design.verify.uncertainty:
         uncertainty = uncertain_run(design, "c", progress, t_final,
                                     design.verify.reaching_slack, initial)
-    return measured_report(design, m, wall, uncertainty)
+    report = measured_report(design, m, wall, uncertainty)
+    report.requirements = measured_requirements(design, m)
+    return report

@@ -1,0 +1,247 @@
+"""The symbolic certificate: under the nominal model every level's closed loop is exactly
+ṡ_k = −K_k sw(s_k), shown by SymPy with the identity simplified to zero (docs/verdicts.md).
+
+The proof has three parts, each read from the expressions Petal builds the controller from
+(CasADi, translated instruction by instruction, :mod:`.sx_walk`), never retyped:
+
+1. **The robot** (for symbolic m, I, d, R, r, heading θ, forward speed v, turn rate ω and a
+   commanded acceleration a): the torque map of the law, u = B(θ)⁻¹ (a − A(θ, θ̇) ṗ − C(θ, θ̇))
+   (:func:`petal.robot.input_matrix_inverse`, :func:`petal.robot.drift_acceleration`), put
+   into the robot derived independently from its Lagrangian (:mod:`petal.lagrangian`), gives
+   p̈ − a ≡ 0. With ṗ = v[cθ, sθ] + d ω[−sθ, cθ] the state is on the rolling constraint.
+2. **The transform**: Z̈ = Φ_M p̈ = Φ_M Φ_M⁻¹ G = G (the CBT's inverse; in floating point its
+   residual max|Φ_M Φ_M⁻¹ − I| is measured and stated as an assumption).
+3. **Each level** k: with s_k = λ_k e_k + ė_k − F_pot,k and G_k as
+   :func:`petal.derive.sliding_mode_level` builds them (the one construction every level
+   shares), ë_k = G_k − Z̈_kd from 1 and 2, and dF_pot,k/dt the exact rate (forward AD of a
+   function of X alone), ṡ_k + K_k σ_k simplifies to 0 for a symbolic switching value σ_k: so
+   ṡ_k = −K_k sw(s_k) for every switching law.
+
+A plant that differs from the model (``plant_robots``, a seeded mismatch) leaves part 1's
+residual p̈ − a non-zero: the certificate is then ``falsified``, the residual shown with a
+state where it is non-zero. The potential's robust mode leaves its rate out of the law: part
+3's residual is −dF_pot,k/dt, also shown.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+
+from .. import robot as rb
+from ..derive import sliding_mode_level
+from .sx_walk import evaluate, sympy_ops
+
+MAX_ROBOTS = 300
+"""Largest team certified (part 2 builds Φ_M densely)."""
+PARAMETER_NAMES = ("mass", "inertia", "offset", "axle", "wheel_radius")
+SHOWN = 400   # characters of a residual shown in the report
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One part's result: ``residual`` the simplified expressions (all 0: proved)."""
+
+    residual: tuple
+    text: str = ""
+
+    @property
+    def zero(self) -> bool:
+        return all(r == 0 for r in self.residual)
+
+
+def _sympy(f: ca.Function, inputs) -> list:
+    ops, constant = sympy_ops()
+    return evaluate(f, inputs, ops, constant)
+
+
+def _symbolic_robot() -> tuple[SimpleNamespace, list[ca.SX]]:
+    """A robot whose parameters are CasADi symbols (the model's functions take it as a
+    RobotParams: they read mass, inertia, offset, axle, wheel_radius and J)."""
+    sym = [ca.SX.sym(n) for n in PARAMETER_NAMES]
+    robot = SimpleNamespace(**dict(zip(PARAMETER_NAMES, sym, strict=True)))
+    robot.J = robot.inertia - robot.mass * robot.offset**2
+    return robot, sym
+
+
+@cache
+def robot_residual(plant_ratio: tuple[float, ...] = (1.0,) * 5) -> Outcome:
+    """Part 1: p̈_plant − a for the law's torques, with the plant's parameters the model's
+    times ``plant_ratio`` (mass, inertia, offset, axle, wheel radius; 1: the nominal
+    model), simplified."""
+    import sympy as sp
+
+    from ..lagrangian import acceleration_model
+
+    model, params = _symbolic_robot()
+    theta, v, omega = ca.SX.sym("theta"), ca.SX.sym("v"), ca.SX.sym("omega")
+    a, plant_offset = ca.SX.sym("a", 2), ca.SX.sym("d_plant")
+    s, c = ca.sin(theta), ca.cos(theta)
+    # the controlled point moves as the plant's robot moves it (its offset, on the constraint)
+    pdot = ca.vertcat(v * c - plant_offset * omega * s, v * s + plant_offset * omega * c)
+    u = ca.mtimes(rb.input_matrix_inverse(model, theta),
+                  a - rb.drift_acceleration(model, theta, omega, pdot))
+    law = ca.Function("torque_map", [*params, plant_offset, theta, v, omega, a], [u])
+    m, inertia, d, R, r = sp.symbols("m I d R r", positive=True)
+    th, sv, om, ax, ay = sp.symbols("theta v omega a_x a_y", real=True)
+    ratio = [sp.Rational(repr(x)) for x in plant_ratio]   # 1.02 as 51/50, as written
+    torque = _sympy(law, [[m], [inertia], [d], [R], [r], [d * ratio[2]],
+                          [th], [sv], [om], [ax, ay]])[0]
+    # the plant: the Lagrangian robot, its parameters the model's times the ratio
+    point = acceleration_model().point_acceleration
+    plant_params = dict(zip(("m", "I", "d", "R", "r"), (m, inertia, d, R, r), strict=True))
+    subs = {}
+    for expr in point:
+        for symbol in expr.free_symbols:
+            if symbol.name in plant_params:
+                k = ("m", "I", "d", "R", "r").index(symbol.name)
+                subs[symbol] = plant_params[symbol.name] * ratio[k]
+            elif symbol.name == "theta":
+                subs[symbol] = th
+            elif symbol.name == "theta_dot":
+                subs[symbol] = om
+            elif symbol.name == "x0_dot":
+                subs[symbol] = sv * sp.cos(th)
+            elif symbol.name == "y0_dot":
+                subs[symbol] = sv * sp.sin(th)
+            elif symbol.name in ("tau_r", "tau_l"):
+                subs[symbol] = torque[0 if symbol.name == "tau_r" else 1]
+    # the point p is at the plant's offset from the axle: the constraint is the plant's
+    residual = tuple(sp.simplify(sp.trigsimp(sp.expand(expr.xreplace(subs) - target)))
+                     for expr, target in zip(point, (ax, ay), strict=True))
+    return Outcome(residual, "; ".join(f"p̈_{xy} − a_{xy} = {sp.sstr(e)}"
+                                       for xy, e in zip("xy", residual, strict=True)))
+
+
+def transform_residual(design) -> float:
+    """Part 2, in floating point: max |Φ_M Φ_M⁻¹ − I| of the CBT's matrices."""
+    phi = design.cbt.coefficients()
+    return float(np.max(np.abs(phi @ design.cbt.inverse_coefficients() - np.eye(len(phi)))))
+
+
+def level_residual(design, index: int) -> Outcome:
+    """Part 3 for level ``index``: ṡ_k + K_k σ_k with s_k and G_k from
+    :func:`sliding_mode_level`, ë_k = G_k − Z̈_kd, simplified."""
+    level = design.topology.levels[index]
+    potential = design.potential is not None and level.name in design.potential.levels
+    return _level_residual(level.size * 2, design.level_gains()[index], design.gains.switching,
+                           design.gains.boundary_layer, potential,
+                           potential and design.potential.mode == "exact",
+                           design.simulation.control_period)
+
+
+@cache
+def _level_residual(size: int, gains, switching: str, boundary_layer: float, potential: bool,
+                    exact_rate: bool, period: float) -> Outcome:
+    import sympy as sp
+
+    e, edot, zdd, F, Fdot, sigma = (ca.SX.sym(n, size) for n in
+                                    ("e", "edot", "zdd", "F", "Fdot", "sigma"))
+    surface, partial = sliding_mode_level(
+        e, edot, zdd, gains, switching, boundary_layer, F if potential else 0.0,
+        Fdot if exact_rate else 0.0, switching_value=sigma, control_period=period)
+    law = ca.Function("level", [e, edot, zdd, F, Fdot, sigma], [surface, partial])
+    t = sp.Symbol("t", real=True)
+    ef = [sp.Function(f"e{i}")(t) for i in range(size)]
+    Ff = [sp.Function(f"F{i}")(t) for i in range(size)]
+    zd = sp.symbols(f"zdd0:{size}", real=True)
+    sg = sp.symbols(f"sigma0:{size}", real=True)
+    s_k, g_k = _sympy(law, [ef, [x.diff(t) for x in ef], zd, Ff, [x.diff(t) for x in Ff], sg])
+    K = sp.Rational(gains.reaching_rate)
+    residual = []
+    for i in range(size):
+        rate = s_k[i].diff(t)
+        # the dynamics: ë_k = Z̈_k − Z̈_kd = G_k − Z̈_kd (parts 1 and 2)
+        rate = rate.subs(ef[i].diff(t, 2), g_k[i] - zd[i])
+        residual.append(sp.simplify(sp.expand(rate + K * sg[i])))
+    shown = [f"ṡ_{i} + K σ_{i} = {sp.sstr(r)}" for i, r in enumerate(residual) if r != 0]
+    return Outcome(tuple(residual), "; ".join(shown))
+
+
+def plant_ratio(design, plant_robots) -> tuple[float, ...]:
+    """The plant's parameters over the model's, one ratio each (the same for every robot,
+    or the largest departure from 1 over the robots: one mismatched robot falsifies)."""
+    if plant_robots is None:
+        return (1.0,) * 5
+    ratios = np.array([[getattr(p, n) / getattr(m, n) for n in PARAMETER_NAMES]
+                       for p, m in zip(plant_robots, design.robots, strict=True)])
+    worst = np.argmax(np.max(np.abs(ratios - 1), axis=1))
+    return tuple(float(x) for x in ratios[worst])
+
+
+def witness(outcome: Outcome) -> str:
+    """A state where a non-zero robot residual is non-zero (its value there)."""
+    import sympy as sp
+
+    rng = np.random.default_rng(0)
+    for expr in outcome.residual:
+        if expr == 0:
+            continue
+        values = {s: sp.Rational(float(rng.uniform(0.2, 1.5))) for s in expr.free_symbols}
+        value = float(expr.xreplace(values))
+        where = ", ".join(f"{s} = {float(v):.4g}" for s, v in sorted(
+            values.items(), key=lambda kv: kv[0].name))
+        return f"{value:.4g} at {where}"
+    return ""
+
+
+def symbolic_certificates(design, plant_robots=None) -> list[dict]:
+    """``symbolic-<level>`` for every level: ``proved`` with its assumptions, or
+    ``falsified`` with the residual; ``untested`` above :data:`MAX_ROBOTS` robots."""
+    levels = [lv for lv in design.topology.levels if lv.size]
+    if design.n_robots > MAX_ROBOTS:
+        return [{"name": f"symbolic-{lv.name}", "verdict": "untested", "assumptions": [],
+                 "note": f"more than {MAX_ROBOTS} robots"} for lv in levels]
+    robot = robot_residual(plant_ratio(design, plant_robots))
+    transform = transform_residual(design)
+    common = ["the plant is the controller's model: eq. (1) with the model's parameters, "
+              "as derived from the robot's Lagrangian with its rolling constraint"
+              if plant_robots is None else "the plant given (a model mismatch)",
+              f"Φ_M⁻¹ is the inverse of Φ_M (in floating point max|Φ_M Φ_M⁻¹ − I| = "
+              f"{transform:.2g})"]
+    common += _not_covered(design)
+    out = []
+    for index, lv in enumerate(design.topology.levels):
+        if not lv.size:
+            continue
+        part = level_residual(design, index)
+        assumptions = list(common)
+        if design.potential is not None and lv.name in design.potential.levels:
+            assumptions.append("dF_pot/dt is the exact rate of F_pot along the motion "
+                               "(forward AD of a function of X)")
+        entry = {"name": f"symbolic-{lv.name}", "assumptions": assumptions,
+                 "claim": f"ṡ_{lv.name} = −K sw(s_{lv.name}), K = {lv_gain(design, index):g}"}
+        if robot.zero and part.zero:
+            entry["verdict"] = "proved"
+        else:
+            entry["verdict"] = "falsified"
+            text = "; ".join(x for x in (robot.text if not robot.zero else "",
+                                         part.text) if x)
+            entry["residual"] = text[:SHOWN] + ("…" if len(text) > SHOWN else "")
+            if not robot.zero:
+                entry["witness"] = witness(robot)
+        out.append(entry)
+    return out
+
+
+def lv_gain(design, index: int) -> float:
+    return design.level_gains()[index].reaching_rate
+
+
+def _not_covered(design) -> list[str]:
+    """What of the design's loop the identity does not cover, said as assumptions."""
+    out = ["the law is evaluated continuously"
+           + (f" (this design samples it every {design.simulation.control_period:g} s, "
+              "which the certificate does not cover)"
+              if design.simulation.control_period > 0 else "")]
+    if any(limit is not None for limit in design.torque_limits):
+        out.append("no torque saturation (robot.max_torque is set: while a wheel saturates "
+                   "the identity does not hold)")
+    if design.safety.active:
+        out.append("the safety filter leaves the nominal acceleration unchanged (where it "
+                   "acts the identity does not hold)")
+    return out
