@@ -336,6 +336,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweeps.command import add_parser as add_sweep_parser
 
     add_sweep_parser(sub)
+    from .falsification.command import add_parser as add_falsify_parser
+
+    add_falsify_parser(sub)
     p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")

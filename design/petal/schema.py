@@ -211,6 +211,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "the desired centroid at t = 0 (default [40, 40] with a seed)",
                          low=0.0, high=MAX_COORDINATE, open_low=True),
     },
+    "simulation.plant": {
+        **{name: composite("list of numbers, one per robot", None, "relative",
+                           f"the simulated robot's {name} is the model's × (1 + error) (the "
+                           "controller keeps its model; a counterexample of `petal falsify` "
+                           "carries its plant errors here)", low=-0.9, high=0.9)
+           for name in ("mass", "inertia", "offset", "axle", "wheel_radius")},
+    },
     "verify": {
         "settle_tol": positive(0.01, "", "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from "
                                "then on", 0.2),

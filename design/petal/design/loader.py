@@ -113,9 +113,26 @@ def _with_verdict_sections(design: Design, data: dict) -> Design:
 
     requirements = parse_requirements(data.get("requirements"), design)
     certificate = parse_certificate(data.get("certificate"))
-    if not requirements and certificate is None:
+    plant = _plant_errors(data.get("simulation", {}).get("plant"), design.n_robots)
+    if not requirements and certificate is None and not plant:
         return design
-    return replace(design, requirements=requirements, certificate=certificate)
+    design = replace(design, requirements=requirements, certificate=certificate,
+                     plant_errors=plant)
+    design.simulated_robots()   # a parameter made ≤ 0 or a J ≤ 0 is refused now
+    return design
+
+
+def _plant_errors(table, n: int) -> tuple:
+    """``[simulation.plant]`` as (parameter, per-robot errors) pairs."""
+    if not table:
+        return ()
+    out = []
+    for name in table:
+        where = f"simulation.plant.{name}"
+        errors = values.numbers(table[name], n, where, values.entry(where),
+                                scalar_repeats=False)
+        out.append((name, tuple(float(e) for e in errors)))
+    return tuple(out)
 
 
 def new_design(name: str, groups: list, basis, centroid=("0", "0"), *,

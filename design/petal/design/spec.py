@@ -177,6 +177,8 @@ class Design:
     requirements: tuple = ()
     # [certificate] (petal.certificates.spec.CertificateSpec), None without the section
     certificate: Any = None
+    # [simulation.plant]: (parameter, one relative error per robot) of the simulated robots
+    plant_errors: tuple = ()
 
     @property
     def n_robots(self) -> int:
@@ -204,6 +206,15 @@ class Design:
     def controller(self):
         """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (docs/concepts.md)."""
         return self.symbolic.controller
+
+    def simulated_robots(self) -> tuple[RobotParams, ...] | None:
+        """``[simulation.plant]``: the simulated robots, each parameter the model's times
+        (1 + its error); None without the section (the plant is the model)."""
+        if not self.plant_errors:
+            return None
+        from ..sweeps.sampling import perturbed_robots
+
+        return perturbed_robots(self.robots, self.plant_errors, "simulation.plant")
 
     def desired_shape(self) -> np.ndarray:
         """Z_d's shape part Φ_M ξ (all levels but the centroid), as a 2(n−1) vector."""

@@ -61,22 +61,7 @@ class RunInputs:
 
     def plant_robots(self, design) -> tuple:
         """The simulated robots: each nominal :class:`RobotParams` scaled by 1 + error."""
-        errors = dict(self.plant_errors)
-        robots = []
-        for j, robot in enumerate(design.robots):
-            changes = {}
-            for key, per_robot in errors.items():
-                name = key.removeprefix("plant.")
-                scale = 1.0 + per_robot[j]
-                if not scale > 0:
-                    raise DesignError(f"sweep run {self.run}: {key}[{j}] = {per_robot[j]!r} "
-                                      "makes the parameter ≤ 0 (a relative error must be > -1)")
-                changes[name] = getattr(robot, name) * scale
-            perturbed = dataclasses.replace(robot, **changes) if changes else robot
-            if changes and hasattr(perturbed, "validate"):
-                perturbed = perturbed.validate(f"sweep run {self.run}, robot {j}")
-            robots.append(perturbed)
-        return tuple(robots)
+        return perturbed_robots(design.robots, self.plant_errors, f"sweep run {self.run}")
 
     def initial_state(self):
         """The run's :class:`petal.design.InitialState` (p(0), θ(0), v(0) = 0, θ̇(0) = 0)."""
@@ -94,6 +79,27 @@ class RunInputs:
             out.update({f"{key}[{j}]": e for j, e in enumerate(per_robot)})
         out["initial.min_distance"] = closest_pair(self.positions)
         return out
+
+
+def perturbed_robots(robots, plant_errors, who: str) -> tuple:
+    """``robots`` with each parameter scaled by 1 + its error (``plant_errors``: pairs of
+    ``plant.<parameter>`` (or the bare parameter name) and one error per robot)."""
+    errors = dict(plant_errors)
+    out = []
+    for j, robot in enumerate(robots):
+        changes = {}
+        for key, per_robot in errors.items():
+            name = key.removeprefix("plant.")
+            scale = 1.0 + per_robot[j]
+            if not scale > 0:
+                raise DesignError(f"{who}: {key}[{j}] = {per_robot[j]!r} makes the parameter "
+                                  "≤ 0 (a relative error must be > -1)")
+            changes[name] = getattr(robot, name) * scale
+        perturbed = dataclasses.replace(robot, **changes) if changes else robot
+        if changes and hasattr(perturbed, "validate"):
+            perturbed = perturbed.validate(f"{who}, robot {j}")
+        out.append(perturbed)
+    return tuple(out)
 
 
 def run_seed_sequence(spec: SweepSpec, run: int) -> np.random.SeedSequence:

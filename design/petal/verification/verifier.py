@@ -74,6 +74,8 @@ def verify(design: Design, *, backend: str = "casadi", progress: bool = False,
     command that replays this verification (the failing start's seed is added to it), and
     ``certificates=False`` leaves the proofs out (a sweep's runs)."""
     count = design.verify.initial_states
+    if plant_robots is None:   # [simulation.plant]: a counterexample's plant errors
+        plant_robots = design.simulated_robots()
     if initial is not None or count == 1:
         report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
                               plant_robots=plant_robots, initial=initial, record=record)

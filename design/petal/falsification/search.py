@@ -1,0 +1,192 @@
+"""``petal falsify``: search the declared uncertainty for a run that violates a requirement
+(docs/verdicts.md, "Falsification").
+
+The search minimises the robustness ρ (:func:`.evaluate.objective`) over the unit cube of
+:mod:`.space`:
+
+1. **random start**: ``start`` points uniform in the cube (a quarter of the budget, at least
+   8), evaluated as one batch;
+2. **differential evolution** (SciPy's ``differential_evolution``, ``best1bin``, deferred
+   updating): its population is the best of the random start, and each generation is one batch
+   of runs, measured four at a time on the lanes of one compiled loop and spread over the
+   workers. We chose differential evolution over CMA-ES and dual annealing: it needs no new
+   dependency (SciPy is one already), it works on a bounded box as the cube is, takes a
+   population we give it (the random start), evaluates a whole generation at once (the lanes
+   and the workers want batches; dual annealing's local searches are sequential), and it needs
+   no gradient or step size, which a robustness landscape of min/max over samples does not
+   offer.
+
+The search stops at the first run with ρ < 0 (a counterexample; the number of simulations to
+it is the falsification competition's figure) or when the budget of simulations is spent.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DesignError
+from ..requirements.spec import select
+from ..sweeps.sampling import RunInputs
+from .evaluate import objective, robustness_of_runs
+from .space import SearchSpace, search_space
+
+MIN_START = 8
+
+
+@dataclass
+class Evaluation:
+    """One simulated run: its cube point, inputs, each requirement's ρ and the objective."""
+
+    u: np.ndarray
+    inputs: RunInputs
+    values: dict
+    value: float
+
+
+@dataclass
+class FalsifyResult:
+    """The search's outcome: ``best`` the least robust run, ``simulations`` run,
+    ``first_counterexample`` the number of simulations up to and including the first run with
+    ρ < 0 (None: none found), ``wall_time`` [s]."""
+
+    design: object
+    requirements: tuple[str, ...]
+    best: Evaluation
+    simulations: int
+    first_counterexample: int | None
+    wall_time: float
+    method: str
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def falsified(self) -> bool:
+        return self.first_counterexample is not None
+
+
+class _Evaluator:
+    """Evaluates batches of cube points (in this process, on a process pool or on Dask),
+    keeps every evaluation and stops the search at the first counterexample or the budget."""
+
+    def __init__(self, design, names, space: SearchSpace, budget: int, pool, progress: bool):
+        self.design, self.names, self.space, self.budget = design, names, space, budget
+        self.pool, self.progress = pool, progress
+        self.evaluations: list[Evaluation] = []
+        self.seen: dict[bytes, float] = {}
+        self.first: int | None = None
+        self.started = time.perf_counter()
+
+    @property
+    def left(self) -> int:
+        return self.budget - len(self.evaluations)
+
+    def batch(self, points: np.ndarray) -> np.ndarray:
+        """The objective at ``points`` (rows); a point evaluated before is not simulated
+        again, and points past the budget are not evaluated (the result is shorter)."""
+        points = np.atleast_2d(points)
+        new = [k for k, u in enumerate(points) if u.tobytes() not in self.seen]
+        new = new[:max(self.left, 0)]
+        base = len(self.evaluations)
+        runs = [self.space.decode(points[k], base + j) for j, k in enumerate(new)]
+        values = (self.pool.evaluate(runs) if self.pool else robustness_of_runs(
+            self.design, self.names, runs)) if runs else []
+        for k, r, v in zip(new, runs, values, strict=True):
+            e = Evaluation(np.array(points[k]), r, v, objective(v))
+            self.evaluations.append(e)
+            self.seen[points[k].tobytes()] = e.value
+            if self.first is None and e.value < 0:
+                self.first = len(self.evaluations)
+        out = []
+        for u in points:
+            if u.tobytes() not in self.seen:
+                break
+            out.append(self.seen[u.tobytes()])
+        if self.progress:
+            best = min(e.value for e in self.evaluations)
+            print(f"falsify {self.design.name}: {len(self.evaluations)} of {self.budget} "
+                  f"simulations, least robustness {best:.6g}"
+                  + (f", counterexample at simulation {self.first}" if self.first else "")
+                  + f" ({time.perf_counter() - self.started:.1f} s)", file=sys.stderr)
+        return np.array(out)
+
+    @property
+    def done(self) -> bool:
+        return self.first is not None or self.left <= 0
+
+
+class _Stop(Exception):
+    pass
+
+
+def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: int = 0,
+            workers: int = 1, dask: str | None = None, method: str = "de",
+            progress: bool = False) -> FalsifyResult:
+    """Search ``design``'s declared uncertainty for a run violating ``requirement`` (default:
+    any of its requirements) within ``budget`` simulations; ``seed`` seeds the random start and
+    the optimiser. ``method="random"`` is the uniform random search of the same budget (the
+    benchmark's baseline)."""
+    if not design.requirements:
+        raise DesignError(f"{design.name}: no [requirements] to falsify")
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise DesignError(f"--budget: expected an integer ≥ 1, got {budget!r}")
+    if method not in ("de", "random"):
+        raise DesignError(f"falsify: method {method!r} is not 'de' or 'random'")
+    chosen = select(design.requirements, requirement)
+    monitored = [r for r in chosen if r.horizon is None
+                 or r.horizon <= design.simulation.t_final * (1 + 1e-12)]
+    if not monitored:
+        raise DesignError(f"requirements.{chosen[0].name}: its horizon {chosen[0].horizon:g} s "
+                          f"is longer than the run ({design.simulation.t_final:g} s)")
+    names = tuple(r.name for r in chosen)
+    space = search_space(design)
+    rng = np.random.default_rng(seed)
+    from .workers import make_pool
+
+    with make_pool(design, names, workers, dask) as pool:
+        ev = _Evaluator(design, names, space, budget, pool, progress)
+        if method == "random":
+            while not ev.done:
+                ev.batch(rng.random((min(ev.left, max(8, 4 * (workers or 1))),
+                                     space.dimension)))
+        else:
+            _differential_evolution(ev, space, rng, budget)
+    best = min(ev.evaluations, key=lambda e: e.value)
+    return FalsifyResult(design, names, best, len(ev.evaluations), ev.first,
+                         time.perf_counter() - ev.started, method,
+                         [e.value for e in ev.evaluations])
+
+
+def _differential_evolution(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    from scipy.optimize import differential_evolution
+
+    start = min(budget, max(MIN_START, budget // 4))
+    first = rng.random((start, space.dimension))
+    values = ev.batch(first)
+    if ev.done:
+        return
+    size = max(5, min(start, 2 * space.dimension, 24))
+    population = first[np.argsort(values, kind="stable")[:size]]
+
+    def batch(points: np.ndarray) -> np.ndarray:   # (D, S) from SciPy's vectorized call
+        if ev.done:
+            raise _Stop
+        out = ev.batch(points.T)
+        if len(out) < points.shape[1]:   # the budget ended inside the generation
+            out = np.concatenate([out, np.full(points.shape[1] - len(out), math.inf)])
+        if ev.done:
+            raise _Stop
+        return np.where(np.isfinite(out), out, np.where(out < 0, -1e300, 1e300))
+
+    generations = max(1, (budget - start) // size)
+    try:
+        differential_evolution(batch, [(0.0, 1.0)] * space.dimension, init=population,
+                               maxiter=generations, tol=0.0, atol=0.0, polish=False,
+                               updating="deferred", vectorized=True,
+                               seed=int(rng.integers(0, 2**32 - 1)), mutation=(0.5, 1.0),
+                               recombination=0.7)
+    except _Stop:
+        return
