@@ -67,6 +67,27 @@ class RobotParams:
                                 for k, e in relative.items()})
 
 
+def perturbed_robots(robots, plant_errors, who: str) -> tuple:
+    """``robots`` with each parameter scaled by 1 + its error (``plant_errors``: pairs of
+    ``plant.<parameter>`` (or the bare parameter name) and one error per robot)."""
+    errors = dict(plant_errors)
+    out = []
+    for j, robot in enumerate(robots):
+        changes = {}
+        for key, per_robot in errors.items():
+            name = key.removeprefix("plant.")
+            scale = 1.0 + per_robot[j]
+            if not scale > 0:
+                raise DesignError(f"{who}: {key}[{j}] = {per_robot[j]!r} makes the parameter "
+                                  "≤ 0 (a relative error must be > -1)")
+            changes[name] = getattr(robot, name) * scale
+        perturbed = replace(robot, **changes) if changes else robot
+        if changes and hasattr(perturbed, "validate"):
+            perturbed = perturbed.validate(f"{who}, robot {j}")
+        out.append(perturbed)
+    return tuple(out)
+
+
 def drift_matrix(p: RobotParams, theta: Any, thetadot: Any) -> Any:
     """A(θ, θ̇) of eq. (1)."""
     s, c = ca.sin(theta), ca.cos(theta)

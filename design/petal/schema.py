@@ -284,11 +284,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "seed": integer(0, "", "signs of the perturbation per robot (random ±)"),
     },
     "certificate": {
-        "mass": _relative("mass (±, the interval certificate's box)"),
-        "inertia": _relative("I (±)"),
-        "offset": _relative("d (±)"),
-        "axle": _relative("R (±)"),
-        "wheel_radius": _relative("r (±)"),
+        **{name: number(0.0, "relative", f"the interval certificate covers a plant {name} "
+                        "within ± this fraction of the model's (docs/verdicts.md)", low=0.0,
+                        high=MAX_UNCERTAINTY)
+           for name in ("mass", "inertia", "offset", "axle", "wheel_radius")},
         "turn_rate": composite("[lo, hi]", REQUIRED, "rad/s", "turn rates θ̇ the interval "
                                "certificate covers (every heading is covered: the mismatch is "
                                "rotation-equivariant, proved)",

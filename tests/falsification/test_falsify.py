@@ -61,8 +61,8 @@ def test_a_sampled_loop_counterexample_replays_through_the_recorded_road(tmp_pat
     assert result.falsified
     assert result.simulations == 8   # one random-start batch (its minimum is 8)
     path = tmp_path / "cx.toml"
-    from petal.falsification.counterexample import counterexample_source
     from petal.design import from_dict
+    from petal.falsification.counterexample import counterexample_source
 
     from_dict(counterexample_source(design, result.best.inputs)).save(path)
     assert _replay(tmp_path, path)["tight"] == result.best.values["tight"]

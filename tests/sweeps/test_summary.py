@@ -55,9 +55,12 @@ def test_summary_counts_rates_and_quantiles():
     s = summarize(t, {"heading": 0.5}, design="x")
     k = int((~t["check:heading"].to_numpy(zero_copy_only=False)).sum())
     assert s["runs"] == 200 and s["passed"] == 200 - k
+    first = int(np.argmin(t["check:heading"].to_numpy(zero_copy_only=False)))
     assert s["checks"]["heading"] == {"failed": k, "runs": 200, "rate": k / 200,
-                                      "wilson95": list(wilson_interval(k, 200))}
+                                      "wilson95": list(wilson_interval(k, 200)),
+                                      "verdict": "falsified", "first_failed_run": first}
     assert s["checks"]["sometimes"]["runs"] == 100 and s["checks"]["sometimes"]["failed"] == 0
+    assert s["checks"]["sometimes"]["verdict"] == "tested"   # docs/verdicts.md
     values = t["min_distance"].to_numpy()
     finite = values[np.isfinite(values)]
     q = s["figures"]["min_distance"]

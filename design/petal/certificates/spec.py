@@ -49,5 +49,6 @@ def parse_certificate(table) -> CertificateSpec | None:
         if not lo <= hi:
             raise DesignError(f"certificate.{key}: expected lo ≤ hi, got [{lo:g}, {hi:g}]")
         ranges[key] = (lo, hi)
-    return CertificateSpec(tuple((k, float(v[k])) for k in PARAMETERS), ranges["turn_rate"], ranges["speed"], float(v["acceleration"]),
-                           float(v["margin"]), int(v["boxes"]))
+    return CertificateSpec(tuple((k, float(v[k])) for k in PARAMETERS), ranges["turn_rate"],
+                           ranges["speed"], float(v["acceleration"]), float(v["margin"]),
+                           int(v["boxes"]))

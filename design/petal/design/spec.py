@@ -87,6 +87,12 @@ def start_centroid(trajectory: Sequence[expr.Expression]) -> np.ndarray:
     return np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
 
 
+def centroid_at(trajectory: Sequence[expr.Expression], t: np.ndarray) -> np.ndarray:
+    """z_cd(t) at every time of ``t``, as numbers (not through the derivation), (T, 2)."""
+    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape)
+                     for e in trajectory], axis=-1)
+
+
 def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
                    ) -> InitialState:
     """The random start of ``[simulation.initial]`` (seed, box): :meth:`InitialState.random`
@@ -212,7 +218,7 @@ class Design:
         (1 + its error); None without the section (the plant is the model)."""
         if not self.plant_errors:
             return None
-        from ..sweeps.sampling import perturbed_robots
+        from ..robot import perturbed_robots
 
         return perturbed_robots(self.robots, self.plant_errors, "simulation.plant")
 

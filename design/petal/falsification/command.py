@@ -25,9 +25,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, required=True, metavar="N",
                    help="most simulations")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
-    p.add_argument("--method", choices=["de", "random"], default="de",
-                   help="de: random start, then differential evolution (default); random: "
-                        "uniform random search of the same budget")
+    p.add_argument("--method", choices=["cma", "de", "random"], default="cma",
+                   help="cma: random start, then CMA-ES (default); de: random start, then "
+                        "differential evolution; random: uniform random search of the same "
+                        "budget")
     p.add_argument("--workers", type=int, metavar="K", default=1,
                    help="worker processes (default 1: this process)")
     p.add_argument("--dask", metavar="ADDRESS",
@@ -42,19 +43,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "counterexample (only Petal's own files are written)")
     p.add_argument("--json", metavar="FILE",
                    help="write {verdict, simulations, robustness, counterexample} as JSON")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a design-file key first (as for verify); repeatable")
     p.add_argument("--quiet", action="store_true", help="no progress line per batch")
     p.set_defaults(func=run_command)
     return p
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from ..cli import load_with_overrides
+    from ..design import load
     from .counterexample import write_counterexample
     from .search import falsify
 
-    design = load_with_overrides(args.design, args.set)
+    design = load(args.design)
     result = falsify(design, requirement=args.requirement, budget=args.budget,
                      seed=args.seed, workers=args.workers, dask=args.dask,
                      method=args.method, progress=not args.quiet)

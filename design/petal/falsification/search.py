@@ -4,17 +4,20 @@
 The search minimises the robustness ρ (:func:`.evaluate.objective`) over the unit cube of
 :mod:`.space`:
 
-1. **random start**: ``start`` points uniform in the cube (a quarter of the budget, at least
-   8), evaluated as one batch;
-2. **differential evolution** (SciPy's ``differential_evolution``, ``best1bin``, deferred
-   updating): its population is the best of the random start, and each generation is one batch
-   of runs, measured four at a time on the lanes of one compiled loop and spread over the
-   workers. We chose differential evolution over CMA-ES and dual annealing: it needs no new
-   dependency (SciPy is one already), it works on a bounded box as the cube is, takes a
-   population we give it (the random start), evaluates a whole generation at once (the lanes
-   and the workers want batches; dual annealing's local searches are sequential), and it needs
-   no gradient or step size, which a robustness landscape of min/max over samples does not
-   offer.
+1. **random start**: a sixth of the budget (at least 8 points) uniform in the cube, one batch;
+2. **CMA-ES** (``cma``, Hansen's covariance matrix adaptation; ``method="cma"``, the default)
+   from the best of them, with a first step of 0.05 of the box and 8 runs per generation (two
+   batches of four lanes), restarted from the best run so far if it stops; or SciPy's
+   differential evolution (``method="de"``) whose population is the best of the start.
+
+We chose CMA-ES. Its step size adapts: a near miss (two robots passing within millimetres
+in a box of metres) needs the search to narrow by four orders of magnitude, which CMA-ES does
+geometrically and differential evolution, whose steps are differences of its population,
+does slowly (``scripts/falsify_benchmark.py``: on the close pass differential evolution
+missed where CMA-ES found every time). It takes the random start's best as its mean, asks for
+a whole generation at once (the lanes and the workers want batches; dual annealing's local
+searches are sequential), works in the bounded cube and needs no gradient, which a min/max
+robustness does not have. It is the optimiser of the falsification tools (S-TaLiRo, Breach).
 
 The search stops at the first run with ρ < 0 (a counterexample; the number of simulations to
 it is the falsification competition's figure) or when the budget of simulations is spent.
@@ -36,6 +39,10 @@ from .evaluate import objective, robustness_of_runs
 from .space import SearchSpace, search_space
 
 MIN_START = 8
+START_SHARE = 6      # the random start is 1/START_SHARE of the budget (at least MIN_START)
+MAX_POPULATION = 24  # differential evolution's population: at most this, and 2 D
+SIGMA0 = 0.05        # CMA-ES: the first step, in cube units (the box's width is 1)
+POPULATION = 8       # CMA-ES: runs per generation (two batches of lanes)
 
 
 @dataclass
@@ -123,18 +130,19 @@ class _Stop(Exception):
 
 
 def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: int = 0,
-            workers: int = 1, dask: str | None = None, method: str = "de",
+            workers: int = 1, dask: str | None = None, method: str = "cma",
             progress: bool = False) -> FalsifyResult:
     """Search ``design``'s declared uncertainty for a run violating ``requirement`` (default:
     any of its requirements) within ``budget`` simulations; ``seed`` seeds the random start and
-    the optimiser. ``method="random"`` is the uniform random search of the same budget (the
-    benchmark's baseline)."""
+    the optimiser. ``method``: ``"cma"`` (random start, then CMA-ES), ``"de"`` (random start,
+    then differential evolution) or ``"random"``, the uniform random search of the same budget
+    (the benchmark's baseline)."""
     if not design.requirements:
         raise DesignError(f"{design.name}: no [requirements] to falsify")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise DesignError(f"--budget: expected an integer ≥ 1, got {budget!r}")
-    if method not in ("de", "random"):
-        raise DesignError(f"falsify: method {method!r} is not 'de' or 'random'")
+    if method not in ("cma", "de", "random"):
+        raise DesignError(f"falsify: method {method!r} is not 'cma', 'de' or 'random'")
     chosen = select(design.requirements, requirement)
     monitored = [r for r in chosen if r.horizon is None
                  or r.horizon <= design.simulation.t_final * (1 + 1e-12)]
@@ -152,6 +160,8 @@ def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: 
             while not ev.done:
                 ev.batch(rng.random((min(ev.left, max(8, 4 * (workers or 1))),
                                      space.dimension)))
+        elif method == "cma":
+            _cma_es(ev, space, rng, budget)
         else:
             _differential_evolution(ev, space, rng, budget)
     best = min(ev.evaluations, key=lambda e: e.value)
@@ -160,15 +170,37 @@ def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: 
                          [e.value for e in ev.evaluations])
 
 
+def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    import cma
+
+    start = min(budget, max(MIN_START, budget // START_SHARE))
+    first = rng.random((start, space.dimension))
+    values = ev.batch(first)
+    while not ev.done:
+        best = first[int(np.argmin(values))] if not ev.evaluations else min(
+            ev.evaluations, key=lambda e: e.value).u
+        es = cma.CMAEvolutionStrategy(best, SIGMA0, {
+            "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
+            "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
+            "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+        while not ev.done and not es.stop():
+            points = np.array(es.ask())
+            out = ev.batch(points)
+            if len(out) < len(points):
+                return
+            es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+        values = np.array([e.value for e in ev.evaluations])
+
+
 def _differential_evolution(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
     from scipy.optimize import differential_evolution
 
-    start = min(budget, max(MIN_START, budget // 4))
+    start = min(budget, max(MIN_START, budget // START_SHARE))
     first = rng.random((start, space.dimension))
     values = ev.batch(first)
     if ev.done:
         return
-    size = max(5, min(start, 2 * space.dimension, 24))
+    size = max(5, min(start, 2 * space.dimension, MAX_POPULATION))
     population = first[np.argsort(values, kind="stable")[:size]]
 
     def batch(points: np.ndarray) -> np.ndarray:   # (D, S) from SciPy's vectorized call

@@ -146,8 +146,8 @@ def unit_of(formula: Formula, design) -> str:
 def recorded_signals(design, run, wanted) -> dict[Signal, np.ndarray]:
     """The values of the :class:`Resolved` signals ``wanted`` at every sample of the recorded
     ``run`` (:class:`petal.simulation.SimulationResult`), with numpy."""
+    from ..design.spec import centroid_at
     from ..plant import applied_torque
-    from ..verification.world import desired_centroid
 
     levels = [lv for lv in design.topology.levels if lv.size]
     out = {}
@@ -162,7 +162,7 @@ def recorded_signals(design, run, wanted) -> dict[Signal, np.ndarray]:
             per = [np.max(np.abs(run.e[:, lv.slice()]), axis=1) for lv in shape] or [
                 np.zeros(len(run.t))]
         elif r.kind == "centroid_tracking_error":
-            d = P.mean(axis=1) - desired_centroid(design, run.t)
+            d = P.mean(axis=1) - centroid_at(design.trajectory, run.t)
             per = [np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])]
         elif r.kind in ("torque", "command"):
             U = run.U if r.kind == "command" else applied_torque(run.U, run.torque_limits)

@@ -67,6 +67,13 @@ def summary_text(result: SweepResult) -> str:
                                             f"{'ok' if req['passed'] else 'EXCEEDED'}")
             lines.append(f"  {one_line(name):<{width}}{c['failed']:>8}  {rate:<10}"
                          f"{f'[{lo:.4g}, {hi:.4g}]':<24}{limit}")
+    falsified = [(name, c["first_failed_run"]) for name, c in s["checks"].items()
+                 if c.get("verdict") == "falsified"]
+    tested = sum(1 for c in s["checks"].values() if c.get("verdict") == "tested")
+    lines.append(f"verdicts (docs/verdicts.md): tested {tested}, falsified {len(falsified)}"
+                 + (f"; replay the first failure of {one_line(falsified[0][0])} with petal "
+                    f"verify DESIGN --sweep-run {result.directory} {falsified[0][1]}"
+                    if falsified else ""))
     lines.append(f"verdict: {s['verdict']}  ({result.directory}/runs.parquet, summary.json, "
                  "plots/)")
     return "\n".join(line.rstrip() for line in lines)

@@ -36,10 +36,13 @@ class RunOutcome:
 
 
 def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift: float,
-               potential: dict | None, passed: bool) -> RunOutcome:
+               potential: dict | None, passed: bool, requirements=()) -> RunOutcome:
     """The row of a run from verify's per-level reports, checks and scalar figures: columns
     ``min_distance``, ``peak_torque``, ``constraint_drift``, ``<level>.<figure>`` for the
-    :data:`LEVEL_FIGURES` and, with a potential, ``potential.push_margin``."""
+    :data:`LEVEL_FIGURES` and, with a potential, ``potential.push_margin``; per requirement
+    (docs/verdicts.md) its robustness ``requirement.<name>`` and a check
+    ``requirement:<name>`` (robustness ≥ 0; none where it was not monitored), which a
+    violated requirement fails the run by, as in verify."""
     figures: dict[str, float | None] = {"min_distance": min_distance,
                                         "peak_torque": peak_torque, "constraint_drift": drift}
     for lv in levels:
@@ -48,14 +51,22 @@ def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift
             figures[f"{lv.name}.{name}"] = None if value is None else float(value)
     if potential is not None:
         figures["potential.push_margin"] = potential["push_margin"]
-    return RunOutcome(bool(passed), figures, {c.name: bool(c.passed) for c in checks})
+    outcome = {c.name: bool(c.passed) for c in checks}
+    for entry in requirements:
+        rho = entry["robustness"]
+        figures[f"requirement.{entry['name']}"] = rho
+        if rho is not None:
+            outcome[f"requirement:{entry['name']}"] = bool(rho >= 0)
+            passed = passed and rho >= 0
+    return RunOutcome(bool(passed), figures, outcome)
 
 
 def outcome_from_report(report) -> RunOutcome:
     """The row of a :class:`petal.verification.Report` (``petal verify --sweep-run``)."""
     return outcome_of(report.levels, report.checks, min_distance=report.min_distance,
                       peak_torque=report.peak_torque, drift=report.constraint_drift,
-                      potential=report.potential, passed=report.passed)
+                      potential=report.potential, passed=report.passed,
+                      requirements=report.requirements)
 
 
 def run_design(design):
@@ -97,4 +108,5 @@ def run_checks(design, plant_robots, initial) -> RunOutcome:
     from ..verification import verify
 
     return outcome_from_report(verify(run_design(design), backend="c",
-                                      plant_robots=plant_robots, initial=initial))
+                                      plant_robots=plant_robots, initial=initial,
+                                      certificates=False))

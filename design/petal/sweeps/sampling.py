@@ -19,7 +19,6 @@ integer every table tool reads.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +27,7 @@ import numpy as np
 
 from ..design import InitialState, start_centroid
 from ..errors import DesignError
+from ..robot import perturbed_robots
 from .config import Grid, SweepSpec
 
 DEFAULT_BOX = (40.0, 40.0)
@@ -79,27 +79,6 @@ class RunInputs:
             out.update({f"{key}[{j}]": e for j, e in enumerate(per_robot)})
         out["initial.min_distance"] = closest_pair(self.positions)
         return out
-
-
-def perturbed_robots(robots, plant_errors, who: str) -> tuple:
-    """``robots`` with each parameter scaled by 1 + its error (``plant_errors``: pairs of
-    ``plant.<parameter>`` (or the bare parameter name) and one error per robot)."""
-    errors = dict(plant_errors)
-    out = []
-    for j, robot in enumerate(robots):
-        changes = {}
-        for key, per_robot in errors.items():
-            name = key.removeprefix("plant.")
-            scale = 1.0 + per_robot[j]
-            if not scale > 0:
-                raise DesignError(f"{who}: {key}[{j}] = {per_robot[j]!r} makes the parameter "
-                                  "≤ 0 (a relative error must be > -1)")
-            changes[name] = getattr(robot, name) * scale
-        perturbed = dataclasses.replace(robot, **changes) if changes else robot
-        if changes and hasattr(perturbed, "validate"):
-            perturbed = perturbed.validate(f"{who}, robot {j}")
-        out.append(perturbed)
-    return tuple(out)
 
 
 def run_seed_sequence(spec: SweepSpec, run: int) -> np.random.SeedSequence:

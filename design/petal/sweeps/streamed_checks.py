@@ -17,7 +17,11 @@ from .measure import RunOutcome, outcome_from_report
 
 def outcome_of_measures(design, m) -> RunOutcome:
     """The run's row, as ``petal verify`` of the same run gives it."""
-    return outcome_from_report(measured_report(design, m, eigen=False))
+    from ..verification.verdict_entries import measured_requirements
+
+    report = measured_report(design, m, eigen=False)
+    report.requirements = measured_requirements(design, m)
+    return outcome_from_report(report)
 
 
 def run_streamed(design, plant_robots, initial, tuned: bool = False, lanes: bool = False

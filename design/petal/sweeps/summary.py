@@ -56,9 +56,15 @@ def summarize(table, require: dict[str, float], *, design: str = "") -> dict[str
         ok = np.array([v for v in column.to_pylist() if v is not None], dtype=bool)
         failed = int((~ok).sum())
         lo, hi = wilson_interval(failed, reported)
+        values = column.to_pylist()
+        first = next((k for k, v in enumerate(values) if v is False), None)
         checks[name.removeprefix("check:")] = {
             "failed": failed, "runs": reported, "rate": failed / reported if reported else None,
-            "wilson95": [lo, hi]}
+            "wilson95": [lo, hi],
+            # docs/verdicts.md: tested over the runs, or falsified by the first failing run
+            "verdict": ("untested" if not reported else "falsified" if failed else "tested"),
+            "first_failed_run": None if first is None else int(
+                table["run"][first].as_py())}
     figures = {name: quantiles(table[name].to_numpy(zero_copy_only=False))
                for name in figure_columns(table)}
     verdicts: dict[str, dict[str, Any]] = {}

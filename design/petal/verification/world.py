@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import Design
+from ..design.spec import centroid_at
 from ..potential import repulsion_numpy
 from ..simulation.result import SimulationResult
 from ..topology import Node
@@ -64,8 +65,7 @@ def positions(run: SimulationResult) -> np.ndarray:
 
 def desired_centroid(design: Design, t: np.ndarray) -> np.ndarray:
     """z_cd(t) evaluated as numbers (not through the derivation), shape (T, 2)."""
-    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape)
-                     for e in design.trajectory], axis=-1)
+    return centroid_at(design.trajectory, t)
 
 
 def _subtrees(design: Design) -> list[Node]:
