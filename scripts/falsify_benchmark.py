@@ -17,7 +17,7 @@ number of simulations to the first one (the budget where none was found):
 * ``close-pass``: two robots passing within 3 mm (``always(min_pair_distance >= 0.003)``) in a
   crossing of two pairs, without a potential;
 * ``divergence``: the sampled loop at a long control period (``[sweep] vary`` over the periods
-  1–20 ms), where only about one start in 40 diverges, at 19 and 20 ms only
+  1–20 ms), where about one start in 40 diverges, at 19 and 20 ms only
   (``always[2, 4.9](surface(intra) <= 50)``: bounded sliding variables; a diverged run has
   robustness −∞; 4.9 s is within the last whole period of every period).
 

@@ -39,6 +39,7 @@ from .evaluate import objective, robustness_of_runs
 from .space import SearchSpace, search_space
 
 MIN_START = 8
+METHODS = ("portfolio", "hybrid", "cma", "de", "random")
 START_SHARE = 6      # the random start is 1/START_SHARE of the budget (at least MIN_START)
 MAX_POPULATION = 24  # differential evolution's population: at most this, and 2 D
 SIGMA0 = 0.05        # CMA-ES: the first step, in cube units (the box's width is 1)
@@ -141,8 +142,8 @@ def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: 
         raise DesignError(f"{design.name}: no [requirements] to falsify")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
         raise DesignError(f"--budget: expected an integer ≥ 1, got {budget!r}")
-    if method not in ("cma", "de", "random"):
-        raise DesignError(f"falsify: method {method!r} is not 'cma', 'de' or 'random'")
+    if method not in METHODS:
+        raise DesignError(f"falsify: method {method!r} is not one of {', '.join(METHODS)}")
     chosen = select(design.requirements, requirement)
     monitored = [r for r in chosen if r.horizon is None
                  or r.horizon <= design.simulation.t_final * (1 + 1e-12)]
@@ -162,39 +163,118 @@ def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: 
                                      space.dimension)))
         elif method == "cma":
             _cma_es(ev, space, rng, budget)
-        else:
+        elif method == "de":
             _differential_evolution(ev, space, rng, budget)
+        elif method == "portfolio":
+            _portfolio(ev, space, rng, budget)
+        else:
+            _hybrid(ev, space, rng, budget)
     best = min(ev.evaluations, key=lambda e: e.value)
     return FalsifyResult(design, names, best, len(ev.evaluations), ev.first,
                          time.perf_counter() - ev.started, method,
                          [e.value for e in ev.evaluations])
 
 
-def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float | None = None,
+            start: bool = True) -> None:
     import cma
 
-    start = min(budget, max(MIN_START, budget // START_SHARE))
-    first = rng.random((start, space.dimension))
-    values = ev.batch(first)
+    if start:
+        ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
+                             space.dimension)))
+    step = SIGMA0 if sigma is None else sigma
     while not ev.done:
-        best = first[int(np.argmin(values))] if not ev.evaluations else min(
-            ev.evaluations, key=lambda e: e.value).u
-        es = cma.CMAEvolutionStrategy(best, SIGMA0, {
+        best = min(ev.evaluations, key=lambda e: e.value).u
+        es = cma.CMAEvolutionStrategy(best, step, {
             "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
             "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
             "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
-        while not ev.done and not es.stop():
+        history = []
+        while not ev.done and not es.stop() and not _stalled(history):
             points = np.array(es.ask())
             out = ev.batch(points)
             if len(out) < len(points):
                 return
             es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
-        values = np.array([e.value for e in ev.evaluations])
+            history.append(min(e.value for e in ev.evaluations))
+        # a plateau: search wider from the least robust run (IPOP-CMA-ES widens its
+        # population; here the step doubles, up to half the box)
+        step = min(2 * step, MAX_SIGMA)
+
+
+def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    """Random start, then two CMA-ES searches from its least robust run, one generation each
+    in turn: a local one (first step :data:`LOCAL_SIGMA`: a near miss narrows geometrically)
+    and a wide one (:data:`WIDE_SIGMA`: a failure without a slope to follow, such as a
+    divergence, needs the box sampled broadly). Each moves to the least robust run found by
+    either when it restarts."""
+    import cma
+
+    ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
+                         space.dimension)))
+    searches = [None, None]
+    while not ev.done:
+        for k, step in SCHEDULE:
+            if ev.done:
+                return
+            es = searches[k]
+            if es is None or es.stop():
+                best = min(ev.evaluations, key=lambda e: e.value).u
+                es = searches[k] = cma.CMAEvolutionStrategy(best, step, {
+                    "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
+                    "verbose": -9, "popsize": POPULATION, "tolx": 1e-12, "tolfun": 0.0,
+                    "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+            points = np.array(es.ask())
+            out = ev.batch(points)
+            if len(out) < len(points):
+                return
+            es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+
+
+LOCAL_SIGMA = 0.02
+WIDE_SIGMA = 0.3
+#: one round of the portfolio: (search, first step) in turn, the local search twice
+SCHEDULE = ((0, LOCAL_SIGMA), (0, LOCAL_SIGMA), (1, WIDE_SIGMA))
+
+
+def _stalled(history: list[float]) -> bool:
+    """The least robustness improved by less than :data:`STALL_IMPROVEMENT` of its size over
+    the last :data:`STALL_GENERATIONS` generations."""
+    if len(history) <= STALL_GENERATIONS:
+        return False
+    old, new = history[-STALL_GENERATIONS - 1], history[-1]
+    return old - new <= STALL_IMPROVEMENT * abs(old)
+
+
+STALL_GENERATIONS = 3
+STALL_IMPROVEMENT = 0.01
+MAX_SIGMA = 0.5
+
+
+def _hybrid(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    """Random start and differential evolution (global) for :data:`GLOBAL_SHARE` of the
+    budget, then CMA-ES (local, adaptive steps) from the least robust run so far."""
+    _differential_evolution(ev, space, rng, int(budget * GLOBAL_SHARE))
+    if not ev.done:
+        ev.budget = budget
+        _cma_es(ev, space, rng, budget, sigma=REFINE_SIGMA, start=False)
+
+
+GLOBAL_SHARE = 0.6
+REFINE_SIGMA = 0.02
 
 
 def _differential_evolution(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
     from scipy.optimize import differential_evolution
 
+    full, ev.budget = ev.budget, min(ev.budget, budget)
+    try:
+        _de(ev, space, rng, budget, differential_evolution)
+    finally:
+        ev.budget = full
+
+
+def _de(ev: _Evaluator, space: SearchSpace, rng, budget: int, differential_evolution) -> None:
     start = min(budget, max(MIN_START, budget // START_SHARE))
     first = rng.random((start, space.dimension))
     values = ev.batch(first)
