@@ -4,10 +4,11 @@
     python scripts/falsify_benchmark.py --seeds 3      # fewer optimiser seeds
 
 Part 1 (the falsification competition's figures). Three known failures on designs built
-here, each searched by ``petal falsify`` (random start then CMA-ES, the default), by its
-differential-evolution variant and by a uniform random search of the same budget, with 10
-seeds each: the rate of seeds that found a counterexample within the budget, and the median
-number of simulations to the first one (the budget where none was found):
+here, each searched by ``petal falsify`` (random start, then a local and a wide CMA-ES in
+turn: the default), by its local CMA-ES and differential-evolution methods (``--methods``)
+and by a uniform random search of the same budget, with 10 seeds each: the rate of seeds that
+found a counterexample within the budget, and the median number of simulations to the first
+one (the budget where none was found):
 
 * ``out-of-order``: a start whose centroid level reaches its surface before the inter-group
   level (:func:`in_order`: ``always(surface(centroid) > B_c or 100*surface(inter) < 100*B_i)``,
@@ -44,7 +45,8 @@ from petal.falsification import falsify  # noqa: E402
 
 BUDGET = 300
 DT = 2e-3
-METHODS = {"cma": "CMA-ES", "de": "differential evolution", "random": "uniform random"}
+METHODS = {"portfolio": "falsifier (portfolio)", "cma": "local CMA-ES", "de": "differential "
+           "evolution", "random": "uniform random"}
 
 
 def _bands(design) -> dict[str, float]:
@@ -96,15 +98,14 @@ def divergence():
 CASES = {"out-of-order": out_of_order, "close-pass": close_pass, "divergence": divergence}
 
 
-def part_falsifier(seeds: int, budget: int, workers: int) -> None:
-    print(f"Part 1: falsifier (random start + CMA-ES; + differential evolution) against "
-          f"uniform random search, budget {budget} simulations, {seeds} seeds, {workers} "
-          "worker(s)\n")
+def part_falsifier(seeds: int, budget: int, workers: int, methods: list[str]) -> None:
+    print(f"Part 1: the falsifier's methods against uniform random search, budget {budget} "
+          f"simulations, {seeds} seeds, {workers} worker(s)\n")
     rows = []
     for name, build in CASES.items():
         design, requirement = build()
         found = {}
-        for method in METHODS:
+        for method in methods:
             firsts, started = [], time.perf_counter()
             for seed in range(seeds):
                 r = falsify(design, requirement=requirement, budget=budget, seed=seed,
@@ -117,17 +118,17 @@ def part_falsifier(seeds: int, budget: int, workers: int) -> None:
             found[method] = (firsts, time.perf_counter() - started)
         rows.append((name, found))
     print("\n| failure | " + " | ".join(
-        f"{METHODS[m]} found | median simulations to the first" for m in METHODS)
-        + " | wall time (" + " / ".join(METHODS.values()) + ") |")
-    print("|---|" + "---|---|" * len(METHODS) + "---|")
+        f"{METHODS[m]} found | median simulations to the first" for m in methods)
+        + " | wall time (" + " / ".join(METHODS[m] for m in methods) + ") |")
+    print("|---|" + "---|---|" * len(methods) + "---|")
     for name, found in rows:
         cells = []
-        for method in METHODS:
+        for method in methods:
             firsts, _ = found[method]
             hits = [f for f in firsts if f is not None]
             median = statistics.median([f if f is not None else budget for f in firsts])
             cells += [f"{len(hits)}/{len(firsts)}", f"{median:g}"]
-        wall = " / ".join(f"{found[m][1]:.0f} s" for m in METHODS)
+        wall = " / ".join(f"{found[m][1]:.0f} s" for m in methods)
         print(f"| {name} | " + " | ".join(cells) + f" | {wall} |")
 
 
@@ -182,9 +183,15 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--budget", type=int, default=BUDGET)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--methods", default=",".join(METHODS),
+                        help=f"comma-separated subset of {', '.join(METHODS)}")
     args = parser.parse_args()
     if args.part in ("falsifier", "both"):
-        part_falsifier(args.seeds, args.budget, 1)
+        methods = [m.strip() for m in args.methods.split(",")]
+        unknown = [m for m in methods if m not in METHODS]
+        if unknown:
+            parser.error(f"--methods: unknown {unknown[0]!r}")
+        part_falsifier(args.seeds, args.budget, 1, methods)
     if args.part in ("suite", "both"):
         part_suite(args.workers)
 

@@ -48,6 +48,7 @@ import numpy as np
 
 from ._escape import short_repr
 from .errors import DesignError
+from .limits import check_text
 
 FUNCTIONS = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh")
 MAX_LENGTH = 10_000
@@ -99,11 +100,7 @@ class Expression:
 
 def parse(text: str, where: str = "expression") -> Expression:
     """Parse ``text``; raise :class:`DesignError` naming ``where`` and the offending token."""
-    if not isinstance(text, str):
-        raise DesignError(f"{where}: expected a string expression in t, got {short_repr(text)}")
-    if len(text) > MAX_LENGTH:
-        raise DesignError(f"{where}: the expression is {len(text)} characters long, more than "
-                          f"MAX_LENGTH = {MAX_LENGTH}")
+    check_text(text, where, "a string expression in t", MAX_LENGTH)
     tokens = _tokenise(text, where)
     parser = _Parser(tokens, text, where)
     tree = parser.sum()

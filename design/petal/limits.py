@@ -28,6 +28,22 @@ DENSE_SUMMARY_MAX_ROBOTS = 300
 symbolic derivation (cond(Φ_M), the operation count) and says so."""
 
 
+def check_text(text: object, where: str, kind: str, limit: int, name: str = "MAX_LENGTH"
+               ) -> str:
+    """``text`` if it is a string of at most ``limit`` characters (the limit called
+    ``name``), else a one-line :class:`DesignError` naming ``where`` and ``kind`` (what the
+    string should be, e.g. "a string expression in t")."""
+    from ._escape import short_repr
+    from .errors import DesignError
+
+    if not isinstance(text, str):
+        raise DesignError(f"{where}: expected {kind}, got {short_repr(text)}")
+    if len(text) > limit:
+        raise DesignError(f"{where}: the text is {len(text)} characters long, more than "
+                          f"{name} = {limit}")
+    return text
+
+
 def check_recording(n_robots: int, n_steps: int, record_every: int) -> None:
     """Refuse a run whose recording would exceed :data:`MAX_RECORDED_VALUES` (checked when a
     run starts, since ``--t-final`` may lengthen the design's run)."""

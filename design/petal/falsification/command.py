@@ -25,10 +25,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, required=True, metavar="N",
                    help="most simulations")
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
-    p.add_argument("--method", choices=["cma", "de", "random"], default="cma",
-                   help="cma: random start, then CMA-ES (default); de: random start, then "
-                        "differential evolution; random: uniform random search of the same "
-                        "budget")
+    p.add_argument("--method", choices=["portfolio", "cma", "de", "hybrid", "random"],
+                   default="portfolio",
+                   help="after a random start: portfolio, a local and a wide CMA-ES in turn "
+                        "(default); cma, the local one alone; de, differential evolution; "
+                        "hybrid, differential evolution then the local CMA-ES; random: uniform "
+                        "random search of the same budget")
     p.add_argument("--workers", type=int, metavar="K", default=1,
                    help="worker processes (default 1: this process)")
     p.add_argument("--dask", metavar="ADDRESS",

@@ -14,12 +14,21 @@ from ..simulation.streamed import measure_runs, supported
 from ..sweeps.sampling import RunInputs
 from ..sweeps.worker import apply_design_overrides
 
+_DESIGNS: dict[tuple, object] = {}
+MAX_REMEMBERED = 64
+
 
 def run_design(design, inputs: RunInputs):
-    """(the run's design with its keys set, its plant robots, its initial state)."""
+    """(the run's design with its keys set, its plant robots, its initial state). The designs
+    of the last :data:`MAX_REMEMBERED` key settings are remembered in this process, so that a
+    search revisiting a setting (a choice, a grid) derives its controller once."""
     overrides = inputs.overrides(design)
-    return (apply_design_overrides(design, overrides), inputs.plant_robots(design),
-            inputs.initial_state())
+    key = (id(design), json.dumps(overrides, sort_keys=True, default=str))
+    if key not in _DESIGNS:
+        if len(_DESIGNS) >= MAX_REMEMBERED:
+            _DESIGNS.pop(next(iter(_DESIGNS)))
+        _DESIGNS[key] = (design, apply_design_overrides(design, overrides))
+    return _DESIGNS[key][1], inputs.plant_robots(design), inputs.initial_state()
 
 
 def robustness_of_runs(design, names: Sequence[str], runs: Sequence[RunInputs]

@@ -2,22 +2,27 @@
 (docs/verdicts.md, "Falsification").
 
 The search minimises the robustness ρ (:func:`.evaluate.objective`) over the unit cube of
-:mod:`.space`:
+:mod:`.space`. Every method starts with a **random start**, a sixth of the budget (at least 8
+points) uniform in the cube, as one batch. Then, by ``method``:
 
-1. **random start**: a sixth of the budget (at least 8 points) uniform in the cube, one batch;
-2. **CMA-ES** (``cma``, Hansen's covariance matrix adaptation; ``method="cma"``, the default)
-   from the best of them, with a first step of 0.05 of the box and 8 runs per generation (two
-   batches of four lanes), restarted from the best run so far if it stops; or SciPy's
-   differential evolution (``method="de"``) whose population is the best of the start.
+* ``"portfolio"`` (the default): two CMA-ES searches (``cma``, Hansen's covariance matrix
+  adaptation) from the random start's least robust run, one generation of 8 runs each in turn
+  (two batches of four lanes): a *local* one, first step 0.02 of the box, and a *wide* one,
+  0.3; a search that stops restarts from the least robust run either has found;
+* ``"cma"``: the local CMA-ES alone, first step 0.05;
+* ``"de"``: SciPy's differential evolution, its population the best of the random start;
+* ``"random"``: uniform random search of the same budget (the benchmark's baseline).
 
-We chose CMA-ES. Its step size adapts: a near miss (two robots passing within millimetres
-in a box of metres) needs the search to narrow by four orders of magnitude, which CMA-ES does
-geometrically and differential evolution, whose steps are differences of its population,
-does slowly (``scripts/falsify_benchmark.py``: on the close pass differential evolution
-missed where CMA-ES found every time). It takes the random start's best as its mean, asks for
-a whole generation at once (the lanes and the workers want batches; dual annealing's local
-searches are sequential), works in the bounded cube and needs no gradient, which a min/max
-robustness does not have. It is the optimiser of the falsification tools (S-TaLiRo, Breach).
+Why CMA-ES, and why two. CMA-ES adapts its step size: a near miss (two robots passing within
+millimetres in a box of metres) needs the search to narrow by four orders of magnitude, which
+it does geometrically and differential evolution, whose steps are differences of its
+population, does slowly. It takes a given mean (the random start's best), asks for a whole
+generation at once (the lanes and the workers want batches; dual annealing's local searches
+are sequential), works in the bounded cube and needs no gradient, which a min/max robustness
+does not have; it is the optimiser of the falsification tools (S-TaLiRo, Breach). But a
+failure without a slope to follow (a divergence that only some starts reach, behind a flat
+robustness) is found only by sampling broadly, which a narrowing search stops doing; the wide
+search keeps doing it. ``scripts/falsify_benchmark.py`` compares the methods.
 
 The search stops at the first run with ρ < 0 (a counterexample; the number of simulations to
 it is the falsification competition's figure) or when the budget of simulations is spent.
@@ -131,13 +136,12 @@ class _Stop(Exception):
 
 
 def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: int = 0,
-            workers: int = 1, dask: str | None = None, method: str = "cma",
+            workers: int = 1, dask: str | None = None, method: str = "portfolio",
             progress: bool = False) -> FalsifyResult:
     """Search ``design``'s declared uncertainty for a run violating ``requirement`` (default:
     any of its requirements) within ``budget`` simulations; ``seed`` seeds the random start and
-    the optimiser. ``method``: ``"cma"`` (random start, then CMA-ES), ``"de"`` (random start,
-    then differential evolution) or ``"random"``, the uniform random search of the same budget
-    (the benchmark's baseline)."""
+    the optimiser. ``method``: ``"portfolio"``, ``"cma"``, ``"de"``, ``"hybrid"`` (differential
+    evolution, then the local CMA-ES) or ``"random"`` (module docstring)."""
     if not design.requirements:
         raise DesignError(f"{design.name}: no [requirements] to falsify")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
@@ -233,8 +237,8 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
 
 LOCAL_SIGMA = 0.02
 WIDE_SIGMA = 0.3
-#: one round of the portfolio: (search, first step) in turn, the local search twice
-SCHEDULE = ((0, LOCAL_SIGMA), (0, LOCAL_SIGMA), (1, WIDE_SIGMA))
+#: one round of the portfolio: (search, first step), in turn
+SCHEDULE = ((0, LOCAL_SIGMA), (1, WIDE_SIGMA))
 
 
 def _stalled(history: list[float]) -> bool:

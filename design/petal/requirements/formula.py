@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 from .._escape import one_line, short_repr
 from ..errors import DesignError
+from ..limits import check_text
 from .tree import And, Atom, Formula, Not, Or, Signal, Temporal, Until, height, walk
 
 __all__ = ["And", "Atom", "Formula", "Not", "Or", "Signal", "Temporal", "Until", "parse",
@@ -81,11 +82,7 @@ class _Affine:
 
 def parse(text: object, where: str = "requirement") -> Formula:
     """Parse ``text``; a :class:`DesignError` naming ``where`` and the offending token."""
-    if not isinstance(text, str):
-        raise DesignError(f"{where}: expected a formula string, got {short_repr(text)}")
-    if len(text) > MAX_LENGTH:
-        raise DesignError(f"{where}: the formula is {len(text)} characters long, more than "
-                          f"MAX_LENGTH = {MAX_LENGTH}")
+    check_text(text, where, "a formula string", MAX_LENGTH)
     parser = _Parser(_tokens(text, where), text, where)
     tree = parser.expression(0)
     if parser.pos != len(parser.tokens):
