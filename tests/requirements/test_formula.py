@@ -88,3 +88,11 @@ def test_hostile_formulas_are_refused_up_front():
         parse(" or ".join(f"G(x>={k % 10})" for k in range(MAX_NODES // 2 + 1)))
     # a long affine sum is one atom, not a deep tree
     assert isinstance(parse(" + ".join(f"{k}*x" for k in range(300)) + " >= 0").tree, Atom)
+
+
+def test_a_run_too_long_to_monitor_is_refused_at_load():
+    from ..sweeps.real import small_design
+
+    with pytest.raises(DesignError, match="MAX_MONITORED_SAMPLES"):
+        small_design(simulation={"t_final": 3.0, "dt": 1e-6},
+                     requirements={"r": "always(max_speed <= 1)"})

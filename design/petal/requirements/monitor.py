@@ -16,8 +16,9 @@ a window reaches past the run, the samples beyond it are missing (min over none 
 none −∞); :func:`robustness` reports the value at t = 0, and a formula whose horizon
 (:meth:`Formula.horizon`) exceeds the run is not monitored (the caller's ``untested``).
 
-Cost: always/eventually are range minima over a sparse table, O(S log S) time and memory per
-operator; until is O(S · w) for a window of w samples, refused above :data:`MAX_UNTIL_WORK`.
+Cost: always/eventually are range minima over the levels of a sparse table, O(S log S) time
+and O(S) memory per operator; until is O(S · w) for a window of w samples, refused above
+:data:`MAX_UNTIL_WORK`; a run of more than :data:`MAX_MONITORED_SAMPLES` samples is refused.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from .formula import And, Atom, Formula, Not, Or, Signal, Temporal, Until
 
 MAX_UNTIL_WORK = 50_000_000
 """Most (sample, window sample) pairs one ``until`` evaluates."""
+MAX_MONITORED_SAMPLES = 2_000_000
+"""Most samples a requirement is monitored on (the paper's 20 s at dt = 1e-4 has 200 001)."""
 
 
 def robustness(formula: Formula, t: np.ndarray, signals: Mapping[Signal, np.ndarray],
@@ -43,8 +46,17 @@ def trace(formula: Formula, t: np.ndarray, signals: Mapping[Signal, np.ndarray],
           where: str = "requirement") -> np.ndarray:
     """ρ(formula) at every sample of ``t``."""
     t = np.asarray(t, float)
+    check_samples(len(t), where)
     spacing = float(np.min(np.diff(t))) if len(t) > 1 else 1.0
     return _Monitor(t, signals, 1e-6 * spacing, where).value(formula.tree)
+
+
+def check_samples(samples: int, where: str) -> None:
+    """Refuse monitoring more than :data:`MAX_MONITORED_SAMPLES` samples (one line)."""
+    if samples > MAX_MONITORED_SAMPLES:
+        raise DesignError(f"{where}: the run keeps {samples} samples, more than "
+                          f"MAX_MONITORED_SAMPLES = {MAX_MONITORED_SAMPLES} (raise "
+                          "simulation.record_every)")
 
 
 class _Monitor:
@@ -61,10 +73,12 @@ class _Monitor:
             return out
         if isinstance(node, Not):
             return -self.value(node.child)
-        if isinstance(node, And):
-            return np.minimum.reduce([self.value(c) for c in node.children])
-        if isinstance(node, Or):
-            return np.maximum.reduce([self.value(c) for c in node.children])
+        if isinstance(node, And | Or):   # one child's values at a time
+            combine = np.minimum if isinstance(node, And) else np.maximum
+            out = self.value(node.children[0])
+            for child in node.children[1:]:
+                out = combine(out, self.value(child))
+            return out
         if isinstance(node, Temporal):
             lo, hi = self.window(node.lo, node.hi)
             child = self.value(node.child)
@@ -107,25 +121,23 @@ class _Monitor:
 
 
 def range_min(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """min(values[lo_j .. hi_j]) per j (+∞ where lo_j > hi_j), by a sparse table."""
+    """min(values[lo_j .. hi_j]) per j (+∞ where lo_j > hi_j), by the levels of a sparse
+    table: level k holds the minima of the runs of 2^k samples, and a window of length L is
+    the min of two overlapping runs of the level with 2^k ≤ L < 2^(k+1). The levels are built
+    one after the other and each answers its windows, so memory stays O(S)."""
     S = len(values)
     out = np.full(S, np.inf)
-    valid = lo <= hi
-    if not valid.any():
+    valid = np.nonzero(lo <= hi)[0]
+    if not valid.size:
         return out
-    table = [np.asarray(values, float)]
-    length = 1
-    span = int(np.max((hi - lo + 1)[valid]))
-    while 2 * length <= span:
-        prev = table[-1]
-        table.append(np.minimum(prev[:-length], prev[length:]))
-        length *= 2
     lo_v, hi_v = lo[valid], hi[valid]
     level = np.floor(np.log2(hi_v - lo_v + 1)).astype(int)
-    result = np.empty(len(lo_v))
-    for k in np.unique(level):
+    runs, length = np.asarray(values, float), 1
+    for k in range(int(level.max()) + 1):
         rows = level == k
-        a, b = lo_v[rows], hi_v[rows] - (1 << int(k)) + 1
-        result[rows] = np.minimum(table[k][a], table[k][b])
-    out[valid] = result
+        if rows.any():
+            a, b = lo_v[rows], hi_v[rows] - length + 1
+            out[valid[rows]] = np.minimum(runs[a], runs[b])
+        runs = np.minimum(runs[:-length], runs[length:])
+        length *= 2
     return out

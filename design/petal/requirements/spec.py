@@ -11,6 +11,7 @@ import numpy as np
 
 from .._escape import one_line
 from ..errors import DesignError
+from ..limits import MAX_RECORDED_VALUES
 from .formula import Formula, parse
 from .monitor import robustness
 from .signals import Resolved, resolve_formula
@@ -44,6 +45,10 @@ def parse_requirements(table, design) -> tuple[Requirement, ...]:
     if len(table) > MAX_REQUIREMENTS:
         raise DesignError(f"requirements: {len(table)} requirements, more than "
                           f"MAX_REQUIREMENTS = {MAX_REQUIREMENTS}")
+    from .monitor import check_samples
+
+    spec = design.simulation   # the run's samples: every record_every-th step, and t_final
+    check_samples(int(round(spec.t_final / spec.dt)) // spec.record_every + 2, "requirements")
     out = []
     for name, text in table.items():
         if not _NAME.fullmatch(name):
@@ -55,6 +60,11 @@ def parse_requirements(table, design) -> tuple[Requirement, ...]:
         units = {r.unit for r in signals}
         out.append(Requirement(name, formula, signals, units.pop() if len(units) == 1
                                else "mixed"))
+    samples = int(round(spec.t_final / spec.dt)) // spec.record_every + 2
+    if samples * len(all_signals(out)) > MAX_RECORDED_VALUES:
+        raise DesignError(f"requirements: {len(all_signals(out))} signals over {samples} "
+                          f"samples are more than MAX_RECORDED_VALUES = "
+                          f"{MAX_RECORDED_VALUES:.3g} values (raise simulation.record_every)")
     return tuple(out)
 
 
