@@ -107,3 +107,10 @@ def test_the_search_space_is_the_sweeps_own():
     assert dict(high.values) == {"gains.boundary_layer": 2.0, "gains.switching": "sat"}
     assert dict(high.plant_errors)["plant.inertia"] == pytest.approx((0.15,) * n)
     assert np.allclose(low.positions, space.centre - 6.0) and np.all(high.headings < np.pi)
+
+
+def test_workers_give_the_serial_search():
+    design = small_design(requirements={"separation": "always(min_pair_distance >= 0.6)"})
+    serial = falsify(design, budget=16, seed=1)
+    pooled = falsify(design, budget=16, seed=1, workers=2)
+    assert pooled.history == serial.history and pooled.simulations == serial.simulations

@@ -92,6 +92,9 @@ def make_pool(design, names, workers: int | None, dask: str | None) -> Iterator:
         yield None
         return
     # the compiled libraries are built once here, before the workers fork or load them
+    from ..sweeps.measure import prepare
+
+    prepare(design, lifted=bool(design.sweep and design.sweep.plant_keys), lanes=True)
     pool = (_DaskPool(design, names, workers, address) if address is not None
             else _ProcessPool(design, names, workers))
     try:
