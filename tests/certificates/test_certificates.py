@@ -38,11 +38,36 @@ def test_a_seeded_model_mismatch_falsifies_it_with_the_residual(paper):
     assert robot_residual().zero   # the nominal model's residual is zero
 
 
-def test_the_robust_potential_mode_leaves_the_rate_uncancelled():
+def test_the_robust_potential_mode_proves_its_own_identity():
+    """Robust mode leaves dF_pot/dt out of the law: the certificate proves ṡ = −K sw(s) −
+    dF_pot/dt there, and the exact mode's identity would be falsified with that residual."""
+    from petal.certificates.symbolic import _level_residual
+
     design = petal.load("crossing-groups").replace_source("potential", mode="robust")
     entries = symbolic_certificates(design)
-    carrying = [e for e in entries if e["verdict"] == "falsified"]
-    assert carrying and all("Derivative(F" in e["residual"] for e in carrying)
+    assert all(e["verdict"] == "proved" for e in entries)
+    assert all("dF_pot/dt" in e["claim"] for e in entries)
+    gains = design.level_gains()[0]
+    exact_claim = _level_residual(2, gains, "sign", 0.05, True, True, 0.0)
+    assert exact_claim.zero
+    # the law without the rate, judged by the exact identity: the residual is −dF_pot/dt
+    import casadi as ca
+    import sympy as sp
+
+    from petal.certificates.sx_walk import evaluate, sympy_ops
+    from petal.derive import sliding_mode_level
+
+    e, edot, zdd, F, sigma = (ca.SX.sym(n) for n in ("e", "edot", "zdd", "F", "sigma"))
+    s_k, g_k = sliding_mode_level(e, edot, zdd, gains, "sign", 0.05, F, 0.0,
+                                  switching_value=sigma)
+    law = ca.Function("law", [e, edot, zdd, F, sigma], [s_k, g_k])
+    t = sp.Symbol("t")
+    ef, Ff, zd, sg = sp.Function("e")(t), sp.Function("F")(t), sp.Symbol("zdd"), sp.Symbol("s")
+    ops, constant = sympy_ops()
+    (s_sym,), (g_sym,) = evaluate(law, [[ef], [ef.diff(t)], [zd], [Ff], [sg]], ops, constant)
+    rate = s_sym.diff(t).subs(ef.diff(t, 2), g_sym - zd)
+    residual = sp.simplify(rate + sp.Rational(gains.reaching_rate) * sg)
+    assert residual == -Ff.diff(t)
 
 
 def _with_box(design, **box):

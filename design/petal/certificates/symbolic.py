@@ -20,7 +20,8 @@ The proof has three parts, each read from the expressions Petal builds the contr
 A plant that differs from the model (``plant_robots``, a seeded mismatch) leaves part 1's
 residual p̈ − a non-zero: the certificate is then ``falsified``, the residual shown with a
 state where it is non-zero. The potential's robust mode leaves its rate out of the law: part
-3's residual is −dF_pot,k/dt, also shown.
+3's residual is −dF_pot,k/dt: there the certificate proves ṡ_k = −K_k sw(s_k) − dF_pot,k/dt,
+the identity that mode claims (the rate is left to the reaching margin).
 """
 
 from __future__ import annotations
@@ -157,7 +158,9 @@ def _level_residual(size: int, gains, switching: str, boundary_layer: float, pot
         rate = s_k[i].diff(t)
         # the dynamics: ë_k = Z̈_k − Z̈_kd = G_k − Z̈_kd (parts 1 and 2)
         rate = rate.subs(ef[i].diff(t, 2), g_k[i] - zd[i])
-        residual.append(sp.simplify(sp.expand(rate + K * sg[i])))
+        # the robust mode's claim: ṡ = −K sw(s) − dF_pot/dt (the rate left to the margin)
+        left_out = Ff[i].diff(t) if potential and not exact_rate else 0
+        residual.append(sp.simplify(sp.expand(rate + K * sg[i] + left_out)))
     shown = [f"ṡ_{i} + K σ_{i} = {sp.sstr(r)}" for i, r in enumerate(residual) if r != 0]
     return Outcome(tuple(residual), "; ".join(shown))
 
@@ -213,8 +216,13 @@ def symbolic_certificates(design, plant_robots=None) -> list[dict]:
         if design.potential is not None and lv.name in design.potential.levels:
             assumptions.append("dF_pot/dt is the exact rate of F_pot along the motion "
                                "(forward AD of a function of X)")
+        robust = (design.potential is not None and lv.name in design.potential.levels
+                  and design.potential.mode == "robust")
         entry = {"name": f"symbolic-{lv.name}", "assumptions": assumptions,
-                 "claim": f"ṡ_{lv.name} = −K sw(s_{lv.name}), K = {lv_gain(design, index):g}"}
+                 "claim": f"ṡ_{lv.name} = −K sw(s_{lv.name})"
+                          + (" − dF_pot/dt (robust mode: the rate is left to the reaching "
+                             "margin, potential-rate-margin)" if robust else "")
+                          + f", K = {lv_gain(design, index):g}"}
         if robot.zero and part.zero:
             entry["verdict"] = "proved"
         else:
@@ -244,4 +252,7 @@ def _not_covered(design) -> list[str]:
     if design.safety.active:
         out.append("the safety filter leaves the nominal acceleration unchanged (where it "
                    "acts the identity does not hold)")
+    if design.plant_errors:
+        out.append("(this design's simulated plant is off the model by its [simulation.plant] "
+                   "errors, which the identity does not cover)")
     return out
