@@ -68,8 +68,9 @@ def test_typo_in_a_section_name_lists_the_sections(tmp_path, capsys):
     path.write_text(ONE_GROUP + "[simulaton]\nt_final = 1.0\n")
     code, _, err = run(["check", str(path)], capsys)
     one_line_error(code, err, "simulaton: unknown section in the top level (did you mean "
-                              "'simulation'? known sections: formation, gains, potential, robot, "
-                              "safety, simulation, sweep, topology, trajectory, verify")
+                              "'simulation'? known sections: certificate, formation, gains, "
+                              "potential, requirements, robot, safety, simulation, sweep, "
+                              "topology, trajectory, verify")
 
 
 def test_switching_off_a_potential_the_design_does_not_have(capsys):
