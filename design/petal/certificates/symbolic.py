@@ -112,10 +112,27 @@ def robot_residual(plant_ratio: tuple[float, ...] = (1.0,) * 5) -> Outcome:
             elif symbol.name in ("tau_r", "tau_l"):
                 subs[symbol] = torque[0 if symbol.name == "tau_r" else 1]
     # the point p is at the plant's offset from the axle: the constraint is the plant's
-    residual = tuple(sp.simplify(sp.trigsimp(sp.expand(expr.xreplace(subs) - target)))
+    residual = tuple(on_the_circle(expr.xreplace(subs) - target, th)
                      for expr, target in zip(point, (ax, ay), strict=True))
     return Outcome(residual, "; ".join(f"p̈_{xy} − a_{xy} = {sp.sstr(e)}"
                                        for xy, e in zip("xy", residual, strict=True)))
+
+
+def on_the_circle(expr, theta):
+    """``expr`` (rational in sin θ, cos θ and other symbols) simplified exactly: its numerator
+    as a polynomial in S = sin θ, C = cos θ reduced modulo S² + C² − 1 (zero exactly when the
+    expression is identically zero), over its denominator."""
+    import sympy as sp
+
+    S, C = sp.symbols("S C", real=True)
+    back = {S: sp.sin(theta), C: sp.cos(theta)}
+    numerator, denominator = sp.fraction(sp.together(expr))
+    numerator = sp.expand(sp.expand(numerator).xreplace({sp.sin(theta): S,
+                                                          sp.cos(theta): C}))
+    reduced = sp.expand(sp.rem(numerator, S**2 + C**2 - 1, S))
+    if reduced == 0:
+        return sp.Integer(0)
+    return sp.factor(reduced.xreplace(back)) / sp.factor(denominator)
 
 
 def transform_residual(design) -> float:
