@@ -193,16 +193,13 @@ def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float |
             "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
             "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
             "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
-        history = []
-        while not ev.done and not es.stop() and not _stalled(history):
+        while not ev.done and not es.stop():
             points = np.array(es.ask())
             out = ev.batch(points)
             if len(out) < len(points):
                 return
             es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
-            history.append(min(e.value for e in ev.evaluations))
-        # a plateau: search wider from the least robust run (IPOP-CMA-ES widens its
-        # population; here the step doubles, up to half the box)
+        # it stopped (its steps fell below tolx): search wider from the least robust run
         step = min(2 * step, MAX_SIGMA)
 
 
@@ -241,17 +238,6 @@ WIDE_SIGMA = 0.3
 SCHEDULE = ((0, LOCAL_SIGMA), (1, WIDE_SIGMA))
 
 
-def _stalled(history: list[float]) -> bool:
-    """The least robustness improved by less than :data:`STALL_IMPROVEMENT` of its size over
-    the last :data:`STALL_GENERATIONS` generations."""
-    if len(history) <= STALL_GENERATIONS:
-        return False
-    old, new = history[-STALL_GENERATIONS - 1], history[-1]
-    return old - new <= STALL_IMPROVEMENT * abs(old)
-
-
-STALL_GENERATIONS = 3
-STALL_IMPROVEMENT = 0.01
 MAX_SIGMA = 0.5
 
 
