@@ -138,6 +138,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _cmd_verify(args: argparse.Namespace) -> int:
     from .sweeps.replay import replay_run
+    from .verdicts import verify_command
     from .verification import check_names, verify
 
     design = load_with_overrides(args.design, args.set)
@@ -148,7 +149,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     report = verify(design, backend=args.backend, progress=not args.quiet, t_final=args.t_final,
                     plant_robots=robots, initial=initial, record=bool(args.plot),
                     only_checks=check_names(args.only_checks, "--only-checks"),
-                    skip_checks=check_names(",".join(args.skip_check) or None, "--skip-check"))
+                    skip_checks=check_names(",".join(args.skip_check) or None, "--skip-check"),
+                    replay=verify_command(args))
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -299,6 +301,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_crosscheck_parser(sub, load_with_overrides)
     add_sweep_parser(sub)
+    from .falsification.command import add_parser as add_falsify_parser
+
+    add_falsify_parser(sub)
     p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")

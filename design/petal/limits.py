@@ -41,6 +41,22 @@ n(n−1)/2 pairs as straight-line C, which gcc -O2 optimises in more than linear
 and 5 minutes for the stage alone at 50 robots)."""
 
 
+def check_text(text: object, where: str, kind: str, limit: int, name: str = "MAX_LENGTH"
+               ) -> str:
+    """``text`` if it is a string of at most ``limit`` characters (the limit called
+    ``name``), else a one-line :class:`DesignError` naming ``where`` and ``kind`` (what the
+    string should be, e.g. "a string expression in t")."""
+    from ._escape import short_repr
+    from .errors import DesignError
+
+    if not isinstance(text, str):
+        raise DesignError(f"{where}: expected {kind}, got {short_repr(text)}")
+    if len(text) > limit:
+        raise DesignError(f"{where}: the text is {len(text)} characters long, more than "
+                          f"{name} = {limit}")
+    return text
+
+
 def check_recording(n_robots: int, n_steps: int, record_every: int) -> None:
     """Refuse a run whose recording would exceed :data:`MAX_RECORDED_VALUES` (checked when a
     run starts, since ``--t-final`` may lengthen the design's run)."""

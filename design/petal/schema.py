@@ -217,6 +217,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "the desired centroid at t = 0 (default [40, 40] with a seed)",
                          low=0.0, high=MAX_COORDINATE, open_low=True),
     },
+    "simulation.plant": {
+        **{name: composite("list of numbers, one per robot", None, "relative",
+                           f"the simulated robot's {name} is the model's × (1 + error) (the "
+                           "controller keeps its model; a counterexample of `petal falsify` "
+                           "carries its plant errors here)", low=-0.9, high=0.9)
+           for name in ("mass", "inertia", "offset", "axle", "wheel_radius")},
+    },
     "verify": {
         "settle_tol": positive(0.01, "", "settling when ‖e_k‖∞ ≤ tol·max(1, ‖e_k(0)‖∞) from "
                                "then on", 0.2),
@@ -305,6 +312,25 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "wait states, divides, libm cost more), and the core also senses, "
                              "estimates and communicates", 1.0),
     },
+    "certificate": {
+        **{name: number(0.0, "relative", f"the interval certificate covers a plant {name} "
+                        "within ± this fraction of the model's (docs/verdicts.md)", low=0.0,
+                        high=MAX_UNCERTAINTY)
+           for name in ("mass", "inertia", "offset", "axle", "wheel_radius")},
+        "turn_rate": composite("[lo, hi]", REQUIRED, "rad/s", "turn rates θ̇ the interval "
+                               "certificate covers (every heading is covered: the mismatch is "
+                               "rotation-equivariant, proved)",
+                               low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "speed": composite("[lo, hi]", REQUIRED, "m/s", "forward speeds v it covers",
+                           low=-MAX_COORDINATE, high=MAX_COORDINATE),
+        "acceleration": positive(REQUIRED, "m/s²", "bound on each component of every robot's "
+                                 "commanded acceleration Φ_M⁻¹ G (an assumption the "
+                                 "certificate states)", MAX_GAIN),
+        "margin": positive(0.05, "m/s²", "η: the certificate proves K_k − sup|Δ_k| ≥ η on "
+                           "every level (a zero margin does not close)", MAX_GAIN),
+        "boxes": integer(20_000, "boxes", "branch-and-bound budget: most boxes evaluated",
+                         low=1, high=10_000_000),
+    },
     "sweep": {
         "runs": integer(100, "runs", "number of runs N of `petal sweep` (`--runs` overrides "
                         "it)", low=1, high=1_000_000),
@@ -316,7 +342,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 # Sections that may be left out even though some of their keys are required when present.
-OPTIONAL_SECTIONS = {"potential"}
+OPTIONAL_SECTIONS = {"potential", "certificate"}
 
 # Tables whose keys are names chosen by the user, each mapping to a value of the given form.
 FREE_TABLES = {
@@ -328,6 +354,9 @@ FREE_TABLES = {
                   "`plant.mass`, `plant.inertia`, `plant.offset`, `plant.axle`, "
                   "`plant.wheel_radius` (relative error of the simulated robot, drawn per "
                   "robot; the controller keeps its model)",
+    "requirements": "requirement name -> formula in the temporal logic of docs/verdicts.md, "
+                    "e.g. `separation = \"always[0, 20](min_pair_distance >= 0.45)\"`; "
+                    "robustness in the signal's unit",
     "sweep.require": "check name -> largest allowed failure rate in [0, 1]: `petal sweep` exits "
                      "1 when the upper end of the check's 95 % Wilson interval exceeds it",
 }

@@ -28,7 +28,7 @@ from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from ..topology import build_topology
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
-from .spec import Design, section_table
+from .spec import Design, replace, section_table
 
 
 def load(name_or_path: str | Path) -> Design:
@@ -115,12 +115,43 @@ def from_dict(data: dict) -> Design:
                           "(its layer is K_k·T, one period's reach)")
     verify = sections.verify(data)
     potential = sections.potential(data, topo)
-    return Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
-                  gains=gains, robots=robots, simulation=simulation, verify=verify,
-                  description=description, source=json.loads(json.dumps(data)),
-                  potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
-                  safety=parse_safety(data.get("safety"), robots, torque_limits),
-                  target=sections.target(data), rebuild=from_dict)
+    design = Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
+                    gains=gains, robots=robots, simulation=simulation, verify=verify,
+                    description=description, source=json.loads(json.dumps(data)),
+                    potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
+                    safety=parse_safety(data.get("safety"), robots, torque_limits),
+                    target=sections.target(data), rebuild=from_dict)
+    return _with_verdict_sections(design, data)
+
+
+def _with_verdict_sections(design: Design, data: dict) -> Design:
+    """``[requirements]`` and ``[certificate]``, which are checked against the design."""
+    from ..certificates.spec import parse_certificate
+    from ..requirements.spec import parse_requirements
+
+    requirements = parse_requirements(data.get("requirements"), design)
+    certificate = parse_certificate(data.get("certificate"))
+    plant = _plant_errors(data.get("simulation", {}).get("plant"), design.n_robots)
+    if not requirements and certificate is None and not plant:
+        return design
+    design = replace(design, requirements=requirements, certificate=certificate,
+                     plant_errors=plant)
+    design.simulated_robots()   # a parameter made ≤ 0 or a J ≤ 0 is refused now
+    return design
+
+
+def _plant_errors(table, n: int) -> tuple:
+    """``[simulation.plant]`` as (parameter, per-robot errors) pairs."""
+    if not table:
+        return ()
+    out = []
+    for name in table:
+        where = f"simulation.plant.{name}"
+        errors = values.numbers(table[name], n, where, values.entry(where),
+                                scalar_repeats=False)
+        out.append((name, tuple(float(e) for e in errors)))
+    return tuple(out)
+
 
 
 def load_with_overrides(name: str | Path, overrides: Sequence[str]) -> Design:

@@ -87,6 +87,12 @@ def start_centroid(trajectory: Sequence[expr.Expression]) -> np.ndarray:
     return np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
 
 
+def centroid_at(trajectory: Sequence[expr.Expression], t: np.ndarray) -> np.ndarray:
+    """z_cd(t) at every time of ``t``, as numbers (not through the derivation), (T, 2)."""
+    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape)
+                     for e in trajectory], axis=-1)
+
+
 def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
                    ) -> InitialState:
     """The random start of ``[simulation.initial]`` (seed, box): :meth:`InitialState.random`
@@ -192,6 +198,12 @@ class Design:
     # The loader that built this design (petal.design.loader.from_dict): copies with changed
     # keys are validated exactly as the original.
     rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)
+    # [requirements] (petal.requirements.spec.Requirement), checked against this design
+    requirements: tuple = ()
+    # [certificate] (petal.certificates.spec.CertificateSpec), None without the section
+    certificate: Any = None
+    # [simulation.plant]: (parameter, one relative error per robot) of the simulated robots
+    plant_errors: tuple = ()
 
     @property
     def n_robots(self) -> int:
@@ -219,6 +231,15 @@ class Design:
     def controller(self):
         """``casadi.Function`` controller(t, X, Xdot, theta, thetadot) -> U (docs/concepts.md)."""
         return self.symbolic.controller
+
+    def simulated_robots(self) -> tuple[RobotParams, ...] | None:
+        """``[simulation.plant]``: the simulated robots, each parameter the model's times
+        (1 + its error); None without the section (the plant is the model)."""
+        if not self.plant_errors:
+            return None
+        from ..robot import perturbed_robots
+
+        return perturbed_robots(self.robots, self.plant_errors, "simulation.plant")
 
     def desired_shape(self) -> np.ndarray:
         """Z_d's shape part Φ_M ξ (all levels but the centroid), as a 2(n−1) vector."""

@@ -19,7 +19,6 @@ integer every table tool reads.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -28,6 +27,7 @@ import numpy as np
 
 from ..design import InitialState, start_centroid
 from ..errors import DesignError
+from ..robot import perturbed_robots
 from .config import Grid, SweepSpec
 
 DEFAULT_BOX = (40.0, 40.0)
@@ -61,22 +61,7 @@ class RunInputs:
 
     def plant_robots(self, design) -> tuple:
         """The simulated robots: each nominal :class:`RobotParams` scaled by 1 + error."""
-        errors = dict(self.plant_errors)
-        robots = []
-        for j, robot in enumerate(design.robots):
-            changes = {}
-            for key, per_robot in errors.items():
-                name = key.removeprefix("plant.")
-                scale = 1.0 + per_robot[j]
-                if not scale > 0:
-                    raise DesignError(f"sweep run {self.run}: {key}[{j}] = {per_robot[j]!r} "
-                                      "makes the parameter ≤ 0 (a relative error must be > -1)")
-                changes[name] = getattr(robot, name) * scale
-            perturbed = dataclasses.replace(robot, **changes) if changes else robot
-            if changes and hasattr(perturbed, "validate"):
-                perturbed = perturbed.validate(f"sweep run {self.run}, robot {j}")
-            robots.append(perturbed)
-        return tuple(robots)
+        return perturbed_robots(design.robots, self.plant_errors, f"sweep run {self.run}")
 
     def initial_state(self):
         """The run's :class:`petal.design.InitialState` (p(0), θ(0), v(0) = 0, θ̇(0) = 0)."""

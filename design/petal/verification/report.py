@@ -114,6 +114,11 @@ class Report:
     narrowed: dict | None = None           # checks made informational on the command line
     petal_version: str = ""                # the Petal that verified (set by verify)
     design_sha256: str = ""                # Design.fingerprint() of the design verified
+    # docs/verdicts.md: {name, formula, verdict, robustness, …} per [requirements] entry,
+    # {name, verdict, assumptions, …} per certificate, and the verdict of every check
+    requirements: list[dict] = field(default_factory=list)
+    certificates: list[dict] = field(default_factory=list)
+    verdicts: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)

@@ -38,6 +38,7 @@ from ..simulation.backend import resolve_backend
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
 from ..simulation.progress import Phase
+from ..verdicts import replay_commands
 from .bands import resolution, torque_figures
 from .levels import (
     level_checks,
@@ -62,6 +63,7 @@ from .starts import worst_case
 from .team import deployment_checks, distance_checks, sampled_summary, torque_and_constraint_checks
 from .traction import run_traction, traction_check
 from .uncertainty import uncertain_run
+from .verdict_entries import measured_requirements, recorded_requirements
 from .world import world_frame_checks
 
 
@@ -70,7 +72,8 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
            t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
            initial: InitialState | None = None, record: bool = True,
            only_checks: tuple[str, ...] | None = None,
-           skip_checks: tuple[str, ...] | None = ()) -> Report:
+           skip_checks: tuple[str, ...] | None = (), replay: str = "petal verify DESIGN",
+           certificates: bool = True) -> Report:
     """Simulate ``design`` and run the checks of docs/verification.md (see the module
     docstring) on ``backend``: ``"auto"`` (default: the compiled C runtime where a C compiler
     is found, else CasADi; :func:`petal.simulation.backend.resolve_backend`), ``"c"`` or
@@ -87,15 +90,24 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
     the worst case of each figure (:func:`petal.verification.starts.worst_case`).
 
     ``only_checks`` and ``skip_checks`` narrow the required checks (:func:`.report.narrow`:
-    the others are informational, the safety checks stay required; the report records it)."""
+    the others are informational, the safety checks stay required; the report records it).
+
+    Every check, requirement and certificate gets its verdict class (docs/verdicts.md:
+    ``report.verdicts``, ``report.requirements``, ``report.certificates``); ``replay`` is the
+    command that replays this verification (the failing start's seed is added to it), and
+    ``certificates=False`` leaves the proofs out (a sweep's runs)."""
     backend = resolve_backend(backend)
     if progress and backend == "c":
         for line in cost_warnings(design):
             print(f"petal verify: note: {line}", file=sys.stderr, flush=True)
     count = design.verify.initial_states
+    if plant_robots is None:   # [simulation.plant]: a counterexample's plant errors
+        plant_robots = design.simulated_robots()
     if initial is not None or count == 1:
         report = verify_start(design, backend=backend, progress=progress, t_final=t_final,
                               plant_robots=plant_robots, initial=initial, record=record)
+        seed = (initial or design.simulation.initial)
+        seeds, reports, box = [getattr(seed, "seed", None)], [report], None
     else:
         seeds, states = start_states(design, count)
         reports = []
@@ -105,9 +117,34 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
                 reports.append(verify_start(design, backend=backend, progress=False,
                                             t_final=t_final, plant_robots=plant_robots,
                                             initial=state, record=record))
-        report = worst_case(reports, seeds)
+        report, box = worst_case(reports, seeds), states[0].box
     report.petal_version, report.design_sha256 = __version__, design.fingerprint()
-    return narrow(report, only_checks, tuple(skip_checks or ()))
+    report = narrow(report, only_checks, tuple(skip_checks or ()))
+    return _with_verdicts(design, report, reports, seeds, replay_commands(replay, seeds, box),
+                          certificates, progress)
+
+
+def _with_verdicts(design: Design, report: Report, reports: list[Report], seeds: list,
+                   replays: list[str], certificates: bool, progress: bool) -> Report:
+    """The verdict classes of the report's checks, requirements and certificates; a falsified
+    requirement or certificate fails the report as a failed check does."""
+    from .verdict_entries import check_verdicts, is_falsified, merge_requirements
+
+    report.requirements = merge_requirements([r.requirements for r in reports], seeds,
+                                             replays)
+    if certificates:
+        from ..certificates.report import design_certificates
+
+        with Phase(f"verify {design.name}: certificates (symbolic, interval)", progress):
+            report.certificates = design_certificates(design)
+    report.verdicts = check_verdicts(report.checks, report.starts, seeds, replays)
+    for entry in report.requirements:
+        report.verdicts.append({**entry, "kind": "requirement"})
+    for entry in report.certificates:
+        report.verdicts.append({**entry, "kind": "certificate"})
+    if any(is_falsified(e) for e in report.requirements + report.certificates):
+        report.passed = False
+    return report
 
 
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
@@ -176,6 +213,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         checks += more
         summary.append(uncertainty["summary"])
     summary += require_listed(checks, spec.checks)
+    requirements = recorded_requirements(design, run)
     simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
                   "backend": run.backend, "wall_time": run.wall_time, "samples": len(run.t),
                   "control_period": run.control_period,
@@ -196,7 +234,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         diverged_at=run.diverged_at, separation=separation, run=run,
         drift_torque_peak=shares["drift"], safety=safety,
         min_barrier=None if safety is None else safety["min_barrier"],
-        deadlock=False if safety is None else safety["deadlock"])
+        deadlock=False if safety is None else safety["deadlock"], requirements=requirements)
 
 
 def _measured(design: Design, progress: bool, t_final: float | None,
@@ -224,4 +262,6 @@ def _measured(design: Design, progress: bool, t_final: float | None,
                                     design.verify.reaching_slack, initial)
     with Phase(f"verify {design.name}: figures and checks of the measured run, eigenvalues",
                progress):
-        return measured_report(design, m, wall, uncertainty)
+        report = measured_report(design, m, wall, uncertainty)
+    report.requirements = measured_requirements(design, m)
+    return report

@@ -1,0 +1,294 @@
+"""``petal falsify``: search the declared uncertainty for a run that violates a requirement
+(docs/verdicts.md, "Falsification").
+
+The search minimises the robustness ρ (:func:`.evaluate.objective`) over the unit cube of
+:mod:`.space`. Every method starts with a **random start**, a sixth of the budget (at least 8
+points) uniform in the cube, as one batch. Then, by ``method``:
+
+* ``"portfolio"`` (the default): two CMA-ES searches (``cma``, Hansen's covariance matrix
+  adaptation) from the random start's least robust run, one generation of 8 runs each in turn
+  (two batches of four lanes): a *local* one, first step 0.02 of the box, and a *wide* one,
+  0.3; a search that stops restarts from the least robust run either has found;
+* ``"cma"``: the local CMA-ES alone, first step 0.05;
+* ``"de"``: SciPy's differential evolution, its population the best of the random start;
+* ``"random"``: uniform random search of the same budget (the benchmark's baseline).
+
+Why CMA-ES, and why two. CMA-ES adapts its step size: a near miss (two robots passing within
+millimetres in a box of metres) needs the search to narrow by four orders of magnitude, which
+it does geometrically and differential evolution, whose steps are differences of its
+population, does slowly. It takes a given mean (the random start's best), asks for a whole
+generation at once (the lanes and the workers want batches; dual annealing's local searches
+are sequential), works in the bounded cube and needs no gradient, which a min/max robustness
+does not have; it is the optimiser of the falsification tools (S-TaLiRo, Breach). But a
+failure without a slope to follow (a divergence that only some starts reach, behind a flat
+robustness) is found only by sampling broadly, which a narrowing search stops doing; the wide
+search keeps doing it. ``scripts/falsify_benchmark.py`` compares the methods.
+
+The search stops at the first run with ρ < 0 (a counterexample; the number of simulations to
+it is the falsification competition's figure) or when the budget of simulations is spent.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import DesignError
+from ..requirements.spec import select
+from ..sweeps.sampling import RunInputs
+from .evaluate import objective, robustness_of_runs
+from .space import SearchSpace, search_space
+
+MIN_START = 8
+METHODS = ("portfolio", "hybrid", "cma", "de", "random")
+START_SHARE = 6      # the random start is 1/START_SHARE of the budget (at least MIN_START)
+MAX_POPULATION = 24  # differential evolution's population: at most this, and 2 D
+SIGMA0 = 0.05        # CMA-ES: the first step, in cube units (the box's width is 1)
+POPULATION = 8       # CMA-ES: runs per generation (two batches of lanes)
+
+
+@dataclass
+class Evaluation:
+    """One simulated run: its cube point, inputs, each requirement's ρ and the objective."""
+
+    u: np.ndarray
+    inputs: RunInputs
+    values: dict
+    value: float
+
+
+@dataclass
+class FalsifyResult:
+    """The search's outcome: ``best`` the least robust run, ``simulations`` run,
+    ``first_counterexample`` the number of simulations up to and including the first run with
+    ρ < 0 (None: none found), ``wall_time`` [s]."""
+
+    design: object
+    requirements: tuple[str, ...]
+    best: Evaluation
+    simulations: int
+    first_counterexample: int | None
+    wall_time: float
+    method: str
+    history: list[float] = field(default_factory=list)
+
+    @property
+    def falsified(self) -> bool:
+        return self.first_counterexample is not None
+
+
+class _Evaluator:
+    """Evaluates batches of cube points (in this process, on a process pool or on Dask),
+    keeps every evaluation and stops the search at the first counterexample or the budget."""
+
+    def __init__(self, design, names, space: SearchSpace, budget: int, pool, progress: bool):
+        self.design, self.names, self.space, self.budget = design, names, space, budget
+        self.pool, self.progress = pool, progress
+        self.evaluations: list[Evaluation] = []
+        self.seen: dict[bytes, float] = {}
+        self.first: int | None = None
+        self.started = time.perf_counter()
+
+    @property
+    def left(self) -> int:
+        return self.budget - len(self.evaluations)
+
+    def batch(self, points: np.ndarray) -> np.ndarray:
+        """The objective at ``points`` (rows); a point evaluated before is not simulated
+        again, and points past the budget are not evaluated (the result is shorter)."""
+        points = np.atleast_2d(points)
+        new = [k for k, u in enumerate(points) if u.tobytes() not in self.seen]
+        new = new[:max(self.left, 0)]
+        base = len(self.evaluations)
+        runs = [self.space.decode(points[k], base + j) for j, k in enumerate(new)]
+        values = (self.pool.evaluate(runs) if self.pool else robustness_of_runs(
+            self.design, self.names, runs)) if runs else []
+        for k, r, v in zip(new, runs, values, strict=True):
+            e = Evaluation(np.array(points[k]), r, v, objective(v))
+            self.evaluations.append(e)
+            self.seen[points[k].tobytes()] = e.value
+            if self.first is None and e.value < 0:
+                self.first = len(self.evaluations)
+        out = []
+        for u in points:
+            if u.tobytes() not in self.seen:
+                break
+            out.append(self.seen[u.tobytes()])
+        if self.progress:
+            best = min(e.value for e in self.evaluations)
+            print(f"falsify {self.design.name}: {len(self.evaluations)} of {self.budget} "
+                  f"simulations, least robustness {best:.6g}"
+                  + (f", counterexample at simulation {self.first}" if self.first else "")
+                  + f" ({time.perf_counter() - self.started:.1f} s)", file=sys.stderr)
+        return np.array(out)
+
+    @property
+    def done(self) -> bool:
+        return self.first is not None or self.left <= 0
+
+
+class _Stop(Exception):
+    pass
+
+
+def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: int = 0,
+            workers: int = 1, dask: str | None = None, method: str = "portfolio",
+            progress: bool = False) -> FalsifyResult:
+    """Search ``design``'s declared uncertainty for a run violating ``requirement`` (default:
+    any of its requirements) within ``budget`` simulations; ``seed`` seeds the random start and
+    the optimiser. ``method``: ``"portfolio"``, ``"cma"``, ``"de"``, ``"hybrid"`` (differential
+    evolution, then the local CMA-ES) or ``"random"`` (module docstring)."""
+    if not design.requirements:
+        raise DesignError(f"{design.name}: no [requirements] to falsify")
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
+        raise DesignError(f"--budget: expected an integer ≥ 1, got {budget!r}")
+    if method not in METHODS:
+        raise DesignError(f"falsify: method {method!r} is not one of {', '.join(METHODS)}")
+    chosen = select(design.requirements, requirement)
+    monitored = [r for r in chosen if r.horizon is None
+                 or r.horizon <= design.simulation.t_final * (1 + 1e-12)]
+    if not monitored:
+        raise DesignError(f"requirements.{chosen[0].name}: its horizon {chosen[0].horizon:g} s "
+                          f"is longer than the run ({design.simulation.t_final:g} s)")
+    names = tuple(r.name for r in chosen)
+    space = search_space(design)
+    rng = np.random.default_rng(seed)
+    from .workers import make_pool
+
+    with make_pool(design, names, workers, dask) as pool:
+        ev = _Evaluator(design, names, space, budget, pool, progress)
+        if method == "random":
+            while not ev.done:
+                ev.batch(rng.random((min(ev.left, max(8, 4 * (workers or 1))),
+                                     space.dimension)))
+        elif method == "cma":
+            _cma_es(ev, space, rng, budget)
+        elif method == "de":
+            _differential_evolution(ev, space, rng, budget)
+        elif method == "portfolio":
+            _portfolio(ev, space, rng, budget)
+        else:
+            _hybrid(ev, space, rng, budget)
+    best = min(ev.evaluations, key=lambda e: e.value)
+    return FalsifyResult(design, names, best, len(ev.evaluations), ev.first,
+                         time.perf_counter() - ev.started, method,
+                         [e.value for e in ev.evaluations])
+
+
+def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float | None = None,
+            start: bool = True) -> None:
+    import cma
+
+    if start:
+        ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
+                             space.dimension)))
+    step = SIGMA0 if sigma is None else sigma
+    while not ev.done:
+        best = min(ev.evaluations, key=lambda e: e.value).u
+        es = cma.CMAEvolutionStrategy(best, step, {
+            "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
+            "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
+            "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+        while not ev.done and not es.stop():
+            points = np.array(es.ask())
+            out = ev.batch(points)
+            if len(out) < len(points):
+                return
+            es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+        # it stopped (its steps fell below tolx): search wider from the least robust run
+        step = min(2 * step, MAX_SIGMA)
+
+
+def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    """Random start, then two CMA-ES searches from its least robust run, one generation each
+    in turn: a local one (first step :data:`LOCAL_SIGMA`: a near miss narrows geometrically)
+    and a wide one (:data:`WIDE_SIGMA`: a failure without a slope to follow, such as a
+    divergence, needs the box sampled broadly). Each moves to the least robust run found by
+    either when it restarts."""
+    import cma
+
+    ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
+                         space.dimension)))
+    searches = [None, None]
+    while not ev.done:
+        for k, step in SCHEDULE:
+            if ev.done:
+                return
+            es = searches[k]
+            if es is None or es.stop():
+                best = min(ev.evaluations, key=lambda e: e.value).u
+                es = searches[k] = cma.CMAEvolutionStrategy(best, step, {
+                    "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
+                    "verbose": -9, "popsize": POPULATION, "tolx": 1e-12, "tolfun": 0.0,
+                    "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+            points = np.array(es.ask())
+            out = ev.batch(points)
+            if len(out) < len(points):
+                return
+            es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+
+
+LOCAL_SIGMA = 0.02
+WIDE_SIGMA = 0.3
+#: one round of the portfolio: (search, first step), in turn
+SCHEDULE = ((0, LOCAL_SIGMA), (1, WIDE_SIGMA))
+
+
+MAX_SIGMA = 0.5
+
+
+def _hybrid(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    """Random start and differential evolution (global) for :data:`GLOBAL_SHARE` of the
+    budget, then CMA-ES (local, adaptive steps) from the least robust run so far."""
+    _differential_evolution(ev, space, rng, int(budget * GLOBAL_SHARE))
+    if not ev.done:
+        ev.budget = budget
+        _cma_es(ev, space, rng, budget, sigma=REFINE_SIGMA, start=False)
+
+
+GLOBAL_SHARE = 0.6
+REFINE_SIGMA = 0.02
+
+
+def _differential_evolution(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    from scipy.optimize import differential_evolution
+
+    full, ev.budget = ev.budget, min(ev.budget, budget)
+    try:
+        _de(ev, space, rng, budget, differential_evolution)
+    finally:
+        ev.budget = full
+
+
+def _de(ev: _Evaluator, space: SearchSpace, rng, budget: int, differential_evolution) -> None:
+    start = min(budget, max(MIN_START, budget // START_SHARE))
+    first = rng.random((start, space.dimension))
+    values = ev.batch(first)
+    if ev.done:
+        return
+    size = max(5, min(start, 2 * space.dimension, MAX_POPULATION))
+    population = first[np.argsort(values, kind="stable")[:size]]
+
+    def batch(points: np.ndarray) -> np.ndarray:   # (D, S) from SciPy's vectorized call
+        if ev.done:
+            raise _Stop
+        out = ev.batch(points.T)
+        if len(out) < points.shape[1]:   # the budget ended inside the generation
+            out = np.concatenate([out, np.full(points.shape[1] - len(out), math.inf)])
+        if ev.done:
+            raise _Stop
+        return np.where(np.isfinite(out), out, np.where(out < 0, -1e300, 1e300))
+
+    generations = max(1, (budget - start) // size)
+    try:
+        differential_evolution(batch, [(0.0, 1.0)] * space.dimension, init=population,
+                               maxiter=generations, tol=0.0, atol=0.0, polish=False,
+                               updating="deferred", vectorized=True,
+                               seed=int(rng.integers(0, 2**32 - 1)), mutation=(0.5, 1.0),
+                               recombination=0.7)
+    except _Stop:
+        return
