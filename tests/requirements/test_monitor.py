@@ -20,8 +20,11 @@ X, Y = Signal("x"), Signal("y")
 def brute(node, t, values, j) -> float:
     """ρ(node) at sample j, straight from the definition (docs/verdicts.md), sample by
     sample: windows by comparing times, min/max over explicit loops."""
-    if isinstance(node, Atom):
-        return node.constant + sum(c * values[s][j] for s, c in node.terms)
+    if isinstance(node, Atom):   # c0 + c1 s1 + c2 s2 + …, summed left to right as documented
+        value = node.constant
+        for s, c in node.terms:
+            value = value + c * values[s][j]
+        return value
     if isinstance(node, Not):
         return -brute(node.child, t, values, j)
     if isinstance(node, And):

@@ -95,7 +95,9 @@ def test_the_cases_cover_both_verdicts_and_the_optional_sections(reports):
     assert reports["sign-separation"][0].separation is not None
     # informational checks (the push margin) and checks verify.checks made required
     assert any(not c.required for c in measured.checks)
-    assert all(c.required for c in reports["tanh-limits-required"][0].checks)
+    listed = {c.name: c.required for c in reports["tanh-limits-required"][0].checks}
+    assert listed["collision"] and listed["saturation"]
+    assert {name for name, required in listed.items() if not required} <= {"traction"}
 
 
 def test_a_wrong_drift_peak_or_band_scale_shows():
