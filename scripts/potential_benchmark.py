@@ -8,7 +8,7 @@ team size, and prints them with their ratio to the smallest team: flat means O(n
 * pair loop: ``<prefix>_potential_eval`` of :mod:`petal.potential_c` (grid build, radius-r_c
   queries, f and ḟ of every pair within r_c);
 * all pairs: the same pair arithmetic over all n(n−1)/2 pairs, the structure of the CasADi
-  form (``petal.potential.repulsion`` and its ``jtimes`` rate);
+  form (``petal.model.potential.repulsion`` and its ``jtimes`` rate);
 * control call: the generated ``<prefix>_control_eval`` of a design with ``potential.cutoff``
   (pair loop, then the CasADi-emitted law given f, ḟ); its C takes minutes to compile at
   n = 1,000 and is not built beyond (``--control-up-to``). The all-pairs CasADi controller
@@ -37,7 +37,7 @@ import numpy as np
 from petal.codegen import emit_body
 from petal.derive import law_given_potential
 from petal.design import from_dict
-from petal.potential import PotentialSpec
+from petal.model.potential import PotentialSpec
 from petal.potential_c import control_eval_lines, potential_c_source
 from petal.safety.c_source import grid_c_source
 

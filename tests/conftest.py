@@ -37,7 +37,7 @@ def plant_acceleration(design, X, Xdot, theta, thetadot, U):
 
 def make_design(groups, basis=None, seed=0, **sections):
     """A design built in code; ``basis`` random unless given."""
-    from petal.topology import build_topology
+    from petal.model.topology import build_topology
 
     n = build_topology(groups).n_robots
     rng = np.random.default_rng(seed)

@@ -8,7 +8,7 @@ import pytest
 
 import petal
 from petal.lifted_plant import lifted_for, lifted_plant
-from petal.plant import build_plant
+from petal.model.plant import build_plant
 from petal.simulation import measuring_library, streamed
 
 

@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from petal.potential import PotentialSpec, repulsion, repulsion_numpy
+from petal.model.potential import PotentialSpec, repulsion, repulsion_numpy
 from petal.potential_c import potential_c_source
 from petal.safety import grid_c_source
 

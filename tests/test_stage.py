@@ -5,7 +5,7 @@ import numpy as np
 
 import petal
 from petal.host import build
-from petal.plant import build_plant
+from petal.model.plant import build_plant
 from petal.simulation.closed_loop import rk4_step
 from petal.stage import has_stage, stage_function, stage_source
 

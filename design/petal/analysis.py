@@ -27,10 +27,10 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from . import robot as rb
 from .derive import potential_terms, sliding_mode_level
 from .design import Design
-from .plant import build_plant
+from .model import robot as rb
+from .model.plant import build_plant
 from .simulation import initial_state  # noqa: F401  (x0 for closed_loop_system)
 
 if TYPE_CHECKING:
@@ -259,7 +259,7 @@ def closed_loop_system(design: Design, plant_robots=None, state: str | None = No
                        name: str | None = None) -> control.NonlinearIOSystem:
     """The closed loop of eq. (1) under the derived controller as a python-control system.
 
-    State: the plant state x of ``simulation.state`` (see :mod:`petal.plant`); input: a torque
+    State: the plant state x of ``simulation.state`` (see :mod:`petal.model.plant`); input: a torque
     disturbance d added to U (2n, ``d[i]``); outputs: positions X (2n) and torques U (2n).
     Simulate with ``control.input_output_response(sys, T, 0, x0)``; ``x0`` from
     :func:`initial_state`.

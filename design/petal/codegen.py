@@ -28,7 +28,7 @@ from .c_contract import header_lines as contract_lines
 from .c_folder import CodeInfo, folder_files
 from .design import Design
 from .errors import DesignError
-from .plant import Plant, build_plant
+from .model.plant import Plant, build_plant
 
 PRECISIONS = ("double", "float")
 ERR_NONFINITE = 1          # an input is NaN or infinite (as PETAL_ERR_NONFINITE)

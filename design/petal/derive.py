@@ -12,7 +12,7 @@ and every level k (intra, inter, …, centroid) gets the same law, with its own 
     U   = B⁻¹ Φ_M⁻¹ F
 
 so that ṡ_k = −(δ_k/ε_k) sgn(s_k). With the collision-avoidance potential (paper §III with
-the signs of docs/errata.md item 3, :mod:`petal.potential`) a level's surface is
+the signs of docs/errata.md item 3, :mod:`petal.model.potential`) a level's surface is
 s_k = λ_k e_k + ė_k − F_pot,k and F_k gains
 + dF_pot,k/dt (AD, ``mode = "exact"``). ε_k is the product of the ε's from the root down to the
 level (ε_c = 1; the paper's eq. 12 omits it). P Ż + R is evaluated as Φ_M (A Ẋ + C) (factored,
@@ -29,8 +29,8 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from . import potential as pot
-from . import robot as rb
+from .model import potential as pot
+from .model import robot as rb
 
 if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
     from .design import Design, LevelGains
@@ -258,7 +258,7 @@ def law_given_potential(design: Design) -> ca.Function | None:
     (t, X, Xdot, theta, thetadot, f, fdot) -> U, the law with F_pot = mask·Φ_M f and
     dF_pot/dt = mask·Φ_M ḟ for a given repulsion f and rate ḟ (2n each, robot order), which
     the C computes by its grid pair loop within r_c (:mod:`petal.potential_c`); with
-    f = :func:`petal.potential.repulsion` and ḟ its ``jtimes`` rate it is ``controller``. In
+    f = :func:`petal.model.potential.repulsion` and ḟ its ``jtimes`` rate it is ``controller``. In
     the robust mode there is no fdot input. With ``[safety] method = "cbf"`` the output is
     a_nom = Φ_M⁻¹ G, the filter's nominal (:mod:`petal.safety.loop`). Built without the
     O(n²) all-pairs expressions, so large teams stay cheap to generate.

@@ -32,7 +32,7 @@ from .codegen import CodegenOptions, GeneratedCode, generate
 from .design import Design
 from .errors import BuildError, ToolchainError
 from .lifted_plant import lifted_for
-from .plant import Plant, build_plant
+from .model.plant import Plant, build_plant
 from .runtime_files import RUNTIME_SOURCES, runtime_dir
 from .stage import stage_source
 

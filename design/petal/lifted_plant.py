@@ -1,7 +1,7 @@
 """The plant with its constants as runtime inputs: one compiled plant for every set of robot
 parameters (a model-mismatch sweep, ``plant.*`` varied, compiles nothing per run).
 
-The plant's ``output`` and ``rhs`` (:mod:`petal.plant`) are CasADi graphs in which the robot
+The plant's ``output`` and ``rhs`` (:mod:`petal.model.plant`) are CasADi graphs in which the robot
 parameters m, I, d, R, r have been folded into constants. :func:`lift_constants` rebuilds such
 a graph with every *use* of a constant replaced by an input q_k; the graph is otherwise the
 same instruction for instruction, so evaluating it at q = the constants is the same IEEE
@@ -12,7 +12,7 @@ Two parameter sets give the same lifted graph when folding built the same struct
 away, e.g. x·1 → x); :func:`constants_for` checks this instruction by instruction and returns
 None when it fails, and the caller then compiles that plant as before.
 
-The lifted :class:`~petal.plant.Plant` integrates the augmented state x̃ = [x, q, c, d]: the
+The lifted :class:`~petal.model.plant.Plant` integrates the augmented state x̃ = [x, q, c, d]: the
 plant state x, the constants q, each robot's two traction scales c (for the measuring probe's
 traction ratios, :mod:`petal.verification.traction`) and the robots' offsets d (for its
 constraint residual), with q̇ = 0, ċ = 0 and ḋ = 0. RK4 keeps a state whose derivative is
@@ -29,8 +29,8 @@ from functools import cache
 
 import casadi as ca
 
-from .plant import Plant, build_plant
-from .robot import RobotParams
+from .model.plant import Plant, build_plant
+from .model.robot import RobotParams
 
 
 def lift_constants(f: ca.Function) -> tuple[ca.Function, tuple[float, ...]]:

@@ -227,7 +227,7 @@ def drawable(run: SimulationResult) -> SimulationResult:
 def write_all(run: SimulationResult, folder: str | Path, progress: bool = False) -> list[Path]:
     """Save every figure as PNG in ``folder`` (``progress``: a line per figure on stderr);
     returns the paths."""
-    from .simulation.progress import Phase
+    from .progress import Phase
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

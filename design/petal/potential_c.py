@@ -1,7 +1,7 @@
 """The generated C of the collision-avoidance potential with a cut-off: a grid pair loop.
 
 Without ``potential.cutoff`` the potential stays inside the CasADi controller (all n(n−1)/2
-pairs, O(n²) code). With it every pair beyond r_c is an exact zero (:mod:`petal.potential`),
+pairs, O(n²) code). With it every pair beyond r_c is an exact zero (:mod:`petal.model.potential`),
 so the generated ``<prefix>_control_eval`` computes the repulsion f and its rate ḟ by a
 hand-written, heap-free loop over the uniform grid's radius-r_c neighbours
 (:func:`petal.safety.c_source.grid_c_source`, O(n·k) per step) and hands them to the CasADi
@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import casadi as ca
 
 from .derive import law_given_potential
-from .potential import PotentialSpec
+from .model.potential import PotentialSpec
 from .safety.c_source import c_literal, grid_c_source
 
 if TYPE_CHECKING:

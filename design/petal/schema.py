@@ -183,7 +183,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "dt": positive(1e-4, "s", "fixed RK4 step (at most t_final)"),
         "record_every": integer(1, "steps", "keep every k-th step in the result (at most the "
                                 "run's steps)", low=1),
-        "state": choice("constraint-exact", "integrated state (see petal.plant)",
+        "state": choice("constraint-exact", "integrated state (see petal.model.plant)",
                         "constraint-exact", "wheel-axis", "six-state"),
         "control_period": number(0.0, "s", "T: 0 evaluates the controller at every RK4 stage "
                                  "(continuous); T > 0 samples it every T and holds its torque "

@@ -24,7 +24,7 @@ import casadi as ca
 
 from .codegen import emit_body
 from .design import Design
-from .plant import Plant
+from .model.plant import Plant
 
 
 def has_stage(design: Design) -> bool:

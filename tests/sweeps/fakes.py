@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from petal.errors import DesignError
-from petal.robot import RobotParams
+from petal.model.robot import RobotParams
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import subprocess
 from petal.codegen import CodegenOptions, generate
 from petal.host import WARNINGS, host_sources, runtime_dir
 from petal.lanes import lanes_source
-from petal.plant import build_plant
+from petal.model.plant import build_plant
 from petal.simulation.measuring_library import SIMD_FLAGS, probe_function, probe_source
 from petal.stage import stage_function
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.robot import STANDARD_GRAVITY
+from petal.model.robot import STANDARD_GRAVITY
 from petal.simulation import simulate
 from petal.simulation.streamed import measure_run
 from petal.verification import verify

@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-import petal.cbt as cbt
 import petal.derive
+import petal.model.cbt as cbt
 from petal.cli import main
 from petal.errors import DesignError
 from petal.verification import verify

@@ -6,8 +6,8 @@ where the bound fails as a counterexample candidate.
 With the plant off the controller's model, each component of level k obeys
 ṡ_k,i = −K_k sw(s_k,i) + Δ_k,i, Δ = Φ_M δ (docs/verification.md, "With
 [verify.uncertainty]"), where δ_j = p̈_j − a_j is robot j's acceleration error: its plant
-(eq. 1 with the plant's parameters, :func:`petal.robot.point_acceleration`) driven by the
-law's torque map for its commanded acceleration a_j (:func:`petal.robot.input_matrix_inverse`
+(eq. 1 with the plant's parameters, :func:`petal.model.robot.point_acceleration`) driven by the
+law's torque map for its commanded acceleration a_j (:func:`petal.model.robot.input_matrix_inverse`
 of the model; :func:`mismatch_function`). δ_j depends on robot j's parameters and state only:
 
     sup|Δ_k,i| ≤ Σ_j |Φ_M,ij| · D_j,   D_j = sup over robot j's box of ‖δ_j‖₂,
@@ -42,7 +42,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from .. import robot as rb
+from ..model import robot as rb
 from .spec import PARAMETERS, CertificateSpec
 from .sx_walk import evaluate, sympy_ops
 

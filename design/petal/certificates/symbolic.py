@@ -6,9 +6,9 @@ The proof has three parts, each read from the expressions Petal builds the contr
 
 1. **The robot** (for symbolic m, I, d, R, r, heading θ, forward speed v, turn rate ω and a
    commanded acceleration a): the torque map of the law, u = B(θ)⁻¹ (a − A(θ, θ̇) ṗ − C(θ, θ̇))
-   (:func:`petal.robot.input_matrix_inverse`, :func:`petal.robot.drift_acceleration`), put
-   into the robot derived independently from its Lagrangian (:mod:`petal.lagrangian`), gives
-   p̈ − a ≡ 0. With ṗ = v[cθ, sθ] + d ω[−sθ, cθ] the state is on the rolling constraint.
+   (:func:`petal.model.robot.input_matrix_inverse`, :func:`petal.model.robot.drift_acceleration`),
+   put into the robot derived independently from its Lagrangian (:mod:`petal.model.lagrangian`),
+   gives p̈ − a ≡ 0. With ṗ = v[cθ, sθ] + d ω[−sθ, cθ] the state is on the rolling constraint.
 2. **The transform**: Z̈ = Φ_M p̈ = Φ_M Φ_M⁻¹ G = G (the CBT's inverse; in floating point its
    residual max|Φ_M Φ_M⁻¹ − I| is measured and stated as an assumption).
 3. **Each level** k: with s_k = λ_k e_k + ė_k − F_pot,k and G_k as
@@ -33,8 +33,8 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from .. import robot as rb
 from ..derive import sliding_mode_level
+from ..model import robot as rb
 from .sx_walk import evaluate, sympy_ops
 
 MAX_ROBOTS = 300
@@ -76,7 +76,7 @@ def robot_residual(plant_ratio: tuple[float, ...] = (1.0,) * 5) -> Outcome:
     model), simplified."""
     import sympy as sp
 
-    from ..lagrangian import acceleration_model
+    from ..model.lagrangian import acceleration_model
 
     model, params = _symbolic_robot()
     theta, v, omega = ca.SX.sym("theta"), ca.SX.sym("v"), ca.SX.sym("omega")

@@ -20,12 +20,12 @@ import numpy as np
 
 from .. import expr
 from .._escape import check_design_name, one_line, short_repr
-from ..cbt import build_cbt
 from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
+from ..model.cbt import build_cbt
+from ..model.topology import build_topology
 from ..safety.spec import parse_safety
 from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
-from ..topology import build_topology
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
 from .spec import Design, replace, section_table

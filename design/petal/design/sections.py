@@ -15,10 +15,10 @@ import numpy as np
 from .._escape import one_line, short_repr
 from ..errors import DesignError
 from ..limits import MAX_STEPS
-from ..potential import PotentialSpec
-from ..robot import RobotParams
+from ..model.potential import PotentialSpec
+from ..model.robot import RobotParams
+from ..model.topology import Topology
 from ..schema import SCHEMA
-from ..topology import Topology
 from . import values
 from .spec import (
     Gains,

@@ -21,12 +21,12 @@ import numpy as np
 
 from .. import expr
 from .._io import atomic_write_text
-from ..cbt import CBT
 from ..errors import DesignError
-from ..potential import PotentialSpec
-from ..robot import RobotParams
+from ..model.cbt import CBT
+from ..model.potential import PotentialSpec
+from ..model.robot import RobotParams
+from ..model.topology import Topology
 from ..safety.spec import NO_SAFETY, SafetySettings
-from ..topology import Topology
 from .html import design_html
 from .summary import text_summary
 from .toml_writer import to_toml
@@ -176,7 +176,7 @@ class Design:
 
     ``basis`` is the paper's ξ, shape (n, 2); ``trajectory`` the two expressions of z_cd(t);
     ``robots`` one :class:`RobotParams` per robot, in robot order; ``potential`` the
-    collision-avoidance term (:mod:`petal.potential`), None when off.
+    collision-avoidance term (:mod:`petal.model.potential`), None when off.
     """
 
     name: str
@@ -237,7 +237,7 @@ class Design:
         (1 + its error); None without the section (the plant is the model)."""
         if not self.plant_errors:
             return None
-        from ..robot import perturbed_robots
+        from ..model.robot import perturbed_robots
 
         return perturbed_robots(self.robots, self.plant_errors, "simulation.plant")
 

@@ -35,10 +35,10 @@ from .._escape import one_line
 from ..design import Design, InitialState, period_steps
 from ..errors import DesignError
 from ..limits import check_recording
-from ..robot import RobotParams
+from ..model.robot import RobotParams
+from ..progress import Phase, Progress
 from ..simulation.closed_loop import step_count
 from ..simulation.initial import default_initial
-from ..simulation.progress import Phase, Progress
 from ..simulation.result import DIVERGENCE_LIMIT, FIELDS, SimulationResult
 from ..simulation.sampled import noise_table, sampled_result
 from .dependency import mujoco_module

@@ -6,7 +6,7 @@ ElementTree's escaping):
 
 * a chassis body with a free joint, its origin at the axle midpoint q = p − d[cθ, sθ] at the
   wheels' height r. Eq. (1)'s robot has its centre of mass on the axle midpoint
-  (:mod:`petal.lagrangian`); the chassis's sits there in the plane, at the height of the wheel
+  (:mod:`petal.model.lagrangian`); the chassis's sits there in the plane, at the height of the wheel
   contacts (z = 0), where the traction forces act: then traction tilts nothing, the loads stay
   m g/2 per wheel (:mod:`petal.verification.traction`) and the chassis hangs below its axle,
   stable without the casters. Mass and yaw inertia are what is left of m and J = I − m d² once
@@ -29,7 +29,7 @@ ElementTree's escaping):
   wheel hinge, gear 1, with ``ctrlrange`` ±``robot.max_torque`` when the design has one.
 
 The floor is a plane with friction ``robot.friction`` (the team's least); gravity
-:data:`petal.robot.STANDARD_GRAVITY`; the step ``simulation.dt``; elliptic friction cones
+:data:`petal.model.robot.STANDARD_GRAVITY`; the step ``simulation.dt``; elliptic friction cones
 (the friction circle of the traction check); contacts as stiff as the step allows (time
 constant 2 dt, MuJoCo's smallest stable one: a softer contact sinks the wheel and shortens
 its rolling radius, 0.2 % at MuJoCo's default). Numbers are written with :func:`repr` of a
@@ -48,7 +48,7 @@ import numpy as np
 from .._escape import one_line, short_repr
 from ..design import Design, InitialState
 from ..errors import DesignError
-from ..robot import STANDARD_GRAVITY, RobotParams
+from ..model.robot import STANDARD_GRAVITY, RobotParams
 
 WHEEL_MASS_FRACTION = 0.01
 """Each wheel's share of m (at most; less where the yaw inertia J would not keep 90 %)."""
@@ -64,7 +64,8 @@ CONTACT_TIME_CONSTANT = 2.0
 
 @dataclass(frozen=True)
 class RobotBody:
-    """The engine's bodies of one robot, from its :class:`~petal.robot.RobotParams` (SI units).
+    """The engine's bodies of one robot, from its :class:`~petal.model.robot.RobotParams` (SI
+    units).
 
     Wheels: mass ``wheel_mass`` m_w, inertia ``wheel_spin`` I_s = m_w r²/2 about the axle (a
     solid disc) and ``wheel_tilt`` = 0.3 m_w r² about its diameters (a disc of some width). A

@@ -147,7 +147,7 @@ def recorded_signals(design, run, wanted) -> dict[Signal, np.ndarray]:
     """The values of the :class:`Resolved` signals ``wanted`` at every sample of the recorded
     ``run`` (:class:`petal.simulation.SimulationResult`), with numpy."""
     from ..design.spec import centroid_at
-    from ..plant import applied_torque
+    from ..model.plant import applied_torque
 
     levels = [lv for lv in design.topology.levels if lv.size]
     out = {}

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 
-from ..robot import drift_acceleration, input_matrix_inverse
+from ..model.robot import drift_acceleration, input_matrix_inverse
 from .barrier import SafetySpec
 from .casadi_filter import filter_function
 

@@ -41,7 +41,7 @@ from ..errors import DesignError
 from .barrier import SafetySpec, default_max_acceleration
 
 if TYPE_CHECKING:
-    from ..robot import RobotParams
+    from ..model.robot import RobotParams
 
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
@@ -102,7 +102,7 @@ def default_acceleration(robots: Sequence[RobotParams],
 def parse_safety(table: Any, robots: Sequence[RobotParams],
                  torque_limits: Sequence[float | None]) -> SafetySettings:
     """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
-    ``robots`` are the design's :class:`~petal.robot.RobotParams`, ``torque_limits`` its
+    ``robots`` are the design's :class:`~petal.model.robot.RobotParams`, ``torque_limits`` its
     ``robot.max_torque`` per robot (() when none)."""
     if table is None:
         return NO_SAFETY

@@ -5,13 +5,11 @@ sampled-data (zero-order hold, torque limits, sensing), on the CasADi or the com
 - :mod:`.sampled` — the sampled-data loop a firmware runs
 - :mod:`.result` — :class:`SimulationResult`, the sliding surfaces along a run, divergence
 - :mod:`.initial` — the initial state of a run
-- :mod:`.progress` — progress lines on stderr
+- :mod:`.backend` — which backend ``"auto"`` runs
 """
 
 from .closed_loop import rk4_step, simulate
 from .initial import default_initial, initial_state
-from .progress import Phase, Progress
 from .result import SimulationResult
 
-__all__ = ["Phase", "Progress", "SimulationResult", "default_initial", "initial_state",
-           "rk4_step", "simulate"]
+__all__ = ["SimulationResult", "default_initial", "initial_state", "rk4_step", "simulate"]

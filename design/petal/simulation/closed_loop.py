@@ -18,10 +18,10 @@ from .._escape import one_line
 from ..design import Design, InitialState
 from ..errors import DesignError
 from ..limits import MAX_STEPS, check_recording
-from ..plant import Plant, build_plant
+from ..model.plant import Plant, build_plant
+from ..progress import Phase, Progress
 from .backend import resolve_backend
 from .initial import default_initial
-from .progress import Phase, Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
 
 CHUNK = 2000

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..design import Design, InitialState, random_initial, start_centroid
 from ..errors import DesignError
-from ..plant import build_plant
+from ..model.plant import build_plant
 
 
 def default_box(design: Design) -> tuple[float, float]:

@@ -25,7 +25,7 @@ from ..host import cached_library, host_sources
 from ..lanes import lanes_source
 from ..lanes import supported as lanes_supported
 from ..lifted_plant import lifted_for
-from ..plant import build_plant, saturate
+from ..model.plant import build_plant, saturate
 from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from ..stage import stage_function
 from ..verification.metrics import level_torques_function

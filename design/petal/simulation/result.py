@@ -9,7 +9,7 @@ import numpy as np
 
 from .._io import atomic_path
 from ..design import Design
-from ..robot import RobotParams
+from ..model.robot import RobotParams
 from ..sx_numpy import evaluate
 
 DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has diverged
@@ -59,7 +59,7 @@ class SimulationResult:
 
     def applied_samples(self) -> np.ndarray:
         """The torques the motors applied at the control samples (saturated at the limits)."""
-        from ..plant import applied_torque
+        from ..model.plant import applied_torque
 
         return applied_torque(self.control_samples()[1], self.torque_limits)
 
@@ -89,7 +89,7 @@ class SimulationResult:
         took 24 s for 200,001 samples of the paper's case and saved a third); ``dtype``
         ``np.float32`` halves it (``t`` and ``dt`` stay double). ``progress`` says the size
         before writing. Returns the file's size in bytes."""
-        from .progress import Phase
+        from ..progress import Phase
 
         arrays = {k: getattr(self, k) for k in ("X", "Xdot", "theta", "thetadot", "U", "e",
                                                   "edot", "s", "x_final")}

@@ -27,8 +27,8 @@ import numpy as np
 from ..design import Design, InitialState, SensingSpec, period_steps
 from ..errors import DesignError
 from ..host import NONFINITE_INPUT, NONFINITE_OUTPUT, build, record_buffers, record_rows
-from ..plant import Plant, build_plant
-from .progress import Progress
+from ..model.plant import Plant, build_plant
+from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
 
 CHUNK_STEPS = 2000

@@ -9,15 +9,7 @@ periods and sensor noise?
 * :func:`wilson_interval`: the interval the rates are reported with.
 """
 
-from .config import (
-    SWEEP_SCHEMA,
-    Choice,
-    Grid,
-    Normal,
-    SweepSpec,
-    Uniform,
-    parse_sweep,
-)
+from .config import SWEEP_SCHEMA, Choice, Grid, Normal, SweepSpec, Uniform, parse_sweep
 from .replay import replay_design, run_inputs
 from .runner import SweepResult, run_sweep
 from .sampling import RunInputs

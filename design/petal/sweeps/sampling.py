@@ -27,7 +27,7 @@ import numpy as np
 
 from ..design import InitialState, start_centroid
 from ..errors import DesignError
-from ..robot import perturbed_robots
+from ..model.robot import perturbed_robots
 from .config import Grid, SweepSpec
 
 DEFAULT_BOX = (40.0, 40.0)

@@ -40,7 +40,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     say(f"{n_states} test states and the controller's operation count")
     vectors = sample_states(design, 0, n_states)
     operations = design.symbolic.n_operations
-    from ..plant import build_plant
+    from ..model.plant import build_plant
 
     plant = build_plant(design.robots, design.simulation.state)
     x0 = np.zeros(plant.n_states)

@@ -14,7 +14,8 @@ TEAM_CHECKS = (
     "collision", "min-distance", "diverged", "saturation", "peak-torque", "constraint-drift",
     "reaching-order", "separation", "world-centroid-tracking", "world-group-centroids",
     "world-shape", "potential-push-margin", "uncertain-min-distance",
-    "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip", "potential-shape")
+    "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip",
+    "potential-shape")
 """Checks of the whole team (one each)."""
 
 LEVEL_CHECKS = (

@@ -33,13 +33,7 @@ import numpy as np
 from ..design import Design
 from ..simulation.streamed import TRACE_FIELDS, Measures
 from .bands import annotate_bands, team_window
-from .levels import (
-    level_checks,
-    level_report,
-    level_summary,
-    reaching_order_check,
-    settled_checks,
-)
+from .levels import level_checks, level_report, level_summary, reaching_order_check, settled_checks
 from .metrics import decay_rate, stays_below
 from .potential_checks import potential_figures
 from .reaching import ReachingLaw, law_kind

@@ -1,7 +1,7 @@
 """Measurements on a recorded run (docs/verification.md): when a signal stays below a limit, the
 sliding-phase decay rate, pair distances and each level's share of the peak torque.
 
-The torque shares use the controller's model B(θ)⁻¹ of :mod:`petal.robot` (what the controller
+The torque shares use the controller's model B(θ)⁻¹ of :mod:`petal.model.robot` (what the controller
 commands), evaluated over every sample with :func:`petal.sx_numpy.evaluate`.
 """
 
@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 
 from ..design import Design
-from ..robot import input_matrix_inverse
+from ..model.robot import input_matrix_inverse
 from ..simulation.result import SimulationResult
 from ..sx_numpy import evaluate
 
@@ -104,7 +104,7 @@ def level_torques_function(design: Design) -> ca.Function:
     B(θ)⁻¹ Φ_M⁻¹ of each level's law alone (its slice of F with the drift compensation taken
     out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
     sum, so a robot spun fast shows its centripetal torque under drift, not under the level
-    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.robot`)."""
+    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`)."""
     n = design.n_robots
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)

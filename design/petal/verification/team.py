@@ -10,13 +10,7 @@ import numpy as np
 
 from ..design import Design
 from ..simulation.result import SimulationResult
-from .metrics import (
-    approach_times,
-    closest_pair,
-    closest_pairs,
-    min_pair_distance,
-    robot_pair,
-)
+from .metrics import approach_times, closest_pair, closest_pairs, min_pair_distance, robot_pair
 from .report import Check, LevelReport
 from .world import collision_check
 

@@ -1,7 +1,7 @@
 """Traction: whether the floor can give each wheel the force the law asks of it (check
 ``traction``, docs/crosscheck.md).
 
-Petal's plant (:mod:`petal.lagrangian`) rolls without slip whatever the torques: the ground
+Petal's plant (:mod:`petal.model.lagrangian`) rolls without slip whatever the torques: the ground
 supplies any force. A real wheel takes at most μ times its normal load. Per wheel w of robot
 i, the ground force the plant needs has two parts:
 
@@ -37,7 +37,7 @@ from .report import Check
 def wheel_ratios(scales: Sequence[Any], torque: Sequence[Any], theta: Any, thetadot: Any,
                  xdot: Any, ydot: Any, ops: ModuleType = np) -> tuple[Any, Any]:
     """(ρ_r, ρ_l) of one robot (module docstring): ρ = √((a τ)² + (b θ̇ v)²) with its
-    :attr:`~petal.robot.RobotParams.traction_scales` (a, b) = (1/(r μ N), m/(2 μ N)), from
+    :attr:`~petal.model.robot.RobotParams.traction_scales` (a, b) = (1/(r μ N), m/(2 μ N)), from
     its applied torques (τ_r, τ_l), heading, turn rate and controlled-point velocity (ẋ, ẏ).
     ``ops`` is ``numpy`` (arrays) or ``casadi`` (SX, the measuring probe's): one formula for
     both roads."""
@@ -61,7 +61,7 @@ def traction_ratios(robots: Sequence, applied: np.ndarray, theta: np.ndarray,
 def run_traction(run) -> np.ndarray:
     """The largest ρ of a recorded run's wheels at each sample (T,): the torque applied at each
     record (held, saturated at the limits) against the true state there."""
-    from ..plant import applied_torque
+    from ..model.plant import applied_torque
 
     rho = traction_ratios(run.plant_robots, applied_torque(run.U, run.torque_limits),
                           run.theta, run.thetadot, run.Xdot)

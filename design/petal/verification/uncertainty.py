@@ -25,8 +25,8 @@ band in the last samples does not count as reaching. A level that does not reach
 long has no sliding phase; its margin is then measured over the whole run.
 
 Ẍ_plant is measured on the run, as each interval's effective acceleration, and Ẍ_model is
-eq. (1) of :mod:`petal.robot` with the controller's parameters and the torque that produced
-Ẍ_plant in the independent plant (:func:`petal.lagrangian.casadi_point_acceleration`, true
+eq. (1) of :mod:`petal.model.robot` with the controller's parameters and the torque that produced
+Ẍ_plant in the independent plant (:func:`petal.model.lagrangian.casadi_point_acceleration`, true
 parameters): any model error counts in Δ, saturation does not (``saturation`` checks it).
 """
 
@@ -37,10 +37,10 @@ import numpy as np
 
 from ..design import Design, InitialState
 from ..errors import DesignError
-from ..lagrangian import PARAMETER_NAMES, casadi_point_acceleration
-from ..robot import RobotParams, centripetal_term, drift_matrix, input_matrix
+from ..model.lagrangian import PARAMETER_NAMES, casadi_point_acceleration
+from ..model.robot import RobotParams, centripetal_term, drift_matrix, input_matrix
+from ..progress import Phase
 from ..simulation.closed_loop import simulate
-from ..simulation.progress import Phase
 from ..simulation.result import SimulationResult
 from ..sx_numpy import evaluate
 from .levels import measure_levels

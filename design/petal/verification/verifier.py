@@ -33,11 +33,11 @@ import numpy as np
 from .._version import __version__
 from ..design import Design, InitialState
 from ..design.summary import cost_warnings
-from ..robot import RobotParams
+from ..model.robot import RobotParams
+from ..progress import Phase
 from ..simulation.backend import resolve_backend
 from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
-from ..simulation.progress import Phase
 from ..verdicts import replay_commands
 from .bands import resolution, torque_figures
 from .levels import (

@@ -39,9 +39,9 @@ import numpy as np
 
 from ..design import Design
 from ..design.spec import centroid_at
-from ..potential import repulsion_numpy
+from ..model.potential import repulsion_numpy
+from ..model.topology import Node
 from ..simulation.result import SimulationResult
-from ..topology import Node
 from .bands import predicted_band
 from .report import Check
 

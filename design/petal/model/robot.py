@@ -18,7 +18,7 @@ from typing import Any
 
 import casadi as ca
 
-from .errors import DesignError
+from ..errors import DesignError
 
 STANDARD_GRAVITY = 9.81
 """g [m/s²]: the wheels' loads (:mod:`petal.verification.traction`) and the MuJoCo plant's

@@ -1,7 +1,7 @@
 """SymPy expressions to and from plain JSON trees, without ``eval``.
 
-The Lagrangian derivation of the robot (:mod:`petal.lagrangian`) takes SymPy about a second and
-a half in every process; its result is kept in the build cache as a tree of the few node kinds
+The Lagrangian derivation of the robot (:mod:`petal.model.lagrangian`) takes SymPy about a second
+and a half in every process; its result is kept in the build cache as a tree of the few node kinds
 it uses (sums, products, powers, sin, cos, integers, rationals, named symbols). The plant's
 CasADi expressions are built from the trees directly (:func:`casadi_from_tree`), node for node
 in the order SymPy held the arguments, so they are the same operations in the same order as

@@ -2,11 +2,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from petal import robot as rb
 from petal.errors import DesignError
-from petal.robot import RobotParams
+from petal.model import robot as rb
+from petal.model.robot import RobotParams
 
-from .conftest import numpy_B
+from ..conftest import numpy_B
 
 
 @pytest.mark.parametrize("theta", np.linspace(-3, 3, 7))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from .._escape import one_line
+from ._escape import one_line
 
 QUIET_LIMIT = 2.5
 """s: in a log (not a terminal) a progress line comes every 10 % or after this long."""

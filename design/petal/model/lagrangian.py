@@ -2,12 +2,12 @@
 
 Why this module exists
 ----------------------
-The controller is built from the model of paper eq. (1) (:mod:`petal.robot`). If verification
+The controller is built from the model of paper eq. (1) (:mod:`petal.model.robot`). If verification
 simulated a plant read from the same matrices, a sign or factor error in A, B or C would cancel
 out and verification would pass a wrong controller. This module derives the robot's equations of
 motion a second, independent way, from the Lagrangian of a rigid body rolling without side slip,
 with SymPy, and hands them to the verification plant as CasADi expressions. It does not import
-:mod:`petal.robot`; the test suite checks that eq. (1) follows from it.
+:mod:`petal.model.robot`; the test suite checks that eq. (1) follows from it.
 
 The derivation (paper notation)
 -------------------------------
@@ -70,7 +70,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from .errors import DesignError, PetalError
+from ..errors import DesignError, PetalError
 from .sympy_store import casadi_from_tree
 
 if TYPE_CHECKING:   # SymPy is imported where it is used: a new process needs only the trees
@@ -202,7 +202,7 @@ STATE_SYMBOLS = ("theta", "theta_dot", "x0_dot", "y0_dot", "tau_r", "tau_l")
 @dataclass(frozen=True)
 class AccelerationModel:
     """What the plant needs of :class:`WheelAxisModel`: ``axis`` (ẍ0, ÿ0, θ̈) and ``point``
-    (p̈) as :mod:`petal.sympy_store` trees over the symbols named in :data:`PARAMETER_SYMBOLS`
+    (p̈) as :mod:`petal.model.sympy_store` trees over the symbols named in :data:`PARAMETER_SYMBOLS`
     and :data:`STATE_SYMBOLS`; CasADi expressions are built from the trees directly (no
     SymPy), SymPy ones on demand."""
 
@@ -225,15 +225,15 @@ class AccelerationModel:
 @cache
 def acceleration_model() -> AccelerationModel:
     """The accelerations of :func:`wheel_axis_model`, read from the build cache when a
-    previous process stored them (:mod:`petal.sympy_store`, keyed by this module's source and
+    previous process stored them (:mod:`petal.model.sympy_store`, keyed by this module's source and
     SymPy's version; the entry's sha256 is checked), else derived and stored. A cache that
     cannot be used (unsafe, read-only, corrupt) only means deriving them here."""
     import hashlib
     import json
     from importlib.metadata import version
 
+    from ..cache import cached_build
     from . import sympy_store
-    from .cache import cached_build
 
     key = hashlib.sha256(b"\0".join([Path(__file__).read_bytes(),
                                       Path(sympy_store.__file__).read_bytes(),

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DesignError
+from ..errors import DesignError
 from .topology import Node, Topology
 
 TRANSFORMS = ("jacobi", "jacobi-paper", "custom")

@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from ._escape import short_repr
-from .errors import DesignError
-from .limits import MAX_ROBOTS, MAX_TREE_DEPTH
+from .._escape import short_repr
+from ..errors import DesignError
+from ..limits import MAX_ROBOTS, MAX_TREE_DEPTH
 
 
 @dataclass(frozen=True)

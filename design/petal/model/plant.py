@@ -21,10 +21,10 @@ wheel in ``rhs``: the motors saturate, the controller does not know.
 ``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
 (CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
 
-The accelerations come from :mod:`petal.lagrangian` (the rigid-body Lagrangian with the rolling
-constraint, SymPy), not from :mod:`petal.robot`'s A, B, C that the controller is derived from:
-the plant verification simulates is derived independently, so a sign or factor error in the
-controller's model of eq. (1) shows up as a failed check instead of cancelling itself.
+The accelerations come from :mod:`petal.model.lagrangian` (the rigid-body Lagrangian with the
+rolling constraint, SymPy), not from :mod:`petal.model.robot`'s A, B, C that the controller is
+derived from: the plant verification simulates is derived independently, so a sign or factor error
+in the controller's model of eq. (1) shows up as a failed check instead of cancelling itself.
 """
 
 from __future__ import annotations
@@ -40,7 +40,8 @@ from .robot import RobotParams
 
 
 def _parameters(p: RobotParams) -> list[float]:
-    """[m, I, d, R, r] of one robot, in the order of :data:`petal.lagrangian.PARAMETER_NAMES`."""
+    """[m, I, d, R, r] of one robot, in the order of
+    :data:`petal.model.lagrangian.PARAMETER_NAMES`."""
     return [float(getattr(p, name)) for name in PARAMETER_NAMES]
 
 
@@ -75,7 +76,7 @@ class Plant:
         return [x[i] for i in self.offset_entries]
 
     def traction_scales(self, x):
-        """Each robot's :attr:`~petal.robot.RobotParams.traction_scales`: numbers, or a lifted
+        """Each robot's :attr:`~petal.model.robot.RobotParams.traction_scales`: numbers, or a lifted
         plant's entries of its state ``x``."""
         if not self.constants:
             return [r.traction_scales for r in self.robots]

@@ -12,9 +12,9 @@ import pytest
 import petal
 from petal.cli import main
 from petal.errors import DesignError
-from petal.potential import PotentialSpec, pair_potential, repulsion, repulsion_numpy
+from petal.model.potential import PotentialSpec, pair_potential, repulsion, repulsion_numpy
 
-from .conftest import make_design
+from ..conftest import make_design
 
 SPECS = [PotentialSpec(b=10.0, c=2.0, cutoff=None, levels=()),
          PotentialSpec(b=3.0, c=5.0, cutoff=4.0, levels=())]

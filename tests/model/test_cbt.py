@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from petal.cbt import build_cbt
 from petal.errors import DesignError
-from petal.topology import build_topology
+from petal.model.cbt import build_cbt
+from petal.model.topology import build_topology
 
-from .conftest import make_design
+from ..conftest import make_design
 
 
 def test_paper_jacobi_vectors(paper):

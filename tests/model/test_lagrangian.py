@@ -1,7 +1,8 @@
-"""petal.lagrangian: the plant derived from physics, checked against eq. (1) (docs/concepts.md).
+"""petal.model.lagrangian: the plant derived from physics, checked against eq. (1)
+(docs/concepts.md).
 
 Eq. (1)'s A, B, C are written here again, independently, in SymPy; the numeric checks compare
-with petal.robot (what the controller uses). Seeded faults show the comparison is not vacuous.
+with petal.model.robot (what the controller uses). Seeded faults show the comparison is not vacuous.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from petal import lagrangian, robot
 from petal.errors import DesignError
-from petal.lagrangian import (
+from petal.model import lagrangian, robot
+from petal.model.lagrangian import (
     PARAMETER_NAMES,
     casadi_dynamics,
     casadi_point_acceleration,
@@ -43,7 +44,7 @@ def random_case(rng):
             rng.normal(0, 5, 2))
 
 
-# --- eq. (1) in SymPy, written from the model statement, not from petal.robot ---------------
+# --- eq. (1) in SymPy, written from the model statement, not from petal.model.robot ---------------
 
 def eq1_sympy(flip_A: bool = False, J_is_I: bool = False):
     """(p̈ of eq. (1), θ̈ of eq. (1)) in the model's symbols, with optional seeded faults."""
@@ -130,7 +131,7 @@ def test_point_constraint_rate_is_zero_numerically(rng):
         assert abs(rate) <= 1e-12 * (abs(d * thdd) + np.abs(pdd).sum() + abs(w) * abs(v) + 1)
 
 
-# --- numerically against petal.robot (what the controller uses) -----------------------------
+# --- numerically against petal.model.robot (what the controller uses) -----------------------------
 
 class _JEqualsI(robot.RobotParams):
     """Seeded fault: J = I instead of I − m d²."""
@@ -141,7 +142,8 @@ class _JEqualsI(robot.RobotParams):
 
 
 def eq1_robot(params, theta, w, pdot, u, flip_A=False, J_is_I=False):
-    """p̈ of eq. (1) from petal.robot, and the magnitude of its terms (for a relative bound)."""
+    """p̈ of eq. (1) from petal.model.robot, and the magnitude of its terms (for a relative
+    bound)."""
     p = (_JEqualsI if J_is_I else robot.RobotParams)(*params)
     A = np.array(robot.drift_matrix(p, theta, w), dtype=float) * (-1 if flip_A else 1)
     terms = (A @ pdot, np.array(robot.input_matrix(p, theta), dtype=float) @ u,

@@ -1,4 +1,5 @@
-"""The plant verification simulates comes from petal.lagrangian, not from petal.robot's A, B, C.
+"""The plant verification simulates comes from petal.model.lagrangian, not from petal.model.robot's
+A, B, C.
 
 With nothing seeded the two agree (eq. (1) follows from the Lagrangian); with a sign flip in
 the controller's drift matrix A, `petal verify` fails on both backends instead of the error
@@ -11,12 +12,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import petal.robot
+import petal.model.robot
 from petal.cli import main
-from petal.plant import build_plant
+from petal.model.plant import build_plant
 
-from .conftest import plant_acceleration, random_state
-from .verification.test_world import two_and_five
+from ..conftest import plant_acceleration, random_state
+from ..verification.test_world import two_and_five
 
 
 @pytest.mark.parametrize("state", ["constraint-exact", "six-state"])
@@ -45,12 +46,12 @@ def test_plant_does_not_read_the_controllers_model(monkeypatch):
     plant = build_plant(design.robots)
     x = np.random.default_rng(1).normal(size=plant.n_states)
     before = np.array(ca.DM(plant.rhs(x, np.ones(2 * design.n_robots))))
-    monkeypatch.setattr(petal.robot, "drift_matrix", lambda *a: -_A(*a))
+    monkeypatch.setattr(petal.model.robot, "drift_matrix", lambda *a: -_A(*a))
     after = np.array(ca.DM(build_plant(design.robots).rhs(x, np.ones(2 * design.n_robots))))
     assert np.array_equal(before, after)
 
 
-_A = petal.robot.drift_matrix
+_A = petal.model.robot.drift_matrix
 
 
 @pytest.mark.parametrize("backend", ["casadi", "c"])
@@ -60,7 +61,7 @@ def test_sign_flip_in_A_fails_verify(monkeypatch, tmp_path, capsys, backend):
     args = ["verify", str(path), "--quiet", "--backend", backend]
     assert main(args) == 0, capsys.readouterr().out        # the correct design passes
     capsys.readouterr()
-    monkeypatch.setattr(petal.robot, "drift_matrix", lambda *a: -_A(*a))
+    monkeypatch.setattr(petal.model.robot, "drift_matrix", lambda *a: -_A(*a))
     # the controller's wrong model drives the true (Lagrangian) plant away within 0.2 s: the
     # run ends early as a failed `diverged` check, on both backends
     assert main(args) == 1

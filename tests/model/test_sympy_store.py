@@ -1,4 +1,4 @@
-"""The Lagrangian model kept in the build cache as JSON trees (petal.sympy_store): read back
+"""The Lagrangian model kept in the build cache as JSON trees (petal.model.sympy_store): read back
 node for node, the same CasADi plant; hostile trees refused without eval."""
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import sys
 import pytest
 import sympy as sp
 
-from petal import lagrangian
-from petal.sympy_store import TreeError, from_tree, to_tree
+from petal.model import lagrangian
+from petal.model.sympy_store import TreeError, from_tree, to_tree
 
 
 def test_the_model_round_trips_node_for_node():
