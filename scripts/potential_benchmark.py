@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from petal.codegen import emit_body
-from petal.derive import law_given_potential
 from petal.design import from_dict
+from petal.law.derive import law_given_potential
 from petal.model.potential import PotentialSpec
 from petal.potential_c import control_eval_lines, potential_c_source
 from petal.safety.c_source import grid_c_source

@@ -46,7 +46,7 @@ def test_every_paper_equation_has_a_row():
 
 def test_a_missing_name_fails():
     with pytest.raises(AttributeError):
-        resolve("petal.derive.no_such_function")
+        resolve("petal.law.derive.no_such_function")
 
 
 SOURCES = [p.read_text() for folder in ("design/petal", "tests")

@@ -14,7 +14,7 @@ import pytest
 
 from petal.model.potential import PotentialSpec, repulsion, repulsion_numpy
 from petal.potential_c import potential_c_source
-from petal.safety import grid_c_source
+from petal.safety.c_source import grid_c_source
 
 from .safety.conftest import CFLAGS, SANITIZE, Compiler, dtype_of, pointer
 

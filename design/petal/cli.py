@@ -58,7 +58,7 @@ def _cmd_derive(args: argparse.Namespace) -> int:
         if design.n_robots > LATEX_MAX_ROBOTS:
             raise DesignError(f"{args.design}: --latex is for small designs "
                               f"(≤ {LATEX_MAX_ROBOTS} robots), this one has {design.n_robots}")
-        from .symbolic import latex_blocks
+        from .law.symbolic import latex_blocks
 
         print(latex_blocks(design))
     else:

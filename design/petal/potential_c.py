@@ -5,7 +5,7 @@ pairs, O(n²) code). With it every pair beyond r_c is an exact zero (:mod:`petal
 so the generated ``<prefix>_control_eval`` computes the repulsion f and its rate ḟ by a
 hand-written, heap-free loop over the uniform grid's radius-r_c neighbours
 (:func:`petal.safety.c_source.grid_c_source`, O(n·k) per step) and hands them to the CasADi
-rest of the law (:func:`petal.derive.law_given_potential`)::
+rest of the law (:func:`petal.law.derive.law_given_potential`)::
 
     f, fdot = <prefix>_potential_eval(X, Xdot)                  (templates/potential.c.in)
     U       = <prefix>_law_eval(t, X, Xdot, theta, thetadot, f, fdot)   (CasADi-emitted)
@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 
 import casadi as ca
 
-from .derive import law_given_potential
+from .law.derive import law_given_potential
 from .model.potential import PotentialSpec
 from .safety.c_source import c_literal, grid_c_source
 
@@ -62,7 +62,7 @@ def potential_c_source(prefix: str, precision: str, spec: PotentialSpec, n: int)
 def law_lines(law: ca.Function, precision: str, real: str, prefix: str, name: str,
               out: str, emit_body: EmitBody) -> list[str]:
     """``static void <prefix>_<name>(t_in, X, Xdot, theta, thetadot, f[, fdot], out[])``, the
-    CasADi law of :func:`petal.derive.law_given_potential` emitted by ``emit_body``."""
+    CasADi law of :func:`petal.law.derive.law_given_potential` emitted by ``emit_body``."""
     inputs = [law.name_in(i) for i in range(law.n_in())]
     given = ", ".join(f"const {real} {nm}[]" for nm in inputs[5:])
     lines = [f"static void {prefix}_{name}(const {real} t_in[], const {real} X[], "

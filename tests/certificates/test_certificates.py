@@ -55,7 +55,7 @@ def test_the_robust_potential_mode_proves_its_own_identity():
     import sympy as sp
 
     from petal.certificates.sx_walk import evaluate, sympy_ops
-    from petal.derive import sliding_mode_level
+    from petal.law.sliding_mode import sliding_mode_level
 
     e, edot, zdd, F, sigma = (ca.SX.sym(n) for n in ("e", "edot", "zdd", "F", "sigma"))
     s_k, g_k = sliding_mode_level(e, edot, zdd, gains, "sign", 0.05, F, 0.0,

@@ -12,7 +12,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from petal.safety import SafetySpec, cbf_c_source, filter_expression, grid_c_source
+from petal.law.barrier import SafetySpec
+from petal.law.safety_filter import filter_expression
+from petal.safety.c_source import cbf_c_source, grid_c_source
 
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-Wdouble-promotion", "-O2"]
 SANITIZE = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g", "-O1"]

@@ -11,9 +11,14 @@ import numpy as np
 import pytest
 
 from petal.errors import DesignError
-from petal.safety import SafetySpec, cbf_c_source, filter_accelerations, grid_c_source
-from petal.safety.barrier import ROOT_FLOOR_DISTANCE, select_neighbors
-from petal.safety.casadi_filter import filter_function
+from petal.law.barrier import (
+    ROOT_FLOOR_DISTANCE,
+    SafetySpec,
+    filter_accelerations,
+    select_neighbors,
+)
+from petal.law.safety_filter import filter_function
+from petal.safety.c_source import cbf_c_source, grid_c_source
 
 from .conftest import SANITIZE, c_filter, filter_source, random_team
 
@@ -75,7 +80,7 @@ def float_error_bound(X, V, A, a, spec):
     """First-order rounding estimate of |a_float − a_double| per robot (max over x, y).
 
     With u = 2⁻²⁴ and exact float inputs, each C operation adds a relative error ≤ u; to first
-    order, for robot i's row k (Δp, Δv, r, n̂, v_n, s, h as in petal.safety.barrier):
+    order, for robot i's row k (Δp, Δv, r, n̂, v_n, s, h as in petal.law.barrier):
     δv_n ≲ 4u‖Δv‖₁; δw ≲ 2u(r + D) for w = r − D (D is rounded too); δs ≲ 2a δw / s_d + u s;
     T1 = (‖Δv‖² − v_n²)/r: δT1 ≲ (4u(‖Δv‖² + v_n²) + 2|v_n| δv_n)/r + 4u|T1|;
     T2 = 2a v_n/s_d: δT2 ≲ |T2|(δs/s_d + 4u) + 2a δv_n/s_d;

@@ -8,8 +8,7 @@ import ctypes
 import numpy as np
 import pytest
 
-from petal.safety import grid_c_source
-from petal.safety.c_source import grid_table_size
+from petal.safety.c_source import grid_c_source, grid_table_size
 
 from .conftest import SWEEP, c_sweep, dtype_of
 

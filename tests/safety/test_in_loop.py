@@ -11,7 +11,7 @@ import pytest
 
 from petal.codegen import ERR_NONFINITE, ERR_NONFINITE_OUTPUT, generate
 from petal.host import build
-from petal.safety.barrier import filter_accelerations
+from petal.law.barrier import filter_accelerations
 
 from ..conftest import make_design
 

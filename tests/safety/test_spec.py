@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 import petal
-from petal.safety.barrier import default_max_acceleration
+from petal.law.barrier import default_max_acceleration
 from petal.safety.spec import DEFAULT_GAIN, DEFAULT_MAX_ACCELERATION, NO_SAFETY
 
 from ..conftest import make_design

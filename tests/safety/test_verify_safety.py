@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.safety import casadi_filter
+from petal.law import safety_filter as casadi_filter
 
 from ..conftest import make_design
 

@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-import petal.derive
+import petal.law.derive
 from petal.cli import main
 from petal.errors import DesignError
 from petal.simulation import simulate
@@ -123,8 +123,8 @@ def test_time_scaled_design_separates_its_decay_rates():
 def test_lambda_not_scaled_fails_separation(monkeypatch, tmp_path, capsys):
     """Seeded fault: the derivation scales δ by 1/ε but not λ (K_k right, every λ_k the same)."""
     path = scaled(separation=3.0).save(tmp_path / "d.toml")
-    original = petal.derive.derive
-    monkeypatch.setattr(petal.derive, "derive", lambda d: original(d.with_gains(
+    original = petal.law.derive.derive
+    monkeypatch.setattr(petal.law.derive, "derive", lambda d: original(d.with_gains(
         time_scaled=False, delta=[g.delta for g in d.level_gains()])))
     assert main(["verify", str(path), "--quiet"]) == 1
     out = capsys.readouterr().out

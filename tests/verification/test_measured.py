@@ -126,15 +126,15 @@ def test_sparse_records_widen_only_the_time_comparisons(monkeypatch):
     """With simulation.record_every = k a reaching time is seen up to k − 1 steps late: the
     closed-form and bound checks allow that much more, on both roads, and a controller that
     reaches 25 % slower than its gains promise still fails."""
-    import petal.derive
+    import petal.law.derive
 
     design = small_design(simulation={"record_every": 7})
     for report in (verify(design, backend="c", record=False), verify(design, backend="c")):
         closed = [c for c in report.checks if c.name.startswith("reaching-closed-form-")]
         assert closed and all(c.passed and c.limit == design.verify.reaching_slack + 6
                               for c in closed), str(report)
-    original = petal.derive.derive
-    monkeypatch.setattr(petal.derive, "derive", lambda d: original(
+    original = petal.law.derive.derive
+    monkeypatch.setattr(petal.law.derive, "derive", lambda d: original(
         d.with_gains(delta=[0.8 * x for x in d.gains.delta])))
     slow = verify(small_design(simulation={"record_every": 7}), backend="c", record=False)
     assert any(c.name.startswith("reaching-closed-form-") for c in slow.failed()), str(slow)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-import petal.derive
+import petal.law.derive
 from petal.cli import main
 from petal.verification import verify
 from petal.verification.reaching import LAWS, ReachingLaw
@@ -78,9 +78,9 @@ def test_wrong_boundary_layer_fails_the_closed_form(tmp_path, capsys, monkeypatc
     """Seeded fault: the loop runs sat(s/2φ) while the design says φ."""
     design = two_and_five(gains={**SECTIONS["gains"], "switching": "sat"})
     path = design.save(tmp_path / "d.toml")
-    original = petal.derive.derive
+    original = petal.law.derive.derive
     phi = design.gains.boundary_layer
-    monkeypatch.setattr(petal.derive, "derive",
+    monkeypatch.setattr(petal.law.derive, "derive",
                         lambda d: original(d.with_gains(boundary_layer=2 * phi)))
     assert main(["verify", str(path), "--quiet", "--t-final", "3"]) == 1
     assert "[FAIL] reaching-closed-form" in capsys.readouterr().out

@@ -188,7 +188,7 @@ def test_plots_written(tmp_path, paper):
 
 
 def test_linearized_loop_eigenvalues(paper):
-    from petal.analysis import eigen_view, linearized_loop
+    from petal.law.analysis import eigen_view, linearized_loop
 
     rng = np.random.default_rng(0)
     sys_ = linearized_loop(paper, 1.0, rng.uniform(-3, 3, 9), rng.normal(size=9))

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-import petal.derive
+import petal.law.derive
 import petal.model.cbt as cbt
 from petal.cli import main
 from petal.errors import DesignError
@@ -86,8 +86,8 @@ def test_time_scaled_ignored_fails(monkeypatch, tmp_path, capsys):
     path = design.save(tmp_path / "d.toml")
     args = ["verify", str(path), "--quiet"]
     assert main(args) == 0, capsys.readouterr().out        # the correct design passes
-    original = petal.derive.derive
-    monkeypatch.setattr(petal.derive, "derive",
+    original = petal.law.derive.derive
+    monkeypatch.setattr(petal.law.derive, "derive",
                         lambda d: original(d.with_gains(time_scaled=False)))
     assert main(args) == 1
     assert "[FAIL] reaching-closed-form" in capsys.readouterr().out

@@ -12,7 +12,7 @@ The proof has three parts, each read from the expressions Petal builds the contr
 2. **The transform**: Z̈ = Φ_M p̈ = Φ_M Φ_M⁻¹ G = G (the CBT's inverse; in floating point its
    residual max|Φ_M Φ_M⁻¹ − I| is measured and stated as an assumption).
 3. **Each level** k: with s_k = λ_k e_k + ė_k − F_pot,k and G_k as
-   :func:`petal.derive.sliding_mode_level` builds them (the one construction every level
+   :func:`petal.law.sliding_mode.sliding_mode_level` builds them (the one construction every level
    shares), ë_k = G_k − Z̈_kd from 1 and 2, and dF_pot,k/dt the exact rate (forward AD of a
    function of X alone), ṡ_k + K_k σ_k simplifies to 0 for a symbolic switching value σ_k: so
    ṡ_k = −K_k sw(s_k) for every switching law.
@@ -33,7 +33,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from ..derive import sliding_mode_level
+from ..law.sliding_mode import sliding_mode_level
 from ..model import robot as rb
 from .sx_walk import evaluate, sympy_ops
 

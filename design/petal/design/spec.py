@@ -222,8 +222,8 @@ class Design:
 
     @cached_property
     def symbolic(self):
-        """The CasADi derivation (:class:`petal.derive.Derivation`), built on first use."""
-        from ..derive import derive
+        """The CasADi derivation (:class:`petal.law.derive.Derivation`), built on first use."""
+        from ..law.derive import derive
 
         return derive(self)
 

@@ -183,7 +183,7 @@ def _pair_value(design, kind: str, P, V, i: int, j: int) -> np.ndarray:
         return distance
     if kind == "clearance":
         return distance - design.robots[i].radius - design.robots[j].radius
-    from ..safety.barrier import pair_barrier
+    from ..law.barrier import pair_barrier
 
     spec = design.safety.spec
     h, _, _ = pair_barrier(dp, V[:, j] - V[:, i], spec.pair_distance(i, j),
@@ -208,7 +208,7 @@ def signal_function(design, wanted, probe_size: int):
     with a safety filter are recorded)."""
     import casadi as ca
 
-    from ..derive import desired_centroid
+    from ..law.derive import desired_centroid
 
     n = design.n_robots
     t, Y, Pc = ca.SX.sym("t"), ca.SX.sym("Y", 6 * n), ca.SX.sym("P", probe_size)

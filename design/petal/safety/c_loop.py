@@ -26,7 +26,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-from ..derive import law_given_potential
+from ..law.derive import law_given_potential
 from ..potential_c import law_lines, pair_loop_call, potential_c_source
 from .c_source import cbf_c_source, grid_c_source
 

@@ -12,7 +12,7 @@ constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promo
   a cut-off uses it too (:mod:`petal.potential_c`), so it is emitted separately (once per file
   and prefix). :func:`c_literal` writes the constants of both.
 * :func:`cbf_c_source`: ``int <prefix>_cbf_filter(X, Xdot, a_nom, a, diag)``, the filter of
-  :mod:`petal.safety.barrier` with the spec compiled in; emit it after the grid.
+  :mod:`petal.law.barrier` with the spec compiled in; emit it after the grid.
 
 The templates are ``templates/grid.c.in`` and ``templates/cbf.c.in`` (:class:`string.Template`).
 """
@@ -27,7 +27,7 @@ from string import Template
 import numpy as np
 
 from ..errors import DesignError
-from .barrier import COLLISION_MARGIN, SafetySpec
+from ..law.barrier import COLLISION_MARGIN, SafetySpec
 
 PRECISIONS = ("double", "float")
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,62}\Z")

@@ -2,12 +2,12 @@
 
 ``method = "none"`` (the default, and what a design without the section has) leaves the
 controller exactly as derived; ``method = "cbf"`` puts the barrier-function filter of
-:mod:`petal.safety.barrier` between the sliding-mode law and the torque map (docs/safety.md).
+:mod:`petal.law.barrier` between the sliding-mode law and the torque map (docs/safety.md).
 Every other key has a default that works when only ``method = "cbf"`` is given:
 
 * ``distance`` D_s [m]: default None, i.e. D_ij = r_i + r_j + 0.02 m from ``robot.radius``;
 * ``max_acceleration`` a_max [m/s²]: default the smallest
-  :func:`~petal.safety.barrier.default_max_acceleration` over the robots that have a
+  :func:`~petal.law.barrier.default_max_acceleration` over the robots that have a
   ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
   capped at :data:`DEFAULT_MAX_ACCELERATION` (see :func:`default_acceleration`);
 * ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
@@ -18,7 +18,7 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
 * ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16).
 
-The right-hand rule of :func:`~petal.safety.barrier.deadlock_perturbation` runs here with
+The right-hand rule of :func:`~petal.law.barrier.deadlock_perturbation` runs here with
 ``deadlock_speed`` = :data:`DEADLOCK_SPEED` (any speed) and ``deadlock_cosine`` =
 :data:`DEADLOCK_COSINE`: a sliding-mode nominal chatters (its direction wanders by tens of
 degrees at the reaching gain) and is stiff (a robot that has stalled is pulled straight back
@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..design.values import checked_number, entry, section_values
 from ..errors import DesignError
-from .barrier import SafetySpec, default_max_acceleration
+from ..law.barrier import SafetySpec, default_max_acceleration
 
 if TYPE_CHECKING:
     from ..model.robot import RobotParams
@@ -74,7 +74,7 @@ class SafetySettings:
         return self.method == "cbf"
 
     def barrier_spec(self, radii: tuple[float, ...]) -> SafetySpec:
-        """The :class:`~petal.safety.barrier.SafetySpec` of these settings for robots of the
+        """The :class:`~petal.law.barrier.SafetySpec` of these settings for robots of the
         given radii (r_i = ``robot.radius``)."""
         return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,

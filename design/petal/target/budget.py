@@ -81,7 +81,7 @@ def emitted_operations(design: Design) -> tuple[int, int]:
     least) of the generated ``<prefix>_control``: with ``potential.cutoff`` the pair loop's
     pairs are not counted (there may be none within r_c), nor the rows of a filter whose
     neighbours are those within a radius."""
-    from ..derive import law_given_potential
+    from ..law.derive import law_given_potential
 
     given = law_given_potential(design)
     if design.safety.active:

@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from ..derive import switching_function
 from ..design import Design, LevelGains
+from ..law.sliding_mode import switching_function
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3

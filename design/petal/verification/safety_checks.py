@@ -1,12 +1,12 @@
 """Verification of the safety filter's guarantee (docs/safety.md, docs/verification.md).
 
 With ``[safety] method = "cbf"`` the run is replayed through the filter (the design's own
-CasADi pieces, :class:`petal.safety.loop.FilteredLaw`; on a C run the filter compiled in it)
+CasADi pieces, :class:`petal.law.filtered_law.FilteredLaw`; on a C run the filter compiled in it)
 at evaluation samples t_m (every recorded sample, or a uniform stride of them so that at most
 :data:`MAX_EVALUATIONS` are evaluated), and measured:
 
 * ``min_barrier``: min over every pair and every recorded sample of h_ij (m/s), the braking
-  barrier the filter keeps (:func:`petal.safety.barrier.pair_barrier`); check ``barrier``:
+  barrier the filter keeps (:func:`petal.law.barrier.pair_barrier`); check ``barrier``:
   min_barrier ≥ −1e-6;
 * ``safety-distance``: min over pairs and samples of ‖p_i − p_j‖ − D_ij ≥ −1 mm;
 * activity: samples where the filter changed some robot's a (count, duration = count × the
@@ -36,8 +36,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..safety.barrier import SafetySpec, pair_barrier
-from ..safety.loop import barrier_spec_of
+from ..law.barrier import SafetySpec, pair_barrier
+from ..law.filtered_law import barrier_spec_of
 from ..simulation.result import SimulationResult
 from .reaching import ReachingLaw, law_kind
 from .report import Check, LevelReport
@@ -63,7 +63,7 @@ def _map(f, columns: list[np.ndarray]):
 
 def barrier_minimum(run: SimulationResult, spec: SafetySpec) -> tuple[float, float]:
     """(min over pairs and samples of h_ij, min of ‖p_i − p_j‖ − D_ij), in chunks of samples
-    (h as :func:`petal.safety.barrier.barrier_values`, vectorised over time)."""
+    (h as :func:`petal.law.barrier.barrier_values`, vectorised over time)."""
     n = run.design.n_robots
     D = np.array([[spec.pair_distance(i, j) for j in range(n)] for i in range(n)])
     index = np.arange(n)

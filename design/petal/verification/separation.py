@@ -10,13 +10,13 @@ For consecutive levels (faster k, slower k+1) the run gives two ratios, reported
 With ``verify.separation = ρ`` the check ``separation`` requires every decay ratio ≥ ρ: the
 time-scale claim made about the sliding phase, not only about reaching. The eigenvalues of the
 linearised boundary-layer loop are reported per level block
-(:func:`petal.analysis.level_eigen_view`, from the loop's sparse Jacobian).
+(:func:`petal.law.analysis.level_eigen_view`, from the loop's sparse Jacobian).
 """
 
 from __future__ import annotations
 
-from ..analysis import level_eigen_view
 from ..design import Design
+from ..law.analysis import level_eigen_view
 from ..simulation.result import SimulationResult
 from .renderers import fig
 from .report import Check, LevelReport
@@ -85,7 +85,7 @@ def eigen_figures(run: SimulationResult, levels: list[LevelReport]) -> dict:
 
 def eigen_figures_at(design: Design, t: float, levels: list[LevelReport]) -> dict:
     """:func:`eigen_figures` with the loop linearised on the desired trajectory at time ``t``
-    (the plant as the model: the headings drop out, :func:`petal.analysis.boundary_layer_rhs`);
+    (the plant as the model: the headings drop out, :func:`petal.law.analysis.boundary_layer_rhs`);
     ``"note"`` says what was not computed."""
     eig = level_eigen_view(design, t)
     for lv in levels:

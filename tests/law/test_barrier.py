@@ -1,4 +1,4 @@
-"""petal.safety.barrier: the barrier math, the per-robot filter and the guarantee in simulation."""
+"""petal.law.barrier: the barrier math, the per-robot filter and the guarantee in simulation."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import minimize
 
 from petal.errors import DesignError
-from petal.safety.barrier import (
+from petal.law.barrier import (
     COLLISION_MARGIN,
     SafetySpec,
     acceleration_bound,
@@ -23,7 +23,7 @@ from petal.safety.barrier import (
     select_neighbors,
 )
 
-from .conftest import closed_loop
+from ..safety.conftest import closed_loop
 
 A_MAX, GAMMA, D = 1.3, 0.7, 0.45
 

@@ -1,4 +1,4 @@
-"""python-control interoperability (petal.analysis) and the notebook-facing API."""
+"""python-control interoperability (petal.law.analysis) and the notebook-facing API."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import petal
-from petal import analysis
 from petal.design import from_dict, new_design
+from petal.law import analysis
+from petal.simulation import initial_state
 
 
 def test_nonlinear_io_system_agrees_with_petal_simulator(paper):
@@ -21,7 +22,7 @@ def test_nonlinear_io_system_agrees_with_petal_simulator(paper):
     assert isinstance(sys_, control.NonlinearIOSystem)
     assert sys_.ninputs == 18 and sys_.noutputs == 36
     T = np.linspace(0, 1, 101)
-    resp = control.input_output_response(sys_, T, 0, analysis.initial_state(sat),
+    resp = control.input_output_response(sys_, T, 0, initial_state(sat),
                                          solve_ivp_method="RK45",
                                          solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-10})
     run = petal.simulate(sat, t_final=1.0, record_every=100)
@@ -35,7 +36,7 @@ def test_disturbance_input_moves_the_response(paper):
     sat = paper.with_gains(switching="sat")
     sys_ = analysis.closed_loop_system(sat)
     T = np.linspace(0, 0.2, 21)
-    x0 = analysis.initial_state(sat)
+    x0 = initial_state(sat)
     calm = control.input_output_response(sys_, T, 0, x0)
     pushed = control.input_output_response(sys_, T, np.ones((18, len(T))), x0)
     assert np.abs(calm.outputs[:18, -1] - pushed.outputs[:18, -1]).max() > 1e-4
@@ -127,7 +128,7 @@ def _eigen_cases():
 def test_level_eigen_view_equals_the_dense_loops_blocks(name):
     """Two roads: verify's per-block view (Z-frame law, sparse Jacobian) against the blocks of
     the dense linearised loop through the plant (python-control's view), at random headings."""
-    from petal.analysis import eigen_view, level_eigen_view, loop_matrix
+    from petal.law.analysis import eigen_view, level_eigen_view, loop_matrix
 
     design = _eigen_cases()[name]()
     rng = np.random.default_rng(1)
@@ -148,8 +149,8 @@ def test_the_eigen_view_of_a_large_team_is_sparse_and_the_filter_unbuilt():
     """50 robots with the barrier filter (the issue's 857 s): the loop's Jacobian holds O(n)
     entries (each component its own 2-state loop), every level shows −λ and −K/φ, and neither
     the eigen view nor the compiled backend's needs build the CasADi reference filter."""
-    from petal.analysis import level_eigen_view, loop_jacobian
     from petal.design.summary import text_summary
+    from petal.law.analysis import level_eigen_view, loop_jacobian
 
     groups = [10] * 5
     basis = [[30.0 * k + 5 * np.cos(a), 5 * np.sin(a)] for k in range(5)
@@ -169,7 +170,7 @@ def test_the_eigen_view_of_a_large_team_is_sparse_and_the_filter_unbuilt():
 
 
 def test_above_the_bound_a_coupled_eigen_view_is_skipped_and_said(monkeypatch):
-    import petal.analysis as analysis
+    import petal.law.analysis as analysis
 
     design = petal.load("sarkar-kar-3x3-avoid")
     monkeypatch.setattr(analysis, "EIGEN_MAX_COUPLED_ROBOTS", 8)

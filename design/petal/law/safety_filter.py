@@ -1,4 +1,4 @@
-"""The CBF safety filter of :mod:`petal.safety.barrier` as one CasADi SX expression.
+"""The CBF safety filter of :mod:`petal.law.barrier` as one CasADi SX expression.
 
 For Petal's CasADi reference controller and simulation backend. Every robot has a row for every
 other robot, in ascending index order, gated by a neighbour mask (an SX 0/1 expression):
@@ -103,7 +103,7 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
 
 def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
     """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
-    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.safety.barrier.filter_accelerations`."""
+    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
     n = spec.n_robots
     for name, v in (("X", X), ("Xdot", Xdot), ("a_nom", a_nom)):
         if v.numel() != 2 * n:

@@ -11,7 +11,7 @@ derives A exactly (CasADi AD of the closed loop through the plant), so model mis
 
 Verify's eigen view (:func:`level_eigen_view`) never forms that dense 4n-state matrix: with the
 plant equal to the model the torque map cancels (Z̈ = G, the levels' own law), so the loop is
-ë_k = G_k(e, ė) − Z̈_kd, written directly in Z by :func:`derive.sliding_mode_level`
+ë_k = G_k(e, ė) − Z̈_kd, written directly in Z by :func:`.sliding_mode.sliding_mode_level`
 (:func:`boundary_layer_rhs`). Its Jacobian is sparse: without a potential each component is its
 own 2-state loop (the levels and their components decouple), and only the potential, through
 the positions X = Φ_M⁻¹(Z_d + e), couples them. The eigenvalues are taken per connected block
@@ -27,14 +27,15 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from .derive import potential_terms, sliding_mode_level
-from .design import Design
-from .model import robot as rb
-from .model.plant import build_plant
-from .simulation import initial_state  # noqa: F401  (x0 for closed_loop_system)
+from ..model import robot as rb
+from ..model.plant import build_plant
+from .derive import potential_terms
+from .sliding_mode import sliding_mode_level
 
 if TYPE_CHECKING:
     import control
+
+    from ..design import Design
 
 
 def linearized_loop(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarray,
@@ -262,7 +263,7 @@ def closed_loop_system(design: Design, plant_robots=None, state: str | None = No
     State: the plant state x of ``simulation.state`` (see :mod:`petal.model.plant`); input: a torque
     disturbance d added to U (2n, ``d[i]``); outputs: positions X (2n) and torques U (2n).
     Simulate with ``control.input_output_response(sys, T, 0, x0)``; ``x0`` from
-    :func:`initial_state`.
+    :func:`petal.simulation.initial_state`.
     """
     n = design.n_robots
     plant = build_plant(tuple(plant_robots or design.robots), state or design.simulation.state)

@@ -8,7 +8,7 @@ import sympy as sp
 from petal import expr
 from petal.design import from_dict
 
-from .conftest import make_design, plant_acceleration, random_state
+from ..conftest import make_design, plant_acceleration, random_state
 
 
 def _paper_phi_sympy():
@@ -122,7 +122,7 @@ def test_sign_of_a_shape_vector_does_not_change_U(paper):
 def test_desired_trajectory_is_differentiated_exactly(paper):
     import casadi as ca
 
-    from petal.derive import desired_centroid
+    from petal.law.derive import desired_centroid
 
     t = ca.SX.sym("t")
     z, zd, zdd = desired_centroid(paper, t)

@@ -5,9 +5,12 @@ plain SymPy matrices, without CasADi.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import sympy as sp
 
-from .design import Design
+if TYPE_CHECKING:
+    from ..design import Design
 
 _SURDS = [sp.sqrt(2), sp.sqrt(3), sp.sqrt(6)]
 

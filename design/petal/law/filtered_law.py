@@ -1,13 +1,13 @@
 """The safety filter in the control loop: U = B⁻¹ (filter(a_nom) − A Ẋ − C).
 
-The derived law (:mod:`petal.derive`) gives, per level, the part G_k of the virtual input that
+The derived law (:mod:`petal.law.derive`) gives, per level, the part G_k of the virtual input that
 is not P Ż + R, so that F = G − Φ_M (A Ẋ + C) and U = B⁻¹ Φ_M⁻¹ F. The acceleration the law
 asks of robot i's controlled point is therefore
 
     a_nom = Φ_M⁻¹ G         (p̈ = A Ẋ + B U + C = Φ_M⁻¹ G, robot by robot),
 
 a function of (t, X, Ẋ) alone. With ``[safety] method = "cbf"`` the filter of
-:mod:`petal.safety.barrier` replaces a_nom by the least-squares closest a that satisfies every
+:mod:`petal.law.barrier` replaces a_nom by the least-squares closest a that satisfies every
 pair row, and the torques are the same map applied to it:
 
     U_i = B_i(θ_i)⁻¹ (a_i − A_i(θ_i, θ̇_i) ṗ_i − C_i(θ_i, θ̇_i)).
@@ -28,7 +28,7 @@ import casadi as ca
 
 from ..model.robot import drift_acceleration, input_matrix_inverse
 from .barrier import SafetySpec
-from .casadi_filter import filter_function
+from .safety_filter import filter_function
 
 if TYPE_CHECKING:   # only for annotations: petal.design imports petal.safety.spec
     from ..design import Design
@@ -39,14 +39,14 @@ def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
 
 
 def barrier_spec_of(design: Design) -> SafetySpec:
-    """The design's :class:`~petal.safety.barrier.SafetySpec` (radii from ``robot.radius``)."""
+    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``)."""
     return design.safety.barrier_spec(tuple(p.radius for p in design.robots))
 
 
 class FilteredLaw:
     """The filter ∘ nominal pieces of one design's controller (module docstring).
 
-    ``filter``: (X, Xdot, a_nom) → (a, diag), :func:`~petal.safety.casadi_filter.filter_function`,
+    ``filter``: (X, Xdot, a_nom) → (a, diag), :func:`~petal.law.safety_filter.filter_function`,
     built on first use (its k-nearest masks cost O(n³) comparisons); ``torque_map``:
     (Xdot, theta, thetadot, a) → U; ``nominal``: (t, X, Xdot, theta, thetadot) → a_nom, from the
     law's G (2n, Z order, an SX expression of the inputs).

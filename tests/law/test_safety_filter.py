@@ -1,4 +1,4 @@
-"""petal.safety.casadi_filter: the SX filter equals the numpy reference; masks are exact."""
+"""petal.law.safety_filter: the SX filter equals the numpy reference; masks are exact."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from petal.errors import DesignError
-from petal.safety.barrier import SafetySpec, filter_accelerations, select_neighbors
-from petal.safety.casadi_filter import filter_expression, filter_function, neighbor_masks
+from petal.law.barrier import SafetySpec, filter_accelerations, select_neighbors
+from petal.law.safety_filter import filter_expression, filter_function, neighbor_masks
 
-from .conftest import random_team
+from ..safety.conftest import random_team
 
 N = 6
 SPECS = {

@@ -5,7 +5,8 @@ In Z = Φ_M X the team obeys (paper eq. 6)::
 
     Z̈ = P Ż + F + R,   P = Φ_M A Φ_M⁻¹,   R = Φ_M C,   F = Φ_M B U
 
-and every level k (intra, inter, …, centroid) gets the same law, with its own λ_k, δ_k, ε_k::
+and every level k (intra, inter, …, centroid) gets the same law
+(:func:`petal.law.sliding_mode.sliding_mode_level`), with its own λ_k, δ_k, ε_k::
 
     s_k = λ_k e_k + ė_k                                     (eqs. 10, 17, 24)
     F_k = −λ_k ė_k − P_k Ż − R_k + Z̈_kd − (δ_k/ε_k) sgn(s_k) (eqs. 11–13, 18–20, 25–27)
@@ -29,63 +30,14 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from .model import potential as pot
-from .model import robot as rb
+from ..model import potential as pot
+from ..model import robot as rb
+from .sliding_mode import sliding_mode_level
 
 if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
-    from .design import Design, LevelGains
+    from ..design import Design
 
 INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
-
-
-def switching_function(s: Any, kind: str, boundary_layer: Any, backend: str = "casadi") -> Any:
-    """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise; for
-    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`).
-    ``backend="numpy"`` evaluates the same law on arrays (φ may then be one per component)."""
-    m = ca if backend == "casadi" else np
-    if kind == "sign":
-        return m.sign(s)
-    if kind in ("sat", "implicit"):
-        return m.fmin(m.fmax(s / boundary_layer, -1), 1)
-    if kind == "tanh":
-        return m.tanh(s / boundary_layer)
-    raise ValueError(f"unknown switching function {kind!r}")
-
-
-def implicit_layer(gains: LevelGains, control_period: float) -> float:
-    """φ_k = K_k T of the implicit (backward-Euler) law (Acary & Brogliato 2010; Huber, Acary &
-    Brogliato 2016; docs/verification.md). Discretising ṡ = −K sgn(s) over one period,
-    s_{j+1} = s_j − T K σ_{j+1} with σ_{j+1} ∈ Sgn(s_{j+1}); per component this inclusion has the
-    closed-form solution σ = proj_[−1,1](s_j/(K T)): the set-valued sign becomes a saturation
-    whose layer is exactly one period's reach, so s lands on 0 and stays there."""
-    if control_period <= 0:
-        raise ValueError("the implicit law needs a control period T > 0")
-    return gains.reaching_rate * control_period
-
-
-def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
-                       gains: LevelGains, switching: str, boundary_layer: float,
-                       potential: ca.SX | float = 0.0,
-                       potential_rate: ca.SX | float = 0.0,
-                       switching_value: ca.SX | None = None,
-                       control_period: float = 0.0) -> tuple[ca.SX, ca.SX]:
-    """One level's sliding surface and the part of its virtual input that is not P Ż + R.
-
-    Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
-    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k)
-    gives ṡ_k = −(δ_k/ε_k) sw(s_k). The same construction serves every level (intra, inter,
-    centroid); ``potential`` and ``potential_rate`` are 0 where the level carries no potential
-    (and the rate is 0 in the robust mode). ``switching_value`` replaces sw(s_k) by a given
-    vector (σ = 0 gives the equivalent control u_eq). ``switching = "implicit"`` uses the layer
-    K_k T of :func:`implicit_layer` (``control_period`` = T) in place of ``boundary_layer``.
-    """
-    surface = gains.lam * error + error_rate - potential
-    if switching == "implicit":
-        boundary_layer = implicit_layer(gains, control_period)
-    if switching_value is None:
-        switching_value = switching_function(surface, switching, boundary_layer)
-    reaching = gains.reaching_rate * switching_value
-    return surface, -gains.lam * error_rate + desired_accel + potential_rate - reaching
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,7 +66,7 @@ class Derivation:
     virtual_input: ca.Function
     drift_compensation: ca.Function
     laws: Callable[[], tuple[ca.Function, ca.Function]] = field(repr=False)
-    safety: Any = None   # petal.safety.loop.FilteredLaw with [safety] method = "cbf"
+    safety: Any = None   # petal.law.filtered_law.FilteredLaw with [safety] method = "cbf"
 
     @cached_property
     def _laws(self) -> tuple[ca.Function, ca.Function]:
@@ -260,7 +212,7 @@ def law_given_potential(design: Design) -> ca.Function | None:
     the C computes by its grid pair loop within r_c (:mod:`petal.potential_c`); with
     f = :func:`petal.model.potential.repulsion` and ḟ its ``jtimes`` rate it is ``controller``. In
     the robust mode there is no fdot input. With ``[safety] method = "cbf"`` the output is
-    a_nom = Φ_M⁻¹ G, the filter's nominal (:mod:`petal.safety.loop`). Built without the
+    a_nom = Φ_M⁻¹ G, the filter's nominal (:mod:`petal.law.filtered_law`). Built without the
     O(n²) all-pairs expressions, so large teams stay cheap to generate.
     """
     spec = design.potential
@@ -306,7 +258,7 @@ def derive(design: Design) -> Derivation:
     inputs = [t, X, Xdot, theta, thetadot]
     law = None
     if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
-        from .safety.loop import FilteredLaw
+        from .filtered_law import FilteredLaw
 
         law = FilteredLaw(design, t, X, Xdot, theta, thetadot, ca.vertcat(*partial_inputs))
 

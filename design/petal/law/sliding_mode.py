@@ -1,0 +1,74 @@
+"""One level's sliding-mode law: the construction every level shares (paper eqs. 10–13,
+17–20, 24–27; docs/concepts.md, "The law"), and the switching laws it may use.
+
+For level k with error e_k = Z_k − Z_kd, gains λ_k, δ_k, ε_k and K_k = δ_k/ε_k::
+
+    s_k = λ_k e_k + ė_k − F_pot,k                          (eqs. 10, 17, 24; 34)
+    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − K_k sw(s_k)     (eqs. 11–13, 18–20, 25–27; 35)
+
+and the team's virtual input is F_k = G_k − (P_k Ż + R_k) (:mod:`petal.law.derive`), so that
+ṡ_k = −K_k sw(s_k) on every level. A law of another kind plugs in here as one more case of
+:func:`sliding_mode_level`: a robot commanded in velocity makes Z a relative-degree-one system,
+whose level has the surface s_k = e_k and the input Ż_k = Ż_kd − λ_k e_k − K_k sw(s_k), the same
+reaching term on the same switching laws.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+if TYPE_CHECKING:
+    from ..design import LevelGains
+
+
+def switching_function(s: Any, kind: str, boundary_layer: Any, backend: str = "casadi") -> Any:
+    """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise; for
+    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`).
+    ``backend="numpy"`` evaluates the same law on arrays (φ may then be one per component)."""
+    m = ca if backend == "casadi" else np
+    if kind == "sign":
+        return m.sign(s)
+    if kind in ("sat", "implicit"):
+        return m.fmin(m.fmax(s / boundary_layer, -1), 1)
+    if kind == "tanh":
+        return m.tanh(s / boundary_layer)
+    raise ValueError(f"unknown switching function {kind!r}")
+
+
+def implicit_layer(gains: LevelGains, control_period: float) -> float:
+    """φ_k = K_k T of the implicit (backward-Euler) law (Acary & Brogliato 2010; Huber, Acary &
+    Brogliato 2016; docs/verification.md). Discretising ṡ = −K sgn(s) over one period,
+    s_{j+1} = s_j − T K σ_{j+1} with σ_{j+1} ∈ Sgn(s_{j+1}); per component this inclusion has the
+    closed-form solution σ = proj_[−1,1](s_j/(K T)): the set-valued sign becomes a saturation
+    whose layer is exactly one period's reach, so s lands on 0 and stays there."""
+    if control_period <= 0:
+        raise ValueError("the implicit law needs a control period T > 0")
+    return gains.reaching_rate * control_period
+
+
+def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
+                       gains: LevelGains, switching: str, boundary_layer: float,
+                       potential: ca.SX | float = 0.0,
+                       potential_rate: ca.SX | float = 0.0,
+                       switching_value: ca.SX | None = None,
+                       control_period: float = 0.0) -> tuple[ca.SX, ca.SX]:
+    """One level's sliding surface and the part of its virtual input that is not P Ż + R.
+
+    Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
+    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − (δ_k/ε_k) sw(s_k), so that F_k = G_k − (P_k Ż + R_k)
+    gives ṡ_k = −(δ_k/ε_k) sw(s_k). The same construction serves every level (intra, inter,
+    centroid); ``potential`` and ``potential_rate`` are 0 where the level carries no potential
+    (and the rate is 0 in the robust mode). ``switching_value`` replaces sw(s_k) by a given
+    vector (σ = 0 gives the equivalent control u_eq). ``switching = "implicit"`` uses the layer
+    K_k T of :func:`implicit_layer` (``control_period`` = T) in place of ``boundary_layer``.
+    """
+    surface = gains.lam * error + error_rate - potential
+    if switching == "implicit":
+        boundary_layer = implicit_layer(gains, control_period)
+    if switching_value is None:
+        switching_value = switching_function(surface, switching, boundary_layer)
+    reaching = gains.reaching_rate * switching_value
+    return surface, -gains.lam * error_rate + desired_accel + potential_rate - reaching
