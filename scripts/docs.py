@@ -1,6 +1,6 @@
-"""Write the generated parts of the user guide: the design-file reference (from petal.schema),
-the CLI reference (from petal.cli's parser) and README's measured M4F figures (from
-docs/resources.json and docs/target-check.json, which `python scripts/figures.py --resources`
+"""Write the generated parts of the user guide: the design-file reference (from
+petal.design.schema), the CLI reference (from petal.cli's parser) and README's measured M4F figures
+(from docs/resources.json and docs/target-check.json, which `python scripts/figures.py --resources`
 and `--target-check` measure).
 
     python scripts/docs.py          # rewrite docs/design-file.md, docs/cli.md, README's blocks
@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from petal.cli import build_parser
-from petal.schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
+from petal.design.schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 README = DOCS.parent / "README.md"

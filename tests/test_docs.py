@@ -10,7 +10,7 @@ from pathlib import Path
 
 import petal
 from petal.cli import build_parser
-from petal.schema import all_keys
+from petal.design.schema import all_keys
 
 from .conftest import make_design
 

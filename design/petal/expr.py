@@ -33,14 +33,14 @@ than a Python ``OverflowError``, and a number ``t`` or a number SymPy computes (
 brought back to a double, so SymPy's arbitrary-precision arithmetic never meets a number such as
 ``9**9**9**9`` (it would take hours); with the numpy backend the caller's ``np.errstate`` applies.
 Any other arithmetic error of a backend is reported as a :class:`~petal.errors.DesignError`.
-:func:`check_finite` checks that an expression is finite on a grid of times.
-"""
+:func:`check_finite` checks that an expression is finite on a grid of times."""
 
 from __future__ import annotations
 
 import math
 import operator
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -387,3 +387,14 @@ def _operate(node: tuple, args: list, functions: dict) -> Any:
     if kind == "call":
         return functions[node[1]](args[0])
     return _BINARY[kind](*args)
+
+
+def start_centroid(trajectory: Sequence[Expression]) -> np.ndarray:
+    """z_cd(0), the trajectory's expressions at t = 0 as numbers (every random start's centre)."""
+    return np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
+
+
+def centroid_at(trajectory: Sequence[Expression], t: np.ndarray) -> np.ndarray:
+    """z_cd(t) at every time of ``t``, as numbers (not through the derivation), (T, 2)."""
+    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape) for e
+                     in trajectory], axis=-1)

@@ -27,7 +27,8 @@ def test_the_model_round_trips_node_for_node():
 def test_a_stored_model_gives_the_derived_one(tmp_path):
     """In a fresh process with an empty cache the model is derived and stored; in a second
     one it is read back: both print the same plant accelerations."""
-    code = ("import sympy as sp; from petal import lagrangian as L; m = L.acceleration_model(); "
+    code = ("import sympy as sp; from petal.model import lagrangian as L; "
+            "m = L.acceleration_model(); "
             "print(sp.srepr(m.point_acceleration + m.axis_acceleration))")
     env = {**os.environ, "PETAL_CACHE": str(tmp_path / "cache")}
     runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,

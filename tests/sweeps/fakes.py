@@ -134,7 +134,7 @@ REFERENCE_VARY = {"gains.delta": {"uniform": [0.5, 1.5]}, "plant.mass": {"normal
 
 def reference_spec(runs=100, require=None, vary=None, batch=25):
     """The sweep most tests run: 100 runs, seed 9, a uniform, a normal plant error, a grid."""
-    from petal.sweeps import parse_sweep
+    from petal.design.sweep import parse_sweep
 
     return parse_sweep({"runs": runs, "seed": 9, "batch": batch,
                         "vary": REFERENCE_VARY if vary is None else vary,

@@ -5,8 +5,9 @@ import json
 
 import pytest
 
+from petal.design.sweep import parse_sweep
 from petal.errors import DesignError
-from petal.sweeps import command, parse_sweep
+from petal.sweeps import command
 
 from .fakes import fake_run, is_design_key, make_design
 

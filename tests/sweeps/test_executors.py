@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from petal.design.sweep import parse_sweep
 from petal.errors import DesignError
-from petal.sweeps import executors, parse_sweep, run_sweep
+from petal.sweeps import executors, run_sweep
 
 from .fakes import apply_overrides, fake_run, is_design_key, make_design, tables_equal
 
@@ -49,7 +50,8 @@ def test_missing_pyarrow_is_one_line(tmp_path, monkeypatch):
 
 SCRIPT = textwrap.dedent("""
     import sys, time
-    from petal.sweeps import run_sweep, parse_sweep
+    from petal.design.sweep import parse_sweep
+    from petal.sweeps import run_sweep
     from tests.sweeps import fakes
     from tests.sweeps.test_executors import spec
 

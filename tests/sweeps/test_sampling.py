@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from petal.design.sweep import SweepSpec, parse_sweep
 from petal.errors import DesignError
-from petal.sweeps import parse_sweep, run_inputs
-from petal.sweeps.config import SweepSpec
+from petal.sweeps import run_inputs
 from petal.sweeps.sampling import SENSING_SEED_KEY, draw_run_inputs
 
 from .fakes import Box, Simulation, is_design_key, make_design

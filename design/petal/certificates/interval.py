@@ -42,8 +42,8 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
+from ..design.certificate import PARAMETERS, CertificateSpec
 from ..model import robot as rb
-from .spec import PARAMETERS, CertificateSpec
 from .sx_walk import evaluate, sympy_ops
 
 DIMENSIONS = (*PARAMETERS, "turn_rate", "speed", "b_forward", "b_lateral")

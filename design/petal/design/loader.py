@@ -1,5 +1,5 @@
 """Loading a design: a TOML file or a preset, checked key by key against the schema
-(:mod:`petal.schema`), into a frozen :class:`~petal.design.spec.Design`.
+(:mod:`petal.design.schema`), into a frozen :class:`~petal.design.spec.Design`.
 
 All validation happens here, so every later stage can trust its input; errors are one-line
 :class:`~petal.errors.DesignError` messages naming the key, the robot or the value.
@@ -24,10 +24,10 @@ from ..errors import DesignError
 from ..limits import MAX_DESIGN_BYTES
 from ..model.cbt import build_cbt
 from ..model.topology import build_topology
-from ..safety.spec import parse_safety
-from ..schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from . import sections, values
 from .presets import is_preset_argument, preset_names, preset_text
+from .safety import parse_safety
+from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 from .spec import Design, replace, section_table
 
 
@@ -126,8 +126,8 @@ def from_dict(data: dict) -> Design:
 
 def _with_verdict_sections(design: Design, data: dict) -> Design:
     """``[requirements]`` and ``[certificate]``, which are checked against the design."""
-    from ..certificates.spec import parse_certificate
     from ..requirements.spec import parse_requirements
+    from .certificate import parse_certificate
 
     requirements = parse_requirements(data.get("requirements"), design)
     certificate = parse_certificate(data.get("certificate"))

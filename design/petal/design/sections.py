@@ -14,12 +14,13 @@ import numpy as np
 
 from .._escape import one_line, short_repr
 from ..errors import DesignError
+from ..expr import start_centroid
 from ..limits import MAX_STEPS
 from ..model.potential import PotentialSpec
 from ..model.robot import RobotParams
 from ..model.topology import Topology
-from ..schema import SCHEMA
 from . import values
+from .schema import SCHEMA
 from .spec import (
     Gains,
     InitialState,
@@ -29,7 +30,6 @@ from .spec import (
     VerifySpec,
     period_steps,
     random_initial,
-    start_centroid,
 )
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
@@ -185,10 +185,10 @@ def target(data: dict) -> TargetSpec:
 
 
 def sweep(data: dict) -> Any:
-    """The ``[sweep]`` section as a :class:`petal.sweeps.SweepSpec` (None without one)."""
+    """The ``[sweep]`` section as a :class:`petal.design.sweep.SweepSpec` (None without one)."""
     if "sweep" not in data:
         return None
-    from ..schema import is_scalar_key
-    from ..sweeps.config import parse_sweep
+    from .schema import is_scalar_key
+    from .sweep import parse_sweep
 
     return parse_sweep(data["sweep"], data, is_scalar_key)

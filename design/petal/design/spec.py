@@ -11,7 +11,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -26,8 +26,8 @@ from ..model.cbt import CBT
 from ..model.potential import PotentialSpec
 from ..model.robot import RobotParams
 from ..model.topology import Topology
-from ..safety.spec import NO_SAFETY, SafetySettings
 from .html import design_html
+from .safety import NO_SAFETY, SafetySettings
 from .summary import text_summary
 from .toml_writer import to_toml
 
@@ -79,18 +79,6 @@ class InitialState:
         ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``."""
         positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
         return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
-
-
-def start_centroid(trajectory: Sequence[expr.Expression]) -> np.ndarray:
-    """z_cd(0): the trajectory's two expressions evaluated at t = 0, as numbers (the centre
-    of every random start's box)."""
-    return np.array([float(e.evaluate(0.0, "numpy")) for e in trajectory])
-
-
-def centroid_at(trajectory: Sequence[expr.Expression], t: np.ndarray) -> np.ndarray:
-    """z_cd(t) at every time of ``t``, as numbers (not through the derivation), (T, 2)."""
-    return np.stack([np.broadcast_to(np.asarray(e.evaluate(t, "numpy"), float), t.shape)
-                     for e in trajectory], axis=-1)
 
 
 def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
@@ -192,15 +180,15 @@ class Design:
     source: dict = field(default_factory=dict, repr=False)
     potential: PotentialSpec | None = None
     torque_limits: tuple[float | None, ...] = ()
-    sweep: Any = None   # petal.sweeps.SweepSpec of the [sweep] section, None without one
-    safety: SafetySettings = NO_SAFETY   # [safety] (petal.safety.spec); method "none" without
+    sweep: Any = None   # petal.design.sweep.SweepSpec of the [sweep] section, None without one
+    safety: SafetySettings = NO_SAFETY   # [safety] (petal.design.safety); method "none" without
     target: TargetSpec = TargetSpec()    # [target]: the MCU the control call is budgeted on
     # The loader that built this design (petal.design.loader.from_dict): copies with changed
     # keys are validated exactly as the original.
     rebuild: Callable[[dict], Design] | None = field(default=None, repr=False)
     # [requirements] (petal.requirements.spec.Requirement), checked against this design
     requirements: tuple = ()
-    # [certificate] (petal.certificates.spec.CertificateSpec), None without the section
+    # [certificate] (petal.design.certificate.CertificateSpec), None without the section
     certificate: Any = None
     # [simulation.plant]: (parameter, one relative error per robot) of the simulated robots
     plant_errors: tuple = ()

@@ -1,4 +1,4 @@
-"""Design values checked against their schema entry (:mod:`petal.schema`): type, range and
+"""Design values checked against their schema entry (:mod:`petal.design.schema`): type, range and
 choices come from the table, so the loader states each rule once.
 
 Every refusal is a one-line :class:`~petal.errors.DesignError` naming the dotted key and the
@@ -14,7 +14,7 @@ import numpy as np
 
 from .._escape import short_repr
 from ..errors import DesignError
-from ..schema import SCHEMA, Key, bound_text
+from .schema import SCHEMA, Key, bound_text
 
 
 def entry(dotted: str) -> Key:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sweeps.config import Choice, Grid, Normal, SweepSpec, Uniform
+from ..design.sweep import Choice, Grid, Normal, SweepSpec, Uniform
 from ..sweeps.sampling import RunInputs, desired_centroid, initial_box, uses_sensing
 
 NORMAL_SPAN = 3.0   # a normal distribution is searched on mean ± 3 std

@@ -30,7 +30,7 @@ from ..model.robot import drift_acceleration, input_matrix_inverse
 from .barrier import SafetySpec
 from .safety_filter import filter_function
 
-if TYPE_CHECKING:   # only for annotations: petal.design imports petal.safety.spec
+if TYPE_CHECKING:   # only for annotations: petal.design imports petal.design.safety
     from ..design import Design
 
 

@@ -146,7 +146,7 @@ def unit_of(formula: Formula, design) -> str:
 def recorded_signals(design, run, wanted) -> dict[Signal, np.ndarray]:
     """The values of the :class:`Resolved` signals ``wanted`` at every sample of the recorded
     ``run`` (:class:`petal.simulation.SimulationResult`), with numpy."""
-    from ..design.spec import centroid_at
+    from ..expr import centroid_at
     from ..model.plant import applied_torque
 
     levels = [lv for lv in design.topology.levels if lv.size]

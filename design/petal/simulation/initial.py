@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design import Design, InitialState, random_initial, start_centroid
+from ..design import Design, InitialState, random_initial
 from ..errors import DesignError
+from ..expr import start_centroid
 from ..model.plant import build_plant
 
 

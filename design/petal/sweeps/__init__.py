@@ -4,17 +4,15 @@ periods and sensor noise?
 * :func:`run_sweep` (exposed as ``petal.sweep``) runs N closed loops and writes ``runs.parquet``,
   ``summary.json`` (failure rates with 95 % Wilson intervals, figure quantiles, the verdict) and
   ``plots/`` into a folder it can resume;
-* :func:`parse_sweep` and :data:`SWEEP_SCHEMA`: the design file's ``[sweep]`` section;
+* the design file's ``[sweep]`` section is :mod:`petal.design.sweep`;
 * :func:`run_inputs` and :func:`replay_design`: what run i used, to replay it alone;
 * :func:`wilson_interval`: the interval the rates are reported with.
 """
 
-from .config import SWEEP_SCHEMA, Choice, Grid, Normal, SweepSpec, Uniform, parse_sweep
 from .replay import replay_design, run_inputs
 from .runner import SweepResult, run_sweep
 from .sampling import RunInputs
 from .summary import wilson_interval
 
-__all__ = ["SWEEP_SCHEMA", "Choice", "Grid", "Normal", "RunInputs", "SweepResult", "SweepSpec",
-           "Uniform", "parse_sweep", "replay_design", "run_inputs", "run_sweep",
+__all__ = ["RunInputs", "SweepResult", "replay_design", "run_inputs", "run_sweep",
            "wilson_interval"]

@@ -18,8 +18,8 @@ from typing import Any
 
 from .._escape import one_line, short_repr
 from .._io import READ_FLAGS
+from ..design.sweep import MAX_RUNS
 from ..errors import DesignError
-from .config import MAX_RUNS
 
 FORMAT = 2
 """Version of a sweep folder's layout (2: its tables carry their digest)."""

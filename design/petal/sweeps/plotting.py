@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write_bytes
-from .config import SweepSpec
+from ..design.sweep import SweepSpec
 from .summary import figure_columns
 
 MAX_PANELS = 12

@@ -9,8 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from ..design import from_dict
+from ..design.sweep import SweepSpec, parse_sweep
 from ..errors import DesignError
-from .config import SweepSpec, parse_sweep
 from .sampling import RunInputs, draw_run_inputs
 from .store import MANIFEST, SweepStore, check_same_sweep, manifest_for
 from .worker import SweepContext

@@ -22,8 +22,8 @@ from typing import Any
 
 from .._escape import one_line
 from .._io import atomic_write_text
+from ..design.sweep import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from ..errors import DesignError
-from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from .executors import check_dask_address, check_workers, dask_distributed, make_executor
 from .sampling import draw_run_inputs
 from .store import SweepStore, input_columns, manifest_for, pyarrow_modules

@@ -25,10 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from ..design import InitialState, start_centroid
+from ..design import InitialState
+from ..design.sweep import Grid, SweepSpec
 from ..errors import DesignError
+from ..expr import start_centroid
 from ..model.robot import perturbed_robots
-from .config import Grid, SweepSpec
 
 DEFAULT_BOX = (40.0, 40.0)
 SENSING_SECTION = "simulation.sensing"

@@ -34,8 +34,8 @@ from typing import Any
 from .._escape import one_line
 from .._io import atomic_write_bytes, atomic_write_text
 from .._version import __version__
+from ..design.sweep import SweepSpec
 from ..errors import DesignError
-from .config import SweepSpec
 from .integrity import (
     DIGEST_KEY,
     FORMAT,

@@ -14,8 +14,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..design.sweep import SweepSpec
 from ..errors import DesignError, PetalError
-from .config import SweepSpec
 from .sampling import RunInputs, draw_run_inputs
 
 RunFunction = Callable[[Any, tuple, Any], Any]

@@ -43,7 +43,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..design import Design, start_centroid
+from ..design import Design
+from ..expr import start_centroid
 from ..verification.bands import switching_values
 
 U_FLOAT = 2.0**-24

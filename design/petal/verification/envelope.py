@@ -14,7 +14,7 @@ control period, the smallest torque limit and the largest position noise at whic
 * friction (``robot.friction``, the whole team's μ; only when asked, ``--friction``): the
   smallest μ at which verify passes *on the engine* (``verify.plant = "mujoco"``,
   :mod:`petal.engine`; the baseline runs there too): from the design's μ, halved while verify
-  passes or doubled while it fails (up to :data:`petal.schema.MAX_FRICTION`), then bisected
+  passes or doubled while it fails (up to :data:`petal.design.schema.MAX_FRICTION`), then bisected
   geometrically like the torque.
 
 Each trial is one full verify run (the design's t_final unless overridden) and prints one
@@ -32,8 +32,8 @@ from pathlib import Path
 
 from .._io import atomic_write_text, dumps_json
 from ..design import Design
+from ..design.schema import MAX_FRICTION
 from ..errors import DesignError
-from ..schema import MAX_FRICTION
 from ..simulation.backend import resolve_backend
 
 QUANTITIES = ("control_period", "torque", "noise")

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import Design
-from ..design.spec import centroid_at
+from ..expr import centroid_at
 from ..model.potential import repulsion_numpy
 from ..model.topology import Node
 from ..simulation.result import SimulationResult

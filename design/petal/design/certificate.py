@@ -6,8 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .._escape import short_repr
-from ..design import values
 from ..errors import DesignError
+from . import values
 
 PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 import petal
+from petal.design.safety import DEFAULT_GAIN, DEFAULT_MAX_ACCELERATION, NO_SAFETY
 from petal.law.barrier import default_max_acceleration
-from petal.safety.spec import DEFAULT_GAIN, DEFAULT_MAX_ACCELERATION, NO_SAFETY
 
 from ..conftest import make_design
 
@@ -92,8 +92,8 @@ def test_method_none_generates_the_same_c_as_no_section():
 
 
 def test_the_schema_states_the_parser_defaults():
-    from petal.safety.spec import DEFAULT_ITERATIONS
-    from petal.schema import SCHEMA
+    from petal.design.safety import DEFAULT_ITERATIONS
+    from petal.design.schema import SCHEMA
 
     keys = SCHEMA["safety"]
     assert keys["method"].default == "none" and keys["gain"].default == DEFAULT_GAIN

@@ -27,7 +27,7 @@ from typing import Any
 
 from .._escape import one_line
 from ..errors import DesignError
-from ..schema import FREE_TABLES, SCHEMA
+from .schema import FREE_TABLES, SCHEMA
 
 MAX_RUNS = 1_000_000
 MAX_BATCH = 10_000
@@ -39,7 +39,7 @@ _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z0-9_\-]+)*$")
 _CHECK = re.compile(r"^[A-Za-z_][A-Za-z0-9_.:\-]*$")
 
 #: The keys of the ``[sweep]`` section: key -> (type, default, unit, doc), from
-#: :data:`petal.schema.SCHEMA` (``vary`` and ``require`` are its free tables).
+#: :data:`petal.design.schema.SCHEMA` (``vary`` and ``require`` are its free tables).
 SWEEP_SCHEMA: dict[str, tuple[str, Any, str, str]] = {
     **{k: (key.kind, key.default, key.unit, key.doc) for k, key in SCHEMA["sweep"].items()},
     "vary": ("table: dotted design key -> distribution", None, "", FREE_TABLES["sweep.vary"]),

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from .limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
+from ..limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
 
 REQUIRED = object()
 

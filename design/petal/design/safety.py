@@ -36,9 +36,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from ..design.values import checked_number, entry, section_values
 from ..errors import DesignError
 from ..law.barrier import SafetySpec, default_max_acceleration
+from .values import checked_number, entry, section_values
 
 if TYPE_CHECKING:
     from ..model.robot import RobotParams
@@ -108,7 +108,7 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
         return NO_SAFETY
     if not isinstance(table, dict):
         raise DesignError(f"safety: expected a table [safety], got {str(table)[:40]!r}")
-    # every scalar checked against its petal.schema entry (type, range, choices)
+    # every scalar checked against its petal.design.schema entry (type, range, choices)
     v = section_values({"safety": table}, "safety")
     n = len(robots)
     a_max = (default_acceleration(robots, torque_limits) if v["max_acceleration"] is None

@@ -5,11 +5,21 @@ import tomllib
 import numpy as np
 import pytest
 
+from petal.design.sweep import (
+    DEFAULT_BATCH,
+    MAX_BATCH,
+    MAX_RUNS,
+    SWEEP_SCHEMA,
+    Choice,
+    Grid,
+    Normal,
+    SweepSpec,
+    Uniform,
+    parse_sweep,
+)
 from petal.errors import DesignError
-from petal.sweeps import SWEEP_SCHEMA, Choice, Grid, Normal, SweepSpec, Uniform, parse_sweep
-from petal.sweeps.config import DEFAULT_BATCH, MAX_BATCH, MAX_RUNS
 
-from .fakes import is_design_key, make_design
+from ..sweeps.fakes import is_design_key, make_design
 
 SOURCE = make_design().source
 

@@ -1,0 +1,1 @@
+"""Tests of petal.design (the sections of a design file)."""
