@@ -100,7 +100,7 @@ int petal_measure(const petal_model *model, const petal_probe *probe, petal_real
  * bad[lanes + l] = 1 if one of out's first 2n entries (the torques) is non-finite, else 0.
  *   stage: Y, out = U, xdot as the model's stage (petal_stage_fn) on every lane;
  *   probe: Y, out, xdot as petal_probe_fn on every lane. */
-#define PETAL_LANES 4   /* the lane count of every lane function (petal.lanes.LANES) */
+#define PETAL_LANES 4   /* the lane count of every lane function (petal.native.abi.LANES) */
 typedef void (*petal_lanes_fn)(petal_real t, petal_real limit, const petal_real x[],
                                petal_real Y[], petal_real out[], petal_real xdot[],
                                petal_real bad[]);

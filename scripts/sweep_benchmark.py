@@ -108,7 +108,7 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     sys.path.insert(0, str(ROOT / "design"))
     import petal as petal_package
     from petal.host import build
-    from petal.lanes import LANES
+    from petal.native.abi import LANES
     from petal.simulation.initial import default_initial
     from petal.sweeps.measure import prepare
     from petal.sweeps.streamed_checks import run_streamed, run_streamed_many

@@ -10,7 +10,7 @@ import pytest
 from petal.c_folder import markdown_code
 from petal.cli import main
 from petal.codegen import CodegenOptions, generate
-from petal.runtime_files import RUNTIME_SOURCES, runtime_dir
+from petal.native.runtime_files import RUNTIME_SOURCES, runtime_dir
 
 from .conftest import make_design
 
@@ -355,7 +355,7 @@ def test_two_folders_of_different_precision_link_into_one_program(tmp_path, cmak
 def test_runtime_functions_list_is_the_stepper_s_symbols(tmp_path):
     """RUNTIME_FUNCTIONS, which petal_config.h renames, is every external symbol the compiled
     stepper defines (a new entry point that the list missed would collide again)."""
-    from petal.runtime_files import RUNTIME_FUNCTIONS
+    from petal.native.abi import RUNTIME_FUNCTIONS
 
     obj = tmp_path / "stepper.o"
     subprocess.run([CC, *STRICT, "-DPETAL_REAL=double", f"-I{runtime_dir()}", "-c",

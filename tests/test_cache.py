@@ -188,7 +188,7 @@ def test_runtime_objects_are_compiled_once_for_every_design(root):
     """Two designs' libraries link the same cached runtime objects (they read no generated
     header); other flags compile another object, and a library still runs."""
     import petal
-    from petal.host import HOST_FLAGS, WARNINGS, runtime_object
+    from petal.native.compiler import HOST_FLAGS, WARNINGS, runtime_object
 
     flags = [*WARNINGS, *HOST_FLAGS, "-DPETAL_REAL=double"]
     first = runtime_object("petal_stepper.c", flags)

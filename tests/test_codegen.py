@@ -12,7 +12,9 @@ import pytest
 import petal
 from petal._escape import default_c_prefix as default_prefix
 from petal.codegen import CodegenOptions, generate
-from petal.host import WARNINGS, build, runtime_dir
+from petal.host import build
+from petal.native.compiler import WARNINGS
+from petal.native.runtime_files import runtime_dir
 from petal.simulation import simulate
 
 from .conftest import make_design, random_state

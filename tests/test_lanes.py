@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from petal.codegen import emit_body
-from petal.host import WARNINGS
-from petal.lanes import LANES, PRELUDE, emit_lanes_body, supported
+from petal.lanes import PRELUDE, emit_lanes_body, supported
+from petal.native.abi import LANES
+from petal.native.compiler import WARNINGS
 from petal.simulation import streamed
 
 from .sweeps.real import small_design

@@ -4,7 +4,7 @@ found. The wheel itself is built, installed and run by `.ci/wheel-check` (too sl
 import tomllib
 from pathlib import Path
 
-from petal.runtime_files import CHECKOUT_RUNTIME, RUNTIME_SOURCES, runtime_dir
+from petal.native.runtime_files import CHECKOUT_RUNTIME, RUNTIME_SOURCES, runtime_dir
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]

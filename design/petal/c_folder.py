@@ -18,7 +18,8 @@ import re
 from dataclasses import dataclass
 
 from .c_contract import CallContract, readme_section
-from .runtime_files import RUNTIME_FUNCTIONS, RUNTIME_SOURCES, runtime_source
+from .native.abi import RUNTIME_FUNCTIONS
+from .native.runtime_files import RUNTIME_SOURCES, runtime_source
 
 CONFIG_HEADER = "petal_config.h"
 CMAKE_MINIMUM = "3.10"

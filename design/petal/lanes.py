@@ -153,7 +153,7 @@ def lanes_source(prefix: str, functions: dict[str, ca.Function], torques: int,
     lines = ["/* Lane-parallel evaluations of a sweep's measuring loop (written by petal;",
              " * petal.lanes): lane l of every array is run l. */", "#include <float.h>",
              "#include <math.h>", f'#include "{header}"', "",
-             f"#if PETAL_LANES != {LANES}", '#error "petal.lanes.LANES is not PETAL_LANES"',
+             f"#if PETAL_LANES != {LANES}", '#error "petal.native.abi.LANES is not PETAL_LANES"',
              "#endif", PRELUDE]
     for name, f in functions.items():
         lines += [f"void {prefix}_{name}_lanes(petal_real t, petal_real limit, "

@@ -87,7 +87,7 @@ def test_method_none_generates_the_same_c_as_no_section():
 
     plain = generate(make_design([2, 2])).files
     off = generate(_design({"method": "none"})).files
-    strip = petal.host.without_banner
+    strip = petal.native.compiler.without_banner
     assert {k: strip(v) for k, v in plain.items()} == {k: strip(v) for k, v in off.items()}
 
 

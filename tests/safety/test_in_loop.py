@@ -9,9 +9,10 @@ import ctypes
 import numpy as np
 import pytest
 
-from petal.codegen import ERR_NONFINITE, ERR_NONFINITE_OUTPUT, generate
+from petal.codegen import generate
 from petal.host import build
 from petal.law.barrier import filter_accelerations
+from petal.native.abi import ERR_NONFINITE, ERR_NONFINITE_OUTPUT
 
 from ..conftest import make_design
 

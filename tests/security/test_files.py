@@ -56,7 +56,7 @@ def test_a_previous_output_of_another_kind_is_refused(cli, tmp_path):
 def test_a_failed_build_leaves_nothing(cli, tmp_path, monkeypatch):
     import sys
 
-    build_module = sys.modules["petal.host"]
+    build_module = sys.modules["petal.native.compiler"]
     monkeypatch.setattr(build_module, "HOST_FLAGS", [*build_module.HOST_FLAGS, "-fno-such-flag"])
     code, _, err = cli("build", "sarkar-kar-3x3", "-o", str(tmp_path / "b"))
     assert code == 2 and "C build failed" in one_error_line(err)

@@ -9,9 +9,11 @@ import shutil
 import subprocess
 
 from petal.codegen import CodegenOptions, generate
-from petal.host import WARNINGS, host_sources, runtime_dir
+from petal.host import host_sources
 from petal.lanes import lanes_source
 from petal.model.plant import build_plant
+from petal.native.compiler import WARNINGS
+from petal.native.runtime_files import runtime_dir
 from petal.simulation.measuring_library import SIMD_FLAGS, probe_function, probe_source
 from petal.stage import stage_function
 

@@ -1,5 +1,5 @@
-"""A large sweep's measuring library is compiled for this CPU (petal.host.native_flags) and
-measures four runs at once (petal.lanes); its runs are the same bits as verify's -O2 build of
+"""A large sweep's measuring library is compiled for this CPU (petal.native.compiler.native_flags)
+and measures four runs at once (petal.lanes); its runs are the same bits as verify's -O2 build of
 the same code measuring each run alone."""
 
 import dataclasses
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.host import native_flags
+from petal.native.compiler import native_flags
 from petal.simulation import streamed
 from petal.simulation.measuring_library import measuring_library
 

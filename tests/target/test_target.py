@@ -219,7 +219,7 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp
                  "**float**", petal.load("sarkar-kar-3x3").fingerprint()):
         assert fact in readme, fact
     (tmp_path / "main.c").write_text(FIRMWARE_MAIN)
-    m4 = petal.host.runtime_dir() / "cortex-m4"
+    m4 = petal.native.runtime_files.runtime_dir() / "cortex-m4"
     (tmp_path / "CMakeLists.txt").write_text(FIRMWARE_CMAKE.replace("M4DIR", str(m4)))
     (tmp_path / "arm.cmake").write_text(FIRMWARE_TOOLCHAIN.replace("GCC", toolchain.gcc))
     for cmd in ([cmake, "-S", str(tmp_path), "-B", str(tmp_path / "build"),

@@ -23,7 +23,6 @@ run of Petal's plant, so that every check of ``petal verify`` reads it
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
 from collections.abc import Callable
@@ -246,8 +245,7 @@ class _EngineLoop:
             self.unstable = [self.data.warning[getattr(mujoco.mjtWarning, f"mjWARN_BAD{what}")]
                              for what in ("QPOS", "QVEL", "QACC")]
             lib = build(design)
-        # the generated control function itself, on the measurement's own memory
-        self.control = getattr(lib.lib, f"{lib.prefix}_control")
+        self.lib = lib   # its control function on the measurement's own memory
 
     def unstable_now(self) -> bool:
         """MuJoCo found the last step's state unstable (and reset it)."""
@@ -277,10 +275,7 @@ class _EngineLoop:
             if sensing.delay:
                 line = [*line[1:], y]
             U = U_samples[j]
-            at = seen.ctypes.data
-            rc = self.control(ctypes.c_double(j * m * dt), at, at + 16 * n, at + 32 * n,
-                              at + 40 * n, U.ctypes.data)
-            if rc != 0:
+            if not self.lib.control_measured(j * m * dt, seen, U):
                 break   # the controller refused a measurement (a diverged run): it ends here
             self.command(data, U)
             for k in range(j * m, (j + 1) * m):

@@ -10,7 +10,7 @@ from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 
 from ..errors import DesignError
-from ..lanes import LANES
+from ..native.abi import LANES
 from ..sweeps.executors import DASK_CONNECT_TIMEOUT, check_dask_address, check_workers
 from .evaluate import robustness_of_runs
 

@@ -15,10 +15,9 @@ import sys
 
 from .._escape import one_line
 from ..errors import DesignError
+from ..native.compiler import COMPILER
 
 BACKENDS = ("auto", "c", "casadi")
-COMPILER = "cc"
-"""The C compiler the host builds call (:mod:`petal.host`)."""
 
 _noticed = False
 

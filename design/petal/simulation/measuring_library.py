@@ -21,12 +21,13 @@ import casadi as ca
 
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import cached_library, host_sources
+from ..host import host_sources
 from ..lanes import lanes_source
 from ..lanes import supported as lanes_supported
 from ..lifted_plant import lifted_for
 from ..model.plant import build_plant, saturate
-from ..runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
+from ..native.compiler import cached_library
+from ..native.runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from ..stage import stage_function
 from ..verification.metrics import level_torques_function
 from ..verification.traction import wheel_ratios
@@ -106,8 +107,8 @@ def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool
     """Build (cached by content) and load the controller, plant, stepper, measuring loop and
     probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
     lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
-    (:func:`petal.host.native_flags`: the same bits, a longer compile, a faster run), as a
-    sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.lanes`) when
+    (:func:`petal.native.compiler.native_flags`: the same bits, a longer compile, a faster run), as
+    a sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.lanes`) when
     their operations allow it (:func:`has_lanes` then finds them)."""
     if plant is None:
         plant = build_plant(tuple(plant_robots), design.simulation.state,
@@ -123,17 +124,14 @@ def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool
         if all(lanes_supported(f) for f in functions.values()):
             extra[f"{code.prefix}_lanes.c"] = lanes_source(
                 code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
-    path = cached_library(code, "double", extra, (*RUNTIME_SOURCES, *MEASURE_SOURCES),
-                          salt=b"petal-measure\0", tuned=tuned, flags=SIMD_FLAGS)
+    path = cached_library(code.files, extra, [f"{code.prefix}.c", f"{code.prefix}_model.c",
+                                              *extra], f"lib{code.prefix}.so", "double",
+                          (*RUNTIME_SOURCES, *MEASURE_SOURCES), salt=b"petal-measure\0",
+                          tuned=tuned, flags=SIMD_FLAGS)
     key = str(path)
     if key not in _LOADED:
         _LOADED[key] = ctypes.CDLL(key)
     return _LOADED[key], code.prefix, plant
-
-
-def has_lanes(lib: ctypes.CDLL, prefix: str) -> bool:
-    """Whether ``lib`` holds the lane-parallel stage and probe of ``prefix``."""
-    return hasattr(lib, f"{prefix}_stage_lanes") and hasattr(lib, f"{prefix}_probe_lanes")
 
 
 _BUILDS: dict[str, tuple] = {}
@@ -147,7 +145,8 @@ def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool 
     than the design's model runs on the design's lifted plant (:mod:`petal.lifted_plant`,
     compiled once) with its own constants, the same bits as its own compiled plant; only a
     plant whose constants fold to another structure is compiled itself. ``tuned``: the build
-    for this CPU (:func:`petal.host.native_flags`); ``lanes``: with the lane-parallel loop."""
+    for this CPU (:func:`petal.native.compiler.native_flags`); ``lanes``: with the lane-parallel
+    loop."""
     robots = tuple(robots)
     if robots == tuple(design.robots):
         return _remembered(design, "model", lambda: None, robots, tuned, lanes)

@@ -18,7 +18,6 @@ magnitude (m, m/s, rad, rad/s): it then ends at the last good sample and the res
 
 from __future__ import annotations
 
-import ctypes
 import time
 
 import casadi as ca
@@ -26,7 +25,7 @@ import numpy as np
 
 from ..design import Design, InitialState, SensingSpec, period_steps
 from ..errors import DesignError
-from ..host import NONFINITE_INPUT, NONFINITE_OUTPUT, build, record_buffers, record_rows
+from ..host import build
 from ..model.plant import Plant, build_plant
 from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
@@ -90,13 +89,6 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
 
 
-class _Sampling(ctypes.Structure):
-    """``petal_sampling`` of runtime/petal.h (double build)."""
-
-    _fields_ = [("steps_per_period", ctypes.c_long), ("delay", ctypes.c_long),
-                ("position_quantum", ctypes.c_double), ("noise", ctypes.c_void_p)]
-
-
 class _Loop:
     """Chunks of whole periods; records every ``every``-th RK4 step (counted from t = 0)."""
 
@@ -141,41 +133,16 @@ def _run_casadi(design, plant, x, dt, m, loop, noise, bar):
 
 def _run_c(design, plant, x, dt, m, loop, noise, bar):
     lib = build(design, plant_robots=plant.robots, state=plant.state)
-    real = ctypes.c_double
-    n, ptr = design.n_robots, ctypes.c_void_p
-    fn = lib.lib.petal_simulate_sampled
-    fn.restype = ctypes.c_int
-    fn.argtypes = [ptr, real, ptr, ctypes.c_long, ctypes.c_long, ctypes.c_long, ctypes.c_long,
-                   ptr, ptr, ptr, ptr, ctypes.POINTER(ctypes.c_long)]
-    size = lib.lib.petal_sampled_work_size
-    size.restype, size.argtypes = ctypes.c_size_t, [ptr, ctypes.c_long]
     sensing = design.simulation.sensing
-    work = np.zeros(size(lib._model_addr, sensing.delay))
+    run = lib.sampled_runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
     x = lib.full_state(x)
-    noise = None if noise is None else np.ascontiguousarray(noise)
     chunks, samples = [], []
     for j, count, phase in loop.chunks():
-        rows = record_rows(count * m, phase, loop.every)
-        rec, records = record_buffers(rows, n)
-        U = np.zeros((count, 2 * n))
-        spec = _Sampling(m, sensing.delay, sensing.position_quantum or 0.0,
-                        None if noise is None else noise[j:].ctypes.data)
-        done = ctypes.c_long(0)
-        rc = fn(lib._model_addr, dt, ctypes.byref(spec), j, count, loop.every, phase,
-                x.ctypes.data, work.ctypes.data, ctypes.byref(records), U.ctypes.data,
-                ctypes.byref(done))
-        diverged = rc in (NONFINITE_INPUT, NONFINITE_OUTPUT)
-        if rc != 0 and not diverged:
-            raise RuntimeError(f"petal_simulate_sampled failed with code {rc}")
-        if diverged:   # a non-finite measurement or torque: keep what was recorded
-            steps = done.value * m
-            rows_done = record_rows(steps, phase, loop.every)
-            rec = {k: v[:rows_done] for k, v in rec.items()}
-            U = U[:done.value]
+        rec, U, stopped = run.periods(x, j, count, loop.every, phase)
         chunks.append(rec)
         samples.append(U)
         bar.update((j + count) * m * dt)
-        if diverged or first_bad_row(rec) is not None:
+        if stopped or first_bad_row(rec) is not None:
             break
     return chunks, samples, lib.plant_state(x)
 

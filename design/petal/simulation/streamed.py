@@ -19,8 +19,8 @@ the drift compensation taken out) through B⁻¹ Φ_M⁻¹, as
 residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż the team in Z coordinates; τ_drift the
 torques that cancel the robots' own dynamics; ρ each wheel's traction ratio,
 :mod:`petal.verification.traction`), and keeps no sample but a trace of a few
-reals per level and sample (:data:`TRACE_FIELDS`), per-component last exits from the
-reaching band, per-pair closest approaches and peaks. What verify derives from them is in
+reals per level and sample (:data:`petal.native.abi.TRACE_FIELDS`), per-component last exits from
+the reaching band, per-pair closest approaches and peaks. What verify derives from them is in
 :mod:`petal.verification.measured`.
 
 :func:`measure_runs` measures several runs of one design at once on the lanes of one loop
@@ -32,22 +32,17 @@ Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 
 from __future__ import annotations
 
-import ctypes
 from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..design import Design
-from ..lanes import LANES
+from ..native.abi import LANES, TRACE_FIELDS, ProbeLayout
+from ..native.measuring import MeasuringLoop, has_lanes
 from .initial import default_initial
-from .measuring_library import has_lanes, library_for, measuring_library
+from .measuring_library import library_for, measuring_library
 from .result import DIVERGENCE_LIMIT
-
-#: Per level, the trace's columns (petal_measure.h), then ``TRACE_GLOBAL`` once per sample.
-TRACE_FIELDS = ("s_max", "s_min", "V", "r_max", "r_norm", "flips", "e_pair_max")
-TRACE_GLOBAL = ("torque_change", "saturated", "traction")
-PETAL_OK, MEASURE_DIVERGED = 0, 4
 
 
 def supported(design: Design) -> bool:
@@ -58,30 +53,12 @@ def supported(design: Design) -> bool:
             and design.verify.plant == "lagrangian")
 
 
-class _Probe(ctypes.Structure):
-    _fields_ = [("probe", ctypes.c_void_p), ("n_levels", ctypes.c_int),
-                ("first", ctypes.c_void_p), ("band", ctypes.c_void_p), ("lam", ctypes.c_void_p),
-                ("potential", ctypes.c_int), ("torque_limit", ctypes.c_void_p),
-                ("divergence_limit", ctypes.c_double), ("signals", ctypes.c_void_p),
-                ("n_signals", ctypes.c_int)]
-
-
-class _Measures(ctypes.Structure):
-    _fields_ = [("trace", ctypes.c_void_p), ("trace_rows", ctypes.c_long),
-                *((name, ctypes.c_void_p) for name in (
-                    "probe_first", "probe_last", "outputs_first", "outputs_last",
-                    "outputs_mid")), ("mid_sample", ctypes.c_long),
-                *((name, ctypes.c_void_p) for name in (
-                    "level_peaks", "peaks", "scale_peaks", "pair_min", "pair_at",
-                    "last_above")),
-                ("samples", ctypes.c_long), ("signals", ctypes.c_void_p)]
-
-
 @dataclass(eq=False)
 class Measures:
     """What a measured run returns (arrays over samples along axis 0).
 
-    ``t`` (S,) sample times; ``trace`` (S, L, 7) the :data:`TRACE_FIELDS` per level;
+    ``t`` (S,) sample times; ``trace`` (S, L, 7) the :data:`~petal.native.abi.TRACE_FIELDS` per
+    level;
     ``torque_change``/``saturated``/``traction`` (S,) (the largest traction ratio ρ of a wheel
     at each sample); ``probe_first``/``probe_last`` the probe's column at
     t_0 and t_final; ``outputs_first``/``outputs_last`` (X, Ẋ, θ, θ̇) there;
@@ -124,13 +101,13 @@ class Measures:
     dt: float
     state: str
     signals: np.ndarray | None = None   # (S, F) the requirements' signals (signal_names order)
+    layout: ProbeLayout | None = None   # where each part of probe_first and probe_last lies
 
-    def probe_part(self, which: str, index: int) -> np.ndarray:
-        """Part ``index`` (0 s, 1 e, 2 F_pot, 3 dF_pot/dt) of the probe at ``which`` sample
-        (``"first"`` or ``"last"``), a 2n vector in Z order."""
+    def probe_part(self, which: str, part: str) -> np.ndarray:
+        """Part ``part`` of the probe's column (:class:`petal.native.abi.ProbeLayout`: ``"s"``,
+        ``"e"``, ``"F_pot"``…) at the ``which`` sample (``"first"`` or ``"last"``)."""
         column = self.probe_first if which == "first" else self.probe_last
-        m = self.pair_min.shape[0] * 2   # U comes first
-        return column[(index + 1) * m:(index + 2) * m]
+        return column[self.layout.slice(part)]
 
 
 def signal_count(design: Design) -> int:
@@ -170,10 +147,10 @@ def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool
     the design's initial state): ``(position in runs, what measure_run returns)`` as each is
     measured (a run's trace is large: use it and let it go). With ``lanes``, runs on one
     library (the model's, or the lifted plant's for every plant it can carry) are measured
-    :data:`petal.lanes.LANES` at once (``petal_measure_lanes``: each lane's results the bits
+    :data:`petal.native.abi.LANES` at once (``petal_measure_lanes``: each lane's results the bits
     of its run measured alone), a remainder of fewer than :data:`MIN_LANE_RUNS` one by one;
     without, every run one by one (no lane code compiled)."""
-    groups: dict[int, tuple[ctypes.CDLL, str, list]] = {}
+    groups: dict[int, tuple[object, str, list]] = {}
     for index, (plant_robots, initial) in enumerate(runs):
         robots = tuple(plant_robots or design.robots)
         lib, prefix, plant = library_for(design, robots, tuned, lanes)
@@ -194,40 +171,20 @@ def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool
 def _measure_one(loop: _Loop, plant, initial) -> Measures | None:
     """One run on the scalar loop (``petal_measure``)."""
     x = loop.initial_state(plant, initial)
-    buf, out = loop.buffers()
-    work = loop.work()   # held: a temporary's buffer would be freed before the call
-    rc = loop.lib.petal_measure(loop.model, ctypes.byref(loop.probe), loop.dt, loop.n_steps,
-                                loop.every, x.ctypes.data, work.ctypes.data, ctypes.byref(out))
-    return loop.measures(buf, x, plant) if rc == PETAL_OK else None
-
-
-class _Lanes(ctypes.Structure):
-    _fields_ = [("lanes", ctypes.c_int), ("stage", ctypes.c_void_p),
-                ("probe", ctypes.c_void_p)]
+    buf = loop.c.measure(x)
+    return None if buf is None else loop.measures(buf, x, plant)
 
 
 def _measure_lanes(loop: _Loop, chunk) -> list[Measures | None]:
     """The runs of ``chunk`` ((index, plant, initial), at most LANES) on the lanes loop; a
     short chunk is padded with copies of its last run, whose results are dropped."""
-    lib, prefix = loop.lib, loop.prefix
     padded = list(chunk) + [chunk[-1]] * (LANES - len(chunk))
     x = np.ascontiguousarray([loop.initial_state(plant, initial)
                               for _, plant, initial in padded])
-    lanes = _Lanes(LANES, *(ctypes.cast(getattr(lib, f"{prefix}_{name}_lanes"),
-                                        ctypes.c_void_p).value for name in ("stage", "probe")))
-    bufs = [loop.buffers() for _ in padded]
-    outs = (_Measures * LANES)(*(out for _, out in bufs))
-    rc = np.zeros(LANES, np.intc)
-    work = np.zeros(lib.petal_measure_lanes_work_size(loop.model, ctypes.byref(loop.probe),
-                                                      ctypes.byref(lanes)))
-    status = lib.petal_measure_lanes(loop.model, ctypes.byref(loop.probe), ctypes.byref(lanes),
-                                     loop.dt, loop.n_steps, loop.every, x.ctypes.data,
-                                     work.ctypes.data, outs, rc.ctypes.data)
-    if status != PETAL_OK:
-        raise RuntimeError(f"petal_measure_lanes refused its arguments ({status})")
+    bufs = loop.c.measure_lanes(x)
     # each lane's results: the Measures views take their own buffers; the state is copied out
-    return [loop.measures(bufs[lane][0], x[lane].copy(), plant) if rc[lane] == PETAL_OK
-            else None for lane, (_, plant, _) in enumerate(chunk)]
+    return [None if bufs[lane] is None else loop.measures(bufs[lane], x[lane].copy(), plant)
+            for lane, (_, plant, _) in enumerate(chunk)]
 
 
 def loop_parameters(design: Design, t_final: float | None = None) -> dict:
@@ -250,46 +207,22 @@ def loop_parameters(design: Design, t_final: float | None = None) -> dict:
 
 
 class _Loop:
-    """What the measuring loop of ``design`` on one library needs: the probe's parameters
-    (:func:`loop_parameters`), the step count and the buffers of a run (shared by
-    :func:`measure_run` and the lanes)."""
+    """What the measuring loop of ``design`` on one library needs: the loop's C binding with
+    the probe's parameters (:func:`loop_parameters`), the sample times and the conversion of
+    a run's buffers (shared by :func:`measure_run` and the lanes)."""
 
     def __init__(self, design: Design, lib, prefix: str, t_final: float | None):
         loop = loop_parameters(design, t_final)
-        self.design, self.lib, self.prefix = design, lib, prefix
+        self.design, self.prefix = design, prefix
         self.dt, self.every, self.state = loop["dt"], loop["record_every"], loop["state"]
         self.n_steps = loop["n_steps"]
         self.n, self.L = design.n_robots, len(loop["lam"])
-        # the arrays the probe points into live as long as the loop
-        self._first = np.array(loop["first"], np.intc)
-        self._band, self._lam = np.array(loop["band"]), np.array(loop["lam"])
-        self._limits = None if loop["limits"] is None else np.array(loop["limits"])
-        probe_fn = ctypes.cast(getattr(lib, f"{prefix}_probe"), ctypes.c_void_p)
         self.n_signals = signal_count(design)
-        signals_fn = (ctypes.cast(getattr(lib, f"{prefix}_signals"), ctypes.c_void_p).value
-                      if self.n_signals else None)
-        self.probe = _Probe(probe_fn.value, self.L, self._first.ctypes.data,
-                            self._band.ctypes.data, self._lam.ctypes.data,
-                            int(loop["potential"]),
-                            None if self._limits is None else self._limits.ctypes.data,
-                            DIVERGENCE_LIMIT, signals_fn, self.n_signals)
-        self.model = ctypes.addressof(ctypes.c_void_p.in_dll(lib, f"{prefix}_host_model"))
-        for name, res in (("petal_measure_work_size", ctypes.c_size_t),
-                          ("petal_probe_size", ctypes.c_size_t), ("petal_measure", ctypes.c_int)):
-            getattr(lib, name).restype = res
-        lib.petal_measure_work_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-        lib.petal_probe_size.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-        lib.petal_measure.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                                      ctypes.c_long, ctypes.c_long, ctypes.c_void_p,
-                                      ctypes.c_void_p, ctypes.c_void_p]
-        if has_lanes(lib, prefix):
-            lib.petal_measure_lanes_work_size.restype = ctypes.c_size_t
-            lib.petal_measure_lanes_work_size.argtypes = [ctypes.c_void_p] * 3
-            lib.petal_measure_lanes.restype = ctypes.c_int
-            lib.petal_measure_lanes.argtypes = [
-                ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                ctypes.c_long, ctypes.c_long, *[ctypes.c_void_p] * 4]
-        self.size = lib.petal_probe_size(self.model, ctypes.byref(self.probe))
+        self.c = MeasuringLoop(lib, prefix, self.n, first=loop["first"], band=loop["band"],
+                               lam=loop["lam"], limits=loop["limits"],
+                               potential=loop["potential"], n_signals=self.n_signals,
+                               dt=self.dt, n_steps=self.n_steps, every=self.every,
+                               divergence_limit=DIVERGENCE_LIMIT)
         self.t = sample_times(self.n_steps, self.dt, self.every)
 
     def initial_state(self, plant, initial) -> np.ndarray:
@@ -297,30 +230,6 @@ class _Loop:
         initial = initial or self.design.simulation.initial or default_initial(self.design)
         return np.ascontiguousarray(plant.initial_state(
             initial.positions, initial.headings, initial.speeds, initial.turn_rates), float)
-
-    def work(self) -> np.ndarray:
-        """The work array of one run on the one-lane loop (``petal_measure_work_size``)."""
-        return np.zeros(self.lib.petal_measure_work_size(self.model, ctypes.byref(self.probe)))
-
-    def buffers(self) -> tuple[dict, _Measures]:
-        """A run's output arrays and the ``petal_measures`` pointing into them."""
-        n, L, samples = self.n, self.L, len(self.t)
-        width = len(TRACE_FIELDS) * L + len(TRACE_GLOBAL)
-        buf = {"trace": np.zeros((width, samples)), "probe_first": np.zeros(self.size),
-               "probe_last": np.zeros(self.size), "outputs_first": np.zeros(6 * n),
-               "outputs_last": np.zeros(6 * n), "outputs_mid": np.zeros(6 * n),
-               "level_peaks": np.zeros(2 * L), "peaks": np.zeros(4),
-               "scale_peaks": np.zeros(2 * L + 1), "pair_min": np.full((n, n), np.inf),
-               "pair_at": np.zeros((n, n), np.int_), "last_above": np.zeros(2 * n, np.int_),
-               "signals": np.zeros((self.n_signals, samples))}
-        out = _Measures(buf["trace"].ctypes.data, samples,
-                        *(buf[k].ctypes.data for k in ("probe_first", "probe_last",
-                                                       "outputs_first", "outputs_last",
-                                                       "outputs_mid")), samples // 2,
-                        *(buf[k].ctypes.data for k in ("level_peaks", "peaks", "scale_peaks",
-                                                       "pair_min", "pair_at", "last_above")),
-                        0, buf["signals"].ctypes.data if self.n_signals else None)
-        return buf, out
 
     def measures(self, buf: dict, x: np.ndarray, plant) -> Measures:
         """The :class:`Measures` of a run that ended well, from its buffers and final state."""
@@ -341,4 +250,5 @@ class _Loop:
                         float(buf["peaks"][0]), float(buf["peaks"][1]),
                         float(buf["peaks"][2]), float(buf["peaks"][3]), pair_min, pair_at,
                         buf["last_above"], x[:plant.core_states], self.dt, self.state,
-                        buf["signals"].T if self.n_signals else None)
+                        buf["signals"].T if self.n_signals else None,
+                        ProbeLayout(n, L, self.design.potential is not None))

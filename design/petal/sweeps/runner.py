@@ -34,7 +34,8 @@ SUMMARY = "summary.json"
 PLOTS = "plots"
 TUNED_RUNS = 200
 """A sweep computing at least this many runs compiles its measuring library for the CPU
-(:func:`petal.host.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster runs)."""
+(:func:`petal.native.compiler.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster
+runs)."""
 LANES_RUNS = 8
 """A sweep computing at least this many runs measures them four at a time on the lanes of its
 compiled loop (:mod:`petal.lanes`; the same bits, about 1.2 × the compile, about 1.7 × faster

@@ -22,7 +22,7 @@ RunFunction = Callable[[Any, tuple, Any], Any]
 Progress = Callable[[int], Any]
 PROGRESS_RUNS = 8
 """Runs measured together between two progress reports in this process (two groups of lanes,
-:data:`petal.lanes.LANES`), so that one worker's bar moves within a batch."""
+:data:`petal.native.abi.LANES`), so that one worker's bar moves within a batch."""
 
 
 def default_run_function(design, plant_robots, initial, tuned: bool = False,

@@ -3,8 +3,6 @@ stepper and the Cortex-M4 harness (``runtime/cortex-m4/``), with test vectors co
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,11 +10,11 @@ import casadi as ca
 import numpy as np
 
 from .._escape import c_comment
-from .._io import prepare_output_folder, publish_files
-from .._version import __version__
 from ..codegen import CodegenOptions, emit_body, generate
 from ..design import Design
-from ..host import runtime_dir
+from ..native.abi import sampled_work_size
+from ..native.compiler import build_and_publish
+from ..native.runtime_files import runtime_dir
 from .toolchain import ARCH_FLAGS, Toolchain, compile_float_objects, find_toolchain, run_tool
 
 CALIBRATION_LOOPS = 200000
@@ -100,7 +98,7 @@ def _sampling_macros(design: Design, ns: int) -> list[str]:
     return [f"#define PETAL_TARGET_STEPS_PER_PERIOD {spec.steps_per_period}L",
             f"#define PETAL_TARGET_DELAY {delay}L",
             f"#define PETAL_TARGET_QUANTUM {quantum!r}f",
-            f"#define PETAL_TARGET_WORK {8 * n + 5 * ns + 6 * n * (delay + 1) + 2 * n}"]
+            f"#define PETAL_TARGET_WORK {sampled_work_size(n, ns, delay)}"]
 
 
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
@@ -111,19 +109,18 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
 
     ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot]; ``loop_state``: the plant
     state the closed-loop run starts from. The firmware is built in a private temporary folder
-    and its files are then published into ``folder`` one by one (:func:`petal._io.publish_files`):
-    Petal writes only the files it owns there, refuses a non-empty folder that is not a previous
-    firmware output (unless ``force``) and never removes a folder it did not create.
+    and its files are then published into ``folder`` one by one
+    (:func:`petal.native.compiler.build_and_publish`): Petal writes only the files it owns
+    there, refuses a non-empty folder that is not a previous firmware output (unless
+    ``force``), creates no folder when the build fails and never removes a folder it did not
+    create.
     """
     tc = toolchain or find_toolchain()
-    folder = Path(folder).resolve()   # the compiler runs inside the build folder
-    prepare_output_folder(folder, FIRMWARE_KIND, force=force,
-                          label=label if label is not None else f"-o {folder}")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
-    tmp = Path(tempfile.mkdtemp(prefix="petal-firmware-"))
-    try:
+
+    def compile_into(tmp: Path) -> None:
         code.write(tmp)
         (tmp / f"{prefix}_surface.c").write_text(surface_source(design, prefix))
         (tmp / "petal_target.h").write_text(_config_header(design, prefix, n_states,
@@ -141,14 +138,12 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    tmp / "petal_target_data.c", rt / "petal_stepper.c",
                    *(m4 / s for s in FIRMWARE_SOURCES)]
         objects = compile_float_objects(tc, sources, (rt, m4, tmp), tmp)
-        elf = tmp / "firmware.elf"
         run_tool([tc.gcc, *ARCH_FLAGS, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
-              "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
-              *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group",
-              "-o", str(elf)], cwd=tmp)
-        publish_files(folder, FIRMWARE_KIND, {p.name: p for p in sorted(tmp.iterdir())
-                                              if p.is_file()}, __version__)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
+                  "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
+                  *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc",
+                  "-Wl,--end-group", "-o", str(tmp / "firmware.elf")], cwd=tmp)
+
+    folder = build_and_publish(Path(folder).resolve(), FIRMWARE_KIND, compile_into,
+                               force=force, label=label)
     return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
                     len(vectors), loop_steps, tc)

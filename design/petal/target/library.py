@@ -14,13 +14,9 @@ that ``petal target-check`` runs on QEMU is :mod:`.firmware`.
 from __future__ import annotations
 
 import re
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._io import prepare_output_folder, publish_files
-from .._version import __version__
 from ..c_contract import readme_section
 from ..c_folder import (
     CMAKE_MINIMUM,
@@ -33,6 +29,7 @@ from ..c_folder import (
 from ..codegen import CodegenOptions, generate
 from ..design import Design
 from ..errors import BuildError
+from ..native.compiler import build_and_publish
 from .toolchain import (
     ARCH_FLAGS,
     CFLAGS,
@@ -61,41 +58,42 @@ def build_library(design: Design, folder: str | Path, toolchain: Toolchain | Non
                   force: bool = False, label: str | None = None) -> FirmwareLibrary:
     """Compile the float controller, model and stepper for the M4F into ``folder``.
 
-    Built in a private temporary folder, then published file by file (Petal writes only its
-    own files and refuses a non-empty folder that is not a previous library output unless
-    ``force``). A library that would call a heap routine is refused (:class:`BuildError`).
+    Built in a private temporary folder, then published file by file
+    (:func:`petal.native.compiler.build_and_publish`: Petal writes only its own files, refuses
+    a non-empty folder that is not a previous library output unless ``force``, and creates no
+    folder when the build fails). A library that would call a heap routine is refused
+    (:class:`BuildError`).
     """
     tc = toolchain or find_toolchain()
-    folder = Path(folder).resolve()
-    prepare_output_folder(folder, LIBRARY_KIND, force=force,
-                          label=label if label is not None else f"-o {folder}")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
-    tmp = Path(tempfile.mkdtemp(prefix="petal-library-"))
-    try:
+    archive = f"lib{prefix}.a"
+    defined: set[str] = set()
+
+    def compile_into(tmp: Path) -> dict[str, Path]:
         code.write(tmp)   # the generated folder: its runtime copy and petal_config.h
         objects = compile_float_objects(
             tc, (tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / "petal_stepper.c"),
             (tmp,), tmp, defines=())
-        archive = tmp / f"lib{prefix}.a"
-        run_tool([tc.ar, "rcs", str(archive), *map(str, objects)], cwd=tmp)
-        symbols = run_tool([tc.nm, "--defined-only", str(archive)])
-        undefined = run_tool([tc.nm, "--undefined-only", str(archive)])
+        run_tool([tc.ar, "rcs", str(tmp / archive), *map(str, objects)], cwd=tmp)
+        symbols = run_tool([tc.nm, "--defined-only", str(tmp / archive)])
+        undefined = run_tool([tc.nm, "--undefined-only", str(tmp / archive)])
         heap = sorted(set(m.group(0) for m in HEAP_ROUTINES.finditer(undefined)))
         if heap:
             raise BuildError(f"cortex-m4 library: calls heap routines {', '.join(heap)}")
-        headers = sorted(p.name for p in tmp.iterdir() if p.suffix == ".h")
+        defined.update(line.split()[-1] for line in symbols.splitlines()
+                       if len(line.split()) == 3)
         (tmp / "CMakeLists.txt").write_text(library_cmake(prefix, code.info))
         (tmp / "README.md").write_text(library_readme(prefix, code.info))
-        publish_files(folder, LIBRARY_KIND, {name: tmp / name for name in
-                                             [archive.name, *headers, "CMakeLists.txt",
-                                              "README.md"]}, __version__)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
-    defined = frozenset(line.split()[-1] for line in symbols.splitlines()
-                        if len(line.split()) == 3)
-    return FirmwareLibrary(folder / archive.name, tuple(folder / h for h in headers), prefix,
-                           defined)
+        headers.extend(sorted(p.name for p in tmp.iterdir() if p.suffix == ".h"))
+        return {name: tmp / name for name in [archive, *headers, "CMakeLists.txt",
+                                               "README.md"]}
+
+    headers: list[str] = []
+    folder = build_and_publish(Path(folder).resolve(), LIBRARY_KIND, compile_into, force=force,
+                               label=label)
+    return FirmwareLibrary(folder / archive, tuple(folder / h for h in headers), prefix,
+                           frozenset(defined))
 
 
 def library_cmake(prefix: str, info: CodeInfo) -> str:

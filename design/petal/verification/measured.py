@@ -31,7 +31,8 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..design import Design
-from ..simulation.streamed import TRACE_FIELDS, Measures
+from ..native.abi import TRACE_FIELDS
+from ..simulation.streamed import Measures
 from .bands import annotate_bands, team_window
 from .levels import level_checks, level_report, level_summary, reaching_order_check, settled_checks
 from .metrics import decay_rate, stays_below
@@ -63,7 +64,7 @@ def _after_last(t: np.ndarray, last: int) -> float | None:
 def level_reports(design: Design, m: Measures) -> list[LevelReport]:
     """Per-level figures of ``levels.measure_levels`` from the trace (continuous run)."""
     spec, t, dt = design.verify, m.t, m.dt
-    s0 = m.probe_part("first", 0)
+    s0 = m.probe_part("first", "s")
     out = []
     for k, (lv, g) in enumerate(zip(design.topology.levels, design.level_gains(), strict=True)):
         sl = lv.slice()
@@ -183,7 +184,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
     potential = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
         e_pair = _level_series(design, m, "e_pair_max")
-        e_last, f_last = m.probe_part("last", 1), m.probe_part("last", 2)
+        e_last, f_last = m.probe_part("last", "e"), m.probe_part("last", "F_pot")
         series = {lv.name: (e_pair[lv.name], float(np.abs(e_last[lv.slice()]).max()),
                             float(np.abs(f_last[lv.slice()]).max()))
                   for lv in design.topology.levels if lv.name in design.potential.levels

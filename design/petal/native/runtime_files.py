@@ -10,21 +10,15 @@ from __future__ import annotations
 from importlib.resources import files
 from pathlib import Path
 
-from .errors import ToolchainError
+from ..errors import ToolchainError
 
 #: What a host build and a generated folder use (the header and the stepper).
 RUNTIME_SOURCES = ("petal.h", "petal_stepper.c")
-#: The functions petal_stepper.c defines with external linkage (petal.h declares them). A
-#: generated folder's petal_config.h renames each to ``<prefix>_<name>``, so that the runtimes
-#: of two folders (of either precision) link into one program (tests/test_c_folder.py checks
-#: this list against the compiled object's symbols).
-RUNTIME_FUNCTIONS = ("petal_work_size", "petal_simulate", "petal_rk4_step", "petal_rk4_held",
-                     "petal_sampled_work_size", "petal_simulate_sampled")
-#: The measuring loop of a sweep run's host build (petal.simulation.streamed); not copied into
-#: a generated folder.
+#: The measuring loop of a measured run's host build (petal.simulation.measured); not copied
+#: into a generated folder.
 MEASURE_SOURCES = ("petal_measure.h", "petal_measure.c")
-#: The checkout's runtime/, two levels above this package (design/petal/ → the repo).
-CHECKOUT_RUNTIME = Path(__file__).resolve().parents[2] / "runtime"
+#: The checkout's runtime/, three levels above this module (design/petal/native/ → the repo).
+CHECKOUT_RUNTIME = Path(__file__).resolve().parents[3] / "runtime"
 
 
 def _candidates() -> list[Path]:
