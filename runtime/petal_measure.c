@@ -140,7 +140,7 @@ static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) 
 }
 
 /* One stage on every lane at (xs, t): Y, U and the derivative k, with the stage's guards
- * (petal.stage): a non-finite t or output fails a lane with PETAL_ERR_NONFINITE, a non-finite
+ * (petal.codegen.stage): a non-finite t or output fails a lane with PETAL_ERR_NONFINITE, a non-finite
  * torque with PETAL_ERR_NONFINITE_OUTPUT, and the controller's own refusals with theirs. */
 PETAL_LANE_INLINE void petal_lanes_stage(petal_lane_work *w, const int B, petal_real t,
                                          const petal_real xs[], petal_real k[]) {

@@ -92,7 +92,7 @@ int petal_measure(const petal_model *model, const petal_probe *probe, petal_real
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);
 
-/* Lanes: `lanes` runs of one compiled closed loop at once (petal.lanes), each operation on a
+/* Lanes: `lanes` runs of one compiled closed loop at once (petal.codegen.lanes), each operation on a
  * vector of runs. A lane function takes lane-minor arrays (entry i of lane l at
  * a[i * lanes + l]) and the time shared by all lanes, and reports each lane's guards:
  *   f(t, limit, x, Y, out, xdot, bad)

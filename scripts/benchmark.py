@@ -13,8 +13,8 @@ import numpy as np
 
 import petal
 from petal.codegen import generate
+from petal.codegen.host import build
 from petal.design import from_dict
-from petal.host import build
 from petal.simulation import simulate
 from petal.simulation.closed_loop import _run_casadi
 

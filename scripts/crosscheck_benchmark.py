@@ -19,8 +19,8 @@ import time
 import numpy as np
 
 import petal
+from petal.codegen.host import build
 from petal.engine.loop import simulate_engine
-from petal.host import build
 from petal.simulation import simulate
 
 

@@ -5,7 +5,7 @@ density (the README's benchmark).
 Counts machine instructions executed by one call under valgrind's callgrind, divided by the
 team size, and prints them with their ratio to the smallest team: flat means O(n·k).
 
-* pair loop: ``<prefix>_potential_eval`` of :mod:`petal.potential_c` (grid build, radius-r_c
+* pair loop: ``<prefix>_potential_eval`` of :mod:`petal.codegen.potential_c` (grid build, radius-r_c
   queries, f and ḟ of every pair within r_c);
 * all pairs: the same pair arithmetic over all n(n−1)/2 pairs, the structure of the CasADi
   form (``petal.model.potential.repulsion`` and its ``jtimes`` rate);
@@ -34,12 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from petal.codegen import emit_body
+from petal.codegen.c_printer import CPrinter
+from petal.codegen.potential_c import control_eval_lines, potential_c_source
+from petal.codegen.safety_c import grid_c_source
 from petal.design import from_dict
 from petal.law.derive import law_given_potential
 from petal.model.potential import PotentialSpec
-from petal.potential_c import control_eval_lines, potential_c_source
-from petal.safety.c_source import grid_c_source
 
 DENSITY = 0.5          # robots per m², as the filter's benchmark
 CUTOFF = 2.0           # r_c [m]: about π r_c² DENSITY ≈ 6 neighbours within r_c
@@ -161,7 +161,7 @@ def team_design(n: int):
 
 def control_source(n: int) -> str:
     """The generated ``<prefix>_control_eval`` of :func:`team_design` (pair loop + law)."""
-    lines = control_eval_lines(team_design(n), "double", "P_real", "P", emit_body)
+    lines = control_eval_lines(team_design(n), CPrinter("double"), "P_real", "P")
     return (COMMON + "typedef double P_real;\n" + "\n".join(lines) + "\n}\n"
             + CONTROL_MAIN.replace("NN", str(n)).replace("SIDE", repr(side(n))))
 

@@ -21,8 +21,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from petal.codegen.safety_c import cbf_c_source, grid_c_source
 from petal.law.barrier import SafetySpec
-from petal.safety.c_source import cbf_c_source, grid_c_source
 
 DENSITY = 0.5          # robots per m² (mean spacing about 1.4 m against D = 0.42 m)
 HARNESS = r"""

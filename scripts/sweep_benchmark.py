@@ -17,7 +17,7 @@ Then, in this process (builds warm, best of ``--repeat``): the C integration alo
 stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`,
 on the CPU-tuned build that a sweep of 200 runs or more uses), four measured on the lanes of
 one loop as a sweep measures them (:func:`~petal.sweeps.streamed_checks.run_streamed_many`,
-:mod:`petal.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
+:mod:`petal.codegen.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
 so the per-run costs compare within one run.
 
 It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
@@ -107,7 +107,7 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     the run's steps (no records), one measured run, one verify on the C backend."""
     sys.path.insert(0, str(ROOT / "design"))
     import petal as petal_package
-    from petal.host import build
+    from petal.codegen.host import build
     from petal.native.abi import LANES
     from petal.simulation.initial import default_initial
     from petal.sweeps.measure import prepare

@@ -22,8 +22,7 @@ def test_package_data_covers_every_runtime_and_template_file():
     the C templates, the presets) matches a package-data pattern."""
     for package, folder in (("petal.runtime", ROOT / "runtime"),
                             ("petal", ROOT / "design" / "petal" / "presets"),
-                            ("petal", ROOT / "design" / "petal" / "templates"),
-                            ("petal.safety", ROOT / "design" / "petal" / "safety" / "templates")):
+                            ("petal.codegen", ROOT / "design" / "petal" / "codegen" / "templates")):
         base = ROOT / CONFIG["package-dir"].get(package, "design/" + package.replace(".", "/"))
         files = {p for p in folder.rglob("*") if p.is_file() and "__pycache__" not in p.parts}
         shipped = {p for pattern in CONFIG["package-data"][package] for p in base.glob(pattern)}

@@ -5,14 +5,15 @@
 >>> design.controller        # casadi.Function (t, X, Xdot, theta, thetadot) -> U
 
 The functions here live in modules named for what they are: ``petal.build`` in
-:mod:`petal.host` (the compiled host library), ``petal.simulate`` in :mod:`petal.simulation`,
-``petal.verify`` in :mod:`petal.verification`, ``petal.sweep`` in :mod:`petal.sweeps`.
+:mod:`petal.codegen.host` (the compiled host library), ``petal.simulate`` in
+:mod:`petal.simulation`, ``petal.verify`` in :mod:`petal.verification`, ``petal.sweep`` in
+:mod:`petal.sweeps`.
 """
 
 from ._version import __version__
+from .codegen.host import build
 from .design import Design, load, new_design, preset_names
 from .errors import BuildError, DesignError, PetalError, ToolchainError
-from .host import build
 from .simulation import simulate
 from .sweeps import run_sweep as sweep
 from .verification import verify

@@ -201,8 +201,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
+    from .codegen.host import build
     from .design import load
-    from .host import build
 
     design = load(args.design)
     if args.target == "host":

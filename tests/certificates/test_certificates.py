@@ -54,7 +54,7 @@ def test_the_robust_potential_mode_proves_its_own_identity():
     import casadi as ca
     import sympy as sp
 
-    from petal.certificates.sx_walk import evaluate, sympy_ops
+    from petal.certificates.arithmetic import evaluate, sympy_ops
     from petal.law.sliding_mode import sliding_mode_level
 
     e, edot, zdd, F, sigma = (ca.SX.sym(n) for n in ("e", "edot", "zdd", "F", "sigma"))

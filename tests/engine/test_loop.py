@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 import petal
+from petal.codegen.host import build
 from petal.engine.loop import simulate_engine
-from petal.host import build
 from petal.simulation.sampled import noise_table
 from petal.verification import verify
 from petal.verification.envelope import envelope

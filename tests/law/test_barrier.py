@@ -23,7 +23,7 @@ from petal.law.barrier import (
     select_neighbors,
 )
 
-from ..safety.conftest import closed_loop
+from ..codegen.conftest import closed_loop
 
 A_MAX, GAMMA, D = 1.3, 0.7, 0.45
 

@@ -10,7 +10,7 @@ from petal.errors import DesignError
 from petal.law.barrier import SafetySpec, filter_accelerations, select_neighbors
 from petal.law.safety_filter import filter_expression, filter_function, neighbor_masks
 
-from ..safety.conftest import random_team
+from ..codegen.conftest import random_team
 
 N = 6
 SPECS = {

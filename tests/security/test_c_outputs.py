@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.host import build
+from petal.codegen.host import build
 
 OK, ERR_NONFINITE, ERR_NONFINITE_OUTPUT = 0, 1, 3
 

@@ -14,8 +14,8 @@ from hypothesis import strategies as st
 import petal
 from petal._escape import build_name_problem, c_comment, check_c_prefix, default_c_prefix
 from petal.codegen import CodegenOptions, generate
+from petal.codegen.host import build
 from petal.errors import DesignError
-from petal.host import build
 
 BASE = petal.new_design("base", [2, 2], [[0, 0], [1, 0], [5, 0], [6, 0]], ("0.5*t", "0"),
                         gains={"epsilon": [0.2, 0.2]})

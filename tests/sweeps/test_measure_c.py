@@ -1,7 +1,7 @@
 """runtime/petal_measure.c on its own: strict C99, clean under AddressSanitizer and
 UndefinedBehaviorSanitizer, the stepper's states bit for bit (the generated model's three
-calls against the host model's fused stage and probe, petal.stage), its error codes; its
-lanes (petal.lanes) give each lane the bits of its run alone, a failing lane alone."""
+calls against the host model's fused stage and probe, petal.codegen.stage), its error codes; its
+lanes (petal.codegen.lanes) give each lane the bits of its run alone, a failing lane alone."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import shutil
 import subprocess
 
 from petal.codegen import CodegenOptions, generate
-from petal.host import host_sources
-from petal.lanes import lanes_source
+from petal.codegen.host import host_sources
+from petal.codegen.lanes import LanePrinter
+from petal.codegen.measuring import SIMD_FLAGS, probe_function, probe_source
+from petal.codegen.stage import stage_function
 from petal.model.plant import build_plant
 from petal.native.compiler import WARNINGS
 from petal.native.runtime_files import runtime_dir
-from petal.simulation.measuring_library import SIMD_FLAGS, probe_function, probe_source
-from petal.stage import stage_function
 
 from .real import small_design
 
@@ -183,7 +183,7 @@ def test_measure_loop_under_sanitizers(tmp_path):
     (tmp_path / "probe.c").write_text(probe_source(design, p, plant))
     (tmp_path / "stage.c").write_text(host_sources(design, plant, p, "double")[f"{p}_stage.c"])
     lanes = {"stage": stage_function(design, plant), "probe": probe_function(design, plant)}
-    (tmp_path / "lanes.c").write_text(lanes_source(p, lanes, 2 * design.n_robots,
+    (tmp_path / "lanes.c").write_text(LanePrinter().source(p, lanes, 2 * design.n_robots,
                                                    "petal_measure.h"))
     n, levels = design.n_robots, design.topology.levels
     gains = design.level_gains()

@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from petal.codegen.measuring import library_for
 from petal.design import InitialState
 from petal.simulation.closed_loop import simulate
-from petal.simulation.measuring_library import library_for
 from petal.simulation.streamed import measure_run, supported
 from petal.sweeps.measure import run_checks
 from petal.sweeps.streamed_checks import outcome_of_measures, run_streamed

@@ -1,6 +1,6 @@
 """A large sweep's measuring library is compiled for this CPU (petal.native.compiler.native_flags)
-and measures four runs at once (petal.lanes); its runs are the same bits as verify's -O2 build of
-the same code measuring each run alone."""
+and measures four runs at once (petal.codegen.lanes); its runs are the same bits as verify's -O2
+build of the same code measuring each run alone."""
 
 import dataclasses
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import petal
+from petal.codegen.measuring import measuring_library
 from petal.native.compiler import native_flags
 from petal.simulation import streamed
-from petal.simulation.measuring_library import measuring_library
 
 from .real import random_start, small_design
 

@@ -17,8 +17,8 @@ from petal.verification import verify
 from petal.verification.report import DIRECTIONS
 
 from ..conftest import make_design
-from ..safety.test_verify_safety import head_on_pair
 from .test_requirements import crossing
+from .test_safety_checks import head_on_pair
 from .test_verifier import FAST
 
 QUICK = {"t_final": 3.0, "dt": 1e-3, "initial": {"seed": 9, "box": [12.0, 12.0]}}

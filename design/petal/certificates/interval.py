@@ -44,7 +44,7 @@ import numpy as np
 
 from ..design.certificate import PARAMETERS, CertificateSpec
 from ..model import robot as rb
-from .sx_walk import evaluate, sympy_ops
+from .arithmetic import evaluate, sympy_ops
 
 DIMENSIONS = (*PARAMETERS, "turn_rate", "speed", "b_forward", "b_lateral")
 _SYMBOLS = ("m", "I", "d", "R", "r", "omega", "v", "b_e", "b_n")

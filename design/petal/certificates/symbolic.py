@@ -2,7 +2,7 @@
 ṡ_k = −K_k sw(s_k), shown by SymPy with the identity simplified to zero (docs/verdicts.md).
 
 The proof has three parts, each read from the expressions Petal builds the controller from
-(CasADi, translated instruction by instruction, :mod:`.sx_walk`), never retyped:
+(CasADi, translated instruction by instruction, :mod:`.arithmetic`), never retyped:
 
 1. **The robot** (for symbolic m, I, d, R, r, heading θ, forward speed v, turn rate ω and a
    commanded acceleration a): the torque map of the law, u = B(θ)⁻¹ (a − A(θ, θ̇) ṗ − C(θ, θ̇))
@@ -35,7 +35,7 @@ import numpy as np
 
 from ..law.sliding_mode import sliding_mode_level
 from ..model import robot as rb
-from .sx_walk import evaluate, sympy_ops
+from .arithmetic import evaluate, sympy_ops
 
 MAX_ROBOTS = 300
 """Largest team certified (part 2 builds Φ_M densely)."""

@@ -1,6 +1,7 @@
 """The closed loop on the engine: MuJoCo integrates the team of :func:`petal.engine.mjcf.
 team_mjcf` at ``simulation.dt`` and the design's compiled controller (the generated C through
-the host library, :func:`petal.host.build`) closes it, as a firmware would (docs/crosscheck.md).
+the host library, :func:`petal.codegen.host.build`) closes it, as a firmware would
+(docs/crosscheck.md).
 
 Per control period T (``simulation.control_period``; for a continuous design T = dt, the
 controller at every engine step), m = T/dt engine steps, t_j = j·m·dt::
@@ -226,7 +227,7 @@ class _EngineLoop:
 
     def __init__(self, mujoco, design: Design, robots: tuple, initial: InitialState,
                  t_final: float, progress: bool):
-        from ..host import build
+        from ..codegen.host import build
 
         spec = design.simulation
         self.mujoco, self.design, self.robots, self.initial = mujoco, design, robots, initial

@@ -209,7 +209,7 @@ def law_given_potential(design: Design) -> ca.Function | None:
 
     (t, X, Xdot, theta, thetadot, f, fdot) -> U, the law with F_pot = mask·Φ_M f and
     dF_pot/dt = mask·Φ_M ḟ for a given repulsion f and rate ḟ (2n each, robot order), which
-    the C computes by its grid pair loop within r_c (:mod:`petal.potential_c`); with
+    the C computes by its grid pair loop within r_c (:mod:`petal.codegen.potential_c`); with
     f = :func:`petal.model.potential.repulsion` and ḟ its ``jtimes`` rate it is ``controller``. In
     the robust mode there is no fdot input. With ``[safety] method = "cbf"`` the output is
     a_nom = Φ_M⁻¹ G, the filter's nominal (:mod:`petal.law.filtered_law`). Built without the

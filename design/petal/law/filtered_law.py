@@ -15,7 +15,7 @@ pair row, and the torques are the same map applied to it:
 Where the filter leaves a_nom alone (a = a_nom bit for bit, no row violated) U equals the
 unfiltered law up to rounding (Φ_M⁻¹ is applied before, not after, the drift is subtracted).
 :class:`FilteredLaw` holds the three pieces as CasADi functions; the generated C
-(:mod:`petal.safety.c_loop`) evaluates the same nominal and torque functions around the
+(:mod:`petal.codegen.filtered_c`) evaluates the same nominal and torque functions around the
 hand-written C filter with its grid neighbour search.
 """
 

@@ -10,7 +10,7 @@ other robot, in ascending index order, gated by a neighbour mask (an SX 0/1 expr
 A masked-out row must leave a and λ bit for bit as they were, so its updates are written
 ``a + if_else(mask, update, 0)`` (an SX if_else with a zero branch is a single
 ``mask ? update : 0``, and a + 0 = a exactly) and ``λ = if_else(mask, λ_new, λ)``. Masked rows
-thus reproduce the generated C (:mod:`petal.safety.c_source`), which visits only the neighbours,
+thus reproduce the generated C (:mod:`petal.codegen.safety_c`), which visits only the neighbours,
 in the same order.
 
 Operation order. Each arithmetic expression below is written exactly as in the C template

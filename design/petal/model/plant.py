@@ -53,7 +53,7 @@ class Plant:
     rhs: ca.Function
     torque_limits: tuple[float | None, ...] = ()
     constants: tuple[float, ...] = ()
-    """A lifted plant's constants (:mod:`petal.lifted_plant`), the tail of its state: the
+    """A lifted plant's constants (:mod:`petal.codegen.lifted_plant`), the tail of its state: the
     graph's constants, then the robots' offsets d (n); empty for a folded plant."""
     offset_entries: tuple[int, ...] = ()
     """A lifted plant's entries of its state holding each robot's offset d."""

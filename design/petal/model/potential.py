@@ -25,8 +25,8 @@ C² at r_c (so dF_pot/dt, which the equivalent control uses, stays continuous wh
 enters the radius) and still a central force, hence the gradient of a pair potential. Beyond
 r_c a pair contributes exactly zero, so the generated C skips it: with a cut-off f and ḟ come
 from a pair loop over the uniform grid's radius-r_c neighbours, O(n·k) per step
-(:mod:`petal.potential_c`), and give the same result as the all-pairs sum here. Without one the
-generated code keeps all n(n−1)/2 pairs inside the CasADi controller (O(n²)).
+(:mod:`petal.codegen.potential_c`), and give the same result as the all-pairs sum here. Without one
+the generated code keeps all n(n−1)/2 pairs inside the CasADi controller (O(n²)).
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ class PotentialSpec:
 
 def repulsion(X: ca.SX, spec: PotentialSpec) -> ca.SX:
     """f(X), stacked per robot (2n), summed over all n(n−1)/2 pairs (the reference the
-    generated C's pair loop within r_c equals, :mod:`petal.potential_c`)."""
+    generated C's pair loop within r_c equals, :mod:`petal.codegen.potential_c`)."""
     n = X.shape[0] // 2
     f = [ca.SX.zeros(2) for _ in range(n)]
     for i in range(n - 1):

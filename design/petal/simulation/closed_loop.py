@@ -52,7 +52,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
 
     ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
     (robustness runs). ``backend`` is ``"auto"`` (the compiled C runtime where a C compiler is
-    found, else CasADi: :func:`.backend.resolve_backend`), ``"c"`` (:mod:`petal.host`) or
+    found, else CasADi: :func:`.backend.resolve_backend`), ``"c"`` (:mod:`petal.codegen.host`) or
     ``"casadi"``. With ``simulation.control_period`` > 0 the loop is sampled-data
     (:mod:`.sampled`).
     """
@@ -79,7 +79,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
         control = design.controller
     elif backend == "c":
-        from ..host import build
+        from ..codegen.host import build
 
         with Phase(f"simulate {one_line(design.name)}: C backend (generate, compile or cached)",
                    progress):

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_path
+from ..codegen.numpy_eval import evaluate
 from ..design import Design
 from ..model.robot import RobotParams
-from ..sx_numpy import evaluate
 
 DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has diverged
 FIELDS = ("X", "Xdot", "theta", "thetadot")
@@ -126,7 +126,8 @@ def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
 
 
 def sliding_surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
-    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sx_numpy)."""
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see
+    petal.codegen.numpy_eval)."""
     wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
     out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
     return (*out, None, None) if design.potential is None else tuple(out)

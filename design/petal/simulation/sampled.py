@@ -23,9 +23,9 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..codegen.host import build
 from ..design import Design, InitialState, SensingSpec, period_steps
 from ..errors import DesignError
-from ..host import build
 from ..model.plant import Plant, build_plant
 from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces

@@ -2,7 +2,7 @@
 integrates (``runtime/petal_measure.c``), for sweeps (issue 16).
 
 :func:`measure_run` runs the RK4 steps of the C backend (the same arithmetic as
-``petal_rk4_step``, stages fused as :mod:`petal.stage`: the same states bit for bit) and, at
+``petal_rk4_step``, stages fused as :mod:`petal.codegen.stage`: the same states bit for bit) and, at
 every recorded sample t_j (every ``record_every``-th step and t_final), evaluates the design's
 *probe* compiled from CasADi,
 
@@ -12,7 +12,7 @@ every recorded sample t_j (every ``record_every``-th step and t_final), evaluate
 (U the controller's torque, from the same operations as the generated controller, so the
 step's first stage uses it and saves one controller call; the probe is evaluated at the
 plant state together with the outputs and the first stage's rhs, one graph with its common
-subexpressions once, :func:`petal.simulation.measuring_library.probe_function`; s, e in Z
+subexpressions once, :func:`petal.codegen.measuring.probe_function`; s, e in Z
 order, levels owning their slices; τ_l the wheel torques of level l's law alone (F_l with
 the drift compensation taken out) through B⁻¹ Φ_M⁻¹, as
 :func:`petal.verification.metrics.level_torques` splits them; drift_i the plant's constraint
@@ -24,7 +24,7 @@ the reaching band, per-pair closest approaches and peaks. What verify derives fr
 :mod:`petal.verification.measured`.
 
 :func:`measure_runs` measures several runs of one design at once on the lanes of one loop
-(:mod:`petal.lanes`, ``petal_measure_lanes``): each lane the bits of its run measured alone.
+(:mod:`petal.codegen.lanes`, ``petal_measure_lanes``): each lane the bits of its run measured alone.
 
 Sampled-data runs (``simulation.control_period`` > 0) are not measured here
 (:func:`supported`): their rows come from :func:`petal.verification.verify`.
@@ -37,11 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..codegen.measuring import library_for, measuring_library
 from ..design import Design
 from ..native.abi import LANES, TRACE_FIELDS, ProbeLayout
 from ..native.measuring import MeasuringLoop, has_lanes
 from .initial import default_initial
-from .measuring_library import library_for, measuring_library
 from .result import DIVERGENCE_LIMIT
 
 

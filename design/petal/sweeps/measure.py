@@ -7,8 +7,8 @@ every step); :func:`run_checks` is :func:`petal.verification.verify` itself on t
 backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
 that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,
 column by column. A plant that differs from the model (``plant.*`` varied) runs on the
-design's lifted plant, compiled once (:mod:`petal.lifted_plant`: its constants are part of the
-state), with the same bits as that plant compiled on its own; a sampled-data run compiles its
+design's lifted plant, compiled once (:mod:`petal.codegen.lifted_plant`: its constants are part of
+the state), with the same bits as that plant compiled on its own; a sampled-data run compiles its
 plant (the build cache keys by the generated code).
 
 A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
@@ -88,9 +88,9 @@ def prepare(design, lifted: bool = False, tuned: bool = False, lanes: bool = Fal
     nominal plant when its runs are verify's (sampled-data, safety filter), else the
     measuring library of the runs: with ``lifted`` (a sweep that varies ``plant.*``, whose
     runs all have a plant other than the model) the lifted plant's, else the model's;
-    ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.lanes`)."""
-    from ..host import build
-    from ..simulation.measuring_library import library_for, lifted_library
+    ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.codegen.lanes`)."""
+    from ..codegen.host import build
+    from ..codegen.measuring import library_for, lifted_library
     from ..simulation.streamed import supported
 
     checked = run_design(design)

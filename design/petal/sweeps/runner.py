@@ -38,8 +38,8 @@ TUNED_RUNS = 200
 runs)."""
 LANES_RUNS = 8
 """A sweep computing at least this many runs measures them four at a time on the lanes of its
-compiled loop (:mod:`petal.lanes`; the same bits, about 1.2 × the compile, about 1.7 × faster
-runs: on the paper's case, eight runs pay for the longer compile)."""
+compiled loop (:mod:`petal.codegen.lanes`; the same bits, about 1.2 × the compile, about 1.7 ×
+faster runs: on the paper's case, eight runs pay for the longer compile)."""
 MAX_CHECKED_VALUES = 50
 
 

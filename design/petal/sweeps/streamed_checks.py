@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 
-from ..simulation.measuring_library import library_source
+from ..codegen.measuring import library_source
 from ..verification.measured import measured_report
 from .measure import RunOutcome, outcome_from_report
 
@@ -60,7 +60,7 @@ def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[Ru
 
 def loop_key(design) -> str:
     """What the measuring loop of ``design`` depends on: its compiled code
-    (:func:`petal.simulation.measuring_library.library_source`) and the parameters the loop
+    (:func:`petal.codegen.measuring.library_source`) and the parameters the loop
     reads (:func:`petal.simulation.streamed.loop_parameters`), not the ``[verify]``
     thresholds applied to the figures afterwards, so runs that vary only those measure
     together."""

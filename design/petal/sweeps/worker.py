@@ -76,7 +76,8 @@ class SweepContext:
     tuned: bool = False
     """The default run function measures on a build tuned to the CPU (the same bits)."""
     lanes: bool = False
-    """The default run function measures a task's runs four at a time (:mod:`petal.lanes`)."""
+    """The default run function measures a task's runs four at a time
+    (:mod:`petal.codegen.lanes`)."""
 
     def prepare(self, inputs: RunInputs) -> tuple[Any, tuple, Any]:
         """(design with the run's overrides, plant robots, initial state) for one run."""

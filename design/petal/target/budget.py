@@ -81,17 +81,18 @@ def emitted_operations(design: Design) -> tuple[int, int]:
     least) of the generated ``<prefix>_control``: with ``potential.cutoff`` the pair loop's
     pairs are not counted (there may be none within r_c), nor the rows of a filter whose
     neighbours are those within a radius."""
+    from ..codegen.instructions import operation_count
     from ..law.derive import law_given_potential
 
     given = law_given_potential(design)
     if design.safety.active:
         law = design.symbolic.safety
-        ops = (given or law.nominal).n_instructions() + law.torque_map.n_instructions()
+        ops = operation_count(given or law.nominal) + operation_count(law.torque_map)
         spec = law.spec
         n = design.n_robots
         rows = 0 if spec.by_radius else n * min(int(spec.neighbors), n - 1)
         return int(ops), rows
-    return int((given or design.controller).n_instructions()), 0
+    return operation_count(given or design.controller), 0
 
 
 def estimated_instructions(design: Design) -> float:

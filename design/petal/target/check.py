@@ -11,9 +11,9 @@ import numpy as np
 
 from .._escape import one_line
 from .._version import __version__
+from ..codegen.host import build
 from ..design import Design
 from ..errors import DesignError
-from ..host import build
 from .budget import budget_check
 from .firmware import build_firmware
 from .float_bound import FLOOR, RHO, U_FLOAT, sample_states, switching_of, switching_sensitivity

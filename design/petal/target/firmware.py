@@ -10,7 +10,8 @@ import casadi as ca
 import numpy as np
 
 from .._escape import c_comment
-from ..codegen import CodegenOptions, emit_body, generate
+from ..codegen import CodegenOptions, generate
+from ..codegen.c_printer import CPrinter
 from ..design import Design
 from ..native.abi import sampled_work_size
 from ..native.compiler import build_and_publish
@@ -54,11 +55,11 @@ def surface_source(design: Design, prefix: str) -> str:
     s = design.symbolic.surfaces(t, X, Xdot)[2]
     f = ca.Function("surface", [t, X, Xdot], [s])
     real = f"{prefix}_real"
-    lines = ["#include <math.h>", f'#include "{prefix}.h"', '#include "petal_target.h"', "",
-             f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], "
-             f"{real} s[]) {{", f"  const {real} t_in[1] = {{t}};"]
-    lines += emit_body(f, "float", real, ["t_in", "X", "Xdot"], ["s"])
-    return "\n".join(lines + ["}", ""])
+    lines = ["#include <math.h>", f'#include "{prefix}.h"', '#include "petal_target.h"', ""]
+    lines += CPrinter("float").function(
+        [f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]) {{"],
+        f, real, ["t_in", "X", "Xdot"], ["s"], before=[f"  const {real} t_in[1] = {{t}};"])
+    return "\n".join(lines)
 
 
 FIRMWARE_KIND = "cortex-m4-firmware"

@@ -2,7 +2,7 @@
 sliding-phase decay rate, pair distances and each level's share of the peak torque.
 
 The torque shares use the controller's model B(θ)⁻¹ of :mod:`petal.model.robot` (what the controller
-commands), evaluated over every sample with :func:`petal.sx_numpy.evaluate`.
+commands), evaluated over every sample with :func:`petal.codegen.numpy_eval.evaluate`.
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ from collections.abc import Callable
 import casadi as ca
 import numpy as np
 
+from ..codegen.numpy_eval import evaluate
 from ..design import Design
 from ..model.robot import input_matrix_inverse
 from ..simulation.result import SimulationResult
-from ..sx_numpy import evaluate
 
 
 def stays_below(t: np.ndarray, value: np.ndarray, limit: float) -> float | None:

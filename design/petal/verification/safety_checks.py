@@ -124,7 +124,7 @@ def _filtered(run: SimulationResult, a_nom: np.ndarray, idx: np.ndarray
     run used (the CasADi reference's bits, without its O(n³) build), else the CasADi one."""
     if run.backend != "c":
         return _map(run.design.symbolic.safety.filter, [run.X[idx], run.Xdot[idx], a_nom])
-    from ..host import build
+    from ..codegen.host import build
 
     lib = build(run.design, plant_robots=run.plant_robots, state=run.state)
     out = [lib.safety_filter(X, V, A) for X, V, A in zip(run.X[idx], run.Xdot[idx], a_nom,

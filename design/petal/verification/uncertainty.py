@@ -35,6 +35,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..codegen.numpy_eval import evaluate
 from ..design import Design, InitialState
 from ..errors import DesignError
 from ..model.lagrangian import PARAMETER_NAMES, casadi_point_acceleration
@@ -42,7 +43,6 @@ from ..model.robot import RobotParams, centripetal_term, drift_matrix, input_mat
 from ..progress import Phase
 from ..simulation.closed_loop import simulate
 from ..simulation.result import SimulationResult
-from ..sx_numpy import evaluate
 from .levels import measure_levels
 from .metrics import min_pair_distance, robot_pair
 from .report import Check, LevelReport

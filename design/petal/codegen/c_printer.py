@@ -1,0 +1,133 @@
+"""The scalar C printer: one C statement per CasADi instruction, and the literals and math
+names of one precision.
+
+Each SX function is printed from its instruction list (:class:`.instructions.Program`), in
+CasADi's order and on CasADi's work-vector slots, so the compiled double build performs the
+same IEEE operations as CasADi's virtual machine (and gives the same bits, compiled without
+``-ffast-math`` and with ``-ffp-contract=off``). Owning the printer gives what CasADi's own
+``casadi_real=float`` mode does not: float constants (``1.5f``), float math (``sinf``…), no
+silent promotion, and the names and layout of Petal's ABI. :meth:`CPrinter.function` is the
+one place a C function is built around such a body (the controller, the plant model, the fused
+stage, the probe, the signals, the potential's law, the filter's nominal and torque map, the
+firmware's surface); :mod:`.lanes` prints the same statements on vectors of runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import DesignError
+from .instructions import Program
+
+# The scalar C of each CasADi operation (here, and per lane in .lanes)
+UNARY = {"OP_SIN": "sin", "OP_COS": "cos", "OP_TAN": "tan", "OP_EXP": "exp", "OP_LOG": "log",
+         "OP_SQRT": "sqrt", "OP_FABS": "fabs", "OP_TANH": "tanh"}
+BINARY_FN = {"OP_FMIN": "fmin", "OP_FMAX": "fmax", "OP_POW": "pow", "OP_CONSTPOW": "pow"}
+INFIX = {"OP_ADD": "+", "OP_SUB": "-", "OP_MUL": "*", "OP_DIV": "/"}
+# Comparisons and logic (AD of fmin/fmax emits them): CasADi's value is 1 or 0.
+COMPARE = {"OP_LT": "<", "OP_LE": "<=", "OP_EQ": "==", "OP_NE": "!="}
+# Operations printed from a template ({a}, {b} the operands, {one}, {zero} the constants).
+# OP_SIGN is CasADi's sign: sgn(0) = 0, and NaN passes through.
+TEMPLATES = {
+    "OP_NOT": "{a} == {zero} ? {one} : {zero}",
+    "OP_AND": "({a} != {zero} && {b} != {zero}) ? {one} : {zero}",
+    "OP_OR": "({a} != {zero} || {b} != {zero}) ? {one} : {zero}",
+    "OP_IF_ELSE_ZERO": "{a} != {zero} ? {b} : {zero}",
+    "OP_NEG": "-{a}",
+    "OP_SQ": "{a} * {a}",
+    "OP_TWICE": "{a} + {a}",
+    "OP_INV": "{one} / {a}",
+    "OP_ASSIGN": "{a}",
+    "OP_SIGN": "{a} < {zero} ? -{one} : ({a} > {zero} ? {one} : {a})",
+}
+#: Every operation the printers know (the lanes print the same ones).
+KNOWN = frozenset({*INFIX, *UNARY, *BINARY_FN, *COMPARE, *TEMPLATES})
+
+
+def literal(value: float, precision: str) -> str:
+    """``value`` as a C constant of ``precision``: the double nearest it in double; in float
+    the float nearest it, written as the double of that float and suffixed ``f`` (exact: the
+    compiler reads back the same float). A non-finite value is a :class:`DesignError`."""
+    text = repr(float(np.float32(value))) if precision == "float" else repr(float(value))
+    if text in ("inf", "-inf", "nan"):
+        raise DesignError(f"codegen: non-finite constant {text} in the generated C")
+    if "." not in text and "e" not in text:
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+def short_literal(value: float, precision: str) -> str:
+    """``value`` as a C constant of ``precision`` in its shortest round-trip form (``0.001f``:
+    the float nearest 0.001; ``0.001`` in double), for the macros a person reads."""
+    text = str(np.float32(value)) if precision == "float" else repr(float(value))
+    if "." not in text and "e" not in text and "inf" not in text:
+        text += ".0"
+    return text + ("f" if precision == "float" else "")
+
+
+@dataclass(frozen=True)
+class CPrinter:
+    """The scalar C of one ``precision`` (``"double"`` or ``"float"``: every constant and
+    libm call of that type, ``"f"`` suffixes in float)."""
+
+    precision: str = "double"
+
+    @property
+    def suffix(self) -> str:
+        return "f" if self.precision == "float" else ""
+
+    def const(self, value: float) -> str:
+        """A constant (:func:`literal`)."""
+        return literal(value, self.precision)
+
+    def fn(self, name: str) -> str:
+        """The libm function ``name`` of this precision (``sinf`` in float)."""
+        return name + self.suffix
+
+    def body(self, f: ca.Function, real: str, in_names: Sequence[str],
+             out_names: Sequence[str]) -> list[str]:
+        """The statements evaluating SX function ``f`` with its work vector of ``real``:
+        input ``i`` is the array ``in_names[i]``, output ``j`` the array ``out_names[j]``."""
+        program = Program(f)
+        if not program.dense_inputs():
+            raise ValueError(f"{f.name()}: an input is not dense")
+        lines = [f"  {real} w[{max(program.work_size, 1)}];", "  (void)w;"]
+        lines += [f"  (void){name};" for name in in_names]
+        zero, one = self.const(0.0), self.const(1.0)
+        for ins in program:
+            op, a, o = ins.op, ins.operands, ins.slot
+            if op == "OP_INPUT":
+                lines.append(f"  w[{o}] = {in_names[ins.place[0]]}[{ins.place[1]}];")
+            elif op == "OP_OUTPUT":
+                lines.append(f"  {out_names[ins.place[0]]}[{ins.place[1]}] = w[{a[0]}];")
+            elif op == "OP_CONST":
+                lines.append(f"  w[{o}] = {self.const(ins.value)};")
+            elif op in INFIX:
+                lines.append(f"  w[{o}] = w[{a[0]}] {INFIX[op]} w[{a[1]}];")
+            elif op in UNARY:
+                lines.append(f"  w[{o}] = {self.fn(UNARY[op])}(w[{a[0]}]);")
+            elif op in BINARY_FN:
+                lines.append(f"  w[{o}] = {self.fn(BINARY_FN[op])}(w[{a[0]}], w[{a[1]}]);")
+            elif op in COMPARE:
+                lines.append(f"  w[{o}] = w[{a[0]}] {COMPARE[op]} w[{a[1]}] ? {one} : {zero};")
+            elif op in TEMPLATES:
+                operands = {"a": f"w[{a[0]}]", "b": f"w[{a[1]}]" if len(a) > 1 else ""}
+                lines.append(f"  w[{o}] = " + TEMPLATES[op].format(**operands, one=one,
+                                                                   zero=zero) + ";")
+            else:
+                raise NotImplementedError(f"codegen: CasADi operation {op} is not supported")
+        for i, nz in program.unwritten():
+            lines.append(f"  {out_names[i]}[{nz}] = {zero};")
+        return lines
+
+    def function(self, signature: Sequence[str], f: ca.Function, real: str,
+                 in_names: Sequence[str], out_names: Sequence[str],
+                 before: Sequence[str] = (), after: Sequence[str] = ()) -> list[str]:
+        """A C function around :meth:`body`: the ``signature`` lines (ending in ``{``), the
+        ``before`` statements, the body, the ``after`` statements, the closing brace and an
+        empty line."""
+        return [*signature, *before, *self.body(f, real, in_names, out_names), *after, "}", ""]

@@ -1,0 +1,103 @@
+"""The generated C controller of a design with ``[safety] method = "cbf"``.
+
+:func:`petal.codegen.generate` emits ``<prefix>_control_eval`` from the CasADi controller's
+instruction list. With the filter the controller is filter ∘ nominal
+(:mod:`petal.law.filtered_law`), and the filter is not emitted from CasADi (its CasADi form visits
+every pair, O(n²) code) but from the hand-written, heap-free C of :mod:`.safety_c` with its
+uniform-grid neighbour search, O(n·k) per step. ``<prefix>_control_eval`` then reads::
+
+    a_nom = <prefix>_nominal_eval(t, X, Xdot, theta, thetadot)     (CasADi-emitted, Φ_M⁻¹ G)
+    a     = <prefix>_cbf_filter(X, Xdot, a_nom)                    (templates/cbf.c.in)
+    U     = <prefix>_torque_eval(Xdot, theta, thetadot, a)         (CasADi-emitted, B⁻¹(a − AẊ − C))
+
+(with ``potential.cutoff`` set the nominal also takes the repulsion f and its rate ḟ from
+the grid pair loop of :mod:`petal.codegen.potential_c`, evaluated first; the grid source is shared),
+and ``<prefix>_control`` keeps its finite-input and finite-output guards (``ERR_NONFINITE``,
+``ERR_NONFINITE_OUTPUT``), so a non-finite filtered torque is never returned with OK. The
+filter is also exported as ``<prefix>_safety_filter`` (it reports diag = [robots changed, largest
+residual, robots above the residual tolerance, deadlock turns]), with the same guards: a
+non-finite input is ``ERR_NONFINITE``, a non-finite acceleration or diag ``ERR_NONFINITE_OUTPUT``,
+and ``a``, ``diag`` are written only with OK. Every name is the design's
+checked C prefix; no text from the design file reaches the C.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from ..law.derive import law_given_potential
+from .c_printer import CPrinter
+from .potential_c import law_lines, pair_loop_call, potential_c_source
+from .safety_c import cbf_c_source, grid_c_source
+
+if TYPE_CHECKING:
+    from ..design import Design
+
+FILTER_DOC = ("/* CBF safety filter (docs/safety.md): a = the least-squares change of a_nom that\n"
+              " * keeps every neighbour pair's braking barrier h_ij >= 0; a_nom, a are the\n"
+              " * controlled points' accelerations [x1, y1, x2, y2, ...]. diag = [robots whose\n"
+              " * acceleration changed, largest residual, robots with a residual above the\n"
+              " * tolerance, deadlock turns]. Returns {P}_OK, {P}_ERR_NONFINITE (an input is NaN\n"
+              " * or infinite) or {P}_ERR_NONFINITE_OUTPUT (finite inputs gave a non-finite a or\n"
+              " * diag); a and diag are written only with {P}_OK (a may be a_nom). Heap-free,\n"
+              " * reentrant. */")
+
+
+def header_lines(prefix: str, real: str) -> list[str]:
+    """The declaration of ``<prefix>_safety_filter`` for ``<prefix>.h``."""
+    return [FILTER_DOC.format(P=prefix.upper()),
+            f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
+            f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]);", ""]
+
+
+def control_eval_lines(design: Design, printer: CPrinter, real: str, prefix: str) -> list[str]:
+    """The C of the filtered ``<prefix>_control_eval`` up to (not including) its closing brace,
+    preceded by its helpers. It returns the filter's count of barrier rows that are not finite
+    (0: U is filter ∘ nominal)."""
+    law = design.symbolic.safety
+    n, precision = design.n_robots, printer.precision
+    given = law_given_potential(design)   # potential.cutoff: f, fdot from the grid pair loop
+    if given is None:
+        lines = printer.function(
+            [f"static void {prefix}_nominal_eval(const {real} t_in[], const {real} X[], "
+             f"const {real} Xdot[],",
+             f"    const {real} theta[], const {real} thetadot[], {real} a_nom[]) {{"],
+            law.nominal, real, ["t_in", "X", "Xdot", "theta", "thetadot"], ["a_nom"])
+        declare, extra = [], ""
+    else:
+        lines = law_lines(given, printer, real, prefix, "nominal_eval", "a_nom")
+        declare, extra = pair_loop_call(design, real, prefix)
+    lines += printer.function(
+        [f"static void {prefix}_torque_eval(const {real} Xdot[], "
+         f"const {real} theta[], const {real} thetadot[],",
+         f"    const {real} a[], {real} U[]) {{"],
+        law.torque_map, real, ["Xdot", "theta", "thetadot", "a"], ["U"])
+    lines += grid_c_source(prefix, precision, n).splitlines()
+    lines += cbf_c_source(prefix, precision, law.spec, n).splitlines()
+    if given is not None:
+        lines += potential_c_source(prefix, precision, design.potential, n).splitlines()
+    # the exported filter has _control's guards: never OK with a non-finite output
+    P = prefix.upper()
+    lines += ["", f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
+              f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
+              f"  {real} a_new[{2 * n}], diag_new[4];", "  int i;",
+              f"  if (!{prefix}_finite(X, {2 * n}) || !{prefix}_finite(Xdot, {2 * n}) || "
+              f"!{prefix}_finite(a_nom, {2 * n})) {{",
+              f"    return {P}_ERR_NONFINITE;", "  }",
+              f"  if ({prefix}_cbf_filter(X, Xdot, a_nom, a_new, diag_new) != 0 ||",
+              f"      !{prefix}_finite(a_new, {2 * n}) || !{prefix}_finite(diag_new, 4)) {{",
+              f"    return {P}_ERR_NONFINITE_OUTPUT;", "  }",
+              f"  for (i = 0; i < {2 * n}; ++i) a[i] = a_new[i];",
+              "  for (i = 0; i < 4; ++i) diag[i] = diag_new[i];",
+              f"  return {P}_OK;", "}", "",
+              f"static int {prefix}_control_eval({real} t, const {real} X[], "
+              f"const {real} Xdot[],",
+              f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
+              f"  const {real} t_in[1] = {{t}};",
+              f"  {real} a_nom[{2 * n}], a[{2 * n}], diag[4];", "  int rows_not_finite;",
+              *declare,
+              f"  {prefix}_nominal_eval(t_in, X, Xdot, theta, thetadot{extra}, a_nom);",
+              f"  rows_not_finite = {prefix}_cbf_filter(X, Xdot, a_nom, a, diag);",
+              f"  {prefix}_torque_eval(Xdot, theta, thetadot, a, U);",
+              "  return rows_not_finite;   /* non-zero: _control reports ERR_NONFINITE_OUTPUT */"]
+    return lines

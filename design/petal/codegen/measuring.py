@@ -1,0 +1,184 @@
+"""The measuring library of a run: the design's controller, plant, stepper, measuring loop
+and probe compiled together (cached by content), for :mod:`petal.simulation.streamed`.
+
+The *probe* of a design at the plant state x and time t is one CasADi graph with its common
+subexpressions once: the outputs Y = (X, Ẋ, θ, θ̇), the column the C loop reduces
+
+    probe(t, X, Ẋ, θ, θ̇) = [U, s, e, F_pot, dF_pot/dt (with a potential), τ_1 … τ_L, drift,
+                           Z, Ż, τ_drift, ρ]
+
+(``runtime/petal_measure.h`` documents the layout) and the plant's right-hand side at the
+controller's U, which is the step's first RK4 stage. A sweep's library also carries the stage
+and the probe on lanes (:mod:`petal.codegen.lanes`: four runs at once).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+
+import casadi as ca
+
+from ..design import Design
+from ..model.plant import build_plant, saturate
+from ..native.compiler import cached_library
+from ..native.runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
+from ..verification.metrics import level_torques_function
+from ..verification.traction import wheel_ratios
+from . import CodegenOptions, generate
+from .c_printer import CPrinter
+from .host import host_sources
+from .lanes import LanePrinter
+from .lifted_plant import lifted_for
+from .stage import stage_function
+
+#: The measuring loop's lane loops are ``omp simd`` loops (``runtime/petal_measure.c``): vector
+#: loops of independent lanes, no other effect (no OpenMP runtime, no threads).
+SIMD_FLAGS = ("-fopenmp-simd", "-DPETAL_OPENMP_SIMD")
+
+
+def probe_function(design: Design, plant) -> ca.Function:
+    """probe(t, x) -> (Y, the column the C loop reduces (module docstring), xdot): the column at
+    the outputs Y = (X, Xdot, theta, thetadot) of the plant state x, drift with the offsets d
+    of the ``plant``'s robots, and xdot = rhs(x, U), the step's first RK4 stage; common
+    subexpressions (sin θ_i and cos θ_i among them) are evaluated once (``casadi.cse``)."""
+    n = design.n_robots
+    t, x = ca.SX.sym("t"), ca.SX.sym("x", plant.n_states)
+    X, Xdot, theta, thetadot = plant.output(x)
+    surf = design.symbolic.surfaces(t, X, Xdot)
+    U = design.controller(t, X, Xdot, theta, thetadot)
+    parts = [U, surf[2], surf[0]]
+    parts += [surf[6], surf[7]] if design.potential is not None else []
+    # each level's law alone, as verify's level_torques splits it (the drift share unused)
+    *laws, drift_torque = level_torques_function(design)(t, X, Xdot, theta, thetadot)
+    parts += laws
+    sin = [ca.sin(theta[i]) for i in range(n)]
+    cos = [ca.cos(theta[i]) for i in range(n)]
+    parts.append(ca.vertcat(*[d * thetadot[i] - (-sin[i] * Xdot[2 * i]
+                                                 + cos[i] * Xdot[2 * i + 1])
+                              for i, d in enumerate(plant.offsets(x))]))
+    # the scale of the predicted band (λ‖Z_k‖∞ + ‖Ż_k‖∞) and the drift share's peak torque
+    parts += [ca.vertcat(*design.cbt.forward([v[2 * i:2 * i + 2] for i in range(n)]))
+              for v in (X, Xdot)]
+    parts.append(drift_torque)
+    # each wheel's traction ratio at the applied torque (petal.verification.traction)
+    applied = saturate(U, design.torque_limits)
+    parts += [ratio for i, scales in enumerate(plant.traction_scales(x))
+              for ratio in wheel_ratios(scales, applied[2 * i:2 * i + 2], theta[i], thetadot[i],
+                                        Xdot[2 * i], Xdot[2 * i + 1], ops=ca)]
+    outputs = [ca.vertcat(X, Xdot, theta, thetadot), ca.vertcat(*parts), plant.rhs(x, U)]
+    return ca.Function("probe", [t, x], ca.cse(outputs))
+
+
+def probe_source(design: Design, prefix: str, plant) -> str:
+    """C (double) of the probe with the signature of ``petal_probe_fn``."""
+    f = probe_function(design, plant)
+    lines = ["/* The measuring probe of a sweep run (written by petal). */", "#include <math.h>",
+             '#include "petal_measure.h"', ""]
+    lines += CPrinter("double").function(
+        [f"void {prefix}_probe(petal_real t, const petal_real x[], petal_real Y[],",
+         "    petal_real out[], petal_real xdot[]) {"], f, "petal_real", ["t_in", "x"],
+        ["Y", "out", "xdot"], before=["  const petal_real t_in[1] = {t};"])
+    return "\n".join(lines)
+
+
+def signals_source(design: Design, prefix: str, plant) -> str:
+    """C (double) of the requirements' signals (:func:`petal.requirements.signals.
+    signal_function`) with the signature of ``petal_signals_fn``: the loop evaluates it at
+    every sample, so a measured run keeps only these reals per sample."""
+    from ..requirements.signals import signal_function
+    from ..requirements.spec import all_signals
+
+    size = probe_function(design, plant).numel_out(1)
+    f = signal_function(design, all_signals(design.requirements), size)
+    lines = ["/* The requirements' signals of a measured run (written by petal). */",
+             "#include <math.h>", '#include "petal_measure.h"', ""]
+    lines += CPrinter("double").function(
+        [f"void {prefix}_signals(petal_real t, const petal_real Y[], const petal_real P[],",
+         "    petal_real out[]) {"], f, "petal_real", ["t_in", "Y", "P"], ["out"],
+        before=["  const petal_real t_in[1] = {t};"])
+    return "\n".join(lines)
+
+
+_LOADED: dict[str, ctypes.CDLL] = {}
+
+
+def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False,
+                      lanes: bool = False) -> tuple[ctypes.CDLL, str, object]:
+    """Build (cached by content) and load the controller, plant, stepper, measuring loop and
+    probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
+    lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
+    (:func:`petal.native.compiler.native_flags`: the same bits, a longer compile, a faster run), as
+    a sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.codegen.lanes`) when
+    their operations allow it (:func:`has_lanes` then finds them)."""
+    if plant is None:
+        plant = build_plant(tuple(plant_robots), design.simulation.state,
+                            design.torque_limits)
+    code = generate(design, CodegenOptions(precision="double"), plant=plant)
+    extra = {**host_sources(design, plant, code.prefix, "double"),
+             f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
+    if design.requirements:
+        extra[f"{code.prefix}_signals.c"] = signals_source(design, code.prefix, plant)
+    if lanes:
+        functions = {"stage": stage_function(design, plant),
+                     "probe": probe_function(design, plant)}
+        printer = LanePrinter()
+        if all(printer.supported(f) for f in functions.values()):
+            extra[f"{code.prefix}_lanes.c"] = printer.source(
+                code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
+    path = cached_library(code.files, extra, [f"{code.prefix}.c", f"{code.prefix}_model.c",
+                                              *extra], f"lib{code.prefix}.so", "double",
+                          (*RUNTIME_SOURCES, *MEASURE_SOURCES), salt=b"petal-measure\0",
+                          tuned=tuned, flags=SIMD_FLAGS)
+    key = str(path)
+    if key not in _LOADED:
+        _LOADED[key] = ctypes.CDLL(key)
+    return _LOADED[key], code.prefix, plant
+
+
+_BUILDS: dict[str, tuple] = {}
+
+
+def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool = False
+                ) -> tuple:
+    """:func:`measuring_library`, remembered in this process per design and plant. The
+    ``[verify]`` and ``[sweep]`` sections change no compiled byte (the bands are inputs of the
+    loop), so a sweep that varies ``verify.*`` keys generates its code once. A plant other
+    than the design's model runs on the design's lifted plant (:mod:`petal.codegen.lifted_plant`,
+    compiled once) with its own constants, the same bits as its own compiled plant; only a
+    plant whose constants fold to another structure is compiled itself. ``tuned``: the build
+    for this CPU (:func:`petal.native.compiler.native_flags`); ``lanes``: with the lane-parallel
+    loop."""
+    robots = tuple(robots)
+    if robots == tuple(design.robots):
+        return _remembered(design, "model", lambda: None, robots, tuned, lanes)
+    lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
+    if lifted is None:
+        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned,
+                           lanes)
+    lib, prefix, _ = lifted_library(design, tuned, lanes)
+    return lib, prefix, lifted
+
+
+def lifted_library(design: Design, tuned: bool = False, lanes: bool = False) -> tuple:
+    """The measuring library of ``design``'s lifted plant at the model's constants, remembered
+    in this process (built before a ``plant.*`` sweep forks its workers)."""
+    return _remembered(design, "lifted", lambda: lifted_for(
+        design.robots, design.simulation.state, design.torque_limits, design.robots),
+        tuple(design.robots), tuned, lanes)
+
+
+def library_source(design: Design) -> dict:
+    """The part of ``design``'s source its measuring library depends on: all but the
+    ``[verify]`` and ``[sweep]`` sections (the bands are inputs of the loop)."""
+    return {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
+
+
+def _remembered(design: Design, which, plant, robots: tuple, tuned: bool, lanes: bool
+                ) -> tuple:
+    key = json.dumps([library_source(design), which, tuned, lanes], sort_keys=True,
+                     default=str)
+    if key not in _BUILDS:
+        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned,
+                                         lanes=lanes)
+    return _BUILDS[key]

@@ -1,0 +1,104 @@
+"""C99 of the CBF safety filter and of its uniform-grid neighbour search.
+
+Both are ``static`` functions named with a prefix, for the generated controller file: heap-free
+(no malloc; work arrays on the stack sized by the compile-time team size N), reentrant (no
+mutable statics; the radii table is ``static const``), float-clean (a float build uses float
+constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promotion``).
+
+* :func:`grid_c_source`: ``<prefix>_grid`` (a hashed uniform grid, table size a power of two
+  ≥ 2N) with ``<prefix>_grid_build``, ``<prefix>_grid_radius`` (neighbours within a radius)
+  and ``<prefix>_grid_nearest`` (k nearest by (distance, index)); both queries return ascending
+  indices and equal a brute force exactly. The collision-avoidance potential's pair loop with
+  a cut-off uses it too (:mod:`.potential_c`), so it is emitted separately (once per file and
+  prefix). :func:`petal.codegen.c_printer.literal` writes the constants of both.
+* :func:`cbf_c_source`: ``int <prefix>_cbf_filter(X, Xdot, a_nom, a, diag)``, the filter of
+  :mod:`petal.law.barrier` with the spec compiled in; emit it after the grid.
+
+The templates are ``templates/grid.c.in`` and ``templates/cbf.c.in`` (:mod:`.templating`).
+"""
+
+from __future__ import annotations
+
+import re
+
+from ..errors import DesignError
+from ..law.barrier import COLLISION_MARGIN, SafetySpec
+from .c_printer import literal
+from .options import PRECISIONS
+from .templating import render
+
+_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,62}\Z")
+_MATH = ("sqrt", "fmax", "fabs", "floor")
+CELL_SLACK = 1.01      # radius grids: cells this much wider than the radius
+REACH_SLACK = 0.005    # cells of rounding slack in a radius query's reach
+RING_SLACK = 0.25      # cells of rounding slack in the k-nearest stopping bound
+
+
+def _check(prefix: str, precision: str, n: int) -> None:
+    if not isinstance(prefix, str) or not _IDENTIFIER.match(prefix):
+        raise DesignError(f"safety: C prefix {prefix!r} is not an identifier "
+                          "([A-Za-z_][A-Za-z0-9_]*, at most 63 characters)")
+    if precision not in PRECISIONS:
+        raise DesignError(f"safety: precision {precision!r} is not double or float")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise DesignError(f"safety: team size n must be an int ≥ 1, got {n!r}")
+
+
+def _common(prefix: str, precision: str, n: int) -> dict[str, str]:
+    suffix = "f" if precision == "float" else ""
+    values = {"prefix": prefix, "real": precision, "N": str(n),
+              "zero": literal(0.0, precision), "one": literal(1.0, precision)}
+    values.update({name: name + suffix for name in _MATH})
+    return values
+
+
+def grid_table_size(n: int) -> int:
+    """The grid's bucket count: the smallest power of two ≥ 2n."""
+    return 1 << max(1, (2 * n - 1).bit_length())
+
+
+def grid_c_source(prefix: str, precision: str, n: int) -> str:
+    """The grid type and its build / radius / k-nearest functions for n robots (C99)."""
+    _check(prefix, precision, n)
+    values = _common(prefix, precision, n)
+    values.update(table=str(grid_table_size(n)),
+                  max_cell=literal(4096.0, precision),
+                  cell_slack=literal(CELL_SLACK, precision),
+                  reach_slack=literal(REACH_SLACK, precision),
+                  ring_slack=literal(RING_SLACK, precision))
+    return render("grid.c.in", values)
+
+
+def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
+    """``static int <prefix>_cbf_filter(...)`` for the spec, n robots (C99); needs
+    :func:`grid_c_source` with the same prefix and n emitted before it."""
+    _check(prefix, precision, n)
+    if n != spec.n_robots:
+        raise DesignError(f"safety: the spec has {spec.n_robots} radii but n = {n}")
+    c = spec.constants()
+    values = _common(prefix, precision, n)
+    lit = {key: literal(value, precision) for key, value in c.items()}
+    values.update({key: lit[key] for key in ("four_a", "two_a", "gamma", "r_min", "s_floor",
+                                             "pair_speed2", "neg_cos", "half_sin",
+                                             "tolerance")})
+    if spec.distance is None:
+        radii = ", ".join(literal(r, precision) for r in spec.radii)
+        values["radii_table"] = (f"static const {precision} {prefix}_cbf_radii[{n}] = "
+                                 f"{{{radii}}};\n")
+        values["pair_distance"] = (f"({prefix}_cbf_radii[i] + {prefix}_cbf_radii[j] + "
+                                   f"{literal(COLLISION_MARGIN, precision)})")
+    else:
+        values["radii_table"] = ""
+        values["pair_distance"] = literal(spec.distance, precision)
+    if spec.by_radius:
+        values.update(neighbors=f"Neighbours: every robot within {spec.neighbors!r} m",
+                      build_radius=literal(float(spec.neighbors), precision), build_k="0",
+                      by_radius="1", radius2=lit["radius2"], k="0")
+    else:
+        values.update(neighbors=f"Neighbours: the {spec.neighbors} nearest (ties by index)",
+                      build_radius=values["zero"], build_k=str(spec.neighbors),
+                      by_radius="0", radius2=values["zero"], k=str(spec.neighbors))
+    values.update(neg_half=literal(-0.5, precision), iterations=str(spec.iterations),
+                  deadlock="1" if spec.deadlock_resolution else "0",
+                  tolerance_text=f"{spec.residual_tolerance!r} m/s^2")
+    return render("cbf.c.in", values)
