@@ -5,10 +5,10 @@
  * lanes that the compiler turns into vector instructions, and lane l computes exactly what a
  * run measured alone computes (the same operations in the same order on its own values).
  *
- * Steps: the RK4 of petal_rk4_step term by term (the control at (x, t_k) of stage one is the
- * sample's commanded torque U_j, from the probe). Per sample j, with Y = (X, Xdot, theta,
- * thetadot) and P the probe's outputs (s, e, F_pot, dF_pot/dt, tau), the reductions follow
- * the numpy expressions of petal.verification term by term:
+ * Steps: the RK4 of petal_rk4_step term by term, petal_rk4_rest of petal.h (the control at
+ * (x, t_k) of stage one is the sample's commanded torque U_j, from the probe). Per sample j,
+ * with Y = (X, Xdot, theta, thetadot) and P the probe's outputs (s, e, F_pot, dF_pot/dt,
+ * tau), the reductions follow the numpy expressions of petal.verification term by term:
  *   trace_l = [max|s|, min|s|, 0.5 sum s*s, max|r|, sqrt(sum r*r), #sign changes, max ||e_2||],
  *   r = e - F_pot / lambda_l,  U_applied = clip(U, -limit, limit),
  *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)),
@@ -140,8 +140,9 @@ static int petal_bad_outputs(const petal_real Y[], int count, petal_real limit) 
 }
 
 /* One stage on every lane at (xs, t): Y, U and the derivative k, with the stage's guards
- * (petal.codegen.stage): a non-finite t or output fails a lane with PETAL_ERR_NONFINITE, a non-finite
- * torque with PETAL_ERR_NONFINITE_OUTPUT, and the controller's own refusals with theirs. */
+ * (petal.codegen.stage): a non-finite t or output fails a lane with PETAL_ERR_NONFINITE, a
+ * non-finite torque with PETAL_ERR_NONFINITE_OUTPUT, and the controller's own refusals with
+ * theirs. */
 PETAL_LANE_INLINE void petal_lanes_stage(petal_lane_work *w, const int B, petal_real t,
                                          const petal_real xs[], petal_real k[]) {
   const petal_model *m = w->m;
@@ -200,24 +201,30 @@ PETAL_LANE_INLINE void petal_lanes_probe(petal_lane_work *w, const int B, petal_
   }
 }
 
+/* The lanes' field at stages two to four (petal_rk4_rest): one stage on every lane, each
+ * lane's failure recorded by the stage itself (a failed lane goes on as a copy of an active
+ * one, so the step always completes). One function per lane count, so that B stays a constant
+ * inside each. */
+static int petal_lanes_field_1(void *context, petal_real t, const petal_real xs[],
+                               petal_real k[]) {
+  petal_lanes_stage((petal_lane_work *)context, 1, t, xs, k);
+  return PETAL_OK;
+}
+
+static int petal_lanes_field_all(void *context, petal_real t, const petal_real xs[],
+                                 petal_real k[]) {
+  petal_lanes_stage((petal_lane_work *)context, PETAL_LANES, t, xs, k);
+  return PETAL_OK;
+}
+
 /* Stages two to four and the update of petal_rk4_step on every lane, k[0] the first stage's
- * derivative:  x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4). */
+ * derivative (petal_rk4_rest of petal.h over the lanes' states). */
 PETAL_LANE_INLINE void petal_lanes_rest_of_step(petal_lane_work *w, const int B, petal_real dt,
                                                 long k) {
-  const int count = w->m->n_states * B;
-  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
-  const petal_real t = dt * (petal_real)k;
   /* x is not restrict: a lane that fails in a stage is written through w->x */
-  petal_real *x = w->x, *restrict xs = w->xs, *restrict k1 = w->k[0];
-  petal_real *restrict k2 = w->k[1], *restrict k3 = w->k[2], *restrict k4 = w->k[3];
-  int i;
-  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k1[i];
-  petal_lanes_stage(w, B, t + half, xs, k2);
-  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k2[i];
-  petal_lanes_stage(w, B, t + half, xs, k3);
-  for (i = 0; i < count; ++i) xs[i] = x[i] + dt * k3[i];
-  petal_lanes_stage(w, B, t + dt, xs, k4);
-  for (i = 0; i < count; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+  (void)petal_rk4_rest(B == 1 ? petal_lanes_field_1 : petal_lanes_field_all, w, dt,
+                       dt * (petal_real)k, w->m->n_states * B, w->x, w->k[0], w->k[1],
+                       w->k[2], w->k[3], w->xs);
 }
 
 /* Level `level`'s trace of sample j on every active lane: field f of lane l is

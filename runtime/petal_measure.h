@@ -1,4 +1,4 @@
-/* Petal runtime: the measuring closed loop of a sweep run (petal.simulation.streamed).
+/* Petal runtime: the measuring closed loop of a sweep run (petal.simulation.measured).
  *
  * petal_measure runs the RK4 steps of petal_simulate (the same arithmetic, so the same states
  * bit for bit) and, at every recorded sample j (steps k = j * record_every, then the final
@@ -92,8 +92,8 @@ int petal_measure(const petal_model *model, const petal_probe *probe, petal_real
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);
 
-/* Lanes: `lanes` runs of one compiled closed loop at once (petal.codegen.lanes), each operation on a
- * vector of runs. A lane function takes lane-minor arrays (entry i of lane l at
+/* Lanes: `lanes` runs of one compiled closed loop at once (petal.codegen.lanes), each operation
+ * on a vector of runs. A lane function takes lane-minor arrays (entry i of lane l at
  * a[i * lanes + l]) and the time shared by all lanes, and reports each lane's guards:
  *   f(t, limit, x, Y, out, xdot, bad)
  * bad[l] = 1 if an output Y_i of lane l has !(|Y_i| <= limit) (non-finite, or beyond it),

@@ -16,7 +16,7 @@ from petal.codegen import generate
 from petal.codegen.host import build
 from petal.design import from_dict
 from petal.simulation import simulate
-from petal.simulation.closed_loop import _run_casadi
+from petal.simulation.continuous import _run_casadi
 
 
 def timed(fn, repeat=3):

@@ -16,7 +16,7 @@ from petal.codegen.c_printer import CPrinter
 from petal.codegen.lanes import LanePrinter
 from petal.native.abi import LANES
 from petal.native.compiler import WARNINGS
-from petal.simulation import streamed
+from petal.simulation import measured as streamed
 
 from ..sweeps.real import small_design
 

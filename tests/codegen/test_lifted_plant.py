@@ -10,7 +10,7 @@ import petal
 from petal.codegen import measuring as measuring_library
 from petal.codegen.lifted_plant import lifted_for, lifted_plant
 from petal.model.plant import build_plant
-from petal.simulation import streamed
+from petal.simulation import measured as streamed
 
 
 def perturbed(robots, seed, fields=("mass", "inertia", "offset", "axle", "wheel_radius")):

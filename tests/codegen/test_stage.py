@@ -7,7 +7,7 @@ import petal
 from petal.codegen.host import build
 from petal.codegen.stage import has_stage, stage_function, stage_source
 from petal.model.plant import build_plant
-from petal.simulation.closed_loop import rk4_step
+from petal.simulation.continuous import rk4_step
 
 from ..conftest import make_design
 

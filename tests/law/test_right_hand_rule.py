@@ -13,7 +13,7 @@ import numpy as np
 
 from petal.cli import load_with_overrides
 from petal.law.barrier import SafetySpec, deadlock_perturbation, robot_rows, select_neighbors
-from petal.simulation.closed_loop import simulate
+from petal.simulation.loop import simulate
 
 
 def team_turns(X, Xdot, a_nom, spec: SafetySpec) -> tuple[np.ndarray, int]:

@@ -14,7 +14,7 @@ from petal.errors import DesignError
 from petal.requirements.signals import recorded_signals
 from petal.requirements.spec import all_signals
 from petal.simulation import simulate
-from petal.simulation.streamed import measure_run
+from petal.simulation.measured import measure_run
 from petal.verification import verify
 
 from ..sweeps.real import perturbed, small_design

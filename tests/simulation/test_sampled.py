@@ -11,8 +11,9 @@ import pytest
 from petal.cli import load_with_overrides, main
 from petal.errors import DesignError
 from petal.simulation import simulate
+from petal.simulation.loop import orbit_band
 from petal.verification import verify
-from petal.verification.bands import measured_band, orbit_band
+from petal.verification.bands import measured_band
 
 from ..conftest import make_design
 

@@ -10,7 +10,7 @@ import pytest
 import petal
 from petal.codegen.measuring import measuring_library
 from petal.native.compiler import native_flags
-from petal.simulation import streamed
+from petal.simulation import measured as streamed
 
 from .real import random_start, small_design
 

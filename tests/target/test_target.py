@@ -195,12 +195,12 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp
     CMake project adds the folder, its own main links the library (controller and runtime) and
     runs on QEMU."""
     import petal.simulation
-    import petal.simulation.closed_loop as closed_loop
+    import petal.simulation.loop as loop
 
     def no_simulation(*args, **kwargs):
         raise AssertionError("building the product must not simulate")
 
-    for module in (petal.simulation, closed_loop):
+    for module in (petal.simulation, loop):
         monkeypatch.setattr(module, "simulate", no_simulation)
     monkeypatch.chdir(tmp_path)
     assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o", "out/fw"]) == 0

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from petal.simulation.streamed import measure_run
+from petal.simulation.measured import measure_run
 from petal.verification import verify
 from petal.verification.measured import measured_report
 

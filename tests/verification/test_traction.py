@@ -14,7 +14,7 @@ import pytest
 import petal
 from petal.model.robot import STANDARD_GRAVITY
 from petal.simulation import simulate
-from petal.simulation.streamed import measure_run
+from petal.simulation.measured import measure_run
 from petal.verification import verify
 from petal.verification.traction import run_traction, traction_ratios
 

@@ -1,5 +1,5 @@
 """The measuring library of a run: the design's controller, plant, stepper, measuring loop
-and probe compiled together (cached by content), for :mod:`petal.simulation.streamed`.
+and probe compiled together (cached by content), for :mod:`petal.simulation.measured`.
 
 The *probe* of a design at the plant state x and time t is one CasADi graph with its common
 subexpressions once: the outputs Y = (X, Ẋ, θ, θ̇), the column the C loop reduces

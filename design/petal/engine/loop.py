@@ -37,8 +37,9 @@ from ..errors import DesignError
 from ..limits import check_recording
 from ..model.robot import RobotParams
 from ..progress import Phase, Progress
-from ..simulation.closed_loop import step_count
+from ..simulation.continuous import step_count
 from ..simulation.initial import default_initial
+from ..simulation.loop import Sampled, control_loop
 from ..simulation.result import DIVERGENCE_LIMIT, FIELDS, SimulationResult
 from ..simulation.sampled import noise_table, sampled_result
 from .dependency import mujoco_module
@@ -231,8 +232,11 @@ class _EngineLoop:
 
         spec = design.simulation
         self.mujoco, self.design, self.robots, self.initial = mujoco, design, robots, initial
-        self.period = spec.control_period if spec.control_period > 0 else spec.dt
-        self.m = period_steps(self.period, spec.dt)
+        # the controller's period, or every engine step for a continuous design
+        period = control_loop(design).step
+        self.loop = Sampled(spec.dt, period, period_steps(period, spec.dt), spec.sensing.delay,
+                            spec.sensing.position_quantum)
+        self.period, self.m = self.loop.period, self.loop.steps
         check_recording(design.n_robots, step_count(t_final, spec.dt), spec.record_every)
         self.n_periods = max(1, int(t_final / self.period + 1e-9))
         self.command = COMMANDS[robot_interface(design)]
@@ -301,9 +305,9 @@ class _EngineLoop:
         slip[row] = state.slip   # the final sample's, if the run completed
         run = sampled_result(design, {key: v[:row] for key, v in rec.items()},
                              U_samples[:periods], [getattr(state, key) for key in FIELDS],
-                             state.y, dt=dt, m=m, n_periods=self.n_periods,
+                             state.y, loop=self.loop, n_periods=self.n_periods,
                              record_every=every, state="mujoco", backend="mujoco",
-                             robots=self.robots, wall=wall, control_period=self.period)
+                             robots=self.robots, wall=wall)
         run.meta["engine"] = {**wheel_slip(slip[:len(run.t)], run.t),
                               "bodies": int(model.nbody)}
         return run

@@ -10,7 +10,7 @@ import math
 from collections.abc import Sequence
 
 from ..requirements.spec import all_signals, monitor
-from ..simulation.streamed import measure_runs, supported
+from ..simulation.measured import measure_runs, supported
 from ..sweeps.sampling import RunInputs
 from ..sweeps.worker import apply_design_overrides
 

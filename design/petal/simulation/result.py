@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,9 @@ from .._io import atomic_path
 from ..codegen.numpy_eval import evaluate
 from ..design import Design
 from ..model.robot import RobotParams
+
+if TYPE_CHECKING:
+    from .loop import ControlLoop
 
 DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has diverged
 FIELDS = ("X", "Xdot", "theta", "thetadot")
@@ -45,17 +49,20 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
     potential: np.ndarray | None = None
     potential_rate: np.ndarray | None = None
-    control_period: float = 0.0               # T (s); 0: evaluated at every RK4 stage
+    loop: ControlLoop | None = None           # the loop the run closed (petal.simulation.loop)
     t_samples: np.ndarray | None = None       # sampled runs: t_j of every control period
     U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
     torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
     diverged_at: float | None = None          # the run ended early here (petal.simulation.sampled)
 
+    @property
+    def control_period(self) -> float:
+        """T (s) of the run's loop; 0: the controller was evaluated at every RK4 stage."""
+        return self.loop.period
+
     def control_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """(t_j, U_j): the controller's samples, commanded (records when continuous)."""
-        if self.U_samples is None:
-            return self.t, self.U
-        return self.t_samples, self.U_samples
+        """(t_j, U_j): the controller's samples, commanded (the records when continuous)."""
+        return self.loop.samples(self)
 
     def applied_samples(self) -> np.ndarray:
         """The torques the motors applied at the control samples (saturated at the limits)."""

@@ -19,16 +19,21 @@ magnitude (m, m/s, rad, rad/s): it then ends at the last good sample and the res
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from ..codegen.host import build
-from ..design import Design, InitialState, SensingSpec, period_steps
+from ..design import Design, SensingSpec, period_steps
 from ..errors import DesignError
 from ..model.plant import Plant, build_plant
 from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
+from .rk4 import rk4_update
+
+if TYPE_CHECKING:
+    from .loop import Sampled
 
 CHUNK_STEPS = 2000
 
@@ -61,11 +66,8 @@ def measurement(plant: Plant, sensing: SensingSpec, noisy: bool) -> ca.Function:
 def held_rk4(plant: Plant, dt: float) -> ca.Function:
     """step(x, U) -> x⁺: one RK4 step of the plant alone with U held (the C stepper's order)."""
     x, U = ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots))
-    k1 = plant.rhs(x, U)
-    k2 = plant.rhs(x + (dt / 2) * k1, U)
-    k3 = plant.rhs(x + (dt / 2) * k2, U)
-    k4 = plant.rhs(x + dt * k3, U)
-    return ca.Function("rk4_held", [x, U], [x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)])
+    x_next = rk4_update(lambda xs, _: plant.rhs(xs, U), x, 0.0, dt, plant.rhs(x, U))
+    return ca.Function("rk4_held", [x, U], [x_next])
 
 
 def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
@@ -89,7 +91,7 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
 
 
-class _Loop:
+class _Chunks:
     """Chunks of whole periods; records every ``every``-th RK4 step (counted from t = 0)."""
 
     def __init__(self, m: int, n_periods: int, every: int):
@@ -104,22 +106,22 @@ class _Loop:
             j += count
 
 
-def _run_casadi(design, plant, x, dt, m, loop, noise, bar):
+def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
     sensing = design.simulation.sensing
     period = period_function(design.controller, plant, dt, m, sensing, noise is not None)
     ny = 6 * design.n_robots
-    zeros = np.zeros((loop.n_periods, ny)) if noise is None else noise
+    zeros = np.zeros((periods.n_periods, ny)) if noise is None else noise
     y0 = np.array(measurement(plant, sensing, noise is not None)(x, zeros[0])).ravel()
     xa = np.concatenate([x, np.tile(y0, sensing.delay)])
     fns: dict[int, ca.Function] = {}
     chunks, samples = [], []
-    for j, count, phase in loop.chunks():
+    for j, count, phase in periods.chunks():
         if count not in fns:
             fns[count] = period.mapaccum("periods", count)
         t = dt * (np.arange(j, j + count) * m).astype(float)
         out = fns[count](xa, t[None, :], zeros[j:j + count].T)
         xa = np.array(out[0])[:, -1]
-        keep = np.arange(phase, count * m, loop.every)
+        keep = np.arange(phase, count * m, periods.every)
         rec = {k: np.array(v).T[keep] for k, v in zip(FIELDS, out[1:5], strict=True)}
         U = np.array(out[5]).T
         rec["U"] = np.repeat(U, m, axis=0)[keep]
@@ -131,14 +133,14 @@ def _run_casadi(design, plant, x, dt, m, loop, noise, bar):
     return chunks, samples, xa[:plant.n_states]
 
 
-def _run_c(design, plant, x, dt, m, loop, noise, bar):
+def _run_c(design, plant, x, dt, m, periods, noise, bar):
     lib = build(design, plant_robots=plant.robots, state=plant.state)
     sensing = design.simulation.sensing
     run = lib.sampled_runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
     x = lib.full_state(x)
     chunks, samples = [], []
-    for j, count, phase in loop.chunks():
-        rec, U, stopped = run.periods(x, j, count, loop.every, phase)
+    for j, count, phase in periods.chunks():
+        rec, U, stopped = run.periods(x, j, count, periods.every, phase)
         chunks.append(rec)
         samples.append(U)
         bar.update((j + count) * m * dt)
@@ -154,47 +156,46 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
     m = period_steps(spec.control_period, spec.dt)
     plant = build_plant(design.robots, spec.state, design.torque_limits)
     _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
-                     _Loop(m, n_periods, m), None, Progress(1.0, "", False))
+                     _Chunks(m, n_periods, m), None, Progress(1.0, "", False))
     return x
 
 
-def simulate_sampled(design: Design, *, t_final: float, dt: float, initial: InitialState,
-                     robots: tuple, backend: str, record_every: int, progress: bool):
-    """The sampled-data run behind :func:`petal.simulation.simulate` when T > 0 (module doc).
+def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
+                t_final: float, record_every: int, backend: str, robots: tuple,
+                progress: bool) -> SimulationResult:
+    """The sampled-data loop of ``design`` (module doc) from the plant state ``x``
+    (:func:`petal.simulation.simulate` calls it).
 
     Runs ⌊t_final/T⌋ whole periods; the result's ``U`` is the held (commanded) torque at every
     record, ``U_samples`` the torque of every period at ``t_samples``."""
-    spec = design.simulation
-    m = period_steps(spec.control_period, dt)
-    n_periods = max(1, int(t_final / spec.control_period + 1e-9))
-    plant = build_plant(robots, spec.state, design.torque_limits)
-    x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
-                            initial.turn_rates)
-    loop = _Loop(m, n_periods, record_every)
-    noise = noise_table(spec.sensing, design.n_robots, n_periods)
+    dt, m = loop.dt, loop.steps
+    n_periods = max(1, int(t_final / loop.period + 1e-9))
+    chunks_of = _Chunks(m, n_periods, record_every)
+    noise = noise_table(design.simulation.sensing, design.n_robots, n_periods)
     bar = Progress(n_periods * m * dt, f"simulate {design.name}", progress)
     started = time.perf_counter()
     runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
     if runner is None:
         raise DesignError(f"backend: {backend!r} is not casadi or c")
-    chunks, samples, x = runner(design, plant, x, dt, m, loop, noise, bar)
+    chunks, samples, x = runner(design, plant, x, dt, m, chunks_of, noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     final = [np.array(v).ravel() for v in plant.output(x)]
-    return sampled_result(design, rec, np.concatenate(samples), final, x, dt=dt, m=m,
-                          n_periods=n_periods, record_every=record_every, state=spec.state,
-                          backend=backend, robots=robots, wall=wall,
-                          control_period=spec.control_period)
+    return sampled_result(design, rec, np.concatenate(samples), final, x, loop=loop,
+                          n_periods=n_periods, record_every=record_every,
+                          state=design.simulation.state, backend=backend, robots=robots,
+                          wall=wall)
 
 
 def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
-                   dt: float, m: int, n_periods: int, record_every: int, state: str,
-                   backend: str, robots: tuple, wall: float, control_period: float
-                   ) -> SimulationResult:
+                   loop: Sampled, n_periods: int, record_every: int, state: str,
+                   backend: str, robots: tuple, wall: float) -> SimulationResult:
     """The :class:`SimulationResult` of a sampled loop's records ``rec`` (the true outputs at
     every ``record_every``-th step start, the held U) and torques ``U_samples`` (one row per
     period): cut where it diverged, else closed by the final sample (the outputs ``final`` at
-    n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state."""
+    n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state;
+    ``loop`` the sampled loop that made them."""
+    dt, m = loop.dt, loop.steps
     times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
     t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
     diverged = _divergence_time(rec, times, U_samples, t_samples, n_periods, m * dt)
@@ -210,8 +211,7 @@ def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, state, backend, robots, wall,
-                            potential=fpot, potential_rate=fpot_dot,
-                            control_period=control_period,
+                            potential=fpot, potential_rate=fpot_dot, loop=loop,
                             t_samples=t_samples, U_samples=U_samples,
                             torque_limits=design.torque_limits, diverged_at=diverged)
 

@@ -2,7 +2,7 @@
 figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
 
 Two roads lead to a row. A sweep measures its runs while they integrate
-(:func:`petal.sweeps.streamed_checks.run_streamed`: the figures of verify without recording
+(:func:`petal.sweeps.measured_rows.run_streamed`: the figures of verify without recording
 every step); :func:`run_checks` is :func:`petal.verification.verify` itself on the compiled
 backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
 that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,
@@ -91,7 +91,7 @@ def prepare(design, lifted: bool = False, tuned: bool = False, lanes: bool = Fal
     ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.codegen.lanes`)."""
     from ..codegen.host import build
     from ..codegen.measuring import library_for, lifted_library
-    from ..simulation.streamed import supported
+    from ..simulation.measured import supported
 
     checked = run_design(design)
     if not supported(checked):

@@ -28,10 +28,10 @@ PROGRESS_RUNS = 8
 def default_run_function(design, plant_robots, initial, tuned: bool = False,
                          lanes: bool = False):
     """Simulate and check one run with the compiled C closed loop, measured while it
-    integrates (:func:`petal.sweeps.streamed_checks.run_streamed`); ``tuned``: on the
+    integrates (:func:`petal.sweeps.measured_rows.run_streamed`); ``tuned``: on the
     library compiled for this CPU; ``lanes``: on the library with lanes (the one the sweep
     prepared, measuring this run alone)."""
-    from .streamed_checks import run_streamed
+    from .measured_rows import run_streamed
 
     return run_streamed(design, plant_robots, initial, tuned=tuned, lanes=lanes)
 
@@ -113,7 +113,7 @@ class SweepContext:
         return records
 
     def _run_together(self, indices: Sequence[int]) -> list[RunRecord]:
-        from .streamed_checks import run_streamed_many
+        from .measured_rows import run_streamed_many
 
         prepared = [(inputs, *self.prepare(inputs)) for inputs in
                     (draw_run_inputs(self.design, self.spec, int(i)) for i in indices)]

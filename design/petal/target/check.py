@@ -11,9 +11,9 @@ import numpy as np
 
 from .._escape import one_line
 from .._version import __version__
-from ..codegen.host import build
 from ..design import Design
 from ..errors import DesignError
+from ..simulation.loop import control_loop
 from .budget import budget_check
 from .firmware import build_firmware
 from .float_bound import FLOOR, RHO, U_FLOAT, sample_states, switching_of, switching_sensitivity
@@ -30,11 +30,8 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
 
     vectors = sample_states(design, n_trajectory, n_random, seed)
     x0 = np.asarray(np.float32(initial_state(design)), np.float64)
-    spec = design.simulation
-    if spec.control_period > 0:   # whole control periods
-        periods = max(1, int(round(loop_time / spec.control_period)))
-        return vectors, x0, periods * spec.steps_per_period
-    return vectors, x0, max(1, int(round(loop_time / spec.dt)))
+    loop = control_loop(design)   # whole control periods (RK4 steps when continuous)
+    return vectors, x0, max(1, int(round(loop_time / loop.step))) * loop.rk4_steps
 
 
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
@@ -87,12 +84,7 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         bound = bound + switching_sensitivity(design, vectors)
     ratio = float((err / bound).max())
 
-    if spec.control_period > 0:
-        from ..simulation.sampled import compiled_final_state
-
-        x_host = compiled_final_state(design, x0, steps // spec.steps_per_period)
-    else:
-        x_host = build(design).simulate(x0, spec.dt, steps)["x_final"]
+    x_host = control_loop(design).final_state(design, x0, steps)
     loop_err = float(np.abs(out.x_final - x_host).max())
     loop_tol = 4 * steps * U_FLOAT * max(float(np.abs(x_host).max()), float(np.abs(x0).max()))
     checks = [

@@ -16,6 +16,7 @@ from ..design import Design
 from ..native.abi import sampled_work_size
 from ..native.compiler import build_and_publish
 from ..native.runtime_files import runtime_dir
+from ..simulation.loop import control_loop
 from .toolchain import ARCH_FLAGS, Toolchain, compile_float_objects, find_toolchain, run_tool
 
 CALIBRATION_LOOPS = 200000
@@ -94,7 +95,7 @@ def _sampling_macros(design: Design, ns: int) -> list[str]:
     """The sampled loop of the firmware's closed-loop check (0 steps per period: continuous)."""
     spec = design.simulation
     n = design.n_robots
-    delay = spec.sensing.delay if spec.control_period > 0 else 0
+    delay = control_loop(design).delay
     quantum = float(np.float32(spec.sensing.position_quantum or 0.0))
     return [f"#define PETAL_TARGET_STEPS_PER_PERIOD {spec.steps_per_period}L",
             f"#define PETAL_TARGET_DELAY {delay}L",

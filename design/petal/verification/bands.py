@@ -33,49 +33,23 @@ before reaching; :func:`drift_allowance` measures it on the run and verify allow
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..design import Design, LevelGains
 from ..law.sliding_mode import switching_function
+from ..simulation.loop import control_loop
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3
 
 
-def orbit_band(law: str, K: float, T: float, phi: float) -> float:
-    """Largest |s| on a period-2 orbit of s ↦ s − K T sw(s); 0 where the map contracts."""
-    reach = K * T
-    edge = 2 * phi * (1 - 1e-9)    # K T = 2φ to rounding: sat's linear region flips s to −s
-    if law == "sign":
-        return reach
-    if law == "sat":
-        return reach - phi if reach >= edge else 0.0
-    if law == "tanh":
-        if reach <= edge:
-            return 0.0
-        s = reach / 2          # fixed point of s = (K T / 2) tanh(s/φ), from above
-        for _ in range(200):
-            s = 0.5 * reach * math.tanh(s / phi)
-        return s
-    return 0.0                 # implicit: lands on s = 0
-
-
 def predicted_band(design: Design, gains: LevelGains, dt: float, scale: float) -> float:
-    """The band the theory predicts for ``gains``' level (module docstring); ``scale`` is
-    λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from."""
-    law, period = design.gains.switching, design.simulation.control_period
-    floor = ROUNDING * max(scale, 1.0)
-    if period > 0:
-        return max(orbit_band(law, gains.reaching_rate, period, design.gains.boundary_layer),
-                   floor)
-    return gains.reaching_rate * dt / 2 if law == "sign" else floor
-
-
-def resolution(design: Design, dt: float) -> float:
-    """The time step of the controller: T when sampled, else the RK4 step dt."""
-    return design.simulation.control_period or dt
+    """The band the theory predicts for ``gains``' level (module docstring) in the design's
+    loop with RK4 steps of ``dt`` (:meth:`petal.simulation.loop.ControlLoop.band`); ``scale``
+    is λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from."""
+    return control_loop(design, dt).band(design.gains.switching, gains.reaching_rate,
+                                         design.gains.boundary_layer,
+                                         ROUNDING * max(scale, 1.0))
 
 
 def window_start(t: np.ndarray, reach: float | None, step: float) -> tuple[float, str]:
@@ -92,12 +66,13 @@ def measured_band(t: np.ndarray, s: np.ndarray, reach: float | None,
     return float(np.abs(s[t >= start]).max()), label
 
 
-def team_window(design: Design, t: np.ndarray, dt: float, levels) -> tuple[float, str]:
-    """After every level reached (the latest reaching time plus the settling periods), or the
-    last quarter of the run (sample times ``t``) when one did not."""
+def team_window(step: float, t: np.ndarray, levels) -> tuple[float, str]:
+    """After every level reached (the latest reaching time plus the settling periods of the
+    controller's ``step``), or the last quarter of the run (sample times ``t``) when one did
+    not."""
     reach = [lv.reaching_time for lv in levels]
     latest = None if any(r is None for r in reach) else max(reach, default=0.0)
-    return window_start(t, latest, resolution(design, dt))
+    return window_start(t, latest, step)
 
 
 def switching_values(design: Design, s: np.ndarray,
@@ -109,33 +84,33 @@ def switching_values(design: Design, s: np.ndarray,
     return switching_function(np.asarray(s, float), law, layer, backend="numpy")
 
 
-def _period_drift(run, gains: LevelGains, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(t_j+1, |D_j|) per period and component: D_j = s(t_j+1) − s(t_j) + K T σ_j."""
-    T = run.control_period
-    t_j = run.control_samples()[0]
-    idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
-    s_j = s[idx]
-    sigma = switching_values(run.design, s_j[:-1], gains.reaching_rate * T)
-    return t_j[1:], np.abs(np.diff(s_j, axis=0) + gains.reaching_rate * T * sigma)
+def _period_drift(run, gains: LevelGains, s: np.ndarray):
+    """The run's loop's (t_j+1, |D_j|) per period and component (None when continuous)."""
+    return run.loop.period_drifts(run, gains.reaching_rate, s,
+                                  lambda s_j, layer: switching_values(run.design, s_j, layer))
 
 
 def cumulative_drift(run, gains: LevelGains, s: np.ndarray, t: np.ndarray) -> np.ndarray:
     """A(t) = Σ_{t_j+1 ≤ t} ‖D_j‖₂ / K_k: the delay the held-torque drift can add to the
     Lyapunov envelope, since d‖s‖₂/dt ≤ −K_k + ‖Δ‖₂ gives
-    √(2V(t)) ≤ √(2V(0)) − K_k (t − A(t))."""
-    t_end, drift = _period_drift(run, gains, s)
+    √(2V(t)) ≤ √(2V(0)) − K_k (t − A(t)); zero for a continuous run."""
+    drifts = _period_drift(run, gains, s)
+    if drifts is None:
+        return np.zeros_like(t, dtype=float)
+    t_end, drift = drifts
     total = np.concatenate([[0.0], np.cumsum(np.linalg.norm(drift, axis=1))])
     return total[np.searchsorted(t_end, t, "right")] / gains.reaching_rate
 
 
 def drift_allowance(run, gains: LevelGains, s: np.ndarray,
-                    reach: list[float | None]) -> np.ndarray:
+                    reach: list[float | None]) -> np.ndarray | None:
     """Per component, Σ_j |D_i,j| / K_k over the periods before its reaching time (seconds;
-    module docstring). Zero for a continuous run (the law is then exact to RK4)."""
+    module docstring); None for a continuous run (the law is then exact to RK4)."""
+    drifts = _period_drift(run, gains, s)
+    if drifts is None:
+        return None
+    t_end, drift = drifts
     out = np.zeros(s.shape[1])
-    if run.control_period <= 0:
-        return out
-    t_end, drift = _period_drift(run, gains, s)
     for i, r in enumerate(reach):
         upto = t_end <= (run.t[-1] if r is None else r)
         out[i] = float(drift[upto, i].sum()) / gains.reaching_rate
@@ -147,7 +122,7 @@ def torque_figures(run, levels) -> dict:
     fractions of the control samples (overall and after reaching) and the peaks."""
     t_s, commanded = run.control_samples()
     applied = run.applied_samples()
-    start, label = team_window(run.design, run.t, run.dt, levels)
+    start, label = team_window(run.loop.step, run.t, levels)
     after = t_s >= start
     steps = np.abs(np.diff(applied, axis=0))
     after_steps = steps[after[1:]] if len(steps) else steps
@@ -183,7 +158,7 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
     """:func:`annotate_levels` from, per level name, max_i |s_k,i| at each sample of ``t``
     and max |Z_k|, max |Ż_k| over the run."""
     gains = {g.name: g for g in design.level_gains()}
-    step = resolution(design, dt)
+    step = control_loop(design, dt).step
     reached = [lv.reaching_time for lv in levels if lv.reaching_time is not None]
     sliding = max(reached, default=None)
     for lv in levels:

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..design import LevelGains
 from ..simulation.result import SimulationResult
-from .bands import annotate_levels, cumulative_drift, drift_allowance, resolution
+from .bands import annotate_levels, cumulative_drift, drift_allowance
 from .metrics import decay_rate, level_torques, stays_below
 from .reaching import ReachingLaw, law_kind
 from .renderers import fig
@@ -34,7 +34,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
     """Per-level figures (docs/verification.md) on one run (times in steps of the controller:
     dt, or the control period T of a sampled run); ``torques`` the run's
     :func:`~.metrics.level_torques` when already computed."""
-    d, t, dt = run.design, run.t, resolution(run.design, run.dt)
+    d, t, dt = run.design, run.t, run.loop.step
     torques = level_torques(run) if torques is None else torques
     out = []
     for lv, g in zip(d.topology.levels, d.level_gains(), strict=True):
@@ -64,16 +64,15 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             errs = np.array([abs(p - law.entry_time(float(abs_s[0, i])))
                              for i, p in enumerate(per)])
             comp_err = float(errs.max()) / dt
-            if run.control_period > 0:   # the sampled-data closed form (petal.verification.bands)
-                allow = drift_allowance(run, g, s, per)
+            allow = drift_allowance(run, g, s, per)   # the held torque's (sampled loops)
+            if allow is not None:   # the sampled-data closed form (petal.verification.bands)
                 drift_periods = float(allow.max()) / dt
                 excess = float((errs - allow).max()) / dt
                 drift_rel = float(errs.max()) / max(closed, dt)
         env_t = t if reach is None else t[t <= reach]
         env_t = env_t[env_t < law.envelope_end(t, abs_s)]   # boundary layer: outside it only
         K_env = max(law.envelope_rate, 0.0)
-        lag = slack_dt * dt + (cumulative_drift(run, g, s, env_t) if run.control_period > 0
-                               else 0.0)
+        lag = slack_dt * dt + cumulative_drift(run, g, s, env_t)
         shifted = np.clip(np.sqrt(V[0]) - K_env * np.maximum(env_t - lag, 0)
                           / math.sqrt(2), 0, None) ** 2
         envelope = np.clip(np.sqrt(V[0]) - K_env * env_t / math.sqrt(2), 0, None) ** 2

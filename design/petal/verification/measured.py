@@ -1,4 +1,4 @@
-"""Verification of a measured run (:mod:`petal.simulation.streamed`): the report of
+"""Verification of a measured run (:mod:`petal.simulation.measured`): the report of
 :func:`petal.verification.verify` from the reductions the compiled loop computed while it
 integrated (``runtime/petal_measure.c``), without recording every step.
 
@@ -17,7 +17,7 @@ instead of from the recorded samples is
 * the closest pairs' times, from the sample that first attains each pair's minimum.
 
 A measured run is continuous (every RK4 stage evaluates the law) and carries no safety filter
-(:func:`petal.simulation.streamed.supported`); verify records those runs. The tests
+(:func:`petal.simulation.measured.supported`); verify records those runs. The tests
 (``tests/verification/test_measured.py``, ``tests/sweeps/test_streamed.py``) hold every figure
 and check of this report equal to the recorded report of the same run.
 """
@@ -32,7 +32,8 @@ import numpy as np
 
 from ..design import Design
 from ..native.abi import TRACE_FIELDS
-from ..simulation.streamed import Measures
+from ..simulation.loop import Continuous
+from ..simulation.measured import Measures
 from .bands import annotate_bands, team_window
 from .levels import level_checks, level_report, level_summary, reaching_order_check, settled_checks
 from .metrics import decay_rate, stays_below
@@ -119,7 +120,7 @@ def level_reports(design: Design, m: Measures) -> list[LevelReport]:
 
 def torque_window(design: Design, m: Measures, levels: list[LevelReport]) -> dict:
     """``bands.torque_figures`` of a continuous run (every sample is a control sample)."""
-    start, label = team_window(design, m.t, m.dt, levels)
+    start, label = team_window(m.dt, m.t, levels)   # a measured run is continuous: dt
     after = m.t >= start
     change = m.torque_change[1:][after[1:]]
     saturated = m.saturated > 0
@@ -168,7 +169,7 @@ def measured_report(design: Design, m: Measures, wall_time: float = 0.0,
                                                               m.outputs_last[:2 * n]]))
     world, world_checks = world_frame_checks(design, ends)
     torque = torque_window(design, m, levels)
-    facts = SimpleNamespace(design=design, dt=dt, control_period=0.0, diverged_at=None,
+    facts = SimpleNamespace(design=design, dt=dt, loop=Continuous(dt), diverged_at=None,
                             torque_limits=design.torque_limits)
     checks += more + world_checks + deployment_checks(facts, torque)
     checks += limit_checks(design, m.peak_applied, m.drift, m.state)

@@ -78,10 +78,7 @@ def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[
 
 def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:
     """The summary lines of the deployed loop: bands against predictions, chatter, limits."""
-    d = run.design
-    T = run.control_period
-    head = (f"Sampled at T = {T:g} s ({d.gains.switching}, zero-order hold)" if T > 0 else
-            f"Continuous evaluation (every RK4 stage, dt = {run.dt:g} s, {d.gains.switching})")
+    head = run.loop.describe(run.design.gains.switching)
     lines = [head + ": quasi-sliding band " + ", ".join(
         f"{lv.name} {lv.quasi_sliding_band:.3g} m/s (predicted {lv.predicted_band:.3g})"
         for lv in levels) + f"; torque chatter {torque['torque_chatter']:.3g} N m "

@@ -41,7 +41,7 @@ from ..errors import DesignError
 from ..model.lagrangian import PARAMETER_NAMES, casadi_point_acceleration
 from ..model.robot import RobotParams, centripetal_term, drift_matrix, input_matrix
 from ..progress import Phase
-from ..simulation.closed_loop import simulate
+from ..simulation.loop import simulate
 from ..simulation.result import SimulationResult
 from .levels import measure_levels
 from .metrics import min_pair_distance, robot_pair

@@ -36,10 +36,10 @@ from ..design.summary import cost_warnings
 from ..model.robot import RobotParams
 from ..progress import Phase
 from ..simulation.backend import resolve_backend
-from ..simulation.closed_loop import simulate
 from ..simulation.initial import start_states
+from ..simulation.loop import simulate
 from ..verdicts import replay_commands
-from .bands import resolution, torque_figures
+from .bands import torque_figures
 from .levels import (
     level_checks,
     level_summary,
@@ -168,7 +168,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
     shares = level_torques(run)
     levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack,
                             shares)
-    spacing = resolution(design, run.dt)
+    spacing = run.loop.step
     checks = level_checks(levels, spec.reaching_slack, spacing, drift_tol=spec.reaching_drift,
                           record_gap=(design.simulation.record_every - 1) * run.dt / spacing)
     checks.append(reaching_order_check(levels))
@@ -205,7 +205,7 @@ def verify_start(design: Design, *, backend: str = "casadi", progress: bool = Fa
         with Phase(f"verify {design.name}: the safety filter replayed along the run", progress):
             safety, more = safety_verification(run)
         checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
-                                            resolution(design, run.dt))
+                                            run.loop.step)
         summary.append(safety.pop("summary"))
     if spec.uncertainty:
         uncertainty, more = uncertain_run(design, backend, progress, t_final,
@@ -244,7 +244,7 @@ def _measured(design: Design, progress: bool, t_final: float | None,
     recorded (sampled, safety filter, a diverged or refused run)."""
     import time
 
-    from ..simulation.streamed import measure_run, supported
+    from ..simulation.measured import measure_run, supported
     from .measured import measured_report
 
     if not supported(design):

@@ -1,10 +1,11 @@
 /* Petal runtime: closed-loop fixed-step RK4 (plant + controller), shared by the host library
- * and the embedded build. The arithmetic follows petal.simulate.rk4_step term by term:
+ * and the embedded build. The step is petal_rk4_rest of petal.h after its first stage, the
+ * arithmetic of petal.simulation.rk4.rk4_update term by term:
  *   k1 = f(x, t), k2 = f(x + (dt/2) k1, t + dt/2), k3 = f(x + (dt/2) k2, t + dt/2),
  *   k4 = f(x + dt k3, t + dt),  x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4),  t = k dt,
  * so that a double build reproduces the Python (CasADi) backend bit for bit.
- * petal_simulate_sampled is the sampled-data loop of petal.sampling (one control call per
- * period, torque held over the period's RK4 steps), with the same arithmetic. */
+ * petal_simulate_sampled is the sampled-data loop of petal.simulation.sampled (one control
+ * call per period, torque held over the period's RK4 steps), with the same arithmetic. */
 #include "petal.h"
 
 size_t petal_work_size(const petal_model *m) {
@@ -39,6 +40,19 @@ static void petal_record_outputs(int n, const petal_real work[], const petal_rec
   if (rec->thetadot) petal_copy(rec->thetadot + row * n, work + 5 * n, n);
 }
 
+/* The closed loop's field at stages two to four (petal_rk4_rest): the model's, its outputs
+ * into the work, its control into work's U. */
+typedef struct {
+  const petal_model *m;
+  petal_real *work;
+} petal_closed_loop;
+
+static int petal_closed_loop_field(void *context, petal_real t, const petal_real xs[],
+                                   petal_real k[]) {
+  const petal_closed_loop *c = (const petal_closed_loop *)context;
+  return petal_field(c->m, t, xs, c->work, c->work + 6 * c->m->n_robots, k);
+}
+
 /* petal_rk4_step; with rec, row `row` gets the outputs at (x, t_k) that stage one computed. */
 static int petal_step(const petal_model *m, petal_real dt, long k, petal_real x[],
                       petal_real work[], petal_real U_out[], const petal_records *rec,
@@ -46,24 +60,16 @@ static int petal_step(const petal_model *m, petal_real dt, long k, petal_real x[
   const int n = m->n_robots, ns = m->n_states;
   petal_real *U = work + 6 * n;
   petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
-  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
   const petal_real t = dt * (petal_real)k;
-  int i, rc;
+  petal_closed_loop loop;
+  int rc;
   /* stage 1 writes the control at (x, t) into U_out, which may alias work's U */
   rc = petal_field(m, t, x, work, U_out ? U_out : U, k1);
   if (rc != PETAL_OK) return rc;
   if (rec) petal_record_outputs(n, work, rec, row);
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
-  rc = petal_field(m, t + half, xs, work, U, k2);
-  if (rc != PETAL_OK) return rc;
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k2[i];
-  rc = petal_field(m, t + half, xs, work, U, k3);
-  if (rc != PETAL_OK) return rc;
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + dt * k3[i];
-  rc = petal_field(m, t + dt, xs, work, U, k4);
-  if (rc != PETAL_OK) return rc;
-  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
-  return PETAL_OK;
+  loop.m = m;
+  loop.work = work;
+  return petal_rk4_rest(petal_closed_loop_field, &loop, dt, t, ns, x, k1, k2, k3, k4, xs);
 }
 
 int petal_rk4_step(const petal_model *m, petal_real dt, long k, petal_real x[],
@@ -96,20 +102,29 @@ int petal_simulate(const petal_model *m, petal_real dt, long k0, long n_steps,
   return PETAL_OK;
 }
 
+/* The plant's field with the torque held (petal_rk4_rest): the model's rhs at U. */
+typedef struct {
+  const petal_model *m;
+  const petal_real *U;
+} petal_held_plant;
+
+static int petal_held_field(void *context, petal_real t, const petal_real xs[],
+                            petal_real k[]) {
+  const petal_held_plant *h = (const petal_held_plant *)context;
+  (void)t;
+  h->m->rhs(xs, h->U, k);
+  return PETAL_OK;
+}
+
 void petal_rk4_held(const petal_model *m, petal_real dt, const petal_real U[], petal_real x[],
                     petal_real work[]) {
   const int n = m->n_robots, ns = m->n_states;
   petal_real *k1 = work + 8 * n, *k2 = k1 + ns, *k3 = k2 + ns, *k4 = k3 + ns, *xs = k4 + ns;
-  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
-  int i;
+  petal_held_plant held;
+  held.m = m;
+  held.U = U;
   m->rhs(x, U, k1);
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k1[i];
-  m->rhs(xs, U, k2);
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + half * k2[i];
-  m->rhs(xs, U, k3);
-  for (i = 0; i < ns; ++i) xs[i] = x[i] + dt * k3[i];
-  m->rhs(xs, U, k4);
-  for (i = 0; i < ns; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+  (void)petal_rk4_rest(petal_held_field, &held, dt, 0, ns, x, k1, k2, k3, k4, xs);
 }
 
 size_t petal_sampled_work_size(const petal_model *m, long delay) {

@@ -32,7 +32,7 @@ typedef void (*petal_output_fn)(const petal_real x[], petal_real X[], petal_real
 typedef void (*petal_rhs_fn)(const petal_real x[], const petal_real U[], petal_real xdot[]);
 /* One fused stage: Y = [X, Xdot, theta, thetadot] = output(x) (6n), U = control(t, Y) and
  * xdot = rhs(x, U), the same arithmetic as the three calls, with control's return codes (U and
- * xdot are written only with PETAL_OK). Host builds link one (petal.stage); may be NULL. */
+ * xdot are written only with PETAL_OK). Host builds link one (petal.codegen.stage); may be NULL. */
 typedef int (*petal_stage_fn)(petal_real t, const petal_real x[], petal_real Y[],
                               petal_real U[], petal_real xdot[]);
 
@@ -44,6 +44,35 @@ typedef struct {
   petal_rhs_fn rhs;
   petal_stage_fn stage;  /* NULL: the stepper calls output, control and rhs */
 } petal_model;
+
+/* One RK4 step after its first stage, written once for every loop of the runtime (the closed
+ * loop and the plant with the torque held in petal_stepper.c, the measuring loop in
+ * petal_measure.c) and term by term the arithmetic of petal.simulation.rk4.rk4_update:
+ *   k2 = f(x + (dt/2) k1, t + dt/2), k3 = f(x + (dt/2) k2, t + dt/2), k4 = f(x + dt k3, t + dt),
+ *   x+ = x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4)
+ * over `count` reals. field(context, t, xs, k) writes the derivative at (xs, t) into k and
+ * returns PETAL_OK, or an error code that ends the step there (x is then left as it was). */
+typedef int (*petal_field_fn)(void *context, petal_real t, const petal_real xs[],
+                              petal_real k[]);
+static inline int petal_rk4_rest(petal_field_fn field, void *context, petal_real dt,
+                                 petal_real t, int count, petal_real x[],
+                                 const petal_real *restrict k1, petal_real *restrict k2,
+                                 petal_real *restrict k3, petal_real *restrict k4,
+                                 petal_real *restrict xs) {
+  const petal_real half = dt / 2, sixth = dt / 6, two = 2;
+  int i, rc;
+  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k1[i];
+  rc = field(context, t + half, xs, k2);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < count; ++i) xs[i] = x[i] + half * k2[i];
+  rc = field(context, t + half, xs, k3);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < count; ++i) xs[i] = x[i] + dt * k3[i];
+  rc = field(context, t + dt, xs, k4);
+  if (rc != PETAL_OK) return rc;
+  for (i = 0; i < count; ++i) x[i] = x[i] + sixth * (((k1[i] + two * k2[i]) + two * k3[i]) + k4[i]);
+  return PETAL_OK;
+}
 
 /* Number of petal_real the stepper needs in `work`. */
 size_t petal_work_size(const petal_model *model);

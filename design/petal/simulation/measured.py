@@ -42,6 +42,7 @@ from ..design import Design
 from ..native.abi import LANES, TRACE_FIELDS, ProbeLayout
 from ..native.measuring import MeasuringLoop, has_lanes
 from .initial import default_initial
+from .loop import control_loop
 from .result import DIVERGENCE_LIMIT
 
 
@@ -49,7 +50,7 @@ def supported(design: Design) -> bool:
     """Whether a run of ``design`` can be measured here: continuous evaluation, no safety
     filter (its barrier and deadlock figures need the whole run; such runs use verify), and
     Petal's own plant (``verify.plant = "mujoco"`` runs on the engine, :mod:`petal.engine`)."""
-    return (design.simulation.control_period <= 0 and not design.safety.active
+    return (control_loop(design).measurable and not design.safety.active
             and design.verify.plant == "lagrangian")
 
 
@@ -192,7 +193,7 @@ def loop_parameters(design: Design, t_final: float | None = None) -> dict:
     step count to ``t_final`` (default the design's), the sampling, the state layout, each
     level's first component, reaching band and λ, the torque limits (2n, or None) and whether
     there is a potential."""
-    from .closed_loop import step_count
+    from .continuous import step_count
 
     spec, n = design.simulation, design.n_robots
     gains = design.level_gains()

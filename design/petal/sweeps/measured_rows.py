@@ -1,4 +1,4 @@
-"""The row of a measured run (:mod:`petal.simulation.streamed`): the report of
+"""The row of a measured run (:mod:`petal.simulation.measured`): the report of
 :func:`petal.verification.measured.measured_report` (verify's figures and checks from the
 streamed reductions instead of every recorded sample), as a table row.
 
@@ -27,7 +27,7 @@ def outcome_of_measures(design, m) -> RunOutcome:
 def run_streamed(design, plant_robots, initial, tuned: bool = False, lanes: bool = False
                  ) -> RunOutcome:
     """A sweep run's row: measured while integrating when the design allows it
-    (:func:`petal.simulation.streamed.supported`; ``tuned``: on the build tuned to this CPU;
+    (:func:`petal.simulation.measured.supported`; ``tuned``: on the build tuned to this CPU;
     ``lanes``: on the library with lanes, alone), else, and for a run that diverged, by
     :func:`petal.sweeps.measure.run_checks` (verify recording the run)."""
     return run_streamed_many([(design, plant_robots, initial)], tuned, lanes)[0]
@@ -36,10 +36,10 @@ def run_streamed(design, plant_robots, initial, tuned: bool = False, lanes: bool
 def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
     """:func:`run_streamed` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
     Runs whose loops are the same are measured together
-    (:func:`petal.simulation.streamed.measure_runs`; ``lanes``: several at once on the lanes
+    (:func:`petal.simulation.measured.measure_runs`; ``lanes``: several at once on the lanes
     of one compiled loop, each with the bits of its run alone), and each is checked with its
     own design."""
-    from ..simulation.streamed import measure_runs, supported
+    from ..simulation.measured import measure_runs, supported
     from .measure import run_checks, run_design
 
     outcomes: list[RunOutcome | None] = [None] * len(runs)
@@ -61,10 +61,10 @@ def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[Ru
 def loop_key(design) -> str:
     """What the measuring loop of ``design`` depends on: its compiled code
     (:func:`petal.codegen.measuring.library_source`) and the parameters the loop
-    reads (:func:`petal.simulation.streamed.loop_parameters`), not the ``[verify]``
+    reads (:func:`petal.simulation.measured.loop_parameters`), not the ``[verify]``
     thresholds applied to the figures afterwards, so runs that vary only those measure
     together."""
-    from ..simulation.streamed import loop_parameters
+    from ..simulation.measured import loop_parameters
 
     return json.dumps([library_source(design), loop_parameters(design)], sort_keys=True,
                       default=str)

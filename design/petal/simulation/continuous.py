@@ -10,19 +10,23 @@ from __future__ import annotations
 
 import math
 import time
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
 
 from .._escape import one_line
-from ..design import Design, InitialState
+from ..design import Design
 from ..errors import DesignError
-from ..limits import MAX_STEPS, check_recording
-from ..model.plant import Plant, build_plant
+from ..limits import MAX_STEPS
+from ..model.plant import Plant
+from ..native.abi import OK
 from ..progress import Phase, Progress
-from .backend import resolve_backend
-from .initial import default_initial
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
+from .rk4 import rk4_update
+
+if TYPE_CHECKING:
+    from .loop import Continuous
 
 CHUNK = 2000
 
@@ -37,42 +41,18 @@ def rk4_step(controller: ca.Function, plant: Plant, dt: float) -> ca.Function:
         return plant.rhs(xs, u), outs, u
 
     k1, outs, u = f(x, t)
-    k2 = f(x + (dt / 2) * k1, t + dt / 2)[0]
-    k3 = f(x + (dt / 2) * k2, t + dt / 2)[0]
-    k4 = f(x + dt * k3, t + dt)[0]
-    x_next = x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    x_next = rk4_update(lambda xs, ts: f(xs, ts)[0], x, t, dt, k1)
     return ca.Function("rk4_step", [x, t], [x_next, *outs, u], ["x", "t"],
                        ["x_next", "X", "Xdot", "theta", "thetadot", "U"])
 
 
-def simulate(design: Design, *, t_final: float | None = None, dt: float | None = None,
-             initial: InitialState | None = None, plant_robots=None, backend: str = "auto",
-             record_every: int | None = None, progress: bool = False) -> SimulationResult:
-    """Simulate the closed loop of ``design`` with fixed-step RK4.
-
-    ``plant_robots`` (default: the design's) lets the plant differ from the controller's model
-    (robustness runs). ``backend`` is ``"auto"`` (the compiled C runtime where a C compiler is
-    found, else CasADi: :func:`.backend.resolve_backend`), ``"c"`` (:mod:`petal.codegen.host`) or
-    ``"casadi"``. With ``simulation.control_period`` > 0 the loop is sampled-data
-    (:mod:`.sampled`).
-    """
-    backend = resolve_backend(backend)
-    spec = design.simulation
-    t_final = spec.t_final if t_final is None else t_final
-    dt = spec.dt if dt is None else dt
-    record_every = spec.record_every if record_every is None else record_every
-    initial = initial or spec.initial or default_initial(design)
-    robots = tuple(plant_robots or design.robots)
-    plant = build_plant(robots, spec.state, design.torque_limits)
-    x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
-                            initial.turn_rates)
-    n_steps = step_count(t_final, dt)
-    check_recording(design.n_robots, n_steps, record_every)
-    if spec.control_period > 0:
-        from .sampled import simulate_sampled
-
-        return simulate_sampled(design, t_final=t_final, dt=dt, initial=initial, robots=robots,
-                                backend=backend, record_every=record_every, progress=progress)
+def run_continuous(design: Design, plant: Plant, x: np.ndarray, loop: Continuous, *,
+                   n_steps: int, record_every: int, backend: str, robots: tuple,
+                   progress: bool) -> SimulationResult:
+    """The continuous loop of ``design`` (the controller at every RK4 stage) from the plant
+    state ``x``: ``n_steps`` steps of ``loop.dt`` on ``backend`` (``"casadi"`` or ``"c"``),
+    every ``record_every``-th recorded (:func:`petal.simulation.simulate` calls it)."""
+    dt, spec = loop.dt, design.simulation
     bar = Progress(n_steps * dt, f"simulate {design.name}", progress)
     started = time.perf_counter()
     if backend == "casadi":
@@ -91,21 +71,21 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
 
         def control(*inputs):   # the compiled law (a safety design's CasADi one is costly)
             rc, U = lib.control_raw(*inputs)
-            return U if rc == 0 else np.full_like(U, np.nan)
+            return U if rc == OK else np.full_like(U, np.nan)
     else:
         raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
     wall = time.perf_counter() - started
     samples = len(range(0, n_steps, record_every)) + 1
     with Phase(f"simulate {design.name}: sliding surfaces at {samples} samples", progress):
-        return _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots,
+        return _result(design, plant, chunks, x, n_steps, loop, record_every, backend, robots,
                        wall, control)
 
 
-def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots, wall,
+def _result(design, plant, chunks, x, n_steps, loop, record_every, backend, robots, wall,
             control):
     """The :class:`SimulationResult` of recorded chunks: the final sample appended (its torque
     from ``control``, the backend's law), the surfaces evaluated at every sample."""
-    spec = design.simulation
+    spec, dt = design.simulation, loop.dt
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     diverged = _diverged_rows(rec, n_steps, record_every)
     if diverged is not None:   # ended early (result.DIVERGENCE_LIMIT): keep the rest
@@ -121,7 +101,7 @@ def _result(design, plant, chunks, x, n_steps, dt, record_every, backend, robots
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
-                            potential=fpot, potential_rate=fpot_dot,
+                            potential=fpot, potential_rate=fpot_dot, loop=loop,
                             torque_limits=design.torque_limits,
                             diverged_at=None if diverged is None
                             else float(diverged * record_every * dt))

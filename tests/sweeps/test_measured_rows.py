@@ -1,4 +1,4 @@
-"""A measured run (petal.simulation.streamed, runtime/petal_measure.c) against petal verify of
+"""A measured run (petal.simulation.measured, runtime/petal_measure.c) against petal verify of
 the same run: the same states bit for bit, every column of the row to rounding."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 
 from petal.codegen.measuring import library_for
 from petal.design import InitialState
-from petal.simulation.closed_loop import simulate
-from petal.simulation.streamed import measure_run, supported
+from petal.simulation.loop import simulate
+from petal.simulation.measured import measure_run, supported
 from petal.sweeps.measure import run_checks
-from petal.sweeps.streamed_checks import outcome_of_measures, run_streamed
+from petal.sweeps.measured_rows import outcome_of_measures, run_streamed
 
 from ..conftest import make_design
 from .real import FAST, perturbed, random_start, small_design
