@@ -14,9 +14,9 @@ Four commands run one after the other, each in its own process (so each pays its
 3. the same ``petal sweep`` again, which finds every run done and computes nothing.
 
 Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
-stepper, no records), one measured sweep run (:func:`petal.sweeps.measured_rows.run_streamed`,
+stepper, no records), one measured sweep run (:func:`petal.sweeps.measured_rows.run_measured`,
 on the CPU-tuned build that a sweep of 200 runs or more uses), four measured on the lanes of
-one loop as a sweep measures them (:func:`~petal.sweeps.measured_rows.run_streamed_many`,
+one loop as a sweep measures them (:func:`~petal.sweeps.measured_rows.run_measured_many`,
 :mod:`petal.codegen.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
 so the per-run costs compare within one run.
 
@@ -111,7 +111,7 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     from petal.native.abi import LANES
     from petal.simulation.initial import default_initial
     from petal.sweeps.measure import prepare
-    from petal.sweeps.measured_rows import run_streamed, run_streamed_many
+    from petal.sweeps.measured_rows import run_measured, run_measured_many
     from petal.verification import verify
 
     design = petal_package.load(name)
@@ -123,8 +123,8 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
                                  start.turn_rates)
     steps = int(round(spec.t_final / spec.dt))
     jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
-            "measured": lambda: run_streamed(design, None, None, tuned=True),
-            "lanes": lambda: run_streamed_many([(design, None, None)] * LANES, tuned=True,
+            "measured": lambda: run_measured(design, None, None, tuned=True),
+            "lanes": lambda: run_measured_many([(design, None, None)] * LANES, tuned=True,
                                                lanes=True),
             "verify": lambda: verify(design, backend="c"),
             "verify-measured": lambda: verify(design, backend="c", record=False)}

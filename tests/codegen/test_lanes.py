@@ -16,7 +16,7 @@ from petal.codegen.c_printer import CPrinter
 from petal.codegen.lanes import LanePrinter
 from petal.native.abi import LANES
 from petal.native.compiler import WARNINGS
-from petal.simulation import measured as streamed
+from petal.simulation import measured
 
 from ..sweeps.real import small_design
 
@@ -106,7 +106,7 @@ def test_each_lane_is_the_scalar_code_bit_for_bit(tmp_path):
 
 def _runs(design, count, seed):
     rng = np.random.default_rng(seed)
-    base = design.simulation.initial or streamed.default_initial(design)
+    base = design.simulation.initial or measured.default_initial(design)
     runs = []
     for k in range(count):
         robots = tuple(dataclasses.replace(r, mass=r.mass * rng.uniform(0.8, 1.2),
@@ -120,7 +120,7 @@ def _runs(design, count, seed):
 
 
 def _alone(design, run, t_final):
-    (_, measures), = streamed.measure_runs(design, [run], t_final=t_final, lanes=True)
+    (_, measures), = measured.measure_runs(design, [run], t_final=t_final, lanes=True)
     return measures
 
 
@@ -146,7 +146,7 @@ def test_runs_measured_on_lanes_are_the_runs_measured_alone(count):
     (the one-lane loop, petal_measure, in the same library: verify's loop)."""
     design = small_design(potential={"b": 4.0, "c": 2.0})
     runs = _runs(design, count, count)
-    together = dict(streamed.measure_runs(design, runs, t_final=0.4, lanes=True))
+    together = dict(measured.measure_runs(design, runs, t_final=0.4, lanes=True))
     assert sorted(together) == list(range(count))
     for k, run in enumerate(runs):
         alone = _alone(design, run, 0.4)
@@ -160,7 +160,7 @@ def test_a_lane_that_diverges_is_refused_alone():
     runs = _runs(design, 4, 9)
     robots, start = runs[2]
     runs[2] = (robots, dataclasses.replace(start, positions=start.positions * 1e7))
-    together = dict(streamed.measure_runs(design, runs, t_final=0.2, lanes=True))
+    together = dict(measured.measure_runs(design, runs, t_final=0.2, lanes=True))
     assert together[2] is None and _alone(design, runs[2], 0.2) is None
     for k in (0, 1, 3):
         assert _same(together[k], _alone(design, runs[k], 0.2)), k

@@ -10,7 +10,7 @@ import petal
 from petal.codegen import measuring as measuring_library
 from petal.codegen.lifted_plant import lifted_for, lifted_plant
 from petal.model.plant import build_plant
-from petal.simulation import measured as streamed
+from petal.simulation import measured
 
 
 def perturbed(robots, seed, fields=("mass", "inertia", "offset", "axle", "wheel_radius")):
@@ -74,8 +74,8 @@ def test_a_mismatch_run_measures_on_one_library_with_the_compiled_plants_bits(mo
     monkeypatch.setattr(measuring_library, "_BUILDS", {})
     for seed in (1, 2):
         robots = perturbed(design.robots, seed, ("mass", "inertia", "offset"))
-        lifted = streamed.measure_run(design, robots, t_final=1.0)
-        compiled = streamed.measure_run(design, robots, t_final=1.0, remembered=False)
+        lifted = measured.measure_run(design, robots, t_final=1.0)
+        compiled = measured.measure_run(design, robots, t_final=1.0, remembered=False)
         assert lifted is not None and compiled is not None
         for field in ("trace", "probe_first", "probe_last", "pair_min", "outputs_last"):
             assert np.array_equal(getattr(lifted, field), getattr(compiled, field)), field

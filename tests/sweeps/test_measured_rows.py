@@ -13,7 +13,7 @@ from petal.design import InitialState
 from petal.simulation.loop import simulate
 from petal.simulation.measured import measure_run, supported
 from petal.sweeps.measure import run_checks
-from petal.sweeps.measured_rows import outcome_of_measures, run_streamed
+from petal.sweeps.measured_rows import outcome_of_measures, run_measured
 
 from ..conftest import make_design
 from .real import FAST, perturbed, random_start, small_design
@@ -67,7 +67,7 @@ def outcomes():
     for name, design in CASES.items():
         robots = perturbed(design) if name == "sign" else None
         start = random_start(design, seed=7)
-        out[name] = (measure_run(design, robots, start), run_streamed(design, robots, start),
+        out[name] = (measure_run(design, robots, start), run_measured(design, robots, start),
                      run_checks(design, robots, start))
     return out
 
@@ -121,7 +121,7 @@ def test_a_level_reaching_one_sample_late_is_caught(outcomes):
 def test_sampled_runs_are_verify_s_own():
     design = small_design(simulation={"control_period": 0.01})
     assert not supported(design) and supported(small_design())
-    assert differences(run_streamed(design, None, None), run_checks(design, None, None)) == []
+    assert differences(run_measured(design, None, None), run_checks(design, None, None)) == []
 
 
 def test_a_diverged_start_is_left_to_verify():

@@ -174,13 +174,13 @@ def test_a_dask_local_cluster_gives_the_local_table(sweep_dir, tmp_path):
 def test_runs_on_lanes_give_the_table_of_runs_one_by_one(sweep_dir, tmp_path, monkeypatch):
     """The reference sweep (8 runs, batches of 4: lanes) against the same sweep with lanes
     off: the same table, row for row, and the lanes did run."""
-    from petal.simulation import measured as streamed
+    from petal.simulation import measured
     from petal.sweeps import runner
 
     design_file, _, on_lanes = sweep_dir
     lane_calls = []
-    real = streamed._measure_lanes
-    monkeypatch.setattr(streamed, "_measure_lanes",
+    real = measured._measure_lanes
+    monkeypatch.setattr(measured, "_measure_lanes",
                         lambda loop, chunk: lane_calls.append(len(chunk)) or real(loop, chunk))
     again = run_sweep(load(design_file), out=tmp_path / "lanes", workers=1, quiet=True)
     assert lane_calls and max(lane_calls) == 4

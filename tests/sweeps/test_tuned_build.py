@@ -10,7 +10,7 @@ import pytest
 import petal
 from petal.codegen.measuring import measuring_library
 from petal.native.compiler import native_flags
-from petal.simulation import measured as streamed
+from petal.simulation import measured
 
 from .real import random_start, small_design
 
@@ -28,14 +28,14 @@ def test_the_tuned_build_on_lanes_measures_the_same_bits(name, monkeypatch):
     tuned = measuring_library(design, design.robots, tuned=True, lanes=True)
     assert plain[0]._name != tuned[0]._name and cpu   # two libraries, the CPU in the key
     starts = [(None, random_start(design, seed)) for seed in range(4)]
-    monkeypatch.setattr(streamed, "library_for", lambda *args, **kw: plain)
-    alone = [streamed.measure_run(design, None, start, t_final=1.0) for _, start in starts]
-    monkeypatch.setattr(streamed, "library_for", lambda *args, **kw: tuned)
+    monkeypatch.setattr(measured, "library_for", lambda *args, **kw: plain)
+    alone = [measured.measure_run(design, None, start, t_final=1.0) for _, start in starts]
+    monkeypatch.setattr(measured, "library_for", lambda *args, **kw: tuned)
     lanes_ran = []
-    real = streamed._measure_lanes
-    monkeypatch.setattr(streamed, "_measure_lanes",
+    real = measured._measure_lanes
+    monkeypatch.setattr(measured, "_measure_lanes",
                         lambda loop, chunk: lanes_ran.append(1) or real(loop, chunk))
-    together = dict(streamed.measure_runs(design, starts, t_final=1.0, tuned=True,
+    together = dict(measured.measure_runs(design, starts, t_final=1.0, tuned=True,
                                          lanes=True))
     assert lanes_ran
     for k, a in enumerate(alone):

@@ -1,6 +1,6 @@
 """verify(..., backend="c", record=False) measures the run while it integrates
-(petal.verification.measured); its whole report equals the recorded report of the same run:
-every figure to rounding, every check, detail and summary line as text."""
+(petal.verification.facts.MeasuredFacts); its whole report equals the recorded report of the same
+run: every figure to rounding, every check, detail and summary line as text."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import pytest
 
 from petal.simulation.measured import measure_run
 from petal.verification import verify
-from petal.verification.measured import measured_report
+from petal.verification.facts import MeasuredFacts
+from petal.verification.verifier import report_of
 
 from ..sweeps.real import FAST, random_start, small_design
 
@@ -105,14 +106,15 @@ def test_a_wrong_drift_peak_or_band_scale_shows():
     torque and the scale λ‖Z_k‖∞ + ‖Ż_k‖∞ of the predicted band (tanh: the rounding floor)."""
     design = CASES["sign-separation"]
     m = measure_run(design)
-    good = comparable(measured_report(design, m))
-    drift = comparable(measured_report(
-        design, dataclasses.replace(m, drift_torque_peak=2 * m.drift_torque_peak + 1)))
+    good = comparable(report_of(design, MeasuredFacts(design, m)))
+    drift = comparable(report_of(design, MeasuredFacts(
+        design, dataclasses.replace(m, drift_torque_peak=2 * m.drift_torque_peak + 1))))
     assert any("drift_torque_peak" in line for line in differences(drift, good))
     design = CASES["tanh-limits-required"]
     m = measure_run(design)
-    good = comparable(measured_report(design, m))
-    scale = comparable(measured_report(design, dataclasses.replace(m, z_peak=m.z_peak * 1e9)))
+    good = comparable(report_of(design, MeasuredFacts(design, m)))
+    scale = comparable(report_of(design, MeasuredFacts(
+        design, dataclasses.replace(m, z_peak=m.z_peak * 1e9))))
     assert any("predicted_band" in line for line in differences(scale, good))
 
 

@@ -21,7 +21,7 @@ torques that cancel the robots' own dynamics; ρ each wheel's traction ratio,
 :mod:`petal.verification.traction`), and keeps no sample but a trace of a few
 reals per level and sample (:data:`petal.native.abi.TRACE_FIELDS`), per-component last exits from
 the reaching band, per-pair closest approaches and peaks. What verify derives from them is in
-:mod:`petal.verification.measured`.
+:class:`petal.verification.facts.MeasuredFacts`.
 
 :func:`measure_runs` measures several runs of one design at once on the lanes of one loop
 (:mod:`petal.codegen.lanes`, ``petal_measure_lanes``): each lane the bits of its run measured alone.

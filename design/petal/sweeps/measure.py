@@ -2,7 +2,7 @@
 figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
 
 Two roads lead to a row. A sweep measures its runs while they integrate
-(:func:`petal.sweeps.measured_rows.run_streamed`: the figures of verify without recording
+(:func:`petal.sweeps.measured_rows.run_measured`: the figures of verify without recording
 every step); :func:`run_checks` is :func:`petal.verification.verify` itself on the compiled
 backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
 that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,

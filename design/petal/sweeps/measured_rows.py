@@ -1,8 +1,9 @@
 """The row of a measured run (:mod:`petal.simulation.measured`): the report of
-:func:`petal.verification.measured.measured_report` (verify's figures and checks from the
-streamed reductions instead of every recorded sample), as a table row.
+:func:`petal.verification.verifier.report_of` on its :class:`~petal.verification.facts.
+MeasuredFacts` (verify's figures and checks from the loop's reductions instead of every
+recorded sample), as a table row.
 
-The tests (``tests/sweeps/test_streamed.py``) compare every column with ``petal verify``
+The tests (``tests/sweeps/test_measured_rows.py``) compare every column with ``petal verify``
 recording the same run.
 """
 
@@ -11,30 +12,27 @@ from __future__ import annotations
 import json
 
 from ..codegen.measuring import library_source
-from ..verification.measured import measured_report
+from ..verification.facts import MeasuredFacts
+from ..verification.verifier import report_of
 from .measure import RunOutcome, outcome_from_report
 
 
 def outcome_of_measures(design, m) -> RunOutcome:
     """The run's row, as ``petal verify`` of the same run gives it."""
-    from ..verification.verdict_entries import measured_requirements
-
-    report = measured_report(design, m, eigen=False)
-    report.requirements = measured_requirements(design, m)
-    return outcome_from_report(report)
+    return outcome_from_report(report_of(design, MeasuredFacts(design, m), eigen=False))
 
 
-def run_streamed(design, plant_robots, initial, tuned: bool = False, lanes: bool = False
+def run_measured(design, plant_robots, initial, tuned: bool = False, lanes: bool = False
                  ) -> RunOutcome:
     """A sweep run's row: measured while integrating when the design allows it
     (:func:`petal.simulation.measured.supported`; ``tuned``: on the build tuned to this CPU;
     ``lanes``: on the library with lanes, alone), else, and for a run that diverged, by
     :func:`petal.sweeps.measure.run_checks` (verify recording the run)."""
-    return run_streamed_many([(design, plant_robots, initial)], tuned, lanes)[0]
+    return run_measured_many([(design, plant_robots, initial)], tuned, lanes)[0]
 
 
-def run_streamed_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
-    """:func:`run_streamed` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
+def run_measured_many(runs, tuned: bool = False, lanes: bool = False) -> list[RunOutcome]:
+    """:func:`run_measured` of each ``(design, plant_robots, initial)`` of ``runs``, in order.
     Runs whose loops are the same are measured together
     (:func:`petal.simulation.measured.measure_runs`; ``lanes``: several at once on the lanes
     of one compiled loop, each with the bits of its run alone), and each is checked with its

@@ -118,7 +118,7 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         ``run_function(design, plant_robots, initial) -> outcome`` (``.passed``, ``.figures``,
         ``.checks``); a module-level function when it runs in other processes. Default: the
         compiled closed loop measured while it integrates
-        (:func:`petal.sweeps.measured_rows.run_streamed`).
+        (:func:`petal.sweeps.measured_rows.run_measured`).
     spec : SweepSpec, optional
         What varies, instead of the design's ``[sweep]`` section.
     plots : bool

@@ -28,12 +28,12 @@ PROGRESS_RUNS = 8
 def default_run_function(design, plant_robots, initial, tuned: bool = False,
                          lanes: bool = False):
     """Simulate and check one run with the compiled C closed loop, measured while it
-    integrates (:func:`petal.sweeps.measured_rows.run_streamed`); ``tuned``: on the
+    integrates (:func:`petal.sweeps.measured_rows.run_measured`); ``tuned``: on the
     library compiled for this CPU; ``lanes``: on the library with lanes (the one the sweep
     prepared, measuring this run alone)."""
-    from .measured_rows import run_streamed
+    from .measured_rows import run_measured
 
-    return run_streamed(design, plant_robots, initial, tuned=tuned, lanes=lanes)
+    return run_measured(design, plant_robots, initial, tuned=tuned, lanes=lanes)
 
 
 def apply_design_overrides(design, overrides: dict[str, Any]):
@@ -92,8 +92,9 @@ class SweepContext:
     def run_many(self, indices: Sequence[int], progress: Progress | None = None
                  ) -> list[RunRecord]:
         """The records of runs ``indices``, in order. With the default run function and
-        ``lanes``, runs of one design are measured together (:func:`petal.sweeps.
-        streamed_checks.run_streamed_many`: several at once on the lanes of one compiled loop,
+        ``lanes``, runs of one design are measured together
+        (:func:`petal.sweeps.measured_rows.run_measured_many`: several at once on the lanes of
+        one compiled loop,
         each with the bits of its run alone); a design or build error is raised again by the
         run that fails, run alone. ``progress(count)`` is told of every run done (of every
         :data:`PROGRESS_RUNS` runs measured together: the same bits in smaller groups)."""
@@ -113,12 +114,12 @@ class SweepContext:
         return records
 
     def _run_together(self, indices: Sequence[int]) -> list[RunRecord]:
-        from .measured_rows import run_streamed_many
+        from .measured_rows import run_measured_many
 
         prepared = [(inputs, *self.prepare(inputs)) for inputs in
                     (draw_run_inputs(self.design, self.spec, int(i)) for i in indices)]
         try:
-            outcomes = run_streamed_many([run for _, *run in prepared], self.tuned, lanes=True)
+            outcomes = run_measured_many([run for _, *run in prepared], self.tuned, lanes=True)
         except PetalError:
             return [self.run(i) for i in indices]   # the failing run names itself
         except Exception as exc:

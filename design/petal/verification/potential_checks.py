@@ -6,13 +6,13 @@ from __future__ import annotations
 import numpy as np
 
 from ..design import Design
-from ..simulation.result import SimulationResult
 from .report import Check, LevelReport
 
 
-def potential_report(run: SimulationResult, levels: list[LevelReport],
-                     closest: dict) -> tuple[dict, list[Check]]:
-    """What the potential achieved and what it could not promise (docs/errata.md item 3).
+def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], closest: dict,
+                      series: dict[str, tuple[np.ndarray, float, float]]
+                      ) -> tuple[dict, list[Check]]:
+    """What the potential achieved and what it could not promise (docs/errata.md item 3):
 
     * push margin: the largest push of one pair, b√(c/2)e^(−1/2) (or the cut-off's maximum),
       against the attraction λ_k‖e_k‖ it must out-push, taken per 2-vector of the carrying
@@ -21,24 +21,10 @@ def potential_report(run: SimulationResult, levels: list[LevelReport],
     * residual formation error at t_final: ‖e_k‖∞ and ‖F_pot,k/λ_k‖∞ (equal on the surface,
       where λ_k e_k = F_pot,k);
     * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level.
-    """
-    series = {}
-    for lv in levels:
-        if lv.name not in run.design.potential.levels:
-            continue
-        data = run.level(lv.name)
-        vec = np.linalg.norm(data["e"].reshape(len(run.t), -1, 2), axis=2)
-        series[lv.name] = (vec.max(axis=1), float(np.abs(data["e"][-1]).max()),
-                           float(np.abs(data["Fpot"][-1]).max()))
-    return potential_figures(run.design, run.t, levels, closest, series)
 
-
-def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], closest: dict,
-                      series: dict[str, tuple[np.ndarray, float, float]]
-                      ) -> tuple[dict, list[Check]]:
-    """:func:`potential_report` from, per level, the largest ‖e‖ of one 2-vector at each
-    sample of ``t`` and ‖e_k‖∞, ‖F_pot,k‖∞ at t_final (``series[name]``, levels that carry no
-    potential may be left out)."""
+    From, per level, the largest ‖e‖ of one 2-vector at each sample of ``t`` and ‖e_k‖∞,
+    ‖F_pot,k‖∞ at t_final (``series[name]``, :meth:`.facts.RunFacts.potential_series`; levels
+    that carry no potential may be left out)."""
     spec = design.potential
     push, r_push = spec.peak_push()
     pair = closest["robots"]                                  # numbered from 1

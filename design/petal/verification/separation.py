@@ -17,7 +17,6 @@ from __future__ import annotations
 
 from ..design import Design
 from ..law.analysis import level_eigen_view
-from ..simulation.result import SimulationResult
 from .renderers import fig
 from .report import Check, LevelReport
 
@@ -77,16 +76,11 @@ def ratio_summary(ratios: list[dict], separation: dict | None) -> list[str]:
     return lines
 
 
-def eigen_figures(run: SimulationResult, levels: list[LevelReport]) -> dict:
-    """The per-level eigen view of the loop linearised at the run's middle sample's time; each
-    level report gets its slowest and fastest |Re λ|."""
-    return eigen_figures_at(run.design, float(run.t[len(run.t) // 2]), levels)
-
-
 def eigen_figures_at(design: Design, t: float, levels: list[LevelReport]) -> dict:
-    """:func:`eigen_figures` with the loop linearised on the desired trajectory at time ``t``
-    (the plant as the model: the headings drop out, :func:`petal.law.analysis.boundary_layer_rhs`);
-    ``"note"`` says what was not computed."""
+    """The per-level eigen view of the loop linearised on the desired trajectory at time ``t``
+    (verify takes the run's middle sample's; the plant as the model: the headings drop out,
+    :func:`petal.law.analysis.boundary_layer_rhs`); each level report gets its slowest and
+    fastest |Re λ|; ``"note"`` says what was not computed."""
     eig = level_eigen_view(design, t)
     for lv in levels:
         info = eig["levels"].get(lv.name, {})

@@ -2,7 +2,7 @@
 "From several starts").
 
 Each start is verified on its own (:func:`petal.verification.verifier.verify_start`); the
-report of K starts then gives
+report of K starts (:func:`petal.verification.verifier.worst_case_report`) then gives
 
 * every check: passed when it passed from every start; value, limit and detail of the worst
   start, which is the first start where it failed, else the one whose value comes closest to
@@ -125,8 +125,10 @@ def start_figures(seed: int, report: Report) -> dict:
             "reaching_times": {lv.name: lv.reaching_time for lv in report.levels}}
 
 
-def worst_case(reports: list[Report], seeds: list[int]) -> Report:
-    """The report of several starts (module docstring); ``seeds[k]`` drew ``reports[k]``."""
+def worst_case(reports: list[Report], seeds: list[int]) -> dict:
+    """The fields of the report of several starts (module docstring; the orchestrator,
+    :func:`petal.verification.verifier.worst_case_report`, makes the report of them);
+    ``seeds[k]`` drew ``reports[k]``."""
     checks = merge_checks(reports, seeds)
     levels, ratios = merge_levels(reports), merge_ratios(reports)
     failing = [r for r in reports if not r.passed]
@@ -149,11 +151,14 @@ def worst_case(reports: list[Report], seeds: list[int]) -> Report:
     diverged = [r.diverged_at for r in reports if r.diverged_at is not None]
     simulation = {**reports[0].simulation,
                   "wall_time": sum(r.simulation.get("wall_time", 0.0) for r in reports)}
-    return Report(
-        pick.design, all(c.passed for c in checks if c.required), levels, checks,
-        closest.min_distance, closest.min_distance_pair, max(r.peak_torque for r in reports),
-        max(r.constraint_drift for r in reports), ratios, pick.eigen, summary,
-        pick.uncertainty, pick.potential, closest.closest_pairs, simulation,
+    return dict(
+        design=pick.design, passed=all(c.passed for c in checks if c.required), levels=levels,
+        checks=checks, min_distance=closest.min_distance,
+        min_distance_pair=closest.min_distance_pair,
+        peak_torque=max(r.peak_torque for r in reports),
+        constraint_drift=max(r.constraint_drift for r in reports), ratios=ratios,
+        eigen=pick.eigen, summary=summary, uncertainty=pick.uncertainty,
+        potential=pick.potential, closest_pairs=closest.closest_pairs, simulation=simulation,
         centroid_tracking_error=worst(tracking), world=far.world,
         peak_commanded_torque=max(r.peak_commanded_torque for r in reports),
         torque_chatter=max(r.torque_chatter for r in reports),

@@ -10,25 +10,19 @@ import numpy as np
 
 from ..design import Design
 from ..simulation.result import SimulationResult
-from .metrics import approach_times, closest_pair, closest_pairs, min_pair_distance, robot_pair
+from .metrics import closest_pair, closest_pairs, robot_pair
 from .report import Check, LevelReport
 from .world import collision_check
-
-
-def distance_checks(design: Design, run: SimulationResult,
-                    name: str = "min-distance") -> tuple[dict, list[Check]]:
-    """``min-distance`` (≥ ``verify.min_distance``) and, on the nominal run, ``collision``;
-    the figures: ``min_distance``, ``pair`` (robots from 1, None for one robot) and
-    ``closest`` (:func:`petal.verification.metrics.closest_pairs`)."""
-    _, _, per_pair = min_pair_distance(run.X)
-    return pair_distance_checks(design, per_pair, approach_times(run), name)
 
 
 def pair_distance_checks(design: Design, per_pair: np.ndarray,
                          when: Callable[[int, int], float],
                          name: str = "min-distance") -> tuple[dict, list[Check]]:
-    """:func:`distance_checks` from the per-pair minimum distances (n × n) and ``when(i, j)``,
-    the time of each pair's closest approach (a recorded or a measured run)."""
+    """``min-distance`` (≥ ``verify.min_distance``) and ``collision`` from the per-pair minimum
+    distances (n × n) and ``when(i, j)``, the time of each pair's closest approach (a recorded
+    or a measured run, :meth:`.facts.RunFacts.pair_distances`); the figures: ``min_distance``,
+    ``pair`` (robots from 1, None for one robot) and ``closest``
+    (:func:`petal.verification.metrics.closest_pairs`)."""
     limit = design.verify.min_distance
     dmin, pair = closest_pair(per_pair)
     robots = robot_pair(design, pair)
@@ -56,13 +50,6 @@ def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
                             f"{torque['window']} ({torque['saturated_samples_after_reaching']} "
                             "samples): the sliding mode no longer holds there"))
     return checks
-
-
-def torque_and_constraint_checks(run: SimulationResult, peak: float) -> tuple[float, list[Check]]:
-    """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift``; returns the drift
-    max |d θ̇ + sθ ẋ − cθ ẏ| too."""
-    drift = float(run.constraint_drift().max())
-    return drift, limit_checks(run.design, peak, drift, run.state)
 
 
 def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[Check]:

@@ -26,7 +26,7 @@ against the model's).
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict
+from collections.abc import Callable
 
 import numpy as np
 
@@ -39,20 +39,13 @@ from ..simulation.backend import resolve_backend
 from ..simulation.initial import start_states
 from ..simulation.loop import simulate
 from ..verdicts import replay_commands
-from .bands import torque_figures
-from .levels import (
-    level_checks,
-    level_summary,
-    measure_levels,
-    reaching_order_check,
-    settled_checks,
-)
-from .metrics import level_torques
-from .potential_checks import potential_report
-from .report import Report, narrow, require_listed
+from .facts import MeasuredFacts, RecordedFacts, RunFacts
+from .levels import level_checks, level_summary, reaching_order_check, settled_checks
+from .potential_checks import potential_figures
+from .report import Check, Report, narrow, require_listed
 from .safety_checks import safety_verification, treat_level_checks
 from .separation import (
-    eigen_figures,
+    eigen_figures_at,
     eigen_note,
     ratio_summary,
     separation_check,
@@ -60,10 +53,9 @@ from .separation import (
     time_scale_ratios,
 )
 from .starts import worst_case
-from .team import deployment_checks, distance_checks, sampled_summary, torque_and_constraint_checks
-from .traction import run_traction, traction_check
+from .team import deployment_checks, limit_checks, pair_distance_checks, sampled_summary
+from .traction import traction_check
 from .uncertainty import uncertain_run
-from .verdict_entries import measured_requirements, recorded_requirements
 from .world import world_frame_checks
 
 
@@ -117,7 +109,7 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
                 reports.append(verify_start(design, backend=backend, progress=False,
                                             t_final=t_final, plant_robots=plant_robots,
                                             initial=state, record=record))
-        report, box = worst_case(reports, seeds), states[0].box
+        report, box = worst_case_report(reports, seeds), states[0].box
     report.petal_version, report.design_sha256 = __version__, design.fingerprint()
     report = narrow(report, only_checks, tuple(skip_checks or ()))
     return _with_verdicts(design, report, reports, seeds, replay_commands(replay, seeds, box),
@@ -150,102 +142,110 @@ def _with_verdicts(design: Design, report: Report, reports: list[Report], seeds:
 def verify_start(design: Design, *, backend: str = "casadi", progress: bool = False,
                  t_final: float | None = None, plant_robots: tuple[RobotParams, ...] | None = None,
                  initial: InitialState | None = None, record: bool = True) -> Report:
-    """:func:`verify` from one start (``initial``, default the design's)."""
+    """:func:`verify` from one start (``initial``, default the design's): the run, measured
+    where it can be (``record=False`` on the C backend) and else recorded, judged by
+    :func:`report_of`."""
     spec = design.verify
     if spec.plant == "mujoco":   # the physics engine's run (petal.engine, docs/crosscheck.md)
         from ..engine.loop import simulate_engine
 
-        run = simulate_engine(design, progress=progress, t_final=t_final,
-                              plant_robots=plant_robots, initial=initial)
+        facts = RecordedFacts(simulate_engine(design, progress=progress, t_final=t_final,
+                                              plant_robots=plant_robots, initial=initial))
     else:
-        if not record and backend == "c":
-            report = _measured(design, progress, t_final, plant_robots, initial)
-            if report is not None:
-                return report
-        run = simulate(design, backend=backend, progress=progress, t_final=t_final,
-                       plant_robots=plant_robots, initial=initial)
-    step = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
-    shares = level_torques(run)
-    levels = measure_levels(run, spec.reaching_band, spec.settle_tol, spec.reaching_slack,
-                            shares)
-    spacing = run.loop.step
-    checks = level_checks(levels, spec.reaching_slack, spacing, drift_tol=spec.reaching_drift,
-                          record_gap=(design.simulation.record_every - 1) * run.dt / spacing)
+        facts = _measured(design, progress, t_final, plant_robots, initial) if (
+            not record and backend == "c") else None
+        if facts is None:   # recorded (sampled, safety filter, a diverged or refused run)
+            facts = RecordedFacts(simulate(design, backend=backend, progress=progress,
+                                           t_final=t_final, plant_robots=plant_robots,
+                                           initial=initial))
+    uncertainty = None
+    if spec.uncertainty:   # on Petal's plant, whichever road the nominal run took
+        def uncertainty():
+            return uncertain_run(design, backend if facts.run is not None else "c", progress,
+                                 t_final, spec.reaching_slack, initial)
+    return report_of(design, facts, uncertainty, progress=progress)
+
+
+def report_of(design: Design, facts: RunFacts,
+              uncertainty: Callable[[], tuple[dict, list[Check]]] | None = None, *,
+              eigen: bool = True, progress: bool = False) -> Report:
+    """The report of one run (docs/verification.md): every figure and check from the run's
+    ``facts``, recorded or measured (:mod:`.facts`); ``uncertainty`` gives the figures and
+    checks of :func:`~.uncertainty.uncertain_run` with ``[verify.uncertainty]``.
+    ``eigen=False`` leaves out the eigen view of the linearised loop (no check reads it; a
+    sweep's rows do without it)."""
+    spec, run, step = design.verify, facts.run, facts.loop.step
+    phase = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
+    levels = facts.levels()
+    checks = level_checks(levels, spec.reaching_slack, step, drift_tol=spec.reaching_drift,
+                          record_gap=facts.record_gap(step))
     checks.append(reaching_order_check(levels))
-    checks += settled_checks(levels, spec.settle_tol, float(run.t[-1]),
+    checks += settled_checks(levels, spec.settle_tol, float(facts.t[-1]),
                              design.potential is not None)
-    distances, more = distance_checks(design, run)
-    world, world_checks = world_frame_checks(design, run)
-    step.done()
-    torque = torque_figures(run, levels)
-    drift, limits = torque_and_constraint_checks(run, torque["peak_torque"])
-    checks += more + world_checks + deployment_checks(run, torque) + limits
-    checks.append(traction_check(design, run_traction(run)))
-    if "engine" in run.meta:
+    distances, more = pair_distance_checks(design, *facts.pair_distances())
+    world, world_checks = world_frame_checks(design, facts.ends())
+    phase.done()
+    torque = facts.torque(levels)
+    drift = facts.constraint_drift()
+    checks += (more + world_checks + deployment_checks(facts, torque)
+               + limit_checks(design, torque["peak_torque"], drift, facts.state))
+    checks.append(traction_check(design, facts.traction()))
+    if run is not None and "engine" in run.meta:
         from ..engine.checks import engine_checks
 
         checks = engine_checks(checks, run.meta["engine"])
-
     ratios = time_scale_ratios(levels)
     separation = (None if spec.separation is None
                   else separation_figures(ratios, spec.separation))
     if separation is not None:
         checks.append(separation_check(separation))
-    with Phase(f"verify {design.name}: eigenvalues of the linearised loop, per level block",
-               progress):
-        eig = eigen_figures(run, levels)
-    summary = (level_summary(levels, shares["drift"]) + ratio_summary(ratios, separation)
-               + sampled_summary(run, levels, torque) + eigen_note(eig))
-    potential = uncertainty = safety = None
+    eig = {}
+    if eigen:
+        with Phase(f"verify {design.name}: eigenvalues of the linearised loop, per level block",
+                   progress):
+            eig = eigen_figures_at(design, float(facts.t[len(facts.t) // 2]), levels)
+    summary = (level_summary(levels, facts.drift_torque_peak()) + ratio_summary(ratios, separation)
+               + sampled_summary(facts, levels, torque) + eigen_note(eig))
+    potential = safety = figures = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
-        potential, more = potential_report(run, levels, distances["closest"][0])
+        potential, more = potential_figures(design, facts.t, levels, distances["closest"][0],
+                                            facts.potential_series(levels))
         checks += more
         summary += potential["summary"]
-    if design.safety.active:   # the filter's guarantee, docs/safety.md
+    if design.safety.active:   # the filter's guarantee, docs/safety.md (recorded runs only)
         with Phase(f"verify {design.name}: the safety filter replayed along the run", progress):
             safety, more = safety_verification(run)
         checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
-                                            run.loop.step)
+                                            step)
         summary.append(safety.pop("summary"))
-    if spec.uncertainty:
-        uncertainty, more = uncertain_run(design, backend, progress, t_final,
-                                          spec.reaching_slack, initial)
+    if uncertainty is not None:
+        figures, more = uncertainty()
         checks += more
-        summary.append(uncertainty["summary"])
+        summary.append(figures["summary"])
     summary += require_listed(checks, spec.checks)
-    requirements = recorded_requirements(design, run)
-    simulation = {"t_final": float(run.t[-1]), "dt": run.dt, "state": run.state,
-                  "backend": run.backend, "wall_time": run.wall_time, "samples": len(run.t),
-                  "control_period": run.control_period,
-                  "sensing": asdict(design.simulation.sensing),
-                  "torque_limits": list(run.torque_limits), "band_window": torque["window"],
-                  "plant": spec.plant}
-    if "engine" in run.meta:
-        simulation["wheel_slip"] = {k: v for k, v in run.meta["engine"].items()
-                                    if k != "per_sample"}
     return Report(
         design.name, all(c.passed for c in checks if c.required), levels, checks,
         distances["min_distance"], distances["pair"], torque["peak_torque"], drift, ratios, eig,
-        summary, uncertainty, potential, distances["closest"], simulation,
+        summary, figures, potential, distances["closest"], facts.simulation(torque["window"]),
         centroid_tracking_error=world.centroid_tracking_error, world=world.to_dict(),
         peak_commanded_torque=torque["peak_commanded_torque"],
         torque_chatter=torque["torque_chatter"], saturated_fraction=torque["saturated_fraction"],
         saturated_fraction_after_reaching=torque["saturated_fraction_after_reaching"],
-        diverged_at=run.diverged_at, separation=separation, run=run,
-        drift_torque_peak=shares["drift"], safety=safety,
+        diverged_at=facts.diverged_at, separation=separation, run=run,
+        drift_torque_peak=facts.drift_torque_peak(), safety=safety,
         min_barrier=None if safety is None else safety["min_barrier"],
-        deadlock=False if safety is None else safety["deadlock"], requirements=requirements)
+        deadlock=False if safety is None else safety["deadlock"],
+        requirements=facts.requirements())
 
 
 def _measured(design: Design, progress: bool, t_final: float | None,
               plant_robots: tuple[RobotParams, ...] | None,
-              initial: InitialState | None) -> Report | None:
-    """The report of a measured run (:mod:`.measured`), or None where the run must be
-    recorded (sampled, safety filter, a diverged or refused run)."""
+              initial: InitialState | None) -> MeasuredFacts | None:
+    """The facts of a measured run (:mod:`petal.simulation.measured`), or None where the run
+    must be recorded (sampled, safety filter, a diverged or refused run)."""
     import time
 
     from ..simulation.measured import measure_run, supported
-    from .measured import measured_report
 
     if not supported(design):
         return None
@@ -254,14 +254,10 @@ def _measured(design: Design, progress: bool, t_final: float | None,
         started = time.perf_counter()
         m = measure_run(design, plant_robots, initial, t_final, remembered=False)
         wall = time.perf_counter() - started
-    if m is None:
-        return None
-    uncertainty = None
-    if design.verify.uncertainty:
-        uncertainty = uncertain_run(design, "c", progress, t_final,
-                                    design.verify.reaching_slack, initial)
-    with Phase(f"verify {design.name}: figures and checks of the measured run, eigenvalues",
-               progress):
-        report = measured_report(design, m, wall, uncertainty)
-    report.requirements = measured_requirements(design, m)
-    return report
+    return None if m is None else MeasuredFacts(design, m, wall)
+
+
+def worst_case_report(reports: list[Report], seeds: list[int]) -> Report:
+    """The report of several starts (:mod:`.starts`: each figure at its worst over them;
+    ``seeds[k]`` drew ``reports[k]``)."""
+    return Report(**worst_case(reports, seeds))
