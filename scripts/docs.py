@@ -1,7 +1,7 @@
 """Write the generated parts of the user guide: the design-file reference (from
-petal.design.schema), the CLI reference (from petal.cli's parser) and README's measured M4F figures
-(from docs/resources.json and docs/target-check.json, which `python scripts/figures.py --resources`
-and `--target-check` measure).
+petal.design.schema), the CLI reference (from petal.apps.cli's parser) and README's measured M4F
+figures (from docs/resources.json and docs/target-check.json, which `python scripts/figures.py
+--resources` and `--target-check` measure).
 
     python scripts/docs.py          # rewrite docs/design-file.md, docs/cli.md, README's blocks
     python scripts/docs.py --check  # exit 1 if they are stale (what the test does)
@@ -17,7 +17,7 @@ import re
 import sys
 from pathlib import Path
 
-from petal.cli import build_parser
+from petal.apps.cli import build_parser
 from petal.design.schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -52,7 +52,7 @@ nothing half-written on disk), **3** an internal error (one line naming the comm
 `petal --debug <command> …` prints the traceback as well). Long runs report progress on stderr
 (`--quiet` silences it).
 
-*Generated from `petal/cli.py` by `python scripts/docs.py`; a test checks it is fresh.*
+*Generated from `petal/apps/cli.py` by `python scripts/docs.py`; a test checks it is fresh.*
 """
 
 

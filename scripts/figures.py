@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 import petal
-from petal.plots import compare_runs, save
+from petal.apps.plots import compare_runs, save
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 RESOURCES = DOCS / "resources.json"
@@ -49,7 +49,7 @@ def _first_line(cmd: list[str]) -> str:
 
 def measure_resources(designs=RESOURCE_DESIGNS) -> dict:
     """``petal resources`` of each design, as docs/resources.json holds them."""
-    from petal.cli import load_with_overrides
+    from petal.apps.cli import load_with_overrides
     from petal.target import resources
 
     entries = []

@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 
-from petal.cli import load_with_overrides
+from petal.apps.cli import load_with_overrides
 from petal.verification import verify
 
 LAWS = ("sign", "sat", "implicit")

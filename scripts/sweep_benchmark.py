@@ -44,7 +44,7 @@ def petal(*args: str) -> tuple[float, int]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         p for p in (str(ROOT / "design"), os.environ.get("PYTHONPATH", "")) if p)}
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "petal.cli", *args], env=env,
+    proc = subprocess.run([sys.executable, "-m", "petal.apps.cli", *args], env=env,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - start
     if proc.returncode not in (0, 1):

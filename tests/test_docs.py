@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import petal
-from petal.cli import build_parser
+from petal.apps.cli import build_parser
 from petal.design.schema import all_keys
 
 from .conftest import make_design

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 
 ONE_GROUP = """name = "one-group"
 [topology]

@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.codegen import CodegenOptions, generate
 from petal.codegen.c_folder import markdown_code
 from petal.native.runtime_files import RUNTIME_SOURCES, runtime_dir

@@ -88,7 +88,7 @@ def test_host_builds_of_other_plants_share_the_lifted_library(sets):
     """The compiled backend runs a mismatched plant (continuous and sampled-data) on the
     model's lifted plant: one library for every plant, the CasADi backend's states bit for
     bit (the CasADi backend folds each plant's constants, as its own compiled plant would)."""
-    from petal.cli import load_with_overrides
+    from petal.apps.cli import load_with_overrides
     from petal.codegen.host import build
     from petal.simulation import simulate
 

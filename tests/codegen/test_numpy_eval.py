@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
 from petal.codegen import numpy_eval as sampled
 from petal.codegen.numpy_eval import evaluate
 from petal.codegen.options import NumpyOptions

@@ -22,7 +22,7 @@ def python(code: str) -> subprocess.CompletedProcess:
 def test_petal_and_a_verify_on_its_own_plant_do_not_import_mujoco():
     proc = python("import sys, petal\n"
                   "from petal.verification import verify\n"
-                  "from petal.cli import build_parser\n"
+                  "from petal.apps.cli import build_parser\n"
                   "build_parser()\n"
                   "r = verify(petal.load('sarkar-kar-3x3'), backend='c', t_final=0.5, "
                   "record=False)\n"
@@ -36,7 +36,7 @@ def test_without_the_extra_the_engine_commands_say_how_to_install_it():
     for argv in (["crosscheck", "sarkar-kar-3x3-traction"],
                  ["verify", "sarkar-kar-3x3-traction", "--set", 'verify.plant="mujoco"'],
                  ["envelope", "sarkar-kar-3x3-traction", "--friction"]):
-        proc = python(BLOCKED + f"from petal.cli import main; sys.exit(main({argv!r}))")
+        proc = python(BLOCKED + f"from petal.apps.cli import main; sys.exit(main({argv!r}))")
         lines = proc.stderr.strip().splitlines()
         assert proc.returncode == 2, (argv, proc.stderr)
         assert lines[-1] == ("petal: error: the MuJoCo plant needs MuJoCo, which is not "

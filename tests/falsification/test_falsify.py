@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.design import load
 from petal.falsification import falsify
 from petal.falsification.space import search_space

@@ -101,7 +101,7 @@ def test_rich_reprs(paper):
 def test_plots_return_figures(paper):
     import matplotlib.figure
 
-    from petal import plots
+    from petal.apps import plots
 
     run = petal.simulate(paper, t_final=0.2, dt=1e-3)
     for fn in (plots.trajectories, plots.shape_errors, plots.lyapunov, plots.torques):

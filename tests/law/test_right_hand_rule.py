@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from petal.cli import load_with_overrides
+from petal.apps.cli import load_with_overrides
 from petal.law.barrier import SafetySpec, deadlock_perturbation, robot_rows, select_neighbors
 from petal.simulation.loop import simulate
 

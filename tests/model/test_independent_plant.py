@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import petal.model.robot
-from petal.cli import main
+from petal.apps.cli import main
 from petal.model.plant import build_plant
 
 from ..conftest import plant_acceleration, random_state

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.model.potential import PotentialSpec, pair_potential, repulsion, repulsion_numpy
 

@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.requirements.signals import recorded_signals
 from petal.requirements.spec import all_signals

@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 
 SMALL = '''name = "small"
 description = "two groups of two"

@@ -17,7 +17,7 @@ from importlib import resources
 
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 
 PRESETS = sorted(p.name for p in (resources.files("petal") / "presets").iterdir()
                  if p.name.endswith(".toml"))

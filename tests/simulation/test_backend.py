@@ -9,7 +9,7 @@ import json
 import pytest
 
 import petal
-from petal.cli import build_parser, main
+from petal.apps.cli import build_parser, main
 from petal.simulation import backend as backend_module
 from petal.simulation import simulate
 from petal.simulation.backend import resolve_backend

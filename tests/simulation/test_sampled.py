@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from petal.cli import load_with_overrides, main
+from petal.apps.cli import load_with_overrides, main
 from petal.errors import DesignError
 from petal.simulation import simulate
 from petal.simulation.loop import orbit_band

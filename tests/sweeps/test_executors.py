@@ -134,7 +134,7 @@ def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypa
 def test_a_partial_sweep_extra_is_one_line_before_any_work(tmp_path, monkeypatch, capsys,
                                                            hidden, named):
     """Issue 25 (2): pyarrow without tqdm was a traceback mid-run."""
-    from petal.cli import main
+    from petal.apps.cli import main
 
     calls = []
 

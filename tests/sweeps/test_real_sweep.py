@@ -12,7 +12,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.design import from_dict, load
 from petal.sweeps import replay_design, run_sweep
 from petal.sweeps.measure import outcome_from_report
@@ -132,7 +132,7 @@ def test_without_a_sweep_section_only_the_start_varies(tmp_path):
 
 KILLED = """
 import sys
-from petal.cli import main
+from petal.apps.cli import main
 sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--workers", "1", "--quiet"]))
 """
 

@@ -10,7 +10,7 @@ import pytest
 
 from petal.errors import DesignError
 from petal.sweeps import run_inputs, run_sweep
-from petal.sweeps.summary import wilson_interval
+from petal.verification.verdicts import wilson_interval
 
 from . import fakes
 from .fakes import apply_overrides, fake_run, make_design, tables_equal

@@ -7,8 +7,8 @@ import pyarrow as pa
 import pytest
 
 from petal.errors import DesignError
-from petal.sweeps import wilson_interval
 from petal.sweeps.summary import exit_code, summarize
+from petal.verification.verdicts import wilson_interval
 
 
 def direct(k, n, z=1.96):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
 from petal.target import build_firmware, compare, firmware_inputs, resources, run_firmware
 from petal.target.budget import REFERENCE_PERIOD, budget_of, estimated_instructions
 

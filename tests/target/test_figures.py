@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from petal.cli import load_with_overrides
+from petal.apps.cli import load_with_overrides
 from petal.target import resources
 
 pytestmark = pytest.mark.embedded

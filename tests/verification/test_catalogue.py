@@ -10,7 +10,7 @@ from petal.verification.catalogue import LEVEL_CHECKS, TEAM_CHECKS, check_names
 
 PACKAGE = Path(petal.__file__).parent
 SOURCES = PACKAGE / "verification"
-ENGINE_CHECKS = PACKAGE / "engine" / "checks.py"   # verify on the engine (verify.plant)
+ENGINE_CHECKS = PACKAGE / "verification" / "engine_checks.py"   # verify.plant = "mujoco"
 
 
 def _constructed_names() -> tuple[set[str], set[str]]:

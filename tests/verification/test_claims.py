@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import petal.law.derive
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.simulation import simulate
 from petal.simulation.initial import default_initial, start_states

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import petal.law.derive
-from petal.cli import main
+from petal.apps.cli import main
 from petal.verification import verify
 from petal.verification.reaching import LAWS, ReachingLaw
 

@@ -12,7 +12,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.verification import verify
 from petal.verification.report import SAFETY_CHECKS

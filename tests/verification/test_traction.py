@@ -13,10 +13,11 @@ import pytest
 
 import petal
 from petal.model.robot import STANDARD_GRAVITY
+from petal.model.traction import traction_ratios
 from petal.simulation import simulate
 from petal.simulation.measured import measure_run
 from petal.verification import verify
-from petal.verification.traction import run_traction, traction_ratios
+from petal.verification.traction import run_traction
 
 from ..sweeps.real import perturbed, small_design
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
 from petal.simulation import simulate
 from petal.verification import verify
 from petal.verification.levels import measure_levels
@@ -180,7 +180,7 @@ def test_measure_levels_reports_decay(paper_run):
 
 
 def test_plots_written(tmp_path, paper):
-    from petal.plots import write_all
+    from petal.apps.plots import write_all
 
     run = simulate(paper, t_final=0.5)
     paths = write_all(run, tmp_path)

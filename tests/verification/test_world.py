@@ -13,7 +13,7 @@ import pytest
 
 import petal.law.derive
 import petal.model.cbt as cbt
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.verification import verify
 

@@ -20,11 +20,11 @@ import json
 import casadi as ca
 
 from ..design import Design
+from ..law.derive import level_torques_function
 from ..model.plant import build_plant, saturate
+from ..model.traction import wheel_ratios
 from ..native.compiler import cached_library
 from ..native.runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
-from ..verification.metrics import level_torques_function
-from ..verification.traction import wheel_ratios
 from . import CodegenOptions, generate
 from .c_printer import CPrinter
 from .host import host_sources

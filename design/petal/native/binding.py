@@ -160,7 +160,7 @@ class CompiledDesign:
 
     def full_state(self, x) -> np.ndarray:
         """The state the library integrates from the plant state ``x``: a lifted plant's
-        constants appended (:mod:`petal.codegen.controller.lifted_plant`), a contiguous copy."""
+        constants appended (:mod:`petal.codegen.lifted_plant`), a contiguous copy."""
         a = np.asarray(x)
         if self.plant.constants and a.shape == (self.plant.core_states,):
             a = np.concatenate([a, self.plant.constants])

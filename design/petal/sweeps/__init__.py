@@ -9,10 +9,10 @@ periods and sensor noise?
 * :func:`wilson_interval`: the interval the rates are reported with.
 """
 
+from ..verification.verdicts import wilson_interval
 from .replay import replay_design, run_inputs
 from .runner import SweepResult, run_sweep
 from .sampling import RunInputs
-from .summary import wilson_interval
 
 __all__ = ["RunInputs", "SweepResult", "replay_design", "run_inputs", "run_sweep",
            "wilson_interval"]

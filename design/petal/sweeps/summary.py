@@ -11,29 +11,14 @@ With k = 0 the upper end is z²/(N + z²) ≈ 3.84/N: 1,000 clean runs bound the
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from ..errors import DesignError
+from ..verification.verdicts import wilson_interval
 
-Z95 = 1.96
 QUANTILES = {"min": 0.0, "p05": 5.0, "p50": 50.0, "p95": 95.0, "max": 100.0}
-
-
-def wilson_interval(failed: int, runs: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of a proportion ``failed / runs`` (clipped to [0, 1])."""
-    if runs <= 0:
-        return 0.0, 1.0
-    p = failed / runs
-    z2 = z * z
-    centre = p + z2 / (2 * runs)
-    half = z * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
-    scale = 1 + z2 / runs
-    lo = 0.0 if failed == 0 else max(0.0, (centre - half) / scale)
-    hi = 1.0 if failed == runs else min(1.0, (centre + half) / scale)
-    return lo, hi
 
 
 def summarize(table, require: dict[str, float], *, design: str = "") -> dict[str, Any]:

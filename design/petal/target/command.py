@@ -40,7 +40,7 @@ def resources_command(args: argparse.Namespace) -> int:
 
 def add_parsers(sub, design_command, command) -> None:
     """Register ``target-check`` and ``resources`` on the ``petal`` command's subparsers
-    (``design_command`` and ``command`` are :mod:`petal.cli`'s sub-command makers)."""
+    (``design_command`` and ``command`` are :mod:`petal.apps.cli`'s sub-command makers)."""
     p = design_command(sub, target_check_command, "target-check",
                  help="run the float controller on an emulated Cortex-M4F and compare with the "
                       "host; exit 1 if a check fails")

@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-import casadi as ca
 import numpy as np
 
 from ..codegen.numpy_eval import evaluate
 from ..design import Design
-from ..model.robot import input_matrix_inverse
+from ..law.derive import level_torques_function
 from ..simulation.result import SimulationResult
 
 
@@ -99,36 +98,9 @@ def closest_pairs(per_pair: np.ndarray, limit: float, when: Callable[[int, int],
     return out
 
 
-def level_torques_function(design: Design) -> ca.Function:
-    """(t, X, Xdot, theta, thetadot) -> (τ_1, …, τ_L, τ_drift): the wheel torques
-    B(θ)⁻¹ Φ_M⁻¹ of each level's law alone (its slice of F with the drift compensation taken
-    out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
-    sum, so a robot spun fast shows its centripetal torque under drift, not under the level
-    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`)."""
-    n = design.n_robots
-    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
-    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
-    inputs = (t, X, Xdot, theta, thetadot)
-    drift = design.symbolic.drift_compensation(*inputs)
-    laws = design.symbolic.virtual_input(*inputs) + drift
-
-    def wheel_torques(blocks: list) -> ca.SX:
-        acc = design.cbt.inverse(blocks)
-        return ca.vertcat(*[ca.mtimes(input_matrix_inverse(p, theta[i]), acc[i])
-                            for i, p in enumerate(design.robots)])
-
-    outputs = []
-    for lv in design.topology.levels:
-        own = range(lv.offset, lv.offset + lv.size)
-        outputs.append(wheel_torques([laws[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2)
-                                      for c in range(n)]))
-    outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
-    return ca.Function("level_torques", list(inputs), outputs)
-
-
 def level_torques(run: SimulationResult) -> dict[str, float]:
     """Peak |τ| over the run of each level's law and (key ``"drift"``) of the drift
-    compensation (:func:`level_torques_function`)."""
+    compensation (:func:`petal.law.derive.level_torques_function`)."""
     d = run.design
     torques = evaluate(level_torques_function(d), run.t, run.X, run.Xdot, run.theta,
                        run.thetadot)

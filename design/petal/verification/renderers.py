@@ -58,7 +58,7 @@ def text_report(report: Report) -> str:
 def verdict_lines(report: Report) -> list[str]:
     """The requirements and certificates with their verdicts, and the count of each class
     (docs/verdicts.md)."""
-    from ..verdicts import counts, describe
+    from .verdicts import counts, describe
 
     lines = []
     for entry in report.requirements:
@@ -129,7 +129,7 @@ def junit_xml(report: Report) -> str:
 
 def _verdict_out(report: Report, name: str) -> str:
     """A check's verdict class as the test case's system-out."""
-    from ..verdicts import describe
+    from .verdicts import describe
 
     for entry in report.verdicts:
         if entry.get("kind") == "check" and entry["name"] == name:
@@ -140,7 +140,7 @@ def _verdict_out(report: Report, name: str) -> str:
 def _verdict_cases(report: Report) -> tuple[list[str], int, int]:
     """One test case per requirement and certificate: falsified fails, untested is skipped,
     proved and tested pass; each says its verdict."""
-    from ..verdicts import describe
+    from .verdicts import describe
 
     cases, failed, skipped = [], 0, 0
     for kind, entries in (("requirement", report.requirements),

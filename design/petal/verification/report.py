@@ -71,11 +71,11 @@ class LevelReport:
     eigenvalues_fast: float | None = None
     potential_rate_max: float | None = None      # max_t ‖dF_pot,k/dt‖∞
     reaching_rate_effective: float | None = None  # K, or K − max‖dF_pot,k/dt‖∞ (robust)
-    reaching_law: str = "ε|s_i(0)|/δ"   # the closed form compared with (petal.reaching)
+    reaching_law: str = "ε|s_i(0)|/δ"  # the closed form (petal.verification.reaching)
     reaching_drift_allowance: float | None = None  # sampled: max_i Σ|D_i,j|/K, in periods
     reaching_error_excess: float | None = None    # sampled: max_i (|Δt_i| − allowance_i)/T
     reaching_drift_relative: float | None = None  # sampled: max_i |Δt_i| / (ε‖s(0)‖∞/δ)
-    quasi_sliding_band: float = 0.0               # measured max|s_k,i| (petal.bands), m/s
+    quasi_sliding_band: float = 0.0  # measured max|s_k,i| (petal.verification.bands)
     predicted_band: float = 0.0                   # the theory's, for the law and period
     band_window: str = ""                         # "after reaching" or "last quarter …"
 
@@ -98,7 +98,7 @@ class Report:
     closest_pairs: list[dict] = field(default_factory=list)
     simulation: dict = field(default_factory=dict)
     centroid_tracking_error: float | None = None   # m, world frame, at t_final (world_checks)
-    world: dict | None = None                      # world-frame figures (petal.world_checks)
+    world: dict | None = None                      # world-frame figures (petal.verification.world)
     peak_commanded_torque: float = 0.0     # the controller's; peak_torque is the applied one
     torque_chatter: float = 0.0            # max |U(t_j) − U(t_j−1)| after reaching, N m
     saturated_fraction: float = 0.0        # control samples with a wheel saturated (0..1)

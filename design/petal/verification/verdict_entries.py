@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import math
 
-from .. import verdicts
 from ..design import Design
 from ..requirements.signals import recorded_signals
 from ..requirements.spec import all_signals, monitor
+from . import verdicts
 
 
 def recorded_requirements(design: Design, run) -> list[dict]:

@@ -18,9 +18,9 @@ A failed required check makes :attr:`Report.passed` false (``petal verify`` exit
 check that applies is required except the informational ones; ``verify.checks`` adds to them,
 and only ``only_checks``/``skip_checks`` (``petal verify --only-checks/--skip-check``) narrow
 them, never below the safety checks (:mod:`.report`). With ``verify.plant = "mujoco"`` the run
-is the physics engine's (:mod:`petal.engine.loop`) and :mod:`petal.engine.checks` adds its slip;
-``[verify.uncertainty]`` stays on Petal's plant (its margins are the Lagrangian's accelerations
-against the model's).
+is the physics engine's (:mod:`petal.engine.loop`) and :mod:`petal.verification.engine_checks` adds
+its slip; ``[verify.uncertainty]`` stays on Petal's plant (its margins are the Lagrangian's
+accelerations against the model's).
 """
 
 from __future__ import annotations
@@ -38,7 +38,6 @@ from ..progress import Phase
 from ..simulation.backend import resolve_backend
 from ..simulation.initial import start_states
 from ..simulation.loop import simulate
-from ..verdicts import replay_commands
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
 from .levels import level_checks, level_summary, reaching_order_check, settled_checks
 from .potential_checks import potential_figures
@@ -56,6 +55,7 @@ from .starts import worst_case
 from .team import deployment_checks, limit_checks, pair_distance_checks, sampled_summary
 from .traction import traction_check
 from .uncertainty import uncertain_run
+from .verdicts import replay_commands
 from .world import world_frame_checks
 
 
@@ -191,7 +191,7 @@ def report_of(design: Design, facts: RunFacts,
                + limit_checks(design, torque["peak_torque"], drift, facts.state))
     checks.append(traction_check(design, facts.traction()))
     if run is not None and "engine" in run.meta:
-        from ..engine.checks import engine_checks
+        from .engine_checks import engine_checks
 
         checks = engine_checks(checks, run.meta["engine"])
     ratios = time_scale_ratios(levels)

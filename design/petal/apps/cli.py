@@ -12,8 +12,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ._escape import one_line
-from .errors import DesignError, PetalError
+from .._escape import one_line
+from ..errors import DesignError, PetalError
 
 LATEX_MAX_ROBOTS = 12
 DESIGN_HELP = "preset name or path to a TOML design file"
@@ -29,8 +29,8 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from .design import check_warnings, load
-    from .target.budget import budget_warning
+    from ..design import check_warnings, load
+    from ..target.budget import budget_warning
 
     design = load(args.design)
     print(design.summary())
@@ -41,7 +41,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_presets(args: argparse.Namespace) -> int:
-    from .design import load, preset_names
+    from ..design import load, preset_names
 
     names = preset_names()
     width = max(map(len, names))
@@ -51,14 +51,14 @@ def _cmd_presets(args: argparse.Namespace) -> int:
 
 
 def _cmd_derive(args: argparse.Namespace) -> int:
-    from .design import load
+    from ..design import load
 
     design = load(args.design)
     if args.latex:
         if design.n_robots > LATEX_MAX_ROBOTS:
             raise DesignError(f"{args.design}: --latex is for small designs "
                               f"(≤ {LATEX_MAX_ROBOTS} robots), this one has {design.n_robots}")
-        from .law.symbolic import latex_blocks
+        from ..law.symbolic import latex_blocks
 
         print(latex_blocks(design))
     else:
@@ -87,7 +87,7 @@ def _simulation_args(p: argparse.ArgumentParser, backend_more: str = "") -> None
 
 def load_with_overrides(name: str, overrides: Sequence[str]):
     """:func:`petal.design.loader.load_with_overrides` (``--set``), for scripts and notebooks."""
-    from .design.loader import load_with_overrides as load
+    from ..design.loader import load_with_overrides as load
 
     return load(name, overrides)
 
@@ -101,9 +101,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from ._io import atomic_write_text, dumps_json
-    from .simulation import simulate
-    from .verification import min_pair_distance, robot_pair
+    from .._io import atomic_write_text, dumps_json
+    from ..simulation import simulate
+    from ..verification import min_pair_distance, robot_pair
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -137,9 +137,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from .sweeps.replay import replay_run
-    from .verdicts import verify_command
-    from .verification import check_names, verify
+    from ..sweeps.replay import replay_run
+    from ..verification import check_names, verify
+    from ..verification.verdicts import verify_command
 
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
@@ -168,8 +168,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
-    from .engine.command import friction_quantities
-    from .verification.envelope import QUANTITIES, check_rtol, envelope
+    from ..crosscheck.command import friction_quantities
+    from ..verification.envelope import QUANTITIES, check_rtol, envelope
 
     check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
@@ -186,10 +186,10 @@ def _cmd_envelope(args: argparse.Namespace) -> int:
         result.write_json(args.json)
     return 0 if result.passed else 1
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from ._io import prepare_output_folder, publish_files
-    from ._version import __version__
-    from .codegen import CodegenOptions, generate
-    from .design import load
+    from .._io import prepare_output_folder, publish_files
+    from .._version import __version__
+    from ..codegen import CodegenOptions, generate
+    from ..design import load
 
     design = load(args.design)
     code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
@@ -201,8 +201,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from .codegen.host import build
-    from .design import load
+    from ..codegen.host import build
+    from ..design import load
 
     design = load(args.design)
     if args.target == "host":
@@ -210,7 +210,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
                     force=args.force)
         print(lib.path)
         return 0
-    from .target import build_library
+    from ..target import build_library
 
     if args.precision == "double":
         raise DesignError("--precision: the cortex-m4 library is the float build "
@@ -249,7 +249,7 @@ def _design_command(sub: argparse._SubParsersAction, func, name: str,
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from ._version import __version__
+    from .._version import __version__
 
     parser = argparse.ArgumentParser(prog="petal", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=f"petal {__version__}")
@@ -289,19 +289,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "also stops at one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
                    "control_period,torque,noise")
-    from .engine.command import add_friction_option
-    from .engine.command import add_parser as add_crosscheck_parser
+    from ..crosscheck.command import add_friction_option
+    from ..crosscheck.command import add_parser as add_crosscheck_parser
     add_friction_option(p)
     p.add_argument("--t-final", type=float, help="override simulation.t_final of every trial")
     _backend_argument(p)
     p.add_argument("--quiet", action="store_true", help="no progress line per trial")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a design-file key first (as for verify); repeatable")
-    from .sweeps.command import add_parser as add_sweep_parser
+    from ..sweeps.command import add_parser as add_sweep_parser
 
     add_crosscheck_parser(sub, load_with_overrides)
     add_sweep_parser(sub)
-    from .falsification.command import add_parser as add_falsify_parser
+    from ..falsification.command import add_parser as add_falsify_parser
 
     add_falsify_parser(sub)
     p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
@@ -317,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
                    help="host shared library, or Cortex-M4F static library (the QEMU test "
                         "image is `petal target-check --keep DIR`)")
-    from .target.command import add_parsers as add_target_parsers
+    from ..target.command import add_parsers as add_target_parsers
 
     add_target_parsers(sub, _design_command, _command)
     p = _command(sub, _cmd_presets, "presets", help="list the built-in designs, one line each")

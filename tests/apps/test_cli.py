@@ -7,7 +7,7 @@ from importlib import resources
 
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 
 PAPER = (resources.files("petal") / "presets" / "sarkar-kar-3x3.toml").read_text()
 
@@ -91,7 +91,8 @@ def test_bad_input_exit_2(case, tmp_path, capsys, monkeypatch):
 
 
 def test_missing_path_and_traceback_free_subprocess(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "petal.cli", "check", str(tmp_path / "nope.toml")],
+    proc = subprocess.run([sys.executable, "-m", "petal.apps.cli", "check",
+                           str(tmp_path / "nope.toml")],
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "no such file" in proc.stderr and "Traceback" not in proc.stderr
@@ -101,7 +102,7 @@ def test_missing_path_and_traceback_free_subprocess(tmp_path):
 def test_whitelist_executes_nothing_subprocess(tmp_path):
     path = tmp_path / "evil.toml"
     path.write_text(BAD["whitelist"][0](PAPER))
-    proc = subprocess.run([sys.executable, "-m", "petal.cli", "check", str(path)],
+    proc = subprocess.run([sys.executable, "-m", "petal.apps.cli", "check", str(path)],
                           capture_output=True, text=True, cwd=tmp_path)
     assert proc.returncode == 2 and not os.path.exists(tmp_path / "x")
 
@@ -139,7 +140,7 @@ def test_an_internal_error_is_exit_3_with_one_line_and_debug_shows_the_traceback
         capsys, monkeypatch):
     """Issue 25 (1): exit 1 is a failed verdict only; a bug is exit 3, one line naming the
     command, and `petal --debug` adds the traceback."""
-    import petal.cli as cli
+    import petal.apps.cli as cli
 
     def broken(args):
         raise KeyError("a bug\nover two lines")

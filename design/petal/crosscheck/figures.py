@@ -1,4 +1,4 @@
-"""Figures of a cross-check (:class:`petal.engine.agreement.Agreement`), matplotlib: the two
+"""Figures of a cross-check (:class:`petal.crosscheck.agreement.Agreement`), matplotlib: the two
 plants' paths, their formation errors per level, and the engine's wheel slip beside the
 traction ratio Petal's plant asks of the floor. ``petal crosscheck --plot DIR`` writes them."""
 
@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from .._escape import safe_file_stem
-from ..plots import save
+from ..apps.plots import save
 from ..verification.traction import run_traction
 from .agreement import Agreement
 

@@ -1,4 +1,4 @@
-"""petal.plots draws what a figure can show (issue 25 item 14): a long run is reduced to the
+"""petal.apps.plots draws what a figure can show (issue 25 item 14): a long run is reduced to the
 minimum and maximum per bucket, so drawing costs the same at any length and a one-sample spike
 stays visible; `petal simulate --npz` says the size and can thin or halve it."""
 
@@ -9,11 +9,11 @@ import warnings
 import numpy as np
 import pytest
 
-from petal.cli import main
-from petal.plots import BUCKETS, PATH_POINTS, _path, drawn, write_all
+from petal.apps.cli import main
+from petal.apps.plots import BUCKETS, PATH_POINTS, _path, drawn, write_all
 from petal.simulation import simulate
 
-from .conftest import make_design
+from ..conftest import make_design
 
 QUICK = {"t_final": 2.0, "dt": 1e-3, "initial": {"seed": 9, "box": [12.0, 12.0]}}
 

@@ -17,9 +17,9 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ._escape import one_line, safe_file_stem
-from ._io import atomic_path
-from .simulation import SimulationResult
+from .._escape import one_line, safe_file_stem
+from .._io import atomic_path
+from ..simulation import SimulationResult
 
 BUCKETS = 1500
 """Buckets of a drawn time series: about two per pixel of a figure's width."""
@@ -152,7 +152,7 @@ def torques(run: SimulationResult):
 def compare_runs(runs: dict[str, SimulationResult], min_distance: float | None = None):
     """Paths of each run side by side (closest pair highlighted) and, below, the distance of
     every run's closest pair against time: e.g. a crossing with and without the potential."""
-    from .verification import min_pair_distance
+    from ..verification import min_pair_distance
 
     fig = plt.figure(figsize=(4.5 * len(runs), 7.5))
     grid = fig.add_gridspec(2, len(runs), height_ratios=[2.2, 1])
@@ -227,7 +227,7 @@ def drawable(run: SimulationResult) -> SimulationResult:
 def write_all(run: SimulationResult, folder: str | Path, progress: bool = False) -> list[Path]:
     """Save every figure as PNG in ``folder`` (``progress``: a line per figure on stderr);
     returns the paths."""
-    from .progress import Phase
+    from ..progress import Phase
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

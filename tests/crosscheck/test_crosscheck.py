@@ -12,9 +12,9 @@ import json
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
+from petal.crosscheck.agreement import crosscheck
 from petal.engine import mjcf
-from petal.engine.agreement import crosscheck
 from petal.engine.loop import SLIP_SPEED
 
 

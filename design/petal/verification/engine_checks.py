@@ -17,7 +17,7 @@ frame): ``petal envelope --friction`` bisects on them.
 
 from __future__ import annotations
 
-from ..verification.report import Check
+from .report import Check
 
 
 def engine_checks(checks: list[Check], slip: dict) -> list[Check]:

@@ -13,16 +13,31 @@ A verdict is a plain dict (it goes to JSON as is): ``verdict`` plus the fields o
 
 from __future__ import annotations
 
+import math
 import shlex
 from collections.abc import Sequence
 
 VERDICTS = ("proved", "falsified", "tested", "untested")
+Z95 = 1.96
+"""The normal quantile of a two-sided 95 % interval."""
+
+
+def wilson_interval(failed: int, runs: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a proportion ``failed / runs`` (clipped to [0, 1])."""
+    if runs <= 0:
+        return 0.0, 1.0
+    p = failed / runs
+    z2 = z * z
+    centre = p + z2 / (2 * runs)
+    half = z * math.sqrt(p * (1 - p) / runs + z2 / (4 * runs * runs))
+    scale = 1 + z2 / runs
+    lo = 0.0 if failed == 0 else max(0.0, (centre - half) / scale)
+    hi = 1.0 if failed == runs else min(1.0, (centre + half) / scale)
+    return lo, hi
 
 
 def wilson_upper(failures: int, runs: int) -> float:
     """The upper end of the 95 % Wilson interval of ``failures / runs``."""
-    from .sweeps.summary import wilson_interval
-
     return wilson_interval(failures, runs)[1]
 
 

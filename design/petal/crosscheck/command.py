@@ -18,7 +18,7 @@ from ..errors import DesignError
 
 def add_parser(subparsers, load: Callable) -> argparse.ArgumentParser:
     """Register ``crosscheck`` on the ``petal`` command's subparsers; ``load(name, overrides)``
-    reads the design with its ``--set`` overrides (:func:`petal.cli.load_with_overrides`)."""
+    reads the design with its ``--set`` overrides (:func:`petal.apps.cli.load_with_overrides`)."""
     p = subparsers.add_parser(
         "crosscheck", help="run the design on a physics engine (MuJoCo: wheel contact and "
                            "friction) and on Petal's own plant, and compare; exit 1 if they "
@@ -37,9 +37,9 @@ def add_parser(subparsers, load: Callable) -> argparse.ArgumentParser:
 
 
 def run_command(args: argparse.Namespace, load: Callable) -> int:
-    """``petal crosscheck``: the agreement report (:mod:`petal.engine.agreement`)."""
+    """``petal crosscheck``: the agreement report (:mod:`petal.crosscheck.agreement`)."""
+    from ..engine.dependency import mujoco_module
     from .agreement import crosscheck
-    from .dependency import mujoco_module
 
     mujoco_module()   # the optional extra, or one line saying how to install it
     design = load(args.design, args.set)
