@@ -82,6 +82,15 @@ class _Imports(ast.NodeVisitor):
         self.found.append(node)
 
 
+def imported_module(mod: str, path: Path, node: ast.ImportFrom) -> str:
+    """The absolute name of the module a ``from ... import`` in ``mod`` (at ``path``) reads."""
+    if not node.level:
+        return node.module or ""
+    base = mod.split(".")
+    keep = len(base) - node.level + (1 if path.name == "__init__.py" else 0)
+    return ".".join(base[:keep] + ([node.module] if node.module else []))
+
+
 def _ancestors(mod: str) -> list[str]:
     parts = mod.split(".")
     return [".".join(parts[:k]) for k in range(1, len(parts))]
@@ -100,12 +109,7 @@ def import_graph(mods: dict[str, Path]) -> tuple[dict[str, set[str]], list[str]]
             if isinstance(node, ast.Import):
                 targets = [(a.name, None) for a in node.names]
             else:
-                base = mod.split(".")
-                if node.level:
-                    keep = len(base) - node.level + (1 if path.name == "__init__.py" else 0)
-                    target = ".".join(base[:keep] + ([node.module] if node.module else []))
-                else:
-                    target = node.module or ""
+                target = imported_module(mod, path, node)
                 targets = [(target, a.name) for a in node.names]
             for target, name in targets:
                 if target != top and not target.startswith(top + "."):
@@ -241,12 +245,7 @@ class Names:
                 found[a.asname or a.name.split(".")[0]] = ("module", a.name if a.asname
                                                            else a.name.split(".")[0])
         elif isinstance(node, ast.ImportFrom):
-            base = mod.split(".")
-            if node.level:
-                keep = len(base) - node.level + (1 if path.name == "__init__.py" else 0)
-                target = ".".join(base[:keep] + ([node.module] if node.module else []))
-            else:
-                target = node.module or ""
+            target = imported_module(mod, path, node)
             for a in node.names:
                 found[a.asname or a.name] = ("from", target, a.name)
 

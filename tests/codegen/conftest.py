@@ -1,4 +1,4 @@
-"""Shared helpers of the safety tests: compiling emitted C into a ctypes library, random
+"""Shared helpers of the code-generation tests: compiling emitted C into a ctypes library, random
 team states, a closed-loop double-integrator simulation in CasADi."""
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ from petal.codegen.potential_c import potential_c_source
 from petal.codegen.safety_c import grid_c_source
 from petal.model.potential import PotentialSpec, repulsion, repulsion_numpy
 
-from .conftest import CFLAGS, SANITIZE, Compiler, dtype_of, pointer
+from .conftest import CFLAGS, SANITIZE, dtype_of, pointer
 
 N = 40
 CUTOFF = 2.5
@@ -57,13 +57,6 @@ def source(spec: PotentialSpec, precision: str) -> str:
     return (grid_c_source("P", precision, N) + potential_c_source("P", precision, spec, N)
             + WRAPPER.replace("REAL", precision))
 
-
-@pytest.fixture(scope="module")
-def compiler(tmp_path_factory):
-    c = Compiler(tmp_path_factory.mktemp("potential_c"))
-    if c.gcc is None:
-        pytest.skip("gcc not found")
-    return c
 
 
 def c_potential(lib, precision: str):
