@@ -14,10 +14,10 @@ Four commands run one after the other, each in its own process (so each pays its
 3. the same ``petal sweep`` again, which finds every run done and computes nothing.
 
 Then, in this process (builds warm, best of ``--repeat``): the C integration alone (the
-stepper, no records), one measured sweep run (:func:`petal.sweeps.streamed_checks.run_streamed`,
+stepper, no records), one measured sweep run (:func:`petal.sweeps.measured_rows.run_measured`,
 on the CPU-tuned build that a sweep of 200 runs or more uses), four measured on the lanes of
-one loop as a sweep measures them (:func:`~petal.sweeps.streamed_checks.run_streamed_many`,
-:mod:`petal.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
+one loop as a sweep measures them (:func:`~petal.sweeps.measured_rows.run_measured_many`,
+:mod:`petal.codegen.lanes`; per run) and one ``verify(design, backend="c")`` recorded and measured,
 so the per-run costs compare within one run.
 
 It prints a Markdown table: wall times, the sweep's wall time per run, the ratio of one
@@ -44,7 +44,7 @@ def petal(*args: str) -> tuple[float, int]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         p for p in (str(ROOT / "design"), os.environ.get("PYTHONPATH", "")) if p)}
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "petal.cli", *args], env=env,
+    proc = subprocess.run([sys.executable, "-m", "petal.apps.cli", *args], env=env,
                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - start
     if proc.returncode not in (0, 1):
@@ -107,11 +107,11 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
     the run's steps (no records), one measured run, one verify on the C backend."""
     sys.path.insert(0, str(ROOT / "design"))
     import petal as petal_package
-    from petal.host import build
-    from petal.lanes import LANES
+    from petal.codegen.host import build
+    from petal.native.abi import LANES
     from petal.simulation.initial import default_initial
     from petal.sweeps.measure import prepare
-    from petal.sweeps.streamed_checks import run_streamed, run_streamed_many
+    from petal.sweeps.measured_rows import run_measured, run_measured_many
     from petal.verification import verify
 
     design = petal_package.load(name)
@@ -123,8 +123,8 @@ def in_process_costs(name: str, repeat: int) -> dict[str, float]:
                                  start.turn_rates)
     steps = int(round(spec.t_final / spec.dt))
     jobs = {"integration": lambda: lib.run(x0, spec.dt, steps, record_every=steps),
-            "measured": lambda: run_streamed(design, None, None, tuned=True),
-            "lanes": lambda: run_streamed_many([(design, None, None)] * LANES, tuned=True,
+            "measured": lambda: run_measured(design, None, None, tuned=True),
+            "lanes": lambda: run_measured_many([(design, None, None)] * LANES, tuned=True,
                                                lanes=True),
             "verify": lambda: verify(design, backend="c"),
             "verify-measured": lambda: verify(design, backend="c", record=False)}

@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.errors import DesignError
 from petal.requirements.signals import recorded_signals
 from petal.requirements.spec import all_signals
 from petal.simulation import simulate
-from petal.simulation.streamed import measure_run
+from petal.simulation.measured import measure_run
 from petal.verification import verify
 
 from ..sweeps.real import perturbed, small_design

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 
+from petal.design.sweep import parse_sweep
 from petal.errors import DesignError
-from petal.sweeps import executors, parse_sweep, run_sweep
+from petal.sweeps import executors, run_sweep
 
 from .fakes import apply_overrides, fake_run, is_design_key, make_design, tables_equal
 
@@ -49,7 +50,8 @@ def test_missing_pyarrow_is_one_line(tmp_path, monkeypatch):
 
 SCRIPT = textwrap.dedent("""
     import sys, time
-    from petal.sweeps import run_sweep, parse_sweep
+    from petal.design.sweep import parse_sweep
+    from petal.sweeps import run_sweep
     from tests.sweeps import fakes
     from tests.sweeps.test_executors import spec
 
@@ -132,7 +134,7 @@ def test_a_killed_worker_is_one_line_and_its_batch_runs_again(tmp_path, monkeypa
 def test_a_partial_sweep_extra_is_one_line_before_any_work(tmp_path, monkeypatch, capsys,
                                                            hidden, named):
     """Issue 25 (2): pyarrow without tqdm was a traceback mid-run."""
-    from petal.cli import main
+    from petal.apps.cli import main
 
     calls = []
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from petal.cli import main
+from petal.apps.cli import main
 from petal.design import from_dict, load
 from petal.sweeps import replay_design, run_sweep
 from petal.sweeps.measure import outcome_from_report
@@ -132,7 +132,7 @@ def test_without_a_sweep_section_only_the_start_varies(tmp_path):
 
 KILLED = """
 import sys
-from petal.cli import main
+from petal.apps.cli import main
 sys.exit(main(["sweep", sys.argv[1], "--out", sys.argv[2], "--workers", "1", "--quiet"]))
 """
 
@@ -174,13 +174,13 @@ def test_a_dask_local_cluster_gives_the_local_table(sweep_dir, tmp_path):
 def test_runs_on_lanes_give_the_table_of_runs_one_by_one(sweep_dir, tmp_path, monkeypatch):
     """The reference sweep (8 runs, batches of 4: lanes) against the same sweep with lanes
     off: the same table, row for row, and the lanes did run."""
-    from petal.simulation import streamed
+    from petal.simulation import measured
     from petal.sweeps import runner
 
     design_file, _, on_lanes = sweep_dir
     lane_calls = []
-    real = streamed._measure_lanes
-    monkeypatch.setattr(streamed, "_measure_lanes",
+    real = measured._measure_lanes
+    monkeypatch.setattr(measured, "_measure_lanes",
                         lambda loop, chunk: lane_calls.append(len(chunk)) or real(loop, chunk))
     again = run_sweep(load(design_file), out=tmp_path / "lanes", workers=1, quiet=True)
     assert lane_calls and max(lane_calls) == 4

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import petal
-from petal.cli import main
+from petal.apps.cli import main
 from petal.target import (
     Firmware,
     build_firmware,
@@ -195,12 +195,12 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp
     CMake project adds the folder, its own main links the library (controller and runtime) and
     runs on QEMU."""
     import petal.simulation
-    import petal.simulation.closed_loop as closed_loop
+    import petal.simulation.loop as loop
 
     def no_simulation(*args, **kwargs):
         raise AssertionError("building the product must not simulate")
 
-    for module in (petal.simulation, closed_loop):
+    for module in (petal.simulation, loop):
         monkeypatch.setattr(module, "simulate", no_simulation)
     monkeypatch.chdir(tmp_path)
     assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "-o", "out/fw"]) == 0
@@ -219,7 +219,7 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp
                  "**float**", petal.load("sarkar-kar-3x3").fingerprint()):
         assert fact in readme, fact
     (tmp_path / "main.c").write_text(FIRMWARE_MAIN)
-    m4 = petal.host.runtime_dir() / "cortex-m4"
+    m4 = petal.native.runtime_files.runtime_dir() / "cortex-m4"
     (tmp_path / "CMakeLists.txt").write_text(FIRMWARE_CMAKE.replace("M4DIR", str(m4)))
     (tmp_path / "arm.cmake").write_text(FIRMWARE_TOOLCHAIN.replace("GCC", toolchain.gcc))
     for cmd in ([cmake, "-S", str(tmp_path), "-B", str(tmp_path / "build"),

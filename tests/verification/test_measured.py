@@ -1,6 +1,6 @@
 """verify(..., backend="c", record=False) measures the run while it integrates
-(petal.verification.measured); its whole report equals the recorded report of the same run:
-every figure to rounding, every check, detail and summary line as text."""
+(petal.verification.facts.MeasuredFacts); its whole report equals the recorded report of the same
+run: every figure to rounding, every check, detail and summary line as text."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from petal.simulation.streamed import measure_run
+from petal.simulation.measured import measure_run
 from petal.verification import verify
-from petal.verification.measured import measured_report
+from petal.verification.facts import MeasuredFacts
+from petal.verification.verifier import report_of
 
 from ..sweeps.real import FAST, random_start, small_design
 
@@ -105,14 +106,15 @@ def test_a_wrong_drift_peak_or_band_scale_shows():
     torque and the scale λ‖Z_k‖∞ + ‖Ż_k‖∞ of the predicted band (tanh: the rounding floor)."""
     design = CASES["sign-separation"]
     m = measure_run(design)
-    good = comparable(measured_report(design, m))
-    drift = comparable(measured_report(
-        design, dataclasses.replace(m, drift_torque_peak=2 * m.drift_torque_peak + 1)))
+    good = comparable(report_of(design, MeasuredFacts(design, m)))
+    drift = comparable(report_of(design, MeasuredFacts(
+        design, dataclasses.replace(m, drift_torque_peak=2 * m.drift_torque_peak + 1))))
     assert any("drift_torque_peak" in line for line in differences(drift, good))
     design = CASES["tanh-limits-required"]
     m = measure_run(design)
-    good = comparable(measured_report(design, m))
-    scale = comparable(measured_report(design, dataclasses.replace(m, z_peak=m.z_peak * 1e9)))
+    good = comparable(report_of(design, MeasuredFacts(design, m)))
+    scale = comparable(report_of(design, MeasuredFacts(
+        design, dataclasses.replace(m, z_peak=m.z_peak * 1e9))))
     assert any("predicted_band" in line for line in differences(scale, good))
 
 
@@ -126,15 +128,15 @@ def test_sparse_records_widen_only_the_time_comparisons(monkeypatch):
     """With simulation.record_every = k a reaching time is seen up to k − 1 steps late: the
     closed-form and bound checks allow that much more, on both roads, and a controller that
     reaches 25 % slower than its gains promise still fails."""
-    import petal.derive
+    import petal.law.derive
 
     design = small_design(simulation={"record_every": 7})
     for report in (verify(design, backend="c", record=False), verify(design, backend="c")):
         closed = [c for c in report.checks if c.name.startswith("reaching-closed-form-")]
         assert closed and all(c.passed and c.limit == design.verify.reaching_slack + 6
                               for c in closed), str(report)
-    original = petal.derive.derive
-    monkeypatch.setattr(petal.derive, "derive", lambda d: original(
+    original = petal.law.derive.derive
+    monkeypatch.setattr(petal.law.derive, "derive", lambda d: original(
         d.with_gains(delta=[0.8 * x for x in d.gains.delta])))
     slow = verify(small_design(simulation={"record_every": 7}), backend="c", record=False)
     assert any(c.name.startswith("reaching-closed-form-") for c in slow.failed()), str(slow)

@@ -2,17 +2,17 @@
 ṡ_k = −K_k sw(s_k), shown by SymPy with the identity simplified to zero (docs/verdicts.md).
 
 The proof has three parts, each read from the expressions Petal builds the controller from
-(CasADi, translated instruction by instruction, :mod:`.sx_walk`), never retyped:
+(CasADi, translated instruction by instruction, :mod:`.arithmetic`), never retyped:
 
 1. **The robot** (for symbolic m, I, d, R, r, heading θ, forward speed v, turn rate ω and a
    commanded acceleration a): the torque map of the law, u = B(θ)⁻¹ (a − A(θ, θ̇) ṗ − C(θ, θ̇))
-   (:func:`petal.robot.input_matrix_inverse`, :func:`petal.robot.drift_acceleration`), put
-   into the robot derived independently from its Lagrangian (:mod:`petal.lagrangian`), gives
-   p̈ − a ≡ 0. With ṗ = v[cθ, sθ] + d ω[−sθ, cθ] the state is on the rolling constraint.
+   (:func:`petal.model.robot.input_matrix_inverse`, :func:`petal.model.robot.drift_acceleration`),
+   put into the robot derived independently from its Lagrangian (:mod:`petal.model.lagrangian`),
+   gives p̈ − a ≡ 0. With ṗ = v[cθ, sθ] + d ω[−sθ, cθ] the state is on the rolling constraint.
 2. **The transform**: Z̈ = Φ_M p̈ = Φ_M Φ_M⁻¹ G = G (the CBT's inverse; in floating point its
    residual max|Φ_M Φ_M⁻¹ − I| is measured and stated as an assumption).
 3. **Each level** k: with s_k = λ_k e_k + ė_k − F_pot,k and G_k as
-   :func:`petal.derive.sliding_mode_level` builds them (the one construction every level
+   :func:`petal.law.sliding_mode.sliding_mode_level` builds them (the one construction every level
    shares), ë_k = G_k − Z̈_kd from 1 and 2, and dF_pot,k/dt the exact rate (forward AD of a
    function of X alone), ṡ_k + K_k σ_k simplifies to 0 for a symbolic switching value σ_k: so
    ṡ_k = −K_k sw(s_k) for every switching law.
@@ -33,9 +33,9 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from .. import robot as rb
-from ..derive import sliding_mode_level
-from .sx_walk import evaluate, sympy_ops
+from ..law.sliding_mode import sliding_mode_level
+from ..model import robot as rb
+from .arithmetic import evaluate, sympy_ops
 
 MAX_ROBOTS = 300
 """Largest team certified (part 2 builds Φ_M densely)."""
@@ -76,7 +76,7 @@ def robot_residual(plant_ratio: tuple[float, ...] = (1.0,) * 5) -> Outcome:
     model), simplified."""
     import sympy as sp
 
-    from ..lagrangian import acceleration_model
+    from ..model.lagrangian import acceleration_model
 
     model, params = _symbolic_robot()
     theta, v, omega = ca.SX.sym("theta"), ca.SX.sym("v"), ca.SX.sym("omega")

@@ -1,6 +1,7 @@
 """The closed loop on the engine: MuJoCo integrates the team of :func:`petal.engine.mjcf.
 team_mjcf` at ``simulation.dt`` and the design's compiled controller (the generated C through
-the host library, :func:`petal.host.build`) closes it, as a firmware would (docs/crosscheck.md).
+the host library, :func:`petal.codegen.host.build`) closes it, as a firmware would
+(docs/crosscheck.md).
 
 Per control period T (``simulation.control_period``; for a continuous design T = dt, the
 controller at every engine step), m = T/dt engine steps, t_j = j·m·dt::
@@ -23,7 +24,6 @@ run of Petal's plant, so that every check of ``petal verify`` reads it
 
 from __future__ import annotations
 
-import ctypes
 import math
 import time
 from collections.abc import Callable
@@ -35,10 +35,11 @@ from .._escape import one_line
 from ..design import Design, InitialState, period_steps
 from ..errors import DesignError
 from ..limits import check_recording
-from ..robot import RobotParams
-from ..simulation.closed_loop import step_count
+from ..model.robot import RobotParams
+from ..progress import Phase, Progress
+from ..simulation.continuous import step_count
 from ..simulation.initial import default_initial
-from ..simulation.progress import Phase, Progress
+from ..simulation.loop import Sampled, control_loop
 from ..simulation.result import DIVERGENCE_LIMIT, FIELDS, SimulationResult
 from ..simulation.sampled import noise_table, sampled_result
 from .dependency import mujoco_module
@@ -227,12 +228,15 @@ class _EngineLoop:
 
     def __init__(self, mujoco, design: Design, robots: tuple, initial: InitialState,
                  t_final: float, progress: bool):
-        from ..host import build
+        from ..codegen.host import build
 
         spec = design.simulation
         self.mujoco, self.design, self.robots, self.initial = mujoco, design, robots, initial
-        self.period = spec.control_period if spec.control_period > 0 else spec.dt
-        self.m = period_steps(self.period, spec.dt)
+        # the controller's period, or every engine step for a continuous design
+        period = control_loop(design).step
+        self.loop = Sampled(spec.dt, period, period_steps(period, spec.dt), spec.sensing.delay,
+                            spec.sensing.position_quantum)
+        self.period, self.m = self.loop.period, self.loop.steps
         check_recording(design.n_robots, step_count(t_final, spec.dt), spec.record_every)
         self.n_periods = max(1, int(t_final / self.period + 1e-9))
         self.command = COMMANDS[robot_interface(design)]
@@ -246,8 +250,7 @@ class _EngineLoop:
             self.unstable = [self.data.warning[getattr(mujoco.mjtWarning, f"mjWARN_BAD{what}")]
                              for what in ("QPOS", "QVEL", "QACC")]
             lib = build(design)
-        # the generated control function itself, on the measurement's own memory
-        self.control = getattr(lib.lib, f"{lib.prefix}_control")
+        self.lib = lib   # its control function on the measurement's own memory
 
     def unstable_now(self) -> bool:
         """MuJoCo found the last step's state unstable (and reset it)."""
@@ -277,10 +280,7 @@ class _EngineLoop:
             if sensing.delay:
                 line = [*line[1:], y]
             U = U_samples[j]
-            at = seen.ctypes.data
-            rc = self.control(ctypes.c_double(j * m * dt), at, at + 16 * n, at + 32 * n,
-                              at + 40 * n, U.ctypes.data)
-            if rc != 0:
+            if not self.lib.control_measured(j * m * dt, seen, U):
                 break   # the controller refused a measurement (a diverged run): it ends here
             self.command(data, U)
             for k in range(j * m, (j + 1) * m):
@@ -305,9 +305,9 @@ class _EngineLoop:
         slip[row] = state.slip   # the final sample's, if the run completed
         run = sampled_result(design, {key: v[:row] for key, v in rec.items()},
                              U_samples[:periods], [getattr(state, key) for key in FIELDS],
-                             state.y, dt=dt, m=m, n_periods=self.n_periods,
+                             state.y, loop=self.loop, n_periods=self.n_periods,
                              record_every=every, state="mujoco", backend="mujoco",
-                             robots=self.robots, wall=wall, control_period=self.period)
+                             robots=self.robots, wall=wall)
         run.meta["engine"] = {**wheel_slip(slip[:len(run.t)], run.t),
                               "bodies": int(model.nbody)}
         return run

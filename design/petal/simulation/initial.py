@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design import Design, InitialState, random_initial, start_centroid
+from ..design import Design, InitialState, random_initial
 from ..errors import DesignError
-from ..plant import build_plant
+from ..expr import start_centroid
+from ..model.plant import build_plant
 
 
 def default_box(design: Design) -> tuple[float, float]:

@@ -4,13 +4,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._io import atomic_path
+from ..codegen.numpy_eval import evaluate
 from ..design import Design
-from ..robot import RobotParams
-from ..sx_numpy import evaluate
+from ..model.robot import RobotParams
+
+if TYPE_CHECKING:
+    from .loop import ControlLoop
 
 DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has diverged
 FIELDS = ("X", "Xdot", "theta", "thetadot")
@@ -45,21 +49,24 @@ class SimulationResult:
     meta: dict = field(default_factory=dict)
     potential: np.ndarray | None = None
     potential_rate: np.ndarray | None = None
-    control_period: float = 0.0               # T (s); 0: evaluated at every RK4 stage
+    loop: ControlLoop | None = None           # the loop the run closed (petal.simulation.loop)
     t_samples: np.ndarray | None = None       # sampled runs: t_j of every control period
     U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
     torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
     diverged_at: float | None = None          # the run ended early here (petal.simulation.sampled)
 
+    @property
+    def control_period(self) -> float:
+        """T (s) of the run's loop; 0: the controller was evaluated at every RK4 stage."""
+        return self.loop.period
+
     def control_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """(t_j, U_j): the controller's samples, commanded (records when continuous)."""
-        if self.U_samples is None:
-            return self.t, self.U
-        return self.t_samples, self.U_samples
+        """(t_j, U_j): the controller's samples, commanded (the records when continuous)."""
+        return self.loop.samples(self)
 
     def applied_samples(self) -> np.ndarray:
         """The torques the motors applied at the control samples (saturated at the limits)."""
-        from ..plant import applied_torque
+        from ..model.plant import applied_torque
 
         return applied_torque(self.control_samples()[1], self.torque_limits)
 
@@ -89,7 +96,7 @@ class SimulationResult:
         took 24 s for 200,001 samples of the paper's case and saved a third); ``dtype``
         ``np.float32`` halves it (``t`` and ``dt`` stay double). ``progress`` says the size
         before writing. Returns the file's size in bytes."""
-        from .progress import Phase
+        from ..progress import Phase
 
         arrays = {k: getattr(self, k) for k in ("X", "Xdot", "theta", "thetadot", "U", "e",
                                                   "edot", "s", "x_final")}
@@ -126,7 +133,8 @@ def first_bad_row(rec: dict[str, np.ndarray]) -> int | None:
 
 
 def sliding_surfaces(design: Design, t: np.ndarray, X: np.ndarray, Xdot: np.ndarray):
-    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see petal.sx_numpy)."""
+    """e, ė, s (and F_pot, dF_pot/dt with a potential) at every sample (see
+    petal.codegen.numpy_eval)."""
     wanted = (0, 1, 2) if design.potential is None else (0, 1, 2, 6, 7)
     out = evaluate(design.symbolic.surfaces, t, X, Xdot, outputs=wanted)
     return (*out, None, None) if design.potential is None else tuple(out)

@@ -2,13 +2,13 @@
 figures and checks of ``petal verify`` on it, as a :class:`RunOutcome` (a row of the table).
 
 Two roads lead to a row. A sweep measures its runs while they integrate
-(:func:`petal.sweeps.streamed_checks.run_streamed`: the figures of verify without recording
+(:func:`petal.sweeps.measured_rows.run_measured`: the figures of verify without recording
 every step); :func:`run_checks` is :func:`petal.verification.verify` itself on the compiled
 backend with the run's plant robots and initial state, the road of sampled-data runs, of runs
 that diverge and of ``petal verify --sweep-run`` (a replay). The tests hold the two equal,
 column by column. A plant that differs from the model (``plant.*`` varied) runs on the
-design's lifted plant, compiled once (:mod:`petal.lifted_plant`: its constants are part of the
-state), with the same bits as that plant compiled on its own; a sampled-data run compiles its
+design's lifted plant, compiled once (:mod:`petal.codegen.lifted_plant`: its constants are part of
+the state), with the same bits as that plant compiled on its own; a sampled-data run compiles its
 plant (the build cache keys by the generated code).
 
 A sweep run is verify's nominal run only: ``[verify.uncertainty]`` is not run again per run
@@ -88,10 +88,10 @@ def prepare(design, lifted: bool = False, tuned: bool = False, lanes: bool = Fal
     nominal plant when its runs are verify's (sampled-data, safety filter), else the
     measuring library of the runs: with ``lifted`` (a sweep that varies ``plant.*``, whose
     runs all have a plant other than the model) the lifted plant's, else the model's;
-    ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.lanes`)."""
-    from ..host import build
-    from ..simulation.measuring_library import library_for, lifted_library
-    from ..simulation.streamed import supported
+    ``tuned``: for this CPU; ``lanes``: with the lanes (:mod:`petal.codegen.lanes`)."""
+    from ..codegen.host import build
+    from ..codegen.measuring import library_for, lifted_library
+    from ..simulation.measured import supported
 
     checked = run_design(design)
     if not supported(checked):

@@ -22,8 +22,8 @@ from typing import Any
 
 from .._escape import one_line
 from .._io import atomic_write_text
+from ..design.sweep import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from ..errors import DesignError
-from .config import MAX_RUNS, Choice, Grid, Normal, SweepSpec, Uniform, check_count
 from .executors import check_dask_address, check_workers, dask_distributed, make_executor
 from .sampling import draw_run_inputs
 from .store import SweepStore, input_columns, manifest_for, pyarrow_modules
@@ -34,11 +34,12 @@ SUMMARY = "summary.json"
 PLOTS = "plots"
 TUNED_RUNS = 200
 """A sweep computing at least this many runs compiles its measuring library for the CPU
-(:func:`petal.host.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster runs)."""
+(:func:`petal.native.compiler.native_flags`; the same bits, about 1.5 × the compile, ~10-20 % faster
+runs)."""
 LANES_RUNS = 8
 """A sweep computing at least this many runs measures them four at a time on the lanes of its
-compiled loop (:mod:`petal.lanes`; the same bits, about 1.2 × the compile, about 1.7 × faster
-runs: on the paper's case, eight runs pay for the longer compile)."""
+compiled loop (:mod:`petal.codegen.lanes`; the same bits, about 1.2 × the compile, about 1.7 ×
+faster runs: on the paper's case, eight runs pay for the longer compile)."""
 MAX_CHECKED_VALUES = 50
 
 
@@ -117,7 +118,7 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         ``run_function(design, plant_robots, initial) -> outcome`` (``.passed``, ``.figures``,
         ``.checks``); a module-level function when it runs in other processes. Default: the
         compiled closed loop measured while it integrates
-        (:func:`petal.sweeps.streamed_checks.run_streamed`).
+        (:func:`petal.sweeps.measured_rows.run_measured`).
     spec : SweepSpec, optional
         What varies, instead of the design's ``[sweep]`` section.
     plots : bool

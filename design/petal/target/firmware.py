@@ -3,8 +3,6 @@ stepper and the Cortex-M4 harness (``runtime/cortex-m4/``), with test vectors co
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,11 +10,13 @@ import casadi as ca
 import numpy as np
 
 from .._escape import c_comment
-from .._io import prepare_output_folder, publish_files
-from .._version import __version__
-from ..codegen import CodegenOptions, emit_body, generate
+from ..codegen import CodegenOptions, generate
+from ..codegen.c_printer import CPrinter
 from ..design import Design
-from ..host import runtime_dir
+from ..native.abi import sampled_work_size
+from ..native.compiler import build_and_publish
+from ..native.runtime_files import runtime_dir
+from ..simulation.loop import control_loop
 from .toolchain import ARCH_FLAGS, Toolchain, compile_float_objects, find_toolchain, run_tool
 
 CALIBRATION_LOOPS = 200000
@@ -56,11 +56,11 @@ def surface_source(design: Design, prefix: str) -> str:
     s = design.symbolic.surfaces(t, X, Xdot)[2]
     f = ca.Function("surface", [t, X, Xdot], [s])
     real = f"{prefix}_real"
-    lines = ["#include <math.h>", f'#include "{prefix}.h"', '#include "petal_target.h"', "",
-             f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], "
-             f"{real} s[]) {{", f"  const {real} t_in[1] = {{t}};"]
-    lines += emit_body(f, "float", real, ["t_in", "X", "Xdot"], ["s"])
-    return "\n".join(lines + ["}", ""])
+    lines = ["#include <math.h>", f'#include "{prefix}.h"', '#include "petal_target.h"', ""]
+    lines += CPrinter("float").function(
+        [f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]) {{"],
+        f, real, ["t_in", "X", "Xdot"], ["s"], before=[f"  const {real} t_in[1] = {{t}};"])
+    return "\n".join(lines)
 
 
 FIRMWARE_KIND = "cortex-m4-firmware"
@@ -95,12 +95,12 @@ def _sampling_macros(design: Design, ns: int) -> list[str]:
     """The sampled loop of the firmware's closed-loop check (0 steps per period: continuous)."""
     spec = design.simulation
     n = design.n_robots
-    delay = spec.sensing.delay if spec.control_period > 0 else 0
+    delay = control_loop(design).delay
     quantum = float(np.float32(spec.sensing.position_quantum or 0.0))
     return [f"#define PETAL_TARGET_STEPS_PER_PERIOD {spec.steps_per_period}L",
             f"#define PETAL_TARGET_DELAY {delay}L",
             f"#define PETAL_TARGET_QUANTUM {quantum!r}f",
-            f"#define PETAL_TARGET_WORK {8 * n + 5 * ns + 6 * n * (delay + 1) + 2 * n}"]
+            f"#define PETAL_TARGET_WORK {sampled_work_size(n, ns, delay)}"]
 
 
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
@@ -111,19 +111,18 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
 
     ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot]; ``loop_state``: the plant
     state the closed-loop run starts from. The firmware is built in a private temporary folder
-    and its files are then published into ``folder`` one by one (:func:`petal._io.publish_files`):
-    Petal writes only the files it owns there, refuses a non-empty folder that is not a previous
-    firmware output (unless ``force``) and never removes a folder it did not create.
+    and its files are then published into ``folder`` one by one
+    (:func:`petal.native.compiler.build_and_publish`): Petal writes only the files it owns
+    there, refuses a non-empty folder that is not a previous firmware output (unless
+    ``force``), creates no folder when the build fails and never removes a folder it did not
+    create.
     """
     tc = toolchain or find_toolchain()
-    folder = Path(folder).resolve()   # the compiler runs inside the build folder
-    prepare_output_folder(folder, FIRMWARE_KIND, force=force,
-                          label=label if label is not None else f"-o {folder}")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
-    tmp = Path(tempfile.mkdtemp(prefix="petal-firmware-"))
-    try:
+
+    def compile_into(tmp: Path) -> None:
         code.write(tmp)
         (tmp / f"{prefix}_surface.c").write_text(surface_source(design, prefix))
         (tmp / "petal_target.h").write_text(_config_header(design, prefix, n_states,
@@ -141,14 +140,12 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    tmp / "petal_target_data.c", rt / "petal_stepper.c",
                    *(m4 / s for s in FIRMWARE_SOURCES)]
         objects = compile_float_objects(tc, sources, (rt, m4, tmp), tmp)
-        elf = tmp / "firmware.elf"
         run_tool([tc.gcc, *ARCH_FLAGS, "-nostartfiles", "-nostdlib", "-Wl,--gc-sections",
-              "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
-              *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc", "-Wl,--end-group",
-              "-o", str(elf)], cwd=tmp)
-        publish_files(folder, FIRMWARE_KIND, {p.name: p for p in sorted(tmp.iterdir())
-                                              if p.is_file()}, __version__)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
+                  "-T", str(m4 / "link.ld"), f"-Wl,-Map={tmp / 'firmware.map'}",
+                  *map(str, objects), "-Wl,--start-group", "-lm", "-lc", "-lgcc",
+                  "-Wl,--end-group", "-o", str(tmp / "firmware.elf")], cwd=tmp)
+
+    folder = build_and_publish(Path(folder).resolve(), FIRMWARE_KIND, compile_into,
+                               force=force, label=label)
     return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
                     len(vectors), loop_steps, tc)

@@ -5,7 +5,7 @@ This is what a firmware project links (``lib<prefix>.a`` with ``<prefix>.h``,
 ``<prefix>_model.h``, ``petal.h`` and ``petal_config.h``): no start-up, no harness, no test
 vectors, so building it needs no simulation. Beside it, a ``CMakeLists.txt`` imports the archive
 as the target ``<prefix>`` for a firmware's CMake project, and a ``README.md`` states the ABI,
-the flags and what the caller must honour (:mod:`petal.c_contract`). The runtime is the
+the flags and what the caller must honour (:mod:`petal.codegen.c_contract`). The runtime is the
 generated folder's copy, compiled with its ``petal_config.h``: its functions carry the prefix
 (``<prefix>_petal_rk4_step``), so two such libraries link into one firmware. The test image
 that ``petal target-check`` runs on QEMU is :mod:`.firmware`.
@@ -14,25 +14,23 @@ that ``petal target-check`` runs on QEMU is :mod:`.firmware`.
 from __future__ import annotations
 
 import re
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from .._io import prepare_output_folder, publish_files
-from .._version import __version__
-from ..c_contract import readme_section
-from ..c_folder import (
+from ..codegen import CodegenOptions, generate
+from ..codegen.c_contract import readme_section
+from ..codegen.c_folder import (
     CMAKE_MINIMUM,
     CONFIG_HEADER,
-    RUNTIME_NAMES_TEXT,
     CodeInfo,
     abi_section,
     banner_section,
+    runtime_names_text,
 )
-from ..codegen import CodegenOptions, generate
+from ..codegen.templating import render
 from ..design import Design
 from ..errors import BuildError
+from ..native.compiler import build_and_publish
 from .toolchain import (
     ARCH_FLAGS,
     CFLAGS,
@@ -61,92 +59,59 @@ def build_library(design: Design, folder: str | Path, toolchain: Toolchain | Non
                   force: bool = False, label: str | None = None) -> FirmwareLibrary:
     """Compile the float controller, model and stepper for the M4F into ``folder``.
 
-    Built in a private temporary folder, then published file by file (Petal writes only its
-    own files and refuses a non-empty folder that is not a previous library output unless
-    ``force``). A library that would call a heap routine is refused (:class:`BuildError`).
+    Built in a private temporary folder, then published file by file
+    (:func:`petal.native.compiler.build_and_publish`: Petal writes only its own files, refuses
+    a non-empty folder that is not a previous library output unless ``force``, and creates no
+    folder when the build fails). A library that would call a heap routine is refused
+    (:class:`BuildError`).
     """
     tc = toolchain or find_toolchain()
-    folder = Path(folder).resolve()
-    prepare_output_folder(folder, LIBRARY_KIND, force=force,
-                          label=label if label is not None else f"-o {folder}")
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
-    tmp = Path(tempfile.mkdtemp(prefix="petal-library-"))
-    try:
+    archive = f"lib{prefix}.a"
+    defined: set[str] = set()
+
+    def compile_into(tmp: Path) -> dict[str, Path]:
         code.write(tmp)   # the generated folder: its runtime copy and petal_config.h
         objects = compile_float_objects(
             tc, (tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / "petal_stepper.c"),
             (tmp,), tmp, defines=())
-        archive = tmp / f"lib{prefix}.a"
-        run_tool([tc.ar, "rcs", str(archive), *map(str, objects)], cwd=tmp)
-        symbols = run_tool([tc.nm, "--defined-only", str(archive)])
-        undefined = run_tool([tc.nm, "--undefined-only", str(archive)])
+        run_tool([tc.ar, "rcs", str(tmp / archive), *map(str, objects)], cwd=tmp)
+        symbols = run_tool([tc.nm, "--defined-only", str(tmp / archive)])
+        undefined = run_tool([tc.nm, "--undefined-only", str(tmp / archive)])
         heap = sorted(set(m.group(0) for m in HEAP_ROUTINES.finditer(undefined)))
         if heap:
             raise BuildError(f"cortex-m4 library: calls heap routines {', '.join(heap)}")
-        headers = sorted(p.name for p in tmp.iterdir() if p.suffix == ".h")
+        defined.update(line.split()[-1] for line in symbols.splitlines()
+                       if len(line.split()) == 3)
         (tmp / "CMakeLists.txt").write_text(library_cmake(prefix, code.info))
         (tmp / "README.md").write_text(library_readme(prefix, code.info))
-        publish_files(folder, LIBRARY_KIND, {name: tmp / name for name in
-                                             [archive.name, *headers, "CMakeLists.txt",
-                                              "README.md"]}, __version__)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)   # our own temporary folder
-    defined = frozenset(line.split()[-1] for line in symbols.splitlines()
-                        if len(line.split()) == 3)
-    return FirmwareLibrary(folder / archive.name, tuple(folder / h for h in headers), prefix,
-                           defined)
+        headers.extend(sorted(p.name for p in tmp.iterdir() if p.suffix == ".h"))
+        return {name: tmp / name for name in [archive, *headers, "CMakeLists.txt",
+                                               "README.md"]}
+
+    headers: list[str] = []
+    folder = build_and_publish(Path(folder).resolve(), LIBRARY_KIND, compile_into, force=force,
+                               label=label)
+    return FirmwareLibrary(folder / archive, tuple(folder / h for h in headers), prefix,
+                           frozenset(defined))
 
 
 def library_cmake(prefix: str, info: CodeInfo) -> str:
     """The library folder's CMakeLists.txt: ``lib<prefix>.a`` imported as the target
     ``<prefix>`` (headers and libm with it) for a firmware project's ``add_subdirectory``."""
-    return f"""\
-# Generated by Petal {info.petal_version} (design sha256 {info.design_sha256[:16]}).
-# The Cortex-M4F static library lib{prefix}.a, imported as the target {prefix}:
-#   add_subdirectory(<this folder>)
-#   target_link_libraries(<your firmware> PRIVATE {prefix})
-# It was compiled with {" ".join(ARCH_FLAGS)}:
-# build the firmware with the same flags (the hard-float ABI must match).
-cmake_minimum_required(VERSION {CMAKE_MINIMUM})
-project({prefix} LANGUAGES NONE)
-add_library({prefix} STATIC IMPORTED GLOBAL)
-set_target_properties({prefix} PROPERTIES
-  IMPORTED_LOCATION "${{CMAKE_CURRENT_SOURCE_DIR}}/lib{prefix}.a"
-  INTERFACE_INCLUDE_DIRECTORIES "${{CMAKE_CURRENT_SOURCE_DIR}}"
-  INTERFACE_LINK_LIBRARIES m
-  PETAL_PRECISION float)
-"""
+    return render("library_CMakeLists.txt.in", {
+        "version": info.petal_version, "sha16": info.design_sha256[:16], "prefix": prefix,
+        "arch_flags": " ".join(ARCH_FLAGS), "cmake_minimum": CMAKE_MINIMUM})
 
 
 def library_readme(prefix: str, info: CodeInfo) -> str:
     """The library folder's README.md: the files, how to link, the flags, the ABI and what the
     caller must honour."""
-    arch = " ".join(ARCH_FLAGS)
-    return f"""\
-{banner_section(prefix, info, "petal build --target cortex-m4")}
-The Cortex-M4F static library of this design: the float controller `{prefix}_control`, the
-plant model `{prefix}_model` and Petal's RK4 stepper, heap-free, for a firmware project.
-
-| file | what it is |
-|---|---|
-| `lib{prefix}.a` | `{prefix}.c`, `{prefix}_model.c` and `petal_stepper.c`, compiled for the M4F |
-| `{prefix}.h` | the controller's ABI and the macros of what the caller must honour |
-| `{prefix}_model.h`, `petal.h`, `{CONFIG_HEADER}` | the model descriptor and the runtime's ABI |
-| `CMakeLists.txt` | imports the archive as the CMake target `{prefix}` |
-
-## Link
-
-    add_subdirectory(path/to/this/folder)                 # CMake
-    target_link_libraries(firmware PRIVATE {prefix})
-    arm-none-eabi-gcc ... -I path/to/this/folder path/to/this/folder/lib{prefix}.a -lm
-
-Compiled with `{" ".join([*ARCH_FLAGS, *CFLAGS])}`.
-Build the firmware with the same `{arch}` (the hard-float ABI must match) and link newlib's
-libm (`sinf`, `cosf`, ...). Your start-up code and `main` call `{prefix}_control` as
-`{prefix.upper()}_CONTROL_PERIOD` says.
-
-{abi_section(prefix, info)}
-{readme_section(info.contract)}
-{RUNTIME_NAMES_TEXT.format(prefix=prefix)}
-"""
+    return render("library_README.md.in", {
+        "banner_section": banner_section(prefix, info, "petal build --target cortex-m4"),
+        "prefix": prefix, "P": prefix.upper(), "config_header": CONFIG_HEADER,
+        "compile_flags": " ".join([*ARCH_FLAGS, *CFLAGS]), "arch_flags": " ".join(ARCH_FLAGS),
+        "abi_section": abi_section(prefix, info),
+        "contract_section": readme_section(info.contract),
+        "runtime_names": runtime_names_text(prefix)})

@@ -10,31 +10,19 @@ import numpy as np
 
 from ..design import Design
 from ..simulation.result import SimulationResult
-from .metrics import (
-    approach_times,
-    closest_pair,
-    closest_pairs,
-    min_pair_distance,
-    robot_pair,
-)
+from .metrics import closest_pair, closest_pairs, robot_pair
 from .report import Check, LevelReport
 from .world import collision_check
-
-
-def distance_checks(design: Design, run: SimulationResult,
-                    name: str = "min-distance") -> tuple[dict, list[Check]]:
-    """``min-distance`` (≥ ``verify.min_distance``) and, on the nominal run, ``collision``;
-    the figures: ``min_distance``, ``pair`` (robots from 1, None for one robot) and
-    ``closest`` (:func:`petal.verification.metrics.closest_pairs`)."""
-    _, _, per_pair = min_pair_distance(run.X)
-    return pair_distance_checks(design, per_pair, approach_times(run), name)
 
 
 def pair_distance_checks(design: Design, per_pair: np.ndarray,
                          when: Callable[[int, int], float],
                          name: str = "min-distance") -> tuple[dict, list[Check]]:
-    """:func:`distance_checks` from the per-pair minimum distances (n × n) and ``when(i, j)``,
-    the time of each pair's closest approach (a recorded or a measured run)."""
+    """``min-distance`` (≥ ``verify.min_distance``) and ``collision`` from the per-pair minimum
+    distances (n × n) and ``when(i, j)``, the time of each pair's closest approach (a recorded
+    or a measured run, :meth:`.facts.RunFacts.pair_distances`); the figures: ``min_distance``,
+    ``pair`` (robots from 1, None for one robot) and ``closest``
+    (:func:`petal.verification.metrics.closest_pairs`)."""
     limit = design.verify.min_distance
     dmin, pair = closest_pair(per_pair)
     robots = robot_pair(design, pair)
@@ -64,13 +52,6 @@ def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
     return checks
 
 
-def torque_and_constraint_checks(run: SimulationResult, peak: float) -> tuple[float, list[Check]]:
-    """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift``; returns the drift
-    max |d θ̇ + sθ ẋ − cθ ẏ| too."""
-    drift = float(run.constraint_drift().max())
-    return drift, limit_checks(run.design, peak, drift, run.state)
-
-
 def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[Check]:
     """``peak-torque`` (with ``verify.max_torque``) and ``constraint-drift`` on a run's peak
     applied torque and largest constraint residual (``state`` the integrated state)."""
@@ -84,10 +65,7 @@ def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[
 
 def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:
     """The summary lines of the deployed loop: bands against predictions, chatter, limits."""
-    d = run.design
-    T = run.control_period
-    head = (f"Sampled at T = {T:g} s ({d.gains.switching}, zero-order hold)" if T > 0 else
-            f"Continuous evaluation (every RK4 stage, dt = {run.dt:g} s, {d.gains.switching})")
+    head = run.loop.describe(run.design.gains.switching)
     lines = [head + ": quasi-sliding band " + ", ".join(
         f"{lv.name} {lv.quasi_sliding_band:.3g} m/s (predicted {lv.predicted_band:.3g})"
         for lv in levels) + f"; torque chatter {torque['torque_chatter']:.3g} N m "

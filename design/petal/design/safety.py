@@ -1,0 +1,132 @@
+"""The ``[safety]`` section of a design file: parsed and validated into :class:`SafetySettings`.
+
+``method = "none"`` (the default, and what a design without the section has) leaves the
+controller exactly as derived; ``method = "cbf"`` puts the barrier-function filter of
+:mod:`petal.law.barrier` between the sliding-mode law and the torque map (docs/safety.md).
+Every other key has a default that works when only ``method = "cbf"`` is given:
+
+* ``distance`` D_s [m]: default None, i.e. D_ij = r_i + r_j + 0.02 m from ``robot.radius``;
+* ``max_acceleration`` a_max [m/s²]: default the smallest
+  :func:`~petal.law.barrier.default_max_acceleration` over the robots that have a
+  ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
+  capped at :data:`DEFAULT_MAX_ACCELERATION` (see :func:`default_acceleration`);
+* ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
+  leaves a sliding-mode law's bang-bang nominal alone until a pair nears its braking bound
+  (with γ = 1 a pair 2 m apart at rest caps each robot's approach at 8 m/s², below a reaching
+  gain δ/ε, and the clipped chattering drives the formation off its surface);
+* ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
+  (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
+* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16).
+
+The right-hand rule of :func:`~petal.law.barrier.deadlock_perturbation` runs here with
+``deadlock_speed`` = :data:`DEADLOCK_SPEED` (any speed) and ``deadlock_cosine`` =
+:data:`DEADLOCK_COSINE`: a sliding-mode nominal chatters (its direction wanders by tens of
+degrees at the reaching gain) and is stiff (a robot that has stalled is pulled straight back
+onto the blocked line), so the turn must start while the barrier brakes the pair, not after it
+has stopped. Measured on the head-on preset with the sign law and the earlier robot-level
+rule: with the barrier's defaults (0.05 m/s, 0.95) the two pairs stalled 0.44 m apart for good;
+with these they passed and reached their slots (the pair rule passes with both laws).
+
+Errors are one-line :class:`~petal.errors.DesignError` messages naming the key.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ..errors import DesignError
+from ..law.barrier import SafetySpec, default_max_acceleration
+from .values import checked_number, entry, section_values
+
+if TYPE_CHECKING:
+    from ..model.robot import RobotParams
+
+DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
+DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
+DEADLOCK_COSINE = 0.7            # the right-hand rule: a pair's Δa_nom within ~45° of −n̂_ij
+DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
+DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
+DEFAULT_ITERATIONS = 16
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The resolved ``[safety]`` section (SI units; see the module docstring).
+
+    method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
+    max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
+    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps.
+    """
+
+    method: str = "none"
+    distance: float | None = None
+    max_acceleration: float = DEFAULT_MAX_ACCELERATION
+    gain: float = DEFAULT_GAIN
+    neighbors: int | float = 1
+    deadlock_resolution: bool = True
+    iterations: int = DEFAULT_ITERATIONS
+
+    @property
+    def active(self) -> bool:
+        """True when the filter is in the loop (``method = "cbf"``)."""
+        return self.method == "cbf"
+
+    def barrier_spec(self, radii: tuple[float, ...]) -> SafetySpec:
+        """The :class:`~petal.law.barrier.SafetySpec` of these settings for robots of the
+        given radii (r_i = ``robot.radius``)."""
+        return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
+                          gain=self.gain, neighbors=self.neighbors, distance=self.distance,
+                          iterations=self.iterations,
+                          deadlock_resolution=self.deadlock_resolution,
+                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED)
+
+
+NO_SAFETY = SafetySettings()
+
+
+def default_acceleration(robots: Sequence[RobotParams],
+                         torque_limits: Sequence[float | None]) -> float:
+    """a_max when ``max_acceleration`` is not given: the smallest
+    ``default_max_acceleration`` over the robots with a torque limit, and at most
+    DEFAULT_MAX_ACCELERATION. The cap is measured, not derived: a larger a_max lets pairs close
+    faster, and in a crowd the rows of a robot squeezed between fast neighbours stop being
+    jointly feasible (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques:
+    a_max 1 m/s² passes, 3 m/s² collides)."""
+    bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
+              for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
+    return min([*bounds, DEFAULT_MAX_ACCELERATION])
+
+
+def parse_safety(table: Any, robots: Sequence[RobotParams],
+                 torque_limits: Sequence[float | None]) -> SafetySettings:
+    """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
+    ``robots`` are the design's :class:`~petal.model.robot.RobotParams`, ``torque_limits`` its
+    ``robot.max_torque`` per robot (() when none)."""
+    if table is None:
+        return NO_SAFETY
+    if not isinstance(table, dict):
+        raise DesignError(f"safety: expected a table [safety], got {str(table)[:40]!r}")
+    # every scalar checked against its petal.design.schema entry (type, range, choices)
+    v = section_values({"safety": table}, "safety")
+    n = len(robots)
+    a_max = (default_acceleration(robots, torque_limits) if v["max_acceleration"] is None
+             else v["max_acceleration"])
+    neighbors = v["neighbors"]
+    if neighbors is None:
+        neighbors = max(1, min(n - 1, DEFAULT_MAX_NEIGHBORS))
+    elif isinstance(neighbors, bool) or not isinstance(neighbors, int | float):
+        raise DesignError(f"safety.neighbors: expected an int k (nearest) or a float radius "
+                          f"[m], got {str(neighbors)[:40]!r}")
+    elif isinstance(neighbors, int):
+        if not 1 <= neighbors <= max(1, n - 1):
+            raise DesignError(f"safety.neighbors: k = {neighbors} must be in 1..{max(1, n - 1)} "
+                              "(the other robots)")
+    else:
+        neighbors = checked_number(neighbors, "safety.neighbors", entry("safety.neighbors"))
+    method, distance, gain = v["method"], v["distance"], v["gain"]
+    resolution, iterations = v["deadlock_resolution"], v["iterations"]
+    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations)
+    settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
+    return settings

@@ -1,0 +1,179 @@
+"""The closed-loop plant as CasADi functions: state layouts, outputs and right-hand sides.
+
+Three integrated states (docs/concepts.md, "The robot"):
+
+* ``"constraint-exact"`` (default): x = [p (2n), ṗ (2n), θ (n)] with p̈ of eq. (1) and the
+  turn rate *derived* from the nonholonomic constraint, θ̇ = (−sθ ẋ + cθ ẏ)/d, so the
+  constraint holds by construction. Differentiating the constraint along eq. (1) gives back
+  J θ̈ = (R/r)(τ_r − τ_l) exactly, so this is the same robot. Because Z = Φ_M X and Ż = Φ_M Ẋ are
+  linear in this state, RK4 advances each s_k exactly as it advances ṡ_k = −(δ_k/ε_k) sgn(s_k),
+  and the reaching times match the closed form to a step even while a faster level chatters;
+* ``"wheel-axis"``: x = [q (2n), θ (n), v (n), ω (n)], the wheel-axis point q = p − d[cθ, sθ],
+  forward speed and turn rate; also constraint-exact, but p and ṗ are
+  nonlinear in it, so the chattering of fast levels leaks integration error into slow levels
+  (measured: 11 dt on the paper's centroid reaching time at dt = 1e-4);
+* ``"six-state"``, x = [p (2n), ṗ (2n), θ (n), θ̇ (n)] integrated with eq. (1) as written; the
+  constraint drifts where the switching chatters.
+
+With torque limits (``robot.max_torque``) the plant applies sat(U) = clip(U, −τ_max, τ_max) per
+wheel in ``rhs``: the motors saturate, the controller does not know.
+
+``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
+(CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
+
+The accelerations come from :mod:`petal.model.lagrangian` (the rigid-body Lagrangian with the
+rolling constraint, SymPy), not from :mod:`petal.model.robot`'s A, B, C that the controller is
+derived from: the plant verification simulates is derived independently, so a sign or factor error
+in the controller's model of eq. (1) shows up as a failed check instead of cancelling itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .lagrangian import PARAMETER_NAMES, casadi_dynamics, casadi_point_acceleration
+from .robot import RobotParams
+
+
+def _parameters(p: RobotParams) -> list[float]:
+    """[m, I, d, R, r] of one robot, in the order of
+    :data:`petal.model.lagrangian.PARAMETER_NAMES`."""
+    return [float(getattr(p, name)) for name in PARAMETER_NAMES]
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    state: str
+    robots: tuple[RobotParams, ...]
+    output: ca.Function
+    rhs: ca.Function
+    torque_limits: tuple[float | None, ...] = ()
+    constants: tuple[float, ...] = ()
+    """A lifted plant's constants (:mod:`petal.codegen.lifted_plant`), the tail of its state: the
+    graph's constants, then the robots' offsets d (n); empty for a folded plant."""
+    offset_entries: tuple[int, ...] = ()
+    """A lifted plant's entries of its state holding each robot's offset d."""
+    traction_entries: tuple[int, ...] = ()
+    """A lifted plant's entries of its state holding each robot's traction scales (two)."""
+
+    @property
+    def core_states(self) -> int:
+        """Size of the physical state x (without a lifted plant's constants)."""
+        return (6 if self.state == "six-state" else 5) * len(self.robots)
+
+    @property
+    def n_states(self) -> int:
+        return self.core_states + len(self.constants)
+
+    def offsets(self, x):
+        """The robots' offsets d_i: numbers, or a lifted plant's entries of its state ``x``."""
+        if not self.constants:
+            return [float(r.offset) for r in self.robots]
+        return [x[i] for i in self.offset_entries]
+
+    def traction_scales(self, x):
+        """Each robot's :attr:`~petal.model.robot.RobotParams.traction_scales`: numbers, or a lifted
+        plant's entries of its state ``x``."""
+        if not self.constants:
+            return [r.traction_scales for r in self.robots]
+        e = self.traction_entries
+        return [(x[e[2 * i]], x[e[2 * i + 1]]) for i in range(len(self.robots))]
+
+    def initial_state(self, positions: np.ndarray, headings: np.ndarray, speeds: np.ndarray,
+                      turn_rates: np.ndarray) -> np.ndarray:
+        """x(0) from p(0), θ(0), v(0), θ̇(0) (ṗ(0) = v[cθ, sθ] + d θ̇[−sθ, cθ])."""
+        d = np.array([p.offset for p in self.robots])
+        heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
+        constants = np.asarray(self.constants, float)
+        if self.state == "wheel-axis":
+            q = positions - d[:, None] * heading
+            return np.concatenate([q.ravel(), headings, speeds, turn_rates, constants])
+        pdot = speeds[:, None] * heading + (d * turn_rates)[:, None] * normal
+        if self.state == "constraint-exact":
+            return np.concatenate([positions.ravel(), pdot.ravel(), headings, constants])
+        return np.concatenate([positions.ravel(), pdot.ravel(), headings, turn_rates,
+                               constants])
+
+
+def applied_torque(U: np.ndarray, limits: Sequence[float | None]) -> np.ndarray:
+    """The wheel torques the motors apply: U (…, 2n) clipped at ±limit per robot (numpy)."""
+    if not limits:
+        return U
+    bound = np.repeat([np.inf if v is None else v for v in limits], 2)
+    return np.clip(U, -bound, bound)
+
+
+def saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
+    """:func:`applied_torque` in CasADi: U clipped at ±limit per robot."""
+    if not limits:
+        return U
+    parts = []
+    for i, tau in enumerate(limits):
+        u = U[2 * i:2 * i + 2]
+        parts.append(u if tau is None else ca.fmin(ca.fmax(u, -tau), tau))
+    return ca.vertcat(*parts)
+
+
+def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
+                torque_limits: Sequence[float | None] = ()) -> Plant:
+    """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``; with
+    ``torque_limits`` (one per robot, None for none) the wheel torques saturate."""
+    x, U, outputs, xdot = _plant_expressions(robots, state, torque_limits)
+    output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
+    return Plant(state, tuple(robots), output, rhs, tuple(torque_limits))
+
+
+def _plant_expressions(robots: Sequence[RobotParams], state: str,
+                       torque_limits: Sequence[float | None]):
+    """``(x, U, [X, Xdot, theta, thetadot], xdot)`` of the plant as SX expressions (``U`` the
+    commanded torques, saturated inside)."""
+    n = len(robots)
+    U_in = ca.SX.sym("U", 2 * n)
+    U = saturate(U_in, torque_limits)
+    if state in ("constraint-exact", "six-state"):
+        x = ca.SX.sym("x", (5 if state == "constraint-exact" else 6) * n)
+        pos, vel, theta = x[:2 * n], x[2 * n:4 * n], x[4 * n:5 * n]
+        if state == "six-state":
+            omega = x[5 * n:]
+        else:
+            omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
+                                  + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
+                                 for i, p in enumerate(robots)])
+        acc = [casadi_point_acceleration(_parameters(p), theta[i], omega[i],
+                                         vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
+               for i, p in enumerate(robots)]
+        dx = [vel, *acc, omega]
+        if state == "six-state":   # θ̈ of the Lagrangian, at the axle-midpoint velocity
+            axle_vel = [vel[2 * i:2 * i + 2] - p.offset * omega[i] * ca.vertcat(
+                -ca.sin(theta[i]), ca.cos(theta[i])) for i, p in enumerate(robots)]
+            dx.append(ca.vertcat(*[casadi_dynamics(_parameters(p), theta[i], omega[i],
+                                                   axle_vel[i], U[2 * i:2 * i + 2])[1]
+                                   for i, p in enumerate(robots)]))
+        outputs = [pos, vel, theta, omega]
+    elif state == "wheel-axis":
+        x = ca.SX.sym("x", 5 * n)
+        q, theta, v, omega = x[:2 * n], x[2 * n:3 * n], x[3 * n:4 * n], x[4 * n:]
+        X, Xdot, dx = [], [], []
+        for i, p in enumerate(robots):
+            c, s = ca.cos(theta[i]), ca.sin(theta[i])
+            X += [q[2 * i] + p.offset * c, q[2 * i + 1] + p.offset * s]
+            Xdot += [v[i] * c - p.offset * omega[i] * s, v[i] * s + p.offset * omega[i] * c]
+            dx += [v[i] * c, v[i] * s]
+        dx += [omega[i] for i in range(n)]
+        # v̇ = e·q̈ (q̈ = v̇ e + θ̇ v n by the rolling constraint) and θ̈, from the Lagrangian
+        axis = [casadi_dynamics(_parameters(p), theta[i], omega[i],
+                                v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
+                                U[2 * i:2 * i + 2]) for i, p in enumerate(robots)]
+        dx += [ca.cos(theta[i]) * qdd[0] + ca.sin(theta[i]) * qdd[1]
+               for i, (qdd, _) in enumerate(axis)]
+        dx += [thdd for _, thdd in axis]
+        outputs = [ca.vertcat(*X), ca.vertcat(*Xdot), theta, omega]
+    else:
+        raise ValueError(f"unknown state {state!r}")
+    return x, U_in, outputs, ca.vertcat(*dx)
