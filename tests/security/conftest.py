@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import re
+import sys
 
 import pytest
 
@@ -62,3 +64,31 @@ def one_error_line(err: str) -> str:
     assert len(lines) == 1 and lines[0].startswith("petal: error: "), err
     assert "Traceback" not in err
     return lines[0]
+
+
+class WorkBudgetExceeded(BaseException):
+    """Raised inside the code under test when it made more Python calls than its budget: a
+    BaseException, so that the command line's internal-error handler does not turn it into
+    exit 3 and the test sees the overrun (and a runaway loop ends instead of hanging)."""
+
+
+@contextlib.contextmanager
+def work_budget(calls: int):
+    """Count the Python function calls made inside the block; past ``calls``, abort it.
+
+    Bounded work is asserted in calls, not seconds (a count does not depend on how loaded the
+    machine is): ``with work_budget(10**5) as used: ...`` then ``used[0]`` is the count."""
+    used = [0]
+
+    def count(frame, event, arg):
+        if event == "call":
+            used[0] += 1
+            if used[0] > calls:
+                sys.setprofile(None)
+                raise WorkBudgetExceeded(f"more than {calls} Python calls")
+
+    sys.setprofile(count)
+    try:
+        yield used
+    finally:
+        sys.setprofile(None)

@@ -4,11 +4,15 @@ exit 2 (or a correct run), never a traceback, in bounded time."""
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
-from .conftest import SMALL, one_error_line, small
+from .conftest import SMALL, one_error_line, small, work_budget
+
+BAD_INPUT_CALLS = 3_000_000
+"""Python calls a refusal may take (a warm ``check`` of a small design makes about 11,000; the
+first, importing the libraries, about 250,000): a parser that loops, or grows with a value in
+the file, runs past it and is aborted."""
 
 # name -> (design text, fragment of the one-line error)
 BAD = {
@@ -72,13 +76,12 @@ def test_check_refuses_with_one_line(cli, tmp_path, case):
     text, fragment = BAD[case]
     path = tmp_path / "design.toml"
     path.write_text(text, encoding="utf-8")
-    started = time.perf_counter()
-    code, _, err = cli("check", str(path))
+    with work_budget(BAD_INPUT_CALLS):
+        code, _, err = cli("check", str(path))
     assert code == 2, err
     import re
 
     assert re.search(fragment, one_error_line(err)), err
-    assert time.perf_counter() - started < 30
 
 
 def test_t_final_shorter_than_dt(cli):
@@ -115,11 +118,10 @@ def test_ten_thousand_robots_check_is_cheap(cli, tmp_path):
     import resource
 
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    started = time.perf_counter()
-    code, out, err = cli("check", str(path))
+    with work_budget(200 * n):   # measured: about 59 calls a robot; one pass over pairs: 10⁸
+        code, out, err = cli("check", str(path))
     assert code == 0, err
     assert "robots      10000" in out and "not computed above" in out
-    assert time.perf_counter() - started < 60
     grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
     assert grown_mb < 1000, grown_mb      # a dense Φ_M alone would be 3.2 GB
 
@@ -127,9 +129,10 @@ def test_ten_thousand_robots_check_is_cheap(cli, tmp_path):
 def test_hundred_thousand_robots_refused_at_once(cli, tmp_path):
     path = tmp_path / "huge.toml"
     path.write_text(SMALL.replace("groups = [2, 2]", "groups = [50000, 50000]"))
-    started = time.perf_counter()
-    code, _, err = cli("check", str(path))
-    assert code == 2 and "MAX_ROBOTS" in err and time.perf_counter() - started < 5
+    cli("check", str(tmp_path / "missing.toml"))   # the imports a first command makes
+    with work_budget(50_000):   # fewer calls than robots: refused before any per-robot work
+        code, _, err = cli("check", str(path))
+    assert code == 2 and "MAX_ROBOTS" in err
 
 
 def test_a_file_named_like_a_preset_does_not_replace_it(cli, tmp_path, monkeypatch):
@@ -153,3 +156,20 @@ def test_simulate_json_is_strict(cli, tmp_path):
     assert code == 0, err
     json.loads(out.read_text(),
                parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+
+
+def test_the_work_budget_ends_a_runaway_check(cli, monkeypatch):
+    """The seeded fault of the bound above: a loader that never returns is aborted, not waited
+    for (and the command line's internal-error handler does not swallow the abort)."""
+    import petal.design
+
+    from .conftest import WorkBudgetExceeded
+
+    def endless(*args, **kwargs):
+        while True:
+            petal.design.preset_names()
+
+    monkeypatch.setattr(petal.design, "load", endless)
+    with pytest.raises(WorkBudgetExceeded):
+        with work_budget(BAD_INPUT_CALLS):
+            cli("check", "sarkar-kar-3x3")
