@@ -39,7 +39,7 @@ Trajectory expressions are parsed with a whitelist (numbers, `t`, `pi`, `+ - * /
 The same structure can be built in code with `petal.new_design(name, groups, basis,
 centroid, gains={...}, ...)` and written back with `design.save(path)`.
 
-*Generated from `petal/schema.py` by `python scripts/docs.py`; a test checks it is fresh and
+*Generated from `petal/design/schema.py` by `python scripts/docs.py`; a test checks it is fresh and
 lists exactly the loader's keys.*
 """
 

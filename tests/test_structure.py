@@ -11,6 +11,8 @@
   submodule shadowed by a name of ``petal/__init__.py``;
 * every dotted name ``petal.<module>`` that a docstring, a comment, the C runtime, a template, the
   Markdown or a notebook names resolves (to a module, and its attributes).
+* every repository path (``tests/...``, ``design/petal/...``, ``scripts/...``) that the
+  Markdown names exists.
 
 The checks run on any package folder, so that each is shown failing on a small package built
 in a temporary folder (the last tests)."""
@@ -371,6 +373,40 @@ def test_no_submodule_shadowed_by_the_package_namespace():
 
 def test_every_dotted_name_resolves():
     assert stale_names(ROOT, PACKAGE) == []
+
+
+REPO_PATH = re.compile(
+    r"(?<![\w/.-])((?:tests|scripts|design/petal|runtime|docs|notebooks|petal)/[\w./-]*\w)")
+"""A path into the repository that Markdown names (``petal/...`` is the wheel's view of
+``design/petal/...``; ``petal/runtime`` is ``runtime/``, which the wheel ships there)."""
+
+
+def stale_paths(root: Path) -> list[str]:
+    """``"file: path"`` for every repository path a Markdown file names that does not exist."""
+    out = []
+    for doc in [*root.glob("*.md"), *root.glob("docs/*.md")]:
+        for named in sorted(set(REPO_PATH.findall(doc.read_text()))):
+            path = named
+            if path.startswith("petal/runtime"):
+                path = path[len("petal/"):]
+            elif path.startswith("petal/"):
+                path = "design/" + path
+            if not (root / path).exists() and not any(root.glob(path)):
+                out.append(f"{doc.relative_to(root)}: {named}")
+    return out
+
+
+def test_every_path_the_docs_name_exists():
+    assert stale_paths(ROOT) == []
+
+
+def test_a_seeded_stale_path_is_found(tmp_path):
+    (tmp_path / "tests" / "law").mkdir(parents=True)
+    (tmp_path / "tests" / "law" / "test_analysis.py").write_text("")
+    (tmp_path / "README.md").write_text(
+        "see tests/law/test_analysis.py and tests/test_analysis.py, petal/law/derive.py\n")
+    assert stale_paths(tmp_path) == ["README.md: petal/law/derive.py",
+                                     "README.md: tests/test_analysis.py"]
 
 
 def test_the_pinned_names_are_in_generated():
