@@ -62,7 +62,8 @@ def generate(design: Design, options: CodegenOptions | None = None,
     prefix = options.resolved_prefix(design)
     real = f"{prefix}_real"
     printer = CPrinter(options.precision)
-    plant = plant or build_plant(design.robots, design.simulation.state, design.torque_limits)
+    plant = plant or build_plant(design.robots, design.simulation.state, design.torque_limits,
+                                 design.actuation)
     n = design.n_robots
     contract = call_contract(design, prefix, options.precision)
     # The design's name is text from a file: c_comment() makes it inert inside the comment.
@@ -73,7 +74,8 @@ def generate(design: Design, options: CodegenOptions | None = None,
               "precision": options.precision, "n": n, "n2": 2 * n, "ns": plant.n_states,
               "state": plant.state, "ok": abi.OK, "err_nonfinite": abi.ERR_NONFINITE,
               "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT,
-              "contract": _lines(contract_lines(contract)), "safety_filter": ""}
+              "contract": _lines(contract_lines(contract)), "safety_filter": "",
+              **control_interface(design, prefix, real)}
     if design.safety.active:   # filter ∘ nominal, the filter from its own C (docs/safety.md)
         from .filtered_c import control_eval_lines, header_lines
 
@@ -84,6 +86,12 @@ def generate(design: Design, options: CodegenOptions | None = None,
         from .potential_c import control_eval_lines as pair_loop_lines
 
         control_eval = pair_loop_lines(design, printer, real, prefix)
+    elif design.actuation.velocity:
+        control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
+                        f"const {real} theta[], {real} U[]) {{",
+                        f"  const {real} t_in[1] = {{t}};",
+                        *printer.body(design.controller, real, ["t_in", "X", "theta"], ["U"]),
+                        "  return 0;"]
     else:
         control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
                         f"const {real} Xdot[],",
@@ -107,6 +115,52 @@ def generate(design: Design, options: CodegenOptions | None = None,
     info = CodeInfo(__version__, design.name, design.fingerprint(), options.precision, n,
                     plant.n_states, plant.state, contract)
     return GeneratedCode(prefix, files, info)
+
+
+VELOCITY_OUTPUTS = {"twist": "(v, omega) in m/s and rad/s",
+                    "wheel_speed": "(omega_r, omega_l) in rad/s"}
+
+
+def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
+    """The template values that differ between a torque and a velocity design: the controller's
+    parameters, its finite-input guard, the doc comment, and for a velocity design the
+    ``<prefix>_loop_control`` the runtime's stepper calls (``petal_control_fn``, rates unread)."""
+    n, n2 = design.n_robots, 2 * design.n_robots
+    act = design.actuation
+    if not act.velocity:
+        return {"control_params": f"{real} t, const {real} X[], const {real} Xdot[],\n"
+                                  f"    const {real} theta[], const {real} thetadot[], "
+                                  f"{real} U[]",
+                "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
+                                    f"!{prefix}_finite(Xdot, {n2}) ||\n"
+                                    f"      !{prefix}_finite(theta, {n}) || "
+                                    f"!{prefix}_finite(thetadot, {n})",
+                "eval_args": "t, X, Xdot, theta, thetadot",
+                "control_doc": "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot "
+                               f"[tau_r, tau_l].\n * Sizes: X, Xdot {prefix.upper()}_X_LEN; "
+                               f"theta, thetadot {prefix.upper()}_THETA_LEN; U "
+                               f"{prefix.upper()}_U_LEN.",
+                "loop_control": "", "loop_control_decl": "",
+                "model_control": f"{prefix}_control"}
+    P = prefix.upper()
+    loop_params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
+                   f"    const {real} theta[], const {real} thetadot[], {real} U[]")
+    return {"control_params": f"{real} t, const {real} X[], const {real} theta[], {real} U[]",
+            "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
+                                f"!{prefix}_finite(theta, {n})",
+            "eval_args": "t, X, theta",
+            "control_doc": "/* Controller for robots that take velocity commands "
+                           f"(robot.interface = {act.interface}; docs/concepts.md):\n"
+                           f" * U = per robot {VELOCITY_OUTPUTS[act.interface]}, from positions "
+                           "and headings only,\n * within the robots' limits (docs/c-abi.md). "
+                           f"Sizes: X {P}_X_LEN; theta {P}_THETA_LEN; U {P}_U_LEN.",
+            "loop_control": f"\nint {prefix}_loop_control({loop_params}) {{\n"
+                            "  (void)Xdot;\n  (void)thetadot;\n"
+                            f"  return {prefix}_control(t, X, theta, U);\n}}\n",
+            "loop_control_decl": "/* The controller as the runtime's stepper calls it "
+                                 "(petal_control_fn): Xdot, thetadot unread. */\n"
+                                 f"int {prefix}_loop_control({loop_params});\n",
+            "model_control": f"{prefix}_loop_control"}
 
 
 def _lines(lines: list[str]) -> str:

@@ -37,9 +37,10 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     robots = tuple(plant_robots or design.robots)
     state = state or design.simulation.state
     plant = None
-    if out_dir is None and precision == "double" and robots != tuple(design.robots):
+    if (out_dir is None and precision == "double" and robots != tuple(design.robots)
+            and not design.actuation.velocity):
         plant = lifted_for(design.robots, state, design.torque_limits, robots)
-    plant = plant or build_plant(robots, state, design.torque_limits)
+    plant = plant or build_plant(robots, state, design.torque_limits, design.actuation)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     extra = host_sources(design, plant, code.prefix, precision)
     sources = [f"{code.prefix}.c", f"{code.prefix}_model.c", *extra]

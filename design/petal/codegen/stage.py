@@ -23,6 +23,7 @@ from __future__ import annotations
 import casadi as ca
 
 from ..design import Design
+from ..law.derive import loop_controller
 from ..model.plant import Plant
 from .c_printer import CPrinter
 
@@ -37,7 +38,7 @@ def stage_function(design: Design, plant: Plant) -> ca.Function:
     U = controller(t, Y), xdot = rhs(x, U), common subexpressions once."""
     t, x = ca.SX.sym("t"), ca.SX.sym("x", plant.n_states)
     X, Xdot, theta, thetadot = plant.output(x)
-    U = design.controller(t, X, Xdot, theta, thetadot)
+    U = loop_controller(design)(t, X, Xdot, theta, thetadot)
     xdot = plant.rhs(x, U)
     return ca.Function("stage", [t, x], ca.cse([ca.vertcat(X, Xdot, theta, thetadot), U, xdot]),
                        ["t", "x"], ["Y", "U", "xdot"])
@@ -47,7 +48,8 @@ def stage_source(design: Design, plant: Plant, prefix: str, precision: str) -> s
     """C of ``<prefix>_stage`` (``petal_stage_fn``) and ``<prefix>_host_model``."""
     n, ns = design.n_robots, plant.n_states
     model = [f"const petal_model {prefix}_host_model = {{",
-             f"  {n}, {ns}, {prefix}_control, {prefix}_plant_output, {prefix}_plant_rhs,"]
+             f"  {n}, {ns}, {prefix}_{'loop_' if design.actuation.velocity else ''}control, "
+             f"{prefix}_plant_output, {prefix}_plant_rhs,"]
     lines = ["/* The fused closed-loop stage of a host build (written by petal; "
              "petal.codegen.stage). */",
              "#include <math.h>", '#include "petal.h"', f'#include "{prefix}.h"', ""]

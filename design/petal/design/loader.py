@@ -25,6 +25,7 @@ from ..limits import MAX_DESIGN_BYTES
 from ..model.cbt import build_cbt
 from ..model.topology import build_topology
 from . import sections, values
+from .actuation import parse_actuation, velocity_potential
 from .presets import is_preset_argument, preset_names, preset_text
 from .safety import parse_safety
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
@@ -107,20 +108,24 @@ def from_dict(data: dict) -> Design:
         v, bool) else v, f"trajectory.centroid[{i}]") for i, v in enumerate(traj_spec))
 
     gains = sections.gains(data, len(topo.levels))
-    robots, torque_limits = sections.robots(data, topo)
+    robots, torque_limits, velocity_limits, team_keys = sections.robots(data, topo)
     simulation = sections.simulation(data, n, trajectory)
+    actuation = parse_actuation(velocity_limits, team_keys, robots, torque_limits,
+                                simulation.control_period, simulation.dt)
     _check_trajectory(trajectory, simulation.t_final)
     if gains.switching == "implicit" and simulation.control_period <= 0:
         raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
                           "(its layer is K_k·T, one period's reach)")
     verify = sections.verify(data)
     potential = sections.potential(data, topo)
+    if actuation.velocity and potential is not None:
+        potential = velocity_potential(potential, data)
     design = Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                     gains=gains, robots=robots, simulation=simulation, verify=verify,
                     description=description, source=json.loads(json.dumps(data)),
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                     safety=parse_safety(data.get("safety"), robots, torque_limits),
-                    target=sections.target(data), rebuild=from_dict)
+                    target=sections.target(data), rebuild=from_dict, actuation=actuation)
     return _with_verdict_sections(design, data)
 
 

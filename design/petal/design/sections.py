@@ -20,6 +20,7 @@ from ..model.potential import PotentialSpec
 from ..model.robot import RobotParams
 from ..model.topology import Topology
 from . import values
+from .actuation import LIMIT_KEYS, TEAM_KEYS
 from .schema import SCHEMA
 from .spec import (
     Gains,
@@ -61,17 +62,21 @@ def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{key}.{one_line(k)[:40]}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
+            if k in TEAM_KEYS:
+                raise DesignError(f"robot.overrides.{key}.{k}: holds for the whole team; set "
+                                  f"robot.{k} instead")
     return overrides
 
 
-def robots(data: dict, topo: Topology) -> tuple[tuple[RobotParams, ...], tuple]:
-    """One :class:`RobotParams` per robot (``[robot]`` with its overrides) and the torque
+def robots(data: dict, topo: Topology) -> tuple[tuple[RobotParams, ...], tuple, list, dict]:
+    """One :class:`RobotParams` per robot (``[robot]`` with its overrides), the torque
     limits: ``robot.max_torque`` per robot, None where unlimited, () when no robot has one
-    (the plant is then exactly eq. (1))."""
+    (the plant is then exactly eq. (1)), and the actuation keys (:mod:`.actuation`): per robot
+    the velocity limits, and the team's."""
     table = data.get("robot", {})
     defaults = values.section_values(data, "robot")
     overrides = _robot_overrides(table, topo)
-    out, limits = [], []
+    out, limits, velocity_limits = [], [], []
     for i in range(topo.n_robots):
         own = overrides.get(str(i + 1), {})
         params = dict(defaults)
@@ -79,9 +84,13 @@ def robots(data: dict, topo: Topology) -> tuple[tuple[RobotParams, ...], tuple]:
             params[k] = values.checked(v, f"robot.overrides.{i + 1}.{k}",
                                        SCHEMA["robot"][k])
         limits.append(params.pop("max_torque"))
+        velocity_limits.append({k: params.pop(k) for k in LIMIT_KEYS})
+        for k in TEAM_KEYS:
+            params.pop(k)
         who = topo.robot_name(i) if own else "robot"
         out.append(RobotParams(**params).validate(who))
-    return tuple(out), (tuple(limits) if any(v is not None for v in limits) else ())
+    return (tuple(out), (tuple(limits) if any(v is not None for v in limits) else ()),
+            velocity_limits, {k: defaults[k] for k in TEAM_KEYS})
 
 
 def _sensing(data: dict, period: float) -> SensingSpec:

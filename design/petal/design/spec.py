@@ -26,6 +26,7 @@ from ..model.cbt import CBT
 from ..model.potential import PotentialSpec
 from ..model.robot import RobotParams
 from ..model.topology import Topology
+from .actuation import TORQUE, Actuation
 from .html import design_html
 from .safety import NO_SAFETY, SafetySettings
 from .summary import text_summary
@@ -192,6 +193,8 @@ class Design:
     certificate: Any = None
     # [simulation.plant]: (parameter, one relative error per robot) of the simulated robots
     plant_errors: tuple = ()
+    # robot.interface and its limits and wheel loop (petal.design.actuation); torque by default
+    actuation: Actuation = TORQUE
 
     @property
     def n_robots(self) -> int:

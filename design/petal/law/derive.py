@@ -170,16 +170,19 @@ def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
                 F_pot: ca.SX, F_pot_rate: ca.SX | None,
                 sigma: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
     """Every level's (s_k, G_k) by :func:`sliding_mode_level`; F_pot_rate None leaves the rate
-    out (robust mode); ``sigma`` replaces sw(s)."""
+    out (robust mode); ``sigma`` replaces sw(s). A velocity design's levels are of relative
+    degree one: ``Zd_ddot`` is then the desired rate Ż_d."""
     surfaces, partial_inputs = [], []
     period = design.simulation.control_period
+    degree = 1 if design.actuation.velocity else 2
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
         sl = level.slice()
         s_k, g_k = sliding_mode_level(
             error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
             design.gains.boundary_layer, F_pot[sl],
             0.0 if F_pot_rate is None else F_pot_rate[sl],
-            switching_value=None if sigma is None else sigma[sl], control_period=period)
+            switching_value=None if sigma is None else sigma[sl], control_period=period,
+            relative_degree=degree)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
     return surfaces, partial_inputs
@@ -239,6 +242,8 @@ def law_given_potential(design: Design) -> ca.Function | None:
 
 def derive(design: Design) -> Derivation:
     """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
+    if design.actuation.velocity:
+        return derive_velocity(design)
     n = design.n_robots
     t, X, Xdot, theta, thetadot = _symbols(n)
     Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
@@ -311,3 +316,62 @@ def level_torques_function(design: Design) -> ca.Function:
                                       for c in range(n)]))
     outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
     return ca.Function("level_torques", list(inputs), outputs)
+
+
+VELOCITY_INPUT_NAMES = ["t", "X", "theta"]
+
+
+def derive_velocity(design: Design) -> Derivation:
+    """The law of a velocity-commanded design (``robot.interface`` twist or wheel_speed;
+    docs/concepts.md, "Robots that take velocity commands"): every level of relative degree one,
+    G_k = Ż_kd − λ_k s_k − K_k sw(s_k), the commands of :mod:`petal.law.commands`.
+
+    ``controller`` is (t, X, theta) -> U (2n commands); ``controller_given_switching``
+    (t, X, theta, sigma) -> U. ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same
+    five inputs as a torque design's) and ``drift_compensation`` 0: a kinematic robot has no
+    drift to cancel. ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
+    """
+    from .commands import velocity_commands
+
+    if design.safety.active:
+        from ..errors import DesignError
+
+        raise DesignError("safety.method: the velocity interfaces' safety filter is not "
+                          "available yet")
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = _symbols(n)
+    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
+    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
+    error, error_rate, Zd, Zd_dot, Zd_ddot = _reference(design, t, Z, Zdot)
+    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+    surfaces, rates = _level_laws(design, error, error_rate, Zd_dot, F_pot, None)
+    sigma = ca.SX.sym("sigma", 2 * n)
+    given = _level_laws(design, error, error_rate, Zd_dot, F_pot, None, sigma)[1]
+    G = ca.vertcat(*rates)
+    U, U_given = (velocity_commands(design, theta, G),
+                  velocity_commands(design, theta, ca.vertcat(*given)))
+    controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
+    given_fn = ca.Function("controller_given_switching", [t, X, theta, sigma], [U_given],
+                           [*VELOCITY_INPUT_NAMES, "sigma"], ["U"])
+    inputs = [t, X, Xdot, theta, thetadot]
+    surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
+                              [error, error_rate, ca.vertcat(*surfaces), Zd, Zd_dot, Zd_ddot,
+                               F_pot, F_pot_rate], ["t", "X", "Xdot"],
+                              ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+    virtual = ca.Function("virtual_input", inputs, [G], INPUT_NAMES, ["F"])
+    compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
+                               ["PZdot_R"])
+    return Derivation(design, surfaces_fn, virtual, compensation,
+                      lambda: (controller, given_fn))
+
+
+def loop_controller(design: Design) -> ca.Function:
+    """The controller as the closed loop calls it, (t, X, Xdot, theta, thetadot) -> U: the
+    design's own for torque designs; a velocity design's (t, X, theta) law with the rates
+    unused (what the runtime's ``petal_control_fn`` takes)."""
+    if not design.actuation.velocity:
+        return design.controller
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = _symbols(n)
+    return ca.Function("loop_controller", [t, X, Xdot, theta, thetadot],
+                       [design.controller(t, X, theta)], INPUT_NAMES, ["U"])

@@ -7,10 +7,17 @@ For level k with error e_k = Z_k − Z_kd, gains λ_k, δ_k, ε_k and K_k = δ_k
     G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt − K_k sw(s_k)     (eqs. 11–13, 18–20, 25–27; 35)
 
 and the team's virtual input is F_k = G_k − (P_k Ż + R_k) (:mod:`petal.law.derive`), so that
-ṡ_k = −K_k sw(s_k) on every level. A law of another kind plugs in here as one more case of
-:func:`sliding_mode_level`: a robot commanded in velocity makes Z a relative-degree-one system,
-whose level has the surface s_k = e_k and the input Ż_k = Ż_kd − λ_k e_k − K_k sw(s_k), the same
-reaching term on the same switching laws.
+ṡ_k = −K_k sw(s_k) on every level. A robot commanded in velocity (``robot.interface`` twist or
+wheel_speed) makes Z a relative-degree-one system Ż = Φ_M Ẋ, Ẋ the commanded point velocities;
+its level is the same construction with ``relative_degree = 1``::
+
+    s_k = e_k − F_pot,k/λ_k,    G_k = Ż_kd − λ_k s_k − K_k sw(s_k)     (a velocity)
+
+so that ṡ_k = −λ_k s_k − K_k sw(s_k) − (dF_pot,k/dt)/λ_k (the potential's rate is a
+disturbance: the robust mode). On s_k = 0, λ_k e_k = F_pot,k, the torque law's residual. The
+implicit law is fully implicit there (backward Euler of ṡ = −λ s − K σ, σ ∈ Sgn(s), over one
+period T): G_k = Ż_kd − (λ_k s_k + K_k proj_[−1,1](s_k/(K_k T)))/(1 + λ_k T), which lands s_k on 0
+in one period once |s_k| ≤ K_k T (docs/concepts.md, "Robots that take velocity commands").
 """
 
 from __future__ import annotations
@@ -54,7 +61,8 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
                        potential: ca.SX | float = 0.0,
                        potential_rate: ca.SX | float = 0.0,
                        switching_value: ca.SX | None = None,
-                       control_period: float = 0.0) -> tuple[ca.SX, ca.SX]:
+                       control_period: float = 0.0,
+                       relative_degree: int = 2) -> tuple[ca.SX, ca.SX]:
     """One level's sliding surface and the part of its virtual input that is not P Ż + R.
 
     Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
@@ -64,11 +72,24 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
     (and the rate is 0 in the robust mode). ``switching_value`` replaces sw(s_k) by a given
     vector (σ = 0 gives the equivalent control u_eq). ``switching = "implicit"`` uses the layer
     K_k T of :func:`implicit_layer` (``control_period`` = T) in place of ``boundary_layer``.
+
+    ``relative_degree = 1`` is the velocity-commanded level of the module doc: ``desired_accel``
+    is then the desired rate Ż_kd, ``error_rate`` and ``potential_rate`` are not used, and G_k
+    is a velocity (s_k = e_k − F_pot,k/λ_k, G_k = Ż_kd − λ_k s_k − K_k sw(s_k); implicit: the
+    fully implicit step).
     """
-    surface = gains.lam * error + error_rate - potential
+    if relative_degree == 1:
+        surface = error - potential / gains.lam
+    else:
+        surface = gains.lam * error + error_rate - potential
     if switching == "implicit":
         boundary_layer = implicit_layer(gains, control_period)
     if switching_value is None:
         switching_value = switching_function(surface, switching, boundary_layer)
     reaching = gains.reaching_rate * switching_value
+    if relative_degree == 1:
+        restoring = gains.lam * surface + reaching
+        if switching == "implicit":
+            restoring = restoring / (1 + gains.lam * control_period)
+        return surface, desired_accel - restoring
     return surface, -gains.lam * error_rate + desired_accel + potential_rate - reaching

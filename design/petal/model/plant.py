@@ -31,12 +31,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from .lagrangian import PARAMETER_NAMES, casadi_dynamics, casadi_point_acceleration
 from .robot import RobotParams
+from .unicycle import firmware_twist
+
+if TYPE_CHECKING:
+    from ..design.actuation import Actuation
+
+KINEMATIC_STATE = "unicycle"
+"""A velocity design's ideal plant state: x = [q (2n), θ (n)] (:func:`build_kinematic_plant`)."""
 
 
 def _parameters(p: RobotParams) -> list[float]:
@@ -60,10 +68,16 @@ class Plant:
     traction_entries: tuple[int, ...] = ()
     """A lifted plant's entries of its state holding each robot's traction scales (two)."""
 
+    rates: Any = None
+    """A kinematic plant's (:func:`build_kinematic_plant`) map (θ, U) -> (Ẋ, θ̇) (numpy, rows of
+    records): its state has no velocity, so its ``output`` gives Ẋ = θ̇ = 0 and a run's records
+    take them from the applied command. None for a plant with velocities in its state."""
+
     @property
     def core_states(self) -> int:
         """Size of the physical state x (without a lifted plant's constants)."""
-        return (6 if self.state == "six-state" else 5) * len(self.robots)
+        per_robot = {"six-state": 6, KINEMATIC_STATE: 3}.get(self.state, 5)
+        return per_robot * len(self.robots)
 
     @property
     def n_states(self) -> int:
@@ -90,6 +104,9 @@ class Plant:
         heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
         constants = np.asarray(self.constants, float)
+        if self.state == KINEMATIC_STATE:   # at rest by construction: the command moves it
+            q = positions - d[:, None] * heading
+            return np.concatenate([q.ravel(), headings])
         if self.state == "wheel-axis":
             q = positions - d[:, None] * heading
             return np.concatenate([q.ravel(), headings, speeds, turn_rates, constants])
@@ -120,9 +137,15 @@ def saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
 
 
 def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
-                torque_limits: Sequence[float | None] = ()) -> Plant:
+                torque_limits: Sequence[float | None] = (),
+                actuation: Actuation | None = None) -> Plant:
     """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``; with
-    ``torque_limits`` (one per robot, None for none) the wheel torques saturate."""
+    ``torque_limits`` (one per robot, None for none) the wheel torques saturate. A velocity
+    ``actuation`` (``robot.interface`` twist or wheel_speed) gives the kinematic plant of
+    :func:`build_kinematic_plant` instead (its wheel loop, if any, is the loop's:
+    :mod:`petal.simulation.wheel_loop`)."""
+    if actuation is not None and actuation.velocity:
+        return build_kinematic_plant(robots, actuation)
     x, U, outputs, xdot = _plant_expressions(robots, state, torque_limits)
     output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
@@ -177,3 +200,45 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
     else:
         raise ValueError(f"unknown state {state!r}")
     return x, U_in, outputs, ca.vertcat(*dx)
+
+
+def build_kinematic_plant(robots: Sequence[RobotParams], actuation: Actuation) -> Plant:
+    """The ideal plant of a velocity design (``robot.wheel_loop = "ideal"``): each robot a
+    unicycle that achieves the command at once, as its firmware applies it
+    (:func:`petal.model.unicycle.firmware_twist`: the limits clipped), integrated in its own
+    coordinates x = [q (2n), θ (n)], q the axle midpoint::
+
+        q̇_i = v_i [cθ_i, sθ_i],   θ̇_i = ω_i,   output p_i = q_i + d_i [cθ_i, sθ_i]
+
+    written apart from the controller's M(θ) (:mod:`petal.model.unicycle`), so that an error in
+    the controller's map shows up in verification. ``output`` gives Ẋ = θ̇ = 0 (no velocity in
+    the state); ``rates`` gives them from the applied command (ṗ = q̇ + d θ̇ [−sθ, cθ])."""
+    n = len(robots)
+    x, U = ca.SX.sym("x", 3 * n), ca.SX.sym("U", 2 * n)
+    q, theta = x[:2 * n], x[2 * n:]
+    X, dq, dtheta = [], [], []
+    for i, robot in enumerate(robots):
+        c, s = ca.cos(theta[i]), ca.sin(theta[i])
+        v, omega = firmware_twist(robot, actuation.limits(i), actuation.interface,
+                                  (U[2 * i], U[2 * i + 1]))
+        X += [q[2 * i] + robot.offset * c, q[2 * i + 1] + robot.offset * s]
+        dq += [v * c, v * s]
+        dtheta.append(omega)
+    zeros = ca.SX.zeros(2 * n), ca.SX.zeros(n)
+    output = ca.Function("plant_output", [x], [ca.vertcat(*X), zeros[0], theta, zeros[1]],
+                         ["x"], ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dq, *dtheta)], ["x", "U"], ["xdot"])
+
+    def rates(theta_rows: np.ndarray, U_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        th = np.asarray(theta_rows, float)
+        Xdot, omega = np.zeros((len(th), 2 * n)), np.zeros((len(th), n))
+        for i, robot in enumerate(robots):
+            v, w = firmware_twist(robot, actuation.limits(i), actuation.interface,
+                                  (U_rows[:, 2 * i], U_rows[:, 2 * i + 1]), "numpy")
+            c, s = np.cos(th[:, i]), np.sin(th[:, i])
+            Xdot[:, 2 * i] = v * c - robot.offset * w * s
+            Xdot[:, 2 * i + 1] = v * s + robot.offset * w * c
+            omega[:, i] = w
+        return Xdot, omega
+
+    return Plant(KINEMATIC_STATE, tuple(robots), output, rhs, rates=rates)

@@ -56,7 +56,9 @@ class CompiledDesign:
         ptr = ctypes.c_void_p
         self._control = getattr(self.lib, f"{self.prefix}_control")
         self._control.restype = ctypes.c_int
-        self._control.argtypes = [real, ptr, ptr, ptr, ptr, ptr]
+        self.velocity = self.design.actuation.velocity
+        self._control.argtypes = [real, ptr, ptr, ptr] if self.velocity else [real, ptr, ptr,
+                                                                                ptr, ptr, ptr]
         self._model = ctypes.c_void_p.in_dll(self.lib, f"{self.prefix}_host_model")
         self.model = ctypes.addressof(self._model)   # a const petal_model * of the runtime
         self.lib.petal_work_size.restype = ctypes.c_size_t
@@ -78,18 +80,33 @@ class CompiledDesign:
             raise ValueError(f"{what}: expected shape ({size},), got {a.shape}")
         return np.ascontiguousarray(a, dtype=self.dtype)
 
-    def control_raw(self, t, X, Xdot, theta, thetadot, U=None) -> tuple[int, np.ndarray]:
-        """(return code, U); U is left as given (zeros by default) unless the code is OK."""
+    def _inputs(self, inputs: tuple) -> list[np.ndarray]:
+        """The controller's array inputs checked: (X, Xdot, theta, thetadot) of a torque design,
+        (X, theta) of a velocity design (``robot.interface`` twist or wheel_speed)."""
         n = self.n
-        args = [self._arr(X, 2 * n, "X"), self._arr(Xdot, 2 * n, "Xdot"),
-                self._arr(theta, n, "theta"), self._arr(thetadot, n, "thetadot")]
+        names = ("X", "theta") if self.velocity else ("X", "Xdot", "theta", "thetadot")
+        if len(inputs) != len(names):
+            raise TypeError(f"{self.prefix}_control takes t, {', '.join(names)} "
+                            f"({len(inputs)} arrays given)")
+        return [self._arr(v, n if name.startswith("theta") else 2 * n, name)
+                for v, name in zip(inputs, names, strict=True)]
+
+    def control_raw(self, t, *inputs, U=None) -> tuple[int, np.ndarray]:
+        """(return code, U) of ``control(t, X, Xdot, theta, thetadot)`` (a velocity design:
+        ``control(t, X, theta)``); U is left as given (zeros by default) unless the code is
+        OK."""
+        n = self.n
+        if len(inputs) == (3 if self.velocity else 5) and U is None:   # U given positionally
+            *inputs, U = inputs
+        args = self._inputs(tuple(inputs))
         out = np.zeros(2 * n, self.dtype) if U is None else self._arr(U, 2 * n, "U").copy()
         rc = self._control(self._real(t), *(a.ctypes.data for a in args), out.ctypes.data)
         return rc, out
 
-    def control(self, t, X, Xdot, theta, thetadot) -> np.ndarray:
-        """U = controller(t, X, Xdot, theta, thetadot); ValueError on non-finite input."""
-        rc, U = self.control_raw(t, X, Xdot, theta, thetadot)
+    def control(self, t, *inputs) -> np.ndarray:
+        """U = controller(t, X, Xdot, theta, thetadot), or (t, X, theta) for a velocity design;
+        ValueError on non-finite input."""
+        rc, U = self.control_raw(t, *inputs)
         if rc != abi.OK:
             raise ValueError(f"{self.prefix}_control returned {rc} ({abi.describe(rc)})")
         return U
@@ -100,8 +117,9 @@ class CompiledDesign:
         (U untouched otherwise). No copy: the loop of a physics engine calls it every period."""
         n, size = self.n, np.dtype(self.dtype).itemsize
         at = y.ctypes.data
-        rc = self._control(self._real(t), at, at + 2 * n * size, at + 4 * n * size,
-                           at + 5 * n * size, U.ctypes.data)
+        parts = ((at, at + 4 * n * size) if self.velocity else
+                 (at, at + 2 * n * size, at + 4 * n * size, at + 5 * n * size))
+        rc = self._control(self._real(t), *parts, U.ctypes.data)
         return rc == abi.OK
 
     def safety_filter(self, X, Xdot, a_nom) -> tuple[np.ndarray, np.ndarray]:

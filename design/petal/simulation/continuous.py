@@ -18,11 +18,18 @@ import numpy as np
 from .._escape import one_line
 from ..design import Design
 from ..errors import DesignError
+from ..law.derive import loop_controller
 from ..limits import MAX_STEPS
 from ..model.plant import Plant
 from ..native.abi import OK
 from ..progress import Phase, Progress
-from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
+from .result import (
+    FIELDS,
+    SimulationResult,
+    first_bad_row,
+    sliding_surfaces,
+    with_command_rates,
+)
 from .rk4 import rk4_update
 
 if TYPE_CHECKING:
@@ -57,7 +64,7 @@ def run_continuous(design: Design, plant: Plant, x: np.ndarray, loop: Continuous
     started = time.perf_counter()
     if backend == "casadi":
         chunks, x = _run_casadi(design, plant, x, dt, n_steps, record_every, bar)
-        control = design.controller
+        control = loop_controller(design)
     elif backend == "c":
         from ..codegen.host import build
 
@@ -69,8 +76,10 @@ def run_continuous(design: Design, plant: Plant, x: np.ndarray, loop: Continuous
         if not sum(len(c["X"]) for c in chunks):   # its torque at the start is not finite
             chunks = [_refused_start(plant, start)]
 
-        def control(*inputs):   # the compiled law (a safety design's CasADi one is costly)
-            rc, U = lib.control_raw(*inputs)
+        def control(t, X, Xdot, theta, thetadot):   # the compiled law (a safety design's
+            # CasADi one is costly); a velocity design's reads positions and headings only
+            inputs = (X, theta) if design.actuation.velocity else (X, Xdot, theta, thetadot)
+            rc, U = lib.control_raw(t, *inputs)
             return U if rc == OK else np.full_like(U, np.nan)
     else:
         raise DesignError(f"backend: {one_line(repr(backend))} is not casadi or c")
@@ -98,6 +107,7 @@ def _result(design, plant, chunks, x, n_steps, loop, record_every, backend, robo
         fields_ = dict(zip(FIELDS, outs, strict=True))
         for key, last in {**fields_, "U": u_final}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
+    rec = with_command_rates(plant, rec)
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, spec.state, backend, robots, wall,
@@ -141,7 +151,7 @@ def step_count(t_final: float, dt: float) -> int:
 
 
 def _run_casadi(design, plant, x, dt, n_steps, record_every, bar):
-    step = rk4_step(design.controller, plant, dt)
+    step = rk4_step(loop_controller(design), plant, dt)
     chunk_fns: dict[int, ca.Function] = {}
     chunks, k = [], 0
     names = ("X", "Xdot", "theta", "thetadot", "U")

@@ -49,7 +49,7 @@ def start_states(design: Design, count: int) -> tuple[list[int], list[InitialSta
 def initial_state(design: Design) -> np.ndarray:
     """The plant state x(0) of the design's ``[simulation.initial]`` (or :func:`default_initial`)
     in the layout of ``simulation.state``."""
-    plant = build_plant(design.robots, design.simulation.state)
+    plant = build_plant(design.robots, design.simulation.state, actuation=design.actuation)
     init = design.simulation.initial or default_initial(design)
     return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
                                           init.turn_rates), float).ravel()

@@ -258,7 +258,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     record_every = spec.record_every if record_every is None else record_every
     initial = initial or spec.initial or default_initial(design)
     robots = tuple(plant_robots or design.robots)
-    plant = build_plant(robots, spec.state, design.torque_limits)
+    plant = build_plant(robots, spec.state, design.torque_limits, design.actuation)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
     n_steps = step_count(t_final, dt)

@@ -20,6 +20,15 @@ DIVERGENCE_LIMIT = 1e6   # m, m/s, rad, rad/s: a recorded state beyond this has 
 FIELDS = ("X", "Xdot", "theta", "thetadot")
 
 
+def with_command_rates(plant, rec: dict) -> dict:
+    """``rec`` with Ẋ and θ̇ taken from the applied command where the plant is kinematic (its
+    state has no velocity: :attr:`petal.model.plant.Plant.rates`), as it is otherwise."""
+    if plant.rates is None:
+        return rec
+    Xdot, thetadot = plant.rates(rec["theta"], rec["U"])
+    return {**rec, "Xdot": Xdot, "thetadot": thetadot}
+
+
 @dataclass(eq=False)
 class SimulationResult:
     """A recorded closed-loop run. Arrays have time along axis 0.

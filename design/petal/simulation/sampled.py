@@ -27,6 +27,7 @@ import numpy as np
 from ..codegen.host import build
 from ..design import Design, SensingSpec, period_steps
 from ..errors import DesignError
+from ..law.derive import loop_controller
 from ..model.plant import Plant, build_plant
 from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
@@ -108,7 +109,7 @@ class _Chunks:
 
 def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
     sensing = design.simulation.sensing
-    period = period_function(design.controller, plant, dt, m, sensing, noise is not None)
+    period = period_function(loop_controller(design), plant, dt, m, sensing, noise is not None)
     ny = 6 * design.n_robots
     zeros = np.zeros((periods.n_periods, ny)) if noise is None else noise
     y0 = np.array(measurement(plant, sensing, noise is not None)(x, zeros[0])).ravel()
@@ -154,7 +155,7 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
     design, no noise): the reference of the firmware's closed-loop check."""
     spec = design.simulation
     m = period_steps(spec.control_period, spec.dt)
-    plant = build_plant(design.robots, spec.state, design.torque_limits)
+    plant = build_plant(design.robots, spec.state, design.torque_limits, design.actuation)
     _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
                      _Chunks(m, n_periods, m), None, Progress(1.0, "", False))
     return x
@@ -183,18 +184,19 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
     final = [np.array(v).ravel() for v in plant.output(x)]
     return sampled_result(design, rec, np.concatenate(samples), final, x, loop=loop,
                           n_periods=n_periods, record_every=record_every,
-                          state=design.simulation.state, backend=backend, robots=robots,
-                          wall=wall)
+                          state=plant.state, backend=backend, robots=robots,
+                          wall=wall, rates=plant.rates)
 
 
 def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
                    loop: Sampled, n_periods: int, record_every: int, state: str,
-                   backend: str, robots: tuple, wall: float) -> SimulationResult:
+                   backend: str, robots: tuple, wall: float, rates=None) -> SimulationResult:
     """The :class:`SimulationResult` of a sampled loop's records ``rec`` (the true outputs at
     every ``record_every``-th step start, the held U) and torques ``U_samples`` (one row per
     period): cut where it diverged, else closed by the final sample (the outputs ``final`` at
     n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state;
-    ``loop`` the sampled loop that made them."""
+    ``loop`` the sampled loop that made them; ``rates`` a kinematic plant's
+    (:attr:`petal.model.plant.Plant.rates`: Ẋ and θ̇ of the records from the held command)."""
     dt, m = loop.dt, loop.steps
     times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
     t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
@@ -208,6 +210,8 @@ def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list
         for key, last in {**dict(zip(FIELDS, final, strict=True)), "U": U_samples[-1]}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
         times = np.concatenate([times, [n_periods * m * dt]])
+    if rates is not None:
+        rec["Xdot"], rec["thetadot"] = rates(rec["theta"], rec["U"])
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])
     return SimulationResult(design, times, rec["X"], rec["Xdot"], rec["theta"], rec["thetadot"],
                             rec["U"], e, edot, s, x, dt, state, backend, robots, wall,
