@@ -71,7 +71,8 @@ class RobotParams:
                 raise DesignError(f"{who}: {key} must be > 0, got {getattr(self, key)}")
         if self.offset == 0:
             raise DesignError(f"{who}: offset d must be non-zero (B(θ) is singular at d = 0: "
-                              "det B = −2 d R / (m J r²); so is the velocity interfaces' M(θ), det M = d)")
+                              "det B = −2 d R / (m J r²); so is the velocity interfaces' "
+                              "M(θ), det M = d)")
         if self.J <= 0:
             raise DesignError(f"{who}: J = I − m d² = {self.J:.6g} must be > 0 "
                               f"(inertia {self.inertia}, mass {self.mass}, offset {self.offset})")
