@@ -81,7 +81,8 @@ def numpy_law(design, t, X, theta):
                              (abs(w), design.actuation.limits(i)[1]),
                              (max(abs(wr), abs(wl)), design.actuation.limits(i)[2])):
             if limit is not None:
-                alpha = min(alpha, limit * (1 - LIMIT_MARGIN) / max(value, limit * (1 - LIMIT_MARGIN)))
+                reduced = limit * (1 - LIMIT_MARGIN)
+                alpha = min(alpha, reduced / max(value, reduced))
         alphas.append(alpha)
         out[i] = (v, w) if design.actuation.interface == "twist" else (wr, wl)
     alphas = np.array(alphas)
