@@ -19,17 +19,19 @@ import casadi as ca
 from ..model import unicycle as uc
 
 
-def velocity_commands(design, theta: ca.SX, G: ca.SX) -> ca.SX:
-    """The 2n commands of the module doc for the levels' rates ``G`` (2n, Z order)."""
+def velocity_commands(design, theta: ca.SX, G: ca.SX, limits: bool = True) -> ca.SX:
+    """The 2n commands of the module doc for the levels' rates ``G`` (2n, Z order);
+    ``limits=False`` leaves the scaling out (a level's share of the command)."""
     n = design.n_robots
     act = design.actuation
+    limited = act.limited and limits
     rates = design.cbt.inverse([G[2 * i:2 * i + 2] for i in range(n)])
     twists, factors = [], []
     for i, robot in enumerate(design.robots):
         v, omega = uc.twist_of_point_velocity(robot.offset, theta[i], (rates[i][0], rates[i][1]))
         twists.append((v, omega))
         factors.append(uc.command_factor(robot, act.limits(i), v, omega))
-    if act.limit_scaling == "team" and act.limited:
+    if act.limit_scaling == "team" and limited:
         team = factors[0]
         for f in factors[1:]:
             team = ca.fmin(team, f)
@@ -38,5 +40,5 @@ def velocity_commands(design, theta: ca.SX, G: ca.SX) -> ca.SX:
     for robot, (v, omega), alpha in zip(design.robots, twists, factors, strict=True):
         pair = ((v, omega) if act.interface == "twist"
                 else uc.wheel_speeds(robot.axle, robot.wheel_radius, v, omega))
-        out += [alpha * pair[0], alpha * pair[1]] if act.limited else list(pair)
+        out += [alpha * pair[0], alpha * pair[1]] if limited else list(pair)
     return ca.vertcat(*out)

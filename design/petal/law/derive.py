@@ -296,7 +296,8 @@ def level_torques_function(design: Design) -> ca.Function:
     out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
     sum, so a robot spun fast shows its centripetal torque under drift, not under the level
     whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
-    and the measuring probe split the torques by it."""
+    and the measuring probe split the torques by it. A velocity design's are each level's
+    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0."""
     n = design.n_robots
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
@@ -305,6 +306,10 @@ def level_torques_function(design: Design) -> ca.Function:
     laws = design.symbolic.virtual_input(*inputs) + drift
 
     def wheel_torques(blocks: list) -> ca.SX:
+        if design.actuation.velocity:
+            from .commands import velocity_commands
+
+            return velocity_commands(design, theta, ca.vertcat(*blocks), limits=False)
         acc = design.cbt.inverse(blocks)
         return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), acc[i])
                             for i, p in enumerate(design.robots)])

@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     from ..design.actuation import Actuation
 
 KINEMATIC_STATE = "unicycle"
-"""A velocity design's ideal plant state: x = [q (2n), θ (n)] (:func:`build_kinematic_plant`)."""
+"""A velocity design's ideal plant state: x = [p (2n), θ (n)] (:func:`build_kinematic_plant`)."""
 
 
 def _parameters(p: RobotParams) -> list[float]:
@@ -104,9 +104,8 @@ class Plant:
         heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
         constants = np.asarray(self.constants, float)
-        if self.state == KINEMATIC_STATE:   # at rest by construction: the command moves it
-            q = positions - d[:, None] * heading
-            return np.concatenate([q.ravel(), headings])
+        if self.state == KINEMATIC_STATE:   # no velocity in it: the command moves it
+            return np.concatenate([np.asarray(positions, float).ravel(), headings])
         if self.state == "wheel-axis":
             q = positions - d[:, None] * heading
             return np.concatenate([q.ravel(), headings, speeds, turn_rates, constants])
@@ -205,29 +204,32 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
 def build_kinematic_plant(robots: Sequence[RobotParams], actuation: Actuation) -> Plant:
     """The ideal plant of a velocity design (``robot.wheel_loop = "ideal"``): each robot a
     unicycle that achieves the command at once, as its firmware applies it
-    (:func:`petal.model.unicycle.firmware_twist`: the limits clipped), integrated in its own
-    coordinates x = [q (2n), θ (n)], q the axle midpoint::
+    (:func:`petal.model.unicycle.firmware_twist`: the limits clipped). The axle midpoint q
+    moves as q̇ = v e_θ, θ̇ = ω (e_θ = [cθ, sθ], n_θ = [−sθ, cθ]); the state is the controlled
+    point p = q + d e_θ and θ, x = [p (2n), θ (n)], which moves as the derivative of that sum::
 
-        q̇_i = v_i [cθ_i, sθ_i],   θ̇_i = ω_i,   output p_i = q_i + d_i [cθ_i, sθ_i]
+        ṗ_i = v_i e_θ + d_i ω_i n_θ,   θ̇_i = ω_i
 
-    written apart from the controller's M(θ) (:mod:`petal.model.unicycle`), so that an error in
-    the controller's map shows up in verification. ``output`` gives Ẋ = θ̇ = 0 (no velocity in
-    the state); ``rates`` gives them from the applied command (ṗ = q̇ + d θ̇ [−sθ, cθ])."""
+    written from the robot's side, apart from the controller's inverse map M(θ)⁻¹
+    (:mod:`petal.model.unicycle`), so that an error in the controller's map shows up in
+    verification. p, not q, is integrated because Z = Φ_M X is then linear in the state: RK4
+    advances each s_k as it advances ṡ_k, and a chattering fast level leaks no integration
+    error into the slow ones (integrating q measured 3.5 dt on a continuous sign design's
+    reaching time, as the torque plant's ``wheel-axis`` state does). ``output`` gives
+    Ẋ = θ̇ = 0 (no velocity in the state); ``rates`` gives them from the applied command."""
     n = len(robots)
     x, U = ca.SX.sym("x", 3 * n), ca.SX.sym("U", 2 * n)
-    q, theta = x[:2 * n], x[2 * n:]
-    X, dq, dtheta = [], [], []
+    theta = x[2 * n:]
+    dp, dtheta = [], []
     for i, robot in enumerate(robots):
-        c, s = ca.cos(theta[i]), ca.sin(theta[i])
         v, omega = firmware_twist(robot, actuation.limits(i), actuation.interface,
                                   (U[2 * i], U[2 * i + 1]))
-        X += [q[2 * i] + robot.offset * c, q[2 * i + 1] + robot.offset * s]
-        dq += [v * c, v * s]
+        dp += list(_point_rate(robot.offset, theta[i], v, omega, ca))
         dtheta.append(omega)
     zeros = ca.SX.zeros(2 * n), ca.SX.zeros(n)
-    output = ca.Function("plant_output", [x], [ca.vertcat(*X), zeros[0], theta, zeros[1]],
+    output = ca.Function("plant_output", [x], [x[:2 * n], zeros[0], theta, zeros[1]],
                          ["x"], ["X", "Xdot", "theta", "thetadot"])
-    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dq, *dtheta)], ["x", "U"], ["xdot"])
+    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dp, *dtheta)], ["x", "U"], ["xdot"])
 
     def rates(theta_rows: np.ndarray, U_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         th = np.asarray(theta_rows, float)
@@ -235,10 +237,14 @@ def build_kinematic_plant(robots: Sequence[RobotParams], actuation: Actuation) -
         for i, robot in enumerate(robots):
             v, w = firmware_twist(robot, actuation.limits(i), actuation.interface,
                                   (U_rows[:, 2 * i], U_rows[:, 2 * i + 1]), "numpy")
-            c, s = np.cos(th[:, i]), np.sin(th[:, i])
-            Xdot[:, 2 * i] = v * c - robot.offset * w * s
-            Xdot[:, 2 * i + 1] = v * s + robot.offset * w * c
+            Xdot[:, 2 * i], Xdot[:, 2 * i + 1] = _point_rate(robot.offset, th[:, i], v, w, np)
             omega[:, i] = w
         return Xdot, omega
 
     return Plant(KINEMATIC_STATE, tuple(robots), output, rhs, rates=rates)
+
+
+def _point_rate(offset: float, theta, v, omega, m) -> tuple:
+    """ṗ = q̇ + d θ̇ n_θ = v e_θ + d ω n_θ of the unicycle (CasADi or numpy ``m``)."""
+    c, s = m.cos(theta), m.sin(theta)
+    return v * c - offset * omega * s, v * s + offset * omega * c

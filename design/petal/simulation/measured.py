@@ -48,10 +48,11 @@ from .result import DIVERGENCE_LIMIT
 
 def supported(design: Design) -> bool:
     """Whether a run of ``design`` can be measured here: continuous evaluation, no safety
-    filter (its barrier and deadlock figures need the whole run; such runs use verify), and
-    Petal's own plant (``verify.plant = "mujoco"`` runs on the engine, :mod:`petal.engine`)."""
+    filter (its barrier and deadlock figures need the whole run; such runs use verify), a
+    torque design (the measuring loop's probe splits torques), and Petal's own plant
+    (``verify.plant = "mujoco"`` runs on the engine, :mod:`petal.engine`)."""
     return (control_loop(design).measurable and not design.safety.active
-            and design.verify.plant == "lagrangian")
+            and design.verify.plant == "lagrangian" and not design.actuation.velocity)
 
 
 @dataclass(eq=False)

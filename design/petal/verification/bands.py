@@ -85,9 +85,22 @@ def switching_values(design: Design, s: np.ndarray,
 
 
 def _period_drift(run, gains: LevelGains, s: np.ndarray):
-    """The run's loop's (t_j+1, |D_j|) per period and component (None when continuous)."""
-    return run.loop.period_drifts(run, gains.reaching_rate, s,
-                                  lambda s_j, layer: switching_values(run.design, s_j, layer))
+    """The run's loop's (t_j+1, |D_j|) per period and component (None when continuous). A
+    velocity design's map is s_{j+1} = s_j − T(λ s_j + K σ_j) (implicit: divided by 1 + λT),
+    so its D_j takes λ s_j/K + σ_j (over 1 + λT) for σ_j: what is left is the held twist's
+    arc (the point's velocity turns with θ within a period) and the stale Ż_d."""
+    design = run.design
+
+    def reaching_term(s_j, layer):
+        sigma = switching_values(design, s_j, layer)
+        if not design.actuation.velocity:
+            return sigma
+        term = gains.lam * s_j / gains.reaching_rate + sigma
+        if design.gains.switching == "implicit":
+            term = term / (1 + gains.lam * run.loop.period)
+        return term
+
+    return run.loop.period_drifts(run, gains.reaching_rate, s, reaching_term)
 
 
 def cumulative_drift(run, gains: LevelGains, s: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -127,7 +140,10 @@ def torque_figures(run, levels) -> dict:
     steps = np.abs(np.diff(applied, axis=0))
     after_steps = steps[after[1:]] if len(steps) else steps
     chatter = float(after_steps.max()) if after_steps.size else 0.0
-    saturated = np.any(np.abs(commanded) > np.abs(applied), axis=1)
+    if run.design.actuation.velocity:   # the controller scales onto its limits itself
+        saturated = at_velocity_limit(run.design, commanded)
+    else:
+        saturated = np.any(np.abs(commanded) > np.abs(applied), axis=1)
     return {"torque_chatter": chatter,
             "saturated_fraction": float(saturated.mean()) if saturated.size else 0.0,
             "saturated_fraction_after_reaching": float(saturated[after].mean())
@@ -167,3 +183,26 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
             t, s_max, None if lv.reaching_time is None else sliding, step)
         scale = gains[lv.name].lam * z_max + zdot_max
         lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)
+
+
+def at_velocity_limit(design: Design, U: np.ndarray) -> np.ndarray:
+    """Per control sample (rows of ``U``), whether some robot's command is at one of its
+    velocity limits: the controller scaled it onto (1 − LIMIT_MARGIN)·limit
+    (:func:`petal.model.unicycle.limit_factor`), or it is beyond (a plant clips it)."""
+    from ..model.unicycle import LIMIT_MARGIN, twist_of_wheels, wheel_speeds
+
+    act, U = design.actuation, np.atleast_2d(U)
+    hit = np.zeros(len(U), bool)
+    edge = (1 - LIMIT_MARGIN) * (1 - 1e-9)
+    for i, robot in enumerate(design.robots):
+        a, b = U[:, 2 * i], U[:, 2 * i + 1]
+        if act.interface == "twist":
+            v, w = a, b
+            wheels = np.maximum(*map(np.abs, wheel_speeds(robot.axle, robot.wheel_radius, a, b)))
+        else:
+            v, w = twist_of_wheels(robot.axle, robot.wheel_radius, a, b)
+            wheels = np.maximum(np.abs(a), np.abs(b))
+        for value, limit in zip((np.abs(v), np.abs(w), wheels), act.limits(i), strict=True):
+            if limit is not None:
+                hit |= value >= edge * limit
+    return hit

@@ -23,7 +23,7 @@ from ..design import LevelGains
 from ..simulation.result import SimulationResult
 from .bands import annotate_levels, cumulative_drift, drift_allowance
 from .metrics import decay_rate, level_torques, stays_below
-from .reaching import ReachingLaw, law_kind
+from .reaching import ReachingLaw, level_law
 from .renderers import fig
 from .report import Check, LevelReport
 
@@ -51,8 +51,9 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         rate_max = float(np.abs(data["Fpot_dot"]).max()) if "Fpot_dot" in data else None
         robust = (d.potential is not None and d.potential.mode == "robust"
                   and lv.name in d.potential.levels)
-        K_eff = K - rate_max if robust else K
-        law = ReachingLaw(law_kind(d.gains.switching), K_eff, d.gains.boundary_layer, band)
+        # a velocity design's surface feels dF_pot/dt divided by λ (s = e − F_pot/λ)
+        K_eff = (K - rate_max / (g.lam if d.actuation.velocity else 1.0)) if robust else K
+        law = level_law(d, g, K_eff, band, run.loop.period)
         closed = law.closed_form(float(abs_s[0].max()))
         bound = law.bound(float(np.linalg.norm(s[0])))
         # componentwise: each component's own reaching vs its own closed form
@@ -64,7 +65,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             errs = np.array([abs(p - law.entry_time(float(abs_s[0, i])))
                              for i, p in enumerate(per)])
             comp_err = float(errs.max()) / dt
-            allow = drift_allowance(run, g, s, per)   # the held torque's (sampled loops)
+            allow = drift_allowance(run, g, s, per)   # the held command's (sampled loops)
             if allow is not None:   # the sampled-data closed form (petal.verification.bands)
                 drift_periods = float(allow.max()) / dt
                 excess = float((errs - allow).max()) / dt

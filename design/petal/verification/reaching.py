@@ -14,6 +14,19 @@ For |s_i(0)| = x > b:
 * ``tanh`` (tanh(s/φ)): ṡ = −K tanh(s/φ) integrates exactly to
   sinh(|s(t)|/φ) = sinh(x/φ) e^(−K t/φ), so t_i = (φ/K) ln(sinh(x/φ)/sinh(b/φ)).
 
+A velocity-commanded design's level (relative degree one, docs/concepts.md) obeys
+ṡ = −λ s − K sw(s) instead (``lam`` > 0), for |s_i(0)| = x > b:
+
+* ``sign``: |s(t)| = (x + K/λ) e^(−λt) − K/λ: t_i = ln((λx + K)/(λb + K))/λ, the crossing
+  ln(1 + λx/K)/λ reported as the closed form;
+* ``sat``: the same down to φ, then ṡ = −(λ + K/φ) s: t_i = ln((λx + K)/(λφ + K))/λ +
+  ln(min(x, φ)/b)/(λ + K/φ);
+* ``tanh``: the quadrature t_i = ∫_b^x ds/(λ s + K tanh(s/φ));
+* sampled at T (``period`` > 0), every law including ``implicit``: the law's own map over one
+  period, s_{j+1} = s_j − T(λ s_j + K sw(s_j)) (held command), or for the implicit law
+  s_{j+1} = s_j − T(λ s_j + K proj(s_j/(K T)))/(1 + λT) (|s_{j+1}| = (|s_j| − K T)/(1 + λT)
+  outside the layer K T, then 0), iterated, with s linear within a period.
+
 Bounds in the form of the Lyapunov bound T* = ‖s(0)‖₂/K of sgn (docs/concepts.md), valid for every
 component since x ≤ ‖s(0)‖₂: sat adds the layer time (φ/K) ln(φ/b)⁺; tanh adds (φ/K) ln(φ/(2b))
 (from sinh y ≤ e^y/2 and sinh y ≥ y). The comparison envelope (√V(0) − K' t/√2)² of
@@ -27,6 +40,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import quad
 
 LAWS = ("sign", "sat", "tanh")
 
@@ -45,12 +59,16 @@ def _log_sinh(y: float) -> float:
 
 @dataclass(frozen=True)
 class ReachingLaw:
-    """ṡ = −K sw(s) of one level: ``kind`` in :data:`LAWS`, rate K, layer φ, band b."""
+    """ṡ = −K sw(s) of one level: ``kind`` in :data:`LAWS`, rate K, layer φ, band b; with
+    ``lam`` = λ > 0 the relative-degree-one ṡ = −λ s − K sw(s) of a velocity design, sampled
+    at ``period`` T when T > 0 (``kind`` may then be ``implicit``, layer K T)."""
 
     kind: str
     rate: float
     layer: float
     band: float
+    lam: float = 0.0
+    period: float = 0.0
 
     @property
     def boundary_layer(self) -> bool:
@@ -63,6 +81,8 @@ class ReachingLaw:
             return 0.0
         if K <= 0:
             return math.inf
+        if self.lam > 0:
+            return self._first_order_entry(x)
         if self.kind == "sign":
             return (x - b) / K
         if self.kind == "sat":
@@ -71,19 +91,64 @@ class ReachingLaw:
                     + (phi / K * math.log(inside / b) if inside > b else 0.0))
         return phi / K * (_log_sinh(x / phi) - _log_sinh(b / phi))
 
+    def _first_order_entry(self, x: float) -> float:
+        """Band entry of ṡ = −λ s − K sw(s) (module docstring), continuous or sampled."""
+        K, lam, phi, b, T = self.rate, self.lam, self.layer, self.band, self.period
+        if T > 0:
+            return self._sampled_entry(x)
+        if self.kind == "sign":
+            return math.log((lam * x + K) / (lam * b + K)) / lam
+        if self.kind == "sat":
+            edge = max(phi, b)
+            outside = math.log((lam * x + K) / (lam * edge + K)) / lam if x > edge else 0.0
+            inside = min(x, phi)
+            return outside + (math.log(inside / b) / (lam + K / phi) if inside > b else 0.0)
+        return quad(lambda v: 1.0 / (lam * v + K * math.tanh(v / phi)), b, x, limit=200)[0]
+
+    def _sampled_entry(self, x: float, max_periods: int = 10_000_000) -> float:
+        """The law's map over periods T from |s| = x until |s| ≤ b, s linear within a period;
+        far from the layer the map's geometric form jumps ahead (|s_j| + K/λ shrinks by the
+        same factor each period while sw(s) = ±1)."""
+        K, lam, phi, b, T = self.rate, self.lam, self.layer, self.band, self.period
+        implicit = self.kind == "implicit"
+        ratio = 1 / (1 + lam * T) if implicit else 1 - lam * T
+        offset = K / lam
+        edge = max(phi, b) if self.kind in ("sat", "implicit") else b
+        t, s = 0.0, x
+        if s > edge and 0 < ratio < 1 and self.kind != "tanh":   # whole periods, sw = ±1
+            periods = max(0, math.floor(math.log((edge + offset) / (s + offset))
+                                        / math.log(ratio)) - 1)
+            s = (s + offset) * ratio ** periods - offset
+            t = periods * T
+        for _ in range(max_periods):
+            if s <= b:
+                return t
+            if implicit:
+                nxt = (s - K * T * min(s / (K * T), 1.0)) / (1 + lam * T)
+            else:
+                sw = {"sign": 1.0, "sat": min(s / phi, 1.0), "tanh": math.tanh(s / phi)}[
+                    self.kind]
+                nxt = s - T * (lam * s + K * sw)
+            if abs(nxt) <= b:
+                return t + T * (s - b) / (s - nxt)
+            s, t = abs(nxt), t + T
+        return math.inf
+
     def closed_form(self, x: float) -> float:
         """The reported closed form for the largest |s_i(0)| = x: the crossing x/K for sgn,
         the band entry for the boundary-layer laws (they approach 0 only asymptotically)."""
         if self.rate <= 0:
             return math.inf
-        return x / self.rate if self.kind == "sign" else self.entry_time(x)
+        if self.lam > 0 and self.kind == "sign" and self.period == 0:
+            return math.log1p(self.lam * x / self.rate) / self.lam
+        return x / self.rate if self.kind == "sign" and self.lam == 0 else self.entry_time(x)
 
     def bound(self, norm: float) -> float:
         """T* for ‖s(0)‖₂ = ``norm`` (module docstring)."""
         K, phi, b = self.rate, self.layer, self.band
         if K <= 0:
             return math.inf
-        extra = {"sign": 0.0, "sat": max(math.log(phi / b), 0.0) * phi / K,
+        extra = {"sign": 0.0, "implicit": 0.0, "sat": max(math.log(phi / b), 0.0) * phi / K,
                  "tanh": math.log(phi / (2 * b)) * phi / K}[self.kind]
         return max(norm / K + extra, 0.0)
 
@@ -102,6 +167,25 @@ class ReachingLaw:
 
     def describe(self) -> str:
         """The closed form compared with, for a check's detail."""
+        if self.lam > 0:
+            how = (f"the law's map at T = {self.period:g} s" if self.period > 0 else
+                   {"sign": "ln((λ|s_i(0)| + K)/(λ band + K))/λ",
+                    "sat": "ln((λ|s_i(0)| + K)/(λφ + K))/λ + ln(min(|s_i(0)|, φ)/band)/(λ + K/φ)",
+                    "tanh": "∫ ds/(λs + K tanh(s/φ)) from band to |s_i(0)|"}[self.kind])
+            return f"{self.kind} of ṡ = −λs − K sw(s): {how}"
         return {"sign": "ε|s_i(0)|/δ",
                 "sat": "sat: (|s_i(0)| − φ)⁺/K + (φ/K) ln(min(|s_i(0)|, φ)/band)",
                 "tanh": "tanh: (φ/K) ln(sinh(|s_i(0)|/φ)/sinh(band/φ))"}[self.kind]
+
+
+def level_law(design, gains, rate: float, band: float, period: float) -> ReachingLaw:
+    """The :class:`ReachingLaw` of one level of ``design`` at reaching rate ``rate`` (K, or
+    the robust mode's effective rate) with ``band``: a velocity design's is of relative degree
+    one (λ = ``gains.lam``, its sampled map at ``period`` T when T > 0; the implicit layer is
+    K T), a torque design's ṡ = −K sw(s)."""
+    switching, layer = design.gains.switching, design.gains.boundary_layer
+    if not design.actuation.velocity:
+        return ReachingLaw(law_kind(switching), rate, layer, band)
+    if switching == "implicit":
+        layer = gains.reaching_rate * period
+    return ReachingLaw(switching, rate, layer, band, lam=gains.lam, period=period)

@@ -39,7 +39,7 @@ import numpy as np
 from ..law.barrier import SafetySpec, pair_barrier
 from ..law.filtered_law import barrier_spec_of
 from ..simulation.result import SimulationResult
-from .reaching import ReachingLaw, law_kind
+from .reaching import level_law
 from .report import Check, LevelReport
 
 MAX_EVALUATIONS = 4000   # filter replays per run (uniform stride over the records)
@@ -203,33 +203,55 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     return figures, checks
 
 
+def limit_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
+                       slack_dt: float, dt: float) -> list[Check]:
+    """:func:`treat_level_checks` for a velocity design's limits: where the controller scaled
+    a command onto a robot's limit (:func:`petal.verification.bands.at_velocity_limit`) before
+    a level reached, the nominal law did not act, so its closed-form checks become
+    informational and ``re-reaching-<level>`` from the last limited sample takes their place."""
+    from .bands import at_velocity_limit
+
+    t_s, U = run.control_samples()
+    hit = np.nonzero(at_velocity_limit(run.design, U))[0]
+    if not hit.size:
+        return []
+    step = float(t_s[1] - t_s[0]) if len(t_s) > 1 else dt
+    release = float(t_s[min(hit[-1] + 1, len(t_s) - 1)])
+    figures = {"release_time": release, "active_intervals": [(float(t_s[hit[0]]), release)],
+               "evaluation_spacing": step}
+    return treat_level_checks(checks, levels, run, figures, slack_dt, dt,
+                              "the velocity limits scaled the command", "the last limited "
+                              "command")
+
+
 def treat_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
-                       figures: dict, slack_dt: float, dt: float) -> list[Check]:
+                       figures: dict, slack_dt: float, dt: float,
+                       cause: str = "the safety filter modified the control",
+                       release: str = "the filter's last release") -> list[Check]:
     """Mark the closed-form reaching, bound, envelope and order checks informational for the
-    levels whose reaching the filter interrupted, and return the ``re-reaching-<level>``
-    checks that replace them (module docstring)."""
-    release = figures["release_time"]
-    if release is None:
+    levels whose reaching the filter (or ``cause``) interrupted, and return the
+    ``re-reaching-<level>`` checks that replace them (module docstring)."""
+    released = figures["release_time"]
+    if released is None:
         return []
     first = figures["active_intervals"][0][0]
-    k = min(int(np.searchsorted(run.t, release)), len(run.t) - 1)
+    k = min(int(np.searchsorted(run.t, released)), len(run.t) - 1)
     touched, added = [], []
     for lv in levels:
         if lv.reaching_time is not None and lv.reaching_time <= first:
             continue
         touched.append(lv.name)
         s_release = float(np.linalg.norm(run.level(lv.name)["s"][k]))
-        law = ReachingLaw(law_kind(run.design.gains.switching),
-                          lv.reaching_rate_effective or lv.reaching_rate,
-                          run.design.gains.boundary_layer, lv.reaching_band)
+        law = level_law(run.design, lv, lv.reaching_rate_effective or lv.reaching_rate,
+                        lv.reaching_band, run.loop.period)
         bound = (float(run.t[k]) + law.bound(s_release) + slack_dt * dt
                  + figures["evaluation_spacing"])   # activity is seen at that resolution
         added.append(Check(f"re-reaching-{lv.name}", lv.reaching_time is not None
                            and lv.reaching_time <= bound, lv.reaching_time, bound,
-                           f"in the band after the filter's last release t_r = "
+                           f"in the band after {release} t_r = "
                            f"{run.t[k]:.4g} s by t_r + T*(‖s(t_r)‖₂) (‖s(t_r)‖₂ = "
                            f"{s_release:.3g} m/s)"))
-    note = " (informational: the safety filter modified the control before reaching)"
+    note = f" (informational: {cause} before reaching)"
     for c in checks:
         if any(c.name == p + name for p in DEFERRED for name in touched) or (
                 c.name == "reaching-order" and touched):

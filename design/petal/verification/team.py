@@ -43,10 +43,13 @@ def deployment_checks(run: SimulationResult, torque: dict) -> list[Check]:
                     f"the run diverged at t = {run.diverged_at:.4g} s ({where}) and ended there"
                     if run.diverged_at is not None else f"the state stayed bounded ({where})",
                     direction="never")]
-    if run.torque_limits:
+    velocity = run.design.actuation.velocity
+    if (run.torque_limits and not velocity) or run.design.actuation.limited:
+        what = ("a robot's command at a velocity limit (scaled by the controller)" if velocity
+                else "a wheel at ±max_torque")
         frac = torque["saturated_fraction_after_reaching"]
         checks.append(Check("saturation", frac == 0.0, frac, 0.0,
-                            f"fraction of control samples with a wheel at ±max_torque "
+                            f"fraction of control samples with {what} "
                             f"{torque['window']} ({torque['saturated_samples_after_reaching']} "
                             "samples): the sliding mode no longer holds there"))
     return checks
@@ -66,13 +69,17 @@ def limit_checks(design: Design, peak: float, drift: float, state: str) -> list[
 def sampled_summary(run: SimulationResult, levels: list[LevelReport], torque: dict) -> list[str]:
     """The summary lines of the deployed loop: bands against predictions, chatter, limits."""
     head = run.loop.describe(run.design.gains.switching)
+    word, unit = {"twist": ("command", "(m/s, rad/s)"), "wheel_speed": ("command", "rad/s")}.get(
+        run.design.actuation.interface, ("torque", "N m"))
+    band_unit = "m" if run.design.actuation.velocity else "m/s"
     lines = [head + ": quasi-sliding band " + ", ".join(
-        f"{lv.name} {lv.quasi_sliding_band:.3g} m/s (predicted {lv.predicted_band:.3g})"
-        for lv in levels) + f"; torque chatter {torque['torque_chatter']:.3g} N m "
-        f"{torque['window']}; peak torque {torque['peak_torque']:.4g} N m applied, "
+        f"{lv.name} {lv.quasi_sliding_band:.3g} {band_unit} (predicted {lv.predicted_band:.3g})"
+        for lv in levels) + f"; {word} chatter {torque['torque_chatter']:.3g} {unit} "
+        f"{torque['window']}; peak {word} {torque['peak_torque']:.4g} {unit} applied, "
         f"{torque['peak_commanded_torque']:.4g} commanded."]
-    if run.torque_limits:
-        lines.append(f"Torque limits: {100 * torque['saturated_fraction']:.3g} % of the control "
+    if run.torque_limits or run.design.actuation.limited:
+        kind = "Velocity" if run.design.actuation.velocity else "Torque"
+        lines.append(f"{kind} limits: {100 * torque['saturated_fraction']:.3g} % of the control "
                      f"samples saturated ({100 * torque['saturated_fraction_after_reaching']:.3g}"
                      f" % {torque['window']}).")
     if run.diverged_at is not None:

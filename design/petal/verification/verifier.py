@@ -42,7 +42,7 @@ from .facts import MeasuredFacts, RecordedFacts, RunFacts
 from .levels import level_checks, level_summary, reaching_order_check, settled_checks
 from .potential_checks import potential_figures
 from .report import Check, Report, narrow, require_listed
-from .safety_checks import safety_verification, treat_level_checks
+from .safety_checks import limit_level_checks, safety_verification, treat_level_checks
 from .separation import (
     eigen_figures_at,
     eigen_note,
@@ -124,7 +124,7 @@ def _with_verdicts(design: Design, report: Report, reports: list[Report], seeds:
 
     report.requirements = merge_requirements([r.requirements for r in reports], seeds,
                                              replays)
-    if certificates:
+    if certificates and not design.actuation.velocity:   # they cover the torque law of eq. (1)
         from ..certificates.report import design_certificates
 
         with Phase(f"verify {design.name}: certificates (symbolic, interval)", progress):
@@ -189,7 +189,8 @@ def report_of(design: Design, facts: RunFacts,
     drift = facts.constraint_drift()
     checks += (more + world_checks + deployment_checks(facts, torque)
                + limit_checks(design, torque["peak_torque"], drift, facts.state))
-    checks.append(traction_check(design, facts.traction()))
+    if not (design.actuation.velocity and design.actuation.wheel_loop is None):
+        checks.append(traction_check(design, facts.traction()))   # ideal loop: no forces
     if run is not None and "engine" in run.meta:
         from .engine_checks import engine_checks
 
@@ -200,11 +201,12 @@ def report_of(design: Design, facts: RunFacts,
     if separation is not None:
         checks.append(separation_check(separation))
     eig = {}
-    if eigen:
+    if eigen and not design.actuation.velocity:   # the linearised torque loop
         with Phase(f"verify {design.name}: eigenvalues of the linearised loop, per level block",
                    progress):
             eig = eigen_figures_at(design, float(facts.t[len(facts.t) // 2]), levels)
-    summary = (level_summary(levels, facts.drift_torque_peak()) + ratio_summary(ratios, separation)
+    drift_share = None if design.actuation.velocity else facts.drift_torque_peak()
+    summary = (level_summary(levels, drift_share) + ratio_summary(ratios, separation)
                + sampled_summary(facts, levels, torque) + eigen_note(eig))
     potential = safety = figures = None
     if design.potential is not None and distances["closest"]:   # a lone robot: no pair
@@ -218,6 +220,8 @@ def report_of(design: Design, facts: RunFacts,
         checks += more + treat_level_checks(checks, levels, run, safety, spec.reaching_slack,
                                             step)
         summary.append(safety.pop("summary"))
+    if design.actuation.limited and run is not None:   # reaching under the velocity limits
+        checks += limit_level_checks(checks, levels, run, spec.reaching_slack, step)
     if uncertainty is not None:
         figures, more = uncertainty()
         checks += more
