@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._escape import one_line, short_repr
 from ..errors import DesignError
-from .schema import positive
+from .schema import number, positive
 from .values import checked_number
 
 if TYPE_CHECKING:
@@ -36,6 +36,7 @@ TEAM_KEYS = ("interface", "limit_scaling", "wheel_loop")
 ACTUATION_KEYS = LIMIT_KEYS + TEAM_KEYS
 WHEEL_LOOP_KEYS = ("rate", "kp", "ki", "max_torque")
 _WHEEL_LOOP_ENTRY = positive(None, "", "", 1e9)
+_INTEGRAL_ENTRY = number(None, "", "", low=0.0, high=1e9)   # ki = 0: a P loop
 
 
 @dataclass(frozen=True)
@@ -96,15 +97,18 @@ def default_pi_gains(robot: RobotParams, rate: float) -> tuple[float, float]:
     Per wheel the Lagrangian plant's wheel speeds move in two modes: the common one
     ω̇_c = 2 τ_c/(m r²) = b_c τ_c and the differential one ω̇_d = R² τ_d/(J r²) = b_d τ_d. A
     proportional gain at period T places the poles 1 − T b kp of both; kp = 2/(T (b_c + b_d))
-    makes their magnitudes equal, |1 − T b kp| = (b_c − b_d)/(b_c + b_d) for the larger and the
-    smaller b, the fastest step response one gain gives both modes. ki = kp/(10 T) adds the
-    integral action (zero steady error under the coupling and a ramping command) slowly enough
-    to move those poles little (a tenth of the loop's rate)."""
+    makes their magnitudes equal, (b_c − b_d)/(b_c + b_d) per period (0.44 for the default
+    robot: a step within 2 % after 5 periods), the fastest step one gain gives both modes. The
+    integral ki = kp/(200 T) removes a steady error over about 200 periods and, so slow, leaves
+    the step's settling alone (measured on the default robot at 50 Hz: 0.085 s for v, 0.089 s
+    for ω; a PI placing both modes' poles at best reaches a spectral radius of 0.66 per period,
+    0.19 s). Both scale with the rate (kp ∝ 1/T, ki ∝ 1/T²), so the poles and the settling in
+    periods do not depend on it."""
     period = 1.0 / rate
     b_common = 2.0 / (robot.mass * robot.wheel_radius ** 2)
     b_diff = robot.axle ** 2 / (robot.J * robot.wheel_radius ** 2)
     kp = 2.0 / (period * (b_common + b_diff))
-    return kp, kp / (10.0 * period)
+    return kp, kp / (200.0 * period)
 
 
 def _per_robot(values: Sequence[dict], key: str) -> tuple[float | None, ...]:
@@ -126,7 +130,8 @@ def _wheel_loop(value: Any, robots: Sequence[RobotParams], torque_limits: tuple,
                               f"{', '.join(WHEEL_LOOP_KEYS)})")
     if "rate" not in value:
         raise DesignError(f"{w}.rate: required (the wheel loop's rate in Hz)")
-    got = {k: checked_number(v, f"{w}.{k}", _WHEEL_LOOP_ENTRY) for k, v in value.items()}
+    got = {k: checked_number(v, f"{w}.{k}", _INTEGRAL_ENTRY if k == "ki" else _WHEEL_LOOP_ENTRY)
+           for k, v in value.items()}
     rate = got["rate"]
     if control_period <= 0:
         raise DesignError(f"{w}: a PI wheel loop needs simulation.control_period > 0 (the "

@@ -14,7 +14,6 @@ import numpy as np
 from ..design import Design, InitialState, random_initial
 from ..errors import DesignError
 from ..expr import start_centroid
-from ..model.plant import build_plant
 
 
 def default_box(design: Design) -> tuple[float, float]:
@@ -49,7 +48,9 @@ def start_states(design: Design, count: int) -> tuple[list[int], list[InitialSta
 def initial_state(design: Design) -> np.ndarray:
     """The plant state x(0) of the design's ``[simulation.initial]`` (or :func:`default_initial`)
     in the layout of ``simulation.state``."""
-    plant = build_plant(design.robots, design.simulation.state, actuation=design.actuation)
+    from .wheel_loop import verified_plant
+
+    plant = verified_plant(design)
     init = design.simulation.initial or default_initial(design)
     return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
                                           init.turn_rates), float).ravel()

@@ -25,11 +25,11 @@ import numpy as np
 
 from ..design import Design, InitialState, period_steps
 from ..limits import check_recording
-from ..model.plant import build_plant
 from .backend import resolve_backend
 from .continuous import run_continuous, step_count
 from .initial import default_initial
 from .sampled import compiled_final_state, run_sampled
+from .wheel_loop import run_wheel_loop, verified_plant
 
 if TYPE_CHECKING:
     from .result import SimulationResult
@@ -187,6 +187,9 @@ class Sampled(ControlLoop):
 
     def run(self, design, plant, x, *, t_final, n_steps, record_every, backend, robots,
             progress):
+        if design.actuation.wheel_loop is not None:   # the robot's PI in the plant
+            return run_wheel_loop(design, x, self, t_final=t_final, record_every=record_every,
+                                  backend=backend, robots=robots, progress=progress)
         return run_sampled(design, plant, x, self, t_final=t_final,
                            record_every=record_every, backend=backend, robots=robots,
                            progress=progress)
@@ -258,7 +261,7 @@ def simulate(design: Design, *, t_final: float | None = None, dt: float | None =
     record_every = spec.record_every if record_every is None else record_every
     initial = initial or spec.initial or default_initial(design)
     robots = tuple(plant_robots or design.robots)
-    plant = build_plant(robots, spec.state, design.torque_limits, design.actuation)
+    plant = verified_plant(design, robots)
     x = plant.initial_state(initial.positions, initial.headings, initial.speeds,
                             initial.turn_rates)
     n_steps = step_count(t_final, dt)

@@ -74,9 +74,12 @@ class SimulationResult:
         return self.loop.samples(self)
 
     def applied_samples(self) -> np.ndarray:
-        """The torques the motors applied at the control samples (saturated at the limits)."""
+        """The torques the motors applied at the control samples (saturated at the limits); a
+        velocity design's commands (the controller scales them into the robots' limits)."""
         from ..model.plant import applied_torque
 
+        if self.design.actuation.velocity:   # within its limits already (the controller's)
+            return self.control_samples()[1]
         return applied_torque(self.control_samples()[1], self.torque_limits)
 
     def level(self, name: str) -> dict[str, np.ndarray]:

@@ -203,6 +203,19 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     return figures, checks
 
 
+def wheel_loop_level_checks(checks: list[Check]) -> None:
+    """With a PI wheel loop the robots reach the command with their own lag, which the closed
+    forms (of the ideal loop) leave out: every level's closed-form, bound, envelope, drift and
+    order checks become informational; reaching at all, settling and the world-frame, collision
+    and saturation checks stay required, and the report gives what the loop adds against the
+    ideal one (:func:`petal.verification.world.wheel_loop_figures`)."""
+    note = " (informational: the robots' wheel loop lags the command; the closed form is the " \
+           "ideal loop's)"
+    for c in checks:
+        if c.name.startswith(DEFERRED) or c.name == "reaching-order":
+            c.required, c.detail = False, c.detail + note
+
+
 def limit_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
                        slack_dt: float, dt: float) -> list[Check]:
     """:func:`treat_level_checks` for a velocity design's limits: where the controller scaled

@@ -42,7 +42,12 @@ from .facts import MeasuredFacts, RecordedFacts, RunFacts
 from .levels import level_checks, level_summary, reaching_order_check, settled_checks
 from .potential_checks import potential_figures
 from .report import Check, Report, narrow, require_listed
-from .safety_checks import limit_level_checks, safety_verification, treat_level_checks
+from .safety_checks import (
+    limit_level_checks,
+    safety_verification,
+    treat_level_checks,
+    wheel_loop_level_checks,
+)
 from .separation import (
     eigen_figures_at,
     eigen_note,
@@ -56,7 +61,7 @@ from .team import deployment_checks, limit_checks, pair_distance_checks, sampled
 from .traction import traction_check
 from .uncertainty import uncertain_run
 from .verdicts import replay_commands
-from .world import world_frame_checks
+from .world import wheel_loop_figures, world_frame_checks
 
 
 @np.errstate(over="ignore", invalid="ignore", divide="ignore")   # figures of a diverged run
@@ -222,6 +227,12 @@ def report_of(design: Design, facts: RunFacts,
         summary.append(safety.pop("summary"))
     if design.actuation.limited and run is not None:   # reaching under the velocity limits
         checks += limit_level_checks(checks, levels, run, spec.reaching_slack, step)
+    wheel = None
+    if design.actuation.wheel_loop is not None and run is not None:
+        with Phase(f"verify {design.name}: the same start with the ideal wheel loop", progress):
+            wheel = wheel_loop_figures(design, run)
+        summary.append(wheel.pop("summary"))
+        wheel_loop_level_checks(checks)
     if uncertainty is not None:
         figures, more = uncertainty()
         checks += more
@@ -239,7 +250,7 @@ def report_of(design: Design, facts: RunFacts,
         drift_torque_peak=facts.drift_torque_peak(), safety=safety,
         min_barrier=None if safety is None else safety["min_barrier"],
         deadlock=False if safety is None else safety["deadlock"],
-        requirements=facts.requirements())
+        requirements=facts.requirements(), wheel_loop=wheel)
 
 
 def _measured(design: Design, progress: bool, t_final: float | None,

@@ -233,3 +233,44 @@ def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigu
                                      f"{smallest_slot_distance(design.basis):.4g} m)")
             + f" + {band:.3g} m the quasi-sliding band holds"))
     return w, checks
+
+
+def formation_error(design: Design, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Per sample, max_i ‖p_i(t) − (z_cd(t) + ξ_i − ξ̄)‖ (m): every robot's distance from its
+    formation slot placed on the desired team centroid, in the world frame."""
+    xi = design.basis - design.basis.mean(axis=0)
+    slots = desired_centroid(design, t)[:, None, :] + xi[None]
+    return np.linalg.norm(X.reshape(len(t), -1, 2) - slots, axis=-1).max(axis=1)
+
+
+def wheel_loop_figures(design: Design, run: SimulationResult) -> dict:
+    """What a PI wheel loop (``robot.wheel_loop`` a table) adds to the formation error against
+    the ideal loop: the same design with ``wheel_loop = "ideal"`` from the same start (positions
+    and headings), on the same backend and samples; ``added_peak`` = max_t (e_PI − e_ideal),
+    ``added_final`` at t_final (e the :func:`formation_error`), ``deviation_peak`` =
+    max_t,i ‖p_i,PI − p_i,ideal‖, with the wheel loop's own torque figures."""
+    from ..design import InitialState
+    from ..simulation.loop import simulate
+
+    n = design.n_robots
+    ideal = design.replace_source("robot", wheel_loop="ideal")
+    start = InitialState(run.X[0].reshape(n, 2), run.theta[0], np.zeros(n), np.zeros(n))
+    reference = simulate(ideal, backend=run.backend, initial=start, t_final=float(run.t[-1]),
+                         record_every=int(round((run.t[1] - run.t[0]) / run.dt)))
+    count = min(len(run.t), len(reference.t))
+    wheel, nominal = (formation_error(design, r.t[:count], r.X[:count]) for r in (run, reference))
+    deviation = np.linalg.norm((run.X[:count] - reference.X[:count]).reshape(count, n, 2), axis=-1)
+    loop = run.meta.get("wheel_loop", {})
+    return {**loop, "formation_error_final": float(wheel[-1]),
+            "ideal_formation_error_final": float(nominal[-1]),
+            "added_final": float(wheel[-1] - nominal[-1]),
+            "added_peak": float(np.max(wheel - nominal)),
+            "deviation_peak": float(deviation.max()),
+            "summary": f"Wheel loop (PI at {loop.get('rate', 0):g} Hz, kp {loop.get('kp', 0):.4g},"
+                       f" ki {loop.get('ki', 0):.4g}, max_torque {loop.get('max_torque')}): "
+                       f"formation error {wheel[-1]:.3g} m at t_final against {nominal[-1]:.3g} m "
+                       f"with the ideal loop (added {wheel[-1] - nominal[-1]:.3g} m; at most "
+                       f"{np.max(wheel - nominal):.3g} m over the run; the runs' positions "
+                       f"differ by up to {deviation.max():.3g} m); "
+                       f"{100 * loop.get('saturated_fraction', 0.0):.3g} % of the wheel periods "
+                       f"with a torque at ±max_torque."}
