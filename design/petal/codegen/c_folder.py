@@ -42,6 +42,7 @@ class CodeInfo:
     n_states: int
     plant_state: str
     contract: CallContract
+    interface: str = "torque"   # robot.interface: what U holds and the controller's inputs
 
 
 _PLAIN = re.compile(r"[A-Za-z0-9 ._+-]")
@@ -95,7 +96,8 @@ def readme(prefix: str, info: CodeInfo) -> str:
         "abi_section": abi_section(prefix, info),
         "contract_section": readme_section(info.contract),
         "strict_flags": STRICT_FLAGS, "exact_flags": EXACT_FLAGS,
-        "runtime_names": runtime_names_text(prefix)})
+        "runtime_names": runtime_names_text(prefix),
+        "law": "torque law" if info.interface == "torque" else f"{info.interface} law"})
 
 
 def runtime_names_text(prefix: str) -> str:
@@ -119,4 +121,22 @@ def abi_section(prefix: str, info: CodeInfo) -> str:
         "precision": info.precision, "real": f"{prefix}_real", "prefix": prefix,
         "P": prefix.upper(), "ok": abi.OK, "err_nonfinite": abi.ERR_NONFINITE,
         "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT, "n": n, "n2": 2 * n, "ns": ns,
-        "state": info.plant_state, "work": abi.work_size(n, ns)})
+        "state": info.plant_state, "work": abi.work_size(n, ns),
+        **abi_interface(prefix, info.interface, n)})
+
+
+def abi_interface(prefix: str, interface: str, n: int) -> dict[str, str]:
+    """The README's controller signature and the sizes rows of X, θ and U, which a velocity
+    design (``robot.interface`` twist or wheel_speed: (t, X, theta) -> commands) changes."""
+    real = f"{prefix}_real"
+    if interface == "torque":
+        return {"signature": f"int {prefix}_control({real} t, const {real} X[], const {real} "
+                             f"Xdot[],\n    const {real} theta[], const {real} thetadot[], "
+                             f"{real} U[]);",
+                "x_rows": "`X`, `Xdot` (x, y per robot)", "theta_rows": "`theta`, `thetadot`",
+                "u_rows": "`U` (τ_r, τ_l per robot)", "output": "torque"}
+    pair = "(v, ω) per robot" if interface == "twist" else "(ω_r, ω_l) per robot"
+    return {"signature": f"int {prefix}_control({real} t, const {real} X[], const {real} "
+                         f"theta[], {real} U[]);",
+            "x_rows": "`X` (x, y per robot)", "theta_rows": "`theta`",
+            "u_rows": f"`U` {pair}", "output": "command"}

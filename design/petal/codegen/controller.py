@@ -113,7 +113,7 @@ def generate(design: Design, options: CodegenOptions | None = None,
              f"{prefix}_model.c": render("model.c.in", values),
              f"{prefix}_model.h": render("model.h.in", values)}
     info = CodeInfo(__version__, design.name, design.fingerprint(), options.precision, n,
-                    plant.n_states, plant.state, contract)
+                    plant.n_states, plant.state, contract, design.actuation.interface)
     return GeneratedCode(prefix, files, info)
 
 

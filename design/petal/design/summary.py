@@ -43,6 +43,18 @@ def text_summary(design: Design) -> str:
     layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
              f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
     lines.append(f"switching   {law}{layer}")
+    act = design.actuation
+    if act.velocity:   # the relative-degree-one law, its limits and the robots' own loop
+        limits = ", ".join(f"{key} {'/'.join(f'{v:g}' for v in sorted(set(values)))}"
+                           for key, values in (("max_speed", act.max_speed),
+                                               ("max_turn_rate", act.max_turn_rate),
+                                               ("max_wheel_speed", act.max_wheel_speed))
+                           if values and None not in values) or "no limits"
+        loop = ("ideal wheel loop" if act.wheel_loop is None else
+                f"PI wheel loop at {act.wheel_loop.rate:g} Hz (kp {act.wheel_loop.kp:.4g}, "
+                f"ki {act.wheel_loop.ki:.4g})")
+        lines.append(f"interface   {act.interface}: controller (t, X, theta), {limits} "
+                     f"(scaling per {act.limit_scaling}), {loop}")
     if period > 0:
         lines.append(f"sampling    controller every {period:g} s (zero-order hold, "
                      f"{design.simulation.steps_per_period} RK4 steps)")

@@ -332,7 +332,7 @@ def derive_velocity(design: Design) -> Derivation:
     G_k = Ż_kd − λ_k s_k − K_k sw(s_k), the commands of :mod:`petal.law.commands`.
 
     ``controller`` is (t, X, theta) -> U (2n commands); ``controller_given_switching``
-    (t, X, theta, sigma) -> U. ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same
+    (t, X, Xdot, theta, thetadot, sigma) -> U, the rates unread (the loop's inputs). ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same
     five inputs as a torque design's) and ``drift_compensation`` 0: a kinematic robot has no
     drift to cancel. ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
     """
@@ -356,9 +356,11 @@ def derive_velocity(design: Design) -> Derivation:
     U, U_given = (velocity_commands(design, theta, G),
                   velocity_commands(design, theta, ca.vertcat(*given)))
     controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
-    given_fn = ca.Function("controller_given_switching", [t, X, theta, sigma], [U_given],
-                           [*VELOCITY_INPUT_NAMES, "sigma"], ["U"])
     inputs = [t, X, Xdot, theta, thetadot]
+    # the loop's inputs (rates unread), as a torque design's: the target check's float bound
+    # evaluates it on the same state vectors
+    given_fn = ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
+                           [*INPUT_NAMES, "sigma"], ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, ca.vertcat(*surfaces), Zd, Zd_dot, Zd_ddot,
                                F_pot, F_pot_rate], ["t", "X", "Xdot"],

@@ -81,7 +81,9 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
         f"#define PETAL_TARGET_N_VECTORS {n_vectors}u",
         f"#define PETAL_TARGET_LOOP_STEPS {loop_steps}L",
         f"#define PETAL_TARGET_CALIBRATION {CALIBRATION_LOOPS}u",
-        f"#define PETAL_TARGET_CONTROL {prefix}_control",
+        # a velocity design's (t, X, theta) law through its petal_control_fn adapter
+        f"#define PETAL_TARGET_CONTROL {prefix}_"
+        f"{'loop_' if design.actuation.velocity else ''}control",
         f"#define PETAL_TARGET_SURFACE {prefix}_surface",
         f"#define PETAL_TARGET_MODEL {prefix}_model",
         *_sampling_macros(design, n_states), "",
