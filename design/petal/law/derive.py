@@ -334,7 +334,8 @@ def derive_velocity(design: Design) -> Derivation:
     ``controller`` is (t, X, theta) -> U (2n commands); ``controller_given_switching``
     (t, X, Xdot, theta, thetadot, sigma) -> U, the rates unread (the loop's inputs).
     ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same five inputs as a torque
-    design's) and ``drift_compensation`` 0: a kinematic robot has no drift to cancel. ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
+    design's) and ``drift_compensation`` 0: a kinematic robot has no drift to cancel.
+    ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
     """
     from .commands import velocity_commands
 
