@@ -7,7 +7,7 @@ velocity loop (ROS 2's ``diff_drive_controller``, the Robotarium's GRITSbots): t
 commands (v, ω) or (ω_r, ω_l) per robot, by the relative-degree-one law of
 :mod:`petal.law.sliding_mode` (docs/concepts.md, "Robots that take velocity commands"). Their
 limits (``max_speed``, ``max_turn_rate``, ``max_wheel_speed``, per robot) are honoured by the
-controller (:func:`petal.model.unicycle.limit_factors`) and enforced by the plant as firmware
+controller (:func:`petal.model.unicycle.command_factor`) and enforced by the plant as firmware
 does; ``wheel_loop`` is the robot's own loop in the verified plant: ``"ideal"`` (unicycle
 kinematics) or a :class:`WheelLoop` PI at its own rate.
 

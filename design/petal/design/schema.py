@@ -177,31 +177,25 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "friction": positive(0.8, "", "μ, wheel on floor: a wheel takes at most μ times its "
                              "load m g/2 from the ground (check `traction`), and the MuJoCo "
                              "plant's wheels grip with it (docs/crosscheck.md)", MAX_FRICTION),
-        "interface": choice("torque", "what the robot takes: wheel torques (the law of "
-                            "docs/concepts.md), a twist (v, ω) or wheel speeds (ω_r, ω_l); the "
-                            "velocity interfaces use the relative-degree-one law with the "
-                            "controller (t, X, θ) (docs/concepts.md, \"Robots that take "
-                            "velocity commands\"); one for the team", "torque", "twist",
-                            "wheel_speed"),
-        "max_speed": positive(None, "m/s", "velocity interfaces: |v| limit; the controller "
-                              "scales a command down to it and the plant clips at it, as "
-                              "firmware does; optional", MAX_ROBOT_PARAMETER),
-        "max_turn_rate": positive(None, "rad/s", "velocity interfaces: |ω| limit, as "
-                                  "max_speed; optional", MAX_ROBOT_PARAMETER),
-        "max_wheel_speed": positive(None, "rad/s", "velocity interfaces: |ω_r|, |ω_l| limit, "
-                                    "as max_speed; optional", MAX_ROBOT_PARAMETER),
-        "limit_scaling": choice("robot", "velocity interfaces: a command over a limit is "
-                                "scaled down along its own direction per robot (\"robot\"), or "
-                                "every robot's by the team's smallest factor, which keeps the "
+        "interface": choice("torque", "what the robots take: wheel torques, a twist (v, ω) or "
+                            "wheel speeds (ω_r, ω_l), the last two by the relative-degree-one "
+                            "law (t, X, θ) -> U (docs/concepts.md); one for the team", "torque",
+                            "twist", "wheel_speed"),
+        **{key: positive(None, unit, f"velocity interfaces: {what} limit; the controller "
+                         "scales a command onto it, the plant clips at it; optional",
+                         MAX_ROBOT_PARAMETER)
+           for key, unit, what in (("max_speed", "m/s", "|v|"),
+                                   ("max_turn_rate", "rad/s", "|ω|"),
+                                   ("max_wheel_speed", "rad/s", "|ω_r|, |ω_l|"))},
+        "limit_scaling": choice("robot", "a command over a limit shrinks along its own direction "
+                                "(\"robot\") or all by the team's smallest factor, keeping the "
                                 "formation's geometry (\"team\"); one for the team", "robot",
                                 "team"),
-        "wheel_loop": composite("\"ideal\" or {{rate, kp, ki, max_torque}}", "ideal", "Hz, N m s, "
-                                "N m, N m", "velocity interfaces: the robot's own loop in the "
-                                "verified plant: \"ideal\" (the command is achieved at once: "
-                                "unicycle kinematics) or a discrete wheel-speed PI at `rate` "
-                                "(≥ the control rate, a whole number of dt per wheel period) "
-                                "on the torque plant, torque saturated at `max_torque` (default "
-                                "robot.max_torque, none without it); kp and ki default to the "
+        "wheel_loop": composite("\"ideal\" or {{rate, kp, ki, max_torque}}", "ideal",
+                                "Hz, N m s, N m, N m", "the robots' own loop in the verified "
+                                "plant: \"ideal\" (unicycle kinematics) or a wheel-speed PI at "
+                                "rate (≥ the control rate) on the torque plant, saturated at "
+                                "max_torque (default robot.max_torque); kp, ki default to the "
                                 "rule of docs/concepts.md; one for the team"),
     },
     "simulation": {
