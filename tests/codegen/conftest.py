@@ -160,3 +160,24 @@ def closed_loop(spec: SafetySpec, P0, goals, dt: float, steps: int, filtered: bo
     traj = np.vstack([x0, np.array(xs).T])
     return (traj[:, :2 * n].reshape(-1, n, 2), traj[:, 2 * n:].reshape(-1, n, 2),
             np.array(diags).T)
+
+
+def run_sanitized_harness(folder, code, harness: str,
+                          precision: str) -> subprocess.CompletedProcess:
+    """Write the generated ``code`` and ``harness`` (PREFIX and PFX replaced by the prefix in
+    lower and upper case) into ``folder``, compile them with the runtime's stepper under the
+    project's warning flags and ASan/UBSan, and run the result."""
+    from petal.native.compiler import WARNINGS
+    from petal.native.runtime_files import runtime_dir
+
+    code.write(folder)
+    p = code.prefix
+    (folder / "harness.c").write_text(harness.replace("PREFIX", p).replace("PFX", p.upper()))
+    exe, rt = folder / "harness", runtime_dir()
+    cc = shutil.which("cc") or shutil.which("gcc")
+    subprocess.run([cc, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
+                    "-fno-sanitize-recover=all", f"-DPETAL_REAL={precision}", f"-I{rt}",
+                    f"-I{folder}", str(folder / "harness.c"), str(folder / f"{p}.c"),
+                    str(folder / f"{p}_model.c"), str(rt / "petal_stepper.c"), "-lm", "-o",
+                    str(exe)], check=True, capture_output=True, text=True)
+    return subprocess.run([str(exe)], capture_output=True, text=True)

@@ -18,6 +18,7 @@ from petal.native.runtime_files import runtime_dir
 from petal.simulation import simulate
 
 from ..conftest import make_design, random_state
+from .conftest import run_sanitized_harness
 
 ROOT = Path(__file__).resolve().parents[2]
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -244,17 +245,7 @@ def test_sanitizers(tmp_path, precision):
     design = make_design([2, 3, 4], gains={"switching": "tanh"},
                          potential={"b": 3.0, "c": 2.0, "cutoff": 3.0})
     code = generate(design, CodegenOptions(precision=precision))
-    code.write(tmp_path)
-    p = code.prefix
-    (tmp_path / "harness.c").write_text(HARNESS.replace("PREFIX", p).replace("PFX", p.upper()))
-    exe = tmp_path / "harness"
-    rt = runtime_dir()
-    subprocess.run([CC, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
-                    "-fno-sanitize-recover=all", f"-DPETAL_REAL={precision}", f"-I{rt}",
-                    f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / f"{p}.c"),
-                    str(tmp_path / f"{p}_model.c"), str(rt / "petal_stepper.c"), "-lm", "-o",
-                    str(exe)], check=True, capture_output=True, text=True)
-    proc = subprocess.run([str(exe)], capture_output=True, text=True)
+    proc = run_sanitized_harness(tmp_path, code, HARNESS, precision)
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr
 
 

@@ -3,7 +3,6 @@ numpy implementation written from the equations of docs/concepts.md ("Robots tha
 commands") against the CasADi function, and the generated C against the CasADi function."""
 
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
@@ -11,9 +10,8 @@ import pytest
 from petal.codegen import CodegenOptions, generate
 from petal.codegen.host import build
 from petal.model.unicycle import LIMIT_MARGIN
-from petal.native.compiler import WARNINGS
-from petal.native.runtime_files import runtime_dir
 
+from ..codegen.conftest import run_sanitized_harness
 from ..conftest import make_design
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -206,17 +204,8 @@ def test_strict_and_sanitizer_clean(tmp_path, precision, interface):
     runtime's stepper on the generated kinematic model."""
     design = velocity_design(interface, "implicit", {"max_speed": 0.5, "max_wheel_speed": 9.0})
     code = generate(design, CodegenOptions(precision=precision))
-    code.write(tmp_path)
     p = code.prefix
-    (tmp_path / "harness.c").write_text(HARNESS.replace("PREFIX", p).replace("PFX", p.upper()))
-    rt = runtime_dir()
-    exe = tmp_path / "harness"
-    subprocess.run([CC, *WARNINGS, "-O1", "-g", "-fsanitize=address,undefined",
-                    "-fno-sanitize-recover=all", f"-DPETAL_REAL={precision}", f"-I{rt}",
-                    f"-I{tmp_path}", str(tmp_path / "harness.c"), str(tmp_path / f"{p}.c"),
-                    str(tmp_path / f"{p}_model.c"), str(rt / "petal_stepper.c"), "-lm", "-o",
-                    str(exe)], check=True, capture_output=True, text=True)
-    proc = subprocess.run([str(exe)], capture_output=True, text=True)
+    proc = run_sanitized_harness(tmp_path, code, HARNESS, precision)
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr
     header = (tmp_path / f"{p}.h").read_text()
     assert f"int {p}_control({p}_real t, const {p}_real X[], const {p}_real theta[]" in header

@@ -240,17 +240,35 @@ def law_given_potential(design: Design) -> ca.Function | None:
                        [*INPUT_NAMES, *(["f", "fdot"] if exact else ["f"])], [name])
 
 
+def _tracking(design: Design) -> tuple:
+    """The symbols (t, X, Xdot, theta, thetadot), the reference's (e, ė, Z_d, Ż_d, Z̈_d) and
+    the potential's (F_pot, dF_pot/dt) of a derivation, in this order."""
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = _symbols(n)
+    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
+    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
+    return (t, X, Xdot, theta, thetadot), _reference(design, t, Z, Zdot), potential_terms(
+        design, X, Xdot)
+
+
+def _surfaces_function(symbols: list, reference: tuple, surface: ca.SX,
+                       potential: tuple) -> ca.Function:
+    """(t, X, Xdot) -> (e, edot, s, Zd, Zd_dot, Zd_ddot, Fpot, Fpot_dot)."""
+    error, error_rate, Zd, Zd_dot, Zd_ddot = reference
+    return ca.Function("surfaces", symbols[:3],
+                       [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, *potential],
+                       ["t", "X", "Xdot"],
+                       ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+
+
 def derive(design: Design) -> Derivation:
     """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
     if design.actuation.velocity:
         return derive_velocity(design)
     n = design.n_robots
-    t, X, Xdot, theta, thetadot = _symbols(n)
-    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
-    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
-    error, error_rate, Zd, Zd_dot, Zd_ddot = _reference(design, t, Z, Zdot)
-
-    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+    symbols, reference, (F_pot, F_pot_rate) = _tracking(design)
+    t, X, Xdot, theta, thetadot = symbols
+    error, error_rate, Zd, Zd_dot, Zd_ddot = reference
     cancel_rate = design.potential is not None and design.potential.mode == "exact"
     law_rate = F_pot_rate if cancel_rate else None
 
@@ -278,10 +296,7 @@ def derive(design: Design) -> Derivation:
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
 
-    surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
-                              [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
-                               F_pot_rate], ["t", "X", "Xdot"],
-                              ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+    surfaces_fn = _surfaces_function(symbols, reference, surface, (F_pot, F_pot_rate))
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
     derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
@@ -345,11 +360,9 @@ def derive_velocity(design: Design) -> Derivation:
         raise DesignError("safety.method: the velocity interfaces' safety filter is not "
                           "available yet")
     n = design.n_robots
-    t, X, Xdot, theta, thetadot = _symbols(n)
-    Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
-    Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
-    error, error_rate, Zd, Zd_dot, Zd_ddot = _reference(design, t, Z, Zdot)
-    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+    symbols, reference, (F_pot, F_pot_rate) = _tracking(design)
+    t, X, Xdot, theta, thetadot = symbols
+    error, error_rate, _, Zd_dot, _ = reference
     surfaces, rates = _level_laws(design, error, error_rate, Zd_dot, F_pot, None)
     sigma = ca.SX.sym("sigma", 2 * n)
     given = _level_laws(design, error, error_rate, Zd_dot, F_pot, None, sigma)[1]
@@ -362,10 +375,8 @@ def derive_velocity(design: Design) -> Derivation:
     # evaluates it on the same state vectors
     given_fn = ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                            [*INPUT_NAMES, "sigma"], ["U"])
-    surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
-                              [error, error_rate, ca.vertcat(*surfaces), Zd, Zd_dot, Zd_ddot,
-                               F_pot, F_pot_rate], ["t", "X", "Xdot"],
-                              ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+    surfaces_fn = _surfaces_function(symbols, reference, ca.vertcat(*surfaces),
+                                     (F_pot, F_pot_rate))
     virtual = ca.Function("virtual_input", inputs, [G], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
                                ["PZdot_R"])
