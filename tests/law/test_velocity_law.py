@@ -209,3 +209,6 @@ def test_strict_and_sanitizer_clean(tmp_path, precision, interface):
     assert proc.returncode == 0 and "ok" in proc.stdout, proc.stderr
     header = (tmp_path / f"{p}.h").read_text()
     assert f"int {p}_control({p}_real t, const {p}_real X[], const {p}_real theta[]" in header
+    assert f"#define {p.upper()}_MAX_SPEED_OF_ROBOT {{" in header
+    assert "TORQUE_OF_ROBOT" not in header and "U: twists" in header.replace("\n * ", " ") or \
+        "U: wheel speeds" in header.replace("\n * ", " ")

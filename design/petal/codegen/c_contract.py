@@ -50,6 +50,8 @@ class CallContract:
     torque_limits: tuple[float | None, ...]
     safety_filter: bool
     dt: float
+    interface: str = "torque"      # robot.interface: what U holds
+    velocity_limits: tuple = ()    # (name, per-robot limits) of a velocity design's limits
 
     @property
     def uniform_limit(self) -> float | None:
@@ -65,12 +67,18 @@ class CallContract:
 def call_contract(design, prefix: str, precision: str) -> CallContract:
     """The :class:`CallContract` of ``design`` for the code of ``prefix`` and ``precision``."""
     spec = design.simulation
+    act = design.actuation
+    limits = tuple((name, tuple(getattr(act, name))) for name in ("max_speed", "max_turn_rate",
+                                                                  "max_wheel_speed")
+                   if getattr(act, name))
     return CallContract(prefix=prefix, precision=precision, n_robots=design.n_robots,
                         control_period=spec.control_period,
                         delay=spec.sensing.delay if spec.control_period > 0 else 0,
                         switching=design.gains.switching,
-                        torque_limits=tuple(design.torque_limits),
-                        safety_filter=design.safety.active, dt=spec.dt)
+                        # a velocity design's max_torque is its wheel loop's, not the caller's
+                        torque_limits=() if act.velocity else tuple(design.torque_limits),
+                        safety_filter=design.safety.active, dt=spec.dt,
+                        interface=act.interface, velocity_limits=limits)
 
 
 def _comment(text: str) -> list[str]:
@@ -125,6 +133,39 @@ LAYOUT_TEXT = (
     "(trajectory.centroid) starts.")
 
 
+VELOCITY_OUTPUT = {
+    "twist": "U: twists, robot 1's (v, omega) first, [v_1, omega_1, v_2, omega_2, ...]: forward "
+             "speed [m/s] of the wheel axis and turn rate [rad/s], counter-clockwise positive.",
+    "wheel_speed": "U: wheel speeds [rad/s], robot 1's (omega_r, omega_l) first, [omega_r1, "
+                   "omega_l1, ...]; v = r (omega_r + omega_l)/2, omega = r (omega_r - "
+                   "omega_l)/R.",
+}
+
+
+def layout_text(c: CallContract) -> str:
+    """The layouts paragraph: a velocity design's U holds its commands, and it reads X and
+    theta only."""
+    if c.interface == "torque":
+        return LAYOUT_TEXT
+    head, _, tail = LAYOUT_TEXT.partition(" U: wheel torques")
+    return (head + " " + VELOCITY_OUTPUT[c.interface] + " t: " + tail.partition(". t: ")[2]
+            + " The controller reads X and theta only (Xdot and thetadot are not inputs).")
+
+
+def velocity_limit_lines(c: CallContract) -> list[str]:
+    """Macros of a velocity design's limits (per robot; the largest finite real where a robot
+    has none): the controller keeps U within them."""
+    lines = []
+    for name, values in c.velocity_limits:
+        per_robot = ", ".join(short_literal(LARGEST[c.precision] if v is None else v,
+                                            c.precision) for v in values)
+        lines.append(f"#define {c.prefix.upper()}_{name.upper()}_OF_ROBOT {{{per_robot}}}   "
+                     "/* robot i at [i]; U is within it */")
+    return [*_comment("Velocity limits (robot.max_speed, max_turn_rate, max_wheel_speed): "
+                      f"{c.prefix}_control scales each command within them, 2^-20 below "
+                      "(docs/c-abi.md)."), *lines, ""] if lines else []
+
+
 def header_lines(c: CallContract) -> list[str]:
     """The macros of ``<prefix>.h`` stating the contract, each with its comment."""
     P, n = c.prefix.upper(), c.n_robots
@@ -132,7 +173,7 @@ def header_lines(c: CallContract) -> list[str]:
     def const(value: float) -> str:
         return short_literal(value, c.precision)
 
-    lines = [*_comment(LAYOUT_TEXT),
+    lines = [*_comment(layout_text(c)),
              f"#define {P}_X_LEN {2 * n}", f"#define {P}_XDOT_LEN {2 * n}",
              f"#define {P}_THETA_LEN {n}", f"#define {P}_THETADOT_LEN {n}",
              f"#define {P}_U_LEN {2 * n}",
@@ -157,7 +198,7 @@ def header_lines(c: CallContract) -> list[str]:
         "applies no safety filter ([safety] method = \"none\")"
     lines += ["", f"#define {P}_SAFETY_FILTER {1 if c.safety_filter else 0}   "
               f"/* {c.prefix}_control {filtered} */", ""]
-    return lines
+    return lines + velocity_limit_lines(c)
 
 
 def readme_section(c: CallContract) -> str:
@@ -182,7 +223,8 @@ def readme_section(c: CallContract) -> str:
               else "no safety filter in the controller"),
              (f"`{P}_X_LEN`, `{P}_XDOT_LEN`", str(2 * n), "x, y per robot"),
              (f"`{P}_THETA_LEN`, `{P}_THETADOT_LEN`", str(n), "one per robot"),
-             (f"`{P}_U_LEN`", str(2 * n), "τ_r, τ_l per robot, robot 1's first")]
+             (f"`{P}_U_LEN`", str(2 * n), {"twist": "v, ω", "wheel_speed": "ω_r, ω_l"}.get(
+                 c.interface, "τ_r, τ_l") + " per robot, robot 1's first")]
     table = "\n".join(f"| {a} | {b} | {text} |" for a, b, text in rows)
     return f"""\
 ## What the caller must honour
@@ -193,7 +235,7 @@ Every number below is a macro of `{c.prefix}.h`: use the macros, not copies.
 |---|---|---|
 {table}
 
-{textwrap.fill(LAYOUT_TEXT, 96)}
+{textwrap.fill(layout_text(c), 96)}
 
 The controller does not saturate and does not know the time by itself: pass the `t` of each
 call. It is only the verified law when it is called as `{P}_CONTROL_PERIOD` says.
