@@ -210,5 +210,6 @@ def test_strict_and_sanitizer_clean(tmp_path, precision, interface):
     header = (tmp_path / f"{p}.h").read_text()
     assert f"int {p}_control({p}_real t, const {p}_real X[], const {p}_real theta[]" in header
     assert f"#define {p.upper()}_MAX_SPEED_OF_ROBOT {{" in header
-    assert "TORQUE_OF_ROBOT" not in header and "U: twists" in header.replace("\n * ", " ") or \
-        "U: wheel speeds" in header.replace("\n * ", " ")
+    assert "TORQUE_OF_ROBOT" not in header
+    flat = header.replace("\n * ", " ")
+    assert ("U: twists" if interface == "twist" else "U: wheel speeds") in flat
