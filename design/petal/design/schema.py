@@ -177,6 +177,26 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "friction": positive(0.8, "", "μ, wheel on floor: a wheel takes at most μ times its "
                              "load m g/2 from the ground (check `traction`), and the MuJoCo "
                              "plant's wheels grip with it (docs/crosscheck.md)", MAX_FRICTION),
+        "interface": choice("torque", "what the robots take: wheel torques, a twist (v, ω) or "
+                            "wheel speeds (ω_r, ω_l), the last two by the relative-degree-one "
+                            "law (t, X, θ) -> U (docs/concepts.md); one for the team", "torque",
+                            "twist", "wheel_speed"),
+        **{key: positive(None, unit, f"velocity interfaces: {what} limit; the controller "
+                         "scales a command onto it, the plant clips at it; optional",
+                         MAX_ROBOT_PARAMETER)
+           for key, unit, what in (("max_speed", "m/s", "|v|"),
+                                   ("max_turn_rate", "rad/s", "|ω|"),
+                                   ("max_wheel_speed", "rad/s", "|ω_r|, |ω_l|"))},
+        "limit_scaling": choice("robot", "a command over a limit shrinks along its own direction "
+                                "(\"robot\") or all by the team's smallest factor, keeping the "
+                                "formation's geometry (\"team\"); one for the team", "robot",
+                                "team"),
+        "wheel_loop": composite("\"ideal\" or {{rate, kp, ki, max_torque}}", "ideal",
+                                "Hz, N m s, N m, N m", "the robots' own loop in the verified "
+                                "plant: \"ideal\" (unicycle kinematics) or a wheel-speed PI at "
+                                "rate (≥ the control rate) on the torque plant, saturated at "
+                                "max_torque (default robot.max_torque); kp, ki default to the "
+                                "rule of docs/concepts.md; one for the team"),
     },
     "simulation": {
         "t_final": positive(20.0, "s", "simulated time (t_final/dt ≤ 10⁸ steps)"),

@@ -170,16 +170,19 @@ def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
                 F_pot: ca.SX, F_pot_rate: ca.SX | None,
                 sigma: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
     """Every level's (s_k, G_k) by :func:`sliding_mode_level`; F_pot_rate None leaves the rate
-    out (robust mode); ``sigma`` replaces sw(s)."""
+    out (robust mode); ``sigma`` replaces sw(s). A velocity design's levels are of relative
+    degree one: ``Zd_ddot`` is then the desired rate Ż_d."""
     surfaces, partial_inputs = [], []
     period = design.simulation.control_period
+    degree = 1 if design.actuation.velocity else 2
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
         sl = level.slice()
         s_k, g_k = sliding_mode_level(
             error[sl], error_rate[sl], Zd_ddot[sl], gains, design.gains.switching,
             design.gains.boundary_layer, F_pot[sl],
             0.0 if F_pot_rate is None else F_pot_rate[sl],
-            switching_value=None if sigma is None else sigma[sl], control_period=period)
+            switching_value=None if sigma is None else sigma[sl], control_period=period,
+            relative_degree=degree)
         surfaces.append(s_k)
         partial_inputs.append(g_k)
     return surfaces, partial_inputs
@@ -237,15 +240,35 @@ def law_given_potential(design: Design) -> ca.Function | None:
                        [*INPUT_NAMES, *(["f", "fdot"] if exact else ["f"])], [name])
 
 
-def derive(design: Design) -> Derivation:
-    """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
+def _tracking(design: Design) -> tuple:
+    """The symbols (t, X, Xdot, theta, thetadot), the reference's (e, ė, Z_d, Ż_d, Z̈_d) and
+    the potential's (F_pot, dF_pot/dt) of a derivation, in this order."""
     n = design.n_robots
     t, X, Xdot, theta, thetadot = _symbols(n)
     Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
     Zdot = ca.vertcat(*design.cbt.forward(_blocks(Xdot, n)))
-    error, error_rate, Zd, Zd_dot, Zd_ddot = _reference(design, t, Z, Zdot)
+    return (t, X, Xdot, theta, thetadot), _reference(design, t, Z, Zdot), potential_terms(
+        design, X, Xdot)
 
-    F_pot, F_pot_rate = potential_terms(design, X, Xdot)
+
+def _surfaces_function(symbols: list, reference: tuple, surface: ca.SX,
+                       potential: tuple) -> ca.Function:
+    """(t, X, Xdot) -> (e, edot, s, Zd, Zd_dot, Zd_ddot, Fpot, Fpot_dot)."""
+    error, error_rate, Zd, Zd_dot, Zd_ddot = reference
+    return ca.Function("surfaces", symbols[:3],
+                       [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, *potential],
+                       ["t", "X", "Xdot"],
+                       ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+
+
+def derive(design: Design) -> Derivation:
+    """Derive the controller of ``design`` (docs/concepts.md, "The law") as CasADi functions."""
+    if design.actuation.velocity:
+        return derive_velocity(design)
+    n = design.n_robots
+    symbols, reference, (F_pot, F_pot_rate) = _tracking(design)
+    t, X, Xdot, theta, thetadot = symbols
+    error, error_rate, Zd, Zd_dot, Zd_ddot = reference
     cancel_rate = design.potential is not None and design.potential.mode == "exact"
     law_rate = F_pot_rate if cancel_rate else None
 
@@ -273,10 +296,7 @@ def derive(design: Design) -> Derivation:
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
 
-    surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
-                              [error, error_rate, surface, Zd, Zd_dot, Zd_ddot, F_pot,
-                               F_pot_rate], ["t", "X", "Xdot"],
-                              ["e", "edot", "s", "Zd", "Zd_dot", "Zd_ddot", "Fpot", "Fpot_dot"])
+    surfaces_fn = _surfaces_function(symbols, reference, surface, (F_pot, F_pot_rate))
     virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
     derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
@@ -291,7 +311,8 @@ def level_torques_function(design: Design) -> ca.Function:
     out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
     sum, so a robot spun fast shows its centripetal torque under drift, not under the level
     whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
-    and the measuring probe split the torques by it."""
+    and the measuring probe split the torques by it. A velocity design's are each level's
+    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0."""
     n = design.n_robots
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
@@ -300,6 +321,10 @@ def level_torques_function(design: Design) -> ca.Function:
     laws = design.symbolic.virtual_input(*inputs) + drift
 
     def wheel_torques(blocks: list) -> ca.SX:
+        if design.actuation.velocity:
+            from .commands import velocity_commands
+
+            return velocity_commands(design, theta, ca.vertcat(*blocks), limits=False)
         acc = design.cbt.inverse(blocks)
         return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), acc[i])
                             for i, p in enumerate(design.robots)])
@@ -311,3 +336,61 @@ def level_torques_function(design: Design) -> ca.Function:
                                       for c in range(n)]))
     outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
     return ca.Function("level_torques", list(inputs), outputs)
+
+
+VELOCITY_INPUT_NAMES = ["t", "X", "theta"]
+
+
+def derive_velocity(design: Design) -> Derivation:
+    """The law of a velocity-commanded design (``robot.interface`` twist or wheel_speed;
+    docs/concepts.md, "Robots that take velocity commands"): every level of relative degree one,
+    G_k = Ż_kd − λ_k s_k − K_k sw(s_k), the commands of :mod:`petal.law.commands`.
+
+    ``controller`` is (t, X, theta) -> U (2n commands); ``controller_given_switching``
+    (t, X, Xdot, theta, thetadot, sigma) -> U, the rates unread (the loop's inputs).
+    ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same five inputs as a torque
+    design's) and ``drift_compensation`` 0: a kinematic robot has no drift to cancel.
+    ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
+    """
+    from .commands import velocity_commands
+
+    if design.safety.active:
+        from ..errors import DesignError
+
+        raise DesignError("safety.method: the velocity interfaces' safety filter is not "
+                          "available yet")
+    n = design.n_robots
+    symbols, reference, (F_pot, F_pot_rate) = _tracking(design)
+    t, X, Xdot, theta, thetadot = symbols
+    error, error_rate, _, Zd_dot, _ = reference
+    surfaces, rates = _level_laws(design, error, error_rate, Zd_dot, F_pot, None)
+    sigma = ca.SX.sym("sigma", 2 * n)
+    given = _level_laws(design, error, error_rate, Zd_dot, F_pot, None, sigma)[1]
+    G = ca.vertcat(*rates)
+    U, U_given = (velocity_commands(design, theta, G),
+                  velocity_commands(design, theta, ca.vertcat(*given)))
+    controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
+    inputs = [t, X, Xdot, theta, thetadot]
+    # the loop's inputs (rates unread), as a torque design's: the target check's float bound
+    # evaluates it on the same state vectors
+    given_fn = ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
+                           [*INPUT_NAMES, "sigma"], ["U"])
+    surfaces_fn = _surfaces_function(symbols, reference, ca.vertcat(*surfaces),
+                                     (F_pot, F_pot_rate))
+    virtual = ca.Function("virtual_input", inputs, [G], INPUT_NAMES, ["F"])
+    compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
+                               ["PZdot_R"])
+    return Derivation(design, surfaces_fn, virtual, compensation,
+                      lambda: (controller, given_fn))
+
+
+def loop_controller(design: Design) -> ca.Function:
+    """The controller as the closed loop calls it, (t, X, Xdot, theta, thetadot) -> U: the
+    design's own for torque designs; a velocity design's (t, X, theta) law with the rates
+    unused (what the runtime's ``petal_control_fn`` takes)."""
+    if not design.actuation.velocity:
+        return design.controller
+    n = design.n_robots
+    t, X, Xdot, theta, thetadot = _symbols(n)
+    return ca.Function("loop_controller", [t, X, Xdot, theta, thetadot],
+                       [design.controller(t, X, theta)], INPUT_NAMES, ["U"])

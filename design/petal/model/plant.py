@@ -31,12 +31,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from .lagrangian import PARAMETER_NAMES, casadi_dynamics, casadi_point_acceleration
 from .robot import RobotParams
+from .unicycle import firmware_twist
+
+if TYPE_CHECKING:
+    from ..design.actuation import Actuation
+
+KINEMATIC_STATE = "unicycle"
+"""A velocity design's ideal plant state: x = [p (2n), θ (n)] (:func:`build_kinematic_plant`)."""
 
 
 def _parameters(p: RobotParams) -> list[float]:
@@ -60,10 +68,16 @@ class Plant:
     traction_entries: tuple[int, ...] = ()
     """A lifted plant's entries of its state holding each robot's traction scales (two)."""
 
+    rates: Any = None
+    """A kinematic plant's (:func:`build_kinematic_plant`) map (θ, U) -> (Ẋ, θ̇) (numpy, rows of
+    records): its state has no velocity, so its ``output`` gives Ẋ = θ̇ = 0 and a run's records
+    take them from the applied command. None for a plant with velocities in its state."""
+
     @property
     def core_states(self) -> int:
         """Size of the physical state x (without a lifted plant's constants)."""
-        return (6 if self.state == "six-state" else 5) * len(self.robots)
+        per_robot = {"six-state": 6, KINEMATIC_STATE: 3}.get(self.state, 5)
+        return per_robot * len(self.robots)
 
     @property
     def n_states(self) -> int:
@@ -90,6 +104,8 @@ class Plant:
         heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
         constants = np.asarray(self.constants, float)
+        if self.state == KINEMATIC_STATE:   # no velocity in it: the command moves it
+            return np.concatenate([np.asarray(positions, float).ravel(), headings])
         if self.state == "wheel-axis":
             q = positions - d[:, None] * heading
             return np.concatenate([q.ravel(), headings, speeds, turn_rates, constants])
@@ -120,9 +136,15 @@ def saturate(U: ca.SX, limits: Sequence[float | None]) -> ca.SX:
 
 
 def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
-                torque_limits: Sequence[float | None] = ()) -> Plant:
+                torque_limits: Sequence[float | None] = (),
+                actuation: Actuation | None = None) -> Plant:
     """The plant of eq. (1) for ``robots`` in the chosen integrated ``state``; with
-    ``torque_limits`` (one per robot, None for none) the wheel torques saturate."""
+    ``torque_limits`` (one per robot, None for none) the wheel torques saturate. A velocity
+    ``actuation`` (``robot.interface`` twist or wheel_speed) gives the kinematic plant of
+    :func:`build_kinematic_plant` instead (its wheel loop, if any, is the loop's:
+    :mod:`petal.simulation.wheel_loop`)."""
+    if actuation is not None and actuation.velocity:
+        return build_kinematic_plant(robots, actuation)
     x, U, outputs, xdot = _plant_expressions(robots, state, torque_limits)
     output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
@@ -177,3 +199,52 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
     else:
         raise ValueError(f"unknown state {state!r}")
     return x, U_in, outputs, ca.vertcat(*dx)
+
+
+def build_kinematic_plant(robots: Sequence[RobotParams], actuation: Actuation) -> Plant:
+    """The ideal plant of a velocity design (``robot.wheel_loop = "ideal"``): each robot a
+    unicycle that achieves the command at once, as its firmware applies it
+    (:func:`petal.model.unicycle.firmware_twist`: the limits clipped). The axle midpoint q
+    moves as q̇ = v e_θ, θ̇ = ω (e_θ = [cθ, sθ], n_θ = [−sθ, cθ]); the state is the controlled
+    point p = q + d e_θ and θ, x = [p (2n), θ (n)], which moves as the derivative of that sum::
+
+        ṗ_i = v_i e_θ + d_i ω_i n_θ,   θ̇_i = ω_i
+
+    written from the robot's side, apart from the controller's inverse map M(θ)⁻¹
+    (:mod:`petal.model.unicycle`), so that an error in the controller's map shows up in
+    verification. p, not q, is integrated because Z = Φ_M X is then linear in the state: RK4
+    advances each s_k as it advances ṡ_k, and a chattering fast level leaks no integration
+    error into the slow ones (integrating q measured 3.5 dt on a continuous sign design's
+    reaching time, as the torque plant's ``wheel-axis`` state does). ``output`` gives
+    Ẋ = θ̇ = 0 (no velocity in the state); ``rates`` gives them from the applied command."""
+    n = len(robots)
+    x, U = ca.SX.sym("x", 3 * n), ca.SX.sym("U", 2 * n)
+    theta = x[2 * n:]
+    dp, dtheta = [], []
+    for i, robot in enumerate(robots):
+        v, omega = firmware_twist(robot, actuation.limits(i), actuation.interface,
+                                  (U[2 * i], U[2 * i + 1]))
+        dp += list(_point_rate(robot.offset, theta[i], v, omega, ca))
+        dtheta.append(omega)
+    zeros = ca.SX.zeros(2 * n), ca.SX.zeros(n)
+    output = ca.Function("plant_output", [x], [x[:2 * n], zeros[0], theta, zeros[1]],
+                         ["x"], ["X", "Xdot", "theta", "thetadot"])
+    rhs = ca.Function("plant_rhs", [x, U], [ca.vertcat(*dp, *dtheta)], ["x", "U"], ["xdot"])
+
+    def rates(theta_rows: np.ndarray, U_rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        th = np.asarray(theta_rows, float)
+        Xdot, omega = np.zeros((len(th), 2 * n)), np.zeros((len(th), n))
+        for i, robot in enumerate(robots):
+            v, w = firmware_twist(robot, actuation.limits(i), actuation.interface,
+                                  (U_rows[:, 2 * i], U_rows[:, 2 * i + 1]), "numpy")
+            Xdot[:, 2 * i], Xdot[:, 2 * i + 1] = _point_rate(robot.offset, th[:, i], v, w, np)
+            omega[:, i] = w
+        return Xdot, omega
+
+    return Plant(KINEMATIC_STATE, tuple(robots), output, rhs, rates=rates)
+
+
+def _point_rate(offset: float, theta, v, omega, m) -> tuple:
+    """ṗ = q̇ + d θ̇ n_θ = v e_θ + d ω n_θ of the unicycle (CasADi or numpy ``m``)."""
+    c, s = m.cos(theta), m.sin(theta)
+    return v * c - offset * omega * s, v * s + offset * omega * c
