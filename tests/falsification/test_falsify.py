@@ -114,3 +114,25 @@ def test_workers_give_the_serial_search():
     serial = falsify(design, budget=16, seed=1)
     pooled = falsify(design, budget=16, seed=1, workers=2)
     assert pooled.history == serial.history and pooled.simulations == serial.simulations
+
+
+def test_set_overrides_the_design_and_bad_values_are_one_line_exit_2(tmp_path, capsys):
+    design = small_design(requirements={"separation": "always(min_pair_distance >= 0)"})
+    path = _write(tmp_path, design)
+    # the override makes the requirement one every run violates: falsified, and the
+    # counterexample file keeps the overridden key
+    code = main(["falsify", str(path), "--budget", "8", "--quiet", "--out", str(tmp_path / "cx"),
+                 "--json", str(tmp_path / "f.json"),
+                 "--set", 'requirements.separation="always(min_pair_distance >= 1000)"'])
+    result = json.loads((tmp_path / "f.json").read_text())
+    assert code == 1 and result["first_counterexample"] == 1
+    assert "1000" in load(result["counterexample"]).source["requirements"]["separation"]
+    capsys.readouterr()
+    for bad in ("gains.lambda=-1", "nokey", "requirements.separation=\"always((\"",
+                "requirements.separation=\"always(no_such_signal >= 0)\""):
+        out = tmp_path / f"bad{len(bad)}"
+        assert main(["falsify", str(path), "--budget", "8", "--quiet", "--out", str(out),
+                     "--set", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("petal: error:"), (bad, err)
+        assert not out.exists()

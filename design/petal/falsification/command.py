@@ -46,16 +46,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE",
                    help="write {verdict, simulations, robustness, counterexample} as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress line per batch")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a design-file key first, as for verify (the counterexample "
+                        "file keeps it); repeatable")
     p.set_defaults(func=run_command)
     return p
 
 
 def run_command(args: argparse.Namespace) -> int:
-    from ..design import load
+    from ..design.loader import load_with_overrides
     from .counterexample import write_counterexample
     from .search import falsify
 
-    design = load(args.design)
+    design = load_with_overrides(args.design, args.set)
     result = falsify(design, requirement=args.requirement, budget=args.budget,
                      seed=args.seed, workers=args.workers, dask=args.dask,
                      method=args.method, progress=not args.quiet)
