@@ -184,8 +184,9 @@ def _pair_value(design, kind: str, P, V, i: int, j: int) -> np.ndarray:
     if kind == "clearance":
         return distance - design.robots[i].radius - design.robots[j].radius
     from ..law.barrier import pair_barrier
+    from ..law.filtered_law import barrier_spec_of
 
-    spec = design.safety.spec
+    spec = barrier_spec_of(design)
     h, _, _ = pair_barrier(dp, V[:, j] - V[:, i], spec.pair_distance(i, j),
                            spec.max_acceleration, 1.0)
     return h
