@@ -53,12 +53,15 @@ POPULATION = 8       # CMA-ES: runs per generation (two batches of lanes)
 
 @dataclass
 class Evaluation:
-    """One simulated run: its cube point, inputs, each requirement's ρ and the objective."""
+    """One simulated run: its cube point, inputs, each requirement's ρ, the objective (the
+    least ρ: a counterexample when negative) and the guide the search minimises
+    (:mod:`.guide`)."""
 
     u: np.ndarray
     inputs: RunInputs
     values: dict
     value: float
+    guide: float
 
 
 @dataclass
@@ -98,7 +101,7 @@ class _Evaluator:
         return self.budget - len(self.evaluations)
 
     def batch(self, points: np.ndarray) -> np.ndarray:
-        """The objective at ``points`` (rows); a point evaluated before is not simulated
+        """The guide at ``points`` (rows); a point evaluated before is not simulated
         again, and points past the budget are not evaluated (the result is shorter)."""
         points = np.atleast_2d(points)
         new = [k for k, u in enumerate(points) if u.tobytes() not in self.seen]
@@ -108,9 +111,9 @@ class _Evaluator:
         values = (self.pool.evaluate(runs) if self.pool else robustness_of_runs(
             self.design, self.names, runs)) if runs else []
         for k, r, v in zip(new, runs, values, strict=True):
-            e = Evaluation(np.array(points[k]), r, v, objective(v))
+            e = Evaluation(np.array(points[k]), r, v.values, objective(v.values), v.guide)
             self.evaluations.append(e)
-            self.seen[points[k].tobytes()] = e.value
+            self.seen[points[k].tobytes()] = e.guide
             if self.first is None and e.value < 0:
                 self.first = len(self.evaluations)
         out = []
@@ -188,7 +191,7 @@ def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float |
                              space.dimension)))
     step = SIGMA0 if sigma is None else sigma
     while not ev.done:
-        best = min(ev.evaluations, key=lambda e: e.value).u
+        best = min(ev.evaluations, key=lambda e: e.guide).u
         es = cma.CMAEvolutionStrategy(best, step, {
             "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
             "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
@@ -204,24 +207,32 @@ def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float |
 
 
 def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
-    """Random start, then two CMA-ES searches from its least robust run, one generation each
-    in turn: a local one (first step :data:`LOCAL_SIGMA`: a near miss narrows geometrically)
-    and a wide one (:data:`WIDE_SIGMA`: a failure without a slope to follow, such as a
-    divergence, needs the box sampled broadly). Each moves to the least robust run found by
-    either when it restarts."""
+    """The random start (:func:`_start`), then in turn, a generation of
+    :data:`POPULATION` runs each: a local CMA-ES (first step :data:`LOCAL_SIGMA`: a near miss
+    narrows geometrically), a wide one (:data:`WIDE_SIGMA`: a failure without a slope to
+    follow needs the box sampled broadly), and, where the space has parameters, new starts
+    at the worst parameters (:func:`_new_starts`). Each CMA-ES moves to the least robust run
+    found by any of them when it restarts."""
     import cma
 
-    ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
-                         space.dimension)))
+    _start(ev, space, rng, budget)
     searches = [None, None]
+    started_at = math.inf    # the guide where the local CMA-ES was last started
+    with_parameters = space.parameters.stop > space.parameters.start
     while not ev.done:
         for k, step in SCHEDULE:
             if ev.done:
                 return
             es = searches[k]
-            if es is None or es.stop():
-                best = min(ev.evaluations, key=lambda e: e.value).u
-                es = searches[k] = cma.CMAEvolutionStrategy(best, step, {
+            best = min(ev.evaluations, key=lambda e: e.guide)
+            # a CMA-ES restarts from the least robust run when it stops, and the local one
+            # also at every new least robust run (its own or another search's), with a step
+            # to match: it narrows on the best near miss known (a CMA-ES's mean moves by
+            # recombination, away from a lone lucky sample)
+            if es is None or es.stop() or (k == 0 and best.guide < started_at):
+                if k == 0:
+                    step, started_at = _step_to_threshold(ev, best, step), best.guide
+                es = searches[k] = cma.CMAEvolutionStrategy(best.u, step, {
                     "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
                     "verbose": -9, "popsize": POPULATION, "tolx": 1e-12, "tolfun": 0.0,
                     "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
@@ -230,8 +241,73 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
             if len(out) < len(points):
                 return
             es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+        if with_parameters and not ev.done:
+            _new_starts(ev, space, rng, POPULATION)
 
 
+def _step_to_threshold(ev: _Evaluator, best: Evaluation, widest: float) -> float:
+    """The local CMA-ES's first step from ``best``: :data:`STEP_REACH` × ρ̃/L, L the median
+    slope |Δρ̃|/‖Δu‖ to its :data:`NEIGHBOURS` nearest evaluated runs (a first-order estimate
+    of how far the threshold ρ̃ = 0 is), within [:data:`MIN_SIGMA`, ``widest``]. A near miss
+    of millimetres in a box of metres needs steps of 1e-4 of the cube, which a search that
+    starts at ``widest`` reaches only after dozens of generations."""
+    # a guide below 0 and a robustness above it (a closest approach under the threshold
+    # between samples, none on a sample): the samples' phase is what is left to move
+    gap = best.guide if best.guide > 0 else best.value
+    if not (0 < gap < math.inf) or len(ev.evaluations) <= NEIGHBOURS:
+        return widest
+    others = [e for e in ev.evaluations if e is not best and math.isfinite(e.guide)]
+    gaps = np.array([float(np.linalg.norm(e.u - best.u)) for e in others])
+    nearest = np.argsort(gaps)[:NEIGHBOURS]
+    slopes = [abs(others[i].guide - best.guide) / gaps[i] for i in nearest if gaps[i] > 0]
+    if not slopes or np.median(slopes) <= 0:
+        return widest
+    return float(np.clip(STEP_REACH * gap / np.median(slopes), MIN_SIGMA, widest))
+
+
+NEIGHBOURS = 8
+STEP_REACH = 2.0
+MIN_SIGMA = 1e-6
+
+
+def _start(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
+    """The random start: 1/:data:`START_SHARE` of the budget (at least :data:`MIN_START`)
+    uniform in the cube, one batch; where the space has parameters, the second half of it
+    with the parameters at corners of their box (every corner once before any twice, in
+    random order): the extremes of declared ranges are where a design is usually worst (the
+    longest control period, the largest mass error), and a failure only they reach is found
+    there at once (Breach's corner samples)."""
+    size = min(budget, max(MIN_START, budget // START_SHARE))
+    points = rng.random((size, space.dimension))
+    p = space.parameters
+    if p.stop > p.start:
+        points[size // 2:, p] = corners(rng, size - size // 2, p.stop - p.start)
+    ev.batch(points)
+
+
+def corners(rng, count: int, width: int) -> np.ndarray:
+    """``count`` corners of [0, 1]^width: all 2^width in a random order, repeated, when they
+    are at most :data:`MAX_LISTED_CORNERS`; else each coordinate 0 or 1 at random."""
+    if 2**width > MAX_LISTED_CORNERS:
+        return rng.integers(0, 2, (count, width)).astype(float)
+    every = ((np.arange(2**width)[:, None] >> np.arange(width)) & 1).astype(float)
+    order = np.concatenate([rng.permutation(len(every))
+                            for _ in range(-(-count // len(every)))])[:count]
+    return every[order]
+
+
+def _new_starts(ev: _Evaluator, space: SearchSpace, rng, count: int) -> None:
+    """``count`` runs at the parameters of the least robust run so far, each with an initial
+    state (and sensing seed) drawn uniformly: a failure that only some starts reach at the
+    worst parameters (a divergence at the longest control period) is a matter of sampling
+    the starts there, which a search narrowing on one start stops doing."""
+    points = rng.random((min(count, ev.left), space.dimension))
+    p = space.parameters
+    points[:, p] = min(ev.evaluations, key=lambda e: e.guide).u[p]
+    ev.batch(points)
+
+
+MAX_LISTED_CORNERS = 1024
 LOCAL_SIGMA = 0.02
 WIDE_SIGMA = 0.3
 #: one round of the portfolio: (search, first step), in turn

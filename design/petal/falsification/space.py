@@ -45,6 +45,12 @@ class SearchSpace:
         return 3 * self.n + len(self.design_keys) + self.n * len(self.plant_keys) + int(
             self.sensing)
 
+    @property
+    def parameters(self) -> slice:
+        """The coordinates of the ``[sweep]`` keys and plant errors (after the start's 3 n,
+        before the sensing seed): the parameters, as against the initial state."""
+        return slice(3 * self.n, self.dimension - int(self.sensing))
+
     def names(self) -> list[str]:
         """A name per coordinate (for reports)."""
         out = [f"p{i + 1}.{xy}" for i in range(self.n) for xy in "xy"]
