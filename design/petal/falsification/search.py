@@ -1,31 +1,41 @@
 """``petal falsify``: search the declared uncertainty for a run that violates a requirement
 (docs/verdicts.md, "Falsification").
 
-The search minimises the robustness ρ (:func:`.evaluate.objective`) over the unit cube of
-:mod:`.space`. Every method starts with a **random start**, a sixth of the budget (at least 8
-points) uniform in the cube, as one batch. Then, by ``method``:
+The search minimises the guide ρ̃ (:mod:`.guide`: the robustness ρ with pair distances
+refined between samples to their closest approach) over the unit cube of :mod:`.space`, and
+stops at the first run with ρ < 0. Every method starts with a **random start**, a sixth of the
+budget (at least 8 points) uniform in the cube, as one batch. Then, by ``method``:
 
-* ``"portfolio"`` (the default): two CMA-ES searches (``cma``, Hansen's covariance matrix
-  adaptation) from the random start's least robust run, one generation of 8 runs each in turn
-  (two batches of four lanes): a *local* one, first step 0.02 of the box, and a *wide* one,
-  0.3; a search that stops restarts from the least robust run either has found;
+* ``"portfolio"`` (the default): the random start's second half has the parameters (the
+  ``[sweep]`` keys and plant errors) at corners of their box; then, in turn, a generation of 8
+  runs each (two batches of four lanes): a *local* CMA-ES (Hansen's covariance matrix
+  adaptation, the ``cma`` package), restarted at every new least robust run with a first
+  step that would reach the threshold at the local slope; a *wide* CMA-ES, first step 0.3;
+  and, where there are parameters, 8 new starts at the least robust run's parameters;
 * ``"cma"``: the local CMA-ES alone, first step 0.05;
 * ``"de"``: SciPy's differential evolution, its population the best of the random start;
 * ``"random"``: uniform random search of the same budget (the benchmark's baseline).
 
-Why CMA-ES, and why two. CMA-ES adapts its step size: a near miss (two robots passing within
-millimetres in a box of metres) needs the search to narrow by four orders of magnitude, which
-it does geometrically and differential evolution, whose steps are differences of its
-population, does slowly. It takes a given mean (the random start's best), asks for a whole
-generation at once (the lanes and the workers want batches; dual annealing's local searches
-are sequential), works in the bounded cube and needs no gradient, which a min/max robustness
-does not have; it is the optimiser of the falsification tools (S-TaLiRo, Breach). But a
-failure without a slope to follow (a divergence that only some starts reach, behind a flat
-robustness) is found only by sampling broadly, which a narrowing search stops doing; the wide
-search keeps doing it. ``scripts/falsify_benchmark.py`` compares the methods.
+Why this portfolio. Each member answers one way a failure hides (docs/verdicts.md):
 
-The search stops at the first run with ρ < 0 (a counterexample; the number of simulations to
-it is the falsification competition's figure) or when the budget of simulations is spent.
+* a failure at the end of a slope (the time between two levels' reaching; the distance of a
+  pass) is found by narrowing on it: CMA-ES adapts its step, takes a given mean, asks for a
+  whole generation at once (the lanes and the workers want batches; dual annealing's local
+  searches are sequential), works in the bounded cube and needs no gradient, which a min/max
+  robustness does not have; it is the optimiser of the falsification tools (S-TaLiRo,
+  Breach). A near miss of millimetres in a box of metres needs steps of 1e-4 of the cube:
+  the local search is restarted from each new best run with the step ρ̃/L, L the steepest
+  slope |Δρ̃|/‖Δu‖ to its nearest evaluated runs (a first-order step to ρ̃ = 0, as a Newton
+  step would take), and from the best run with a fresh estimate after 4 generations
+  without a new one (a CMA-ES's mean moves by recombination, not to a lone lucky sample);
+* a failure without a slope (a divergence that only some starts reach, behind a flat
+  robustness) is found only by sampling: broadly (the wide search), and where the design is
+  worst, at the extremes of its declared ranges (Breach's corner samples: the longest
+  control period, the largest mass error) and at the parameters of the least robust run,
+  with new starts.
+
+``scripts/falsify_benchmark.py`` compares the methods with uniform random search on designs
+it generates from seeds.
 """
 
 from __future__ import annotations
@@ -218,6 +228,7 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
     _start(ev, space, rng, budget)
     searches = [None, None]
     started_at = math.inf    # the guide where the local CMA-ES was last started
+    generations = 0          # the local CMA-ES's generations since
     with_parameters = space.parameters.stop > space.parameters.start
     while not ev.done:
         for k, step in SCHEDULE:
@@ -225,13 +236,22 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
                 return
             es = searches[k]
             best = min(ev.evaluations, key=lambda e: e.guide)
+            reach = _step_to_threshold(ev, best) if k == 0 else 0.0
+            if with_parameters and reach > math.sqrt(space.dimension):
+                # the threshold is beyond the cube at the local slope (a flat robustness):
+                # narrowing cannot reach it, sampling starts at the worst parameters can
+                _new_starts(ev, space, rng, POPULATION)
+                continue
             # a CMA-ES restarts from the least robust run when it stops, and the local one
             # also at every new least robust run (its own or another search's), with a step
             # to match: it narrows on the best near miss known (a CMA-ES's mean moves by
             # recombination, away from a lone lucky sample)
-            if es is None or es.stop() or (k == 0 and best.guide < started_at):
+            stalled = k == 0 and (best.guide < started_at or generations >= STALL)
+            if es is None or es.stop() or stalled:
                 if k == 0:
-                    step, started_at = _step_to_threshold(ev, best, step), best.guide
+                    step = float(np.clip(reach, MIN_SIGMA, step))
+                    started_at = best.guide
+                    generations = 0
                 es = searches[k] = cma.CMAEvolutionStrategy(best.u, step, {
                     "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
                     "verbose": -9, "popsize": POPULATION, "tolx": 1e-12, "tolfun": 0.0,
@@ -241,32 +261,36 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
             if len(out) < len(points):
                 return
             es.tell(list(points), [float(np.clip(v, -1e300, 1e300)) for v in out])
+            generations += k == 0
         if with_parameters and not ev.done:
             _new_starts(ev, space, rng, POPULATION)
 
 
-def _step_to_threshold(ev: _Evaluator, best: Evaluation, widest: float) -> float:
-    """The local CMA-ES's first step from ``best``: :data:`STEP_REACH` × ρ̃/L, L the median
-    slope |Δρ̃|/‖Δu‖ to its :data:`NEIGHBOURS` nearest evaluated runs (a first-order estimate
-    of how far the threshold ρ̃ = 0 is), within [:data:`MIN_SIGMA`, ``widest``]. A near miss
-    of millimetres in a box of metres needs steps of 1e-4 of the cube, which a search that
-    starts at ``widest`` reaches only after dozens of generations."""
+def _step_to_threshold(ev: _Evaluator, best: Evaluation) -> float:
+    """The local CMA-ES's first step from ``best``: :data:`STEP_REACH` × ρ̃/L, L the steepest
+    slope |Δρ̃|/‖Δu‖ to its :data:`NEIGHBOURS` nearest evaluated runs (the slope along a
+    random direction understates the gradient by about √D; the steepest of a few less so): a
+    first-order estimate of how far the threshold ρ̃ = 0 is (+∞ where it cannot be
+    estimated). A near miss of millimetres in a box of metres needs steps of 1e-4 of the
+    cube, which a search that starts at ``widest`` reaches only after dozens of
+    generations."""
     # a guide below 0 and a robustness above it (a closest approach under the threshold
     # between samples, none on a sample): the samples' phase is what is left to move
     gap = best.guide if best.guide > 0 else best.value
-    if not (0 < gap < math.inf) or len(ev.evaluations) <= NEIGHBOURS:
-        return widest
+    if not (0 < gap < math.inf) or len(ev.evaluations) < 2:
+        return math.inf
     others = [e for e in ev.evaluations if e is not best and math.isfinite(e.guide)]
     gaps = np.array([float(np.linalg.norm(e.u - best.u)) for e in others])
     nearest = np.argsort(gaps)[:NEIGHBOURS]
     slopes = [abs(others[i].guide - best.guide) / gaps[i] for i in nearest if gaps[i] > 0]
-    if not slopes or np.median(slopes) <= 0:
-        return widest
-    return float(np.clip(STEP_REACH * gap / np.median(slopes), MIN_SIGMA, widest))
+    if not slopes or max(slopes) <= 0:
+        return math.inf
+    return STEP_REACH * gap / max(slopes)
 
 
 NEIGHBOURS = 8
-STEP_REACH = 2.0
+STEP_REACH = 1.0
+STALL = 4
 MIN_SIGMA = 1e-6
 
 
