@@ -136,16 +136,18 @@ CASES = {"out-of-order": out_of_order, "close-pass": close_pass, "divergence": d
 
 
 def part_falsifier(seeds: int, budget: int, workers: int, methods: list[str],
-                   designs: list[int]) -> list[tuple]:
-    """Each failure class on the designs of seeds ``designs``, each by ``methods`` with
+                   designs: list[int], cases: list[str] | None = None) -> list[tuple]:
+    """Each failure class (of ``cases``, default all) on the designs of seeds ``designs``,
+    each by ``methods`` with
     optimiser seeds 0 … ``seeds`` − 1; print a line per search and the table; return its
     rows (class, design seed, {method: first counterexample per seed})."""
     print(f"Part 1: the falsifier's methods against uniform random search, budget {budget} "
           f"simulations, designs of seeds {', '.join(map(str, designs))}, {seeds} optimiser "
           f"seeds each, {workers} worker(s)\n")
     rows = []
-    for name, build in CASES.items():
+    for name in cases or CASES:
         for design_seed in designs:
+            build = CASES[name]
             design, requirement = build(design_seed)
             found = {}
             for method in methods:
@@ -174,12 +176,12 @@ def part_falsifier(seeds: int, budget: int, workers: int, methods: list[str],
     return rows
 
 
-def check(budget: int) -> int:
+def check(budget: int, cases: list[str] | None = None) -> int:
     """The small version (``--check``): each class on a design of :data:`CHECK_DESIGNS`
     (seeds neither the tuning nor the benchmark used), the falsifier with
     :data:`CHECK_SEEDS` optimiser seeds; 0 when every search found its failure within the
     budget, as the documented 10 of 10 says, 1 otherwise."""
-    rows = part_falsifier(CHECK_SEEDS, budget, 1, ["portfolio"], list(CHECK_DESIGNS))
+    rows = part_falsifier(CHECK_SEEDS, budget, 1, ["portfolio"], list(CHECK_DESIGNS), cases)
     missed = [(name, d) for name, d, found in rows if None in found["portfolio"]]
     for name, d in missed:
         print(f"check: the falsifier missed {name} on the design of seed {d}")

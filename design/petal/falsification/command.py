@@ -27,8 +27,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--method", choices=["portfolio", "cma", "de", "hybrid", "random"],
                    default="portfolio",
-                   help="after a random start: portfolio, a local and a wide CMA-ES in turn "
-                        "(default); cma, the local one alone; de, differential evolution; "
+                   help="after a random start: portfolio, a local and a wide CMA-ES and new "
+                        "starts at the worst parameters in turn (default); cma, a local "
+                        "CMA-ES alone; de, differential evolution; "
                         "hybrid, differential evolution then the local CMA-ES; random: uniform "
                         "random search of the same budget")
     p.add_argument("--workers", type=int, metavar="K", default=1,

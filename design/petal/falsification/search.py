@@ -192,9 +192,19 @@ def falsify(design, *, requirement: str | None = None, budget: int = 300, seed: 
                          [e.value for e in ev.evaluations])
 
 
+def _cma(mean: np.ndarray, step: float, rng, population: int):
+    """A CMA-ES in the unit cube from ``mean`` with first step ``step``, stopping only when
+    its steps fall below 1e-12 (the budget ends a search, not a stagnation rule)."""
+    import cma
+
+    return cma.CMAEvolutionStrategy(mean, step, {
+        "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
+        "popsize": population, "tolx": 1e-12, "tolfun": 0.0, "tolfunhist": 0.0,
+        "tolflatfitness": 10**9, "tolstagnation": 10**9})
+
+
 def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float | None = None,
             start: bool = True) -> None:
-    import cma
 
     if start:
         ev.batch(rng.random((min(budget, max(MIN_START, budget // START_SHARE)),
@@ -202,10 +212,7 @@ def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float |
     step = SIGMA0 if sigma is None else sigma
     while not ev.done:
         best = min(ev.evaluations, key=lambda e: e.guide).u
-        es = cma.CMAEvolutionStrategy(best, step, {
-            "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)), "verbose": -9,
-            "popsize": max(4, min(POPULATION, ev.left)), "tolx": 1e-12, "tolfun": 0.0,
-            "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+        es = _cma(best, step, rng, max(4, min(POPULATION, ev.left)))
         while not ev.done and not es.stop():
             points = np.array(es.ask())
             out = ev.batch(points)
@@ -223,7 +230,6 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
     follow needs the box sampled broadly), and, where the space has parameters, new starts
     at the worst parameters (:func:`_new_starts`). Each CMA-ES moves to the least robust run
     found by any of them when it restarts."""
-    import cma
 
     _start(ev, space, rng, budget)
     searches = [None, None]
@@ -252,10 +258,7 @@ def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
                     step = float(np.clip(reach, MIN_SIGMA, step))
                     started_at = best.guide
                     generations = 0
-                es = searches[k] = cma.CMAEvolutionStrategy(best.u, step, {
-                    "bounds": [0.0, 1.0], "seed": int(rng.integers(1, 2**31 - 1)),
-                    "verbose": -9, "popsize": POPULATION, "tolx": 1e-12, "tolfun": 0.0,
-                    "tolfunhist": 0.0, "tolflatfitness": 10**9, "tolstagnation": 10**9})
+                es = searches[k] = _cma(best.u, step, rng, POPULATION)
             points = np.array(es.ask())
             out = ev.batch(points)
             if len(out) < len(points):
