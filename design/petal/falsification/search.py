@@ -225,12 +225,12 @@ def _cma_es(ev: _Evaluator, space: SearchSpace, rng, budget: int, sigma: float |
 
 def _portfolio(ev: _Evaluator, space: SearchSpace, rng, budget: int) -> None:
     """The random start (:func:`_start`), then in turn, a generation of
-    :data:`POPULATION` runs each: a local CMA-ES (first step :data:`LOCAL_SIGMA`: a near miss
-    narrows geometrically), a wide one (:data:`WIDE_SIGMA`: a failure without a slope to
-    follow needs the box sampled broadly), and, where the space has parameters, new starts
-    at the worst parameters (:func:`_new_starts`). Each CMA-ES moves to the least robust run
-    found by any of them when it restarts."""
-
+    :data:`POPULATION` runs each: a local CMA-ES (its first step the step to the threshold,
+    :func:`_step_to_threshold`, at most :data:`LOCAL_SIGMA`), a wide one
+    (:data:`WIDE_SIGMA`: a failure without a slope to follow needs the box sampled broadly),
+    and, where the space has parameters, new starts at the worst parameters
+    (:func:`_new_starts`), which also take the local search's turn where its step is beyond
+    the cube. Each CMA-ES starts from the least robust run found by any of them."""
     _start(ev, space, rng, budget)
     searches = [None, None]
     started_at = math.inf    # the guide where the local CMA-ES was last started
