@@ -220,6 +220,10 @@ def interval_certificates(design) -> list[dict]:
     ``untested``)."""
     spec: CertificateSpec | None = design.certificate
     levels = [(k, lv) for k, lv in enumerate(design.topology.levels) if lv.size]
+    if design.actuation.velocity:   # its boxes bound eq. (1)'s torque map
+        return [{"name": f"interval-{lv.name}", "verdict": "untested", "assumptions": [],
+                 "note": "the interval certificate bounds the torque law's mass and "
+                         "inertia mismatch; the velocity law uses neither"} for _, lv in levels]
     if spec is None:
         return [{"name": f"interval-{lv.name}", "verdict": "untested", "assumptions": [],
                  "note": "no [certificate] boxes declared"} for _, lv in levels]

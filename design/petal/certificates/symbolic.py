@@ -26,7 +26,6 @@ the identity that mode claims (the rate is left to the reaching margin).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import cache
 from types import SimpleNamespace
 
@@ -36,23 +35,13 @@ import numpy as np
 from ..law.sliding_mode import sliding_mode_level
 from ..model import robot as rb
 from .arithmetic import evaluate, sympy_ops
+from .identity import Outcome, on_the_circle
+from .velocity import velocity_robot_residual
 
 MAX_ROBOTS = 300
 """Largest team certified (part 2 builds Φ_M densely)."""
 PARAMETER_NAMES = ("mass", "inertia", "offset", "axle", "wheel_radius")
 SHOWN = 400   # characters of a residual shown in the report
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """One part's result: ``residual`` the simplified expressions (all 0: proved)."""
-
-    residual: tuple
-    text: str = ""
-
-    @property
-    def zero(self) -> bool:
-        return all(r == 0 for r in self.residual)
 
 
 def _sympy(f: ca.Function, inputs) -> list:
@@ -118,23 +107,6 @@ def robot_residual(plant_ratio: tuple[float, ...] = (1.0,) * 5) -> Outcome:
                                        for xy, e in zip("xy", residual, strict=True)))
 
 
-def on_the_circle(expr, theta):
-    """``expr`` (rational in sin θ, cos θ and other symbols) simplified exactly: its numerator
-    as a polynomial in S = sin θ, C = cos θ reduced modulo S² + C² − 1 (zero exactly when the
-    expression is identically zero), over its denominator."""
-    import sympy as sp
-
-    S, C = sp.symbols("S C", real=True)
-    back = {S: sp.sin(theta), C: sp.cos(theta)}
-    numerator, denominator = sp.fraction(sp.together(expr))
-    numerator = sp.expand(sp.expand(numerator).xreplace({sp.sin(theta): S,
-                                                          sp.cos(theta): C}))
-    reduced = sp.expand(sp.rem(numerator, S**2 + C**2 - 1, S))
-    if reduced == 0:
-        return sp.Integer(0)
-    return sp.factor(reduced.xreplace(back)) / sp.factor(denominator)
-
-
 def transform_residual(design) -> float:
     """Part 2, in floating point: max |Φ_M Φ_M⁻¹ − I| of the CBT's matrices."""
     phi = design.cbt.coefficients()
@@ -149,12 +121,19 @@ def level_residual(design, index: int) -> Outcome:
     return _level_residual(level.size * 2, design.level_gains()[index], design.gains.switching,
                            design.gains.boundary_layer, potential,
                            potential and design.potential.mode == "exact",
-                           design.simulation.control_period)
+                           design.simulation.control_period, _relative_degree(design))
+
+
+def _relative_degree(design) -> int:
+    return 1 if design.actuation.velocity else 2
 
 
 @cache
 def _level_residual(size: int, gains, switching: str, boundary_layer: float, potential: bool,
-                    exact_rate: bool, period: float) -> Outcome:
+                    exact_rate: bool, period: float, relative_degree: int = 2) -> Outcome:
+    if relative_degree == 1:
+        return _velocity_level_residual(size, gains, switching, boundary_layer, potential,
+                                        period)
     import sympy as sp
 
     e, edot, zdd, F, Fdot, sigma = (ca.SX.sym(n, size) for n in
@@ -179,6 +158,39 @@ def _level_residual(size: int, gains, switching: str, boundary_layer: float, pot
         left_out = Ff[i].diff(t) if potential and not exact_rate else 0
         residual.append(sp.simplify(sp.expand(rate + K * sg[i] + left_out)))
     shown = [f"ṡ_{i} + K σ_{i} = {sp.sstr(r)}" for i, r in enumerate(residual) if r != 0]
+    return Outcome(tuple(residual), "; ".join(shown))
+
+
+def _velocity_level_residual(size: int, gains, switching: str, boundary_layer: float,
+                             potential: bool, period: float) -> Outcome:
+    """Part 3 at relative degree one: with s_k = e_k − F_pot,k/λ_k and G_k from
+    :func:`sliding_mode_level`, ė_k = G_k − Ż_kd (parts 1 and 2), the residual of
+    ṡ_k = −(λ_k s_k + K_k σ_k)/c − dF_pot,k/dt / λ_k, c = 1 + λ_k T for the implicit law and 1
+    otherwise (the potential's rate is left to the reaching margin: this law's only mode)."""
+    import sympy as sp
+
+    e, zdot, F, sigma = (ca.SX.sym(n, size) for n in ("e", "zdot", "F", "sigma"))
+    surface, rate_command = sliding_mode_level(
+        e, 0.0, zdot, gains, switching, boundary_layer, F if potential else 0.0,
+        switching_value=sigma, control_period=period, relative_degree=1)
+    law = ca.Function("level", [e, zdot, F, sigma], [surface, rate_command])
+    t = sp.Symbol("t", real=True)
+    ef = [sp.Function(f"e{i}")(t) for i in range(size)]
+    Ff = [sp.Function(f"F{i}")(t) for i in range(size)]
+    zd = sp.symbols(f"zdot0:{size}", real=True)
+    sg = sp.symbols(f"sigma0:{size}", real=True)
+    s_k, g_k = _sympy(law, [ef, zd, Ff, sg])
+    K, lam = sp.Rational(gains.reaching_rate), sp.Rational(gains.lam)
+    # c as the law has it: 1 + λT rounded once in floating point (a float constant of the SX)
+    c = sp.Rational(1 + gains.lam * period) if switching == "implicit" else 1
+    residual = []
+    for i in range(size):
+        rate = s_k[i].diff(t).subs(ef[i].diff(t), g_k[i] - zd[i])
+        left_out = Ff[i].diff(t) / lam if potential else 0
+        residual.append(sp.simplify(sp.expand(rate + (lam * s_k[i] + K * sg[i]) / c
+                                              + left_out)))
+    shown = [f"ṡ_{i} + (λ s_{i} + K σ_{i})/c = {sp.sstr(r)}"
+             for i, r in enumerate(residual) if r != 0]
     return Outcome(tuple(residual), "; ".join(shown))
 
 
@@ -216,10 +228,16 @@ def symbolic_certificates(design, plant_robots=None) -> list[dict]:
     if design.n_robots > MAX_ROBOTS:
         return [{"name": f"symbolic-{lv.name}", "verdict": "untested", "assumptions": [],
                  "note": f"more than {MAX_ROBOTS} robots"} for lv in levels]
-    robot = robot_residual(plant_ratio(design, plant_robots))
+    ratio = plant_ratio(design, plant_robots)
+    velocity = design.actuation.velocity
+    robot = (velocity_robot_residual(design.actuation.interface, ratio) if velocity
+             else robot_residual(ratio))
     transform = transform_residual(design)
-    common = ["the plant is the controller's model: eq. (1) with the model's parameters, "
-              "as derived from the robot's Lagrangian with its rolling constraint"
+    model = ("the unicycle with the model's offset (axle and wheel radius for wheel speeds), "
+             "its command achieved at once" if velocity else
+             "eq. (1) with the model's parameters, as derived from the robot's Lagrangian "
+             "with its rolling constraint")
+    common = [f"the plant is the controller's model: {model}"
               if plant_robots is None else "the plant given (a model mismatch)",
               f"Φ_M⁻¹ is the inverse of Φ_M (in floating point max|Φ_M Φ_M⁻¹ − I| = "
               f"{transform:.2g})"]
@@ -230,16 +248,12 @@ def symbolic_certificates(design, plant_robots=None) -> list[dict]:
             continue
         part = level_residual(design, index)
         assumptions = list(common)
-        if design.potential is not None and lv.name in design.potential.levels:
+        if (design.potential is not None and lv.name in design.potential.levels
+                and not velocity):
             assumptions.append("dF_pot/dt is the exact rate of F_pot along the motion "
                                "(forward AD of a function of X)")
-        robust = (design.potential is not None and lv.name in design.potential.levels
-                  and design.potential.mode == "robust")
         entry = {"name": f"symbolic-{lv.name}", "assumptions": assumptions,
-                 "claim": f"ṡ_{lv.name} = −K sw(s_{lv.name})"
-                          + (" − dF_pot/dt (robust mode: the rate is left to the reaching "
-                             "margin, potential-rate-margin)" if robust else "")
-                          + f", K = {lv_gain(design, index):g}"}
+                 "claim": _claim(design, index, lv.name)}
         if robot.zero and part.zero:
             entry["verdict"] = "proved"
         else:
@@ -257,12 +271,39 @@ def lv_gain(design, index: int) -> float:
     return design.level_gains()[index].reaching_rate
 
 
+def _claim(design, index: int, name: str) -> str:
+    """The identity level ``name`` is proved to obey (torque: relative degree two; velocity
+    commands: one, its implicit law's step divided by c = 1 + λT)."""
+    potential = design.potential is not None and name in design.potential.levels
+    gains = design.level_gains()[index]
+    if design.actuation.velocity:
+        implicit = design.gains.switching == "implicit"
+        c = f"(1 + λT), λT = {gains.lam * design.simulation.control_period:g}" if implicit else ""
+        return (f"ṡ_{name} = −(λ s_{name} + K sw(s_{name}))" + ("/c" if implicit else "")
+                + (" − (dF_pot/dt)/λ (the rate is left to the reaching margin)"
+                   if potential else "")
+                + f", λ = {gains.lam:g}, K = {gains.reaching_rate:g}"
+                + (f", c = {c}" if implicit else ""))
+    robust = potential and design.potential.mode == "robust"
+    return (f"ṡ_{name} = −K sw(s_{name})"
+            + (" − dF_pot/dt (robust mode: the rate is left to the reaching "
+               "margin, potential-rate-margin)" if robust else "")
+            + f", K = {lv_gain(design, index):g}")
+
+
 def _not_covered(design) -> list[str]:
     """What of the design's loop the identity does not cover, said as assumptions."""
     out = ["the law is evaluated continuously"
            + (f" (this design samples it every {design.simulation.control_period:g} s, "
               "which the certificate does not cover)"
               if design.simulation.control_period > 0 else "")]
+    if design.actuation.velocity and design.actuation.limited:
+        out.append("no velocity limit active (the controller scales a command onto "
+                   "robot.max_speed, max_turn_rate or max_wheel_speed: while it does the "
+                   "identity does not hold)")
+    if design.actuation.velocity and design.actuation.wheel_loop is not None:
+        out.append("the command is achieved at once (robot.wheel_loop is a PI loop here, "
+                   "which the certificate does not cover)")
     if any(limit is not None for limit in design.torque_limits):
         out.append("no torque saturation (robot.max_torque is set: while a wheel saturates "
                    "the identity does not hold)")

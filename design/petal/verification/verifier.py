@@ -129,7 +129,7 @@ def _with_verdicts(design: Design, report: Report, reports: list[Report], seeds:
 
     report.requirements = merge_requirements([r.requirements for r in reports], seeds,
                                              replays)
-    if certificates and not design.actuation.velocity:   # they cover the torque law of eq. (1)
+    if certificates:
         from ..certificates.report import design_certificates
 
         with Phase(f"verify {design.name}: certificates (symbolic, interval)", progress):
