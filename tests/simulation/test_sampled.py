@@ -121,8 +121,13 @@ def test_small_design_implicit_versus_sign():
     assert implicit.torque_chatter * 100 <= sign.torque_chatter
     for a, b in zip(sign.levels, implicit.levels, strict=True):
         assert b.quasi_sliding_band * 100 <= a.quasi_sliding_band
-        assert a.predicted_band == pytest.approx(a.reaching_rate * 2e-3)
-        assert b.predicted_band < 1e-9
+        # sgn: K T plus the held equivalent control's drift; implicit: that drift alone,
+        # O(T²), far above the rounding level and below sgn's band
+        assert a.reaching_rate * 2e-3 <= a.predicted_band <= 1.1 * a.reaching_rate * 2e-3
+        assert 1e-12 < b.predicted_band < 1e-2 * a.predicted_band
+        for lv in (a, b):
+            ratio = lv.quasi_sliding_band / lv.predicted_band
+            assert 0.5 <= ratio <= 2.0, (lv.name, ratio)
         assert abs(b.settling_time - a.settling_time) <= 0.1 * a.settling_time
     assert sign.passed, str(sign)
     # seeded fault for reaching-drift: 3 mm of position noise shifts the centroid's reaching

@@ -10,7 +10,7 @@ Everything that differs between them is a method here, so that simulation and ve
 the loop instead of testing the period: how a run is integrated (:meth:`ControlLoop.run`), the
 controller's samples of a run, the controller's time step, the delay and quantum the
 controller sees, whether the compiled measuring loop can measure it, the quasi-sliding band
-the theory predicts, the drift of the held torque within a period, and the run's summary line.
+the theory predicts, and the run's summary line.
 :func:`control_loop` gives a design's loop; :func:`simulate` runs it.
 """
 
@@ -82,17 +82,15 @@ class ControlLoop(ABC):
         """(t_j, U_j): the controller's samples of ``run``, commanded."""
 
     @abstractmethod
-    def band(self, law: str, K: float, phi: float, floor: float) -> float:
+    def band(self, law: str, K: float, phi: float, floor: float, *, drift: float = 0.0,
+             bias: float = 0.0, entry: float | None = None, skip: int = 0) -> float:
         """The quasi-sliding band the theory predicts for a level of reaching rate ``K`` under
         the switching ``law`` (layer ``phi``), at least ``floor`` (docs/verification.md,
-        :mod:`petal.verification.bands`)."""
-
-    @abstractmethod
-    def period_drifts(self, run: SimulationResult, K: float, s: np.ndarray,
-                      sigma) -> tuple[np.ndarray, np.ndarray] | None:
-        """(t_j+1, |D_j|) per period and component, D_j = s(t_j+1) − s(t_j) + K T σ_j the drift
-        of one period of held torque (``sigma(s_j, K T)`` the law's switching value); None
-        where the law is not held (continuous: exact to RK4)."""
+        :mod:`petal.verification.bands`). A sampled loop's band comes from its discrete map
+        (:func:`map_band`) with ``drift`` the largest per-period drift of the held equivalent
+        control, ``bias`` the largest offset of the surface the delayed controller sees,
+        ``entry`` the reaching band |s| enters (default 2 K T) and ``skip`` the periods from
+        that entry to the band's window."""
 
     @abstractmethod
     def describe(self, switching: str) -> str:
@@ -139,13 +137,10 @@ class Continuous(ControlLoop):
     def samples(self, run):
         return run.t, run.U
 
-    def band(self, law, K, phi, floor):
+    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0):
         """sgn: K dt/2 (RK4 moves s by K dt per step, across 0); the others: the rounding
-        level ``floor``."""
+        level ``floor`` (the law is evaluated at every stage: nothing is held)."""
         return K * self.dt / 2 if law == "sign" else floor
-
-    def period_drifts(self, run, K, s, sigma):
-        return None
 
     def describe(self, switching):
         return f"Continuous evaluation (every RK4 stage, dt = {self.dt:g} s, {switching})"
@@ -194,16 +189,14 @@ class Sampled(ControlLoop):
     def samples(self, run):
         return run.t_samples, run.U_samples
 
-    def band(self, law, K, phi, floor):
-        """The largest |s| on a period-2 orbit of the sampled map s ↦ s − K T sw(s)."""
-        return max(orbit_band(law, K, self.control_period, phi), floor)
-
-    def period_drifts(self, run, K, s, sigma):
+    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0):
+        """The largest |s| in the band's window of the sampled map (:func:`map_band`) with
+        this loop's delay; without drift, bias or delay, the largest |s| on a period-2 orbit
+        of s ↦ s − K T sw(s) (:func:`orbit_band`)."""
         T = self.control_period
-        t_j = run.t_samples
-        idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
-        s_j = s[idx]
-        return t_j[1:], np.abs(np.diff(s_j, axis=0) + K * T * sigma(s_j[:-1], K * T))
+        return max(map_band(law, K, T, phi, drift=drift, delay=self.measurement_delay,
+                            bias=bias, entry=2 * K * T if entry is None else entry,
+                            skip=skip), floor)
 
     def describe(self, switching):
         return f"Sampled at T = {self.control_period:g} s ({switching}, zero-order hold)"
@@ -227,6 +220,66 @@ def orbit_band(law: str, K: float, T: float, phi: float) -> float:
             s = 0.5 * reach * math.tanh(s / phi)
         return s
     return 0.0                 # implicit: lands on s = 0
+
+
+MAP_ENTRIES = 16
+MAP_PERIODS = 400
+MAP_SKIP = 3   # the band's window opens 3 periods after reaching (petal.verification.bands)
+
+
+def map_band(law: str, K: float, T: float, phi: float, *, drift: float | np.ndarray = 0.0,
+             delay: int = 0, bias: float | np.ndarray = 0.0, entry: float | None = None,
+             skip: int = MAP_SKIP) -> float:
+    """The largest |s| the sampled map of a level's components reaches in the band's window::
+
+        s_{j+1} = s_j − K T sw(s_{j−d} + β_j) + D_j
+
+    (d = ``delay`` periods; implicit: sw = proj(·/(K T))). D is the drift the held torque
+    adds in one period (the stale equivalent control:
+    :func:`petal.verification.bands.held_drift`), β the offset of the surface a delayed
+    controller computes (a stale state against the current reference). ``drift`` and ``bias``
+    are either numbers, bounds tried constant of either sign and alternating over
+    :data:`MAP_PERIODS` periods after the window opens, or arrays (periods × components) of
+    the D_j and β_j themselves from the entry on. The map starts where reaching declares the
+    surface reached, |s| ≤ ``entry`` (default 2 K T, ``verify.reaching_band``), arriving from
+    above at K T per period (every phase in (entry − K T, entry], the delay line holding that
+    descent), and the window opens ``skip`` periods later.
+
+    Without drift, bias or delay this is :func:`orbit_band`'s period-2 orbit (sgn K T, sat
+    K T − φ, …) or a contracting law's approach from the entry; the implicit law lands on
+    s_{j+1} = D_j; one period of delay makes the implicit map s_{j+1} = s_j − s_{j−1} + D_j
+    marginally stable, and its band K T again."""
+    from ..law.sliding_mode import switching_function
+
+    reach = K * T
+    layer = reach if law == "implicit" else phi
+    entry = 2 * reach if entry is None else entry
+    phase = (np.arange(MAP_ENTRIES) + 0.5) / MAP_ENTRIES
+    if np.ndim(drift) == 2 or np.ndim(bias) == 2:   # the sequences, one column per component
+        shape = np.shape(drift) if np.ndim(drift) == 2 else np.shape(bias)
+        D = np.repeat(np.broadcast_to(drift, shape), MAP_ENTRIES, axis=1)
+        B = np.repeat(np.broadcast_to(bias, shape), MAP_ENTRIES, axis=1)
+        start = np.tile(entry - reach * phase, shape[1])
+    else:   # bounds: constant of either sign and alternating, both signs of the bias
+        n = int(skip) + MAP_PERIODS
+        alternate = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)[:, None]
+        patterns = [(d, b) for d in (np.ones((n, 1)), -np.ones((n, 1)), alternate)
+                    for b in (1.0, -1.0)]
+        D = np.hstack([np.repeat(d * drift, MAP_ENTRIES, axis=1) for d, _ in patterns])
+        B = np.hstack([np.full((n, MAP_ENTRIES), b * bias) for _, b in patterns])
+        start = np.tile(entry - reach * phase, len(patterns))
+    s = start
+    line = [s + reach * k for k in range(delay, 0, -1)]     # the delay line, oldest first
+    worst = 0.0
+    for j in range(len(D)):
+        seen = line[0] if delay else s
+        step = reach * switching_function(seen + B[j], law, layer, backend="numpy")
+        if delay:
+            line = line[1:] + [s]
+        s = s - step + D[j]
+        if j + 1 >= skip:
+            worst = max(worst, float(np.abs(s).max()))
+    return worst
 
 
 def control_loop(design: Design, dt: float | None = None) -> ControlLoop:

@@ -33,14 +33,119 @@ before reaching; :func:`drift_allowance` measures it on the run and verify allow
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from weakref import WeakKeyDictionary
+
 import numpy as np
 
 from ..design import Design, LevelGains
 from ..law.sliding_mode import switching_function
+from ..model.plant import applied_torque
 from ..simulation.loop import control_loop
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3
+BAND_FACTOR = 2.0
+"""``quasi-sliding-band-<level>`` passes when the measured and the predicted band are within
+this factor of each other, either way."""
+
+
+@dataclass(frozen=True)
+class HeldDrift:
+    """The model's prediction of what one period of held torque leaves out, per period j of
+    a sampled run (rows) and component (Z order): ``drift`` D̂_j (:func:`held_drift`), and
+    ``bias`` β_j = s(t_j; X_{j−d}) − s(t_{j−d}; X_{j−d}), the offset of the surface a
+    controller d periods late computes (a stale state against the current reference; 0
+    without a delay); ``t_end`` t_{j+1}."""
+
+    t_end: np.ndarray
+    drift: np.ndarray
+    bias: np.ndarray
+
+
+_HELD: WeakKeyDictionary = WeakKeyDictionary()
+
+
+def held_drift(run) -> HeldDrift | None:
+    """The drift of every period of a sampled run as the controller's model predicts it from
+    the run's states (None for a continuous run, where nothing is held).
+
+    The law makes ṡ_k = −K_k σ_j at t_j; over the period the torque U_j stays while the
+    continuous law U(t, x(t), σ_j) it equals at t_j moves on, so ṡ_k = −K_k σ_j + Δ(t) with
+    Δ(t) = Φ_M B(θ(t)) (U_j − U(t, x(t), σ_j)) (eq. 6: Z̈ = P Ż + Φ_M B U + R), and
+
+        D̂_j = ∫_{t_j}^{t_j+1} Δ(t) dt  ≈  −½ T² Φ_M B U̇     (−(d + ½) T² … for the state's
+                                                              part with a delay of d periods)
+
+    the held equivalent control's drift, of order T² (the implicit law's band). D̂_j is the
+    trapezoid rule over the run's records inside the period, with U_j the model's torque
+    ``controller_given_switching`` at the state the controller saw (d = ``sensing.delay``
+    periods before, noise-free; saturated at the declared torque limits) and σ_j the law's
+    switching value at the surface it computes
+    there, U(t, x(t), σ_j) the same function along the recorded states. Only the run's
+    states enter, never its torques or its surfaces' residuals: a loop that does not hold the
+    torque, or a law that does not land where its map says, shows against it."""
+    if run.loop.period <= 0 or run.t_samples is None or len(run.t_samples) < 2:
+        return None
+    if run in _HELD:
+        return _HELD[run]
+    d, T, delay = run.design, run.loop.period, run.loop.delay
+    t_j = run.t_samples
+    idx = np.minimum(np.searchsorted(run.t, t_j - 1e-12 * T), len(run.t) - 1)
+    late = idx[np.maximum(np.arange(len(idx)) - delay, 0)]
+    seen = np.array(d.symbolic.surfaces.map(len(t_j))(
+        t_j[None, :], run.X[late].T, run.Xdot[late].T)[2]).T
+    layers = np.concatenate([np.full(2 * lv.size, g.reaching_rate * T)
+                             for lv, g in zip(d.topology.levels, d.level_gains(),
+                                              strict=True)])
+    sigma = switching_values(d, seen, layers)
+    given = d.symbolic.controller_given_switching
+    held = np.array(given.map(len(t_j))(t_j[None, :], run.X[late].T, run.Xdot[late].T,
+                                        run.theta[late].T, run.thetadot[late].T, sigma.T)).T
+    held = applied_torque(held, run.torque_limits)   # what the motors hold (saturated)
+    mismatch = _mismatch_function(d)
+    # each record r inside period j, and each period's end t_j+1 with period j's σ and U
+    period = np.clip(np.searchsorted(t_j, run.t, "right") - 1, 0, len(t_j) - 2)
+    inside = run.t < t_j[-1] - 1e-12 * T
+
+    def delta(rows, of):
+        out = mismatch.map(len(rows))(run.t[rows][None, :], run.X[rows].T, run.Xdot[rows].T,
+                                      run.theta[rows].T, run.thetadot[rows].T, sigma[of].T,
+                                      held[of].T)
+        return d.cbt.apply(np.array(out).T)
+
+    rows = np.nonzero(inside)[0]
+    at_rows = delta(rows, period[rows])
+    at_ends = delta(idx[1:], np.arange(len(t_j) - 1))
+    # the trapezoid rule from t_j to t_j+1: each record to the next one of its period, the
+    # last one to the period's end
+    p = period[rows]
+    last = np.append(p[1:] != p[:-1], True)
+    t_next = np.where(last, t_j[p + 1], np.append(run.t[rows][1:], 0.0))
+    v_next = np.where(last[:, None], at_ends[p], np.vstack([at_rows[1:], at_rows[:1]]))
+    pieces = 0.5 * (t_next - run.t[rows])[:, None] * (at_rows + v_next)
+    drift = np.zeros((len(t_j) - 1, at_rows.shape[1]))
+    np.add.at(drift, p, pieces)
+    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1])
+    _HELD[run] = out
+    return out
+
+
+def _mismatch_function(design: Design):
+    """(t, X, Xdot, theta, thetadot, sigma, U_held) -> B(θ)(U_held − U(t, x, σ)) per robot in
+    X order, U = ``controller_given_switching`` (eq. 1's B of the controller's model)."""
+    import casadi as ca
+
+    from ..model.robot import input_matrix
+
+    n = design.n_robots
+    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
+    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    sigma, held = ca.SX.sym("sigma", 2 * n), ca.SX.sym("U_held", 2 * n)
+    gap = held - design.symbolic.controller_given_switching(t, X, Xdot, theta, thetadot, sigma)
+    out = ca.vertcat(*[ca.mtimes(input_matrix(p, theta[i]), gap[2 * i:2 * i + 2])
+                       for i, p in enumerate(design.robots)])
+    return ca.Function("held_mismatch", [t, X, Xdot, theta, thetadot, sigma, held], [out])
 
 
 def predicted_band(design: Design, gains: LevelGains, dt: float, scale: float) -> float:
@@ -85,9 +190,14 @@ def switching_values(design: Design, s: np.ndarray,
 
 
 def _period_drift(run, gains: LevelGains, s: np.ndarray):
-    """The run's loop's (t_j+1, |D_j|) per period and component (None when continuous)."""
-    return run.loop.period_drifts(run, gains.reaching_rate, s,
-                                  lambda s_j, layer: switching_values(run.design, s_j, layer))
+    """The run's (t_j+1, D̂_j) per period and component of ``gains``' level: the drift the
+    model predicts (:func:`held_drift`), not the run's own residual, which would absorb any
+    fault of the loop (None when continuous)."""
+    held = held_drift(run)
+    if held is None:
+        return None
+    level = next(lv for lv in run.design.topology.levels if lv.name == gains.name)
+    return held.t_end, held.drift[:, level.slice()]
 
 
 def cumulative_drift(run, gains: LevelGains, s: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -104,16 +214,28 @@ def cumulative_drift(run, gains: LevelGains, s: np.ndarray, t: np.ndarray) -> np
 
 def drift_allowance(run, gains: LevelGains, s: np.ndarray,
                     reach: list[float | None]) -> np.ndarray | None:
-    """Per component, Σ_j |D_i,j| / K_k over the periods before its reaching time (seconds;
-    module docstring); None for a continuous run (the law is then exact to RK4)."""
+    """Per component, how far the held torque's predicted drift D̂ (:func:`held_drift`) can
+    move its reaching time (seconds; module docstring); None for a continuous run (the law
+    is then exact to RK4).
+
+    While a component approaches at the full rate (σ = ±1: sgn, implicit outside its layer
+    K T, sat outside φ), s_n = s_0 ∓ n K T + Σ_{j<n} D_j exactly, so the entry into the band
+    moves by max_n |Σ_{j<n} D_j| / K_k; where the band lies inside a boundary layer (sat, tanh
+    with reaching_band·K T < φ), Σ_j |D_j| / K_k bounds it by comparison."""
     drifts = _period_drift(run, gains, s)
     if drifts is None:
         return None
     t_end, drift = drifts
+    d = run.design
+    entry = d.verify.reaching_band * gains.reaching_rate * run.loop.period
+    signed = d.gains.switching in ("sign", "implicit") or (
+        d.gains.switching == "sat" and entry >= d.gains.boundary_layer)
     out = np.zeros(s.shape[1])
     for i, r in enumerate(reach):
         upto = t_end <= (run.t[-1] if r is None else r)
-        out[i] = float(drift[upto, i].sum()) / gains.reaching_rate
+        part = drift[upto, i]
+        moved = np.abs(np.cumsum(part)).max(initial=0.0) if signed else np.abs(part).sum()
+        out[i] = float(moved) / gains.reaching_rate
     return out
 
 
@@ -139,7 +261,8 @@ def torque_figures(run, levels) -> dict:
 
 
 def annotate_levels(run, levels) -> None:
-    """Fill each LevelReport's ``quasi_sliding_band``, ``predicted_band`` and ``band_window``."""
+    """Fill each LevelReport's ``quasi_sliding_band``, ``predicted_band`` and ``band_window``
+    (a sampled run's prediction from the discrete map driven by :func:`held_drift`)."""
     d = run.design
     Z = d.cbt.apply(run.X)
     Zdot = d.cbt.apply(run.Xdot)
@@ -150,20 +273,80 @@ def annotate_levels(run, levels) -> None:
             figures[level.name] = (np.abs(run.level(level.name)["s"]).max(axis=1),
                                    float(np.abs(Z[:, sl]).max()),
                                    float(np.abs(Zdot[:, sl]).max()))
-    annotate_bands(d, run.dt, run.t, levels, figures)
+    annotate_bands(d, run.dt, run.t, levels, figures, held_drift(run))
 
 
 def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
-                   figures: dict[str, tuple[np.ndarray, float, float]]) -> None:
+                   figures: dict[str, tuple[np.ndarray, float, float]],
+                   held: HeldDrift | None = None) -> None:
     """:func:`annotate_levels` from, per level name, max_i |s_k,i| at each sample of ``t``
-    and max |Z_k|, max |Ż_k| over the run."""
+    and max |Z_k|, max |Ż_k| over the run; ``held`` the sampled run's predicted drifts."""
     gains = {g.name: g for g in design.level_gains()}
-    step = control_loop(design, dt).step
+    loop = control_loop(design, dt)
+    step = loop.step
     reached = [lv.reaching_time for lv in levels if lv.reaching_time is not None]
     sliding = max(reached, default=None)
+    slices = {lv.name: lv.slice() for lv in design.topology.levels}
     for lv in levels:
         s_max, z_max, zdot_max = figures[lv.name]
         lv.quasi_sliding_band, lv.band_window = measured_band(
             t, s_max, None if lv.reaching_time is None else sliding, step)
         scale = gains[lv.name].lam * z_max + zdot_max
-        lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)
+        if held is None:
+            lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)
+            continue
+        start = window_start(t, None if lv.reaching_time is None else sliding, step)[0]
+        entry = start if lv.reaching_time is None else min(lv.reaching_time, start)
+        rows = held.t_end > entry + 1e-9 * step
+        sl = slices[lv.name]
+        lv.predicted_band = loop.band(
+            design.gains.switching, gains[lv.name].reaching_rate, design.gains.boundary_layer,
+            ROUNDING * max(scale, 1.0), drift=held.drift[rows][:, sl],
+            bias=held.bias[rows][:, sl], entry=lv.reaching_band,
+            skip=int(round((start - entry) / step)))
+
+
+def band_uncovered(design: Design, period: float, run=None) -> str | None:
+    """Why the band prediction does not cover a run's loop (the check is then informational),
+    or None where it does: a sampled loop of the nominal law on the controller's own model
+    with exact sensing (a delay is in the map)."""
+    d = design
+    sensing = d.simulation.sensing
+    if period <= 0:   # RK4 stages straddle the switch: K dt/2 is an estimate, not an orbit
+        return ("continuous evaluation: no held torque, the band is RK4's (K dt/2 for sgn, "
+                "the rounding level for the others), not a sampled map's")
+    if run is None:
+        return "the run was not recorded"
+    if "engine" in run.meta:
+        return "the physics engine's plant is not the controller's model"
+    if tuple(run.plant_robots) != tuple(d.robots):
+        return "the plant's parameters differ from the controller's model"
+    if sensing.position_noise or sensing.heading_noise or sensing.rate_noise or (
+            sensing.position_quantum):
+        return "the prediction leaves out sensing noise and quantisation"
+    if d.safety.active:
+        return "the safety filter changes the law the map describes"
+    return None
+
+
+def band_checks(levels, uncovered: str | None) -> list:
+    """``quasi-sliding-band-<level>``: the measured band against the predicted one
+    (:func:`annotate_levels`), value max(measured/predicted, predicted/measured), at most
+    :data:`BAND_FACTOR`; informational where ``uncovered`` says why the prediction does not
+    cover the loop (continuous evaluation too), and for a level that never reached
+    (``reaching-<level>`` fails it)."""
+    from .report import Check
+
+    checks = []
+    for lv in levels:
+        m, p = lv.quasi_sliding_band, lv.predicted_band
+        factor = max(m / p, p / m) if m > 0 and p > 0 else float("inf")
+        why = uncovered or (None if lv.reaching_time is not None
+                            else "the level never reached its surface")
+        detail = (f"measured {m:.3g} m/s {lv.band_window}, predicted {p:.3g} m/s from the "
+                  "law's sampled map with the held equivalent control's drift; the factor "
+                  "between them either way")
+        checks.append(Check(f"quasi-sliding-band-{lv.name}", factor <= BAND_FACTOR, factor,
+                            BAND_FACTOR, detail + (f" (informational: {why})" if why else ""),
+                            required=why is None))
+    return checks

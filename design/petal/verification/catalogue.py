@@ -15,13 +15,15 @@ TEAM_CHECKS = (
     "reaching-order", "separation", "world-centroid-tracking", "world-group-centroids",
     "world-shape", "potential-push-margin", "uncertain-min-distance",
     "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip",
-    "potential-shape")
+    "potential-shape", "applied-torque-limit", "plant-replay", "uncertain-plant",
+    "sensing-replay", "model-agreement", "starts-worst-case")
 """Checks of the whole team (one each)."""
 
 LEVEL_CHECKS = (
     "reaching-", "reaching-closed-form-", "reaching-bound-", "reaching-robust-bound-",
     "reaching-drift-", "lyapunov-envelope-", "settled-", "re-reaching-",
-    "potential-rate-margin-", "uncertain-delta-margin-", "uncertain-reaching-")
+    "potential-rate-margin-", "uncertain-delta-margin-", "uncertain-reaching-",
+    "quasi-sliding-band-")
 """Checks of one level: the prefix, followed by the level's name (``settled-intra``)."""
 
 

@@ -43,6 +43,7 @@ from ..model.robot import RobotParams, centripetal_term, drift_matrix, input_mat
 from ..progress import Phase
 from ..simulation.loop import simulate
 from ..simulation.result import SimulationResult
+from .consistency import uncertain_plant_check
 from .levels import measure_levels
 from .metrics import min_pair_distance, robot_pair
 from .report import Check, LevelReport
@@ -210,6 +211,7 @@ def uncertain_run(design: Design, backend: str, progress: bool, t_final: float |
     per_level = [level_margin(run, lv, mismatch[:, slices[lv.name]]) for lv in levels]
     step.done()
     checks = [c for entry in per_level for c in margin_checks(entry)]
+    checks.append(uncertain_plant_check(run, design.robots))
     dmin, pair, _ = min_pair_distance(run.X)
     robots_close = robot_pair(design, pair)
     checks.append(Check("uncertain-min-distance", dmin >= spec.min_distance, dmin,

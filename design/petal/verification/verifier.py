@@ -38,6 +38,8 @@ from ..progress import Phase
 from ..simulation.backend import resolve_backend
 from ..simulation.initial import start_states
 from ..simulation.loop import simulate
+from .bands import band_checks, band_uncovered
+from .consistency import consistency_checks, worst_start_check
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
 from .levels import level_checks, level_summary, reaching_order_check, settled_checks
 from .potential_checks import potential_figures
@@ -110,6 +112,9 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
                                             t_final=t_final, plant_robots=plant_robots,
                                             initial=state, record=record))
         report, box = worst_case_report(reports, seeds), states[0].box
+        consistent = worst_start_check(report, reports)
+        report.checks.append(consistent)
+        report.passed = report.passed and consistent.passed
     report.petal_version, report.design_sha256 = __version__, design.fingerprint()
     report = narrow(report, only_checks, tuple(skip_checks or ()))
     return _with_verdicts(design, report, reports, seeds, replay_commands(replay, seeds, box),
@@ -190,6 +195,8 @@ def report_of(design: Design, facts: RunFacts,
     checks += (more + world_checks + deployment_checks(facts, torque)
                + limit_checks(design, torque["peak_torque"], drift, facts.state))
     checks.append(traction_check(design, facts.traction()))
+    checks += band_checks(levels, band_uncovered(design, facts.loop.period, run))
+    checks += consistency_checks(run)
     if run is not None and "engine" in run.meta:
         from .engine_checks import engine_checks
 
