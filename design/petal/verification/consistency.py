@@ -239,7 +239,10 @@ def consistency_checks(run) -> list[Check]:
     if run is None or "engine" in run.meta or len(run.t) < 2:
         return []
     checks = [model_agreement_check(run)]
-    if run.loop.period > 0 or not run.design.safety.active:   # the CasADi filter is costly
+    # continuous: one step only (over several, a switching law's rounding flips a sign and
+    # the replay parts from the run), and not through the CasADi filter (costly)
+    one_step = run.design.simulation.record_every == 1 and not run.design.safety.active
+    if run.loop.period > 0 or one_step:
         checks.append(plant_replay_check(run))
     for extra in (applied_torque_check(run), sensing_check(run)):
         if extra is not None:

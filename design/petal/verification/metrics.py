@@ -58,6 +58,49 @@ def min_pair_distance(X: np.ndarray) -> tuple[float, tuple[int, int], np.ndarray
     return (*closest_pair(per_pair), per_pair)
 
 
+HERMITE_POINTS = 16
+
+
+def min_pair_distance_between(t: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
+                              chunk: int = 1024) -> np.ndarray:
+    """Per-pair minima (n × n) of the distance between recorded samples: on each interval
+    [t_r, t_r+1] the cubic Hermite curve through both ends' relative positions and
+    velocities (the motion's own O(h⁴) interpolant), its squared length taken at the ends and
+    :data:`HERMITE_POINTS` interior points and refined by the parabola through the least of
+    them and its neighbours (exact where the relative motion is straight). With samples
+    recorded every k-th step a graze between them (0.395 m reported as 0.573 m at k = 100)
+    shows here, where the samples alone miss it."""
+    n = X.shape[1] // 2
+    per_pair = np.full((n, n), np.inf)
+    if len(t) < 2 or n < 2:
+        return per_pair
+    step = 1.0 / (HERMITE_POINTS + 1)
+    tau = (np.arange(HERMITE_POINTS + 2) * step)[:, None, None, None]
+    h00, h10 = 2 * tau**3 - 3 * tau**2 + 1, tau**3 - 2 * tau**2 + tau
+    h01, h11 = -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
+    p, v = X.reshape(len(t), n, 2), Xdot.reshape(len(t), n, 2)
+    for i in range(n - 1):
+        best = np.full(n - i - 1, np.inf)
+        for a in range(0, len(t) - 1, chunk):
+            b = min(a + chunk, len(t) - 1)
+            h = np.diff(t[a:b + 1])[None, :, None, None]
+            dp = p[a:b + 1, i + 1:] - p[a:b + 1, i:i + 1]
+            dv = v[a:b + 1, i + 1:] - v[a:b + 1, i:i + 1]
+            curve = h00 * dp[:-1] + h10 * h * dv[:-1] + h01 * dp[1:] + h11 * h * dv[1:]
+            sq = np.sum(curve * curve, axis=3)                   # points × intervals × pairs
+            k = np.clip(np.argmin(sq, axis=0), 1, HERMITE_POINTS)[None]
+            f0, f1, f2 = (np.take_along_axis(sq, k + o, axis=0)[0] for o in (-1, 0, 1))
+            bend = f0 - 2 * f1 + f2   # the vertex only where it lies between the neighbours
+            inside = (bend > 0) & (np.abs(f2 - f0) <= 2 * bend)
+            vertex = f1 - np.where(inside, (f2 - f0) ** 2 / (8 * np.where(inside, bend, 1)),
+                                   0.0)
+            least = np.minimum(sq.min(axis=0), np.clip(vertex, 0.0, None))
+            best = np.minimum(best, np.sqrt(least).min(axis=0))
+        per_pair[i, i + 1:] = best
+        per_pair[i + 1:, i] = best
+    return per_pair
+
+
 def closest_pair(per_pair: np.ndarray) -> tuple[float, tuple[int, int]]:
     """The smallest of the per-pair minima (n × n, symmetric) and its pair (0-based, i < j);
     (inf, (0, 0)) for one robot."""
