@@ -209,3 +209,19 @@ def test_runs_measured_together_report_progress_every_few_runs(monkeypatch):
     groups.clear()
     context.run_many(list(range(20)))                 # in a pool worker: one group
     assert groups == [list(range(20))]
+
+
+def test_a_summary_its_table_contradicts_fails_the_sweep(tmp_path, reference, monkeypatch):
+    """Seeded fault: the summary's Wilson interval collapses to (0, 0), so every requirement
+    passes; the runner re-derives the verdict from the table and fails the sweep."""
+    from petal.sweeps import summary as summary_module
+
+    k = reference.summary["checks"]["heading"]["failed"]
+    assert k > 0
+    folder = tmp_path / "reference"
+    shutil.copytree(reference.directory, folder)
+    monkeypatch.setattr(summary_module, "wilson_interval", lambda k, n: (0.0, 0.0))
+    faulty = sweep(folder, spec=spec(require={"heading": k / 200}))
+    assert faulty.summary["require"]["heading"]["passed"] is True   # what the fault says
+    assert faulty.exit_code == 1 and faulty.summary["verdict"] == "failed"
+    assert any("Wilson" in w for w in faulty.summary["contradictions"])

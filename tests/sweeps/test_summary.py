@@ -85,3 +85,34 @@ def test_requiring_an_unreported_check_is_a_design_error():
     with pytest.raises(DesignError, match=r"^sweep.require.collision: no run reported this "
                                           r"check \(checks reported: heading, sometimes\)$"):
         summarize(table(), {"collision": 0.1})
+
+
+def test_rederive_finds_no_contradiction_in_a_true_summary():
+    from petal.sweeps.summary import rederive
+
+    t = table()
+    for require in ({"heading": 0.5}, {"heading": 0.01}, {}):
+        assert rederive(summarize(t, require), t, require) == []
+
+
+def test_rederive_fails_a_summary_with_a_wrong_interval(monkeypatch):
+    """Seeded fault: the summary's Wilson interval collapses to (0, 0), so a requirement
+    the table fails is reported passed."""
+    import petal.sweeps.summary as summary_module
+    from petal.sweeps.summary import rederive
+
+    monkeypatch.setattr(summary_module, "wilson_interval", lambda k, n: (0.0, 0.0))
+    t = table()
+    s = summarize(t, {"heading": 0.01})
+    assert s["verdict"] == "passed"                     # what the fault makes it say
+    wrong = rederive(s, t, {"heading": 0.01})
+    assert any("Wilson" in w for w in wrong) and any(w.startswith("verdict") for w in wrong)
+
+
+def test_rederive_fails_a_summary_with_a_wrong_count():
+    from petal.sweeps.summary import rederive
+
+    t = table()
+    s = summarize(t, {})
+    s["checks"]["heading"] = {**s["checks"]["heading"], "failed": 0}
+    assert any(w.startswith("check:heading") for w in rederive(s, t, {}))

@@ -27,7 +27,7 @@ from ..errors import DesignError
 from .executors import check_dask_address, check_workers, dask_distributed, make_executor
 from .sampling import draw_run_inputs
 from .store import SweepStore, input_columns, manifest_for, pyarrow_modules
-from .summary import exit_code, summarize
+from .summary import exit_code, rederive, summarize
 from .worker import SweepContext, apply_design_overrides
 
 SUMMARY = "summary.json"
@@ -168,6 +168,9 @@ def run_sweep(design, *, runs: int | None = None, out: str | Path, workers: int 
         fresh = bool(store.parts())
         table = store.merge()
         summary = summarize(table, dict(spec.require), design=str(design.name))
+        contradictions = rederive(summary, table, dict(spec.require))
+        if contradictions:   # a summary its own table contradicts fails the sweep
+            summary = {**summary, "verdict": "failed", "contradictions": contradictions}
         _write_reports(Path(out), table, summary, spec, junit, plots=fresh if plots else None)
     finally:
         store.close()

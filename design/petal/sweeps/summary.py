@@ -88,3 +88,52 @@ def quantiles(values: np.ndarray) -> dict[str, Any]:
     for key, q in QUANTILES.items():
         out[key] = float(np.percentile(finite, q)) if finite.size else None
     return out
+
+
+def rederive(summary: dict[str, Any], table, require: dict[str, float],
+             z: float = 1.96) -> list[str]:
+    """The contradictions between ``summary`` (what :func:`summarize` made) and its table,
+    each re-derived by a road of its own: the failures counted from the check columns, the
+    Wilson interval from its centre-and-half-width form (k + z²/2 ± z √(k(N − k)/N + z²/4)) /
+    (N + z²), each requirement's verdict from that upper end, the sweep's verdict from those.
+    Empty when the summary says what its table does; the runner fails the sweep otherwise."""
+    wrong = []
+    for name in table.column_names:
+        if not name.startswith("check:"):
+            continue
+        values = [v for v in table[name].to_pylist() if v is not None]
+        runs, failed = len(values), sum(1 for v in values if v is False)
+        entry = summary["checks"].get(name.removeprefix("check:"))
+        if entry is None or entry["failed"] != failed or entry["runs"] != runs:
+            wrong.append(f"{name}: {failed} of {runs} runs failed, the summary says "
+                         f"{None if entry is None else (entry['failed'], entry['runs'])}")
+            continue
+        if runs:
+            centre, half = failed + z * z / 2, z * np.sqrt(failed * (runs - failed) / runs
+                                                           + z * z / 4)
+            upper = min(1.0, (centre + half) / (runs + z * z))
+            if abs(upper - entry["wilson95"][1]) > 1e-12:
+                wrong.append(f"{name}: the 95 % Wilson upper end is {upper:.6g}, the summary "
+                             f"says {entry['wilson95'][1]:.6g}")
+    verdicts = []
+    for name, limit in require.items():
+        entry = summary["checks"].get(name)
+        given = summary["require"].get(name, {})
+        if entry is None:
+            continue
+        values = [v for v in table[f"check:{name}"].to_pylist() if v is not None]
+        runs, failed = len(values), sum(1 for v in values if v is False)
+        upper = 1.0 if not runs else min(1.0, (failed + z * z / 2 + z * np.sqrt(
+            failed * (runs - failed) / runs + z * z / 4)) / (runs + z * z))
+        ok = upper <= limit + 1e-12
+        verdicts.append(ok)
+        if given.get("passed") != ok:
+            wrong.append(f"require.{name}: upper end {upper:.6g} against {limit:g} "
+                         f"{'passes' if ok else 'fails'}, the summary says "
+                         f"{given.get('passed')}")
+    expected = ("no requirements" if not require else
+                "passed" if all(verdicts) else "failed")
+    if summary["verdict"] != expected:
+        wrong.append(f"verdict: {expected} from the table, the summary says "
+                     f"{summary['verdict']}")
+    return wrong
