@@ -19,7 +19,9 @@ control period, the smallest torque limit and the largest position noise at whic
 
 Each trial is one full verify run (the design's t_final unless overridden) and prints one
 progress line. Tolerance: the reported value passes; the next value tried beyond it failed, and
-it is within ``rtol`` (relative) of the reported one, or one dt for the period.
+it is within ``rtol`` (relative) of the reported one, or one dt for the period. Every reported
+value is then re-derived from the trials and replayed through verify once more
+(:func:`replay_limits`); a contradiction fails the envelope.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .._io import atomic_write_text, dumps_json
@@ -71,11 +73,16 @@ class Envelope:
     searched: tuple[str, ...] = QUANTITIES
     notes: list[str] = field(default_factory=list)
     trials: list[Trial] = field(default_factory=list)
+    contradictions: list[str] = field(default_factory=list)
+    """What the replay of the reported limits (:func:`replay_limits`) found against them:
+    empty when every reported value passes again and is the best its trials passed."""
 
     @property
     def passed(self) -> bool:
         """``petal envelope`` exits 0: the baseline passed; for the friction search alone, some
         μ passed."""
+        if self.contradictions:
+            return False
         if self.searched == (FRICTION,):
             return self.min_friction is not None
         return self.baseline_passed
@@ -106,7 +113,8 @@ class Envelope:
             *([f"  min friction μ       {fmt(self.min_friction, '', FRICTION)} (on the "
                "MuJoCo plant)"] if FRICTION in self.searched else []),
             f"  {len(self.trials)} verify runs, bisection tolerance {self.rtol:g} (relative)",
-            *(f"  note: {n}" for n in self.notes)])
+            *(f"  note: {n}" for n in self.notes),
+            *(f"  CONTRADICTION: {c}" for c in self.contradictions)])
 
 
 class _Search:
@@ -132,6 +140,52 @@ class _Search:
                   f"{'pass' if report.passed else 'FAIL'}{why} [{wall:.1f} s]",
                   file=sys.stderr, flush=True)
         return report
+
+
+LIMITS = {"control_period": ("max_control_period", max),
+          "max_torque": ("min_torque_limit", min),
+          "position_noise": ("max_position_noise", max), "friction": ("min_friction", min)}
+"""Per trial quantity: the Envelope field that reports it and which end of the passing
+trials it must be."""
+
+
+def variant(design: Design, quantity: str, value: float) -> Design:
+    """``design`` with the trial ``quantity`` set to ``value`` (one place for the search and
+    its replay)."""
+    if quantity == "control_period":
+        return design.replace_source("simulation", control_period=value)
+    if quantity == "max_torque":
+        return design.replace_source("robot", max_torque=value)
+    if quantity == "position_noise":
+        return design.replace_source("simulation.sensing", position_noise=value)
+    return design.replace_source("robot", friction=value)
+
+
+def replay_limits(search: _Search, design: Design, result: Envelope) -> None:
+    """Re-derive every reported limit from the trial table and replay it through verify:
+    the reported value must be the best value its trials passed (the largest period and
+    noise, the smallest torque and μ), and pass again; each contradiction is recorded in
+    ``result.contradictions`` (the envelope then fails, exit 1)."""
+    base = next((t for t in result.trials if t.quantity == "baseline"), None)
+    at_design = {"control_period": design.simulation.control_period,
+                 "friction": design.robots[0].friction}
+    for quantity, (name, best) in LIMITS.items():
+        reported = getattr(result, name)
+        tried = [t for t in result.trials if t.quantity == quantity]
+        if base is not None and quantity in at_design:   # the baseline is a trial of it
+            tried.append(replace(base, quantity=quantity, value=at_design[quantity]))
+        if reported is None or not tried:
+            continue
+        passing = [t.value for t in tried if t.passed]
+        if not passing or not math.isclose(best(passing), reported, rel_tol=1e-12):
+            result.contradictions.append(
+                f"{name} = {reported:.6g}, but the best value its trials passed is "
+                f"{best(passing) if passing else None}")
+        if any(not t.passed and math.isclose(t.value, reported, rel_tol=1e-12) for t in tried):
+            result.contradictions.append(f"{name} = {reported:.6g} failed in its own trials")
+        if not search.trial(f"replay {quantity}", reported,
+                            variant(design, quantity, reported)).passed:
+            result.contradictions.append(f"{name} = {reported:.6g} fails verify when replayed")
 
 
 MIN_RTOL = 1e-6
@@ -198,13 +252,13 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
             result.min_friction = _friction_search(search, design, rtol)
         else:
             result.notes.append("the design fails verify as it is: no envelope")
+        replay_limits(search, design, result)
         return result
     if "control_period" in quantities:
         result.max_control_period = _period_search(search, design, rtol)
     if "torque" in quantities:
         def torque_ok(tau):
-            return search.trial("max_torque", tau,
-                                design.replace_source("robot", max_torque=tau)).passed
+            return search.trial("max_torque", tau, variant(design, "max_torque", tau)).passed
         peak = base.peak_commanded_torque
         ok, fail = _bracket(torque_ok, peak, 0.5, peak * 1e-3)
         result.min_torque_limit = ok if fail is None else _geometric(torque_ok, fail, ok, rtol)
@@ -215,6 +269,7 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
             result.max_position_noise = _noise_search(search, design, rtol)
     if FRICTION in quantities:
         result.min_friction = _friction_search(search, design, rtol)
+    replay_limits(search, design, result)
     return result
 
 
@@ -224,8 +279,8 @@ def _period_search(search: _Search, design: Design, rtol: float) -> float | None
     k_max = max(1, int(t_end / dt / 4))
 
     def ok(k: int) -> bool:
-        return search.trial("control_period", k * dt, design.replace_source(
-            "simulation", control_period=k * dt)).passed
+        return search.trial("control_period", k * dt,
+                            variant(design, "control_period", k * dt)).passed
 
     start = max(1, design.simulation.steps_per_period)
     if start == 1 and design.simulation.control_period <= 0 and not ok(1):
@@ -250,8 +305,8 @@ def _period_search(search: _Search, design: Design, rtol: float) -> float | None
 
 def _noise_search(search: _Search, design: Design, rtol: float) -> float | None:
     def ok(sigma: float) -> bool:
-        return search.trial("position_noise", sigma, design.replace_source(
-            "simulation.sensing", position_noise=sigma)).passed
+        return search.trial("position_noise", sigma,
+                            variant(design, "position_noise", sigma)).passed
 
     if ok(NOISE_START):
         good, bad = _bracket(ok, NOISE_START, 2.0, NOISE_RANGE[1])
@@ -278,7 +333,7 @@ def _friction_search(search: _Search, design: Design, rtol: float) -> float | No
     """The least μ at which verify on the engine passes (module docstring); the baseline at
     the design's μ is the search's first trial."""
     def ok(mu: float) -> bool:
-        return search.trial("friction", mu, design.replace_source("robot", friction=mu)).passed
+        return search.trial("friction", mu, variant(design, "friction", mu)).passed
 
     mu = design.robots[0].friction
     if search.result.baseline_passed:
