@@ -194,3 +194,19 @@ def test_model_agreement_fails_on_a_sign_flip_in_the_drift_matrix(monkeypatch):
     c = check(report, "model-agreement")
     assert c.required and not c.passed and c.value > 1e-6, c
     assert not report.passed
+
+
+def test_model_agreement_fails_on_a_plant_with_its_own_sign_flip(monkeypatch):
+    """Seeded fault: the plant (not the controller's model) with A(θ, θ̇) sign-flipped: it
+    reads the controller's model, eq. (1), with the drift term negated."""
+    def flipped(params, theta, thetadot, pdot, torque):
+        p = robot_module.RobotParams(**{k: float(v) for k, v in zip(
+            ("mass", "inertia", "offset", "axle", "wheel_radius"), params, strict=True)})
+        return (robot_module.point_acceleration(p, theta, thetadot, pdot, torque)
+                - 2 * ca.mtimes(robot_module.drift_matrix(p, theta, thetadot), pdot))
+
+    monkeypatch.setattr(plant_module, "casadi_point_acceleration", flipped)
+    report = verify(small("sign", simulation={"t_final": 2.0}), backend="casadi",
+                    certificates=False)
+    c = check(report, "model-agreement")
+    assert c.required and not c.passed and c.value > 1e-6, c

@@ -20,8 +20,9 @@ recorded states by a road of its own:
   the controller evaluated on the measurement the declared sensing gives (the true outputs
   ``delay`` periods before, plus the seeded noise of that period, quantised);
 * ``model-agreement`` — the controller's model (eq. 1, :mod:`petal.model.robot`) against the
-  independent Lagrangian derivation (:mod:`petal.model.lagrangian`) at sampled states and
-  torques of the run: the plant and the law must not share an error.
+  independent Lagrangian derivation (:mod:`petal.model.lagrangian`), and the simulated
+  plant's acceleration against eq. (1) of its robots, at sampled states and torques of the
+  run: the plant and the law must not share an error.
 
 The replays take up to :data:`REPLAY_ROWS` evenly spaced records.
 """
@@ -207,30 +208,48 @@ def sensing_check(run) -> Check | None:
                  "noise, the quantum), the largest relative difference")
 
 
+def _eq1_gap(robots: tuple[RobotParams, ...], law: bool) -> ca.Function:
+    """(θ, θ̇, Ẋ, U, Ẍ) -> eq. (1) of ``robots`` (:mod:`petal.model.robot`) minus, with
+    ``law``, the Lagrangian's p̈ (:mod:`petal.model.lagrangian`), else minus the given Ẍ."""
+    n = len(robots)
+    th, w = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
+    v, u, acc = ca.SX.sym("Xdot", 2 * n), ca.SX.sym("U", 2 * n), ca.SX.sym("Xddot", 2 * n)
+    gap = []
+    for i, p in enumerate(robots):
+        sl = slice(2 * i, 2 * i + 2)
+        other = (casadi_point_acceleration([float(getattr(p, k)) for k in PARAMETER_NAMES],
+                                           th[i], w[i], v[sl], u[sl]) if law else acc[sl])
+        gap.append(point_acceleration(p, th[i], w[i], v[sl], u[sl]) - other)
+    return ca.Function("model_gap", [th, w, v, u, acc], [ca.vertcat(*gap)])
+
+
 def model_agreement_check(run) -> Check:
-    """``model-agreement``: eq. (1) of the controller's model against the Lagrangian at
-    sampled states of the run and its recorded torques (the model's own parameters)."""
+    """``model-agreement``: at sampled states and torques of the run, eq. (1) of the
+    controller's model against the independent Lagrangian (the model's parameters), and the
+    simulated plant's own acceleration (its right-hand side) against eq. (1) of its robots
+    with the torque it applies (constraint-exact and six-state plants, whose state holds Ẋ)."""
     d = run.design
     rows = _rows(run)
     n = d.n_robots
-    th, w = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
-    v, u = ca.SX.sym("Xdot", 2 * n), ca.SX.sym("U", 2 * n)
-    gap = []
-    for i, p in enumerate(d.robots):
-        sl = slice(2 * i, 2 * i + 2)
-        params = [float(getattr(p, k)) for k in PARAMETER_NAMES]
-        gap.append(point_acceleration(p, th[i], w[i], v[sl], u[sl])
-                   - casadi_point_acceleration(params, th[i], w[i], v[sl], u[sl]))
-    f = ca.Function("model_gap", [th, w, v, u], [ca.vertcat(*gap)])
-    diff, = evaluate(f, run.theta[rows], run.thetadot[rows], run.Xdot[rows], run.U[rows])
+    columns = [run.theta[rows], run.thetadot[rows], run.Xdot[rows], run.U[rows]]
+    law, = evaluate(_eq1_gap(tuple(d.robots), True), *columns, run.Xdot[rows])
+    gaps = [np.abs(law).max(initial=0.0)]
+    what = "the controller's eq. (1) against the independent Lagrangian derivation"
+    if run.state in ("constraint-exact", "six-state"):
+        robots = tuple(run.plant_robots)
+        plant = build_plant(robots, run.state, run.torque_limits)
+        rhs, = evaluate(plant.rhs, _states(plant, run, rows), run.U[rows])
+        applied = applied_torque(run.U[rows], run.torque_limits)
+        own, = evaluate(_eq1_gap(robots, False), *columns[:3], applied, rhs[:, 2 * n:4 * n])
+        gaps.append(np.abs(own).max(initial=0.0))
+        what += ", and the simulated plant's acceleration against eq. (1) of its robots"
     scale = 1.0 + float(np.abs(run.Xdot[rows]).max() * np.abs(run.thetadot[rows]).max()
                         + np.abs(run.U[rows]).max())
-    value = float(np.abs(diff).max()) / scale if diff.size else 0.0
+    value = float(max(gaps)) / scale
     return Check("model-agreement", value <= MODEL_TOL, value, MODEL_TOL,
-                 f"at {rows.size} recorded states and torques: the controller's eq. (1) "
-                 "against the independent Lagrangian derivation, largest |Δp̈| relative to "
-                 "1 + |Ẋ||θ̇| + |U| (a plant and a law that share an error agree with each "
-                 "other, not with this)")
+                 f"at {rows.size} recorded states and torques: {what}; largest |Δp̈| "
+                 "relative to 1 + |Ẋ||θ̇| + |U| (a plant and a law that share an error agree "
+                 "with each other, not with this)")
 
 
 def consistency_checks(run) -> list[Check]:
