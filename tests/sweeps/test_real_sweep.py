@@ -16,7 +16,7 @@ from petal.apps.cli import main
 from petal.design import from_dict, load
 from petal.sweeps import replay_design, run_sweep
 from petal.sweeps.measure import outcome_from_report
-from petal.verification import verify
+from petal.verification import verifier, verify
 
 from .fakes import tables_equal
 from .real import rows_equal, small_design
@@ -65,9 +65,11 @@ def test_pinned_columns_and_summary(sweep_dir):
     assert result.computed == 8
 
 
-def test_each_row_is_verify_replaying_that_run(sweep_dir):
+def test_each_row_is_verify_replaying_that_run(sweep_dir, monkeypatch):
     design_file, out, result = sweep_dir
     rows = result.table.to_pylist()
+    # what both compute: the rows are measured, and a measured run keeps no records to replay
+    monkeypatch.setattr(verifier, "consistency_checks", lambda run: [])
     for i in (0, 5):
         design, robots, initial = replay_design(out, i, load(design_file))
         outcome = outcome_from_report(verify(design, plant_robots=robots, initial=initial))

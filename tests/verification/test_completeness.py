@@ -25,14 +25,19 @@ def test_hermite_closest_approach_of_two_straight_passes():
 
 @pytest.mark.slow
 def test_a_graze_between_sparse_records_is_not_a_wide_pass():
-    """The scaled paper's case comes within 3.4 mm (every step recorded); with every 100th
-    step recorded the samples alone say 38 mm, the closest approach between them 3.5 mm."""
-    dense = verify(load_with_overrides("sarkar-kar-3x3-scaled", []), backend="c",
+    """The scaled paper's case comes within 3.4 mm (every step recorded). With robots of 1 cm
+    radius and every 100th step recorded, the samples alone say 38 mm and ``collision``
+    passes; the closest approach between them (3.5 mm) fails
+    ``closest-approach-between-samples``."""
+    sets = ["robot.radius=0.01"]
+    dense = verify(load_with_overrides("sarkar-kar-3x3-scaled", sets), backend="c",
                    certificates=False)
     sparse = verify(load_with_overrides("sarkar-kar-3x3-scaled",
-                                        ["simulation.record_every=100"]), backend="c",
+                                        [*sets, "simulation.record_every=100"]), backend="c",
                     certificates=False)
-    samples_only = min_pair_distance(sparse.run.X)[0]
-    assert samples_only > 5 * dense.min_distance
-    assert abs(sparse.min_distance - dense.min_distance) <= 0.5 * dense.min_distance
-    assert sparse.min_distance < 2 * dense.min_distance
+    by_name = {c.name: c for c in sparse.checks}
+    assert not next(c for c in dense.checks if c.name == "collision").passed
+    assert by_name["collision"].passed and sparse.min_distance > 5 * dense.min_distance
+    between = by_name["closest-approach-between-samples"]
+    assert between.required and not between.passed and not sparse.passed
+    assert abs(between.value + 0.02 - dense.min_distance) <= 0.5 * dense.min_distance

@@ -1,34 +1,42 @@
 """Quasi-sliding bands, torque chatter and saturation of a run (docs/verification.md).
 
-Predicted band of level k, from the nominal sampled map of the reaching law
-(ṡ_k = −K_k sw(s_k(t_j)) held over [t_j, t_j + T], K_k = δ_k/ε_k)::
+Predicted band of level k, from the sampled map of the reaching law with the torque held over
+[t_j, t_j + T] (K_k = δ_k/ε_k, d the sensing delay)::
 
-    s_{j+1} = s_j − K_k T sw(s_j)
+    s_{j+1} = s_j − K_k T sw(s_{j−d} + β_j) + D_j
+
+D_j the drift one period of held torque adds (:func:`held_drift`: the continuous law moves
+on while its value at t_j is held, D_j ≈ −½ T² Φ_M B U̇, the model's prediction along the run's
+states), β_j the offset of the surface a delayed controller computes. The map is iterated from
+the band's entry (:func:`petal.simulation.loop.map_band`). Without drift or delay:
 
 * explicit laws: the largest |s| on a period-2 orbit of that map, where the map does not
   contract to 0: sgn → K_k T (orbits a, a − K_k T for every a in (0, K_k T));
   sat(s/φ) with K_k T ≥ 2φ → K_k T − φ (the orbits left in the saturated region; at
   K_k T = 2φ the linear region's s ↦ −s adds orbits up to φ = K_k T − φ);
   tanh(s/φ) with K_k T > 2φ → the root s* of 2s = K_k T tanh(s/φ) (its only 2-cycle);
-* implicit (σ = proj(s/(K_k T))): s_{j+1} = 0 from any |s_j| ≤ K_k T, and so do sat and tanh
-  when K_k T < 2φ (the map contracts; for sat inside its layer at the rate |1 − K_k T/φ| per
-  period, so the measured band then includes that approach): nominally the band is the
-  rounding level,
-  :data:`ROUNDING` · (λ_k‖Z_k‖∞ + ‖Ż_k‖∞). What the nominal map leaves out sets the measured
-  band then: the held equivalent control goes stale within a period, an O(T²) drift of s;
+  sat and tanh with K_k T < 2φ contract (sat inside its layer at |1 − K_k T/φ| per period,
+  so the band includes that approach from the entry, then D φ/(K_k T));
+* implicit (σ = proj(s/(K_k T))): s_{j+1} = 0 from any |s_j| ≤ K_k T, so with the drift
+  s_{j+1} = D_j: the band is the held equivalent control's drift, O(T²); one period of delay
+  makes the map marginally stable and brings it back to the order of K_k T;
 * continuous evaluation (T = 0, RK4 at every stage): sgn → K_k dt/2, others the
-  rounding level.
+  rounding level :data:`ROUNDING` · (λ_k‖Z_k‖∞ + ‖Ż_k‖∞) (no map: informational).
+
+``quasi-sliding-band-<level>`` (:func:`band_checks`) requires the measured band within
+:data:`BAND_FACTOR` of the prediction where the prediction covers the loop
+(:func:`band_uncovered`).
 
 Measured band: max_i |s_k,i| once the loop slides, i.e. after every level that reaches has
 reached (plus :data:`SETTLE_PERIODS` periods, the last landing step): before that, the slower
 levels' reaching torques disturb the faster ones through the held equivalent control. A level
 that never reaches is measured over the last quarter of the run (the report says which).
 
-Sampled-data closed form of reaching: with the torque held, ṡ_k,i = −K_k σ_k,i(t_j) + Δ_k,i(t),
-where Δ collects what the nominal law leaves out (the stale equivalent control, sensing errors,
-saturation). By comparison, the reaching time of component i then differs from ε|s_i(0)|/δ by
-at most Σ_j |D_i,j| / K_k, D_i,j = s_i(t_{j+1}) − s_i(t_j) + K_k T σ_i,j the drift of one period
-before reaching; :func:`drift_allowance` measures it on the run and verify allows it.
+Sampled-data closed form of reaching: with the torque held, ṡ_k,i = −K_k σ_k,i(t_j) + Δ_k,i(t).
+By comparison, the reaching time of component i then differs from ε|s_i(0)|/δ by what the
+predicted drifts D̂_i,j of the periods before reaching can move it (:func:`drift_allowance`):
+never the run's own residual s_j+1 − s_j + K T σ_j, which grows with any fault of the loop and
+would absorb it.
 """
 
 from __future__ import annotations
@@ -312,6 +320,8 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
     with exact sensing (a delay is in the map)."""
     d = design
     sensing = d.simulation.sensing
+    if d.safety.active:
+        return "the safety filter changes the law the map describes"
     if period <= 0:   # RK4 stages straddle the switch: K dt/2 is an estimate, not an orbit
         return ("continuous evaluation: no held torque, the band is RK4's (K dt/2 for sgn, "
                 "the rounding level for the others), not a sampled map's")
@@ -324,8 +334,6 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
     if sensing.position_noise or sensing.heading_noise or sensing.rate_noise or (
             sensing.position_quantum):
         return "the prediction leaves out sensing noise and quantisation"
-    if d.safety.active:
-        return "the safety filter changes the law the map describes"
     return None
 
 

@@ -16,7 +16,7 @@ TEAM_CHECKS = (
     "world-shape", "potential-push-margin", "uncertain-min-distance",
     "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip",
     "potential-shape", "applied-torque-limit", "plant-replay", "uncertain-plant",
-    "sensing-replay", "model-agreement", "starts-worst-case")
+    "sensing-replay", "model-agreement", "starts-worst-case", "closest-approach-between-samples")
 """Checks of the whole team (one each)."""
 
 LEVEL_CHECKS = (

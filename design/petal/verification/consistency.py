@@ -24,7 +24,14 @@ recorded states by a road of its own:
   plant's acceleration against eq. (1) of its robots, at sampled states and torques of the
   run: the plant and the law must not share an error.
 
-The replays take up to :data:`REPLAY_ROWS` evenly spaced records.
+* ``closest-approach-between-samples`` — with ``simulation.record_every`` > 1: every pair's
+  closest approach between the recorded samples (the cubic Hermite curve of each interval,
+  :func:`petal.verification.metrics.min_pair_distance_between`) against r_i + r_j: a graze
+  between samples is not a wide pass (``collision`` and ``min-distance`` keep the samples'
+  figure, the one a measured run computes too).
+
+The replays take up to :data:`REPLAY_ROWS` evenly spaced records. A measured run keeps no
+records: it reports none of :data:`RECORDED_ONLY`.
 """
 
 from __future__ import annotations
@@ -36,8 +43,13 @@ from ..codegen.numpy_eval import evaluate
 from ..model.lagrangian import PARAMETER_NAMES, casadi_point_acceleration
 from ..model.plant import applied_torque, build_plant
 from ..model.robot import RobotParams, point_acceleration
+from .metrics import min_pair_distance_between
 from .report import Check
 
+RECORDED_ONLY = frozenset({"plant-replay", "model-agreement", "applied-torque-limit",
+                           "sensing-replay", "closest-approach-between-samples"})
+"""The checks only a recorded run reports (the uncertain run, always recorded, reports
+``uncertain-plant``)."""
 REPLAY_ROWS = 400
 REPLAY_TOL = 1e-7    # relative: rounding of one to record_every RK4 steps, with margin
 TORQUE_TOL = 0.01    # relative: the midpoint rule's error over one step of held torque
@@ -252,6 +264,25 @@ def model_agreement_check(run) -> Check:
                  "with each other, not with this)")
 
 
+def between_samples_check(run) -> Check | None:
+    """``closest-approach-between-samples`` (``simulation.record_every`` > 1): the least
+    clearance between the samples, ‖p_i − p_j‖ − (r_i + r_j) over pairs, at least 0."""
+    d = run.design
+    if d.simulation.record_every <= 1 or d.n_robots < 2:
+        return None
+    per_pair = min_pair_distance_between(run.t, run.X, run.Xdot)
+    radii = np.array([p.radius for p in d.robots])
+    clearance = per_pair - (radii[:, None] + radii[None, :])
+    np.fill_diagonal(clearance, np.inf)
+    i, j = np.unravel_index(np.argmin(clearance), clearance.shape)
+    value = float(clearance[i, j])
+    return Check("closest-approach-between-samples", value >= 0.0, value, 0.0,
+                 f"robots {min(i, j) + 1} and {max(i, j) + 1}: {per_pair[i, j]:.4g} m apart "
+                 f"between the samples recorded every {d.simulation.record_every} steps "
+                 "(the cubic through each interval's positions and velocities) less r_i + "
+                 "r_j, in m", direction="at_least")
+
+
 def consistency_checks(run) -> list[Check]:
     """The checks of the module docstring that apply to the recorded ``run`` (none for a
     measured run: it keeps no records)."""
@@ -263,7 +294,7 @@ def consistency_checks(run) -> list[Check]:
     one_step = run.design.simulation.record_every == 1 and not run.design.safety.active
     if run.loop.period > 0 or one_step:
         checks.append(plant_replay_check(run))
-    for extra in (applied_torque_check(run), sensing_check(run)):
+    for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run)):
         if extra is not None:
             checks.append(extra)
     return checks

@@ -32,14 +32,7 @@ from ..simulation.measured import Measures
 from ..simulation.result import SimulationResult
 from .bands import annotate_bands, team_window, torque_figures
 from .levels import level_report, measure_levels
-from .metrics import (
-    approach_times,
-    decay_rate,
-    level_torques,
-    min_pair_distance,
-    min_pair_distance_between,
-    stays_below,
-)
+from .metrics import approach_times, decay_rate, level_torques, min_pair_distance, stays_below
 from .reaching import ReachingLaw, law_kind
 from .report import LevelReport
 from .traction import run_traction
@@ -149,11 +142,7 @@ class RecordedFacts(RunFacts):
         return self._shares["drift"]
 
     def pair_distances(self):
-        per_pair = min_pair_distance(self.run.X)[2]
-        if self.design.simulation.record_every > 1:   # a graze between the records
-            run = self.run
-            per_pair = np.minimum(per_pair, min_pair_distance_between(run.t, run.X, run.Xdot))
-        return per_pair, approach_times(self.run)
+        return min_pair_distance(self.run.X)[2], approach_times(self.run)
 
     def ends(self):
         return self.run
