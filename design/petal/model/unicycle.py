@@ -103,3 +103,24 @@ def firmware_twist(robot, limits: tuple, interface: str, command: tuple[Any, Any
     v, omega = twist_of_wheels(R, r, _clip(m, w_r, max_wheel_speed),
                                _clip(m, w_l, max_wheel_speed))
     return _clip(m, v, max_speed), _clip(m, omega, max_turn_rate)
+
+
+def at_velocity_limit(design, U: np.ndarray) -> np.ndarray:
+    """Per control sample (rows of ``U``), whether some robot's command is at one of its
+    velocity limits: the controller scaled it onto (1 − LIMIT_MARGIN)·limit
+    (:func:`petal.model.unicycle.limit_factor`), or it is beyond (a plant clips it)."""
+    act, U = design.actuation, np.atleast_2d(U)
+    hit = np.zeros(len(U), bool)
+    edge = (1 - LIMIT_MARGIN) * (1 - 1e-9)
+    for i, robot in enumerate(design.robots):
+        a, b = U[:, 2 * i], U[:, 2 * i + 1]
+        if act.interface == "twist":
+            v, w = a, b
+            wheels = np.maximum(*map(np.abs, wheel_speeds(robot.axle, robot.wheel_radius, a, b)))
+        else:
+            v, w = twist_of_wheels(robot.axle, robot.wheel_radius, a, b)
+            wheels = np.maximum(np.abs(a), np.abs(b))
+        for value, limit in zip((np.abs(v), np.abs(w), wheels), act.limits(i), strict=True):
+            if limit is not None:
+                hit |= value >= edge * limit
+    return hit

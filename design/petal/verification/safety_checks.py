@@ -219,10 +219,10 @@ def wheel_loop_level_checks(checks: list[Check]) -> None:
 def limit_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
                        slack_dt: float, dt: float) -> list[Check]:
     """:func:`treat_level_checks` for a velocity design's limits: where the controller scaled
-    a command onto a robot's limit (:func:`petal.verification.bands.at_velocity_limit`) before
+    a command onto a robot's limit (:func:`petal.model.unicycle.at_velocity_limit`) before
     a level reached, the nominal law did not act, so its closed-form checks become
     informational and ``re-reaching-<level>`` from the last limited sample takes their place."""
-    from .bands import at_velocity_limit
+    from ..model.unicycle import at_velocity_limit
 
     t_s, U = run.control_samples()
     hit = np.nonzero(at_velocity_limit(run.design, U))[0]
