@@ -28,6 +28,8 @@ SPECS = {
     "k1": dict(neighbors=1),
     "radius": dict(neighbors=1.1),
     "all": dict(neighbors=9, distance=0.5, iterations=5, deadlock_resolution=False),
+    "walls": dict(neighbors=3, boundary=(-1.2, 1.4, -1.0, 1.3)),
+    "walls-radius": dict(neighbors=1.1, distance=0.5, boundary=(-1.6, 1.6, -1.0, 1.0)),
 }
 U_FLOAT = 2.0**-24
 
@@ -88,6 +90,8 @@ def float_error_bound(X, V, A, a, spec):
     Each Hildreth step moves a by a unit row times a step that is 1-Lipschitz in b_k and a, so
     over sweeps·m steps the data errors add at most that often, plus each step's own rounding:
     δa_i ≲ (1 + sweeps·m) (Σ_k δb_k + 8u S_i), S_i = ‖a_nom,i‖₁ + ‖a_i‖₁ + Σ_k |b_k|.
+    A wall row (w = ±(p − lim), v_n = ±ṗ exact, s = √(2a w)): δw ≲ 2u(|p| + |lim|),
+    δs ≲ a δw / s_d + u s, T2 = a v_n / s_d and T3 as above, δb ≲ δT2 + δT3 + 2u|b|.
     """
     P, W = X.reshape(-1, 2), V.reshape(-1, 2)
     am, u = spec.max_acceleration, U_FLOAT
@@ -112,8 +116,26 @@ def float_error_bound(X, V, A, a, spec):
             c = T1 + T2 + T3
             db += 0.5 * (dT1 + dT2 + dT3) + 2 * u * abs(c)
             scale += abs(0.5 * c)
-        sweeps = spec.iterations if len(nb) > 1 else 1
-        out[i] = (1 + sweeps * len(nb)) * (db + 8 * u * scale)
+        rows = len(nb)
+        if spec.boundary is not None:                # the four wall rows (one robot's braking)
+            rows += 4
+            lo_x, hi_x, lo_y, hi_y = spec.wall_limits(i)
+            s_wall = np.sqrt(2 * am * ROOT_FLOOR_DISTANCE)
+            for pos, lim, vn in ((P[i, 0], lo_x, W[i, 0]), (P[i, 0], hi_x, -W[i, 0]),
+                                 (P[i, 1], lo_y, W[i, 1]), (P[i, 1], hi_y, -W[i, 1])):
+                w = pos - lim if lim in (lo_x, lo_y) else lim - pos
+                dw = 2 * u * (abs(pos) + abs(lim))
+                s = np.sqrt(2 * am * max(w, 0.0))
+                sd = max(s, s_wall)
+                ds = (am * dw / sd if w > 0 else 0.0) + u * s
+                h = s + vn
+                T2, T3 = am * vn / sd, spec.gain * h**3
+                dT2 = abs(T2) * (ds / sd + 3 * u)
+                dT3 = 3 * spec.gain * h * h * (ds + 2 * u * (s + abs(vn))) + 4 * u * abs(T3)
+                db += dT2 + dT3 + 2 * u * abs(T2 + T3)
+                scale += abs(T2 + T3)
+        sweeps = spec.iterations if rows > 1 else 1
+        out[i] = (1 + sweeps * rows) * (db + 8 * u * scale)
     return out
 
 

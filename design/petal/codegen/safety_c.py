@@ -69,6 +69,22 @@ def grid_c_source(prefix: str, precision: str, n: int) -> str:
     return render("grid.c.in", values)
 
 
+def _wall_values(values: dict[str, str], spec: SafetySpec, n: int) -> dict[str, str]:
+    """The template's wall placeholders: without a boundary the filter's C is the same text as
+    before walls existed; with one, a per-robot table of the shifted walls and the four rows
+    of ``templates/cbf_walls.c.in`` after the pair rows."""
+    if spec.boundary is None:
+        return {"rows": str(n), "stack_rows": "N", "total": "m", "wall_rows": ""}
+    precision, prefix = values["real"], values["prefix"]
+    limits = ",\n    ".join("{" + ", ".join(literal(v, precision) for v in spec.wall_limits(i))
+                            + "}" for i in range(n))
+    table = (f"/* x_min + r_i, x_max - r_i, y_min + r_i, y_max - r_i per robot [m] */\n"
+             f"static const {precision} {prefix}_cbf_walls[{n}][4] = {{\n    {limits}}};\n")
+    return {"rows": str(n + 4), "stack_rows": "(N + 4)", "total": "(m + 4)",
+            "wall_rows": render("cbf_walls.c.in", values).rstrip("\n"),
+            "radii_table": values["radii_table"] + table}
+
+
 def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
     """``static int <prefix>_cbf_filter(...)`` for the spec, n robots (C99); needs
     :func:`grid_c_source` with the same prefix and n emitted before it."""
@@ -100,5 +116,7 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
                       by_radius="0", radius2=values["zero"], k=str(spec.neighbors))
     values.update(neg_half=literal(-0.5, precision), iterations=str(spec.iterations),
                   deadlock="1" if spec.deadlock_resolution else "0",
-                  tolerance_text=f"{spec.residual_tolerance!r} m/s^2")
+                  tolerance_text=f"{spec.residual_tolerance!r} m/s^2",
+                  max_a=lit["max_a"], s_floor_wall=lit["s_floor_wall"])
+    values.update(_wall_values(values, spec, n))
     return render("cbf.c.in", values)

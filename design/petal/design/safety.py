@@ -16,7 +16,9 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   gain δ/ε, and the clipped chattering drives the formation off its surface);
 * ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
   (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
-* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16).
+* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16);
+* ``boundary`` [x_min, x_max, y_min, y_max] [m]: default None (no walls); with it every robot's
+  disc is kept inside the rectangle by one more barrier per wall (check ``boundary``).
 
 The right-hand rule of :func:`~petal.law.barrier.deadlock_perturbation` runs here with
 ``deadlock_speed`` = :data:`DEADLOCK_SPEED` (any speed) and ``deadlock_cosine`` =
@@ -36,6 +38,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from .._escape import short_repr
 from ..errors import DesignError
 from ..law.barrier import SafetySpec, default_max_acceleration
 from .values import checked_number, entry, section_values
@@ -57,7 +60,8 @@ class SafetySettings:
 
     method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
     max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
-    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps.
+    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps;
+    boundary: [x_min, x_max, y_min, y_max] [m] of the arena, or None.
     """
 
     method: str = "none"
@@ -67,6 +71,7 @@ class SafetySettings:
     neighbors: int | float = 1
     deadlock_resolution: bool = True
     iterations: int = DEFAULT_ITERATIONS
+    boundary: tuple[float, float, float, float] | None = None
 
     @property
     def active(self) -> bool:
@@ -80,7 +85,8 @@ class SafetySettings:
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
-                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED)
+                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
+                          boundary=self.boundary)
 
 
 NO_SAFETY = SafetySettings()
@@ -97,6 +103,22 @@ def default_acceleration(robots: Sequence[RobotParams],
     bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
               for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
     return min([*bounds, DEFAULT_MAX_ACCELERATION])
+
+
+def parse_boundary(raw: Any) -> tuple[float, float, float, float] | None:
+    """``safety.boundary`` as (x_min, x_max, y_min, y_max) [m], or None when absent."""
+    if raw is None:
+        return None
+    if not isinstance(raw, list) or len(raw) != 4:
+        raise DesignError(f"safety.boundary: expected [x_min, x_max, y_min, y_max], got "
+                          f"{short_repr(raw)}")
+    spec = entry("safety.boundary")
+    x_min, x_max, y_min, y_max = (checked_number(x, f"safety.boundary[{k}]", spec)
+                                  for k, x in enumerate(raw))
+    if not (x_min < x_max and y_min < y_max):
+        raise DesignError(f"safety.boundary: expected x_min < x_max and y_min < y_max, got "
+                          f"[{x_min:g}, {x_max:g}, {y_min:g}, {y_max:g}]")
+    return (x_min, x_max, y_min, y_max)
 
 
 def parse_safety(table: Any, robots: Sequence[RobotParams],
@@ -127,6 +149,7 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
         neighbors = checked_number(neighbors, "safety.neighbors", entry("safety.neighbors"))
     method, distance, gain = v["method"], v["distance"], v["gain"]
     resolution, iterations = v["deadlock_resolution"], v["iterations"]
-    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations)
+    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations,
+                              parse_boundary(v["boundary"]))
     settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
     return settings

@@ -294,6 +294,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                     "head-on"),
         "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several active "
                               "pairs", low=1, high=1000),
+        "boundary": composite("[x_min, x_max, y_min, y_max]", None, "m", "rectangular arena "
+                              "every robot's disc (robot.radius) stays inside: one more barrier "
+                              "per wall, check `boundary` (default: no walls)",
+                              low=-MAX_COORDINATE, high=MAX_COORDINATE),
     },
     "verify.uncertainty": {
         "mass": _relative("mass"),

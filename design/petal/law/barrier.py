@@ -50,6 +50,8 @@ only in degenerate states: s is floored at √(4 a_max · 10⁻⁶ m) in the 1/s
 relaxed within 1 µm of D) and r at 10⁻⁶ m (coincident robots use the fixed normal ±x̂, +x̂ for
 i < j).
 
+Walls (``boundary``, off by default): one more row per wall, :mod:`petal.law.walls`.
+
 Per-robot problem: min ‖a − a_nom,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index).
 Hildreth's dual coordinate ascent from λ = 0, a = a_nom,i + Σ λ_k g_k:
 λ_k ← max(0, λ_k + (b_k − g_kᵀ a)/‖g_k‖²), a ← a + Δλ_k g_k. With a single row its first sweep
@@ -86,6 +88,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DesignError
+from .walls import checked_boundary, finite_value, wall_rows
 
 COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is given
 COINCIDENT_DISTANCE = 1e-6    # m, below it the normal is the fixed ±x̂ and 1/r uses this floor
@@ -94,11 +97,10 @@ DRIFT_SHARE = 0.5             # fraction of acceleration_bound() left to the fil
 
 
 def _finite(value, key: str, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise DesignError(f"safety: {key} must be a finite number, got {value!r}")
+    value = finite_value(value, key)
     if positive and value <= 0:
         raise DesignError(f"safety: {key} must be > 0, got {value!r}")
-    return float(value)
+    return value
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -117,6 +119,8 @@ class SafetySpec:
     constraint and make an angle with −n̂_ij whose cosine exceeds deadlock_cosine; the turn is
     ½ sin(deadlock_angle [rad]) ‖a_nom,i − a_nom,j‖ to the robot's right.
     residual_tolerance [m/s²]: a robot whose final residual exceeds it is counted infeasible.
+    boundary: [x_min, x_max, y_min, y_max] [m] of the arena every robot's disc stays in (one
+    more row per wall, module docstring), or None (no walls).
     """
 
     radii: tuple[float, ...]
@@ -130,12 +134,15 @@ class SafetySpec:
     deadlock_cosine: float = 0.95
     deadlock_angle: float = 1.2
     residual_tolerance: float = 1e-5
+    boundary: tuple[float, float, float, float] | None = None
 
     def __post_init__(self):
         radii = tuple(_finite(r, f"radii[{i}]") for i, r in enumerate(self.radii))
         if not radii:
             raise DesignError("safety: radii must name at least one robot")
         object.__setattr__(self, "radii", radii)
+        if self.boundary is not None:
+            object.__setattr__(self, "boundary", checked_boundary(self.boundary, radii))
         if self.distance is not None:
             _finite(self.distance, "distance")
         for key in ("max_acceleration", "gain", "deadlock_speed", "deadlock_angle",
@@ -174,6 +181,13 @@ class SafetySpec:
             return self.distance
         return self.radii[i] + self.radii[j] + COLLISION_MARGIN
 
+    def wall_limits(self, i: int) -> tuple[float, float, float, float]:
+        """(x_min + r_i, x_max − r_i, y_min + r_i, y_max − r_i) [m]: the rectangle robot i's
+        controlled point stays in (``boundary`` must be set)."""
+        x_min, x_max, y_min, y_max = self.boundary
+        r = self.radii[i]
+        return (x_min + r, x_max - r, y_min + r, y_max - r)
+
     def constants(self) -> dict[str, float]:
         """The derived constants the three implementations (numpy, CasADi, C) share, computed
         once here in double so that they are the same numbers everywhere."""
@@ -185,7 +199,8 @@ class SafetySpec:
                 "neg_cos": -self.deadlock_cosine,
                 "half_sin": 0.5 * math.sin(self.deadlock_angle),
                 "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
-                "tolerance": self.residual_tolerance}
+                "tolerance": self.residual_tolerance,
+                "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE)}
 
 
 def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
@@ -338,7 +353,9 @@ def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
         start, perturbed = deadlock_perturbation(a_nom[2 * i:2 * i + 2],
                                                  a_nom.reshape(-1, 2)[nb], rows, rhs,
                                                  speed2[i] + speed2[nb], spec)
-        a_i, residual, _ = filter_robot(start, rows, rhs, spec.iterations)
+        walls, wall_rhs = wall_rows(X, Xdot, i, spec)
+        a_i, residual, _ = filter_robot(start, np.vstack([rows, walls]),
+                                        np.concatenate([rhs, wall_rhs]), spec.iterations)
         a[2 * i:2 * i + 2] = a_i
         diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,
                  residual > spec.residual_tolerance, perturbed]

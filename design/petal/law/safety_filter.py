@@ -32,6 +32,7 @@ import casadi as ca
 
 from ..errors import DesignError
 from .barrier import SafetySpec
+from .walls import WALL_NORMALS
 
 
 def _select(mask, value, other):
@@ -101,6 +102,21 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     return nx, ny, -0.5 * cc, nx * nx + ny * ny, vv
 
 
+def _wall_rows(X, Xdot, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
+    """Robot i's four wall rows (g_x, g_y, b, ‖g‖², unused) in the C template's order
+    (:func:`petal.law.walls.wall_rows`)."""
+    x_lo, x_hi, y_lo, y_hi = spec.wall_limits(i)
+    x, y, vx, vy = X[2 * i], X[2 * i + 1], Xdot[2 * i], Xdot[2 * i + 1]
+    out = []
+    for (gx, gy), w, vn in zip(WALL_NORMALS, (x - x_lo, x_hi - x, y - y_lo, y_hi - y),
+                               (vx, -vx, vy, -vy), strict=True):
+        s = ca.sqrt(c["two_a"] * ca.fmax(0.0, w))
+        h = s + vn
+        cc = c["max_a"] * vn / ca.fmax(s, c["s_floor_wall"]) + c["gamma"] * (h * h * h)
+        out.append((gx, gy, -cc, 1.0, None))
+    return out
+
+
 def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
     """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
     (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
@@ -130,7 +146,11 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
                 ay = ay + ca.if_else(fire, rho * gx, 0.0)
                 turned = ca.logic_or(turned, fire)
             dead = dead + turned
-        if spec.by_radius:
+        if spec.boundary is not None:                  # four wall rows, always active
+            rows += _wall_rows(X, Xdot, i, spec, c)
+            mask += [True] * len(WALL_NORMALS)
+            several = True
+        elif spec.by_radius:
             several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
         else:
             several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows

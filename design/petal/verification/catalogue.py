@@ -15,7 +15,7 @@ TEAM_CHECKS = (
     "reaching-order", "separation", "world-centroid-tracking", "world-group-centroids",
     "world-shape", "potential-push-margin", "uncertain-min-distance",
     "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip",
-    "potential-shape")
+    "potential-shape", "boundary")
 """Checks of the whole team (one each)."""
 
 LEVEL_CHECKS = (

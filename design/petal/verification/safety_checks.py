@@ -9,6 +9,9 @@ at evaluation samples t_m (every recorded sample, or a uniform stride of them so
   barrier the filter keeps (:func:`petal.law.barrier.pair_barrier`); check ``barrier``:
   min_barrier ≥ −1e-6;
 * ``safety-distance``: min over pairs and samples of ‖p_i − p_j‖ − D_ij ≥ −1 mm;
+* ``boundary`` (with ``[safety] boundary``): min over robots, walls and recorded samples of
+  the gap w between the robot's disc and the wall (:func:`petal.law.walls.wall_gaps`);
+  check ``boundary``: min gap ≥ −1 mm;
 * activity: samples where the filter changed some robot's a (count, duration = count × the
   evaluation spacing, intervals), the largest Hildreth residual, infeasible samples (a robot's
   residual above the tolerance; check ``safety-feasible``, informational), right-hand-rule
@@ -38,6 +41,7 @@ import numpy as np
 
 from ..law.barrier import SafetySpec, pair_barrier
 from ..law.filtered_law import barrier_spec_of
+from ..law.walls import wall_gaps
 from ..simulation.result import SimulationResult
 from .reaching import ReachingLaw, law_kind
 from .report import Check, LevelReport
@@ -132,6 +136,15 @@ def _filtered(run: SimulationResult, a_nom: np.ndarray, idx: np.ndarray
     return np.array([a for a, _ in out]), np.array([d for _, d in out])
 
 
+def boundary_check(wall_min: float, boundary) -> Check:
+    """Check ``boundary``: every robot's disc inside the arena (gap ≥ −1 mm) at every sample."""
+    x_min, x_max, y_min, y_max = boundary
+    return Check("boundary", wall_min >= -DISTANCE_TOLERANCE, wall_min, -DISTANCE_TOLERANCE,
+                 f"min over robots, walls and samples of the gap between a robot's disc and "
+                 f"the arena [{x_min:g}, {x_max:g}] × [{y_min:g}, {y_max:g}], in m",
+                 direction="at_least")
+
+
 def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     """The safety figures (JSON ``safety``; ``min_barrier`` and ``deadlock`` go top-level)
     and the checks ``barrier``, ``safety-distance``, ``safety-feasible``, ``deadlock``."""
@@ -191,6 +204,10 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
               + (f" ({len(stalls) - len(deadlocks)} shorter stalls resolved)"
                  if len(stalls) > len(deadlocks) else "")),
     ]
+    if spec.boundary is not None:
+        wall_min = float(wall_gaps(run.X.reshape(len(run.t), n, 2), spec).min())
+        figures["min_wall_gap"] = wall_min
+        checks.append(boundary_check(wall_min, spec.boundary))
     figures["summary"] = (
         f"Safety filter (CBF, a_max {spec.max_acceleration:.4g} m/s², γ {spec.gain:g}): "
         f"min barrier {h_min:.4g} m/s, min gap to D_ij {gap_min * 1e3:.4g} mm; active at "
