@@ -13,6 +13,9 @@ constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promo
   prefix). :func:`petal.codegen.c_printer.literal` writes the constants of both.
 * :func:`cbf_c_source`: ``int <prefix>_cbf_filter(X, Xdot, a_nom, a, diag)``, the filter of
   :mod:`petal.law.barrier` with the spec compiled in; emit it after the grid.
+* :func:`velocity_cbf_c_source`: ``int <prefix>_vcbf_filter(X, u_nom, u, diag)``, the velocity
+  filter of :mod:`petal.law.velocity_barrier`; the same grid, the same Hildreth sweeps
+  (``templates/hildreth.c.in``), the same wall table.
 
 The templates are ``templates/grid.c.in`` and ``templates/cbf.c.in`` (:mod:`.templating`).
 """
@@ -23,6 +26,7 @@ import re
 
 from ..errors import DesignError
 from ..law.barrier import COLLISION_MARGIN, SafetySpec
+from ..law.velocity_barrier import constants as velocity_constants
 from .c_printer import literal
 from .options import PRECISIONS
 from .templating import render
@@ -69,10 +73,11 @@ def grid_c_source(prefix: str, precision: str, n: int) -> str:
     return render("grid.c.in", values)
 
 
-def _wall_values(values: dict[str, str], spec: SafetySpec, n: int) -> dict[str, str]:
+def _wall_values(values: dict[str, str], spec: SafetySpec, n: int,
+                 fragment: str) -> dict[str, str]:
     """The template's wall placeholders: without a boundary the filter's C is the same text as
     before walls existed; with one, a per-robot table of the shifted walls and the four rows
-    of ``templates/cbf_walls.c.in`` after the pair rows."""
+    of ``templates/<fragment>`` after the pair rows."""
     if spec.boundary is None:
         return {"rows": str(n), "stack_rows": "N", "total": "m", "wall_rows": ""}
     precision, prefix = values["real"], values["prefix"]
@@ -81,22 +86,19 @@ def _wall_values(values: dict[str, str], spec: SafetySpec, n: int) -> dict[str, 
     table = (f"/* x_min + r_i, x_max - r_i, y_min + r_i, y_max - r_i per robot [m] */\n"
              f"static const {precision} {prefix}_cbf_walls[{n}][4] = {{\n    {limits}}};\n")
     return {"rows": str(n + 4), "stack_rows": "(N + 4)", "total": "(m + 4)",
-            "wall_rows": render("cbf_walls.c.in", values).rstrip("\n"),
+            "wall_rows": render(fragment, values).rstrip("\n"),
             "radii_table": values["radii_table"] + table}
 
 
-def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
-    """``static int <prefix>_cbf_filter(...)`` for the spec, n robots (C99); needs
-    :func:`grid_c_source` with the same prefix and n emitted before it."""
+def _filter_values(prefix: str, precision: str, spec: SafetySpec, n: int,
+                   constants: dict[str, float], unit: str) -> dict[str, str]:
+    """The placeholders both filter templates share: types, the constants as literals, the
+    pair distance, the neighbour query, the sweep count."""
     _check(prefix, precision, n)
     if n != spec.n_robots:
         raise DesignError(f"safety: the spec has {spec.n_robots} radii but n = {n}")
-    c = spec.constants()
     values = _common(prefix, precision, n)
-    lit = {key: literal(value, precision) for key, value in c.items()}
-    values.update({key: lit[key] for key in ("four_a", "two_a", "gamma", "r_min", "s_floor",
-                                             "pair_speed2", "neg_cos", "half_sin",
-                                             "tolerance")})
+    values.update({key: literal(value, precision) for key, value in constants.items()})
     if spec.distance is None:
         radii = ", ".join(literal(r, precision) for r in spec.radii)
         values["radii_table"] = (f"static const {precision} {prefix}_cbf_radii[{n}] = "
@@ -109,14 +111,33 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
     if spec.by_radius:
         values.update(neighbors=f"Neighbours: every robot within {spec.neighbors!r} m",
                       build_radius=literal(float(spec.neighbors), precision), build_k="0",
-                      by_radius="1", radius2=lit["radius2"], k="0")
+                      by_radius="1", k="0")
     else:
         values.update(neighbors=f"Neighbours: the {spec.neighbors} nearest (ties by index)",
                       build_radius=values["zero"], build_k=str(spec.neighbors),
                       by_radius="0", radius2=values["zero"], k=str(spec.neighbors))
-    values.update(neg_half=literal(-0.5, precision), iterations=str(spec.iterations),
+    values.update(iterations=str(spec.iterations),
                   deadlock="1" if spec.deadlock_resolution else "0",
-                  tolerance_text=f"{spec.residual_tolerance!r} m/s^2",
-                  max_a=lit["max_a"], s_floor_wall=lit["s_floor_wall"])
-    values.update(_wall_values(values, spec, n))
+                  tolerance_text=f"{spec.residual_tolerance!r} {unit}")
+    return values
+
+
+def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
+    """``static int <prefix>_cbf_filter(...)`` for the spec, n robots (C99); needs
+    :func:`grid_c_source` with the same prefix and n emitted before it."""
+    values = _filter_values(prefix, precision, spec, n, spec.constants(), "m/s^2")
+    values.update(neg_half=literal(-0.5, precision), after_sweeps="")
+    values.update(_wall_values(values, spec, n, "cbf_walls.c.in"))
+    values["hildreth"] = render("hildreth.c.in", values).rstrip("\n")
     return render("cbf.c.in", values)
+
+
+def velocity_cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
+    """``static int <prefix>_vcbf_filter(X, u_nom, u, diag)``, the velocity filter of
+    :mod:`petal.law.velocity_barrier` for the spec, n robots (C99); needs
+    :func:`grid_c_source` with the same prefix and n emitted before it."""
+    values = _filter_values(prefix, precision, spec, n, velocity_constants(spec), "m/s")
+    values.update(_wall_values(values, spec, n, "vcbf_walls.c.in"))
+    values["after_sweeps"] = render("vcbf_shrink.c.in", values).rstrip("\n")
+    values["hildreth"] = render("hildreth.c.in", values).rstrip("\n")
+    return render("vcbf.c.in", values)

@@ -117,37 +117,45 @@ def _wall_rows(X, Xdot, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
     return out
 
 
-def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
-    """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
-    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
+def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
+    """The right-hand rule's start (ax, ay) for robot i and whether it turned (SX)."""
+    anx, any_ = nominal[2 * i], nominal[2 * i + 1]
+    ax, ay, turned = anx, any_, 0
+    for (gx, gy, b, _, vv), m, j in zip(rows, mask, others, strict=True):
+        rx, ry = anx - nominal[2 * j], any_ - nominal[2 * j + 1]
+        pn = gx * rx + gy * ry
+        rn = ca.sqrt(rx * rx + ry * ry)
+        fire = _both(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
+                                     pn < c["neg_cos"] * rn))
+        rho = c["half_sin"] * rn
+        ax = ax - ca.if_else(fire, rho * gy, 0.0)
+        ay = ay + ca.if_else(fire, rho * gx, 0.0)
+        turned = ca.logic_or(turned, fire)
+    return ax, ay, turned
+
+
+def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None):
+    """(filtered, diag) of the per-robot projection every safety filter shares: for robot i
+    its pair rows ``pair_row(i, j)`` (g_x, g_y, b, ‖g‖², extra) gated by the neighbour masks,
+    the start ``turns(rows, mask, others, nominal, i)`` → (x, y, turned) when
+    ``deadlock_resolution`` is on, then ``wall_rows(i)`` with a boundary, then Hildreth's
+    sweeps (:func:`petal.law.barrier.filter_robot`: one sweep for a single row), then
+    ``after_sweeps(ax, ay, rows, mask)`` → (ax, ay) if given."""
     n = spec.n_robots
-    for name, v in (("X", X), ("Xdot", Xdot), ("a_nom", a_nom)):
-        if v.numel() != 2 * n:
-            raise DesignError(f"safety: {name} must have 2 × {n} entries, got {v.numel()}")
     c = spec.constants()
     masks = neighbor_masks(X, spec)
     out, changed, resmax, bad, dead = [], 0, 0, 0, 0
     for i in range(n):
         others = [j for j in range(n) if j != i]
-        rows = [_row(X, Xdot, i, j, spec, c) for j in others]
+        rows = [pair_row(i, j) for j in others]
         mask = [masks[i][j] for j in others]
-        anx, any_ = a_nom[2 * i], a_nom[2 * i + 1]
+        anx, any_ = nominal[2 * i], nominal[2 * i + 1]
         ax, ay = anx, any_
-        if spec.deadlock_resolution and rows:   # the right-hand rule, pair by pair
-            turned = 0
-            for (gx, gy, b, _, vv), m, j in zip(rows, mask, others, strict=True):
-                rx, ry = anx - a_nom[2 * j], any_ - a_nom[2 * j + 1]
-                pn = gx * rx + gy * ry
-                rn = ca.sqrt(rx * rx + ry * ry)
-                fire = _both(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
-                                             pn < c["neg_cos"] * rn))
-                rho = c["half_sin"] * rn
-                ax = ax - ca.if_else(fire, rho * gy, 0.0)
-                ay = ay + ca.if_else(fire, rho * gx, 0.0)
-                turned = ca.logic_or(turned, fire)
+        if spec.deadlock_resolution and rows:   # the deadlock rule, pair by pair
+            ax, ay, turned = turns(rows, mask, others, nominal, i)
             dead = dead + turned
         if spec.boundary is not None:                  # four wall rows, always active
-            rows += _wall_rows(X, Xdot, i, spec, c)
+            rows += wall_rows(i)
             mask += [True] * len(WALL_NORMALS)
             several = True
         elif spec.by_radius:
@@ -166,6 +174,8 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
                 lam[k] = _select(act, ln, lam[k])
                 ax = ax + _select(act, dl * gx, 0.0)
                 ay = ay + _select(act, dl * gy, 0.0)
+        if after_sweeps is not None:
+            ax, ay = after_sweeps(ax, ay, rows, mask)
         res = 0.0
         for (gx, gy, b, _, _), m in zip(rows, mask, strict=True):
             res = ca.fmax(res, _select(m, ca.fmax(0.0, b - (gx * ax + gy * ay)), 0.0))
@@ -174,6 +184,24 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
         bad = bad + (res > c["tolerance"])
         out += [ax, ay]
     return ca.vertcat(*out), ca.vertcat(changed, resmax, bad, dead)
+
+
+def check_sizes(spec: SafetySpec, **vectors) -> None:
+    """Every given SX vector has 2n entries, else a DesignError naming it."""
+    n = spec.n_robots
+    for name, v in vectors.items():
+        if v.numel() != 2 * n:
+            raise DesignError(f"safety: {name} must have 2 × {n} entries, got {v.numel()}")
+
+
+def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
+    """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
+    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
+    check_sizes(spec, X=X, Xdot=Xdot, a_nom=a_nom)
+    c = spec.constants()
+    return projection(X, a_nom, spec, lambda i, j: _row(X, Xdot, i, j, spec, c),
+                      lambda i: _wall_rows(X, Xdot, i, spec, c),
+                      lambda *args: _right_hand_turns(*args, c))
 
 
 def filter_function(spec: SafetySpec, name: str = "cbf_filter") -> ca.Function:

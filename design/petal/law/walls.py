@@ -65,6 +65,12 @@ def wall_gaps(P, spec: SafetySpec) -> np.ndarray:
     return np.stack([x - lim[:, 0], lim[:, 1] - x, y - lim[:, 2], lim[:, 3] - y], axis=-1)
 
 
+def robot_gaps(p, i: int, spec: SafetySpec) -> np.ndarray:
+    """Robot i's four gaps w (walls x_min, x_max, y_min, y_max) at its point p."""
+    x_lo, x_hi, y_lo, y_hi = spec.wall_limits(i)
+    return np.array([p[0] - x_lo, x_hi - p[0], p[1] - y_lo, y_hi - p[1]])
+
+
 def wall_rows(X, Xdot, i: int, spec: SafetySpec):
     """Robot i's four wall rows (g_w, b_w) (module docstring, Walls); empty without a
     boundary. b_w = −(a_max v_n / max(s_w, floor) + γ h_iw³), computed in the C template's order."""
@@ -72,8 +78,7 @@ def wall_rows(X, Xdot, i: int, spec: SafetySpec):
         return np.zeros((0, 2)), np.zeros(0)
     c = spec.constants()
     P, V = np.asarray(X, float).reshape(-1, 2), np.asarray(Xdot, float).reshape(-1, 2)
-    x_lo, x_hi, y_lo, y_hi = spec.wall_limits(i)
-    w = np.array([P[i, 0] - x_lo, x_hi - P[i, 0], P[i, 1] - y_lo, y_hi - P[i, 1]])
+    w = robot_gaps(P[i], i, spec)
     v_n = np.array([V[i, 0], -V[i, 0], V[i, 1], -V[i, 1]])
     s = np.sqrt(c["two_a"] * np.maximum(0.0, w))
     h = s + v_n

@@ -1,0 +1,86 @@
+"""The velocity safety filter of :mod:`petal.law.velocity_barrier` as one CasADi SX expression.
+
+The same per-robot projection as the acceleration filter (:func:`petal.law.safety_filter.
+projection`: neighbour masks, Hildreth's sweeps, walls after pairs), with the relative-degree-one
+rows n̂ᵀu_i ≥ −γ h/(4r), h = ‖Δp‖² − D², the walls' n̂_wᵀu_i ≥ −γ w and the follow rule. Every
+expression is written in the operation order of ``templates/vcbf.c.in`` so that double C and
+CasADi agree to the last bit (signed zeros aside), as for the acceleration filter.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from .barrier import SafetySpec
+from .safety_filter import _both, check_sizes, projection
+from .velocity_barrier import constants
+from .walls import WALL_NORMALS
+
+
+def _row(X, i: int, j: int, spec: SafetySpec, c: dict):
+    """(n_x, n_y, b, ‖n̂‖², None) of robot i's row for neighbour j."""
+    dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
+    d2 = dx * dx + dy * dy
+    r = ca.sqrt(d2)
+    far = r > c["r_min"]
+    nx = ca.if_else(far, dx / r, 1.0 if i < j else -1.0)
+    ny = ca.if_else(far, dy / r, 0.0)
+    D = spec.pair_distance(i, j)
+    b = c["neg_quarter_gamma"] * (d2 - D * D) / ca.fmax(r, c["r_min"])
+    return nx, ny, b, nx * nx + ny * ny, None
+
+
+def _wall_rows(X, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
+    x_lo, x_hi, y_lo, y_hi = spec.wall_limits(i)
+    x, y = X[2 * i], X[2 * i + 1]
+    return [(gx, gy, c["neg_gamma"] * w, 1.0, None)
+            for (gx, gy), w in zip(WALL_NORMALS, (x - x_lo, x_hi - x, y - y_lo, y_hi - y),
+                                   strict=True)]
+
+
+def _follow_turns(rows, mask, others, nominal, i: int, c: dict):
+    """The follow rule's start (ux, uy) for robot i and whether it turned (SX)."""
+    unx, uny = nominal[2 * i], nominal[2 * i + 1]
+    ux, uy, turned = unx, uny, 0
+    for (nx, ny, b, _, _), m, j in zip(rows, mask, others, strict=True):
+        rx, ry = unx - nominal[2 * j], uny - nominal[2 * j + 1]
+        pn = nx * rx + ny * ry
+        rn = ca.sqrt(rx * rx + ry * ry)
+        fire = _both(m, ca.logic_and(pn < b + b, pn < c["neg_cos"] * rn))
+        rho = c["half_sin"] * rn
+        side = nx * ry - ny * rx
+        srho = ca.if_else(side <= c["neg_follow"] * rn, -rho, rho)
+        ux = ux - ca.if_else(fire, srho * ny, 0.0)
+        uy = uy + ca.if_else(fire, srho * nx, 0.0)
+        turned = ca.logic_or(turned, fire)
+    return ux, uy, turned
+
+
+def _shrink(ax, ay, rows, mask):
+    """α (ax, ay) with α the largest in [0, 1] meeting every active row with b ≤ 0
+    (:func:`petal.law.velocity_barrier.shrink_to_rows`)."""
+    alpha = 1.0
+    for (gx, gy, b, _, _), m in zip(rows, mask, strict=True):
+        gu = gx * ax + gy * ay
+        ratio = b / gu
+        tighter = _both(m, ca.logic_and(ca.logic_and(gu < b, b <= 0.0), ratio < alpha))
+        alpha = ca.if_else(tighter, ratio, alpha)
+    return alpha * ax, alpha * ay
+
+
+def velocity_filter_expression(X, u_nom, spec: SafetySpec):
+    """(u, diag) as SX column vectors (2n and 4) for SX inputs X (controlled points) and u_nom
+    (their nominal velocities); diag as :func:`petal.law.velocity_barrier.filter_velocities`."""
+    check_sizes(spec, X=X, u_nom=u_nom)
+    c = {**spec.constants(), **constants(spec)}
+    return projection(X, u_nom, spec, lambda i, j: _row(X, i, j, spec, c),
+                      lambda i: _wall_rows(X, i, spec, c),
+                      lambda *args: _follow_turns(*args, c), _shrink)
+
+
+def velocity_filter_function(spec: SafetySpec, name: str = "velocity_filter") -> ca.Function:
+    """A CasADi Function (X, u_nom) → (u, diag) of :func:`velocity_filter_expression`."""
+    n = spec.n_robots
+    X, u_nom = ca.SX.sym("X", 2 * n), ca.SX.sym("u_nom", 2 * n)
+    u, diag = velocity_filter_expression(X, u_nom, spec)
+    return ca.Function(name, [X, u_nom], [u, diag], ["X", "u_nom"], ["u", "diag"])
