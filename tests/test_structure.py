@@ -43,7 +43,7 @@ LAYERS = (
     ("codegen", ("codegen",)),
     ("simulation", ("simulation", "engine")),
     ("verification", ("verification", "certificates")),
-    ("tools", ("target", "sweeps", "falsification")),
+    ("tools", ("target", "sweeps", "falsification", "clients")),
     ("apps", ("apps", "crosscheck", "")),
 )
 

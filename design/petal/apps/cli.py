@@ -1,5 +1,5 @@
 """The ``petal`` command line: check, derive, simulate, verify, envelope, crosscheck, sweep,
-generate, build, target-check, resources, presets.
+generate, build, target-check, resources, robotarium, presets.
 
 Exit codes: 0 success (every required check holds), 1 a verification check failed, 2 bad input
 (one line on stderr naming the problem, no traceback), 3 an internal error (one line naming the
@@ -320,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     from ..target.command import add_parsers as add_target_parsers
 
     add_target_parsers(sub, _design_command, _command)
+    from ..clients.command import add_parser as add_robotarium_parser
+
+    add_robotarium_parser(sub, _command, load_with_overrides)
     p = _command(sub, _cmd_presets, "presets", help="list the built-in designs, one line each")
     return parser
 

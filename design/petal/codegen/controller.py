@@ -79,7 +79,8 @@ def generate(design: Design, options: CodegenOptions | None = None,
     if design.safety.active:   # filter ∘ nominal, the filter from its own C (docs/safety.md)
         from .filtered_c import control_eval_lines, header_lines
 
-        values["safety_filter"] = _lines(header_lines(prefix, real))
+        if not design.actuation.velocity:   # the torque filter is exported on its own too
+            values["safety_filter"] = _lines(header_lines(prefix, real))
         control_eval = control_eval_lines(design, printer, real, prefix)
     elif design.potential is not None and design.potential.cutoff is not None:
         # the potential by the grid pair loop within r_c, O(n·k) (petal.codegen.potential_c)

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 from ..law.derive import law_given_potential
 from .c_printer import CPrinter
 from .potential_c import law_lines, pair_loop_call, potential_c_source
-from .safety_c import cbf_c_source, grid_c_source
+from .safety_c import cbf_c_source, grid_c_source, velocity_cbf_c_source
 
 if TYPE_CHECKING:
     from ..design import Design
@@ -50,10 +50,44 @@ def header_lines(prefix: str, real: str) -> list[str]:
             f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]);", ""]
 
 
+def velocity_control_eval_lines(design: Design, printer: CPrinter, real: str,
+                                prefix: str) -> list[str]:
+    """The filtered ``<prefix>_control_eval(t, X, theta, U)`` of a velocity design (up to its
+    closing brace) and its helpers::
+
+        u_nom = <prefix>_nominal_eval(t, X, theta)      (CasADi-emitted, Φ_M⁻¹ G)
+        u     = <prefix>_vcbf_filter(X, u_nom)          (templates/vcbf.c.in)
+        U     = <prefix>_command_eval(theta, u)         (CasADi-emitted, M(θ)⁻¹ u, limits)
+
+    It returns the filter's count of rows that are not finite (0: U is commands ∘ filter)."""
+    law = design.symbolic.safety
+    n, precision = design.n_robots, printer.precision
+    lines = printer.function(
+        [f"static void {prefix}_nominal_eval(const {real} t_in[], const {real} X[], "
+         f"const {real} theta[], {real} u_nom[]) {{"],
+        law.nominal, real, ["t_in", "X", "theta"], ["u_nom"])
+    lines += printer.function(
+        [f"static void {prefix}_command_eval(const {real} theta[], const {real} u[], "
+         f"{real} U[]) {{"], law.command_map, real, ["theta", "u"], ["U"])
+    lines += grid_c_source(prefix, precision, n).splitlines()
+    lines += velocity_cbf_c_source(prefix, precision, law.spec, n).splitlines()
+    return lines + [
+        "", f"static int {prefix}_control_eval({real} t, const {real} X[], "
+        f"const {real} theta[], {real} U[]) {{",
+        f"  const {real} t_in[1] = {{t}};",
+        f"  {real} u_nom[{2 * n}], u[{2 * n}], diag[4];", "  int rows_not_finite;",
+        f"  {prefix}_nominal_eval(t_in, X, theta, u_nom);",
+        f"  rows_not_finite = {prefix}_vcbf_filter(X, u_nom, u, diag);",
+        f"  {prefix}_command_eval(theta, u, U);",
+        "  return rows_not_finite;   /* non-zero: _control reports ERR_NONFINITE_OUTPUT */"]
+
+
 def control_eval_lines(design: Design, printer: CPrinter, real: str, prefix: str) -> list[str]:
     """The C of the filtered ``<prefix>_control_eval`` up to (not including) its closing brace,
     preceded by its helpers. It returns the filter's count of barrier rows that are not finite
     (0: U is filter ∘ nominal)."""
+    if design.actuation.velocity:
+        return velocity_control_eval_lines(design, printer, real, prefix)
     law = design.symbolic.safety
     n, precision = design.n_robots, printer.precision
     given = law_given_potential(design)   # potential.cutoff: f, fdot from the grid pair loop

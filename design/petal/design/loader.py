@@ -124,7 +124,8 @@ def from_dict(data: dict) -> Design:
                     gains=gains, robots=robots, simulation=simulation, verify=verify,
                     description=description, source=json.loads(json.dumps(data)),
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
-                    safety=parse_safety(data.get("safety"), robots, torque_limits),
+                    safety=parse_safety(data.get("safety"), robots, torque_limits,
+                                        velocity=actuation.velocity),
                     target=sections.target(data), rebuild=from_dict, actuation=actuation)
     return _with_verdict_sections(design, data)
 

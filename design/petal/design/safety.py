@@ -10,7 +10,9 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   :func:`~petal.law.barrier.default_max_acceleration` over the robots that have a
   ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
   capped at :data:`DEFAULT_MAX_ACCELERATION` (see :func:`default_acceleration`);
-* ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
+* ``gain`` γ [s/m²] of ḣ ≥ −γ h³ (velocity interfaces: [1/s] of ḣ ≥ −γ h, default
+  :data:`~petal.law.velocity_barrier.DEFAULT_VELOCITY_GAIN`): default :data:`DEFAULT_GAIN`,
+  large, so that the filter
   leaves a sliding-mode law's bang-bang nominal alone until a pair nears its braking bound
   (with γ = 1 a pair 2 m apart at rest caps each robot's approach at 8 m/s², below a reaching
   gain δ/ε, and the clipped chattering drives the formation off its surface);
@@ -41,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 from .._escape import short_repr
 from ..errors import DesignError
 from ..law.barrier import SafetySpec, default_max_acceleration
+from ..law.velocity_barrier import DEFAULT_VELOCITY_GAIN
 from .values import checked_number, entry, section_values
 
 if TYPE_CHECKING:
@@ -48,6 +51,7 @@ if TYPE_CHECKING:
 
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
+DEFAULT_DEADLOCK_ANGLE = 1.2     # rad, φ of the deadlock turn (both filters)
 DEADLOCK_COSINE = 0.7            # the right-hand rule: a pair's Δa_nom within ~45° of −n̂_ij
 DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
 DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
@@ -72,6 +76,7 @@ class SafetySettings:
     deadlock_resolution: bool = True
     iterations: int = DEFAULT_ITERATIONS
     boundary: tuple[float, float, float, float] | None = None
+    deadlock_angle: float = DEFAULT_DEADLOCK_ANGLE
 
     @property
     def active(self) -> bool:
@@ -86,7 +91,7 @@ class SafetySettings:
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
                           deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
-                          boundary=self.boundary)
+                          deadlock_angle=self.deadlock_angle, boundary=self.boundary)
 
 
 NO_SAFETY = SafetySettings()
@@ -122,10 +127,13 @@ def parse_boundary(raw: Any) -> tuple[float, float, float, float] | None:
 
 
 def parse_safety(table: Any, robots: Sequence[RobotParams],
-                 torque_limits: Sequence[float | None]) -> SafetySettings:
+                 torque_limits: Sequence[float | None], velocity: bool = False
+                 ) -> SafetySettings:
     """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
     ``robots`` are the design's :class:`~petal.model.robot.RobotParams`, ``torque_limits`` its
-    ``robot.max_torque`` per robot (() when none)."""
+    ``robot.max_torque`` per robot (() when none); ``velocity``: the robots take velocity
+    commands (the barrier of :mod:`petal.law.velocity_barrier`, γ by default
+    :data:`~petal.law.velocity_barrier.DEFAULT_VELOCITY_GAIN`)."""
     if table is None:
         return NO_SAFETY
     if not isinstance(table, dict):
@@ -148,8 +156,10 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
     else:
         neighbors = checked_number(neighbors, "safety.neighbors", entry("safety.neighbors"))
     method, distance, gain = v["method"], v["distance"], v["gain"]
+    if gain is None:
+        gain = DEFAULT_VELOCITY_GAIN if velocity else DEFAULT_GAIN
     resolution, iterations = v["deadlock_resolution"], v["iterations"]
     settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations,
-                              parse_boundary(v["boundary"]))
+                              parse_boundary(v["boundary"]), v["deadlock_angle"])
     settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
     return settings

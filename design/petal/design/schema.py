@@ -311,13 +311,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_acceleration": positive(None, "m/s²", "a_max of the braking barrier (default half "
                                      "the acceleration robot.max_torque reaches in every "
                                      "direction, at most 1)", 1e6),
-        "gain": positive(1000.0, "s/m²", "γ of ḣ ≥ −γ h³ (large: the filter acts only near a "
-                         "pair's braking bound)", 1e6),
+        "gain": positive(None, "s/m² or 1/s", "γ: of ḣ ≥ −γ h³ for torque designs (default "
+                         "1000, large: the filter acts only near a pair's braking bound), of "
+                         "ḣ ≥ −γ h for velocity interfaces (default 3 1/s; the sampled loop "
+                         "needs γ·control_period ≤ 1)", 1e6),
         "neighbors": composite("int k or float radius", None, "robots or m",
                                "the k nearest robots, or every robot within the radius (default "
                                "k = min(n − 1, 32))", low=0.0, open_low=True, high=1e6),
         "deadlock_resolution": flag(True, "right-hand-rule turn of a robot the filter blocks "
                                     "head-on"),
+        "deadlock_angle": positive(1.2, "rad", "φ of the deadlock turn ½ sin(φ) ‖Δ‖ of a "
+                                   "blocked pair (the right-hand rule for torques, the follow "
+                                   "rule for velocity interfaces)", 3.14159),
         "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several active "
                               "pairs", low=1, high=1000),
         "boundary": composite("[x_min, x_max, y_min, y_max]", None, "m", "rectangular arena "

@@ -19,11 +19,23 @@ import casadi as ca
 from ..model import unicycle as uc
 
 
-def velocity_commands(design, theta: ca.SX, G: ca.SX) -> ca.SX:
-    """The 2n commands of the module doc for the levels' rates ``G`` (2n, Z order)."""
+def velocity_commands(design, theta: ca.SX, G: ca.SX, point_filter=None) -> ca.SX:
+    """The 2n commands of the module doc for the levels' rates ``G`` (2n, Z order).
+    ``point_filter`` (with ``[safety]``) maps the points' velocities Ẋ_cmd (2n, robot order)
+    to the filtered ones before the twists and the limits (filter first, then limit:
+    :mod:`petal.law.velocity_barrier` says why the limits then cannot break the barrier)."""
+    n = design.n_robots
+    rates = design.cbt.inverse([G[2 * i:2 * i + 2] for i in range(n)])
+    if point_filter is not None:
+        u = point_filter(ca.vertcat(*rates))
+        rates = [(u[2 * i], u[2 * i + 1]) for i in range(n)]
+    return commands_of_point_velocities(design, theta, rates)
+
+
+def commands_of_point_velocities(design, theta: ca.SX, rates) -> ca.SX:
+    """The 2n commands for the points' velocities ``rates`` ((u_x, u_y) per robot)."""
     n = design.n_robots
     act = design.actuation
-    rates = design.cbt.inverse([G[2 * i:2 * i + 2] for i in range(n)])
     twists, factors = [], []
     for i, robot in enumerate(design.robots):
         v, omega = uc.twist_of_point_velocity(robot.offset, theta[i], (rates[i][0], rates[i][1]))

@@ -333,11 +333,6 @@ def derive_velocity(design: Design) -> Derivation:
     """
     from .commands import velocity_commands
 
-    if design.safety.active:
-        from ..errors import DesignError
-
-        raise DesignError("safety.method: the velocity interfaces' safety filter is not "
-                          "available yet")
     n = design.n_robots
     t, X, Xdot, theta, thetadot = _symbols(n)
     Z = ca.vertcat(*design.cbt.forward(_blocks(X, n)))
@@ -348,11 +343,20 @@ def derive_velocity(design: Design) -> Derivation:
     sigma = ca.SX.sym("sigma", 2 * n)
     given = _level_laws(design, error, error_rate, Zd_dot, F_pot, None, sigma)[1]
     G = ca.vertcat(*rates)
-    U, U_given = (velocity_commands(design, theta, G),
-                  velocity_commands(design, theta, ca.vertcat(*given)))
-    controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
-    given_fn = ca.Function("controller_given_switching", [t, X, theta, sigma], [U_given],
-                           [*VELOCITY_INPUT_NAMES, "sigma"], ["U"])
+    law = None
+    if design.safety.active:   # U = commands(filter(Φ_M⁻¹ G)), docs/safety.md
+        from .velocity_filtered_law import VelocityFilteredLaw
+
+        law = VelocityFilteredLaw(design, t, X, theta, G)
+
+    def laws() -> tuple[ca.Function, ca.Function]:
+        point_filter = None if law is None else law.point_filter(X)
+        U, U_given = (velocity_commands(design, theta, G, point_filter),
+                      velocity_commands(design, theta, ca.vertcat(*given), point_filter))
+        return (ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"]),
+                ca.Function("controller_given_switching", [t, X, theta, sigma], [U_given],
+                            [*VELOCITY_INPUT_NAMES, "sigma"], ["U"]))
+
     inputs = [t, X, Xdot, theta, thetadot]
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, ca.vertcat(*surfaces), Zd, Zd_dot, Zd_ddot,
@@ -361,8 +365,7 @@ def derive_velocity(design: Design) -> Derivation:
     virtual = ca.Function("virtual_input", inputs, [G], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
                                ["PZdot_R"])
-    return Derivation(design, surfaces_fn, virtual, compensation,
-                      lambda: (controller, given_fn))
+    return Derivation(design, surfaces_fn, virtual, compensation, laws, law)
 
 
 def loop_controller(design: Design) -> ca.Function:

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..law.barrier import SafetySpec, pair_barrier
 from ..law.filtered_law import barrier_spec_of
+from ..law.velocity_barrier import sampling_margin
 from ..law.walls import wall_gaps
 from ..simulation.result import SimulationResult
 from .reaching import ReachingLaw, law_kind
@@ -82,6 +83,41 @@ def barrier_minimum(run: SimulationResult, spec: SafetySpec) -> tuple[float, flo
         h_min = min(h_min, float(h[:, off].min()))
         gap_min = min(gap_min, float((np.linalg.norm(dp, axis=3) - D)[:, off].min()))
     return h_min, gap_min
+
+
+def velocity_barrier_minimum(run: SimulationResult, spec: SafetySpec) -> tuple[float, float]:
+    """(min over pairs and samples of h_ij = ‖Δp‖² − D_ij², min of ‖Δp‖ − D_ij) of a velocity
+    design's run (:mod:`petal.law.velocity_barrier`)."""
+    n = run.design.n_robots
+    D = np.array([[spec.pair_distance(i, j) for j in range(n)] for i in range(n)])
+    off = ~np.eye(n, dtype=bool)
+    h_min, gap_min = np.inf, np.inf
+    for k in range(0, len(run.t), CHUNK):
+        P = run.X[k:k + CHUNK].reshape(-1, n, 2)
+        r = np.linalg.norm(P[:, :, None, :] - P[:, None, :, :], axis=3)
+        h_min = min(h_min, float((r * r - D * D)[:, off].min()))
+        gap_min = min(gap_min, float((r - D)[:, off].min()))
+    return h_min, gap_min
+
+
+def velocity_tolerances(run: SimulationResult, spec: SafetySpec) -> tuple[float, float, str]:
+    """(distance tolerance [m], barrier tolerance [m²], the barrier's wording) of a velocity
+    run: 1 mm in a continuous loop; in a sampled one (period T) the larger of 1 mm and the
+    stated sampling margin 2δ/(γT) (:func:`petal.law.velocity_barrier.sampling_margin`), δ from
+    the run's own largest speed ‖ṗ‖ ≥ |v| and turn rate |θ̇|."""
+    d = run.design
+    margin = DISTANCE_TOLERANCE
+    period = d.simulation.control_period
+    if period > 0 and spec.gain * period <= 1:
+        speed = float(np.linalg.norm(run.Xdot.reshape(len(run.t), -1, 2), axis=2).max())
+        turn = float(np.abs(run.thetadot).max())
+        offset = max(abs(p.offset) for p in d.robots)
+        margin = max(margin, sampling_margin(offset, speed, turn, period, spec.gain))
+    D = max(spec.pair_distance(i, j) for i in range(d.n_robots) for j in range(d.n_robots)
+            if i != j) if d.n_robots > 1 else 0.0
+    return margin, D * D - max(0.0, D - margin) ** 2, (
+        f"h_ij = ‖Δp‖² − D_ij² (γ {spec.gain:g} 1/s; tolerance from a sampling margin of "
+        f"{margin * 1e3:.3g} mm), in m²")
 
 
 def _intervals(t: np.ndarray, flags: np.ndarray, spacing: float) -> list[list[float]]:
@@ -156,8 +192,13 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     t = run.t[idx]
     spacing = float(run.t[min(stride, len(run.t) - 1)] - run.t[0]) if len(run.t) > 1 else 0.0
     cols = [t[:, None], run.X[idx], run.Xdot[idx], run.theta[idx], run.thetadot[idx]]
-    a_nom, = _map(law.nominal, cols)
-    a, diag = _filtered(run, a_nom, idx)
+    velocity = d.actuation.velocity
+    if velocity:   # the points' velocities u (petal.law.velocity_filtered_law), CasADi replay
+        a_nom, = _map(law.nominal, [t[:, None], run.X[idx], run.theta[idx]])
+        a, diag = _map(law.filter, [run.X[idx], a_nom])
+    else:
+        a_nom, = _map(law.nominal, cols)
+        a, diag = _filtered(run, a_nom, idx)
     changed = np.any((a != a_nom).reshape(len(t), n, 2), axis=2)
     active = changed.any(axis=1)
     zd = _map(d.symbolic.surfaces, cols[:3])[3]
@@ -165,7 +206,12 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     stalls = _stalls(t, run.X[idx].reshape(len(t), n, 2), slot, changed)
     deadlocks = [s for s in stalls
                  if s["end"] >= t[-1] or s["end"] - s["start"] >= PERSISTENT_STALL]
-    h_min, gap_min = barrier_minimum(run, spec) if n > 1 else (np.inf, np.inf)
+    minimum = velocity_barrier_minimum if velocity else barrier_minimum
+    h_min, gap_min = minimum(run, spec) if n > 1 else (np.inf, np.inf)
+    gap_tolerance, h_tolerance, h_text = (velocity_tolerances(run, spec) if velocity else
+                                          (DISTANCE_TOLERANCE, BARRIER_TOLERANCE,
+                                           f"the braking barrier h_ij (a_max "
+                                           f"{spec.max_acceleration:.4g} m/s²), in m/s"))
     intervals = _intervals(t, active, spacing)
     infeasible = int(np.count_nonzero(diag[:, 2] > 0))
     figures = {
@@ -184,16 +230,16 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         "deadlock_resolution": spec.deadlock_resolution,
     }
     checks = [
-        Check("barrier", h_min >= -BARRIER_TOLERANCE, figures["min_barrier"],
-              -BARRIER_TOLERANCE, "min over pairs and samples of the braking barrier h_ij "
-              f"(a_max {spec.max_acceleration:.4g} m/s²), in m/s",
+        Check("barrier", h_min >= -h_tolerance, figures["min_barrier"],
+              -h_tolerance, f"min over pairs and samples of {h_text}",
               direction="at_least" if np.isfinite(h_min) else "none"),
-        Check("safety-distance", gap_min >= -DISTANCE_TOLERANCE, figures["min_gap"],
-              -DISTANCE_TOLERANCE, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m",
+        Check("safety-distance", gap_min >= -gap_tolerance, figures["min_gap"],
+              -gap_tolerance, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m",
               direction="at_least" if np.isfinite(gap_min) else "none"),
         Check("safety-feasible", infeasible == 0, infeasible, 0,
               f"evaluated samples with a robot's residual above "
-              f"{spec.residual_tolerance:g} m/s² (max residual {figures['max_residual']:.3g})",
+              f"{spec.residual_tolerance:g} {'m/s' if velocity else 'm/s²'} (max residual "
+              f"{figures['max_residual']:.3g})",
               required=False),
         Check("deadlock", not deadlocks, len(deadlocks), 0,
               f"robots stalled (moved < {STALL_SPEED * DEADLOCK_TIME:g} m in {DEADLOCK_TIME:g} s, "
@@ -209,13 +255,16 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         figures["min_wall_gap"] = wall_min
         checks.append(boundary_check(wall_min, spec.boundary))
     figures["summary"] = (
-        f"Safety filter (CBF, a_max {spec.max_acceleration:.4g} m/s², γ {spec.gain:g}): "
-        f"min barrier {h_min:.4g} m/s, min gap to D_ij {gap_min * 1e3:.4g} mm; active at "
+        (f"Safety filter (velocity CBF, γ {spec.gain:g} 1/s): min barrier {h_min:.4g} m², "
+         if velocity else
+         f"Safety filter (CBF, a_max {spec.max_acceleration:.4g} m/s², γ {spec.gain:g}): "
+         f"min barrier {h_min:.4g} m/s, ")
+        + f"min gap to D_ij {gap_min * 1e3:.4g} mm; active at "
         f"{int(active.sum())} of {len(t)} evaluated samples ({figures['active_duration']:.4g} s"
         f", {len(intervals)} intervals, released at "
         + (f"{figures['release_time']:.4g} s" if intervals else "never active")
-        + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} right-hand-rule "
-        f"samples; {len(stalls)} stalls ≥ {DEADLOCK_TIME:g} s; deadlock: "
+        + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} "
+        f"{'follow-rule' if velocity else 'right-hand-rule'} samples; {len(stalls)} stalls ≥ {DEADLOCK_TIME:g} s; deadlock: "
         f"{'YES' if deadlocks else 'no'}.")
     return figures, checks
 

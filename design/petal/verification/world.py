@@ -146,6 +146,15 @@ def world_figures(design: Design, run: SimulationResult) -> WorldFigures:
                         _potential_allowance(design, p[-1]), slot_error(p[-1], xi))
 
 
+def formation_errors(design: Design, t: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """max_i ‖p_i(t) − (ξ_i − ξ̄ + z_cd(t))‖ (m) at every time of ``t``: every robot's distance
+    from its slot, the slot placed by the group and team centroids' targets, in plain numbers
+    (no Φ_M); ``points`` (T, n, 2). The Robotarium client's acceptance figure."""
+    t = np.atleast_1d(np.asarray(t, float))
+    slots = design.basis - design.basis.mean(axis=0) + desired_centroid(design, t)[:, None, :]
+    return np.linalg.norm(np.asarray(points, float) - slots, axis=-1).max(axis=-1)
+
+
 def slot_error(final: np.ndarray, xi: np.ndarray) -> float:
     """max_i ‖(p_i − p̄) − (ξ_i − ξ̄)‖ (m): how far a robot sits from its formation slot once
     the team centroid's own error is taken out (rotation is not: the basis is fixed in the
