@@ -43,8 +43,8 @@ LAYERS = (
     ("codegen", ("codegen",)),
     ("simulation", ("simulation", "engine")),
     ("verification", ("verification", "certificates")),
-    ("tools", ("target", "sweeps", "falsification", "clients")),
-    ("apps", ("apps", "crosscheck", "")),
+    ("tools", ("target", "sweeps", "falsification")),
+    ("apps", ("apps", "crosscheck", "clients", "")),
 )
 
 # -- the import graph ------------------------------------------------------------------------

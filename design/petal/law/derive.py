@@ -296,7 +296,8 @@ def level_torques_function(design: Design) -> ca.Function:
     out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
     sum, so a robot spun fast shows its centripetal torque under drift, not under the level
     whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
-    and the measuring probe split the torques by it."""
+    and the measuring probe split the torques by it. A velocity design's are each level's
+    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0."""
     n = design.n_robots
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
@@ -305,6 +306,10 @@ def level_torques_function(design: Design) -> ca.Function:
     laws = design.symbolic.virtual_input(*inputs) + drift
 
     def wheel_torques(blocks: list) -> ca.SX:
+        if design.actuation.velocity:
+            from .commands import velocity_commands
+
+            return velocity_commands(design, theta, ca.vertcat(*blocks), limits=False)
         acc = design.cbt.inverse(blocks)
         return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), acc[i])
                             for i, p in enumerate(design.robots)])
@@ -327,9 +332,10 @@ def derive_velocity(design: Design) -> Derivation:
     G_k = Ż_kd − λ_k s_k − K_k sw(s_k), the commands of :mod:`petal.law.commands`.
 
     ``controller`` is (t, X, theta) -> U (2n commands); ``controller_given_switching``
-    (t, X, theta, sigma) -> U. ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same
-    five inputs as a torque design's) and ``drift_compensation`` 0: a kinematic robot has no
-    drift to cancel. ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
+    (t, X, Xdot, theta, thetadot, sigma) -> U, the rates unread (the loop's inputs).
+    ``virtual_input`` is Φ_M Ẋ_cmd = G (the commanded Ż, the same five inputs as a torque
+    design's) and ``drift_compensation`` 0: a kinematic robot has no drift to cancel.
+    ``surfaces`` as for torque designs (s_k = e_k − F_pot,k/λ_k).
     """
     from .commands import velocity_commands
 
@@ -348,16 +354,16 @@ def derive_velocity(design: Design) -> Derivation:
         from .velocity_filtered_law import VelocityFilteredLaw
 
         law = VelocityFilteredLaw(design, t, X, theta, G)
-
-    def laws() -> tuple[ca.Function, ca.Function]:
-        point_filter = None if law is None else law.point_filter(X)
-        U, U_given = (velocity_commands(design, theta, G, point_filter),
-                      velocity_commands(design, theta, ca.vertcat(*given), point_filter))
-        return (ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"]),
-                ca.Function("controller_given_switching", [t, X, theta, sigma], [U_given],
-                            [*VELOCITY_INPUT_NAMES, "sigma"], ["U"]))
-
+    point_filter = None if law is None else law.point_filter(X)
+    U, U_given = (velocity_commands(design, theta, G, point_filter=point_filter),
+                  velocity_commands(design, theta, ca.vertcat(*given),
+                                    point_filter=point_filter))
+    controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
     inputs = [t, X, Xdot, theta, thetadot]
+    # the loop's inputs (rates unread), as a torque design's: the target check's float bound
+    # evaluates it on the same state vectors
+    given_fn = ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
+                           [*INPUT_NAMES, "sigma"], ["U"])
     surfaces_fn = ca.Function("surfaces", [t, X, Xdot],
                               [error, error_rate, ca.vertcat(*surfaces), Zd, Zd_dot, Zd_ddot,
                                F_pot, F_pot_rate], ["t", "X", "Xdot"],
@@ -365,7 +371,8 @@ def derive_velocity(design: Design) -> Derivation:
     virtual = ca.Function("virtual_input", inputs, [G], INPUT_NAMES, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
                                ["PZdot_R"])
-    return Derivation(design, surfaces_fn, virtual, compensation, laws, law)
+    return Derivation(design, surfaces_fn, virtual, compensation,
+                      lambda: (controller, given_fn), law)
 
 
 def loop_controller(design: Design) -> ca.Function:

@@ -40,7 +40,7 @@ def _select(mask, value, other):
     return value if mask is True else ca.if_else(mask, value, other)
 
 
-def _both(m1, m2):
+def both_masks(m1, m2):
     if m1 is True:
         return m2
     if m2 is True:
@@ -125,7 +125,7 @@ def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
         rx, ry = anx - nominal[2 * j], any_ - nominal[2 * j + 1]
         pn = gx * rx + gy * ry
         rn = ca.sqrt(rx * rx + ry * ry)
-        fire = _both(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
+        fire = both_masks(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
                                      pn < c["neg_cos"] * rn))
         rho = c["half_sin"] * rn
         ax = ax - ca.if_else(fire, rho * gy, 0.0)
@@ -165,7 +165,7 @@ def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_s
         lam = [0.0] * len(rows)
         for sweep in range(spec.iterations):
             for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
-                act = m if sweep == 0 else (False if several is False else _both(m, several))
+                act = m if sweep == 0 else (False if several is False else both_masks(m, several))
                 if act is False:
                     continue
                 delta = (b - (gx * ax + gy * ay)) / gg

@@ -12,7 +12,7 @@ from __future__ import annotations
 import casadi as ca
 
 from .barrier import SafetySpec
-from .safety_filter import _both, check_sizes, projection
+from .safety_filter import both_masks, check_sizes, projection
 from .velocity_barrier import constants
 from .walls import WALL_NORMALS
 
@@ -46,7 +46,7 @@ def _follow_turns(rows, mask, others, nominal, i: int, c: dict):
         rx, ry = unx - nominal[2 * j], uny - nominal[2 * j + 1]
         pn = nx * rx + ny * ry
         rn = ca.sqrt(rx * rx + ry * ry)
-        fire = _both(m, ca.logic_and(pn < b + b, pn < c["neg_cos"] * rn))
+        fire = both_masks(m, ca.logic_and(pn < b + b, pn < c["neg_cos"] * rn))
         rho = c["half_sin"] * rn
         side = nx * ry - ny * rx
         srho = ca.if_else(side <= c["neg_follow"] * rn, -rho, rho)
@@ -63,7 +63,7 @@ def _shrink(ax, ay, rows, mask):
     for (gx, gy, b, _, _), m in zip(rows, mask, strict=True):
         gu = gx * ax + gy * ay
         ratio = b / gu
-        tighter = _both(m, ca.logic_and(ca.logic_and(gu < b, b <= 0.0), ratio < alpha))
+        tighter = both_masks(m, ca.logic_and(ca.logic_and(gu < b, b <= 0.0), ratio < alpha))
         alpha = ca.if_else(tighter, ratio, alpha)
     return alpha * ax, alpha * ay
 
