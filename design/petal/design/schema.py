@@ -298,31 +298,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "margin": number(0.0, "m/s²", "γ of the robust mode's reaching condition", low=0.0),
     },
     "safety": {
-        "method": choice("none", "cbf: the barrier-function safety filter between the law and "
-                         "the torques (docs/safety.md)", "none", "cbf"),
-        "distance": positive(None, "m", "D_s kept between controlled points (default r_i + r_j "
-                             "+ 0.02)", 1e6),
+        "method": choice("none", "cbf: the barrier filter on the law's output (docs/safety.md)",
+                         "none", "cbf"),
+        "distance": positive(None, "m", "D_s between controlled points (r_i + r_j + 0.02)", 1e6),
         "max_acceleration": positive(None, "m/s²", "a_max of the braking barrier (default half "
-                                     "the acceleration robot.max_torque reaches in every "
-                                     "direction, at most 1)", 1e6),
-        "gain": positive(None, "s/m² or 1/s", "γ: of ḣ ≥ −γ h³ for torque designs (default "
-                         "1000, large: the filter acts only near a pair's braking bound), of "
-                         "ḣ ≥ −γ h for velocity interfaces (default 3 1/s; the sampled loop "
-                         "needs γ·control_period ≤ 1)", 1e6),
-        "neighbors": composite("int k or float radius", None, "robots or m",
-                               "the k nearest robots, or every robot within the radius (default "
-                               "k = min(n − 1, 32))", low=0.0, open_low=True, high=1e6),
-        "deadlock_resolution": flag(True, "right-hand-rule turn of a robot the filter blocks "
-                                    "head-on"),
-        "deadlock_angle": positive(1.2, "rad", "φ of the deadlock turn ½ sin(φ) ‖Δ‖ of a "
-                                   "blocked pair (the right-hand rule for torques, the follow "
-                                   "rule for velocity interfaces)", 3.14159),
-        "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several active "
-                              "pairs", low=1, high=1000),
-        "boundary": composite("[x_min, x_max, y_min, y_max]", None, "m", "rectangular arena "
-                              "every robot's disc (robot.radius) stays inside: one more barrier "
-                              "per wall, check `boundary` (default: no walls)",
-                              low=-MAX_COORDINATE, high=MAX_COORDINATE),
+                                     "robot.max_torque's reach in every direction, ≤ 1)", 1e6),
+        "gain": positive(None, "s/m², 1/s", "γ of ḣ ≥ −γ h³ (torque, default 1000: acts near the "
+                         "braking bound) or of ḣ ≥ −γ h (velocity interfaces, default 3)", 1e6),
+        "neighbors": composite("int k or float radius", None, "robots or m", "k nearest, or all "
+                               "within it (default min(n − 1, 32))", low=0.0, open_low=True,
+                               high=1e6),
+        "deadlock_resolution": flag(True, "turn a pair the filter blocks head-on (docs/safety.md)"),
+        "deadlock_angle": positive(1.2, "rad", "φ of that turn, ½ sin φ ‖Δ‖", 3.14159),
+        "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several rows", low=1,
+                              high=1000),
+        "boundary": composite("[x_min, x_max, y_min, y_max]", None, "m", "arena the robots' discs "
+                              "stay in (check `boundary`)", low=-MAX_COORDINATE, high=1e6),
     },
     "verify.uncertainty": {
         "mass": _relative("mass"),

@@ -41,6 +41,7 @@ def _select(mask, value, other):
 
 
 def both_masks(m1, m2):
+    """m1 and m2 for masks that are SX 0/1 or Python True (always)."""
     if m1 is True:
         return m2
     if m2 is True:

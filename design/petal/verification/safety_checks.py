@@ -264,7 +264,8 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         f", {len(intervals)} intervals, released at "
         + (f"{figures['release_time']:.4g} s" if intervals else "never active")
         + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} "
-        f"{'follow-rule' if velocity else 'right-hand-rule'} samples; {len(stalls)} stalls ≥ {DEADLOCK_TIME:g} s; deadlock: "
+        f"{'follow-rule' if velocity else 'right-hand-rule'} samples; {len(stalls)} stalls "
+        f"≥ {DEADLOCK_TIME:g} s; deadlock: "
         f"{'YES' if deadlocks else 'no'}.")
     return figures, checks
 
