@@ -153,3 +153,26 @@ def test_compiles_with_the_warning_flags_and_without_a_caller(compiler):
         compiler.run(grid_c_source("q", precision, 3)
                      + velocity_cbf_c_source("q", precision, make_spec("k3", 3), 3),
                      ".o", [*CFLAGS, "-c"])
+
+
+def test_the_generated_controller_of_a_filtered_velocity_design_equals_casadi():
+    """robot.interface = "twist" with [safety]: <prefix>_control (nominal, the hand-written
+    filter, the commands with their limits) equals the CasADi controller bit for bit in double
+    on random states, many of them inside D or outside the arena."""
+    from petal.codegen.host import build
+    from petal.design import load
+
+    design = load("robotarium-9")
+    lib = build(design)
+    rng = np.random.default_rng(33)
+    acted = 0
+    for _ in range(150):
+        X, theta = rng.uniform(-1.3, 1.3, 18), rng.uniform(-np.pi, np.pi, 9)
+        t = float(rng.uniform(0, 60))
+        U_c = lib.control(t, X, theta)
+        U_ca = np.array(design.controller(t, X, theta)).ravel()
+        assert np.array_equal(U_c, U_ca)
+        u_nom = np.array(design.symbolic.safety.nominal(t, X, theta)).ravel()
+        _, diag = design.symbolic.safety.filter(X, u_nom)
+        acted += float(diag[0]) > 0
+    assert acted > 100

@@ -81,8 +81,40 @@ def count_skipped(design: Design) -> str | None:
 
 
 def check_warnings(design: Design) -> list[str]:
-    """What ``petal check`` warns of: :func:`crowded_slots` and :func:`cost_warnings`."""
-    return crowded_slots(design) + cost_warnings(design)
+    """What ``petal check`` warns of: :func:`crowded_slots`, :func:`barrier_slots` and
+    :func:`cost_warnings`."""
+    return crowded_slots(design) + barrier_slots(design) + cost_warnings(design)
+
+
+SLOT_CLEARANCE = 0.06
+"""m: with the safety filter, formation slots closer than D_ij + this are warned of. Measured
+on the Robotarium (docs/robotarium.md): 20 robots with slots D + 0.06 m apart converged from
+8 of 8 seeded starts; slots D + 0.04 to 0.05 m apart jam or livelock in some starts."""
+
+
+def barrier_slots(design: Design, shown: int = 5) -> list[str]:
+    """With ``[safety] method = "cbf"``: pairs of formation slots closer than the filter's
+    D_ij + :data:`SLOT_CLEARANCE`. Closer than D_ij the filter never lets both robots reach
+    their slots; within the clearance pairs crowd and the deadlock rules can jam."""
+    if not design.safety.active or design.n_robots < 2:
+        return []
+    from ..law.filtered_law import barrier_spec_of
+
+    spec = barrier_spec_of(design)
+    i, j = np.triu_indices(design.n_robots, 1)
+    gap = np.linalg.norm(design.basis[i] - design.basis[j], axis=1)
+    D = np.array([spec.pair_distance(int(a), int(b)) for a, b in zip(i, j, strict=True)])
+    close = np.flatnonzero(gap < D + SLOT_CLEARANCE)
+    names = design.topology.robot_name
+    lines = [f"formation slots of {names(int(i[k]))} and {names(int(j[k]))} are {gap[k]:.4g} m "
+             f"apart, less than the safety distance D = {D[k]:.4g} m + {SLOT_CLEARANCE:g} m: "
+             + ("the filter keeps the robots D apart, so they cannot both reach their slots"
+                if gap[k] < D[k] else "crowded slots can jam the filter (docs/safety.md)")
+             for k in close[:shown]]
+    if len(close) > shown:
+        lines.append(f"{len(close) - shown} more pairs of slots closer than D + "
+                     f"{SLOT_CLEARANCE:g} m")
+    return lines
 
 
 def cost_warnings(design: Design) -> list[str]:

@@ -87,7 +87,8 @@ def emitted_operations(design: Design) -> tuple[int, int]:
     given = law_given_potential(design)
     if design.safety.active:
         law = design.symbolic.safety
-        ops = operation_count(given or law.nominal) + operation_count(law.torque_map)
+        output_map = law.command_map if design.actuation.velocity else law.torque_map
+        ops = operation_count(given or law.nominal) + operation_count(output_map)
         spec = law.spec
         n = design.n_robots
         rows = 0 if spec.by_radius else n * min(int(spec.neighbors), n - 1)
