@@ -126,3 +126,19 @@ def test_bad_input_is_one_line_and_exit_2(simulator, capsys, monkeypatch):
     assert main(["robotarium", "robotarium-9"]) == 2
     err = capsys.readouterr().err
     assert "petal[robotarium]" in err and err.count("\n") == 3 and "Traceback" not in err
+
+
+def test_check_warns_of_slots_closer_than_the_safety_distance_and_a_clearance():
+    from petal.design import check_warnings
+    from petal.design.summary import SLOT_CLEARANCE
+
+    assert not [w for w in check_warnings(load("robotarium-9")) if "safety distance" in w]
+    basis = [[0.0, 0.0], [0.27, 0.0], [0.6, 0.3], [0.6, -0.1]]   # 0.27 < D + 0.06 = 0.30
+    crowded = robotarium_design([4], basis)
+    warnings = [w for w in check_warnings(crowded) if "safety distance" in w]
+    assert len(warnings) == 1 and "robot 1" in warnings[0] and "robot 2" in warnings[0]
+    inside = robotarium_design([4], [[0.0, 0.0], [0.2, 0.0], [0.6, 0.3], [0.6, -0.3]])
+    assert any("cannot both reach" in w for w in check_warnings(inside))
+    unfiltered = robotarium_design([4], basis, safety=False)
+    assert not [w for w in check_warnings(unfiltered) if "safety distance" in w]
+    assert SLOT_CLEARANCE == 0.06

@@ -62,7 +62,8 @@ def _execute(name: str, tmp_path: Path):
                                               ("02_design_your_formation.ipynb", 2),
                                               ("05_how_often_does_it_fail.ipynb", 2),
                                               ("06_the_deployed_loop.ipynb", 3),
-                                              ("07_the_physics_engine.ipynb", 4)])
+                                              ("07_the_physics_engine.ipynb", 4),
+                                              ("08_the_robotarium.ipynb", 2)])
 def test_notebook_runs(tmp_path, monkeypatch, name, min_images):
     monkeypatch.delenv("MPLBACKEND", raising=False)
     _, images, errors = _execute(name, tmp_path)

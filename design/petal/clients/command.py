@@ -26,10 +26,7 @@ from . import robotarium as rc
 def figure(run: rc.RobotariumRun, design):
     """The run's figure: paths and final discs of the controlled points with their slots in
     the arena (left), the world-frame formation error over time (right, log scale)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the caller's backend (no matplotlib.use: see apps.plots)
 
     from ..verification.world import desired_centroid
 
