@@ -192,9 +192,10 @@ def header_lines(c: CallContract) -> list[str]:
     if c.torque_limits:
         per_robot = ", ".join(map(const, c.limits_or_largest()))
         lines.append(f"#define {P}_MAX_TORQUE_OF_ROBOT {{{per_robot}}}   /* N m, robot i at [i] */")
+    inspect = ("the velocity filter is not exported" if c.interface != "torque" else
+               f"{c.prefix}_safety_filter is exported to inspect it")
     filtered = ("applies the CBF safety filter ([safety] method = \"cbf\"): U is already "
-                f"filtered, do not filter again ({c.prefix}_safety_filter is exported to "
-                "inspect it)") if c.safety_filter else \
+                f"filtered, do not filter again ({inspect})") if c.safety_filter else \
         "applies no safety filter ([safety] method = \"none\")"
     lines += ["", f"#define {P}_SAFETY_FILTER {1 if c.safety_filter else 0}   "
               f"/* {c.prefix}_control {filtered} */", ""]
