@@ -92,10 +92,13 @@ def test_method_none_generates_the_same_c_as_no_section():
 
 
 def test_the_schema_states_the_parser_defaults():
-    from petal.design.safety import DEFAULT_ITERATIONS
+    from petal.design.safety import DEFAULT_DEADLOCK_ANGLE, DEFAULT_ITERATIONS
     from petal.design.schema import SCHEMA
+    from petal.law.velocity_barrier import DEFAULT_VELOCITY_GAIN
 
     keys = SCHEMA["safety"]
-    assert keys["method"].default == "none" and keys["gain"].default == DEFAULT_GAIN
+    assert keys["method"].default == "none" and keys["gain"].default is None   # by interface
+    assert "1000" in keys["gain"].doc and f"{DEFAULT_VELOCITY_GAIN:g}" in keys["gain"].doc
+    assert keys["deadlock_angle"].default == DEFAULT_DEADLOCK_ANGLE
     assert keys["iterations"].default == DEFAULT_ITERATIONS
     assert keys["deadlock_resolution"].default is True

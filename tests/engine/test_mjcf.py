@@ -28,7 +28,12 @@ def loaded(design, **kwargs):
     return model, mujoco.MjData(model)
 
 
-@pytest.mark.parametrize("preset", petal.preset_names())
+TORQUE_PRESETS = [name for name in petal.preset_names()
+                  if not petal.load(name).actuation.velocity]
+"""The MuJoCo plant drives wheel torques (a velocity preset is refused in one line)."""
+
+
+@pytest.mark.parametrize("preset", TORQUE_PRESETS)
 def test_every_preset_loads_with_its_numbers(preset):
     design = petal.load(preset)
     model, data = loaded(design)

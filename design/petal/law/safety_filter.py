@@ -82,16 +82,22 @@ def neighbor_masks(X, spec: SafetySpec) -> list[list]:
     return masks
 
 
-def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
-    """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
-    order."""
+def pair_normal(X, i: int, j: int, c: dict):
+    """(‖Δp‖², ‖Δp‖, n̂_x, n̂_y) of robot i's pair with j, Δp = p_i − p_j, n̂ = ±x̂ (+ for
+    i < j) for coincident robots; both filters' rows start with it, in the C templates' order."""
     dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
-    dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
     d2 = dx * dx + dy * dy
     r = ca.sqrt(d2)
     far = r > c["r_min"]
-    nx = ca.if_else(far, dx / r, 1.0 if i < j else -1.0)
-    ny = ca.if_else(far, dy / r, 0.0)
+    return (d2, r, ca.if_else(far, dx / r, 1.0 if i < j else -1.0),
+            ca.if_else(far, dy / r, 0.0))
+
+
+def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
+    """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
+    order."""
+    dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
+    _, r, nx, ny = pair_normal(X, i, j, c)
     vn = nx * dvx + ny * dvy
     s = ca.sqrt(c["four_a"] * ca.fmax(0.0, r - spec.pair_distance(i, j)))
     h = s + vn
@@ -118,21 +124,33 @@ def _wall_rows(X, Xdot, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
     return out
 
 
-def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
-    """The right-hand rule's start (ax, ay) for robot i and whether it turned (SX)."""
+def pair_turns(rows, mask, others, nominal, i: int, c: dict, fires, turn):
+    """Robot i's start after a deadlock rule's pair turns (SX) and whether any fired: for each
+    row (neighbour j) with Δ = nominal_i − nominal_j, p_n = gᵀΔ, ‖Δ‖, the rule fires where
+    ``fires(row, p_n, ‖Δ‖)`` and adds ``turn(row, rx, ry, ρ)`` · t̂ (ρ = ½ sin φ ‖Δ‖,
+    t̂ = (−g_y, g_x)); both rules (right-hand, follow) are written through it."""
     anx, any_ = nominal[2 * i], nominal[2 * i + 1]
     ax, ay, turned = anx, any_, 0
-    for (gx, gy, b, _, vv), m, j in zip(rows, mask, others, strict=True):
+    for row, m, j in zip(rows, mask, others, strict=True):
+        gx, gy = row[0], row[1]
         rx, ry = anx - nominal[2 * j], any_ - nominal[2 * j + 1]
         pn = gx * rx + gy * ry
         rn = ca.sqrt(rx * rx + ry * ry)
-        fire = both_masks(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
-                                     pn < c["neg_cos"] * rn))
-        rho = c["half_sin"] * rn
-        ax = ax - ca.if_else(fire, rho * gy, 0.0)
-        ay = ay + ca.if_else(fire, rho * gx, 0.0)
+        fire = both_masks(m, fires(row, pn, rn))
+        srho = turn(row, rx, ry, rn, c["half_sin"] * rn)
+        ax = ax - ca.if_else(fire, srho * gy, 0.0)
+        ay = ay + ca.if_else(fire, srho * gx, 0.0)
         turned = ca.logic_or(turned, fire)
     return ax, ay, turned
+
+
+def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
+    """The right-hand rule's start (ax, ay) for robot i and whether it turned (SX)."""
+    def fires(row, pn, rn):
+        return ca.logic_and(ca.logic_and(row[4] < c["pair_speed2"], pn < row[2] + row[2]),
+                            pn < c["neg_cos"] * rn)
+
+    return pair_turns(rows, mask, others, nominal, i, c, fires, lambda row, rx, ry, rn, rho: rho)
 
 
 def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None):

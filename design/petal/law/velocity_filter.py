@@ -12,19 +12,14 @@ from __future__ import annotations
 import casadi as ca
 
 from .barrier import SafetySpec
-from .safety_filter import both_masks, check_sizes, projection
+from .safety_filter import both_masks, check_sizes, pair_normal, pair_turns, projection
 from .velocity_barrier import constants
 from .walls import WALL_NORMALS
 
 
 def _row(X, i: int, j: int, spec: SafetySpec, c: dict):
     """(n_x, n_y, b, ‖n̂‖², None) of robot i's row for neighbour j."""
-    dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
-    d2 = dx * dx + dy * dy
-    r = ca.sqrt(d2)
-    far = r > c["r_min"]
-    nx = ca.if_else(far, dx / r, 1.0 if i < j else -1.0)
-    ny = ca.if_else(far, dy / r, 0.0)
+    d2, r, nx, ny = pair_normal(X, i, j, c)
     D = spec.pair_distance(i, j)
     b = c["neg_quarter_gamma"] * (d2 - D * D) / ca.fmax(r, c["r_min"])
     return nx, ny, b, nx * nx + ny * ny, None
@@ -40,20 +35,14 @@ def _wall_rows(X, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
 
 def _follow_turns(rows, mask, others, nominal, i: int, c: dict):
     """The follow rule's start (ux, uy) for robot i and whether it turned (SX)."""
-    unx, uny = nominal[2 * i], nominal[2 * i + 1]
-    ux, uy, turned = unx, uny, 0
-    for (nx, ny, b, _, _), m, j in zip(rows, mask, others, strict=True):
-        rx, ry = unx - nominal[2 * j], uny - nominal[2 * j + 1]
-        pn = nx * rx + ny * ry
-        rn = ca.sqrt(rx * rx + ry * ry)
-        fire = both_masks(m, ca.logic_and(pn < b + b, pn < c["neg_cos"] * rn))
-        rho = c["half_sin"] * rn
-        side = nx * ry - ny * rx
-        srho = ca.if_else(side <= c["neg_follow"] * rn, -rho, rho)
-        ux = ux - ca.if_else(fire, srho * ny, 0.0)
-        uy = uy + ca.if_else(fire, srho * nx, 0.0)
-        turned = ca.logic_or(turned, fire)
-    return ux, uy, turned
+    def fires(row, pn, rn):
+        return ca.logic_and(pn < row[2] + row[2], pn < c["neg_cos"] * rn)
+
+    def turn(row, rx, ry, rn, rho):   # along the pair's slide, side = t̂ᵀΔu
+        side = row[0] * ry - row[1] * rx
+        return ca.if_else(side <= c["neg_follow"] * rn, -rho, rho)
+
+    return pair_turns(rows, mask, others, nominal, i, c, fires, turn)
 
 
 def _shrink(ax, ay, rows, mask):
