@@ -176,3 +176,36 @@ def test_the_generated_controller_of_a_filtered_velocity_design_equals_casadi():
         _, diag = design.symbolic.safety.filter(X, u_nom)
         acted += float(diag[0]) > 0
     assert acted > 100
+
+
+def test_the_compiled_commands_keep_every_row_after_the_limits():
+    """Filter first, then limit: at safe states (pairs ≥ D apart, discs inside the arena) the
+    point velocities u = M(θ)(v, ω) of the compiled controller's limited commands meet every
+    pair and wall row of the filter, although the limits scaled many of them down."""
+    from petal.codegen.host import build
+    from petal.design import load
+    from petal.law.filtered_law import barrier_spec_of
+    from petal.law.velocity_barrier import pair_rows, wall_rows
+
+    design = load("robotarium-9")
+    lib, spec, d = build(design), barrier_spec_of(design), 0.05
+    rng = np.random.default_rng(34)
+    worst, limited = 0.0, 0
+    for _ in range(60):
+        P = []
+        while len(P) < 9:
+            p = rng.uniform([-1.45, -0.85], [1.45, 0.85])
+            if all(np.linalg.norm(p - q) > 0.25 for q in P):
+                P.append(p)
+        X, theta = np.array(P).ravel(), rng.uniform(-np.pi, np.pi, 9)
+        U = lib.control(float(rng.uniform(0, 60)), X, theta).reshape(9, 2)
+        wheel = (np.abs(U[:, 0]) + 0.0525 * np.abs(U[:, 1])) / 0.016
+        limited += int(np.sum((np.abs(U[:, 0]) >= 0.2 * (1 - 1e-5)) | (wheel >= 12.5 * (1 - 1e-5))
+                              | (np.abs(U[:, 1]) >= 3.6 * (1 - 1e-5))))
+        for i in range(9):
+            c, s = np.cos(theta[i]), np.sin(theta[i])
+            u = np.array([c * U[i, 0] - d * s * U[i, 1], s * U[i, 0] + d * c * U[i, 1]])
+            G, b = pair_rows(X, i, [j for j in range(9) if j != i], spec)
+            W, bw = wall_rows(X, i, spec)
+            worst = max(worst, float(np.max(np.concatenate([b - G @ u, bw - W @ u]))))
+    assert limited > 20 and worst <= 1e-9
