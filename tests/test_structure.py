@@ -46,7 +46,7 @@ LAYERS = (
     ("simulation", ("simulation", "engine")),
     ("verification", ("verification", "certificates")),
     ("tools", ("target", "sweeps", "falsification")),
-    ("apps", ("apps", "crosscheck", "")),
+    ("apps", ("apps", "crosscheck", "clients", "")),
 )
 
 # -- the import graph ------------------------------------------------------------------------

@@ -10,13 +10,17 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   :func:`~petal.law.barrier.default_max_acceleration` over the robots that have a
   ``robot.max_torque`` (half the acceleration every direction can reach at the torque limit),
   capped at :data:`DEFAULT_MAX_ACCELERATION` (see :func:`default_acceleration`);
-* ``gain`` γ [s/m²] of ḣ ≥ −γ h³: default :data:`DEFAULT_GAIN`, large, so that the filter
+* ``gain`` γ [s/m²] of ḣ ≥ −γ h³ (velocity interfaces: [1/s] of ḣ ≥ −γ h, default
+  :data:`~petal.law.velocity_barrier.DEFAULT_VELOCITY_GAIN`): default :data:`DEFAULT_GAIN`,
+  large, so that the filter
   leaves a sliding-mode law's bang-bang nominal alone until a pair nears its braking bound
   (with γ = 1 a pair 2 m apart at rest caps each robot's approach at 8 m/s², below a reaching
   gain δ/ε, and the clipped chattering drives the formation off its surface);
 * ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
   (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
-* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16).
+* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16);
+* ``boundary`` [x_min, x_max, y_min, y_max] [m]: default None (no walls); with it every robot's
+  disc is kept inside the rectangle by one more barrier per wall (check ``boundary``).
 
 The right-hand rule of :func:`~petal.law.barrier.deadlock_perturbation` runs here with
 ``deadlock_speed`` = :data:`DEADLOCK_SPEED` (any speed) and ``deadlock_cosine`` =
@@ -36,8 +40,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from .._escape import short_repr
 from ..errors import DesignError
 from ..law.barrier import SafetySpec, default_max_acceleration
+from ..law.velocity_barrier import DEFAULT_VELOCITY_GAIN
 from .values import checked_number, entry, section_values
 
 if TYPE_CHECKING:
@@ -45,6 +51,7 @@ if TYPE_CHECKING:
 
 DEFAULT_MAX_ACCELERATION = 1.0   # m/s², a_max without torque limits, and its cap with them
 DEFAULT_GAIN = 1000.0            # s/m², γ of ḣ ≥ −γ h³: pairs with h ≳ 1 m/s are never touched
+DEFAULT_DEADLOCK_ANGLE = 1.2     # rad, φ of the deadlock turn (both filters)
 DEADLOCK_COSINE = 0.7            # the right-hand rule: a pair's Δa_nom within ~45° of −n̂_ij
 DEADLOCK_SPEED = 1000.0          # m/s: the rule acts at any speed, before the pair stalls
 DEFAULT_MAX_NEIGHBORS = 32       # default k = min(n − 1, this)
@@ -57,7 +64,8 @@ class SafetySettings:
 
     method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
     max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
-    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps.
+    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps;
+    boundary: [x_min, x_max, y_min, y_max] [m] of the arena, or None.
     """
 
     method: str = "none"
@@ -67,6 +75,8 @@ class SafetySettings:
     neighbors: int | float = 1
     deadlock_resolution: bool = True
     iterations: int = DEFAULT_ITERATIONS
+    boundary: tuple[float, float, float, float] | None = None
+    deadlock_angle: float = DEFAULT_DEADLOCK_ANGLE
 
     @property
     def active(self) -> bool:
@@ -80,7 +90,8 @@ class SafetySettings:
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
-                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED)
+                          deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
+                          deadlock_angle=self.deadlock_angle, boundary=self.boundary)
 
 
 NO_SAFETY = SafetySettings()
@@ -99,11 +110,30 @@ def default_acceleration(robots: Sequence[RobotParams],
     return min([*bounds, DEFAULT_MAX_ACCELERATION])
 
 
+def parse_boundary(raw: Any) -> tuple[float, float, float, float] | None:
+    """``safety.boundary`` as (x_min, x_max, y_min, y_max) [m], or None when absent."""
+    if raw is None:
+        return None
+    if not isinstance(raw, list) or len(raw) != 4:
+        raise DesignError(f"safety.boundary: expected [x_min, x_max, y_min, y_max], got "
+                          f"{short_repr(raw)}")
+    spec = entry("safety.boundary")
+    x_min, x_max, y_min, y_max = (checked_number(x, f"safety.boundary[{k}]", spec)
+                                  for k, x in enumerate(raw))
+    if not (x_min < x_max and y_min < y_max):
+        raise DesignError(f"safety.boundary: expected x_min < x_max and y_min < y_max, got "
+                          f"[{x_min:g}, {x_max:g}, {y_min:g}, {y_max:g}]")
+    return (x_min, x_max, y_min, y_max)
+
+
 def parse_safety(table: Any, robots: Sequence[RobotParams],
-                 torque_limits: Sequence[float | None]) -> SafetySettings:
+                 torque_limits: Sequence[float | None], velocity: bool = False
+                 ) -> SafetySettings:
     """The :class:`SafetySettings` of a design's ``[safety]`` table (None: no section).
     ``robots`` are the design's :class:`~petal.model.robot.RobotParams`, ``torque_limits`` its
-    ``robot.max_torque`` per robot (() when none)."""
+    ``robot.max_torque`` per robot (() when none); ``velocity``: the robots take velocity
+    commands (the barrier of :mod:`petal.law.velocity_barrier`, γ by default
+    :data:`~petal.law.velocity_barrier.DEFAULT_VELOCITY_GAIN`)."""
     if table is None:
         return NO_SAFETY
     if not isinstance(table, dict):
@@ -126,7 +156,10 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
     else:
         neighbors = checked_number(neighbors, "safety.neighbors", entry("safety.neighbors"))
     method, distance, gain = v["method"], v["distance"], v["gain"]
+    if gain is None:
+        gain = DEFAULT_VELOCITY_GAIN if velocity else DEFAULT_GAIN
     resolution, iterations = v["deadlock_resolution"], v["iterations"]
-    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations)
+    settings = SafetySettings(method, distance, a_max, gain, neighbors, resolution, iterations,
+                              parse_boundary(v["boundary"]), v["deadlock_angle"])
     settings.barrier_spec(tuple(p.radius for p in robots))   # the barrier's own checks
     return settings

@@ -354,11 +354,6 @@ def derive_velocity(design: Design) -> Derivation:
     """
     from .commands import velocity_commands
 
-    if design.safety.active:
-        from ..errors import DesignError
-
-        raise DesignError("safety.method: the velocity interfaces' safety filter is not "
-                          "available yet")
     n = design.n_robots
     symbols, reference, (F_pot, F_pot_rate) = _tracking(design)
     t, X, Xdot, theta, thetadot = symbols
@@ -367,8 +362,15 @@ def derive_velocity(design: Design) -> Derivation:
     sigma = ca.SX.sym("sigma", 2 * n)
     given = _level_laws(design, error, error_rate, Zd_dot, F_pot, None, sigma)[1]
     G = ca.vertcat(*rates)
-    U, U_given = (velocity_commands(design, theta, G),
-                  velocity_commands(design, theta, ca.vertcat(*given)))
+    law = None
+    if design.safety.active:   # U = commands(filter(Φ_M⁻¹ G)), docs/safety.md
+        from .velocity_filtered_law import VelocityFilteredLaw
+
+        law = VelocityFilteredLaw(design, t, X, theta, G)
+    point_filter = None if law is None else law.point_filter(X)
+    U, U_given = (velocity_commands(design, theta, G, point_filter=point_filter),
+                  velocity_commands(design, theta, ca.vertcat(*given),
+                                    point_filter=point_filter))
     controller = ca.Function("controller", [t, X, theta], [U], VELOCITY_INPUT_NAMES, ["U"])
     inputs = [t, X, Xdot, theta, thetadot]
     # the loop's inputs (rates unread), as a torque design's: the target check's float bound
@@ -381,7 +383,7 @@ def derive_velocity(design: Design) -> Derivation:
     compensation = ca.Function("drift_compensation", inputs, [ca.SX.zeros(2 * n)], INPUT_NAMES,
                                ["PZdot_R"])
     return Derivation(design, surfaces_fn, virtual, compensation,
-                      lambda: (controller, given_fn))
+                      lambda: (controller, given_fn), law)
 
 
 def loop_controller(design: Design) -> ca.Function:

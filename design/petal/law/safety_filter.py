@@ -32,6 +32,7 @@ import casadi as ca
 
 from ..errors import DesignError
 from .barrier import SafetySpec
+from .walls import WALL_NORMALS
 
 
 def _select(mask, value, other):
@@ -39,7 +40,8 @@ def _select(mask, value, other):
     return value if mask is True else ca.if_else(mask, value, other)
 
 
-def _both(m1, m2):
+def both_masks(m1, m2):
+    """m1 and m2 for masks that are SX 0/1 or Python True (always)."""
     if m1 is True:
         return m2
     if m2 is True:
@@ -80,16 +82,22 @@ def neighbor_masks(X, spec: SafetySpec) -> list[list]:
     return masks
 
 
-def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
-    """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
-    order."""
+def pair_normal(X, i: int, j: int, c: dict):
+    """(‖Δp‖², ‖Δp‖, n̂_x, n̂_y) of robot i's pair with j, Δp = p_i − p_j, n̂ = ±x̂ (+ for
+    i < j) for coincident robots; both filters' rows start with it, in the C templates' order."""
     dx, dy = X[2 * i] - X[2 * j], X[2 * i + 1] - X[2 * j + 1]
-    dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
     d2 = dx * dx + dy * dy
     r = ca.sqrt(d2)
     far = r > c["r_min"]
-    nx = ca.if_else(far, dx / r, 1.0 if i < j else -1.0)
-    ny = ca.if_else(far, dy / r, 0.0)
+    return (d2, r, ca.if_else(far, dx / r, 1.0 if i < j else -1.0),
+            ca.if_else(far, dy / r, 0.0))
+
+
+def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
+    """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
+    order."""
+    dvx, dvy = Xdot[2 * i] - Xdot[2 * j], Xdot[2 * i + 1] - Xdot[2 * j + 1]
+    _, r, nx, ny = pair_normal(X, i, j, c)
     vn = nx * dvx + ny * dvy
     s = ca.sqrt(c["four_a"] * ca.fmax(0.0, r - spec.pair_distance(i, j)))
     h = s + vn
@@ -101,43 +109,82 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     return nx, ny, -0.5 * cc, nx * nx + ny * ny, vv
 
 
-def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
-    """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
-    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
+def _wall_rows(X, Xdot, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
+    """Robot i's four wall rows (g_x, g_y, b, ‖g‖², unused) in the C template's order
+    (:func:`petal.law.walls.wall_rows`)."""
+    x_lo, x_hi, y_lo, y_hi = spec.wall_limits(i)
+    x, y, vx, vy = X[2 * i], X[2 * i + 1], Xdot[2 * i], Xdot[2 * i + 1]
+    out = []
+    for (gx, gy), w, vn in zip(WALL_NORMALS, (x - x_lo, x_hi - x, y - y_lo, y_hi - y),
+                               (vx, -vx, vy, -vy), strict=True):
+        s = ca.sqrt(c["two_a"] * ca.fmax(0.0, w))
+        h = s + vn
+        cc = c["max_a"] * vn / ca.fmax(s, c["s_floor_wall"]) + c["gamma"] * (h * h * h)
+        out.append((gx, gy, -cc, 1.0, None))
+    return out
+
+
+def pair_turns(rows, mask, others, nominal, i: int, c: dict, fires, turn):
+    """Robot i's start after a deadlock rule's pair turns (SX) and whether any fired: for each
+    row (neighbour j) with Δ = nominal_i − nominal_j, p_n = gᵀΔ, ‖Δ‖, the rule fires where
+    ``fires(row, p_n, ‖Δ‖)`` and adds ``turn(row, rx, ry, ρ)`` · t̂ (ρ = ½ sin φ ‖Δ‖,
+    t̂ = (−g_y, g_x)); both rules (right-hand, follow) are written through it."""
+    anx, any_ = nominal[2 * i], nominal[2 * i + 1]
+    ax, ay, turned = anx, any_, 0
+    for row, m, j in zip(rows, mask, others, strict=True):
+        gx, gy = row[0], row[1]
+        rx, ry = anx - nominal[2 * j], any_ - nominal[2 * j + 1]
+        pn = gx * rx + gy * ry
+        rn = ca.sqrt(rx * rx + ry * ry)
+        fire = both_masks(m, fires(row, pn, rn))
+        srho = turn(row, rx, ry, rn, c["half_sin"] * rn)
+        ax = ax - ca.if_else(fire, srho * gy, 0.0)
+        ay = ay + ca.if_else(fire, srho * gx, 0.0)
+        turned = ca.logic_or(turned, fire)
+    return ax, ay, turned
+
+
+def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
+    """The right-hand rule's start (ax, ay) for robot i and whether it turned (SX)."""
+    def fires(row, pn, rn):
+        return ca.logic_and(ca.logic_and(row[4] < c["pair_speed2"], pn < row[2] + row[2]),
+                            pn < c["neg_cos"] * rn)
+
+    return pair_turns(rows, mask, others, nominal, i, c, fires, lambda row, rx, ry, rn, rho: rho)
+
+
+def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None):
+    """(filtered, diag) of the per-robot projection every safety filter shares: for robot i
+    its pair rows ``pair_row(i, j)`` (g_x, g_y, b, ‖g‖², extra) gated by the neighbour masks,
+    the start ``turns(rows, mask, others, nominal, i)`` → (x, y, turned) when
+    ``deadlock_resolution`` is on, then ``wall_rows(i)`` with a boundary, then Hildreth's
+    sweeps (:func:`petal.law.barrier.filter_robot`: one sweep for a single row), then
+    ``after_sweeps(ax, ay, rows, mask)`` → (ax, ay) if given."""
     n = spec.n_robots
-    for name, v in (("X", X), ("Xdot", Xdot), ("a_nom", a_nom)):
-        if v.numel() != 2 * n:
-            raise DesignError(f"safety: {name} must have 2 × {n} entries, got {v.numel()}")
     c = spec.constants()
     masks = neighbor_masks(X, spec)
     out, changed, resmax, bad, dead = [], 0, 0, 0, 0
     for i in range(n):
         others = [j for j in range(n) if j != i]
-        rows = [_row(X, Xdot, i, j, spec, c) for j in others]
+        rows = [pair_row(i, j) for j in others]
         mask = [masks[i][j] for j in others]
-        anx, any_ = a_nom[2 * i], a_nom[2 * i + 1]
+        anx, any_ = nominal[2 * i], nominal[2 * i + 1]
         ax, ay = anx, any_
-        if spec.deadlock_resolution and rows:   # the right-hand rule, pair by pair
-            turned = 0
-            for (gx, gy, b, _, vv), m, j in zip(rows, mask, others, strict=True):
-                rx, ry = anx - a_nom[2 * j], any_ - a_nom[2 * j + 1]
-                pn = gx * rx + gy * ry
-                rn = ca.sqrt(rx * rx + ry * ry)
-                fire = _both(m, ca.logic_and(ca.logic_and(vv < c["pair_speed2"], pn < b + b),
-                                             pn < c["neg_cos"] * rn))
-                rho = c["half_sin"] * rn
-                ax = ax - ca.if_else(fire, rho * gy, 0.0)
-                ay = ay + ca.if_else(fire, rho * gx, 0.0)
-                turned = ca.logic_or(turned, fire)
+        if spec.deadlock_resolution and rows:   # the deadlock rule, pair by pair
+            ax, ay, turned = turns(rows, mask, others, nominal, i)
             dead = dead + turned
-        if spec.by_radius:
+        if spec.boundary is not None:                  # four wall rows, always active
+            rows += wall_rows(i)
+            mask += [True] * len(WALL_NORMALS)
+            several = True
+        elif spec.by_radius:
             several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
         else:
             several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows
         lam = [0.0] * len(rows)
         for sweep in range(spec.iterations):
             for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
-                act = m if sweep == 0 else (False if several is False else _both(m, several))
+                act = m if sweep == 0 else (False if several is False else both_masks(m, several))
                 if act is False:
                     continue
                 delta = (b - (gx * ax + gy * ay)) / gg
@@ -146,6 +193,8 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
                 lam[k] = _select(act, ln, lam[k])
                 ax = ax + _select(act, dl * gx, 0.0)
                 ay = ay + _select(act, dl * gy, 0.0)
+        if after_sweeps is not None:
+            ax, ay = after_sweeps(ax, ay, rows, mask)
         res = 0.0
         for (gx, gy, b, _, _), m in zip(rows, mask, strict=True):
             res = ca.fmax(res, _select(m, ca.fmax(0.0, b - (gx * ax + gy * ay)), 0.0))
@@ -154,6 +203,24 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
         bad = bad + (res > c["tolerance"])
         out += [ax, ay]
     return ca.vertcat(*out), ca.vertcat(changed, resmax, bad, dead)
+
+
+def check_sizes(spec: SafetySpec, **vectors) -> None:
+    """Every given SX vector has 2n entries, else a DesignError naming it."""
+    n = spec.n_robots
+    for name, v in vectors.items():
+        if v.numel() != 2 * n:
+            raise DesignError(f"safety: {name} must have 2 × {n} entries, got {v.numel()}")
+
+
+def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
+    """(a, diag) as SX column vectors (2n and 4) of the filter, for SX inputs X, Xdot, a_nom
+    (2n each, [x1, y1, x2, y2, …]); diag as :func:`petal.law.barrier.filter_accelerations`."""
+    check_sizes(spec, X=X, Xdot=Xdot, a_nom=a_nom)
+    c = spec.constants()
+    return projection(X, a_nom, spec, lambda i, j: _row(X, Xdot, i, j, spec, c),
+                      lambda i: _wall_rows(X, Xdot, i, spec, c),
+                      lambda *args: _right_hand_turns(*args, c))
 
 
 def filter_function(spec: SafetySpec, name: str = "cbf_filter") -> ca.Function:
