@@ -91,3 +91,47 @@ def test_command_line_exit_2(tmp_path, capsys):
     assert main(["check", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "robot.max_speed" in err[0] and "Traceback" not in err[0]
+
+
+def test_a_mixed_team_gets_default_gains_stable_for_every_robot():
+    """The reviewer's case: robot 2's small wheels (r = 0.03 m) made robot 1's defaults put its
+    common-mode pole at −3. The defaults now come from the robot whose wheels answer fastest."""
+    from petal.design.actuation import wheel_mode_gains
+
+    d = design({"interface": "twist", "max_torque": 1.0, "wheel_loop": {"rate": 50},
+                "overrides": {"2": {"wheel_radius": 0.03}}})
+    loop = d.actuation.wheel_loop
+    for robot in d.robots:
+        for b in wheel_mode_gains(robot):
+            assert abs(1 - b * loop.kp / loop.rate) < 1
+    assert loop.kp == default_pi_gains(d.robots[1], 50.0)[0]
+
+
+def test_a_gain_that_makes_a_wheel_mode_unstable_is_refused(capsys, tmp_path):
+    with pytest.raises(DesignError, match=r"robot\.wheel_loop\.kp: 1\.5 makes robot 1's common "
+                                          r"wheel mode unstable"):
+        design({"interface": "twist", "wheel_loop": {"rate": 50, "kp": 1.5}})
+
+
+@pytest.mark.parametrize("key, value", [("max_torque", 5.0), ("require_traction", True)])
+def test_torque_verify_keys_are_refused_for_velocity_designs(key, value):
+    with pytest.raises(DesignError, match=f"verify.{key}: "):
+        design({"interface": "twist"}, verify={key: value})
+    design(verify={key: value})   # a torque design keeps them
+
+
+def test_check_names_limits_that_only_some_robots_have():
+    d = design({"interface": "twist", "overrides": {"2": {"max_speed": 0.2}}})
+    assert "max_speed 0.2 (robot 2)" in d.summary()
+
+
+def test_target_check_starts_a_wheel_loop_design_in_the_folders_plant():
+    """The generated folder's plant of a velocity design is the unicycle (3 states a robot),
+    also under a PI wheel loop, whose torque plant (5) only the verified loop integrates:
+    ``petal target-check`` failed with exit 3 on the shape before."""
+    from petal.simulation import initial_state
+    from petal.target.check import firmware_inputs
+
+    d = design({"interface": "twist", "max_torque": 1.0, "wheel_loop": {"rate": 50}})
+    _, x0, _ = firmware_inputs(d, n_trajectory=2, n_random=2)
+    assert x0.shape == (3 * 4,) and initial_state(d).shape == (5 * 4,)

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+import petal
 from petal.design import InitialState, from_dict
 from petal.simulation import simulate
 from petal.simulation.wheel_loop import verified_plant, wheel_period_function, wheel_plant
@@ -176,3 +177,21 @@ def test_pi_wheel_loop_at_50_hz_passes_verify_and_reports_what_it_adds():
         np.abs(wheel.X - ideal.X).reshape(len(ideal.t), 6, 2).__pow__(2).sum(-1).__pow__(0.5)
         .max(), rel=1e-9)
     assert wl["deviation_peak"] > 1e-3    # the loop's lag is visible over the run
+
+
+def test_the_robust_potentials_margin_divides_the_rate_by_lambda(tmp_path):
+    """Relative degree one: s = e − F_pot/λ, so dF_pot/dt enters ṡ over λ and the margin is
+    K − max‖dF_pot/dt‖∞/λ (with λ < 1 the torque law's K − max‖dF_pot/dt‖∞ was too lenient)."""
+    path = tmp_path / "vpot.toml"
+    path.write_text(
+        'name = "vpot"\n[topology]\ngroups = [3]\n[formation]\n'
+        "basis = [[0, 0], [1, 0], [0.5, 0.8]]\n"
+        '[trajectory]\ncentroid = ["0.1*t", "0"]\n'
+        '[gains]\nlambda = 0.3\ndelta = 0.3\nepsilon = [0.5, 0.5]\nswitching = "sat"\n'
+        '[robot]\ninterface = "twist"\n[potential]\nb = 0.1\nc = 2.0\n'
+        "[simulation]\nt_final = 4.0\ndt = 1e-3\n")
+    report = verify(petal.load(str(path)), backend="c", certificates=False)
+    intra = next(lv for lv in report.levels if lv.name == "intra")
+    check = next(c for c in report.checks if c.name == "potential-rate-margin-intra")
+    assert intra.potential_rate_max > 0.1
+    assert check.value == pytest.approx(intra.reaching_rate - intra.potential_rate_max / 0.3)

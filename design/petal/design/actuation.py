@@ -105,10 +105,16 @@ def default_pi_gains(robot: RobotParams, rate: float) -> tuple[float, float]:
     0.19 s). Both scale with the rate (kp ∝ 1/T, ki ∝ 1/T²), so the poles and the settling in
     periods do not depend on it."""
     period = 1.0 / rate
-    b_common = 2.0 / (robot.mass * robot.wheel_radius ** 2)
-    b_diff = robot.axle ** 2 / (robot.J * robot.wheel_radius ** 2)
+    b_common, b_diff = wheel_mode_gains(robot)
     kp = 2.0 / (period * (b_common + b_diff))
     return kp, kp / (200.0 * period)
+
+
+def wheel_mode_gains(robot: RobotParams) -> tuple[float, float]:
+    """(b_c, b_d): ω̇_c = b_c τ_c = 2 τ_c/(m r²) and ω̇_d = b_d τ_d = R² τ_d/(J r²), the wheel
+    speeds' common and differential modes on the Lagrangian plant (:func:`default_pi_gains`)."""
+    return (2.0 / (robot.mass * robot.wheel_radius ** 2),
+            robot.axle ** 2 / (robot.J * robot.wheel_radius ** 2))
 
 
 def _per_robot(values: Sequence[dict], key: str) -> tuple[float | None, ...]:
@@ -145,10 +151,22 @@ def _wheel_loop(value: Any, robots: Sequence[RobotParams], torque_limits: tuple,
             big, small = ((f"1/rate = {1 / rate:g} s", what) if what == "simulation.dt"
                           else (what, f"1/rate = {1 / rate:g} s"))
             raise DesignError(f"{w}.rate: {big} is not a whole multiple of {small}")
-    kp, ki = default_pi_gains(robots[0], rate)
+    # one gain pair for the team: the robot whose wheels answer fastest sets the defaults, so
+    # that every robot's proportional poles stay inside the unit circle
+    fastest = max(robots, key=lambda r: sum(wheel_mode_gains(r)))
+    kp, ki = default_pi_gains(fastest, rate)
+    kp = got.get("kp", kp)
+    for i, robot in enumerate(robots):
+        for mode, b in zip(("common", "differential"), wheel_mode_gains(robot), strict=True):
+            pole = 1 - b * kp / rate
+            if not abs(pole) < 1:
+                raise DesignError(
+                    f"{w}.kp: {kp:g} makes robot {i + 1}'s {mode} wheel mode unstable (pole "
+                    f"1 − T b kp = {pole:.3g} at {rate:g} Hz, b = {b:.4g}; it needs "
+                    f"kp < {2 * rate / b:.4g})")
     limits = {t for t in torque_limits if t is not None}
     max_torque = got.get("max_torque", min(limits) if limits else None)
-    return WheelLoop(rate, got.get("kp", kp), got.get("ki", ki), max_torque)
+    return WheelLoop(rate, kp, got.get("ki", ki), max_torque)
 
 
 def parse_actuation(robot_values: Sequence[dict], defaults: dict, robots: Sequence[RobotParams],
@@ -191,3 +209,18 @@ def velocity_potential(spec: Any, data: dict) -> Any:
                           '"robust" (the default for robot.interface = "'
                           f'{data.get("robot", {}).get("interface")}")')
     return dataclasses.replace(spec, mode="robust")
+
+
+def velocity_verify_keys(verify: Any) -> None:
+    """Refuse the ``[verify]`` keys that judge wheel torques, which a velocity design's report
+    does not have: its commands are speeds (the PI wheel loop's torques are reported in
+    ``wheel_loop``, not checked)."""
+    if verify.max_torque is not None:
+        raise DesignError('verify.max_torque: bounds wheel torques; a robot.interface = "twist" '
+                          'or "wheel_speed" design commands speeds (limit them with '
+                          "robot.max_speed, max_turn_rate or max_wheel_speed)")
+    if verify.require_traction:
+        raise DesignError('verify.require_traction: the traction check reads wheel torques, '
+                          'which a robot.interface = "twist" or "wheel_speed" design does not '
+                          "command (not available for velocity designs yet)")
+

@@ -25,7 +25,7 @@ from ..limits import MAX_DESIGN_BYTES
 from ..model.cbt import build_cbt
 from ..model.topology import build_topology
 from . import sections, values
-from .actuation import parse_actuation, velocity_potential
+from .actuation import parse_actuation, velocity_potential, velocity_verify_keys
 from .presets import is_preset_argument, preset_names, preset_text
 from .safety import parse_safety
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
@@ -117,6 +117,8 @@ def from_dict(data: dict) -> Design:
         raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
                           "(its layer is K_k·T, one period's reach)")
     verify = sections.verify(data)
+    if actuation.velocity:
+        velocity_verify_keys(verify)
     potential = sections.potential(data, topo)
     if actuation.velocity and potential is not None:
         potential = velocity_potential(potential, data)

@@ -45,11 +45,11 @@ def text_summary(design: Design) -> str:
     lines.append(f"switching   {law}{layer}")
     act = design.actuation
     if act.velocity:   # the relative-degree-one law, its limits and the robots' own loop
-        limits = ", ".join(f"{key} {'/'.join(f'{v:g}' for v in sorted(set(values)))}"
+        limits = ", ".join(_limit_text(key, values)
                            for key, values in (("max_speed", act.max_speed),
                                                ("max_turn_rate", act.max_turn_rate),
                                                ("max_wheel_speed", act.max_wheel_speed))
-                           if values and None not in values) or "no limits"
+                           if values) or "no limits"
         loop = ("ideal wheel loop" if act.wheel_loop is None else
                 f"PI wheel loop at {act.wheel_loop.rate:g} Hz (kp {act.wheel_loop.kp:.4g}, "
                 f"ki {act.wheel_loop.ki:.4g})")
@@ -153,3 +153,16 @@ def crowded_slots(design: Design, shown: int = 5) -> list[str]:
         lines.append(f"{len(close) - shown} more pairs of formation slots closer than their "
                      "radii")
     return lines
+
+
+def _limit_text(key: str, values: tuple) -> str:
+    """``max_speed 0.2`` (every robot), or ``max_speed 0.2 (robots 2, 7)`` where only some
+    robots have the limit (through the overrides)."""
+    given = sorted({v for v in values if v is not None})
+    text = f"{key} {'/'.join(f'{v:g}' for v in given)}"
+    if None in values:
+        robots = [str(i + 1) for i, v in enumerate(values) if v is not None]
+        shown = ", ".join(robots[:8]) + (", …" if len(robots) > 8 else "")
+        text += f" (robot{'s' if len(robots) > 1 else ''} {shown})"
+    return text
+

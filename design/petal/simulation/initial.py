@@ -45,12 +45,16 @@ def start_states(design: Design, count: int) -> tuple[list[int], list[InitialSta
                    for s in seeds]
 
 
-def initial_state(design: Design) -> np.ndarray:
+def initial_state(design: Design, folder: bool = False) -> np.ndarray:
     """The plant state x(0) of the design's ``[simulation.initial]`` (or :func:`default_initial`)
-    in the layout of ``simulation.state``."""
+    in the layout of ``simulation.state``; ``folder=True``: in the layout of the generated
+    folder's plant instead, which for a velocity design is the ideal unicycle also under a PI
+    ``robot.wheel_loop`` (the folder leaves the wheel loop to the robot)."""
+    from ..model.plant import build_plant
     from .wheel_loop import verified_plant
 
-    plant = verified_plant(design)
+    plant = (build_plant(design.robots, design.simulation.state, design.torque_limits,
+                         design.actuation) if folder else verified_plant(design))
     init = design.simulation.initial or default_initial(design)
     return np.asarray(plant.initial_state(init.positions, init.headings, init.speeds,
                                           init.turn_rates), float).ravel()

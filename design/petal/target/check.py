@@ -29,7 +29,7 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
     from ..simulation import initial_state
 
     vectors = sample_states(design, n_trajectory, n_random, seed)
-    x0 = np.asarray(np.float32(initial_state(design)), np.float64)
+    x0 = np.asarray(np.float32(initial_state(design, folder=True)), np.float64)
     loop = control_loop(design)   # whole control periods (RK4 steps when continuous)
     return vectors, x0, max(1, int(round(loop_time / loop.step))) * loop.rk4_steps
 

@@ -20,7 +20,8 @@ def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], 
       bounded, so a negative margin means no guarantee, not necessarily a collision);
     * residual formation error at t_final: ‖e_k‖∞ and ‖F_pot,k/λ_k‖∞ (equal on the surface,
       where λ_k e_k = F_pot,k);
-    * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level.
+    * robust mode: δ_k/ε_k − max_t‖dF_pot,k/dt‖∞ ≥ γ per carrying level (over λ_k for a
+      velocity design, whose surface carries F_pot/λ_k).
 
     From, per level, the largest ‖e‖ of one 2-vector at each sample of ``t`` and ‖e_k‖∞,
     ‖F_pot,k‖∞ at t_final (``series[name]``, :meth:`.facts.RunFacts.potential_series`; levels
@@ -45,12 +46,14 @@ def potential_figures(design: Design, t: np.ndarray, levels: list[LevelReport], 
                  "rate_max": lv.potential_rate_max}
         residual.append(f"{lv.name} {e_final:.3g} m (F_pot/λ {pot_final:.3g} m)")
         if spec.mode == "robust":
-            margin = lv.reaching_rate - lv.potential_rate_max
+            # relative degree one: s = e − F_pot/λ, so the rate enters ṡ divided by λ
+            per = lam if design.actuation.velocity else 1.0
+            margin = lv.reaching_rate - lv.potential_rate_max / per
             entry["rate_margin"] = margin
             checks.append(Check(f"potential-rate-margin-{lv.name}", margin >= spec.margin,
                                 margin, spec.margin,
-                                "δ_k/ε_k − max‖dF_pot,k/dt‖∞ along the run, against γ",
-                                direction="at_least"))
+                                "δ_k/ε_k − max‖dF_pot,k/dt‖∞" + ("/λ_k" if per != 1.0 else "")
+                                + " along the run, against γ", direction="at_least"))
         per_level.append(entry)
     margin = push - attraction_close
     checks.append(Check("potential-push-margin", margin > 0, margin, 0.0,

@@ -199,8 +199,8 @@ def report_of(design: Design, facts: RunFacts,
     drift = facts.constraint_drift()
     checks += (more + world_checks + deployment_checks(facts, torque)
                + limit_checks(design, torque["peak_torque"], drift, facts.state))
-    if not (design.actuation.velocity and design.actuation.wheel_loop is None):
-        checks.append(traction_check(design, facts.traction()))   # ideal loop: no forces
+    if not design.actuation.velocity:   # its commands are speeds, not torques
+        checks.append(traction_check(design, facts.traction()))
     checks += band_checks(levels, band_uncovered(design, facts.loop.period, run))
     checks += consistency_checks(run)
     if run is not None and "engine" in run.meta:
