@@ -145,7 +145,7 @@ def swap_loop(n, spec, T, steps, d=0.05, v_max=0.2, wheel_max=12.5, r=0.016, R=0
 def test_the_sampled_unicycle_swap_stays_within_the_stated_margin(n):
     spec = spec_of(n)
     T = 0.033
-    dmin, gmin, final, turned = swap_loop(n, spec, T, int(40 / T))
+    dmin, gmin, final, turned = swap_loop(n, spec, T, int(20 / T))   # they meet by 10 s
     w_max = 2 * 0.016 * 12.5 / 0.105
     margin = sampling_margin(0.05, 0.2, w_max, T, spec.gain)
     D = spec.pair_distance(0, 1)
