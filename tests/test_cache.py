@@ -258,3 +258,30 @@ def test_a_build_killed_mid_compile_leaves_a_folder_the_next_build_removes(root,
     monkeypatch.setattr(cache, "STALE_AFTER", 0.0)
     cached_build("f" * 20, {"x.c": "int x;"}, Builder())
     assert not left[0].exists()
+
+
+def _slow_counted_build(folder: Path) -> Path:
+    import time
+
+    with open(folder.parent / "builds.log", "a") as log:   # one line per compile
+        log.write(f"{os.getpid()}\n")
+    time.sleep(0.5)
+    (folder / "libx.so").write_bytes(b"built")
+    return folder / "libx.so"
+
+
+def _build_in_a_process(root_dir: str) -> str:
+    os.environ["PETAL_CACHE"] = root_dir
+    return str(cached_build(KEY, {"x.c": b"int x;"}, _slow_counted_build))
+
+
+def test_two_processes_missing_one_entry_compile_it_once(root):
+    """The second waits on the entry's lock and finds the first one's entry (the test
+    workers and a sweep's processes miss the same library at once)."""
+    import multiprocessing
+
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        libs = pool.map(_build_in_a_process, [str(root)] * 2)
+    assert libs == [str(root / KEY / "libx.so")] * 2
+    assert len((root / "builds.log").read_text().split()) == 1
+    assert sorted(os.listdir(root)) == sorted([KEY, "builds.log"])   # no lock file left

@@ -33,8 +33,9 @@ import shutil
 import socket
 import stat
 import tempfile
+import threading
 from collections.abc import Callable, Mapping
-from contextlib import suppress
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from ._escape import is_plain_name, one_line
@@ -249,6 +250,47 @@ def cached_build(key: str, files: Mapping[str, bytes | str],
     found = _lookup(root, key)
     if found is not None:
         return found
+    with _building(root, key):
+        found = _lookup(root, key)   # another process built it while this one waited
+        if found is not None:
+            return found
+        return _build_entry(root, key, files, build)
+
+
+@contextmanager
+def _building(root: Path, key: str):
+    """Hold ``<key>.lock`` in ``root`` while entry ``key`` is built, so that two processes
+    missing the same entry at once (the test workers, a sweep's) compile it once; the lock
+    file goes when the build ends (a process that opened it before then may build again,
+    which the publishing rename tolerates)."""
+    import fcntl
+
+    held = _HELD.__dict__.setdefault("keys", set())
+    path = root / f"{key}.lock"
+    if (root, key) in held:   # a build of this entry inside its own build: no second lock
+        yield
+        return
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+    except OSError:   # a read-only cache or a planted link: build without the lock
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        held.add((root, key))
+        yield
+    finally:
+        held.discard((root, key))
+        with suppress(OSError):
+            os.unlink(path)
+        os.close(fd)
+
+
+_HELD = threading.local()   # the entries this thread is building (under their lock)
+
+
+def _build_entry(root: Path, key: str, files: Mapping[str, bytes | str],
+                 build: Callable[[Path], Path]) -> Path:
     remove_stale_temporaries(root)
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f"{key}.tmp-{_HOST}-{os.getpid()}-"))  # 0700
     try:
