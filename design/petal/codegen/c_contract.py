@@ -110,7 +110,12 @@ def period_text(c: CallContract) -> str:
 
 
 def torque_text(c: CallContract) -> str:
-    """What the torque limit means for the caller."""
+    """What the torque limit means for the caller (a velocity design: its speed limits)."""
+    if c.interface != "torque":
+        return (f"{c.prefix}_control commands speeds, not torques: it scales each command onto "
+                "the velocity limits below (robot.max_speed, max_turn_rate, max_wheel_speed; "
+                "none where the design sets none); the robot's own wheel loop applies the "
+                "torques.")
     if not c.torque_limits:
         return (f"No robot.max_torque in the design: petal verify checked unsaturated motors. "
                 f"{c.prefix}_control does not saturate: clip to your motors' limit, and set "
@@ -152,6 +157,31 @@ def layout_text(c: CallContract) -> str:
             + " The controller reads X and theta only (Xdot and thetadot are not inputs).")
 
 
+def _call_paragraph(c: CallContract, P: str) -> str:
+    """The README's paragraph on saturation, time and the period (torque: as it always was)."""
+    if c.interface == "torque":
+        head = ("The controller does not saturate and does not know the time by itself: pass "
+                "the `t` of each\ncall.")
+    else:
+        head = ("The controller scales its commands onto the velocity limits and does not know "
+                "the time by\nitself: pass the `t` of each call.")
+    return f"{head} It is only the verified law when it is called as `{P}_CONTROL_PERIOD` says."
+
+
+def _output_index_lines(c: CallContract) -> list[str]:
+    """Where robot i's pair is in U, named after what it holds: the wheel torques (torque),
+    (v, ω) (twist) or the wheel speeds (wheel_speed)."""
+    P = c.prefix.upper()
+    lines = [f"#define {P}_TAU_R_INDEX(i) (2 * (i))   /* tau_r of robot i in U */",
+             f"#define {P}_TAU_L_INDEX(i) (2 * (i) + 1)   /* tau_l of robot i in U */"]
+    if c.interface == "torque":
+        return lines
+    first, second = (("V", "v [m/s]"), ("OMEGA", "omega [rad/s]")) if c.interface == "twist" \
+        else (("WHEEL_R", "omega_r [rad/s]"), ("WHEEL_L", "omega_l [rad/s]"))
+    return [f"#define {P}_{first[0]}_INDEX(i) (2 * (i))   /* {first[1]} of robot i in U */",
+            f"#define {P}_{second[0]}_INDEX(i) (2 * (i) + 1)   /* {second[1]} of robot i in U */"]
+
+
 def velocity_limit_lines(c: CallContract) -> list[str]:
     """Macros of a velocity design's limits (per robot; the largest finite real where a robot
     has none): the controller keeps U within them."""
@@ -178,8 +208,7 @@ def header_lines(c: CallContract) -> list[str]:
              f"#define {P}_THETA_LEN {n}", f"#define {P}_THETADOT_LEN {n}",
              f"#define {P}_U_LEN {2 * n}",
              f"#define {P}_X_INDEX(i) (2 * (i))       /* x of robot i in X, Xdot (y: next) */",
-             f"#define {P}_TAU_R_INDEX(i) (2 * (i))   /* tau_r of robot i in U */",
-             f"#define {P}_TAU_L_INDEX(i) (2 * (i) + 1)   /* tau_l of robot i in U */", "",
+             *_output_index_lines(c), "",
              *_comment(f"Control period [s]. {period_text(c)}"),
              f"#define {P}_CONTROL_PERIOD {const(c.control_period)}"]
     if c.control_period > 0:
@@ -238,6 +267,5 @@ Every number below is a macro of `{c.prefix}.h`: use the macros, not copies.
 
 {textwrap.fill(layout_text(c), 96)}
 
-The controller does not saturate and does not know the time by itself: pass the `t` of each
-call. It is only the verified law when it is called as `{P}_CONTROL_PERIOD` says.
+{_call_paragraph(c, P)}
 """
