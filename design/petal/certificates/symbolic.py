@@ -131,65 +131,44 @@ def _relative_degree(design) -> int:
 @cache
 def _level_residual(size: int, gains, switching: str, boundary_layer: float, potential: bool,
                     exact_rate: bool, period: float, relative_degree: int = 2) -> Outcome:
-    if relative_degree == 1:
-        return _velocity_level_residual(size, gains, switching, boundary_layer, potential,
-                                        period)
+    """Part 3's residual. Relative degree two (torque): ṡ_k + K_k σ_k, with ë_k = G_k − Z̈_kd;
+    the robust mode's claim adds dF_pot/dt. Relative degree one (velocity commands): with
+    s_k = e_k − F_pot,k/λ_k and ė_k = G_k − Ż_kd, ṡ_k + (λ_k s_k + K_k σ_k)/c + (dF_pot,k/dt)/λ_k,
+    c = 1 + λ_k T for the implicit law and 1 otherwise (the potential's rate is left to the
+    reaching margin: that law's only mode)."""
     import sympy as sp
 
-    e, edot, zdd, F, Fdot, sigma = (ca.SX.sym(n, size) for n in
-                                    ("e", "edot", "zdd", "F", "Fdot", "sigma"))
+    velocity = relative_degree == 1
+    e, edot, zref, F, Fdot, sigma = (ca.SX.sym(n, size) for n in
+                                     ("e", "edot", "zref", "F", "Fdot", "sigma"))
     surface, partial = sliding_mode_level(
-        e, edot, zdd, gains, switching, boundary_layer, F if potential else 0.0,
-        Fdot if exact_rate else 0.0, switching_value=sigma, control_period=period)
-    law = ca.Function("level", [e, edot, zdd, F, Fdot, sigma], [surface, partial])
+        e, edot, zref, gains, switching, boundary_layer, F if potential else 0.0,
+        Fdot if exact_rate else 0.0, switching_value=sigma, control_period=period,
+        relative_degree=relative_degree)
+    law = ca.Function("level", [e, edot, zref, F, Fdot, sigma], [surface, partial])
     t = sp.Symbol("t", real=True)
     ef = [sp.Function(f"e{i}")(t) for i in range(size)]
     Ff = [sp.Function(f"F{i}")(t) for i in range(size)]
-    zd = sp.symbols(f"zdd0:{size}", real=True)
+    zd = sp.symbols(f"{'zdot' if velocity else 'zdd'}0:{size}", real=True)
     sg = sp.symbols(f"sigma0:{size}", real=True)
     s_k, g_k = _sympy(law, [ef, [x.diff(t) for x in ef], zd, Ff, [x.diff(t) for x in Ff], sg])
-    K = sp.Rational(gains.reaching_rate)
-    residual = []
-    for i in range(size):
-        rate = s_k[i].diff(t)
-        # the dynamics: ë_k = Z̈_k − Z̈_kd = G_k − Z̈_kd (parts 1 and 2)
-        rate = rate.subs(ef[i].diff(t, 2), g_k[i] - zd[i])
-        # the robust mode's claim: ṡ = −K sw(s) − dF_pot/dt (the rate left to the margin)
-        left_out = Ff[i].diff(t) if potential and not exact_rate else 0
-        residual.append(sp.simplify(sp.expand(rate + K * sg[i] + left_out)))
-    shown = [f"ṡ_{i} + K σ_{i} = {sp.sstr(r)}" for i, r in enumerate(residual) if r != 0]
-    return Outcome(tuple(residual), "; ".join(shown))
-
-
-def _velocity_level_residual(size: int, gains, switching: str, boundary_layer: float,
-                             potential: bool, period: float) -> Outcome:
-    """Part 3 at relative degree one: with s_k = e_k − F_pot,k/λ_k and G_k from
-    :func:`sliding_mode_level`, ė_k = G_k − Ż_kd (parts 1 and 2), the residual of
-    ṡ_k = −(λ_k s_k + K_k σ_k)/c − dF_pot,k/dt / λ_k, c = 1 + λ_k T for the implicit law and 1
-    otherwise (the potential's rate is left to the reaching margin: this law's only mode)."""
-    import sympy as sp
-
-    e, zdot, F, sigma = (ca.SX.sym(n, size) for n in ("e", "zdot", "F", "sigma"))
-    surface, rate_command = sliding_mode_level(
-        e, 0.0, zdot, gains, switching, boundary_layer, F if potential else 0.0,
-        switching_value=sigma, control_period=period, relative_degree=1)
-    law = ca.Function("level", [e, zdot, F, sigma], [surface, rate_command])
-    t = sp.Symbol("t", real=True)
-    ef = [sp.Function(f"e{i}")(t) for i in range(size)]
-    Ff = [sp.Function(f"F{i}")(t) for i in range(size)]
-    zd = sp.symbols(f"zdot0:{size}", real=True)
-    sg = sp.symbols(f"sigma0:{size}", real=True)
-    s_k, g_k = _sympy(law, [ef, zd, Ff, sg])
     K, lam = sp.Rational(gains.reaching_rate), sp.Rational(gains.lam)
     # c as the law has it: 1 + λT rounded once in floating point (a float constant of the SX)
-    c = sp.Rational(1 + gains.lam * period) if switching == "implicit" else 1
+    c = sp.Rational(1 + gains.lam * period) if velocity and switching == "implicit" else 1
     residual = []
     for i in range(size):
-        rate = s_k[i].diff(t).subs(ef[i].diff(t), g_k[i] - zd[i])
-        left_out = Ff[i].diff(t) / lam if potential else 0
-        residual.append(sp.simplify(sp.expand(rate + (lam * s_k[i] + K * sg[i]) / c
-                                              + left_out)))
-    shown = [f"ṡ_{i} + (λ s_{i} + K σ_{i})/c = {sp.sstr(r)}"
+        # the dynamics (parts 1 and 2): e's derivative of the law's degree is G_k − the
+        # reference's (ë_k = G_k − Z̈_kd; velocity: ė_k = G_k − Ż_kd)
+        rate = s_k[i].diff(t).subs(ef[i].diff(t, relative_degree), g_k[i] - zd[i])
+        if velocity:
+            restoring = (lam * s_k[i] + K * sg[i]) / c
+            left_out = Ff[i].diff(t) / lam if potential else 0
+        else:   # the robust mode's claim: ṡ = −K sw(s) − dF_pot/dt (the rate left to the margin)
+            restoring = K * sg[i]
+            left_out = Ff[i].diff(t) if potential and not exact_rate else 0
+        residual.append(sp.simplify(sp.expand(rate + restoring + left_out)))
+    label = "(λ s_{i} + K σ_{i})/c" if velocity else "K σ_{i}"
+    shown = [f"ṡ_{i} + {label.format(i=i)} = {sp.sstr(r)}"
              for i, r in enumerate(residual) if r != 0]
     return Outcome(tuple(residual), "; ".join(shown))
 
