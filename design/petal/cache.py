@@ -265,7 +265,7 @@ def _building(root: Path, key: str):
     which the publishing rename tolerates)."""
     import fcntl
 
-    held = _HELD.__dict__.setdefault("keys", set())
+    held = _HELD.keys
     path = root / f"{key}.lock"
     if (root, key) in held:   # a build of this entry inside its own build: no second lock
         yield
@@ -286,7 +286,14 @@ def _building(root: Path, key: str):
         os.close(fd)
 
 
-_HELD = threading.local()   # the entries this thread is building (under their lock)
+class _Held(threading.local):
+    """The entries this thread is building, under their lock."""
+
+    def __init__(self) -> None:
+        self.keys: set[tuple[Path, str]] = set()
+
+
+_HELD = _Held()
 
 
 def _build_entry(root: Path, key: str, files: Mapping[str, bytes | str],
