@@ -1,7 +1,7 @@
 """petal.clients.robotarium and `petal robotarium`: Petal's compiled controller drives the
 Robotarium's own simulator, whose error counts are the verdict: the robotarium-9 preset, scenarios
 not tuned to it (other formations, seeded starts, 20 robots), a crossing with and without the
-filter, a jam that `deadlock` fails, and bad input."""
+filter, a head-on swap that forms, a jam that `deadlock` fails, and bad input."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ import pytest
 import petal
 from petal.apps.cli import main
 from petal.clients import robotarium as rc
+from petal.clients.scenarios import formation, robotarium_design
 from petal.design import load
 
-from .conftest import crossing, formation, robotarium_design
+from .conftest import crossing
 
 
 def _check(report, name):
@@ -103,16 +104,24 @@ def test_a_wheel_speed_design_drives_it_through_the_robots_kinematics(simulator)
     assert run.final_formation_error < 0.01
 
 
-def test_a_jam_fails_deadlock():
-    """Two robots of one group swap places head-on: the sign law's sideways pull undoes the
-    follow rule's turn, the pair stalls face to face (docs/safety.md, Known limits)."""
-    design = robotarium_design([2], [[0.165, 0.0], [-0.165, 0.0]], t_final=30.0,
-                               initial={"positions": [[-0.2, 0.0], [0.2, 0.0]],
-                                        "headings": [0.0, np.pi]},
-                               trajectory={"centroid": ["0", "0"]})
-    report = petal.verify(design)
-    assert not _check(report, "deadlock").passed and not report.passed
-    assert {s["robot"] for s in report.safety["deadlocks"]} == {1, 2}
+def test_a_head_on_swap_forms_and_a_jam_fails_deadlock(simulator):
+    """Two robots of one group swap places head-on: the pair turn circles them past each
+    other, in Petal's loop and on the simulator. Slots 0.1 m apart, inside the safety distance
+    D = 0.24 m, are a jam no rule can resolve: the filter holds the pair at D, 0.07 m from
+    their slots, and `deadlock` fails the run, naming both robots."""
+    def pair(slots):
+        return robotarium_design([2], slots, t_final=30.0,
+                                 initial={"positions": [[-0.2, 0.0], [0.2, 0.0]],
+                                          "headings": [0.0, np.pi]},
+                                 trajectory={"centroid": ["0", "0"]})
+    swap = pair([[0.165, 0.0], [-0.165, 0.0]])
+    report = petal.verify(swap)
+    assert _check(report, "deadlock").passed and report.passed, str(report)
+    run = rc.run(swap)
+    assert run.passed, run.summary()
+    jammed = petal.verify(pair([[0.05, 0.0], [-0.05, 0.0]]))
+    assert not _check(jammed, "deadlock").passed and not jammed.passed
+    assert {s["robot"] for s in jammed.safety["deadlocks"]} == {1, 2}
 
 
 def test_bad_input_is_one_line_and_exit_2(simulator, capsys, monkeypatch):

@@ -1,7 +1,7 @@
 """petal.law.velocity_barrier: the facts its docstring states, on random states and closed
 loops: u = 0 is feasible at a safe state, the limit scaling after the filter keeps every row,
-the follow rule's turns cancel in the team's mean and follow a pair's slide, the continuous
-loop keeps every pair at D, the sampled unicycle loop within the stated sampling margin."""
+a blocked pair's turn is a rotation whatever its nominals' sideways parts, the continuous loop
+keeps every pair at D, the sampled unicycle loop within the stated sampling margin."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from petal.law.barrier import SafetySpec, select_neighbors
 from petal.law.velocity_barrier import (
     barrier_values,
     filter_velocities,
-    follow_start,
     pair_rows,
+    pair_turn_start,
     point_deviation,
     sampling_margin,
     wall_rows,
@@ -75,26 +75,32 @@ def test_zero_is_feasible_and_scaling_after_the_filter_keeps_every_row():
     assert worst <= 1e-9
 
 
-def test_the_follow_rule_turns_cancel_and_follow_the_slide():
+def test_a_blocked_pair_circles_to_its_right_whatever_its_nominals_sideways_parts():
+    """The pair turn replaces each start's component along t̂ by ρ = ½ sin φ ‖Δu‖: the pair's
+    relative start is a pure rotation of 2ρ to its right, whatever sideways pull the
+    formation law adds (the restoring pull that undid the earlier additive rule), and the
+    normal components are the nominals'."""
     spec = spec_of(2)
     X = np.array([-0.12, 0.0, 0.12, 0.0])            # inside D: both rows bind
     rows, rhs = pair_rows(X, 0, [1], spec)
     rows_j, rhs_j = pair_rows(X, 1, [0], spec)
-    for U in (np.array([0.3, 0.05, -0.3, 0.05]),      # head-on relative motion: to the right
-              np.array([0.3, 0.1, -0.3, -0.1]),       # i slides up relative to j
-              np.array([0.3, -0.1, -0.3, 0.1]),       # i slides down
-              np.array([0.3, 0.0, -0.3, 0.0])):       # exactly head-on: to the right
-        si, ti = follow_start(U[:2], U[2:][None], rows, rhs, spec)
-        sj, tj = follow_start(U[2:], U[:2][None], rows_j, rhs_j, spec)
+    t_hat = np.array([-rows[0, 1], rows[0, 0]])
+    n_hat = rows[0]
+    for U in (np.array([0.3, 0.05, -0.3, 0.05]),      # both drift up
+              np.array([0.3, 0.2, -0.3, -0.2]),       # i pulled up, j down (a restoring pull)
+              np.array([0.3, -0.2, -0.3, 0.2]),       # the opposite pull
+              np.array([0.3, 0.0, -0.3, 0.0])):       # exactly head-on
+        si, ti = pair_turn_start(U[:2], U[2:][None], rows, rhs, spec)
+        sj, tj = pair_turn_start(U[2:], U[:2][None], rows_j, rhs_j, spec)
         assert ti and tj
-        turn_i, turn_j = si - U[:2], sj - U[2:]
-        assert np.allclose(turn_i, -turn_j, atol=1e-15)    # the team's mean is untouched
-        t_hat = np.array([-rows[0, 1], rows[0, 0]])
-        side = t_hat @ (U[:2] - U[2:])
-        if abs(side) >= 0.1 * np.linalg.norm(U[:2] - U[2:]):
-            assert np.sign(turn_i @ t_hat) == np.sign(side)  # along the slide
-        else:
-            assert turn_i @ t_hat > 0                        # robot i's right
+        rho = 0.5 * np.sin(spec.deadlock_angle) * np.linalg.norm(U[:2] - U[2:])
+        assert np.isclose(si @ t_hat, rho) and np.isclose(sj @ -t_hat, rho)   # to its right
+        assert np.isclose(si @ n_hat, U[:2] @ n_hat) and np.isclose(sj @ n_hat, U[2:] @ n_hat)
+    apart = np.array([-0.6, 0.0, 0.6, 0.0])             # far apart: no row binds, no turn
+    rows_far, rhs_far = pair_rows(apart, 0, [1], spec)
+    U = np.array([0.3, 0.2, -0.3, -0.2])
+    start, turned = pair_turn_start(U[:2], U[2:][None], rows_far, rhs_far, spec)
+    assert not turned and np.array_equal(start, U[:2])
 
 
 def _unicycle_step(q, theta, v, w, T):

@@ -137,6 +137,17 @@ def velocity_cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int)
     :mod:`petal.law.velocity_barrier` for the spec, n robots (C99); needs
     :func:`grid_c_source` with the same prefix and n emitted before it."""
     values = _filter_values(prefix, precision, spec, n, velocity_constants(spec), "m/s")
+    if spec.slots is None:
+        values["pair_side"] = values["zero"]
+    else:
+        slots = ",\n    ".join("{" + ", ".join(literal(v, precision) for v in slot) + "}"
+                              for slot in spec.slots)
+        values["radii_table"] += (f"/* the formation's slots xi_i [m]: the pair turn's side */\n"
+                                  f"static const {precision} {prefix}_vcbf_slots[{n}][2] = {{\n"
+                                  f"    {slots}}};\n")
+        values["pair_side"] = (f"(gx[k] * ({prefix}_vcbf_slots[i][1] - {prefix}_vcbf_slots[j][1])"
+                               f" - gy[k] * ({prefix}_vcbf_slots[i][0] - "
+                               f"{prefix}_vcbf_slots[j][0]))")
     values.update(_wall_values(values, spec, n, "vcbf_walls.c.in"))
     values["after_sweeps"] = render("vcbf_shrink.c.in", values).rstrip("\n")
     values["hildreth"] = render("hildreth.c.in", values).rstrip("\n")

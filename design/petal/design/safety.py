@@ -83,15 +83,18 @@ class SafetySettings:
         """True when the filter is in the loop (``method = "cbf"``)."""
         return self.method == "cbf"
 
-    def barrier_spec(self, radii: tuple[float, ...]) -> SafetySpec:
+    def barrier_spec(self, radii: tuple[float, ...],
+                     slots: tuple[tuple[float, float], ...] | None = None) -> SafetySpec:
         """The :class:`~petal.law.barrier.SafetySpec` of these settings for robots of the
-        given radii (r_i = ``robot.radius``)."""
+        given radii (r_i = ``robot.radius``) and, for the velocity filter's pair turn, the
+        formation's slots."""
         return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
                           deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
-                          deadlock_angle=self.deadlock_angle, boundary=self.boundary)
+                          deadlock_angle=self.deadlock_angle, boundary=self.boundary,
+                          slots=slots)
 
 
 NO_SAFETY = SafetySettings()

@@ -121,6 +121,9 @@ class SafetySpec:
     residual_tolerance [m/s²]: a robot whose final residual exceeds it is counted infeasible.
     boundary: [x_min, x_max, y_min, y_max] [m] of the arena every robot's disc stays in (one
     more row per wall, module docstring), or None (no walls).
+    slots: the formation's slots ξ_i [m] per robot, which fix each pair's wanted relative
+    position ξ_i − ξ_j and so the side the velocity filter's pair turn circles to
+    (:mod:`petal.law.velocity_barrier`), or None (every pair turns to its right).
     """
 
     radii: tuple[float, ...]
@@ -135,6 +138,7 @@ class SafetySpec:
     deadlock_angle: float = 1.2
     residual_tolerance: float = 1e-5
     boundary: tuple[float, float, float, float] | None = None
+    slots: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
         radii = tuple(_finite(r, f"radii[{i}]") for i, r in enumerate(self.radii))
@@ -145,6 +149,13 @@ class SafetySpec:
             object.__setattr__(self, "boundary", checked_boundary(self.boundary, radii))
         if self.distance is not None:
             _finite(self.distance, "distance")
+        if self.slots is not None:
+            slots = tuple((_finite(x, f"slots[{i}]", False), _finite(y, f"slots[{i}]", False))
+                          for i, (x, y) in enumerate(self.slots))
+            if len(slots) != len(radii):
+                raise DesignError(f"safety: slots must name {len(radii)} robots, got "
+                                  f"{len(slots)}")
+            object.__setattr__(self, "slots", slots)
         for key in ("max_acceleration", "gain", "deadlock_speed", "deadlock_angle",
                     "residual_tolerance"):
             _finite(getattr(self, key), key)

@@ -25,6 +25,7 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import casadi as ca
+import numpy as np
 
 from ..model.robot import drift_acceleration, input_matrix_inverse
 from .barrier import SafetySpec
@@ -39,8 +40,11 @@ def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
 
 
 def barrier_spec_of(design: Design) -> SafetySpec:
-    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``)."""
-    return design.safety.barrier_spec(tuple(p.radius for p in design.robots))
+    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``; a
+    velocity design's with its formation slots, which orient the pair turn)."""
+    slots = (tuple(map(tuple, np.asarray(design.basis, float).reshape(-1, 2).tolist()))
+             if design.actuation.velocity else None)
+    return design.safety.barrier_spec(tuple(p.radius for p in design.robots), slots)
 
 
 class FilteredLaw:

@@ -124,11 +124,13 @@ def _wall_rows(X, Xdot, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
     return out
 
 
-def pair_turns(rows, mask, others, nominal, i: int, c: dict, fires, turn):
+def pair_turns(rows, mask, others, nominal, i: int, c: dict, fires, turn,
+               replace: bool = False):
     """Robot i's start after a deadlock rule's pair turns (SX) and whether any fired: for each
     row (neighbour j) with Δ = nominal_i − nominal_j, p_n = gᵀΔ, ‖Δ‖, the rule fires where
-    ``fires(row, p_n, ‖Δ‖)`` and adds ``turn(row, rx, ry, ρ)`` · t̂ (ρ = ½ sin φ ‖Δ‖,
-    t̂ = (−g_y, g_x)); both rules (right-hand, follow) are written through it."""
+    ``fires(row, p_n, ‖Δ‖)`` and adds σρ = ``turn(row, rx, ry, ρ)`` along t̂ (ρ = ½ sin φ ‖Δ‖,
+    t̂ = (−g_y, g_x)), or with ``replace`` sets the start's component along t̂ to σρ; both
+    filters' rules (the right-hand rule adds, the velocity pair turn replaces) use it."""
     anx, any_ = nominal[2 * i], nominal[2 * i + 1]
     ax, ay, turned = anx, any_, 0
     for row, m, j in zip(rows, mask, others, strict=True):
@@ -138,8 +140,12 @@ def pair_turns(rows, mask, others, nominal, i: int, c: dict, fires, turn):
         rn = ca.sqrt(rx * rx + ry * ry)
         fire = both_masks(m, fires(row, pn, rn))
         srho = turn(row, rx, ry, rn, c["half_sin"] * rn)
-        ax = ax - ca.if_else(fire, srho * gy, 0.0)
-        ay = ay + ca.if_else(fire, srho * gx, 0.0)
+        if replace:                        # slip = t̂ᵀstart − σρ, start ← start − slip t̂
+            slip = gx * ay - gy * ax - srho
+            ax, ay = ca.if_else(fire, ax + slip * gy, ax), ca.if_else(fire, ay - slip * gx, ay)
+        else:
+            ax = ax - ca.if_else(fire, srho * gy, 0.0)
+            ay = ay + ca.if_else(fire, srho * gx, 0.0)
         turned = ca.logic_or(turned, fire)
     return ax, ay, turned
 

@@ -1,5 +1,5 @@
 """The safety filter for velocity-commanded robots (relative degree one): barrier, rows, the
-"follow" deadlock rule, a numpy reference.
+pair turn that resolves deadlocks, a numpy reference.
 
 Model. A robot that takes velocity commands (``robot.interface`` = twist or wheel_speed) moves
 its controlled point p_i at the commanded point velocity u_i (ṗ_i = M(θ_i)(v_i, ω_i) = u_i, a
@@ -43,19 +43,28 @@ path), so h_{k+1} ≥ (1 − γT) h_k − 4 r δ and, at the fixed point, r ≥ 
 :func:`sampling_margin`, which D_ij = r_i + r_j + 0.02 m must cover for the discs to stay apart
 (GRITSbot limits, d = 0.05 m, T = 33 ms, γ = 3/s: δ = 0.76 mm, margin 15 mm).
 
-Deadlocks: the "follow" rule. The acceleration filter's right-hand rule always turns a pair to
-its right; in velocity space that cancels the natural tangential slide of a pair meeting
-obliquely, and teams jam. Here, before filtering robot i, for each row (neighbour j) with
-Δu = u_nom,i − u_nom,j, p_n = n̂ᵀΔu, side = t̂ᵀΔu, t̂ = (−n̂_y, n̂_x): if the nominals violate
-the pair's constraint (p_n < 2b) and head into each other (p_n < −``deadlock_cosine`` ‖Δu‖),
-robot i's start gets
+Deadlocks: the pair turn. Before filtering robot i, for each row (neighbour j) with
+Δu = u_nom,i − u_nom,j, p_n = n̂ᵀΔu, t̂ = (−n̂_y, n̂_x): if the nominals violate the pair's
+constraint (p_n < 2b) and head into each other (p_n < −``deadlock_cosine`` ‖Δu‖), the
+component of robot i's start along t̂ is *replaced* by σρ, ρ = ½ sin(``deadlock_angle``) ‖Δu‖:
 
-    + σ ½ sin(``deadlock_angle``) ‖Δu‖ t̂,    σ = −1 if side ≤ −FOLLOW_SIDE ‖Δu‖, else +1:
+    start ← start + (σρ − t̂ᵀstart) t̂,    σ = −1 if t̂ᵀ(ξ_i − ξ_j) < 0, else +1,
 
-the pair turns further the way it already slides, and to its right when it meets head-on.
-σ, p_n, ‖Δu‖ and b are the same for (j, i) and t̂_ji = −t̂_ij, so the pair's two turns cancel
-in the team's mean, as the right-hand rule's. The rule moves the projection's start, never
-the rows: the guarantee stands. Deterministic, in ascending neighbour order.
+so a blocked pair circles each other at ρ each, the way that turns its relative position
+Δp = p_i − p_j toward the one its formation slots ξ want by the shorter arc (+ t̂ turns Δp
+counter-clockwise; a pair that must swap exactly, ξ_i − ξ_j = −Δp, turns to its right, and
+once turned the shorter arc keeps its side). Replaced, not added: under the sign and implicit
+laws the formation law's own sideways component is a restoring pull of up to K per component
+(a robot pushed off the line to its slot is pulled back within a period), which undoes any
+added turn. σ is a property of the pair's geometry, not of the nominals, so the pull cannot
+flip it from one period to the next either. ρ, σ, p_n, ‖Δu‖ and b are the same for (j, i) and
+t̂_ji = −t̂_ij: for a pair with no other neighbour the two starts' tangential parts are
+opposite and the pair's relative start is a pure rotation. Measured on 100 seeded Robotarium
+scenarios (docs/robotarium.md): the earlier rule, which added the turn along the pair's slide,
+left 18 jammed. The rule moves the projection's start, never the rows: the guarantee stands.
+Deterministic, in ascending neighbour order (a robot with two blocked neighbours: the later
+row's replacement acts on the earlier one's result). Without slots (``SafetySpec.slots``
+None) σ = +1.
 """
 
 from __future__ import annotations
@@ -69,14 +78,13 @@ from .barrier import COINCIDENT_DISTANCE, SafetySpec, filter_robot, select_neigh
 from .walls import WALL_NORMALS, robot_gaps
 
 DEFAULT_VELOCITY_GAIN = 3.0   # 1/s, γ of ḣ ≥ −γ h for velocity designs
-FOLLOW_SIDE = 0.1             # |side| below this share of ‖Δu‖: a head-on pair, turn right
 
 
 def constants(spec: SafetySpec) -> dict[str, float]:
     """The derived constants numpy, CasADi and C share (computed once, in double)."""
     return {"neg_quarter_gamma": -0.25 * spec.gain, "neg_gamma": -spec.gain,
             "r_min": COINCIDENT_DISTANCE, "neg_cos": -spec.deadlock_cosine,
-            "half_sin": 0.5 * math.sin(spec.deadlock_angle), "neg_follow": -FOLLOW_SIDE,
+            "half_sin": 0.5 * math.sin(spec.deadlock_angle),
             "radius2": float(spec.neighbors) ** 2 if spec.by_radius else 0.0,
             "tolerance": spec.residual_tolerance}
 
@@ -106,26 +114,38 @@ def wall_rows(X, i: int, spec: SafetySpec):
     return np.array(WALL_NORMALS), constants(spec)["neg_gamma"] * w
 
 
-def follow_start(u_nom_i, u_nom_neighbors, rows, rhs, spec: SafetySpec):
-    """Robot i's start for the projection after the follow rule (module docstring), and
-    whether any pair turned it."""
+def pair_turn_start(u_nom_i, u_nom_neighbors, rows, rhs, spec: SafetySpec,
+                    slot_offsets=None):
+    """Robot i's start for the projection after the pair turns (module docstring), and
+    whether any pair turned it. ``slot_offsets``: ξ_i − ξ_j per neighbour (k × 2), or None
+    (σ = +1)."""
     u0 = np.asarray(u_nom_i, float).reshape(2)
     if not spec.deadlock_resolution or len(rhs) == 0:
         return u0, False
     c = constants(spec)
+    offsets = (np.zeros((len(rhs), 2)) if slot_offsets is None
+               else np.asarray(slot_offsets, float).reshape(-1, 2))
     ux, uy, turned = u0[0], u0[1], False
-    for (nx, ny), b, (ujx, ujy) in zip(np.asarray(rows, float).reshape(-1, 2), rhs,
-                                       np.asarray(u_nom_neighbors, float).reshape(-1, 2),
-                                       strict=True):
+    for (nx, ny), b, (ujx, ujy), (sx, sy) in zip(
+            np.asarray(rows, float).reshape(-1, 2), rhs,
+            np.asarray(u_nom_neighbors, float).reshape(-1, 2), offsets, strict=True):
         rx, ry = u0[0] - ujx, u0[1] - ujy
         pn = nx * rx + ny * ry
         rn = math.sqrt(rx * rx + ry * ry)
         if pn < b + b and pn < c["neg_cos"] * rn:
             rho = c["half_sin"] * rn
-            side = nx * ry - ny * rx
-            srho = -rho if side <= c["neg_follow"] * rn else rho
-            ux, uy, turned = ux - srho * ny, uy + srho * nx, True
+            srho = -rho if nx * sy - ny * sx < 0.0 else rho    # σρ, σ by t̂ᵀ(ξ_i − ξ_j)
+            slip = nx * uy - ny * ux - srho                   # t̂ᵀstart − σρ
+            ux, uy, turned = ux + slip * ny, uy - slip * nx, True
     return np.array([ux, uy]), turned
+
+
+def slot_offsets(spec: SafetySpec, i: int, neighbors) -> np.ndarray | None:
+    """ξ_i − ξ_j (k × 2) for robot i's neighbours, or None without slots."""
+    if spec.slots is None:
+        return None
+    S = np.asarray(spec.slots, float)
+    return S[i][None, :] - S[np.asarray(neighbors, int)].reshape(-1, 2)
 
 
 def shrink_to_rows(u, G, b) -> np.ndarray:
@@ -144,8 +164,8 @@ def shrink_to_rows(u, G, b) -> np.ndarray:
 
 def filter_velocities(X, u_nom, spec: SafetySpec):
     """The team's filtered point velocities (flat 2n [x1, y1, …]) and diag = [robots whose u
-    changed, max residual [m/s], robots with residual > residual_tolerance, robots the follow
-    rule turned]."""
+    changed, max residual [m/s], robots with residual > residual_tolerance, robots a pair
+    turn moved]."""
     X, u_nom = np.asarray(X, float).reshape(-1), np.asarray(u_nom, float).reshape(-1)
     n = spec.n_robots
     if len(X) != 2 * n or len(u_nom) != 2 * n:
@@ -154,8 +174,8 @@ def filter_velocities(X, u_nom, spec: SafetySpec):
     u, diag = np.empty(2 * n), np.zeros(4)
     for i, nb in enumerate(select_neighbors(X, spec)):
         rows, rhs = pair_rows(X, i, nb, spec)
-        start, turned = follow_start(u_nom[2 * i:2 * i + 2], u_nom.reshape(-1, 2)[nb], rows,
-                                     rhs, spec)
+        start, turned = pair_turn_start(u_nom[2 * i:2 * i + 2], u_nom.reshape(-1, 2)[nb],
+                                        rows, rhs, spec, slot_offsets(spec, i, nb))
         walls, wall_rhs = wall_rows(X, i, spec)
         G, b = np.vstack([rows, walls]), np.concatenate([rhs, wall_rhs])
         u_i, _, _ = filter_robot(start, G, b, spec.iterations)

@@ -2,7 +2,7 @@
 
 The same per-robot projection as the acceleration filter (:func:`petal.law.safety_filter.
 projection`: neighbour masks, Hildreth's sweeps, walls after pairs), with the relative-degree-one
-rows n̂ᵀu_i ≥ −γ h/(4r), h = ‖Δp‖² − D², the walls' n̂_wᵀu_i ≥ −γ w and the follow rule. Every
+rows n̂ᵀu_i ≥ −γ h/(4r), h = ‖Δp‖² − D², the walls' n̂_wᵀu_i ≥ −γ w and the pair turn. Every
 expression is written in the operation order of ``templates/vcbf.c.in`` so that double C and
 CasADi agree to the last bit (signed zeros aside), as for the acceleration filter.
 """
@@ -18,11 +18,18 @@ from .walls import WALL_NORMALS
 
 
 def _row(X, i: int, j: int, spec: SafetySpec, c: dict):
-    """(n_x, n_y, b, ‖n̂‖², None) of robot i's row for neighbour j."""
+    """(n_x, n_y, b, ‖n̂‖², t̂ᵀ(ξ_i − ξ_j)) of robot i's row for neighbour j (the last 0 without
+    slots: σ = +1)."""
     d2, r, nx, ny = pair_normal(X, i, j, c)
     D = spec.pair_distance(i, j)
     b = c["neg_quarter_gamma"] * (d2 - D * D) / ca.fmax(r, c["r_min"])
-    return nx, ny, b, nx * nx + ny * ny, None
+    if spec.slots is None:
+        side = 0.0
+    else:
+        sx = spec.slots[i][0] - spec.slots[j][0]
+        sy = spec.slots[i][1] - spec.slots[j][1]
+        side = nx * sy - ny * sx
+    return nx, ny, b, nx * nx + ny * ny, side
 
 
 def _wall_rows(X, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
@@ -33,16 +40,16 @@ def _wall_rows(X, i: int, spec: SafetySpec, c: dict) -> list[tuple]:
                                    strict=True)]
 
 
-def _follow_turns(rows, mask, others, nominal, i: int, c: dict):
-    """The follow rule's start (ux, uy) for robot i and whether it turned (SX)."""
+def _pair_turn_starts(rows, mask, others, nominal, i: int, c: dict):
+    """The pair turn's start (ux, uy) for robot i and whether it turned (SX): the start's
+    component along each blocked pair's t̂ replaced by σρ (:mod:`petal.law.velocity_barrier`)."""
     def fires(row, pn, rn):
         return ca.logic_and(pn < row[2] + row[2], pn < c["neg_cos"] * rn)
 
-    def turn(row, rx, ry, rn, rho):   # along the pair's slide, side = t̂ᵀΔu
-        side = row[0] * ry - row[1] * rx
-        return ca.if_else(side <= c["neg_follow"] * rn, -rho, rho)
+    def turn(row, rx, ry, rn, rho):   # σρ, σ by the side of the slots' relative position
+        return ca.if_else(row[4] < 0.0, -rho, rho)
 
-    return pair_turns(rows, mask, others, nominal, i, c, fires, turn)
+    return pair_turns(rows, mask, others, nominal, i, c, fires, turn, replace=True)
 
 
 def _shrink(ax, ay, rows, mask):
@@ -64,7 +71,7 @@ def velocity_filter_expression(X, u_nom, spec: SafetySpec):
     c = {**spec.constants(), **constants(spec)}
     return projection(X, u_nom, spec, lambda i, j: _row(X, i, j, spec, c),
                       lambda i: _wall_rows(X, i, spec, c),
-                      lambda *args: _follow_turns(*args, c), _shrink)
+                      lambda *args: _pair_turn_starts(*args, c), _shrink)
 
 
 def velocity_filter_function(spec: SafetySpec, name: str = "velocity_filter") -> ca.Function:
