@@ -137,13 +137,24 @@ def lyapunov(run: SimulationResult):
 
 
 def torques(run: SimulationResult):
-    """Wheel torques of every robot against time."""
+    """Wheel torques of every robot against time; a velocity design's commands U (the twist
+    (v, ω) or the wheel speeds) in their place."""
     fig, ax = plt.subplots(figsize=(8, 4))
     t = np.maximum(run.t, run.dt)
     ax.semilogx(*drawn(t, run.U, log=True), lw=0.5)
     ax.set_xlabel("t [s] (log)")
-    ax.set_ylabel("τ [N m]")
-    ax.set_title(f"{_label(run.design.name)}: wheel torques (peak {np.abs(run.U).max():.3g} N m)")
+    peak = np.abs(run.U).max()
+    interface = run.design.actuation.interface
+    if interface == "twist":
+        ax.set_ylabel("v [m/s], ω [rad/s]")
+        title = f"twist commands (v, ω) (peak |U| {peak:.3g})"
+    elif interface == "wheel_speed":
+        ax.set_ylabel("ω_r, ω_l [rad/s]")
+        title = f"wheel-speed commands (peak {peak:.3g} rad/s)"
+    else:
+        ax.set_ylabel("τ [N m]")
+        title = f"wheel torques (peak {peak:.3g} N m)"
+    ax.set_title(f"{_label(run.design.name)}: {title}")
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig

@@ -142,7 +142,8 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
                                f"theta, thetadot {prefix.upper()}_THETA_LEN; U "
                                f"{prefix.upper()}_U_LEN.",
                 "loop_control": "", "loop_control_decl": "",
-                "model_control": f"{prefix}_control"}
+                "model_control": f"{prefix}_control", "output_kind": "torque",
+                "plant_doc": "Plant model, eq. (1)"}
     P = prefix.upper()
     loop_params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
                    f"    const {real} theta[], const {real} thetadot[], {real} U[]")
@@ -161,7 +162,8 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
             "loop_control_decl": "/* The controller as the runtime's stepper calls it "
                                  "(petal_control_fn): Xdot, thetadot unread. */\n"
                                  f"int {prefix}_loop_control({loop_params});\n",
-            "model_control": f"{prefix}_loop_control"}
+            "model_control": f"{prefix}_loop_control", "output_kind": "command",
+            "plant_doc": "Plant model, the ideal robot (a unicycle achieving the command at once)"}
 
 
 def _lines(lines: list[str]) -> str:

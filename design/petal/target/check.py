@@ -107,5 +107,6 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         stack_bytes=out.stack_bytes, instructions_per_call=out.instructions_per_call,
         instructions_max=float(out.instructions.max()), checks=checks,
         error_per_state=err.tolist(), bound_per_state=bound.tolist(),
-        control_period=spec.control_period,
-        bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} N m")
+        control_period=spec.control_period, velocity=design.actuation.velocity,
+        bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} "
+              + ("(m/s, rad/s)" if design.actuation.velocity else "N m"))

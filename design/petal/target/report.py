@@ -43,6 +43,14 @@ class TargetReport:
     control_period: float = 0.0          # the closed loop was sampled at T (0: continuous)
     petal_version: str = ""              # the Petal that checked
     design_sha256: str = ""              # Design.fingerprint(), as in verify's report
+    velocity: bool = False               # U are velocity commands (m/s, rad/s), not torques
+
+    @property
+    def _outputs(self) -> tuple[str, str, str]:
+        """(what U is, its unit, what the loop holds) for the text."""
+        if self.velocity:
+            return "commands", "(m/s, rad/s)", "command"
+        return "torques", "N m", "torque"
 
     def __repr__(self) -> str:
         return (f"<TargetReport {self.design!r}: {'passed' if self.passed else 'FAILED'}, "
@@ -54,7 +62,7 @@ class TargetReport:
                        for c in self.checks)
         return (f"<b>petal target-check {html_text(self.design)}: "
                 f"{'passed' if self.passed else 'FAILED'}</b><br>{self.n_vectors} states; "
-                f"max ‖ΔU‖∞ {self.max_error:.3g} N m (worst error/bound "
+                f"max ‖ΔU‖∞ {self.max_error:.3g} {self._outputs[1]} (worst error/bound "
                 f"{self.worst_bound_ratio:.3g}); closed loop ‖Δx‖∞ {self.loop_error:.3g} "
                 f"(tolerance {self.loop_tolerance:.3g}); {self.instructions_per_call:.0f} "
                 f"instructions and {self.stack_bytes} B of stack per control call"
@@ -74,12 +82,13 @@ class TargetReport:
                  f"{self.design_sha256 or '?'}",
                  f"  {self.n_vectors} states ({self.n_trajectory} from a simulated trajectory, "
                  f"{self.n_random} random), bound {self.bound}",
-                 f"  torques: max error {self.max_error:.3g} N m, relative "
+                 f"  {self._outputs[0]}: max error {self.max_error:.3g} {self._outputs[1]}, "
+                 f"relative "
                  f"{self.max_relative_error:.3g}, worst error/bound {self.worst_bound_ratio:.3g}",
                  f"  switching: sgn(s) differs in {self.switching_flips} components of "
                  f"{self.states_with_flips} states (compared with the target's own σ)",
                  f"  closed loop: {self.loop_steps} RK4 steps"
-                 + (f" (sampled at T = {self.control_period:g} s, torque held)"
+                 + (f" (sampled at T = {self.control_period:g} s, {self._outputs[2]} held)"
                     if self.control_period else "")
                  + ", ‖x_target − x_host‖∞ "
                  f"{self.loop_error:.3g} (tolerance {self.loop_tolerance:.3g})",

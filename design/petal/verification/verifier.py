@@ -185,7 +185,8 @@ def report_of(design: Design, facts: RunFacts,
     ``eigen=False`` leaves out the eigen view of the linearised loop (no check reads it; a
     sweep's rows do without it)."""
     spec, run, step = design.verify, facts.run, facts.loop.step
-    phase = Phase(f"verify {design.name}: reaching, settling, torques, distances", progress)
+    outputs = "commands" if design.actuation.velocity else "torques"
+    phase = Phase(f"verify {design.name}: reaching, settling, {outputs}, distances", progress)
     levels = facts.levels()
     checks = level_checks(levels, spec.reaching_slack, step, drift_tol=spec.reaching_drift,
                           record_gap=facts.record_gap(step))
