@@ -285,3 +285,18 @@ def test_a_requirement_no_run_can_report_is_refused_before_any_run(tmp_path, cap
         assert main(["check", str(tmp_path / "n.toml")]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "<U+000A>: not a" in err
+
+
+def test_a_twist_design_sweeps_inside_its_arena(tmp_path, capsys):
+    """A sweep of robotarium-9 (twist commands, walls) varying the surface gain: every run
+    starts inside the arena (the sweep's box alone is 40 m) and no run fails `boundary`,
+    `collision` or `barrier`."""
+    out = tmp_path / "twist"
+    code = main(["sweep", "robotarium-9", "--runs", "2", "--out", str(out), "--workers", "1",
+                 "--quiet", "--set", 'sweep.vary={"gains.lambda" = [0.4, 0.6]}',
+                 "--set", "simulation.t_final=15"])
+    assert code == 0, capsys.readouterr().err
+    table = pq.read_table(out / "runs.parquet").to_pydict()
+    assert len(table["run"]) == 2 and sorted(table["gains.lambda"]) == [0.4, 0.6]
+    for name in ("check:boundary", "check:collision", "check:barrier"):
+        assert all(table[name]), (name, table[name])

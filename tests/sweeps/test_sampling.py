@@ -136,3 +136,43 @@ def test_sensing_seed_only_when_the_design_senses():
 def test_bad_run_numbers():
     with pytest.raises(DesignError, match="sweep run -1"):
         draw_run_inputs(make_design(), SweepSpec(), -1)
+
+
+def _inside_and_apart(design, positions):
+    from petal.law.filtered_law import barrier_spec_of
+
+    spec = barrier_spec_of(design)
+    x_min, x_max, y_min, y_max = design.safety.boundary
+    for i, (x, y) in enumerate(positions):
+        r = design.robots[i].radius
+        assert x_min + r < x < x_max - r and y_min + r < y < y_max - r, (i, x, y)
+        for j in range(i):
+            assert np.linalg.norm(positions[i] - positions[j]) > spec.pair_distance(i, j)
+
+
+def test_a_design_with_walls_starts_inside_them_with_every_pair_apart():
+    """The sweep's box (40 m by default) is far larger than robotarium-9's 3.2 m × 2 m arena: its
+    runs start inside the walls, pairs more than D apart, every run its own draw; so do verify's
+    extra starts and a seeded [simulation.initial]."""
+    from petal.design import load
+    from petal.design.loader import load_with_overrides
+    from petal.simulation.initial import start_states
+
+    design = load("robotarium-9")
+    spec = SweepSpec(runs=8, seed=3)
+    starts = [draw_run_inputs(design, spec, i).positions for i in range(8)]
+    for positions in starts:
+        _inside_and_apart(design, np.asarray(positions))
+    assert len({np.asarray(p).tobytes() for p in starts}) == 8
+    seeded = load_with_overrides("robotarium-9", [
+        "simulation.initial={seed = 5, box = [40.0, 40.0]}", "verify.initial_states=3"])
+    for state in start_states(seeded, 3)[1]:
+        _inside_and_apart(seeded, state.positions)
+
+
+def test_a_team_that_does_not_fit_its_walls_is_one_line():
+    from petal.design.loader import load_with_overrides
+
+    with pytest.raises(DesignError, match="do not fit inside the safety boundary"):
+        load_with_overrides("robotarium-9", ["safety.boundary=[-0.4, 0.4, -0.4, 0.4]",
+                                             "simulation.initial={seed = 1, box = [2.0, 2.0]}"])

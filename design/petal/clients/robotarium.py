@@ -27,13 +27,15 @@ The acceptance figure is the world-frame formation error of
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..design import Design
+from ..design import Design, InitialState
+from ..design.safety import start_walls
 from ..errors import DesignError
 from ..model import unicycle as uc
 from ..verification.world import formation_errors
@@ -43,7 +45,6 @@ ARENA = (-1.6, 1.6, -1.0, 1.0)                 # m, [x_min, x_max, y_min, y_max]
 MAX_ROBOTS = 50                                # the simulator's limit
 ERROR_KINDS = ("boundary", "collision", "actuator")
 FORMATION_TOLERANCE = 0.01                     # m, the final world-frame formation error
-START_CLEARANCE = 0.03                         # m, extra spacing of drawn starts (beyond D)
 INSTALL_HINT = "the Robotarium simulator is not installed: pip install 'petal[robotarium]'"
 
 
@@ -154,28 +155,16 @@ def design_start(design: Design) -> np.ndarray:
 def arena_start(design: Design, seed: int, arena=ARENA, max_tries: int = 100_000) -> np.ndarray:
     """Seeded random poses for the arena: controlled points uniform in the arena shrunk by
     robot.radius + START_CLEARANCE, every pair more than D_ij + START_CLEARANCE apart
-    (D_ij = the safety distance, r_i + r_j + 0.02 m by default), headings uniform. Rejection
-    sampling, bounded: a DesignError when the team does not fit."""
-    from ..law.filtered_law import barrier_spec_of
-
-    spec = barrier_spec_of(design)
-    rng = np.random.default_rng(seed)
-    x_min, x_max, y_min, y_max = arena
-    points: list[np.ndarray] = []
-    for _ in range(max_tries):
-        i = len(points)
-        if i == design.n_robots:
-            break
-        margin = design.robots[i].radius + START_CLEARANCE
-        p = rng.uniform([x_min + margin, y_min + margin], [x_max - margin, y_max - margin])
-        if all(np.linalg.norm(p - q) > spec.pair_distance(i, j) + START_CLEARANCE
-               for j, q in enumerate(points)):
-            points.append(p)
-    if len(points) < design.n_robots:
-        raise DesignError(f"{design.name}: {design.n_robots} robots do not fit the arena "
-                          f"(placed {len(points)} in {max_tries} draws)")
-    headings = rng.uniform(-math.pi, math.pi, design.n_robots)
-    return poses_of_points(design, np.array(points), headings)
+    (D_ij = the safety distance, r_i + r_j + 0.02 m by default), headings uniform: the random
+    start of a design with walls (:meth:`petal.design.InitialState.random`) with the arena as
+    its walls and no box. Rejection sampling, bounded: a DesignError when the team does not
+    fit."""
+    walls = start_walls(design.safety, [p.radius for p in design.robots], tuple(arena),
+                        spaced=True)
+    walls = dataclasses.replace(walls, max_tries=max_tries)
+    start = InitialState.random(np.random.default_rng(seed), np.zeros(2), None,
+                                design.n_robots, walls)
+    return poses_of_points(design, start.positions, start.headings)
 
 
 def twists_of_commands(design: Design, U: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ All validation happens here, so every later stage can trust its input; errors ar
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import difflib
 import json
@@ -27,9 +28,9 @@ from ..model.topology import build_topology
 from . import sections, values
 from .actuation import parse_actuation, velocity_potential, velocity_verify_keys
 from .presets import is_preset_argument, preset_names, preset_text
-from .safety import parse_safety
+from .safety import parse_safety, start_walls
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
-from .spec import Design, replace, section_table
+from .spec import Design, random_initial, replace, section_table
 
 
 def load(name_or_path: str | Path) -> Design:
@@ -122,13 +123,19 @@ def from_dict(data: dict) -> Design:
     potential = sections.potential(data, topo)
     if actuation.velocity and potential is not None:
         potential = velocity_potential(potential, data)
+    safety = parse_safety(data.get("safety"), robots, torque_limits, velocity=actuation.velocity)
+    walls = start_walls(safety, [p.radius for p in robots])
+    init = simulation.initial
+    if walls is not None and init is not None and init.seed is not None:
+        # a seeded start of a design with walls is drawn inside them (InitialState.random)
+        simulation = dataclasses.replace(simulation, initial=random_initial(
+            n, expr.start_centroid(trajectory), init.seed, init.box, walls))
     design = Design(name=name, topology=topo, cbt=cbt, basis=basis, trajectory=trajectory,
                     gains=gains, robots=robots, simulation=simulation, verify=verify,
                     description=description, source=json.loads(json.dumps(data)),
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
-                    safety=parse_safety(data.get("safety"), robots, torque_limits,
-                                        velocity=actuation.velocity),
-                    target=sections.target(data), rebuild=from_dict, actuation=actuation)
+                    safety=safety, target=sections.target(data), rebuild=from_dict,
+                    actuation=actuation)
     return _with_verdict_sections(design, data)
 
 

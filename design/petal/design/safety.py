@@ -100,6 +100,47 @@ class SafetySettings:
 NO_SAFETY = SafetySettings()
 
 
+START_CLEARANCE = 0.03     # m a drawn start keeps beyond D_ij and inside the walls
+
+
+@dataclass(frozen=True)
+class StartWalls:
+    """Where a random start may place each robot: ``region[i]`` = (x_lo, x_hi, y_lo, y_hi) [m]
+    of robot i's controlled point, ``spacing[i][j]`` [m] the distance robots i and j start
+    more than apart (:meth:`petal.design.InitialState.random`)."""
+
+    region: tuple[tuple[float, float, float, float], ...]
+    spacing: tuple[tuple[float, ...], ...]
+    spacing_text: str = ""
+    max_tries: int = 100_000
+
+
+def start_walls(settings: SafetySettings, radii: Sequence[float],
+                arena: tuple[float, float, float, float] | None = None,
+                spaced: bool | None = None) -> StartWalls | None:
+    """A design with ``[safety] boundary`` (or the given ``arena``) starts inside it: each
+    robot's disc START_CLEARANCE inside the walls, and (with ``method = "cbf"``) every pair
+    START_CLEARANCE beyond the safety distance D_ij, so that every barrier holds at t = 0
+    (``spaced`` True or False overrides whether pairs are spaced). None without either: the
+    start is the box alone, as before walls existed."""
+    arena = settings.boundary if arena is None else arena
+    if arena is None:
+        return None
+    x_min, x_max, y_min, y_max = arena
+    margins = [r + START_CLEARANCE for r in radii]
+    region = tuple((x_min + m, x_max - m, y_min + m, y_max - m) for m in margins)
+    n = len(radii)
+    if settings.active if spaced is None else spaced:
+        spec = settings.barrier_spec(tuple(radii))
+        spacing = tuple(tuple(spec.pair_distance(i, j) + START_CLEARANCE for j in range(n))
+                        for i in range(n))
+        text = f"with pairs D_ij + {START_CLEARANCE:g} m apart"
+    else:
+        spacing = tuple((0.0,) * n for _ in range(n))
+        text = ""
+    return StartWalls(region, spacing, text)
+
+
 def default_acceleration(robots: Sequence[RobotParams],
                          torque_limits: Sequence[float | None]) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest

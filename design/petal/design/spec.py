@@ -28,7 +28,7 @@ from ..model.robot import RobotParams
 from ..model.topology import Topology
 from .actuation import TORQUE, Actuation
 from .html import design_html
-from .safety import NO_SAFETY, SafetySettings
+from .safety import NO_SAFETY, SafetySettings, StartWalls
 from .summary import text_summary
 from .toml_writer import to_toml
 
@@ -73,20 +73,50 @@ class InitialState:
     box: tuple[float, float] | None = None
 
     @classmethod
-    def random(cls, rng: np.random.Generator, centre: np.ndarray, box: tuple[float, float],
-               n: int) -> InitialState:
+    def random(cls, rng: np.random.Generator, centre: np.ndarray,
+               box: tuple[float, float] | None, n: int,
+               walls: StartWalls | None = None) -> InitialState:
         """The one random-start policy (``[simulation.initial]`` seed/box, the default start,
         every sweep run): positions uniform in the ``box`` (width, height) centred on
-        ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``."""
-        positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
-        return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+        ``centre``, headings uniform in [−π, π), at rest; drawn in that order from ``rng``.
+
+        With ``walls`` (a design with ``[safety] boundary``, :func:`start_walls`) robot by
+        robot, each position uniform in the box ∩ its rectangle ``walls.region[i]`` and
+        redrawn until it is more than ``walls.spacing[i][j]`` from every robot placed before
+        it (at most ``walls.max_tries`` draws in all; a DesignError when the team does not
+        fit), then the headings: a start the filter's barriers and walls hold from t = 0."""
+        if walls is None:
+            positions = np.asarray(centre, float) + (rng.random((n, 2)) - 0.5) * np.asarray(box)
+            return cls(positions, rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
+        placed: list[np.ndarray] = []
+        for _ in range(walls.max_tries):
+            i = len(placed)
+            if i == n:
+                break
+            x_lo, x_hi, y_lo, y_hi = walls.region[i]
+            if box is not None:
+                half = 0.5 * np.asarray(box, float)
+                x_lo, x_hi = max(x_lo, centre[0] - half[0]), min(x_hi, centre[0] + half[0])
+                y_lo, y_hi = max(y_lo, centre[1] - half[1]), min(y_hi, centre[1] + half[1])
+            if not (x_lo <= x_hi and y_lo <= y_hi):
+                raise DesignError(f"simulation.initial.box: no room for robot {i + 1} inside "
+                                  "both the box and the safety boundary")
+            p = rng.uniform([x_lo, y_lo], [x_hi, y_hi])
+            if all(np.linalg.norm(p - q) > walls.spacing[i][j] for j, q in enumerate(placed)):
+                placed.append(p)
+        if len(placed) < n:
+            raise DesignError(f"simulation.initial: {n} robots do not fit inside the safety "
+                              f"boundary {walls.spacing_text} (placed {len(placed)} in "
+                              f"{walls.max_tries} draws)")
+        return cls(np.array(placed), rng.uniform(-math.pi, math.pi, n), np.zeros(n),
+                   np.zeros(n))
 
 
-def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float]
-                   ) -> InitialState:
+def random_initial(n: int, centre: np.ndarray, seed: int, box: tuple[float, float],
+                   walls: StartWalls | None = None) -> InitialState:
     """The random start of ``[simulation.initial]`` (seed, box): :meth:`InitialState.random`
     from ``numpy.random.default_rng(seed)``, remembering its seed and box."""
-    start = InitialState.random(np.random.default_rng(seed), centre, box, n)
+    start = InitialState.random(np.random.default_rng(seed), centre, box, n, walls)
     return dataclasses.replace(start, seed=seed, box=(float(box[0]), float(box[1])))
 
 

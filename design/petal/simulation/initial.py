@@ -2,7 +2,8 @@
 
 One policy draws every random start (:func:`petal.design.random_initial`): positions uniform in
 a box centred on the desired centroid at t = 0, headings uniform, at rest. ``[simulation.initial]``
-gives the seed and box; without it the seed is 0 and the box twice the formation's extent.
+gives the seed and box; without it the seed is 0 and the box twice the formation's extent. A
+design with ``[safety] boundary`` draws inside its walls, pairs apart (:func:`design_walls`).
 ``verify.initial_states = K`` takes the starts of seeds seed, seed + 1, …, seed + K − 1 of that
 same policy (:func:`start_states`); start 0 is the design's own.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..design import Design, InitialState, random_initial
+from ..design.safety import StartWalls, start_walls
 from ..errors import DesignError
 from ..expr import start_centroid
 
@@ -22,11 +24,21 @@ def default_box(design: Design) -> tuple[float, float]:
     return 2 * extent, 2 * extent
 
 
+def design_walls(design: Design) -> StartWalls | None:
+    """Where the design's random starts may place its robots (:func:`petal.design.safety.
+    start_walls`: inside a ``[safety] boundary``, pairs apart), None without a boundary."""
+    safety = getattr(design, "safety", None)      # a sweep's stand-in design may have none
+    if safety is None or safety.boundary is None:
+        return None
+    return start_walls(safety, [p.radius for p in design.robots])
+
+
 def default_initial(design: Design) -> InitialState:
     """Seeded random initial state when the design gives none: seed 0, positions in a box twice
-    the formation's extent, random headings, at rest."""
+    the formation's extent (inside the walls of a ``[safety] boundary``), random headings, at
+    rest."""
     return random_initial(design.n_robots, start_centroid(design.trajectory), 0,
-                          default_box(design))
+                          default_box(design), design_walls(design))
 
 
 def start_states(design: Design, count: int) -> tuple[list[int], list[InitialState]]:
@@ -41,8 +53,9 @@ def start_states(design: Design, count: int) -> tuple[list[int], list[InitialSta
         return [0], [init]
     seed, box = (0, default_box(design)) if init is None else (init.seed, init.box)
     seeds = [seed + k for k in range(count)]
-    return seeds, [random_initial(design.n_robots, start_centroid(design.trajectory), s, box)
-                   for s in seeds]
+    walls = design_walls(design)
+    return seeds, [random_initial(design.n_robots, start_centroid(design.trajectory), s, box,
+                                  walls) for s in seeds]
 
 
 def initial_state(design: Design, folder: bool = False) -> np.ndarray:

@@ -9,7 +9,8 @@ run i draws, in this order:
 2. the plant's relative errors, sorted by key, one per robot (robot order);
 3. the initial state: positions uniform in ``simulation.initial.box`` (default 40 m × 40 m)
    centred on the desired centroid z_cd(0), headings uniform in [−π, π), at rest
-   (:meth:`petal.design.InitialState.random`, the one random-start policy);
+   (:meth:`petal.design.InitialState.random`, the one random-start policy; a design with
+   ``[safety] boundary`` inside its walls, pairs D_ij + 0.03 m apart);
 4. a sensing seed (the noise realisation, when the design has a ``simulation.sensing`` section
    or varies one of its keys).
 
@@ -30,6 +31,7 @@ from ..design.sweep import Grid, SweepSpec
 from ..errors import DesignError
 from ..expr import start_centroid
 from ..model.robot import perturbed_robots
+from ..simulation.initial import design_walls
 
 DEFAULT_BOX = (40.0, 40.0)
 SENSING_SECTION = "simulation.sensing"
@@ -107,7 +109,7 @@ def draw_run_inputs(design, spec: SweepSpec, run: int) -> RunInputs:
         errors.append((key, tuple(float(e) for e in per_robot)))
     width, height = initial_box(design)
     centre = desired_centroid(design)
-    start = InitialState.random(rng, centre, (width, height), n)
+    start = InitialState.random(rng, centre, (width, height), n, design_walls(design))
     positions, headings = start.positions, start.headings
     sensing_seed = int(rng.integers(0, 2**63, dtype=np.int64))
     return RunInputs(run, seed, tuple(values), tuple(errors), positions, headings, sensing_seed)
