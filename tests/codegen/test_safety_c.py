@@ -211,7 +211,7 @@ def test_no_heap_and_no_mutable_statics(compiler):
             obj = compiler.object(filter_source(make_spec(name), precision))
             undefined = set(subprocess.run(["nm", "-u", obj], capture_output=True, text=True,
                                            check=True).stdout.split()) - {"U"}
-            assert undefined <= {"sqrt", "fmax", "sqrtf", "fmaxf"}, undefined
+            assert undefined <= {"sqrt", "fmax", "fmin", "sqrtf", "fmaxf", "fminf"}, undefined
             table = subprocess.run(["objdump", "-t", obj], capture_output=True, text=True,
                                    check=True).stdout
             writable = [line for line in table.splitlines()

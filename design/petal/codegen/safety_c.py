@@ -12,7 +12,8 @@ constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promo
   a cut-off uses it too (:mod:`.potential_c`), so it is emitted separately (once per file and
   prefix). :func:`petal.codegen.c_printer.literal` writes the constants of both.
 * :func:`cbf_c_source`: ``int <prefix>_cbf_filter(X, Xdot, a_nom, a, diag)``, the filter of
-  :mod:`petal.law.barrier` with the spec compiled in; emit it after the grid.
+  :mod:`petal.law.barrier` with the spec compiled in (its exact per-robot solve is
+  ``templates/cbf_solve.c.in``); emit it after the grid.
 * :func:`velocity_cbf_c_source`: ``int <prefix>_vcbf_filter(X, u_nom, u, diag)``, the velocity
   filter of :mod:`petal.law.velocity_barrier`; the same grid, the same Hildreth sweeps
   (``templates/hildreth.c.in``), the same wall table.
@@ -32,7 +33,7 @@ from .options import PRECISIONS
 from .templating import render
 
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,62}\Z")
-_MATH = ("sqrt", "fmax", "fabs", "floor")
+_MATH = ("sqrt", "fmax", "fmin", "fabs", "floor")
 CELL_SLACK = 1.01      # radius grids: cells this much wider than the radius
 REACH_SLACK = 0.005    # cells of rounding slack in a radius query's reach
 RING_SLACK = 0.25      # cells of rounding slack in the k-nearest stopping bound
@@ -126,9 +127,10 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
     """``static int <prefix>_cbf_filter(...)`` for the spec, n robots (C99); needs
     :func:`grid_c_source` with the same prefix and n emitted before it."""
     values = _filter_values(prefix, precision, spec, n, spec.constants(), "m/s^2")
-    values.update(neg_half=literal(-0.5, precision), after_sweeps="")
+    values.update(neg_half=literal(-0.5, precision),
+                  huge="HUGE_VALF" if precision == "float" else "HUGE_VAL")
     values.update(_wall_values(values, spec, n, "cbf_walls.c.in"))
-    values["hildreth"] = render("hildreth.c.in", values).rstrip("\n")
+    values["solve"] = render("cbf_solve.c.in", values).rstrip("\n")
     return render("cbf.c.in", values)
 
 

@@ -94,6 +94,7 @@ COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is
 COINCIDENT_DISTANCE = 1e-6    # m, below it the normal is the fixed ±x̂ and 1/r uses this floor
 ROOT_FLOOR_DISTANCE = 1e-6    # m, 1/s uses s ≥ √(4 a_max · this)
 DRIFT_SHARE = 0.5             # fraction of acceleration_bound() left to the filter by default
+PARALLEL_SINE = 1e-9          # rows whose unit normals' cross product is at most this are parallel
 
 
 def _finite(value, key: str, positive: bool = True) -> float:
@@ -200,7 +201,8 @@ class SafetySpec:
                 "half_sin": 0.5 * math.sin(self.deadlock_angle),
                 "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
                 "tolerance": self.residual_tolerance,
-                "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE)}
+                "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE),
+                "parallel": PARALLEL_SINE}
 
 
 def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
@@ -291,6 +293,41 @@ def filter_robot(a_nom_i, rows, rhs, iterations: int):
     return a, residual, bool(np.any(a != a0))
 
 
+def closest_acceleration(start, rows, rhs, tolerance: float):
+    """min ‖a − start‖² s.t. rows[k]ᵀ a ≥ rhs[k], solved exactly (module docstring, "Per-robot
+    problem"): the incremental algorithm over the rows in order. Returns (a, residual =
+    max_k max(0, b_k − g_kᵀ a), changed = a ≠ start); a = start bit for bit where no row is
+    violated. The same operations in the same order as the CasADi filter and the C template.
+    """
+    x0, y0 = (float(v) for v in np.asarray(start, float).reshape(2))
+    G, b = np.asarray(rows, float).reshape(-1, 2), np.asarray(rhs, float).reshape(-1)
+    gx, gy = G[:, 0].tolist(), G[:, 1].tolist()
+    gg = [u * u + v * v for u, v in zip(gx, gy, strict=True)]
+    x, y = x0, y0
+    for k in range(len(b)):
+        if not gx[k] * x + gy[k] * y < b[k]:
+            continue
+        fx, fy = b[k] / gg[k] * gx[k], b[k] / gg[k] * gy[k]   # row k's line: f + u d
+        u = (gx[k] * y0 - gy[k] * x0) / gg[k]                  # d = (−g_y, g_x), closest u
+        lo, hi, empty = -math.inf, math.inf, False
+        for j in range(k):
+            den = gy[j] * gx[k] - gx[j] * gy[k]
+            num = b[j] - (gx[j] * fx + gy[j] * fy)
+            if den > PARALLEL_SINE:
+                lo = max(lo, num / den)
+            elif den < -PARALLEL_SINE:
+                hi = min(hi, num / den)
+            elif num > tolerance:
+                empty = True
+        if empty or lo > hi:        # rows 0..k have no common point: row k stays violated
+            continue
+        u = min(max(u, lo), hi)
+        x, y = fx - u * gy[k], fy + u * gx[k]
+    a = np.array([x, y])
+    residual = max([0.0] + [max(0.0, b[k] - (gx[k] * x + gy[k] * y)) for k in range(len(b))])
+    return a, residual, bool(x != x0 or y != y0)
+
+
 def select_neighbors(X, spec: SafetySpec) -> list[np.ndarray]:
     """Brute-force neighbour sets, each sorted by ascending index: the k nearest (by
     (‖Δp‖², index)) or every robot with ‖Δp‖² < radius²."""
@@ -354,8 +391,9 @@ def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
                                                  a_nom.reshape(-1, 2)[nb], rows, rhs,
                                                  speed2[i] + speed2[nb], spec)
         walls, wall_rhs = wall_rows(X, Xdot, i, spec)
-        a_i, residual, _ = filter_robot(start, np.vstack([rows, walls]),
-                                        np.concatenate([rhs, wall_rhs]), spec.iterations)
+        a_i, residual, _ = closest_acceleration(start, np.vstack([rows, walls]),
+                                                np.concatenate([rhs, wall_rhs]),
+                                                spec.residual_tolerance)
         a[2 * i:2 * i + 2] = a_i
         diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,
                  residual > spec.residual_tolerance, perturbed]

@@ -153,7 +153,50 @@ def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
     return pair_turns(rows, mask, others, nominal, i, c, fires, lambda row, rx, ry, rn, rho: rho)
 
 
-def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None):
+def hildreth_sweeps(rows, mask, several, ax, ay, spec: SafetySpec):
+    """(ax, ay) after Hildreth's sweeps from λ = 0 over the masked rows (one sweep for a single
+    row; ``several``: an SX 0/1, or a Python bool, that the robot has two rows or more)."""
+    lam = [0.0] * len(rows)
+    for sweep in range(spec.iterations):
+        for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
+            act = m if sweep == 0 else (False if several is False else both_masks(m, several))
+            if act is False:
+                continue
+            delta = (b - (gx * ax + gy * ay)) / gg
+            ln = ca.fmax(0.0, lam[k] + delta)
+            dl = ln - lam[k]
+            lam[k] = _select(act, ln, lam[k])
+            ax = ax + _select(act, dl * gx, 0.0)
+            ay = ay + _select(act, dl * gy, 0.0)
+    return ax, ay
+
+
+def incremental_solve(rows, mask, ax, ay, c: dict):
+    """(x, y) = argmin ‖a − (ax, ay)‖² over the masked rows, exactly: the incremental
+    algorithm of :func:`petal.law.barrier.closest_acceleration`, each step an if_else of the
+    C template's branch (``templates/cbf_solve.c.in``)."""
+    x, y = ax, ay
+    for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
+        violated = both_masks(m, gx * x + gy * y < b)
+        fx, fy = b / gg * gx, b / gg * gy
+        u = (gx * ay - gy * ax) / gg
+        lo, hi, empty = -ca.inf, ca.inf, 0
+        for (hx, hy, hb, _, _), mj in zip(rows[:k], mask[:k], strict=True):
+            den = hy * gx - hx * gy
+            num = hb - (hx * fx + hy * fy)
+            up, down = den > c["parallel"], den < -c["parallel"]
+            lo = ca.if_else(both_masks(mj, up), ca.fmax(lo, num / den), lo)
+            hi = ca.if_else(both_masks(mj, down), ca.fmin(hi, num / den), hi)
+            flat = ca.logic_and(ca.logic_not(ca.logic_or(up, down)), num > c["tolerance"])
+            empty = ca.logic_or(empty, both_masks(mj, flat))
+        ok = ca.logic_and(violated, ca.logic_and(ca.logic_not(empty), ca.logic_not(lo > hi)))
+        u = ca.fmin(ca.fmax(u, lo), hi)
+        x, y = ca.if_else(ok, fx - u * gy, x), ca.if_else(ok, fy + u * gx, y)
+    return x, y
+
+
+def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None,
+               exact: bool = False):
     """(filtered, diag) of the per-robot projection every safety filter shares: for robot i
     its pair rows ``pair_row(i, j)`` (g_x, g_y, b, ‖g‖², extra) gated by the neighbour masks,
     the start ``turns(rows, mask, others, nominal, i)`` → (x, y, turned) when
@@ -181,18 +224,10 @@ def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_s
             several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
         else:
             several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows
-        lam = [0.0] * len(rows)
-        for sweep in range(spec.iterations):
-            for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
-                act = m if sweep == 0 else (False if several is False else both_masks(m, several))
-                if act is False:
-                    continue
-                delta = (b - (gx * ax + gy * ay)) / gg
-                ln = ca.fmax(0.0, lam[k] + delta)
-                dl = ln - lam[k]
-                lam[k] = _select(act, ln, lam[k])
-                ax = ax + _select(act, dl * gx, 0.0)
-                ay = ay + _select(act, dl * gy, 0.0)
+        if exact:
+            ax, ay = incremental_solve(rows, mask, ax, ay, c)
+        else:
+            ax, ay = hildreth_sweeps(rows, mask, several, ax, ay, spec)
         if after_sweeps is not None:
             ax, ay = after_sweeps(ax, ay, rows, mask)
         res = 0.0
@@ -220,7 +255,7 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
     c = spec.constants()
     return projection(X, a_nom, spec, lambda i, j: _row(X, Xdot, i, j, spec, c),
                       lambda i: _wall_rows(X, Xdot, i, spec, c),
-                      lambda *args: _right_hand_turns(*args, c))
+                      lambda *args: _right_hand_turns(*args, c), exact=True)
 
 
 def filter_function(spec: SafetySpec, name: str = "cbf_filter") -> ca.Function:
