@@ -30,6 +30,7 @@ SPECS = {
     "all": dict(neighbors=9, distance=0.5, iterations=5, deadlock_resolution=False),
     "walls": dict(neighbors=3, boundary=(-1.2, 1.4, -1.0, 1.3)),
     "walls-radius": dict(neighbors=1.1, distance=0.5, boundary=(-1.6, 1.6, -1.0, 1.0)),
+    "sampled": dict(neighbors=3, period=0.5),   # α(h) = min(γ e³, κ e / T) takes both branches
 }
 U_FLOAT = 2.0**-24
 

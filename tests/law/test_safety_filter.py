@@ -18,6 +18,7 @@ SPECS = {
     "k1": dict(neighbors=1, deadlock_resolution=False),
     "radius": dict(neighbors=1.1),
     "all": dict(neighbors=12, distance=0.5, iterations=5),
+    "sampled": dict(neighbors=3, period=0.5),   # α(h) = min(γ e³, κ e / T) takes both branches
 }
 
 

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._escape import short_repr
 from ..errors import DesignError
-from ..law.barrier import SafetySpec, default_max_acceleration
+from ..law.barrier import SafetySpec, acceleration_bound, default_max_acceleration
 from ..law.velocity_barrier import DEFAULT_VELOCITY_GAIN
 from .values import checked_number, entry, section_values
 
@@ -83,15 +83,16 @@ class SafetySettings:
         """True when the filter is in the loop (``method = "cbf"``)."""
         return self.method == "cbf"
 
-    def barrier_spec(self, radii: tuple[float, ...]) -> SafetySpec:
+    def barrier_spec(self, radii: tuple[float, ...], period: float = 0.0) -> SafetySpec:
         """The :class:`~petal.law.barrier.SafetySpec` of these settings for robots of the
-        given radii (r_i = ``robot.radius``)."""
+        given radii (r_i = ``robot.radius``), evaluated every ``period`` s (0: continuous)."""
         return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
                           deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
-                          deadlock_angle=self.deadlock_angle, boundary=self.boundary)
+                          deadlock_angle=self.deadlock_angle, boundary=self.boundary,
+                          period=period)
 
 
 NO_SAFETY = SafetySettings()
@@ -108,6 +109,23 @@ def default_acceleration(robots: Sequence[RobotParams],
     bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
               for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
     return min([*bounds, DEFAULT_MAX_ACCELERATION])
+
+
+def check_braking(a_max: float, robots: Sequence[RobotParams],
+                  torque_limits: Sequence[float | None]) -> None:
+    """The barrier's braking premise where the torques are limited (docs/safety.md, "The
+    guarantee and its premises"): every robot with ``robot.max_torque`` must reach a_max in
+    every direction at rest (:func:`~petal.law.barrier.acceleration_bound`), else a
+    DesignError naming the robot: no braking at a_max, no guarantee."""
+    for k, (p, tau) in enumerate(zip(robots, torque_limits, strict=False)):
+        if tau is None:
+            continue
+        bound = acceleration_bound(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
+        if a_max > bound:
+            raise DesignError(f"safety.max_acceleration: {a_max:g} m/s² exceeds what robot "
+                              f"{k + 1}'s torques reach in every direction at rest "
+                              f"({bound:.4g} m/s² with robot.max_torque {tau:g} N m): the "
+                              f"barrier's braking premise cannot hold")
 
 
 def parse_boundary(raw: Any) -> tuple[float, float, float, float] | None:
@@ -143,6 +161,8 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
     n = len(robots)
     a_max = (default_acceleration(robots, torque_limits) if v["max_acceleration"] is None
              else v["max_acceleration"])
+    if v["method"] == "cbf" and not velocity:
+        check_braking(a_max, robots, torque_limits)
     neighbors = v["neighbors"]
     if neighbors is None:
         neighbors = max(1, min(n - 1, DEFAULT_MAX_NEIGHBORS))

@@ -94,6 +94,7 @@ COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is
 COINCIDENT_DISTANCE = 1e-6    # m, below it the normal is the fixed ±x̂ and 1/r uses this floor
 ROOT_FLOOR_DISTANCE = 1e-6    # m, 1/s uses s ≥ √(4 a_max · this)
 DRIFT_SHARE = 0.5             # fraction of acceleration_bound() left to the filter by default
+SAMPLING_SHARE = 0.5          # κ: a sampled row lets h fall by at most this share per period
 PARALLEL_SINE = 1e-9          # rows whose unit normals' cross product is at most this are parallel
 
 
@@ -136,6 +137,7 @@ class SafetySpec:
     deadlock_angle: float = 1.2
     residual_tolerance: float = 1e-5
     boundary: tuple[float, float, float, float] | None = None
+    period: float = 0.0
 
     def __post_init__(self):
         radii = tuple(_finite(r, f"radii[{i}]") for i, r in enumerate(self.radii))
@@ -146,6 +148,8 @@ class SafetySpec:
             object.__setattr__(self, "boundary", checked_boundary(self.boundary, radii))
         if self.distance is not None:
             _finite(self.distance, "distance")
+        if finite_value(self.period, "period") < 0:
+            raise DesignError(f"safety: period must be ≥ 0 (0: continuous), got {self.period!r}")
         for key in ("max_acceleration", "gain", "deadlock_speed", "deadlock_angle",
                     "residual_tolerance"):
             _finite(getattr(self, key), key)
@@ -189,6 +193,20 @@ class SafetySpec:
         r = self.radii[i]
         return (x_min + r, x_max - r, y_min + r, y_max - r)
 
+    @property
+    def sampled(self) -> bool:
+        """True when the filter is evaluated once per control period T > 0 and held."""
+        return self.period > 0
+
+    def class_k(self, h):
+        """α(h) of the pair rows' ḣ ≥ −α(h) (module docstring, "Sampled-data"): γh³ in
+        continuous time; with a period T, min(γ e³, κ e / T), e = h − σ (numpy, elementwise)."""
+        c = self.constants()
+        if not self.sampled:
+            return c["gamma"] * (h * h * h)
+        e = h - c["margin"]
+        return np.minimum(c["gamma"] * (e * e * e), c["rate"] * e)
+
     def constants(self) -> dict[str, float]:
         """The derived constants the three implementations (numpy, CasADi, C) share, computed
         once here in double so that they are the same numbers everywhere."""
@@ -202,7 +220,15 @@ class SafetySpec:
                 "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
                 "tolerance": self.residual_tolerance,
                 "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE),
-                "parallel": PARALLEL_SINE}
+                "parallel": PARALLEL_SINE,
+                "rate": SAMPLING_SHARE / self.period if self.sampled else 0.0,
+                "margin": sampling_margin(a, self.period)}
+
+
+def sampling_margin(max_acceleration: float, period: float) -> float:
+    """σ [m/s], the speed margin a sampled pair row keeps (module docstring, "Sampled-data"):
+    0 in continuous time."""
+    return 2.0 * max_acceleration * period
 
 
 def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
@@ -269,7 +295,7 @@ def robot_rows(X, Xdot, i: int, neighbors, spec: SafetySpec):
     D = np.array([spec.pair_distance(i, int(j)) for j in nb])
     h, normal, q = pair_barrier(P[i] - P[nb], V[i] - V[nb], D, spec.max_acceleration,
                                 np.where(nb > i, 1.0, -1.0))
-    return normal.reshape(-1, 2), -0.5 * (q + spec.gain * h**3)
+    return normal.reshape(-1, 2), -0.5 * (q + spec.class_k(h))
 
 
 def filter_robot(a_nom_i, rows, rhs, iterations: int):

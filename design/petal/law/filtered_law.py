@@ -39,8 +39,10 @@ def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
 
 
 def barrier_spec_of(design: Design) -> SafetySpec:
-    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``)."""
-    return design.safety.barrier_spec(tuple(p.radius for p in design.robots))
+    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``; an
+    acceleration filter sampled at ``simulation.control_period`` carries that period)."""
+    period = 0.0 if design.actuation.velocity else design.simulation.control_period
+    return design.safety.barrier_spec(tuple(p.radius for p in design.robots), period)
 
 
 class FilteredLaw:

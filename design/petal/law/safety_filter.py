@@ -93,6 +93,14 @@ def pair_normal(X, i: int, j: int, c: dict):
             ca.if_else(far, dy / r, 0.0))
 
 
+def class_k(h, spec: SafetySpec, c: dict):
+    """α(h) of :meth:`petal.law.barrier.SafetySpec.class_k`, in the C template's order."""
+    if not spec.sampled:
+        return c["gamma"] * (h * h * h)
+    e = h - c["margin"]
+    return ca.fmin(c["gamma"] * (e * e * e), c["rate"] * e)
+
+
 def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
     order."""
@@ -103,7 +111,7 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     h = s + vn
     tt = dvx * dvx + dvy * dvy - vn * vn
     cc = (tt / ca.fmax(r, c["r_min"]) + c["two_a"] * vn / ca.fmax(s, c["s_floor"])
-          + c["gamma"] * (h * h * h))
+          + class_k(h, spec, c))
     vv = ((Xdot[2 * i] * Xdot[2 * i] + Xdot[2 * i + 1] * Xdot[2 * i + 1])
           + (Xdot[2 * j] * Xdot[2 * j] + Xdot[2 * j + 1] * Xdot[2 * j + 1]))
     return nx, ny, -0.5 * cc, nx * nx + ny * ny, vv
