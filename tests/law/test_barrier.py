@@ -17,6 +17,7 @@ from petal.law.barrier import (
     barrier_values,
     default_max_acceleration,
     filter_accelerations,
+    closest_acceleration,
     filter_robot,
     pair_barrier,
     robot_rows,
@@ -257,3 +258,58 @@ def test_head_on_robots_collide_without_the_filter(n):
     P0, goals = head_on(n)
     P, V, _ = closed_loop(spec, P0, goals, dt=2e-3, steps=3000, filtered=False)
     assert pair_stats(P, V, spec)[0] < 0.1 * spec.pair_distance(0, 1)
+
+
+# -- the exact per-robot solve of the acceleration filter -----------------------------------------
+
+def unit_rows(rng, m, spread=np.pi / 2):
+    angles = rng.uniform(-spread, spread, m)
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def test_the_exact_solve_matches_independent_qp_solutions():
+    """closest_acceleration against the active-set enumeration (and SLSQP up to 5 rows, where
+    it converges reliably) on feasible rows (unit normals in a half-plane) of up to 12 rows:
+    equal to rounding, residual ≤ 1e-12."""
+    rng = np.random.default_rng(61)
+    for _ in range(200):
+        m = int(rng.integers(1, 13))
+        G = unit_rows(rng, m)
+        a0 = rng.normal(size=2) * 2
+        b = G @ a0 + rng.normal(size=m)
+        a, residual, changed = closest_acceleration(a0, G, b, tolerance=1e-5)
+        assert residual <= 1e-12 * (1 + np.abs(b).max())
+        np.testing.assert_allclose(a, qp_by_active_sets(a0, G, b), atol=1e-9)
+        if m <= 5:
+            np.testing.assert_allclose(a, qp_by_slsqp(a0, G, b), atol=1e-6)
+        assert changed == bool(np.any(G @ a0 < b))
+
+
+def test_the_exact_solve_leaves_a_satisfied_start_alone():
+    rng = np.random.default_rng(62)
+    for m in range(0, 6):
+        a0, G = rng.normal(size=2), unit_rows(rng, m, np.pi)
+        b = G @ a0 - rng.uniform(0.01, 1, m)
+        a, residual, changed = closest_acceleration(a0, G, b, tolerance=1e-5)
+        assert a.tobytes() == a0.tobytes() and residual == 0.0 and not changed
+
+
+def test_the_exact_solve_converges_where_sixteen_sweeps_do_not():
+    """Seeded fault (the old solver): nearly parallel rows, as a robot pressed between
+    neighbours in a crowd has them (circle-swap's 76 'infeasible' samples at T = 1 ms were all
+    feasible by LP). Hildreth's 16 sweeps leave a residual; the exact solve leaves none."""
+    angles = np.array([0.19016203, -0.18330598, -0.26035895])   # a random search's worst
+    G = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    a0, b = np.zeros(2), np.array([0.83738077, 0.8670422, 0.85275945])
+    _, hildreth, _ = filter_robot(a0, G, b, iterations=16)
+    a, residual, _ = closest_acceleration(a0, G, b, tolerance=1e-5)
+    assert hildreth > 1e-3 and residual <= 1e-12
+    np.testing.assert_allclose(a, qp_by_active_sets(a0, G, b), atol=1e-9)
+
+
+def test_jointly_infeasible_rows_are_reported_not_hidden():
+    """Two opposite rows that both demand +1 m/s² (a robot squeezed between two neighbours that
+    close on it at their braking limit): no a meets both, and the residual says so."""
+    G, b = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, 1.0])
+    a, residual, _ = closest_acceleration(np.zeros(2), G, b, tolerance=1e-5)
+    assert residual == pytest.approx(2.0) and np.all(np.isfinite(a))

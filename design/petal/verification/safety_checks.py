@@ -13,11 +13,15 @@ at evaluation samples t_m (every recorded sample, or a uniform stride of them so
   the gap w between the robot's disc and the wall (:func:`petal.law.walls.wall_gaps`);
   check ``boundary``: min gap ≥ −1 mm;
 * activity: samples where the filter changed some robot's a (count, duration = count × the
-  evaluation spacing, intervals), the largest Hildreth residual, infeasible samples (a robot's
-  residual above the tolerance; check ``safety-feasible``, informational), right-hand-rule
-  turns;
-* deadlock: a robot that over some :data:`DEADLOCK_TIME` window moved less than
-  :data:`STALL_SPEED` × that time, was farther than :data:`STALL_DISTANCE` from its formation
+  evaluation spacing, intervals), the largest residual, infeasible samples (a robot's
+  residual above the tolerance), right-hand-rule turns; check ``safety-feasible`` (required):
+  no infeasible sample at a safe state (every pair's barrier ≥ its tolerance), where the
+  guarantee says the rows can be met (the acceleration filter solves each robot's problem
+  exactly, the velocity filter's rows hold at u = 0); infeasible samples at unsafe states are
+  counted and named in its detail (``barrier`` fails there already);
+* deadlock: a robot that over some :data:`DEADLOCK_TIME` window came less than
+  :data:`STALL_SPEED` × that time closer to its slot (robots jammed together that drift
+  slowly side by side stall too), was farther than :data:`STALL_DISTANCE` from its formation
   slot X_d = Φ_M⁻¹ Z_d(t) at both ends, and had its acceleration changed by the filter at half
   the window's samples or more is *stalled*; a stall that lasts to the end of the run or
   :data:`PERSISTENT_STALL` or longer is a *deadlock* (check ``deadlock``): robots that wait
@@ -64,6 +68,32 @@ def _map(f, columns: list[np.ndarray]):
     out = f.map(columns[0].shape[0])(*(c.T for c in columns))
     out = out if isinstance(out, tuple | list) else [out]
     return [np.array(v).T for v in out]
+
+
+def sample_barriers(run: SimulationResult, spec: SafetySpec, idx: np.ndarray,
+                    velocity: bool) -> np.ndarray:
+    """min over pairs of h_ij at the records idx (the braking barrier, or for a velocity
+    design ‖Δp‖² − D_ij²); +inf for a single robot."""
+    n = run.design.n_robots
+    if n < 2:
+        return np.full(len(idx), np.inf)
+    D = np.array([[spec.pair_distance(i, j) for j in range(n)] for i in range(n)])
+    index = np.arange(n)
+    sign = np.where(index[None, :] > index[:, None], 1.0, -1.0)
+    off = ~np.eye(n, dtype=bool)
+    out = []
+    for k in range(0, len(idx), CHUNK):
+        rows = idx[k:k + CHUNK]
+        P = run.X[rows].reshape(-1, n, 2)
+        dp = P[:, :, None, :] - P[:, None, :, :]
+        if velocity:
+            h = np.sum(dp * dp, axis=3) - D * D
+        else:
+            V = run.Xdot[rows].reshape(-1, n, 2)
+            h, _, _ = pair_barrier(dp, V[:, :, None, :] - V[:, None, :, :], D,
+                                   spec.max_acceleration, sign)
+        out.append(h[:, off].min(axis=1))
+    return np.concatenate(out)
 
 
 def barrier_minimum(run: SimulationResult, spec: SafetySpec) -> tuple[float, float]:
@@ -133,19 +163,21 @@ def _intervals(t: np.ndarray, flags: np.ndarray, spacing: float) -> list[list[fl
 
 
 def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray) -> list[dict]:
-    """Per robot, the stretches [t_k, t_k + DEADLOCK_TIME] over which it moved less than
-    STALL_SPEED·DEADLOCK_TIME, was farther than STALL_DISTANCE from its slot at both ends and had
-    its acceleration changed by the filter at half the samples or more (merged per robot).
-    Net displacement, not speed: a sliding-mode law keeps a stalled robot jittering."""
+    """Per robot, the stretches [t_k, t_k + DEADLOCK_TIME] over which it came less than
+    STALL_SPEED·DEADLOCK_TIME closer to its slot, was farther than STALL_DISTANCE from it at
+    both ends and had its acceleration changed by the filter at half the samples or more
+    (merged per robot). Progress toward the slot, not speed or displacement: a sliding-mode
+    law keeps a stalled robot jittering, and robots jammed together may drift side by side
+    (at 0.09 m/s, say) without getting any closer to where their nominal sends them."""
     end = np.searchsorted(t, t + DEADLOCK_TIME * (1 - 1e-9))
     ok = end < len(t)
     k, k2 = np.nonzero(ok)[0], end[ok]
     if k.size == 0:
         return []
-    moved = np.linalg.norm(P[k2] - P[k], axis=2)
+    progress = slot[k] - slot[k2]      # how much closer to its slot the robot came
     counts = np.vstack([np.zeros((1, changed.shape[1])), np.cumsum(changed, axis=0)])
     share = (counts[k2 + 1] - counts[k]) / (k2 - k + 1)[:, None]
-    stalled = ((moved < STALL_SPEED * DEADLOCK_TIME) & (slot[k] > STALL_DISTANCE)
+    stalled = ((progress < STALL_SPEED * DEADLOCK_TIME) & (slot[k] > STALL_DISTANCE)
                & (slot[k2] > STALL_DISTANCE) & (share >= 0.5))
     found = []
     for i in range(stalled.shape[1]):
@@ -213,7 +245,12 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
                                            f"the braking barrier h_ij (a_max "
                                            f"{spec.max_acceleration:.4g} m/s²), in m/s"))
     intervals = _intervals(t, active, spacing)
-    infeasible = int(np.count_nonzero(diag[:, 2] > 0))
+    infeasible_at = diag[:, 2] > 0
+    infeasible = int(np.count_nonzero(infeasible_at))
+    # safe: the braking barrier within its tolerance; a velocity pair at ‖Δp‖ ≥ D (h ≥ 0,
+    # where u = 0 meets every row; closer than D a velocity row may have b > 0)
+    safe = sample_barriers(run, spec, idx, velocity) >= (0.0 if velocity else -h_tolerance)
+    infeasible_safe = int(np.count_nonzero(infeasible_at & safe))
     figures = {
         "min_barrier": h_min if np.isfinite(h_min) else None,
         "min_gap": gap_min if np.isfinite(gap_min) else None,
@@ -224,6 +261,7 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         "active_intervals": intervals[:20], "active_interval_count": len(intervals),
         "release_time": intervals[-1][1] if intervals else None,
         "max_residual": float(diag[:, 1].max()), "infeasible_samples": infeasible,
+        "infeasible_safe_samples": infeasible_safe,
         "deadlock_turn_samples": int(np.count_nonzero(diag[:, 3] > 0)),
         "max_acceleration": spec.max_acceleration, "gain": spec.gain,
         "neighbors": spec.neighbors, "distance": spec.distance,
@@ -236,13 +274,15 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         Check("safety-distance", gap_min >= -gap_tolerance, figures["min_gap"],
               -gap_tolerance, "min over pairs and samples of ‖p_i − p_j‖ − D_ij, in m",
               direction="at_least" if np.isfinite(gap_min) else "none"),
-        Check("safety-feasible", infeasible == 0, infeasible, 0,
-              f"evaluated samples with a robot's residual above "
-              f"{spec.residual_tolerance:g} {'m/s' if velocity else 'm/s²'} (max residual "
-              f"{figures['max_residual']:.3g})",
-              required=False),
+        Check("safety-feasible", infeasible_safe == 0, infeasible_safe, 0,
+              f"evaluated samples at a safe state (every h_ij ≥ "
+              f"{0.0 if velocity else -h_tolerance:.3g}) with a "
+              f"robot's residual above {spec.residual_tolerance:g} "
+              f"{'m/s' if velocity else 'm/s²'} (max residual {figures['max_residual']:.3g}; "
+              f"{infeasible - infeasible_safe} more at unsafe states)"),
         Check("deadlock", not deadlocks, len(deadlocks), 0,
-              f"robots stalled (moved < {STALL_SPEED * DEADLOCK_TIME:g} m in {DEADLOCK_TIME:g} s, "
+              f"robots stalled (< {STALL_SPEED * DEADLOCK_TIME:g} m closer to the slot in "
+              f"{DEADLOCK_TIME:g} s, "
               f"> {STALL_DISTANCE:g} m from the slot, filter active) to the end or for "
               f"≥ {PERSISTENT_STALL:g} s: "
               + (", ".join(f"robot {s['robot']} {s['start']:.3g}–{s['end']:.3g} s"
