@@ -47,6 +47,20 @@ def test_max_acceleration_follows_the_torque_limits():
     assert strong.safety.max_acceleration == DEFAULT_MAX_ACCELERATION   # the measured cap
 
 
+def test_a_max_beyond_the_torques_is_refused_with_the_reason():
+    """The braking premise where torques are limited: a_max within what every limited robot
+    reaches in every direction at rest (50.5 m/s² at max_torque 20 N m), else a one-line
+    error naming the key, the robot and the bound (``petal check`` exits 2)."""
+    ok = _design({"method": "cbf", "max_acceleration": 50.0}, robot={"max_torque": 20.0})
+    assert ok.safety.max_acceleration == 50.0
+    with pytest.raises(petal.DesignError) as info:
+        _design({"method": "cbf", "max_acceleration": 51.0}, robot={"max_torque": 20.0})
+    text = str(info.value)
+    assert text.startswith("safety.max_acceleration: 51 m/s²") and "robot 1" in text
+    assert "50.48 m/s²" in text and "\n" not in text
+    _design({"method": "cbf", "max_acceleration": 51.0})        # no torque limit: no premise
+
+
 def test_explicit_values_and_a_radius():
     d = _design({"method": "cbf", "distance": 0.6, "max_acceleration": 2.5, "gain": 10,
                  "neighbors": 3.5, "deadlock_resolution": False, "iterations": 4})
