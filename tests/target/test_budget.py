@@ -13,8 +13,10 @@ from petal.target.budget import REFERENCE_PERIOD, budget_of, estimated_instructi
 
 from ..conftest import make_design
 
-# Twelve robots in three groups with the CBF filter (11 neighbours each, 16 sweeps), sampled
-# at 1 ms: about 152,000 instructions per call on the M4F, 90 % of 168 MHz (petal resources).
+# Twelve robots in three groups with the CBF filter (11 neighbours each, the exact solve),
+# sampled at 1 ms: 52,760 to 57,640 instructions per call on the M4F (petal resources), over
+# the budget 0.5 × 1 ms × 80 MHz = 40,000 of an 80 MHz core (target.clock_hz below).
+SLOW_CLOCK = 80e6
 CBF_TWELVE = dict(
     basis=[[0, 0], [2, 0], [0, 2], [2, 2], [10, 0], [12, 0], [10, 2], [12, 2], [20, 0],
            [22, 0], [20, 2], [22, 2]],
@@ -23,6 +25,7 @@ CBF_TWELVE = dict(
 
 
 def cbf_twelve(**target):
+    target = {"clock_hz": SLOW_CLOCK, **target}
     return make_design([4, 4, 4], **CBF_TWELVE, **({"target": target} if target else {}))
 
 
@@ -52,14 +55,14 @@ def _budget(report):
 
 @pytest.mark.embedded
 def test_a_design_that_cannot_meet_its_period_fails_target_check(toolchain, tmp_path):
-    """The seeded design: the measured count exceeds 0.5 × 1 ms × 168 MHz, so the required
+    """The seeded design: the measured count exceeds 0.5 × 1 ms × 80 MHz, so the required
     check fails (and the report with it); at 400 MHz it fits, and the same count passes."""
     design = cbf_twelve()
     vectors, out, x0, steps = _measured(design, tmp_path)
     report = compare(design, vectors, out, x0, steps, len(vectors))
     check = _budget(report)
     assert check["required"] and not check["passed"] and not report.passed
-    assert check["value"] == out.instructions.max() > check["limit"] == pytest.approx(84_000)
+    assert check["value"] == out.instructions.max() > check["limit"] == pytest.approx(40_000)
     assert check in report.failed() and "[FAIL] control-period-budget" in str(report)
     # the operation-count estimate is a lower bound of the measured count
     assert estimated_instructions(design) <= out.instructions.min()
@@ -93,11 +96,12 @@ def test_the_estimate_is_a_lower_bound(toolchain, preset):
 
 def test_check_warns_in_one_line(tmp_path, capsys):
     path = tmp_path / "twelve.toml"
-    path.write_text(cbf_twelve().to_toml())
+    # the estimate (21,124 instructions) is a lower bound: it warns against a 30 MHz budget
+    path.write_text(cbf_twelve(clock_hz=30e6).to_toml())
     assert main(["check", str(path)]) == 0
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("petal check: warning: simulation.control_period")
-    assert "84,000 instructions" in err[0]
+    assert "15,000 instructions" in err[0]
     # a generous clock, the paper's sampled design, a continuous one: silent
     path.write_text(cbf_twelve(clock_hz=400e6).to_toml())
     assert main(["check", str(path)]) == 0

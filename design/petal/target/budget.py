@@ -29,7 +29,8 @@ REFERENCE_PERIOD = 1e-3
 # Lower bounds of M4F instructions (gcc -O2, float), below every design measured with `petal
 # resources` (docs/verification.md): per CasADi SX instruction of the emitted code (measured
 # 2.95 to 4.13), per barrier row of the safety filter (its set-up; measured with the sweeps
-# about 1,100 to 1,270) and per row and Hildreth sweep.
+# about 1,100 to 1,270 with 16 Hildreth sweeps) and per row and Hildreth sweep (the
+# acceleration filter's exact solve passes over its rows once at least: one "sweep").
 INSTRUCTIONS_PER_OPERATION = 2.0
 INSTRUCTIONS_PER_ROW = 100.0
 INSTRUCTIONS_PER_ROW_SWEEP = 40.0
@@ -101,9 +102,10 @@ def estimated_instructions(design: Design) -> float:
     (:func:`emitted_operations`) and the constants above."""
     ops, rows = emitted_operations(design)
     sweeps = 0
-    if rows:
-        per_robot = rows // design.n_robots
-        sweeps = design.symbolic.safety.spec.iterations if per_robot > 1 else 1
+    if rows:   # the velocity filter's Hildreth sweeps; the acceleration filter's exact solve
+        per_robot = rows // design.n_robots       # tests every row at least once
+        velocity = design.actuation.velocity
+        sweeps = design.symbolic.safety.spec.iterations if per_robot > 1 and velocity else 1
     return (INSTRUCTIONS_PER_OPERATION * ops
             + rows * (INSTRUCTIONS_PER_ROW + sweeps * INSTRUCTIONS_PER_ROW_SWEEP))
 
