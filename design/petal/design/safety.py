@@ -18,7 +18,8 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   gain δ/ε, and the clipped chattering drives the formation off its surface);
 * ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
   (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
-* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16);
+* ``deadlock_resolution`` (default true) and ``iterations`` (the velocity filter's Hildreth
+  sweeps, default 16);
 * ``boundary`` [x_min, x_max, y_min, y_max] [m]: default None (no walls); with it every robot's
   disc is kept inside the rectangle by one more barrier per wall (check ``boundary``).
 
@@ -64,7 +65,8 @@ class SafetySettings:
 
     method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
     max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
-    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps;
+    deadlock_resolution: the right-hand-rule perturbation; iterations: the velocity filter's
+    Hildreth sweeps (the acceleration filter solves exactly);
     boundary: [x_min, x_max, y_min, y_max] [m] of the arena, or None.
     """
 
@@ -102,10 +104,9 @@ def default_acceleration(robots: Sequence[RobotParams],
                          torque_limits: Sequence[float | None]) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest
     ``default_max_acceleration`` over the robots with a torque limit, and at most
-    DEFAULT_MAX_ACCELERATION. The cap is measured, not derived: a larger a_max lets pairs close
-    faster, and in a crowd the rows of a robot squeezed between fast neighbours stop being
-    jointly feasible (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques:
-    a_max 1 m/s² passes, 3 m/s² collides)."""
+    DEFAULT_MAX_ACCELERATION. The cap is a choice, not derived: a larger a_max lets pairs close
+    faster (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques' half share,
+    passes `petal verify` with a_max 1 and 3 m/s², docs/safety.md)."""
     bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
               for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
     return min([*bounds, DEFAULT_MAX_ACCELERATION])

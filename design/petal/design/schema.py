@@ -310,8 +310,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                high=1e6),
         "deadlock_resolution": flag(True, "turn a pair the filter blocks head-on (docs/safety.md)"),
         "deadlock_angle": positive(1.2, "rad", "φ of that turn, ½ sin φ ‖Δ‖", 3.14159),
-        "iterations": integer(16, "sweeps", "Hildreth sweeps of a robot with several rows", low=1,
-                              high=1000),
+        "iterations": integer(16, "sweeps", "the velocity filter's Hildreth sweeps (the "
+                              "acceleration filter solves exactly)", low=1, high=1000),
         "boundary": composite("[x_min, x_max, y_min, y_max]", None, "m", "arena the robots' discs "
                               "stay in (check `boundary`)", low=-MAX_COORDINATE, high=1e6),
     },

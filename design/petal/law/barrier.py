@@ -39,8 +39,8 @@ a_i = a_max n̂; with a_max at most what the torque limits achieve in every dire
 :func:`acceleration_bound`) that braking is realisable. It does not make several rows jointly
 feasible (a robot squeezed between neighbours); the filter then reports a residual. The filter
 does not clip ‖a_i‖ to a_max: a filtered acceleration beyond what the torques achieve voids the
-guarantee. Sampled-data application (zero-order hold of U over a control period) needs margin
-(a larger D or the rows evaluated on a predicted state); nothing is certified between samples.
+guarantee. Where torques are limited, a_max beyond what a robot reaches in every direction at
+rest cannot be braked at all: the design is refused (:func:`petal.design.safety.check_braking`).
 Pairs outside the neighbour set are not constrained at all; k-nearest selection is not
 symmetric (j may be among i's k nearest while i is not among j's), so such a pair gets only
 one half of its constraint. Radius selection R is symmetric, and a pair entering it still has
@@ -50,13 +50,15 @@ only in degenerate states: s is floored at √(4 a_max · 10⁻⁶ m) in the 1/s
 relaxed within 1 µm of D) and r at 10⁻⁶ m (coincident robots use the fixed normal ±x̂, +x̂ for
 i < j).
 
+Sampled-data (``period`` T > 0): the pair rows become ḣ_k ≥ −min(γ e³, κ e/T), e = h − σ,
+σ = 2 a_max T; the derivation and its premise are :mod:`petal.law.sampling`'s.
+
 Walls (``boundary``, off by default): one more row per wall, :mod:`petal.law.walls`.
 
-Per-robot problem: min ‖a − a_nom,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index).
-Hildreth's dual coordinate ascent from λ = 0, a = a_nom,i + Σ λ_k g_k:
-λ_k ← max(0, λ_k + (b_k − g_kᵀ a)/‖g_k‖²), a ← a + Δλ_k g_k. With a single row its first sweep
-is the closed-form projection onto the half-space, so a robot with one row gets one sweep and a
-robot with several gets ``iterations`` sweeps: one code path, bounded time, no heap.
+Per-robot problem: min ‖a − a_start,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index,
+then the walls), solved exactly in the plane (:mod:`petal.law.plane_qp`); its residual
+max_k (b_k − g_kᵀ a)⁺ is reported. ``iterations`` sets the velocity filter's Hildreth sweeps
+(:func:`filter_robot`).
 
 Deadlock resolution (right-hand rule), pair by pair. CBF-QP teams can stall where the nominal
 pull balances the barriers (a_nom,i = −Σ λ_k g_k with a ≈ 0). Before filtering robot i, for each
@@ -88,14 +90,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DesignError
+from .plane_qp import PARALLEL_SINE, closest_acceleration
+from .sampling import SAMPLING_SHARE, sampled_class_k, sampling_margin
 from .walls import checked_boundary, finite_value, wall_rows
 
 COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is given
 COINCIDENT_DISTANCE = 1e-6    # m, below it the normal is the fixed ±x̂ and 1/r uses this floor
 ROOT_FLOOR_DISTANCE = 1e-6    # m, 1/s uses s ≥ √(4 a_max · this)
 DRIFT_SHARE = 0.5             # fraction of acceleration_bound() left to the filter by default
-SAMPLING_SHARE = 0.5          # κ: a sampled row lets h fall by at most this share per period
-PARALLEL_SINE = 1e-9          # rows whose unit normals' cross product is at most this are parallel
 
 
 def _finite(value, key: str, positive: bool = True) -> float:
@@ -113,9 +115,12 @@ class SafetySpec:
     D_ij = r_i + r_j + 0.02 m; max_acceleration: a_max [m/s²], the braking capability the
     barrier assumes (by default DRIFT_SHARE × :func:`acceleration_bound`, see
     :func:`default_max_acceleration`); gain: γ of ḣ ≥ −γ h³ [s/m²];
+    period: the control period T [s] the filter is sampled at (0: continuous; the pair rows'
+    α of :mod:`petal.law.sampling`);
     neighbors: an int k (the k nearest robots, ties by index) or a float (every robot strictly
     within that radius [m]; so 2 means two robots and 2.0 a 2 m radius); iterations: Hildreth
-    sweeps for robots with several rows.
+    sweeps of the velocity filter's robots with several rows (the acceleration filter solves
+    exactly).
     deadlock_resolution: apply the right-hand rule's pair turns (module docstring) to pairs
     with ‖ṗ_i‖² + ‖ṗ_j‖² < 2 deadlock_speed² [m/s] whose nominals violate the pair's
     constraint and make an angle with −n̂_ij whose cosine exceeds deadlock_cosine; the turn is
@@ -199,13 +204,12 @@ class SafetySpec:
         return self.period > 0
 
     def class_k(self, h):
-        """α(h) of the pair rows' ḣ ≥ −α(h) (module docstring, "Sampled-data"): γh³ in
-        continuous time; with a period T, min(γ e³, κ e / T), e = h − σ (numpy, elementwise)."""
+        """α(h) of the pair rows' ḣ ≥ −α(h): γh³ in continuous time; with a period T,
+        min(γ e³, κ e / T), e = h − σ (:mod:`petal.law.sampling`; numpy, elementwise)."""
         c = self.constants()
         if not self.sampled:
             return c["gamma"] * (h * h * h)
-        e = h - c["margin"]
-        return np.minimum(c["gamma"] * (e * e * e), c["rate"] * e)
+        return sampled_class_k(h, c["gamma"], c["rate"], c["margin"])
 
     def constants(self) -> dict[str, float]:
         """The derived constants the three implementations (numpy, CasADi, C) share, computed
@@ -223,12 +227,6 @@ class SafetySpec:
                 "parallel": PARALLEL_SINE,
                 "rate": SAMPLING_SHARE / self.period if self.sampled else 0.0,
                 "margin": sampling_margin(a, self.period)}
-
-
-def sampling_margin(max_acceleration: float, period: float) -> float:
-    """σ [m/s], the speed margin a sampled pair row keeps (module docstring, "Sampled-data"):
-    0 in continuous time."""
-    return 2.0 * max_acceleration * period
 
 
 def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
@@ -317,41 +315,6 @@ def filter_robot(a_nom_i, rows, rhs, iterations: int):
             lam[k] = new
     residual = float(max(0.0, np.max(b - G @ a))) if len(b) else 0.0
     return a, residual, bool(np.any(a != a0))
-
-
-def closest_acceleration(start, rows, rhs, tolerance: float):
-    """min ‖a − start‖² s.t. rows[k]ᵀ a ≥ rhs[k], solved exactly (module docstring, "Per-robot
-    problem"): the incremental algorithm over the rows in order. Returns (a, residual =
-    max_k max(0, b_k − g_kᵀ a), changed = a ≠ start); a = start bit for bit where no row is
-    violated. The same operations in the same order as the CasADi filter and the C template.
-    """
-    x0, y0 = (float(v) for v in np.asarray(start, float).reshape(2))
-    G, b = np.asarray(rows, float).reshape(-1, 2), np.asarray(rhs, float).reshape(-1)
-    gx, gy = G[:, 0].tolist(), G[:, 1].tolist()
-    gg = [u * u + v * v for u, v in zip(gx, gy, strict=True)]
-    x, y = x0, y0
-    for k in range(len(b)):
-        if not gx[k] * x + gy[k] * y < b[k]:
-            continue
-        fx, fy = b[k] / gg[k] * gx[k], b[k] / gg[k] * gy[k]   # row k's line: f + u d
-        u = (gx[k] * y0 - gy[k] * x0) / gg[k]                  # d = (−g_y, g_x), closest u
-        lo, hi, empty = -math.inf, math.inf, False
-        for j in range(k):
-            den = gy[j] * gx[k] - gx[j] * gy[k]
-            num = b[j] - (gx[j] * fx + gy[j] * fy)
-            if den > PARALLEL_SINE:
-                lo = max(lo, num / den)
-            elif den < -PARALLEL_SINE:
-                hi = min(hi, num / den)
-            elif num > tolerance:
-                empty = True
-        if empty or lo > hi:        # rows 0..k have no common point: row k stays violated
-            continue
-        u = min(max(u, lo), hi)
-        x, y = fx - u * gy[k], fy + u * gx[k]
-    a = np.array([x, y])
-    residual = max([0.0] + [max(0.0, b[k] - (gx[k] * x + gy[k] * y)) for k in range(len(b))])
-    return a, residual, bool(x != x0 or y != y0)
 
 
 def select_neighbors(X, spec: SafetySpec) -> list[np.ndarray]:
