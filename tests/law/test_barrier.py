@@ -277,7 +277,7 @@ def test_the_exact_solve_matches_independent_qp_solutions():
         G = unit_rows(rng, m)
         a0 = rng.normal(size=2) * 2
         b = G @ a0 + rng.normal(size=m)
-        a, residual, changed = closest_acceleration(a0, G, b, tolerance=1e-5)
+        a, residual, changed = closest_acceleration(a0, G, b)
         assert residual <= 1e-12 * (1 + np.abs(b).max())
         np.testing.assert_allclose(a, qp_by_active_sets(a0, G, b), atol=1e-9)
         if m <= 5:
@@ -290,7 +290,7 @@ def test_the_exact_solve_leaves_a_satisfied_start_alone():
     for m in range(0, 6):
         a0, G = rng.normal(size=2), unit_rows(rng, m, np.pi)
         b = G @ a0 - rng.uniform(0.01, 1, m)
-        a, residual, changed = closest_acceleration(a0, G, b, tolerance=1e-5)
+        a, residual, changed = closest_acceleration(a0, G, b)
         assert a.tobytes() == a0.tobytes() and residual == 0.0 and not changed
 
 
@@ -302,14 +302,18 @@ def test_the_exact_solve_converges_where_sixteen_sweeps_do_not():
     G = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     a0, b = np.zeros(2), np.array([0.83738077, 0.8670422, 0.85275945])
     _, hildreth, _ = filter_robot(a0, G, b, iterations=16)
-    a, residual, _ = closest_acceleration(a0, G, b, tolerance=1e-5)
+    a, residual, _ = closest_acceleration(a0, G, b)
     assert hildreth > 1e-3 and residual <= 1e-12
     np.testing.assert_allclose(a, qp_by_active_sets(a0, G, b), atol=1e-9)
 
 
 def test_jointly_infeasible_rows_are_reported_not_hidden():
     """Two opposite rows that both demand +1 m/s² (a robot squeezed between two neighbours that
-    close on it at their braking limit): no a meets both, and the residual says so."""
+    close on it at their braking limit): no a meets both, the later row wins and the residual
+    says so. A cutting row that no point meets together with the earlier ones: the same."""
     G, b = np.array([[1.0, 0.0], [-1.0, 0.0]]), np.array([1.0, 1.0])
-    a, residual, _ = closest_acceleration(np.zeros(2), G, b, tolerance=1e-5)
-    assert residual == pytest.approx(2.0) and np.all(np.isfinite(a))
+    a, residual, _ = closest_acceleration(np.zeros(2), G, b)
+    assert residual == pytest.approx(2.0) and a[0] == pytest.approx(-1.0)
+    G = np.array([[1.0, 0.0], [0.0, 1.0], [-np.sqrt(0.5), -np.sqrt(0.5)]])
+    a, residual, _ = closest_acceleration(np.zeros(2), G, np.array([1.0, 1.0, 0.0]))
+    assert G[2] @ a == pytest.approx(0.0, abs=1e-12) and residual > 0.5

@@ -381,8 +381,7 @@ def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
                                                  speed2[i] + speed2[nb], spec)
         walls, wall_rhs = wall_rows(X, Xdot, i, spec)
         a_i, residual, _ = closest_acceleration(start, np.vstack([rows, walls]),
-                                                np.concatenate([rhs, wall_rhs]),
-                                                spec.residual_tolerance)
+                                                np.concatenate([rhs, wall_rhs]))
         a[2 * i:2 * i + 2] = a_i
         diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,
                  residual > spec.residual_tolerance, perturbed]

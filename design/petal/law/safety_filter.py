@@ -188,18 +188,16 @@ def incremental_solve(rows, mask, ax, ay, c: dict):
         violated = both_masks(m, gx * x + gy * y < b)
         fx, fy = b / gg * gx, b / gg * gy
         u = (gx * ay - gy * ax) / gg
-        lo, hi, empty = -ca.inf, ca.inf, 0
+        lo, hi = -ca.inf, ca.inf
         for (hx, hy, hb, _, _), mj in zip(rows[:k], mask[:k], strict=True):
             den = hy * gx - hx * gy
+            if isinstance(den, float) and abs(den) <= c["parallel"]:
+                continue        # two constant normals (walls), parallel: no bound on u
             num = hb - (hx * fx + hy * fy)
-            up, down = den > c["parallel"], den < -c["parallel"]
-            lo = ca.if_else(both_masks(mj, up), ca.fmax(lo, num / den), lo)
-            hi = ca.if_else(both_masks(mj, down), ca.fmin(hi, num / den), hi)
-            flat = ca.logic_and(ca.logic_not(ca.logic_or(up, down)), num > c["tolerance"])
-            empty = ca.logic_or(empty, both_masks(mj, flat))
-        ok = ca.logic_and(violated, ca.logic_and(ca.logic_not(empty), ca.logic_not(lo > hi)))
-        u = ca.fmin(ca.fmax(u, lo), hi)
-        x, y = ca.if_else(ok, fx - u * gy, x), ca.if_else(ok, fy + u * gx, y)
+            lo = ca.if_else(both_masks(mj, den > c["parallel"]), ca.fmax(lo, num / den), lo)
+            hi = ca.if_else(both_masks(mj, den < -c["parallel"]), ca.fmin(hi, num / den), hi)
+        u = ca.if_else(lo > hi, ca.fmin(ca.fmax(u, hi), lo), ca.fmin(ca.fmax(u, lo), hi))
+        x, y = ca.if_else(violated, fx - u * gy, x), ca.if_else(violated, fy + u * gx, y)
     return x, y
 
 
