@@ -11,8 +11,8 @@ leave (each row j: u · g_jᵀd_k ≥ b_j − g_jᵀf_k; rows with |g_jᵀd_k| �
 parallel, and a parallel row is met on the whole line or by no point of it). If rows 1..k
 have no common point (the interval is empty, or a parallel row is violated), the later row
 wins: a moves onto row k's line anyway, u clamped between the earlier rows' bounds, and the
-residual reports the rows left violated (the walls come last, so they win over the pairs). O(m²) per robot with m rows, no iteration
-count, bounded time, no heap. An earlier fixed 16 Hildreth sweeps stopped short on nearly
+residual reports the rows left violated (the walls come last, so they win over the pairs).
+O(m²) per robot with m rows, no iteration count, bounded time, no heap. An earlier fixed 16 Hildreth sweeps stopped short on nearly
 parallel rows: at circle-swap's 76 'infeasible' samples (T = 1 ms) every robot's rows were
 feasible (by LP) and 2000 sweeps converged; the unconverged residual (up to 2.65 m/s²) let the
 smallest barrier reach −0.117 m/s. ``iterations`` still sets the velocity filter's sweeps.
