@@ -1,21 +1,21 @@
 """The per-robot problem of the acceleration filter (:mod:`petal.law.barrier`), solved exactly.
 
-min ‖a − a_start,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index, then the walls) is
-a strictly convex problem in the plane, solved exactly by the incremental algorithm
+min ‖a − a_start,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index, then the walls) is a
+strictly convex problem in the plane, solved exactly by the incremental algorithm
 (:func:`closest_acceleration`). If the optimum of rows 1..k−1 violates row k, the optimum of
 rows 1..k lies on row k's boundary (convexity: the segment between them would cross it), so:
-from a = a_start, for k = 1, 2, …, if a violates row k
-the new optimum lies on row k's line f_k + u d_k (f_k = b_k g_k/‖g_k‖², d_k = (−g_ky, g_kx)),
-where it is the u closest to u* = d_kᵀ a_start/‖g_k‖² within the interval that rows 1..k−1
-leave (each row j: u · g_jᵀd_k ≥ b_j − g_jᵀf_k; rows with |g_jᵀd_k| ≤ PARALLEL_SINE are
-parallel, and a parallel row is met on the whole line or by no point of it). If rows 1..k
-have no common point (the interval is empty, or a parallel row is violated), the later row
-wins: a moves onto row k's line anyway, u clamped between the earlier rows' bounds, and the
-residual reports the rows left violated (the walls come last, so they win over the pairs).
-O(m²) per robot with m rows, no iteration count, bounded time, no heap. An earlier fixed 16 Hildreth sweeps stopped short on nearly
-parallel rows: at circle-swap's 76 'infeasible' samples (T = 1 ms) every robot's rows were
-feasible (by LP) and 2000 sweeps converged; the unconverged residual (up to 2.65 m/s²) let the
-smallest barrier reach −0.117 m/s. ``iterations`` still sets the velocity filter's sweeps.
+from a = a_start, for k = 1, 2, …, if a violates row k the new optimum lies on row k's line f_k
++ u d_k (f_k = b_k g_k/‖g_k‖², d_k = (−g_ky, g_kx)), where it is the u closest to u* = d_kᵀ
+a_start/‖g_k‖² within the interval that rows 1..k−1 leave (each row j: u · g_jᵀd_k ≥ b_j −
+g_jᵀf_k; rows with |g_jᵀd_k| ≤ PARALLEL_SINE are parallel, and a parallel row is met on the
+whole line or by no point of it). If rows 1..k have no common point (the interval is empty, or a
+parallel row is violated), the later row wins: a moves onto row k's line anyway, u clamped
+between the earlier rows' bounds, and the residual reports the rows left violated (the walls
+come last, so they win over the pairs). O(m²) per robot with m rows, no iteration count, bounded
+time, no heap. An earlier fixed 16 Hildreth sweeps stopped short on nearly parallel rows: at
+circle-swap's 76 'infeasible' samples (T = 1 ms) every robot's rows were feasible (by LP) and
+2000 sweeps converged; the unconverged residual (up to 2.65 m/s²) let the smallest barrier reach
+−0.117 m/s. ``iterations`` still sets the velocity filter's sweeps.
 """
 
 from __future__ import annotations
