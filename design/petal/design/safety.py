@@ -18,7 +18,8 @@ Every other key has a default that works when only ``method = "cbf"`` is given:
   gain δ/ε, and the clipped chattering drives the formation off its surface);
 * ``neighbors``: an int k (the k nearest) or a float radius [m]; default every other robot
   (k = n − 1, the guarantee's symmetric premise) up to :data:`DEFAULT_MAX_NEIGHBORS`;
-* ``deadlock_resolution`` (default true) and ``iterations`` (Hildreth sweeps, default 16);
+* ``deadlock_resolution`` (default true) and ``iterations`` (the velocity filter's Hildreth
+  sweeps, default 16);
 * ``boundary`` [x_min, x_max, y_min, y_max] [m]: default None (no walls); with it every robot's
   disc is kept inside the rectangle by one more barrier per wall (check ``boundary``).
 
@@ -42,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._escape import short_repr
 from ..errors import DesignError
-from ..law.barrier import SafetySpec, default_max_acceleration
+from ..law.barrier import SafetySpec, acceleration_bound, default_max_acceleration
 from ..law.velocity_barrier import DEFAULT_VELOCITY_GAIN
 from .values import checked_number, entry, section_values
 
@@ -64,7 +65,8 @@ class SafetySettings:
 
     method: "none" or "cbf"; distance: D_s [m] or None for r_i + r_j + 0.02 m;
     max_acceleration: a_max [m/s²]; gain: γ [s/m²]; neighbors: int k or float radius [m];
-    deadlock_resolution: the right-hand-rule perturbation; iterations: Hildreth sweeps;
+    deadlock_resolution: the right-hand-rule perturbation; iterations: the velocity filter's
+    Hildreth sweeps (the acceleration filter solves exactly);
     boundary: [x_min, x_max, y_min, y_max] [m] of the arena, or None.
     """
 
@@ -83,18 +85,18 @@ class SafetySettings:
         """True when the filter is in the loop (``method = "cbf"``)."""
         return self.method == "cbf"
 
-    def barrier_spec(self, radii: tuple[float, ...],
+    def barrier_spec(self, radii: tuple[float, ...], period: float = 0.0,
                      slots: tuple[tuple[float, float], ...] | None = None) -> SafetySpec:
         """The :class:`~petal.law.barrier.SafetySpec` of these settings for robots of the
-        given radii (r_i = ``robot.radius``) and, for the velocity filter's pair turn, the
-        formation's slots."""
+        given radii (r_i = ``robot.radius``), evaluated every ``period`` s (0: continuous) and,
+        for the velocity filter's pair turn, the formation's slots."""
         return SafetySpec(radii=tuple(radii), max_acceleration=self.max_acceleration,
                           gain=self.gain, neighbors=self.neighbors, distance=self.distance,
                           iterations=self.iterations,
                           deadlock_resolution=self.deadlock_resolution,
                           deadlock_cosine=DEADLOCK_COSINE, deadlock_speed=DEADLOCK_SPEED,
                           deadlock_angle=self.deadlock_angle, boundary=self.boundary,
-                          slots=slots)
+                          period=period, slots=slots)
 
 
 NO_SAFETY = SafetySettings()
@@ -145,13 +147,29 @@ def default_acceleration(robots: Sequence[RobotParams],
                          torque_limits: Sequence[float | None]) -> float:
     """a_max when ``max_acceleration`` is not given: the smallest
     ``default_max_acceleration`` over the robots with a torque limit, and at most
-    DEFAULT_MAX_ACCELERATION. The cap is measured, not derived: a larger a_max lets pairs close
-    faster, and in a crowd the rows of a robot squeezed between fast neighbours stop being
-    jointly feasible (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques:
-    a_max 1 m/s² passes, 3 m/s² collides)."""
+    DEFAULT_MAX_ACCELERATION. The cap is a choice, not derived: a larger a_max lets pairs close
+    faster (a 16-robot circle swap with max_torque 20 N m, 25 m/s² by the torques' half share,
+    passes `petal verify` with a_max 1 and 3 m/s², docs/safety.md)."""
     bounds = [default_max_acceleration(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
               for p, tau in zip(robots, torque_limits, strict=False) if tau is not None]
     return min([*bounds, DEFAULT_MAX_ACCELERATION])
+
+
+def check_braking(a_max: float, robots: Sequence[RobotParams],
+                  torque_limits: Sequence[float | None]) -> None:
+    """The barrier's braking premise where the torques are limited (docs/safety.md, "The
+    guarantee and its premises"): every robot with ``robot.max_torque`` must reach a_max in
+    every direction at rest (:func:`~petal.law.barrier.acceleration_bound`), else a
+    DesignError naming the robot: no braking at a_max, no guarantee."""
+    for k, (p, tau) in enumerate(zip(robots, torque_limits, strict=False)):
+        if tau is None:
+            continue
+        bound = acceleration_bound(p.mass, p.inertia, p.offset, p.axle, p.wheel_radius, tau)
+        if a_max > bound:
+            raise DesignError(f"safety.max_acceleration: {a_max:g} m/s² exceeds what robot "
+                              f"{k + 1}'s torques reach in every direction at rest "
+                              f"({bound:.4g} m/s² with robot.max_torque {tau:g} N m): the "
+                              f"barrier's braking premise cannot hold")
 
 
 def parse_boundary(raw: Any) -> tuple[float, float, float, float] | None:
@@ -187,6 +205,8 @@ def parse_safety(table: Any, robots: Sequence[RobotParams],
     n = len(robots)
     a_max = (default_acceleration(robots, torque_limits) if v["max_acceleration"] is None
              else v["max_acceleration"])
+    if v["method"] == "cbf" and not velocity:
+        check_braking(a_max, robots, torque_limits)
     neighbors = v["neighbors"]
     if neighbors is None:
         neighbors = max(1, min(n - 1, DEFAULT_MAX_NEIGHBORS))

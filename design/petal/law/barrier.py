@@ -39,8 +39,8 @@ a_i = a_max n̂; with a_max at most what the torque limits achieve in every dire
 :func:`acceleration_bound`) that braking is realisable. It does not make several rows jointly
 feasible (a robot squeezed between neighbours); the filter then reports a residual. The filter
 does not clip ‖a_i‖ to a_max: a filtered acceleration beyond what the torques achieve voids the
-guarantee. Sampled-data application (zero-order hold of U over a control period) needs margin
-(a larger D or the rows evaluated on a predicted state); nothing is certified between samples.
+guarantee. Where torques are limited, a_max beyond what a robot reaches in every direction at
+rest cannot be braked at all: the design is refused (:func:`petal.design.safety.check_braking`).
 Pairs outside the neighbour set are not constrained at all; k-nearest selection is not
 symmetric (j may be among i's k nearest while i is not among j's), so such a pair gets only
 one half of its constraint. Radius selection R is symmetric, and a pair entering it still has
@@ -50,13 +50,15 @@ only in degenerate states: s is floored at √(4 a_max · 10⁻⁶ m) in the 1/s
 relaxed within 1 µm of D) and r at 10⁻⁶ m (coincident robots use the fixed normal ±x̂, +x̂ for
 i < j).
 
+Sampled-data (``period`` T > 0): the pair rows become ḣ_k ≥ −min(γ e³, κ e/T), e = h − σ,
+σ = 2 a_max T; the derivation and its premise are :mod:`petal.law.sampling`'s.
+
 Walls (``boundary``, off by default): one more row per wall, :mod:`petal.law.walls`.
 
-Per-robot problem: min ‖a − a_nom,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index).
-Hildreth's dual coordinate ascent from λ = 0, a = a_nom,i + Σ λ_k g_k:
-λ_k ← max(0, λ_k + (b_k − g_kᵀ a)/‖g_k‖²), a ← a + Δλ_k g_k. With a single row its first sweep
-is the closed-form projection onto the half-space, so a robot with one row gets one sweep and a
-robot with several gets ``iterations`` sweeps: one code path, bounded time, no heap.
+Per-robot problem: min ‖a − a_start,i‖² s.t. g_kᵀ a ≥ b_k (rows in ascending neighbour index,
+then the walls), solved exactly in the plane (:mod:`petal.law.plane_qp`); its residual
+max_k (b_k − g_kᵀ a)⁺ is reported. ``iterations`` sets the velocity filter's Hildreth sweeps
+(:func:`filter_robot`).
 
 Deadlock resolution (right-hand rule), pair by pair. CBF-QP teams can stall where the nominal
 pull balances the barriers (a_nom,i = −Σ λ_k g_k with a ≈ 0). Before filtering robot i, for each
@@ -88,6 +90,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import DesignError
+from .plane_qp import PARALLEL_SINE, closest_acceleration
+from .sampling import SAMPLING_SHARE, sampled_class_k, sampling_margin
 from .walls import checked_boundary, finite_value, wall_rows
 
 COLLISION_MARGIN = 0.02       # m, D_ij = r_i + r_j + margin when no distance is given
@@ -111,9 +115,12 @@ class SafetySpec:
     D_ij = r_i + r_j + 0.02 m; max_acceleration: a_max [m/s²], the braking capability the
     barrier assumes (by default DRIFT_SHARE × :func:`acceleration_bound`, see
     :func:`default_max_acceleration`); gain: γ of ḣ ≥ −γ h³ [s/m²];
+    period: the control period T [s] the filter is sampled at (0: continuous; the pair rows'
+    α of :mod:`petal.law.sampling`);
     neighbors: an int k (the k nearest robots, ties by index) or a float (every robot strictly
     within that radius [m]; so 2 means two robots and 2.0 a 2 m radius); iterations: Hildreth
-    sweeps for robots with several rows.
+    sweeps of the velocity filter's robots with several rows (the acceleration filter solves
+    exactly).
     deadlock_resolution: apply the right-hand rule's pair turns (module docstring) to pairs
     with ‖ṗ_i‖² + ‖ṗ_j‖² < 2 deadlock_speed² [m/s] whose nominals violate the pair's
     constraint and make an angle with −n̂_ij whose cosine exceeds deadlock_cosine; the turn is
@@ -138,6 +145,7 @@ class SafetySpec:
     deadlock_angle: float = 1.2
     residual_tolerance: float = 1e-5
     boundary: tuple[float, float, float, float] | None = None
+    period: float = 0.0
     slots: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
@@ -149,6 +157,8 @@ class SafetySpec:
             object.__setattr__(self, "boundary", checked_boundary(self.boundary, radii))
         if self.distance is not None:
             _finite(self.distance, "distance")
+        if finite_value(self.period, "period") < 0:
+            raise DesignError(f"safety: period must be ≥ 0 (0: continuous), got {self.period!r}")
         if self.slots is not None:
             slots = tuple((_finite(x, f"slots[{i}]", False), _finite(y, f"slots[{i}]", False))
                           for i, (x, y) in enumerate(self.slots))
@@ -199,6 +209,19 @@ class SafetySpec:
         r = self.radii[i]
         return (x_min + r, x_max - r, y_min + r, y_max - r)
 
+    @property
+    def sampled(self) -> bool:
+        """True when the filter is evaluated once per control period T > 0 and held."""
+        return self.period > 0
+
+    def class_k(self, h):
+        """α(h) of the pair rows' ḣ ≥ −α(h): γh³ in continuous time; with a period T,
+        min(γ e³, κ e / T), e = h − σ (:mod:`petal.law.sampling`; numpy, elementwise)."""
+        c = self.constants()
+        if not self.sampled:
+            return c["gamma"] * (h * h * h)
+        return sampled_class_k(h, c["gamma"], c["rate"], c["margin"])
+
     def constants(self) -> dict[str, float]:
         """The derived constants the three implementations (numpy, CasADi, C) share, computed
         once here in double so that they are the same numbers everywhere."""
@@ -211,7 +234,10 @@ class SafetySpec:
                 "half_sin": 0.5 * math.sin(self.deadlock_angle),
                 "radius2": float(self.neighbors) ** 2 if self.by_radius else 0.0,
                 "tolerance": self.residual_tolerance,
-                "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE)}
+                "max_a": a, "s_floor_wall": math.sqrt(2.0 * a * ROOT_FLOOR_DISTANCE),
+                "parallel": PARALLEL_SINE,
+                "rate": SAMPLING_SHARE / self.period if self.sampled else 0.0,
+                "margin": sampling_margin(a, self.period)}
 
 
 def acceleration_bound(mass: float, inertia: float, offset: float, axle: float,
@@ -278,7 +304,7 @@ def robot_rows(X, Xdot, i: int, neighbors, spec: SafetySpec):
     D = np.array([spec.pair_distance(i, int(j)) for j in nb])
     h, normal, q = pair_barrier(P[i] - P[nb], V[i] - V[nb], D, spec.max_acceleration,
                                 np.where(nb > i, 1.0, -1.0))
-    return normal.reshape(-1, 2), -0.5 * (q + spec.gain * h**3)
+    return normal.reshape(-1, 2), -0.5 * (q + spec.class_k(h))
 
 
 def filter_robot(a_nom_i, rows, rhs, iterations: int):
@@ -365,8 +391,8 @@ def filter_accelerations(X, Xdot, a_nom, spec: SafetySpec):
                                                  a_nom.reshape(-1, 2)[nb], rows, rhs,
                                                  speed2[i] + speed2[nb], spec)
         walls, wall_rhs = wall_rows(X, Xdot, i, spec)
-        a_i, residual, _ = filter_robot(start, np.vstack([rows, walls]),
-                                        np.concatenate([rhs, wall_rhs]), spec.iterations)
+        a_i, residual, _ = closest_acceleration(start, np.vstack([rows, walls]),
+                                                np.concatenate([rhs, wall_rhs]))
         a[2 * i:2 * i + 2] = a_i
         diag += [bool(np.any(a_i != a_nom[2 * i:2 * i + 2])), 0.0,
                  residual > spec.residual_tolerance, perturbed]

@@ -40,11 +40,14 @@ def _blocks(v: ca.SX, n: int) -> list[ca.SX]:
 
 
 def barrier_spec_of(design: Design) -> SafetySpec:
-    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``; a
-    velocity design's with its formation slots, which orient the pair turn)."""
+    """The design's :class:`~petal.law.barrier.SafetySpec` (radii from ``robot.radius``; an
+    acceleration filter sampled at ``simulation.control_period`` carries that period; a
+    velocity design's carries its formation slots, which orient the pair turn)."""
+    velocity = design.actuation.velocity
+    period = 0.0 if velocity else design.simulation.control_period
     slots = (tuple(map(tuple, np.asarray(design.basis, float).reshape(-1, 2).tolist()))
-             if design.actuation.velocity else None)
-    return design.safety.barrier_spec(tuple(p.radius for p in design.robots), slots)
+             if velocity else None)
+    return design.safety.barrier_spec(tuple(p.radius for p in design.robots), period, slots)
 
 
 class FilteredLaw:

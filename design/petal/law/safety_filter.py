@@ -93,6 +93,14 @@ def pair_normal(X, i: int, j: int, c: dict):
             ca.if_else(far, dy / r, 0.0))
 
 
+def class_k(h, spec: SafetySpec, c: dict):
+    """α(h) of :meth:`petal.law.barrier.SafetySpec.class_k`, in the C template's order."""
+    if not spec.sampled:
+        return c["gamma"] * (h * h * h)
+    e = h - c["margin"]
+    return ca.fmin(c["gamma"] * (e * e * e), c["rate"] * e)
+
+
 def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     """(g_x, g_y, b, ‖g‖², ‖ṗ_i‖² + ‖ṗ_j‖²) of robot i's row for neighbour j, in the C template's
     order."""
@@ -103,7 +111,7 @@ def _row(X, Xdot, i: int, j: int, spec: SafetySpec, c: dict):
     h = s + vn
     tt = dvx * dvx + dvy * dvy - vn * vn
     cc = (tt / ca.fmax(r, c["r_min"]) + c["two_a"] * vn / ca.fmax(s, c["s_floor"])
-          + c["gamma"] * (h * h * h))
+          + class_k(h, spec, c))
     vv = ((Xdot[2 * i] * Xdot[2 * i] + Xdot[2 * i + 1] * Xdot[2 * i + 1])
           + (Xdot[2 * j] * Xdot[2 * j] + Xdot[2 * j + 1] * Xdot[2 * j + 1]))
     return nx, ny, -0.5 * cc, nx * nx + ny * ny, vv
@@ -159,7 +167,48 @@ def _right_hand_turns(rows, mask, others, nominal, i: int, c: dict):
     return pair_turns(rows, mask, others, nominal, i, c, fires, lambda row, rx, ry, rn, rho: rho)
 
 
-def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None):
+def hildreth_sweeps(rows, mask, several, ax, ay, spec: SafetySpec):
+    """(ax, ay) after Hildreth's sweeps from λ = 0 over the masked rows (one sweep for a single
+    row; ``several``: an SX 0/1, or a Python bool, that the robot has two rows or more)."""
+    lam = [0.0] * len(rows)
+    for sweep in range(spec.iterations):
+        for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
+            act = m if sweep == 0 else (False if several is False else both_masks(m, several))
+            if act is False:
+                continue
+            delta = (b - (gx * ax + gy * ay)) / gg
+            ln = ca.fmax(0.0, lam[k] + delta)
+            dl = ln - lam[k]
+            lam[k] = _select(act, ln, lam[k])
+            ax = ax + _select(act, dl * gx, 0.0)
+            ay = ay + _select(act, dl * gy, 0.0)
+    return ax, ay
+
+
+def incremental_solve(rows, mask, ax, ay, c: dict):
+    """(x, y) = argmin ‖a − (ax, ay)‖² over the masked rows, exactly: the incremental
+    algorithm of :func:`petal.law.barrier.closest_acceleration`, each step an if_else of the
+    C template's branch (``templates/cbf_solve.c.in``)."""
+    x, y = ax, ay
+    for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
+        violated = both_masks(m, gx * x + gy * y < b)
+        fx, fy = b / gg * gx, b / gg * gy
+        u = (gx * ay - gy * ax) / gg
+        lo, hi = -ca.inf, ca.inf
+        for (hx, hy, hb, _, _), mj in zip(rows[:k], mask[:k], strict=True):
+            den = hy * gx - hx * gy
+            if isinstance(den, float) and abs(den) <= c["parallel"]:
+                continue        # two constant normals (walls), parallel: no bound on u
+            num = hb - (hx * fx + hy * fy)
+            lo = ca.if_else(both_masks(mj, den > c["parallel"]), ca.fmax(lo, num / den), lo)
+            hi = ca.if_else(both_masks(mj, den < -c["parallel"]), ca.fmin(hi, num / den), hi)
+        u = ca.if_else(lo > hi, ca.fmin(ca.fmax(u, hi), lo), ca.fmin(ca.fmax(u, lo), hi))
+        x, y = ca.if_else(violated, fx - u * gy, x), ca.if_else(violated, fy + u * gx, y)
+    return x, y
+
+
+def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_sweeps=None,
+               exact: bool = False):
     """(filtered, diag) of the per-robot projection every safety filter shares: for robot i
     its pair rows ``pair_row(i, j)`` (g_x, g_y, b, ‖g‖², extra) gated by the neighbour masks,
     the start ``turns(rows, mask, others, nominal, i)`` → (x, y, turned) when
@@ -187,18 +236,10 @@ def projection(X, nominal, spec: SafetySpec, pair_row, wall_rows, turns, after_s
             several = sum(1 if m is True else m for m in mask) > 1   # SX: ≥ 2 rows → sweeps
         else:
             several = min(spec.neighbors, n - 1) > 1                 # exactly min(k, n−1) rows
-        lam = [0.0] * len(rows)
-        for sweep in range(spec.iterations):
-            for k, ((gx, gy, b, gg, _), m) in enumerate(zip(rows, mask, strict=True)):
-                act = m if sweep == 0 else (False if several is False else both_masks(m, several))
-                if act is False:
-                    continue
-                delta = (b - (gx * ax + gy * ay)) / gg
-                ln = ca.fmax(0.0, lam[k] + delta)
-                dl = ln - lam[k]
-                lam[k] = _select(act, ln, lam[k])
-                ax = ax + _select(act, dl * gx, 0.0)
-                ay = ay + _select(act, dl * gy, 0.0)
+        if exact:
+            ax, ay = incremental_solve(rows, mask, ax, ay, c)
+        else:
+            ax, ay = hildreth_sweeps(rows, mask, several, ax, ay, spec)
         if after_sweeps is not None:
             ax, ay = after_sweeps(ax, ay, rows, mask)
         res = 0.0
@@ -226,7 +267,7 @@ def filter_expression(X, Xdot, a_nom, spec: SafetySpec):
     c = spec.constants()
     return projection(X, a_nom, spec, lambda i, j: _row(X, Xdot, i, j, spec, c),
                       lambda i: _wall_rows(X, Xdot, i, spec, c),
-                      lambda *args: _right_hand_turns(*args, c))
+                      lambda *args: _right_hand_turns(*args, c), exact=True)
 
 
 def filter_function(spec: SafetySpec, name: str = "cbf_filter") -> ca.Function:
