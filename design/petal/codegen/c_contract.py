@@ -106,6 +106,11 @@ def period_text(c: CallContract) -> str:
     if c.switching == "implicit":
         text += (" The implicit law is only right when called every T: its layer K_k T has "
                  "this T compiled in, and at another period it is a different law.")
+    if c.switching in ("super-twisting", "implicit-super-twisting"):
+        text += (f" The super-twisting law has T compiled in (its integral's step T k2) and "
+                 f"carries its state v from one call to the next: zero v before the first "
+                 f"call, pass the same v every period, and do not call {c.prefix}_control "
+                 "between periods (each call advances v).")
     return text
 
 

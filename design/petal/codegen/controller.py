@@ -93,6 +93,16 @@ def generate(design: Design, options: CodegenOptions | None = None,
                         f"  const {real} t_in[1] = {{t}};",
                         *printer.body(design.controller, real, ["t_in", "X", "theta"], ["U"]),
                         "  return 0;"]
+    elif design.gains.super_twisting:   # (…, v) -> (U, v_next), docs/c-abi.md
+        control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
+                        f"const {real} Xdot[],",
+                        f"    const {real} theta[], const {real} thetadot[], const {real} v[],",
+                        f"    {real} U[], {real} v_next[]) {{",
+                        f"  const {real} t_in[1] = {{t}};",
+                        *printer.body(design.controller, real,
+                                      ["t_in", "X", "Xdot", "theta", "thetadot", "v"],
+                                      ["U", "v_next"]),
+                        "  return 0;"]
     else:
         control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
                         f"const {real} Xdot[],",
@@ -128,6 +138,8 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
     ``<prefix>_loop_control`` the runtime's stepper calls (``petal_control_fn``, rates unread)."""
     n, n2 = design.n_robots, 2 * design.n_robots
     act = design.actuation
+    if design.gains.super_twisting:
+        return super_twisting_interface(design, prefix, real)
     if not act.velocity:
         return {"control_params": f"{real} t, const {real} X[], const {real} Xdot[],\n"
                                   f"    const {real} theta[], const {real} thetadot[], "
@@ -142,7 +154,7 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
                                f"theta, thetadot {prefix.upper()}_THETA_LEN; U "
                                f"{prefix.upper()}_U_LEN.",
                 "loop_control": "", "loop_control_decl": "",
-                "model_control": f"{prefix}_control"}
+                "model_control": f"{prefix}_control", **STATELESS}
     P = prefix.upper()
     loop_params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
                    f"    const {real} theta[], const {real} thetadot[], {real} U[]")
@@ -161,7 +173,57 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
             "loop_control_decl": "/* The controller as the runtime's stepper calls it "
                                  "(petal_control_fn): Xdot, thetadot unread. */\n"
                                  f"int {prefix}_loop_control({loop_params});\n",
-            "model_control": f"{prefix}_loop_control"}
+            "model_control": f"{prefix}_loop_control", **STATELESS}
+
+
+#: The template values a stateless law leaves empty (its C is the same bytes as before
+#: super-twisting existed).
+STATELESS = {"state_buffer": "", "state_out": "", "state_finite": "", "state_copy": ""}
+
+ERR_STATEFUL = 4
+"""``<PREFIX>_ERR_STATEFUL``: a super-twisting design's ``<prefix>_loop_control`` refuses the
+runtime's stateless steppers (they cannot carry its integral state)."""
+
+
+def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
+    """A super-twisting design's controller (docs/c-abi.md, "Super-twisting designs"): the
+    integral state ``v`` (2n reals, Z order) is the caller's, read and replaced by each call
+    (written only with OK, as U), zeroed before the first; ``<prefix>_loop_control`` (the
+    model's ``petal_control_fn``) returns ``<PREFIX>_ERR_STATEFUL`` without writing U, so that
+    no stateless stepper runs the law with a forgotten state."""
+    n, n2, P = design.n_robots, 2 * design.n_robots, prefix.upper()
+    params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
+              f"    const {real} theta[], const {real} thetadot[], ")
+    return {"control_params": params + f"{real} v[], {real} U[]",
+            "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
+                                f"!{prefix}_finite(Xdot, {n2}) ||\n"
+                                f"      !{prefix}_finite(theta, {n}) || "
+                                f"!{prefix}_finite(thetadot, {n}) || "
+                                f"!{prefix}_finite(v, {n2})",
+            "eval_args": "t, X, Xdot, theta, thetadot, v",
+            "control_doc": "/* Controller (docs/concepts.md, super-twisting): U = B^-1 Phi_M^-1 "
+                           "F, per robot [tau_r, tau_l].\n"
+                           f" * v: the law's integral state ({P}_V_LEN reals, Z order), the "
+                           "caller's: zero it before\n * the first call and pass the same "
+                           "array every period; each call replaces it\n * (written only with "
+                           f"OK, as U). Sizes: X, Xdot {P}_X_LEN; theta, thetadot "
+                           f"{P}_THETA_LEN;\n * v {P}_V_LEN; U {P}_U_LEN.",
+            "loop_control": f"\nint {prefix}_loop_control({params}{real} U[]) {{\n"
+                            "  (void)t;\n  (void)X;\n  (void)Xdot;\n  (void)theta;\n"
+                            "  (void)thetadot;\n  (void)U;\n"
+                            f"  return {P}_ERR_STATEFUL;\n}}\n",
+            "loop_control_decl": f"#define {P}_V_LEN {n2}   /* the integral state v */\n"
+                                 f"#define {P}_ERR_STATEFUL {ERR_STATEFUL}   /* "
+                                 f"{prefix}_loop_control: the law needs its state */\n"
+                                 "/* The runtime's steppers (petal_control_fn) carry no "
+                                 "controller state: this one returns\n"
+                                 f" * {P}_ERR_STATEFUL and writes nothing. Step the loop with "
+                                 f"{prefix}_control and the plant. */\n"
+                                 f"int {prefix}_loop_control({params}{real} U[]);\n",
+            "model_control": f"{prefix}_loop_control",
+            "state_buffer": f"  {real} v_new[{n2}];\n", "state_out": ", v_new",
+            "state_finite": f" ||\n      !{prefix}_finite(v_new, {n2})",
+            "state_copy": f"  for (i = 0; i < {n2}; ++i) v[i] = v_new[i];\n"}
 
 
 def _lines(lines: list[str]) -> str:

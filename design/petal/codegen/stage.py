@@ -29,8 +29,14 @@ from .c_printer import CPrinter
 
 
 def has_stage(design: Design) -> bool:
-    """Whether host builds of ``design`` fuse the stage (not with a safety filter)."""
-    return not design.safety.active
+    """Whether host builds of ``design`` fuse the stage (not with a safety filter, nor for a
+    super-twisting law, which no stateless stage can run)."""
+    return not design.safety.active and not design.gains.super_twisting
+
+
+def _loop_wrapped(design: Design) -> bool:
+    """Whether the model's control is ``<prefix>_loop_control`` (not ``<prefix>_control``)."""
+    return design.actuation.velocity or design.gains.super_twisting
 
 
 def stage_function(design: Design, plant: Plant) -> ca.Function:
@@ -48,7 +54,7 @@ def stage_source(design: Design, plant: Plant, prefix: str, precision: str) -> s
     """C of ``<prefix>_stage`` (``petal_stage_fn``) and ``<prefix>_host_model``."""
     n, ns = design.n_robots, plant.n_states
     model = [f"const petal_model {prefix}_host_model = {{",
-             f"  {n}, {ns}, {prefix}_{'loop_' if design.actuation.velocity else ''}control, "
+             f"  {n}, {ns}, {prefix}_{'loop_' if _loop_wrapped(design) else ''}control, "
              f"{prefix}_plant_output, {prefix}_plant_rhs,"]
     lines = ["/* The fused closed-loop stage of a host build (written by petal; "
              "petal.codegen.stage). */",

@@ -116,6 +116,8 @@ def from_dict(data: dict) -> Design:
     if gains.switching == "implicit" and simulation.control_period <= 0:
         raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
                           "(its layer is K_k·T, one period's reach)")
+    if gains.super_twisting:
+        _super_twisting_scope(gains.switching, simulation.control_period, actuation)
     verify = sections.verify(data)
     if actuation.velocity:
         velocity_verify_keys(verify)
@@ -129,7 +131,25 @@ def from_dict(data: dict) -> Design:
                     safety=parse_safety(data.get("safety"), robots, torque_limits,
                                         velocity=actuation.velocity),
                     target=sections.target(data), rebuild=from_dict, actuation=actuation)
+    if gains.super_twisting and (design.safety.active or (
+            potential is not None and potential.cutoff is not None)):
+        raise DesignError(f"gains.switching: \"{gains.switching}\" is not built with "
+                          "[safety] or potential.cutoff")
     return _with_verdict_sections(design, data)
+
+
+def _super_twisting_scope(switching: str, period: float, actuation) -> None:
+    """Where the super-twisting laws are built: a sampled torque design (their integral state is
+    updated once per period by the controller, docs/concepts.md, "Super-twisting")."""
+    where = f"gains.switching: \"{switching}\" "
+    if period <= 0:
+        raise DesignError(where + "needs simulation.control_period > 0 (its integral state is "
+                          "updated once per period)")
+    if actuation.velocity:
+        raise DesignError(where + "is built for torque robots only (robot.interface "
+                          "\"torque\")")
+    if actuation.wheel_loop is not None:
+        raise DesignError(where + "is not built with robot.wheel_loop")
 
 
 def _with_verdict_sections(design: Design, data: dict) -> Design:

@@ -156,9 +156,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           open_high=True, form="{} or list of L numbers"),
         "switching": choice("sign", "switching function in the reaching term; \"implicit\" is "
                             "the backward-Euler law proj_[−1,1](s/(K_k T)), needs "
-                            "simulation.control_period > 0", "sign", "sat", "tanh", "implicit"),
+                            "simulation.control_period > 0; \"super-twisting\" (explicit "
+                            "Euler at T) and \"implicit-super-twisting\" are the second-order "
+                            "law −k1|s|^½ sgn(s) + v, v̇ = −k2 sgn(s) (docs/concepts.md), need "
+                            "T > 0 and torque robots", "sign", "sat", "tanh", "implicit",
+                            "super-twisting", "implicit-super-twisting"),
         "boundary_layer": positive(0.05, "m/s", "φ of sat(s/φ) and tanh(s/φ), and of the "
                                    "linearized view", MAX_GAIN),
+        "lipschitz": positive(1.0, "m/s³", "super-twisting: the bound L on |dρ/dt| of the "
+                              "perturbation ρ of ṡ the default gains are for; level k's is "
+                              "L/ε_k², and k1 = √(12 L_k), k2 = 2 L_k (Levant's sufficient "
+                              "condition)", MAX_GAIN, form="{} or list per level"),
+        "k1": positive(None, "m^½/s^(3/2)", "super-twisting gain on |s|^½ sgn(s), per level as "
+                       "written (overrides the default from lipschitz); optional", MAX_GAIN,
+                       form="{} or list per level"),
+        "k2": positive(None, "m/s³", "super-twisting integral gain, per level as written "
+                       "(overrides the default from lipschitz); optional", MAX_GAIN,
+                       form="{} or list per level"),
         "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled "
                             "copy"),
     },

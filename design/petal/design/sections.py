@@ -23,6 +23,7 @@ from . import values
 from .actuation import LIMIT_KEYS, TEAM_KEYS
 from .schema import SCHEMA
 from .spec import (
+    SUPER_TWISTING,
     Gains,
     InitialState,
     SensingSpec,
@@ -43,9 +44,18 @@ def gains(data: dict, n_levels: int) -> Gains:
                  for key in ("lambda", "delta")}
     epsilon = values.numbers(g["epsilon"], n_levels - 1, "gains.epsilon",
                              values.entry("gains.epsilon"), scalar_repeats=True)
+    twisting = {key: None if g[key] is None else values.numbers(
+        g[key], n_levels, f"gains.{key}", values.entry(f"gains.{key}"), scalar_repeats=True)
+        for key in ("k1", "k2", "lipschitz")}
+    if g["switching"] not in SUPER_TWISTING:
+        for key in ("k1", "k2"):
+            if twisting[key] is not None:
+                raise DesignError(f"gains.{key}: only read by gains.switching "
+                                  "\"super-twisting\" or \"implicit-super-twisting\"")
     return Gains(lam=per_level["lambda"], delta=per_level["delta"], epsilon=epsilon,
                  switching=g["switching"], boundary_layer=g["boundary_layer"],
-                 time_scaled=g["time_scaled"])
+                 time_scaled=g["time_scaled"], k1=twisting["k1"], k2=twisting["k2"],
+                 lipschitz=twisting["lipschitz"])
 
 
 def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:

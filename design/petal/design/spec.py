@@ -35,12 +35,17 @@ from .toml_writer import to_toml
 
 @dataclass(frozen=True)
 class LevelGains:
-    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1)."""
+    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1); with
+    ``gains.switching`` super-twisting also k1_k, k2_k (0 for the first-order laws) and the
+    Lipschitz bound L_k their default was chosen for (:func:`super_twisting_gains`)."""
 
     name: str
     lam: float
     delta: float
     epsilon: float
+    k1: float = 0.0
+    k2: float = 0.0
+    lipschitz: float = 0.0
 
     @property
     def reaching_rate(self) -> float:
@@ -58,6 +63,41 @@ class Gains:
     switching: str = "sign"
     boundary_layer: float = 0.05
     time_scaled: bool = False
+    k1: tuple[float, ...] | None = None          # super-twisting, per level as written
+    k2: tuple[float, ...] | None = None
+    lipschitz: tuple[float, ...] = ()            # L per level as written (super-twisting)
+
+    @property
+    def super_twisting(self) -> bool:
+        """Whether the law is super-twisting (explicit or implicit): a law with an integral
+        state per component of Z (:mod:`petal.law.sliding_mode`)."""
+        return self.switching in SUPER_TWISTING
+
+
+SUPER_TWISTING = ("super-twisting", "implicit-super-twisting")
+"""The ``gains.switching`` values of the second-order law (docs/concepts.md, "Super-twisting")."""
+
+#: k2 = K2_OVER_L · L and k1 = sqrt(K1_SQUARED_OVER_L · L): Levant's sufficient condition
+#: k2 > L, k1² ≥ 4 L (k2 + L)/(k2 − L) met with equality at k2 = 2 L (k1² = 12 L).
+K2_OVER_L = 2.0
+K1_SQUARED_OVER_L = 4.0 * (K2_OVER_L + 1.0) / (K2_OVER_L - 1.0)
+
+
+def super_twisting_gains(lipschitz: float) -> tuple[float, float]:
+    """(k1, k2) for the super-twisting law ṡ = −k1 |s|^½ sgn(s) + v + ρ, v̇ = −k2 sgn(s)
+    against a perturbation with |ρ̇| ≤ L (``lipschitz``): Levant's sufficient condition for
+    finite-time convergence to s = ṡ = 0 (Levant 1993, with Γ_m = Γ_M = 1),
+
+        k2 > L,   k1² ≥ 4 L (k2 + L)/(k2 − L),
+
+    taken at k2 = 2 L, where it asks k1² ≥ 12 L: k1 = √(12 L), k2 = 2 L."""
+    return math.sqrt(K1_SQUARED_OVER_L * lipschitz), K2_OVER_L * lipschitz
+
+
+def meets_levant_condition(k1: float, k2: float, lipschitz: float) -> bool:
+    """Whether (k1, k2) satisfy the sufficient condition of :func:`super_twisting_gains` for L."""
+    return k2 > lipschitz and k1 * k1 >= 4 * lipschitz * (k2 + lipschitz) / (k2 - lipschitz) * (
+        1 - 1e-12)
 
 
 @dataclass(frozen=True)
@@ -208,7 +248,17 @@ class Design:
             lam, delta = self.gains.lam[i], self.gains.delta[i]
             if self.gains.time_scaled:
                 lam, delta = lam / eps, delta / eps
-            out.append(LevelGains(level.name, lam, delta, eps))
+            k1 = k2 = lipschitz = 0.0
+            if self.gains.super_twisting:
+                # L_k = L/ε_k²: the level a copy of the law in its own time t/ε_k (k1 scales
+                # as 1/ε_k, k2 as 1/ε_k²), as K_k = δ_k/ε_k is for the first-order laws
+                lipschitz = self.gains.lipschitz[i] / (eps * eps)
+                k1, k2 = super_twisting_gains(lipschitz)
+                if self.gains.k1 is not None:
+                    k1 = self.gains.k1[i]
+                if self.gains.k2 is not None:
+                    k2 = self.gains.k2[i]
+            out.append(LevelGains(level.name, lam, delta, eps, k1, k2, lipschitz))
         return tuple(out)
 
     @cached_property

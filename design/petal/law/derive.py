@@ -32,12 +32,15 @@ import numpy as np
 
 from ..model import potential as pot
 from ..model import robot as rb
-from .sliding_mode import sliding_mode_level
+from .sliding_mode import sliding_mode_level, super_twisting_update
 
 if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
     from ..design import Design
 
 INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
+INTEGRAL_NAME = "v"
+"""The super-twisting designs' extra controller input (the integral state v, 2n, Z order);
+their controller's second output is its next value ``v_next``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,10 +171,12 @@ def _reference(design: Design, t: ca.SX, Z: ca.SX, Zdot: ca.SX) -> tuple[ca.SX, 
 
 def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
                 F_pot: ca.SX, F_pot_rate: ca.SX | None,
-                sigma: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
+                sigma: ca.SX | None = None,
+                integral: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
     """Every level's (s_k, G_k) by :func:`sliding_mode_level`; F_pot_rate None leaves the rate
-    out (robust mode); ``sigma`` replaces sw(s). A velocity design's levels are of relative
-    degree one: ``Zd_ddot`` is then the desired rate Ż_d."""
+    out (robust mode); ``sigma`` replaces sw(s); ``integral`` is the super-twisting state v
+    (Z order). A velocity design's levels are of relative degree one: ``Zd_ddot`` is then the
+    desired rate Ż_d."""
     surfaces, partial_inputs = [], []
     period = design.simulation.control_period
     degree = 1 if design.actuation.velocity else 2
@@ -182,10 +187,20 @@ def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
             design.gains.boundary_layer, F_pot[sl],
             0.0 if F_pot_rate is None else F_pot_rate[sl],
             switching_value=None if sigma is None else sigma[sl], control_period=period,
-            relative_degree=degree)
+            relative_degree=degree, integral=None if integral is None else integral[sl])
         surfaces.append(s_k)
         partial_inputs.append(g_k)
     return surfaces, partial_inputs
+
+
+def _integral_next(design: Design, surfaces: list[ca.SX], integral: ca.SX) -> ca.SX:
+    """v_{j+1} of every level's super-twisting law (Z order) from its surface and state."""
+    implicit = design.gains.switching == "implicit-super-twisting"
+    period = design.simulation.control_period
+    return ca.vertcat(*[
+        super_twisting_update(s_k, integral[level.slice()], gains, implicit, period)[1]
+        for level, gains, s_k in zip(design.topology.levels, design.level_gains(), surfaces,
+                                     strict=True)])
 
 
 def _drift(design: Design, theta: ca.SX, thetadot: ca.SX, Xdot: ca.SX) -> ca.SX:
@@ -273,8 +288,12 @@ def derive(design: Design) -> Derivation:
     law_rate = F_pot_rate if cancel_rate else None
 
     sigma = ca.SX.sym("sigma", 2 * n)
-    surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate)
-    given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma)[1]
+    twisting = design.gains.super_twisting
+    v = ca.SX.sym(INTEGRAL_NAME, 2 * n) if twisting else None
+    surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate,
+                                           integral=v)
+    given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma,
+                               integral=v)[1]
     surface = ca.vertcat(*surfaces)
     drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
@@ -292,12 +311,20 @@ def derive(design: Design) -> Derivation:
         else:
             U, U_given = (law.torques(ca.vertcat(*partial_inputs)),
                           law.torques(ca.vertcat(*given_inputs)))
+        if twisting:   # (…, v) -> (U, v_next); the shared surfaces evaluated once (cse)
+            return (ca.Function("controller", [*inputs, v],
+                                [U, _integral_next(design, surfaces, v)],
+                                [*INPUT_NAMES, INTEGRAL_NAME], ["U", "v_next"], {"cse": True}),
+                    ca.Function("controller_given_switching", [*inputs, sigma, v], [U_given],
+                                [*INPUT_NAMES, "sigma", INTEGRAL_NAME], ["U"]))
         return (ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"]),
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
 
     surfaces_fn = _surfaces_function(symbols, reference, surface, (F_pot, F_pot_rate))
-    virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
+    virtual = (ca.Function("virtual_input", [*inputs, v], [F], [*INPUT_NAMES, INTEGRAL_NAME],
+                           ["F"]) if twisting
+               else ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"]))
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
     derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
     if law is None:   # cheap: built now, as before

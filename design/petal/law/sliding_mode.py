@@ -18,6 +18,28 @@ disturbance: the robust mode). On s_k = 0, λ_k e_k = F_pot,k, the torque law's 
 implicit law is fully implicit there (backward Euler of ṡ = −λ s − K σ, σ ∈ Sgn(s), over one
 period T): G_k = Ż_kd − (λ_k s_k + K_k proj_[−1,1](s_k/(K_k T)))/(1 + λ_k T), which lands s_k on 0
 in one period once |s_k| ≤ K_k T (docs/concepts.md, "Robots that take velocity commands").
+
+Super-twisting (``gains.switching = "super-twisting"`` or ``"implicit-super-twisting"``, torque
+robots, sampled at T > 0) replaces the reaching term −K_k sw(s_k) by u_k, a second-order law
+with an integral state v_k per component (docs/concepts.md, "Super-twisting")::
+
+    ṡ_k = u_k = −k1 |s_k|^½ sgn(s_k) + v_k,   v̇_k = −k2 sgn(s_k)        (continuous time)
+
+explicit (forward Euler at T, the state the caller keeps from one period to the next)::
+
+    u_j = −k1 |s_j|^½ sgn(s_j) + v_j,   v_{j+1} = v_j − T k2 sgn(s_j)
+
+implicit (backward Euler of both equations, Brogliato, Polyakov & Efimov's implicit
+super-twisting): s_{j+1} = s_j + T u_j with u_j = −k1 |s_{j+1}|^½ σ + v_{j+1},
+v_{j+1} = v_j − T k2 σ, σ ∈ Sgn(s_{j+1}). With w = s_j + T v_j this is
+s_{j+1} + T k1 |s_{j+1}|^½ σ + T² k2 σ ∋ w, whose unique solution per component is::
+
+    σ = proj_[−1,1](w/(k2 T²)),   r = |s_{j+1}|^½ = max(0, (−k1 T + √(k1² T² + 4(|w| − k2 T²)))/2)
+    u_j = −k1 r σ + v_j − T k2 σ,  v_{j+1} = v_j − T k2 σ
+
+(|w| ≤ k2 T²: s_{j+1} = 0, σ = w/(k2 T²), u_j = −s_j/T; else σ = sgn(w) and r the positive
+root of r² + k1 T r + k2 T² = |w|). Without a perturbation it lands s on 0 and keeps it there;
+with the held torque's drift D_j = O(T²) per period both forms keep |s| = O(T²) (the band).
 """
 
 from __future__ import annotations
@@ -56,13 +78,34 @@ def implicit_layer(gains: LevelGains, control_period: float) -> float:
     return gains.reaching_rate * control_period
 
 
+def super_twisting_update(surface: Any, integral: Any, gains: LevelGains, implicit: bool,
+                          control_period: float, backend: str = "casadi") -> tuple[Any, Any]:
+    """(u_j, v_{j+1}) of the super-twisting law of the module doc for the surface s_j and the
+    integral state v_j (componentwise; ``implicit`` the backward-Euler form), at the period
+    T = ``control_period`` with the level's k1, k2. ``backend="numpy"`` on arrays."""
+    m = ca if backend == "casadi" else np
+    T, k1, k2 = control_period, gains.k1, gains.k2
+    if T <= 0:
+        raise ValueError("the super-twisting law needs a control period T > 0")
+    if not implicit:
+        sign = m.sign(surface)
+        return -k1 * m.sqrt(m.fabs(surface)) * sign + integral, integral - T * k2 * sign
+    w = surface + T * integral
+    sigma = m.fmin(m.fmax(w / (k2 * T * T), -1), 1)
+    root = m.sqrt(m.fmax(k1 * k1 * T * T + 4 * (m.fabs(w) - k2 * T * T), 0))
+    r = m.fmax((root - k1 * T) / 2, 0)
+    integral_next = integral - T * k2 * sigma
+    return -k1 * r * sigma + integral_next, integral_next
+
+
 def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
                        gains: LevelGains, switching: str, boundary_layer: float,
                        potential: ca.SX | float = 0.0,
                        potential_rate: ca.SX | float = 0.0,
                        switching_value: ca.SX | None = None,
                        control_period: float = 0.0,
-                       relative_degree: int = 2) -> tuple[ca.SX, ca.SX]:
+                       relative_degree: int = 2,
+                       integral: ca.SX | None = None) -> tuple[ca.SX, ca.SX]:
     """One level's sliding surface and the part of its virtual input that is not P Ż + R.
 
     Returns ``(s_k, G_k)`` with s_k = λ_k e_k + ė_k − F_pot,k and
@@ -77,11 +120,26 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
     is then the desired rate Ż_kd, ``error_rate`` and ``potential_rate`` are not used, and G_k
     is a velocity (s_k = e_k − F_pot,k/λ_k, G_k = Ż_kd − λ_k s_k − K_k sw(s_k); implicit: the
     fully implicit step).
+
+    With ``switching`` super-twisting (torque levels), ``integral`` is the level's state v_k
+    and the reaching term is u_k of :func:`super_twisting_update`:
+    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt + u_k (``switching_value`` σ then gives
+    u_k = −k1 |s_k|^½ σ + v_k, affine in σ as the first-order laws' −K_k σ is); the state's
+    next value is the same function's second output.
     """
     if relative_degree == 1:
         surface = error - potential / gains.lam
     else:
         surface = gains.lam * error + error_rate - potential
+    if switching in ("super-twisting", "implicit-super-twisting"):
+        if relative_degree != 2 or integral is None:
+            raise ValueError("super-twisting is built for torque levels, with their integral")
+        if switching_value is None:
+            u, _ = super_twisting_update(surface, integral, gains,
+                                         switching == "implicit-super-twisting", control_period)
+        else:
+            u = -gains.k1 * ca.sqrt(ca.fabs(surface)) * switching_value + integral
+        return surface, -gains.lam * error_rate + desired_accel + potential_rate + u
     if switching == "implicit":
         boundary_layer = implicit_layer(gains, control_period)
     if switching_value is None:

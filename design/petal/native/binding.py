@@ -57,8 +57,9 @@ class CompiledDesign:
         self._control = getattr(self.lib, f"{self.prefix}_control")
         self._control.restype = ctypes.c_int
         self.velocity = self.design.actuation.velocity
-        self._control.argtypes = [real, ptr, ptr, ptr] if self.velocity else [real, ptr, ptr,
-                                                                                ptr, ptr, ptr]
+        self.stateful = self.design.gains.super_twisting   # control(…, v) -> (U, v_next)
+        self._control.argtypes = ([real, ptr, ptr, ptr] if self.velocity else
+                                  [real, ptr, ptr, ptr, ptr, ptr] + [ptr] * self.stateful)
         self._model = ctypes.c_void_p.in_dll(self.lib, f"{self.prefix}_host_model")
         self.model = ctypes.addressof(self._model)   # a const petal_model * of the runtime
         self.lib.petal_work_size.restype = ctypes.c_size_t
@@ -85,6 +86,7 @@ class CompiledDesign:
         (X, theta) of a velocity design (``robot.interface`` twist or wheel_speed)."""
         n = self.n
         names = ("X", "theta") if self.velocity else ("X", "Xdot", "theta", "thetadot")
+        names += ("v",) * self.stateful
         if len(inputs) != len(names):
             raise TypeError(f"{self.prefix}_control takes t, {', '.join(names)} "
                             f"({len(inputs)} arrays given)")
@@ -96,16 +98,21 @@ class CompiledDesign:
         ``control(t, X, theta)``); U is left as given (zeros by default) unless the code is
         OK."""
         n = self.n
-        if len(inputs) == (3 if self.velocity else 5) and U is None:   # U given positionally
-            *inputs, U = inputs
+        if len(inputs) == (3 if self.velocity else 5 + self.stateful) and U is None:
+            *inputs, U = inputs   # U given positionally
         args = self._inputs(tuple(inputs))
         out = np.zeros(2 * n, self.dtype) if U is None else self._arr(U, 2 * n, "U").copy()
+        if self.stateful:   # v is read and replaced in place: the copy _inputs made
+            args[-1] = args[-1].copy()
         rc = self._control(self._real(t), *(a.ctypes.data for a in args), out.ctypes.data)
+        if self.stateful:
+            return rc, (out, args[-1])
         return rc, out
 
-    def control(self, t, *inputs) -> np.ndarray:
+    def control(self, t, *inputs) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """U = controller(t, X, Xdot, theta, thetadot), or (t, X, theta) for a velocity design;
-        ValueError on non-finite input."""
+        a super-twisting design's (t, X, Xdot, theta, thetadot, v) -> (U, v_next). ValueError
+        on non-finite input."""
         rc, U = self.control_raw(t, *inputs)
         if rc != abi.OK:
             raise ValueError(f"{self.prefix}_control returned {rc} ({abi.describe(rc)})")
@@ -121,6 +128,12 @@ class CompiledDesign:
                  (at, at + 2 * n * size, at + 4 * n * size, at + 5 * n * size))
         rc = self._control(self._real(t), *parts, U.ctypes.data)
         return rc == abi.OK
+
+    def stateful_runner(self, dt: float, steps_per_period: int, delay: int, quantum: float,
+                        noise: np.ndarray | None) -> StatefulSampledRun:
+        """The sampled-data loop of a super-twisting design, whose state the runtime's
+        stateless stepper cannot carry: :class:`StatefulSampledRun`."""
+        return StatefulSampledRun(self, dt, steps_per_period, delay, quantum, noise)
 
     def safety_filter(self, X, Xdot, a_nom) -> tuple[np.ndarray, np.ndarray]:
         """(a, diag) of the compiled ``<prefix>_safety_filter`` (a design with ``[safety]``):
@@ -252,3 +265,77 @@ def _check_run_args(dt: float, n_steps: int, record_every: int, chunk: int) -> N
             raise ValueError(f"{name}: expected an integer >= 1, got {value!r}")
         if value > 2**62:
             raise ValueError(f"{name}: {value} is too large")
+
+
+class StatefulSampledRun:
+    """:class:`SampledRun`'s loop for a controller with a state (super-twisting's integral v,
+    docs/c-abi.md): driven from Python, period by period, with the library's own pieces, as a
+    firmware would: ``<prefix>_plant_output`` for the measurement, ``<prefix>_control`` with
+    the caller's v (zero at the start), ``petal_rk4_held`` for the m RK4 steps of the plant
+    with the torque held. The arithmetic is the runtime's sampled loop's (measurement, delay
+    line, quantum ⌊v/δq + ½⌋ δq), so a stateless design run this way gives its bits."""
+
+    def __init__(self, lib: CompiledDesign, dt: float, steps_per_period: int, delay: int,
+                 quantum: float, noise: np.ndarray | None):
+        self.lib, self.dt, self.m, self.delay, self.quantum = (lib, dt, steps_per_period,
+                                                               delay, quantum)
+        self.noise = noise
+        ptr = ctypes.c_void_p
+        self._held = lib.lib.petal_rk4_held
+        self._held.restype, self._held.argtypes = None, [ptr, ctypes.c_double, ptr, ptr, ptr]
+        self._output = getattr(lib.lib, f"{lib.prefix}_plant_output")
+        self._output.restype, self._output.argtypes = None, [ptr] * 5
+        self.work = np.zeros(lib.lib.petal_work_size(lib.model))
+        n = lib.n
+        self.v = np.zeros(2 * n)
+        self.line: list[np.ndarray] = []
+        self._y = np.zeros(6 * n)
+        self._at = [self._y.ctypes.data + k * 8 * n for k in (0, 2, 4, 5)]
+
+    def _outputs(self, x: np.ndarray) -> np.ndarray:
+        self._output(x.ctypes.data, *self._at)
+        return self._y.copy()
+
+    def _measure(self, x: np.ndarray, j: int) -> np.ndarray:
+        n = self.lib.n
+        y = self._outputs(x)
+        if self.noise is not None:
+            y = y + self.noise[j]
+        if self.quantum:
+            y[:2 * n] = np.floor(y[:2 * n] / self.quantum + 0.5) * self.quantum
+        return y
+
+    def periods(self, x: np.ndarray, j: int, count: int, every: int, phase: int
+                ) -> tuple[dict, np.ndarray, bool]:
+        """As :meth:`SampledRun.periods` (records of the true outputs at every ``every``-th
+        step start from ``phase``, the held torque, each period's torque, whether it stopped)."""
+        n, m = self.lib.n, self.m
+        rows, U_rows = [], np.zeros((count, 2 * n))
+        for p in range(count):
+            y = self._measure(x, j + p)
+            if self.delay:
+                if not self.line:   # the delay line starts full of the first measurement
+                    self.line = [y] * self.delay
+                seen, self.line = self.line[0], self.line[1:] + [y]
+            else:
+                seen = y
+            rc, (U, v_next) = self.lib.control_raw(
+                (j + p) * m * self.dt, seen[:2 * n], seen[2 * n:4 * n],
+                seen[4 * n:5 * n], seen[5 * n:], self.v)
+            if rc != abi.OK:
+                if rc in abi.NONFINITE:
+                    return self._records(rows, every, phase), U_rows[:p], True
+                raise RuntimeError(f"{self.lib.prefix}_control failed with code {rc}")
+            self.v = v_next
+            U_rows[p] = U
+            for _ in range(m):
+                rows.append(np.concatenate([self._outputs(x), U]))
+                self._held(self.lib.model, self.dt, U.ctypes.data, x.ctypes.data,
+                           self.work.ctypes.data)
+        return self._records(rows, every, phase), U_rows, False
+
+    def _records(self, rows: list, every: int, phase: int) -> dict:
+        n = self.lib.n
+        a = np.array(rows[phase::every]).reshape(-1, 8 * n)
+        return {"X": a[:, :2 * n], "Xdot": a[:, 2 * n:4 * n], "theta": a[:, 4 * n:5 * n],
+                "thetadot": a[:, 5 * n:6 * n], "U": a[:, 6 * n:]}

@@ -75,21 +75,35 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
                     sensing: SensingSpec, noisy: bool) -> ca.Function:
     """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j) for one control period.
 
-    xa = [x; the d measurements still in the delay line, oldest first]; the records are the
-    true outputs at the m step starts (2n × m, …); U_j is the held torque."""
+    xa = [x; the d measurements still in the delay line, oldest first; a super-twisting
+    controller's integral state v (2n, :data:`petal.law.derive.INTEGRAL_NAME`), which it reads
+    and replaces every period]; the records are the true outputs at the m step starts
+    (2n × m, …); U_j is the held torque."""
     n, ns, d = len(plant.robots), plant.n_states, sensing.delay
     ny = 6 * n
-    xa, t, noise = ca.MX.sym("xa", ns + d * ny), ca.MX.sym("t"), ca.MX.sym("noise", ny)
+    nv = controller_state_size(controller)
+    xa, t, noise = ca.MX.sym("xa", ns + d * ny + nv), ca.MX.sym("t"), ca.MX.sym("noise", ny)
     x = xa[:ns]
     y = measurement(plant, sensing, noisy)(x, noise)
     seen = xa[ns:ns + ny] if d else y
-    U = controller(t, seen[:2 * n], seen[2 * n:4 * n], seen[4 * n:5 * n], seen[5 * n:])
+    args = [t, seen[:2 * n], seen[2 * n:4 * n], seen[4 * n:5 * n], seen[5 * n:]]
+    if nv:
+        U, v_next = controller(*args, xa[ns + d * ny:])
+    else:
+        U, v_next = controller(*args), ca.MX(0, 1)
     states = held_rk4(plant, dt).mapaccum("held", m)(x, ca.repmat(U, 1, m))
     starts = ca.horzcat(x, states[:, :m - 1]) if m > 1 else x
     outs = plant.output.map(m)(starts)
-    line = ca.vertcat(xa[ns + ny:], y) if d else ca.MX(0, 1)
-    return ca.Function("period", [xa, t, noise], [ca.vertcat(states[:, m - 1], line), *outs, U],
+    line = ca.vertcat(xa[ns + ny:ns + d * ny], y) if d else ca.MX(0, 1)
+    return ca.Function("period", [xa, t, noise],
+                       [ca.vertcat(states[:, m - 1], line, v_next), *outs, U],
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
+
+
+def controller_state_size(controller: ca.Function) -> int:
+    """The size of the state a controller carries from period to period: 0 for the stateless
+    laws (U of the five inputs), 2n for super-twisting's integral v (a sixth input)."""
+    return controller.size1_in(5) if controller.n_in() > 5 else 0
 
 
 class _Chunks:
@@ -113,7 +127,9 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
     ny = 6 * design.n_robots
     zeros = np.zeros((periods.n_periods, ny)) if noise is None else noise
     y0 = np.array(measurement(plant, sensing, noise is not None)(x, zeros[0])).ravel()
-    xa = np.concatenate([x, np.tile(y0, sensing.delay)])
+    # the integral state starts at 0 (docs/c-abi.md: the caller zeroes it before the first call)
+    xa = np.concatenate([x, np.tile(y0, sensing.delay),
+                         np.zeros(controller_state_size(loop_controller(design)))])
     fns: dict[int, ca.Function] = {}
     chunks, samples = [], []
     for j, count, phase in periods.chunks():
@@ -137,7 +153,8 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
 def _run_c(design, plant, x, dt, m, periods, noise, bar):
     lib = build(design, plant_robots=plant.robots, state=plant.state)
     sensing = design.simulation.sensing
-    run = lib.sampled_runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
+    runner = lib.stateful_runner if lib.stateful else lib.sampled_runner
+    run = runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
     x = lib.full_state(x)
     chunks, samples = [], []
     for j, count, phase in periods.chunks():
