@@ -250,9 +250,10 @@ class Design:
                 lam, delta = lam / eps, delta / eps
             k1 = k2 = lipschitz = 0.0
             if self.gains.super_twisting:
-                # L_k = L/ε_k²: the level a copy of the law in its own time t/ε_k (k1 scales
-                # as 1/ε_k, k2 as 1/ε_k²), as K_k = δ_k/ε_k is for the first-order laws
-                lipschitz = self.gains.lipschitz[i] / (eps * eps)
+                # L_k = L/ε_k as K_k = δ_k/ε_k (and L/ε_k² with time_scaled, as δ_k/ε_k²):
+                # the faster level rejects the larger perturbation rate
+                scale = eps * eps if self.gains.time_scaled else eps
+                lipschitz = self.gains.lipschitz[i] / scale
                 k1, k2 = super_twisting_gains(lipschitz)
                 if self.gains.k1 is not None:
                     k1 = self.gains.k1[i]
