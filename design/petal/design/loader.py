@@ -132,9 +132,10 @@ def from_dict(data: dict) -> Design:
                                         velocity=actuation.velocity),
                     target=sections.target(data), rebuild=from_dict, actuation=actuation)
     if gains.super_twisting and (design.safety.active or (
-            potential is not None and potential.cutoff is not None)):
+            potential is not None and potential.cutoff is not None)
+            or verify.plant != "lagrangian"):
         raise DesignError(f"gains.switching: \"{gains.switching}\" is not built with "
-                          "[safety] or potential.cutoff")
+                          "[safety], potential.cutoff or verify.plant = \"mujoco\"")
     return _with_verdict_sections(design, data)
 
 

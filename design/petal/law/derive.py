@@ -56,7 +56,11 @@ class Derivation:
     robots' own dynamics (P Ż + R); F + it is what the levels' laws ask for.
     ``controller_given_switching``: (t, X, Xdot, theta, thetadot, sigma) -> U with sw(s) replaced
     by sigma (Z order): U is affine in sigma; sigma = 0 is the equivalent control u_eq, and a
-    float target's own switching pattern gives the double reference it should match.
+    float target's own switching pattern gives the double reference it should match. For
+    super-twisting sigma is the reaching term u itself (K sw(s) → −u).
+
+    A super-twisting design's ``controller`` is (t, X, Xdot, theta, thetadot, v) -> (U, v_next)
+    and its ``virtual_input`` takes v too (:data:`INTEGRAL_NAME`).
 
     With ``[safety] method = "cbf"`` the two controllers hold the CasADi reference filter, whose
     k-nearest masks take O(n³) comparisons to build (50 robots: half a minute): they are built on
@@ -292,8 +296,7 @@ def derive(design: Design) -> Derivation:
     v = ca.SX.sym(INTEGRAL_NAME, 2 * n) if twisting else None
     surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate,
                                            integral=v)
-    given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma,
-                               integral=v)[1]
+    given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma)[1]
     surface = ca.vertcat(*surfaces)
     drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
@@ -315,8 +318,8 @@ def derive(design: Design) -> Derivation:
             return (ca.Function("controller", [*inputs, v],
                                 [U, _integral_next(design, surfaces, v)],
                                 [*INPUT_NAMES, INTEGRAL_NAME], ["U", "v_next"], {"cse": True}),
-                    ca.Function("controller_given_switching", [*inputs, sigma, v], [U_given],
-                                [*INPUT_NAMES, "sigma", INTEGRAL_NAME], ["U"]))
+                    ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
+                                [*INPUT_NAMES, "sigma"], ["U"]))
         return (ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"]),
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
@@ -339,12 +342,15 @@ def level_torques_function(design: Design) -> ca.Function:
     sum, so a robot spun fast shows its centripetal torque under drift, not under the level
     whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
     and the measuring probe split the torques by it. A velocity design's are each level's
-    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0."""
+    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0.
+    A super-twisting design's takes the integral state v as a sixth input."""
     n = design.n_robots
     t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
     theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
     inputs = (t, X, Xdot, theta, thetadot)
     drift = design.symbolic.drift_compensation(*inputs)
+    if design.gains.super_twisting:   # the integral state held by the period: a sixth input
+        inputs = (*inputs, ca.SX.sym(INTEGRAL_NAME, 2 * n))
     laws = design.symbolic.virtual_input(*inputs) + drift
 
     def wheel_torques(blocks: list) -> ca.SX:

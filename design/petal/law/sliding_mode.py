@@ -123,22 +123,25 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
 
     With ``switching`` super-twisting (torque levels), ``integral`` is the level's state v_k
     and the reaching term is u_k of :func:`super_twisting_update`:
-    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt + u_k (``switching_value`` σ then gives
-    u_k = −k1 |s_k|^½ σ + v_k, affine in σ as the first-order laws' −K_k σ is); the state's
-    next value is the same function's second output.
+    G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt + u_k; ``switching_value`` is then the reaching term
+    u_k itself (0 still gives the equivalent control; the held-drift prediction freezes u_j
+    as it freezes the first-order laws' σ_j). The state's next value is the same function's
+    second output.
     """
     if relative_degree == 1:
         surface = error - potential / gains.lam
     else:
         surface = gains.lam * error + error_rate - potential
     if switching in ("super-twisting", "implicit-super-twisting"):
-        if relative_degree != 2 or integral is None:
-            raise ValueError("super-twisting is built for torque levels, with their integral")
+        if relative_degree != 2:
+            raise ValueError("super-twisting is built for torque levels")
         if switching_value is None:
+            if integral is None:
+                raise ValueError("super-twisting needs its integral state")
             u, _ = super_twisting_update(surface, integral, gains,
                                          switching == "implicit-super-twisting", control_period)
         else:
-            u = -gains.k1 * ca.sqrt(ca.fabs(surface)) * switching_value + integral
+            u = switching_value
         return surface, -gains.lam * error_rate + desired_accel + potential_rate + u
     if switching == "implicit":
         boundary_layer = implicit_layer(gains, control_period)

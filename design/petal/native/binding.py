@@ -288,6 +288,7 @@ class StatefulSampledRun:
         self.work = np.zeros(lib.lib.petal_work_size(lib.model))
         n = lib.n
         self.v = np.zeros(2 * n)
+        self.integrals: list[np.ndarray] = []   # the v each period read, in order
         self.line: list[np.ndarray] = []
         self._y = np.zeros(6 * n)
         self._at = [self._y.ctypes.data + k * 8 * n for k in (0, 2, 4, 5)]
@@ -326,6 +327,7 @@ class StatefulSampledRun:
                 if rc in abi.NONFINITE:
                     return self._records(rows, every, phase), U_rows[:p], True
                 raise RuntimeError(f"{self.lib.prefix}_control failed with code {rc}")
+            self.integrals.append(self.v)
             self.v = v_next
             U_rows[p] = U
             for _ in range(m):

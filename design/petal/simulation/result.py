@@ -63,6 +63,17 @@ class SimulationResult:
     U_samples: np.ndarray | None = None       # … and the controller's torque U_j (P, 2n)
     torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
     diverged_at: float | None = None          # the run ended early here (petal.simulation.sampled)
+    integral_samples: np.ndarray | None = None  # super-twisting: the v_j each period read (P, 2n)
+
+    def integral_at(self, times: np.ndarray) -> np.ndarray | None:
+        """The super-twisting integral state v the controller held at ``times`` (that of the
+        period each time falls in; None for a stateless law)."""
+        if self.integral_samples is None:
+            return None
+        T = self.control_period
+        j = np.clip(np.floor(np.asarray(times) / T + 1e-9).astype(int), 0,
+                    len(self.integral_samples) - 1)
+        return self.integral_samples[j]
 
     @property
     def control_period(self) -> float:

@@ -73,7 +73,8 @@ def held_rk4(plant: Plant, dt: float) -> ca.Function:
 
 def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
                     sensing: SensingSpec, noisy: bool) -> ca.Function:
-    """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j) for one control period.
+    """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j, v_j) for one control
+    period (v_j the integral state the controller read, empty for a stateless law).
 
     xa = [x; the d measurements still in the delay line, oldest first; a super-twisting
     controller's integral state v (2n, :data:`petal.law.derive.INTEGRAL_NAME`), which it reads
@@ -95,9 +96,10 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     starts = ca.horzcat(x, states[:, :m - 1]) if m > 1 else x
     outs = plant.output.map(m)(starts)
     line = ca.vertcat(xa[ns + ny:ns + d * ny], y) if d else ca.MX(0, 1)
+    v = xa[ns + d * ny:] if nv else ca.MX(0, 1)
     return ca.Function("period", [xa, t, noise],
-                       [ca.vertcat(states[:, m - 1], line, v_next), *outs, U],
-                       ["xa", "t", "noise"], ["xa_next", *FIELDS, "U"])
+                       [ca.vertcat(states[:, m - 1], line, v_next), *outs, U, v],
+                       ["xa", "t", "noise"], ["xa_next", *FIELDS, "U", "v"])
 
 
 def controller_state_size(controller: ca.Function) -> int:
@@ -131,7 +133,7 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
     xa = np.concatenate([x, np.tile(y0, sensing.delay),
                          np.zeros(controller_state_size(loop_controller(design)))])
     fns: dict[int, ca.Function] = {}
-    chunks, samples = [], []
+    chunks, samples, integrals = [], [], []
     for j, count, phase in periods.chunks():
         if count not in fns:
             fns[count] = period.mapaccum("periods", count)
@@ -144,10 +146,12 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
         rec["U"] = np.repeat(U, m, axis=0)[keep]
         chunks.append(rec)
         samples.append(U)
+        integrals.append(np.array(out[6]).T.reshape(count, -1) if len(out) > 6
+                         else np.zeros((count, 0)))
         bar.update((j + count) * m * dt)
         if first_bad_row(rec) is not None or not np.all(np.isfinite(U)):
             break
-    return chunks, samples, xa[:plant.n_states]
+    return chunks, samples, integrals, xa[:plant.n_states]
 
 
 def _run_c(design, plant, x, dt, m, periods, noise, bar):
@@ -164,7 +168,9 @@ def _run_c(design, plant, x, dt, m, periods, noise, bar):
         bar.update((j + count) * m * dt)
         if stopped or first_bad_row(rec) is not None:
             break
-    return chunks, samples, lib.plant_state(x)
+    integrals = [np.array(run.integrals).reshape(-1, 2 * design.n_robots)] if lib.stateful else [
+        np.zeros((len(U), 0)) for U in samples]
+    return chunks, samples, integrals, lib.plant_state(x)
 
 
 def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.ndarray:
@@ -173,7 +179,7 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
     spec = design.simulation
     m = period_steps(spec.control_period, spec.dt)
     plant = build_plant(design.robots, spec.state, design.torque_limits, design.actuation)
-    _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
+    _, _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
                      _Chunks(m, n_periods, m), None, Progress(1.0, "", False))
     return x
 
@@ -195,25 +201,28 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
     runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
     if runner is None:
         raise DesignError(f"backend: {backend!r} is not casadi or c")
-    chunks, samples, x = runner(design, plant, x, dt, m, chunks_of, noise, bar)
+    chunks, samples, integrals, x = runner(design, plant, x, dt, m, chunks_of, noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     final = [np.array(v).ravel() for v in plant.output(x)]
+    V = np.concatenate(integrals)
     return sampled_result(design, rec, np.concatenate(samples), final, x, loop=loop,
                           n_periods=n_periods, record_every=record_every,
                           state=plant.state, backend=backend, robots=robots,
-                          wall=wall, rates=plant.rates)
+                          wall=wall, rates=plant.rates, integrals=V if V.shape[1] else None)
 
 
 def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
                    loop: Sampled, n_periods: int, record_every: int, state: str,
-                   backend: str, robots: tuple, wall: float, rates=None) -> SimulationResult:
+                   backend: str, robots: tuple, wall: float, rates=None,
+                   integrals: np.ndarray | None = None) -> SimulationResult:
     """The :class:`SimulationResult` of a sampled loop's records ``rec`` (the true outputs at
     every ``record_every``-th step start, the held U) and torques ``U_samples`` (one row per
     period): cut where it diverged, else closed by the final sample (the outputs ``final`` at
     n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state;
     ``loop`` the sampled loop that made them; ``rates`` a kinematic plant's
-    (:attr:`petal.model.plant.Plant.rates`: Ẋ and θ̇ of the records from the held command)."""
+    (:attr:`petal.model.plant.Plant.rates`: Ẋ and θ̇ of the records from the held command);
+    ``integrals`` a super-twisting law's v_j of every period (cut with ``U_samples``)."""
     dt, m = loop.dt, loop.steps
     times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
     t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
@@ -223,6 +232,7 @@ def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list
         times = times[:len(rec["X"])]
         keep = max(1, int(np.searchsorted(t_samples, diverged)))
         U_samples, t_samples = U_samples[:keep], t_samples[:keep]
+        integrals = None if integrals is None else integrals[:keep]
     else:   # the final sample, so that records span [0, t_final]
         for key, last in {**dict(zip(FIELDS, final, strict=True)), "U": U_samples[-1]}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
@@ -234,7 +244,8 @@ def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list
                             rec["U"], e, edot, s, x, dt, state, backend, robots, wall,
                             potential=fpot, potential_rate=fpot_dot, loop=loop,
                             t_samples=t_samples, U_samples=U_samples,
-                            torque_limits=design.torque_limits, diverged_at=diverged)
+                            torque_limits=design.torque_limits, diverged_at=diverged,
+                            integral_samples=integrals)
 
 
 def _divergence_time(rec, times, U_samples, t_samples, n_periods, period) -> float | None:

@@ -210,8 +210,10 @@ def sensing_check(run) -> Check | None:
     # the delay line starts full of the first measurement (petal.simulation.sampled)
     usable = keep[late] & keep
     seen = y[late][usable]
-    expected, = evaluate(d.controller, t_j[usable], seen[:, :2 * n], seen[:, 2 * n:4 * n],
-                         seen[:, 4 * n:5 * n], seen[:, 5 * n:])
+    # super-twisting: each period's law with the integral state that period read
+    held = () if run.integral_samples is None else (run.integral_samples[usable],)
+    expected = evaluate(d.controller, t_j[usable], seen[:, :2 * n], seen[:, 2 * n:4 * n],
+                        seen[:, 4 * n:5 * n], seen[:, 5 * n:], *held)[0]
     got = U_j[usable]
     err = float((np.abs(expected - got) / (1.0 + np.abs(got))).max()) if got.size else 0.0
     return Check("sensing-replay", err <= REPLAY_TOL, err, REPLAY_TOL,

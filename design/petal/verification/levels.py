@@ -21,7 +21,7 @@ import numpy as np
 
 from ..design import LevelGains
 from ..simulation.result import SimulationResult
-from .bands import annotate_levels, cumulative_drift, drift_allowance
+from .bands import annotate_levels, cumulative_drift, drift_allowance, twisting_band_scale
 from .metrics import decay_rate, level_torques, stays_below
 from .reaching import ReachingLaw, level_law
 from .renderers import fig
@@ -43,7 +43,7 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         if s.shape[1] == 0:
             continue
         K = g.reaching_rate
-        band = band_factor * K * dt
+        band = band_factor * (twisting_band_scale(g, dt) if d.gains.super_twisting else K * dt)
         abs_s = np.abs(s)
         reach = stays_below(t, abs_s.max(axis=1), band)
         # Robust potential mode: dF_pot,k/dt is not cancelled, so |s_i| falls at least at
@@ -100,6 +100,26 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             reaching_error_excess=excess, reaching_drift_relative=drift_rel))
     annotate_levels(run, out)
     return out
+
+
+#: Why a super-twisting level's reaching checks are informational (docs/verification.md).
+TWISTING_CLOSED_FORMS = ("the closed form, the bound T* and the Lyapunov envelope are the "
+                         "first-order law's ṡ = −K sw(s); super-twisting's reaching "
+                         "(ṡ = −k1|s|^½ sgn s + v) has none here yet")
+
+
+FIRST_ORDER_CHECKS = ("reaching-closed-form-", "reaching-bound-", "lyapunov-envelope-",
+                      "reaching-drift-")
+
+
+def twisting_level_checks(checks: list[Check]) -> None:
+    """Mark a super-twisting design's first-order closed-form checks informational, with the
+    reason (:data:`TWISTING_CLOSED_FORMS`); ``reaching-<level>`` (the surface reached within
+    its band), the order, settling and the band (its own map) stay required."""
+    for check in checks:
+        if check.name.startswith(FIRST_ORDER_CHECKS):
+            check.required = False
+            check.detail += f" (informational: {TWISTING_CLOSED_FORMS})"
 
 
 def level_report(gains: LevelGains, law: ReachingLaw, **figures) -> LevelReport:

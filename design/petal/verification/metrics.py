@@ -145,8 +145,9 @@ def level_torques(run: SimulationResult) -> dict[str, float]:
     """Peak |τ| over the run of each level's law and (key ``"drift"``) of the drift
     compensation (:func:`petal.law.derive.level_torques_function`)."""
     d = run.design
+    held = run.integral_at(run.t)   # super-twisting: v of each record's period
     torques = evaluate(level_torques_function(d), run.t, run.X, run.Xdot, run.theta,
-                       run.thetadot)
+                       run.thetadot, *(() if held is None else (held,)))
     names = [lv.name for lv in d.topology.levels] + ["drift"]
     return {name: float(np.abs(tau).max()) if tau.size else 0.0
             for name, tau in zip(names, torques, strict=True)}

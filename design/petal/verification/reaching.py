@@ -48,8 +48,11 @@ LAWS = ("sign", "sat", "tanh")
 def law_kind(switching: str) -> str:
     """The closed form that applies to a design's switching law: the implicit (backward-Euler)
     law reaches exactly as sgn outside its layer K_k·T, which lies inside the reaching band
-    (``reaching_band``·K_k·T with the default 2), so its reaching is sgn's."""
-    return "sign" if switching == "implicit" else switching
+    (``reaching_band``·K_k·T with the default 2), so its reaching is sgn's. A super-twisting
+    design gets sgn's too, at K_k = δ_k/ε_k: reported, never required (its checks are
+    informational, :func:`petal.verification.levels.twisting_level_checks`)."""
+    return "sign" if switching in ("implicit", "super-twisting",
+                                   "implicit-super-twisting") else switching
 
 
 def _log_sinh(y: float) -> float:

@@ -41,7 +41,13 @@ from ..simulation.loop import simulate
 from .bands import band_checks, band_uncovered
 from .consistency import consistency_checks, worst_start_check
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
-from .levels import level_checks, level_summary, reaching_order_check, settled_checks
+from .levels import (
+    level_checks,
+    level_summary,
+    reaching_order_check,
+    settled_checks,
+    twisting_level_checks,
+)
 from .potential_checks import potential_figures
 from .report import Check, Report, narrow, require_listed
 from .safety_checks import (
@@ -189,6 +195,8 @@ def report_of(design: Design, facts: RunFacts,
     levels = facts.levels()
     checks = level_checks(levels, spec.reaching_slack, step, drift_tol=spec.reaching_drift,
                           record_gap=facts.record_gap(step))
+    if design.gains.super_twisting:
+        twisting_level_checks(checks)
     checks.append(reaching_order_check(levels))
     checks += settled_checks(levels, spec.settle_tol, float(facts.t[-1]),
                              design.potential is not None)
