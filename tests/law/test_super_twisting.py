@@ -235,3 +235,76 @@ def test_band_scales_as_period_squared(law):
     bands = np.array([_intra_band(law, T) for T in periods])
     slope = np.polyfit(np.log(periods), np.log(bands), 1)[0]
     assert abs(slope - 2) <= 0.5, (slope, bands)
+
+
+def _paper_short(law: str):
+    """The paper's case at T = 1 ms over 6 s (reached by 2.2 s, settled by 5 s)."""
+    return twisting(law).replace_source("simulation", t_final=6.0)
+
+
+def _band_checks(report):
+    return {c.name: c for c in report.checks if c.name.startswith("quasi-sliding-band-")}
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_verify_passes_with_its_own_band_and_says_what_does_not_apply(law):
+    """Verify on a super-twisting design: the band check is required (the law's own map from
+    the run's (s, v) at the entry, with the model's held drift) and passes; the first-order
+    closed forms are reported as informational, with the reason."""
+    from petal.verification import verify
+
+    report = verify(_paper_short(law), backend="c", certificates=False)
+    assert report.passed, [c.name for c in report.failed()]
+    bands = _band_checks(report)
+    assert bands and all(c.required and c.passed for c in bands.values())
+    closed = [c for c in report.checks if c.name.startswith("reaching-closed-form-")]
+    assert closed and all(not c.required and "super-twisting" in c.detail for c in closed)
+    replay = next(c for c in report.checks if c.name == "sensing-replay")
+    assert replay.required and replay.passed and "from v = 0" in replay.detail
+
+
+def forgetful_controller(design):
+    """Seeded fault: a firmware that forgets the integral state (v = 0 at every call)."""
+    import casadi as ca
+
+    from petal.law.derive import loop_controller as real
+
+    law = real(design)
+    if law.n_in() < 6:
+        return law
+    args = [ca.MX.sym(law.name_in(i), law.sparsity_in(i)) for i in range(6)]
+    U, v_next = law(*args[:5], ca.MX.zeros(law.sparsity_in(5)))
+    return ca.Function("forgetful", args, [U, v_next])
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_replay_fails_when_the_state_is_forgotten(monkeypatch, law):
+    """Seeded fault: the loop's controller forgets v (0 at every call); the band barely moves
+    (the drift is small against the law's own chattering), the replay of the law with its own
+    state from 0 does not match."""
+    import petal.simulation.sampled as sampled
+    from petal.verification import verify
+
+    monkeypatch.setattr(sampled, "loop_controller", forgetful_controller)
+    report = verify(_paper_short(law), backend="casadi", certificates=False)
+    replay = next(c for c in report.checks if c.name == "sensing-replay")
+    assert replay.required and not replay.passed and "from v = 0" in replay.detail, replay
+    assert not report.passed
+
+
+def test_band_check_fails_on_a_firmware_with_another_k2(monkeypatch):
+    """Seeded fault: the loop runs a controller compiled with k2 four times the design's (the
+    band the design's own map predicts is then not the one measured)."""
+    import petal.simulation.sampled as sampled
+    from petal.law.derive import loop_controller as real
+    from petal.verification import verify
+
+    def stronger(design):
+        k2 = [4 * g.k2 for g in design.level_gains()]
+        return real(design.with_gains(k2=k2))
+
+    monkeypatch.setattr(sampled, "loop_controller", stronger)
+    report = verify(_paper_short("super-twisting"), backend="casadi", certificates=False)
+    failed = [c for c in _band_checks(report).values() if c.required and not c.passed]
+    assert failed, [(c.name, c.value) for c in _band_checks(report).values()]
+    assert not report.passed

@@ -186,11 +186,15 @@ def applied_torque_check(run) -> Check | None:
 
 
 def sensing_check(run) -> Check | None:
-    """``sensing-replay`` (sampled, with sensing errors or a delay): each period's command
-    against the controller on the declared measurement."""
+    """``sensing-replay`` (sampled, with sensing errors or a delay, and every super-twisting
+    run): each period's command against the controller on the declared measurement. A
+    super-twisting law is replayed with its own integral state, v_0 = 0 and v_{j+1} from each
+    replayed call (where every period's measurement was recorded), so that a loop that loses,
+    resets or mis-steps the state shows; else with the state each period recorded."""
     d = run.design
     sensing = d.simulation.sensing
-    if run.loop.period <= 0 or not sensing.active or run.t_samples is None:
+    if run.loop.period <= 0 or run.t_samples is None or not (
+            sensing.active or d.gains.super_twisting):
         return None
     from ..simulation.sampled import noise_table
 
@@ -210,16 +214,34 @@ def sensing_check(run) -> Check | None:
     # the delay line starts full of the first measurement (petal.simulation.sampled)
     usable = keep[late] & keep
     seen = y[late][usable]
-    # super-twisting: each period's law with the integral state that period read
-    held = () if run.integral_samples is None else (run.integral_samples[usable],)
-    expected = evaluate(d.controller, t_j[usable], seen[:, :2 * n], seen[:, 2 * n:4 * n],
-                        seen[:, 4 * n:5 * n], seen[:, 5 * n:], *held)[0]
+    state = ""
+    if d.gains.super_twisting and usable.all():   # the law's own state from v_0 = 0
+        expected = _replayed_twisting(d, t_j, seen)
+        state = "; the integral state replayed from v = 0"
+    else:   # each period's law with the integral state that period read (if any)
+        held = () if run.integral_samples is None else (run.integral_samples[usable],)
+        expected = evaluate(d.controller, t_j[usable], seen[:, :2 * n], seen[:, 2 * n:4 * n],
+                            seen[:, 4 * n:5 * n], seen[:, 5 * n:], *held)[0]
+        if held:
+            state = "; with the integral state each period recorded"
     got = U_j[usable]
     err = float((np.abs(expected - got) / (1.0 + np.abs(got))).max()) if got.size else 0.0
     return Check("sensing-replay", err <= REPLAY_TOL, err, REPLAY_TOL,
                  f"{int(usable.sum())} periods: the command against the controller on the "
                  f"declared measurement (the true outputs {delay} period(s) before, the seeded "
-                 "noise, the quantum), the largest relative difference")
+                 f"noise, the quantum){state}, the largest relative difference")
+
+
+def _replayed_twisting(design, t_j: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """U_j of a super-twisting controller called on ``seen`` (rows of 6n) at ``t_j`` in order,
+    its integral state carried from call to call from 0 (one ``mapaccum``)."""
+    n = design.n_robots
+    law = design.controller
+    v, t, y = ca.MX.sym("v", 2 * n), ca.MX.sym("t"), ca.MX.sym("y", 6 * n)
+    U, v_next = law(t, y[:2 * n], y[2 * n:4 * n], y[4 * n:5 * n], y[5 * n:], v)
+    step = ca.Function("replay", [v, t, y], [v_next, U])
+    out = step.mapaccum("replays", len(t_j))(np.zeros(2 * n), t_j[None, :], seen.T)
+    return np.array(out[1]).T
 
 
 def _eq1_gap(robots: tuple[RobotParams, ...], law: bool) -> ca.Function:
