@@ -39,8 +39,12 @@ def text_summary(design: Design) -> str:
         lines.append(f"  {level.name:<10} {label} size {2 * level.size:<5} "
                      f"lambda {g.lam:<8.4g} delta {g.delta:<8.4g} eps {g.epsilon:<8.4g} "
                      f"K=delta/eps {g.reaching_rate:.4g}")
+        if design.gains.super_twisting:
+            lines[-1] += f"  k1 {g.k1:.4g} k2 {g.k2:.4g} (L {g.lipschitz:.4g})"
     law, period = design.gains.switching, design.simulation.control_period
     layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
+             f" (integral state v, {2 * design.n_robots} reals, T = {period:g} s)"
+             if design.gains.super_twisting else
              f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
     lines.append(f"switching   {law}{layer}")
     act = design.actuation

@@ -34,12 +34,21 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
     return vectors, x0, max(1, int(round(loop_time / loop.step))) * loop.rk4_steps
 
 
+def refuse_stateful(design: Design, what: str) -> None:
+    """A super-twisting design's controller has a state the firmware harness does not carry
+    yet: refused in one line (docs/c-abi.md, "Super-twisting designs")."""
+    if design.gains.super_twisting:
+        raise DesignError(f"gains.switching: {what} is not built for \"{design.gains.switching}"
+                          "\" yet (its controller carries an integral state)")
+
+
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
                  loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
                  force: bool = False,
                  progress: bool = False) -> TargetReport:
     """Build, run on QEMU and compare with the host double reference (module docstring)."""
 
+    refuse_stateful(design, "target-check")
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
                           f"(trajectory {n_trajectory}, random {n_random})")

@@ -32,6 +32,10 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
     table (it is the harness's data, not the controller's). ``progress``: a line per phase on
     stderr."""
+    from .check import refuse_stateful
+
+    refuse_stateful(design, "resources")
+
     def say(what: str) -> None:
         if progress:
             print(f"resources {one_line(design.name)}: {what}", file=sys.stderr, flush=True)
