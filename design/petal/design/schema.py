@@ -166,7 +166,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "lipschitz": positive(1.0, "m/s³", "super-twisting: the bound L on |dρ/dt| of the "
                               "perturbation ρ of ṡ the default gains are for; level k's is "
                               "L/ε_k (L/ε_k² with time_scaled), and k1 = √(12 L_k), "
-                              "k2 = 2 L_k (Levant's sufficient condition)", MAX_GAIN, form="{} or list per level"),
+                              "k2 = 2 L_k (Levant's sufficient condition)", MAX_GAIN,
+                              form="{} or list per level"),
         "k1": positive(None, "m^½/s^(3/2)", "super-twisting gain on |s|^½ sgn(s), per level as "
                        "written (overrides the default from lipschitz); optional", MAX_GAIN,
                        form="{} or list per level"),
