@@ -308,3 +308,37 @@ def test_band_check_fails_on_a_firmware_with_another_k2(monkeypatch):
     failed = [c for c in _band_checks(report).values() if c.required and not c.passed]
     assert failed, [(c.name, c.value) for c in _band_checks(report).values()]
     assert not report.passed
+
+
+def test_laws_table_check_mode():
+    """scripts/laws_table.py --check: the slopes (super-twisting 2, sign 1, each within a factor
+    1.5) and the implicit law's torque variation 10× below the sign law's, on the paper's case."""
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "laws_table.py"
+    proc = subprocess.run([sys.executable, str(script), "--check"], capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "| implicit-super-twisting | T^2 |" in proc.stdout
+
+
+def test_certificate_proves_the_identity_and_falsifies_a_wrong_law(monkeypatch):
+    """The symbolic certificate's claim for super-twisting is ṡ_k = u_k (σ standing for the
+    reaching term); a law that applies 0.9 u is falsified (seeded fault)."""
+    from petal.certificates import symbolic
+
+    design = twisting("super-twisting")
+    symbolic._level_residual.cache_clear()
+    assert all(r == 0 for r in symbolic.level_residual(design, 0).residual)
+    real = symbolic.sliding_mode_level
+
+    def weaker(*args, **kwargs):
+        kwargs["switching_value"] = 0.9 * kwargs["switching_value"]
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(symbolic, "sliding_mode_level", weaker)
+    symbolic._level_residual.cache_clear()
+    try:
+        assert any(r != 0 for r in symbolic.level_residual(design, 0).residual)
+    finally:
+        symbolic._level_residual.cache_clear()

@@ -32,6 +32,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
+from ..design.spec import SUPER_TWISTING
 from ..law.sliding_mode import sliding_mode_level
 from ..model import robot as rb
 from .arithmetic import evaluate, sympy_ops
@@ -131,7 +132,8 @@ def _relative_degree(design) -> int:
 @cache
 def _level_residual(size: int, gains, switching: str, boundary_layer: float, potential: bool,
                     exact_rate: bool, period: float, relative_degree: int = 2) -> Outcome:
-    """Part 3's residual. Relative degree two (torque): ṡ_k + K_k σ_k, with ë_k = G_k − Z̈_kd;
+    """Part 3's residual. Relative degree two (torque): ṡ_k + K_k σ_k, with ë_k = G_k − Z̈_kd
+    (super-twisting: ṡ_k − u_k, σ standing for the reaching term u_k);
     the robust mode's claim adds dF_pot/dt. Relative degree one (velocity commands): with
     s_k = e_k − F_pot,k/λ_k and ė_k = G_k − Ż_kd, ṡ_k + (λ_k s_k + K_k σ_k)/c + (dF_pot,k/dt)/λ_k,
     c = 1 + λ_k T for the implicit law and 1 otherwise (the potential's rate is left to the
@@ -163,11 +165,15 @@ def _level_residual(size: int, gains, switching: str, boundary_layer: float, pot
         if velocity:
             restoring = (lam * s_k[i] + K * sg[i]) / c
             left_out = Ff[i].diff(t) / lam if potential else 0
+        elif switching in SUPER_TWISTING:   # σ is the reaching term u itself: ṡ = u
+            restoring = -sg[i]
+            left_out = Ff[i].diff(t) if potential and not exact_rate else 0
         else:   # the robust mode's claim: ṡ = −K sw(s) − dF_pot/dt (the rate left to the margin)
             restoring = K * sg[i]
             left_out = Ff[i].diff(t) if potential and not exact_rate else 0
         residual.append(sp.simplify(sp.expand(rate + restoring + left_out)))
-    label = "(λ s_{i} + K σ_{i})/c" if velocity else "K σ_{i}"
+    label = ("(λ s_{i} + K σ_{i})/c" if velocity else "−u_{i}" if switching in SUPER_TWISTING
+             else "K σ_{i}")
     shown = [f"ṡ_{i} + {label.format(i=i)} = {sp.sstr(r)}"
              for i, r in enumerate(residual) if r != 0]
     return Outcome(tuple(residual), "; ".join(shown))
@@ -264,6 +270,10 @@ def _claim(design, index: int, name: str) -> str:
                 + f", λ = {gains.lam:g}, K = {gains.reaching_rate:g}"
                 + (f", c = {c}" if implicit else ""))
     robust = potential and design.potential.mode == "robust"
+    if design.gains.super_twisting:
+        return (f"ṡ_{name} = u_{name}, the super-twisting reaching term "
+                f"(−k1|s|^½ sgn s + v; implicit: its backward-Euler step), k1 = {gains.k1:g}, "
+                f"k2 = {gains.k2:g}" + (" − dF_pot/dt (robust mode)" if robust else ""))
     return (f"ṡ_{name} = −K sw(s_{name})"
             + (" − dF_pot/dt (robust mode: the rate is left to the reaching "
                "margin, potential-rate-margin)" if robust else "")
@@ -276,6 +286,10 @@ def _not_covered(design) -> list[str]:
            + (f" (this design samples it every {design.simulation.control_period:g} s, "
               "which the certificate does not cover)"
               if design.simulation.control_period > 0 else "")]
+    if design.gains.super_twisting:
+        out.append("the super-twisting law's convergence (the identity is ṡ = u, the law's "
+                   "own reaching term; the default gains meet Levant's sufficient condition "
+                   "for gains.lipschitz, which is not proved here)")
     if design.actuation.velocity and design.actuation.limited:
         out.append("no velocity limit active (the controller scales a command onto "
                    "robot.max_speed, max_turn_rate or max_wheel_speed: while it does the "
