@@ -14,7 +14,7 @@ import petal
 from petal.codegen import CodegenOptions, generate
 from petal.codegen.host import build
 from petal.design import from_dict
-from petal.design.spec import meets_levant_condition, super_twisting_gains
+from petal.design.twisting import meets_levant_condition, super_twisting_gains
 from petal.errors import DesignError
 
 from ..conftest import plant_acceleration, random_state

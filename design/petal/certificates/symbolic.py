@@ -32,7 +32,7 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
-from ..design.spec import SUPER_TWISTING
+from ..design.twisting import SUPER_TWISTING
 from ..law.sliding_mode import sliding_mode_level
 from ..model import robot as rb
 from .arithmetic import evaluate, sympy_ops

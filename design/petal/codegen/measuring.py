@@ -20,7 +20,7 @@ import json
 import casadi as ca
 
 from ..design import Design
-from ..law.derive import level_torques_function
+from ..law.level_torques import level_torques_function
 from ..model.plant import build_plant, saturate
 from ..model.traction import wheel_ratios
 from ..native.compiler import cached_library

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
+from .twisting import PER_LEVEL, SWITCHING_DOC, SWITCHING_LAWS, TWISTING_KEYS
 
 REQUIRED = object()
 
@@ -154,26 +155,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "epsilon": number(0.1, "", "time-scale factors [ε1, ε2, …] from the root down "
                           "(ε < 1 makes the level faster)", low=1e-6, high=1.0,
                           open_high=True, form="{} or list of L numbers"),
-        "switching": choice("sign", "switching function in the reaching term; \"implicit\" is "
-                            "the backward-Euler law proj_[−1,1](s/(K_k T)), needs "
-                            "simulation.control_period > 0; \"super-twisting\" (explicit "
-                            "Euler at T) and \"implicit-super-twisting\" are the second-order "
-                            "law −k1|s|^½ sgn(s) + v, v̇ = −k2 sgn(s) (docs/concepts.md), need "
-                            "T > 0 and torque robots", "sign", "sat", "tanh", "implicit",
-                            "super-twisting", "implicit-super-twisting"),
+        "switching": choice("sign", SWITCHING_DOC, *SWITCHING_LAWS),
         "boundary_layer": positive(0.05, "m/s", "φ of sat(s/φ) and tanh(s/φ), and of the "
                                    "linearized view", MAX_GAIN),
-        "lipschitz": positive(1.0, "m/s³", "super-twisting: the bound L on |dρ/dt| of the "
-                              "perturbation ρ of ṡ the default gains are for; level k's is "
-                              "L/ε_k (L/ε_k² with time_scaled), and k1 = √(12 L_k), "
-                              "k2 = 2 L_k (Levant's sufficient condition)", MAX_GAIN,
-                              form="{} or list per level"),
-        "k1": positive(None, "m^½/s^(3/2)", "super-twisting gain on |s|^½ sgn(s), per level as "
-                       "written (overrides the default from lipschitz); optional", MAX_GAIN,
-                       form="{} or list per level"),
-        "k2": positive(None, "m/s³", "super-twisting integral gain, per level as written "
-                       "(overrides the default from lipschitz); optional", MAX_GAIN,
-                       form="{} or list per level"),
+        **{key: positive(*spec, MAX_GAIN, PER_LEVEL) for key, *spec in TWISTING_KEYS},
         "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled "
                             "copy"),
     },

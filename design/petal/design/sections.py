@@ -23,7 +23,6 @@ from . import values
 from .actuation import LIMIT_KEYS, TEAM_KEYS
 from .schema import SCHEMA
 from .spec import (
-    SUPER_TWISTING,
     Gains,
     InitialState,
     SensingSpec,
@@ -33,6 +32,7 @@ from .spec import (
     period_steps,
     random_initial,
 )
+from .twisting import SUPER_TWISTING
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
 

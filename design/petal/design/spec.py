@@ -31,6 +31,7 @@ from .html import design_html
 from .safety import NO_SAFETY, SafetySettings
 from .summary import text_summary
 from .toml_writer import to_toml
+from .twisting import SUPER_TWISTING, super_twisting_gains
 
 
 @dataclass(frozen=True)
@@ -72,32 +73,6 @@ class Gains:
         """Whether the law is super-twisting (explicit or implicit): a law with an integral
         state per component of Z (:mod:`petal.law.sliding_mode`)."""
         return self.switching in SUPER_TWISTING
-
-
-SUPER_TWISTING = ("super-twisting", "implicit-super-twisting")
-"""The ``gains.switching`` values of the second-order law (docs/concepts.md, "Super-twisting")."""
-
-#: k2 = K2_OVER_L · L and k1 = sqrt(K1_SQUARED_OVER_L · L): Levant's sufficient condition
-#: k2 > L, k1² ≥ 4 L (k2 + L)/(k2 − L) met with equality at k2 = 2 L (k1² = 12 L).
-K2_OVER_L = 2.0
-K1_SQUARED_OVER_L = 4.0 * (K2_OVER_L + 1.0) / (K2_OVER_L - 1.0)
-
-
-def super_twisting_gains(lipschitz: float) -> tuple[float, float]:
-    """(k1, k2) for the super-twisting law ṡ = −k1 |s|^½ sgn(s) + v + ρ, v̇ = −k2 sgn(s)
-    against a perturbation with |ρ̇| ≤ L (``lipschitz``): Levant's sufficient condition for
-    finite-time convergence to s = ṡ = 0 (Levant 1993, with Γ_m = Γ_M = 1),
-
-        k2 > L,   k1² ≥ 4 L (k2 + L)/(k2 − L),
-
-    taken at k2 = 2 L, where it asks k1² ≥ 12 L: k1 = √(12 L), k2 = 2 L."""
-    return math.sqrt(K1_SQUARED_OVER_L * lipschitz), K2_OVER_L * lipschitz
-
-
-def meets_levant_condition(k1: float, k2: float, lipschitz: float) -> bool:
-    """Whether (k1, k2) satisfy the sufficient condition of :func:`super_twisting_gains` for L."""
-    return k2 > lipschitz and k1 * k1 >= 4 * lipschitz * (k2 + lipschitz) / (k2 - lipschitz) * (
-        1 - 1e-12)
 
 
 @dataclass(frozen=True)

@@ -32,15 +32,12 @@ import numpy as np
 
 from ..model import potential as pot
 from ..model import robot as rb
-from .sliding_mode import sliding_mode_level, super_twisting_update
+from .sliding_mode import INTEGRAL_NAME, next_integrals, sliding_mode_level
 
 if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
     from ..design import Design
 
 INPUT_NAMES = ["t", "X", "Xdot", "theta", "thetadot"]
-INTEGRAL_NAME = "v"
-"""The super-twisting designs' extra controller input (the integral state v, 2n, Z order);
-their controller's second output is its next value ``v_next``."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -197,16 +194,6 @@ def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
     return surfaces, partial_inputs
 
 
-def _integral_next(design: Design, surfaces: list[ca.SX], integral: ca.SX) -> ca.SX:
-    """v_{j+1} of every level's super-twisting law (Z order) from its surface and state."""
-    implicit = design.gains.switching == "implicit-super-twisting"
-    period = design.simulation.control_period
-    return ca.vertcat(*[
-        super_twisting_update(s_k, integral[level.slice()], gains, implicit, period)[1]
-        for level, gains, s_k in zip(design.topology.levels, design.level_gains(), surfaces,
-                                     strict=True)])
-
-
 def _drift(design: Design, theta: ca.SX, thetadot: ca.SX, Xdot: ca.SX) -> ca.SX:
     """P Ż + R = Φ_M (A Ẋ + C), robot by robot then one O(n) transform."""
     return ca.vertcat(*design.cbt.forward(
@@ -301,6 +288,7 @@ def derive(design: Design) -> Derivation:
     drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
     inputs = [t, X, Xdot, theta, thetadot]
+    state, names = ([v], [*INPUT_NAMES, INTEGRAL_NAME]) if twisting else ([], INPUT_NAMES)
     law = None
     if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
         from .filtered_law import FilteredLaw
@@ -314,61 +302,20 @@ def derive(design: Design) -> Derivation:
         else:
             U, U_given = (law.torques(ca.vertcat(*partial_inputs)),
                           law.torques(ca.vertcat(*given_inputs)))
-        if twisting:   # (…, v) -> (U, v_next); the shared surfaces evaluated once (cse)
-            return (ca.Function("controller", [*inputs, v],
-                                [U, _integral_next(design, surfaces, v)],
-                                [*INPUT_NAMES, INTEGRAL_NAME], ["U", "v_next"], {"cse": True}),
-                    ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
-                                [*INPUT_NAMES, "sigma"], ["U"]))
-        return (ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"]),
+        # super-twisting: (…, v) -> (U, v_next), the shared surfaces evaluated once (cse)
+        nxt = [next_integrals(design, surfaces, v)] if twisting else []
+        return (ca.Function("controller", inputs + state, [U, *nxt], names,
+                            ["U", "v_next"][:1 + twisting], {"cse": True} if twisting else {}),
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
 
     surfaces_fn = _surfaces_function(symbols, reference, surface, (F_pot, F_pot_rate))
-    virtual = (ca.Function("virtual_input", [*inputs, v], [F], [*INPUT_NAMES, INTEGRAL_NAME],
-                           ["F"]) if twisting
-               else ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"]))
+    virtual = ca.Function("virtual_input", inputs + state, [F], names, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
     derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
     if law is None:   # cheap: built now, as before
         derivation.controller  # noqa: B018
     return derivation
-
-
-def level_torques_function(design: Design) -> ca.Function:
-    """(t, X, Xdot, theta, thetadot) -> (τ_1, …, τ_L, τ_drift): the wheel torques
-    B(θ)⁻¹ Φ_M⁻¹ of each level's law alone (its slice of F with the drift compensation taken
-    out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
-    sum, so a robot spun fast shows its centripetal torque under drift, not under the level
-    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
-    and the measuring probe split the torques by it. A velocity design's are each level's
-    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0.
-    A super-twisting design's takes the integral state v as a sixth input."""
-    n = design.n_robots
-    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
-    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
-    inputs = (t, X, Xdot, theta, thetadot)
-    drift = design.symbolic.drift_compensation(*inputs)
-    if design.gains.super_twisting:   # the integral state held by the period: a sixth input
-        inputs = (*inputs, ca.SX.sym(INTEGRAL_NAME, 2 * n))
-    laws = design.symbolic.virtual_input(*inputs) + drift
-
-    def wheel_torques(blocks: list) -> ca.SX:
-        if design.actuation.velocity:
-            from .commands import velocity_commands
-
-            return velocity_commands(design, theta, ca.vertcat(*blocks), limits=False)
-        acc = design.cbt.inverse(blocks)
-        return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), acc[i])
-                            for i, p in enumerate(design.robots)])
-
-    outputs = []
-    for lv in design.topology.levels:
-        own = range(lv.offset, lv.offset + lv.size)
-        outputs.append(wheel_torques([laws[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2)
-                                      for c in range(n)]))
-    outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
-    return ca.Function("level_torques", list(inputs), outputs)
 
 
 VELOCITY_INPUT_NAMES = ["t", "X", "theta"]

@@ -98,6 +98,21 @@ def super_twisting_update(surface: Any, integral: Any, gains: LevelGains, implic
     return -k1 * r * sigma + integral_next, integral_next
 
 
+INTEGRAL_NAME = "v"
+"""A super-twisting controller's extra input, the integral state v (2n, Z order); its second
+output is the next value ``v_next``."""
+
+
+def next_integrals(design, surfaces: list[ca.SX], integral: ca.SX) -> ca.SX:
+    """v_{j+1} of every level's super-twisting law (Z order) from its surface s_k and state."""
+    implicit = design.gains.switching == "implicit-super-twisting"
+    return ca.vertcat(*[
+        super_twisting_update(s_k, integral[level.slice()], gains, implicit,
+                              design.simulation.control_period)[1]
+        for level, gains, s_k in zip(design.topology.levels, design.level_gains(), surfaces,
+                                     strict=True)])
+
+
 def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
                        gains: LevelGains, switching: str, boundary_layer: float,
                        potential: ca.SX | float = 0.0,

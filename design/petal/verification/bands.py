@@ -41,17 +41,17 @@ would absorb it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from weakref import WeakKeyDictionary
 
 import numpy as np
 
 from ..design import Design, LevelGains
-from ..law.sliding_mode import super_twisting_update, switching_function
+from ..law.sliding_mode import switching_function
 from ..model.plant import applied_torque
 from ..model.unicycle import at_velocity_limit
 from ..simulation.loop import control_loop
+from .twisting import entry_map_band, reaching_terms
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3
@@ -71,8 +71,7 @@ class HeldDrift:
     t_end: np.ndarray
     drift: np.ndarray
     bias: np.ndarray
-    surface: np.ndarray | None = None    # s the controller computed at each t_j
-    integral: np.ndarray | None = None   # super-twisting: the v_j each period read
+    state: tuple | None = None   # super-twisting: (s_j the controller computed, v_j it read)
 
 
 _HELD: WeakKeyDictionary = WeakKeyDictionary()
@@ -111,10 +110,8 @@ def held_drift(run) -> HeldDrift | None:
     layers = np.concatenate([np.full(2 * lv.size, g.reaching_rate * T)
                              for lv, g in zip(d.topology.levels, d.level_gains(),
                                               strict=True)])
-    if d.gains.super_twisting:   # σ_j is the reaching term u_j of the state v_j it read
-        sigma = reaching_terms(d, seen, run.integral_samples[:len(t_j)])[0]
-    else:
-        sigma = switching_values(d, seen, layers)
+    sigma = (reaching_terms(d, seen, run.integral_samples[:len(t_j)])[0]   # u_j: its σ_j
+             if d.gains.super_twisting else switching_values(d, seen, layers))
     given = d.symbolic.controller_given_switching
     held = np.array(given.map(len(t_j))(t_j[None, :], run.X[late].T, run.Xdot[late].T,
                                         run.theta[late].T, run.thetadot[late].T, sigma.T)).T
@@ -142,43 +139,10 @@ def held_drift(run) -> HeldDrift | None:
     pieces = 0.5 * (t_next - run.t[rows])[:, None] * (at_rows + v_next)
     drift = np.zeros((len(t_j) - 1, at_rows.shape[1]))
     np.add.at(drift, p, pieces)
-    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1], seen,
-                    run.integral_samples)
+    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1],
+                    (seen, run.integral_samples) if d.gains.super_twisting else None)
     _HELD[run] = out
     return out
-
-
-def reaching_terms(design: Design, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(u_j, v_{j+1}) of a super-twisting design's law for surfaces ``s`` and integral states
-    ``v`` (rows of 2n, Z order), by :func:`petal.law.sliding_mode.super_twisting_update`."""
-    T = design.simulation.control_period
-    implicit = design.gains.switching == "implicit-super-twisting"
-    u, v_next = np.zeros_like(s), np.zeros_like(s)
-    for lv, g in zip(design.topology.levels, design.level_gains(), strict=True):
-        sl = lv.slice()
-        u[:, sl], v_next[:, sl] = super_twisting_update(s[:, sl], v[:, sl], g, implicit, T,
-                                                        backend="numpy")
-    return u, v_next
-
-
-def twisting_map_band(design: Design, gains: LevelGains, s0: np.ndarray, v0: np.ndarray,
-                      drift: np.ndarray, skip: int) -> float:
-    """The largest |s| of a super-twisting level's sampled map in the band's window::
-
-        s_{j+1} = s_j + T u_j + D_j,   (u_j, v_{j+1}) = super-twisting(s_j, v_j)
-
-    iterated from the run's own (s, v) at the band's entry (``s0``, ``v0``: the state the law
-    starts from, which its first-order counterpart does not have) with the model's predicted
-    drifts D̂_j (``drift``, periods × components), the window opening ``skip`` periods on."""
-    T = design.simulation.control_period
-    implicit = design.gains.switching == "implicit-super-twisting"
-    s, v, worst = np.asarray(s0, float), np.asarray(v0, float), 0.0
-    for j in range(len(drift)):
-        u, v = super_twisting_update(s, v, gains, implicit, T, backend="numpy")
-        s = s + T * u + drift[j]
-        if j + 1 >= skip:
-            worst = max(worst, float(np.abs(s).max()))
-    return worst
 
 
 def _mismatch_function(design: Design):
@@ -198,22 +162,10 @@ def _mismatch_function(design: Design):
     return ca.Function("held_mismatch", [t, X, Xdot, theta, thetadot, sigma, held], [out])
 
 
-def twisting_band_scale(gains: LevelGains, period: float) -> float:
-    """(k2 + k1 √k2) T²: the size of a super-twisting level's discrete band (v moves by k2 T
-    a period and s by T times it, k1 |s|^½ by k1 √(k2 T²)); what its reaching band
-    (``verify.reaching_band`` times this) and the world-frame allowance use in place of K_k T.
-    The run's band check uses the law's own map instead (:func:`twisting_map_band`)."""
-    return (gains.k2 + gains.k1 * math.sqrt(gains.k2)) * period * period
-
-
 def predicted_band(design: Design, gains: LevelGains, dt: float, scale: float) -> float:
     """The band the theory predicts for ``gains``' level (module docstring) in the design's
     loop with RK4 steps of ``dt`` (:meth:`petal.simulation.loop.ControlLoop.band`); ``scale``
-    is λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from. A super-twisting level's
-    is :func:`twisting_band_scale` (no drift: the run's check iterates its map)."""
-    if design.gains.super_twisting:
-        return max(twisting_band_scale(gains, design.simulation.control_period),
-                   ROUNDING * max(scale, 1.0))
+    is λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from."""
     return control_loop(design, dt).band(design.gains.switching, gains.reaching_rate,
                                          design.gains.boundary_layer,
                                          ROUNDING * max(scale, 1.0))
@@ -380,21 +332,17 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
         lv.quasi_sliding_band, lv.band_window = measured_band(
             t, s_max, None if lv.reaching_time is None else sliding, step)
         scale = gains[lv.name].lam * z_max + zdot_max
-        if held is None:
-            lv.predicted_band = (ROUNDING * max(scale, 1.0) if design.gains.super_twisting
-                                 else predicted_band(design, gains[lv.name], dt, scale))
-            continue
         start = window_start(t, None if lv.reaching_time is None else sliding, step)[0]
         entry = start if lv.reaching_time is None else min(lv.reaching_time, start)
+        if design.gains.super_twisting:   # its own map, from the run's (s, v) at the entry
+            lv.predicted_band = entry_map_band(design, gains[lv.name], held, start, entry,
+                                               slices[lv.name], ROUNDING * max(scale, 1.0))
+            continue
+        if held is None:
+            lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)
+            continue
         rows = held.t_end > entry + 1e-9 * step
         sl = slices[lv.name]
-        if design.gains.super_twisting:   # its own map, from the run's (s, v) at the entry
-            j0 = int(np.argmax(rows)) if rows.any() else len(rows)
-            lv.predicted_band = max(twisting_map_band(
-                design, gains[lv.name], held.surface[j0, sl], held.integral[j0, sl],
-                held.drift[j0:, sl], int(round((start - entry) / step))),
-                ROUNDING * max(scale, 1.0)) if j0 < len(rows) else ROUNDING * max(scale, 1.0)
-            continue
         lv.predicted_band = loop.band(
             design.gains.switching, gains[lv.name].reaching_rate, design.gains.boundary_layer,
             ROUNDING * max(scale, 1.0), drift=held.drift[rows][:, sl],

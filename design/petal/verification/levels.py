@@ -21,11 +21,12 @@ import numpy as np
 
 from ..design import LevelGains
 from ..simulation.result import SimulationResult
-from .bands import annotate_levels, cumulative_drift, drift_allowance, twisting_band_scale
+from .bands import annotate_levels, cumulative_drift, drift_allowance
 from .metrics import decay_rate, level_torques, stays_below
 from .reaching import ReachingLaw, level_law
 from .renderers import fig
 from .report import Check, LevelReport
+from .twisting import twisting_band_scale
 
 
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,

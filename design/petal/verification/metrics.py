@@ -14,7 +14,7 @@ import numpy as np
 
 from ..codegen.numpy_eval import evaluate
 from ..design import Design
-from ..law.derive import level_torques_function
+from ..law.level_torques import level_torques_function
 from ..simulation.result import SimulationResult
 
 
@@ -143,7 +143,7 @@ def closest_pairs(per_pair: np.ndarray, limit: float, when: Callable[[int, int],
 
 def level_torques(run: SimulationResult) -> dict[str, float]:
     """Peak |τ| over the run of each level's law and (key ``"drift"``) of the drift
-    compensation (:func:`petal.law.derive.level_torques_function`)."""
+    compensation (:func:`petal.law.level_torques.level_torques_function`)."""
     d = run.design
     held = run.integral_at(run.t)   # super-twisting: v of each record's period
     torques = evaluate(level_torques_function(d), run.t, run.X, run.Xdot, run.theta,
