@@ -71,7 +71,7 @@ class HeldDrift:
     t_end: np.ndarray
     drift: np.ndarray
     bias: np.ndarray
-    state: tuple | None = None   # super-twisting: (s_j the controller computed, v_j it read)
+    state: tuple | None = None   # (s_j the controller computed, super-twisting's v_j or None)
 
 
 _HELD: WeakKeyDictionary = WeakKeyDictionary()
@@ -139,8 +139,7 @@ def held_drift(run) -> HeldDrift | None:
     pieces = 0.5 * (t_next - run.t[rows])[:, None] * (at_rows + v_next)
     drift = np.zeros((len(t_j) - 1, at_rows.shape[1]))
     np.add.at(drift, p, pieces)
-    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1],
-                    (seen, run.integral_samples) if d.gains.super_twisting else None)
+    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1], (seen, run.integral_samples))
     _HELD[run] = out
     return out
 
