@@ -139,6 +139,8 @@ def test_generated_c_is_strict_c99_and_loop_control_refuses(tmp_path, precision)
     code = generate(design, CodegenOptions(precision=precision))
     code.write(tmp_path)
     p = code.prefix
+    readme = (tmp_path / "README.md").read_text()   # the folder's ABI says the same
+    assert f"{p}_real v[], {p}_real U[]);" in readme and f"{p.upper()}_V_LEN" in readme
     (tmp_path / "main.c").write_text(f"""
 #include <stdio.h>
 #include "petal.h"

@@ -43,6 +43,7 @@ class CodeInfo:
     plant_state: str
     contract: CallContract
     interface: str = "torque"   # robot.interface: what U holds and the controller's inputs
+    stateful: bool = False      # super-twisting: the controller reads and replaces v[]
 
 
 _PLAIN = re.compile(r"[A-Za-z0-9 ._+-]")
@@ -122,13 +123,23 @@ def abi_section(prefix: str, info: CodeInfo) -> str:
         "P": prefix.upper(), "ok": abi.OK, "err_nonfinite": abi.ERR_NONFINITE,
         "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT, "n": n, "n2": 2 * n, "ns": ns,
         "state": info.plant_state, "work": abi.work_size(n, ns),
-        **abi_interface(prefix, info.interface, n)})
+        **abi_interface(prefix, info.interface, n, info.stateful)})
 
 
-def abi_interface(prefix: str, interface: str, n: int) -> dict[str, str]:
+def abi_interface(prefix: str, interface: str, n: int,
+                  stateful: bool = False) -> dict[str, str]:
     """The README's controller signature and the sizes rows of X, θ and U, which a velocity
-    design (``robot.interface`` twist or wheel_speed: (t, X, theta) -> commands) changes."""
+    design (``robot.interface`` twist or wheel_speed: (t, X, theta) -> commands) changes, and
+    a super-twisting design's (``stateful``) integral state v (docs/c-abi.md)."""
     real = f"{prefix}_real"
+    if stateful:
+        return {"signature": f"/* v: the law's integral state, the caller's: zeroed before the "
+                             f"first call, replaced by each */\nint {prefix}_control({real} t, "
+                             f"const {real} X[], const {real} Xdot[],\n    const {real} "
+                             f"theta[], const {real} thetadot[], {real} v[], {real} U[]);",
+                "x_rows": "`X`, `Xdot` (x, y per robot)", "theta_rows": "`theta`, `thetadot`",
+                "u_rows": f"`v` (the integral state, Z order, `{prefix.upper()}_V_LEN`) | "
+                          f"2n = {2 * n} |\n| `U` (τ_r, τ_l per robot)", "output": "torque"}
     if interface == "torque":
         return {"signature": f"int {prefix}_control({real} t, const {real} X[], const {real} "
                              f"Xdot[],\n    const {real} theta[], const {real} thetadot[], "

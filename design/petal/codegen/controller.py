@@ -124,7 +124,8 @@ def generate(design: Design, options: CodegenOptions | None = None,
              f"{prefix}_model.c": render("model.c.in", values),
              f"{prefix}_model.h": render("model.h.in", values)}
     info = CodeInfo(__version__, design.name, design.fingerprint(), options.precision, n,
-                    plant.n_states, plant.state, contract, design.actuation.interface)
+                    plant.n_states, plant.state, contract, design.actuation.interface,
+                    design.gains.super_twisting)
     return GeneratedCode(prefix, files, info)
 
 
