@@ -140,8 +140,8 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
     and the reaching term is u_k of :func:`super_twisting_update`:
     G_k = −λ_k ė_k + Z̈_kd + dF_pot,k/dt + u_k; ``switching_value`` is then the reaching term
     u_k itself (0 still gives the equivalent control; the held-drift prediction freezes u_j
-    as it freezes the first-order laws' σ_j). The state's next value is the same function's
-    second output.
+    as it freezes the first-order laws' σ_j). The state's next value is that function's
+    second output (:func:`next_integrals`, the controller's ``v_next``).
     """
     if relative_degree == 1:
         surface = error - potential / gains.lam
