@@ -6,6 +6,7 @@ the implicit sign law's drift band and for both super-twisting forms).
 
     python scripts/laws_table.py              # the Markdown table (t_final 20 s)
     python scripts/laws_table.py --json F     # and the figures as JSON
+    python scripts/laws_table.py --lag 0.005  # the plant with a 5 ms torque lag (actuator_lag)
     python scripts/laws_table.py --check      # a cheap subset whose claims it checks (exit 1)
 
 Figures, over the window t ∈ [t_final/2, t_final] (every level has reached by then on this
@@ -39,11 +40,14 @@ SLOPE_FACTOR = 1.5
 TV_RATIO = 10.0
 
 
-def figures(law: str, period: float, t_final: float, levels: int | None = None) -> dict:
-    """One run's figures (module doc); ``levels`` keeps the first that many levels' bands."""
-    design = load_with_overrides("sarkar-kar-3x3", [f"simulation.control_period={period}",
-                                                    f'gains.switching="{law}"',
-                                                    f"simulation.t_final={t_final}"])
+def figures(law: str, period: float, t_final: float, levels: int | None = None,
+            lag: float | None = None) -> dict:
+    """One run's figures (module doc); ``levels`` keeps the first that many levels' bands;
+    ``lag`` the plant's ``robot.actuator_lag`` [s] (None: none)."""
+    sets = [f"simulation.control_period={period}", f'gains.switching="{law}"',
+            f"simulation.t_final={t_final}"] + ([] if lag is None else
+                                                [f"robot.actuator_lag={lag}"])
+    design = load_with_overrides("sarkar-kar-3x3", sets)
     run = petal.simulate(design, backend="c")
     row = {"law": law, "period": period, "diverged_at": run.diverged_at}
     if run.diverged_at is not None:
@@ -130,6 +134,8 @@ def main(argv: list[str]) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--check", action="store_true", help="the cheap subset, checked")
+    p.add_argument("--lag", type=float, default=None, metavar="S",
+                   help="robot.actuator_lag of the plant [s] (not with --check)")
     args = p.parse_args(argv)
     laws, periods = (CHECK_LAWS, CHECK_PERIODS) if args.check else (LAWS, PERIODS)
     t_final, levels = (1.5, 1) if args.check else (20.0, None)
@@ -137,7 +143,8 @@ def main(argv: list[str]) -> int:
     for law in laws:
         for period in periods:
             print(f"laws_table: {law} at T = {period:g} s", file=sys.stderr, flush=True)
-            rows.append(figures(law, period, t_final, levels))
+            rows.append(figures(law, period, t_final, levels, None if args.check
+                                else args.lag))
     fitted = slopes(rows)
     print(markdown(rows, fitted))
     if args.json:

@@ -155,7 +155,10 @@ def lifted_for(model_robots: Sequence[RobotParams], state: str, torque_limits: S
                robots: Sequence[RobotParams]) -> Plant | None:
     """The lifted plant of ``model_robots`` (the graph a library is compiled from) carrying
     the constants of ``robots``, or None when the plant of ``robots`` folds to another
-    structure (then it must be compiled itself)."""
+    structure (then it must be compiled itself), or with ``robot.actuator_lag`` (its τ
+    states sit where the lifted constants go: compiled itself too)."""
+    if any(r.actuator_lag is not None for r in (*model_robots, *robots)):
+        return None
     nominal, structure = _lifted_model(tuple(model_robots), state, tuple(torque_limits))
     folded = build_plant(tuple(robots), state, tuple(torque_limits))
     (out_structure, out_values), (rhs_structure, rhs_values) = (

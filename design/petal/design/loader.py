@@ -118,6 +118,10 @@ def from_dict(data: dict) -> Design:
                           "(its layer is K_k·T, one period's reach)")
     if gains.super_twisting:
         _super_twisting_scope(gains.switching, simulation.control_period, actuation)
+    if robots[0].actuator_lag is not None and (actuation.velocity
+                                               or actuation.wheel_loop is not None):
+        raise DesignError("robot.actuator_lag: the plant's torque lag is built for torque "
+                          "robots without robot.wheel_loop")
     verify = sections.verify(data)
     if actuation.velocity:
         velocity_verify_keys(verify)
@@ -136,6 +140,8 @@ def from_dict(data: dict) -> Design:
             or verify.plant != "lagrangian"):
         raise DesignError(f"gains.switching: \"{gains.switching}\" is not built with "
                           "[safety], potential.cutoff or verify.plant = \"mujoco\"")
+    if robots[0].actuator_lag is not None and verify.plant != "lagrangian":
+        raise DesignError("robot.actuator_lag: not modelled on verify.plant = \"mujoco\"")
     return _with_verdict_sections(design, data)
 
 

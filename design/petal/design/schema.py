@@ -143,9 +143,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                            low=-MAX_COORDINATE, high=MAX_COORDINATE),
     },
     "trajectory": {
-        "centroid": composite("[expr, expr]", REQUIRED, "m",
-                              "x(t), y(t) of the desired team centroid (whitelisted "
-                              "expressions)"),
+        "centroid": composite("[expr, expr]", REQUIRED, "m", "x(t), y(t) of the desired team "
+                              "centroid (whitelisted expressions)"),
     },
     "gains": {
         "lambda": positive(1.0, "1/s", "sliding-surface slope λ_k; list from the leaves up, "
@@ -159,8 +158,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "boundary_layer": positive(0.05, "m/s", "φ of sat(s/φ) and tanh(s/φ), and of the "
                                    "linearized view", MAX_GAIN),
         **{key: positive(*spec, MAX_GAIN, PER_LEVEL) for key, *spec in TWISTING_KEYS},
-        "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled "
-                            "copy"),
+        "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled copy"),
     },
     "robot": {
         "mass": positive(4.0, "kg", "m", MAX_ROBOT_PARAMETER),
@@ -171,9 +169,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "wheel_radius": positive(0.05, "m", "r", MAX_ROBOT_PARAMETER),
         "radius": positive(0.2, "m", "disc centred on the controlled point p: the `collision` "
                            "check requires ‖p_i − p_j‖ ≥ r_i + r_j", MAX_ROBOT_PARAMETER),
-        "max_torque": positive(None, "N m", "actuator limit: the plant saturates each wheel "
-                               "torque at ±max_torque (the controller does not know); "
-                               "optional"),
+        "max_torque": positive(None, "N m", "actuator limit: the plant saturates each wheel torque "
+                               "at ±max_torque (the controller does not know); optional"),
+        "actuator_lag": positive(None, "s", "first-order lag τ_a of each wheel torque in the "
+                                 "plant, τ̇ = (sat(U) − τ)/τ_a (the controller does not know); "
+                                 "optional, one for the team", MAX_ROBOT_PARAMETER),
         "friction": positive(0.8, "", "μ, wheel on floor: a wheel takes at most μ times its "
                              "load m g/2 from the ground (check `traction`), and the MuJoCo "
                              "plant's wheels grip with it (docs/crosscheck.md)", MAX_FRICTION),

@@ -72,7 +72,7 @@ def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{key}.{one_line(k)[:40]}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
-            if k in TEAM_KEYS:
+            if k in (*TEAM_KEYS, "actuator_lag"):
                 raise DesignError(f"robot.overrides.{key}.{k}: holds for the whole team; set "
                                   f"robot.{k} instead")
     return overrides

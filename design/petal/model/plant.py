@@ -16,7 +16,10 @@ Three integrated states (docs/concepts.md, "The robot"):
   constraint drifts where the switching chatters.
 
 With torque limits (``robot.max_torque``) the plant applies sat(U) = clip(U, −τ_max, τ_max) per
-wheel in ``rhs``: the motors saturate, the controller does not know.
+wheel in ``rhs``: the motors saturate, the controller does not know. With ``robot.actuator_lag``
+τ_a the applied torques τ are 2n more states at the end of x (before a lifted plant's
+constants), τ̇ = (sat(U) − τ)/τ_a from τ(0) = 0, and eq. (1) is driven by τ: a first-order
+motor the controller does not know either.
 
 ``output(x) -> (X, Xdot, theta, thetadot)`` and ``rhs(x, U) -> ẋ`` are what both the Python
 (CasADi) and the compiled C backends evaluate, so the two run the same arithmetic.
@@ -67,6 +70,8 @@ class Plant:
     """A lifted plant's entries of its state holding each robot's offset d."""
     traction_entries: tuple[int, ...] = ()
     """A lifted plant's entries of its state holding each robot's traction scales (two)."""
+    lag_states: int = 0
+    """2n with ``robot.actuator_lag`` (the applied torques τ, after the physical state), else 0."""
 
     rates: Any = None
     """A kinematic plant's (:func:`build_kinematic_plant`) map (θ, U) -> (Ẋ, θ̇) (numpy, rows of
@@ -77,7 +82,7 @@ class Plant:
     def core_states(self) -> int:
         """Size of the physical state x (without a lifted plant's constants)."""
         per_robot = {"six-state": 6, KINEMATIC_STATE: 3}.get(self.state, 5)
-        return per_robot * len(self.robots)
+        return per_robot * len(self.robots) + self.lag_states
 
     @property
     def n_states(self) -> int:
@@ -103,7 +108,8 @@ class Plant:
         d = np.array([p.offset for p in self.robots])
         heading = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         normal = np.stack([-np.sin(headings), np.cos(headings)], axis=1)
-        constants = np.asarray(self.constants, float)
+        constants = np.concatenate([np.zeros(self.lag_states),   # τ(0) = 0: motors at rest
+                                    np.asarray(self.constants, float)])
         if self.state == KINEMATIC_STATE:   # no velocity in it: the command moves it
             return np.concatenate([np.asarray(positions, float).ravel(), headings])
         if self.state == "wheel-axis":
@@ -146,9 +152,26 @@ def build_plant(robots: Sequence[RobotParams], state: str = "constraint-exact",
     if actuation is not None and actuation.velocity:
         return build_kinematic_plant(robots, actuation)
     x, U, outputs, xdot = _plant_expressions(robots, state, torque_limits)
+    lags = lag_times(robots)
+    if lags is not None:   # τ after the physical state: τ̇ = (sat(U) − τ)/τ_a drives eq. (1)
+        n = len(robots)
+        tau = ca.SX.sym("tau", 2 * n)
+        core = ca.Function("core", [x, U], [*outputs, xdot])   # sat(τ) = τ: τ lags sat(U)
+        *outputs, xdot = core(x, tau)
+        xdot = ca.vertcat(xdot, (saturate(U, torque_limits) - tau) / ca.DM(lags))
+        x = ca.vertcat(x, tau)
+        outputs = list(outputs)
     output = ca.Function("plant_output", [x], outputs, ["x"], ["X", "Xdot", "theta", "thetadot"])
     rhs = ca.Function("plant_rhs", [x, U], [xdot], ["x", "U"], ["xdot"])
-    return Plant(state, tuple(robots), output, rhs, tuple(torque_limits))
+    return Plant(state, tuple(robots), output, rhs, tuple(torque_limits),
+                 lag_states=0 if lags is None else 2 * len(robots))
+
+
+def lag_times(robots: Sequence[RobotParams]) -> np.ndarray | None:
+    """τ_a per wheel (2n) of robots with ``robot.actuator_lag``, None without one."""
+    if all(p.actuator_lag is None for p in robots):
+        return None
+    return np.repeat([float(p.actuator_lag) for p in robots], 2)
 
 
 def _plant_expressions(robots: Sequence[RobotParams], state: str,

@@ -45,6 +45,9 @@ class RobotParams:
     wheel_radius: float = 0.05
     radius: float = 0.2
     friction: float = 0.8
+    actuator_lag: float | None = None
+    """τ_a [s] of a first-order lag between the commanded and the applied wheel torque, in the
+    plant only (:mod:`petal.model.plant`; the controller's model has none); None: none."""
 
     @property
     def J(self) -> float:
@@ -63,11 +66,14 @@ class RobotParams:
         """Refuse parameters for which B(θ) is singular or the model meaningless."""
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "actuator_lag" and v is None:
+                continue
             if isinstance(v, bool) or not isinstance(v, int | float) or v != v or abs(v) == float(
                     "inf"):
                 raise DesignError(f"{who}: {f.name} must be a finite number, got {v!r}")
-        for key in ("mass", "axle", "wheel_radius", "inertia", "radius", "friction"):
-            if getattr(self, key) <= 0:
+        for key in ("mass", "axle", "wheel_radius", "inertia", "radius", "friction",
+                    "actuator_lag"):
+            if getattr(self, key) is not None and getattr(self, key) <= 0:
                 raise DesignError(f"{who}: {key} must be > 0, got {getattr(self, key)}")
         if self.offset == 0:
             raise DesignError(f"{who}: offset d must be non-zero (B(θ) is singular at d = 0: "

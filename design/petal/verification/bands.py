@@ -48,7 +48,7 @@ import numpy as np
 
 from ..design import Design, LevelGains
 from ..law.sliding_mode import switching_function
-from ..model.plant import applied_torque
+from ..model.plant import applied_torque, lag_times
 from ..model.unicycle import at_velocity_limit
 from ..simulation.loop import control_loop
 from .twisting import entry_map_band, reaching_terms
@@ -369,8 +369,8 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
         return "the super-twisting map has no delay line yet"
     if "engine" in run.meta:
         return "the physics engine's plant is not the controller's model"
-    if tuple(run.plant_robots) != tuple(d.robots):
-        return "the plant's parameters differ from the controller's model"
+    if tuple(run.plant_robots) != tuple(d.robots) or lag_times(run.plant_robots) is not None:
+        return "the plant's parameters or its actuator lag are not the controller's model"
     if sensing.position_noise or sensing.heading_noise or sensing.rate_noise or (
             sensing.position_quantum):
         return "the prediction leaves out sensing noise and quantisation"

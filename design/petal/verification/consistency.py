@@ -323,6 +323,11 @@ def consistency_checks(run) -> list[Check]:
     one_step = run.design.simulation.record_every == 1 and not run.design.safety.active
     if run.loop.period > 0 or one_step:
         checks.append(plant_replay_check(run))
+    if any(p.actuator_lag is not None for p in run.plant_robots):
+        for check in checks:   # eq. (1) at the recorded U: the plant applied its lagged τ
+            check.required = False
+            check.detail += (" (informational: the records hold the commanded torque U; the "
+                             "plant applied its lagged τ of robot.actuator_lag, not recorded)")
     for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run)):
         if extra is not None:
             checks.append(extra)
