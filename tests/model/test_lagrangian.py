@@ -158,10 +158,10 @@ def sx_point_acceleration():
 
 
 def test_parameter_names_match_robot_params():
-    # every dynamic parameter, in order; the collision radius is geometry and the wheel-floor
-    # friction contact, not dynamics of eq. (1)
+    # every dynamic parameter, in order; the collision radius is geometry, the wheel-floor
+    # friction contact and the actuator lag the motor's (the plant's), not dynamics of eq. (1)
     names = tuple(f.name for f in dataclasses.fields(robot.RobotParams))
-    assert PARAMETER_NAMES + ("radius", "friction") == names
+    assert PARAMETER_NAMES + ("radius", "friction", "actuator_lag") == names
 
 
 def test_point_acceleration_matches_eq1_of_petal_robot(rng):
