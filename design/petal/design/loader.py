@@ -117,6 +117,12 @@ def from_dict(data: dict) -> Design:
     if gains.switching == "implicit" and simulation.control_period <= 0:
         raise DesignError("gains.switching: \"implicit\" needs simulation.control_period > 0 "
                           "(its layer is K_k·T, one period's reach)")
+    if gains.super_twisting:
+        _super_twisting_scope(gains.switching, simulation.control_period, actuation)
+    if robots[0].actuator_lag is not None and (actuation.velocity
+                                               or actuation.wheel_loop is not None):
+        raise DesignError("robot.actuator_lag: the plant's torque lag is built for torque "
+                          "robots without robot.wheel_loop")
     verify = sections.verify(data)
     if actuation.velocity:
         velocity_verify_keys(verify)
@@ -136,7 +142,28 @@ def from_dict(data: dict) -> Design:
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                     safety=safety, target=sections.target(data), rebuild=from_dict,
                     actuation=actuation)
+    if gains.super_twisting and (design.safety.active or (
+            potential is not None and potential.cutoff is not None)
+            or verify.plant != "lagrangian"):
+        raise DesignError(f"gains.switching: \"{gains.switching}\" is not built with "
+                          "[safety], potential.cutoff or verify.plant = \"mujoco\"")
+    if robots[0].actuator_lag is not None and verify.plant != "lagrangian":
+        raise DesignError("robot.actuator_lag: not modelled on verify.plant = \"mujoco\"")
     return _with_verdict_sections(design, data)
+
+
+def _super_twisting_scope(switching: str, period: float, actuation) -> None:
+    """Where the super-twisting laws are built: a sampled torque design (their integral state is
+    updated once per period by the controller, docs/concepts.md, "Super-twisting")."""
+    where = f"gains.switching: \"{switching}\" "
+    if period <= 0:
+        raise DesignError(where + "needs simulation.control_period > 0 (its integral state is "
+                          "updated once per period)")
+    if actuation.velocity:
+        raise DesignError(where + "is built for torque robots only (robot.interface "
+                          "\"torque\")")
+    if actuation.wheel_loop is not None:
+        raise DesignError(where + "is not built with robot.wheel_loop")
 
 
 def _with_verdict_sections(design: Design, data: dict) -> Design:

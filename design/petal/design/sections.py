@@ -32,6 +32,7 @@ from .spec import (
     period_steps,
     random_initial,
 )
+from .twisting import SUPER_TWISTING
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
 
@@ -43,9 +44,18 @@ def gains(data: dict, n_levels: int) -> Gains:
                  for key in ("lambda", "delta")}
     epsilon = values.numbers(g["epsilon"], n_levels - 1, "gains.epsilon",
                              values.entry("gains.epsilon"), scalar_repeats=True)
+    twisting = {key: None if g[key] is None else values.numbers(
+        g[key], n_levels, f"gains.{key}", values.entry(f"gains.{key}"), scalar_repeats=True)
+        for key in ("k1", "k2", "lipschitz")}
+    if g["switching"] not in SUPER_TWISTING:
+        for key in ("k1", "k2"):
+            if twisting[key] is not None:
+                raise DesignError(f"gains.{key}: only read by gains.switching "
+                                  "\"super-twisting\" or \"implicit-super-twisting\"")
     return Gains(lam=per_level["lambda"], delta=per_level["delta"], epsilon=epsilon,
                  switching=g["switching"], boundary_layer=g["boundary_layer"],
-                 time_scaled=g["time_scaled"])
+                 time_scaled=g["time_scaled"], k1=twisting["k1"], k2=twisting["k2"],
+                 lipschitz=twisting["lipschitz"])
 
 
 def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:
@@ -62,7 +72,7 @@ def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:
             if k not in SCHEMA["robot"]:
                 raise DesignError(f"robot.overrides.{key}.{one_line(k)[:40]}: unknown key "
                                   f"(known: {', '.join(SCHEMA['robot'])})")
-            if k in TEAM_KEYS:
+            if k in (*TEAM_KEYS, "actuator_lag"):
                 raise DesignError(f"robot.overrides.{key}.{k}: holds for the whole team; set "
                                   f"robot.{k} instead")
     return overrides

@@ -31,16 +31,22 @@ from .html import design_html
 from .safety import NO_SAFETY, SafetySettings, StartWalls
 from .summary import text_summary
 from .toml_writer import to_toml
+from .twisting import SUPER_TWISTING, super_twisting_gains
 
 
 @dataclass(frozen=True)
 class LevelGains:
-    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1)."""
+    """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1); with
+    ``gains.switching`` super-twisting also k1_k, k2_k (0 for the first-order laws) and the
+    Lipschitz bound L_k their default was chosen for (:func:`super_twisting_gains`)."""
 
     name: str
     lam: float
     delta: float
     epsilon: float
+    k1: float = 0.0
+    k2: float = 0.0
+    lipschitz: float = 0.0
 
     @property
     def reaching_rate(self) -> float:
@@ -58,6 +64,15 @@ class Gains:
     switching: str = "sign"
     boundary_layer: float = 0.05
     time_scaled: bool = False
+    k1: tuple[float, ...] | None = None          # super-twisting, per level as written
+    k2: tuple[float, ...] | None = None
+    lipschitz: tuple[float, ...] = ()            # L per level as written (super-twisting)
+
+    @property
+    def super_twisting(self) -> bool:
+        """Whether the law is super-twisting (explicit or implicit): a law with an integral
+        state per component of Z (:mod:`petal.law.sliding_mode`)."""
+        return self.switching in SUPER_TWISTING
 
 
 @dataclass(frozen=True)
@@ -238,7 +253,18 @@ class Design:
             lam, delta = self.gains.lam[i], self.gains.delta[i]
             if self.gains.time_scaled:
                 lam, delta = lam / eps, delta / eps
-            out.append(LevelGains(level.name, lam, delta, eps))
+            k1 = k2 = lipschitz = 0.0
+            if self.gains.super_twisting:
+                # L_k = L/ε_k as K_k = δ_k/ε_k (and L/ε_k² with time_scaled, as δ_k/ε_k²):
+                # the faster level rejects the larger perturbation rate
+                scale = eps * eps if self.gains.time_scaled else eps
+                lipschitz = self.gains.lipschitz[i] / scale
+                k1, k2 = super_twisting_gains(lipschitz)
+                if self.gains.k1 is not None:
+                    k1 = self.gains.k1[i]
+                if self.gains.k2 is not None:
+                    k2 = self.gains.k2[i]
+            out.append(LevelGains(level.name, lam, delta, eps, k1, k2, lipschitz))
         return tuple(out)
 
     @cached_property

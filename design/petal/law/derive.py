@@ -32,7 +32,7 @@ import numpy as np
 
 from ..model import potential as pot
 from ..model import robot as rb
-from .sliding_mode import sliding_mode_level
+from .sliding_mode import INTEGRAL_NAME, next_integrals, sliding_mode_level
 
 if TYPE_CHECKING:   # design.py imports this module lazily (Design.symbolic)
     from ..design import Design
@@ -53,7 +53,11 @@ class Derivation:
     robots' own dynamics (P Ż + R); F + it is what the levels' laws ask for.
     ``controller_given_switching``: (t, X, Xdot, theta, thetadot, sigma) -> U with sw(s) replaced
     by sigma (Z order): U is affine in sigma; sigma = 0 is the equivalent control u_eq, and a
-    float target's own switching pattern gives the double reference it should match.
+    float target's own switching pattern gives the double reference it should match. For
+    super-twisting sigma is the reaching term u itself (K sw(s) → −u).
+
+    A super-twisting design's ``controller`` is (t, X, Xdot, theta, thetadot, v) -> (U, v_next)
+    and its ``virtual_input`` takes v too (:data:`INTEGRAL_NAME`).
 
     With ``[safety] method = "cbf"`` the two controllers hold the CasADi reference filter, whose
     k-nearest masks take O(n³) comparisons to build (50 robots: half a minute): they are built on
@@ -168,10 +172,12 @@ def _reference(design: Design, t: ca.SX, Z: ca.SX, Zdot: ca.SX) -> tuple[ca.SX, 
 
 def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
                 F_pot: ca.SX, F_pot_rate: ca.SX | None,
-                sigma: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
+                sigma: ca.SX | None = None,
+                integral: ca.SX | None = None) -> tuple[list[ca.SX], list[ca.SX]]:
     """Every level's (s_k, G_k) by :func:`sliding_mode_level`; F_pot_rate None leaves the rate
-    out (robust mode); ``sigma`` replaces sw(s). A velocity design's levels are of relative
-    degree one: ``Zd_ddot`` is then the desired rate Ż_d."""
+    out (robust mode); ``sigma`` replaces sw(s); ``integral`` is the super-twisting state v
+    (Z order). A velocity design's levels are of relative degree one: ``Zd_ddot`` is then the
+    desired rate Ż_d."""
     surfaces, partial_inputs = [], []
     period = design.simulation.control_period
     degree = 1 if design.actuation.velocity else 2
@@ -182,7 +188,7 @@ def _level_laws(design: Design, error: ca.SX, error_rate: ca.SX, Zd_ddot: ca.SX,
             design.gains.boundary_layer, F_pot[sl],
             0.0 if F_pot_rate is None else F_pot_rate[sl],
             switching_value=None if sigma is None else sigma[sl], control_period=period,
-            relative_degree=degree)
+            relative_degree=degree, integral=None if integral is None else integral[sl])
         surfaces.append(s_k)
         partial_inputs.append(g_k)
     return surfaces, partial_inputs
@@ -273,12 +279,16 @@ def derive(design: Design) -> Derivation:
     law_rate = F_pot_rate if cancel_rate else None
 
     sigma = ca.SX.sym("sigma", 2 * n)
-    surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate)
+    twisting = design.gains.super_twisting
+    v = ca.SX.sym(INTEGRAL_NAME, 2 * n) if twisting else None
+    surfaces, partial_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate,
+                                           integral=v)
     given_inputs = _level_laws(design, error, error_rate, Zd_ddot, F_pot, law_rate, sigma)[1]
     surface = ca.vertcat(*surfaces)
     drift = _drift(design, theta, thetadot, Xdot)
     F = ca.vertcat(*partial_inputs) - drift
     inputs = [t, X, Xdot, theta, thetadot]
+    state, names = ([v], [*INPUT_NAMES, INTEGRAL_NAME]) if twisting else ([], INPUT_NAMES)
     law = None
     if design.safety.active:   # U = B⁻¹(filter(Φ_M⁻¹ G) − A Ẋ − C), docs/safety.md
         from .filtered_law import FilteredLaw
@@ -292,50 +302,20 @@ def derive(design: Design) -> Derivation:
         else:
             U, U_given = (law.torques(ca.vertcat(*partial_inputs)),
                           law.torques(ca.vertcat(*given_inputs)))
-        return (ca.Function("controller", inputs, [U], INPUT_NAMES, ["U"]),
+        # super-twisting: (…, v) -> (U, v_next), the shared surfaces evaluated once (cse)
+        nxt = [next_integrals(design, surfaces, v)] if twisting else []
+        return (ca.Function("controller", inputs + state, [U, *nxt], names,
+                            ["U", "v_next"][:1 + twisting], {"cse": True} if twisting else {}),
                 ca.Function("controller_given_switching", [*inputs, sigma], [U_given],
                             [*INPUT_NAMES, "sigma"], ["U"]))
 
     surfaces_fn = _surfaces_function(symbols, reference, surface, (F_pot, F_pot_rate))
-    virtual = ca.Function("virtual_input", inputs, [F], INPUT_NAMES, ["F"])
+    virtual = ca.Function("virtual_input", inputs + state, [F], names, ["F"])
     compensation = ca.Function("drift_compensation", inputs, [drift], INPUT_NAMES, ["PZdot_R"])
     derivation = Derivation(design, surfaces_fn, virtual, compensation, laws, law)
     if law is None:   # cheap: built now, as before
         derivation.controller  # noqa: B018
     return derivation
-
-
-def level_torques_function(design: Design) -> ca.Function:
-    """(t, X, Xdot, theta, thetadot) -> (τ_1, …, τ_L, τ_drift): the wheel torques
-    B(θ)⁻¹ Φ_M⁻¹ of each level's law alone (its slice of F with the drift compensation taken
-    out) and of the share that cancels the robots' own dynamics, −Φ_M (A Ẋ + C). U is their
-    sum, so a robot spun fast shows its centripetal torque under drift, not under the level
-    whose rows of Φ_M it shares. B⁻¹ is the controller's model (:mod:`petal.model.robot`); verify
-    and the measuring probe split the torques by it. A velocity design's are each level's
-    share of the command, unlimited (:func:`petal.law.commands.velocity_commands`), and 0."""
-    n = design.n_robots
-    t, X, Xdot = ca.SX.sym("t"), ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)
-    theta, thetadot = ca.SX.sym("theta", n), ca.SX.sym("thetadot", n)
-    inputs = (t, X, Xdot, theta, thetadot)
-    drift = design.symbolic.drift_compensation(*inputs)
-    laws = design.symbolic.virtual_input(*inputs) + drift
-
-    def wheel_torques(blocks: list) -> ca.SX:
-        if design.actuation.velocity:
-            from .commands import velocity_commands
-
-            return velocity_commands(design, theta, ca.vertcat(*blocks), limits=False)
-        acc = design.cbt.inverse(blocks)
-        return ca.vertcat(*[ca.mtimes(rb.input_matrix_inverse(p, theta[i]), acc[i])
-                            for i, p in enumerate(design.robots)])
-
-    outputs = []
-    for lv in design.topology.levels:
-        own = range(lv.offset, lv.offset + lv.size)
-        outputs.append(wheel_torques([laws[2 * c:2 * c + 2] if c in own else ca.SX.zeros(2)
-                                      for c in range(n)]))
-    outputs.append(wheel_torques([-drift[2 * c:2 * c + 2] for c in range(n)]))
-    return ca.Function("level_torques", list(inputs), outputs)
 
 
 VELOCITY_INPUT_NAMES = ["t", "X", "theta"]

@@ -48,9 +48,10 @@ import numpy as np
 
 from ..design import Design, LevelGains
 from ..law.sliding_mode import switching_function
-from ..model.plant import applied_torque
+from ..model.plant import applied_torque, lag_times
 from ..model.unicycle import at_velocity_limit
 from ..simulation.loop import control_loop
+from .twisting import entry_map_band, reaching_terms
 
 ROUNDING = 64 * 2.0**-52
 SETTLE_PERIODS = 3
@@ -70,6 +71,7 @@ class HeldDrift:
     t_end: np.ndarray
     drift: np.ndarray
     bias: np.ndarray
+    state: tuple | None = None   # (s_j the controller computed, super-twisting's v_j or None)
 
 
 _HELD: WeakKeyDictionary = WeakKeyDictionary()
@@ -108,7 +110,8 @@ def held_drift(run) -> HeldDrift | None:
     layers = np.concatenate([np.full(2 * lv.size, g.reaching_rate * T)
                              for lv, g in zip(d.topology.levels, d.level_gains(),
                                               strict=True)])
-    sigma = switching_values(d, seen, layers)
+    sigma = (reaching_terms(d, seen, run.integral_samples[:len(t_j)])[0]   # u_j: its σ_j
+             if d.gains.super_twisting else switching_values(d, seen, layers))
     given = d.symbolic.controller_given_switching
     held = np.array(given.map(len(t_j))(t_j[None, :], run.X[late].T, run.Xdot[late].T,
                                         run.theta[late].T, run.thetadot[late].T, sigma.T)).T
@@ -136,7 +139,7 @@ def held_drift(run) -> HeldDrift | None:
     pieces = 0.5 * (t_next - run.t[rows])[:, None] * (at_rows + v_next)
     drift = np.zeros((len(t_j) - 1, at_rows.shape[1]))
     np.add.at(drift, p, pieces)
-    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1])
+    out = HeldDrift(t_j[1:], drift, (seen - run.s[late])[:-1], (seen, run.integral_samples))
     _HELD[run] = out
     return out
 
@@ -328,11 +331,15 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
         lv.quasi_sliding_band, lv.band_window = measured_band(
             t, s_max, None if lv.reaching_time is None else sliding, step)
         scale = gains[lv.name].lam * z_max + zdot_max
+        start = window_start(t, None if lv.reaching_time is None else sliding, step)[0]
+        entry = start if lv.reaching_time is None else min(lv.reaching_time, start)
+        if design.gains.super_twisting:   # its own map, from the run's (s, v) at the entry
+            lv.predicted_band = entry_map_band(design, gains[lv.name], held, start, entry,
+                                               slices[lv.name], ROUNDING * max(scale, 1.0))
+            continue
         if held is None:
             lv.predicted_band = predicted_band(design, gains[lv.name], dt, scale)
             continue
-        start = window_start(t, None if lv.reaching_time is None else sliding, step)[0]
-        entry = start if lv.reaching_time is None else min(lv.reaching_time, start)
         rows = held.t_end > entry + 1e-9 * step
         sl = slices[lv.name]
         lv.predicted_band = loop.band(
@@ -358,10 +365,12 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
                 "the rounding level for the others), not a sampled map's")
     if run is None:
         return "the run was not recorded"
+    if d.gains.super_twisting and sensing.delay:
+        return "the super-twisting map has no delay line yet"
     if "engine" in run.meta:
         return "the physics engine's plant is not the controller's model"
-    if tuple(run.plant_robots) != tuple(d.robots):
-        return "the plant's parameters differ from the controller's model"
+    if tuple(run.plant_robots) != tuple(d.robots) or lag_times(run.plant_robots) is not None:
+        return "the plant's parameters or its actuator lag are not the controller's model"
     if sensing.position_noise or sensing.heading_noise or sensing.rate_noise or (
             sensing.position_quantum):
         return "the prediction leaves out sensing noise and quantisation"
