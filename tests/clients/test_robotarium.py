@@ -151,3 +151,13 @@ def test_check_warns_of_slots_closer_than_the_safety_distance_and_a_clearance():
     unfiltered = robotarium_design([4], basis, safety=False)
     assert not [w for w in check_warnings(unfiltered) if "safety distance" in w]
     assert SLOT_CLEARANCE == 0.06
+
+
+def test_a_robot_circling_at_the_slowest_levels_speed_is_not_stalled():
+    """robotarium-9's centroid level drives at K = 0.05 m/s, the torque designs' stall speed:
+    a velocity design's stall speed is half its slowest level's K (the preset's robots that
+    circle each other for 5 s are moving, and the run forms on the simulator)."""
+    from petal.verification.safety_checks import STALL_SPEED, stall_speed
+
+    assert stall_speed(load("robotarium-9")) == pytest.approx(0.025)
+    assert stall_speed(load("sarkar-kar-3x3")) == STALL_SPEED == 0.05

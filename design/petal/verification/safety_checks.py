@@ -20,7 +20,7 @@ at evaluation samples t_m (every recorded sample, or a uniform stride of them so
   exactly, the velocity filter's rows hold at u = 0); infeasible samples at unsafe states are
   counted and named in its detail (``barrier`` fails there already);
 * deadlock: a robot that over some :data:`DEADLOCK_TIME` window came less than
-  :data:`STALL_SPEED` × that time closer to its slot (robots jammed together that drift
+  :func:`stall_speed` × that time closer to its slot (robots jammed together that drift
   slowly side by side stall too), was farther than :data:`STALL_DISTANCE` from its formation
   slot X_d = Φ_M⁻¹ Z_d(t) at both ends, and had its acceleration changed by the filter at half
   the window's samples or more is *stalled*; a stall that lasts to the end of the run or
@@ -162,9 +162,20 @@ def _intervals(t: np.ndarray, flags: np.ndarray, spacing: float) -> list[list[fl
     return out
 
 
-def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray) -> list[dict]:
+def stall_speed(design) -> float:
+    """The progress toward its slot [m/s] below which a robot is stalled: STALL_SPEED, and for
+    a velocity design at most half its slowest level's reaching speed min_k K_k, K_k = δ_k/ε_k
+    (the law drives a robot far from its slot at least that fast; a GRITSbot team's centroid
+    level asks 0.05 m/s, STALL_SPEED itself, and a robot circling a neighbour at it is moving)."""
+    if not design.actuation.velocity:
+        return STALL_SPEED
+    return min(STALL_SPEED, 0.5 * min(g.reaching_rate for g in design.level_gains()))
+
+
+def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray,
+            speed: float = STALL_SPEED) -> list[dict]:
     """Per robot, the stretches [t_k, t_k + DEADLOCK_TIME] over which it came less than
-    STALL_SPEED·DEADLOCK_TIME closer to its slot, was farther than STALL_DISTANCE from it at
+    ``speed``·DEADLOCK_TIME closer to its slot, was farther than STALL_DISTANCE from it at
     both ends and had its acceleration changed by the filter at half the samples or more
     (merged per robot). Progress toward the slot, not speed or displacement: a sliding-mode
     law keeps a stalled robot jittering, and robots jammed together may drift side by side
@@ -177,7 +188,7 @@ def _stalls(t: np.ndarray, P: np.ndarray, slot: np.ndarray, changed: np.ndarray)
     progress = slot[k] - slot[k2]      # how much closer to its slot the robot came
     counts = np.vstack([np.zeros((1, changed.shape[1])), np.cumsum(changed, axis=0)])
     share = (counts[k2 + 1] - counts[k]) / (k2 - k + 1)[:, None]
-    stalled = ((progress < STALL_SPEED * DEADLOCK_TIME) & (slot[k] > STALL_DISTANCE)
+    stalled = ((progress < speed * DEADLOCK_TIME) & (slot[k] > STALL_DISTANCE)
                & (slot[k2] > STALL_DISTANCE) & (share >= 0.5))
     found = []
     for i in range(stalled.shape[1]):
@@ -235,7 +246,8 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
     active = changed.any(axis=1)
     zd = _map(d.symbolic.surfaces, cols[:3])[3]
     slot = np.linalg.norm((run.X[idx] - d.cbt.apply_inverse(zd)).reshape(len(t), n, 2), axis=2)
-    stalls = _stalls(t, run.X[idx].reshape(len(t), n, 2), slot, changed)
+    stalled_below = stall_speed(d)
+    stalls = _stalls(t, run.X[idx].reshape(len(t), n, 2), slot, changed, stalled_below)
     deadlocks = [s for s in stalls
                  if s["end"] >= t[-1] or s["end"] - s["start"] >= PERSISTENT_STALL]
     minimum = velocity_barrier_minimum if velocity else barrier_minimum
@@ -281,7 +293,7 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
               f"{'m/s' if velocity else 'm/s²'} (max residual {figures['max_residual']:.3g}; "
               f"{infeasible - infeasible_safe} more at unsafe states)"),
         Check("deadlock", not deadlocks, len(deadlocks), 0,
-              f"robots stalled (< {STALL_SPEED * DEADLOCK_TIME:g} m closer to the slot in "
+              f"robots stalled (< {stalled_below * DEADLOCK_TIME:g} m closer to the slot in "
               f"{DEADLOCK_TIME:g} s, "
               f"> {STALL_DISTANCE:g} m from the slot, filter active) to the end or for "
               f"≥ {PERSISTENT_STALL:g} s: "
