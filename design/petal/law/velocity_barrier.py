@@ -45,7 +45,7 @@ path), so h_{k+1} ≥ (1 − γT) h_k − 4 r δ and, at the fixed point, r ≥ 
 
 Deadlocks: the pair turn. Before filtering robot i, for each row (neighbour j) with
 Δu = u_nom,i − u_nom,j, p_n = n̂ᵀΔu, t̂ = (−n̂_y, n̂_x): if the nominals violate the pair's
-constraint (p_n < 2b) and head into each other (p_n < −``deadlock_cosine`` ‖Δu‖), the
+constraint (p_n < 2b) and close within 60° of head-on (p_n < −PAIR_TURN_COSINE ‖Δu‖), the
 component of robot i's start along t̂ is *replaced* by σρ, ρ = ½ sin(``deadlock_angle``) ‖Δu‖:
 
     start ← start + (σρ − t̂ᵀstart) t̂,    σ = −1 if t̂ᵀ(ξ_i − ξ_j) < 0, else +1,
@@ -59,9 +59,15 @@ laws the formation law's own sideways component is a restoring pull of up to K p
 added turn. σ is a property of the pair's geometry, not of the nominals, so the pull cannot
 flip it from one period to the next either. ρ, σ, p_n, ‖Δu‖ and b are the same for (j, i) and
 t̂_ji = −t̂_ij: for a pair with no other neighbour the two starts' tangential parts are
-opposite and the pair's relative start is a pure rotation. Measured on 100 seeded Robotarium
-scenarios (docs/robotarium.md): the earlier rule, which added the turn along the pair's slide,
-left 18 jammed. The rule moves the projection's start, never the rows: the guarantee stands.
+opposite and the pair's relative start is a pure rotation. The cone is 60°, wider than the
+acceleration filter's (cosine 0.7): a robot wedged between two neighbours meets each of them
+obliquely, and a neighbour with no nominal of its own that blocks it must get its turn too
+(at 0.7, a robot pinned between two still teammates stayed put). Measured with
+scripts/robotarium_scenarios.py on the Robotarium's simulator (docs/robotarium.md): the cone
+was chosen on scenarios 0–99 (100 formed at cosine 0.5, 100 at 0.3, 93 at 0.7); on 100–199,
+not used to choose it, 99 formed at 0.5 and 96 at 0.7; the earlier rule, which added the turn
+along the pair's slide, formed 75 of 0–99. The rule moves the projection's start, never the
+rows: the guarantee stands.
 Deterministic, in ascending neighbour order (a robot with two blocked neighbours: the later
 row's replacement acts on the earlier one's result). Without slots (``SafetySpec.slots``
 None) σ = +1.
@@ -78,12 +84,13 @@ from .barrier import COINCIDENT_DISTANCE, SafetySpec, filter_robot, select_neigh
 from .walls import WALL_NORMALS, robot_gaps
 
 DEFAULT_VELOCITY_GAIN = 3.0   # 1/s, γ of ḣ ≥ −γ h for velocity designs
+PAIR_TURN_COSINE = 0.5        # the pair turn acts on pairs closing within 60° of head-on
 
 
 def constants(spec: SafetySpec) -> dict[str, float]:
     """The derived constants numpy, CasADi and C share (computed once, in double)."""
     return {"neg_quarter_gamma": -0.25 * spec.gain, "neg_gamma": -spec.gain,
-            "r_min": COINCIDENT_DISTANCE, "neg_cos": -spec.deadlock_cosine,
+            "r_min": COINCIDENT_DISTANCE, "neg_cos": -PAIR_TURN_COSINE,
             "half_sin": 0.5 * math.sin(spec.deadlock_angle),
             "radius2": float(spec.neighbors) ** 2 if spec.by_radius else 0.0,
             "tolerance": spec.residual_tolerance}
