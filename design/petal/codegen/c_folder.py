@@ -43,6 +43,7 @@ class CodeInfo:
     plant_state: str
     contract: CallContract
     interface: str = "torque"   # robot.interface: what U holds and the controller's inputs
+    onboard: bool = False       # the folder holds <prefix>_robot.c too (petal generate --onboard)
 
 
 _PLAIN = re.compile(r"[A-Za-z0-9 ._+-]")
@@ -83,7 +84,8 @@ def cmake_lists(prefix: str, info: CodeInfo) -> str:
         "option": f"{prefix.upper()}_FLOAT",
         "default": "ON" if info.precision == "float" else "OFF",
         "other": "double" if info.precision == "float" else "float",
-        "sources": " ".join([f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c"]),
+        "sources": " ".join([f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c",
+                             *([f"{prefix}_robot.c"] if info.onboard else [])]),
         "exact_flags": EXACT_FLAGS})
 
 
