@@ -41,7 +41,9 @@ void t_team_period(${p}_robot *team, ${p}_real t, const ${p}_real *X, const ${p}
   ${p}_msg msgs[${P}_N_ROBOTS], got, out;
   unsigned char packet[${P}_MSG_WIRE_BYTES];
   int i, j;
-  for (j = 0; j < ${P}_N_ROBOTS; ++j) ${p}_robot_message(&team[j], t, X + 2 * j, Xdot + 2 * j, &msgs[j]);
+  for (j = 0; j < ${P}_N_ROBOTS; ++j) {
+    ${p}_robot_message(&team[j], t, X + 2 * j, Xdot + 2 * j, &msgs[j]);
+  }
   for (i = 0; i < ${P}_N_ROBOTS; ++i) {
     for (j = 0; j < ${P}_N_ROBOTS; ++j) {
       if (deliver != NULL && !deliver[i * ${P}_N_ROBOTS + j]) continue;
@@ -68,8 +70,8 @@ int t_receive(${p}_robot *robot, int sender, ${p}_real t, const ${p}_real *p, co
   return ${p}_robot_receive(robot, &m);
 }
 
-int t_step(${p}_robot *robot, ${p}_real t, const ${p}_real *X, const ${p}_real *Xdot, ${p}_real theta,
-           ${p}_real thetadot, ${p}_real *U, int *flags) {
+int t_step(${p}_robot *robot, ${p}_real t, const ${p}_real *X, const ${p}_real *Xdot,
+           ${p}_real theta, ${p}_real thetadot, ${p}_real *U, int *flags) {
   ${p}_msg out;
   int rc = ${p}_robot_step(robot, t, X, Xdot, theta, thetadot, U, &out);
   *flags = out.flags;

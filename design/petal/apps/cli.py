@@ -192,7 +192,13 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from ..design import load
 
     design = load(args.design)
-    code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
+    options = CodegenOptions(precision=args.precision, prefix=args.prefix)
+    if args.onboard:   # the central folder and one step per robot (docs/c-abi.md)
+        from ..codegen.onboard_c import generate_onboard
+
+        code = generate_onboard(design, options)
+    else:
+        code = generate(design, options)
     folder = prepare_output_folder(args.output, GENERATED_KIND, force=args.force,
                                    label=f"-o {args.output}")
     for path in publish_files(folder, GENERATED_KIND, code.folder(), __version__):
@@ -308,6 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
+    p.add_argument("--onboard", action="store_true",
+                   help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
+                        "from its own measurement and its teammates' messages (torque designs)")
     p = _command(sub, _cmd_build, "build",
                  help="compile generated code and runtime into a host library, or into a "
                       "Cortex-M4F static library for a firmware project")

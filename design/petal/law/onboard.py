@@ -82,8 +82,8 @@ def level_function(design: Design) -> ca.Function:
                               design.gains.switching, design.gains.boundary_layer,
                               control_period=design.simulation.control_period,
                               relative_degree=1 if design.actuation.velocity else 2)
-    return ca.Function("level", [e, edot, zdd, gains], [ca.densify(g)], ["e", "edot", "zdd", "gains"],
-                       ["G"])
+    return ca.Function("level", [e, edot, zdd, gains], [ca.densify(g)],
+                       ["e", "edot", "zdd", "gains"], ["G"])
 
 
 def torque_function() -> ca.Function:
