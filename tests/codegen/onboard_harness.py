@@ -42,7 +42,13 @@ void t_team_period(${p}_robot *team, ${p}_real t, const ${p}_real *X, const ${p}
   unsigned char packet[${P}_MSG_WIRE_BYTES];
   int i, j;
   for (j = 0; j < ${P}_N_ROBOTS; ++j) {
+#if ${P}_ROBOT_VELOCITY
+    (void)Xdot;
+    (void)thetadot;
+    ${p}_robot_message(&team[j], t, X + 2 * j, &msgs[j]);
+#else
     ${p}_robot_message(&team[j], t, X + 2 * j, Xdot + 2 * j, &msgs[j]);
+#endif
   }
   for (i = 0; i < ${P}_N_ROBOTS; ++i) {
     for (j = 0; j < ${P}_N_ROBOTS; ++j) {
@@ -56,8 +62,12 @@ void t_team_period(${p}_robot *team, ${p}_real t, const ${p}_real *X, const ${p}
     }
   }
   for (i = 0; i < ${P}_N_ROBOTS; ++i) {
+#if ${P}_ROBOT_VELOCITY
+    codes[i] = ${p}_robot_step(&team[i], t, X + 2 * i, theta[i], U + 2 * i, &out);
+#else
     codes[i] = ${p}_robot_step(&team[i], t, X + 2 * i, Xdot + 2 * i, theta[i], thetadot[i],
                             U + 2 * i, &out);
+#endif
   }
 }
 
@@ -73,7 +83,13 @@ int t_receive(${p}_robot *robot, int sender, ${p}_real t, const ${p}_real *p, co
 int t_step(${p}_robot *robot, ${p}_real t, const ${p}_real *X, const ${p}_real *Xdot,
            ${p}_real theta, ${p}_real thetadot, ${p}_real *U, int *flags) {
   ${p}_msg out;
+#if ${P}_ROBOT_VELOCITY
+  int rc = ${p}_robot_step(robot, t, X, theta, U, &out);
+  (void)Xdot;
+  (void)thetadot;
+#else
   int rc = ${p}_robot_step(robot, t, X, Xdot, theta, thetadot, U, &out);
+#endif
   *flags = out.flags;
   return rc;
 }

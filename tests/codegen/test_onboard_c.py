@@ -14,6 +14,7 @@ import petal
 from petal.codegen import CodegenOptions
 from petal.codegen.host import build
 from petal.codegen.onboard_c import SAFE_POLICY, WIRE_BYTES, generate_onboard, max_age
+from petal.design.loader import load_with_overrides
 from petal.errors import DesignError
 from petal.law.onboard import brake_rate
 from petal.native import abi
@@ -62,6 +63,53 @@ def test_ideal_network_gives_the_central_commands_every_robot_every_period(prese
     rel, _, _ = closed_loop_errors(petal.load(preset), tmp_path, record_every=100)
     assert rel.shape == (2001, 9)
     assert rel.max() <= 1e-9
+
+
+@pytest.mark.parametrize("interface, override", [
+    ("twist", None), ("wheel_speed", 'robot.overrides={"3"={max_turn_rate=2.0, offset=0.06}}')])
+def test_ideal_network_gives_the_central_commands_of_a_velocity_design(interface, override,
+                                                                       tmp_path):
+    """robotarium-9 without its safety filter (twist, and a wheel-speed variant whose robot 3
+    has its own offset and turn-rate limit; implicit law every 33 ms, limits on v, ω and the
+    wheel speeds): every robot, every period, 1e-9 relative (measured 1.4e-11 for twist)."""
+    design = load_with_overrides("robotarium-9", ['safety.method="none"',
+                                                  f'robot.interface="{interface}"',
+                                                  *([override] if override else [])])
+    rel, _, _ = closed_loop_errors(design, tmp_path, record_every=10)
+    assert rel.shape == (1818, 9)
+    assert rel.max() <= 1e-9
+
+
+def test_a_limit_only_some_robots_have_leaves_the_others_unscaled(tmp_path):
+    """Robot 2 alone has max_speed (the others' table entry is the largest finite real, whose
+    factor is exactly 1): random states, every robot equals the central C."""
+    design = make_design([2, 3], robot={"interface": "twist", "offset": 0.1,
+                                        "overrides": {"2": {"max_speed": 0.3}}},
+                         gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.5, 0.5],
+                                "switching": "sat", "boundary_layer": 0.5})
+    team, lib = OnboardTeam(design, tmp_path), build(design)
+    rng = np.random.default_rng(9)
+    worst, limited = 0.0, 0
+    for t in np.sort(rng.uniform(0, 20, 200)):
+        X, Xdot, theta, thetadot = random_state(5, rng, scale=3.0)
+        U_on, codes = team.period(t, X, Xdot, theta, thetadot)
+        assert (codes == abi.OK).all()
+        worst = max(worst, per_robot_error(U_on, lib.control(t, X, theta)).max())
+        limited += abs(abs(U_on[2]) - 0.3 * (1 - 2.0**-20)) < 1e-15
+    assert worst <= 1e-9
+    assert limited > 20   # robot 2's limit acted
+
+
+def test_a_velocity_robot_beyond_max_age_stops(tmp_path):
+    design = load_with_overrides("robotarium-9", ['safety.method="none"'])
+    team = OnboardTeam(design, tmp_path)
+    deliver = np.ones((9, 9), np.uint8)
+    deliver[3, 5] = 0   # robot 4 never hears robot 6
+    rng = np.random.default_rng(8)
+    X, Xdot, theta, thetadot = random_state(9, rng, scale=1.0)
+    U, codes = team.period(1.0, X, Xdot, theta, thetadot, deliver=deliver)
+    assert codes[3] == SAFE_POLICY and (np.delete(codes, 3) == abi.OK).all()
+    assert (U[6:8] == 0).all() and (np.abs(np.delete(U, [6, 7])) > 0).any()
 
 
 def test_ideal_network_on_the_implicit_1khz_preset_is_within_the_laws_own_rounding(tmp_path):
@@ -287,14 +335,22 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
 
 
 @pytest.mark.parametrize("preset, key", [("crossing-groups", "potential"),
-                                         ("robotarium-9", "robot.interface"),
-                                         ("circle-swap", "safety.method")])
+                                         ("robotarium-9", "safety.method"),
+                                         ("circle-swap", "safety.method"),
+                                         ("robotarium-9 --team", "limit_scaling")])
 def test_what_one_robot_cannot_evaluate_is_refused_in_one_line(preset, key, tmp_path):
+    name, *team = preset.split()
+    sets = ['safety.method="none"', 'robot.limit_scaling="team"'] if team else []
+    design = load_with_overrides(name, sets)
     with pytest.raises(DesignError, match=key.replace(".", r"\.")):
-        generate_onboard(petal.load(preset))
+        generate_onboard(design)
+    if sets:
+        design.save(tmp_path / "design.toml")
+        name = str(tmp_path / "design.toml")
     done = subprocess.run([sys.executable, "-c", "import sys; from petal.apps.cli import main; "
-                           "sys.exit(main(sys.argv[1:]))", "generate", preset, "--onboard",
-                           "-o", str(tmp_path / "out")], capture_output=True, text=True)
+                           "sys.exit(main(sys.argv[1:]))", "generate", name,
+                           "--onboard", "-o", str(tmp_path / "out")],
+                          capture_output=True, text=True)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
     assert key in done.stderr and not (tmp_path / "out").exists()
 

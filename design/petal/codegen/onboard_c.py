@@ -22,7 +22,7 @@ from ..design import Design
 from ..law import onboard as law
 from ..native import abi
 from .c_printer import CPrinter, literal, short_literal
-from .controller import GeneratedCode, generate
+from .controller import VELOCITY_OUTPUTS, GeneratedCode, generate
 from .options import CodegenOptions
 from .templating import render
 
@@ -51,8 +51,10 @@ def compressed_rows(matrix: np.ndarray) -> tuple[list[int], list[int], list[floa
     return start, col, val
 
 
-def team_tables(design: Design) -> dict[str, np.ndarray]:
-    """The tables of the module doc, by C name (without the prefix)."""
+def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
+                ) -> dict[str, np.ndarray]:
+    """The tables of the module doc, by C name (without the prefix); ``largest`` stands for a
+    velocity limit a robot does not have."""
     n = design.n_robots
     phi_start, phi_col, phi_val = compressed_rows(design.cbt.coefficients())
     inv_start, inv_row, inv_val = compressed_rows(design.cbt.inverse_coefficients())
@@ -60,7 +62,10 @@ def team_tables(design: Design) -> dict[str, np.ndarray]:
     for index, level in enumerate(design.topology.levels):
         level_of[level.offset:level.offset + level.size] = index
     gains = [[g.lam, g.reaching_rate] for g in design.level_gains()]
-    params = [[getattr(r, name) for name in law.ROBOT_PARAMETERS] for r in design.robots]
+    if design.actuation.velocity:
+        params = law.limit_table(design, largest)[1]
+    else:
+        params = [[getattr(r, name) for name in law.ROBOT_PARAMETERS] for r in design.robots]
     return {"phi_start": np.array(phi_start), "phi_col": np.array(phi_col, int),
             "phi_val": np.array(phi_val), "inv_start": np.array(inv_start),
             "inv_row": np.array(inv_row, int), "inv_val": np.array(inv_val),
@@ -98,11 +103,69 @@ def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str)
                            f"edot[2], const {real} zdd[2],",
                            f"    const {real} gains[2], {real} G[2]) {{"],
                           law.level_function(design), real, ["e", "edot", "zdd", "gains"], ["G"]),
-        *printer.function([f"static void {prefix}_robot_torque(const {real} params[5], const "
-                           f"{real} theta[1], const {real} thetadot[1],",
-                           f"    const {real} Xdot[2], const {real} a[2], {real} U[2]) {{"],
-                          law.torque_function(), real,
-                          ["params", "theta", "thetadot", "Xdot", "a"], ["U"])]
+        *command_lines(design, printer, prefix, real)]
+
+
+def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> list[str]:
+    """The robot's map from its point acceleration (torque) or velocity (velocity designs) to
+    its command."""
+    if design.actuation.velocity:
+        size = len(law.limit_table(design, 1.0)[1][0])
+        return printer.function([f"static void {prefix}_robot_command(const {real} params"
+                                 f"[{size}], const {real} theta[1],",
+                                 f"    const {real} a[2], {real} U[2], {real} u[2]) {{"],
+                                law.command_function(design), real, ["params", "theta", "a"],
+                                ["U", "u"])
+    return printer.function([f"static void {prefix}_robot_torque(const {real} params[5], const "
+                             f"{real} theta[1], const {real} thetadot[1],",
+                             f"    const {real} Xdot[2], const {real} a[2], {real} U[2]) {{"],
+                            law.torque_function(), real,
+                            ["params", "theta", "thetadot", "Xdot", "a"], ["U"])
+
+
+def interface_values(design: Design, prefix: str, real: str, precision: str) -> dict[str, str]:
+    """The template values a torque and a velocity design differ in: the step's and the
+    message's parameters, the guards, the safe policy and the command map's call."""
+    P, act = prefix.upper(), design.actuation
+    common = f"{prefix}_robot *robot, {real} t, const {real} X[2]"
+    if act.velocity:
+        return {
+            "step_params": f"{common}, {real} theta,\n    {real} U[2], {prefix}_msg *out",
+            "message_params": f"const {common}, {prefix}_msg *out",
+            "message_velocity": "robot->cmd", "message_args": "",
+            "message_doc": ": v is the point velocity of its last command",
+            "measurement": "X, theta", "null_inputs": "", "step_locals": ", u_new[2]",
+            "nonfinite_inputs": "!isfinite(t) || !isfinite(X[0]) || !isfinite(X[1]) || "
+                                "!isfinite(theta)",
+            "own_velocity": "robot->cmd",
+            "brake_doc": "stop (a zero point velocity is a zero command)",
+            "brake": "    a[0] = a[1] = " + literal(0.0, precision) + ";\n",
+            "command": f"  {prefix}_robot_command({prefix}_params[me], th, a, U_new, u_new);\n",
+            "finite_extra": " || !isfinite(u_new[0]) || !isfinite(u_new[1])",
+            "commit": "  robot->cmd[0] = u_new[0];\n  robot->cmd[1] = u_new[1];\n",
+            "velocity": 1, "interface": act.interface,
+            "brake_macro": "/* the safe policy: U = 0 (the robot stops) */",
+            "law_doc": f"The robot's command {VELOCITY_OUTPUTS[act.interface]} of the team's "
+                       "law, within its own limits (docs/concepts.md)."}
+    return {
+        "step_params": f"{common},\n    const {real} Xdot[2], {real} theta, {real} thetadot, "
+                       f"{real} U[2], {prefix}_msg *out",
+        "message_params": f"const {common},\n    const {real} Xdot[2], {prefix}_msg *out",
+        "message_velocity": "Xdot", "message_args": "Xdot, ",
+        "message_doc": "", "measurement": "X, Xdot, theta, thetadot",
+        "null_inputs": " || Xdot == 0", "step_locals": f";\n  const {real} thd[1] = {{thetadot}}",
+        "nonfinite_inputs": "!isfinite(t) || !isfinite(X[0]) || !isfinite(X[1]) || "
+                            "!isfinite(Xdot[0]) ||\n      !isfinite(Xdot[1]) || "
+                            "!isfinite(theta) || !isfinite(thetadot)",
+        "own_velocity": "Xdot",
+        "brake_doc": "brake the point (and so the wheels) to rest",
+        "brake": f"    a[0] = -{P}_BRAKE_RATE * Xdot[0];\n    a[1] = -{P}_BRAKE_RATE * Xdot[1];\n",
+        "command": f"  {prefix}_robot_torque({prefix}_params[me], th, thd, Xdot, a, U_new);\n",
+        "finite_extra": "", "commit": "", "velocity": 0, "interface": act.interface,
+        "brake_macro": f"#define {P}_BRAKE_RATE "
+                       f"{short_literal(law.brake_rate(design), precision)}   "
+                       "/* 1/s: the safe policy Xddot = -BRAKE_RATE Xdot */",
+        "law_doc": "The robot's torques [tau_r, tau_l] of the team's law (docs/concepts.md)."}
 
 
 def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> dict[str, str]:
@@ -111,17 +174,17 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> d
     real = f"{prefix}_real"
     printer = CPrinter(precision)
     tables: list[str] = []
-    for name, values in team_tables(design).items():
+    largest = float(np.finfo(np.float32 if precision == "float" else np.float64).max)
+    for name, values in team_tables(design, largest).items():
         tables += table_lines(prefix, real, name, values, precision)
     values = {"banner": banner, "prefix": prefix, "P": prefix.upper(), "real": real,
               "n": design.n_robots, "n2": 2 * design.n_robots, "err_argument": abi.ERR_ARGUMENT,
               "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
               "max_age": short_literal(max_age(design), precision),
-              "brake_rate": short_literal(law.brake_rate(design), precision),
-              "law_doc": "The robot's torques [tau_r, tau_l] of the team's law (docs/concepts.md).",
+              **interface_values(design, prefix, real, precision),
               "tables": _lines(tables), "functions": _lines(printed_functions(design, printer,
                                                                                prefix, real)),
-              "zero": printer.const(0.0), "zdd_index": 4}
+              "zero": printer.const(0.0), "zdd_index": 2 if design.actuation.velocity else 4}
     return {f"{prefix}_robot.h": render("robot.h.in", values),
             f"{prefix}_robot.c": render("robot.c.in", values)}
 

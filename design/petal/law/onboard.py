@@ -17,11 +17,15 @@ and the team enters only through constant tables (:mod:`petal.codegen.onboard_c`
 * :func:`level_function` — (e_k, ė_k, Z̈_kd, [λ_k, K_k]) → G_k for one Z component
   (a velocity design's relative degree one: Ż_kd in place of Z̈_kd, ė_k unread);
 * :func:`torque_function` — ([m, I, d, R, r], θ_i, θ̇_i, Ẋ_i, a_i) → U_i =
-  B_i⁻¹ (a_i − A_i Ẋ_i − C_i), with the robot's parameters as inputs (paper eq. 1).
+  B_i⁻¹ (a_i − A_i Ẋ_i − C_i), with the robot's parameters as inputs (paper eq. 1);
+* :func:`command_function` — a velocity design's (``robot.interface`` twist or wheel_speed)
+  ([d, R, r, limits…], θ_i, a_i) → (U_i, α_i a_i): the kinematic map of
+  :mod:`petal.law.commands` for one robot, a_i = Σ_k Φ⁻¹[i, k] G_k its point velocity, and
+  the point velocity its limited command makes (what its messages carry).
 
-What a robot cannot compute from positions and velocities alone is refused here (one line):
-the potential's repulsion and the safety filter couple every pair's state, and a velocity
-design's commands are the kinematic map of :mod:`petal.law.commands`, not this torque map.
+What a robot cannot compute from its teammates' positions and velocities is refused here (one
+line): the potential's repulsion and the safety filter couple every pair's state, and
+``limit_scaling = "team"`` every robot's limit factor.
 """
 
 from __future__ import annotations
@@ -46,9 +50,10 @@ ROBOT_PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 def check_onboard(design: Design) -> None:
     """Refuse, in one line naming the key, a design whose law one robot cannot evaluate from
     its teammates' positions and velocities with this version."""
-    if design.actuation.velocity:
-        raise DesignError(f"robot.interface = {design.actuation.interface!r}: --onboard "
-                          "emits the torque interface only so far")
+    if design.actuation.velocity and design.actuation.limit_scaling == "team":
+        raise DesignError("robot.limit_scaling = 'team': --onboard scales each robot's "
+                          "command by its own limits only (the team's factor needs every "
+                          "robot's heading)")
     if design.potential is not None:
         raise DesignError("potential: --onboard does not carry the collision-avoidance "
                           "potential yet (each robot would need every pair's repulsion)")
@@ -97,6 +102,56 @@ def torque_function() -> ca.Function:
                   a - rb.drift_acceleration(robot, theta, thetadot, xdot))
     return ca.Function("torque", [params, theta, thetadot, xdot, a], [ca.densify(u)],
                        ["params", "theta", "thetadot", "Xdot", "a"], ["U"])
+
+
+#: The kinematic parameters of :func:`command_function`'s first input, then its limits.
+KINEMATIC_PARAMETERS = ("offset", "axle", "wheel_radius")
+LIMITS = ("max_speed", "max_turn_rate", "max_wheel_speed")
+
+
+def limit_table(design: Design, largest: float) -> tuple[tuple[bool, ...], list[list[float]]]:
+    """Which limits any robot has, and per robot its [d, R, r, those limits], ``largest`` (the
+    precision's largest finite real) for a robot without one: L'/max(|q|, L') is then 1."""
+    act = design.actuation
+    present = tuple(any(v is not None for v in getattr(act, name)) for name in LIMITS)
+    rows = []
+    for i, robot in enumerate(design.robots):
+        limits = act.limits(i)
+        rows.append([getattr(robot, k) for k in KINEMATIC_PARAMETERS]
+                    + [largest if limits[j] is None else limits[j]
+                       for j in range(3) if present[j]])
+    return present, rows
+
+
+def command_function(design: Design) -> ca.Function:
+    """(params, theta, a) → (U, u): one robot's command for its point velocity a (the module
+    doc), params = [d, R, r] and the limits of :func:`limit_table`; u = α a."""
+    from ..model import unicycle as uc
+
+    present, _ = limit_table(design, 1.0)
+    params = ca.SX.sym("params", len(KINEMATIC_PARAMETERS) + sum(present))
+    theta, a = ca.SX.sym("theta"), ca.SX.sym("a", 2)
+    offset, axle, radius = params[0], params[1], params[2]
+    limits, k = [], 3
+    for has in present:
+        limits.append(params[k] if has else None)
+        k += has
+    v, omega = uc.twist_of_point_velocity(offset, theta, (a[0], a[1]))
+    robot = _Kinematics(axle, radius)
+    alpha = uc.command_factor(robot, tuple(limits), v, omega) if any(present) else 1.0
+    pair = ((v, omega) if design.actuation.interface == "twist"
+            else uc.wheel_speeds(axle, radius, v, omega))
+    U = ca.vertcat(alpha * pair[0], alpha * pair[1]) if any(present) else ca.vertcat(*pair)
+    return ca.Function("command", [params, theta, a], [ca.densify(U), ca.densify(alpha * a)],
+                       ["params", "theta", "a"], ["U", "u"])
+
+
+@dataclass(frozen=True)
+class _Kinematics:
+    """The robot's axle R and wheel radius r as CasADi symbols (what command_factor reads)."""
+
+    axle: Any
+    wheel_radius: Any
 
 
 def brake_rate(design: Design) -> float:
