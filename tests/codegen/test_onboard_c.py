@@ -54,15 +54,39 @@ def closed_loop_errors(design, folder, record_every: int):
     return np.array(rel), np.array(absolute), scale
 
 
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "sarkar-kar-3x3-scaled"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "sarkar-kar-3x3-scaled",
+                                    "sarkar-kar-3x3-avoid", "crossing-groups"])
 def test_ideal_network_gives_the_central_commands_every_robot_every_period(preset,
                                                                           tmp_path):
-    """The paper's case (sign law, 20 s, every 10 ms) and its time-scaled variant: the team of
+    """The paper's case (sign law, 20 s, every 10 ms), its time-scaled variant, and two
+    designs with the potential (every pair's repulsion summed by each robot): the team of
     onboard steps gives the central C's U to 1e-9 relative, robot by robot (measured: 3.7e-15
-    on sarkar-kar-3x3)."""
-    rel, _, _ = closed_loop_errors(petal.load(preset), tmp_path, record_every=100)
-    assert rel.shape == (2001, 9)
+    on sarkar-kar-3x3, 2.4e-15 on sarkar-kar-3x3-avoid)."""
+    design = petal.load(preset)
+    rel, _, _ = closed_loop_errors(design, tmp_path, record_every=100)
+    assert rel.shape == (2001, design.n_robots)
     assert rel.max() <= 1e-9
+
+
+@pytest.mark.parametrize("potential", [{"b": 4.0, "c": 2.0, "mode": "robust"},
+                                       {"b": 4.0, "c": 2.0, "cutoff": 2.5},
+                                       {"b": 4.0, "c": 2.0, "cutoff": 2.5, "mode": "robust",
+                                        "levels": ["intra"]}])
+def test_ideal_network_with_the_potential_in_each_mode(potential, tmp_path):
+    """Robots packed within a few metres (every pair's repulsion, both sides of r_c): random
+    states, every robot equals the central C (whose cut-off designs use the grid pair loop)."""
+    design = make_design([2, 3, 4], potential=potential,
+                         gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3, 0.3],
+                                "switching": "sat", "boundary_layer": 1.0})
+    team, lib = OnboardTeam(design, tmp_path), build(design)
+    rng = np.random.default_rng(2)
+    worst = 0.0
+    for t in np.sort(rng.uniform(0, 20, 200)):
+        state = random_state(design.n_robots, rng, scale=1.5)
+        U_on, codes = team.period(t, *state)
+        assert (codes == abi.OK).all()
+        worst = max(worst, per_robot_error(U_on, lib.control(t, *state)).max())
+    assert worst <= 1e-9
 
 
 @pytest.mark.parametrize("interface, override", [
@@ -334,8 +358,7 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
     assert max(texts) <= 1.05 * min(texts), texts
 
 
-@pytest.mark.parametrize("preset, key", [("crossing-groups", "potential"),
-                                         ("robotarium-9", "safety.method"),
+@pytest.mark.parametrize("preset, key", [("robotarium-9", "safety.method"),
                                          ("circle-swap", "safety.method"),
                                          ("robotarium-9 --team", "limit_scaling")])
 def test_what_one_robot_cannot_evaluate_is_refused_in_one_line(preset, key, tmp_path):

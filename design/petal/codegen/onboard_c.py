@@ -20,6 +20,7 @@ import numpy as np
 
 from ..design import Design
 from ..law import onboard as law
+from ..law.derive import potential_mask
 from ..native import abi
 from .c_printer import CPrinter, literal, short_literal
 from .controller import VELOCITY_OUTPUTS, GeneratedCode, generate
@@ -66,12 +67,14 @@ def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
         params = law.limit_table(design, largest)[1]
     else:
         params = [[getattr(r, name) for name in law.ROBOT_PARAMETERS] for r in design.robots]
+    mask = (potential_mask(design)[::2].astype(int) if design.potential is not None
+            else np.zeros(0, int))
     return {"phi_start": np.array(phi_start), "phi_col": np.array(phi_col, int),
             "phi_val": np.array(phi_val), "inv_start": np.array(inv_start),
             "inv_row": np.array(inv_row, int), "inv_val": np.array(inv_val),
             "level_of": level_of, "gains": np.array(gains),
             "zd": np.concatenate([design.desired_shape(), [0.0, 0.0]]),
-            "params": np.array(params)}
+            "params": np.array(params), **({"pot_mask": mask} if mask.size else {})}
 
 
 def table_lines(prefix: str, real: str, name: str, values: np.ndarray,
@@ -101,8 +104,14 @@ def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str)
                           ["zcd", "zcd_dot", "zcd_ddot"]),
         *printer.function([f"static void {prefix}_robot_level(const {real} e[2], const {real} "
                            f"edot[2], const {real} zdd[2],",
-                           f"    const {real} gains[2], {real} G[2]) {{"],
-                          law.level_function(design), real, ["e", "edot", "zdd", "gains"], ["G"]),
+                           f"    const {real} gains[2], const {real} fpot[2], const {real} "
+                           f"fpot_dot[2], {real} G[2]) {{"],
+                          law.level_function(design), real,
+                          ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"]),
+        *([] if design.potential is None else printer.function(
+            [f"static void {prefix}_robot_pair(const {real} d[2], const {real} ddot[2], "
+             f"{real} f[2], {real} fdot[2]) {{"], law.pair_function(design), real,
+            ["d", "ddot"], ["f", "fdot"])),
         *command_lines(design, printer, prefix, real)]
 
 
@@ -121,6 +130,58 @@ def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> 
                              f"    const {real} Xdot[2], const {real} a[2], {real} U[2]) {{"],
                             law.torque_function(), real,
                             ["params", "theta", "thetadot", "Xdot", "a"], ["U"])
+
+
+PAIR_LOOP = """
+/* Every robot's repulsion f_j and its rate, summed over all pairs in the team law's order
+ * (f_j += f_jl, f_l -= f_jl for j < l). */
+static void {p}_robot_pairs({p}_robot *robot) {{
+  int j, l;
+  {real} d[2], ddot[2], f[2], fdot[2];
+  for (j = 0; j < 2 * {P}_N_ROBOTS; ++j) robot->f[j] = robot->fdot[j] = {zero};
+  for (j = 0; j < {P}_N_ROBOTS - 1; ++j) {{
+    for (l = j + 1; l < {P}_N_ROBOTS; ++l) {{
+      d[0] = robot->pos[2 * j] - robot->pos[2 * l];
+      d[1] = robot->pos[2 * j + 1] - robot->pos[2 * l + 1];
+      ddot[0] = robot->vel[2 * j] - robot->vel[2 * l];
+      ddot[1] = robot->vel[2 * j + 1] - robot->vel[2 * l + 1];
+      {p}_robot_pair(d, ddot, f, fdot);
+      robot->f[2 * j] += f[0];
+      robot->f[2 * j + 1] += f[1];
+      robot->f[2 * l] -= f[0];
+      robot->f[2 * l + 1] -= f[1];
+      robot->fdot[2 * j] += fdot[0];
+      robot->fdot[2 * j + 1] += fdot[1];
+      robot->fdot[2 * l] -= fdot[0];
+      robot->fdot[2 * l + 1] -= fdot[1];
+    }}
+  }}
+}}
+"""
+ROW_POTENTIAL = """    if ({p}_pot_mask[k]) {{
+      fpot[0] += c * robot->f[2 * j];
+      fpot[1] += c * robot->f[2 * j + 1];
+      fpot_dot[0] += c * robot->fdot[2 * j];
+      fpot_dot[1] += c * robot->fdot[2 * j + 1];
+    }}
+"""
+
+
+def potential_values(design: Design, prefix: str, real: str, zero: str) -> dict[str, str]:
+    """The template values of the potential: every pair's repulsion once per step, and each
+    row's F_pot,k on a level that carries it (empty without a ``[potential]``)."""
+    keys = ("row_doc", "row_params", "row_init", "row_potential", "pair_loop", "law_init",
+            "row_args", "potential_fields")
+    if design.potential is None:
+        return dict.fromkeys(keys, "")
+    names = {"p": prefix, "P": prefix.upper(), "real": real, "zero": zero}
+    return {"row_doc": ", and F_pot,k with its rate on a level that carries the potential",
+            "row_params": f", {real} fpot[2], {real} fpot_dot[2]",
+            "row_init": f"  fpot[0] = fpot[1] = fpot_dot[0] = fpot_dot[1] = {zero};\n",
+            "row_potential": ROW_POTENTIAL.format(**names), "pair_loop": PAIR_LOOP.format(**names),
+            "law_init": f"  {prefix}_robot_pairs(robot);\n", "row_args": ", fpot, fpot_dot",
+            "potential_fields": f"  {real} f[{2 * design.n_robots}], fdot[{2 * design.n_robots}];"
+                                "   /* every robot's repulsion and its rate (last step) */\n"}
 
 
 def interface_values(design: Design, prefix: str, real: str, precision: str) -> dict[str, str]:
@@ -182,6 +243,7 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> d
               "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
               "max_age": short_literal(max_age(design), precision),
               **interface_values(design, prefix, real, precision),
+              **potential_values(design, prefix, real, printer.const(0.0)),
               "tables": _lines(tables), "functions": _lines(printed_functions(design, printer,
                                                                                prefix, real)),
               "zero": printer.const(0.0), "zdd_index": 2 if design.actuation.velocity else 4}

@@ -14,8 +14,12 @@ and the team enters only through constant tables (:mod:`petal.codegen.onboard_c`
 
 * :func:`reference_function` — t → (z_cd, ż_cd, z̈_cd), the desired centroid and its exact
   derivatives (the team law's :func:`petal.law.derive.desired_centroid`);
-* :func:`level_function` — (e_k, ė_k, Z̈_kd, [λ_k, K_k]) → G_k for one Z component
-  (a velocity design's relative degree one: Ż_kd in place of Z̈_kd, ė_k unread);
+* :func:`level_function` — (e_k, ė_k, Z̈_kd, [λ_k, K_k], F_pot,k, dF_pot,k/dt) → G_k for one
+  Z component (a velocity design's relative degree one: Ż_kd in place of Z̈_kd, ė_k and the
+  rate unread; the rate is unread in the robust mode too);
+* :func:`pair_function` — with a ``[potential]``: (p_j − p_l, ṗ_j − ṗ_l) → (f_jl, ḟ_jl), one
+  pair's repulsion and its exact rate, from which the robot sums every teammate's f_j and
+  ḟ_j (all pairs: F_pot,k = mask_k Σ_j Φ[k, j] f_j, as :func:`petal.law.derive.potential_terms`);
 * :func:`torque_function` — ([m, I, d, R, r], θ_i, θ̇_i, Ẋ_i, a_i) → U_i =
   B_i⁻¹ (a_i − A_i Ẋ_i − C_i), with the robot's parameters as inputs (paper eq. 1);
 * :func:`command_function` — a velocity design's (``robot.interface`` twist or wheel_speed)
@@ -24,8 +28,8 @@ and the team enters only through constant tables (:mod:`petal.codegen.onboard_c`
   the point velocity its limited command makes (what its messages carry).
 
 What a robot cannot compute from its teammates' positions and velocities is refused here (one
-line): the potential's repulsion and the safety filter couple every pair's state, and
-``limit_scaling = "team"`` every robot's limit factor.
+line): the safety filter, which needs every robot's heading and rate, and
+``limit_scaling = "team"``, every robot's limit factor.
 """
 
 from __future__ import annotations
@@ -54,9 +58,6 @@ def check_onboard(design: Design) -> None:
         raise DesignError("robot.limit_scaling = 'team': --onboard scales each robot's "
                           "command by its own limits only (the team's factor needs every "
                           "robot's heading)")
-    if design.potential is not None:
-        raise DesignError("potential: --onboard does not carry the collision-avoidance "
-                          "potential yet (each robot would need every pair's repulsion)")
     if design.safety.active:
         raise DesignError(f"safety.method = {design.safety.method!r}: --onboard does not "
                           "carry the safety filter yet")
@@ -80,15 +81,29 @@ def reference_function(design: Design) -> ca.Function:
 
 
 def level_function(design: Design) -> ca.Function:
-    """(e, edot, zdd, gains) → G for one Z component (2-vectors; gains = [λ_k, K_k])."""
+    """(e, edot, zdd, gains, fpot, fpot_dot) → G for one Z component (2-vectors;
+    gains = [λ_k, K_k]; fpot, fpot_dot 0 on a level without the potential)."""
     e, edot, zdd = ca.SX.sym("e", 2), ca.SX.sym("edot", 2), ca.SX.sym("zdd", 2)
-    gains = ca.SX.sym("gains", 2)
+    gains, fpot, fpot_dot = ca.SX.sym("gains", 2), ca.SX.sym("fpot", 2), ca.SX.sym("fpot_dot", 2)
+    spec = design.potential
+    exact = spec is not None and spec.mode == "exact" and not design.actuation.velocity
     _, g = sliding_mode_level(e, edot, zdd, _SymbolicGains(gains[0], gains[1]),
                               design.gains.switching, design.gains.boundary_layer,
+                              fpot if spec is not None else 0.0,
+                              fpot_dot if exact else 0.0,
                               control_period=design.simulation.control_period,
                               relative_degree=1 if design.actuation.velocity else 2)
-    return ca.Function("level", [e, edot, zdd, gains], [ca.densify(g)],
-                       ["e", "edot", "zdd", "gains"], ["G"])
+    return ca.Function("level", [e, edot, zdd, gains, fpot, fpot_dot], [ca.densify(g)],
+                       ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"])
+
+
+def pair_function(design: Design) -> ca.Function:
+    """(d, ddot) → (f, fdot): f = g(d·d) d of one pair (d = p_j − p_l) and its rate along
+    ddot by forward-mode AD, as the team law's ``jtimes``."""
+    d, ddot = ca.SX.sym("d", 2), ca.SX.sym("ddot", 2)
+    f = design.potential.pair_gain(ca.dot(d, d)) * d
+    return ca.Function("pair", [d, ddot], [ca.densify(f), ca.densify(ca.jtimes(f, d, ddot))],
+                       ["d", "ddot"], ["f", "fdot"])
 
 
 def torque_function() -> ca.Function:
