@@ -68,6 +68,23 @@ def test_ideal_network_gives_the_central_commands_every_robot_every_period(prese
     assert rel.max() <= 1e-9
 
 
+def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path):
+    """swap-pairs keeps the inter level's y-surface at ~1e-16 by mirror symmetry: there sgn of
+    two evaluations that differ in rounding may differ (measured: 22 of 1501 periods). Every
+    period where the onboard team and the central C differ has some |s_k| < 1e-12."""
+    design = petal.load("swap-pairs")
+    team = OnboardTeam(design, tmp_path)
+    run = simulate(design, backend="c", record_every=100)
+    disagree = 0
+    for k in range(len(run.t)):
+        U_on, _ = team.period(run.t[k], run.X[k], run.Xdot[k], run.theta[k], run.thetadot[k])
+        if per_robot_error(U_on, run.U[k]).max() > 1e-9:
+            disagree += 1
+            s = np.array(design.symbolic.surfaces(run.t[k], run.X[k], run.Xdot[k])[2]).ravel()
+            assert np.abs(s).min() < 1e-12, k
+    assert 0 < disagree < 0.05 * len(run.t)
+
+
 @pytest.mark.parametrize("potential", [{"b": 4.0, "c": 2.0, "mode": "robust"},
                                        {"b": 4.0, "c": 2.0, "cutoff": 2.5},
                                        {"b": 4.0, "c": 2.0, "cutoff": 2.5, "mode": "robust",
