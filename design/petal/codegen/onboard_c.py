@@ -229,8 +229,10 @@ def interface_values(design: Design, prefix: str, real: str, precision: str) -> 
         "law_doc": "The robot's torques [tau_r, tau_l] of the team's law (docs/concepts.md)."}
 
 
-def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> dict[str, str]:
-    """``<prefix>_robot.h`` and ``<prefix>_robot.c`` of ``design``."""
+def onboard_files(design: Design, prefix: str, precision: str, banner: str,
+                  age: float | None = None) -> dict[str, str]:
+    """``<prefix>_robot.h`` and ``<prefix>_robot.c`` of ``design`` (``age``: the max age [s],
+    default :func:`max_age`)."""
     law.check_onboard(design)
     real = f"{prefix}_real"
     printer = CPrinter(precision)
@@ -241,7 +243,7 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> d
     values = {"banner": banner, "prefix": prefix, "P": prefix.upper(), "real": real,
               "n": design.n_robots, "n2": 2 * design.n_robots, "err_argument": abi.ERR_ARGUMENT,
               "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
-              "max_age": short_literal(max_age(design), precision),
+              "max_age": short_literal(max_age(design) if age is None else age, precision),
               **interface_values(design, prefix, real, precision),
               **potential_values(design, prefix, real, printer.const(0.0)),
               "tables": _lines(tables), "functions": _lines(printed_functions(design, printer,
@@ -251,17 +253,25 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str) -> d
             f"{prefix}_robot.c": render("robot.c.in", values)}
 
 
-def generate_onboard(design: Design, options: CodegenOptions | None = None) -> GeneratedCode:
+def generate_onboard(design: Design, options: CodegenOptions | None = None,
+                     age: float | None = None) -> GeneratedCode:
     """The central folder of :func:`generate` plus the onboard files (and the CMake target's
-    ``<prefix>_robot.c``)."""
+    ``<prefix>_robot.c``); ``age`` the max age [s] (default :func:`max_age`)."""
     options = (options or CodegenOptions()).checked()
     central = generate(design, options)
     banner = central.files[f"{central.prefix}.h"].split("\n", 2)
     files = onboard_files(design, central.prefix, options.precision,
-                          banner[0] + "\n" + banner[1] + "\n")
+                          banner[0] + "\n" + banner[1] + "\n", age)
     info = None if central.info is None else replace(central.info, onboard=True)
     return GeneratedCode(central.prefix, {**central.files, **files}, info)
 
 
 def _lines(lines: Sequence[str]) -> str:
     return "".join(line + "\n" for line in lines)
+
+
+def host_source(prefix: str, precision: str) -> str:
+    """``<prefix>_robot_host.c``: the host build's array-only calls of the step
+    (:mod:`petal.simulation.onboard`)."""
+    return render("robot_host.c.in", {"prefix": prefix, "P": prefix.upper(),
+                                      "real": f"{prefix}_real"})
