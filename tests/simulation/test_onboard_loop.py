@@ -62,8 +62,11 @@ def test_with_every_message_lost_every_robot_applies_the_safe_policy_every_perio
 def test_the_sign_law_needs_consistent_information_where_a_boundary_layer_does_not():
     """100 Hz messages, no delay, 1 kHz control, 10 s of the paper's team. With sgn the robots
     disagree on the sign of surfaces near zero, and each disagreement leaks the intra level's
-    K = 100 into the slow levels: the formation error reaches 42 m (measured). The same gains
-    with sat (φ = 0.5) end at 9.1e-3 m, the ideal network's 5.9e-3 m order."""
+    K = 100 into the slow levels: the formation error reaches 42 m (measured; 0.030 m with the
+    ideal network). The same gains
+    with sat (φ = 0.5) end at 9.1e-3 m, the ideal network's 5.9e-3 m order; at 10 Hz and
+    50 ms late the information (up to 0.15 s old) is too old for the intra level's K/φ =
+    200 1/s even with sat (7.9 m measured)."""
     base = ["simulation.control_period=0.001", "simulation.t_final=10"]
     net = Network(rate=100)
     sign = simulate_onboard(load_with_overrides("sarkar-kar-3x3", base), net)
@@ -72,6 +75,7 @@ def test_the_sign_law_needs_consistent_information_where_a_boundary_layer_does_n
     sat, sat_ideal = simulate_onboard(layer, net), simulate_onboard(layer)
     assert sign.formation_error[-1] > 1.0
     assert sat.formation_error[-1] <= 3 * sat_ideal.formation_error[-1] + 1e-3
+    assert simulate_onboard(layer, Network(rate=10, delay=0.05)).formation_error[-1] > 1.0
 
 
 @pytest.mark.parametrize("key, value", [("loss", 1.5), ("delay", -1.0), ("rate", 0.0),
