@@ -90,3 +90,49 @@ def test_bad_network_values_name_their_key(key, value, traction):
 def test_a_continuous_design_is_refused():
     with pytest.raises(DesignError, match="simulation.control_period"):
         simulate_onboard(load_with_overrides("sarkar-kar-3x3", []))
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", "import sys; from petal.apps.cli import main; "
+                           "sys.exit(main(sys.argv[1:]))", *args], capture_output=True,
+                          text=True)
+
+
+def test_the_network_section_is_read_and_absent_changes_nothing():
+    design = load_with_overrides("sarkar-kar-3x3-traction", ["network.rate=10",
+                                                             "network.loss=0.2"])
+    assert design.network == Network(rate=10.0, loss=0.2)
+    assert load_with_overrides("sarkar-kar-3x3-traction", []).network is None
+
+
+@pytest.mark.parametrize("setting, key", [("network.loss=1.5", "network.loss"),
+                                          ("network.delay=-0.1", "network.delay"),
+                                          ("network.rate=0", "network.rate"),
+                                          ("network.bogus=1", "network.bogus")])
+def test_bad_network_section_values_are_one_line_exit_2(setting, key):
+    done = _cli("simulate", "sarkar-kar-3x3-traction", "--set", setting, "--quiet")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and key in done.stderr
+
+
+def test_petal_simulate_reports_the_network_and_verify_refuses_it(tmp_path):
+    """`petal simulate` with [network] runs the onboard team and reports, per robot, the ages
+    and safe-policy periods and the formation error the network adds; verify refuses the
+    section rather than check the central loop in its place."""
+    import json
+
+    sets = ["--set", "simulation.t_final=0.5", "--set", "network.rate=10", "--set",
+            "network.delay=0.05"]
+    done = _cli("simulate", "sarkar-kar-3x3-traction", *sets, "--quiet", "--json",
+                str(tmp_path / "run.json"))
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "run.json").read_text())
+    robots = report["network"]["robots"]
+    assert [r["robot"] for r in robots] == list(range(1, 10))
+    assert all(r["safe_policy_periods"] == 50 and abs(r["age_max"] - 0.149) < 1e-9
+               for r in robots)
+    assert report["network"]["added_formation_error_final"] > 0
+    refused = _cli("verify", "sarkar-kar-3x3-traction", *sets, "--quiet")
+    assert refused.returncode == 2 and "network" in refused.stderr

@@ -108,6 +108,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     _positive(args.record_every, "--record-every")
+    if design.network is not None:   # the onboard team over the network (docs/c-abi.md)
+        from ..simulation.onboard import network_figures
+
+        if args.npz:
+            raise DesignError("--npz: a design with [network] runs the onboard team, whose "
+                              "run is not recorded to a file yet")
+        text = dumps_json(network_figures(design, args.t_final))
+        print(text)
+        if args.json:
+            atomic_write_text(args.json, text)
+        return 0
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet,
                    record_every=args.record_every)
     dmin, pair, _ = min_pair_distance(run.X)
@@ -196,7 +207,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if args.onboard:   # the central folder and one step per robot (docs/c-abi.md)
         from ..codegen.onboard_c import generate_onboard
 
-        code = generate_onboard(design, options)
+        code = generate_onboard(design, options,
+                                age=None if design.network is None else design.network.max_age)
     else:
         code = generate(design, options)
     folder = prepare_output_folder(args.output, GENERATED_KIND, force=args.force,

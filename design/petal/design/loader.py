@@ -26,6 +26,7 @@ from ..model.cbt import build_cbt
 from ..model.topology import build_topology
 from . import sections, values
 from .actuation import parse_actuation, velocity_potential, velocity_verify_keys
+from .network import parse_network
 from .presets import is_preset_argument, preset_names, preset_text
 from .safety import parse_safety
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
@@ -128,8 +129,14 @@ def from_dict(data: dict) -> Design:
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                     safety=parse_safety(data.get("safety"), robots, torque_limits,
                                         velocity=actuation.velocity),
-                    target=sections.target(data), rebuild=from_dict, actuation=actuation)
+                    target=sections.target(data), rebuild=from_dict, actuation=actuation,
+                    network=parse_network(data.get("network"), _section(data, "network")))
     return _with_verdict_sections(design, data)
+
+
+def _section(data: dict, name: str) -> dict | None:
+    """The checked values of the table ``name`` (None when it is absent or not a table)."""
+    return values.section_values(data, name) if isinstance(data.get(name), dict) else None
 
 
 def _with_verdict_sections(design: Design, data: dict) -> Design:

@@ -28,6 +28,7 @@ from ..model.robot import RobotParams
 from ..model.topology import Topology
 from .actuation import TORQUE, Actuation
 from .html import design_html
+from .network import NetworkSettings
 from .safety import NO_SAFETY, SafetySettings
 from .summary import text_summary
 from .toml_writer import to_toml
@@ -195,6 +196,8 @@ class Design:
     plant_errors: tuple = ()
     # robot.interface and its limits and wheel loop (petal.design.actuation); torque by default
     actuation: Actuation = TORQUE
+    # [network]: the onboard team's messages (petal.design.network); None: the central loop
+    network: NetworkSettings | None = None
 
     @property
     def n_robots(self) -> int:

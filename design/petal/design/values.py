@@ -14,7 +14,8 @@ import numpy as np
 
 from .._escape import short_repr
 from ..errors import DesignError
-from .schema import SCHEMA, Key, bound_text
+from .schema import SCHEMA
+from .schema_keys import Key, bound_text
 
 
 def entry(dotted: str) -> Key:

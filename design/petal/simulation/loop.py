@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..design import Design, InitialState, period_steps
+from ..errors import DesignError
 from ..limits import check_recording
 from .backend import resolve_backend
 from .continuous import run_continuous, step_count
@@ -288,6 +289,9 @@ def map_band(law: str, K: float, T: float, phi: float, *, drift: float | np.ndar
 def control_loop(design: Design, dt: float | None = None) -> ControlLoop:
     """The loop of ``design`` (``simulation.control_period``, its sensing) with RK4 steps of
     ``dt`` (default ``simulation.dt``)."""
+    if design.network is not None:   # no command may run the central loop in its place
+        raise DesignError("network: only `petal simulate` runs the onboard team over "
+                          "[network] so far (verify, sweep and envelope do not yet)")
     spec = design.simulation
     dt = spec.dt if dt is None else dt
     if spec.control_period <= 0:

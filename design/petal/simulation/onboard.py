@@ -33,6 +33,7 @@ import numpy as np
 
 from ..codegen.onboard_c import SAFE_POLICY, generate_onboard, host_source
 from ..design import Design
+from ..design.network import NetworkSettings
 from ..errors import DesignError
 from ..native import abi
 from ..native.compiler import cached_library
@@ -40,33 +41,8 @@ from .initial import initial_state
 from .sampled import held_rk4
 from .wheel_loop import verified_plant
 
-
-@dataclass(frozen=True)
-class Network:
-    """The network of the module doc (SI units; None: the ideal value)."""
-
-    rate: float | None = None      # Hz each robot broadcasts; None: the control rate
-    delay: float = 0.0             # s
-    jitter: float = 0.0            # s, uniform on [0, jitter] on top of the delay
-    loss: float = 0.0              # probability a given receiver misses a given message
-    max_age: float | None = None   # s; None: petal.codegen.onboard_c.max_age
-    seed: int = 0
-
-    def checked(self) -> Network:
-        """These values, or a one-line :class:`DesignError` naming the key."""
-        for key, ok, what in (("rate", self.rate is None or self.rate > 0, "> 0"),
-                              ("delay", self.delay >= 0, ">= 0"),
-                              ("jitter", self.jitter >= 0, ">= 0"),
-                              ("loss", 0 <= self.loss <= 1, "in [0, 1]"),
-                              ("max_age", self.max_age is None or self.max_age > 0, "> 0")):
-            value = getattr(self, key)
-            if value is not None and not (isinstance(value, int | float)
-                                          and math.isfinite(value) and ok):
-                raise DesignError(f"network.{key}: expected a finite number {what}, "
-                                  f"got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise DesignError(f"network.seed: expected an integer >= 0, got {self.seed!r}")
-        return self
+Network = NetworkSettings
+"""The network of the module doc (the ``[network]`` section's values)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,6 +177,28 @@ def simulate_onboard(design: Design, network: Network | None = None,
                       age_mean=age_mean, age_max=_largest(ages, heard),
                       safe_policy_periods=(out["codes"] == SAFE_POLICY).sum(axis=0),
                       diverged_at=diverged)
+
+
+def network_figures(design: Design, t_final: float | None = None) -> dict:
+    """What ``petal simulate`` prints for a design with ``[network]``: the onboard run over
+    it, per robot (1-based) the ages of the information it acted on and its safe-policy
+    periods, and the formation error the network adds against the ideal network (the largest
+    excess over the run, and at the end)."""
+    run = simulate_onboard(design, design.network, t_final)
+    ideal = simulate_onboard(design, Network(max_age=design.network.max_age), t_final)
+    k = min(len(run.t), len(ideal.t))
+    added = run.formation_error[:k] - ideal.formation_error[:k]
+    return {"design": design.name, "t_final": float(run.t[-1]) if len(run.t) else 0.0,
+            "control_period": design.simulation.control_period, "diverged_at": run.diverged_at,
+            "formation_error_final": float(run.formation_error[-1]),
+            "ideal_formation_error_final": float(ideal.formation_error[-1]),
+            "network": {
+                "robots": [{"robot": i + 1, "age_mean": float(run.age_mean[i]),
+                            "age_max": float(run.age_max[i]),
+                            "safe_policy_periods": int(run.safe_policy_periods[i])}
+                           for i in range(design.n_robots)],
+                "added_formation_error_max": float(added.max()),
+                "added_formation_error_final": float(added[-1])}}
 
 
 def _largest(ages: np.ndarray, heard: np.ndarray) -> np.ndarray:
