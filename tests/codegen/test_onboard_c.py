@@ -22,6 +22,7 @@ from petal.native.compiler import WARNINGS
 from petal.simulation import simulate
 
 from ..conftest import make_design, random_state
+from .conftest import run_sanitized_harness
 from .onboard_harness import OnboardTeam
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -338,6 +339,50 @@ def test_the_message_is_at_most_30_bytes_with_the_documented_layout(paper_team, 
                                 np.where(np.arange(18) // 2 == i, state[1], X32[1]),
                                 *state[2:])[2 * i:2 * i + 2] for i in range(9)]).ravel()
     assert per_robot_error(U_wire, ref).max() <= 1e-9
+
+
+SANITIZED = r"""
+#include <stdio.h>
+#include "PREFIX_robot.c"
+
+int main(void) {
+  PREFIX_robot team[PFX_N_ROBOTS];
+  PREFIX_msg msgs[PFX_N_ROBOTS], got, out;
+  unsigned char wire[PFX_MSG_WIRE_BYTES];
+  PREFIX_real X[2], V[2], U[2];
+  int i, j, k, rc, bad = 0;
+  for (i = 0; i < PFX_N_ROBOTS; ++i) bad |= PREFIX_robot_init(&team[i], i + 1);
+  for (k = 0; k < 50; ++k) {
+    for (j = 0; j < PFX_N_ROBOTS; ++j) {
+      X[0] = (PREFIX_real)(j % 3) + (PREFIX_real)0.01 * k; X[1] = (PREFIX_real)(j / 3);
+      V[0] = (PREFIX_real)0.1; V[1] = (PREFIX_real)0.0;
+      PREFIX_robot_message(&team[j], (PREFIX_real)0.01 * k, X, V, &msgs[j]);
+    }
+    for (i = 0; i < PFX_N_ROBOTS; ++i) {
+      for (j = 0; j < PFX_N_ROBOTS; ++j) {
+        if (k % 7 == 3 && j == 2) continue;   /* robot 3's message lost sometimes */
+        PREFIX_msg_pack(&msgs[j], wire);
+        PREFIX_msg_unpack(wire, &got);
+        bad |= PREFIX_robot_receive(&team[i], &got);
+      }
+      rc = PREFIX_robot_step(&team[i], (PREFIX_real)0.01 * k, msgs[i].p, msgs[i].v,
+                             (PREFIX_real)0.3, (PREFIX_real)0.1, U, &out);
+      if (rc != PFX_OK && rc != PFX_SAFE_POLICY) bad = 1;
+    }
+  }
+  printf("%s\n", bad ? "bad" : "ok");
+  return bad;
+}
+"""
+
+
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "crossing-groups"])
+def test_the_step_is_sanitizer_clean(preset, tmp_path):
+    """A team of steps over a lossy packet network under ASan/UBSan, double and float."""
+    for precision in ("double", "float"):
+        code = generate_onboard(petal.load(preset), CodegenOptions(precision=precision))
+        done = run_sanitized_harness(tmp_path / precision, code, SANITIZED, precision)
+        assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
 
 
 def _object(design, folder, precision="double"):

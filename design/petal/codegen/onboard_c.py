@@ -192,7 +192,7 @@ def interface_values(design: Design, prefix: str, real: str, precision: str) -> 
     if act.velocity:
         return {
             "step_params": f"{common}, {real} theta,\n    {real} U[2], {prefix}_msg *out",
-            "message_params": f"const {common}, {prefix}_msg *out",
+            "message_params": f"const {common},\n    {prefix}_msg *out",
             "message_velocity": "robot->cmd", "message_args": "",
             "message_doc": ": v is the point velocity of its last command",
             "measurement": "X, theta", "null_inputs": "", "step_locals": ", u_new[2]",
