@@ -37,7 +37,7 @@ BAD = {
                     "gains.delat: unknown key"),
     "unknown section": (lambda s: s + "\n[gainz]\nx = 1\n",
                         "gainz: unknown section in the top level .did you mean .gains.. "
-                        "known sections: certificate, formation, gains, potential"),
+                        "known sections: certificate, formation, gains, network, potential"),
     "group of size 0": (lambda s: s.replace("groups = [3, 3, 3]", "groups = [3, 0, 3]"),
                         r"topology.groups\[1\]: a group must have at least one robot"),
     "basis count": (lambda s: s.replace("  [0, 15.588457268119896],\n", ""),
