@@ -451,3 +451,16 @@ def test_the_cli_writes_the_onboard_folder_and_cmake_builds_it(tmp_path):
     assert "sarkar_kar_3x3_robot.c" in (tmp_path / "o" / "CMakeLists.txt").read_text()
     subprocess.run([CC, *WARNINGS, "-c", "sarkar_kar_3x3_robot.c"], cwd=tmp_path / "o",
                    check=True)
+
+
+def test_the_header_states_the_abi_return_codes():
+    """The onboard header's codes are petal.native.abi's (and the central header's)."""
+    import re
+
+    code = generate_onboard(petal.load("sarkar-kar-3x3"))
+    header = code.files["sarkar_kar_3x3_robot.h"]
+    macros = dict(re.findall(r"#define SARKAR_KAR_3X3_(\w+) (\d+)\b", header))
+    assert int(macros["SAFE_POLICY"]) == abi.SAFE_POLICY == SAFE_POLICY
+    assert int(macros["ERR_ARGUMENT"]) == abi.ERR_ARGUMENT
+    assert int(macros["MSG_WIRE_BYTES"]) == WIRE_BYTES == struct.calcsize("<HBfffff")
+    assert abi.SAFE_POLICY not in abi.RETURN_CODES.values()   # distinct from the runtime's

@@ -27,8 +27,7 @@ from .controller import VELOCITY_OUTPUTS, GeneratedCode, generate
 from .options import CodegenOptions
 from .templating import render
 
-SAFE_POLICY = 5
-"""``<PREFIX>_SAFE_POLICY``: the step applied the safe policy (a teammate beyond max age)."""
+SAFE_POLICY = abi.SAFE_POLICY
 WIRE_BYTES = 23
 """``<PREFIX>_MSG_WIRE_BYTES``: sender (2), flags (1), t, p, v as binary32 (4 × 5)."""
 DEFAULT_MAX_AGE = 0.2

@@ -28,6 +28,9 @@ ERR_NONFINITE_OUTPUT = 3
 """``PETAL_ERR_NONFINITE_OUTPUT``: finite inputs gave a non-finite torque; stepping stopped."""
 MEASURE_DIVERGED = 4
 """``PETAL_MEASURE_DIVERGED``: a measured sample's state is non-finite or beyond the limit."""
+SAFE_POLICY = 5
+"""``<PREFIX>_SAFE_POLICY`` of an onboard step (``<prefix>_robot.h``): a teammate's information
+was older than the max age, and the command written is the safe policy's."""
 RETURN_CODES = {"PETAL_OK": OK, "PETAL_ERR_NONFINITE": ERR_NONFINITE,
                 "PETAL_ERR_ARGUMENT": ERR_ARGUMENT,
                 "PETAL_ERR_NONFINITE_OUTPUT": ERR_NONFINITE_OUTPUT,
@@ -40,7 +43,7 @@ def describe(code: int) -> str:
     """The meaning of a return code, for an error message."""
     return {OK: "OK", ERR_NONFINITE: "non-finite input", ERR_ARGUMENT: "bad argument",
             ERR_NONFINITE_OUTPUT: "non-finite output",
-            MEASURE_DIVERGED: "diverged"}.get(code, "error")
+            MEASURE_DIVERGED: "diverged", SAFE_POLICY: "safe policy"}.get(code, "error")
 
 
 #: The functions petal_stepper.c defines with external linkage (petal.h declares them). A
