@@ -405,7 +405,7 @@ def _sections(obj) -> dict[str, int]:
 def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
     """Teams of 9, 50 and 200: the step's .text is the same size ±5 % (the team is .rodata);
     no .data, no .bss, no malloc; both precisions compile under the strict flags."""
-    texts = []
+    texts = {"double": [], "float": []}
     for groups in ([3, 3, 3], [5] * 10, [10] * 20):
         design = make_design(groups, gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.1, 0.1]})
         for precision in ("double", "float"):
@@ -415,9 +415,9 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
             assert sections.get(".data", 0) == 0 and sections.get(".bss", 0) == 0
             symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True).stdout
             assert "malloc" not in symbols and "free" not in symbols
-            if precision == "double":
-                texts.append(sections[".text"])
-    assert max(texts) <= 1.05 * min(texts), texts
+            texts[precision].append(sections[".text"])
+    for sizes in texts.values():   # measured in float: 2428, 2444, 2444 bytes
+        assert max(sizes) <= 1.05 * min(sizes), texts
 
 
 @pytest.mark.parametrize("preset, key", [("robotarium-9", "safety.method"),
