@@ -69,7 +69,7 @@ def test_typo_in_a_section_name_lists_the_sections(tmp_path, capsys):
     code, _, err = run(["check", str(path)], capsys)
     one_line_error(code, err, "simulaton: unknown section in the top level (did you mean "
                               "'simulation'? known sections: certificate, formation, gains, "
-                              "potential, requirements, robot, safety, simulation, sweep, "
+                              "network, potential, requirements, robot, safety, simulation, sweep, "
                               "target, topology, trajectory, verify")
 
 
