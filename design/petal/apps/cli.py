@@ -108,6 +108,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
     _positive(args.record_every, "--record-every")
+    if design.network is not None:   # the onboard team over the network (docs/c-abi.md)
+        from ..simulation.onboard import network_figures
+
+        if args.npz:
+            raise DesignError("--npz: a design with [network] runs the onboard team, whose "
+                              "run is not recorded to a file yet")
+        text = dumps_json(network_figures(design, args.t_final))
+        print(text)
+        if args.json:
+            atomic_write_text(args.json, text)
+        return 0
     run = simulate(design, t_final=args.t_final, backend=args.backend, progress=not args.quiet,
                    record_every=args.record_every)
     dmin, pair, _ = min_pair_distance(run.X)
@@ -192,7 +203,14 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from ..design import load
 
     design = load(args.design)
-    code = generate(design, CodegenOptions(precision=args.precision, prefix=args.prefix))
+    options = CodegenOptions(precision=args.precision, prefix=args.prefix)
+    if args.onboard:   # the central folder and one step per robot (docs/c-abi.md)
+        from ..codegen.onboard_c import generate_onboard
+
+        code = generate_onboard(design, options,
+                                age=None if design.network is None else design.network.max_age)
+    else:
+        code = generate(design, options)
     folder = prepare_output_folder(args.output, GENERATED_KIND, force=args.force,
                                    label=f"-o {args.output}")
     for path in publish_files(folder, GENERATED_KIND, code.folder(), __version__):
@@ -308,6 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
+    p.add_argument("--onboard", action="store_true",
+                   help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
+                        "from its own measurement and its teammates' messages (torque designs)")
     p = _command(sub, _cmd_build, "build",
                  help="compile generated code and runtime into a host library, or into a "
                       "Cortex-M4F static library for a firmware project")

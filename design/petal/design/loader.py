@@ -27,6 +27,7 @@ from ..model.cbt import build_cbt
 from ..model.topology import build_topology
 from . import sections, values
 from .actuation import parse_actuation, velocity_potential, velocity_verify_keys
+from .network import parse_network
 from .presets import is_preset_argument, preset_names, preset_text
 from .safety import parse_safety, start_walls
 from .schema import FREE_TABLES, OPTIONAL_SECTIONS, REQUIRED, SCHEMA
@@ -141,7 +142,8 @@ def from_dict(data: dict) -> Design:
                     description=description, source=json.loads(json.dumps(data)),
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                     safety=safety, target=sections.target(data), rebuild=from_dict,
-                    actuation=actuation)
+                    actuation=actuation,
+                    network=parse_network(data.get("network"), _section(data, "network")))
     if gains.super_twisting and (design.safety.active or (
             potential is not None and potential.cutoff is not None)
             or verify.plant != "lagrangian"):
@@ -164,6 +166,11 @@ def _super_twisting_scope(switching: str, period: float, actuation) -> None:
                           "\"torque\")")
     if actuation.wheel_loop is not None:
         raise DesignError(where + "is not built with robot.wheel_loop")
+
+
+def _section(data: dict, name: str) -> dict | None:
+    """The checked values of the table ``name`` (None when it is absent or not a table)."""
+    return values.section_values(data, name) if isinstance(data.get(name), dict) else None
 
 
 def _with_verdict_sections(design: Design, data: dict) -> Design:

@@ -1,0 +1,276 @@
+"""The onboard C: one controller per robot, the same code on every robot (``petal generate
+--onboard``; docs/c-abi.md, "One controller per robot").
+
+:func:`generate_onboard` writes ``<prefix>_robot.h`` and ``<prefix>_robot.c`` next to the
+central folder of :func:`petal.codegen.controller.generate` (whose ``<prefix>.h`` they include
+for the real type, the sizes and the return codes). The robot's step is three CasADi functions
+of :mod:`petal.law.onboard` printed by :class:`.c_printer.CPrinter` (the desired centroid, one
+Z component's level law, the robot's torque map) and the loops of ``templates/robot.c.in``
+around them; the team is constant tables in compressed rows, Φ's rows (Z_k from the teammates'
+positions) and every robot's row of Φ⁻¹ (the Z components it needs), so the code is the same
+for every team size and the tables hold nnz(Φ) + nnz(Φ⁻¹) coefficients.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from ..design import Design
+from ..law import onboard as law
+from ..law.derive import potential_mask
+from ..native import abi
+from .c_printer import CPrinter, literal, short_literal
+from .controller import VELOCITY_OUTPUTS, GeneratedCode, generate
+from .options import CodegenOptions
+from .templating import render
+
+SAFE_POLICY = abi.SAFE_POLICY
+WIRE_BYTES = 23
+"""``<PREFIX>_MSG_WIRE_BYTES``: sender (2), flags (1), t, p, v as binary32 (4 × 5)."""
+DEFAULT_MAX_AGE = 0.2
+"""s: the oldest message a step extrapolates without a ``[network]`` section (at least two
+control periods): Linorobot2 brakes after 200 ms without a command."""
+
+
+def max_age(design: Design) -> float:
+    """The step's max age [s]: :data:`DEFAULT_MAX_AGE`, at least two control periods."""
+    return max(DEFAULT_MAX_AGE, 2 * design.simulation.control_period)
+
+
+def compressed_rows(matrix: np.ndarray) -> tuple[list[int], list[int], list[float]]:
+    """(start, column, value) of the non-zero entries of ``matrix``, row by row."""
+    start, col, val = [0], [], []
+    for row in matrix:
+        nz = np.flatnonzero(row)
+        col += [int(j) for j in nz]
+        val += [float(row[j]) for j in nz]
+        start.append(len(col))
+    return start, col, val
+
+
+def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
+                ) -> dict[str, np.ndarray]:
+    """The tables of the module doc, by C name (without the prefix); ``largest`` stands for a
+    velocity limit a robot does not have."""
+    n = design.n_robots
+    phi_start, phi_col, phi_val = compressed_rows(design.cbt.coefficients())
+    inv_start, inv_row, inv_val = compressed_rows(design.cbt.inverse_coefficients())
+    level_of = np.zeros(n, int)
+    for index, level in enumerate(design.topology.levels):
+        level_of[level.offset:level.offset + level.size] = index
+    gains = [[g.lam, g.reaching_rate] for g in design.level_gains()]
+    if design.actuation.velocity:
+        params = law.limit_table(design, largest)[1]
+    else:
+        params = [[getattr(r, name) for name in law.ROBOT_PARAMETERS] for r in design.robots]
+    mask = (potential_mask(design)[::2].astype(int) if design.potential is not None
+            else np.zeros(0, int))
+    return {"phi_start": np.array(phi_start), "phi_col": np.array(phi_col, int),
+            "phi_val": np.array(phi_val), "inv_start": np.array(inv_start),
+            "inv_row": np.array(inv_row, int), "inv_val": np.array(inv_val),
+            "level_of": level_of, "gains": np.array(gains),
+            "zd": np.concatenate([design.desired_shape(), [0.0, 0.0]]),
+            "params": np.array(params), **({"pot_mask": mask} if mask.size else {})}
+
+
+def table_lines(prefix: str, real: str, name: str, values: np.ndarray,
+                precision: str) -> list[str]:
+    """One ``static const`` table: ints as ``int``, reals as ``real`` literals of the
+    precision; a 2-D table as rows."""
+    integer = np.issubdtype(values.dtype, np.integer)
+    kind = "int" if integer else real
+    text = (lambda v: str(int(v))) if integer else (lambda v: literal(v, precision))
+    if values.ndim == 2:
+        rows = [", ".join(text(v) for v in row) for row in values]
+        body = [f"  {{{row}}}," for row in rows]
+        return [f"static const {kind} {prefix}_{name}[{values.shape[0]}][{values.shape[1]}] = {{",
+                *body, "};"]
+    items = [text(v) for v in values] or ["0"]
+    body = [", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
+    return [f"static const {kind} {prefix}_{name}[{max(len(values), 1)}] = {{",
+            *(f"  {line}," for line in body), "};"]
+
+
+def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str) -> list[str]:
+    """The three CasADi functions of :mod:`petal.law.onboard` as static C functions."""
+    return [
+        *printer.function([f"static void {prefix}_robot_reference(const {real} t_in[1], "
+                           f"{real} zcd[2], {real} zcd_dot[2], {real} zcd_ddot[2]) {{"],
+                          law.reference_function(design), real, ["t_in"],
+                          ["zcd", "zcd_dot", "zcd_ddot"]),
+        *printer.function([f"static void {prefix}_robot_level(const {real} e[2], const {real} "
+                           f"edot[2], const {real} zdd[2],",
+                           f"    const {real} gains[2], const {real} fpot[2], const {real} "
+                           f"fpot_dot[2], {real} G[2]) {{"],
+                          law.level_function(design), real,
+                          ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"]),
+        *([] if design.potential is None else printer.function(
+            [f"static void {prefix}_robot_pair(const {real} d[2], const {real} ddot[2], "
+             f"{real} f[2], {real} fdot[2]) {{"], law.pair_function(design), real,
+            ["d", "ddot"], ["f", "fdot"])),
+        *command_lines(design, printer, prefix, real)]
+
+
+def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> list[str]:
+    """The robot's map from its point acceleration (torque) or velocity (velocity designs) to
+    its command."""
+    if design.actuation.velocity:
+        size = len(law.limit_table(design, 1.0)[1][0])
+        return printer.function([f"static void {prefix}_robot_command(const {real} params"
+                                 f"[{size}], const {real} theta[1],",
+                                 f"    const {real} a[2], {real} U[2], {real} u[2]) {{"],
+                                law.command_function(design), real, ["params", "theta", "a"],
+                                ["U", "u"])
+    return printer.function([f"static void {prefix}_robot_torque(const {real} params[5], const "
+                             f"{real} theta[1], const {real} thetadot[1],",
+                             f"    const {real} Xdot[2], const {real} a[2], {real} U[2]) {{"],
+                            law.torque_function(), real,
+                            ["params", "theta", "thetadot", "Xdot", "a"], ["U"])
+
+
+PAIR_LOOP = """
+/* Every robot's repulsion f_j and its rate, summed over all pairs in the team law's order
+ * (f_j += f_jl, f_l -= f_jl for j < l). */
+static void {p}_robot_pairs({p}_robot *robot) {{
+  int j, l;
+  {real} d[2], ddot[2], f[2], fdot[2];
+  for (j = 0; j < 2 * {P}_N_ROBOTS; ++j) robot->f[j] = robot->fdot[j] = {zero};
+  for (j = 0; j < {P}_N_ROBOTS - 1; ++j) {{
+    for (l = j + 1; l < {P}_N_ROBOTS; ++l) {{
+      d[0] = robot->pos[2 * j] - robot->pos[2 * l];
+      d[1] = robot->pos[2 * j + 1] - robot->pos[2 * l + 1];
+      ddot[0] = robot->vel[2 * j] - robot->vel[2 * l];
+      ddot[1] = robot->vel[2 * j + 1] - robot->vel[2 * l + 1];
+      {p}_robot_pair(d, ddot, f, fdot);
+      robot->f[2 * j] += f[0];
+      robot->f[2 * j + 1] += f[1];
+      robot->f[2 * l] -= f[0];
+      robot->f[2 * l + 1] -= f[1];
+      robot->fdot[2 * j] += fdot[0];
+      robot->fdot[2 * j + 1] += fdot[1];
+      robot->fdot[2 * l] -= fdot[0];
+      robot->fdot[2 * l + 1] -= fdot[1];
+    }}
+  }}
+}}
+"""
+ROW_POTENTIAL = """    if ({p}_pot_mask[k]) {{
+      fpot[0] += c * robot->f[2 * j];
+      fpot[1] += c * robot->f[2 * j + 1];
+      fpot_dot[0] += c * robot->fdot[2 * j];
+      fpot_dot[1] += c * robot->fdot[2 * j + 1];
+    }}
+"""
+
+
+def potential_values(design: Design, prefix: str, real: str, zero: str) -> dict[str, str]:
+    """The template values of the potential: every pair's repulsion once per step, and each
+    row's F_pot,k on a level that carries it (empty without a ``[potential]``)."""
+    keys = ("row_doc", "row_params", "row_init", "row_potential", "pair_loop", "law_init",
+            "row_args", "potential_fields")
+    if design.potential is None:
+        return dict.fromkeys(keys, "")
+    names = {"p": prefix, "P": prefix.upper(), "real": real, "zero": zero}
+    return {"row_doc": ", and F_pot,k with its rate on a level that carries the potential",
+            "row_params": f", {real} fpot[2], {real} fpot_dot[2]",
+            "row_init": f"  fpot[0] = fpot[1] = fpot_dot[0] = fpot_dot[1] = {zero};\n",
+            "row_potential": ROW_POTENTIAL.format(**names), "pair_loop": PAIR_LOOP.format(**names),
+            "law_init": f"  {prefix}_robot_pairs(robot);\n", "row_args": ", fpot, fpot_dot",
+            "potential_fields": f"  {real} f[{2 * design.n_robots}], fdot[{2 * design.n_robots}];"
+                                "   /* every robot's repulsion and its rate (last step) */\n"}
+
+
+def interface_values(design: Design, prefix: str, real: str, precision: str) -> dict[str, str]:
+    """The template values a torque and a velocity design differ in: the step's and the
+    message's parameters, the guards, the safe policy and the command map's call."""
+    P, act = prefix.upper(), design.actuation
+    common = f"{prefix}_robot *robot, {real} t, const {real} X[2]"
+    if act.velocity:
+        return {
+            "step_params": f"{common}, {real} theta,\n    {real} U[2], {prefix}_msg *out",
+            "message_params": f"const {common},\n    {prefix}_msg *out",
+            "message_velocity": "robot->cmd", "message_args": "",
+            "message_doc": ": v is the point velocity of its last command",
+            "measurement": "X, theta", "null_inputs": "", "step_locals": ", u_new[2]",
+            "nonfinite_inputs": "!isfinite(t) || !isfinite(X[0]) || !isfinite(X[1]) || "
+                                "!isfinite(theta)",
+            "own_velocity": "robot->cmd",
+            "brake_doc": "stop (a zero point velocity is a zero command)",
+            "brake": "    a[0] = a[1] = " + literal(0.0, precision) + ";\n",
+            "command": f"  {prefix}_robot_command({prefix}_params[me], th, a, U_new, u_new);\n",
+            "finite_extra": " || !isfinite(u_new[0]) || !isfinite(u_new[1])",
+            "commit": "  robot->cmd[0] = u_new[0];\n  robot->cmd[1] = u_new[1];\n",
+            "velocity": 1, "interface": act.interface,
+            "brake_macro": "/* the safe policy: U = 0 (the robot stops) */",
+            "law_doc": f"The robot's command {VELOCITY_OUTPUTS[act.interface]} of the team's "
+                       "law, within its own limits (docs/concepts.md)."}
+    return {
+        "step_params": f"{common},\n    const {real} Xdot[2], {real} theta, {real} thetadot, "
+                       f"{real} U[2], {prefix}_msg *out",
+        "message_params": f"const {common},\n    const {real} Xdot[2], {prefix}_msg *out",
+        "message_velocity": "Xdot", "message_args": "Xdot, ",
+        "message_doc": "", "measurement": "X, Xdot, theta, thetadot",
+        "null_inputs": " || Xdot == 0", "step_locals": f";\n  const {real} thd[1] = {{thetadot}}",
+        "nonfinite_inputs": "!isfinite(t) || !isfinite(X[0]) || !isfinite(X[1]) || "
+                            "!isfinite(Xdot[0]) ||\n      !isfinite(Xdot[1]) || "
+                            "!isfinite(theta) || !isfinite(thetadot)",
+        "own_velocity": "Xdot",
+        "brake_doc": "brake the point (and so the wheels) to rest",
+        "brake": f"    a[0] = -{P}_BRAKE_RATE * Xdot[0];\n    a[1] = -{P}_BRAKE_RATE * Xdot[1];\n",
+        "command": f"  {prefix}_robot_torque({prefix}_params[me], th, thd, Xdot, a, U_new);\n",
+        "finite_extra": "", "commit": "", "velocity": 0, "interface": act.interface,
+        "brake_macro": f"#define {P}_BRAKE_RATE "
+                       f"{short_literal(law.brake_rate(design), precision)}   "
+                       "/* 1/s: the safe policy Xddot = -BRAKE_RATE Xdot */",
+        "law_doc": "The robot's torques [tau_r, tau_l] of the team's law (docs/concepts.md)."}
+
+
+def onboard_files(design: Design, prefix: str, precision: str, banner: str,
+                  age: float | None = None) -> dict[str, str]:
+    """``<prefix>_robot.h`` and ``<prefix>_robot.c`` of ``design`` (``age``: the max age [s],
+    default :func:`max_age`)."""
+    law.check_onboard(design)
+    real = f"{prefix}_real"
+    printer = CPrinter(precision)
+    tables: list[str] = []
+    largest = float(np.finfo(np.float32 if precision == "float" else np.float64).max)
+    for name, values in team_tables(design, largest).items():
+        tables += table_lines(prefix, real, name, values, precision)
+    values = {"banner": banner, "prefix": prefix, "P": prefix.upper(), "real": real,
+              "n": design.n_robots, "n2": 2 * design.n_robots, "err_argument": abi.ERR_ARGUMENT,
+              "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
+              "max_age": short_literal(max_age(design) if age is None else age, precision),
+              **interface_values(design, prefix, real, precision),
+              **potential_values(design, prefix, real, printer.const(0.0)),
+              "tables": _lines(tables), "functions": _lines(printed_functions(design, printer,
+                                                                               prefix, real)),
+              "zero": printer.const(0.0), "zdd_index": 2 if design.actuation.velocity else 4}
+    return {f"{prefix}_robot.h": render("robot.h.in", values),
+            f"{prefix}_robot.c": render("robot.c.in", values)}
+
+
+def generate_onboard(design: Design, options: CodegenOptions | None = None,
+                     age: float | None = None) -> GeneratedCode:
+    """The central folder of :func:`generate` plus the onboard files (and the CMake target's
+    ``<prefix>_robot.c``); ``age`` the max age [s] (default :func:`max_age`)."""
+    options = (options or CodegenOptions()).checked()
+    central = generate(design, options)
+    banner = central.files[f"{central.prefix}.h"].split("\n", 2)
+    files = onboard_files(design, central.prefix, options.precision,
+                          banner[0] + "\n" + banner[1] + "\n", age)
+    info = None if central.info is None else replace(central.info, onboard=True)
+    return GeneratedCode(central.prefix, {**central.files, **files}, info)
+
+
+def _lines(lines: Sequence[str]) -> str:
+    return "".join(line + "\n" for line in lines)
+
+
+def host_source(prefix: str, precision: str) -> str:
+    """``<prefix>_robot_host.c``: the host build's array-only calls of the step
+    (:mod:`petal.simulation.onboard`)."""
+    return render("robot_host.c.in", {"prefix": prefix, "P": prefix.upper(),
+                                      "real": f"{prefix}_real"})
