@@ -422,10 +422,13 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
 
 @pytest.mark.parametrize("preset, key", [("robotarium-9", "safety.method"),
                                          ("circle-swap", "safety.method"),
-                                         ("robotarium-9 --team", "limit_scaling")])
+                                         ("robotarium-9 --team", "limit_scaling"),
+                                         ("sarkar-kar-3x3 --twisting", "gains.switching")])
 def test_what_one_robot_cannot_evaluate_is_refused_in_one_line(preset, key, tmp_path):
-    name, *team = preset.split()
-    sets = ['safety.method="none"', 'robot.limit_scaling="team"'] if team else []
+    name, *variant = preset.split()
+    sets = {"--team": ['safety.method="none"', 'robot.limit_scaling="team"'],
+            "--twisting": ['gains.switching="implicit-super-twisting"',
+                           "simulation.control_period=0.001"]}.get(variant[0], []) if variant else []
     design = load_with_overrides(name, sets)
     with pytest.raises(DesignError, match=key.replace(".", r"\.")):
         generate_onboard(design)

@@ -28,8 +28,9 @@ and the team enters only through constant tables (:mod:`petal.codegen.onboard_c`
   the point velocity its limited command makes (what its messages carry).
 
 What a robot cannot compute from its teammates' positions and velocities is refused here (one
-line): the safety filter, which needs every robot's heading and rate, and
-``limit_scaling = "team"``, every robot's limit factor.
+line): the safety filter, which needs every robot's heading and rate,
+``limit_scaling = "team"``, every robot's limit factor, and (not built yet) the super-twisting
+laws' integral state.
 """
 
 from __future__ import annotations
@@ -61,6 +62,9 @@ def check_onboard(design: Design) -> None:
     if design.safety.active:
         raise DesignError(f"safety.method = {design.safety.method!r}: --onboard does not "
                           "carry the safety filter yet")
+    if design.gains.super_twisting:
+        raise DesignError(f"gains.switching = {design.gains.switching!r}: --onboard does not "
+                          "carry the super-twisting integral state yet")
 
 
 @dataclass(frozen=True)
