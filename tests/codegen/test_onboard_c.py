@@ -426,9 +426,10 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
                                          ("sarkar-kar-3x3 --twisting", "gains.switching")])
 def test_what_one_robot_cannot_evaluate_is_refused_in_one_line(preset, key, tmp_path):
     name, *variant = preset.split()
-    sets = {"--team": ['safety.method="none"', 'robot.limit_scaling="team"'],
-            "--twisting": ['gains.switching="implicit-super-twisting"',
-                           "simulation.control_period=0.001"]}.get(variant[0], []) if variant else []
+    variants = {"--team": ['safety.method="none"', 'robot.limit_scaling="team"'],
+                "--twisting": ['gains.switching="implicit-super-twisting"',
+                               "simulation.control_period=0.001"]}
+    sets = variants[variant[0]] if variant else []
     design = load_with_overrides(name, sets)
     with pytest.raises(DesignError, match=key.replace(".", r"\.")):
         generate_onboard(design)

@@ -238,6 +238,25 @@ def test_the_firmware_product_is_a_library_a_project_links(toolchain, cmake, tmp
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
+def test_the_onboard_library_holds_the_robot_step(toolchain, tmp_path, capsys):
+    """`petal build --onboard --target cortex-m4`: the M4F archive also defines the per-robot
+    step (heap-free, as the rest), and its header is published; the host target refuses the
+    flag in one line."""
+    out = tmp_path / "fw"
+    assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "--onboard",
+                 "-o", str(out)]) == 0
+    assert (out / "sarkar_kar_3x3_robot.h").exists()
+    symbols = subprocess.run([toolchain.nm, "--defined-only", str(out / "libsarkar_kar_3x3.a")],
+                             capture_output=True, text=True, check=True).stdout
+    for name in ("sarkar_kar_3x3_robot_init", "sarkar_kar_3x3_robot_receive",
+                 "sarkar_kar_3x3_robot_step", "sarkar_kar_3x3_control"):
+        assert f" T {name}" in symbols, name
+    capsys.readouterr()
+    assert main(["build", "sarkar-kar-3x3", "--onboard", "-o", str(tmp_path / "host")]) == 2
+    err = capsys.readouterr().err
+    assert "--onboard" in err and err.count("\n") == 1 and not (tmp_path / "host").exists()
+
+
 def test_cli_refuses_double_firmware(capsys):
     assert main(["build", "sarkar-kar-3x3", "--target", "cortex-m4", "--precision", "double",
                  "-o", "unused"]) == 2

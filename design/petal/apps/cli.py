@@ -224,6 +224,9 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     if args.target == "host":
+        if args.onboard:
+            raise DesignError("--onboard: the per-robot step is built for --target cortex-m4 "
+                              "(on the host, `petal generate --onboard` and its CMake target)")
         lib = build(design, precision=args.precision or "double", out_dir=args.output,
                     force=args.force)
         print(lib.path)
@@ -233,7 +236,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
     if args.precision == "double":
         raise DesignError("--precision: the cortex-m4 library is the float build "
                           "(the M4F FPU is single precision); drop --precision double")
-    library = build_library(design, args.output, force=args.force, label=f"-o {args.output}")
+    library = build_library(design, args.output, force=args.force, label=f"-o {args.output}",
+                            onboard=args.onboard)
     print(library.archive)
     return 0
 
@@ -328,7 +332,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
     p.add_argument("--onboard", action="store_true",
                    help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
-                        "from its own measurement and its teammates' messages (torque designs)")
+                        "from its own measurement and its teammates' messages (torque, twist "
+                        "and wheel-speed designs)")
     p = _command(sub, _cmd_build, "build",
                  help="compile generated code and runtime into a host library, or into a "
                       "Cortex-M4F static library for a firmware project")
@@ -338,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--target", choices=["host", "cortex-m4"], default="host",
                    help="host shared library, or Cortex-M4F static library (the QEMU test "
                         "image is `petal target-check --keep DIR`)")
+    p.add_argument("--onboard", action="store_true",
+                   help="cortex-m4: also compile the per-robot step <prefix>_robot.c into the "
+                        "library (see `petal generate --onboard`)")
     from ..target.command import add_parsers as add_target_parsers
 
     add_target_parsers(sub, _design_command, _command)

@@ -56,8 +56,11 @@ class FirmwareLibrary:
 
 
 def build_library(design: Design, folder: str | Path, toolchain: Toolchain | None = None, *,
-                  force: bool = False, label: str | None = None) -> FirmwareLibrary:
-    """Compile the float controller, model and stepper for the M4F into ``folder``.
+                  force: bool = False, label: str | None = None,
+                  onboard: bool = False) -> FirmwareLibrary:
+    """Compile the float controller, model and stepper for the M4F into ``folder``; with
+    ``onboard`` also the per-robot step ``<prefix>_robot.c`` and its header
+    (:func:`petal.codegen.onboard_c.generate_onboard`, ``petal build --onboard``).
 
     Built in a private temporary folder, then published file by file
     (:func:`petal.native.compiler.build_and_publish`: Petal writes only its own files, refuses
@@ -66,16 +69,25 @@ def build_library(design: Design, folder: str | Path, toolchain: Toolchain | Non
     (:class:`BuildError`).
     """
     tc = toolchain or find_toolchain()
-    code = generate(design, CodegenOptions(precision="float"))
+    if onboard:
+        from ..codegen.onboard_c import generate_onboard
+
+        network = getattr(design, "network", None)
+        code = generate_onboard(design, CodegenOptions(precision="float"),
+                                age=None if network is None else network.max_age)
+    else:
+        code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
+    sources = [f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c"]
+    if onboard:
+        sources.append(f"{prefix}_robot.c")
     archive = f"lib{prefix}.a"
     defined: set[str] = set()
 
     def compile_into(tmp: Path) -> dict[str, Path]:
         code.write(tmp)   # the generated folder: its runtime copy and petal_config.h
-        objects = compile_float_objects(
-            tc, (tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / "petal_stepper.c"),
-            (tmp,), tmp, defines=())
+        objects = compile_float_objects(tc, tuple(tmp / name for name in sources), (tmp,), tmp,
+                                        defines=())
         run_tool([tc.ar, "rcs", str(tmp / archive), *map(str, objects)], cwd=tmp)
         symbols = run_tool([tc.nm, "--defined-only", str(tmp / archive)])
         undefined = run_tool([tc.nm, "--undefined-only", str(tmp / archive)])
