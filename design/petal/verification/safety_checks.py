@@ -316,7 +316,7 @@ def safety_verification(run: SimulationResult) -> tuple[dict, list[Check]]:
         f", {len(intervals)} intervals, released at "
         + (f"{figures['release_time']:.4g} s" if intervals else "never active")
         + f"); {infeasible} infeasible; {figures['deadlock_turn_samples']} "
-        f"{'follow-rule' if velocity else 'right-hand-rule'} samples; {len(stalls)} stalls "
+        f"{'pair-turn' if velocity else 'right-hand-rule'} samples; {len(stalls)} stalls "
         f"≥ {DEADLOCK_TIME:g} s; deadlock: "
         f"{'YES' if deadlocks else 'no'}.")
     return figures, checks
