@@ -56,15 +56,17 @@ def check_onboard(design: Design) -> None:
     """Refuse, in one line naming the key, a design whose law one robot cannot evaluate from
     its teammates' positions and velocities with this version."""
     if design.actuation.velocity and design.actuation.limit_scaling == "team":
-        raise DesignError("robot.limit_scaling = 'team': --onboard scales each robot's "
-                          "command by its own limits only (the team's factor needs every "
-                          "robot's heading)")
+        raise DesignError("robot.limit_scaling = 'team': the per-robot step (--onboard, or "
+                          "a [network] run) scales each robot's command by its own limits "
+                          "only (the team's factor needs every robot's heading)")
     if design.safety.active:
-        raise DesignError(f"safety.method = {design.safety.method!r}: --onboard does not "
-                          "carry the safety filter yet")
+        raise DesignError(f"safety.method = {design.safety.method!r}: the per-robot step "
+                          "(--onboard, or a [network] run) does not carry the safety filter "
+                          "yet")
     if design.gains.super_twisting:
-        raise DesignError(f"gains.switching = {design.gains.switching!r}: --onboard does not "
-                          "carry the super-twisting integral state yet")
+        raise DesignError(f"gains.switching = {design.gains.switching!r}: the per-robot step "
+                          "(--onboard, or a [network] run) does not carry the super-twisting "
+                          "integral state yet")
 
 
 @dataclass(frozen=True)

@@ -69,8 +69,13 @@ def verdict_lines(report: Report) -> list[str]:
         lines.append(f"  certificate {entry['name']}: {describe(entry)}"
                      + (f"; residual {entry['residual']}" if "residual" in entry else ""))
     if report.verdicts:
-        tally = counts(report.verdicts)
-        lines.append("Verdicts: " + ", ".join(f"{v} {k}" for v, k in tally.items()))
+        # an informational check that failed is a finding, not a failed verdict: counted apart
+        info_failed = [e for e in report.verdicts if e.get("kind") == "check"
+                       and not e.get("required", True) and e["verdict"] == "falsified"]
+        tally = counts([e for e in report.verdicts if e not in info_failed])
+        lines.append("Verdicts: " + ", ".join(f"{v} {k}" for v, k in tally.items())
+                     + (f"; {len(info_failed)} informational checks failed (they do not fail "
+                        "the report)" if info_failed else ""))
     return lines
 
 
