@@ -453,6 +453,8 @@ def test_the_cli_writes_the_onboard_folder_and_cmake_builds_it(tmp_path):
     names = {p.name for p in (tmp_path / "o").iterdir()}
     assert {"sarkar_kar_3x3_robot.h", "sarkar_kar_3x3_robot.c", "sarkar_kar_3x3.h"} <= names
     assert "sarkar_kar_3x3_robot.c" in (tmp_path / "o" / "CMakeLists.txt").read_text()
+    assert "| `sarkar_kar_3x3_robot.h`, `sarkar_kar_3x3_robot.c` |" in \
+        (tmp_path / "o" / "README.md").read_text()          # the folder's table of files
     subprocess.run([CC, *WARNINGS, "-c", "sarkar_kar_3x3_robot.c"], cwd=tmp_path / "o",
                    check=True)
 

@@ -100,7 +100,10 @@ def readme(prefix: str, info: CodeInfo) -> str:
         "contract_section": readme_section(info.contract),
         "strict_flags": STRICT_FLAGS, "exact_flags": EXACT_FLAGS,
         "runtime_names": runtime_names_text(prefix),
-        "law": "torque law" if info.interface == "torque" else f"{info.interface} law"})
+        "law": "torque law" if info.interface == "torque" else f"{info.interface} law",
+        "onboard_row": (f"| `{prefix}_robot.h`, `{prefix}_robot.c` | the per-robot step "
+                        f"`{prefix}_robot_step` every robot runs from its own measurement and "
+                        "its teammates' messages (docs/c-abi.md) |\n" if info.onboard else "")})
 
 
 def runtime_names_text(prefix: str) -> str:

@@ -19,7 +19,7 @@ MAX_NETWORK_TIME = 1e6   # s
 
 NETWORK_KEYS = {
     "rate": positive(None, "Hz", "messages each robot broadcasts per second (default: the "
-                     "control rate)", 1e6),
+                     "control rate; a [network] needs simulation.control_period > 0)", 1e6),
     "delay": number(0.0, "s", "from a message's stamp to its arrival", low=0.0,
                     high=MAX_NETWORK_TIME),
     "jitter": number(0.0, "s", "a uniform extra delay on [0, jitter] per message and receiver",
