@@ -60,3 +60,21 @@ def test_runs_option_overrides_the_section(tmp_path, monkeypatch, capsys):
     args.runs = 1_000_001
     with pytest.raises(DesignError, match="--runs: expected an integer in 1..1_000_000"):
         command.run_command(args, run_function=fake_run)
+
+
+def test_the_replay_hint_repeats_the_sweeps_overrides():
+    """A sweep run with --set is another sweep without them: the hint to replay its first
+    failure carries them, quoted for the shell."""
+    from types import SimpleNamespace
+
+    from petal.sweeps.command import summary_text
+
+    summary = {"design": "d", "passed": 1, "runs": 2, "require": {}, "verdict": "no requirements",
+               "checks": {"collision": {"failed": 1, "runs": 2, "rate": 0.5,
+                                        "wilson95": [0.1, 0.9], "verdict": "falsified",
+                                        "first_failed_run": 1}}}
+    result = SimpleNamespace(summary=summary, computed=2, directory="out")
+    text = summary_text(result, ["simulation.t_final=10", 'sweep.vary={"gains.lambda" = [1]}'])
+    assert ("petal verify DESIGN --set simulation.t_final=10 --set "
+            "'sweep.vary={\"gains.lambda\" = [1]}' --sweep-run out 1") in text
+    assert "--set" not in summary_text(result)

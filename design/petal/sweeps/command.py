@@ -8,6 +8,8 @@ upper 95 % Wilson bound exceeds its limit, 2 bad input (raised as a DesignError 
 from __future__ import annotations
 
 import argparse
+import shlex
+from collections.abc import Sequence
 from typing import Any
 
 from .._escape import one_line
@@ -50,13 +52,14 @@ def run_command(args: argparse.Namespace, *, run_function=None) -> int:
     result = run_sweep(design, runs=args.runs, out=args.out, workers=args.workers,
                        dask=args.dask, resume=True, quiet=args.quiet, junit=args.junit,
                        run_function=run_function)
-    print(summary_text(result))
+    print(summary_text(result, args.set))
     return result.exit_code
 
 
-def summary_text(result: SweepResult) -> str:
+def summary_text(result: SweepResult, sets: Sequence[str] = ()) -> str:
     """The text ``petal sweep`` prints: runs passed, each check's failures, rate, Wilson
-    interval and limit, the verdict and where the files are."""
+    interval and limit, the verdict and where the files are; the replay hint repeats the
+    sweep's ``--set`` overrides (``sets``), without which its folder is another sweep's."""
     s: dict[str, Any] = result.summary
     lines = [f"sweep {one_line(s['design'])}: {s['passed']} of {s['runs']} runs passed "
              f"({result.computed} computed now)"]
@@ -76,7 +79,8 @@ def summary_text(result: SweepResult) -> str:
     tested = sum(1 for c in s["checks"].values() if c.get("verdict") == "tested")
     lines.append(f"verdicts (docs/verdicts.md): tested {tested}, falsified {len(falsified)}"
                  + (f"; replay the first failure of {one_line(falsified[0][0])} with petal "
-                    f"verify DESIGN --sweep-run {result.directory} {falsified[0][1]}"
+                    f"verify DESIGN{''.join(' --set ' + shlex.quote(one_line(v)) for v in sets)}"
+                    f" --sweep-run {result.directory} {falsified[0][1]}"
                     if falsified else ""))
     lines.append(f"verdict: {s['verdict']}  ({result.directory}/runs.parquet, summary.json, "
                  "plots/)")
