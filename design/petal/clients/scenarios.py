@@ -19,6 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import Design, from_dict
+from ..design.summary import SLOT_CLEARANCE
+from ..expr import centroid_at, parse
+from ..law.barrier import COLLISION_MARGIN
 from .robotarium import ARENA
 
 GRITSBOT = {"interface": "twist", "offset": 0.05, "radius": 0.11, "axle": 0.105,
@@ -26,7 +29,9 @@ GRITSBOT = {"interface": "twist", "offset": 0.05, "radius": 0.11, "axle": 0.105,
             "max_turn_rate": 3.6}
 WAVE = ("0.15*sin(0.1*t)", "0.1*sin(0.2*t)")     # m, the centroid's slow wave z_cd(t)
 STILL = ("0", "0")
-SLOT_SPACING = 0.30                              # m: D = 0.24 m plus check's 0.06 m
+# m: the safety distance D = 2 r + COLLISION_MARGIN (0.24 m) plus the clearance `petal check`
+# asks of slots (0.06 m): 0.30 m
+SLOT_SPACING = 2 * GRITSBOT["radius"] + COLLISION_MARGIN + SLOT_CLEARANCE
 WALL_CLEARANCE = 0.03                            # m beyond a slot's disc
 MAX_ROBOTS = 20
 
@@ -126,10 +131,7 @@ def formable(scenario: Scenario, t_final: float = 90.0) -> bool:
     inside the arena."""
     basis = np.asarray(scenario.basis, float)
     t = np.linspace(0.0, t_final, 2000)
-    if scenario.centroid == WAVE:
-        path = np.stack([0.15 * np.sin(0.1 * t), 0.1 * np.sin(0.2 * t)], axis=1)
-    else:
-        path = np.zeros((len(t), 2))
+    path = centroid_at(tuple(parse(e) for e in scenario.centroid), t)
     slots = (basis - basis.mean(axis=0))[None, :, :] + path[:, None, :]
     margin = GRITSBOT["radius"] + WALL_CLEARANCE
     x_min, x_max, y_min, y_max = ARENA
