@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from petal.design.safety import NO_SAFETY, SafetySettings
 from petal.errors import DesignError
 from petal.model.robot import RobotParams
 
@@ -43,6 +44,7 @@ class FakeDesign:
     source: dict
     sweep: Any = None
     values: dict = field(default_factory=dict)
+    safety: SafetySettings = NO_SAFETY       # no [safety]: starts drawn in the box alone
 
     @property
     def n_robots(self) -> int:

@@ -27,10 +27,7 @@ def default_box(design: Design) -> tuple[float, float]:
 def design_walls(design: Design) -> StartWalls | None:
     """Where the design's random starts may place its robots (:func:`petal.design.safety.
     start_walls`: inside a ``[safety] boundary``, pairs apart), None without a boundary."""
-    safety = getattr(design, "safety", None)      # a sweep's stand-in design may have none
-    if safety is None or safety.boundary is None:
-        return None
-    return start_walls(safety, [p.radius for p in design.robots])
+    return start_walls(design.safety, [p.radius for p in design.robots])
 
 
 def default_initial(design: Design) -> InitialState:
