@@ -24,6 +24,7 @@ The templates are ``templates/grid.c.in`` and ``templates/cbf.c.in`` (:mod:`.tem
 from __future__ import annotations
 
 import re
+from string import Template
 
 from ..errors import DesignError
 from ..law.barrier import COLLISION_MARGIN, SafetySpec
@@ -129,12 +130,10 @@ def cbf_c_source(prefix: str, precision: str, spec: SafetySpec, n: int) -> str:
     values = _filter_values(prefix, precision, spec, n, spec.constants(), "m/s^2")
     values.update(neg_half=literal(-0.5, precision),
                   huge="HUGE_VALF" if precision == "float" else "HUGE_VAL")
-    values["class_k"] = ("$gamma * (h * h * h)" if not spec.sampled else
-                         "$fmin($gamma * ((h - $margin) * (h - $margin) * (h - $margin)), "
-                         "$rate * (h - $margin))")
-    values["class_k"] = values["class_k"].replace("$gamma", values["gamma"]).replace(
-        "$margin", values["margin"]).replace("$rate", values["rate"]).replace(
-        "$fmin", values["fmin"])
+    values["class_k"] = Template(
+        "$gamma * (h * h * h)" if not spec.sampled else
+        "$fmin($gamma * ((h - $margin) * (h - $margin) * (h - $margin)), $rate * (h - $margin))"
+    ).substitute(values)   # the template's own $-substitution, on the one expression
     values.update(_wall_values(values, spec, n, "cbf_walls.c.in"))
     values["solve"] = render("cbf_solve.c.in", values).rstrip("\n")
     return render("cbf.c.in", values)
