@@ -142,13 +142,8 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
     if design.gains.super_twisting:
         return super_twisting_interface(design, prefix, real)
     if not act.velocity:
-        return {"control_params": f"{real} t, const {real} X[], const {real} Xdot[],\n"
-                                  f"    const {real} theta[], const {real} thetadot[], "
-                                  f"{real} U[]",
-                "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
-                                    f"!{prefix}_finite(Xdot, {n2}) ||\n"
-                                    f"      !{prefix}_finite(theta, {n}) || "
-                                    f"!{prefix}_finite(thetadot, {n})",
+        return {"control_params": _state_params(real) + f"{real} U[]",
+                "nonfinite_inputs": _state_guard(prefix, n),
                 "eval_args": "t, X, Xdot, theta, thetadot",
                 "control_doc": "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot "
                                f"[tau_r, tau_l].\n * Sizes: X, Xdot {prefix.upper()}_X_LEN; "
@@ -158,8 +153,7 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
                 "model_control": f"{prefix}_control", "output_kind": "torque",
                 "plant_doc": "Plant model, eq. (1)", **STATELESS}
     P = prefix.upper()
-    loop_params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
-                   f"    const {real} theta[], const {real} thetadot[], {real} U[]")
+    loop_params = _state_params(real) + f"{real} U[]"
     return {"control_params": f"{real} t, const {real} X[], const {real} theta[], {real} U[]",
             "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
                                 f"!{prefix}_finite(theta, {n})",
@@ -180,6 +174,20 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
             **STATELESS}
 
 
+def _state_params(real: str) -> str:
+    """The C parameters t, X, Xdot, theta, thetadot (each comma-ended) of a controller that
+    reads the whole measured state, as the runtime's ``petal_control_fn`` does."""
+    return (f"{real} t, const {real} X[], const {real} Xdot[],\n"
+            f"    const {real} theta[], const {real} thetadot[], ")
+
+
+def _state_guard(prefix: str, n: int) -> str:
+    """The finite-input guard of :func:`_state_params`' inputs for n robots."""
+    n2 = 2 * n
+    return (f"!isfinite(t) || !{prefix}_finite(X, {n2}) || !{prefix}_finite(Xdot, {n2}) ||\n"
+            f"      !{prefix}_finite(theta, {n}) || !{prefix}_finite(thetadot, {n})")
+
+
 #: The template values a stateless law leaves empty (its C is the same bytes as before
 #: super-twisting existed).
 STATELESS = {"state_buffer": "", "state_out": "", "state_finite": "", "state_copy": ""}
@@ -196,14 +204,9 @@ def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str
     model's ``petal_control_fn``) returns ``<PREFIX>_ERR_STATEFUL`` without writing U, so that
     no stateless stepper runs the law with a forgotten state."""
     n, n2, P = design.n_robots, 2 * design.n_robots, prefix.upper()
-    params = (f"{real} t, const {real} X[], const {real} Xdot[],\n"
-              f"    const {real} theta[], const {real} thetadot[], ")
+    params = _state_params(real)
     return {"control_params": params + f"{real} v[], {real} U[]",
-            "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
-                                f"!{prefix}_finite(Xdot, {n2}) ||\n"
-                                f"      !{prefix}_finite(theta, {n}) || "
-                                f"!{prefix}_finite(thetadot, {n}) || "
-                                f"!{prefix}_finite(v, {n2})",
+            "nonfinite_inputs": _state_guard(prefix, n) + f" || !{prefix}_finite(v, {n2})",
             "eval_args": "t, X, Xdot, theta, thetadot, v",
             "control_doc": "/* Controller (docs/concepts.md, super-twisting): U = B^-1 Phi_M^-1 "
                            "F, per robot [tau_r, tau_l].\n"
