@@ -10,6 +10,7 @@ from __future__ import annotations
 from ..limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
 from .network import NETWORK_KEYS
 from .schema_keys import REQUIRED, Key, choice, composite, flag, integer, number, positive
+from .fixed_time import FIXED_TIME_KEYS
 from .twisting import PER_LEVEL, SWITCHING_DOC, SWITCHING_LAWS, TWISTING_KEYS
 
 MAX_GAIN = 1e6
@@ -64,6 +65,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "boundary_layer": positive(0.05, "m/s", "φ of sat(s/φ) and tanh(s/φ), and of the "
                                    "linearized view", MAX_GAIN),
         **{key: positive(*spec, MAX_GAIN, PER_LEVEL) for key, *spec in TWISTING_KEYS},
+        **{key: number(default, "", doc, low=low, high=high, open_low=True,
+                       open_high=high == 1.0)
+           for key, default, doc, low, high in FIXED_TIME_KEYS},
         "time_scaled": flag(False, "λ_k = λ/ε_k and δ_k = δ/ε_k: every level a time-scaled copy"),
     },
     "robot": {

@@ -32,6 +32,7 @@ from .spec import (
     period_steps,
     random_initial,
 )
+from .fixed_time import FIXED_TIME, FIXED_TIME_KEYS
 from .twisting import SUPER_TWISTING
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)
@@ -52,10 +53,15 @@ def gains(data: dict, n_levels: int) -> Gains:
             if twisting[key] is not None:
                 raise DesignError(f"gains.{key}: only read by gains.switching "
                                   "\"super-twisting\" or \"implicit-super-twisting\"")
+    if g["switching"] != FIXED_TIME:
+        for key, *_ in FIXED_TIME_KEYS:
+            if key in data.get("gains", {}):
+                raise DesignError(f"gains.{key}: only read by gains.switching \"{FIXED_TIME}\"")
     return Gains(lam=per_level["lambda"], delta=per_level["delta"], epsilon=epsilon,
                  switching=g["switching"], boundary_layer=g["boundary_layer"],
                  time_scaled=g["time_scaled"], k1=twisting["k1"], k2=twisting["k2"],
-                 lipschitz=twisting["lipschitz"])
+                 lipschitz=twisting["lipschitz"],
+                 exponents=(g["fixed_time_a"], g["fixed_time_b"]))
 
 
 def _robot_overrides(table: dict, topo: Topology) -> dict[str, dict]:

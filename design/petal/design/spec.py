@@ -32,6 +32,7 @@ from .network import NetworkSettings
 from .safety import NO_SAFETY, SafetySettings, StartWalls
 from .summary import text_summary
 from .toml_writer import to_toml
+from .fixed_time import FIXED_TIME, fixed_time_bound
 from .twisting import SUPER_TWISTING, super_twisting_gains
 
 
@@ -39,7 +40,9 @@ from .twisting import SUPER_TWISTING, super_twisting_gains
 class LevelGains:
     """Resolved gains of one level k: λ_k, δ_k and its time-scale factor ε_k (ε_c = 1); with
     ``gains.switching`` super-twisting also k1_k, k2_k (0 for the first-order laws) and the
-    Lipschitz bound L_k their default was chosen for (:func:`super_twisting_gains`)."""
+    Lipschitz bound L_k their default was chosen for (:func:`super_twisting_gains`); with
+    ``gains.switching = "fixed-time"`` the exponents (a, b) of its reaching law (() for the
+    other laws, :mod:`petal.design.fixed_time`)."""
 
     name: str
     lam: float
@@ -48,11 +51,19 @@ class LevelGains:
     k1: float = 0.0
     k2: float = 0.0
     lipschitz: float = 0.0
+    exponents: tuple[float, float] | tuple[()] = ()
 
     @property
     def reaching_rate(self) -> float:
         """K_k = δ_k / ε_k, the |ṡ| of the reaching phase."""
         return self.delta / self.epsilon
+
+    @property
+    def fixed_time_bound(self) -> float:
+        """T_max,k = (1/(1 − a) + 1/(b − 1))/K_k of the fixed-time law (inf for the others)."""
+        if not self.exponents:
+            return float("inf")
+        return fixed_time_bound(self.reaching_rate, *self.exponents)
 
 
 @dataclass(frozen=True)
@@ -68,12 +79,18 @@ class Gains:
     k1: tuple[float, ...] | None = None          # super-twisting, per level as written
     k2: tuple[float, ...] | None = None
     lipschitz: tuple[float, ...] = ()            # L per level as written (super-twisting)
+    exponents: tuple[float, float] = (0.5, 1.5)  # (a, b) of the fixed-time law
 
     @property
     def super_twisting(self) -> bool:
         """Whether the law is super-twisting (explicit or implicit): a law with an integral
         state per component of Z (:mod:`petal.law.sliding_mode`)."""
         return self.switching in SUPER_TWISTING
+
+    @property
+    def fixed_time(self) -> bool:
+        """Whether the reaching law is the fixed-time ṡ = −K(sig(s)^a + sig(s)^b)."""
+        return self.switching == FIXED_TIME
 
 
 @dataclass(frozen=True)
@@ -267,7 +284,8 @@ class Design:
                     k1 = self.gains.k1[i]
                 if self.gains.k2 is not None:
                     k2 = self.gains.k2[i]
-            out.append(LevelGains(level.name, lam, delta, eps, k1, k2, lipschitz))
+            out.append(LevelGains(level.name, lam, delta, eps, k1, k2, lipschitz,
+                                  self.gains.exponents if self.gains.fixed_time else ()))
         return tuple(out)
 
     @cached_property

@@ -41,10 +41,14 @@ def text_summary(design: Design) -> str:
                      f"K=delta/eps {g.reaching_rate:.4g}")
         if design.gains.super_twisting:
             lines[-1] += f"  k1 {g.k1:.4g} k2 {g.k2:.4g} (L {g.lipschitz:.4g})"
+        if design.gains.fixed_time:
+            lines[-1] += f"  T_max {g.fixed_time_bound:.4g} s"
     law, period = design.gains.switching, design.simulation.control_period
     layer = (f" (layer K_k·T, T = {period:g} s)" if law == "implicit" else
              f" (integral state v, {2 * design.n_robots} reals, T = {period:g} s)"
              if design.gains.super_twisting else
+             " (K_k(sig(s)^{:g} + sig(s)^{:g}), T_max = (1/(1 − a) + 1/(b − 1))/K_k)".format(
+                 *design.gains.exponents) if design.gains.fixed_time else
              f" (boundary layer {design.gains.boundary_layer})" if law != "sign" else "")
     lines.append(f"switching   {law}{layer}")
     act = design.actuation

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+from .fixed_time import FIXED_TIME
+
 SUPER_TWISTING = ("super-twisting", "implicit-super-twisting")
 """The ``gains.switching`` values of the second-order law (docs/concepts.md, "Super-twisting")."""
 
@@ -37,9 +39,11 @@ SWITCHING_DOC = ("switching function in the reaching term; \"implicit\" is the b
                  "law proj_[−1,1](s/(K_k T)), needs simulation.control_period > 0; "
                  "\"super-twisting\" (explicit Euler at T) and \"implicit-super-twisting\" are "
                  "the second-order law −k1|s|^½ sgn(s) + v, v̇ = −k2 sgn(s) "
-                 "(docs/concepts.md), need T > 0 and torque robots")
+                 "(docs/concepts.md), need T > 0 and torque robots; \"fixed-time\" is "
+                 "Polyakov's −K_k(sig(s)^a + sig(s)^b), reaching within "
+                 "T_max = (1/(1 − a) + 1/(b − 1))/K_k from any start")
 """``gains.switching``'s reference text."""
-SWITCHING_LAWS = ("sign", "sat", "tanh", "implicit", *SUPER_TWISTING)
+SWITCHING_LAWS = ("sign", "sat", "tanh", "implicit", *SUPER_TWISTING, FIXED_TIME)
 """Every ``gains.switching`` value, in the reference's order."""
 
 #: (key, default, unit, doc) of the gains only super-twisting reads; ``lipschitz`` defaults

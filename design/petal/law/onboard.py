@@ -67,6 +67,9 @@ def check_onboard(design: Design) -> None:
         raise DesignError(f"gains.switching = {design.gains.switching!r}: the per-robot step "
                           "(--onboard, or a [network] run) does not carry the super-twisting "
                           "integral state yet")
+    if design.gains.fixed_time:
+        raise DesignError("gains.switching = 'fixed-time': the per-robot step (--onboard, or a "
+                          "[network] run) does not carry the fixed-time law's exponents yet")
 
 
 @dataclass(frozen=True)

@@ -40,6 +40,15 @@ s_{j+1} + T k1 |s_{j+1}|^½ σ + T² k2 σ ∋ w, whose unique solution per comp
 (|w| ≤ k2 T²: s_{j+1} = 0, σ = w/(k2 T²), u_j = −s_j/T; else σ = sgn(w) and r the positive
 root of r² + k1 T r + k2 T² = |w|). Without a perturbation it lands s on 0 and keeps it there;
 with the held torque's drift D_j = O(T²) per period both forms keep |s| = O(T²) (the band).
+
+The fixed-time law (``gains.switching = "fixed-time"``, Polyakov's reaching law on the same
+linear surface; docs/concepts.md, "Fixed-time reaching") is a first-order law whose switching
+value is sw(s) = sig(s)^a + sig(s)^b, sig(s)^p = |s|^p sgn(s), 0 < a < 1 < b::
+
+    ṡ_k = −K_k (sig(s_k)^a + sig(s_k)^b),   reaching within T_max,k = (1/(1 − a) + 1/(b − 1))/K_k
+
+from every start (:func:`petal.design.fixed_time.fixed_time_bound`). Its powers are positive:
+sw(0) = 0 with nothing singular evaluated, in CasADi, numpy and the generated C alike.
 """
 
 from __future__ import annotations
@@ -52,14 +61,24 @@ import numpy as np
 if TYPE_CHECKING:
     from ..design import LevelGains
 
+FIXED_TIME = "fixed-time"
+"""The ``gains.switching`` value of the fixed-time reaching law (module doc)."""
 
-def switching_function(s: Any, kind: str, boundary_layer: Any, backend: str = "casadi") -> Any:
+
+def switching_function(s: Any, kind: str, boundary_layer: Any, backend: str = "casadi",
+                       exponents: tuple[float, float] | tuple[()] = ()) -> Any:
     """sgn(s) (``"sign"``, with sgn(0) = 0), sat(s/φ) or tanh(s/φ), componentwise; for
-    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`).
+    ``"implicit"`` the projection proj_[−1,1](s/φ) with φ = K_k T (see :func:`implicit_layer`);
+    for ``"fixed-time"`` sig(s)^a + sig(s)^b with ``exponents`` = (a, b) (φ unused).
     ``backend="numpy"`` evaluates the same law on arrays (φ may then be one per component)."""
     m = ca if backend == "casadi" else np
     if kind == "sign":
         return m.sign(s)
+    if kind == FIXED_TIME:
+        if not exponents:
+            raise ValueError("the fixed-time law needs its exponents (a, b)")
+        magnitude, sign = m.fabs(s), m.sign(s)
+        return sign * sum(magnitude ** p for p in exponents)
     if kind in ("sat", "implicit"):
         return m.fmin(m.fmax(s / boundary_layer, -1), 1)
     if kind == "tanh":
@@ -161,7 +180,9 @@ def sliding_mode_level(error: ca.SX, error_rate: ca.SX, desired_accel: ca.SX,
     if switching == "implicit":
         boundary_layer = implicit_layer(gains, control_period)
     if switching_value is None:
-        switching_value = switching_function(surface, switching, boundary_layer)
+        switching_value = switching_function(surface, switching, boundary_layer,
+                                             exponents=gains.exponents if switching == FIXED_TIME
+                                             else ())
     reaching = gains.reaching_rate * switching_value
     if relative_degree == 1:
         restoring = gains.lam * surface + reaching
