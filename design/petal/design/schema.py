@@ -8,9 +8,9 @@ entry's type, range and choices; unknown keys are errors naming the key) and the
 from __future__ import annotations
 
 from ..limits import MAX_DESCRIPTION_LENGTH, MAX_NAME_LENGTH
+from .fixed_time import FIXED_TIME_KEYS
 from .network import NETWORK_KEYS
 from .schema_keys import REQUIRED, Key, choice, composite, flag, integer, number, positive
-from .fixed_time import FIXED_TIME_KEYS
 from .twisting import PER_LEVEL, SWITCHING_DOC, SWITCHING_LAWS, TWISTING_KEYS
 
 MAX_GAIN = 1e6

@@ -21,6 +21,7 @@ from ..model.robot import RobotParams
 from ..model.topology import Topology
 from . import values
 from .actuation import LIMIT_KEYS, TEAM_KEYS
+from .fixed_time import FIXED_TIME, FIXED_TIME_KEYS
 from .schema import SCHEMA
 from .spec import (
     Gains,
@@ -32,7 +33,6 @@ from .spec import (
     period_steps,
     random_initial,
 )
-from .fixed_time import FIXED_TIME, FIXED_TIME_KEYS
 from .twisting import SUPER_TWISTING
 
 ACTUATOR_KEYS = ("max_torque",)   # [robot] keys that are not RobotParams (the plant's motors)

@@ -27,12 +27,12 @@ from ..model.potential import PotentialSpec
 from ..model.robot import RobotParams
 from ..model.topology import Topology
 from .actuation import TORQUE, Actuation
+from .fixed_time import FIXED_TIME, fixed_time_bound
 from .html import design_html
 from .network import NetworkSettings
 from .safety import NO_SAFETY, SafetySettings, StartWalls
 from .summary import text_summary
 from .toml_writer import to_toml
-from .fixed_time import FIXED_TIME, fixed_time_bound
 from .twisting import SUPER_TWISTING, super_twisting_gains
 
 

@@ -84,14 +84,15 @@ class ControlLoop(ABC):
 
     @abstractmethod
     def band(self, law: str, K: float, phi: float, floor: float, *, drift: float = 0.0,
-             bias: float = 0.0, entry: float | None = None, skip: int = 0) -> float:
+             bias: float = 0.0, entry: float | None = None, skip: int = 0,
+             exponents: tuple = ()) -> float:
         """The quasi-sliding band the theory predicts for a level of reaching rate ``K`` under
         the switching ``law`` (layer ``phi``), at least ``floor`` (docs/verification.md,
         :mod:`petal.verification.bands`). A sampled loop's band comes from its discrete map
         (:func:`map_band`) with ``drift`` the largest per-period drift of the held equivalent
         control, ``bias`` the largest offset of the surface the delayed controller sees,
         ``entry`` the reaching band |s| enters (default 2 K T) and ``skip`` the periods from
-        that entry to the band's window."""
+        that entry to the band's window; ``exponents`` (a, b) of the fixed-time law."""
 
     @abstractmethod
     def describe(self, switching: str) -> str:
@@ -138,7 +139,8 @@ class Continuous(ControlLoop):
     def samples(self, run):
         return run.t, run.U
 
-    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0):
+    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0,
+             exponents=()):
         """sgn: K dt/2 (RK4 moves s by K dt per step, across 0); the others: the rounding
         level ``floor`` (the law is evaluated at every stage: nothing is held)."""
         return K * self.dt / 2 if law == "sign" else floor
@@ -193,14 +195,15 @@ class Sampled(ControlLoop):
     def samples(self, run):
         return run.t_samples, run.U_samples
 
-    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0):
+    def band(self, law, K, phi, floor, *, drift=0.0, bias=0.0, entry=None, skip=0,
+             exponents=()):
         """The largest |s| in the band's window of the sampled map (:func:`map_band`) with
         this loop's delay; without drift, bias or delay, the largest |s| on a period-2 orbit
         of s ↦ s − K T sw(s) (:func:`orbit_band`)."""
         T = self.control_period
         return max(map_band(law, K, T, phi, drift=drift, delay=self.measurement_delay,
                             bias=bias, entry=2 * K * T if entry is None else entry,
-                            skip=skip), floor)
+                            skip=skip, exponents=exponents), floor)
 
     def describe(self, switching):
         return f"Sampled at T = {self.control_period:g} s ({switching}, zero-order hold)"
@@ -233,7 +236,7 @@ MAP_SKIP = 3   # the band's window opens 3 periods after reaching (petal.verific
 
 def map_band(law: str, K: float, T: float, phi: float, *, drift: float | np.ndarray = 0.0,
              delay: int = 0, bias: float | np.ndarray = 0.0, entry: float | None = None,
-             skip: int = MAP_SKIP) -> float:
+             skip: int = MAP_SKIP, exponents: tuple = ()) -> float:
     """The largest |s| the sampled map of a level's components reaches in the band's window::
 
         s_{j+1} = s_j − K T sw(s_{j−d} + β_j) + D_j
@@ -277,7 +280,8 @@ def map_band(law: str, K: float, T: float, phi: float, *, drift: float | np.ndar
     worst = 0.0
     for j in range(len(D)):
         seen = line[0] if delay else s
-        step = reach * switching_function(seen + B[j], law, layer, backend="numpy")
+        step = reach * switching_function(seen + B[j], law, layer, backend="numpy",
+                                          exponents=exponents)
         if delay:
             line = line[1:] + [s]
         s = s - step + D[j]

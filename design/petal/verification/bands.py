@@ -167,7 +167,7 @@ def predicted_band(design: Design, gains: LevelGains, dt: float, scale: float) -
     is λ_k‖Z_k‖∞ + ‖Ż_k‖∞, the size of the terms s is computed from."""
     return control_loop(design, dt).band(design.gains.switching, gains.reaching_rate,
                                          design.gains.boundary_layer,
-                                         ROUNDING * max(scale, 1.0))
+                                         ROUNDING * max(scale, 1.0), exponents=gains.exponents)
 
 
 def window_start(t: np.ndarray, reach: float | None, step: float) -> tuple[float, str]:
@@ -199,7 +199,7 @@ def switching_values(design: Design, s: np.ndarray,
     ``implicit_layer`` is K_k T for the implicit law (a number, or one per component)."""
     law = design.gains.switching
     layer = implicit_layer if law == "implicit" else design.gains.boundary_layer
-    return switching_function(np.asarray(s, float), law, layer, backend="numpy")
+    return switching_function(np.asarray(s, float), law, layer, "numpy", design.gains.exponents)
 
 
 def _period_drift(run, gains: LevelGains, s: np.ndarray):
@@ -346,7 +346,7 @@ def annotate_bands(design: Design, dt: float, t: np.ndarray, levels,
             design.gains.switching, gains[lv.name].reaching_rate, design.gains.boundary_layer,
             ROUNDING * max(scale, 1.0), drift=held.drift[rows][:, sl],
             bias=held.bias[rows][:, sl], entry=lv.reaching_band,
-            skip=int(round((start - entry) / step)))
+            skip=int(round((start - entry) / step)), exponents=design.gains.exponents)
 
 
 def band_uncovered(design: Design, period: float, run=None) -> str | None:

@@ -220,7 +220,7 @@ class MeasuredFacts(RunFacts):
                       and lv.name in design.potential.levels)
             K_eff = K - rate_max if robust else K
             law = ReachingLaw(law_kind(design.gains.switching), K_eff,
-                              design.gains.boundary_layer, band)
+                              design.gains.boundary_layer, band, exponents=g.exponents)
             abs_s0 = np.abs(s0[sl])
             closed = law.closed_form(float(abs_s0.max()))
             bound = law.bound(float(np.linalg.norm(s0[sl])))
@@ -256,7 +256,8 @@ class MeasuredFacts(RunFacts):
                 decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0),
                 chattering_hz=chat, torque_peak=float(m.torque_peak[k]),
                 lyapunov_slack_violation=slack_viol, potential_rate_max=rate_max,
-                reaching_rate_effective=K_eff))
+                reaching_rate_effective=K_eff,
+                fixed_time_bound=g.fixed_time_bound if design.gains.fixed_time else None))
         return out
 
     def _series(self, column: str) -> dict[str, np.ndarray]:

@@ -22,6 +22,7 @@ import numpy as np
 from ..design import LevelGains
 from ..simulation.result import SimulationResult
 from .bands import annotate_levels, cumulative_drift, drift_allowance
+from .fixed_time import fixed_time_check, fixed_time_figures
 from .metrics import decay_rate, level_torques, stays_below
 from .reaching import ReachingLaw, level_law
 from .renderers import fig
@@ -91,8 +92,9 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             after = s[t >= reach]
             flips = np.sum(np.diff(np.sign(after), axis=0) != 0)
             chat = float(flips / (after.shape[1] * max(t[-1] - reach, dt)))
+        fixed = fixed_time_figures(run, g, lv.slice(), reach, band) if d.gains.fixed_time else {}
         out.append(level_report(
-            g, law, reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
+            g, law, **fixed, reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
             reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
             decay_rate=rate, lyapunov_worst_violation=max(viol, 0.0), chattering_hz=chat,
             torque_peak=torques[lv.name], lyapunov_slack_violation=slack_viol,
@@ -180,6 +182,9 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
                                 lv.reaching_error_dt <= slack_dt, lv.reaching_error_dt,
                                 slack_dt, f"max over components |t_reach,i − {lv.reaching_law}|"
                                 f", in steps dt{seen}"))
+        if lv.fixed_time_bound is not None:
+            checks.append(fixed_time_check(lv, slack_dt, dt, prefix))
+            continue
         bound = lv.reaching_bound + slack_dt * dt
         checks.append(Check(f"{prefix}reaching-bound-{lv.name}", lv.reaching_time <= bound,
                             lv.reaching_time, bound,

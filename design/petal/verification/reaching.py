@@ -27,6 +27,13 @@ A velocity-commanded design's level (relative degree one, docs/concepts.md) obey
   s_{j+1} = s_j − T(λ s_j + K proj(s_j/(K T)))/(1 + λT) (|s_{j+1}| = (|s_j| − K T)/(1 + λT)
   outside the layer K T, then 0), iterated, with s linear within a period.
 
+The fixed-time law (``fixed-time``, exponents 0 < a < 1 < b, :mod:`petal.design.fixed_time`)
+ṡ = −K(sig(s)^a + sig(s)^b) has the exact reaching time of its own quadrature,
+t_i = ∫_b^x ds/(K(s^a + s^b)) (with λ > 0: ∫_b^x ds/(λs + K(s^a + s^b))), and the bound
+T_max = (1/(1 − a) + 1/(b − 1))/K whatever x (the sig^b term alone takes any |s| to 1 within
+1/(K(b − 1)), the sig^a term alone any |s| ≤ 1 to 0 within 1/(K(1 − a))); its Lyapunov rate
+K|s|^a vanishes at 0, so it has no uniform envelope rate (0: V only falls).
+
 Bounds in the form of the Lyapunov bound T* = ‖s(0)‖₂/K of sgn (docs/concepts.md), valid for every
 component since x ≤ ‖s(0)‖₂: sat adds the layer time (φ/K) ln(φ/b)⁺; tanh adds (φ/K) ln(φ/(2b))
 (from sinh y ≤ e^y/2 and sinh y ≥ y). The comparison envelope (√V(0) − K' t/√2)² of
@@ -42,7 +49,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import quad
 
-LAWS = ("sign", "sat", "tanh")
+from ..design.fixed_time import FIXED_TIME, fixed_time_bound
+
+LAWS = ("sign", "sat", "tanh", FIXED_TIME)
 
 
 def law_kind(switching: str) -> str:
@@ -72,10 +81,25 @@ class ReachingLaw:
     band: float
     lam: float = 0.0
     period: float = 0.0
+    exponents: tuple = ()   # (a, b) of the fixed-time law
 
     @property
     def boundary_layer(self) -> bool:
-        return self.kind != "sign"
+        return self.kind not in ("sign", FIXED_TIME)
+
+    def _fixed_time_rate(self, x: float) -> float:
+        """|ṡ| of the fixed-time law at |s| = x: λx + K(x^a + x^b)."""
+        a, b = self.exponents
+        return self.lam * x + self.rate * (x ** a + x ** b)
+
+    def _fixed_time_entry(self, x: float, band: float) -> float:
+        """∫_band^x ds/|ṡ(s)| of the fixed-time law, split at |s| = 1 where its two terms
+        trade places (each piece smooth for quad)."""
+        total = 0.0
+        for lo, hi in ((band, min(x, 1.0)), (max(band, 1.0), x)):
+            if hi > lo:
+                total += quad(lambda v: 1.0 / self._fixed_time_rate(v), lo, hi, limit=200)[0]
+        return total
 
     def entry_time(self, x: float) -> float:
         """Time at which |s_i| = x at t = 0 enters the band (module docstring)."""
@@ -84,6 +108,8 @@ class ReachingLaw:
             return 0.0
         if K <= 0:
             return math.inf
+        if self.kind == FIXED_TIME and self.period <= 0:
+            return self._fixed_time_entry(x, b)
         if self.lam > 0:
             return self._first_order_entry(x)
         if self.kind == "sign":
@@ -115,10 +141,11 @@ class ReachingLaw:
         K, lam, phi, b, T = self.rate, self.lam, self.layer, self.band, self.period
         implicit = self.kind == "implicit"
         ratio = 1 / (1 + lam * T) if implicit else 1 - lam * T
-        offset = K / lam
+        offset = K / lam if lam > 0 else math.inf
         edge = max(phi, b) if self.kind in ("sat", "implicit") else b
         t, s = 0.0, x
-        if s > edge and 0 < ratio < 1 and self.kind != "tanh":   # whole periods, sw = ±1
+        if s > edge and 0 < ratio < 1 and self.kind in ("sign", "sat", "implicit"):
+            # whole periods, sw = ±1
             periods = max(0, math.floor(math.log((edge + offset) / (s + offset))
                                         / math.log(ratio)) - 1)
             s = (s + offset) * ratio ** periods - offset
@@ -129,8 +156,9 @@ class ReachingLaw:
             if implicit:
                 nxt = (s - K * T * min(s / (K * T), 1.0)) / (1 + lam * T)
             else:
-                sw = {"sign": 1.0, "sat": min(s / phi, 1.0), "tanh": math.tanh(s / phi)}[
-                    self.kind]
+                sw = (sum(s ** p for p in self.exponents) if self.kind == FIXED_TIME
+                      else {"sign": 1.0, "sat": min(s / phi, 1.0),
+                            "tanh": math.tanh(s / phi)}[self.kind])
                 nxt = s - T * (lam * s + K * sw)
             if abs(nxt) <= b:
                 return t + T * (s - b) / (s - nxt)
@@ -142,6 +170,8 @@ class ReachingLaw:
         the band entry for the boundary-layer laws (they approach 0 only asymptotically)."""
         if self.rate <= 0:
             return math.inf
+        if self.kind == FIXED_TIME:   # it lands on 0 in finite time: the time to 0
+            return self._fixed_time_entry(x, 0.0) if self.period <= 0 else self.entry_time(x)
         if self.lam > 0 and self.kind == "sign" and self.period == 0:
             return math.log1p(self.lam * x / self.rate) / self.lam
         return x / self.rate if self.kind == "sign" and self.lam == 0 else self.entry_time(x)
@@ -149,6 +179,8 @@ class ReachingLaw:
     def bound(self, norm: float) -> float:
         """T* for ‖s(0)‖₂ = ``norm`` (module docstring)."""
         K, phi, b = self.rate, self.layer, self.band
+        if self.kind == FIXED_TIME:   # whatever the start (λ s only adds to the rate)
+            return fixed_time_bound(K, *self.exponents)
         if K <= 0:
             return math.inf
         extra = {"sign": 0.0, "implicit": 0.0, "sat": max(math.log(phi / b), 0.0) * phi / K,
@@ -158,6 +190,8 @@ class ReachingLaw:
     @property
     def envelope_rate(self) -> float:
         """K' of the comparison envelope (module docstring)."""
+        if self.kind == FIXED_TIME:
+            return 0.0
         return max(self.rate, 0.0) * (math.tanh(1.0) if self.kind == "tanh" else 1.0)
 
     def envelope_end(self, t: np.ndarray, abs_s: np.ndarray) -> float:
@@ -170,6 +204,12 @@ class ReachingLaw:
 
     def describe(self) -> str:
         """The closed form compared with, for a check's detail."""
+        if self.kind == FIXED_TIME:
+            a, b = self.exponents
+            rate = f"λs + K(s^{a:g} + s^{b:g})" if self.lam > 0 else f"K(s^{a:g} + s^{b:g})"
+            how = (f"the law's map at T = {self.period:g} s" if self.period > 0
+                   else f"∫ ds/({rate}) from band to |s_i(0)|")
+            return f"fixed-time: {how}"
         if self.lam > 0:
             how = (f"the law's map at T = {self.period:g} s" if self.period > 0 else
                    {"sign": "ln((λ|s_i(0)| + K)/(λ band + K))/λ",
@@ -188,7 +228,8 @@ def level_law(design, gains, rate: float, band: float, period: float) -> Reachin
     K T), a torque design's ṡ = −K sw(s)."""
     switching, layer = design.gains.switching, design.gains.boundary_layer
     if not design.actuation.velocity:
-        return ReachingLaw(law_kind(switching), rate, layer, band)
+        return ReachingLaw(law_kind(switching), rate, layer, band, exponents=gains.exponents)
     if switching == "implicit":
         layer = gains.reaching_rate * period
-    return ReachingLaw(switching, rate, layer, band, lam=gains.lam, period=period)
+    return ReachingLaw(switching, rate, layer, band, lam=gains.lam, period=period,
+                       exponents=gains.exponents)

@@ -78,6 +78,9 @@ class LevelReport:
     quasi_sliding_band: float = 0.0  # measured max|s_k,i| (petal.verification.bands)
     predicted_band: float = 0.0                   # the theory's, for the law and period
     band_window: str = ""                         # "after reaching" or "last quarter …"
+    fixed_time_bound: float | None = None         # T_max of the fixed-time law, in s
+    fixed_time_allowance: float = 0.0             # sampled: what the held torque may add, s
+    fixed_time_modelled: bool = True              # False: sensing delay or noise (sampled)
 
 
 @dataclass

@@ -41,6 +41,7 @@ from ..simulation.loop import simulate
 from .bands import band_checks, band_uncovered
 from .consistency import consistency_checks, worst_start_check
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
+from .fixed_time import fixed_time_level_checks
 from .levels import (
     level_checks,
     level_summary,
@@ -198,6 +199,8 @@ def report_of(design: Design, facts: RunFacts,
                           record_gap=facts.record_gap(step))
     if design.gains.super_twisting:
         twisting_level_checks(checks)
+    if design.gains.fixed_time:
+        fixed_time_level_checks(checks)
     checks.append(reaching_order_check(levels))
     checks += settled_checks(levels, spec.settle_tol, float(facts.t[-1]),
                              design.potential is not None)
