@@ -74,22 +74,24 @@ def fixed_time_check(lv: LevelReport, slack_dt: float, dt: float, prefix: str = 
                  required=lv.fixed_time_modelled)
 
 
-#: Why a fixed-time level's first-order checks are informational (docs/verification.md).
-FIXED_TIME_FIRST_ORDER = ("the Lyapunov envelope and the sampled-data closed form with its "
-                          "drift allowance Σ|D|/K are the first-order law's |ṡ| = K; the "
-                          "fixed-time law's rate K(|s|^a + |s|^b) vanishes at 0: its reaching "
-                          "is checked against T_max (reaching-fixed-time)")
+#: Why a fixed-time level's sampled-data checks are informational (docs/verification.md).
+FIXED_TIME_FIRST_ORDER = ("the sampled-data closed form's drift allowance Σ|D|/K is the "
+                          "first-order law's, whose |ṡ| = K; the fixed-time law's rate "
+                          "K(|s|^a + |s|^b) vanishes at 0: its sampled reaching is checked "
+                          "against T_max with its own allowance (reaching-fixed-time)")
 
 
 def fixed_time_level_checks(checks: list[Check]) -> None:
-    """Mark a fixed-time design's envelope and sampled-data checks informational, with the
-    reason (:data:`FIXED_TIME_FIRST_ORDER`); the continuous closed form (the law's quadrature)
-    and ``reaching-fixed-time-<level>`` stay as they are."""
+    """Mark a fixed-time design's sampled-data closed form and drift checks informational,
+    with the reason (:data:`FIXED_TIME_FIRST_ORDER`); the continuous closed form (the law's
+    quadrature) and ``reaching-fixed-time-<level>`` stay as they are. (The Lyapunov envelope
+    and the bound T* = ‖s(0)‖₂/K are not made for a fixed-time level: its rate has no
+    uniform floor K, and T_max takes the bound's place, :func:`.levels.level_checks`.)"""
     sampled_levels = {c.name.removeprefix("reaching-drift-") for c in checks
                       if c.name.startswith("reaching-drift-")}
     for check in checks:
         level = check.name.removeprefix("reaching-closed-form-")
-        if check.name.startswith(("lyapunov-envelope-", "reaching-drift-")) or (
+        if check.name.startswith("reaching-drift-") or (
                 check.name.startswith("reaching-closed-form-") and level in sampled_levels):
             check.required = False
             check.detail += f" (informational: {FIXED_TIME_FIRST_ORDER})"

@@ -87,19 +87,20 @@ class ReachingLaw:
     def boundary_layer(self) -> bool:
         return self.kind not in ("sign", FIXED_TIME)
 
-    def _fixed_time_rate(self, x: float) -> float:
-        """|ṡ| of the fixed-time law at |s| = x: λx + K(x^a + x^b)."""
-        a, b = self.exponents
-        return self.lam * x + self.rate * (x ** a + x ** b)
-
     def _fixed_time_entry(self, x: float, band: float) -> float:
-        """∫_band^x ds/|ṡ(s)| of the fixed-time law, split at |s| = 1 where its two terms
-        trade places (each piece smooth for quad)."""
-        total = 0.0
-        for lo, hi in ((band, min(x, 1.0)), (max(band, 1.0), x)):
-            if hi > lo:
-                total += quad(lambda v: 1.0 / self._fixed_time_rate(v), lo, hi, limit=200)[0]
-        return total
+        """∫_band^x ds/|ṡ(s)| of the fixed-time law, in u = ln s (ds/|ṡ| =
+        du/(λ + K(e^{(a−1)u} + e^{(b−1)u})), which decays exponentially both ways, so band = 0
+        and x = 10⁹ are as well-posed as 1), split at s = 1 where the two terms trade places."""
+        a, b = self.exponents
+
+        def per_log(u: float) -> float:
+            with np.errstate(over="ignore"):
+                return 1.0 / (self.lam + self.rate * (np.exp((a - 1) * u)
+                                                      + np.exp((b - 1) * u)))
+
+        lo, hi = (math.log(band) if band > 0 else -math.inf), math.log(x)
+        return sum(quad(per_log, u0, u1, limit=200)[0]
+                   for u0, u1 in ((lo, min(hi, 0.0)), (max(lo, 0.0), hi)) if u1 > u0)
 
     def entry_time(self, x: float) -> float:
         """Time at which |s_i| = x at t = 0 enters the band (module docstring)."""
