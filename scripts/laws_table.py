@@ -2,12 +2,14 @@
 backend): per switching law and control period T, the quasi-sliding band per level, torque
 total variation per second, peak torque and tracking error RMS, with the band's log-log slope
 in T per law against its predicted order (O(T) for the explicit first-order laws, O(T²) for
-the implicit sign law's drift band and for both super-twisting forms).
+the implicit sign law's drift band and for both super-twisting forms; for the fixed-time law
+O(T^(1/(1 − a))), T² at the default a = ½: its period-2 orbit 2s = K T (s^a + s^b)).
 
     python scripts/laws_table.py              # the Markdown table (t_final 20 s)
     python scripts/laws_table.py --json F     # and the figures as JSON
     python scripts/laws_table.py --lag 0.005  # the plant with a 5 ms torque lag (actuator_lag)
     python scripts/laws_table.py --check      # a cheap subset whose claims it checks (exit 1)
+    python scripts/laws_table.py --law fixed-time   # only these laws' rows (repeatable)
 
 Figures, over the window t ∈ [t_final/2, t_final] (every level has reached by then on this
 case): band_k = max_i |s_k,i|; torque TV/s = Σ_j Σ_w |U_w,j+1 − U_w,j| / (2n · window), the
@@ -30,10 +32,10 @@ import numpy as np
 import petal
 from petal.apps.cli import load_with_overrides
 
-LAWS = ("sign", "sat", "implicit", "super-twisting", "implicit-super-twisting")
+LAWS = ("sign", "sat", "implicit", "super-twisting", "implicit-super-twisting", "fixed-time")
 PERIODS = (5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
 ORDER = {"sign": 1, "sat": 1, "tanh": 1, "implicit": 2, "super-twisting": 2,
-         "implicit-super-twisting": 2}
+         "implicit-super-twisting": 2, "fixed-time": 2}
 CHECK_LAWS = ("sign", "super-twisting", "implicit-super-twisting")
 CHECK_PERIODS = (5e-4, 1e-3, 2e-3)
 SLOPE_FACTOR = 1.5
@@ -136,8 +138,11 @@ def main(argv: list[str]) -> int:
     p.add_argument("--check", action="store_true", help="the cheap subset, checked")
     p.add_argument("--lag", type=float, default=None, metavar="S",
                    help="robot.actuator_lag of the plant [s] (not with --check)")
+    p.add_argument("--law", action="append", choices=LAWS, help="only this law (repeatable)")
     args = p.parse_args(argv)
     laws, periods = (CHECK_LAWS, CHECK_PERIODS) if args.check else (LAWS, PERIODS)
+    if args.law and not args.check:
+        laws = tuple(args.law)
     t_final, levels = (1.5, 1) if args.check else (20.0, None)
     rows = []
     for law in laws:

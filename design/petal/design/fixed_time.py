@@ -24,10 +24,11 @@ __all__ = ["FIXED_TIME", "FIXED_TIME_KEYS", "MAX_EXPONENT_B", "fixed_time_bound"
 #: (key, default, doc, low, high) of the exponents only the fixed-time law reads; both bounds
 #: open (a = 1 or b = 1 would be the sign law's linear reaching, with no fixed-time bound).
 FIXED_TIME_KEYS = (
-    ("fixed_time_a", 0.5, "fixed-time law: exponent a of K_k sig(s)^a, the term that finishes "
-     "near s = 0 (0 < a < 1)", 0.0, 1.0),
-    ("fixed_time_b", 1.5, "fixed-time law: exponent b of K_k sig(s)^b, the term that brings "
-     "any |s| to 1 in bounded time (1 < b ≤ 3)", 1.0, 3.0),
+    ("fixed_time_a", 0.5, "gains.switching \"fixed-time\" only (docs/concepts.md): exponent a "
+     "of K_k sig(s)^a, the term that lands |s| ≤ 1 on 0 within 1/(K_k(1 − a)); one for the "
+     "team", 0.0, 1.0),
+    ("fixed_time_b", 1.5, "gains.switching \"fixed-time\" only: exponent b of K_k sig(s)^b, "
+     "the term that brings any |s| to 1 within 1/(K_k(b − 1)); one for the team", 1.0, 3.0),
 )
 MAX_EXPONENT_B = FIXED_TIME_KEYS[1][4]
 """b ≤ 3: |s|^b stays finite in double for any |s| below 1e100 (the guard still refuses a

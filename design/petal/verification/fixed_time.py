@@ -13,8 +13,9 @@ the band), the slope of τ where the drift acts. The entry is seen at a period's
     t_reach ≤ T_max + T + max_i Σ_{j before reaching} |D_j,i| / r(s̲_j,i).
 
 It assumes the map does not overshoot the band (T r(band) ≤ 2 band, which the default
-band 2 K T meets while K T ≤ 1) and models the held torque only: with a sensing delay or
-noise the check is informational.
+band 2 K T meets while K T ≤ 1) and models a held torque only: with a sensing delay or noise,
+and for a velocity design's held twist, the sampled check is informational (continuous, a
+velocity design's ṡ = −λs − K sw(s) only reaches sooner: required).
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def fixed_time_figures(run, gains: LevelGains, sl: slice, reach: float | None,
         sensing = run.design.simulation.sensing
         out["fixed_time_modelled"] = not (sensing.delay or sensing.position_noise
                                           or sensing.heading_noise or sensing.rate_noise
-                                          or sensing.position_quantum)
+                                          or sensing.position_quantum
+                                          or run.design.actuation.velocity)
     return out
 
 
@@ -66,7 +68,7 @@ def fixed_time_check(lv: LevelReport, slack_dt: float, dt: float, prefix: str = 
     more = (f" + sampling allowance {sampled:.4g} s (T + max_i Σ|D_j,i|/r(s̲_j,i))"
             if sampled else "")
     why = ("" if lv.fixed_time_modelled else " (informational: the sampling allowance models "
-           "the held torque, not the sensing delay or noise)")
+           "a held torque, not a sensing delay or noise, nor a velocity design's held twist)")
     return Check(f"{prefix}reaching-fixed-time-{lv.name}", lv.reaching_time <= limit,
                  lv.reaching_time, limit,
                  f"reaching time against T_max = (1/(1 − a) + 1/(b − 1))/K = "

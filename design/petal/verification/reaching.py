@@ -228,9 +228,10 @@ def level_law(design, gains, rate: float, band: float, period: float) -> Reachin
     one (λ = ``gains.lam``, its sampled map at ``period`` T when T > 0; the implicit layer is
     K T), a torque design's ṡ = −K sw(s)."""
     switching, layer = design.gains.switching, design.gains.boundary_layer
+    exponents = design.gains.exponents if design.gains.fixed_time else ()
     if not design.actuation.velocity:
-        return ReachingLaw(law_kind(switching), rate, layer, band, exponents=gains.exponents)
+        return ReachingLaw(law_kind(switching), rate, layer, band, exponents=exponents)
     if switching == "implicit":
         layer = gains.reaching_rate * period
     return ReachingLaw(switching, rate, layer, band, lam=gains.lam, period=period,
-                       exponents=gains.exponents)
+                       exponents=exponents)

@@ -59,7 +59,7 @@ PERSISTENT_STALL = 5.0   # s: a stall this long, or one that lasts to the end, i
 BARRIER_TOLERANCE = 1e-6  # m/s
 DISTANCE_TOLERANCE = 1e-3  # m
 DEFERRED = ("reaching-closed-form-", "reaching-bound-", "lyapunov-envelope-",
-            "reaching-drift-", "reaching-robust-bound-")
+            "reaching-drift-", "reaching-robust-bound-", "reaching-fixed-time-")
 CHUNK = 512
 
 
