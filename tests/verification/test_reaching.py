@@ -19,13 +19,15 @@ from petal.verification.reaching import LAWS, ReachingLaw
 
 from .test_world import SECTIONS, two_and_five
 
-SW = {"sign": np.sign, "sat": lambda s: np.clip(s, -1, 1), "tanh": np.tanh}
+EXPONENTS = (0.5, 1.5)   # the fixed-time law's (a, b)
+SW = {"sign": np.sign, "sat": lambda s: np.clip(s, -1, 1), "tanh": np.tanh,
+      "fixed-time": lambda s: np.sign(s) * (abs(s) ** EXPONENTS[0] + abs(s) ** EXPONENTS[1])}
 
 
 def rk4_entry(kind: str, K: float, phi: float, band: float, x: float, dt: float) -> float:
-    """First time RK4 on ṡ = −K sw(s/φ) brings |s| ≤ band (sgn: sw(s))."""
+    """First time RK4 on ṡ = −K sw(s/φ) brings |s| ≤ band (sgn, fixed-time: sw(s))."""
     def f(s):
-        return -K * SW[kind](s if kind == "sign" else s / phi)
+        return -K * SW[kind](s if kind in ("sign", "fixed-time") else s / phi)
 
     s, t = x, 0.0
     while abs(s) > band:
@@ -41,7 +43,7 @@ def rk4_entry(kind: str, K: float, phi: float, band: float, x: float, dt: float)
 @pytest.mark.parametrize("x", [0.02, 0.3, 4.0])
 def test_entry_time_matches_rk4_of_the_law(kind, x):
     K, phi, dt = 5.0, 0.1, 1e-4
-    law = ReachingLaw(kind, K, phi, 2 * K * dt)
+    law = ReachingLaw(kind, K, phi, 2 * K * dt, exponents=EXPONENTS)
     measured = rk4_entry(kind, K, phi, law.band, x, dt)
     assert measured == pytest.approx(law.entry_time(x), abs=1.5 * dt)
     assert law.entry_time(x) <= law.bound(x) + 1e-12           # T* bounds each component

@@ -134,8 +134,8 @@ def test_sampled_closed_forms_fail_on_a_slower_law(monkeypatch):
     fault and passed it; the model's predicted drift does not."""
     original = sliding_mode.switching_function
 
-    def weaker(s, kind, layer, backend="casadi"):
-        return 0.7 * original(s, kind, layer, backend)
+    def weaker(s, kind, layer, backend="casadi", **options):   # options: the exponents
+        return 0.7 * original(s, kind, layer, backend, **options)
 
     monkeypatch.setattr(sliding_mode, "switching_function", weaker)
     report = verify(small("sign"), backend="c", certificates=False)

@@ -22,7 +22,7 @@ TEAM_CHECKS = (
 
 LEVEL_CHECKS = (
     "reaching-", "reaching-closed-form-", "reaching-bound-", "reaching-robust-bound-",
-    "reaching-drift-", "lyapunov-envelope-", "settled-", "re-reaching-",
+    "reaching-drift-", "reaching-fixed-time-", "lyapunov-envelope-", "settled-", "re-reaching-",
     "potential-rate-margin-", "uncertain-delta-margin-", "uncertain-reaching-",
     "quasi-sliding-band-")
 """Checks of one level: the prefix, followed by the level's name (``settled-intra``)."""
