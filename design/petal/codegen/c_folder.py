@@ -45,6 +45,7 @@ class CodeInfo:
     interface: str = "torque"   # robot.interface: what U holds and the controller's inputs
     stateful: bool = False      # super-twisting: the controller reads and replaces v[]
     onboard: bool = False       # the folder holds <prefix>_robot.c too (petal generate --onboard)
+    differentiator: bool = False   # <prefix>_differentiator.c too (velocities estimated)
 
 
 _PLAIN = re.compile(r"[A-Za-z0-9 ._+-]")
@@ -86,7 +87,9 @@ def cmake_lists(prefix: str, info: CodeInfo) -> str:
         "default": "ON" if info.precision == "float" else "OFF",
         "other": "double" if info.precision == "float" else "float",
         "sources": " ".join([f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c",
-                             *([f"{prefix}_robot.c"] if info.onboard else [])]),
+                             *([f"{prefix}_robot.c"] if info.onboard else []),
+                             *([f"{prefix}_differentiator.c"] if info.differentiator
+                               else [])]),
         "exact_flags": EXACT_FLAGS})
 
 

@@ -27,6 +27,7 @@ from .c_contract import call_contract
 from .c_contract import header_lines as contract_lines
 from .c_folder import CodeInfo, folder_files
 from .c_printer import CPrinter
+from .differentiator_c import differentiator_files
 from .options import CodegenOptions
 from .templating import render
 
@@ -122,10 +123,12 @@ def generate(design: Design, options: CodegenOptions | None = None,
     files = {f"{prefix}.h": render("controller.h.in", values),
              f"{prefix}.c": render("controller.c.in", values),
              f"{prefix}_model.c": render("model.c.in", values),
-             f"{prefix}_model.h": render("model.h.in", values)}
+             f"{prefix}_model.h": render("model.h.in", values),
+             **differentiator_files(design, values, options.precision)}
     info = CodeInfo(__version__, design.name, design.fingerprint(), options.precision, n,
                     plant.n_states, plant.state, contract, design.actuation.interface,
-                    design.gains.super_twisting)
+                    design.gains.super_twisting,
+                    differentiator=design.simulation.sensing.velocities == "differentiator")
     return GeneratedCode(prefix, files, info)
 
 

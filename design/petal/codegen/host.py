@@ -43,7 +43,8 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     plant = plant or build_plant(robots, state, design.torque_limits, design.actuation)
     code = generate(design, CodegenOptions(precision=precision), plant=plant)
     extra = host_sources(design, plant, code.prefix, precision)
-    sources = [f"{code.prefix}.c", f"{code.prefix}_model.c", *extra]
+    sources = [f"{code.prefix}.c", f"{code.prefix}_model.c", *extra,
+               *(name for name in code.files if name.endswith("_differentiator.c"))]
     library = f"lib{code.prefix}.so"
     if out_dir is not None:   # the generated folder, the stage and the library, published
         def compile_into(tmp: Path) -> None:

@@ -125,6 +125,8 @@ def from_dict(data: dict) -> Design:
         raise DesignError("robot.actuator_lag: the plant's torque lag is built for torque "
                           "robots without robot.wheel_loop")
     verify = sections.verify(data)
+    if simulation.sensing.estimated:
+        _estimated_scope(simulation.sensing.velocities, actuation, verify, data)
     if actuation.velocity:
         velocity_verify_keys(verify)
     potential = sections.potential(data, topo)
@@ -344,6 +346,22 @@ def _check_keys(data: dict) -> None:
                 section not in OPTIONAL_SECTIONS) and any(
                 k.default is REQUIRED for k in keys.values()):
             raise DesignError(f"[{section}]: missing required section")
+
+
+def _estimated_scope(velocities: str, actuation, verify, data: dict) -> None:
+    """Refuse estimated velocities where no loop estimates them: a robot commanded in velocity
+    reads none, and the wheel-loop, physics-engine and onboard loops measure their own."""
+    w = "simulation.sensing.velocities"
+    if actuation.velocity:
+        raise DesignError(f"{w}: {velocities!r} needs a torque robot (robot.interface = "
+                          f"{actuation.interface} reads no velocities)")
+    if actuation.wheel_loop is not None:
+        raise DesignError(f"{w}: {velocities!r} is not built with robot.wheel_loop")
+    if verify.plant != "lagrangian":
+        raise DesignError(f"{w}: {velocities!r} is not built with verify.plant = "
+                          f"{verify.plant!r}")
+    if data.get("network") is not None:
+        raise DesignError(f"{w}: {velocities!r} is not built with [network]")
 
 
 def _unknown_key(dotted: str, prefix: str, is_table: bool) -> str:

@@ -128,6 +128,25 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "position_quantum": positive(None, "m", "measured positions rounded to multiples of it "
                                      "(optional)", MAX_COORDINATE),
         "seed": integer(0, "", "seed of the measurement noise"),
+        "velocities": choice("measured", "the Ẋ, θ̇ the torque law receives: \"measured\" "
+                             "(with rate_noise), \"differentiator\" (Levant's robust exact "
+                             "differentiator on the measured positions and headings, implicit "
+                             "Euler at T; [simulation.sensing.differentiator]) or "
+                             "\"difference\" (the quotient (p_j − p_{j−1})/T)",
+                             "measured", "differentiator", "difference"),
+    },
+    "simulation.sensing.differentiator": {
+        "lipschitz": positive(None, "m/s²", "L: the bound on |ẍ|, |ÿ| of every controlled "
+                              "point the differentiator assumes (required with velocities = "
+                              "\"differentiator\")", MAX_GAIN),
+        "heading_lipschitz": positive(None, "rad/s²", "L_θ: the bound on |θ̈| (required with "
+                                      "velocities = \"differentiator\")", MAX_GAIN),
+        "lambda0": positive(1.1, "", "λ0 of the integral gain k2 = λ0 L (Levant's 1.1; "
+                            "above 1)", MAX_GAIN),
+        "lambda1": positive(1.5, "", "λ1 of the root gain k1 = λ1 √L (Levant's 1.5)",
+                            MAX_GAIN),
+        "settle": number(0.5, "s", "the stated convergence time: differentiator-error judges "
+                         "the estimate from then on", low=0.0, high=MAX_CONTROL_PERIOD),
     },
     "simulation.initial": {
         "positions": composite("list of [x, y]", None, "m", "p(0) of every robot",

@@ -23,6 +23,7 @@ from . import values
 from .actuation import LIMIT_KEYS, TEAM_KEYS
 from .schema import SCHEMA
 from .spec import (
+    DifferentiatorSpec,
     Gains,
     InitialState,
     SensingSpec,
@@ -104,11 +105,37 @@ def robots(data: dict, topo: Topology) -> tuple[tuple[RobotParams, ...], tuple, 
 
 
 def _sensing(data: dict, period: float) -> SensingSpec:
-    spec = SensingSpec(**values.section_values(data, "simulation.sensing"))
+    keys = values.section_values(data, "simulation.sensing")
+    keys["differentiator"] = _differentiator(data, keys)
+    spec = SensingSpec(**keys)
     if spec.active and period == 0:
         raise DesignError("[simulation.sensing]: sensing errors need simulation.control_period "
                           "> 0 (the controller samples its measurements once per period)")
     return spec
+
+
+def _differentiator(data: dict, sensing: dict) -> DifferentiatorSpec | None:
+    """``[simulation.sensing.differentiator]`` of a design whose velocities it estimates
+    (L and L_θ required there; the table refused elsewhere, where nothing would read it)."""
+    w = "simulation.sensing.differentiator"
+    given = "differentiator" in data.get("simulation", {}).get("sensing", {})
+    if sensing["velocities"] != "differentiator":
+        if given:
+            raise DesignError(f"[{w}]: only read with simulation.sensing.velocities = "
+                              f"\"differentiator\" (it is {sensing['velocities']!r})")
+        return None
+    if sensing["rate_noise"]:
+        raise DesignError("simulation.sensing.rate_noise: the velocities are estimated "
+                          "(velocities = \"differentiator\"), none is measured")
+    keys = values.section_values(data, w)
+    for key in ("lipschitz", "heading_lipschitz"):
+        if keys[key] is None:
+            raise DesignError(f"{w}.{key}: required with simulation.sensing.velocities = "
+                              "\"differentiator\"")
+    if keys["lambda0"] <= 1:
+        raise DesignError(f"{w}.lambda0: {keys['lambda0']:g} must exceed 1 (the integral gain "
+                          "k2 = λ0 L must dominate |f̈| ≤ L)")
+    return DifferentiatorSpec(**keys)
 
 
 def simulation(data: dict, n: int, trajectory) -> SimulationSpec:

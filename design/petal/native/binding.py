@@ -130,10 +130,13 @@ class CompiledDesign:
         return rc == abi.OK
 
     def stateful_runner(self, dt: float, steps_per_period: int, delay: int, quantum: float,
-                        noise: np.ndarray | None) -> StatefulSampledRun:
-        """The sampled-data loop of a super-twisting design, whose state the runtime's
-        stateless stepper cannot carry: :class:`StatefulSampledRun`."""
-        return StatefulSampledRun(self, dt, steps_per_period, delay, quantum, noise)
+                        noise: np.ndarray | None, velocities: str = "measured"
+                        ) -> StatefulSampledRun:
+        """The sampled-data loop of a super-twisting design, or of one whose velocities are
+        estimated (``velocities``), whose state the runtime's stateless stepper cannot carry:
+        :class:`StatefulSampledRun`."""
+        return StatefulSampledRun(self, dt, steps_per_period, delay, quantum, noise,
+                                  velocities)
 
     def safety_filter(self, X, Xdot, a_nom) -> tuple[np.ndarray, np.ndarray]:
         """(a, diag) of the compiled ``<prefix>_safety_filter`` (a design with ``[safety]``):
@@ -273,13 +276,26 @@ class StatefulSampledRun:
     firmware would: ``<prefix>_plant_output`` for the measurement, ``<prefix>_control`` with
     the caller's v (zero at the start), ``petal_rk4_held`` for the m RK4 steps of the plant
     with the torque held. The arithmetic is the runtime's sampled loop's (measurement, delay
-    line, quantum ⌊v/δq + ½⌋ δq), so a stateless design run this way gives its bits."""
+    line, quantum ⌊v/δq + ½⌋ δq), so a stateless design run this way gives its bits.
+
+    With estimated ``velocities`` the controller reads, in place of the measured Ẋ, θ̇, the
+    estimate of the positions and headings it sees (:mod:`.estimator`: the library's
+    ``<prefix>_differentiator_step`` per robot, or the difference quotient), each period's
+    kept in ``estimates``."""
 
     def __init__(self, lib: CompiledDesign, dt: float, steps_per_period: int, delay: int,
-                 quantum: float, noise: np.ndarray | None):
+                 quantum: float, noise: np.ndarray | None, velocities: str = "measured"):
+        from .estimator import CompiledDifferentiator, DifferenceQuotient
+
         self.lib, self.dt, self.m, self.delay, self.quantum = (lib, dt, steps_per_period,
                                                                delay, quantum)
         self.noise = noise
+        T = steps_per_period * dt
+        self.estimator = {"differentiator": lambda: CompiledDifferentiator(
+                              lib.lib, lib.prefix, lib.n, T),
+                          "difference": lambda: DifferenceQuotient(T)}.get(
+                              velocities, lambda: None)()
+        self.estimates: list[np.ndarray] = []
         ptr = ctypes.c_void_p
         self._held = lib.lib.petal_rk4_held
         self._held.restype, self._held.argtypes = None, [ptr, ctypes.c_double, ptr, ptr, ptr]
@@ -320,13 +336,22 @@ class StatefulSampledRun:
                 seen, self.line = self.line[0], self.line[1:] + [y]
             else:
                 seen = y
-            rc, (U, v_next) = self.lib.control_raw(
+            if self.estimator is not None:
+                rc, velocity = self.estimator.step(np.concatenate([seen[:2 * n],
+                                                                   seen[4 * n:5 * n]]))
+                if rc != abi.OK:
+                    return self._records(rows, every, phase), U_rows[:p], True
+                seen = np.concatenate([seen[:2 * n], velocity[:2 * n], seen[4 * n:5 * n],
+                                       velocity[2 * n:]])
+                self.estimates.append(velocity)
+            rc, out = self.lib.control_raw(
                 (j + p) * m * self.dt, seen[:2 * n], seen[2 * n:4 * n],
-                seen[4 * n:5 * n], seen[5 * n:], self.v)
+                seen[4 * n:5 * n], seen[5 * n:], *((self.v,) if self.lib.stateful else ()))
             if rc != abi.OK:
                 if rc in abi.NONFINITE:
                     return self._records(rows, every, phase), U_rows[:p], True
                 raise RuntimeError(f"{self.lib.prefix}_control failed with code {rc}")
+            U, v_next = out if self.lib.stateful else (out, self.v)
             self.integrals.append(self.v)
             self.v = v_next
             U_rows[p] = U

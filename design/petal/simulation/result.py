@@ -64,6 +64,8 @@ class SimulationResult:
     torque_limits: tuple = ()                 # the plant's ±max_torque per robot (or None)
     diverged_at: float | None = None          # the run ended early here (petal.simulation.sampled)
     integral_samples: np.ndarray | None = None  # super-twisting: the v_j each period read (P, 2n)
+    # estimated velocities (simulation.sensing.velocities): [Ẋ̂, θ̇̂] each period's law read (P, 3n)
+    velocity_estimates: np.ndarray | None = None
 
     def integral_at(self, times: np.ndarray) -> np.ndarray | None:
         """The super-twisting integral state v the controller held at ``times`` (that of the

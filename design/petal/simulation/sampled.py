@@ -28,6 +28,7 @@ from ..codegen.host import build
 from ..design import Design, SensingSpec, period_steps
 from ..errors import DesignError
 from ..law.derive import loop_controller
+from ..law.differentiator import initial_state, sensing_estimator, state_size
 from ..model.plant import Plant, build_plant
 from ..progress import Progress
 from .result import FIELDS, SimulationResult, first_bad_row, sliding_surfaces
@@ -83,11 +84,16 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     n, ns, d = len(plant.robots), plant.n_states, sensing.delay
     ny = 6 * n
     nv = controller_state_size(controller)
-    xa, t, noise = ca.MX.sym("xa", ns + d * ny + nv), ca.MX.sym("t"), ca.MX.sym("noise", ny)
+    ne = estimator_size(sensing, n)
+    xa, t, noise = (ca.MX.sym("xa", ns + d * ny + nv + ne), ca.MX.sym("t"),
+                    ca.MX.sym("noise", ny))
     x = xa[:ns]
     y = measurement(plant, sensing, noisy)(x, noise)
     seen = xa[ns:ns + ny] if d else y
     args = [t, seen[:2 * n], seen[2 * n:4 * n], seen[4 * n:5 * n], seen[5 * n:]]
+    if ne:   # the velocities estimated from the positions seen (petal.law.differentiator)
+        estimate, velocity = _estimated(sensing, n, period_of(dt, m), xa[-ne:], seen)
+        args[2], args[4] = velocity[:2 * n], velocity[2 * n:]
     if nv:
         U, v_next = controller(*args, xa[ns + d * ny:])
     else:
@@ -96,10 +102,38 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     starts = ca.horzcat(x, states[:, :m - 1]) if m > 1 else x
     outs = plant.output.map(m)(starts)
     line = ca.vertcat(xa[ns + ny:ns + d * ny], y) if d else ca.MX(0, 1)
-    v = xa[ns + d * ny:] if nv else ca.MX(0, 1)
+    v = xa[ns + d * ny:ns + d * ny + nv] if nv else ca.MX(0, 1)
+    if ne:   # the estimate and the true rates it estimates (at the sample it was made of)
+        return ca.Function("period", [xa, t, noise],
+                           [ca.vertcat(states[:, m - 1], line, v_next, estimate), *outs, U, v,
+                            velocity], ["xa", "t", "noise"],
+                           ["xa_next", *FIELDS, "U", "v", "velocity"])
     return ca.Function("period", [xa, t, noise],
                        [ca.vertcat(states[:, m - 1], line, v_next), *outs, U, v],
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U", "v"])
+
+
+def period_of(dt: float, m: int) -> float:
+    """T = m·dt, the period the estimators step at (as the loop's t_j = j·m·dt)."""
+    return m * dt
+
+
+def estimator_size(sensing: SensingSpec, n: int) -> int:
+    """Reals of the velocity estimator's state in the loop's state (0 when measured)."""
+    return state_size(sensing.velocities, n) if sensing.estimated else 0
+
+
+def _estimated(sensing: SensingSpec, n: int, T: float, state, seen):
+    """(state_next, [Ẋ̂, θ̇̂]) of the design's estimator on the positions and headings seen."""
+    p = ca.vertcat(seen[:2 * n], seen[4 * n:5 * n])
+    return sensing_estimator(sensing, n, T)(state, p)
+
+
+def estimator_start(sensing: SensingSpec, n: int, y0: np.ndarray) -> np.ndarray:
+    """The estimator's state before period 0 from the first measurement y0 (6n)."""
+    if not sensing.estimated:
+        return np.zeros(0)
+    return initial_state(sensing.velocities, np.concatenate([y0[:2 * n], y0[4 * n:5 * n]]))
 
 
 def controller_state_size(controller: ca.Function) -> int:
@@ -131,9 +165,10 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
     y0 = np.array(measurement(plant, sensing, noise is not None)(x, zeros[0])).ravel()
     # the integral state starts at 0 (docs/c-abi.md: the caller zeroes it before the first call)
     xa = np.concatenate([x, np.tile(y0, sensing.delay),
-                         np.zeros(controller_state_size(loop_controller(design)))])
+                         np.zeros(controller_state_size(loop_controller(design))),
+                         estimator_start(sensing, design.n_robots, y0)])
     fns: dict[int, ca.Function] = {}
-    chunks, samples, integrals = [], [], []
+    chunks, samples, integrals, estimates = [], [], [], []
     for j, count, phase in periods.chunks():
         if count not in fns:
             fns[count] = period.mapaccum("periods", count)
@@ -148,17 +183,23 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
         samples.append(U)
         integrals.append(np.array(out[6]).T.reshape(count, -1) if len(out) > 6
                          else np.zeros((count, 0)))
+        if len(out) > 7:
+            estimates.append(np.array(out[7]).T)
         bar.update((j + count) * m * dt)
         if first_bad_row(rec) is not None or not np.all(np.isfinite(U)):
             break
-    return chunks, samples, integrals, xa[:plant.n_states]
+    run = (chunks, samples, integrals, xa[:plant.n_states])
+    return run + (np.concatenate(estimates),) if estimates else run
 
 
 def _run_c(design, plant, x, dt, m, periods, noise, bar):
     lib = build(design, plant_robots=plant.robots, state=plant.state)
     sensing = design.simulation.sensing
-    runner = lib.stateful_runner if lib.stateful else lib.sampled_runner
-    run = runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
+    if lib.stateful or sensing.estimated:
+        run = lib.stateful_runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise,
+                                  sensing.velocities)
+    else:
+        run = lib.sampled_runner(dt, m, sensing.delay, sensing.position_quantum or 0.0, noise)
     x = lib.full_state(x)
     chunks, samples = [], []
     for j, count, phase in periods.chunks():
@@ -170,6 +211,9 @@ def _run_c(design, plant, x, dt, m, periods, noise, bar):
             break
     integrals = [np.array(run.integrals).reshape(-1, 2 * design.n_robots)] if lib.stateful else [
         np.zeros((len(U), 0)) for U in samples]
+    if sensing.estimated:
+        return (chunks, samples, integrals, lib.plant_state(x),
+                np.array(run.estimates).reshape(-1, 3 * design.n_robots))
     return chunks, samples, integrals, lib.plant_state(x)
 
 
@@ -179,8 +223,8 @@ def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.n
     spec = design.simulation
     m = period_steps(spec.control_period, spec.dt)
     plant = build_plant(design.robots, spec.state, design.torque_limits, design.actuation)
-    _, _, _, x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m,
-                     _Chunks(m, n_periods, m), None, Progress(1.0, "", False))
+    x = _run_c(design, plant, np.asarray(x0, float), spec.dt, m, _Chunks(m, n_periods, m),
+               None, Progress(1.0, "", False))[3]
     return x
 
 
@@ -201,15 +245,19 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
     runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
     if runner is None:
         raise DesignError(f"backend: {backend!r} is not casadi or c")
-    chunks, samples, integrals, x = runner(design, plant, x, dt, m, chunks_of, noise, bar)
+    chunks, samples, integrals, x, *estimates = runner(design, plant, x, dt, m, chunks_of,
+                                                       noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     final = [np.array(v).ravel() for v in plant.output(x)]
     V = np.concatenate(integrals)
-    return sampled_result(design, rec, np.concatenate(samples), final, x, loop=loop,
-                          n_periods=n_periods, record_every=record_every,
-                          state=plant.state, backend=backend, robots=robots,
-                          wall=wall, rates=plant.rates, integrals=V if V.shape[1] else None)
+    result = sampled_result(design, rec, np.concatenate(samples), final, x, loop=loop,
+                            n_periods=n_periods, record_every=record_every,
+                            state=plant.state, backend=backend, robots=robots,
+                            wall=wall, rates=plant.rates, integrals=V if V.shape[1] else None)
+    if estimates:   # the controller's velocities, one row per period it ran (cut with U)
+        result.velocity_estimates = estimates[0][:len(result.U_samples)]
+    return result
 
 
 def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
