@@ -17,7 +17,7 @@ TEAM_CHECKS = (
     "barrier", "safety-distance", "safety-feasible", "deadlock", "traction", "wheel-slip",
     "potential-shape", "applied-torque-limit", "plant-replay", "uncertain-plant",
     "sensing-replay", "model-agreement", "starts-worst-case", "closest-approach-between-samples",
-    "boundary")
+    "boundary", "differentiator-error")
 """Checks of the whole team (one each)."""
 
 LEVEL_CHECKS = (

@@ -47,7 +47,8 @@ from .metrics import min_pair_distance_between
 from .report import Check
 
 RECORDED_ONLY = frozenset({"plant-replay", "model-agreement", "applied-torque-limit",
-                           "sensing-replay", "closest-approach-between-samples"})
+                           "sensing-replay", "closest-approach-between-samples",
+                           "differentiator-error"})
 """The checks only a recorded run reports (the uncertain run, always recorded, reports
 ``uncertain-plant``)."""
 REPLAY_ROWS = 400
@@ -215,6 +216,8 @@ def sensing_check(run) -> Check | None:
     usable = keep[late] & keep
     seen = y[late][usable]
     state = ""
+    if sensing.estimated:   # the estimator's velocities, from its numpy form (two roads)
+        seen, state = _estimated_seen(d, T, seen, usable, run.velocity_estimates)
     if d.gains.super_twisting and usable.all():   # the law's own state from v_0 = 0
         expected = _replayed_twisting(d, t_j, seen)
         state = "; the integral state replayed from v = 0"
@@ -230,6 +233,29 @@ def sensing_check(run) -> Check | None:
                  f"{int(usable.sum())} periods: the command against the controller on the "
                  f"declared measurement (the true outputs {delay} period(s) before, the seeded "
                  f"noise, the quantum){state}, the largest relative difference")
+
+
+def _estimated_seen(design, T: float, seen: np.ndarray, usable: np.ndarray, recorded):
+    """``seen`` with Ẋ, θ̇ replaced by the declared estimator's velocities, the estimator
+    (:func:`petal.law.differentiator.sensing_estimator`) stepped from its start on the
+    positions and headings seen, when every period's were recorded (one ``mapaccum``: the
+    loop's arithmetic, so that a loop that loses, resets or mis-feeds the estimator shows);
+    else the run's own estimates."""
+    from ..law.differentiator import initial_state, sensing_estimator
+
+    n = design.n_robots
+    sensing = design.simulation.sensing
+    if usable.all():
+        p = np.hstack([seen[:, :2 * n], seen[:, 4 * n:5 * n]])
+        step = sensing_estimator(sensing, n, T)
+        velocity = np.array(step.mapaccum("estimates", len(p))(
+            initial_state(sensing.velocities, p[0]), p.T)[1]).T
+        note = "replayed from the estimator's start"
+    else:
+        velocity, note = recorded[usable[:len(recorded)]], "as recorded"
+    out = seen.copy()
+    out[:, 2 * n:4 * n], out[:, 5 * n:] = velocity[:, :2 * n], velocity[:, 2 * n:]
+    return out, f"; the {sensing.velocities} velocities {note}"
 
 
 def _replayed_twisting(design, t_j: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -328,7 +354,10 @@ def consistency_checks(run) -> list[Check]:
             check.required = False
             check.detail += (" (informational: the records hold the commanded torque U; the "
                              "plant applied its lagged τ of robot.actuator_lag, not recorded)")
-    for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run)):
+    from .differentiator import differentiator_check
+
+    for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run),
+                  differentiator_check(run)):
         if extra is not None:
             checks.append(extra)
     return checks
