@@ -18,7 +18,7 @@ noise |ν| ≤ ε and sampling T, for |f̈| ≤ L once converged, has the form
 form; :data:`NOISE_CONSTANT` and :data:`SAMPLING_CONSTANT` are **measured** for λ0 = 1.1,
 λ1 = 1.5 (``scripts/differentiator_constants.py``: the worst ratio over signals
 f = A sin(ωt) with A ω² = L, noise ±ε of every pattern there (constant, alternating,
-uniform, Gaussian clipped at ε) and L T²/ε from 10⁻⁴ to 10², times a margin of 1.5), and the
+uniform, Gaussian clipped at ε) and L T²/ε from 10⁻⁴ to 10², times a margin of 1.5: measured μ_ε = 1.862, μ_T = 0.500 at T = 1 ms), and the
 check holds only for those gains (another λ0, λ1 is judged with the same constants and says
 so). ε is the run's realised noise bound: the largest |ν| of the seeded table (positions or
 headings) plus half the position quantum.
@@ -30,19 +30,20 @@ import numpy as np
 
 from .report import Check
 
-NOISE_CONSTANT = 3.0
+NOISE_CONSTANT = 2.8
 """μ_ε of the bound (measured, with margin; module doc)."""
-SAMPLING_CONSTANT = 1.5
+SAMPLING_CONSTANT = 0.75
 """μ_T of the bound (measured, with margin; module doc)."""
 CALIBRATED_GAINS = (1.1, 1.5)
 """(λ0, λ1) the constants were measured for."""
 
 
-def numpy_differentiator(samples: np.ndarray, k1: np.ndarray, k2: np.ndarray, T: float
-                         ) -> np.ndarray:
+def numpy_differentiator(samples: np.ndarray, k1: np.ndarray, k2: np.ndarray, T: float,
+                         start: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """v̂_j (P, k) of the implicit differentiator on samples f_j (P, k), started at z0 = f_0,
-    z1 = 0 (the module doc's form)."""
-    z0, z1 = samples[0].astype(float).copy(), np.zeros(samples.shape[1])
+    z1 = 0, or at ``start`` = (z0, z1) (the module doc's form)."""
+    z0, z1 = ((samples[0].astype(float).copy(), np.zeros(samples.shape[1])) if start is None
+              else (np.array(start[0], float), np.array(start[1], float)))
     reach = k2 * T * T
     out = np.empty_like(samples, dtype=float)
     for j, f in enumerate(samples):
