@@ -67,7 +67,8 @@ def markdown(rows: list[dict]) -> str:
     for r in rows:
         err = (f"{r['velocity_error_max']:.3g} ({r['velocity_error_rms']:.3g})"
                if "velocity_error_max" in r else "0 (exact)")
-        lines.append(f"| {r['estimator']} | {err} | {r.get('bound', float('nan')):.3g} | "
+        bound = f"{r['bound']:.3g}" if "bound" in r else "—"
+        lines.append(f"| {r['estimator']} | {err} | {bound} | "
                      f"{r.get('turn_rate_error_max', 0.0):.3g} | {r['formation_rms']:.3g} | "
                      + ("passed" if r["passed"] else "failed: " + ", ".join(r["failed"]))
                      + " |")

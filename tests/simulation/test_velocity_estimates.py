@@ -125,3 +125,25 @@ def test_acceptance_full_run():
     assert good.passed
     assert {"reaching-closed-form-inter", "reaching-closed-form-centroid"} <= {
         c.name for c in bad.failed()}
+
+
+def test_target_check_refuses_estimated_velocities_in_one_line(capsys, tmp_path):
+    from petal.design import to_toml
+
+    path = tmp_path / "d.toml"
+    path.write_text(to_toml(paper(*DIFFERENTIATOR)))
+    assert main(["target-check", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "simulation.sensing.velocities: target-check is not built" in err and "\n" not in err
+
+
+def test_generated_folder_lists_the_differentiator(tmp_path):
+    from petal.codegen import generate
+
+    code = generate(paper(*DIFFERENTIATOR))
+    folder = code.folder()
+    readme = folder["README.md"].decode()
+    assert f"{code.prefix}_differentiator_step" in readme
+    assert f"{code.prefix}_differentiator.c" in folder["CMakeLists.txt"].decode()
+    plain = generate(paper()).folder()
+    assert "differentiator" not in plain["README.md"].decode()

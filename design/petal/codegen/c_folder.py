@@ -106,7 +106,11 @@ def readme(prefix: str, info: CodeInfo) -> str:
         "law": "torque law" if info.interface == "torque" else f"{info.interface} law",
         "onboard_row": (f"| `{prefix}_robot.h`, `{prefix}_robot.c` | the per-robot step "
                         f"`{prefix}_robot_step` every robot runs from its own measurement and "
-                        "its teammates' messages (docs/c-abi.md) |\n" if info.onboard else "")})
+                        "its teammates' messages (docs/c-abi.md) |\n" if info.onboard else ""),
+        "differentiator_row": (f"| `{prefix}_differentiator.h`, `{prefix}_differentiator.c` | "
+                               f"the per-robot velocity estimator `{prefix}_differentiator_step`"
+                               " the caller steps once per period on the measured pose "
+                               "(docs/c-abi.md) |\n" if info.differentiator else "")})
 
 
 def runtime_names_text(prefix: str) -> str:

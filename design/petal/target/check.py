@@ -49,6 +49,10 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     """Build, run on QEMU and compare with the host double reference (module docstring)."""
 
     refuse_stateful(design, "target-check")
+    if design.simulation.sensing.estimated:   # the harness feeds the controller measured rates
+        raise DesignError(f"simulation.sensing.velocities: target-check is not built for "
+                          f"{design.simulation.sensing.velocities!r} yet (the firmware harness "
+                          "measures velocities)")
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
                           f"(trajectory {n_trajectory}, random {n_random})")
