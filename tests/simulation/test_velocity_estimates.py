@@ -131,7 +131,7 @@ def test_target_check_refuses_estimated_velocities_in_one_line(capsys, tmp_path)
     from petal.design import to_toml
 
     path = tmp_path / "d.toml"
-    path.write_text(to_toml(paper(*DIFFERENTIATOR)))
+    path.write_text(to_toml(paper(*DIFFERENTIATOR).source))
     assert main(["target-check", str(path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "simulation.sensing.velocities: target-check is not built" in err and "\n" not in err
