@@ -4,10 +4,11 @@
     |v̂ − ḟ| ≤ μ_ε √(L ε) + μ_T L T       (|f̈| ≤ L, |noise| ≤ ε, after the settle time)
 
 on signals f = A cos(ωt) with A ω² = L (|f̈| reaches L; ḟ(0) = 0, so that the estimator
-starts converged, z0 = f(0), z1 = 0: the bound is the converged accuracy), at λ0 = 1.1, λ1 = 1.5, with noise of
-bound ε in four patterns (constant +ε, alternating ±ε, uniform, Gaussian clipped at ε) and
-L T²/ε from 1e-4 to 1e2, the largest error after 1 s: μ_T the smallest constant that bounds
-the noise-free runs by μ_T L T, μ_ε the smallest that then bounds every noisy run.
+starts converged, z0 = f(0), z1 = 0: the bound is the converged accuracy), at λ0 = 1.1,
+λ1 = 1.5, with noise of bound ε in four patterns (constant +ε, alternating ±ε, uniform,
+Gaussian clipped at ε) and L T²/ε from 1e-4 to 1e2, the largest error after 1 s: μ_T the
+smallest constant that bounds the noise-free runs by μ_T L T, μ_ε the smallest that then
+bounds every noisy run.
 
     python scripts/differentiator_constants.py      # prints the measured μ_T and μ_ε
 """

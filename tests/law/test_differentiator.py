@@ -7,10 +7,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from petal.law.differentiator import (DifferentiatorGains, differentiator_step,
-                                      estimator_function, initial_state)
-from petal.verification.differentiator import (NOISE_CONSTANT, SAMPLING_CONSTANT,
-                                               numpy_differentiator)
+from petal.law.differentiator import (
+    DifferentiatorGains,
+    differentiator_step,
+    estimator_function,
+    initial_state,
+)
+from petal.verification.differentiator import (
+    NOISE_CONSTANT,
+    SAMPLING_CONSTANT,
+    numpy_differentiator,
+)
 
 GAINS = DifferentiatorGains.levant(20.0, 1.1, 1.5)
 T = 1e-3

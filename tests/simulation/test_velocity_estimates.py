@@ -40,7 +40,8 @@ def paper(*sets):
      "needs a torque robot"),
 ])
 def test_bad_keys_are_one_line_exit_2(sets, message, capsys):
-    args = ["simulate", "sarkar-kar-3x3", "--t-final", "0.01", *[a for s in [*BASE, *sets] for a in ("--set", s)]]
+    args = ["simulate", "sarkar-kar-3x3", "--t-final", "0.01",
+            *[a for s in [*BASE, *sets] for a in ("--set", s)]]
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and "\n" not in err and "Traceback" not in err
@@ -116,15 +117,45 @@ def test_acceptance_short(capsys):
     assert "FAILED: reaching-closed-form-inter" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_acceptance_full_run():
-    from petal.verification import verify
+def _script(name: str):
+    import importlib.util
+    from pathlib import Path
 
-    good = verify(paper(*ACCEPTANCE, *DIFFERENTIATOR), backend="c")
-    bad = verify(paper(*ACCEPTANCE, 'simulation.sensing.velocities="difference"'), backend="c")
-    assert good.passed
-    assert {"reaching-closed-form-inter", "reaching-closed-form-centroid"} <= {
-        c.name for c in bad.failed()}
+    path = Path(__file__).resolve().parents[2] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_acceptance_full_run_is_the_documented_table():
+    """scripts/velocity_estimates.py's 20 s runs: the differentiator's loop passes, the
+    difference quotient's fails the reaching closed forms, the differentiator's error is within
+    its bound, and docs/verification.md shows exactly this table."""
+    from pathlib import Path
+
+    script = _script("velocity_estimates")
+    rows = {r["estimator"]: r for r in (script.row(name) for name in script.ESTIMATORS)}
+    assert rows["measured"]["passed"] and rows["differentiator"]["passed"]
+    assert {"reaching-closed-form-inter", "reaching-closed-form-centroid"} <= set(
+        rows["difference"]["failed"])
+    good, bad = rows["differentiator"], rows["difference"]
+    assert good["velocity_error_max"] <= good["bound"] < bad["velocity_error_max"]
+    assert good["formation_rms"] < bad["formation_rms"]
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "verification.md").read_text()
+    assert script.markdown(list(rows.values())) in doc
+
+
+@pytest.mark.slow
+def test_the_bound_constants_are_what_the_calibration_measures():
+    """scripts/differentiator_constants.py: the stated constants are the measured ones (as
+    documented) times 1.5."""
+    from petal.verification.differentiator import NOISE_CONSTANT, SAMPLING_CONSTANT
+
+    mu_T, mu_eps = _script("differentiator_constants").measure()
+    assert (round(mu_T, 3), round(mu_eps, 3)) == (0.5, 1.862)
+    assert SAMPLING_CONSTANT >= 1.5 * mu_T - 1e-9 and NOISE_CONSTANT >= 1.5 * mu_eps - 0.01
 
 
 def test_target_check_refuses_estimated_velocities_in_one_line(capsys, tmp_path):

@@ -14,14 +14,14 @@ noise |ν| ≤ ε and sampling T, for |f̈| ≤ L once converged, has the form
 
     |v̂ − ḟ| ≤ μ_ε √(L ε) + μ_T L T
 
-(Levant 2003, theorem 5: the constants depend on λ0, λ1 only). They are not known in closed
+(Levant 1998 and 2003; the constants depend on λ0, λ1 only). They are not known in closed
 form; :data:`NOISE_CONSTANT` and :data:`SAMPLING_CONSTANT` are **measured** for λ0 = 1.1,
 λ1 = 1.5 (``scripts/differentiator_constants.py``: the worst ratio over signals
-f = A sin(ωt) with A ω² = L, noise ±ε of every pattern there (constant, alternating,
-uniform, Gaussian clipped at ε) and L T²/ε from 10⁻⁴ to 10², times a margin of 1.5: measured μ_ε = 1.862, μ_T = 0.500 at T = 1 ms), and the
-check holds only for those gains (another λ0, λ1 is judged with the same constants and says
-so). ε is the run's realised noise bound: the largest |ν| of the seeded table (positions or
-headings) plus half the position quantum.
+f = A cos(ωt) with A ω² = L, noise ±ε of every pattern there (constant, alternating,
+uniform, Gaussian clipped at ε) and L T²/ε from 10⁻⁴ to 10²: μ_ε = 1.862, μ_T = 0.500 at
+T = 1 ms, times a margin of 1.5), and the check holds only for those gains (another λ0, λ1 is
+judged with the same constants and says so). ε is the run's realised noise bound: the
+largest |ν| of the seeded table (positions or headings) plus half the position quantum.
 """
 
 from __future__ import annotations
