@@ -53,13 +53,16 @@ def test_measured_is_the_default_bit_for_bit():
     assert np.array_equal(a.U_samples, b.U_samples) and a.velocity_estimates is None
 
 
-@pytest.mark.parametrize("sets", [DIFFERENTIATOR, ['simulation.sensing.velocities="difference"',
-                                                   "simulation.sensing.delay=2"]])
+@pytest.mark.parametrize("sets", [
+    DIFFERENTIATOR, ['simulation.sensing.velocities="difference"', "simulation.sensing.delay=2"],
+    [*DIFFERENTIATOR, 'gains.switching="implicit-super-twisting"']])   # with the law's state
 def test_both_backends_give_the_same_bits(sets):
     d = paper(*sets)
     a, c = (simulate(d, t_final=0.3, backend=b) for b in ("casadi", "c"))
     assert np.array_equal(a.U_samples, c.U_samples)
     assert np.array_equal(a.velocity_estimates, c.velocity_estimates)
+    if d.gains.super_twisting:
+        assert np.array_equal(a.integral_samples, c.integral_samples)
     assert np.abs(a.velocity_estimates).max() > 0.1
 
 

@@ -6,6 +6,12 @@ With ``simulation.control_period`` T > 0 (m = T/dt RK4 steps per period, t_j = j
     U_j = controller(t_j, y_max(j−d, 0))                           d = sensing.delay
     x   ← m RK4 steps of ẋ = f(x, sat(U_j)),  U_j held (zero-order hold)
 
+With ``sensing.velocities`` = "differentiator" or "difference" the controller reads, in
+place of the measured Ẋ + n_Ẋ and θ̇ + n_θ̇, the estimate of :mod:`petal.law.differentiator`
+stepped on the positions and headings of y_max(j−d, 0) (its state carried in the loop's
+state on CasADi's side, the generated ``<prefix>_differentiator_step`` on C's), recorded as
+the result's ``velocity_estimates``.
+
 n are Gaussian errors (``[simulation.sensing]``, one row of 6n per period, drawn up front from
 its seed so both backends see the same ones), q(v) = δq·⌊v/δq + ½⌋ the optional position
 quantum. The controller sees y; verify judges the plant's true state. Both backends run the
@@ -74,13 +80,14 @@ def held_rk4(plant: Plant, dt: float) -> ca.Function:
 
 def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
                     sensing: SensingSpec, noisy: bool) -> ca.Function:
-    """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j, v_j) for one control
-    period (v_j the integral state the controller read, empty for a stateless law).
+    """period(xa, t_j, noise_j) -> (xa⁺, X, Xdot, theta, thetadot, U_j, v_j[, velocity_j]) for
+    one control period (v_j the integral state the controller read, empty for a stateless law;
+    velocity_j the estimated [Ẋ̂, θ̇̂] it read, when estimated).
 
     xa = [x; the d measurements still in the delay line, oldest first; a super-twisting
     controller's integral state v (2n, :data:`petal.law.derive.INTEGRAL_NAME`), which it reads
-    and replaces every period]; the records are the true outputs at the m step starts
-    (2n × m, …); U_j is the held torque."""
+    and replaces every period; the velocity estimator's state (3n or 6n)]; the records are the
+    true outputs at the m step starts (2n × m, …); U_j is the held torque."""
     n, ns, d = len(plant.robots), plant.n_states, sensing.delay
     ny = 6 * n
     nv = controller_state_size(controller)
@@ -92,10 +99,10 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     seen = xa[ns:ns + ny] if d else y
     args = [t, seen[:2 * n], seen[2 * n:4 * n], seen[4 * n:5 * n], seen[5 * n:]]
     if ne:   # the velocities estimated from the positions seen (petal.law.differentiator)
-        estimate, velocity = _estimated(sensing, n, period_of(dt, m), xa[-ne:], seen)
+        estimate, velocity = _estimated(sensing, n, m * dt, xa[-ne:], seen)
         args[2], args[4] = velocity[:2 * n], velocity[2 * n:]
     if nv:
-        U, v_next = controller(*args, xa[ns + d * ny:])
+        U, v_next = controller(*args, xa[ns + d * ny:ns + d * ny + nv])
     else:
         U, v_next = controller(*args), ca.MX(0, 1)
     states = held_rk4(plant, dt).mapaccum("held", m)(x, ca.repmat(U, 1, m))
@@ -103,7 +110,7 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     outs = plant.output.map(m)(starts)
     line = ca.vertcat(xa[ns + ny:ns + d * ny], y) if d else ca.MX(0, 1)
     v = xa[ns + d * ny:ns + d * ny + nv] if nv else ca.MX(0, 1)
-    if ne:   # the estimate and the true rates it estimates (at the sample it was made of)
+    if ne:   # the estimator's next state in xa, and the velocities the controller read
         return ca.Function("period", [xa, t, noise],
                            [ca.vertcat(states[:, m - 1], line, v_next, estimate), *outs, U, v,
                             velocity], ["xa", "t", "noise"],
@@ -111,11 +118,6 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     return ca.Function("period", [xa, t, noise],
                        [ca.vertcat(states[:, m - 1], line, v_next), *outs, U, v],
                        ["xa", "t", "noise"], ["xa_next", *FIELDS, "U", "v"])
-
-
-def period_of(dt: float, m: int) -> float:
-    """T = m·dt, the period the estimators step at (as the loop's t_j = j·m·dt)."""
-    return m * dt
 
 
 def estimator_size(sensing: SensingSpec, n: int) -> int:
