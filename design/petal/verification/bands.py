@@ -374,9 +374,7 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
     if sensing.position_noise or sensing.heading_noise or sensing.rate_noise or (
             sensing.position_quantum):
         return "the prediction leaves out sensing noise and quantisation"
-    if sensing.estimated:
-        return "the prediction leaves out the velocity estimate's error"
-    return None
+    return "the prediction leaves out the velocity estimate's error" if sensing.estimated else None
 
 
 def band_checks(levels, uncovered: str | None) -> list:
