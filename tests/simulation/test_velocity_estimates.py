@@ -106,6 +106,23 @@ def test_differentiator_error_fails_when_the_loop_mis_steps_the_estimator():
     assert not check.passed and check.value > 1
 
 
+def test_sensing_replay_fails_when_the_loop_ran_halved_gains(honest_run):
+    """Seeded fault: the loop's differentiator had half the design's L (k1, k2 halved and
+    /√2). Its error stays inside the design's bound (measured: 0.97 of 3.5 m/s, the bound has
+    its margin), so differentiator-error passes; sensing-replay, which steps the declared
+    estimator, fails."""
+    from petal.verification.consistency import sensing_check
+
+    weak = simulate(paper(*DIFFERENTIATOR[:1], "simulation.sensing.differentiator.lipschitz=150",
+                          "simulation.sensing.differentiator.heading_lipschitz=2500"),
+                    t_final=1.5, backend="c")
+    judged = dataclasses.replace(weak, design=honest_run.design)
+    assert differentiator_check(judged).passed
+    replay = sensing_check(judged)
+    assert not replay.passed and replay.value > 1e-3
+    assert sensing_check(honest_run).passed
+
+
 def test_acceptance_short(capsys):
     """The acceptance comparison cut to 3 s (the full 20 s run: docs/verification.md): with the
     same noise the differentiator's loop reaches intra and inter on time, the difference
