@@ -27,6 +27,7 @@ from .c_contract import call_contract
 from .c_contract import header_lines as contract_lines
 from .c_folder import CodeInfo, folder_files
 from .c_printer import CPrinter
+from .finite_guard import elements, nonfinite
 from .options import CodegenOptions
 from .templating import render
 
@@ -143,7 +144,7 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
         return super_twisting_interface(design, prefix, real)
     if not act.velocity:
         return {"control_params": _state_params(real) + f"{real} U[]",
-                "nonfinite_inputs": _state_guard(prefix, n),
+                "nonfinite_inputs": _state_guard(n), "nonfinite_outputs": _output_guard(n),
                 "eval_args": "t, X, Xdot, theta, thetadot",
                 "control_doc": "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot "
                                f"[tau_r, tau_l].\n * Sizes: X, Xdot {prefix.upper()}_X_LEN; "
@@ -155,8 +156,8 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
     P = prefix.upper()
     loop_params = _state_params(real) + f"{real} U[]"
     return {"control_params": f"{real} t, const {real} X[], const {real} theta[], {real} U[]",
-            "nonfinite_inputs": f"!isfinite(t) || !{prefix}_finite(X, {n2}) || "
-                                f"!{prefix}_finite(theta, {n})",
+            "nonfinite_inputs": nonfinite(["t", *elements("X", n2), *elements("theta", n)]),
+            "nonfinite_outputs": _output_guard(n),
             "eval_args": "t, X, theta",
             "control_doc": "/* Controller for robots that take velocity commands "
                            f"(robot.interface = {act.interface}; docs/concepts.md):\n"
@@ -181,16 +182,23 @@ def _state_params(real: str) -> str:
             f"    const {real} theta[], const {real} thetadot[], ")
 
 
-def _state_guard(prefix: str, n: int) -> str:
-    """The finite-input guard of :func:`_state_params`' inputs for n robots."""
-    n2 = 2 * n
-    return (f"!isfinite(t) || !{prefix}_finite(X, {n2}) || !{prefix}_finite(Xdot, {n2}) ||\n"
-            f"      !{prefix}_finite(theta, {n}) || !{prefix}_finite(thetadot, {n})")
+def _state_guard(n: int, *more: str) -> str:
+    """The finite guard (:mod:`.finite_guard`) of :func:`_state_params`' inputs for n robots,
+    and of the arrays ``more`` (2n reals each)."""
+    arrays = (("X", 2 * n), ("Xdot", 2 * n), ("theta", n), ("thetadot", n),
+              *((name, 2 * n) for name in more))
+    return nonfinite(["t", *(term for name, length in arrays
+                             for term in elements(name, length))])
+
+
+def _output_guard(n: int, *more: str) -> str:
+    """The finite guard of the evaluated U_new (2n reals) and the arrays ``more`` (2n each)."""
+    return nonfinite([term for name in ("U_new", *more) for term in elements(name, 2 * n)])
 
 
 #: The template values a stateless law leaves empty (its C is the same bytes as before
 #: super-twisting existed).
-STATELESS = {"state_buffer": "", "state_out": "", "state_finite": "", "state_copy": ""}
+STATELESS = {"state_buffer": "", "state_out": "", "state_copy": ""}
 
 ERR_STATEFUL = 4
 """``<PREFIX>_ERR_STATEFUL``: a super-twisting design's ``<prefix>_loop_control`` refuses the
@@ -206,7 +214,8 @@ def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str
     n, n2, P = design.n_robots, 2 * design.n_robots, prefix.upper()
     params = _state_params(real)
     return {"control_params": params + f"{real} v[], {real} U[]",
-            "nonfinite_inputs": _state_guard(prefix, n) + f" || !{prefix}_finite(v, {n2})",
+            "nonfinite_inputs": _state_guard(n, "v"),
+            "nonfinite_outputs": _output_guard(n, "v_new"),
             "eval_args": "t, X, Xdot, theta, thetadot, v",
             "control_doc": "/* Controller (docs/concepts.md, super-twisting): U = B^-1 Phi_M^-1 "
                            "F, per robot [tau_r, tau_l].\n"
@@ -230,7 +239,6 @@ def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str
             "model_control": f"{prefix}_loop_control", "output_kind": "torque",
             "plant_doc": "Plant model, eq. (1)",
             "state_buffer": f"  {real} v_new[{n2}];\n", "state_out": ", v_new",
-            "state_finite": f" ||\n      !{prefix}_finite(v_new, {n2})",
             "state_copy": f"  for (i = 0; i < {n2}; ++i) v[i] = v_new[i];\n"}
 
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 from ..law.derive import law_given_potential
 from .c_printer import CPrinter
+from .finite_guard import elements, nonfinite
 from .potential_c import law_lines, pair_loop_call, potential_c_source
 from .safety_c import cbf_c_source, grid_c_source, velocity_cbf_c_source
 
@@ -115,11 +116,12 @@ def control_eval_lines(design: Design, printer: CPrinter, real: str, prefix: str
     lines += ["", f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
               f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
               f"  {real} a_new[{2 * n}], diag_new[4];", "  int i;",
-              f"  if (!{prefix}_finite(X, {2 * n}) || !{prefix}_finite(Xdot, {2 * n}) || "
-              f"!{prefix}_finite(a_nom, {2 * n})) {{",
+              "  if ("
+              + nonfinite([t for a in ("X", "Xdot", "a_nom") for t in elements(a, 2 * n)])
+              + ") {",
               f"    return {P}_ERR_NONFINITE;", "  }",
               f"  if ({prefix}_cbf_filter(X, Xdot, a_nom, a_new, diag_new) != 0 ||",
-              f"      !{prefix}_finite(a_new, {2 * n}) || !{prefix}_finite(diag_new, 4)) {{",
+              "      " + nonfinite(elements("a_new", 2 * n) + elements("diag_new", 4)) + ") {",
               f"    return {P}_ERR_NONFINITE_OUTPUT;", "  }",
               f"  for (i = 0; i < {2 * n}; ++i) a[i] = a_new[i];",
               "  for (i = 0; i < 4; ++i) diag[i] = diag_new[i];",

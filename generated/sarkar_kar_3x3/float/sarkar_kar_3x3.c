@@ -4,14 +4,6 @@
 #include <math.h>
 #include "sarkar_kar_3x3.h"
 
-static int sarkar_kar_3x3_finite(const sarkar_kar_3x3_real v[], int n) {
-  int i;
-  for (i = 0; i < n; ++i) {
-    if (!isfinite(v[i])) return 0;
-  }
-  return 1;
-}
-
 static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
   const sarkar_kar_3x3_real t_in[1] = {t};
@@ -999,12 +991,25 @@ int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
   sarkar_kar_3x3_real U_new[18];
   int i;
-  if (!isfinite(t) || !sarkar_kar_3x3_finite(X, 18) || !sarkar_kar_3x3_finite(Xdot, 18) ||
-      !sarkar_kar_3x3_finite(theta, 9) || !sarkar_kar_3x3_finite(thetadot, 9)) {
+  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
+  if (!isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
+      ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 + X[11] * 0)))) +
+      (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
+      Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) + ((Xdot[4] * 0 +
+      Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 + (Xdot[9] * 0 +
+      Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 + Xdot[14] * 0))) +
+      ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 + theta[1] * 0) +
+      (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 + theta[6] * 0)) +
+      ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 + thetadot[1] * 0))) + ((thetadot[2] * 0 +
+      (thetadot[3] * 0 + thetadot[4] * 0)) + ((thetadot[5] * 0 + thetadot[6] * 0) +
+      (thetadot[7] * 0 + thetadot[8] * 0)))))))) {
     return SARKAR_KAR_3X3_ERR_NONFINITE;
   }
   if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !sarkar_kar_3x3_finite(U_new, 18)) {
+      !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + U_new[3] * 0)) +
+      ((U_new[4] * 0 + U_new[5] * 0) + (U_new[6] * 0 + (U_new[7] * 0 + U_new[8] * 0)))) +
+      (((U_new[9] * 0 + U_new[10] * 0) + (U_new[11] * 0 + U_new[12] * 0)) + ((U_new[13] * 0 +
+      U_new[14] * 0) + (U_new[15] * 0 + (U_new[16] * 0 + U_new[17] * 0))))))) {
     return SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
   }
   for (i = 0; i < 18; ++i) U[i] = U_new[i];
