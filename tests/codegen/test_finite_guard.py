@@ -87,3 +87,20 @@ def test_velocity_design_guards_every_slot():
             else:
                 args[which][i] = np.inf
             assert lib.control_raw(*args)[0] == ERR_NONFINITE, (which, i)
+
+
+def test_call_benchmark_check_runs_both_calls_on_one_state():
+    """scripts/call_benchmark.py --check: Petal's guarded call and CasADi's own C of the same
+    Function compile into one harness and give the same torques on one state (the timing it
+    prints is not asserted: a benchmark, not a timed test)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "call_benchmark.py"
+    proc = subprocess.run([sys.executable, str(script), "--check"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "ratio" in proc.stdout
+    worst = float(proc.stdout.rsplit(":", 1)[1])
+    assert worst <= 1e-12
