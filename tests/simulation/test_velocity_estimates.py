@@ -89,6 +89,13 @@ def test_differentiator_error_passes_on_the_honest_run(honest_run):
     assert check.passed and 0.05 < check.value <= 1.0
 
 
+def test_differentiator_error_is_informational_before_the_settle_time():
+    run = simulate(paper(*DIFFERENTIATOR, "simulation.sensing.differentiator.settle=5"),
+                   t_final=0.2, backend="c")
+    check = differentiator_check(run)
+    assert not check.required and check.value is None and "settle" in check.detail
+
+
 def test_differentiator_error_fails_when_l_is_understated(honest_run):
     """Seeded fault: the design claims L = 30 m/s² (the run's robots accelerate at ~150)."""
     claimed = paper(*DIFFERENTIATOR[:1], "simulation.sensing.differentiator.lipschitz=30",

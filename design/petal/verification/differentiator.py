@@ -125,6 +125,10 @@ def differentiator_check(run) -> Check | None:
     ratio = max(worst[0] / bounds[0], worst[1] / bounds[1], acc_p / spec.lipschitz,
                 acc_h / spec.heading_lipschitz)
     calibrated = (spec.lambda0, spec.lambda1) == CALIBRATED_GAINS
+    if not judged.any():   # nothing after the settle time: no verdict, said so
+        return Check("differentiator-error", True, None, 1.0,
+                     f"no period after the settle time t = {spec.settle:g} s (informational)",
+                     required=False)
     return Check("differentiator-error", ratio <= 1.0, ratio, 1.0,
                  f"after t = {spec.settle:g} s over {int(judged.sum())} periods: max|v̂ − ẋ| "
                  f"{worst[0]:.3g} m/s against {bounds[0]:.3g} (L = {spec.lipschitz:g} m/s², "
