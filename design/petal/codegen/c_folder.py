@@ -45,6 +45,7 @@ class CodeInfo:
     interface: str = "torque"   # robot.interface: what U holds and the controller's inputs
     stateful: bool = False      # super-twisting: the controller reads and replaces v[]
     onboard: bool = False       # the folder holds <prefix>_robot.c too (petal generate --onboard)
+    differentiator: bool = False   # <prefix>_differentiator.c too (velocities estimated)
 
 
 _PLAIN = re.compile(r"[A-Za-z0-9 ._+-]")
@@ -86,7 +87,9 @@ def cmake_lists(prefix: str, info: CodeInfo) -> str:
         "default": "ON" if info.precision == "float" else "OFF",
         "other": "double" if info.precision == "float" else "float",
         "sources": " ".join([f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c",
-                             *([f"{prefix}_robot.c"] if info.onboard else [])]),
+                             *([f"{prefix}_robot.c"] if info.onboard else []),
+                             *([f"{prefix}_differentiator.c"] if info.differentiator
+                               else [])]),
         "exact_flags": EXACT_FLAGS})
 
 
@@ -103,7 +106,11 @@ def readme(prefix: str, info: CodeInfo) -> str:
         "law": "torque law" if info.interface == "torque" else f"{info.interface} law",
         "onboard_row": (f"| `{prefix}_robot.h`, `{prefix}_robot.c` | the per-robot step "
                         f"`{prefix}_robot_step` every robot runs from its own measurement and "
-                        "its teammates' messages (docs/c-abi.md) |\n" if info.onboard else "")})
+                        "its teammates' messages (docs/c-abi.md) |\n" if info.onboard else ""),
+        "differentiator_row": (f"| `{prefix}_differentiator.h`, `{prefix}_differentiator.c` | "
+                               f"the per-robot velocity estimator `{prefix}_differentiator_step`"
+                               " the caller steps once per period on the measured pose "
+                               "(docs/c-abi.md) |\n" if info.differentiator else "")})
 
 
 def runtime_names_text(prefix: str) -> str:
