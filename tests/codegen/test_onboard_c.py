@@ -71,8 +71,9 @@ def test_ideal_network_gives_the_central_commands_every_robot_every_period(prese
 
 def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path):
     """swap-pairs keeps the inter level's y-surface at ~1e-16 by mirror symmetry: there sgn of
-    two evaluations that differ in rounding may differ (measured: 22 of 1501 periods). Every
-    period where the onboard team and the central C differ has some |s_k| < 1e-12."""
+    two evaluations that differ in rounding may differ (measured: 0 of 1501 periods with the
+    tree walk's order of operations, 22 with Φ's rows). Every period where the onboard team and
+    the central C differ has some |s_k| < 1e-12."""
     design = petal.load("swap-pairs")
     team = OnboardTeam(design, tmp_path)
     run = simulate(design, backend="c", record_every=100)
@@ -83,7 +84,7 @@ def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path)
             disagree += 1
             s = np.array(design.symbolic.surfaces(run.t[k], run.X[k], run.Xdot[k])[2]).ravel()
             assert np.abs(s).min() < 1e-12, k
-    assert 0 < disagree < 0.05 * len(run.t)
+    assert disagree < 0.05 * len(run.t)
 
 
 @pytest.mark.parametrize("potential", [{"b": 4.0, "c": 2.0, "mode": "robust"},
@@ -154,36 +155,31 @@ def test_a_velocity_robot_beyond_max_age_stops(tmp_path):
     assert (U[6:8] == 0).all() and (np.abs(np.delete(U, [6, 7])) > 0).any()
 
 
-def test_ideal_network_on_the_implicit_1khz_preset_is_within_the_laws_own_rounding(tmp_path):
+def test_ideal_network_on_the_implicit_1khz_preset_is_within_1e_9_robot_by_robot(tmp_path):
     """sarkar-kar-3x3-traction (implicit law, T = 1 ms, 20 000 periods). The implicit law
-    divides s by K_k T (6e-5 m/s on the intra level): a position's rounding (ulp 3.6e-15 m at
-    30 m) moves U by ~1e-12 N m. Where the commands are 3e-4 N m that is 7.5e-9 relative robot
-    by robot (measured), so 1e-9 per robot does not hold here; the difference is within the
-    central C's own spread when its inputs move by one ulp (checked at the worst period), and
-    1e-9 of the run's largest command."""
+    divides s by K_k T (6e-5 m/s on the intra level), so a position's rounding (ulp 3.6e-15 m
+    at 30 m) moves U by ~1e-12 N m, 7.5e-9 relative where the commands are 3e-4 N m: the
+    step's Z_k by running means over the tree round less than sums over Φ's rows did
+    (measured: 1.5e-13 per robot, 2.2e-16 N m absolute; 7.5e-9 with Φ's rows)."""
     design = petal.load("sarkar-kar-3x3-traction")
     rel, absolute, scale = closed_loop_errors(design, tmp_path, record_every=1)
     assert rel.shape == (20000, 9)
+    assert rel.max() <= 1e-9
     assert absolute.max() <= 1e-9 * scale
-    run = simulate(design, backend="c", record_every=1)
-    k = int(absolute.argmax())
-    lib = build(design)
-    state = (run.X[k], run.Xdot[k], run.theta[k], run.thetadot[k])
-    U = lib.control(run.t[k], *state)
-    rng = np.random.default_rng(0)
-    spread = max(np.abs(lib.control(run.t[k], run.X[k] * (1 + rng.choice([-1, 0, 1], 18)
-                                                          * 2.0**-52), *state[1:]) - U).max()
-                 for _ in range(50))
-    assert absolute.max() <= 4 * spread
 
 
 @pytest.mark.parametrize("groups, transform", [([[2, 3], [4, 2]], "jacobi"),
                                                ([2, 4, 3], "jacobi-paper"),
-                                               ([[3, 2], [2, 2, 2]], "jacobi")])
+                                               ([[3, 2], [2, 2, 2]], "jacobi"),
+                                               ([[2, 3], [3, 2, 2]], "custom")])
 def test_ideal_network_equals_the_central_c_on_other_trees(groups, transform, tmp_path):
-    """Unequal groups, three and four levels: random states, every robot."""
+    """Unequal groups, three and four levels, a custom node's rows beside Jacobi nodes: random
+    states, every robot."""
+    custom = {"custom": {"root": [[1, -1]], "2": [[1, -1, 0], [0.5, 0.5, -1]]}}
+    topology = {"groups": groups, "transform": transform, **(custom if transform == "custom"
+                                                            else {})}
     depth = 3 if isinstance(groups[0], list) else 2
-    design = make_design(groups, topology={"groups": groups, "transform": transform},
+    design = make_design(groups, topology=topology,
                          gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3] * depth,
                                 "switching": "sat", "boundary_layer": 0.1})
     team, lib = OnboardTeam(design, tmp_path), build(design)
@@ -470,3 +466,19 @@ def test_the_header_states_the_abi_return_codes():
     assert int(macros["ERR_ARGUMENT"]) == abi.ERR_ARGUMENT
     assert int(macros["MSG_WIRE_BYTES"]) == WIRE_BYTES == struct.calcsize("<HBfffff")
     assert abi.SAFE_POLICY not in abi.RETURN_CODES.values()   # distinct from the runtime's
+
+
+def test_the_tables_grow_linearly_where_phi_and_its_inverse_are_quadratic():
+    """A flat group of k robots: Φ and Φ⁻¹ hold O(k²) non-zeros (20,299 and 39,291 at
+    k = 200), the step's tree tables O(k) entries: per entry (n robots, M < n nodes) its
+    parent, place, weight and place in a node's children, per node three, per robot its
+    scale, so at most 10 per robot for flat groups and trees alike."""
+    from petal.codegen.onboard_c import tree_tables
+
+    flat = make_design([200], gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
+    phi, inverse = flat.cbt.coefficients(), flat.cbt.inverse_coefficients()
+    assert (np.count_nonzero(phi), np.count_nonzero(inverse)) == (20299, 39291)
+    for groups in ([9], [50], [200], [3, 3, 3], [5] * 10, [[5, 5]] * 20):
+        design = make_design(groups, gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
+        entries = sum(v.size for v in tree_tables(design).values())
+        assert entries <= 10 * design.n_robots, (groups, entries)

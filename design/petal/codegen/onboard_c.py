@@ -6,9 +6,16 @@ central folder of :func:`petal.codegen.controller.generate` (whose ``<prefix>.h`
 for the real type, the sizes and the return codes). The robot's step is three CasADi functions
 of :mod:`petal.law.onboard` printed by :class:`.c_printer.CPrinter` (the desired centroid, one
 Z component's level law, the robot's torque map) and the loops of ``templates/robot.c.in``
-around them; the team is constant tables in compressed rows, Φ's rows (Z_k from the teammates'
-positions) and every robot's row of Φ⁻¹ (the Z components it needs), so the code is the same
-for every team size and the tables hold nnz(Φ) + nnz(Φ⁻¹) coefficients.
+around them. The team is constant tables of the tree (:func:`tree_tables`), not of Φ: every
+node's children and their weights (its centroid, a weighted mean), each Z component's Jacobi
+scale a_l, each robot's and node's parent. A step forms every node's centroid once, children
+before parents, then walks from the robot to the root: at each node the running means of
+:class:`petal.model.cbt.NodeTransform` give its shape vectors Z_l (paper eqs. 3–5), each one's
+level law G_l, and, by the same running means run backwards
+(:meth:`~petal.model.cbt.NodeTransform.children`), the robot's share Σ_l Φ⁻¹[i, l] G_l. Tables
+and work are O(n) (Φ and Φ⁻¹ of a flat group of k robots hold O(k²) non-zeros: 20,299 and
+39,291 for k = 200); only a ``custom`` node's user rows and their inverse are tabled as given,
+(k − 1) k and k (k − 1) coefficients.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 from ..design import Design
 from ..law import onboard as law
 from ..law.derive import potential_mask
+from ..model.topology import Node
 from ..native import abi
 from .c_printer import CPrinter, literal, short_literal
 from .controller import VELOCITY_OUTPUTS, GeneratedCode, generate
@@ -40,15 +48,64 @@ def max_age(design: Design) -> float:
     return max(DEFAULT_MAX_AGE, 2 * design.simulation.control_period)
 
 
-def compressed_rows(matrix: np.ndarray) -> tuple[list[int], list[int], list[float]]:
-    """(start, column, value) of the non-zero entries of ``matrix``, row by row."""
-    start, col, val = [0], [], []
-    for row in matrix:
-        nz = np.flatnonzero(row)
-        col += [int(j) for j in nz]
-        val += [float(row[j]) for j in nz]
-        start.append(len(col))
-    return start, col, val
+def _post_order(root: Node) -> list[Node]:
+    """The internal nodes, children before parents (the root last)."""
+    out: list[Node] = []
+
+    def visit(node: Node) -> None:
+        for child in node.children:
+            if not child.is_robot:
+                visit(child)
+        out.append(node)
+
+    visit(root)
+    return out
+
+
+def tree_tables(design: Design) -> dict[str, np.ndarray]:
+    """The tree as tables (the module doc). Entries 0..n−1 are the robots, n + m the m-th
+    internal node of :func:`_post_order`; per entry its parent node (−1: the root) and 1-based
+    place among the parent's children, and its weight in the parent's centroid (its robots over
+    the parent's); per node its children (compressed rows), the Z index of its first shape
+    vector and the start of its custom rows in ``custom`` (−1: a Jacobi node); per Z component
+    a_l of z_l = a_l (c_{l+1} − mean(c_1..c_l)) (1 for a custom node's)."""
+    topology, n = design.topology, design.n_robots
+    nodes = _post_order(topology.root)
+    index = {node.path: n + m for m, node in enumerate(nodes)}
+
+    def entry(node: Node) -> int:
+        return node.first_robot if node.is_robot else index[node.path]
+
+    z_first = {}
+    for level in topology.levels[:-1]:
+        pos = level.offset
+        for node in level.nodes:
+            z_first[node.path] = pos
+            pos += node.n_shape_vectors
+    up, slot = np.full(n + len(nodes), -1), np.zeros(n + len(nodes), int)
+    weight = np.ones(n + len(nodes))
+    start, child, first, custom_at = [0], [], [], []
+    scale, custom = np.ones(n), []
+    for m, node in enumerate(nodes):
+        transform = design.cbt.nodes[node.path]
+        for place, ch in enumerate(node.children):
+            e = entry(ch)
+            up[e], slot[e], weight[e] = m, place + 1, transform.weights[place]
+            child.append(e)
+        start.append(len(child))
+        k0 = z_first.get(node.path, 0)
+        first.append(k0)
+        if transform.kind == "custom":
+            custom_at.append(len(custom))
+            custom += [float(v) for v in transform.rows.ravel()]
+            custom += [float(v) for v in transform.inverse[:, :-1].ravel()]
+        else:
+            custom_at.append(-1)
+            scale[k0:k0 + node.n_shape_vectors] = transform.jacobi_scale
+    return {"up": up, "slot": slot, "weight": weight, "node_start": np.array(start),
+            "node_child": np.array(child, int), "node_z": np.array(first, int),
+            "node_custom": np.array(custom_at, int), "scale": scale,
+            "custom": np.array(custom, float)}
 
 
 def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
@@ -56,8 +113,6 @@ def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
     """The tables of the module doc, by C name (without the prefix); ``largest`` stands for a
     velocity limit a robot does not have."""
     n = design.n_robots
-    phi_start, phi_col, phi_val = compressed_rows(design.cbt.coefficients())
-    inv_start, inv_row, inv_val = compressed_rows(design.cbt.inverse_coefficients())
     level_of = np.zeros(n, int)
     for index, level in enumerate(design.topology.levels):
         level_of[level.offset:level.offset + level.size] = index
@@ -68,12 +123,14 @@ def team_tables(design: Design, largest: float = float(np.finfo(np.float64).max)
         params = [[getattr(r, name) for name in law.ROBOT_PARAMETERS] for r in design.robots]
     mask = (potential_mask(design)[::2].astype(int) if design.potential is not None
             else np.zeros(0, int))
-    return {"phi_start": np.array(phi_start), "phi_col": np.array(phi_col, int),
-            "phi_val": np.array(phi_val), "inv_start": np.array(inv_start),
-            "inv_row": np.array(inv_row, int), "inv_val": np.array(inv_val),
-            "level_of": level_of, "gains": np.array(gains),
+    return {**tree_tables(design), "level_of": level_of, "gains": np.array(gains),
             "zd": np.concatenate([design.desired_shape(), [0.0, 0.0]]),
             "params": np.array(params), **({"pot_mask": mask} if mask.size else {})}
+
+
+def n_nodes(design: Design) -> int:
+    """The internal nodes of the design's tree (entries n..n + M − 1 of :func:`tree_tables`)."""
+    return len(design.topology.internal_nodes())
 
 
 def table_lines(prefix: str, real: str, name: str, values: np.ndarray,
@@ -132,55 +189,62 @@ def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> 
 
 
 PAIR_LOOP = """
-/* Every robot's repulsion f_j and its rate, summed over all pairs in the team law's order
- * (f_j += f_jl, f_l -= f_jl for j < l). */
+/* Every robot's repulsion f_j and its rate (channels 2, 3), summed over all pairs in the team
+ * law's order (f_j += f_jl, f_l -= f_jl for j < l). */
 static void {p}_robot_pairs({p}_robot *robot) {{
   int j, l;
   {real} d[2], ddot[2], f[2], fdot[2];
-  for (j = 0; j < 2 * {P}_N_ROBOTS; ++j) robot->f[j] = robot->fdot[j] = {zero};
+  const {real} *pos = robot->team[0], *vel = robot->team[1];
+  {real} *fj = robot->team[2], *fjdot = robot->team[3];
+  for (j = 0; j < 2 * {P}_N_ROBOTS; ++j) fj[j] = fjdot[j] = {zero};
   for (j = 0; j < {P}_N_ROBOTS - 1; ++j) {{
     for (l = j + 1; l < {P}_N_ROBOTS; ++l) {{
-      d[0] = robot->pos[2 * j] - robot->pos[2 * l];
-      d[1] = robot->pos[2 * j + 1] - robot->pos[2 * l + 1];
-      ddot[0] = robot->vel[2 * j] - robot->vel[2 * l];
-      ddot[1] = robot->vel[2 * j + 1] - robot->vel[2 * l + 1];
+      d[0] = pos[2 * j] - pos[2 * l];
+      d[1] = pos[2 * j + 1] - pos[2 * l + 1];
+      ddot[0] = vel[2 * j] - vel[2 * l];
+      ddot[1] = vel[2 * j + 1] - vel[2 * l + 1];
       {p}_robot_pair(d, ddot, f, fdot);
-      robot->f[2 * j] += f[0];
-      robot->f[2 * j + 1] += f[1];
-      robot->f[2 * l] -= f[0];
-      robot->f[2 * l + 1] -= f[1];
-      robot->fdot[2 * j] += fdot[0];
-      robot->fdot[2 * j + 1] += fdot[1];
-      robot->fdot[2 * l] -= fdot[0];
-      robot->fdot[2 * l + 1] -= fdot[1];
+      fj[2 * j] += f[0];
+      fj[2 * j + 1] += f[1];
+      fj[2 * l] -= f[0];
+      fj[2 * l + 1] -= f[1];
+      fjdot[2 * j] += fdot[0];
+      fjdot[2 * j + 1] += fdot[1];
+      fjdot[2 * l] -= fdot[0];
+      fjdot[2 * l + 1] -= fdot[1];
     }}
   }}
 }}
 """
-ROW_POTENTIAL = """    if ({p}_pot_mask[k]) {{
-      fpot[0] += c * robot->f[2 * j];
-      fpot[1] += c * robot->f[2 * j + 1];
-      fpot_dot[0] += c * robot->fdot[2 * j];
-      fpot_dot[1] += c * robot->fdot[2 * j + 1];
-    }}
+SHAPE_POTENTIAL = """  if ({p}_pot_mask[k]) {{   /* F_pot,k: Z_k of the repulsions, and its rate */
+    fpot[0] = Z[2][0];
+    fpot[1] = Z[2][1];
+    fpot_dot[0] = Z[3][0];
+    fpot_dot[1] = Z[3][1];
+  }}
+"""
+ROOT_POTENTIAL = """  if ({p}_pot_mask[{P}_N_ROBOTS - 1]) {{
+    fpot[0] = robot->team[2][root];
+    fpot[1] = robot->team[2][root + 1];
+    fpot_dot[0] = robot->team[3][root];
+    fpot_dot[1] = robot->team[3][root + 1];
+  }}
 """
 
 
 def potential_values(design: Design, prefix: str, real: str, zero: str) -> dict[str, str]:
-    """The template values of the potential: every pair's repulsion once per step, and each
-    row's F_pot,k on a level that carries it (empty without a ``[potential]``)."""
-    keys = ("row_doc", "row_params", "row_init", "row_potential", "pair_loop", "law_init",
-            "row_args", "potential_fields")
+    """The template values of the potential: every pair's repulsion once per step (two more
+    channels, whose Z_k is F_pot,k), read on a level that carries it (without a
+    ``[potential]``: two channels, none of this)."""
+    keys = ("shape_potential", "root_potential", "pair_loop", "law_init", "channel_doc")
     if design.potential is None:
-        return dict.fromkeys(keys, "")
+        return {**dict.fromkeys(keys, ""), "channels": 2}
     names = {"p": prefix, "P": prefix.upper(), "real": real, "zero": zero}
-    return {"row_doc": ", and F_pot,k with its rate on a level that carries the potential",
-            "row_params": f", {real} fpot[2], {real} fpot_dot[2]",
-            "row_init": f"  fpot[0] = fpot[1] = fpot_dot[0] = fpot_dot[1] = {zero};\n",
-            "row_potential": ROW_POTENTIAL.format(**names), "pair_loop": PAIR_LOOP.format(**names),
-            "law_init": f"  {prefix}_robot_pairs(robot);\n", "row_args": ", fpot, fpot_dot",
-            "potential_fields": f"  {real} f[{2 * design.n_robots}], fdot[{2 * design.n_robots}];"
-                                "   /* every robot's repulsion and its rate (last step) */\n"}
+    return {"shape_potential": SHAPE_POTENTIAL.format(**names),
+            "root_potential": ROOT_POTENTIAL.format(**names),
+            "pair_loop": PAIR_LOOP.format(**names),
+            "law_init": f"  {prefix}_robot_pairs(robot);\n",
+            "channel_doc": ", repulsion, its rate", "channels": 4}
 
 
 def interface_values(design: Design, prefix: str, real: str, precision: str) -> dict[str, str]:
@@ -240,7 +304,9 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str,
     for name, values in team_tables(design, largest).items():
         tables += table_lines(prefix, real, name, values, precision)
     values = {"banner": banner, "prefix": prefix, "P": prefix.upper(), "real": real,
-              "n": design.n_robots, "n2": 2 * design.n_robots, "err_argument": abi.ERR_ARGUMENT,
+              "n": design.n_robots, "n2": 2 * design.n_robots, "n_nodes": n_nodes(design),
+              "n_entries2": 2 * (design.n_robots + n_nodes(design)),
+              "err_argument": abi.ERR_ARGUMENT,
               "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
               "max_age": short_literal(max_age(design) if age is None else age, precision),
               **interface_values(design, prefix, real, precision),
