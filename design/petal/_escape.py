@@ -126,7 +126,7 @@ C_HEADERS = frozenset("""
 """Headers an include path holding ``<prefix>.h`` would shadow (``-I`` is searched before the
 system's folders, even for ``<math.h>``): C89–C23's, and those glibc, newlib and GCC's ARM
 headers include from their top folder."""
-RUNTIME_FILES = frozenset({"harness", "startup", "semihost"})
+RUNTIME_FILES = frozenset({"harness", "harness_io", "robot_harness", "startup", "semihost"})
 """runtime/cortex-m4/'s sources besides the runtime's own ``petal*`` files (which the
 ``petal`` rule covers): the test firmware compiles them next to ``<prefix>.c``, one object
 file each (``harness.o``…), and includes ``semihost.h``."""

@@ -44,11 +44,17 @@ def refuse_stateful(design: Design, what: str) -> None:
 
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
                  loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
-                 force: bool = False,
-                 progress: bool = False) -> TargetReport:
-    """Build, run on QEMU and compare with the host double reference (module docstring)."""
+                 force: bool = False, progress: bool = False,
+                 onboard: bool = False) -> TargetReport:
+    """Build, run on QEMU and compare with the host double reference (module docstring);
+    with ``onboard`` also the per-robot step on the same states, every robot
+    (:mod:`.onboard`), its checks joining the report's and its figures in ``report.onboard``."""
 
     refuse_stateful(design, "target-check")
+    if onboard:
+        from ..law.onboard import check_onboard
+
+        check_onboard(design)
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
                           f"(trajectory {n_trajectory}, random {n_random})")
@@ -65,8 +71,21 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
         say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
             f"{steps} steps on qemu-system-arm (mps2-an386)")
         out = run_firmware(fw)
+        report = compare(design, vectors, out, x0, steps, n_random)
+        if onboard:
+            from .onboard import build_robot_firmware, onboard_compare, run_robot_firmware
 
-    return compare(design, vectors, out, x0, steps, n_random)
+            say(f"target-check {one_line(design.name)}: building the per-robot step's firmware")
+            robot_fw = build_robot_firmware(design, Path(scratch) / "onboard", vectors,
+                                            toolchain=tc)   # --keep keeps the central one
+            say(f"target-check {one_line(design.name)}: stepping {design.n_robots} robots on "
+                f"{len(vectors)} states on qemu-system-arm")
+            figures = onboard_compare(design, vectors, run_robot_firmware(robot_fw),
+                                      robot_fw.numbers)
+            report.checks.extend(figures["checks"])
+            report.onboard = {k: v for k, v in figures.items() if k != "checks"}
+            report.passed = all(c["passed"] for c in report.checks if c.get("required", True))
+    return report
 
 
 def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarray, steps: int,

@@ -15,7 +15,7 @@ def target_check_command(args: argparse.Namespace) -> int:
     design = load(args.design)
     report = target_check(design, n_trajectory=args.trajectory_states,
                           n_random=args.random_states, folder=args.keep, force=args.force,
-                          progress=not args.quiet)
+                          progress=not args.quiet, onboard=args.onboard)
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -50,6 +50,9 @@ def add_parsers(sub, design_command, command) -> None:
     p.add_argument("--random-states", type=int, default=100,
                    help="random states around the formation (default 100)")
     p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
+    p.add_argument("--onboard", action="store_true",
+                   help="also run the per-robot step (petal generate --onboard) on the same "
+                        "states, every robot, its inbox filled with the host's packets")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --keep DIR that is not a previous firmware "
                         "output (never over a file Petal did not write)")

@@ -22,7 +22,7 @@ from .toolchain import ARCH_FLAGS, Toolchain, compile_float_objects, find_toolch
 CALIBRATION_LOOPS = 200000
 
 
-FIRMWARE_SOURCES = ("startup.c", "semihost.c", "harness.c")
+FIRMWARE_SOURCES = ("startup.c", "semihost.c", "harness_io.c", "harness.c")
 
 
 @dataclass(frozen=True)

@@ -96,24 +96,57 @@ def implicit_layers(design: Design) -> np.ndarray:
     return layers
 
 
-def switching_sensitivity(design: Design, vectors: np.ndarray) -> np.ndarray:
-    """‖∂U/∂σ‖∞ Δσ per state for sat/tanh, Δσ = 64 u (λ_max‖Z‖∞ + ‖Ż‖∞)/φ (module doc)."""
+def switching_jacobians(design: Design, vectors: np.ndarray) -> list[np.ndarray]:
+    """∂U/∂σ (2n × 2n) at every state row (at σ = 0: U is affine in σ)."""
     n = design.n_robots
     d = design.symbolic
     args = [ca.SX.sym(nm, sz) for nm, sz in (("t", 1), ("X", 2 * n), ("Xdot", 2 * n),
                                              ("theta", n), ("thetadot", n), ("sigma", 2 * n))]
     jac = ca.Function("dU_dsigma", args, [ca.jacobian(d.controller_given_switching(*args),
                                                       args[-1])])
+    return [np.array(jac(v[0], v[1:1 + 2 * n], v[1 + 2 * n:1 + 4 * n], v[1 + 4 * n:1 + 5 * n],
+                         v[1 + 5 * n:], np.zeros(2 * n))) for v in vectors]
+
+
+def surface_error(design: Design, vectors: np.ndarray, rho: float = RHO) -> np.ndarray:
+    """Δs per state: ρ (λ_max‖Z‖∞ + ‖Ż‖∞), how far a float s may be from the double one."""
+    n = design.n_robots
     lam = max(g.lam for g in design.level_gains())
+    return np.array([rho * (lam * np.abs(design.cbt.apply(v[1:1 + 2 * n])).max()
+                            + np.abs(design.cbt.apply(v[1 + 2 * n:1 + 4 * n])).max())
+                     for v in vectors])
+
+
+def switching_sensitivity(design: Design, vectors: np.ndarray, rho: float = RHO) -> np.ndarray:
+    """‖∂U/∂σ‖∞ Δσ per state for sat/tanh, Δσ = ρ (λ_max‖Z‖∞ + ‖Ż‖∞)/φ (module doc)."""
+    phi = (float(implicit_layers(design).min()) if design.gains.switching == "implicit"
+           else design.gains.boundary_layer)
+    ds = surface_error(design, vectors, rho)
+    return np.array([np.abs(J).sum(axis=1).max() * d / phi
+                     for J, d in zip(switching_jacobians(design, vectors), ds, strict=True)])
+
+
+def onboard_rho(design: Design) -> float:
+    """ρ of the per-robot step (docs/verification.md, "The onboard step on the target"): the
+    central chain's 64 roundings plus those the step adds on its way up the tree, at each of
+    the D node levels at most 9 per child of the widest node (k_max): 2 for the centroid's
+    weighted sum, 3 for the running mean of the shape vectors, 4 for the running means
+    backwards (d_l, their mean, the weighted sum). The forward error of a chain of m roundings
+    is ≤ γ_m ≈ m u (Higham, ch. 3)."""
+    nodes = design.topology.internal_nodes()
+    depth = max(len(node.path) for node in nodes) + 1
+    widest = max(len(node.children) for node in nodes)
+    return (64 + 9 * depth * widest) * U_FLOAT
+
+
+def flip_allowance(design: Design, vectors: np.ndarray, s_double: np.ndarray,
+                   rho: float) -> np.ndarray:
+    """Per state and U component, what sgn flips may add for the sign law: a component whose
+    |s_k| (double) is within the float error Δs of the surface may have the other sign on the
+    target, a jump of 2 in σ_k, so 2 Σ_k |∂U/∂σ_k| over those components (0 elsewhere)."""
+    ds = surface_error(design, vectors, rho)
     out = []
-    for v in vectors:
-        X, Xd = v[1:1 + 2 * n], v[1 + 2 * n:1 + 4 * n]
-        J = np.array(jac(v[0], X, Xd, v[1 + 4 * n:1 + 5 * n], v[1 + 5 * n:], np.zeros(2 * n)))
-        ds = RHO * (lam * np.abs(design.cbt.apply(X)).max()
-                    + np.abs(design.cbt.apply(Xd)).max())
-        phi = (float(implicit_layers(design).min()) if design.gains.switching == "implicit"
-               else design.gains.boundary_layer)
-        out.append(np.abs(J).sum(axis=1).max() * ds / phi)
+    for J, s, d in zip(switching_jacobians(design, vectors), s_double, ds, strict=True):
+        near = np.abs(s) <= d
+        out.append(2 * np.abs(J[:, near]).sum(axis=1))
     return np.array(out)
-
-

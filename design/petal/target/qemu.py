@@ -35,19 +35,33 @@ def _floats(words: list[str]) -> np.ndarray:
     return np.array([int(w, 16) for w in words], np.uint32).view(np.float32).astype(np.float64)
 
 
-def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
-    """Run the firmware under QEMU (instruction-counting mode) and decode its report."""
-    cmd = [fw.toolchain.qemu, *QEMU_MACHINE, "-kernel", str(fw.elf)]
+def run_qemu(elf, toolchain, timeout: float = 900) -> str:
+    """Run one firmware ELF under QEMU (instruction-counting mode); its console text, or a
+    one-line :class:`ToolchainError` when it faulted, failed or did not write ``END``."""
+    cmd = [toolchain.qemu, *QEMU_MACHINE, "-kernel", str(elf)]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
-        raise ToolchainError(f"qemu-system-arm: {fw.elf} did not finish in {timeout:g} s") \
+        raise ToolchainError(f"qemu-system-arm: {elf} did not finish in {timeout:g} s") \
             from None
     text = proc.stdout + proc.stderr   # QEMU's semihosting console may be either
     if proc.returncode != 0 or "END" not in text:
         where = "a fault" if "PETAL-FAULT" in text else f"exit code {proc.returncode}"
-        raise ToolchainError(f"firmware {fw.elf} stopped with {where}: "
+        raise ToolchainError(f"firmware {elf} stopped with {where}: "
                              f"{(text.strip().splitlines() or [''])[-1]}")
+    return text
+
+
+def ticks_per_instruction(calibration: list[int]) -> float:
+    """SysTick ticks per instruction from the harness's ``CALIB loops ticks`` (the calibration
+    loop is 2 instructions long)."""
+    loops, loop_ticks = calibration
+    return loop_ticks / (2 * loops)
+
+
+def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
+    """Run the firmware under QEMU (instruction-counting mode) and decode its report."""
+    text = run_qemu(fw.elf, fw.toolchain, timeout)
     U, rc, s, ticks = {}, {}, {}, {}
     out: dict = {}
     for line in text.splitlines():
@@ -67,8 +81,7 @@ def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
     k = fw.n_vectors
     if len(U) != k or len(s) != k or "loop" not in out:
         raise ToolchainError(f"firmware {fw.elf}: incomplete report ({len(U)} of {k} vectors)")
-    loops, loop_ticks = out["CALIB"]
-    per_instruction = loop_ticks / (2 * loops)   # the calibration loop is 2 instructions long
+    per_instruction = ticks_per_instruction(out["CALIB"])
     return TargetOutput(np.array([U[i] for i in range(k)]), np.array([rc[i] for i in range(k)]),
                         np.array([s[i] for i in range(k)]), out["loop"][0], out["loop"][1],
                         out["loop"][2], out["STACK"][0],

@@ -44,6 +44,7 @@ class TargetReport:
     petal_version: str = ""              # the Petal that checked
     design_sha256: str = ""              # Design.fingerprint(), as in verify's report
     velocity: bool = False               # U are velocity commands (m/s, rad/s), not torques
+    onboard: dict | None = None          # the per-robot step's figures (target-check --onboard)
 
     @property
     def _outputs(self) -> tuple[str, str, str]:
@@ -95,6 +96,14 @@ class TargetReport:
                  f"  stack {self.stack_bytes} B per control call, "
                  f"{self.instructions_per_call:.0f} instructions per control call (mean; max "
                  f"{self.instructions_max:.0f})"]
+        if self.onboard:
+            o = self.onboard
+            lines.append(f"  onboard: {o['steps']} steps of {o['robots_stepped']} robots, "
+                         f"max error {o['max_error']:.3g} {self._outputs[1]}, worst "
+                         f"error/bound {o['worst_bound_ratio']:.3g} ({o['bound']}); "
+                         f"{o['instructions_per_step']:.0f} instructions per step (max "
+                         f"{o['instructions_max']:.0f}), stack {o['stack_bytes']} B, state "
+                         f"{o['robot_state_bytes']} B, message {o['wire_bytes']} B")
         for c in self.checks:
             mark = "ok  " if c["passed"] else "FAIL" if c.get("required", True) else "info"
             lines.append(f"  [{mark}] {c['name']}: value {c['value']:.4g} limit "
