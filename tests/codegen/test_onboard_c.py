@@ -15,6 +15,7 @@ from petal.codegen import CodegenOptions
 from petal.codegen.host import build
 from petal.codegen.onboard_c import SAFE_POLICY, WIRE_BYTES, generate_onboard, max_age
 from petal.design.loader import load_with_overrides
+from petal.design.presets import preset_names
 from petal.errors import DesignError
 from petal.law.onboard import brake_rate
 from petal.native import abi
@@ -482,3 +483,46 @@ def test_the_tables_grow_linearly_where_phi_and_its_inverse_are_quadratic():
         design = make_design(groups, gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
         entries = sum(v.size for v in tree_tables(design).values())
         assert entries <= 10 * design.n_robots, (groups, entries)
+
+
+def _random_tree(rng, depth: int):
+    """Groups of 2–5 robots, nested ``depth`` − 1 times under 2–4 children a node."""
+    if depth == 1:
+        return int(rng.integers(2, 6))
+    return [_random_tree(rng, depth - 1) for _ in range(int(rng.integers(2, 5)))]
+
+
+def test_one_message_is_at_most_30_bytes_for_every_design(tmp_path):
+    """Every preset the step carries (a safety filter switched off where there is one) and
+    eight random trees of two to four levels: the packet is WIRE_BYTES = 23 and the float
+    build's message struct ≤ 30 bytes (checked by the compiler: a negative array size
+    otherwise), whatever the team."""
+    rng = np.random.default_rng(28)
+    designs = []
+    for name in preset_names():
+        design = petal.load(name)
+        if design.safety.active:
+            design = design.replace_source("safety", method="none")
+        if design.actuation.velocity and design.actuation.limit_scaling == "team":
+            design = design.replace_source("robot", limit_scaling="robot")
+        designs.append(design)
+    for k in range(8):
+        groups = _random_tree(rng, 2 + k % 3)
+        groups = groups if isinstance(groups, list) else [groups, 2]
+        designs.append(make_design(groups, seed=k,
+                                   gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.2}))
+    assert len(designs) >= 16
+    for k, design in enumerate(designs):
+        code = generate_onboard(design, CodegenOptions(precision="float"))
+        folder = tmp_path / str(k)
+        code.write(folder)
+        P = code.prefix.upper()
+        assert f"#define {P}_MSG_WIRE_BYTES {WIRE_BYTES} " in code.files[f"{code.prefix}_robot.h"]
+        probe = folder / "probe.c"
+        probe.write_text(f'#include "{code.prefix}_robot.h"\n'
+                         f"typedef char fits[sizeof({code.prefix}_msg) <= 30 ? 1 : -1];\n"
+                         f"typedef char wire[{P}_MSG_WIRE_BYTES <= 30 ? 1 : -1];\n")
+        done = subprocess.run([CC, *WARNINGS, "-Wno-unused-local-typedefs", "-fsyntax-only",
+                               str(probe)], capture_output=True, text=True)
+        assert done.returncode == 0, (design.name, done.stderr)
+    assert WIRE_BYTES == 23

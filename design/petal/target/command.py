@@ -31,8 +31,14 @@ def resources_command(args: argparse.Namespace) -> int:
     from . import markdown_table, resources
 
     designs = [load(name) for name in args.designs]
-    rows = [resources(design, progress=not args.quiet) for design in designs]
-    print(markdown_table(rows))
+    if args.onboard:
+        from .onboard_resources import onboard_resources, onboard_table
+
+        rows = [onboard_resources(design, progress=not args.quiet) for design in designs]
+        print(onboard_table(rows))
+    else:
+        rows = [resources(design, progress=not args.quiet) for design in designs]
+        print(markdown_table(rows))
     if args.json:
         atomic_write_text(args.json, dumps_json(rows))
     return 0
@@ -63,4 +69,7 @@ def add_parsers(sub, design_command, command) -> None:
     p.add_argument("designs", nargs="+", metavar="DESIGN",
                    help="preset names or paths to TOML design files")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.add_argument("--onboard", action="store_true",
+                   help="the per-robot step instead: flash (code, tables), RAM, stack and "
+                        "instructions per step for the design and teams of 9, 50 and 200")
     p.add_argument("--quiet", action="store_true", help="no progress report")
