@@ -413,7 +413,7 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
             symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True).stdout
             assert "malloc" not in symbols and "free" not in symbols
             texts[precision].append(sections[".text"])
-    for sizes in texts.values():   # measured in float: 2428, 2444, 2444 bytes
+    for sizes in texts.values():   # measured in float: 3612, 3628, 3676 bytes
         assert max(sizes) <= 1.05 * min(sizes), texts
 
 
