@@ -1,7 +1,8 @@
 """Write the generated parts of the user guide: the design-file reference (from
 petal.design.schema), the CLI reference (from petal.apps.cli's parser) and README's measured M4F
-figures (from docs/resources.json and docs/target-check.json, which `python scripts/figures.py
---resources` and `--target-check` measure).
+figures (from docs/resources.json, docs/target-check.json and docs/onboard-resources.json,
+which `python scripts/figures.py --resources`, `--target-check` and `--onboard-resources`
+measure).
 
     python scripts/docs.py          # rewrite docs/design-file.md, docs/cli.md, README's blocks
     python scripts/docs.py --check  # exit 1 if they are stale (what the test does)
@@ -24,6 +25,7 @@ DOCS = Path(__file__).resolve().parents[1] / "docs"
 README = DOCS.parent / "README.md"
 RESOURCES = DOCS / "resources.json"
 TARGET_CHECK = DOCS / "target-check.json"
+ONBOARD_RESOURCES = DOCS / "onboard-resources.json"
 BLOCK = re.compile(r"<!-- generated: (?P<name>[a-z0-9-]+) -->(?P<body>.*?)<!-- /generated -->",
                    re.S)
 #: The designs of README's resource table, in its order (labels of docs/resources.json).
@@ -157,11 +159,28 @@ def target_check_blocks(figures: dict) -> dict[str, str]:
                 f"{_short(head_on['loop_error'])} of the host.")}
 
 
+def onboard_blocks(figures: dict) -> dict[str, str]:
+    """README's generated onboard text, by block name, from docs/onboard-resources.json."""
+    from petal.target.onboard_resources import onboard_table
+
+    paper = figures["designs"][0]
+    g, teams = paper["growth"], paper["teams"]
+    return {"onboard-resources-table": "\n" + onboard_table(figures["designs"]) + "\n",
+            "onboard-resources-fit": (
+                f"the code is the same size within {100 * paper['code_spread']:.2g} % over "
+                f"teams of {', '.join(str(t['robots']) for t in teams)}; the instructions per "
+                f"step (max) fit {g['fixed']:,.0f} + {g['per_teammate']:.0f} (n − 1) with a "
+                f"residual of {100 * g['max_relative_residual']:.2g} %, and the slope over "
+                f"the last two teams is {g['slope_ratio']:.3g} times the slope over the first "
+                "two.")}
+
+
 def readme() -> str:
     """README.md with every generated block rewritten from its source (an unknown block name
     or a block missing from README is an error: the figures must land somewhere)."""
     blocks = {**resource_blocks(json.loads(RESOURCES.read_text())),
-              **target_check_blocks(json.loads(TARGET_CHECK.read_text()))}
+              **target_check_blocks(json.loads(TARGET_CHECK.read_text())),
+              **onboard_blocks(json.loads(ONBOARD_RESOURCES.read_text()))}
     text = README.read_text()
     found = {m.group("name") for m in BLOCK.finditer(text)}
     if found != set(blocks):

@@ -3,6 +3,7 @@
     python scripts/figures.py [OUT_DIR]        # default docs/img
     python scripts/figures.py --resources      # re-measure docs/resources.json on the M4F (QEMU)
     python scripts/figures.py --target-check   # re-measure docs/target-check.json
+    python scripts/figures.py --onboard-resources   # re-measure docs/onboard-resources.json
 
 The first writes ``crossing-groups-potential.png``: the crossing preset without and with the
 potential. The second runs ``petal resources`` (flash, RAM, stack, instructions per control
@@ -11,7 +12,10 @@ with the toolchain that measured them, to ``docs/resources.json``; ``python scri
 then writes README's resource table and sentences from that file (``--check`` fails when they
 differ), and ``tests/target/test_figures.py`` re-measures a design and compares. The third
 runs ``petal target-check`` on :data:`TARGET_CHECK_DESIGNS` for README's target-check table
-(``tests/target/test_target.py`` compares its own runs with the file).
+(``tests/target/test_target.py`` compares its own runs with the file). The fourth runs
+``petal resources --onboard`` on :data:`ONBOARD_DESIGNS` (one robot's step for the design and
+teams of 9, 50 and 200) for README's onboard table (``tests/target/test_onboard_target.py``
+compares its own run with the file).
 """
 
 from __future__ import annotations
@@ -38,6 +42,8 @@ RESOURCE_DESIGNS = (
 #: Figures of a resources row that the README does not use (long lists).
 UNQUOTED = ("reachable_from_control",)
 TARGET_CHECK = DOCS / "target-check.json"
+ONBOARD_RESOURCES = DOCS / "onboard-resources.json"
+ONBOARD_DESIGNS = ("sarkar-kar-3x3",)
 TARGET_CHECK_DESIGNS = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
                         "crossing-groups", "head-on")
 
@@ -83,6 +89,15 @@ def measure_target_checks(designs=TARGET_CHECK_DESIGNS) -> dict:
             "toolchain": _toolchain(), "designs": entries}
 
 
+def measure_onboard_resources(designs=ONBOARD_DESIGNS) -> dict:
+    """``petal resources --onboard`` of each preset."""
+    from petal.target.onboard_resources import onboard_resources
+
+    return {"command": "python scripts/figures.py --onboard-resources",
+            "petal": petal.__version__, "toolchain": _toolchain(),
+            "designs": [onboard_resources(petal.load(name), progress=True) for name in designs]}
+
+
 def crossing_figure(out: Path) -> Path:
     design = petal.load("crossing-groups")
     off = design.replace_source("potential", enabled=False)
@@ -94,7 +109,8 @@ def crossing_figure(out: Path) -> Path:
 
 def main(argv: list[str]) -> int:
     measures = {"--resources": (RESOURCES, measure_resources),
-                "--target-check": (TARGET_CHECK, measure_target_checks)}
+                "--target-check": (TARGET_CHECK, measure_target_checks),
+                "--onboard-resources": (ONBOARD_RESOURCES, measure_onboard_resources)}
     if argv[:1] and argv[0] in measures:
         from petal._io import atomic_write_text, dumps_json
 

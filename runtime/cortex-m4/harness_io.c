@@ -3,7 +3,6 @@
 
 #define SYST_CSR (*(volatile uint32_t *)0xE000E010u)
 #define SYST_RVR (*(volatile uint32_t *)0xE000E014u)
-#define SYST_CVR (*(volatile uint32_t *)0xE000E018u)
 #define STACK_PAINT 0xA5C3E1F7u
 
 extern uint32_t __stack_limit;
@@ -78,19 +77,17 @@ static __attribute__((noinline)) void known_loop(uint32_t n) {
 void petal_ticks_start(petal_line *b, uint32_t calibration_loops) {
   uint32_t start, stop;
   SYST_RVR = 0x00FFFFFFu;
-  SYST_CVR = 0u;
+  PETAL_SYST_CVR = 0u;
   SYST_CSR = 5u; /* enable, processor clock, no interrupt */
-  start = SYST_CVR;
+  start = PETAL_SYST_CVR;
   known_loop(calibration_loops);
-  stop = SYST_CVR;
+  stop = PETAL_SYST_CVR;
   petal_line_text(b, "CALIB ");
   petal_line_uint(b, calibration_loops);
   petal_line_uint(b, petal_ticks_elapsed(start, stop));
   petal_line_text(b, "\n");
   petal_line_flush(b);
 }
-
-uint32_t petal_ticks_now(void) { return SYST_CVR; }
 
 uint32_t petal_ticks_elapsed(uint32_t start, uint32_t stop) {
   return (start - stop) & 0x00FFFFFFu;

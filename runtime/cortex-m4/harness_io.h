@@ -31,7 +31,9 @@ uint32_t petal_stack_used(const uint32_t *top, uint32_t caller_sp);
 
 /* SysTick free-running, processor clock; "CALIB loops ticks" written on b. */
 void petal_ticks_start(petal_line *b, uint32_t calibration_loops);
-uint32_t petal_ticks_now(void);
+/* SysTick's current value (counting down), read inline so a measured call has no extra call */
+#define PETAL_SYST_CVR (*(volatile uint32_t *)0xE000E018u)
+static inline uint32_t petal_ticks_now(void) { return PETAL_SYST_CVR; }
 uint32_t petal_ticks_elapsed(uint32_t start, uint32_t stop);
 
 #endif /* PETAL_HARNESS_IO_H */

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,6 +28,11 @@ from petal.target.onboard import (
 from petal.target.onboard_resources import growth, onboard_resources, scaled_team
 
 pytestmark = pytest.mark.embedded
+QUOTED = json.loads((Path(__file__).resolve().parents[2] / "docs" / "onboard-resources.json")
+                    .read_text())
+EXACT = ("robots", "code_bytes", "table_bytes", "rodata_bytes", "flash_bytes", "ram_bytes",
+         "stack_bytes_measured", "message_bytes", "return_codes", "heap_symbols")
+TICK = 40   # instructions: SysTick's resolution under QEMU -icount (the counts are its multiples)
 
 
 def test_target_check_onboard_steps_every_robot_within_the_bound(toolchain):
@@ -121,6 +127,20 @@ def test_one_message_code_size_and_linear_instructions(paper_onboard):
     assert g["max_relative_residual"] <= 0.05
     assert all(t["return_codes"] == [0] and not t["heap_symbols"] for t in teams)
     assert r["robot"]["robots"] == 9 and r["robot"]["ram_bytes"] == teams[0]["ram_bytes"]
+
+
+def test_quoted_onboard_resources_are_what_the_firmware_measures(paper_onboard):
+    """README's onboard table (docs/onboard-resources.json): sizes, RAM and stack exactly,
+    instructions within SysTick's resolution (the step's counts are multiples of 40 and the
+    mean over three robots moves by less than that between runs)."""
+    quoted = QUOTED["designs"][0]
+    for q, m in zip([quoted["robot"], *quoted["teams"]],
+                    [paper_onboard["robot"], *paper_onboard["teams"]], strict=True):
+        stale = {k: (q[k], m[k]) for k in EXACT if q[k] != m[k]}
+        stale |= {k: (q[k], m[k]) for k in ("instructions_per_step", "instructions_max",
+                                            "inbox_instructions") if abs(q[k] - m[k]) > TICK}
+        assert not stale, (q["design"], stale, "re-measure: python scripts/figures.py "
+                           "--onboard-resources && python scripts/docs.py")
 
 
 def test_growth_tells_quadratic_from_linear():
