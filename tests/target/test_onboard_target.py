@@ -91,14 +91,28 @@ def test_a_seeded_fault_in_the_firmware_fails_the_onboard_check(toolchain, tmp_p
     assert not check["passed"] and check["value"] > 10, (fault, check)
 
 
-def test_a_velocity_design_on_the_target(toolchain, tmp_path):
-    """robotarium-9 without its safety filter (the step does not carry it): twist commands,
-    each robot within its own limits, within the bound."""
-    design = petal.load("robotarium-9").replace_source("safety", method="none")
+@pytest.mark.parametrize("preset, section, changes", [
+    ("robotarium-9", "safety", {"method": "none"}),   # twist commands within each robot's limits
+    ("sarkar-kar-3x3-avoid", "potential", {}),        # every pair's repulsion summed onboard
+])
+def test_other_designs_on_the_target(toolchain, tmp_path, preset, section, changes):
+    """A velocity design (robotarium-9 without its safety filter, which the step does not
+    carry) and a design with the potential: every robot within the bound, every check."""
+    design = petal.load(preset)
+    design = design.replace_source(section, **changes) if changes else design
     vectors = sample_states(design, 20, 20)
     fw = build_robot_firmware(design, tmp_path / "fw", vectors)
     figures = onboard_compare(design, vectors, run_robot_firmware(fw), fw.numbers)
     assert all(c["passed"] for c in figures["checks"]), figures["checks"]
+    assert figures["max_error"] > 0
+
+
+def test_what_the_step_cannot_carry_is_refused_in_one_line(capsys):
+    for command in (["target-check", "robotarium-9", "--onboard"],
+                    ["resources", "robotarium-9", "--onboard"]):
+        assert main(command) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "safety.method" in err, err
 
 
 @pytest.fixture(scope="module")

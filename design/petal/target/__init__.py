@@ -9,6 +9,9 @@
 - :mod:`.check` — :func:`target_check`, the comparison with the host's double reference
 - :mod:`.report` — :class:`TargetReport` and the resource table
 - :mod:`.resource_use` — :func:`resources`: flash, RAM, stack, instructions, CPU load
+- :mod:`.onboard` — the per-robot step's test image and its check (``target-check --onboard``)
+- :mod:`.onboard_resources` — one robot's step for teams of 9, 50 and 200 (``resources
+  --onboard``)
 """
 
 from .check import compare, firmware_inputs, target_check
