@@ -23,7 +23,9 @@ from petal.target.onboard import (
     MESSAGE_LIMIT,
     build_robot_firmware,
     onboard_compare,
+    packets,
     run_robot_firmware,
+    wrong_packets,
 )
 from petal.target.onboard_resources import growth, onboard_resources, scaled_team
 
@@ -105,6 +107,20 @@ def test_other_designs_on_the_target(toolchain, tmp_path, preset, section, chang
     figures = onboard_compare(design, vectors, run_robot_firmware(fw), fw.numbers)
     assert all(c["passed"] for c in figures["checks"]), figures["checks"]
     assert figures["max_error"] > 0
+
+
+def test_a_packet_that_is_not_the_robots_is_counted():
+    """The message check can fail: the host's own packets pass, one with its velocity
+    dropped (zeroed), its sender changed or its t a bit off counts, one each."""
+    design = petal.load("sarkar-kar-3x3")
+    vectors = sample_states(design, 0, 4)
+    sent = packets(design, vectors)
+    numbers = tuple(range(1, 10))
+    assert sent.shape == (4, 9, WIRE_BYTES) and wrong_packets(design, vectors, sent, numbers) == 0
+    for at, value in ((slice(15, 23), 0), (0, 7), (3, sent[1, 4, 3] ^ 1)):
+        bad = sent.copy()
+        bad[1, 4, at] = value
+        assert wrong_packets(design, vectors, bad, numbers) == 1, at
 
 
 def test_what_the_step_cannot_carry_is_refused_in_one_line(capsys):

@@ -204,6 +204,27 @@ def run_robot_firmware(fw: RobotFirmware, timeout: float = 900) -> RobotOutput:
         found["STACK"][0], found["SIZE"][0], found["SIZE"][1])
 
 
+def wrong_packets(design: Design, vectors: np.ndarray, sent: np.ndarray,
+                  numbers: tuple[int, ...]) -> int:
+    """The robots' packets (K, R, 23) that are not the robot's number, flags 0 and its t,
+    point and (torque designs; a velocity design sends its command's point velocity) velocity
+    rounded to binary32, bit for bit."""
+    n = design.n_robots
+    t, X, Xd, _, _ = split(vectors, n)
+    wrong = 0
+    for k in range(len(vectors)):
+        for r, i in enumerate(numbers):
+            got = WIRE.unpack(sent[k, r].tobytes())
+            want = np.float32([t[k], X[k, 2 * i - 2], X[k, 2 * i - 1], Xd[k, 2 * i - 2],
+                               Xd[k, 2 * i - 1]])
+            fields = np.float32(got[2:])
+            same = got[:2] == (i, 0) and np.array_equal(fields[:3], want[:3]) and (
+                bool(np.isfinite(fields[3:]).all()) if design.actuation.velocity
+                else np.array_equal(fields[3:], want[3:]))
+            wrong += not same
+    return wrong
+
+
 def onboard_compare(design: Design, vectors: np.ndarray, out: RobotOutput,
                     numbers: tuple[int, ...]) -> dict:
     """The onboard checks and figures (module doc): per (state, robot) the error against the
@@ -225,28 +246,14 @@ def onboard_compare(design: Design, vectors: np.ndarray, out: RobotOutput,
     err = np.abs(out.U - U_ref[:, rows]).max(axis=2)
     bound = (rho * scale + FLOOR)[:, None] + extra[:, rows].max(axis=2)
     ratio = float((err / bound).max())
-    sent = [[WIRE.unpack(out.packets[k, r].tobytes()) for r in range(len(numbers))]
-            for k in range(K)]
-    idx = np.array(numbers) - 1
-    expect_p = np.stack([X[:, 2 * idx], X[:, 2 * idx + 1]], axis=2).astype(np.float32)
-    got = np.array([[m[3:5] for m in row] for row in sent], np.float32)
-    velocity = np.array([[m[5:7] for m in row] for row in sent], np.float32)
-    messages_ok = bool(
-        all(m[0] == i and m[1] == 0 for row in sent for m, i in zip(row, numbers, strict=True))
-        and np.array_equal(np.array([[m[2] for m in row] for row in sent], np.float32),
-                           np.repeat(t[:, None], len(numbers), axis=1).astype(np.float32))
-        and np.array_equal(got, expect_p)
-        and (np.array_equal(velocity, np.stack([Xd[:, 2 * idx], Xd[:, 2 * idx + 1]], axis=2)
-                            .astype(np.float32)) if not design.actuation.velocity
-             else bool(np.isfinite(velocity).all())))
+    wrong = wrong_packets(design, vectors, out.packets, numbers)
     checks = [
         {"name": "onboard-commands-within-float-bound", "passed": ratio <= 1.0,
          "value": ratio, "limit": 1.0},
         {"name": "onboard-return-codes", "passed": bool(np.all(out.rc == 0)),
          "value": float(np.count_nonzero(out.rc)), "limit": 0.0},
-        {"name": "onboard-messages-sent", "passed": messages_ok,
-         "value": float(out.message_bytes), "limit": float(MESSAGE_LIMIT),
-         "detail": "sender, t, p and v of every step's packet as measured"},
+        {"name": "onboard-messages-sent", "passed": wrong == 0, "value": float(wrong),
+         "limit": 0.0, "detail": "packets whose sender, flags, t, p or v is not the robot's"},
         {"name": "onboard-message-bytes", "passed": max(out.message_bytes, WIRE_BYTES)
          <= MESSAGE_LIMIT, "value": float(max(out.message_bytes, WIRE_BYTES)),
          "limit": float(MESSAGE_LIMIT)},
