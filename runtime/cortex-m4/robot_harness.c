@@ -5,8 +5,8 @@
  * measurement, and its outgoing packet (<prefix>_msg_pack). Values travel as IEEE-754 bit
  * patterns in hex, so the host comparison is exact.
  *
- * Output lines: "CALIB loops ticks", "SIZE robot msg" (bytes of the state and the message
- * struct), then per (vector, robot) "R k robot rc step_ticks inbox_ticks U0 U1 packet..." (the
+ * Output lines: "CALIB loops ticks", "SIZE robot msg inbox" (bytes of the state, the message
+ * struct and the state's inbox: heard, stamp, p, v), then per (vector, robot) "R k robot rc step_ticks inbox_ticks U0 U1 packet..." (the
  * SysTick ticks of the step and of the inbox's receives, U as bits, the 23-byte packet as one
  * uint per byte), "STACK step_bytes", "END". */
 #include <stdint.h>
@@ -31,6 +31,8 @@ int main(void) {
   petal_line_text(&line, "SIZE ");
   petal_line_uint(&line, (uint32_t)sizeof robot);
   petal_line_uint(&line, (uint32_t)sizeof msg);
+  petal_line_uint(&line, (uint32_t)(sizeof robot.heard + sizeof robot.stamp + sizeof robot.p +
+                                    sizeof robot.v));
   petal_line_text(&line, "\n");
   petal_line_flush(&line);
 

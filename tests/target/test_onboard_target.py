@@ -33,7 +33,7 @@ pytestmark = pytest.mark.embedded
 QUOTED = json.loads((Path(__file__).resolve().parents[2] / "docs" / "onboard-resources.json")
                     .read_text())
 EXACT = ("robots", "code_bytes", "table_bytes", "rodata_bytes", "flash_bytes", "ram_bytes",
-         "stack_bytes_measured", "message_bytes", "return_codes", "heap_symbols")
+         "inbox_bytes", "stack_bytes_measured", "message_bytes", "return_codes", "heap_symbols")
 TICK = 40   # instructions: SysTick's resolution under QEMU -icount (the counts are its multiples)
 
 
@@ -54,7 +54,12 @@ def test_target_check_onboard_steps_every_robot_within_the_bound(toolchain):
     assert 0 < o["max_error"] and o["worst_bound_ratio"] <= 1.0   # it ran in float
     assert o["wire_bytes"] == WIRE_BYTES <= MESSAGE_LIMIT
     assert o["message_struct_bytes"] <= MESSAGE_LIMIT
-    assert o["instructions_per_step"] > 500 and o["stack_bytes"] > 0
+    # docs/verification.md's figures: the float results are bit-exact, counts within a tick
+    assert o["max_error"] == pytest.approx(1.146e-5, rel=1e-3)
+    assert o["worst_bound_ratio"] == pytest.approx(0.02757, rel=1e-3)
+    assert abs(o["instructions_per_step"] - 2141) <= TICK
+    assert abs(o["instructions_max"] - 2280) <= TICK
+    assert (o["stack_bytes"], o["robot_state_bytes"]) == (288, 416)
 
 
 def _patched(pattern: str, replacement):
@@ -157,6 +162,8 @@ def test_one_message_code_size_and_linear_instructions(paper_onboard):
     assert g["max_relative_residual"] <= 0.05
     assert all(t["return_codes"] == [0] and not t["heap_symbols"] for t in teams)
     assert r["robot"]["robots"] == 9 and r["robot"]["ram_bytes"] == teams[0]["ram_bytes"]
+    # the inbox: heard (1), stamp (4), p and v (8 each) of every robot, in float
+    assert all(t["inbox_bytes"] == 21 * t["robots"] < t["ram_bytes"] for t in teams)
 
 
 def test_quoted_onboard_resources_are_what_the_firmware_measures(paper_onboard):

@@ -74,6 +74,7 @@ class RobotOutput:
     stack_bytes: int
     robot_bytes: int                 # sizeof(<prefix>_robot)
     message_bytes: int               # sizeof(<prefix>_msg)
+    inbox_bytes: int                 # its inbox: heard, stamp, p, v of every teammate
 
 
 def split(vectors: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
@@ -201,7 +202,7 @@ def run_robot_firmware(fw: RobotFirmware, timeout: float = 900) -> RobotOutput:
                  np.uint8),
         np.array([[int(r[1]) for r in row] for row in grid]) / per,
         np.array([[int(r[2]) for r in row] for row in grid]) / per,
-        found["STACK"][0], found["SIZE"][0], found["SIZE"][1])
+        found["STACK"][0], *found["SIZE"])
 
 
 def wrong_packets(design: Design, vectors: np.ndarray, sent: np.ndarray,
@@ -265,5 +266,6 @@ def onboard_compare(design: Design, vectors: np.ndarray, out: RobotOutput,
             "instructions_max": float(out.step_instructions.max()),
             "inbox_instructions": float(out.inbox_instructions.mean()),
             "stack_bytes": out.stack_bytes, "robot_state_bytes": out.robot_bytes,
+            "inbox_bytes": out.inbox_bytes,
             "message_struct_bytes": out.message_bytes, "wire_bytes": WIRE_BYTES,
             "bound": f"‖ΔU_i‖∞ ≤ {rho:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} + flips"}

@@ -90,7 +90,8 @@ def robot_resources(design: Design, n_states: int = 3, folder: str | Path | None
         heap = heap_symbols(fw)
     return {"design": design.name, "robots": n, "teammates_heard": n - 1,
             **sizes, "flash_bytes": sizes["code_bytes"] + sizes["rodata_bytes"],
-            "ram_bytes": out.robot_bytes, "stack_bytes_measured": out.stack_bytes,
+            "ram_bytes": out.robot_bytes, "inbox_bytes": out.inbox_bytes,
+            "stack_bytes_measured": out.stack_bytes,
             "instructions_per_step": float(out.step_instructions.mean()),
             "instructions_max": float(out.step_instructions.max()),
             "inbox_instructions": float(out.inbox_instructions.mean()),
@@ -141,7 +142,7 @@ def onboard_resources(design: Design, sizes: tuple[int, ...] | None = None,
 
 def onboard_table(results: list[dict]) -> str:
     """The Markdown table of :func:`onboard_resources` rows, a line per team."""
-    head = ("| design | robots | code (.text) | team tables | flash | RAM (state + inbox) | "
+    head = ("| design | robots | code (.text) | team tables | flash | RAM: state (its inbox) | "
             "stack per step | instructions per step (mean / max) | inbox receives |\n"
             "|---|---|---|---|---|---|---|---|---|")
     body = []
@@ -149,7 +150,8 @@ def onboard_table(results: list[dict]) -> str:
         for r in [res["robot"], *res["teams"]]:
             body.append(f"| `{r['design']}` | {r['robots']} | {r['code_bytes']:,} B | "
                         f"{r['table_bytes']:,} B | {r['flash_bytes']:,} B | "
-                        f"{r['ram_bytes']:,} B | {r['stack_bytes_measured']:,} B | "
+                        f"{r['ram_bytes']:,} B ({r['inbox_bytes']:,} B) | "
+                        f"{r['stack_bytes_measured']:,} B | "
                         f"{r['instructions_per_step']:,.0f} / {r['instructions_max']:,.0f} | "
                         f"{r['inbox_instructions']:,.0f} |")
     return "\n".join([head, *body])
