@@ -94,7 +94,7 @@ def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path)
                                         "levels": ["intra"]}])
 def test_ideal_network_with_the_potential_in_each_mode(potential, tmp_path):
     """Robots packed within a few metres (every pair's repulsion, both sides of r_c): random
-    states, every robot equals the central C (whose cut-off designs use the grid pair loop)."""
+    states, every robot equals the central C (with a cut-off both use the grid pair loop)."""
     design = make_design([2, 3, 4], potential=potential,
                          gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3, 0.3],
                                 "switching": "sat", "boundary_layer": 1.0})
@@ -373,11 +373,16 @@ int main(void) {
 """
 
 
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "crossing-groups"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "crossing-groups",
+                                    "crossing-groups --cutoff"])
 def test_the_step_is_sanitizer_clean(preset, tmp_path):
-    """A team of steps over a lossy packet network under ASan/UBSan, double and float."""
+    """A team of steps over a lossy packet network under ASan/UBSan, double and float (with a
+    cut-off: the grid's pair loop)."""
+    name, *cutoff = preset.split()
+    design = petal.load(name)
+    design = design.replace_source("potential", cutoff=3.0) if cutoff else design
     for precision in ("double", "float"):
-        code = generate_onboard(petal.load(preset), CodegenOptions(precision=precision))
+        code = generate_onboard(design, CodegenOptions(precision=precision))
         done = run_sanitized_harness(tmp_path / precision, code, SANITIZED, precision)
         assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
 

@@ -164,7 +164,8 @@ def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str)
                            f"fpot_dot[2], {real} G[2]) {{"],
                           law.level_function(design), real,
                           ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"]),
-        *([] if design.potential is None else printer.function(
+        *([] if design.potential is None or design.potential.cutoff is not None
+          else printer.function(
             [f"static void {prefix}_robot_pair(const {real} d[2], const {real} ddot[2], "
              f"{real} f[2], {real} fdot[2]) {{"], law.pair_function(design), real,
             ["d", "ddot"], ["f", "fdot"])),
@@ -223,6 +224,12 @@ SHAPE_POTENTIAL = """  if ({p}_pot_mask[k]) {{   /* F_pot,k: Z_k of the repulsio
     fpot_dot[1] = Z[3][1];
   }}
 """
+GRID_PAIRS = """
+/* Every robot's repulsion f_j and its rate (channels 2, 3) over the grid's radius-r_c
+ * neighbours, O(n k) for k neighbours (pairs beyond r_c are exact zeros; the all-pairs order). */
+static void {p}_robot_pairs({p}_robot *robot) {{
+{call}}}
+"""
 ROOT_POTENTIAL = """  if ({p}_pot_mask[{P}_N_ROBOTS - 1]) {{
     fpot[0] = robot->team[2][root];
     fpot[1] = robot->team[2][root + 1];
@@ -232,7 +239,28 @@ ROOT_POTENTIAL = """  if ({p}_pot_mask[{P}_N_ROBOTS - 1]) {{
 """
 
 
-def potential_values(design: Design, prefix: str, real: str, zero: str) -> dict[str, str]:
+def pair_loop(design: Design, prefix: str, real: str, zero: str, precision: str) -> str:
+    """``<prefix>_robot_pairs``: all n(n−1)/2 pairs, or with ``potential.cutoff`` the central
+    C's grid loop (:func:`.potential_c.potential_c_source`) over the radius-r_c neighbours."""
+    names = {"p": prefix, "P": prefix.upper(), "real": real, "zero": zero}
+    spec = design.potential
+    if spec.cutoff is None:
+        return PAIR_LOOP.format(**names)
+    from .potential_c import potential_c_source
+    from .safety_c import grid_c_source
+
+    team = "robot->team"
+    call = (f"  {prefix}_potential_eval({team}[0], {team}[1], {team}[2], {team}[3]);\n"
+            if spec.mode == "exact" else
+            f"  int j;\n  {prefix}_potential_eval({team}[0], {team}[2]);\n"
+            f"  for (j = 0; j < 2 * {prefix.upper()}_N_ROBOTS; ++j) {team}[3][j] = {zero};\n")
+    return "\n".join([grid_c_source(prefix, precision, design.n_robots),
+                      potential_c_source(prefix, precision, spec, design.n_robots),
+                      GRID_PAIRS.format(p=prefix, call=call)])
+
+
+def potential_values(design: Design, prefix: str, real: str, zero: str,
+                     precision: str) -> dict[str, str]:
     """The template values of the potential: every pair's repulsion once per step (two more
     channels, whose Z_k is F_pot,k), read on a level that carries it (without a
     ``[potential]``: two channels, none of this)."""
@@ -242,7 +270,7 @@ def potential_values(design: Design, prefix: str, real: str, zero: str) -> dict[
     names = {"p": prefix, "P": prefix.upper(), "real": real, "zero": zero}
     return {"shape_potential": SHAPE_POTENTIAL.format(**names),
             "root_potential": ROOT_POTENTIAL.format(**names),
-            "pair_loop": PAIR_LOOP.format(**names),
+            "pair_loop": pair_loop(design, prefix, real, zero, precision),
             "law_init": f"  {prefix}_robot_pairs(robot);\n",
             "channel_doc": ", repulsion, its rate", "channels": 4}
 
@@ -310,7 +338,7 @@ def onboard_files(design: Design, prefix: str, precision: str, banner: str,
               "safe_policy": SAFE_POLICY, "wire_bytes": WIRE_BYTES,
               "max_age": short_literal(max_age(design) if age is None else age, precision),
               **interface_values(design, prefix, real, precision),
-              **potential_values(design, prefix, real, printer.const(0.0)),
+              **potential_values(design, prefix, real, printer.const(0.0), precision),
               "tables": _lines(tables), "functions": _lines(printed_functions(design, printer,
                                                                                prefix, real)),
               "zero": printer.const(0.0), "zdd_index": 2 if design.actuation.velocity else 4}
