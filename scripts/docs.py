@@ -163,16 +163,18 @@ def onboard_blocks(figures: dict) -> dict[str, str]:
     """README's generated onboard text, by block name, from docs/onboard-resources.json."""
     from petal.target.onboard_resources import onboard_table
 
-    paper = figures["designs"][0]
-    g, teams = paper["growth"], paper["teams"]
+    fits = []
+    for entry in figures["designs"]:
+        g, teams = entry["growth"], entry["teams"]
+        fits.append(f"`{entry['label']}`: the code is the same size within "
+                    f"{100 * entry['code_spread']:.2g} %, the instructions per step (max) fit "
+                    f"{g['fixed']:,.0f} + {g['per_teammate']:,.0f} (n − 1) with a residual of "
+                    f"{100 * g['max_relative_residual']:.2g} %, and the slope from "
+                    f"{teams[1]['robots']} to {teams[2]['robots']} robots is "
+                    f"{g['slope_ratio']:.3g} times the slope from {teams[0]['robots']} to "
+                    f"{teams[1]['robots']}")
     return {"onboard-resources-table": "\n" + onboard_table(figures["designs"]) + "\n",
-            "onboard-resources-fit": (
-                f"the code is the same size within {100 * paper['code_spread']:.2g} % over "
-                f"teams of {', '.join(str(t['robots']) for t in teams)}; the instructions per "
-                f"step (max) fit {g['fixed']:,.0f} + {g['per_teammate']:.0f} (n − 1) with a "
-                f"residual of {100 * g['max_relative_residual']:.2g} %, and the slope over "
-                f"the last two teams is {g['slope_ratio']:.3g} times the slope over the first "
-                "two.")}
+            "onboard-resources-fit": "; ".join(fits) + "."}
 
 
 def readme() -> str:

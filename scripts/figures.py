@@ -43,7 +43,13 @@ RESOURCE_DESIGNS = (
 UNQUOTED = ("reachable_from_control",)
 TARGET_CHECK = DOCS / "target-check.json"
 ONBOARD_RESOURCES = DOCS / "onboard-resources.json"
-ONBOARD_DESIGNS = ("sarkar-kar-3x3",)
+#: (label, preset, --set overrides) of README's onboard table: the paper's team, and the
+#: avoidance preset with a cut-off (the grid's pair loop) and without (every pair summed).
+ONBOARD_DESIGNS = (
+    ("sarkar-kar-3x3", "sarkar-kar-3x3", ()),
+    ("sarkar-kar-3x3-avoid-cutoff-3", "sarkar-kar-3x3-avoid", ("potential.cutoff=3.0",)),
+    ("sarkar-kar-3x3-avoid", "sarkar-kar-3x3-avoid", ()),
+)
 TARGET_CHECK_DESIGNS = ("sarkar-kar-3x3", "petal-flower", "sarkar-kar-3x3-avoid",
                         "crossing-groups", "head-on")
 
@@ -90,12 +96,16 @@ def measure_target_checks(designs=TARGET_CHECK_DESIGNS) -> dict:
 
 
 def measure_onboard_resources(designs=ONBOARD_DESIGNS) -> dict:
-    """``petal resources --onboard`` of each preset."""
+    """``petal resources --onboard`` of each design."""
+    from petal.apps.cli import load_with_overrides
     from petal.target.onboard_resources import onboard_resources
 
+    entries = []
+    for label, preset, overrides in designs:
+        row = onboard_resources(load_with_overrides(preset, list(overrides)), progress=True)
+        entries.append({"label": label, "preset": preset, "set": list(overrides), **row})
     return {"command": "python scripts/figures.py --onboard-resources",
-            "petal": petal.__version__, "toolchain": _toolchain(),
-            "designs": [onboard_resources(petal.load(name), progress=True) for name in designs]}
+            "petal": petal.__version__, "toolchain": _toolchain(), "designs": entries}
 
 
 def crossing_figure(out: Path) -> Path:

@@ -166,18 +166,41 @@ def test_one_message_code_size_and_linear_instructions(paper_onboard):
     assert all(t["inbox_bytes"] == 21 * t["robots"] < t["ram_bytes"] for t in teams)
 
 
-def test_quoted_onboard_resources_are_what_the_firmware_measures(paper_onboard):
-    """README's onboard table (docs/onboard-resources.json): sizes, RAM and stack exactly,
-    instructions within SysTick's resolution (the step's counts are multiples of 40 and the
-    mean over three robots moves by less than that between runs)."""
-    quoted = QUOTED["designs"][0]
+def _compare_with_quoted(label: str, measured: dict) -> None:
+    """README's onboard table (docs/onboard-resources.json) against a run: sizes, RAM and
+    stack exactly, instructions within SysTick's resolution (the step's counts are multiples of
+    40 and the mean over three robots moves by less than that between runs)."""
+    quoted = next(e for e in QUOTED["designs"] if e["label"] == label)
     for q, m in zip([quoted["robot"], *quoted["teams"]],
-                    [paper_onboard["robot"], *paper_onboard["teams"]], strict=True):
+                    [measured["robot"], *measured["teams"]], strict=True):
         stale = {k: (q[k], m[k]) for k in EXACT if q[k] != m[k]}
         stale |= {k: (q[k], m[k]) for k in ("instructions_per_step", "instructions_max",
                                             "inbox_instructions") if abs(q[k] - m[k]) > TICK}
-        assert not stale, (q["design"], stale, "re-measure: python scripts/figures.py "
+        assert not stale, (label, q["robots"], stale, "re-measure: python scripts/figures.py "
                            "--onboard-resources && python scripts/docs.py")
+
+
+def test_quoted_onboard_resources_are_what_the_firmware_measures(paper_onboard):
+    _compare_with_quoted("sarkar-kar-3x3", paper_onboard)
+
+
+@pytest.mark.parametrize("label, cutoff", [("sarkar-kar-3x3-avoid-cutoff-3", 3.0),
+                                           ("sarkar-kar-3x3-avoid", None)])
+def test_with_the_potential_the_pairs_set_the_growth(toolchain, label, cutoff):
+    """With a cut-off the step sums the grid's radius-r_c neighbours: linear in the teammates
+    (measured slope ratio 0.99; the stack holds the grid, so it grows too). Without one it sums
+    all n(n−1)/2 pairs as the central law does: quadratic, and the fit says so (measured 3.76).
+    The code's .text: within 5.5 % and 4.0 % (larger offsets into a larger state)."""
+    design = petal.load("sarkar-kar-3x3-avoid")
+    design = design.replace_source("potential", cutoff=cutoff) if cutoff else design
+    measured = onboard_resources(design)
+    _compare_with_quoted(label, measured)
+    ratio = measured["growth"]["slope_ratio"]
+    assert ratio <= 1.25 if cutoff else ratio >= 3, ratio
+    assert measured["code_spread"] <= 0.06
+    assert {t["pair_loop"] for t in measured["teams"]} == {"grid" if cutoff else "all pairs"}
+    assert [t["pairs_per_step"] for t in measured["teams"]] == ([0] * 3 if cutoff
+                                                                else [36, 1225, 19900])
 
 
 def test_growth_tells_quadratic_from_linear():

@@ -82,6 +82,9 @@ def robot_resources(design: Design, n_states: int = 3, folder: str | Path | None
     vectors = sample_states(design, 0, n_states)
     n = design.n_robots
     numbers = tuple(sorted({1, n // 2 + 1, n}))
+    spec = design.potential
+    pair_loop = ("none" if spec is None else "all pairs" if spec.cutoff is None
+                 else "grid")   # the step's repulsion sum (codegen.onboard_c.pair_loop)
     with tempfile.TemporaryDirectory(prefix="petal-robot-resources-") as scratch:
         fw = build_robot_firmware(design, Path(folder) if folder else Path(scratch) / "fw",
                                   vectors, numbers, tc)
@@ -95,8 +98,8 @@ def robot_resources(design: Design, n_states: int = 3, folder: str | Path | None
             "instructions_per_step": float(out.step_instructions.mean()),
             "instructions_max": float(out.step_instructions.max()),
             "inbox_instructions": float(out.inbox_instructions.mean()),
-            "message_bytes": WIRE.size, "pairs_per_step": (n * (n - 1) // 2
-                                                           if design.potential else 0),
+            "message_bytes": WIRE.size, "pair_loop": pair_loop,
+            "pairs_per_step": n * (n - 1) // 2 if pair_loop == "all pairs" else 0,
             "return_codes": sorted({int(c) for c in out.rc.ravel()}), "heap_symbols": heap}
 
 
@@ -141,14 +144,17 @@ def onboard_resources(design: Design, sizes: tuple[int, ...] | None = None,
 
 
 def onboard_table(results: list[dict]) -> str:
-    """The Markdown table of :func:`onboard_resources` rows, a line per team."""
-    head = ("| design | robots | code (.text) | team tables | flash | RAM: state (its inbox) | "
-            "stack per step | instructions per step (mean / max) | inbox receives |\n"
-            "|---|---|---|---|---|---|---|---|---|")
+    """The Markdown table of :func:`onboard_resources` results (a ``label`` key names the row
+    when present), a line per team: the design's own, then the scaled ones."""
+    head = ("| design | team | robots | code (.text) | team tables | flash | RAM: state (its "
+            "inbox) | stack per step | instructions per step (mean / max) | inbox receives |\n"
+            "|---|---|---|---|---|---|---|---|---|---|")
     body = []
     for res in results:
-        for r in [res["robot"], *res["teams"]]:
-            body.append(f"| `{r['design']}` | {r['robots']} | {r['code_bytes']:,} B | "
+        name = one_line(res.get("label", res["design"]))
+        for team, r in [("the design's", res["robot"]),
+                        *((f"groups of {res['group_size']}", t) for t in res["teams"])]:
+            body.append(f"| `{name}` | {team} | {r['robots']} | {r['code_bytes']:,} B | "
                         f"{r['table_bytes']:,} B | {r['flash_bytes']:,} B | "
                         f"{r['ram_bytes']:,} B ({r['inbox_bytes']:,} B) | "
                         f"{r['stack_bytes_measured']:,} B | "
