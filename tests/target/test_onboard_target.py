@@ -161,6 +161,8 @@ def test_one_message_code_size_and_linear_instructions(paper_onboard):
     assert 0 < g["per_teammate"] and g["slope_ratio"] <= 1.25, g
     assert g["max_relative_residual"] <= 0.05
     assert all(t["return_codes"] == [0] and not t["heap_symbols"] for t in teams)
+    assert all(t["double_routines_reachable"] == [] for t in [r["robot"], *teams])
+    assert any("_robot_level" in f for f in r["robot"]["reachable_from_step"])   # the walk ran
     assert r["robot"]["robots"] == 9 and r["robot"]["ram_bytes"] == teams[0]["ram_bytes"]
     # the inbox: heard (1), stamp (4), p and v (8 each) of every robot, in float
     assert all(t["inbox_bytes"] == 21 * t["robots"] < t["ram_bytes"] for t in teams)
@@ -198,6 +200,7 @@ def test_with_the_potential_the_pairs_set_the_growth(toolchain, label, cutoff):
     ratio = measured["growth"]["slope_ratio"]
     assert ratio <= 1.25 if cutoff else ratio >= 3, ratio
     assert measured["code_spread"] <= 0.06
+    assert measured["robot"]["double_routines_reachable"] == []   # expf, not exp
     assert {t["pair_loop"] for t in measured["teams"]} == {"grid" if cutoff else "all pairs"}
     assert [t["pairs_per_step"] for t in measured["teams"]] == ([0] * 3 if cutoff
                                                                 else [36, 1225, 19900])

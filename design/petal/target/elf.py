@@ -1,17 +1,23 @@
-"""Static analysis of a built firmware ELF: sizes, stack frames, call graph, heap use."""
+"""Static analysis of a built firmware ELF (the central test image's or the per-robot
+step's): sizes, stack frames, call graph, heap use."""
 
 from __future__ import annotations
 
 import re
+from typing import TYPE_CHECKING
 
-from .firmware import Firmware
 from .toolchain import run_tool
+
+if TYPE_CHECKING:
+    from .firmware import Firmware
+    from .onboard import RobotFirmware
+
 
 FORBIDDEN = ("__aeabi_dadd", "__aeabi_dsub", "__aeabi_drsub", "__aeabi_dmul", "__aeabi_ddiv",
              "__aeabi_f2d", "__aeabi_d2f", "sin", "cos", "exp", "tanh", "sqrt", "pow", "fabs")
 
 
-def reachable_functions(fw: Firmware, root: str) -> set[str]:
+def reachable_functions(fw: Firmware | RobotFirmware, root: str) -> set[str]:
     """Functions reachable from ``root`` by direct calls and tail branches (objdump -d)."""
     text = run_tool([fw.toolchain.objdump, "-d", "--no-show-raw-insn", str(fw.elf)])
     calls: dict[str, set[str]] = {}
@@ -38,14 +44,14 @@ def reachable_functions(fw: Firmware, root: str) -> set[str]:
     return seen
 
 
-def section_sizes(fw: Firmware, name: str = "firmware.elf") -> dict[str, int]:
+def section_sizes(fw: Firmware | RobotFirmware, name: str = "firmware.elf") -> dict[str, int]:
     """text (code + rodata), data, bss of the ELF or of one object file of the build
     (arm-none-eabi-size, Berkeley format)."""
     line = run_tool([fw.toolchain.size, str(fw.folder / name)]).splitlines()[1].split()
     return {"text": int(line[0]), "data": int(line[1]), "bss": int(line[2])}
 
 
-def static_stack(fw: Firmware) -> dict[str, tuple[int, str]]:
+def static_stack(fw: Firmware | RobotFirmware) -> dict[str, tuple[int, str]]:
     """Per-function frames from the .su files: name -> (bytes, static|dynamic|bounded)."""
     out = {}
     for su in fw.folder.glob("*.su"):
@@ -55,7 +61,7 @@ def static_stack(fw: Firmware) -> dict[str, tuple[int, str]]:
     return out
 
 
-def heap_symbols(fw: Firmware) -> list[str]:
+def heap_symbols(fw: Firmware | RobotFirmware) -> list[str]:
     """Heap routines the link pulled in (none for a heap-free firmware)."""
     text = fw.map_file.read_text()
     syms = run_tool([fw.toolchain.nm, str(fw.elf)])
@@ -66,7 +72,7 @@ def heap_symbols(fw: Firmware) -> list[str]:
     return sorted(found)
 
 
-def symbol_size(fw: Firmware, name: str) -> int:
+def symbol_size(fw: Firmware | RobotFirmware, name: str) -> int:
     """Size in bytes of one symbol of the ELF (0 if absent)."""
     for line in run_tool([fw.toolchain.nm, "-S", str(fw.elf)]).splitlines():
         parts = line.split()

@@ -16,7 +16,7 @@ import numpy as np
 
 from .._escape import one_line
 from ..design import Design
-from .elf import heap_symbols
+from .elf import FORBIDDEN, heap_symbols, reachable_functions
 from .float_bound import sample_states
 from .onboard import WIRE, RobotFirmware, build_robot_firmware, run_robot_firmware
 from .toolchain import find_toolchain, run_tool
@@ -91,6 +91,7 @@ def robot_resources(design: Design, n_states: int = 3, folder: str | Path | None
         out = run_robot_firmware(fw)
         sizes = _object_sizes(fw)
         heap = heap_symbols(fw)
+        reach = reachable_functions(fw, f"{fw.prefix}_robot_step")
     return {"design": design.name, "robots": n, "teammates_heard": n - 1,
             **sizes, "flash_bytes": sizes["code_bytes"] + sizes["rodata_bytes"],
             "ram_bytes": out.robot_bytes, "inbox_bytes": out.inbox_bytes,
@@ -100,7 +101,9 @@ def robot_resources(design: Design, n_states: int = 3, folder: str | Path | None
             "inbox_instructions": float(out.inbox_instructions.mean()),
             "message_bytes": WIRE.size, "pair_loop": pair_loop,
             "pairs_per_step": n * (n - 1) // 2 if pair_loop == "all pairs" else 0,
-            "return_codes": sorted({int(c) for c in out.rc.ravel()}), "heap_symbols": heap}
+            "return_codes": sorted({int(c) for c in out.rc.ravel()}), "heap_symbols": heap,
+            "reachable_from_step": sorted(reach),
+            "double_routines_reachable": sorted(f for f in reach if f in FORBIDDEN)}
 
 
 def growth(rows: list[dict]) -> dict:
