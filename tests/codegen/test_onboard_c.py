@@ -15,6 +15,7 @@ from petal.codegen import CodegenOptions
 from petal.codegen.host import build
 from petal.codegen.onboard_c import SAFE_POLICY, WIRE_BYTES, generate_onboard, max_age
 from petal.design.loader import load_with_overrides
+from petal.design.presets import preset_names
 from petal.errors import DesignError
 from petal.law.onboard import brake_rate
 from petal.native import abi
@@ -71,8 +72,9 @@ def test_ideal_network_gives_the_central_commands_every_robot_every_period(prese
 
 def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path):
     """swap-pairs keeps the inter level's y-surface at ~1e-16 by mirror symmetry: there sgn of
-    two evaluations that differ in rounding may differ (measured: 22 of 1501 periods). Every
-    period where the onboard team and the central C differ has some |s_k| < 1e-12."""
+    two evaluations that differ in rounding may differ (measured: 0 of 1501 periods with the
+    tree walk's order of operations, 22 with Φ's rows). Every period where the onboard team and
+    the central C differ has some |s_k| < 1e-12."""
     design = petal.load("swap-pairs")
     team = OnboardTeam(design, tmp_path)
     run = simulate(design, backend="c", record_every=100)
@@ -83,7 +85,7 @@ def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path)
             disagree += 1
             s = np.array(design.symbolic.surfaces(run.t[k], run.X[k], run.Xdot[k])[2]).ravel()
             assert np.abs(s).min() < 1e-12, k
-    assert 0 < disagree < 0.05 * len(run.t)
+    assert disagree < 0.05 * len(run.t)
 
 
 @pytest.mark.parametrize("potential", [{"b": 4.0, "c": 2.0, "mode": "robust"},
@@ -92,7 +94,7 @@ def test_where_the_sign_law_disagrees_its_surface_is_at_rounding_level(tmp_path)
                                         "levels": ["intra"]}])
 def test_ideal_network_with_the_potential_in_each_mode(potential, tmp_path):
     """Robots packed within a few metres (every pair's repulsion, both sides of r_c): random
-    states, every robot equals the central C (whose cut-off designs use the grid pair loop)."""
+    states, every robot equals the central C (with a cut-off both use the grid pair loop)."""
     design = make_design([2, 3, 4], potential=potential,
                          gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3, 0.3],
                                 "switching": "sat", "boundary_layer": 1.0})
@@ -154,36 +156,31 @@ def test_a_velocity_robot_beyond_max_age_stops(tmp_path):
     assert (U[6:8] == 0).all() and (np.abs(np.delete(U, [6, 7])) > 0).any()
 
 
-def test_ideal_network_on_the_implicit_1khz_preset_is_within_the_laws_own_rounding(tmp_path):
+def test_ideal_network_on_the_implicit_1khz_preset_is_within_1e_9_robot_by_robot(tmp_path):
     """sarkar-kar-3x3-traction (implicit law, T = 1 ms, 20 000 periods). The implicit law
-    divides s by K_k T (6e-5 m/s on the intra level): a position's rounding (ulp 3.6e-15 m at
-    30 m) moves U by ~1e-12 N m. Where the commands are 3e-4 N m that is 7.5e-9 relative robot
-    by robot (measured), so 1e-9 per robot does not hold here; the difference is within the
-    central C's own spread when its inputs move by one ulp (checked at the worst period), and
-    1e-9 of the run's largest command."""
+    divides s by K_k T (6e-5 m/s on the intra level), so a position's rounding (ulp 3.6e-15 m
+    at 30 m) moves U by ~1e-12 N m, 7.5e-9 relative where the commands are 3e-4 N m: the
+    step's Z_k by running means over the tree round less than sums over Φ's rows did
+    (measured: 1.5e-13 per robot, 2.2e-16 N m absolute; 7.5e-9 with Φ's rows)."""
     design = petal.load("sarkar-kar-3x3-traction")
     rel, absolute, scale = closed_loop_errors(design, tmp_path, record_every=1)
     assert rel.shape == (20000, 9)
+    assert rel.max() <= 1e-9
     assert absolute.max() <= 1e-9 * scale
-    run = simulate(design, backend="c", record_every=1)
-    k = int(absolute.argmax())
-    lib = build(design)
-    state = (run.X[k], run.Xdot[k], run.theta[k], run.thetadot[k])
-    U = lib.control(run.t[k], *state)
-    rng = np.random.default_rng(0)
-    spread = max(np.abs(lib.control(run.t[k], run.X[k] * (1 + rng.choice([-1, 0, 1], 18)
-                                                          * 2.0**-52), *state[1:]) - U).max()
-                 for _ in range(50))
-    assert absolute.max() <= 4 * spread
 
 
 @pytest.mark.parametrize("groups, transform", [([[2, 3], [4, 2]], "jacobi"),
                                                ([2, 4, 3], "jacobi-paper"),
-                                               ([[3, 2], [2, 2, 2]], "jacobi")])
+                                               ([[3, 2], [2, 2, 2]], "jacobi"),
+                                               ([[2, 3], [3, 2, 2]], "custom")])
 def test_ideal_network_equals_the_central_c_on_other_trees(groups, transform, tmp_path):
-    """Unequal groups, three and four levels: random states, every robot."""
+    """Unequal groups, three and four levels, a custom node's rows beside Jacobi nodes: random
+    states, every robot."""
+    custom = {"custom": {"root": [[1, -1]], "2": [[1, -1, 0], [0.5, 0.5, -1]]}}
+    topology = {"groups": groups, "transform": transform, **(custom if transform == "custom"
+                                                            else {})}
     depth = 3 if isinstance(groups[0], list) else 2
-    design = make_design(groups, topology={"groups": groups, "transform": transform},
+    design = make_design(groups, topology=topology,
                          gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3] * depth,
                                 "switching": "sat", "boundary_layer": 0.1})
     team, lib = OnboardTeam(design, tmp_path), build(design)
@@ -376,11 +373,16 @@ int main(void) {
 """
 
 
-@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "crossing-groups"])
+@pytest.mark.parametrize("preset", ["sarkar-kar-3x3", "crossing-groups",
+                                    "crossing-groups --cutoff"])
 def test_the_step_is_sanitizer_clean(preset, tmp_path):
-    """A team of steps over a lossy packet network under ASan/UBSan, double and float."""
+    """A team of steps over a lossy packet network under ASan/UBSan, double and float (with a
+    cut-off: the grid's pair loop)."""
+    name, *cutoff = preset.split()
+    design = petal.load(name)
+    design = design.replace_source("potential", cutoff=3.0) if cutoff else design
     for precision in ("double", "float"):
-        code = generate_onboard(petal.load(preset), CodegenOptions(precision=precision))
+        code = generate_onboard(design, CodegenOptions(precision=precision))
         done = run_sanitized_harness(tmp_path / precision, code, SANITIZED, precision)
         assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
 
@@ -416,7 +418,7 @@ def test_code_size_is_independent_of_the_team_and_nothing_is_mutable(tmp_path):
             symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True).stdout
             assert "malloc" not in symbols and "free" not in symbols
             texts[precision].append(sections[".text"])
-    for sizes in texts.values():   # measured in float: 2428, 2444, 2444 bytes
+    for sizes in texts.values():   # measured in float: 3612, 3628, 3676 bytes
         assert max(sizes) <= 1.05 * min(sizes), texts
 
 
@@ -470,3 +472,62 @@ def test_the_header_states_the_abi_return_codes():
     assert int(macros["ERR_ARGUMENT"]) == abi.ERR_ARGUMENT
     assert int(macros["MSG_WIRE_BYTES"]) == WIRE_BYTES == struct.calcsize("<HBfffff")
     assert abi.SAFE_POLICY not in abi.RETURN_CODES.values()   # distinct from the runtime's
+
+
+def test_the_tables_grow_linearly_where_phi_and_its_inverse_are_quadratic():
+    """A flat group of k robots: Φ and Φ⁻¹ hold O(k²) non-zeros (20,299 and 39,291 at
+    k = 200), the step's tree tables O(k) entries: per entry (n robots, M < n nodes) its
+    parent, place, weight and place in a node's children, per node three, per robot its
+    scale, so at most 10 per robot for flat groups and trees alike."""
+    from petal.codegen.onboard_c import tree_tables
+
+    flat = make_design([200], gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
+    phi, inverse = flat.cbt.coefficients(), flat.cbt.inverse_coefficients()
+    assert (np.count_nonzero(phi), np.count_nonzero(inverse)) == (20299, 39291)
+    for groups in ([9], [50], [200], [3, 3, 3], [5] * 10, [[5, 5]] * 20):
+        design = make_design(groups, gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
+        entries = sum(v.size for v in tree_tables(design).values())
+        assert entries <= 10 * design.n_robots, (groups, entries)
+
+
+def _random_tree(rng, depth: int):
+    """Groups of 2–5 robots, nested ``depth`` − 1 times under 2–4 children a node."""
+    if depth == 1:
+        return int(rng.integers(2, 6))
+    return [_random_tree(rng, depth - 1) for _ in range(int(rng.integers(2, 5)))]
+
+
+def test_one_message_is_at_most_30_bytes_for_every_design(tmp_path):
+    """Every preset the step carries (a safety filter switched off where there is one) and
+    eight random trees of two to four levels: the packet is WIRE_BYTES = 23 and the float
+    build's message struct ≤ 30 bytes (checked by the compiler: a negative array size
+    otherwise), whatever the team."""
+    rng = np.random.default_rng(28)
+    designs = []
+    for name in preset_names():
+        design = petal.load(name)
+        if design.safety.active:
+            design = design.replace_source("safety", method="none")
+        if design.actuation.velocity and design.actuation.limit_scaling == "team":
+            design = design.replace_source("robot", limit_scaling="robot")
+        designs.append(design)
+    for k in range(8):
+        groups = _random_tree(rng, 2 + k % 3)
+        groups = groups if isinstance(groups, list) else [groups, 2]
+        designs.append(make_design(groups, seed=k,
+                                   gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.2}))
+    assert len(designs) >= 16
+    for k, design in enumerate(designs):
+        code = generate_onboard(design, CodegenOptions(precision="float"))
+        folder = tmp_path / str(k)
+        code.write(folder)
+        P = code.prefix.upper()
+        assert f"#define {P}_MSG_WIRE_BYTES {WIRE_BYTES} " in code.files[f"{code.prefix}_robot.h"]
+        probe = folder / "probe.c"
+        probe.write_text(f'#include "{code.prefix}_robot.h"\n'
+                         f"typedef char fits[sizeof({code.prefix}_msg) <= 30 ? 1 : -1];\n"
+                         f"typedef char wire[{P}_MSG_WIRE_BYTES <= 30 ? 1 : -1];\n")
+        done = subprocess.run([CC, *WARNINGS, "-Wno-unused-local-typedefs", "-fsyntax-only",
+                               str(probe)], capture_output=True, text=True)
+        assert done.returncode == 0, (design.name, done.stderr)
+    assert WIRE_BYTES == 23

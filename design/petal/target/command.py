@@ -15,7 +15,7 @@ def target_check_command(args: argparse.Namespace) -> int:
     design = load(args.design)
     report = target_check(design, n_trajectory=args.trajectory_states,
                           n_random=args.random_states, folder=args.keep, force=args.force,
-                          progress=not args.quiet)
+                          progress=not args.quiet, onboard=args.onboard)
     print(report)
     if args.json:
         report.write_json(args.json)
@@ -31,8 +31,14 @@ def resources_command(args: argparse.Namespace) -> int:
     from . import markdown_table, resources
 
     designs = [load(name) for name in args.designs]
-    rows = [resources(design, progress=not args.quiet) for design in designs]
-    print(markdown_table(rows))
+    if args.onboard:
+        from .onboard_resources import onboard_resources, onboard_table
+
+        rows = [onboard_resources(design, progress=not args.quiet) for design in designs]
+        print(onboard_table(rows))
+    else:
+        rows = [resources(design, progress=not args.quiet) for design in designs]
+        print(markdown_table(rows))
     if args.json:
         atomic_write_text(args.json, dumps_json(rows))
     return 0
@@ -50,6 +56,9 @@ def add_parsers(sub, design_command, command) -> None:
     p.add_argument("--random-states", type=int, default=100,
                    help="random states around the formation (default 100)")
     p.add_argument("--keep", metavar="DIR", help="keep the firmware build in DIR")
+    p.add_argument("--onboard", action="store_true",
+                   help="also run the per-robot step (petal generate --onboard) on the same "
+                        "states, every robot, its inbox filled with the host's packets")
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --keep DIR that is not a previous firmware "
                         "output (never over a file Petal did not write)")
@@ -60,4 +69,7 @@ def add_parsers(sub, design_command, command) -> None:
     p.add_argument("designs", nargs="+", metavar="DESIGN",
                    help="preset names or paths to TOML design files")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.add_argument("--onboard", action="store_true",
+                   help="the per-robot step instead: flash (code, tables), RAM, stack and "
+                        "instructions per step for the design and teams of 9, 50 and 200")
     p.add_argument("--quiet", action="store_true", help="no progress report")
