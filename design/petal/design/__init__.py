@@ -8,7 +8,8 @@ read from a design file and checked key by key.
 - :mod:`.values` — scalar values checked against the schema
 - :mod:`.sections` — each section's spec built from checked values; the sections of the
   features: :mod:`.safety` (``[safety]``), :mod:`.sweep` (``[sweep]``), :mod:`.certificate`
-  (``[certificate]``); ``[requirements]`` is :mod:`petal.requirements`
+  (``[certificate]``), :mod:`.sensing` (``[simulation.sensing]``), :mod:`.network`
+  (``[network]``), :mod:`.fixed_time` (the fixed-time law's keys); ``[requirements]`` is :mod:`petal.requirements`
 - :mod:`.presets` — the built-in presets
 - :mod:`.toml_writer`, :mod:`.html`, :mod:`.summary` — a design written back as TOML, shown as
   HTML and as text
@@ -16,12 +17,12 @@ read from a design file and checked key by key.
 
 from .loader import from_dict, load, new_design
 from .presets import is_preset_argument, preset_names
+from .sensing import SensingSpec
 from .spec import (
     Design,
     Gains,
     InitialState,
     LevelGains,
-    SensingSpec,
     SimulationSpec,
     TargetSpec,
     VerifySpec,

@@ -23,11 +23,10 @@ from . import values
 from .actuation import LIMIT_KEYS, TEAM_KEYS
 from .fixed_time import FIXED_TIME, FIXED_TIME_KEYS
 from .schema import SCHEMA
+from .sensing import DifferentiatorSpec, SensingSpec
 from .spec import (
-    DifferentiatorSpec,
     Gains,
     InitialState,
-    SensingSpec,
     SimulationSpec,
     TargetSpec,
     VerifySpec,
