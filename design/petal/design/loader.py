@@ -143,7 +143,8 @@ def from_dict(data: dict) -> Design:
                     potential=potential, torque_limits=torque_limits, sweep=sections.sweep(data),
                     safety=safety, target=sections.target(data), rebuild=from_dict,
                     actuation=actuation,
-                    network=parse_network(data.get("network"), _section(data, "network")))
+                    network=parse_network(data.get("network"), _section(data, "network"), n,
+                                          simulation.control_period))
     if gains.super_twisting and (design.safety.active or (
             potential is not None and potential.cutoff is not None)
             or verify.plant != "lagrangian"):

@@ -1,23 +1,30 @@
 """The closed loop of the onboard team over a network model (docs/c-abi.md, "One controller
-per robot"; issue 28 item 3, in part).
+per robot" and "The onboard team in closed loop"; issue 28 items 3 and 5).
 
-Every robot runs its own compiled step (:mod:`petal.codegen.onboard_c`, a host build) once per
-control period T, at t_j = j T, on its own measurement and its inbox; the plant integrates the
-held commands with RK4 between the periods (the loop of :mod:`.sampled` with the team's law
-replaced by n onboard steps). The network (:class:`Network`), seeded:
+Every robot runs its own compiled step (:mod:`petal.codegen.onboard_c`, a host build) at its
+own sampling instants t_ij = o_i + j T (1 + ρ_i 1e-6) (:mod:`petal.design.network`; o = ρ = 0:
+every robot at t_j = j T), on its own measurement and its inbox; each robot's command is held
+until its next instant, and the plant integrates the held commands with RK4 between the union
+of all robots' instants (steps of at most ``simulation.dt``: m = T/dt steps of dt per period
+when the clocks are synchronous, the loop of :mod:`.sampled` with the team's law replaced by n
+onboard steps). The network (:class:`Network`), seeded:
 
-* each robot broadcasts its message (stamp t_j, its point's position and velocity) every
-  1/``rate`` s, at the first period on or after each multiple of 1/rate;
-* each receiver misses each message with probability ``loss``, independently;
+* each robot broadcasts its message (stamp t_ij, its point's position and velocity) every
+  1/``rate`` s of its own clock (j T), at its first instant on or after each multiple of
+  1/rate (at every instant without a ``rate``);
+* each receiver r misses each message with probability ``loss`` (its own with a list),
+  independently;
 * a message that is not missed arrives ``delay`` + U(0, ``jitter``) s after its stamp and is
-  in the receiver's inbox from the first period on or after its arrival (before that period's
-  step);
+  in the receiver's inbox from the first instant of the team on or after its arrival;
 * the steps extrapolate by velocity × age up to ``max_age`` and apply the safe policy beyond.
 
-``Network()`` is the ideal network: rate = the control rate, no delay, no loss; every robot
-then acts on every teammate's message of the same instant, which is the central controller's
-information. Not yet: asynchronous clocks, a ``[network]`` section in design files, the
-network in ``verify``, ``sweep`` and ``envelope``.
+The stamps and the steps' t are the team's common time (the clocks differ in when they tick,
+not in what they read: a time-synchronised team); a clock's reading error is not modelled.
+
+``Network()`` is the ideal network: rate = the control rate, no delay, no loss, synchronous
+clocks; every robot then acts on every teammate's message of the same instant, which is the
+central controller's information. :class:`Networked` (:mod:`.loop`) runs this loop wherever a
+design has ``[network]``; :class:`Faults` are the seeded faults its tests show failing.
 """
 
 from __future__ import annotations
@@ -26,11 +33,12 @@ import ctypes
 import heapq
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
+from ..codegen.numpy_eval import evaluate
 from ..codegen.onboard_c import SAFE_POLICY, generate_onboard, host_source
 from ..design import Design
 from ..design.network import NetworkSettings
@@ -38,7 +46,8 @@ from ..errors import DesignError
 from ..native import abi
 from ..native.compiler import cached_library
 from .initial import initial_state
-from .sampled import held_rk4
+from .result import DIVERGENCE_LIMIT, FIELDS
+from .sampled import held_rk4, held_rk4_update
 from .wheel_loop import verified_plant
 
 Network = NetworkSettings
@@ -113,70 +122,263 @@ class OnboardTeam:
         return rc
 
 
-def simulate_onboard(design: Design, network: Network | None = None,
-                     t_final: float | None = None) -> OnboardRun:
-    """The closed loop of the onboard team over ``network`` (default ideal) from the design's
-    initial state; ``simulation.control_period`` must be > 0 (every robot steps once per T)."""
-    network = (network or Network()).checked()
-    T = design.simulation.control_period
-    if T <= 0:
+@dataclass(frozen=True)
+class Faults:
+    """Seeded faults of the onboard loop (tests only; each makes a figure of the network's
+    report or a check differ): ``ignore_age`` — every robot treats its latest message of each
+    teammate as fresh (the harness re-stamps it at every step: no extrapolation, never the safe
+    policy); ``drop_velocity`` — the messages arrive without the velocity (zeros);
+    ``synchronous_clocks`` — the clock offsets and drifts are ignored."""
+
+    ignore_age: bool = False
+    drop_velocity: bool = False
+    synchronous_clocks: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class TeamRun:
+    """One run of the loop of the module doc: at every event (an instant some robot steps,
+    E of them) the team's measurement, the held commands after it and the codes (robots that
+    did not step keep their last); the plant's records (every ``record_every``-th RK4 step
+    start, the held U) and the final state; per robot its ages (the oldest teammate's
+    t − stamp at each of its steps, nan before it heard every teammate) and safe-policy
+    steps."""
+
+    events: np.ndarray
+    measured: dict
+    U: np.ndarray
+    codes: np.ndarray
+    records: dict
+    record_times: np.ndarray
+    x_final: np.ndarray
+    t_end: float
+    ages: list
+    safe_policy_periods: np.ndarray
+    stopped_at: float | None
+    synchronous: bool
+    steps: int   # RK4 steps integrated
+
+    def age_figures(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per robot the mean and the largest age over its steps that had heard every teammate
+        (nan: never)."""
+        if len({len(a) for a in self.ages}) == 1:   # every robot stepped at every event
+            ages = np.column_stack(self.ages) if self.ages[0].size else np.zeros((0, len(
+                self.ages)))
+            heard = np.isfinite(ages)
+            with np.errstate(invalid="ignore"):
+                mean = np.where(heard, ages, 0).sum(axis=0) / heard.sum(axis=0)
+        else:
+            mean = np.array([float(a[np.isfinite(a)].mean()) if np.isfinite(a).any()
+                             else np.nan for a in self.ages])
+        largest = np.array([float(a[np.isfinite(a)].max()) if np.isfinite(a).any() else np.nan
+                            for a in self.ages])
+        return mean, largest
+
+
+def period_count(design: Design, t_final: float | None) -> int:
+    """⌊t_final / T⌋ whole periods of the design's control period."""
+    t_final = design.simulation.t_final if t_final is None else t_final
+    return int(math.floor(t_final / design.simulation.control_period + 1e-9))
+
+
+def sampling_instants(network: Network, n: int, T: float, t_end: float) -> list[np.ndarray]:
+    """Per robot its instants o_i + j T (1 + ρ_i 1e-6) before ``t_end`` (module doc)."""
+    offsets, drifts = network.offsets(n, T), network.drifts(n)
+    out = []
+    for o, rho in zip(offsets, drifts, strict=True):
+        period = T * (1 + rho * 1e-6)
+        count = int(math.floor((t_end - 1e-9 * T - o) / period)) + 1
+        j = np.arange(max(count, 0))
+        t = o + j * period
+        out.append(t[t < t_end - 1e-9 * T])
+    return out
+
+
+def check_networked(design: Design) -> None:
+    """Refuse, in one line, a design whose run the onboard loop cannot make."""
+    if design.simulation.control_period <= 0:
         raise DesignError("simulation.control_period: the onboard team steps once per period; "
                           "set a period > 0")
-    dt, n = design.simulation.dt, design.n_robots
+    if design.actuation.wheel_loop is not None:
+        raise DesignError("robot.wheel_loop: the onboard run holds each robot's command on the "
+                          "ideal wheels; a PI wheel loop under [network] is not built yet")
+    if design.simulation.sensing.active:
+        raise DesignError("simulation.sensing: the onboard run measures each robot exactly; "
+                          "sensing errors and delays under [network] are not modelled yet")
+    if design.verify.plant != "lagrangian":
+        raise DesignError(f"verify.plant = {design.verify.plant!r}: the engine's loop runs "
+                          "the central controller; [network] runs on Petal's plant only")
+
+
+def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
+             t_final: float | None = None, record_every: int = 1,
+             faults: Faults = Faults()) -> TeamRun:
+    """The loop of the module doc on ``plant`` from its state ``x`` over ``network``."""
+    check_networked(design)
+    T, dt, n = design.simulation.control_period, design.simulation.dt, design.n_robots
+    network = network.checked(n, T)
+    if faults.synchronous_clocks:
+        network = replace(network, clock_offset=0.0, clock_drift=0.0)
     m = max(int(round(T / dt)), 1)
-    periods = int(math.floor((design.simulation.t_final if t_final is None else t_final) / T
-                             + 1e-9))
-    plant = verified_plant(design)
+    t_end = period_count(design, t_final) * T
+    instants = sampling_instants(network, n, T, t_end)
+    synchronous = network.synchronous
+    if synchronous:
+        events = np.arange(period_count(design, t_final)) * T
+        who = [np.arange(n)] * len(events)
+    else:
+        stamp = np.concatenate(instants)
+        robot = np.concatenate([np.full(len(v), i) for i, v in enumerate(instants)])
+        order = np.lexsort((robot, stamp))
+        events, first = np.unique(stamp[order], return_index=True)
+        who = np.split(robot[order], first[1:])
     team = OnboardTeam(design, network.max_age)
-    step = held_rk4(plant, dt).fold(m) if m > 1 else held_rk4(plant, dt)
     output = plant.output
+    integrate = _Integrator(plant, dt, m)
     rng = np.random.default_rng(network.seed)
-    send_every = T if network.rate is None else 1.0 / network.rate
+    loss = network.losses(n)
+    send_every = None if network.rate is None else 1.0 / network.rate
+    own = [0] * n                            # robot i's instants so far (its clock reads j T)
     sent = np.zeros(n, int)                  # messages robot i has broadcast (k/rate is next)
     stamps = np.full((n, n), -np.inf)        # latest stamp robot i holds of robot j
+    latest: dict = {}                        # (receiver, sender): the latest message (faults)
     in_flight: list = []                     # (arrival, order, receiver, sender, message)
-    order = itertools.count()
-    x, diverged = initial_state(design), None
-    rows = {key: [] for key in ("X", "Xdot", "theta", "thetadot", "U", "codes", "age")}
-    for j in range(periods):
-        t = j * T
+    count = itertools.count()
+    U, codes = np.zeros(2 * n), np.zeros(n, int)
+    ages: list[list[float]] = [[] for _ in range(n)]
+    rows = {key: [] for key in ("X", "Xdot", "theta", "thetadot", "U", "codes")}
+    rec: list[np.ndarray] = []
+    rec_U: list[np.ndarray] = []
+    rec_t: list[float] = []
+    steps, stopped = 0, None
+    for e, t in enumerate(events):
         X, Xdot, theta, thetadot = (np.array(v, float).ravel() for v in output(x))
-        for i in range(n):
-            if t + 1e-9 * T >= sent[i] * send_every:   # the first period on or after k/rate
-                sent[i] = math.floor((t + 1e-9 * T) / send_every) + 1
-                msg = team.message(i, t, X, Xdot)
-                for r in range(n):
-                    if r == i or rng.random() < network.loss:
-                        continue
-                    late = network.delay + (rng.random() * network.jitter if network.jitter
-                                            else 0.0)
-                    heapq.heappush(in_flight, (t + late, next(order), r, i, msg))
+        for i in who[e]:
+            clock = own[i] * T
+            own[i] += 1
+            if send_every is not None:
+                if clock + 1e-9 * T < sent[i] * send_every:
+                    continue
+                sent[i] = math.floor((clock + 1e-9 * T) / send_every) + 1
+            msg = team.message(int(i), t, X, Xdot)
+            if faults.drop_velocity:
+                msg[3:5] = 0.0
+            for r in range(n):
+                if r == i or rng.random() < loss[r]:
+                    continue
+                late = network.delay + (rng.random() * network.jitter if network.jitter
+                                        else 0.0)
+                heapq.heappush(in_flight, (t + late, next(count), r, int(i), msg))
         while in_flight and in_flight[0][0] <= t + 1e-9 * T:
             _, _, r, i, msg = heapq.heappop(in_flight)
             if team.receive(r, i, msg) == abi.OK:
                 stamps[r, i] = max(stamps[r, i], msg[0])
-        U, codes = np.zeros(2 * n), np.zeros(n, int)
-        for i in range(n):
-            codes[i] = team.step(i, t, X, Xdot, theta, thetadot, U)
+                latest[r, i] = msg
+        for i in who[e]:
+            if faults.ignore_age:   # the latest of every teammate handed over as of now
+                for (r, j), msg in latest.items():
+                    if r == i:
+                        team.receive(int(i), j, np.concatenate([[t], msg[1:]]))
+            codes[i] = team.step(int(i), t, X, Xdot, theta, thetadot, U)
+            held = np.delete(t - stamps[i], i)
+            ages[i].append(float(held.max()) if np.isfinite(held).all() else np.nan)
         if not np.isin(codes, (abi.OK, SAFE_POLICY)).all():   # diverged: the run ends here
-            diverged = t
+            stopped = float(t)
             break
-        held = np.delete(t - stamps, np.arange(n) * (n + 1)).reshape(n, n - 1)
         for key, value in (("X", X), ("Xdot", Xdot), ("theta", theta), ("thetadot", thetadot),
-                           ("U", U), ("codes", codes), ("age", held.max(axis=1))):
+                           ("U", U.copy()), ("codes", codes.copy())):
             rows[key].append(value)
-        x = np.array(step(x, ca.repmat(ca.DM(U), 1, m) if m > 1 else U)).ravel()
-    out = {key: np.array(v) for key, v in rows.items()}
-    ages, periods = out.pop("age"), len(rows["age"])
-    heard = np.isfinite(ages)
-    shape = design.cbt.apply(out["X"])[:, :-2] - design.desired_shape()
-    with np.errstate(invalid="ignore"):
-        age_mean = np.where(heard, ages, 0).sum(axis=0) / heard.sum(axis=0)
-    return OnboardRun(np.arange(periods) * T, **out,
-                      formation_error=np.abs(shape).reshape(periods, -1, 2).max(axis=(1, 2)),
-                      age_mean=age_mean, age_max=_largest(ages, heard),
-                      safe_policy_periods=(out["codes"] == SAFE_POLICY).sum(axis=0),
-                      diverged_at=diverged)
+        end = events[e + 1] if e + 1 < len(events) else t_end
+        x, states, times = integrate(x, U, float(t), float(end), steps)
+        keep = [k for k in range(len(times)) if (steps + k) % record_every == 0]
+        rec += [states[k] for k in keep]
+        rec_t += [times[k] for k in keep]
+        rec_U += [U.copy()] * len(keep)
+        steps += len(times)
+        if not (np.all(np.isfinite(x)) and np.abs(x).max() <= DIVERGENCE_LIMIT):
+            break
+    outs = (evaluate(output, np.array(rec)) if rec else
+            [np.zeros((0, 2 * n)), np.zeros((0, 2 * n)), np.zeros((0, n)), np.zeros((0, n))])
+    records = dict(zip(FIELDS, outs, strict=True))
+    records["U"] = np.array(rec_U).reshape(-1, 2 * n)
+    measured = {k: np.array(rows[k]).reshape(len(rows["X"]), -1) for k in FIELDS}
+    return TeamRun(events[:len(rows["X"])], measured, np.array(rows["U"]).reshape(-1, 2 * n),
+                   np.array(rows["codes"]).reshape(-1, n), records,
+                   np.array(rec_t), x, t_end, [np.array(a) for a in ages],
+                   _safe_counts(rows["codes"], who, n), stopped, synchronous, steps)
+
+
+def _safe_counts(codes: list, who: list, n: int) -> np.ndarray:
+    """Per robot the steps it returned the safe policy at (its own steps only)."""
+    out = np.zeros(n, int)
+    for e, row in enumerate(codes):
+        for i in who[e]:
+            out[i] += int(row[i] == SAFE_POLICY)
+    return out
+
+
+class _Integrator:
+    """The plant from one event to the next with the held commands: m RK4 steps of dt over a
+    whole period (synchronous clocks, :func:`.sampled.held_rk4`), else ⌈L/dt⌉ equal steps of
+    the interval L (each at most dt)."""
+
+    def __init__(self, plant, dt: float, m: int):
+        self.plant, self.dt, self.m = plant, dt, m
+        self._held = held_rk4(plant, dt)
+        self._period = self._held.mapaccum("held", m)
+        self._free: dict[int, ca.Function] = {}
+        xs, Us, h = (ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots)),
+                     ca.MX.sym("h"))
+        self._step_h = ca.Function("rk4_held_h", [xs, Us, h], [held_rk4_update(plant, xs, Us,
+                                                                                h)])
+
+    def __call__(self, x, U, t0: float, t1: float, done: int):
+        """(x at t1, the states at the step starts, their times)."""
+        length = t1 - t0
+        if abs(length - self.m * self.dt) <= 1e-9 * self.dt:   # one whole period of dt steps
+            k, h = self.m, self.dt
+            states = np.array(self._period(x, ca.repmat(ca.DM(U), 1, k)))
+            times = [self.dt * (done + i) for i in range(k)]
+        else:
+            k = max(1, int(math.ceil(length / self.dt - 1e-9)))
+            h = length / k
+            if k not in self._free:
+                self._free[k] = self._step_h.mapaccum("held_h", k)
+            states = np.array(self._free[k](x, ca.repmat(ca.DM(U), 1, k),
+                                            ca.DM.ones(1, k) * h))
+            times = [t0 + i * h for i in range(k)]
+        starts = np.column_stack([np.asarray(x, float).reshape(-1, 1), states[:, :k - 1]])
+        return states[:, k - 1].copy(), list(starts.T), times
+
+
+def simulate_onboard(design: Design, network: Network | None = None,
+                     t_final: float | None = None, faults: Faults = Faults()) -> OnboardRun:
+    """The closed loop of the onboard team over ``network`` (default ideal) from the design's
+    initial state; ``simulation.control_period`` must be > 0 (every robot steps once per T)."""
+    network = network or Network()
+    run = run_team(design, verified_plant(design), initial_state(design), network,
+                   t_final=t_final, faults=faults)
+    mean, largest = run.age_figures()
+    P = len(run.events)
+    return OnboardRun(run.events, run.measured["X"], run.measured["Xdot"],
+                      run.measured["theta"], run.measured["thetadot"], run.U, run.codes,
+                      formation_error=shape_error(design, run.measured["X"]),
+                      age_mean=mean, age_max=largest,
+                      safe_policy_periods=run.safe_policy_periods,
+                      diverged_at=run.stopped_at) if P else _empty(design)
+
+
+def shape_error(design: Design, X: np.ndarray) -> np.ndarray:
+    """max_k |Z_k − Z_kd| over the shape vectors at every row of X (the network's formation
+    error; z_c, the centroid, is the trajectory's, not the shape's)."""
+    if not len(X):
+        return np.zeros(0)
+    shape = design.cbt.apply(X)[:, :-2] - design.desired_shape()
+    return np.abs(shape).reshape(len(X), -1, 2).max(axis=(1, 2))
+
+
+def _empty(design: Design) -> OnboardRun:
+    raise DesignError("simulation.t_final: shorter than one control period: no onboard step")
 
 
 def network_figures(design: Design, t_final: float | None = None) -> dict:
@@ -185,23 +387,46 @@ def network_figures(design: Design, t_final: float | None = None) -> dict:
     periods, and the formation error the network adds against the ideal network (the largest
     excess over the run, and at the end)."""
     run = simulate_onboard(design, design.network, t_final)
-    ideal = simulate_onboard(design, Network(max_age=design.network.max_age), t_final)
-    k = min(len(run.t), len(ideal.t))
-    added = run.formation_error[:k] - ideal.formation_error[:k]
+    ideal = simulate_onboard(design, design.network.ideal_counterpart(), t_final)
+    figures = added_formation_error(design, run.t, run.X, ideal.t, ideal.X)
     return {"design": design.name, "t_final": float(run.t[-1]) if len(run.t) else 0.0,
             "control_period": design.simulation.control_period, "diverged_at": run.diverged_at,
-            "formation_error_final": float(run.formation_error[-1]),
-            "ideal_formation_error_final": float(ideal.formation_error[-1]),
-            "network": {
-                "robots": [{"robot": i + 1, "age_mean": float(run.age_mean[i]),
-                            "age_max": float(run.age_max[i]),
-                            "safe_policy_periods": int(run.safe_policy_periods[i])}
-                           for i in range(design.n_robots)],
-                "added_formation_error_max": float(added.max()),
-                "added_formation_error_final": float(added[-1])}}
+            "formation_error_final": figures["formation_error_final"],
+            "ideal_formation_error_final": figures["ideal_formation_error_final"],
+            "network": {"robots": robot_figures(run.age_mean, run.age_max,
+                                                run.safe_policy_periods),
+                        "added_formation_error_max": figures["added_formation_error_max"],
+                        "added_formation_error_final": figures["added_formation_error_final"]}}
 
 
-def _largest(ages: np.ndarray, heard: np.ndarray) -> np.ndarray:
-    """Per robot the largest age over the periods it had heard every teammate (nan: never)."""
-    return np.array([ages[heard[:, i], i].max() if heard[:, i].any() else np.nan
-                     for i in range(ages.shape[1])])
+def robot_figures(age_mean, age_max, safe) -> list[dict]:
+    """Per robot (1-based ``robot``) its ages (s; None: it never heard every teammate) and
+    safe-policy periods."""
+    return [{"robot": i + 1, "age_mean": _finite(age_mean[i]), "age_max": _finite(age_max[i]),
+             "safe_policy_periods": int(safe[i])} for i in range(len(safe))]
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def added_formation_error(design: Design, t: np.ndarray, X: np.ndarray, t_ideal: np.ndarray,
+                          X_ideal: np.ndarray) -> dict:
+    """The formation error (:func:`shape_error`) a run at ``t`` adds against the ideal
+    network's at ``t_ideal``, compared at their common times: the largest excess over the run
+    and the excess at its end."""
+    k = min(len(t), len(t_ideal))
+    if k == 0:
+        return dict.fromkeys(("formation_error_final", "ideal_formation_error_final",
+                              "added_formation_error_max", "added_formation_error_final"))
+    if not np.allclose(t[:k], t_ideal[:k], rtol=0, atol=1e-9 * max(1.0, float(t[k - 1]))):
+        # asynchronous clocks: the ideal run's error at the run's times (held between samples)
+        idx = np.clip(np.searchsorted(t_ideal, t + 1e-12, side="right") - 1, 0,
+                      len(t_ideal) - 1)
+        X_ideal, k = X_ideal[idx], len(t)
+    err, ideal = shape_error(design, X[:k]), shape_error(design, X_ideal[:k])
+    added = err - ideal
+    return {"formation_error_final": float(err[-1]),
+            "ideal_formation_error_final": float(ideal[-1]),
+            "added_formation_error_max": float(added.max()),
+            "added_formation_error_final": float(added[-1])}

@@ -67,8 +67,12 @@ def measurement(plant: Plant, sensing: SensingSpec, noisy: bool) -> ca.Function:
 def held_rk4(plant: Plant, dt: float) -> ca.Function:
     """step(x, U) -> x⁺: one RK4 step of the plant alone with U held (the C stepper's order)."""
     x, U = ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots))
-    x_next = rk4_update(lambda xs, _: plant.rhs(xs, U), x, 0.0, dt, plant.rhs(x, U))
-    return ca.Function("rk4_held", [x, U], [x_next])
+    return ca.Function("rk4_held", [x, U], [held_rk4_update(plant, x, U, dt)])
+
+
+def held_rk4_update(plant: Plant, x, U, h):
+    """x⁺ of one RK4 step of length ``h`` (a number or a symbol) with U held."""
+    return rk4_update(lambda xs, _: plant.rhs(xs, U), x, 0.0, h, plant.rhs(x, U))
 
 
 def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
