@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..design import Design, InitialState, period_steps
+from ..design.network import NetworkSettings
 from ..errors import DesignError
 from ..limits import check_recording
 from .backend import resolve_backend
@@ -286,14 +287,50 @@ def map_band(law: str, K: float, T: float, phi: float, *, drift: float | np.ndar
     return worst
 
 
+@dataclass(frozen=True)
+class Networked(Sampled):
+    """The onboard team over ``network`` (:mod:`.onboard`): every robot its own step at its
+    own instants, its command held until its next; the samples are the events, the instants
+    at which some robot stepped (every period for synchronous clocks)."""
+
+    network: NetworkSettings = NetworkSettings()
+
+    def final_state(self, design, x0, n_steps):
+        raise DesignError("network: the firmware's closed-loop check replays the central "
+                          "controller; a design with [network] is checked onboard "
+                          "(petal generate --onboard) without it")
+
+    def run(self, design, plant, x, *, t_final, n_steps, record_every, backend, robots,
+            progress):
+        from .onboard import run_networked
+
+        return run_networked(design, plant, x, self, t_final=t_final,
+                             record_every=record_every, robots=robots, progress=progress)
+
+    def describe(self, switching):
+        net = self.network
+        clocks = "synchronous clocks" if net.synchronous else "asynchronous clocks"
+        rate = "every period" if net.rate is None else f"{net.rate:g} Hz"
+        return (f"Onboard team at T = {self.control_period:g} s ({switching}, zero-order "
+                f"hold), messages {rate}, delay {net.delay:g} s, jitter {net.jitter:g} s, "
+                f"loss {_loss_text(net.loss)}, {clocks}")
+
+
+def _loss_text(loss) -> str:
+    return f"{loss:g}" if np.ndim(loss) == 0 else "[" + ", ".join(f"{v:g}" for v in loss) + "]"
+
+
 def control_loop(design: Design, dt: float | None = None) -> ControlLoop:
-    """The loop of ``design`` (``simulation.control_period``, its sensing) with RK4 steps of
-    ``dt`` (default ``simulation.dt``)."""
-    if design.network is not None:   # no command may run the central loop in its place
-        raise DesignError("network: only `petal simulate` runs the onboard team over "
-                          "[network] so far (verify, sweep and envelope do not yet)")
+    """The loop of ``design`` (``simulation.control_period``, its sensing, its ``[network]``)
+    with RK4 steps of ``dt`` (default ``simulation.dt``)."""
     spec = design.simulation
     dt = spec.dt if dt is None else dt
+    if design.network is not None:   # the onboard team, never the central loop in its place
+        from .onboard import check_networked
+
+        check_networked(design)
+        return Networked(dt, spec.control_period, period_steps(spec.control_period, dt),
+                         network=design.network)
     if spec.control_period <= 0:
         return Continuous(dt)
     return Sampled(dt, spec.control_period, period_steps(spec.control_period, dt),

@@ -33,7 +33,7 @@ import ctypes
 import heapq
 import itertools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -45,9 +45,10 @@ from ..design.network import NetworkSettings
 from ..errors import DesignError
 from ..native import abi
 from ..native.compiler import cached_library
+from ..progress import Phase
 from .initial import initial_state
-from .result import DIVERGENCE_LIMIT, FIELDS
-from .sampled import held_rk4, held_rk4_update
+from .result import DIVERGENCE_LIMIT, FIELDS, SimulationResult
+from .sampled import held_rk4, held_rk4_of_length
 from .wheel_loop import verified_plant
 
 Network = NetworkSettings
@@ -212,10 +213,12 @@ def check_networked(design: Design) -> None:
 
 def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
              t_final: float | None = None, record_every: int = 1,
-             faults: Faults = Faults()) -> TeamRun:
-    """The loop of the module doc on ``plant`` from its state ``x`` over ``network``."""
+             faults: Faults = Faults(), dt: float | None = None) -> TeamRun:
+    """The loop of the module doc on ``plant`` from its state ``x`` over ``network`` (RK4
+    steps of at most ``dt``, default ``simulation.dt``)."""
     check_networked(design)
-    T, dt, n = design.simulation.control_period, design.simulation.dt, design.n_robots
+    T, n = design.simulation.control_period, design.n_robots
+    dt = design.simulation.dt if dt is None else dt
     network = network.checked(n, T)
     if faults.synchronous_clocks:
         network = replace(network, clock_offset=0.0, clock_drift=0.0)
@@ -327,10 +330,7 @@ class _Integrator:
         self._held = held_rk4(plant, dt)
         self._period = self._held.mapaccum("held", m)
         self._free: dict[int, ca.Function] = {}
-        xs, Us, h = (ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots)),
-                     ca.MX.sym("h"))
-        self._step_h = ca.Function("rk4_held_h", [xs, Us, h], [held_rk4_update(plant, xs, Us,
-                                                                                h)])
+        self._step_h = held_rk4_of_length(plant)
 
     def __call__(self, x, U, t0: float, t1: float, done: int):
         """(x at t1, the states at the step starts, their times)."""
@@ -349,6 +349,80 @@ class _Integrator:
             times = [t0 + i * h for i in range(k)]
         starts = np.column_stack([np.asarray(x, float).reshape(-1, 1), states[:, :k - 1]])
         return states[:, k - 1].copy(), list(starts.T), times
+
+
+FAULTS = Faults()
+"""The faults :func:`run_networked` injects (none; a test replaces it to seed one)."""
+
+
+def run_networked(design: Design, plant, x: np.ndarray, loop, *, t_final: float,
+                  record_every: int, robots: tuple, progress: bool) -> SimulationResult:
+    """The :class:`SimulationResult` of the onboard team (:class:`.loop.Networked`, which
+    :func:`petal.simulation.simulate` runs for a design with ``[network]``): the records and
+    the samples (t_j the events, U_j the held commands after each) as the sampled loop gives
+    them, and in ``meta["network"]`` the figures of the network's report
+    (:func:`network_report`): per robot the ages and safe-policy periods, the events, and the
+    start and plant the ideal network is compared from."""
+    import time
+
+    from .sampled import sampled_result
+
+    started = time.perf_counter()
+    x0 = np.asarray(x, float).copy()
+    with Phase(f"simulate {design.name}: the onboard team over [network]", progress):
+        run = run_team(design, plant, x, loop.network, t_final=t_final,
+                       record_every=record_every, faults=FAULTS, dt=loop.dt)
+    final = [np.array(v).ravel() for v in plant.output(run.x_final)]
+    mean, largest = run.age_figures()
+    result = sampled_result(design, dict(run.records), run.U if len(run.U) else
+                            np.zeros((1, 2 * design.n_robots)), final, run.x_final,
+                            loop=loop, n_periods=len(run.events),
+                            record_every=record_every, state=plant.state, backend="c",
+                            robots=robots, wall=time.perf_counter() - started,
+                            rates=plant.rates, times=run.record_times,
+                            t_samples=run.events[:max(len(run.U), 1)], t_end=run.t_end,
+                            stopped_at=run.stopped_at)
+    result.meta["network"] = {"age_mean": mean, "age_max": largest,
+                              "safe_policy_periods": run.safe_policy_periods,
+                              "events": len(run.events), "x0": x0, "t_final": t_final,
+                              "record_every": record_every, "synchronous": run.synchronous}
+    return result
+
+
+def network_report(design: Design, run: SimulationResult) -> dict:
+    """The report's ``network`` object (docs/c-abi.md): the network's settings, per robot
+    (1-based) ``age_mean``, ``age_max`` (s) and ``safe_policy_periods``, and the formation
+    error (:func:`shape_error`) the network adds against the ideal network (its
+    :meth:`~petal.design.network.NetworkSettings.ideal_counterpart`, the same start and plant):
+    the largest excess over the run and the excess at its end."""
+    meta, net = run.meta["network"], design.network
+    plant = verified_plant(design, tuple(run.plant_robots))
+    ideal = run_team(design, plant, meta["x0"], net.ideal_counterpart(),
+                     t_final=meta["t_final"], record_every=meta["record_every"], dt=run.dt)
+    k = len(ideal.record_times)
+    figures = added_formation_error(design, run.t[:-1] if len(run.t) > k else run.t,
+                                    run.X[:-1] if len(run.t) > k else run.X,
+                                    ideal.record_times, ideal.records["X"])
+    robots = robot_figures(meta["age_mean"], meta["age_max"], meta["safe_policy_periods"])
+    summary = (f"Network ({'ideal' if net.ideal else 'not ideal'}): "
+               f"information up to {_worst(meta['age_max']):.3g} s old, "
+               f"{int(np.sum(meta['safe_policy_periods']))} safe-policy steps over the team; "
+               f"the network adds {_text(figures['added_formation_error_max'])} m of "
+               f"formation error at most ({_text(figures['added_formation_error_final'])} m at "
+               "the end) against the ideal network")
+    return {"settings": {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in asdict(net).items()},
+            "ideal": net.ideal, "synchronous": net.synchronous, "events": meta["events"],
+            "robots": robots, **figures, "summary": summary}
+
+
+def _worst(values) -> float:
+    finite = np.asarray(values, float)[np.isfinite(values)]
+    return float(finite.max()) if finite.size else float("nan")
+
+
+def _text(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
 
 
 def simulate_onboard(design: Design, network: Network | None = None,

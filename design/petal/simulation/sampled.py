@@ -70,6 +70,14 @@ def held_rk4(plant: Plant, dt: float) -> ca.Function:
     return ca.Function("rk4_held", [x, U], [held_rk4_update(plant, x, U, dt)])
 
 
+def held_rk4_of_length(plant: Plant) -> ca.Function:
+    """step(x, U, h) -> x⁺: :func:`held_rk4` with the step's length an input (the onboard
+    team's steps between asynchronous instants, :mod:`.onboard`)."""
+    x, U, h = (ca.MX.sym("x", plant.n_states), ca.MX.sym("U", 2 * len(plant.robots)),
+               ca.MX.sym("h"))
+    return ca.Function("rk4_held_h", [x, U, h], [held_rk4_update(plant, x, U, h)])
+
+
 def held_rk4_update(plant: Plant, x, U, h):
     """x⁺ of one RK4 step of length ``h`` (a number or a symbol) with U held."""
     return rk4_update(lambda xs, _: plant.rhs(xs, U), x, 0.0, h, plant.rhs(x, U))
@@ -219,18 +227,29 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
 def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list, x, *,
                    loop: Sampled, n_periods: int, record_every: int, state: str,
                    backend: str, robots: tuple, wall: float, rates=None,
-                   integrals: np.ndarray | None = None) -> SimulationResult:
+                   integrals: np.ndarray | None = None, times: np.ndarray | None = None,
+                   t_samples: np.ndarray | None = None, t_end: float | None = None,
+                   stopped_at: float | None = None) -> SimulationResult:
     """The :class:`SimulationResult` of a sampled loop's records ``rec`` (the true outputs at
     every ``record_every``-th step start, the held U) and torques ``U_samples`` (one row per
     period): cut where it diverged, else closed by the final sample (the outputs ``final`` at
     n_periods·m·dt, U held), with the surfaces at every sample; ``x`` the final state;
     ``loop`` the sampled loop that made them; ``rates`` a kinematic plant's
     (:attr:`petal.model.plant.Plant.rates`: Ẋ and θ̇ of the records from the held command);
-    ``integrals`` a super-twisting law's v_j of every period (cut with ``U_samples``)."""
+    ``integrals`` a super-twisting law's v_j of every period (cut with ``U_samples``).
+    A loop whose records and samples are not on the grid of dt and T (the onboard team's
+    asynchronous clocks, :mod:`.onboard`) gives their ``times`` and ``t_samples``, the run's
+    end ``t_end`` and where it stopped short (``stopped_at``); ``n_periods`` is then its count
+    of samples."""
     dt, m = loop.dt, loop.steps
-    times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
-    t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
+    if times is None:
+        times = dt * (np.arange(len(rec["X"])) * record_every).astype(float)
+    if t_samples is None:
+        t_samples = dt * (np.arange(len(U_samples)) * m).astype(float)
+    t_end = n_periods * m * dt if t_end is None else t_end
     diverged = _divergence_time(rec, times, U_samples, t_samples, n_periods, m * dt)
+    if stopped_at is not None:
+        diverged = stopped_at if diverged is None else min(diverged, stopped_at)
     if diverged is not None:   # keep what came before it (the initial state is finite)
         rec = {k: v[:max(1, int(np.searchsorted(times, diverged)))] for k, v in rec.items()}
         times = times[:len(rec["X"])]
@@ -240,7 +259,7 @@ def sampled_result(design: Design, rec: dict, U_samples: np.ndarray, final: list
     else:   # the final sample, so that records span [0, t_final]
         for key, last in {**dict(zip(FIELDS, final, strict=True)), "U": U_samples[-1]}.items():
             rec[key] = np.vstack([rec[key], last[None, :]])
-        times = np.concatenate([times, [n_periods * m * dt]])
+        times = np.concatenate([times, [t_end]])
     if rates is not None:
         rec["Xdot"], rec["thetadot"] = rates(rec["theta"], rec["U"])
     e, edot, s, fpot, fpot_dot = sliding_surfaces(design, times, rec["X"], rec["Xdot"])

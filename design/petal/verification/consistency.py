@@ -78,8 +78,22 @@ def _held_pairs(run, rows: np.ndarray) -> np.ndarray:
     if run.loop.period <= 0:
         return rows[:0]
     T = run.loop.period
+    if _uneven(run):   # the onboard team's events: none strictly inside the step
+        events, tol = run.t_samples, 1e-9 * T
+        inside = (np.searchsorted(events, run.t[rows + 1] - tol)
+                  - np.searchsorted(events, run.t[rows] + tol, side="right"))
+        rows = rows[(inside == 0) & (rows + 2 < len(run.t))]   # not the closing sample's gap
+        return rows
     start = np.floor(run.t[rows] / T + 1e-9)
     return rows[np.floor(run.t[rows + 1] / T - 1e-9) == start]
+
+
+def _uneven(run) -> bool:
+    """Whether the run's records are not on the grid of dt: the onboard team with
+    asynchronous clocks (:mod:`petal.simulation.onboard`; its RK4 steps divide each interval
+    between two robots' instants evenly)."""
+    network = run.meta.get("network")
+    return network is not None and not network["synchronous"]
 
 
 def replay_error(run, robots: tuple[RobotParams, ...], rows: np.ndarray) -> float:
@@ -95,7 +109,15 @@ def replay_error(run, robots: tuple[RobotParams, ...], rows: np.ndarray) -> floa
     plant = build_plant(robots, run.state, run.torque_limits)
     x = _states(plant, run, rows)
     steps = int(round((run.t[rows[0] + 1] - run.t[rows[0]]) / dt))
-    if run.loop.period > 0:
+    if _uneven(run):   # record_every equal steps of each record's own length
+        from ..simulation.sampled import held_rk4_of_length
+
+        every = run.meta["network"]["record_every"]
+        h = ((run.t[rows + 1] - run.t[rows]) / every)[None, :]
+        step = held_rk4_of_length(plant).map(len(rows))
+        for _ in range(every):
+            x = np.array(step(x.T, run.U[rows].T, h)).T
+    elif run.loop.period > 0:
         step = held_rk4(plant, dt)
         for _ in range(steps):
             x = np.array(step.map(len(rows))(x.T, run.U[rows].T)).T

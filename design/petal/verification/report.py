@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 # Report fields left out of the JSON: the run (arrays, for plots) always; the sections of
 # optional features when they are off, so that a report without them reads as before
 NOT_IN_JSON = ("run",)
-OMITTED_WHEN_NONE = ("separation", "starts", "narrowed", "wheel_loop")
+OMITTED_WHEN_NONE = ("separation", "starts", "narrowed", "wheel_loop", "network")
 
 #: Checks that stay required whatever the design file or the command line asks: a run whose
 #: robots collide, diverge, break the barrier, come closer than asked or saturate fails.
@@ -121,6 +121,8 @@ class Report:
     verdicts: list[dict] = field(default_factory=list)
     # robot.wheel_loop a PI: the formation error it adds against the ideal loop (world.py)
     wheel_loop: dict | None = None
+    # [network]: the onboard team's ages, safe policy and added formation error (docs/c-abi.md)
+    network: dict | None = None
 
     def to_dict(self) -> dict:
         return {f.name: jsonable(getattr(self, f.name)) for f in fields(self)

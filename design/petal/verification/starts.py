@@ -170,7 +170,7 @@ def worst_case(reports: list[Report], seeds: list[int]) -> dict:
                 "per_start": per_start},
         run=pick.run, drift_torque_peak=worst([r.drift_torque_peak for r in reports], max),
         safety=tightest.safety, min_barrier=tightest.min_barrier,
-        deadlock=any(r.deadlock for r in reports))
+        deadlock=any(r.deadlock for r in reports), network=pick.network)
 
 
 def _barrier(report: Report) -> float:

@@ -20,7 +20,11 @@ and only ``only_checks``/``skip_checks`` (``petal verify --only-checks/--skip-ch
 them, never below the safety checks (:mod:`.report`). With ``verify.plant = "mujoco"`` the run
 is the physics engine's (:mod:`petal.engine.loop`) and :mod:`petal.verification.engine_checks` adds
 its slip; ``[verify.uncertainty]`` stays on Petal's plant (its margins are the Lagrangian's
-accelerations against the model's).
+accelerations against the model's). With ``[network]`` the run is the onboard team's
+(:mod:`petal.simulation.onboard`): every check reads it as it reads a sampled run, the report's
+``network`` object gives the ages, the safe-policy periods and the formation error the network
+adds against the ideal one, and beyond the ideal network the closed forms (of the central
+loop's information) become informational (:func:`.safety_checks.network_level_checks`).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from ..progress import Phase
 from ..simulation.backend import resolve_backend
 from ..simulation.initial import start_states
 from ..simulation.loop import simulate
+from ..simulation.onboard import network_report
 from .bands import band_checks, band_uncovered
 from .consistency import consistency_checks, worst_start_check
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
@@ -52,6 +57,7 @@ from .potential_checks import potential_figures
 from .report import Check, Report, narrow, require_listed
 from .safety_checks import (
     limit_level_checks,
+    network_level_checks,
     safety_verification,
     treat_level_checks,
     wheel_loop_level_checks,
@@ -249,6 +255,13 @@ def report_of(design: Design, facts: RunFacts,
             wheel = wheel_loop_figures(design, run)
         summary.append(wheel.pop("summary"))
         wheel_loop_level_checks(checks)
+    network = None
+    if design.network is not None and run is not None:   # the onboard team's run
+        with Phase(f"verify {design.name}: the same start over the ideal network", progress):
+            network = network_report(design, run)
+        summary.append(network.pop("summary"))
+        if not design.network.ideal:
+            network_level_checks(checks)
     if uncertainty is not None:
         figures, more = uncertainty()
         checks += more
@@ -266,7 +279,7 @@ def report_of(design: Design, facts: RunFacts,
         drift_torque_peak=facts.drift_torque_peak(), safety=safety,
         min_barrier=None if safety is None else safety["min_barrier"],
         deadlock=False if safety is None else safety["deadlock"],
-        requirements=facts.requirements(), wheel_loop=wheel)
+        requirements=facts.requirements(), wheel_loop=wheel, network=network)
 
 
 def _measured(design: Design, progress: bool, t_final: float | None,
