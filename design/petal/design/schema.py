@@ -265,6 +265,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                         "child i"),
         "batch": integer(25, "runs", "runs per task and per file written; a killed sweep "
                          "loses at most the batches in flight", low=1, high=10_000),
+        "start": choice("random", "each run's initial state: drawn per run (\"random\") or "
+                        "the design's own [simulation.initial] (\"design\": only the varied "
+                        "keys differ, e.g. network.seed)", "random", "design"),
     },
 }
 

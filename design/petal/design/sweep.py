@@ -121,6 +121,7 @@ class SweepSpec:
     batch: int = DEFAULT_BATCH
     vary: tuple[tuple[str, Distribution], ...] = ()
     require: tuple[tuple[str, float], ...] = ()
+    start: str = "random"   # "design": every run from the design's own initial state
 
     @property
     def design_keys(self) -> tuple[str, ...]:
@@ -139,7 +140,7 @@ class SweepSpec:
         """The section as design-file data (what :func:`parse_sweep` reads back)."""
         return {"runs": self.runs, "seed": self.seed, "batch": self.batch,
                 "vary": {k: d.to_source() for k, d in self.vary},
-                "require": dict(self.require)}
+                "require": dict(self.require), "start": self.start}
 
 
 def is_plant_key(key: str) -> bool:
@@ -174,6 +175,9 @@ def parse_sweep(table: dict, design_source: dict,
     seed = table.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise DesignError(f"sweep.seed: expected a non-negative integer, got {seed!r}")
+    start = table.get("start", "random")
+    if start not in SCHEMA["sweep"]["start"].choices:
+        raise DesignError(f"sweep.start: expected \"random\" or \"design\", got {start!r}")
     vary = _flatten(table.get("vary", {}), "sweep.vary", _is_distribution)
     require = _flatten(table.get("require", {}), "sweep.require",
                        lambda v: not isinstance(v, dict))
@@ -181,7 +185,7 @@ def parse_sweep(table: dict, design_source: dict,
         runs=runs, seed=seed, batch=batch,
         vary=tuple(sorted((k, _distribution(k, v, design_source, is_design_key))
                           for k, v in vary.items())),
-        require=tuple(sorted((k, _limit(k, v)) for k, v in require.items())))
+        require=tuple(sorted((k, _limit(k, v)) for k, v in require.items())), start=start)
 
 
 def check_count(value: Any, where: str, largest: int) -> int:

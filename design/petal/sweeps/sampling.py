@@ -10,7 +10,9 @@ run i draws, in this order:
 3. the initial state: positions uniform in ``simulation.initial.box`` (default 40 m × 40 m)
    centred on the desired centroid z_cd(0), headings uniform in [−π, π), at rest
    (:meth:`petal.design.InitialState.random`, the one random-start policy; a design with
-   ``[safety] boundary`` inside its walls, pairs D_ij + 0.03 m apart);
+   ``[safety] boundary`` inside its walls, pairs D_ij + 0.03 m apart); with
+   ``sweep.start = "design"`` nothing is drawn: every run starts from the design's own
+   initial state (its speeds and turn rates too);
 4. a sensing seed (the noise realisation, when the design has a ``simulation.sensing`` section
    or varies one of its keys).
 
@@ -31,7 +33,7 @@ from ..design.sweep import Grid, SweepSpec
 from ..errors import DesignError
 from ..expr import start_centroid
 from ..model.robot import perturbed_robots
-from ..simulation.initial import design_walls
+from ..simulation.initial import default_initial, design_walls
 
 DEFAULT_BOX = (40.0, 40.0)
 SENSING_SECTION = "simulation.sensing"
@@ -44,7 +46,8 @@ class RunInputs:
 
     ``values`` are the varied design keys as ``(key, value)`` pairs, ``plant_errors`` the
     relative errors ``(key, (e_1, …, e_n))`` of the simulated robots' parameters,
-    ``positions`` (n, 2) and ``headings`` (n,) the initial state (speeds and turn rates 0).
+    ``positions`` (n, 2) and ``headings`` (n,) the initial state (with ``speeds`` and
+    ``turn_rates``, zero for a random start).
     """
 
     run: int
@@ -54,6 +57,8 @@ class RunInputs:
     positions: np.ndarray
     headings: np.ndarray
     sensing_seed: int
+    speeds: np.ndarray | None = None
+    turn_rates: np.ndarray | None = None
 
     def overrides(self, design) -> dict[str, Any]:
         """The design keys this run sets (``apply_overrides`` input)."""
@@ -69,8 +74,9 @@ class RunInputs:
     def initial_state(self):
         """The run's :class:`petal.design.InitialState` (p(0), θ(0), v(0) = 0, θ̇(0) = 0)."""
         n = len(self.headings)
-        return InitialState(self.positions.copy(), self.headings.copy(), np.zeros(n),
-                            np.zeros(n))
+        return InitialState(self.positions.copy(), self.headings.copy(),
+                            np.zeros(n) if self.speeds is None else self.speeds.copy(),
+                            np.zeros(n) if self.turn_rates is None else self.turn_rates.copy())
 
     def columns(self) -> dict[str, Any]:
         """The run's columns of the sweep table: run, seed, each varied design key, each
@@ -107,12 +113,18 @@ def draw_run_inputs(design, spec: SweepSpec, run: int) -> RunInputs:
         dist = spec.distribution(key)
         per_robot = [dist.at(run)] * n if isinstance(dist, Grid) else dist.draw(rng, n)
         errors.append((key, tuple(float(e) for e in per_robot)))
-    width, height = initial_box(design)
-    centre = desired_centroid(design)
-    start = InitialState.random(rng, centre, (width, height), n, design_walls(design))
-    positions, headings = start.positions, start.headings
+    if spec.start == "design":   # the design's own start, nothing drawn
+        start = design.simulation.initial or default_initial(design)
+    else:
+        width, height = initial_box(design)
+        centre = desired_centroid(design)
+        start = InitialState.random(rng, centre, (width, height), n, design_walls(design))
     sensing_seed = int(rng.integers(0, 2**63, dtype=np.int64))
-    return RunInputs(run, seed, tuple(values), tuple(errors), positions, headings, sensing_seed)
+    kept = spec.start == "design"
+    return RunInputs(run, seed, tuple(values), tuple(errors), np.asarray(start.positions, float),
+                     np.asarray(start.headings, float), sensing_seed,
+                     np.asarray(start.speeds, float) if kept else None,
+                     np.asarray(start.turn_rates, float) if kept else None)
 
 
 def initial_box(design) -> tuple[float, float]:
