@@ -180,15 +180,19 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from ..crosscheck.command import friction_quantities
-    from ..verification.envelope import QUANTITIES, check_rtol, envelope
+    from ..verification.envelope import NETWORK_QUANTITIES, QUANTITIES, check_rtol, envelope
 
     check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
-    unknown = [q for q in only if q not in QUANTITIES]
+    known = NETWORK_QUANTITIES if args.network else QUANTITIES
+    only = tuple(q.strip() for q in args.only.split(",")) if args.only else known
+    unknown = [q for q in only if q not in known]
     if unknown:
-        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(QUANTITIES)}")
+        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(known)}")
+    if args.network and args.friction:
+        raise DesignError("--network: the friction envelope runs on the engine, which runs "
+                          "the central controller; leave out --friction")
     only = friction_quantities(args, only)
     result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
                       progress=not args.quiet, quantities=only)
@@ -310,7 +314,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative bisection tolerance, at least 1e-6 (default 0.05; the period "
                         "also stops at one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
-                   "control_period,torque,noise")
+                   "control_period,torque,noise (with --network: of loss,delay,rate)")
+    p.add_argument("--network", action="store_true",
+                   help="the onboard team's network instead: the largest network.loss, the "
+                        "largest network.delay and the smallest network.rate at which verify "
+                        "passes, one at a time with the others ideal (JSON max_loss, "
+                        "max_delay, min_rate)")
     from ..crosscheck.command import add_friction_option
     from ..crosscheck.command import add_parser as add_crosscheck_parser
     add_friction_option(p)

@@ -17,6 +17,14 @@ control period, the smallest torque limit and the largest position noise at whic
   passes or doubled while it fails (up to :data:`petal.design.schema.MAX_FRICTION`), then bisected
   geometrically like the torque.
 
+* the network (``--network``: :data:`NETWORK_QUANTITIES`, one at a time, the others ideal;
+  the baseline is the onboard team over the ideal network, :mod:`petal.simulation.onboard`):
+  the largest ``network.loss`` (from 0.05, doubled to bracket up to 1, which is tried too,
+  bisected geometrically), the largest ``network.delay`` (from one control period, doubled up
+  to t_final or halved down to T/1000, bisected geometrically) and the smallest
+  ``network.rate`` (from half the control rate, halved down to one message per t_final,
+  bisected geometrically); the design's ``max_age`` and ``seed`` are kept.
+
 Each trial is one full verify run (the design's t_final unless overridden) and prints one
 progress line. Tolerance: the reported value passes; the next value tried beyond it failed, and
 it is within ``rtol`` (relative) of the reported one, or one dt for the period. Every reported
@@ -39,6 +47,9 @@ from ..errors import DesignError
 from ..simulation.backend import resolve_backend
 
 QUANTITIES = ("control_period", "torque", "noise")
+NETWORK_QUANTITIES = ("loss", "delay", "rate")
+"""What ``petal envelope --network`` searches (the module doc)."""
+LOSS_START = 0.05
 FRICTION = "friction"   # searched only when asked: every trial runs on the engine
 FRICTION_RANGE = (1e-3, MAX_FRICTION)
 NOISE_START = 1e-3          # m
@@ -68,6 +79,9 @@ class Envelope:
     min_torque_limit: float | None = None
     max_position_noise: float | None = None
     min_friction: float | None = None
+    max_loss: float | None = None      # network.loss (--network)
+    max_delay: float | None = None     # s, network.delay
+    min_rate: float | None = None      # Hz, network.rate
     peak_commanded_torque: float | None = None
     rtol: float = 0.05
     searched: tuple[str, ...] = QUANTITIES
@@ -89,7 +103,8 @@ class Envelope:
 
     def to_dict(self) -> dict:
         out = asdict(self)
-        out["tolerance"] = {"relative": self.rtol, "control_period": "one dt or rtol"}
+        out["tolerance"] = {"relative": self.rtol, "control_period": "one dt or rtol",
+                            "network": "loss, delay and rate: rtol (relative)"}
         return out
 
     def write_json(self, path: str | Path) -> None:
@@ -99,7 +114,7 @@ class Envelope:
         def fmt(v, unit, quantity):
             if quantity not in self.searched:
                 return "not searched"
-            return "none passed" if v is None else f"{v:.4g} {unit}"
+            return "none passed" if v is None else f"{v:.4g} {unit}".rstrip()
 
         return "\n".join([
             f"petal envelope {self.design} ({self.law}, design period "
@@ -112,6 +127,10 @@ class Envelope:
             f"  max position noise   {fmt(self.max_position_noise, 'm', 'noise')}",
             *([f"  min friction μ       {fmt(self.min_friction, '', FRICTION)} (on the "
                "MuJoCo plant)"] if FRICTION in self.searched else []),
+            *([f"  max message loss     {fmt(self.max_loss, '', 'loss')}",
+               f"  max message delay    {fmt(self.max_delay, 's', 'delay')}",
+               f"  min message rate     {fmt(self.min_rate, 'Hz', 'rate')} (the others ideal)"]
+              if set(NETWORK_QUANTITIES) & set(self.searched) else []),
             f"  {len(self.trials)} verify runs, bisection tolerance {self.rtol:g} (relative)",
             *(f"  note: {n}" for n in self.notes),
             *(f"  CONTRADICTION: {c}" for c in self.contradictions)])
@@ -144,7 +163,8 @@ class _Search:
 
 LIMITS = {"control_period": ("max_control_period", max),
           "max_torque": ("min_torque_limit", min),
-          "position_noise": ("max_position_noise", max), "friction": ("min_friction", min)}
+          "position_noise": ("max_position_noise", max), "friction": ("min_friction", min),
+          "loss": ("max_loss", max), "delay": ("max_delay", max), "rate": ("min_rate", min)}
 """Per trial quantity: the Envelope field that reports it and which end of the passing
 trials it must be."""
 
@@ -158,7 +178,18 @@ def variant(design: Design, quantity: str, value: float) -> Design:
         return design.replace_source("robot", max_torque=value)
     if quantity == "position_noise":
         return design.replace_source("simulation.sensing", position_noise=value)
+    if quantity in NETWORK_QUANTITIES:   # one network key, the others ideal
+        return ideal_network(design, **{quantity: value})
     return design.replace_source("robot", friction=value)
+
+
+def ideal_network(design: Design, **changes: float) -> Design:
+    """``design`` over the ideal network (its ``[network]`` reduced to ``max_age`` and
+    ``seed``; the ideal network when it has none) with ``changes`` to it."""
+    source = dict(design.source)
+    kept = {k: v for k, v in source.get("network", {}).items() if k in ("max_age", "seed")}
+    source["network"] = {**kept, **changes}
+    return design.rebuild(source)
 
 
 def replay_limits(search: _Search, design: Design, result: Envelope) -> None:
@@ -241,6 +272,10 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
     spec = design.simulation
     if FRICTION in quantities:
         design = _on_the_engine(design)
+    network = [q for q in quantities if q in NETWORK_QUANTITIES]
+    _check_network_scope(design, quantities, network)
+    if network:   # the onboard team over the ideal network is the baseline
+        design = ideal_network(design)
     result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
                       searched=tuple(quantities))
     search = _Search(design, backend, t_final, progress, result)
@@ -269,9 +304,40 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
             result.max_position_noise = _noise_search(search, design, rtol)
     if FRICTION in quantities:
         result.min_friction = _friction_search(search, design, rtol)
+    for quantity in network:
+        setattr(result, LIMITS[quantity][0], _network_search(search, design, quantity, rtol))
     replay_limits(search, design, result)
     return result
 
+
+def _check_network_scope(design: Design, quantities, network: list[str]) -> None:
+    """Refuse, in one line, a search the onboard team cannot make."""
+    if network and design.simulation.control_period <= 0:
+        raise DesignError("--network: the onboard team steps once per control period; set "
+                          "simulation.control_period > 0")
+    if design.network is not None or network:
+        if "noise" in quantities:
+            raise DesignError("--only noise: the onboard team over [network] measures each "
+                              "robot exactly (no sensing errors yet); leave out noise")
+        if FRICTION in quantities:
+            raise DesignError("--friction: the friction envelope runs on the engine, which "
+                              "runs the central controller, not the onboard team")
+
+
+def _network_search(search: _Search, design: Design, quantity: str,
+                    rtol: float) -> float | None:
+    """The module doc's search of one network quantity from the ideal network ``design``."""
+    T = design.simulation.control_period
+    t_end = search.t_final or design.simulation.t_final
+
+    def ok(value: float) -> bool:
+        return search.trial(quantity, value, variant(design, quantity, value)).passed
+
+    if quantity == "rate":   # the smallest passing rate below the control rate
+        good, bad = _bracket(ok, 1.0 / T, 0.5, 1.0 / t_end)
+        return good if bad is None else _geometric(ok, bad, good, rtol)
+    start, low, high = (LOSS_START, 1e-3, 1.0) if quantity == "loss" else (T, T / 1000, t_end)
+    return _largest_passing(ok, start, low, high, rtol, try_high=True)
 
 def _period_search(search: _Search, design: Design, rtol: float) -> float | None:
     dt = design.simulation.dt
@@ -308,14 +374,26 @@ def _noise_search(search: _Search, design: Design, rtol: float) -> float | None:
         return search.trial("position_noise", sigma,
                             variant(design, "position_noise", sigma)).passed
 
-    if ok(NOISE_START):
-        good, bad = _bracket(ok, NOISE_START, 2.0, NOISE_RANGE[1])
+    return _largest_passing(ok, NOISE_START, *NOISE_RANGE, rtol)
+
+
+def _largest_passing(ok, start: float, low: float, high: float, rtol: float,
+                     try_high: bool = False) -> float | None:
+    """The largest passing value: from ``start``, doubled while it passes (up to ``high``,
+    which ``try_high`` tries too) or halved until it does (down to ``low``: None), then
+    bisected geometrically."""
+    if ok(start):
+        good, bad = _bracket(ok, start, 2.0, high)
+        if bad is None and try_high and good < high:
+            if ok(high):
+                return high
+            bad = high
         return good if bad is None else _geometric(ok, bad, good, rtol)
-    bad = NOISE_START
+    bad = start
     good = bad / 2
     while not ok(good):
         bad, good = good, good / 2
-        if good < NOISE_RANGE[0]:
+        if good < low:
             return None
     return _geometric(ok, bad, good, rtol)
 
