@@ -117,10 +117,11 @@ def test_bad_network_section_values_are_one_line_exit_2(setting, key):
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and key in done.stderr
 
 
-def test_petal_simulate_reports_the_network_and_verify_refuses_it(tmp_path):
+def test_petal_simulate_reports_the_network_and_verify_checks_the_onboard_team(tmp_path):
     """`petal simulate` with [network] runs the onboard team and reports, per robot, the ages
-    and safe-policy periods and the formation error the network adds; verify refuses the
-    section rather than check the central loop in its place."""
+    and safe-policy periods and the formation error the network adds; `petal verify` checks
+    the same onboard run (not the central loop in its place) and its JSON carries the same
+    network object."""
     import json
 
     sets = ["--set", "simulation.t_final=0.5", "--set", "network.rate=10", "--set",
@@ -134,5 +135,10 @@ def test_petal_simulate_reports_the_network_and_verify_refuses_it(tmp_path):
     assert all(r["safe_policy_periods"] == 50 and abs(r["age_max"] - 0.149) < 1e-9
                for r in robots)
     assert report["network"]["added_formation_error_final"] > 0
-    refused = _cli("verify", "sarkar-kar-3x3-traction", *sets, "--quiet")
-    assert refused.returncode == 2 and "network" in refused.stderr
+    checked = _cli("verify", "sarkar-kar-3x3-traction", *sets, "--quiet", "--json",
+                   str(tmp_path / "verify.json"))
+    assert checked.returncode in (0, 1), checked.stderr
+    verified = json.loads((tmp_path / "verify.json").read_text())
+    assert verified["network"]["robots"] == robots
+    assert verified["network"]["added_formation_error_final"] == pytest.approx(
+        report["network"]["added_formation_error_final"], rel=1e-12)
