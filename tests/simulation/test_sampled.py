@@ -246,7 +246,7 @@ def test_an_envelope_tolerance_the_bisection_cannot_reach_is_refused(capsys, rto
 
 
 def test_the_geometric_bisection_ends_between_adjacent_doubles():
-    from petal.verification.envelope import _geometric
+    from petal.verification.bisection import geometric
 
     calls = []
 
@@ -254,6 +254,6 @@ def test_the_geometric_bisection_ends_between_adjacent_doubles():
         calls.append(x)
         return x >= 1.0 + 2**-40
 
-    found = _geometric(passes, 1.0, 2.0, 1e-300)   # a tolerance no ratio of doubles reaches
+    found = geometric(passes, 1.0, 2.0, 1e-300)   # a tolerance no ratio of doubles reaches
     assert found == 1.0 + 2**-40 or 1.0 < found < 1.0 + 2**-39
     assert len(calls) < 200

@@ -43,13 +43,13 @@ def test_replayed_limits_agree_with_their_trials(fast_verify):
 
 def test_a_reported_limit_its_trials_failed_fails_the_envelope(fast_verify, monkeypatch):
     """Seeded fault: the geometric bisection returns the failing end."""
-    real = envelope_module._geometric
+    real = envelope_module.geometric
 
     def failing_end(passes, lo_fail, hi_pass, rtol):
         real(passes, lo_fail, hi_pass, rtol)
         return lo_fail
 
-    monkeypatch.setattr(envelope_module, "_geometric", failing_end)
+    monkeypatch.setattr(envelope_module, "geometric", failing_end)
     env = envelope(small("sign"), progress=False, backend="casadi")
     assert not env.passed
     assert any("min_torque_limit" in c and "failed in its own trials" in c

@@ -109,7 +109,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _positive(args.t_final, "--t-final")
     _positive(args.record_every, "--record-every")
     if design.network is not None:   # the onboard team over the network (docs/c-abi.md)
-        from ..simulation.onboard import network_figures
+        from ..simulation.network_report import network_figures
 
         if args.npz:
             raise DesignError("--npz: a design with [network] runs the onboard team, whose "
@@ -180,20 +180,13 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from ..crosscheck.command import friction_quantities
-    from ..verification.envelope import NETWORK_QUANTITIES, QUANTITIES, check_rtol, envelope
+    from ..verification.envelope import check_rtol, envelope, requested_quantities
 
     check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    known = NETWORK_QUANTITIES if args.network else QUANTITIES
-    only = tuple(q.strip() for q in args.only.split(",")) if args.only else known
-    unknown = [q for q in only if q not in known]
-    if unknown:
-        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(known)}")
-    if args.network and args.friction:
-        raise DesignError("--network: the friction envelope runs on the engine, which runs "
-                          "the central controller; leave out --friction")
-    only = friction_quantities(args, only)
+    only = friction_quantities(args, requested_quantities(args.only, args.network,
+                                                          args.friction))
     result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
                       progress=not args.quiet, quantities=only)
     print(result)

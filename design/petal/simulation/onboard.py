@@ -29,24 +29,23 @@ design has ``[network]``; :class:`Faults` are the seeded faults its tests show f
 
 from __future__ import annotations
 
-import ctypes
 import heapq
 import itertools
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from ..codegen.numpy_eval import evaluate
-from ..codegen.onboard_c import SAFE_POLICY, generate_onboard, host_source
+from ..codegen.onboard_c import SAFE_POLICY
 from ..design import Design
 from ..design.network import NetworkSettings
 from ..errors import DesignError
 from ..native import abi
-from ..native.compiler import cached_library
 from ..progress import Phase
 from .initial import initial_state
+from .onboard_team import OnboardTeam
 from .result import DIVERGENCE_LIMIT, FIELDS, SimulationResult
 from .sampled import held_rk4, held_rk4_of_length
 from .wheel_loop import verified_plant
@@ -76,51 +75,6 @@ class OnboardRun:
     age_max: np.ndarray
     safe_policy_periods: np.ndarray
     diverged_at: float | None = None   # t_j of a step that met a non-finite value (run ends)
-
-
-class OnboardTeam:
-    """The host build of the onboard step: one robot state per robot, stepped by ctypes."""
-
-    def __init__(self, design: Design, age: float | None = None):
-        code = generate_onboard(design, age=age)
-        p = code.prefix
-        extra = {f"{p}_robot_host.c": host_source(p, "double")}
-        path = cached_library(code.files, extra, [f"{p}_robot.c", f"{p}_robot_host.c"],
-                              f"lib{p}_robot.so", "double", runtime_files=())
-        self.lib = ctypes.CDLL(str(path))
-        self.n = design.n_robots
-        real, ptr = ctypes.c_double, ctypes.c_void_p
-        getattr(self.lib, f"{p}_host_robot_size").restype = ctypes.c_size_t
-        size = getattr(self.lib, f"{p}_host_robot_size")()
-        self._receive = getattr(self.lib, f"{p}_host_receive")
-        self._receive.argtypes = [ptr, ctypes.c_int, ptr]
-        self._message = getattr(self.lib, f"{p}_host_message")
-        self._message.argtypes = [ptr, real, ptr, ptr, ptr]
-        self._step = getattr(self.lib, f"{p}_host_step")
-        self._step.argtypes = [ptr, real, ptr, ptr, real, real, ptr]
-        init = getattr(self.lib, f"{p}_robot_init")
-        self.robots = [ctypes.create_string_buffer(size) for _ in range(self.n)]
-        for i, robot in enumerate(self.robots):
-            if init(robot, i + 1) != abi.OK:
-                raise RuntimeError(f"{p}_robot_init({i + 1}) failed")
-
-    def message(self, i: int, t: float, X: np.ndarray, Xdot: np.ndarray) -> np.ndarray:
-        """[t, p, v] of robot i's (0-based) message at t."""
-        m = np.zeros(5)
-        Xi, Vi = (np.ascontiguousarray(v[2 * i:2 * i + 2]) for v in (X, Xdot))
-        self._message(self.robots[i], t, Xi.ctypes.data, Vi.ctypes.data, m.ctypes.data)
-        return m
-
-    def receive(self, i: int, sender: int, m: np.ndarray) -> int:
-        return self._receive(self.robots[i], sender + 1, m.ctypes.data)
-
-    def step(self, i: int, t: float, X, Xdot, theta, thetadot, U: np.ndarray) -> int:
-        Xi, Vi = (np.ascontiguousarray(v[2 * i:2 * i + 2]) for v in (X, Xdot))
-        out = np.zeros(2)
-        rc = self._step(self.robots[i], t, Xi.ctypes.data, Vi.ctypes.data, float(theta[i]),
-                        float(thetadot[i]), out.ctypes.data)
-        U[2 * i:2 * i + 2] = out
-        return rc
 
 
 @dataclass(frozen=True)
@@ -361,8 +315,8 @@ def run_networked(design: Design, plant, x: np.ndarray, loop, *, t_final: float,
     :func:`petal.simulation.simulate` runs for a design with ``[network]``): the records and
     the samples (t_j the events, U_j the held commands after each) as the sampled loop gives
     them, and in ``meta["network"]`` the figures of the network's report
-    (:func:`network_report`): per robot the ages and safe-policy periods, the events, and the
-    start and plant the ideal network is compared from."""
+    (:func:`.network_report.network_report`): per robot the ages and safe-policy periods, the
+    events, and the start and plant the ideal network is compared from."""
     import time
 
     from .sampled import sampled_result
@@ -387,42 +341,6 @@ def run_networked(design: Design, plant, x: np.ndarray, loop, *, t_final: float,
                               "events": len(run.events), "x0": x0, "t_final": t_final,
                               "record_every": record_every, "synchronous": run.synchronous}
     return result
-
-
-def network_report(design: Design, run: SimulationResult) -> dict:
-    """The report's ``network`` object (docs/c-abi.md): the network's settings, per robot
-    (1-based) ``age_mean``, ``age_max`` (s) and ``safe_policy_periods``, and the formation
-    error (:func:`shape_error`) the network adds against the ideal network (its
-    :meth:`~petal.design.network.NetworkSettings.ideal_counterpart`, the same start and plant):
-    the largest excess over the run and the excess at its end."""
-    meta, net = run.meta["network"], design.network
-    plant = verified_plant(design, tuple(run.plant_robots))
-    ideal = run_team(design, plant, meta["x0"], net.ideal_counterpart(),
-                     t_final=meta["t_final"], record_every=meta["record_every"], dt=run.dt)
-    k = len(ideal.record_times)
-    figures = added_formation_error(design, run.t[:-1] if len(run.t) > k else run.t,
-                                    run.X[:-1] if len(run.t) > k else run.X,
-                                    ideal.record_times, ideal.records["X"])
-    robots = robot_figures(meta["age_mean"], meta["age_max"], meta["safe_policy_periods"])
-    summary = (f"Network ({'ideal' if net.ideal else 'not ideal'}): "
-               f"information up to {_worst(meta['age_max']):.3g} s old, "
-               f"{int(np.sum(meta['safe_policy_periods']))} safe-policy steps over the team; "
-               f"the network adds {_text(figures['added_formation_error_max'])} m of "
-               f"formation error at most ({_text(figures['added_formation_error_final'])} m at "
-               "the end) against the ideal network")
-    return {"settings": {k: (list(v) if isinstance(v, tuple) else v)
-                         for k, v in asdict(net).items()},
-            "ideal": net.ideal, "synchronous": net.synchronous, "events": meta["events"],
-            "robots": robots, **figures, "summary": summary}
-
-
-def _worst(values) -> float:
-    finite = np.asarray(values, float)[np.isfinite(values)]
-    return float(finite.max()) if finite.size else float("nan")
-
-
-def _text(v: float | None) -> str:
-    return "n/a" if v is None else f"{v:.3g}"
 
 
 def simulate_onboard(design: Design, network: Network | None = None,
@@ -453,54 +371,3 @@ def shape_error(design: Design, X: np.ndarray) -> np.ndarray:
 
 def _empty(design: Design) -> OnboardRun:
     raise DesignError("simulation.t_final: shorter than one control period: no onboard step")
-
-
-def network_figures(design: Design, t_final: float | None = None) -> dict:
-    """What ``petal simulate`` prints for a design with ``[network]``: the onboard run over
-    it, per robot (1-based) the ages of the information it acted on and its safe-policy
-    periods, and the formation error the network adds against the ideal network (the largest
-    excess over the run, and at the end)."""
-    run = simulate_onboard(design, design.network, t_final)
-    ideal = simulate_onboard(design, design.network.ideal_counterpart(), t_final)
-    figures = added_formation_error(design, run.t, run.X, ideal.t, ideal.X)
-    return {"design": design.name, "t_final": float(run.t[-1]) if len(run.t) else 0.0,
-            "control_period": design.simulation.control_period, "diverged_at": run.diverged_at,
-            "formation_error_final": figures["formation_error_final"],
-            "ideal_formation_error_final": figures["ideal_formation_error_final"],
-            "network": {"robots": robot_figures(run.age_mean, run.age_max,
-                                                run.safe_policy_periods),
-                        "added_formation_error_max": figures["added_formation_error_max"],
-                        "added_formation_error_final": figures["added_formation_error_final"]}}
-
-
-def robot_figures(age_mean, age_max, safe) -> list[dict]:
-    """Per robot (1-based ``robot``) its ages (s; None: it never heard every teammate) and
-    safe-policy periods."""
-    return [{"robot": i + 1, "age_mean": _finite(age_mean[i]), "age_max": _finite(age_max[i]),
-             "safe_policy_periods": int(safe[i])} for i in range(len(safe))]
-
-
-def _finite(v: float) -> float | None:
-    return float(v) if np.isfinite(v) else None
-
-
-def added_formation_error(design: Design, t: np.ndarray, X: np.ndarray, t_ideal: np.ndarray,
-                          X_ideal: np.ndarray) -> dict:
-    """The formation error (:func:`shape_error`) a run at ``t`` adds against the ideal
-    network's at ``t_ideal``, compared at their common times: the largest excess over the run
-    and the excess at its end."""
-    k = min(len(t), len(t_ideal))
-    if k == 0:
-        return dict.fromkeys(("formation_error_final", "ideal_formation_error_final",
-                              "added_formation_error_max", "added_formation_error_final"))
-    if not np.allclose(t[:k], t_ideal[:k], rtol=0, atol=1e-9 * max(1.0, float(t[k - 1]))):
-        # asynchronous clocks: the ideal run's error at the run's times (held between samples)
-        idx = np.clip(np.searchsorted(t_ideal, t + 1e-12, side="right") - 1, 0,
-                      len(t_ideal) - 1)
-        X_ideal, k = X_ideal[idx], len(t)
-    err, ideal = shape_error(design, X[:k]), shape_error(design, X_ideal[:k])
-    added = err - ideal
-    return {"formation_error_final": float(err[-1]),
-            "ideal_formation_error_final": float(ideal[-1]),
-            "added_formation_error_max": float(added.max()),
-            "added_formation_error_final": float(added[-1])}

@@ -360,9 +360,6 @@ def band_uncovered(design: Design, period: float, run=None) -> str | None:
                 "within a period) is not predicted yet")
     if d.safety.active:
         return "the safety filter changes the law the map describes"
-    if d.network is not None and not d.network.ideal:
-        return ("the map has every robot act on the same instant's state; over [network] each "
-                "acts on its teammates' extrapolated messages at its own instants")
     if period <= 0:   # RK4 stages straddle the switch: K dt/2 is an estimate, not an orbit
         return ("continuous evaluation: no held torque, the band is RK4's (K dt/2 for sgn, "
                 "the rounding level for the others), not a sampled map's")

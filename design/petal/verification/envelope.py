@@ -45,6 +45,7 @@ from ..design import Design
 from ..design.schema import MAX_FRICTION
 from ..errors import DesignError
 from ..simulation.backend import resolve_backend
+from .bisection import bracket, check_rtol, geometric, largest_passing
 
 QUANTITIES = ("control_period", "torque", "noise")
 NETWORK_QUANTITIES = ("loss", "delay", "rate")
@@ -54,7 +55,6 @@ FRICTION = "friction"   # searched only when asked: every trial runs on the engi
 FRICTION_RANGE = (1e-3, MAX_FRICTION)
 NOISE_START = 1e-3          # m
 NOISE_RANGE = (1e-6, 10.0)  # m
-MAX_EXPANSIONS = 12
 
 
 @dataclass(frozen=True)
@@ -219,50 +219,6 @@ def replay_limits(search: _Search, design: Design, result: Envelope) -> None:
             result.contradictions.append(f"{name} = {reported:.6g} fails verify when replayed")
 
 
-MIN_RTOL = 1e-6
-"""The smallest bisection tolerance: about 20 halvings of the ratio per quantity (below double
-precision, 2.2e-16, the geometric bisection could never end)."""
-
-
-def check_rtol(rtol: float, where: str = "rtol") -> float:
-    """``rtol`` if it is a tolerance the bisection can reach, else a DesignError naming
-    ``where``."""
-    if not (isinstance(rtol, int | float) and not isinstance(rtol, bool)
-            and math.isfinite(rtol) and rtol >= MIN_RTOL):
-        raise DesignError(f"{where}: the bisection tolerance must be a finite number ≥ "
-                          f"{MIN_RTOL:g}, got {rtol!r}")
-    return float(rtol)
-
-
-def _geometric(passes, lo_fail: float, hi_pass: float, rtol: float) -> float:
-    """Bisect geometrically between a failing and a passing value; returns the passing end
-    (also when the two are adjacent doubles: nothing lies between them)."""
-    fail, ok = lo_fail, hi_pass
-    while max(fail, ok) / min(fail, ok) > 1 + rtol:
-        mid = math.sqrt(fail * ok)
-        if mid in (fail, ok):
-            break
-        if passes(mid):
-            ok = mid
-        else:
-            fail = mid
-    return ok
-
-
-def _bracket(passes, start: float, factor: float, limit: float):
-    """From a passing ``start``, multiply by ``factor`` until a value fails (or ``limit``):
-    (last passing, first failing or None)."""
-    ok = start
-    for _ in range(MAX_EXPANSIONS):
-        nxt = ok * factor
-        if (factor > 1 and nxt > limit) or (factor < 1 and nxt < limit):
-            return ok, None
-        if not passes(nxt):
-            return ok, nxt
-        ok = nxt
-    return ok, None
-
-
 def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
              t_final: float | None = None, progress: bool = True,
              quantities: tuple[str, ...] = QUANTITIES) -> Envelope:
@@ -295,8 +251,8 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
         def torque_ok(tau):
             return search.trial("max_torque", tau, variant(design, "max_torque", tau)).passed
         peak = base.peak_commanded_torque
-        ok, fail = _bracket(torque_ok, peak, 0.5, peak * 1e-3)
-        result.min_torque_limit = ok if fail is None else _geometric(torque_ok, fail, ok, rtol)
+        ok, fail = bracket(torque_ok, peak, 0.5, peak * 1e-3)
+        result.min_torque_limit = ok if fail is None else geometric(torque_ok, fail, ok, rtol)
     if "noise" in quantities:
         if spec.control_period <= 0:
             result.notes.append("position noise needs simulation.control_period > 0")
@@ -308,6 +264,21 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
         setattr(result, LIMITS[quantity][0], _network_search(search, design, quantity, rtol))
     replay_limits(search, design, result)
     return result
+
+
+def requested_quantities(only: str | None, network: bool, friction: bool) -> tuple[str, ...]:
+    """The quantities of ``petal envelope``'s ``--only LIST`` (default all of
+    :data:`QUANTITIES`, or with ``--network`` of :data:`NETWORK_QUANTITIES`), one line naming
+    the flag for a quantity it does not know or ``--network`` with ``--friction``."""
+    known = NETWORK_QUANTITIES if network else QUANTITIES
+    asked = tuple(q.strip() for q in only.split(",")) if only else known
+    unknown = [q for q in asked if q not in known]
+    if unknown:
+        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(known)}")
+    if network and friction:
+        raise DesignError("--network: the friction envelope runs on the engine, which runs "
+                          "the central controller; leave out --friction")
+    return asked
 
 
 def _check_network_scope(design: Design, quantities, network: list[str]) -> None:
@@ -334,10 +305,10 @@ def _network_search(search: _Search, design: Design, quantity: str,
         return search.trial(quantity, value, variant(design, quantity, value)).passed
 
     if quantity == "rate":   # the smallest passing rate below the control rate
-        good, bad = _bracket(ok, 1.0 / T, 0.5, 1.0 / t_end)
-        return good if bad is None else _geometric(ok, bad, good, rtol)
+        good, bad = bracket(ok, 1.0 / T, 0.5, 1.0 / t_end)
+        return good if bad is None else geometric(ok, bad, good, rtol)
     start, low, high = (LOSS_START, 1e-3, 1.0) if quantity == "loss" else (T, T / 1000, t_end)
-    return _largest_passing(ok, start, low, high, rtol, try_high=True)
+    return largest_passing(ok, start, low, high, rtol, try_high=True)
 
 def _period_search(search: _Search, design: Design, rtol: float) -> float | None:
     dt = design.simulation.dt
@@ -374,28 +345,7 @@ def _noise_search(search: _Search, design: Design, rtol: float) -> float | None:
         return search.trial("position_noise", sigma,
                             variant(design, "position_noise", sigma)).passed
 
-    return _largest_passing(ok, NOISE_START, *NOISE_RANGE, rtol)
-
-
-def _largest_passing(ok, start: float, low: float, high: float, rtol: float,
-                     try_high: bool = False) -> float | None:
-    """The largest passing value: from ``start``, doubled while it passes (up to ``high``,
-    which ``try_high`` tries too) or halved until it does (down to ``low``: None), then
-    bisected geometrically."""
-    if ok(start):
-        good, bad = _bracket(ok, start, 2.0, high)
-        if bad is None and try_high and good < high:
-            if ok(high):
-                return high
-            bad = high
-        return good if bad is None else _geometric(ok, bad, good, rtol)
-    bad = start
-    good = bad / 2
-    while not ok(good):
-        bad, good = good, good / 2
-        if good < low:
-            return None
-    return _geometric(ok, bad, good, rtol)
+    return largest_passing(ok, NOISE_START, *NOISE_RANGE, rtol)
 
 
 def _on_the_engine(design: Design) -> Design:
@@ -415,10 +365,10 @@ def _friction_search(search: _Search, design: Design, rtol: float) -> float | No
 
     mu = design.robots[0].friction
     if search.result.baseline_passed:
-        good, bad = _bracket(ok, mu, 0.5, FRICTION_RANGE[0])
-        return good if bad is None else _geometric(ok, bad, good, rtol)
-    bad, good = _bracket(lambda v: not ok(v), mu, 2.0, FRICTION_RANGE[1])
+        good, bad = bracket(ok, mu, 0.5, FRICTION_RANGE[0])
+        return good if bad is None else geometric(ok, bad, good, rtol)
+    bad, good = bracket(lambda v: not ok(v), mu, 2.0, FRICTION_RANGE[1])
     if good is None:
         search.result.notes.append(f"verify on the engine fails up to μ = {bad:.4g}")
         return None
-    return _geometric(ok, bad, good, rtol)
+    return geometric(ok, bad, good, rtol)

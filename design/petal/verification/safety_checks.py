@@ -335,22 +335,6 @@ def wheel_loop_level_checks(checks: list[Check]) -> None:
             c.required, c.detail = False, c.detail + note
 
 
-def network_level_checks(checks: list[Check]) -> None:
-    """Over a network that is not ideal (:attr:`petal.design.network.NetworkSettings.ideal`)
-    each robot acts on its teammates' information as old as the network makes it (extrapolated,
-    or its safe policy), which the closed forms (of the central loop, every robot on the same
-    instant's state) leave out: every level's closed-form, bound, envelope, drift and order
-    checks become informational; reaching at all, settling and the world-frame, collision,
-    torque and saturation checks stay required, and the report's ``network`` object gives what
-    the network adds against the ideal one (:func:`petal.simulation.onboard.network_report`)."""
-    note = " (informational: the robots act on teammates' messages as old as the network " \
-           "makes them; the closed form is the central loop's, every robot on the same " \
-           "instant's state)"
-    for c in checks:
-        if c.name.startswith(DEFERRED) or c.name == "reaching-order":
-            c.required, c.detail = False, c.detail + note
-
-
 def limit_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
                        slack_dt: float, dt: float) -> list[Check]:
     """:func:`treat_level_checks` for a velocity design's limits: where the controller scaled

@@ -42,7 +42,7 @@ from ..progress import Phase
 from ..simulation.backend import resolve_backend
 from ..simulation.initial import start_states
 from ..simulation.loop import simulate
-from ..simulation.onboard import network_report
+from ..simulation.network_report import network_report
 from .bands import band_checks, band_uncovered
 from .consistency import consistency_checks, worst_start_check
 from .facts import MeasuredFacts, RecordedFacts, RunFacts
@@ -53,11 +53,11 @@ from .levels import (
     settled_checks,
     twisting_level_checks,
 )
+from .network_checks import network_level_checks
 from .potential_checks import potential_figures
 from .report import Check, Report, narrow, require_listed
 from .safety_checks import (
     limit_level_checks,
-    network_level_checks,
     safety_verification,
     treat_level_checks,
     wheel_loop_level_checks,
