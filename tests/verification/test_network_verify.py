@@ -193,3 +193,31 @@ def test_a_sweep_varies_the_network_seed_from_the_design_start(tmp_path):
     assert table["network.seed"] == [0, 1, 2]
     assert len(set(table["initial.min_distance"])) == 1
     assert len(set(table["peak_torque"])) == 3   # the losses differ, and so do the runs
+
+
+def test_the_paper_team_onboard_passes_verify_over_its_network():
+    """docs/c-abi.md's figures: `petal verify sarkar-kar-3x3-onboard` (20 s, 10 Hz messages
+    50 ms late, 20 % lost) passes; mean ages 0.195–0.221 s, largest 0.44–0.64 s, 5–25 safe
+    steps per robot, the network adds 0.26 m at most and 2.5e-3 m at the end."""
+    report = verify(load_with_overrides(PRESET, []), certificates=False)
+    assert report.passed, [c.name for c in report.failed()]
+    robots, net = report.network["robots"], report.network
+    assert 0.19 <= min(r["age_mean"] for r in robots) <= max(r["age_mean"] for r in robots) \
+        <= 0.23
+    assert 0.43 <= min(r["age_max"] for r in robots) <= max(r["age_max"] for r in robots) <= 0.65
+    assert sorted({r["safe_policy_periods"] for r in robots}) == [5, 15, 25]
+    assert net["added_formation_error_max"] == pytest.approx(0.261, abs=2e-3)
+    assert net["added_formation_error_final"] == pytest.approx(2.52e-3, abs=1e-4)
+
+
+@pytest.mark.slow
+def test_the_network_envelope_of_the_paper_team_onboard(tmp_path):
+    """docs/c-abi.md: `petal envelope sarkar-kar-3x3-onboard --network --t-final 8 --rtol 0.3`
+    gives max_loss 0.8, max_delay 0.38 s, min_rate 1.56 Hz (28 verify runs, about 4 min)."""
+    done = _cli("envelope", PRESET, "--network", "--t-final", "8", "--rtol", "0.3", "--quiet",
+                "--json", str(tmp_path / "e.json"))
+    assert done.returncode == 0, done.stderr
+    out = json.loads((tmp_path / "e.json").read_text())
+    assert out["max_loss"] == pytest.approx(0.8)
+    assert out["max_delay"] == pytest.approx(0.3805, rel=1e-3)
+    assert out["min_rate"] == pytest.approx(1.5625) and len(out["trials"]) == 28
