@@ -33,7 +33,8 @@ def test_defaults_and_schema_agree():
     assert spec == SweepSpec()
     assert spec.batch == DEFAULT_BATCH == SWEEP_SCHEMA["batch"][1]
     assert spec.runs == SWEEP_SCHEMA["runs"][1] and spec.seed == SWEEP_SCHEMA["seed"][1]
-    assert set(SWEEP_SCHEMA) == {"runs", "seed", "batch", "vary", "require"}
+    assert set(SWEEP_SCHEMA) == {"runs", "seed", "batch", "vary", "require", "start"}
+    assert spec.start == SWEEP_SCHEMA["start"][1] == "random"
     for kind, _default, unit, doc in SWEEP_SCHEMA.values():
         assert isinstance(kind, str) and isinstance(unit, str) and doc
 
@@ -143,3 +144,10 @@ def test_only_scalar_keys_can_vary():
     with pytest.raises(DesignError, match="sweep.vary.simulation.initial.box: the initial"):
         parse({"vary": {"simulation.initial.box": [1.0]}}, source)
     parse({"vary": {"gains.delta": [1.0]}}, source)   # a scalar there: fine
+
+
+def test_a_bad_start_names_its_key():
+    with pytest.raises(DesignError, match=r"^sweep\.start: ") as err:
+        parse({"start": "fixed"})
+    assert "\n" not in str(err.value)
+    assert parse({"start": "design"}).start == "design"
