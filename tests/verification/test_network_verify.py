@@ -193,6 +193,8 @@ def test_a_sweep_varies_the_network_seed_from_the_design_start(tmp_path):
     assert table["network.seed"] == [0, 1, 2]
     assert len(set(table["initial.min_distance"])) == 1
     assert len(set(table["peak_torque"])) == 3   # the losses differ, and so do the runs
+    assert all(0.1 < a < 1.0 for a in table["network.age_max"])
+    assert len(set(table["network.added_formation_error_final"])) == 3
 
 
 def test_the_paper_team_onboard_passes_verify_over_its_network():

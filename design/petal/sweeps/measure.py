@@ -36,13 +36,17 @@ class RunOutcome:
 
 
 def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift: float,
-               potential: dict | None, passed: bool, requirements=()) -> RunOutcome:
+               potential: dict | None, passed: bool, requirements=(),
+               network: dict | None = None) -> RunOutcome:
     """The row of a run from verify's per-level reports, checks and scalar figures: columns
     ``min_distance``, ``peak_torque``, ``constraint_drift``, ``<level>.<figure>`` for the
     :data:`LEVEL_FIGURES` and, with a potential, ``potential.push_margin``; per requirement
     (docs/verdicts.md) its robustness ``requirement.<name>`` and a check
     ``requirement:<name>`` (robustness ≥ 0; none where it was not monitored), which a
-    violated requirement fails the run by, as in verify."""
+    violated requirement fails the run by, as in verify. With ``[network]`` (the report's
+    ``network`` object): ``network.added_formation_error_max`` and ``…_final`` (m),
+    ``network.age_mean`` and ``network.age_max`` (s, the worst robot's) and
+    ``network.safe_policy_periods`` (the team's sum)."""
     figures: dict[str, float | None] = {"min_distance": min_distance,
                                         "peak_torque": peak_torque, "constraint_drift": drift}
     for lv in levels:
@@ -51,6 +55,8 @@ def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift
             figures[f"{lv.name}.{name}"] = None if value is None else float(value)
     if potential is not None:
         figures["potential.push_margin"] = potential["push_margin"]
+    if network is not None:
+        figures.update(network_columns(network))
     outcome = {c.name: bool(c.passed) for c in checks}
     for entry in requirements:
         rho = entry["robustness"]
@@ -61,12 +67,26 @@ def outcome_of(levels, checks, *, min_distance: float, peak_torque: float, drift
     return RunOutcome(bool(passed), figures, outcome)
 
 
+def network_columns(network: dict) -> dict[str, float | None]:
+    """The sweep row's columns of a report's ``network`` object (:func:`outcome_of`)."""
+    robots = network["robots"]
+
+    def worst(key):
+        values = [r[key] for r in robots if r[key] is not None]
+        return max(values) if values else None
+
+    return {"network.added_formation_error_max": network["added_formation_error_max"],
+            "network.added_formation_error_final": network["added_formation_error_final"],
+            "network.age_mean": worst("age_mean"), "network.age_max": worst("age_max"),
+            "network.safe_policy_periods": float(sum(r["safe_policy_periods"] for r in robots))}
+
+
 def outcome_from_report(report) -> RunOutcome:
     """The row of a :class:`petal.verification.Report` (``petal verify --sweep-run``)."""
     return outcome_of(report.levels, report.checks, min_distance=report.min_distance,
                       peak_torque=report.peak_torque, drift=report.constraint_drift,
                       potential=report.potential, passed=report.passed,
-                      requirements=report.requirements)
+                      requirements=report.requirements, network=report.network)
 
 
 def run_design(design):
