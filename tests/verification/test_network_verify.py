@@ -223,3 +223,11 @@ def test_the_network_envelope_of_the_paper_team_onboard(tmp_path):
     assert out["max_loss"] == pytest.approx(0.8)
     assert out["max_delay"] == pytest.approx(0.3805, rel=1e-3)
     assert out["min_rate"] == pytest.approx(1.5625) and len(out["trials"]) == 28
+
+
+def test_petal_simulate_saves_the_onboard_run(tmp_path):
+    done = _cli("simulate", PRESET, "--set", "simulation.t_final=0.5", "--quiet", "--npz",
+                str(tmp_path / "run.npz"))
+    assert done.returncode == 0, done.stderr
+    saved = np.load(tmp_path / "run.npz")
+    assert saved["X"].shape == (501, 18) and saved["t"][-1] == pytest.approx(0.5)

@@ -111,9 +111,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if design.network is not None:   # the onboard team over the network (docs/c-abi.md)
         from ..simulation.network_report import network_figures
 
-        if args.npz:
-            raise DesignError("--npz: a design with [network] runs the onboard team, whose "
-                              "run is not recorded to a file yet")
+        if args.npz:   # the onboard run, recorded as the sampled loop's
+            simulate(design, t_final=args.t_final, record_every=args.record_every).save(
+                args.npz, np.float32 if args.npz_float32 else np.float64, not args.quiet)
         text = dumps_json(network_figures(design, args.t_final))
         print(text)
         if args.json:
