@@ -121,3 +121,13 @@ def test_without_a_network_section_and_over_the_ideal_network_nothing_changes(sh
     assert isinstance(control_loop(ideal), Networked)
     run = simulate(ideal)
     assert np.array_equal(run.t_samples, np.arange(300) * T)
+
+
+def test_before_the_first_instant_the_plant_runs_on_no_command(short):
+    """Every robot offset by 0.4 ms: the plant moves from t = 0 with U = 0 until then, and the
+    records keep the team's time (the first sample at 0.4 ms, the records from 0)."""
+    run = simulate(short.replace_source("network", clock_offset=4e-4))
+    assert run.t[0] == 0 and run.t_samples[0] == pytest.approx(4e-4)
+    assert np.all(run.U[run.t < 4e-4 - 1e-12] == 0)
+    assert np.allclose(run.t_samples[:3], 4e-4 + np.arange(3) * T)
+    assert np.all(np.diff(run.t) <= short.simulation.dt * (1 + 1e-12))

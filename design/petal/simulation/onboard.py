@@ -191,7 +191,7 @@ def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
         who = np.split(robot[order], first[1:])
     team = OnboardTeam(design, network.max_age)
     output = plant.output
-    integrate = _Integrator(plant, dt, m)
+    integrate = _Integrator(plant, dt, m, synchronous)
     rng = np.random.default_rng(network.seed)
     loss = network.losses(n)
     send_every = None if network.rate is None else 1.0 / network.rate
@@ -208,6 +208,13 @@ def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
     rec_U: list[np.ndarray] = []
     rec_t: list[float] = []
     steps, stopped = 0, None
+    if len(events) and events[0] > 0:   # before any robot's first instant: no command yet
+        x, states, times = integrate(x, U, 0.0, float(events[0]), 0)
+        keep = [k for k in range(len(times)) if k % record_every == 0]
+        rec += [states[k] for k in keep]
+        rec_t += [times[k] for k in keep]
+        rec_U += [U.copy()] * len(keep)
+        steps = len(times)
     for e, t in enumerate(events):
         X, Xdot, theta, thetadot = (np.array(v, float).ravel() for v in output(x))
         for i in who[e]:
@@ -279,8 +286,8 @@ class _Integrator:
     whole period (synchronous clocks, :func:`.sampled.held_rk4`), else ⌈L/dt⌉ equal steps of
     the interval L (each at most dt)."""
 
-    def __init__(self, plant, dt: float, m: int):
-        self.plant, self.dt, self.m = plant, dt, m
+    def __init__(self, plant, dt: float, m: int, synchronous: bool):
+        self.plant, self.dt, self.m, self.synchronous = plant, dt, m, synchronous
         self._held = held_rk4(plant, dt)
         self._period = self._held.mapaccum("held", m)
         self._free: dict[int, ca.Function] = {}
@@ -292,7 +299,8 @@ class _Integrator:
         if abs(length - self.m * self.dt) <= 1e-9 * self.dt:   # one whole period of dt steps
             k, h = self.m, self.dt
             states = np.array(self._period(x, ca.repmat(ca.DM(U), 1, k)))
-            times = [self.dt * (done + i) for i in range(k)]
+            times = [self.dt * (done + i) if self.synchronous else t0 + i * h
+                     for i in range(k)]
         else:
             k = max(1, int(math.ceil(length / self.dt - 1e-9)))
             h = length / k
