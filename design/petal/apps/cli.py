@@ -109,11 +109,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     _positive(args.t_final, "--t-final")
     _positive(args.record_every, "--record-every")
     if design.network is not None:   # the onboard team over the network (docs/c-abi.md)
-        from ..simulation.onboard import network_figures
+        from ..simulation.network_report import network_figures
 
-        if args.npz:
-            raise DesignError("--npz: a design with [network] runs the onboard team, whose "
-                              "run is not recorded to a file yet")
+        if args.npz:   # the onboard run, recorded as the sampled loop's
+            simulate(design, t_final=args.t_final, record_every=args.record_every).save(
+                args.npz, np.float32 if args.npz_float32 else np.float64, not args.quiet)
         text = dumps_json(network_figures(design, args.t_final))
         print(text)
         if args.json:
@@ -180,16 +180,13 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _cmd_envelope(args: argparse.Namespace) -> int:
     from ..crosscheck.command import friction_quantities
-    from ..verification.envelope import QUANTITIES, check_rtol, envelope
+    from ..verification.envelope import check_rtol, envelope, requested_quantities
 
     check_rtol(args.rtol, "--rtol")
     design = load_with_overrides(args.design, args.set)
     _positive(args.t_final, "--t-final")
-    only = tuple(q.strip() for q in args.only.split(",")) if args.only else QUANTITIES
-    unknown = [q for q in only if q not in QUANTITIES]
-    if unknown:
-        raise DesignError(f"--only: {unknown[0]!r} is not one of {', '.join(QUANTITIES)}")
-    only = friction_quantities(args, only)
+    only = friction_quantities(args, requested_quantities(args.only, args.network,
+                                                          args.friction))
     result = envelope(design, rtol=args.rtol, backend=args.backend, t_final=args.t_final,
                       progress=not args.quiet, quantities=only)
     print(result)
@@ -310,7 +307,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="relative bisection tolerance, at least 1e-6 (default 0.05; the period "
                         "also stops at one dt)")
     p.add_argument("--only", metavar="LIST", help="comma-separated subset of "
-                   "control_period,torque,noise")
+                   "control_period,torque,noise (with --network: of loss,delay,rate)")
+    p.add_argument("--network", action="store_true",
+                   help="the onboard team's network instead: the largest network.loss, the "
+                        "largest network.delay and the smallest network.rate at which verify "
+                        "passes, one at a time with the others ideal (JSON max_loss, "
+                        "max_delay, min_rate)")
     from ..crosscheck.command import add_friction_option
     from ..crosscheck.command import add_parser as add_crosscheck_parser
     add_friction_option(p)
