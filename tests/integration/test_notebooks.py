@@ -63,7 +63,8 @@ def _execute(name: str, tmp_path: Path):
                                               ("05_how_often_does_it_fail.ipynb", 2),
                                               ("06_the_deployed_loop.ipynb", 3),
                                               ("07_the_physics_engine.ipynb", 4),
-                                              ("08_the_robotarium.ipynb", 2)])
+                                              ("08_the_robotarium.ipynb", 2),
+                                              ("09_the_onboard_team.ipynb", 1)])
 def test_notebook_runs(tmp_path, monkeypatch, name, min_images):
     monkeypatch.delenv("MPLBACKEND", raising=False)
     _, images, errors = _execute(name, tmp_path)
