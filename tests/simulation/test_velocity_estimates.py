@@ -118,7 +118,7 @@ def test_sensing_replay_fails_when_the_loop_ran_halved_gains(honest_run):
     /√2). Its error stays inside the design's bound (measured: 0.97 of 3.5 m/s, the bound has
     its margin), so differentiator-error passes; sensing-replay, which steps the declared
     estimator, fails."""
-    from petal.verification.consistency import sensing_check
+    from petal.verification.sensing_replay import sensing_check
 
     weak = simulate(paper(*DIFFERENTIATOR[:1], "simulation.sensing.differentiator.lipschitz=150",
                           "simulation.sensing.differentiator.heading_lipschitz=2500"),

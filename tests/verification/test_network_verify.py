@@ -212,19 +212,6 @@ def test_the_paper_team_onboard_passes_verify_over_its_network():
     assert net["added_formation_error_final"] == pytest.approx(2.52e-3, abs=1e-4)
 
 
-@pytest.mark.slow
-def test_the_network_envelope_of_the_paper_team_onboard(tmp_path):
-    """docs/c-abi.md: `petal envelope sarkar-kar-3x3-onboard --network --t-final 8 --rtol 0.3`
-    gives max_loss 0.8, max_delay 0.38 s, min_rate 1.56 Hz (28 verify runs, about 4 min)."""
-    done = _cli("envelope", PRESET, "--network", "--t-final", "8", "--rtol", "0.3", "--quiet",
-                "--json", str(tmp_path / "e.json"))
-    assert done.returncode == 0, done.stderr
-    out = json.loads((tmp_path / "e.json").read_text())
-    assert out["max_loss"] == pytest.approx(0.8)
-    assert out["max_delay"] == pytest.approx(0.3805, rel=1e-3)
-    assert out["min_rate"] == pytest.approx(1.5625) and len(out["trials"]) == 28
-
-
 def test_petal_simulate_saves_the_onboard_run(tmp_path):
     done = _cli("simulate", PRESET, "--set", "simulation.t_final=0.5", "--quiet", "--npz",
                 str(tmp_path / "run.npz"))

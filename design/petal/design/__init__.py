@@ -9,7 +9,8 @@ read from a design file and checked key by key.
 - :mod:`.sections` — each section's spec built from checked values; the sections of the
   features: :mod:`.safety` (``[safety]``), :mod:`.sweep` (``[sweep]``), :mod:`.certificate`
   (``[certificate]``), :mod:`.sensing` (``[simulation.sensing]``), :mod:`.network`
-  (``[network]``), :mod:`.fixed_time` (the fixed-time law's keys); ``[requirements]`` is :mod:`petal.requirements`
+  (``[network]``), :mod:`.fixed_time` (the fixed-time law's keys); ``[requirements]`` is
+  :mod:`petal.requirements`
 - :mod:`.presets` — the built-in presets
 - :mod:`.toml_writer`, :mod:`.html`, :mod:`.summary` — a design written back as TOML, shown as
   HTML and as text

@@ -16,6 +16,12 @@
 - :mod:`.world` — world-frame checks that do not trust the transform Φ_M
 - :mod:`.envelope` — the largest sample period, torque limit and noise that still verify
 - :mod:`.catalogue` — the name of every check a run can report, known before the run
+- :mod:`.consistency`, :mod:`.sensing_replay` — what the run says of itself: the plant, the
+  torque and the measurement re-derived from its records
+- :mod:`.network_checks` — the onboard team over a network: which checks stay required
+- :mod:`.bisection` — the envelope's bracketing and geometric bisection
+- :mod:`.fixed_time`, :mod:`.differentiator`, :mod:`.twisting` — the checks of the
+  fixed-time law, the velocity estimator and super-twisting
 """
 
 from .metrics import min_pair_distance, robot_pair

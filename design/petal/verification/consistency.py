@@ -208,90 +208,6 @@ def applied_torque_check(run) -> Check | None:
                  "limit")
 
 
-def sensing_check(run) -> Check | None:
-    """``sensing-replay`` (sampled, with sensing errors or a delay, and every super-twisting
-    run): each period's command against the controller on the declared measurement. A
-    super-twisting law is replayed with its own integral state, v_0 = 0 and v_{j+1} from each
-    replayed call (where every period's measurement was recorded), so that a loop that loses,
-    resets or mis-steps the state shows; else with the state each period recorded."""
-    d = run.design
-    sensing = d.simulation.sensing
-    if run.loop.period <= 0 or run.t_samples is None or not (
-            sensing.active or d.gains.super_twisting):
-        return None
-    from ..simulation.sampled import noise_table
-
-    n, T, delay = d.n_robots, run.loop.period, sensing.delay
-    t_j, U_j = run.t_samples, run.U_samples
-    idx = np.searchsorted(run.t, t_j - 1e-12 * T)
-    keep = (idx < len(run.t)) & (np.abs(run.t[np.minimum(idx, len(run.t) - 1)] - t_j)
-                                 <= 1e-9 * T)
-    y = np.hstack([run.X, run.Xdot, run.theta, run.thetadot])[np.minimum(idx, len(run.t) - 1)]
-    noise = noise_table(sensing, n, len(t_j))
-    if noise is not None:
-        y = y + noise
-    if sensing.position_quantum:
-        q = sensing.position_quantum
-        y[:, :2 * n] = np.floor(y[:, :2 * n] / q + 0.5) * q
-    late = np.maximum(np.arange(len(t_j)) - delay, 0)
-    # the delay line starts full of the first measurement (petal.simulation.sampled)
-    usable = keep[late] & keep
-    seen = y[late][usable]
-    state = ""
-    if sensing.estimated:   # the estimator's velocities, from its numpy form (two roads)
-        seen, state = _estimated_seen(d, T, seen, usable, run.velocity_estimates)
-    if d.gains.super_twisting and usable.all():   # the law's own state from v_0 = 0
-        expected = _replayed_twisting(d, t_j, seen)
-        state = "; the integral state replayed from v = 0"
-    else:   # each period's law with the integral state that period read (if any)
-        held = () if run.integral_samples is None else (run.integral_samples[usable],)
-        expected = evaluate(d.controller, t_j[usable], seen[:, :2 * n], seen[:, 2 * n:4 * n],
-                            seen[:, 4 * n:5 * n], seen[:, 5 * n:], *held)[0]
-        if held:
-            state = "; with the integral state each period recorded"
-    got = U_j[usable]
-    err = float((np.abs(expected - got) / (1.0 + np.abs(got))).max()) if got.size else 0.0
-    return Check("sensing-replay", err <= REPLAY_TOL, err, REPLAY_TOL,
-                 f"{int(usable.sum())} periods: the command against the controller on the "
-                 f"declared measurement (the true outputs {delay} period(s) before, the seeded "
-                 f"noise, the quantum){state}, the largest relative difference")
-
-
-def _estimated_seen(design, T: float, seen: np.ndarray, usable: np.ndarray, recorded):
-    """``seen`` with Ẋ, θ̇ replaced by the declared estimator's velocities, the estimator
-    (:func:`petal.law.differentiator.sensing_estimator`) stepped from its start on the
-    positions and headings seen, when every period's were recorded (one ``mapaccum``: the
-    loop's arithmetic, so that a loop that loses, resets or mis-feeds the estimator shows);
-    else the run's own estimates."""
-    from ..law.differentiator import initial_state, sensing_estimator
-
-    n = design.n_robots
-    sensing = design.simulation.sensing
-    if usable.all():
-        p = np.hstack([seen[:, :2 * n], seen[:, 4 * n:5 * n]])
-        step = sensing_estimator(sensing, n, T)
-        velocity = np.array(step.mapaccum("estimates", len(p))(
-            initial_state(sensing.velocities, p[0]), p.T)[1]).T
-        note = "replayed from the estimator's start"
-    else:
-        velocity, note = recorded[usable[:len(recorded)]], "as recorded"
-    out = seen.copy()
-    out[:, 2 * n:4 * n], out[:, 5 * n:] = velocity[:, :2 * n], velocity[:, 2 * n:]
-    return out, f"; the {sensing.velocities} velocities {note}"
-
-
-def _replayed_twisting(design, t_j: np.ndarray, seen: np.ndarray) -> np.ndarray:
-    """U_j of a super-twisting controller called on ``seen`` (rows of 6n) at ``t_j`` in order,
-    its integral state carried from call to call from 0 (one ``mapaccum``)."""
-    n = design.n_robots
-    law = design.controller
-    v, t, y = ca.MX.sym("v", 2 * n), ca.MX.sym("t"), ca.MX.sym("y", 6 * n)
-    U, v_next = law(t, y[:2 * n], y[2 * n:4 * n], y[4 * n:5 * n], y[5 * n:], v)
-    step = ca.Function("replay", [v, t, y], [v_next, U])
-    out = step.mapaccum("replays", len(t_j))(np.zeros(2 * n), t_j[None, :], seen.T)
-    return np.array(out[1]).T
-
-
 def _eq1_gap(robots: tuple[RobotParams, ...], law: bool) -> ca.Function:
     """(θ, θ̇, Ẋ, U, Ẍ) -> eq. (1) of ``robots`` (:mod:`petal.model.robot`) minus, with
     ``law``, the Lagrangian's p̈ (:mod:`petal.model.lagrangian`), else minus the given Ẍ."""
@@ -377,6 +293,7 @@ def consistency_checks(run) -> list[Check]:
             check.detail += (" (informational: the records hold the commanded torque U; the "
                              "plant applied its lagged τ of robot.actuator_lag, not recorded)")
     from .differentiator import differentiator_check
+    from .sensing_replay import sensing_check
 
     for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run),
                   differentiator_check(run)):
