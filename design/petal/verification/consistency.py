@@ -45,6 +45,7 @@ from ..model.plant import applied_torque, build_plant
 from ..model.robot import RobotParams, point_acceleration
 from .metrics import min_pair_distance_between
 from .report import Check
+from .sensing_replay import REPLAY_TOL, sensing_check
 
 RECORDED_ONLY = frozenset({"plant-replay", "model-agreement", "applied-torque-limit",
                            "sensing-replay", "closest-approach-between-samples",
@@ -52,7 +53,6 @@ RECORDED_ONLY = frozenset({"plant-replay", "model-agreement", "applied-torque-li
 """The checks only a recorded run reports (the uncertain run, always recorded, reports
 ``uncertain-plant``)."""
 REPLAY_ROWS = 400
-REPLAY_TOL = 1e-7    # relative: rounding of one to record_every RK4 steps, with margin
 TORQUE_TOL = 0.01    # relative: the midpoint rule's error over one step of held torque
 MODEL_TOL = 1e-9
 
@@ -293,7 +293,6 @@ def consistency_checks(run) -> list[Check]:
             check.detail += (" (informational: the records hold the commanded torque U; the "
                              "plant applied its lagged τ of robot.actuator_lag, not recorded)")
     from .differentiator import differentiator_check
-    from .sensing_replay import sensing_check
 
     for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run),
                   differentiator_check(run)):

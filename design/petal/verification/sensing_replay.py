@@ -11,8 +11,9 @@ import casadi as ca
 import numpy as np
 
 from ..codegen.numpy_eval import evaluate
-from .consistency import REPLAY_TOL
 from .report import Check
+
+REPLAY_TOL = 1e-7    # relative: rounding of one to record_every RK4 steps, with margin
 
 
 def sensing_check(run) -> Check | None:
