@@ -192,14 +192,15 @@ def test_with_the_potential_the_pairs_set_the_growth(toolchain, label, cutoff):
     """With a cut-off the step sums the grid's radius-r_c neighbours: linear in the teammates
     (measured slope ratio 0.99; the stack holds the grid, so it grows too). Without one it sums
     all n(n−1)/2 pairs as the central law does: quadratic, and the fit says so (measured 3.76).
-    The code's .text: within 5.5 % and 4.0 % (larger offsets into a larger state)."""
+    The code's .text: within 5 % (measured 3.2 % and 4.0 %: larger offsets into a larger
+    state; the pair loop out of line, which the inliner took in for small teams only)."""
     design = petal.load("sarkar-kar-3x3-avoid")
     design = design.replace_source("potential", cutoff=cutoff) if cutoff else design
     measured = onboard_resources(design)
     _compare_with_quoted(label, measured)
     ratio = measured["growth"]["slope_ratio"]
     assert ratio <= 1.25 if cutoff else ratio >= 3, ratio
-    assert measured["code_spread"] <= 0.06
+    assert measured["code_spread"] <= 0.05
     assert measured["robot"]["double_routines_reachable"] == []   # expf, not exp
     assert {t["pair_loop"] for t in measured["teams"]} == {"grid" if cutoff else "all pairs"}
     assert [t["pairs_per_step"] for t in measured["teams"]] == ([0] * 3 if cutoff

@@ -255,7 +255,8 @@ def pair_loop(design: Design, prefix: str, real: str, zero: str, precision: str)
             f"  int j;\n  {prefix}_potential_eval({team}[0], {team}[2]);\n"
             f"  for (j = 0; j < 2 * {prefix.upper()}_N_ROBOTS; ++j) {team}[3][j] = {zero};\n")
     return "\n".join([grid_c_source(prefix, precision, design.n_robots),
-                      potential_c_source(prefix, precision, spec, design.n_robots),
+                      potential_c_source(prefix, precision, spec, design.n_robots,
+                                         out_of_line=True),
                       GRID_PAIRS.format(p=prefix, call=call)])
 
 

@@ -31,10 +31,13 @@ if TYPE_CHECKING:
     from ..design import Design
 
 
-def potential_c_source(prefix: str, precision: str, spec: PotentialSpec, n: int) -> str:
+def potential_c_source(prefix: str, precision: str, spec: PotentialSpec, n: int,
+                       out_of_line: bool = False) -> str:
     """``static void <prefix>_potential_eval(X, Xdot, f, fdot)`` (robust mode: ``(X, f)``) for
     n robots (C99); needs :func:`~petal.codegen.safety_c.grid_c_source` with the same prefix and
-    n emitted before it. ``prefix`` must be a checked C identifier."""
+    n emitted before it. ``prefix`` must be a checked C identifier. ``out_of_line`` asks GCC
+    and Clang not to inline it (the onboard step's: its caller's code then has the same size
+    for every team, where the inliner's stack-growth limit inlines it for small teams only)."""
     if spec.cutoff is None:
         raise ValueError("the pair loop needs potential.cutoff")
     suffix = "f" if precision == "float" else ""
@@ -51,7 +54,9 @@ def potential_c_source(prefix: str, precision: str, spec: PotentialSpec, n: int)
               "three_over_cutoff2": lit(3.0 / rc2),
               "b_text": f"{spec.b!r}", "c_text": f"{spec.c!r}",
               "cutoff_text": f"{spec.cutoff!r}",
-              "exp": "exp" + suffix, "fmax": "fmax" + suffix}
+              "exp": "exp" + suffix, "fmax": "fmax" + suffix,
+              "out_of_line": ("#if defined(__GNUC__)\n__attribute__((noinline))\n#endif\n"
+                              if out_of_line else "")}
     return render("potential.c.in", values)
 
 
