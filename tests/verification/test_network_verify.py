@@ -218,3 +218,25 @@ def test_petal_simulate_saves_the_onboard_run(tmp_path):
     assert done.returncode == 0, done.stderr
     saved = np.load(tmp_path / "run.npz")
     assert saved["X"].shape == (501, 18) and saved["t"][-1] == pytest.approx(0.5)
+
+
+def test_trials_that_differ_in_the_network_share_one_ideal_run(monkeypatch):
+    """The report's ideal-network run is computed once for designs that differ only in their
+    network (an envelope's trials), and again when anything else differs (here the start)."""
+    from petal.simulation import network_report as nr
+    from petal.simulation import simulate
+
+    calls = []
+    original = nr.run_team
+    monkeypatch.setattr(nr, "run_team", lambda *a, **k: calls.append(1) or original(*a, **k))
+    monkeypatch.setattr(nr, "_IDEAL_RUNS", type(nr._IDEAL_RUNS)())
+    base = ["simulation.t_final=0.5"]
+    reports = []
+    for extra in (["network.loss=0.5"], ["network.delay=0.1"],
+                  ["network.loss=0.5", "simulation.initial.speeds=[1,1,1,1,1,1,1,1,1]"]):
+        design = load_with_overrides(PRESET, base + extra)
+        reports.append(nr.network_report(design, simulate(design)))
+    assert len(calls) == 2
+    ideal = [r["ideal_formation_error_final"] for r in reports]
+    assert ideal[0] == ideal[1] != ideal[2]
+    assert len(nr._IDEAL_RUNS) <= nr.IDEAL_RUNS_KEPT

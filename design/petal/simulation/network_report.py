@@ -5,6 +5,8 @@ runs of :mod:`.onboard` against the ideal network from the same start."""
 
 from __future__ import annotations
 
+import json
+from collections import OrderedDict
 from dataclasses import asdict
 
 import numpy as np
@@ -22,9 +24,7 @@ def network_report(design: Design, run: SimulationResult) -> dict:
     :meth:`~petal.design.network.NetworkSettings.ideal_counterpart`, the same start and plant):
     the largest excess over the run and the excess at its end."""
     meta, net = run.meta["network"], design.network
-    plant = verified_plant(design, tuple(run.plant_robots))
-    ideal = run_team(design, plant, meta["x0"], net.ideal_counterpart(),
-                     t_final=meta["t_final"], record_every=meta["record_every"], dt=run.dt)
+    ideal = _ideal_run(design, run)
     k = len(ideal.record_times)
     figures = added_formation_error(design, run.t[:-1] if len(run.t) > k else run.t,
                                     run.X[:-1] if len(run.t) > k else run.X,
@@ -40,6 +40,34 @@ def network_report(design: Design, run: SimulationResult) -> dict:
                          for k, v in asdict(net).items()},
             "ideal": net.ideal, "synchronous": net.synchronous, "events": meta["events"],
             "robots": robots, **figures, "summary": summary}
+
+
+_IDEAL_RUNS: OrderedDict = OrderedDict()
+IDEAL_RUNS_KEPT = 4
+"""Ideal-network runs remembered (an envelope's trials differ in the network only: each
+trial's report measures against the same ideal run, which costs more than the trial's own,
+every robot hearing every teammate every period)."""
+
+
+def _ideal_run(design: Design, run: SimulationResult):
+    """The onboard team over ``design``'s ideal counterpart network from ``run``'s start, plant
+    and recording, computed once per distinct design (without its network), network, plant,
+    start, t_final, record_every and dt (:data:`IDEAL_RUNS_KEPT` of them kept)."""
+    meta, net = run.meta["network"], design.network
+    ideal_net, robots = net.ideal_counterpart(), tuple(run.plant_robots)
+    rest = {k: v for k, v in design.source.items() if k != "network"}
+    key = (json.dumps(rest, sort_keys=True, default=str), repr(ideal_net), repr(robots),
+           np.asarray(meta["x0"], float).tobytes(), meta["t_final"], meta["record_every"],
+           run.dt)
+    if key in _IDEAL_RUNS:
+        _IDEAL_RUNS.move_to_end(key)
+        return _IDEAL_RUNS[key]
+    ideal = run_team(design, verified_plant(design, robots), meta["x0"], ideal_net,
+                     t_final=meta["t_final"], record_every=meta["record_every"], dt=run.dt)
+    _IDEAL_RUNS[key] = ideal
+    while len(_IDEAL_RUNS) > IDEAL_RUNS_KEPT:
+        _IDEAL_RUNS.popitem(last=False)
+    return ideal
 
 
 def _worst(values) -> float:
