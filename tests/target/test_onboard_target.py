@@ -236,3 +236,20 @@ def test_cli_resources_onboard_writes_json(toolchain, tmp_path, capsys, monkeypa
     assert "team tables" in capsys.readouterr().out
     rows = json.loads(out.read_text())
     assert rows[0]["robot"]["code_bytes"] > 0 and len(rows[0]["teams"]) == 2
+
+
+def test_scaled_teams_drop_what_is_given_robot_by_robot():
+    """`petal resources --onboard` of a design with a listed start, per-robot plant errors and
+    per-robot network lists: its teams of 50 and 200 build (they drew a 'expected 50 points'
+    error before), keeping every team-wide value."""
+    from petal.design.loader import load_with_overrides
+    from petal.target.onboard_resources import scaled_team
+
+    design = load_with_overrides("sarkar-kar-3x3-onboard", [
+        "network.clock_offset=[0, 0, 0, 0, 0, 0, 0, 0, 0.005]",
+        "simulation.plant.mass=[0.1, 0, 0, 0, 0, 0, 0, 0, 0]"])
+    for n in (50, 200):
+        team = scaled_team(design, n)
+        assert team.n_robots == n and team.network.rate == design.network.rate
+        assert team.network.max_age == design.network.max_age
+        assert team.gains == design.gains

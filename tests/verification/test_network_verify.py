@@ -240,3 +240,31 @@ def test_trials_that_differ_in_the_network_share_one_ideal_run(monkeypatch):
     ideal = [r["ideal_formation_error_final"] for r in reports]
     assert ideal[0] == ideal[1] != ideal[2]
     assert len(nr._IDEAL_RUNS) <= nr.IDEAL_RUNS_KEPT
+
+
+def test_the_default_envelope_of_a_network_design_leaves_out_noise_and_says_why():
+    """`petal envelope DESIGN` (no --only) of a [network] design: the default search without
+    the noise the onboard team cannot measure (a note says so), not an error naming an
+    --only the user never typed; a failed baseline reads "not searched (the baseline
+    failed)", not "none passed"."""
+    from petal.verification.envelope import envelope
+
+    design = load_with_overrides(PRESET, ["simulation.t_final=1"])
+    result = envelope(design, t_final=1.0, progress=False)
+    assert "noise" not in result.searched and result.max_position_noise is None
+    assert any("position noise not searched" in note for note in result.notes)
+    assert not result.baseline_passed   # 1 s is too short to settle
+    assert "not searched (the baseline failed)" in str(result)
+    assert "none passed" not in str(result)
+
+
+def test_target_check_of_a_network_design_checks_its_central_controller(toolchain):
+    """The central controller's C is the same with or without [network]: target-check runs it
+    on the central loop (it refused the design before), and --onboard adds the step."""
+    from petal.target.check import target_check
+
+    design = load_with_overrides(PRESET, [])
+    report = target_check(design, n_trajectory=10, n_random=5, onboard=True)
+    names = {c["name"] for c in report.checks}
+    assert "closed-loop-final-state" in names and "onboard-return-codes" in names
+    assert all(c["passed"] for c in report.checks if c["name"] != "states-compared")

@@ -11,7 +11,7 @@ import numpy as np
 
 from .._escape import one_line
 from .._version import __version__
-from ..design import Design
+from ..design import Design, replace
 from ..errors import DesignError
 from ..simulation.loop import control_loop
 from .budget import budget_check
@@ -59,23 +59,27 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
         from ..law.onboard import check_onboard
 
         check_onboard(design)
+    # The central controller's C is the same with or without [network]; its closed-loop check
+    # replays the central loop, so it runs on the design without its network (the per-robot
+    # step, --onboard, keeps the network's max_age).
+    central = design if design.network is None else replace(design, network=None)
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
                           f"(trajectory {n_trajectory}, random {n_random})")
     tc = find_toolchain()
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     say(f"target-check {one_line(design.name)}: host vectors")
-    vectors, x0, steps = firmware_inputs(design, n_trajectory, n_random, loop_time, seed)
+    vectors, x0, steps = firmware_inputs(central, n_trajectory, n_random, loop_time, seed)
     spec = design.simulation
     with tempfile.TemporaryDirectory(prefix="petal-target-") as scratch:
         out_dir = Path(folder) if folder else Path(scratch) / "firmware"
         say(f"target-check {one_line(design.name)}: building firmware")
-        fw = build_firmware(design, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
+        fw = build_firmware(central, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
                             label=f"--keep {folder}" if folder else None)
         say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
             f"{steps} steps on qemu-system-arm (mps2-an386)")
         out = run_firmware(fw)
-        report = compare(design, vectors, out, x0, steps, n_random)
+        report = compare(central, vectors, out, x0, steps, n_random)
         if onboard:
             from .onboard import build_robot_firmware, onboard_compare, run_robot_firmware
 

@@ -35,8 +35,9 @@ def group_size(design: Design) -> int:
 def scaled_team(design: Design, n: int) -> Design:
     """The design with ``n`` robots in groups of :func:`group_size` under the root (the
     remainder a smaller group, a single robot joining the last group), the formation a grid
-    :data:`SCALED_SPACING` apart, every other section as the design's; a custom transform
-    becomes Jacobi (its rows are the design's tree's)."""
+    :data:`SCALED_SPACING` apart, every other section as the design's but for its values given
+    robot by robot (:func:`_drop_per_robot_values`); a custom transform becomes Jacobi (its rows
+    are the design's tree's)."""
     g = group_size(design)
     groups = [g] * (n // g) + ([n % g] if n % g else [])
     if len(groups) > 1 and groups[-1] == 1:
@@ -50,8 +51,25 @@ def scaled_team(design: Design, n: int) -> Design:
     cols = int(np.ceil(np.sqrt(n)))
     source.setdefault("formation", {})["basis"] = [
         [SCALED_SPACING * (j % cols), SCALED_SPACING * (j // cols)] for j in range(n)]
+    _drop_per_robot_values(source)
     source["name"] = f"{design.name}-team-{n}"
     return design.rebuild(source)
+
+
+def _drop_per_robot_values(source: dict) -> None:
+    """Remove from ``source`` the values given robot by robot, which a team of another size
+    cannot keep: the listed start (a seeded one is kept), the simulated plant's per-robot
+    errors, and the network's per-robot lists (loss, clock offsets and drifts)."""
+    simulation = source.get("simulation", {})
+    if "seed" not in simulation.get("initial", {}):
+        simulation.pop("initial", None)   # the default start, drawn for the team's size
+    else:
+        for key in ("positions", "headings", "speeds", "turn_rates"):
+            simulation["initial"].pop(key, None)
+    simulation.pop("plant", None)
+    for key, value in list(source.get("network", {}).items()):
+        if isinstance(value, list):
+            del source["network"][key]
 
 
 def _object_sizes(fw: RobotFirmware) -> dict[str, int]:

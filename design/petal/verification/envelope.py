@@ -114,6 +114,8 @@ class Envelope:
         def fmt(v, unit, quantity):
             if quantity not in self.searched:
                 return "not searched"
+            if v is None and not self.baseline_passed and quantity != FRICTION:
+                return "not searched (the baseline failed)"
             return "none passed" if v is None else f"{v:.4g} {unit}".rstrip()
 
         return "\n".join([
@@ -229,11 +231,18 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
     if FRICTION in quantities:
         design = _on_the_engine(design)
     network = [q for q in quantities if q in NETWORK_QUANTITIES]
+    skipped = []
+    if design.network is not None and tuple(quantities) == QUANTITIES:
+        # the default search: the onboard team measures each robot exactly, so no noise
+        quantities, skipped = tuple(q for q in QUANTITIES if q != "noise"), ["noise"]
     _check_network_scope(design, quantities, network)
     if network:   # the onboard team over the ideal network is the baseline
         design = ideal_network(design)
     result = Envelope(design.name, design.gains.switching, spec.control_period, False, rtol=rtol,
                       searched=tuple(quantities))
+    if skipped:
+        result.notes.append("position noise not searched: over [network] the onboard team "
+                            "measures each robot exactly (no sensing errors yet)")
     search = _Search(design, backend, t_final, progress, result)
     base = search.trial("baseline", spec.control_period, design)
     result.baseline_passed = base.passed
@@ -242,7 +251,8 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
         if FRICTION in quantities:   # the least μ above the design's at which it passes
             result.min_friction = _friction_search(search, design, rtol)
         else:
-            result.notes.append("the design fails verify as it is: no envelope")
+            result.notes.append("the design fails verify as it is (the baseline): no "
+                                "envelope, nothing searched")
         replay_limits(search, design, result)
         return result
     if "control_period" in quantities:
