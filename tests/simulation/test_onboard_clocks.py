@@ -131,3 +131,23 @@ def test_before_the_first_instant_the_plant_runs_on_no_command(short):
     assert np.all(run.U[run.t < 4e-4 - 1e-12] == 0)
     assert np.allclose(run.t_samples[:3], 4e-4 + np.arange(3) * T)
     assert np.all(np.diff(run.t) <= short.simulation.dt * (1 + 1e-12))
+
+
+def test_a_clock_offset_beyond_the_period_names_the_period():
+    """The one line says what T is (a user gave 0.02 s on a 10 ms design)."""
+    from petal.design.loader import load_with_overrides
+    from petal.errors import DesignError
+
+    with pytest.raises(DesignError, match=r"^network\.clock_offset: .*T = "
+                       r"simulation\.control_period = 0\.01 s\), got 0\.02$"):
+        load_with_overrides("sarkar-kar-3x3-onboard", ["network.clock_offset=0.02"])
+
+
+def test_petal_simulate_of_a_network_design_reports_the_run_end():
+    """`t_final` in `petal simulate`'s JSON is where the run ended (1.0 for a 1 s run), as for
+    a design without [network], not the last period's start (0.99)."""
+    from petal.design.loader import load_with_overrides
+    from petal.simulation.network_report import network_figures
+
+    design = load_with_overrides("sarkar-kar-3x3-onboard", ["simulation.t_final=0.3"])
+    assert network_figures(design)["t_final"] == 0.3

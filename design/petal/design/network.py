@@ -84,7 +84,8 @@ class NetworkSettings:
         if self.clock_offset != RANDOM_OFFSET:
             high = MAX_NETWORK_TIME if period is None or period <= 0 else period
             _per_robot("clock_offset", self.clock_offset, n, 0.0, high,
-                       "in [0, T)" if high == period else ">= 0", open_high=high == period)
+                       f"in [0, T) (T = simulation.control_period = {period:g} s)"
+                       if high == period else ">= 0", open_high=high == period)
         return self
 
     @property

@@ -87,7 +87,9 @@ def network_figures(design: Design, t_final: float | None = None) -> dict:
     run = simulate_onboard(design, design.network, t_final)
     ideal = simulate_onboard(design, design.network.ideal_counterpart(), t_final)
     figures = added_formation_error(design, run.t, run.X, ideal.t, ideal.X)
-    return {"design": design.name, "t_final": float(run.t[-1]) if len(run.t) else 0.0,
+    end = design.simulation.t_final if t_final is None else t_final   # the run's end
+    return {"design": design.name, "t_final": float(end if run.diverged_at is None else
+                                                    run.diverged_at),
             "control_period": design.simulation.control_period, "diverged_at": run.diverged_at,
             "formation_error_final": figures["formation_error_final"],
             "ideal_formation_error_final": figures["ideal_formation_error_final"],
