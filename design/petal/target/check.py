@@ -16,7 +16,16 @@ from ..errors import DesignError
 from ..simulation.loop import control_loop
 from .budget import budget_check
 from .firmware import build_firmware
-from .float_bound import FLOOR, RHO, U_FLOAT, sample_states, switching_of, switching_sensitivity
+from .float_bound import (
+    FLOOR,
+    RHO,
+    U_FLOAT,
+    double_surfaces,
+    reference_commands,
+    sample_states,
+    switching_of,
+    switching_sensitivity,
+)
 from .qemu import TargetOutput, run_firmware
 from .report import TargetReport
 from .toolchain import find_toolchain
@@ -99,21 +108,12 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
 def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarray, steps: int,
             n_random: int = 0) -> TargetReport:
     """The checks of :func:`target_check` on a decoded target report (module docstring)."""
-    n = design.n_robots
     spec = design.simulation
-    n_traj = len(vectors) - n_random
-    t, X, Xd = vectors[:, 0], vectors[:, 1:1 + 2 * n], vectors[:, 1 + 2 * n:1 + 4 * n]
-    th, thd = vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:]
-    K = len(vectors)
-    given = design.symbolic.controller_given_switching.map(K)
-    args = (t[None, :], X.T, Xd.T, th.T, thd.T)
-    sigma = switching_of(design, out.s)
-    U_ref = np.array(given(*args, sigma.T)).T
-    U_eq = np.array(given(*args, np.zeros((2 * n, K)))).T
-    s_double = np.array(design.symbolic.surfaces.map(K)(t[None, :], X.T, Xd.T)[2]).T
+    K, n_traj = len(vectors), len(vectors) - n_random
+    U_ref, scale = reference_commands(design, vectors, switching_of(design, out.s))
+    s_double = double_surfaces(design, vectors)
     flips = np.sign(s_double) != np.sign(out.s) if design.gains.switching == "sign" else \
         np.zeros_like(out.s, bool)
-    scale = np.abs(U_eq).max(axis=1) + np.abs(U_ref - U_eq).max(axis=1)
     err = np.abs(out.U - U_ref).max(axis=1)
     bound = RHO * scale + FLOOR
     if design.gains.switching != "sign":

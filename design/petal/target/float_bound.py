@@ -96,6 +96,31 @@ def implicit_layers(design: Design) -> np.ndarray:
     return layers
 
 
+def split_vectors(vectors: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """(t, X, Xdot, theta, thetadot) of the state rows [t, X, Xdot, theta, thetadot]."""
+    return (vectors[:, 0], vectors[:, 1:1 + 2 * n], vectors[:, 1 + 2 * n:1 + 4 * n],
+            vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:])
+
+
+def reference_commands(design: Design, vectors: np.ndarray,
+                       sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(U_ref, scale) per state row: the double law with the switching pattern ``sigma``
+    (K × 2n) and the bound's scale ‖U_eq‖∞ + ‖U_ref − U_eq‖∞ (module doc)."""
+    n, K = design.n_robots, len(vectors)
+    t, X, Xd, th, thd = split_vectors(vectors, n)
+    given = design.symbolic.controller_given_switching.map(K)
+    args = (t[None, :], X.T, Xd.T, th.T, thd.T)
+    U_ref = np.array(given(*args, sigma.T)).T
+    U_eq = np.array(given(*args, np.zeros((2 * n, K)))).T
+    return U_ref, np.abs(U_eq).max(axis=1) + np.abs(U_ref - U_eq).max(axis=1)
+
+
+def double_surfaces(design: Design, vectors: np.ndarray) -> np.ndarray:
+    """s (K × 2n) of the double law at every state row."""
+    t, X, Xd, _, _ = split_vectors(vectors, design.n_robots)
+    return np.array(design.symbolic.surfaces.map(len(vectors))(t[None, :], X.T, Xd.T)[2]).T
+
+
 def switching_jacobians(design: Design, vectors: np.ndarray) -> list[np.ndarray]:
     """∂U/∂σ (2n × 2n) at every state row (at σ = 0: U is affine in σ)."""
     n = design.n_robots

@@ -33,8 +33,11 @@ from ..native.runtime_files import runtime_dir
 from .firmware import CALIBRATION_LOOPS
 from .float_bound import (
     FLOOR,
+    double_surfaces,
     flip_allowance,
     onboard_rho,
+    reference_commands,
+    split_vectors,
     switching_of,
     switching_sensitivity,
 )
@@ -77,18 +80,12 @@ class RobotOutput:
     inbox_bytes: int                 # its inbox: heard, stamp, p, v of every teammate
 
 
-def split(vectors: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """(t, X, Xdot, theta, thetadot) of the rows [t, X, Xdot, theta, thetadot]."""
-    return (vectors[:, 0], vectors[:, 1:1 + 2 * n], vectors[:, 1 + 2 * n:1 + 4 * n],
-            vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:])
-
-
 def packets(design: Design, vectors: np.ndarray) -> np.ndarray:
     """(K, n, 23) the packet every robot broadcasts at each state row: sender, flags 0, t, its
     point and velocity as binary32 (a velocity design's step reads no teammate velocity at
     age 0; the row's Xdot is sent)."""
     n = design.n_robots
-    t, X, Xd, _, _ = split(vectors, n)
+    t, X, Xd, _, _ = split_vectors(vectors, n)
     return np.array([[np.frombuffer(WIRE.pack(j + 1, 0, t[k], X[k, 2 * j], X[k, 2 * j + 1],
                                               Xd[k, 2 * j], Xd[k, 2 * j + 1]), np.uint8)
                       for j in range(n)] for k in range(len(vectors))])
@@ -126,7 +123,7 @@ def _config_header(design: Design, prefix: str, n_vectors: int, n_stepped: int) 
 
 def _data_source(design: Design, vectors: np.ndarray, numbers: tuple[int, ...]) -> str:
     n = design.n_robots
-    t, X, Xd, th, thd = split(vectors, n)
+    t, X, Xd, th, thd = split_vectors(vectors, n)
     wire = packets(design, vectors)
     rows = ",\n".join("  {" + ", ".join("{" + ", ".join(str(int(b)) for b in p) + "}"
                                         for p in vec) + "}" for vec in wire)
@@ -211,7 +208,7 @@ def wrong_packets(design: Design, vectors: np.ndarray, sent: np.ndarray,
     point and (torque designs; a velocity design sends its command's point velocity) velocity
     rounded to binary32, bit for bit."""
     n = design.n_robots
-    t, X, Xd, _, _ = split(vectors, n)
+    t, X, Xd, _, _ = split_vectors(vectors, n)
     wrong = 0
     for k in range(len(vectors)):
         for r, i in enumerate(numbers):
@@ -230,15 +227,10 @@ def onboard_compare(design: Design, vectors: np.ndarray, out: RobotOutput,
                     numbers: tuple[int, ...]) -> dict:
     """The onboard checks and figures (module doc): per (state, robot) the error against the
     double reference over its bound; the return codes; the packets the robots sent."""
-    n, K = design.n_robots, len(vectors)
-    t, X, Xd, th, thd = split(vectors, n)
-    args = (t[None, :], X.T, Xd.T, th.T, thd.T)
-    given = design.symbolic.controller_given_switching.map(K)
-    s_double = np.array(design.symbolic.surfaces.map(K)(t[None, :], X.T, Xd.T)[2]).T
-    U_ref = np.array(given(*args, switching_of(design, s_double).T)).T
-    U_eq = np.array(given(*args, np.zeros((2 * n, K)))).T
+    n = design.n_robots
+    s_double = double_surfaces(design, vectors)
+    U_ref, scale = reference_commands(design, vectors, switching_of(design, s_double))
     rho = onboard_rho(design)
-    scale = np.abs(U_eq).max(axis=1) + np.abs(U_ref - U_eq).max(axis=1)
     if design.gains.switching == "sign":
         extra = flip_allowance(design, vectors, s_double, rho)
     else:
