@@ -208,13 +208,20 @@ def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
     rec_U: list[np.ndarray] = []
     rec_t: list[float] = []
     steps, stopped = 0, None
+
+    def integrate_held(x: np.ndarray, t0: float, t1: float) -> np.ndarray:
+        """The plant from t0 to t1 with U held, every record_every-th RK4 step start kept."""
+        nonlocal steps
+        x, states, times = integrate(x, U, t0, t1, steps)
+        keep = [k for k in range(len(times)) if (steps + k) % record_every == 0]
+        rec.extend(states[k] for k in keep)
+        rec_t.extend(times[k] for k in keep)
+        rec_U.extend(U.copy() for _ in keep)
+        steps += len(times)
+        return x
+
     if len(events) and events[0] > 0:   # before any robot's first instant: no command yet
-        x, states, times = integrate(x, U, 0.0, float(events[0]), 0)
-        keep = [k for k in range(len(times)) if k % record_every == 0]
-        rec += [states[k] for k in keep]
-        rec_t += [times[k] for k in keep]
-        rec_U += [U.copy()] * len(keep)
-        steps = len(times)
+        x = integrate_held(x, 0.0, float(events[0]))
     for e, t in enumerate(events):
         X, Xdot, theta, thetadot = (np.array(v, float).ravel() for v in output(x))
         for i in who[e]:
@@ -253,12 +260,7 @@ def run_team(design: Design, plant, x: np.ndarray, network: Network, *,
                            ("U", U.copy()), ("codes", codes.copy())):
             rows[key].append(value)
         end = events[e + 1] if e + 1 < len(events) else t_end
-        x, states, times = integrate(x, U, float(t), float(end), steps)
-        keep = [k for k in range(len(times)) if (steps + k) % record_every == 0]
-        rec += [states[k] for k in keep]
-        rec_t += [times[k] for k in keep]
-        rec_U += [U.copy()] * len(keep)
-        steps += len(times)
+        x = integrate_held(x, float(t), float(end))
         if not (np.all(np.isfinite(x)) and np.abs(x).max() <= DIVERGENCE_LIMIT):
             break
     outs = (evaluate(output, np.array(rec)) if rec else
