@@ -9,6 +9,7 @@ from types import SimpleNamespace
 
 import pytest
 
+import petal.verification.bisection as bisection_module
 import petal.verification.envelope as envelope_module
 import petal.verification.verifier as verifier
 from petal.verification.envelope import envelope
@@ -50,6 +51,7 @@ def test_a_reported_limit_its_trials_failed_fails_the_envelope(fast_verify, monk
         return lo_fail
 
     monkeypatch.setattr(envelope_module, "geometric", failing_end)
+    monkeypatch.setattr(bisection_module, "geometric", failing_end)   # the shared searches
     env = envelope(small("sign"), progress=False, backend="casadi")
     assert not env.passed
     assert any("min_torque_limit" in c and "failed in its own trials" in c

@@ -1,7 +1,7 @@
 """The envelope's searches of one quantity (:mod:`.envelope`): from a value that passes,
 multiply until one fails (:func:`bracket`), then bisect geometrically between the two until
-they are within a relative tolerance (:func:`geometric`); :func:`largest_passing` brackets
-from either side."""
+they are within a relative tolerance (:func:`geometric`); :func:`smallest_passing` searches
+down from a passing value, :func:`largest_passing` brackets from either side."""
 
 from __future__ import annotations
 
@@ -54,6 +54,13 @@ def bracket(passes, start: float, factor: float, limit: float):
             return ok, nxt
         ok = nxt
     return ok, None
+
+
+def smallest_passing(passes, start: float, limit: float, rtol: float) -> float:
+    """The smallest passing value below a passing ``start``: halved until it fails (or
+    ``limit``: then the last passing), then bisected geometrically."""
+    good, bad = bracket(passes, start, 0.5, limit)
+    return good if bad is None else geometric(passes, bad, good, rtol)
 
 
 def largest_passing(ok, start: float, low: float, high: float, rtol: float,

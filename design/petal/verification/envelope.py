@@ -45,7 +45,7 @@ from ..design import Design
 from ..design.schema import MAX_FRICTION
 from ..errors import DesignError
 from ..simulation.backend import resolve_backend
-from .bisection import bracket, check_rtol, geometric, largest_passing
+from .bisection import bracket, check_rtol, geometric, largest_passing, smallest_passing
 
 QUANTITIES = ("control_period", "torque", "noise")
 NETWORK_QUANTITIES = ("loss", "delay", "rate")
@@ -261,8 +261,7 @@ def envelope(design: Design, *, rtol: float = 0.05, backend: str = "auto",
         def torque_ok(tau):
             return search.trial("max_torque", tau, variant(design, "max_torque", tau)).passed
         peak = base.peak_commanded_torque
-        ok, fail = bracket(torque_ok, peak, 0.5, peak * 1e-3)
-        result.min_torque_limit = ok if fail is None else geometric(torque_ok, fail, ok, rtol)
+        result.min_torque_limit = smallest_passing(torque_ok, peak, peak * 1e-3, rtol)
     if "noise" in quantities:
         if spec.control_period <= 0:
             result.notes.append("position noise needs simulation.control_period > 0")
@@ -315,8 +314,7 @@ def _network_search(search: _Search, design: Design, quantity: str,
         return search.trial(quantity, value, variant(design, quantity, value)).passed
 
     if quantity == "rate":   # the smallest passing rate below the control rate
-        good, bad = bracket(ok, 1.0 / T, 0.5, 1.0 / t_end)
-        return good if bad is None else geometric(ok, bad, good, rtol)
+        return smallest_passing(ok, 1.0 / T, 1.0 / t_end, rtol)
     start, low, high = (LOSS_START, 1e-3, 1.0) if quantity == "loss" else (T, T / 1000, t_end)
     return largest_passing(ok, start, low, high, rtol, try_high=True)
 
@@ -375,8 +373,7 @@ def _friction_search(search: _Search, design: Design, rtol: float) -> float | No
 
     mu = design.robots[0].friction
     if search.result.baseline_passed:
-        good, bad = bracket(ok, mu, 0.5, FRICTION_RANGE[0])
-        return good if bad is None else geometric(ok, bad, good, rtol)
+        return smallest_passing(ok, mu, FRICTION_RANGE[0], rtol)
     bad, good = bracket(lambda v: not ok(v), mu, 2.0, FRICTION_RANGE[1])
     if good is None:
         search.result.notes.append(f"verify on the engine fails up to μ = {bad:.4g}")
