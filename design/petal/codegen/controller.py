@@ -90,29 +90,20 @@ def generate(design: Design, options: CodegenOptions | None = None,
 
         control_eval = pair_loop_lines(design, printer, real, prefix)
     elif design.actuation.velocity:
-        control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
-                        f"const {real} theta[], {real} U[]) {{",
-                        f"  const {real} t_in[1] = {{t}};",
-                        *printer.body(design.controller, real, ["t_in", "X", "theta"], ["U"]),
-                        "  return 0;"]
+        control_eval = _eval_lines(design, printer, prefix, [
+            f"{real} t, const {real} X[], const {real} theta[], {real} U[]) {{"],
+            ["X", "theta"], ["U"])
     elif design.gains.super_twisting:   # (…, v) -> (U, v_next), docs/c-abi.md
-        control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
-                        f"const {real} Xdot[],",
-                        f"    const {real} theta[], const {real} thetadot[], const {real} v[],",
-                        f"    {real} U[], {real} v_next[]) {{",
-                        f"  const {real} t_in[1] = {{t}};",
-                        *printer.body(design.controller, real,
-                                      ["t_in", "X", "Xdot", "theta", "thetadot", "v"],
-                                      ["U", "v_next"]),
-                        "  return 0;"]
+        control_eval = _eval_lines(design, printer, prefix, [
+            f"{real} t, const {real} X[], const {real} Xdot[],",
+            f"    const {real} theta[], const {real} thetadot[], const {real} v[],",
+            f"    {real} U[], {real} v_next[]) {{"],
+            ["X", "Xdot", "theta", "thetadot", "v"], ["U", "v_next"])
     else:
-        control_eval = [f"static int {prefix}_control_eval({real} t, const {real} X[], "
-                        f"const {real} Xdot[],",
-                        f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
-                        f"  const {real} t_in[1] = {{t}};",
-                        *printer.body(design.controller, real,
-                                      ["t_in", "X", "Xdot", "theta", "thetadot"], ["U"]),
-                        "  return 0;"]
+        control_eval = _eval_lines(design, printer, prefix, [
+            f"{real} t, const {real} X[], const {real} Xdot[],",
+            f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{"],
+            ["X", "Xdot", "theta", "thetadot"], ["U"])
     # A motor driver must never get a non-finite torque with OK: the template's _control
     # evaluates the law into a local buffer and writes U only when every component is finite
     # (and the safety filter, if any, evaluated every barrier row: _control_eval returns
@@ -176,6 +167,16 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
             "model_control": f"{prefix}_loop_control", "output_kind": "command",
             "plant_doc": "Plant model, the ideal robot (a unicycle achieving the command at once)",
             **STATELESS}
+
+
+def _eval_lines(design: Design, printer: CPrinter, prefix: str, params: list[str],
+                inputs: list[str], outputs: list[str]) -> list[str]:
+    """``static int <prefix>_control_eval(params…`` with the law's body (t as ``t_in``, then
+    ``inputs``, into ``outputs``) and ``return 0;`` (the template closes it)."""
+    real = f"{prefix}_real"
+    return [f"static int {prefix}_control_eval({params[0]}", *params[1:],
+            f"  const {real} t_in[1] = {{t}};",
+            *printer.body(design.controller, real, ["t_in", *inputs], outputs), "  return 0;"]
 
 
 def _state_params(real: str) -> str:
