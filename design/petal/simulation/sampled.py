@@ -122,14 +122,12 @@ def period_function(controller: ca.Function, plant: Plant, dt: float, m: int,
     outs = plant.output.map(m)(starts)
     line = ca.vertcat(xa[ns + ny:ns + d * ny], y) if d else ca.MX(0, 1)
     v = xa[ns + d * ny:ns + d * ny + nv] if nv else ca.MX(0, 1)
-    if ne:   # the estimator's next state in xa, and the velocities the controller read
-        return ca.Function("period", [xa, t, noise],
-                           [ca.vertcat(states[:, m - 1], line, v_next, estimate), *outs, U, v,
-                            velocity], ["xa", "t", "noise"],
-                           ["xa_next", *FIELDS, "U", "v", "velocity"])
+    # estimated: the estimator's next state in xa, and the velocities the controller read
+    xa_next = ca.vertcat(states[:, m - 1], line, v_next, *([estimate] if ne else []))
     return ca.Function("period", [xa, t, noise],
-                       [ca.vertcat(states[:, m - 1], line, v_next), *outs, U, v],
-                       ["xa", "t", "noise"], ["xa_next", *FIELDS, "U", "v"])
+                       [xa_next, *outs, U, v, *([velocity] if ne else [])],
+                       ["xa", "t", "noise"],
+                       ["xa_next", *FIELDS, "U", "v", *(["velocity"] if ne else [])])
 
 
 def estimator_size(sensing: SensingSpec, n: int) -> int:
@@ -202,8 +200,8 @@ def _run_casadi(design, plant, x, dt, m, periods, noise, bar):
         bar.update((j + count) * m * dt)
         if first_bad_row(rec) is not None or not np.all(np.isfinite(U)):
             break
-    run = (chunks, samples, integrals, xa[:plant.n_states])
-    return run + (np.concatenate(estimates),) if estimates else run
+    return (chunks, samples, integrals, xa[:plant.n_states],
+            np.concatenate(estimates) if estimates else None)
 
 
 def _run_c(design, plant, x, dt, m, periods, noise, bar):
@@ -225,10 +223,9 @@ def _run_c(design, plant, x, dt, m, periods, noise, bar):
             break
     integrals = [np.array(run.integrals).reshape(-1, 2 * design.n_robots)] if lib.stateful else [
         np.zeros((len(U), 0)) for U in samples]
-    if sensing.estimated:
-        return (chunks, samples, integrals, lib.plant_state(x),
-                np.array(run.estimates).reshape(-1, 3 * design.n_robots))
-    return chunks, samples, integrals, lib.plant_state(x)
+    estimates = (np.array(run.estimates).reshape(-1, 3 * design.n_robots)
+                 if sensing.estimated else None)
+    return chunks, samples, integrals, lib.plant_state(x), estimates
 
 
 def compiled_final_state(design: Design, x0: np.ndarray, n_periods: int) -> np.ndarray:
@@ -259,8 +256,8 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
     runner = {"casadi": _run_casadi, "c": _run_c}.get(backend)
     if runner is None:
         raise DesignError(f"backend: {backend!r} is not casadi or c")
-    chunks, samples, integrals, x, *estimates = runner(design, plant, x, dt, m, chunks_of,
-                                                       noise, bar)
+    chunks, samples, integrals, x, estimates = runner(design, plant, x, dt, m, chunks_of,
+                                                      noise, bar)
     wall = time.perf_counter() - started
     rec = {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
     final = [np.array(v).ravel() for v in plant.output(x)]
@@ -269,8 +266,8 @@ def run_sampled(design: Design, plant: Plant, x: np.ndarray, loop: Sampled, *,
                             n_periods=n_periods, record_every=record_every,
                             state=plant.state, backend=backend, robots=robots,
                             wall=wall, rates=plant.rates, integrals=V if V.shape[1] else None)
-    if estimates:   # the controller's velocities, one row per period it ran (cut with U)
-        result.velocity_estimates = estimates[0][:len(result.U_samples)]
+    if estimates is not None:   # the controller's velocities, a row per period it ran (cut with U)
+        result.velocity_estimates = estimates[:len(result.U_samples)]
     return result
 
 
