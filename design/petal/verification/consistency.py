@@ -289,9 +289,8 @@ def consistency_checks(run) -> list[Check]:
         checks.append(plant_replay_check(run))
     if any(p.actuator_lag is not None for p in run.plant_robots):
         for check in checks:   # eq. (1) at the recorded U: the plant applied its lagged τ
-            check.required = False
-            check.detail += (" (informational: the records hold the commanded torque U; the "
-                             "plant applied its lagged τ of robot.actuator_lag, not recorded)")
+            check.make_informational("the records hold the commanded torque U; the plant "
+                                     "applied its lagged τ of robot.actuator_lag, not recorded")
     from .differentiator import differentiator_check
 
     for extra in (applied_torque_check(run), sensing_check(run), between_samples_check(run),

@@ -112,6 +112,10 @@ def differentiator_check(run) -> Check | None:
     est = run.velocity_estimates
     judged = keep[late] & (run.t_samples >= spec.settle)
     judged = judged[:len(est)]
+    if not judged.any():   # nothing after the settle time: no verdict, said so
+        return Check("differentiator-error", True, None, 1.0,
+                     f"no period after the settle time t = {spec.settle:g} s (informational)",
+                     required=False)
     eps_p, eps_h = noise_bounds(sensing, n, len(run.t_samples))
     bounds = (error_bound(spec.lipschitz, eps_p, T), error_bound(spec.heading_lipschitz, eps_h, T))
     err = np.abs(est - rates[late][:len(est)])[judged]
@@ -125,10 +129,6 @@ def differentiator_check(run) -> Check | None:
     ratio = max(worst[0] / bounds[0], worst[1] / bounds[1], acc_p / spec.lipschitz,
                 acc_h / spec.heading_lipschitz)
     calibrated = (spec.lambda0, spec.lambda1) == CALIBRATED_GAINS
-    if not judged.any():   # nothing after the settle time: no verdict, said so
-        return Check("differentiator-error", True, None, 1.0,
-                     f"no period after the settle time t = {spec.settle:g} s (informational)",
-                     required=False)
     return Check("differentiator-error", ratio <= 1.0, ratio, 1.0,
                  f"after t = {spec.settle:g} s over {int(judged.sum())} periods: max|v̂ − ẋ| "
                  f"{worst[0]:.3g} m/s against {bounds[0]:.3g} (L = {spec.lipschitz:g} m/s², "

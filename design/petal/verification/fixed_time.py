@@ -95,5 +95,4 @@ def fixed_time_level_checks(checks: list[Check]) -> None:
         level = check.name.removeprefix("reaching-closed-form-")
         if check.name.startswith("reaching-drift-") or (
                 check.name.startswith("reaching-closed-form-") and level in sampled_levels):
-            check.required = False
-            check.detail += f" (informational: {FIXED_TIME_FIRST_ORDER})"
+            check.make_informational(FIXED_TIME_FIRST_ORDER)

@@ -121,8 +121,7 @@ def twisting_level_checks(checks: list[Check]) -> None:
     its band), the order, settling and the band (its own map) stay required."""
     for check in checks:
         if check.name.startswith(FIRST_ORDER_CHECKS):
-            check.required = False
-            check.detail += f" (informational: {TWISTING_CLOSED_FORMS})"
+            check.make_informational(TWISTING_CLOSED_FORMS)
 
 
 def level_report(gains: LevelGains, law: ReachingLaw, **figures) -> LevelReport:

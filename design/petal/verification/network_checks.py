@@ -16,9 +16,8 @@ def network_level_checks(checks: list[Check]) -> None:
     world-frame, collision, torque and saturation checks stay required, and the report's
     ``network`` object gives what the network adds against the ideal one
     (:func:`petal.simulation.network_report.network_report`)."""
-    note = " (informational: the robots act on teammates' messages as old as the network " \
-           "makes them; the closed form is the central loop's, every robot on the same " \
-           "instant's state)"
     for c in checks:
         if c.name.startswith((*DEFERRED, "quasi-sliding-band-")) or c.name == "reaching-order":
-            c.required, c.detail = False, c.detail + note
+            c.make_informational("the robots act on teammates' messages as old as the network "
+                                 "makes them; the closed form is the central loop's, every "
+                                 "robot on the same instant's state")

@@ -47,6 +47,12 @@ class Check:
     required: bool = True
     direction: str = "at_most"
 
+    def make_informational(self, reason: str) -> None:
+        """No longer required, its detail ending in " (informational: ``reason``)": what the
+        check assumes does not hold for this run (a law, a plant, a loop it was not made for)."""
+        self.required = False
+        self.detail += f" (informational: {reason})"
+
 
 @dataclass
 class LevelReport:

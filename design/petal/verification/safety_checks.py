@@ -328,11 +328,10 @@ def wheel_loop_level_checks(checks: list[Check]) -> None:
     order checks become informational; reaching at all, settling and the world-frame, collision
     and saturation checks stay required, and the report gives what the loop adds against the
     ideal one (:func:`petal.verification.world.wheel_loop_figures`)."""
-    note = " (informational: the robots' wheel loop lags the command; the closed form is the " \
-           "ideal loop's)"
     for c in checks:
         if c.name.startswith(DEFERRED) or c.name == "reaching-order":
-            c.required, c.detail = False, c.detail + note
+            c.make_informational("the robots' wheel loop lags the command; the closed form is "
+                                 "the ideal loop's")
 
 
 def limit_level_checks(checks: list[Check], levels: list[LevelReport], run: SimulationResult,
@@ -383,9 +382,8 @@ def treat_level_checks(checks: list[Check], levels: list[LevelReport], run: Simu
                            f"in the band after {release} t_r = "
                            f"{run.t[k]:.4g} s by t_r + T*(‖s(t_r)‖₂) (‖s(t_r)‖₂ = "
                            f"{s_release:.3g} m/s)"))
-    note = f" (informational: {cause} before reaching)"
     for c in checks:
         if any(c.name == p + name for p in DEFERRED for name in touched) or (
                 c.name == "reaching-order" and touched):
-            c.required, c.detail = False, c.detail + note
+            c.make_informational(f"{cause} before reaching")
     return added

@@ -24,7 +24,7 @@ accelerations against the model's). With ``[network]`` the run is the onboard te
 (:mod:`petal.simulation.onboard`): every check reads it as it reads a sampled run, the report's
 ``network`` object gives the ages, the safe-policy periods and the formation error the network
 adds against the ideal one, and beyond the ideal network the closed forms (of the central
-loop's information) become informational (:func:`.safety_checks.network_level_checks`).
+loop's information) become informational (:func:`.network_checks.network_level_checks`).
 """
 
 from __future__ import annotations
