@@ -313,8 +313,10 @@ def test_band_check_fails_on_a_firmware_with_another_k2(monkeypatch):
 
 
 def test_laws_table_check_mode():
-    """scripts/laws_table.py --check: the slopes (super-twisting 2, sign 1, each within a factor
-    1.5) and the implicit law's torque variation 10× below the sign law's, on the paper's case."""
+    """scripts/laws_table.py --check: on the paper's case from near its slots, at T = 0.5, 2 and
+    10 ms, the band slopes (both super-twisting forms 2, sign 1, each within a factor 1.5) and
+    the implicit super-twisting torque variation 10× below the sign law's at no larger tracking
+    RMS."""
     from pathlib import Path
 
     script = Path(__file__).resolve().parents[2] / "scripts" / "laws_table.py"
@@ -322,6 +324,7 @@ def test_laws_table_check_mode():
                           text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "| implicit-super-twisting | T^2 |" in proc.stdout
+    assert "| super-twisting | 10 ms |" in proc.stdout and "diverged" not in proc.stdout
 
 
 def test_certificate_proves_the_identity_and_falsifies_a_wrong_law(monkeypatch):
@@ -344,3 +347,37 @@ def test_certificate_proves_the_identity_and_falsifies_a_wrong_law(monkeypatch):
         assert any(r != 0 for r in symbolic.level_residual(design, 0).residual)
     finally:
         symbolic._level_residual.cache_clear()
+
+
+def test_laws_table_check_fails_on_a_first_order_band():
+    """The check of scripts/laws_table.py fails where super-twisting's band scaled as T (seeded
+    fault on the rows), where its torque variation is not 10× below sign's, and where its
+    tracking is worse."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "laws_table.py"
+    spec = importlib.util.spec_from_file_location("laws_table", path)
+    table = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(table)
+
+    def rows(order: dict[str, int], tv_ratio: float, rms_ratio: float) -> list[dict]:
+        out = []
+        for law in table.CHECK_LAWS:
+            for T in table.CHECK_PERIODS:
+                twisting = law != "sign"
+                out.append({"law": law, "period": T, "diverged_at": None,
+                            "bands": {"intra": T ** order[law], "inter": 0.1 * T ** order[law]},
+                            "torque_tv_per_s": 1e4 / (tv_ratio if twisting else 1.0),
+                            "tracking_rms": 0.1 * (rms_ratio if twisting else 1.0)})
+        return out
+
+    good = {"sign": 1, "super-twisting": 2, "implicit-super-twisting": 2}
+    sound = rows(good, 100.0, 0.5)
+    assert table.check(sound, table.slopes(sound)) == []
+    first_order = rows({**good, "implicit-super-twisting": 1}, 100.0, 0.5)
+    assert any("band slope" in f for f in table.check(first_order, table.slopes(first_order)))
+    chattering = rows(good, 5.0, 0.5)
+    assert any("torque TV" in f for f in table.check(chattering, table.slopes(chattering)))
+    worse = rows(good, 100.0, 2.0)
+    assert any("tracking RMS" in f for f in table.check(worse, table.slopes(worse)))
