@@ -6,6 +6,7 @@ seeded fault, its closed form against the exact integral, and the acceptance scr
 
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -173,11 +174,19 @@ def test_cli_refuses_in_one_line(tmp_path):
     assert "gains.fixed_time_b" in proc.stderr
 
 
-def test_onboard_refuses_in_one_line():
-    from petal.law.onboard import check_onboard
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                    reason="no C compiler")
+def test_the_onboard_team_gives_the_central_commands(tmp_path):
+    """The per-robot step (``petal generate --onboard``) carries the design's exponents: over an
+    ideal network, sampled at 1 ms with a = 0.6, b = 1.4 (not the defaults), every robot's
+    command equals the central C's to 1e-9 relative at every period of 0.5 s."""
+    from ..codegen.test_onboard_c import closed_loop_errors
 
-    with pytest.raises(DesignError, match="gains.switching = 'fixed-time': the per-robot step"):
-        check_onboard(fixed_time())
+    source = json.loads(json.dumps(fixed_time(1e-3, fixed_time_a=0.6, fixed_time_b=1.4).source))
+    source["simulation"]["t_final"] = 0.5
+    rel, _, scale = closed_loop_errors(from_dict(source), tmp_path, record_every=10)
+    assert rel.shape == (500, 9) and scale > 0
+    assert rel.max() <= 1e-9
 
 
 def test_closed_form_and_bound():

@@ -67,9 +67,6 @@ def check_onboard(design: Design) -> None:
         raise DesignError(f"gains.switching = {design.gains.switching!r}: the per-robot step "
                           "(--onboard, or a [network] run) does not carry the super-twisting "
                           "integral state yet")
-    if design.gains.fixed_time:
-        raise DesignError("gains.switching = 'fixed-time': the per-robot step (--onboard, or a "
-                          "[network] run) does not carry the fixed-time law's exponents yet")
 
 
 @dataclass(frozen=True)
@@ -78,6 +75,7 @@ class _SymbolicGains:
 
     lam: Any
     reaching_rate: Any
+    exponents: tuple[float, float] | tuple[()] = ()   # the fixed-time law's (a, b), one pair
 
 
 def reference_function(design: Design) -> ca.Function:
@@ -96,7 +94,8 @@ def level_function(design: Design) -> ca.Function:
     gains, fpot, fpot_dot = ca.SX.sym("gains", 2), ca.SX.sym("fpot", 2), ca.SX.sym("fpot_dot", 2)
     spec = design.potential
     exact = spec is not None and spec.mode == "exact" and not design.actuation.velocity
-    _, g = sliding_mode_level(e, edot, zdd, _SymbolicGains(gains[0], gains[1]),
+    exponents = design.gains.exponents if design.gains.fixed_time else ()
+    _, g = sliding_mode_level(e, edot, zdd, _SymbolicGains(gains[0], gains[1], exponents),
                               design.gains.switching, design.gains.boundary_layer,
                               fpot if spec is not None else 0.0,
                               fpot_dot if exact else 0.0,
