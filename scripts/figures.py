@@ -38,6 +38,10 @@ RESOURCE_DESIGNS = (
     ("head-on", "head-on", ()),
     ("sarkar-kar-3x3-implicit-1ms", "sarkar-kar-3x3",
      ("simulation.control_period=0.001", 'gains.switching="implicit"')),
+    ("sarkar-kar-3x3-super-twisting-1ms", "sarkar-kar-3x3",
+     ("simulation.control_period=0.001", 'gains.switching="super-twisting"')),
+    ("sarkar-kar-3x3-implicit-super-twisting-1ms", "sarkar-kar-3x3",
+     ("simulation.control_period=0.001", 'gains.switching="implicit-super-twisting"')),
 )
 #: Figures of a resources row that the README does not use (long lists).
 UNQUOTED = ("reachable_from_control",)

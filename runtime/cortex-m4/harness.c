@@ -8,7 +8,10 @@
  * Output lines: "CALIB loops ticks", then per vector "U k rc ticks bits..." (2n torques and the
  * SysTick ticks of that control call) and "S k bits..." (the surface s, 2n), "LOOP rc steps
  * bits..." (final state), "STACK bytes", "END". With PETAL_TARGET_STEPS_PER_PERIOD > 0 the
- * closed loop is the sampled one (petal_simulate_sampled). */
+ * closed loop is the sampled one (petal_simulate_sampled).
+ * With PETAL_TARGET_V_LEN > 0 (super-twisting, docs/c-abi.md) each vector ends with the
+ * integral state v the call reads, "V k bits..." reports the v_{j+1} it wrote, and the closed
+ * loop carries v from call to call as a firmware's main loop does (carried_control). */
 #include <stdint.h>
 
 #include "petal.h"
@@ -20,9 +23,29 @@
 
 typedef char petal_real_is_float[sizeof(petal_real) == sizeof(float) ? 1 : -1];
 
+#if PETAL_TARGET_V_LEN > 0
+/* The runtime's steppers carry no controller state (the model's control is the generated
+ * P_loop_control, which refuses): the harness is the caller that owns v, zeroed before the
+ * first call and passed to every period's call, each reading v_j and leaving v_{j+1}. */
+static petal_real carried_v[PETAL_TARGET_V_LEN];
+
+static int carried_control(petal_real t, const petal_real X[], const petal_real Xdot[],
+                           const petal_real theta[], const petal_real thetadot[],
+                           petal_real U[]) {
+  return PETAL_TARGET_CONTROL(t, X, Xdot, theta, thetadot, carried_v, U);
+}
+
+#define LOOP_MODEL (&carried_model) /* main's copy of the model, with carried_control */
+#else
+#define LOOP_MODEL (&PETAL_TARGET_MODEL)
+#endif
+
 int main(void) {
   petal_real t, X[2 * N], Xdot[2 * N], theta[N], thetadot[N], U[2 * N], s[2 * N];
   petal_real x[NS], work[PETAL_TARGET_WORK], dt;
+#if PETAL_TARGET_V_LEN > 0
+  petal_model carried_model = PETAL_TARGET_MODEL;
+#endif
   petal_line out;
   uint32_t k, worst_stack = 0, start, stop;
   long steps_done = 0;
@@ -44,10 +67,17 @@ int main(void) {
     petal_unpack_floats(v + 1 + 2 * N, Xdot, 2 * N);
     petal_unpack_floats(v + 1 + 4 * N, theta, N);
     petal_unpack_floats(v + 1 + 5 * N, thetadot, N);
+#if PETAL_TARGET_V_LEN > 0
+    petal_unpack_floats(v + 1 + 6 * N, carried_v, PETAL_TARGET_V_LEN);
+#endif
     top = petal_paint_stack();
     sp = petal_stack_pointer();
     start = petal_ticks_now();
+#if PETAL_TARGET_V_LEN > 0
+    rc = PETAL_TARGET_CONTROL(t, X, Xdot, theta, thetadot, carried_v, U);
+#else
     rc = PETAL_TARGET_CONTROL(t, X, Xdot, theta, thetadot, U);
+#endif
     stop = petal_ticks_now();
     {
       uint32_t used = petal_stack_used(top, sp);
@@ -66,7 +96,20 @@ int main(void) {
     petal_line_floats(&out, s, 2 * N);
     petal_line_text(&out, "\n");
     petal_line_flush(&out);
+#if PETAL_TARGET_V_LEN > 0
+    petal_line_text(&out, "V ");
+    petal_line_uint(&out, k);
+    petal_line_floats(&out, carried_v, PETAL_TARGET_V_LEN);
+    petal_line_text(&out, "\n");
+    petal_line_flush(&out);
+#endif
   }
+
+#if PETAL_TARGET_V_LEN > 0
+  for (k = 0; k < PETAL_TARGET_V_LEN; ++k) carried_v[k] = 0;
+  carried_model.control = carried_control;
+  carried_model.stage = 0;
+#endif
 
   petal_unpack_floats(petal_target_loop, &dt, 1);
   petal_unpack_floats(petal_target_loop + 1, x, NS);
@@ -78,13 +121,13 @@ int main(void) {
     sampling.delay = PETAL_TARGET_DELAY;
     sampling.position_quantum = PETAL_TARGET_QUANTUM;
     sampling.noise = 0;
-    rc = petal_simulate_sampled(&PETAL_TARGET_MODEL, dt, &sampling, 0,
+    rc = petal_simulate_sampled(LOOP_MODEL, dt, &sampling, 0,
                                 PETAL_TARGET_LOOP_STEPS / PETAL_TARGET_STEPS_PER_PERIOD, 1, 0, x,
                                 work, 0, 0, &periods_done);
     steps_done = periods_done * PETAL_TARGET_STEPS_PER_PERIOD;
   }
 #else
-  rc = petal_simulate(&PETAL_TARGET_MODEL, dt, 0, PETAL_TARGET_LOOP_STEPS, 1, 0, x, work, 0,
+  rc = petal_simulate(LOOP_MODEL, dt, 0, PETAL_TARGET_LOOP_STEPS, 1, 0, x, work, 0,
                       &steps_done);
 #endif
   petal_line_text(&out, "LOOP ");

@@ -21,7 +21,9 @@ COMPARED = ("flash_bytes", "ram_bytes", "stack_bytes_measured", "instructions_pe
             "instructions_max", "heap_symbols")
 
 
-@pytest.mark.parametrize("label", ["sarkar-kar-3x3", "head-on", "sarkar-kar-3x3-implicit-1ms"])
+@pytest.mark.parametrize("label", ["sarkar-kar-3x3", "head-on", "sarkar-kar-3x3-implicit-1ms",
+                                   "sarkar-kar-3x3-super-twisting-1ms",
+                                   "sarkar-kar-3x3-implicit-super-twisting-1ms"])
 def test_quoted_resources_are_what_the_firmware_measures(toolchain, label):
     entry = next(e for e in FIGURES["designs"] if e["label"] == label)
     again = resources(load_with_overrides(entry["preset"], entry["set"]))

@@ -1,5 +1,7 @@
 """``petal target-check``: build the test firmware, run it on QEMU and compare every torque and
-the closed loop with the host's double reference (the bound in :mod:`.float_bound`)."""
+the closed loop with the host's double reference (the bound in :mod:`.float_bound`). A
+super-twisting design's calls read a sampled integral state v and their v_{j+1} is compared
+too; its closed loop carries v on both sides."""
 
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from .._version import __version__
 from ..design import Design, replace
 from ..errors import DesignError
 from ..simulation.loop import control_loop
+from ..verification.twisting import reaching_terms
 from .budget import budget_check
 from .firmware import build_firmware
 from .float_bound import (
@@ -21,10 +24,13 @@ from .float_bound import (
     RHO,
     U_FLOAT,
     double_surfaces,
+    integral_bound,
+    integrals_of,
     reference_commands,
     sample_states,
     switching_of,
     switching_sensitivity,
+    twisting_sensitivity,
 )
 from .qemu import TargetOutput, run_firmware
 from .report import TargetReport
@@ -43,14 +49,6 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
     return vectors, x0, max(1, int(round(loop_time / loop.step))) * loop.rk4_steps
 
 
-def refuse_stateful(design: Design, what: str) -> None:
-    """A super-twisting design's controller has a state the firmware harness does not carry
-    yet: refused in one line (docs/c-abi.md, "Super-twisting designs")."""
-    if design.gains.super_twisting:
-        raise DesignError(f"gains.switching: {what} is not built for \"{design.gains.switching}"
-                          "\" yet (its controller carries an integral state)")
-
-
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
                  loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
                  force: bool = False, progress: bool = False,
@@ -59,7 +57,6 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     with ``onboard`` also the per-robot step on the same states, every robot
     (:mod:`.onboard`), its checks joining the report's and its figures in ``report.onboard``."""
 
-    refuse_stateful(design, "target-check")
     if design.simulation.sensing.estimated:   # the harness feeds the controller measured rates
         raise DesignError(f"simulation.sensing.velocities: target-check is not built for "
                           f"{design.simulation.sensing.velocities!r} yet (the firmware harness "
@@ -110,13 +107,21 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
     """The checks of :func:`target_check` on a decoded target report (module docstring)."""
     spec = design.simulation
     K, n_traj = len(vectors), len(vectors) - n_random
-    U_ref, scale = reference_commands(design, vectors, switching_of(design, out.s))
+    twisting = design.gains.super_twisting
+    if twisting:   # the target's own reaching term u(s_target, v) and the v_{j+1} it gives
+        sigma, v_ref = reaching_terms(design, out.s, integrals_of(vectors, design.n_robots))
+    else:
+        sigma = switching_of(design, out.s)
+    U_ref, scale = reference_commands(design, vectors, sigma)
     s_double = double_surfaces(design, vectors)
-    flips = np.sign(s_double) != np.sign(out.s) if design.gains.switching == "sign" else \
-        np.zeros_like(out.s, bool)
+    flips = (np.sign(s_double) != np.sign(out.s)
+             if design.gains.switching in ("sign", "super-twisting") else
+             np.zeros_like(out.s, bool))
     err = np.abs(out.U - U_ref).max(axis=1)
     bound = RHO * scale + FLOOR
-    if design.gains.switching != "sign":
+    if twisting:
+        bound = bound + twisting_sensitivity(design, vectors, out.s)
+    elif design.gains.switching != "sign":
         bound = bound + switching_sensitivity(design, vectors)
     ratio = float((err / bound).max())
 
@@ -133,6 +138,14 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         {"name": "states-compared", "passed": K >= 200, "value": float(K), "limit": 200.0},
         budget_check(design, float(out.instructions.max())),
     ]
+    integral = {}
+    if twisting:
+        v_err = np.abs(out.v_next - v_ref)
+        v_ratio = float((v_err / integral_bound(design, vectors, out.s)).max())
+        checks.insert(1, {"name": "integrals-within-float-bound", "passed": v_ratio <= 1.0,
+                          "value": v_ratio, "limit": 1.0})
+        integral = {"integral_words": out.v_next.shape[1],
+                    "integral_error": float(v_err.max()), "integral_bound_ratio": v_ratio}
     return TargetReport(
         design=design.name, petal_version=__version__, design_sha256=design.fingerprint(),
         n_vectors=K, passed=all(c["passed"] for c in checks if c.get("required", True)),
@@ -143,6 +156,6 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         stack_bytes=out.stack_bytes, instructions_per_call=out.instructions_per_call,
         instructions_max=float(out.instructions.max()), checks=checks,
         error_per_state=err.tolist(), bound_per_state=bound.tolist(),
-        control_period=spec.control_period, velocity=design.actuation.velocity,
+        control_period=spec.control_period, velocity=design.actuation.velocity, **integral,
         bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} "
               + ("(m/s, rad/s)" if design.actuation.velocity else "N m"))

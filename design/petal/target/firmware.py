@@ -69,6 +69,17 @@ FIRMWARE_KIND = "cortex-m4-firmware"
 """The kind recorded in a firmware output folder's marker (see :mod:`petal._io`)."""
 
 
+def integral_size(design: Design) -> int:
+    """Reals of the controller's own state in a test vector and a call: super-twisting's
+    integral v (2n, docs/c-abi.md), 0 for the stateless laws."""
+    return 2 * design.n_robots if design.gains.super_twisting else 0
+
+
+def vector_width(design: Design) -> int:
+    """Words of one test vector: [t, X, Xdot, theta, thetadot] and v when there is one."""
+    return 1 + 6 * design.n_robots + integral_size(design)
+
+
 def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
                    loop_steps: int) -> str:
     n = design.n_robots
@@ -79,6 +90,8 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
         f'#include "{prefix}.h"', f'#include "{prefix}_model.h"', "",
         f"#define PETAL_TARGET_N {n}", f"#define PETAL_TARGET_NS {n_states}",
         f"#define PETAL_TARGET_N_VECTORS {n_vectors}u",
+        # > 0: the call reads and replaces v, and the closed loop carries it (harness.c)
+        f"#define PETAL_TARGET_V_LEN {integral_size(design)}",
         f"#define PETAL_TARGET_LOOP_STEPS {loop_steps}L",
         f"#define PETAL_TARGET_CALIBRATION {CALIBRATION_LOOPS}u",
         # a velocity design's (t, X, theta) law through its petal_control_fn adapter
@@ -87,7 +100,7 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
         f"#define PETAL_TARGET_SURFACE {prefix}_surface",
         f"#define PETAL_TARGET_MODEL {prefix}_model",
         *_sampling_macros(design, n_states), "",
-        f"extern const uint32_t petal_target_vectors[{n_vectors}][{1 + 6 * n}];",
+        f"extern const uint32_t petal_target_vectors[{n_vectors}][{vector_width(design)}];",
         f"extern const uint32_t petal_target_loop[{1 + n_states}];",
         f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]);",
         "", "#endif", ""])
@@ -111,7 +124,8 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    label: str | None = None) -> Firmware:
     """Generate and compile the firmware into ``folder``.
 
-    ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot]; ``loop_state``: the plant
+    ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot] (then v, 2n more, for a
+    super-twisting design: :func:`vector_width`); ``loop_state``: the plant
     state the closed-loop run starts from. The firmware is built in a private temporary folder
     and its files are then published into ``folder`` one by one
     (:func:`petal.native.compiler.build_and_publish`): Petal writes only the files it owns
@@ -132,7 +146,7 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
         rows = [_bits(v) for v in vectors]
         data = ("/* Test vectors (float bit patterns) and the closed-loop start. */\n"
                 '#include "petal_target.h"\n\n'
-                + _array("petal_target_vectors", rows, 1 + 6 * design.n_robots)
+                + _array("petal_target_vectors", rows, vector_width(design))
                 + f"const uint32_t petal_target_loop[{1 + n_states}] = {{"
                 + ", ".join(_bits(np.concatenate([[loop_dt], loop_state]))) + "};\n")
         (tmp / "petal_target_data.c").write_text(data)

@@ -30,6 +30,22 @@ trajectory and random states,
   constant and both runs switch alike; a level that already slides chatters within K_k·dt of
   its surface in both runs, a difference of O(K_k dt²) per step, far below the tolerance.
 
+A super-twisting design (``gains.switching`` "super-twisting" or "implicit-super-twisting")
+has an integral state v (2n, docs/c-abi.md) that is an input and an output of every call: each
+test vector carries a v (:func:`sample_states`) and the target reports v_{j+1}. The reference is
+then the double law with the target's own reaching term u = u(s_target, v)
+(:func:`petal.verification.twisting.reaching_terms`; ``controller_given_switching`` takes u in
+place of σ, U affine in it) and the σ-sensitivity term becomes Σ_k |∂U/∂u_k| Δu_k
+(:func:`twisting_sensitivity`): Δu_k covers the controller's float s against the reported one
+(Δs above) and the roundings of u itself. The explicit u_k = −k1 |s_k|^½ sgn(s_k) + v_k is
+continuous but not Lipschitz at s = 0: |Δ(|s|^½ sgn s)| ≤ √(2Δs), and ≤ Δs/(2√(|s| − Δs))
+away from 0; the implicit u depends on w = s + T v with slope at most 1/T (σ = w/(k2 T²) and
+u = −s/T inside |w| ≤ k2 T², r' = 1/(2r + k1 T) outside). v_{j+1} is compared the same way
+(:func:`integral_bound`): the explicit v − T k2 sgn(s) may jump by 2 T k2 on a component whose
+|s_k| ≤ Δs, the implicit one moves by at most Δw/T. The closed loop carries v from call to call
+on both sides (the harness holds the caller's v around the runtime's sampled loop; the host
+runs the library's ``StatefulSampledRun``).
+
 It also measures resources: flash (text + rodata + data image), RAM (data + bss), the stack
 high-water mark of a control call (stack painting on the target) and the static frame from
 ``-fstack-usage``, instructions per control call (QEMU ``-icount shift=0``: virtual time counts
@@ -56,14 +72,24 @@ RHO = 64 * U_FLOAT      # relative bound, see the module docstring
 FLOOR = 1e-6            # N m, absolute floor
 
 
+RANGE_PERIODS = 100
+"""Without a simulated run, random integral states are drawn within ±k2_k T per period over
+this many periods of one sign (v moves by at most k2_k T a period)."""
+
+
 def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0) -> np.ndarray:
     """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
     design's simulated run (host C backend, over t_final: reaching and sliding phases) and
-    ``n_random`` random states around the formation."""
+    ``n_random`` random states around the formation. A super-twisting design's rows end with
+    an integral state v (2n, :func:`integrals_of`): the v the run's controller read in the
+    period of the sample, and for the random rows v_k uniform in ±R_k per level,
+    R_k = 2 max |v| of the level over the run (at least k2_k T), or k2_k T ·
+    :data:`RANGE_PERIODS` without a run."""
     from ..simulation import simulate
 
     n = design.n_robots
-    rows = []
+    rows, integrals = [], []
+    run = None
     if n_trajectory:
         run = simulate(design, backend="c",
                        record_every=max(1, int(round(design.simulation.t_final
@@ -71,6 +97,8 @@ def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 
         idx = np.unique(np.linspace(0, len(run.t) - 1, n_trajectory).astype(int))
         rows += [np.concatenate([[run.t[k]], run.X[k], run.Xdot[k], run.theta[k],
                                  run.thetadot[k]]) for k in idx]
+        if design.gains.super_twisting:
+            integrals.append(run.integral_at(run.t[idx]))
     rng = np.random.default_rng(seed)
     centre = start_centroid(design.trajectory)
     extent = max(float(np.ptp(design.basis, axis=0).max()), 1.0)
@@ -79,7 +107,27 @@ def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 
         rows.append(np.concatenate([[rng.uniform(0, design.simulation.t_final)], X,
                                     rng.normal(size=2 * n) * 2, rng.uniform(-np.pi, np.pi, n),
                                     rng.normal(size=n)]))
+    if design.gains.super_twisting:   # drawn after the states: the states' draws unchanged
+        reach = integral_range(design, None if run is None else run.integral_samples)
+        integrals.append(rng.uniform(-1, 1, (n_random, 2 * n)) * reach)
+        rows = np.hstack([np.array(rows), np.concatenate(integrals)])
     return np.asarray(np.array(rows, np.float32), np.float64)
+
+
+def integral_range(design: Design, seen: np.ndarray | None) -> np.ndarray:
+    """R_k per component (Z order) of :func:`sample_states`' random integral states."""
+    T = design.simulation.control_period
+    reach = np.zeros(2 * design.n_robots)
+    for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
+        sl = level.slice()
+        reach[sl] = (g.k2 * T * RANGE_PERIODS if seen is None or not len(seen)
+                     else max(2 * float(np.abs(seen[:, sl]).max()), g.k2 * T))
+    return reach
+
+
+def integrals_of(vectors: np.ndarray, n: int) -> np.ndarray:
+    """The integral states v (K × 2n) of a super-twisting design's state rows."""
+    return vectors[:, 1 + 6 * n:1 + 8 * n]
 
 
 def switching_of(design: Design, s: np.ndarray) -> np.ndarray:
@@ -99,7 +147,7 @@ def implicit_layers(design: Design) -> np.ndarray:
 def split_vectors(vectors: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
     """(t, X, Xdot, theta, thetadot) of the state rows [t, X, Xdot, theta, thetadot]."""
     return (vectors[:, 0], vectors[:, 1:1 + 2 * n], vectors[:, 1 + 2 * n:1 + 4 * n],
-            vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:])
+            vectors[:, 1 + 4 * n:1 + 5 * n], vectors[:, 1 + 5 * n:1 + 6 * n])
 
 
 def reference_commands(design: Design, vectors: np.ndarray,
@@ -130,7 +178,7 @@ def switching_jacobians(design: Design, vectors: np.ndarray) -> list[np.ndarray]
     jac = ca.Function("dU_dsigma", args, [ca.jacobian(d.controller_given_switching(*args),
                                                       args[-1])])
     return [np.array(jac(v[0], v[1:1 + 2 * n], v[1 + 2 * n:1 + 4 * n], v[1 + 4 * n:1 + 5 * n],
-                         v[1 + 5 * n:], np.zeros(2 * n))) for v in vectors]
+                         v[1 + 5 * n:1 + 6 * n], np.zeros(2 * n))) for v in vectors]
 
 
 def surface_error(design: Design, vectors: np.ndarray, rho: float = RHO) -> np.ndarray:
@@ -175,3 +223,54 @@ def flip_allowance(design: Design, vectors: np.ndarray, s_double: np.ndarray,
         near = np.abs(s) <= d
         out.append(2 * np.abs(J[:, near]).sum(axis=1))
     return np.array(out)
+
+
+def _per_component(design: Design, gain: str) -> np.ndarray:
+    """A level gain (``"k1"``, ``"k2"``) per component of Z."""
+    out = np.zeros(2 * design.n_robots)
+    for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
+        out[level.slice()] = getattr(g, gain)
+    return out
+
+
+def reaching_error(design: Design, vectors: np.ndarray, s: np.ndarray,
+                   rho: float = RHO) -> np.ndarray:
+    """Δu (K × 2n): how far a super-twisting controller's float reaching term may be from
+    u(s, v) in double at the reported float s (module doc), per state and component."""
+    n, T = design.n_robots, design.simulation.control_period
+    v = integrals_of(vectors, n)
+    k1, k2 = _per_component(design, "k1"), _per_component(design, "k2")
+    ds = surface_error(design, vectors, rho)[:, None]
+    a = np.abs(s)
+    if design.gains.switching == "implicit-super-twisting":
+        w = np.abs(s + T * v)
+        return ((ds + rho * (a + T * np.abs(v))) / T
+                + rho * (np.abs(v) + T * k2 + k1 * np.sqrt(w)))
+    away = a > ds   # the interval |s| ± Δs does not reach 0: the slope of √ there
+    slope = np.where(away, ds / (2 * np.sqrt(np.where(away, a - ds, 1.0))), np.inf)
+    return k1 * np.minimum(np.sqrt(2 * ds), slope) + rho * (k1 * np.sqrt(a) + np.abs(v))
+
+
+def twisting_sensitivity(design: Design, vectors: np.ndarray, s: np.ndarray,
+                         rho: float = RHO) -> np.ndarray:
+    """max_i Σ_k |∂U_i/∂u_k| Δu_k per state (:func:`reaching_error`; U is affine in u)."""
+    du = reaching_error(design, vectors, s, rho)
+    return np.array([(np.abs(J) @ d).max()
+                     for J, d in zip(switching_jacobians(design, vectors), du, strict=True)])
+
+
+def integral_bound(design: Design, vectors: np.ndarray, s: np.ndarray,
+                   rho: float = RHO) -> np.ndarray:
+    """The bound (K × 2n) of |v_{j+1,target} − v_{j+1,ref}|, v_{j+1,ref} the double law's at the
+    reported float s (module doc): ρ(|v| + T k2) + a, plus 2 T k2 on an explicit component
+    with |s_k| ≤ Δs (its sgn may differ inside the controller), or min(2 T k2, Δw/T) for the
+    implicit law."""
+    n, T = design.n_robots, design.simulation.control_period
+    v = integrals_of(vectors, n)
+    k2 = _per_component(design, "k2")
+    ds = surface_error(design, vectors, rho)[:, None]
+    rounding = rho * (np.abs(v) + T * k2) + FLOOR
+    if design.gains.switching == "implicit-super-twisting":
+        dw = ds + rho * (np.abs(s) + T * np.abs(v))
+        return rounding + np.minimum(2 * T * k2, dw / T)
+    return rounding + np.where(np.abs(s) <= ds, 2 * T * k2, 0.0)

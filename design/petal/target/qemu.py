@@ -25,6 +25,7 @@ class TargetOutput:
     stack_bytes: int
     instructions: np.ndarray  # (K,) instructions of each control call
     ticks_per_instruction: float
+    v_next: np.ndarray | None = None   # (K, 2n) v_{j+1} of each call (super-twisting)
 
     @property
     def instructions_per_call(self) -> float:
@@ -62,7 +63,7 @@ def ticks_per_instruction(calibration: list[int]) -> float:
 def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
     """Run the firmware under QEMU (instruction-counting mode) and decode its report."""
     text = run_qemu(fw.elf, fw.toolchain, timeout)
-    U, rc, s, ticks = {}, {}, {}, {}
+    U, rc, s, ticks, v_next = {}, {}, {}, {}, {}
     out: dict = {}
     for line in text.splitlines():
         parts = line.split()
@@ -74,15 +75,19 @@ def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
             rc[k], ticks[k], U[k] = int(parts[2]), int(parts[3]), _floats(parts[4:])
         elif tag == "S":
             s[int(parts[1])] = _floats(parts[2:])
+        elif tag == "V":
+            v_next[int(parts[1])] = _floats(parts[2:])
         elif tag == "LOOP":
             out["loop"] = (int(parts[1]), int(parts[2]), _floats(parts[3:]))
         elif tag in ("STACK", "CALIB"):
             out[tag] = [int(p) for p in parts[1:]]
     k = fw.n_vectors
-    if len(U) != k or len(s) != k or "loop" not in out:
+    stateful = fw.design.gains.super_twisting
+    if len(U) != k or len(s) != k or "loop" not in out or (stateful and len(v_next) != k):
         raise ToolchainError(f"firmware {fw.elf}: incomplete report ({len(U)} of {k} vectors)")
     per_instruction = ticks_per_instruction(out["CALIB"])
     return TargetOutput(np.array([U[i] for i in range(k)]), np.array([rc[i] for i in range(k)]),
                         np.array([s[i] for i in range(k)]), out["loop"][0], out["loop"][1],
                         out["loop"][2], out["STACK"][0],
-                        np.array([ticks[i] for i in range(k)]) / per_instruction, per_instruction)
+                        np.array([ticks[i] for i in range(k)]) / per_instruction, per_instruction,
+                        np.array([v_next[i] for i in range(k)]) if stateful else None)

@@ -45,6 +45,9 @@ class TargetReport:
     design_sha256: str = ""              # Design.fingerprint(), as in verify's report
     velocity: bool = False               # U are velocity commands (m/s, rad/s), not torques
     onboard: dict | None = None          # the per-robot step's figures (target-check --onboard)
+    integral_words: int = 0              # super-twisting: v's reals read and written per call
+    integral_error: float = 0.0          # max |v_{j+1,target} − v_{j+1,ref}|
+    integral_bound_ratio: float = 0.0    # max over states and components of error / bound
 
     @property
     def _outputs(self) -> tuple[str, str, str]:
@@ -86,6 +89,10 @@ class TargetReport:
                  f"  {self._outputs[0]}: max error {self.max_error:.3g} {self._outputs[1]}, "
                  f"relative "
                  f"{self.max_relative_error:.3g}, worst error/bound {self.worst_bound_ratio:.3g}",
+                 *([f"  integral state: v of {self.integral_words} floats read and "
+                    f"written per call, max error {self.integral_error:.3g}, worst error/bound "
+                    f"{self.integral_bound_ratio:.3g}; the closed loop carries it"]
+                   if self.integral_words else []),
                  f"  switching: sgn(s) differs in {self.switching_flips} components of "
                  f"{self.states_with_flips} states (compared with the target's own σ)",
                  f"  closed loop: {self.loop_steps} RK4 steps"
@@ -130,4 +137,9 @@ def markdown_table(rows: list[dict]) -> str:
             ") | "
             f"{'none' if not r['heap_symbols'] else ', '.join(r['heap_symbols'])} |"
             for r in rows]
-    return "\n".join([head, *body])
+    # a super-twisting controller's call also reads and writes the caller's integral state
+    notes = [f"`{r['design']}` ({r['switching']}): v: {r['controller_state_words']} floats "
+             "read and written per call (the integral state the caller keeps, docs/c-abi.md; "
+             f"its {4 * r['controller_state_words']} B are in RAM)"
+             for r in rows if r.get("controller_state_words")]
+    return "\n".join([head, *body, *([""] + notes if notes else [])])

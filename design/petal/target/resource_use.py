@@ -20,7 +20,7 @@ from .elf import (
     static_stack,
     symbol_size,
 )
-from .firmware import build_firmware
+from .firmware import build_firmware, integral_size
 from .float_bound import sample_states
 from .qemu import run_firmware
 from .toolchain import find_toolchain
@@ -30,12 +30,10 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
               progress: bool = False) -> dict:
     """Flash, RAM, stack, heap and instruction figures of the design's firmware, on
     ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
-    table (it is the harness's data, not the controller's). ``progress``: a line per phase on
-    stderr."""
-    from .check import refuse_stateful
-
-    refuse_stateful(design, "resources")
-
+    table (it is the harness's data, not the controller's). A super-twisting design's calls
+    also read and write its integral state v (``controller_state_words``, 2n floats the caller
+    keeps; its random states carry one, :func:`.float_bound.sample_states`). ``progress``: a
+    line per phase on stderr."""
     def say(what: str) -> None:
         if progress:
             print(f"resources {one_line(design.name)}: {what}", file=sys.stderr, flush=True)
@@ -82,4 +80,6 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
                          "load": budget.load(out.instructions_per_call),
                          "max_load": budget.max_load,
                          "budget_instructions": budget.instructions},
-            "double_routines_reachable": forbidden}
+            "double_routines_reachable": forbidden,
+            "controller_state_words": integral_size(design),
+            "switching": design.gains.switching}
