@@ -9,6 +9,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,6 +37,17 @@ def paper_case(law: str):
                                                   "simulation.control_period=0.001"])
 
 
+VERIFICATION_DOC = Path(__file__).resolve().parents[2] / "docs" / "verification.md"
+
+
+def doc_row(law: str, report) -> str:
+    """The row of docs/verification.md's super-twisting table that ``report`` measures."""
+    return (f"| `{law}` | {report.max_error:.3g} N m ({report.worst_bound_ratio:.3g}) | "
+            f"{report.integral_error:.3g} ({report.integral_bound_ratio:.3g}) | "
+            f"{report.loop_error:.3g} ({report.loop_tolerance:.3g}) | "
+            f"{report.instructions_per_call:,.0f} ({report.instructions_max:,.0f}) |")
+
+
 @pytest.mark.parametrize("law", LAWS)
 def test_super_twisting_passes_the_target_check(toolchain, law):
     design = paper_case(law)
@@ -48,6 +60,9 @@ def test_super_twisting_passes_the_target_check(toolchain, law):
     assert report.integral_bound_ratio <= 1.0 and report.worst_bound_ratio <= 1.0
     assert report.loop_error <= report.loop_tolerance
     assert "integral state: v of 18 floats" in str(report)
+    assert report.n_vectors == 250 and report.loop_steps == 500
+    # docs/verification.md quotes this run
+    assert doc_row(law, report) in VERIFICATION_DOC.read_text(), doc_row(law, report)
 
 
 def test_vectors_carry_the_runs_integral_state():
