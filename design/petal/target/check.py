@@ -158,4 +158,5 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         error_per_state=err.tolist(), bound_per_state=bound.tolist(),
         control_period=spec.control_period, velocity=design.actuation.velocity, **integral,
         bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} "
-              + ("(m/s, rad/s)" if design.actuation.velocity else "N m"))
+              + ("(m/s, rad/s)" if design.actuation.velocity else "N m")
+              + (" + Σ_k |∂U/∂u_k| Δu_k (u the reaching term of s and v)" if twisting else ""))
