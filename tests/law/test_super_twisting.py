@@ -251,8 +251,10 @@ def _band_checks(report):
 @pytest.mark.parametrize("law", LAWS)
 def test_verify_passes_with_its_own_band_and_says_what_does_not_apply(law):
     """Verify on a super-twisting design: the band check is required (the law's own map from
-    the run's (s, v) at the entry, with the model's held drift) and passes; the first-order
-    closed forms are reported as informational, with the reason."""
+    the run's (s, v) at the entry, with the model's held drift) and passes; so does each
+    component's reaching against the same map from the start (within 0.9 periods, measured);
+    the first-order bound, envelope and drift are reported as informational, with the
+    reason."""
     from petal.verification import verify
 
     report = verify(_paper_short(law), backend="c", certificates=False)
@@ -260,7 +262,12 @@ def test_verify_passes_with_its_own_band_and_says_what_does_not_apply(law):
     bands = _band_checks(report)
     assert bands and all(c.required and c.passed for c in bands.values())
     closed = [c for c in report.checks if c.name.startswith("reaching-closed-form-")]
-    assert closed and all(not c.required and "super-twisting" in c.detail for c in closed)
+    assert len(closed) == 3 and all(c.required and c.passed and c.value <= 1.0
+                                    and "sampled map" in c.detail for c in closed), closed
+    first_order = [c for c in report.checks if c.name.startswith(("reaching-bound-",
+                                                                  "lyapunov-envelope-"))]
+    assert first_order and all(not c.required and "super-twisting" in c.detail
+                               for c in first_order)
     replay = next(c for c in report.checks if c.name == "sensing-replay")
     assert replay.required and replay.passed and "from v = 0" in replay.detail
 
@@ -381,3 +388,23 @@ def test_laws_table_check_fails_on_a_first_order_band():
     assert any("torque TV" in f for f in table.check(chattering, table.slopes(chattering)))
     worse = rows(good, 100.0, 2.0)
     assert any("tracking RMS" in f for f in table.check(worse, table.slopes(worse)))
+
+
+def _slower(design):
+    """Seeded fault: a controller compiled with half the design's k1 (it reaches later than
+    the design's map says)."""
+    from petal.law.derive import loop_controller as real
+
+    return real(design.with_gains(k1=[0.5 * g.k1 for g in design.level_gains()]))
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_reaching_closed_form_fails_on_a_controller_with_half_the_k1(monkeypatch, law):
+    import petal.simulation.sampled as sampled
+    from petal.verification import verify
+
+    monkeypatch.setattr(sampled, "loop_controller", _slower)
+    report = verify(_paper_short(law), backend="casadi", certificates=False)
+    closed = {c.name: c for c in report.checks if c.name.startswith("reaching-closed-form-")}
+    assert any(c.required and not c.passed for c in closed.values()), closed
+    assert not report.passed

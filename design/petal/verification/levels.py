@@ -21,13 +21,13 @@ import numpy as np
 
 from ..design import LevelGains
 from ..simulation.result import SimulationResult
-from .bands import annotate_levels, cumulative_drift, drift_allowance
+from .bands import annotate_levels, cumulative_drift, drift_allowance, held_drift
 from .fixed_time import fixed_time_check, fixed_time_figures
 from .metrics import decay_rate, level_torques, stays_below
 from .reaching import ReachingLaw, level_law
 from .renderers import fig
 from .report import Check, LevelReport
-from .twisting import twisting_band_scale
+from .twisting import twisting_band_scale, twisting_entry_times
 
 
 def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
@@ -60,7 +60,13 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         bound = law.bound(float(np.linalg.norm(s[0])))
         # componentwise: each component's own reaching vs its own closed form
         comp_err = drift_periods = excess = drift_rel = None
-        if reach is not None and not robust:
+        if reach is not None and d.gains.super_twisting:   # its own map (module doc)
+            per = np.array([stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])])
+            mapped = _twisting_entries(run, g, lv.slice(), s[0], band)
+            if mapped is not None:
+                comp_err = float(np.abs(per - mapped).max()) / dt
+                closed = float(mapped.max())
+        elif reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
             per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
             # each component's entry into the band against the law's closed form
@@ -93,6 +99,8 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             flips = np.sum(np.diff(np.sign(after), axis=0) != 0)
             chat = float(flips / (after.shape[1] * max(t[-1] - reach, dt)))
         fixed = fixed_time_figures(run, g, lv.slice(), reach, band) if d.gains.fixed_time else {}
+        if d.gains.super_twisting:
+            fixed["reaching_law"] = TWISTING_MAP
         out.append(level_report(
             g, law, **fixed, reaching_band=band, reaching_time=reach, reaching_closed_form=closed,
             reaching_bound=bound, reaching_error_dt=comp_err, settling_time=settle,
@@ -105,14 +113,29 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
     return out
 
 
-#: Why a super-twisting level's reaching checks are informational (docs/verification.md).
-TWISTING_CLOSED_FORMS = ("the closed form, the bound T* and the Lyapunov envelope are the "
-                         "first-order law's ṡ = −K sw(s); super-twisting's reaching "
-                         "(ṡ = −k1|s|^½ sgn s + v) has none here yet")
+def _twisting_entries(run, gains: LevelGains, sl: slice, s0: np.ndarray,
+                      band: float) -> np.ndarray | None:
+    """Each component's entry by the level's sampled map from the run's start with the held
+    drift (:func:`.twisting.twisting_entry_times`); None without a prediction of the drift."""
+    held = held_drift(run)
+    if held is None:
+        return None
+    v0 = (np.zeros(sl.stop - sl.start) if run.integral_samples is None
+          else run.integral_samples[0, sl])
+    return twisting_entry_times(run.design, gains, s0, v0, held.drift[:, sl], band)
 
 
-FIRST_ORDER_CHECKS = ("reaching-closed-form-", "reaching-bound-", "lyapunov-envelope-",
-                      "reaching-drift-")
+#: The closed form a super-twisting level's ``reaching-closed-form-<level>`` compares with.
+TWISTING_MAP = ("super-twisting's sampled map s_j+1 = s_j + T u_j + D̂_j from (s_i(0), v_0) "
+                "with the held drift D̂_j")
+
+#: Why a super-twisting level's other reaching checks are informational (docs/verification.md).
+TWISTING_CLOSED_FORMS = ("the bound T* and the Lyapunov envelope are the first-order law's "
+                         "ṡ = −K sw(s); super-twisting's (ṡ = −k1|s|^½ sgn s + v) are not "
+                         "built here (its closed form is its map: reaching-closed-form)")
+
+
+FIRST_ORDER_CHECKS = ("reaching-bound-", "lyapunov-envelope-", "reaching-drift-")
 
 
 def twisting_level_checks(checks: list[Check]) -> None:
@@ -125,12 +148,13 @@ def twisting_level_checks(checks: list[Check]) -> None:
 
 
 def level_report(gains: LevelGains, law: ReachingLaw, **figures) -> LevelReport:
-    """A level's :class:`LevelReport`: its gains, its law's name and the measured
-    ``figures`` (the Lyapunov margin T* − reaching time follows from them)."""
+    """A level's :class:`LevelReport`: its gains, its law's name (``figures`` may name the
+    closed form as ``reaching_law`` instead) and the measured ``figures`` (the Lyapunov margin
+    T* − reaching time follows from them)."""
     reach, bound = figures["reaching_time"], figures["reaching_bound"]
+    figures.setdefault("reaching_law", law.describe())
     return LevelReport(name=gains.name, epsilon=gains.epsilon, lam=gains.lam,
                        delta=gains.delta, reaching_rate=gains.reaching_rate,
-                       reaching_law=law.describe(),
                        lyapunov_margin=None if reach is None else bound - reach, **figures)
 
 

@@ -1,6 +1,7 @@
 """A super-twisting design's own figures in verify (docs/verification.md, "Super-twisting"):
-the reaching terms of its law along a run, the size of its discrete band, and the band its
-sampled map predicts from the run's state with the held torque's drift.
+the reaching terms of its law along a run, the size of its discrete band, the band its
+sampled map predicts from the run's state with the held torque's drift, and each
+component's reaching time by the same map from the start.
 """
 
 from __future__ import annotations
@@ -68,3 +69,26 @@ def entry_map_band(design: Design, gains: LevelGains, held, start: float, entry:
     surface, integral = held.state
     return max(twisting_map_band(design, gains, surface[j0, sl], integral[j0, sl],
                                  held.drift[j0:, sl], int(round((start - entry) / T))), floor)
+
+
+def twisting_entry_times(design: Design, gains: LevelGains, s0: np.ndarray, v0: np.ndarray,
+                         drift: np.ndarray, band: float) -> np.ndarray:
+    """Per component, when a super-twisting level's sampled map enters |s| ≤ ``band`` for good,
+    the closed form its ``reaching-closed-form-<level>`` compares each measured entry with::
+
+        s_{j+1} = s_j + T u_j + D_j,   (u_j, v_{j+1}) = super-twisting(s_j, v_j)
+
+    iterated from the run's start (``s0``; ``v0`` the law's first integral state, 0 in a
+    loop that zeroes it) over the model's predicted drifts D̂_j (``drift``, periods ×
+    components, :func:`petal.verification.bands.held_drift`). The time is t_{j+1} after the
+    last sample j outside the band (0 for a component that never leaves it): the continuous
+    entry lies in the period before, so it reads at most one period late."""
+    T = design.simulation.control_period
+    implicit = design.gains.switching == "implicit-super-twisting"
+    s, v = np.array(s0, float), np.array(v0, float)
+    entry = np.where(np.abs(s) > band, T, 0.0)
+    for j in range(len(drift)):
+        u, v = super_twisting_update(s, v, gains, implicit, T, backend="numpy")
+        s = s + T * u + drift[j]
+        entry = np.where(np.abs(s) > band, (j + 2) * T, entry)
+    return entry
