@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from ..design import Design
 from ..law.differentiator import sensing_gains
-from .c_printer import literal
+from .c_printer import CPrinter, literal
 from .templating import render
 
 
@@ -32,6 +32,9 @@ def differentiator_files(design: Design, values: dict, precision: str) -> dict[s
               "lambda0": f"{spec.lambda0:g}", "lambda1": f"{spec.lambda1:g}",
               "k1": literal(position.k1, precision), "k2": literal(position.k2, precision),
               "k1_heading": literal(heading.k1, precision),
-              "k2_heading": literal(heading.k2, precision)}
+              "k2_heading": literal(heading.k2, precision),
+              # the libm calls of the build's real (sqrtf in float: no double on an M4F)
+              **{name: CPrinter(precision).fn(name) for name in ("fmin", "fmax", "sqrt",
+                                                                 "fabs")}}
     return {f"{prefix}_differentiator.h": render("differentiator.h.in", filled),
             f"{prefix}_differentiator.c": render("differentiator.c.in", filled)}

@@ -1,7 +1,10 @@
 """``petal target-check``: build the test firmware, run it on QEMU and compare every torque and
 the closed loop with the host's double reference (the bound in :mod:`.float_bound`). A
 super-twisting design's calls read a sampled integral state v and their v_{j+1} is compared
-too; its closed loop carries v on both sides."""
+too; its closed loop carries v on both sides. A design whose velocities are estimated from
+positions (``[simulation.sensing] velocities``) has its closed loop step the estimator every
+period on the measured positions and headings, on both sides, the controller reading its
+estimates; the differentiator's own step is compared row by row too (:mod:`.differentiator`)."""
 
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from ..errors import DesignError
 from ..simulation.loop import control_loop
 from ..verification.twisting import reaching_terms
 from .budget import budget_check
+from .differentiator import differentiator_compare, firmware_estimator_rows
 from .firmware import build_firmware
 from .float_bound import (
     FLOOR,
@@ -30,6 +34,7 @@ from .float_bound import (
     sample_states,
     switching_of,
     switching_sensitivity,
+    trajectory_run,
     twisting_sensitivity,
 )
 from .qemu import TargetOutput, run_firmware
@@ -38,12 +43,14 @@ from .toolchain import find_toolchain
 
 
 def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100,
-                    loop_time: float = 0.05, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
-    """Test vectors (:func:`sample_states`), the closed-loop start (the design's initial state,
-    rounded to float) and the number of RK4 steps covering ``loop_time``."""
+                    loop_time: float = 0.05, seed: int = 0,
+                    run=None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Test vectors (:func:`sample_states`, of ``run`` when given), the closed-loop start (the
+    design's initial state, rounded to float) and the number of RK4 steps covering
+    ``loop_time``."""
     from ..simulation import initial_state
 
-    vectors = sample_states(design, n_trajectory, n_random, seed)
+    vectors = sample_states(design, n_trajectory, n_random, seed, run=run)
     x0 = np.asarray(np.float32(initial_state(design, folder=True)), np.float64)
     loop = control_loop(design)   # whole control periods (RK4 steps when continuous)
     return vectors, x0, max(1, int(round(loop_time / loop.step))) * loop.rk4_steps
@@ -57,10 +64,6 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     with ``onboard`` also the per-robot step on the same states, every robot
     (:mod:`.onboard`), its checks joining the report's and its figures in ``report.onboard``."""
 
-    if design.simulation.sensing.estimated:   # the harness feeds the controller measured rates
-        raise DesignError(f"simulation.sensing.velocities: target-check is not built for "
-                          f"{design.simulation.sensing.velocities!r} yet (the firmware harness "
-                          "measures velocities)")
     if onboard:
         from ..law.onboard import check_onboard
 
@@ -75,17 +78,20 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     tc = find_toolchain()
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     say(f"target-check {one_line(design.name)}: host vectors")
-    vectors, x0, steps = firmware_inputs(central, n_trajectory, n_random, loop_time, seed)
+    run = trajectory_run(central) if n_trajectory else None
+    vectors, x0, steps = firmware_inputs(central, n_trajectory, n_random, loop_time, seed, run)
+    rows = firmware_estimator_rows(central, vectors, n_random, run, n_trajectory, seed)
     spec = design.simulation
     with tempfile.TemporaryDirectory(prefix="petal-target-") as scratch:
         out_dir = Path(folder) if folder else Path(scratch) / "firmware"
         say(f"target-check {one_line(design.name)}: building firmware")
         fw = build_firmware(central, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
-                            label=f"--keep {folder}" if folder else None)
+                            label=f"--keep {folder}" if folder else None,
+                            estimator_rows=rows)
         say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
             f"{steps} steps on qemu-system-arm (mps2-an386)")
         out = run_firmware(fw)
-        report = compare(central, vectors, out, x0, steps, n_random)
+        report = compare(central, vectors, out, x0, steps, n_random, rows)
         if onboard:
             from .onboard import build_robot_firmware, onboard_compare, run_robot_firmware
 
@@ -102,9 +108,21 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     return report
 
 
+def estimated_rate_allowance(scale: float, T: float) -> float:
+    """What a loop that estimates its velocities adds to the closed-loop tolerance: 2 u S / T
+    (S = max‖x‖∞). The float plant's positions differ from the double one's by their rounding,
+    u S; the estimator, stepped on them, is Lipschitz with 1/T in each of the two samples a
+    period differences (the differentiator in its band, z1⁺ = −(z0 − p)/T with z0 = the
+    previous sample, as the quotient), and the controller puts the rates where the estimate
+    says within a period; each period's estimate is a new difference, so this does not grow
+    with the steps as the rounding of the state does."""
+    return 2 * U_FLOAT * scale / T
+
+
 def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarray, steps: int,
-            n_random: int = 0) -> TargetReport:
-    """The checks of :func:`target_check` on a decoded target report (module docstring)."""
+            n_random: int = 0, estimator_rows: np.ndarray | None = None) -> TargetReport:
+    """The checks of :func:`target_check` on a decoded target report (module docstring);
+    ``estimator_rows``: the differentiator's test rows the firmware stepped."""
     spec = design.simulation
     K, n_traj = len(vectors), len(vectors) - n_random
     twisting = design.gains.super_twisting
@@ -127,7 +145,10 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
 
     x_host = control_loop(design).final_state(design, x0, steps)
     loop_err = float(np.abs(out.x_final - x_host).max())
-    loop_tol = 4 * steps * U_FLOAT * max(float(np.abs(x_host).max()), float(np.abs(x0).max()))
+    size = max(float(np.abs(x_host).max()), float(np.abs(x0).max()))
+    loop_tol = 4 * steps * U_FLOAT * size
+    if spec.sensing.estimated:   # float's rounding of the positions, differenced over T
+        loop_tol += estimated_rate_allowance(size, spec.control_period)
     checks = [
         {"name": "torques-within-float-bound", "passed": ratio <= 1.0, "value": ratio,
          "limit": 1.0},
@@ -136,8 +157,17 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         {"name": "closed-loop-final-state", "passed": out.loop_rc == 0 and loop_err <= loop_tol,
          "value": loop_err, "limit": loop_tol},
         {"name": "states-compared", "passed": K >= 200, "value": float(K), "limit": 200.0},
-        budget_check(design, float(out.instructions.max())),
     ]
+    period_work = float(out.instructions.max())
+    estimator = {}
+    if estimator_rows is not None:
+        if out.estimator is None or len(out.estimator.rc) != len(estimator_rows):
+            raise ValueError("the firmware did not step the estimator's test rows")
+        check, estimator = differentiator_compare(design, estimator_rows, out.estimator)
+        checks.insert(1, check)
+        # a period's work: the control call and every robot's estimator step
+        period_work += design.n_robots * estimator["estimator_instructions_max"]
+    checks.append(budget_check(design, period_work))
     integral = {}
     if twisting:
         v_err = np.abs(out.v_next - v_ref)
@@ -157,6 +187,7 @@ def compare(design: Design, vectors: np.ndarray, out: TargetOutput, x0: np.ndarr
         instructions_max=float(out.instructions.max()), checks=checks,
         error_per_state=err.tolist(), bound_per_state=bound.tolist(),
         control_period=spec.control_period, velocity=design.actuation.velocity, **integral,
+        velocities=spec.sensing.velocities, estimator=estimator or None,
         bound=f"‖ΔU‖∞ ≤ {RHO:.3g}·(‖U_eq‖∞ + ‖U_sw‖∞) + {FLOOR:g} "
               + ("(m/s, rad/s)" if design.actuation.velocity else "N m")
               + (" + Σ_k |∂U/∂u_k| Δu_k (u the reaching term of s and v)" if twisting else ""))

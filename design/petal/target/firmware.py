@@ -37,6 +37,7 @@ class Firmware:
     n_vectors: int
     loop_steps: int
     toolchain: Toolchain
+    n_estimator: int = 0   # the differentiator's test rows (one robot's step each)
 
 
 def _bits(values: np.ndarray) -> list[str]:
@@ -75,13 +76,22 @@ def integral_size(design: Design) -> int:
     return 2 * design.n_robots if design.gains.super_twisting else 0
 
 
+ESTIMATORS = {"measured": 0, "differentiator": 1, "difference": 2}
+"""PETAL_TARGET_ESTIMATOR of each ``simulation.sensing.velocities``: what the harness's closed
+loop feeds the controller as velocities (harness.c)."""
+
+
+ESTIMATOR_WIDTH = 9
+"""Words of one estimator test row: one robot's z0 (3), z1 (3) and measured pose p (3)."""
+
+
 def vector_width(design: Design) -> int:
     """Words of one test vector: [t, X, Xdot, theta, thetadot] and v when there is one."""
     return 1 + 6 * design.n_robots + integral_size(design)
 
 
 def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
-                   loop_steps: int) -> str:
+                   loop_steps: int, n_estimator: int) -> str:
     n = design.n_robots
     real = f"{prefix}_real"
     return "\n".join([
@@ -99,7 +109,8 @@ def _config_header(design: Design, prefix: str, n_states: int, n_vectors: int,
         f"{'loop_' if design.actuation.velocity else ''}control",
         f"#define PETAL_TARGET_SURFACE {prefix}_surface",
         f"#define PETAL_TARGET_MODEL {prefix}_model",
-        *_sampling_macros(design, n_states), "",
+        *_sampling_macros(design, n_states), *_estimator_macros(design, prefix, n_estimator),
+        "",
         f"extern const uint32_t petal_target_vectors[{n_vectors}][{vector_width(design)}];",
         f"extern const uint32_t petal_target_loop[{1 + n_states}];",
         f"void {prefix}_surface({real} t, const {real} X[], const {real} Xdot[], {real} s[]);",
@@ -118,14 +129,41 @@ def _sampling_macros(design: Design, ns: int) -> list[str]:
             f"#define PETAL_TARGET_WORK {sampled_work_size(n, ns, delay)}"]
 
 
+def _estimator_macros(design: Design, prefix: str, n_rows: int) -> list[str]:
+    """The velocity estimator of the closed loop (and of its own test rows): its kind, the
+    period T it is stepped at (the float nearest it, as the caller passes it) and, for the
+    differentiator, the generated step's names."""
+    velocities = design.simulation.sensing.velocities
+    lines = [f"#define PETAL_TARGET_ESTIMATOR {ESTIMATORS[velocities]}",
+             f"#define PETAL_TARGET_N_ESTIMATOR {n_rows}u",
+             f"#define PETAL_TARGET_PERIOD {estimator_period(design)!r}f"]
+    if velocities == "differentiator":
+        lines += [f'#include "{prefix}_differentiator.h"',
+                  f"#define PETAL_TARGET_DIFFERENTIATOR {prefix}_differentiator",
+                  f"#define PETAL_TARGET_DIFFERENTIATOR_INIT {prefix}_differentiator_init",
+                  f"#define PETAL_TARGET_DIFFERENTIATOR_STEP {prefix}_differentiator_step"]
+    if n_rows:
+        lines.append(f"extern const uint32_t petal_target_estimator[{n_rows}]"
+                     f"[{ESTIMATOR_WIDTH}];")
+    return lines
+
+
+def estimator_period(design: Design) -> float:
+    """T as the firmware passes it to the estimator: the float nearest the control period."""
+    return float(np.float32(design.simulation.control_period))
+
+
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    loop_state: np.ndarray, loop_dt: float, loop_steps: int,
                    toolchain: Toolchain | None = None, *, force: bool = False,
-                   label: str | None = None) -> Firmware:
+                   label: str | None = None,
+                   estimator_rows: np.ndarray | None = None) -> Firmware:
     """Generate and compile the firmware into ``folder``.
 
     ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot] (then v, 2n more, for a
-    super-twisting design: :func:`vector_width`); ``loop_state``: the plant
+    super-twisting design: :func:`vector_width`); ``estimator_rows``: (K_e, 9) rows [z0, z1, p]
+    of one robot's differentiator, each stepped once by the harness (a differentiator design;
+    :mod:`.differentiator`); ``loop_state``: the plant
     state the closed-loop run starts from. The firmware is built in a private temporary folder
     and its files are then published into ``folder`` one by one
     (:func:`petal.native.compiler.build_and_publish`): Petal writes only the files it owns
@@ -137,22 +175,31 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     code = generate(design, CodegenOptions(precision="float"))
     prefix = code.prefix
     n_states = len(loop_state)
+    estimator = (np.zeros((0, ESTIMATOR_WIDTH)) if estimator_rows is None
+                 else np.asarray(estimator_rows))
+    if len(estimator) and design.simulation.sensing.velocities != "differentiator":
+        raise ValueError("estimator rows are the differentiator's")
 
     def compile_into(tmp: Path) -> None:
         code.write(tmp)
         (tmp / f"{prefix}_surface.c").write_text(surface_source(design, prefix))
         (tmp / "petal_target.h").write_text(_config_header(design, prefix, n_states,
-                                                           len(vectors), loop_steps))
+                                                           len(vectors), loop_steps,
+                                                           len(estimator)))
         rows = [_bits(v) for v in vectors]
         data = ("/* Test vectors (float bit patterns) and the closed-loop start. */\n"
                 '#include "petal_target.h"\n\n'
                 + _array("petal_target_vectors", rows, vector_width(design))
+                + (_array("petal_target_estimator", [_bits(r) for r in estimator],
+                          ESTIMATOR_WIDTH) if len(estimator) else "")
                 + f"const uint32_t petal_target_loop[{1 + n_states}] = {{"
                 + ", ".join(_bits(np.concatenate([[loop_dt], loop_state]))) + "};\n")
         (tmp / "petal_target_data.c").write_text(data)
         rt = runtime_dir()
         m4 = rt / "cortex-m4"
         sources = [tmp / f"{prefix}.c", tmp / f"{prefix}_model.c", tmp / f"{prefix}_surface.c",
+                   *(tmp / name for name in sorted(code.files)
+                     if name.endswith("_differentiator.c")),
                    tmp / "petal_target_data.c", rt / "petal_stepper.c",
                    *(m4 / s for s in FIRMWARE_SOURCES)]
         objects = compile_float_objects(tc, sources, (rt, m4, tmp), tmp)
@@ -164,4 +211,4 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     folder = build_and_publish(Path(folder).resolve(), FIRMWARE_KIND, compile_into,
                                force=force, label=label)
     return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
-                    len(vectors), loop_steps, tc)
+                    len(vectors), loop_steps, tc, len(estimator))

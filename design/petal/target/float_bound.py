@@ -77,23 +77,35 @@ RANGE_PERIODS = 100
 this many periods of one sign (v moves by at most k2_k T a period)."""
 
 
-def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0) -> np.ndarray:
+def trajectory_run(design: Design):
+    """The host C backend's run of the design over t_final that :func:`sample_states` samples:
+    about 1000 records, or every period's start for a design that estimates its velocities
+    (the estimator's test rows replay every measurement: :mod:`.differentiator`)."""
+    from ..simulation import simulate
+
+    spec = design.simulation
+    every = (spec.steps_per_period if spec.sensing.estimated and spec.control_period > 0
+             else max(1, int(round(spec.t_final / spec.dt / 1000))))
+    return simulate(design, backend="c", record_every=every)
+
+
+def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0,
+                  run=None) -> np.ndarray:
     """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
     design's simulated run (host C backend, over t_final: reaching and sliding phases) and
     ``n_random`` random states around the formation. A super-twisting design's rows end with
     an integral state v (2n, :func:`integrals_of`): the v the run's controller read in the
     period of the sample, and for the random rows v_k uniform in ±R_k per level,
     R_k = 2 max |v| of the level over the run (at least k2_k T), or k2_k T ·
-    :data:`RANGE_PERIODS` without a run."""
-    from ..simulation import simulate
-
+    :data:`RANGE_PERIODS` without a run. ``run``: the :func:`trajectory_run` to sample (run
+    here when None and ``n_trajectory`` > 0)."""
     n = design.n_robots
     rows, integrals = [], []
-    run = None
-    if n_trajectory:
-        run = simulate(design, backend="c",
-                       record_every=max(1, int(round(design.simulation.t_final
-                                                     / design.simulation.dt / 1000))))
+    if not n_trajectory:
+        run = None
+    elif run is None:
+        run = trajectory_run(design)
+    if run is not None:
         idx = np.unique(np.linspace(0, len(run.t) - 1, n_trajectory).astype(int))
         rows += [np.concatenate([[run.t[k]], run.X[k], run.Xdot[k], run.theta[k],
                                  run.thetadot[k]]) for k in idx]

@@ -26,6 +26,21 @@ class TargetOutput:
     instructions: np.ndarray  # (K,) instructions of each control call
     ticks_per_instruction: float
     v_next: np.ndarray | None = None   # (K, 2n) v_{j+1} of each call (super-twisting)
+    estimator: EstimatorOutput | None = None   # the differentiator's test rows
+
+    @property
+    def instructions_per_call(self) -> float:
+        return float(self.instructions.mean())
+
+
+@dataclass
+class EstimatorOutput:
+    """What the harness reported of the differentiator's test rows (one robot's step each)."""
+
+    next_state: np.ndarray    # (K_e, 6) z0, z1 after the step
+    rc: np.ndarray            # (K_e,)
+    instructions: np.ndarray  # (K_e,) instructions of each step
+    stack_bytes: int          # the step's stack high-water mark
 
     @property
     def instructions_per_call(self) -> float:
@@ -63,7 +78,7 @@ def ticks_per_instruction(calibration: list[int]) -> float:
 def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
     """Run the firmware under QEMU (instruction-counting mode) and decode its report."""
     text = run_qemu(fw.elf, fw.toolchain, timeout)
-    U, rc, s, ticks, v_next = {}, {}, {}, {}, {}
+    U, rc, s, ticks, v_next, steps = {}, {}, {}, {}, {}, {}
     out: dict = {}
     for line in text.splitlines():
         parts = line.split()
@@ -79,15 +94,26 @@ def run_firmware(fw: Firmware, timeout: float = 900) -> TargetOutput:
             v_next[int(parts[1])] = _floats(parts[2:])
         elif tag == "LOOP":
             out["loop"] = (int(parts[1]), int(parts[2]), _floats(parts[3:]))
-        elif tag in ("STACK", "CALIB"):
+        elif tag == "D":
+            steps[int(parts[1])] = (int(parts[2]), int(parts[3]), _floats(parts[4:]))
+        elif tag in ("STACK", "CALIB", "DSTACK"):
             out[tag] = [int(p) for p in parts[1:]]
     k = fw.n_vectors
     stateful = fw.design.gains.super_twisting
-    if len(U) != k or len(s) != k or "loop" not in out or (stateful and len(v_next) != k):
-        raise ToolchainError(f"firmware {fw.elf}: incomplete report ({len(U)} of {k} vectors)")
+    if (len(U) != k or len(s) != k or "loop" not in out or (stateful and len(v_next) != k)
+            or len(steps) != fw.n_estimator or (fw.n_estimator and "DSTACK" not in out)):
+        raise ToolchainError(f"firmware {fw.elf}: incomplete report ({len(U)} of {k} vectors, "
+                             f"{len(steps)} of {fw.n_estimator} estimator rows)")
     per_instruction = ticks_per_instruction(out["CALIB"])
+    estimator = None
+    if fw.n_estimator:
+        rows = [steps[i] for i in range(fw.n_estimator)]
+        estimator = EstimatorOutput(np.array([r[2] for r in rows]), np.array([r[0] for r in rows]),
+                                    np.array([r[1] for r in rows]) / per_instruction,
+                                    out["DSTACK"][0])
     return TargetOutput(np.array([U[i] for i in range(k)]), np.array([rc[i] for i in range(k)]),
                         np.array([s[i] for i in range(k)]), out["loop"][0], out["loop"][1],
                         out["loop"][2], out["STACK"][0],
                         np.array([ticks[i] for i in range(k)]) / per_instruction, per_instruction,
-                        np.array([v_next[i] for i in range(k)]) if stateful else None)
+                        np.array([v_next[i] for i in range(k)]) if stateful else None,
+                        estimator)

@@ -48,6 +48,8 @@ class TargetReport:
     integral_words: int = 0              # super-twisting: v's reals read and written per call
     integral_error: float = 0.0          # max |v_{j+1,target} − v_{j+1,ref}|
     integral_bound_ratio: float = 0.0    # max over states and components of error / bound
+    velocities: str = "measured"         # simulation.sensing.velocities the closed loop used
+    estimator: dict | None = None        # the differentiator's step: its figures
 
     @property
     def _outputs(self) -> tuple[str, str, str]:
@@ -93,6 +95,15 @@ class TargetReport:
                     f"written per call, max error {self.integral_error:.3g}, worst error/bound "
                     f"{self.integral_bound_ratio:.3g}; the closed loop carries it"]
                    if self.integral_words else []),
+                 *([f"  velocities: {self.velocities}, estimated every period from the "
+                    "measured positions and headings in the closed loop (both sides)"]
+                   if self.velocities != "measured" else []),
+                 *(f"  differentiator step: {e['estimator_calls']} steps of one robot, max "
+                   f"error {e['estimator_error']:.3g} (rates {e['estimator_rate_error']:.3g}), "
+                   f"worst error/bound {e['estimator_bound_ratio']:.3g}; "
+                   f"{e['estimator_instructions_per_call']:.0f} instructions per step (max "
+                   f"{e['estimator_instructions_max']:.0f}), stack {e['estimator_stack_bytes']} B"
+                   for e in ([self.estimator] if self.estimator else [])),
                  f"  switching: sgn(s) differs in {self.switching_flips} components of "
                  f"{self.states_with_flips} states (compared with the target's own σ)",
                  f"  closed loop: {self.loop_steps} RK4 steps"
@@ -142,4 +153,19 @@ def markdown_table(rows: list[dict]) -> str:
              "read and written per call (the integral state the caller keeps, docs/c-abi.md; "
              f"its {4 * r['controller_state_words']} B are in RAM)"
              for r in rows if r.get("controller_state_words")]
+    # an estimated design's estimator runs beside the controller, its state the caller's too
+    notes += [estimator_note(r["design"], r["estimator"]) for r in rows if r.get("estimator")]
     return "\n".join([head, *body, *([""] + notes if notes else [])])
+
+
+def estimator_note(design: str, e: dict) -> str:
+    """The resource table's line of a design's velocity estimator (``resources()["estimator"]``)."""
+    state = (f"its state {e['state_words']} floats ({e['state_words_per_robot']} per robot, "
+             f"{e['ram_bytes']} B of RAM) the caller keeps")
+    if "instructions_per_call" not in e:
+        return f"`{design}` (velocities {e['velocities']}): the caller's quotient; {state}"
+    return (f"`{design}` (velocities {e['velocities']}): the step {e['instructions_per_call']:,.0f}"
+            f" / {e['instructions_max']:,.0f} instructions per robot and period "
+            f"({e['instructions_per_period']:,.0f} for the team), stack "
+            f"{e['stack_bytes_measured']} B measured / {e['stack_frame_static']['bytes']} B "
+            f"static frame, flash {e['flash_bytes']:,} B (its object), {state}")

@@ -11,7 +11,9 @@ import numpy as np
 
 from .._escape import one_line
 from ..design import Design
+from ..law.differentiator import state_size
 from .budget import budget_of
+from .differentiator import firmware_estimator_rows
 from .elf import (
     FORBIDDEN,
     heap_symbols,
@@ -32,7 +34,11 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     ``n_states`` random states and one closed-loop step. Flash excludes the test vectors'
     table (it is the harness's data, not the controller's). A super-twisting design's calls
     also read and write its integral state v (``controller_state_words``, 2n floats the caller
-    keeps; its random states carry one, :func:`.float_bound.sample_states`). ``progress``: a
+    keeps; its random states carry one, :func:`.float_bound.sample_states`). A design whose
+    velocities are estimated reports the estimator beside the controller (``estimator``): the
+    words of its state the caller keeps (RAM), and for the differentiator its generated step's
+    instructions per call (on one robot's random rows, :mod:`.differentiator`), stack, flash
+    (its object's text + data) and whether it reaches a double routine. ``progress``: a
     line per phase on stderr."""
     def say(what: str) -> None:
         if progress:
@@ -41,6 +47,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     tc = find_toolchain()
     say(f"{n_states} test states and the controller's operation count")
     vectors = sample_states(design, 0, n_states)
+    rows = firmware_estimator_rows(design, vectors, n_states, None, 0)
     operations = design.symbolic.n_operations
     from ..model.plant import build_plant
 
@@ -49,7 +56,8 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     with tempfile.TemporaryDirectory(prefix="petal-resources-") as scratch:
         out_dir = Path(folder) if folder else Path(scratch) / "firmware"
         say("generating and compiling the firmware (arm-none-eabi-gcc)")
-        fw = build_firmware(design, out_dir, vectors, x0, design.simulation.dt, 1, tc)
+        fw = build_firmware(design, out_dir, vectors, x0, design.simulation.dt, 1, tc,
+                            estimator_rows=rows)
         say(f"running {n_states} control calls on qemu-system-arm, counting instructions")
         out = run_firmware(fw)
         say("sizes, stack frames and the call graph from the ELF")
@@ -59,6 +67,7 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
         frames = static_stack(fw)
         reach = reachable_functions(fw, f"{fw.prefix}_control")
         heap = heap_symbols(fw)
+        estimator = estimator_resources(design, fw, out, frames)
     forbidden = sorted(f for f in reach if f in FORBIDDEN)
     # the control call's own frames (the evaluation body may be inlined into the wrapper)
     own = [frames[f] for f in (f"{fw.prefix}_control", f"{fw.prefix}_control_eval")
@@ -82,4 +91,31 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
                          "budget_instructions": budget.instructions},
             "double_routines_reachable": forbidden,
             "controller_state_words": integral_size(design),
-            "switching": design.gains.switching}
+            "switching": design.gains.switching, "estimator": estimator}
+
+
+def estimator_resources(design: Design, fw, out, frames: dict) -> dict | None:
+    """The velocity estimator's figures beside the controller's (:func:`resources`), None for
+    measured velocities. The difference quotient has no generated step (the caller keeps the
+    previous sample and divides): only its state words."""
+    sensing = design.simulation.sensing
+    if not sensing.estimated:
+        return None
+    n = design.n_robots
+    words = state_size(sensing.velocities, n)
+    figures = {"velocities": sensing.velocities, "state_words": words,
+               "state_words_per_robot": words // n, "ram_bytes": 4 * words}
+    if out.estimator is None:
+        return figures
+    step = f"{fw.prefix}_differentiator_step"
+    obj = section_sizes(fw, f"{fw.prefix}_differentiator.o")
+    reach = reachable_functions(fw, step)
+    frame = frames.get(step, (0, ""))
+    return {**figures, "object": obj, "flash_bytes": obj["text"] + obj["data"],
+            "instructions_per_call": out.estimator.instructions_per_call,
+            "instructions_max": float(out.estimator.instructions.max()),
+            "instructions_per_period": n * float(out.estimator.instructions.max()),
+            "stack_bytes_measured": out.estimator.stack_bytes,
+            "stack_frame_static": {"bytes": frame[0], "kind": frame[1]},
+            "reachable_from_step": sorted(reach),
+            "double_routines_reachable": sorted(f for f in reach if f in FORBIDDEN)}

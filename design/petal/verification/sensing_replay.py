@@ -27,24 +27,9 @@ def sensing_check(run) -> Check | None:
     if run.loop.period <= 0 or run.t_samples is None or not (
             sensing.active or d.gains.super_twisting):
         return None
-    from ..simulation.sampled import noise_table
-
     n, T, delay = d.n_robots, run.loop.period, sensing.delay
     t_j, U_j = run.t_samples, run.U_samples
-    idx = np.searchsorted(run.t, t_j - 1e-12 * T)
-    keep = (idx < len(run.t)) & (np.abs(run.t[np.minimum(idx, len(run.t) - 1)] - t_j)
-                                 <= 1e-9 * T)
-    y = np.hstack([run.X, run.Xdot, run.theta, run.thetadot])[np.minimum(idx, len(run.t) - 1)]
-    noise = noise_table(sensing, n, len(t_j))
-    if noise is not None:
-        y = y + noise
-    if sensing.position_quantum:
-        q = sensing.position_quantum
-        y[:, :2 * n] = np.floor(y[:, :2 * n] / q + 0.5) * q
-    late = np.maximum(np.arange(len(t_j)) - delay, 0)
-    # the delay line starts full of the first measurement (petal.simulation.sampled)
-    usable = keep[late] & keep
-    seen = y[late][usable]
+    usable, seen = declared_measurements(run)
     state = ""
     if sensing.estimated:   # the estimator's velocities, from its numpy form (two roads)
         seen, state = _estimated_seen(d, T, seen, usable, run.velocity_estimates)
@@ -63,6 +48,31 @@ def sensing_check(run) -> Check | None:
                  f"{int(usable.sum())} periods: the command against the controller on the "
                  f"declared measurement (the true outputs {delay} period(s) before, the seeded "
                  f"noise, the quantum){state}, the largest relative difference")
+
+
+def declared_measurements(run) -> tuple[np.ndarray, np.ndarray]:
+    """(usable, seen): which periods of a sampled run can be replayed (their period start and
+    the one their measurement was taken at were recorded) and, for those, the measurement the
+    controller saw by the declared sensing (6n a row: the true outputs ``delay`` periods
+    before, that period's seeded noise, the quantum; the measured rates, not an estimate)."""
+    from ..simulation.sampled import noise_table
+
+    sensing = run.design.simulation.sensing
+    n, T, t_j = run.design.n_robots, run.loop.period, run.t_samples
+    idx = np.searchsorted(run.t, t_j - 1e-12 * T)
+    keep = (idx < len(run.t)) & (np.abs(run.t[np.minimum(idx, len(run.t) - 1)] - t_j)
+                                 <= 1e-9 * T)
+    y = np.hstack([run.X, run.Xdot, run.theta, run.thetadot])[np.minimum(idx, len(run.t) - 1)]
+    noise = noise_table(sensing, n, len(t_j))
+    if noise is not None:
+        y = y + noise
+    if sensing.position_quantum:
+        q = sensing.position_quantum
+        y[:, :2 * n] = np.floor(y[:, :2 * n] / q + 0.5) * q
+    late = np.maximum(np.arange(len(t_j)) - sensing.delay, 0)
+    # the delay line starts full of the first measurement (petal.simulation.sampled)
+    usable = keep[late] & keep
+    return usable, y[late][usable]
 
 
 def _estimated_seen(design, T: float, seen: np.ndarray, usable: np.ndarray, recorded):
