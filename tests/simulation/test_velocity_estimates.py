@@ -185,16 +185,6 @@ def test_the_bound_constants_are_what_the_calibration_measures():
     assert SAMPLING_CONSTANT >= 1.5 * mu_T - 1e-9 and NOISE_CONSTANT >= 1.5 * mu_eps - 0.01
 
 
-def test_target_check_refuses_estimated_velocities_in_one_line(capsys, tmp_path):
-    from petal.design import to_toml
-
-    path = tmp_path / "d.toml"
-    path.write_text(to_toml(paper(*DIFFERENTIATOR).source))
-    assert main(["target-check", str(path)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "simulation.sensing.velocities: target-check is not built" in err and "\n" not in err
-
-
 def test_generated_folder_lists_the_differentiator(tmp_path):
     from petal.codegen import generate
 

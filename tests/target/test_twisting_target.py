@@ -6,7 +6,6 @@ a reference evaluated at another v."""
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +25,8 @@ from petal.target import (
     target_check,
 )
 from petal.target.float_bound import integral_range, integrals_of
+
+from .harness_faults import CARRIED_CALL, harness_with
 
 pytestmark = pytest.mark.embedded
 LAWS = ("super-twisting", "implicit-super-twisting")
@@ -85,21 +86,6 @@ def test_vectors_carry_the_runs_integral_state():
     assert np.all(np.abs(v[traj:]) <= reach) and np.abs(v[traj:]).max() > 0.5 * reach.max()
 
 
-def _harness_with(tmp_path, monkeypatch, body: str) -> None:
-    """A copy of runtime/ whose harness's carried_control runs ``body`` before each call of
-    the loop (a seeded fault), used by build_firmware."""
-    import petal.target.firmware as firmware
-
-    rt = tmp_path / "runtime"
-    shutil.copytree(firmware.runtime_dir(), rt)
-    harness = rt / "cortex-m4" / "harness.c"
-    call = "  return PETAL_TARGET_CONTROL(t, X, Xdot, theta, thetadot, carried_v, U);"
-    text = harness.read_text()
-    assert text.count(call) == 1
-    harness.write_text(text.replace(call, body + "\n" + call))
-    monkeypatch.setattr(firmware, "runtime_dir", lambda: rt)
-
-
 FORGETS = "  { int i; for (i = 0; i < PETAL_TARGET_V_LEN; ++i) carried_v[i] = 0; }"
 PERTURBS = "  { int i; for (i = 0; i < PETAL_TARGET_V_LEN; ++i) carried_v[i] += 0.01f; }"
 
@@ -109,7 +95,7 @@ PERTURBS = "  { int i; for (i = 0; i < PETAL_TARGET_V_LEN; ++i) carried_v[i] += 
 def test_a_loop_that_does_not_carry_v_fails(toolchain, tmp_path, monkeypatch, law, fault):
     """Seeded fault: the firmware's loop resets v to 0 before each call, or adds 0.01 to it;
     the calls on the test vectors are untouched (they pass), the closed loop fails."""
-    _harness_with(tmp_path, monkeypatch, fault)
+    harness_with(tmp_path, monkeypatch, CARRIED_CALL, fault)
     report = target_check(paper_case(law))
     failed = [c["name"] for c in report.failed()]
     assert failed == ["closed-loop-final-state"], str(report)

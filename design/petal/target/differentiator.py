@@ -25,7 +25,7 @@ whose Lipschitz constants in w are those of the implicit super-twisting bound
 inputs with the same float T; the target's float errors, to first order and with ρ = 64 u as
 the controller's bound (every chain here is at most 15 roundings, k1 and k2 rounded included):
 
-    Δw  = ρ (|z0| + |p| + T |z1|)
+    Δw  = ρ (|z0 − p| + T |z1|)      (z0 − p of two floats is one rounding of the difference)
     Δς  = min(2, (Δw + ρ |w|) / (k2 T²))
     Δz1 = T k2 Δς + ρ (|z1| + T k2)
     δa  = 4 Δw + ρ (k1² T² + 4 |w| + 4 k2 T²),   Δ√ = √(a + δa)⁺ − √(a − δa)⁺ + ρ √(a + δa)⁺
@@ -145,7 +145,7 @@ def step_bound(design: Design, rows: np.ndarray, rho: float = RHO) -> np.ndarray
     z0, z1, p = rows[:, :3], rows[:, 3:6], rows[:, 6:]
     w = z0 - p + T * z1
     reach = k2 * T * T
-    dw = rho * (np.abs(z0) + np.abs(p) + T * np.abs(z1))
+    dw = rho * (np.abs(z0 - p) + T * np.abs(z1))   # z0 − p of two floats: one rounding
     dsel = np.minimum(2.0, (dw + rho * np.abs(w)) / reach)
     dz1 = T * k2 * dsel + rho * (np.abs(z1) + T * k2)
     a = (k1 * T) ** 2 + 4 * (np.abs(w) - reach)
