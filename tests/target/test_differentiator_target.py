@@ -192,8 +192,19 @@ def test_a_loop_that_does_not_step_the_estimator_fails(toolchain, tmp_path, monk
     assert report.loop_error > 10 * report.loop_tolerance
 
 
+def resources_sentence(e: dict) -> str:
+    """docs/verification.md's sentence of the step's resources (``resources()["estimator"]``)."""
+    return (f"{e['instructions_per_call']:,.0f} instructions per step, the mean over the "
+            f"random rows ({e['instructions_max']:,.0f} at most, "
+            f"{e['instructions_per_period']:,.0f} per period for the 9 robots), "
+            f"{e['stack_bytes_measured']} B of stack measured "
+            f"({e['stack_frame_static']['bytes']} B static frame), {e['flash_bytes']} B of "
+            f"flash (its object) and {e['ram_bytes']} B of RAM for the team's state "
+            f"({e['state_words_per_robot']} floats per robot).")
+
+
 def test_resources_report_the_estimator_beside_the_controller(toolchain):
-    rows = [resources(paper_case(), n_states=10), resources(paper_case(DIFFERENCE), n_states=10)]
+    rows = [resources(paper_case()), resources(paper_case(DIFFERENCE), n_states=10)]
     e = rows[0]["estimator"]
     assert e["state_words"] == 54 and e["ram_bytes"] == 216 and e["state_words_per_robot"] == 6
     assert 100 < e["instructions_per_call"] < rows[0]["instructions_per_call"]
@@ -205,3 +216,5 @@ def test_resources_report_the_estimator_beside_the_controller(toolchain):
     table = markdown_table(rows)
     assert "(velocities differentiator): the step" in table
     assert "(velocities difference): the caller's quotient" in table
+    # docs/verification.md quotes the paper's case (petal resources, its default 20 states)
+    assert resources_sentence(e) in " ".join(VERIFICATION_DOC.read_text().split())
