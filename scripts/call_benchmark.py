@@ -1,5 +1,6 @@
 """Benchmark: one public control call of Petal's generated C against CasADi's own C of the same
-CasADi Function (``design.controller``), in one harness, double precision, gcc -O2.
+CasADi Function (``design.controller``), in one harness, double precision, gcc -O2; and Petal's
+float call of the same design.
 
     python scripts/call_benchmark.py [--design sarkar-kar-3x3] [--rounds 31] [--calls 20000]
     python scripts/call_benchmark.py --check      # a short run: both agree, the harness works
@@ -7,14 +8,20 @@ CasADi Function (``design.controller``), in one harness, double precision, gcc -
 Both are compiled into one executable and timed in rotated rounds (round k runs Petal first
 when k is even, CasADi first when k is odd), each round ``--calls`` calls on states that change
 every call; the figures are the medians over the rounds, in ns per call, and their ratio.
-Petal's call includes its guards (the inputs and the outputs finite, U written only with OK:
-docs/c-abi.md); CasADi's has none. With valgrind installed it also prints the instructions of
-one call of each (callgrind, inclusive of libm).
+Each round then times Petal's float build (``float`` reals, ``sinf``…) on the same states
+rounded to float. Petal's calls include their guards (the inputs and the outputs finite, U
+written only with OK: docs/c-abi.md); CasADi's has none. Every file is compiled with the same
+``gcc -O2`` (the host library's own flags, ``-O2 -fPIC -ffp-contract=off -fno-fast-math``,
+give the same code here: x86-64 without FMA has nothing to contract, and no file is in
+``-ffast-math``). With valgrind installed it also prints the instructions of one call of each
+(callgrind, inclusive of libm, with ``LD_BIND_NOW=1`` so that the dynamic linker's binding of
+``sincos`` on the first call, about 690 instructions, is not counted in it).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -25,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 import petal
-from petal.codegen import generate
+from petal.codegen import CodegenOptions, generate
 from petal.native.compiler import WARNINGS
 
 HARNESS = r"""
@@ -33,6 +40,7 @@ HARNESS = r"""
 #include <stdlib.h>
 #include <time.h>
 #include "%(prefix)s.h"
+#include "%(fprefix)s.h"
 #include "casadi_law.h"
 
 static double now(void) {
@@ -45,9 +53,20 @@ static int cmp(const void *a, const void *b) {
   return (x > y) - (x < y);
 }
 static double t0, X[%(n2)d], Xd[%(n2)d], th[%(n)d], thd[%(n)d], U[%(n2)d], V[%(n2)d];
+static float Xf[%(n2)d], Xdf[%(n2)d], thf[%(n)d], thdf[%(n)d], Uf[%(n2)d];
 static volatile double sink;
 static double work[%(work)d];
 static casadi_int iwork[%(iwork)d];
+
+static int run_float(long calls) {
+  long k;
+  for (k = 0; k < calls; ++k) {
+    thf[k %% %(n)d] += 1e-6f;
+    if (%(fprefix)s_control((float)t0, Xf, Xdf, thf, thdf, Uf) != 0) return 1;
+    sink += Uf[0];
+  }
+  return 0;
+}
 
 static int run_petal(long calls) {
   long k;
@@ -74,6 +93,7 @@ int main(int argc, char **argv) {
   long calls = atol(argv[1]);
   int rounds = atoi(argv[2]), r, i;
   double *a = malloc(sizeof(double) * rounds), *b = malloc(sizeof(double) * rounds), worst = 0;
+  double *c = malloc(sizeof(double) * rounds);
   srand(1);
   t0 = 0.7;
   for (i = 0; i < %(n2)d; ++i) {
@@ -81,6 +101,8 @@ int main(int argc, char **argv) {
     Xd[i] = rand() / (double)RAND_MAX - 0.5;
   }
   for (i = 0; i < %(n)d; ++i) { th[i] = 6.0 * rand() / RAND_MAX - 3.0; thd[i] = 0.1; }
+  for (i = 0; i < %(n2)d; ++i) { Xf[i] = (float)X[i]; Xdf[i] = (float)Xd[i]; }
+  for (i = 0; i < %(n)d; ++i) { thf[i] = (float)th[i]; thdf[i] = (float)thd[i]; }
   {   /* the same state: the same torques (relative to the largest) */
     const double *arg[5];
     double *res[1], big = 0;
@@ -104,28 +126,34 @@ int main(int argc, char **argv) {
       s0 = now(); if (run_casadi(calls)) return 3; s1 = now(); if (run_petal(calls)) return 3;
       s2 = now(); b[r] = s1 - s0; a[r] = s2 - s1;
     }
+    s0 = now(); if (run_float(calls)) return 3; c[r] = now() - s0;
   }
   qsort(a, rounds, sizeof(double), cmp);
   qsort(b, rounds, sizeof(double), cmp);
-  printf("%%.6g %%.6g %%.3g\n", a[rounds / 2] / calls * 1e9, b[rounds / 2] / calls * 1e9, worst);
+  qsort(c, rounds, sizeof(double), cmp);
+  printf("%%.6g %%.6g %%.3g %%.6g\n", a[rounds / 2] / calls * 1e9, b[rounds / 2] / calls * 1e9,
+         worst, c[rounds / 2] / calls * 1e9);
   return 0;
 }
 """
 
 ONE_CALL = r"""
 #include "%(prefix)s.h"
+#include "%(fprefix)s.h"
 #include "casadi_law.h"
 static double X[%(n2)d], Xd[%(n2)d], th[%(n)d], thd[%(n)d], U[%(n2)d], work[%(work)d];
+static float Xf[%(n2)d], Xdf[%(n2)d], thf[%(n)d], thdf[%(n)d], Uf[%(n2)d];
 static casadi_int iwork[%(iwork)d];
-int main(int argc, char **argv) {
+int main(int argc, char **argv) {   /* no argument: Petal; "casadi": CasADi; "float" */
   const double *arg[5];
   double *res[1], t0 = 0.7;
   int i;
-  (void)argv;
-  for (i = 0; i < %(n2)d; ++i) { X[i] = 0.1 * i; Xd[i] = 0.01 * i; }
-  for (i = 0; i < %(n)d; ++i) th[i] = 0.3 * i - 1.0;
+  for (i = 0; i < %(n2)d; ++i) { X[i] = 0.1 * i; Xd[i] = 0.01 * i; Xf[i] = (float)X[i]; }
+  for (i = 0; i < %(n2)d; ++i) Xdf[i] = (float)Xd[i];
+  for (i = 0; i < %(n)d; ++i) { th[i] = 0.3 * i - 1.0; thf[i] = (float)th[i]; }
   arg[0] = &t0; arg[1] = X; arg[2] = Xd; arg[3] = th; arg[4] = thd; res[0] = U;
-  if (argc > 1) return controller(arg, res, iwork, work, 0);
+  if (argc > 1 && argv[1][0] == 'c') return controller(arg, res, iwork, work, 0);
+  if (argc > 1) return %(fprefix)s_control(0.7f, Xf, Xdf, thf, thdf, Uf);
   return %(prefix)s_control(t0, X, Xd, th, thd, U);
 }
 """
@@ -135,33 +163,39 @@ def build(design, folder: Path) -> dict:
     code = generate(design)
     prefix = code.prefix
     code.write(folder)
+    # the float build under its own prefix (the runtime files it writes are the same)
+    fcode = generate(design, CodegenOptions(precision="float", prefix=f"{prefix}_f"))
+    fcode.write(folder)
     f = design.controller
     generator = ca.CodeGenerator("casadi_law.c", {"with_header": True})
     generator.add(f)
     generator.generate(str(folder) + "/")
-    values = {"prefix": prefix, "n": design.n_robots, "n2": 2 * design.n_robots,
-              "work": max(f.sz_w(), 1), "iwork": max(f.sz_iw(), 1)}
+    values = {"prefix": prefix, "fprefix": fcode.prefix, "n": design.n_robots,
+              "n2": 2 * design.n_robots, "work": max(f.sz_w(), 1), "iwork": max(f.sz_iw(), 1)}
     cc = shutil.which("cc") or shutil.which("gcc")
-    sources = [str(folder / f"{prefix}.c"), str(folder / "casadi_law.c")]
+    sources = [str(folder / f"{prefix}.c"), str(folder / "casadi_law.c"),
+               str(folder / f"{fcode.prefix}.c")]
     for name, text in (("bench", HARNESS), ("one_call", ONE_CALL)):
         (folder / f"{name}.c").write_text(text % values)
         subprocess.run([cc, "-O2", "-I", str(folder), str(folder / f"{name}.c"), *sources,
                         "-o", str(folder / name), "-lm"], check=True, capture_output=True)
-    # Petal's own file under the project's strict flags: the harness is not what is measured
-    subprocess.run([cc, "-O2", "-std=c99", *WARNINGS, "-I", str(folder), "-c",
-                    sources[0], "-o", str(folder / "petal.o")], check=True)
+    # Petal's own files under the project's strict flags: the harness is not what is measured
+    for source in (sources[0], sources[2]):
+        subprocess.run([cc, "-O2", "-std=c99", *WARNINGS, "-I", str(folder), "-c",
+                        source, "-o", str(folder / "petal.o")], check=True)
     return values
 
 
-def instructions(folder: Path, casadi: bool) -> int | None:
-    """Instructions of one call (callgrind, inclusive), or None without valgrind."""
+def instructions(folder: Path, which: str, function: str) -> int | None:
+    """Instructions of one call of ``function`` (callgrind, inclusive), or None without
+    valgrind; ``which`` the one_call argument that makes it ("" Petal, "casadi", "float")."""
     if shutil.which("valgrind") is None:
         return None
-    out = folder / f"callgrind.{int(casadi)}"
+    out = folder / f"callgrind.{which or 'petal'}"
     subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
-                    "--toggle-collect=" + ("controller" if casadi else "*_control"),
-                    str(folder / "one_call"), *(["casadi"] if casadi else [])],
-                   check=True, capture_output=True)
+                    f"--toggle-collect={function}", str(folder / "one_call"),
+                    *([which] if which else [])], check=True, capture_output=True,
+                   env={**os.environ, "LD_BIND_NOW": "1"})
     for line in out.read_text().splitlines():
         if line.startswith("summary:") or line.startswith("totals:"):
             return int(line.split()[1])
@@ -181,19 +215,22 @@ def main() -> int:
         folder = Path(tmp)
         print(f"call benchmark {args.design}: generating and compiling both", file=sys.stderr,
               flush=True)
-        build(design, folder)
+        values = build(design, folder)
         print(f"call benchmark {args.design}: {rounds} rotated rounds of {calls} calls",
               file=sys.stderr, flush=True)
         out = subprocess.run([str(folder / "bench"), str(calls), str(rounds)], check=True,
                              capture_output=True, text=True).stdout.split()
-        petal_ns, casadi_ns, worst = map(float, out)
-        counts = [instructions(folder, casadi) for casadi in (False, True)]
+        petal_ns, casadi_ns, worst, float_ns = map(float, out)
+        counts = [instructions(folder, which, function) for which, function in
+                  (("", f"{values['prefix']}_control"), ("casadi", "controller"),
+                   ("float", f"{values['fprefix']}_control"))]
     print(f"{args.design}, double, gcc -O2, median of {rounds} rotated rounds:")
     print(f"  Petal's {design.name} control call (with its guards) {petal_ns:.1f} ns, "
           f"CasADi's own C {casadi_ns:.1f} ns: ratio {petal_ns / casadi_ns:.3f}")
+    print(f"  Petal's float call (with its guards) {float_ns:.1f} ns")
     if None not in counts:
         print(f"  instructions per call (callgrind): Petal {counts[0]:,}, CasADi {counts[1]:,}"
-              f" (ratio {counts[0] / counts[1]:.3f})")
+              f" (ratio {counts[0] / counts[1]:.3f}); Petal's float call {counts[2]:,}")
     print(f"  largest |U_petal − U_casadi| / max(1, |U|∞) on one state: {worst:.3g}")
     if not np.isfinite(worst) or worst > 1e-12:
         print("call benchmark: the two calls disagree", file=sys.stderr)

@@ -14,7 +14,7 @@ firmware's surface); :mod:`.lanes` prints the same statements on vectors of runs
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -89,16 +89,22 @@ class CPrinter:
         return name + self.suffix
 
     def body(self, f: ca.Function, real: str, in_names: Sequence[str],
-             out_names: Sequence[str]) -> list[str]:
+             out_names: Sequence[str],
+             taps: Mapping[int, tuple[str, int]] | None = None) -> list[str]:
         """The statements evaluating SX function ``f`` with its work vector of ``real``:
-        input ``i`` is the array ``in_names[i]``, output ``j`` the array ``out_names[j]``."""
+        input ``i`` is the array ``in_names[i]``, output ``j`` the array ``out_names[j]``;
+        ``taps`` maps an instruction's index to (C lvalue, slot): that slot's value is copied
+        there just before the instruction (a guard's term, :mod:`.finite_guard`)."""
         program = Program(f)
         if not program.dense_inputs():
             raise ValueError(f"{f.name()}: an input is not dense")
         lines = [f"  {real} w[{max(program.work_size, 1)}];", "  (void)w;"]
         lines += [f"  (void){name};" for name in in_names]
         zero, one = self.const(0.0), self.const(1.0)
-        for ins in program:
+        taps = taps or {}
+        for k, ins in enumerate(program):
+            if k in taps:
+                lines.append(f"  {taps[k][0]} = w[{taps[k][1]}];")
             op, a, o = ins.op, ins.operands, ins.slot
             if op == "OP_INPUT":
                 lines.append(f"  w[{o}] = {in_names[ins.place[0]]}[{ins.place[1]}];")

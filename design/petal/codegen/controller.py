@@ -28,7 +28,7 @@ from .c_contract import header_lines as contract_lines
 from .c_folder import CodeInfo, folder_files
 from .c_printer import CPrinter
 from .differentiator_c import differentiator_files
-from .finite_guard import elements, nonfinite
+from .finite_guard import GuardTerms, elements, guard_terms, nonfinite, nonfinite_exact
 from .options import CodegenOptions
 from .templating import render
 
@@ -78,6 +78,10 @@ def generate(design: Design, options: CodegenOptions | None = None,
               "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT,
               "contract": _lines(contract_lines(contract)), "safety_filter": "",
               **control_interface(design, prefix, real)}
+    # the law's evaluation one straight-line program (no loop): the guard's terms inside it
+    straight_line = not design.safety.active and (design.potential is None
+                                                  or design.potential.cutoff is None)
+    terms = guard_terms(design.controller) if straight_line else None
     if design.safety.active:   # filter ∘ nominal, the filter from its own C (docs/safety.md)
         from .filtered_c import control_eval_lines, header_lines
 
@@ -92,22 +96,23 @@ def generate(design: Design, options: CodegenOptions | None = None,
     elif design.actuation.velocity:
         control_eval = _eval_lines(design, printer, prefix, [
             f"{real} t, const {real} X[], const {real} theta[], {real} U[]) {{"],
-            ["X", "theta"], ["U"])
+            ["X", "theta"], ["U"], terms)
     elif design.gains.super_twisting:   # (…, v) -> (U, v_next), docs/c-abi.md
         control_eval = _eval_lines(design, printer, prefix, [
             f"{real} t, const {real} X[], const {real} Xdot[],",
             f"    const {real} theta[], const {real} thetadot[], const {real} v[],",
             f"    {real} U[], {real} v_next[]) {{"],
-            ["X", "Xdot", "theta", "thetadot", "v"], ["U", "v_next"])
+            ["X", "Xdot", "theta", "thetadot", "v"], ["U", "v_next"], terms)
     else:
         control_eval = _eval_lines(design, printer, prefix, [
             f"{real} t, const {real} X[], const {real} Xdot[],",
             f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{"],
-            ["X", "Xdot", "theta", "thetadot"], ["U"])
+            ["X", "Xdot", "theta", "thetadot"], ["U"], terms)
+    values.update(control_guards(design, values, terms))
     # A motor driver must never get a non-finite torque with OK: the template's _control
     # evaluates the law into a local buffer and writes U only when every component is finite
     # (and the safety filter, if any, evaluated every barrier row: _control_eval returns
-    # non-zero if not).
+    # non-zero if not); control_guards says which reals it tests, and when.
     values["control_eval"] = _lines(control_eval)
     values["plant_output"] = _lines(printer.body(plant.output, real, ["x"],
                                                  ["X", "Xdot", "theta", "thetadot"]))
@@ -138,7 +143,7 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
         return super_twisting_interface(design, prefix, real)
     if not act.velocity:
         return {"control_params": _state_params(real) + f"{real} U[]",
-                "nonfinite_inputs": _state_guard(n), "nonfinite_outputs": _output_guard(n),
+                "guarded_inputs": _state_arrays(n), "guarded_outputs": _output_arrays(n),
                 "eval_args": "t, X, Xdot, theta, thetadot",
                 "control_doc": "/* Controller (docs/concepts.md): U = B^-1 Phi_M^-1 F, per robot "
                                f"[tau_r, tau_l].\n * Sizes: X, Xdot {prefix.upper()}_X_LEN; "
@@ -150,8 +155,7 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
     P = prefix.upper()
     loop_params = _state_params(real) + f"{real} U[]"
     return {"control_params": f"{real} t, const {real} X[], const {real} theta[], {real} U[]",
-            "nonfinite_inputs": nonfinite(["t", *elements("X", n2), *elements("theta", n)]),
-            "nonfinite_outputs": _output_guard(n),
+            "guarded_inputs": (("X", n2), ("theta", n)), "guarded_outputs": _output_arrays(n),
             "eval_args": "t, X, theta",
             "control_doc": "/* Controller for robots that take velocity commands "
                            f"(robot.interface = {act.interface}; docs/concepts.md):\n"
@@ -170,13 +174,18 @@ def control_interface(design: Design, prefix: str, real: str) -> dict[str, str]:
 
 
 def _eval_lines(design: Design, printer: CPrinter, prefix: str, params: list[str],
-                inputs: list[str], outputs: list[str]) -> list[str]:
+                inputs: list[str], outputs: list[str], terms: GuardTerms) -> list[str]:
     """``static int <prefix>_control_eval(params…`` with the law's body (t as ``t_in``, then
-    ``inputs``, into ``outputs``) and ``return 0;`` (the template closes it)."""
+    ``inputs``, into ``outputs``; the values of ``terms.taps`` into ``tapped``, a last
+    parameter when there are any) and ``return 0;`` (the template closes it)."""
     real = f"{prefix}_real"
+    if terms.taps:
+        params = [*params[:-1], params[-1].replace(") {", f", {real} tapped[]) {{")]
+    taps = {k: (f"tapped[{j}]", slot) for j, (k, slot) in enumerate(terms.taps)}
     return [f"static int {prefix}_control_eval({params[0]}", *params[1:],
             f"  const {real} t_in[1] = {{t}};",
-            *printer.body(design.controller, real, ["t_in", *inputs], outputs), "  return 0;"]
+            *printer.body(design.controller, real, ["t_in", *inputs], outputs, taps),
+            "  return 0;"]
 
 
 def _state_params(real: str) -> str:
@@ -186,23 +195,57 @@ def _state_params(real: str) -> str:
             f"    const {real} theta[], const {real} thetadot[], ")
 
 
-def _state_guard(n: int, *more: str) -> str:
-    """The finite guard (:mod:`.finite_guard`) of :func:`_state_params`' inputs for n robots,
-    and of the arrays ``more`` (2n reals each)."""
-    arrays = (("X", 2 * n), ("Xdot", 2 * n), ("theta", n), ("thetadot", n),
-              *((name, 2 * n) for name in more))
-    return nonfinite(["t", *(term for name, length in arrays
-                             for term in elements(name, length))])
+def _state_arrays(n: int, *more: str) -> tuple[tuple[str, int], ...]:
+    """(name, length) of :func:`_state_params`' arrays for n robots (after t), and of the
+    arrays ``more`` (2n reals each): the law's inputs after t, in its order."""
+    return (("X", 2 * n), ("Xdot", 2 * n), ("theta", n), ("thetadot", n),
+            *((name, 2 * n) for name in more))
 
 
-def _output_guard(n: int, *more: str) -> str:
-    """The finite guard of the evaluated U_new (2n reals) and the arrays ``more`` (2n each)."""
-    return nonfinite([term for name in ("U_new", *more) for term in elements(name, 2 * n)])
+def _output_arrays(n: int, *more: str) -> tuple[tuple[str, int], ...]:
+    """(name, length) of the evaluated U_new (2n reals) and the arrays ``more`` (2n each)."""
+    return tuple((name, 2 * n) for name in ("U_new", *more))
+
+
+def control_guards(design: Design, interface: dict,
+                   terms: GuardTerms | None) -> dict[str, str]:
+    """The template values of ``<prefix>_control``'s guards (:mod:`.finite_guard`), given the
+    ``interface``'s values (:func:`control_interface`: the guarded arrays).
+
+    A law evaluated by one straight-line program (``terms``: its :func:`.guard_terms`) is
+    evaluated first, even on a non-finite input (IEEE arithmetic, no loop or index to go
+    wrong), and one guard tests the outputs and the terms that cover the inputs whose
+    non-finiteness may not reach them (values the law computes, copied into ``tapped``, and
+    inputs); only when it fails does the exact input test choose ``ERR_NONFINITE`` over
+    ``ERR_NONFINITE_OUTPUT``. A law with loops (``terms`` None: the pair loop, the safety
+    filter) tests its inputs before it runs, and its outputs after."""
+    P = interface["P"]
+    # written only with OK, one store per real: no loop counter, nothing to repack
+    copy_out = "".join(f"  {name.removesuffix('_new')}[{i}] = {name}[{i}];\n"
+                       for name, length in interface["guarded_outputs"] for i in range(length))
+    names = ["t", *(name for name, _ in interface["guarded_inputs"])]
+    inputs = ["t", *(term for name, length in interface["guarded_inputs"]
+                     for term in elements(name, length))]
+    outputs = [term for name, length in interface["guarded_outputs"]
+               for term in elements(name, length)]
+    if terms is None:
+        return {"copy_out": copy_out, "tap_buffer": "", "tap_out": "",
+                "input_guard": f"  if ({nonfinite(inputs)}) {{\n"
+                               f"    return {P}_ERR_NONFINITE;\n  }}\n",
+                "nonfinite_outputs": nonfinite(outputs),
+                "failure_code": f"{P}_ERR_NONFINITE_OUTPUT"}
+    tapped = elements("tapped", len(terms.taps))
+    unreached = ["t" if i == 0 else f"{names[i]}[{k}]" for i, k in terms.inputs]
+    buffer = f"  {interface['real']} tapped[{len(tapped)}];\n" if tapped else ""
+    return {"copy_out": copy_out, "tap_buffer": buffer, "tap_out": ", tapped" if tapped else "",
+            "input_guard": "", "nonfinite_outputs": nonfinite(outputs + tapped + unreached),
+            "failure_code": f"{nonfinite_exact(inputs, indent='        ')} ?\n"
+                            f"        {P}_ERR_NONFINITE : {P}_ERR_NONFINITE_OUTPUT"}
 
 
 #: The template values a stateless law leaves empty (its C is the same bytes as before
 #: super-twisting existed).
-STATELESS = {"state_buffer": "", "state_out": "", "state_copy": ""}
+STATELESS = {"state_buffer": "", "state_out": ""}
 
 ERR_STATEFUL = 4
 """``<PREFIX>_ERR_STATEFUL``: a super-twisting design's ``<prefix>_loop_control`` refuses the
@@ -218,8 +261,8 @@ def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str
     n, n2, P = design.n_robots, 2 * design.n_robots, prefix.upper()
     params = _state_params(real)
     return {"control_params": params + f"{real} v[], {real} U[]",
-            "nonfinite_inputs": _state_guard(n, "v"),
-            "nonfinite_outputs": _output_guard(n, "v_new"),
+            "guarded_inputs": _state_arrays(n, "v"),
+            "guarded_outputs": _output_arrays(n, "v_new"),
             "eval_args": "t, X, Xdot, theta, thetadot, v",
             "control_doc": "/* Controller (docs/concepts.md, super-twisting): U = B^-1 Phi_M^-1 "
                            "F, per robot [tau_r, tau_l].\n"
@@ -242,8 +285,7 @@ def super_twisting_interface(design: Design, prefix: str, real: str) -> dict[str
                                  f"int {prefix}_loop_control({params}{real} U[]);\n",
             "model_control": f"{prefix}_loop_control", "output_kind": "torque",
             "plant_doc": "Plant model, eq. (1)",
-            "state_buffer": f"  {real} v_new[{n2}];\n", "state_out": ", v_new",
-            "state_copy": f"  for (i = 0; i < {n2}; ++i) v[i] = v_new[i];\n"}
+            "state_buffer": f"  {real} v_new[{n2}];\n", "state_out": ", v_new"}
 
 
 def _lines(lines: list[str]) -> str:

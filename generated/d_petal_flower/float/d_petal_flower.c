@@ -11210,49 +11210,98 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
 int d_petal_flower_control(d_petal_flower_real t, const d_petal_flower_real X[], const d_petal_flower_real Xdot[],
     const d_petal_flower_real theta[], const d_petal_flower_real thetadot[], d_petal_flower_real U[]) {
   d_petal_flower_real U_new[44];
-  int i;
-  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
-  if (!isfinite((((((((t * 0 + X[0] * 0) + (X[1] * 0 + X[2] * 0)) + ((X[3] * 0 + X[4] * 0) +
-      (X[5] * 0 + X[6] * 0))) + (((X[7] * 0 + X[8] * 0) + (X[9] * 0 + X[10] * 0)) + ((X[11] * 0 +
-      X[12] * 0) + (X[13] * 0 + X[14] * 0)))) + ((((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
-      X[18] * 0)) + ((X[19] * 0 + X[20] * 0) + (X[21] * 0 + X[22] * 0))) + (((X[23] * 0 +
-      X[24] * 0) + (X[25] * 0 + X[26] * 0)) + ((X[27] * 0 + X[28] * 0) + (X[29] * 0 + (X[30] * 0 +
-      X[31] * 0)))))) + (((((X[32] * 0 + X[33] * 0) + (X[34] * 0 + X[35] * 0)) + ((X[36] * 0 +
-      X[37] * 0) + (X[38] * 0 + X[39] * 0))) + (((X[40] * 0 + X[41] * 0) + (X[42] * 0 +
-      X[43] * 0)) + ((Xdot[0] * 0 + Xdot[1] * 0) + (Xdot[2] * 0 + Xdot[3] * 0)))) +
-      ((((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0)) + ((Xdot[8] * 0 +
-      Xdot[9] * 0) + (Xdot[10] * 0 + Xdot[11] * 0))) + (((Xdot[12] * 0 + Xdot[13] * 0) +
-      (Xdot[14] * 0 + Xdot[15] * 0)) + ((Xdot[16] * 0 + Xdot[17] * 0) + (Xdot[18] * 0 +
-      (Xdot[19] * 0 + Xdot[20] * 0))))))) + ((((((Xdot[21] * 0 + Xdot[22] * 0) + (Xdot[23] * 0 +
-      Xdot[24] * 0)) + ((Xdot[25] * 0 + Xdot[26] * 0) + (Xdot[27] * 0 + Xdot[28] * 0))) +
-      (((Xdot[29] * 0 + Xdot[30] * 0) + (Xdot[31] * 0 + Xdot[32] * 0)) + ((Xdot[33] * 0 +
-      Xdot[34] * 0) + (Xdot[35] * 0 + Xdot[36] * 0)))) + ((((Xdot[37] * 0 + Xdot[38] * 0) +
-      (Xdot[39] * 0 + Xdot[40] * 0)) + ((Xdot[41] * 0 + Xdot[42] * 0) + (Xdot[43] * 0 +
-      theta[0] * 0))) + (((theta[1] * 0 + theta[2] * 0) + (theta[3] * 0 + theta[4] * 0)) +
-      ((theta[5] * 0 + theta[6] * 0) + (theta[7] * 0 + (theta[8] * 0 + theta[9] * 0)))))) +
-      (((((theta[10] * 0 + theta[11] * 0) + (theta[12] * 0 + theta[13] * 0)) + ((theta[14] * 0 +
-      theta[15] * 0) + (theta[16] * 0 + theta[17] * 0))) + (((theta[18] * 0 + theta[19] * 0) +
-      (theta[20] * 0 + theta[21] * 0)) + ((thetadot[0] * 0 + thetadot[1] * 0) + (thetadot[2] * 0 +
-      (thetadot[3] * 0 + thetadot[4] * 0))))) + ((((thetadot[5] * 0 + thetadot[6] * 0) +
-      (thetadot[7] * 0 + thetadot[8] * 0)) + ((thetadot[9] * 0 + thetadot[10] * 0) +
-      (thetadot[11] * 0 + thetadot[12] * 0))) + (((thetadot[13] * 0 + thetadot[14] * 0) +
-      (thetadot[15] * 0 + thetadot[16] * 0)) + ((thetadot[17] * 0 + thetadot[18] * 0) +
-      (thetadot[19] * 0 + (thetadot[20] * 0 + thetadot[21] * 0)))))))))) {
-    return D_PETAL_FLOWER_ERR_NONFINITE;
-  }
+  /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
+   * finite: true exactly when some v is not finite (docs/c-abi.md) */
   if (d_petal_flower_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !isfinite((((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + (U_new[3] * 0 +
-      U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 + U_new[7] * 0)) + (U_new[8] * 0 +
-      (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 + U_new[12] * 0) + (U_new[13] * 0 +
-      (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 + (U_new[17] * 0 + U_new[18] * 0)) +
-      (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) + ((((U_new[22] * 0 + U_new[23] * 0) +
-      (U_new[24] * 0 + (U_new[25] * 0 + U_new[26] * 0))) + ((U_new[27] * 0 + (U_new[28] * 0 +
-      U_new[29] * 0)) + (U_new[30] * 0 + (U_new[31] * 0 + U_new[32] * 0)))) + (((U_new[33] * 0 +
-      U_new[34] * 0) + (U_new[35] * 0 + (U_new[36] * 0 + U_new[37] * 0))) + ((U_new[38] * 0 +
-      (U_new[39] * 0 + U_new[40] * 0)) + (U_new[41] * 0 + (U_new[42] * 0 + U_new[43] * 0)))))))) {
-    return D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
+      (!isfinite(U_new[0] + U_new[1] + U_new[2] + U_new[3] + U_new[4] + U_new[5] + U_new[6] +
+      U_new[7] + U_new[8] + U_new[9] + U_new[10] + U_new[11] + U_new[12] + U_new[13] +
+      U_new[14] + U_new[15] + U_new[16] + U_new[17] + U_new[18] + U_new[19] + U_new[20] +
+      U_new[21] + U_new[22] + U_new[23] + U_new[24] + U_new[25] + U_new[26] + U_new[27] +
+      U_new[28] + U_new[29] + U_new[30] + U_new[31] + U_new[32] + U_new[33] + U_new[34] +
+      U_new[35] + U_new[36] + U_new[37] + U_new[38] + U_new[39] + U_new[40] + U_new[41] +
+      U_new[42] + U_new[43]) && !isfinite((((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 +
+      (U_new[3] * 0 + U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 + U_new[7] * 0)) +
+      (U_new[8] * 0 + (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 + U_new[12] * 0) +
+      (U_new[13] * 0 + (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 + (U_new[17] * 0 +
+      U_new[18] * 0)) + (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) +
+      ((((U_new[22] * 0 + U_new[23] * 0) + (U_new[24] * 0 + (U_new[25] * 0 + U_new[26] * 0))) +
+      ((U_new[27] * 0 + (U_new[28] * 0 + U_new[29] * 0)) + (U_new[30] * 0 + (U_new[31] * 0 +
+      U_new[32] * 0)))) + (((U_new[33] * 0 + U_new[34] * 0) + (U_new[35] * 0 + (U_new[36] * 0 +
+      U_new[37] * 0))) + ((U_new[38] * 0 + (U_new[39] * 0 + U_new[40] * 0)) + (U_new[41] * 0 +
+      (U_new[42] * 0 + U_new[43] * 0))))))))) {
+    return !isfinite((((((((t * 0 + X[0] * 0) + (X[1] * 0 + X[2] * 0)) + ((X[3] * 0 + X[4] * 0) +
+        (X[5] * 0 + X[6] * 0))) + (((X[7] * 0 + X[8] * 0) + (X[9] * 0 + X[10] * 0)) +
+        ((X[11] * 0 + X[12] * 0) + (X[13] * 0 + X[14] * 0)))) + ((((X[15] * 0 + X[16] * 0) +
+        (X[17] * 0 + X[18] * 0)) + ((X[19] * 0 + X[20] * 0) + (X[21] * 0 + X[22] * 0))) +
+        (((X[23] * 0 + X[24] * 0) + (X[25] * 0 + X[26] * 0)) + ((X[27] * 0 + X[28] * 0) +
+        (X[29] * 0 + (X[30] * 0 + X[31] * 0)))))) + (((((X[32] * 0 + X[33] * 0) + (X[34] * 0 +
+        X[35] * 0)) + ((X[36] * 0 + X[37] * 0) + (X[38] * 0 + X[39] * 0))) + (((X[40] * 0 +
+        X[41] * 0) + (X[42] * 0 + X[43] * 0)) + ((Xdot[0] * 0 + Xdot[1] * 0) + (Xdot[2] * 0 +
+        Xdot[3] * 0)))) + ((((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0)) +
+        ((Xdot[8] * 0 + Xdot[9] * 0) + (Xdot[10] * 0 + Xdot[11] * 0))) + (((Xdot[12] * 0 +
+        Xdot[13] * 0) + (Xdot[14] * 0 + Xdot[15] * 0)) + ((Xdot[16] * 0 + Xdot[17] * 0) +
+        (Xdot[18] * 0 + (Xdot[19] * 0 + Xdot[20] * 0))))))) + ((((((Xdot[21] * 0 +
+        Xdot[22] * 0) + (Xdot[23] * 0 + Xdot[24] * 0)) + ((Xdot[25] * 0 + Xdot[26] * 0) +
+        (Xdot[27] * 0 + Xdot[28] * 0))) + (((Xdot[29] * 0 + Xdot[30] * 0) + (Xdot[31] * 0 +
+        Xdot[32] * 0)) + ((Xdot[33] * 0 + Xdot[34] * 0) + (Xdot[35] * 0 + Xdot[36] * 0)))) +
+        ((((Xdot[37] * 0 + Xdot[38] * 0) + (Xdot[39] * 0 + Xdot[40] * 0)) + ((Xdot[41] * 0 +
+        Xdot[42] * 0) + (Xdot[43] * 0 + theta[0] * 0))) + (((theta[1] * 0 + theta[2] * 0) +
+        (theta[3] * 0 + theta[4] * 0)) + ((theta[5] * 0 + theta[6] * 0) + (theta[7] * 0 +
+        (theta[8] * 0 + theta[9] * 0)))))) + (((((theta[10] * 0 + theta[11] * 0) +
+        (theta[12] * 0 + theta[13] * 0)) + ((theta[14] * 0 + theta[15] * 0) + (theta[16] * 0 +
+        theta[17] * 0))) + (((theta[18] * 0 + theta[19] * 0) + (theta[20] * 0 +
+        theta[21] * 0)) + ((thetadot[0] * 0 + thetadot[1] * 0) + (thetadot[2] * 0 +
+        (thetadot[3] * 0 + thetadot[4] * 0))))) + ((((thetadot[5] * 0 + thetadot[6] * 0) +
+        (thetadot[7] * 0 + thetadot[8] * 0)) + ((thetadot[9] * 0 + thetadot[10] * 0) +
+        (thetadot[11] * 0 + thetadot[12] * 0))) + (((thetadot[13] * 0 + thetadot[14] * 0) +
+        (thetadot[15] * 0 + thetadot[16] * 0)) + ((thetadot[17] * 0 + thetadot[18] * 0) +
+        (thetadot[19] * 0 + (thetadot[20] * 0 + thetadot[21] * 0))))))))) ?
+        D_PETAL_FLOWER_ERR_NONFINITE : D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
   }
-  for (i = 0; i < 44; ++i) U[i] = U_new[i];
+  U[0] = U_new[0];
+  U[1] = U_new[1];
+  U[2] = U_new[2];
+  U[3] = U_new[3];
+  U[4] = U_new[4];
+  U[5] = U_new[5];
+  U[6] = U_new[6];
+  U[7] = U_new[7];
+  U[8] = U_new[8];
+  U[9] = U_new[9];
+  U[10] = U_new[10];
+  U[11] = U_new[11];
+  U[12] = U_new[12];
+  U[13] = U_new[13];
+  U[14] = U_new[14];
+  U[15] = U_new[15];
+  U[16] = U_new[16];
+  U[17] = U_new[17];
+  U[18] = U_new[18];
+  U[19] = U_new[19];
+  U[20] = U_new[20];
+  U[21] = U_new[21];
+  U[22] = U_new[22];
+  U[23] = U_new[23];
+  U[24] = U_new[24];
+  U[25] = U_new[25];
+  U[26] = U_new[26];
+  U[27] = U_new[27];
+  U[28] = U_new[28];
+  U[29] = U_new[29];
+  U[30] = U_new[30];
+  U[31] = U_new[31];
+  U[32] = U_new[32];
+  U[33] = U_new[33];
+  U[34] = U_new[34];
+  U[35] = U_new[35];
+  U[36] = U_new[36];
+  U[37] = U_new[37];
+  U[38] = U_new[38];
+  U[39] = U_new[39];
+  U[40] = U_new[40];
+  U[41] = U_new[41];
+  U[42] = U_new[42];
+  U[43] = U_new[43];
   return D_PETAL_FLOWER_OK;
 }
 

@@ -5,7 +5,7 @@
 #include "sarkar_kar_3x3.h"
 
 static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
-    const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
+    const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[], sarkar_kar_3x3_real tapped[]) {
   const sarkar_kar_3x3_real t_in[1] = {t};
   sarkar_kar_3x3_real w[109];
   (void)w;
@@ -296,6 +296,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[82] = t_in[0];
   w[25] = w[25] - w[82];
   w[25] = w[25] + w[15];
+  tapped[1] = w[25];
   w[25] = w[25] < 0.0 ? -1.0 : (w[25] > 0.0 ? 1.0 : w[25]);
   w[15] = w[15] + w[25];
   w[56] = w[9] * w[56];
@@ -551,6 +552,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[57] = w[57] * w[68];
   w[80] = w[80] - w[57];
   w[80] = w[80] + w[53];
+  tapped[0] = w[80];
   w[80] = w[80] < 0.0 ? -1.0 : (w[80] > 0.0 ? 1.0 : w[80]);
   w[69] = w[69] + w[80];
   w[51] = w[9] * w[51];
@@ -990,29 +992,49 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
 int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
   sarkar_kar_3x3_real U_new[18];
-  int i;
-  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
-  if (!isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
-      ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 + X[11] * 0)))) +
-      (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
-      Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) + ((Xdot[4] * 0 +
-      Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 + (Xdot[9] * 0 +
-      Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 + Xdot[14] * 0))) +
-      ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 + theta[1] * 0) +
-      (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 + theta[6] * 0)) +
-      ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 + thetadot[1] * 0))) + ((thetadot[2] * 0 +
-      (thetadot[3] * 0 + thetadot[4] * 0)) + ((thetadot[5] * 0 + thetadot[6] * 0) +
-      (thetadot[7] * 0 + thetadot[8] * 0)))))))) {
-    return SARKAR_KAR_3X3_ERR_NONFINITE;
+  sarkar_kar_3x3_real tapped[2];
+  /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
+   * finite: true exactly when some v is not finite (docs/c-abi.md) */
+  if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new, tapped) != 0 ||
+      (!isfinite(U_new[0] + U_new[1] + U_new[2] + U_new[3] + U_new[4] + U_new[5] + U_new[6] +
+      U_new[7] + U_new[8] + U_new[9] + U_new[10] + U_new[11] + U_new[12] + U_new[13] +
+      U_new[14] + U_new[15] + U_new[16] + U_new[17] + tapped[0] + tapped[1])
+      && !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + (U_new[3] * 0 +
+      U_new[4] * 0))) + ((U_new[5] * 0 + U_new[6] * 0) + (U_new[7] * 0 + (U_new[8] * 0 +
+      U_new[9] * 0)))) + (((U_new[10] * 0 + U_new[11] * 0) + (U_new[12] * 0 + (U_new[13] * 0 +
+      U_new[14] * 0))) + ((U_new[15] * 0 + U_new[16] * 0) + (U_new[17] * 0 + (tapped[0] * 0 +
+      tapped[1] * 0)))))))) {
+    return !isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
+        ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 +
+        X[11] * 0)))) + (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) +
+        (X[17] * 0 + Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) +
+        ((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 +
+        (Xdot[9] * 0 + Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 +
+        Xdot[14] * 0))) + ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 +
+        theta[1] * 0) + (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 +
+        theta[6] * 0)) + ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 +
+        thetadot[1] * 0))) + ((thetadot[2] * 0 + (thetadot[3] * 0 + thetadot[4] * 0)) +
+        ((thetadot[5] * 0 + thetadot[6] * 0) + (thetadot[7] * 0 + thetadot[8] * 0))))))) ?
+        SARKAR_KAR_3X3_ERR_NONFINITE : SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
   }
-  if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + U_new[3] * 0)) +
-      ((U_new[4] * 0 + U_new[5] * 0) + (U_new[6] * 0 + (U_new[7] * 0 + U_new[8] * 0)))) +
-      (((U_new[9] * 0 + U_new[10] * 0) + (U_new[11] * 0 + U_new[12] * 0)) + ((U_new[13] * 0 +
-      U_new[14] * 0) + (U_new[15] * 0 + (U_new[16] * 0 + U_new[17] * 0))))))) {
-    return SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
-  }
-  for (i = 0; i < 18; ++i) U[i] = U_new[i];
+  U[0] = U_new[0];
+  U[1] = U_new[1];
+  U[2] = U_new[2];
+  U[3] = U_new[3];
+  U[4] = U_new[4];
+  U[5] = U_new[5];
+  U[6] = U_new[6];
+  U[7] = U_new[7];
+  U[8] = U_new[8];
+  U[9] = U_new[9];
+  U[10] = U_new[10];
+  U[11] = U_new[11];
+  U[12] = U_new[12];
+  U[13] = U_new[13];
+  U[14] = U_new[14];
+  U[15] = U_new[15];
+  U[16] = U_new[16];
+  U[17] = U_new[17];
   return SARKAR_KAR_3X3_OK;
 }
 
