@@ -31,6 +31,21 @@ def _states(design, count, seed):
         yield (rng.uniform(0, 20), *random_state(design.n_robots, rng))
 
 
+def test_calls_first_give_casadis_bits(paper):
+    """The law's sin/cos of the inputs run first (CPrinter.early_calls), each distinct one
+    once, and the guard's taps sit inside the body: the double C still gives the bits of
+    CasADi's own evaluation (the same operations on the same operands), state by state."""
+    text = generate(paper).files["sarkar_kar_3x3.c"]
+    eval_body = text.split("static int sarkar_kar_3x3_control_eval(")[1].split("\n}\n")[0]
+    calls = [line for line in eval_body.splitlines() if "sin(" in line or "cos(" in line]
+    assert len(calls) == 20 == len(set(c.split(" = ")[1] for c in calls))   # 9 θ and 0.1 t
+    assert all(c.startswith("  early[") for c in calls)
+    lib = build(paper)
+    for t, *state in _states(paper, 300, 11):
+        assert np.array_equal(lib.control(t, *state),
+                              np.array(paper.controller(t, *state)).ravel())
+
+
 @pytest.mark.parametrize("preset", ["sarkar-kar-3x3",
                                     pytest.param("petal-flower", marks=pytest.mark.slow),
                                     "sarkar-kar-3x3-avoid", "crossing-groups"])

@@ -46,6 +46,8 @@ TEMPLATES = {
 }
 #: Every operation the printers know (the lanes print the same ones).
 KNOWN = frozenset({*INFIX, *UNARY, *BINARY_FN, *COMPARE, *TEMPLATES})
+#: The operations that are calls into libm, which :meth:`CPrinter.body` can run first.
+CALLS = frozenset({"OP_SIN", "OP_COS", "OP_TAN", "OP_EXP", "OP_LOG", "OP_TANH"})
 
 
 def literal(value: float, precision: str) -> str:
@@ -89,24 +91,31 @@ class CPrinter:
         return name + self.suffix
 
     def body(self, f: ca.Function, real: str, in_names: Sequence[str],
-             out_names: Sequence[str],
-             taps: Mapping[int, tuple[str, int]] | None = None) -> list[str]:
+             out_names: Sequence[str], taps: Mapping[int, tuple[str, int]] | None = None,
+             calls_first: bool = False) -> list[str]:
         """The statements evaluating SX function ``f`` with its work vector of ``real``:
         input ``i`` is the array ``in_names[i]``, output ``j`` the array ``out_names[j]``;
         ``taps`` maps an instruction's index to (C lvalue, slot): that slot's value is copied
-        there just before the instruction (a guard's term, :mod:`.finite_guard`)."""
+        there just before the instruction (a guard's term, :mod:`.finite_guard`).
+        ``calls_first``: the libm calls of the inputs and constants alone run first
+        (:meth:`early_calls`)."""
         program = Program(f)
         if not program.dense_inputs():
             raise ValueError(f"{f.name()}: an input is not dense")
-        lines = [f"  {real} w[{max(program.work_size, 1)}];", "  (void)w;"]
+        first, early = self.early_calls(program, in_names) if calls_first else ([], {})
+        lines = [f"  {real} w[{max(program.work_size, 1)}];",
+                 *([f"  {real} early[{len(first)}];"] if first else []), "  (void)w;"]
         lines += [f"  (void){name};" for name in in_names]
+        lines += first
         zero, one = self.const(0.0), self.const(1.0)
         taps = taps or {}
         for k, ins in enumerate(program):
             if k in taps:
                 lines.append(f"  {taps[k][0]} = w[{taps[k][1]}];")
             op, a, o = ins.op, ins.operands, ins.slot
-            if op == "OP_INPUT":
+            if k in early:
+                lines.append(f"  w[{o}] = {early[k]};")
+            elif op == "OP_INPUT":
                 lines.append(f"  w[{o}] = {in_names[ins.place[0]]}[{ins.place[1]}];")
             elif op == "OP_OUTPUT":
                 lines.append(f"  {out_names[ins.place[0]]}[{ins.place[1]}] = w[{a[0]}];")
@@ -129,6 +138,47 @@ class CPrinter:
         for i, nz in program.unwritten():
             lines.append(f"  {out_names[i]}[{nz}] = {zero};")
         return lines
+
+    def early_calls(self, program: Program,
+                    in_names: Sequence[str]) -> tuple[list[str], dict[int, str]]:
+        """The libm calls (:data:`CALLS`) of ``program`` whose operand is an input, a constant
+        or ``+ − × /`` of such (``sin θ_i``, ``cos 0.1 t``), each distinct one computed once
+        into ``early[]``, with the arithmetic it needs, before the rest: then no value of the
+        law is live across a call (x86-64 keeps no floating register across one: each such
+        value is stored and reloaded around every call). Each is the same operation on the
+        same operands as in CasADi's order, so the results are the same bits. Returns those
+        statements, and by instruction index the ``early[]`` entry its call's value is."""
+        node: dict[int, tuple | None] = {}   # work slot -> the value as a tree over inputs
+        entry: dict[tuple, str] = {}          # a tree's early[] entry
+        statements: list[str] = []
+
+        def operand(tree: tuple) -> str:   # an input, a constant, or an early[] entry
+            if tree[0] in ("input", "const"):
+                return tree[1]
+            if tree not in entry:
+                if tree[0] in INFIX:
+                    text = f"{operand(tree[1])} {INFIX[tree[0]]} {operand(tree[2])}"
+                else:
+                    text = f"{self.fn(UNARY[tree[0]])}({operand(tree[1])})"
+                entry[tree] = f"early[{len(entry)}]"
+                statements.append(f"  {entry[tree]} = {text};")
+            return entry[tree]
+
+        early = {}
+        for k, ins in enumerate(program):
+            trees = [node.get(s) for s in ins.operands]
+            if ins.op == "OP_INPUT":
+                node[ins.slot] = ("input", f"{in_names[ins.place[0]]}[{ins.place[1]}]")
+            elif ins.op == "OP_CONST":
+                node[ins.slot] = ("const", self.const(ins.value))
+            elif ins.op in INFIX and None not in trees:
+                node[ins.slot] = (ins.op, *trees)
+            elif ins.op in CALLS and None not in trees:
+                node[ins.slot] = (ins.op, *trees)
+                early[k] = operand(node[ins.slot])
+            elif ins.op != "OP_OUTPUT":
+                node[ins.slot] = None
+        return statements, early
 
     def function(self, signature: Sequence[str], f: ca.Function, real: str,
                  in_names: Sequence[str], out_names: Sequence[str],

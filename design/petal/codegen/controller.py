@@ -184,7 +184,8 @@ def _eval_lines(design: Design, printer: CPrinter, prefix: str, params: list[str
     taps = {k: (f"tapped[{j}]", slot) for j, (k, slot) in enumerate(terms.taps)}
     return [f"static int {prefix}_control_eval({params[0]}", *params[1:],
             f"  const {real} t_in[1] = {{t}};",
-            *printer.body(design.controller, real, ["t_in", *inputs], outputs, taps),
+            *printer.body(design.controller, real, ["t_in", *inputs], outputs, taps,
+                          calls_first=True),
             "  return 0;"]
 
 
