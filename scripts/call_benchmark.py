@@ -8,12 +8,17 @@ float call of the same design.
 Both are compiled into one executable and timed in rotated rounds (round k runs Petal first
 when k is even, CasADi first when k is odd), each round ``--calls`` calls on states that change
 every call; the figures are the medians over the rounds, in ns per call, and their ratio.
+Rounds are timed by the thread's CPU clock, so that on a shared machine the time other
+processes take the core from it is not counted (their effect on caches still is).
 Each round then times Petal's float build (``float`` reals, ``sinf``…) on the same states
 rounded to float. Petal's calls include their guards (the inputs and the outputs finite, U
 written only with OK: docs/c-abi.md); CasADi's has none. Every file is compiled with the same
-``gcc -O2`` (the host library's own flags, ``-O2 -fPIC -ffp-contract=off -fno-fast-math``,
-give the same code here: x86-64 without FMA has nothing to contract, and no file is in
-``-ffast-math``). With valgrind installed it also prints the instructions of one call of each
+``gcc -O2 -falign-functions=64`` (the host library's own ``-O2 -fPIC -ffp-contract=off
+-fno-fast-math`` give the same arithmetic here: x86-64 without FMA has nothing to contract).
+The alignment puts each function at a cache line's start, so that the size of one does not
+move the other's code across line and fetch-block boundaries: without it, a Petal file whose
+guard sum had another shape (a few instructions apart) moved the ratio by 10 %, most of it
+CasADi's own time, whose code had not changed. With valgrind installed it also prints the instructions of one call of each
 (callgrind, inclusive of libm, with ``LD_BIND_NOW=1`` so that the dynamic linker's binding of
 ``sincos`` on the first call, about 690 instructions, is not counted in it).
 """
@@ -35,6 +40,8 @@ import petal
 from petal.codegen import CodegenOptions, generate
 from petal.native.compiler import WARNINGS
 
+FLAGS = ["-O2", "-falign-functions=64"]   # every file of the harness (module doc)
+
 HARNESS = r"""
 #include <stdio.h>
 #include <stdlib.h>
@@ -45,7 +52,7 @@ HARNESS = r"""
 
 static double now(void) {
   struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);   /* not the time other processes run */
   return ts.tv_sec + 1e-9 * ts.tv_nsec;
 }
 static int cmp(const void *a, const void *b) {
@@ -177,7 +184,7 @@ def build(design, folder: Path) -> dict:
                str(folder / f"{fcode.prefix}.c")]
     for name, text in (("bench", HARNESS), ("one_call", ONE_CALL)):
         (folder / f"{name}.c").write_text(text % values)
-        subprocess.run([cc, "-O2", "-I", str(folder), str(folder / f"{name}.c"), *sources,
+        subprocess.run([cc, *FLAGS, "-I", str(folder), str(folder / f"{name}.c"), *sources,
                         "-o", str(folder / name), "-lm"], check=True, capture_output=True)
     # Petal's own files under the project's strict flags: the harness is not what is measured
     for source in (sources[0], sources[2]):
@@ -224,7 +231,8 @@ def main() -> int:
         counts = [instructions(folder, which, function) for which, function in
                   (("", f"{values['prefix']}_control"), ("casadi", "controller"),
                    ("float", f"{values['fprefix']}_control"))]
-    print(f"{args.design}, double, gcc -O2, median of {rounds} rotated rounds:")
+    print(f"{args.design}, double, gcc {' '.join(FLAGS)}, median of {rounds} rotated rounds"
+          " (thread CPU time):")
     print(f"  Petal's {design.name} control call (with its guards) {petal_ns:.1f} ns, "
           f"CasADi's own C {casadi_ns:.1f} ns: ratio {petal_ns / casadi_ns:.3f}")
     print(f"  Petal's float call (with its guards) {float_ns:.1f} ns")

@@ -26,7 +26,7 @@ def test_guard_text_sums_every_term_then_tests_the_balanced_products():
     summed, exact = text.split(" && ") if " && " in text else text.split("\n  && ")
     assert summed.startswith("(!isfinite(") and exact.startswith("!isfinite(")
     name = r"\b(theta\[\d+\]|X\[\d+\]|t\b)"
-    assert re.findall(name + r"(?! \* 0)", summed) == terms   # the sum: each once, in order
+    assert sorted(re.findall(name + r"(?! \* 0)", summed)) == sorted(terms)   # each once
     assert sorted(re.findall(name + r" \* 0", exact)) == sorted(terms)
     assert all(len(line) <= WIDTH for line in text.splitlines())
     depth, deepest = 0, 0

@@ -3,8 +3,9 @@
 A guard is one C condition over a list of reals, true when some real is not finite, in two
 stages that are one test on the path a finite call takes:
 
-* ``!isfinite(Σ v)``, a chain of additions (each term one add, which x86 folds with its load):
-  a sum with a NaN or infinite term is not finite, so when this sum is finite every term is;
+* ``!isfinite(Σ v)``, one add per term (which x86 folds with the term's load), in
+  :data:`CHAINS` interleaved chains added at the end (a quarter of one chain's latency): a sum
+  with a NaN or infinite term is not finite, so when this sum is finite every term is;
 * only when it is not (a non-finite term, or finite terms whose sum overflows),
   ``!isfinite(Σ v·0)``: for a finite v the product v·0 is ±0, for ±∞ or NaN it is NaN, so this
   sum, written straight-line and balanced, is finite exactly when every term is.
@@ -38,6 +39,7 @@ import casadi as ca
 from .instructions import Program
 
 WIDTH = 96   # columns of the emitted condition's lines
+CHAINS = 4   # independent chains of the summed stage
 
 #: The operations whose result is not finite whenever an operand is (IEEE 754: NaN in gives
 #: NaN; ±∞ gives ±∞ or, as in ∞ − ∞, ∞·0, sin ∞, NaN). Division keeps its dividend only
@@ -58,7 +60,8 @@ def nonfinite(terms: Sequence[str], indent: str = "      ") -> str:
     doc), wrapped at :data:`WIDTH` with continuation lines indented by ``indent``."""
     if not terms:
         raise ValueError("a finite guard needs at least one term")
-    summed = "!isfinite(" + " + ".join(terms) + ")"
+    chains = [" + ".join(terms[i::CHAINS]) for i in range(min(CHAINS, len(terms)))]
+    summed = "!isfinite(" + " + ".join(f"({c})" if " " in c else c for c in chains) + ")"
     return _wrapped(f"({summed} && {nonfinite_exact(terms, indent=None)})", indent)
 
 

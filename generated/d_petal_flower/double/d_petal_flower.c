@@ -11261,17 +11261,17 @@ int d_petal_flower_control(d_petal_flower_real t, const d_petal_flower_real X[],
   /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
    * finite: true exactly when some v is not finite (docs/c-abi.md) */
   if (d_petal_flower_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      (!isfinite(U_new[0] + U_new[1] + U_new[2] + U_new[3] + U_new[4] + U_new[5] + U_new[6] +
-      U_new[7] + U_new[8] + U_new[9] + U_new[10] + U_new[11] + U_new[12] + U_new[13] +
-      U_new[14] + U_new[15] + U_new[16] + U_new[17] + U_new[18] + U_new[19] + U_new[20] +
-      U_new[21] + U_new[22] + U_new[23] + U_new[24] + U_new[25] + U_new[26] + U_new[27] +
-      U_new[28] + U_new[29] + U_new[30] + U_new[31] + U_new[32] + U_new[33] + U_new[34] +
-      U_new[35] + U_new[36] + U_new[37] + U_new[38] + U_new[39] + U_new[40] + U_new[41] +
-      U_new[42] + U_new[43]) && !isfinite((((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 +
-      (U_new[3] * 0 + U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 + U_new[7] * 0)) +
-      (U_new[8] * 0 + (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 + U_new[12] * 0) +
-      (U_new[13] * 0 + (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 + (U_new[17] * 0 +
-      U_new[18] * 0)) + (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) +
+      (!isfinite((U_new[0] + U_new[4] + U_new[8] + U_new[12] + U_new[16] + U_new[20] +
+      U_new[24] + U_new[28] + U_new[32] + U_new[36] + U_new[40]) + (U_new[1] + U_new[5] +
+      U_new[9] + U_new[13] + U_new[17] + U_new[21] + U_new[25] + U_new[29] + U_new[33] +
+      U_new[37] + U_new[41]) + (U_new[2] + U_new[6] + U_new[10] + U_new[14] + U_new[18] +
+      U_new[22] + U_new[26] + U_new[30] + U_new[34] + U_new[38] + U_new[42]) + (U_new[3] +
+      U_new[7] + U_new[11] + U_new[15] + U_new[19] + U_new[23] + U_new[27] + U_new[31] +
+      U_new[35] + U_new[39] + U_new[43])) && !isfinite((((((U_new[0] * 0 + U_new[1] * 0) +
+      (U_new[2] * 0 + (U_new[3] * 0 + U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 +
+      U_new[7] * 0)) + (U_new[8] * 0 + (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 +
+      U_new[12] * 0) + (U_new[13] * 0 + (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 +
+      (U_new[17] * 0 + U_new[18] * 0)) + (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) +
       ((((U_new[22] * 0 + U_new[23] * 0) + (U_new[24] * 0 + (U_new[25] * 0 + U_new[26] * 0))) +
       ((U_new[27] * 0 + (U_new[28] * 0 + U_new[29] * 0)) + (U_new[30] * 0 + (U_new[31] * 0 +
       U_new[32] * 0)))) + (((U_new[33] * 0 + U_new[34] * 0) + (U_new[35] * 0 + (U_new[36] * 0 +

@@ -1018,9 +1018,9 @@ int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[],
   /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
    * finite: true exactly when some v is not finite (docs/c-abi.md) */
   if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new, tapped) != 0 ||
-      (!isfinite(U_new[0] + U_new[1] + U_new[2] + U_new[3] + U_new[4] + U_new[5] + U_new[6] +
-      U_new[7] + U_new[8] + U_new[9] + U_new[10] + U_new[11] + U_new[12] + U_new[13] +
-      U_new[14] + U_new[15] + U_new[16] + U_new[17] + tapped[0] + tapped[1])
+      (!isfinite((U_new[0] + U_new[4] + U_new[8] + U_new[12] + U_new[16]) + (U_new[1] +
+      U_new[5] + U_new[9] + U_new[13] + U_new[17]) + (U_new[2] + U_new[6] + U_new[10] +
+      U_new[14] + tapped[0]) + (U_new[3] + U_new[7] + U_new[11] + U_new[15] + tapped[1]))
       && !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + (U_new[3] * 0 +
       U_new[4] * 0))) + ((U_new[5] * 0 + U_new[6] * 0) + (U_new[7] * 0 + (U_new[8] * 0 +
       U_new[9] * 0)))) + (((U_new[10] * 0 + U_new[11] * 0) + (U_new[12] * 0 + (U_new[13] * 0 +
