@@ -18,9 +18,10 @@ written only with OK: docs/c-abi.md); CasADi's has none. Every file is compiled 
 The alignment puts each function at a cache line's start, so that the size of one does not
 move the other's code across line and fetch-block boundaries: without it, a Petal file whose
 guard sum had another shape (a few instructions apart) moved the ratio by 10 %, most of it
-CasADi's own time, whose code had not changed. With valgrind installed it also prints the instructions of one call of each
-(callgrind, inclusive of libm, with ``LD_BIND_NOW=1`` so that the dynamic linker's binding of
-``sincos`` on the first call, about 690 instructions, is not counted in it).
+CasADi's own time, whose code had not changed. With valgrind installed it also prints the
+instructions of one call of each (callgrind, inclusive of libm, with ``LD_BIND_NOW=1`` so that
+the dynamic linker's binding of ``sincos`` on the first call, about 690 instructions, is not
+counted in it).
 """
 
 from __future__ import annotations
