@@ -2,7 +2,8 @@
 names of one precision.
 
 Each SX function is printed from its instruction list (:class:`.instructions.Program`), in
-CasADi's order and on CasADi's work-vector slots, so the compiled double build performs the
+CasADi's order and on CasADi's work-vector slots (the controller's libm calls of its inputs
+alone may run first: :meth:`CPrinter.early_calls`), so the compiled double build performs the
 same IEEE operations as CasADi's virtual machine (and gives the same bits, compiled without
 ``-ffast-math`` and with ``-ffp-contract=off``). Owning the printer gives what CasADi's own
 ``casadi_real=float`` mode does not: float constants (``1.5f``), float math (``sinf``…), no
