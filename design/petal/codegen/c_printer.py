@@ -47,8 +47,11 @@ TEMPLATES = {
 }
 #: Every operation the printers know (the lanes print the same ones).
 KNOWN = frozenset({*INFIX, *UNARY, *BINARY_FN, *COMPARE, *TEMPLATES})
-#: The operations that are calls into libm, which :meth:`CPrinter.body` can run first.
+#: The operations that are calls into libm, which :meth:`CPrinter.body` can run early.
 CALLS = frozenset({"OP_SIN", "OP_COS", "OP_TAN", "OP_EXP", "OP_LOG", "OP_TANH"})
+#: How many distinct calls ahead of CasADi's order an early call runs: one angle's sine and
+#: cosine (:meth:`CPrinter.early_calls`).
+LEAD = 2
 
 
 def literal(value: float, precision: str) -> str:
@@ -98,19 +101,20 @@ class CPrinter:
         input ``i`` is the array ``in_names[i]``, output ``j`` the array ``out_names[j]``;
         ``taps`` maps an instruction's index to (C lvalue, slot): that slot's value is copied
         there just before the instruction (a guard's term, :mod:`.finite_guard`).
-        ``calls_first``: the libm calls of the inputs and constants alone run first
+        ``calls_first``: the libm calls of the inputs and constants alone run early
         (:meth:`early_calls`)."""
         program = Program(f)
         if not program.dense_inputs():
             raise ValueError(f"{f.name()}: an input is not dense")
-        first, early = self.early_calls(program, in_names) if calls_first else ([], {})
+        before, early = self.early_calls(program, in_names) if calls_first else ({}, {})
+        size = sum(len(statements) for statements in before.values())
         lines = [f"  {real} w[{max(program.work_size, 1)}];",
-                 *([f"  {real} early[{len(first)}];"] if first else []), "  (void)w;"]
+                 *([f"  {real} early[{size}];"] if size else []), "  (void)w;"]
         lines += [f"  (void){name};" for name in in_names]
-        lines += first
         zero, one = self.const(0.0), self.const(1.0)
         taps = taps or {}
         for k, ins in enumerate(program):
+            lines += before.get(k, [])
             if k in taps:
                 lines.append(f"  {taps[k][0]} = w[{taps[k][1]}];")
             op, a, o = ins.op, ins.operands, ins.slot
@@ -140,15 +144,19 @@ class CPrinter:
             lines.append(f"  {out_names[i]}[{nz}] = {zero};")
         return lines
 
-    def early_calls(self, program: Program,
-                    in_names: Sequence[str]) -> tuple[list[str], dict[int, str]]:
+    def early_calls(self, program: Program, in_names: Sequence[str]
+                    ) -> tuple[dict[int, list[str]], dict[int, str]]:
         """The libm calls (:data:`CALLS`) of ``program`` whose operand is an input, a constant
         or ``+ − × /`` of such (``sin θ_i``, ``cos 0.1 t``), each distinct one computed once
-        into ``early[]``, with the arithmetic it needs, before the rest: then no value of the
-        law is live across a call (x86-64 keeps no floating register across one: each such
-        value is stored and reloaded around every call). Each is the same operation on the
-        same operands as in CasADi's order, so the results are the same bits. Returns those
-        statements, and by instruction index the ``early[]`` entry its call's value is."""
+        into ``early[]`` with the arithmetic it needs, :data:`LEAD` distinct calls ahead of
+        where CasADi's order first needs it (the first ones at the start). Fewer values of the
+        law are then live across a call (x86-64 keeps no floating register across one: each
+        such value is stored and reloaded around it), and each call's latency overlaps the
+        arithmetic of the one before; all calls at the start left that arithmetic beyond the
+        processor's reach during the calls, slower on an idle core. Each is the same
+        operation on the same operands as in CasADi's order, so the results are the same
+        bits. Returns the statements to print before each instruction index (0: the start),
+        and by instruction index the ``early[]`` entry a call's value is."""
         node: dict[int, tuple | None] = {}   # work slot -> the value as a tree over inputs
         entry: dict[tuple, str] = {}          # a tree's early[] entry
         statements: list[str] = []
@@ -165,7 +173,7 @@ class CPrinter:
                 statements.append(f"  {entry[tree]} = {text};")
             return entry[tree]
 
-        early = {}
+        early, firsts, groups = {}, [], []   # firsts: where each distinct call is first needed
         for k, ins in enumerate(program):
             trees = [node.get(s) for s in ins.operands]
             if ins.op == "OP_INPUT":
@@ -176,10 +184,17 @@ class CPrinter:
                 node[ins.slot] = (ins.op, *trees)
             elif ins.op in CALLS and None not in trees:
                 node[ins.slot] = (ins.op, *trees)
+                done = len(statements)
                 early[k] = operand(node[ins.slot])
+                if len(statements) > done:   # a new distinct call (and its arithmetic)
+                    firsts.append(k)
+                    groups.append(statements[done:])
             elif ins.op != "OP_OUTPUT":
                 node[ins.slot] = None
-        return statements, early
+        before: dict[int, list[str]] = {}
+        for n, group in enumerate(groups):
+            before.setdefault(firsts[n - LEAD] if n >= LEAD else 0, []).extend(group)
+        return before, early
 
     def function(self, signature: Sequence[str], f: ca.Function, real: str,
                  in_names: Sequence[str], out_names: Sequence[str],

@@ -22,7 +22,7 @@ losing operations) or, failing that, the inputs themselves. The public call eval
 first and tests one sum of the outputs and these terms; the exact input test runs only when
 that fails, to return ``ERR_NONFINITE`` rather than ``ERR_NONFINITE_OUTPUT`` (docs/c-abi.md).
 On the Cortex-M4F the paper's float controller took 3,414 instructions per call with a loop
-of ``isfinite`` tests, 3,100 with one product sum per guard, 2,816 so (``petal resources
+of ``isfinite`` tests, 3,100 with one product sum per guard, 2,846 so (``petal resources
 sarkar-kar-3x3``).
 
 It relies on IEEE arithmetic, as ``isfinite`` itself does: the C must not be compiled with
