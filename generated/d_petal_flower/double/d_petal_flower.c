@@ -8,19 +8,24 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
     const d_petal_flower_real theta[], const d_petal_flower_real thetadot[], d_petal_flower_real U[]) {
   const d_petal_flower_real t_in[1] = {t};
   d_petal_flower_real w[1333];
+  d_petal_flower_real early[47];
   (void)w;
   (void)t_in;
   (void)X;
   (void)Xdot;
   (void)theta;
   (void)thetadot;
+  early[0] = cos(theta[0]);
+  early[1] = sin(theta[0]);
   w[0] = 0.025;
   w[1] = 4.0;
   w[2] = theta[0];
-  w[3] = cos(w[2]);
+  early[2] = cos(theta[1]);
+  w[3] = early[0];
   w[4] = w[1] * w[3];
   w[5] = 15.333333333333332;
-  w[6] = sin(w[2]);
+  early[3] = sin(theta[1]);
+  w[6] = early[1];
   w[7] = w[5] * w[6];
   w[4] = w[4] - w[7];
   w[4] = w[0] * w[4];
@@ -6525,10 +6530,10 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[348] = thetadot[0];
   w[1265] = w[348] * w[348];
   w[1265] = w[1211] * w[1265];
-  w[1329] = cos(w[2]);
+  w[1329] = early[0];
   w[1329] = w[1265] * w[1329];
-  w[1150] = sin(w[2]);
-  w[644] = cos(w[2]);
+  w[1150] = early[1];
+  w[644] = early[0];
   w[1309] = w[1150] * w[644];
   w[1309] = w[348] * w[1309];
   w[1309] = w[1309] * w[19];
@@ -6542,10 +6547,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1272] = w[1294] * w[1294];
   w[1272] = w[1211] * w[1272];
   w[1242] = theta[1];
-  w[1206] = cos(w[1242]);
+  early[4] = cos(theta[2]);
+  w[1206] = early[2];
   w[1206] = w[1272] * w[1206];
-  w[1163] = sin(w[1242]);
-  w[1112] = cos(w[1242]);
+  early[5] = sin(theta[2]);
+  w[1163] = early[3];
+  w[1112] = early[2];
   w[1055] = w[1163] * w[1112];
   w[1055] = w[1294] * w[1055];
   w[1055] = w[1055] * w[20];
@@ -6560,10 +6567,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[991] = w[1055] * w[1055];
   w[991] = w[1211] * w[991];
   w[919] = theta[2];
-  w[841] = cos(w[919]);
+  early[6] = cos(theta[3]);
+  w[841] = early[4];
   w[841] = w[991] * w[841];
-  w[756] = sin(w[919]);
-  w[663] = cos(w[919]);
+  early[7] = sin(theta[3]);
+  w[756] = early[5];
+  w[663] = early[4];
   w[561] = w[756] * w[663];
   w[561] = w[1055] * w[561];
   w[561] = w[561] * w[32];
@@ -6578,10 +6587,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[455] = w[561] * w[561];
   w[455] = w[1211] * w[455];
   w[342] = theta[3];
-  w[743] = cos(w[342]);
+  early[8] = cos(theta[4]);
+  w[743] = early[6];
   w[743] = w[455] * w[743];
-  w[1321] = sin(w[342]);
-  w[1093] = cos(w[342]);
+  early[9] = sin(theta[4]);
+  w[1321] = early[7];
+  w[1093] = early[6];
   w[536] = w[1321] * w[1093];
   w[536] = w[561] * w[536];
   w[536] = w[536] * w[43];
@@ -6597,10 +6608,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1266] = w[1288] * w[1288];
   w[1266] = w[1211] * w[1266];
   w[1236] = theta[4];
-  w[1200] = cos(w[1236]);
+  early[10] = cos(theta[5]);
+  w[1200] = early[8];
   w[1200] = w[1266] * w[1200];
-  w[1157] = sin(w[1236]);
-  w[1106] = cos(w[1236]);
+  early[11] = sin(theta[5]);
+  w[1157] = early[9];
+  w[1106] = early[8];
   w[1049] = w[1157] * w[1106];
   w[1049] = w[1288] * w[1049];
   w[1049] = w[1049] * w[53];
@@ -6614,10 +6627,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[913] = w[985] * w[985];
   w[913] = w[1211] * w[913];
   w[835] = theta[5];
-  w[750] = cos(w[835]);
+  early[12] = cos(theta[6]);
+  w[750] = early[10];
   w[750] = w[913] * w[750];
-  w[657] = sin(w[835]);
-  w[555] = cos(w[835]);
+  early[13] = sin(theta[6]);
+  w[657] = early[11];
+  w[555] = early[10];
   w[449] = w[657] * w[555];
   w[449] = w[985] * w[449];
   w[449] = w[449] * w[63];
@@ -6632,10 +6647,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[336] = w[449] * w[449];
   w[336] = w[1211] * w[336];
   w[1305] = theta[6];
-  w[1030] = cos(w[1305]);
+  early[14] = cos(theta[7]);
+  w[1030] = early[12];
   w[1030] = w[336] * w[1030];
-  w[424] = sin(w[1305]);
-  w[1260] = cos(w[1305]);
+  early[15] = sin(theta[7]);
+  w[424] = early[13];
+  w[1260] = early[12];
   w[1230] = w[424] * w[1260];
   w[1230] = w[449] * w[1230];
   w[1230] = w[1230] * w[73];
@@ -6652,10 +6669,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1194] = w[1230] * w[1230];
   w[1194] = w[1211] * w[1194];
   w[1151] = theta[7];
-  w[1100] = cos(w[1151]);
+  early[16] = cos(theta[8]);
+  w[1100] = early[14];
   w[1100] = w[1194] * w[1100];
-  w[1043] = sin(w[1151]);
-  w[979] = cos(w[1151]);
+  early[17] = sin(theta[8]);
+  w[1043] = early[15];
+  w[979] = early[14];
   w[907] = w[1043] * w[979];
   w[907] = w[1230] * w[907];
   w[907] = w[907] * w[83];
@@ -6669,10 +6688,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[744] = w[829] * w[829];
   w[744] = w[1211] * w[744];
   w[651] = theta[8];
-  w[549] = cos(w[651]);
+  early[18] = cos(theta[9]);
+  w[549] = early[16];
   w[549] = w[744] * w[549];
-  w[443] = sin(w[651]);
-  w[330] = cos(w[651]);
+  early[19] = sin(theta[9]);
+  w[443] = early[17];
+  w[330] = early[16];
   w[1313] = w[443] * w[330];
   w[1313] = w[829] * w[1313];
   w[1313] = w[1313] * w[93];
@@ -6687,10 +6708,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1283] = w[1313] * w[1313];
   w[1283] = w[1211] * w[1283];
   w[960] = theta[9];
-  w[305] = cos(w[960]);
+  early[20] = cos(theta[10]);
+  w[305] = early[18];
   w[305] = w[1283] * w[305];
-  w[1224] = sin(w[960]);
-  w[1188] = cos(w[960]);
+  early[21] = sin(theta[10]);
+  w[1224] = early[19];
+  w[1188] = early[18];
   w[1145] = w[1224] * w[1188];
   w[1145] = w[1313] * w[1145];
   w[1145] = w[1145] * w[103];
@@ -6707,10 +6730,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1094] = w[1145] * w[1145];
   w[1094] = w[1211] * w[1094];
   w[1037] = theta[10];
-  w[973] = cos(w[1037]);
+  early[22] = cos(theta[11]);
+  w[973] = early[20];
   w[973] = w[1094] * w[973];
-  w[901] = sin(w[1037]);
-  w[823] = cos(w[1037]);
+  early[23] = sin(theta[11]);
+  w[901] = early[21];
+  w[823] = early[20];
   w[738] = w[901] * w[823];
   w[738] = w[1145] * w[738];
   w[738] = w[738] * w[113];
@@ -6724,10 +6749,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[543] = w[645] * w[645];
   w[543] = w[1211] * w[543];
   w[437] = theta[11];
-  w[324] = cos(w[437]);
+  early[24] = cos(theta[12]);
+  w[324] = early[22];
   w[324] = w[543] * w[324];
-  w[1300] = sin(w[437]);
-  w[1254] = cos(w[437]);
+  early[25] = sin(theta[12]);
+  w[1300] = early[23];
+  w[1254] = early[22];
   w[882] = w[1300] * w[1254];
   w[882] = w[645] * w[882];
   w[882] = w[882] * w[123];
@@ -6742,10 +6769,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1218] = w[882] * w[882];
   w[1218] = w[1211] * w[1218];
   w[1182] = theta[12];
-  w[1139] = cos(w[1182]);
+  early[26] = cos(theta[13]);
+  w[1139] = early[24];
   w[1139] = w[1218] * w[1139];
-  w[1088] = sin(w[1182]);
-  w[1031] = cos(w[1182]);
+  early[27] = sin(theta[13]);
+  w[1088] = early[25];
+  w[1031] = early[24];
   w[967] = w[1088] * w[1031];
   w[967] = w[882] * w[967];
   w[967] = w[967] * w[133];
@@ -6762,10 +6791,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[895] = w[967] * w[967];
   w[895] = w[1211] * w[895];
   w[817] = theta[13];
-  w[732] = cos(w[817]);
+  early[28] = cos(theta[14]);
+  w[732] = early[26];
   w[732] = w[895] * w[732];
-  w[639] = sin(w[817]);
-  w[537] = cos(w[817]);
+  early[29] = sin(theta[14]);
+  w[639] = early[27];
+  w[537] = early[26];
   w[431] = w[639] * w[537];
   w[431] = w[967] * w[431];
   w[431] = w[431] * w[143];
@@ -6779,10 +6810,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1217] = w[318] * w[318];
   w[1217] = w[1211] * w[1217];
   w[798] = theta[14];
-  w[1173] = cos(w[798]);
+  early[30] = cos(theta[15]);
+  w[1173] = early[28];
   w[1173] = w[1217] * w[1173];
-  w[1133] = sin(w[798]);
-  w[1082] = cos(w[798]);
+  early[31] = sin(theta[15]);
+  w[1133] = early[29];
+  w[1082] = early[28];
   w[1025] = w[1133] * w[1082];
   w[1025] = w[318] * w[1025];
   w[1025] = w[1025] * w[153];
@@ -6797,10 +6830,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[961] = w[1025] * w[1025];
   w[961] = w[1211] * w[961];
   w[889] = theta[15];
-  w[811] = cos(w[889]);
+  early[32] = cos(theta[16]);
+  w[811] = early[30];
   w[811] = w[961] * w[811];
-  w[726] = sin(w[889]);
-  w[633] = cos(w[889]);
+  early[33] = sin(theta[16]);
+  w[726] = early[31];
+  w[633] = early[30];
   w[531] = w[726] * w[633];
   w[531] = w[1025] * w[531];
   w[531] = w[531] * w[163];
@@ -6817,10 +6852,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[425] = w[531] * w[531];
   w[425] = w[1211] * w[425];
   w[312] = theta[16];
-  w[1246] = cos(w[312]);
+  early[34] = cos(theta[17]);
+  w[1246] = early[32];
   w[1246] = w[425] * w[1246];
-  w[1174] = sin(w[312]);
-  w[707] = cos(w[312]);
+  early[35] = sin(theta[17]);
+  w[1174] = early[33];
+  w[707] = early[32];
   w[1127] = w[1174] * w[707];
   w[1127] = w[531] * w[1127];
   w[1127] = w[1127] * w[173];
@@ -6834,10 +6871,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1019] = w[1076] * w[1076];
   w[1019] = w[1211] * w[1019];
   w[955] = theta[17];
-  w[883] = cos(w[955]);
+  early[36] = cos(theta[18]);
+  w[883] = early[34];
   w[883] = w[1019] * w[883];
-  w[805] = sin(w[955]);
-  w[720] = cos(w[955]);
+  early[37] = sin(theta[18]);
+  w[805] = early[35];
+  w[720] = early[34];
   w[627] = w[805] * w[720];
   w[627] = w[1076] * w[627];
   w[627] = w[627] * w[183];
@@ -6852,10 +6891,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[525] = w[627] * w[627];
   w[525] = w[1211] * w[525];
   w[419] = theta[18];
-  w[306] = cos(w[419]);
+  early[38] = cos(theta[19]);
+  w[306] = early[36];
   w[306] = w[525] * w[306];
-  w[1212] = sin(w[419]);
-  w[1124] = cos(w[419]);
+  early[39] = sin(theta[19]);
+  w[1212] = early[37];
+  w[1124] = early[36];
   w[608] = w[1212] * w[1124];
   w[608] = w[627] * w[608];
   w[608] = w[608] * w[193];
@@ -6872,10 +6913,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1070] = w[608] * w[608];
   w[1070] = w[1211] * w[1070];
   w[1013] = theta[19];
-  w[949] = cos(w[1013]);
+  early[40] = cos(theta[20]);
+  w[949] = early[38];
   w[949] = w[1070] * w[949];
-  w[877] = sin(w[1013]);
-  w[799] = cos(w[1013]);
+  early[41] = sin(theta[20]);
+  w[877] = early[39];
+  w[799] = early[38];
   w[714] = w[877] * w[799];
   w[714] = w[608] * w[714];
   w[714] = w[714] * w[203];
@@ -6889,10 +6932,12 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[519] = w[621] * w[621];
   w[519] = w[1211] * w[519];
   w[413] = theta[20];
-  w[300] = cos(w[413]);
+  early[42] = cos(theta[21]);
+  w[300] = early[40];
   w[300] = w[519] * w[300];
-  w[1066] = sin(w[413]);
-  w[500] = cos(w[413]);
+  early[43] = sin(theta[21]);
+  w[1066] = early[41];
+  w[500] = early[40];
   w[1007] = w[1066] * w[500];
   w[1007] = w[621] * w[1007];
   w[1007] = w[1007] * w[213];
@@ -6907,10 +6952,13 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[943] = w[1007] * w[1007];
   w[1211] = w[1211] * w[943];
   w[943] = theta[21];
-  w[871] = cos(w[943]);
+  early[44] = 0.05 * t_in[0];
+  early[45] = cos(early[44]);
+  w[871] = early[42];
   w[871] = w[1211] * w[871];
-  w[793] = sin(w[943]);
-  w[708] = cos(w[943]);
+  early[46] = sin(early[44]);
+  w[793] = early[43];
+  w[708] = early[42];
   w[615] = w[793] * w[708];
   w[615] = w[1007] * w[615];
   w[615] = w[615] * w[223];
@@ -8506,10 +8554,10 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1156] = w[1156] + w[1213];
   w[1213] = 0.05;
   w[1213] = w[1213] * w[761];
-  w[761] = cos(w[1213]);
+  w[761] = early[45];
   w[761] = w[23] * w[761];
   w[1156] = w[1156] - w[761];
-  w[761] = sin(w[1213]);
+  w[761] = early[46];
   w[761] = w[0] * w[761];
   w[761] = w[1156] + w[761];
   w[559] = w[559] - w[761];
@@ -8563,7 +8611,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[763] = w[763] + w[670];
   w[670] = w[565] * w[763];
   w[1170] = w[1170] + w[670];
-  w[1213] = sin(w[1213]);
+  w[1213] = early[46];
   w[1213] = w[294] * w[1213];
   w[1170] = w[1170] - w[1213];
   w[1170] = w[1170] + w[1156];
@@ -9298,7 +9346,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[348] = w[348] * w[1150];
   w[348] = w[348] * w[25];
   w[1170] = w[1170] + w[348];
-  w[2] = sin(w[2]);
+  w[2] = early[1];
   w[1265] = w[1265] * w[2];
   w[1170] = w[1170] + w[1265];
   w[1265] = w[8] * w[1170];
@@ -9309,7 +9357,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1294] = w[1294] * w[1163];
   w[1294] = w[1294] * w[26];
   w[2] = w[2] + w[1294];
-  w[1294] = sin(w[1242]);
+  w[1294] = early[3];
   w[1272] = w[1272] * w[1294];
   w[2] = w[2] + w[1272];
   w[1272] = w[8] * w[2];
@@ -9321,7 +9369,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1055] = w[1055] * w[756];
   w[1055] = w[1055] * w[36];
   w[1272] = w[1272] + w[1055];
-  w[1055] = sin(w[919]);
+  w[1055] = early[5];
   w[991] = w[991] * w[1055];
   w[1272] = w[1272] + w[991];
   w[991] = w[8] * w[1272];
@@ -9333,7 +9381,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[561] = w[561] * w[1321];
   w[561] = w[561] * w[47];
   w[991] = w[991] + w[561];
-  w[561] = sin(w[342]);
+  w[561] = early[7];
   w[455] = w[455] * w[561];
   w[991] = w[991] + w[455];
   w[455] = w[8] * w[991];
@@ -9346,7 +9394,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1288] = w[1288] * w[1157];
   w[1288] = w[1288] * w[57];
   w[455] = w[455] + w[1288];
-  w[1288] = sin(w[1236]);
+  w[1288] = early[9];
   w[1266] = w[1266] * w[1288];
   w[455] = w[455] + w[1266];
   w[1266] = w[569] * w[455];
@@ -9357,7 +9405,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[985] = w[985] * w[657];
   w[985] = w[985] * w[67];
   w[1288] = w[1288] + w[985];
-  w[985] = sin(w[835]);
+  w[985] = early[11];
   w[913] = w[913] * w[985];
   w[1288] = w[1288] + w[913];
   w[913] = w[569] * w[1288];
@@ -9369,7 +9417,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[449] = w[449] * w[424];
   w[449] = w[449] * w[77];
   w[913] = w[913] + w[449];
-  w[449] = sin(w[1305]);
+  w[449] = early[13];
   w[336] = w[336] * w[449];
   w[913] = w[913] + w[336];
   w[336] = w[569] * w[913];
@@ -9383,7 +9431,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1230] = w[1230] * w[1043];
   w[1230] = w[1230] * w[87];
   w[336] = w[336] + w[1230];
-  w[1230] = sin(w[1151]);
+  w[1230] = early[15];
   w[1194] = w[1194] * w[1230];
   w[336] = w[336] + w[1194];
   w[1194] = w[569] * w[336];
@@ -9394,7 +9442,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[829] = w[829] * w[443];
   w[829] = w[829] * w[97];
   w[1230] = w[1230] + w[829];
-  w[829] = sin(w[651]);
+  w[829] = early[17];
   w[744] = w[744] * w[829];
   w[1230] = w[1230] + w[744];
   w[744] = w[569] * w[1230];
@@ -9406,7 +9454,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1313] = w[1313] * w[1224];
   w[1313] = w[1313] * w[107];
   w[744] = w[744] + w[1313];
-  w[1313] = sin(w[960]);
+  w[1313] = early[19];
   w[1283] = w[1283] * w[1313];
   w[744] = w[744] + w[1283];
   w[1283] = w[569] * w[744];
@@ -9420,7 +9468,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1145] = w[1145] * w[901];
   w[1145] = w[1145] * w[117];
   w[1283] = w[1283] + w[1145];
-  w[1145] = sin(w[1037]);
+  w[1145] = early[21];
   w[1094] = w[1094] * w[1145];
   w[1283] = w[1283] + w[1094];
   w[1094] = w[569] * w[1283];
@@ -9431,7 +9479,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[645] = w[645] * w[1300];
   w[645] = w[645] * w[127];
   w[1145] = w[1145] + w[645];
-  w[645] = sin(w[437]);
+  w[645] = early[23];
   w[543] = w[543] * w[645];
   w[1145] = w[1145] + w[543];
   w[543] = w[569] * w[1145];
@@ -9443,7 +9491,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[882] = w[882] * w[1088];
   w[882] = w[882] * w[137];
   w[543] = w[543] + w[882];
-  w[882] = sin(w[1182]);
+  w[882] = early[25];
   w[1218] = w[1218] * w[882];
   w[543] = w[543] + w[1218];
   w[1218] = w[569] * w[543];
@@ -9457,7 +9505,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[967] = w[967] * w[639];
   w[967] = w[967] * w[147];
   w[1218] = w[1218] + w[967];
-  w[967] = sin(w[817]);
+  w[967] = early[27];
   w[895] = w[895] * w[967];
   w[1218] = w[1218] + w[895];
   w[895] = w[569] * w[1218];
@@ -9468,7 +9516,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[318] = w[318] * w[1133];
   w[318] = w[318] * w[157];
   w[967] = w[967] + w[318];
-  w[318] = sin(w[798]);
+  w[318] = early[29];
   w[1217] = w[1217] * w[318];
   w[967] = w[967] + w[1217];
   w[1217] = w[569] * w[967];
@@ -9480,7 +9528,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1025] = w[1025] * w[726];
   w[1025] = w[1025] * w[167];
   w[1217] = w[1217] + w[1025];
-  w[1025] = sin(w[889]);
+  w[1025] = early[31];
   w[961] = w[961] * w[1025];
   w[1217] = w[1217] + w[961];
   w[961] = w[569] * w[1217];
@@ -9494,7 +9542,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[531] = w[531] * w[1174];
   w[531] = w[531] * w[177];
   w[961] = w[961] + w[531];
-  w[531] = sin(w[312]);
+  w[531] = early[33];
   w[425] = w[425] * w[531];
   w[961] = w[961] + w[425];
   w[425] = w[569] * w[961];
@@ -9505,7 +9553,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1076] = w[1076] * w[805];
   w[1076] = w[1076] * w[187];
   w[531] = w[531] + w[1076];
-  w[1076] = sin(w[955]);
+  w[1076] = early[35];
   w[1019] = w[1019] * w[1076];
   w[531] = w[531] + w[1019];
   w[1019] = w[569] * w[531];
@@ -9517,7 +9565,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[627] = w[627] * w[1212];
   w[627] = w[627] * w[197];
   w[1019] = w[1019] + w[627];
-  w[627] = sin(w[419]);
+  w[627] = early[37];
   w[525] = w[525] * w[627];
   w[1019] = w[1019] + w[525];
   w[525] = w[569] * w[1019];
@@ -9531,7 +9579,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[608] = w[608] * w[877];
   w[608] = w[608] * w[207];
   w[525] = w[525] + w[608];
-  w[608] = sin(w[1013]);
+  w[608] = early[39];
   w[1070] = w[1070] * w[608];
   w[525] = w[525] + w[1070];
   w[1070] = w[569] * w[525];
@@ -9542,7 +9590,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[621] = w[621] * w[1066];
   w[621] = w[621] * w[217];
   w[608] = w[608] + w[621];
-  w[621] = sin(w[413]);
+  w[621] = early[41];
   w[519] = w[519] * w[621];
   w[608] = w[608] + w[519];
   w[519] = w[569] * w[608];
@@ -9554,7 +9602,7 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1007] = w[1007] * w[793];
   w[1007] = w[1007] * w[227];
   w[519] = w[519] + w[1007];
-  w[1007] = sin(w[943]);
+  w[1007] = early[43];
   w[1211] = w[1211] * w[1007];
   w[519] = w[519] + w[1211];
   w[1211] = w[569] * w[519];
@@ -9893,9 +9941,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[6] = w[6] * w[1116];
   w[4] = w[4] + w[6];
   U[1] = w[4];
-  w[4] = cos(w[1242]);
+  w[4] = early[2];
   w[6] = w[1] * w[4];
-  w[1242] = sin(w[1242]);
+  w[1242] = early[3];
   w[3] = w[5] * w[1242];
   w[6] = w[6] - w[3];
   w[6] = w[0] * w[6];
@@ -9924,9 +9972,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1242] = w[1242] * w[536];
   w[6] = w[6] + w[1242];
   U[3] = w[6];
-  w[6] = cos(w[919]);
+  w[6] = early[4];
   w[1242] = w[1] * w[6];
-  w[919] = sin(w[919]);
+  w[919] = early[5];
   w[536] = w[5] * w[919];
   w[1242] = w[1242] - w[536];
   w[1242] = w[0] * w[1242];
@@ -9952,9 +10000,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[919] = w[919] * w[2];
   w[1242] = w[1242] + w[919];
   U[5] = w[1242];
-  w[1242] = cos(w[342]);
+  w[1242] = early[6];
   w[919] = w[1] * w[1242];
-  w[342] = sin(w[342]);
+  w[342] = early[7];
   w[2] = w[5] * w[342];
   w[919] = w[919] - w[2];
   w[919] = w[0] * w[919];
@@ -9980,9 +10028,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[342] = w[342] * w[1116];
   w[919] = w[919] + w[342];
   U[7] = w[919];
-  w[919] = cos(w[1236]);
+  w[919] = early[8];
   w[342] = w[1] * w[919];
-  w[1236] = sin(w[1236]);
+  w[1236] = early[9];
   w[1116] = w[5] * w[1236];
   w[342] = w[342] - w[1116];
   w[342] = w[0] * w[342];
@@ -10126,9 +10174,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1236] = w[1236] * w[7];
   w[342] = w[342] + w[1236];
   U[9] = w[342];
-  w[342] = cos(w[835]);
+  w[342] = early[10];
   w[1236] = w[1] * w[342];
-  w[835] = sin(w[835]);
+  w[835] = early[11];
   w[919] = w[5] * w[835];
   w[1236] = w[1236] - w[919];
   w[1236] = w[0] * w[1236];
@@ -10156,9 +10204,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[835] = w[835] * w[75];
   w[1236] = w[1236] + w[835];
   U[11] = w[1236];
-  w[1236] = cos(w[1305]);
+  w[1236] = early[12];
   w[835] = w[1] * w[1236];
-  w[1305] = sin(w[1305]);
+  w[1305] = early[13];
   w[75] = w[5] * w[1305];
   w[835] = w[835] - w[75];
   w[835] = w[0] * w[835];
@@ -10184,9 +10232,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1305] = w[1305] * w[7];
   w[835] = w[835] + w[1305];
   U[13] = w[835];
-  w[835] = cos(w[1151]);
+  w[835] = early[14];
   w[1305] = w[1] * w[835];
-  w[1151] = sin(w[1151]);
+  w[1151] = early[15];
   w[7] = w[5] * w[1151];
   w[1305] = w[1305] - w[7];
   w[1305] = w[0] * w[1305];
@@ -10332,9 +10380,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1151] = w[1151] * w[1266];
   w[1305] = w[1305] + w[1151];
   U[15] = w[1305];
-  w[1305] = cos(w[651]);
+  w[1305] = early[16];
   w[1151] = w[1] * w[1305];
-  w[651] = sin(w[651]);
+  w[651] = early[17];
   w[835] = w[5] * w[651];
   w[1151] = w[1151] - w[835];
   w[1151] = w[0] * w[1151];
@@ -10362,9 +10410,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[651] = w[651] * w[105];
   w[1151] = w[1151] + w[651];
   U[17] = w[1151];
-  w[1151] = cos(w[960]);
+  w[1151] = early[18];
   w[651] = w[1] * w[1151];
-  w[960] = sin(w[960]);
+  w[960] = early[19];
   w[105] = w[5] * w[960];
   w[651] = w[651] - w[105];
   w[651] = w[0] * w[651];
@@ -10390,9 +10438,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[960] = w[960] * w[1266];
   w[651] = w[651] + w[960];
   U[19] = w[651];
-  w[651] = cos(w[1037]);
+  w[651] = early[20];
   w[960] = w[1] * w[651];
-  w[1037] = sin(w[1037]);
+  w[1037] = early[21];
   w[1266] = w[5] * w[1037];
   w[960] = w[960] - w[1266];
   w[960] = w[0] * w[960];
@@ -10536,9 +10584,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1037] = w[1037] * w[1194];
   w[960] = w[960] + w[1037];
   U[21] = w[960];
-  w[960] = cos(w[437]);
+  w[960] = early[22];
   w[1037] = w[1] * w[960];
-  w[437] = sin(w[437]);
+  w[437] = early[23];
   w[651] = w[5] * w[437];
   w[1037] = w[1037] - w[651];
   w[1037] = w[0] * w[1037];
@@ -10566,9 +10614,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[437] = w[437] * w[135];
   w[1037] = w[1037] + w[437];
   U[23] = w[1037];
-  w[1037] = cos(w[1182]);
+  w[1037] = early[24];
   w[437] = w[1] * w[1037];
-  w[1182] = sin(w[1182]);
+  w[1182] = early[25];
   w[135] = w[5] * w[1182];
   w[437] = w[437] - w[135];
   w[437] = w[0] * w[437];
@@ -10594,9 +10642,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1182] = w[1182] * w[1194];
   w[437] = w[437] + w[1182];
   U[25] = w[437];
-  w[437] = cos(w[817]);
+  w[437] = early[26];
   w[1182] = w[1] * w[437];
-  w[817] = sin(w[817]);
+  w[817] = early[27];
   w[1194] = w[5] * w[817];
   w[1182] = w[1182] - w[1194];
   w[1182] = w[0] * w[1182];
@@ -10738,9 +10786,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[817] = w[817] * w[925];
   w[1182] = w[1182] + w[817];
   U[27] = w[1182];
-  w[1182] = cos(w[798]);
+  w[1182] = early[28];
   w[817] = w[1] * w[1182];
-  w[798] = sin(w[798]);
+  w[798] = early[29];
   w[437] = w[5] * w[798];
   w[817] = w[817] - w[437];
   w[817] = w[0] * w[817];
@@ -10768,9 +10816,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[798] = w[798] * w[165];
   w[817] = w[817] + w[798];
   U[29] = w[817];
-  w[817] = cos(w[889]);
+  w[817] = early[30];
   w[798] = w[1] * w[817];
-  w[889] = sin(w[889]);
+  w[889] = early[31];
   w[165] = w[5] * w[889];
   w[798] = w[798] - w[165];
   w[798] = w[0] * w[798];
@@ -10796,9 +10844,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[889] = w[889] * w[925];
   w[798] = w[798] + w[889];
   U[31] = w[798];
-  w[798] = cos(w[312]);
+  w[798] = early[32];
   w[889] = w[1] * w[798];
-  w[312] = sin(w[312]);
+  w[312] = early[33];
   w[925] = w[5] * w[312];
   w[889] = w[889] - w[925];
   w[889] = w[0] * w[889];
@@ -10943,9 +10991,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[312] = w[312] * w[1118];
   w[889] = w[889] + w[312];
   U[33] = w[889];
-  w[889] = cos(w[955]);
+  w[889] = early[34];
   w[312] = w[1] * w[889];
-  w[955] = sin(w[955]);
+  w[955] = early[35];
   w[798] = w[5] * w[955];
   w[312] = w[312] - w[798];
   w[312] = w[0] * w[312];
@@ -10973,9 +11021,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[955] = w[955] * w[195];
   w[312] = w[312] + w[955];
   U[35] = w[312];
-  w[312] = cos(w[419]);
+  w[312] = early[36];
   w[955] = w[1] * w[312];
-  w[419] = sin(w[419]);
+  w[419] = early[37];
   w[195] = w[5] * w[419];
   w[955] = w[955] - w[195];
   w[955] = w[0] * w[955];
@@ -11001,9 +11049,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[419] = w[419] * w[1118];
   w[955] = w[955] + w[419];
   U[37] = w[955];
-  w[955] = cos(w[1013]);
+  w[955] = early[38];
   w[419] = w[1] * w[955];
-  w[1013] = sin(w[1013]);
+  w[1013] = early[39];
   w[1118] = w[5] * w[1013];
   w[419] = w[419] - w[1118];
   w[419] = w[0] * w[419];
@@ -11146,9 +11194,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[1013] = w[1013] * w[559];
   w[419] = w[419] + w[1013];
   U[39] = w[419];
-  w[419] = cos(w[413]);
+  w[419] = early[40];
   w[1013] = w[1] * w[419];
-  w[413] = sin(w[413]);
+  w[413] = early[41];
   w[955] = w[5] * w[413];
   w[1013] = w[1013] - w[955];
   w[1013] = w[0] * w[1013];
@@ -11176,9 +11224,9 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
   w[413] = w[413] * w[3];
   w[1013] = w[1013] + w[413];
   U[41] = w[1013];
-  w[1013] = cos(w[943]);
+  w[1013] = early[42];
   w[413] = w[1] * w[1013];
-  w[943] = sin(w[943]);
+  w[943] = early[43];
   w[3] = w[5] * w[943];
   w[413] = w[413] - w[3];
   w[413] = w[0] * w[413];
@@ -11210,49 +11258,98 @@ static int d_petal_flower_control_eval(d_petal_flower_real t, const d_petal_flow
 int d_petal_flower_control(d_petal_flower_real t, const d_petal_flower_real X[], const d_petal_flower_real Xdot[],
     const d_petal_flower_real theta[], const d_petal_flower_real thetadot[], d_petal_flower_real U[]) {
   d_petal_flower_real U_new[44];
-  int i;
-  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
-  if (!isfinite((((((((t * 0 + X[0] * 0) + (X[1] * 0 + X[2] * 0)) + ((X[3] * 0 + X[4] * 0) +
-      (X[5] * 0 + X[6] * 0))) + (((X[7] * 0 + X[8] * 0) + (X[9] * 0 + X[10] * 0)) + ((X[11] * 0 +
-      X[12] * 0) + (X[13] * 0 + X[14] * 0)))) + ((((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
-      X[18] * 0)) + ((X[19] * 0 + X[20] * 0) + (X[21] * 0 + X[22] * 0))) + (((X[23] * 0 +
-      X[24] * 0) + (X[25] * 0 + X[26] * 0)) + ((X[27] * 0 + X[28] * 0) + (X[29] * 0 + (X[30] * 0 +
-      X[31] * 0)))))) + (((((X[32] * 0 + X[33] * 0) + (X[34] * 0 + X[35] * 0)) + ((X[36] * 0 +
-      X[37] * 0) + (X[38] * 0 + X[39] * 0))) + (((X[40] * 0 + X[41] * 0) + (X[42] * 0 +
-      X[43] * 0)) + ((Xdot[0] * 0 + Xdot[1] * 0) + (Xdot[2] * 0 + Xdot[3] * 0)))) +
-      ((((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0)) + ((Xdot[8] * 0 +
-      Xdot[9] * 0) + (Xdot[10] * 0 + Xdot[11] * 0))) + (((Xdot[12] * 0 + Xdot[13] * 0) +
-      (Xdot[14] * 0 + Xdot[15] * 0)) + ((Xdot[16] * 0 + Xdot[17] * 0) + (Xdot[18] * 0 +
-      (Xdot[19] * 0 + Xdot[20] * 0))))))) + ((((((Xdot[21] * 0 + Xdot[22] * 0) + (Xdot[23] * 0 +
-      Xdot[24] * 0)) + ((Xdot[25] * 0 + Xdot[26] * 0) + (Xdot[27] * 0 + Xdot[28] * 0))) +
-      (((Xdot[29] * 0 + Xdot[30] * 0) + (Xdot[31] * 0 + Xdot[32] * 0)) + ((Xdot[33] * 0 +
-      Xdot[34] * 0) + (Xdot[35] * 0 + Xdot[36] * 0)))) + ((((Xdot[37] * 0 + Xdot[38] * 0) +
-      (Xdot[39] * 0 + Xdot[40] * 0)) + ((Xdot[41] * 0 + Xdot[42] * 0) + (Xdot[43] * 0 +
-      theta[0] * 0))) + (((theta[1] * 0 + theta[2] * 0) + (theta[3] * 0 + theta[4] * 0)) +
-      ((theta[5] * 0 + theta[6] * 0) + (theta[7] * 0 + (theta[8] * 0 + theta[9] * 0)))))) +
-      (((((theta[10] * 0 + theta[11] * 0) + (theta[12] * 0 + theta[13] * 0)) + ((theta[14] * 0 +
-      theta[15] * 0) + (theta[16] * 0 + theta[17] * 0))) + (((theta[18] * 0 + theta[19] * 0) +
-      (theta[20] * 0 + theta[21] * 0)) + ((thetadot[0] * 0 + thetadot[1] * 0) + (thetadot[2] * 0 +
-      (thetadot[3] * 0 + thetadot[4] * 0))))) + ((((thetadot[5] * 0 + thetadot[6] * 0) +
-      (thetadot[7] * 0 + thetadot[8] * 0)) + ((thetadot[9] * 0 + thetadot[10] * 0) +
-      (thetadot[11] * 0 + thetadot[12] * 0))) + (((thetadot[13] * 0 + thetadot[14] * 0) +
-      (thetadot[15] * 0 + thetadot[16] * 0)) + ((thetadot[17] * 0 + thetadot[18] * 0) +
-      (thetadot[19] * 0 + (thetadot[20] * 0 + thetadot[21] * 0)))))))))) {
-    return D_PETAL_FLOWER_ERR_NONFINITE;
-  }
+  /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
+   * finite: true exactly when some v is not finite (docs/c-abi.md) */
   if (d_petal_flower_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !isfinite((((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + (U_new[3] * 0 +
-      U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 + U_new[7] * 0)) + (U_new[8] * 0 +
-      (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 + U_new[12] * 0) + (U_new[13] * 0 +
-      (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 + (U_new[17] * 0 + U_new[18] * 0)) +
-      (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) + ((((U_new[22] * 0 + U_new[23] * 0) +
-      (U_new[24] * 0 + (U_new[25] * 0 + U_new[26] * 0))) + ((U_new[27] * 0 + (U_new[28] * 0 +
-      U_new[29] * 0)) + (U_new[30] * 0 + (U_new[31] * 0 + U_new[32] * 0)))) + (((U_new[33] * 0 +
-      U_new[34] * 0) + (U_new[35] * 0 + (U_new[36] * 0 + U_new[37] * 0))) + ((U_new[38] * 0 +
-      (U_new[39] * 0 + U_new[40] * 0)) + (U_new[41] * 0 + (U_new[42] * 0 + U_new[43] * 0)))))))) {
-    return D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
+      (!isfinite((U_new[0] + U_new[4] + U_new[8] + U_new[12] + U_new[16] + U_new[20] +
+      U_new[24] + U_new[28] + U_new[32] + U_new[36] + U_new[40]) + (U_new[1] + U_new[5] +
+      U_new[9] + U_new[13] + U_new[17] + U_new[21] + U_new[25] + U_new[29] + U_new[33] +
+      U_new[37] + U_new[41]) + (U_new[2] + U_new[6] + U_new[10] + U_new[14] + U_new[18] +
+      U_new[22] + U_new[26] + U_new[30] + U_new[34] + U_new[38] + U_new[42]) + (U_new[3] +
+      U_new[7] + U_new[11] + U_new[15] + U_new[19] + U_new[23] + U_new[27] + U_new[31] +
+      U_new[35] + U_new[39] + U_new[43])) && !isfinite((((((U_new[0] * 0 + U_new[1] * 0) +
+      (U_new[2] * 0 + (U_new[3] * 0 + U_new[4] * 0))) + ((U_new[5] * 0 + (U_new[6] * 0 +
+      U_new[7] * 0)) + (U_new[8] * 0 + (U_new[9] * 0 + U_new[10] * 0)))) + (((U_new[11] * 0 +
+      U_new[12] * 0) + (U_new[13] * 0 + (U_new[14] * 0 + U_new[15] * 0))) + ((U_new[16] * 0 +
+      (U_new[17] * 0 + U_new[18] * 0)) + (U_new[19] * 0 + (U_new[20] * 0 + U_new[21] * 0))))) +
+      ((((U_new[22] * 0 + U_new[23] * 0) + (U_new[24] * 0 + (U_new[25] * 0 + U_new[26] * 0))) +
+      ((U_new[27] * 0 + (U_new[28] * 0 + U_new[29] * 0)) + (U_new[30] * 0 + (U_new[31] * 0 +
+      U_new[32] * 0)))) + (((U_new[33] * 0 + U_new[34] * 0) + (U_new[35] * 0 + (U_new[36] * 0 +
+      U_new[37] * 0))) + ((U_new[38] * 0 + (U_new[39] * 0 + U_new[40] * 0)) + (U_new[41] * 0 +
+      (U_new[42] * 0 + U_new[43] * 0))))))))) {
+    return !isfinite((((((((t * 0 + X[0] * 0) + (X[1] * 0 + X[2] * 0)) + ((X[3] * 0 + X[4] * 0) +
+        (X[5] * 0 + X[6] * 0))) + (((X[7] * 0 + X[8] * 0) + (X[9] * 0 + X[10] * 0)) +
+        ((X[11] * 0 + X[12] * 0) + (X[13] * 0 + X[14] * 0)))) + ((((X[15] * 0 + X[16] * 0) +
+        (X[17] * 0 + X[18] * 0)) + ((X[19] * 0 + X[20] * 0) + (X[21] * 0 + X[22] * 0))) +
+        (((X[23] * 0 + X[24] * 0) + (X[25] * 0 + X[26] * 0)) + ((X[27] * 0 + X[28] * 0) +
+        (X[29] * 0 + (X[30] * 0 + X[31] * 0)))))) + (((((X[32] * 0 + X[33] * 0) + (X[34] * 0 +
+        X[35] * 0)) + ((X[36] * 0 + X[37] * 0) + (X[38] * 0 + X[39] * 0))) + (((X[40] * 0 +
+        X[41] * 0) + (X[42] * 0 + X[43] * 0)) + ((Xdot[0] * 0 + Xdot[1] * 0) + (Xdot[2] * 0 +
+        Xdot[3] * 0)))) + ((((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0)) +
+        ((Xdot[8] * 0 + Xdot[9] * 0) + (Xdot[10] * 0 + Xdot[11] * 0))) + (((Xdot[12] * 0 +
+        Xdot[13] * 0) + (Xdot[14] * 0 + Xdot[15] * 0)) + ((Xdot[16] * 0 + Xdot[17] * 0) +
+        (Xdot[18] * 0 + (Xdot[19] * 0 + Xdot[20] * 0))))))) + ((((((Xdot[21] * 0 +
+        Xdot[22] * 0) + (Xdot[23] * 0 + Xdot[24] * 0)) + ((Xdot[25] * 0 + Xdot[26] * 0) +
+        (Xdot[27] * 0 + Xdot[28] * 0))) + (((Xdot[29] * 0 + Xdot[30] * 0) + (Xdot[31] * 0 +
+        Xdot[32] * 0)) + ((Xdot[33] * 0 + Xdot[34] * 0) + (Xdot[35] * 0 + Xdot[36] * 0)))) +
+        ((((Xdot[37] * 0 + Xdot[38] * 0) + (Xdot[39] * 0 + Xdot[40] * 0)) + ((Xdot[41] * 0 +
+        Xdot[42] * 0) + (Xdot[43] * 0 + theta[0] * 0))) + (((theta[1] * 0 + theta[2] * 0) +
+        (theta[3] * 0 + theta[4] * 0)) + ((theta[5] * 0 + theta[6] * 0) + (theta[7] * 0 +
+        (theta[8] * 0 + theta[9] * 0)))))) + (((((theta[10] * 0 + theta[11] * 0) +
+        (theta[12] * 0 + theta[13] * 0)) + ((theta[14] * 0 + theta[15] * 0) + (theta[16] * 0 +
+        theta[17] * 0))) + (((theta[18] * 0 + theta[19] * 0) + (theta[20] * 0 +
+        theta[21] * 0)) + ((thetadot[0] * 0 + thetadot[1] * 0) + (thetadot[2] * 0 +
+        (thetadot[3] * 0 + thetadot[4] * 0))))) + ((((thetadot[5] * 0 + thetadot[6] * 0) +
+        (thetadot[7] * 0 + thetadot[8] * 0)) + ((thetadot[9] * 0 + thetadot[10] * 0) +
+        (thetadot[11] * 0 + thetadot[12] * 0))) + (((thetadot[13] * 0 + thetadot[14] * 0) +
+        (thetadot[15] * 0 + thetadot[16] * 0)) + ((thetadot[17] * 0 + thetadot[18] * 0) +
+        (thetadot[19] * 0 + (thetadot[20] * 0 + thetadot[21] * 0))))))))) ?
+        D_PETAL_FLOWER_ERR_NONFINITE : D_PETAL_FLOWER_ERR_NONFINITE_OUTPUT;
   }
-  for (i = 0; i < 44; ++i) U[i] = U_new[i];
+  U[0] = U_new[0];
+  U[1] = U_new[1];
+  U[2] = U_new[2];
+  U[3] = U_new[3];
+  U[4] = U_new[4];
+  U[5] = U_new[5];
+  U[6] = U_new[6];
+  U[7] = U_new[7];
+  U[8] = U_new[8];
+  U[9] = U_new[9];
+  U[10] = U_new[10];
+  U[11] = U_new[11];
+  U[12] = U_new[12];
+  U[13] = U_new[13];
+  U[14] = U_new[14];
+  U[15] = U_new[15];
+  U[16] = U_new[16];
+  U[17] = U_new[17];
+  U[18] = U_new[18];
+  U[19] = U_new[19];
+  U[20] = U_new[20];
+  U[21] = U_new[21];
+  U[22] = U_new[22];
+  U[23] = U_new[23];
+  U[24] = U_new[24];
+  U[25] = U_new[25];
+  U[26] = U_new[26];
+  U[27] = U_new[27];
+  U[28] = U_new[28];
+  U[29] = U_new[29];
+  U[30] = U_new[30];
+  U[31] = U_new[31];
+  U[32] = U_new[32];
+  U[33] = U_new[33];
+  U[34] = U_new[34];
+  U[35] = U_new[35];
+  U[36] = U_new[36];
+  U[37] = U_new[37];
+  U[38] = U_new[38];
+  U[39] = U_new[39];
+  U[40] = U_new[40];
+  U[41] = U_new[41];
+  U[42] = U_new[42];
+  U[43] = U_new[43];
   return D_PETAL_FLOWER_OK;
 }
 

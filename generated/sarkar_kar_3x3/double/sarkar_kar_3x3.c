@@ -5,22 +5,27 @@
 #include "sarkar_kar_3x3.h"
 
 static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
-    const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
+    const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[], sarkar_kar_3x3_real tapped[]) {
   const sarkar_kar_3x3_real t_in[1] = {t};
   sarkar_kar_3x3_real w[109];
+  sarkar_kar_3x3_real early[21];
   (void)w;
   (void)t_in;
   (void)X;
   (void)Xdot;
   (void)theta;
   (void)thetadot;
+  early[0] = cos(theta[0]);
+  early[1] = sin(theta[0]);
   w[0] = 0.025;
   w[1] = 4.0;
   w[2] = theta[0];
-  w[3] = cos(w[2]);
+  early[2] = cos(theta[3]);
+  w[3] = early[0];
   w[4] = w[1] * w[3];
   w[5] = 15.333333333333332;
-  w[6] = sin(w[2]);
+  early[3] = sin(theta[3]);
+  w[6] = early[1];
   w[7] = w[5] * w[6];
   w[4] = w[4] - w[7];
   w[4] = w[0] * w[4];
@@ -75,10 +80,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[30] = w[29] * w[29];
   w[30] = w[28] * w[30];
   w[31] = theta[3];
-  w[32] = cos(w[31]);
+  early[4] = cos(theta[4]);
+  w[32] = early[2];
   w[32] = w[30] * w[32];
-  w[33] = sin(w[31]);
-  w[34] = cos(w[31]);
+  early[5] = sin(theta[4]);
+  w[33] = early[3];
+  w[34] = early[2];
   w[35] = w[33] * w[34];
   w[35] = w[29] * w[35];
   w[35] = w[35] * w[10];
@@ -93,10 +100,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[38] = w[36] * w[36];
   w[38] = w[28] * w[38];
   w[39] = theta[4];
-  w[40] = cos(w[39]);
+  early[6] = cos(theta[5]);
+  w[40] = early[4];
   w[40] = w[38] * w[40];
-  w[41] = sin(w[39]);
-  w[42] = cos(w[39]);
+  early[7] = sin(theta[5]);
+  w[41] = early[5];
+  w[42] = early[4];
   w[43] = w[41] * w[42];
   w[43] = w[36] * w[43];
   w[43] = w[43] * w[12];
@@ -112,10 +121,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[44] = w[43] * w[43];
   w[44] = w[28] * w[44];
   w[46] = theta[5];
-  w[47] = cos(w[46]);
+  early[8] = cos(theta[1]);
+  w[47] = early[6];
   w[47] = w[44] * w[47];
-  w[48] = sin(w[46]);
-  w[49] = cos(w[46]);
+  early[9] = sin(theta[1]);
+  w[48] = early[7];
+  w[49] = early[6];
   w[50] = w[48] * w[49];
   w[50] = w[43] * w[50];
   w[50] = w[50] * w[13];
@@ -130,10 +141,10 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[50] = thetadot[0];
   w[51] = w[50] * w[50];
   w[51] = w[28] * w[51];
-  w[53] = cos(w[2]);
+  w[53] = early[0];
   w[53] = w[51] * w[53];
-  w[54] = sin(w[2]);
-  w[55] = cos(w[2]);
+  w[54] = early[1];
+  w[55] = early[0];
   w[56] = w[54] * w[55];
   w[56] = w[50] * w[56];
   w[56] = w[56] * w[14];
@@ -148,10 +159,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[59] = w[57] * w[57];
   w[59] = w[28] * w[59];
   w[60] = theta[1];
-  w[61] = cos(w[60]);
+  early[10] = cos(theta[2]);
+  w[61] = early[8];
   w[61] = w[59] * w[61];
-  w[62] = sin(w[60]);
-  w[63] = cos(w[60]);
+  early[11] = sin(theta[2]);
+  w[62] = early[9];
+  w[63] = early[8];
   w[64] = w[62] * w[63];
   w[64] = w[57] * w[64];
   w[64] = w[64] * w[16];
@@ -167,10 +180,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[65] = w[64] * w[64];
   w[65] = w[28] * w[65];
   w[67] = theta[2];
-  w[68] = cos(w[67]);
+  early[12] = cos(theta[6]);
+  w[68] = early[10];
   w[68] = w[65] * w[68];
-  w[69] = sin(w[67]);
-  w[70] = cos(w[67]);
+  early[13] = sin(theta[6]);
+  w[69] = early[11];
+  w[70] = early[10];
   w[71] = w[69] * w[70];
   w[71] = w[64] * w[71];
   w[71] = w[71] * w[17];
@@ -221,10 +236,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[86] = w[85] * w[85];
   w[86] = w[28] * w[86];
   w[87] = theta[6];
-  w[88] = cos(w[87]);
+  early[14] = cos(theta[7]);
+  w[88] = early[12];
   w[88] = w[86] * w[88];
-  w[89] = sin(w[87]);
-  w[90] = cos(w[87]);
+  early[15] = sin(theta[7]);
+  w[89] = early[13];
+  w[90] = early[12];
   w[91] = w[89] * w[90];
   w[91] = w[85] * w[91];
   w[91] = w[91] * w[75];
@@ -239,10 +256,12 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[94] = w[92] * w[92];
   w[94] = w[28] * w[94];
   w[95] = theta[7];
-  w[96] = cos(w[95]);
+  early[16] = cos(theta[8]);
+  w[96] = early[14];
   w[96] = w[94] * w[96];
-  w[97] = sin(w[95]);
-  w[98] = cos(w[95]);
+  early[17] = sin(theta[8]);
+  w[97] = early[15];
+  w[98] = early[14];
   w[99] = w[97] * w[98];
   w[99] = w[92] * w[99];
   w[99] = w[99] * w[77];
@@ -258,10 +277,13 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[100] = w[99] * w[99];
   w[28] = w[28] * w[100];
   w[100] = theta[8];
-  w[102] = cos(w[100]);
+  early[18] = 0.1 * t_in[0];
+  early[19] = cos(early[18]);
+  w[102] = early[16];
   w[102] = w[28] * w[102];
-  w[103] = sin(w[100]);
-  w[104] = cos(w[100]);
+  early[20] = sin(early[18]);
+  w[103] = early[17];
+  w[104] = early[16];
   w[105] = w[103] * w[104];
   w[105] = w[99] * w[105];
   w[105] = w[105] * w[78];
@@ -296,6 +318,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[82] = t_in[0];
   w[25] = w[25] - w[82];
   w[25] = w[25] + w[15];
+  tapped[1] = w[25];
   w[25] = w[25] < 0.0 ? -1.0 : (w[25] > 0.0 ? 1.0 : w[25]);
   w[15] = w[15] + w[25];
   w[56] = w[9] * w[56];
@@ -388,7 +411,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[29] = w[29] * w[33];
   w[29] = w[29] * w[37];
   w[108] = w[108] + w[29];
-  w[29] = sin(w[31]);
+  w[29] = early[3];
   w[30] = w[30] * w[29];
   w[108] = w[108] + w[30];
   w[30] = w[9] * w[108];
@@ -399,7 +422,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[36] = w[36] * w[41];
   w[36] = w[36] * w[45];
   w[29] = w[29] + w[36];
-  w[36] = sin(w[39]);
+  w[36] = early[5];
   w[38] = w[38] * w[36];
   w[29] = w[29] + w[38];
   w[38] = w[9] * w[29];
@@ -411,7 +434,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[43] = w[43] * w[48];
   w[43] = w[43] * w[52];
   w[38] = w[38] + w[43];
-  w[43] = sin(w[46]);
+  w[43] = early[7];
   w[44] = w[44] * w[43];
   w[38] = w[38] + w[44];
   w[44] = w[9] * w[38];
@@ -423,7 +446,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[50] = w[50] * w[54];
   w[50] = w[50] * w[58];
   w[44] = w[44] + w[50];
-  w[2] = sin(w[2]);
+  w[2] = early[1];
   w[51] = w[51] * w[2];
   w[44] = w[44] + w[51];
   w[51] = w[9] * w[44];
@@ -434,7 +457,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[57] = w[57] * w[62];
   w[57] = w[57] * w[66];
   w[2] = w[2] + w[57];
-  w[57] = sin(w[60]);
+  w[57] = early[9];
   w[59] = w[59] * w[57];
   w[2] = w[2] + w[59];
   w[59] = w[9] * w[2];
@@ -446,7 +469,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[64] = w[64] * w[69];
   w[64] = w[64] * w[73];
   w[59] = w[59] + w[64];
-  w[64] = sin(w[67]);
+  w[64] = early[11];
   w[65] = w[65] * w[64];
   w[59] = w[59] + w[65];
   w[65] = w[9] * w[59];
@@ -490,7 +513,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[85] = w[85] * w[89];
   w[85] = w[85] * w[93];
   w[19] = w[19] + w[85];
-  w[85] = sin(w[87]);
+  w[85] = early[13];
   w[86] = w[86] * w[85];
   w[19] = w[19] + w[86];
   w[86] = w[9] * w[19];
@@ -501,7 +524,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[92] = w[92] * w[97];
   w[92] = w[92] * w[101];
   w[85] = w[85] + w[92];
-  w[92] = sin(w[95]);
+  w[92] = early[15];
   w[94] = w[94] * w[92];
   w[85] = w[85] + w[94];
   w[94] = w[9] * w[85];
@@ -513,7 +536,7 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[99] = w[99] * w[103];
   w[99] = w[99] * w[107];
   w[94] = w[94] + w[99];
-  w[99] = sin(w[100]);
+  w[99] = early[17];
   w[28] = w[28] * w[99];
   w[94] = w[94] + w[28];
   w[28] = w[9] * w[94];
@@ -534,11 +557,11 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[69] = 3.0;
   w[68] = 0.1;
   w[68] = w[68] * w[82];
-  w[82] = cos(w[68]);
+  w[82] = early[19];
   w[69] = w[69] * w[82];
   w[53] = w[53] - w[69];
   w[69] = 0.30000000000000004;
-  w[82] = sin(w[68]);
+  w[82] = early[20];
   w[69] = w[69] * w[82];
   w[69] = w[53] + w[69];
   w[80] = w[9] * w[80];
@@ -547,10 +570,11 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[57] = w[9] * w[57];
   w[80] = w[80] + w[57];
   w[57] = 30.0;
-  w[68] = sin(w[68]);
+  w[68] = early[20];
   w[57] = w[57] * w[68];
   w[80] = w[80] - w[57];
   w[80] = w[80] + w[53];
+  tapped[0] = w[80];
   w[80] = w[80] < 0.0 ? -1.0 : (w[80] > 0.0 ? 1.0 : w[80]);
   w[69] = w[69] + w[80];
   w[51] = w[9] * w[51];
@@ -611,9 +635,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[6] = w[6] * w[51];
   w[4] = w[4] + w[6];
   U[1] = w[4];
-  w[4] = cos(w[60]);
+  w[4] = early[8];
   w[6] = w[1] * w[4];
-  w[60] = sin(w[60]);
+  w[60] = early[9];
   w[3] = w[5] * w[60];
   w[6] = w[6] - w[3];
   w[6] = w[0] * w[6];
@@ -642,9 +666,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[60] = w[60] * w[69];
   w[6] = w[6] + w[60];
   U[3] = w[6];
-  w[6] = cos(w[67]);
+  w[6] = early[10];
   w[60] = w[1] * w[6];
-  w[67] = sin(w[67]);
+  w[67] = early[11];
   w[69] = w[5] * w[67];
   w[60] = w[60] - w[69];
   w[60] = w[0] * w[60];
@@ -670,9 +694,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[67] = w[67] * w[51];
   w[60] = w[60] + w[67];
   U[5] = w[60];
-  w[60] = cos(w[31]);
+  w[60] = early[2];
   w[67] = w[1] * w[60];
-  w[31] = sin(w[31]);
+  w[31] = early[3];
   w[51] = w[5] * w[31];
   w[67] = w[67] - w[51];
   w[67] = w[0] * w[67];
@@ -770,9 +794,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[31] = w[31] * w[61];
   w[67] = w[67] + w[31];
   U[7] = w[67];
-  w[67] = cos(w[39]);
+  w[67] = early[4];
   w[31] = w[1] * w[67];
-  w[39] = sin(w[39]);
+  w[39] = early[5];
   w[60] = w[5] * w[39];
   w[31] = w[31] - w[60];
   w[31] = w[0] * w[31];
@@ -800,9 +824,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[39] = w[39] * w[13];
   w[31] = w[31] + w[39];
   U[9] = w[31];
-  w[31] = cos(w[46]);
+  w[31] = early[6];
   w[39] = w[1] * w[31];
-  w[46] = sin(w[46]);
+  w[46] = early[7];
   w[13] = w[5] * w[46];
   w[39] = w[39] - w[13];
   w[39] = w[0] * w[39];
@@ -828,9 +852,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[46] = w[46] * w[61];
   w[39] = w[39] + w[46];
   U[11] = w[39];
-  w[39] = cos(w[87]);
+  w[39] = early[12];
   w[46] = w[1] * w[39];
-  w[87] = sin(w[87]);
+  w[87] = early[13];
   w[61] = w[5] * w[87];
   w[46] = w[46] - w[61];
   w[46] = w[0] * w[46];
@@ -926,9 +950,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[87] = w[87] * w[65];
   w[46] = w[46] + w[87];
   U[13] = w[46];
-  w[46] = cos(w[95]);
+  w[46] = early[14];
   w[87] = w[1] * w[46];
-  w[95] = sin(w[95]);
+  w[95] = early[15];
   w[39] = w[5] * w[95];
   w[87] = w[87] - w[39];
   w[87] = w[0] * w[87];
@@ -956,9 +980,9 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
   w[95] = w[95] * w[3];
   w[87] = w[87] + w[95];
   U[15] = w[87];
-  w[87] = cos(w[100]);
+  w[87] = early[16];
   w[95] = w[1] * w[87];
-  w[100] = sin(w[100]);
+  w[100] = early[17];
   w[3] = w[5] * w[100];
   w[95] = w[95] - w[3];
   w[95] = w[0] * w[95];
@@ -990,29 +1014,49 @@ static int sarkar_kar_3x3_control_eval(sarkar_kar_3x3_real t, const sarkar_kar_3
 int sarkar_kar_3x3_control(sarkar_kar_3x3_real t, const sarkar_kar_3x3_real X[], const sarkar_kar_3x3_real Xdot[],
     const sarkar_kar_3x3_real theta[], const sarkar_kar_3x3_real thetadot[], sarkar_kar_3x3_real U[]) {
   sarkar_kar_3x3_real U_new[18];
-  int i;
-  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
-  if (!isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
-      ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 + X[11] * 0)))) +
-      (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
-      Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) + ((Xdot[4] * 0 +
-      Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 + (Xdot[9] * 0 +
-      Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 + Xdot[14] * 0))) +
-      ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 + theta[1] * 0) +
-      (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 + theta[6] * 0)) +
-      ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 + thetadot[1] * 0))) + ((thetadot[2] * 0 +
-      (thetadot[3] * 0 + thetadot[4] * 0)) + ((thetadot[5] * 0 + thetadot[6] * 0) +
-      (thetadot[7] * 0 + thetadot[8] * 0)))))))) {
-    return SARKAR_KAR_3X3_ERR_NONFINITE;
+  sarkar_kar_3x3_real tapped[2];
+  /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
+   * finite: true exactly when some v is not finite (docs/c-abi.md) */
+  if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new, tapped) != 0 ||
+      (!isfinite((U_new[0] + U_new[4] + U_new[8] + U_new[12] + U_new[16]) + (U_new[1] +
+      U_new[5] + U_new[9] + U_new[13] + U_new[17]) + (U_new[2] + U_new[6] + U_new[10] +
+      U_new[14] + tapped[0]) + (U_new[3] + U_new[7] + U_new[11] + U_new[15] + tapped[1]))
+      && !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + (U_new[3] * 0 +
+      U_new[4] * 0))) + ((U_new[5] * 0 + U_new[6] * 0) + (U_new[7] * 0 + (U_new[8] * 0 +
+      U_new[9] * 0)))) + (((U_new[10] * 0 + U_new[11] * 0) + (U_new[12] * 0 + (U_new[13] * 0 +
+      U_new[14] * 0))) + ((U_new[15] * 0 + U_new[16] * 0) + (U_new[17] * 0 + (tapped[0] * 0 +
+      tapped[1] * 0)))))))) {
+    return !isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
+        ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 +
+        X[11] * 0)))) + (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) +
+        (X[17] * 0 + Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) +
+        ((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 +
+        (Xdot[9] * 0 + Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 +
+        Xdot[14] * 0))) + ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 +
+        theta[1] * 0) + (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 +
+        theta[6] * 0)) + ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 +
+        thetadot[1] * 0))) + ((thetadot[2] * 0 + (thetadot[3] * 0 + thetadot[4] * 0)) +
+        ((thetadot[5] * 0 + thetadot[6] * 0) + (thetadot[7] * 0 + thetadot[8] * 0))))))) ?
+        SARKAR_KAR_3X3_ERR_NONFINITE : SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
   }
-  if (sarkar_kar_3x3_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + U_new[3] * 0)) +
-      ((U_new[4] * 0 + U_new[5] * 0) + (U_new[6] * 0 + (U_new[7] * 0 + U_new[8] * 0)))) +
-      (((U_new[9] * 0 + U_new[10] * 0) + (U_new[11] * 0 + U_new[12] * 0)) + ((U_new[13] * 0 +
-      U_new[14] * 0) + (U_new[15] * 0 + (U_new[16] * 0 + U_new[17] * 0))))))) {
-    return SARKAR_KAR_3X3_ERR_NONFINITE_OUTPUT;
-  }
-  for (i = 0; i < 18; ++i) U[i] = U_new[i];
+  U[0] = U_new[0];
+  U[1] = U_new[1];
+  U[2] = U_new[2];
+  U[3] = U_new[3];
+  U[4] = U_new[4];
+  U[5] = U_new[5];
+  U[6] = U_new[6];
+  U[7] = U_new[7];
+  U[8] = U_new[8];
+  U[9] = U_new[9];
+  U[10] = U_new[10];
+  U[11] = U_new[11];
+  U[12] = U_new[12];
+  U[13] = U_new[13];
+  U[14] = U_new[14];
+  U[15] = U_new[15];
+  U[16] = U_new[16];
+  U[17] = U_new[17];
   return SARKAR_KAR_3X3_OK;
 }
 

@@ -8,19 +8,24 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
     const sarkar_kar_3x3_avoid_real theta[], const sarkar_kar_3x3_avoid_real thetadot[], sarkar_kar_3x3_avoid_real U[]) {
   const sarkar_kar_3x3_avoid_real t_in[1] = {t};
   sarkar_kar_3x3_avoid_real w[284];
+  sarkar_kar_3x3_avoid_real early[21];
   (void)w;
   (void)t_in;
   (void)X;
   (void)Xdot;
   (void)theta;
   (void)thetadot;
+  early[0] = cosf(theta[0]);
+  early[1] = sinf(theta[0]);
   w[0] = 0.02500000037252903f;
   w[1] = 4.0f;
   w[2] = theta[0];
-  w[3] = cosf(w[2]);
+  early[2] = cosf(theta[1]);
+  w[3] = early[0];
   w[4] = w[1] * w[3];
   w[5] = 15.333333015441895f;
-  w[6] = sinf(w[2]);
+  early[3] = sinf(theta[1]);
+  w[6] = early[1];
   w[7] = w[5] * w[6];
   w[4] = w[4] - w[7];
   w[4] = w[0] * w[4];
@@ -1111,10 +1116,10 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[93] = thetadot[0];
   w[126] = w[93] * w[93];
   w[126] = w[173] * w[126];
-  w[230] = cosf(w[2]);
+  w[230] = early[0];
   w[230] = w[126] * w[230];
-  w[233] = sinf(w[2]);
-  w[219] = cosf(w[2]);
+  w[233] = early[1];
+  w[219] = early[0];
   w[197] = w[233] * w[219];
   w[197] = w[93] * w[197];
   w[197] = w[197] * w[18];
@@ -1128,10 +1133,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[133] = w[168] * w[168];
   w[133] = w[173] * w[133];
   w[239] = theta[1];
-  w[209] = cosf(w[239]);
+  early[4] = cosf(theta[2]);
+  w[209] = early[2];
   w[209] = w[133] * w[209];
-  w[213] = sinf(w[239]);
-  w[191] = cosf(w[239]);
+  early[5] = sinf(theta[2]);
+  w[213] = early[3];
+  w[191] = early[2];
   w[162] = w[213] * w[191];
   w[162] = w[168] * w[162];
   w[162] = w[162] * w[19];
@@ -1146,10 +1153,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[127] = w[162] * w[162];
   w[127] = w[173] * w[127];
   w[180] = theta[2];
-  w[185] = cosf(w[180]);
+  early[6] = cosf(theta[3]);
+  w[185] = early[4];
   w[185] = w[127] * w[185];
-  w[156] = sinf(w[180]);
-  w[121] = cosf(w[180]);
+  early[7] = sinf(theta[3]);
+  w[156] = early[5];
+  w[121] = early[4];
   w[201] = w[156] * w[121];
   w[201] = w[162] * w[201];
   w[201] = w[201] * w[31];
@@ -1165,10 +1174,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[150] = w[144] * w[144];
   w[150] = w[173] * w[150];
   w[115] = theta[3];
-  w[172] = cosf(w[115]);
+  early[8] = cosf(theta[4]);
+  w[172] = early[6];
   w[172] = w[150] * w[172];
-  w[102] = sinf(w[115]);
-  w[109] = cosf(w[115]);
+  early[9] = sinf(theta[4]);
+  w[102] = early[7];
+  w[109] = early[6];
   w[103] = w[102] * w[109];
   w[103] = w[144] * w[103];
   w[103] = w[103] * w[42];
@@ -1182,10 +1193,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[167] = w[196] * w[196];
   w[167] = w[173] * w[167];
   w[132] = theta[4];
-  w[252] = cosf(w[132]);
+  early[10] = cosf(theta[5]);
+  w[252] = early[8];
   w[252] = w[167] * w[252];
-  w[250] = sinf(w[132]);
-  w[254] = cosf(w[132]);
+  early[11] = sinf(theta[5]);
+  w[250] = early[9];
+  w[254] = early[8];
   w[255] = w[250] * w[254];
   w[255] = w[196] * w[255];
   w[255] = w[255] * w[52];
@@ -1200,10 +1213,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[256] = w[255] * w[255];
   w[256] = w[173] * w[256];
   w[257] = theta[5];
-  w[258] = cosf(w[257]);
+  early[12] = cosf(theta[6]);
+  w[258] = early[10];
   w[258] = w[256] * w[258];
-  w[259] = sinf(w[257]);
-  w[260] = cosf(w[257]);
+  early[13] = sinf(theta[6]);
+  w[259] = early[11];
+  w[260] = early[10];
   w[261] = w[259] * w[260];
   w[261] = w[255] * w[261];
   w[261] = w[261] * w[62];
@@ -1220,10 +1235,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[262] = w[261] * w[261];
   w[262] = w[173] * w[262];
   w[263] = theta[6];
-  w[264] = cosf(w[263]);
+  early[14] = cosf(theta[7]);
+  w[264] = early[12];
   w[264] = w[262] * w[264];
-  w[265] = sinf(w[263]);
-  w[266] = cosf(w[263]);
+  early[15] = sinf(theta[7]);
+  w[265] = early[13];
+  w[266] = early[12];
   w[267] = w[265] * w[266];
   w[267] = w[261] * w[267];
   w[267] = w[267] * w[72];
@@ -1237,10 +1254,12 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[269] = w[268] * w[268];
   w[269] = w[173] * w[269];
   w[270] = theta[7];
-  w[271] = cosf(w[270]);
+  early[16] = cosf(theta[8]);
+  w[271] = early[14];
   w[271] = w[269] * w[271];
-  w[272] = sinf(w[270]);
-  w[273] = cosf(w[270]);
+  early[17] = sinf(theta[8]);
+  w[272] = early[15];
+  w[273] = early[14];
   w[274] = w[272] * w[273];
   w[274] = w[268] * w[274];
   w[274] = w[274] * w[82];
@@ -1255,10 +1274,13 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[275] = w[274] * w[274];
   w[173] = w[173] * w[275];
   w[275] = theta[8];
-  w[276] = cosf(w[275]);
+  early[18] = 0.10000000149011612f * t_in[0];
+  early[19] = cosf(early[18]);
+  w[276] = early[16];
   w[276] = w[173] * w[276];
-  w[277] = sinf(w[275]);
-  w[278] = cosf(w[275]);
+  early[20] = sinf(early[18]);
+  w[277] = early[17];
+  w[278] = early[16];
   w[279] = w[277] * w[278];
   w[279] = w[274] * w[279];
   w[279] = w[279] * w[92];
@@ -1599,11 +1621,11 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[204] = 3.0f;
   w[175] = 0.10000000149011612f;
   w[175] = w[175] * w[229];
-  w[229] = cosf(w[175]);
+  w[229] = early[19];
   w[204] = w[204] * w[229];
   w[247] = w[247] - w[204];
   w[204] = 0.30000001192092896f;
-  w[229] = sinf(w[175]);
+  w[229] = early[20];
   w[204] = w[204] * w[229];
   w[204] = w[247] + w[204];
   w[166] = w[166] - w[204];
@@ -1628,7 +1650,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[234] = w[7] * w[246];
   w[229] = w[229] + w[234];
   w[234] = 30.0f;
-  w[175] = sinf(w[175]);
+  w[175] = early[20];
   w[234] = w[234] * w[175];
   w[229] = w[229] - w[234];
   w[229] = w[229] + w[247];
@@ -1761,7 +1783,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[93] = w[93] * w[233];
   w[93] = w[93] * w[24];
   w[229] = w[229] + w[93];
-  w[2] = sinf(w[2]);
+  w[2] = early[1];
   w[126] = w[126] * w[2];
   w[229] = w[229] + w[126];
   w[126] = w[7] * w[229];
@@ -1772,7 +1794,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[168] = w[168] * w[213];
   w[168] = w[168] * w[25];
   w[2] = w[2] + w[168];
-  w[168] = sinf(w[239]);
+  w[168] = early[3];
   w[133] = w[133] * w[168];
   w[2] = w[2] + w[133];
   w[133] = w[7] * w[2];
@@ -1784,7 +1806,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[162] = w[162] * w[156];
   w[162] = w[162] * w[35];
   w[133] = w[133] + w[162];
-  w[162] = sinf(w[180]);
+  w[162] = early[5];
   w[127] = w[127] * w[162];
   w[133] = w[133] + w[127];
   w[127] = w[7] * w[133];
@@ -1797,7 +1819,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[144] = w[144] * w[102];
   w[144] = w[144] * w[46];
   w[162] = w[162] + w[144];
-  w[144] = sinf(w[115]);
+  w[144] = early[7];
   w[150] = w[150] * w[144];
   w[162] = w[162] + w[150];
   w[150] = w[7] * w[162];
@@ -1808,7 +1830,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[196] = w[196] * w[250];
   w[196] = w[196] * w[56];
   w[144] = w[144] + w[196];
-  w[196] = sinf(w[132]);
+  w[196] = early[9];
   w[167] = w[167] * w[196];
   w[144] = w[144] + w[167];
   w[167] = w[7] * w[144];
@@ -1820,7 +1842,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[255] = w[255] * w[259];
   w[255] = w[255] * w[66];
   w[167] = w[167] + w[255];
-  w[255] = sinf(w[257]);
+  w[255] = early[11];
   w[256] = w[256] * w[255];
   w[167] = w[167] + w[256];
   w[256] = w[7] * w[167];
@@ -1834,7 +1856,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[261] = w[261] * w[265];
   w[261] = w[261] * w[76];
   w[256] = w[256] + w[261];
-  w[261] = sinf(w[263]);
+  w[261] = early[13];
   w[262] = w[262] * w[261];
   w[256] = w[256] + w[262];
   w[262] = w[7] * w[256];
@@ -1845,7 +1867,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[268] = w[268] * w[272];
   w[268] = w[268] * w[86];
   w[261] = w[261] + w[268];
-  w[268] = sinf(w[270]);
+  w[268] = early[15];
   w[269] = w[269] * w[268];
   w[261] = w[261] + w[269];
   w[269] = w[7] * w[261];
@@ -1857,7 +1879,7 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[274] = w[274] * w[277];
   w[274] = w[274] * w[96];
   w[269] = w[269] + w[274];
-  w[274] = sinf(w[275]);
+  w[274] = early[17];
   w[173] = w[173] * w[274];
   w[269] = w[269] + w[173];
   w[173] = w[7] * w[269];
@@ -1984,9 +2006,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[6] = w[6] * w[262];
   w[4] = w[4] + w[6];
   U[1] = w[4];
-  w[4] = cosf(w[239]);
+  w[4] = early[2];
   w[6] = w[1] * w[4];
-  w[239] = sinf(w[239]);
+  w[239] = early[3];
   w[3] = w[5] * w[239];
   w[6] = w[6] - w[3];
   w[6] = w[0] * w[6];
@@ -2015,9 +2037,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[239] = w[239] * w[274];
   w[6] = w[6] + w[239];
   U[3] = w[6];
-  w[6] = cosf(w[180]);
+  w[6] = early[4];
   w[239] = w[1] * w[6];
-  w[180] = sinf(w[180]);
+  w[180] = early[5];
   w[274] = w[5] * w[180];
   w[239] = w[239] - w[274];
   w[239] = w[0] * w[239];
@@ -2043,9 +2065,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[180] = w[180] * w[262];
   w[239] = w[239] + w[180];
   U[5] = w[239];
-  w[239] = cosf(w[115]);
+  w[239] = early[6];
   w[180] = w[1] * w[239];
-  w[115] = sinf(w[115]);
+  w[115] = early[7];
   w[262] = w[5] * w[115];
   w[180] = w[180] - w[262];
   w[180] = w[0] * w[180];
@@ -2175,9 +2197,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[115] = w[115] * w[127];
   w[180] = w[180] + w[115];
   U[7] = w[180];
-  w[180] = cosf(w[132]);
+  w[180] = early[8];
   w[115] = w[1] * w[180];
-  w[132] = sinf(w[132]);
+  w[132] = early[9];
   w[239] = w[5] * w[132];
   w[115] = w[115] - w[239];
   w[115] = w[0] * w[115];
@@ -2205,9 +2227,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[132] = w[132] * w[64];
   w[115] = w[115] + w[132];
   U[9] = w[115];
-  w[115] = cosf(w[257]);
+  w[115] = early[10];
   w[132] = w[1] * w[115];
-  w[257] = sinf(w[257]);
+  w[257] = early[11];
   w[64] = w[5] * w[257];
   w[132] = w[132] - w[64];
   w[132] = w[0] * w[132];
@@ -2233,9 +2255,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[257] = w[257] * w[127];
   w[132] = w[132] + w[257];
   U[11] = w[132];
-  w[132] = cosf(w[263]);
+  w[132] = early[12];
   w[257] = w[1] * w[132];
-  w[263] = sinf(w[263]);
+  w[263] = early[13];
   w[127] = w[5] * w[263];
   w[257] = w[257] - w[127];
   w[257] = w[0] * w[257];
@@ -2363,9 +2385,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[263] = w[263] * w[166];
   w[257] = w[257] + w[263];
   U[13] = w[257];
-  w[257] = cosf(w[270]);
+  w[257] = early[14];
   w[263] = w[1] * w[257];
-  w[270] = sinf(w[270]);
+  w[270] = early[15];
   w[132] = w[5] * w[270];
   w[263] = w[263] - w[132];
   w[263] = w[0] * w[263];
@@ -2393,9 +2415,9 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
   w[270] = w[270] * w[3];
   w[263] = w[263] + w[270];
   U[15] = w[263];
-  w[263] = cosf(w[275]);
+  w[263] = early[16];
   w[270] = w[1] * w[263];
-  w[275] = sinf(w[275]);
+  w[275] = early[17];
   w[3] = w[5] * w[275];
   w[270] = w[270] - w[3];
   w[270] = w[0] * w[270];
@@ -2427,29 +2449,47 @@ static int sarkar_kar_3x3_avoid_control_eval(sarkar_kar_3x3_avoid_real t, const 
 int sarkar_kar_3x3_avoid_control(sarkar_kar_3x3_avoid_real t, const sarkar_kar_3x3_avoid_real X[], const sarkar_kar_3x3_avoid_real Xdot[],
     const sarkar_kar_3x3_avoid_real theta[], const sarkar_kar_3x3_avoid_real thetadot[], sarkar_kar_3x3_avoid_real U[]) {
   sarkar_kar_3x3_avoid_real U_new[18];
-  int i;
-  /* Each guard is !isfinite(sum of v * 0): finite exactly when every v is (docs/c-abi.md) */
-  if (!isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
-      ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 + X[11] * 0)))) +
-      (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) + (X[17] * 0 +
-      Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) + ((Xdot[4] * 0 +
-      Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 + (Xdot[9] * 0 +
-      Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 + Xdot[14] * 0))) +
-      ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 + theta[1] * 0) +
-      (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 + theta[6] * 0)) +
-      ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 + thetadot[1] * 0))) + ((thetadot[2] * 0 +
-      (thetadot[3] * 0 + thetadot[4] * 0)) + ((thetadot[5] * 0 + thetadot[6] * 0) +
-      (thetadot[7] * 0 + thetadot[8] * 0)))))))) {
-    return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE;
-  }
+  /* Each guard is !isfinite(sum of v), then !isfinite(sum of v * 0) when that sum is not
+   * finite: true exactly when some v is not finite (docs/c-abi.md) */
   if (sarkar_kar_3x3_avoid_control_eval(t, X, Xdot, theta, thetadot, U_new) != 0 ||
-      !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + U_new[3] * 0)) +
+      (!isfinite((U_new[0] + U_new[4] + U_new[8] + U_new[12] + U_new[16]) + (U_new[1] +
+      U_new[5] + U_new[9] + U_new[13] + U_new[17]) + (U_new[2] + U_new[6] + U_new[10] +
+      U_new[14]) + (U_new[3] + U_new[7] + U_new[11] + U_new[15]))
+      && !isfinite(((((U_new[0] * 0 + U_new[1] * 0) + (U_new[2] * 0 + U_new[3] * 0)) +
       ((U_new[4] * 0 + U_new[5] * 0) + (U_new[6] * 0 + (U_new[7] * 0 + U_new[8] * 0)))) +
       (((U_new[9] * 0 + U_new[10] * 0) + (U_new[11] * 0 + U_new[12] * 0)) + ((U_new[13] * 0 +
-      U_new[14] * 0) + (U_new[15] * 0 + (U_new[16] * 0 + U_new[17] * 0))))))) {
-    return SARKAR_KAR_3X3_AVOID_ERR_NONFINITE_OUTPUT;
+      U_new[14] * 0) + (U_new[15] * 0 + (U_new[16] * 0 + U_new[17] * 0)))))))) {
+    return !isfinite((((((t * 0 + (X[0] * 0 + X[1] * 0)) + (X[2] * 0 + (X[3] * 0 + X[4] * 0))) +
+        ((X[5] * 0 + (X[6] * 0 + X[7] * 0)) + ((X[8] * 0 + X[9] * 0) + (X[10] * 0 +
+        X[11] * 0)))) + (((X[12] * 0 + (X[13] * 0 + X[14] * 0)) + ((X[15] * 0 + X[16] * 0) +
+        (X[17] * 0 + Xdot[0] * 0))) + ((Xdot[1] * 0 + (Xdot[2] * 0 + Xdot[3] * 0)) +
+        ((Xdot[4] * 0 + Xdot[5] * 0) + (Xdot[6] * 0 + Xdot[7] * 0))))) + ((((Xdot[8] * 0 +
+        (Xdot[9] * 0 + Xdot[10] * 0)) + ((Xdot[11] * 0 + Xdot[12] * 0) + (Xdot[13] * 0 +
+        Xdot[14] * 0))) + ((Xdot[15] * 0 + (Xdot[16] * 0 + Xdot[17] * 0)) + ((theta[0] * 0 +
+        theta[1] * 0) + (theta[2] * 0 + theta[3] * 0)))) + (((theta[4] * 0 + (theta[5] * 0 +
+        theta[6] * 0)) + ((theta[7] * 0 + theta[8] * 0) + (thetadot[0] * 0 +
+        thetadot[1] * 0))) + ((thetadot[2] * 0 + (thetadot[3] * 0 + thetadot[4] * 0)) +
+        ((thetadot[5] * 0 + thetadot[6] * 0) + (thetadot[7] * 0 + thetadot[8] * 0))))))) ?
+        SARKAR_KAR_3X3_AVOID_ERR_NONFINITE : SARKAR_KAR_3X3_AVOID_ERR_NONFINITE_OUTPUT;
   }
-  for (i = 0; i < 18; ++i) U[i] = U_new[i];
+  U[0] = U_new[0];
+  U[1] = U_new[1];
+  U[2] = U_new[2];
+  U[3] = U_new[3];
+  U[4] = U_new[4];
+  U[5] = U_new[5];
+  U[6] = U_new[6];
+  U[7] = U_new[7];
+  U[8] = U_new[8];
+  U[9] = U_new[9];
+  U[10] = U_new[10];
+  U[11] = U_new[11];
+  U[12] = U_new[12];
+  U[13] = U_new[13];
+  U[14] = U_new[14];
+  U[15] = U_new[15];
+  U[16] = U_new[16];
+  U[17] = U_new[17];
   return SARKAR_KAR_3X3_AVOID_OK;
 }
 
