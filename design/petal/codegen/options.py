@@ -2,7 +2,7 @@
 every option documented here (what SymForce's ``*_config`` dataclasses are to its backends).
 
 * :class:`CodegenOptions` — the scalar C of a design (``petal generate``, every build):
-  ``precision`` and ``prefix``;
+  ``precision``, ``prefix`` and ``form``;
 * :class:`LaneOptions` — the vector C of several runs at once (:mod:`.lanes`): ``lanes``;
 * :class:`NumpyOptions` — the numpy evaluation over many samples (:mod:`.numpy_eval`):
   ``chunk``.
@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from ..design import Design
 
 PRECISIONS = ("double", "float")
+FORMS = ("straight", "structured", "auto")
 
 
 @dataclass(frozen=True)
@@ -31,11 +32,17 @@ class CodegenOptions:
     prefix: the C identifier prefix of every symbol (default: the design name with
     non-identifier characters turned into ``_``, see :func:`petal._escape.default_c_prefix`). An
     explicit prefix must be a valid, non-reserved C identifier that does not collide with the
-    runtime's ``petal_*`` symbols (:func:`petal._escape.check_c_prefix`).
+    runtime's ``petal_*`` symbols (:func:`petal._escape.check_c_prefix`);
+    form: how ``<prefix>_control`` and the plant model are written: ``"straight"`` (the
+    default: the CasADi law unrolled, size ∝ n), ``"structured"`` (loops over constant tables
+    around the per-robot step's kernels, size independent of n: :mod:`.structured_c`) or
+    ``"auto"`` (structured from :data:`.structured_c.CROSSOVER` robots on, where it is the
+    faster call, and for a design it carries).
     """
 
     precision: str = "double"
     prefix: str | None = None
+    form: str = "straight"
 
     def resolved_prefix(self, design: Design) -> str:
         if self.prefix is None:
@@ -46,6 +53,8 @@ class CodegenOptions:
         """These options, or a :class:`DesignError` naming a precision that is not one."""
         if self.precision not in PRECISIONS:
             raise DesignError(f"precision: {self.precision!r} is not double or float")
+        if self.form not in FORMS:
+            raise DesignError(f"form: {self.form!r} is not straight, structured or auto")
         return self
 
 

@@ -1,0 +1,214 @@
+"""The structured C of a design (``CodegenOptions(form="structured")``, ``petal generate
+--form structured``; docs/c-abi.md): the same ``<prefix>.h`` and public calls as
+:func:`petal.codegen.controller.generate`'s straight-line form, written as loops over constant
+tables around small kernels, so that the code's size does not grow with the team and only the
+tables do.
+
+``<prefix>_control`` is O(n) per call, on the per-robot step's kernels and tables
+(:mod:`petal.law.onboard`, :mod:`.onboard_c`, shared as they are): one bottom-up pass forms
+every internal node's centroid c_m = Σ w_e c_e (point and velocity) from the tree's tables;
+at each node the running means of :class:`petal.model.cbt.NodeTransform` give its shape
+vectors Z_l (paper eqs. 3–5) and ``level_function`` (the one
+:func:`petal.law.sliding_mode.sliding_mode_level` construction) their G_l, and the same
+running means backwards give each child's offset from the node's share of Φ_M⁻¹ G; at the
+root G_c of z_c; one top-down pass sums each robot's row Σ_k Φ⁻¹[i, k] G_k as its parent's
+share plus its offset, and ``torque_function`` (B_i⁻¹ (a_i − A_i Ẋ_i − C_i), eq. 1, the robot's
+parameters a table row) gives U_i. The straight-line form evaluates the same law on Φ_M's
+rows; the two agree to rounding (tests/codegen/test_structured_c.py: 1e-12 relative).
+
+The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of
+one robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
+(parameters and torque limit), looped over the robots with each one's slice of the state:
+the plant is robot by robot, so this is the same arithmetic.
+
+What the form does not carry yet is refused in one line naming the key
+(:func:`check_structured`); ``form = "auto"`` then falls back to the straight-line form, as it
+does below :data:`CROSSOVER` robots, where the straight line is the faster call
+(scripts/large_team_benchmark.py measures both).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._version import __version__
+from ..design import Design
+from ..errors import DesignError
+from ..law import onboard as law
+from ..model.plant import Plant, build_plant
+from ..native import abi
+from .c_contract import call_contract
+from .c_contract import header_lines as contract_lines
+from .c_folder import CodeInfo
+from .c_printer import CPrinter
+from .controller import GeneratedCode, _lines, banner_text, control_interface
+from .differentiator_c import differentiator_files
+from .finite_guard import nonfinite
+from .onboard_c import n_nodes, printed_functions, table_lines, team_tables
+from .options import CodegenOptions
+from .templating import render
+
+CROSSOVER = 16
+"""Robots from which ``form = "auto"`` writes the structured form: below it the straight-line
+call is faster (measured by ``scripts/large_team_benchmark.py --crossover``, gcc -O2)."""
+
+MAX_ROBOT_KINDS = 16
+"""Distinct robots (parameters, torque limit) the structured plant has a kernel for."""
+
+#: Per robot, the widths of the plant state's blocks (each block is width × n in x).
+STATE_BLOCKS = {"constraint-exact": (2, 2, 1), "six-state": (2, 2, 1, 1),
+                "wheel-axis": (2, 1, 1, 1)}
+
+#: The tables of :func:`.onboard_c.team_tables` the structured controller reads.
+TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "scale",
+          "custom", "level_of", "gains", "zd", "params")
+
+
+def check_structured(design: Design, plant: Plant | None = None) -> None:
+    """Refuse, in one line naming the key, what the structured form does not carry yet:
+    what the per-robot step refuses (:func:`petal.law.onboard.check_onboard`), velocity
+    robots, the potential, a lifted plant, actuator lags on some robots only, more than
+    :data:`MAX_ROBOT_KINDS` distinct robots."""
+    law.check_onboard(design)
+    if design.actuation.velocity:
+        raise DesignError(f"robot.interface = {design.actuation.interface!r}: the structured "
+                          "form (--form structured) carries torque designs only yet")
+    if design.potential is not None:
+        raise DesignError("potential: the structured form (--form structured) does not carry "
+                          "the potential yet")
+    if plant is not None and plant.constants:
+        raise DesignError("plant: the structured form does not carry a lifted plant")
+    robots = design.robots if plant is None else plant.robots
+    lags = {r.actuator_lag is None for r in robots}
+    if len(lags) > 1:
+        raise DesignError("robot.actuator_lag: the structured form's plant needs it on every "
+                          "robot or on none")
+    if len(_robot_kinds(design, plant)[0]) > MAX_ROBOT_KINDS:
+        raise DesignError(f"robot.overrides: the structured form's plant has a kernel per "
+                          f"distinct robot, at most {MAX_ROBOT_KINDS}")
+
+
+def carries(design: Design) -> bool:
+    """True when :func:`check_structured` accepts ``design``."""
+    try:
+        check_structured(design)
+    except DesignError:
+        return False
+    return True
+
+
+def generate_structured(design: Design, options: CodegenOptions,
+                        plant: Plant | None = None) -> GeneratedCode | None:
+    """The folder of :func:`petal.codegen.controller.generate` in the structured form, or
+    None where ``options.form == "auto"`` picks the straight line (fewer than
+    :data:`CROSSOVER` robots, or a design the form does not carry)."""
+    if options.form == "auto" and (design.n_robots < CROSSOVER or not carries(design)):
+        return None
+    check_structured(design, plant)
+    prefix = options.resolved_prefix(design)
+    real, precision, n = f"{prefix}_real", options.precision, design.n_robots
+    printer = CPrinter(precision)
+    state = design.simulation.state if plant is None else plant.state
+    kinds, kind_of = _robot_kinds(design, plant)
+    plants = [build_plant([robot], state, () if limit is None and not _any_limit(design, plant)
+                          else (limit,)) for robot, limit in kinds]
+    contract = call_contract(design, prefix, precision)
+    blocks = STATE_BLOCKS[state] + ((2,) if plants[0].lag_states else ())
+    values = {"banner": banner_text(design, precision), "prefix": prefix, "P": prefix.upper(),
+              "real": real, "precision": precision, "n": n, "n2": 2 * n,
+              "ns": sum(blocks) * n, "state": state, "ok": abi.OK,
+              "err_nonfinite": abi.ERR_NONFINITE,
+              "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT,
+              "contract": _lines(contract_lines(contract)), "safety_filter": "",
+              **control_interface(design, prefix, real),
+              "nonfinite_inputs": _array_guard(prefix, ["t"], [("X", 2 * n), ("Xdot", 2 * n),
+                                                               ("theta", n), ("thetadot", n)]),
+              "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
+              "n_nodes": n_nodes(design), "zero": printer.const(0.0),
+              "tables": _lines(_tables(design, prefix, real, precision, kind_of)),
+              "functions": _lines(printed_functions(design, printer, prefix, real)
+                                  + _plant_kernels(plants, printer, prefix, real)),
+              **_plant_loops(blocks, len(kinds), prefix)}
+    files = {f"{prefix}.h": render("controller.h.in", values),
+             f"{prefix}.c": render("controller_structured.c.in", values),
+             f"{prefix}_model.c": render("model.c.in", values),
+             f"{prefix}_model.h": render("model.h.in", values),
+             **differentiator_files(design, values, precision)}
+    info = CodeInfo(__version__, design.name, design.fingerprint(), precision, n,
+                    values["ns"], state, contract, design.actuation.interface, False,
+                    differentiator=design.simulation.sensing.velocities == "differentiator")
+    return GeneratedCode(prefix, files, info)
+
+
+def _any_limit(design: Design, plant: Plant | None) -> bool:
+    return bool(design.torque_limits if plant is None else plant.torque_limits)
+
+
+def _robot_kinds(design: Design, plant: Plant | None) -> tuple[list[tuple], list[int]]:
+    """The distinct (robot, torque limit) pairs, in order of first appearance, and each
+    robot's index among them."""
+    robots = design.robots if plant is None else plant.robots
+    limits = tuple(design.torque_limits if plant is None else plant.torque_limits)
+    kinds: list[tuple] = []
+    kind_of = []
+    for i, robot in enumerate(robots):
+        key = (robot, limits[i] if limits else None)
+        if key not in kinds:
+            kinds.append(key)
+        kind_of.append(kinds.index(key))
+    return kinds, kind_of
+
+
+def _tables(design: Design, prefix: str, real: str, precision: str,
+            kind_of: list[int]) -> list[str]:
+    """The controller's tables (:data:`TABLES`) and each robot's plant kernel."""
+    tables = team_tables(design)
+    lines: list[str] = []
+    for name in TABLES:
+        lines += table_lines(prefix, real, name, tables[name], precision)
+    return lines + table_lines(prefix, real, "plant_kind", np.array(kind_of, int), precision)
+
+
+def _array_guard(prefix: str, scalars: list[str], arrays: list[tuple[str, int]]) -> str:
+    """The finite guard (:func:`.finite_guard.nonfinite`) of ``scalars`` and of each array
+    through ``<prefix>_zero_sum`` (a loop: the guard's text does not grow with the team)."""
+    return nonfinite([*scalars, *(f"{prefix}_zero_sum({name}, {length})"
+                                  for name, length in arrays)])
+
+
+def _plant_kernels(plants: list[Plant], printer: CPrinter, prefix: str,
+                   real: str) -> list[str]:
+    """``<prefix>_plant_output_<k>`` and ``<prefix>_plant_rhs_<k>`` of each robot kind."""
+    lines: list[str] = []
+    for k, plant in enumerate(plants):
+        lines += printer.function([f"static void {prefix}_plant_output_{k}(const {real} x[], "
+                                   f"{real} X[], {real} Xdot[],",
+                                   f"    {real} theta[], {real} thetadot[]) {{"],
+                                  plant.output, real, ["x"], ["X", "Xdot", "theta", "thetadot"])
+        lines += printer.function([f"static void {prefix}_plant_rhs_{k}(const {real} x[], "
+                                   f"const {real} U[], {real} xdot[]) {{"],
+                                  plant.rhs, real, ["x", "U"], ["xdot"])
+    return lines
+
+
+def _plant_loops(blocks: tuple[int, ...], kinds: int, prefix: str) -> dict[str, str]:
+    """The plant loops' gather of robot i's state slice, the calls of its kind's kernels and
+    the scatter of its state's rate (blocks: per robot widths, each block width × n in x)."""
+    P = prefix.upper()
+    gather, scatter, at, start = [], [], 0, 0
+    for width in blocks:
+        for j in range(width):
+            where = f"{start} * {P}_N_ROBOTS + {width} * i + {j}" if start else f"{width} * i + {j}"
+            gather.append(f"    xi[{at}] = x[{where}];")
+            scatter.append(f"    xdot[{where}] = dxi[{at}];")
+            at += 1
+        start += width
+    # the last kind is the default: every path writes the rate (the table holds 0..kinds−1)
+    label = [f"case {k}" for k in range(kinds - 1)] + ["default"]
+    output = "".join(f"    {label[k]}: {prefix}_plant_output_{k}(xi, X + 2 * i, Xdot + 2 * i, "
+                     f"theta + i, thetadot + i); break;\n" for k in range(kinds))
+    rhs = "".join(f"    {label[k]}: {prefix}_plant_rhs_{k}(xi, U + 2 * i, dxi); break;\n"
+                  for k in range(kinds))
+    return {"gather": _lines(gather), "scatter": _lines(scatter), "output_cases": output,
+            "rhs_cases": rhs, "robot_states": at,
+            "blocks": "blocks of " + ", ".join(f"{w}" for w in blocks) + " per robot"}
