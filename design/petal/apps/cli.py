@@ -200,7 +200,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from ..design import load
 
     design = load(args.design)
-    options = CodegenOptions(precision=args.precision, prefix=args.prefix)
+    options = CodegenOptions(precision=args.precision, prefix=args.prefix, form=args.form)
     if args.onboard:   # the central folder and one step per robot (docs/c-abi.md)
         from ..codegen.onboard_c import generate_onboard
 
@@ -332,6 +332,11 @@ def build_parser() -> argparse.ArgumentParser:
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")
     p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
+    p.add_argument("--form", choices=["straight", "structured", "auto"], default="straight",
+                   help="<prefix>_control and the plant model as the CasADi law unrolled "
+                        "(straight, the default), as loops over constant tables around small "
+                        "kernels (structured: size independent of n, O(n) per call), or "
+                        "structured from petal.codegen.structured_c.CROSSOVER robots (auto)")
     p.add_argument("--onboard", action="store_true",
                    help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
                         "from its own measurement and its teammates' messages (torque, twist "

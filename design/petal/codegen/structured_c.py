@@ -61,15 +61,22 @@ STATE_BLOCKS = {"constraint-exact": (2, 2, 1), "six-state": (2, 2, 1, 1),
 
 #: The tables of :func:`.onboard_c.team_tables` the structured controller reads.
 TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "scale",
-          "custom", "level_of", "gains", "zd", "params")
+          "custom", "level_of", "gains", "zd")
 
 
 def check_structured(design: Design, plant: Plant | None = None) -> None:
-    """Refuse, in one line naming the key, what the structured form does not carry yet:
-    what the per-robot step refuses (:func:`petal.law.onboard.check_onboard`), velocity
-    robots, the potential, a lifted plant, actuator lags on some robots only, more than
+    """Refuse, in one line naming the key, what the structured form does not carry yet: what
+    the per-robot step refuses (:func:`petal.law.onboard.check_onboard`: the safety filter,
+    the super-twisting state, a velocity design's team limit factor, here with every velocity
+    design), the potential, a lifted plant, actuator lags on some robots only, more than
     :data:`MAX_ROBOT_KINDS` distinct robots."""
-    law.check_onboard(design)
+    if design.safety.active:
+        raise DesignError(f"safety.method = {design.safety.method!r}: the structured form "
+                          "(--form structured) does not carry the safety filter yet")
+    if design.gains.super_twisting:
+        raise DesignError(f"gains.switching = {design.gains.switching!r}: the structured form "
+                          "(--form structured) does not carry the super-twisting integral "
+                          "state yet")
     if design.actuation.velocity:
         raise DesignError(f"robot.interface = {design.actuation.interface!r}: the structured "
                           "form (--form structured) carries torque designs only yet")
@@ -125,7 +132,7 @@ def generate_structured(design: Design, options: CodegenOptions,
                                                                ("theta", n), ("thetadot", n)]),
               "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
               "n_nodes": n_nodes(design), "zero": printer.const(0.0),
-              "tables": _lines(_tables(design, prefix, real, precision, kind_of)),
+              "tables": _lines(_tables(design, prefix, real, precision, kinds, kind_of)),
               "functions": _lines(printed_functions(design, printer, prefix, real)
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix)}
@@ -159,14 +166,19 @@ def _robot_kinds(design: Design, plant: Plant | None) -> tuple[list[tuple], list
     return kinds, kind_of
 
 
-def _tables(design: Design, prefix: str, real: str, precision: str,
+def _tables(design: Design, prefix: str, real: str, precision: str, kinds: list[tuple],
             kind_of: list[int]) -> list[str]:
-    """The controller's tables (:data:`TABLES`) and each robot's plant kernel."""
+    """The controller's tables (:data:`TABLES`), each robot kind's parameters (the torque
+    kernel's [m, I, d, R, r]) and each robot's kind (its parameters' row and plant kernel:
+    n ints where a row per robot was 5n reals, less memory for a large team's call)."""
     tables = team_tables(design)
+    params = np.array([[getattr(robot, name) for name in law.ROBOT_PARAMETERS]
+                       for robot, _ in kinds], float)
     lines: list[str] = []
     for name in TABLES:
         lines += table_lines(prefix, real, name, tables[name], precision)
-    return lines + table_lines(prefix, real, "plant_kind", np.array(kind_of, int), precision)
+    return (lines + table_lines(prefix, real, "kind_params", params, precision)
+            + table_lines(prefix, real, "robot_kind", np.array(kind_of, int), precision))
 
 
 def _array_guard(prefix: str, scalars: list[str], arrays: list[tuple[str, int]]) -> str:

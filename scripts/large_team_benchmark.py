@@ -1,0 +1,200 @@
+"""Large teams: the structured C (``--form structured``) against the straight-line C.
+
+For flat teams of groups of 10 and three-level trees (groups of 10 in supergroups of 10) at
+n = 100, 1,000 and 10,000 robots: derive + generate seconds (the design built from its
+dictionary, then :func:`petal.codegen.generate`), compile seconds (gcc -O2 -c of
+``<prefix>.c``), ns per robot of one ``<prefix>_control`` call (a C loop over calls on one
+fixed random state, the best of 15 batches), and the ratios of the two forms in the same
+run. The straight-line form is run up to ``--straight-max`` robots (default 1,000: its CasADi
+derivation and its unrolled C grow past minutes beyond). ``--crossover`` times both forms on
+small flat teams and prints the n from which the structured call is the faster
+(:data:`petal.codegen.structured_c.CROSSOVER`). ``--check`` is the cheap subset a test runs.
+
+    PYTHONPATH=design python3 scripts/large_team_benchmark.py [--check] [--crossover]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from petal.codegen import CodegenOptions, generate
+from petal.design import from_dict
+
+CC = shutil.which("gcc") or shutil.which("cc")
+
+HARNESS = r"""
+#include <stdio.h>
+#include <time.h>
+#include "PREFIX.h"
+
+static double now(void) {
+  struct timespec ts;
+  /* CPU time: a shared machine descheduling the loop does not count */
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static PREFIX_real X[PFX_X_LEN], V[PFX_X_LEN], th[PFX_THETA_LEN], thd[PFX_THETA_LEN],
+    U[PFX_U_LEN];
+
+int main(int argc, char **argv) {
+  long calls = 1, k;
+  int i, batch, rc = 0;
+  unsigned long s = 12345u;
+  double best = 1e300, t0, sum = 0;
+  (void)argc;
+  for (i = 0; i < PFX_X_LEN; ++i) {
+    s = s * 6364136223846793005ul + 1442695040888963407ul;
+    X[i] = (PREFIX_real)(((double)(s >> 11) / 9007199254740992.0 - 0.5) * 40.0);
+    s = s * 6364136223846793005ul + 1442695040888963407ul;
+    V[i] = (PREFIX_real)((double)(s >> 11) / 9007199254740992.0 - 0.5);
+  }
+  for (i = 0; i < PFX_THETA_LEN; ++i) {
+    th[i] = (PREFIX_real)(0.1 * i);
+    thd[i] = (PREFIX_real)(0.01 * (i % 7));
+  }
+  /* calls per batch: about 0.02 s; the best of 15 batches (the machine may be shared) */
+  for (;;) {
+    t0 = now();
+    for (k = 0; k < calls; ++k) rc |= PREFIX_control((PREFIX_real)(1e-3 * k), X, V, th, thd, U);
+    if (now() - t0 > 0.02) break;
+    calls *= 2;
+  }
+  for (batch = 0; batch < 15; ++batch) {
+    t0 = now();
+    for (k = 0; k < calls; ++k) rc |= PREFIX_control((PREFIX_real)(1e-3 * k), X, V, th, thd, U);
+    t0 = (now() - t0) / (double)calls;
+    if (t0 < best) best = t0;
+  }
+  for (i = 0; i < PFX_U_LEN; ++i) sum += U[i];
+  printf("%.6g %d %g\n", best * 1e9, rc, sum);
+  return argv == 0;
+}
+"""
+
+
+def design_of(groups: list, seed: int = 0):
+    """A torque design of the groups (random slots, a sat law with a wide layer)."""
+    from petal.model.topology import build_topology
+
+    n = build_topology(groups).n_robots
+    rng = np.random.default_rng(seed)
+    depth = 3 if isinstance(groups[0], list) else 2
+    return from_dict({"name": "large-team", "topology": {"groups": groups},
+                      "formation": {"basis": (rng.normal(size=(n, 2)) * 8).tolist()},
+                      "trajectory": {"centroid": ["0.5*t", "3*sin(0.2*t)"]},
+                      "gains": {"lambda": 1.0, "delta": 1.0, "epsilon": [0.3] * depth,
+                                "switching": "sat", "boundary_layer": 1.0}})
+
+
+def flat(n: int) -> list:
+    return [10] * (n // 10)
+
+
+def three_level(n: int) -> list:
+    return [[10] * 10] * (n // 100)
+
+
+def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
+    """derive + generate [s], compile [s], ns per robot of one call, the .c's bytes."""
+    t0 = time.perf_counter()
+    design = design_of(groups)
+    code = generate(design, CodegenOptions(form=form))
+    derive = time.perf_counter() - t0
+    code.write(folder)
+    p = code.prefix
+    source = folder / f"{p}.c"
+    t0 = time.perf_counter()
+    subprocess.run([CC, "-std=c99", "-O2", "-c", str(source), "-o", str(folder / f"{p}.o")],
+                   check=True)
+    compile_s = time.perf_counter() - t0
+    (folder / "bench.c").write_text(HARNESS.replace("PREFIX", p).replace("PFX", p.upper()))
+    subprocess.run([CC, "-std=gnu99", "-O2", f"-I{folder}", str(folder / "bench.c"),
+                    str(folder / f"{p}.o"), "-lm", "-o", str(folder / "bench")], check=True)
+    out = subprocess.run([str(folder / "bench")], capture_output=True, text=True,
+                         check=True).stdout.split()
+    if out[1] != "0":
+        raise SystemExit(f"{form} n={design.n_robots}: control returned {out[1]}")
+    return {"n": design.n_robots, "derive": derive, "compile": compile_s,
+            "ns_per_robot": float(out[0]) / design.n_robots, "bytes": source.stat().st_size}
+
+
+def table(sizes: list[int], straight_max: int, shapes: dict) -> list[dict]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for shape, groups_of in shapes.items():
+            for n in sizes:
+                for form in ("structured", "straight"):
+                    if form == "straight" and n > straight_max:
+                        continue
+                    folder = Path(tmp) / f"{shape}-{n}-{form}"
+                    row = {"shape": shape, "form": form, **measure(groups_of(n), form, folder)}
+                    rows.append(row)
+                    print(f"{shape:12s} {form:10s} n={row['n']:6d}  derive+generate "
+                          f"{row['derive']:7.2f} s  compile {row['compile']:7.2f} s  "
+                          f"{row['ns_per_robot']:8.2f} ns/robot  .c {row['bytes']:>10,d} B",
+                          flush=True)
+    return rows
+
+
+def ratios(rows: list[dict]) -> None:
+    by = {(r["shape"], r["form"], r["n"]): r for r in rows}
+    for (shape, form, n), r in sorted(by.items()):
+        if form != "structured":
+            continue
+        s = by.get((shape, "straight", n))
+        if s is not None:
+            print(f"{shape:12s} n={n:6d}  straight/structured: ns per robot "
+                  f"{s['ns_per_robot'] / r['ns_per_robot']:.2f}x, derive+generate "
+                  f"{s['derive'] / r['derive']:.1f}x, compile {s['compile'] / r['compile']:.1f}x")
+    for shape in sorted({r["shape"] for r in rows}):
+        ns = sorted((r["n"], r["ns_per_robot"]) for r in rows
+                    if r["shape"] == shape and r["form"] == "structured")
+        if len(ns) > 1:
+            print(f"{shape:12s} structured ns per robot at n={ns[-1][0]} over n={ns[0][0]}: "
+                  f"{ns[-1][1] / ns[0][1]:.2f}")
+
+
+def crossover(sizes: list[int]) -> int | None:
+    """The smallest measured n from which the structured call is faster at every larger
+    measured n (None: never)."""
+    rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10 else [n]})
+    by = {(r["form"], r["n"]): r["ns_per_robot"] for r in rows}
+    faster = [n for n in sizes if by[("structured", n)] < by[("straight", n)]]
+    found = None
+    for n in reversed(sizes):
+        if n not in faster:
+            break
+        found = n
+    print(f"crossover: structured faster from n = {found} (measured at {sizes})")
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="the cheap subset a test runs")
+    parser.add_argument("--crossover", action="store_true",
+                        help="time both forms on small flat teams and print the crossover")
+    parser.add_argument("--straight-max", type=int, default=1000,
+                        help="the largest team the straight-line form is run for")
+    args = parser.parse_args(argv)
+    if args.crossover:
+        crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
+        return 0
+    sizes = [100, 1000] if args.check else [100, 1000, 10000]
+    straight_max = 100 if args.check else args.straight_max
+    rows = table(sizes, straight_max, {"flat": flat, "three-level": three_level})
+    ratios(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

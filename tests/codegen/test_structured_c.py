@@ -1,0 +1,378 @@
+"""The structured C (``CodegenOptions(form="structured")``): the same calls as the straight-line
+C, to 1e-12 relative against it and the CasADi law, on the presets it carries and on random
+trees (depths 1–3, uneven groups, custom rows, robot overrides, torque limits, the three plant
+states, actuator lags), double and float; strict flags, ASan/UBSan, the finite guards over the
+whole arrays, a code size independent of n outside the tables, refusals in one line, the
+``auto`` choice and ``petal generate --form``."""
+
+from __future__ import annotations
+
+import ctypes
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import petal
+from petal.codegen import CodegenOptions, generate
+from petal.codegen.structured_c import CROSSOVER, MAX_ROBOT_KINDS, carries, check_structured
+from petal.design.presets import preset_names
+from petal.errors import DesignError
+from petal.model.topology import build_topology
+from petal.native import abi
+from petal.native.compiler import WARNINGS
+
+from ..conftest import make_design, random_state
+from .conftest import CFLAGS, run_sanitized_harness
+
+CC = shutil.which("gcc") or shutil.which("cc")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class Built:
+    """``<prefix>.c`` of one generated folder compiled (CFLAGS: -std=c99 -Wall -Wextra -Werror
+    -pedantic -Wdouble-promotion) into a library, called through numpy arrays."""
+
+    def __init__(self, design, folder: Path, form: str, precision: str = "double"):
+        self.code = generate(design, CodegenOptions(form=form, precision=precision))
+        self.code.write(folder)
+        p, self.n = self.code.prefix, design.n_robots
+        self.ns = self.code.info.n_states
+        done = subprocess.run([CC, *CFLAGS, "-shared", "-fPIC", str(folder / f"{p}.c"), "-o",
+                               str(folder / "lib.so"), "-lm"], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-3000:]
+        self.lib = ctypes.CDLL(str(folder / "lib.so"))
+        self.dtype = np.float64 if precision == "double" else np.float32
+        self.scalar = ctypes.c_double if precision == "double" else ctypes.c_float
+        self._control = getattr(self.lib, f"{p}_control")
+        self._output = getattr(self.lib, f"{p}_plant_output")
+        self._rhs = getattr(self.lib, f"{p}_plant_rhs")
+
+    def _arr(self, v) -> np.ndarray:
+        return np.ascontiguousarray(v, self.dtype)
+
+    def control(self, t, X, Xdot, theta, thetadot, U=None):
+        """(return code, U): U is the given array (untouched unless OK) or a fresh one."""
+        arrays = [self._arr(v) for v in (X, Xdot, theta, thetadot)]
+        U = np.zeros(2 * self.n, self.dtype) if U is None else U
+        rc = self._control(self.scalar(t), *(a.ctypes.data_as(ctypes.c_void_p)
+                                             for a in (*arrays, U)))
+        return rc, U
+
+    def output(self, x):
+        x = self._arr(x)
+        out = [np.zeros(2 * self.n, self.dtype), np.zeros(2 * self.n, self.dtype),
+               np.zeros(self.n, self.dtype), np.zeros(self.n, self.dtype)]
+        self._output(x.ctypes.data_as(ctypes.c_void_p),
+                     *(a.ctypes.data_as(ctypes.c_void_p) for a in out))
+        return out
+
+    def rhs(self, x, U):
+        x, U = self._arr(x), self._arr(U)
+        xdot = np.zeros(self.ns, self.dtype)
+        self._rhs(*(a.ctypes.data_as(ctypes.c_void_p) for a in (x, U, xdot)))
+        return xdot
+
+
+def per_robot_error(U: np.ndarray, ref: np.ndarray) -> float:
+    """max over robots of |ΔU_i|∞ / |U_i|∞."""
+    return float((np.abs(U - ref).reshape(-1, 2).max(axis=1)
+                  / np.abs(ref).reshape(-1, 2).max(axis=1)).max())
+
+
+def compare(design, tmp_path, precision="double", samples=60, seed=0):
+    """Worst per-robot relative differences of the structured C against the straight-line C
+    and against the CasADi law, and of the structured plant against the straight-line
+    plant (relative to its largest rate), on random states and times."""
+    structured = Built(design, tmp_path / f"structured-{precision}", "structured", precision)
+    straight = Built(design, tmp_path / f"straight-{precision}", "straight", precision)
+    rng = np.random.default_rng(seed)
+    n = design.n_robots
+    worst = {"straight": 0.0, "casadi": 0.0, "plant": 0.0}
+    for t in rng.uniform(0, 30, samples):
+        state = random_state(n, rng)
+        rc, U = structured.control(t, *state)
+        rc_line, U_line = straight.control(t, *state)
+        assert rc == rc_line == abi.OK
+        exact = np.array(design.controller(t, *state), float).ravel()
+        worst["straight"] = max(worst["straight"], per_robot_error(U, U_line))
+        worst["casadi"] = max(worst["casadi"], per_robot_error(U, exact))
+        x = rng.normal(size=structured.ns) * 3
+        for a, b in zip(structured.output(x), straight.output(x), strict=True):
+            worst["plant"] = max(worst["plant"], np.abs(a - b).max() / max(np.abs(b).max(), 1))
+        a, b = structured.rhs(x, U_line), straight.rhs(x, U_line)
+        worst["plant"] = max(worst["plant"], np.abs(a - b).max() / np.abs(b).max())
+    return worst
+
+
+CARRIED = [name for name in preset_names() if carries(petal.load(name))]
+
+
+def test_the_form_carries_the_torque_presets_without_filter_or_potential():
+    assert CARRIED == ["sarkar-kar-3x3", "sarkar-kar-3x3-onboard", "sarkar-kar-3x3-scaled",
+                       "sarkar-kar-3x3-traction"]
+
+
+@pytest.mark.parametrize("preset", CARRIED)
+def test_structured_equals_straight_line_and_casadi_on_the_presets(preset, tmp_path):
+    """Measured: 5e-16 (per robot) on sarkar-kar-3x3; the plant's output and rate agree too."""
+    worst = compare(petal.load(preset), tmp_path)
+    assert max(worst.values()) <= 1e-12, worst
+
+
+def random_groups(rng, depth: int) -> list:
+    """Uneven groups: one group (depth 1), a flat list (2), groups of groups (3); sizes from 1
+    up (a one-robot group has no shape vector)."""
+    if depth == 1:
+        return [int(rng.integers(2, 8))]
+    if depth == 2:
+        return [int(k) for k in rng.integers(1, 7, size=int(rng.integers(2, 6)))]
+    return [random_groups(rng, 2) for _ in range(int(rng.integers(2, 4)))]
+
+
+def custom_rows(rng, k: int) -> list[list[float]]:
+    """k − 1 random rows of small integers over 4 (exact in binary), each summing to zero, of
+    full rank."""
+    while True:
+        rows = rng.integers(-8, 9, size=(k - 1, k)).astype(float)
+        rows[:, -1] = -rows[:, :-1].sum(axis=1)
+        if np.linalg.matrix_rank(rows) == k - 1:
+            return (rows / 4).tolist()
+
+
+SWITCHING = ("sign", "sat", "tanh", "implicit", "fixed-time")
+
+
+def random_design(seed: int):
+    """A random tree with a random law, robots, plant state and transform."""
+    rng = np.random.default_rng(seed)
+    depth = 1 + seed % 3
+    groups = random_groups(rng, depth)
+    switching = SWITCHING[seed % len(SWITCHING)]
+    levels = len(build_topology(groups).levels)
+    gains = {"lambda": float(rng.uniform(0.5, 2)), "delta": float(rng.uniform(0.5, 2)),
+             "epsilon": [float(e) for e in rng.uniform(0.2, 0.9, levels - 1)],
+             "switching": switching, "boundary_layer": float(rng.uniform(0.5, 5))}
+    if switching == "fixed-time":
+        gains.update(fixed_time_a=0.7, fixed_time_b=1.3)
+    topology = {"groups": groups, "transform": ("jacobi", "jacobi-paper", "custom")[seed % 3]}
+    if topology["transform"] == "custom":   # the root's rows, and the first group's
+        first = groups[0] if isinstance(groups[0], list) else groups
+        custom = {"root": custom_rows(rng, len(groups))} if len(groups) > 1 else {}
+        if isinstance(groups[0], list) and len(first) > 1:
+            custom["1"] = custom_rows(rng, len(first))
+        topology["custom"] = custom
+    n = build_topology(groups).n_robots
+    robot = {"overrides": {str(int(rng.integers(1, n + 1))): {"mass": 5.5, "offset": 0.07}}}
+    if seed % 2:
+        robot["max_torque"] = 3.0
+    if seed % 4 == 3:
+        robot["actuator_lag"] = 0.02
+    simulation = {"state": ("constraint-exact", "six-state", "wheel-axis")[seed % 3]}
+    if switching == "implicit":
+        simulation["control_period"] = 0.01
+    return make_design(groups, seed=seed, topology=topology, gains=gains, robot=robot,
+                       simulation=simulation)
+
+
+@pytest.mark.parametrize("seed", range(9))
+def test_structured_equals_straight_line_and_casadi_on_random_trees(seed, tmp_path):
+    design = random_design(seed)
+    worst = compare(design, tmp_path, samples=40, seed=seed)
+    assert max(worst.values()) <= 1e-12, (design.topology, worst)
+
+
+@pytest.mark.parametrize("seed", [0, 4])
+def test_the_float_build_agrees_to_float_rounding(seed, tmp_path):
+    """float against the double CasADi law: the relative error float's rounding of the states'
+    differences gives (measured ~1e-5 per robot); the two float forms are as close to each
+    other as each is to the law."""
+    design = petal.load("sarkar-kar-3x3-onboard") if seed == 0 else random_design(seed)
+    structured = Built(design, tmp_path / "s", "structured", "float")
+    straight = Built(design, tmp_path / "l", "straight", "float")
+    rng = np.random.default_rng(seed)
+    worst, between = 0.0, 0.0
+    for t in rng.uniform(0, 30, 40):
+        state = [np.float32(v).astype(float) for v in random_state(design.n_robots, rng)]
+        (rc, U), (rc_line, U_line) = structured.control(t, *state), straight.control(t, *state)
+        assert rc == rc_line == abi.OK
+        exact = np.array(design.controller(np.float32(t), *state), float).ravel()
+        worst = max(worst, per_robot_error(U.astype(float), exact))
+        between = max(between, per_robot_error(U.astype(float), U_line.astype(float)))
+    assert worst <= 1e-3 and between <= 1e-3, (worst, between)
+
+
+def test_a_non_finite_input_anywhere_or_output_is_never_ok(tmp_path):
+    """NaN or ±inf seeded at the first, a middle and the last entry of every input array (the
+    loop guards cover every entry): ERR_NONFINITE; a finite input whose torque overflows:
+    ERR_NONFINITE_OUTPUT; U untouched either way."""
+    design = random_design(4)
+    built = Built(design, tmp_path, "structured")
+    n = design.n_robots
+    rng = np.random.default_rng(1)
+    state = random_state(n, rng)
+    for which, array in enumerate(state):
+        for at in (0, len(array) // 2, len(array) - 1):
+            for bad in (np.nan, np.inf, -np.inf):
+                seeded = [a.copy() for a in state]
+                seeded[which][at] = bad
+                U = np.full(2 * n, 7.0)
+                assert built.control(1.0, *seeded, U=U)[0] == abi.ERR_NONFINITE
+                assert (U == 7.0).all()
+    U = np.full(2 * n, 7.0)
+    assert built.control(np.nan, *state, U=U)[0] == abi.ERR_NONFINITE
+    huge = [a.copy() for a in state]
+    huge[3][n - 1] = 1e200   # the last robot's turn rate: C ~ d θ̇² overflows
+    assert built.control(1.0, *huge, U=U)[0] == abi.ERR_NONFINITE_OUTPUT
+    assert (U == 7.0).all()
+    assert built.control(1.0, *state, U=U)[0] == abi.OK
+
+
+SANITIZED = r"""
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include "PREFIX.h"
+#include "PREFIX_model.h"
+
+int main(void) {
+  static PREFIX_real x[PFX_N_STATES], U[PFX_U_LEN];
+  static PREFIX_real X[PFX_X_LEN], V[PFX_X_LEN], th[PFX_THETA_LEN], thd[PFX_THETA_LEN];
+  PREFIX_real *work = malloc(sizeof(PREFIX_real) * petal_work_size(&PREFIX_model));
+  long done = 0;
+  int i, rc, bad = work == 0;
+  for (i = 0; i < PFX_N_STATES; ++i) x[i] = (PREFIX_real)(0.3 * ((i * 7) % 11) - 1.0);
+  for (i = 0; i < PFX_N_ROBOTS; ++i) x[4 * PFX_N_ROBOTS + i] = (PREFIX_real)(0.2 * i);
+  rc = petal_simulate(&PREFIX_model, (PREFIX_real)0.001, 0, 300, 1, 0, x, work, 0, &done);
+  if (rc != PFX_OK || done != 300) bad = 1;
+  PREFIX_plant_output(x, X, V, th, thd);
+  V[PFX_X_LEN - 1] = (PREFIX_real)NAN;
+  if (PREFIX_control((PREFIX_real)0.3, X, V, th, thd, U) != PFX_ERR_NONFINITE) bad = 1;
+  free(work);
+  printf("%s\n", bad ? "bad" : "ok");
+  return bad;
+}
+"""
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_a_closed_loop_through_the_runtime_is_sanitizer_clean(precision, tmp_path):
+    """The structured controller and plant stepped by the runtime's RK4 (300 steps) under
+    ASan/UBSan, a three-level tree with a custom node and two robot kinds."""
+    code = generate(random_design(2), CodegenOptions(form="structured", precision=precision))
+    done = run_sanitized_harness(tmp_path, code, SANITIZED, precision)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+def test_the_closed_loop_equals_the_straight_line_one(tmp_path):
+    """RK4 of the plant under the law (200 steps of 1 ms, a sat law's layer wide enough that
+    no robot's command jumps): the two forms' states stay within 1e-12 of each other."""
+    design = random_design(1)
+    forms = [Built(design, tmp_path / form, form) for form in ("structured", "straight")]
+    rng = np.random.default_rng(3)
+    x0 = rng.normal(size=forms[0].ns)
+    states = []
+    for built in forms:
+        x, dt = x0.copy(), 1e-3
+
+        def field(t, x, built=built):
+            rc, U = built.control(t, *built.output(x))
+            assert rc == abi.OK
+            return built.rhs(x, U)
+        for k in range(200):
+            t = k * dt
+            k1 = field(t, x)
+            k2 = field(t + dt / 2, x + dt / 2 * k1)
+            k3 = field(t + dt / 2, x + dt / 2 * k2)
+            k4 = field(t + dt, x + dt * k3)
+            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        states.append(x)
+    assert np.abs(states[0] - states[1]).max() <= 1e-12 * np.abs(states[1]).max()
+    assert np.abs(states[1] - x0).max() > 1e-3   # the loop moved
+
+
+TABLE = re.compile(r"^static const (?:int|\w+_real) \w+\[[^\n]*= \{\n(?:  [^\n]*\n)*\};\n",
+                   re.MULTILINE)
+
+
+def test_the_code_outside_the_tables_does_not_grow_with_the_team():
+    """Flat teams of groups of 3 with 9, 90 and 900 robots: ``<prefix>.c`` without its
+    ``static const`` tables (and the header without its per-robot macros) within 5 % of each
+    other (the whole .c grows 6.8×); the straight-line .c grows ~10× from 9 to 90."""
+    sizes, outside = [], []
+    for n in (9, 90, 900):
+        code = generate(make_design([3] * (n // 3), robot={"max_torque": 2.0}),
+                        CodegenOptions(form="structured"))
+        text = code.files[f"{code.prefix}.c"]
+        stripped = TABLE.sub("", text)
+        assert not re.search(r"^static const \w+ \w+\[", stripped, re.MULTILINE)   # all matched
+        header = re.sub(r"\{[^}]*\}", "{}", code.files[f"{code.prefix}.h"])
+        outside.append(len(stripped) + len(header))
+        sizes.append(len(text))
+    assert max(outside) <= 1.05 * min(outside), outside
+    assert sizes[2] > 5 * sizes[0]   # the tables did grow
+    line = [len(generate(make_design([3] * (n // 3))).files["test_design.c"]) for n in (9, 90)]
+    assert line[1] > 8 * line[0]
+
+
+@pytest.mark.parametrize("override, key", [
+    ('safety.method="cbf"', "safety.method"),
+    ('gains.switching="super-twisting" simulation.control_period=0.01', "gains.switching"),
+    ('robot.interface="twist"', "robot.interface"),
+    ('potential.b=4.0 potential.c=2.0', "potential"),
+])
+def test_what_the_form_does_not_carry_is_refused_in_one_line(override, key):
+    from petal.design.loader import load_with_overrides
+
+    design = load_with_overrides("sarkar-kar-3x3", override.split())
+    with pytest.raises(DesignError) as err:
+        generate(design, CodegenOptions(form="structured"))
+    assert str(err.value).startswith(key) and "\n" not in str(err.value)
+    assert not carries(design)
+    auto = generate(design, CodegenOptions(form="auto"))   # auto: the straight line
+    assert auto.files == generate(design).files
+
+
+def test_more_robot_kinds_than_the_plant_has_kernels_for_are_refused():
+    n = MAX_ROBOT_KINDS + 1
+    design = make_design([n], robot={"overrides": {str(i + 1): {"mass": 4.0 + 0.1 * i}
+                                                   for i in range(n)}})
+    with pytest.raises(DesignError, match="^robot.overrides"):
+        check_structured(design)
+
+
+def test_auto_picks_the_structured_form_from_the_crossover_on():
+    small = make_design([CROSSOVER - 1])
+    large = make_design([4] * (CROSSOVER // 4 + 1))
+    assert generate(small, CodegenOptions(form="auto")).files == generate(small).files
+    assert (generate(large, CodegenOptions(form="auto")).files
+            == generate(large, CodegenOptions(form="structured")).files)
+    assert "_zero_sum" not in generate(large).files["test_design.c"]   # the default: straight
+    with pytest.raises(DesignError, match="^form: 'loops'"):
+        generate(large, CodegenOptions(form="loops"))
+
+
+def test_petal_generate_form(tmp_path):
+    """``--form structured`` writes the structured folder (compiles with the project's
+    warnings, the model file with the runtime's header); a bad value is one line, exit 2."""
+    run = [sys.executable, "-m", "petal.apps.cli", "generate", "sarkar-kar-3x3"]
+    env = {"PYTHONPATH": str(ROOT / "design"), "PATH": "/usr/bin:/bin"}
+    done = subprocess.run([*run, "--form", "structured", "-o", str(tmp_path / "out")],
+                          capture_output=True, text=True, env=env)
+    assert done.returncode == 0, done.stderr
+    source = (tmp_path / "out" / "sarkar_kar_3x3.c").read_text()
+    assert "sarkar_kar_3x3_zero_sum" in source
+    from petal.native.runtime_files import runtime_dir
+
+    for name in ("sarkar_kar_3x3.c", "sarkar_kar_3x3_model.c"):
+        subprocess.run([CC, *WARNINGS, f"-I{runtime_dir()}", "-c", str(tmp_path / "out" / name),
+                        "-o", str(tmp_path / (name + ".o"))], check=True)
+    bad = subprocess.run([*run, "--form", "loops", "-o", str(tmp_path / "bad")],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert "argument --form: invalid choice: 'loops'" in bad.stderr.strip().splitlines()[-1]
