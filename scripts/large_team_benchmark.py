@@ -31,6 +31,7 @@ from petal.design import from_dict
 CC = shutil.which("gcc") or shutil.which("cc")
 
 HARNESS = r"""
+#include <math.h>
 #include <stdio.h>
 #include <time.h>
 #include "PREFIX.h"
@@ -74,8 +75,9 @@ int main(int argc, char **argv) {
     t0 = (now() - t0) / (double)calls;
     if (t0 < best) best = t0;
   }
-  for (i = 0; i < PFX_U_LEN; ++i) sum += U[i];
-  printf("%.6g %d %g\n", best * 1e9, rc, sum);
+  rc |= PREFIX_control((PREFIX_real)0.5, X, V, th, thd, U);
+  for (i = 0; i < PFX_U_LEN; ++i) sum += fabs((double)U[i]);
+  printf("%.6g %d %.17g\n", best * 1e9, rc, sum);
   return argv == 0;
 }
 """
@@ -104,7 +106,8 @@ def three_level(n: int) -> list:
 
 
 def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
-    """derive + generate [s], compile [s], ns per robot of one call, the .c's bytes."""
+    """derive + generate [s], compile [s], ns per robot of one call, the .c's bytes, and
+    Σ|U_i| at t = 0.5 (the two forms' torques on the same state, compared by :func:`ratios`)."""
     t0 = time.perf_counter()
     design = design_of(groups)
     code = generate(design, CodegenOptions(form=form))
@@ -124,7 +127,8 @@ def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
     if out[1] != "0":
         raise SystemExit(f"{form} n={design.n_robots}: control returned {out[1]}")
     return {"n": design.n_robots, "derive": derive, "compile": compile_s,
-            "ns_per_robot": float(out[0]) / design.n_robots, "bytes": source.stat().st_size}
+            "ns_per_robot": float(out[0]) / design.n_robots, "bytes": source.stat().st_size,
+            "abs_sum": float(out[2])}
 
 
 def table(sizes: list[int], straight_max: int, shapes: dict) -> list[dict]:
@@ -145,13 +149,18 @@ def table(sizes: list[int], straight_max: int, shapes: dict) -> list[dict]:
     return rows
 
 
-def ratios(rows: list[dict]) -> None:
+def ratios(rows: list[dict]) -> float:
+    """Print the straight-line over structured ratios and the structured ns per robot at the
+    largest n over the smallest; return the worst relative difference of the two forms'
+    Σ|U_i| on the same state."""
     by = {(r["shape"], r["form"], r["n"]): r for r in rows}
+    worst = 0.0
     for (shape, form, n), r in sorted(by.items()):
         if form != "structured":
             continue
         s = by.get((shape, "straight", n))
         if s is not None:
+            worst = max(worst, abs(s["abs_sum"] - r["abs_sum"]) / s["abs_sum"])
             print(f"{shape:12s} n={n:6d}  straight/structured: ns per robot "
                   f"{s['ns_per_robot'] / r['ns_per_robot']:.2f}x, derive+generate "
                   f"{s['derive'] / r['derive']:.1f}x, compile {s['compile'] / r['compile']:.1f}x")
@@ -161,6 +170,8 @@ def ratios(rows: list[dict]) -> None:
         if len(ns) > 1:
             print(f"{shape:12s} structured ns per robot at n={ns[-1][0]} over n={ns[0][0]}: "
                   f"{ns[-1][1] / ns[0][1]:.2f}")
+    print(f"straight vs structured, sum of |U| on the same state: {worst:.2e} relative")
+    return worst
 
 
 def crossover(sizes: list[int]) -> int | None:
@@ -192,8 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [100, 1000] if args.check else [100, 1000, 10000]
     straight_max = 100 if args.check else args.straight_max
     rows = table(sizes, straight_max, {"flat": flat, "three-level": three_level})
-    ratios(rows)
-    return 0
+    return 0 if ratios(rows) <= 1e-12 else 1
 
 
 if __name__ == "__main__":

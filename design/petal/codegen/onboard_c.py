@@ -20,9 +20,10 @@ and work are O(n) (Φ and Φ⁻¹ of a flat group of k robots hold O(k²) non-ze
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 
 from ..design import Design
@@ -151,28 +152,35 @@ def table_lines(prefix: str, real: str, name: str, values: np.ndarray,
             *(f"  {line}," for line in body), "};"]
 
 
-def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str) -> list[str]:
-    """The three CasADi functions of :mod:`petal.law.onboard` as static C functions."""
+def _as_derived(f: ca.Function) -> ca.Function:
+    return f
+
+
+def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str,
+                      kernel: Callable[[ca.Function], ca.Function] = _as_derived) -> list[str]:
+    """The three CasADi functions of :mod:`petal.law.onboard` as static C functions, each
+    through ``kernel`` first (the structured C's common subexpressions; here as derived)."""
     return [
         *printer.function([f"static void {prefix}_robot_reference(const {real} t_in[1], "
                            f"{real} zcd[2], {real} zcd_dot[2], {real} zcd_ddot[2]) {{"],
-                          law.reference_function(design), real, ["t_in"],
+                          kernel(law.reference_function(design)), real, ["t_in"],
                           ["zcd", "zcd_dot", "zcd_ddot"]),
         *printer.function([f"static void {prefix}_robot_level(const {real} e[2], const {real} "
                            f"edot[2], const {real} zdd[2],",
                            f"    const {real} gains[2], const {real} fpot[2], const {real} "
                            f"fpot_dot[2], {real} G[2]) {{"],
-                          law.level_function(design), real,
+                          kernel(law.level_function(design)), real,
                           ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"]),
         *([] if design.potential is None or design.potential.cutoff is not None
           else printer.function(
             [f"static void {prefix}_robot_pair(const {real} d[2], const {real} ddot[2], "
-             f"{real} f[2], {real} fdot[2]) {{"], law.pair_function(design), real,
+             f"{real} f[2], {real} fdot[2]) {{"], kernel(law.pair_function(design)), real,
             ["d", "ddot"], ["f", "fdot"])),
-        *command_lines(design, printer, prefix, real)]
+        *command_lines(design, printer, prefix, real, kernel)]
 
 
-def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> list[str]:
+def command_lines(design: Design, printer: CPrinter, prefix: str, real: str,
+                  kernel: Callable[[ca.Function], ca.Function] = _as_derived) -> list[str]:
     """The robot's map from its point acceleration (torque) or velocity (velocity designs) to
     its command."""
     if design.actuation.velocity:
@@ -180,12 +188,12 @@ def command_lines(design: Design, printer: CPrinter, prefix: str, real: str) -> 
         return printer.function([f"static void {prefix}_robot_command(const {real} params"
                                  f"[{size}], const {real} theta[1],",
                                  f"    const {real} a[2], {real} U[2], {real} u[2]) {{"],
-                                law.command_function(design), real, ["params", "theta", "a"],
-                                ["U", "u"])
+                                kernel(law.command_function(design)), real,
+                                ["params", "theta", "a"], ["U", "u"])
     return printer.function([f"static void {prefix}_robot_torque(const {real} params[5], const "
                              f"{real} theta[1], const {real} thetadot[1],",
                              f"    const {real} Xdot[2], const {real} a[2], {real} U[2]) {{"],
-                            law.torque_function(), real,
+                            kernel(law.torque_function()), real,
                             ["params", "theta", "thetadot", "Xdot", "a"], ["U"])
 
 

@@ -29,6 +29,7 @@ does below :data:`CROSSOVER` robots, where the straight line is the faster call
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from .._version import __version__
@@ -132,8 +133,10 @@ def generate_structured(design: Design, options: CodegenOptions,
                                                                ("theta", n), ("thetadot", n)]),
               "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
               "n_nodes": n_nodes(design), "zero": printer.const(0.0),
+              "one": printer.const(1.0),
               "tables": _lines(_tables(design, prefix, real, precision, kinds, kind_of)),
-              "functions": _lines(printed_functions(design, printer, prefix, real)
+              "functions": _lines(printed_functions(design, printer, prefix, real,
+                                                    common_subexpressions)
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix)}
     files = {f"{prefix}.h": render("controller.h.in", values),
@@ -145,6 +148,15 @@ def generate_structured(design: Design, options: CodegenOptions,
                     values["ns"], state, contract, design.actuation.interface, False,
                     differentiator=design.simulation.sensing.velocities == "differentiator")
     return GeneratedCode(prefix, files, info)
+
+
+def common_subexpressions(f: ca.Function) -> ca.Function:
+    """``f`` with its repeated subexpressions computed once (:func:`casadi.cse`): the same
+    operations on the same values, so the same results; the torque kernel's sin θ and cos θ,
+    evaluated three times each as derived (each is a libm call, which the C compiler may not
+    merge: sin and cos may set errno), once."""
+    inputs = f.sx_in()
+    return ca.Function(f.name(), inputs, ca.cse(f.call(inputs)), f.name_in(), f.name_out())
 
 
 def _any_limit(design: Design, plant: Plant | None) -> bool:
@@ -196,10 +208,11 @@ def _plant_kernels(plants: list[Plant], printer: CPrinter, prefix: str,
         lines += printer.function([f"static void {prefix}_plant_output_{k}(const {real} x[], "
                                    f"{real} X[], {real} Xdot[],",
                                    f"    {real} theta[], {real} thetadot[]) {{"],
-                                  plant.output, real, ["x"], ["X", "Xdot", "theta", "thetadot"])
+                                  common_subexpressions(plant.output), real, ["x"],
+                                  ["X", "Xdot", "theta", "thetadot"])
         lines += printer.function([f"static void {prefix}_plant_rhs_{k}(const {real} x[], "
                                    f"const {real} U[], {real} xdot[]) {{"],
-                                  plant.rhs, real, ["x", "U"], ["xdot"])
+                                  common_subexpressions(plant.rhs), real, ["x", "U"], ["xdot"])
     return lines
 
 
