@@ -85,17 +85,19 @@ def per_robot_error(U: np.ndarray, ref: np.ndarray) -> float:
                   / np.abs(ref).reshape(-1, 2).max(axis=1)).max())
 
 
-def compare(design, tmp_path, precision="double", samples=60, seed=0):
+def compare(design, tmp_path, precision="double", samples=60, seed=0, scale=None):
     """Worst per-robot relative differences of the structured C against the straight-line C
     and against the CasADi law, and of the structured plant against the straight-line
-    plant (relative to its largest rate), on random states and times."""
+    plant (relative to its largest rate), on random states and times (positions ~ ``scale``
+    m: default 10, 1.5 with a potential, every pair's repulsion felt)."""
+    scale = scale or (10.0 if design.potential is None else 1.5)
     structured = Built(design, tmp_path / f"structured-{precision}", "structured", precision)
     straight = Built(design, tmp_path / f"straight-{precision}", "straight", precision)
     rng = np.random.default_rng(seed)
     n = design.n_robots
     worst = {"straight": 0.0, "casadi": 0.0, "plant": 0.0}
     for t in rng.uniform(0, 30, samples):
-        state = random_state(n, rng)
+        state = random_state(n, rng, scale)
         rc, U = structured.control(t, *state)
         rc_line, U_line = straight.control(t, *state)
         assert rc == rc_line == abi.OK
@@ -113,16 +115,35 @@ def compare(design, tmp_path, precision="double", samples=60, seed=0):
 CARRIED = [name for name in preset_names() if carries(petal.load(name))]
 
 
-def test_the_form_carries_the_torque_presets_without_filter_or_potential():
-    assert CARRIED == ["sarkar-kar-3x3", "sarkar-kar-3x3-onboard", "sarkar-kar-3x3-scaled",
-                       "sarkar-kar-3x3-traction"]
+def test_the_form_carries_the_torque_presets_without_a_safety_filter():
+    assert CARRIED == ["crossing-groups", "petal-flower", "sarkar-kar-3x3",
+                       "sarkar-kar-3x3-avoid", "sarkar-kar-3x3-onboard", "sarkar-kar-3x3-scaled",
+                       "sarkar-kar-3x3-traction", "swap-pairs"]
 
 
 @pytest.mark.parametrize("preset", CARRIED)
 def test_structured_equals_straight_line_and_casadi_on_the_presets(preset, tmp_path):
-    """Measured: 5e-16 (per robot) on sarkar-kar-3x3; the plant's output and rate agree too."""
+    """Measured: 5e-16 (per robot) on sarkar-kar-3x3, 1.9e-15 on crossing-groups (robots
+    within metres of each other: the potential's all-pairs sum); the plant agrees too."""
     worst = compare(petal.load(preset), tmp_path)
     assert max(worst.values()) <= 1e-12, worst
+
+
+@pytest.mark.parametrize("potential", [{"b": 4.0, "c": 2.0, "mode": "robust"},
+                                       {"b": 4.0, "c": 2.0, "cutoff": 2.5},
+                                       {"b": 4.0, "c": 2.0, "cutoff": 2.5, "mode": "robust",
+                                        "levels": ["intra"]}])
+def test_the_potential_in_each_mode(potential, tmp_path):
+    """All pairs (robust: no rate), the grid pair loop within r_c (exact and robust, on one
+    level only): robots packed within a few metres, against both roads."""
+    design = make_design([[2, 3], [4, 1, 2]], potential=potential,
+                         gains={"lambda": 1.0, "delta": 1.0, "epsilon": [0.3, 0.3, 0.5],
+                                "switching": "sat", "boundary_layer": 1.0})
+    worst = compare(design, tmp_path, samples=40)
+    assert max(worst.values()) <= 1e-12, worst
+    without = compare(design.replace_source("potential", enabled=False), tmp_path / "off",
+                      samples=5)
+    assert max(without.values()) <= 1e-12
 
 
 def random_groups(rng, depth: int) -> list:
@@ -261,10 +282,14 @@ int main(void) {
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_a_closed_loop_through_the_runtime_is_sanitizer_clean(precision, tmp_path):
+@pytest.mark.parametrize("which", ["tree", "cutoff"])
+def test_a_closed_loop_through_the_runtime_is_sanitizer_clean(which, precision, tmp_path):
     """The structured controller and plant stepped by the runtime's RK4 (300 steps) under
-    ASan/UBSan, a three-level tree with a custom node and two robot kinds."""
-    code = generate(random_design(2), CodegenOptions(form="structured", precision=precision))
+    ASan/UBSan: a three-level tree with a custom node and two robot kinds; crossing-groups
+    with a cut-off (the grid's pair loop)."""
+    design = (random_design(2) if which == "tree" else
+              petal.load("crossing-groups").replace_source("potential", cutoff=3.0))
+    code = generate(design, CodegenOptions(form="structured", precision=precision))
     done = run_sanitized_harness(tmp_path, code, SANITIZED, precision)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
 
@@ -324,7 +349,6 @@ def test_the_code_outside_the_tables_does_not_grow_with_the_team():
     ('safety.method="cbf"', "safety.method"),
     ('gains.switching="super-twisting" simulation.control_period=0.01', "gains.switching"),
     ('robot.interface="twist"', "robot.interface"),
-    ('potential.b=4.0 potential.c=2.0', "potential"),
 ])
 def test_what_the_form_does_not_carry_is_refused_in_one_line(override, key):
     from petal.design.loader import load_with_overrides

@@ -69,7 +69,7 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
     """Refuse, in one line naming the key, what the structured form does not carry yet: what
     the per-robot step refuses (:func:`petal.law.onboard.check_onboard`: the safety filter,
     the super-twisting state, a velocity design's team limit factor, here with every velocity
-    design), the potential, a lifted plant, actuator lags on some robots only, more than
+    design), a lifted plant, actuator lags on some robots only, more than
     :data:`MAX_ROBOT_KINDS` distinct robots."""
     if design.safety.active:
         raise DesignError(f"safety.method = {design.safety.method!r}: the structured form "
@@ -81,9 +81,6 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
     if design.actuation.velocity:
         raise DesignError(f"robot.interface = {design.actuation.interface!r}: the structured "
                           "form (--form structured) carries torque designs only yet")
-    if design.potential is not None:
-        raise DesignError("potential: the structured form (--form structured) does not carry "
-                          "the potential yet")
     if plant is not None and plant.constants:
         raise DesignError("plant: the structured form does not carry a lifted plant")
     robots = design.robots if plant is None else plant.robots
@@ -138,7 +135,8 @@ def generate_structured(design: Design, options: CodegenOptions,
               "functions": _lines(printed_functions(design, printer, prefix, real,
                                                     common_subexpressions)
                                   + _plant_kernels(plants, printer, prefix, real)),
-              **_plant_loops(blocks, len(kinds), prefix)}
+              **_plant_loops(blocks, len(kinds), prefix),
+              **potential_values(design, prefix, real, printer)}
     files = {f"{prefix}.h": render("controller.h.in", values),
              f"{prefix}.c": render("controller_structured.c.in", values),
              f"{prefix}_model.c": render("model.c.in", values),
@@ -187,10 +185,86 @@ def _tables(design: Design, prefix: str, real: str, precision: str, kinds: list[
     params = np.array([[getattr(robot, name) for name in law.ROBOT_PARAMETERS]
                        for robot, _ in kinds], float)
     lines: list[str] = []
-    for name in TABLES:
+    for name in TABLES + (("pot_mask",) if design.potential is not None else ()):
         lines += table_lines(prefix, real, name, tables[name], precision)
     return (lines + table_lines(prefix, real, "kind_params", params, precision)
             + table_lines(prefix, real, "robot_kind", np.array(kind_of, int), precision))
+
+
+ALL_PAIRS = """
+/* Every robot's repulsion f_j and its rate, summed over all n(n-1)/2 pairs in the team law's
+ * order (f_j += f_jl, f_l -= f_jl for j < l; no potential.cutoff: O(n^2) per call). */
+static void {p}_pairs(const {real} X[], const {real} Xdot[], {real} f[], {real} fdot[]) {{
+  int j, l;
+  {real} d[2], ddot[2], fjl[2], fjl_dot[2];
+  for (j = 0; j < 2 * {P}_N_ROBOTS; ++j) f[j] = fdot[j] = {zero};
+  for (j = 0; j < {P}_N_ROBOTS - 1; ++j) {{
+    for (l = j + 1; l < {P}_N_ROBOTS; ++l) {{
+      d[0] = X[2 * j] - X[2 * l];
+      d[1] = X[2 * j + 1] - X[2 * l + 1];
+      ddot[0] = Xdot[2 * j] - Xdot[2 * l];
+      ddot[1] = Xdot[2 * j + 1] - Xdot[2 * l + 1];
+      {p}_robot_pair(d, ddot, fjl, fjl_dot);
+      f[2 * j] += fjl[0];
+      f[2 * j + 1] += fjl[1];
+      f[2 * l] -= fjl[0];
+      f[2 * l + 1] -= fjl[1];
+      fdot[2 * j] += fjl_dot[0];
+      fdot[2 * j + 1] += fjl_dot[1];
+      fdot[2 * l] -= fjl_dot[0];
+      fdot[2 * l + 1] -= fjl_dot[1];
+    }}
+  }}
+}}
+"""
+NODE_POTENTIAL = """    if ({p}_pot_mask[k]) {{   /* F_pot,k: Z_k of the repulsions, and its rate */
+      fpot = Z[2];
+      fpot_dot = Z[3];
+    }} else {{
+      fpot = fpot_dot = zero;
+    }}
+"""
+ROOT_POTENTIAL = """  if ({p}_pot_mask[{P}_N_ROBOTS - 1]) {{   /* z_c: the mean repulsion */
+    fpot = c[2] + root;
+    fpot_dot = c[3] + root;
+  }}
+"""
+
+
+def potential_values(design: Design, prefix: str, real: str,
+                     printer: CPrinter) -> dict[str, str | int]:
+    """The template values of the potential: the robots' repulsions f_j and rates ḟ_j as two
+    more channels of the tree (their Z_k is F_pot,k, read on a level that carries it), by
+    the grid pair loop within ``potential.cutoff`` (:mod:`.potential_c`, O(n k)) or all
+    pairs through the per-robot step's pair kernel (O(n²)); without a ``[potential]`` two
+    channels and none of this."""
+    P, n2 = prefix.upper(), 2 * design.n_robots
+    spec = design.potential
+    if spec is None:
+        return {"channels": 2, "channel_doc": "", "mask_doc": "", "node_potential": "",
+                "root_potential": "", "pair_source": "",
+                "pair_declare": f"  const {real} *const team[{P}_CHANNELS] = {{X, Xdot}};\n",
+                "pair_call": ""}
+    names = {"p": prefix, "P": P, "real": real, "zero": printer.const(0.0)}
+    if spec.cutoff is None:
+        source = ALL_PAIRS.format(**names)
+        call = f"  {prefix}_pairs(X, Xdot, f, fdot);\n"
+    else:
+        from .potential_c import potential_c_source
+        from .safety_c import grid_c_source
+
+        source = "\n" + grid_c_source(prefix, printer.precision, design.n_robots) + "\n" + \
+            potential_c_source(prefix, printer.precision, spec, design.n_robots)
+        call = (f"  {prefix}_potential_eval(X, Xdot, f, fdot);\n" if spec.mode == "exact" else
+                f"  {prefix}_potential_eval(X, f);\n"
+                f"  for (i = 0; i < {n2}; ++i) fdot[i] = {names['zero']};   /* robust: unread */\n")
+    return {"channels": 4, "channel_doc": ", repulsion, its rate",
+            "mask_doc": " and whether it carries the potential",
+            "node_potential": NODE_POTENTIAL.format(**names),
+            "root_potential": ROOT_POTENTIAL.format(**names), "pair_source": source,
+            "pair_declare": f"  {real} f[{n2}], fdot[{n2}];\n"
+                            f"  const {real} *const team[{P}_CHANNELS] = {{X, Xdot, f, fdot}};\n",
+            "pair_call": call}
 
 
 def _array_guard(prefix: str, scalars: list[str], arrays: list[tuple[str, int]]) -> str:
