@@ -5,8 +5,9 @@ n = 100, 1,000 and 10,000 robots: derive + generate seconds (the design built fr
 dictionary, then :func:`petal.codegen.generate`), compile seconds (gcc -O2 -c of
 ``<prefix>.c``), ns per robot of one ``<prefix>_control`` call (a C loop over calls on one
 fixed random state, the best of 15 batches), and the ratios of the two forms in the same
-run. The straight-line form is run up to ``--straight-max`` robots (default 1,000: its CasADi
-derivation and its unrolled C grow past minutes beyond). ``--crossover`` times both forms on
+run. The straight-line form is compiled and timed up to ``--straight-max`` robots (default
+100: at 1,000 its unrolled C did not compile within 7 minutes) and derived and generated up
+to ``--straight-derive-max`` (default 1,000). ``--crossover`` times both forms on
 small flat teams and prints the n from which the structured call is the faster
 (:data:`petal.codegen.structured_c.CROSSOVER`). ``--check`` is the cheap subset a test runs.
 
@@ -105,9 +106,10 @@ def three_level(n: int) -> list:
     return [[10] * 10] * (n // 100)
 
 
-def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
+def measure(groups: list, form: str, folder: Path, build: bool = True) -> dict[str, float]:
     """derive + generate [s], compile [s], ns per robot of one call, the .c's bytes, and
-    Σ|U_i| at t = 0.5 (the two forms' torques on the same state, compared by :func:`ratios`)."""
+    Σ|U_i| at t = 0.5 (the two forms' torques on the same state, compared by :func:`ratios`);
+    without ``build`` the first and the bytes only."""
     t0 = time.perf_counter()
     design = design_of(groups)
     code = generate(design, CodegenOptions(form=form))
@@ -115,6 +117,8 @@ def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
     code.write(folder)
     p = code.prefix
     source = folder / f"{p}.c"
+    if not build:
+        return {"n": design.n_robots, "derive": derive, "bytes": source.stat().st_size}
     t0 = time.perf_counter()
     subprocess.run([CC, "-std=c99", "-O2", "-c", str(source), "-o", str(folder / f"{p}.o")],
                    check=True)
@@ -122,29 +126,42 @@ def measure(groups: list, form: str, folder: Path) -> dict[str, float]:
     (folder / "bench.c").write_text(HARNESS.replace("PREFIX", p).replace("PFX", p.upper()))
     subprocess.run([CC, "-std=gnu99", "-O2", f"-I{folder}", str(folder / "bench.c"),
                     str(folder / f"{p}.o"), "-lm", "-o", str(folder / "bench")], check=True)
-    out = subprocess.run([str(folder / "bench")], capture_output=True, text=True,
-                         check=True).stdout.split()
-    if out[1] != "0":
-        raise SystemExit(f"{form} n={design.n_robots}: control returned {out[1]}")
+    ns, abs_sum = run(folder / "bench")
     return {"n": design.n_robots, "derive": derive, "compile": compile_s,
-            "ns_per_robot": float(out[0]) / design.n_robots, "bytes": source.stat().st_size,
-            "abs_sum": float(out[2])}
+            "ns_per_robot": ns / design.n_robots, "bytes": source.stat().st_size,
+            "abs_sum": abs_sum, "exe": folder / "bench"}
 
 
-def table(sizes: list[int], straight_max: int, shapes: dict) -> list[dict]:
+def run(exe: Path) -> tuple[float, float]:
+    """ns of one call (the harness's best batch) and Σ|U_i| of the harness ``exe``."""
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    if out[1] != "0":
+        raise SystemExit(f"{exe}: control returned {out[1]}")
+    return float(out[0]), float(out[2])
+
+
+def table(sizes: list[int], straight_max: int, shapes: dict, derive_max: int = 0,
+          tmp: Path | None = None) -> list[dict]:
+    """Both forms at every size of every shape: the straight line built and timed up to
+    ``straight_max`` robots, derived and generated only up to ``derive_max`` (the builds in
+    ``tmp``, default a temporary folder removed after)."""
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = tmp or Path(scratch)
         for shape, groups_of in shapes.items():
             for n in sizes:
                 for form in ("structured", "straight"):
-                    if form == "straight" and n > straight_max:
+                    build = form == "structured" or n <= straight_max
+                    if not build and n > derive_max:
                         continue
                     folder = Path(tmp) / f"{shape}-{n}-{form}"
-                    row = {"shape": shape, "form": form, **measure(groups_of(n), form, folder)}
+                    row = {"shape": shape, "form": form,
+                           **measure(groups_of(n), form, folder, build)}
                     rows.append(row)
+                    timing = (f"compile {row['compile']:7.2f} s  {row['ns_per_robot']:8.2f} "
+                              "ns/robot" if build else "compile and call not run      ")
                     print(f"{shape:12s} {form:10s} n={row['n']:6d}  derive+generate "
-                          f"{row['derive']:7.2f} s  compile {row['compile']:7.2f} s  "
-                          f"{row['ns_per_robot']:8.2f} ns/robot  .c {row['bytes']:>10,d} B",
+                          f"{row['derive']:7.2f} s  {timing}  .c {row['bytes']:>10,d} B",
                           flush=True)
     return rows
 
@@ -159,7 +176,7 @@ def ratios(rows: list[dict]) -> float:
         if form != "structured":
             continue
         s = by.get((shape, "straight", n))
-        if s is not None:
+        if s is not None and "compile" in s:
             worst = max(worst, abs(s["abs_sum"] - r["abs_sum"]) / s["abs_sum"])
             print(f"{shape:12s} n={n:6d}  straight/structured: ns per robot "
                   f"{s['ns_per_robot'] / r['ns_per_robot']:.2f}x, derive+generate "
@@ -174,10 +191,21 @@ def ratios(rows: list[dict]) -> float:
     return worst
 
 
-def crossover(sizes: list[int]) -> int | None:
+def crossover(sizes: list[int], rounds: int = 5) -> int | None:
     """The smallest measured n from which the structured call is faster at every larger
-    measured n (None: never)."""
-    rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10 else [n]})
+    measured n (None: never); each form's ns per robot the best of ``rounds`` runs of its
+    harness, the two forms' runs interleaved (a shared machine's load hits both)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10
+                                         else [n]}, tmp=Path(tmp))
+        for _ in range(rounds - 1):
+            for r in rows:
+                r["ns_per_robot"] = min(r["ns_per_robot"], run(r["exe"])[0] / r["n"])
+    for n in sizes:
+        s, line = (next(r["ns_per_robot"] for r in rows if r["n"] == n and r["form"] == f)
+                   for f in ("structured", "straight"))
+        print(f"n={n:4d}  best of {rounds}: structured {s:6.2f}, straight {line:6.2f} ns/robot, "
+              f"straight/structured {line / s:.2f}")
     by = {(r["form"], r["n"]): r["ns_per_robot"] for r in rows}
     faster = [n for n in sizes if by[("structured", n)] < by[("straight", n)]]
     found = None
@@ -194,15 +222,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="the cheap subset a test runs")
     parser.add_argument("--crossover", action="store_true",
                         help="time both forms on small flat teams and print the crossover")
-    parser.add_argument("--straight-max", type=int, default=1000,
-                        help="the largest team the straight-line form is run for")
+    parser.add_argument("--straight-max", type=int, default=100,
+                        help="the largest team the straight-line form is compiled and timed "
+                             "for (at 1,000 its gcc -O2 compile did not finish in 7 minutes)")
+    parser.add_argument("--straight-derive-max", type=int, default=1000,
+                        help="the largest team the straight-line form is derived and "
+                             "generated for")
     args = parser.parse_args(argv)
     if args.crossover:
         crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
         return 0
     sizes = [100, 1000] if args.check else [100, 1000, 10000]
-    straight_max = 100 if args.check else args.straight_max
-    rows = table(sizes, straight_max, {"flat": flat, "three-level": three_level})
+    rows = table(sizes, args.straight_max, {"flat": flat, "three-level": three_level},
+                 0 if args.check else args.straight_derive_max)
     return 0 if ratios(rows) <= 1e-12 else 1
 
 
