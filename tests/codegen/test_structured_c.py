@@ -123,8 +123,8 @@ def test_the_form_carries_the_torque_presets_without_a_safety_filter():
 
 @pytest.mark.parametrize("preset", CARRIED)
 def test_structured_equals_straight_line_and_casadi_on_the_presets(preset, tmp_path):
-    """Measured: 5e-16 (per robot) on sarkar-kar-3x3, 1.9e-15 on crossing-groups (robots
-    within metres of each other: the potential's all-pairs sum); the plant agrees too."""
+    """Measured (per robot): 2.8e-15 on sarkar-kar-3x3, 8.6e-15 on petal-flower (robots within
+    metres of each other: the potential's all-pairs sum); the plant to the bit."""
     worst = compare(petal.load(preset), tmp_path)
     assert max(worst.values()) <= 1e-12, worst
 
@@ -203,6 +203,7 @@ def random_design(seed: int):
 
 @pytest.mark.parametrize("seed", range(9))
 def test_structured_equals_straight_line_and_casadi_on_random_trees(seed, tmp_path):
+    """Measured: 1.4e-15 to 1.7e-14 over the nine trees."""
     design = random_design(seed)
     worst = compare(design, tmp_path, samples=40, seed=seed)
     assert max(worst.values()) <= 1e-12, (design.topology, worst)
