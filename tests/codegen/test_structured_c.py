@@ -209,24 +209,29 @@ def test_structured_equals_straight_line_and_casadi_on_random_trees(seed, tmp_pa
     assert max(worst.values()) <= 1e-12, (design.topology, worst)
 
 
-@pytest.mark.parametrize("seed", [0, 4])
-def test_the_float_build_agrees_to_float_rounding(seed, tmp_path):
-    """float against the double CasADi law: the relative error float's rounding of the states'
-    differences gives (measured ~1e-5 per robot); the two float forms are as close to each
-    other as each is to the law."""
-    design = petal.load("sarkar-kar-3x3-onboard") if seed == 0 else random_design(seed)
+@pytest.mark.parametrize("which", ["paper", "tree", "cutoff"])
+def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
+    """float against the double CasADi law (the paper's team with a sat law, a random tree,
+    crossing-groups with a cut-off): float's rounding, measured 3.7e-7 to 6.6e-6 per robot
+    (and 5.6e-7 to 3.4e-6 between the two float forms); required within 1e-4."""
+    design = {"paper": lambda: petal.load("sarkar-kar-3x3-onboard"),
+              "tree": lambda: random_design(4),
+              "cutoff": lambda: petal.load("crossing-groups").replace_source(
+                  "potential", cutoff=3.0)}[which]()
+    scale = 10.0 if design.potential is None else 1.5
     structured = Built(design, tmp_path / "s", "structured", "float")
     straight = Built(design, tmp_path / "l", "straight", "float")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(len(which))
     worst, between = 0.0, 0.0
     for t in rng.uniform(0, 30, 40):
-        state = [np.float32(v).astype(float) for v in random_state(design.n_robots, rng)]
+        state = [np.float32(v).astype(float)
+                 for v in random_state(design.n_robots, rng, scale)]
         (rc, U), (rc_line, U_line) = structured.control(t, *state), straight.control(t, *state)
         assert rc == rc_line == abi.OK
         exact = np.array(design.controller(np.float32(t), *state), float).ravel()
         worst = max(worst, per_robot_error(U.astype(float), exact))
         between = max(between, per_robot_error(U.astype(float), U_line.astype(float)))
-    assert worst <= 1e-3 and between <= 1e-3, (worst, between)
+    assert worst <= 1e-4 and between <= 1e-4, (worst, between)
 
 
 def test_a_non_finite_input_anywhere_or_output_is_never_ok(tmp_path):
