@@ -479,7 +479,7 @@ def test_the_tables_grow_linearly_where_phi_and_its_inverse_are_quadratic():
     k = 200), the step's tree tables O(k) entries: per entry (n robots, M < n nodes) its
     parent, place, weight and place in a node's children, per node three, per robot its
     scale, so at most 10 per robot for flat groups and trees alike."""
-    from petal.codegen.onboard_c import tree_tables
+    from petal.codegen.team_c import tree_tables
 
     flat = make_design([200], gains={"lambda": 1.0, "delta": 1.0, "epsilon": 0.1})
     phi, inverse = flat.cbt.coefficients(), flat.cbt.inverse_coefficients()

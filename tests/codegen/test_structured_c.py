@@ -428,3 +428,27 @@ def test_large_team_benchmark_check():
                           proc.stdout, re.MULTILINE)
         assert ratio is not None and float(ratio.group(1)) <= 1.5, proc.stdout
     assert "straight/structured" in proc.stdout
+
+
+def test_the_onboard_files_sit_beside_the_structured_central_folder(tmp_path):
+    """``generate_onboard`` with the structured form: the central files are the structured
+    ones, the per-robot step's are unchanged, and both compile and link into one program
+    (their kernels are static: the same names in two files do not clash)."""
+    from petal.codegen.onboard_c import generate_onboard
+
+    design = petal.load("sarkar-kar-3x3")
+    code = generate_onboard(design, CodegenOptions(form="structured"))
+    plain = generate_onboard(design)
+    p = code.prefix
+    assert code.files[f"{p}.c"] == generate(design, CodegenOptions(form="structured")).files[
+        f"{p}.c"]
+    assert code.files[f"{p}_robot.c"] == plain.files[f"{p}_robot.c"]
+    code.write(tmp_path)
+    (tmp_path / "main.c").write_text(
+        f'#include "{p}_robot.h"\nint main(void) {{\n  {p}_robot r;\n'
+        f"  {p}_real X[{p.upper()}_X_LEN] = {{0}}, U[{p.upper()}_U_LEN];\n"
+        f"  return {p}_robot_init(&r, 1) | {p}_control(0, X, X, X, X, U);\n}}\n")
+    subprocess.run([CC, *CFLAGS, f"-I{tmp_path}", str(tmp_path / "main.c"),
+                    str(tmp_path / f"{p}.c"), str(tmp_path / f"{p}_robot.c"), "-lm", "-o",
+                    str(tmp_path / "main")], check=True)
+    assert subprocess.run([str(tmp_path / "main")]).returncode == 0

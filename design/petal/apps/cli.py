@@ -331,16 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, _cmd_generate, "generate", help="emit C99 for the controller and plant model")
     _output_arguments(p, "folder for <prefix>.h/.c and <prefix>_model.h/.c", "double",
                       "the C real type", "previous `petal generate` output")
-    p.add_argument("--prefix", help="C symbol prefix (default: from the design name)")
-    p.add_argument("--form", choices=["straight", "structured", "auto"], default="straight",
-                   help="<prefix>_control and the plant model as the CasADi law unrolled "
-                        "(straight, the default), as loops over constant tables around small "
-                        "kernels (structured: size independent of n, O(n) per call), or "
-                        "structured from petal.codegen.structured_c.CROSSOVER robots (auto)")
-    p.add_argument("--onboard", action="store_true",
-                   help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
-                        "from its own measurement and its teammates' messages (torque, twist "
-                        "and wheel-speed designs)")
+    from ..codegen.command import add_generate_arguments
+    add_generate_arguments(p)
     p = _command(sub, _cmd_build, "build",
                  help="compile generated code and runtime into a host library, or into a "
                       "Cortex-M4F static library for a firmware project")

@@ -7,7 +7,10 @@ per backend with one options object each, every generated file from a template.
 - :mod:`.lanes` — the vector printer: the same statements on four runs at once (host builds)
 - :mod:`.numpy_eval` — the numpy evaluator: the same operations on many samples at once
 - :mod:`.templating` and ``templates/`` — every generated file and C template, filled
-- :mod:`.controller` — :func:`generate`: the controller and plant model in Petal's ABI
+- :mod:`.controller` — the controller and plant model in Petal's ABI, the straight-line form
+- :mod:`.structured_c`, :mod:`.team_c` — the structured form: loops over the tree's tables
+  around the per-robot step's kernels (shared with :mod:`.onboard_c`)
+- :mod:`.forms` — :func:`generate`: the form ``CodegenOptions.form`` asks for
 - :mod:`.c_contract`, :mod:`.c_folder` — what the caller must honour; the standalone folder
 - :mod:`.potential_c`, :mod:`.safety_c`, :mod:`.filtered_c` — the potential's pair loop, the
   grid and the CBF filter, the filtered controller
@@ -17,7 +20,7 @@ per backend with one options object each, every generated file from a template.
   measuring library of a measured run, compiled through :mod:`petal.native`
 """
 
-from .controller import generate
+from .forms import generate
 from .options import CodegenOptions
 
 __all__ = ["CodegenOptions", "generate"]

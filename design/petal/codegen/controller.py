@@ -59,14 +59,9 @@ class GeneratedCode:
 def generate(design: Design, options: CodegenOptions | None = None,
              plant: Plant | None = None) -> GeneratedCode:
     """Emit the controller and the plant model of ``design`` as C99 (see the module doc), with
-    ``options`` (default :class:`CodegenOptions`: double, the design's prefix)."""
+    ``options`` (default :class:`CodegenOptions`: double, the design's prefix), in the
+    straight-line form (:func:`petal.codegen.forms.generate` picks the form)."""
     options = (options or CodegenOptions()).checked()
-    if options.form != "straight":   # loops over tables around kernels (.structured_c)
-        from .structured_c import generate_structured
-
-        structured = generate_structured(design, options, plant)
-        if structured is not None:
-            return structured
     prefix = options.resolved_prefix(design)
     real = f"{prefix}_real"
     printer = CPrinter(options.precision)

@@ -1,11 +1,11 @@
 """The structured C of a design (``CodegenOptions(form="structured")``, ``petal generate
---form structured``; docs/c-abi.md): the same ``<prefix>.h`` and public calls as
-:func:`petal.codegen.controller.generate`'s straight-line form, written as loops over constant
+--form structured``; docs/c-abi.md): the same ``<prefix>.h`` and public calls as the
+straight-line form of :func:`petal.codegen.controller.generate`, written as loops over constant
 tables around small kernels, so that the code's size does not grow with the team and only the
 tables do.
 
 ``<prefix>_control`` is O(n) per call, on the per-robot step's kernels and tables
-(:mod:`petal.law.onboard`, :mod:`.onboard_c`, shared as they are): one bottom-up pass forms
+(:mod:`petal.law.onboard`, :mod:`.team_c`, shared as they are): one bottom-up pass forms
 every internal node's centroid c_m = Σ w_e c_e (point and velocity) from the tree's tables;
 at each node the running means of :class:`petal.model.cbt.NodeTransform` give its shape
 vectors Z_l (paper eqs. 3–5) and ``level_function`` (the one
@@ -42,11 +42,11 @@ from .c_contract import call_contract
 from .c_contract import header_lines as contract_lines
 from .c_folder import CodeInfo
 from .c_printer import CPrinter
-from .controller import GeneratedCode, _lines, banner_text, control_interface
+from .controller import GeneratedCode, banner_text, control_interface
 from .differentiator_c import differentiator_files
 from .finite_guard import nonfinite
-from .onboard_c import n_nodes, printed_functions, table_lines, team_tables
 from .options import CodegenOptions
+from .team_c import c_text, n_nodes, printed_functions, table_lines, team_tables
 from .templating import render
 
 CROSSOVER = 30
@@ -62,7 +62,7 @@ MAX_ROBOT_KINDS = 16
 STATE_BLOCKS = {"constraint-exact": (2, 2, 1), "six-state": (2, 2, 1, 1),
                 "wheel-axis": (2, 1, 1, 1)}
 
-#: The tables of :func:`.onboard_c.team_tables` the structured controller reads.
+#: The tables of :func:`.team_c.team_tables` the structured controller reads.
 TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "scale",
           "custom", "level_of", "gains", "zd")
 
@@ -126,15 +126,15 @@ def generate_structured(design: Design, options: CodegenOptions,
               "ns": sum(blocks) * n, "state": state, "ok": abi.OK,
               "err_nonfinite": abi.ERR_NONFINITE,
               "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT,
-              "contract": _lines(contract_lines(contract)), "safety_filter": "",
+              "contract": c_text(contract_lines(contract)), "safety_filter": "",
               **control_interface(design, prefix, real),
               "nonfinite_inputs": _array_guard(prefix, ["t"], [("X", 2 * n), ("Xdot", 2 * n),
                                                                ("theta", n), ("thetadot", n)]),
               "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
               "n_nodes": n_nodes(design), "zero": printer.const(0.0),
               "one": printer.const(1.0),
-              "tables": _lines(_tables(design, prefix, real, precision, kinds, kind_of)),
-              "functions": _lines(printed_functions(design, printer, prefix, real,
+              "tables": c_text(_tables(design, prefix, real, precision, kinds, kind_of)),
+              "functions": c_text(printed_functions(design, printer, prefix, real,
                                                     common_subexpressions)
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix),
@@ -310,6 +310,6 @@ def _plant_loops(blocks: tuple[int, ...], kinds: int, prefix: str) -> dict[str, 
                      f"theta + i, thetadot + i); break;\n" for k in range(kinds))
     rhs = "".join(f"    {label[k]}: {prefix}_plant_rhs_{k}(xi, U + 2 * i, dxi); break;\n"
                   for k in range(kinds))
-    return {"gather": _lines(gather), "scatter": _lines(scatter), "output_cases": output,
+    return {"gather": c_text(gather), "scatter": c_text(scatter), "output_cases": output,
             "rhs_cases": rhs, "robot_states": at,
             "blocks": "blocks of " + ", ".join(f"{w}" for w in blocks) + " per robot"}
