@@ -209,6 +209,16 @@ def test_structured_equals_straight_line_and_casadi_on_random_trees(seed, tmp_pa
     assert max(worst.values()) <= 1e-12, (design.topology, worst)
 
 
+@pytest.mark.parametrize("groups", [[1], [[1], [3, 1]], [1, 1, 1], [[[2, 1], [3]], [[2]]]])
+def test_edge_trees(groups, tmp_path):
+    """One robot, one-robot groups (nodes without shape vectors), a four-level tree."""
+    levels = len(build_topology(groups).levels)
+    design = make_design(groups, gains={"lambda": 1.0, "delta": 1.0, "switching": "sat",
+                                        "epsilon": [0.4] * (levels - 1), "boundary_layer": 2.0})
+    worst = compare(design, tmp_path, samples=20)
+    assert max(worst.values()) <= 1e-12, worst
+
+
 @pytest.mark.parametrize("which", ["paper", "tree", "cutoff"])
 def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
     """float against the double CasADi law (the paper's team with a sat law, a random tree,
