@@ -20,6 +20,7 @@ import pytest
 import petal
 from petal.codegen import CodegenOptions, generate
 from petal.codegen.structured_c import CROSSOVER, MAX_ROBOT_KINDS, carries, check_structured
+from petal.design.loader import load_with_overrides
 from petal.design.presets import preset_names
 from petal.errors import DesignError
 from petal.model.topology import build_topology
@@ -47,6 +48,7 @@ class Built:
                                str(folder / "lib.so"), "-lm"], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-3000:]
         self.lib = ctypes.CDLL(str(folder / "lib.so"))
+        self.velocity = design.actuation.velocity
         self.dtype = np.float64 if precision == "double" else np.float32
         self.scalar = ctypes.c_double if precision == "double" else ctypes.c_float
         self._control = getattr(self.lib, f"{p}_control")
@@ -57,8 +59,10 @@ class Built:
         return np.ascontiguousarray(v, self.dtype)
 
     def control(self, t, X, Xdot, theta, thetadot, U=None):
-        """(return code, U): U is the given array (untouched unless OK) or a fresh one."""
-        arrays = [self._arr(v) for v in (X, Xdot, theta, thetadot)]
+        """(return code, U): U is the given array (untouched unless OK) or a fresh one (a
+        velocity design's call reads X and theta only)."""
+        arrays = [self._arr(v) for v in ((X, theta) if self.velocity
+                                         else (X, Xdot, theta, thetadot))]
         U = np.zeros(2 * self.n, self.dtype) if U is None else U
         rc = self._control(self.scalar(t), *(a.ctypes.data_as(ctypes.c_void_p)
                                              for a in (*arrays, U)))
@@ -101,7 +105,9 @@ def compare(design, tmp_path, precision="double", samples=60, seed=0, scale=None
         rc, U = structured.control(t, *state)
         rc_line, U_line = straight.control(t, *state)
         assert rc == rc_line == abi.OK
-        exact = np.array(design.controller(t, *state), float).ravel()
+        exact = np.array(design.controller(t, *((state[0], state[2])
+                                                 if design.actuation.velocity else state)),
+                         float).ravel()
         worst["straight"] = max(worst["straight"], per_robot_error(U, U_line))
         worst["casadi"] = max(worst["casadi"], per_robot_error(U, exact))
         x = rng.normal(size=structured.ns) * 3
@@ -190,23 +196,59 @@ def random_design(seed: int):
         topology["custom"] = custom
     n = build_topology(groups).n_robots
     robot = {"overrides": {str(int(rng.integers(1, n + 1))): {"mass": 5.5, "offset": 0.07}}}
-    if seed % 2:
-        robot["max_torque"] = 3.0
-    if seed % 4 == 3:
-        robot["actuator_lag"] = 0.02
     simulation = {"state": ("constraint-exact", "six-state", "wheel-axis")[seed % 3]}
+    if seed >= 9:   # a velocity team: twist or wheel speeds, limits on some robots
+        robot = {"interface": ("twist", "wheel_speed")[seed % 2], "max_speed": 0.5,
+                 "overrides": {"1": {"max_turn_rate": 1.5, "offset": 0.07}}}
+        simulation = {}
+    elif seed % 2:
+        robot["max_torque"] = 3.0
+    if seed % 4 == 3 and seed < 9:
+        robot["actuator_lag"] = 0.02
     if switching == "implicit":
         simulation["control_period"] = 0.01
     return make_design(groups, seed=seed, topology=topology, gains=gains, robot=robot,
                        simulation=simulation)
 
 
-@pytest.mark.parametrize("seed", range(9))
+@pytest.mark.parametrize("seed", range(11))
 def test_structured_equals_straight_line_and_casadi_on_random_trees(seed, tmp_path):
-    """Measured: 1.4e-15 to 1.7e-14 over the nine trees."""
+    """Torque teams (seeds 0–8; measured 1.4e-15 to 1.7e-14) and velocity teams (9, 10)."""
     design = random_design(seed)
     worst = compare(design, tmp_path, samples=40, seed=seed)
     assert max(worst.values()) <= 1e-12, (design.topology, worst)
+
+
+@pytest.mark.parametrize("interface, override", [
+    ("twist", None), ("wheel_speed", 'robot.overrides={"3"={max_turn_rate=2.0, offset=0.06}}')])
+def test_a_velocity_design(interface, override, tmp_path):
+    """robotarium-9 without its safety filter (limits on v, ω and the wheel speeds; twist, and
+    a wheel-speed variant whose robot 3 has its own offset and turn-rate limit): the commands
+    of both roads, and the kinematic plant; some commands at a limit (the limits acted)."""
+    design = load_with_overrides("robotarium-9", ['safety.method="none"',
+                                                  f'robot.interface="{interface}"',
+                                                  *([override] if override else [])])
+    worst = compare(design, tmp_path, samples=60, scale=1.0)
+    assert max(worst.values()) <= 1e-12, worst
+    built = Built(design, tmp_path / "limits", "structured")
+    rng = np.random.default_rng(4)
+    act, at_limit = design.actuation, 0
+    for t in rng.uniform(0, 30, 40):
+        rc, U = built.control(t, *random_state(9, rng, 5.0))
+        assert rc == abi.OK
+        for i, robot in enumerate(design.robots):   # the largest of its limits' ratios
+            R, r = robot.axle, robot.wheel_radius
+            if interface == "twist":
+                v, w = U[2 * i:2 * i + 2]
+                wheels = ((v + w * R / 2) / r, (v - w * R / 2) / r)
+            else:
+                wheels = U[2 * i:2 * i + 2]
+                v, w = r * (wheels[0] + wheels[1]) / 2, r * (wheels[0] - wheels[1]) / R
+            ratio = max(abs(v) / act.max_speed[i], abs(w) / act.max_turn_rate[i],
+                        max(map(abs, wheels)) / act.max_wheel_speed[i])
+            assert ratio <= 1
+            at_limit += abs(ratio - (1 - 2.0**-20)) < 1e-9
+    assert at_limit > 20
 
 
 @pytest.mark.parametrize("groups", [[1], [[1], [3, 1]], [1, 1, 1], [[[2, 1], [3]], [[2]]]])
@@ -219,7 +261,7 @@ def test_edge_trees(groups, tmp_path):
     assert max(worst.values()) <= 1e-12, worst
 
 
-@pytest.mark.parametrize("which", ["paper", "tree", "cutoff"])
+@pytest.mark.parametrize("which", ["paper", "tree", "cutoff", "velocity"])
 def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
     """float against the double CasADi law (the paper's team with a sat law, a random tree,
     crossing-groups with a cut-off): float's rounding, measured 3.7e-7 to 6.6e-6 per robot
@@ -227,7 +269,10 @@ def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
     design = {"paper": lambda: petal.load("sarkar-kar-3x3-onboard"),
               "tree": lambda: random_design(4),
               "cutoff": lambda: petal.load("crossing-groups").replace_source(
-                  "potential", cutoff=3.0)}[which]()
+                  "potential", cutoff=3.0),
+              "velocity": lambda: load_with_overrides(
+                  "robotarium-9", ['safety.method="none"', 'robot.interface="wheel_speed"'])
+              }[which]()
     scale = 10.0 if design.potential is None else 1.5
     structured = Built(design, tmp_path / "s", "structured", "float")
     straight = Built(design, tmp_path / "l", "straight", "float")
@@ -238,7 +283,9 @@ def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
                  for v in random_state(design.n_robots, rng, scale)]
         (rc, U), (rc_line, U_line) = structured.control(t, *state), straight.control(t, *state)
         assert rc == rc_line == abi.OK
-        exact = np.array(design.controller(np.float32(t), *state), float).ravel()
+        exact = np.array(design.controller(np.float32(t), *((state[0], state[2])
+                                                             if structured.velocity
+                                                             else state)), float).ravel()
         worst = max(worst, per_robot_error(U.astype(float), exact))
         between = max(between, per_robot_error(U.astype(float), U_line.astype(float)))
     assert worst <= 1e-4 and between <= 1e-4, (worst, between)
@@ -284,12 +331,15 @@ int main(void) {
   long done = 0;
   int i, rc, bad = work == 0;
   for (i = 0; i < PFX_N_STATES; ++i) x[i] = (PREFIX_real)(0.3 * ((i * 7) % 11) - 1.0);
-  for (i = 0; i < PFX_N_ROBOTS; ++i) x[4 * PFX_N_ROBOTS + i] = (PREFIX_real)(0.2 * i);
+  for (i = 0; i < PFX_N_ROBOTS; ++i) {   /* the last n states: headings or turn rates */
+    x[PFX_N_STATES - PFX_N_ROBOTS + i] = (PREFIX_real)(0.2 * i);
+  }
   rc = petal_simulate(&PREFIX_model, (PREFIX_real)0.001, 0, 300, 1, 0, x, work, 0, &done);
   if (rc != PFX_OK || done != 300) bad = 1;
   PREFIX_plant_output(x, X, V, th, thd);
   V[PFX_X_LEN - 1] = (PREFIX_real)NAN;
-  if (PREFIX_control((PREFIX_real)0.3, X, V, th, thd, U) != PFX_ERR_NONFINITE) bad = 1;
+  th[PFX_THETA_LEN - 1] = (PREFIX_real)NAN;   /* (a velocity design reads X and theta) */
+  if (PREFIX_model.control((PREFIX_real)0.3, X, V, th, thd, U) != PFX_ERR_NONFINITE) bad = 1;
   free(work);
   printf("%s\n", bad ? "bad" : "ok");
   return bad;
@@ -298,13 +348,16 @@ int main(void) {
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])
-@pytest.mark.parametrize("which", ["tree", "cutoff"])
+@pytest.mark.parametrize("which", ["tree", "cutoff", "velocity"])
 def test_a_closed_loop_through_the_runtime_is_sanitizer_clean(which, precision, tmp_path):
     """The structured controller and plant stepped by the runtime's RK4 (300 steps) under
     ASan/UBSan: a three-level tree with a custom node and two robot kinds; crossing-groups
-    with a cut-off (the grid's pair loop)."""
-    design = (random_design(2) if which == "tree" else
-              petal.load("crossing-groups").replace_source("potential", cutoff=3.0))
+    with a cut-off (the grid's pair loop); robotarium-9 without its filter (twist)."""
+    design = {"tree": lambda: random_design(2),
+              "cutoff": lambda: petal.load("crossing-groups").replace_source("potential",
+                                                                             cutoff=3.0),
+              "velocity": lambda: load_with_overrides("robotarium-9",
+                                                      ['safety.method="none"'])}[which]()
     code = generate(design, CodegenOptions(form="structured", precision=precision))
     done = run_sanitized_harness(tmp_path, code, SANITIZED, precision)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
@@ -364,11 +417,10 @@ def test_the_code_outside_the_tables_does_not_grow_with_the_team():
 @pytest.mark.parametrize("override, key", [
     ('safety.method="cbf"', "safety.method"),
     ('gains.switching="super-twisting" simulation.control_period=0.01', "gains.switching"),
-    ('robot.interface="twist"', "robot.interface"),
+    ('robot.interface="twist" robot.limit_scaling="team"', "robot.limit_scaling"),
+    ('robot.interface="twist" potential.b=4.0 potential.c=2.0', "potential"),
 ])
 def test_what_the_form_does_not_carry_is_refused_in_one_line(override, key):
-    from petal.design.loader import load_with_overrides
-
     design = load_with_overrides("sarkar-kar-3x3", override.split())
     with pytest.raises(DesignError) as err:
         generate(design, CodegenOptions(form="structured"))

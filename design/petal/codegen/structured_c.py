@@ -5,21 +5,23 @@ tables around small kernels, so that the code's size does not grow with the team
 tables do.
 
 ``<prefix>_control`` is O(n) per call, on the per-robot step's kernels and tables
-(:mod:`petal.law.onboard`, :mod:`.team_c`, shared as they are): one bottom-up pass forms
-every internal node's centroid c_m = Σ w_e c_e (point and velocity) from the tree's tables;
-at each node the running means of :class:`petal.model.cbt.NodeTransform` give its shape
-vectors Z_l (paper eqs. 3–5) and ``level_function`` (the one
-:func:`petal.law.sliding_mode.sliding_mode_level` construction) their G_l, and the same
-running means backwards give each child's offset from the node's share of Φ_M⁻¹ G; at the
-root G_c of z_c; one top-down pass sums each robot's row Σ_k Φ⁻¹[i, k] G_k as its parent's
-share plus its offset, and ``torque_function`` (B_i⁻¹ (a_i − A_i Ẋ_i − C_i), eq. 1, the robot's
-parameters a table row) gives U_i. The straight-line form evaluates the same law on Φ_M's
-rows; the two agree to rounding (tests/codegen/test_structured_c.py: 1e-12 relative).
+(:mod:`petal.law.onboard`, :mod:`.team_c`, shared as they are): one bottom-up pass forms every
+internal node's centroid c_m = Σ w_e c_e (point and velocity) from the tree's tables; at each
+node the running means of :class:`petal.model.cbt.NodeTransform` give its shape vectors Z_l
+(paper eqs. 3–5) and ``level_function`` (the one
+:func:`petal.law.sliding_mode.sliding_mode_level` construction) their G_l, and the same running
+means backwards give each child's offset from the node's share of Φ_M⁻¹ G; at the root G_c of
+z_c; one top-down pass sums each robot's row Σ_k Φ⁻¹[i, k] G_k as its parent's share plus its
+offset, and ``torque_function`` (B_i⁻¹ (a_i − A_i Ẋ_i − C_i), eq. 1, the robot's parameters a
+table row) gives U_i; a velocity design's levels are of relative degree one and
+``command_function`` maps each robot's point velocity to its command within its own limits. The
+straight-line form evaluates the same law on Φ_M's rows; the two agree to rounding
+(tests/codegen/test_structured_c.py: 1e-12 relative).
 
-The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of
-one robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
-(parameters and torque limit), looped over the robots with each one's slice of the state:
-the plant is robot by robot, so this is the same arithmetic.
+The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of one
+robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
+(parameters, torque or velocity limits), looped over the robots with each one's slice of the
+state: the plant is robot by robot, so this is the same arithmetic.
 
 What the form does not carry yet is refused in one line naming the key
 (:func:`check_structured`); ``form = "auto"`` then falls back to the straight-line form, as it
@@ -29,14 +31,16 @@ does below :data:`CROSSOVER` robots, where the straight line is the faster call
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import casadi as ca
 import numpy as np
 
 from .._version import __version__
 from ..design import Design
 from ..errors import DesignError
-from ..law import onboard as law
-from ..model.plant import Plant, build_plant
+from ..law.onboard import LIMITS
+from ..model.plant import KINEMATIC_STATE, Plant, build_plant
 from ..native import abi
 from .c_contract import call_contract
 from .c_contract import header_lines as contract_lines
@@ -60,7 +64,7 @@ MAX_ROBOT_KINDS = 16
 
 #: Per robot, the widths of the plant state's blocks (each block is width × n in x).
 STATE_BLOCKS = {"constraint-exact": (2, 2, 1), "six-state": (2, 2, 1, 1),
-                "wheel-axis": (2, 1, 1, 1)}
+                "wheel-axis": (2, 1, 1, 1), KINEMATIC_STATE: (2, 1)}
 
 #: The tables of :func:`.team_c.team_tables` the structured controller reads.
 TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "scale",
@@ -70,8 +74,8 @@ TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "
 def check_structured(design: Design, plant: Plant | None = None) -> None:
     """Refuse, in one line naming the key, what the structured form does not carry yet: what
     the per-robot step refuses (:func:`petal.law.onboard.check_onboard`: the safety filter,
-    the super-twisting state, a velocity design's team limit factor, here with every velocity
-    design), a lifted plant, actuator lags on some robots only, more than
+    the super-twisting state, a velocity design's team limit factor), a velocity design's
+    potential, a lifted plant, actuator lags on some robots only, more than
     :data:`MAX_ROBOT_KINDS` distinct robots."""
     if design.safety.active:
         raise DesignError(f"safety.method = {design.safety.method!r}: the structured form "
@@ -80,9 +84,14 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
         raise DesignError(f"gains.switching = {design.gains.switching!r}: the structured form "
                           "(--form structured) does not carry the super-twisting integral "
                           "state yet")
-    if design.actuation.velocity:
-        raise DesignError(f"robot.interface = {design.actuation.interface!r}: the structured "
-                          "form (--form structured) carries torque designs only yet")
+    act = design.actuation
+    if act.velocity and act.limit_scaling == "team":
+        raise DesignError("robot.limit_scaling = 'team': the structured form (--form "
+                          "structured) scales each robot's command by its own limits only")
+    if act.velocity and design.potential is not None:
+        raise DesignError(f"potential: the structured form (--form structured) carries the "
+                          f"potential of torque designs only yet (robot.interface = "
+                          f"{act.interface!r})")
     if plant is not None and plant.constants:
         raise DesignError("plant: the structured form does not carry a lifted plant")
     robots = design.robots if plant is None else plant.robots
@@ -115,10 +124,9 @@ def generate_structured(design: Design, options: CodegenOptions,
     prefix = options.resolved_prefix(design)
     real, precision, n = f"{prefix}_real", options.precision, design.n_robots
     printer = CPrinter(precision)
-    state = design.simulation.state if plant is None else plant.state
     kinds, kind_of = _robot_kinds(design, plant)
-    plants = [build_plant([robot], state, () if limit is None and not _any_limit(design, plant)
-                          else (limit,)) for robot, limit in kinds]
+    plants = [_robot_plant(design, plant, kind) for kind in kinds]
+    state = plants[0].state
     contract = call_contract(design, prefix, precision)
     blocks = STATE_BLOCKS[state] + ((2,) if plants[0].lag_states else ())
     values = {"banner": banner_text(design, precision), "prefix": prefix, "P": prefix.upper(),
@@ -128,12 +136,15 @@ def generate_structured(design: Design, options: CodegenOptions,
               "err_nonfinite_output": abi.ERR_NONFINITE_OUTPUT,
               "contract": c_text(contract_lines(contract)), "safety_filter": "",
               **control_interface(design, prefix, real),
-              "nonfinite_inputs": _array_guard(prefix, ["t"], [("X", 2 * n), ("Xdot", 2 * n),
-                                                               ("theta", n), ("thetadot", n)]),
+              "nonfinite_inputs": _array_guard(prefix, ["t"], [("X", 2 * n), ("theta", n)]
+                                               if design.actuation.velocity else
+                                               [("X", 2 * n), ("Xdot", 2 * n), ("theta", n),
+                                                ("thetadot", n)]),
               "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
               "n_nodes": n_nodes(design), "zero": printer.const(0.0),
               "one": printer.const(1.0),
-              "tables": c_text(_tables(design, prefix, real, precision, kinds, kind_of)),
+              "tables": c_text(_tables(design, prefix, real, precision, kind_of)),
+              **_robot_values(design, prefix, real),
               "functions": c_text(printed_functions(design, printer, prefix, real,
                                                     common_subexpressions)
                                   + _plant_kernels(plants, printer, prefix, real)),
@@ -159,33 +170,64 @@ def common_subexpressions(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), inputs, ca.cse(f.call(inputs)), f.name_in(), f.name_out())
 
 
-def _any_limit(design: Design, plant: Plant | None) -> bool:
-    return bool(design.torque_limits if plant is None else plant.torque_limits)
-
-
-def _robot_kinds(design: Design, plant: Plant | None) -> tuple[list[tuple], list[int]]:
-    """The distinct (robot, torque limit) pairs, in order of first appearance, and each
-    robot's index among them."""
+def _robot_kinds(design: Design, plant: Plant | None) -> tuple[list[int], list[int]]:
+    """The first robot of each distinct kind (parameters, torque limit, velocity limits), in
+    order of appearance, and each robot's kind."""
     robots = design.robots if plant is None else plant.robots
     limits = tuple(design.torque_limits if plant is None else plant.torque_limits)
-    kinds: list[tuple] = []
-    kind_of = []
+    keys: list[tuple] = []
+    first, kind_of = [], []
     for i, robot in enumerate(robots):
-        key = (robot, limits[i] if limits else None)
-        if key not in kinds:
-            kinds.append(key)
-        kind_of.append(kinds.index(key))
-    return kinds, kind_of
+        key = (robot, limits[i] if limits else None, design.actuation.limits(i))
+        if key not in keys:
+            keys.append(key)
+            first.append(i)
+        kind_of.append(keys.index(key))
+    return first, kind_of
 
 
-def _tables(design: Design, prefix: str, real: str, precision: str, kinds: list[tuple],
+def _robot_plant(design: Design, plant: Plant | None, i: int) -> Plant:
+    """The design's plant of robot ``i`` alone (its torque limit, its velocity limits)."""
+    robots = design.robots if plant is None else plant.robots
+    limits = tuple(design.torque_limits if plant is None else plant.torque_limits)
+    state = design.simulation.state if plant is None else plant.state
+    act = design.actuation
+    alone = replace(act, **{name: (getattr(act, name)[i],) for name in LIMITS
+                            if getattr(act, name)})
+    return build_plant([robots[i]], state, (limits[i],) if limits else (), alone)
+
+
+def _robot_values(design: Design, prefix: str, real: str) -> dict[str, str | int]:
+    """The template values a torque and a velocity design differ in: the evaluation's
+    parameters, the per-robot locals and kernel call, and which reference the root reads
+    (a velocity design's levels are of relative degree one: ż_cd in place of z̈_cd; its
+    velocities are not inputs, and the law does not read them: zeros in their place)."""
+    kernel = f"{prefix}_kind_params[{prefix}_robot_kind[i]]"
+    if design.actuation.velocity:
+        return {"eval_params": f"{real} t, const {real} X[], const {real} theta[], {real} U[]",
+                "robot_locals": f"th[1], u[2], Xdot[{2 * design.n_robots}] = {{0}}",
+                "robot_step": f"    th[0] = theta[i];\n"
+                              f"    {prefix}_robot_command({kernel}, th, a, U + 2 * i, u);\n",
+                "zdd_index": 2}
+    return {"eval_params": f"{real} t, const {real} X[], const {real} Xdot[],\n"
+                           f"    const {real} theta[], const {real} thetadot[], {real} U[]",
+            "robot_locals": "th[1], thd[1]",
+            "robot_step": f"    th[0] = theta[i];\n    thd[0] = thetadot[i];\n"
+                          f"    {prefix}_robot_torque({kernel}, th, thd, Xdot + 2 * i, a, "
+                          "U + 2 * i);\n",
+            "zdd_index": 4}
+
+
+def _tables(design: Design, prefix: str, real: str, precision: str,
             kind_of: list[int]) -> list[str]:
     """The controller's tables (:data:`TABLES`), each robot kind's parameters (the torque
-    kernel's [m, I, d, R, r]) and each robot's kind (its parameters' row and plant kernel:
-    n ints where a row per robot was 5n reals, less memory for a large team's call)."""
-    tables = team_tables(design)
-    params = np.array([[getattr(robot, name) for name in law.ROBOT_PARAMETERS]
-                       for robot, _ in kinds], float)
+    kernel's [m, I, d, R, r], the command kernel's [d, R, r, limits]) and each robot's kind
+    (its parameters' row and plant kernel: n ints where a row per robot was 5n reals, less
+    memory for a large team's call)."""
+    largest = float(np.finfo(np.float32 if precision == "float" else np.float64).max)
+    tables = team_tables(design, largest)
+    first = [kind_of.index(k) for k in range(max(kind_of) + 1)]
+    params = tables["params"][first]
     lines: list[str] = []
     for name in TABLES + (("pot_mask",) if design.potential is not None else ()):
         lines += table_lines(prefix, real, name, tables[name], precision)
