@@ -4,7 +4,8 @@ For flat teams of groups of 10 and three-level trees (groups of 10 in supergroup
 n = 100, 1,000 and 10,000 robots: derive + generate seconds (the design built from its
 dictionary, then :func:`petal.codegen.generate`), compile seconds (gcc -O2 -c of
 ``<prefix>.c``), ns per robot of one ``<prefix>_control`` call (a C loop over calls on one
-fixed random state, the best of 15 batches), and the ratios of the two forms in the same
+fixed random state, the best of 15 batches in each of five runs of the harness, the runs of
+every build interleaved), and the ratios of the two forms in the same
 run. The straight-line form is compiled and timed up to ``--straight-max`` robots (default
 100: at 1,000 its unrolled C did not compile within 7 minutes) and derived and generated up
 to ``--straight-derive-max`` (default 1,000). ``--crossover`` times both forms on
@@ -141,13 +142,13 @@ def run(exe: Path) -> tuple[float, float]:
 
 
 def table(sizes: list[int], straight_max: int, shapes: dict, derive_max: int = 0,
-          tmp: Path | None = None) -> list[dict]:
+          rounds: int = 5) -> list[dict]:
     """Both forms at every size of every shape: the straight line built and timed up to
-    ``straight_max`` robots, derived and generated only up to ``derive_max`` (the builds in
-    ``tmp``, default a temporary folder removed after)."""
+    ``straight_max`` robots, derived and generated only up to ``derive_max``; ns per robot
+    the best of ``rounds`` interleaved runs (:func:`refine`)."""
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
-        tmp = tmp or Path(scratch)
+        tmp = Path(scratch)
         for shape, groups_of in shapes.items():
             for n in sizes:
                 for form in ("structured", "straight"):
@@ -155,15 +156,24 @@ def table(sizes: list[int], straight_max: int, shapes: dict, derive_max: int = 0
                     if not build and n > derive_max:
                         continue
                     folder = Path(tmp) / f"{shape}-{n}-{form}"
-                    row = {"shape": shape, "form": form,
-                           **measure(groups_of(n), form, folder, build)}
-                    rows.append(row)
-                    timing = (f"compile {row['compile']:7.2f} s  {row['ns_per_robot']:8.2f} "
-                              "ns/robot" if build else "compile and call not run      ")
-                    print(f"{shape:12s} {form:10s} n={row['n']:6d}  derive+generate "
-                          f"{row['derive']:7.2f} s  {timing}  .c {row['bytes']:>10,d} B",
-                          flush=True)
+                    rows.append({"shape": shape, "form": form,
+                                 **measure(groups_of(n), form, folder, build)})
+        refine(rows, rounds)
+    for row in rows:
+        timing = (f"compile {row['compile']:7.2f} s  {row['ns_per_robot']:8.2f} ns/robot"
+                  if "compile" in row else "compile and call not run      ")
+        print(f"{row['shape']:12s} {row['form']:10s} n={row['n']:6d}  derive+generate "
+              f"{row['derive']:7.2f} s  {timing}  .c {row['bytes']:>10,d} B", flush=True)
     return rows
+
+
+def refine(rows: list[dict], rounds: int) -> None:
+    """Each built row's ns per robot: the best of ``rounds`` runs of its harness, every row's
+    runs interleaved with the others' (a shared machine's load then hits every form)."""
+    for _ in range(rounds - 1):
+        for r in rows:
+            if "exe" in r:
+                r["ns_per_robot"] = min(r["ns_per_robot"], run(r["exe"])[0] / r["n"])
 
 
 def ratios(rows: list[dict]) -> float:
@@ -193,14 +203,9 @@ def ratios(rows: list[dict]) -> float:
 
 def crossover(sizes: list[int], rounds: int = 5) -> int | None:
     """The smallest measured n from which the structured call is faster at every larger
-    measured n (None: never); each form's ns per robot the best of ``rounds`` runs of its
-    harness, the two forms' runs interleaved (a shared machine's load hits both)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10
-                                         else [n]}, tmp=Path(tmp))
-        for _ in range(rounds - 1):
-            for r in rows:
-                r["ns_per_robot"] = min(r["ns_per_robot"], run(r["exe"])[0] / r["n"])
+    measured n (None: never), on flat teams (one group below 10 robots)."""
+    rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10 else [n]},
+                 rounds=rounds)
     for n in sizes:
         s, line = (next(r["ns_per_robot"] for r in rows if r["n"] == n and r["form"] == f)
                    for f in ("structured", "straight"))

@@ -56,8 +56,8 @@ from .templating import render
 CROSSOVER = 30
 """Robots from which ``form = "auto"`` writes the structured form: below it the straight-line
 call is faster (``scripts/large_team_benchmark.py --crossover``, gcc -O2, flat groups of 10,
-the best of five interleaved runs: straight/structured ns per robot 0.69 at 3 robots, 0.71 at
-10, 0.96 at 20, 1.14 at 30, 1.09 at 100)."""
+the best of five interleaved runs: straight/structured ns per robot 0.66 at 3 robots, 0.69 at
+10, 0.96 at 20, 1.10 at 30, 1.12 at 100)."""
 
 MAX_ROBOT_KINDS = 16
 """Distinct robots (parameters, torque limit) the structured plant has a kernel for."""
