@@ -1,0 +1,247 @@
+"""Large teams: the structured C (``--form structured``) against the straight-line C.
+
+For flat teams of groups of 10 and three-level trees (groups of 10 in supergroups of 10) at
+n = 100, 1,000 and 10,000 robots: derive + generate seconds (the design built from its
+dictionary, then :func:`petal.codegen.generate`), compile seconds (gcc -O2 -c of
+``<prefix>.c``), ns per robot of one ``<prefix>_control`` call (a C loop over calls on one
+fixed random state, the best of 15 batches in each of five runs of the harness, the runs of
+every build interleaved), and the ratios of the two forms in the same
+run. The straight-line form is compiled and timed up to ``--straight-max`` robots (default
+100: at 1,000 its unrolled C did not compile within 7 minutes) and derived and generated up
+to ``--straight-derive-max`` (default 1,000). ``--crossover`` times both forms on
+small flat teams and prints the n from which the structured call is the faster
+(:data:`petal.codegen.structured_c.CROSSOVER`). ``--check`` is the cheap subset a test runs.
+
+    PYTHONPATH=design python3 scripts/large_team_benchmark.py [--check] [--crossover]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from petal.codegen import CodegenOptions, generate
+from petal.design import from_dict
+
+CC = shutil.which("gcc") or shutil.which("cc")
+
+HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include <time.h>
+#include "PREFIX.h"
+
+static double now(void) {
+  struct timespec ts;
+  /* CPU time: a shared machine descheduling the loop does not count */
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static PREFIX_real X[PFX_X_LEN], V[PFX_X_LEN], th[PFX_THETA_LEN], thd[PFX_THETA_LEN],
+    U[PFX_U_LEN];
+
+int main(int argc, char **argv) {
+  long calls = 1, k;
+  int i, batch, rc = 0;
+  unsigned long s = 12345u;
+  double best = 1e300, t0, sum = 0;
+  (void)argc;
+  for (i = 0; i < PFX_X_LEN; ++i) {
+    s = s * 6364136223846793005ul + 1442695040888963407ul;
+    X[i] = (PREFIX_real)(((double)(s >> 11) / 9007199254740992.0 - 0.5) * 40.0);
+    s = s * 6364136223846793005ul + 1442695040888963407ul;
+    V[i] = (PREFIX_real)((double)(s >> 11) / 9007199254740992.0 - 0.5);
+  }
+  for (i = 0; i < PFX_THETA_LEN; ++i) {
+    th[i] = (PREFIX_real)(0.1 * i);
+    thd[i] = (PREFIX_real)(0.01 * (i % 7));
+  }
+  /* calls per batch: about 0.02 s; the best of 15 batches (the machine may be shared) */
+  for (;;) {
+    t0 = now();
+    for (k = 0; k < calls; ++k) rc |= PREFIX_control((PREFIX_real)(1e-3 * k), X, V, th, thd, U);
+    if (now() - t0 > 0.02) break;
+    calls *= 2;
+  }
+  for (batch = 0; batch < 15; ++batch) {
+    t0 = now();
+    for (k = 0; k < calls; ++k) rc |= PREFIX_control((PREFIX_real)(1e-3 * k), X, V, th, thd, U);
+    t0 = (now() - t0) / (double)calls;
+    if (t0 < best) best = t0;
+  }
+  rc |= PREFIX_control((PREFIX_real)0.5, X, V, th, thd, U);
+  for (i = 0; i < PFX_U_LEN; ++i) sum += fabs((double)U[i]);
+  printf("%.6g %d %.17g\n", best * 1e9, rc, sum);
+  return argv == 0;
+}
+"""
+
+
+def design_of(groups: list, seed: int = 0):
+    """A torque design of the groups (random slots, a sat law with a wide layer)."""
+    from petal.model.topology import build_topology
+
+    n = build_topology(groups).n_robots
+    rng = np.random.default_rng(seed)
+    depth = 3 if isinstance(groups[0], list) else 2
+    return from_dict({"name": "large-team", "topology": {"groups": groups},
+                      "formation": {"basis": (rng.normal(size=(n, 2)) * 8).tolist()},
+                      "trajectory": {"centroid": ["0.5*t", "3*sin(0.2*t)"]},
+                      "gains": {"lambda": 1.0, "delta": 1.0, "epsilon": [0.3] * depth,
+                                "switching": "sat", "boundary_layer": 1.0}})
+
+
+def flat(n: int) -> list:
+    return [10] * (n // 10)
+
+
+def three_level(n: int) -> list:
+    return [[10] * 10] * (n // 100)
+
+
+def measure(groups: list, form: str, folder: Path, build: bool = True) -> dict[str, float]:
+    """derive + generate [s], compile [s], ns per robot of one call, the .c's bytes, and
+    Σ|U_i| at t = 0.5 (the two forms' torques on the same state, compared by :func:`ratios`);
+    without ``build`` the first and the bytes only."""
+    t0 = time.perf_counter()
+    design = design_of(groups)
+    code = generate(design, CodegenOptions(form=form))
+    derive = time.perf_counter() - t0
+    code.write(folder)
+    p = code.prefix
+    source = folder / f"{p}.c"
+    if not build:
+        return {"n": design.n_robots, "derive": derive, "bytes": source.stat().st_size}
+    t0 = time.perf_counter()
+    subprocess.run([CC, "-std=c99", "-O2", "-c", str(source), "-o", str(folder / f"{p}.o")],
+                   check=True)
+    compile_s = time.perf_counter() - t0
+    (folder / "bench.c").write_text(HARNESS.replace("PREFIX", p).replace("PFX", p.upper()))
+    subprocess.run([CC, "-std=gnu99", "-O2", f"-I{folder}", str(folder / "bench.c"),
+                    str(folder / f"{p}.o"), "-lm", "-o", str(folder / "bench")], check=True)
+    ns, abs_sum = run(folder / "bench")
+    return {"n": design.n_robots, "derive": derive, "compile": compile_s,
+            "ns_per_robot": ns / design.n_robots, "bytes": source.stat().st_size,
+            "abs_sum": abs_sum, "exe": folder / "bench"}
+
+
+def run(exe: Path) -> tuple[float, float]:
+    """ns of one call (the harness's best batch) and Σ|U_i| of the harness ``exe``."""
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()
+    if out[1] != "0":
+        raise SystemExit(f"{exe}: control returned {out[1]}")
+    return float(out[0]), float(out[2])
+
+
+def table(sizes: list[int], straight_max: int, shapes: dict, derive_max: int = 0,
+          rounds: int = 5) -> list[dict]:
+    """Both forms at every size of every shape: the straight line built and timed up to
+    ``straight_max`` robots, derived and generated only up to ``derive_max``; ns per robot
+    the best of ``rounds`` interleaved runs (:func:`refine`)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(scratch)
+        for shape, groups_of in shapes.items():
+            for n in sizes:
+                for form in ("structured", "straight"):
+                    build = form == "structured" or n <= straight_max
+                    if not build and n > derive_max:
+                        continue
+                    folder = Path(tmp) / f"{shape}-{n}-{form}"
+                    rows.append({"shape": shape, "form": form,
+                                 **measure(groups_of(n), form, folder, build)})
+        refine(rows, rounds)
+    for row in rows:
+        timing = (f"compile {row['compile']:7.2f} s  {row['ns_per_robot']:8.2f} ns/robot"
+                  if "compile" in row else "compile and call not run      ")
+        print(f"{row['shape']:12s} {row['form']:10s} n={row['n']:6d}  derive+generate "
+              f"{row['derive']:7.2f} s  {timing}  .c {row['bytes']:>10,d} B", flush=True)
+    return rows
+
+
+def refine(rows: list[dict], rounds: int) -> None:
+    """Each built row's ns per robot: the best of ``rounds`` runs of its harness, every row's
+    runs interleaved with the others' (a shared machine's load then hits every form)."""
+    for _ in range(rounds - 1):
+        for r in rows:
+            if "exe" in r:
+                r["ns_per_robot"] = min(r["ns_per_robot"], run(r["exe"])[0] / r["n"])
+
+
+def ratios(rows: list[dict]) -> float:
+    """Print the straight-line over structured ratios and the structured ns per robot at the
+    largest n over the smallest; return the worst relative difference of the two forms'
+    Σ|U_i| on the same state."""
+    by = {(r["shape"], r["form"], r["n"]): r for r in rows}
+    worst = 0.0
+    for (shape, form, n), r in sorted(by.items()):
+        if form != "structured":
+            continue
+        s = by.get((shape, "straight", n))
+        if s is not None and "compile" in s:
+            worst = max(worst, abs(s["abs_sum"] - r["abs_sum"]) / s["abs_sum"])
+            print(f"{shape:12s} n={n:6d}  straight/structured: ns per robot "
+                  f"{s['ns_per_robot'] / r['ns_per_robot']:.2f}x, derive+generate "
+                  f"{s['derive'] / r['derive']:.1f}x, compile {s['compile'] / r['compile']:.1f}x")
+    for shape in sorted({r["shape"] for r in rows}):
+        ns = sorted((r["n"], r["ns_per_robot"]) for r in rows
+                    if r["shape"] == shape and r["form"] == "structured")
+        if len(ns) > 1:
+            print(f"{shape:12s} structured ns per robot at n={ns[-1][0]} over n={ns[0][0]}: "
+                  f"{ns[-1][1] / ns[0][1]:.2f}")
+    print(f"straight vs structured, sum of |U| on the same state: {worst:.2e} relative")
+    return worst
+
+
+def crossover(sizes: list[int], rounds: int = 5) -> int | None:
+    """The smallest measured n from which the structured call is faster at every larger
+    measured n (None: never), on flat teams (one group below 10 robots)."""
+    rows = table(sizes, max(sizes), {"flat": lambda n: [10] * (n // 10) if n >= 10 else [n]},
+                 rounds=rounds)
+    for n in sizes:
+        s, line = (next(r["ns_per_robot"] for r in rows if r["n"] == n and r["form"] == f)
+                   for f in ("structured", "straight"))
+        print(f"n={n:4d}  best of {rounds}: structured {s:6.2f}, straight {line:6.2f} ns/robot, "
+              f"straight/structured {line / s:.2f}")
+    by = {(r["form"], r["n"]): r["ns_per_robot"] for r in rows}
+    faster = [n for n in sizes if by[("structured", n)] < by[("straight", n)]]
+    found = None
+    for n in reversed(sizes):
+        if n not in faster:
+            break
+        found = n
+    print(f"crossover: structured faster from n = {found} (measured at {sizes})")
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="the cheap subset a test runs")
+    parser.add_argument("--crossover", action="store_true",
+                        help="time both forms on small flat teams and print the crossover")
+    parser.add_argument("--straight-max", type=int, default=100,
+                        help="the largest team the straight-line form is compiled and timed "
+                             "for (at 1,000 its gcc -O2 compile did not finish in 7 minutes)")
+    parser.add_argument("--straight-derive-max", type=int, default=1000,
+                        help="the largest team the straight-line form is derived and "
+                             "generated for")
+    args = parser.parse_args(argv)
+    if args.crossover:
+        crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
+        return 0
+    sizes = [100, 1000] if args.check else [100, 1000, 10000]
+    rows = table(sizes, args.straight_max, {"flat": flat, "three-level": three_level},
+                 0 if args.check else args.straight_derive_max)
+    return 0 if ratios(rows) <= 1e-12 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
