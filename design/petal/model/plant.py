@@ -32,8 +32,10 @@ in the controller's model of eq. (1) shows up as a failed check instead of cance
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache, partial
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -54,6 +56,46 @@ def _parameters(p: RobotParams) -> list[float]:
     """[m, I, d, R, r] of one robot, in the order of
     :data:`petal.model.lagrangian.PARAMETER_NAMES`."""
     return [float(getattr(p, name)) for name in PARAMETER_NAMES]
+
+
+ROBOT_FUNCTIONS = 4096
+"""Distinct robots whose acceleration functions a process keeps (:func:`robot_point_acceleration`,
+:func:`robot_dynamics`)."""
+
+
+@lru_cache(maxsize=ROBOT_FUNCTIONS)
+def robot_point_acceleration(params: tuple[float, ...]) -> ca.Function:
+    """(θ, θ̇, ṗ, u) -> p̈ of one robot with ``params`` [m, I, d, R, r]
+    (:func:`petal.model.lagrangian.casadi_point_acceleration`), built once per distinct robot:
+    a team calls it on each robot's symbols, which inlines the same operations (the same
+    generated C) at a tenth of the cost of rebuilding them from the Lagrangian's trees."""
+    theta, thetadot, pdot, u = ca.SX.sym("theta"), ca.SX.sym("thetadot"), ca.SX.sym(
+        "pdot", 2), ca.SX.sym("u", 2)
+    return ca.Function("point_acceleration", [theta, thetadot, pdot, u],
+                       [casadi_point_acceleration(list(params), theta, thetadot, pdot, u)])
+
+
+@lru_cache(maxsize=ROBOT_FUNCTIONS)
+def robot_dynamics(params: tuple[float, ...]) -> ca.Function:
+    """(θ, θ̇, q̇, u) -> (q̈, θ̈) of one robot with ``params``
+    (:func:`petal.model.lagrangian.casadi_dynamics`), built once per distinct robot as
+    :func:`robot_point_acceleration` is."""
+    theta, thetadot, qdot, u = ca.SX.sym("theta"), ca.SX.sym("thetadot"), ca.SX.sym(
+        "qdot", 2), ca.SX.sym("u", 2)
+    return ca.Function("dynamics", [theta, thetadot, qdot, u],
+                       list(casadi_dynamics(list(params), theta, thetadot, qdot, u)))
+
+
+def per_robot(robots: Sequence[RobotParams], function: Callable[[tuple[float, ...]], ca.Function],
+              direct: Callable[..., Any]) -> list[Callable[..., Any]]:
+    """One callable per robot of its accelerations: the ``function`` built once per distinct
+    robot (:func:`robot_point_acceleration`, :func:`robot_dynamics`) for a robot whose
+    parameters another robot of the team shares, else ``direct`` (the Lagrangian's
+    trees, :mod:`petal.model.lagrangian`) with its parameters, which a robot met once builds
+    faster than a function it would call once."""
+    params = [tuple(_parameters(p)) for p in robots]
+    counts = Counter(params)
+    return [function(k) if counts[k] > 1 else partial(direct, list(k)) for k in params]
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,16 +232,16 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
                                   + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
                                  for i, p in enumerate(robots)])
-        acc = [casadi_point_acceleration(_parameters(p), theta[i], omega[i],
-                                         vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
-               for i, p in enumerate(robots)]
+        point = per_robot(robots, robot_point_acceleration, casadi_point_acceleration)
+        acc = [point[i](theta[i], omega[i], vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
+               for i in range(n)]
         dx = [vel, *acc, omega]
         if state == "six-state":   # θ̈ of the Lagrangian, at the axle-midpoint velocity
             axle_vel = [vel[2 * i:2 * i + 2] - p.offset * omega[i] * ca.vertcat(
                 -ca.sin(theta[i]), ca.cos(theta[i])) for i, p in enumerate(robots)]
-            dx.append(ca.vertcat(*[casadi_dynamics(_parameters(p), theta[i], omega[i],
-                                                   axle_vel[i], U[2 * i:2 * i + 2])[1]
-                                   for i, p in enumerate(robots)]))
+            dynamics = per_robot(robots, robot_dynamics, casadi_dynamics)
+            dx.append(ca.vertcat(*[dynamics[i](theta[i], omega[i], axle_vel[i],
+                                               U[2 * i:2 * i + 2])[1] for i in range(n)]))
         outputs = [pos, vel, theta, omega]
     elif state == "wheel-axis":
         x = ca.SX.sym("x", 5 * n)
@@ -212,9 +254,10 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             dx += [v[i] * c, v[i] * s]
         dx += [omega[i] for i in range(n)]
         # v̇ = e·q̈ (q̈ = v̇ e + θ̇ v n by the rolling constraint) and θ̈, from the Lagrangian
-        axis = [casadi_dynamics(_parameters(p), theta[i], omega[i],
-                                v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
-                                U[2 * i:2 * i + 2]) for i, p in enumerate(robots)]
+        dynamics = per_robot(robots, robot_dynamics, casadi_dynamics)
+        axis = [dynamics[i](theta[i], omega[i],
+                            v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
+                            U[2 * i:2 * i + 2]) for i in range(n)]
         dx += [ca.cos(theta[i]) * qdd[0] + ca.sin(theta[i]) * qdd[1]
                for i, (qdd, _) in enumerate(axis)]
         dx += [thdd for _, thdd in axis]
