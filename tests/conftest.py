@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,42 @@ def cmake():
             pytest.fail("CI=true but cmake is missing (.ci/run installs it)")
         pytest.skip("cmake missing")
     return found
+
+
+def _is_petal(target) -> bool:
+    """Whether a monkeypatch target (a dotted name, a module, a class or an instance) is
+    Petal's."""
+    if isinstance(target, str):
+        name = target
+    elif isinstance(target, types.ModuleType):
+        name = target.__name__
+    else:
+        name = getattr(target if isinstance(target, type) else type(target), "__module__", "")
+    return name == "petal" or name.startswith("petal.")
+
+
+@pytest.fixture(autouse=True)
+def _patched_petal_builds_by_content(monkeypatch):
+    """A test that patches Petal in memory (a seeded fault, a stand-in) builds by content: the
+    design key (petal.codegen.build_key) knows Petal's files, not what a process changes in
+    them, so a patched law must not load the library the unpatched code built. Patching the
+    key's module itself (its KEYED switch) does not count."""
+    from petal.codegen import build_key
+
+    setattr_, delattr_ = monkeypatch.setattr, monkeypatch.delattr
+
+    def content_only(target) -> None:
+        if _is_petal(target) and target is not build_key:
+            setattr_(build_key, "KEYED", False)
+
+    def patched_setattr(target, *args, **kwargs):
+        content_only(target)
+        return setattr_(target, *args, **kwargs)
+
+    def patched_delattr(target, *args, **kwargs):
+        content_only(target)
+        return delattr_(target, *args, **kwargs)
+
+    monkeypatch.setattr = patched_setattr
+    monkeypatch.delattr = patched_delattr
+    yield

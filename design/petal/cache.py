@@ -224,6 +224,19 @@ def _lookup(root: Path, key: str) -> Path | None:
         return None
 
 
+def _checked_key(key: str) -> str:
+    if not isinstance(key, str) or not _KEY.fullmatch(key):
+        raise BuildError(f"build cache: key {key!r} is not 16 to 64 lowercase hex digits")
+    return key
+
+
+def cached_entry(key: str) -> Path | None:
+    """The verified library of cache entry ``key`` when it is present, else None: nothing is
+    built. The entry is checked as :func:`cached_build` checks it (a bad one is moved aside
+    and None returned; an entry folder of another user raises :class:`BuildError`)."""
+    return _lookup(cache_root(), _checked_key(key))
+
+
 def cached_build(key: str, files: Mapping[str, bytes | str],
                  build: Callable[[Path], Path]) -> Path:
     """The verified library of cache entry ``key``, building it first if needed.
@@ -241,8 +254,7 @@ def cached_build(key: str, files: Mapping[str, bytes | str],
     :class:`BuildError`, as does an I/O error (a full disk). The build folder is removed if
     anything fails.
     """
-    if not isinstance(key, str) or not _KEY.fullmatch(key):
-        raise BuildError(f"build cache: key {key!r} is not 16 to 64 lowercase hex digits")
+    _checked_key(key)
     bad = [name for name in files if not is_plain_name(name) or name == MANIFEST]
     if bad:
         raise BuildError(f"build cache: {bad[0]!r} is not a plain file name")

@@ -70,7 +70,7 @@ def test_a_mismatch_run_measures_on_one_library_with_the_compiled_plants_bits(mo
     built = []
     real = measuring_library.measuring_library
     monkeypatch.setattr(measuring_library, "measuring_library",
-                        lambda *a, **k: built.append(k.get("plant") is not None) or real(*a, **k))
+                        lambda *a, **k: built.append(k.get("lifted", False)) or real(*a, **k))
     monkeypatch.setattr(measuring_library, "_BUILDS", {})
     for seed in (1, 2):
         robots = perturbed(design.robots, seed, ("mass", "inertia", "offset"))

@@ -1,5 +1,6 @@
 """The measuring library of a run: the design's controller, plant, stepper, measuring loop
-and probe compiled together (cached by content), for :mod:`petal.simulation.measured`.
+and probe compiled together (cached by design key, then by content), for
+:mod:`petal.simulation.measured`.
 
 The *probe* of a design at the plant state x and time t is one CasADi graph with its common
 subexpressions once: the outputs Y = (X, Ẋ, θ, θ̇), the column the C loop reduces
@@ -23,9 +24,10 @@ from ..design import Design
 from ..law.level_torques import level_torques_function
 from ..model.plant import build_plant, saturate
 from ..model.traction import wheel_ratios
-from ..native.compiler import cached_library
+from ..native.compiler import cached_library, keyed_library
 from ..native.runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from . import CodegenOptions, generate
+from .build_key import design_key
 from .c_printer import CPrinter
 from .host import host_sources
 from .lanes import LanePrinter
@@ -103,37 +105,48 @@ def signals_source(design: Design, prefix: str, plant) -> str:
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
-def measuring_library(design: Design, plant_robots=None, plant=None, tuned: bool = False,
-                      lanes: bool = False) -> tuple[ctypes.CDLL, str, object]:
-    """Build (cached by content) and load the controller, plant, stepper, measuring loop and
-    probe of ``design`` with the plant's ``plant_robots`` (or the given ``plant``, e.g. a
-    lifted one): (library, prefix, plant). ``tuned`` compiles for this CPU
-    (:func:`petal.native.compiler.native_flags`: the same bits, a longer compile, a faster run), as
-    a sweep does; ``lanes`` adds the lane-parallel stage and probe (:mod:`petal.codegen.lanes`) when
-    their operations allow it (:func:`has_lanes` then finds them)."""
-    if plant is None:
-        plant = build_plant(tuple(plant_robots), design.simulation.state,
-                            design.torque_limits)
-    code = generate(design, CodegenOptions(precision="double"), plant=plant)
-    extra = {**host_sources(design, plant, code.prefix, "double"),
-             f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
-    if design.requirements:
-        extra[f"{code.prefix}_signals.c"] = signals_source(design, code.prefix, plant)
-    if lanes:
-        functions = {"stage": stage_function(design, plant),
-                     "probe": probe_function(design, plant)}
-        printer = LanePrinter()
-        if all(printer.supported(f) for f in functions.values()):
-            extra[f"{code.prefix}_lanes.c"] = printer.source(
-                code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
-    path = cached_library(code.files, extra, [f"{code.prefix}.c", f"{code.prefix}_model.c",
-                                              *extra], f"lib{code.prefix}.so", "double",
-                          (*RUNTIME_SOURCES, *MEASURE_SOURCES), salt=b"petal-measure\0",
-                          tuned=tuned, flags=SIMD_FLAGS)
-    key = str(path)
-    if key not in _LOADED:
-        _LOADED[key] = ctypes.CDLL(key)
-    return _LOADED[key], code.prefix, plant
+def measuring_library(design: Design, plant_robots=None, tuned: bool = False, lanes: bool = False,
+                      lifted: bool = False) -> tuple[ctypes.CDLL, str, object]:
+    """Build (cached by design key, :mod:`.build_key`, then by content) and load the
+    controller, plant, stepper, measuring loop and probe of ``design`` with the plant's
+    ``plant_robots`` (``lifted``: the design's lifted plant at the model's constants,
+    :mod:`petal.codegen.lifted_plant`, where the model has one): (library, prefix, plant).
+    A library built before from the same design, Petal and inputs is loaded without deriving
+    the law or generating C (the plant is built all the same: the caller steps it).
+    ``tuned`` compiles for this CPU (:func:`petal.native.compiler.native_flags`: the same bits,
+    a longer compile, a faster run), as a sweep does; ``lanes`` adds the lane-parallel stage
+    and probe (:mod:`petal.codegen.lanes`) when their operations allow it (:func:`has_lanes`
+    then finds them)."""
+    robots, state = tuple(plant_robots or design.robots), design.simulation.state
+    plant = ((lifted_for(design.robots, state, design.torque_limits, design.robots) if lifted
+              else None) or build_plant(robots, state, design.torque_limits))
+    options = CodegenOptions(precision="double")
+    prefix = options.resolved_prefix(design)
+
+    def compiled():
+        code = generate(design, options, plant=plant)
+        extra = {**host_sources(design, plant, code.prefix, "double"),
+                 f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
+        if design.requirements:
+            extra[f"{code.prefix}_signals.c"] = signals_source(design, code.prefix, plant)
+        if lanes:
+            functions = {"stage": stage_function(design, plant),
+                         "probe": probe_function(design, plant)}
+            printer = LanePrinter()
+            if all(printer.supported(f) for f in functions.values()):
+                extra[f"{code.prefix}_lanes.c"] = printer.source(
+                    code.prefix, functions, 2 * design.n_robots, "petal_measure.h")
+        return cached_library(code.files, extra, [f"{code.prefix}.c", f"{code.prefix}_model.c",
+                                                  *extra], f"lib{code.prefix}.so", "double",
+                              (*RUNTIME_SOURCES, *MEASURE_SOURCES), salt=b"petal-measure\0",
+                              tuned=tuned, flags=SIMD_FLAGS)
+
+    key = design_key("measuring", design, tuned=tuned, robots=plant.robots, state=state,
+                     lanes=lanes, lifted=plant.constants != (), flags=SIMD_FLAGS)
+    path = str(keyed_library(key, compiled))
+    if path not in _LOADED:
+        _LOADED[path] = ctypes.CDLL(path)
+    return _LOADED[path], prefix, plant
 
 
 _BUILDS: dict[str, tuple] = {}
@@ -151,11 +164,10 @@ def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool 
     loop."""
     robots = tuple(robots)
     if robots == tuple(design.robots):
-        return _remembered(design, "model", lambda: None, robots, tuned, lanes)
+        return _remembered(design, "model", robots, tuned, lanes)
     lifted = lifted_for(design.robots, design.simulation.state, design.torque_limits, robots)
     if lifted is None:
-        return _remembered(design, [repr(r) for r in robots], lambda: None, robots, tuned,
-                           lanes)
+        return _remembered(design, [repr(r) for r in robots], robots, tuned, lanes)
     lib, prefix, _ = lifted_library(design, tuned, lanes)
     return lib, prefix, lifted
 
@@ -163,9 +175,7 @@ def library_for(design: Design, robots: tuple, tuned: bool = False, lanes: bool 
 def lifted_library(design: Design, tuned: bool = False, lanes: bool = False) -> tuple:
     """The measuring library of ``design``'s lifted plant at the model's constants, remembered
     in this process (built before a ``plant.*`` sweep forks its workers)."""
-    return _remembered(design, "lifted", lambda: lifted_for(
-        design.robots, design.simulation.state, design.torque_limits, design.robots),
-        tuple(design.robots), tuned, lanes)
+    return _remembered(design, "lifted", tuple(design.robots), tuned, lanes)
 
 
 def library_source(design: Design) -> dict:
@@ -174,11 +184,10 @@ def library_source(design: Design) -> dict:
     return {k: v for k, v in design.source.items() if k not in ("verify", "sweep")}
 
 
-def _remembered(design: Design, which, plant, robots: tuple, tuned: bool, lanes: bool
-                ) -> tuple:
+def _remembered(design: Design, which, robots: tuple, tuned: bool, lanes: bool) -> tuple:
     key = json.dumps([library_source(design), which, tuned, lanes], sort_keys=True,
                      default=str)
     if key not in _BUILDS:
-        _BUILDS[key] = measuring_library(design, robots, plant=plant(), tuned=tuned,
-                                         lanes=lanes)
+        _BUILDS[key] = measuring_library(design, robots, tuned=tuned, lanes=lanes,
+                                         lifted=which == "lifted")
     return _BUILDS[key]

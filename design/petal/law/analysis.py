@@ -29,7 +29,7 @@ import numpy as np
 
 from ..model import robot as rb
 from ..model.plant import build_plant
-from .derive import potential_terms
+from .derive import desired_formation, potential_terms
 from .sliding_mode import sliding_mode_level
 
 if TYPE_CHECKING:
@@ -62,7 +62,7 @@ def loop_matrix(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarra
     bl = design if design.gains.switching == "sat" else design.with_gains(switching="sat")
     n = design.n_robots
     e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
-    Zd, Zd_dot, Zd_ddot = (ca.DM(v) for v in _desired(design, t))
+    Zd, Zd_dot, Zd_ddot = (ca.DM(v) for v in desired_formation(design, t))
     phi_inv = np.kron(design.cbt.inverse_coefficients(), np.eye(2))
     phi = design.cbt.matrix()
     X, Xdot = ca.mtimes(ca.DM(phi_inv), Zd + e), ca.mtimes(ca.DM(phi_inv), Zd_dot + edot)
@@ -75,13 +75,6 @@ def loop_matrix(design: Design, t: float, theta: np.ndarray, thetadot: np.ndarra
     w = ca.vertcat(e, edot)
     jac = ca.Function("loop_jacobian", [w], [ca.jacobian(eddot, w)])(np.zeros(4 * n))
     return np.block([[np.zeros((2 * n, 2 * n)), np.eye(2 * n)], [np.array(jac)]])
-
-
-def _desired(design: Design, t: float):
-    f = design.symbolic.surfaces
-    n = design.n_robots
-    out = f(t, np.zeros(2 * n), np.zeros(2 * n))
-    return [np.array(v).ravel() for v in out[3:6]]
 
 
 EIGEN_MAX_COUPLED_ROBOTS = 32
@@ -101,7 +94,7 @@ def boundary_layer_rhs(design: Design, t: float) -> tuple[ca.SX, ca.SX]:
     out: the eigen view is the sliding-mode law's."""
     n = design.n_robots
     e, edot = ca.SX.sym("e", 2 * n), ca.SX.sym("edot", 2 * n)
-    Zd, Zd_dot, Zd_ddot = _desired(design, t)
+    Zd, Zd_dot, Zd_ddot = desired_formation(design, t)   # the law is not derived for it
     F_pot = F_rate = ca.SX.zeros(2 * n)
     if design.potential is not None:
         X, Xdot = ca.SX.sym("X", 2 * n), ca.SX.sym("Xdot", 2 * n)

@@ -160,6 +160,17 @@ def potential_terms(design: Design, X: ca.SX, Xdot: ca.SX) -> tuple[ca.SX, ca.SX
     return F, ca.jtimes(F, X, Xdot)
 
 
+def desired_formation(design: Design, t: float) -> list[np.ndarray]:
+    """Z_d, Ż_d, Z̈_d at time ``t`` (numpy, Z order): the reference of :func:`_reference` (the
+    surfaces' outputs 3 to 5) without deriving the law."""
+    ts = ca.SX.sym("t")
+    shape = design.desired_shape()
+    zeros = np.zeros(shape.size)
+    centroid = ca.Function("desired_centroid", [ts], list(desired_centroid(design, ts)))
+    return [np.concatenate([base, np.array(v).ravel()])
+            for base, v in zip((shape, zeros, zeros), centroid(t), strict=True)]
+
+
 def _reference(design: Design, t: ca.SX, Z: ca.SX, Zdot: ca.SX) -> tuple[ca.SX, ...]:
     """(e, ė, Z_d, Ż_d, Z̈_d) of the formation in Z coordinates at time t."""
     z_cd, z_cd_dot, z_cd_ddot = desired_centroid(design, t)

@@ -5,7 +5,8 @@
   finds such a library in the build cache by the sha256 of everything that goes into it
   (the sources without their banners, the runtime files, the compiler and its flags), compiling
   it on a miss (:func:`petal.cache.cached_build` checks the cache's owner and mode and the
-  library's sha256 before anything is loaded);
+  library's sha256 before anything is loaded); :func:`keyed_library` finds it first by its
+  design key (:mod:`petal.codegen.build_key`), before the law is derived or any C generated;
 * :func:`build_and_publish` builds into a private temporary folder and publishes the result into
   an output folder only when the build succeeded: a failed build leaves nothing, not even an
   empty folder, and a non-empty folder Petal does not own is refused before anything is
@@ -17,6 +18,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import subprocess
 import tempfile
@@ -27,7 +29,7 @@ from pathlib import Path
 from .._escape import one_line
 from .._io import prepare_output_folder, publish_files
 from .._version import __version__
-from ..cache import cached_build
+from ..cache import cached_build, cached_entry
 from ..errors import BuildError, ToolchainError
 from .runtime_files import RUNTIME_SOURCES, runtime_dir
 
@@ -137,6 +139,31 @@ def cached_library(generated: Mapping[str, str], extra: Mapping[str, str], sourc
     return cached_build(h.hexdigest()[:32], {}, lambda folder: compile_shared(
         {**generated, **extra}, sources, library, precision, folder, extra_flags=flags,
         runtime_sources=tuple(name for name in runtime_files if name.endswith(".c"))))
+
+
+def keyed_library(key: str | None, build: Callable[[], Path]) -> Path:
+    """The library of build-cache entry ``key``, a design key (:mod:`petal.codegen.build_key`),
+    found without deriving or generating anything; on a miss ``build()`` derives, generates
+    and finds or compiles it by its content (:func:`cached_library`), and the library is
+    recorded under ``key`` too: hard-linked (else copied) into the new entry, whose manifest
+    records its own sha256 and is checked on every lookup as any entry's. ``key`` None (a
+    design the key cannot write): ``build()`` alone."""
+    if key is None:
+        return build()
+    found = cached_entry(key)
+    if found is not None:
+        return found
+    library = build()
+
+    def record(folder: Path) -> Path:
+        target = folder / library.name
+        try:
+            os.link(library, target)
+        except OSError:   # another file system, or no hard links: a copy
+            shutil.copyfile(library, target)
+        return target
+
+    return cached_build(key, {}, record)
 
 
 def build_and_publish(out_dir: str | Path, kind: str,
