@@ -66,7 +66,7 @@ def canonical(value: Any) -> Any:
     if value is None or isinstance(value, bool | int | str):
         return value
     if isinstance(value, float):
-        return ["float", repr(value)]   # also nan, inf and -0.0, exactly
+        return ["float", repr(float(value))]   # also nan, inf and -0.0, exactly
     if isinstance(value, enum.Enum):
         return ["enum", type(value).__qualname__, value.name]
     if isinstance(value, np.generic):
