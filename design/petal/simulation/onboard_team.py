@@ -4,24 +4,32 @@ robot, its message, inbox and step called through ctypes (:mod:`.onboard` closes
 from __future__ import annotations
 
 import ctypes
+from pathlib import Path
 
 import numpy as np
 
+from ..codegen import CodegenOptions
+from ..codegen.build_key import design_key
 from ..codegen.onboard_c import generate_onboard, host_source
 from ..design import Design
 from ..native import abi
-from ..native.compiler import cached_library
+from ..native.compiler import cached_library, keyed_library
 
 
 class OnboardTeam:
     """The host build of the onboard step: one robot state per robot, stepped by ctypes."""
 
     def __init__(self, design: Design, age: float | None = None):
-        code = generate_onboard(design, age=age)
-        p = code.prefix
-        extra = {f"{p}_robot_host.c": host_source(p, "double")}
-        path = cached_library(code.files, extra, [f"{p}_robot.c", f"{p}_robot_host.c"],
-                              f"lib{p}_robot.so", "double", runtime_files=())
+        p = CodegenOptions().resolved_prefix(design)
+
+        def compiled() -> Path:
+            code = generate_onboard(design, age=age)
+            extra = {f"{p}_robot_host.c": host_source(p, "double")}
+            return cached_library(code.files, extra, [f"{p}_robot.c", f"{p}_robot_host.c"],
+                                  f"lib{p}_robot.so", "double", runtime_files=())
+
+        # found by its design key first: a warm run derives and generates nothing
+        path = keyed_library(design_key("onboard", design, age=age), compiled)
         self.lib = ctypes.CDLL(str(path))
         self.n = design.n_robots
         real, ptr = ctypes.c_double, ctypes.c_void_p
