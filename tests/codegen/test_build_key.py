@@ -59,6 +59,11 @@ def test_the_key_is_the_same_for_the_same_design_in_another_process():
     assert out.stdout.strip() == here
 
 
+@pytest.mark.parametrize("preset", petal.preset_names())
+def test_every_preset_has_a_design_key(preset):
+    assert _key(petal.load(preset)) is not None
+
+
 def test_every_input_of_the_generated_c_changes_the_key():
     design = _design()
     base = _key(design)

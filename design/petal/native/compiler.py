@@ -158,9 +158,9 @@ def keyed_library(key: str | None, build: Callable[[], Path]) -> Path:
     def record(folder: Path) -> Path:
         target = folder / library.name
         try:
-            os.link(library, target)
+            os.link(library, target, follow_symlinks=False)
         except OSError:   # another file system, or no hard links: a copy
-            shutil.copyfile(library, target)
+            shutil.copyfile(library, target, follow_symlinks=False)
         return target
 
     return cached_build(key, {}, record)
