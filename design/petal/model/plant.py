@@ -59,43 +59,36 @@ def _parameters(p: RobotParams) -> list[float]:
 
 
 ROBOT_FUNCTIONS = 4096
-"""Distinct robots whose acceleration functions a process keeps (:func:`robot_point_acceleration`,
-:func:`robot_dynamics`)."""
+"""Distinct robots whose acceleration functions a process keeps (:func:`robot_function`)."""
 
 
 @lru_cache(maxsize=ROBOT_FUNCTIONS)
-def robot_point_acceleration(params: tuple[float, ...]) -> ca.Function:
-    """(θ, θ̇, ṗ, u) -> p̈ of one robot with ``params`` [m, I, d, R, r]
-    (:func:`petal.model.lagrangian.casadi_point_acceleration`), built once per distinct robot:
-    a team calls it on each robot's symbols, which inlines the same operations (the same
-    generated C) at a tenth of the cost of rebuilding them from the Lagrangian's trees."""
-    theta, thetadot, pdot, u = ca.SX.sym("theta"), ca.SX.sym("thetadot"), ca.SX.sym(
-        "pdot", 2), ca.SX.sym("u", 2)
-    return ca.Function("point_acceleration", [theta, thetadot, pdot, u],
-                       [casadi_point_acceleration(list(params), theta, thetadot, pdot, u)])
+def robot_function(direct: Callable[..., Any], params: tuple[float, ...]) -> ca.Function:
+    """(θ, θ̇, velocity, u) -> what ``direct`` returns for one robot with ``params``
+    [m, I, d, R, r]: :func:`petal.model.lagrangian.casadi_point_acceleration` (p̈ at the point
+    velocity ṗ) or :func:`~petal.model.lagrangian.casadi_dynamics` ((q̈, θ̈) at the axle's q̇),
+    built once per distinct robot (and per ``direct``, so that a replaced one is never served
+    the functions of the one before). A team calls it on each robot's symbols, which inlines
+    the same operations (the same generated C) at a tenth of the cost of rebuilding them from
+    the Lagrangian's trees."""
+    theta, thetadot, velocity, u = (ca.SX.sym("theta"), ca.SX.sym("thetadot"),
+                                    ca.SX.sym("velocity", 2), ca.SX.sym("u", 2))
+    out = direct(list(params), theta, thetadot, velocity, u)
+    return ca.Function("robot_acceleration", [theta, thetadot, velocity, u],
+                       list(out) if isinstance(out, tuple) else [out])
 
 
-@lru_cache(maxsize=ROBOT_FUNCTIONS)
-def robot_dynamics(params: tuple[float, ...]) -> ca.Function:
-    """(θ, θ̇, q̇, u) -> (q̈, θ̈) of one robot with ``params``
-    (:func:`petal.model.lagrangian.casadi_dynamics`), built once per distinct robot as
-    :func:`robot_point_acceleration` is."""
-    theta, thetadot, qdot, u = ca.SX.sym("theta"), ca.SX.sym("thetadot"), ca.SX.sym(
-        "qdot", 2), ca.SX.sym("u", 2)
-    return ca.Function("dynamics", [theta, thetadot, qdot, u],
-                       list(casadi_dynamics(list(params), theta, thetadot, qdot, u)))
-
-
-def per_robot(robots: Sequence[RobotParams], function: Callable[[tuple[float, ...]], ca.Function],
-              direct: Callable[..., Any]) -> list[Callable[..., Any]]:
-    """One callable per robot of its accelerations: the ``function`` built once per distinct
-    robot (:func:`robot_point_acceleration`, :func:`robot_dynamics`) for a robot whose
-    parameters another robot of the team shares, else ``direct`` (the Lagrangian's
-    trees, :mod:`petal.model.lagrangian`) with its parameters, which a robot met once builds
-    faster than a function it would call once."""
+def per_robot(robots: Sequence[RobotParams], direct: Callable[..., Any]
+              ) -> list[Callable[..., Any]]:
+    """One callable per robot of ``direct`` (θ, θ̇, velocity, u) with its parameters: the
+    :func:`robot_function` built once per distinct robot for a robot whose parameters another
+    robot of the team shares, else ``direct`` itself (the Lagrangian's trees,
+    :mod:`petal.model.lagrangian`), which a robot met once builds faster than a function it
+    would call once."""
     params = [tuple(_parameters(p)) for p in robots]
     counts = Counter(params)
-    return [function(k) if counts[k] > 1 else partial(direct, list(k)) for k in params]
+    return [robot_function(direct, k) if counts[k] > 1 else partial(direct, list(k))
+            for k in params]
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,14 +225,14 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
                                   + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
                                  for i, p in enumerate(robots)])
-        point = per_robot(robots, robot_point_acceleration, casadi_point_acceleration)
+        point = per_robot(robots, casadi_point_acceleration)
         acc = [point[i](theta[i], omega[i], vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
                for i in range(n)]
         dx = [vel, *acc, omega]
         if state == "six-state":   # θ̈ of the Lagrangian, at the axle-midpoint velocity
             axle_vel = [vel[2 * i:2 * i + 2] - p.offset * omega[i] * ca.vertcat(
                 -ca.sin(theta[i]), ca.cos(theta[i])) for i, p in enumerate(robots)]
-            dynamics = per_robot(robots, robot_dynamics, casadi_dynamics)
+            dynamics = per_robot(robots, casadi_dynamics)
             dx.append(ca.vertcat(*[dynamics[i](theta[i], omega[i], axle_vel[i],
                                                U[2 * i:2 * i + 2])[1] for i in range(n)]))
         outputs = [pos, vel, theta, omega]
@@ -254,7 +247,7 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             dx += [v[i] * c, v[i] * s]
         dx += [omega[i] for i in range(n)]
         # v̇ = e·q̈ (q̈ = v̇ e + θ̇ v n by the rolling constraint) and θ̈, from the Lagrangian
-        dynamics = per_robot(robots, robot_dynamics, casadi_dynamics)
+        dynamics = per_robot(robots, casadi_dynamics)
         axis = [dynamics[i](theta[i], omega[i],
                             v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
                             U[2 * i:2 * i + 2]) for i in range(n)]
