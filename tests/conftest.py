@@ -117,7 +117,9 @@ def _patched_petal_builds_by_content(monkeypatch):
     """A test that patches Petal in memory (a seeded fault, a stand-in) builds by content: the
     design key (petal.codegen.build_key) knows Petal's files, not what a process changes in
     them, so a patched law must not load the library the unpatched code built. Patching the
-    key's module itself (its KEYED switch) does not count."""
+    key's module itself (its KEYED switch) does not count. Only this fixture's patches are
+    seen: a test patching Petal through a ``MonkeyPatch.context()`` of its own, before a
+    build, sets ``build_key.KEYED`` off itself."""
     from petal.codegen import build_key
 
     setattr_, delattr_ = monkeypatch.setattr, monkeypatch.delattr
