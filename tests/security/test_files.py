@@ -120,11 +120,16 @@ def test_poisoned_cache_entry_is_not_loaded(cli, tmp_path, monkeypatch):
     args = ("simulate", "sarkar-kar-3x3", "--backend", "c", "--t-final", "0.01", "--quiet")
     assert cli(*args)[0] == 0
     assert oct(cache.stat().st_mode & 0o777) == "0o700"
-    libs = list(cache.glob("*/*.so"))
-    assert len(libs) == 1
-    # replaced as another writer would (a new file; the loaded library's mapping stays valid)
-    poisoned = libs[0].with_name("poisoned")
-    poisoned.write_bytes(b"\x7fELF not the library that was built")
-    os.replace(poisoned, libs[0])
-    assert cli(*args)[0] == 0                          # detected, moved aside, rebuilt
-    assert libs[0].read_bytes()[:4] == b"\x7fELF" and libs[0].stat().st_size > 10_000
+    # the library's entry by content and its entry by design key (petal.codegen.build_key),
+    # both replaced as another writer would (a new file; a loaded mapping stays valid)
+    libs = sorted(cache.glob("*/*.so"))
+    assert len(libs) == 2
+    for lib in libs:
+        poisoned = lib.with_name("poisoned")
+        poisoned.write_bytes(b"\x7fELF not the library that was built")
+        os.replace(poisoned, lib)
+    # the design key's entry is detected and moved aside, so is the content entry behind it,
+    # and the library is rebuilt under both keys
+    assert cli(*args)[0] == 0
+    for lib in libs:
+        assert lib.read_bytes()[:4] == b"\x7fELF" and lib.stat().st_size > 10_000
