@@ -32,8 +32,10 @@ in the controller's model of eq. (1) shows up as a failed check instead of cance
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import lru_cache, partial
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -54,6 +56,39 @@ def _parameters(p: RobotParams) -> list[float]:
     """[m, I, d, R, r] of one robot, in the order of
     :data:`petal.model.lagrangian.PARAMETER_NAMES`."""
     return [float(getattr(p, name)) for name in PARAMETER_NAMES]
+
+
+ROBOT_FUNCTIONS = 4096
+"""Distinct robots whose acceleration functions a process keeps (:func:`robot_function`)."""
+
+
+@lru_cache(maxsize=ROBOT_FUNCTIONS)
+def robot_function(direct: Callable[..., Any], params: tuple[float, ...]) -> ca.Function:
+    """(θ, θ̇, velocity, u) -> what ``direct`` returns for one robot with ``params``
+    [m, I, d, R, r]: :func:`petal.model.lagrangian.casadi_point_acceleration` (p̈ at the point
+    velocity ṗ) or :func:`~petal.model.lagrangian.casadi_dynamics` ((q̈, θ̈) at the axle's q̇),
+    built once per distinct robot (and per ``direct``, so that a replaced one is never served
+    the functions of the one before). A team calls it on each robot's symbols, which inlines
+    the same operations (the same generated C) at a tenth of the cost of rebuilding them from
+    the Lagrangian's trees."""
+    theta, thetadot, velocity, u = (ca.SX.sym("theta"), ca.SX.sym("thetadot"),
+                                    ca.SX.sym("velocity", 2), ca.SX.sym("u", 2))
+    out = direct(list(params), theta, thetadot, velocity, u)
+    return ca.Function("robot_acceleration", [theta, thetadot, velocity, u],
+                       list(out) if isinstance(out, tuple) else [out])
+
+
+def per_robot(robots: Sequence[RobotParams], direct: Callable[..., Any]
+              ) -> list[Callable[..., Any]]:
+    """One callable per robot of ``direct`` (θ, θ̇, velocity, u) with its parameters: the
+    :func:`robot_function` built once per distinct robot for a robot whose parameters another
+    robot of the team shares, else ``direct`` itself (the Lagrangian's trees,
+    :mod:`petal.model.lagrangian`), which a robot met once builds faster than a function it
+    would call once."""
+    params = [tuple(_parameters(p)) for p in robots]
+    counts = Counter(params)
+    return [robot_function(direct, k) if counts[k] > 1 else partial(direct, list(k))
+            for k in params]
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,16 +225,16 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             omega = ca.vertcat(*[(-ca.sin(theta[i]) * vel[2 * i]
                                   + ca.cos(theta[i]) * vel[2 * i + 1]) / p.offset
                                  for i, p in enumerate(robots)])
-        acc = [casadi_point_acceleration(_parameters(p), theta[i], omega[i],
-                                         vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
-               for i, p in enumerate(robots)]
+        point = per_robot(robots, casadi_point_acceleration)
+        acc = [point[i](theta[i], omega[i], vel[2 * i:2 * i + 2], U[2 * i:2 * i + 2])
+               for i in range(n)]
         dx = [vel, *acc, omega]
         if state == "six-state":   # θ̈ of the Lagrangian, at the axle-midpoint velocity
             axle_vel = [vel[2 * i:2 * i + 2] - p.offset * omega[i] * ca.vertcat(
                 -ca.sin(theta[i]), ca.cos(theta[i])) for i, p in enumerate(robots)]
-            dx.append(ca.vertcat(*[casadi_dynamics(_parameters(p), theta[i], omega[i],
-                                                   axle_vel[i], U[2 * i:2 * i + 2])[1]
-                                   for i, p in enumerate(robots)]))
+            dynamics = per_robot(robots, casadi_dynamics)
+            dx.append(ca.vertcat(*[dynamics[i](theta[i], omega[i], axle_vel[i],
+                                               U[2 * i:2 * i + 2])[1] for i in range(n)]))
         outputs = [pos, vel, theta, omega]
     elif state == "wheel-axis":
         x = ca.SX.sym("x", 5 * n)
@@ -212,9 +247,10 @@ def _plant_expressions(robots: Sequence[RobotParams], state: str,
             dx += [v[i] * c, v[i] * s]
         dx += [omega[i] for i in range(n)]
         # v̇ = e·q̈ (q̈ = v̇ e + θ̇ v n by the rolling constraint) and θ̈, from the Lagrangian
-        axis = [casadi_dynamics(_parameters(p), theta[i], omega[i],
-                                v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
-                                U[2 * i:2 * i + 2]) for i, p in enumerate(robots)]
+        dynamics = per_robot(robots, casadi_dynamics)
+        axis = [dynamics[i](theta[i], omega[i],
+                            v[i] * ca.vertcat(ca.cos(theta[i]), ca.sin(theta[i])),
+                            U[2 * i:2 * i + 2]) for i in range(n)]
         dx += [ca.cos(theta[i]) * qdd[0] + ca.sin(theta[i]) * qdd[1]
                for i, (qdd, _) in enumerate(axis)]
         dx += [thdd for _, thdd in axis]
