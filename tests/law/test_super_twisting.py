@@ -408,3 +408,17 @@ def test_reaching_closed_form_fails_on_a_controller_with_half_the_k1(monkeypatch
     closed = {c.name: c for c in report.checks if c.name.startswith("reaching-closed-form-")}
     assert any(c.required and not c.passed for c in closed.values()), closed
     assert not report.passed
+
+
+def test_with_a_sensing_delay_the_map_is_not_claimed():
+    """The reaching map has no delay line: with one period of sensing delay its
+    ``reaching-closed-form-<level>`` is informational and says why, rather than a verdict on a
+    loop the map does not model."""
+    from petal.verification import verify
+
+    design = (_paper_short("super-twisting").replace_source("simulation.sensing", delay=1)
+              .replace_source("verify", reaching_band=50))   # the delay widens the band
+    report = verify(design, backend="c", certificates=False)
+    closed = [c for c in report.checks if c.name.startswith("reaching-closed-form-")]
+    assert len(closed) >= 2 and all(not c.required and "no delay line" in c.detail
+                                    for c in closed), closed

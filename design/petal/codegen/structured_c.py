@@ -39,7 +39,7 @@ import numpy as np
 from .._version import __version__
 from ..design import Design
 from ..errors import DesignError
-from ..law.onboard import LIMITS
+from ..law.onboard import LIMITS, check_onboard
 from ..model.plant import KINEMATIC_STATE, Plant, build_plant
 from ..native import abi
 from .c_contract import call_contract
@@ -57,7 +57,7 @@ CROSSOVER = 30
 """Robots from which ``form = "auto"`` writes the structured form: below it the straight-line
 call is faster (``scripts/large_team_benchmark.py --crossover``, gcc -O2, flat groups of 10,
 the best of five interleaved runs: straight/structured ns per robot 0.66 at 3 robots, 0.69 at
-10, 0.96 at 20, 1.10 at 30, 1.12 at 100)."""
+10, 0.96 at 20, 1.10 at 30, 1.12 at 100 in one run; 1.05 at 100 in another)."""
 
 MAX_ROBOT_KINDS = 16
 """Distinct robots (parameters, torque limit) the structured plant has a kernel for."""
@@ -77,23 +77,19 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
     the super-twisting state, a velocity design's team limit factor), a velocity design's
     potential, a lifted plant, actuator lags on some robots only, more than
     :data:`MAX_ROBOT_KINDS` distinct robots."""
-    if design.safety.active:
-        raise DesignError(f"safety.method = {design.safety.method!r}: the structured form "
-                          "(--form structured) does not carry the safety filter yet")
-    if design.gains.super_twisting:
-        raise DesignError(f"gains.switching = {design.gains.switching!r}: the structured form "
-                          "(--form structured) does not carry the super-twisting integral "
-                          "state yet")
+    check_onboard(design, "the structured form (--form structured)")
     act = design.actuation
-    if act.velocity and act.limit_scaling == "team":
-        raise DesignError("robot.limit_scaling = 'team': the structured form (--form "
-                          "structured) scales each robot's command by its own limits only")
     if act.velocity and design.potential is not None:
         raise DesignError(f"potential: the structured form (--form structured) carries the "
                           f"potential of torque designs only yet (robot.interface = "
                           f"{act.interface!r})")
     if plant is not None and plant.constants:
         raise DesignError("plant: the structured form does not carry a lifted plant")
+    if plant is not None and tuple(plant.robots) != tuple(design.robots):
+        # one robot table serves the controller's kernels and the plant's
+        raise DesignError("plant: the structured form builds the controller and the plant "
+                          "from one robot table; a plant whose robots differ from the "
+                          "design's is not carried")
     robots = design.robots if plant is None else plant.robots
     lags = {r.actuator_lag is None for r in robots}
     if len(lags) > 1:
@@ -104,10 +100,10 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
                           f"distinct robot, at most {MAX_ROBOT_KINDS}")
 
 
-def carries(design: Design) -> bool:
-    """True when :func:`check_structured` accepts ``design``."""
+def carries(design: Design, plant: Plant | None = None) -> bool:
+    """True when :func:`check_structured` accepts ``design`` (with ``plant``)."""
     try:
-        check_structured(design)
+        check_structured(design, plant)
     except DesignError:
         return False
     return True
@@ -118,7 +114,7 @@ def generate_structured(design: Design, options: CodegenOptions,
     """The folder of :func:`petal.codegen.controller.generate` in the structured form, or
     None where ``options.form == "auto"`` picks the straight line (fewer than
     :data:`CROSSOVER` robots, or a design the form does not carry)."""
-    if options.form == "auto" and (design.n_robots < CROSSOVER or not carries(design)):
+    if options.form == "auto" and (design.n_robots < CROSSOVER or not carries(design, plant)):
         return None
     check_structured(design, plant)
     prefix = options.resolved_prefix(design)

@@ -52,21 +52,24 @@ if TYPE_CHECKING:
 ROBOT_PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 
 
-def check_onboard(design: Design) -> None:
+#: Who the refusals of :func:`check_onboard` speak of by default.
+PER_ROBOT_STEP = "the per-robot step (--onboard, or a [network] run)"
+
+
+def check_onboard(design: Design, what: str = PER_ROBOT_STEP) -> None:
     """Refuse, in one line naming the key, a design whose law one robot cannot evaluate from
-    its teammates' positions and velocities with this version."""
+    its teammates' positions and velocities with this version (``what``: the code that
+    refuses, also :mod:`petal.codegen.structured_c`, which shares the kernels)."""
     if design.actuation.velocity and design.actuation.limit_scaling == "team":
-        raise DesignError("robot.limit_scaling = 'team': the per-robot step (--onboard, or "
-                          "a [network] run) scales each robot's command by its own limits "
-                          "only (the team's factor needs every robot's heading)")
+        raise DesignError(f"robot.limit_scaling = 'team': {what} scales each robot's command "
+                          "by its own limits only (the team's factor needs every robot's "
+                          "heading)")
     if design.safety.active:
-        raise DesignError(f"safety.method = {design.safety.method!r}: the per-robot step "
-                          "(--onboard, or a [network] run) does not carry the safety filter "
-                          "yet")
+        raise DesignError(f"safety.method = {design.safety.method!r}: {what} does not carry "
+                          "the safety filter yet")
     if design.gains.super_twisting:
-        raise DesignError(f"gains.switching = {design.gains.switching!r}: the per-robot step "
-                          "(--onboard, or a [network] run) does not carry the super-twisting "
-                          "integral state yet")
+        raise DesignError(f"gains.switching = {design.gains.switching!r}: {what} does not "
+                          "carry the super-twisting integral state yet")
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,10 +42,14 @@ from .qemu import TargetOutput, run_firmware
 from .report import TargetReport
 from .toolchain import find_toolchain
 
+if TYPE_CHECKING:
+    from ..simulation.result import SimulationResult
+
 
 def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100,
                     loop_time: float = 0.05, seed: int = 0,
-                    run=None) -> tuple[np.ndarray, np.ndarray, int]:
+                    run: SimulationResult | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, int]:
     """Test vectors (:func:`sample_states`, of ``run`` when given), the closed-loop start (the
     design's initial state, rounded to float) and the number of RK4 steps covering
     ``loop_time``."""

@@ -38,6 +38,8 @@ with another L moves z1⁺ by T ΔK2 outside the band, far beyond Δz1.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..design import Design
@@ -50,6 +52,9 @@ from ..law.differentiator import (
 )
 from .firmware import ESTIMATOR_WIDTH, estimator_period
 from .float_bound import RANGE_PERIODS, RHO
+
+if TYPE_CHECKING:
+    from ..simulation.result import SimulationResult
 
 CHECK = "differentiator-within-float-bound"
 
@@ -69,7 +74,7 @@ def _robot_rows(z0: np.ndarray, z1: np.ndarray, p: np.ndarray, n: int) -> np.nda
     return np.concatenate([poses(z0), poses(z1), poses(p)], axis=2).reshape(-1, ESTIMATOR_WIDTH)
 
 
-def replayed_states(design: Design, run) -> tuple[np.ndarray, np.ndarray]:
+def replayed_states(design: Design, run: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
     """(state_j, p_j) of every period of ``run``: the measured [X, θ] the estimator stepped on
     (the declared sensing: :func:`petal.verification.sensing_replay.declared_measurements`)
     and its state [z0 (3n), z1 (3n)] before that step, replayed in double from its start (the
@@ -88,7 +93,8 @@ def replayed_states(design: Design, run) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([start, after[:-1]]), p
 
 
-def estimator_rows(design: Design, run, n_trajectory: int, random_poses: np.ndarray,
+def estimator_rows(design: Design, run: SimulationResult | None, n_trajectory: int,
+                   random_poses: np.ndarray,
                    seed: int = 0) -> np.ndarray:
     """The test rows (module doc), float-rounded: ``n_trajectory`` periods of ``run`` (None:
     none), every robot of each, then every robot of each random pose (rows [X (2n), θ (n)])."""
@@ -117,7 +123,8 @@ def estimator_rows(design: Design, run, n_trajectory: int, random_poses: np.ndar
     return np.asarray(np.array(rows, np.float32), np.float64)
 
 
-def firmware_estimator_rows(design: Design, vectors: np.ndarray, n_random: int, run,
+def firmware_estimator_rows(design: Design, vectors: np.ndarray, n_random: int,
+                            run: SimulationResult | None,
                             n_trajectory: int, seed: int = 0) -> np.ndarray | None:
     """The differentiator's test rows (:func:`.differentiator.estimator_rows`: periods of
     ``run`` and the random vectors' poses), None for a design that does not differentiate."""

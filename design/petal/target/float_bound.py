@@ -56,12 +56,17 @@ control call (call graph from ``objdump``).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 
 from ..design import Design
 from ..expr import start_centroid
 from ..verification.bands import switching_values
+
+if TYPE_CHECKING:
+    from ..simulation.result import SimulationResult
 
 U_FLOAT = 2.0**-24
 
@@ -77,7 +82,7 @@ RANGE_PERIODS = 100
 this many periods of one sign (v moves by at most k2_k T a period)."""
 
 
-def trajectory_run(design: Design):
+def trajectory_run(design: Design) -> SimulationResult:
     """The host C backend's run of the design over t_final that :func:`sample_states` samples:
     about 1000 records, or every period's start for a design that estimates its velocities
     (the estimator's test rows replay every measurement: :mod:`.differentiator`)."""
@@ -90,7 +95,7 @@ def trajectory_run(design: Design):
 
 
 def sample_states(design: Design, n_trajectory: int, n_random: int, seed: int = 0,
-                  run=None) -> np.ndarray:
+                  run: SimulationResult | None = None) -> np.ndarray:
     """Rows [t, X, Xdot, theta, thetadot], rounded to float: ``n_trajectory`` samples of the
     design's simulated run (host C backend, over t_final: reaching and sliding phases) and
     ``n_random`` random states around the formation. A super-twisting design's rows end with

@@ -62,7 +62,8 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         comp_err = drift_periods = excess = drift_rel = None
         if reach is not None and d.gains.super_twisting:   # its own map (module doc)
             per = np.array([stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])])
-            mapped = _twisting_entries(run, g, lv.slice(), s[0], band)
+            mapped = (None if robust or d.simulation.sensing.delay
+                      else _twisting_entries(run, g, lv.slice(), s[0], band))
             if mapped is not None:
                 comp_err = float(np.abs(per - mapped).max()) / dt
                 closed = float(mapped.max())
@@ -129,6 +130,10 @@ def _twisting_entries(run, gains: LevelGains, sl: slice, s0: np.ndarray,
 TWISTING_MAP = ("super-twisting's sampled map s_j+1 = s_j + T u_j + D̂_j from (s_i(0), v_0) "
                 "with the held drift D̂_j")
 
+#: Why a super-twisting level has no map to compare its reaching with.
+TWISTING_UNMAPPED = ("the map has no delay line and no robust potential's rate yet, and the run "
+                     "has a sensing delay or a robust potential")
+
 #: Why a super-twisting level's other reaching checks are informational (docs/verification.md).
 TWISTING_CLOSED_FORMS = ("the bound T* and the Lyapunov envelope are the first-order law's "
                          "ṡ = −K sw(s); super-twisting's (ṡ = −k1|s|^½ sgn s + v) are not "
@@ -181,6 +186,12 @@ def level_checks(levels: list[LevelReport], slack_dt: float, dt: float,
         if lv.reaching_time is None:
             checks.append(Check(f"{prefix}reaching-{lv.name}", False, None, lv.reaching_bound,
                                 "the surface was not reached before t_final"))
+            continue
+        if lv.reaching_law == TWISTING_MAP and lv.reaching_error_dt is None:
+            unmapped = Check(f"{prefix}reaching-closed-form-{lv.name}", True, None, None,
+                             "super-twisting's sampled map from the start", direction="none")
+            unmapped.make_informational(TWISTING_UNMAPPED)
+            checks.append(unmapped)
             continue
         if lv.reaching_error_dt is None:   # robust potential mode: a bound, not a closed form
             limit = lv.reaching_closed_form + slack_dt * dt

@@ -7,11 +7,16 @@ of super-twisting's integral state it needs."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 
 from ..codegen.numpy_eval import evaluate
 from .report import Check
+
+if TYPE_CHECKING:
+    from ..simulation.result import SimulationResult
 
 REPLAY_TOL = 1e-7    # relative: rounding of one to record_every RK4 steps, with margin
 
@@ -50,7 +55,7 @@ def sensing_check(run) -> Check | None:
                  f"noise, the quantum){state}, the largest relative difference")
 
 
-def declared_measurements(run) -> tuple[np.ndarray, np.ndarray]:
+def declared_measurements(run: SimulationResult) -> tuple[np.ndarray, np.ndarray]:
     """(usable, seen): which periods of a sampled run can be replayed (their period start and
     the one their measurement was taken at were recorded) and, for those, the measurement the
     controller saw by the declared sensing (6n a row: the true outputs ``delay`` periods
