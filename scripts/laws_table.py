@@ -46,7 +46,7 @@ import numpy as np
 import petal
 from petal.apps.cli import load_with_overrides
 from petal.design.spec import InitialState
-from petal.verification.world import desired_centroid
+from petal.verification.world import slots
 
 LAWS = ("sign", "sat", "implicit", "super-twisting", "implicit-super-twisting", "fixed-time")
 PERIODS = (5e-4, 1e-3, 2e-3, 5e-3, 1e-2)
@@ -64,8 +64,7 @@ def near_start(design, seed: int = 0, spread: float = NEAR_SPREAD) -> InitialSta
     rest."""
     rng = np.random.default_rng(seed)
     n = design.n_robots
-    slots = design.basis - design.basis.mean(axis=0) + desired_centroid(design, np.zeros(1))[0]
-    return InitialState(slots + spread * rng.standard_normal((n, 2)),
+    return InitialState(slots(design, np.zeros(1))[0] + spread * rng.standard_normal((n, 2)),
                         rng.uniform(-math.pi, math.pi, n), np.zeros(n), np.zeros(n))
 
 

@@ -28,14 +28,14 @@ def figure(run: rc.RobotariumRun, design):
     the arena (left), the world-frame formation error over time (right, log scale)."""
     import matplotlib.pyplot as plt  # the caller's backend (no matplotlib.use: see apps.plots)
 
-    from ..verification.world import desired_centroid
+    from ..verification.world import slots as formation_slots
 
     fig, (ax, err_ax) = plt.subplots(1, 2, figsize=(12, 4.6),
                                      gridspec_kw={"width_ratios": [1.6, 1]})
     x_min, x_max, y_min, y_max = rc.ARENA
     ax.add_patch(plt.Rectangle((x_min, y_min), x_max - x_min, y_max - y_min, fill=False,
                                lw=1.2))
-    slots = design.basis - design.basis.mean(axis=0) + desired_centroid(design, run.t[-1:])[0]
+    slots = formation_slots(design, run.t[-1:])[0]
     group = np.zeros(design.n_robots, int)
     for k, node in enumerate(design.topology.groups):
         group[node.first_robot:node.first_robot + node.n_robots] = k

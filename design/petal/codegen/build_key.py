@@ -48,7 +48,7 @@ from ..native.runtime_files import runtime_dir
 
 PACKAGE = Path(__file__).resolve().parents[1]
 """The ``petal`` package folder whose files :func:`petal_sources` hashes."""
-_SKIPPED_FIELDS = frozenset({"source", "rebuild"})   # the fingerprint; the loader (code)
+_SKIPPED_FIELDS = frozenset({"source", "rebuild"})   # a Design's: the fingerprint; the loader
 KEYED = True
 """False: every build goes by its content key alone. The key knows Petal's files, not what a
 process changes in memory; the test suite turns it off for a test that patches Petal (a
@@ -88,7 +88,7 @@ def canonical(value: Any) -> Any:
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return [type(value).__module__ + "." + type(value).__qualname__,
                 {f.name: canonical(getattr(value, f.name)) for f in dataclasses.fields(value)
-                 if f.name not in _SKIPPED_FIELDS}]
+                 if not (isinstance(value, Design) and f.name in _SKIPPED_FIELDS)}]
     raise Unkeyable(f"build key: cannot key a {type(value).__qualname__}")
 
 

@@ -155,10 +155,7 @@ def switching_of(design: Design, s: np.ndarray) -> np.ndarray:
 
 def implicit_layers(design: Design) -> np.ndarray:
     """K_k T per component of s (Z order), the implicit law's layers."""
-    layers = np.zeros(2 * design.n_robots)
-    for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
-        layers[level.slice()] = g.reaching_rate * design.simulation.control_period
-    return layers
+    return _per_component(design, "reaching_rate") * design.simulation.control_period
 
 
 def split_vectors(vectors: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
@@ -243,7 +240,7 @@ def flip_allowance(design: Design, vectors: np.ndarray, s_double: np.ndarray,
 
 
 def _per_component(design: Design, gain: str) -> np.ndarray:
-    """A level gain (``"k1"``, ``"k2"``) per component of Z."""
+    """A level gain (``"k1"``, ``"k2"``, ``"reaching_rate"``) per component of Z."""
     out = np.zeros(2 * design.n_robots)
     for level, g in zip(design.topology.levels, design.level_gains(), strict=True):
         out[level.slice()] = getattr(g, gain)

@@ -61,15 +61,14 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
         # componentwise: each component's own reaching vs its own closed form
         comp_err = drift_periods = excess = drift_rel = None
         if reach is not None and d.gains.super_twisting:   # its own map (module doc)
-            per = np.array([stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])])
             mapped = (None if robust or d.simulation.sensing.delay
                       else _twisting_entries(run, g, lv.slice(), s[0], band))
             if mapped is not None:
-                comp_err = float(np.abs(per - mapped).max()) / dt
+                comp_err = float(np.abs(np.array(_entries(t, abs_s, band)) - mapped).max()) / dt
                 closed = float(mapped.max())
         elif reach is not None and not robust:
             # |s_i| enters the band band/K before it crosses 0: compare crossing times
-            per = [stays_below(t, abs_s[:, i], band) for i in range(s.shape[1])]
+            per = _entries(t, abs_s, band)
             # each component's entry into the band against the law's closed form
             errs = np.array([abs(p - law.entry_time(float(abs_s[0, i])))
                              for i, p in enumerate(per)])
@@ -112,6 +111,11 @@ def measure_levels(run: SimulationResult, band_factor: float, settle_tol: float,
             reaching_error_excess=excess, reaching_drift_relative=drift_rel))
     annotate_levels(run, out)
     return out
+
+
+def _entries(t: np.ndarray, abs_s: np.ndarray, band: float) -> list[float | None]:
+    """Each component's measured entry into the band for good (:func:`.metrics.stays_below`)."""
+    return [stays_below(t, abs_s[:, i], band) for i in range(abs_s.shape[1])]
 
 
 def _twisting_entries(run, gains: LevelGains, sl: slice, s0: np.ndarray,

@@ -7,6 +7,7 @@ component's reaching time by the same map from the start.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -44,15 +45,24 @@ def twisting_map_band(design: Design, gains: LevelGains, s0: np.ndarray, v0: np.
     iterated from the run's own (s, v) at the band's entry (``s0``, ``v0``: the state the law
     starts from, which its first-order counterpart does not have) with the model's predicted
     drifts D̂_j (``drift``, periods × components), the window opening ``skip`` periods on."""
-    T = design.simulation.control_period
-    implicit = design.gains.switching == "implicit-super-twisting"
-    s, v, worst = np.asarray(s0, float), np.asarray(v0, float), 0.0
-    for j in range(len(drift)):
-        u, v = super_twisting_update(s, v, gains, implicit, T, backend="numpy")
-        s = s + T * u + drift[j]
+    worst = 0.0
+    for j, s in enumerate(_mapped_surfaces(design, gains, s0, v0, drift)):
         if j + 1 >= skip:
             worst = max(worst, float(np.abs(s).max()))
     return worst
+
+
+def _mapped_surfaces(design: Design, gains: LevelGains, s0: np.ndarray, v0: np.ndarray,
+                     drift: np.ndarray) -> Iterator[np.ndarray]:
+    """s_{j+1} of the level's sampled map s_{j+1} = s_j + T u_j + D_j from (``s0``, ``v0``),
+    one per row of ``drift``."""
+    T = design.simulation.control_period
+    implicit = design.gains.switching == "implicit-super-twisting"
+    s, v = np.array(s0, float), np.array(v0, float)
+    for step_drift in drift:
+        u, v = super_twisting_update(s, v, gains, implicit, T, backend="numpy")
+        s = s + T * u + step_drift
+        yield s
 
 
 def entry_map_band(design: Design, gains: LevelGains, held, start: float, entry: float,
@@ -84,11 +94,7 @@ def twisting_entry_times(design: Design, gains: LevelGains, s0: np.ndarray, v0: 
     last sample j outside the band (0 for a component that never leaves it): the continuous
     entry lies in the period before, so it reads at most one period late."""
     T = design.simulation.control_period
-    implicit = design.gains.switching == "implicit-super-twisting"
-    s, v = np.array(s0, float), np.array(v0, float)
-    entry = np.where(np.abs(s) > band, T, 0.0)
-    for j in range(len(drift)):
-        u, v = super_twisting_update(s, v, gains, implicit, T, backend="numpy")
-        s = s + T * u + drift[j]
+    entry = np.where(np.abs(np.asarray(s0, float)) > band, T, 0.0)
+    for j, s in enumerate(_mapped_surfaces(design, gains, s0, v0, drift)):
         entry = np.where(np.abs(s) > band, (j + 2) * T, entry)
     return entry

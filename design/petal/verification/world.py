@@ -151,9 +151,14 @@ def formation_errors(design: Design, t: np.ndarray, points: np.ndarray) -> np.nd
     """max_i ‖p_i(t) − (ξ_i − ξ̄ + z_cd(t))‖ (m) at every time of ``t``: every robot's distance
     from its slot, the slot placed by the group and team centroids' targets, in plain numbers
     (no Φ_M); ``points`` (T, n, 2). The Robotarium client's acceptance figure."""
+    return np.linalg.norm(np.asarray(points, float) - slots(design, t),
+                          axis=-1).max(axis=-1)
+
+
+def slots(design: Design, t: np.ndarray) -> np.ndarray:
+    """ξ_i − ξ̄ + z_cd(t): every robot's formation slot at every time of ``t``, (T, n, 2)."""
     t = np.atleast_1d(np.asarray(t, float))
-    slots = design.basis - design.basis.mean(axis=0) + desired_centroid(design, t)[:, None, :]
-    return np.linalg.norm(np.asarray(points, float) - slots, axis=-1).max(axis=-1)
+    return design.basis - design.basis.mean(axis=0) + desired_centroid(design, t)[:, None, :]
 
 
 def slot_error(final: np.ndarray, xi: np.ndarray) -> float:
@@ -249,10 +254,9 @@ def world_frame_checks(design: Design, run: SimulationResult) -> tuple[WorldFigu
 
 def formation_error(design: Design, t: np.ndarray, X: np.ndarray) -> np.ndarray:
     """Per sample, max_i ‖p_i(t) − (z_cd(t) + ξ_i − ξ̄)‖ (m): every robot's distance from its
-    formation slot placed on the desired team centroid, in the world frame."""
-    xi = design.basis - design.basis.mean(axis=0)
-    slots = desired_centroid(design, t)[:, None, :] + xi[None]
-    return np.linalg.norm(X.reshape(len(t), -1, 2) - slots, axis=-1).max(axis=1)
+    formation slot placed on the desired team centroid, in the world frame
+    (:func:`formation_errors` of the flat rows ``X``)."""
+    return formation_errors(design, t, X.reshape(len(t), -1, 2))
 
 
 def wheel_loop_figures(design: Design, run: SimulationResult) -> dict:
