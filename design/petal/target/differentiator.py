@@ -46,8 +46,6 @@ from ..design import Design
 from ..law.differentiator import (
     DifferentiatorGains,
     differentiator_step,
-    initial_state,
-    sensing_estimator,
     sensing_gains,
 )
 from .firmware import ESTIMATOR_WIDTH, estimator_period
@@ -79,17 +77,12 @@ def replayed_states(design: Design, run: SimulationResult) -> tuple[np.ndarray, 
     (the declared sensing: :func:`petal.verification.sensing_replay.declared_measurements`)
     and its state [z0 (3n), z1 (3n)] before that step, replayed in double from its start (the
     law's ``mapaccum``; every period must have been recorded)."""
-    from ..verification.sensing_replay import declared_measurements
+    from ..verification.sensing_replay import declared_measurements, replayed_estimator
 
-    n = design.n_robots
-    sensing = design.simulation.sensing
     usable, seen = declared_measurements(run)
     if not usable.all():
         raise ValueError("the run did not record every period start")
-    p = np.hstack([seen[:, :2 * n], seen[:, 4 * n:5 * n]])
-    start = initial_state(sensing.velocities, p[0])
-    after = np.array(sensing_estimator(sensing, n, run.loop.period).mapaccum(
-        "estimates", len(p))(start, p.T)[0]).T
+    start, after, _, p = replayed_estimator(design, run.loop.period, seen)
     return np.vstack([start, after[:-1]]), p
 
 

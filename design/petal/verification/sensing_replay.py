@@ -86,21 +86,31 @@ def _estimated_seen(design, T: float, seen: np.ndarray, usable: np.ndarray, reco
     positions and headings seen, when every period's were recorded (one ``mapaccum``: the
     loop's arithmetic, so that a loop that loses, resets or mis-feeds the estimator shows);
     else the run's own estimates."""
-    from ..law.differentiator import initial_state, sensing_estimator
-
     n = design.n_robots
     sensing = design.simulation.sensing
     if usable.all():
-        p = np.hstack([seen[:, :2 * n], seen[:, 4 * n:5 * n]])
-        step = sensing_estimator(sensing, n, T)
-        velocity = np.array(step.mapaccum("estimates", len(p))(
-            initial_state(sensing.velocities, p[0]), p.T)[1]).T
+        velocity = replayed_estimator(design, T, seen)[2]
         note = "replayed from the estimator's start"
     else:
         velocity, note = recorded[usable[:len(recorded)]], "as recorded"
     out = seen.copy()
     out[:, 2 * n:4 * n], out[:, 5 * n:] = velocity[:, :2 * n], velocity[:, 2 * n:]
     return out, f"; the {sensing.velocities} velocities {note}"
+
+
+def replayed_estimator(design, T: float, seen: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The declared estimator (:func:`petal.law.differentiator.sensing_estimator`) stepped from
+    its start on the positions and headings of ``seen`` (rows of 6n, every period's), in one
+    ``mapaccum``: (its start, its state after each step, the velocities of each step, the
+    poses p [X (2n), θ (n)] it stepped on)."""
+    from ..law.differentiator import initial_state, sensing_estimator
+
+    n, sensing = design.n_robots, design.simulation.sensing
+    p = np.hstack([seen[:, :2 * n], seen[:, 4 * n:5 * n]])
+    start = initial_state(sensing.velocities, p[0])
+    after, velocity = sensing_estimator(sensing, n, T).mapaccum("estimates", len(p))(start, p.T)
+    return start, np.array(after).T, np.array(velocity).T, p
 
 
 def _replayed_twisting(design, t_j: np.ndarray, seen: np.ndarray) -> np.ndarray:
