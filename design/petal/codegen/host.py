@@ -80,7 +80,9 @@ def build(design: Design, *, precision: str = "double", plant_robots=None,
     return CompiledDesign(design, plant, precision, lib, prefix)
 
 
-def host_sources(design: Design, plant: Plant, prefix: str, precision: str) -> dict[str, str]:
-    """The sources a host build adds to the generated code: the fused stage and the host model
-    ``<prefix>_host_model`` that the bindings step (:mod:`petal.codegen.stage`)."""
-    return {f"{prefix}_stage.c": stage_source(design, plant, prefix, precision)}
+def host_sources(design: Design, plant: Plant, prefix: str, precision: str,
+                 fused: bool = True) -> dict[str, str]:
+    """The sources a host build adds to the generated code: the fused stage (unless not
+    ``fused``) and the host model ``<prefix>_host_model`` that the bindings step
+    (:mod:`petal.codegen.stage`)."""
+    return {f"{prefix}_stage.c": stage_source(design, plant, prefix, precision, fused)}

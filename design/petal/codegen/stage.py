@@ -50,8 +50,11 @@ def stage_function(design: Design, plant: Plant) -> ca.Function:
                        ["t", "x"], ["Y", "U", "xdot"])
 
 
-def stage_source(design: Design, plant: Plant, prefix: str, precision: str) -> str:
-    """C of ``<prefix>_stage`` (``petal_stage_fn``) and ``<prefix>_host_model``."""
+def stage_source(design: Design, plant: Plant, prefix: str, precision: str,
+                 fused: bool = True) -> str:
+    """C of ``<prefix>_stage`` (``petal_stage_fn``) and ``<prefix>_host_model``; without
+    ``fused`` (a structured build, whose one-graph stage would be the team's whole unrolled
+    graph) the host model's stage is 0 and the stepper calls the three functions."""
     n, ns = design.n_robots, plant.n_states
     model = [f"const petal_model {prefix}_host_model = {{",
              f"  {n}, {ns}, {prefix}_{'loop_' if _loop_wrapped(design) else ''}control, "
@@ -59,7 +62,7 @@ def stage_source(design: Design, plant: Plant, prefix: str, precision: str) -> s
     lines = ["/* The fused closed-loop stage of a host build (written by petal; "
              "petal.codegen.stage). */",
              "#include <math.h>", '#include "petal.h"', f'#include "{prefix}.h"', ""]
-    if not has_stage(design):
+    if not fused or not has_stage(design):
         return "\n".join(lines + model + ["  0", "};", ""])
     f = stage_function(design, plant)
     lines += CPrinter(precision).function(
