@@ -23,7 +23,7 @@ from ..simulation.loop import control_loop
 from ..verification.twisting import reaching_terms
 from .budget import budget_check
 from .differentiator import differentiator_compare, firmware_estimator_rows
-from .firmware import build_firmware
+from .firmware import build_firmware, check_form
 from .float_bound import (
     FLOOR,
     RHO,
@@ -64,9 +64,10 @@ def firmware_inputs(design: Design, n_trajectory: int = 150, n_random: int = 100
 def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100,
                  loop_time: float = 0.05, seed: int = 0, folder: str | Path | None = None,
                  force: bool = False, progress: bool = False,
-                 onboard: bool = False) -> TargetReport:
-    """Build, run on QEMU and compare with the host double reference (module docstring);
-    with ``onboard`` also the per-robot step on the same states, every robot
+                 onboard: bool = False, form: str = "straight") -> TargetReport:
+    """Build, run on QEMU and compare with the host double reference (module docstring),
+    the controller's C in ``form`` (``CodegenOptions.form``; the report's ``form`` says which
+    one auto wrote); with ``onboard`` also the per-robot step on the same states, every robot
     (:mod:`.onboard`), its checks joining the report's and its figures in ``report.onboard``."""
 
     if onboard:
@@ -77,6 +78,7 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
     # replays the central loop, so it runs on the design without its network (the per-robot
     # step, --onboard, keeps the network's max_age).
     central = design if design.network is None else replace(design, network=None)
+    check_form(central, form)
     if n_trajectory < 0 or n_random < 0 or n_trajectory + n_random < 1:
         raise DesignError(f"target-check: state counts must be ≥ 0 and not both 0 "
                           f"(trajectory {n_trajectory}, random {n_random})")
@@ -92,11 +94,12 @@ def target_check(design: Design, *, n_trajectory: int = 150, n_random: int = 100
         say(f"target-check {one_line(design.name)}: building firmware")
         fw = build_firmware(central, out_dir, vectors, x0, spec.dt, steps, tc, force=force,
                             label=f"--keep {folder}" if folder else None,
-                            estimator_rows=rows)
+                            estimator_rows=rows, form=form)
         say(f"target-check {one_line(design.name)}: running {len(vectors)} vectors and "
             f"{steps} steps on qemu-system-arm (mps2-an386)")
         out = run_firmware(fw)
         report = compare(central, vectors, out, x0, steps, n_random, rows)
+        report.form = fw.form
         if onboard:
             from .onboard import build_robot_firmware, onboard_compare, run_robot_firmware
 

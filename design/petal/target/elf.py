@@ -4,6 +4,7 @@ step's): sizes, stack frames, call graph, heap use."""
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from .toolchain import run_tool
@@ -79,3 +80,82 @@ def symbol_size(fw: Firmware | RobotFirmware, name: str) -> int:
         if len(parts) == 4 and parts[3] == name:
             return int(parts[1], 16)
     return 0
+
+
+@dataclass(frozen=True)
+class InputSection:
+    """One input section the link placed in flash, as the link map lists it: its name
+    (``.text.<function>``, ``.rodata.<table>``, ``*fill*`` for the linker's alignment
+    padding), address, bytes, origin (the object file, ``archive(member)`` for a library's,
+    "" for fill) and the global symbols the map shows it defining."""
+
+    name: str
+    address: int
+    size: int
+    origin: str
+    symbols: tuple[str, ...] = ()
+
+
+RAM_ORIGIN = 0x20000000
+"""Where the board's RAM starts (runtime/cortex-m4/link.ld); flash is below it."""
+
+_OUTPUT = re.compile(r"^(\.[\w.]+)(?:\s+0x[0-9a-f]+\s+0x[0-9a-f]+.*)?$")
+_INPUT = re.compile(r"^ (\*fill\*|[.\w][\w.$-]*)"
+                    r"(?:\s+0x([0-9a-f]+)\s+0x([0-9a-f]+)\s*(\S.*)?)?$")
+_PLACED = re.compile(r"^\s+0x([0-9a-f]+)\s+0x([0-9a-f]+)\s*(\S.*)?$")
+_SYMBOL = re.compile(r"^\s+0x[0-9a-f]+\s+([A-Za-z_][\w.$]*)$")
+
+
+def flash_input_sections(fw: Firmware | RobotFirmware) -> list[InputSection]:
+    """Every input section (and fill) of the image's flash, from the link map's memory map:
+    the output sections the link script puts in flash (``.text``, ``.ARM.exidx``, …) and
+    ``.data``'s load image; ``.bss`` (NOLOAD) and the debug sections (listed after the
+    ``OUTPUT(`` line) are not. A merged string section (the map lists its size before the
+    merge) is cut where the next entry starts, so the sizes sum to the ELF's text + data
+    (tests/target/test_structured_firmware.py)."""
+    lines = fw.map_file.read_text().splitlines()
+    start = lines.index("Linker script and memory map")
+    sections: list[InputSection] = []
+    output, pending = "", None
+
+    def add(name: str, address: str, size: str, origin: str | None) -> None:
+        sections.append(InputSection(name, int(address, 16), int(size, 16),
+                                     "" if name == "*fill*" else origin or "", ()))
+
+    for line in lines[start + 1:]:
+        if line.startswith("OUTPUT("):
+            break
+        m = _OUTPUT.match(line)
+        if m:
+            output, pending = m.group(1), None
+            continue
+        if output in ("", ".bss"):
+            continue
+        if pending is not None:   # the name alone on its line, the figures on the next
+            placed = _PLACED.match(line)
+            if placed:
+                add(pending, *placed.groups())
+            pending = None
+            continue
+        m = _INPUT.match(line)
+        if m:
+            if m.group(2) is None:
+                pending = m.group(1)
+            else:
+                add(*m.groups())
+            continue
+        s = _SYMBOL.match(line)
+        if s and sections:
+            last = sections[-1]
+            sections[-1] = replace(last, symbols=(*last.symbols, s.group(1)))
+    return [_cut(s, after) for s, after in zip(sections, sections[1:], strict=False)
+            ] + sections[-1:]
+
+
+def _cut(section: InputSection, after: InputSection) -> InputSection:
+    """``section`` ending where ``after`` starts when that is sooner, in the same region
+    (flash below 0x20000000, RAM above: .data's sections follow flash's in the map)."""
+    same_region = section.address // RAM_ORIGIN == after.address // RAM_ORIGIN
+    if not same_region or after.address < section.address:
+        return section
+    return replace(section, size=min(section.size, after.address - section.address))

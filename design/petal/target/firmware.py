@@ -3,7 +3,7 @@ stepper and the Cortex-M4 harness (``runtime/cortex-m4/``), with test vectors co
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import casadi as ca
@@ -12,6 +12,7 @@ import numpy as np
 from .._escape import c_comment
 from ..codegen import CodegenOptions, generate
 from ..codegen.c_printer import CPrinter
+from ..codegen.structured_c import check_structured, generate_structured
 from ..design import Design
 from ..native.abi import sampled_work_size
 from ..native.compiler import build_and_publish
@@ -38,6 +39,7 @@ class Firmware:
     loop_steps: int
     toolchain: Toolchain
     n_estimator: int = 0   # the differentiator's test rows (one robot's step each)
+    form: str = "straight"   # the controller's C as emitted: straight or structured
 
 
 def _bits(values: np.ndarray) -> list[str]:
@@ -153,11 +155,19 @@ def estimator_period(design: Design) -> float:
     return float(np.float32(design.simulation.control_period))
 
 
+def check_form(design: Design, form: str) -> None:
+    """Refuse, in one line, a ``form`` that is none, or the structured form of a design it does
+    not carry (:func:`petal.codegen.structured_c.check_structured`), before any build."""
+    if CodegenOptions(form=form).checked().form == "structured":
+        check_structured(design)
+
+
 def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
                    loop_state: np.ndarray, loop_dt: float, loop_steps: int,
                    toolchain: Toolchain | None = None, *, force: bool = False,
                    label: str | None = None,
-                   estimator_rows: np.ndarray | None = None) -> Firmware:
+                   estimator_rows: np.ndarray | None = None,
+                   form: str = "straight") -> Firmware:
     """Generate and compile the firmware into ``folder``.
 
     ``vectors``: (K, 1 + 6n) rows [t, X, Xdot, theta, thetadot] (then v, 2n more, for a
@@ -169,10 +179,16 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     (:func:`petal.native.compiler.build_and_publish`): Petal writes only the files it owns
     there, refuses a non-empty folder that is not a previous firmware output (unless
     ``force``), creates no folder when the build fails and never removes a folder it did not
-    create.
+    create. ``form``: the controller's C (``CodegenOptions.form``: straight, structured or
+    auto); ``Firmware.form`` says which one auto wrote. A design the structured form does not
+    carry is refused (:func:`petal.codegen.structured_c.check_structured`).
     """
     tc = toolchain or find_toolchain()
-    code = generate(design, CodegenOptions(precision="float"))
+    check_form(design, form)
+    options = CodegenOptions(precision="float", form=form)
+    structured = (generate_structured(design, options) if options.form != "straight"
+                  else None)
+    code = structured or generate(design, replace(options, form="straight"))
     prefix = code.prefix
     n_states = len(loop_state)
     estimator = (np.zeros((0, ESTIMATOR_WIDTH)) if estimator_rows is None
@@ -211,4 +227,5 @@ def build_firmware(design: Design, folder: str | Path, vectors: np.ndarray,
     folder = build_and_publish(Path(folder).resolve(), FIRMWARE_KIND, compile_into,
                                force=force, label=label)
     return Firmware(design, folder / "firmware.elf", folder / "firmware.map", folder, prefix,
-                    len(vectors), loop_steps, tc, len(estimator))
+                    len(vectors), loop_steps, tc, len(estimator),
+                    "straight" if structured is None else "structured")

@@ -50,6 +50,7 @@ class TargetReport:
     integral_bound_ratio: float = 0.0    # max over states and components of error / bound
     velocities: str = "measured"         # simulation.sensing.velocities the closed loop used
     estimator: dict | None = None        # the differentiator's step: its figures
+    form: str = "straight"               # the controller's C: straight or structured
 
     @property
     def _outputs(self) -> tuple[str, str, str]:
@@ -83,7 +84,8 @@ class TargetReport:
 
     def __str__(self) -> str:
         lines = [f"petal target-check {one_line(self.design)}: "
-                 f"{'PASSED' if self.passed else 'FAILED'}",
+                 f"{'PASSED' if self.passed else 'FAILED'}"
+                 + (f" ({self.form} C)" if self.form != "straight" else ""),
                  f"  petal {self.petal_version or '?'}, design sha256 "
                  f"{self.design_sha256 or '?'}",
                  f"  {self.n_vectors} states ({self.n_trajectory} from a simulated trajectory, "
@@ -169,3 +171,27 @@ def estimator_note(design: str, e: dict) -> str:
             f"({e['instructions_per_period']:,.0f} for the team), stack "
             f"{e['stack_bytes_measured']} B measured / {e['stack_frame_static']['bytes']} B "
             f"static frame, flash {e['flash_bytes']:,} B (its object), {state}")
+
+
+def flash_table(rows: list[dict]) -> str:
+    """The flash of each :func:`.resource_use.resources` row in its parts
+    (:func:`.resource_use.flash_split`: the controller's code, its tables, the rest of its
+    object, the library routines it calls, the harness), its stack and instructions per call
+    and per robot, and whether it fits the board (``board``: the link script's memory)."""
+    head = ("| design | form | robots | code | tables | plant + constants | library | harness "
+            "| flash | stack per call (measured / static frame) | instructions per call / per "
+            "robot | fits the board (flash, RAM, stack) |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
+    body = []
+    for r in rows:
+        f, b = r["flash_split"], r["board"]
+        body.append(
+            f"| `{one_line(r['design'])}` | {r['form']} | {r['robots']} | {f['code']:,} B | "
+            f"{f['tables']:,} B | {f['plant_and_constants']:,} B | {f['library']:,} B | "
+            f"{f['harness']:,} B | {r['flash_bytes']:,} B | {r['stack_bytes_measured']:,} B / "
+            f"{r['stack_frame_static']['bytes']:,} B | {r['instructions_per_call']:,.0f} / "
+            f"{r['instructions_per_call'] / r['robots']:,.0f} | "
+            f"{'yes' if b['fits'] else 'NO'} ({100 * b['flash']:.2g} % of "
+            f"{b['flash_bytes'] >> 20} MiB, {100 * b['ram']:.2g} % of {b['ram_bytes'] >> 20} "
+            f"MiB, {100 * b['stack']:.2g} % of {b['stack_bytes'] >> 10} KiB) |")
+    return "\n".join([head, *body])
