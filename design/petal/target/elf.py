@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from .toolchain import run_tool
@@ -106,14 +107,14 @@ _PLACED = re.compile(r"^\s+0x([0-9a-f]+)\s+0x([0-9a-f]+)\s*(\S.*)?$")
 _SYMBOL = re.compile(r"^\s+0x[0-9a-f]+\s+([A-Za-z_][\w.$]*)$")
 
 
-def flash_input_sections(fw: Firmware | RobotFirmware) -> list[InputSection]:
-    """Every input section (and fill) of the image's flash, from the link map's memory map:
+def flash_input_sections(map_file: Path) -> list[InputSection]:
+    """Every input section (and fill) of an image's flash, from its link map's memory map:
     the output sections the link script puts in flash (``.text``, ``.ARM.exidx``, …) and
     ``.data``'s load image; ``.bss`` (NOLOAD) and the debug sections (listed after the
     ``OUTPUT(`` line) are not. A merged string section (the map lists its size before the
     merge) is cut where the next entry starts, so the sizes sum to the ELF's text + data
     (tests/target/test_structured_firmware.py)."""
-    lines = fw.map_file.read_text().splitlines()
+    lines = map_file.read_text().splitlines()
     start = lines.index("Linker script and memory map")
     sections: list[InputSection] = []
     output, pending = "", None

@@ -153,7 +153,7 @@ def flash_split(fw: Firmware, reach: set[str]) -> dict[str, int]:
     ``harness``, everything else but the test vectors (``test_vectors``, not in the
     sum): the harness, the stepper, the surface s, the model's descriptor, the vector table,
     alignment fill. The five parts sum to ``flash_bytes`` (text + data − test vectors)."""
-    sections = flash_input_sections(fw)
+    sections = flash_input_sections(fw.map_file)
     controller = f"{fw.prefix}.o"
     members = {s.origin for s in sections
                if "(" in s.origin and set(s.symbols) & reach}

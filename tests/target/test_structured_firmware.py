@@ -1,0 +1,111 @@
+"""The structured controller (``--form structured``) on the emulated Cortex-M4F: it gives the
+host CasADi controller's torques within the float bound, and its flash splits into code that
+does not grow with the team and tables that do (``petal resources --form``)."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+import petal
+from petal.apps.cli import main
+from petal.design.toml_writer import to_toml
+from petal.target import build_firmware, compare, firmware_inputs, resources, run_firmware
+from petal.target.elf import flash_input_sections
+from petal.target.onboard_resources import scaled_team
+from petal.target.resource_use import FLASH_PARTS
+from petal.target.toolchain import run_tool
+
+pytestmark = pytest.mark.embedded
+
+CODE_MARGIN = 64
+"""Bytes the controller's code may differ by between two team sizes: the loops' bounds and
+the arrays' offsets are immediates, and a larger one can take a longer Thumb-2 encoding
+(measured: 2,256 B at 20 robots, 2,288 at 30, 2,320 at 200)."""
+
+
+@functools.cache
+def team(n: int) -> petal.Design:
+    """sarkar-kar-3x3's law on a team of ``n`` in groups of 3 under the root (one Design per
+    size: its law is derived once)."""
+    return scaled_team(petal.load("sarkar-kar-3x3"), n)
+
+
+@pytest.fixture(scope="module")
+def structured(toolchain, tmp_path_factory):
+    """resources() of the structured firmware at 30 and 60 robots, their builds kept."""
+    root = tmp_path_factory.mktemp("structured")
+    return {n: {**resources(team(n), root / str(n), n_states=3, form="structured"),
+                "folder": root / str(n)} for n in (30, 60)}
+
+
+def test_structured_firmware_matches_the_host(toolchain, tmp_path):
+    """30 robots, 200 random states: the float structured call on QEMU against the host's
+    double CasADi law, within target-check's float bound; a controller of another λ fails."""
+    design = team(30)
+    vectors, x0, steps = firmware_inputs(design, 0, 200, loop_time=0.01)
+    fw = build_firmware(design, tmp_path / "fw", vectors, x0, design.simulation.dt, steps,
+                        form="structured")
+    assert fw.form == "structured"
+    assert "_node_child" in (tmp_path / "fw" / f"{fw.prefix}.c").read_text()   # the tables
+    out = run_firmware(fw)
+    report = compare(design, vectors, out, x0, steps, 200)
+    assert report.passed, str(report)
+    assert 0 < report.max_error and report.worst_bound_ratio <= 1.0
+    other = compare(design.with_gains(**{"lambda": 1.001}), vectors, out, x0, steps, 200)
+    assert not other.passed and other.worst_bound_ratio > 10
+
+
+@pytest.mark.parametrize("n", [30, 60])
+def test_the_flash_split_sums_to_the_elf(structured, n):
+    """The link map's flash sections sum to the ELF's text + data (arm-none-eabi-size), the
+    five parts to flash_bytes, and the tables are the controller object's ``<prefix>_*``
+    read-only symbols (arm-none-eabi-nm -S: another road to the same bytes)."""
+    r = structured[n]
+    folder, split = r["folder"], r["flash_split"]
+    size = run_tool(["arm-none-eabi-size", str(folder / "firmware.elf")]).splitlines()[1]
+    text, data = map(int, size.split()[:2])
+    assert sum(s.size for s in flash_input_sections(folder / "firmware.map")) == text + data
+    assert sum(split[p] for p in FLASH_PARTS) == r["flash_bytes"] == text + data - \
+        split["test_vectors"]
+    assert split["test_vectors"] == r["test_vector_bytes"] > 0
+    prefix = next(folder.glob("*_model.h")).name[:-len("_model.h")]
+    nm = 0
+    for line in run_tool(["arm-none-eabi-nm", "-S", str(folder / f"{prefix}.o")]).splitlines():
+        parts = line.split()
+        if len(parts) == 4 and parts[2] in "rR" and parts[3].startswith(f"{prefix}_"):
+            nm += int(parts[1], 16)
+    assert split["tables"] == nm > 0
+    assert split["code"] > 1000 and split["library"] > 0   # sinf/cosf of the torque kernel
+    assert r["form"] == "structured" and r["board"]["fits"]
+
+
+def test_code_is_flat_while_tables_grow(structured):
+    small, large = structured[30]["flash_split"], structured[60]["flash_split"]
+    assert abs(large["code"] - small["code"]) <= CODE_MARGIN, (small, large)
+    assert abs(large["plant_and_constants"] - small["plant_and_constants"]) <= CODE_MARGIN
+    assert large["tables"] > 1.8 * small["tables"]
+    per_robot = [structured[n]["instructions_per_call"] / n for n in (30, 60)]
+    assert per_robot[1] == pytest.approx(per_robot[0], rel=0.1)   # O(n) per call
+    assert structured[60]["stack_bytes_measured"] > structured[30]["stack_bytes_measured"]
+
+
+def test_auto_below_the_crossover_is_the_straight_line(toolchain):
+    r = resources(team(9), n_states=3, form="auto")
+    assert r["form"] == "straight" and r["flash_split"]["tables"] == 0
+    assert r["flash_split"]["code"] > 0
+
+
+def test_cli_form(toolchain, tmp_path, capsys):
+    path = tmp_path / "team.toml"
+    path.write_text(to_toml(team(30).source))
+    assert main(["resources", str(path), "--form", "structured", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "| structured | 30 |" in out and "| tables |" in out
+    for argv in (["resources", "head-on", "--form", "structured", "--quiet"],
+                 ["target-check", "head-on", "--form", "structured", "--quiet"],
+                 ["resources", "head-on", "--form", "auto", "--onboard", "--quiet"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--form" in err, err
