@@ -5,6 +5,8 @@ does not grow with the team and tables that do (``petal resources --form``)."""
 from __future__ import annotations
 
 import functools
+import importlib.util
+from pathlib import Path
 
 import pytest
 
@@ -14,10 +16,13 @@ from petal.design.toml_writer import to_toml
 from petal.target import build_firmware, compare, firmware_inputs, resources, run_firmware
 from petal.target.elf import flash_input_sections
 from petal.target.onboard_resources import scaled_team
+from petal.target.report import flash_table
 from petal.target.resource_use import FLASH_PARTS
 from petal.target.toolchain import run_tool
 
 pytestmark = pytest.mark.embedded
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scripts" / "large_team_benchmark.py"
 
 CODE_MARGIN = 64
 """Bytes the controller's code may differ by between two team sizes: the loops' bounds and
@@ -109,3 +114,47 @@ def test_cli_form(toolchain, tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--form" in err, err
+
+
+QUOTED_TEAMS = {20: [10, 10], 100: [[10] * 5] * 2, 200: [[10] * 10] * 2}
+"""docs/verification.md's structured-firmware table: a flat team of 20, and three-level trees
+of 100 and 200 (2 supergroups of 5 and of 10 groups of 10)."""
+
+
+def quoted_team(n: int) -> petal.Design:
+    """scripts/large_team_benchmark.py's design of QUOTED_TEAMS[n], named for its size."""
+    spec = importlib.util.spec_from_file_location("large_team_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    design = module.design_of(QUOTED_TEAMS[n])
+    return design.rebuild({**design.source, "name": f"large-team-{n}"})
+
+
+def quoted_rows() -> dict[str, str]:
+    """The rows of docs/verification.md's structured-firmware table, by their first cells."""
+    text = (ROOT / "docs" / "verification.md").read_text()
+    return {line.split(" | ")[0] + " | " + line.split(" | ")[1]: line
+            for line in text.splitlines() if line.startswith("| `large-team-")}
+
+
+@pytest.mark.parametrize("n, form", [(20, "structured"), (200, "structured")])
+def test_quoted_structured_figures(toolchain, n, form):
+    """docs/verification.md's rows are what resources(..., form) measures now (the 20- and
+    200-robot structured rows; ELF sizes and QEMU -icount counts are deterministic for one
+    toolchain). Re-measure: python tests/target/test_structured_firmware.py."""
+    row = flash_table([resources(quoted_team(n), form=form)]).splitlines()[-1]
+    key = " | ".join(row.split(" | ")[:2])
+    assert quoted_rows().get(key) == row, (row, "re-measure: python "
+                                           "tests/target/test_structured_firmware.py")
+
+
+QUOTED_ROWS = ("20:straight", "100:straight", "20:structured", "100:structured",
+               "200:structured")
+"""The table's rows (robots:form), in its order."""
+
+
+if __name__ == "__main__":   # the table docs/verification.md quotes (or the rows given)
+    import sys
+
+    print(flash_table([resources(quoted_team(int(n)), form=form)
+                       for n, form in (a.split(":") for a in sys.argv[1:] or QUOTED_ROWS)]))
