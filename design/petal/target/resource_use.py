@@ -43,8 +43,11 @@ def resources(design: Design, folder: str | Path | None = None, n_states: int = 
     velocities are estimated reports the estimator beside the controller (``estimator``): the
     words of its state the caller keeps (RAM), and for the differentiator its generated step's
     instructions per call (on one robot's random rows, :mod:`.differentiator`), stack, flash
-    (its object's text + data) and whether it reaches a double routine. ``progress``: a
-    line per phase on stderr."""
+    (its object's text + data) and whether it reaches a double routine. ``form``: the
+    controller's C (``CodegenOptions.form``; ``"form"`` says which one auto built);
+    ``flash_split`` the flash in parts (:func:`flash_split`), ``board`` the link script's
+    memory and whether the image fits it (:class:`Board`). ``progress``: a line per phase on
+    stderr."""
     def say(what: str) -> None:
         if progress:
             print(f"resources {one_line(design.name)}: {what}", file=sys.stderr, flush=True)
