@@ -51,6 +51,27 @@ def header_lines(prefix: str, real: str) -> list[str]:
             f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]);", ""]
 
 
+def exported_filter_lines(prefix: str, real: str, n: int, inputs_nonfinite: str,
+                          outputs_nonfinite: str) -> list[str]:
+    """``int <prefix>_safety_filter(X, Xdot, a_nom, a, diag)`` of :data:`FILTER_DOC` around
+    ``<prefix>_cbf_filter``, with ``_control``'s guards (never OK with a non-finite output):
+    ``inputs_nonfinite``, a C condition true when some entry of X, Xdot, a_nom is not finite,
+    ``outputs_nonfinite`` the same of a_new and diag_new (the straight-line form's guards
+    name every entry, the structured form's loop over the arrays)."""
+    P = prefix.upper()
+    return [f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
+            f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
+            f"  {real} a_new[{2 * n}], diag_new[4];", "  int i;",
+            f"  if ({inputs_nonfinite}) {{",
+            f"    return {P}_ERR_NONFINITE;", "  }",
+            f"  if ({prefix}_cbf_filter(X, Xdot, a_nom, a_new, diag_new) != 0 ||",
+            f"      {outputs_nonfinite}) {{",
+            f"    return {P}_ERR_NONFINITE_OUTPUT;", "  }",
+            f"  for (i = 0; i < {2 * n}; ++i) a[i] = a_new[i];",
+            "  for (i = 0; i < 4; ++i) diag[i] = diag_new[i];",
+            f"  return {P}_OK;", "}"]
+
+
 def velocity_control_eval_lines(design: Design, printer: CPrinter, real: str,
                                 prefix: str) -> list[str]:
     """The filtered ``<prefix>_control_eval(t, X, theta, U)`` of a velocity design (up to its
@@ -111,22 +132,11 @@ def control_eval_lines(design: Design, printer: CPrinter, real: str, prefix: str
     lines += cbf_c_source(prefix, precision, law.spec, n).splitlines()
     if given is not None:
         lines += potential_c_source(prefix, precision, design.potential, n).splitlines()
-    # the exported filter has _control's guards: never OK with a non-finite output
-    P = prefix.upper()
-    lines += ["", f"int {prefix}_safety_filter(const {real} X[], const {real} Xdot[], "
-              f"const {real} a_nom[],", f"    {real} a[], {real} diag[4]) {{",
-              f"  {real} a_new[{2 * n}], diag_new[4];", "  int i;",
-              "  if ("
-              + nonfinite([t for a in ("X", "Xdot", "a_nom") for t in elements(a, 2 * n)])
-              + ") {",
-              f"    return {P}_ERR_NONFINITE;", "  }",
-              f"  if ({prefix}_cbf_filter(X, Xdot, a_nom, a_new, diag_new) != 0 ||",
-              "      " + nonfinite(elements("a_new", 2 * n) + elements("diag_new", 4)) + ") {",
-              f"    return {P}_ERR_NONFINITE_OUTPUT;", "  }",
-              f"  for (i = 0; i < {2 * n}; ++i) a[i] = a_new[i];",
-              "  for (i = 0; i < 4; ++i) diag[i] = diag_new[i];",
-              f"  return {P}_OK;", "}", "",
-              f"static int {prefix}_control_eval({real} t, const {real} X[], "
+    lines += [""] + exported_filter_lines(
+        prefix, real, n,
+        nonfinite([t for a in ("X", "Xdot", "a_nom") for t in elements(a, 2 * n)]),
+        nonfinite(elements("a_new", 2 * n) + elements("diag_new", 4)))
+    lines += ["", f"static int {prefix}_control_eval({real} t, const {real} X[], "
               f"const {real} Xdot[],",
               f"    const {real} theta[], const {real} thetadot[], {real} U[]) {{",
               f"  const {real} t_in[1] = {{t}};",

@@ -56,15 +56,19 @@ ROBOT_PARAMETERS = ("mass", "inertia", "offset", "axle", "wheel_radius")
 PER_ROBOT_STEP = "the per-robot step (--onboard, or a [network] run)"
 
 
-def check_onboard(design: Design, what: str = PER_ROBOT_STEP) -> None:
+def check_onboard(design: Design, what: str = PER_ROBOT_STEP,
+                  team_filter: bool = False) -> None:
     """Refuse, in one line naming the key, a design whose law one robot cannot evaluate from
     its teammates' positions and velocities with this version (``what``: the code that
-    refuses, also :mod:`petal.codegen.structured_c`, which shares the kernels)."""
+    refuses, also :mod:`petal.codegen.structured_c`, which shares the kernels).
+    ``team_filter``: the code sees the whole team's state in one call (the structured central
+    controller), so it runs the safety filter between the nominal and the robots' maps; the
+    per-robot step does not (the filter needs every robot's state)."""
     if design.actuation.velocity and design.actuation.limit_scaling == "team":
         raise DesignError(f"robot.limit_scaling = 'team': {what} scales each robot's command "
                           "by its own limits only (the team's factor needs every robot's "
                           "heading)")
-    if design.safety.active:
+    if design.safety.active and not team_filter:
         raise DesignError(f"safety.method = {design.safety.method!r}: {what} does not carry "
                           "the safety filter yet")
     if design.gains.super_twisting:
