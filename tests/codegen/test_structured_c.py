@@ -121,10 +121,9 @@ def compare(design, tmp_path, precision="double", samples=60, seed=0, scale=None
 CARRIED = [name for name in preset_names() if carries(petal.load(name))]
 
 
-def test_the_form_carries_the_torque_presets_without_a_safety_filter():
-    assert CARRIED == ["crossing-groups", "petal-flower", "sarkar-kar-3x3",
-                       "sarkar-kar-3x3-avoid", "sarkar-kar-3x3-onboard", "sarkar-kar-3x3-scaled",
-                       "sarkar-kar-3x3-traction", "swap-pairs"]
+def test_the_form_carries_every_preset():
+    """(the safety filter's: tests/codegen/test_structured_safety.py)"""
+    assert CARRIED == preset_names()
 
 
 @pytest.mark.parametrize("preset", CARRIED)
@@ -415,7 +414,6 @@ def test_the_code_outside_the_tables_does_not_grow_with_the_team():
 
 
 @pytest.mark.parametrize("override, key", [
-    ('safety.method="cbf"', "safety.method"),
     ('gains.switching="super-twisting" simulation.control_period=0.01', "gains.switching"),
     ('robot.interface="twist" robot.limit_scaling="team"', "robot.limit_scaling"),
     ('robot.interface="twist" potential.b=4.0 potential.c=2.0', "potential"),

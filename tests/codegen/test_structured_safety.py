@@ -10,6 +10,7 @@ exported ``<prefix>_safety_filter``; float strict flags; the finite guards; ASan
 from __future__ import annotations
 
 import ctypes
+import re
 
 import numpy as np
 import pytest
@@ -109,3 +110,144 @@ def test_random_trees_with_the_filter_and_a_potential_cutoff(seed, tmp_path):
     worst, acted = compare(design, tmp_path, samples=20, seed=seed)
     assert max(worst.values()) <= 1e-12, (design.topology, worst)
     assert acted[True] >= 5 and acted[False] == 0, acted
+
+
+def test_the_exported_filter_equals_the_straight_line_one(tmp_path):
+    """``<prefix>_safety_filter`` of the structured folder (declared in the same header)
+    against the straight-line one, bit for bit (the same filter source) on packed states and
+    random nominals; a non-finite input anywhere is ERR_NONFINITE, outputs untouched."""
+    design = filtered_tree(4, potential=False)
+    n = design.n_robots
+    forms = [Built(design, tmp_path / form, form) for form in ("structured", "straight")]
+    assert "_safety_filter(" in forms[0].code.files[f"{forms[0].code.prefix}.h"]
+    filters = [getattr(b.lib, f"{b.code.prefix}_safety_filter") for b in forms]
+    rng = np.random.default_rng(5)
+    changed = 0
+
+    def call(f, X, V, A):
+        a, diag = np.full(2 * n, 7.0), np.full(4, 7.0)
+        args = [np.ascontiguousarray(v, float) for v in (X, V, A)] + [a, diag]
+        return f(*(v.ctypes.data_as(ctypes.c_void_p) for v in args)), a, diag
+
+    for _ in range(20):
+        X, V, _, _ = states(design, rng, packed=True)
+        A = rng.normal(size=2 * n) * 5
+        (rc, a, diag), (rc_line, a_line, diag_line) = (call(f, X, V, A) for f in filters)
+        assert rc == rc_line == abi.OK
+        assert (a == a_line).all() and (diag == diag_line).all()
+        changed += diag[0] > 0
+    assert changed >= 10
+    for which in range(3):
+        for at in (0, n, 2 * n - 1):
+            seeded = [X.copy(), V.copy(), A.copy()]
+            seeded[which][at] = np.nan
+            rc, a, diag = call(filters[0], *seeded)
+            assert rc == abi.ERR_NONFINITE and (a == 7.0).all() and (diag == 7.0).all()
+
+
+def test_a_non_finite_input_or_output_is_never_ok(tmp_path):
+    """NaN or ±inf at the first, a middle and the last entry of every input array:
+    ERR_NONFINITE; a finite turn rate so large that the torque overflows:
+    ERR_NONFINITE_OUTPUT; a finite velocity so large that a barrier row overflows (the
+    filter's count of non-finite rows): ERR_NONFINITE_OUTPUT; U untouched each time."""
+    design = filtered_tree(2)
+    built = Built(design, tmp_path, "structured")
+    n = design.n_robots
+    rng = np.random.default_rng(1)
+    state = states(design, rng, packed=True)
+    for which, array in enumerate(state):
+        for at in (0, len(array) // 2, len(array) - 1):
+            for bad in (np.nan, np.inf, -np.inf):
+                seeded = [a.copy() for a in state]
+                seeded[which][at] = bad
+                U = np.full(2 * n, 7.0)
+                assert built.control(1.0, *seeded, U=U)[0] == abi.ERR_NONFINITE
+                assert (U == 7.0).all()
+    U = np.full(2 * n, 7.0)
+    assert built.control(np.nan, *state, U=U)[0] == abi.ERR_NONFINITE
+    for which, at in ((3, n - 1), (1, 0)):   # θ̇ of the last robot; ẋ of the first
+        huge = [a.copy() for a in state]
+        huge[which][at] = 1e200
+        assert built.control(1.0, *huge, U=U)[0] == abi.ERR_NONFINITE_OUTPUT
+        assert (U == 7.0).all()
+    assert built.control(1.0, *state, U=U)[0] == abi.OK
+
+
+@pytest.mark.parametrize("which", ["head-on", "tree", "robotarium-9"])
+def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
+    """The float folders compile under the strict flags (-Werror -pedantic
+    -Wdouble-promotion, :class:`Built`); against the double CasADi controller on spread and
+    packed states within 1e-4 per robot (float's rounding; the filter's rows are continuous
+    in the state, so float moves them by rounding too)."""
+    design = filtered_tree(4) if which == "tree" else petal.load(which)
+    structured = Built(design, tmp_path / "s", "structured", "float")
+    straight = Built(design, tmp_path / "l", "straight", "float")
+    rng = np.random.default_rng(len(which))
+    worst = between = 0.0
+    for k, t in enumerate(rng.uniform(0, 30, 30)):
+        state = [np.float32(v).astype(float) for v in states(design, rng, k % 2 == 0)]
+        (rc, U), (rc_line, U_line) = structured.control(t, *state), straight.control(t, *state)
+        assert rc == rc_line == abi.OK
+        args = (state[0], state[2]) if design.actuation.velocity else state
+        exact = np.array(design.controller(np.float32(t), *args), float).ravel()
+        worst = max(worst, per_robot_error(U.astype(float), exact))
+        between = max(between, per_robot_error(U.astype(float), U_line.astype(float)))
+    assert worst <= 1e-4 and between <= 1e-4, (worst, between)
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("which", ["head-on", "tree", "robotarium-9"])
+def test_a_closed_loop_through_the_runtime_is_sanitizer_clean(which, precision, tmp_path):
+    """The structured controller with the filter and its plant stepped by the runtime's RK4
+    (300 steps) under ASan/UBSan, then a NaN velocity: ERR_NONFINITE. The tree: seed 0's
+    seven robots with the cut-off potential (the harness's start repeats its coordinates
+    every 11 entries, so a larger team starts with robots inside each other, and both forms
+    alike stop on a non-finite torque)."""
+    design = filtered_tree(0) if which == "tree" else petal.load(which)
+    code = generate(design, CodegenOptions(form="structured", precision=precision))
+    assert re.search(r"_v?cbf_filter\(X, ", code.files[f"{code.prefix}.c"])
+    done = run_sanitized_harness(tmp_path, code, SANITIZED, precision)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+def test_the_per_robot_step_still_refuses_the_filter():
+    """The structured central call sees the whole team and carries the filter; one robot's
+    step does not (the filter needs its neighbours' nominals), in one line naming the key."""
+    design = petal.load("head-on")
+    check_structured(design)
+    assert carries(design)
+    with pytest.raises(DesignError) as err:
+        check_onboard(design)
+    assert str(err.value).startswith("safety.method") and "\n" not in str(err.value)
+    from petal.codegen.onboard_c import generate_onboard
+
+    with pytest.raises(DesignError, match="^safety.method"):
+        generate_onboard(design)
+
+
+def test_auto_with_the_filter():
+    """``auto``: the straight line below the crossover, the structured form above it."""
+    small = petal.load("head-on")
+    assert generate(small, CodegenOptions(form="auto")).files == generate(small).files
+    large = make_design([4] * 10, safety={"method": "cbf", "neighbors": 8})
+    code = generate(large, CodegenOptions(form="auto"))
+    assert code.files == generate(large, CodegenOptions(form="structured")).files
+    assert "_zero_sum" in code.files[f"{code.prefix}.c"]
+
+
+def test_the_code_outside_the_tables_does_not_grow_with_the_team():
+    """With the filter (k = 8): ``<prefix>.c`` at 100 and 1,000 robots differs outside its
+    per-robot tables only in the numbers that size its arrays (the digits of N, 2N and the
+    grid's table): the same text, past the banner (the design's hash), once every number is
+    blanked (measured: 31,859 and 31,901 characters; the whole .c 41,688 and 123,463)."""
+    texts, sizes = [], []
+    for n in (100, 1000):
+        code = generate(make_design([10] * (n // 10), safety={"method": "cbf", "neighbors": 8}),
+                        CodegenOptions(form="structured"))
+        text = code.files[f"{code.prefix}.c"]
+        sizes.append(len(text))
+        text = re.sub(r"^static const [^\n]*= \{(?:[^;]*)\};\n", "", text.split("\n", 2)[2],
+                      flags=re.MULTILINE)
+        texts.append(re.sub(r"\d+", "#", text))
+    assert texts[0] == texts[1]
+    assert len(texts[0]) < 40_000 and sizes[1] > 2.5 * sizes[0]   # the tables did grow
