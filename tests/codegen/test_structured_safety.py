@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import ctypes
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -18,14 +20,13 @@ import pytest
 import petal
 from petal.codegen import CodegenOptions, generate
 from petal.codegen.structured_c import carries, check_structured
-from petal.design.loader import load_with_overrides
 from petal.errors import DesignError
 from petal.law.onboard import check_onboard
 from petal.native import abi
 
 from ..conftest import make_design, random_state
 from .conftest import run_sanitized_harness
-from .test_structured_c import SANITIZED, Built, per_robot_error, random_design
+from .test_structured_c import ROOT, SANITIZED, Built, per_robot_error, random_design
 
 SAFETY_PRESETS = ["head-on", "circle-swap", "robotarium-9"]
 
@@ -251,3 +252,22 @@ def test_the_code_outside_the_tables_does_not_grow_with_the_team():
         texts.append(re.sub(r"\d+", "#", text))
     assert texts[0] == texts[1]
     assert len(texts[0]) < 40_000 and sizes[1] > 2.5 * sizes[0]   # the tables did grow
+
+
+def test_structured_safety_benchmark_runs():
+    """scripts/structured_safety_benchmark.py at 100 robots (one supergroup of ten groups):
+    the row with the filter's and the plain call's ns per robot, the stack of the call chain
+    (the filter's work arrays make it larger than without) and the robot-steps/s bound.
+    Times are the benchmark's to report, not a unit test's to assert."""
+    script = ROOT / "scripts" / "structured_safety_benchmark.py"
+    proc = subprocess.run([sys.executable, str(script), "--sizes", "100", "--rounds", "1"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    row = re.search(r"n=   100  structured with the filter \(k=8\) +([\d.]+) ns/robot  without +"
+                    r"([\d.]+) ns/robot  stack +([\d.]+) kB \(without ([\d.]+) kB\)  "
+                    r"robot-steps/s bound \(4 calls per RK4 step\) ([\d,]+)", proc.stdout)
+    assert row, proc.stdout
+    ns, plain, stack, plain_stack = (float(row.group(k)) for k in range(1, 5))
+    assert ns > 0 and plain > 0 and stack > plain_stack > 0
+    bound = int(row.group(5).replace(",", ""))   # ns printed to 0.01: the bound to 1e-3
+    assert abs(bound - 1e9 / (4 * ns)) <= 1e-3 * bound
