@@ -257,10 +257,12 @@ def test_the_code_outside_the_tables_does_not_grow_with_the_team():
 def test_structured_safety_benchmark_runs():
     """scripts/structured_safety_benchmark.py at 100 robots (one supergroup of ten groups):
     the row with the filter's and the plain call's ns per robot, the stack of the call chain
-    (the filter's work arrays make it larger than without) and the robot-steps/s bound.
+    (the filter's work arrays make it larger than without), the robot-steps/s bound, and
+    the runtime's closed loop run to its end (5 steps).
     Times are the benchmark's to report, not a unit test's to assert."""
     script = ROOT / "scripts" / "structured_safety_benchmark.py"
-    proc = subprocess.run([sys.executable, str(script), "--sizes", "100", "--rounds", "1"],
+    proc = subprocess.run([sys.executable, str(script), "--sizes", "100", "--rounds", "1",
+                           "--closed-loop", "--steps", "5"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     row = re.search(r"n=   100  structured with the filter \(k=8\) +([\d.]+) ns/robot  without +"
@@ -271,3 +273,5 @@ def test_structured_safety_benchmark_runs():
     assert ns > 0 and plain > 0 and stack > plain_stack > 0
     bound = int(row.group(5).replace(",", ""))   # ns printed to 0.01: the bound to 1e-3
     assert abs(bound - 1e9 / (4 * ns)) <= 1e-3 * bound
+    assert re.search(r"n=   100  closed loop \(petal_simulate, RK4, the filter, 5 steps\) "
+                     r"[\d,]+ robot-steps/s", proc.stdout), proc.stdout
