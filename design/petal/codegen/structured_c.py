@@ -18,6 +18,13 @@ table row) gives U_i; a velocity design's levels are of relative degree one and
 straight-line form evaluates the same law on Φ_M's rows; the two agree to rounding
 (tests/codegen/test_structured_c.py: 1e-12 relative).
 
+With ``[safety] method = "cbf"`` the control is the robots' maps ∘ filter ∘ nominal, as the
+straight-line form's (:mod:`.filtered_c`): the robot loop stores every robot's a_nom,i, the
+same hand-written filter with its grid neighbour search (:mod:`.safety_c`) filters them all,
+and a second loop runs each robot's torque or command kernel on its filtered value
+(:func:`safety_values`; tests/codegen/test_structured_safety.py: 1e-12 relative against the
+straight line and the CasADi controller).
+
 The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of one
 robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
 (parameters, torque or velocity limits), looped over the robots with each one's slice of the
