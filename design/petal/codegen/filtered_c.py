@@ -30,6 +30,7 @@ from .c_printer import CPrinter
 from .finite_guard import elements, nonfinite
 from .potential_c import law_lines, pair_loop_call, potential_c_source
 from .safety_c import cbf_c_source, grid_c_source, velocity_cbf_c_source
+from .team_c import c_text
 
 if TYPE_CHECKING:
     from ..design import Design
@@ -147,3 +148,43 @@ def control_eval_lines(design: Design, printer: CPrinter, real: str, prefix: str
               f"  {prefix}_torque_eval(Xdot, theta, thetadot, a, U);",
               "  return rows_not_finite;   /* non-zero: _control reports ERR_NONFINITE_OUTPUT */"]
     return lines
+
+
+def structured_filter_values(design: Design, prefix: str, real: str, precision: str,
+                             robot_step: str, inputs_nonfinite: str,
+                             outputs_nonfinite: str) -> dict[str, str]:
+    """The values of the structured form's template (:mod:`.structured_c`) for
+    ``[safety] method = "cbf"``: control = the robots' maps ∘ filter ∘ nominal, as the
+    straight-line form, on the same filter and grid (:mod:`.safety_c`). The per-robot loop
+    stores each robot's nominal a_nom,i = Σ_k Φ⁻¹[i, k] G_k (a velocity design's point
+    velocity) in U, the filter maps all of them into ``a_safe``, and a second loop runs
+    ``robot_step`` (the torque or command kernel) on a_safe,i; ``_control_eval`` returns the
+    filter's count of non-finite barrier rows (non-zero: ``ERR_NONFINITE_OUTPUT``). A torque
+    design exports the filter as ``<prefix>_safety_filter`` with the structured form's guards
+    (``inputs_nonfinite``, ``outputs_nonfinite``: :func:`exported_filter_lines`). Without the
+    filter: the kernel in the one loop, and none of this."""
+    if not design.safety.active:
+        return {"filter_source": "", "filter_declare": "", "filter_step": "",
+                "filter_doc": "", "eval_return": "0"}
+    n, spec, velocity = design.n_robots, design.symbolic.safety.spec, design.actuation.velocity
+    # with potential.cutoff the pair loop's source already holds the grid (once per file)
+    shared_grid = design.potential is not None and design.potential.cutoff is not None
+    source = "" if shared_grid else grid_c_source(prefix, precision, n) + "\n"
+    source += (velocity_cbf_c_source if velocity else cbf_c_source)(prefix, precision, spec, n)
+    values = {"filter_doc": " after the safety filter of every robot's share (docs/safety.md)",
+              "filter_declare": f"  {real} a_safe[{2 * n}], diag[4];\n"
+                                "  int rows_not_finite;\n",
+              "robot_step": "    U[2 * i] = a[0];   /* a_nom, the filter's input */\n"
+                            "    U[2 * i + 1] = a[1];\n",
+              "filter_step": (f"  rows_not_finite = {prefix}_{'vcbf' if velocity else 'cbf'}"
+                              f"_filter(X, {'' if velocity else 'Xdot, '}U, a_safe, diag);\n"
+                              f"  for (i = 0; i < {prefix.upper()}_N_ROBOTS; ++i) {{\n"
+                              "    a[0] = a_safe[2 * i];\n    a[1] = a_safe[2 * i + 1];\n"
+                              f"{robot_step}  }}\n"),
+              "eval_return": "rows_not_finite"}
+    if not velocity:   # the torque filter is exported on its own too, as the straight form's
+        exported = exported_filter_lines(prefix, real, n, inputs_nonfinite, outputs_nonfinite)
+        source += "\n" + c_text(exported)
+        values["safety_filter"] = c_text(header_lines(prefix, real))
+    values["filter_source"] = "\n" + source
+    return values

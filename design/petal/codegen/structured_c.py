@@ -22,8 +22,8 @@ With ``[safety] method = "cbf"`` the control is the robots' maps ∘ filter ∘ 
 straight-line form's (:mod:`.filtered_c`): the robot loop stores every robot's a_nom,i, the
 same hand-written filter with its grid neighbour search (:mod:`.safety_c`) filters them all,
 and a second loop runs each robot's torque or command kernel on its filtered value
-(:func:`safety_values`; tests/codegen/test_structured_safety.py: 1e-12 relative against the
-straight line and the CasADi controller).
+(:func:`.filtered_c.structured_filter_values`; tests/codegen/test_structured_safety.py:
+1e-12 relative against the straight line and the CasADi controller).
 
 The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of one
 robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
@@ -55,6 +55,7 @@ from .c_folder import CodeInfo
 from .c_printer import CPrinter
 from .controller import GeneratedCode, banner_text, control_interface
 from .differentiator_c import differentiator_files
+from .filtered_c import structured_filter_values
 from .finite_guard import nonfinite
 from .options import CodegenOptions
 from .team_c import c_text, n_nodes, printed_functions, table_lines, team_tables
@@ -153,7 +154,11 @@ def generate_structured(design: Design, options: CodegenOptions,
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix),
               **potential_values(design, prefix, real, printer)}
-    values.update(safety_values(design, prefix, real, printer, values["robot_step"]))
+    n2 = 2 * n   # the filter's and its export's guards: loops, as _control's
+    values.update(structured_filter_values(
+        design, prefix, real, precision, values["robot_step"],
+        _array_guard(prefix, [], [("X", n2), ("Xdot", n2), ("a_nom", n2)]),
+        _array_guard(prefix, [f"diag_new[{k}]" for k in range(4)], [("a_new", n2)])))
     files = {f"{prefix}.h": render("controller.h.in", values),
              f"{prefix}.c": render("controller_structured.c.in", values),
              f"{prefix}_model.c": render("model.c.in", values),
@@ -313,51 +318,6 @@ def potential_values(design: Design, prefix: str, real: str,
             "pair_declare": f"  {real} f[{n2}], fdot[{n2}];\n"
                             f"  const {real} *const team[{P}_CHANNELS] = {{X, Xdot, f, fdot}};\n",
             "pair_call": call}
-
-
-def safety_values(design: Design, prefix: str, real: str, printer: CPrinter,
-                  robot_step: str) -> dict[str, str]:
-    """The template values of ``[safety] method = "cbf"``: control = the robots' maps ∘
-    filter ∘ nominal, as the straight-line form (:mod:`.filtered_c`), on the same hand-written
-    filter and grid (:mod:`.safety_c`). The per-robot loop stores each robot's nominal
-    a_nom,i = Σ_k Φ⁻¹[i, k] G_k (a velocity design's point velocity) in U, the filter maps
-    all of them into ``a_safe``, and a second loop runs ``robot_step`` (the torque or command
-    kernel) on a_safe,i; ``_control_eval`` returns the filter's count of non-finite barrier
-    rows (non-zero: ``ERR_NONFINITE_OUTPUT``). A torque design exports the filter as
-    ``<prefix>_safety_filter`` with the structured guards (loops over the arrays). Without
-    the filter: the kernel in the one loop, and none of this."""
-    if not design.safety.active:
-        return {"filter_source": "", "filter_declare": "", "filter_step": "",
-                "filter_doc": "", "eval_return": "0"}
-    from .filtered_c import exported_filter_lines, header_lines
-    from .safety_c import cbf_c_source, grid_c_source, velocity_cbf_c_source
-
-    n, precision, spec = design.n_robots, printer.precision, design.symbolic.safety.spec
-    velocity = design.actuation.velocity
-    # with potential.cutoff the pair loop's source already holds the grid (once per file)
-    shared_grid = design.potential is not None and design.potential.cutoff is not None
-    source = "" if shared_grid else grid_c_source(prefix, precision, n) + "\n"
-    source += (velocity_cbf_c_source if velocity else cbf_c_source)(prefix, precision, spec, n)
-    values = {"filter_doc": " after the safety filter of every robot's share (docs/safety.md)",
-              "filter_declare": f"  {real} a_safe[{2 * n}], diag[4];\n"
-                                "  int rows_not_finite;\n",
-              "robot_step": "    U[2 * i] = a[0];   /* a_nom, the filter's input */\n"
-                            "    U[2 * i + 1] = a[1];\n",
-              "filter_step": (f"  rows_not_finite = {prefix}_{'vcbf' if velocity else 'cbf'}"
-                              f"_filter(X, {'' if velocity else 'Xdot, '}U, a_safe, diag);\n"
-                              f"  for (i = 0; i < {prefix.upper()}_N_ROBOTS; ++i) {{\n"
-                              "    a[0] = a_safe[2 * i];\n    a[1] = a_safe[2 * i + 1];\n"
-                              f"{robot_step}  }}\n"),
-              "eval_return": "rows_not_finite"}
-    if not velocity:   # the torque filter is exported on its own too, as the straight form's
-        exported = exported_filter_lines(
-            prefix, real, n, _array_guard(prefix, [], [("X", 2 * n), ("Xdot", 2 * n),
-                                                       ("a_nom", 2 * n)]),
-            _array_guard(prefix, [f"diag_new[{k}]" for k in range(4)], [("a_new", 2 * n)]))
-        source += "\n" + c_text(exported)
-        values["safety_filter"] = c_text(header_lines(prefix, real))
-    values["filter_source"] = "\n" + source
-    return values
 
 
 def _array_guard(prefix: str, scalars: list[str], arrays: list[tuple[str, int]]) -> str:
