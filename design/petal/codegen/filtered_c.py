@@ -18,7 +18,9 @@ filter is also exported as ``<prefix>_safety_filter`` (it reports diag = [robots
 residual, robots above the residual tolerance, deadlock turns]), with the same guards: a
 non-finite input is ``ERR_NONFINITE``, a non-finite acceleration or diag ``ERR_NONFINITE_OUTPUT``,
 and ``a``, ``diag`` are written only with OK. Every name is the design's
-checked C prefix; no text from the design file reaches the C.
+checked C prefix; no text from the design file reaches the C. The structured form
+(:mod:`.structured_c`) puts the same filter and export between its loops' nominal and its
+robots' kernels (:func:`structured_filter_values`).
 """
 
 from __future__ import annotations
