@@ -18,6 +18,13 @@ table row) gives U_i; a velocity design's levels are of relative degree one and
 straight-line form evaluates the same law on Φ_M's rows; the two agree to rounding
 (tests/codegen/test_structured_c.py: 1e-12 relative).
 
+With ``[safety] method = "cbf"`` the control is the robots' maps ∘ filter ∘ nominal, as the
+straight-line form's (:mod:`.filtered_c`): the robot loop stores every robot's a_nom,i, the
+same hand-written filter with its grid neighbour search (:mod:`.safety_c`) filters them all,
+and a second loop runs each robot's torque or command kernel on its filtered value
+(:func:`.filtered_c.structured_filter_values`; tests/codegen/test_structured_safety.py:
+1e-12 relative against the straight line and the CasADi controller).
+
 The plant model (``<prefix>_plant_output``, ``<prefix>_plant_rhs``) is the design's plant of one
 robot (:func:`petal.model.plant.build_plant` of that robot alone) per distinct robot
 (parameters, torque or velocity limits), looped over the robots with each one's slice of the
@@ -48,6 +55,7 @@ from .c_folder import CodeInfo
 from .c_printer import CPrinter
 from .controller import GeneratedCode, banner_text, control_interface
 from .differentiator_c import differentiator_files
+from .filtered_c import structured_filter_values
 from .finite_guard import nonfinite
 from .options import CodegenOptions
 from .team_c import c_text, n_nodes, printed_functions, table_lines, team_tables
@@ -73,11 +81,11 @@ TABLES = ("up", "weight", "node_start", "node_child", "node_z", "node_custom", "
 
 def check_structured(design: Design, plant: Plant | None = None) -> None:
     """Refuse, in one line naming the key, what the structured form does not carry yet: what
-    the per-robot step refuses (:func:`petal.law.onboard.check_onboard`: the safety filter,
+    the per-robot step refuses but the safety filter (:func:`petal.law.onboard.check_onboard`:
     the super-twisting state, a velocity design's team limit factor), a velocity design's
     potential, a lifted plant, actuator lags on some robots only, more than
     :data:`MAX_ROBOT_KINDS` distinct robots."""
-    check_onboard(design, "the structured form (--form structured)")
+    check_onboard(design, "the structured form (--form structured)", team_filter=True)
     act = design.actuation
     if act.velocity and design.potential is not None:
         raise DesignError(f"potential: the structured form (--form structured) carries the "
@@ -146,6 +154,11 @@ def generate_structured(design: Design, options: CodegenOptions,
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix),
               **potential_values(design, prefix, real, printer)}
+    n2 = 2 * n   # the filter's and its export's guards: loops, as _control's
+    values.update(structured_filter_values(
+        design, prefix, real, precision, values["robot_step"],
+        _array_guard(prefix, [], [("X", n2), ("Xdot", n2), ("a_nom", n2)]),
+        _array_guard(prefix, [f"diag_new[{k}]" for k in range(4)], [("a_new", n2)])))
     files = {f"{prefix}.h": render("controller.h.in", values),
              f"{prefix}.c": render("controller_structured.c.in", values),
              f"{prefix}_model.c": render("model.c.in", values),
