@@ -14,7 +14,7 @@
  *   drift = max_i |P's drift_i| (d_i thetadot_i - (-sin theta_i xdot_i + cos theta_i ydot_i)),
  *   traction = max_i P's rho_i.
  */
-#include <float.h> /* DBL_MAX */
+#include <float.h> /* DBL_EPSILON, FLT_EPSILON */
 #include <math.h>  /* isfinite, sqrt */
 
 #include "petal_measure.h"
@@ -52,15 +52,30 @@ static size_t petal_signal_reals(const petal_model *m, const petal_probe *p) {
   return 6 * (size_t)m->n_robots + petal_probe_size(m, p) + (size_t)p->n_signals;
 }
 
+/* The grid's buckets: the least power of two >= n (a cell's bucket is a hash of it). */
+static size_t petal_grid_buckets(size_t n) {
+  size_t h = 1;
+  while (h < n) h *= 2;
+  return h;
+}
+
+/* The grid's scratch: each bucket's first robot (H + 1), the robots by bucket (n) and each
+ * robot's bucket (n); indices as reals, as the loop's other counters (exact below 2^24). */
+static size_t petal_grid_reals(const petal_model *m) {
+  const size_t n = (size_t)m->n_robots;
+  return petal_grid_buckets(n) + 1 + 2 * n;
+}
+
 /* Reals per lane: x, k1..k4, the trial state; the stages' outputs and torques; the probe's
  * outputs Y and column P; signs, applied U now and before; the
- * running |max| of each peak entry of P and of each applied and commanded U; the closest
- * approach and its sample per pair; the last sample above the band per component. */
+ * running |max| of each peak entry of P and of each applied and commanded U; the last sample
+ * above the band per component; the signals' and the grid's scratch. O(n): the pairs are the
+ * caller's table. */
 static size_t petal_lane_reals(const petal_model *m, const petal_probe *p) {
   const size_t n = (size_t)m->n_robots;
   return 6 * (size_t)m->n_states + 6 * n + 2 * n + 6 * n + petal_probe_size(m, p) + 6 * n +
-         (petal_probe_size(m, p) - petal_peak_start(m, p)) + 4 * n + n * (n - 1) + 2 * n +
-         petal_signal_reals(m, p);
+         (petal_probe_size(m, p) - petal_peak_start(m, p)) + 4 * n + 2 * n +
+         petal_signal_reals(m, p) + petal_grid_reals(m);
 }
 
 size_t petal_measure_work_size(const petal_model *m, const petal_probe *p) {
@@ -85,8 +100,9 @@ typedef struct {
   petal_real *sign, *applied, *applied_before;
   petal_real *peak;         /* per peak entry of P: max |P_i| over the samples so far */
   petal_real *U_peak;       /* 2n max |U applied|, then 2n max |U commanded| */
-  petal_real *pair_min, *pair_at, *last_above;
+  petal_real *last_above;
   petal_real *signal_Y, *signal_P, *signal_out;   /* the signals' scratch (petal_signal_reals) */
+  petal_real *grid_start, *grid_order, *grid_bucket;   /* the grid's (petal_grid_reals) */
   petal_real bad[2 * PETAL_LANES];
 } petal_lane_work;
 
@@ -343,27 +359,129 @@ PETAL_LANE_INLINE void petal_peaks(petal_lane_work *w, const int B, long j, peta
   w->applied = swap;
 }
 
-/* Per pair (a < b, in order), the closest approach so far and its first sample. */
-PETAL_LANE_INLINE void petal_pairs(petal_lane_work *w, const int B, long j) {
-  const int n = w->m->n_robots;
-  const petal_real *restrict X = w->Y, sample = (petal_real)j;
-  petal_real *restrict pair_min = w->pair_min, *restrict pair_at = w->pair_at;
-  int a, b, l, q = 0;
+/* -- the close pairs: a uniform grid per sample, a pair table per run ----------------------
+ *
+ * Cells are squares of side C >= R with C covering rounding: a pair with computed
+ * d^2 <= R^2 is at most R (1 + 2 eps) apart (eps of petal_real), and the cell coordinates
+ * floor(x / C), taken in double, err by at most X DBL_EPSILON / C for |x| <= X; with
+ * C = R (1 + 16 eps) + 4 X DBL_EPSILON two such robots' cells differ by at most one in each
+ * coordinate, so the 3 x 3 cells around a robot hold every robot within R of it (|x| / C stays
+ * below 2^51: the coordinates are exact integers). Robots are sorted by the bucket of their
+ * cell (a counting sort, O(n + H)); each robot a meets the robots b > a of its 9 cells'
+ * buckets whose cell is that cell (a bucket may hold other cells: they are skipped), so each
+ * pair is met once. */
+
+/* The bucket of cell (cx, cy) among H (a power of two). */
+static size_t petal_cell_bucket(double cx, double cy, size_t H) {
+  const unsigned long long ux = (unsigned long long)(long long)cx;
+  const unsigned long long uy = (unsigned long long)(long long)cy;
+  const unsigned long long h = ux * 0x9E3779B97F4A7C15ULL ^ (uy + 0x7F4A7C15ULL) *
+                               0xC2B2AE3D27D4EB4FULL;
+  return (size_t)((h ^ (h >> 29)) & (unsigned long long)(H - 1));
+}
+
+/* Pair (a, b) at squared distance d2 in sample j into o's table: a new pair takes an empty
+ * slot (PETAL_MEASURE_PAIRS_FULL when the table already holds pair_slots / 2), a known one
+ * keeps the smaller square and the first sample attaining it (strictly smaller: the first). */
+static int petal_pair_note(petal_measures *o, long n, long a, long b, petal_real d2, long j) {
+  const unsigned long long key = (unsigned long long)a * (unsigned long long)n +
+                                 (unsigned long long)b;
+  const unsigned long long mixed = key * 0x9E3779B97F4A7C15ULL;
+  long s = (long)((mixed ^ (mixed >> 31)) % (unsigned long long)o->pair_slots);
+  while (o->pair_robots[2 * s] >= 0) {
+    if (o->pair_robots[2 * s] == a && o->pair_robots[2 * s + 1] == b) {
+      if (d2 < o->pair_min[s]) {
+        o->pair_min[s] = d2;
+        o->pair_at[s] = j;
+      }
+      return PETAL_OK;
+    }
+    s = s + 1 == o->pair_slots ? 0 : s + 1;
+  }
+  if (o->pairs >= o->pair_slots / 2) return PETAL_MEASURE_PAIRS_FULL;
+  o->pair_robots[2 * s] = a;
+  o->pair_robots[2 * s + 1] = b;
+  o->pair_min[s] = d2;
+  o->pair_at[s] = j;
+  ++o->pairs;
+  return PETAL_OK;
+}
+
+/* Sample j's pairs within R of lane l into its table (module comment above). */
+static int petal_lane_pairs(petal_lane_work *w, int B, int l, long j, petal_measures *o) {
+  const long n = w->m->n_robots;
+  const size_t H = petal_grid_buckets((size_t)n);
+  const petal_real *X = w->Y, R = o->pair_radius, R2 = R * R;
+  const double eps = sizeof(petal_real) < sizeof(double) ? (double)FLT_EPSILON : DBL_EPSILON;
+  petal_real *start = w->grid_start, *order = w->grid_order, *bucket = w->grid_bucket;
+  petal_real far = 0;
+  double C;
+  long a, k;
+  size_t h;
+#define PETAL_PX(i) X[2 * (i) * B + l]
+#define PETAL_PY(i) X[(2 * (i) + 1) * B + l]
   for (a = 0; a < n; ++a) {
-    for (b = a + 1; b < n; ++b, ++q) {
-      PETAL_LANE_LOOP
-      for (l = 0; l < B; ++l) {
-        const petal_real dx = X[2 * b * B + l] - X[2 * a * B + l];
-        const petal_real dy = X[(2 * b + 1) * B + l] - X[(2 * a + 1) * B + l];
-        const petal_real d2 = dx * dx + dy * dy;
-        /* the minima start at +inf (a position is finite here: it is within the
-         * divergence limit), so sample 0 is closer; selects, no branch */
-        const int closer = d2 < pair_min[q * B + l];
-        pair_min[q * B + l] = closer ? d2 : pair_min[q * B + l];
-        pair_at[q * B + l] = closer ? sample : pair_at[q * B + l];
+    far = petal_max(far, petal_abs(PETAL_PX(a)));
+    far = petal_max(far, petal_abs(PETAL_PY(a)));
+  }
+  C = (double)R * (1 + 16 * eps) + 4 * (double)far * DBL_EPSILON;
+  if (!(C > 0)) C = 1;   /* R = 0 with every robot at the origin: any cell will do */
+  for (h = 0; h <= H; ++h) start[h] = 0;
+  for (a = 0; a < n; ++a) {
+    h = petal_cell_bucket(floor((double)PETAL_PX(a) / C), floor((double)PETAL_PY(a) / C), H);
+    bucket[a] = (petal_real)h;
+    start[h] += 1;
+  }
+  for (h = 1; h <= H; ++h) start[h] += start[h - 1];   /* start[h]: the end of bucket h */
+  for (a = n - 1; a >= 0; --a) {                       /* then its first: ascending robots */
+    h = (size_t)bucket[a];
+    start[h] -= 1;
+    order[(size_t)start[h]] = (petal_real)a;
+  }
+  for (a = 0; a < n; ++a) {
+    const double cx = floor((double)PETAL_PX(a) / C), cy = floor((double)PETAL_PY(a) / C);
+    int dx, dy;
+    for (dy = -1; dy <= 1; ++dy) {
+      for (dx = -1; dx <= 1; ++dx) {
+        const size_t hb = petal_cell_bucket(cx + dx, cy + dy, H);
+        const long end = (long)start[hb + 1];   /* start[H] = n */
+        for (k = (long)start[hb]; k < end; ++k) {
+          const long b = (long)order[k];
+          petal_real ex, ey, d2;
+          if (b <= a || floor((double)PETAL_PX(b) / C) != cx + dx ||
+              floor((double)PETAL_PY(b) / C) != cy + dy) {
+            continue;
+          }
+          ex = PETAL_PX(b) - PETAL_PX(a);
+          ey = PETAL_PY(b) - PETAL_PY(a);
+          d2 = ex * ex + ey * ey;
+          if (d2 <= R2 && petal_pair_note(o, n, a, b, d2, j) != PETAL_OK) {
+            return PETAL_MEASURE_PAIRS_FULL;
+          }
+        }
       }
     }
   }
+#undef PETAL_PX
+#undef PETAL_PY
+  return PETAL_OK;
+}
+
+/* Every active lane's pairs of sample j; a lane whose table is full fails there. */
+PETAL_LANE_INLINE void petal_pairs(petal_lane_work *w, const int B, long j, petal_measures o[]) {
+  int l;
+  for (l = 0; l < B; ++l) {
+    if (w->active[l] && petal_lane_pairs(w, B, l, j, &o[l]) != PETAL_OK) {
+      petal_lane_fail(w, l, PETAL_MEASURE_PAIRS_FULL);
+    }
+  }
+}
+
+/* An empty pair table for o. */
+static void petal_pairs_start(petal_measures *o) {
+  long s;
+  for (s = 0; s < o->pair_slots; ++s) o->pair_robots[2 * s] = o->pair_robots[2 * s + 1] = -1;
+  o->pairs = 0;
 }
 
 /* max(0, v_i) over entries [lo, hi) of lane l of the lane-minor v */
@@ -376,15 +494,14 @@ static petal_real petal_max_of(const petal_real v[], int B, int l, int lo, int h
 
 /* Lane l's peaks from the per-entry maxima: max |dF_pot/dt| (0 without) and max |tau_l| per
  * level, max |U applied|, max |U commanded|, max constraint drift, max rho, max |Z|, max
- * |Zdot| per level and max |tau_drift| (the column's layout: petal_measure.h); its pairs and
- * exits. */
+ * |Zdot| per level and max |tau_drift| (the column's layout: petal_measure.h); its exits. */
 static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
   const petal_probe *p = w->p;
   const int n = w->m->n_robots, comps = 2 * n, L = p->n_levels, B = w->B;
   const petal_real *rate = w->peak, *tau = w->peak + (p->potential ? comps : 0) * B;
   const petal_real *drift = tau + L * 2 * n * B, *Z = drift + n * B, *Zdot = Z + comps * B;
   const petal_real *tau_drift = Zdot + comps * B, *rho = tau_drift + comps * B;
-  int lv, a, b, i, q = 0;
+  int lv, i;
   for (lv = 0; lv < L; ++lv) {
     const int lo = p->first[lv], hi = p->first[lv + 1];
     o->level_peaks[2 * lv] = p->potential ? petal_max_of(rate, B, l, lo, hi) : 0;
@@ -397,12 +514,6 @@ static void petal_finish(const petal_lane_work *w, int l, petal_measures *o) {
   o->peaks[1] = petal_max_of(w->U_peak + 2 * n * B, B, l, 0, 2 * n);
   o->peaks[2] = petal_max_of(drift, B, l, 0, n);
   o->peaks[3] = petal_max_of(rho, B, l, 0, comps);
-  for (a = 0; a < n; ++a) {
-    for (b = a + 1; b < n; ++b, ++q) {
-      o->pair_min[a * n + b] = w->pair_min[q * B + l];
-      o->pair_at[a * n + b] = (long)w->pair_at[q * B + l];
-    }
-  }
   for (i = 0; i < comps; ++i) o->last_above[i] = (long)w->last_above[i * B + l];
 }
 
@@ -433,7 +544,7 @@ PETAL_LANE_INLINE void petal_sample(petal_lane_work *w, const int B, long j, int
   int level, l;
   for (level = 0; level < w->p->n_levels; ++level) petal_level_trace(w, B, level, j, o);
   petal_peaks(w, B, j, o);
-  petal_pairs(w, B, j);
+  petal_pairs(w, B, j, o);
   for (l = 0; l < B; ++l) {
     if (!w->active[l]) continue;
     if (w->p->n_signals > 0) petal_signals(w, B, l, j, t, &o[l]);
@@ -456,7 +567,8 @@ static int petal_measure_args(const petal_model *m, const petal_probe *p, petal_
                               long n_steps, long record_every, const petal_measures *o) {
   return o && o->trace && o->probe_first && o->probe_last && o->outputs_first &&
          o->outputs_last && o->outputs_mid && o->level_peaks && o->peaks && o->scale_peaks &&
-         o->pair_min && o->pair_at && o->last_above &&
+         o->pair_robots && o->pair_min && o->pair_at && o->pair_slots >= 1 &&
+         o->pair_radius >= 0 && isfinite(o->pair_radius) && o->last_above &&
          o->trace_rows >= (n_steps + record_every - 1) / record_every + 1 && m && p &&
          p->probe && p->n_levels >= 1 && p->first && p->band && p->lam && n_steps >= 1 &&
          p->n_signals >= 0 && (p->n_signals == 0 || (p->signals && o->signals)) &&
@@ -483,19 +595,16 @@ static void petal_lanes_start(petal_lane_work *w, petal_real work[]) {
   w->applied_before = w->applied + 2 * n * B;
   w->peak = w->applied_before + 2 * n * B;
   w->U_peak = w->peak + peaks * B;
-  w->pair_min = w->U_peak + 4 * n * B;
-  w->pair_at = w->pair_min + n * (n - 1) / 2 * B;
-  w->last_above = w->pair_at + n * (n - 1) / 2 * B;
+  w->last_above = w->U_peak + 4 * n * B;
   w->signal_Y = w->last_above + 2 * n * B;
   w->signal_P = w->signal_Y + 6 * n;
   w->signal_out = w->signal_P + petal_probe_size(m, w->p);
+  w->grid_start = w->last_above + 2 * n * B + petal_signal_reals(m, w->p);
+  w->grid_order = w->grid_start + petal_grid_buckets(n) + 1;
+  w->grid_bucket = w->grid_order + n;
   for (i = 0; i < peaks * B; ++i) w->peak[i] = 0;
   for (i = 0; i < 4 * n * B; ++i) w->U_peak[i] = 0;
   for (i = 0; i < 2 * n * B; ++i) w->last_above[i] = -1;
-  for (i = 0; i < n * (n - 1) / 2 * B; ++i) {
-    w->pair_min[i] = (petal_real)HUGE_VAL;
-    w->pair_at[i] = 0;
-  }
   for (l = 0; l < w->B; ++l) {
     w->active[l] = 1;
     w->rc[l] = PETAL_OK;
@@ -545,6 +654,7 @@ int petal_measure(const petal_model *m, const petal_probe *p, petal_real dt, lon
   w.out_x = x;
   petal_lanes_start(&w, work);
   o->samples = 0;
+  petal_pairs_start(o);
   petal_measure_loop(&w, 1, dt, n_steps, record_every, o);
   return rc;
 }
@@ -563,6 +673,7 @@ int petal_measure_lanes(const petal_model *m, const petal_probe *p, const petal_
       return PETAL_ERR_ARGUMENT;
     }
     out[l].samples = 0;
+    petal_pairs_start(&out[l]);
   }
   w.m = m;
   w.p = p;

@@ -14,8 +14,12 @@
  * coordinates; tau_drift the wheel torques of the share that cancels the robots' own
  * dynamics; rho each wheel's traction ratio, its ground force over what friction gives,
  * petal.verification.traction) and reduces it:
- * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component and
- * per-pair extremes. No heap, no static state: every buffer is the caller's.
+ * no per-step record but a trace of PETAL_TRACE_WIDTH(L) reals per sample, per-component
+ * extremes and the close pairs: every pair (i < j) whose distance ||p_i - p_j|| came within the
+ * caller's radius R at a sample, found by a uniform grid of cells a shade wider than R
+ * (O(n + pairs) per sample, never all n (n - 1) / 2 pairs), with its least squared distance
+ * (p_j - p_i)_x^2 + (p_j - p_i)_y^2 and the first sample attaining it; a pair never within R
+ * is not in the table ("beyond R"). No heap, no static state: every buffer is the caller's.
  */
 #ifndef PETAL_MEASURE_H
 #define PETAL_MEASURE_H
@@ -23,6 +27,7 @@
 #include "petal.h"
 
 #define PETAL_MEASURE_DIVERGED 4  /* a sample's state is non-finite or beyond the limit */
+#define PETAL_MEASURE_PAIRS_FULL 6 /* more pairs came within R than the pair table holds */
 
 /* probe(t, x, Y, out, xdot): Y = (X, Xdot, theta, thetadot) = output(x) (6n), out the probe
  * at (t, Y) and xdot = rhs(x, U) with U = out's first 2n (the step's first RK4 stage), in one
@@ -69,10 +74,16 @@ typedef struct {
   petal_real *peaks;        /* 4: max |U applied|, max |U commanded|, max constraint drift,
                                max rho */
   petal_real *scale_peaks;  /* 2L + 1: max |Z|, max |Zdot| per level, then max |tau_drift| */
-  petal_real *pair_min;     /* n x n: min over samples of ||p_i - p_j||^2 (i < j filled) */
-  long *pair_at;            /* n x n: the first sample attaining it */
+  petal_real pair_radius;   /* in: R >= 0 (finite): the pairs within it at a sample are kept */
+  long pair_slots;          /* in: the pair table's slots (>= 1); it holds at most
+                               pair_slots / 2 pairs (an open-addressing table, half empty) */
+  long *pair_robots;        /* 2 pair_slots: slot s holds pair (i, j), i < j, at [2 s] and
+                               [2 s + 1]; i = -1 for an empty slot */
+  petal_real *pair_min;     /* pair_slots: slot s's min over samples of ||p_i - p_j||^2 */
+  long *pair_at;            /* pair_slots: the first sample attaining it */
   long *last_above;         /* m: the last sample with |s_i| > its band, -1 if none */
   long samples;             /* out: samples measured */
+  long pairs;               /* out: the pairs in the table */
   petal_real *signals;      /* column-major: n_signals columns of trace_rows reals, signal f of
                                sample j at signals[f * trace_rows + j] (NULL if n_signals = 0) */
 } petal_measures;
@@ -86,8 +97,10 @@ size_t petal_probe_size(const petal_model *model, const petal_probe *probe);
 /* Run n_steps RK4 steps of size dt from x (step 0, t = 0) and measure every record_every-th
  * step and the final state. Returns PETAL_OK, an error of petal_simulate (a non-finite probe
  * torque is PETAL_ERR_NONFINITE_OUTPUT), PETAL_ERR_ARGUMENT (also for too few trace rows) or
- * PETAL_MEASURE_DIVERGED (out->samples good samples). The per-pair minima, exits and peaks
- * are written only when it returns PETAL_OK. */
+ * PETAL_MEASURE_DIVERGED (out->samples good samples) or PETAL_MEASURE_PAIRS_FULL (a pair
+ * within R found no room in the table: the caller measures again with more slots; no pair is
+ * dropped silently). The exits and peaks are written only when it returns PETAL_OK; the pair
+ * table is the run's only then (else the pairs up to where it stopped). */
 int petal_measure(const petal_model *model, const petal_probe *probe, petal_real dt,
                   long n_steps, long record_every, petal_real x[], petal_real work[],
                   petal_measures *out);
@@ -118,8 +131,9 @@ size_t petal_measure_lanes_work_size(const petal_model *model, const petal_probe
  * (and gets its final state, or its state where it failed), out[l] and rc[l] are lane l's
  * measures and petal_measure's return code for that run; each lane's results are the bits
  * petal_measure gives for its run. A lane that fails stops being measured (its
- * out[l].samples are its good samples); the others go on. A run's per-pair minima, exits and
- * peaks are written when it ends well (petal_measure's too). Returns PETAL_ERR_ARGUMENT for
+ * out[l].samples are its good samples); the others go on. A run's exits and peaks are written
+ * and its pair table complete when it ends well (petal_measure's too); each lane has its own
+ * radius and table (out[l].pair_radius, out[l].pair_slots). Returns PETAL_ERR_ARGUMENT for
  * bad arguments (lanes != PETAL_LANES among them; then no rc is set), else PETAL_OK. */
 int petal_measure_lanes(const petal_model *model, const petal_probe *probe,
                         const petal_lanes *lanes, petal_real dt, long n_steps,

@@ -103,7 +103,7 @@ def test_every_structure_and_return_code_is_mirrored():
     code macro."""
     header = (runtime_dir() / "petal.h").read_text() + (runtime_dir()
                                                         / "petal_measure.h").read_text()
-    codes = set(re.findall(r"#define (PETAL_(?:OK|ERR_\w+|MEASURE_DIVERGED)) ", header))
+    codes = set(re.findall(r"#define (PETAL_(?:OK|ERR_\w+|MEASURE_\w+)) ", header))
     assert codes == set(abi.RETURN_CODES)
     structs = set(re.findall(r"\} (petal_\w+);", header))
     assert structs - {"petal_model"} == set(abi.STRUCTURES)   # the model is passed by address

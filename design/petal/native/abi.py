@@ -28,13 +28,17 @@ ERR_NONFINITE_OUTPUT = 3
 """``PETAL_ERR_NONFINITE_OUTPUT``: finite inputs gave a non-finite torque; stepping stopped."""
 MEASURE_DIVERGED = 4
 """``PETAL_MEASURE_DIVERGED``: a measured sample's state is non-finite or beyond the limit."""
+PAIRS_FULL = 6
+"""``PETAL_MEASURE_PAIRS_FULL``: more pairs came within the measured run's radius than its pair
+table holds (``pair_slots`` / 2); measure again with more slots."""
 SAFE_POLICY = 5
 """``<PREFIX>_SAFE_POLICY`` of an onboard step (``<prefix>_robot.h``): a teammate's information
 was older than the max age, and the command written is the safe policy's."""
 RETURN_CODES = {"PETAL_OK": OK, "PETAL_ERR_NONFINITE": ERR_NONFINITE,
                 "PETAL_ERR_ARGUMENT": ERR_ARGUMENT,
                 "PETAL_ERR_NONFINITE_OUTPUT": ERR_NONFINITE_OUTPUT,
-                "PETAL_MEASURE_DIVERGED": MEASURE_DIVERGED}
+                "PETAL_MEASURE_DIVERGED": MEASURE_DIVERGED,
+                "PETAL_MEASURE_PAIRS_FULL": PAIRS_FULL}
 #: The codes of a run that met a non-finite value and stopped there (it diverged).
 NONFINITE = (ERR_NONFINITE, ERR_NONFINITE_OUTPUT)
 
@@ -43,7 +47,8 @@ def describe(code: int) -> str:
     """The meaning of a return code, for an error message."""
     return {OK: "OK", ERR_NONFINITE: "non-finite input", ERR_ARGUMENT: "bad argument",
             ERR_NONFINITE_OUTPUT: "non-finite output",
-            MEASURE_DIVERGED: "diverged", SAFE_POLICY: "safe policy"}.get(code, "error")
+            MEASURE_DIVERGED: "diverged", PAIRS_FULL: "pair table full",
+            SAFE_POLICY: "safe policy"}.get(code, "error")
 
 
 #: The functions petal_stepper.c defines with external linkage (petal.h declares them). A
@@ -152,17 +157,29 @@ class Probe(ctypes.Structure):
 
 
 MEASURES_ARRAYS = ("probe_first", "probe_last", "outputs_first", "outputs_last", "outputs_mid")
-MEASURES_PEAKS = ("level_peaks", "peaks", "scale_peaks", "pair_min", "pair_at", "last_above")
+MEASURES_PEAKS = ("level_peaks", "peaks", "scale_peaks")
+MEASURES_PAIRS = ("pair_robots", "pair_min", "pair_at", "last_above")
+"""The pair table (``pair_slots`` slots: (i, j) pairs, least squares, first samples) and the
+exits."""
+
+
+def pair_slots(pairs: int) -> int:
+    """The slots of a pair table that holds ``pairs`` pairs (it keeps half its slots empty)."""
+    return 2 * max(int(pairs), 1)
 
 
 class Measures(ctypes.Structure):
-    """``petal_measures``: the outputs of one measured run (every pointer the caller's)."""
+    """``petal_measures``: the outputs of one measured run (every pointer the caller's), with
+    the radius R of its close pairs and its pair table's slots."""
 
     _fields_ = [("trace", ctypes.c_void_p), ("trace_rows", ctypes.c_long),
                 *((name, ctypes.c_void_p) for name in MEASURES_ARRAYS),
                 ("mid_sample", ctypes.c_long),
                 *((name, ctypes.c_void_p) for name in MEASURES_PEAKS),
-                ("samples", ctypes.c_long), ("signals", ctypes.c_void_p)]
+                ("pair_radius", ctypes.c_double), ("pair_slots", ctypes.c_long),
+                *((name, ctypes.c_void_p) for name in MEASURES_PAIRS),
+                ("samples", ctypes.c_long), ("pairs", ctypes.c_long),
+                ("signals", ctypes.c_void_p)]
 
 
 class Lanes(ctypes.Structure):

@@ -20,7 +20,10 @@ residual d_i θ̇_i − (−sθ_i ẋ_i + cθ_i ẏ_i); Z, Ż the team in Z coor
 torques that cancel the robots' own dynamics; ρ each wheel's traction ratio,
 :mod:`petal.verification.traction`), and keeps no sample but a trace of a few
 reals per level and sample (:data:`petal.native.abi.TRACE_FIELDS`), per-component last exits from
-the reaching band, per-pair closest approaches and peaks. What verify derives from them is in
+the reaching band, peaks, and the close pairs: each pair that came within the run's radius R
+(:func:`petal.simulation.pairs.design_pair_radius` of its start), its closest approach and first
+sample, found per sample by a grid, kept in a table of O(pairs) (a run whose table fills is
+measured again with a table four times larger; none is cut short). What verify derives from them is in
 :class:`petal.verification.facts.MeasuredFacts`.
 
 :func:`measure_runs` measures several runs of one design at once on the lanes of one loop
@@ -40,8 +43,10 @@ import numpy as np
 from ..codegen.measuring import library_for, measuring_library
 from ..design import Design
 from ..native.abi import LANES, TRACE_FIELDS, ProbeLayout
-from ..native.measuring import MeasuringLoop, has_lanes
+from ..native.abi import PAIRS_FULL
+from ..native.measuring import MeasuringLoop, PairTableFull, default_pairs, has_lanes
 from .initial import default_initial
+from .pairs import PairMinima, design_pair_radius
 from .loop import control_loop
 from .result import DIVERGENCE_LIMIT
 
@@ -70,8 +75,8 @@ class Measures:
     ``outputs_mid`` (X, Ẋ, θ, θ̇) at sample ``len(t) // 2`` (verify's linearisation point);
     ``z_peak``/``zdot_peak`` (L,) max |Z_k|, max |Ż_k| per level; ``drift_torque_peak`` the
     max |τ_drift| (:func:`~petal.verification.metrics.level_torques`' ``"drift"``);
-    ``pair_min`` (n, n) per-pair minimum distances (symmetric, inf on the diagonal),
-    ``pair_at`` their first sample; ``last_above`` (2n,) each component's last sample above
+    ``pairs`` the :class:`~petal.simulation.pairs.PairMinima` of the pairs within R (their least
+    distances and first samples; the others beyond R); ``last_above`` (2n,) each component's last sample above
     its band (−1: never); ``x_final`` the integrated plant state (without a lifted plant's
     constants); ``dt``, ``state``; ``signals`` (S, F) the design's requirement signals at
     every sample (:func:`petal.requirements.spec.all_signals` order; None without
@@ -96,8 +101,7 @@ class Measures:
     peak_commanded: float
     drift: float
     traction_peak: float
-    pair_min: np.ndarray
-    pair_at: np.ndarray
+    pairs: PairMinima
     last_above: np.ndarray
     x_final: np.ndarray
     dt: float
@@ -170,23 +174,39 @@ def measure_runs(design: Design, runs, t_final: float | None = None, tuned: bool
                 yield index, m
 
 
-def _measure_one(loop: _Loop, plant, initial) -> Measures | None:
-    """One run on the scalar loop (``petal_measure``)."""
-    x = loop.initial_state(plant, initial)
-    buf = loop.c.measure(x)
-    return None if buf is None else loop.measures(buf, x, plant)
+#: How much larger a run's pair table is when measured again after it filled.
+PAIRS_GROWTH = 4
+
+
+def _measure_one(loop: _Loop, plant, initial, pairs: int | None = None) -> Measures | None:
+    """One run on the scalar loop (``petal_measure``), its pair table of ``pairs`` (None:
+    :func:`~petal.native.measuring.default_pairs`) grown while it fills."""
+    x0, radius = loop.start(plant, initial)
+    pairs = pairs or default_pairs(loop.n)
+    while True:
+        x = x0.copy()
+        try:
+            buf = loop.c.measure(x, radius, pairs)
+        except PairTableFull:
+            pairs *= PAIRS_GROWTH   # at most n (n - 1) / 2 pairs: it ends
+            continue
+        return None if buf is None else loop.measures(buf, x, plant)
 
 
 def _measure_lanes(loop: _Loop, chunk) -> list[Measures | None]:
     """The runs of ``chunk`` ((index, plant, initial), at most LANES) on the lanes loop; a
-    short chunk is padded with copies of its last run, whose results are dropped."""
+    short chunk is padded with copies of its last run, whose results are dropped; a lane whose
+    pair table filled is measured again alone (the same bits) with a larger one."""
     padded = list(chunk) + [chunk[-1]] * (LANES - len(chunk))
-    x = np.ascontiguousarray([loop.initial_state(plant, initial)
-                              for _, plant, initial in padded])
-    bufs = loop.c.measure_lanes(x)
+    starts = [loop.start(plant, initial) for _, plant, initial in padded]
+    x = np.ascontiguousarray([x0 for x0, _ in starts])
+    pairs = default_pairs(loop.n)
+    results = loop.c.measure_lanes(x, [radius for _, radius in starts], pairs)
     # each lane's results: the Measures views take their own buffers; the state is copied out
-    return [None if bufs[lane] is None else loop.measures(bufs[lane], x[lane].copy(), plant)
-            for lane, (_, plant, _) in enumerate(chunk)]
+    return [_measure_one(loop, plant, initial, pairs * PAIRS_GROWTH) if code == PAIRS_FULL
+            else None if buf is None else loop.measures(buf, x[lane].copy(), plant)
+            for lane, ((_, plant, initial), (buf, code)) in enumerate(
+                zip(chunk, results[:len(chunk)], strict=True))]
 
 
 def loop_parameters(design: Design, t_final: float | None = None) -> dict:
@@ -227,21 +247,20 @@ class _Loop:
                                divergence_limit=DIVERGENCE_LIMIT)
         self.t = sample_times(self.n_steps, self.dt, self.every)
 
-    def initial_state(self, plant, initial) -> np.ndarray:
-        """The run's plant state at t = 0 (``initial`` None: the design's initial state)."""
+    def start(self, plant, initial) -> tuple[np.ndarray, float]:
+        """The run's plant state at t = 0 (``initial`` None: the design's initial state) and
+        its radius R of close pairs (:func:`~petal.simulation.pairs.design_pair_radius` of
+        the positions at t = 0)."""
         initial = initial or self.design.simulation.initial or default_initial(self.design)
-        return np.ascontiguousarray(plant.initial_state(
+        x = np.ascontiguousarray(plant.initial_state(
             initial.positions, initial.headings, initial.speeds, initial.turn_rates), float)
+        return x, design_pair_radius(self.design, initial.positions)
 
     def measures(self, buf: dict, x: np.ndarray, plant) -> Measures:
         """The :class:`Measures` of a run that ended well, from its buffers and final state."""
         n, L, t = self.n, self.L, self.t
-        iu = np.triu_indices(n, 1)
-        pair_min = np.full((n, n), np.inf)
-        pair_min[iu] = np.sqrt(buf["pair_min"][iu])
-        pair_min.T[iu] = pair_min[iu]
-        pair_at = buf["pair_at"].copy()
-        pair_at.T[iu] = pair_at[iu]
+        pairs = PairMinima.from_squares(n, buf["structure"].pair_radius,
+                                        *MeasuringLoop.pair_rows(buf))
         trace = buf["trace"]   # (S, L, 7) and (S,) views, each field contiguous over samples
         return Measures(t, trace[:len(TRACE_FIELDS) * L].reshape(L, len(TRACE_FIELDS), len(t))
                         .transpose(2, 0, 1), trace[-3], trace[-2], trace[-1], buf["probe_first"],
@@ -250,7 +269,7 @@ class _Loop:
                         buf["scale_peaks"][1:2 * L:2].copy(), float(buf["scale_peaks"][-1]),
                         buf["level_peaks"][0::2].copy(), buf["level_peaks"][1::2].copy(),
                         float(buf["peaks"][0]), float(buf["peaks"][1]),
-                        float(buf["peaks"][2]), float(buf["peaks"][3]), pair_min, pair_at,
+                        float(buf["peaks"][2]), float(buf["peaks"][3]), pairs,
                         buf["last_above"], x[:plant.core_states], self.dt, self.state,
                         buf["signals"].T if self.n_signals else None,
                         ProbeLayout(n, L, self.design.potential is not None))

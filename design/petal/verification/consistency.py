@@ -26,7 +26,8 @@ recorded states by a road of its own:
 
 * ``closest-approach-between-samples`` — with ``simulation.record_every`` > 1: every pair's
   closest approach between the recorded samples (the cubic Hermite curve of each interval,
-  :func:`petal.verification.metrics.min_pair_distance_between`) against r_i + r_j: a graze
+  :func:`petal.verification.metrics.min_pair_distance_between`, the pairs within R of
+  :func:`petal.simulation.pairs.pair_radius`) against r_i + r_j: a graze
   between samples is not a wide pass (``collision`` and ``min-distance`` keep the samples'
   figure, the one a measured run computes too).
 
@@ -43,6 +44,7 @@ from ..codegen.numpy_eval import evaluate
 from ..model.lagrangian import PARAMETER_NAMES, casadi_point_acceleration
 from ..model.plant import applied_torque, build_plant
 from ..model.robot import RobotParams, point_acceleration
+from ..simulation.pairs import pair_radius
 from .metrics import min_pair_distance_between
 from .report import Check
 from .sensing_replay import REPLAY_TOL, sensing_check
@@ -258,14 +260,18 @@ def between_samples_check(run) -> Check | None:
     d = run.design
     if d.simulation.record_every <= 1 or d.n_robots < 2:
         return None
-    per_pair = min_pair_distance_between(run.t, run.X, run.Xdot)
     radii = np.array([p.radius for p in d.robots])
-    clearance = per_pair - (radii[:, None] + radii[None, :])
-    np.fill_diagonal(clearance, np.inf)
-    i, j = np.unravel_index(np.argmin(clearance), clearance.shape)
-    value = float(clearance[i, j])
+    record = min_pair_distance_between(run.t, run.X, run.Xdot,
+                                       pair_radius(run.X[0], radii))
+    if record.count == 0:   # R exceeds r_i + r_j: every pair's clearance exceeds R - their reach
+        return Check("closest-approach-between-samples", True, None, 0.0,
+                     f"no pair came within R = {record.radius:.4g} m between the samples "
+                     "(clearance > R − max (r_i + r_j) ≥ 0), in m", direction="at_least")
+    clearance = record.distance - (radii[record.i] + radii[record.j])
+    k = int(np.argmin(clearance))
+    i, j, value = int(record.i[k]), int(record.j[k]), float(clearance[k])
     return Check("closest-approach-between-samples", value >= 0.0, value, 0.0,
-                 f"robots {min(i, j) + 1} and {max(i, j) + 1}: {per_pair[i, j]:.4g} m apart "
+                 f"robots {i + 1} and {j + 1}: {record.distance[k]:.4g} m apart "
                  f"between the samples recorded every {d.simulation.record_every} steps "
                  "(the cubic through each interval's positions and velocities) less r_i + "
                  "r_j, in m", direction="at_least")

@@ -29,10 +29,11 @@ from ..design import Design
 from ..native.abi import TRACE_FIELDS
 from ..simulation.loop import Continuous, ControlLoop
 from ..simulation.measured import Measures
+from ..simulation.pairs import PairMinima, design_pair_radius
 from ..simulation.result import SimulationResult
 from .bands import annotate_bands, team_window, torque_figures
 from .levels import level_report, measure_levels
-from .metrics import approach_times, decay_rate, level_torques, min_pair_distance, stays_below
+from .metrics import approach_times, decay_rate, level_torques, pair_minima, stays_below
 from .reaching import ReachingLaw, law_kind
 from .report import LevelReport
 from .traction import run_traction
@@ -63,9 +64,9 @@ class RunFacts(ABC):
         """Peak |τ| of the share of U cancelling the robots' own dynamics (A Ẋ + C)."""
 
     @abstractmethod
-    def pair_distances(self) -> tuple[np.ndarray, Callable[[int, int], float]]:
-        """The n × n per-pair minimum distances and the time of each pair's closest
-        approach."""
+    def pair_distances(self) -> tuple[PairMinima, Callable[[int, int], float]]:
+        """The record of the pairs within R (:mod:`petal.simulation.pairs`: their least
+        distances) and the time of each pair's closest approach."""
 
     @abstractmethod
     def ends(self) -> SimpleNamespace:
@@ -142,7 +143,9 @@ class RecordedFacts(RunFacts):
         return self._shares["drift"]
 
     def pair_distances(self):
-        return min_pair_distance(self.run.X)[2], approach_times(self.run)
+        run = self.run
+        record = pair_minima(run.X, design_pair_radius(self.design, run.X[0]))
+        return record, approach_times(run.t, record)
 
     def ends(self):
         return self.run
@@ -268,8 +271,7 @@ class MeasuredFacts(RunFacts):
         return self.m.drift_torque_peak
 
     def pair_distances(self):
-        m = self.m
-        return m.pair_min, lambda i, j: float(m.t[int(m.pair_at[i, j])])
+        return self.m.pairs, approach_times(self.m.t, self.m.pairs)
 
     def ends(self):
         m, n = self.m, self.design.n_robots

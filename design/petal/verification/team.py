@@ -6,33 +6,40 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
-
 from ..design import Design
+from ..simulation.pairs import PairMinima
 from ..simulation.result import SimulationResult
 from .metrics import closest_pair, closest_pairs, robot_pair
 from .report import Check, LevelReport
 from .world import collision_check
 
 
-def pair_distance_checks(design: Design, per_pair: np.ndarray,
+def pair_distance_checks(design: Design, record: PairMinima,
                          when: Callable[[int, int], float],
                          name: str = "min-distance") -> tuple[dict, list[Check]]:
-    """``min-distance`` (≥ ``verify.min_distance``) and ``collision`` from the per-pair minimum
-    distances (n × n) and ``when(i, j)``, the time of each pair's closest approach (a recorded
-    or a measured run, :meth:`.facts.RunFacts.pair_distances`); the figures: ``min_distance``,
-    ``pair`` (robots from 1, None for one robot) and ``closest``
-    (:func:`petal.verification.metrics.closest_pairs`)."""
+    """``min-distance`` (≥ ``verify.min_distance``) and ``collision`` from the record of the
+    pairs that came within R (:class:`~petal.simulation.pairs.PairMinima`) and ``when(i, j)``,
+    the time of each pair's closest approach (a recorded or a measured run,
+    :meth:`.facts.RunFacts.pair_distances`); the figures: ``min_distance`` (None when no pair
+    came within R: it is then "> R m"), ``pair`` (robots from 1, None for one robot or none
+    within R) and ``closest`` (:func:`petal.verification.metrics.closest_pairs`)."""
     limit = design.verify.min_distance
-    dmin, pair = closest_pair(per_pair)
+    dmin, pair = closest_pair(record)
     robots = robot_pair(design, pair)
-    checks = [Check(name, dmin >= limit, dmin, limit, f"robots {robots[0]} and {robots[1]}, in m",
-                    direction="at_least") if robots else
-              Check(name, True, None, None, "one robot: no pair", direction="none")]
+    if robots is None:
+        checks = [Check(name, True, None, None, "one robot: no pair", direction="none")]
+    elif record.count == 0:   # beyond R ≥ the limit (closest_pairs checks R against it)
+        dmin, robots = None, None
+        checks = [Check(name, record.radius >= limit, None, limit,
+                        f"no pair came within R = {record.radius:.4g} m: the closest distance "
+                        f"> {record.radius:.4g} m, in m", direction="at_least")]
+    else:
+        checks = [Check(name, dmin >= limit, dmin, limit,
+                        f"robots {robots[0]} and {robots[1]}, in m", direction="at_least")]
     if name == "min-distance":
-        checks.append(collision_check(design, per_pair, when))
+        checks.append(collision_check(design, record, when))
     figures = {"min_distance": dmin, "pair": robots,
-               "closest": closest_pairs(per_pair, limit, when)}
+               "closest": closest_pairs(record, limit, when)}
     return figures, checks
 
 

@@ -41,6 +41,7 @@ from ..design import Design
 from ..expr import centroid_at
 from ..model.potential import repulsion_numpy
 from ..model.topology import Node
+from ..simulation.pairs import PairMinima, reach
 from ..simulation.result import SimulationResult
 from .bands import predicted_band
 from .report import Check
@@ -81,26 +82,34 @@ def _subtrees(design: Design) -> list[Node]:
     return [node for node in design.topology.internal_nodes() if node is not design.topology.root]
 
 
-def collision_check(design: Design, per_pair: np.ndarray,
+def collision_check(design: Design, record: PairMinima,
                     when: Callable[[int, int], float]) -> Check:
     """``collision``: min over the run of ‖p_i − p_j‖ − (r_i + r_j) ≥ 0 for every pair.
 
-    ``per_pair`` is the n × n matrix of per-pair minimum distances (:func:`min_pair_distance`).
-    The check's value is the closest pair's (by clearance) minimum distance, its limit r_i + r_j.
-    ``when(i, j)`` gives the time of a pair's closest approach (:func:`.metrics.approach_times`
-    on a recorded run).
+    ``record`` holds the pairs that came within R (:func:`.metrics.pair_minima`, or a measured
+    run's); R must reach every pair's r_i + r_j (else a collision could lie beyond it: a
+    ValueError), so a pair beyond R has clearance > R − max (r_i + r_j) ≥ 0. The check's value
+    is the recorded pair of least clearance's minimum distance, its limit r_i + r_j (with R of
+    :func:`petal.simulation.pairs.pair_radius` the team's pair of least clearance).
+    ``when(i, j)`` gives the time of a pair's closest approach.
     """
     n = design.n_robots
     if n < 2:
         return Check("collision", True, None, None, "one robot: no pair", direction="none")
     radii = np.array([p.radius for p in design.robots])
-    reach = radii[:, None] + radii[None, :]
-    iu = np.triu_indices(n, 1)
-    clearance = per_pair[iu] - reach[iu]
-    k = int(np.argmin(clearance))
-    i, j = int(iu[0][k]), int(iu[1][k])
+    if record.radius < reach(radii):
+        raise ValueError(f"collision: the pair record's R = {record.radius:.6g} m is below "
+                         f"the largest r_i + r_j = {reach(radii):.6g} m")
+    if record.count == 0:
+        return Check("collision", True, None, float(reach(radii)),
+                     f"no pair came within R = {record.radius:.4g} m ≥ r_i + r_j: every centre "
+                     f"distance > {record.radius:.4g} m", direction="at_least")
+    contact = radii[record.i] + radii[record.j]
+    k = int(np.argmin(record.distance - contact))
+    i, j = int(record.i[k]), int(record.j[k])
     at = when(i, j)
-    return Check("collision", bool(clearance[k] >= 0), float(per_pair[i, j]), float(reach[i, j]),
+    return Check("collision", bool(record.distance[k] >= contact[k]), float(record.distance[k]),
+                 float(contact[k]),
                  f"robots {i + 1} and {j + 1} (radii {radii[i]:g} m, {radii[j]:g} m) at "
                  f"t = {at:.4g} s; centre distance ≥ r_i + r_j between controlled points, in m",
                  direction="at_least")
