@@ -36,15 +36,46 @@ void PREFIX_stage_lanes(petal_real t, petal_real limit, const petal_real x[], pe
 void PREFIX_probe_lanes(petal_real t, petal_real limit, const petal_real x[], petal_real Y[],
                         petal_real out[], petal_real xdot[], petal_real bad[]);
 enum { N = PFX_N_ROBOTS, NS = PFX_N_STATES, L = LEVELS, STEPS = 400, EVERY = 3,
-       ROWS = (STEPS + EVERY - 1) / EVERY + 1, PROBE = PROBE_SIZE };
+       ROWS = (STEPS + EVERY - 1) / EVERY + 1, PROBE = PROBE_SIZE, SLOTS = 2 * N * N };
 static petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], trace_ok[ROWS * PETAL_TRACE_WIDTH(L)];
+static petal_real pmin_ok[SLOTS], samples_X[ROWS * 2 * N];
+static long probots_ok[2 * SLOTS], pat_ok[SLOTS], pairs_ok;
+static petal_real radius;
 typedef struct {
   petal_real trace[ROWS * PETAL_TRACE_WIDTH(L)], pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N];
-  petal_real om[6 * N], lp[2 * L], peaks[4], scale[2 * L + 1], pmin[N * N];
-  long pat[N * N], above[2 * N];
+  petal_real om[6 * N], lp[2 * L], peaks[4], scale[2 * L + 1], pmin[SLOTS];
+  long probots[2 * SLOTS], pat[SLOTS], above[2 * N];
 } lane_out;
 static lane_out lane_buf[PETAL_LANES];
-static petal_real lane_work[PETAL_LANES * (6 * NS + 40 * N + 2 * PROBE + N * N)];
+static petal_real lane_work[PETAL_LANES * (6 * NS + 40 * N + 2 * PROBE + 64)];
+/* the pair table against every pair's squared distance at every sample of the same run, taken
+ * from a recorded run of the same states (petal_simulate's records): the pairs within R, their
+ * least squares bit for bit and first samples, and none beyond R */
+static int pairs_match(const petal_measures *o, const petal_real *X, long rows, petal_real R) {
+  long s, count = 0, a, b, j;
+  for (a = 0; a < N; ++a) {
+    for (b = a + 1; b < N; ++b) {
+      petal_real best = (petal_real)HUGE_VAL;
+      long at = 0, found = -1;
+      for (j = 0; j < rows; ++j) {
+        const petal_real dx = X[j * 2 * N + 2 * b] - X[j * 2 * N + 2 * a];
+        const petal_real dy = X[j * 2 * N + 2 * b + 1] - X[j * 2 * N + 2 * a + 1];
+        const petal_real d2 = dx * dx + dy * dy;
+        if (d2 < best) {
+          best = d2;
+          at = j;
+        }
+      }
+      for (s = 0; s < o->pair_slots; ++s) {
+        if (o->pair_robots[2 * s] == a && o->pair_robots[2 * s + 1] == b) found = s;
+      }
+      if ((best <= R * R) != (found >= 0)) return 0;
+      if (found >= 0 && (o->pair_min[found] != best || o->pair_at[found] != at)) return 0;
+      count += found >= 0;
+    }
+  }
+  return count == o->pairs;
+}
 static void point(petal_measures *o, lane_out *b) {
   o->trace = b->trace;
   o->trace_rows = ROWS;
@@ -57,6 +88,9 @@ static void point(petal_measures *o, lane_out *b) {
   o->level_peaks = b->lp;
   o->peaks = b->peaks;
   o->scale_peaks = b->scale;
+  o->pair_radius = radius;
+  o->pair_slots = SLOTS;
+  o->pair_robots = b->probots;
   o->pair_min = b->pmin;
   o->pair_at = b->pat;
   o->last_above = b->above;
@@ -68,8 +102,9 @@ int main(void) {
   petal_measures out;
   petal_real x0[NS], xa[NS], xb[NS], xc[NS], work[8 * N + 5 * NS + 16 * N + 2 * PROBE + 64];
   petal_real pf[PROBE], pl[PROBE], of[6 * N], ol[6 * N], om[6 * N], lp[2 * L], peaks[4];
-  petal_real scale[2 * L + 1], pmin[N * N];
-  long pat[N * N], above[2 * N], done = 0;
+  petal_real scale[2 * L + 1], pmin[SLOTS], record[(STEPS + 1) * 2 * N], rx[NS];
+  long probots[2 * SLOTS], pat[SLOTS], above[2 * N], done = 0;
+  petal_records rec;
   int i, rc;
   probe.probe = PREFIX_probe;
   probe.n_levels = L;
@@ -90,6 +125,9 @@ int main(void) {
   out.level_peaks = lp;
   out.peaks = peaks;
   out.scale_peaks = scale;
+  out.pair_radius = radius;
+  out.pair_slots = SLOTS;
+  out.pair_robots = probots;
   out.pair_min = pmin;
   out.pair_at = pat;
   out.last_above = above;
@@ -103,11 +141,63 @@ int main(void) {
   rc = petal_simulate(&PREFIX_host_model, (petal_real)2e-3, 0, STEPS, 1, 0, xc, work, NULL,
                       &done);
   if (rc != PETAL_OK || done != STEPS || memcmp(xa, xc, sizeof xa) != 0) return 11;
+  /* the pairs: against a recorded run's samples (steps j EVERY, then the final state, whose
+   * positions are the state's first 2n: this plant's state starts with p) */
+  for (i = 0; i < NS; ++i) rx[i] = x0[i];
+  rec.X = record;
+  rec.Xdot = rec.theta = rec.thetadot = rec.U = NULL;
+  if (petal_simulate(&PREFIX_model, (petal_real)2e-3, 0, STEPS, 1, 0, rx, work, &rec, &done) !=
+      PETAL_OK) return 40;
+  for (i = 0; i < ROWS - 1; ++i) memcpy(samples_X + i * 2 * N, record + i * EVERY * 2 * N,
+                                        2 * N * sizeof(petal_real));
+  memcpy(samples_X + (ROWS - 1) * 2 * N, rx, 2 * N * sizeof(petal_real));
+  /* R a hair above the least distance of the middle pair (sorted by least distance): that pair
+   * is within R by 1e-12 of it, the farther half beyond: a radius or grid a shade short fails */
+  {
+    petal_real least[N * (N - 1) / 2], swap;
+    int a, b, q = 0, k;
+    long j;
+    for (a = 0; a < N; ++a) {
+      for (b = a + 1; b < N; ++b, ++q) {
+        least[q] = (petal_real)HUGE_VAL;
+        for (j = 0; j < ROWS; ++j) {
+          const petal_real dx = samples_X[j * 2 * N + 2 * b] - samples_X[j * 2 * N + 2 * a];
+          const petal_real dy = samples_X[j * 2 * N + 2 * b + 1] - samples_X[j * 2 * N + 2 * a + 1];
+          if (dx * dx + dy * dy < least[q]) least[q] = dx * dx + dy * dy;
+        }
+      }
+    }
+    for (a = 1; a < q; ++a) {
+      for (k = a; k > 0 && least[k - 1] > least[k]; --k) {
+        swap = least[k];
+        least[k] = least[k - 1];
+        least[k - 1] = swap;
+      }
+    }
+    radius = (petal_real)sqrt((double)least[q / 2]) * (petal_real)(1 + 1e-12);
+    out.pair_radius = radius;
+  }
   rc = petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
                      &out);
   if (rc != PETAL_OK || out.samples != ROWS) return 4;
   if (memcmp(xa, xb, sizeof xa) != 0) return 5;
   memcpy(trace_ok, trace, sizeof trace);
+  if (!pairs_match(&out, samples_X, ROWS, radius)) return 41;
+  if (out.pairs != N * (N - 1) / 4 + 1) return 42;   /* the middle pair and the nearer half */
+  memcpy(pmin_ok, pmin, sizeof pmin);
+  memcpy(probots_ok, probots, sizeof probots);
+  memcpy(pat_ok, pat, sizeof pat);
+  pairs_ok = out.pairs;
+  /* a table one pair too small is full: an error code, not a shorter table */
+  out.pair_slots = 2 * (out.pairs - 1) + 1;
+  for (i = 0; i < NS; ++i) xb[i] = x0[i];
+  if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
+                    &out) != PETAL_MEASURE_PAIRS_FULL || out.pairs != pairs_ok - 1) return 43;
+  out.pair_slots = SLOTS;
+  out.pair_radius = -1;
+  if (petal_measure(&PREFIX_host_model, &probe, (petal_real)2e-3, STEPS, EVERY, xb, work,
+                    &out) != PETAL_ERR_ARGUMENT) return 44;
+  out.pair_radius = radius;
   for (i = 0; i < ROWS * PETAL_TRACE_WIDTH(L); ++i) {
     if (!isfinite(trace[i]) || trace[i] < 0) return 6;
   }
@@ -162,6 +252,9 @@ int main(void) {
       if (memcmp(lane_buf[l].trace, trace_ok, sizeof trace_ok) != 0) return 25;
       if (memcmp(lane_buf[l].peaks, peaks, sizeof peaks) != 0) return 26;
       if (memcmp(lane_buf[l].above, above, sizeof above) != 0) return 27;
+      if (lo[l].pairs != pairs_ok || memcmp(lane_buf[l].pmin, pmin_ok, sizeof pmin_ok) != 0 ||
+          memcmp(lane_buf[l].probots, probots_ok, sizeof probots_ok) != 0 ||
+          memcmp(lane_buf[l].pat, pat_ok, sizeof pat_ok) != 0) return 32;
     }
     if (memcmp(lx + 3 * NS, xa, sizeof xa) == 0) return 28;
     lanes.lanes = PETAL_LANES + 1;
