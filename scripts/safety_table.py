@@ -85,10 +85,9 @@ def row(name: str, label: str) -> dict:
     potential, safety = VARIANTS[label]
     d = variant(name, potential, safety)
     r = verify(d, backend="c")
-    _, _, per_pair = min_pair_distance(r.run.X)
     radii = np.array([p.radius for p in d.robots])
-    iu = np.triu_indices(d.n_robots, 1)
-    collisions = int(np.sum(per_pair[iu] < (radii[:, None] + radii[None, :])[iu]))
+    _, _, near = min_pair_distance(r.run.X, radii=radii)   # R reaches every r_i + r_j
+    collisions = int(np.sum(near.distance < radii[near.i] + radii[near.j]))
     settle = [lv.settling_time for lv in r.levels]
     closest = int(np.searchsorted(r.run.t, r.closest_pairs[0]["time"]))
     return {"design": name, "variant": label, "passed": r.passed,

@@ -77,8 +77,10 @@ def test_a_mismatch_run_measures_on_one_library_with_the_compiled_plants_bits(mo
         lifted = measured.measure_run(design, robots, t_final=1.0)
         compiled = measured.measure_run(design, robots, t_final=1.0, remembered=False)
         assert lifted is not None and compiled is not None
-        for field in ("trace", "probe_first", "probe_last", "pair_min", "outputs_last"):
+        for field in ("trace", "probe_first", "probe_last", "outputs_last"):
             assert np.array_equal(getattr(lifted, field), getattr(compiled, field)), field
+        for field in ("i", "j", "distance", "at"):
+            assert np.array_equal(getattr(lifted.pairs, field), getattr(compiled.pairs, field))
         assert np.array_equal(lifted.x_final, compiled.x_final)
     assert sum(built) == 1    # the lifted library, once (besides the compiled replays)
 

@@ -18,7 +18,7 @@ def test_hermite_closest_approach_of_two_straight_passes():
     X = np.array([[-0.5, 0.0, 0.5, 0.1], [0.5, 0.0, -0.5, 0.1]])
     Xdot = np.array([[1.0, 0.0, -1.0, 0.0], [1.0, 0.0, -1.0, 0.0]])
     sampled = min_pair_distance(X)[0]
-    between = min_pair_distance_between(t, X, Xdot)[0, 1]
+    between = min_pair_distance_between(t, X, Xdot).distance_of(0, 1)
     assert sampled == pytest.approx(np.hypot(1.0, 0.1))
     assert between == pytest.approx(0.1, abs=1e-9)
 

@@ -23,8 +23,8 @@ reals per level and sample (:data:`petal.native.abi.TRACE_FIELDS`), per-componen
 the reaching band, peaks, and the close pairs: each pair that came within the run's radius R
 (:func:`petal.simulation.pairs.design_pair_radius` of its start), its closest approach and first
 sample, found per sample by a grid, kept in a table of O(pairs) (a run whose table fills is
-measured again with a table four times larger; none is cut short). What verify derives from them is in
-:class:`petal.verification.facts.MeasuredFacts`.
+measured again with a table four times larger; none is cut short). What verify derives from
+them is in :class:`petal.verification.facts.MeasuredFacts`.
 
 :func:`measure_runs` measures several runs of one design at once on the lanes of one loop
 (:mod:`petal.codegen.lanes`, ``petal_measure_lanes``): each lane the bits of its run measured alone.
@@ -42,12 +42,11 @@ import numpy as np
 
 from ..codegen.measuring import library_for, measuring_library
 from ..design import Design
-from ..native.abi import LANES, TRACE_FIELDS, ProbeLayout
-from ..native.abi import PAIRS_FULL
+from ..native.abi import LANES, PAIRS_FULL, TRACE_FIELDS, ProbeLayout
 from ..native.measuring import MeasuringLoop, PairTableFull, default_pairs, has_lanes
 from .initial import default_initial
-from .pairs import PairMinima, design_pair_radius
 from .loop import control_loop
+from .pairs import PairMinima, design_pair_radius
 from .result import DIVERGENCE_LIMIT
 
 
@@ -75,12 +74,12 @@ class Measures:
     ``outputs_mid`` (X, Ẋ, θ, θ̇) at sample ``len(t) // 2`` (verify's linearisation point);
     ``z_peak``/``zdot_peak`` (L,) max |Z_k|, max |Ż_k| per level; ``drift_torque_peak`` the
     max |τ_drift| (:func:`~petal.verification.metrics.level_torques`' ``"drift"``);
-    ``pairs`` the :class:`~petal.simulation.pairs.PairMinima` of the pairs within R (their least
-    distances and first samples; the others beyond R); ``last_above`` (2n,) each component's last sample above
-    its band (−1: never); ``x_final`` the integrated plant state (without a lifted plant's
-    constants); ``dt``, ``state``; ``signals`` (S, F) the design's requirement signals at
-    every sample (:func:`petal.requirements.spec.all_signals` order; None without
-    requirements)."""
+    ``pairs`` the :class:`~petal.simulation.pairs.PairMinima` of the pairs within R (their
+    least distances and first samples; the others beyond R); ``last_above`` (2n,) each
+    component's last sample above its band (−1: never); ``x_final`` the integrated plant
+    state (without a lifted plant's constants); ``dt``, ``state``; ``signals`` (S, F) the
+    design's requirement signals at every sample (:func:`petal.requirements.spec.all_signals`
+    order; None without requirements)."""
 
     t: np.ndarray
     trace: np.ndarray
