@@ -75,7 +75,9 @@ def test_the_radius_covers_what_its_consumers_read(seeded):
     R = pair_radius(p[0], radii, design.verify.min_distance)
     d0 = np.sort([np.linalg.norm(p[0, a] - p[0, b]) for a in range(4) for b in range(a + 1, 4)])
     assert nth_closest(p[0]) == pytest.approx(d0[4])
-    assert R == pytest.approx(max(design.verify.min_distance, d0[4]) + 2 * max(radii))
+    assert R == pytest.approx(max(design.verify.min_distance, d0[4]) + 2 * max(radii),
+                              rel=2e-9)
+    assert R > max(design.verify.min_distance, d0[4]) + 2 * max(radii)
     every = brute(p, math.inf)
     record = pair_minima(run.X, R)
 

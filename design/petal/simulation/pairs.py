@@ -10,11 +10,12 @@ the same operations, so the two records are equal.
 
 The radius (:func:`pair_radius`) is derived from the team, not guessed:
 
-    R = max(D_min, d_(c)(0)) + max_{i<j} (r_i + r_j)
+    R = (max(D_min, d_(c)(0)) + max_{i<j} (r_i + r_j)) (1 + 1e-9)
 
 with D_min the ``verify.min_distance`` limit, d_(c)(0) the c-th smallest pair distance at
 t = 0 (c = :data:`CLOSEST_COUNT`, the closest-pairs listing's length; the largest one when
-there are fewer pairs) and r_i the robots' radii. Each consumer then reads exact figures:
+there are fewer pairs), r_i the robots' radii and 1e-9 (:data:`RADIUS_SLACK`) for the rounding
+of a root. Each consumer then reads exact figures:
 
 * the c closest pairs over the run (each pair's minimum is at most its distance at t = 0, so
   the c smallest minima are at most d_(c)(0) ≤ R) and every pair below D_min ≤ R;
@@ -32,6 +33,8 @@ import numpy as np
 
 #: The closest-pairs listing's length (:func:`petal.verification.metrics.closest_pairs`).
 CLOSEST_COUNT = 5
+#: R's relative widening over the rounding of a root (a few ulp): 1e-9.
+RADIUS_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -122,8 +125,11 @@ def nth_closest(positions: np.ndarray, count: int = CLOSEST_COUNT) -> float:
 def pair_radius(positions: np.ndarray, radii, min_distance: float = 0.0,
                 count: int = CLOSEST_COUNT) -> float:
     """R of the module docstring: max(D_min, d_(count)(0)) + max (r_i + r_j), from the
-    positions at t = 0 (n × 2 or 2n), the robots' radii and the min-distance limit."""
-    return max(float(min_distance), nth_closest(positions, count)) + reach(radii)
+    positions at t = 0 (n × 2 or 2n), the robots' radii and the min-distance limit, widened
+    by :data:`RADIUS_SLACK` (relative): d_(count)(0) is a root taken by the k-d tree, and the
+    pair attaining it must count as within R against its own square Δx² + Δy²."""
+    return (max(float(min_distance), nth_closest(positions, count)) + reach(radii)) * (
+        1 + RADIUS_SLACK)
 
 
 def design_pair_radius(design, positions: np.ndarray) -> float:
