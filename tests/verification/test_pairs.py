@@ -23,8 +23,9 @@ from ..sweeps.real import random_start, small_design
 
 
 def same(a: PairMinima, b: PairMinima) -> bool:
-    return (a.n == b.n and a.radius == b.radius and all(
-        np.array_equal(getattr(a, f), getattr(b, f)) for f in ("i", "j", "distance", "at")))
+    """Equal records, and == says so (a record differing in one first sample is not equal)."""
+    moved = PairMinima(b.n, b.radius, b.i, b.j, b.distance, b.at + (np.arange(b.count) == 0))
+    return a == b and (b.count == 0 or a != moved)
 
 
 def brute(p: np.ndarray, radius: float) -> PairMinima:

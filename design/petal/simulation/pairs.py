@@ -37,7 +37,7 @@ CLOSEST_COUNT = 5
 RADIUS_SLACK = 1e-9
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PairMinima:
     """The pairs of a team of ``n`` robots that came within ``radius`` (R, m) at some sample:
     ``i`` < ``j`` (0-based, sorted by (i, j)), ``distance`` their least distance over the run,
@@ -53,6 +53,14 @@ class PairMinima:
     def __post_init__(self):
         if not self.radius >= 0:
             raise ValueError(f"pair radius R = {self.radius}: must be >= 0")
+
+    def __eq__(self, other: object) -> bool:
+        """The same team, radius and pairs, bit for bit (what the two roads must give)."""
+        if not isinstance(other, PairMinima):
+            return NotImplemented
+        return (self.n == other.n and self.radius == other.radius and all(
+            np.array_equal(getattr(self, f), getattr(other, f))
+            for f in ("i", "j", "distance", "at")))
 
     @property
     def count(self) -> int:
