@@ -152,3 +152,23 @@ def test_a_5000_robot_record_is_linear_in_memory():
     assert all(getattr(record, f).size == record.count for f in ("i", "j", "distance", "at"))
     assert peak < 16e6
     assert np.all(record.distance <= 1.0) and np.all(record.i < record.j)
+
+
+def test_a_lane_whose_table_fills_is_measured_again_alone(seeded, monkeypatch):
+    """On the lanes loop every lane's table of one pair fills (PETAL_MEASURE_PAIRS_FULL for
+    that lane): each run is measured again alone with a larger table, the same record as the
+    recorded road's."""
+    design, _, _ = seeded
+    starts = [(None, random_start(design, seed)) for seed in range(4)]
+    again = []
+    real = measured._measure_one
+    monkeypatch.setattr(measured, "default_pairs", lambda n: 1)
+    monkeypatch.setattr(measured, "_measure_one",
+                        lambda loop, plant, initial, pairs=None:
+                        again.append(pairs) or real(loop, plant, initial, pairs))
+    runs = dict(measured.measure_runs(design, starts, t_final=1.0, lanes=True))
+    assert again == [measured.PAIRS_GROWTH] * 4
+    for k, (_, start) in enumerate(starts):
+        run = simulate(design, backend="c", initial=start, t_final=1.0)
+        R = design_pair_radius(design, start.positions)
+        assert runs[k].pairs == pair_minima(run.X, R) and runs[k].pairs.count > 1
