@@ -12,6 +12,7 @@ import pytest
 
 import petal
 from petal.apps.cli import main
+from petal.design.loader import load_with_overrides
 from petal.design.toml_writer import to_toml
 from petal.target import build_firmware, compare, firmware_inputs, resources, run_firmware
 from petal.target.elf import flash_input_sections
@@ -108,8 +109,12 @@ def test_cli_form(toolchain, tmp_path, capsys):
     assert main(["resources", str(path), "--form", "structured", "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "| structured | 30 |" in out and "| tables |" in out
-    for argv in (["resources", "head-on", "--form", "structured", "--quiet"],
-                 ["target-check", "head-on", "--form", "structured", "--quiet"],
+    # super-twisting's state is what the structured form does not carry (one line, exit 2)
+    twisting = tmp_path / "twisting.toml"
+    twisting.write_text(to_toml(load_with_overrides("sarkar-kar-3x3", [
+        'gains.switching="super-twisting"', "simulation.control_period=0.01"]).source))
+    for argv in (["resources", str(twisting), "--form", "structured", "--quiet"],
+                 ["target-check", str(twisting), "--form", "structured", "--quiet"],
                  ["resources", "head-on", "--form", "auto", "--onboard", "--quiet"]):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
