@@ -40,13 +40,16 @@ def record_buffers(rows: int, n: int, dtype=np.float64) -> tuple[dict, abi.Recor
 
 @dataclass(eq=False)
 class CompiledDesign:
-    """A loaded host build: ``control`` and ``simulate`` on numpy arrays."""
+    """A loaded host build: ``control`` and ``simulate`` on numpy arrays; ``form``: the form
+    of its controller and plant C (``"straight"`` with the fused stage, or ``"structured"``:
+    :func:`petal.codegen.host.host_form`)."""
 
     design: Design
     plant: Plant
     precision: str
     path: Path
     prefix: str
+    form: str = "straight"
 
     def __post_init__(self):
         self.lib = ctypes.CDLL(str(self.path))
