@@ -10,9 +10,19 @@ run. The straight-line form is compiled and timed up to ``--straight-max`` robot
 100: at 1,000 its unrolled C did not compile within 7 minutes) and derived and generated up
 to ``--straight-derive-max`` (default 1,000). ``--crossover`` times both forms on
 small flat teams and prints the n from which the structured call is the faster
-(:data:`petal.codegen.structured_c.CROSSOVER`). ``--check`` is the cheap subset a test runs.
+(:data:`petal.codegen.structured_c.CROSSOVER`).
+
+The closed loop (:func:`closed_loop_table`): robot-steps per second of the compiled closed
+loop of a host build (:func:`petal.codegen.host.build`, the runtime's RK4 with the controller
+at every stage), RK4 steps × robots over the thread CPU seconds of the stepping alone, for
+three-level trees with a potential within a cutoff (b = 1, c = 0.5, r_c = 2 m) at the same
+sizes, structured; at 100 robots both forms of the law alone beside each other.
+``--host-threshold [--potential]`` measures a cold host build plus the default run of both
+forms at 10–100 robots (:data:`petal.codegen.host.HOST_STRUCTURED_FROM`). ``--check`` is the
+cheap subset a test runs.
 
     PYTHONPATH=design python3 scripts/large_team_benchmark.py [--check] [--crossover]
+    PYTHONPATH=design python3 scripts/large_team_benchmark.py --host-threshold [--potential]
 """
 
 from __future__ import annotations
@@ -85,18 +95,20 @@ int main(int argc, char **argv) {
 """
 
 
-def design_of(groups: list, seed: int = 0):
-    """A torque design of the groups (random slots, a sat law with a wide layer)."""
+def design_of(groups: list, seed: int = 0, spread: float = 8.0, potential: dict | None = None):
+    """A torque design of the groups (random slots, normal with ``spread`` m per axis, a sat
+    law with a wide layer; with ``potential`` its ``[potential]`` table)."""
     from petal.model.topology import build_topology
 
     n = build_topology(groups).n_robots
     rng = np.random.default_rng(seed)
     depth = 3 if isinstance(groups[0], list) else 2
     return from_dict({"name": "large-team", "topology": {"groups": groups},
-                      "formation": {"basis": (rng.normal(size=(n, 2)) * 8).tolist()},
+                      "formation": {"basis": (rng.normal(size=(n, 2)) * spread).tolist()},
                       "trajectory": {"centroid": ["0.5*t", "3*sin(0.2*t)"]},
                       "gains": {"lambda": 1.0, "delta": 1.0, "epsilon": [0.3] * depth,
-                                "switching": "sat", "boundary_layer": 1.0}})
+                                "switching": "sat", "boundary_layer": 1.0},
+                      **({"potential": potential} if potential else {})})
 
 
 def flat(n: int) -> list:
@@ -222,11 +234,129 @@ def crossover(sizes: list[int], rounds: int = 5) -> int | None:
     return found
 
 
+CLOSED_LOOP_POTENTIAL = {"b": 1.0, "c": 0.5, "cutoff": 2.0}
+"""The closed-loop figure's potential: repulsion within r_c = 2 m (the grid pair loop)."""
+
+
+def closed_loop_design(n: int, potential: dict | None = CLOSED_LOOP_POTENTIAL):
+    """The closed-loop figure's design: a three-level tree of n robots (groups of 10 in
+    supergroups of 10) whose slots spread with the team (0.8 √n m per axis: about the same
+    neighbours within r_c at every n, which is what a cutoff is for)."""
+    return design_of(three_level(n), spread=0.8 * float(np.sqrt(n)), potential=potential)
+
+
+def closed_loop(design, form: str, steps: int) -> dict:
+    """Robot-steps per second of the compiled closed loop of ``design`` in ``form``
+    (:func:`petal.codegen.host.build`, then ``CompiledDesign.run``: the runtime's RK4, the
+    controller at every stage): steps × robots over the thread CPU seconds of the stepping
+    alone (not the build, which is timed apart in wall seconds), from the design's
+    initial state; and the final state's finiteness."""
+    from petal.codegen.host import build
+    from petal.simulation.initial import initial_state
+
+    t0 = time.perf_counter()
+    lib = build(design, form=form)
+    build_s = time.perf_counter() - t0
+    assert lib.form == form, (lib.form, form)
+    x = initial_state(design)
+    dt = design.simulation.dt
+    lib.run(x, dt, 2, record_every=2)   # the library's pages touched once
+    c0 = time.thread_time()
+    _, x_end = lib.run(x, dt, steps, record_every=steps)
+    cpu = time.thread_time() - c0
+    return {"n": design.n_robots, "form": form, "build": build_s, "steps": steps,
+            "robot_steps_per_s": steps * design.n_robots / cpu,
+            "finite": bool(np.isfinite(x_end).all())}
+
+
+def closed_loop_table(sizes: list[int], straight_at: list[int],
+                      robot_steps: int = 2_000_000) -> list[dict]:
+    """:func:`closed_loop` of the structured form with :data:`CLOSED_LOOP_POTENTIAL` at
+    ``sizes`` (about ``robot_steps`` robot-steps each, at least 20 steps), and at
+    ``straight_at`` both forms of the law without the potential (the straight line's fused
+    stage would hold all n(n−1)/2 pairs: at 50 robots it did not compile in 14 minutes,
+    ``--host-threshold --potential``); each row printed, and the straight over structured
+    ratio of robot-steps per second."""
+    rows = []
+    runs = [(n, "structured", CLOSED_LOOP_POTENTIAL) for n in sizes]
+    runs += [(n, form, None) for n in straight_at for form in ("structured", "straight")]
+    for n, form, potential in runs:
+        row = closed_loop(closed_loop_design(n, potential), form, max(20, robot_steps // n))
+        row["potential"] = potential is not None
+        rows.append(row)
+        law = "law + potential" if potential else "law alone      "
+        print(f"closed loop three-level {law} {form:10s} n={n:6d}  build {row['build']:7.2f} s  "
+              f"{row['steps']:6d} RK4 steps  {row['robot_steps_per_s']:12,.0f} "
+              f"robot-steps/s  finite {row['finite']}", flush=True)
+    by = {(r["form"], r["n"], r["potential"]): r["robot_steps_per_s"] for r in rows}
+    for n in straight_at:
+        print(f"closed loop three-level law alone n={n:6d}  straight/structured robot-steps/s "
+              f"{by[('straight', n, False)] / by[('structured', n, False)]:.2f}")
+    return rows
+
+
+def host_threshold(sizes: list[int], steps: int, potential: dict | None) -> int | None:
+    """Both forms' host builds of flat groups of 10 (``potential``: with that table) at
+    ``sizes``: the wall seconds of a cold build (a fresh build cache, its runtime objects
+    built first), the thread CPU seconds of one RK4 step (the mean of ``steps``), and the
+    total for the design's default run (t_final / dt steps); returns the smallest measured n
+    from which the structured total is the smaller at every larger measured n (the figures of
+    :data:`petal.codegen.host.HOST_STRUCTURED_FROM`)."""
+    import os
+
+    from petal.codegen.host import build
+    from petal.simulation.initial import initial_state
+
+    totals, per_step, per_build = {}, {}, {}
+    for n in sizes:
+        design = design_of(flat(n), spread=0.8 * float(np.sqrt(n)), potential=potential)
+        default_steps = round(design.simulation.t_final / design.simulation.dt)
+        for form in ("straight", "structured"):
+            with tempfile.TemporaryDirectory() as cache:
+                before = os.environ.get("PETAL_CACHE")
+                os.environ["PETAL_CACHE"] = cache
+                try:
+                    build(closed_loop_design(100, None), form="structured")   # runtime objects
+                    t0 = time.perf_counter()
+                    lib = build(design, form=form)
+                    build_s = per_build[form] = time.perf_counter() - t0
+                finally:
+                    if before is None:
+                        del os.environ["PETAL_CACHE"]
+                    else:
+                        os.environ["PETAL_CACHE"] = before
+            x = initial_state(design)
+            t0 = time.thread_time()
+            lib.run(x, design.simulation.dt, steps, record_every=steps)
+            step_s = (time.thread_time() - t0) / steps
+            totals[form, n] = build_s + step_s * default_steps
+            per_step[form, n] = step_s
+            print(f"host build flat {form:10s} n={n:4d}  cold build {build_s:7.2f} s  "
+                  f"{step_s * 1e6:9.2f} us/step  {default_steps} steps "
+                  f"{step_s * default_steps:7.2f} s  total {totals[form, n]:7.2f} s", flush=True)
+        print(f"host build flat n={n:4d}  straight/structured: cold build "
+              f"{per_build['straight'] / per_build['structured']:.1f}x, step "
+              f"{per_step['straight', n] / per_step['structured', n]:.2f}x, default run "
+              f"{totals['straight', n] / totals['structured', n]:.2f}x", flush=True)
+    found = None
+    for n in reversed(sizes):
+        if totals["structured", n] > totals["straight", n]:
+            break
+        found = n
+    print(f"host threshold: structured total the smaller from n = {found} (measured at {sizes}, "
+          f"potential {potential})")
+    return found
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="the cheap subset a test runs")
     parser.add_argument("--crossover", action="store_true",
                         help="time both forms on small flat teams and print the crossover")
+    parser.add_argument("--host-threshold", action="store_true",
+                        help="cold host build + run wall time of both forms at 20-100 robots")
+    parser.add_argument("--potential", action="store_true",
+                        help="--host-threshold with a potential (b=1, c=0.5, cutoff=2)")
     parser.add_argument("--straight-max", type=int, default=100,
                         help="the largest team the straight-line form is compiled and timed "
                              "for (at 1,000 its gcc -O2 compile did not finish in 7 minutes)")
@@ -237,10 +367,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.crossover:
         crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
         return 0
+    if args.host_threshold:
+        host_threshold([10, 20] if args.check else [10, 20, 30, 50, 100],
+                       200 if args.check else 5000,
+                       CLOSED_LOOP_POTENTIAL if args.potential else None)
+        return 0
     sizes = [100, 1000] if args.check else [100, 1000, 10000]
     rows = table(sizes, args.straight_max, {"flat": flat, "three-level": three_level},
                  0 if args.check else args.straight_derive_max)
-    return 0 if ratios(rows) <= 1e-12 else 1
+    loops = (closed_loop_table(sizes, [], 200_000) if args.check else
+             closed_loop_table(sizes, [100]))
+    finite = all(r["finite"] for r in loops)
+    return 0 if ratios(rows) <= 1e-12 and finite else 1
 
 
 if __name__ == "__main__":

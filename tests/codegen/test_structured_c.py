@@ -473,8 +473,10 @@ def test_petal_generate_form(tmp_path):
 def test_large_team_benchmark_check():
     """scripts/large_team_benchmark.py --check: both shapes at 100 and 1,000 robots, the
     straight line at 100, run to the end; the two forms' torques on the same state agree
-    (its exit code) and every row and ratio is printed. Times are the benchmark's to report,
-    not a unit test's to assert (a shared machine's timing is not a verdict)."""
+    (its exit code) and every row and ratio is printed, and the structured closed loop's
+    robot-steps per second (law + potential) at both sizes, its final states finite. Times
+    are the benchmark's to report, not a unit test's to assert (a shared machine's timing is
+    not a verdict)."""
     script = ROOT / "scripts" / "large_team_benchmark.py"
     proc = subprocess.run([sys.executable, str(script), "--check"], capture_output=True,
                           text=True, timeout=600)
@@ -486,6 +488,10 @@ def test_large_team_benchmark_check():
         assert re.search(rf"^{shape} +structured ns per robot at n=1000 over n=100: [\d.]+",
                          proc.stdout, re.MULTILINE), proc.stdout
     assert "straight/structured" in proc.stdout
+    loops = re.findall(r"^closed loop three-level law \+ potential structured +n= *(\d+)  build "
+                       r"+[\d.]+ s +\d+ RK4 steps +([\d,]+) robot-steps/s  finite True$",
+                       proc.stdout, re.MULTILINE)
+    assert [n for n, _ in loops] == ["100", "1000"], proc.stdout
 
 
 def test_the_onboard_files_sit_beside_the_structured_central_folder(tmp_path):
