@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+import petal
 from petal.codegen.host import HOST_STRUCTURED_FROM, build, host_form
 from petal.design.loader import load_with_overrides
 from petal.errors import DesignError
@@ -116,6 +117,20 @@ def test_what_the_structured_form_does_not_carry_stays_straight():
         build(design, plant_robots=heavier, form="structured")
     with pytest.raises(DesignError, match="^form: 'loops' is not straight or structured$"):
         build(design, form="loops")
+
+
+def test_petal_simulate_on_the_structured_host_equals_the_casadi_backend():
+    """``petal.simulate`` of a team at the threshold with the potential's grid pair loop: the C
+    backend (the structured host build, by the threshold) against the CasADi backend, the
+    other road, over 0.5 s (measured: 8.9e-16 in X, 3.6e-15 of the largest |U| in U)."""
+    design = team(HOST_STRUCTURED_FROM + 10, potential={"b": 1.0, "c": 0.5, "cutoff": 2.0})
+    assert build(design).form == "structured"
+    c, reference = (petal.simulate(design, t_final=0.5, dt=1e-3, record_every=10, backend=b)
+                    for b in ("c", "casadi"))
+    for key in ("X", "Xdot", "theta", "thetadot", "U"):
+        a, b = getattr(c, key), getattr(reference, key)
+        assert np.abs(a - b).max() <= TOLERANCE * max(1.0, float(np.abs(b).max())), key
+    assert np.abs(c.potential).max() > 0.01   # the repulsion acted
 
 
 class HostModel(ctypes.Structure):
