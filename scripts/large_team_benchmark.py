@@ -316,7 +316,7 @@ def host_threshold(sizes: list[int], steps: int, potential: dict | None) -> int 
                 before = os.environ.get("PETAL_CACHE")
                 os.environ["PETAL_CACHE"] = cache
                 try:
-                    build(closed_loop_design(100, None), form="structured")   # runtime objects
+                    build(design_of([3]), form="straight")   # the runtime's objects
                     t0 = time.perf_counter()
                     lib = build(design, form=form)
                     build_s = per_build[form] = time.perf_counter() - t0
@@ -368,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
         return 0
     if args.host_threshold:
-        host_threshold([10, 20] if args.check else [10, 20, 30, 50, 100],
+        host_threshold([10] if args.check else [10, 20, 30, 50, 100],
                        200 if args.check else 5000,
                        CLOSED_LOOP_POTENTIAL if args.potential else None)
         return 0

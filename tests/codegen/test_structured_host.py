@@ -8,8 +8,12 @@ keep the forms apart; a 2,000-robot team steps and stays finite."""
 from __future__ import annotations
 
 import ctypes
+import re
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +175,21 @@ def test_a_2000_robot_team_steps_and_stays_finite():
     out = records(lib, design, steps=20, dt=1e-2)
     assert all(np.isfinite(v).all() for v in out.values())
     assert np.abs(out["X"][-1] - out["X"][0]).max() > 1e-3
+
+
+def test_the_threshold_benchmark_runs():
+    """``scripts/large_team_benchmark.py --host-threshold --check`` (10 robots, cold
+    builds into fresh caches, 200 steps): both forms' rows, the ratios and the threshold line
+    are printed. Its times are the benchmark's to report, not a test's to assert."""
+    script = Path(__file__).resolve().parents[2] / "scripts" / "large_team_benchmark.py"
+    proc = subprocess.run([sys.executable, str(script), "--host-threshold", "--check"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = re.findall(r"^host build flat (straight|structured) +n= *(\d+)  cold build +[\d.]+ s "
+                      r"+[\d.]+ us/step  200000 steps +[\d.]+ s  total +[\d.]+ s$",
+                      proc.stdout, re.MULTILINE)
+    assert rows == [("straight", "10"), ("structured", "10")], proc.stdout
+    assert len(re.findall(r"^host build flat n= *\d+  straight/structured: cold build [\d.]+x, "
+                          r"step [\d.]+x, default run [\d.]+x$", proc.stdout, re.MULTILINE)) == 1
+    assert re.search(r"^host threshold: structured total the smaller from n = (\d+|None)",
+                     proc.stdout, re.MULTILINE), proc.stdout
