@@ -2,7 +2,9 @@
 library (cached by design key, :mod:`.build_key`, and by content,
 :func:`petal.native.compiler.cached_library`) and loaded
 (:class:`petal.native.binding.CompiledDesign`, whose ``control`` and ``simulate`` take and
-return numpy arrays).
+return numpy arrays). The code is the straight line with its fused stage (:mod:`.stage`) for
+small teams and the structured form (:mod:`.structured_c`) from :data:`HOST_STRUCTURED_FROM`
+robots on, where it carries the design (:func:`host_form`).
 """
 
 from __future__ import annotations
