@@ -142,10 +142,11 @@ def generate_structured(design: Design, options: CodegenOptions,
               "tables": c_text(_tables(design, prefix, real, precision, kind_of)),
               **_robot_values(design, prefix, real),
               "functions": c_text(printed_functions(design, printer, prefix, real,
-                                                    common_subexpressions)
+                                                    common_subexpressions, surface=True)
                                   + _plant_kernels(plants, printer, prefix, real)),
               **_plant_loops(blocks, len(kinds), prefix),
               **potential_values(design, prefix, real, printer)}
+    values["team_passes"] = render("team_passes.c.in", values)
     files = {f"{prefix}.h": render("controller.h.in", values),
              f"{prefix}.c": render("controller_structured.c.in", values),
              f"{prefix}_model.c": render("model.c.in", values),

@@ -131,9 +131,12 @@ def _as_derived(f: ca.Function) -> ca.Function:
 
 
 def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str,
-                      kernel: Callable[[ca.Function], ca.Function] = _as_derived) -> list[str]:
+                      kernel: Callable[[ca.Function], ca.Function] = _as_derived,
+                      surface: bool = False) -> list[str]:
     """The three CasADi functions of :mod:`petal.law.onboard` as static C functions, each
-    through ``kernel`` first (the structured C's common subexpressions; here as derived)."""
+    through ``kernel`` first (the structured C's common subexpressions; here as derived);
+    ``surface``: the level kernel writes the sliding surface s too (the structured form's
+    passes, which the measuring probe records)."""
     return [
         *printer.function([f"static void {prefix}_robot_reference(const {real} t_in[1], "
                            f"{real} zcd[2], {real} zcd_dot[2], {real} zcd_ddot[2]) {{"],
@@ -142,9 +145,10 @@ def printed_functions(design: Design, printer: CPrinter, prefix: str, real: str,
         *printer.function([f"static void {prefix}_robot_level(const {real} e[2], const {real} "
                            f"edot[2], const {real} zdd[2],",
                            f"    const {real} gains[2], const {real} fpot[2], const {real} "
-                           f"fpot_dot[2], {real} G[2]) {{"],
-                          kernel(law.level_function(design)), real,
-                          ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"]),
+                           f"fpot_dot[2], {real} G[2]{f', {real} s[2]' if surface else ''}) "
+                           "{"], kernel(law.level_function(design, surface)), real,
+                          ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"],
+                          ["G", "s"] if surface else ["G"]),
         *([] if design.potential is None or design.potential.cutoff is not None
           else printer.function(
             [f"static void {prefix}_robot_pair(const {real} d[2], const {real} ddot[2], "

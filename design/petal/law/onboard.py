@@ -90,22 +90,25 @@ def reference_function(design: Design) -> ca.Function:
                        ["zcd", "zcd_dot", "zcd_ddot"])
 
 
-def level_function(design: Design) -> ca.Function:
+def level_function(design: Design, surface: bool = False) -> ca.Function:
     """(e, edot, zdd, gains, fpot, fpot_dot) → G for one Z component (2-vectors;
-    gains = [λ_k, K_k]; fpot, fpot_dot 0 on a level without the potential)."""
+    gains = [λ_k, K_k]; fpot, fpot_dot 0 on a level without the potential); ``surface``: →
+    (G, s), the sliding surface s of the same construction too (the measuring probe's)."""
     e, edot, zdd = ca.SX.sym("e", 2), ca.SX.sym("edot", 2), ca.SX.sym("zdd", 2)
     gains, fpot, fpot_dot = ca.SX.sym("gains", 2), ca.SX.sym("fpot", 2), ca.SX.sym("fpot_dot", 2)
     spec = design.potential
     exact = spec is not None and spec.mode == "exact" and not design.actuation.velocity
     exponents = design.gains.exponents if design.gains.fixed_time else ()
-    _, g = sliding_mode_level(e, edot, zdd, _SymbolicGains(gains[0], gains[1], exponents),
+    sigma, g = sliding_mode_level(e, edot, zdd, _SymbolicGains(gains[0], gains[1], exponents),
                               design.gains.switching, design.gains.boundary_layer,
                               fpot if spec is not None else 0.0,
                               fpot_dot if exact else 0.0,
                               control_period=design.simulation.control_period,
                               relative_degree=1 if design.actuation.velocity else 2)
-    return ca.Function("level", [e, edot, zdd, gains, fpot, fpot_dot], [ca.densify(g)],
-                       ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], ["G"])
+    outputs, names = ([ca.densify(g), ca.densify(sigma)], ["G", "s"]) if surface else \
+        ([ca.densify(g)], ["G"])
+    return ca.Function("level", [e, edot, zdd, gains, fpot, fpot_dot], outputs,
+                       ["e", "edot", "zdd", "gains", "fpot", "fpot_dot"], names)
 
 
 def pair_function(design: Design) -> ca.Function:
