@@ -33,6 +33,8 @@ from .host import host_sources
 from .lanes import LanePrinter
 from .lifted_plant import lifted_for
 from .stage import stage_function
+from .structured_c import carries
+from .structured_probe import carries_probe, check_structured_probe, structured_probe_source
 
 #: The measuring loop's lane loops are ``omp simd`` loops (``runtime/petal_measure.c``): vector
 #: loops of independent lanes, no other effect (no OpenMP runtime, no threads).
@@ -102,11 +104,27 @@ def signals_source(design: Design, prefix: str, plant) -> str:
     return "\n".join(lines)
 
 
+STRUCTURED_FROM = 100
+"""Robots from which a measuring library is built in the structured form (where
+:func:`.structured_c.carries` and :func:`.structured_probe.carries_probe` accept the design):
+the one-graph probe and stage take minutes to compile from a few hundred robots on."""
+
+
+def measuring_form(design: Design, plant, form: str = "auto") -> str:
+    """``"structured"`` or ``"straight"``: ``form`` itself, or for ``"auto"`` the structured
+    form from :data:`STRUCTURED_FROM` robots where it carries the design with ``plant``."""
+    if form != "auto":
+        return form
+    return ("structured" if design.n_robots >= STRUCTURED_FROM and carries(design, plant)
+            and carries_probe(design, plant) else "straight")
+
+
 _LOADED: dict[str, ctypes.CDLL] = {}
 
 
 def measuring_library(design: Design, plant_robots=None, tuned: bool = False, lanes: bool = False,
-                      lifted: bool = False) -> tuple[ctypes.CDLL, str, object]:
+                      lifted: bool = False, form: str = "auto"
+                      ) -> tuple[ctypes.CDLL, str, object]:
     """Build (cached by design key, :mod:`.build_key`, then by content) and load the
     controller, plant, stepper, measuring loop and probe of ``design`` with the plant's
     ``plant_robots`` (``lifted``: the design's lifted plant at the model's constants,
@@ -116,20 +134,28 @@ def measuring_library(design: Design, plant_robots=None, tuned: bool = False, la
     ``tuned`` compiles for this CPU (:func:`petal.native.compiler.native_flags`: the same bits,
     a longer compile, a faster run), as a sweep does; ``lanes`` adds the lane-parallel stage
     and probe (:mod:`petal.codegen.lanes`) when their operations allow it (:func:`has_lanes`
-    then finds them)."""
+    then finds them); ``form`` (:func:`measuring_form`): the structured controller, plant and
+    probe (:mod:`.structured_probe`; host model without the one-graph stage, no lanes) or the
+    straight-line ones (a design the structured form does not carry is refused in one line)."""
     robots, state = tuple(plant_robots or design.robots), design.simulation.state
     plant = ((lifted_for(design.robots, state, design.torque_limits, design.robots) if lifted
               else None) or build_plant(robots, state, design.torque_limits))
-    options = CodegenOptions(precision="double")
+    form = measuring_form(design, plant, form)
+    structured = form == "structured"
+    if structured:
+        check_structured_probe(design, plant)
+    options = CodegenOptions(precision="double", form=form)
     prefix = options.resolved_prefix(design)
 
     def compiled():
         code = generate(design, options, plant=plant)
-        extra = {**host_sources(design, plant, code.prefix, "double"),
-                 f"{code.prefix}_probe.c": probe_source(design, code.prefix, plant)}
+        probe = (structured_probe_source if structured else probe_source)(design, code.prefix,
+                                                                           plant)
+        extra = {**host_sources(design, plant, code.prefix, "double", fused=not structured),
+                 f"{code.prefix}_probe.c": probe}
         if design.requirements:
             extra[f"{code.prefix}_signals.c"] = signals_source(design, code.prefix, plant)
-        if lanes:
+        if lanes and not structured:
             functions = {"stage": stage_function(design, plant),
                          "probe": probe_function(design, plant)}
             printer = LanePrinter()
@@ -142,7 +168,7 @@ def measuring_library(design: Design, plant_robots=None, tuned: bool = False, la
                               tuned=tuned, flags=SIMD_FLAGS)
 
     key = design_key("measuring", design, tuned=tuned, robots=plant.robots, state=state,
-                     lanes=lanes, lifted=plant.constants != (), flags=SIMD_FLAGS)
+                     lanes=lanes, lifted=plant.constants != (), flags=SIMD_FLAGS, form=form)
     path = str(keyed_library(key, compiled))
     if path not in _LOADED:
         _LOADED[path] = ctypes.CDLL(path)

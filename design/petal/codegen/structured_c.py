@@ -272,13 +272,14 @@ ROOT_POTENTIAL = """  if ({p}_pot_mask[{P}_N_ROBOTS - 1]) {{   /* z_c: the mean 
 """
 
 
-def potential_values(design: Design, prefix: str, real: str,
-                     printer: CPrinter) -> dict[str, str | int]:
+def potential_values(design: Design, prefix: str, real: str, printer: CPrinter,
+                     rate: bool = False) -> dict[str, str | int]:
     """The template values of the potential: the robots' repulsions f_j and rates ḟ_j as two
     more channels of the tree (their Z_k is F_pot,k, read on a level that carries it), by
     the grid pair loop within ``potential.cutoff`` (:mod:`.potential_c`, O(n k)) or all
     pairs through the per-robot step's pair kernel (O(n²)); without a ``[potential]`` two
-    channels and none of this."""
+    channels and none of this. ``rate``: the rate in the robust mode too, which its law does
+    not read (the measuring probe reports it)."""
     P, n2 = prefix.upper(), 2 * design.n_robots
     spec = design.potential
     if spec is None:
@@ -294,9 +295,11 @@ def potential_values(design: Design, prefix: str, real: str,
         from .potential_c import potential_c_source
         from .safety_c import grid_c_source
 
+        exact = spec.mode == "exact" or rate
         source = "\n" + grid_c_source(prefix, printer.precision, design.n_robots) + "\n" + \
-            potential_c_source(prefix, printer.precision, spec, design.n_robots)
-        call = (f"  {prefix}_potential_eval(X, Xdot, f, fdot);\n" if spec.mode == "exact" else
+            potential_c_source(prefix, printer.precision,
+                               replace(spec, mode="exact") if exact else spec, design.n_robots)
+        call = (f"  {prefix}_potential_eval(X, Xdot, f, fdot);\n" if exact else
                 f"  {prefix}_potential_eval(X, f);\n"
                 f"  for (i = 0; i < {n2}; ++i) fdot[i] = {names['zero']};   /* robust: unread */\n")
     return {"channels": 4, "channel_doc": ", repulsion, its rate",
