@@ -82,9 +82,78 @@ CASES = {
         [[3, 2], [2, 4]], gains=gains([[3, 2], [2, 4]], "sign"),
         potential={"b": 4.0, "c": 2.0, "cutoff": 2.5, "mode": "robust", "levels": ["intra"]},
         robot={"overrides": {"2": {"mass": 5.5, "offset": 0.07}}}),
+    "custom rows, wheel-axis, actuator lag": lambda: make_design(
+        [[2, 3], [3, 1, 2]], gains=gains([[2, 3], [3, 1, 2]], "tanh"),
+        topology={"groups": [[2, 3], [3, 1, 2]], "transform": "custom",
+                  "custom": {"root": [[0.5, -0.5]], "1": [[0.75, -0.75]]}},
+        robot={"actuator_lag": 0.02, "max_torque": 3.0}, simulation={"state": "wheel-axis"}),
 }
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_structured_probe_equals_the_one_graph_probe(case):
     assert worst_error(CASES[case]()) <= 1e-12
+
+
+def test_a_wrong_probe_is_seen():
+    """The comparison fails where it should: a structured library of another design."""
+    a = CASES["flat"]()
+    b = make_design([3, 5, 2], seed=1, gains=gains([3, 5, 2]))
+    lib, prefix, plant = measuring_library(b, form="structured")
+    layout = probe_layout(a)
+    x = random_x(plant, a.n_robots, np.random.default_rng(0), 1.5)
+    got = probe_c(lib, prefix, a.n_robots, layout["size"], 0.5, x)[1]
+    want = np.asarray(probe_function(a, plant)(0.5, x)[1], float).ravel()
+    assert np.max(np.abs(got - want)) > 1e-3
+
+
+def team(groups: list, **more):
+    return make_design(groups, gains=gains(groups), **more)
+
+
+def test_the_form_of_a_measuring_library(monkeypatch):
+    """auto: straight below STRUCTURED_FROM robots and where the structured probe does not
+    carry the design, structured from it; structured asked of what it does not carry: one
+    line naming the key."""
+    big = team([[10] * 5] * 2)
+    plant = measuring_library.__globals__["build_plant"](big.robots, big.simulation.state,
+                                                         big.torque_limits)
+    assert measuring.STRUCTURED_FROM == 100 and big.n_robots == 100
+    assert measuring_form(big, plant) == "structured"
+    assert measuring_form(team([[10] * 5] * 1), plant) == "straight"
+    monkeypatch.setattr(measuring, "STRUCTURED_FROM", 10)
+    for key, design in (("requirements", team([[3, 4], [5]], requirements={
+                            "r": "always(max_speed <= 1)"})),
+                        ("robot.interface", team([[3, 4], [5]], robot={"interface": "twist"})),
+                        ("safety.method", team([[3, 4], [5]], safety={"method": "cbf"}))):
+        assert measuring_form(design, None) == "straight"
+        with pytest.raises(DesignError) as refused:
+            check_structured_probe(design)
+        assert str(refused.value).startswith(key) and "\n" not in str(refused.value)
+
+
+def measured(design, monkeypatch, structured: bool):
+    from petal.verification import verify
+
+    monkeypatch.setattr(measuring, "STRUCTURED_FROM", 10 if structured else 10 ** 9)
+    measuring._BUILDS.clear()
+    return verify(design, backend="c", record=False, t_final=2.0)
+
+
+def test_a_measured_run_gives_the_same_verdicts(monkeypatch):
+    """A 40-robot three-level team with a cut-off potential verified on the measured loop of
+    each library: the same verdicts, the figures to rounding."""
+    groups = [[5, 5], [4, 6], [10, 5, 5]]
+    design = make_design(groups, gains=gains(groups),
+                         potential={"b": 1.0, "c": 0.5, "cutoff": 2.0},
+                         robot={"max_torque": 5.0})
+    assert design.n_robots == 40
+    straight, structured = (measured(design, monkeypatch, s) for s in (False, True))
+    assert [c.name for c in straight.checks] == [c.name for c in structured.checks]
+    assert [c.passed for c in straight.checks] == [c.passed for c in structured.checks]
+    for a, b in zip(straight.checks, structured.checks, strict=True):
+        if a.value is not None:
+            assert b.value == pytest.approx(a.value, rel=1e-9, abs=1e-12), a.name
+    assert structured.min_distance == pytest.approx(straight.min_distance, rel=1e-12)
+    assert structured.peak_torque == pytest.approx(straight.peak_torque, rel=1e-12)
+    assert structured.min_distance_pair == straight.min_distance_pair
