@@ -17,6 +17,7 @@ from petal.codegen import measuring
 from petal.codegen.measuring import measuring_form, measuring_library, probe_function
 from petal.codegen.structured_probe import check_structured_probe, probe_layout
 from petal.errors import DesignError
+from petal.model.plant import build_plant
 from petal.model.topology import build_topology
 
 from ..conftest import make_design
@@ -69,21 +70,26 @@ def worst_error(design, samples: int = 20, scale: float = 1.5, seed: int = 0) ->
     return worst
 
 
+def team(groups: list, switching: str = "sat", extra: dict | None = None, **sections):
+    """A design of ``groups`` with a ``switching`` law (``extra`` gains) and ``sections``."""
+    return make_design(groups, gains=gains(groups, switching, **(extra or {})), **sections)
+
+
+TWO = [[2, 3], [4, 1, 2]]
 CASES = {
-    "flat": lambda: make_design([3, 5, 2], gains=gains([3, 5, 2])),
-    "three-level uneven, tanh, torque limit": lambda: make_design(
-        [[2, 3], [4, 1, 2], [3]], gains=gains([[2, 3], [4, 1, 2], [3]], "tanh"), robot={"max_torque": 3.0}),
-    "potential all pairs": lambda: make_design(
-        [[2, 3], [4, 1, 2]], gains=gains([[2, 3], [4, 1, 2]]), potential={"b": 4.0, "c": 2.0}),
-    "potential cutoff, six-state": lambda: make_design(
-        [[2, 3], [4, 1, 2]], gains=gains([[2, 3], [4, 1, 2]], "fixed-time", fixed_time_a=0.7, fixed_time_b=1.3),
+    "flat": lambda: team([3, 5, 2]),
+    "three-level uneven, tanh, torque limit": lambda: team(
+        [[2, 3], [4, 1, 2], [3]], "tanh", robot={"max_torque": 3.0}),
+    "potential all pairs": lambda: team(TWO, potential={"b": 4.0, "c": 2.0}),
+    "potential cutoff, six-state": lambda: team(
+        TWO, "fixed-time", {"fixed_time_a": 0.7, "fixed_time_b": 1.3},
         potential={"b": 1.0, "c": 0.5, "cutoff": 2.0}, simulation={"state": "six-state"}),
-    "potential robust cutoff, one level, overrides": lambda: make_design(
-        [[3, 2], [2, 4]], gains=gains([[3, 2], [2, 4]], "sign"),
+    "potential robust cutoff, one level, overrides": lambda: team(
+        [[3, 2], [2, 4]], "sign",
         potential={"b": 4.0, "c": 2.0, "cutoff": 2.5, "mode": "robust", "levels": ["intra"]},
         robot={"overrides": {"2": {"mass": 5.5, "offset": 0.07}}}),
-    "custom rows, wheel-axis, actuator lag": lambda: make_design(
-        [[2, 3], [3, 1, 2]], gains=gains([[2, 3], [3, 1, 2]], "tanh"),
+    "custom rows, wheel-axis, actuator lag": lambda: team(
+        [[2, 3], [3, 1, 2]], "tanh",
         topology={"groups": [[2, 3], [3, 1, 2]], "transform": "custom",
                   "custom": {"root": [[0.5, -0.5]], "1": [[0.75, -0.75]]}},
         robot={"actuator_lag": 0.02, "max_torque": 3.0}, simulation={"state": "wheel-axis"}),
@@ -98,7 +104,7 @@ def test_structured_probe_equals_the_one_graph_probe(case):
 def test_a_wrong_probe_is_seen():
     """The comparison fails where it should: a structured library of another design."""
     a = CASES["flat"]()
-    b = make_design([3, 5, 2], seed=1, gains=gains([3, 5, 2]))
+    b = make_design([3, 5, 2], seed=1, gains=gains([3, 5, 2]))   # other slots
     lib, prefix, plant = measuring_library(b, form="structured")
     layout = probe_layout(a)
     x = random_x(plant, a.n_robots, np.random.default_rng(0), 1.5)
@@ -107,16 +113,12 @@ def test_a_wrong_probe_is_seen():
     assert np.max(np.abs(got - want)) > 1e-3
 
 
-def team(groups: list, **more):
-    return make_design(groups, gains=gains(groups), **more)
-
-
 def test_the_form_of_a_measuring_library(monkeypatch):
     """auto: straight below STRUCTURED_FROM robots and where the structured probe does not
     carry the design, structured from it; structured asked of what it does not carry: one
     line naming the key."""
     big = team([[10] * 5] * 2)
-    plant = measuring_library.__globals__["build_plant"](big.robots, big.simulation.state,
+    plant = build_plant(big.robots, big.simulation.state,
                                                          big.torque_limits)
     assert measuring.STRUCTURED_FROM == 100 and big.n_robots == 100
     assert measuring_form(big, plant) == "structured"
@@ -133,20 +135,30 @@ def test_the_form_of_a_measuring_library(monkeypatch):
 
 
 def measured(design, monkeypatch, structured: bool):
+    """verify's report of ``design`` on the measured loop of the structured library (or the
+    straight one), the form each library was built in checked."""
     from petal.verification import verify
 
+    chosen, choose = [], measuring.measuring_form
+
+    def spy(*args, **kwargs):
+        chosen.append(choose(*args, **kwargs))
+        return chosen[-1]
+
+    monkeypatch.setattr(measuring, "measuring_form", spy)
     monkeypatch.setattr(measuring, "STRUCTURED_FROM", 10 if structured else 10 ** 9)
     measuring._BUILDS.clear()
-    return verify(design, backend="c", record=False, t_final=2.0)
+    report = verify(design, backend="c", record=False, t_final=2.0)
+    assert chosen and set(chosen) == {"structured" if structured else "straight"}
+    return report
 
 
 def test_a_measured_run_gives_the_same_verdicts(monkeypatch):
     """A 40-robot three-level team with a cut-off potential verified on the measured loop of
     each library: the same verdicts, the figures to rounding."""
     groups = [[5, 5], [4, 6], [10, 5, 5]]
-    design = make_design(groups, gains=gains(groups),
-                         potential={"b": 1.0, "c": 0.5, "cutoff": 2.0},
-                         robot={"max_torque": 5.0})
+    design = team(groups, potential={"b": 1.0, "c": 0.5, "cutoff": 2.0},
+                  robot={"max_torque": 5.0})
     assert design.n_robots == 40
     straight, structured = (measured(design, monkeypatch, s) for s in (False, True))
     assert [c.name for c in straight.checks] == [c.name for c in structured.checks]
@@ -157,3 +169,59 @@ def test_a_measured_run_gives_the_same_verdicts(monkeypatch):
     assert structured.min_distance == pytest.approx(straight.min_distance, rel=1e-12)
     assert structured.peak_torque == pytest.approx(straight.peak_torque, rel=1e-12)
     assert structured.min_distance_pair == straight.min_distance_pair
+
+
+SANITIZED = r"""
+#include <math.h>
+#include <stdio.h>
+#include "petal_measure.h"
+void PREFIX_probe(petal_real t, const petal_real x[], petal_real Y[], petal_real out[],
+                  petal_real xdot[]);
+int main(void) {
+  static petal_real x[NS], Y[6 * NR], out[SIZE], xdot[NS];
+  int i, k;
+  for (k = 0; k < 3; ++k) {
+    for (i = 0; i < NS; ++i) x[i] = 0.3 * (double)((i * 7 + k * 3) % 11) - 1.5;
+    PREFIX_probe(0.25 * k, x, Y, out, xdot);
+    for (i = 0; i < SIZE; ++i) if (!isfinite(out[i])) return 1;
+    for (i = 0; i < NS; ++i) if (!isfinite(xdot[i])) return 2;
+  }
+  puts("ok");
+  return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("case", ["potential cutoff, six-state", "potential all pairs",
+                                  "custom rows, wheel-axis, actuator lag"])
+def test_strict_flags_and_sanitizers(case, tmp_path):
+    """The probe with the structured controller and plant under -std=c99 -Wall -Wextra
+    -Werror -pedantic and ASan/UBSan: no finding, finite outputs."""
+    import subprocess
+
+    from petal.codegen import CodegenOptions, generate
+    from petal.codegen.structured_probe import structured_probe_source
+    from petal.native.runtime_files import runtime_dir
+
+    from .conftest import CFLAGS, SANITIZE
+
+    design = CASES[case]()
+    plant = build_plant(design.robots, design.simulation.state,
+                                                         design.torque_limits)
+    code = generate(design, CodegenOptions(precision="double", form="structured"), plant=plant)
+    code.write(tmp_path)
+    p = code.prefix
+    (tmp_path / f"{p}_probe.c").write_text(structured_probe_source(design, p, plant))
+    harness = SANITIZED.replace("PREFIX", p)
+    (tmp_path / "harness.c").write_text(harness)
+    defines = [f"-DNS={plant.n_states}", f"-DNR={design.n_robots}",
+               f"-DSIZE={probe_layout(design)['size']}"]
+    rt = runtime_dir()
+    built = subprocess.run([CC, *CFLAGS, *SANITIZE, *defines, f"-I{rt}", f"-I{tmp_path}",
+                            *(str(tmp_path / f) for f in ("harness.c", f"{p}.c",
+                                                          f"{p}_probe.c")),
+                            "-lm", "-o", str(tmp_path / "harness")],
+                           capture_output=True, text=True)
+    assert built.returncode == 0, built.stderr[-3000:]
+    done = subprocess.run([str(tmp_path / "harness")], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
