@@ -10,7 +10,9 @@ subexpressions once: the outputs Y = (X, Ẋ, θ, θ̇), the column the C loop r
 
 (``runtime/petal_measure.h`` documents the layout) and the plant's right-hand side at the
 controller's U, which is the step's first RK4 stage. A sweep's library also carries the stage
-and the probe on lanes (:mod:`petal.codegen.lanes`: four runs at once).
+and the probe on lanes (:mod:`petal.codegen.lanes`: four runs at once). From
+:data:`STRUCTURED_FROM` robots the library is the structured form's (:mod:`.structured_c`) with
+the same column from :mod:`.structured_probe`, where both carry the design.
 """
 
 from __future__ import annotations
