@@ -49,9 +49,12 @@ from .templating import render
 
 def check_structured_probe(design: Design, plant: Plant | None = None) -> None:
     """Refuse, in one line naming the key, what the structured probe does not carry: what the
-    structured form refuses (:func:`.structured_c.check_structured`), a velocity design, and
-    ``[requirements]`` (their signals function is the one-graph form)."""
+    structured form refuses (:func:`.structured_c.check_structured`), the safety filter, a
+    velocity design, and ``[requirements]`` (their signals function is the one-graph form)."""
     check_structured(design, plant)
+    if design.safety.active:   # the structured controller carries it; the probe's U would not
+        raise DesignError(f"safety.method = {design.safety.method!r}: the structured measuring "
+                          "probe does not carry the safety filter yet")
     if design.actuation.velocity:
         raise DesignError(f"robot.interface = {design.actuation.interface!r}: the structured "
                           "measuring probe carries torque designs only yet")
