@@ -154,12 +154,13 @@ def measured(design, monkeypatch, structured: bool):
 
 
 def test_a_measured_run_gives_the_same_verdicts(monkeypatch):
-    """A 40-robot three-level team with a cut-off potential verified on the measured loop of
-    each library: the same verdicts, the figures to rounding."""
-    groups = [[5, 5], [4, 6], [10, 5, 5]]
+    """A 14-robot three-level team with a cut-off potential verified on the measured loop of
+    each library: the same verdicts, the figures to rounding (small: the straight library's
+    one-graph stage and probe with a potential take minutes to compile from 40 robots)."""
+    groups = [[3, 4], [2, 5]]
     design = team(groups, potential={"b": 1.0, "c": 0.5, "cutoff": 2.0},
                   robot={"max_torque": 5.0})
-    assert design.n_robots == 40
+    assert design.n_robots == 14
     straight, structured = (measured(design, monkeypatch, s) for s in (False, True))
     assert [c.name for c in straight.checks] == [c.name for c in structured.checks]
     assert [c.passed for c in straight.checks] == [c.passed for c in structured.checks]
