@@ -266,3 +266,18 @@ def test_paper_case_with_and_without_the_potential(paper):
     pushed = petal.simulate(avoid, t_final=4.0, record_every=5, backend="c")
     assert min_pair_distance(plain.X)[0] < avoid.verify.min_distance
     assert min_pair_distance(pushed.X)[0] >= avoid.verify.min_distance
+
+
+@pytest.mark.parametrize("cutoff", [None, 1.5])
+def test_a_large_team_is_summed_without_an_n_by_n_array(cutoff):
+    """Above BROADCAST_ROBOTS one team's repulsion is summed in blocks of rows, or over the
+    pairs within the cut-off; the same f as every pair broadcast at once."""
+    from petal.model import potential
+
+    rng = np.random.default_rng(7)
+    n = potential.BROADCAST_ROBOTS + 45
+    p = rng.uniform(-6, 6, (n, 2))
+    spec = PotentialSpec(b=2.0, c=0.8, cutoff=cutoff, levels=())
+    every = repulsion_numpy(p[None], spec)[0]     # batched: the all-pairs broadcast
+    assert np.abs(every).max() > 0.1
+    np.testing.assert_allclose(repulsion_numpy(p, spec), every, rtol=1e-12, atol=1e-14)

@@ -99,13 +99,41 @@ def repulsion(X: ca.SX, spec: PotentialSpec) -> ca.SX:
     return ca.vertcat(*f)
 
 
+BROADCAST_ROBOTS = 256
+"""Up to this many robots :func:`repulsion_numpy` broadcasts every pair at once; above it,
+one team's positions take O(n) memory (rows in blocks, or the pairs within the cut-off)."""
+
+
 def repulsion_numpy(positions: np.ndarray, spec: PotentialSpec) -> np.ndarray:
-    """f for positions of shape (..., n, 2), by broadcasting (an independent evaluation)."""
-    d = positions[..., :, None, :] - positions[..., None, :, :]   # p_i − p_j
-    g = spec.pair_gain(np.sum(d * d, axis=-1), "numpy")
+    """f for positions of shape (..., n, 2), by broadcasting (an independent evaluation).
+
+    One team of more than :data:`BROADCAST_ROBOTS` robots (shape (n, 2)) is summed without an
+    n × n array: with a cut-off over the pairs within r_c (a k-d tree; the others add exactly
+    zero), else over blocks of rows (O(n²) time, O(n) memory per block)."""
+    positions = np.asarray(positions, float)
     n = positions.shape[-2]
-    g = g * (1 - np.eye(n))
-    return np.sum(g[..., None] * d, axis=-2)
+    if positions.ndim != 2 or n <= BROADCAST_ROBOTS:
+        d = positions[..., :, None, :] - positions[..., None, :, :]   # p_i − p_j
+        g = spec.pair_gain(np.sum(d * d, axis=-1), "numpy")
+        g = g * (1 - np.eye(n))
+        return np.sum(g[..., None] * d, axis=-2)
+    f = np.zeros_like(positions)
+    if spec.cutoff is not None and np.all(np.isfinite(positions)):
+        from scipy.spatial import cKDTree
+
+        i, j = cKDTree(positions).query_pairs(spec.cutoff, output_type="ndarray").T
+        d = positions[i] - positions[j]
+        fij = spec.pair_gain(np.sum(d * d, axis=-1), "numpy")[:, None] * d
+        np.add.at(f, i, fij)
+        np.add.at(f, j, -fij)
+        return f
+    for start in range(0, n, BROADCAST_ROBOTS):
+        rows = slice(start, min(n, start + BROADCAST_ROBOTS))
+        d = positions[rows, None, :] - positions[None, :, :]
+        g = spec.pair_gain(np.sum(d * d, axis=-1), "numpy")
+        g[np.arange(rows.stop - start), np.arange(start, rows.stop)] = 0.0   # no self term
+        f[rows] = np.sum(g[..., None] * d, axis=-2)
+    return f
 
 
 def pair_potential(r2, spec: PotentialSpec):
