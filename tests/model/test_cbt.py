@@ -45,6 +45,11 @@ def test_inverse_and_dense_agree(groups, kind):
     assert np.allclose(Z[:, -2:], X.reshape(5, n, 2).mean(axis=1))
     # shape rows are translation invariant
     assert np.allclose(cbt.coefficients()[:-1].sum(axis=1), 0)
+    # the blocked row sums of |Φ⁻¹| over a column range, against the dense inverse
+    inverse = np.abs(cbt.inverse_coefficients())
+    for start, stop in ((0, n), (1, n - 1), (n - 1, n)):
+        np.testing.assert_allclose(cbt.inverse_abs_row_sums(start, stop, block=2),
+                                   inverse[:, start:stop].sum(axis=1), rtol=1e-13, atol=1e-15)
 
 
 def test_normalized_jacobi_is_orthogonal_for_a_single_group():

@@ -215,6 +215,19 @@ class CBT:
         n = self.topology.n_robots
         return np.array(self.inverse(list(np.eye(n))))
 
+    def inverse_abs_row_sums(self, start: int, stop: int, block: int = 256) -> np.ndarray:
+        """Σ_{k ∈ [start, stop)} |(Φ⁻¹)_jk| for every robot j (n,): the inverse applied to
+        unit vectors ``block`` columns at a time, so the n × n inverse is never held (O(n ·
+        block) memory: a 10,000-robot team's dense Φ⁻¹ would be 800 MB)."""
+        n = self.topology.n_robots
+        sums = np.zeros(n)
+        for first in range(start, stop, block):
+            width = min(stop, first + block) - first
+            unit = np.zeros((n, width))
+            unit[np.arange(first, first + width), np.arange(width)] = 1.0
+            sums += np.abs(np.array(self.inverse(list(unit)))).sum(axis=1)
+        return sums
+
     def matrix(self) -> np.ndarray:
         """The dense 2n × 2n Φ_M, for inspection only (O(n²) memory)."""
         return np.kron(self.coefficients(), np.eye(2))

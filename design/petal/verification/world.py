@@ -212,13 +212,12 @@ def band_allowance(design: Design, dt: float) -> float:
     through each level's columns, Σ_k max_j Σ_{i∈k} |(Φ_M⁻¹)_ji| b_k/λ_k. The sign law at a
     coarse step (K_k dt/2 = 1.25 cm/s at K = 25, dt = 1 ms) holds its shape that far off.
     A super-twisting level's b_k is its band's size (:func:`.twisting.twisting_band_scale`)."""
-    inverse = np.abs(design.cbt.inverse_coefficients())
     total = 0.0
     for level, gains in zip(design.topology.levels, design.level_gains(), strict=True):
-        columns = inverse[:, level.offset:level.offset + level.size]
+        columns = design.cbt.inverse_abs_row_sums(level.offset, level.offset + level.size)
         band = (twisting_band_scale(gains, design.simulation.control_period)
                 if design.gains.super_twisting else predicted_band(design, gains, dt, 1.0))
-        total += float(columns.sum(axis=1).max()) * band / gains.lam
+        total += float(columns.max()) * band / gains.lam
     return total
 
 
