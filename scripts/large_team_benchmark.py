@@ -17,6 +17,8 @@ loop of a host build (:func:`petal.codegen.host.build`, the runtime's RK4 with t
 at every stage), RK4 steps × robots over the thread CPU seconds of the stepping alone, for
 three-level trees with a potential within a cutoff (b = 1, c = 0.5, r_c = 2 m) at the same
 sizes, structured; at 100 robots both forms of the law alone beside each other.
+One ``petal verify --t-final 1`` of that design at each size (:func:`verify_row`, a new
+process each: wall and CPU seconds, peak resident memory; ``--check``: 100 robots).
 ``--host-threshold [--potential]`` measures a cold host build plus the default run of both
 forms at 10–100 robots (:data:`petal.codegen.host.HOST_STRUCTURED_FROM`). ``--check`` is the
 cheap subset a test runs.
@@ -295,6 +297,39 @@ def closed_loop_table(sizes: list[int], straight_at: list[int],
     return rows
 
 
+VERIFY_RUN = "import sys; from petal.apps.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def verify_row(n: int, t_final: float = 1.0) -> dict:
+    """One ``petal verify DESIGN --t-final 1`` of :func:`closed_loop_design` (three levels,
+    the potential within its cut-off) in a new process: its wall seconds, CPU seconds (user +
+    system) and peak resident memory (``wait4``'s ru_maxrss of that process alone), and its
+    exit code (0 or 1: a verdict; the random slots are not reached in 1 s, so 1 is expected).
+    The build cache is used as found (a warm one holds the library)."""
+    import os
+
+    with tempfile.TemporaryDirectory(prefix="petal-large-verify-") as folder:
+        path = closed_loop_design(n).save(Path(folder) / "design.toml")
+        with open(Path(folder) / "stderr.txt", "w+") as err:
+            t0 = time.perf_counter()
+            proc = subprocess.Popen([sys.executable, "-c", VERIFY_RUN, "verify", str(path),
+                                     "--t-final", f"{t_final:g}", "--quiet"],
+                                    stdout=subprocess.DEVNULL, stderr=err)
+            _, status, usage = os.wait4(proc.pid, 0)   # this process's own rusage
+            wall = time.perf_counter() - t0
+            err.seek(0)
+            message = err.read()
+    code = os.waitstatus_to_exitcode(status)
+    if code not in (0, 1):
+        raise SystemExit(f"petal verify of {n} robots: exit {code}: {message[-400:]}")
+    row = {"n": n, "wall": wall, "cpu": usage.ru_utime + usage.ru_stime,
+           "peak_gb": usage.ru_maxrss * 1024 / 2**30, "rc": code}
+    print(f"verify three-level + potential cutoff n={n:6d}  --t-final {t_final:g}  wall "
+          f"{row['wall']:7.1f} s  CPU {row['cpu']:7.1f} s  peak {row['peak_gb']:5.2f} GiB  "
+          f"exit {row['rc']}", flush=True)
+    return row
+
+
 def host_threshold(sizes: list[int], steps: int, potential: dict | None) -> int | None:
     """Both forms' host builds of flat groups of 10 (``potential``: with that table) at
     ``sizes``: the wall seconds of a cold build (a fresh build cache, its runtime objects
@@ -378,6 +413,8 @@ def main(argv: list[str] | None = None) -> int:
     loops = (closed_loop_table(sizes, [], 200_000) if args.check else
              closed_loop_table(sizes, [100]))
     finite = all(r["finite"] for r in loops)
+    for n in ([100] if args.check else sizes):
+        verify_row(n)
     return 0 if ratios(rows) <= 1e-12 and finite else 1
 
 

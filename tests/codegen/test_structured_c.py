@@ -472,7 +472,8 @@ def test_large_team_benchmark_check():
     """scripts/large_team_benchmark.py --check: both shapes at 100 and 1,000 robots, the
     straight line at 100, run to the end; the two forms' torques on the same state agree
     (its exit code) and every row and ratio is printed, and the structured closed loop's
-    robot-steps per second (law + potential) at both sizes, its final states finite. Times
+    robot-steps per second (law + potential) at both sizes, its final states finite, and one
+    ``petal verify`` of 100 robots with its wall time and peak memory printed. Times
     are the benchmark's to report, not a unit test's to assert (a shared machine's timing is
     not a verdict)."""
     script = ROOT / "scripts" / "large_team_benchmark.py"
@@ -490,6 +491,11 @@ def test_large_team_benchmark_check():
                        r"+[\d.]+ s +\d+ RK4 steps +([\d,]+) robot-steps/s  finite True$",
                        proc.stdout, re.MULTILINE)
     assert [n for n, _ in loops] == ["100", "1000"], proc.stdout
+    # one petal verify of 100 robots in its own process: its figures and a verdict's exit
+    verify = re.findall(r"^verify three-level \+ potential cutoff n= *(\d+)  --t-final 1  wall +"
+                        r"[\d.]+ s  CPU +[\d.]+ s  peak +[\d.]+ GiB  exit [01]$", proc.stdout,
+                        re.MULTILINE)
+    assert verify == ["100"], proc.stdout
 
 
 def test_the_onboard_files_sit_beside_the_structured_central_folder(tmp_path):
