@@ -31,10 +31,11 @@ long t_sweep(const REAL *X, REAL radius, int k, REAL r2, int *counts, int *flat,
 {
     P_grid g;
     int nb[P_GRID_N], i, q, m;
+    REAL d[P_GRID_N];
     long total = 0;
     P_grid_build(&g, X, radius, k);
     for (i = 0; i < P_GRID_N; ++i) {
-        m = radius > 0 ? P_grid_radius(&g, X, i, r2, nb) : P_grid_nearest(&g, X, i, k, nb);
+        m = radius > 0 ? P_grid_radius(&g, X, i, r2, nb) : P_grid_nearest(&g, X, i, k, nb, d);
         counts[i] = m;
         for (q = 0; q < m; ++q) {
             if (total < cap) flat[total] = nb[q];

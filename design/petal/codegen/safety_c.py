@@ -68,7 +68,7 @@ def grid_c_source(prefix: str, precision: str, n: int) -> str:
     _check(prefix, precision, n)
     values = _common(prefix, precision, n)
     values.update(table=str(grid_table_size(n)),
-                  max_cell=literal(4096.0, precision),
+                  max_cell=literal(4096.0, precision), half=literal(0.5, precision),
                   cell_slack=literal(CELL_SLACK, precision),
                   reach_slack=literal(REACH_SLACK, precision),
                   ring_slack=literal(RING_SLACK, precision))
@@ -80,14 +80,15 @@ def _wall_values(values: dict[str, str], spec: SafetySpec, n: int,
     """The template's wall placeholders: without a boundary the filter's C is the same text as
     before walls existed; with one, a per-robot table of the shifted walls and the four rows
     of ``templates/<fragment>`` after the pair rows."""
+    rows, count = values["neighbor_rows"], values["stack_neighbors"]
     if spec.boundary is None:
-        return {"rows": str(n), "stack_rows": "N", "total": "m", "wall_rows": ""}
+        return {"rows": rows, "stack_rows": count, "total": "m", "wall_rows": ""}
     precision, prefix = values["real"], values["prefix"]
     limits = ",\n    ".join("{" + ", ".join(literal(v, precision) for v in spec.wall_limits(i))
                             + "}" for i in range(n))
     table = (f"/* x_min + r_i, x_max - r_i, y_min + r_i, y_max - r_i per robot [m] */\n"
              f"static const {precision} {prefix}_cbf_walls[{n}][4] = {{\n    {limits}}};\n")
-    return {"rows": str(n + 4), "stack_rows": "(N + 4)", "total": "(m + 4)",
+    return {"rows": str(int(rows) + 4), "stack_rows": f"({count} + 4)", "total": "(m + 4)",
             "wall_rows": render(fragment, values).rstrip("\n"),
             "radii_table": values["radii_table"] + table}
 
@@ -110,14 +111,21 @@ def _filter_values(prefix: str, precision: str, spec: SafetySpec, n: int,
     else:
         values["radii_table"] = ""
         values["pair_distance"] = literal(spec.distance, precision)
-    if spec.by_radius:
+    prefix = values["prefix"]
+    if spec.by_radius:      # any number of robots can be within the radius: rows for N
         values.update(neighbors=f"Neighbours: every robot within {spec.neighbors!r} m",
                       build_radius=literal(float(spec.neighbors), precision), build_k="0",
-                      by_radius="1", k="0")
-    else:
+                      neighbor_rows=str(n), stack_neighbors="N", near_scratch="",
+                      query=f"{prefix}_grid_radius(&grid, X, i, {values['radius2']}, nb)")
+    else:                   # min(k, N - 1) neighbours: rows for them only (at least 2:
+        # gcc turns a one-element array into a scalar and then no longer sees that the row
+        # loops, bounded by m, read only rows they wrote: -Wmaybe-uninitialized)
+        rows = max(2, min(spec.neighbors, n - 1))
         values.update(neighbors=f"Neighbours: the {spec.neighbors} nearest (ties by index)",
                       build_radius=values["zero"], build_k=str(spec.neighbors),
-                      by_radius="0", radius2=values["zero"], k=str(spec.neighbors))
+                      neighbor_rows=str(rows), stack_neighbors="min(k, N - 1)",
+                      near_scratch=f"    {precision} near[{rows}];   /* the query's scratch */\n",
+                      query=f"{prefix}_grid_nearest(&grid, X, i, {spec.neighbors}, nb, near)")
     values.update(iterations=str(spec.iterations),
                   deadlock="1" if spec.deadlock_resolution else "0",
                   tolerance_text=f"{spec.residual_tolerance!r} {unit}")
