@@ -171,6 +171,68 @@ def test_larger_team_through_the_grid_matches_numpy(compiler):
             assert np.array_equal(d_c[[0, 2, 3]], d_np[[0, 2, 3]]) and d_c[0] > 0
 
 
+BRUTE_NEAREST = r"""
+/* The k nearest robots j != i by (squared distance, index) by brute force, ascending index:
+ * pick after pick, the smallest (d2, j) above the previous pick. */
+static int t_brute_nearest(const REAL X[], int i, int k, int out[])
+{
+    int m, j, q, t, last = -1;
+    REAL lastd = (REAL)0, d2;
+    for (m = 0; m < k && m < P_GRID_N - 1; ++m) {
+        int best = -1;
+        REAL bestd = (REAL)0;
+        for (j = 0; j < P_GRID_N; ++j) {
+            REAL ex = X[2 * j] - X[2 * i], ey = X[2 * j + 1] - X[2 * i + 1];
+            d2 = ex * ex + ey * ey;
+            if (j == i || (last >= 0 && (d2 < lastd || (d2 == lastd && j <= last)))) continue;
+            if (best < 0 || d2 < bestd || (d2 == bestd && j < best)) {
+                best = j;
+                bestd = d2;
+            }
+        }
+        out[m] = last = best;
+        lastd = bestd;
+    }
+    for (j = 1; j < m; ++j) {
+        t = out[j];
+        for (q = j; q > 0 && out[q - 1] > t; --q) out[q] = out[q - 1];
+        out[q] = t;
+    }
+    return m;
+}
+"""
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("extra", [{}, {"period": 0.05}, {"boundary": (-9.0, 9.0, -9.0, 9.0)}],
+                         ids=["plain", "sampled", "walls"])
+def test_filter_through_the_grid_is_bit_identical_to_brute_force_neighbours(compiler, precision,
+                                                                            extra):
+    """The grid's k-nearest query is only a faster way to the same neighbour lists: the filter
+    with it and the filter with a brute-force selection give the same bytes (n = 400, k = 8)."""
+    n = 400
+    radii = tuple(0.1 + 0.05 * (i % 3) for i in range(n))
+    spec = SafetySpec(radii=radii, max_acceleration=1.0, gain=1.0, neighbors=8, **extra)
+    source = filter_source(spec, precision, sweep=False)
+    query = "P_grid_nearest(&grid, X, i, 8, nb, near)"
+    assert source.count(query) == 1
+    brute = source.replace(query, "t_brute_nearest(X, i, 8, nb); (void)near")
+    brute = brute.replace("/* ---- P: CBF safety filter",
+                          BRUTE_NEAREST.replace("REAL", precision) + "/* ---- P: CBF safety filter")
+    grid_run, brute_run = (c_filter(compiler.library(src), precision, n) for src in (source, brute))
+    rng = np.random.default_rng(29)
+    for t in range(12):
+        X, V, A = random_team(rng, n, box=8.0, t=t)
+        if t % 4 == 3:
+            X[2:40] = X[0:38].copy()                     # coincident robots: ties by index
+        if t % 4 == 2:
+            X = np.round(X)                              # a lattice: many equal distances
+        a_g, d_g = grid_run(X, V, A)
+        a_b, d_b = brute_run(X, V, A)
+        assert a_g.tobytes() == a_b.tobytes() and d_g.tobytes() == d_b.tobytes(), t
+        assert d_g[0] > 0
+
+
 def strip_comments(source: str) -> str:
     return re.sub(r"/\*.*?\*/", "", source, flags=re.S)
 
