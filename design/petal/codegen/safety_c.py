@@ -1,7 +1,8 @@
 """C99 of the CBF safety filter and of its uniform-grid neighbour search.
 
 Both are ``static`` functions named with a prefix, for the generated controller file: heap-free
-(no malloc; work arrays on the stack sized by the compile-time team size N), reentrant (no
+(no malloc; work arrays on the stack sized by the compile-time team size N, a k-nearest
+filter's per-robot rows by min(k, N − 1) plus the walls), reentrant (no
 mutable statics; the radii table is ``static const``), float-clean (a float build uses float
 constants ``0.5f`` and ``sqrtf``-style calls only, so it passes ``-Wdouble-promotion``).
 
