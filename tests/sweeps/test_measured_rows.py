@@ -150,3 +150,23 @@ def test_a_safety_filtered_run_is_verify_s_own():
     assert supported(design)
     filtered = make_design([2, 2], **FAST, safety={"method": "cbf"})
     assert not supported(filtered)
+
+
+def test_runs_sharing_a_loop_keep_the_close_pairs_of_the_largest_min_distance():
+    """Runs differing only in ``verify.min_distance`` share one measuring loop (the loop key
+    leaves ``[verify]`` out); its radius R must cover the largest limit, or a run whose limit
+    lies beyond the first run's R had pairs below its limit left unrecorded (ValueError from
+    the closest-pairs listing). Each run is still judged against its own limit, as verify
+    recording it."""
+    from petal.sweeps.measured_rows import run_measured_many
+
+    design = small_design()
+    start = random_start(design, seed=7)
+    far = design.replace_source("verify", min_distance=50.0)   # beyond every pair's distance
+    rows = run_measured_many([(design, None, start), (far, None, start)])
+    for run_design, row in zip((design, far), rows, strict=True):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(verifier, "consistency_checks", lambda run: [])
+            recorded = run_checks(run_design, None, start)
+        assert differences(row, recorded) == []
+    assert rows[0].checks != rows[1].checks   # the far limit fails min-distance

@@ -45,7 +45,11 @@ def run_measured_many(runs, tuned: bool = False, lanes: bool = False) -> list[Ru
     for k, (design, _, _) in enumerate(runs):
         groups.setdefault(loop_key(design), []).append(k)
     for members in groups.values():
-        loop_design = run_design(runs[members[0]][0])
+        # the loop records the close pairs within one radius R, which grows with
+        # verify.min_distance (a key the loop key leaves out): the largest of the group's
+        # covers every run's checks
+        loop_design = run_design(max((runs[k][0] for k in members),
+                                     key=lambda d: d.verify.min_distance))
         measured = (measure_runs(loop_design, [runs[k][1:] for k in members], tuned=tuned,
                                  lanes=lanes)
                     if supported(loop_design) else enumerate([None] * len(members)))
