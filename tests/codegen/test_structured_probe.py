@@ -117,12 +117,14 @@ def test_the_form_of_a_measuring_library(monkeypatch):
     """auto: straight below STRUCTURED_FROM robots and where the structured probe does not
     carry the design, structured from it; structured asked of what it does not carry: one
     line naming the key."""
-    big = team([[10] * 5] * 2)
-    plant = build_plant(big.robots, big.simulation.state,
-                                                         big.torque_limits)
-    assert measuring.STRUCTURED_FROM == 100 and big.n_robots == 100
+    from petal.codegen.host import HOST_STRUCTURED_FROM
+
+    assert measuring.STRUCTURED_FROM == HOST_STRUCTURED_FROM == 30
+    big, small = team([[10] * 3]), team([[10, 10, 9]])
+    assert (big.n_robots, small.n_robots) == (30, 29)
+    plant = build_plant(big.robots, big.simulation.state, big.torque_limits)
     assert measuring_form(big, plant) == "structured"
-    assert measuring_form(team([[10] * 5] * 1), plant) == "straight"
+    assert measuring_form(small, None) == "straight"
     monkeypatch.setattr(measuring, "STRUCTURED_FROM", 10)
     for key, design in (("requirements", team([[3, 4], [5]], requirements={
                             "r": "always(max_speed <= 1)"})),

@@ -31,7 +31,7 @@ from ..native.runtime_files import MEASURE_SOURCES, RUNTIME_SOURCES
 from . import CodegenOptions, generate
 from .build_key import design_key
 from .c_printer import CPrinter
-from .host import host_sources
+from .host import HOST_STRUCTURED_FROM, host_sources
 from .lanes import LanePrinter
 from .lifted_plant import lifted_for
 from .stage import stage_function
@@ -106,10 +106,12 @@ def signals_source(design: Design, prefix: str, plant) -> str:
     return "\n".join(lines)
 
 
-STRUCTURED_FROM = 100
+STRUCTURED_FROM = HOST_STRUCTURED_FROM
 """Robots from which a measuring library is built in the structured form (where
 :func:`.structured_c.carries` and :func:`.structured_probe.carries_probe` accept the design):
-the one-graph probe and stage take minutes to compile from a few hundred robots on."""
+the host builds' threshold (:data:`.host.HOST_STRUCTURED_FROM`), so a measured run and the
+recorded run of the same design step the same form's C; the one-graph probe and stage with
+a potential took minutes to compile at 40 robots."""
 
 
 def measuring_form(design: Design, plant, form: str = "auto") -> str:
