@@ -228,3 +228,29 @@ def test_strict_flags_and_sanitizers(case, tmp_path):
     assert built.returncode == 0, built.stderr[-3000:]
     done = subprocess.run([str(tmp_path / "harness")], capture_output=True, text=True)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("mode", ["exact", "robust"])
+def test_the_structured_measured_states_are_the_host_loop_s_bit_for_bit(mode, monkeypatch):
+    """The measuring loop takes stage one's U from the structured probe and the other RK4
+    stages from ``<prefix>_control``: a measured run's states are the structured host loop's
+    bit for bit (the probe's U is the controller's operations; a robust potential's probe
+    evaluates the rate the law leaves out, without changing U)."""
+    from petal.codegen.host import build
+    from petal.simulation.initial import initial_state
+    from petal.simulation.measured import measure_run
+
+    design = team([[5, 5], [5, 5], [5, 5]], potential={"b": 1.0, "c": 0.5, "cutoff": 2.0,
+                                                        "mode": mode})
+    assert design.n_robots == 30
+    chosen, choose = [], measuring.measuring_form
+    monkeypatch.setattr(measuring, "measuring_form",
+                        lambda *a, **k: chosen.append(choose(*a, **k)) or chosen[-1])
+    measured = measure_run(design, t_final=0.02, remembered=False)
+    assert chosen == ["structured"]
+    host = build(design)
+    assert host.form == "structured"
+    steps = int(round(0.02 / design.simulation.dt))
+    _, x_end = host.run(initial_state(design), design.simulation.dt, steps, record_every=steps)
+    assert np.abs(x_end).max() > 0
+    assert np.array_equal(measured.x_final, x_end)
