@@ -253,7 +253,10 @@ class _Loop:
         initial = initial or self.design.simulation.initial or default_initial(self.design)
         x = np.ascontiguousarray(plant.initial_state(
             initial.positions, initial.headings, initial.speeds, initial.turn_rates), float)
-        return x, design_pair_radius(self.design, initial.positions)
+        # R from the plant's output at t = 0, as the recorded road takes it from its first
+        # sample (a wheel-axis state's p = q + d·heading need not give back the same bits)
+        start = np.asarray(plant.output(x)[0], float).ravel()
+        return x, design_pair_radius(self.design, start)
 
     def measures(self, buf: dict, x: np.ndarray, plant) -> Measures:
         """The :class:`Measures` of a run that ended well, from its buffers and final state."""
