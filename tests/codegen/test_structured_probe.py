@@ -254,3 +254,19 @@ def test_the_structured_measured_states_are_the_host_loop_s_bit_for_bit(mode, mo
     _, x_end = host.run(initial_state(design), design.simulation.dt, steps, record_every=steps)
     assert np.abs(x_end).max() > 0
     assert np.array_equal(measured.x_final, x_end)
+
+
+def test_the_potential_cost_warning_is_given_only_for_a_straight_build():
+    """``petal check``/``verify``'s warning that the potential's pairs sit in straight-line C:
+    given for a 40-robot potential design the structured form does not carry (the safety
+    filter: its probe is straight), not for one it does (loops over the grid's neighbours)."""
+    from petal.design import check_warnings
+
+    carried = team([[10, 10], [10, 10]], potential={"b": 1.0, "c": 0.5, "cutoff": 2.0})
+    straight = team([[10, 10], [10, 10]], potential={"b": 1.0, "c": 0.5, "cutoff": 2.0},
+                    safety={"method": "cbf"})
+    assert measuring_form(carried, None) == "structured"
+    assert measuring_form(straight, None) == "straight"
+    warned = [w for w in check_warnings(straight, False) if "straight-line C" in w]
+    assert len(warned) == 1 and "780 pairs" in warned[0]
+    assert not [w for w in check_warnings(carried, True) if "straight-line C" in w]

@@ -29,13 +29,15 @@ EPILOG = ("Exit codes: 0 success, 1 a verification check failed, 2 bad input (on
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
+    from ..codegen.measuring import measuring_form
     from ..design import check_warnings, load
     from ..target.budget import budget_warning
 
     design = load(args.design)
     print(design.summary())
     warning = budget_warning(design)
-    for line in [*check_warnings(design), *([warning] if warning else [])]:
+    structured = measuring_form(design, None) == "structured"
+    for line in [*check_warnings(design, structured), *([warning] if warning else [])]:
         print(f"petal check: warning: {one_line(line)}", file=sys.stderr)
     return 0
 

@@ -88,10 +88,11 @@ def count_skipped(design: Design) -> str | None:
     return None
 
 
-def check_warnings(design: Design) -> list[str]:
+def check_warnings(design: Design, structured: bool = False) -> list[str]:
     """What ``petal check`` warns of: :func:`crowded_slots`, :func:`barrier_slots` and
-    :func:`cost_warnings`."""
-    return crowded_slots(design) + barrier_slots(design) + cost_warnings(design)
+    :func:`cost_warnings` (``structured``: its host build and probe are the structured
+    form's, which the codegen layer decides)."""
+    return crowded_slots(design) + barrier_slots(design) + cost_warnings(design, structured)
 
 
 SLOT_CLEARANCE = 0.06
@@ -125,11 +126,12 @@ def barrier_slots(design: Design, shown: int = 5) -> list[str]:
     return lines
 
 
-def cost_warnings(design: Design) -> list[str]:
+def cost_warnings(design: Design, structured: bool = False) -> list[str]:
     """What will take long in a host build or verify of ``design`` (``petal check`` prints it
-    as warnings, ``petal verify`` before it starts)."""
+    as warnings, ``petal verify`` before it starts); nothing when its host build and probe are
+    ``structured`` (loops over the grid's neighbours, :mod:`petal.codegen.structured_c`)."""
     n = design.n_robots
-    if design.potential is None or n < PAIRS_BUILD_WARN_ROBOTS:
+    if design.potential is None or n < PAIRS_BUILD_WARN_ROBOTS or structured:
         return []
     return [f"the potential's {n * (n - 1) // 2} pairs are all in the CasADi expressions a host "
             "build compiles (the fused RK4 stage and verify's probe, O(n²) straight-line C): "

@@ -35,6 +35,7 @@ from collections.abc import Callable
 import numpy as np
 
 from .._version import __version__
+from ..codegen.measuring import measuring_form
 from ..design import Design, InitialState
 from ..design.summary import cost_warnings
 from ..model.robot import RobotParams
@@ -110,7 +111,7 @@ def verify(design: Design, *, backend: str = "auto", progress: bool = False,
     ``certificates=False`` leaves the proofs out (a sweep's runs)."""
     backend = resolve_backend(backend)
     if progress and backend == "c":
-        for line in cost_warnings(design):
+        for line in cost_warnings(design, measuring_form(design, None) == "structured"):
             print(f"petal verify: note: {line}", file=sys.stderr, flush=True)
     count = design.verify.initial_states
     if plant_robots is None:   # [simulation.plant]: a counterexample's plant errors
