@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import re
 from pathlib import Path
 
 import pytest
@@ -119,6 +120,33 @@ def test_cli_form(toolchain, tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--form" in err, err
+
+
+def test_the_firmware_library_in_the_structured_form(toolchain, tmp_path, capsys):
+    """``petal build --target cortex-m4 --form structured``: the archive holds the structured
+    form's tables (its ``<prefix>_robot_kind``), the default build does not; a design the form
+    does not carry is refused in one line before anything is written."""
+    path = tmp_path / "team.toml"
+    path.write_text(to_toml(team(30).source))
+    symbols = {}
+    for form in ("structured", "straight"):
+        out = tmp_path / form
+        argv = ["build", str(path), "--target", "cortex-m4", "-o", str(out)]
+        assert main(argv + (["--form", form] if form == "structured" else [])) == 0
+        archive = Path(capsys.readouterr().out.strip())
+        assert archive.parent == out.resolve() and archive.exists()
+        symbols[form] = run_tool([toolchain.nm, str(archive)])
+    prefix = team(30).name.replace("-", "_")
+    assert re.search(rf"\b{prefix}_robot_kind\b", symbols["structured"])
+    assert not re.search(rf"\b{prefix}_robot_kind\b", symbols["straight"])
+    twisting = tmp_path / "twisting.toml"
+    twisting.write_text(to_toml(load_with_overrides("sarkar-kar-3x3", [
+        'gains.switching="super-twisting"', "simulation.control_period=0.01"]).source))
+    refused = tmp_path / "refused"
+    assert main(["build", str(twisting), "--target", "cortex-m4", "--form", "structured",
+                 "-o", str(refused)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--form" in err and not refused.exists()
 
 
 QUOTED_TEAMS = {20: [10, 10], 100: [[10] * 5] * 2, 200: [[10] * 10] * 2}

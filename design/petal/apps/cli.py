@@ -227,7 +227,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
             raise DesignError("--onboard: the per-robot step is built for --target cortex-m4 "
                               "(on the host, `petal generate --onboard` and its CMake target)")
         lib = build(design, precision=args.precision or "double", out_dir=args.output,
-                    force=args.force)
+                    force=args.force, form=None if args.form == "auto" else args.form)
         print(lib.path)
         return 0
     from ..target import build_library
@@ -236,7 +236,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         raise DesignError("--precision: the cortex-m4 library is the float build "
                           "(the M4F FPU is single precision); drop --precision double")
     library = build_library(design, args.output, force=args.force, label=f"-o {args.output}",
-                            onboard=args.onboard)
+                            onboard=args.onboard, form=args.form or "straight")
     print(library.archive)
     return 0
 
@@ -347,6 +347,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onboard", action="store_true",
                    help="cortex-m4: also compile the per-robot step <prefix>_robot.c into the "
                         "library (see `petal generate --onboard`)")
+    from ..codegen.options import FORMS
+
+    p.add_argument("--form", choices=FORMS, default=None,
+                   help="the controller's C (see `petal generate --form`); default: host "
+                        "builds pick it (structured from 30 robots where it carries the "
+                        "design), the cortex-m4 library is the straight line")
     from ..target.command import add_parsers as add_target_parsers
 
     add_target_parsers(sub, _design_command, _command)

@@ -57,7 +57,7 @@ class FirmwareLibrary:
 
 def build_library(design: Design, folder: str | Path, toolchain: Toolchain | None = None, *,
                   force: bool = False, label: str | None = None,
-                  onboard: bool = False) -> FirmwareLibrary:
+                  onboard: bool = False, form: str = "straight") -> FirmwareLibrary:
     """Compile the float controller, model and stepper for the M4F into ``folder``; with
     ``onboard`` also the per-robot step ``<prefix>_robot.c`` and its header
     (:func:`petal.codegen.onboard_c.generate_onboard`, ``petal build --onboard``).
@@ -66,17 +66,23 @@ def build_library(design: Design, folder: str | Path, toolchain: Toolchain | Non
     (:func:`petal.native.compiler.build_and_publish`: Petal writes only its own files, refuses
     a non-empty folder that is not a previous library output unless ``force``, and creates no
     folder when the build fails). A library that would call a heap routine is refused
-    (:class:`BuildError`).
+    (:class:`BuildError`). ``form``: the controller's C (``CodegenOptions.form``: the
+    straight line, the structured form's tables and kernels, or auto); a design the structured
+    form does not carry is refused in one line before anything is built.
     """
+    from .firmware import check_form
+
+    check_form(design, form)
+    options = CodegenOptions(precision="float", form=form)
     tc = toolchain or find_toolchain()
     if onboard:
         from ..codegen.onboard_c import generate_onboard
 
         network = getattr(design, "network", None)
-        code = generate_onboard(design, CodegenOptions(precision="float"),
+        code = generate_onboard(design, options,
                                 age=None if network is None else network.max_age)
     else:
-        code = generate(design, CodegenOptions(precision="float"))
+        code = generate(design, options)
     prefix = code.prefix
     sources = [f"{prefix}.c", f"{prefix}_model.c", "petal_stepper.c"]
     if onboard:
