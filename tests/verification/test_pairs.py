@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import petal.simulation.measured as measured
+from petal.design import InitialState
 from petal.native.measuring import PairTableFull
 from petal.simulation import simulate
 from petal.simulation.pairs import PairMinima, design_pair_radius, nth_closest, pair_radius
@@ -172,3 +173,26 @@ def test_a_lane_whose_table_fills_is_measured_again_alone(seeded, monkeypatch):
         run = simulate(design, backend="c", initial=start, t_final=1.0)
         R = design_pair_radius(design, start.positions)
         assert runs[k].pairs == pair_minima(run.X, R) and runs[k].pairs.count > 1
+
+
+def test_both_roads_agree_on_a_team_of_120():
+    """The C pair grid beyond the small cases: 120 robots (a three-level team, measured on
+    the structured library) from a start spread over a 60 m box, so the grid has many cells,
+    hashed buckets and negative cell indices; the measured table equals the recorded road's
+    and a brute force over every pair, and holds fewer pairs than all."""
+    from ..conftest import make_design
+
+    design = make_design([[10] * 4] * 3, seed=4, gains={"epsilon": [0.3] * 3, "lambda": 2.0,
+                                                       "delta": [2.0, 1.0, 1.0, 1.0]},
+                         simulation={"t_final": 0.4, "dt": 2e-3})
+    rng = np.random.default_rng(3)
+    n = design.n_robots
+    start = InitialState(rng.uniform(-30, 30, (n, 2)), rng.uniform(-3, 3, n), np.zeros(n),
+                         np.zeros(n))
+    run = simulate(design, backend="c", initial=start)
+    m = measured.measure_run(design, initial=start)
+    R = m.pairs.radius
+    recorded = pair_minima(run.X, R)
+    assert same(m.pairs, recorded)
+    assert same(recorded, brute(run.X.reshape(len(run.t), -1, 2), R))
+    assert 5 <= recorded.count < n * (n - 1) // 2
