@@ -35,8 +35,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
     design = load(args.design)
     print(design.summary())
-    warning = budget_warning(design)
-    structured = measuring_form(design, None) == "structured"
+    warning, structured = budget_warning(design), measuring_form(design, None) == "structured"
     for line in [*check_warnings(design, structured), *([warning] if warning else [])]:
         print(f"petal check: warning: {one_line(line)}", file=sys.stderr)
     return 0
@@ -347,12 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--onboard", action="store_true",
                    help="cortex-m4: also compile the per-robot step <prefix>_robot.c into the "
                         "library (see `petal generate --onboard`)")
-    from ..codegen.options import FORMS
-
-    p.add_argument("--form", choices=FORMS, default=None,
-                   help="the controller's C (see `petal generate --form`); default: host "
-                        "builds pick it (structured from 30 robots where it carries the "
-                        "design), the cortex-m4 library is the straight line")
+    from ..codegen.command import add_build_form_argument
+    add_build_form_argument(p)
     from ..target.command import add_parsers as add_target_parsers
 
     add_target_parsers(sub, _design_command, _command)

@@ -21,3 +21,11 @@ def add_generate_arguments(p: argparse.ArgumentParser) -> None:
                    help="also emit <prefix>_robot.h/.c: the per-robot step every robot runs "
                         "from its own measurement and its teammates' messages (torque, twist "
                         "and wheel-speed designs)")
+
+
+def add_build_form_argument(p: argparse.ArgumentParser) -> None:
+    """``--form`` of ``petal build``: forced, or (default) what the build picks."""
+    p.add_argument("--form", choices=FORMS, default=None,
+                   help="the controller's C (see `petal generate --form`); default: host "
+                        "builds pick it (structured from 30 robots where it carries the "
+                        "design), the cortex-m4 library is the straight line")

@@ -103,7 +103,7 @@ def check_structured(design: Design, plant: Plant | None = None) -> None:
     if len(lags) > 1:
         raise DesignError("robot.actuator_lag: the structured form's plant needs it on every "
                           "robot or on none")
-    if len(_robot_kinds(design, plant)[0]) > MAX_ROBOT_KINDS:
+    if len(robot_kinds(design, plant)[0]) > MAX_ROBOT_KINDS:
         raise DesignError(f"robot.overrides: the structured form's plant has a kernel per "
                           f"distinct robot, at most {MAX_ROBOT_KINDS}")
 
@@ -128,7 +128,7 @@ def generate_structured(design: Design, options: CodegenOptions,
     prefix = options.resolved_prefix(design)
     real, precision, n = f"{prefix}_real", options.precision, design.n_robots
     printer = CPrinter(precision)
-    kinds, kind_of = _robot_kinds(design, plant)
+    kinds, kind_of = robot_kinds(design, plant)
     plants = [_robot_plant(design, plant, kind) for kind in kinds]
     state = plants[0].state
     contract = call_contract(design, prefix, precision)
@@ -147,7 +147,7 @@ def generate_structured(design: Design, options: CodegenOptions,
               "nonfinite_outputs": _array_guard(prefix, [], [("U_new", 2 * n)]),
               "n_nodes": n_nodes(design), "zero": printer.const(0.0),
               "one": printer.const(1.0),
-              "tables": c_text(_tables(design, prefix, real, precision, kind_of)),
+              "tables": c_text(controller_tables(design, prefix, real, precision, kind_of)),
               **_robot_values(design, prefix, real),
               "functions": c_text(printed_functions(design, printer, prefix, real,
                                                     common_subexpressions, surface=True)
@@ -180,7 +180,7 @@ def common_subexpressions(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), inputs, ca.cse(f.call(inputs)), f.name_in(), f.name_out())
 
 
-def _robot_kinds(design: Design, plant: Plant | None) -> tuple[list[int], list[int]]:
+def robot_kinds(design: Design, plant: Plant | None) -> tuple[list[int], list[int]]:
     """The first robot of each distinct kind (parameters, torque limit, velocity limits), in
     order of appearance, and each robot's kind."""
     robots = design.robots if plant is None else plant.robots
@@ -228,7 +228,7 @@ def _robot_values(design: Design, prefix: str, real: str) -> dict[str, str | int
             "zdd_index": 4}
 
 
-def _tables(design: Design, prefix: str, real: str, precision: str,
+def controller_tables(design: Design, prefix: str, real: str, precision: str,
             kind_of: list[int]) -> list[str]:
     """The controller's tables (:data:`TABLES`), each robot kind's parameters (the torque
     kernel's [m, I, d, R, r], the command kernel's [d, R, r, limits]) and each robot's kind

@@ -37,11 +37,11 @@ from ..model.plant import Plant, saturate
 from ..model.traction import wheel_ratios
 from .c_printer import CPrinter
 from .structured_c import (
-    _robot_kinds,
-    _tables,
     check_structured,
     common_subexpressions,
+    controller_tables,
     potential_values,
+    robot_kinds,
 )
 from .team_c import c_text, n_nodes, printed_functions
 from .templating import render
@@ -119,7 +119,7 @@ def structured_probe_source(design: Design, prefix: str, plant: Plant) -> str:
     check_structured_probe(design, plant)
     real, n = f"{prefix}_real", design.n_robots
     printer = CPrinter("double")
-    first, kind_of = _robot_kinds(design, plant)
+    first, kind_of = robot_kinds(design, plant)
     limits = tuple(plant.torque_limits)
     functions = printed_functions(design, printer, prefix, real, common_subexpressions,
                                   surface=True)
@@ -142,7 +142,7 @@ def structured_probe_source(design: Design, prefix: str, plant: Plant) -> str:
     values = {"prefix": prefix, "P": prefix.upper(), "real": real, "n2": 2 * n, "n4": 4 * n,
               "n5": 5 * n, "n_nodes": n_nodes(design), "zero": printer.const(0.0),
               "one": printer.const(1.0), "zdd_index": 4, "n_levels": len(design.topology.levels),
-              "tables": c_text(_tables(design, prefix, real, "double", kind_of)),
+              "tables": c_text(controller_tables(design, prefix, real, "double", kind_of)),
               "functions": c_text(functions), "robot_cases": cases,
               **{f"at_{name}": where for name, where in at.items()},
               "at_fpot": (f"out + {at['fpot']}, out + {at['fpot_dot']}"
