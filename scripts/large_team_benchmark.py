@@ -30,6 +30,7 @@ cheap subset a test runs.
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import subprocess
 import sys
@@ -298,6 +299,13 @@ def closed_loop_table(sizes: list[int], straight_at: list[int],
 
 
 VERIFY_RUN = "import sys; from petal.apps.cli import main; sys.exit(main(sys.argv[1:]))"
+#: A small process that runs the verify and reports its exit code, CPU seconds and peak RSS
+#: (KiB) by ``wait4``: forked from this benchmark, the verify would count the pages this
+#: process had mapped at the fork in its peak (Linux keeps ru_maxrss across exec).
+MEASURED_CHILD = ("import json, os, subprocess, sys; p = subprocess.Popen(sys.argv[1:], "
+                  "stdout=subprocess.DEVNULL); _, s, r = os.wait4(p.pid, 0); "
+                  "print(json.dumps([os.waitstatus_to_exitcode(s), r.ru_utime + r.ru_stime, "
+                  "r.ru_maxrss]))")
 
 
 def verify_row(n: int, t_final: float = 1.0) -> dict:
@@ -306,24 +314,20 @@ def verify_row(n: int, t_final: float = 1.0) -> dict:
     system) and peak resident memory (``wait4``'s ru_maxrss of that process alone), and its
     exit code (0 or 1: a verdict; the random slots are not reached in 1 s, so 1 is expected).
     The build cache is used as found (a warm one holds the library)."""
-    import os
-
     with tempfile.TemporaryDirectory(prefix="petal-large-verify-") as folder:
         path = closed_loop_design(n).save(Path(folder) / "design.toml")
-        with open(Path(folder) / "stderr.txt", "w+") as err:
-            t0 = time.perf_counter()
-            proc = subprocess.Popen([sys.executable, "-c", VERIFY_RUN, "verify", str(path),
-                                     "--t-final", f"{t_final:g}", "--quiet"],
-                                    stdout=subprocess.DEVNULL, stderr=err)
-            _, status, usage = os.wait4(proc.pid, 0)   # this process's own rusage
-            wall = time.perf_counter() - t0
-            err.seek(0)
-            message = err.read()
-    code = os.waitstatus_to_exitcode(status)
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-c", MEASURED_CHILD, sys.executable, "-c",
+                               VERIFY_RUN, "verify", str(path), "--t-final", f"{t_final:g}",
+                               "--quiet"], capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+    try:
+        code, cpu, peak_kib = json.loads(proc.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        raise SystemExit(f"petal verify of {n} robots: {proc.stderr[-400:]}") from None
     if code not in (0, 1):
-        raise SystemExit(f"petal verify of {n} robots: exit {code}: {message[-400:]}")
-    row = {"n": n, "wall": wall, "cpu": usage.ru_utime + usage.ru_stime,
-           "peak_gb": usage.ru_maxrss * 1024 / 2**30, "rc": code}
+        raise SystemExit(f"petal verify of {n} robots: exit {code}: {proc.stderr[-400:]}")
+    row = {"n": n, "wall": wall, "cpu": cpu, "peak_gb": peak_kib * 1024 / 2**30, "rc": code}
     print(f"verify three-level + potential cutoff n={n:6d}  --t-final {t_final:g}  wall "
           f"{row['wall']:7.1f} s  CPU {row['cpu']:7.1f} s  peak {row['peak_gb']:5.2f} GiB  "
           f"exit {row['rc']}", flush=True)
@@ -398,7 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--straight-derive-max", type=int, default=1000,
                         help="the largest team the straight-line form is derived and "
                              "generated for")
+    parser.add_argument("--verify-only", action="store_true",
+                        help="only the petal verify rows (100, 1,000, 10,000 robots)")
     args = parser.parse_args(argv)
+    if args.verify_only:
+        for n in [100] if args.check else [100, 1000, 10000]:
+            verify_row(n)
+        return 0
     if args.crossover:
         crossover([3, 5, 10, 20, 30, 50, 100] if not args.check else [10, 100])
         return 0
