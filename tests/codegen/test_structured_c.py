@@ -290,15 +290,9 @@ def test_the_float_build_agrees_to_float_rounding(which, tmp_path):
     assert worst <= 1e-4 and between <= 1e-4, (worst, between)
 
 
-def test_a_non_finite_input_anywhere_or_output_is_never_ok(tmp_path):
-    """NaN or ±inf seeded at the first, a middle and the last entry of every input array (the
-    loop guards cover every entry): ERR_NONFINITE; a finite input whose torque overflows:
-    ERR_NONFINITE_OUTPUT; U untouched either way."""
-    design = random_design(4)
-    built = Built(design, tmp_path, "structured")
-    n = design.n_robots
-    rng = np.random.default_rng(1)
-    state = random_state(n, rng)
+def assert_nonfinite_inputs_refused(built, state, n: int) -> np.ndarray:
+    """A NaN or ±inf at the first, middle or last entry of every input array, and a NaN t:
+    ERR_NONFINITE, and U untouched (returned: 2n sevens, for the caller's next calls)."""
     for which, array in enumerate(state):
         for at in (0, len(array) // 2, len(array) - 1):
             for bad in (np.nan, np.inf, -np.inf):
@@ -309,6 +303,18 @@ def test_a_non_finite_input_anywhere_or_output_is_never_ok(tmp_path):
                 assert (U == 7.0).all()
     U = np.full(2 * n, 7.0)
     assert built.control(np.nan, *state, U=U)[0] == abi.ERR_NONFINITE
+    return U
+
+def test_a_non_finite_input_anywhere_or_output_is_never_ok(tmp_path):
+    """NaN or ±inf seeded at the first, a middle and the last entry of every input array (the
+    loop guards cover every entry): ERR_NONFINITE; a finite input whose torque overflows:
+    ERR_NONFINITE_OUTPUT; U untouched either way."""
+    design = random_design(4)
+    built = Built(design, tmp_path, "structured")
+    n = design.n_robots
+    rng = np.random.default_rng(1)
+    state = random_state(n, rng)
+    U = assert_nonfinite_inputs_refused(built, state, n)
     huge = [a.copy() for a in state]
     huge[3][n - 1] = 1e200   # the last robot's turn rate: C ~ d θ̇² overflows
     assert built.control(1.0, *huge, U=U)[0] == abi.ERR_NONFINITE_OUTPUT

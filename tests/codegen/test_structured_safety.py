@@ -26,7 +26,14 @@ from petal.native import abi
 
 from ..conftest import make_design, random_state
 from .conftest import run_sanitized_harness
-from .test_structured_c import ROOT, SANITIZED, Built, per_robot_error, random_design
+from .test_structured_c import (
+    ROOT,
+    SANITIZED,
+    Built,
+    assert_nonfinite_inputs_refused,
+    per_robot_error,
+    random_design,
+)
 
 SAFETY_PRESETS = ["head-on", "circle-swap", "robotarium-9"]
 
@@ -158,16 +165,7 @@ def test_a_non_finite_input_or_output_is_never_ok(tmp_path):
     n = design.n_robots
     rng = np.random.default_rng(1)
     state = states(design, rng, packed=True)
-    for which, array in enumerate(state):
-        for at in (0, len(array) // 2, len(array) - 1):
-            for bad in (np.nan, np.inf, -np.inf):
-                seeded = [a.copy() for a in state]
-                seeded[which][at] = bad
-                U = np.full(2 * n, 7.0)
-                assert built.control(1.0, *seeded, U=U)[0] == abi.ERR_NONFINITE
-                assert (U == 7.0).all()
-    U = np.full(2 * n, 7.0)
-    assert built.control(np.nan, *state, U=U)[0] == abi.ERR_NONFINITE
+    U = assert_nonfinite_inputs_refused(built, state, n)
     for which, at in ((3, n - 1), (1, 0)):   # θ̇ of the last robot; ẋ of the first
         huge = [a.copy() for a in state]
         huge[which][at] = 1e200
