@@ -196,3 +196,19 @@ def test_both_roads_agree_on_a_team_of_120():
     assert same(m.pairs, recorded)
     assert same(recorded, brute(run.X.reshape(len(run.t), -1, 2), R))
     assert 5 <= recorded.count < n * (n - 1) // 2
+
+
+def test_the_between_samples_record_does_not_depend_on_its_chunks():
+    """The Hermite curves between samples, curved PAIR_CHUNK pairs (and chunk intervals) at a
+    time: the same record, bit for bit, with every pair and interval in chunks of 8."""
+    from petal.verification.metrics import PAIR_CHUNK, min_pair_distance_between
+
+    rng = np.random.default_rng(5)
+    n, samples = 60, 30
+    t = np.linspace(0.0, 1.0, samples)
+    velocity = rng.normal(size=(n, 2))
+    X = (rng.uniform(-3, 3, (n, 2))[None] + t[:, None, None] * velocity[None]).reshape(samples, -1)
+    Xdot = np.broadcast_to(velocity.reshape(1, -1), X.shape).copy()
+    whole = min_pair_distance_between(t, X, Xdot, radius=2.0)
+    assert whole.count > 2 * PAIR_CHUNK
+    assert whole == min_pair_distance_between(t, X, Xdot, radius=2.0, chunk=8)

@@ -51,6 +51,9 @@ def decay_rate(t: np.ndarray, err_norm: np.ndarray, start: float, floor: float) 
 #: constant: 63 robots); larger ones a k-d tree per sample, O(n + pairs within R).
 ALL_PAIRS_AT_ONCE = 1953
 SAMPLE_CHUNK = 1024
+#: Pairs curved at once between samples (:func:`min_pair_distance_between`): with
+#: SAMPLE_CHUNK intervals and HERMITE_POINTS + 2 points each, about 19 MB per temporary.
+PAIR_CHUNK = 64
 
 
 def pair_minima(X: np.ndarray, radius: float | None = None, radii=None,
@@ -169,8 +172,9 @@ def min_pair_distance_between(t: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
     h01, h11 = -2 * tau**3 + 3 * tau**2, tau**3 - tau**2
     p, v = X.reshape(len(t), n, 2), Xdot.reshape(len(t), n, 2)
     best, at = np.full(near.count, np.inf), np.zeros(near.count, np.int64)
-    for lo in range(0, near.count, chunk):
-        a, b = near.i[lo:lo + chunk], near.j[lo:lo + chunk]
+    pairs = min(chunk, PAIR_CHUNK)
+    for lo in range(0, near.count, pairs):
+        a, b = near.i[lo:lo + pairs], near.j[lo:lo + pairs]
         for r0 in range(0, len(t) - 1, chunk):
             r1 = min(r0 + chunk, len(t) - 1)
             h = np.diff(t[r0:r1 + 1])[None, :, None, None]
@@ -187,9 +191,9 @@ def min_pair_distance_between(t: np.ndarray, X: np.ndarray, Xdot: np.ndarray,
             least = np.sqrt(np.minimum(sq.min(axis=0), np.clip(vertex, 0.0, None)))
             r = np.argmin(least, axis=0)
             value = least[r, np.arange(a.size)]
-            closer = value < best[lo:lo + chunk]
-            best[lo:lo + chunk][closer] = value[closer]
-            at[lo:lo + chunk][closer] = r0 + r[closer]
+            closer = value < best[lo:lo + pairs]
+            best[lo:lo + pairs][closer] = value[closer]
+            at[lo:lo + pairs][closer] = r0 + r[closer]
     keep = best <= radius
     return PairMinima.from_rows(n, radius, near.i[keep], near.j[keep], best[keep], at[keep])
 
