@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,21 +71,23 @@ class PairMinima:
     def distance_of(self, i: int, j: int) -> float:
         """Pair (i, j)'s least distance over the run; ``math.inf`` if it stayed beyond R (no
         number is known for it, only that it exceeds R: :meth:`describe`)."""
-        k = self._find(i, j)
+        k = self.index(i, j)
         return math.inf if k is None else float(self.distance[k])
 
     def describe(self, i: int, j: int) -> str:
         """Pair (i, j)'s least distance as text: "0.42 m", or "> R m" beyond R."""
-        k = self._find(i, j)
+        k = self.index(i, j)
         return f"> {self.radius:.4g} m" if k is None else f"{self.distance[k]:.4g} m"
 
-    def _find(self, i: int, j: int) -> int | None:
+    def index(self, i: int, j: int) -> int | None:
+        """The row of pair (i, j) (either order), or None if it stayed beyond R."""
         a, b = min(i, j), max(i, j)
-        k = int(np.searchsorted(self.keys(), a * self.n + b))
+        k = int(np.searchsorted(self.keys, a * self.n + b))
         return k if k < self.count and self.i[k] == a and self.j[k] == b else None
 
+    @cached_property
     def keys(self) -> np.ndarray:
-        """i n + j of each pair (ascending)."""
+        """i n + j of each pair (ascending), formed once per record."""
         return self.i.astype(np.int64) * self.n + self.j
 
     @classmethod

@@ -217,13 +217,9 @@ def robot_pair(design: Design, pair: tuple[int, int]) -> tuple[int, int] | None:
 def approach_times(t: np.ndarray, record: PairMinima) -> Callable[[int, int], float]:
     """``when(i, j)``: the first sample time at which pair (i, j) (0-based) of ``record`` is
     closest (nan for a pair beyond R)."""
-    keys = record.keys()
-
     def when(i: int, j: int) -> float:
-        a, b = min(i, j), max(i, j)
-        k = int(np.searchsorted(keys, a * record.n + b))
-        found = k < keys.size and keys[k] == a * record.n + b
-        return float(t[int(record.at[k])]) if found else math.nan
+        k = record.index(i, j)
+        return math.nan if k is None else float(t[int(record.at[k])])
 
     return when
 
